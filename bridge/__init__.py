@@ -1,0 +1,1 @@
+"""Tello transport (UDP command/reply, state stream) and the MAVLink vehicle per Tello."""

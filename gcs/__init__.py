@@ -1,0 +1,1 @@
+"""The station: CLI, flight-text runner, MAVLink mission client, dashboard, reports."""

@@ -1,0 +1,56 @@
+"""``skylamp``: parse the command line, hand over to one command module, report errors.
+
+Each subcommand is a module in :mod:`gcs.commands` with ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. This file only wires them together and
+turns a :class:`~planner.errors.SkylampError` into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from planner.errors import SkylampError
+
+COMMANDS = ("demo", "plan", "sim", "fly", "bridge", "run", "dash", "regress", "report")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that exits 2 with a one-line reason (never a usage dump plus a traceback)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="skylamp",
+        description="Emergency lighting from the air with Tello EDU / RoboMaster TT swarms.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name in COMMANDS:
+        module = importlib.import_module(f"gcs.commands.{name}")
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except SkylampError as exc:
+        print(f"skylamp {args.command}: error: {exc}", file=sys.stderr, flush=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"skylamp {args.command}: interrupted", file=sys.stderr, flush=True)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

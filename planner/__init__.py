@@ -1,0 +1,1 @@
+"""Pure computation: scenario, models, placement, relief schedule and the files they produce."""
