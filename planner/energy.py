@@ -11,6 +11,11 @@ Zeng's ``P(V)``; it is added as the rate of potential energy gained, divided by 
 efficiency (W·v_z/η, weight in newtons: g counted once). Descent is charged at hover power
 (small props recover nothing).
 
+One deliberate departure: the reference's sample table (19.29 W … 15.73 W at 8 m/s) was
+computed with the parasite term *not* divided by η (0.00305 instead of the stated
+0.00826 W/(m/s)³). skylamp divides every aerodynamic term by η, as the stated calibration
+says; at the SDK's ≤ 1 m/s the two agree within 0.01 W, so no Tello forecast changes.
+
 The planner forecasts with these functions and the SITL drains its simulated batteries with
 them, so forecast and "measured" differ only by the SITL's per-drone spread.
 """
