@@ -5,6 +5,13 @@ legs to them, the flight-text parser rejects lines outside them before anything 
 answers with the drone's reply strings, and the MAVLink bridge translates missions within them.
 Pure data and pure functions; no I/O.
 
+Frames, shared by the planner, the SITL and the bridge: the world is local metres with x east,
+y north, z up, origin at the base. A drone's heading ``yaw_deg`` is measured clockwise from
+north (``cw 90`` turns a north-facing drone east), as the state string's ``yaw`` reports it
+(-180..180). Moves are body-frame: ``forward``/``back`` along the heading, ``left``/``right``
+across it, and ``go x y z speed`` takes x forward, y left, z up (centimetres).
+See :func:`body_to_world_m`.
+
 Replies to a malformed command, as the SITL gives them (the SDK documents only ``error``):
 an unknown command word → ``unknown command: <text>``; a known word with the wrong number or
 form of arguments → ``error``; a number outside its range → ``out of range``.
@@ -13,6 +20,7 @@ form of arguments → ``error``; a number outside its range → ``out of range``
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 __all__ = [
@@ -21,6 +29,7 @@ __all__ = [
     "SdkCommand",
     "SdkSyntaxError",
     "TAKEOFF_HEIGHT_M",
+    "body_to_world_m",
     "parse_command",
 ]
 
@@ -200,3 +209,11 @@ def parse_command(text: str) -> SdkCommand:
             raise SdkSyntaxError("error", raw)
         return SdkCommand(raw, "EXT", tuple(rest), CommandKind.EXT)
     raise SdkSyntaxError(f"unknown command: {raw}", raw)
+
+
+def body_to_world_m(forward_m: float, left_m: float, yaw_deg: float) -> tuple[float, float]:
+    """World (east, north) displacement of a body-frame move made at heading ``yaw_deg``."""
+    psi = math.radians(yaw_deg)
+    east = forward_m * math.sin(psi) - left_m * math.cos(psi)
+    north = forward_m * math.cos(psi) + left_m * math.sin(psi)
+    return east, north
