@@ -1,0 +1,449 @@
+"""The smallest number of lighting stations that light every user (unit-disc cover with levels).
+
+A station hovering at altitude ``h`` lights the disc of radius ``h·tan α`` below it, and may
+light user ``i`` only if ``h`` lies in the user's range ``[h_lo_i, h_hi_i]`` (its brightness
+level). Minimising the number of stations is geometric set cover, NP-hard in general, but the
+scenes here split into small independent pieces. Theory of operation:
+
+1. **Altitudes.** A group that can share a station at some altitude can share it at the
+   lowest ``h_hi`` of its members (the largest disc still inside every range), so only the
+   distinct ``h_hi`` values are candidate altitudes (reference §2.2).
+2. **Components.** Users ``i, j`` *could share* a station iff their ranges overlap and they are
+   at most ``2·min(h_hi_i, h_hi_j)·tan α`` apart. Every station's group is a clique of this
+   graph, so its connected components are solved independently. The graph is found without
+   listing all close pairs (a dense crowd has millions): per pair of distinct ranges, the
+   Delaunay edges of their users no longer than the threshold connect exactly the same
+   components, because the Euclidean minimum spanning tree is a Delaunay subgraph.
+3. **Candidates.** Per altitude, the canonical centres: every eligible user and the ≤ 2
+   intersections of the radius-``r`` circles of every eligible pair within ``2r``. If a set
+   of users fits one disc, the intersection region of their circles is non-empty and one of
+   its vertices (or a user) is such a candidate, so an optimal cover uses candidates only.
+   Candidates covering the same users are merged.
+4. **Solve.** Trivial components (one user, or all in one disc) take one station. Otherwise
+   the greedy set cover gives an upper bound and a packing (users pairwise unable to share)
+   a lower bound; equal means proven. The rest go into **one** block-diagonal set-cover ILP
+   (``scipy.optimize.milp``, HiGHS), because HiGHS costs ~20 ms a call however small the
+   problem is. A time limit keeps it near a second; HiGHS's dual bound is then still a
+   proven lower bound on the total of those components. Components too large for canonical
+   candidates (too many close pairs) keep the greedy answer over a thinned candidate set.
+
+Every group is feasible within a relative ``FEASIBILITY_REL_TOL``: some altitude ``h`` in every
+member's range has all members within ``h·tan α·(1 + tol)`` of one point, hence their minimum
+enclosing circle is that small too.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.optimize import Bounds, LinearConstraint, milp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import Delaunay, QhullError, cKDTree
+
+from planner.errors import SkylampError
+from planner.mec import minimum_enclosing_circle
+
+__all__ = ["FEASIBILITY_REL_TOL", "Cover", "CoverUser", "UnservableUserError", "cover"]
+
+FEASIBILITY_REL_TOL = 1e-9
+_MAX_CANONICAL_PAIRS = 60_000  # per component: beyond this, candidates are thinned (heuristic)
+_THIN_NEIGHBOURS = 12  # intersections with this many nearest neighbours when thinned
+_MAX_ILP_CANDIDATES = 150_000  # columns of the one batched ILP
+_MAX_RANGE_CLASSES = 8  # distinct (h_lo, h_hi) pairs handled pairwise for the components
+
+
+class UnservableUserError(SkylampError):
+    """A user no station can light (empty altitude range) or a non-physical cover input."""
+
+
+@dataclass(frozen=True)
+class CoverUser:
+    """A user to light: position (m, local x east / y north) and its level's altitude range (m)."""
+
+    x_m: float
+    y_m: float
+    h_lo_m: float
+    h_hi_m: float
+
+
+@dataclass(frozen=True)
+class Cover:
+    """Users grouped into stations (indices into the input, each user in exactly one group).
+
+    ``lower_bound`` is a proven lower bound on the number of stations, ``optimal`` says
+    ``len(groups) == lower_bound``. ``method`` is ``"exact"`` when every component was solved
+    exactly (trivially, by a matching bound, or by the ILP to optimality), ``"heuristic"`` when
+    none was and ``"mixed"`` otherwise. ``time_ms`` is the wall time spent.
+    """
+
+    groups: tuple[tuple[int, ...], ...]
+    lower_bound: int
+    optimal: bool
+    method: str
+    time_ms: float
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    members: list[tuple[int, ...]]  # global user indices per candidate, sorted
+    canonical: bool  # True: contains an optimal cover, so an ILP over it is exact
+
+
+@dataclass
+class _Part:
+    """Working solution of one component (mutable scratch, never returned)."""
+
+    users: NDArray[np.intp]
+    groups: list[tuple[int, ...]]
+    lower_bound: int
+    exact: bool
+    candidates: _Candidates | None = None
+
+
+def cover(
+    users: Sequence[CoverUser], tan_alpha: float, *, exact_time_limit_s: float = 1.0
+) -> Cover:
+    """The fewest stations lighting every user; see the module docstring for the method.
+
+    ``tan_alpha`` is the tangent of the lamp's half-angle (lit radius = altitude · tan α).
+    ``exact_time_limit_s`` bounds the batched ILP (s). Raises ``UnservableUserError`` naming
+    the first user whose range is empty or whose values are not finite.
+    """
+    t_start = time.perf_counter()
+    xy, lo, hi = _arrays(users, tan_alpha)
+    parts = [_solve_easy(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
+    open_parts = [p for p in parts if not p.exact and p.candidates and p.candidates.canonical]
+    _solve_batched_ilp(open_parts, exact_time_limit_s)
+
+    groups = sorted(tuple(sorted(g)) for p in parts for g in p.groups)
+    lower_bound = sum(p.lower_bound for p in parts)
+    n_exact = sum(p.exact for p in parts)
+    method = "exact" if n_exact == len(parts) else "heuristic" if n_exact == 0 else "mixed"
+    return Cover(
+        groups=tuple(groups),
+        lower_bound=lower_bound,
+        optimal=lower_bound == len(groups),
+        method=method,
+        time_ms=(time.perf_counter() - t_start) * 1000.0,
+    )
+
+
+def _arrays(
+    users: Sequence[CoverUser], tan_alpha: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    if not (math.isfinite(tan_alpha) and tan_alpha > 0):
+        raise UnservableUserError(f"tan_alpha: must be finite and > 0, got {tan_alpha}")
+    if not users:
+        raise UnservableUserError("users: no users to cover")
+    for i, u in enumerate(users):
+        vals = (u.x_m, u.y_m, u.h_lo_m, u.h_hi_m)
+        if not all(math.isfinite(v) for v in vals):
+            raise UnservableUserError(f"users[{i}]: non-finite value in {vals}")
+        if u.h_hi_m <= 0 or u.h_lo_m > u.h_hi_m:
+            raise UnservableUserError(
+                f"users[{i}]: no altitude can light it (h_lo_m={u.h_lo_m}, h_hi_m={u.h_hi_m})"
+            )
+    arr = np.array([(u.x_m, u.y_m, u.h_lo_m, u.h_hi_m) for u in users], dtype=np.float64)
+    return arr[:, :2].copy(), arr[:, 2].copy(), arr[:, 3].copy()
+
+
+# --- 2. components -----------------------------------------------------------------------
+
+
+def _components(
+    xy: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], tan_alpha: float
+) -> list[NDArray[np.intp]]:
+    """Connected components of the could-share graph (a coarser partition is also correct)."""
+    n = len(xy)
+    classes, cls_of = np.unique(np.column_stack([lo, hi]), axis=0, return_inverse=True)
+    cls_of = cls_of.ravel()
+    edges: list[NDArray[np.intp]] = []
+    if len(classes) <= _MAX_RANGE_CLASSES:
+        for a in range(len(classes)):
+            for b in range(a, len(classes)):
+                if max(classes[a, 0], classes[b, 0]) > min(classes[a, 1], classes[b, 1]):
+                    continue  # disjoint ranges: never the same station
+                idx = np.flatnonzero((cls_of == a) | (cls_of == b))
+                reach = 2.0 * min(classes[a, 1], classes[b, 1]) * tan_alpha
+                edges.append(_short_edges(xy, idx, reach))
+    else:  # many distinct ranges: one coarse pass (over-connecting only merges components)
+        edges.append(_short_edges(xy, np.arange(n), 2.0 * float(hi.max()) * tan_alpha))
+    e = np.vstack(edges) if edges else np.empty((0, 2), dtype=np.intp)
+    graph = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    order = np.argsort(label, kind="stable")
+    cuts = np.flatnonzero(np.diff(label[order])) + 1
+    return list(np.split(order, cuts))
+
+
+def _short_edges(
+    xy: NDArray[np.float64], idx: NDArray[np.intp], reach_m: float
+) -> NDArray[np.intp]:
+    """Edges (global indices) connecting ``idx`` exactly as the pairs within ``reach_m`` do."""
+    reach = reach_m * (1.0 + FEASIBILITY_REL_TOL)
+    pts = xy[idx]
+    if len(idx) < 2:
+        return np.empty((0, 2), dtype=np.intp)
+    try:
+        if len(idx) < 4:
+            raise QhullError("too few points for a triangulation")
+        tri = Delaunay(pts)
+    except (QhullError, ValueError):  # collinear or tiny: list the close pairs directly
+        pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
+        return idx[pairs]
+    s = tri.simplices
+    e = np.vstack([s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]])
+    if len(tri.coplanar):  # (near-)duplicates Qhull left out: tie each to its close points
+        tree = cKDTree(pts)
+        extra = [(p, q) for p in tri.coplanar[:, 0] for q in tree.query_ball_point(pts[p], reach)]
+        if extra:
+            e = np.vstack([e, np.asarray(extra, dtype=np.intp)])
+    length = np.linalg.norm(pts[e[:, 0]] - pts[e[:, 1]], axis=1)
+    return idx[e[length <= reach]]
+
+
+# --- 3. candidates -----------------------------------------------------------------------
+
+
+def _candidates(
+    idx: NDArray[np.intp],
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+) -> _Candidates:
+    """Distinct user sets coverable by one station, over every candidate altitude."""
+    seen: set[tuple[int, ...]] = set()
+    canonical = True
+    for h in np.unique(hi[idx]):
+        elig = idx[(lo[idx] <= h) & (hi[idx] >= h)]
+        r = float(h) * tan_alpha
+        pts = xy[elig]
+        tree = cKDTree(pts)
+        pairs = _close_pairs(tree, pts, 2.0 * r)
+        if pairs is None:
+            canonical = False
+            pairs = _near_pairs(tree, pts, 2.0 * r)
+        centres = np.vstack([pts, _intersections(pts, pairs, r)])
+        for local in tree.query_ball_point(centres, r * (1.0 + FEASIBILITY_REL_TOL)):
+            seen.add(tuple(sorted(elig[local].tolist())))
+    return _Candidates(members=sorted(seen, key=lambda m: (-len(m), m)), canonical=canonical)
+
+
+def _close_pairs(tree: cKDTree, pts: NDArray[np.float64], reach: float) -> NDArray[np.intp] | None:
+    """All pairs within ``reach``, or None if there are too many to list."""
+    n_pairs = (int(tree.count_neighbors(tree, reach)) - len(pts)) // 2
+    if n_pairs > _MAX_CANONICAL_PAIRS:
+        return None
+    return tree.query_pairs(reach * (1.0 + FEASIBILITY_REL_TOL), output_type="ndarray")
+
+
+def _near_pairs(tree: cKDTree, pts: NDArray[np.float64], reach: float) -> NDArray[np.intp]:
+    """Pairs of each point with its nearest neighbours within ``reach`` (thinned candidates)."""
+    k = min(_THIN_NEIGHBOURS + 1, len(pts))
+    dist, nb = tree.query(pts, k=k, distance_upper_bound=reach)
+    rows = np.repeat(np.arange(len(pts)), k).reshape(len(pts), k)
+    ok = np.isfinite(dist) & (nb != rows) & (rows < nb)
+    return np.column_stack([rows[ok], nb[ok]])
+
+
+def _intersections(
+    pts: NDArray[np.float64], pairs: NDArray[np.intp], r: float
+) -> NDArray[np.float64]:
+    """The ≤ 2 intersection points of the radius-``r`` circles around each pair."""
+    if len(pairs) == 0:
+        return np.empty((0, 2))
+    a, b = pts[pairs[:, 0]], pts[pairs[:, 1]]
+    d = b - a
+    dist = np.linalg.norm(d, axis=1)
+    keep = dist > 0  # coincident users: the user itself is already a candidate
+    a, d, dist = a[keep], d[keep], dist[keep]
+    mid = a + d / 2.0
+    half = np.sqrt(np.maximum(r * r - (dist / 2.0) ** 2, 0.0))
+    perp = np.column_stack([-d[:, 1], d[:, 0]]) / dist[:, None] * half[:, None]
+    return np.vstack([mid + perp, mid - perp])
+
+
+# --- 4. solving --------------------------------------------------------------------------
+
+
+def _solve_easy(
+    idx: NDArray[np.intp],
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+) -> _Part:
+    """Trivial components, else greedy + packing bound (exact if they meet)."""
+    members = [int(i) for i in idx]
+    if len(idx) == 1 or _one_disc(idx, xy, lo, hi, tan_alpha):
+        return _Part(users=idx, groups=[tuple(members)], lower_bound=1, exact=True)
+    cands = _candidates(idx, xy, lo, hi, tan_alpha)
+    groups = _greedy(members, cands.members)
+    bound = _packing_bound(idx, xy, lo, hi, tan_alpha)
+    return _Part(
+        users=idx,
+        groups=groups,
+        lower_bound=bound,
+        exact=len(groups) == bound,
+        candidates=cands,
+    )
+
+
+def _one_disc(
+    idx: NDArray[np.intp],
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+) -> bool:
+    h = float(hi[idx].min())
+    if float(lo[idx].max()) > h:
+        return False
+    radius = minimum_enclosing_circle(xy[idx]).radius_m
+    return radius <= h * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
+
+
+def _greedy(users: list[int], candidates: list[tuple[int, ...]]) -> list[tuple[int, ...]]:
+    """Greedy set cover (largest uncovered gain first, lazily), then drop redundant picks."""
+    uncovered = set(users)
+    heap = [(-len(m), k) for k, m in enumerate(candidates)]
+    heapq.heapify(heap)
+    chosen: list[int] = []
+    while uncovered:
+        neg_gain, k = heapq.heappop(heap)
+        gain = sum(1 for u in candidates[k] if u in uncovered)
+        if gain == -neg_gain:
+            chosen.append(k)
+            uncovered.difference_update(candidates[k])
+        elif gain > 0:
+            heapq.heappush(heap, (-gain, k))
+    return _assign(users, [candidates[k] for k in _drop_redundant(chosen, candidates)])
+
+
+def _drop_redundant(chosen: list[int], candidates: list[tuple[int, ...]]) -> list[int]:
+    """Remove picks whose users are all covered by other picks (latest, smallest first)."""
+    count: dict[int, int] = {}
+    for k in chosen:
+        for u in candidates[k]:
+            count[u] = count.get(u, 0) + 1
+    kept = []
+    for k in reversed(chosen):
+        if all(count[u] > 1 for u in candidates[k]):
+            for u in candidates[k]:
+                count[u] -= 1
+        else:
+            kept.append(k)
+    return kept[::-1]
+
+
+def _assign(users: list[int], picks: list[tuple[int, ...]]) -> list[tuple[int, ...]]:
+    """Each user to the first pick covering it; a subset of a feasible group stays feasible."""
+    owner: dict[int, int] = {}
+    for k, members in enumerate(picks):
+        for u in members:
+            owner.setdefault(u, k)
+    groups: list[list[int]] = [[] for _ in picks]
+    for u in users:
+        groups[owner[u]].append(u)
+    return [tuple(g) for g in groups if g]
+
+
+def _packing_bound(
+    idx: NDArray[np.intp],
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+) -> int:
+    """Size of a greedy set of users pairwise unable to share a station (a lower bound)."""
+    pts = xy[idx]
+    pairs = cKDTree(pts).query_pairs(
+        2.0 * float(hi[idx].max()) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL), output_type="ndarray"
+    )
+    i, j = pairs[:, 0], pairs[:, 1]
+    gi, gj = idx[i], idx[j]
+    reach = 2.0 * np.minimum(hi[gi], hi[gj]) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
+    share = (np.linalg.norm(pts[i] - pts[j], axis=1) <= reach) & (
+        np.maximum(lo[gi], lo[gj]) <= np.minimum(hi[gi], hi[gj])
+    )
+    i, j = i[share], j[share]
+    n = len(idx)
+    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+    adj = (adj + adj.T).tocsr()
+    degree = np.diff(adj.indptr)
+    blocked = np.zeros(n, dtype=bool)
+    size = 0
+    for v in np.argsort(degree, kind="stable"):  # min-degree greedy independent set
+        if not blocked[v]:
+            size += 1
+            blocked[v] = True
+            blocked[adj.indices[adj.indptr[v] : adj.indptr[v + 1]]] = True
+    return size
+
+
+def _solve_batched_ilp(parts: list[_Part], time_limit_s: float) -> None:
+    """One block-diagonal set-cover ILP over the open components; updates ``parts`` in place."""
+    batch: list[_Part] = []
+    n_cols = 0
+    for p in sorted(parts, key=lambda p: len(p.candidates.members) if p.candidates else 0):
+        assert p.candidates is not None
+        if n_cols + len(p.candidates.members) > _MAX_ILP_CANDIDATES:
+            break
+        batch.append(p)
+        n_cols += len(p.candidates.members)
+    if not batch:
+        return
+    rows, cols, col_of_part = [], [], []
+    row_of: dict[int, int] = {}
+    for p in batch:
+        for u in p.users:
+            row_of[int(u)] = len(row_of)
+    col = 0
+    for p in batch:
+        assert p.candidates is not None
+        col_of_part.append(col)
+        for members in p.candidates.members:
+            rows.extend(row_of[u] for u in members)
+            cols.extend([col] * len(members))
+            col += 1
+    a = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(row_of), col))
+    res = milp(
+        np.ones(col),
+        constraints=LinearConstraint(a, lb=1.0, ub=np.inf),
+        integrality=np.ones(col),
+        bounds=Bounds(0.0, 1.0),
+        options={"time_limit": max(time_limit_s, 0.05), "disp": False},
+    )
+    if res.x is not None:
+        for p, start in zip(batch, col_of_part, strict=True):
+            assert p.candidates is not None
+            cand = p.candidates.members
+            x = res.x[start : start + len(cand)]
+            picks = [cand[k] for k in np.flatnonzero(x > 0.5)]
+            groups = _assign([int(u) for u in p.users], picks)
+            if len(groups) < len(p.groups):
+                p.groups = groups
+    if res.status == 0:  # proven optimal: every block is at its own optimum
+        for p in batch:
+            p.lower_bound = len(p.groups)
+            p.exact = True
+        return
+    dual = getattr(res, "mip_dual_bound", None)
+    if dual is not None and math.isfinite(dual):
+        # A bound on the batch total; spread it onto the batch's parts by raising the packing
+        # bounds as far as the total allows (the sum, which is all that is reported, is proven).
+        extra = math.ceil(dual - 1e-6) - sum(p.lower_bound for p in batch)
+        for p in batch:
+            if extra <= 0:
+                break
+            lift = min(extra, len(p.groups) - p.lower_bound)
+            p.lower_bound += lift
+            extra -= lift
