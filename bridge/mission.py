@@ -1,0 +1,421 @@
+"""The vehicle side of the MAVLink mission protocol, sans-I/O, plus what a mission item means.
+
+Theory of operation
+-------------------
+A Tello has no mission memory, so the bridge keeps one mission per vehicle and runs it
+(:mod:`bridge.vehicle`). :class:`MissionServer` speaks the protocol of
+``reference/mavlink-vehicle.md`` §3 with any GCS: it is fed decoded pymavlink messages with a
+*link time* (seconds at the peers' pace: the wall clock, not the SITL's accelerated one,
+because GCS timeouts are wall timeouts) and returns :class:`~bridge.mavlink_dialect.Out`
+messages. It never touches a socket or a clock.
+
+Upload (GCS → vehicle) is a small state machine, one transaction at a time:
+
+=========== ============================================ ======================================
+state       event                                        action → next state
+=========== ============================================ ======================================
+IDLE        MISSION_COUNT(type=MISSION, n>0), allowed    REQUEST_INT(0) → RECEIVING
+IDLE        MISSION_COUNT(n=0)                           clear; ACK ACCEPTED → IDLE
+IDLE        MISSION_COUNT(FENCE/RALLY, n>0)              ACK UNSUPPORTED → IDLE
+IDLE        MISSION_COUNT while refused (mission flying) ACK DENIED + STATUSTEXT → IDLE
+RECEIVING   ITEM(seq = expected), valid, not last        store; REQUEST_INT(seq+1)
+RECEIVING   ITEM(seq = expected), valid, last            commit atomically; ACK ACCEPTED → IDLE
+RECEIVING   ITEM(seq = expected), invalid                ACK error + STATUSTEXT; old kept → IDLE
+RECEIVING   ITEM(seq > expected) (out of order)          re-request expected
+RECEIVING   ITEM(seq < expected) (a duplicate)           ignored
+RECEIVING   no item for RETRY_S                          re-request expected (MAX_RETRIES times)
+RECEIVING   retries exhausted                            ACK OPERATION_CANCELLED → IDLE
+RECEIVING   MISSION_COUNT from the same GCS              restart with the new count
+RECEIVING   MISSION_COUNT from another GCS               ACK DENIED to it (busy)
+RECEIVING   MISSION_ACK / CLEAR_ALL from the GCS         abandon → IDLE (old mission kept)
+IDLE        last ITEM again (our ACK was lost)           ACK ACCEPTED again
+=========== ============================================ ======================================
+
+Download is stateless on the vehicle side (the GCS drives and retries): MISSION_REQUEST_LIST
+→ MISSION_COUNT (0 for FENCE and RALLY), then any MISSION_REQUEST_INT or legacy
+MISSION_REQUEST(seq) in any order → MISSION_ITEM_INT(seq), a seq past the end →
+ACK INVALID_SEQUENCE. Items are returned exactly as uploaded (frame, params, current flag), so
+``wp list`` reads back what ``wp load`` sent. MISSION_CLEAR_ALL → ACK ACCEPTED (DENIED while the
+mission flies); MISSION_SET_CURRENT → :meth:`set_current` and a MISSION_CURRENT for all links.
+Every reply echoes ``mission_type``.
+
+Items: seq 0 is the first real item (PX4). A leading NAV_WAYPOINT in frame GLOBAL (0), as
+MAVProxy's ``wp load`` sends the home line of a QGC WPL file, is kept (so it downloads back)
+but marked ``home`` and not flown, when ``MIS_SKIP_HOME`` is 1. Supported: NAV_TAKEOFF,
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_LAND,
+DO_CHANGE_SPEED, DO_SET_RELAY (relay 0 = lamp) and ILLUMINATOR_ON_OFF; anything else is
+refused with MAV_MISSION_UNSUPPORTED and a STATUSTEXT naming it. Global frames 0/5 (AMSL) and
+3/6/10/11 (relative) become local metres (east, north, up) from home via :mod:`planner.geo`;
+x = y = 0 means "here"; a point beyond the geofence (``GF_MAX_HOR_DIST`` from home,
+``GF_MAX_VER_DIST`` up) is refused with MAV_MISSION_DENIED.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bridge.mavlink_dialect import Out, mavlink, statustext
+from planner.geo import geo_to_enu
+from planner.scenario import Origin
+
+__all__ = ["MissionLimits", "MissionServer", "MissionStep", "StoredItem", "compile_item"]
+
+RETRY_S = 0.5  # link seconds between re-requests of a missing item (spec: 250 ms)
+MAX_RETRIES = 5
+MAX_ITEMS = 1000
+ACK_MEMORY_S = 5.0  # how long a lost final ACK is re-sent for a repeated last item
+
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+ALL = mavlink.MAV_MISSION_TYPE_ALL
+
+C = mavlink  # short alias for the MAV_CMD_* constants below
+SUPPORTED = {
+    C.MAV_CMD_NAV_TAKEOFF,
+    C.MAV_CMD_NAV_WAYPOINT,
+    C.MAV_CMD_NAV_LOITER_TIME,
+    C.MAV_CMD_NAV_LOITER_UNLIM,
+    C.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    C.MAV_CMD_NAV_LAND,
+    C.MAV_CMD_DO_CHANGE_SPEED,
+    C.MAV_CMD_DO_SET_RELAY,
+    C.MAV_CMD_ILLUMINATOR_ON_OFF,
+}
+POSITIONAL = {
+    C.MAV_CMD_NAV_TAKEOFF,
+    C.MAV_CMD_NAV_WAYPOINT,
+    C.MAV_CMD_NAV_LOITER_TIME,
+    C.MAV_CMD_NAV_LOITER_UNLIM,
+    C.MAV_CMD_NAV_LAND,
+}
+AMSL_FRAMES = {C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT}
+RELATIVE_FRAMES = {
+    C.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    C.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    C.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+}
+
+
+def command_name(command: int) -> str:
+    entry = mavlink.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry else f"command {command}"
+
+
+@dataclass(frozen=True)
+class StoredItem:
+    """A mission item exactly as uploaded (``x``/``y`` in degE7 for global frames)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MISSION
+
+    @classmethod
+    def from_message(cls, msg: mavlink.MAVLink_message) -> StoredItem:
+        x, y = msg.x, msg.y
+        if msg.get_type() == "MISSION_ITEM":  # legacy float item: degrees, not degE7
+            scale = 1e7 if msg.frame in AMSL_FRAMES | RELATIVE_FRAMES else 1e4
+            x, y = round(x * scale), round(y * scale)
+        return cls(
+            msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+            msg.param1, msg.param2, msg.param3, msg.param4, int(x), int(y), msg.z,
+            getattr(msg, "mission_type", MISSION),
+        )  # fmt: skip
+
+    def to_message(self, target: tuple[int, int]) -> mavlink.MAVLink_mission_item_int_message:
+        return mavlink.MAVLink_mission_item_int_message(
+            target[0], target[1], self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            self.x, self.y, self.z, self.mission_type,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MissionStep:
+    """What one stored item asks the vehicle to do, in local metres from home.
+
+    ``target_m`` entries are ``None`` where the item keeps the current value (x = y = 0, or a
+    NaN altitude). ``home`` marks a tolerated home item 0 that is not flown.
+    """
+
+    seq: int
+    command: int
+    target_m: tuple[float | None, float | None, float | None] = (None, None, None)
+    hold_s: float = 0.0
+    yaw_deg: float | None = None
+    speed_mps: float | None = None
+    lamp_on: bool | None = None
+    home: bool = False
+
+
+@dataclass
+class MissionLimits:
+    """What the vehicle currently allows; the vehicle keeps it up to date from its params."""
+
+    home: Origin
+    fence_radius_m: float = 30.0
+    fence_height_m: float = 8.0
+    skip_home_item: bool = True
+    refuse_upload: str | None = None  # a reason while a mission flies, else None
+
+
+class ItemError(Exception):
+    def __init__(self, result: int, text: str) -> None:
+        super().__init__(text)
+        self.result = result
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def compile_item(item: StoredItem, limits: MissionLimits) -> MissionStep:
+    """Check one item and turn it into a :class:`MissionStep`; raise ItemError if refused."""
+    seq, cmd = item.seq, item.command
+    if cmd not in SUPPORTED:
+        raise ItemError(C.MAV_MISSION_UNSUPPORTED, f"item {seq}: {command_name(cmd)} unsupported")
+    if (
+        limits.skip_home_item
+        and seq == 0
+        and cmd == C.MAV_CMD_NAV_WAYPOINT
+        and item.frame == C.MAV_FRAME_GLOBAL
+    ):
+        return MissionStep(seq, cmd, home=True)
+    if cmd == C.MAV_CMD_DO_CHANGE_SPEED:
+        speed = _finite(item.param2)
+        if speed is not None and speed <= 0 and speed != -1:
+            raise ItemError(C.MAV_MISSION_INVALID_PARAM2, f"item {seq}: speed {speed:g} m/s")
+        return MissionStep(seq, cmd, speed_mps=speed if speed and speed > 0 else None)
+    if cmd == C.MAV_CMD_DO_SET_RELAY:
+        if item.param1 != 0:
+            raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: relay {item.param1:g}")
+        return MissionStep(seq, cmd, lamp_on=item.param2 >= 0.5)
+    if cmd == C.MAV_CMD_ILLUMINATOR_ON_OFF:
+        return MissionStep(seq, cmd, lamp_on=item.param1 >= 0.5)
+    if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return MissionStep(seq, cmd)
+    # Positional items.
+    if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES:
+        raise ItemError(C.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {item.frame}")
+    east = north = None
+    if (item.x != 0 or item.y != 0) and cmd != C.MAV_CMD_NAV_TAKEOFF:
+        east, north, _ = geo_to_enu(limits.home, item.x / 1e7, item.y / 1e7, None)
+    up = _finite(item.z)
+    if up is not None and item.frame in AMSL_FRAMES:
+        up -= limits.home.alt_m
+    if cmd == C.MAV_CMD_NAV_LAND:
+        up = None  # lands where it is told, whatever altitude the item carries
+    elif up is not None and up < 0:
+        raise ItemError(C.MAV_MISSION_INVALID_PARAM7, f"item {seq}: {up:.1f} m below home")
+    if east is not None and north is not None:
+        distance = math.hypot(east, north)
+        if distance > limits.fence_radius_m:
+            raise ItemError(
+                C.MAV_MISSION_DENIED,
+                f"item {seq}: {distance:.0f} m out, fence {limits.fence_radius_m:g} m",
+            )
+    if up is not None and up > limits.fence_height_m:
+        raise ItemError(
+            C.MAV_MISSION_DENIED, f"item {seq}: {up:.1f} m up, fence {limits.fence_height_m:g} m"
+        )
+    hold = 0.0
+    if cmd in (C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_LOITER_TIME):
+        hold = _finite(item.param1) or 0.0
+        if hold < 0:
+            raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: hold {hold:g} s")
+    yaw = _finite(item.param4) if cmd in (C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_TAKEOFF) else None
+    return MissionStep(seq, cmd, (east, north, up), hold_s=hold, yaw_deg=yaw)
+
+
+@dataclass
+class _Upload:
+    partner: tuple[int, int]
+    mission_type: int
+    count: int
+    items: list[StoredItem] = field(default_factory=list)
+    steps: list[MissionStep] = field(default_factory=list)
+    last_s: float = 0.0
+    retries: int = 0
+
+    @property
+    def expected(self) -> int:
+        return len(self.items)
+
+
+class MissionServer:
+    """One vehicle's stored mission and the protocol that loads and reads it."""
+
+    def __init__(self, limits: MissionLimits) -> None:
+        self.limits = limits
+        self.items: tuple[StoredItem, ...] = ()
+        self.steps: tuple[MissionStep, ...] = ()
+        self.current_seq = 0
+        self.version = 0  # bumped on every accepted change (upload or clear)
+        self._upload: _Upload | None = None
+        self._done: tuple[tuple[int, int], int, float] | None = None  # partner, last seq, time
+
+    # -- queries -------------------------------------------------------------------------
+
+    @property
+    def receiving(self) -> bool:
+        return self._upload is not None
+
+    def first_flown_seq(self) -> int:
+        for step in self.steps:
+            if not step.home:
+                return step.seq
+        return 0
+
+    # -- protocol --------------------------------------------------------------------------
+
+    def handle(self, msg: mavlink.MAVLink_message, now_s: float) -> list[Out]:
+        """Answer one mission-protocol message received at link time ``now_s``."""
+        kind = msg.get_type()
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        mtype = getattr(msg, "mission_type", MISSION)
+        if kind == "MISSION_COUNT":
+            return self._on_count(partner, mtype, msg.count, now_s)
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            return self._on_item(partner, StoredItem.from_message(msg), now_s)
+        if kind == "MISSION_REQUEST_LIST":
+            count = len(self.items) if mtype == MISSION else 0
+            return [Out(mavlink.MAVLink_mission_count_message(*partner, count, mtype), True)]
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return self._on_request(partner, mtype, msg.seq)
+        if kind == "MISSION_CLEAR_ALL":
+            return self._on_clear(partner, mtype)
+        if kind == "MISSION_SET_CURRENT":
+            return self.set_current(msg.seq)[1]
+        if kind == "MISSION_ACK":
+            up = self._upload
+            if up is not None and up.partner == partner and up.mission_type == mtype:
+                self._upload = None  # the GCS gave up: keep the old mission
+        return []
+
+    def tick(self, now_s: float) -> list[Out]:
+        """Re-request a missing item, or give up after the retries."""
+        up = self._upload
+        if up is None or now_s - up.last_s < RETRY_S:
+            return []
+        if up.retries >= MAX_RETRIES:
+            self._upload = None
+            return [
+                self._ack(up.partner, C.MAV_MISSION_OPERATION_CANCELLED, up.mission_type),
+                statustext(C.MAV_SEVERITY_WARNING, "Mission upload timed out"),
+            ]
+        up.retries += 1
+        up.last_s = now_s
+        return [self._request(up)]
+
+    def set_current(self, seq: int) -> tuple[bool, list[Out]]:
+        """Make ``seq`` the current item; broadcast MISSION_CURRENT, or say why not."""
+        if not (0 <= seq < len(self.items) or seq == 0):
+            text = f"Mission set current {seq}: only {len(self.items)} items"
+            return False, [statustext(C.MAV_SEVERITY_WARNING, text)]
+        self.current_seq = seq
+        return True, [Out(self.current_message())]
+
+    def current_message(self, state: int = 0) -> mavlink.MAVLink_mission_current_message:
+        return mavlink.MAVLink_mission_current_message(self.current_seq, len(self.items), state)
+
+    # -- internals -------------------------------------------------------------------------
+
+    @staticmethod
+    def _ack(partner: tuple[int, int], result: int, mtype: int) -> Out:
+        return Out(mavlink.MAVLink_mission_ack_message(*partner, result, mtype), reply=True)
+
+    @staticmethod
+    def _request(up: _Upload) -> Out:
+        msg = mavlink.MAVLink_mission_request_int_message(*up.partner, up.expected, up.mission_type)
+        return Out(msg, reply=True)
+
+    def _on_count(self, partner: tuple[int, int], mtype: int, count: int, now: float) -> list[Out]:
+        up = self._upload
+        if up is not None and up.partner != partner:
+            return [self._ack(partner, C.MAV_MISSION_DENIED, mtype)]
+        self._upload = None
+        if mtype != MISSION:
+            result = C.MAV_MISSION_ACCEPTED if count == 0 else C.MAV_MISSION_UNSUPPORTED
+            if mtype == ALL:
+                result = C.MAV_MISSION_UNSUPPORTED
+            return [self._ack(partner, result, mtype)]
+        if self.limits.refuse_upload:
+            return [
+                self._ack(partner, C.MAV_MISSION_DENIED, mtype),
+                statustext(C.MAV_SEVERITY_WARNING, self.limits.refuse_upload),
+            ]
+        if count == 0:
+            self._replace((), ())
+            return [self._ack(partner, C.MAV_MISSION_ACCEPTED, mtype)]
+        if count > MAX_ITEMS:
+            return [self._ack(partner, C.MAV_MISSION_NO_SPACE, mtype)]
+        self._upload = _Upload(partner, mtype, count, last_s=now)
+        return [self._request(self._upload)]
+
+    def _on_item(self, partner: tuple[int, int], item: StoredItem, now: float) -> list[Out]:
+        up = self._upload
+        if up is None or up.partner != partner or up.mission_type != item.mission_type:
+            done = self._done
+            if done and done[0] == partner and done[1] == item.seq and now - done[2] < ACK_MEMORY_S:
+                return [self._ack(partner, C.MAV_MISSION_ACCEPTED, item.mission_type)]
+            return []
+        if item.seq < up.expected:
+            return []  # a duplicate of an item we already have (our re-request crossed it)
+        if item.seq > up.expected:
+            up.last_s = now
+            return [self._request(up)]
+        try:
+            step = compile_item(item, self.limits)
+        except ItemError as err:
+            self._upload = None
+            return [
+                self._ack(partner, err.result, up.mission_type),
+                statustext(C.MAV_SEVERITY_ERROR, f"Mission rejected: {err}"),
+            ]
+        up.items.append(item)
+        up.steps.append(step)
+        up.last_s = now
+        up.retries = 0
+        if up.expected < up.count:
+            return [self._request(up)]
+        self._upload = None
+        self._replace(tuple(up.items), tuple(up.steps))
+        self._done = (partner, item.seq, now)
+        return [
+            self._ack(partner, C.MAV_MISSION_ACCEPTED, up.mission_type),
+            Out(self.current_message()),
+        ]
+
+    def _replace(self, items: tuple[StoredItem, ...], steps: tuple[MissionStep, ...]) -> None:
+        self.items, self.steps = items, steps
+        self.current_seq = self.first_flown_seq()
+        self.version += 1
+
+    def _on_request(self, partner: tuple[int, int], mtype: int, seq: int) -> list[Out]:
+        items = self.items if mtype == MISSION else ()
+        if not 0 <= seq < len(items):
+            return [self._ack(partner, C.MAV_MISSION_INVALID_SEQUENCE, mtype)]
+        return [Out(items[seq].to_message(partner), reply=True)]
+
+    def _on_clear(self, partner: tuple[int, int], mtype: int) -> list[Out]:
+        if mtype in (MISSION, ALL):
+            if self.limits.refuse_upload:
+                return [
+                    self._ack(partner, C.MAV_MISSION_DENIED, mtype),
+                    statustext(C.MAV_SEVERITY_WARNING, self.limits.refuse_upload),
+                ]
+            self._upload = None
+            self._replace((), ())
+        return [self._ack(partner, C.MAV_MISSION_ACCEPTED, mtype), Out(self.current_message())]

@@ -1,0 +1,128 @@
+"""A small, real parameter table per vehicle, served over the MAVLink parameter protocol.
+
+Theory of operation
+-------------------
+QGroundControl only considers a vehicle ready once at least one parameter arrived from
+component 1 (``reference/mavlink-vehicle.md`` §2.2), and MAVSDK reads ``MIS_TAKEOFF_ALT``
+before a PX4-style takeoff. So every vehicle exposes the fixed table :data:`PARAMS`, with
+stable indices (the tuple order), a constant count, PX4 names where PX4 has one, and values
+that change what the bridge does (see each spec's ``doc``).
+
+Values travel as floats with C-cast semantics (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``):
+an INT32 parameter 3 is sent as ``3.0``. ``PARAM_SET`` is answered by a ``PARAM_VALUE`` for
+every link with the new value, or with the unchanged value when the request was out of range,
+read-only or not a number. Unknown names get no answer, as the spec says.
+
+The core is sans-I/O: :meth:`ParamTable.handle` takes a decoded pymavlink message and returns
+``(outs, changed_name_or_None)``; the vehicle acts on a change (e.g. ``LAMP_ON``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from bridge.mavlink_dialect import Out, mavlink
+
+__all__ = ["PARAMS", "ParamSpec", "ParamTable"]
+
+REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name (≤ 16 chars), default, MAVLink type, inclusive range, meaning."""
+
+    name: str
+    default: float
+    ptype: int
+    lo: float
+    hi: float
+    doc: str
+    read_only: bool = False
+
+
+PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("SYSID_THISMAV", 1, INT32, 1, 254, "this vehicle's system id", read_only=True),
+    ParamSpec("MIS_TAKEOFF_ALT", 1.2, REAL32, 0.5, 8.0, "takeoff height [m] when none given"),
+    ParamSpec("MPC_XY_CRUISE", 0.5, REAL32, 0.1, 1.0, "cruise speed of mission legs [m/s]"),
+    ParamSpec("RTL_RETURN_ALT", 1.5, REAL32, 0.5, 8.0, "lowest height flown home in RTL [m]"),
+    ParamSpec("BAT_RESERVE_PCT", 20, INT32, 0, 90, "battery % that triggers RTL then land"),
+    ParamSpec("COM_DL_LOSS_T", 10.0, REAL32, 1.0, 300.0, "GCS heartbeat loss timeout [wall s]"),
+    ParamSpec("NAV_DLL_ACT", 2, INT32, 0, 3, "GCS loss: 0 none, 1 hold, 2 hold then RTL, 3 land"),
+    ParamSpec("GF_MAX_HOR_DIST", 30.0, REAL32, 1.0, 500.0, "geofence radius from home [m]"),
+    ParamSpec("GF_MAX_VER_DIST", 8.0, REAL32, 0.5, 30.0, "geofence height above home [m]"),
+    ParamSpec("MIS_SKIP_HOME", 1, INT32, 0, 1, "1: a home-like item 0 is kept but not flown"),
+    ParamSpec("LAMP_ON", 0, INT32, 0, 1, "lamp (TT EXT led) on: setting it switches the lamp"),
+    ParamSpec("LAMP_LEVEL", 255, INT32, 1, 255, "lamp brightness when on (EXT led r=g=b)"),
+)
+
+_INDEX = {spec.name: i for i, spec in enumerate(PARAMS)}
+
+
+def _param_id(raw: str | bytes) -> str:
+    text = raw.decode(errors="replace") if isinstance(raw, bytes | bytearray) else str(raw)
+    return text.split("\x00", 1)[0]
+
+
+class ParamTable:
+    """One vehicle's parameter values; answers PARAM_REQUEST_LIST / _READ and PARAM_SET."""
+
+    def __init__(self, sysid: int, overrides: Mapping[str, float] | None = None) -> None:
+        self._values = [float(spec.default) for spec in PARAMS]
+        self._values[_INDEX["SYSID_THISMAV"]] = float(sysid)
+        for name, value in (overrides or {}).items():
+            if name not in _INDEX:
+                raise KeyError(f"unknown parameter {name!r}")
+            if not self._set(name, float(value), force=True):
+                spec = PARAMS[_INDEX[name]]
+                raise ValueError(f"parameter {name}={value!r} outside {spec.lo}..{spec.hi}")
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[_INDEX[name]]
+
+    def set(self, name: str, value: float) -> bool:
+        """Set from inside the bridge (e.g. the lamp command updates ``LAMP_ON``)."""
+        return self._set(name, value, force=False)
+
+    def _set(self, name: str, value: float, *, force: bool) -> bool:
+        i = _INDEX[name]
+        spec = PARAMS[i]
+        if (spec.read_only and not force) or not math.isfinite(value):
+            return False
+        if spec.ptype == INT32:
+            value = float(round(value))
+        if not spec.lo <= value <= spec.hi:
+            return False
+        self._values[i] = value
+        return True
+
+    def value_message(self, index: int) -> mavlink.MAVLink_param_value_message:
+        spec = PARAMS[index]
+        return mavlink.MAVLink_param_value_message(
+            spec.name.encode(), self._values[index], spec.ptype, len(PARAMS), index
+        )
+
+    def handle(self, msg: mavlink.MAVLink_message) -> tuple[list[Out], str | None]:
+        """Answer one parameter-protocol message; also say which parameter changed, if any."""
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            return [Out(self.value_message(i), reply=True) for i in range(len(PARAMS))], None
+        if kind == "PARAM_REQUEST_READ":
+            index = msg.param_index
+            if index < 0:
+                index = _INDEX.get(_param_id(msg.param_id), -1)
+            if not 0 <= index < len(PARAMS):
+                return [], None  # unknown (incl. PX4's "_HASH_CHECK"): no answer, per spec
+            return [Out(self.value_message(index), reply=True)], None
+        if kind == "PARAM_SET":
+            name = _param_id(msg.param_id)
+            if name not in _INDEX:
+                return [], None
+            before = self[name]
+            changed = self.set(name, float(msg.param_value)) and self[name] != before
+            # Broadcast: every GCS keeps its copy of the table in step.
+            return [Out(self.value_message(_INDEX[name]))], name if changed else None
+        return [], None
