@@ -1,17 +1,100 @@
-"""`skylamp plan` (placeholder until its issue lands)."""
+"""`skylamp plan SCENARIO`: plan a lighting scene and write the plan, flight text and missions."""
 
 from __future__ import annotations
 
 import argparse
+import time
+from pathlib import Path
 
-from planner.errors import SkylampError
-
-HELP = "(not implemented yet)"
+HELP = "plan a scene: stations, heights, relief sorties; write plan.json, flight.txt, missions"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument("scenario", help="scenario JSON (DESIGN §4) or a CSV of users")
+    parser.add_argument(
+        "-o", "--out", metavar="DIR", help="output folder (default: out/<scenario name>)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed for SA and Welzl (default 0)")
+    parser.add_argument(
+        "--solver",
+        choices=("exact", "sa"),
+        default="exact",
+        help="station centres: exact minimum enclosing circle (default) or the paper's SA",
+    )
+    parser.add_argument("--no-figures", action="store_true", help="skip DIR/figures/*.png")
+    parser.add_argument(
+        "--no-lamp", action="store_true", help="flight.txt without `EXT led` (Tello EDU, no TT)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp plan' is not implemented yet")
+    from rich.console import Console
+    from rich.table import Table
+
+    from planner.scenario import load_scenario
+
+    t0 = time.perf_counter()
+    scenario = load_scenario(args.scenario)
+    from planner.plan import build_plan, write_outputs  # numpy/scipy only once input is valid
+
+    plan = build_plan(scenario, solver=args.solver, seed=args.seed)
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)
+    elapsed_ms = (time.perf_counter() - t0) * 1000.0
+
+    console = Console()
+    table = Table(title=f"skylamp plan: {scenario.name}", title_justify="left")
+    for col in (
+        "station",
+        "users",
+        "level",
+        "alt m",
+        "lit r m",
+        "far m",
+        "base m",
+        "sorties",
+        "UAVs",
+        "dark s",
+    ):
+        table.add_column(col, justify="left" if col == "station" else "right")
+    for st in plan.stations:
+        table.add_row(
+            st.id,
+            str(len(st.users)),
+            str(st.level),
+            f"{st.altitude_m:.2f}",
+            f"{st.radius_m:.2f}",
+            f"{st.farthest_user_m:.2f}",
+            f"{st.profile.distance_m:.1f}",
+            str(len(st.sorties)),
+            ",".join(str(u) for u in sorted({so.uav for so in st.sorties})),
+            f"{st.dark_s:.0f}" if st.dark else "0",
+        )
+    console.print(table)
+    gap = plan.solver.sa_gap_pct
+    optimal = "proven optimal" if plan.stations_optimal else "not proven optimal"
+    fleet = scenario.fleet.size
+    lines = [
+        f"stations {len(plan.stations)} (lower bound {plan.stations_lower_bound}, {optimal}, "
+        f"{plan.solver.cover_method})",
+        f"UAVs required {plan.uavs_required}"
+        + (f" of fleet {fleet}" if fleet is not None else "")
+        + f", {sum(len(s.sorties) for s in plan.stations)} sorties, "
+        f"mission ends at {plan.end_s:.0f} s",
+        f"solver {plan.solver.name}: SA gap to exact "
+        + ("n/a (single-user stations)" if gap is None else f"{gap:.4f} %")
+        + f", placement {plan.solver.time_ms:.1f} ms, total {elapsed_ms:.0f} ms",
+    ]
+    if plan.solver.fallback:
+        lines.append(f"SA circle too large, exact centre kept: {', '.join(plan.solver.fallback)}")
+    for line in lines:
+        console.print(line, highlight=False)
+    if not plan.fully_lit:
+        dark = ", ".join(f"{s.id} {s.dark_s:.0f} s" for s in plan.stations if s.dark)
+        console.print(
+            f"[bold red]fleet too small:[/] stations go dark ({dark}); "
+            f"{plan.dark_s:.0f} s unlit in total",
+            highlight=False,
+        )
+    console.print(f"wrote {len(written)} files to {out}/", highlight=False)
+    return 0

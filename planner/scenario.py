@@ -1,0 +1,402 @@
+"""A lighting scenario: where the people are, how bright and how long, and the fleet to do it.
+
+A scenario is a JSON file (DESIGN §4); its users may also come from a CSV file with the header
+``id,x,y,level,duration_s``. Everything is validated here, once, so the rest of the planner
+works on plain frozen dataclasses it can trust. A bad field raises :class:`ScenarioError` with
+one line that names the file, the field and the offending value.
+
+JSON keys (all but ``users`` optional; any other key is an error)::
+
+    name       str      scene name, default: the file's stem
+    base       {x, y}   takeoff point in local metres (x east, y north), default (0, 0)
+    origin     {lat, lon, alt}  geodetic anchor of the base (degrees, metres AMSL) for the
+                        MAVLink/QGC missions; default 39.9929, 116.3964, 45.0
+    fleet      {size, recharge_s, battery_pct}
+               size         drones available (int ≥ 1); absent = as many as the plan needs
+               recharge_s   battery swap/recharge time before a landed drone flies again,
+                            default 60 s
+               battery_pct  charge of every drone on its first sortie, default 100 (a
+                            recharged drone always starts at 100)
+    model      {half_angle_deg, levels, reserve_pct, speed_mps, handover_s, battery_j, lamp_w}
+               half_angle_deg  effective lamp half-angle α, default 30
+               levels          {"1": [h_lo, h_hi], ...} height range per brightness level,
+                               default 1: [0.8, 1.6], 2: [1.6, 2.8], 3: [2.8, 4.0] m; a partial
+                               override keeps the other levels' defaults
+               reserve_pct     battery a drone must still hold when it lands, default 10
+               speed_mps       transit and climb speed, 0.1..1.0 (the SDK's 10–100 cm/s),
+                               default 1.0
+               handover_s      how long the relief and the drone it relieves overlap on
+                               station, default 5 s
+               battery_j       battery energy, default 15048 J (Tello 1100 mAh × 3.8 V)
+               lamp_w          lamp power, default 0.2 W (the paper's μ)
+    users      [{id, x, y, level, duration_s}, ...]   or
+    users_csv  "path.csv"   relative to the JSON file
+
+``load_scenario("users.csv")`` reads a bare CSV with every other setting at its default.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from planner.energy import TELLO_TT, EnergyModel
+from planner.errors import SkylampError
+
+__all__ = [
+    "DEFAULT_LEVELS_M",
+    "DEFAULT_ORIGIN",
+    "Fleet",
+    "Model",
+    "Origin",
+    "Scenario",
+    "ScenarioError",
+    "User",
+    "load_scenario",
+    "parse_scenario",
+]
+
+DEFAULT_LEVELS_M: dict[int, tuple[float, float]] = {1: (0.8, 1.6), 2: (1.6, 2.8), 3: (2.8, 4.0)}
+LEVELS = (1, 2, 3)
+TELLO_CEILING_M = 10.0  # vision positioning works up to ~10 m; the SDK's default ceiling
+MIN_HEIGHT_M = 0.3  # below this a Tello's downward sensors lose the floor
+CSV_COLUMNS = ("id", "x", "y", "level", "duration_s")
+
+
+class ScenarioError(SkylampError):
+    """A scenario file or field that cannot be planned, named with its value."""
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic position of the base: latitude/longitude in degrees, altitude in metres AMSL."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+DEFAULT_ORIGIN = Origin(39.9929, 116.3964, 45.0)
+
+
+@dataclass(frozen=True)
+class User:
+    """One person (or group) to light: local position in metres, level 1 (brightest) to 3."""
+
+    id: str
+    x_m: float
+    y_m: float
+    level: int
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """The drones: how many (``None`` = as many as needed), swap time, first-sortie charge."""
+
+    size: int | None = None
+    recharge_s: float = 60.0
+    battery_pct: float = 100.0
+
+
+@dataclass(frozen=True)
+class Model:
+    """The planner's physical assumptions; each field carries its unit."""
+
+    half_angle_deg: float = 30.0
+    levels_m: Mapping[int, tuple[float, float]] = field(
+        default_factory=lambda: dict(DEFAULT_LEVELS_M)
+    )
+    reserve_pct: float = 10.0
+    speed_mps: float = 1.0
+    handover_s: float = 5.0
+    energy: EnergyModel = TELLO_TT
+
+    @property
+    def tan_alpha(self) -> float:
+        return math.tan(math.radians(self.half_angle_deg))
+
+    def level_range_m(self, level: int) -> tuple[float, float]:
+        return self.levels_m[level]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scene: users, base and geodetic origin, fleet and model."""
+
+    name: str
+    users: tuple[User, ...]
+    base: tuple[float, float] = (0.0, 0.0)
+    origin: Origin = DEFAULT_ORIGIN
+    fleet: Fleet = Fleet()
+    model: Model = Model()
+
+    def user(self, user_id: str) -> User:
+        for u in self.users:
+            if u.id == user_id:
+                return u
+        raise KeyError(user_id)
+
+
+# --- validation helpers: each names the field and the value ---------------------------------
+
+
+class _Where:
+    """Prefix for messages: the file and the path of the field inside it."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, fld: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {fld}: {message}")
+
+
+def _number(where: _Where, fld: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise where.fail(fld, f"{value!r} is not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise where.fail(fld, f"{value!r} is not a finite number")
+    return v
+
+
+def _ranged(
+    where: _Where,
+    fld: str,
+    value: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+) -> float:
+    v = _number(where, fld, value)
+    if lo is not None and (v < lo or (lo_open and v <= lo)):
+        op = ">" if lo_open else "≥"
+        raise where.fail(fld, f"{value!r} must be {op} {lo:g}")
+    if hi is not None and v > hi:
+        raise where.fail(fld, f"{value!r} must be ≤ {hi:g}")
+    return v
+
+
+def _object(where: _Where, fld: str, value: Any, allowed: tuple[str, ...]) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise where.fail(fld, f"{_short(value)} is not an object")
+    for key in value:
+        if key not in allowed:
+            raise where.fail(
+                f"{fld}.{key}" if fld else key,
+                f"unknown key (allowed: {', '.join(allowed)})",
+            )
+    return value
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _level(where: _Where, fld: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
+    if isinstance(value, float) and (not math.isfinite(value) or not value.is_integer()):
+        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
+    if int(value) not in LEVELS:
+        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
+    return int(value)
+
+
+def _user(where: _Where, fld: str, raw: Any) -> User:
+    obj = _object(where, fld, raw, CSV_COLUMNS)
+    for key in CSV_COLUMNS:
+        if key not in obj:
+            raise where.fail(f"{fld}.{key}", "missing")
+    uid = obj["id"]
+    if not isinstance(uid, str) or not uid.strip():
+        raise where.fail(f"{fld}.id", f"{uid!r} is not a non-empty string")
+    return User(
+        id=uid.strip(),
+        x_m=_number(where, f"{fld}.x", obj["x"]),
+        y_m=_number(where, f"{fld}.y", obj["y"]),
+        level=_level(where, f"{fld}.level", obj["level"]),
+        duration_s=_ranged(where, f"{fld}.duration_s", obj["duration_s"], 0.0, lo_open=True),
+    )
+
+
+def _parse_csv_value(text: str) -> Any:
+    """A CSV cell as JSON would have it: int, float or the text itself."""
+    t = text.strip()
+    for conv in (int, float):
+        try:
+            return conv(t)
+        except ValueError:
+            continue
+    return t
+
+
+def _users_from_csv(path: Path) -> list[User]:
+    where = _Where(str(path))
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise where.fail("users_csv", f"cannot read ({exc.strerror})") from None
+    reader = csv.reader(text.splitlines())
+    rows = [r for r in reader if any(c.strip() for c in r)]
+    if not rows:
+        raise where.fail("header", "empty file (expected id,x,y,level,duration_s)")
+    header = tuple(c.strip() for c in rows[0])
+    if sorted(header) != sorted(CSV_COLUMNS):
+        raise where.fail("header", f"{','.join(header)!r} is not id,x,y,level,duration_s")
+    users: list[User] = []
+    for lineno, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise where.fail(f"line {lineno}", f"{len(row)} columns, expected {len(header)}")
+        raw: dict[str, Any] = {k: _parse_csv_value(v) for k, v in zip(header, row, strict=True)}
+        raw["id"] = row[header.index("id")].strip()
+        users.append(_user(where, f"line {lineno}", raw))
+    return users
+
+
+def _model(where: _Where, raw: Any) -> Model:
+    keys = (
+        "half_angle_deg",
+        "levels",
+        "reserve_pct",
+        "speed_mps",
+        "handover_s",
+        "battery_j",
+        "lamp_w",
+    )
+    obj = _object(where, "model", raw, keys)
+    half = _ranged(
+        where, "model.half_angle_deg", obj.get("half_angle_deg", 30.0), 0.0, 80.0, lo_open=True
+    )
+    levels = dict(DEFAULT_LEVELS_M)
+    if "levels" in obj:
+        lv = _object(where, "model.levels", obj["levels"], tuple(str(v) for v in LEVELS))
+        for key, pair in lv.items():
+            fld = f"model.levels.{key}"
+            if not isinstance(pair, list | tuple) or len(pair) != 2:
+                raise where.fail(fld, f"{_short(pair)} is not a pair [h_lo, h_hi]")
+            lo = _ranged(where, f"{fld}[0]", pair[0], MIN_HEIGHT_M, TELLO_CEILING_M)
+            hi = _ranged(where, f"{fld}[1]", pair[1], MIN_HEIGHT_M, TELLO_CEILING_M)
+            if lo > hi:
+                raise where.fail(fld, f"{list(pair)!r}: h_lo is above h_hi")
+            levels[int(key)] = (lo, hi)
+    reserve = obj.get("reserve_pct", 10.0)
+    reserve_pct = _ranged(where, "model.reserve_pct", reserve, 0.0, 90.0)
+    speed = _ranged(where, "model.speed_mps", obj.get("speed_mps", 1.0), 0.1, 1.0)
+    handover = _ranged(where, "model.handover_s", obj.get("handover_s", 5.0), 0.0, 120.0)
+    battery = _ranged(
+        where, "model.battery_j", obj.get("battery_j", TELLO_TT.battery_j), 0.0, lo_open=True
+    )
+    lamp = _ranged(where, "model.lamp_w", obj.get("lamp_w", TELLO_TT.lamp_w), 0.0, 50.0)
+    energy = EnergyModel(battery_j=battery, lamp_w=lamp)
+    return Model(half, levels, reserve_pct, speed, handover, energy)
+
+
+def _fleet(where: _Where, raw: Any) -> Fleet:
+    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct"))
+    size: int | None = None
+    if "size" in obj and obj["size"] is not None:
+        s = obj["size"]
+        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
+            raise where.fail("fleet.size", f"{s!r} is not a whole number ≥ 1")
+        size = s
+    recharge = _ranged(where, "fleet.recharge_s", obj.get("recharge_s", 60.0), 0.0)
+    battery = _ranged(where, "fleet.battery_pct", obj.get("battery_pct", 100.0), 1.0, 100.0)
+    return Fleet(size, recharge, battery)
+
+
+def parse_scenario(
+    data: Any, *, source: str = "scenario", base_dir: Path | None = None
+) -> Scenario:
+    """Validate a decoded scenario (the JSON object) and return it as a :class:`Scenario`."""
+    where = _Where(source)
+    keys = ("name", "base", "origin", "fleet", "model", "users", "users_csv")
+    obj = _object(where, "", data, keys)
+    name = obj.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name.strip():
+        raise where.fail("name", f"{_short(name)} is not a non-empty string")
+    base = (0.0, 0.0)
+    if "base" in obj:
+        b = _object(where, "base", obj["base"], ("x", "y"))
+        base = (
+            _number(where, "base.x", b.get("x", 0.0)),
+            _number(where, "base.y", b.get("y", 0.0)),
+        )
+    origin = DEFAULT_ORIGIN
+    if "origin" in obj:
+        o = _object(where, "origin", obj["origin"], ("lat", "lon", "alt"))
+        for key in ("lat", "lon"):
+            if key not in o:
+                raise where.fail(f"origin.{key}", "missing")
+        origin = Origin(
+            _ranged(where, "origin.lat", o["lat"], -89.0, 89.0),
+            _ranged(where, "origin.lon", o["lon"], -180.0, 180.0),
+            _number(where, "origin.alt", o.get("alt", 0.0)),
+        )
+    fleet = _fleet(where, obj["fleet"]) if "fleet" in obj else Fleet()
+    model = _model(where, obj["model"]) if "model" in obj else Model()
+
+    if "users" in obj and "users_csv" in obj:
+        raise where.fail("users_csv", "give either users or users_csv, not both")
+    if "users_csv" in obj:
+        csv_name = obj["users_csv"]
+        if not isinstance(csv_name, str):
+            raise where.fail("users_csv", f"{_short(csv_name)} is not a file name")
+        users = _users_from_csv((base_dir or Path(".")) / csv_name)
+    elif "users" in obj:
+        raw_users = obj["users"]
+        if not isinstance(raw_users, list):
+            raise where.fail("users", f"{_short(raw_users)} is not a list")
+        users = [_user(where, f"users[{i}]", u) for i, u in enumerate(raw_users)]
+    else:
+        raise where.fail("users", "missing (give users or users_csv)")
+    return _finish(where, name.strip(), users, base, origin, fleet, model)
+
+
+def _finish(
+    where: _Where,
+    name: str,
+    users: list[User],
+    base: tuple[float, float],
+    origin: Origin,
+    fleet: Fleet,
+    model: Model,
+) -> Scenario:
+    if not users:
+        raise where.fail("users", "no users to light")
+    seen: set[str] = set()
+    for u in users:
+        if u.id in seen:
+            raise where.fail("users", f"duplicate id {u.id!r}")
+        seen.add(u.id)
+    return Scenario(name, tuple(users), base, origin, fleet, model)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario: a ``.json`` file, or a bare ``.csv`` of users."""
+    p = Path(path)
+    where = _Where(str(p))
+    if p.suffix.lower() == ".csv":
+        if not p.is_file():
+            raise where.fail("file", "not found")
+        return _finish(
+            where, p.stem, _users_from_csv(p), (0.0, 0.0), DEFAULT_ORIGIN, Fleet(), Model()
+        )
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise where.fail("file", "not found") from None
+    except OSError as exc:
+        raise where.fail("file", f"cannot read ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise where.fail(f"line {exc.lineno}", f"invalid JSON ({exc.msg})") from None
+    return parse_scenario(data, source=str(p), base_dir=p.parent)

@@ -1,0 +1,147 @@
+"""One sortie's service cycle, phase by phase, and the energy it costs.
+
+The paper's service cycle is ``T = T_off + T_deploy + T_light + T_back + T_land``. skylamp
+flies it the same way in every output (flight text, QGC missions, MAVLink upload), so the
+forecast and the flight describe one path:
+
+============  =================================================================  ===========
+phase         what the drone does                                                lamp
+============  =================================================================  ===========
+takeoff       ``takeoff``: base → 0.8 m (:data:`planner.tello.TAKEOFF_HEIGHT_M`),  off
+              :data:`~planner.tello.TAKEOFF_DURATION_S` as measured on hardware
+climb         vertical to the station height at ``speed_mps`` (``up``/``down``)    off
+transit       level flight base → station at ``speed_mps`` (``go``)                off
+light         hover on station                                                     on
+return        level flight station → base at ``speed_mps``                         off
+descend       ``land``: station height → 0.8 m at ``speed_mps``                    off
+land          the last 0.8 m, :data:`~planner.tello.LAND_DURATION_S`               off
+============  =================================================================  ===========
+
+``T_deploy`` = climb + transit and ``T_back`` = return; ``T_land`` = descend + land.
+Energy is ``Σ P(phase)·duration`` with :class:`planner.energy.EnergyModel` (climb adds the
+potential-energy rate; descent is charged at hover power).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from planner.energy import EnergyModel
+from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
+
+__all__ = ["Phase", "ServiceCycle", "SortieProfile", "phase_energy_j", "sortie_profile"]
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A stretch of constant flight: duration, horizontal speed, climb rate, lamp."""
+
+    name: str
+    duration_s: float
+    speed_mps: float = 0.0
+    climb_mps: float = 0.0
+    lamp_on: bool = False
+
+
+def phase_energy_j(phase: Phase, energy: EnergyModel) -> float:
+    """Electrical energy (J) of one phase."""
+    return energy.energy_j(phase.duration_s, phase.speed_mps, phase.climb_mps, phase.lamp_on)
+
+
+@dataclass(frozen=True)
+class ServiceCycle:
+    """The paper's T = T_off + T_deploy + T_light + T_back + T_land, in seconds."""
+
+    t_off_s: float
+    t_deploy_s: float
+    t_light_s: float
+    t_back_s: float
+    t_land_s: float
+
+    @property
+    def total_s(self) -> float:
+        return self.t_off_s + self.t_deploy_s + self.t_light_s + self.t_back_s + self.t_land_s
+
+
+@dataclass(frozen=True)
+class SortieProfile:
+    """Everything about a sortie to one station except how long it lights.
+
+    ``outbound`` are the phases before lighting, ``inbound`` those after. ``light_w`` is the
+    power while lighting. Times are relative to takeoff.
+    """
+
+    distance_m: float
+    altitude_m: float
+    outbound: tuple[Phase, ...]
+    inbound: tuple[Phase, ...]
+    light_w: float
+    outbound_j: float
+    inbound_j: float
+
+    @property
+    def reach_s(self) -> float:
+        """Takeoff → on station."""
+        return sum(p.duration_s for p in self.outbound)
+
+    @property
+    def home_s(self) -> float:
+        """Off station → landed."""
+        return sum(p.duration_s for p in self.inbound)
+
+    def energy_j(self, light_s: float) -> float:
+        """Energy of the whole sortie when it lights for ``light_s``."""
+        return self.outbound_j + self.light_w * light_s + self.inbound_j
+
+    def max_light_s(self, available_j: float) -> float:
+        """Longest lighting time with ``available_j`` to spend (may be ≤ 0: unservable)."""
+        return (available_j - self.outbound_j - self.inbound_j) / self.light_w
+
+    def phases(self, light_s: float) -> tuple[Phase, ...]:
+        light = Phase("light", light_s, 0.0, 0.0, True)
+        return (*self.outbound, light, *self.inbound)
+
+    def cycle(self, light_s: float) -> ServiceCycle:
+        by = {p.name: p.duration_s for p in (*self.outbound, *self.inbound)}
+        return ServiceCycle(
+            t_off_s=by["takeoff"],
+            t_deploy_s=by["climb"] + by["transit"],
+            t_light_s=light_s,
+            t_back_s=by["return"],
+            t_land_s=by["descend"] + by["land"],
+        )
+
+
+def sortie_profile(
+    base: tuple[float, float],
+    station: tuple[float, float],
+    altitude_m: float,
+    speed_mps: float,
+    energy: EnergyModel,
+) -> SortieProfile:
+    """The phases of a sortie from ``base`` to ``station`` (local metres) at ``altitude_m``."""
+    distance = math.hypot(station[0] - base[0], station[1] - base[1])
+    dz = altitude_m - TAKEOFF_HEIGHT_M
+    climb_s = abs(dz) / speed_mps
+    transit_s = distance / speed_mps
+    descend_s = max(0.0, dz) / speed_mps
+    outbound = (
+        Phase("takeoff", TAKEOFF_DURATION_S, 0.0, TAKEOFF_HEIGHT_M / TAKEOFF_DURATION_S),
+        Phase("climb", climb_s, 0.0, speed_mps if dz > 0 else -speed_mps),
+        Phase("transit", transit_s, speed_mps),
+    )
+    inbound = (
+        Phase("return", transit_s, speed_mps),
+        Phase("descend", descend_s, 0.0, -speed_mps),
+        Phase("land", LAND_DURATION_S, 0.0, -TAKEOFF_HEIGHT_M / LAND_DURATION_S),
+    )
+    return SortieProfile(
+        distance_m=distance,
+        altitude_m=altitude_m,
+        outbound=outbound,
+        inbound=inbound,
+        light_w=energy.flight_power_w(0.0, 0.0, lamp_on=True),
+        outbound_j=sum(phase_energy_j(p, energy) for p in outbound),
+        inbound_j=sum(phase_energy_j(p, energy) for p in inbound),
+    )
