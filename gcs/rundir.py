@@ -1,0 +1,319 @@
+"""A run's folder: ``runs/<timestamp>-<scene>/`` with everything needed to judge it later.
+
+Layout::
+
+    plan.json, flight.txt, missions/ ...   the planner's outputs for the scenario flown
+    telemetry.tlog                         every MAVLink frame in and out (mavlogdump.py reads it)
+    events.jsonl                           what the station decided and saw, one JSON per line
+    verdict.json                           the judgement from the SITL's record (simulated runs)
+    summary.json                           light delivered vs asked, sorties, battery at landing
+    figures/                               SA convergence, 2D/3D service maps with the flown
+                                           paths, battery per drone, per-station light timeline
+
+The event log is flushed line by line so a crash loses nothing already written. Times in it
+are ``t_s``, simulated seconds since the run started (the shared clock), plus ``wall`` (Unix
+seconds) for correlation with other logs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+__all__ = ["EventLog", "RunDir", "Track", "TrackSample", "write_figures"]
+
+
+class EventLog:
+    """JSON-lines event log, thread-safe, flushed per line."""
+
+    def __init__(self, path: Path, now_s: Any) -> None:
+        self.path = path
+        self._now_s = now_s  # callable: simulated seconds since the run started
+        self._file: TextIO = open(path, "a", encoding="utf-8")  # noqa: SIM115 - see close()
+        self._lock = threading.Lock()
+        self.events: list[dict[str, Any]] = []
+
+    def emit(self, kind: str, **fields: Any) -> dict[str, Any]:
+        event = {"t_s": round(float(self._now_s()), 3), "wall": round(time.time(), 3)}
+        event["event"] = kind
+        event.update(fields)
+        line = json.dumps(event, default=_json_default)
+        with self._lock:
+            self.events.append(event)
+            if not self._file.closed:
+                self._file.write(line + "\n")
+                self._file.flush()
+        return event
+
+    def close(self) -> None:
+        with self._lock:
+            self._file.close()
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "as_dict"):
+        return obj.as_dict()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, set | frozenset | tuple):
+        return list(obj)
+    return str(obj)
+
+
+def _slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "scene"
+
+
+@dataclass
+class RunDir:
+    """The folder of one run; ``create`` makes a fresh, unique one."""
+
+    path: Path
+
+    @classmethod
+    def create(cls, runs_dir: Path, scene: str, *, when: datetime | None = None) -> RunDir:
+        when = when or datetime.now(UTC)
+        stamp = when.strftime("%Y%m%d-%H%M%S")
+        base = Path(runs_dir) / f"{stamp}-{_slug(scene)}"
+        path = base
+        k = 1
+        while True:
+            try:
+                path.mkdir(parents=True, exist_ok=False)
+                break
+            except FileExistsError:
+                k += 1
+                path = base.with_name(f"{base.name}-{k}")
+        (path / "figures").mkdir()
+        return cls(path)
+
+    @property
+    def tlog_path(self) -> Path:
+        return self.path / "telemetry.tlog"
+
+    @property
+    def events_path(self) -> Path:
+        return self.path / "events.jsonl"
+
+    @property
+    def figures_dir(self) -> Path:
+        return self.path / "figures"
+
+    def write_json(self, name: str, data: Any) -> Path:
+        p = self.path / name
+        p.write_text(json.dumps(data, indent=2, default=_json_default) + "\n", encoding="utf-8")
+        return p
+
+
+# --- figures --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrackSample:
+    """One observed pose of a drone, scene frame: x east, y north, z up (metres)."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    z_m: float
+    battery_pct: float | None
+    lamp_on: bool | None = None
+    flying: bool | None = None
+
+
+Track = Sequence[TrackSample]
+
+
+@dataclass(frozen=True)
+class StationView:
+    """What a figure needs of a planned station."""
+
+    id: str
+    x_m: float
+    y_m: float
+    altitude_m: float
+    radius_m: float
+    level: int
+    light_from_s: float
+    light_until_s: float
+
+
+@dataclass(frozen=True)
+class UserView:
+    id: str
+    x_m: float
+    y_m: float
+    level: int
+
+
+_LEVEL_COLOURS = {1: "#d62728", 2: "#ff7f0e", 3: "#1f77b4"}
+
+
+def station_occupancy(
+    track: Track, st: StationView, *, tolerance_m: float = 0.3, height_tolerance_m: float = 0.3
+) -> list[tuple[float, float]]:
+    """Intervals when a drone of ``track`` hovered on station ``st`` (lamp on if known)."""
+    spans: list[tuple[float, float]] = []
+    start: float | None = None
+    prev_t: float | None = None
+    for s in track:
+        on = (
+            math.hypot(s.x_m - st.x_m, s.y_m - st.y_m) <= tolerance_m
+            and abs(s.z_m - st.altitude_m) <= height_tolerance_m
+            and s.lamp_on is not False
+            and s.flying is not False
+        )
+        if on and start is None:
+            start = s.t_s
+        elif not on and start is not None:
+            spans.append((start, s.t_s))
+            start = None
+        prev_t = s.t_s
+    if start is not None and prev_t is not None:
+        spans.append((start, prev_t))
+    return spans
+
+
+def write_figures(
+    out_dir: Path,
+    *,
+    stations: Sequence[StationView],
+    users: Sequence[UserView],
+    tracks: Mapping[str, Track],
+    base_xy_m: tuple[float, float] = (0.0, 0.0),
+    tan_alpha: float = math.tan(math.radians(30)),
+    sa_trace: Sequence[tuple[float, float]] | None = None,
+    reserve_pct: float | None = None,
+) -> list[Path]:
+    """Write the run's figures; returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    names = sorted(tracks)
+    colours = {n: plt.cm.tab10(i % 10) for i, n in enumerate(names)}
+
+    if sa_trace:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        temps = [t for t, _ in sa_trace]
+        objs = [f for _, f in sa_trace]
+        ax.plot(temps, objs, color="#1f77b4")
+        ax.set_xscale("log")
+        ax.invert_xaxis()
+        ax.set_xlabel("temperature")
+        ax.set_ylabel("objective f (m)")
+        ax.set_title("SA convergence")
+        written.append(_save(fig, out_dir / "sa_convergence.png"))
+
+    # 2D service map with flown paths
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for st in stations:
+        disc = plt.Circle(
+            (st.x_m, st.y_m), st.altitude_m * tan_alpha, color=_LEVEL_COLOURS.get(st.level, "k"),
+            alpha=0.15,
+        )  # fmt: skip
+        ax.add_patch(disc)
+        ax.annotate(f"{st.id} {st.altitude_m:.1f} m", (st.x_m, st.y_m), fontsize=8)
+    for level in (1, 2, 3):
+        pts = [(u.x_m, u.y_m) for u in users if u.level == level]
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax.scatter(xs, ys, s=12, color=_LEVEL_COLOURS[level], label=f"level {level}")
+    for n in names:
+        tr = tracks[n]
+        if tr:
+            ax.plot([s.x_m for s in tr], [s.y_m for s in tr], color=colours[n], lw=1, label=n)
+    ax.scatter([base_xy_m[0]], [base_xy_m[1]], marker="s", color="k", label="base")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title("Service map and flown paths")
+    ax.legend(fontsize=7, loc="best")
+    written.append(_save(fig, out_dir / "service_map_2d.png"))
+
+    # 3D map
+    fig = plt.figure(figsize=(7, 6))
+    ax3 = fig.add_subplot(projection="3d")
+    for u in users:
+        ax3.scatter([u.x_m], [u.y_m], [0], s=8, color=_LEVEL_COLOURS.get(u.level, "k"))
+    for st in stations:
+        r = st.altitude_m * tan_alpha
+        th = [i * 2 * math.pi / 48 for i in range(49)]
+        ax3.plot([st.x_m + r * math.cos(a) for a in th], [st.y_m + r * math.sin(a) for a in th],
+                 [0] * len(th), color=_LEVEL_COLOURS.get(st.level, "k"), lw=0.8)  # fmt: skip
+        ax3.plot([st.x_m, st.x_m], [st.y_m, st.y_m], [0, st.altitude_m], color="grey", lw=0.5)
+    for n in names:
+        tr = tracks[n]
+        if tr:
+            ax3.plot([s.x_m for s in tr], [s.y_m for s in tr], [s.z_m for s in tr],
+                     color=colours[n], lw=1, label=n)  # fmt: skip
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("height (m)")
+    ax3.set_title("3D service map")
+    written.append(_save(fig, out_dir / "service_map_3d.png"))
+
+    # battery per drone
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for n in names:
+        pts = [(s.t_s, s.battery_pct) for s in tracks[n] if s.battery_pct is not None]
+        if pts:
+            ts, bs = zip(*pts, strict=True)
+            ax.plot(ts, bs, color=colours[n], label=n)
+    if reserve_pct is not None:
+        ax.axhline(reserve_pct, color="red", ls="--", lw=1, label="reserve")
+    ax.set_xlabel("time (s, simulated)")
+    ax.set_ylabel("battery (%)")
+    ax.set_title("Battery per drone")
+    ax.legend(fontsize=7)
+    written.append(_save(fig, out_dir / "battery.png"))
+
+    # per-station light timeline
+    fig, ax = plt.subplots(figsize=(8, 1.0 + 0.6 * max(1, len(stations))))
+    for row, st in enumerate(stations):
+        lit: list[tuple[float, float]] = []
+        for n in names:
+            for a, b in station_occupancy(tracks[n], st):
+                ax.broken_barh([(a, b - a)], (row - 0.3, 0.6), color=colours[n])
+                lit.append((a, b))
+        lit.sort()
+        # Dark gaps inside the station's service window, in red.
+        cursor = lit[0][0] if lit else st.light_from_s
+        end = max((b for _, b in lit), default=st.light_until_s)
+        for a, b in lit:
+            if a > cursor + 0.5:
+                ax.broken_barh([(cursor, a - cursor)], (row - 0.3, 0.6), color="red")
+            cursor = max(cursor, b)
+        if not lit:
+            ax.broken_barh([(st.light_from_s, end - st.light_from_s)], (row - 0.3, 0.6),
+                           color="red")  # fmt: skip
+    ax.set_yticks(range(len(stations)), [st.id for st in stations])
+    ax.set_xlabel("time (s, simulated)")
+    ax.set_title("Light per station (colour = drone, red = dark)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours[n]) for n in names]
+    if handles:
+        ax.legend(handles, names, fontsize=7, loc="upper right")
+    written.append(_save(fig, out_dir / "light_timeline.png"))
+    return written
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path

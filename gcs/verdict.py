@@ -1,0 +1,347 @@
+"""Judge a run by what the simulated drones really did, not by what the station believes.
+
+The evidence is the SITL's own record (:mod:`sim.record`): each drone's pose trace (10 Hz in
+simulated time: position, height, battery, flying, lamp) and the log of every command datagram
+it received and executed. From it, and from the scenario alone (the plan is not evidence):
+
+* **lit**: a user is lit at an instant when some drone is flying with its lamp on (when the
+  mission uses the lamp), at a height inside the user's level range, and the user lies inside
+  that drone's lit disc ``r = h·tan α`` (plus a small position tolerance for the SITL's
+  rounding). Each user must be lit for its full ``duration_s`` from the first moment it is lit,
+  with no dark gap longer than ``gap_tolerance_s``.
+* **reserve**: no drone's battery fell below the reserve while it flew.
+* **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
+  its takeoff point.
+* **no move twice**: no motion ran twice because a lost reply was answered by a blind re-send.
+  The SITL sees datagrams, not intent, so the sender's retransmissions are what tells a repeat
+  from a second identical move: a *retransmitted* motion datagram (the same text arriving again
+  while the first copy's reply never reached the sender) must not have been executed again.
+  Without that knowledge the check looks at the record alone: two identical motions back to
+  back where the first one's reply was dropped count as a double execution.
+
+Pure functions over plain data: the run hands in the traces and records; tests can build them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "Check",
+    "DroneEvidence",
+    "UserNeed",
+    "UserResult",
+    "Verdict",
+    "judge",
+    "lit_intervals",
+    "merge_intervals",
+]
+
+Interval = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class UserNeed:
+    """One user as the scenario asks: where (local metres, base frame), which heights light
+    it (its level's range) and for how long."""
+
+    id: str
+    x_m: float
+    y_m: float
+    h_lo_m: float
+    h_hi_m: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class DroneEvidence:
+    """What one SITL drone did: its pose trace and its command record (``sim.record`` types or
+    anything with the same fields)."""
+
+    name: str
+    trace: Sequence[Any]  # TraceSample: time_s, x_m, y_m, height_m, yaw_deg, battery_pct, ...
+    record: Sequence[Any] = ()  # CommandRecord: text, executed, kind, index, delivered, ...
+    replies: Sequence[Any] = ()  # ReplyRecord: command_index, dropped
+    # Where the trace's origin lies in the scene frame (the scenario's base: the SITL puts each
+    # drone's takeoff point at its own (0, 0)).
+    scene_offset_m: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    ok: bool
+    detail: str
+
+
+@dataclass(frozen=True)
+class UserResult:
+    id: str
+    asked_s: float
+    delivered_s: float
+    first_lit_s: float | None
+    longest_gap_s: float
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The outcome: every check, per-user light, per-drone battery extremes."""
+
+    checks: tuple[Check, ...]
+    users: tuple[UserResult, ...]
+    min_battery_pct: Mapping[str, float]
+    end_battery_pct: Mapping[str, float]
+    double_moves: tuple[str, ...] = field(default=())
+
+    @property
+    def passed(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    @property
+    def light_asked_s(self) -> float:
+        return sum(u.asked_s for u in self.users)
+
+    @property
+    def light_delivered_s(self) -> float:
+        return sum(u.delivered_s for u in self.users)
+
+    @property
+    def users_lit(self) -> int:
+        return sum(1 for u in self.users if u.delivered_s >= u.asked_s - 1e-6)
+
+    def failures(self) -> list[str]:
+        return [f"{c.name}: {c.detail}" for c in self.checks if not c.ok]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "passed": self.passed,
+            "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in self.checks],
+            "light_asked_s": round(self.light_asked_s, 2),
+            "light_delivered_s": round(self.light_delivered_s, 2),
+            "users_lit": self.users_lit,
+            "users": [
+                {
+                    "id": u.id,
+                    "asked_s": u.asked_s,
+                    "delivered_s": round(u.delivered_s, 2),
+                    "first_lit_s": None if u.first_lit_s is None else round(u.first_lit_s, 2),
+                    "longest_gap_s": round(u.longest_gap_s, 2),
+                }
+                for u in self.users
+            ],
+            "min_battery_pct": dict(self.min_battery_pct),
+            "end_battery_pct": dict(self.end_battery_pct),
+            "double_moves": list(self.double_moves),
+        }
+
+
+# --- intervals ------------------------------------------------------------------------------
+
+
+def merge_intervals(intervals: Iterable[Interval]) -> list[Interval]:
+    """Union of closed intervals, sorted."""
+    out: list[Interval] = []
+    for a, b in sorted(intervals):
+        if out and a <= out[-1][1]:
+            if b > out[-1][1]:
+                out[-1] = (out[-1][0], b)
+        else:
+            out.append((a, b))
+    return out
+
+
+def _samples_to_intervals(
+    times: Sequence[float], flags: Sequence[bool], max_step_s: float
+) -> list[Interval]:
+    """Turn per-sample truth into intervals: a true sample holds until the next sample (if the
+    next comes within ``max_step_s``; a longer hole in the trace holds for ``max_step_s``)."""
+    out: list[Interval] = []
+    n = len(times)
+    for i in range(n):
+        if not flags[i]:
+            continue
+        t = times[i]
+        nxt = times[i + 1] if i + 1 < n else t
+        end = nxt if nxt - t <= max_step_s else t + max_step_s
+        out.append((t, max(end, t)))
+    return merge_intervals(out)
+
+
+def lit_intervals(
+    trace: Sequence[Any],
+    user: UserNeed,
+    *,
+    tan_alpha: float,
+    require_lamp: bool,
+    offset_xy_m: tuple[float, float] = (0.0, 0.0),
+    position_tolerance_m: float = 0.05,
+    height_tolerance_m: float = 0.05,
+    max_step_s: float = 0.5,
+) -> list[Interval]:
+    """When this drone (trace) lit ``user``: flying, lamp on if required, height in the
+    user's range, the user inside the lit disc. ``offset_xy_m`` maps trace coordinates to the
+    scene frame (the drone's takeoff point in the scene)."""
+    ox, oy = offset_xy_m
+    times = [s.time_s for s in trace]
+    flags = []
+    for s in trace:
+        h = s.height_m
+        ok = (
+            s.flying
+            and (s.lamp_on or not require_lamp)
+            and user.h_lo_m - height_tolerance_m <= h <= user.h_hi_m + height_tolerance_m
+            and math.hypot(s.x_m + ox - user.x_m, s.y_m + oy - user.y_m)
+            <= h * tan_alpha + position_tolerance_m
+        )
+        flags.append(ok)
+    return _samples_to_intervals(times, flags, max_step_s)
+
+
+def _coverage(intervals: list[Interval], start: float, end: float) -> tuple[float, float]:
+    """(covered seconds, longest gap) of [start, end] by sorted disjoint ``intervals``."""
+    covered = 0.0
+    longest = 0.0
+    cursor = start
+    for a, b in intervals:
+        if b <= cursor:
+            continue
+        if a >= end:
+            break
+        a = max(a, cursor)
+        longest = max(longest, a - cursor)
+        b = min(b, end)
+        covered += b - a
+        cursor = b
+    longest = max(longest, end - cursor)
+    return covered, longest
+
+
+# --- duplicates -----------------------------------------------------------------------------
+
+
+def double_moves(drone: DroneEvidence, retransmissions: Sequence[str] | None = None) -> list[str]:
+    """Motions that ran twice because a datagram was re-sent after a lost reply.
+
+    ``retransmissions``: texts the sender knows it re-sent (same text, same move). When given,
+    each is matched to the executed copies it produced; otherwise the record-only rule of the
+    module docstring applies.
+    """
+    dropped_reply = {r.command_index for r in drone.replies if getattr(r, "dropped", False)} - {
+        r.command_index for r in drone.replies if not getattr(r, "dropped", False)
+    }
+    delivered = [c for c in drone.record if getattr(c, "delivered", True)]
+    out: list[str] = []
+    for prev, cur in zip(delivered, delivered[1:], strict=False):
+        if not (prev.executed and cur.executed and prev.text == cur.text):
+            continue
+        if cur.kind not in ("motion", "MOTION"):
+            continue
+        if retransmissions is not None:
+            if cur.text in retransmissions:
+                out.append(f"{drone.name}: {cur.text!r} at {cur.time_s:.1f}s")
+        elif prev.reply is None or prev.index in dropped_reply:
+            out.append(f"{drone.name}: {cur.text!r} at {cur.time_s:.1f}s")
+    return out
+
+
+# --- the verdict ----------------------------------------------------------------------------
+
+
+def judge(
+    users: Sequence[UserNeed],
+    drones: Sequence[DroneEvidence],
+    *,
+    tan_alpha: float,
+    reserve_pct: float,
+    require_lamp: bool = True,
+    gap_tolerance_s: float = 2.0,
+    base_tolerance_m: float = 0.5,
+    start_s: float = -math.inf,
+    retransmissions: Mapping[str, Sequence[str]] | None = None,
+) -> Verdict:
+    """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``)."""
+    checks: list[Check] = []
+    results: list[UserResult] = []
+    for user in users:
+        spans: list[Interval] = []
+        for d in drones:
+            trace = [s for s in d.trace if s.time_s >= start_s]
+            spans += lit_intervals(
+                trace, user, tan_alpha=tan_alpha, require_lamp=require_lamp,
+                offset_xy_m=d.scene_offset_m,
+            )  # fmt: skip
+        merged = merge_intervals(spans)
+        if not merged:
+            results.append(UserResult(user.id, user.duration_s, 0.0, None, user.duration_s))
+            continue
+        first = merged[0][0]
+        covered, gap = _coverage(merged, first, first + user.duration_s)
+        results.append(UserResult(user.id, user.duration_s, covered, first, gap))
+    dark = [r for r in results if r.first_lit_s is None]
+    short = [
+        r
+        for r in results
+        if r.first_lit_s is not None
+        and (r.longest_gap_s > gap_tolerance_s or r.delivered_s < r.asked_s - gap_tolerance_s)
+    ]
+    if dark or short:
+        parts = [f"{r.id} never lit" for r in dark[:3]]
+        parts += [
+            f"{r.id} lit {r.delivered_s:.0f}/{r.asked_s:.0f}s, gap {r.longest_gap_s:.1f}s"
+            for r in short[:3]
+        ]
+        more = len(dark) + len(short) - len(parts)
+        detail = "; ".join(parts) + (f"; +{more} more" if more > 0 else "")
+        checks.append(Check("users lit", False, detail))
+    else:
+        checks.append(
+            Check("users lit", True, f"{len(results)} users, no gap > {gap_tolerance_s:g}s")
+        )
+
+    min_batt: dict[str, float] = {}
+    end_batt: dict[str, float] = {}
+    low: list[str] = []
+    not_home: list[str] = []
+    for d in drones:
+        trace = [s for s in d.trace if s.time_s >= start_s]
+        if not trace:
+            continue
+        flying = [s.battery_pct for s in trace if s.flying]
+        min_batt[d.name] = min(flying) if flying else trace[-1].battery_pct
+        end_batt[d.name] = trace[-1].battery_pct
+        if flying and min(flying) < reserve_pct:
+            low.append(f"{d.name} at {min(flying):.0f}%")
+        first, last = d.trace[0], trace[-1]
+        dist = math.hypot(last.x_m - first.x_m, last.y_m - first.y_m)
+        if last.flying or dist > base_tolerance_m:
+            where = "still flying" if last.flying else f"{dist:.2f} m from base"
+            not_home.append(f"{d.name} {where}")
+    checks.append(
+        Check(
+            "battery reserve",
+            not low,
+            ", ".join(low) if low else f"every drone stayed ≥ {reserve_pct:g}%",
+        )
+    )
+    checks.append(
+        Check(
+            "landed at base",
+            not not_home,
+            ", ".join(not_home) if not_home else f"all within {base_tolerance_m:g} m",
+        )
+    )
+    doubles: list[str] = []
+    for d in drones:
+        rt = None if retransmissions is None else retransmissions.get(d.name, ())
+        doubles += double_moves(d, rt)
+    checks.append(
+        Check(
+            "no move twice",
+            not doubles,
+            ", ".join(doubles[:3]) if doubles else "every motion ran once",
+        )
+    )
+    return Verdict(tuple(checks), tuple(results), min_batt, end_batt, tuple(doubles))

@@ -1,0 +1,83 @@
+"""The verdict reads the SITL's evidence: built here as the SITL's own record types."""
+
+from __future__ import annotations
+
+import math
+
+from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals
+from sim.record import CommandRecord, ReplyRecord, TraceSample
+
+TAN = math.tan(math.radians(30))
+
+
+def _trace(
+    t0: float, t1: float, x: float, y: float, h: float, batt0: float = 100, rate: float = 0.1
+) -> list[TraceSample]:
+    """Ground at base, then hovering lit at (x, y, h) from t0 to t1, then landed at base."""
+    out = [TraceSample(t / 10, 0, 0, 0, 0, batt0, False, False) for t in range(int(t0 * 10))]
+    for k in range(int(t0 * 10), int(t1 * 10)):
+        t = k / 10
+        out.append(TraceSample(t, x, y, h, 0, batt0 - rate * (t - t0), True, True))
+    end_b = out[-1].battery_pct
+    out += [TraceSample(t1 + k / 10, 0, 0, 0, 0, end_b, False, False) for k in range(1, 20)]
+    return out
+
+
+def _user(uid: str, x: float, y: float, dur: float) -> UserNeed:
+    return UserNeed(uid, x, y, 0.8, 1.6, dur)
+
+
+def test_relay_of_two_drones_lights_user_without_gap() -> None:
+    a = DroneEvidence("d1", _trace(5, 40, 3, 4, 1.2))
+    b = DroneEvidence("d2", _trace(39, 70, 3, 4, 1.2))
+    v = judge([_user("u1", 3.2, 4.1, 60)], [a, b], tan_alpha=TAN, reserve_pct=10)
+    assert v.passed, v.failures()
+    assert abs(v.light_delivered_s - 60) < 0.2 and v.users_lit == 1
+
+
+def test_gap_between_relays_fails_and_is_named() -> None:
+    a = DroneEvidence("d1", _trace(5, 30, 3, 4, 1.2))
+    b = DroneEvidence("d2", _trace(36, 70, 3, 4, 1.2))
+    v = judge([_user("u1", 3, 4, 60)], [a, b], tan_alpha=TAN, reserve_pct=10, gap_tolerance_s=2)
+    assert not v.passed
+    assert any("u1" in f and "gap 5.9" in f for f in v.failures())
+
+
+def test_wrong_height_or_outside_disc_is_dark() -> None:
+    high = DroneEvidence("d1", _trace(5, 70, 3, 4, 2.0))  # level 1 wants 0.8..1.6 m
+    v = judge([_user("u1", 3, 4, 60)], [high], tan_alpha=TAN, reserve_pct=10)
+    assert "u1 never lit" in v.failures()[0]
+    far = DroneEvidence("d1", _trace(5, 70, 3, 4, 1.0))  # disc radius 0.58 m; user 1 m away
+    v = judge([_user("u1", 4, 4, 60)], [far], tan_alpha=TAN, reserve_pct=10)
+    assert not v.passed
+
+
+def test_low_battery_and_not_landed_at_base_fail() -> None:
+    d = DroneEvidence("d1", _trace(1, 70, 3, 4, 1.2, batt0=15))
+    v = judge([_user("u1", 3, 4, 60)], [d], tan_alpha=TAN, reserve_pct=10)
+    assert [c.name for c in v.checks if not c.ok] == ["battery reserve"]
+    stuck = _trace(1, 70, 3, 4, 1.2)[:-19]  # ends in the air
+    v = judge([_user("u1", 3, 4, 60)], [DroneEvidence("d1", stuck)], tan_alpha=TAN,
+              reserve_pct=10)  # fmt: skip
+    assert any(f.startswith("landed at base: d1 still flying") for f in v.failures())
+
+
+def test_double_move_after_lost_reply_is_caught_from_the_record() -> None:
+    def cmd(i: int, text: str, executed: bool = True) -> CommandRecord:
+        return CommandRecord(i, float(i), text, ("127.0.0.1", 8889), "motion", True, executed,
+                             True, "ok")  # fmt: skip
+
+    record = [cmd(0, "takeoff"), cmd(1, "forward 100"), cmd(2, "forward 100")]
+    replies = [ReplyRecord(0.5, "ok", ("127.0.0.1", 8889), 0), ReplyRecord(1.5, "ok", ("", 0), 1,
+               dropped=True)]  # fmt: skip
+    d = DroneEvidence("d1", _trace(1, 70, 3, 4, 1.2), record, replies)
+    v = judge([_user("u1", 3, 4, 60)], [d], tan_alpha=TAN, reserve_pct=10)
+    assert v.double_moves and "forward 100" in v.double_moves[0]
+    # The same two moves with the first reply delivered are two intended moves.
+    replies[1] = ReplyRecord(1.5, "ok", ("127.0.0.1", 8889), 1)
+    d = DroneEvidence("d1", _trace(1, 70, 3, 4, 1.2), record, replies)
+    assert judge([_user("u1", 3, 4, 60)], [d], tan_alpha=TAN, reserve_pct=10).passed
+
+
+def test_merge_intervals() -> None:
+    assert merge_intervals([(3, 4), (0, 1), (0.5, 2)]) == [(0, 2), (3, 4)]
