@@ -1,0 +1,699 @@
+"""The Tello command/reply matcher: one per drone, sans-I/O.
+
+Rules of this file
+------------------
+Everything that decides *what a reply answers*, *when to give up waiting* and *whether a
+command may be sent again* lives here, and nowhere else. This file never touches a socket,
+a thread or a clock: callers feed it datagrams, state samples and a clock value (``now_s``,
+simulated seconds) and get back a list of :class:`Output` events (a datagram to send, a
+command completed, a reply dropped). :mod:`bridge.transport` is the I/O edge that does the
+sending and resolves futures.
+
+Theory of operation
+-------------------
+A Tello runs one command at a time and answers a motion when it *ends* (takeoff ≈ 6 s). Its
+replies carry no tag, so a reply can only be matched by *when* it arrives. The matcher
+therefore keeps exactly one command in flight and queues the rest. Three things go wrong on
+a real link (``reference/tello-sdk.md`` §5, §8) and each has a rule:
+
+1. *A late or doubled reply answers the next command* (djitellopy, DJI's swarm script). A
+   reply that arrives while nothing is in flight is stale and dropped. A reply whose shape
+   does not fit the command in flight (a number for ``forward``, ``ok`` for ``battery?``, a
+   number for ``sn?``) is stale. An ``ok`` to a motion (or a first ``land``) that arrives
+   long before the motion could have ended (``early_ok_fraction`` of its modelled duration)
+   is the late or duplicate answer of an earlier command, not this one's. What this cannot
+   catch: a stale ``ok`` answering a *set* (``speed``, ``mon``) sent right after another
+   ``ok``; the set's own ``ok`` then turns up stale and is dropped by the rules above.
+2. *A lost reply.* Each command has a timeout by kind: reads and sets are short; ``takeoff``
+   is at least 20 s; a move is its length over the current speed, plus a margin
+   (:func:`expected_duration_s`, :meth:`MatcherConfig.timeout_s`). On timeout an idempotent
+   command (``command``, reads, ``stop``, ``land``, ``EXT``, and sets of a value) is sent
+   again, up to ``max_attempts``.
+3. *A motion is never re-sent blindly*: the drone may have flown it and lost only the
+   ``ok``; sending it again flies it twice. On a motion's timeout the matcher goes to
+   ``VERIFYING``: it watches the state stream until the drone is still (or a short deadline)
+   and compares what the stream shows since the command was sent (height, yaw, velocity,
+   mission-pad position, motor time) with what the motion should have done. Evidence that it
+   ran → the command completes as done (``Reply.inferred``); fresh state showing the drone
+   never moved → it is sent again; no fresh state to judge by → it completes as
+   ``TIMEOUT`` and is *not* re-sent (a drone that stopped talking is lost, not retried).
+   A reply that finally arrives while verifying is the motion's own and is accepted.
+
+``rc`` and ``emergency`` (and ``reboot``) get no reply on a real drone: they are sent at once,
+ahead of the queue, and complete immediately as ``NO_REPLY``. A drone lands by itself after
+15 s without a command; with ``keepalive`` on, an idle matcher sends ``battery?`` after
+``keepalive_interval_s`` of silence (re-sent on half the short timeout, so two losses in a
+row still beat the watchdog), which also samples the battery.
+
+State machine (``_TRANSITIONS``): states ``IDLE``, ``AWAITING``, ``VERIFYING``; an input the
+table does not list for a state raises :class:`ProtocolError` naming both.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import re
+from collections import deque
+from dataclasses import dataclass, field
+
+from bridge.state import TelloState
+from planner.tello import (
+    AUTO_LAND_SILENCE_S,
+    DEFAULT_SPEED_CM_S,
+    LAND_DURATION_S,
+    MOVE_WORDS,
+    ROTATE_WORDS,
+    TAKEOFF_DURATION_S,
+    CommandKind,
+    SdkCommand,
+    SdkSyntaxError,
+    parse_command,
+)
+
+__all__ = [
+    "Completed",
+    "Dropped",
+    "ErrorKind",
+    "MatcherConfig",
+    "MatcherState",
+    "Output",
+    "ProtocolError",
+    "Reply",
+    "ReplyKind",
+    "Send",
+    "TelloMatcher",
+    "classify_reply",
+    "expected_duration_s",
+    "normalise_reply",
+]
+
+
+class ProtocolError(RuntimeError):
+    """An input the state machine does not expect in its current state (a bug, not a user error)."""
+
+
+class MatcherState(enum.Enum):
+    IDLE = "idle"  # nothing in flight
+    AWAITING = "awaiting"  # one command sent, waiting for its reply or timeout
+    VERIFYING = "verifying"  # a motion timed out; reading the state stream to see if it ran
+
+
+class ReplyKind(enum.Enum):
+    OK = "ok"
+    VALUE = "value"  # the answer to a read
+    ERROR = "error"
+    TIMEOUT = "timeout"  # no reply and (for a motion) no way to tell it ran
+    NO_REPLY = "no_reply"  # fire-and-forget command sent
+    CANCELLED = "cancelled"  # pre-empted or the transport closed
+
+
+class ErrorKind(enum.Enum):
+    """The drone's error replies (``reference/tello-sdk.md`` §2.5)."""
+
+    OUT_OF_RANGE = "out of range"
+    NOT_JOYSTICK = "not joystick"
+    NO_VALID_IMU = "no valid imu"
+    NO_VALID_MARKER = "no valid marker"
+    MOTOR_STOP = "motor stop"
+    AUTO_LAND = "auto land"
+    HIGH_TEMP = "high temp"
+    UNKNOWN_COMMAND = "unknown command"
+    GENERIC = "error"
+
+
+@dataclass(frozen=True)
+class Reply:
+    """What a command came to.
+
+    ``text`` is the normalised reply (or a note for TIMEOUT/CANCELLED); ``value`` the parsed
+    answer to a read (int, float or text); ``attempts`` how many times it was sent;
+    ``inferred`` that no reply came and the state stream showed the motion ran.
+    """
+
+    kind: ReplyKind
+    text: str
+    command: str = ""
+    value: int | float | str | None = None
+    error: ErrorKind | None = None
+    attempts: int = 1
+    sent_at_s: float | None = None
+    replied_at_s: float | None = None
+    inferred: bool = False
+
+    @property
+    def ok(self) -> bool:
+        """The command did what was asked (an ``ok``, a value, or a fire-and-forget send)."""
+        return self.kind in (ReplyKind.OK, ReplyKind.VALUE, ReplyKind.NO_REPLY)
+
+
+@dataclass(frozen=True)
+class Send:
+    """Send ``text`` to the drone now (``attempt`` counts from 1)."""
+
+    text: str
+    attempt: int
+    keepalive: bool = False
+
+
+@dataclass(frozen=True)
+class Completed:
+    """The command submitted with ``token`` is finished (``token`` None: a keep-alive)."""
+
+    token: object
+    reply: Reply
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """A reply that answered nothing in flight, and why it was dropped."""
+
+    text: str
+    reason: str
+    at_s: float
+
+
+Output = Send | Completed | Dropped
+
+
+# --- replies -----------------------------------------------------------------------------
+
+_OK_FORMS = ("led ok", "matrix ok")
+_ERRORS: tuple[tuple[str, ErrorKind], ...] = (
+    ("not joystick", ErrorKind.NOT_JOYSTICK),
+    ("no valid imu", ErrorKind.NO_VALID_IMU),
+    ("no valid marker", ErrorKind.NO_VALID_MARKER),
+    ("not valid marker", ErrorKind.NO_VALID_MARKER),
+    ("motor stop", ErrorKind.MOTOR_STOP),
+    ("auto land", ErrorKind.AUTO_LAND),
+    ("high temp", ErrorKind.HIGH_TEMP),
+    ("out of range", ErrorKind.OUT_OF_RANGE),
+)
+_NUMBER = re.compile(r"^(-?\d+(?:\.\d+)?)\s*([a-z%]*)$")
+
+
+def normalise_reply(data: bytes | str) -> str:
+    """Decode, drop NUL and surrounding whitespace (``\\r\\n``); keep the case for display."""
+    text = data.decode("utf-8", errors="replace") if isinstance(data, bytes) else data
+    return text.replace("\x00", "").strip()
+
+
+def classify_reply(text: str) -> tuple[ReplyKind, ErrorKind | None, int | float | str | None]:
+    """Type a normalised reply: ``(kind, error kind, value)``; compares case-insensitively."""
+    low = text.lower()
+    if low == "ok" or low.startswith("ok,") or low.startswith("ok ") or low in _OK_FORMS:
+        return ReplyKind.OK, None, None
+    if low.startswith(("unknown command", "unknow command")):
+        return ReplyKind.ERROR, ErrorKind.UNKNOWN_COMMAND, None
+    if low == "out of range":
+        return ReplyKind.ERROR, ErrorKind.OUT_OF_RANGE, None
+    if low.startswith(("error", "command error")):
+        for needle, kind in _ERRORS:
+            if needle in low:
+                return ReplyKind.ERROR, kind, None
+        return ReplyKind.ERROR, ErrorKind.GENERIC, None
+    match = _NUMBER.match(low)
+    if match:
+        number = match.group(1)
+        value: int | float = float(number) if "." in number else int(number)
+        return ReplyKind.VALUE, None, value
+    return ReplyKind.VALUE, None, text
+
+
+# Reads whose answer is a number (`battery?` → `63`, `time?` → `10s`, `tof?` → `801mm`).
+_NUMERIC_READS = frozenset(
+    {"battery?", "speed?", "time?", "wifi?", "sdk?", "height?", "tof?", "baro?", "temp?"}
+)
+
+
+def _fits(cmd: SdkCommand, kind: ReplyKind, value: object) -> bool:
+    """Could a reply of this shape be the answer to ``cmd``? (Errors fit anything.)"""
+    if kind is ReplyKind.ERROR:
+        return True
+    if cmd.kind is CommandKind.READ:
+        if kind is not ReplyKind.VALUE:
+            return False
+        if cmd.word in _NUMERIC_READS and cmd.word != "temp?":
+            return isinstance(value, int | float)
+        if cmd.word == "sn?":
+            return isinstance(value, str)
+        return True
+    return kind is ReplyKind.OK
+
+
+# --- durations ---------------------------------------------------------------------------
+
+
+def expected_duration_s(
+    cmd: SdkCommand, speed_cm_s: float = DEFAULT_SPEED_CM_S, rotate_deg_s: float = 90.0
+) -> float:
+    """How long the drone should take to answer ``cmd`` when all goes well (seconds)."""
+    word = cmd.word
+    if word == "takeoff":
+        return TAKEOFF_DURATION_S
+    if word == "land":
+        return LAND_DURATION_S
+    if word in MOVE_WORDS:
+        return float(cmd.args[0]) / speed_cm_s + 1.0
+    if word in ROTATE_WORDS:
+        return float(cmd.args[0]) / rotate_deg_s + 1.0
+    if word == "go":
+        x, y, z, speed = (float(a) for a in cmd.args[:4])
+        return math.sqrt(x * x + y * y + z * z) / speed + 1.0
+    if word == "curve":
+        nums = [float(a) for a in cmd.args[:7]]
+        chord = math.dist((0.0, 0.0, 0.0), nums[3:6]) + math.dist(nums[0:3], nums[3:6])
+        return 1.6 * chord / nums[6] + 1.0
+    if word == "jump":
+        x, y, z, speed = (float(a) for a in cmd.args[:4])
+        return math.sqrt(x * x + y * y + z * z) / speed + 6.0
+    if word in ("flip", "throwfly"):
+        return 3.0
+    return 0.1
+
+
+# --- configuration -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MatcherConfig:
+    """Timing and retry policy, in simulated seconds."""
+
+    short_timeout_s: float = 3.0  # reads, sets, `command`, EXT
+    takeoff_timeout_s: float = 20.0  # at least; DJI/djitellopy use 20
+    land_timeout_s: float = 20.0  # the SITL lands at 0.5 m/s after 2 s: 12 s from 5 m
+    motion_margin_s: float = 5.0  # added to 1.5 x the modelled duration
+    max_attempts: int = 3  # sends of an idempotent command
+    max_motion_attempts: int = 2  # sends of a motion the state showed never ran
+    keepalive_interval_s: float = 7.0  # well under the 15 s auto-land, room for two retries
+    verify_settle_s: float = 0.6  # stillness that ends VERIFYING early
+    verify_timeout_s: float = 4.0
+    state_fresh_s: float = 1.0  # newest sample no older than this to judge a motion by
+    early_ok_fraction: float = 0.3  # an `ok` to a motion before this x its duration is stale
+    velocity_cm_s_per_unit: float = 10.0  # vgx/vgy/vgz are dm/s on a Tello
+    moving_cm_s: float = 15.0  # above this the drone is moving
+    rotate_deg_s: float = 90.0
+
+    def __post_init__(self) -> None:
+        if not self.keepalive_interval_s < AUTO_LAND_SILENCE_S:
+            raise ValueError("keepalive_interval_s must be below the 15 s auto-land")
+
+    def timeout_s(self, cmd: SdkCommand, speed_cm_s: float) -> float:
+        """How long to wait for ``cmd``'s reply before acting on its absence."""
+        if cmd.word == "takeoff":
+            return max(self.takeoff_timeout_s, 1.5 * TAKEOFF_DURATION_S + self.motion_margin_s)
+        if cmd.kind is CommandKind.LAND:
+            return self.land_timeout_s
+        if cmd.kind is CommandKind.MOTION:
+            duration = expected_duration_s(cmd, speed_cm_s, self.rotate_deg_s)
+            return 1.5 * duration + self.motion_margin_s
+        return self.short_timeout_s
+
+
+# Sets whose repetition leaves the drone as one send would (not `ap`/`wifi`: they reboot it).
+_REPEATABLE_SETS = frozenset(
+    {"speed", "mon", "moff", "mdirection", "streamon", "streamoff", "keepalive",
+     "setfps", "setbitrate", "setresolution", "downvision", "port"}
+)  # fmt: skip
+
+
+def _retryable(cmd: SdkCommand) -> bool:
+    return cmd.is_idempotent or (cmd.kind is CommandKind.SET and cmd.word in _REPEATABLE_SETS)
+
+
+# --- motion evidence ---------------------------------------------------------------------
+
+
+@dataclass
+class _Evidence:
+    """What the state stream showed between a motion's send and now."""
+
+    baseline: TelloState | None
+    samples: int = 0
+    first_s: float | None = None
+    last_s: float | None = None
+    max_speed_cm_s: float = 0.0
+    path_cm: float = 0.0  # integrated horizontal speed
+    turned_deg: float = 0.0  # summed |Δyaw|
+    max_dh_cm: float = 0.0
+    motor_dt_s: float = 0.0
+    pad_moved_cm: float = 0.0
+    still_since_s: float | None = None
+    _prev: TelloState | None = None
+
+    def add(self, s: TelloState, config: MatcherConfig) -> None:
+        prev = self._prev or self.baseline
+        self.samples += 1
+        self.first_s = s.received_at_s if self.first_s is None else self.first_s
+        self.last_s = s.received_at_s
+        speed = 0.0
+        v = s.velocity
+        if v is not None:
+            vx, vy, vz = (c * config.velocity_cm_s_per_unit for c in v)
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+            self.max_speed_cm_s = max(self.max_speed_cm_s, speed)
+            if prev is not None:
+                dt = max(0.0, s.received_at_s - prev.received_at_s)
+                self.path_cm += math.hypot(vx, vy) * min(dt, 0.5)
+        base = self.baseline
+        if base is not None:
+            if s.height_cm is not None and base.height_cm is not None:
+                self.max_dh_cm = max(self.max_dh_cm, abs(s.height_cm - base.height_cm))
+            if s.motor_time_s is not None and base.motor_time_s is not None:
+                self.motor_dt_s = max(self.motor_dt_s, s.motor_time_s - base.motor_time_s)
+            p0, p1 = base.pad_position_cm, s.pad_position_cm
+            if p0 is not None and p1 is not None:
+                self.pad_moved_cm = max(self.pad_moved_cm, math.dist(p0, p1))
+        if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
+            d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
+            self.turned_deg += abs(d)
+        moving = speed > config.moving_cm_s
+        if moving:
+            self.still_since_s = None
+        elif self.still_since_s is None:
+            self.still_since_s = s.received_at_s
+        self._prev = s
+
+    def verdict(self, cmd: SdkCommand, sent_s: float, now_s: float, config: MatcherConfig) -> str:
+        """``"ran"``, ``"not_run"`` or ``"unknown"``."""
+        fresh = self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
+        if self.samples == 0 or not fresh:
+            return "unknown"
+        word = cmd.word
+        expected_cm = 0.0
+        if word in ("up", "down"):
+            expected_cm = float(cmd.args[0])
+            if self.max_dh_cm >= 0.5 * expected_cm:
+                return "ran"
+        elif word in ROTATE_WORDS:
+            if self.turned_deg >= 0.5 * float(cmd.args[0]):
+                return "ran"
+        elif word == "takeoff":
+            if self.max_dh_cm >= 30.0 or self.motor_dt_s >= 1.0:
+                return "ran"
+        elif word in MOVE_WORDS or word in ("go", "curve", "jump"):
+            if word in MOVE_WORDS:
+                expected_cm = float(cmd.args[0])
+            else:
+                expected_cm = math.sqrt(sum(float(a) ** 2 for a in cmd.args[:3]))
+            if self.path_cm >= 0.3 * expected_cm or self.pad_moved_cm >= 0.3 * expected_cm:
+                return "ran"
+            climb_cm = abs(float(cmd.args[2])) if word in ("go", "curve") else 0.0
+            if climb_cm > 20 and self.max_dh_cm >= 0.5 * climb_cm:
+                return "ran"
+        # Any clear movement at all: it ran (or ran partly); re-sending would repeat it.
+        if (
+            self.max_speed_cm_s > config.moving_cm_s
+            or self.max_dh_cm > 15.0
+            or self.turned_deg > 10
+        ):
+            return "ran"
+        if word in ("flip", "throwfly"):
+            return "unknown"  # a flip ends where it began; the stream cannot tell
+        # Still the whole time: require the stream to have covered the window.
+        covered = (self.last_s or 0.0) - max(sent_s, self.first_s or sent_s)
+        if covered >= 0.5 * (now_s - sent_s):
+            return "not_run"
+        return "unknown"
+
+
+# --- the matcher -------------------------------------------------------------------------
+
+
+@dataclass
+class _InFlight:
+    cmd: SdkCommand
+    token: object
+    keepalive: bool
+    first_sent_s: float
+    sent_s: float
+    attempt: int
+    deadline_s: float
+    evidence: _Evidence
+    verify_deadline_s: float = math.inf
+
+
+@dataclass
+class _Pending:
+    cmd: SdkCommand
+    token: object
+
+
+# (state, input) -> what may follow. The methods below implement each row; `_check` makes an
+# input the table does not list an error naming the state and the input.
+_TRANSITIONS: dict[tuple[MatcherState, str], tuple[MatcherState, ...]] = {
+    (MatcherState.IDLE, "submit"): (MatcherState.AWAITING,),
+    (MatcherState.IDLE, "reply"): (MatcherState.IDLE,),  # stale: dropped
+    (MatcherState.IDLE, "tick"): (MatcherState.IDLE, MatcherState.AWAITING),  # keep-alive
+    (MatcherState.AWAITING, "submit"): (MatcherState.AWAITING,),  # queued
+    (MatcherState.AWAITING, "reply"): (MatcherState.IDLE, MatcherState.AWAITING),
+    (MatcherState.AWAITING, "tick"): (
+        MatcherState.AWAITING,  # still waiting, or re-sent an idempotent command
+        MatcherState.VERIFYING,  # a motion timed out
+        MatcherState.IDLE,  # gave up: TIMEOUT
+    ),
+    (MatcherState.VERIFYING, "submit"): (MatcherState.VERIFYING,),  # queued
+    (MatcherState.VERIFYING, "reply"): (MatcherState.IDLE, MatcherState.VERIFYING),
+    (MatcherState.VERIFYING, "tick"): (
+        MatcherState.VERIFYING,
+        MatcherState.AWAITING,  # the stream shows it never ran: re-sent
+        MatcherState.IDLE,  # ran (inferred) or cannot tell (TIMEOUT)
+    ),
+}
+for _s in MatcherState:
+    _TRANSITIONS[(_s, "state")] = (_s,)
+    _TRANSITIONS[(_s, "preempt")] = (MatcherState.AWAITING, MatcherState.IDLE)
+    _TRANSITIONS[(_s, "cancel_all")] = (MatcherState.IDLE,)
+    _TRANSITIONS[(_s, "fire")] = (_s,)  # rc / emergency: sent beside whatever is in flight
+
+
+@dataclass
+class TelloMatcher:
+    """Per-drone command/reply matcher. Feed it; act on the outputs it returns.
+
+    ``submit(text, now_s, token)`` queues a command (``token`` comes back in
+    :class:`Completed`); ``receive_reply``/``receive_state`` feed datagrams; ``tick(now_s)``
+    fires timeouts and keep-alives; ``next_deadline_s()`` says when ``tick`` is next needed.
+    """
+
+    config: MatcherConfig = field(default_factory=MatcherConfig)
+    keepalive: bool = False
+    state: MatcherState = MatcherState.IDLE
+    speed_cm_s: float = DEFAULT_SPEED_CM_S
+    battery_pct: float | None = None
+    last_state: TelloState | None = None
+    last_activity_s: float = -math.inf  # last send or completion (the watchdog's view)
+    _inflight: _InFlight | None = None
+    _queue: deque[_Pending] = field(default_factory=deque)
+
+    # -- inputs ---------------------------------------------------------------------------
+
+    def submit(self, text: str, now_s: float, token: object = None) -> list[Output]:
+        """Queue ``text``; sends it now if nothing is in flight.
+
+        A command the SDK grammar refuses completes at once as the ERROR the drone would
+        answer (nothing is sent). ``rc``/``emergency``/``reboot`` go out at once.
+        """
+        try:
+            cmd = parse_command(text)
+        except SdkSyntaxError as exc:
+            kind, err, _ = classify_reply(exc.reply)
+            reply = Reply(ReplyKind.ERROR, exc.reply, exc.text, error=err, attempts=0)
+            return [Completed(token, reply)]
+        if cmd.kind is CommandKind.NO_REPLY:
+            self._check("fire")
+            self.last_activity_s = now_s
+            reply = Reply(ReplyKind.NO_REPLY, "", cmd.text, sent_at_s=now_s, replied_at_s=now_s)
+            return [Send(cmd.text, 1), Completed(token, reply)]
+        self._check("submit")
+        self._queue.append(_Pending(cmd, token))
+        return self._start_next(now_s)
+
+    def preempt(self, text: str, now_s: float, token: object = None) -> list[Output]:
+        """Abandon what is in flight and queued (each completes CANCELLED) and send ``text``.
+
+        For landing in a hurry (Ctrl-C, low battery). The abandoned command's reply may still
+        come; the stale-reply rules keep it from answering ``text``.
+        """
+        self._check("preempt")
+        out = self.cancel_all(now_s, "pre-empted by " + text)
+        return out + self.submit(text, now_s, token)
+
+    def cancel_all(self, now_s: float, why: str = "cancelled") -> list[Output]:
+        """Complete everything in flight or queued as CANCELLED."""
+        self._check("cancel_all")
+        out: list[Output] = []
+        if self._inflight is not None:
+            f = self._inflight
+            out.append(Completed(f.token, self._reply(f, ReplyKind.CANCELLED, why, now_s)))
+            self._inflight = None
+        while self._queue:
+            p = self._queue.popleft()
+            out.append(Completed(p.token, Reply(ReplyKind.CANCELLED, why, p.cmd.text, attempts=0)))
+        self.state = MatcherState.IDLE
+        return out
+
+    def receive_reply(self, data: bytes | str, now_s: float) -> list[Output]:
+        """A datagram from the drone's command port."""
+        self._check("reply")
+        text = normalise_reply(data)
+        kind, err, value = classify_reply(text)
+        f = self._inflight
+        if f is None:
+            return [Dropped(text, "nothing in flight", now_s)]
+        if not _fits(f.cmd, kind, value):
+            return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
+        if kind is ReplyKind.OK and self._too_early(f, now_s):
+            return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
+        reply = self._reply(f, kind, text, now_s, value=value, error=err)
+        if kind is ReplyKind.OK and f.cmd.word == "speed":
+            self.speed_cm_s = float(f.cmd.args[0])
+        if f.keepalive and isinstance(value, int | float):
+            self.battery_pct = float(value)
+        return self._finish(reply, now_s)
+
+    def receive_state(self, sample: TelloState) -> list[Output]:
+        """A parsed state packet (stamped with its arrival time)."""
+        self._check("state")
+        self.last_state = sample
+        if sample.battery_pct is not None:
+            self.battery_pct = sample.battery_pct
+        f = self._inflight
+        if f is not None and f.cmd.kind is CommandKind.MOTION:
+            f.evidence.add(sample, self.config)
+        return []
+
+    def tick(self, now_s: float) -> list[Output]:
+        """Act on the clock: timeouts, motion verification, keep-alive."""
+        self._check("tick")
+        f = self._inflight
+        if f is None:
+            if (
+                self.keepalive
+                and not self._queue
+                and now_s - self.last_activity_s >= self.config.keepalive_interval_s
+            ):
+                cmd = parse_command("battery?")
+                return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
+            return []
+        if self.state is MatcherState.AWAITING and now_s >= f.deadline_s:
+            if f.cmd.kind is CommandKind.MOTION:
+                self.state = MatcherState.VERIFYING
+                f.verify_deadline_s = now_s + self.config.verify_timeout_s
+                return self._verify(now_s)
+            if _retryable(f.cmd) and f.attempt < self.config.max_attempts:
+                return self._resend(f, now_s)
+            return self._finish(self._reply(f, ReplyKind.TIMEOUT, "no reply", now_s), now_s)
+        if self.state is MatcherState.VERIFYING:
+            return self._verify(now_s)
+        return []
+
+    def next_deadline_s(self) -> float | None:
+        """The next clock value at which :meth:`tick` has something to do (None: never)."""
+        f = self._inflight
+        if f is None:
+            if self.keepalive and not self._queue:
+                return self.last_activity_s + self.config.keepalive_interval_s
+            return None
+        if self.state is MatcherState.VERIFYING:
+            # Re-check with each state sample's worth of time; the deadline bounds it.
+            return min(f.verify_deadline_s, (f.evidence.last_s or f.deadline_s) + 0.1)
+        return f.deadline_s
+
+    @property
+    def busy(self) -> bool:
+        """Something is in flight or queued."""
+        return self._inflight is not None or bool(self._queue)
+
+    @property
+    def in_flight(self) -> str | None:
+        return self._inflight.cmd.text if self._inflight is not None else None
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _check(self, event: str) -> None:
+        if (self.state, event) not in _TRANSITIONS:
+            raise ProtocolError(f"matcher in state {self.state.value} cannot take {event!r}")
+
+    def _too_early(self, f: _InFlight, now_s: float) -> bool:
+        """An ``ok`` this soon cannot be the end of the motion (or first landing) in flight."""
+        if f.cmd.kind is CommandKind.MOTION or (f.cmd.kind is CommandKind.LAND and f.attempt == 1):
+            duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
+            return now_s - f.sent_s < self.config.early_ok_fraction * duration
+        return False
+
+    def _reply(
+        self,
+        f: _InFlight,
+        kind: ReplyKind,
+        text: str,
+        now_s: float,
+        *,
+        value: int | float | str | None = None,
+        error: ErrorKind | None = None,
+        inferred: bool = False,
+    ) -> Reply:
+        return Reply(
+            kind, text, f.cmd.text, value=value, error=error, attempts=f.attempt,
+            sent_at_s=f.first_sent_s, replied_at_s=now_s, inferred=inferred,
+        )  # fmt: skip
+
+    def _timeout_s(self, cmd: SdkCommand, keepalive: bool) -> float:
+        timeout = self.config.timeout_s(cmd, self.speed_cm_s)
+        return timeout / 2 if keepalive else timeout
+
+    def _send_new(self, p: _Pending, now_s: float, *, keepalive: bool = False) -> list[Output]:
+        timeout = self._timeout_s(p.cmd, keepalive)
+        self._inflight = _InFlight(
+            p.cmd, p.token, keepalive, now_s, now_s, 1, now_s + timeout,
+            _Evidence(self.last_state),
+        )  # fmt: skip
+        self.state = MatcherState.AWAITING
+        self.last_activity_s = now_s
+        return [Send(p.cmd.text, 1, keepalive)]
+
+    def _resend(self, f: _InFlight, now_s: float) -> list[Output]:
+        timeout = self._timeout_s(f.cmd, f.keepalive)
+        f.attempt += 1
+        f.sent_s = now_s
+        f.deadline_s = now_s + timeout
+        f.evidence = _Evidence(self.last_state)
+        self.state = MatcherState.AWAITING
+        self.last_activity_s = now_s
+        return [Send(f.cmd.text, f.attempt, f.keepalive)]
+
+    def _start_next(self, now_s: float) -> list[Output]:
+        if self._inflight is not None or not self._queue:
+            return []
+        return self._send_new(self._queue.popleft(), now_s)
+
+    def _finish(self, reply: Reply, now_s: float) -> list[Output]:
+        f = self._inflight
+        assert f is not None
+        self._inflight = None
+        self.state = MatcherState.IDLE
+        self.last_activity_s = now_s
+        return [Completed(f.token, reply), *self._start_next(now_s)]
+
+    def _verify(self, now_s: float) -> list[Output]:
+        f = self._inflight
+        assert f is not None
+        ev = f.evidence
+        settled = (
+            ev.still_since_s is not None and now_s - ev.still_since_s >= self.config.verify_settle_s
+        )
+        if not settled and now_s < f.verify_deadline_s:
+            return []
+        verdict = ev.verdict(f.cmd, f.sent_s, now_s, self.config)
+        if verdict == "ran":
+            note = "no reply; state shows it ran"
+            reply = self._reply(f, ReplyKind.OK, note, now_s, inferred=True)
+            return self._finish(reply, now_s)
+        if verdict == "not_run" and f.attempt < self.config.max_motion_attempts:
+            return self._resend(f, now_s)
+        note = (
+            "no reply; state shows it never ran"
+            if verdict == "not_run"
+            else ("no reply and no fresh state to tell whether it ran")
+        )
+        return self._finish(self._reply(f, ReplyKind.TIMEOUT, note, now_s), now_s)

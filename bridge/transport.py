@@ -1,0 +1,415 @@
+"""The Tello transport: one command socket, one state socket, one I/O thread for all drones.
+
+What a Tello client must get right at the socket level (``reference/tello-sdk.md`` §1, §5,
+§8): bind the command port locally (DJI: 8889) because the drone answers to the port it was
+sent from; listen for state on 8890; demultiplex replies and state by the sender's address;
+never open a second listener. Everything about *matching* replies lives in the sans-I/O
+:class:`~bridge.tello_protocol.TelloMatcher` (one per drone); this module only moves datagrams
+between the sockets and the matchers, feeds them the shared clock's time and turns their
+outputs into sends and resolved futures.
+
+Threads: callers submit from any thread (the send happens in the caller's thread under the
+transport lock, so a command goes out without waiting for the I/O thread); one I/O thread
+waits in ``selectors`` for datagrams or the earliest matcher deadline. ``close()`` (or leaving
+the ``with`` block) stops the thread, completes every pending future as ``CANCELLED`` and
+closes both sockets. Nothing is global: two transports on different ports coexist.
+
+Replies are stamped with the clock (simulated seconds under a :class:`~sim.clock.ScaledClock`),
+so timeouts are in the drone's time: under speed 20 a 20 s takeoff timeout is 1 s of wall.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import math
+import selectors
+import socket
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, replace
+
+from bridge.state import TelloState, parse_state
+from bridge.tello_protocol import (
+    Completed,
+    Dropped,
+    ErrorKind,
+    MatcherConfig,
+    Output,
+    Reply,
+    ReplyKind,
+    Send,
+    TelloMatcher,
+)
+from planner.errors import SkylampError
+from planner.tello import COMMAND_PORT, STATE_PORT
+from sim.clock import Clock, WallClock
+
+__all__ = [
+    "Address",
+    "ErrorKind",
+    "ReplyKind",
+    "Reply",
+    "TelloDrone",
+    "TelloTransport",
+    "TransportError",
+    "TransportEvent",
+]
+
+Address = tuple[str, int]
+_RECV_BYTES = 2048
+
+
+class TransportError(SkylampError):
+    """The transport could not bind its ports or was used after closing."""
+
+
+@dataclass(frozen=True)
+class TransportEvent:
+    """What a listener hears (from the I/O thread or a caller's thread; keep it quick).
+
+    ``kind`` is ``"send"`` (``text``, ``attempt``), ``"reply"`` (``reply``), ``"drop"``
+    (``text``, ``reason``) or ``"state"`` (``state``).
+    """
+
+    kind: str
+    address: Address
+    at_s: float
+    text: str = ""
+    attempt: int = 0
+    reply: Reply | None = None
+    reason: str = ""
+    state: TelloState | None = None
+    keepalive: bool = False
+
+
+class TelloDrone:
+    """One Tello as seen through the transport. Create with :meth:`TelloTransport.drone`."""
+
+    def __init__(self, transport: TelloTransport, address: Address, config: MatcherConfig):
+        self._tp = transport
+        self.address: Address = address
+        self._matcher = TelloMatcher(config)
+        self._state_changed = threading.Condition(transport._lock)
+        self.dropped: list[Dropped] = []
+
+    # -- commands -------------------------------------------------------------------------
+
+    def submit(self, text: str) -> Future[Reply]:
+        """Queue ``text``; the future completes with its :class:`Reply`. Never blocks."""
+        fut: Future[Reply] = Future()
+        self._tp._run(self, lambda m, now: m.submit(text, now, fut))
+        return fut
+
+    def send(self, text: str) -> Reply:
+        """Submit and wait for the reply (the matcher always completes: no timeout needed)."""
+        return self.submit(text).result()
+
+    def send_nowait(self, text: str) -> None:
+        """Fire-and-forget (``rc``, ``emergency``): sent at once, no reply awaited."""
+        self.submit(text)
+
+    def preempt(self, text: str) -> Future[Reply]:
+        """Abandon what is in flight or queued (completes CANCELLED) and send ``text``."""
+        fut: Future[Reply] = Future()
+        self._tp._run(self, lambda m, now: m.preempt(text, now, fut))
+        return fut
+
+    def cancel_all(self) -> None:
+        self._tp._run(self, lambda m, now: m.cancel_all(now))
+
+    # -- what the drone tells us -----------------------------------------------------------
+
+    @property
+    def state(self) -> TelloState | None:
+        """The latest state packet (``received_at_s`` in clock seconds), or None."""
+        with self._tp._lock:
+            return self._matcher.last_state
+
+    @property
+    def battery_pct(self) -> float | None:
+        """From the state stream or the last keep-alive ``battery?``."""
+        with self._tp._lock:
+            return self._matcher.battery_pct
+
+    @property
+    def busy(self) -> bool:
+        with self._tp._lock:
+            return self._matcher.busy
+
+    @property
+    def keepalive(self) -> bool:
+        return self._matcher.keepalive
+
+    @keepalive.setter
+    def keepalive(self, on: bool) -> None:
+        def flip(m: TelloMatcher, now: float) -> list[Output]:
+            m.keepalive = on
+            return []
+
+        self._tp._run(self, flip)
+
+    def wait_state(
+        self, predicate: Callable[[TelloState], bool], timeout_s: float
+    ) -> TelloState | None:
+        """Block until a state packet satisfies ``predicate`` (simulated ``timeout_s``)."""
+        clock = self._tp.clock
+        deadline = clock.now() + timeout_s
+        with self._state_changed:
+            while True:
+                s = self._matcher.last_state
+                if s is not None and predicate(s):
+                    return s
+                left = deadline - clock.now()
+                if left <= 0 or self._tp._closed:
+                    return None
+                self._state_changed.wait(clock.wall_timeout(min(left, 1.0)))
+
+    def __repr__(self) -> str:
+        return f"TelloDrone({self.address[0]}:{self.address[1]})"
+
+
+class TelloTransport:
+    """Owns the two UDP sockets and the I/O thread; hands out :class:`TelloDrone` handles.
+
+    ``command_port``/``state_port`` 0 let the OS choose (read the bound ports back from the
+    attributes of the same names). With the SITL bind ``127.0.0.1``: a wildcard bind of 8889
+    collides with the SITL drones' own 8889 binds on ``127.0.0.x``.
+    """
+
+    def __init__(
+        self,
+        local_ip: str = "127.0.0.1",
+        command_port: int = COMMAND_PORT,
+        state_port: int = STATE_PORT,
+        clock: Clock | None = None,
+        config: MatcherConfig | None = None,
+    ) -> None:
+        self.clock: Clock = clock or WallClock()
+        self.config = config or _floored(MatcherConfig(), self.clock)
+        self._lock = threading.RLock()
+        self._drones: dict[Address, TelloDrone] = {}
+        self._listeners: list[Callable[[TransportEvent], None]] = []
+        self._closed = False
+        self.listener_errors = 0
+        self._cmd = _bind(local_ip, command_port, "command")
+        try:
+            self._state = _bind(local_ip, state_port, "state")
+        except BaseException:
+            self._cmd.close()
+            raise
+        self.local_ip = local_ip
+        self.command_port: int = self._cmd.getsockname()[1]
+        self.state_port: int = self._state.getsockname()[1]
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._selector = selectors.DefaultSelector()
+        for sock in (self._cmd, self._state, self._wake_r):
+            sock.setblocking(False)
+            self._selector.register(sock, selectors.EVENT_READ)
+        self._thread = threading.Thread(target=self._loop, name="tello-transport", daemon=True)
+        self._thread.start()
+
+    # -- public ---------------------------------------------------------------------------
+
+    def drone(self, address: Address, config: MatcherConfig | None = None) -> TelloDrone:
+        """The handle for the drone at ``address`` (created on first use)."""
+        address = (address[0], int(address[1]))
+        with self._lock:
+            if self._closed:
+                raise TransportError("transport is closed")
+            d = self._drones.get(address)
+            if d is None:
+                d = TelloDrone(self, address, config or self.config)
+                self._drones[address] = d
+            return d
+
+    def forget(self, address: Address) -> None:
+        """Drop a handle (its pending commands complete CANCELLED)."""
+        with self._lock:
+            d = self._drones.pop((address[0], int(address[1])), None)
+        if d is not None:
+            self._deliver(d, d._matcher.cancel_all(self.clock.now(), "forgotten"))
+
+    @property
+    def drones(self) -> list[TelloDrone]:
+        with self._lock:
+            return list(self._drones.values())
+
+    def add_listener(self, fn: Callable[[TransportEvent], None]) -> None:
+        """Hear every send, reply, dropped reply and state packet (for logs and dashboards)."""
+        with self._lock:
+            self._listeners.append(fn)
+
+    def remove_listener(self, fn: Callable[[TransportEvent], None]) -> None:
+        with self._lock, contextlib.suppress(ValueError):
+            self._listeners.remove(fn)
+
+    def close(self) -> None:
+        """Stop the I/O thread, cancel pending commands, close the sockets. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            drones = list(self._drones.values())
+        self._wake()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=10)
+        now = self.clock.now()
+        for d in drones:
+            with self._lock:
+                outs = d._matcher.cancel_all(now, "transport closed")
+                d._state_changed.notify_all()
+            self._deliver(d, outs)
+        self._selector.close()
+        for sock in (self._cmd, self._state, self._wake_r, self._wake_w):
+            sock.close()
+
+    def __enter__(self) -> TelloTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- plumbing -------------------------------------------------------------------------
+
+    def _run(self, d: TelloDrone, step: Callable[[TelloMatcher, float], list[Output]]) -> None:
+        with self._lock:
+            if self._closed:
+                outs = d._matcher.cancel_all(self.clock.now(), "transport closed")
+            else:
+                outs = step(d._matcher, self.clock.now())
+        self._deliver(d, outs)
+        self._wake()
+
+    def _deliver(self, d: TelloDrone, outs: list[Output]) -> None:
+        """Carry out a matcher's outputs: send datagrams, resolve futures, tell listeners."""
+        if not outs:
+            return
+        now = self.clock.now()
+        events: list[TransportEvent] = []
+        for out in outs:
+            if isinstance(out, Send):
+                if not self._closed:
+                    with contextlib.suppress(OSError):
+                        self._cmd.sendto(out.text.encode("utf-8"), d.address)
+                events.append(
+                    TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
+                                   keepalive=out.keepalive)
+                )  # fmt: skip
+            elif isinstance(out, Completed):
+                if isinstance(out.token, Future) and not out.token.done():
+                    out.token.set_result(out.reply)
+                events.append(
+                    TransportEvent("reply", d.address, now, text=out.reply.command,
+                                   reply=out.reply, keepalive=out.token is None)
+                )  # fmt: skip
+            elif isinstance(out, Dropped):
+                d.dropped.append(out)
+                events.append(
+                    TransportEvent("drop", d.address, now, text=out.text, reason=out.reason)
+                )
+        self._tell(events)
+
+    def _tell(self, events: list[TransportEvent]) -> None:
+        with self._lock:
+            listeners = list(self._listeners)
+        for ev in events:
+            for fn in listeners:
+                try:
+                    fn(ev)
+                except Exception:  # a broken listener must not stop the I/O thread
+                    self.listener_errors += 1
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"\0")
+
+    def _next_timeout_wall(self) -> float:
+        with self._lock:
+            deadlines = [
+                t
+                for d in self._drones.values()
+                if (t := d._matcher.next_deadline_s()) is not None and math.isfinite(t)
+            ]
+        if not deadlines:
+            return 1.0
+        wait = self.clock.wall_timeout(min(deadlines) - self.clock.now()) or 0.0
+        return min(1.0, max(0.0, wait))
+
+    def _loop(self) -> None:
+        while not self._closed:
+            for key, _ in self._selector.select(self._next_timeout_wall()):
+                sock = key.fileobj
+                if sock is self._wake_r:
+                    with contextlib.suppress(OSError):
+                        while self._wake_r.recv(4096):
+                            pass
+                elif sock is self._cmd:
+                    self._drain(self._cmd, self._on_reply)
+                elif sock is self._state:
+                    self._drain(self._state, self._on_state)
+            if self._closed:
+                break
+            now = self.clock.now()
+            with self._lock:
+                work = [(d, d._matcher.tick(now)) for d in self._drones.values()]
+            for d, outs in work:
+                self._deliver(d, outs)
+
+    def _drain(self, sock: socket.socket, handle: Callable[[bytes, Address], None]) -> None:
+        for _ in range(256):  # bounded so one flood cannot starve deadlines
+            try:
+                data, src = sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable from a closed peer: ignore, go on
+                continue
+            handle(data, (src[0], int(src[1])))
+
+    def _on_reply(self, data: bytes, src: Address) -> None:
+        with self._lock:
+            d = self._drones.get(src)
+            if d is None:
+                return
+            outs = d._matcher.receive_reply(data, self.clock.now())
+        self._deliver(d, outs)
+
+    def _on_state(self, data: bytes, src: Address) -> None:
+        now = self.clock.now()
+        sample = parse_state(data, now)
+        with self._lock:
+            d = self._drones.get(src) or self._by_ip(src[0])
+            if d is None:
+                return
+            d._matcher.receive_state(sample)
+            d._state_changed.notify_all()
+            listeners = bool(self._listeners)
+        if listeners:
+            self._tell([TransportEvent("state", d.address, now, state=sample)])
+
+    def _by_ip(self, ip: str) -> TelloDrone | None:
+        """State may come from another port than the command port: match by IP if unique."""
+        found = [d for a, d in self._drones.items() if a[0] == ip]
+        return found[0] if len(found) == 1 else None
+
+
+def _bind(ip: str, port: int, what: str) -> socket.socket:
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((ip, port))
+    except OSError as exc:
+        sock.close()
+        why = "address already in use" if exc.errno == errno.EADDRINUSE else exc.strerror
+        raise TransportError(f"cannot bind the Tello {what} port {ip}:{port}: {why}") from None
+    return sock
+
+
+def _floored(config: MatcherConfig, clock: Clock) -> MatcherConfig:
+    """Under an accelerated clock keep the short timeout ≥ 0.25 s of wall (a loaded CPU)."""
+    floor_s = 0.25 * clock.speed
+    if config.short_timeout_s >= floor_s:
+        return config
+    return replace(config, short_timeout_s=floor_s)

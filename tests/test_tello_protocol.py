@@ -1,0 +1,299 @@
+"""The sans-I/O command/reply matcher, driven with clock values: no sockets, no sleeps."""
+
+from __future__ import annotations
+
+import pytest
+
+from bridge.state import TelloState, parse_state
+from bridge.tello_protocol import (
+    Completed,
+    Dropped,
+    ErrorKind,
+    MatcherConfig,
+    MatcherState,
+    ReplyKind,
+    Send,
+    TelloMatcher,
+    classify_reply,
+    normalise_reply,
+)
+
+
+def sends(outs: list) -> list[Send]:
+    return [o for o in outs if isinstance(o, Send)]
+
+
+def done(outs: list) -> list[Completed]:
+    return [o for o in outs if isinstance(o, Completed)]
+
+
+def dropped(outs: list) -> list[Dropped]:
+    return [o for o in outs if isinstance(o, Dropped)]
+
+
+def state(t: float, *, h: int = 80, yaw: int = 0, vgx: int = 0, vgy: int = 0, vgz: int = 0,
+          bat: int = 90, time: int = 10) -> TelloState:  # fmt: skip
+    text = (
+        f"mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:0;roll:0;yaw:{yaw};vgx:{vgx};vgy:{vgy};"
+        f"vgz:{vgz};templ:50;temph:52;tof:{h + 10};h:{h};bat:{bat};baro:50.00;time:{time};"
+        "agx:0.00;agy:0.00;agz:-1000.00;\r\n"
+    )
+    return parse_state(text, t)
+
+
+def stream(m: TelloMatcher, t0: float, t1: float, **kw: object) -> list:
+    """Feed 10 Hz state samples over [t0, t1); ``kw`` may hold callables of t."""
+    outs: list = []
+    n = round((t1 - t0) * 10)
+    for i in range(n):
+        t = t0 + i * 0.1
+        args = {k: (v(t) if callable(v) else v) for k, v in kw.items()}
+        outs += m.receive_state(state(t, **args))
+        outs += m.tick(t)
+    return outs
+
+
+def test_reply_normalisation_and_error_kinds() -> None:
+    assert normalise_reply(b"ok\r\n") == "ok"
+    assert normalise_reply(b"OK,drone will reboot in 3s\x00") == "OK,drone will reboot in 3s"
+    assert classify_reply("OK")[0] is ReplyKind.OK
+    assert classify_reply("led ok")[0] is ReplyKind.OK
+    assert classify_reply("OK,drone will reboot in 3s")[0] is ReplyKind.OK
+    assert classify_reply("63") == (ReplyKind.VALUE, None, 63)
+    assert classify_reply("12s") == (ReplyKind.VALUE, None, 12)
+    assert classify_reply("100.0") == (ReplyKind.VALUE, None, 100.0)
+    assert classify_reply("0TQDF6GBMB5SMF") == (ReplyKind.VALUE, None, "0TQDF6GBMB5SMF")
+    cases = {
+        "out of range": ErrorKind.OUT_OF_RANGE,
+        "error Not joystick": ErrorKind.NOT_JOYSTICK,
+        "error No valid imu": ErrorKind.NO_VALID_IMU,
+        "error Motor stop": ErrorKind.MOTOR_STOP,
+        "error Auto Land": ErrorKind.AUTO_LAND,
+        "error No valid marker": ErrorKind.NO_VALID_MARKER,
+        "unknown command: hover": ErrorKind.UNKNOWN_COMMAND,
+        "unknow command: led": ErrorKind.UNKNOWN_COMMAND,
+        "ERROR": ErrorKind.GENERIC,
+    }
+    for text, kind in cases.items():
+        assert classify_reply(text) == (ReplyKind.ERROR, kind, None), text
+
+
+def test_one_command_in_flight_and_the_queue_moves_on_its_reply() -> None:
+    m = TelloMatcher()
+    out = m.submit("command", 0.0, "a") + m.submit("battery?", 0.0, "b")
+    assert [s.text for s in sends(out)] == ["command"]
+    assert m.state is MatcherState.AWAITING
+    out = m.receive_reply(b"ok\r\n", 0.05)
+    assert [(c.token, c.reply.kind) for c in done(out)] == [("a", ReplyKind.OK)]
+    assert [s.text for s in sends(out)] == ["battery?"]
+    out = m.receive_reply(b"87", 0.1)
+    (c,) = done(out)
+    assert c.token == "b" and c.reply.value == 87 and c.reply.ok
+    assert m.state is MatcherState.IDLE and not m.busy
+
+
+def test_stale_reply_with_nothing_in_flight_is_dropped() -> None:
+    m = TelloMatcher()
+    out = m.receive_reply(b"ok", 1.0)
+    assert dropped(out) and not done(out)
+
+
+def test_late_ok_does_not_answer_the_next_read() -> None:
+    m = TelloMatcher()
+    m.submit("battery?", 0.0, "b")
+    out = m.receive_reply(b"ok", 0.05)  # the late answer of some earlier command
+    assert dropped(out) and not done(out)
+    (c,) = done(m.receive_reply(b"80", 0.06))
+    assert c.reply.value == 80
+
+
+def test_late_number_does_not_answer_the_serial_read() -> None:
+    m = TelloMatcher()
+    m.submit("sn?", 0.0, "s")
+    assert dropped(m.receive_reply(b"87", 0.01))
+    (c,) = done(m.receive_reply(b"0TQDF6GBMB5SMF", 0.02))
+    assert c.reply.value == "0TQDF6GBMB5SMF"
+
+
+def test_duplicate_ok_does_not_answer_the_next_motion() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f1")
+    m.submit("forward 100", 0.0, "f2")
+    out = m.receive_reply(b"ok", 2.0)  # f1 done; f2 sent at 2.0
+    assert [c.token for c in done(out)] == ["f1"] and sends(out)
+    out = m.receive_reply(b"ok", 2.001)  # the same reply, doubled on the way back
+    assert dropped(out) and not done(out)
+    (c,) = done(m.receive_reply(b"ok", 4.0))
+    assert c.token == "f2" and c.reply.kind is ReplyKind.OK
+
+
+def test_idempotent_command_is_resent_on_timeout_then_times_out() -> None:
+    cfg = MatcherConfig(short_timeout_s=1.0, max_attempts=3)
+    m = TelloMatcher(cfg)
+    assert sends(m.submit("battery?", 0.0, "b"))[0].attempt == 1
+    assert m.next_deadline_s() == pytest.approx(1.0)
+    assert not m.tick(0.99)
+    (s2,) = sends(m.tick(1.0))
+    assert (s2.text, s2.attempt) == ("battery?", 2)
+    (s3,) = sends(m.tick(2.0))
+    assert s3.attempt == 3
+    (c,) = done(m.tick(3.0))
+    assert c.reply.kind is ReplyKind.TIMEOUT and c.reply.attempts == 3
+
+
+def test_idempotent_retry_answered_by_the_second_send() -> None:
+    m = TelloMatcher(MatcherConfig(short_timeout_s=1.0))
+    m.submit("land", 0.0, "l")
+    assert m.next_deadline_s() == pytest.approx(20.0)  # land has its own, longer timeout
+    m.tick(20.0)  # re-sent
+    (c,) = done(m.receive_reply(b"ok", 21.0))
+    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
+
+
+def test_takeoff_waits_at_least_20_s_and_moves_by_length_over_speed() -> None:
+    m = TelloMatcher()
+    m.submit("takeoff", 0.0)
+    assert m.next_deadline_s() >= 20.0
+    m2 = TelloMatcher()
+    m2.submit("speed 50", 0.0)
+    m2.receive_reply(b"ok", 0.01)
+    m2.submit("forward 500", 1.0)
+    short = TelloMatcher()
+    short.submit("forward 500", 1.0)
+    # 500 cm at 50 cm/s takes twice as long as at the default 100 cm/s.
+    assert m2.next_deadline_s() - 1.0 > short.next_deadline_s() - 1.0 + 5.0
+    read = TelloMatcher()
+    read.submit("battery?", 0.0)
+    assert read.next_deadline_s() < 5.0
+
+
+def test_motion_not_resent_when_the_state_shows_it_ran() -> None:
+    """The ok is lost, but the state stream shows the drone flew: done, never sent twice."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    out = m.submit("forward 100", 0.0, "f")
+    deadline = m.next_deadline_s()
+    # It flies 1 m north at 1 m/s (10 dm/s) for 1 s, then hovers; the `ok` never arrives.
+    out = stream(m, 0.1, deadline + 5.0, vgy=lambda t: 10 if t < 1.1 else 0)
+    assert [s.text for s in sends(out)] == []
+    (c,) = done(out)
+    assert c.reply.kind is ReplyKind.OK and c.reply.inferred and c.reply.attempts == 1
+
+
+def test_rotation_inferred_from_yaw() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0, yaw=0))
+    m.submit("cw 90", 0.0, "r")
+    deadline = m.next_deadline_s()
+    out = stream(m, 0.1, deadline + 5.0, yaw=lambda t: min(90, round(90 * t)))
+    (c,) = done(out)
+    assert c.reply.inferred and not sends(out)
+
+
+def test_motion_resent_when_the_state_shows_it_never_ran() -> None:
+    """The command itself was lost: the drone hovered still the whole time, so send again."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("up 50", 0.0, "u")
+    deadline = m.next_deadline_s()
+    out = stream(m, 0.1, deadline + 5.0)
+    (s,) = sends(out)
+    assert (s.text, s.attempt) == ("up 50", 2)
+    assert not done(out) and m.state is MatcherState.AWAITING
+    (c,) = done(m.receive_reply(b"ok", deadline + 7.0))
+    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2 and not c.reply.inferred
+
+
+def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
+    """A drone that stopped talking altogether: nothing to judge by, so never re-sent."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f")
+    deadline = m.next_deadline_s()
+    out = m.tick(deadline)
+    assert m.state is MatcherState.VERIFYING
+    out += m.tick(deadline + 10.0)
+    (c,) = done(out)
+    assert c.reply.kind is ReplyKind.TIMEOUT and not sends(out)
+
+
+def test_reply_arriving_while_verifying_is_the_motions_own() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f")
+    deadline = m.next_deadline_s()
+    m.tick(deadline)
+    assert m.state is MatcherState.VERIFYING
+    (c,) = done(m.receive_reply(b"ok", deadline + 0.1))
+    assert c.reply.kind is ReplyKind.OK and not c.reply.inferred
+
+
+def test_error_reply_is_typed_and_not_retried() -> None:
+    m = TelloMatcher()
+    m.submit("forward 100", 0.0, "f")
+    (c,) = done(m.receive_reply(b"error Not joystick", 0.02))
+    assert c.reply.kind is ReplyKind.ERROR and c.reply.error is ErrorKind.NOT_JOYSTICK
+    assert m.state is MatcherState.IDLE
+
+
+def test_rc_and_emergency_are_fire_and_forget_beside_the_command_in_flight() -> None:
+    m = TelloMatcher()
+    m.submit("forward 100", 0.0, "f")
+    out = m.submit("emergency", 0.5, "e")
+    assert [s.text for s in sends(out)] == ["emergency"]
+    (c,) = done(out)
+    assert c.reply.kind is ReplyKind.NO_REPLY
+    assert m.in_flight == "forward 100"
+
+
+def test_refused_grammar_completes_as_the_drones_error_without_sending() -> None:
+    m = TelloMatcher()
+    out = m.submit("forward 1000", 0.0, "f")
+    (c,) = done(out)
+    assert not sends(out) and c.reply.error is ErrorKind.OUT_OF_RANGE
+
+
+def test_keepalive_before_the_auto_land_samples_the_battery() -> None:
+    cfg = MatcherConfig(keepalive_interval_s=10.0, short_timeout_s=2.0)
+    m = TelloMatcher(cfg)
+    m.submit("takeoff", 0.0, "t")
+    m.receive_reply(b"ok", 6.0)
+    assert not m.tick(10.0)  # no keep-alive while it is off
+    m.keepalive = True
+    assert m.next_deadline_s() == pytest.approx(16.0)  # 10 s after the last activity
+    assert not m.tick(15.9)
+    (s,) = sends(m.tick(16.0))
+    assert s.text == "battery?" and s.keepalive
+    (c,) = done(m.receive_reply(b"71", 16.05))
+    assert c.token is None and m.battery_pct == 71
+    assert m.next_deadline_s() == pytest.approx(26.05)
+    # A lost keep-alive is re-sent well before the 15 s watchdog.
+    m.tick(26.05)
+    (again,) = sends(m.tick(26.05 + 1.0))
+    assert again.attempt == 2 and 26.05 + 1.0 - 16.05 < 15.0
+
+
+def test_user_command_resets_the_keepalive_timer() -> None:
+    m = TelloMatcher(MatcherConfig(keepalive_interval_s=10.0))
+    m.keepalive = True
+    m.submit("cw 90", 0.0, "r")
+    m.receive_reply(b"ok", 2.0)
+    assert m.next_deadline_s() == pytest.approx(12.0)
+
+
+def test_preempt_cancels_in_flight_and_queued_then_sends() -> None:
+    m = TelloMatcher()
+    m.submit("forward 500", 0.0, "f")
+    m.submit("back 500", 0.0, "b")
+    out = m.preempt("land", 1.0, "l")
+    kinds = {c.token: c.reply.kind for c in done(out)}
+    assert kinds == {"f": ReplyKind.CANCELLED, "b": ReplyKind.CANCELLED}
+    assert [s.text for s in sends(out)] == ["land"]
+    assert m.in_flight == "land"
+
+
+def test_state_feeds_battery() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0, bat=42))
+    assert m.battery_pct == 42
