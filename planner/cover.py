@@ -55,7 +55,8 @@ __all__ = ["FEASIBILITY_REL_TOL", "Cover", "CoverUser", "UnservableUserError", "
 FEASIBILITY_REL_TOL = 1e-9
 _MAX_CANONICAL_PAIRS = 60_000  # per component: beyond this, candidates are thinned (heuristic)
 _THIN_NEIGHBOURS = 12  # intersections with this many nearest neighbours when thinned
-_MAX_ILP_CANDIDATES = 150_000  # columns of the one batched ILP
+_BATCH_COLUMNS = 3_000  # small components share one ILP up to this many columns
+_MAX_ILP_COLUMNS = 60_000  # a component with more candidates keeps its greedy cover
 _MAX_RANGE_CLASSES = 8  # distinct (h_lo, h_hi) pairs handled pairwise for the components
 
 
@@ -108,19 +109,24 @@ class _Part:
 
 
 def cover(
-    users: Sequence[CoverUser], tan_alpha: float, *, exact_time_limit_s: float = 1.0
+    users: Sequence[CoverUser],
+    tan_alpha: float,
+    *,
+    exact_time_limit_s: float = 1.0,
+    total_time_limit_s: float = 4.0,
 ) -> Cover:
     """The fewest stations lighting every user; see the module docstring for the method.
 
     ``tan_alpha`` is the tangent of the lamp's half-angle (lit radius = altitude · tan α).
-    ``exact_time_limit_s`` bounds the batched ILP (s). Raises ``UnservableUserError`` naming
-    the first user whose range is empty or whose values are not finite.
+    ``exact_time_limit_s`` bounds each ILP (s); ``total_time_limit_s`` bounds the whole call
+    roughly (s): components still open when it runs out keep their greedy cover. Raises
+    ``UnservableUserError`` naming the first user whose range is empty or values not finite.
     """
     t_start = time.perf_counter()
     xy, lo, hi = _arrays(users, tan_alpha)
     parts = [_solve_easy(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
     open_parts = [p for p in parts if not p.exact and p.candidates and p.candidates.canonical]
-    _solve_batched_ilp(open_parts, exact_time_limit_s)
+    _solve_ilps(open_parts, exact_time_limit_s, t_start + total_time_limit_s)
 
     groups = sorted(tuple(sorted(g)) for p in parts for g in p.groups)
     lower_bound = sum(p.lower_bound for p in parts)
@@ -389,19 +395,36 @@ def _packing_bound(
     return size
 
 
-def _solve_batched_ilp(parts: list[_Part], time_limit_s: float) -> None:
-    """One block-diagonal set-cover ILP over the open components; updates ``parts`` in place."""
-    batch: list[_Part] = []
-    n_cols = 0
-    for p in sorted(parts, key=lambda p: len(p.candidates.members) if p.candidates else 0):
-        assert p.candidates is not None
-        if n_cols + len(p.candidates.members) > _MAX_ILP_CANDIDATES:
-            break
-        batch.append(p)
-        n_cols += len(p.candidates.members)
-    if not batch:
-        return
-    rows, cols, col_of_part = [], [], []
+def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> None:
+    """Set-cover ILPs over the open components, small ones batched; updates ``parts``.
+
+    HiGHS costs ~20 ms a call however small the model, so small components share one
+    block-diagonal model; a large one gets its own, because branch and bound does not split a
+    model into blocks and one hard block would stall the others. Once ``deadline``
+    (``time.perf_counter()``) has passed, the remaining components keep their greedy cover.
+    """
+    pending = sorted(parts, key=lambda p: _n_candidates(p))
+    while pending:
+        batch = [pending.pop(0)]
+        n_cols = _n_candidates(batch[0])
+        while pending and n_cols + _n_candidates(pending[0]) <= _BATCH_COLUMNS:
+            n_cols += _n_candidates(pending[0])
+            batch.append(pending.pop(0))
+        left_s = min(time_limit_s, deadline - time.perf_counter())
+        if left_s <= 0 or n_cols > _MAX_ILP_COLUMNS:
+            return
+        _solve_batch(batch, left_s)
+
+
+def _n_candidates(p: _Part) -> int:
+    return len(p.candidates.members) if p.candidates else 0
+
+
+def _solve_batch(batch: list[_Part], time_limit_s: float) -> None:
+    """One block-diagonal set-cover ILP over ``batch``; keeps each block's better cover."""
+    rows: list[int] = []
+    cols: list[int] = []
+    col_of_part: list[int] = []
     row_of: dict[int, int] = {}
     for p in batch:
         for u in p.users:
@@ -438,8 +461,8 @@ def _solve_batched_ilp(parts: list[_Part], time_limit_s: float) -> None:
         return
     dual = getattr(res, "mip_dual_bound", None)
     if dual is not None and math.isfinite(dual):
-        # A bound on the batch total; spread it onto the batch's parts by raising the packing
-        # bounds as far as the total allows (the sum, which is all that is reported, is proven).
+        # A bound on the batch total: raise the parts' packing bounds as far as it allows
+        # (only the sum is reported, and the sum stays proven).
         extra = math.ceil(dual - 1e-6) - sum(p.lower_bound for p in batch)
         for p in batch:
             if extra <= 0:
