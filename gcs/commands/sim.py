@@ -1,17 +1,119 @@
-"""`skylamp sim` (placeholder until its issue lands)."""
+"""`skylamp sim`: run N SITL Tellos in this process until SIGINT/SIGTERM.
+
+Prints one line per drone, ``<serial> <ip>:<port>``, then ``ready`` (flushed, so a parent
+process can wait for it), and on a signal stops every drone, closes the sockets and exits 0.
+The fault flags apply to every drone; per-drone plans are in the Python API
+(:class:`sim.swarm.SwarmConfig`).
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 
 from planner.errors import SkylampError
 
-HELP = "(not implemented yet)"
+HELP = "run SITL Tellos on loopback (one process, all drones) until interrupted"
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction 0..1, got {text}")
+    return value
+
+
+def _battery_list(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument("--drones", type=int, default=1, metavar="N", help="how many (default 1)")
+    parser.add_argument(
+        "--first-ip", default="127.0.0.11", help="first drone's loopback address (default .11)"
+    )
+    parser.add_argument(
+        "--port", type=int, default=8889, help="command port of every drone (0 = OS-assigned)"
+    )
+    parser.add_argument(
+        "--state-port", type=int, default=8890, help="port the state stream goes to (8890)"
+    )
+    parser.add_argument("--speed", type=float, default=1.0, help="clock speed-up (default 1)")
+    parser.add_argument("--seed", type=int, default=0, help="seed for serials, spread, faults")
+    parser.add_argument(
+        "--battery", type=_battery_list, metavar="PCT,...", help="start battery, one or per drone"
+    )
+    parser.add_argument("--hardware", choices=("RMTT", "TELLO"), default="RMTT")
+    parser.add_argument(
+        "--spread", type=float, default=0.03, help="σ of per-drone capacity/power (0.03)"
+    )
+    faults = parser.add_argument_group("faults (every drone)")
+    faults.add_argument("--loss", type=_fraction, default=0.0, help="drop P in every direction")
+    faults.add_argument("--drop-command", type=_fraction, help="drop P of commands in")
+    faults.add_argument("--drop-reply", type=_fraction, help="drop P of replies")
+    faults.add_argument("--drop-state", type=_fraction, help="drop P of state packets")
+    faults.add_argument("--delay-reply", type=_fraction, default=0.0, help="delay P of replies")
+    faults.add_argument("--delay", type=float, default=0.0, metavar="S", help="by S sim seconds")
+    faults.add_argument("--duplicate", type=_fraction, default=0.0, help="send P of replies twice")
+    faults.add_argument("--link-loss-at", type=float, metavar="S", help="go silent at sim time S")
+    faults.add_argument(
+        "--imu-error", type=int, metavar="K", help="k-th motion answers `error No valid imu`"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp sim' is not implemented yet")
+    from sim.faults import FaultPlan
+    from sim.swarm import Swarm, SwarmConfig
+
+    if args.speed <= 0:
+        raise SkylampError(f"--speed must be > 0, got {args.speed}")
+    plan = FaultPlan(
+        seed=args.seed,
+        drop_command=args.loss if args.drop_command is None else args.drop_command,
+        drop_reply=args.loss if args.drop_reply is None else args.drop_reply,
+        drop_state=args.loss if args.drop_state is None else args.drop_state,
+        delay_reply=args.delay_reply,
+        delay_s=args.delay,
+        duplicate_reply=args.duplicate,
+        link_loss_at_s=args.link_loss_at,
+        imu_error_on_motion=args.imu_error,
+    )
+    config = SwarmConfig(
+        n=args.drones,
+        first_ip=args.first_ip,
+        port=args.port,
+        state_port=args.state_port,
+        speed=args.speed,
+        seed=args.seed,
+        battery_pct=args.battery,
+        faults=None if plan == FaultPlan(seed=args.seed) else plan,
+        hardware=args.hardware,
+        spread=args.spread,
+    )
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with Swarm.start(config) as swarm:
+            for d in swarm.drones:
+                print(f"{d.serial} {d.address[0]}:{d.address[1]}", flush=True)
+            print("ready", flush=True)
+            while not stop.wait(0.5):
+                if swarm.error is not None:
+                    raise SkylampError(f"SITL stopped: {swarm.error!r}")
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0

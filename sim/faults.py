@@ -1,0 +1,118 @@
+"""Faults a SITL Tello can be given: lossy Wi-Fi, late and doubled replies, a lost link, a weak
+battery, an IMU that refuses a move. Seeded, so a failing run can be replayed exactly.
+
+A :class:`FaultPlan` is plain data (frozen); a swarm takes one for every drone or one per drone.
+:class:`FaultLink` is the sans-I/O part the server consults for each datagram. Each direction
+(commands in, replies out, state out) draws from its own generator, seeded from the plan's seed
+and the drone's index, so the number of state packets (which depends on timing) never shifts
+which command or reply is dropped: the same client script against the same plan loses the same
+datagrams every run.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, replace
+
+from planner.errors import SkylampError
+
+__all__ = ["FaultLink", "FaultPlan", "OutDecision"]
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """What goes wrong, per drone or for all. Rates are fractions 0..1; times simulated seconds.
+
+    ``link_loss_at_s`` is a clock time (``clock.now()``, which a swarm's own clock starts at 0)
+    from which the drone neither hears nor answers anything. ``battery_pct`` starts the drone
+    on a weak battery. ``imu_error_on_motion`` makes the k-th motion command (1-based, counting
+    every motion the drone would have run, takeoff included) answer ``error No valid imu``
+    without moving.
+    """
+
+    seed: int = 0
+    drop_command: float = 0.0  # datagrams to the drone lost before it sees them
+    drop_reply: float = 0.0  # replies lost on the way back
+    drop_state: float = 0.0  # state packets lost
+    delay_reply: float = 0.0  # fraction of replies held back by delay_s
+    delay_s: float = 0.0
+    duplicate_reply: float = 0.0  # fraction of replies sent twice
+    link_loss_at_s: float | None = None
+    battery_pct: float | None = None
+    imu_error_on_motion: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("drop_command", "drop_reply", "drop_state", "delay_reply", "duplicate_reply"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise SkylampError(f"fault {name} must be a fraction 0..1, got {value!r}")
+        if self.delay_s < 0:
+            raise SkylampError(f"fault delay_s must be >= 0, got {self.delay_s!r}")
+        if self.battery_pct is not None and not 0.0 <= self.battery_pct <= 100.0:
+            raise SkylampError(f"fault battery_pct must be 0..100, got {self.battery_pct!r}")
+        if self.imu_error_on_motion is not None and self.imu_error_on_motion < 1:
+            raise SkylampError(
+                f"fault imu_error_on_motion must be >= 1, got {self.imu_error_on_motion!r}"
+            )
+
+    @classmethod
+    def lossy(cls, loss: float, seed: int = 0) -> FaultPlan:
+        """The same loss rate in every direction (what ``skylamp sim --loss P`` gives)."""
+        return cls(seed=seed, drop_command=loss, drop_reply=loss, drop_state=loss)
+
+    def with_(self, **changes: object) -> FaultPlan:
+        """A copy with some fields changed."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class OutDecision:
+    """What happens to one reply: each delay in the tuple is one copy put on the wire then."""
+
+    delays_s: tuple[float, ...]  # empty: dropped
+
+    @property
+    def dropped(self) -> bool:
+        return not self.delays_s
+
+
+class FaultLink:
+    """The seeded decisions of one drone's plan; no sockets, no clock of its own."""
+
+    def __init__(self, plan: FaultPlan | None, drone_index: int) -> None:
+        self.plan = plan or FaultPlan()
+        base = f"{self.plan.seed}:{drone_index}"
+        self._rng_in = random.Random(f"in:{base}")
+        self._rng_reply = random.Random(f"reply:{base}")
+        self._rng_state = random.Random(f"state:{base}")
+
+    def link_up(self, now_s: float) -> bool:
+        at = self.plan.link_loss_at_s
+        return at is None or now_s < at
+
+    def deliver_command(self, now_s: float) -> bool:
+        """Whether a datagram arriving now reaches the drone."""
+        if not self.link_up(now_s):
+            return False
+        p = self.plan.drop_command
+        return not (p and self._rng_in.random() < p)
+
+    def send_state(self, now_s: float) -> bool:
+        if not self.link_up(now_s):
+            return False
+        p = self.plan.drop_state
+        return not (p and self._rng_state.random() < p)
+
+    def reply(self, now_s: float) -> OutDecision:
+        """Whether and when a reply produced now goes out (delays relative to now)."""
+        plan = self.plan
+        rng = self._rng_reply
+        if not self.link_up(now_s):
+            return OutDecision(())
+        # Draw every number every time so one fault's rate never shifts another's sequence.
+        drop = rng.random() < plan.drop_reply
+        delay = plan.delay_s if rng.random() < plan.delay_reply else 0.0
+        dup = rng.random() < plan.duplicate_reply
+        if drop:
+            return OutDecision(())
+        return OutDecision((delay, delay) if dup else (delay,))

@@ -1,0 +1,257 @@
+"""The UDP edge of the SITL: every simulated Tello of a process on ONE thread.
+
+One :mod:`selectors` loop watches all drones' command sockets; one timer heap holds every
+drone's next model event (a move ending, the next 10 Hz state packet) and every delayed reply.
+The loop sleeps until the earlier of a datagram and the heap's head, so 50 idle drones cost 500
+wake-ups a second at real time and a reply leaves within the loop's jitter of its modelled
+time. Time is the shared :class:`~sim.clock.Clock` (simulated seconds); the vehicle logic is the
+sans-I/O :class:`~sim.tello.SimTello`; faults are decided by :class:`~sim.faults.FaultLink`.
+
+Each drone's socket is bound to its own loopback address and command port and is used both for
+replies and for its state stream, so state arrives from ``(drone ip, command port)`` and a
+station demultiplexes by source address as it would with hardware.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import itertools
+import logging
+import selectors
+import socket
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sim.clock import Clock
+from sim.faults import FaultLink
+from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
+from sim.tello import Send, SendKind, SimTello
+
+__all__ = ["SimDrone", "SimServer"]
+
+_LOG = logging.getLogger("skylamp.sim")
+_MAX_DATAGRAM = 2048
+
+
+@dataclass
+class SimDrone:
+    """One SITL Tello as the outside sees it: serial, address, live model, record and trace."""
+
+    index: int
+    serial: str
+    address: tuple[str, int]
+    model: SimTello
+    link: FaultLink
+    sock: socket.socket = field(repr=False)
+    state_sent: int = 0
+    state_dropped: int = 0
+    _tick_due: float | None = field(default=None, repr=False)
+
+    @property
+    def record(self) -> SimRecord:
+        return self.model.record
+
+    @property
+    def trace(self) -> list[TraceSample]:
+        return self.model.trace
+
+
+class SimServer:
+    """Runs drones added with :meth:`add` on one I/O thread between :meth:`start` and
+    :meth:`stop` (or as a context manager)."""
+
+    def __init__(self, clock: Clock) -> None:
+        self.clock = clock
+        self.drones: list[SimDrone] = []
+        self._sel = selectors.DefaultSelector()
+        self._heap: list[tuple[float, int, SimDrone, Send | None, bool]] = []
+        self._seq = itertools.count()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        self._stopping = False
+        self._thread: threading.Thread | None = None
+        self._cond = threading.Condition()
+        self._error: BaseException | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def add(
+        self, index: int, serial: str, address: tuple[str, int], model: SimTello, link: FaultLink
+    ) -> SimDrone:
+        """Bind a drone's command socket (port 0 = OS-assigned) and register it; before start."""
+        if self._thread is not None:
+            raise RuntimeError("add drones before start()")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(address)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        drone = SimDrone(index, serial, sock.getsockname(), model, link, sock)
+        self._sel.register(sock, selectors.EVENT_READ, drone)
+        self.drones.append(drone)
+        return drone
+
+    def start(self) -> None:
+        now = self.clock.now()
+        for drone in self.drones:
+            self._emit(drone, drone.model.tick(now), now)
+            self._reschedule(drone)
+        self._thread = threading.Thread(target=self._run, name="skylamp-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the loop, join the thread, close every socket. Idempotent."""
+        if self._closed:
+            return
+        self._stopping = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        for drone in self.drones:
+            drone.sock.close()
+        self._sel.close()
+        self._wake_r.close()
+        self._wake_w.close()
+        self._closed = True
+        with self._cond:
+            self._cond.notify_all()
+
+    def __enter__(self) -> SimServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def error(self) -> BaseException | None:
+        """An exception that stopped the I/O thread, if any."""
+        return self._error
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Block until ``predicate()`` holds (re-checked after each loop pass) or ``timeout_s``
+        *simulated* seconds pass; returns the predicate's last value."""
+        deadline = self.clock.now() + timeout_s
+        with self._cond:
+            while True:
+                if predicate():
+                    return True
+                remaining = deadline - self.clock.now()
+                if remaining <= 0 or self._closed or self._error is not None:
+                    return predicate()
+                wall = self.clock.wall_timeout(remaining)
+                self._cond.wait(min(wall if wall is not None else 0.05, 0.05))
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self) -> None:
+        try:
+            while not self._stopping:
+                self._run_due()
+                if self._heap:
+                    wait = self.clock.wall_timeout(max(0.0, self._heap[0][0] - self.clock.now()))
+                else:
+                    wait = None
+                for key, _ in self._sel.select(wait):
+                    if key.data is None:
+                        with contextlib.suppress(OSError):
+                            self._wake_r.recv(64)
+                        continue
+                    self._receive(key.data)
+                with self._cond:
+                    self._cond.notify_all()
+        except BaseException as exc:  # surfaced via .error; a dead loop must not pass silently
+            _LOG.exception("SITL I/O loop died")
+            self._error = exc
+            with self._cond:
+                self._cond.notify_all()
+
+    def _run_due(self) -> None:
+        heap = self._heap
+        while heap:
+            now = self.clock.now()
+            due, _, drone, send, dup = heap[0]
+            if due > now:
+                return
+            heapq.heappop(heap)
+            if send is None:
+                if drone._tick_due != due:
+                    continue  # superseded by a later reschedule
+                drone._tick_due = None
+                self._emit(drone, drone.model.tick(now), now)
+                self._reschedule(drone)
+            else:
+                self._put_reply(drone, send, now, dup)
+
+    def _receive(self, drone: SimDrone) -> None:
+        while True:
+            try:
+                data, addr = drone.sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from an earlier send, etc.
+                continue
+            now = self.clock.now()
+            text = data.decode("utf-8", errors="replace")
+            if not drone.link.deliver_command(now):
+                record = drone.model.record
+                record.commands.append(
+                    CommandRecord(
+                        index=len(record.commands),
+                        time_s=now,
+                        text=text.strip().strip("\x00").strip(),
+                        peer=addr,
+                        kind="dropped",
+                        delivered=False,
+                        pose_before=drone.model.pose,
+                    )
+                )
+                continue
+            self._emit(drone, drone.model.feed(text, now, addr), now)
+            self._reschedule(drone)
+
+    def _reschedule(self, drone: SimDrone) -> None:
+        due = drone.model.next_event_s()
+        if drone._tick_due is None or due < drone._tick_due:
+            drone._tick_due = due
+            heapq.heappush(self._heap, (due, next(self._seq), drone, None, False))
+
+    def _emit(self, drone: SimDrone, sends: list[Send], now: float) -> None:
+        for send in sends:
+            if send.kind is SendKind.STATE:
+                if drone.link.send_state(now):
+                    self._sendto(drone, send.text, send.to)
+                    drone.state_sent += 1
+                else:
+                    drone.state_dropped += 1
+                continue
+            decision = drone.link.reply(now)
+            if decision.dropped:
+                drone.model.record.replies.append(
+                    ReplyRecord(now, send.text, send.to, send.command_index, dropped=True)
+                )
+                continue
+            for copy, delay in enumerate(decision.delays_s):
+                if delay <= 0:
+                    self._put_reply(drone, send, now, copy > 0)
+                else:
+                    item = (now + delay, next(self._seq), drone, send, copy > 0)
+                    heapq.heappush(self._heap, item)
+
+    def _put_reply(self, drone: SimDrone, send: Send, now: float, duplicate: bool) -> None:
+        up = drone.link.link_up(now)
+        if up:
+            self._sendto(drone, send.text, send.to)
+        drone.model.record.replies.append(
+            ReplyRecord(now, send.text, send.to, send.command_index, not up, duplicate)
+        )
+
+    @staticmethod
+    def _sendto(drone: SimDrone, text: str, to: tuple[str, int]) -> None:
+        # Nobody listening, or the buffer is full: the datagram is lost, as over the air.
+        with contextlib.suppress(OSError):
+            drone.sock.sendto(text.encode(), to)

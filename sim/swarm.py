@@ -1,0 +1,190 @@
+"""Start N SITL Tellos in this process: the Python API behind ``skylamp sim``, tests and demo.
+
+>>> with Swarm.start(SwarmConfig(n=3, port=0, speed=20.0)) as swarm:   # doctest: +SKIP
+...     d = swarm.drones[0]
+...     d.serial, d.address, d.model.height_m, d.record, d.trace
+
+Drone *i* binds ``first_ip + i`` (``127.0.0.11``, ``.12``, …) on the command port; ``port=0``
+gives each an OS-assigned port so concurrent test runs never collide. Addresses outside
+127.0.0.0/8 are refused: SITL traffic never leaves loopback.
+
+Per-drone variety is seeded by ``seed``: the 14-character serial, the battery's capacity and
+the drone's power draw (each ≈ N(1, ``spread``), clipped to ±3σ), the Wi-Fi SNR and the
+barometer base. The same seed gives the same swarm every run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import ipaddress
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from planner.energy import TELLO_TT, EnergyModel
+from planner.errors import SkylampError
+from planner.tello import COMMAND_PORT, SERIAL_LENGTH, STATE_PORT
+from sim.clock import Clock, ScaledClock
+from sim.faults import FaultLink, FaultPlan
+from sim.server import SimDrone, SimServer
+from sim.tello import SimTello
+
+__all__ = ["SimDrone", "Swarm", "SwarmConfig", "drone_serial"]
+
+_LOOPBACK = ipaddress.ip_network("127.0.0.0/8")
+_SERIAL_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    """How many drones, where, how fast time runs, and what goes wrong.
+
+    ``battery_pct``: one value for all, or one per drone. ``faults``: one plan for all, or a
+    sequence with one plan (or None) per drone; a plan's ``battery_pct`` overrides
+    ``battery_pct``. ``home``: per-drone start ``(x_m, y_m)`` (default all at the base).
+    ``speed`` is used only when :meth:`Swarm.start` creates the clock.
+    """
+
+    n: int = 1
+    first_ip: str = "127.0.0.11"
+    port: int = COMMAND_PORT
+    state_port: int = STATE_PORT
+    speed: float = 1.0
+    seed: int = 0
+    battery_pct: tuple[float, ...] | None = None
+    faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None
+    hardware: str = "RMTT"
+    spread: float = 0.03
+    home: tuple[tuple[float, float], ...] | None = None
+    energy: EnergyModel = TELLO_TT
+
+    def addresses(self) -> list[str]:
+        """The drones' IPs, validated to stay inside 127.0.0.0/8."""
+        try:
+            first = ipaddress.ip_address(self.first_ip)
+        except ValueError:
+            raise SkylampError(f"first_ip: not an IPv4 address: {self.first_ip!r}") from None
+        if first not in _LOOPBACK:
+            raise SkylampError(
+                f"first_ip: {self.first_ip} is not a loopback address (SITL stays in 127.0.0.0/8)"
+            )
+        if self.n < 1:
+            raise SkylampError(f"drones: need at least 1, got {self.n}")
+        last = first + (self.n - 1)
+        if last not in _LOOPBACK or last == _LOOPBACK.broadcast_address:
+            raise SkylampError(f"drones: {self.n} drones from {first} run past 127.255.255.254")
+        return [str(first + i) for i in range(self.n)]
+
+
+def drone_serial(seed: int, index: int) -> str:
+    """A stable 14-character serial in the style of a Tello EDU's (``0TQDG…``)."""
+    digest = hashlib.sha256(f"skylamp-sitl:{seed}:{index}".encode()).digest()
+    tail = "".join(_SERIAL_ALPHABET[b % len(_SERIAL_ALPHABET)] for b in digest)
+    return ("0TQDG" + tail)[:SERIAL_LENGTH]
+
+
+def _per_drone(values: Sequence[float] | None, n: int, name: str) -> list[float | None]:
+    if values is None:
+        return [None] * n
+    values = list(values)
+    if len(values) == 1:
+        return values * n
+    if len(values) != n:
+        raise SkylampError(f"{name}: {len(values)} values for {n} drones (give 1 or {n})")
+    for v in values:
+        if not 0.0 <= v <= 100.0:
+            raise SkylampError(f"{name}: {v!r} is not a percentage 0..100")
+    return values
+
+
+class Swarm:
+    """Running SITL drones; stop with :meth:`stop` or by leaving the ``with`` block."""
+
+    def __init__(self, config: SwarmConfig, clock: Clock, server: SimServer) -> None:
+        self.config = config
+        self.clock = clock
+        self._server = server
+
+    @property
+    def drones(self) -> list[SimDrone]:
+        return self._server.drones
+
+    @classmethod
+    def start(cls, config: SwarmConfig, clock: Clock | None = None) -> Swarm:
+        """Bind every drone and start the I/O thread; raises SkylampError on a bad config."""
+        ips = config.addresses()
+        if not 0 <= config.port <= 65535 or not 1 <= config.state_port <= 65535:
+            raise SkylampError(f"port: {config.port}/{config.state_port} is not a UDP port")
+        batteries = _per_drone(config.battery_pct, config.n, "battery")
+        if isinstance(config.faults, tuple):
+            if len(config.faults) != config.n:
+                raise SkylampError(f"faults: {len(config.faults)} plans for {config.n} drones")
+            plans: list[FaultPlan | None] = list(config.faults)
+        else:
+            plans = [config.faults] * config.n
+        if config.home is not None and len(config.home) != config.n:
+            raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
+        clock = clock if clock is not None else ScaledClock(config.speed)
+        server = SimServer(clock)
+        now = clock.now()
+        try:
+            for i, ip in enumerate(ips):
+                plan = plans[i]
+                rng = random.Random(f"drone:{config.seed}:{i}")
+                capacity = config.energy.battery_j * _spread(rng, config.spread)
+                power = _spread(rng, config.spread)
+                battery = batteries[i]
+                if plan is not None and plan.battery_pct is not None:
+                    battery = plan.battery_pct
+                x, y = config.home[i] if config.home is not None else (0.0, 0.0)
+                serial = drone_serial(config.seed, i)
+                model = SimTello(
+                    serial,
+                    now_s=now,
+                    battery_pct=100.0 if battery is None else float(battery),
+                    capacity_j=capacity,
+                    power_factor=power,
+                    energy=config.energy,
+                    hardware=config.hardware,
+                    state_port=config.state_port,
+                    x_m=x,
+                    y_m=y,
+                    imu_error_on_motion=plan.imu_error_on_motion if plan else None,
+                    wifi_snr=rng.randint(80, 95),
+                    baro_base_m=round(rng.uniform(40.0, 60.0), 2),
+                )
+                try:
+                    server.add(i, serial, (ip, config.port), model, FaultLink(plan, i))
+                except OSError as exc:
+                    raise SkylampError(f"cannot bind {ip}:{config.port}: {exc.strerror}") from None
+            server.start()
+        except BaseException:
+            server.stop()
+            raise
+        return cls(config, clock, server)
+
+    def stop(self) -> None:
+        """Stop serving, join the I/O thread and close every socket (idempotent)."""
+        self._server.stop()
+
+    def __enter__(self) -> Swarm:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def error(self) -> BaseException | None:
+        """The exception that killed the I/O thread, if one did."""
+        return self._server.error
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (simulated ``timeout_s``) until ``predicate()`` is true; re-checked after every
+        datagram and timer the swarm handles. Returns the predicate's final value."""
+        return self._server.wait_for(predicate, timeout_s)
+
+
+def _spread(rng: random.Random, sigma: float) -> float:
+    # Always draw, so a spread of 0 leaves the rest of the drone's seeded values unchanged.
+    z = min(3.0, max(-3.0, rng.gauss(0.0, 1.0)))
+    return 1.0 + max(0.0, sigma) * z

@@ -1,0 +1,831 @@
+"""One simulated Tello EDU / RoboMaster TT: the vehicle model and the SDK as the drone speaks it.
+
+Sans-I/O. :class:`SimTello` is fed ``(datagram text, now_s, peer)`` and ticked with ``now_s``;
+each call returns the datagrams to send (:class:`Send`: a reply to a peer, or a state packet to
+the state address). It never reads a clock, sleeps or touches a socket; :mod:`sim.server` does.
+:meth:`SimTello.next_event_s` says when it next needs a tick (a move ending, the next state
+packet, the watchdog), so an I/O loop can sleep exactly that long.
+
+Theory of operation
+-------------------
+The model is a sequence of *segments* of constant velocity and constant power: a move (straight
+line at the set speed, then a settle in hover), takeoff, landing, hover, or ``rc`` flight
+(constant body-frame velocity and yaw rate, integrated in closed form). :meth:`_advance` walks
+from the last time it was advanced to ``now_s`` boundary by boundary — the end of a move, the
+15 s watchdog, the instant the battery crosses the critical level, a pending reboot — and
+integrates energy and motor time exactly over each piece. So the final state depends only on
+what was received when, never on how often the model was ticked: a run at ``--speed 20``
+matches one at real time up to the jitter of datagram arrival times.
+
+Phases (``model.phase``): ``landed`` → ``taking_off`` → ``hovering`` ⇄ ``moving`` →
+``landing`` / ``auto_landing`` → ``landed``. What each command does in each phase:
+
+=================  =========================================================================
+before `command`   everything except ``command`` is ignored: no reply, no effect (recorded as
+                   ``ignored``); the state stream starts only after ``command``.
+`command`          ``ok`` at any time; the state stream goes to (sender's IP, state port).
+reads, `EXT`       answered at once in every phase (the TT's ESP32 answers ``EXT`` itself).
+motion             landed → ``error Motor stop`` (``takeoff``: ``error`` below the critical
+                   battery); hovering → runs, replies ``ok`` when it ends; while another motion,
+                   takeoff or landing runs → ``error Not joystick``; while landing by itself →
+                   ``error Auto Land``; the k-th motion with the IMU fault → ``error No valid
+                   imu``; ``go … mN``/``curve … mN``/``jump`` (no pads here) → ``error No valid
+                   marker``; ``flip`` below 50 % battery → ``error``.
+`land`             hovering → lands, ``ok`` at touch-down; during a move → the move answers
+                   ``error Auto Land`` and the drone lands; while already landing → another
+                   ``ok`` at touch-down; landed → ``error Motor stop``.
+`stop`             ``ok``; stops a move where it is (the move never answers) and zeroes ``rc``.
+`rc a b c d`       no reply; while hovering sets the body velocities until the next ``rc``,
+                   ``stop`` or motion (a = right, b = forward, c = up, d = yaw cw; ±100 =
+                   ±1 m/s, ±1 m/s, ±90 °/s). Ignored while a motion runs.
+`emergency`        no reply; motors stop, the drone drops to the ground at once.
+`ap`/`wifi`        ``OK,drone will reboot in 3s`` (landed; ``error`` in flight), then reboots:
+                   SDK mode off, state stream off, motor time 0, lamp off.
+`reboot`           no reply, reboots at once (falls if flying).
+=================  =========================================================================
+
+Timing (simulated seconds): takeoff 6 s to 0.8 m; land ``max(4, 2 + h/0.5)`` s; a move
+``distance/speed`` then a 0.5 s settle (speed = ``speed x``, default 100 cm/s; ``go``/``curve``
+use their own speed; ``curve`` is timed by its arc length but flown as a straight line);
+rotation at 90 °/s then the settle; ``flip`` 1.5 s in place. Auto-land 15 s after the later of
+the last datagram received and the end of the last motion, only while flying. The drone lands
+itself when the battery reaches ``critical_pct`` (10 %) and refuses ``takeoff`` below it.
+
+Energy: :class:`planner.energy.EnergyModel` ``flight_power_w(horizontal speed, climb, lamp)``
+times the drone's ``power_factor``, drawn from ``capacity_j``; on the ground, powered, it draws
+the avionics power (+ lamp). The swarm gives each drone a seeded spread of both, so measured
+battery differs from the planner's forecast.
+
+State-string conventions (what the transport may rely on)
+----------------------------------------------------------
+``yaw``: degrees clockwise from north (= the power-on heading), -179..180, rounded.
+``pitch``/``roll``: 0. ``vgx``/``vgy``/``vgz``: velocity in **dm/s** (rounded) in the
+**world frame**: vgx east, vgy north, vgz up (the real drone documents neither unit nor frame).
+``h``: height above the base in cm. ``tof``: distance to the ground in cm, 10 on the ground
+(what a landed Tello reports). ``bat``: battery %, rounded. ``time``: motor time in whole
+seconds, counted while the motors run (taking off, flying, landing), reset by a reboot.
+``baro``: metres, a per-drone base plus height. ``templ``/``temph``: °C, rising slowly with
+motor time. ``agx/agy/agz``: 0, 0, -1000 (0.001 g, at rest).
+
+Read replies: ``speed?`` → ``100.0``; ``battery?`` → ``87``; ``time?`` → ``12s``;
+``height?`` → ``8dm``; ``tof?`` → ``801mm``; ``temp?`` → ``52~55C``; ``attitude?`` →
+``pitch:0;roll:0;yaw:90;``; ``baro?`` → ``50.80``; ``acceleration?`` →
+``agx:0.00;agy:0.00;agz:-1000.00;``; ``wifi?`` → ``90``; ``sdk?`` → ``30`` (``20`` for a
+``TELLO``); ``sn?`` → the 14-char serial; ``hardware?`` → ``RMTT`` or ``TELLO``.
+TT expansion: ``EXT led r g b`` / ``EXT led br t r g b`` / ``EXT led bl t r1 g1 b1 r2 g2 b2``
+→ ``led ok`` (lamp on unless all zero); ``EXT mled …`` → ``matrix ok``; ``EXT tof?`` →
+``tof N`` (mm); malformed → ``unknow command: led`` / ``unknow command: mled`` (DJI's spelling).
+A ``TELLO`` (no expansion board) answers ``EXT …`` with ``unknown command: …``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from planner.energy import TELLO_TT, EnergyModel
+from planner.tello import (
+    AUTO_LAND_SILENCE_S,
+    DEFAULT_SPEED_CM_S,
+    LAND_DURATION_S,
+    STATE_PORT,
+    STATE_RATE_HZ,
+    TAKEOFF_DURATION_S,
+    TAKEOFF_HEIGHT_M,
+    CommandKind,
+    SdkCommand,
+    SdkSyntaxError,
+    body_to_world_m,
+    parse_command,
+)
+from sim.record import CommandRecord, Pose, SimRecord, TraceSample
+from sim.state import StateValues, format_state
+
+__all__ = ["CRITICAL_BATTERY_PCT", "Phase", "Send", "SendKind", "SimTello"]
+
+Peer = tuple[str, int]
+
+CRITICAL_BATTERY_PCT = 10.0  # lands itself here, refuses takeoff below
+FLIP_MIN_BATTERY_PCT = 50.0
+MOVE_SETTLE_S = 0.5  # hover after reaching the target before answering
+ROTATE_RATE_DEG_S = 90.0
+FLIP_DURATION_S = 1.5
+LAND_RATE_MPS = 0.5
+MIN_HEIGHT_M = 0.2  # `down` stops here rather than hitting the floor
+RC_FULL_SPEED_MPS = 1.0
+RC_FULL_CLIMB_MPS = 1.0
+RC_FULL_YAW_DEG_S = 90.0
+REBOOT_DELAY_S = 3.0
+STATE_PERIOD_S = 1.0 / STATE_RATE_HZ
+AP_REPLY = "OK,drone will reboot in 3s"
+_EPS = 1e-9
+
+
+class Phase(enum.Enum):
+    LANDED = "landed"
+    TAKING_OFF = "taking_off"
+    HOVERING = "hovering"
+    MOVING = "moving"
+    LANDING = "landing"
+    AUTO_LANDING = "auto_landing"
+
+
+class SendKind(enum.Enum):
+    REPLY = "reply"
+    STATE = "state"
+
+
+@dataclass(frozen=True)
+class Send:
+    """A datagram to put on the wire: ``text`` to ``to``, produced at ``time_s``."""
+
+    kind: SendKind
+    text: str
+    to: Peer
+    time_s: float
+    command_index: int | None = None
+
+
+@dataclass
+class _Segment:
+    """A motion from p0 (at t0) to p1 (reached at t_arrive), answered at t_end."""
+
+    name: str
+    t0: float
+    t_arrive: float
+    t_end: float
+    p0: tuple[float, float, float, float]  # x, y, h, unwrapped yaw
+    p1: tuple[float, float, float, float]
+    then: Phase
+    replies: list[tuple[int | None, Peer | None, str]]  # (record index, peer, reply) at the end
+    record_index: int | None
+
+    def pose_at(self, t: float) -> tuple[float, float, float, float]:
+        span = self.t_arrive - self.t0
+        f = 1.0 if span <= 0 else min(1.0, max(0.0, (t - self.t0) / span))
+        return tuple(a + (b - a) * f for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
+
+    def velocity_at(self, t: float) -> tuple[float, float, float, float]:
+        span = self.t_arrive - self.t0
+        if span <= 0 or t >= self.t_arrive - _EPS:
+            return (0.0, 0.0, 0.0, 0.0)
+        return tuple((b - a) / span for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
+
+
+def _wrap_deg(yaw: float) -> float:
+    """-180 < yaw <= 180."""
+    w = math.fmod(yaw, 360.0)
+    if w > 180.0:
+        w -= 360.0
+    elif w <= -180.0:
+        w += 360.0
+    return w
+
+
+class SimTello:
+    """The vehicle and its SDK; public attributes are the live model (see the module doc)."""
+
+    def __init__(
+        self,
+        serial: str,
+        *,
+        now_s: float,
+        battery_pct: float = 100.0,
+        capacity_j: float | None = None,
+        power_factor: float = 1.0,
+        energy: EnergyModel = TELLO_TT,
+        hardware: str = "RMTT",
+        state_port: int = STATE_PORT,
+        x_m: float = 0.0,
+        y_m: float = 0.0,
+        yaw_deg: float = 0.0,
+        critical_pct: float = CRITICAL_BATTERY_PCT,
+        imu_error_on_motion: int | None = None,
+        wifi_snr: int = 90,
+        baro_base_m: float = 50.0,
+        record: SimRecord | None = None,
+        trace: list[TraceSample] | None = None,
+    ) -> None:
+        if hardware not in ("RMTT", "TELLO"):
+            raise ValueError(f"hardware must be 'RMTT' or 'TELLO', got {hardware!r}")
+        self.serial = serial
+        self.hardware = hardware
+        self.energy = energy
+        self.capacity_j = energy.battery_j if capacity_j is None else capacity_j
+        self.power_factor = power_factor
+        self.critical_pct = critical_pct
+        self.imu_error_on_motion = imu_error_on_motion
+        self.wifi_snr = wifi_snr
+        self.baro_base_m = baro_base_m
+        self.record = record if record is not None else SimRecord()
+        self.trace = trace if trace is not None else []
+        self.default_state_port = state_port
+        # Live model.
+        self.x_m = x_m
+        self.y_m = y_m
+        self.height_m = 0.0
+        self._yaw = yaw_deg  # unwrapped
+        self.start_battery_pct = battery_pct
+        self.energy_used_j = 0.0
+        self.motor_time_s = 0.0
+        self.phase = Phase.LANDED
+        self.sdk_mode = False
+        self.speed_cm_s = float(DEFAULT_SPEED_CM_S)
+        self.lamp_rgb: tuple[int, int, int] = (0, 0, 0)
+        self.velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)  # east, north, up
+        self.state_to: Peer | None = None
+        self.state_port = state_port
+        self.motions_seen = 0
+        self.auto_land_reason: str | None = None  # "watchdog" / "battery" once it landed itself
+        self._t = now_s
+        self._seg: _Segment | None = None
+        self._rc: tuple[float, float, float, float] | None = None  # right, fwd, up m/s; yaw °/s
+        self._last_activity_s = now_s
+        self._reboot_at: float | None = None
+        self._next_state_s = now_s
+        self._pending: list[Send] = []
+
+    # ----------------------------------------------------------------- model views
+    @property
+    def yaw_deg(self) -> float:
+        return _wrap_deg(self._yaw)
+
+    @property
+    def battery_pct(self) -> float:
+        return max(0.0, self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j)
+
+    @property
+    def flying(self) -> bool:
+        return self.phase is not Phase.LANDED
+
+    @property
+    def lamp_on(self) -> bool:
+        return any(self.lamp_rgb)
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(self.x_m, self.y_m, self.height_m, self.yaw_deg)
+
+    @property
+    def now_s(self) -> float:
+        """The simulated time the model was last advanced to."""
+        return self._t
+
+    # ----------------------------------------------------------------- I/O-loop interface
+    def next_event_s(self) -> float:
+        """The next simulated time at which :meth:`tick` has something to do."""
+        t = self._next_state_s
+        if self._seg is not None:
+            t = min(t, self._seg.t_end)
+        return t
+
+    def tick(self, now_s: float) -> list[Send]:
+        """Advance to ``now_s``; return replies now due and, on the 10 Hz grid, a state packet."""
+        self._advance(now_s)
+        if now_s >= self._next_state_s - _EPS:
+            self._sample(now_s)
+            # Stay on the grid; after a stall send one packet, not a burst.
+            k = math.floor((now_s - self._next_state_s) / STATE_PERIOD_S + _EPS) + 1
+            self._next_state_s += k * STATE_PERIOD_S
+        out, self._pending = self._pending, []
+        return out
+
+    def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
+        """One datagram received at ``now_s`` from ``peer``; return what to send right away."""
+        self._advance(now_s)
+        raw = text.strip().strip("\x00").strip()
+        rec = CommandRecord(
+            index=len(self.record.commands),
+            time_s=now_s,
+            text=raw,
+            peer=peer,
+            kind="ignored",
+            pose_before=self.pose,
+        )
+        self.record.commands.append(rec)
+        if not self.sdk_mode:
+            if raw.lower() == "command":
+                self.sdk_mode = True
+                self._next_state_s = min(self._next_state_s, now_s)
+                rec.kind = CommandKind.ENTER.value
+                self._enter(peer)
+                self._reply(rec, peer, "ok", now_s)
+            out, self._pending = self._pending, []
+            return out
+        self._last_activity_s = now_s
+        try:
+            cmd = parse_command(raw)
+        except SdkSyntaxError as exc:
+            rec.kind = "invalid"
+            self._reply(rec, peer, exc.reply, now_s)
+        else:
+            rec.kind = cmd.kind.value
+            self._dispatch(cmd, rec, peer, now_s)
+        out, self._pending = self._pending, []
+        return out
+
+    # ----------------------------------------------------------------- dispatch
+    def _reply(self, rec: CommandRecord | None, peer: Peer | None, text: str, t: float) -> None:
+        if rec is not None:
+            rec.reply = text
+            rec.reply_s = t
+        if peer is not None:
+            index = rec.index if rec is not None else None
+            self._pending.append(Send(SendKind.REPLY, text, peer, t, index))
+
+    def _enter(self, peer: Peer | None) -> None:
+        if peer is not None:
+            self.state_to = (peer[0], self.state_port)
+
+    def _dispatch(self, cmd: SdkCommand, rec: CommandRecord, peer: Peer | None, t: float) -> None:
+        kind = cmd.kind
+        if kind is CommandKind.ENTER:
+            self._enter(peer)
+            self._reply(rec, peer, "ok", t)
+        elif kind is CommandKind.READ:
+            self._reply(rec, peer, self._read(cmd.word), t)
+        elif kind is CommandKind.EXT:
+            self._reply(rec, peer, self._ext(cmd), t)
+        elif kind is CommandKind.NO_REPLY:
+            self._no_reply(cmd, t)
+        elif kind is CommandKind.STOP:
+            self._stop(rec, peer, t)
+        elif kind is CommandKind.LAND:
+            self._land(rec, peer, t)
+        elif kind is CommandKind.MOTION:
+            self._motion(cmd, rec, peer, t)
+        else:
+            self._reply(rec, peer, self._set(cmd, t), t)
+
+    def _read(self, word: str) -> str:
+        v = self._state_values()
+        if word == "speed?":
+            return f"{self.speed_cm_s:.1f}"
+        if word == "battery?":
+            return str(v.bat)
+        if word == "time?":
+            return f"{v.time}s"
+        if word == "wifi?":
+            return str(self.wifi_snr)
+        if word == "sdk?":
+            return "30" if self.hardware == "RMTT" else "20"
+        if word == "sn?":
+            return self.serial
+        if word == "hardware?":
+            return self.hardware
+        if word == "height?":
+            return f"{round(self.height_m * 10)}dm"
+        if word == "temp?":
+            return f"{v.templ}~{v.temph}C"
+        if word == "attitude?":
+            return f"pitch:{v.pitch};roll:{v.roll};yaw:{v.yaw};"
+        if word == "baro?":
+            return f"{v.baro:.2f}"
+        if word == "acceleration?":
+            return f"agx:{v.agx:.2f};agy:{v.agy:.2f};agz:{v.agz:.2f};"
+        if word == "tof?":
+            return f"{v.tof * 10}mm"
+        if word == "ssid?":
+            return f"{self.hardware}-{self.serial[-6:]}"
+        if word == "wifiversion?":
+            return "1.0.0.18"
+        return "ok"  # ap?: not in station mode as far as the open-source controller knows
+
+    def _ext(self, cmd: SdkCommand) -> str:
+        if self.hardware != "RMTT":
+            return f"unknown command: {cmd.text}"
+        args = [str(a) for a in cmd.args]
+        sub = args[0].lower()
+        if sub == "led":
+            rgb = _led_colour(args[1:])
+            if rgb is None:
+                return "unknow command: led"
+            self.lamp_rgb = rgb
+            return "led ok"
+        if sub == "mled":
+            return "matrix ok" if len(args) >= 2 else "unknow command: mled"
+        if sub == "tof?":
+            return f"tof {round(self.height_m * 1000) if self.flying else 8192}"
+        if sub == "version?":
+            return "esp32v1.0.0.23"
+        return f"unknow command: {args[0]}"
+
+    def _set(self, cmd: SdkCommand, t: float) -> str:
+        word = cmd.word
+        if word == "speed":
+            self.speed_cm_s = float(cmd.args[0])  # type: ignore[arg-type]
+            return "ok"
+        if word in ("ap", "wifi"):
+            if self.flying:
+                return "error"
+            self._reboot_at = t + REBOOT_DELAY_S
+            return AP_REPLY
+        if word == "port":
+            self.state_port = int(cmd.args[0])
+            if self.state_to is not None:
+                self.state_to = (self.state_to[0], self.state_port)
+            return "ok"
+        if word in ("motoron", "motoroff"):
+            return "error" if self.flying else "ok"
+        if word == "mdirection":
+            return _choice(cmd.args[0], ("0", "1", "2"))
+        if word == "setfps":
+            return _choice(cmd.args[0], ("high", "middle", "low"))
+        if word == "setresolution":
+            return _choice(cmd.args[0], ("high", "low"))
+        if word == "setbitrate":
+            return _choice(cmd.args[0], ("0", "1", "2", "3", "4", "5"))
+        if word == "downvision":
+            return _choice(cmd.args[0], ("0", "1"))
+        return "ok"  # streamon/off, mon/moff, keepalive, multiwifi, wifisetchannel
+
+    def _no_reply(self, cmd: SdkCommand, t: float) -> None:
+        if cmd.word == "rc":
+            if self.phase is Phase.HOVERING:
+                a, b, c, d = (float(v) / 100.0 for v in cmd.args)  # type: ignore[arg-type]
+                rc = (a * RC_FULL_SPEED_MPS, b * RC_FULL_SPEED_MPS, c * RC_FULL_CLIMB_MPS,
+                      d * RC_FULL_YAW_DEG_S)  # fmt: skip
+                self._rc = None if not any(rc) else rc
+        elif cmd.word == "emergency":
+            self._motors_stop(t)
+        elif cmd.word == "reboot":
+            self._reboot(t)
+
+    def _stop(self, rec: CommandRecord, peer: Peer | None, t: float) -> None:
+        if self.phase is Phase.AUTO_LANDING:
+            self._reply(rec, peer, "error Auto Land", t)
+            return
+        if self.phase is Phase.MOVING and self._seg is not None:
+            self._end_segment(t, completed=False, answer=None)
+            self.phase = Phase.HOVERING
+        self._rc = None
+        self._reply(rec, peer, "ok", t)
+
+    def _land(self, rec: CommandRecord, peer: Peer | None, t: float) -> None:
+        phase = self.phase
+        if phase is Phase.LANDED:
+            self._reply(rec, peer, "error Motor stop", t)
+        elif phase is Phase.AUTO_LANDING:
+            self._reply(rec, peer, "error Auto Land", t)
+        elif phase is Phase.TAKING_OFF:
+            self._reply(rec, peer, "error Not joystick", t)
+        elif phase is Phase.LANDING and self._seg is not None:
+            self._seg.replies.append((rec.index, peer, "ok"))
+        else:
+            if phase is Phase.MOVING:
+                self._end_segment(t, completed=False, answer="error Auto Land")
+            rec.executed = True
+            self._start_landing(t, Phase.LANDING, rec, peer)
+
+    def _motion(self, cmd: SdkCommand, rec: CommandRecord, peer: Peer | None, t: float) -> None:
+        phase = self.phase
+        if phase is Phase.AUTO_LANDING:
+            self._reply(rec, peer, "error Auto Land", t)
+            return
+        if phase in (Phase.MOVING, Phase.TAKING_OFF, Phase.LANDING):
+            self._reply(rec, peer, "error Not joystick", t)
+            return
+        word = cmd.word
+        is_takeoff = word in ("takeoff", "throwfly")
+        if phase is Phase.LANDED and not is_takeoff:
+            self._reply(rec, peer, "error Motor stop", t)
+            return
+        if is_takeoff and phase is not Phase.LANDED:
+            self._reply(rec, peer, "error", t)
+            return
+        if is_takeoff and self.battery_pct < self.critical_pct:
+            self._reply(rec, peer, "error", t)
+            return
+        if word == "jump" or (word in ("go", "curve") and isinstance(cmd.args[-1], str)):
+            self._reply(rec, peer, "error No valid marker", t)
+            return
+        if word == "flip" and self.battery_pct < FLIP_MIN_BATTERY_PCT:
+            self._reply(rec, peer, "error", t)
+            return
+        self.motions_seen += 1
+        if self.imu_error_on_motion == self.motions_seen:
+            self._reply(rec, peer, "error No valid imu", t)
+            return
+        target = self._target(cmd)
+        if target is None:  # curve radius outside 0.5..10 m
+            self._reply(rec, peer, "error", t)
+            return
+        p1, travel_s, settle_s = target
+        self._rc = None
+        p0 = (self.x_m, self.y_m, self.height_m, self._yaw)
+        rec.executed = True
+        self._seg = _Segment(
+            name=word,
+            t0=t,
+            t_arrive=t + travel_s,
+            t_end=t + travel_s + settle_s,
+            p0=p0,
+            p1=p1,
+            then=Phase.HOVERING,
+            replies=[(rec.index, peer, "ok")],
+            record_index=rec.index,
+        )
+        self.phase = Phase.TAKING_OFF if is_takeoff else Phase.MOVING
+        if is_takeoff:
+            self.auto_land_reason = None
+
+    def _target(
+        self, cmd: SdkCommand
+    ) -> tuple[tuple[float, float, float, float], float, float] | None:
+        """Where a motion ends (x, y, h, unwrapped yaw), its travel time and settle time."""
+        x, y, h, yaw = self.x_m, self.y_m, self.height_m, self._yaw
+        word = cmd.word
+        speed_mps = self.speed_cm_s / 100.0
+        if word in ("takeoff", "throwfly"):
+            return (x, y, TAKEOFF_HEIGHT_M, yaw), TAKEOFF_DURATION_S, 0.0
+        if word in ("cw", "ccw"):
+            deg = float(cmd.args[0])  # type: ignore[arg-type]
+            yaw1 = yaw + (deg if word == "cw" else -deg)
+            return (x, y, h, yaw1), deg / ROTATE_RATE_DEG_S, MOVE_SETTLE_S
+        if word == "flip":
+            return (x, y, h, yaw), FLIP_DURATION_S, 0.0
+        if word in ("up", "down"):
+            d = float(cmd.args[0]) / 100.0  # type: ignore[arg-type]
+            h1 = h + d if word == "up" else max(MIN_HEIGHT_M, h - d)
+            return (x, y, h1, yaw), abs(h1 - h) / speed_mps, MOVE_SETTLE_S
+        if word in ("forward", "back", "left", "right"):
+            d = float(cmd.args[0]) / 100.0  # type: ignore[arg-type]
+            fwd = {"forward": d, "back": -d}.get(word, 0.0)
+            left = {"left": d, "right": -d}.get(word, 0.0)
+            de, dn = body_to_world_m(fwd, left, self.yaw_deg)
+            return (x + de, y + dn, h, yaw), d / speed_mps, MOVE_SETTLE_S
+        if word == "go":
+            gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])  # type: ignore[arg-type]
+            de, dn = body_to_world_m(gx, gy, self.yaw_deg)
+            h1 = max(MIN_HEIGHT_M, h + gz)
+            dist = math.sqrt(de * de + dn * dn + (h1 - h) ** 2)
+            return (x + de, y + dn, h1, yaw), dist / gs, MOVE_SETTLE_S
+        if word == "curve":
+            c = [float(v) / 100.0 for v in cmd.args[:7]]  # type: ignore[arg-type]
+            arc = _arc_length_m((c[0], c[1], c[2]), (c[3], c[4], c[5]))
+            if arc is None:
+                return None
+            de, dn = body_to_world_m(c[3], c[4], self.yaw_deg)
+            h1 = max(MIN_HEIGHT_M, h + c[5])
+            return (x + de, y + dn, h1, yaw), arc / c[6], MOVE_SETTLE_S
+        raise AssertionError(f"unhandled motion {word!r}")  # parse_command's motions are all above
+
+    # ----------------------------------------------------------------- phase changes
+    def _start_landing(
+        self, t: float, phase: Phase, rec: CommandRecord | None, peer: Peer | None
+    ) -> None:
+        h = self.height_m
+        duration = max(LAND_DURATION_S, 2.0 + h / LAND_RATE_MPS)
+        replies: list[tuple[int | None, Peer | None, str]] = []
+        if rec is not None:
+            replies.append((rec.index, peer, "ok"))
+        self._rc = None
+        self._seg = _Segment(
+            name="land" if phase is Phase.LANDING else "auto_land",
+            t0=t,
+            t_arrive=t + duration,
+            t_end=t + duration,
+            p0=(self.x_m, self.y_m, h, self._yaw),
+            p1=(self.x_m, self.y_m, 0.0, self._yaw),
+            then=Phase.LANDED,
+            replies=replies,
+            record_index=rec.index if rec is not None else None,
+        )
+        self.phase = phase
+
+    def _end_segment(self, t: float, *, completed: bool, answer: str | None) -> None:
+        """Finish the running segment at ``t``: answer its commands, enter its next phase."""
+        seg = self._seg
+        assert seg is not None
+        self._seg = None
+        if seg.record_index is not None:
+            rec = self.record.commands[seg.record_index]
+            rec.completed = completed
+            rec.pose_after = self.pose
+        for index, peer, text in seg.replies:
+            reply = text if completed else answer
+            if reply is None:
+                continue
+            rec = self.record.commands[index] if index is not None else None
+            self._reply(rec, peer, reply, t)
+        self.velocity_mps = (0.0, 0.0, 0.0)
+        if completed:
+            self.phase = seg.then
+            if seg.then is Phase.LANDED:
+                self.height_m = 0.0
+            else:
+                self._last_activity_s = max(self._last_activity_s, t)
+
+    def _motors_stop(self, t: float) -> None:
+        if self._seg is not None:
+            self._end_segment(t, completed=False, answer=None)
+        self._rc = None
+        self.height_m = 0.0
+        self.velocity_mps = (0.0, 0.0, 0.0)
+        self.phase = Phase.LANDED
+
+    def _reboot(self, t: float) -> None:
+        self._motors_stop(t)
+        self._reboot_at = None
+        self.sdk_mode = False
+        self.state_to = None
+        self.state_port = self.default_state_port
+        self.motor_time_s = 0.0
+        self.speed_cm_s = float(DEFAULT_SPEED_CM_S)
+        self.lamp_rgb = (0, 0, 0)
+
+    def _auto_land(self, t: float, reason: str) -> None:
+        if self.phase in (Phase.LANDED, Phase.LANDING, Phase.AUTO_LANDING):
+            return
+        if self._seg is not None:  # a move or takeoff cut short answers the cause
+            self._end_segment(t, completed=False, answer="error Auto Land")
+        self.auto_land_reason = reason
+        self._start_landing(t, Phase.AUTO_LANDING, None, None)
+
+    # ----------------------------------------------------------------- integration
+    def _power_w(self, ve: float, vn: float, vu: float) -> float:
+        lamp = self.energy.lamp_w if self.lamp_on else 0.0
+        if self.phase is Phase.LANDED:
+            return self.energy.avionics_w * self.power_factor + lamp
+        horizontal = math.hypot(ve, vn)
+        return self.energy.flight_power_w(horizontal, vu, False) * self.power_factor + lamp
+
+    def _velocity(self, t: float) -> tuple[float, float, float, float]:
+        """World velocity (east, north, up m/s; yaw °/s) holding on the piece starting at t."""
+        if self._seg is not None:
+            return self._seg.velocity_at(t)
+        if self._rc is not None and self.phase is Phase.HOVERING:
+            right, fwd, up, yaw_rate = self._rc
+            de, dn = body_to_world_m(fwd, -right, _wrap_deg(self._yaw))
+            return (de, dn, up, yaw_rate)
+        return (0.0, 0.0, 0.0, 0.0)
+
+    def _advance(self, now_s: float) -> None:
+        """Integrate from the last advance to ``now_s``, boundary by boundary."""
+        guard = 0
+        while self._t < now_s - _EPS:
+            guard += 1
+            if guard > 10_000:  # a boundary that never moves time on would be a bug
+                raise RuntimeError("SimTello._advance made no progress")
+            t0 = self._t
+            ve, vn, vu, vyaw = self._velocity(t0)
+            power = self._power_w(ve, vn, vu)
+            t1 = now_s
+            seg = self._seg
+            if seg is not None:
+                t1 = min(t1, seg.t_arrive if seg.t_arrive > t0 + _EPS else seg.t_end)
+            if self.phase is Phase.HOVERING:
+                t1 = min(t1, self._last_activity_s + AUTO_LAND_SILENCE_S)
+            if self._reboot_at is not None:
+                t1 = min(t1, self._reboot_at)
+            pct = self.battery_pct
+            pct_per_s = 100.0 * power / self.capacity_j
+            if self.flying and self.phase is not Phase.AUTO_LANDING and pct > self.critical_pct:
+                t1 = min(t1, t0 + (pct - self.critical_pct) / pct_per_s)
+            if pct > 0:
+                t1 = min(t1, t0 + pct / pct_per_s)
+            t1 = max(t1, t0)
+            dt = t1 - t0
+            self.energy_used_j += power * dt
+            if self.flying:
+                self.motor_time_s += dt
+            if seg is not None:
+                self.x_m, self.y_m, self.height_m, self._yaw = seg.pose_at(t1)
+            elif self._rc is not None and self.phase is Phase.HOVERING:
+                self._integrate_rc(dt)
+            self.velocity_mps = (ve, vn, vu)
+            self._t = t1
+            self._boundaries(t1)
+
+    def _integrate_rc(self, dt: float) -> None:
+        assert self._rc is not None
+        right, fwd, up, yaw_rate = self._rc
+        psi0 = math.radians(self._yaw)
+        w = math.radians(yaw_rate)
+        if abs(w) < 1e-12:
+            de, dn = body_to_world_m(fwd * dt, -right * dt, self._yaw)
+        else:
+            psi1 = psi0 + w * dt
+            # ∫ body→world(fwd, left=-right) over a heading turning at w, in closed form.
+            s = (math.cos(psi0) - math.cos(psi1)) / w  # ∫ sin ψ
+            c = (math.sin(psi1) - math.sin(psi0)) / w  # ∫ cos ψ
+            left = -right
+            de = fwd * s - left * c
+            dn = fwd * c + left * s
+        self.x_m += de
+        self.y_m += dn
+        self.height_m = max(MIN_HEIGHT_M, self.height_m + up * dt)
+        self._yaw += yaw_rate * dt
+
+    def _boundaries(self, t: float) -> None:
+        seg = self._seg
+        if seg is not None and t >= seg.t_end - _EPS:
+            self._end_segment(t, completed=True, answer=None)
+        if self.phase is Phase.HOVERING and t >= self._last_activity_s + AUTO_LAND_SILENCE_S - _EPS:
+            self._auto_land(t, "watchdog")
+        pct = self.battery_pct
+        if self.flying and pct <= self.critical_pct + _EPS:
+            self._auto_land(t, "battery")
+        if pct <= _EPS and self.flying:
+            self._motors_stop(t)
+        if self._reboot_at is not None and t >= self._reboot_at - _EPS:
+            self._reboot(t)
+
+    # ----------------------------------------------------------------- state
+    def _state_values(self) -> StateValues:
+        ve, vn, vu = self.velocity_mps
+        h_cm = round(self.height_m * 100)
+        templ = 40 + min(45, int(self.motor_time_s / 20))
+        return StateValues(
+            pitch=0,
+            roll=0,
+            yaw=round(self.yaw_deg),
+            vgx=round(ve * 10),
+            vgy=round(vn * 10),
+            vgz=round(vu * 10),
+            templ=templ,
+            temph=templ + 3,
+            tof=max(10, h_cm),
+            h=h_cm,
+            bat=round(self.battery_pct),
+            baro=self.baro_base_m + self.height_m,
+            time=int(self.motor_time_s),
+            agx=0.0,
+            agy=0.0,
+            agz=-1000.0,
+        )
+
+    def state_text(self) -> str:
+        """The state packet for the model as it is now."""
+        return format_state(self._state_values())
+
+    def _sample(self, t: float) -> None:
+        self.trace.append(
+            TraceSample(
+                t,
+                self.x_m,
+                self.y_m,
+                self.height_m,
+                self.yaw_deg,
+                self.battery_pct,
+                self.flying,
+                self.lamp_on,
+            )  # fmt: skip
+        )
+        if self.sdk_mode and self.state_to is not None:
+            self._pending.append(Send(SendKind.STATE, self.state_text(), self.state_to, t))
+
+
+def _choice(value: object, allowed: tuple[str, ...]) -> str:
+    return "ok" if str(value) in allowed else "error"
+
+
+def _led_colour(args: list[str]) -> tuple[int, int, int] | None:
+    """The colour an ``EXT led`` form shows (blink: its first colour), or None if malformed."""
+    try:
+        if len(args) == 3:
+            rgb = [int(a) for a in args]
+        elif len(args) == 5 and args[0] == "br":
+            if not 0.1 <= float(args[1]) <= 2.5:
+                return None
+            rgb = [int(a) for a in args[2:]]
+        elif len(args) == 9 and args[0] == "bl":
+            if not 0.1 <= float(args[1]) <= 10.0:
+                return None
+            rgb = [int(a) for a in args[2:5]]
+            if not all(0 <= int(a) <= 255 for a in args[5:]):
+                return None
+        else:
+            return None
+    except ValueError:
+        return None
+    if not all(0 <= v <= 255 for v in rgb):
+        return None
+    return (rgb[0], rgb[1], rgb[2])
+
+
+def _arc_length_m(p1: tuple[float, float, float], p2: tuple[float, float, float]) -> float | None:
+    """Length of the circular arc from the origin through p1 to p2; None if the radius is
+    outside the SDK's 0.5..10 m (or the points are collinear)."""
+    a = (0.0, 0.0, 0.0)
+    ab = [p1[i] - a[i] for i in range(3)]
+    ac = [p2[i] - a[i] for i in range(3)]
+    cross = (
+        ab[1] * ac[2] - ab[2] * ac[1],
+        ab[2] * ac[0] - ab[0] * ac[2],
+        ab[0] * ac[1] - ab[1] * ac[0],
+    )
+    cross2 = sum(v * v for v in cross)
+    if cross2 < 1e-12:
+        return None
+    la = math.dist(p1, p2)
+    lb = math.dist(a, p2)
+    lc = math.dist(a, p1)
+    radius = la * lb * lc / (2.0 * math.sqrt(cross2))
+    if not 0.5 <= radius <= 10.0:
+        return None
+    # Central angles of the two chords, summed (the arc passes through p1).
+    ang1 = 2.0 * math.asin(min(1.0, lc / (2.0 * radius)))
+    ang2 = 2.0 * math.asin(min(1.0, la / (2.0 * radius)))
+    return radius * (ang1 + ang2)
