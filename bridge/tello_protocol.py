@@ -283,8 +283,8 @@ class MatcherConfig:
     takeoff_timeout_s: float = 20.0  # at least; DJI/djitellopy use 20
     land_timeout_s: float = 20.0  # the SITL lands at 0.5 m/s after 2 s: 12 s from 5 m
     motion_margin_s: float = 5.0  # added to 1.5 x the modelled duration
-    max_attempts: int = 3  # sends of an idempotent command
-    max_motion_attempts: int = 2  # sends of a motion the state showed never ran
+    max_attempts: int = 5  # sends of an idempotent command (10 % loss each way: 2e-4 fail)
+    max_motion_attempts: int = 5  # sends of a motion the state showed never ran
     keepalive_interval_s: float = 7.0  # well under the 15 s auto-land, room for two retries
     verify_settle_s: float = 0.6  # stillness that ends VERIFYING early
     verify_timeout_s: float = 4.0
