@@ -243,6 +243,8 @@ class SimTello:
         self._rc: tuple[float, float, float, float] | None = None  # right, fwd, up m/s; yaw °/s
         self._last_activity_s = now_s
         self._reboot_at: float | None = None
+        self._state_t0 = now_s
+        self._state_k = 0
         self._next_state_s = now_s
         self._pending: list[Send] = []
 
@@ -285,9 +287,10 @@ class SimTello:
         self._advance(now_s)
         if now_s >= self._next_state_s - _EPS:
             self._sample(now_s)
-            # Stay on the grid; after a stall send one packet, not a burst.
-            k = math.floor((now_s - self._next_state_s) / STATE_PERIOD_S + _EPS) + 1
-            self._next_state_s += k * STATE_PERIOD_S
+            # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
+            # not a burst.
+            self._state_k = math.floor((now_s - self._state_t0) / STATE_PERIOD_S + _EPS) + 1
+            self._next_state_s = self._state_t0 + self._state_k * STATE_PERIOD_S
         out, self._pending = self._pending, []
         return out
 
@@ -790,7 +793,7 @@ def _led_colour(args: list[str]) -> tuple[int, int, int] | None:
             if not 0.1 <= float(args[1]) <= 2.5:
                 return None
             rgb = [int(a) for a in args[2:]]
-        elif len(args) == 9 and args[0] == "bl":
+        elif len(args) == 8 and args[0] == "bl":
             if not 0.1 <= float(args[1]) <= 10.0:
                 return None
             rgb = [int(a) for a in args[2:5]]
