@@ -145,6 +145,23 @@ class RawItem:
     autocontinue: int = 1
 
 
+_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+
+def wire_position(item: Any) -> tuple[int, int, int, float]:
+    """(frame, x, y, z) of an item as MISSION_ITEM_INT carries them.
+
+    Takes either wire fields (``x``/``y`` integers) or ``planner.mission.MissionItem``'s
+    ``x_lat``/``y_lon`` in degrees (and ``z_alt``): global frames are scaled to degE7, local
+    frames to metres × 1e4, as the MAVLink spec encodes them.
+    """
+    frame = int(item.frame)
+    if hasattr(item, "x_lat"):
+        scale = 1e7 if frame in _GLOBAL_FRAMES else 1e4
+        return frame, round(item.x_lat * scale), round(item.y_lon * scale), float(item.z_alt)
+    return frame, int(item.x), int(item.y), float(item.z)
+
+
 class UploadState(enum.Enum):
     IDLE = "idle"
     AWAIT_REQUEST = "await_request"  # COUNT sent, no request yet
@@ -299,11 +316,12 @@ class MissionUpload:
 
     def _item_msg(self, seq: int) -> Any:
         item = self._items[seq]
+        frame, x, y, z = wire_position(item)
         return mavlink.MAVLink_mission_item_int_message(
             self.target_system,
             self.target_component,
             seq,
-            int(item.frame),
+            frame,
             int(item.command),
             1 if seq == 0 else 0,
             int(getattr(item, "autocontinue", 1)),
@@ -311,9 +329,9 @@ class MissionUpload:
             float(item.param2),
             float(item.param3),
             float(item.param4),
-            int(item.x),
-            int(item.y),
-            float(item.z),
+            x,
+            y,
+            z,
             self.mission_type,
         )
 

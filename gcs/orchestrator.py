@@ -1,0 +1,720 @@
+"""The run: fly a lighting plan over MAVLink and keep every station lit, live.
+
+Theory of operation
+-------------------
+The plan (``planner.plan``) says which station needs light from when to when and lists the
+sorties (*duties*) that keep it lit, each with a takeoff time. The plan is a forecast; the
+run acts on what the vehicles report. :class:`Dispatcher` is the decision core (sans-I/O): it
+is fed the run time and the telemetry of every vehicle and returns actions; the
+:class:`Orchestrator` edge carries them out over a :class:`~gcs.mavlink_gcs.GcsLink`
+(upload the duty's mission — ``planner.mission.mission_items`` — arm, MISSION_START; RTL) and
+logs every decision to the event log.
+
+Duty states::
+
+    PENDING ──launch──► LAUNCHED ──airborne──► OUTBOUND ──on station──► ON_STATION
+       │                    │                      │                        │
+       │ (no vehicle: wait) └──────── lost ────────┴────────── lost ────────┴─► LOST
+       └─► SKIPPED (run over)            RETURNING ◄─ home ordered / left ──┘
+                                              └──────── on ground ─────────────► DONE
+
+Rules, applied every tick:
+
+1. **Launch** a PENDING duty at its launch time on a free vehicle (landed, not lost, not on
+   another duty) whose *measured* battery covers the flight out, the lighting until the duty's
+   off time and the flight home plus the reserve; the planned vehicle is preferred. Its
+   mission lights until the duty's absolute off time (so a relief launched early lights
+   longer, not earlier). No vehicle with enough battery: the one with the most, lighting what
+   it can (rule 2 then brings its relief early); none free at all: retry next tick.
+2. **Measured battery forecast.** For an airborne duty, the battery drop so far is compared
+   with the model's forecast for the same phases; the ratio ``k`` (the drone's real
+   consumption and capacity against the model's) scales the rest of the forecast. The time
+   the drone must leave (battery = home leg × k + reserve + margin) is ``must_leave``. If that
+   is before the duty's off time, the duty's off time moves up to it and the station's next
+   duty launches early enough to be on station ``handover_s`` before it; if the station has
+   no next duty, an extra duty is created. At ``must_leave`` the drone is ordered home.
+3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or the vehicle's critical state with a
+   link-lost text): its duty is LOST, the vehicle is never used again, and a replacement duty
+   for the rest of the lost one's service launches now on the free fleet.
+4. **End**: when every duty is DONE/LOST/SKIPPED; or on :meth:`Orchestrator.stop` (Ctrl-C,
+   SIGTERM) every airborne vehicle is ordered home and the run waits for them to land.
+
+Times inside the dispatcher are run seconds (0 = the run's first takeoff slot), the plan's
+time base.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.mavlink_gcs import (
+    GcsLink,
+    VehicleTelemetry,
+    arm_command,
+    mavlink,
+    mission_start_command,
+    rtl_command,
+)
+from planner.errors import SkylampError
+from planner.relief import Sortie
+
+__all__ = [
+    "Action",
+    "Dispatcher",
+    "Duty",
+    "DutyState",
+    "Launch",
+    "Orchestrator",
+    "RunError",
+    "RunResult",
+    "SendHome",
+]
+
+
+class RunError(SkylampError):
+    """A run that cannot start (too few vehicles, a link that does not answer, a bad plan)."""
+
+
+class DutyState(enum.Enum):
+    PENDING = "pending"
+    LAUNCHED = "launched"
+    OUTBOUND = "outbound"
+    ON_STATION = "on_station"
+    RETURNING = "returning"
+    DONE = "done"
+    LOST = "lost"
+    SKIPPED = "skipped"
+
+
+_ACTIVE = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION, DutyState.RETURNING)
+_AIRBORNE_LIGHTING = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION)
+_FINAL = (DutyState.DONE, DutyState.LOST, DutyState.SKIPPED)
+
+
+@dataclass
+class Duty:
+    """One sortie to one station, as the run flies it."""
+
+    id: str
+    station_id: str
+    planned_uav: int | None  # the plan's drone number (None for a duty the run added)
+    launch_at_s: float
+    off_at_s: float  # when the light duty ends (run seconds)
+    reason: str = "plan"
+    state: DutyState = DutyState.PENDING
+    vehicle: int | None = None
+    launched_at_s: float | None = None
+    on_station_at_s: float | None = None
+    left_at_s: float | None = None
+    landed_at_s: float | None = None
+    battery_start_pct: float | None = None
+    battery_end_pct: float | None = None
+    home_ordered: bool = False
+    k: float = 1.0
+    must_leave_s: float | None = None
+    light_s: float = 0.0  # lighting time in the uploaded mission
+    was_airborne: bool = False
+
+
+@dataclass(frozen=True)
+class StationGeom:
+    """What the dispatcher needs of a station: where, how high, when, and its flight costs."""
+
+    id: str
+    x_m: float
+    y_m: float
+    altitude_m: float
+    light_from_s: float
+    light_until_s: float
+    reach_s: float  # takeoff → on station
+    home_s: float  # off station → landed
+    outbound_j: float
+    inbound_j: float
+    light_w: float
+    outbound_phases: tuple[tuple[float, float], ...]  # (duration_s, energy_j) per phase
+
+
+@dataclass(frozen=True)
+class Launch:
+    duty: Duty
+    vehicle: int
+    light_s: float
+
+
+@dataclass(frozen=True)
+class SendHome:
+    duty: Duty
+    vehicle: int
+    why: str
+
+
+Action = Launch | SendHome
+
+
+@dataclass(frozen=True)
+class DispatchConfig:
+    battery_j: float
+    reserve_pct: float
+    handover_s: float
+    margin_pct: float = 3.0
+    lost_after_s: float = 5.0
+    on_station_tolerance_m: float = 0.35
+    min_light_s: float = 5.0  # a launch that could light less than this is not worth it
+    base_xy_m: tuple[float, float] = (0.0, 0.0)
+
+
+Note = Callable[..., None]
+
+
+class Dispatcher:
+    """The run's decisions (sans-I/O): ``tick(now, vehicles)`` → actions to carry out."""
+
+    def __init__(
+        self,
+        stations: Sequence[StationGeom],
+        duties: Sequence[Duty],
+        vehicles: Sequence[int],
+        config: DispatchConfig,
+        *,
+        note: Note | None = None,
+    ) -> None:
+        self.stations = {s.id: s for s in stations}
+        self.duties: list[Duty] = list(duties)
+        self.vehicles = list(vehicles)
+        self.config = config
+        self.lost: set[int] = set()
+        self._note = note or (lambda *a, **k: None)
+        self._pct_per_j = 100.0 / config.battery_j
+        self._waiting_noted: set[str] = set()
+        self._extra = 0
+        self.stopping = False
+
+    # -- public
+
+    @property
+    def finished(self) -> bool:
+        return all(d.state in _FINAL for d in self.duties)
+
+    def busy_vehicles(self) -> set[int]:
+        return {d.vehicle for d in self.duties if d.state in _ACTIVE and d.vehicle is not None}
+
+    def airborne_duties(self) -> list[Duty]:
+        return [d for d in self.duties if d.state in _ACTIVE]
+
+    def stop(self, now_s: float) -> list[Action]:
+        """Ctrl-C / end: no more launches; every airborne vehicle is sent home."""
+        self.stopping = True
+        out: list[Action] = []
+        for d in self.duties:
+            if d.state is DutyState.PENDING:
+                d.state = DutyState.SKIPPED
+            elif d.state in _AIRBORNE_LIGHTING and d.vehicle is not None and not d.home_ordered:
+                d.home_ordered = True
+                d.off_at_s = min(d.off_at_s, now_s)
+                out.append(SendHome(d, d.vehicle, "stop"))
+        return out
+
+    def tick(
+        self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> list[Action]:
+        """One decision round. ``tel_now_s`` is the clock value the telemetry is stamped in."""
+        out: list[Action] = []
+        for d in self.duties:
+            if d.state in _ACTIVE and d.vehicle is not None:
+                out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
+        if not self.stopping:
+            for d in sorted(self.duties, key=lambda x: x.launch_at_s):
+                if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
+                    act = self._launch(d, now_s, vehicles, tel_now_s)
+                    if act is not None:
+                        out.append(act)
+        return out
+
+    # -- rule 3 and state tracking
+
+    def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
+        if v is None:
+            return True
+        if v.heartbeat_age_s(tel_now_s) > self.config.lost_after_s:
+            return True
+        text = (v.last_text or "").lower()
+        return v.critical and "lost" in text and "link" in text
+
+    def _follow(
+        self, d: Duty, now_s: float, v: VehicleTelemetry | None, tel_now_s: float
+    ) -> list[Action]:
+        assert d.vehicle is not None
+        st = self.stations[d.station_id]
+        if self._vehicle_lost(v, tel_now_s):
+            prev = d.state
+            d.state = DutyState.LOST
+            self.lost.add(d.vehicle)
+            self._note("vehicle_lost", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       state=prev.value)  # fmt: skip
+            if prev in _AIRBORNE_LIGHTING and not self.stopping and d.off_at_s > now_s:
+                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (vehicle lost)")
+            return []
+        assert v is not None
+        in_air = v.landed_state in ("in_air", "takeoff", "landing") or v.armed
+        if in_air:
+            d.was_airborne = True
+        if d.state is DutyState.LAUNCHED and d.was_airborne:
+            d.state = DutyState.OUTBOUND
+        if d.state is DutyState.OUTBOUND and self._on_station(st, v):
+            d.state = DutyState.ON_STATION
+            d.on_station_at_s = now_s
+            self._note("on_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       battery_pct=v.battery_pct)  # fmt: skip
+        if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
+            d.state = DutyState.RETURNING
+            d.left_at_s = now_s
+            self._note("left_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       battery_pct=v.battery_pct)  # fmt: skip
+        if d.was_airborne and not in_air and v.landed_state == "on_ground":
+            d.state = DutyState.DONE
+            d.landed_at_s = now_s
+            d.battery_end_pct = v.battery_pct
+            self._note("landed", duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct)
+            return []
+        if d.state in _AIRBORNE_LIGHTING and d.was_airborne:
+            return self._forecast(d, st, now_s, v)
+        return []
+
+    def _on_station(self, st: StationGeom, v: VehicleTelemetry, slack: float = 1.0) -> bool:
+        if v.east_m is None or v.north_m is None or v.up_m is None:
+            return False
+        bx, by = self.config.base_xy_m
+        tol = self.config.on_station_tolerance_m * slack
+        return (
+            math.hypot(v.east_m + bx - st.x_m, v.north_m + by - st.y_m) <= tol
+            and abs(v.up_m - st.altitude_m) <= tol
+        )
+
+    # -- rule 2
+
+    def _expected_drain_pct(self, st: StationGeom, flown_s: float) -> float:
+        """The model's battery drop (%) after ``flown_s`` of this duty's flight profile."""
+        energy = 0.0
+        left = flown_s
+        for dur, e in st.outbound_phases:
+            if left <= 0:
+                break
+            frac = min(1.0, left / dur) if dur > 0 else 1.0
+            energy += e * frac
+            left -= dur
+        if left > 0:
+            energy += st.light_w * left
+        return energy * self._pct_per_j
+
+    def _forecast(
+        self, d: Duty, st: StationGeom, now_s: float, v: VehicleTelemetry
+    ) -> list[Action]:
+        if v.battery_pct is None or d.battery_start_pct is None or d.launched_at_s is None:
+            return []
+        cfg = self.config
+        flown = now_s - d.launched_at_s
+        expected = self._expected_drain_pct(st, flown)
+        measured = d.battery_start_pct - v.battery_pct
+        # The battery reads whole percent: trust the ratio once the drop is several percent.
+        if expected >= 4.0:
+            d.k = min(2.5, max(0.6, (measured + 0.5) / expected))
+        k = d.k
+        rate = k * st.light_w * self._pct_per_j  # % per second on station
+        outbound_left = max(0.0, st.reach_s - flown)
+        # Battery when the drone is (or will be) on station, then lighting down to threshold.
+        out_left_pct = k * (self._expected_drain_pct(st, st.reach_s) - self._expected_drain_pct(
+            st, min(flown, st.reach_s)))  # fmt: skip
+        at_station_pct = v.battery_pct - out_left_pct
+        threshold = cfg.reserve_pct + cfg.margin_pct + k * st.inbound_j * self._pct_per_j
+        must_leave = now_s + outbound_left + max(0.0, at_station_pct - threshold) / rate
+        d.must_leave_s = must_leave
+        out: list[Action] = []
+        if must_leave < d.off_at_s - 1.0:
+            old_off = d.off_at_s
+            d.off_at_s = must_leave
+            self._note("early_leave_forecast", duty=d.id, vehicle=d.vehicle, k=round(k, 3),
+                       battery_pct=v.battery_pct, planned_off_s=round(old_off, 1),
+                       must_leave_s=round(must_leave, 1))  # fmt: skip
+            self._bring_relief(st, d, must_leave, old_off, now_s)
+        if now_s >= must_leave and not d.home_ordered:
+            d.home_ordered = True
+            d.off_at_s = min(d.off_at_s, now_s)
+            out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
+        return out
+
+    def _bring_relief(
+        self, st: StationGeom, d: Duty, leave_s: float, old_off_s: float, now_s: float
+    ) -> None:
+        if self.stopping:
+            return
+        want = leave_s - self.config.handover_s - st.reach_s
+        nxt = self._next_duty(d)
+        if nxt is not None and nxt.state is DutyState.PENDING:
+            if want < nxt.launch_at_s:
+                self._note("relief_early", duty=nxt.id, station=st.id,
+                           planned_launch_s=round(nxt.launch_at_s, 1),
+                           launch_s=round(max(want, now_s), 1))  # fmt: skip
+                nxt.launch_at_s = max(want, now_s)
+            return
+        if nxt is None and leave_s < st.light_until_s - 1.0:
+            self._add_duty(st, max(want, now_s), max(old_off_s, st.light_until_s),
+                           f"extra relief for {d.id}")  # fmt: skip
+
+    def _next_duty(self, d: Duty) -> Duty | None:
+        later = [
+            x
+            for x in self.duties
+            if x.station_id == d.station_id
+            and x is not d
+            and x.state not in (DutyState.LOST, DutyState.SKIPPED)
+            and x.off_at_s > d.off_at_s
+        ]
+        return min(later, key=lambda x: x.off_at_s) if later else None
+
+    def _add_duty(self, st: StationGeom, launch_s: float, off_s: float, reason: str) -> Duty:
+        self._extra += 1
+        duty = Duty(f"{st.id}+{self._extra}", st.id, None, launch_s, off_s, reason=reason)
+        self.duties.append(duty)
+        self._note("duty_added", duty=duty.id, station=st.id, launch_s=round(launch_s, 1),
+                   off_s=round(off_s, 1), reason=reason)  # fmt: skip
+        return duty
+
+    # -- rule 1
+
+    def sortie_cost_pct(self, st: StationGeom, light_s: float) -> float:
+        return (st.outbound_j + st.light_w * max(0.0, light_s) + st.inbound_j) * self._pct_per_j
+
+    def _launch(
+        self, d: Duty, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> Launch | None:
+        st = self.stations[d.station_id]
+        light = d.off_at_s - (now_s + st.reach_s)
+        if d.off_at_s <= now_s + st.reach_s + self.config.min_light_s:
+            d.state = DutyState.SKIPPED
+            self._note("duty_skipped", duty=d.id, reason="too late to be worth flying")
+            return None
+        busy = self.busy_vehicles()
+        free: list[tuple[int, float]] = []
+        for sysid in self.vehicles:
+            v = vehicles.get(sysid)
+            if sysid in busy or sysid in self.lost or v is None:
+                continue
+            if self._vehicle_lost(v, tel_now_s) or v.battery_pct is None:
+                continue
+            if v.landed_state not in ("on_ground", "undefined") or v.armed:
+                continue
+            free.append((sysid, v.battery_pct))
+        if not free:
+            if d.id not in self._waiting_noted:
+                self._waiting_noted.add(d.id)
+                self._note("no_free_vehicle", duty=d.id, station=st.id)
+            return None
+        need = self.sortie_cost_pct(st, light) + self.config.reserve_pct + self.config.margin_pct
+        enough = [(s, b) for s, b in free if b >= need]
+        if enough:
+            preferred = [s for s, _ in enough if s == self._planned_vehicle(d)]
+            sysid = preferred[0] if preferred else max(enough, key=lambda p: p[1])[0]
+        else:
+            sysid, batt = max(free, key=lambda p: p[1])
+            spare = batt - self.config.reserve_pct - self.config.margin_pct
+            light = (spare / self._pct_per_j - st.outbound_j - st.inbound_j) / st.light_w
+            if light < self.config.min_light_s:
+                if d.id not in self._waiting_noted:
+                    self._waiting_noted.add(d.id)
+                    self._note("no_vehicle_with_battery", duty=d.id, station=st.id,
+                               best_battery_pct=batt, needed_pct=round(need, 1))  # fmt: skip
+                return None
+            self._note("short_duty", duty=d.id, vehicle=sysid, battery_pct=batt,
+                       light_s=round(light, 1))  # fmt: skip
+        d.state = DutyState.LAUNCHED
+        d.vehicle = sysid
+        d.launched_at_s = now_s
+        d.battery_start_pct = vehicles[sysid].battery_pct
+        d.light_s = light
+        return Launch(d, sysid, light)
+
+    def _planned_vehicle(self, d: Duty) -> int | None:
+        # Plan drone k flies on vehicle k (sysids 1..N in order) unless the run reassigns.
+        if d.planned_uav is None:
+            return None
+        idx = d.planned_uav - 1
+        return self.vehicles[idx] if 0 <= idx < len(self.vehicles) else None
+
+
+# --- building the dispatcher's inputs from a plan -------------------------------------------
+
+
+def station_geoms(plan: Any) -> list[StationGeom]:
+    out = []
+    energy = plan.scenario.model.energy
+    for st in plan.stations:
+        prof = st.profile
+        phases = tuple(
+            (p.duration_s, energy.energy_j(p.duration_s, p.speed_mps, p.climb_mps, p.lamp_on))
+            for p in prof.outbound
+        )
+        out.append(
+            StationGeom(
+                id=st.id,
+                x_m=st.center[0],
+                y_m=st.center[1],
+                altitude_m=st.altitude_m,
+                light_from_s=st.light_from_s,
+                light_until_s=st.light_until_s,
+                reach_s=prof.reach_s,
+                home_s=prof.home_s,
+                outbound_j=prof.outbound_j,
+                inbound_j=prof.inbound_j,
+                light_w=prof.light_w,
+                outbound_phases=phases,
+            )
+        )
+    return out
+
+
+def plan_duties(plan: Any) -> list[Duty]:
+    duties = []
+    for st in plan.stations:
+        for i, so in enumerate(st.sorties):
+            duties.append(Duty(f"{st.id}#{i + 1}", st.id, so.uav, so.takeoff_s, so.off_station_s))
+    return duties
+
+
+def duty_mission(plan: Any, station_id: str, uav: int, light_s: float) -> list[Any]:
+    """The mission items of one duty: ``planner.mission.mission_items`` on a one-sortie view
+    of the plan in which drone ``uav`` lights ``station_id`` for ``light_s``."""
+    from planner.mission import mission_items
+
+    st = next(s for s in plan.stations if s.id == station_id)
+    reach, home = st.profile.reach_s, st.profile.home_s
+    so = Sortie(
+        uav=uav,
+        takeoff_s=0.0,
+        on_station_s=reach,
+        off_station_s=reach + light_s,
+        land_s=reach + light_s + home,
+        energy_j=st.profile.energy_j(light_s),
+        battery_start_pct=100.0,
+        battery_end_pct=0.0,
+    )
+    view_st = dataclasses.replace(st, sorties=(so,))
+    view = dataclasses.replace(plan, stations=(view_st,))
+    return list(mission_items(view, uav, 0))
+
+
+# --- the edge -------------------------------------------------------------------------------
+
+
+@dataclass
+class RunResult:
+    """What a run did, as the station saw it (the verdict judges it from the SITL)."""
+
+    duties: list[Duty]
+    t0_s: float  # clock time of run second 0
+    end_s: float  # run seconds at the end
+    interrupted: bool
+    vehicles: list[int]
+    lost: list[int]
+    samples: dict[int, list[tuple[float, float, float, float, float | None]]] = field(
+        default_factory=dict
+    )  # sysid -> (run_s, east, north, up, battery)
+    first_takeoff_wall_s: float | None = None
+
+    @property
+    def sorties_flown(self) -> int:
+        return sum(1 for d in self.duties if d.launched_at_s is not None)
+
+
+class Orchestrator:
+    """Carries out a plan on the vehicles of a :class:`GcsLink`; see the module docstring."""
+
+    def __init__(
+        self,
+        plan: Any,
+        link: GcsLink,
+        *,
+        events: Any = None,
+        vehicles_timeout_s: float = 15.0,
+        tick_s: float = 0.5,
+        sample_s: float = 1.0,
+        land_timeout_s: float = 120.0,
+        margin_pct: float = 3.0,
+        on_tick: Callable[[Orchestrator], None] | None = None,
+    ) -> None:
+        self.plan = plan
+        self.link = link
+        self.clock = link.clock
+        self.events = events
+        self._vehicles_timeout_s = vehicles_timeout_s
+        self._tick_s = tick_s
+        self._sample_s = sample_s
+        self._land_timeout_s = land_timeout_s
+        self._margin_pct = margin_pct
+        self._stop = threading.Event()
+        self._on_tick = on_tick
+        self.dispatcher: Dispatcher | None = None
+        self.t0_s = 0.0
+        self.first_takeoff_wall_s: float | None = None
+
+    def note(self, kind: str, **fields: Any) -> None:
+        if self.events is not None:
+            self.events.emit(kind, **fields)
+
+    def stop(self) -> None:
+        """Ask the run to end: no more launches, everyone home. Safe from a signal handler."""
+        self._stop.set()
+
+    def run_s(self) -> float:
+        return self.clock.now() - self.t0_s
+
+    # -- phases
+
+    def connect(self) -> list[int]:
+        """Wait for the vehicles the plan needs; raise RunError (nothing flown) if too few."""
+        need = self.plan.uavs_required
+        found = self.link.wait_vehicles(need, self._vehicles_timeout_s)
+        if not found:
+            raise RunError(
+                f"no MAVLink vehicle answered on {self.link.url} within "
+                f"{self._vehicles_timeout_s:g} s"
+            )
+        if len(found) < need:
+            raise RunError(
+                f"the plan needs {need} vehicles, {len(found)} answered on {self.link.url} "
+                f"(sysids {', '.join(map(str, found))})"
+            )
+        # Telemetry (battery, landed state) must be in before anyone is chosen to fly.
+        ok = self.link.wait_for(
+            lambda: all(
+                v.battery_pct is not None and v.landed_state != "undefined"
+                for v in self.link.telemetry.vehicles.values()
+            ),
+            self._vehicles_timeout_s,
+        )
+        if not ok:
+            raise RunError(f"vehicles on {self.link.url} send no battery/landed-state telemetry")
+        self.note("vehicles", sysids=found)
+        return found
+
+    def run(self) -> RunResult:
+        vehicles = self.connect()
+        model = self.plan.scenario.model
+        cfg = DispatchConfig(
+            battery_j=model.energy.battery_j,
+            reserve_pct=model.reserve_pct,
+            handover_s=model.handover_s,
+            margin_pct=self._margin_pct,
+            lost_after_s=max(5.0, 1.0 * self.clock.speed),
+            base_xy_m=self.plan.scenario.base,
+        )
+        disp = Dispatcher(
+            station_geoms(self.plan), plan_duties(self.plan), vehicles, cfg, note=self.note
+        )
+        self.dispatcher = disp
+        samples: dict[int, list[tuple[float, float, float, float, float | None]]] = {
+            s: [] for s in vehicles
+        }
+        self.t0_s = self.clock.now()
+        self.note("run_start", duties=len(disp.duties), stations=len(disp.stations))
+        interrupted = False
+        next_sample = 0.0
+        try:
+            while True:
+                now = self.run_s()
+                if self._stop.is_set() and not disp.stopping:
+                    interrupted = True
+                    self.note("stop_requested")
+                    self._carry_out(disp.stop(now))
+                snap = self.link.vehicles()
+                actions = disp.tick(now, snap, self.clock.now())
+                self._carry_out(actions)
+                if now >= next_sample:
+                    next_sample = now + self._sample_s
+                    for s, v in snap.items():
+                        if s in samples and v.east_m is not None:
+                            samples[s].append((now, v.east_m, v.north_m or 0.0, v.up_m or 0.0,
+                                               v.battery_pct))  # fmt: skip
+                if self._on_tick is not None:
+                    self._on_tick(self)
+                if disp.finished:
+                    break
+                if disp.stopping and now > self._stop_deadline:
+                    self.note("land_timeout", airborne=[d.id for d in disp.airborne_duties()])
+                    break
+                if disp.stopping:
+                    self.clock.sleep(self._tick_s)
+                else:
+                    self.clock.wait(self._stop, self._tick_s)
+        except BaseException:
+            # Whatever broke, nothing stays in the air.
+            self._carry_out(disp.stop(self.run_s()))
+            raise
+        end = self.run_s()
+        self.note("run_end", interrupted=interrupted, sorties=sum(
+            1 for d in disp.duties if d.launched_at_s is not None))  # fmt: skip
+        return RunResult(
+            duties=disp.duties,
+            t0_s=self.t0_s,
+            end_s=end,
+            interrupted=interrupted,
+            vehicles=vehicles,
+            lost=sorted(disp.lost),
+            samples=samples,
+            first_takeoff_wall_s=self.first_takeoff_wall_s,
+        )
+
+    @property
+    def _stop_deadline(self) -> float:
+        if not hasattr(self, "_stop_at"):
+            self._stop_at = self.run_s() + self._land_timeout_s
+        return self._stop_at
+
+    def _carry_out(self, actions: Sequence[Action]) -> None:
+        for act in actions:
+            if isinstance(act, Launch):
+                self._launch(act)
+            else:
+                self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
+                fut = self.link.command(act.vehicle, rtl_command())
+                fut.add_done_callback(
+                    lambda f, a=act: self.note(
+                        "ack", duty=a.duty.id, vehicle=a.vehicle, command="RTL",
+                        ok=f.result().ok, reason=f.result().reason,
+                    )
+                )  # fmt: skip
+
+    def _launch(self, act: Launch) -> None:
+        d = act.duty
+        uav = act.vehicle
+        items = duty_mission(self.plan, d.station_id, uav, act.light_s)
+        self.note("launch", duty=d.id, vehicle=uav, station=d.station_id,
+                  light_s=round(act.light_s, 1), battery_pct=d.battery_start_pct,
+                  planned_uav=d.planned_uav, reason=d.reason)  # fmt: skip
+        up = self.link.upload_mission(uav, items).result()
+        if not up.ok:
+            self.note("upload_failed", duty=d.id, vehicle=uav, reason=up.reason)
+            d.state = DutyState.PENDING
+            d.vehicle = None
+            d.launched_at_s = None
+            return
+        arm = self.link.command(uav, arm_command()).result()
+        start = self.link.command(uav, mission_start_command()).result()
+        if self.first_takeoff_wall_s is None:
+            import time
+
+            self.first_takeoff_wall_s = time.perf_counter()
+        self.note("started", duty=d.id, vehicle=uav, arm=arm.reason, start=start.reason,
+                  items=len(items))  # fmt: skip
+        if not start.ok:
+            d.state = DutyState.PENDING
+            d.vehicle = None
+            d.launched_at_s = None
+
+
+_ = mavlink  # re-exported dialect for callers building messages
