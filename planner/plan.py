@@ -47,6 +47,7 @@ __all__ = [
     "Sortie",
     "Station",
     "StationSA",
+    "battery_trace",
     "build_plan",
     "write_outputs",
 ]
@@ -416,4 +417,34 @@ def write_outputs(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise PlanError(f"-o: cannot create {str(out)!r} ({exc.strerror})") from None
-    return [plan.write_json(out / "plan.json")]
+    from planner.flight_text import write_flight_text
+    from planner.qgc import write_missions
+
+    written = [plan.write_json(out / "plan.json")]
+    written.append(write_flight_text(plan, out / "flight.txt", lamp=lamp))
+    written += write_missions(plan, out / "missions")
+    if figures:
+        from planner.figures import write_figures
+
+        written += write_figures(plan, out / "figures")
+    return written
+
+
+def battery_trace(plan: Plan, uav: int) -> list[tuple[float, float]]:
+    """Forecast battery (time s, percent) of drone ``uav`` at every phase boundary.
+
+    Between sorties the level holds (landed); a recharged drone starts its next sortie at
+    its ``battery_start_pct``, so the trace jumps there at takeoff.
+    """
+    from planner.timeline import phase_energy_j
+
+    energy = plan.scenario.model.energy
+    points: list[tuple[float, float]] = []
+    for station, so in plan.sorties_of(uav):
+        t, pct = so.takeoff_s, so.battery_start_pct
+        points.append((t, pct))
+        for phase in station.profile.phases(so.light_s):
+            t += phase.duration_s
+            pct -= 100.0 * phase_energy_j(phase, energy) / energy.battery_j
+            points.append((t, pct))
+    return points

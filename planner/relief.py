@@ -2,8 +2,8 @@
 
 Theory of operation
 -------------------
-A station must be lit from the moment its first drone arrives (``light_from_s``) for its
-longest user's duration (until ``light_until_s``). A drone on station leaves when its energy
+A station must be lit for its longest user's duration, from the moment a drone that took
+off at 0 would arrive (``light_from_s``). A drone on station leaves when its energy
 falls to what it needs to fly home and land plus the reserve; by then its relief must already
 be on station, ``handover_s`` early (the overlap). So for a sortie that arrives at ``on`` with
 a battery that allows ``L`` seconds of lighting, it leaves at ``off = min(on + L, until)``
@@ -15,8 +15,10 @@ recharge/battery swap (``recharge_s``); with an unlimited fleet the lowest-numbe
 else a new one. Serving interval jobs in start order with any free machine uses the fewest
 machines, so ``uavs_required`` is the minimum for this timetable. With a fixed fleet a request
 that finds no free drone waits for the first one to become free; the station then goes dark
-between its incumbent's departure (which energy forces) and the late relief's arrival, and
-that dark time is reported — users are never dropped.
+between its incumbent's departure (which energy forces) and the late relief's arrival (or,
+for a station whose first drone is late, from ``light_from_s``). Its users still get their
+full duration of light, later: the schedule runs on until the lit time adds up, so
+``light_until_s`` moves out by the dark time, which is reported — users are never dropped.
 
 A drone's first sortie starts at the fleet's ``battery_pct``; after a recharge it starts at
 100 %. Pure functions, no clock: times are seconds from the first takeoff.
@@ -130,23 +132,24 @@ def schedule_relief(
 
     drones: list[_Drone] = []
     sorties: list[list[Sortie]] = [[] for _ in tasks]
-    windows = [(t.profile.reach_s, t.profile.reach_s + t.light_s) for t in tasks]
-    # Heap of (wanted takeoff, station index, time the station's light must start).
-    heap: list[tuple[float, int, float]] = [(0.0, i, windows[i][0]) for i in range(len(tasks))]
+    starts = [t.profile.reach_s for t in tasks]  # first light if the first drone leaves at 0
+    # Heap of (wanted takeoff, station index).
+    heap: list[tuple[float, int]] = [(0.0, i) for i in range(len(tasks))]
     heapq.heapify(heap)
+    lit_s = [0.0] * len(tasks)  # light delivered so far (union of on-station intervals)
     while heap:
-        wanted_s, i, _needed_on_s = heapq.heappop(heap)
+        wanted_s, i = heapq.heappop(heap)
         task = tasks[i]
-        until = windows[i][1]
         drone = _pick_drone(drones, wanted_s, fleet_size)
         takeoff = max(wanted_s, drone.ready_s)
         on = takeoff + task.profile.reach_s
-        if on >= until - _EPS_S:
-            continue  # too late to light anything: the rest of the window stays dark
+        prev_off = sorties[i][-1].off_station_s if sorties[i] else on
         start_pct = 100.0 if drone.flown else first_battery_pct
         available_j = battery_j * start_pct / 100.0 - reserve_j
         max_light = task.profile.max_light_s(available_j)
-        off = min(on + max_light, until)
+        remaining = task.light_s - lit_s[i]
+        off = min(on + max_light, max(on, prev_off) + remaining)
+        lit_s[i] += off - max(on, prev_off)
         land = off + task.profile.home_s
         energy = task.profile.energy_j(off - on)
         sorties[i].append(
@@ -163,16 +166,17 @@ def schedule_relief(
         )
         drone.ready_s = land + recharge_s
         drone.flown = True
-        if off < until - _EPS_S:
+        if lit_s[i] < task.light_s - _EPS_S:
             relief_on = off - handover_s
-            heapq.heappush(heap, (relief_on - task.profile.reach_s, i, relief_on))
+            heapq.heappush(heap, (relief_on - task.profile.reach_s, i))
 
     result = []
-    for task, window, own in zip(tasks, windows, sorties, strict=True):
+    for task, start, own in zip(tasks, starts, sorties, strict=True):
+        end = own[-1].off_station_s
         lit = [(s.on_station_s, s.off_station_s) for s in own]
         result.append(
             StationSchedule(
-                task.station_id, window[0], window[1], tuple(own), dark_intervals(window, lit)
+                task.station_id, start, end, tuple(own), dark_intervals((start, end), lit)
             )
         )
     return result

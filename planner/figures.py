@@ -1,0 +1,174 @@
+"""The plan's figures, as PNG files in ``DIR/figures/`` (matplotlib, Agg, no pyplot state).
+
+- ``sa_convergence.png``: the paper's Fig. 9/10 — SA's objective f (current and best so
+  far) against the temperature, per station, with the exact optimum dashed.
+- ``service_map.png``: Fig. 12–14 (a) — users coloured by level, each station's lit disc,
+  the paths from the base.
+- ``service_map_3d.png``: Fig. 12–14 (b) — the same in 3D with the hover heights and the
+  light cones' footprints.
+- ``battery.png``: forecast battery of every drone over time, with the reserve.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects (the Agg canvas), never through
+``pyplot``, so nothing global is touched and nothing is left open.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle as DiscPatch
+
+from planner.plan import Plan, battery_trace
+
+__all__ = ["LEVEL_COLOURS", "write_figures"]
+
+LEVEL_COLOURS = {1: "#e6b800", 2: "#e67300", 3: "#7a3db8"}
+_DPI = 110
+
+
+def _sa_convergence(plan: Plan, path: Path) -> Path:
+    fig = Figure(figsize=(7.0, 4.2), dpi=_DPI)
+    ax = fig.add_subplot()
+    for st in plan.stations:
+        if not st.sa.trace:
+            continue
+        temps = [row[0] for row in st.sa.trace]
+        line = ax.plot(temps, [row[2] for row in st.sa.trace], lw=1.6, label=f"{st.id} best f")
+        colour = line[0].get_color()
+        ax.plot(temps, [row[1] for row in st.sa.trace], lw=0.6, alpha=0.45, color=colour)
+        ax.axhline(st.sa.exact_radius_m, ls="--", lw=0.9, color=colour)
+    ax.set_xscale("log")
+    ax.invert_xaxis()
+    ax.set_xlabel("temperature T (cooling 0.99 per level, 100 proposals each)")
+    ax.set_ylabel("f = distance to farthest user (m)")
+    gap = plan.solver.sa_gap_pct
+    ax.set_title(
+        f"{plan.scenario.name}: simulated annealing vs exact (dashed); worst gap "
+        + ("n/a" if gap is None else f"{gap:.4f} %"),
+        fontsize=9,
+    )
+    ax.legend(fontsize=8, loc="upper right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def _service_map(plan: Plan, path: Path) -> Path:
+    sc = plan.scenario
+    fig = Figure(figsize=(6.4, 6.0), dpi=_DPI)
+    ax = fig.add_subplot()
+    bx, by = sc.base
+    for st in plan.stations:
+        ax.add_patch(
+            DiscPatch(st.center, st.radius_m, alpha=0.18, color=LEVEL_COLOURS[st.level], lw=0)
+        )
+        ax.add_patch(DiscPatch(st.center, st.radius_m, fill=False, lw=0.8, ls="--"))
+        ax.plot([bx, st.center[0]], [by, st.center[1]], color="0.4", lw=0.8, ls=":")
+        ax.plot(*st.center, marker="+", color="k", ms=9)
+        uavs = ",".join(str(u) for u in sorted({so.uav for so in st.sorties}))
+        ax.annotate(
+            f"{st.id} h={st.altitude_m:.2f} m\nUAV {uavs}",
+            st.center,
+            textcoords="offset points",
+            xytext=(6, 6),
+            fontsize=7,
+        )
+    for level, colour in LEVEL_COLOURS.items():
+        xs = [u.x_m for u in sc.users if u.level == level]
+        ys = [u.y_m for u in sc.users if u.level == level]
+        if xs:
+            ax.scatter(xs, ys, s=16, color=colour, edgecolor="k", lw=0.4, label=f"level {level}")
+    ax.plot(bx, by, marker="s", color="k", ms=7, label="base")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(f"{sc.name}: {len(plan.stations)} stations, {plan.uavs_required} UAVs", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def _service_map_3d(plan: Plan, path: Path) -> Path:
+    sc = plan.scenario
+    fig = Figure(figsize=(6.6, 5.6), dpi=_DPI)
+    ax = fig.add_subplot(projection="3d")
+    bx, by = sc.base
+    ring = [2.0 * math.pi * k / 48 for k in range(49)]
+    for st in plan.stations:
+        cx, cy, h = st.center[0], st.center[1], st.altitude_m
+        colour = LEVEL_COLOURS[st.level]
+        ax.plot([bx, bx, cx], [by, by, cy], [0.0, h, h], color="0.4", lw=0.8, ls=":")
+        ax.plot(
+            [cx + st.radius_m * math.cos(a) for a in ring],
+            [cy + st.radius_m * math.sin(a) for a in ring],
+            [0.0] * len(ring),
+            color=colour,
+            lw=1.0,
+        )
+        for a in ring[::12]:
+            ax.plot(
+                [cx, cx + st.radius_m * math.cos(a)],
+                [cy, cy + st.radius_m * math.sin(a)],
+                [h, 0.0],
+                color=colour,
+                lw=0.5,
+                alpha=0.6,
+            )
+        ax.scatter([cx], [cy], [h], color="k", marker="^", s=30)
+        ax.text(cx, cy, h + 0.15, st.id, fontsize=7)
+    for level, colour in LEVEL_COLOURS.items():
+        us = [u for u in sc.users if u.level == level]
+        if us:
+            ax.scatter(
+                [u.x_m for u in us],
+                [u.y_m for u in us],
+                [0.0] * len(us),
+                color=colour,
+                s=12,
+                label=f"level {level}",
+            )
+    ax.scatter([bx], [by], [0.0], color="k", marker="s", s=30, label="base")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_zlabel("height (m)")
+    ax.set_zlim(0.0, max((st.altitude_m for st in plan.stations), default=1.0) * 1.15)
+    ax.set_title(f"{sc.name}: hover points and lit footprints", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def _battery(plan: Plan, path: Path) -> Path:
+    fig = Figure(figsize=(7.0, 3.8), dpi=_DPI)
+    ax = fig.add_subplot()
+    for uav in plan.uavs:
+        pts = battery_trace(plan, uav)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.4, label=f"UAV {uav}")
+    ax.axhline(plan.scenario.model.reserve_pct, color="r", ls="--", lw=0.9, label="reserve")
+    ax.set_ylim(0.0, 102.0)
+    ax.set_xlabel("time from first takeoff (s)")
+    ax.set_ylabel("battery (%)")
+    ax.set_title(f"{plan.scenario.name}: forecast battery per drone", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left", ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+def write_figures(plan: Plan, out_dir: str | Path) -> list[Path]:
+    """Draw every figure of the plan into ``out_dir``; returns the files written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return [
+        _sa_convergence(plan, out / "sa_convergence.png"),
+        _service_map(plan, out / "service_map.png"),
+        _service_map_3d(plan, out / "service_map_3d.png"),
+        _battery(plan, out / "battery.png"),
+    ]

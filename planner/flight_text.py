@@ -1,0 +1,265 @@
+"""The plan as a flight text in DJI's swarm-script grammar (DESIGN §4, ``tello-sdk.md`` §4).
+
+Layout of a generated ``flight.txt``::
+
+    scan N                 N = drones the plan uses
+    battery_check P        P = half the reserve (see below)
+    correct_ip
+    1=SERIAL_UAV1          one placeholder binding per drone
+    ...
+    // t=0.00 s  UAV 1 -> S1 (sortie 1 of S1)
+    1>speed 100
+    1>takeoff
+    1>up 80                climb to the station height, split to 20–500 cm moves
+    1>go 345 -205 0 100    level transit, split to the SDK's go limits
+    1>EXT led 255 255 255  lamp on (omit with lamp=False for a Tello EDU without TT board)
+    delay 5                time passes in ≤ KEEPALIVE_S chunks ...
+    1>battery?             ... each followed by a harmless read to every drone in the air
+    ...
+    sync 5                 before a handover: let the relief's arrival finish
+    1>EXT led 0 0 0
+    1>go -345 205 0 100    the same legs in reverse
+    1>land
+
+**Serial placeholders.** ``N=SERIAL_UAVN`` stands for drone N's 14-character serial. For real
+drones replace each ``SERIAL_UAVN`` with the serial that drone answers to ``sn?`` (printed on
+the box and by ``skylamp sim``); ``skylamp fly --sim N`` binds the placeholders to its SITL
+drones' serials in scan order.
+
+**Timing.** Relief timing is carried by the order of the blocks and the ``delay`` lines: the
+main thread sleeps until the planned time of the next block, then queues that block; per
+drone the commands then run in order, in parallel across drones. A drone hovering on station
+gets a ``battery?`` (a read: harmless, and it logs the battery) after every ``delay`` chunk
+of at most :data:`KEEPALIVE_S` s and after every ``sync``, so even DJI's own script, which
+has no keep-alive, never lets it reach the 15 s auto-land. A ``sync`` (at most
+:data:`HANDOVER_SYNC_S` s) comes before a drone leaves a station its relief is flying to, so
+the relief's queued arrival has finished first; it cannot starve the keep-alive because
+KEEPALIVE_S + 1 + HANDOVER_SYNC_S < 15.
+
+**battery_check.** The grammar gates takeoff on it and lands a drone that drops below it in
+flight, so it must lie under the planned landing charge (the reserve): half the reserve
+trips only when the forecast was wrong by more than half the reserve.
+
+**Legs.** A drone takes off facing north and never turns: ``go x y z speed`` takes x forward
+(= north), y left (= west). Each leg is split to ±500 cm per axis; a horizontal offset within
+the SDK's ±20 cm dead band is flown as two legs (out past it and back), and a climb under
+20 cm as ``up (d + 20)`` then ``down 20``. Every emitted line is checked with
+:func:`planner.tello.parse_command`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner.plan import Plan, Sortie, Station
+from planner.tello import (
+    AUTO_LAND_SILENCE_S,
+    GO_DEADBAND_CM,
+    GO_MAX_CM,
+    MOVE_MAX_CM,
+    MOVE_MIN_CM,
+    SPEED_MAX_CM_S,
+    SPEED_MIN_CM_S,
+    TAKEOFF_HEIGHT_M,
+    parse_command,
+)
+
+__all__ = [
+    "HANDOVER_SYNC_S",
+    "KEEPALIVE_S",
+    "LAMP_OFF",
+    "LAMP_ON",
+    "battery_check_pct",
+    "climb_commands",
+    "flight_lines",
+    "go_commands",
+    "serial_placeholder",
+    "station_offset_cm",
+    "write_flight_text",
+]
+
+KEEPALIVE_S = 5.0
+HANDOVER_SYNC_S = 5.0
+FINAL_SYNC_MARGIN_S = 15.0
+LAMP_ON = "EXT led 255 255 255"
+LAMP_OFF = "EXT led 0 0 0"
+_DJI_SYNC_SLEEP_S = 1.0  # DJI's sync sleeps 1 s before it starts waiting
+assert KEEPALIVE_S + _DJI_SYNC_SLEEP_S + HANDOVER_SYNC_S < AUTO_LAND_SILENCE_S
+_EPS_S = 1e-6
+
+
+def serial_placeholder(uav: int) -> str:
+    return f"SERIAL_UAV{uav}"
+
+
+def battery_check_pct(plan: Plan) -> int:
+    return max(1, math.floor(plan.scenario.model.reserve_pct / 2.0))
+
+
+def speed_cm_s(speed_mps: float) -> int:
+    return min(SPEED_MAX_CM_S, max(SPEED_MIN_CM_S, round(speed_mps * 100.0)))
+
+
+def _split(total: int, parts: int) -> list[int]:
+    """``total`` in ``parts`` integers that differ by at most 1 and keep the sign."""
+    sign = -1 if total < 0 else 1
+    q, r = divmod(abs(total), parts)
+    return [sign * (q + (1 if k < r else 0)) for k in range(parts)]
+
+
+def go_commands(forward_cm: int, left_cm: int, speed: int) -> list[str]:
+    """Level ``go`` legs for a body-frame offset, each within the SDK's ranges."""
+    if forward_cm == 0 and left_cm == 0:
+        return []
+    if abs(forward_cm) <= GO_DEADBAND_CM and abs(left_cm) <= GO_DEADBAND_CM:
+        # Inside the dead band: overshoot forward (or back) by 30 cm, then come back.
+        s = 30 if forward_cm >= 0 else -30
+        return [f"go {forward_cm + s} {left_cm} 0 {speed}", f"go {-s} 0 0 {speed}"]
+    parts = max(1, math.ceil(max(abs(forward_cm), abs(left_cm)) / GO_MAX_CM))
+    return [
+        f"go {f} {lft} 0 {speed}"
+        for f, lft in zip(_split(forward_cm, parts), _split(left_cm, parts), strict=True)
+    ]
+
+
+def climb_commands(dz_cm: int) -> list[str]:
+    """``up``/``down`` moves for a height change, each 20–500 cm."""
+    if dz_cm == 0:
+        return []
+    word = "up" if dz_cm > 0 else "down"
+    d = abs(dz_cm)
+    if d < MOVE_MIN_CM:
+        if dz_cm > 0:
+            return [f"up {d + MOVE_MIN_CM}", f"down {MOVE_MIN_CM}"]
+        return [f"up {MOVE_MIN_CM}", f"down {d + MOVE_MIN_CM}"]  # never below the target
+    parts = math.ceil(d / MOVE_MAX_CM)
+    return [f"{word} {v}" for v in _split(d, parts)]
+
+
+def station_offset_cm(plan: Plan, station: Station) -> tuple[int, int, int]:
+    """Station relative to the base in whole cm: (east, north, up from takeoff height)."""
+    bx, by = plan.scenario.base
+    east = round((station.center[0] - bx) * 100.0)
+    north = round((station.center[1] - by) * 100.0)
+    up = round(station.altitude_m * 100.0) - round(TAKEOFF_HEIGHT_M * 100.0)
+    return east, north, up
+
+
+@dataclass(frozen=True)
+class _Block:
+    time_s: float
+    order: int  # at equal times: departures (0) before takeoffs (1)
+    lines: tuple[str, ...]
+    sync_first: bool = False
+
+
+def _fmt_s(value: float) -> str:
+    text = f"{value:.2f}".rstrip("0").rstrip(".")
+    return text or "0"
+
+
+def _outbound(plan: Plan, station: Station, uav: int, lamp: bool) -> list[str]:
+    east, north, up = station_offset_cm(plan, station)
+    speed = speed_cm_s(plan.scenario.model.speed_mps)
+    cmds = [f"speed {speed}", "takeoff", *climb_commands(up), *go_commands(north, -east, speed)]
+    if lamp:
+        cmds.append(LAMP_ON)
+    return [f"{uav}>{c}" for c in cmds]
+
+
+def _inbound(plan: Plan, station: Station, uav: int, lamp: bool) -> list[str]:
+    east, north, _ = station_offset_cm(plan, station)
+    speed = speed_cm_s(plan.scenario.model.speed_mps)
+    cmds = [LAMP_OFF] if lamp else []
+    cmds += [*go_commands(-north, east, speed), "land"]
+    return [f"{uav}>{c}" for c in cmds]
+
+
+def _blocks(plan: Plan, lamp: bool) -> list[_Block]:
+    blocks: list[_Block] = []
+    for st in plan.stations:
+        for k, so in enumerate(st.sorties):
+            head = (
+                f"// t={so.takeoff_s:.2f} s  UAV {so.uav} -> {st.id} (sortie {k + 1} of "
+                f"{len(st.sorties)}), on station {so.on_station_s:.2f}-{so.off_station_s:.2f} s"
+                f" at {st.altitude_m:.2f} m"
+            )
+            blocks.append(_Block(so.takeoff_s, 1, (head, *_outbound(plan, st, so.uav, lamp))))
+            relieved = k + 1 < len(st.sorties) and (
+                st.sorties[k + 1].on_station_s <= so.off_station_s + _EPS_S
+            )
+            head = (
+                f"// t={so.off_station_s:.2f} s  UAV {so.uav} leaves {st.id}"
+                + (f", relieved by UAV {st.sorties[k + 1].uav}" if relieved else "")
+                + f"; lands {so.land_s:.2f} s"
+            )
+            blocks.append(
+                _Block(so.off_station_s, 0, (head, *_inbound(plan, st, so.uav, lamp)), relieved)
+            )
+    return sorted(blocks, key=lambda b: (b.time_s, b.order))
+
+
+def _hovering(sorties: list[Sortie], t: float) -> list[int]:
+    """Drones in the air and not yet sent home at time ``t`` (they need keep-alives)."""
+    return sorted({s.uav for s in sorties if s.takeoff_s + _EPS_S < t < s.off_station_s - _EPS_S})
+
+
+def flight_lines(plan: Plan, *, lamp: bool = True) -> list[str]:
+    """Every line of the flight text, in order."""
+    sorties = [so for st in plan.stations for so in st.sorties]
+    uavs = plan.uavs
+    lines = [
+        f"// skylamp flight text for scene {plan.scenario.name!r}: {len(plan.stations)} "
+        f"stations, {len(sorties)} sorties, {len(uavs)} drones",
+        "// Replace each SERIAL_UAVn with drone n's `sn?` serial; `skylamp fly --sim N` binds",
+        "// them to the SITL drones in scan order. Times are seconds from the first takeoff.",
+        f"scan {len(uavs)}",
+        f"battery_check {battery_check_pct(plan)}",
+        "correct_ip",
+        *(f"{u}={serial_placeholder(u)}" for u in uavs),
+    ]
+    now = 0.0
+    for block in _blocks(plan, lamp):
+        while block.time_s - now > _EPS_S:
+            step = min(KEEPALIVE_S, block.time_s - now)
+            lines.append(f"delay {_fmt_s(step)}")
+            now += step
+            lines += [f"{u}>battery?" for u in _hovering(sorties, now)]
+        if block.sync_first:
+            lines.append(f"sync {_fmt_s(HANDOVER_SYNC_S)}")
+            lines += [f"{u}>battery?" for u in _hovering(sorties, now)]
+        lines += block.lines
+    home = max((st.profile.home_s for st in plan.stations), default=0.0)
+    lines.append(f"sync {math.ceil(home + FINAL_SYNC_MARGIN_S)}")
+    for line in lines:
+        _check(line)
+    return lines
+
+
+_DIRECTIVES = ("scan ", "battery_check ", "sync ", "delay ")
+
+
+def _check(line: str) -> None:
+    """Every line is a comment, a grammar directive or ``N>`` + a valid SDK command."""
+    if line.startswith("//") or line == "correct_ip":
+        return
+    if line.startswith(_DIRECTIVES):
+        float(line.split()[1])
+        return
+    head, sep, rest = line.partition(">")
+    if sep:
+        int(head)
+        parse_command(rest)
+        return
+    head, sep, rest = line.partition("=")
+    if sep and head.isdigit() and rest:
+        return
+    raise ValueError(f"not a flight-text line: {line!r}")
+
+
+def write_flight_text(plan: Plan, path: str | Path, *, lamp: bool = True) -> Path:
+    p = Path(path)
+    p.write_text("\n".join(flight_lines(plan, lamp=lamp)) + "\n")
+    return p
