@@ -56,6 +56,7 @@ __all__ = [
     "GcsLink",
     "MissionItemFields",
     "MissionUpload",
+    "ParamSetTransaction",
     "PX4_MODES",
     "UploadOutcome",
     "UploadState",
@@ -458,6 +459,73 @@ class CommandTransaction:
         return [msg]
 
 
+class ParamSetTransaction:
+    """PARAM_SET and the wait for the vehicle's PARAM_VALUE echo (sans-I/O, retried)."""
+
+    def __init__(
+        self,
+        target_system: int,
+        name: str,
+        value: float,
+        *,
+        param_type: int = mavlink.MAV_PARAM_TYPE_REAL32,
+        target_component: int = AUTOPILOT_COMPID,
+        timeout_s: float = 1.0,
+        max_attempts: int = 4,
+    ) -> None:
+        if len(name) > 16:
+            raise SkylampError(f"parameter name {name!r} is longer than 16 characters")
+        self.target_system = target_system
+        self.target_component = target_component
+        self.name = name
+        self.value = float(value)
+        self.param_type = param_type
+        self._timeout_s = timeout_s
+        self._max_attempts = max_attempts
+        self.attempts = 0
+        self._deadline_s = math.inf
+        self.result: float | None = None  # the value the vehicle reports back
+        self.finished = False
+
+    def start(self, now_s: float) -> list[Any]:
+        return self._transmit(now_s)
+
+    def on_message(self, msg: Any, now_s: float) -> list[Any]:
+        if self.finished or msg.get_type() != "PARAM_VALUE":
+            return []
+        if msg.get_srcSystem() != self.target_system:
+            return []
+        pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        if pid.rstrip("\x00") != self.name:
+            return []
+        self.result = float(msg.param_value)
+        self.finished = True
+        self._deadline_s = math.inf
+        return []
+
+    def poll(self, now_s: float) -> list[Any]:
+        if self.finished or now_s < self._deadline_s:
+            return []
+        if self.attempts >= self._max_attempts:
+            self.finished = True
+            self._deadline_s = math.inf
+            return []
+        return self._transmit(now_s)
+
+    def _transmit(self, now_s: float) -> list[Any]:
+        self.attempts += 1
+        self._deadline_s = now_s + self._timeout_s
+        return [
+            mavlink.MAVLink_param_set_message(
+                self.target_system,
+                self.target_component,
+                self.name.encode(),
+                self.value,
+                self.param_type,
+            )
+        ]
+
+
 def arm_command(arm: bool = True) -> CommandSpec:
     return CommandSpec(
         mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0)
@@ -687,6 +755,7 @@ class GcsLink:
             tuple[int, int], tuple[CommandTransaction, Future[CommandOutcome]]
         ] = {}
         self._listeners: list[MessageListener] = []
+        self._params: list[tuple[ParamSetTransaction, Future[float | None]]] = []
         self._stop = threading.Event()
         self._changed = threading.Condition(self._lock)
         self._next_heartbeat_s = -math.inf
@@ -726,8 +795,12 @@ class GcsLink:
             for tx, cfut in self._commands.values():
                 if not cfut.done():
                     cfut.set_result(CommandOutcome(tx.spec.command, None, tx.attempts))
+            for _, pfut in self._params:
+                if not pfut.done():
+                    pfut.set_result(None)
             self._uploads.clear()
             self._commands.clear()
+            self._params.clear()
 
     @property
     def local_port(self) -> int | None:
@@ -833,6 +906,21 @@ class GcsLink:
         self._send_all(out)
         return fut
 
+    def set_param(
+        self, sysid: int, name: str, value: float, *, param_type: int | None = None
+    ) -> Future[float | None]:
+        """PARAM_SET; the future gives the value the vehicle echoes (None: no answer)."""
+        fut: Future[float | None] = Future()
+        ptype = mavlink.MAV_PARAM_TYPE_REAL32 if param_type is None else param_type
+        tx = ParamSetTransaction(
+            sysid, name, value, param_type=ptype, timeout_s=self.sim_timeout(1.0)
+        )
+        with self._lock:
+            self._params.append((tx, fut))
+            out = tx.start(self.clock.now())
+        self._send_all(out)
+        return fut
+
     def send(self, msg: Any) -> None:
         self._send_all([msg])
 
@@ -873,6 +961,8 @@ class GcsLink:
                         out += up.on_message(msg, now)
                     for tx, _ in self._commands.values():
                         out += tx.on_message(msg, now)
+                    for ptx, _ in self._params:
+                        out += ptx.on_message(msg, now)
                     listeners = list(self._listeners)
                 for listener in listeners:
                     listener(msg, now)
@@ -885,6 +975,11 @@ class GcsLink:
                     out += tx.poll(now)
                     if tx.outcome is not None and not cfut.done():
                         cfut.set_result(tx.outcome)
+                for ptx, pfut in self._params:
+                    out += ptx.poll(now)
+                    if ptx.finished and not pfut.done():
+                        pfut.set_result(ptx.result)
+                self._params = [p for p in self._params if not p[1].done()]
                 if msg is not None:
                     self._changed.notify_all()
             if now >= self._next_heartbeat_s:

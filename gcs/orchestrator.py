@@ -45,6 +45,7 @@ time base.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import enum
 import math
@@ -600,10 +601,25 @@ class Orchestrator:
         if not ok:
             raise RunError(f"vehicles on {self.link.url} send no battery/landed-state telemetry")
         self.note("vehicles", sysids=found)
+        # The vehicle's own battery failsafe must agree with the plan's reserve (PX4-style
+        # bridges default to a higher one, which would end a planned sortie early).
+        reserve = float(int(self.plan.scenario.model.reserve_pct))
+        futs = {
+            s: self.link.set_param(
+                s, "BAT_RESERVE_PCT", reserve, param_type=mavlink.MAV_PARAM_TYPE_INT32
+            )  # fmt: skip
+            for s in found
+        }
+        for s, fut in futs.items():
+            self.note("param_set", vehicle=s, name="BAT_RESERVE_PCT", value=fut.result())
         return found
 
     def run(self) -> RunResult:
-        vehicles = self.connect()
+        return self.run_connected(self.connect())
+
+    def run_connected(self, vehicles: list[int]) -> RunResult:
+        """Fly the plan on ``vehicles`` (from :meth:`connect`) until every duty is over."""
+        self.preflight(vehicles)
         model = self.plan.scenario.model
         cfg = DispatchConfig(
             battery_j=model.energy.battery_j,
@@ -675,6 +691,21 @@ class Orchestrator:
             self._stop_at = self.run_s() + self._land_timeout_s
         return self._stop_at
 
+    def preflight(self, vehicles: list[int]) -> None:
+        """Upload each station's first mission to its planned vehicle before anything flies:
+        a mission the vehicles refuse (geofence, unsupported item) stops the run on the
+        ground."""
+        for st in self.plan.stations:
+            if not st.sorties:
+                continue
+            so = st.sorties[0]
+            sysid = vehicles[(so.uav - 1) % len(vehicles)]
+            items = duty_mission(self.plan, st.id, sysid, so.light_s)
+            up = self.link.upload_mission(sysid, items).result()
+            if not up.ok:
+                raise RunError(f"station {st.id}: mission refused by vehicle {sysid}: {up.reason}")
+        self.note("preflight_ok", stations=len(self.plan.stations))
+
     def _carry_out(self, actions: Sequence[Action]) -> None:
         for act in actions:
             if isinstance(act, Launch):
@@ -718,3 +749,256 @@ class Orchestrator:
 
 
 _ = mavlink  # re-exported dialect for callers building messages
+
+
+# --- the whole run: plan → connect → fly → judge → report -----------------------------------
+
+
+@dataclass
+class RunOptions:
+    """Everything ``skylamp run``/``demo``/``regress`` decide about one run."""
+
+    runs_dir: str = "runs"
+    mavlink_url: str | None = None  # None: the embedded SITL + bridge
+    sim_drones: int | None = None  # embedded: drones to start (default: one per sortie)
+    speed: float = 20.0
+    seed: int = 0
+    solver: str = "sa"
+    sim_seed: int = 0
+    battery_pct: tuple[float, ...] | None = None
+    faults: Any = None  # FaultPlan or a tuple of them (embedded only)
+    vehicles_timeout_s: float = 20.0
+    gap_tolerance_s: float = 2.0
+    allow_not_home: tuple[str, ...] = ()
+    figures: bool = True
+    on_tick: Callable[[Orchestrator], None] | None = None
+    on_link: Callable[[GcsLink], None] | None = None
+    stop_event: threading.Event | None = None
+
+
+@dataclass
+class RunReport:
+    run_dir: Any
+    plan: Any
+    result: RunResult
+    verdict: Any  # gcs.verdict.Verdict for embedded runs, None otherwise
+    summary: dict[str, Any]
+    latency_s: float | None  # scenario read → first takeoff command sent (wall)
+
+
+def default_sim_drones(plan: Any) -> int:
+    """The SITL cannot swap batteries: give every planned sortie its own drone."""
+    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations))
+
+
+def check_servable(plan: Any) -> None:
+    """Refuse (nothing flown) a plan with dark time: the fleet cannot keep everyone lit."""
+    if not plan.fully_lit:
+        size = plan.scenario.fleet.size
+        raise RunError(
+            f"fleet.size {size}: cannot keep every station lit ({plan.dark_s:.0f} s dark in the "
+            f"plan); add drones or shorten durations"
+        )
+
+
+def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
+    """Plan ``scenario_path``, fly it (embedded or on ``options.mavlink_url``), write the run
+    folder and, for simulated runs, judge it from the SITL's record."""
+    import time
+    from pathlib import Path
+
+    from gcs.rundir import RunDir
+    from planner.plan import build_plan, write_outputs
+    from planner.scenario import load_scenario, parse_scenario
+    from sim.clock import ScaledClock
+
+    t_read = time.perf_counter()
+    if isinstance(scenario_path, dict):
+        scenario = parse_scenario(scenario_path, source=str(scenario_path.get("name", "scene")))
+    else:
+        scenario = load_scenario(scenario_path)
+    plan = build_plan(scenario, solver=options.solver, seed=options.seed)
+    check_servable(plan)
+    run_dir = RunDir.create(Path(options.runs_dir), scenario.name)
+    write_outputs(plan, run_dir.path, figures=False)
+
+    stack_cm: Any = contextlib.nullcontext(None)
+    if options.mavlink_url is None:
+        from gcs.embedded import EmbeddedStack
+
+        stack_cm = EmbeddedStack(
+            options.sim_drones or default_sim_drones(plan),
+            speed=options.speed,
+            seed=options.sim_seed,
+            battery_pct=options.battery_pct,
+            faults=options.faults,
+            origin=scenario.origin,
+        )
+    with stack_cm as stack:
+        clock = stack.clock if stack is not None else ScaledClock(options.speed)
+        url = stack.gcs_url if stack is not None else options.mavlink_url
+        epoch0 = time.time() - clock.now()
+        from gcs.rundir import EventLog
+
+        t0_holder: list[float] = [clock.now()]
+        events = EventLog(run_dir.events_path, lambda: clock.now() - t0_holder[0])
+        events.emit("plan", scenario=scenario.name, stations=len(plan.stations),
+                    uavs_required=plan.uavs_required, url=url, speed=clock.speed)  # fmt: skip
+        try:
+            with GcsLink(url, clock, tlog_path=run_dir.tlog_path, epoch0_s=epoch0) as link:
+                if options.on_link is not None:
+                    options.on_link(link)
+                orch = Orchestrator(
+                    plan, link, events=events, vehicles_timeout_s=options.vehicles_timeout_s,
+                    on_tick=options.on_tick,
+                )  # fmt: skip
+                if options.stop_event is not None:
+                    _forward_stop(options.stop_event, orch)
+                vehicles = orch.connect()
+                t0_holder[0] = clock.now()
+                result = orch.run_connected(vehicles)
+        finally:
+            events.close()
+        verdict = None
+        if stack is not None:
+            verdict = _judge_embedded(plan, stack, result, options)
+    latency = None
+    if result.first_takeoff_wall_s is not None:
+        latency = result.first_takeoff_wall_s - t_read
+    summary = _summary(plan, result, verdict, latency)
+    run_dir.write_json("summary.json", summary)
+    if verdict is not None:
+        run_dir.write_json("verdict.json", verdict.as_dict())
+    if options.figures:
+        _figures(plan, run_dir, result)
+    return RunReport(run_dir, plan, result, verdict, summary, latency)
+
+
+def _forward_stop(event: threading.Event, orch: Orchestrator) -> None:
+    def watch() -> None:
+        while not orch._stop.is_set():
+            if event.wait(0.1):
+                orch.stop()
+                return
+
+    threading.Thread(target=watch, name="stop-forward", daemon=True).start()
+
+
+def user_needs(plan: Any) -> list[Any]:
+    from gcs.verdict import UserNeed
+
+    model = plan.scenario.model
+    return [
+        UserNeed(u.id, u.x_m, u.y_m, *model.level_range_m(u.level), u.duration_s)
+        for u in plan.scenario.users
+    ]
+
+
+def _judge_embedded(plan: Any, stack: Any, result: RunResult, options: RunOptions) -> Any:
+    from gcs.verdict import judge
+
+    model = plan.scenario.model
+    drones = stack.evidence(scene_offset_m=plan.scenario.base)
+    judged = [d for d in drones if d.name not in options.allow_not_home]
+    verdict = judge(
+        user_needs(plan),
+        drones,
+        tan_alpha=model.tan_alpha,
+        reserve_pct=model.reserve_pct,
+        gap_tolerance_s=options.gap_tolerance_s,
+        start_s=result.t0_s - 1.0,
+    )
+    if options.allow_not_home:
+        # Lost drones land where the link died: judge "landed at base" on the others only.
+        home = judge([], judged, tan_alpha=model.tan_alpha, reserve_pct=model.reserve_pct,
+                     start_s=result.t0_s - 1.0)  # fmt: skip
+        checks = tuple(
+            next(c for c in home.checks if c.name == "landed at base")
+            if c.name == "landed at base"
+            else c
+            for c in verdict.checks
+        )
+        verdict = dataclasses.replace(verdict, checks=checks)
+    return verdict
+
+
+def _summary(plan: Any, result: RunResult, verdict: Any, latency: float | None) -> dict[str, Any]:
+    asked = sum(u.duration_s for u in plan.scenario.users)
+    landing = {
+        f"vehicle{d.vehicle}": d.battery_end_pct
+        for d in result.duties
+        if d.vehicle is not None and d.landed_at_s is not None
+    }
+    out: dict[str, Any] = {
+        "scenario": plan.scenario.name,
+        "stations": len(plan.stations),
+        "users": len(plan.scenario.users),
+        "sorties_planned": sum(len(st.sorties) for st in plan.stations),
+        "sorties_flown": result.sorties_flown,
+        "vehicles": result.vehicles,
+        "lost": result.lost,
+        "interrupted": result.interrupted,
+        "light_asked_min": round(asked / 60.0, 2),
+        "battery_at_landing_pct": landing,
+        "duration_s": round(result.end_s, 1),
+        "first_takeoff_latency_s": None if latency is None else round(latency, 4),
+        "duties": [
+            {
+                "id": d.id,
+                "station": d.station_id,
+                "vehicle": d.vehicle,
+                "state": d.state.value,
+                "reason": d.reason,
+                "launched_s": None if d.launched_at_s is None else round(d.launched_at_s, 1),
+                "on_station_s": None if d.on_station_at_s is None else round(d.on_station_at_s, 1),
+                "landed_s": None if d.landed_at_s is None else round(d.landed_at_s, 1),
+                "battery_start_pct": d.battery_start_pct,
+                "battery_end_pct": d.battery_end_pct,
+                "k": round(d.k, 3),
+            }
+            for d in result.duties
+        ],
+    }
+    if verdict is not None:
+        out["passed"] = verdict.passed
+        out["users_lit"] = verdict.users_lit
+        out["light_delivered_min"] = round(verdict.light_delivered_s / 60.0, 2)
+        out["failures"] = verdict.failures()
+    return out
+
+
+def _figures(plan: Any, run_dir: Any, result: RunResult) -> None:
+    from gcs.rundir import StationView, TrackSample, UserView, write_figures
+
+    bx, by = plan.scenario.base
+    stations = [
+        StationView(
+            st.id,
+            st.center[0],
+            st.center[1],
+            st.altitude_m,
+            st.radius_m,
+            st.level,
+            st.light_from_s,
+            st.light_until_s,
+        )  # fmt: skip
+        for st in plan.stations
+    ]
+    users = [UserView(u.id, u.x_m, u.y_m, u.level) for u in plan.scenario.users]
+    tracks = {
+        f"vehicle{s}": [TrackSample(t, e + bx, n + by, u, b) for t, e, n, u, b in rows]
+        for s, rows in result.samples.items()
+    }
+    sa_trace = None
+    if plan.stations and plan.stations[0].sa.trace:
+        sa_trace = [(row[0], row[2]) for row in plan.stations[0].sa.trace]
+    write_figures(
+        run_dir.figures_dir,
+        stations=stations,
+        users=users,
+        tracks=tracks,
+        base_xy_m=(bx, by),
+        tan_alpha=plan.scenario.model.tan_alpha,
+        sa_trace=sa_trace,
+        reserve_pct=plan.scenario.model.reserve_pct,
+    )

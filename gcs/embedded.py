@@ -1,0 +1,148 @@
+"""The embedded default: SITL Tellos, the Tello transport and the MAVLink bridge in this process.
+
+``skylamp run --sim N`` and ``skylamp demo`` fly without hardware: :class:`EmbeddedStack`
+starts N simulated drones (:mod:`sim.swarm`), one :class:`~bridge.transport.TelloTransport`
+for all of them and the MAVLink :class:`Bridge` that makes each a PX4-style vehicle (sysid
+1..N), all on one shared :class:`~sim.clock.ScaledClock`. The station then talks to the bridge
+over a real UDP MAVLink link on loopback, exactly as it would to a bridge in another process
+or to any MAVLink vehicle: :attr:`EmbeddedStack.gcs_url` is the URL to connect to.
+
+The bridge listens (``udpin:127.0.0.1:P`` with a free port P); the station sends to it
+(``udpout:``), so the bridge learns the station's address from its first heartbeat.
+Teardown (leaving the ``with`` block) closes the bridge, then the transport, then the swarm,
+and joins every thread, even when the run failed.
+
+After a run, :meth:`EmbeddedStack.evidence` hands the SITL's own record and trace of every
+drone to :mod:`gcs.verdict`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import socket
+from collections.abc import Sequence
+from typing import Any
+
+from gcs.verdict import DroneEvidence
+from planner.errors import SkylampError
+from planner.scenario import DEFAULT_ORIGIN, Origin
+from sim.clock import Clock, ScaledClock
+from sim.faults import FaultPlan
+from sim.swarm import Swarm, SwarmConfig
+
+__all__ = ["EmbeddedStack", "free_udp_port"]
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port the OS says is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _bridge_api() -> tuple[Any, Any]:
+    try:
+        from bridge.server import Bridge, BridgeConfig
+    except ImportError:  # the module name in the contract's first draft
+        from bridge.vehicle_server import Bridge, BridgeConfig  # type: ignore[no-redef]
+    return Bridge, BridgeConfig
+
+
+class EmbeddedStack:
+    """N SITL drones + transport + bridge on one clock; use as a context manager."""
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        speed: float = 20.0,
+        seed: int = 0,
+        battery_pct: Sequence[float] | None = None,
+        faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
+        origin: Origin = DEFAULT_ORIGIN,
+        clock: Clock | None = None,
+        first_ip: str = "127.0.0.11",
+        bridge_options: dict[str, Any] | None = None,
+    ) -> None:
+        if n < 1:
+            raise SkylampError(f"--sim: need at least 1 drone, got {n}")
+        self.n = n
+        self.clock = clock if clock is not None else ScaledClock(speed)
+        self._config = SwarmConfig(
+            n=n,
+            first_ip=first_ip,
+            port=0,
+            state_port=8890,  # replaced by the transport's port in _start
+            speed=speed,
+            seed=seed,
+            battery_pct=None if battery_pct is None else tuple(battery_pct),
+            faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+        )
+        self.origin = origin
+        self._bridge_options = dict(bridge_options or {})
+        self._stack = contextlib.ExitStack()
+        self.swarm: Swarm | None = None
+        self.transport: Any = None
+        self.bridge: Any = None
+        self.bridge_url = ""
+        self.gcs_url = ""
+
+    def __enter__(self) -> EmbeddedStack:
+        try:
+            self._start()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def _start(self) -> None:
+        from bridge.transport import TelloTransport
+
+        Bridge, BridgeConfig = _bridge_api()
+        # The station binds 127.0.0.1 (DESIGN §7: a wildcard bind would collide with the
+        # drones' binds) on OS-assigned ports; the SITL streams state to the state port it is
+        # given, so the transport comes first.
+        self.transport = self._stack.enter_context(
+            TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=self.clock)
+        )
+        config = dataclasses.replace(self._config, state_port=self.transport.state_port)
+        self.swarm = self._stack.enter_context(Swarm.start(config, clock=self.clock))
+        port = free_udp_port()
+        self.bridge_url = f"udpin:127.0.0.1:{port}"
+        self.gcs_url = f"udpout:127.0.0.1:{port}"
+        tellos = [d.address for d in self.swarm.drones]
+        cfg = BridgeConfig(
+            tellos=tellos,
+            mavlink_urls=[self.bridge_url],
+            home=(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m),
+            **self._bridge_options,
+        )
+        self.bridge = self._stack.enter_context(
+            Bridge(cfg, clock=self.clock, transport=self.transport)
+        )
+
+    def evidence(self, scene_offset_m: tuple[float, float] = (0.0, 0.0)) -> list[DroneEvidence]:
+        """Each SITL drone's record and trace, named ``drone<sysid>``."""
+        assert self.swarm is not None
+        out = []
+        for i, d in enumerate(self.swarm.drones):
+            rec = d.record
+            commands = list(getattr(rec, "commands", rec))
+            replies = list(getattr(rec, "replies", ()))
+            out.append(
+                DroneEvidence(
+                    name=f"drone{i + 1}",
+                    trace=list(d.trace),
+                    record=commands,
+                    replies=replies,
+                    scene_offset_m=scene_offset_m,
+                )
+            )
+        return out
