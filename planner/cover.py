@@ -400,20 +400,27 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
 
     HiGHS costs ~20 ms a call however small the model, so small components share one
     block-diagonal model; a large one gets its own, because branch and bound does not split a
-    model into blocks and one hard block would stall the others. Once ``deadline``
-    (``time.perf_counter()``) has passed, the remaining components keep their greedy cover.
+    model into blocks and one hard block would stall the others. Batches run smallest first;
+    each may use ``time_limit_s`` or its fair share of the time left before ``deadline``
+    (``time.perf_counter()``), whichever is longer, so a lone hard component gets the whole
+    budget. Components left when the deadline passes keep their greedy cover.
     """
-    pending = sorted(parts, key=lambda p: _n_candidates(p))
+    pending = sorted(parts, key=_n_candidates)
+    batches: list[list[_Part]] = []
     while pending:
         batch = [pending.pop(0)]
         n_cols = _n_candidates(batch[0])
         while pending and n_cols + _n_candidates(pending[0]) <= _BATCH_COLUMNS:
             n_cols += _n_candidates(pending[0])
             batch.append(pending.pop(0))
-        left_s = min(time_limit_s, deadline - time.perf_counter())
-        if left_s <= 0 or n_cols > _MAX_ILP_COLUMNS:
+        if n_cols > _MAX_ILP_COLUMNS:
+            break
+        batches.append(batch)
+    for k, batch in enumerate(batches):
+        left_s = deadline - time.perf_counter()
+        if left_s <= 0:
             return
-        _solve_batch(batch, left_s)
+        _solve_batch(batch, min(left_s, max(time_limit_s, left_s / (len(batches) - k))))
 
 
 def _n_candidates(p: _Part) -> int:

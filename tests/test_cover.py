@@ -141,13 +141,16 @@ def test_medium_clustered_scene_is_valid_and_bounded() -> None:
     assert c.optimal and c.method == "exact"
 
 
-def test_time_limit_zero_still_gives_valid_cover_and_bound() -> None:
+def test_no_time_left_gives_the_greedy_cover_and_packing_bound() -> None:
     rng = np.random.default_rng(13)
     xy = rng.uniform(0, 12, size=(120, 2))
     users = _users(xy, [1] * len(xy))
-    c = cover(users, TAN30, exact_time_limit_s=0.0)
-    _check_valid(c, users, TAN30)
-    assert c.lower_bound >= 1
+    quick = cover(users, TAN30, total_time_limit_s=0.0)
+    _check_valid(quick, users, TAN30)
+    assert quick.method == "heuristic" and not quick.optimal
+    full = cover(users, TAN30)
+    _check_valid(full, users, TAN30)
+    assert quick.lower_bound <= len(full.groups) <= len(quick.groups)
 
 
 def test_unservable_user_is_named() -> None:
