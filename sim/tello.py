@@ -238,6 +238,7 @@ class SimTello:
         self.state_port = state_port
         self.motions_seen = 0
         self.auto_land_reason: str | None = None  # "watchdog" / "battery" once it landed itself
+        self.auto_land_s: float | None = None  # when it began to
         self._t = now_s
         self._seg: _Segment | None = None
         self._rc: tuple[float, float, float, float] | None = None  # right, fwd, up m/s; yaw °/s
@@ -644,6 +645,7 @@ class SimTello:
         if self._seg is not None:  # a move or takeoff cut short answers the cause
             self._end_segment(t, completed=False, answer="error Auto Land")
         self.auto_land_reason = reason
+        self.auto_land_s = t
         self._start_landing(t, Phase.AUTO_LANDING, None, None)
 
     # ----------------------------------------------------------------- integration
