@@ -1,0 +1,226 @@
+"""COMMAND_LONG / COMMAND_INT for one vehicle: decode, act, acknowledge (sans-I/O).
+
+Every command gets a COMMAND_ACK from component 1 addressed to its sender
+(``reference/mavlink-vehicle.md`` §2.4): ACCEPTED, DENIED (with a STATUSTEXT saying why),
+UNSUPPORTED for anything not in :data:`HANDLERS` (e.g. 519 REQUEST_PROTOCOL_VERSION), or
+IN_PROGRESS followed later by the final ACK for the one command that waits on the drone: the
+lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` replies. Takeoff,
+land, RTL and mission start are mode changes and are ACCEPTED at once, as PX4 does (QGC sends
+NAV_TAKEOFF *before* arming and arms only after the ACK, so it cannot wait for the climb).
+
+Retries: a command repeated by the same sender with the same parameters within DEDUP_S link
+seconds (MAVSDK and QGC resend when an ACK is lost, with ``confirmation`` counting up) gets the
+first ACK again and is not executed twice. REQUEST_MESSAGE and SET_MESSAGE_INTERVAL are
+harmless to repeat and always run.
+
+Decoding rules:
+
+* 400 ARM_DISARM: p1 1/0; p2 = 21196 (common.xml) or 2989 (QGC/MAVProxy) forces; a disarm in
+  flight without it is DENIED, with it the Tello gets ``emergency``.
+* 22 NAV_TAKEOFF: p7 NaN → ``MIS_TAKEOFF_ALT``. COMMAND_INT frames 0/5 are AMSL, 3/6 relative.
+  COMMAND_LONG p7 is read as AMSL (PX4, QGC) when home is higher than the geofence height and
+  p7 is within a metre of home or above, else as relative (MAVProxy ``takeoff 3``).
+* 176 DO_SET_MODE: PX4 encoding, p1 must carry CUSTOM_MODE_ENABLED, p2 main, p3 sub mode.
+* 192 DO_REPOSITION: lat/lon (degrees in COMMAND_LONG, degE7 in COMMAND_INT; NaN/0 = here) and
+  altitude (AMSL for LONG and frames 0/5, relative for 3/6; NaN = keep).
+* 512 REQUEST_MESSAGE p1 = id (AUTOPILOT_VERSION 148, HOME_POSITION 242, EXTENDED_SYS_STATE
+  245 and every streamed message); 520 and 410 send AUTOPILOT_VERSION / HOME_POSITION.
+* 511 SET_MESSAGE_INTERVAL p1 id, p2 µs (−1 stop, 0 default).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from bridge.mavlink_dialect import Out, mavlink
+from bridge.mission import AMSL_FRAMES, RELATIVE_FRAMES
+from bridge.telemetry import MESSAGE_IDS
+from planner.geo import geo_to_enu
+
+if TYPE_CHECKING:
+    from bridge.vehicle import Vehicle
+
+__all__ = ["DEDUP_S", "HANDLERS", "handle_command"]
+
+m = mavlink
+DEDUP_S = 1.5
+FORCE_VALUES = (21196, 2989)
+_REPEATABLE = {m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_SET_MESSAGE_INTERVAL}
+
+
+@dataclass(frozen=True)
+class Cmd:
+    """A command from either message, normalised (p5/p6 in degrees, or None)."""
+
+    command: int
+    p: tuple[float, float, float, float, float, float, float]
+    frame: int | None  # COMMAND_INT frame, None for COMMAND_LONG
+    src: tuple[int, int]
+
+    @property
+    def latlon(self) -> tuple[float, float] | None:
+        lat, lon = self.p[4], self.p[5]
+        if self.frame is not None:
+            return None if lat == 0 and lon == 0 else (lat / 1e7, lon / 1e7)
+        if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0 and lon == 0):
+            return None
+        return lat, lon
+
+    def altitude_rel(self, home_alt_m: float, fence_m: float) -> float | None:
+        alt = self.p[6]
+        if not math.isfinite(alt):
+            return None
+        if self.frame is not None:
+            if self.frame in AMSL_FRAMES:
+                return alt - home_alt_m
+            return alt if self.frame in RELATIVE_FRAMES else None
+        if self.command == m.MAV_CMD_DO_REPOSITION:
+            return alt - home_alt_m
+        if home_alt_m > fence_m and alt >= home_alt_m - 1.0:
+            return alt - home_alt_m
+        return alt
+
+
+def _decode(msg: mavlink.MAVLink_message) -> Cmd:
+    src = (msg.get_srcSystem(), msg.get_srcComponent())
+    if msg.get_type() == "COMMAND_INT":
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        return Cmd(msg.command, p, msg.frame, src)
+    p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+    return Cmd(msg.command, p, None, src)
+
+
+Result = tuple[int, list[Out]]
+
+
+def _arm(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    force = round(c.p[1]) in FORCE_VALUES
+    return (v.arm(force) if c.p[0] >= 0.5 else v.disarm(force)), []
+
+
+def _takeoff(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return v.takeoff(c.altitude_rel(v.home.alt_m, v.table["GF_MAX_VER_DIST"])), []
+
+
+def _land(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    from bridge.vehicle import Mode
+
+    return v.set_mode(Mode.LAND), []
+
+
+def _rtl(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    from bridge.vehicle import Mode
+
+    return v.set_mode(Mode.RTL), []
+
+
+def _mission_start(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return v.start_mission(int(c.p[0]) if math.isfinite(c.p[0]) else None), []
+
+
+def _set_mode(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    if not int(c.p[0]) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        v.say(m.MAV_SEVERITY_WARNING, "DO_SET_MODE: only PX4 custom modes")
+        return m.MAV_RESULT_DENIED, []
+    main, sub = int(c.p[1]), int(c.p[2])
+    return v.set_mode((main << 16) | (sub << 24)), []
+
+
+def _mission_current(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return v.set_mission_current(int(c.p[0]) if math.isfinite(c.p[0]) else -1), []
+
+
+def _change_speed(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return v.change_speed(c.p[1]), []
+
+
+def _reposition(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    latlon = c.latlon
+    e = n = None
+    if latlon is not None:
+        e, n, _ = geo_to_enu(v.home, latlon[0], latlon[1], None)
+    up = c.altitude_rel(v.home.alt_m, v.table["GF_MAX_VER_DIST"])
+    return v.reposition((e, n, up)), []
+
+
+def _lamp_relay(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    if round(c.p[0]) != 0:
+        v.say(m.MAV_SEVERITY_WARNING, f"Relay {c.p[0]:g}: only relay 0 (lamp)")
+        return m.MAV_RESULT_DENIED, []
+    return v.set_lamp(c.p[1] >= 0.5, (*c.src, c.command)), []
+
+
+def _illuminator(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return v.set_lamp(c.p[0] >= 0.5, (*c.src, c.command)), []
+
+
+def _request_message(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    name = MESSAGE_IDS.get(int(c.p[0]))
+    if name is None:
+        return m.MAV_RESULT_UNSUPPORTED, []
+    return m.MAV_RESULT_ACCEPTED, [Out(v.message(name, sim_s), reply=True)]
+
+
+def _capabilities(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return m.MAV_RESULT_ACCEPTED, [Out(v.message("AUTOPILOT_VERSION", sim_s), reply=True)]
+
+
+def _home(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return m.MAV_RESULT_ACCEPTED, [Out(v.message("HOME_POSITION", sim_s), reply=True)]
+
+
+def _interval(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    ok = v.streams.set_interval(int(c.p[0]), c.p[1])
+    return (m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_UNSUPPORTED), []
+
+
+HANDLERS: dict[int, Callable[[Vehicle, Cmd, float], Result]] = {
+    m.MAV_CMD_COMPONENT_ARM_DISARM: _arm,
+    m.MAV_CMD_NAV_TAKEOFF: _takeoff,
+    m.MAV_CMD_NAV_LAND: _land,
+    m.MAV_CMD_NAV_RETURN_TO_LAUNCH: _rtl,
+    m.MAV_CMD_MISSION_START: _mission_start,
+    m.MAV_CMD_DO_SET_MODE: _set_mode,
+    m.MAV_CMD_DO_SET_MISSION_CURRENT: _mission_current,
+    m.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
+    m.MAV_CMD_DO_REPOSITION: _reposition,
+    m.MAV_CMD_DO_SET_RELAY: _lamp_relay,
+    m.MAV_CMD_ILLUMINATOR_ON_OFF: _illuminator,
+    m.MAV_CMD_REQUEST_MESSAGE: _request_message,
+    m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _capabilities,
+    m.MAV_CMD_GET_HOME_POSITION: _home,
+    m.MAV_CMD_SET_MESSAGE_INTERVAL: _interval,
+}
+
+
+def handle_command(
+    v: Vehicle, msg: mavlink.MAVLink_message, sim_s: float, link_s: float
+) -> list[Out]:
+    """Act on one COMMAND_LONG/COMMAND_INT for ``v``; the ACK first, then any reply message."""
+    c = _decode(msg)
+    key = (c.src, c.command)
+    params = tuple(x if math.isfinite(x) else None for x in c.p)
+    seen = v.command_memory
+    prev = seen.get(key)
+    if (
+        prev is not None
+        and c.command not in _REPEATABLE
+        and prev[0] == params
+        and link_s - prev[1] < DEDUP_S
+    ):
+        return [_ack(c, prev[2])]
+    handler = HANDLERS.get(c.command)
+    if handler is None:
+        result, extra = m.MAV_RESULT_UNSUPPORTED, []
+    else:
+        result, extra = handler(v, c, sim_s)
+    seen[key] = (params, link_s, result)
+    return [_ack(c, result), *extra]
+
+
+def _ack(c: Cmd, result: int) -> Out:
+    ack = m.MAVLink_command_ack_message(c.command, result, 0, 0, c.src[0], c.src[1])
+    return Out(ack, reply=True)

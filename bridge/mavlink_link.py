@@ -1,0 +1,126 @@
+"""One MAVLink link of the bridge (UDP out/in, TCP in, serial), speaking for several systems.
+
+URLs are pymavlink's: ``udpout:HOST:PORT`` (send to a GCS that listens: QGC 14550, MAVSDK
+14540), ``udpin:HOST:PORT`` (listen; replies go to the peers heard from; port 0 = any, see
+:attr:`Link.address`), ``tcpin:HOST:PORT``, ``tcp:HOST:PORT`` and a serial device
+``/dev/ttyUSB0,57600`` (through pyserial; a pty works the same). pymavlink opens the socket or
+port; the bridge only uses its ``recv``/``write`` and a non-blocking file descriptor, so one
+selector thread serves every link (:mod:`bridge.server`).
+
+Each vehicle has its own pymavlink encoder on each link (``srcSystem`` = its sysid, component
+1), so every system has its own packet sequence and, with signing, its own signed stream.
+Incoming bytes go through one parser per link with ``robust_parsing``: random bytes,
+truncated frames and bad CRCs become BAD_DATA (counted in :attr:`Link.bad_frames`) and never
+raise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
+from bridge.signing import SigningKey
+from planner.errors import SkylampError
+
+__all__ = ["Link", "LinkError"]
+
+_SOCKET_PREFIXES = ("udpout:", "udpin:", "udp:", "tcpin:", "tcp:")
+
+
+class LinkError(SkylampError):
+    """A MAVLink URL that cannot be opened."""
+
+
+class Link:
+    """A pymavlink connection with one encoder per system id."""
+
+    def __init__(
+        self,
+        url: str,
+        sysids: list[int],
+        *,
+        link_id: int = 0,
+        signing: SigningKey | None = None,
+        timestamp: int = 0,
+    ) -> None:
+        self.url = url
+        self.sysids = list(sysids)
+        self.bad_frames = 0
+        self.signing = signing
+        from pymavlink import mavutil  # after bridge.mavlink_dialect has set MAVLINK20
+
+        try:
+            if url.startswith(_SOCKET_PREFIXES):
+                conn = mavutil.mavlink_connection(url, source_system=sysids[0], source_component=1)
+            else:
+                device, _, baud = url.partition(",")
+                conn = mavutil.mavlink_connection(
+                    device, baud=int(baud or 57600), source_system=sysids[0], source_component=1
+                )
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"--mavlink {url}: {exc}") from None
+        self.conn = conn
+        # Our own MAVLink 2 parser, whatever dialect mavutil was first imported with.
+        self.parser = mavlink.MAVLink(conn, srcSystem=sysids[0], srcComponent=1)
+        self.parser.robust_parsing = True
+        conn.mav = self.parser
+        self.encoders = {
+            sysid: mavlink.MAVLink(conn, srcSystem=sysid, srcComponent=1) for sysid in sysids
+        }
+        if signing is not None:
+            signing.apply(self.parser, link_id, timestamp, sign=False)
+            for enc in self.encoders.values():
+                signing.apply(enc, link_id, timestamp, sign=True)
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        """The local (ip, port) of a socket link (the OS-assigned one for port 0)."""
+        for name in ("listen", "port"):
+            sock = getattr(self.conn, name, None)
+            if sock is not None and hasattr(sock, "getsockname"):
+                try:
+                    return sock.getsockname()[:2]
+                except OSError:
+                    return None
+        return None
+
+    def fileno(self) -> int | None:
+        return self.conn.fd
+
+    def read(self) -> list[mavlink.MAVLink_message]:
+        """Everything readable now, decoded; BAD_DATA dropped and counted."""
+        out: list[mavlink.MAVLink_message] = []
+        for _ in range(64):  # bounded: one busy link cannot starve the others
+            try:
+                data = self.conn.recv(65535) if not self.url.startswith("tcp") else self.conn.recv()
+            except OSError:
+                break
+            if not data:
+                break
+            try:
+                msgs = self.parser.parse_buffer(bytearray(data)) or []
+            except Exception:  # noqa: BLE001  (a parser bug must not stop the bridge)
+                self.bad_frames += 1
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self.bad_frames += 1
+                else:
+                    out.append(msg)
+        return out
+
+    def send(self, sysid: int, msg: mavlink.MAVLink_message) -> None:
+        enc = self.encoders.get(sysid)
+        if enc is None:
+            return
+        # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway
+        with contextlib.suppress(OSError):
+            enc.send(msg)
+
+    def max_timestamp(self) -> int:
+        stamps = [enc.signing.timestamp for enc in self.encoders.values()]
+        return max([self.parser.signing.timestamp, *stamps])
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.close()

@@ -1,0 +1,338 @@
+"""The MAVLink bridge: every Tello a PX4-like MAVLink vehicle, one I/O thread for all links.
+
+Python API (stable; used by ``skylamp bridge``, ``skylamp run``/``demo`` and the tests)::
+
+    from bridge.server import Bridge, BridgeConfig, LinkSpec
+    cfg = BridgeConfig(
+        tellos=[("127.0.0.11", 8889), ("127.0.0.12", 8889)],   # sysid 1, 2 in this order
+        mavlink_urls=["udpout:127.0.0.1:14550",                 # every vehicle on this link
+                      LinkSpec("udpin:127.0.0.1:0", sysids=(2,))],  # only vehicle 2 here
+        home=(39.9929, 116.3964, 45.0),                         # lat, lon, alt AMSL of the base
+        signing_key=None,                                       # or a key file path / 32 bytes
+        params={"MPC_XY_CRUISE": 0.8})                          # initial parameter values
+    with Bridge(cfg, clock=clock, transport=tp) as b:           # tp: a TelloTransport, or None
+        b.links[1].address          # the bound (ip, port) of a udpin/tcpin link (port 0 = any)
+        b.vehicle(2).snapshot(...)  # read a vehicle (call under ``with b.lock:``)
+        b.wait_for(lambda b: b.vehicle(1).armed, timeout_s=10)
+
+``transport=None`` makes the bridge open its own :class:`~bridge.transport.TelloTransport`
+on ``local_ip`` (state port ``state_port``, default the Tello's 8890) and close it on exit; a
+given transport is shared and left open. ``clock`` defaults to the wall clock; pass the SITL's
+shared :class:`~sim.clock.ScaledClock` so flight times, hovers and telemetry stamps are in the
+drones' time.
+
+Theory of operation: one thread waits in ``selectors`` on every link's descriptor and a wake-up
+socket; a Tello reply resolves a transport future whose callback queues it and writes the
+wake-up byte. Each pass: read and dispatch MAVLink (by ``target_system``: 0 = every vehicle;
+a GCS HEARTBEAT feeds every vehicle's GCS-loss failsafe), hand replies to their vehicles, then
+``tick`` each vehicle (state packet, failsafes, tasks, telemetry) and send what it returns —
+replies only on the link they answer, everything else on every link that carries the
+vehicle — and submit its SDK strings. Nothing else runs in that thread, so a vehicle's
+heartbeat comes from the same loop that does its work (reference §1). Any exception while
+handling one message is counted and the loop goes on. ``close()`` stops the thread, joins
+it, closes the links (and the own transport) and persists the signing timestamp.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import queue
+import selectors
+import socket
+import threading
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+from bridge.mavlink_dialect import Out, mavlink
+from bridge.mavlink_link import Link
+from bridge.signing import SigningKey, load_key
+from bridge.tello_protocol import Reply
+from bridge.vehicle import Vehicle
+from planner.errors import SkylampError
+from planner.scenario import Origin
+from sim.clock import Clock, WallClock
+
+__all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
+
+DEFAULT_HOME = (39.9929, 116.3964, 45.0)
+MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-alives)
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """A MAVLink URL and the system ids it carries (``None``: every vehicle)."""
+
+    url: str
+    sysids: tuple[int, ...] | None = None
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    tellos: Sequence[tuple[str, int]]
+    mavlink_urls: Sequence[str | LinkSpec] = ("udpout:127.0.0.1:14550",)
+    home: tuple[float, float, float] = DEFAULT_HOME
+    signing_key: bytes | str | None = None
+    params: Mapping[str, float] = field(default_factory=dict)
+    local_ip: str = "127.0.0.1"
+    command_port: int = 0
+    state_port: int = 8890
+    first_sysid: int = 1
+    max_wall_hz: float = 20.0
+
+
+class BridgeError(SkylampError):
+    """A bridge configuration that cannot run."""
+
+
+class Bridge:
+    """Expose each Tello of ``config.tellos`` as MAVLink system 1..N on every link."""
+
+    def __init__(
+        self, config: BridgeConfig, clock: Clock | None = None, transport: Any | None = None
+    ) -> None:
+        if not config.tellos:
+            raise BridgeError("no Tello given (--tello IP)")
+        n = len(config.tellos)
+        if not 1 <= config.first_sysid <= 255 - n:
+            raise BridgeError(f"system ids {config.first_sysid}..{config.first_sysid + n - 1}")
+        self.config = config
+        self.clock: Clock = clock or WallClock()
+        self._own_transport = transport is None
+        self.transport = transport
+        self.lock = threading.RLock()
+        self.vehicles: list[Vehicle] = []
+        self.links: list[Link] = []
+        self.errors = 0  # exceptions caught while handling one message or reply
+        self.last_error = ""
+        self.received = 0
+        self._signing: SigningKey | None = None
+        self._drones: dict[int, Any] = {}
+        self._replies: queue.SimpleQueue[tuple[int, int, Future[Reply]]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._sel = selectors.DefaultSelector()
+        self._fds: dict[int, int] = {}  # link index -> registered fd
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def __enter__(self) -> Bridge:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        cfg = self.config
+        try:
+            if self.transport is None:
+                from bridge.transport import TelloTransport
+
+                self.transport = TelloTransport(
+                    local_ip=cfg.local_ip,
+                    command_port=cfg.command_port,
+                    state_port=cfg.state_port,
+                    clock=self.clock,
+                )
+            sysids = [cfg.first_sysid + i for i in range(len(cfg.tellos))]
+            home = Origin(*cfg.home)
+            now = self.clock.now()
+            for sysid, addr in zip(sysids, cfg.tellos, strict=True):
+                uid = int.from_bytes(hashlib.sha256(f"{addr[0]}:{addr[1]}".encode()).digest()[:8])
+                self.vehicles.append(
+                    Vehicle(sysid, home, boot_s=now, clock_speed=self.clock.speed,
+                            params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz)
+                )  # fmt: skip
+                self._drones[sysid] = self.transport.drone(tuple(addr))
+            if cfg.signing_key is not None:
+                self._signing = load_key(cfg.signing_key)
+            stamp = self._signing.initial_timestamp() if self._signing else 0
+            for i, spec in enumerate(cfg.mavlink_urls):
+                spec = spec if isinstance(spec, LinkSpec) else LinkSpec(spec)
+                ids = list(spec.sysids) if spec.sysids is not None else sysids
+                if not set(ids) <= set(sysids) or not ids:
+                    raise BridgeError(f"link {spec.url}: system ids {ids} not in {sysids}")
+                self.links.append(Link(spec.url, ids, link_id=i, signing=self._signing,
+                                       timestamp=stamp))  # fmt: skip
+        except BaseException:
+            self._close_io()
+            raise
+        self._sel.register(self._wake_r, selectors.EVENT_READ, -1)
+        for i, link in enumerate(self.links):
+            self._register(i, link)
+        self._thread = threading.Thread(target=self._loop, name="mavlink-bridge", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+        self._close_io()
+
+    def _close_io(self) -> None:
+        if self._signing is not None and self.links:
+            with contextlib.suppress(OSError):
+                self._signing.save_timestamp(max(link.max_timestamp() for link in self.links))
+        for link in self.links:
+            link.close()
+        if self._own_transport and self.transport is not None:
+            self.transport.close()
+            self.transport = None
+        with contextlib.suppress(Exception):
+            self._sel.close()
+        self._wake_r.close()
+        self._wake_w.close()
+
+    # ------------------------------------------------------------------ queries
+
+    def vehicle(self, sysid: int) -> Vehicle:
+        return self.vehicles[sysid - self.config.first_sysid]
+
+    def wait_for(self, predicate: Callable[[Bridge], bool], timeout_s: float = 10.0) -> bool:
+        """Poll ``predicate(self)`` under the lock until true or ``timeout_s`` wall seconds."""
+        done = threading.Event()
+        deadline = threading.Event()
+        timer = threading.Timer(timeout_s, deadline.set)
+        timer.start()
+        try:
+            while not deadline.is_set():
+                with self.lock:
+                    if predicate(self):
+                        return True
+                done.wait(0.01)
+            with self.lock:
+                return predicate(self)
+        finally:
+            timer.cancel()
+
+    @property
+    def signing_rejects(self) -> int:
+        """Incoming frames refused by signing (unsigned, bad signature, replayed)."""
+        return sum(link.parser.signing.reject_count for link in self.links)
+
+    # ------------------------------------------------------------------ loop
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"\0")
+
+    def _register(self, index: int, link: Link) -> None:
+        fd = link.fileno()
+        old = self._fds.get(index)
+        if fd == old:
+            return
+        if old is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self._sel.unregister(old)
+            self._fds.pop(index, None)
+        if fd is not None:
+            self._sel.register(fd, selectors.EVENT_READ, index)
+            self._fds[index] = fd
+
+    def _link_s(self) -> float:
+        return self.clock.now() / self.clock.speed
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            wait = MAX_WAIT_WALL_S
+            try:
+                events = self._sel.select(wait)
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    break
+                raise
+            with self.lock:
+                for key, _ in events:
+                    index = key.data
+                    if index == -1:
+                        with contextlib.suppress(OSError):
+                            self._wake_r.recv(4096)
+                        continue
+                    self._read_link(index)
+                self._drain_replies()
+                self._tick()
+
+    def _read_link(self, index: int) -> None:
+        link = self.links[index]
+        msgs = link.read()
+        self._register(index, link)  # tcpin: the descriptor changes on accept
+        for msg in msgs:
+            self.received += 1
+            try:
+                self._dispatch(index, msg)
+            except Exception:  # noqa: BLE001
+                self.errors += 1
+                self.last_error = traceback.format_exc(limit=3)
+
+    def _dispatch(self, index: int, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        link = self.links[index]
+        if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcSystem() >= 200:
+                link_s = self._link_s()
+                for sysid in link.sysids:
+                    self.vehicle(sysid).on_gcs_heartbeat(link_s)
+            return
+        target = getattr(msg, "target_system", None)
+        if target is None:
+            return
+        compid = getattr(msg, "target_component", 0)
+        if compid not in (0, 1):
+            return
+        sysids = link.sysids if target == 0 else ([target] if target in link.sysids else [])
+        sim_s, link_s = self.clock.now(), self._link_s()
+        for sysid in sysids:
+            outs = self.vehicle(sysid).handle(msg, sim_s, link_s)
+            self._send(sysid, outs, index)
+
+    def _send(self, sysid: int, outs: list[Out], origin: int | None) -> None:
+        for out in outs:
+            if out.reply and origin is not None:
+                self.links[origin].send(sysid, out.msg)
+                continue
+            for link in self.links:
+                if sysid in link.encoders:
+                    link.send(sysid, out.msg)
+
+    def _drain_replies(self) -> None:
+        sim_s = self.clock.now()
+        while True:
+            try:
+                sysid, token, fut = self._replies.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                reply = fut.result()
+                outs = self.vehicle(sysid).on_reply(token, reply, sim_s)
+                self._send(sysid, outs, None)
+            except Exception:  # noqa: BLE001
+                self.errors += 1
+                self.last_error = traceback.format_exc(limit=3)
+
+    def _tick(self) -> None:
+        sim_s, link_s = self.clock.now(), self._link_s()
+        for v in self.vehicles:
+            drone = self._drones[v.sysid]
+            try:
+                v.on_state(drone.state, sim_s)
+                outs = v.tick(sim_s, link_s)
+                self._send(v.sysid, outs, None)
+                for req in v.take_sdk():
+                    fut = drone.submit(req.text)
+                    fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
+            except Exception:  # noqa: BLE001
+                self.errors += 1
+                self.last_error = traceback.format_exc(limit=3)
+
+    def _on_done(self, sysid: int, token: int, fut: Future[Reply]) -> None:
+        self._replies.put((sysid, token, fut))
+        self._wake()

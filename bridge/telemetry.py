@@ -1,0 +1,229 @@
+"""What a vehicle streams: PX4-quadrotor telemetry built from a snapshot, and its schedule.
+
+Pure builders (:func:`build`) turn a :class:`Snapshot` of one vehicle into pymavlink messages;
+:class:`Streams` decides which are due. Everything is stamped in *simulated* time
+(``time_boot_ms``/``time_usec`` count from the vehicle's boot on the shared clock), so a
+``.tlog`` of a SITL run replays at the drones' pace (DESIGN §6).
+
+Rates are per message in simulated Hz (defaults :data:`DEFAULT_RATES_HZ`, reference §8),
+changed by ``SET_MESSAGE_INTERVAL`` (interval µs; −1 stops, 0 restores the default). Under an
+accelerated clock a 10 Hz stream would be 200 Hz of wall traffic at speed 20, so each stream
+is also capped at ``max_wall_hz`` of wall time; the heartbeat keeps its 1 Hz simulated rate
+(so at speed ≥ 1 it always beats the 3 s GCS link timeouts).
+
+Battery voltage: the Tello reports only ``bat`` in %. The voltage is an estimate for a 1S
+LiHV cell: linear from 3.50 V at 0 % to 4.35 V at 100 % (``voltage_mv``). ``charge_state``
+is OK above reserve + 10 %, LOW above the reserve, CRITICAL at or below it, EMERGENCY at or
+below 5 %.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bridge.mavlink_dialect import mavlink
+
+__all__ = ["CAPABILITIES", "DEFAULT_RATES_HZ", "Snapshot", "Streams", "build", "voltage_mv"]
+
+m = mavlink
+CAPABILITIES = (
+    m.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 official-type
+SENSORS = (
+    m.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | m.MAV_SYS_STATUS_SENSOR_GPS
+    | m.MAV_SYS_STATUS_SENSOR_BATTERY
+    | m.MAV_SYS_STATUS_PREARM_CHECK
+    | m.MAV_SYS_STATUS_GEOFENCE
+)
+
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0,
+    "GLOBAL_POSITION_INT": 5.0,
+    "GPS_RAW_INT": 1.0,
+    "ATTITUDE": 10.0,
+    "LOCAL_POSITION_NED": 5.0,
+    "HOME_POSITION": 0.5,
+    "EXTENDED_SYS_STATE": 1.0,
+    "MISSION_CURRENT": 1.0,
+    "VFR_HUD": 2.0,
+}
+# Messages that REQUEST_MESSAGE / SET_MESSAGE_INTERVAL may name (built on demand too).
+MESSAGE_IDS: dict[int, str] = {
+    getattr(m, f"MAVLINK_MSG_ID_{name}"): name for name in (*DEFAULT_RATES_HZ, "AUTOPILOT_VERSION")
+}
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """One vehicle as telemetry sees it (local metres ENU from home, degrees, percent)."""
+
+    sysid: int
+    boot_s: float  # simulated time of the vehicle's boot
+    armed: bool
+    custom_mode: int
+    system_status: int
+    landed_state: int
+    east_m: float
+    north_m: float
+    up_m: float
+    vel_enu_mps: tuple[float, float, float]
+    yaw_deg: float
+    pitch_deg: float
+    roll_deg: float
+    battery_pct: float | None
+    reserve_pct: float
+    healthy: int  # SYS_STATUS health bits
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_m: float
+    lat_deg: float
+    lon_deg: float
+    mission_seq: int
+    mission_total: int
+    mission_state: int
+    uid: int
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def voltage_mv(battery_pct: float | None) -> int:
+    """Estimated cell voltage (see module docstring); 65535 = unknown."""
+    if battery_pct is None:
+        return 65535
+    pct = max(0.0, min(100.0, battery_pct))
+    return round(3500 + 850 * pct / 100)
+
+
+def charge_state(battery_pct: float | None, reserve_pct: float) -> int:
+    if battery_pct is None:
+        return m.MAV_BATTERY_CHARGE_STATE_UNDEFINED
+    if battery_pct <= 5:
+        return m.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+    if battery_pct <= reserve_pct:
+        return m.MAV_BATTERY_CHARGE_STATE_CRITICAL
+    if battery_pct <= reserve_pct + 10:
+        return m.MAV_BATTERY_CHARGE_STATE_LOW
+    return m.MAV_BATTERY_CHARGE_STATE_OK
+
+
+def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
+    """The message ``name`` for snapshot ``s`` at simulated time ``now_s``."""
+    boot_ms = max(0, int((now_s - s.boot_s) * 1000)) & 0xFFFFFFFF
+    usec = max(0, int((now_s - s.boot_s) * 1e6))
+    lat, lon = round(s.lat_deg * 1e7), round(s.lon_deg * 1e7)
+    alt_mm = round((s.home_alt_m + s.up_m) * 1000)
+    ve, vn, vu = s.vel_enu_mps
+    hdg = round((s.yaw_deg % 360.0) * 100) % 36000
+    if name == "HEARTBEAT":
+        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m.MAV_MODE_FLAG_SAFETY_ARMED * s.armed)
+        return m.MAVLink_heartbeat_message(
+            m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base, s.custom_mode, s.system_status, 3
+        )
+    if name == "SYS_STATUS":
+        pct = -1 if s.battery_pct is None else round(s.battery_pct)
+        mv = voltage_mv(s.battery_pct)
+        return m.MAVLink_sys_status_message(
+            SENSORS, SENSORS, s.healthy, 0, mv, -1, pct, 0, 0, 0, 0, 0, 0
+        )
+    if name == "BATTERY_STATUS":
+        pct = -1 if s.battery_pct is None else round(s.battery_pct)
+        cells = [voltage_mv(s.battery_pct)] + [65535] * 9
+        return m.MAVLink_battery_status_message(
+            0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1,
+            pct, 0, charge_state(s.battery_pct, s.reserve_pct),
+        )  # fmt: skip
+    if name == "GLOBAL_POSITION_INT":
+        return m.MAVLink_global_position_int_message(
+            boot_ms, lat, lon, alt_mm, round(s.up_m * 1000),
+            round(vn * 100), round(ve * 100), round(-vu * 100), hdg,
+        )  # fmt: skip
+    if name == "GPS_RAW_INT":
+        speed = round(math.hypot(ve, vn) * 100)
+        cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) if speed else 65535
+        return m.MAVLink_gps_raw_int_message(
+            usec, m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 100, 100, speed, cog, 10
+        )
+    if name == "ATTITUDE":
+        yaw = math.radians((s.yaw_deg + 180.0) % 360.0 - 180.0)
+        return m.MAVLink_attitude_message(
+            boot_ms, math.radians(s.roll_deg), math.radians(s.pitch_deg), yaw, 0.0, 0.0, 0.0
+        )
+    if name == "LOCAL_POSITION_NED":
+        return m.MAVLink_local_position_ned_message(
+            boot_ms, s.north_m, s.east_m, -s.up_m, vn, ve, -vu
+        )
+    if name == "HOME_POSITION":
+        return m.MAVLink_home_position_message(
+            round(s.home_lat_deg * 1e7), round(s.home_lon_deg * 1e7), round(s.home_alt_m * 1000),
+            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, usec,
+        )  # fmt: skip
+    if name == "EXTENDED_SYS_STATE":
+        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+    if name == "MISSION_CURRENT":
+        return m.MAVLink_mission_current_message(s.mission_seq, s.mission_total, s.mission_state)
+    if name == "VFR_HUD":
+        gs = math.hypot(ve, vn)
+        return m.MAVLink_vfr_hud_message(
+            gs, gs, hdg // 100, 50 if s.landed_state == 2 else 0, s.home_alt_m + s.up_m, vu
+        )
+    if name == "AUTOPILOT_VERSION":
+        return m.MAVLink_autopilot_version_message(
+            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+            0x2CA3, 0x7E11, s.uid,
+        )  # fmt: skip
+    raise KeyError(name)
+
+
+class Streams:
+    """When each stream of one vehicle is next due, in simulated seconds."""
+
+    def __init__(self, clock_speed: float = 1.0, max_wall_hz: float = 20.0) -> None:
+        self.rates_hz = dict(DEFAULT_RATES_HZ)
+        self._min_period_s = clock_speed / max_wall_hz
+        self._next: dict[str, float] = {}
+
+    def period_s(self, name: str) -> float | None:
+        rate = self.rates_hz.get(name, 0.0)
+        if rate <= 0:
+            return None
+        period = 1.0 / rate
+        return period if name == "HEARTBEAT" else max(period, self._min_period_s)
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics; False for a message the vehicle does not stream."""
+        name = MESSAGE_IDS.get(msg_id)
+        if name is None or name == "AUTOPILOT_VERSION":
+            return False
+        if interval_us == 0:
+            self.rates_hz[name] = DEFAULT_RATES_HZ[name]
+        elif interval_us < 0:
+            self.rates_hz[name] = 0.0
+        else:
+            self.rates_hz[name] = 1e6 / interval_us
+        self._next.pop(name, None)
+        return True
+
+    def due(self, now_s: float) -> list[str]:
+        out = []
+        for name in self.rates_hz:
+            period = self.period_s(name)
+            if period is None:
+                continue
+            at = self._next.get(name)
+            if at is None or now_s >= at:
+                out.append(name)
+                # Keep the phase unless far behind (e.g. after a stall): no bursts.
+                base = at if at is not None and now_s - at < period else now_s
+                self._next[name] = base + period
+        return out
+
+    def next_due_s(self) -> float | None:
+        return min(self._next.values(), default=None)

@@ -1,0 +1,808 @@
+"""One Tello as a PX4 quadrotor: modes, flight phase, position estimate, failsafes (sans-I/O).
+
+Theory of operation
+-------------------
+A Tello has no modes, no arming, no GPS and no mission memory; :class:`Vehicle` supplies all
+four. It is fed decoded MAVLink messages (:meth:`handle`), the latest Tello state packet
+(:meth:`on_state`), the replies to the SDK commands it asked for (:meth:`on_reply`) and the
+passing of time (:meth:`tick`); it returns :class:`~bridge.mavlink_dialect.Out` messages and
+queues :class:`SdkRequest` strings in :attr:`sdk_out` for the I/O edge (:mod:`bridge.server`)
+to submit through the Tello transport. It never reads a clock or touches a socket. Two times
+are passed in: ``sim_s`` (the shared, possibly accelerated clock: flight, hover durations,
+telemetry stamps) and ``link_s`` (the MAVLink peers' wall pace: GCS heartbeat loss, protocol
+timeouts), because QGC/MAVSDK/MAVProxy time out in wall seconds.
+
+Flight phase (what the drone physically does) and PX4 mode (what the GCS asked for) are kept
+apart. Phase transitions, driven only by SDK replies:
+
+=========== ===================================== ===========
+phase       event                                 next phase
+=========== ===================================== ===========
+LANDED      ``takeoff`` sent                       TAKING_OFF
+TAKING_OFF  ``ok`` (or inferred done)              AIRBORNE
+TAKING_OFF  error / timeout                        LANDED
+AIRBORNE    ``land`` sent                          LANDING
+LANDING     ``ok``                                 LANDED (then auto-disarm)
+any         ``emergency`` (forced disarm)          LANDED
+=========== ===================================== ===========
+
+Modes (PX4 custom_mode = main << 16 | sub << 24): Hold (AUTO_LOITER), Mission, RTL, Land,
+Takeoff. Entering a mode replaces the task queue; the SDK command already in flight always
+finishes first (a Tello cannot be interrupted safely, and a move is never re-sent):
+
+=========== ================================================================================
+mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
+=========== ================================================================================
+Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence
+Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
+Mission     the stored mission from its current item (an implicit takeoff if on the ground)
+RTL         climb to ``RTL_RETURN_ALT``, fly home, ``land``, disarm
+Land        ``land`` here, disarm
+=========== ================================================================================
+
+Missions run item by item (:class:`bridge.mission.MissionStep`): legs become SDK strings via
+:mod:`bridge.translate` computed from the estimate *when the leg starts*; a loiter is a hover
+timed on the simulated clock with keep-alives (never 15 s of silence); MISSION_ITEM_REACHED and
+MISSION_CURRENT go out when an item's last reply arrives.
+
+Position estimate: horizontal position is the sum of the commanded moves answered ``ok``;
+while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances the
+estimate along the leg; height is the state's ``h`` whenever fresh, else the commanded one;
+heading is the state's ``yaw`` when fresh, else the tracked one.
+
+Failsafes: battery at or below ``BAT_RESERVE_PCT`` in flight → RTL (which lands); GCS heartbeat
+silent for ``COM_DL_LOSS_T`` link seconds after one was seen → per ``NAV_DLL_ACT`` (default
+hold, then RTL after the same time again); no Tello state for LINK_LOSS_S → heartbeat
+``MAV_STATE_CRITICAL``, health bits cleared and a STATUSTEXT (another when it comes back).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from bridge.mavlink_dialect import Out, mavlink, statustext
+from bridge.mission import MissionLimits, MissionServer, MissionStep
+from bridge.params import ParamTable
+from bridge.state import TelloState
+from bridge.telemetry import SENSORS, Snapshot, Streams, build
+from bridge.tello_protocol import Reply, ReplyKind
+from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
+from planner.geo import enu_to_geo
+from planner.scenario import Origin
+from planner.tello import TAKEOFF_HEIGHT_M
+
+__all__ = ["Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
+
+m = mavlink
+KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
+LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link counts as lost
+LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
+COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
+STATE_FRESH_S = 1.0
+
+
+def custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's custom_mode encoding (reference §0)."""
+    return (main << 16) | (sub << 24)
+
+
+class Mode(enum.IntEnum):
+    READY = custom_mode(4, 1)
+    TAKEOFF = custom_mode(4, 2)
+    HOLD = custom_mode(4, 3)
+    MISSION = custom_mode(4, 4)
+    RTL = custom_mode(4, 5)
+    LAND = custom_mode(4, 6)
+
+
+class Phase(enum.Enum):
+    LANDED = "landed"
+    TAKING_OFF = "taking_off"
+    AIRBORNE = "airborne"
+    LANDING = "landing"
+
+
+LANDED_STATE = {
+    Phase.LANDED: m.MAV_LANDED_STATE_ON_GROUND,
+    Phase.TAKING_OFF: m.MAV_LANDED_STATE_TAKEOFF,
+    Phase.AIRBORNE: m.MAV_LANDED_STATE_IN_AIR,
+    Phase.LANDING: m.MAV_LANDED_STATE_LANDING,
+}
+
+
+@dataclass(frozen=True)
+class SdkRequest:
+    """An SDK string for the transport; its reply comes back to :meth:`Vehicle.on_reply`."""
+
+    token: int
+    text: str
+
+
+@dataclass
+class _Pending:
+    kind: str  # "leg", "takeoff", "land", "lamp", "keepalive", "command", "emergency"
+    text: str
+    leg: Leg | None = None
+    ack_to: tuple[int, int, int] | None = None  # (sysid, compid, command) for a final ACK
+    lamp_on: bool = False
+    main: bool = True  # occupies the one-command-in-flight slot
+
+
+@dataclass
+class _Progress:
+    start: tuple[float, float]
+    delta: tuple[float, float]
+    travelled_m: float = 0.0
+    last_s: float | None = None
+
+
+@dataclass
+class Vehicle:
+    """One Tello exposed as MAVLink system ``sysid`` (component 1)."""
+
+    sysid: int
+    home: Origin
+    boot_s: float = 0.0
+    clock_speed: float = 1.0
+    params: Mapping[str, float] | None = None
+    uid: int = 0
+    max_wall_hz: float = 20.0
+
+    sdk_out: list[SdkRequest] = field(default_factory=list, init=False)
+
+    def __post_init__(self) -> None:
+        self.table = ParamTable(self.sysid, self.params)
+        self.mission = MissionServer(MissionLimits(home=self.home))
+        self.streams = Streams(self.clock_speed, self.max_wall_hz)
+        self.mode = Mode.HOLD
+        self.phase = Phase.LANDED
+        self.armed = False
+        self.lamp_on = False
+        self.mission_started = False
+        self.mission_complete = False
+        self.speed_override_mps: float | None = None
+        self.takeoff_alt_m: float | None = None
+        self.command_memory: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # commands.py
+        self.statustexts: list[str] = []  # everything said, for logs and tests
+        self.sdk_log: list[str] = []  # every SDK string asked for, in order
+        self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
+        self._yaw_deg = 0.0
+        self._state: TelloState | None = None
+        self._progress: _Progress | None = None
+        self._queue: list[tuple[Any, ...]] = []
+        self._pending: dict[int, _Pending] = {}
+        self._token = 0
+        self._last_sdk_s = self.boot_s
+        self._sdk_mode = False
+        self._link_ok = False
+        self._link_said: bool | None = None
+        self._last_command_s = -math.inf
+        self._last_gcs_s: float | None = None
+        self._gcs_stage = 0
+        self._gcs_stage_s = 0.0
+        self._bat_failsafe = False
+        self._outbox: list[Out] = []
+        self._heartbeat_now = False
+        self._sdk("command", "command", main=False)
+        self._sync_limits()
+
+    # ------------------------------------------------------------------ queries
+
+    @property
+    def main_busy(self) -> bool:
+        return any(p.main for p in self._pending.values())
+
+    @property
+    def link_ok(self) -> bool:
+        return self._link_ok
+
+    @property
+    def battery_pct(self) -> float | None:
+        return None if self._state is None else self._state.battery_pct
+
+    @property
+    def position_m(self) -> tuple[float, float, float]:
+        """Estimated east, north, up from home (metres)."""
+        e, n = self._pos[0], self._pos[1]
+        prog = self._progress
+        if prog is not None:
+            dist = math.hypot(*prog.delta)
+            f = min(1.0, prog.travelled_m / dist) if dist > 0 else 0.0
+            e, n = prog.start[0] + f * prog.delta[0], prog.start[1] + f * prog.delta[1]
+        return e, n, self._up_m()
+
+    @property
+    def yaw_deg(self) -> float:
+        return self._yaw_deg
+
+    def _fresh_state(self, now_s: float | None = None) -> TelloState | None:
+        st = self._state
+        if st is None:
+            return None
+        if now_s is not None and now_s - st.received_at_s > STATE_FRESH_S * max(
+            1.0, self.clock_speed / 10
+        ):
+            return None
+        return st
+
+    def _up_m(self) -> float:
+        st = self._state
+        if self.phase is Phase.LANDED:
+            return 0.0
+        if st is not None and st.height_cm is not None:
+            return st.height_cm / 100
+        return self._pos[2]
+
+    def armable(self) -> str | None:
+        """Why arming is refused now, or None."""
+        if not self._link_ok:
+            return "no Tello link"
+        bat = self.battery_pct
+        if bat is not None and bat <= self.table["BAT_RESERVE_PCT"]:
+            return f"battery {bat:.0f}% at reserve"
+        return None
+
+    def speed_mps(self) -> float:
+        return self.speed_override_mps or self.table["MPC_XY_CRUISE"]
+
+    # ------------------------------------------------------------------ inputs
+
+    def on_gcs_heartbeat(self, link_s: float) -> None:
+        self._last_gcs_s = link_s
+        if self._gcs_stage:
+            self._say(m.MAV_SEVERITY_INFO, "GCS link regained")
+        self._gcs_stage = 0
+
+    def on_state(self, state: TelloState | None, sim_s: float) -> None:
+        """The transport's latest state packet (the same one again is harmless)."""
+        if state is None or state is self._state:
+            return
+        prev = self._state
+        self._state = state
+        self._sdk_mode = True
+        yaw = state.yaw_deg
+        if yaw is not None:
+            self._yaw_deg = yaw
+        prog = self._progress
+        vel = state.velocity
+        if prog is not None and vel is not None:
+            if prog.last_s is not None and prev is not None:
+                dt = max(0.0, state.received_at_s - prog.last_s)
+                prog.travelled_m += math.hypot(vel[0], vel[1]) / 10 * dt
+            prog.last_s = state.received_at_s
+
+    def on_reply(self, token: int, reply: Reply, sim_s: float) -> list[Out]:
+        """The transport's answer to :class:`SdkRequest` ``token``."""
+        p = self._pending.pop(token, None)
+        if p is None:
+            return []
+        self._last_sdk_s = sim_s
+        if reply.kind is ReplyKind.CANCELLED:
+            return self._drain()
+        ok = reply.ok
+        if p.kind == "command":
+            if ok:
+                self._sdk_mode = True
+        elif p.kind == "keepalive":
+            pass
+        elif p.kind == "emergency":
+            self._set_phase(Phase.LANDED)
+        elif p.kind == "lamp":
+            if ok:
+                self.lamp_on = p.lamp_on
+                self.table.set("LAMP_ON", 1.0 if p.lamp_on else 0.0)
+            else:
+                self._tello_error(p.text, reply)
+            if p.ack_to is not None:
+                result = m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_FAILED
+                sysid, compid, cmd = p.ack_to
+                self._emit(m.MAVLink_command_ack_message(cmd, result, 100, 0, sysid, compid))
+        elif p.kind == "takeoff":
+            if ok:
+                self._set_phase(Phase.AIRBORNE)
+                self._pos[2] = TAKEOFF_HEIGHT_M
+            else:
+                self._tello_error(p.text, reply)
+                self._set_phase(Phase.LANDED)
+                self._abort()
+        elif p.kind == "land":
+            if ok:
+                self._set_phase(Phase.LANDED)
+                self._pos[2] = 0.0
+                if self.armed:
+                    self.armed = False
+                    self._heartbeat_now = True
+            else:
+                self._tello_error(p.text, reply)
+                if self.phase is Phase.LANDING:
+                    self.phase = Phase.AIRBORNE
+                self._abort()
+        elif p.kind == "leg" and p.leg is not None:
+            self._progress = None
+            if ok:
+                de, dn, du = p.leg.delta_m
+                self._pos[0] += de
+                self._pos[1] += dn
+                self._pos[2] += du
+                self._yaw_deg = (self._yaw_deg + p.leg.yaw_delta_deg + 180) % 360 - 180
+            else:
+                self._tello_error(p.text, reply)
+                self._abort()
+        return self._drain()
+
+    def handle(self, msg: mavlink.MAVLink_message, sim_s: float, link_s: float) -> list[Out]:
+        """One message addressed to this vehicle (or broadcast); returns what to send."""
+        from bridge import commands  # the command table lives beside; imports this module
+
+        kind = msg.get_type()
+        outs: list[Out] = []
+        if kind.startswith("PARAM_"):
+            outs, changed = self.table.handle(msg)
+            if changed:
+                self._on_param(changed)
+        elif kind.startswith("MISSION_"):
+            self._sync_limits()
+            before = self.mission.version
+            outs = self.mission.handle(msg, link_s)
+            if self.mission.version != before:
+                self.mission_started = self.mission_complete = False
+            if kind == "MISSION_SET_CURRENT" and self.mode is Mode.MISSION:
+                self._restart_mission()
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            outs = commands.handle_command(self, msg, sim_s, link_s)
+        elif kind == "SET_MODE":
+            if msg.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                self.set_mode(msg.custom_mode)
+        elif kind == "PING" and msg.target_system == 0 and msg.target_component == 0:
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            outs = [Out(m.MAVLink_ping_message(msg.time_usec, msg.seq, *src), reply=True)]
+        elif kind == "SETUP_SIGNING":
+            self._say(m.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: use --signing-key")
+        return outs + self._drain()
+
+    def tick(self, sim_s: float, link_s: float) -> list[Out]:
+        """Advance failsafes, the task queue and the telemetry streams."""
+        self._check_link(sim_s)
+        self._check_battery()
+        self._check_gcs(link_s)
+        self._sync_limits()
+        outs = self.mission.tick(link_s)
+        self._run(sim_s)
+        snap = None
+        names = self.streams.due(sim_s)
+        if self._heartbeat_now and "HEARTBEAT" not in names:
+            names.append("HEARTBEAT")
+        self._heartbeat_now = False
+        for name in names:
+            snap = snap or self.snapshot(sim_s)
+            outs.append(Out(build(name, snap, sim_s)))
+        return outs + self._drain()
+
+    def next_deadline_s(self) -> float | None:
+        """The simulated time of the next scheduled stream (for the I/O loop's select)."""
+        return self.streams.next_due_s()
+
+    # ------------------------------------------------------------------ control surface
+
+    def arm(self, force: bool = False) -> int:
+        if self.armed:
+            return m.MAV_RESULT_ACCEPTED
+        why = self.armable()
+        if why and not force:
+            self._say(m.MAV_SEVERITY_CRITICAL, f"Arming denied: {why}")
+            return m.MAV_RESULT_DENIED
+        self.armed = True
+        self._heartbeat_now = True
+        if self.phase is Phase.LANDED:
+            if self.mode is Mode.TAKEOFF:
+                self._enter(Mode.TAKEOFF)
+            elif self.mode is Mode.MISSION:
+                self._enter(Mode.MISSION)
+        return m.MAV_RESULT_ACCEPTED
+
+    def disarm(self, force: bool = False) -> int:
+        if not self.armed:
+            return m.MAV_RESULT_ACCEPTED
+        if self.phase is not Phase.LANDED:
+            if not force:
+                self._say(m.MAV_SEVERITY_WARNING, "Disarm refused: in flight (force to kill)")
+                return m.MAV_RESULT_DENIED
+            self._queue.clear()
+            self._sdk("emergency", "emergency", main=False)
+            self._say(m.MAV_SEVERITY_EMERGENCY, "Forced disarm in flight: motors stopped")
+        self.armed = False
+        self._heartbeat_now = True
+        return m.MAV_RESULT_ACCEPTED
+
+    def takeoff(self, alt_m: float | None) -> int:
+        if alt_m is not None and not 0 < alt_m <= self.table["GF_MAX_VER_DIST"]:
+            self._say(m.MAV_SEVERITY_WARNING, f"Takeoff altitude {alt_m:.1f} m refused")
+            return m.MAV_RESULT_DENIED
+        if self.phase is not Phase.LANDED:
+            return m.MAV_RESULT_ACCEPTED  # already up (or going): a retry does nothing twice
+        self.takeoff_alt_m = alt_m
+        return self.set_mode(Mode.TAKEOFF)
+
+    def set_mode(self, custom: int) -> int:
+        try:
+            mode = Mode(custom)
+        except ValueError:
+            main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+            self._say(m.MAV_SEVERITY_WARNING, f"Mode {main}/{sub} not available on a Tello")
+            return m.MAV_RESULT_DENIED
+        if mode is Mode.READY:
+            mode = Mode.HOLD
+        if mode is Mode.MISSION and not any(not s.home for s in self.mission.steps):
+            self._say(m.MAV_SEVERITY_WARNING, "Mission mode refused: no mission")
+            return m.MAV_RESULT_DENIED
+        self._enter(mode)
+        return m.MAV_RESULT_ACCEPTED
+
+    def start_mission(self, first: int | None = None) -> int:
+        if first is not None and first > 0:
+            ok, outs = self.mission.set_current(first)
+            self._outbox.extend(outs)
+            if not ok:
+                return m.MAV_RESULT_DENIED
+        return self.set_mode(Mode.MISSION)
+
+    def set_mission_current(self, seq: int) -> int:
+        if seq < 0:
+            return m.MAV_RESULT_ACCEPTED
+        ok, outs = self.mission.set_current(seq)
+        self._outbox.extend(outs)
+        if not ok:
+            return m.MAV_RESULT_DENIED
+        self.mission_complete = False
+        if self.mode is Mode.MISSION:
+            self._restart_mission()
+        return m.MAV_RESULT_ACCEPTED
+
+    def change_speed(self, speed_mps: float) -> int:
+        if not math.isfinite(speed_mps) or speed_mps == -1:
+            return m.MAV_RESULT_ACCEPTED
+        if speed_mps <= 0:
+            return m.MAV_RESULT_DENIED
+        self.speed_override_mps = min(1.0, max(0.1, speed_mps))
+        return m.MAV_RESULT_ACCEPTED
+
+    def reposition(self, target: tuple[float | None, float | None, float | None]) -> int:
+        e, n, u = target
+        if e is not None and n is not None and math.hypot(e, n) > self.table["GF_MAX_HOR_DIST"]:
+            self._say(m.MAV_SEVERITY_WARNING, "Reposition refused: beyond geofence")
+            return m.MAV_RESULT_DENIED
+        if u is not None and not 0 < u <= self.table["GF_MAX_VER_DIST"]:
+            self._say(m.MAV_SEVERITY_WARNING, "Reposition refused: altitude out of range")
+            return m.MAV_RESULT_DENIED
+        if self.phase is not Phase.AIRBORNE and self.phase is not Phase.TAKING_OFF:
+            return m.MAV_RESULT_DENIED
+        self._enter(Mode.HOLD)
+        self._queue = [("fly", (e, n, u))]
+        return m.MAV_RESULT_ACCEPTED
+
+    def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int:
+        level = int(self.table["LAMP_LEVEL"])
+        self._sdk(lamp_command(on, level), "lamp", main=False, ack_to=ack_to, lamp_on=on)
+        return m.MAV_RESULT_IN_PROGRESS
+
+    def message(self, name: str, sim_s: float) -> mavlink.MAVLink_message:
+        """Any telemetry message (or AUTOPILOT_VERSION) built now, for REQUEST_MESSAGE."""
+        return build(name, self.snapshot(sim_s), sim_s)
+
+    def say(self, severity: int, text: str) -> None:
+        self._say(severity, text)
+
+    # ------------------------------------------------------------------ telemetry
+
+    def snapshot(self, sim_s: float) -> Snapshot:
+        e, n, u = self.position_m
+        lat, lon, _ = enu_to_geo(self.home, e, n, u)
+        st = self._fresh_state(sim_s)
+        vel = (0.0, 0.0, 0.0)
+        pitch = roll = 0.0
+        if st is not None:
+            v = st.velocity
+            if v is not None and self.phase is not Phase.LANDED:
+                vel = (v[0] / 10, v[1] / 10, v[2] / 10)
+            pitch = float(st.get("pitch") or 0)  # type: ignore[arg-type]
+            roll = float(st.get("roll") or 0)  # type: ignore[arg-type]
+        bat = self.battery_pct
+        reserve = self.table["BAT_RESERVE_PCT"]
+        healthy = SENSORS
+        if not self._link_ok:
+            healthy &= ~(
+                m.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                | m.MAV_SYS_STATUS_SENSOR_GPS
+            )
+        if self.armable() is not None:
+            healthy &= ~m.MAV_SYS_STATUS_PREARM_CHECK
+        if bat is not None and bat <= reserve:
+            healthy &= ~m.MAV_SYS_STATUS_SENSOR_BATTERY
+        if not self._link_ok or (bat is not None and bat <= reserve):
+            status = m.MAV_STATE_CRITICAL
+        elif self.phase is Phase.LANDED:
+            status = m.MAV_STATE_STANDBY
+        else:
+            status = m.MAV_STATE_ACTIVE
+        if not self.mission.items:
+            mstate = m.MISSION_STATE_NO_MISSION
+        elif self.mission_complete:
+            mstate = m.MISSION_STATE_COMPLETE
+        elif self.mode is Mode.MISSION and self.mission_started:
+            mstate = m.MISSION_STATE_ACTIVE
+        elif self.mission_started:
+            mstate = m.MISSION_STATE_PAUSED
+        else:
+            mstate = m.MISSION_STATE_NOT_STARTED
+        return Snapshot(
+            sysid=self.sysid, boot_s=self.boot_s, armed=self.armed, custom_mode=int(self.mode),
+            system_status=status, landed_state=LANDED_STATE[self.phase],
+            east_m=e, north_m=n, up_m=u, vel_enu_mps=vel, yaw_deg=self._yaw_deg,
+            pitch_deg=pitch, roll_deg=roll, battery_pct=bat, reserve_pct=reserve,
+            healthy=healthy, home_lat_deg=self.home.lat_deg, home_lon_deg=self.home.lon_deg,
+            home_alt_m=self.home.alt_m, lat_deg=lat, lon_deg=lon,
+            mission_seq=self.mission.current_seq, mission_total=len(self.mission.items),
+            mission_state=mstate, uid=self.uid,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ internals
+
+    def _emit(self, msg: mavlink.MAVLink_message) -> None:
+        self._outbox.append(Out(msg))
+
+    def _drain(self) -> list[Out]:
+        outs, self._outbox = self._outbox, []
+        return outs
+
+    def _say(self, severity: int, text: str) -> None:
+        self.statustexts.append(text)
+        self._outbox.append(statustext(severity, text))
+
+    def _tello_error(self, text: str, reply: Reply) -> None:
+        if reply.kind is ReplyKind.TIMEOUT:
+            self._say(m.MAV_SEVERITY_ERROR, f"Tello: no reply to '{text}'")
+        else:
+            self._say(m.MAV_SEVERITY_ERROR, f"Tello: {reply.text} ('{text}')")
+
+    def _sdk(self, text: str, kind: str, *, main: bool = True, **kw: Any) -> None:
+        self._token += 1
+        self._pending[self._token] = _Pending(kind, text, main=main, **kw)
+        self.sdk_out.append(SdkRequest(self._token, text))
+        self.sdk_log.append(text)
+
+    def take_sdk(self) -> list[SdkRequest]:
+        out, self.sdk_out = self.sdk_out, []
+        return out
+
+    def _set_phase(self, phase: Phase) -> None:
+        if phase is not self.phase:
+            self.phase = phase
+            self._heartbeat_now = True
+            if phase is Phase.LANDED:
+                self._bat_failsafe = False
+
+    def _abort(self) -> None:
+        """A command failed: stop what was planned and hover (or stay down)."""
+        self._queue.clear()
+        if self.mode in (Mode.MISSION, Mode.TAKEOFF, Mode.RTL):
+            self.mode = Mode.HOLD
+            self._heartbeat_now = True
+
+    def _on_param(self, name: str) -> None:
+        if name == "LAMP_ON":
+            self.set_lamp(self.table["LAMP_ON"] >= 0.5)
+        self._sync_limits()
+
+    def _sync_limits(self) -> None:
+        lim = self.mission.limits
+        lim.fence_radius_m = self.table["GF_MAX_HOR_DIST"]
+        lim.fence_height_m = self.table["GF_MAX_VER_DIST"]
+        lim.skip_home_item = self.table["MIS_SKIP_HOME"] >= 0.5
+        flying_mission = self.mode is Mode.MISSION and self.phase is not Phase.LANDED
+        lim.refuse_upload = "Mission upload refused: mission flying" if flying_mission else None
+
+    def _enter(self, mode: Mode) -> None:
+        """Switch mode and plan its tasks (the SDK command in flight finishes first)."""
+        if mode is not self.mode:
+            self._heartbeat_now = True
+        self.mode = mode
+        self._queue = []
+        up_target = self.takeoff_alt_m or self.table["MIS_TAKEOFF_ALT"]
+        if mode is Mode.TAKEOFF:
+            if self.phase is Phase.LANDED and self.armed:
+                self._queue = [("takeoff",), ("fly", (None, None, up_target)), ("mode", Mode.HOLD)]
+            elif self.phase is Phase.AIRBORNE:
+                self._queue = [("fly", (None, None, up_target)), ("mode", Mode.HOLD)]
+        elif mode is Mode.MISSION:
+            if self.mission_complete or self.mission.current_seq >= len(self.mission.items):
+                self.mission.current_seq = self.mission.first_flown_seq()
+                self.mission_complete = False
+            if self.armed or self.phase is not Phase.LANDED:
+                self.mission_started = True
+                self._queue = [("item",)]
+        elif mode is Mode.RTL:
+            if self.phase is not Phase.LANDED:
+                self._queue = self._rtl_tasks()
+        elif mode is Mode.LAND and self.phase is not Phase.LANDED:
+            self._queue = [("land",)]
+
+    def _restart_mission(self) -> None:
+        self._queue = [("item",)] if (self.armed or self.phase is not Phase.LANDED) else []
+
+    def _rtl_tasks(self) -> list[tuple[Any, ...]]:
+        alt = min(max(self._up_m(), self.table["RTL_RETURN_ALT"]), self.table["GF_MAX_VER_DIST"])
+        return [("fly", (None, None, alt)), ("fly", (0.0, 0.0, alt)), ("land",)]
+
+    def _airborne_tasks(self) -> list[tuple[Any, ...]]:
+        if self.phase is Phase.LANDED:
+            return [("takeoff",), ("fly", (None, None, self.table["MIS_TAKEOFF_ALT"]))]
+        return []
+
+    def _item_tasks(self) -> list[tuple[Any, ...]]:
+        """The tasks of the current mission item, or the end of the mission."""
+        steps = self.mission.steps
+        seq = self.mission.current_seq
+        if seq >= len(steps):
+            self.mission_complete = True
+            self._say(m.MAV_SEVERITY_INFO, "Mission complete")
+            if self.phase is Phase.AIRBORNE:
+                self.mode = Mode.HOLD
+                self._heartbeat_now = True
+            return []
+        if not self.armed and self.phase is Phase.LANDED:
+            return []  # landed and disarmed by an earlier item: the mission stops here
+        step: MissionStep = steps[seq]
+        done = [("reached", seq), ("item",)]
+        c = m
+        if step.home:
+            return done
+        if step.command == c.MAV_CMD_NAV_TAKEOFF:
+            alt = step.target_m[2] or self.table["MIS_TAKEOFF_ALT"]
+            tasks: list[tuple[Any, ...]] = [("takeoff",)] if self.phase is Phase.LANDED else []
+            tasks.append(("fly", (None, None, alt)))
+            if step.yaw_deg is not None:
+                tasks.append(("yaw", step.yaw_deg))
+            return tasks + done
+        if step.command in (c.MAV_CMD_NAV_WAYPOINT, c.MAV_CMD_NAV_LOITER_TIME):
+            tasks = [*self._airborne_tasks(), ("fly", step.target_m)]
+            if step.yaw_deg is not None:
+                tasks.append(("yaw", step.yaw_deg))
+            if step.hold_s > 0:
+                tasks.append(("hover", step.hold_s))
+            return tasks + done
+        if step.command == c.MAV_CMD_NAV_LOITER_UNLIM:
+            return [*self._airborne_tasks(), ("fly", step.target_m), ("reached", seq), ("stay",)]
+        if step.command == c.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return [*self._rtl_tasks(), *done] if self.phase is not Phase.LANDED else done
+        if step.command == c.MAV_CMD_NAV_LAND:
+            e, n, _ = step.target_m
+            tasks = [] if e is None else [("fly", (e, n, None))]
+            return [*tasks, ("land",), *done] if self.phase is not Phase.LANDED else done
+        if step.command == c.MAV_CMD_DO_CHANGE_SPEED:
+            if step.speed_mps:
+                self.speed_override_mps = min(1.0, max(0.1, step.speed_mps))
+            return done
+        if step.lamp_on is not None:
+            return [("lamp", step.lamp_on), *done]
+        return done
+
+    def _run(self, sim_s: float) -> None:
+        """Start queued tasks while nothing occupies the drone."""
+        while not self.main_busy and self._queue:
+            task = self._queue[0]
+            kind = task[0]
+            if kind == "hover":
+                self._queue[0] = ("until", sim_s + task[1])
+                continue
+            if kind == "until":
+                if sim_s < task[1]:
+                    break
+                self._queue.pop(0)
+                continue
+            if kind == "stay":
+                break
+            self._queue.pop(0)
+            if kind == "takeoff":
+                if self.phase is Phase.LANDED:
+                    self._set_phase(Phase.TAKING_OFF)
+                    self._sdk("takeoff", "takeoff")
+            elif kind == "land":
+                if self.phase is Phase.AIRBORNE:
+                    self._set_phase(Phase.LANDING)
+                    self._sdk("land", "land")
+            elif kind == "fly":
+                self._queue[0:0] = [("leg", leg) for leg in self._legs_to(task[1])]
+            elif kind == "yaw":
+                self._queue[0:0] = [("leg", leg) for leg in yaw_legs(self._yaw_deg, task[1])]
+            elif kind == "leg":
+                leg: Leg = task[1]
+                if any(leg.delta_m[:2]):
+                    e, n, _ = self.position_m
+                    self._progress = _Progress((e, n), (leg.delta_m[0], leg.delta_m[1]))
+                self._sdk(leg.text, "leg", leg=leg)
+            elif kind == "lamp":
+                self.set_lamp(task[1])
+            elif kind == "reached":
+                self._emit(m.MAVLink_mission_item_reached_message(task[1]))
+                self.mission.current_seq = task[1] + 1
+                self._emit(self.mission.current_message(m.MISSION_STATE_ACTIVE))
+            elif kind == "item":
+                self._queue[0:0] = self._item_tasks()
+            elif kind == "mode" and self.mode is not task[1]:
+                self.mode = task[1]
+                self._heartbeat_now = True
+        if (
+            not self._pending
+            and self.phase is Phase.AIRBORNE
+            and sim_s - self._last_sdk_s >= KEEPALIVE_S
+        ):
+            self._sdk("battery?", "keepalive")
+            self._last_sdk_s = sim_s
+
+    def _legs_to(self, target: tuple[float | None, float | None, float | None]) -> list[Leg]:
+        e, n, u = self.position_m
+        te = e if target[0] is None else target[0]
+        tn = n if target[1] is None else target[1]
+        tu = u if target[2] is None else target[2]
+        return move_legs((te - e, tn - n, tu - u), self._yaw_deg, self.speed_mps())
+
+    def _check_link(self, sim_s: float) -> None:
+        st = self._state
+        limit = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
+        ok = self._sdk_mode and st is not None and sim_s - st.received_at_s <= limit
+        self._link_ok = ok
+        if self._link_said is None:  # first verdict: quiet until it is up or overdue
+            if ok:
+                self._link_said = True
+            elif sim_s - self.boot_s > limit:
+                self._link_said = False
+                self._say(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+        elif ok != self._link_said:
+            self._link_said = ok
+            self._heartbeat_now = True
+            if ok:
+                self._say(m.MAV_SEVERITY_INFO, "Tello link regained")
+            else:
+                self._say(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+        retry = max(COMMAND_RETRY_S, self.clock_speed)
+        if not ok and not self._pending and sim_s - self._last_command_s >= retry:
+            self._last_command_s = sim_s
+            self._sdk("command", "command", main=False)
+
+    def _check_battery(self) -> None:
+        bat = self.battery_pct
+        if (
+            bat is not None
+            and bat <= self.table["BAT_RESERVE_PCT"]
+            and self.phase is Phase.AIRBORNE
+            and not self._bat_failsafe
+            and self.mode not in (Mode.RTL, Mode.LAND)
+        ):
+            self._bat_failsafe = True
+            self._say(m.MAV_SEVERITY_CRITICAL, f"Battery {bat:.0f}% at reserve: returning")
+            self._enter(Mode.RTL)
+
+    def _check_gcs(self, link_s: float) -> None:
+        action = int(self.table["NAV_DLL_ACT"])
+        if self._last_gcs_s is None or action == 0 or self.phase is not Phase.AIRBORNE:
+            return
+        timeout = self.table["COM_DL_LOSS_T"]
+        silent = link_s - self._last_gcs_s
+        if self._gcs_stage == 0 and silent >= timeout:
+            self._gcs_stage, self._gcs_stage_s = 1, link_s
+            if action == 3:
+                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link lost: landing")
+                self._enter(Mode.LAND)
+            elif self.mode not in (Mode.RTL, Mode.LAND):
+                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link lost: holding")
+                self._enter(Mode.HOLD)
+        elif self._gcs_stage == 1 and action == 2 and link_s - self._gcs_stage_s >= timeout:
+            self._gcs_stage = 2
+            if self.mode not in (Mode.RTL, Mode.LAND):
+                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link still lost: returning")
+                self._enter(Mode.RTL)
