@@ -1,0 +1,83 @@
+"""`skylamp sim` as a process: prints drones then `ready`, serves, stops cleanly on a signal."""
+
+from __future__ import annotations
+
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+CLI = [sys.executable, "-m", "gcs.cli", "sim"]
+
+
+def _read_until_ready(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> list[str]:
+    assert proc.stdout is not None
+    lines: list[str] = []
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not sel.select(deadline - time.monotonic()):
+                break
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip("\n"))
+            if line.strip() == "ready":
+                return lines
+    raise AssertionError(f"no 'ready' line; got {lines!r}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sim_serves_until_a_signal(sig: signal.Signals) -> None:
+    args = ["--drones", "3", "--first-ip", "127.0.3.91", "--port", "0", "--speed", "20",
+            "--battery", "100,30,55", "--seed", "4"]  # fmt: skip
+    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = _read_until_ready(proc)
+        assert lines[-1] == "ready" and len(lines) == 4
+        drones = []
+        for line in lines[:3]:
+            serial, addr = line.split()
+            ip, port = addr.rsplit(":", 1)
+            assert len(serial) == 14
+            drones.append((serial, (ip, int(port))))
+        assert [a[0] for _, a in drones] == ["127.0.3.91", "127.0.3.92", "127.0.3.93"]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(10.0)
+            for (serial, addr), battery in zip(drones, ("100", "30", "55"), strict=True):
+                for text, want in (("command", "ok"), ("sn?", serial), ("battery?", battery)):
+                    s.sendto(text.encode(), addr)
+                    data, src = s.recvfrom(2048)
+                    assert (data.decode(), src) == (want, addr)
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--first-ip", "192.168.10.1"], "not a loopback address"),
+        (["--drones", "2", "--battery", "1,2,3"], "battery"),
+        (["--loss", "1.5"], "fraction"),
+        (["--speed", "0"], "speed"),
+    ],
+)
+def test_sim_rejects_bad_input_in_one_line(args: list[str], message: str) -> None:
+    proc = subprocess.run(CLI + args, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    err = proc.stderr.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert "Traceback" not in proc.stderr
