@@ -2,8 +2,9 @@
 
 PX4 convention: seq 0 is the first real item, there is no home item (the WPL writer in
 :mod:`planner.qgc` prepends the home line ArduPilot and MAVProxy expect). Positional items use
-``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3): latitude/longitude in degrees from the scenario's
-origin (:mod:`planner.geo`), altitude in metres above the base. Items without a position
+``MAV_FRAME_GLOBAL_RELATIVE_ALT`` (3): latitude/longitude in degrees, with the scenario's
+``origin`` as the base's position (:meth:`planner.plan.Plan.geo`), altitude in metres above
+the base. Items without a position
 (speed, relay, return) use ``MAV_FRAME_MISSION`` (2), as QGC writes them.
 
 A sortie, in order (times and heights from the plan)::
@@ -26,7 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from planner.errors import SkylampError
-from planner.geo import enu_to_geo
 from planner.plan import Plan, Sortie, Station
 
 __all__ = [
@@ -97,11 +97,10 @@ def sortie_of(plan: Plan, uav: int, sortie: int = 0) -> tuple[Station, Sortie]:
 def mission_items(plan: Plan, uav: int, sortie: int = 0) -> list[MissionItem]:
     """The mission items of drone ``uav``'s ``sortie``-th flight (PX4: no home item)."""
     station, flight = sortie_of(plan, uav, sortie)
-    origin = plan.scenario.origin
     bx, by = plan.scenario.base
     h = station.altitude_m
-    base_lat, base_lon, _ = enu_to_geo(origin, bx, by)
-    st_lat, st_lon, _ = enu_to_geo(origin, station.center[0], station.center[1])
+    base_lat, base_lon, _ = plan.geo(bx, by)
+    st_lat, st_lon, _ = plan.geo(station.center[0], station.center[1])
     speed = plan.scenario.model.speed_mps
     rel, mis = MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_MISSION
     rows: list[tuple[int, int, tuple[float, float, float, float], tuple[float, float, float]]] = [

@@ -151,6 +151,11 @@ class Plan:
         found = [(st, so) for st in self.stations for so in st.sorties if so.uav == uav]
         return sorted(found, key=lambda p: p[1].takeoff_s)
 
+    def geo(self, x_m: float, y_m: float, up_m: float = 0.0) -> tuple[float, float, float]:
+        """Latitude, longitude, altitude AMSL of a scene point: ``origin`` is the base's."""
+        bx, by = self.scenario.base
+        return enu_to_geo(self.scenario.origin, x_m - bx, y_m - by, up_m)
+
     def station_of(self, user_id: str) -> Station:
         for st in self.stations:
             if user_id in st.users:
@@ -319,7 +324,7 @@ def _sortie_json(so: Sortie) -> dict[str, Any]:
 
 
 def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
-    lat, lon, alt = enu_to_geo(plan.scenario.origin, st.center[0], st.center[1], st.altitude_m)
+    lat, lon, alt = plan.geo(st.center[0], st.center[1], st.altitude_m)
     light = st.sorties[0].light_s if st.sorties else 0.0
     cycle = st.profile.cycle(light)
     return {

@@ -20,7 +20,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-from planner.geo import enu_to_geo
 from planner.mission import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
@@ -44,7 +43,7 @@ def mission_file_stem(uav: int, sortie: int = 0) -> str:
 
 def _home(plan: Plan) -> tuple[float, float, float]:
     bx, by = plan.scenario.base
-    return enu_to_geo(plan.scenario.origin, bx, by, 0.0)
+    return plan.geo(bx, by, 0.0)
 
 
 def _qgc_item(item: MissionItem) -> dict[str, Any]:

@@ -9,8 +9,9 @@ JSON keys (all but ``users`` optional; any other key is an error)::
 
     name       str      scene name, default: the file's stem
     base       {x, y}   takeoff point in local metres (x east, y north), default (0, 0)
-    origin     {lat, lon, alt}  geodetic anchor of the base (degrees, metres AMSL) for the
-                        MAVLink/QGC missions; default 39.9929, 116.3964, 45.0
+    origin     {lat, lon, alt}  geodetic position of the base (degrees, metres AMSL): the
+                        MAVLink home; a scene point p is at enu_to_geo(origin, p − base).
+                        Default 39.9929, 116.3964, 45.0
     fleet      {size, recharge_s, battery_pct}
                size         drones available (int ≥ 1); absent = as many as the plan needs
                recharge_s   battery swap/recharge time before a landed drone flies again,

@@ -409,3 +409,24 @@ def test_cli_no_figures_and_fleet_warning(tmp_path: Path) -> None:
     assert "fleet too small" in result.stdout
     assert not (out / "figures").exists()
     assert json.loads((out / "plan.json").read_text())["fleet"]["sufficient"] is False
+
+
+def test_origin_is_the_base_when_the_base_is_not_at_zero() -> None:
+    from planner.scenario import parse_scenario
+
+    raw = json.loads((EXAMPLES / "sparse-two-groups.json").read_text())
+    raw["base"] = {"x": 5.0, "y": -2.0}
+    plan = build_plan(parse_scenario(raw))
+    origin = plan.scenario.origin
+    doc = plan_document(plan, 1)
+    assert doc["mission"]["plannedHomePosition"] == [origin.lat_deg, origin.lon_deg, origin.alt_m]
+    station, _ = plan.sorties_of(1)[0]
+    takeoff, _, wp = mission_items(plan, 1)[:3]
+    assert (takeoff.x_lat, takeoff.y_lon) == (origin.lat_deg, origin.lon_deg)
+    e, n, _ = geo_to_enu(origin, wp.x_lat, wp.y_lon)
+    assert e == pytest.approx(station.center[0] - 5.0) and n == pytest.approx(
+        station.center[1] + 2.0
+    )
+    events = _replay(plan, flight_lines(plan))
+    lamp_on = events[1][1]
+    assert math.hypot(lamp_on["x"] - station.center[0], lamp_on["y"] - station.center[1]) < 0.01
