@@ -23,7 +23,14 @@ from bridge.transport import Address, TelloTransport
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT
 
-__all__ = ["FoundDrone", "ScanError", "candidate_range", "scan", "subnets_24"]
+__all__ = [
+    "FoundDrone",
+    "ScanError",
+    "candidate_range",
+    "local_ipv4_interfaces",
+    "scan",
+    "subnets_24",
+]
 
 
 class ScanError(SkylampError):
@@ -128,3 +135,29 @@ def _describe(candidates: Sequence[Address]) -> str:
     if len(candidates) == 1:
         return f"{candidates[0][0]}:{candidates[0][1]}"
     return f"{len(candidates)} addresses {candidates[0][0]} … {candidates[-1][0]}"
+
+
+def local_ipv4_interfaces() -> list[tuple[str, str]]:
+    """``(address, netmask)`` of each IPv4 interface (Linux ioctls; empty elsewhere).
+
+    Only for :func:`subnets_24` on a real network; tests never send to what it returns.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX
+        return []
+    import socket
+    import struct
+
+    siocgifaddr, siocgifnetmask = 0x8915, 0x891B
+    out: list[tuple[str, str]] = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _, name in socket.if_nameindex():
+            req = struct.pack("256s", name.encode()[:15])
+            try:
+                addr = fcntl.ioctl(s.fileno(), siocgifaddr, req)[20:24]
+                mask = fcntl.ioctl(s.fileno(), siocgifnetmask, req)[20:24]
+            except OSError:
+                continue
+            out.append((socket.inet_ntoa(addr), socket.inet_ntoa(mask)))
+    return out

@@ -279,7 +279,7 @@ def expected_duration_s(
 class MatcherConfig:
     """Timing and retry policy, in simulated seconds."""
 
-    short_timeout_s: float = 3.0  # reads, sets, `command`, EXT
+    short_timeout_s: float = 2.0  # reads, sets, `command`, EXT (a read answers in ~50 ms)
     takeoff_timeout_s: float = 20.0  # at least; DJI/djitellopy use 20
     land_timeout_s: float = 20.0  # the SITL lands at 0.5 m/s after 2 s: 12 s from 5 m
     motion_margin_s: float = 5.0  # added to 1.5 x the modelled duration

@@ -408,8 +408,11 @@ def _bind(ip: str, port: int, what: str) -> socket.socket:
 
 
 def _floored(config: MatcherConfig, clock: Clock) -> MatcherConfig:
-    """Under an accelerated clock keep the short timeout ≥ 0.25 s of wall (a loaded CPU)."""
-    floor_s = 0.25 * clock.speed
+    """Under an accelerated clock keep the short timeout ≥ 0.1 s of wall (a loaded CPU).
+
+    A spurious timeout costs little: reads are re-sent, and a motion whose ``ok`` is late goes
+    to verification, where the state stream shows it ran."""
+    floor_s = 0.1 * clock.speed
     if config.short_timeout_s >= floor_s:
         return config
     return replace(config, short_timeout_s=floor_s)

@@ -1,0 +1,272 @@
+"""Parse a flight text (DJI's swarm-script grammar, DESIGN §4, ``tello-sdk.md`` §4) completely,
+before anything flies.
+
+Grammar, one directive a line::
+
+    scan N              find N drones (must come before any command line)
+    correct_ip          ask every found drone its serial (``sn?``)
+    N=SERIAL            drone number N is the drone with this serial
+    battery_check PCT   every drone must have PCT % to go on; stays armed in flight
+    N>cmd   *>cmd       an SDK command for drone N / every bound drone
+    sync T              wait until every drone has finished its commands, at most T s
+    delay T             let T seconds pass (the drones go on with their queues)
+    // text             comment (also after a directive: the text before ``//`` is kept)
+
+Where this parser is stricter than DJI's script, it is on purpose: DJI tests substrings
+(``scan`` anywhere in a line), skips a whole line that contains ``//`` (so ``1>land // home``
+silently does not land), reads a serial it never saw as a KeyError mid-flight, and hands a
+drone any text after ``>``. Here an unknown directive, a drone number without a serial
+binding (before its first use), a binding outside ``scan N``, a duplicate serial, a command the
+SDK refuses (word or range, via :func:`planner.tello.parse_command`) or a bad number is a
+:class:`FlightTextError` naming the file, the line and the value — and nothing has flown.
+
+Comments written by ``skylamp plan`` (``// t=… UAV u -> S1 …, on station a-b s at h m``) are
+read as :class:`StationHint` so the dashboard can show lighting time left; they change nothing.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from planner.errors import SkylampError
+from planner.tello import SdkCommand, SdkSyntaxError, parse_command
+
+__all__ = [
+    "ALL_DRONES",
+    "BatteryCheck",
+    "Bind",
+    "Command",
+    "CorrectIp",
+    "Delay",
+    "Directive",
+    "FlightText",
+    "FlightTextError",
+    "Scan",
+    "StationHint",
+    "Sync",
+    "load_flight_text",
+    "parse_flight_text",
+]
+
+ALL_DRONES = 0  # `*>`: every bound drone
+
+
+class FlightTextError(SkylampError):
+    """A flight-text line that cannot be flown; the message names file, line and value."""
+
+
+@dataclass(frozen=True)
+class Scan:
+    line: int
+    n: int
+
+
+@dataclass(frozen=True)
+class CorrectIp:
+    line: int
+
+
+@dataclass(frozen=True)
+class Bind:
+    line: int
+    drone: int
+    serial: str
+
+
+@dataclass(frozen=True)
+class BatteryCheck:
+    line: int
+    pct: float
+
+
+@dataclass(frozen=True)
+class Command:
+    """``drone`` is a drone number, or :data:`ALL_DRONES` for ``*>``."""
+
+    line: int
+    drone: int
+    command: SdkCommand
+
+    @property
+    def text(self) -> str:
+        return self.command.text
+
+
+@dataclass(frozen=True)
+class Sync:
+    line: int
+    timeout_s: float
+
+
+@dataclass(frozen=True)
+class Delay:
+    line: int
+    duration_s: float
+
+
+Directive = Scan | CorrectIp | Bind | BatteryCheck | Command | Sync | Delay
+
+
+@dataclass(frozen=True)
+class StationHint:
+    """From a ``skylamp plan`` comment: drone ``uav`` lights ``station`` from/until (s)."""
+
+    uav: int
+    station: str
+    on_station_s: float
+    off_station_s: float
+    altitude_m: float
+
+
+@dataclass(frozen=True)
+class FlightText:
+    source: str
+    directives: tuple[Directive, ...]
+    scan_n: int
+    bindings: dict[int, str] = field(default_factory=dict)  # drone number -> serial
+    hints: tuple[StationHint, ...] = ()
+
+    @property
+    def drones(self) -> list[int]:
+        """Bound drone numbers, ascending."""
+        return sorted(self.bindings)
+
+    def commands_for(self, drone: int) -> list[Command]:
+        return [
+            d for d in self.directives if isinstance(d, Command) and d.drone in (drone, ALL_DRONES)
+        ]
+
+
+_HINT = re.compile(
+    r"UAV\s+(\d+)\s*->\s*(\S+).*on station\s+([\d.]+)-([\d.]+)\s*s\s+at\s+([\d.]+)\s*m"
+)
+_SERIAL = re.compile(r"^[A-Za-z0-9_]+$")
+
+
+def _number(text: str, what: str, err: _Err, *, integer: bool = False) -> float:
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        raise err(f"{what}: {text!r} is not a number") from None
+    if value != value or value < 0 or value in (float("inf"),):
+        raise err(f"{what}: {text!r} must be a non-negative number")
+    return value
+
+
+class _Err:
+    def __init__(self, source: str, line: int, raw: str) -> None:
+        self.where = f"{source}:{line}"
+        self.raw = raw
+
+    def __call__(self, message: str) -> FlightTextError:
+        return FlightTextError(f"{self.where}: {message} (line: {self.raw.strip()!r})")
+
+
+def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
+    """Parse every line or raise :class:`FlightTextError` at the first bad one."""
+    directives: list[Directive] = []
+    bindings: dict[int, str] = {}
+    hints: list[StationHint] = []
+    scan_n: int | None = None
+    for number, raw in enumerate(text.splitlines(), start=1):
+        body, _, comment = raw.partition("//")
+        if comment:
+            hint = _HINT.search(comment)
+            if hint:
+                hints.append(
+                    StationHint(int(hint.group(1)), hint.group(2), float(hint.group(3)),
+                                float(hint.group(4)), float(hint.group(5)))
+                )  # fmt: skip
+        line = body.strip()
+        if not line:
+            continue
+        err = _Err(source, number, raw)
+        if ">" in line:
+            head, _, cmd_text = line.partition(">")
+            head, cmd_text = head.strip(), cmd_text.strip()
+            if scan_n is None:
+                raise err("a command before `scan N`")
+            if head == "*":
+                drone = ALL_DRONES
+                if not bindings:
+                    raise err("`*>` before any drone is bound with N=SERIAL")
+            else:
+                if not head.isdigit():
+                    raise err(f"drone number {head!r} is not a number or '*'")
+                drone = int(head)
+                if drone not in bindings:
+                    raise err(f"drone {drone} has no serial binding ({drone}=SERIAL) before use")
+            try:
+                cmd = parse_command(cmd_text)
+            except SdkSyntaxError as exc:
+                raise err(f"SDK command {cmd_text!r} refused: {exc.reply}") from None
+            directives.append(Command(number, drone, cmd))
+            continue
+        if "=" in line:
+            head, _, serial = line.partition("=")
+            head, serial = head.strip(), serial.strip()
+            if not head.isdigit():
+                raise err(f"drone number {head!r} is not a number")
+            drone = int(head)
+            if scan_n is None:
+                raise err("a serial binding before `scan N`")
+            if not 1 <= drone <= scan_n:
+                raise err(f"drone {drone} is outside 1..{scan_n} (scan {scan_n})")
+            if not serial or not _SERIAL.match(serial):
+                raise err(f"serial {serial!r} is not a serial number")
+            if drone in bindings:
+                raise err(f"drone {drone} is bound twice ({bindings[drone]}, {serial})")
+            if serial in bindings.values():
+                raise err(f"serial {serial} is bound to two drones")
+            bindings[drone] = serial
+            directives.append(Bind(number, drone, serial))
+            continue
+        word, *args = line.split()
+        word = word.lower()
+        if word == "scan":
+            if len(args) != 1:
+                raise err("`scan` takes one number: scan N")
+            if scan_n is not None:
+                raise err("`scan` given twice")
+            if directives:
+                raise err("`scan N` must come first")
+            scan_n = int(_number(args[0], "scan", err, integer=True))
+            if scan_n < 1:
+                raise err(f"scan {scan_n}: need at least one drone")
+            directives.append(Scan(number, scan_n))
+        elif word == "correct_ip":
+            if args:
+                raise err("`correct_ip` takes no argument")
+            if scan_n is None:
+                raise err("`correct_ip` before `scan N`")
+            directives.append(CorrectIp(number))
+        elif word == "battery_check":
+            if len(args) != 1:
+                raise err("`battery_check` takes one percentage")
+            pct = _number(args[0], "battery_check", err)
+            if pct > 100:
+                raise err(f"battery_check {args[0]}: a percentage is 0..100")
+            if scan_n is None:
+                raise err("`battery_check` before `scan N`")
+            directives.append(BatteryCheck(number, pct))
+        elif word in ("sync", "delay"):
+            if len(args) != 1:
+                raise err(f"`{word}` takes one number of seconds")
+            seconds = _number(args[0], word, err)
+            directives.append(Sync(number, seconds) if word == "sync" else Delay(number, seconds))
+        else:
+            raise err(f"unknown directive {word!r}")
+    if scan_n is None:
+        raise FlightTextError(f"{source}: no `scan N` line: nothing to fly")
+    return FlightText(source, tuple(directives), scan_n, bindings, tuple(hints))
+
+
+def load_flight_text(path: str | Path) -> FlightText:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise FlightTextError(f"{p}: cannot read: {exc.strerror}") from None
+    return parse_flight_text(text, str(p))
