@@ -228,10 +228,11 @@ def _candidates(
     """Distinct user sets coverable by one station, over every candidate altitude."""
     seen: set[tuple[int, ...]] = set()
     canonical = True
+    origin = xy[idx].mean(axis=0)  # local frame: circle intersections keep their digits
     for h in np.unique(hi[idx]):
         elig = idx[(lo[idx] <= h) & (hi[idx] >= h)]
         r = float(h) * tan_alpha
-        pts = xy[elig]
+        pts = xy[elig] - origin
         tree = cKDTree(pts)
         pairs = _close_pairs(tree, pts, 2.0 * r)
         if pairs is None:
@@ -369,29 +370,45 @@ def _packing_bound(
     hi: NDArray[np.float64],
     tan_alpha: float,
 ) -> int:
-    """Size of a greedy set of users pairwise unable to share a station (a lower bound)."""
+    """Size of a greedy set of users pairwise unable to share a station (a lower bound).
+
+    Min-degree greedy independent set of the could-share graph. The graph is listed when it
+    is small enough; for a dense crowd, each picked user's neighbours are looked up instead
+    (ordered by the count of users within the largest reach, which needs no list).
+    """
     pts = xy[idx]
-    pairs = cKDTree(pts).query_pairs(
-        2.0 * float(hi[idx].max()) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL), output_type="ndarray"
-    )
-    i, j = pairs[:, 0], pairs[:, 1]
-    gi, gj = idx[i], idx[j]
-    reach = 2.0 * np.minimum(hi[gi], hi[gj]) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
-    share = (np.linalg.norm(pts[i] - pts[j], axis=1) <= reach) & (
-        np.maximum(lo[gi], lo[gj]) <= np.minimum(hi[gi], hi[gj])
-    )
-    i, j = i[share], j[share]
+    tree = cKDTree(pts)
+    reach = 2.0 * float(hi[idx].max()) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
     n = len(idx)
-    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
-    adj = (adj + adj.T).tocsr()
-    degree = np.diff(adj.indptr)
+
+    def shares(a: NDArray[np.intp], b: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """Which local pairs (a[k], b[k]) could share a station."""
+        top = np.minimum(hi[idx[a]], hi[idx[b]])
+        gap = np.linalg.norm(pts[a] - pts[b], axis=1)
+        near = gap <= 2.0 * top * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
+        return near & (np.maximum(lo[idx[a]], lo[idx[b]]) <= top)
+
     blocked = np.zeros(n, dtype=bool)
     size = 0
-    for v in np.argsort(degree, kind="stable"):  # min-degree greedy independent set
+    if (int(tree.count_neighbors(tree, reach)) - n) // 2 <= _MAX_CANONICAL_PAIRS:
+        pairs = tree.query_pairs(reach, output_type="ndarray")
+        pairs = pairs[shares(pairs[:, 0], pairs[:, 1])]
+        i, j = pairs[:, 0], pairs[:, 1]
+        adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
+        adj = (adj + adj.T).tocsr()
+        for v in np.argsort(np.diff(adj.indptr), kind="stable"):
+            if not blocked[v]:
+                size += 1
+                blocked[v] = True
+                blocked[adj.indices[adj.indptr[v] : adj.indptr[v + 1]]] = True
+        return size
+    degree = tree.query_ball_point(pts, reach, return_length=True)
+    for v in np.argsort(degree, kind="stable"):
         if not blocked[v]:
             size += 1
             blocked[v] = True
-            blocked[adj.indices[adj.indptr[v] : adj.indptr[v + 1]]] = True
+            nb = np.asarray(tree.query_ball_point(pts[v], reach), dtype=np.intp)
+            blocked[nb[shares(np.full(len(nb), v), nb)]] = True
     return size
 
 
