@@ -416,22 +416,23 @@ def _plan_json(plan: Plan) -> dict[str, Any]:
 def write_outputs(
     plan: Plan, out_dir: str | Path, *, figures: bool = True, lamp: bool = True
 ) -> list[Path]:
-    """Write ``plan.json`` (and the flight text, missions and figures) into ``out_dir``."""
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise PlanError(f"-o: cannot create {str(out)!r} ({exc.strerror})") from None
+    """Write ``plan.json``, ``flight.txt``, ``missions/`` and ``figures/`` into ``out_dir``."""
     from planner.flight_text import write_flight_text
     from planner.qgc import write_missions
 
-    written = [plan.write_json(out / "plan.json")]
-    written.append(write_flight_text(plan, out / "flight.txt", lamp=lamp))
-    written += write_missions(plan, out / "missions")
-    if figures:
-        from planner.figures import write_figures
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        written = [plan.write_json(out / "plan.json")]
+        written.append(write_flight_text(plan, out / "flight.txt", lamp=lamp))
+        written += write_missions(plan, out / "missions")
+        if figures:
+            from planner.figures import write_figures
 
-        written += write_figures(plan, out / "figures")
+            written += write_figures(plan, out / "figures")
+    except OSError as exc:
+        where = exc.filename if exc.filename else str(out)
+        raise PlanError(f"-o {str(out)!r}: cannot write {where} ({exc.strerror})") from None
     return written
 
 

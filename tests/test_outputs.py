@@ -430,3 +430,26 @@ def test_origin_is_the_base_when_the_base_is_not_at_zero() -> None:
     events = _replay(plan, flight_lines(plan))
     lamp_on = events[1][1]
     assert math.hypot(lamp_on["x"] - station.center[0], lamp_on["y"] - station.center[1]) < 0.01
+
+
+def test_cli_unwritable_output_is_one_line_exit_2(tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "plan",
+            str(EXAMPLES / "dense.json"),
+            "-o",
+            str(blocker),
+            "--no-figures",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "a-file" in result.stderr
