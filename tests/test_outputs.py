@@ -453,3 +453,17 @@ def test_cli_unwritable_output_is_one_line_exit_2(tmp_path: Path) -> None:
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "a-file" in result.stderr
+
+
+@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.json")), ids=lambda p: p.name)
+def test_skylamp_fly_parses_every_bundled_flight_text(path: Path) -> None:
+    from gcs.flight_text import parse_flight_text
+
+    plan = build_plan(load_scenario(path))
+    text = "\n".join(flight_lines(plan)) + "\n"
+    parsed = parse_flight_text(text, source=f"{path.stem}/flight.txt")
+    hints = sorted((h.uav, h.station, h.on_station_s) for h in parsed.hints)
+    expected = sorted(
+        (so.uav, st.id, round(so.on_station_s, 2)) for st in plan.stations for so in st.sorties
+    )
+    assert hints == expected
