@@ -139,18 +139,35 @@ def clustered_scene(n: int, *, per_group: int, spread_m: float, seed: int = 0) -
     ]
 
 
+def uniform_crowd(n: int, side_m: float, *, seed: int = 0) -> list[CoverUser]:
+    """``n`` users uniform in a ``side_m`` square, random levels: one dense component."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0.0, side_m, size=(n, 2))
+    level = rng.integers(1, 4, size=n)
+    return [
+        CoverUser(float(x), float(y), *LEVELS_M[int(lv)])
+        for (x, y), lv in zip(xy, level, strict=True)
+    ]
+
+
 def several_stations(sizes: list[int], console: Console) -> None:
     table = Table(title="Several stations: stations found vs proven lower bound (α = 30°)")
     for col in ["users", "scene", "stations", "lower bound", "gap", "optimal", "method", "time"]:
         table.add_column(col, justify="right")
+    scenes: list[tuple[int, str, list[CoverUser]]] = []
     for n in sizes:
         per, spread = (12, 1.5) if n <= 200 else (40, 2.5)
         users = clustered_scene(n, per_group=per, spread_m=spread, seed=n)
+        scenes.append((n, f"groups of ~{per}, σ {spread} m", users))
+    # Stress rows, no target: one dense crowd is a single hard component.
+    for n, side in [(1_000, 30.0), (2_000, 45.0)]:
+        scenes.append((n, f"uniform crowd, {side:.0f} m square", uniform_crowd(n, side, seed=n)))
+    for n, label, users in scenes:
         t, c = _timed(lambda u=users: cover(u, TAN_ALPHA))
         gap = (len(c.groups) - c.lower_bound) / c.lower_bound * 100.0
         table.add_row(
             f"{n:,}",
-            f"groups of ~{per}, σ {spread} m",
+            label,
             str(len(c.groups)),
             str(c.lower_bound),
             f"{gap:.1f} %",
@@ -161,7 +178,8 @@ def several_stations(sizes: list[int], console: Console) -> None:
     console.print(table)
     console.print(
         "targets: ≤ 200 users proven optimal in < 2 s; 10,000 users within 10 % of the lower"
-        " bound in < 5 s."
+        " bound in < 5 s (clustered rows). Crowd rows: the bound there is a packing bound or"
+        " HiGHS's dual bound, and is loose."
     )
 
 

@@ -183,7 +183,7 @@ def _components(
         edges.append(_short_edges(xy, np.arange(n), 2.0 * float(hi.max()) * tan_alpha))
     e = np.vstack(edges) if edges else np.empty((0, 2), dtype=np.intp)
     graph = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    n_comp, label = connected_components(graph, directed=False)
+    _, label = connected_components(graph, directed=False)
     order = np.argsort(label, kind="stable")
     cuts = np.flatnonzero(np.diff(label[order])) + 1
     return list(np.split(order, cuts))
