@@ -7,8 +7,9 @@ for all of them and the MAVLink :class:`Bridge` that makes each a PX4-style vehi
 over a real UDP MAVLink link on loopback, exactly as it would to a bridge in another process
 or to any MAVLink vehicle: :attr:`EmbeddedStack.gcs_url` is the URL to connect to.
 
-The bridge listens (``udpin:127.0.0.1:P`` with a free port P); the station sends to it
-(``udpout:``), so the bridge learns the station's address from its first heartbeat.
+The bridge listens (``udpin:127.0.0.1:0``, an OS-assigned port P); the station sends to it
+(``udpout:127.0.0.1:P``), so the bridge learns the station's address from its first
+heartbeat.
 Teardown (leaving the ``with`` block) closes the bridge, then the transport, then the swarm,
 and joins every thread, even when the run failed.
 
@@ -42,10 +43,8 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 
 def _bridge_api() -> tuple[Any, Any]:
-    try:
-        from bridge.server import Bridge, BridgeConfig
-    except ImportError:  # the module name in the contract's first draft
-        from bridge.vehicle_server import Bridge, BridgeConfig  # type: ignore[no-redef]
+    from bridge.server import Bridge, BridgeConfig
+
     return Bridge, BridgeConfig
 
 
@@ -114,9 +113,7 @@ class EmbeddedStack:
         )
         config = dataclasses.replace(self._config, state_port=self.transport.state_port)
         self.swarm = self._stack.enter_context(Swarm.start(config, clock=self.clock))
-        port = free_udp_port()
-        self.bridge_url = f"udpin:127.0.0.1:{port}"
-        self.gcs_url = f"udpout:127.0.0.1:{port}"
+        self.bridge_url = "udpin:127.0.0.1:0"
         tellos = [d.address for d in self.swarm.drones]
         cfg = BridgeConfig(
             tellos=tellos,
@@ -127,6 +124,8 @@ class EmbeddedStack:
         self.bridge = self._stack.enter_context(
             Bridge(cfg, clock=self.clock, transport=self.transport)
         )
+        host, port = self.bridge.links[0].address
+        self.gcs_url = f"udpout:{host}:{port}"
 
     def evidence(self, scene_offset_m: tuple[float, float] = (0.0, 0.0)) -> list[DroneEvidence]:
         """Each SITL drone's record and trace, named ``drone<sysid>``."""

@@ -992,3 +992,56 @@ class GcsLink:
                 except (OSError, ValueError):
                     if self._stop.is_set():
                         break
+
+
+# --------------------------------------------------------------------------------------------
+# The dashboard's view of MAVLink vehicles
+
+
+def vehicle_phase(v: VehicleTelemetry, now_s: float, lost_after_s: float) -> str:
+    """The dashboard phase of a vehicle from its telemetry alone (see ``gcs.dashboard``)."""
+    text = (v.last_text or "").lower()
+    if v.heartbeat_age_s(now_s) > lost_after_s or (v.critical and "link lost" in text):
+        return "lost"
+    if v.landed_state == "takeoff":
+        return "taking off"
+    if v.landed_state == "landing" or (v.landed_state == "in_air" and v.mode in ("rtl", "land")):
+        return "returning"
+    if v.landed_state == "in_air":
+        return "en route" if v.mode == "mission" else "hovering"
+    return "landed" if v.reached else "idle"
+
+
+def drone_views(
+    vehicles: dict[int, VehicleTelemetry],
+    now_s: float,
+    *,
+    lost_after_s: float = 5.0,
+    phases: dict[int, str] | None = None,
+    lighting_left_s: dict[int, float] | None = None,
+    labels: dict[int, str] | None = None,
+) -> list[Any]:
+    """One ``gcs.dashboard.DroneView`` per vehicle; ``phases`` overrides (the run knows
+    which vehicle is lighting)."""
+    from gcs.dashboard import DroneView
+
+    out = []
+    for sysid in sorted(vehicles):
+        v = vehicles[sysid]
+        phase = (phases or {}).get(sysid) or vehicle_phase(v, now_s, lost_after_s)
+        seq = "" if v.mission_seq is None else f"item {v.mission_seq}"
+        out.append(
+            DroneView(
+                number=sysid,
+                serial=(labels or {}).get(sysid, f"sysid {sysid}"),
+                address=v.mode,
+                phase=phase,
+                battery_pct=v.battery_pct,
+                height_m=v.up_m if v.up_m is not None else v.relative_alt_m,
+                yaw_deg=v.yaw_deg,
+                last_command=seq,
+                last_reply=v.last_text or "",
+                lighting_left_s=(lighting_left_s or {}).get(sysid),
+            )
+        )
+    return out

@@ -121,6 +121,7 @@ class Duty:
     must_leave_s: float | None = None
     light_s: float = 0.0  # lighting time in the uploaded mission
     was_airborne: bool = False
+    samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
 
 
 @dataclass(frozen=True)
@@ -163,10 +164,11 @@ class DispatchConfig:
     battery_j: float
     reserve_pct: float
     handover_s: float
-    margin_pct: float = 3.0
+    margin_pct: float = 1.5
     lost_after_s: float = 5.0
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
+    replan_s: float = 3.0  # a forecast must move the off time by more than this to act
     base_xy_m: tuple[float, float] = (0.0, 0.0)
 
 
@@ -320,23 +322,26 @@ class Dispatcher:
             return []
         cfg = self.config
         flown = now_s - d.launched_at_s
-        expected = self._expected_drain_pct(st, flown)
-        measured = d.battery_start_pct - v.battery_pct
-        # The battery reads whole percent: trust the ratio once the drop is several percent.
-        if expected >= 4.0:
-            d.k = min(2.5, max(0.6, (measured + 0.5) / expected))
+        model_rate = st.light_w * self._pct_per_j  # % per second on station, by the model
+        if d.state is DutyState.ON_STATION:
+            if not d.samples or d.samples[-1][1] != v.battery_pct:
+                d.samples.append((now_s, v.battery_pct))
+            d.k = _drain_ratio(d.samples, model_rate, d.k)
         k = d.k
-        rate = k * st.light_w * self._pct_per_j  # % per second on station
+        rate = k * model_rate
         outbound_left = max(0.0, st.reach_s - flown)
-        # Battery when the drone is (or will be) on station, then lighting down to threshold.
-        out_left_pct = k * (self._expected_drain_pct(st, st.reach_s) - self._expected_drain_pct(
-            st, min(flown, st.reach_s)))  # fmt: skip
-        at_station_pct = v.battery_pct - out_left_pct
+        out_left_pct = k * (
+            self._expected_drain_pct(st, st.reach_s)
+            - self._expected_drain_pct(st, min(flown, st.reach_s))
+        )
+        # The battery reads whole percent, floored: the charge is half a percent above it on
+        # average.
+        at_station_pct = v.battery_pct + 0.5 - out_left_pct
         threshold = cfg.reserve_pct + cfg.margin_pct + k * st.inbound_j * self._pct_per_j
         must_leave = now_s + outbound_left + max(0.0, at_station_pct - threshold) / rate
         d.must_leave_s = must_leave
         out: list[Action] = []
-        if must_leave < d.off_at_s - 1.0:
+        if must_leave < d.off_at_s - cfg.replan_s:
             old_off = d.off_at_s
             d.off_at_s = must_leave
             self._note("early_leave_forecast", duty=d.id, vehicle=d.vehicle, k=round(k, 3),
@@ -419,8 +424,14 @@ class Dispatcher:
         need = self.sortie_cost_pct(st, light) + self.config.reserve_pct + self.config.margin_pct
         enough = [(s, b) for s, b in free if b >= need]
         if enough:
-            preferred = [s for s, _ in enough if s == self._planned_vehicle(d)]
-            sysid = preferred[0] if preferred else max(enough, key=lambda p: p[1])[0]
+            planned = self._planned_vehicle(d)
+            # Keep vehicles the plan reserves for later duties free when another will do.
+            reserved = {
+                self._planned_vehicle(x)
+                for x in self.duties
+                if x.state is DutyState.PENDING and x is not d
+            }
+            sysid = max(enough, key=lambda p: (p[0] == planned, p[0] not in reserved, p[1]))[0]
         else:
             sysid, batt = max(free, key=lambda p: p[1])
             spare = batt - self.config.reserve_pct - self.config.margin_pct
@@ -446,6 +457,26 @@ class Dispatcher:
             return None
         idx = d.planned_uav - 1
         return self.vehicles[idx] if 0 <= idx < len(self.vehicles) else None
+
+
+def _drain_ratio(samples: Sequence[tuple[float, float]], model_rate: float, prior: float) -> float:
+    """The measured on-station drain rate over the model's (least-squares slope of the
+    whole-percent readings), once they span enough to beat the 1 % quantisation."""
+    if len(samples) < 3:
+        return prior
+    t0, b0 = samples[0]
+    t1, b1 = samples[-1]
+    if t1 - t0 < 20.0 or b0 - b1 < 3.0:
+        return prior
+    n = len(samples)
+    mt = sum(t for t, _ in samples) / n
+    mb = sum(b for _, b in samples) / n
+    num = sum((t - mt) * (b - mb) for t, b in samples)
+    den = sum((t - mt) ** 2 for t, _ in samples)
+    if den <= 0:
+        return prior
+    slope = -num / den
+    return min(1.6, max(0.7, slope / model_rate))
 
 
 # --- building the dispatcher's inputs from a plan -------------------------------------------
@@ -545,10 +576,12 @@ class Orchestrator:
         tick_s: float = 0.5,
         sample_s: float = 1.0,
         land_timeout_s: float = 120.0,
-        margin_pct: float = 3.0,
+        margin_pct: float = 1.5,
         on_tick: Callable[[Orchestrator], None] | None = None,
+        expect_vehicles: int | None = None,
     ) -> None:
         self.plan = plan
+        self._expect_vehicles = expect_vehicles
         self.link = link
         self.clock = link.clock
         self.events = events
@@ -580,6 +613,11 @@ class Orchestrator:
         """Wait for the vehicles the plan needs; raise RunError (nothing flown) if too few."""
         need = self.plan.uavs_required
         found = self.link.wait_vehicles(need, self._vehicles_timeout_s)
+        if len(found) >= need:
+            # Every vehicle on the link is fleet: hear the rest (heartbeats are 1 Hz).
+            want = max(need, self._expect_vehicles or 0)
+            self.link.wait_for(lambda: len(self.link.telemetry.vehicles) >= want, 3.0)
+            found = sorted(self.link.vehicles())
         if not found:
             raise RunError(
                 f"no MAVLink vehicle answered on {self.link.url} within "
@@ -637,7 +675,8 @@ class Orchestrator:
             s: [] for s in vehicles
         }
         self.t0_s = self.clock.now()
-        self.note("run_start", duties=len(disp.duties), stations=len(disp.stations))
+        self.note("run_start", duties=len(disp.duties), stations=len(disp.stations),
+                  clock_t0_s=round(self.t0_s, 3))  # fmt: skip
         interrupted = False
         next_sample = 0.0
         try:
@@ -787,8 +826,9 @@ class RunReport:
 
 
 def default_sim_drones(plan: Any) -> int:
-    """The SITL cannot swap batteries: give every planned sortie its own drone."""
-    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations))
+    """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
+    spare for an early relief or a lost drone's replacement."""
+    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 1
 
 
 def check_servable(plan: Any) -> None:
@@ -826,11 +866,15 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     if options.mavlink_url is None:
         from gcs.embedded import EmbeddedStack
 
+        n = options.sim_drones or default_sim_drones(plan)
+        battery = options.battery_pct
+        if battery is None:
+            battery = (scenario.fleet.battery_pct,) * n  # the charge the plan assumed
         stack_cm = EmbeddedStack(
-            options.sim_drones or default_sim_drones(plan),
+            n,
             speed=options.speed,
             seed=options.sim_seed,
-            battery_pct=options.battery_pct,
+            battery_pct=battery,
             faults=options.faults,
             origin=scenario.origin,
         )
@@ -851,11 +895,11 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                 orch = Orchestrator(
                     plan, link, events=events, vehicles_timeout_s=options.vehicles_timeout_s,
                     on_tick=options.on_tick,
+                    expect_vehicles=stack.n if stack is not None else None,
                 )  # fmt: skip
                 if options.stop_event is not None:
                     _forward_stop(options.stop_event, orch)
                 vehicles = orch.connect()
-                t0_holder[0] = clock.now()
                 result = orch.run_connected(vehicles)
         finally:
             events.close()
@@ -1002,3 +1046,75 @@ def _figures(plan: Any, run_dir: Any, result: RunResult) -> None:
         sa_trace=sa_trace,
         reserve_pct=plan.scenario.model.reserve_pct,
     )
+
+
+# --- the live view --------------------------------------------------------------------------
+
+_EVENT_TEXT = {
+    "launch": "launch {duty} on vehicle {vehicle} → {station} ({light_s:.0f} s light, "
+    "battery {battery_pct}%)",
+    "on_station": "{duty}: vehicle {vehicle} on station {station}",
+    "left_station": "{duty}: vehicle {vehicle} left {station} at {battery_pct}%",
+    "landed": "{duty}: vehicle {vehicle} landed at {battery_pct}%",
+    "early_leave_forecast": "{duty}: vehicle {vehicle} must leave at {must_leave_s} s "
+    "(planned {planned_off_s} s, k={k})",
+    "relief_early": "relief {duty} launches early at {launch_s} s (planned {planned_launch_s} s)",
+    "duty_added": "new duty {duty} for {station}: {reason}",
+    "vehicle_lost": "vehicle {vehicle} LOST ({duty})",
+    "send_home": "vehicle {vehicle} ordered home: {why}",
+    "no_free_vehicle": "{duty}: no free vehicle",
+    "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
+}
+_EVENT_LEVEL = {
+    "vehicle_lost": "error",
+    "upload_failed": "error",
+    "early_leave_forecast": "warn",
+    "relief_early": "warn",
+    "duty_added": "warn",
+    "no_free_vehicle": "warn",
+}
+
+
+def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
+    """A ``gcs.dashboard.DashboardFrame`` of the run right now."""
+    from gcs.dashboard import DashboardFrame, EventLine
+    from gcs.mavlink_gcs import drone_views
+
+    link = orch.link
+    now_s = orch.run_s() if orch.dispatcher is not None else 0.0
+    phases: dict[int, str] = {}
+    left: dict[int, float] = {}
+    labels: dict[int, str] = {}
+    disp = orch.dispatcher
+    if disp is not None:
+        for d in disp.duties:
+            if d.vehicle is None:
+                continue
+            labels[d.vehicle] = d.id
+            if d.state is DutyState.ON_STATION:
+                phases[d.vehicle] = "lighting"
+                left[d.vehicle] = max(0.0, d.off_at_s - now_s)
+            elif d.state is DutyState.LOST:
+                phases[d.vehicle] = "lost"
+    views = drone_views(link.vehicles(), link.clock.now(), phases=phases,
+                        lighting_left_s=left, labels=labels)  # fmt: skip
+    lines = []
+    for ev in list(getattr(events, "events", ()))[-40:]:
+        fmt = _EVENT_TEXT.get(ev["event"])
+        if fmt is None:
+            continue
+        try:
+            text = fmt.format(**ev)
+        except (KeyError, ValueError):
+            text = ev["event"]
+        lines.append(EventLine(ev["t_s"], text, _EVENT_LEVEL.get(ev["event"], "info")))
+    totals: dict[str, str] = {}
+    if disp is not None:
+        lit = sum(1 for d in disp.duties if d.state is DutyState.ON_STATION)
+        flown = sum(1 for d in disp.duties if d.launched_at_s is not None)
+        totals = {
+            "stations lit": f"{lit}/{len(disp.stations)}",
+            "sorties": f"{flown}/{len(disp.duties)}",
+            "lost": str(len(disp.lost)),
+        }
+    return DashboardFrame(title, now_s, views, lines, totals)

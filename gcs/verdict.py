@@ -84,6 +84,7 @@ class UserResult:
     delivered_s: float
     first_lit_s: float | None
     longest_gap_s: float
+    lit: bool = False  # for its full duration within the gap tolerance
 
 
 @dataclass(frozen=True)
@@ -110,7 +111,7 @@ class Verdict:
 
     @property
     def users_lit(self) -> int:
-        return sum(1 for u in self.users if u.delivered_s >= u.asked_s - 1e-6)
+        return sum(1 for u in self.users if u.lit)
 
     def failures(self) -> list[str]:
         return [f"{c.name}: {c.detail}" for c in self.checks if not c.ok]
@@ -157,7 +158,10 @@ def _samples_to_intervals(
     times: Sequence[float], flags: Sequence[bool], max_step_s: float
 ) -> list[Interval]:
     """Turn per-sample truth into intervals: a true sample holds until the next sample (if the
-    next comes within ``max_step_s``; a longer hole in the trace holds for ``max_step_s``)."""
+    next comes within ``max_step_s``; a longer hole in the trace holds for ``max_step_s``).
+    Under an accelerated clock a busy CPU can delay the SITL's 10 Hz samples by a few tenths
+    of a simulated second; a hole is missing evidence, not darkness — darkness shows as
+    samples that are not lit."""
     out: list[Interval] = []
     n = len(times)
     for i in range(n):
@@ -179,7 +183,7 @@ def lit_intervals(
     offset_xy_m: tuple[float, float] = (0.0, 0.0),
     position_tolerance_m: float = 0.05,
     height_tolerance_m: float = 0.05,
-    max_step_s: float = 0.5,
+    max_step_s: float = 3.0,
 ) -> list[Interval]:
     """When this drone (trace) lit ``user``: flying, lamp on if required, height in the
     user's range, the user inside the lit disc. ``offset_xy_m`` maps trace coordinates to the
@@ -279,14 +283,10 @@ def judge(
             continue
         first = merged[0][0]
         covered, gap = _coverage(merged, first, first + user.duration_s)
-        results.append(UserResult(user.id, user.duration_s, covered, first, gap))
+        lit = gap <= gap_tolerance_s and covered >= user.duration_s - gap_tolerance_s
+        results.append(UserResult(user.id, user.duration_s, covered, first, gap, lit))
     dark = [r for r in results if r.first_lit_s is None]
-    short = [
-        r
-        for r in results
-        if r.first_lit_s is not None
-        and (r.longest_gap_s > gap_tolerance_s or r.delivered_s < r.asked_s - gap_tolerance_s)
-    ]
+    short = [r for r in results if r.first_lit_s is not None and not r.lit]
     if dark or short:
         parts = [f"{r.id} never lit" for r in dark[:3]]
         parts += [

@@ -1,17 +1,153 @@
-"""`skylamp run` (placeholder until its issue lands)."""
+"""`skylamp run SCENARIO [--sim N | --mavlink URL]`: plan, fly over MAVLink, keep everyone lit."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
 
-from planner.errors import SkylampError
-
-HELP = "(not implemented yet)"
+HELP = "plan a scene and fly it over MAVLink: upload missions, start, relieve, land, report"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument("scenario", help="scenario JSON (DESIGN §4) or a CSV of users")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--sim",
+        type=int,
+        metavar="N",
+        help="start N SITL Tellos and the bridge in-process (default: one per planned sortie)",
+    )
+    where.add_argument(
+        "--mavlink",
+        metavar="URL",
+        help="fly the vehicles on this link (pymavlink URL, e.g. udpin:127.0.0.1:14550)",
+    )
+    add_common(parser, speed_default=None)
+
+
+def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) -> None:
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=speed_default,
+        metavar="X",
+        help="clock speed: simulated seconds per wall second (embedded default 20; with "
+        "--mavlink it must match the vehicles' clock, default 1)",
+    )
+    parser.add_argument("-o", "--runs-dir", default="runs", metavar="DIR",
+                        help="where run folders go (default runs/)")  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    parser.add_argument("--solver", choices=("sa", "exact"), default="sa",
+                        help="station centres: the paper's SA (default) or exact")  # fmt: skip
+    parser.add_argument("--no-dash", action="store_true", help="plain log lines, no live view")
+    parser.add_argument("--timeout", type=float, default=20.0, metavar="S",
+                        help="simulated seconds to wait for the vehicles (default 20)")  # fmt: skip
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """Ctrl-C and SIGTERM set an event (the run lands everyone) instead of killing us."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
+        sim_drones: int | None, speed: float, title: str) -> Any:  # fmt: skip
+    """Run ``fly_scenario`` with the live dashboard and signal handling; returns the report."""
+    from gcs.dashboard import Dashboard
+    from gcs.orchestrator import RunOptions, fly_scenario, run_frame
+
+    holder: dict[str, Any] = {}
+
+    def on_tick(orch: Any) -> None:
+        holder["orch"] = orch
+
+    def source() -> Any:
+        from gcs.dashboard import DashboardFrame
+
+        orch = holder.get("orch")
+        if orch is None:
+            return DashboardFrame(title, 0.0, [], [], {"status": "connecting"})
+        return run_frame(orch, title, orch.events)
+
+    with stop_on_signals() as stop:
+        opts = RunOptions(
+            runs_dir=args.runs_dir,
+            mavlink_url=mavlink_url,
+            sim_drones=sim_drones,
+            speed=speed,
+            seed=args.seed,
+            solver=args.solver,
+            vehicles_timeout_s=args.timeout,
+            on_tick=on_tick,
+            stop_event=stop,
+        )
+        with Dashboard(source, plain=True if args.no_dash else None):
+            report = fly_scenario(scenario, opts)
+    return report
+
+
+def print_summary(report: Any) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    s = report.summary
+    table = Table(title=f"skylamp run: {s['scenario']}", title_justify="left")
+    for col in ("duty", "station", "vehicle", "state", "launched s", "landed s", "battery %"):
+        table.add_column(col, justify="left" if col in ("duty", "state") else "right")
+    for d in s["duties"]:
+        bat = "—"
+        if d["battery_start_pct"] is not None:
+            end = "—" if d["battery_end_pct"] is None else f"{d['battery_end_pct']:.0f}"
+            bat = f"{d['battery_start_pct']:.0f} → {end}"
+        table.add_row(
+            d["id"], d["station"], "—" if d["vehicle"] is None else str(d["vehicle"]),
+            d["state"], "—" if d["launched_s"] is None else f"{d['launched_s']:.0f}",
+            "—" if d["landed_s"] is None else f"{d['landed_s']:.0f}", bat,
+        )  # fmt: skip
+    console.print(table)
+    lines = [f"run folder: {report.run_dir.path}"]
+    if "users_lit" in s:
+        lines.append(
+            f"users lit {s['users_lit']}/{s['users']}; light delivered "
+            f"{s['light_delivered_min']:.1f} of {s['light_asked_min']:.1f} user-minutes asked"
+        )
+    else:
+        lines.append(f"light asked {s['light_asked_min']:.1f} user-minutes (not judged: no SITL)")
+    lines.append(f"sorties flown {s['sorties_flown']} (planned {s['sorties_planned']}); "
+                 f"vehicles lost {len(s['lost'])}")  # fmt: skip
+    landing = ", ".join(
+        f"{k} {v:.0f}%" for k, v in s["battery_at_landing_pct"].items() if v is not None
+    )
+    lines.append(f"battery at landing: {landing or '—'}")
+    if "passed" in s:
+        verdict = "PASS" if s["passed"] else "FAIL: " + "; ".join(s["failures"])
+        lines.append(f"verdict (from the SITL's record): {verdict}")
+    for line in lines:
+        console.print(line)
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp run' is not implemented yet")
+    speed = args.speed if args.speed is not None else (1.0 if args.mavlink else 20.0)
+    report = fly(args, args.scenario, mavlink_url=args.mavlink, sim_drones=args.sim,
+                 speed=speed, title=f"skylamp run {args.scenario}")  # fmt: skip
+    print_summary(report)
+    if report.result.interrupted:
+        return 130
+    if report.verdict is not None and not report.verdict.passed:
+        return 1
+    return 0
