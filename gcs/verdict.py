@@ -155,21 +155,27 @@ def merge_intervals(intervals: Iterable[Interval]) -> list[Interval]:
 
 
 def _samples_to_intervals(
-    times: Sequence[float], flags: Sequence[bool], max_step_s: float
+    times: Sequence[float], flags: Sequence[bool], period_s: float
 ) -> list[Interval]:
-    """Turn per-sample truth into intervals: a true sample holds until the next sample (if the
-    next comes within ``max_step_s``; a longer hole in the trace holds for ``max_step_s``).
-    Under an accelerated clock a busy CPU can delay the SITL's 10 Hz samples by a few tenths
-    of a simulated second; a hole is missing evidence, not darkness — darkness shows as
-    samples that are not lit."""
+    """Turn per-sample truth into intervals.
+
+    Two consecutive lit samples light the whole span between them, however far apart: under
+    an accelerated clock a busy CPU can delay the SITL's 10 Hz samples, and nothing changes
+    in such a hole (the drone acts on commands only when its thread runs, so it cannot leave
+    its station and come back unseen). A lit sample followed by an unlit one holds for one
+    sample period at most: darkness is what an unlit sample shows.
+    """
     out: list[Interval] = []
     n = len(times)
     for i in range(n):
         if not flags[i]:
             continue
         t = times[i]
-        nxt = times[i + 1] if i + 1 < n else t
-        end = nxt if nxt - t <= max_step_s else t + max_step_s
+        if i + 1 < n:
+            nxt = times[i + 1]
+            end = nxt if flags[i + 1] else min(nxt, t + period_s)
+        else:
+            end = t
         out.append((t, max(end, t)))
     return merge_intervals(out)
 
@@ -183,7 +189,7 @@ def lit_intervals(
     offset_xy_m: tuple[float, float] = (0.0, 0.0),
     position_tolerance_m: float = 0.05,
     height_tolerance_m: float = 0.05,
-    max_step_s: float = 3.0,
+    period_s: float = 0.1,
 ) -> list[Interval]:
     """When this drone (trace) lit ``user``: flying, lamp on if required, height in the
     user's range, the user inside the lit disc. ``offset_xy_m`` maps trace coordinates to the
@@ -201,7 +207,7 @@ def lit_intervals(
             <= h * tan_alpha + position_tolerance_m
         )
         flags.append(ok)
-    return _samples_to_intervals(times, flags, max_step_s)
+    return _samples_to_intervals(times, flags, period_s)
 
 
 def _coverage(intervals: list[Interval], start: float, end: float) -> tuple[float, float]:

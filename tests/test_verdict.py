@@ -40,7 +40,7 @@ def test_gap_between_relays_fails_and_is_named() -> None:
     b = DroneEvidence("d2", _trace(36, 70, 3, 4, 1.2))
     v = judge([_user("u1", 3, 4, 60)], [a, b], tan_alpha=TAN, reserve_pct=10, gap_tolerance_s=2)
     assert not v.passed
-    assert any("u1" in f and "gap 5.9" in f for f in v.failures())
+    assert any("u1" in f and "gap 6.0" in f for f in v.failures())
 
 
 def test_wrong_height_or_outside_disc_is_dark() -> None:
@@ -81,3 +81,11 @@ def test_double_move_after_lost_reply_is_caught_from_the_record() -> None:
 
 def test_merge_intervals() -> None:
     assert merge_intervals([(3, 4), (0, 1), (0.5, 2)]) == [(0, 2), (3, 4)]
+
+
+def test_a_hole_in_the_trace_between_lit_samples_is_not_darkness() -> None:
+    # A stalled SITL thread skips samples; hovering lit on both sides means lit throughout.
+    trace = [s for s in _trace(5, 70, 3, 4, 1.2) if not 30 < s.time_s < 35]
+    v = judge([_user("u1", 3, 4, 60)], [DroneEvidence("d1", trace)], tan_alpha=TAN,
+              reserve_pct=10)  # fmt: skip
+    assert v.passed, v.failures()
