@@ -6,7 +6,7 @@
   the paths from the base.
 - ``service_map_3d.png``: Fig. 12–14 (b) — the same in 3D with the hover heights and the
   light cones' footprints.
-- ``battery.png``: forecast battery of every drone over time, with the reserve.
+- ``battery.png``: forecast battery of every drone over time, with the landing floor.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects (the Agg canvas), never through
 ``pyplot``, so nothing global is touched and nothing is left open.
@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as DiscPatch
 
 from planner.plan import Plan, battery_trace
+from planner.tello import AUTO_LAND_BATTERY_PCT
 
 __all__ = ["LEVEL_COLOURS", "write_figures"]
 
@@ -150,7 +151,11 @@ def _battery(plan: Plan, path: Path) -> Path:
     for uav in plan.uavs:
         pts = battery_trace(plan, uav)
         ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.4, label=f"UAV {uav}")
-    ax.axhline(plan.scenario.model.reserve_pct, color="r", ls="--", lw=0.9, label="reserve")
+    model = plan.scenario.model
+    ax.axhline(
+        model.min_landing_pct, color="r", ls="--", lw=0.9, label="land by (auto-land + reserve)"
+    )
+    ax.axhline(AUTO_LAND_BATTERY_PCT, color="r", ls=":", lw=0.9, label="Tello auto-land")
     ax.set_ylim(0.0, 102.0)
     ax.set_xlabel("time from first takeoff (s)")
     ax.set_ylabel("battery (%)")

@@ -14,7 +14,7 @@ Layout of a generated ``flight.txt``::
     1>go 345 -205 0 100    level transit, split to the SDK's go limits
     1>EXT led 255 255 255  lamp on (omit with lamp=False for a Tello EDU without TT board)
     delay 5                time passes in ≤ KEEPALIVE_S chunks ...
-    1>battery?             ... each followed by a harmless read to every drone in the air
+    1>command              ... each followed by a keep-alive to every drone in the air
     ...
     sync 5                 before a handover: let the relief's arrival finish
     1>EXT led 0 0 0
@@ -29,7 +29,7 @@ drones' serials in scan order.
 **Timing.** Relief timing is carried by the order of the blocks and the ``delay`` lines: the
 main thread sleeps until the planned time of the next block, then queues that block; per
 drone the commands then run in order, in parallel across drones. A drone hovering on station
-gets a ``battery?`` (a read: harmless, and it logs the battery) after every ``delay`` chunk
+gets a ``command`` (harmless, see below) after every ``delay`` chunk
 of at most :data:`KEEPALIVE_S` s and after every ``sync``, so even DJI's own script, which
 has no keep-alive, never lets it reach the 15 s auto-land. A ``sync`` (at most
 :data:`HANDOVER_SYNC_S` s) comes before a drone leaves a station its relief is flying to, so
@@ -37,8 +37,12 @@ the relief's queued arrival has finished first; it cannot starve the keep-alive 
 KEEPALIVE_S + 1 + HANDOVER_SYNC_S < 15.
 
 **battery_check.** The grammar gates takeoff on it and lands a drone that drops below it in
-flight, so it must lie under the planned landing charge (the reserve): half the reserve
-trips only when the forecast was wrong by more than half the reserve.
+flight, so it must lie under the planned landing charge (the Tello's 10 % auto-land level
+plus the reserve): auto-land + half the reserve trips only when the forecast was wrong by
+more than half the reserve, and still lands the drone before the Tello's own auto-land.
+
+**Keep-alive command.** ``command`` (enter SDK mode): idempotent, answered ``ok`` in any
+state, and certainly counted as input — SDK 3.0 says the watchdog ignores ``battery?``.
 
 **Legs.** A drone takes off facing north and never turns: ``go x y z speed`` takes x forward
 (= north), y left (= west). Each leg is split to ±500 cm per axis; a horizontal offset within
@@ -55,6 +59,7 @@ from pathlib import Path
 
 from planner.plan import Plan, Sortie, Station
 from planner.tello import (
+    AUTO_LAND_BATTERY_PCT,
     AUTO_LAND_SILENCE_S,
     GO_DEADBAND_CM,
     GO_MAX_CM,
@@ -68,6 +73,7 @@ from planner.tello import (
 
 __all__ = [
     "HANDOVER_SYNC_S",
+    "KEEPALIVE_COMMAND",
     "KEEPALIVE_S",
     "LAMP_OFF",
     "LAMP_ON",
@@ -83,6 +89,7 @@ __all__ = [
 KEEPALIVE_S = 5.0
 HANDOVER_SYNC_S = 5.0
 FINAL_SYNC_MARGIN_S = 15.0
+KEEPALIVE_COMMAND = "command"
 LAMP_ON = "EXT led 255 255 255"
 LAMP_OFF = "EXT led 0 0 0"
 _DJI_SYNC_SLEEP_S = 1.0  # DJI's sync sleeps 1 s before it starts waiting
@@ -95,7 +102,7 @@ def serial_placeholder(uav: int) -> str:
 
 
 def battery_check_pct(plan: Plan) -> int:
-    return max(1, math.floor(plan.scenario.model.reserve_pct / 2.0))
+    return max(1, math.floor(AUTO_LAND_BATTERY_PCT + plan.scenario.model.reserve_pct / 2.0))
 
 
 def speed_cm_s(speed_mps: float) -> int:
@@ -226,10 +233,10 @@ def flight_lines(plan: Plan, *, lamp: bool = True) -> list[str]:
             step = min(KEEPALIVE_S, block.time_s - now)
             lines.append(f"delay {_fmt_s(step)}")
             now += step
-            lines += [f"{u}>battery?" for u in _hovering(sorties, now)]
+            lines += [f"{u}>{KEEPALIVE_COMMAND}" for u in _hovering(sorties, now)]
         if block.sync_first:
             lines.append(f"sync {_fmt_s(HANDOVER_SYNC_S)}")
-            lines += [f"{u}>battery?" for u in _hovering(sorties, now)]
+            lines += [f"{u}>{KEEPALIVE_COMMAND}" for u in _hovering(sorties, now)]
         lines += block.lines
     home = max((st.profile.home_s for st in plan.stations), default=0.0)
     lines.append(f"sync {math.ceil(home + FINAL_SYNC_MARGIN_S)}")

@@ -12,7 +12,8 @@
    the one flown (a station where SA's circle would not fit the height range keeps the exact
    centre, listed in ``solver.fallback``).
 3. **Relief** (``planner.relief``): sorties that keep each station lit for its longest user's
-   duration, and the drone numbers that fly them.
+   duration, and the drone numbers that fly them. A sortie lands with at least
+   ``model.min_landing_pct`` = the Tello's auto-land level (10 %) + ``reserve_pct``.
 
 A station's ``level`` is the brightest (lowest) level among its users; its height lies in
 every one of its users' ranges. :meth:`Plan.to_json` gives ``plan.json`` with a stable key
@@ -37,7 +38,7 @@ from planner.geo import enu_to_geo
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
 from planner.relief import Sortie, StationTask, schedule_relief
 from planner.scenario import Scenario, User
-from planner.tello import TAKEOFF_HEIGHT_M
+from planner.tello import AUTO_LAND_BATTERY_PCT, TAKEOFF_HEIGHT_M
 from planner.timeline import SortieProfile, sortie_profile
 
 __all__ = [
@@ -254,11 +255,12 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
     schedules = schedule_relief(
         tasks,
         battery_j=model.energy.battery_j,
-        reserve_pct=model.reserve_pct,
+        reserve_pct=model.min_landing_pct,
         handover_s=model.handover_s,
         recharge_s=scenario.fleet.recharge_s,
         first_battery_pct=scenario.fleet.battery_pct,
         fleet_size=scenario.fleet.size,
+        idle_w=model.energy.avionics_w,
     )
 
     stations = []
@@ -371,6 +373,8 @@ def _plan_json(plan: Plan) -> dict[str, Any]:
             "levels": {str(k): [_r(lo), _r(hi)] for k, (lo, hi) in sorted(m.levels_m.items())},
             "battery_j": _r(m.energy.battery_j, 1),
             "reserve_pct": _r(m.reserve_pct, 3),
+            "auto_land_pct": AUTO_LAND_BATTERY_PCT,
+            "min_landing_pct": _r(m.min_landing_pct, 3),
             "speed_mps": _r(m.speed_mps, 3),
             "handover_s": _r(m.handover_s, 3),
             "lamp_w": _r(m.energy.lamp_w, 3),
@@ -439,18 +443,22 @@ def write_outputs(
 def battery_trace(plan: Plan, uav: int) -> list[tuple[float, float]]:
     """Forecast battery (time s, percent) of drone ``uav`` at every phase boundary.
 
-    Between sorties the level holds (landed); a recharged drone starts its next sortie at
-    its ``battery_start_pct``, so the trace jumps there at takeoff.
+    On the ground it drains slowly (avionics, powered on) from 0 s, or from 100 % at the end
+    of a recharge, to its ``battery_start_pct`` at takeoff.
     """
     from planner.timeline import phase_energy_j
 
-    energy = plan.scenario.model.energy
+    sc = plan.scenario
+    energy = sc.model.energy
     points: list[tuple[float, float]] = []
+    ready_s, ready_pct = 0.0, sc.fleet.battery_pct
     for station, so in plan.sorties_of(uav):
+        points.append((ready_s, ready_pct))
         t, pct = so.takeoff_s, so.battery_start_pct
         points.append((t, pct))
         for phase in station.profile.phases(so.light_s):
             t += phase.duration_s
             pct -= 100.0 * phase_energy_j(phase, energy) / energy.battery_j
             points.append((t, pct))
+        ready_s, ready_pct = so.land_s + sc.fleet.recharge_s, 100.0
     return points

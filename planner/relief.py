@@ -21,7 +21,9 @@ full duration of light, later: the schedule runs on until the lit time adds up, 
 ``light_until_s`` moves out by the dark time, which is reported — users are never dropped.
 
 A drone's first sortie starts at the fleet's ``battery_pct``; after a recharge it starts at
-100 %. Pure functions, no clock: times are seconds from the first takeoff.
+100 %; either way less what it drew waiting powered on on the ground until its takeoff
+(``idle_w``, the avionics power: DJI's swarm script scans every drone at the start).
+Pure functions, no clock: times are seconds from the first takeoff.
 """
 
 from __future__ import annotations
@@ -124,8 +126,14 @@ def schedule_relief(
     recharge_s: float,
     first_battery_pct: float = 100.0,
     fleet_size: int | None = None,
+    idle_w: float = 0.0,
 ) -> list[StationSchedule]:
-    """Sorties for every station (same order as ``tasks``) and the drones that fly them."""
+    """Sorties for every station (same order as ``tasks``) and the drones that fly them.
+
+    ``reserve_pct`` is the battery every sortie must still hold when it lands. ``idle_w`` is
+    what a powered-on drone draws waiting on the ground (from 0 s, or from the end of its
+    recharge), so a relief that waits long takes off with less than it was given.
+    """
     reserve_j = battery_j * reserve_pct / 100.0
     for task in tasks:
         _check_servable(task, battery_j, reserve_j, handover_s, first_battery_pct)
@@ -144,7 +152,14 @@ def schedule_relief(
         takeoff = max(wanted_s, drone.ready_s)
         on = takeoff + task.profile.reach_s
         prev_off = sorties[i][-1].off_station_s if sorties[i] else on
-        start_pct = 100.0 if drone.flown else first_battery_pct
+        given_pct, since_s = (100.0, drone.ready_s) if drone.flown else (first_battery_pct, 0.0)
+        start_pct = given_pct - 100.0 * idle_w * max(0.0, takeoff - since_s) / battery_j
+        if task.profile.max_light_s(battery_j * start_pct / 100.0 - reserve_j) <= handover_s:
+            raise ReliefError(
+                f"station {task.station_id}: UAV {drone.number} would take off at "
+                f"{takeoff:.0f} s with {start_pct:.1f} % after waiting powered on, too little "
+                "to relieve anyone: shorten the scene or lower fleet.recharge_s"
+            )
         available_j = battery_j * start_pct / 100.0 - reserve_j
         max_light = task.profile.max_light_s(available_j)
         remaining = task.light_s - lit_s[i]

@@ -23,7 +23,10 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                levels          {"1": [h_lo, h_hi], ...} height range per brightness level,
                                default 1: [0.8, 1.6], 2: [1.6, 2.8], 3: [2.8, 4.0] m; a partial
                                override keeps the other levels' defaults
-               reserve_pct     battery a drone must still hold when it lands, default 10
+               reserve_pct     margin a drone must still hold when it lands, on top of
+                               the Tello's own low-battery auto-land at 10 %
+                               (planner.tello.AUTO_LAND_BATTERY_PCT): default 10, so a
+                               sortie ends at ≥ 20 % and never meets the auto-land
                speed_mps       transit and climb speed, 0.1..1.0 (the SDK's 10–100 cm/s),
                                default 1.0
                handover_s      how long the relief and the drone it relieves overlap on
@@ -48,6 +51,7 @@ from typing import Any
 
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
+from planner.tello import AUTO_LAND_BATTERY_PCT
 
 __all__ = [
     "DEFAULT_LEVELS_M",
@@ -121,6 +125,11 @@ class Model:
     @property
     def tan_alpha(self) -> float:
         return math.tan(math.radians(self.half_angle_deg))
+
+    @property
+    def min_landing_pct(self) -> float:
+        """Battery a sortie must still have when it lands: the auto-land level + reserve."""
+        return AUTO_LAND_BATTERY_PCT + self.reserve_pct
 
     def level_range_m(self, level: int) -> tuple[float, float]:
         return self.levels_m[level]
@@ -289,7 +298,7 @@ def _model(where: _Where, raw: Any) -> Model:
                 raise where.fail(fld, f"{list(pair)!r}: h_lo is above h_hi")
             levels[int(key)] = (lo, hi)
     reserve = obj.get("reserve_pct", 10.0)
-    reserve_pct = _ranged(where, "model.reserve_pct", reserve, 0.0, 90.0)
+    reserve_pct = _ranged(where, "model.reserve_pct", reserve, 0.0, 80.0)
     speed = _ranged(where, "model.speed_mps", obj.get("speed_mps", 1.0), 0.1, 1.0)
     handover = _ranged(where, "model.handover_s", obj.get("handover_s", 5.0), 0.0, 120.0)
     battery = _ranged(

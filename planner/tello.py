@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = [
+    "AUTO_LAND_BATTERY_PCT",
     "AUTO_LAND_SILENCE_S",
     "CommandKind",
     "SdkCommand",
@@ -48,6 +49,7 @@ TAKEOFF_HEIGHT_M = 0.8  # where `takeoff` leaves a Tello hovering
 TAKEOFF_DURATION_S = 6.0  # measured on hardware: takeoff -> ok in 6.3 s
 LAND_DURATION_S = 4.0  # measured: land -> ok in 3.7 s
 AUTO_LAND_SILENCE_S = 15.0  # the drone lands itself after 15 s without a command
+AUTO_LAND_BATTERY_PCT = 10.0  # ... and at this battery level (the SITL does the same)
 STATE_RATE_HZ = 10.0
 SERIAL_LENGTH = 14
 COMMAND_PORT = 8889

@@ -69,7 +69,12 @@ def test_golden_flight_text_and_missions(golden_plan: Plan, tmp_path: Path) -> N
     for p, e in zip(produced, expected, strict=True):
         assert p.read_text() == e.read_text(), f"{p.name} differs from its golden file"
     # A drone that flies twice gets one file per sortie.
-    assert (tmp_path / "missions" / "uav1-sortie2.waypoints").is_file()
+    twice = _flies_twice(golden_plan)
+    assert (tmp_path / "missions" / f"uav{twice}-sortie2.waypoints").is_file()
+
+
+def _flies_twice(plan: Plan) -> int:
+    return next(u for u in plan.uavs if len(plan.sorties_of(u)) >= 2)
 
 
 def _parse_line(line: str) -> tuple[str, str]:
@@ -99,7 +104,7 @@ def test_every_flight_line_is_sdk_valid_or_a_directive(name: str) -> None:
     body = [line for line in lines if not line.startswith("//")]
     assert body[0] == f"scan {plan.uavs_required}"
     assert body[1].startswith("battery_check ")
-    assert 0 < int(body[1].split()[1]) < plan.scenario.model.reserve_pct
+    assert 10 < int(body[1].split()[1]) < plan.scenario.model.min_landing_pct
     assert body[2] == "correct_ip"
     assert body[3 : 3 + plan.uavs_required] == [f"{u}=SERIAL_UAV{u}" for u in plan.uavs]
     assert body[-1].startswith("sync ")
@@ -196,7 +201,7 @@ def test_handover_waits_for_the_relief_with_sync() -> None:
     for st in relieved:
         for so in st.sorties[:-1]:
             i = next(k for k, line in enumerate(lines) if f"UAV {so.uav} leaves {st.id}" in line)
-            before = [line for line in lines[:i] if not line.endswith(">battery?")]
+            before = [line for line in lines[:i] if not line.endswith(">command")]
             assert before[-1].startswith("sync "), lines[i - 4 : i + 1]
 
 
@@ -297,7 +302,8 @@ def test_mission_items_positions_and_constants(golden_plan: Plan) -> None:
 
 
 def test_qgc_plan_document_matches_the_items(golden_plan: Plan) -> None:
-    doc = plan_document(golden_plan, 1, 1)
+    twice = _flies_twice(golden_plan)
+    doc = plan_document(golden_plan, twice, 1)
     assert doc["fileType"] == "Plan" and doc["version"] == 1
     mission = doc["mission"]
     assert mission["version"] == 2 and mission["firmwareType"] == 12
@@ -305,7 +311,7 @@ def test_qgc_plan_document_matches_the_items(golden_plan: Plan) -> None:
     assert mission["plannedHomePosition"] == pytest.approx(
         [origin.lat_deg, origin.lon_deg, origin.alt_m]
     )
-    items = mission_items(golden_plan, 1, 1)
+    items = mission_items(golden_plan, twice, 1)
     assert len(mission["items"]) == len(items)
     for js, it in zip(mission["items"], items, strict=True):
         assert js["type"] == "SimpleItem" and js["command"] == it.command
@@ -322,7 +328,7 @@ def test_qgc_plan_document_matches_the_items(golden_plan: Plan) -> None:
     nav = [js for js in mission["items"] if js["command"] in (16, 19, 21, 22)]
     assert all(js["frame"] == 3 for js in nav)
     json.dumps(doc, allow_nan=False)
-    assert waypoints_text(golden_plan, 1, 1).startswith("QGC WPL 110\n0\t1\t0\t16\t")
+    assert waypoints_text(golden_plan, twice, 1).startswith("QGC WPL 110\n0\t1\t0\t16\t")
 
 
 A_WGS84 = 6378137.0

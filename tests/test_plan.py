@@ -48,7 +48,8 @@ def check_invariants(plan: Plan) -> None:
         prev_off = None
         for so in st.sorties:
             assert so.takeoff_s <= so.on_station_s <= so.off_station_s <= so.land_s
-            assert so.battery_end_pct >= m.reserve_pct - 1e-9, (st.id, so)
+            assert so.battery_end_pct >= m.min_landing_pct - 1e-9, (st.id, so)
+            assert m.min_landing_pct == m.reserve_pct + 10.0
             assert so.battery_start_pct - so.battery_end_pct == pytest.approx(
                 100.0 * so.energy_j / m.energy.battery_j
             )

@@ -139,3 +139,32 @@ def test_dark_intervals() -> None:
         (8.0, 10.0),
     )
     assert dark_intervals((0.0, 10.0), []) == ((0.0, 10.0),)
+
+
+def test_a_relief_waiting_powered_on_takes_off_with_less() -> None:
+    [sched] = schedule_relief(
+        [_task(1500.0)],
+        battery_j=15048.0,
+        reserve_pct=20.0,
+        handover_s=5.0,
+        recharge_s=60.0,
+        idle_w=2.0,
+    )
+    first, second = sched.sorties[0], sched.sorties[1]
+    assert first.battery_start_pct == 100.0  # took off at 0 s: no wait
+    expected = 100.0 - 100.0 * 2.0 * second.takeoff_s / 15048.0
+    assert second.battery_start_pct == pytest.approx(expected)
+    assert second.battery_end_pct >= 20.0 - 1e-9
+
+
+def test_a_relief_drained_by_waiting_is_an_error() -> None:
+    with pytest.raises(ReliefError, match="after waiting powered on"):
+        schedule_relief(
+            [_task(3000.0)],
+            battery_j=15048.0,
+            reserve_pct=20.0,
+            handover_s=5.0,
+            recharge_s=0.0,
+            first_battery_pct=30.0,
+            idle_w=20.0,  # an absurd idle draw: the relief is flat before it is needed
+        )
