@@ -1,17 +1,59 @@
-"""`skylamp regress` (placeholder until its issue lands)."""
+"""`skylamp regress SUITE_DIR [--junit FILE]`: fly every scenario of a suite on the SITL."""
 
 from __future__ import annotations
 
 import argparse
+import tempfile
+from pathlib import Path
 
-from planner.errors import SkylampError
-
-HELP = "(not implemented yet)"
+HELP = "scripted SITL regression: fly each scenario of a folder, judge it, print a table"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument("suite", metavar="SUITE_DIR", help="folder of scenario *.json files")
+    parser.add_argument("--junit", metavar="FILE", help="also write JUnit XML here")
+    parser.add_argument("-o", "--runs-dir", metavar="DIR",
+                        help="keep the run folders here (default: a temporary folder)")  # fmt: skip
+    parser.add_argument("-k", metavar="TEXT", dest="only",
+                        help="only scenarios whose name contains TEXT")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp regress' is not implemented yet")
+    from rich.console import Console
+    from rich.table import Table
+
+    from gcs.regress import load_suite, run_case, write_junit
+
+    cases = load_suite(Path(args.suite))
+    if args.only:
+        cases = [c for c in cases if args.only in c.name]
+    console = Console()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:
+        runs_dir = Path(args.runs_dir) if args.runs_dir else Path(tmp)
+        for case in cases:
+            r = run_case(case, runs_dir)
+            mark = "[green]PASS[/]" if r.passed else "[red]FAIL[/]"
+            console.print(f"{mark} {case.name} ({r.wall_s:.1f} s)")
+            results.append(r)
+    table = Table(title=f"skylamp regress {args.suite}", title_justify="left")
+    for col in ("scenario", "result", "light min", "asked min", "sorties", "wall s", "why"):
+        table.add_column(col, justify="left" if col in ("scenario", "result", "why") else "right")
+    for r in results:
+        why = "; ".join(r.failures) if r.failures else (f"refused: {r.error}" if r.error else "")
+        table.add_row(
+            r.case.name,
+            "[green]pass[/]" if r.passed else "[red]FAIL[/]",
+            f"{r.light_delivered_s / 60:.1f}",
+            f"{r.light_asked_s / 60:.1f}",
+            str(r.sorties),
+            f"{r.wall_s:.1f}",
+            why[:90],
+        )
+    console.print(table)
+    failed = sum(1 for r in results if not r.passed)
+    console.print(f"{len(results) - failed}/{len(results)} scenarios passed")
+    if args.junit:
+        write_junit(results, Path(args.junit))
+        console.print(f"JUnit XML: {args.junit}")
+    return 1 if failed else 0
