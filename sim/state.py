@@ -8,7 +8,7 @@ each value means in the SITL (units and frames).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 __all__ = ["StateValues", "format_state", "parse_state"]
 
@@ -19,8 +19,7 @@ INT_FIELDS = (
 FLOAT_FIELDS = ("baro", "agx", "agy", "agz")
 
 
-@dataclass(frozen=True)
-class StateValues:
+class StateValues(NamedTuple):
     """The numbers of one state packet, already in the drone's units."""
 
     pitch: int

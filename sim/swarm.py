@@ -152,6 +152,7 @@ class Swarm:
                     imu_error_on_motion=plan.imu_error_on_motion if plan else None,
                     wifi_snr=rng.randint(80, 95),
                     baro_base_m=round(rng.uniform(40.0, 60.0), 2),
+                    state_phase_s=rng.uniform(0.0, 0.1),
                 )
                 try:
                     server.add(i, serial, (ip, config.port), model, FaultLink(plan, i))

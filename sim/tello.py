@@ -83,6 +83,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from planner.energy import TELLO_TT, EnergyModel
 from planner.tello import (
@@ -136,8 +137,7 @@ class SendKind(enum.Enum):
     STATE = "state"
 
 
-@dataclass(frozen=True)
-class Send:
+class Send(NamedTuple):  # a NamedTuple: one is built per state packet, so it must be cheap
     """A datagram to put on the wire: ``text`` to ``to``, produced at ``time_s``."""
 
     kind: SendKind
@@ -204,6 +204,7 @@ class SimTello:
         imu_error_on_motion: int | None = None,
         wifi_snr: int = 90,
         baro_base_m: float = 50.0,
+        state_phase_s: float = 0.0,
         record: SimRecord | None = None,
         trace: list[TraceSample] | None = None,
     ) -> None:
@@ -244,9 +245,11 @@ class SimTello:
         self._rc: tuple[float, float, float, float] | None = None  # right, fwd, up m/s; yaw °/s
         self._last_activity_s = now_s
         self._reboot_at: float | None = None
-        self._state_t0 = now_s
+        # Each drone's 10 Hz grid has its own phase, as real drones do; it also spreads a
+        # swarm's state packets over the period instead of sending them all in one burst.
+        self._state_t0 = now_s + state_phase_s % STATE_PERIOD_S
         self._state_k = 0
-        self._next_state_s = now_s
+        self._next_state_s = self._state_t0
         self._pending: list[Send] = []
 
     # ----------------------------------------------------------------- model views
@@ -742,10 +745,12 @@ class SimTello:
         ve, vn, vu = self.velocity_mps
         h_cm = round(self.height_m * 100)
         templ = 40 + min(45, int(self.motor_time_s / 20))
+        yaw = self.yaw_deg
+        battery = self.battery_pct
         return StateValues(
             pitch=0,
             roll=0,
-            yaw=round(self.yaw_deg),
+            yaw=round(yaw),
             vgx=round(ve * 10),
             vgy=round(vn * 10),
             vgz=round(vu * 10),
@@ -753,7 +758,7 @@ class SimTello:
             temph=templ + 3,
             tof=max(10, h_cm),
             h=h_cm,
-            bat=round(self.battery_pct),
+            bat=round(battery),
             baro=self.baro_base_m + self.height_m,
             time=int(self.motor_time_s),
             agx=0.0,
@@ -766,6 +771,7 @@ class SimTello:
         return format_state(self._state_values())
 
     def _sample(self, t: float) -> None:
+        v = self._state_values()
         self.trace.append(
             TraceSample(
                 t,
@@ -774,12 +780,12 @@ class SimTello:
                 self.height_m,
                 self.yaw_deg,
                 self.battery_pct,
-                self.flying,
+                self.phase is not Phase.LANDED,
                 self.lamp_on,
             )  # fmt: skip
         )
         if self.sdk_mode and self.state_to is not None:
-            self._pending.append(Send(SendKind.STATE, self.state_text(), self.state_to, t))
+            self._pending.append(Send(SendKind.STATE, format_state(v), self.state_to, t))
 
 
 def _choice(value: object, allowed: tuple[str, ...]) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import selectors
 import signal
 import socket
@@ -14,29 +15,32 @@ import pytest
 CLI = [sys.executable, "-m", "gcs.cli", "sim"]
 
 
-def _read_until_ready(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> list[str]:
+def _read_until_ready(proc: subprocess.Popen[bytes], timeout_s: float = 20.0) -> list[str]:
+    """Lines up to `ready`, read straight from the pipe (no buffer hiding lines from select)."""
     assert proc.stdout is not None
-    lines: list[str] = []
+    fd = proc.stdout.fileno()
+    buf = b""
     with selectors.DefaultSelector() as sel:
-        sel.register(proc.stdout, selectors.EVENT_READ)
+        sel.register(fd, selectors.EVENT_READ)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if not sel.select(deadline - time.monotonic()):
                 break
-            line = proc.stdout.readline()
-            if not line:
+            chunk = os.read(fd, 4096)
+            if not chunk:
                 break
-            lines.append(line.rstrip("\n"))
-            if line.strip() == "ready":
+            buf += chunk
+            lines = buf.decode().splitlines()
+            if "ready" in lines:
                 return lines
-    raise AssertionError(f"no 'ready' line; got {lines!r}")
+    raise AssertionError(f"no 'ready' line; got {buf!r}")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_sim_serves_until_a_signal(sig: signal.Signals) -> None:
     args = ["--drones", "3", "--first-ip", "127.0.3.91", "--port", "0", "--speed", "20",
             "--battery", "100,30,55", "--seed", "4"]  # fmt: skip
-    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         lines = _read_until_ready(proc)
         assert lines[-1] == "ready" and len(lines) == 4
