@@ -21,11 +21,14 @@ scenes here split into small independent pieces. Theory of operation:
    Candidates covering the same users are merged.
 4. **Solve.** Trivial components (one user, or all in one disc) take one station. Otherwise
    the greedy set cover gives an upper bound and a packing (users pairwise unable to share)
-   a lower bound; equal means proven. The rest go into **one** block-diagonal set-cover ILP
-   (``scipy.optimize.milp``, HiGHS), because HiGHS costs ~20 ms a call however small the
-   problem is. A time limit keeps it near a second; HiGHS's dual bound is then still a
-   proven lower bound on the total of those components. Components too large for canonical
-   candidates (too many close pairs) keep the greedy answer over a thinned candidate set.
+   a lower bound; equal means proven. The rest go to set-cover ILPs (``scipy.optimize.milp``,
+   HiGHS), small components batched into one block-diagonal model because HiGHS costs
+   ~20 ms a call however small the problem is. Each ILP has a time limit; HiGHS's dual bound
+   is a proven lower bound even when it stops early.
+5. **Local search.** A component still not proven (too large for the ILP in time, or with
+   thinned candidates because it has too many close pairs) is improved by large-neighbourhood
+   search until the time budget is spent: windows of a few neighbouring stations are
+   re-covered exactly by small ILPs and replaced when they need fewer stations.
 
 Every group is feasible within a relative ``FEASIBILITY_REL_TOL``: some altitude ``h`` in every
 member's range has all members within ``h·tan α·(1 + tol)`` of one point, hence their minimum
@@ -35,6 +38,7 @@ enclosing circle is that small too.
 from __future__ import annotations
 
 import heapq
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -57,6 +61,7 @@ _MAX_CANONICAL_PAIRS = 60_000  # per component: beyond this, candidates are thin
 _THIN_NEIGHBOURS = 12  # intersections with this many nearest neighbours when thinned
 _BATCH_COLUMNS = 3_000  # small components share one ILP up to this many columns
 _MAX_ILP_COLUMNS = 60_000  # a component with more candidates keeps its greedy cover
+_LNS_WINDOWS = ((3.0, 0.0), (3.0, 0.5), (4.5, 0.0), (4.5, 0.5), (6.0, 0.0), (6.0, 0.5))
 _MAX_RANGE_CLASSES = 8  # distinct (h_lo, h_hi) pairs handled pairwise for the components
 
 
@@ -97,7 +102,7 @@ class _Candidates:
     canonical: bool  # True: contains an optimal cover, so an ILP over it is exact
 
 
-@dataclass
+@dataclass(eq=False)  # compared by identity
 class _Part:
     """Working solution of one component (mutable scratch, never returned)."""
 
@@ -119,14 +124,19 @@ def cover(
 
     ``tan_alpha`` is the tangent of the lamp's half-angle (lit radius = altitude · tan α).
     ``exact_time_limit_s`` bounds each ILP (s); ``total_time_limit_s`` bounds the whole call
-    roughly (s): components still open when it runs out keep their greedy cover. Raises
+    roughly (s): the local search stops there and ILPs not yet started are skipped. Raises
     ``UnservableUserError`` naming the first user whose range is empty or values not finite.
     """
     t_start = time.perf_counter()
     xy, lo, hi = _arrays(users, tan_alpha)
     parts = [_solve_easy(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
-    open_parts = [p for p in parts if not p.exact and p.candidates and p.candidates.canonical]
-    _solve_ilps(open_parts, exact_time_limit_s, t_start + total_time_limit_s)
+    deadline = t_start + total_time_limit_s
+    open_parts = [p for p in parts if not p.exact and p.candidates]
+    _solve_ilps([p for p in open_parts if _canonical(p)], exact_time_limit_s, deadline)
+    for p in sorted(open_parts, key=lambda p: p.lower_bound - len(p.groups)):  # widest gap first
+        if not p.exact:
+            _improve_locally(p, xy, lo, hi, tan_alpha, deadline)
+            p.exact = len(p.groups) == p.lower_bound
 
     groups = sorted(tuple(sorted(g)) for p in parts for g in p.groups)
     lower_bound = sum(p.lower_bound for p in parts)
@@ -417,10 +427,9 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
 
     HiGHS costs ~20 ms a call however small the model, so small components share one
     block-diagonal model; a large one gets its own, because branch and bound does not split a
-    model into blocks and one hard block would stall the others. Batches run smallest first;
-    each may use ``time_limit_s`` or its fair share of the time left before ``deadline``
-    (``time.perf_counter()``), whichever is longer, so a lone hard component gets the whole
-    budget. Components left when the deadline passes keep their greedy cover.
+    model into blocks and one hard block would stall the others. Batches run smallest first,
+    each for at most ``time_limit_s``; the rest are skipped once ``deadline``
+    (``time.perf_counter()``) has passed.
     """
     pending = sorted(parts, key=_n_candidates)
     batches: list[list[_Part]] = []
@@ -433,15 +442,65 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
         if n_cols > _MAX_ILP_COLUMNS:
             break
         batches.append(batch)
-    for k, batch in enumerate(batches):
+    for batch in batches:
         left_s = deadline - time.perf_counter()
         if left_s <= 0:
             return
-        _solve_batch(batch, min(left_s, max(time_limit_s, left_s / (len(batches) - k))))
+        _solve_batch(batch, min(left_s, time_limit_s))
 
 
 def _n_candidates(p: _Part) -> int:
     return len(p.candidates.members) if p.candidates else 0
+
+
+def _canonical(p: _Part) -> bool:
+    return p.candidates is not None and p.candidates.canonical
+
+
+def _improve_locally(
+    part: _Part,
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+    deadline: float,
+) -> None:
+    """Large-neighbourhood search: re-solve windows of neighbouring stations exactly.
+
+    The plane is cut into square windows (side = scale × the largest lit radius, shifted by
+    a fraction of the side); the users of the stations whose group centre falls in one window
+    are re-covered by the exact ILP, and the window's stations are replaced if it needs
+    fewer. Every replacement keeps the cover valid, so it can stop at any ``deadline``.
+    """
+    r_max = float(hi[part.users].max()) * tan_alpha
+    stale = 0  # window layouts tried in a row without a gain
+    for attempt in itertools.count():
+        if stale >= len(_LNS_WINDOWS) or len(part.groups) <= part.lower_bound:
+            return
+        scale, shift = _LNS_WINDOWS[attempt % len(_LNS_WINDOWS)]
+        shift = (shift + 0.31 * (attempt // len(_LNS_WINDOWS))) % 1.0  # new cuts each cycle
+        side = scale * r_max
+        centres = np.array([xy[list(g)].mean(axis=0) for g in part.groups])
+        windows: dict[tuple[int, int], list[int]] = {}
+        for k, key in enumerate(np.floor(centres / side - shift).astype(np.int64).tolist()):
+            windows.setdefault((key[0], key[1]), []).append(k)
+        subs: list[tuple[_Part, list[int]]] = []
+        for ks in windows.values():
+            if time.perf_counter() >= deadline:
+                return
+            if len(ks) < 2:
+                continue
+            idx = np.array(sorted(u for k in ks for u in part.groups[k]), dtype=np.intp)
+            cands = _candidates(idx, xy, lo, hi, tan_alpha)
+            if cands.canonical:
+                groups = [part.groups[k] for k in ks]
+                subs.append((_Part(idx, groups, 0, False, cands), ks))
+        _solve_ilps([sub for sub, _ in subs], 0.5, deadline)
+        better = [(sub, ks) for sub, ks in subs if len(sub.groups) < len(ks)]
+        replaced = {k for _, ks in better for k in ks}
+        kept = [g for k, g in enumerate(part.groups) if k not in replaced]
+        part.groups = kept + [g for sub, _ in better for g in sub.groups]
+        stale = 0 if better else stale + 1
 
 
 def _solve_batch(batch: list[_Part], time_limit_s: float) -> None:

@@ -178,3 +178,18 @@ def test_exact_beats_greedy_on_a_uniform_crowd() -> None:
     greedy = _greedy(list(range(100)), _candidates(np.arange(100), xy, lo, hi, TAN30).members)
     assert c.optimal and c.method == "exact"
     assert len(c.groups) < len(greedy)
+
+
+def test_local_search_improves_the_greedy_cover_and_keeps_it_valid() -> None:
+    from planner.cover import _arrays, _improve_locally, _solve_easy
+
+    rng = np.random.default_rng(22)
+    xy = rng.uniform(0, 12, size=(200, 2))
+    users = _users(xy, [1] * 200)
+    pts, lo, hi = _arrays(users, TAN30)
+    part = _solve_easy(np.arange(200), pts, lo, hi, TAN30)
+    greedy = len(part.groups)
+    _improve_locally(part, pts, lo, hi, TAN30, deadline=math.inf)
+    assert len(part.groups) < greedy
+    assert sorted(i for g in part.groups for i in g) == list(range(200))
+    assert all(_feasible(users, g, TAN30) for g in part.groups)
