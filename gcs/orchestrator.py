@@ -641,7 +641,7 @@ class Orchestrator:
         self.note("vehicles", sysids=found)
         # The vehicle's own battery failsafe must agree with the plan's reserve (PX4-style
         # bridges default to a higher one, which would end a planned sortie early).
-        reserve = float(int(self.plan.scenario.model.reserve_pct))
+        reserve = float(int(landing_floor_pct(self.plan)))
         futs = {
             s: self.link.set_param(
                 s, "BAT_RESERVE_PCT", reserve, param_type=mavlink.MAV_PARAM_TYPE_INT32
@@ -661,7 +661,7 @@ class Orchestrator:
         model = self.plan.scenario.model
         cfg = DispatchConfig(
             battery_j=model.energy.battery_j,
-            reserve_pct=model.reserve_pct,
+            reserve_pct=landing_floor_pct(self.plan),
             handover_s=model.handover_s,
             margin_pct=self._margin_pct,
             lost_after_s=max(5.0, 1.0 * self.clock.speed),
@@ -825,6 +825,13 @@ class RunReport:
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
 
 
+def landing_floor_pct(plan: Any) -> float:
+    """The battery no drone may go below: the Tello's own auto-land level plus the scenario's
+    reserve (``planner.scenario.Model.min_landing_pct``; the reserve alone if absent)."""
+    model = plan.scenario.model
+    return float(getattr(model, "min_landing_pct", model.reserve_pct))
+
+
 def default_sim_drones(plan: Any) -> int:
     """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
     spare for an early relief or a lost drone's replacement."""
@@ -948,13 +955,13 @@ def _judge_embedded(plan: Any, stack: Any, result: RunResult, options: RunOption
         user_needs(plan),
         drones,
         tan_alpha=model.tan_alpha,
-        reserve_pct=model.reserve_pct,
+        reserve_pct=landing_floor_pct(plan),
         gap_tolerance_s=options.gap_tolerance_s,
         start_s=result.t0_s - 1.0,
     )
     if options.allow_not_home:
         # Lost drones land where the link died: judge "landed at base" on the others only.
-        home = judge([], judged, tan_alpha=model.tan_alpha, reserve_pct=model.reserve_pct,
+        home = judge([], judged, tan_alpha=model.tan_alpha, reserve_pct=landing_floor_pct(plan),
                      start_s=result.t0_s - 1.0)  # fmt: skip
         checks = tuple(
             next(c for c in home.checks if c.name == "landed at base")
@@ -1044,7 +1051,7 @@ def _figures(plan: Any, run_dir: Any, result: RunResult) -> None:
         base_xy_m=(bx, by),
         tan_alpha=plan.scenario.model.tan_alpha,
         sa_trace=sa_trace,
-        reserve_pct=plan.scenario.model.reserve_pct,
+        reserve_pct=landing_floor_pct(plan),
     )
 
 
