@@ -48,7 +48,9 @@ Timing (simulated seconds): takeoff 6 s to 0.8 m; land ``max(4, 2 + h/0.5)`` s; 
 ``distance/speed`` then a 0.5 s settle (speed = ``speed x``, default 100 cm/s; ``go``/``curve``
 use their own speed; ``curve`` is timed by its arc length but flown as a straight line);
 rotation at 90 °/s then the settle; ``flip`` 1.5 s in place. Auto-land 15 s after the later of
-the last datagram received and the end of the last motion, only while flying. The drone lands
+the last datagram received and the end of the last motion, only while flying. Every datagram
+counts, reads included (SDK 3.0 exempts only the TT open-source controller's own internal
+``battery?`` polling, which never reaches the Wi-Fi side). The drone lands
 itself when the battery reaches ``critical_pct`` (10 %) and refuses ``takeoff`` below it.
 
 Energy: :class:`planner.energy.EnergyModel` ``flight_power_w(horizontal speed, climb, lamp)``
@@ -87,6 +89,7 @@ from typing import NamedTuple
 
 from planner.energy import TELLO_TT, EnergyModel
 from planner.tello import (
+    AUTO_LAND_BATTERY_PCT,
     AUTO_LAND_SILENCE_S,
     DEFAULT_SPEED_CM_S,
     LAND_DURATION_S,
@@ -107,7 +110,7 @@ __all__ = ["CRITICAL_BATTERY_PCT", "Phase", "Send", "SendKind", "SimTello"]
 
 Peer = tuple[str, int]
 
-CRITICAL_BATTERY_PCT = 10.0  # lands itself here, refuses takeoff below
+CRITICAL_BATTERY_PCT = AUTO_LAND_BATTERY_PCT  # lands itself here, refuses takeoff below
 FLIP_MIN_BATTERY_PCT = 50.0
 MOVE_SETTLE_S = 0.5  # hover after reaching the target before answering
 ROTATE_RATE_DEG_S = 90.0
