@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from matplotlib.collections import PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle as DiscPatch
 
@@ -27,13 +28,14 @@ __all__ = ["LEVEL_COLOURS", "write_figures"]
 
 LEVEL_COLOURS = {1: "#e6b800", 2: "#e67300", 3: "#7a3db8"}
 _DPI = 110
+_MAX_LABELLED = 12  # beyond this many stations/drones, labels would hide the figure
 
 
 def _sa_convergence(plan: Plan, path: Path) -> Path:
     fig = Figure(figsize=(7.0, 4.2), dpi=_DPI)
     ax = fig.add_subplot()
     for st in plan.stations:
-        if not st.sa.trace:
+        if not st.sa.ran:
             continue
         temps = [row[0] for row in st.sa.trace]
         line = ax.plot(temps, [row[2] for row in st.sa.trace], lw=1.6, label=f"{st.id} best f")
@@ -50,11 +52,27 @@ def _sa_convergence(plan: Plan, path: Path) -> Path:
         + ("n/a" if gap is None else f"{gap:.4f} %"),
         fontsize=9,
     )
-    ax.legend(fontsize=8, loc="upper right")
+    if any(st.sa.ran for st in plan.stations):
+        ax.legend(fontsize=8, loc="upper right")
+    else:
+        ax.text(0.5, 0.5, "no station with two or more users", transform=ax.transAxes, ha="center")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
     return path
+
+
+def _polylines(rows: list[list[tuple[float, ...]]]) -> list[list[float]]:
+    """Many polylines as one: coordinate lists joined by NaN breaks (one artist, fast)."""
+    dims = len(rows[0][0]) if rows and rows[0] else 2
+    out: list[list[float]] = [[] for _ in range(dims)]
+    for row in rows:
+        for pt in row:
+            for d in range(dims):
+                out[d].append(pt[d])
+        for d in range(dims):
+            out[d].append(math.nan)
+    return out
 
 
 def _service_map(plan: Plan, path: Path) -> Path:
@@ -62,27 +80,44 @@ def _service_map(plan: Plan, path: Path) -> Path:
     fig = Figure(figsize=(6.4, 6.0), dpi=_DPI)
     ax = fig.add_subplot()
     bx, by = sc.base
-    for st in plan.stations:
-        ax.add_patch(
-            DiscPatch(st.center, st.radius_m, alpha=0.18, color=LEVEL_COLOURS[st.level], lw=0)
+    discs = [DiscPatch(st.center, st.radius_m) for st in plan.stations]
+    ax.add_collection(
+        PatchCollection(
+            discs,
+            facecolors=[LEVEL_COLOURS[st.level] for st in plan.stations],
+            edgecolors="k",
+            linewidths=0.6,
+            linestyles="--",
+            alpha=0.25,
         )
-        ax.add_patch(DiscPatch(st.center, st.radius_m, fill=False, lw=0.8, ls="--"))
-        ax.plot([bx, st.center[0]], [by, st.center[1]], color="0.4", lw=0.8, ls=":")
-        ax.plot(*st.center, marker="+", color="k", ms=9)
-        uavs = ",".join(str(u) for u in sorted({so.uav for so in st.sorties}))
-        ax.annotate(
-            f"{st.id} h={st.altitude_m:.2f} m\nUAV {uavs}",
-            st.center,
-            textcoords="offset points",
-            xytext=(6, 6),
-            fontsize=7,
-        )
+    )
+    paths = _polylines([[(bx, by), st.center] for st in plan.stations])
+    ax.plot(*paths, color="0.4", lw=0.8, ls=":")
+    ax.plot(
+        [st.center[0] for st in plan.stations],
+        [st.center[1] for st in plan.stations],
+        ls="none",
+        marker="+",
+        color="k",
+        ms=9,
+    )
+    if len(plan.stations) <= _MAX_LABELLED:
+        for st in plan.stations:
+            uavs = ",".join(str(u) for u in sorted({so.uav for so in st.sorties}))
+            ax.annotate(
+                f"{st.id} h={st.altitude_m:.2f} m\nUAV {uavs}",
+                st.center,
+                textcoords="offset points",
+                xytext=(6, 6),
+                fontsize=7,
+            )
     for level, colour in LEVEL_COLOURS.items():
         xs = [u.x_m for u in sc.users if u.level == level]
         ys = [u.y_m for u in sc.users if u.level == level]
         if xs:
             ax.scatter(xs, ys, s=16, color=colour, edgecolor="k", lw=0.4, label=f"level {level}")
-    ax.plot(bx, by, marker="s", color="k", ms=7, label="base")
+    ax.plot(bx, by, marker="s", color="k", ms=7, ls="none", label="base")
+    ax.autoscale_view()
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
@@ -100,28 +135,53 @@ def _service_map_3d(plan: Plan, path: Path) -> Path:
     ax = fig.add_subplot(projection="3d")
     bx, by = sc.base
     ring = [2.0 * math.pi * k / 48 for k in range(49)]
-    for st in plan.stations:
-        cx, cy, h = st.center[0], st.center[1], st.altitude_m
-        colour = LEVEL_COLOURS[st.level]
-        ax.plot([bx, bx, cx], [by, by, cy], [0.0, h, h], color="0.4", lw=0.8, ls=":")
-        ax.plot(
-            [cx + st.radius_m * math.cos(a) for a in ring],
-            [cy + st.radius_m * math.sin(a) for a in ring],
-            [0.0] * len(ring),
-            color=colour,
-            lw=1.0,
-        )
-        for a in ring[::12]:
-            ax.plot(
-                [cx, cx + st.radius_m * math.cos(a)],
-                [cy, cy + st.radius_m * math.sin(a)],
-                [h, 0.0],
-                color=colour,
-                lw=0.5,
-                alpha=0.6,
-            )
-        ax.scatter([cx], [cy], [h], color="k", marker="^", s=30)
-        ax.text(cx, cy, h + 0.15, st.id, fontsize=7)
+    paths = _polylines(
+        [
+            [(bx, by, 0.0), (bx, by, st.altitude_m), (*st.center, st.altitude_m)]
+            for st in plan.stations
+        ]
+    )
+    ax.plot(*paths, color="0.4", lw=0.8, ls=":")
+    for level, colour in LEVEL_COLOURS.items():
+        mine = [st for st in plan.stations if st.level == level]
+        if not mine:
+            continue
+        rings = [
+            [
+                (
+                    st.center[0] + st.radius_m * math.cos(a),
+                    st.center[1] + st.radius_m * math.sin(a),
+                    0.0,
+                )
+                for a in ring
+            ]
+            for st in mine
+        ]
+        ax.plot(*_polylines(rings), color=colour, lw=1.0)
+        spokes = [
+            [
+                (st.center[0], st.center[1], st.altitude_m),
+                (
+                    st.center[0] + st.radius_m * math.cos(a),
+                    st.center[1] + st.radius_m * math.sin(a),
+                    0.0,
+                ),
+            ]
+            for st in mine
+            for a in ring[::12]
+        ]
+        ax.plot(*_polylines(spokes), color=colour, lw=0.5, alpha=0.6)
+    ax.scatter(
+        [st.center[0] for st in plan.stations],
+        [st.center[1] for st in plan.stations],
+        [st.altitude_m for st in plan.stations],
+        color="k",
+        marker="^",
+        s=30,
+    )
+    if len(plan.stations) <= _MAX_LABELLED:
+        for st in plan.stations:
+            ax.text(st.center[0], st.center[1], st.altitude_m + 0.15, st.id, fontsize=7)
     for level, colour in LEVEL_COLOURS.items():
         us = [u for u in sc.users if u.level == level]
         if us:
@@ -148,9 +208,15 @@ def _service_map_3d(plan: Plan, path: Path) -> Path:
 def _battery(plan: Plan, path: Path) -> Path:
     fig = Figure(figsize=(7.0, 3.8), dpi=_DPI)
     ax = fig.add_subplot()
+    labelled = len(plan.uavs) <= _MAX_LABELLED
     for uav in plan.uavs:
         pts = battery_trace(plan, uav)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], lw=1.4, label=f"UAV {uav}")
+        ax.plot(
+            [p[0] for p in pts],
+            [p[1] for p in pts],
+            lw=1.4 if labelled else 0.6,
+            label=f"UAV {uav}" if labelled else None,
+        )
     model = plan.scenario.model
     ax.axhline(
         model.min_landing_pct, color="r", ls="--", lw=0.9, label="land by (auto-land + reserve)"

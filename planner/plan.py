@@ -7,10 +7,11 @@
    with a proven lower bound and whether the count is optimal.
 2. **Place** each station: the exact minimum enclosing circle of its users (``planner.mec``),
    then as low as its farthest user allows, ``h = max(h_lo, D_max / tan α) ≤ h_hi`` (lower is
-   brighter). The paper's simulated annealing (``planner.anneal``) runs on every station too,
-   so the plan always reports its gap to the exact optimum; with ``solver="sa"`` its centre is
-   the one flown (a station where SA's circle would not fit the height range keeps the exact
-   centre, listed in ``solver.fallback``).
+   brighter). The paper's simulated annealing (``planner.anneal``) runs too, so the plan
+   always reports its gap to the exact optimum: on every multi-user station with
+   ``solver="sa"``, whose centres are then the ones flown, and on the ``SA_SCORED_STATIONS``
+   largest with ``solver="exact"`` (``solver.sa_stations`` lists them). A station where SA's
+   circle would not fit the height range keeps the exact centre (``solver.fallback``).
 3. **Relief** (``planner.relief``): sorties that keep each station lit for its longest user's
    duration, and the drone numbers that fly them. A sortie lands with at least
    ``model.min_landing_pct`` = the Tello's auto-land level (10 %) + ``reserve_pct``.
@@ -54,6 +55,7 @@ __all__ = [
 ]
 
 SOLVERS = ("exact", "sa")
+SA_SCORED_STATIONS = 8
 _HEIGHT_TOL_M = 1e-6
 
 
@@ -70,6 +72,11 @@ class StationSA:
     exact_radius_m: float
     evaluations: int
     trace: tuple[tuple[float, float, float], ...]  # (T, current f, best f) per temperature
+
+    @property
+    def ran(self) -> bool:
+        """False where SA was not run (a single user, or not among the stations scored)."""
+        return self.evaluations > 0
 
     @property
     def excess_m(self) -> float:
@@ -184,6 +191,20 @@ def _station_height(d_max_m: float, h_range: tuple[float, float], tan_a: float) 
     return min(h, h_range[1])
 
 
+def _sa_scored(groups: tuple[tuple[int, ...], ...], solver: str) -> set[int]:
+    """Which stations SA runs on: all of them for ``solver="sa"``; else the largest few.
+
+    A single-user station has nothing to anneal (its circle has radius 0). With the exact
+    solver SA only scores the placement, and at ~0.1 s a station (the paper's fixed 91,700
+    evaluations) it runs on the :data:`SA_SCORED_STATIONS` stations with the most users.
+    """
+    multi = [g for g, grp in enumerate(groups) if len(grp) >= 2]
+    if solver == "sa":
+        return set(multi)
+    multi.sort(key=lambda g: (-len(groups[g]), g))
+    return set(multi[:SA_SCORED_STATIONS])
+
+
 def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan:
     """Plan ``scenario``: fewest stations, exact or SA placement, relief schedule."""
     if solver not in SOLVERS:
@@ -199,23 +220,27 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
 
     placed: list[dict[str, Any]] = []
     fallback: list[str] = []
-    for group in cov.groups:
+    scored = _sa_scored(cov.groups, solver)
+    for g, group in enumerate(cov.groups):
         members = [users[i] for i in sorted(group)]
         pts = np.array([(u.x_m, u.y_m) for u in members], dtype=np.float64)
         h_range = _height_range(scenario, members)
         mec = minimum_enclosing_circle(pts, seed=seed)
-        sa_run = anneal(pts, seed=seed)
-        sa = StationSA(
-            center=(float(sa_run.center[0]), float(sa_run.center[1])),
-            radius_m=farthest_distance_m(sa_run.center, pts),
-            exact_radius_m=mec.radius_m,
-            evaluations=sa_run.evaluations,
-            trace=tuple(tuple(map(float, row)) for row in sa_run.trace),  # type: ignore[misc]
-        )
         center = (float(mec.center[0]), float(mec.center[1]))
+        if g in scored:
+            sa_run = anneal(pts, seed=seed)
+            sa = StationSA(
+                center=(float(sa_run.center[0]), float(sa_run.center[1])),
+                radius_m=farthest_distance_m(sa_run.center, pts),
+                exact_radius_m=mec.radius_m,
+                evaluations=sa_run.evaluations,
+                trace=tuple(tuple(map(float, row)) for row in sa_run.trace),  # type: ignore[misc]
+            )
+        else:
+            sa = StationSA(center, mec.radius_m, mec.radius_m, 0, ())
         d_max = farthest_distance_m(center, pts)
         h = _station_height(d_max, h_range, tan_a)
-        if solver == "sa":
+        if solver == "sa" and sa.ran:
             h_sa = _station_height(sa.radius_m, h_range, tan_a)
             if h_sa is not None:
                 center, d_max, h = sa.center, sa.radius_m, h_sa
@@ -283,7 +308,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 sa=p["sa"],
             )
         )
-    gaps = [s.sa.gap_pct for s in stations if s.sa.gap_pct is not None]
+    gaps = [s.sa.gap_pct for s in stations if s.sa.ran and s.sa.gap_pct is not None]
     report = SolverReport(
         name=solver,
         sa_gap_pct=max(gaps) if gaps else None,
@@ -356,7 +381,7 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
             "center": [_r(st.sa.center[0], 4), _r(st.sa.center[1], 4)],
             "radius_m": _r(st.sa.radius_m, 5),
             "exact_radius_m": _r(st.sa.exact_radius_m, 5),
-            "gap_pct": None if st.sa.gap_pct is None else _r(st.sa.gap_pct, 5),
+            "gap_pct": None if not st.sa.ran or st.sa.gap_pct is None else _r(st.sa.gap_pct, 5),
             "evaluations": st.sa.evaluations,
         },
         "sorties": [_sortie_json(so) for so in st.sorties],
@@ -412,6 +437,7 @@ def _plan_json(plan: Plan) -> dict[str, Any]:
             "time_ms": _r(plan.solver.time_ms, 2),
             "seed": plan.solver.seed,
             "cover_method": plan.solver.cover_method,
+            "sa_stations": [s.id for s in plan.stations if s.sa.ran],
             "fallback": list(plan.solver.fallback),
         },
     }

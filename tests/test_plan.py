@@ -264,3 +264,34 @@ def test_random_scenes_keep_every_invariant() -> None:
             raw["fleet"] = {"size": 3, "recharge_s": 45}
         plan = build_plan(parse_scenario(copy.deepcopy(raw)), seed=trial)
         check_invariants(plan)
+
+
+def test_sa_scores_the_largest_stations_with_exact_and_all_with_sa() -> None:
+    import random
+
+    from planner.plan import SA_SCORED_STATIONS
+
+    rng = random.Random(3)
+    users = [
+        {
+            "id": f"u{i}",
+            "x": rng.uniform(-15, 15),
+            "y": rng.uniform(-15, 15),
+            "level": 1,
+            "duration_s": 60,
+        }
+        for i in range(60)
+    ]
+    sc = parse_scenario({"name": "many", "users": users})
+    exact = build_plan(sc)
+    multi = [s for s in exact.stations if len(s.users) >= 2]
+    assert len(multi) > SA_SCORED_STATIONS
+    ran = [s for s in exact.stations if s.sa.ran]
+    assert len(ran) == SA_SCORED_STATIONS
+    assert min(len(s.users) for s in ran) >= max(len(s.users) for s in multi if not s.sa.ran)
+    assert exact.to_json()["solver"]["sa_stations"] == [s.id for s in ran]
+    sa = build_plan(sc, solver="sa")
+    assert {s.id for s in sa.stations if s.sa.ran} == {
+        s.id for s in sa.stations if len(s.users) >= 2
+    }
+    check_invariants(sa)
