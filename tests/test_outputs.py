@@ -473,3 +473,33 @@ def test_skylamp_fly_parses_every_bundled_flight_text(path: Path) -> None:
         (so.uav, st.id, round(so.on_station_s, 2)) for st in plan.stations for so in st.sorties
     )
     assert hints == expected
+
+
+def test_flight_text_with_slow_speed_high_levels_and_offset_base() -> None:
+    from planner.scenario import parse_scenario
+
+    raw = {
+        "name": "odd",
+        "base": {"x": -3.0, "y": 2.0},
+        "model": {"speed_mps": 0.35, "levels": {"3": [5.5, 7.0]}},
+        "users": [
+            {"id": "a", "x": 9.0, "y": -7.5, "level": 3, "duration_s": 30},
+            {"id": "b", "x": 11.5, "y": -6.0, "level": 3, "duration_s": 30},
+            {"id": "c", "x": -3.1, "y": 2.05, "level": 1, "duration_s": 20},  # above the base
+        ],
+    }
+    plan = build_plan(parse_scenario(raw))
+    lines = flight_lines(plan)
+    for line in lines:
+        _parse_line(line)
+    assert any(line.endswith(" 35") and ">go " in line for line in lines)  # 35 cm/s legs
+    assert any(">up " in line for line in lines)
+    events = _replay(plan, lines)
+    for uav in plan.uavs:
+        for k, (station, _) in enumerate(plan.sorties_of(uav)):
+            lamp_on = events[uav][4 * k + 1]
+            assert (
+                math.hypot(lamp_on["x"] - station.center[0], lamp_on["y"] - station.center[1])
+                < 0.01
+            )
+            assert lamp_on["z"] == pytest.approx(station.altitude_m, abs=0.006)
