@@ -8,10 +8,12 @@ lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` repli
 land, RTL and mission start are mode changes and are ACCEPTED at once, as PX4 does (QGC sends
 NAV_TAKEOFF *before* arming and arms only after the ACK, so it cannot wait for the climb).
 
-Retries: a command repeated by the same sender with the same parameters within DEDUP_S link
-seconds (MAVSDK and QGC resend when an ACK is lost, with ``confirmation`` counting up) gets the
-first ACK again and is not executed twice. REQUEST_MESSAGE and SET_MESSAGE_INTERVAL are
-harmless to repeat and always run.
+Retries: a COMMAND_LONG with ``confirmation`` > 0 (QGC and MAVSDK count it up when they
+resend after a lost ACK) that repeats the same sender's previous command with the same
+parameters within DEDUP_S link seconds gets the first ACK again and is not executed twice.
+Beyond that every action is idempotent by state (takeoff while flying, arm while armed: ACK
+ACCEPTED, nothing flown), which also covers COMMAND_INT, which has no ``confirmation``.
+REQUEST_MESSAGE and SET_MESSAGE_INTERVAL are harmless to repeat and always run.
 
 Decoding rules:
 
@@ -207,6 +209,7 @@ def handle_command(
     prev = seen.get(key)
     if (
         prev is not None
+        and getattr(msg, "confirmation", 0) > 0
         and c.command not in _REPEATABLE
         and prev[0] == params
         and link_s - prev[1] < DEDUP_S

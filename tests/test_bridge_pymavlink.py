@@ -1,0 +1,283 @@
+"""The bridge against the SITL on loopback, driven by a plain pymavlink ground station.
+
+One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per module. Vehicle 1
+flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
+(simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
+failsafes. Tests use disjoint vehicles so their order does
+not matter.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from bridge.mavlink_dialect import mavlink as m
+from bridge.params import PARAMS
+from bridge.server import Bridge, BridgeConfig
+from bridge.telemetry import CAPABILITIES
+from bridge.transport import TelloTransport
+from planner.geo import enu_to_geo
+from planner.scenario import Origin
+from sim.clock import ScaledClock
+from sim.faults import FaultPlan
+from sim.swarm import Swarm, SwarmConfig
+from tests.bridge_helpers import Gcs, raw_item
+
+HOME = Origin(39.9929, 116.3964, 45.0)
+NAN = float("nan")
+
+
+def geo(east: float, north: float) -> tuple[float, float]:
+    lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
+    return lat, lon
+
+
+@pytest.fixture(scope="module")
+def rig():
+    clock = ScaledClock(20.0)
+    with (
+        Gcs() as gcs,
+        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
+        Swarm.start(
+            SwarmConfig(n=4, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
+                        faults=(None, None, FaultPlan(link_loss_at_s=30.0),
+                                FaultPlan(battery_pct=50.0))),
+            clock=clock,
+        ) as swarm,
+    ):  # fmt: skip
+        cfg = BridgeConfig(
+            tellos=[d.address for d in swarm.drones],
+            mavlink_urls=[gcs.url_for_bridge],
+            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
+        )
+        with Bridge(cfg, clock=clock, transport=tp) as bridge:
+            for sysid in (1, 2, 3, 4):
+                gcs.wait("HEARTBEAT", sysid=sysid)
+            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+            yield gcs, swarm, bridge
+            assert bridge.errors == 0, bridge.last_error
+
+
+def test_px4_quadrotor_identity_and_autopilot_version(rig) -> None:
+    gcs, _, _ = rig
+    hb = gcs.wait("HEARTBEAT", sysid=1)
+    assert (hb.type, hb.autopilot, hb.get_srcComponent()) == (2, 12, 1)
+    assert hb.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == m.MAV_RESULT_ACCEPTED and ack.target_system == 255
+    av = gcs.wait("AUTOPILOT_VERSION", sysid=1)
+    assert av.capabilities == CAPABILITIES and av.uid != 0
+    assert gcs.command(1, m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == 0
+    assert gcs.command(1, m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1).result == 3
+    assert gcs.command(1, 31999).result == m.MAV_RESULT_UNSUPPORTED
+    ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
+    home = gcs.wait("HOME_POSITION", sysid=1)
+    assert ack.result == 0 and home.latitude == round(HOME.lat_deg * 1e7)
+    gpi = gcs.wait("GLOBAL_POSITION_INT", sysid=1)
+    assert gpi.lat != 0 and gpi.lon != 0
+    st = gcs.wait("SYS_STATUS", sysid=1)
+    assert st.onboard_control_sensors_health & m.MAV_SYS_STATUS_GEOFENCE
+    assert st.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK
+    assert gcs.wait("GPS_RAW_INT", sysid=1).fix_type == 3
+    bat = gcs.wait("BATTERY_STATUS", sysid=1)
+    assert 0 < bat.battery_remaining <= 100 and 3500 <= bat.voltages[0] <= 4350
+
+
+def test_set_message_interval_stops_and_restores_a_stream(rig) -> None:
+    gcs, _, _ = rig
+    hp = m.MAVLINK_MSG_ID_HOME_POSITION
+    assert gcs.command(3, m.MAV_CMD_SET_MESSAGE_INTERVAL, hp, -1).result == 0
+    with pytest.raises(AssertionError):
+        gcs.wait("HOME_POSITION", sysid=3, timeout_s=1.5)
+    assert gcs.command(3, m.MAV_CMD_SET_MESSAGE_INTERVAL, hp, 0).result == 0
+    gcs.wait("HOME_POSITION", sysid=3, timeout_s=3)
+    assert gcs.command(3, m.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e6).result == 3
+
+
+def test_parameters_list_read_set(rig) -> None:
+    gcs, _, bridge = rig
+    gcs.drain()
+    gcs.mav.param_request_list_send(2, 0)
+    seen = {}
+    while len(seen) < len(PARAMS):
+        pv = gcs.wait("PARAM_VALUE", sysid=2)
+        seen[pv.param_index] = pv
+    assert {pv.param_count for pv in seen.values()} == {len(PARAMS)}
+    assert seen[0].param_id == "SYSID_THISMAV" and seen[0].param_value == 2
+    gcs.mav.param_set_send(2, 1, b"MPC_XY_CRUISE", 0.8, m.MAV_PARAM_TYPE_REAL32)
+    pv = gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MPC_XY_CRUISE", 2)
+    assert pv.param_value == pytest.approx(0.8)
+    with bridge.lock:
+        assert bridge.vehicle(2).speed_mps() == pytest.approx(0.8)
+    gcs.mav.param_request_read_send(2, 1, b"MIS_TAKEOFF_ALT", -1)
+    pv = gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MIS_TAKEOFF_ALT", 2)
+    assert pv.param_value == pytest.approx(1.2)
+
+
+def test_mission_protocol_edge_cases_over_the_wire(rig) -> None:
+    gcs, _, _ = rig
+    assert gcs.upload(3, []).type == m.MAV_MISSION_ACCEPTED  # count 0 = clear
+    for mtype in (1, 2):
+        gcs.mav.mission_request_list_send(3, 1, mtype)
+        c = gcs.wait("MISSION_COUNT", lambda c, t=mtype: c.mission_type == t, 3)
+        assert c.count == 0
+    bad = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF), raw_item(1, m.MAV_CMD_DO_SET_SERVO, frame=2)]
+    assert gcs.upload(3, bad).type == m.MAV_MISSION_UNSUPPORTED
+    text = gcs.wait("STATUSTEXT", lambda s: "DO_SET_SERVO" in s.text, 3)
+    assert "item 1" in text.text
+    far = [raw_item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(40.0, 0.0), alt=2.0)]
+    assert gcs.upload(3, far).type == m.MAV_MISSION_DENIED
+    # Out of order, then a dropped item: the vehicle re-requests what it is missing.
+    good = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.0),
+            raw_item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(1.0, 1.0), alt=1.0)]  # fmt: skip
+    gcs.mav.mission_count_send(3, 1, 2, 0)
+    assert gcs.wait("MISSION_REQUEST_INT", sysid=3).seq == 0
+    it = good[1]
+    gcs.mav.mission_item_int_send(3, 1, 1, it.frame, it.command, 0, 1, 0, 0, 0, NAN,
+                                  it.x, it.y, it.z, 0)  # fmt: skip
+    assert gcs.wait("MISSION_REQUEST_INT", sysid=3).seq == 0  # out of order: re-request 0
+    it = good[0]
+    gcs.mav.mission_item_int_send(3, 1, 0, it.frame, it.command, 1, 1, 0, 0, 0, NAN,
+                                  0, 0, it.z, 0)  # fmt: skip
+    assert gcs.wait("MISSION_REQUEST_INT", sysid=3).seq == 1
+    # "Drop" item 1: say nothing; the vehicle asks again.
+    assert gcs.wait("MISSION_REQUEST_INT", sysid=3).seq == 1
+    it = good[1]
+    gcs.mav.mission_item_int_send(3, 1, 1, it.frame, it.command, 0, 1, 0, 0, 0, NAN,
+                                  it.x, it.y, it.z, 0)  # fmt: skip
+    assert gcs.wait("MISSION_ACK", sysid=3).type == m.MAV_MISSION_ACCEPTED
+    assert [i.command for i in gcs.download(3)] == [22, 16]
+
+
+def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[0]
+    items = [
+        raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.5),
+        raw_item(1, m.MAV_CMD_DO_SET_RELAY, frame=2, p1=0, p2=1),
+        raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, *geo(2.0, 3.0), alt=1.5, p1=12.0),
+        raw_item(3, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
+    ]
+    assert gcs.upload(1, items).type == m.MAV_MISSION_ACCEPTED
+    assert gcs.command(1, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    hb = gcs.wait("HEARTBEAT", lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+    assert hb.system_status == m.MAV_STATE_STANDBY
+    assert gcs.command(1, m.MAV_CMD_DO_SET_MODE, 1, 4, 4).result == 0
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 4 << 24), 1)
+    gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 2, 1, timeout_s=10)
+    reached = []
+    while len(reached) < 4:
+        reached.append(gcs.wait("MISSION_ITEM_REACHED", sysid=1, timeout_s=20).seq)
+    assert reached == [0, 1, 2, 3]
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+    gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 1, 1)
+    # Ground truth from the SITL: on station at 1.5 m for the loiter time, lamp on, home.
+    pose = drone.model.pose
+    assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+    assert drone.model.lamp_on
+    on_station = [s for s in drone.trace
+                  if s.flying and math.hypot(s.x_m - 2.0, s.y_m - 3.0) < 0.3
+                  and abs(s.height_m - 1.5) < 0.2]  # fmt: skip
+    assert on_station and on_station[-1].time_s - on_station[0].time_s >= 12.0
+    assert len(drone.record.motions("takeoff")) == 1 and len(drone.record.motions("land")) == 1
+
+
+def test_commands_takeoff_before_arm_reposition_lamp_land(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[1]
+    cmd = gcs.command
+    # QGC order: NAV_TAKEOFF first (p7 AMSL), then arm.
+    assert cmd(2, m.MAV_CMD_NAV_TAKEOFF, -1, 0, 0, NAN, NAN, NAN, HOME.alt_m + 1.6).result == 0
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 2 << 24), 2)
+    assert cmd(2, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 3 << 24), 2, timeout_s=10)
+    assert drone.model.flying and drone.model.pose.height_m == pytest.approx(1.6, abs=0.15)
+    # A retried takeoff (lost ACK) is acknowledged again, never flown twice.
+    again = (-1, 0, 0, NAN, NAN, NAN, HOME.alt_m + 1.6)
+    assert cmd(2, m.MAV_CMD_NAV_TAKEOFF, *again, confirmation=1).result == 0
+    assert len(drone.record.motions("takeoff")) == 1
+    assert cmd(2, m.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == m.MAV_RESULT_DENIED
+    assert cmd(2, m.MAV_CMD_DO_CHANGE_SPEED, 1, 0.7, -1).result == 0
+    lat, lon = geo(-2.0, 1.5)
+    assert cmd(2, m.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, lat, lon, HOME.alt_m + 1.2).result == 0
+    assert bridge.wait_for(
+        lambda b: (
+            not b.vehicle(2).main_busy
+            and math.hypot(b.vehicle(2).position_m[0] + 2.0, b.vehicle(2).position_m[1] - 1.5) < 0.3
+        ),
+        15,
+    )
+    # Telemetry tracks the estimate (about 4 cm per 40 degE7 here).
+    gcs.wait("GLOBAL_POSITION_INT",
+             lambda g: abs(g.lat - lat * 1e7) < 40 and abs(g.lon - lon * 1e7) < 40, 2)  # fmt: skip
+    pose = drone.model.pose
+    assert math.hypot(pose.x_m + 2.0, pose.y_m - 1.5) < 0.3 and abs(pose.height_m - 1.2) < 0.2
+    # The lamp: IN_PROGRESS, then ACCEPTED once `EXT led` answers.
+    gcs.mav.command_long_send(2, 1, m.MAV_CMD_DO_SET_RELAY, 0, 0, 1, 0, 0, 0, 0, 0)
+    first = gcs.wait("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_DO_SET_RELAY, 2)
+    final = gcs.wait("COMMAND_ACK", lambda a: a.command == m.MAV_CMD_DO_SET_RELAY, 2)
+    assert (first.result, final.result) == (m.MAV_RESULT_IN_PROGRESS, m.MAV_RESULT_ACCEPTED)
+    assert drone.model.lamp_on
+    gcs.mav.param_set_send(2, 1, b"LAMP_ON", 0, m.MAV_PARAM_TYPE_INT32)
+    assert swarm.wait_for(lambda: not drone.model.lamp_on, 5)
+    assert cmd(2, m.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN).result == 0
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 2)
+    assert not drone.model.flying
+    assert math.hypot(drone.model.pose.x_m + 2.0, drone.model.pose.y_m - 1.5) < 0.3
+
+
+def test_link_loss_shows_critical_and_statustext(rig) -> None:
+    gcs, _, _ = rig
+    assert gcs.said(3, "Tello link lost")
+    hb = gcs.wait("HEARTBEAT", sysid=3)
+    assert hb.system_status == m.MAV_STATE_CRITICAL
+    st = gcs.wait("SYS_STATUS", sysid=3)
+    assert not st.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK
+    assert gcs.command(3, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_DENIED
+
+
+def _set(gcs: Gcs, sysid: int, name: str, value: float) -> None:
+    gcs.drain()
+    gcs.mav.param_set_send(sysid, 1, name.encode(), value, m.MAV_PARAM_TYPE_REAL32)
+    gcs.wait("PARAM_VALUE", lambda p: p.param_id == name and p.param_value == value, sysid)
+
+
+def _fly_out(gcs: Gcs, sysid: int, east: float, north: float, bridge: Bridge) -> None:
+    # MAVSDK order: arm, then NAV_TAKEOFF with NaN (MIS_TAKEOFF_ALT).
+    assert gcs.command(sysid, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert gcs.command(sysid, m.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7).result == 0
+    assert bridge.wait_for(lambda b: b.vehicle(sysid).phase.value == "airborne"
+                           and not b.vehicle(sysid).main_busy, 15)  # fmt: skip
+    lat, lon = geo(east, north)
+    ack = gcs.command(sysid, m.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, lat, lon, NAN)
+    assert ack.result == 0
+    assert bridge.wait_for(lambda b: not b.vehicle(sysid).main_busy
+                           and b.vehicle(sysid).position_m[0] == pytest.approx(east, abs=0.3),
+                           15)  # fmt: skip
+
+
+def test_failsafes_battery_reserve_and_gcs_loss_return_home(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[3]
+    _fly_out(gcs, 4, 3.0, 0.0, bridge)
+    assert drone.model.flying
+    _set(gcs, 4, "BAT_RESERVE_PCT", 60)  # the drone has about 50 %
+    assert gcs.said(4, "at reserve: returning")
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 5 << 24), 4)
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 4,
+             timeout_s=20)  # fmt: skip
+    pose = drone.model.pose
+    assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+
+    _set(gcs, 4, "BAT_RESERVE_PCT", 20)
+    _set(gcs, 4, "COM_DL_LOSS_T", 1.0)
+    _fly_out(gcs, 4, 0.0, 2.5, bridge)
+    gcs.heartbeat()  # a GCS is seen ... and then falls silent
+    assert gcs.said(4, "GCS link lost: holding")
+    assert gcs.said(4, "GCS link still lost: returning")
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 4,
+             timeout_s=20)  # fmt: skip
+    pose = drone.model.pose
+    assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
