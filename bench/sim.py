@@ -12,7 +12,8 @@ state stream on one socket, and reports per swarm size:
   from this client (send → receive minus the modelled duration; includes this process);
 - ``cpu%``: the SITL process's CPU (% of one core), and per drone.
 
-The first row is the baseline: one drone. Targets: 50 drones at speed 1, 10 at speed 20.
+Baselines, printed first: the machine's own timer wake-up lateness (the floor under any reply
+lateness), and one drone. Targets: 50 drones at speed 1, 10 at speed 20.
 
     python bench/sim.py            # full sweep (~2 min)
     python bench/sim.py --quick    # the two target points only
@@ -230,6 +231,19 @@ def _quantiles(values: list[float]) -> tuple[float, float, float]:
     return statistics.median(v), v[min(len(v) - 1, int(0.99 * len(v)))], v[-1]
 
 
+def timer_jitter_ms(duration_s: float = 2.0) -> tuple[float, float, float]:
+    """The machine's floor: how late a 2 ms select() timeout wakes this process (wall ms)."""
+    late = []
+    with selectors.DefaultSelector() as sel, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        sel.register(s, selectors.EVENT_READ)
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            t0 = time.monotonic()
+            sel.select(0.002)
+            late.append((time.monotonic() - t0 - 0.002) * 1000.0)
+    return _quantiles(late)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="only the two target points")
@@ -240,7 +254,12 @@ def main() -> int:
     else:
         points = [(1, 1.0), (25, 1.0), (50, 1.0), (100, 1.0), (150, 1.0),
                   (10, 20.0), (20, 20.0), (40, 20.0)]  # fmt: skip
-    print(f"SITL capacity, one process; machine: {os.cpu_count()} cores; window {args.window} s")
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    print(f"SITL capacity, one process; {os.cpu_count()} cores, load average {load}; "
+          f"window {args.window} s wall per point")  # fmt: skip
+    j50, j99, jmax = timer_jitter_ms()
+    print(f"baseline: timer wake-up lateness of this machine now: p50 {j50:.2f} ms, "
+          f"p99 {j99:.2f} ms, max {jmax:.2f} ms")  # fmt: skip
     print(HEADER, flush=True)
     results = []
     for k, (n, speed) in enumerate(points):
