@@ -249,8 +249,13 @@ def _candidates(
             canonical = False
             pairs = _near_pairs(tree, pts, 2.0 * r)
         centres = np.vstack([pts, _intersections(pts, pairs, r)])
-        for local in tree.query_ball_point(centres, r * (1.0 + FEASIBILITY_REL_TOL)):
-            seen.add(tuple(sorted(elig[local].tolist())))
+        covered = tree.query_ball_point(
+            centres, r * (1.0 + FEASIBILITY_REL_TOL), return_sorted=True
+        )
+        # Deduplicate while still local (cheap tuples), then map the survivors to user ids;
+        # ``elig`` is ascending, so sorted local indices give sorted global ones.
+        to_global = elig.tolist().__getitem__
+        seen.update(tuple(map(to_global, m)) for m in {tuple(c) for c in covered})
     return _Candidates(members=sorted(seen, key=lambda m: (-len(m), m)), canonical=canonical)
 
 
@@ -428,8 +433,9 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
     HiGHS costs ~20 ms a call however small the model, so small components share one
     block-diagonal model; a large one gets its own, because branch and bound does not split a
     model into blocks and one hard block would stall the others. Batches run smallest first,
-    each for at most ``time_limit_s``; the rest are skipped once ``deadline``
-    (``time.perf_counter()``) has passed.
+    each for ``time_limit_s`` or half its fair share of the time left before ``deadline``
+    (``time.perf_counter()``), whichever is longer; once the deadline has passed the rest are
+    skipped.
     """
     pending = sorted(parts, key=_n_candidates)
     batches: list[list[_Part]] = []
@@ -442,11 +448,14 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
         if n_cols > _MAX_ILP_COLUMNS:
             break
         batches.append(batch)
-    for batch in batches:
+    for k, batch in enumerate(batches):
         left_s = deadline - time.perf_counter()
         if left_s <= 0:
             return
-        _solve_batch(batch, min(left_s, time_limit_s))
+        # At least ``time_limit_s``, or half a fair share of what is left, so a lone hard
+        # component can earn a useful dual bound and still leave time for the local search.
+        share_s = left_s / (2.0 * (len(batches) - k))
+        _solve_batch(batch, min(left_s, max(time_limit_s, share_s)))
 
 
 def _n_candidates(p: _Part) -> int:

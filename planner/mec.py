@@ -37,6 +37,7 @@ __all__ = ["Circle", "farthest_distance_m", "minimum_enclosing_circle"]
 
 _REL_TOL = 1e-12
 _COLLINEAR_TOL = 1e-12
+_MAX_ROUNDS = 4  # Welzl runs over a growing support set; one is the rule, more is round-off
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,7 @@ def minimum_enclosing_circle(points: ArrayLike, *, seed: int = 0) -> Circle:
 
     support = local[hull_indices(local)]
     rng = np.random.default_rng(seed)
-    while True:
+    for _ in range(_MAX_ROUNDS):
         cx, cy, r = _welzl(support[rng.permutation(len(support))], tol)
         d2 = (local[:, 0] - cx) ** 2 + (local[:, 1] - cy) ** 2
         outside = d2 > (r + tol) ** 2
@@ -79,6 +80,7 @@ def minimum_enclosing_circle(points: ArrayLike, *, seed: int = 0) -> Circle:
             break
         # Only reachable through Qhull failure or round-off: grow the support set and redo.
         support = np.unique(np.vstack([support, local[outside]]), axis=0)
+    # The farthest distance, so every point is inside whatever round-off did above.
     radius = math.sqrt(float(d2.max()))
     return Circle(center=(float(cx + origin[0]), float(cy + origin[1])), radius_m=radius)
 
