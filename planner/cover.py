@@ -60,7 +60,7 @@ FEASIBILITY_REL_TOL = 1e-9
 _MAX_CANONICAL_PAIRS = 60_000  # per component: beyond this, candidates are thinned (heuristic)
 _THIN_NEIGHBOURS = 12  # intersections with this many nearest neighbours when thinned
 _BATCH_COLUMNS = 3_000  # small components share one ILP up to this many columns
-_MAX_ILP_COLUMNS = 60_000  # a component with more candidates keeps its greedy cover
+_MAX_ILP_COLUMNS = 60_000  # a component with more candidates gets local search only
 _LNS_WINDOWS = ((3.0, 0.0), (3.0, 0.5), (4.5, 0.0), (4.5, 0.5), (6.0, 0.0), (6.0, 0.5))
 _MAX_RANGE_CLASSES = 8  # distinct (h_lo, h_hi) pairs handled pairwise for the components
 
