@@ -193,3 +193,21 @@ def test_local_search_improves_the_greedy_cover_and_keeps_it_valid() -> None:
     assert len(part.groups) < greedy
     assert sorted(i for g in part.groups for i in g) == list(range(200))
     assert all(_feasible(users, g, TAN30) for g in part.groups)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_arbitrary_ranges_match_brute_force(seed: int) -> None:
+    # Per-user ranges (more than the three levels, so the coarse component pass runs too).
+    rng = np.random.default_rng(500 + seed)
+    n = 8
+    xy = rng.uniform(0, 4, size=(n, 2))
+    lo = rng.uniform(0.5, 3.0, size=n)
+    hi = lo + rng.uniform(0.0, 2.0, size=n)
+    users = [
+        CoverUser(float(x), float(y), float(a), float(b))
+        for (x, y), a, b in zip(xy, lo, hi, strict=True)
+    ]
+    c = cover(users, TAN30)
+    _check_valid(c, users, TAN30)
+    assert len(c.groups) == _brute_force_count(users, TAN30)
+    assert c.optimal
