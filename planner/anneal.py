@@ -105,7 +105,8 @@ def anneal(
     """Simulated annealing of the paper on ``points`` (shape (n, 2), m); deterministic per seed."""
     pts = as_points(points)
     origin = pts.mean(axis=0)  # start point, and the frame origin for well-scaled arithmetic
-    hull = pts[hull_indices(pts)] - origin
+    local = pts - origin
+    hull = local[hull_indices(local)]
     sigma = step_sigma_m(pts)
     rng = np.random.default_rng(seed)
 
