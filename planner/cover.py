@@ -30,6 +30,9 @@ scenes here split into small independent pieces. Theory of operation:
    search until the time budget is spent: windows of a few neighbouring stations are
    re-covered exactly by small ILPs and replaced when they need fewer stations.
 
+Determinism: a component solved exactly always gives the same groups; one cut short by the
+time budget may come out differently on a faster or busier machine (never invalid).
+
 Every group is feasible within a relative ``FEASIBILITY_REL_TOL``: some altitude ``h`` in every
 member's range has all members within ``h·tan α·(1 + tol)`` of one point, hence their minimum
 enclosing circle is that small too.
