@@ -211,3 +211,29 @@ def test_arbitrary_ranges_match_brute_force(seed: int) -> None:
     _check_valid(c, users, TAN30)
     assert len(c.groups) == _brute_force_count(users, TAN30)
     assert c.optimal
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_components_match_all_pairs(seed: int) -> None:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from planner.cover import _arrays, _components
+
+    rng = np.random.default_rng(700 + seed)
+    xy = rng.uniform(0, 60, size=(300, 2))
+    xy[:20] = xy[0]  # duplicates
+    xy[20:40, 1] = 5.0  # a collinear row
+    levels = [int(v) for v in rng.integers(1, 4, size=300)]
+    users = _users(xy, levels)
+    pts, lo, hi = _arrays(users, TAN30)
+    i, j = np.triu_indices(300, k=1)
+    top = np.minimum(hi[i], hi[j])
+    share = (np.linalg.norm(pts[i] - pts[j], axis=1) <= 2 * top * TAN30) & (
+        np.maximum(lo[i], lo[j]) <= top
+    )
+    graph = coo_matrix((np.ones(share.sum()), (i[share], j[share])), shape=(300, 300))
+    _, label = connected_components(graph, directed=False)
+    expected = sorted(sorted(np.flatnonzero(label == k).tolist()) for k in set(label))
+    got = sorted(sorted(c.tolist()) for c in _components(pts, lo, hi, TAN30))
+    assert got == expected
