@@ -65,7 +65,9 @@ class CommandRecord:
     reply: str | None = None
     reply_s: float | None = None
     pose_before: Pose | None = None
-    pose_after: Pose | None = None
+    pose_after: Pose | None = None  # when the motion ended or was cut short
+    battery_after_pct: float | None = None  # battery then (unrounded)
+    motor_time_after_s: float | None = None  # motor time then
 
 
 @dataclass(frozen=True)

@@ -65,12 +65,11 @@ class SimServer:
     def __init__(self, clock: Clock) -> None:
         self.clock = clock
         self.drones: list[SimDrone] = []
-        self._sel = selectors.DefaultSelector()
+        self._sel: selectors.BaseSelector | None = None  # chosen in start()
         self._heap: list[tuple[float, int, SimDrone, Send | None, bool]] = []
         self._seq = itertools.count()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
-        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
         self._stopping = False
         self._thread: threading.Thread | None = None
         self._cond = threading.Condition()
@@ -92,11 +91,18 @@ class SimServer:
             raise
         sock.setblocking(False)
         drone = SimDrone(index, serial, sock.getsockname(), model, link, sock)
-        self._sel.register(sock, selectors.EVENT_READ, drone)
         self.drones.append(drone)
         return drone
 
     def start(self) -> None:
+        # select() takes its timeout in microseconds, epoll/poll in whole milliseconds: at
+        # --speed 20 a millisecond is 20 simulated ms of reply lateness. select() only
+        # handles descriptors below FD_SETSIZE (1024), so fall back to the default beyond.
+        fds = [self._wake_r.fileno()] + [d.sock.fileno() for d in self.drones]
+        self._sel = selectors.SelectSelector() if max(fds) < 1000 else selectors.DefaultSelector()
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        for drone in self.drones:
+            self._sel.register(drone.sock, selectors.EVENT_READ, drone)
         now = self.clock.now()
         for drone in self.drones:
             self._emit(drone, drone.model.tick(now), now)
@@ -115,7 +121,8 @@ class SimServer:
             self._thread.join(timeout=10.0)
         for drone in self.drones:
             drone.sock.close()
-        self._sel.close()
+        if self._sel is not None:
+            self._sel.close()
         self._wake_r.close()
         self._wake_w.close()
         self._closed = True
@@ -149,6 +156,8 @@ class SimServer:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
+        sel = self._sel
+        assert sel is not None
         try:
             while not self._stopping:
                 self._run_due()
@@ -156,7 +165,7 @@ class SimServer:
                     wait = self.clock.wall_timeout(max(0.0, self._heap[0][0] - self.clock.now()))
                 else:
                     wait = None
-                for key, _ in self._sel.select(wait):
+                for key, _ in sel.select(wait):
                     if key.data is None:
                         with contextlib.suppress(OSError):
                             self._wake_r.recv(64)

@@ -243,6 +243,7 @@ class SimTello:
         self.motions_seen = 0
         self.auto_land_reason: str | None = None  # "watchdog" / "battery" once it landed itself
         self.auto_land_s: float | None = None  # when it began to
+        self.start_s = now_s
         self._t = now_s
         self._seg: _Segment | None = None
         self._rc: tuple[float, float, float, float] | None = None  # right, fwd, up m/s; yaw °/s
@@ -613,6 +614,8 @@ class SimTello:
             rec = self.record.commands[seg.record_index]
             rec.completed = completed
             rec.pose_after = self.pose
+            rec.battery_after_pct = self.battery_pct
+            rec.motor_time_after_s = self.motor_time_s
         for index, peer, text in seg.replies:
             reply = text if completed else answer
             if reply is None:

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from planner.energy import TELLO_TT
 from planner.errors import SkylampError
 from sim.clock import ScaledClock
 from sim.faults import FaultPlan
@@ -258,22 +259,29 @@ def test_auto_land_after_15_s_of_silence_and_not_before(swarm_factory, station_f
     assert st.ask(quiet.address, "forward 50")[0] == "error Motor stop"
 
 
-def _scripted_flight(speed: float, swarm_factory, station_factory) -> tuple[float, ...]:
+def _scripted_flight(speed: float, swarm_factory, station_factory) -> tuple[list[float], tuple]:
     swarm = swarm_factory(n=1, speed=speed, seed=5)
     st = station_factory(swarm)
     d = swarm.drones[0]
     for text in ("command", "speed 50", "takeoff", "forward 50", "cw 90"):
         assert st.ask(d.address, text)[0] == "ok"
-    m = d.model
-    return (m.x_m, m.y_m, m.height_m, m.yaw_deg, m.battery_pct, m.motor_time_s)
+    arrivals = [c.time_s - d.model.start_s for c in d.record]
+    last = d.record.motions()[-1]  # the state as the last move ended
+    assert last.pose_after is not None
+    return arrivals, (*last.pose_after, last.battery_after_pct, last.motor_time_after_s)
 
 
 def test_speed_20_gives_the_real_time_final_state(swarm_factory, station_factory) -> None:
-    fast = _scripted_flight(20.0, swarm_factory, station_factory)
-    real = _scripted_flight(1.0, swarm_factory, station_factory)  # 9.5 s of real flight
+    fast_at, fast = _scripted_flight(20.0, swarm_factory, station_factory)
+    real_at, real = _scripted_flight(1.0, swarm_factory, station_factory)  # 9.5 s of flight
     assert fast[:4] == pytest.approx(real[:4], abs=1e-9)  # moves are exact
-    assert fast[4] == pytest.approx(real[4], abs=0.02)  # battery %: arrival jitter only
-    assert fast[5] == pytest.approx(real[5], abs=0.2)  # motor time s
+    # The model is exact between datagrams, so the runs differ only by when each datagram
+    # arrived (the client's reaction time, scaled by the clock): bound the drift by that.
+    shift_s = 2.0 * sum(abs(a - b) for a, b in zip(fast_at, real_at, strict=True))
+    max_power_w = 25.0
+    capacity_j = TELLO_TT.battery_j * 0.9  # the spread is at most ±3σ = ±9 %
+    assert fast[4] == pytest.approx(real[4], abs=100.0 * max_power_w * shift_s / capacity_j + 1e-6)
+    assert fast[5] == pytest.approx(real[5], abs=shift_s + 1e-6)  # motor time s
 
 
 def test_ten_drones_fly_squares_on_one_state_socket(swarm_factory, station_factory) -> None:
