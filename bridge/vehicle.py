@@ -35,7 +35,8 @@ mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
 =========== ================================================================================
 Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
-Mission     the stored mission from its current item (an implicit takeoff if on the ground)
+Mission     the stored mission from its current item (an implicit takeoff if on the ground);
+            at its end Hold
 RTL         climb to ``RTL_RETURN_ALT``, fly home, ``land``, disarm
 Land        ``land`` here, disarm
 =========== ================================================================================
@@ -650,9 +651,9 @@ class Vehicle:
         if seq >= len(steps):
             self.mission_complete = True
             self._say(m.MAV_SEVERITY_INFO, "Mission complete")
-            if self.phase is Phase.AIRBORNE:
-                self.mode = Mode.HOLD
-                self._heartbeat_now = True
+            # Hold, in the air or on the ground: arming again must not re-fly the mission.
+            self.mode = Mode.HOLD
+            self._heartbeat_now = True
             return []
         if not self.armed and self.phase is Phase.LANDED:
             return []  # landed and disarmed by an earlier item: the mission stops here
