@@ -30,13 +30,19 @@ a real link (``reference/tello-sdk.md`` §5, §8) and each has a rule:
    command (``command``, reads, ``stop``, ``land``, ``EXT``, and sets of a value) is sent
    again, up to ``max_attempts``.
 3. *A motion is never re-sent blindly*: the drone may have flown it and lost only the
-   ``ok``; sending it again flies it twice. On a motion's timeout the matcher goes to
+   ``ok``; sending it again flies it twice. While a motion (or ``land``) waits for its reply
+   the matcher watches the state stream: a drone that is still, with no gap in the stream,
+   ``early_check_s`` after the send never got the command, and it is sent again at once (the
+   15 s watchdog counts from the last datagram the drone *received*); a drone that moved and
+   has then been still for ``done_still_s`` has finished, and the command completes as done
+   (``Reply.inferred``) without waiting for the timeout. On the timeout itself the matcher goes to
    ``VERIFYING``: it watches the state stream until the drone is still (or a short deadline)
    and compares what the stream shows since the command was sent (height, yaw, velocity,
    mission-pad position, motor time) with what the motion should have done. Evidence that it
    ran → the command completes as done (``Reply.inferred``); fresh state showing the drone
-   never moved → it is sent again; no fresh state to judge by → it completes as
-   ``TIMEOUT`` and is *not* re-sent (a drone that stopped talking is lost, not retried).
+   never moved, with no gap long enough to hide it → it is sent again; a stream too sparse to
+   tell (or a ``flip``, which ends where it began) → assumed done, *not* re-sent; no fresh
+   state at all → ``TIMEOUT``, not re-sent (a drone that stopped talking is lost, not retried).
    A reply that finally arrives while verifying is the motion's own and is accepted.
 
 ``rc`` and ``emergency`` (and ``reboot``) get no reply on a real drone: they are sent at once,
@@ -189,7 +195,9 @@ _ERRORS: tuple[tuple[str, ErrorKind], ...] = (
     ("high temp", ErrorKind.HIGH_TEMP),
     ("out of range", ErrorKind.OUT_OF_RANGE),
 )
-_NUMBER = re.compile(r"^(-?\d+(?:\.\d+)?)\s*([a-z%]*)$")
+# A number with one of the units reads answer in (`12s`, `801mm`, `8dm`); a serial such as
+# `0TQDGABCDEFGHJ` must stay text.
+_NUMBER = re.compile(r"^(-?\d+(?:\.\d+)?)\s*(s|ms|mm|cm|dm|m|%)?$")
 
 
 def normalise_reply(data: bytes | str) -> str:
@@ -286,6 +294,8 @@ class MatcherConfig:
     max_attempts: int = 5  # sends of an idempotent command (10 % loss each way: 2e-4 fail)
     max_motion_attempts: int = 5  # sends of a motion the state showed never ran
     keepalive_interval_s: float = 7.0  # well under the 15 s auto-land, room for two retries
+    early_check_s: float = 1.5  # after this, a motion the stream shows never started is re-sent
+    done_still_s: float = 2.0  # a motion seen moving, then still this long, is over
     verify_settle_s: float = 0.6  # stillness that ends VERIFYING early
     verify_timeout_s: float = 4.0
     state_fresh_s: float = 1.0  # newest sample no older than this to judge a motion by
@@ -317,6 +327,11 @@ _REPEATABLE_SETS = frozenset(
 )  # fmt: skip
 
 
+def _watched(cmd: SdkCommand) -> bool:
+    """Commands whose progress the state stream shows (and so is recorded while in flight)."""
+    return cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
+
+
 def _retryable(cmd: SdkCommand) -> bool:
     return cmd.is_idempotent or (cmd.kind is CommandKind.SET and cmd.word in _REPEATABLE_SETS)
 
@@ -326,26 +341,40 @@ def _retryable(cmd: SdkCommand) -> bool:
 
 @dataclass
 class _Evidence:
-    """What the state stream showed between a motion's send and now."""
+    """What the state stream showed between a command's send and now.
+
+    ``moving_cm_s`` is the speed above which the drone counts as moving: the lower of the
+    config's threshold and half the commanded speed (a ``go … 10`` crawls at 1 dm/s).
+    """
 
     baseline: TelloState | None
+    sent_s: float
+    moving_cm_s: float
     samples: int = 0
     first_s: float | None = None
     last_s: float | None = None
+    max_gap_s: float = 0.0  # longest stretch without a sample since the send
     max_speed_cm_s: float = 0.0
     path_cm: float = 0.0  # integrated horizontal speed
     turned_deg: float = 0.0  # summed |Δyaw|
     max_dh_cm: float = 0.0
     motor_dt_s: float = 0.0
     pad_moved_cm: float = 0.0
-    still_since_s: float | None = None
+    still_since_s: float | None = None  # no speed, height or heading change since then
+    _anchor: tuple[float, float] | None = None  # (height, yaw) when the stillness began
     _prev: TelloState | None = None
 
     def add(self, s: TelloState, config: MatcherConfig) -> None:
+        t = s.received_at_s
+        if t < self.sent_s:
+            return
+        if self.baseline is None:
+            self.baseline = s  # no sample before the send: compare with the first one after
         prev = self._prev or self.baseline
+        self.max_gap_s = max(self.max_gap_s, t - (self.last_s if self.last_s else self.sent_s))
         self.samples += 1
-        self.first_s = s.received_at_s if self.first_s is None else self.first_s
-        self.last_s = s.received_at_s
+        self.first_s = t if self.first_s is None else self.first_s
+        self.last_s = t
         speed = 0.0
         v = s.velocity
         if v is not None:
@@ -353,7 +382,7 @@ class _Evidence:
             speed = math.sqrt(vx * vx + vy * vy + vz * vz)
             self.max_speed_cm_s = max(self.max_speed_cm_s, speed)
             if prev is not None:
-                dt = max(0.0, s.received_at_s - prev.received_at_s)
+                dt = max(0.0, t - prev.received_at_s)
                 self.path_cm += math.hypot(vx, vy) * min(dt, 0.5)
         base = self.baseline
         if base is not None:
@@ -367,26 +396,83 @@ class _Evidence:
         if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
             d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
             self.turned_deg += abs(d)
-        moving = speed > config.moving_cm_s
-        if moving:
-            self.still_since_s = None
-        elif self.still_since_s is None:
-            self.still_since_s = s.received_at_s
+        h, yaw = s.height_cm or 0.0, s.yaw_deg or 0.0
+        anchor = self._anchor
+        drifted = anchor is not None and (
+            abs(h - anchor[0]) > 3.0 or abs((yaw - anchor[1] + 180.0) % 360.0 - 180.0) > 2.0
+        )
+        if speed > self.moving_cm_s or drifted:
+            self.still_since_s, self._anchor = None, None
+        if self.still_since_s is None and speed <= self.moving_cm_s:
+            self.still_since_s, self._anchor = t, (h, yaw)
         self._prev = s
 
-    def verdict(self, cmd: SdkCommand, sent_s: float, now_s: float, config: MatcherConfig) -> str:
-        """``"ran"``, ``"not_run"`` or ``"unknown"``."""
-        fresh = self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
-        if self.samples == 0 or not fresh:
+    def fresh(self, now_s: float, config: MatcherConfig) -> bool:
+        return self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
+
+    def moved(self, cmd: SdkCommand) -> bool:
+        """Any sign at all that the drone started this command."""
+        if self.max_speed_cm_s > self.moving_cm_s or self.max_dh_cm > 5.0:
+            return True
+        if self.turned_deg > 2.0 or self.pad_moved_cm > 5.0:
+            return True
+        return cmd.word in ("takeoff", "throwfly") and self.motor_dt_s >= 1.0
+
+    def covered(self, now_s: float, window_s: float) -> bool:
+        """Samples all the way from the send to now, none more than ``window_s`` apart."""
+        if self.last_s is None:
+            return False
+        return max(self.max_gap_s, now_s - self.last_s) <= window_s
+
+    def _net(self) -> tuple[float, float] | None:
+        """(height change, heading change) from the baseline to the newest sample."""
+        base, last = self.baseline, self._prev
+        if base is None or last is None or base is last:
+            return None
+        dh = (last.height_cm or 0.0) - (base.height_cm or 0.0)
+        dyaw = ((last.yaw_deg or 0.0) - (base.yaw_deg or 0.0) + 180.0) % 360.0 - 180.0
+        return dh, dyaw
+
+    def never_ran(self, cmd: SdkCommand, now_s: float, travel_s: float) -> bool:
+        """Proof from the stream that ``cmd`` has not run (so sending it again is safe).
+
+        A climb, a descent, a turn or a takeoff changes the height or heading for good, so the
+        newest sample against the one before the send settles it however sparse the stream.
+        A level move leaves only velocity samples while it travels: it counts as not run only
+        if no gap in the stream since the send was long enough to hide its whole travel.
+        """
+        if self.last_s is None or self.moved(cmd):
+            return False
+        if self.last_s < self.sent_s + min(travel_s, 1.0):
+            return False  # no sample yet from when the motion would have been under way
+        net = self._net()
+        word = cmd.word
+        climb = word in ("up", "down") or (word in ("go", "curve") and abs(float(cmd.args[2])) > 20)
+        if net is not None and climb:
+            return abs(net[0]) < 5.0
+        if net is not None and word in ROTATE_WORDS and float(cmd.args[0]) < 300:
+            return abs(net[1]) < 2.0
+        if net is not None and word in ("takeoff", "throwfly"):
+            return abs(net[0]) < 5.0 and self.motor_dt_s < 1.0
+        if net is not None and cmd.kind is CommandKind.LAND:
+            return abs(net[0]) < 5.0
+        if word in ("flip",):
+            return False  # a flip ends where it began; the stream cannot tell
+        return self.covered(now_s, max(0.15, 0.9 * travel_s))
+
+    def verdict(self, cmd: SdkCommand, now_s: float, travel_s: float, config: MatcherConfig) -> str:
+        """``"ran"``, ``"not_run"``, ``"unconfirmed"`` (fresh state that cannot tell) or
+        ``"unknown"`` (no fresh state: the drone is silent)."""
+        if not self.fresh(now_s, config):
             return "unknown"
         word = cmd.word
-        expected_cm = 0.0
+        net = self._net()
         if word in ("up", "down"):
-            expected_cm = float(cmd.args[0])
-            if self.max_dh_cm >= 0.5 * expected_cm:
+            if max(self.max_dh_cm, abs(net[0]) if net else 0.0) >= 0.5 * float(cmd.args[0]):
                 return "ran"
         elif word in ROTATE_WORDS:
-            if self.turned_deg >= 0.5 * float(cmd.args[0]):
+            turned = max(self.turned_deg, abs(net[1]) if net else 0.0)
+            if turned >= 0.5 * min(float(cmd.args[0]), 180.0):
                 return "ran"
         elif word == "takeoff":
             if self.max_dh_cm >= 30.0 or self.motor_dt_s >= 1.0:
@@ -398,23 +484,12 @@ class _Evidence:
                 expected_cm = math.sqrt(sum(float(a) ** 2 for a in cmd.args[:3]))
             if self.path_cm >= 0.3 * expected_cm or self.pad_moved_cm >= 0.3 * expected_cm:
                 return "ran"
-            climb_cm = abs(float(cmd.args[2])) if word in ("go", "curve") else 0.0
-            if climb_cm > 20 and self.max_dh_cm >= 0.5 * climb_cm:
-                return "ran"
-        # Any clear movement at all: it ran (or ran partly); re-sending would repeat it.
-        if (
-            self.max_speed_cm_s > config.moving_cm_s
-            or self.max_dh_cm > 15.0
-            or self.turned_deg > 10
-        ):
+        # Any movement at all: it ran (or ran partly); re-sending would repeat it.
+        if self.moved(cmd):
             return "ran"
-        if word in ("flip", "throwfly"):
-            return "unknown"  # a flip ends where it began; the stream cannot tell
-        # Still the whole time: require the stream to have covered the window.
-        covered = (self.last_s or 0.0) - max(sent_s, self.first_s or sent_s)
-        if covered >= 0.5 * (now_s - sent_s):
+        if self.never_ran(cmd, now_s, travel_s):
             return "not_run"
-        return "unknown"
+        return "unconfirmed"
 
 
 # --- the matcher -------------------------------------------------------------------------
@@ -431,6 +506,7 @@ class _InFlight:
     deadline_s: float
     evidence: _Evidence
     verify_deadline_s: float = math.inf
+    early_s: float = math.inf  # when to look whether a motion (or landing) has started
 
 
 @dataclass
@@ -559,7 +635,7 @@ class TelloMatcher:
         if sample.battery_pct is not None:
             self.battery_pct = sample.battery_pct
         f = self._inflight
-        if f is not None and f.cmd.kind is CommandKind.MOTION:
+        if f is not None and _watched(f.cmd):
             f.evidence.add(sample, self.config)
         return []
 
@@ -576,6 +652,8 @@ class TelloMatcher:
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
             return []
+        if self.state is MatcherState.AWAITING and f.early_s <= now_s < f.deadline_s:
+            return self._early_check(f, now_s)
         if self.state is MatcherState.AWAITING and now_s >= f.deadline_s:
             if f.cmd.kind is CommandKind.MOTION:
                 self.state = MatcherState.VERIFYING
@@ -598,12 +676,17 @@ class TelloMatcher:
         if self.state is MatcherState.VERIFYING:
             # Re-check with each state sample's worth of time; the deadline bounds it.
             return min(f.verify_deadline_s, (f.evidence.last_s or f.deadline_s) + 0.1)
-        return f.deadline_s
+        return min(f.early_s, f.deadline_s)
 
     @property
     def busy(self) -> bool:
         """Something is in flight or queued."""
         return self._inflight is not None or bool(self._queue)
+
+    @property
+    def reply_deadline_s(self) -> float | None:
+        """When the command in flight times out (None: nothing in flight)."""
+        return self._inflight.deadline_s if self._inflight is not None else None
 
     @property
     def in_flight(self) -> str | None:
@@ -646,7 +729,7 @@ class TelloMatcher:
         timeout = self._timeout_s(p.cmd, keepalive)
         self._inflight = _InFlight(
             p.cmd, p.token, keepalive, now_s, now_s, 1, now_s + timeout,
-            _Evidence(self.last_state),
+            self._evidence(p.cmd, now_s), early_s=self._early_at(p.cmd, now_s),
         )  # fmt: skip
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
@@ -657,10 +740,56 @@ class TelloMatcher:
         f.attempt += 1
         f.sent_s = now_s
         f.deadline_s = now_s + timeout
-        f.evidence = _Evidence(self.last_state)
+        f.evidence = self._evidence(f.cmd, now_s)
+        f.early_s = self._early_at(f.cmd, now_s)
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
         return [Send(f.cmd.text, f.attempt, f.keepalive)]
+
+    def _evidence(self, cmd: SdkCommand, now_s: float) -> _Evidence:
+        speed = self.speed_cm_s
+        if cmd.word in ("go", "jump"):
+            speed = float(cmd.args[3])
+        elif cmd.word == "curve":
+            speed = float(cmd.args[6])
+        moving = min(self.config.moving_cm_s, 0.5 * speed)
+        return _Evidence(self.last_state, now_s, moving)
+
+    def _early_at(self, cmd: SdkCommand, now_s: float) -> float:
+        if not _watched(cmd) or cmd.word in ("flip", "throwfly"):
+            return math.inf  # a flip leaves no trace in the stream to tell it started
+        return now_s + self.config.early_check_s
+
+    def _early_check(self, f: _InFlight, now_s: float) -> list[Output]:
+        """No reply yet: watch the stream. A drone that stays still (and well sampled) never
+        got the command: send it again. One that moved and has been still for a while has
+        finished and only its ``ok`` was lost: done, without waiting for the timeout."""
+        ev = f.evidence
+        limit = (
+            self.config.max_attempts
+            if f.cmd.kind is CommandKind.LAND
+            else self.config.max_motion_attempts
+        )
+        f.early_s = now_s + 0.25 if now_s + 0.25 < f.deadline_s else math.inf
+        if ev.moved(f.cmd):
+            duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
+            still = ev.still_since_s is not None and ev.fresh(now_s, self.config)
+            if (
+                still
+                and now_s - ev.still_since_s >= self.config.done_still_s  # type: ignore[operator]
+                and now_s - f.sent_s >= 0.5 * duration
+            ):
+                note = "no reply; state shows it ran and stopped"
+                return self._finish(self._reply(f, ReplyKind.OK, note, now_s, inferred=True), now_s)
+            return []
+        if now_s - f.sent_s < self.config.early_check_s:
+            return []
+        duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
+        if ev.fresh(now_s, self.config) and ev.never_ran(f.cmd, now_s, max(0.1, duration - 1.0)):
+            if f.attempt < limit:
+                return self._resend(f, now_s)
+            f.early_s = math.inf
+        return []
 
     def _start_next(self, now_s: float) -> list[Output]:
         if self._inflight is not None or not self._queue:
@@ -684,9 +813,14 @@ class TelloMatcher:
         )
         if not settled and now_s < f.verify_deadline_s:
             return []
-        verdict = ev.verdict(f.cmd, f.sent_s, now_s, self.config)
-        if verdict == "ran":
-            note = "no reply; state shows it ran"
+        duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
+        verdict = ev.verdict(f.cmd, now_s, max(0.1, duration - 1.0), self.config)
+        if verdict in ("ran", "unconfirmed"):
+            note = (
+                "no reply; state shows it ran"
+                if verdict == "ran"
+                else "no reply; the state stream cannot tell: assumed done, not re-sent"
+            )
             reply = self._reply(f, ReplyKind.OK, note, now_s, inferred=True)
             return self._finish(reply, now_s)
         if verdict == "not_run" and f.attempt < self.config.max_motion_attempts:

@@ -382,6 +382,11 @@ class FlightRunner:
             self._lost(lane, line, cmd, reply)
         elif cmd.kind is CommandKind.LAND and reply.error is ErrorKind.MOTOR_STOP:
             self._phase(lane, PhaseEvent.LANDED)  # already on the ground
+        elif cmd.kind is CommandKind.LAND and reply.error is ErrorKind.AUTO_LAND:
+            # Landing by itself (watchdog, low battery): what was asked happens; see it down.
+            self._event("warn", f"drone {lane.number} line {line}: landing by itself "
+                        f"({reply.text!r})", kind="auto_land", drone=lane.number)  # fmt: skip
+            self._start_landing(lane, "auto land")
         else:
             self._refused(lane, line, cmd, reply)
         self._pump(lane)

@@ -145,7 +145,7 @@ def test_idempotent_command_is_resent_on_timeout_then_times_out() -> None:
 def test_idempotent_retry_answered_by_the_second_send() -> None:
     m = TelloMatcher(MatcherConfig(short_timeout_s=1.0))
     m.submit("land", 0.0, "l")
-    assert m.next_deadline_s() == pytest.approx(20.0)  # land has its own, longer timeout
+    assert m.reply_deadline_s == pytest.approx(20.0)  # land has its own, longer timeout
     m.tick(20.0)  # re-sent
     (c,) = done(m.receive_reply(b"ok", 21.0))
     assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
@@ -154,7 +154,7 @@ def test_idempotent_retry_answered_by_the_second_send() -> None:
 def test_takeoff_waits_at_least_20_s_and_moves_by_length_over_speed() -> None:
     m = TelloMatcher()
     m.submit("takeoff", 0.0)
-    assert m.next_deadline_s() >= 20.0
+    assert m.reply_deadline_s >= 20.0
     m2 = TelloMatcher()
     m2.submit("speed 50", 0.0)
     m2.receive_reply(b"ok", 0.01)
@@ -162,10 +162,10 @@ def test_takeoff_waits_at_least_20_s_and_moves_by_length_over_speed() -> None:
     short = TelloMatcher()
     short.submit("forward 500", 1.0)
     # 500 cm at 50 cm/s takes twice as long as at the default 100 cm/s.
-    assert m2.next_deadline_s() - 1.0 > short.next_deadline_s() - 1.0 + 5.0
+    assert m2.reply_deadline_s - 1.0 > short.reply_deadline_s - 1.0 + 5.0
     read = TelloMatcher()
     read.submit("battery?", 0.0)
-    assert read.next_deadline_s() < 5.0
+    assert read.reply_deadline_s < 5.0
 
 
 def test_motion_not_resent_when_the_state_shows_it_ran() -> None:
@@ -173,36 +173,76 @@ def test_motion_not_resent_when_the_state_shows_it_ran() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     out = m.submit("forward 100", 0.0, "f")
-    deadline = m.next_deadline_s()
+    deadline = m.reply_deadline_s
     # It flies 1 m north at 1 m/s (10 dm/s) for 1 s, then hovers; the `ok` never arrives.
     out = stream(m, 0.1, deadline + 5.0, vgy=lambda t: 10 if t < 1.1 else 0)
     assert [s.text for s in sends(out)] == []
     (c,) = done(out)
     assert c.reply.kind is ReplyKind.OK and c.reply.inferred and c.reply.attempts == 1
+    # Moving, then still for a while: over — it does not wait for the full timeout.
+    assert c.reply.replied_at_s < 1.1 + 3.0 < deadline
 
 
 def test_rotation_inferred_from_yaw() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0, yaw=0))
     m.submit("cw 90", 0.0, "r")
-    deadline = m.next_deadline_s()
+    deadline = m.reply_deadline_s
     out = stream(m, 0.1, deadline + 5.0, yaw=lambda t: min(90, round(90 * t)))
     (c,) = done(out)
     assert c.reply.inferred and not sends(out)
 
 
-def test_motion_resent_when_the_state_shows_it_never_ran() -> None:
-    """The command itself was lost: the drone hovered still the whole time, so send again."""
+def test_motion_resent_early_when_the_stream_shows_it_never_started() -> None:
+    """The command itself was lost: the drone hovers still, so it is sent again at once."""
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("up 50", 0.0, "u")
-    deadline = m.next_deadline_s()
+    out = stream(m, 0.1, 1.6)
+    (s,) = sends(out)
+    assert (s.text, s.attempt) == ("up 50", 2)
+    # The second copy arrives: the drone climbs, answers; nothing more is sent.
+    out = stream(m, 1.6, 3.0, h=lambda t: 80 + round(100 * (t - 1.6)), vgz=5)
+    assert not sends(out)
+    (c,) = done(m.receive_reply(b"ok", 3.1))
+    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2 and not c.reply.inferred
+
+
+def test_slow_go_is_seen_moving_and_not_resent() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("go 100 0 0 10", 0.0, "g")  # 10 cm/s: the stream shows vgy 1 dm/s
+    out = stream(m, 0.1, 9.0, vgy=1)
+    assert not sends(out) and not done(out)
+    (c,) = done(m.receive_reply(b"ok", 11.0))
+    assert c.reply.attempts == 1
+
+
+def test_motion_resent_at_timeout_when_the_state_shows_it_never_ran() -> None:
+    m = TelloMatcher(MatcherConfig(early_check_s=1e9))  # only the timeout's verdict decides
+    m.receive_state(state(0.0))
+    m.submit("up 50", 0.0, "u")
+    deadline = m.reply_deadline_s
     out = stream(m, 0.1, deadline + 5.0)
     (s,) = sends(out)
     assert (s.text, s.attempt) == ("up 50", 2)
     assert not done(out) and m.state is MatcherState.AWAITING
-    (c,) = done(m.receive_reply(b"ok", deadline + 7.0))
-    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2 and not c.reply.inferred
+
+
+def test_motion_not_resent_when_gaps_in_the_stream_could_hide_it() -> None:
+    """State every 0.8 s: a short move could have run unseen. Assumed done, never re-sent."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("right 20", 0.0, "r")
+    deadline = m.reply_deadline_s
+    out: list = []
+    t = 0.8
+    while t < deadline + 5.0:
+        out += m.receive_state(state(t)) + m.tick(t)
+        t += 0.8
+    assert not sends(out)
+    (c,) = done(out)
+    assert c.reply.kind is ReplyKind.OK and c.reply.inferred and "cannot tell" in c.reply.text
 
 
 def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
@@ -210,7 +250,7 @@ def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f")
-    deadline = m.next_deadline_s()
+    deadline = m.reply_deadline_s
     out = m.tick(deadline)
     assert m.state is MatcherState.VERIFYING
     out += m.tick(deadline + 10.0)
@@ -222,7 +262,7 @@ def test_reply_arriving_while_verifying_is_the_motions_own() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f")
-    deadline = m.next_deadline_s()
+    deadline = m.reply_deadline_s
     m.tick(deadline)
     assert m.state is MatcherState.VERIFYING
     (c,) = done(m.receive_reply(b"ok", deadline + 0.1))

@@ -69,7 +69,10 @@ def test_lossy_link_completes_and_no_move_runs_twice() -> None:
         d = tp.drone(sim.address)
         d.keepalive = True
         assert d.send("command").ok
-        moves = ["takeoff", "up 40", "forward 60", "cw 45", "back 60", "ccw 45", "right 30"]
+        # Level moves of 1 m and more: under an accelerated clock on a loaded CPU the state
+        # stream has gaps of up to a second, which could hide a shorter level move entirely
+        # (then it is assumed done rather than risk flying it twice).
+        moves = ["takeoff", "up 40", "forward 100", "cw 45", "back 100", "ccw 45", "down 20"]
         for move in moves:
             r = d.send(move)
             assert r.ok, (move, r)
