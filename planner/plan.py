@@ -179,6 +179,18 @@ class Plan:
         return p
 
 
+@dataclass(frozen=True)
+class _Placed:
+    """A station before numbering and relief: its users, centre and height."""
+
+    members: list[User]
+    center: tuple[float, float]
+    farthest_user_m: float
+    altitude_m: float
+    height_range_m: tuple[float, float]
+    sa: StationSA
+
+
 def _height_range(scenario: Scenario, users: list[User]) -> tuple[float, float]:
     lows, highs = zip(*(scenario.model.level_range_m(u.level) for u in users), strict=True)
     return max(lows), min(highs)
@@ -218,7 +230,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         tan_a,
     )
 
-    placed: list[dict[str, Any]] = []
+    placed: list[_Placed] = []
     fallback: list[str] = []
     scored = _sa_scored(cov.groups, solver)
     for g, group in enumerate(cov.groups):
@@ -248,16 +260,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 fallback.append(str(len(placed)))
         if h is None:  # the cover promised a fit; a miss is a bug, not a user error
             raise AssertionError(f"group {group} does not fit {h_range} at r={d_max}")
-        placed.append(
-            {
-                "members": members,
-                "center": center,
-                "d_max": d_max,
-                "h": h,
-                "range": h_range,
-                "sa": sa,
-            }
-        )
+        placed.append(_Placed(members, center, d_max, h, h_range, sa))
     time_ms = (time.perf_counter() - t0) * 1000.0
 
     # Stable station numbering: nearest the base first, then by position.
@@ -265,9 +268,9 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
     order = sorted(
         range(len(placed)),
         key=lambda k: (
-            round(math.hypot(placed[k]["center"][0] - bx, placed[k]["center"][1] - by), 6),
-            round(placed[k]["center"][0], 6),
-            round(placed[k]["center"][1], 6),
+            round(math.hypot(placed[k].center[0] - bx, placed[k].center[1] - by), 6),
+            round(placed[k].center[0], 6),
+            round(placed[k].center[1], 6),
         ),
     )
     placed = [placed[k] for k in order]
@@ -275,8 +278,10 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
 
     tasks = []
     for k, p in enumerate(placed):
-        profile = sortie_profile(scenario.base, p["center"], p["h"], model.speed_mps, model.energy)
-        tasks.append(StationTask(f"S{k + 1}", profile, max(u.duration_s for u in p["members"])))
+        profile = sortie_profile(
+            scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy
+        )
+        tasks.append(StationTask(f"S{k + 1}", profile, max(u.duration_s for u in p.members)))
     schedules = schedule_relief(
         tasks,
         battery_j=model.energy.battery_j,
@@ -293,19 +298,19 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         stations.append(
             Station(
                 id=task.station_id,
-                center=p["center"],
-                altitude_m=p["h"],
-                radius_m=p["h"] * tan_a,
-                level=min(u.level for u in p["members"]),
-                users=tuple(u.id for u in p["members"]),
-                farthest_user_m=p["d_max"],
-                height_range_m=p["range"],
+                center=p.center,
+                altitude_m=p.altitude_m,
+                radius_m=p.altitude_m * tan_a,
+                level=min(u.level for u in p.members),
+                users=tuple(u.id for u in p.members),
+                farthest_user_m=p.farthest_user_m,
+                height_range_m=p.height_range_m,
                 light_from_s=sched.light_from_s,
                 light_until_s=sched.light_until_s,
                 sorties=sched.sorties,
                 dark=sched.dark,
                 profile=task.profile,
-                sa=p["sa"],
+                sa=p.sa,
             )
         )
     gaps = [s.sa.gap_pct for s in stations if s.sa.ran and s.sa.gap_pct is not None]
