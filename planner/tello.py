@@ -182,6 +182,12 @@ def parse_command(text: str) -> SdkCommand:
             raise SdkSyntaxError("out of range", raw)
         args: tuple[int | str, ...] = (x, y, z, speed, *rest[4:5])
         return SdkCommand(raw, lword, args, CommandKind.MOTION)
+    if lword == "jump":  # jump x y z speed yaw mid1 mid2: pad to pad
+        need(7)
+        x, y, z = (_ranged(_int(v, raw), -GO_MAX_CM, GO_MAX_CM, raw) for v in rest[:3])
+        speed = _ranged(_int(rest[3], raw), SPEED_MIN_CM_S, SPEED_MAX_CM_S, raw)
+        yaw = _int(rest[4], raw)
+        return SdkCommand(raw, lword, (x, y, z, speed, yaw, rest[5], rest[6]), CommandKind.MOTION)
     if lword == "curve":
         need((7, 8))
         coords = [_ranged(_int(v, raw), -GO_MAX_CM, GO_MAX_CM, raw) for v in rest[:6]]

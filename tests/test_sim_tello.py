@@ -384,7 +384,8 @@ def test_mission_pad_forms_fail_without_pads() -> None:
     p = Pilot()
     p.airborne()
     assert p.send("go 100 0 0 50 m1") == ["error No valid marker"]
-    assert p.send("jump 100 0 50 50 0 m1 m2") == ["unknown command: jump 100 0 50 50 0 m1 m2"]
+    assert p.send("jump 100 0 50 50 0 m1 m2") == ["error No valid marker"]
+    assert p.send("curve 100 100 0 200 0 0 60 m2") == ["error No valid marker"]
 
 
 def test_curve_outside_its_radius_is_an_error() -> None:
