@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import ipaddress
 import random
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -42,7 +43,9 @@ class SwarmConfig:
     ``battery_pct``: one value for all, or one per drone. ``faults``: one plan for all, or a
     sequence with one plan (or None) per drone; a plan's ``battery_pct`` overrides
     ``battery_pct``. ``home``: per-drone start ``(x_m, y_m)`` (default all at the base).
-    ``speed`` is used only when :meth:`Swarm.start` creates the clock.
+    ``speed`` is used only when :meth:`Swarm.start` creates the clock. ``trace_limit`` bounds
+    memory for long runs by keeping each trace in a ring buffer (a ``deque``: copy it with
+    ``list()`` before iterating while the swarm runs); by default traces are plain lists.
     """
 
     n: int = 1
@@ -57,6 +60,7 @@ class SwarmConfig:
     spread: float = 0.03
     home: tuple[tuple[float, float], ...] | None = None
     energy: EnergyModel = TELLO_TT
+    trace_limit: int | None = None  # keep only the last N samples (long-running `skylamp sim`)
 
     def addresses(self) -> list[str]:
         """The drones' IPs, validated to stay inside 127.0.0.0/8."""
@@ -153,6 +157,7 @@ class Swarm:
                     wifi_snr=rng.randint(80, 95),
                     baro_base_m=round(rng.uniform(40.0, 60.0), 2),
                     state_phase_s=rng.uniform(0.0, 0.1),
+                    trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
                 )
                 try:
                     server.add(i, serial, (ip, config.port), model, FaultLink(plan, i))

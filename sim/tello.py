@@ -84,6 +84,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import MutableSequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -209,7 +210,7 @@ class SimTello:
         baro_base_m: float = 50.0,
         state_phase_s: float = 0.0,
         record: SimRecord | None = None,
-        trace: list[TraceSample] | None = None,
+        trace: MutableSequence[TraceSample] | None = None,
     ) -> None:
         if hardware not in ("RMTT", "TELLO"):
             raise ValueError(f"hardware must be 'RMTT' or 'TELLO', got {hardware!r}")
@@ -223,7 +224,7 @@ class SimTello:
         self.wifi_snr = wifi_snr
         self.baro_base_m = baro_base_m
         self.record = record if record is not None else SimRecord()
-        self.trace = trace if trace is not None else []
+        self.trace: MutableSequence[TraceSample] = trace if trace is not None else []
         self.default_state_port = state_port
         # Live model.
         self.x_m = x_m

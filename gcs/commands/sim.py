@@ -98,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         faults=None if plan == FaultPlan(seed=args.seed) else plan,
         hardware=args.hardware,
         spread=args.spread,
+        trace_limit=6000,  # nobody reads the trace of a CLI swarm: 10 min per drone is plenty
     )
     stop = threading.Event()
 
