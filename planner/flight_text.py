@@ -227,6 +227,14 @@ def flight_lines(plan: Plan, *, lamp: bool = True) -> list[str]:
         "correct_ip",
         *(f"{u}={serial_placeholder(u)}" for u in uavs),
     ]
+    pct = plan.scenario.fleet.battery_pct
+    lines.insert(
+        3,
+        f"// On the SITL: skylamp fly flight.txt --sim {len(uavs)}"
+        + (f" --battery {_fmt_s(pct)}" if pct < 100.0 else ""),
+    )
+    if any(len(plan.sorties_of(u)) > 1 for u in uavs):
+        lines.insert(4, "// Some drones fly again after a battery swap; the SITL swaps none.")
     now = 0.0
     for block in _blocks(plan, lamp):
         while block.time_s - now > _EPS_S:
