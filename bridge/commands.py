@@ -98,8 +98,13 @@ def _decode(msg: mavlink.MAVLink_message) -> Cmd:
 Result = tuple[int, list[Out]]
 
 
+def _int(value: float, default: int = 0) -> int:
+    """A parameter as an integer; NaN (MAVSDK's "unset") gives ``default``."""
+    return round(value) if math.isfinite(value) else default
+
+
 def _arm(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    force = round(c.p[1]) in FORCE_VALUES
+    force = _int(c.p[1]) in FORCE_VALUES
     return (v.arm(force) if c.p[0] >= 0.5 else v.disarm(force)), []
 
 
@@ -120,19 +125,19 @@ def _rtl(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _mission_start(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    return v.start_mission(int(c.p[0]) if math.isfinite(c.p[0]) else None), []
+    return v.start_mission(_int(c.p[0])), []
 
 
 def _set_mode(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    if not int(c.p[0]) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not _int(c.p[0]) & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         v.say(m.MAV_SEVERITY_WARNING, "DO_SET_MODE: only PX4 custom modes")
         return m.MAV_RESULT_DENIED, []
-    main, sub = int(c.p[1]), int(c.p[2])
+    main, sub = _int(c.p[1]), _int(c.p[2])
     return v.set_mode((main << 16) | (sub << 24)), []
 
 
 def _mission_current(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    return v.set_mission_current(int(c.p[0]) if math.isfinite(c.p[0]) else -1), []
+    return v.set_mission_current(_int(c.p[0], -1)), []
 
 
 def _change_speed(v: Vehicle, c: Cmd, sim_s: float) -> Result:
@@ -149,7 +154,7 @@ def _reposition(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _lamp_relay(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    if round(c.p[0]) != 0:
+    if _int(c.p[0]) != 0:
         v.say(m.MAV_SEVERITY_WARNING, f"Relay {c.p[0]:g}: only relay 0 (lamp)")
         return m.MAV_RESULT_DENIED, []
     return v.set_lamp(c.p[1] >= 0.5, (*c.src, c.command)), []
@@ -160,7 +165,7 @@ def _illuminator(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _request_message(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    name = MESSAGE_IDS.get(int(c.p[0]))
+    name = MESSAGE_IDS.get(_int(c.p[0], -1))
     if name is None:
         return m.MAV_RESULT_UNSUPPORTED, []
     return m.MAV_RESULT_ACCEPTED, [Out(v.message(name, sim_s), reply=True)]
@@ -175,7 +180,7 @@ def _home(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _interval(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    ok = v.streams.set_interval(int(c.p[0]), c.p[1])
+    ok = v.streams.set_interval(_int(c.p[0], -1), c.p[1])
     return (m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_UNSUPPORTED), []
 
 
@@ -219,7 +224,11 @@ def handle_command(
     if handler is None:
         result, extra = m.MAV_RESULT_UNSUPPORTED, []
     else:
-        result, extra = handler(v, c, sim_s)
+        try:
+            result, extra = handler(v, c, sim_s)
+        except Exception as exc:  # noqa: BLE001  (a bug here must still answer the GCS)
+            v.command_errors.append(f"{c.command}: {exc!r}")
+            result, extra = m.MAV_RESULT_FAILED, []
     seen[key] = (params, link_s, result)
     return [_ack(c, result), *extra]
 

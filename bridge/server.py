@@ -106,8 +106,8 @@ class Bridge:
         self.lock = threading.RLock()
         self.vehicles: list[Vehicle] = []
         self.links: list[Link] = []
-        self.errors = 0  # exceptions caught while handling one message or reply
-        self.last_error = ""
+        self._errors = 0  # exceptions caught while handling one message or reply
+        self._last_error = ""
         self.received = 0
         self._signing: SigningKey | None = None
         self._drones: dict[int, Any] = {}
@@ -215,6 +215,16 @@ class Bridge:
             timer.cancel()
 
     @property
+    def errors(self) -> int:
+        """Exceptions caught in the loop or in a command handler (0 in a healthy run)."""
+        return self._errors + sum(len(v.command_errors) for v in self.vehicles)
+
+    @property
+    def last_error(self) -> str:
+        errs = [e for v in self.vehicles for e in v.command_errors]
+        return self._last_error or (errs[-1] if errs else "")
+
+    @property
     def signing_rejects(self) -> int:
         """Incoming frames refused by signing (unsigned, bad signature, replayed)."""
         return sum(link.parser.signing.reject_count for link in self.links)
@@ -270,8 +280,8 @@ class Bridge:
             try:
                 self._dispatch(index, msg)
             except Exception:  # noqa: BLE001
-                self.errors += 1
-                self.last_error = traceback.format_exc(limit=3)
+                self._errors += 1
+                self._last_error = traceback.format_exc(limit=3)
 
     def _dispatch(self, index: int, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
@@ -315,8 +325,8 @@ class Bridge:
                 outs = self.vehicle(sysid).on_reply(token, reply, sim_s)
                 self._send(sysid, outs, None)
             except Exception:  # noqa: BLE001
-                self.errors += 1
-                self.last_error = traceback.format_exc(limit=3)
+                self._errors += 1
+                self._last_error = traceback.format_exc(limit=3)
 
     def _tick(self) -> None:
         sim_s, link_s = self.clock.now(), self._link_s()
@@ -330,8 +340,8 @@ class Bridge:
                     fut = drone.submit(req.text)
                     fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
             except Exception:  # noqa: BLE001
-                self.errors += 1
-                self.last_error = traceback.format_exc(limit=3)
+                self._errors += 1
+                self._last_error = traceback.format_exc(limit=3)
 
     def _on_done(self, sysid: int, token: int, fut: Future[Reply]) -> None:
         self._replies.put((sysid, token, fut))

@@ -167,6 +167,7 @@ class Vehicle:
         self.mission_complete = False
         self.speed_override_mps: float | None = None
         self.takeoff_alt_m: float | None = None
+        self.command_errors: list[str] = []  # handler exceptions (answered FAILED)
         self.command_memory: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # commands.py
         self.statustexts: list[str] = []  # everything said, for logs and tests
         self.sdk_log: list[str] = []  # every SDK string asked for, in order

@@ -1,0 +1,182 @@
+"""MAVSDK-Python 3.17 (bundled mavsdk_server) flies SITL Tellos through the bridge.
+
+One mavsdk_server binds to the first autopilot it hears, so each vehicle gets its own
+``udpin`` link on the bridge (OS-assigned port, ``LinkSpec(sysids=(k,))``) and its own
+``System`` with its own gRPC port; MAVSDK connects ``udpout://`` to it. One event loop and
+one set of servers per module (mavsdk_server takes a second or two to start).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import socket
+import warnings
+
+import pytest
+
+from bridge.server import Bridge, BridgeConfig, LinkSpec
+from bridge.transport import TelloTransport
+from planner.geo import enu_to_geo
+from planner.scenario import Origin
+from sim.clock import ScaledClock
+from sim.swarm import Swarm, SwarmConfig
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from mavsdk import System
+    from mavsdk.mission import MissionItem, MissionPlan
+
+HOME = Origin(39.9929, 116.3964, 45.0)
+NAN = float("nan")
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def within(aiter, pred, timeout_s: float = 20.0):
+    """The first item of an async telemetry stream that satisfies ``pred``."""
+
+    async def first():
+        async for item in aiter:
+            if pred(item):
+                return item
+        raise AssertionError("stream ended")
+
+    return await asyncio.wait_for(first(), timeout_s)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    clock = ScaledClock(20.0)
+    loop = asyncio.new_event_loop()
+    systems: list[System] = []
+    with (
+        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
+        Swarm.start(SwarmConfig(n=2, first_ip="127.0.57.11", port=0, state_port=tp.state_port,
+                                battery_pct=(90.0, 80.0)), clock=clock) as swarm,
+    ):  # fmt: skip
+        cfg = BridgeConfig(
+            tellos=[d.address for d in swarm.drones],
+            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))],
+            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
+        )
+        with Bridge(cfg, clock=clock, transport=tp) as bridge:
+            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+            try:
+                for link in bridge.links:
+                    host, port = link.address
+                    system = System(port=free_tcp_port())
+                    systems.append(system)
+                    loop.run_until_complete(system.connect(f"udpout://{host}:{port}"))
+
+                async def connected(system: System) -> None:
+                    await within(system.core.connection_state(), lambda s: s.is_connected)
+
+                for system in systems:
+                    loop.run_until_complete(connected(system))
+                yield loop, systems, swarm, bridge
+            finally:
+                for system in systems:
+                    proc = system._server_process
+                    if proc is not None:
+                        proc.kill()
+                        proc.wait()
+                        system._server_process = None
+                loop.run_until_complete(asyncio.sleep(0))
+                loop.close()
+            assert bridge.errors == 0, bridge.last_error
+
+
+def test_discovers_each_vehicle_and_telemetry_tracks_the_sitl(rig) -> None:
+    loop, systems, swarm, _ = rig
+
+    async def check() -> None:
+        for k, system in enumerate(systems):
+            want = swarm.drones[k].model.battery_pct
+            bat = await within(system.telemetry.battery(), lambda b: b.remaining_percent > 0)
+            assert bat.remaining_percent == pytest.approx(want, abs=2.0)
+            pos = await within(system.telemetry.position(), lambda p: p.latitude_deg != 0)
+            assert pos.latitude_deg == pytest.approx(HOME.lat_deg, abs=1e-6)
+            assert pos.absolute_altitude_m == pytest.approx(HOME.alt_m, abs=0.2)
+            mode = await within(system.telemetry.flight_mode(), lambda m: True)
+            assert mode.name == "HOLD"
+            health = await within(system.telemetry.health(), lambda h: True)
+            assert health.is_global_position_ok and health.is_home_position_ok
+            assert health.is_armable
+            info = await system.info.get_identification()
+            assert info.hardware_uid  # a uid per Tello
+
+    loop.run_until_complete(check())
+
+
+def test_mission_plugin_upload_start_progress_to_the_end_and_land(rig) -> None:
+    loop, systems, swarm, bridge = rig
+    system, drone = systems[0], swarm.drones[0]
+    points = [(2.0, 0.0), (2.0, 2.0)]
+
+    def item(east: float, north: float) -> MissionItem:
+        lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
+        return MissionItem(
+            lat, lon, 1.5, 0.8, False, NAN, NAN, MissionItem.CameraAction.NONE, NAN, NAN,
+            0.3, NAN, NAN, MissionItem.VehicleAction.NONE,
+        )  # fmt: skip
+
+    async def fly() -> None:
+        await system.mission.set_return_to_launch_after_mission(False)
+        await system.mission.upload_mission(MissionPlan([item(*p) for p in points]))
+        await system.action.arm()
+        await system.mission.start_mission()
+        progress = await within(
+            system.mission.mission_progress(), lambda p: p.current == p.total, 40
+        )
+        assert progress.total == len(points)
+        assert await system.mission.is_mission_finished()
+        # The SITL really flew through both points at 1.5 m.
+        for east, north in points:
+            assert any(math.hypot(s.x_m - east, s.y_m - north) < 0.3 and
+                       abs(s.height_m - 1.5) < 0.2 for s in drone.trace)  # fmt: skip
+        await system.action.land()
+        await within(system.telemetry.in_air(), lambda a: not a, 20)
+        await within(system.telemetry.armed(), lambda a: not a, 20)
+
+    loop.run_until_complete(fly())
+    pose = drone.model.pose
+    assert not drone.model.flying and math.hypot(pose.x_m - 2.0, pose.y_m - 2.0) < 0.3
+
+
+def test_action_takeoff_land_and_return_to_launch(rig) -> None:
+    loop, systems, swarm, bridge = rig
+    system, drone = systems[1], swarm.drones[1]
+
+    async def fly() -> None:
+        alt = await system.action.get_takeoff_altitude()
+        assert alt == pytest.approx(1.2)
+        await system.action.arm()
+        await system.action.takeoff()
+        await within(system.telemetry.position(),
+                     lambda p: abs(p.relative_altitude_m - 1.2) < 0.15, 20)  # fmt: skip
+        assert drone.model.flying
+        lat, lon, _ = enu_to_geo(HOME, -1.5, 1.0, 0.0)
+        await system.action.goto_location(lat, lon, HOME.alt_m + 1.2, NAN)
+        await within(system.telemetry.position(),
+                     lambda p: abs(p.latitude_deg - lat) < 3e-6 and abs(p.longitude_deg - lon) < 3e-6,
+                     20)  # fmt: skip
+        await system.action.land()
+        await within(system.telemetry.armed(), lambda a: not a, 20)
+        assert not drone.model.flying
+        await system.action.arm()
+        await system.action.takeoff()
+        await within(system.telemetry.in_air(), lambda a: a, 20)
+        await within(system.telemetry.flight_mode(), lambda m: m.name == "HOLD", 20)
+        await system.action.return_to_launch()
+        await within(system.telemetry.flight_mode(), lambda m: m.name == "RETURN_TO_LAUNCH")
+        await within(system.telemetry.armed(), lambda a: not a, 30)
+
+    loop.run_until_complete(fly())
+    pose = drone.model.pose
+    assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+    assert len(drone.record.motions("takeoff")) == 2
