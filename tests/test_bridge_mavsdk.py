@@ -162,9 +162,12 @@ def test_action_takeoff_land_and_return_to_launch(rig) -> None:
         assert drone.model.flying
         lat, lon, _ = enu_to_geo(HOME, -1.5, 1.0, 0.0)
         await system.action.goto_location(lat, lon, HOME.alt_m + 1.2, NAN)
-        await within(system.telemetry.position(),
-                     lambda p: abs(p.latitude_deg - lat) < 3e-6 and abs(p.longitude_deg - lon) < 3e-6,
-                     20)  # fmt: skip
+        near = 3e-6  # degrees: about 0.3 m
+
+        def there(p) -> bool:
+            return abs(p.latitude_deg - lat) < near and abs(p.longitude_deg - lon) < near
+
+        await within(system.telemetry.position(), there, 20)
         await system.action.land()
         await within(system.telemetry.armed(), lambda a: not a, 20)
         assert not drone.model.flying
