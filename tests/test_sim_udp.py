@@ -226,7 +226,21 @@ def test_state_goes_at_10_hz_to_whoever_sent_command(swarm_factory, station_fact
         st.state.recvfrom(2048)
         n += 1
     assert 0.7 * 30 <= n <= 32  # 10 Hz in simulated time (the loop may skip under load)
-    # `port` moves the stream; a second `command` from elsewhere takes it over.
+    # A `command` from another station's address takes the stream over.
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as cmd2,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as state2,
+    ):
+        cmd2.bind(("127.0.3.201", 0))
+        state2.bind(("127.0.3.201", swarm.config.state_port))
+        state2.settimeout(SLACK_S)
+        cmd2.settimeout(SLACK_S)
+        cmd2.sendto(b"command", d.address)
+        assert cmd2.recvfrom(2048) == (b"ok", d.address)
+        data, addr = state2.recvfrom(2048)
+        assert addr == d.address and data.startswith(b"mid:-1;")
+    # `port` moves the stream to another port of the station that sent it.
+    assert st.ask(d.address, "command")[0] == "ok"
     other = free_udp_port()
     assert st.ask(d.address, f"port {other} 11111")[0] == "ok"
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s2:
