@@ -42,6 +42,11 @@ motion             landed → ``error Motor stop`` (``takeoff``: ``error`` below
 `ap`/`wifi`        ``OK,drone will reboot in 3s`` (landed; ``error`` in flight), then reboots:
                    SDK mode off, state stream off, motor time 0, lamp off.
 `reboot`           no reply, reboots at once (falls if flying).
+`throwfly`         as ``takeoff`` (the SITL's throw always succeeds).
+`motoron/off`      ``ok`` on the ground, ``error`` in flight (motor time does not run).
+other set cmds     ``ok`` for a valid argument (``streamon``, ``mon``, ``setfps high``, …),
+                   ``error`` for an invalid choice; ``port`` moves the state stream.
+`Re…` framing      not emulated (``unknown command: …``), as an unverified firmware feature.
 =================  =========================================================================
 
 Timing (simulated seconds): takeoff 6 s to 0.8 m; land ``max(4, 2 + h/0.5)`` s; a move
