@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         f"{plan.solver.cover_method})",
         f"UAVs required {plan.uavs_required}"
         + (f" of fleet {fleet}" if fleet is not None else "")
-        + f", {sum(len(s.sorties) for s in plan.stations)} sorties, "
+        + f", {_count(sum(len(s.sorties) for s in plan.stations), 'sortie')}, "
         f"mission ends at {plan.end_s:.0f} s",
         f"solver {plan.solver.name}: SA gap to exact "
         + ("n/a (single-user stations)" if gap is None else f"{gap:.4f} %")
@@ -96,5 +96,9 @@ def run(args: argparse.Namespace) -> int:
             f"{plan.dark_s:.0f} s unlit in total",
             highlight=False,
         )
-    console.print(f"wrote {len(written)} files to {out}/", highlight=False)
+    console.print(f"wrote {_count(len(written), 'file')} to {out}/", highlight=False)
     return 0
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
