@@ -19,12 +19,12 @@ scenes here split into small independent pieces. Theory of operation:
    of users fits one disc, the intersection region of their circles is non-empty and one of
    its vertices (or a user) is such a candidate, so an optimal cover uses candidates only.
    Candidates covering the same users are merged.
-4. **Solve.** Trivial components (one user, or all in one disc) take one station. Otherwise
-   the greedy set cover gives an upper bound and a packing (users pairwise unable to share)
-   a lower bound; equal means proven. The rest go to set-cover ILPs (``scipy.optimize.milp``,
-   HiGHS), small components batched into one block-diagonal model because HiGHS costs
-   ~20 ms a call however small the problem is. Each ILP has a time limit; HiGHS's dual bound
-   is a proven lower bound even when it stops early.
+4. **Solve.** Trivial components (one user, or all in one disc) take one station. The rest
+   go to set-cover ILPs (``scipy.optimize.milp``, HiGHS), small components batched into one
+   block-diagonal model because HiGHS costs ~20 ms a call however small the problem is.
+   Each ILP has a time limit; HiGHS's dual bound is a proven lower bound even when it stops
+   early. A component the ILP does not prove keeps the better of its incumbent and the
+   greedy set cover, and a packing bound (users pairwise unable to share a station).
 5. **Local search.** A component still not proven (too large for the ILP in time, or with
    thinned candidates because it has too many close pairs) is improved by large-neighbourhood
    search until the time budget is spent: windows of a few neighbouring stations are
@@ -132,10 +132,17 @@ def cover(
     """
     t_start = time.perf_counter()
     xy, lo, hi = _arrays(users, tan_alpha)
-    parts = [_solve_easy(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
+    parts = [_open(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
     deadline = t_start + total_time_limit_s
-    open_parts = [p for p in parts if not p.exact and p.candidates]
-    _solve_ilps([p for p in open_parts if _canonical(p)], exact_time_limit_s, deadline)
+    open_parts = [p for p in parts if not p.exact]
+    dual_bounds = _solve_ilps(
+        [p for p in open_parts if _canonical(p)], exact_time_limit_s, deadline
+    )
+    for p in open_parts:  # not proven by an ILP: greedy cover, packing bound
+        if not p.exact:
+            _settle(p, xy, lo, hi, tan_alpha)
+    for batch, bound in dual_bounds:
+        _spread_bound(batch, bound)
     for p in sorted(open_parts, key=lambda p: p.lower_bound - len(p.groups)):  # widest gap first
         if not p.exact:
             _improve_locally(p, xy, lo, hi, tan_alpha, deadline)
@@ -299,27 +306,34 @@ def _intersections(
 # --- 4. solving --------------------------------------------------------------------------
 
 
-def _solve_easy(
+def _open(
     idx: NDArray[np.intp],
     xy: NDArray[np.float64],
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
     tan_alpha: float,
 ) -> _Part:
-    """Trivial components, else greedy + packing bound (exact if they meet)."""
-    members = [int(i) for i in idx]
+    """A component: solved if trivial, else with its candidates and no cover yet."""
     if len(idx) == 1 or _one_disc(idx, xy, lo, hi, tan_alpha):
-        return _Part(users=idx, groups=[tuple(members)], lower_bound=1, exact=True)
-    cands = _candidates(idx, xy, lo, hi, tan_alpha)
-    groups = _greedy(members, cands.members)
-    bound = _packing_bound(idx, xy, lo, hi, tan_alpha)
-    return _Part(
-        users=idx,
-        groups=groups,
-        lower_bound=bound,
-        exact=len(groups) == bound,
-        candidates=cands,
-    )
+        return _Part(users=idx, groups=[tuple(int(i) for i in idx)], lower_bound=1, exact=True)
+    # Not one disc, so at least two stations.
+    return _Part(idx, [], 2, False, _candidates(idx, xy, lo, hi, tan_alpha))
+
+
+def _settle(
+    part: _Part,
+    xy: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    tan_alpha: float,
+) -> None:
+    """Give ``part`` the better of its cover and the greedy one, and a packing lower bound."""
+    assert part.candidates is not None
+    greedy = _greedy([int(u) for u in part.users], part.candidates.members)
+    if not part.groups or len(greedy) < len(part.groups):
+        part.groups = greedy
+    part.lower_bound = max(part.lower_bound, _packing_bound(part.users, xy, lo, hi, tan_alpha))
+    part.exact = len(part.groups) == part.lower_bound
 
 
 def _one_disc(
@@ -430,7 +444,9 @@ def _packing_bound(
     return size
 
 
-def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> None:
+def _solve_ilps(
+    parts: list[_Part], time_limit_s: float, deadline: float
+) -> list[tuple[list[_Part], float]]:
     """Set-cover ILPs over the open components, small ones batched; updates ``parts``.
 
     HiGHS costs ~20 ms a call however small the model, so small components share one
@@ -438,7 +454,8 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
     model into blocks and one hard block would stall the others. Batches run smallest first,
     each for ``time_limit_s`` or half its fair share of the time left before ``deadline``
     (``time.perf_counter()``), whichever is longer; once the deadline has passed the rest are
-    skipped.
+    skipped. Returns, per batch not solved to optimality, its parts and HiGHS's dual bound
+    on their total.
     """
     pending = sorted(parts, key=_n_candidates)
     batches: list[list[_Part]] = []
@@ -451,14 +468,18 @@ def _solve_ilps(parts: list[_Part], time_limit_s: float, deadline: float) -> Non
         if n_cols > _MAX_ILP_COLUMNS:
             break
         batches.append(batch)
+    bounds: list[tuple[list[_Part], float]] = []
     for k, batch in enumerate(batches):
         left_s = deadline - time.perf_counter()
         if left_s <= 0:
-            return
+            break
         # At least ``time_limit_s``, or half a fair share of what is left, so a lone hard
         # component can earn a useful dual bound and still leave time for the local search.
         share_s = left_s / (2.0 * (len(batches) - k))
-        _solve_batch(batch, min(left_s, max(time_limit_s, share_s)))
+        bound = _solve_batch(batch, min(left_s, max(time_limit_s, share_s)))
+        if bound is not None:
+            bounds.append((batch, bound))
+    return bounds
 
 
 def _n_candidates(p: _Part) -> int:
@@ -515,8 +536,12 @@ def _improve_locally(
         stale = 0 if better else stale + 1
 
 
-def _solve_batch(batch: list[_Part], time_limit_s: float) -> None:
-    """One block-diagonal set-cover ILP over ``batch``; keeps each block's better cover."""
+def _solve_batch(batch: list[_Part], time_limit_s: float) -> float | None:
+    """One block-diagonal set-cover ILP over ``batch``; keeps each block's better cover.
+
+    Returns None when solved to optimality (the parts are then exact), else HiGHS's dual
+    bound on the batch total (``-inf`` if it has none).
+    """
     rows: list[int] = []
     cols: list[int] = []
     col_of_part: list[int] = []
@@ -547,21 +572,23 @@ def _solve_batch(batch: list[_Part], time_limit_s: float) -> None:
             x = res.x[start : start + len(cand)]
             picks = [cand[k] for k in np.flatnonzero(x > 0.5)]
             groups = _assign([int(u) for u in p.users], picks)
-            if len(groups) < len(p.groups):
+            if not p.groups or len(groups) < len(p.groups):
                 p.groups = groups
     if res.status == 0:  # proven optimal: every block is at its own optimum
         for p in batch:
             p.lower_bound = len(p.groups)
             p.exact = True
-        return
+        return None
     dual = getattr(res, "mip_dual_bound", None)
-    if dual is not None and math.isfinite(dual):
-        # A bound on the batch total: raise the parts' packing bounds as far as it allows
-        # (only the sum is reported, and the sum stays proven).
-        extra = math.ceil(dual - 1e-6) - sum(p.lower_bound for p in batch)
-        for p in batch:
-            if extra <= 0:
-                break
-            lift = min(extra, len(p.groups) - p.lower_bound)
-            p.lower_bound += lift
-            extra -= lift
+    return float(dual) if dual is not None and math.isfinite(dual) else -math.inf
+
+
+def _spread_bound(batch: list[_Part], bound: float) -> None:
+    """Raise the parts' own bounds by what a bound on their total proves (only sums count)."""
+    extra = math.ceil(bound - 1e-6) - sum(p.lower_bound for p in batch) if bound > 0 else 0
+    for p in batch:
+        if extra <= 0:
+            break
+        lift = min(extra, len(p.groups) - p.lower_bound)
+        p.lower_bound += lift
+        extra -= lift

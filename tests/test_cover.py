@@ -181,13 +181,14 @@ def test_exact_beats_greedy_on_a_uniform_crowd() -> None:
 
 
 def test_local_search_improves_the_greedy_cover_and_keeps_it_valid() -> None:
-    from planner.cover import _arrays, _improve_locally, _solve_easy
+    from planner.cover import _arrays, _improve_locally, _open, _settle
 
     rng = np.random.default_rng(22)
     xy = rng.uniform(0, 12, size=(200, 2))
     users = _users(xy, [1] * 200)
     pts, lo, hi = _arrays(users, TAN30)
-    part = _solve_easy(np.arange(200), pts, lo, hi, TAN30)
+    part = _open(np.arange(200), pts, lo, hi, TAN30)
+    _settle(part, pts, lo, hi, TAN30)  # the greedy cover
     greedy = len(part.groups)
     _improve_locally(part, pts, lo, hi, TAN30, deadline=math.inf)
     assert len(part.groups) < greedy
