@@ -296,3 +296,36 @@ def test_log_lines_are_json_and_flushed(tmp_path: Path) -> None:
                 "replied_s", "battery_pct", "height_cm"):  # fmt: skip
         assert key in cmd
     assert cmd["replied_s"] - cmd["sent_s"] >= 5.0
+
+
+def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> None:
+    import io
+
+    from rich.console import Console
+
+    from gcs.dashboard import Dashboard, DashboardFrame, DroneView, EventLine, render
+
+    flight = parse_flight_text(DJI_README)
+    clock = ScaledClock(40.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip="127.0.5.251", port=0, state_port=tp.state_port)
+        with Swarm.start(cfg, clock=clock) as swarm:
+            runner = FlightRunner(flight, tp, [swarm.drones[0].address], sim_bind=True)
+            out = io.StringIO()
+            with Dashboard(runner.frame, stream=out, refresh_per_second=20):
+                runner.run()
+            frame = runner.frame()
+    (view,) = frame.drones
+    assert view.phase == "landed" and view.serial == swarm.drones[0].serial
+    assert view.last_command == "land" and view.last_reply == "ok"
+    assert view.battery_pct is not None and frame.totals["commands"] == "2"
+    lines = out.getvalue().splitlines()  # not a terminal: plain lines
+    assert any("scan 1: found" in line for line in lines)
+    assert any(": landed" in line for line in lines)
+    console = Console(record=True, width=140, file=io.StringIO())
+    lit = DashboardFrame("t", 1.0, [DroneView(1, "SN", "127.0.0.1:1", "lighting", 15.0, 1.2,
+                                              90.0, "EXT led 255 255 255", "led ok", 0.1, 42.0)],
+                         [EventLine(0.5, "drone 1 low", "warn")])  # fmt: skip
+    console.print(render(lit))
+    text = console.export_text()
+    assert "lighting" in text and "15%" in text and "42" in text and "drone 1 low" in text

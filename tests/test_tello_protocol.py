@@ -337,3 +337,42 @@ def test_state_feeds_battery() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0, bat=42))
     assert m.battery_pct == 42
+
+
+# --- the flight phase machine (bridge.phase), shared by the runner and the bridge ----------
+
+
+def test_phase_follows_a_lighting_sortie() -> None:
+    from bridge.phase import Phase, PhaseEvent, PhaseTracker, event_for_command
+    from planner.tello import parse_command
+
+    t = PhaseTracker()
+    seen = [t.phase]
+    for text in ("takeoff",):
+        t.apply(event_for_command(parse_command(text)), 0.0)
+    seen.append(t.phase)
+    t.apply(PhaseEvent.AIRBORNE, 6.0)
+    for text in ("go 300 100 0 100", "EXT led 255 255 255", "up 20", "EXT led 0 0 0",
+                 "go -300 -100 0 100", "land"):  # fmt: skip
+        event = event_for_command(parse_command(text))
+        assert event is not None
+        t.apply(event, 10.0)
+        seen.append(t.phase)
+    t.apply(PhaseEvent.LANDED, 30.0)
+    seen.append(t.phase)
+    assert seen == [
+        Phase.IDLE, Phase.TAKING_OFF, Phase.EN_ROUTE, Phase.LIGHTING, Phase.LIGHTING,
+        Phase.RETURNING, Phase.RETURNING, Phase.RETURNING, Phase.LANDED,
+    ]  # fmt: skip
+    assert t.since_s == 30.0
+    assert event_for_command(parse_command("battery?")) is None
+
+
+def test_phase_table_rejects_what_it_does_not_list() -> None:
+    from bridge.phase import Phase, PhaseError, PhaseEvent, next_phase
+
+    assert next_phase(Phase.LIGHTING, PhaseEvent.LOST) is Phase.LOST
+    assert next_phase(Phase.LOST, PhaseEvent.MOVE) is Phase.LOST  # lost is absorbing...
+    assert next_phase(Phase.LOST, PhaseEvent.LANDED) is Phase.LANDED  # ...but for touch-down
+    with pytest.raises(PhaseError, match="'idle' does not expect event 'airborne'"):
+        next_phase(Phase.IDLE, PhaseEvent.AIRBORNE)
