@@ -97,12 +97,13 @@ def _num(value: float | None, fmt: str) -> str:
 def render(frame: DashboardFrame, max_events: int = 8) -> Group:
     """The renderable of one frame (a table of drones, the event pane, totals)."""
     table = Table(title=f"{frame.title}  t={frame.t_s:7.1f} s", expand=True)
-    for name, justify in (
-        ("#", "right"), ("serial", "left"), ("address", "left"), ("phase", "left"),
-        ("battery", "left"), ("h m", "right"), ("yaw", "right"), ("last command", "left"),
-        ("reply", "left"), ("light left", "right"),
+    for name, justify, width in (
+        ("#", "right", 2), ("serial", "left", 6), ("address", "left", 6),
+        ("phase", "left", 10), ("battery", "left", 15), ("h m", "right", 4),
+        ("yaw", "right", 4), ("last command", "left", 8), ("reply", "left", 6),
+        ("light left", "right", 5),
     ):  # fmt: skip
-        table.add_column(name, justify=justify, no_wrap=True)  # type: ignore[arg-type]
+        table.add_column(name, justify=justify, no_wrap=True, min_width=width)  # type: ignore[arg-type]
     for d in frame.drones:
         reply = d.last_reply
         if d.reply_time_s is not None:
