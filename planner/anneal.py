@@ -36,6 +36,10 @@ Why it is fast although the schedule is unchanged (theory of operation):
 * **Early rejection.** A proposal's distance to the current farthest vertex is already a
   lower bound of its f; if even that is worse than the Metropolis threshold, the proposal is
   rejected without the walk (it could not have been accepted, nor be a new best).
+* **Hot levels in one go.** f is 1-Lipschitz (|f(c + δ) − f(c)| ≤ |δ|), so a step shorter
+  than its threshold is accepted whatever f does. When all 100 steps of a level are that
+  short (early, hot levels), the level's path is a cumulative sum and its f values, farthest
+  vertices and best point come from one numpy expression over the hull.
 * **Per-level random numbers.** Each level draws its 100 Gaussian steps and 100 uniforms in
   one numpy call and turns the uniforms into thresholds ``−T·ln u`` (accept iff Δf < that),
   so the inner loop is a tight loop of float arithmetic on Python scalars.
@@ -60,6 +64,7 @@ from planner.mec import farthest_distance_m
 __all__ = ["STEP_FRACTION", "AnnealResult", "anneal", "temperature_levels"]
 
 STEP_FRACTION = 0.01
+_MAX_VECTOR_HULL = 256  # beyond this many hull vertices the envelope walk beats a full scan
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,9 @@ def anneal(
                 return v, j
             j = best_k
 
+    w_arr, ax_arr, ay_arr = (np.array(col) for col in zip(*planes, strict=True))
+    vector_levels = len(planes) <= _MAX_VECTOR_HULL
+
     x = y = 0.0
     v, j = farthest(x, y, 0)
     f_cur = math.sqrt(max(v, 0.0))
@@ -135,10 +143,26 @@ def anneal(
     trace: list[tuple[float, float, float]] = []
     levels = temperature_levels(t0, t_end, cooling)
     for t in levels:
-        steps = (rng.normal(size=(inner_loops, 2)) * sigma).tolist()
+        steps = rng.normal(size=(inner_loops, 2)) * sigma
         with np.errstate(divide="ignore"):
-            thresholds = (-t * np.log(rng.random(inner_loops))).tolist()
-        for (dx, dy), thr in zip(steps, thresholds, strict=True):
+            thresholds = -t * np.log(rng.random(inner_loops))
+        # f is 1-Lipschitz, so a step shorter than its threshold is accepted whatever f does;
+        # a hot level where every step is that short is one numpy walk.
+        short = np.hypot(steps[:, 0], steps[:, 1]) < thresholds * (1.0 - 1e-9)  # round-off margin
+        if vector_levels and bool(short.all()):
+            # Same float operations in the same order as the scalar loop below.
+            px = np.cumsum(np.concatenate(([x], steps[:, 0])))[1:]
+            py = np.cumsum(np.concatenate(([y], steps[:, 1])))[1:]
+            vals = w_arr[None, :] - ax_arr[None, :] * px[:, None] - ay_arr[None, :] * py[:, None]
+            far = vals.argmax(axis=1)
+            f_run = np.sqrt(np.maximum(px * px + py * py + vals[np.arange(len(px)), far], 0.0))
+            i = int(f_run.argmin())
+            if f_run[i] < best[2]:
+                best = (float(px[i]), float(py[i]), float(f_run[i]))
+            x, y, f_cur, j = float(px[-1]), float(py[-1]), float(f_run[-1]), int(far[-1])
+            trace.append((t, f_cur, best[2]))
+            continue
+        for (dx, dy), thr in zip(steps.tolist(), thresholds.tolist(), strict=True):
             nx, ny = x + dx, y + dy
             r2 = nx * nx + ny * ny
             w, ax, ay = planes[j]
