@@ -17,6 +17,7 @@ raise.
 from __future__ import annotations
 
 import contextlib
+import time
 
 from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
 from bridge.signing import SigningKey
@@ -25,6 +26,7 @@ from planner.errors import SkylampError
 __all__ = ["Link", "LinkError"]
 
 _SOCKET_PREFIXES = ("udpout:", "udpin:", "udp:", "tcpin:", "tcp:")
+CLIENT_TIMEOUT_S = 10.0  # wall seconds a silent udpin peer is still sent to
 
 
 class LinkError(SkylampError):
@@ -65,7 +67,7 @@ class Link:
         self.parser.robust_parsing = True
         conn.mav = self.parser
         self.encoders = {
-            sysid: mavlink.MAVLink(conn, srcSystem=sysid, srcComponent=1) for sysid in sysids
+            sysid: mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1) for sysid in sysids
         }
         if signing is not None:
             signing.apply(self.parser, link_id, timestamp, sign=False)
@@ -116,6 +118,29 @@ class Link:
         # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway
         with contextlib.suppress(OSError):
             enc.send(msg)
+
+    def write(self, buf: bytes) -> None:
+        """What the encoders write to. A ``udpin`` link answers every peer heard from within
+        CLIENT_TIMEOUT_S; pymavlink's own loop stops at the first failing peer (a closed port
+        on loopback makes the *next* ``sendto`` fail), so each peer gets its own try here."""
+        conn = self.conn
+        if not getattr(conn, "udp_server", False):
+            conn.write(buf)
+            return
+        now = time.time()  # pymavlink stamps clients_last_alive with time.time()
+        clients = list(conn.clients)
+        for address in clients:
+            last = conn.clients_last_alive.get(address, now)
+            if len(conn.clients) > 1 and now - last > CLIENT_TIMEOUT_S:
+                conn.clients.discard(address)
+                conn.clients_last_alive.pop(address, None)
+                continue
+            for _ in range(2):  # a pending ICMP error fails one sendto: try once more
+                try:
+                    conn.port.sendto(buf, address)
+                    break
+                except OSError:
+                    continue
 
     def max_timestamp(self) -> int:
         stamps = [enc.signing.timestamp for enc in self.encoders.values()]

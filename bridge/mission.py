@@ -207,7 +207,10 @@ def compile_item(item: StoredItem, limits: MissionLimits) -> MissionStep:
     if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return MissionStep(seq, cmd)
     # Positional items.
-    if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES:
+    here_ok = cmd in (C.MAV_CMD_NAV_LAND, C.MAV_CMD_NAV_TAKEOFF) and item.x == item.y == 0
+    if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES and not (
+        here_ok and item.frame == C.MAV_FRAME_MISSION  # "land here" / "take off here"
+    ):
         raise ItemError(C.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {item.frame}")
     east = north = None
     if (item.x != 0 or item.y != 0) and cmd != C.MAV_CMD_NAV_TAKEOFF:
