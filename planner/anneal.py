@@ -111,30 +111,10 @@ def anneal(
     pts = as_points(points)
     origin = pts.mean(axis=0)  # start point, and the frame origin for well-scaled arithmetic
     local = pts - origin
-    hull = local[hull_indices(local)]
+    env = _Envelope.of(local[hull_indices(local)])
+    farthest, planes = env.farthest, env.planes
     sigma = step_sigma_m(pts)
     rng = np.random.default_rng(seed)
-
-    planes = [(float(px * px + py * py), 2.0 * float(px), 2.0 * float(py)) for px, py in hull]
-    nbrs = _envelope_neighbours(hull)
-
-    def farthest(x: float, y: float, j: int) -> tuple[float, int]:
-        """(max_k |p_k|² − 2 p_k·c, k) by walking the envelope from vertex j."""
-        w, ax, ay = planes[j]
-        v = w - ax * x - ay * y
-        while True:
-            best_k = -1
-            for k in nbrs[j]:
-                w, ax, ay = planes[k]
-                vk = w - ax * x - ay * y
-                if vk > v:
-                    v, best_k = vk, k
-            if best_k < 0:
-                return v, j
-            j = best_k
-
-    w_arr, ax_arr, ay_arr = (np.array(col) for col in zip(*planes, strict=True))
-    vector_levels = len(planes) <= _MAX_VECTOR_HULL
 
     x = y = 0.0
     v, j = farthest(x, y, 0)
@@ -149,13 +129,8 @@ def anneal(
         # f is 1-Lipschitz, so a step shorter than its threshold is accepted whatever f does;
         # a hot level where every step is that short is one numpy walk.
         short = np.hypot(steps[:, 0], steps[:, 1]) < thresholds * (1.0 - 1e-9)  # round-off margin
-        if vector_levels and bool(short.all()):
-            # Same float operations in the same order as the scalar loop below.
-            px = np.cumsum(np.concatenate(([x], steps[:, 0])))[1:]
-            py = np.cumsum(np.concatenate(([y], steps[:, 1])))[1:]
-            vals = w_arr[None, :] - ax_arr[None, :] * px[:, None] - ay_arr[None, :] * py[:, None]
-            far = vals.argmax(axis=1)
-            f_run = np.sqrt(np.maximum(px * px + py * py + vals[np.arange(len(px)), far], 0.0))
+        if env.vectorised and bool(short.all()):
+            px, py, f_run, far = env.walk(x, y, steps)
             i = int(f_run.argmin())
             if f_run[i] < best[2]:
                 best = (float(px[i]), float(py[i]), float(f_run[i]))
@@ -184,6 +159,62 @@ def anneal(
         trace=tuple(trace),
         evaluations=len(levels) * inner_loops,
     )
+
+
+@dataclass(frozen=True)
+class _Envelope:
+    """``f(c)² − |c|²`` as the upper envelope of one plane ``|p|² − 2 p·c`` per hull vertex p.
+
+    ``planes`` holds (|p|², 2·p_x, 2·p_y) per vertex, ``neighbours`` the envelope adjacency
+    (farthest-point Delaunay edges), the arrays the same planes for numpy.
+    """
+
+    planes: list[tuple[float, float, float]]
+    neighbours: list[tuple[int, ...]]
+    w: NDArray[np.float64]
+    ax: NDArray[np.float64]
+    ay: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, hull: NDArray[np.float64]) -> _Envelope:
+        planes = [(float(px * px + py * py), 2.0 * float(px), 2.0 * float(py)) for px, py in hull]
+        w, ax, ay = (np.array(col) for col in zip(*planes, strict=True))
+        return cls(planes, _envelope_neighbours(hull), w, ax, ay)
+
+    @property
+    def vectorised(self) -> bool:
+        """Whether whole-level numpy walks pay off (a scan of every vertex per point)."""
+        return len(self.planes) <= _MAX_VECTOR_HULL
+
+    def farthest(self, x: float, y: float, j: int) -> tuple[float, int]:
+        """(max_k |p_k|² − 2 p_k·c, k) at c = (x, y), walking the envelope from vertex j."""
+        planes, neighbours = self.planes, self.neighbours
+        w, ax, ay = planes[j]
+        v = w - ax * x - ay * y
+        while True:
+            best_k = -1
+            for k in neighbours[j]:
+                w, ax, ay = planes[k]
+                vk = w - ax * x - ay * y
+                if vk > v:
+                    v, best_k = vk, k
+            if best_k < 0:
+                return v, j
+            j = best_k
+
+    def walk(
+        self, x: float, y: float, steps: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.intp]]:
+        """Every point of the walk from (x, y) by ``steps``: (x's, y's, f's, farthest vertex).
+
+        The same float operations in the same order as the scalar loop, so the same numbers.
+        """
+        px = np.cumsum(np.concatenate(([x], steps[:, 0])))[1:]
+        py = np.cumsum(np.concatenate(([y], steps[:, 1])))[1:]
+        vals = self.w[None, :] - self.ax[None, :] * px[:, None] - self.ay[None, :] * py[:, None]
+        far = vals.argmax(axis=1)
+        f = np.sqrt(np.maximum(px * px + py * py + vals[np.arange(len(px)), far], 0.0))
+        return px, py, f, far
 
 
 def _envelope_neighbours(hull: NDArray[np.float64]) -> list[tuple[int, ...]]:
