@@ -243,7 +243,8 @@ def _skylamp(*args: str, **kw: object) -> subprocess.Popen[str]:
     )  # fmt: skip
 
 
-def test_ctrl_c_lands_every_drone(tmp_path: Path) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_or_sigterm_lands_every_drone(tmp_path: Path, sig: signal.Signals) -> None:
     text = tmp_path / "hover.txt"
     text.write_text(
         "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n*>up 50\n" + "delay 5\n*>battery?\n" * 40
@@ -261,7 +262,7 @@ def test_ctrl_c_lands_every_drone(tmp_path: Path) -> None:
             if len(airborne) == 2:
                 break
         assert len(airborne) == 2
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
