@@ -49,6 +49,7 @@ from typing import Any
 
 from bridge.mavlink_dialect import Out, mavlink
 from bridge.mavlink_link import Link
+from bridge.params import ParamTable
 from bridge.signing import SigningKey, load_key
 from bridge.tello_protocol import Reply
 from bridge.vehicle import Vehicle
@@ -99,6 +100,10 @@ class Bridge:
         n = len(config.tellos)
         if not 1 <= config.first_sysid <= 255 - n:
             raise BridgeError(f"system ids {config.first_sysid}..{config.first_sysid + n - 1}")
+        try:
+            ParamTable(config.first_sysid, config.params)  # check names and ranges now
+        except (KeyError, ValueError) as exc:
+            raise BridgeError(str(exc).strip("'\"")) from None
         self.config = config
         self.clock: Clock = clock or WallClock()
         self._own_transport = transport is None

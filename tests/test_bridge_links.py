@@ -117,7 +117,7 @@ def test_signing_accepts_signed_refuses_unsigned_and_replayed(sitl, tmp_path: Pa
     ):  # fmt: skip
         signed.conn.setup_signing(key, sign_outgoing=True)
         hb = signed.wait("HEARTBEAT", sysid=1)
-        assert hb.get_signed() if hasattr(hb, "get_signed") else hb._signed  # outgoing signed
+        assert hb.get_signed()  # what the bridge sends is signed
         # Signed: accepted and answered.
         ack = signed.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
         assert ack.result == m.MAV_RESULT_ACCEPTED

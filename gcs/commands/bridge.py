@@ -1,17 +1,138 @@
-"""`skylamp bridge` (placeholder until its issue lands)."""
+"""`skylamp bridge`: expose each Tello as a MAVLink vehicle (system id 1..N in order given).
+
+Thin: parse, build a :class:`bridge.server.BridgeConfig`, run until SIGINT/SIGTERM. Without
+``--mavlink`` the vehicles talk to ``udpout:127.0.0.1:14550`` (a QGroundControl on this host);
+every link is loopback unless an address is given explicitly.
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
+
+from rich.console import Console
 
 from planner.errors import SkylampError
+from planner.tello import COMMAND_PORT, STATE_PORT
 
-HELP = "(not implemented yet)"
+HELP = "expose each Tello as a MAVLink vehicle for QGroundControl, MAVProxy or MAVSDK"
+
+
+def _tello(text: str) -> tuple[str, int]:
+    host, _, port = text.partition(":")
+    try:
+        return host, int(port) if port else COMMAND_PORT
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--tello {text!r}: expected IP[:PORT]") from None
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--home {text!r}: expected LAT,LON,ALT") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise argparse.ArgumentTypeError(f"--home {text!r}: latitude/longitude out of range")
+    return lat, lon, alt
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param {text!r}: expected NAME=VALUE") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--tello",
+        action="append",
+        type=_tello,
+        required=True,
+        metavar="IP[:PORT]",
+        help="a Tello (repeat; system ids 1..N in order)",
+    )
+    parser.add_argument(
+        "--mavlink",
+        action="append",
+        metavar="URL",
+        help="pymavlink URL (repeat): udpout:HOST:PORT (default "
+        "udpout:127.0.0.1:14550), udpin:, tcpin:, /dev/ttyUSB0,57600",
+    )
+    parser.add_argument(
+        "--home",
+        type=_home,
+        metavar="LAT,LON,ALT",
+        help="geodetic position of the base (default 39.9929,116.3964,45)",
+    )
+    parser.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing key file (hex, 32 bytes, or a passphrase)",
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        type=_param,
+        default=[],
+        metavar="NAME=VALUE",
+        help="initial parameter value (repeat)",
+    )
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="clock speed, to match a SITL started with the same --speed",
+    )
+    parser.add_argument(
+        "--local-ip",
+        default=None,
+        help="address for the Tello sockets (default 127.0.0.1 for loopback Tellos, else 0.0.0.0)",
+    )
+    parser.add_argument("--state-port", type=int, default=STATE_PORT,
+                        help=f"Tello state port to listen on (default {STATE_PORT})")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp bridge' is not implemented yet")
+    from bridge.server import DEFAULT_HOME, Bridge, BridgeConfig
+    from sim.clock import ScaledClock
+
+    if not args.speed > 0:
+        raise SkylampError(f"--speed must be > 0, got {args.speed}")
+    local_ip = args.local_ip
+    if local_ip is None:
+        loopback = all(ip.startswith("127.") for ip, _ in args.tello)
+        local_ip = "127.0.0.1" if loopback else "0.0.0.0"
+    cfg = BridgeConfig(
+        tellos=args.tello,
+        mavlink_urls=args.mavlink or ["udpout:127.0.0.1:14550"],
+        home=args.home or DEFAULT_HOME,
+        signing_key=args.signing_key,
+        params=dict(args.param),
+        local_ip=local_ip,
+        state_port=args.state_port,
+    )
+    bridge = Bridge(cfg, clock=ScaledClock(args.speed))
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    console = Console(highlight=False)
+    try:
+        bridge.start()
+    except OSError as exc:
+        raise SkylampError(f"cannot open the bridge's sockets: {exc.strerror or exc}") from None
+    try:
+        for v, (ip, port) in zip(bridge.vehicles, cfg.tellos, strict=True):
+            console.print(f"system {v.sysid}: Tello {ip}:{port}")
+        for link in bridge.links:
+            where = f" (bound {link.address[0]}:{link.address[1]})" if link.address else ""
+            console.print(f"link {link.url}{where}")
+        print("ready", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        bridge.close()
+    return 0

@@ -1,0 +1,62 @@
+"""`skylamp bridge` as a user runs it: a subprocess in front of an in-test SITL."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+
+from sim.clock import ScaledClock
+from sim.swarm import Swarm, SwarmConfig
+from tests.bridge_helpers import Gcs
+
+# A loopback block of this module's own, so the fixed Tello ports collide with nobody.
+STATION_IP = "127.0.59.1"
+
+
+def test_cli_bridge_serves_vehicles_until_sigint() -> None:
+    clock = ScaledClock(5.0)
+    with (
+        Swarm.start(SwarmConfig(n=2, first_ip="127.0.59.11", speed=5.0), clock=clock) as swarm,
+        Gcs() as gcs,
+    ):  # fmt: skip
+        args = [sys.executable, "-m", "gcs.cli", "bridge", "--speed", "5",
+                "--local-ip", STATION_IP, "--mavlink", gcs.url_for_bridge,
+                "--param", "MPC_XY_CRUISE=0.7", "--home", "40.0,116.0,50"]  # fmt: skip
+        for ip, port in (d.address for d in swarm.drones):
+            args += ["--tello", f"{ip}:{port}"]
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert proc.stdout is not None
+            lines = []
+            for line in proc.stdout:
+                lines.append(line.strip())
+                if line.strip() == "ready":
+                    break
+            assert lines[:2] == [f"system {k + 1}: Tello {d.address[0]}:{d.address[1]}"
+                                 for k, d in enumerate(swarm.drones)]  # fmt: skip
+            for sysid in (1, 2):
+                hb = gcs.wait("HEARTBEAT", sysid=sysid, timeout_s=20)
+                assert hb.autopilot == 12
+            home = gcs.wait("HOME_POSITION", sysid=2, timeout_s=20)
+            assert home.latitude == 400000000 and home.altitude == 50000
+            gcs.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
+            pv = gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MPC_XY_CRUISE", 1)
+            assert abs(pv.param_value - 0.7) < 1e-6
+            # The Tellos were put in SDK mode and stream their state to the bridge.
+            assert swarm.wait_for(lambda: all(d.record.received("command") for d in swarm.drones),
+                                  10)  # fmt: skip
+        finally:
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=15)
+        assert proc.returncode == 0, err
+
+
+def test_cli_bridge_bad_input_is_one_line_exit_2() -> None:
+    for bad in (["--tello", "127.0.59.21", "--home", "1,2"],
+                ["--tello", "127.0.59.21", "--param", "NOPE=1", "--local-ip", STATION_IP],
+                ["--tello", "127.0.59.21:x"]):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-m", "gcs.cli", "bridge", *bad],
+                              capture_output=True, text=True, timeout=30)  # fmt: skip
+        assert proc.returncode == 2, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
