@@ -58,10 +58,13 @@ table does not list for a state raises :class:`ProtocolError` naming both.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import re
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 from bridge.state import TelloState
 from planner.tello import (
@@ -93,6 +96,9 @@ __all__ = [
     "expected_duration_s",
     "normalise_reply",
 ]
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
 
 
 class ProtocolError(RuntimeError):
@@ -518,15 +524,15 @@ class _Pending:
 # (state, input) -> what may follow. The methods below implement each row; `_check` makes an
 # input the table does not list an error naming the state and the input.
 _TRANSITIONS: dict[tuple[MatcherState, str], tuple[MatcherState, ...]] = {
-    (MatcherState.IDLE, "submit"): (MatcherState.AWAITING,),
+    (MatcherState.IDLE, "submit"): (MatcherState.AWAITING, MatcherState.IDLE),  # or refused
     (MatcherState.IDLE, "reply"): (MatcherState.IDLE,),  # stale: dropped
     (MatcherState.IDLE, "tick"): (MatcherState.IDLE, MatcherState.AWAITING),  # keep-alive
     (MatcherState.AWAITING, "submit"): (MatcherState.AWAITING,),  # queued
     (MatcherState.AWAITING, "reply"): (MatcherState.IDLE, MatcherState.AWAITING),
     (MatcherState.AWAITING, "tick"): (
-        MatcherState.AWAITING,  # still waiting, or re-sent an idempotent command
+        MatcherState.AWAITING,  # still waiting; or re-sent (idempotent, or never started)
         MatcherState.VERIFYING,  # a motion timed out
-        MatcherState.IDLE,  # gave up: TIMEOUT
+        MatcherState.IDLE,  # gave up (TIMEOUT), or the stream shows the motion done
     ),
     (MatcherState.VERIFYING, "submit"): (MatcherState.VERIFYING,),  # queued
     (MatcherState.VERIFYING, "reply"): (MatcherState.IDLE, MatcherState.VERIFYING),
@@ -541,6 +547,21 @@ for _s in MatcherState:
     _TRANSITIONS[(_s, "preempt")] = (MatcherState.AWAITING, MatcherState.IDLE)
     _TRANSITIONS[(_s, "cancel_all")] = (MatcherState.IDLE,)
     _TRANSITIONS[(_s, "fire")] = (_s,)  # rc / emergency: sent beside whatever is in flight
+
+
+def _transition(event: str) -> Callable[[_F], _F]:
+    """Check an input against ``_TRANSITIONS`` before the handler runs and after it."""
+
+    def wrap(fn: _F) -> _F:
+        @functools.wraps(fn)
+        def inner(self: TelloMatcher, *args: Any, **kwargs: Any) -> list[Output]:
+            before = self.state
+            self._check(event)
+            return self._checked(event, before, fn(self, *args, **kwargs))
+
+        return inner  # type: ignore[return-value]
+
+    return wrap
 
 
 @dataclass
@@ -564,6 +585,7 @@ class TelloMatcher:
 
     # -- inputs ---------------------------------------------------------------------------
 
+    @_transition("submit")
     def submit(self, text: str, now_s: float, token: object = None) -> list[Output]:
         """Queue ``text``; sends it now if nothing is in flight.
 
@@ -585,6 +607,7 @@ class TelloMatcher:
         self._queue.append(_Pending(cmd, token))
         return self._start_next(now_s)
 
+    @_transition("preempt")
     def preempt(self, text: str, now_s: float, token: object = None) -> list[Output]:
         """Abandon what is in flight and queued (each completes CANCELLED) and send ``text``.
 
@@ -595,6 +618,7 @@ class TelloMatcher:
         out = self.cancel_all(now_s, "pre-empted by " + text)
         return out + self.submit(text, now_s, token)
 
+    @_transition("cancel_all")
     def cancel_all(self, now_s: float, why: str = "cancelled") -> list[Output]:
         """Complete everything in flight or queued as CANCELLED."""
         self._check("cancel_all")
@@ -609,6 +633,7 @@ class TelloMatcher:
         self.state = MatcherState.IDLE
         return out
 
+    @_transition("reply")
     def receive_reply(self, data: bytes | str, now_s: float) -> list[Output]:
         """A datagram from the drone's command port."""
         self._check("reply")
@@ -628,6 +653,7 @@ class TelloMatcher:
             self.battery_pct = float(value)
         return self._finish(reply, now_s)
 
+    @_transition("state")
     def receive_state(self, sample: TelloState) -> list[Output]:
         """A parsed state packet (stamped with its arrival time)."""
         self._check("state")
@@ -639,6 +665,7 @@ class TelloMatcher:
             f.evidence.add(sample, self.config)
         return []
 
+    @_transition("tick")
     def tick(self, now_s: float) -> list[Output]:
         """Act on the clock: timeouts, motion verification, keep-alive."""
         self._check("tick")
@@ -697,6 +724,15 @@ class TelloMatcher:
     def _check(self, event: str) -> None:
         if (self.state, event) not in _TRANSITIONS:
             raise ProtocolError(f"matcher in state {self.state.value} cannot take {event!r}")
+
+    def _checked(self, event: str, before: MatcherState, out: list[Output]) -> list[Output]:
+        """The table is the law: a handler that lands in a state it does not list is a bug."""
+        if self.state not in _TRANSITIONS[(before, event)]:
+            raise ProtocolError(
+                f"matcher went {before.value} -> {self.state.value} on {event!r}, "
+                "which the transition table does not allow"
+            )
+        return out
 
     def _too_early(self, f: _InFlight, now_s: float) -> bool:
         """An ``ok`` this soon cannot be the end of the motion (or first landing) in flight."""
