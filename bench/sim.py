@@ -39,6 +39,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirna
 from sim.tello import MOVE_SETTLE_S  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
+_BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)
 SCRIPT = ("forward 50", "back 50", "battery?")
 MODELLED_S = {"forward 50": 0.5 + MOVE_SETTLE_S, "back 50": 0.5 + MOVE_SETTLE_S, "battery?": 0.0}
 
@@ -118,6 +119,10 @@ def run_point(n: int, speed: float, window_wall_s: float, first_ip: str) -> Resu
     proc = ctx.Process(target=_sitl_child, args=(theirs, n, speed, first_ip, state_port))
     proc.start()
     try:
+        # The harness must not take CPU from the system it measures: the child keeps
+        # our original priority, we step down (once; nice is cumulative).
+        if os.getpriority(os.PRIO_PROCESS, 0) == _BASE_NICE:
+            os.nice(5)
         addrs = [tuple(a) for a in ours.recv()]
         return _fly(proc.pid, ours, addrs, speed, window_wall_s, state)
     finally:

@@ -148,6 +148,9 @@ def test_raw_datagrams_get_the_drones_exact_replies(swarm_factory, station_facto
         ("go -500 0 0 100", "ok", 5.5), ("go -501 0 0 100", "out of range", 0.0),
         ("go 100 0 0 9", "out of range", 0.0), ("go 100 0 0 101", "out of range", 0.0),
         ("go 100 0 0 50 m1", "error No valid marker", 0.0), ("takeoff", "error", 0.0),
+        ("rc 0 0 0 101", "out of range", 0.0), ("rc -101 0 0 0", "out of range", 0.0),
+        ("curve 100 100 0 200 0 0 61", "out of range", 0.0),
+        ("curve 100 100 0 200 0 0 60", "ok", 5.7), ("flip b", "ok", 1.5),
     ]  # fmt: skip
     for text, want, min_s in flying:
         reply, took = st.ask(to, text)
