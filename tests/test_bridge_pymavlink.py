@@ -157,7 +157,7 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     items = [
         raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.5),
         raw_item(1, m.MAV_CMD_DO_SET_RELAY, frame=2, p1=0, p2=1),
-        raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, *geo(2.0, 3.0), alt=1.5, p1=12.0),
+        raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, *geo(2.0, 3.0), alt=1.5, p1=40.0),
         raw_item(3, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
     ]
     assert gcs.upload(1, items).type == m.MAV_MISSION_ACCEPTED
@@ -180,7 +180,13 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     on_station = [s for s in drone.trace
                   if s.flying and math.hypot(s.x_m - 2.0, s.y_m - 3.0) < 0.3
                   and abs(s.height_m - 1.5) < 0.2]  # fmt: skip
-    assert on_station and on_station[-1].time_s - on_station[0].time_s >= 12.0
+    assert on_station and on_station[-1].time_s - on_station[0].time_s >= 40.0
+    # A 40 s hover is longer than the Tello's 15 s auto-land: keep-alives filled the silence.
+    airborne = [c.time_s for c in drone.record.received() if c.time_s > on_station[0].time_s
+                and c.time_s < on_station[-1].time_s]  # fmt: skip
+    gaps = [b - a for a, b in zip([on_station[0].time_s, *airborne],
+                                  [*airborne, on_station[-1].time_s], strict=True)]  # fmt: skip
+    assert max(gaps) < 15.0
     assert len(drone.record.motions("takeoff")) == 1 and len(drone.record.motions("land")) == 1
 
 
@@ -281,3 +287,64 @@ def test_failsafes_battery_reserve_and_gcs_loss_return_home(rig) -> None:
              timeout_s=20)  # fmt: skip
     pose = drone.model.pose
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+
+
+def test_every_command_is_acknowledged(rig) -> None:
+    """On a landed vehicle: each command the bridge knows gets its result, the rest UNSUPPORTED."""
+    gcs, _, _ = rig
+    c = m
+    expect = [
+        ((c.MAV_CMD_REQUEST_MESSAGE, c.MAVLINK_MSG_ID_EXTENDED_SYS_STATE), 0),
+        ((c.MAV_CMD_REQUEST_MESSAGE, 435), 3),  # AVAILABLE_MODES: not offered
+        ((c.MAV_CMD_GET_HOME_POSITION,), 0),
+        ((c.MAV_CMD_SET_MESSAGE_INTERVAL, c.MAVLINK_MSG_ID_VFR_HUD, 500000), 0),
+        ((c.MAV_CMD_DO_CHANGE_SPEED, 1, 0.6, -1), 0),
+        ((c.MAV_CMD_DO_SET_MODE, 1, 4, 3), 0),  # Hold
+        ((c.MAV_CMD_DO_SET_MODE, 1, 2, 0), 2),  # Altitude: not on a Tello
+        ((c.MAV_CMD_DO_SET_MODE, 0, 4, 3), 2),  # no custom-mode flag
+        ((c.MAV_CMD_NAV_LAND,), 0),
+        ((c.MAV_CMD_NAV_RETURN_TO_LAUNCH,), 0),
+        ((c.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, NAN, NAN, NAN), 2),  # on the ground
+        ((c.MAV_CMD_DO_SET_RELAY, 3, 1), 2),  # only relay 0
+        ((c.MAV_CMD_COMPONENT_ARM_DISARM, 0), 0),  # disarm when disarmed
+        ((c.MAV_CMD_DO_SET_MISSION_CURRENT, 0), 0),
+        ((c.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1), 3),
+        ((c.MAV_CMD_DO_SET_SERVO, 1, 1500), 3),
+        ((c.MAV_CMD_PREFLIGHT_CALIBRATION, 1), 3),
+    ]
+    for (command, *params), result in expect:
+        ack = gcs.command(1, command, *params)
+        assert (ack.result, ack.target_system, ack.get_srcComponent()) == (result, 255, 1), command
+    # COMMAND_INT too: ARM accepted (on the ground it only means "ready"), then disarm.
+    gcs.drain()
+    gcs.mav.command_int_send(1, 1, 6, c.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert gcs.wait("COMMAND_ACK", lambda a: a.command == 400, 1).result == 0
+    gcs.wait("HEARTBEAT", lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+    assert gcs.command(1, c.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == 0
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+
+
+def test_set_mode_message_set_current_and_ping(rig) -> None:
+    gcs, _, bridge = rig
+    items = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.0),
+             raw_item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(1.0, 0.0), alt=1.0),
+             raw_item(2, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)]  # fmt: skip
+    assert gcs.upload(3, items).type == m.MAV_MISSION_ACCEPTED
+    # QGC's PX4 path: SET_MODE, no ACK, success seen in the heartbeat.
+    gcs.mav.set_mode_send(3, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4 << 16 | 6 << 24)
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 6 << 24), 3)
+    gcs.mav.set_mode_send(3, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4 << 16 | 3 << 24)
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 3 << 24), 3)
+    # Set current, both ways; MISSION_CURRENT says so.
+    assert gcs.command(3, m.MAV_CMD_DO_SET_MISSION_CURRENT, 2).result == 0
+    gcs.wait("MISSION_CURRENT", lambda mc: mc.seq == 2 and mc.total == 3, 3)
+    gcs.mav.mission_set_current_send(3, 1, 1)
+    gcs.wait("MISSION_CURRENT", lambda mc: mc.seq == 1, 3)
+    assert gcs.command(3, m.MAV_CMD_DO_SET_MISSION_CURRENT, 7).result == m.MAV_RESULT_DENIED
+    gcs.mav.ping_send(123456, 42, 0, 0)
+    pong = gcs.wait("PING", lambda p: p.seq == 42, 3)
+    assert (pong.time_usec, pong.target_system, pong.target_component) == (123456, 255, 190)
+    gcs.mav.mission_clear_all_send(3, 1, 0)
+    assert gcs.wait("MISSION_ACK", sysid=3).type == m.MAV_MISSION_ACCEPTED
+    with bridge.lock:
+        assert bridge.vehicle(3).mission.items == ()

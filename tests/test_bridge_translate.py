@@ -1,0 +1,48 @@
+"""Mission legs → SDK strings (pure): frames, splitting to the SDK's ranges, turns, the lamp."""
+
+from __future__ import annotations
+
+import pytest
+
+from bridge.translate import lamp_command, move_legs, speed_cm_s, yaw_legs
+from planner.tello import body_to_world_m, parse_command
+
+
+def total(legs) -> tuple[float, float, float]:
+    return tuple(sum(leg.delta_m[i] for leg in legs) for i in range(3))  # type: ignore[return-value]
+
+
+def test_body_frame_from_the_tracked_heading() -> None:
+    assert [leg.text for leg in move_legs((0.0, 1.0, 0.0), 0.0, 0.5)] == ["go 100 0 0 50"]
+    assert [leg.text for leg in move_legs((1.0, 0.0, 0.0), 0.0, 0.5)] == ["go 0 -100 0 50"]
+    assert [leg.text for leg in move_legs((1.0, 0.0, 0.3), 90.0, 1.0)] == ["go 100 0 30 100"]
+    (leg,) = move_legs((-2.0, 1.5, 0.0), 30.0, 0.5)
+    x, y, _, _ = parse_command(leg.text).args
+    east, north = body_to_world_m(x / 100, y / 100, 30.0)
+    assert (east, north) == pytest.approx((-2.0, 1.5), abs=0.01)
+    assert leg.delta_m[:2] == pytest.approx((-2.0, 1.5), abs=0.01)
+
+
+def test_long_legs_split_into_equal_valid_pieces_that_add_up() -> None:
+    legs = move_legs((0.0, 12.0, 1.0), 0.0, 0.8)
+    assert [leg.text for leg in legs] == ["go 400 0 33 80", "go 400 0 34 80", "go 400 0 33 80"]
+    assert total(legs) == pytest.approx((0.0, 12.0, 1.0), abs=1e-9)
+    for leg in move_legs((17.3, -9.1, 2.2), 47.0, 0.3):
+        parse_command(leg.text)  # within -500..500, not all inside ±20
+
+
+def test_tiny_legs_are_not_flown_and_vertical_ones_use_up_down() -> None:
+    assert move_legs((0.1, 0.1, 0.05), 0.0, 1.0) == []
+    assert [leg.text for leg in move_legs((0.0, 0.0, 0.5), 10.0, 1.0)] == ["up 50"]
+    assert [leg.text for leg in move_legs((0.0, 0.0, -6.0), 0.0, 1.0)] == ["down 300", "down 300"]
+    assert move_legs((0.0, 0.0, 0.15), 0.0, 1.0) == []
+
+
+def test_turns_go_the_short_way_and_speeds_clamp() -> None:
+    assert [leg.text for leg in yaw_legs(350.0, 10.0)] == ["cw 20"]
+    assert [leg.text for leg in yaw_legs(10.0, -10.0)] == ["ccw 20"]
+    assert yaw_legs(-179.6, 180.0) == []  # 0.4° across the ±180 seam
+    assert yaw_legs(45.0, 45.2) == []
+    assert (speed_cm_s(0.01), speed_cm_s(0.55), speed_cm_s(3.0)) == (10, 55, 100)
+    assert lamp_command(True, 200) == "EXT led 200 200 200"
+    assert lamp_command(False) == "EXT led 0 0 0"

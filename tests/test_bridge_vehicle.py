@@ -1,0 +1,104 @@
+"""The vehicle core (sans-I/O): fed state packets and SDK replies by hand, no sockets."""
+
+from __future__ import annotations
+
+from bridge.mavlink_dialect import mavlink as m
+from bridge.state import parse_state
+from bridge.tello_protocol import Reply, ReplyKind
+from bridge.vehicle import KEEPALIVE_S, Mode, Phase, Vehicle
+from planner.scenario import Origin
+
+HOME = Origin(39.9929, 116.3964, 45.0)
+OK = Reply(ReplyKind.OK, "ok")
+
+
+def state(t: float, h_cm: int = 0, bat: int = 90) -> object:
+    return parse_state(f"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:{h_cm};bat:{bat};", t)
+
+
+def answer_all(v: Vehicle, t: float, reply: Reply = OK) -> list[str]:
+    texts = []
+    for req in v.take_sdk():
+        texts.append(req.text)
+        v.on_reply(req.token, reply, t)
+    return texts
+
+
+def up(v: Vehicle, t: float = 0.0) -> None:
+    v.on_state(state(t), t)
+    v.tick(t, t)
+    answer_all(v, t)
+
+
+def test_arming_needs_the_tello_link_and_battery_above_reserve() -> None:
+    v = Vehicle(1, HOME)
+    v.tick(0.0, 0.0)
+    assert v.arm() == m.MAV_RESULT_DENIED and "no Tello link" in v.statustexts[-1]
+    up(v)
+    assert v.link_ok and v.arm() == m.MAV_RESULT_ACCEPTED and v.armed
+    v.disarm()
+    v.on_state(state(0.5, bat=15), 0.5)
+    assert v.arm() == m.MAV_RESULT_DENIED and "reserve" in v.statustexts[-1]
+
+
+def test_takeoff_mode_climbs_then_holds_and_keeps_alive() -> None:
+    v = Vehicle(1, HOME)
+    up(v)
+    assert v.takeoff(1.6) == m.MAV_RESULT_ACCEPTED and v.mode is Mode.TAKEOFF
+    v.tick(1.0, 1.0)
+    assert v.take_sdk() == []  # not armed yet: QGC arms after the takeoff ACK
+    v.arm()
+    v.tick(1.0, 1.0)
+    (req,) = v.take_sdk()
+    assert req.text == "takeoff" and v.phase is Phase.TAKING_OFF
+    v.on_reply(req.token, OK, 7.0)
+    v.on_state(state(7.0, h_cm=80), 7.0)
+    v.tick(7.0, 7.0)
+    assert answer_all(v, 9.0) == ["up 80"] and v.phase is Phase.AIRBORNE
+    v.on_state(state(9.0, h_cm=160), 9.0)
+    v.tick(9.0, 9.0)
+    assert v.mode is Mode.HOLD and v.take_sdk() == []
+    v.on_state(state(9.0 + KEEPALIVE_S, h_cm=160), 9.0 + KEEPALIVE_S)
+    v.tick(9.0 + KEEPALIVE_S, 9.0 + KEEPALIVE_S)
+    assert answer_all(v, 9.0 + KEEPALIVE_S) == ["battery?"]
+
+
+def test_battery_reserve_in_flight_returns_home_and_lands() -> None:
+    v = Vehicle(1, HOME)
+    up(v)
+    v.arm()
+    v.takeoff(None)
+    t = 0.0
+    for _ in range(4):
+        t += 1.0
+        v.on_state(state(t, h_cm=120), t)
+        v.tick(t, t)
+        answer_all(v, t)
+    assert v.phase is Phase.AIRBORNE
+    v.on_state(state(t + 1, h_cm=120, bat=19), t + 1)
+    v.tick(t + 1, t + 1)
+    assert v.mode is Mode.RTL and any("reserve" in s for s in v.statustexts)
+    sent = []
+    for k in range(5):
+        v.on_state(state(t + 2 + k, h_cm=150, bat=19), t + 2 + k)
+        v.tick(t + 2 + k, t + 2 + k)
+        sent += answer_all(v, t + 2 + k)
+    assert sent[-1] == "land" and v.phase is Phase.LANDED and not v.armed
+
+
+def test_gcs_heartbeat_loss_holds_then_returns() -> None:
+    v = Vehicle(1, HOME, params={"COM_DL_LOSS_T": 2.0})
+    up(v)
+    v.arm()
+    v.takeoff(None)
+    for t in (1.0, 2.0, 3.0):
+        v.on_state(state(t, h_cm=120), t)
+        v.tick(t, t)
+        answer_all(v, t)
+    v.on_gcs_heartbeat(3.0)
+    v.on_state(state(5.5, h_cm=120), 5.5)
+    v.tick(5.5, 5.5)
+    assert "GCS link lost: holding" in v.statustexts and v.mode is Mode.HOLD
+    v.on_state(state(8.0, h_cm=120), 8.0)
+    v.tick(8.0, 8.0)
+    assert v.mode is Mode.RTL
