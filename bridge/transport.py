@@ -354,8 +354,12 @@ class TelloTransport:
             if self._closed:
                 break
             now = self.clock.now()
-            with self._lock:
-                work = [(d, d._matcher.tick(now)) for d in self._drones.values()]
+            with self._lock:  # tick only the matchers that have something due
+                work = [
+                    (d, d._matcher.tick(now))
+                    for d in self._drones.values()
+                    if (due := d._matcher.next_deadline_s()) is not None and due <= now
+                ]
             for d, outs in work:
                 self._deliver(d, outs)
 
