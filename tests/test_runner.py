@@ -330,3 +330,19 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> Non
     console.print(render(lit))
     text = console.export_text()
     assert "lighting" in text and "15%" in text and "42" in text and "drone 1 low" in text
+
+
+def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
+    text = "scan 1\n1=A\n1>takeoff\nsync 1\n1>battery?\nsync 30\n1>land\n"
+    result, swarm, log = fly(text, 1, tmp_path)
+    assert result.exit_code == 0
+    timeouts = [r for r in log if r["type"] == "event" and r["event"] == "sync_timeout"]
+    assert len(timeouts) == 1 and "line 4" in timeouts[0]["text"]
+    assert motions(swarm, 0) == ["takeoff", "land"]
+    # The first sync gave up after ~1 s, long before the 6 s takeoff ended.
+    assert (
+        0.5
+        <= timeouts[0]["t_s"]
+        - next(r["sent_s"] for r in log if r["type"] == "command" and r["command"] == "takeoff")
+        < 5.0
+    )
