@@ -163,3 +163,22 @@ def test_subnet_enumeration_is_pure() -> None:
     hosts = subnets_24([("192.168.10.2", "255.255.255.0"), ("10.0.0.5", "255.0.0.0")])
     assert len(hosts) == 253 and "192.168.10.1" in hosts and "192.168.10.2" not in hosts
     assert "192.168.10.0" not in hosts and "192.168.10.255" not in hosts
+
+
+def test_late_replies_never_answer_the_next_command() -> None:
+    """Half the replies held back 4 s: a late `ok` must not answer the next move or read."""
+    faults = FaultPlan(seed=5, delay_reply=0.5, delay_s=4.0)
+    with _transport() as tp, _swarm(tp, 1, "127.0.4.81", faults=faults) as swarm:
+        sim = swarm.drones[0]
+        d = tp.drone(sim.address)
+        assert d.send("command").ok
+        moves = ["takeoff", "up 50", "forward 100", "cw 90", "back 100", "ccw 90", "down 30"]
+        for move in moves:
+            assert d.send(move).ok, move
+            assert d.send("sn?").value == sim.serial
+            b = d.send("battery?")
+            assert b.kind is ReplyKind.VALUE and isinstance(b.value, int)
+        assert d.send("land").ok
+        for move in moves:
+            assert len(sim.record.motions(move)) == 1, move
+        assert d.dropped  # the late copies arrived and were dropped as stale
