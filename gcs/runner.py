@@ -191,8 +191,9 @@ class FlightRunner:
             interrupted = True
             self._event("warn", "interrupted: landing every airborne drone", kind="interrupted")
             self._land_all("interrupted")
-        except BaseException:
-            self._event("error", "runner failed: landing every airborne drone", kind="abort")
+        except BaseException as exc:
+            why = str(exc) if isinstance(exc, SkylampError) else f"{type(exc).__name__}: {exc}"
+            self._event("error", f"stopped ({why}): landing every airborne drone", kind="abort")
             self._land_all("runner error")
             raise
         finally:
