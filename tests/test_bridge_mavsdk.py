@@ -134,7 +134,12 @@ def test_mission_plugin_upload_start_progress_to_the_end_and_land(rig) -> None:
             system.mission.mission_progress(), lambda p: p.current == p.total, 40
         )
         assert progress.total == len(points)
-        assert await system.mission.is_mission_finished()
+
+        async def finished() -> None:  # MAVSDK decides from MISSION_ITEM_REACHED of the last
+            while not await system.mission.is_mission_finished():
+                await asyncio.sleep(0.05)
+
+        await asyncio.wait_for(finished(), 10)
         # The SITL really flew through both points at 1.5 m.
         for east, north in points:
             assert any(math.hypot(s.x_m - east, s.y_m - north) < 0.3 and
