@@ -706,10 +706,13 @@ class _TlogWriter:
         self._clock = clock
         self._epoch0_s = epoch0_s
         self._lock = threading.Lock()
+        self._last_usec = 0
 
     def write(self, buf: bytes) -> None:
-        usec = int((self._epoch0_s + self._clock.now()) * 1e6)
         with self._lock:
+            # Stamped under the lock and never backwards: two threads write (sends, receives).
+            usec = max(self._last_usec, int((self._epoch0_s + self._clock.now()) * 1e6))
+            self._last_usec = usec
             if not self._file.closed:
                 self._file.write(struct.pack(">Q", usec) + buf)
 

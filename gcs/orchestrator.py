@@ -164,7 +164,7 @@ class DispatchConfig:
     battery_j: float
     reserve_pct: float
     handover_s: float
-    margin_pct: float = 1.5
+    margin_pct: float = 3.0
     lost_after_s: float = 5.0
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
@@ -576,7 +576,7 @@ class Orchestrator:
         tick_s: float = 0.5,
         sample_s: float = 1.0,
         land_timeout_s: float = 120.0,
-        margin_pct: float = 1.5,
+        margin_pct: float = 3.0,
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
     ) -> None:

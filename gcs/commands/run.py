@@ -138,7 +138,7 @@ def print_summary(report: Any) -> None:
         verdict = "PASS" if s["passed"] else "FAIL: " + "; ".join(s["failures"])
         lines.append(f"verdict (from the SITL's record): {verdict}")
     for line in lines:
-        console.print(line)
+        console.print(line, soft_wrap=True, highlight=False)
 
 
 def run(args: argparse.Namespace) -> int:
