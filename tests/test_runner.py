@@ -21,7 +21,7 @@ from bridge.transport import TelloTransport
 from gcs.flight_text import parse_flight_text
 from gcs.flightlog import FlightLog, read_log
 from gcs.runner import FlightRunner, RunnerError, RunResult
-from planner.flight_text import flight_lines
+from planner.flight_text import flight_lines, write_flight_text
 from planner.plan import Plan, build_plan
 from planner.scenario import load_scenario
 from planner.tello import CommandKind
@@ -113,9 +113,12 @@ def assert_stations_served(
             assert served_s >= need_s, (st.id, so.uav, served_s, planned_s)
 
 
-def plan_text(scene: str) -> tuple[Plan, str]:
+def plan_text(scene: str, tmp_path: Path | None = None) -> tuple[Plan, str]:
+    """The plan of a bundled scene and the flight text `skylamp plan` writes for it."""
     plan = build_plan(load_scenario(EXAMPLES / scene))
-    return plan, "\n".join(flight_lines(plan)) + "\n"
+    if tmp_path is None:
+        return plan, "\n".join(flight_lines(plan)) + "\n"
+    return plan, write_flight_text(plan, tmp_path / "flight.txt").read_text()
 
 
 DJI_README = "scan 1\nbattery_check 20\ncorrect_ip\n1=0TQDF6GBMB5SMF\n*>takeoff\nsync 10\n1>land\n"
@@ -123,6 +126,14 @@ DJI_TEST_FOR_1 = (
     "scan 1\nbattery_check 20\ncorrect_ip\n1=0TQDF72EDB2BP8\n*>mon\n*>takeoff\nsync 15\n"
     "1>go 50 0 80 60 m3\nsync 15\n1>flip r\nsync 15\n*>land\n"
 )
+
+
+def test_dji_ip_script_runs(tmp_path: Path) -> None:
+    result, swarm, log = fly("scan 1\ncorrect_ip\ndelay 20\n", 1, tmp_path)
+    assert result.exit_code == 0
+    assert "sn?" in [c.text for c in swarm.drones[0].record.received()]
+    scans = [r for r in log if r["type"] == "event" and r["event"] == "scan"]
+    assert swarm.drones[0].serial in scans[0]["text"]
 
 
 def test_dji_readme_script_runs(tmp_path: Path) -> None:
@@ -149,8 +160,10 @@ def test_dji_mission_pad_script_runs_and_reports_the_missing_pad(tmp_path: Path)
     assert result.exit_code == 1 and result.errors == 1  # the refused pad move is reported
 
 
-def test_planned_flight_flies_to_completion(tmp_path: Path) -> None:
-    plan, text = plan_text("sparse-two-groups.json")
+@pytest.mark.parametrize("scene", ["sparse-two-groups.json", "dense.json",
+                                   "sparse-wide-same-level.json"])  # fmt: skip
+def test_planned_flight_flies_to_completion(tmp_path: Path, scene: str) -> None:
+    plan, text = plan_text(scene, tmp_path)
     result, swarm, log = fly(text, len(plan.uavs), tmp_path)
     assert result.exit_code == 0, result
     for i, uav in enumerate(plan.uavs):
@@ -162,7 +175,7 @@ def test_planned_flight_flies_to_completion(tmp_path: Path) -> None:
 
 
 def test_planned_relief_flight_hands_over(tmp_path: Path) -> None:
-    plan, text = plan_text("relief-demo.json")
+    plan, text = plan_text("relief-demo.json", tmp_path)
     assert any(len(st.sorties) > 1 for st in plan.stations)
     result, swarm, _ = fly(text, len(plan.uavs), tmp_path, speed=50.0)
     assert result.exit_code == 0, result
