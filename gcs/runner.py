@@ -294,9 +294,15 @@ class FlightRunner:
             match = [f for f in self._found if f.serial == d.serial]
             if not match:
                 seen = ", ".join(f.serial for f in self._found) or "none"
+                hint = (
+                    " (a placeholder from `skylamp plan`: put the drone's `sn?` serial there, "
+                    "or fly with --sim)"
+                    if d.serial.startswith("SERIAL_UAV")
+                    else ""
+                )
                 raise RunnerError(
                     f"line {d.line}: drone {d.drone}: serial {d.serial} is not among the drones "
-                    f"found ({seen})"
+                    f"found ({seen}){hint}"
                 )
             found = match[0]
         lane = _Lane(d.drone, found.serial, self.tp.drone(found.address))

@@ -359,3 +359,15 @@ def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
         - next(r["sent_s"] for r in log if r["type"] == "command" and r["command"] == "takeoff")
         < 5.0
     )
+
+
+def test_an_unknown_serial_stops_before_takeoff(tmp_path: Path) -> None:
+    flight = parse_flight_text("scan 1\n1=SERIAL_UAV1\n1>takeoff\n1>land\n")
+    clock = ScaledClock(40.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip="127.0.5.247", port=0, state_port=tp.state_port)
+        with Swarm.start(cfg, clock=clock) as swarm:
+            runner = FlightRunner(flight, tp, [swarm.drones[0].address])  # bind by serial
+            with pytest.raises(RunnerError, match=r"line 2: drone 1: serial SERIAL_UAV1 .*--sim"):
+                runner.run()
+            assert swarm.drones[0].record.motions() == []
