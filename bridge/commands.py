@@ -49,6 +49,7 @@ __all__ = ["DEDUP_S", "HANDLERS", "handle_command"]
 
 m = mavlink
 DEDUP_S = 1.5
+INT32_MAX = 2**31 - 1
 FORCE_VALUES = (21196, 2989)
 _REPEATABLE = {m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_SET_MESSAGE_INTERVAL}
 
@@ -65,8 +66,10 @@ class Cmd:
     @property
     def latlon(self) -> tuple[float, float] | None:
         lat, lon = self.p[4], self.p[5]
-        if self.frame is not None:
-            return None if lat == 0 and lon == 0 else (lat / 1e7, lon / 1e7)
+        if self.frame is not None:  # degE7; 0/0 or INT32_MAX mean "unchanged"
+            if (lat == 0 and lon == 0) or INT32_MAX in (lat, lon):
+                return None
+            return lat / 1e7, lon / 1e7
         if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0 and lon == 0):
             return None
         return lat, lon

@@ -47,7 +47,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from bridge.mavlink_dialect import Out, mavlink
+from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mavlink_link import Link
 from bridge.params import ParamTable
 from bridge.signing import SigningKey, load_key
@@ -61,6 +61,8 @@ __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 
 DEFAULT_HOME = (39.9929, 116.3964, 45.0)
 MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-alives)
+SIGNING_PERSIST_S = 30.0  # wall seconds between saves of the signing timestamp
+REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,8 @@ class Bridge:
         self._last_error = ""
         self.received = 0
         self._signing: SigningKey | None = None
+        self._persisted_s = self._reported_s = -1e9
+        self._reported_rejects = 0
         self._drones: dict[int, Any] = {}
         self._replies: queue.SimpleQueue[tuple[int, int, Future[Reply]]] = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -275,6 +279,7 @@ class Bridge:
                     self._read_link(index)
                 self._drain_replies()
                 self._tick()
+                self._housekeeping()
 
     def _read_link(self, index: int) -> None:
         link = self.links[index]
@@ -347,6 +352,22 @@ class Bridge:
             except Exception:  # noqa: BLE001
                 self._errors += 1
                 self._last_error = traceback.format_exc(limit=3)
+
+    def _housekeeping(self) -> None:
+        """Signing: persist the timestamp now and then; report refused frames, rate-limited."""
+        if self._signing is None:
+            return
+        link_s = self._link_s()
+        if link_s - self._persisted_s >= SIGNING_PERSIST_S:
+            self._persisted_s = link_s
+            with contextlib.suppress(OSError):
+                self._signing.save_timestamp(max(link.max_timestamp() for link in self.links))
+        rejects = self.signing_rejects
+        if rejects > self._reported_rejects and link_s - self._reported_s >= REJECT_REPORT_S:
+            text = f"Signing: refused {rejects - self._reported_rejects} frames"
+            self._reported_rejects, self._reported_s = rejects, link_s
+            for v in self.vehicles:
+                self._send(v.sysid, [statustext(mavlink.MAV_SEVERITY_WARNING, text)], None)
 
     def _on_done(self, sysid: int, token: int, fut: Future[Reply]) -> None:
         self._replies.put((sysid, token, fut))

@@ -84,6 +84,7 @@ LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link count
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
+AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 
 
 def custom_mode(main: int, sub: int = 0) -> int:
@@ -187,6 +188,7 @@ class Vehicle:
         self._gcs_stage = 0
         self._gcs_stage_s = 0.0
         self._bat_failsafe = False
+        self._ground_since_s: float | None = None
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._sdk("command", "command", main=False)
@@ -286,11 +288,11 @@ class Vehicle:
         if reply.kind is ReplyKind.CANCELLED:
             return self._drain()
         ok = reply.ok
-        if p.kind == "command":
+        if p.kind in ("command", "keepalive"):
             if ok:
                 self._sdk_mode = True
-        elif p.kind == "keepalive":
-            pass
+            elif reply.kind is ReplyKind.ERROR:
+                self._tello_error(p.text, reply)
         elif p.kind == "emergency":
             self._set_phase(Phase.LANDED)
         elif p.kind == "lamp":
@@ -369,6 +371,7 @@ class Vehicle:
     def tick(self, sim_s: float, link_s: float) -> list[Out]:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._check_link(sim_s)
+        self._check_landed_alone(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
         self._sync_limits()
@@ -775,6 +778,26 @@ class Vehicle:
         if not ok and not self._pending and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
             self._sdk("command", "command", main=False)
+
+    def _check_landed_alone(self, sim_s: float) -> None:
+        """A Tello lands by itself (15 s of silence, a flat battery): the state shows h = 0."""
+        st = self._fresh_state(sim_s)
+        if self.phase is not Phase.AIRBORNE or self.main_busy or st is None:
+            self._ground_since_s = None
+            return
+        if st.height_cm is None or st.height_cm > 0:
+            self._ground_since_s = None
+            return
+        if self._ground_since_s is None:
+            self._ground_since_s = sim_s
+        elif sim_s - self._ground_since_s >= AUTO_LANDED_S:
+            self._ground_since_s = None
+            self._queue.clear()
+            self._set_phase(Phase.LANDED)
+            self._pos[2] = 0.0
+            self.armed = False
+            self.mode = Mode.HOLD
+            self._say(m.MAV_SEVERITY_CRITICAL, "Tello landed by itself")
 
     def _check_battery(self) -> None:
         bat = self.battery_pct

@@ -129,6 +129,7 @@ def test_signing_accepts_signed_refuses_unsigned_and_replayed(sitl, tmp_path: Pa
         with pytest.raises(AssertionError):
             unsigned.wait("COMMAND_ACK", sysid=1, timeout_s=1.5)
         assert bridge.signing_rejects > before
+        assert signed.said(1, "Signing: refused")  # told to the GCS that can read it
         # Replayed: the same signed frame twice; only the first is answered.
         msg = m.MAVLink_command_long_message(1, 1, m.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 0.6, -1,
                                              0, 0, 0, 0)  # fmt: skip

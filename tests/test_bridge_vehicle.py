@@ -102,3 +102,20 @@ def test_gcs_heartbeat_loss_holds_then_returns() -> None:
     v.on_state(state(8.0, h_cm=120), 8.0)
     v.tick(8.0, 8.0)
     assert v.mode is Mode.RTL
+
+
+def test_a_tello_that_lands_by_itself_is_shown_landed_and_disarmed() -> None:
+    v = Vehicle(1, HOME)
+    up(v)
+    v.arm()
+    v.takeoff(None)
+    for t in (1.0, 2.0, 3.0):
+        v.on_state(state(t, h_cm=120), t)
+        v.tick(t, t)
+        answer_all(v, t)
+    assert v.phase is Phase.AIRBORNE
+    for t in (4.0, 5.5, 7.5):  # the state says h = 0 and nothing is in flight
+        v.on_state(state(t, h_cm=0), t)
+        v.tick(t, t)
+    assert v.phase is Phase.LANDED and not v.armed
+    assert "Tello landed by itself" in v.statustexts
