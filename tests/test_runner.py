@@ -13,6 +13,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -46,6 +47,7 @@ def fly(
     flight = parse_flight_text(text)
     clock = ScaledClock(speed)
     first_ip = f"127.0.5.{next(_NEXT_IP)}"
+    threads = set(threading.enumerate())
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=n, first_ip=first_ip, port=0, state_port=tp.state_port, seed=5,
                           battery_pct=battery, faults=faults)  # fmt: skip
@@ -56,6 +58,7 @@ def fly(
             )  # fmt: skip
             result = runner.run()
             assert swarm.error is None
+    assert set(threading.enumerate()) <= threads  # no thread left behind
     return result, swarm, read_log(tmp_path / "flight.jsonl")
 
 
