@@ -65,6 +65,7 @@ RETRY_S = 0.5  # link seconds between re-requests of a missing item (spec: 250 m
 MAX_RETRIES = 5
 MAX_ITEMS = 1000
 ACK_MEMORY_S = 5.0  # how long a lost final ACK is re-sent for a repeated last item
+MIN_ALT_M = 0.2  # a Tello cannot hover lower; 0 m would read as "it landed"
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE
@@ -220,8 +221,10 @@ def compile_item(item: StoredItem, limits: MissionLimits) -> MissionStep:
         up -= limits.home.alt_m
     if cmd == C.MAV_CMD_NAV_LAND:
         up = None  # lands where it is told, whatever altitude the item carries
-    elif up is not None and up < 0:
-        raise ItemError(C.MAV_MISSION_INVALID_PARAM7, f"item {seq}: {up:.1f} m below home")
+    elif up is not None and up < MIN_ALT_M and cmd != C.MAV_CMD_NAV_TAKEOFF:
+        raise ItemError(
+            C.MAV_MISSION_INVALID_PARAM7, f"item {seq}: {up:.2f} m, under {MIN_ALT_M} m"
+        )
     if east is not None and north is not None:
         distance = math.hypot(east, north)
         if distance > limits.fence_radius_m:

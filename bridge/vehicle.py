@@ -87,6 +87,14 @@ STATE_FRESH_S = 1.0
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 
 
+FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed vehicle stops)
+    m.MAV_CMD_NAV_TAKEOFF,
+    m.MAV_CMD_NAV_WAYPOINT,
+    m.MAV_CMD_NAV_LOITER_TIME,
+    m.MAV_CMD_NAV_LOITER_UNLIM,
+}
+
+
 def custom_mode(main: int, sub: int = 0) -> int:
     """PX4's custom_mode encoding (reference §0)."""
     return (main << 16) | (sub << 24)
@@ -659,13 +667,13 @@ class Vehicle:
             self.mode = Mode.HOLD
             self._heartbeat_now = True
             return []
-        if not self.armed and self.phase is Phase.LANDED:
-            return []  # landed and disarmed by an earlier item: the mission stops here
         step: MissionStep = steps[seq]
         done = [("reached", seq), ("item",)]
         c = m
         if step.home:
             return done
+        if not self.armed and self.phase is Phase.LANDED and step.command in FLYING_ITEMS:
+            return []  # landed and disarmed by an earlier item: the mission stops here
         if step.command == c.MAV_CMD_NAV_TAKEOFF:
             alt = step.target_m[2] or self.table["MIS_TAKEOFF_ALT"]
             tasks: list[tuple[Any, ...]] = [("takeoff",)] if self.phase is Phase.LANDED else []

@@ -43,6 +43,8 @@ class Gcs:
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
         self.mav = self.conn.mav
         self.texts: list[tuple[int, str]] = []  # every STATUSTEXT seen: (sysid, text)
+        self.beating = False  # send a GCS heartbeat every second while waiting
+        self._last_beat = 0.0
 
     @property
     def url_for_bridge(self) -> str:
@@ -74,6 +76,9 @@ class Gcs:
         kinds = (kind,) if isinstance(kind, str) else kind
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if self.beating and time.monotonic() - self._last_beat >= 1.0:
+                self._last_beat = time.monotonic()
+                self.heartbeat()
             msg = self.conn.recv_match(blocking=True, timeout=0.2)
             if msg is None:
                 continue

@@ -3,7 +3,7 @@
 One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per module. Vehicle 1
 flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
 (simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
-failsafes. Tests use disjoint vehicles so their order does
+failsafes, vehicle 5 flies a planner-made mission. Tests use disjoint vehicles so their order does
 not matter.
 """
 
@@ -41,9 +41,9 @@ def rig():
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=4, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
+            SwarmConfig(n=5, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
-                                FaultPlan(battery_pct=50.0))),
+                                FaultPlan(battery_pct=50.0), None)),
             clock=clock,
         ) as swarm,
     ):  # fmt: skip
@@ -53,7 +53,7 @@ def rig():
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in (1, 2, 3, 4):
+            for sysid in (1, 2, 3, 4, 5):
                 gcs.wait("HEARTBEAT", sysid=sysid)
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             yield gcs, swarm, bridge
@@ -285,6 +285,7 @@ def test_failsafes_battery_reserve_and_gcs_loss_return_home(rig) -> None:
     assert gcs.said(4, "GCS link still lost: returning")
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 4,
              timeout_s=20)  # fmt: skip
+    _set(gcs, 4, "COM_DL_LOSS_T", 10.0)
     pose = drone.model.pose
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
 
@@ -348,3 +349,36 @@ def test_set_mode_message_set_current_and_ping(rig) -> None:
     assert gcs.wait("MISSION_ACK", sysid=3).type == m.MAV_MISSION_ACCEPTED
     with bridge.lock:
         assert bridge.vehicle(3).mission.items == ()
+
+
+def test_planner_mission_flies_to_the_end(rig) -> None:
+    """The items `skylamp run` uploads (planner.mission) fly as planned on the SITL."""
+    from planner.mission import mission_items
+    from planner.plan import build_plan
+    from planner.scenario import load_scenario
+
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[4]
+    gcs.beating = True  # a GCS was seen (the failsafe test): keep it alive now
+    plan = build_plan(load_scenario("planner/examples/sparse-two-groups.json"))
+    items = mission_items(plan, 1)
+    station = next(st for st in plan.stations if any(so.uav == 1 for so in st.sorties))
+    sent = [m.MAVLink_mission_item_int_message(
+        5, 1, it.seq, it.frame, it.command, it.current, it.autocontinue, it.param1, it.param2,
+        it.param3, it.param4, round(it.x_lat * 1e7), round(it.y_lon * 1e7), it.z_alt, 0)
+        for it in items]  # fmt: skip
+    assert gcs.upload(5, sent).type == m.MAV_MISSION_ACCEPTED
+    assert gcs.command(5, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert gcs.command(5, m.MAV_CMD_MISSION_START, 0, 0).result == 0
+    last = len(items) - 1
+    gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == last, 5, timeout_s=40)
+    assert gcs.said(5, "Mission complete")
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 5)
+    (x, y), h = station.center, station.altitude_m
+    lit = [s for s in drone.trace if s.lamp_on and s.flying
+           and math.hypot(s.x_m - x, s.y_m - y) < 0.3 and abs(s.height_m - h) < 0.2]  # fmt: skip
+    light_s = next(so for so in station.sorties if so.uav == 1).light_s
+    assert lit and lit[-1].time_s - lit[0].time_s >= light_s - 1.0
+    pose = drone.model.pose
+    assert not drone.model.flying and not drone.model.lamp_on
+    assert math.hypot(pose.x_m, pose.y_m) < 0.3
