@@ -308,6 +308,8 @@ class MatcherConfig:
     early_ok_fraction: float = 0.3  # an `ok` to a motion before this x its duration is stale
     velocity_cm_s_per_unit: float = 10.0  # vgx/vgy/vgz are dm/s on a Tello
     moving_cm_s: float = 15.0  # above this the drone is moving
+    height_noise_cm: float = 8.0  # height changes within this are hover jitter, not a move
+    yaw_noise_deg: float = 3.0
     rotate_deg_s: float = 90.0
 
     def __post_init__(self) -> None:
@@ -356,13 +358,16 @@ class _Evidence:
     baseline: TelloState | None
     sent_s: float
     moving_cm_s: float
+    height_noise_cm: float = 8.0
+    yaw_noise_deg: float = 3.0
     samples: int = 0
     first_s: float | None = None
     last_s: float | None = None
     max_gap_s: float = 0.0  # longest stretch without a sample since the send
     max_speed_cm_s: float = 0.0
     path_cm: float = 0.0  # integrated horizontal speed
-    turned_deg: float = 0.0  # summed |Δyaw|
+    turned_deg: float = 0.0  # summed |Δyaw| (a full turn returns to the same heading)
+    max_dyaw_deg: float = 0.0  # farthest heading from the baseline
     max_dh_cm: float = 0.0
     motor_dt_s: float = 0.0
     pad_moved_cm: float = 0.0
@@ -394,6 +399,9 @@ class _Evidence:
         if base is not None:
             if s.height_cm is not None and base.height_cm is not None:
                 self.max_dh_cm = max(self.max_dh_cm, abs(s.height_cm - base.height_cm))
+            if s.yaw_deg is not None and base.yaw_deg is not None:
+                d0 = abs((s.yaw_deg - base.yaw_deg + 180.0) % 360.0 - 180.0)
+                self.max_dyaw_deg = max(self.max_dyaw_deg, d0)
             if s.motor_time_s is not None and base.motor_time_s is not None:
                 self.motor_dt_s = max(self.motor_dt_s, s.motor_time_s - base.motor_time_s)
             p0, p1 = base.pad_position_cm, s.pad_position_cm
@@ -417,10 +425,10 @@ class _Evidence:
         return self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
 
     def moved(self, cmd: SdkCommand) -> bool:
-        """Any sign at all that the drone started this command."""
-        if self.max_speed_cm_s > self.moving_cm_s or self.max_dh_cm > 5.0:
+        """Any sign beyond hover jitter that the drone started this command."""
+        if self.max_speed_cm_s > self.moving_cm_s or self.max_dh_cm > self.height_noise_cm:
             return True
-        if self.turned_deg > 2.0 or self.pad_moved_cm > 5.0:
+        if self.max_dyaw_deg > self.yaw_noise_deg or self.pad_moved_cm > self.height_noise_cm:
             return True
         return cmd.word in ("takeoff", "throwfly") and self.motor_dt_s >= 1.0
 
@@ -455,13 +463,13 @@ class _Evidence:
         word = cmd.word
         climb = word in ("up", "down") or (word in ("go", "curve") and abs(float(cmd.args[2])) > 20)
         if net is not None and climb:
-            return abs(net[0]) < 5.0
+            return abs(net[0]) < self.height_noise_cm
         if net is not None and word in ROTATE_WORDS and float(cmd.args[0]) < 300:
-            return abs(net[1]) < 2.0
+            return abs(net[1]) < self.yaw_noise_deg
         if net is not None and word in ("takeoff", "throwfly"):
-            return abs(net[0]) < 5.0 and self.motor_dt_s < 1.0
+            return abs(net[0]) < self.height_noise_cm and self.motor_dt_s < 1.0
         if net is not None and cmd.kind is CommandKind.LAND:
-            return abs(net[0]) < 5.0
+            return abs(net[0]) < self.height_noise_cm
         if word in ("flip",):
             return False  # a flip ends where it began; the stream cannot tell
         return self.covered(now_s, max(0.15, 0.9 * travel_s))
@@ -789,7 +797,8 @@ class TelloMatcher:
         elif cmd.word == "curve":
             speed = float(cmd.args[6])
         moving = min(self.config.moving_cm_s, 0.5 * speed)
-        return _Evidence(self.last_state, now_s, moving)
+        cfg = self.config
+        return _Evidence(self.last_state, now_s, moving, cfg.height_noise_cm, cfg.yaw_noise_deg)
 
     def _early_at(self, cmd: SdkCommand, now_s: float) -> float:
         if not _watched(cmd) or cmd.word in ("flip", "throwfly"):

@@ -208,6 +208,21 @@ def test_motion_resent_early_when_the_stream_shows_it_never_started() -> None:
     assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2 and not c.reply.inferred
 
 
+def test_hover_jitter_is_not_taken_for_a_move() -> None:
+    """A real hovering Tello flickers by a few cm, a degree, 1 dm/s: still "never started"."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f")
+    jitter = {
+        "h": lambda t: 80 + (3 if int(t * 10) % 2 else -2),
+        "yaw": lambda t: int(t * 10) % 2,
+        "vgx": lambda t: int(t * 10) % 3 - 1,
+    }
+    out = stream(m, 0.1, 1.6, **jitter)
+    (s,) = sends(out)
+    assert (s.text, s.attempt) == ("forward 100", 2)
+
+
 def test_slow_go_is_seen_moving_and_not_resent() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
