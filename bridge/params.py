@@ -49,7 +49,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("MIS_TAKEOFF_ALT", 1.2, REAL32, 0.5, 8.0, "takeoff height [m] when none given"),
     ParamSpec("MPC_XY_CRUISE", 0.5, REAL32, 0.1, 1.0, "cruise speed of mission legs [m/s]"),
     ParamSpec("RTL_RETURN_ALT", 1.5, REAL32, 0.5, 8.0, "lowest height flown home in RTL [m]"),
-    ParamSpec("BAT_RESERVE_PCT", 20, INT32, 0, 90, "battery % that triggers RTL then land"),
+    # A last resort: the planner's relief (plan reserve_pct, 10 by default) returns drones by
+    # forecast first; this catches one whose battery runs down faster than forecast.
+    ParamSpec("BAT_RESERVE_PCT", 10, INT32, 0, 90, "battery % that triggers RTL then land"),
     ParamSpec("COM_DL_LOSS_T", 10.0, REAL32, 1.0, 300.0, "GCS heartbeat loss timeout [wall s]"),
     ParamSpec("NAV_DLL_ACT", 2, INT32, 0, 3, "GCS loss: 0 none, 1 hold, 2 hold then RTL, 3 land"),
     ParamSpec("GF_MAX_HOR_DIST", 30.0, REAL32, 1.0, 500.0, "geofence radius from home [m]"),

@@ -41,6 +41,7 @@ import queue
 import selectors
 import socket
 import threading
+import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
@@ -61,6 +62,7 @@ __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 
 DEFAULT_HOME = (39.9929, 116.3964, 45.0)
 MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-alives)
+TICK_WALL_S = 0.005  # vehicles tick at most this often however busy the links are
 SIGNING_PERSIST_S = 30.0  # wall seconds between saves of the signing timestamp
 REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
 
@@ -128,6 +130,7 @@ class Bridge:
         self._wake_w.setblocking(False)
         self._sel = selectors.DefaultSelector()
         self._fds: dict[int, int] = {}  # link index -> registered fd
+        self._last_tick = 0.0
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -208,20 +211,15 @@ class Bridge:
 
     def wait_for(self, predicate: Callable[[Bridge], bool], timeout_s: float = 10.0) -> bool:
         """Poll ``predicate(self)`` under the lock until true or ``timeout_s`` wall seconds."""
-        done = threading.Event()
-        deadline = threading.Event()
-        timer = threading.Timer(timeout_s, deadline.set)
-        timer.start()
-        try:
-            while not deadline.is_set():
-                with self.lock:
-                    if predicate(self):
-                        return True
-                done.wait(0.01)
+        deadline = time.monotonic() + timeout_s
+        pause = threading.Event()
+        while True:
             with self.lock:
-                return predicate(self)
-        finally:
-            timer.cancel()
+                if predicate(self):
+                    return True
+            if time.monotonic() >= deadline:
+                return False
+            pause.wait(0.01)
 
     @property
     def errors(self) -> int:
@@ -278,8 +276,11 @@ class Bridge:
                         continue
                     self._read_link(index)
                 self._drain_replies()
-                self._tick()
-                self._housekeeping()
+                now = time.monotonic()
+                if now - self._last_tick >= TICK_WALL_S or not events:
+                    self._last_tick = now
+                    self._tick()
+                    self._housekeeping()
 
     def _read_link(self, index: int) -> None:
         link = self.links[index]
@@ -311,8 +312,10 @@ class Bridge:
         sysids = link.sysids if target == 0 else ([target] if target in link.sysids else [])
         sim_s, link_s = self.clock.now(), self._link_s()
         for sysid in sysids:
-            outs = self.vehicle(sysid).handle(msg, sim_s, link_s)
+            v = self.vehicle(sysid)
+            outs = v.handle(msg, sim_s, link_s)
             self._send(sysid, outs, index)
+            self._submit(v)  # a command's SDK string goes out now, not at the next tick
 
     def _send(self, sysid: int, outs: list[Out], origin: int | None) -> None:
         for out in outs:
@@ -332,8 +335,10 @@ class Bridge:
                 return
             try:
                 reply = fut.result()
-                outs = self.vehicle(sysid).on_reply(token, reply, sim_s)
+                v = self.vehicle(sysid)
+                outs = v.on_reply(token, reply, sim_s) + v.advance(sim_s)
                 self._send(sysid, outs, None)
+                self._submit(v)  # the next leg leaves as soon as this one is answered
             except Exception:  # noqa: BLE001
                 self._errors += 1
                 self._last_error = traceback.format_exc(limit=3)
@@ -352,6 +357,12 @@ class Bridge:
             except Exception:  # noqa: BLE001
                 self._errors += 1
                 self._last_error = traceback.format_exc(limit=3)
+
+    def _submit(self, v: Vehicle) -> None:
+        drone = self._drones[v.sysid]
+        for req in v.take_sdk():
+            fut = drone.submit(req.text)
+            fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
 
     def _housekeeping(self) -> None:
         """Signing: persist the timestamp now and then; report refused frames, rate-limited."""

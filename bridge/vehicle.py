@@ -395,6 +395,11 @@ class Vehicle:
             outs.append(Out(build(name, snap, sim_s)))
         return outs + self._drain()
 
+    def advance(self, sim_s: float) -> list[Out]:
+        """Start the next queued task now (after a reply), without waiting for a tick."""
+        self._run(sim_s)
+        return self._drain()
+
     def next_deadline_s(self) -> float | None:
         """The simulated time of the next scheduled stream (for the I/O loop's select)."""
         return self.streams.next_due_s()

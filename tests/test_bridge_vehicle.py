@@ -37,7 +37,7 @@ def test_arming_needs_the_tello_link_and_battery_above_reserve() -> None:
     up(v)
     assert v.link_ok and v.arm() == m.MAV_RESULT_ACCEPTED and v.armed
     v.disarm()
-    v.on_state(state(0.5, bat=15), 0.5)
+    v.on_state(state(0.5, bat=8), 0.5)
     assert v.arm() == m.MAV_RESULT_DENIED and "reserve" in v.statustexts[-1]
 
 
@@ -75,12 +75,12 @@ def test_battery_reserve_in_flight_returns_home_and_lands() -> None:
         v.tick(t, t)
         answer_all(v, t)
     assert v.phase is Phase.AIRBORNE
-    v.on_state(state(t + 1, h_cm=120, bat=19), t + 1)
+    v.on_state(state(t + 1, h_cm=120, bat=9), t + 1)
     v.tick(t + 1, t + 1)
     assert v.mode is Mode.RTL and any("reserve" in s for s in v.statustexts)
     sent = []
     for k in range(5):
-        v.on_state(state(t + 2 + k, h_cm=150, bat=19), t + 2 + k)
+        v.on_state(state(t + 2 + k, h_cm=150, bat=9), t + 2 + k)
         v.tick(t + 2 + k, t + 2 + k)
         sent += answer_all(v, t + 2 + k)
     assert sent[-1] == "land" and v.phase is Phase.LANDED and not v.armed
