@@ -49,7 +49,9 @@ MISSION_CURRENT go out when an item's last reply arrives.
 Position estimate: horizontal position is the sum of the commanded moves answered ``ok``;
 while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances the
 estimate along the leg; height is the state's ``h`` whenever fresh, else the commanded one;
-heading is the state's ``yaw`` when fresh, else the tracked one.
+heading for legs is the sum of the commanded turns, replaced by the state's ``yaw`` when a
+sample taken after the last turn differs by more than YAW_ADOPT_DEG (drift); telemetry shows
+the state's yaw when fresh.
 
 Failsafes: battery at or below ``BAT_RESERVE_PCT`` in flight → RTL (which lands); GCS heartbeat
 silent for ``COM_DL_LOSS_T`` link seconds after one was seen → per ``NAV_DLL_ACT`` (default
@@ -84,6 +86,7 @@ LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link count
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
+YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 
 
@@ -181,7 +184,8 @@ class Vehicle:
         self.statustexts: list[str] = []  # everything said, for logs and tests
         self.sdk_log: list[str] = []  # every SDK string asked for, in order
         self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
-        self._yaw_deg = 0.0
+        self._yaw_deg = 0.0  # tracked heading: commanded turns, corrected for drift
+        self._turned_s = -math.inf
         self._state: TelloState | None = None
         self._progress: _Progress | None = None
         self._queue: list[tuple[Any, ...]] = []
@@ -277,7 +281,15 @@ class Vehicle:
         self._state = state
         self._sdk_mode = True
         yaw = state.yaw_deg
-        if yaw is not None:
+        turning = any(p.leg is not None and p.leg.yaw_delta_deg for p in self._pending.values())
+        # Drift correction only from a sample taken after the last turn had settled: the
+        # tracked heading (what the commanded turns add up to) is what legs are rotated by.
+        settled = not turning and state.received_at_s > self._turned_s + 0.5
+        if (
+            yaw is not None
+            and settled
+            and abs((yaw - self._yaw_deg + 180.0) % 360.0 - 180.0) > YAW_ADOPT_DEG
+        ):
             self._yaw_deg = yaw
         prog = self._progress
         vel = state.velocity
@@ -340,7 +352,9 @@ class Vehicle:
                 self._pos[0] += de
                 self._pos[1] += dn
                 self._pos[2] += du
-                self._yaw_deg = (self._yaw_deg + p.leg.yaw_delta_deg + 180) % 360 - 180
+                if p.leg.yaw_delta_deg:
+                    self._yaw_deg = (self._yaw_deg + p.leg.yaw_delta_deg + 180) % 360 - 180
+                    self._turned_s = sim_s
             else:
                 self._tello_error(p.text, reply)
                 self._abort()
@@ -528,6 +542,9 @@ class Vehicle:
                 vel = (v[0] / 10, v[1] / 10, v[2] / 10)
             pitch = float(st.get("pitch") or 0)  # type: ignore[arg-type]
             roll = float(st.get("roll") or 0)  # type: ignore[arg-type]
+        yaw = self._yaw_deg
+        if st is not None and st.yaw_deg is not None:
+            yaw = st.yaw_deg  # what the drone says it is doing right now
         bat = self.battery_pct
         reserve = self.table["BAT_RESERVE_PCT"]
         healthy = SENSORS
@@ -560,7 +577,7 @@ class Vehicle:
         return Snapshot(
             sysid=self.sysid, boot_s=self.boot_s, armed=self.armed, custom_mode=int(self.mode),
             system_status=status, landed_state=LANDED_STATE[self.phase],
-            east_m=e, north_m=n, up_m=u, vel_enu_mps=vel, yaw_deg=self._yaw_deg,
+            east_m=e, north_m=n, up_m=u, vel_enu_mps=vel, yaw_deg=yaw,
             pitch_deg=pitch, roll_deg=roll, battery_pct=bat, reserve_pct=reserve,
             healthy=healthy, home_lat_deg=self.home.lat_deg, home_lon_deg=self.home.lon_deg,
             home_alt_m=self.home.alt_m, lat_deg=lat, lon_deg=lon,

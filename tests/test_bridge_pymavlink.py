@@ -157,8 +157,9 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     items = [
         raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.5),
         raw_item(1, m.MAV_CMD_DO_SET_RELAY, frame=2, p1=0, p2=1),
-        raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, *geo(2.0, 3.0), alt=1.5, p1=40.0),
-        raw_item(3, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
+        raw_item(2, m.MAV_CMD_NAV_WAYPOINT, *geo(1.0, 0.0), alt=1.5, p4=90.0),  # face east
+        raw_item(3, m.MAV_CMD_NAV_LOITER_TIME, *geo(2.0, 3.0), alt=1.5, p1=40.0),
+        raw_item(4, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
     ]
     assert gcs.upload(1, items).type == m.MAV_MISSION_ACCEPTED
     assert gcs.command(1, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
@@ -168,9 +169,10 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 4 << 24), 1)
     gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 2, 1, timeout_s=10)
     reached = []
-    while len(reached) < 4:
+    while len(reached) < 5:
         reached.append(gcs.wait("MISSION_ITEM_REACHED", sysid=1, timeout_s=20).seq)
-    assert reached == [0, 1, 2, 3]
+    assert reached == [0, 1, 2, 3, 4]
+    assert "cw 90" in [c.text for c in drone.record.motions()]  # legs after it: body frame
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
     gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 1, 1)
     # Ground truth from the SITL: on station at 1.5 m for the loiter time, lamp on, home.
