@@ -14,10 +14,12 @@ station demultiplexes by source address as it would with hardware.
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import heapq
 import itertools
 import logging
+import math
 import selectors
 import socket
 import threading
@@ -29,9 +31,10 @@ from sim.faults import FaultLink
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
 from sim.tello import Send, SendKind, SimTello
 
-__all__ = ["SimDrone", "SimServer"]
+__all__ = ["LAG_BUCKETS_MS", "SimDrone", "SimServer"]
 
 _LOG = logging.getLogger("skylamp.sim")
+LAG_BUCKETS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, math.inf)
 _MAX_DATAGRAM = 2048
 
 
@@ -75,6 +78,9 @@ class SimServer:
         self._cond = threading.Condition()
         self._error: BaseException | None = None
         self._closed = False
+        # How late (wall ms) each timer was served: lag_counts[i] counts lags up to
+        # LAG_BUCKETS_MS[i]; the bench reads it to tell the loop's own lag from the client's.
+        self.lag_counts = [0] * len(LAG_BUCKETS_MS)
 
     # ------------------------------------------------------------------ lifecycle
     def add(
@@ -190,6 +196,8 @@ class SimServer:
             if send is None:
                 if drone._tick_due != due:
                     continue  # superseded by a later reschedule
+                lag_ms = (now - due) / self.clock.speed * 1000.0
+                self.lag_counts[bisect.bisect_left(LAG_BUCKETS_MS, lag_ms)] += 1
                 drone._tick_due = None
                 self._emit(drone, drone.model.tick(now), now)
                 self._reschedule(drone)

@@ -180,6 +180,11 @@ class Swarm:
         self.stop()
 
     @property
+    def server(self) -> SimServer:
+        """The I/O loop (its ``lag_counts`` say how late timers were served)."""
+        return self._server
+
+    @property
     def error(self) -> BaseException | None:
         """The exception that killed the I/O thread, if one did."""
         return self._server.error
