@@ -48,6 +48,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import json
 import math
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -279,6 +280,17 @@ class Dispatcher:
             d.left_at_s = now_s
             self._note("left_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
                        battery_pct=v.battery_pct)  # fmt: skip
+            if (
+                not d.home_ordered
+                and not self.stopping
+                and now_s < d.off_at_s - self.config.handover_s - 1.0
+            ):
+                # Off station long before its time and not sent home (a Tello that landed
+                # itself, a failsafe): the station is dark, so replace it now.
+                self._note("left_early", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                           off_s=round(d.off_at_s, 1))  # fmt: skip
+                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
+                d.off_at_s = now_s
         if d.was_airborne and not in_air and v.landed_state == "on_ground":
             d.state = DutyState.DONE
             d.landed_at_s = now_s
@@ -359,7 +371,10 @@ class Dispatcher:
     ) -> None:
         if self.stopping:
             return
-        want = leave_s - self.config.handover_s - st.reach_s
+        # On station handover_s before the incumbent leaves, with a cushion for a forecast
+        # that is still settling (the drain ratio is measured as the drone hovers).
+        cushion = max(5.0, 0.1 * max(0.0, leave_s - now_s))
+        want = leave_s - self.config.handover_s - st.reach_s - cushion
         nxt = self._next_duty(d)
         if nxt is not None and nxt.state is DutyState.PENDING:
             if want < nxt.launch_at_s:
@@ -589,6 +604,7 @@ class Orchestrator:
         self._tick_s = tick_s
         self._sample_s = sample_s
         self._land_timeout_s = land_timeout_s
+        self._overrun_grace_s = 60.0
         self._margin_pct = margin_pct
         self._stop = threading.Event()
         self._on_tick = on_tick
@@ -699,6 +715,11 @@ class Orchestrator:
                     self._on_tick(self)
                 if disp.finished:
                     break
+                if not disp.stopping and now > self._overrun_s(disp):
+                    # Something never came back (a drone the bridge still thinks is flying):
+                    # end the run the safe way rather than wait for ever.
+                    self.note("overrun", airborne=[d.id for d in disp.airborne_duties()])
+                    self._carry_out(disp.stop(now))
                 if disp.stopping and now > self._stop_deadline:
                     self.note("land_timeout", airborne=[d.id for d in disp.airborne_duties()])
                     break
@@ -723,6 +744,11 @@ class Orchestrator:
             samples=samples,
             first_takeoff_wall_s=self.first_takeoff_wall_s,
         )
+
+    def _overrun_s(self, disp: Dispatcher) -> float:
+        last_off = max((d.off_at_s for d in disp.duties), default=0.0)
+        home = max((s.home_s for s in disp.stations.values()), default=0.0)
+        return last_off + home + self._overrun_grace_s
 
     @property
     def _stop_deadline(self) -> float:
@@ -911,12 +937,17 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         finally:
             events.close()
         verdict = None
+        sitl: dict[str, Any] | None = None
         if stack is not None:
             verdict = _judge_embedded(plan, stack, result, options)
+            sitl = _sitl_stats(stack)
+            _write_sitl_evidence(run_dir.path / "sitl", stack)
     latency = None
     if result.first_takeoff_wall_s is not None:
         latency = result.first_takeoff_wall_s - t_read
     summary = _summary(plan, result, verdict, latency)
+    if sitl is not None:
+        summary["sitl"] = sitl
     run_dir.write_json("summary.json", summary)
     if verdict is not None:
         run_dir.write_json("verdict.json", verdict.as_dict())
@@ -971,6 +1002,37 @@ def _judge_embedded(plan: Any, stack: Any, result: RunResult, options: RunOption
         )
         verdict = dataclasses.replace(verdict, checks=checks)
     return verdict
+
+
+def _write_sitl_evidence(folder: Any, stack: Any) -> None:
+    """The SITL's own record and trace per drone, so a verdict can be re-checked later."""
+    folder.mkdir(exist_ok=True)
+    for d in stack.evidence():
+        with open(folder / f"{d.name}_trace.csv", "w", encoding="utf-8") as f:
+            f.write("time_s,x_m,y_m,height_m,yaw_deg,battery_pct,flying,lamp_on\n")
+            for t in d.trace:
+                row = (f"{t.time_s:.2f}", f"{t.x_m:.3f}", f"{t.y_m:.3f}", f"{t.height_m:.3f}",
+                       f"{t.yaw_deg:.1f}", f"{t.battery_pct:.2f}", str(int(t.flying)),
+                       str(int(t.lamp_on)))  # fmt: skip
+                f.write(",".join(row) + "\n")
+        with open(folder / f"{d.name}_record.jsonl", "w", encoding="utf-8") as f:
+            for c in d.record:
+                f.write(json.dumps({"time_s": round(c.time_s, 3), "text": c.text,
+                                    "delivered": c.delivered, "executed": c.executed,
+                                    "reply": c.reply}) + "\n")  # fmt: skip
+
+
+def _sitl_stats(stack: Any) -> dict[str, Any]:
+    """What the SITL saw per drone: datagrams received, lost by faults, motions run."""
+    out: dict[str, Any] = {}
+    for d in stack.evidence():
+        out[d.name] = {
+            "commands": len(d.record),
+            "commands_dropped": sum(1 for c in d.record if not c.delivered),
+            "replies_dropped": sum(1 for r in d.replies if r.dropped),
+            "motions": sum(1 for c in d.record if c.executed),
+        }
+    return out
 
 
 def _summary(plan: Any, result: RunResult, verdict: Any, latency: float | None) -> dict[str, Any]:
@@ -1068,12 +1130,16 @@ _EVENT_TEXT = {
     "relief_early": "relief {duty} launches early at {launch_s} s (planned {planned_launch_s} s)",
     "duty_added": "new duty {duty} for {station}: {reason}",
     "vehicle_lost": "vehicle {vehicle} LOST ({duty})",
+    "left_early": "{duty}: vehicle {vehicle} left {station} early: replacing it",
+    "overrun": "run overran: landing everyone",
     "send_home": "vehicle {vehicle} ordered home: {why}",
     "no_free_vehicle": "{duty}: no free vehicle",
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
 }
 _EVENT_LEVEL = {
     "vehicle_lost": "error",
+    "left_early": "error",
+    "overrun": "error",
     "upload_failed": "error",
     "early_leave_forecast": "warn",
     "relief_early": "warn",

@@ -58,10 +58,12 @@ def _process(
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     lines: queue.Queue[str | None] = queue.Queue()
+    every: list[str] = []  # all lines, for the caller to read after the process ends
 
     def pump() -> None:
         assert proc.stdout is not None
         for line in proc.stdout:
+            every.append(line.rstrip("\n"))
             lines.put(line.rstrip("\n"))
         lines.put(None)
 
@@ -75,9 +77,9 @@ def _process(
                 f"{args[0]} exited: {proc.stderr.read() if proc.stderr else ''}"
             )
             seen.append(line)
-            if line.strip() == ready:
+            if line.strip() == ready or (ready.startswith("~") and ready[1:] in line):
                 break
-        yield proc, seen
+        yield proc, every
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -215,3 +217,30 @@ def test_refused_mission_stops_the_run_on_the_ground(tmp_path: Path) -> None:
         raise AssertionError("a mission beyond the geofence flew")
     events = "".join(p.read_text() for p in tmp_path.glob("*/events.jsonl"))
     assert '"event": "started"' not in events
+
+
+def test_dash_watches_vehicles_flown_by_another_station(tmp_path: Path) -> None:
+    """`skylamp dash` on the bridge's link sees both vehicles and the one another station
+    (here: this test's own GcsLink) takes off."""
+    from gcs.embedded import EmbeddedStack
+    from gcs.mavlink_gcs import GcsLink, RawItem, arm_command, mission_start_command
+
+    with (
+        EmbeddedStack(2, speed=20.0, first_ip="127.0.6.31") as stack,
+        GcsLink(stack.gcs_url, stack.clock) as link,
+    ):
+        assert link.wait_vehicles(2, 30.0) == [1, 2]
+        with _process(["dash", "--mavlink", stack.gcs_url, "--speed", "20", "--plain",
+                       "--duration", "8"], ready="~drone 2") as (dash, lines):  # fmt: skip
+            takeoff = RawItem(command=22, frame=3, z=1.0)
+            hover = RawItem(command=19, frame=3, param1=40.0, z=1.0)
+            land = RawItem(command=21, frame=3)
+            assert link.upload_mission(1, [takeoff, hover, land]).result(30).ok
+            assert link.command(1, arm_command()).result(30).ok
+            assert link.command(1, mission_start_command()).result(30).ok
+            dash.wait(timeout=60)
+    assert dash.returncode == 0
+    out = "\n".join(lines)
+    assert any("drone 2" in line for line in lines)
+    phases = [line for line in lines if "drone 1" in line]
+    assert any("taking off" in p or "en route" in p or "hovering" in p for p in phases), out

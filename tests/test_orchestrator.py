@@ -179,3 +179,21 @@ def test_ctrl_c_mid_flight_lands_every_drone_at_base(tmp_path) -> None:  # type:
     assert not checks["users lit"].ok  # it was stopped: the users were not lit to the end
     events = (report.run_dir.path / "events.jsonl").read_text()
     assert '"event": "stop_requested"' in events and '"event": "send_home"' in events
+
+
+def test_a_drone_off_station_long_before_its_time_is_replaced(plan) -> None:  # type: ignore[no-untyped-def]
+    # A Tello that landed itself on station (the bridge still reports it in the air).
+    disp = _dispatcher(plan)
+    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
+    (launch,) = disp.tick(0.0, tel, 0.0)
+    v = tel[launch.vehicle]
+    _fly_to_station(disp, plan, v, 20.0)
+    for s in tel:
+        tel[s].last_heartbeat_s = 20.0
+    disp.tick(20.0, tel, 20.0)
+    v.up_m = 0.0
+    for s in tel:
+        tel[s].last_heartbeat_s = 21.0
+    acts = disp.tick(21.0, tel, 21.0)
+    (replacement,) = [a for a in acts if isinstance(a, Launch)]
+    assert replacement.vehicle != launch.vehicle and "left early" in replacement.duty.reason

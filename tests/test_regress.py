@@ -32,6 +32,10 @@ def test_the_shipped_suite_passes_and_writes_junit(tmp_path: Path) -> None:
     flown = tmp_path / "runs" / "loss-10pct"
     verdicts = list(flown.glob("*/verdict.json"))
     assert verdicts and json.loads(verdicts[0].read_text())["passed"]
+    # ... and the 10 % loss really lost datagrams both ways on the way.
+    sitl = json.loads(next(flown.glob("*/summary.json")).read_text())["sitl"]
+    assert sum(d["commands_dropped"] for d in sitl.values()) > 0
+    assert sum(d["replies_dropped"] for d in sitl.values()) > 0
     assert "scenarios passed" in result.stdout
 
 

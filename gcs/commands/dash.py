@@ -1,17 +1,46 @@
-"""`skylamp dash` (placeholder until its issue lands)."""
+"""`skylamp dash [--mavlink URL]`: the live dashboard of every vehicle seen on a MAVLink link."""
 
 from __future__ import annotations
 
 import argparse
 
-from planner.errors import SkylampError
-
-HELP = "(not implemented yet)"
+HELP = "live dashboard of every MAVLink vehicle on a link (watches a run started elsewhere)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--mavlink",
+        default="udpin:127.0.0.1:14550",
+        metavar="URL",
+        help="pymavlink URL to listen on or connect to (default udpin:127.0.0.1:14550, where a "
+        "bridge sends by default)",
+    )
+    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+                        help="the vehicles' clock speed (a SITL run with --speed X)")  # fmt: skip
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S wall seconds (default: until Ctrl-C)")  # fmt: skip
+    parser.add_argument("--plain", action="store_true", help="plain log lines, no live view")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise SkylampError("'skylamp dash' is not implemented yet")
+    import threading
+
+    from gcs.commands.run import stop_on_signals
+    from gcs.dashboard import Dashboard
+    from gcs.mavlink_gcs import GcsLink, telemetry_events
+    from sim.clock import ScaledClock
+
+    clock = ScaledClock(args.speed)
+    with GcsLink(args.mavlink, clock) as link, stop_on_signals() as stop:
+        events = telemetry_events(link)
+        source = events.frame_source(f"skylamp dash {args.mavlink}")
+        with Dashboard(source, plain=True if args.plain else None):
+            timer = None
+            if args.duration is not None:
+                timer = threading.Timer(args.duration, stop.set)
+                timer.daemon = True
+                timer.start()
+            stop.wait()
+            if timer is not None:
+                timer.cancel()
+    return 0
