@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -181,8 +182,8 @@ class Vehicle:
         self.takeoff_alt_m: float | None = None
         self.command_errors: list[str] = []  # handler exceptions (answered FAILED)
         self.command_memory: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # commands.py
-        self.statustexts: list[str] = []  # everything said, for logs and tests
-        self.sdk_log: list[str] = []  # every SDK string asked for, in order
+        self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
+        self.sdk_log: deque[str] = deque(maxlen=2000)  # the latest SDK strings asked for
         self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
         self._yaw_deg = 0.0  # tracked heading: commanded turns, corrected for drift
         self._turned_s = -math.inf
@@ -374,8 +375,9 @@ class Vehicle:
             self._sync_limits()
             before = self.mission.version
             outs = self.mission.handle(msg, link_s)
-            if self.mission.version != before:
+            if self.mission.version != before:  # a new mission: its own speed, from the start
                 self.mission_started = self.mission_complete = False
+                self.speed_override_mps = None
             if kind == "MISSION_SET_CURRENT" and self.mode is Mode.MISSION:
                 self._restart_mission()
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
