@@ -3,8 +3,8 @@
 One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per module. Vehicle 1
 flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
 (simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
-failsafes, vehicle 5 flies a planner-made mission. Tests use disjoint vehicles so their order does
-not matter.
+failsafes, vehicle 5 flies a planner-made mission, vehicle 6's second motion fails. Tests use
+disjoint vehicles so their order does not matter.
 """
 
 from __future__ import annotations
@@ -41,9 +41,10 @@ def rig():
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=5, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
+            SwarmConfig(n=6, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
-                                FaultPlan(battery_pct=50.0), None)),
+                                FaultPlan(battery_pct=50.0), None,
+                                FaultPlan(imu_error_on_motion=2))),
             clock=clock,
         ) as swarm,
     ):  # fmt: skip
@@ -53,7 +54,7 @@ def rig():
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in (1, 2, 3, 4, 5):
+            for sysid in (1, 2, 3, 4, 5, 6):
                 gcs.wait("HEARTBEAT", sysid=sysid)
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             yield gcs, swarm, bridge
@@ -384,3 +385,20 @@ def test_planner_mission_flies_to_the_end(rig) -> None:
     pose = drone.model.pose
     assert not drone.model.flying and not drone.model.lamp_on
     assert math.hypot(pose.x_m, pose.y_m) < 0.3
+
+
+def test_a_tello_error_reply_is_a_statustext_and_the_mission_holds(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[5]
+    items = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+             raw_item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(2.0, 0.0), alt=0.8),
+             raw_item(2, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)]  # fmt: skip
+    assert gcs.upload(6, items).type == m.MAV_MISSION_ACCEPTED
+    assert gcs.command(6, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert gcs.command(6, m.MAV_CMD_DO_SET_MODE, 1, 4, 4).result == 0
+    assert gcs.said(6, "Tello: error No valid imu")  # the SITL's reply to the 2nd motion
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 3 << 24), 6)  # Hold
+    assert drone.model.flying and len(drone.record.motions()) == 1  # the move never ran
+    assert gcs.command(6, m.MAV_CMD_NAV_LAND).result == 0
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 6)
+    assert not drone.model.flying
