@@ -849,6 +849,7 @@ class RunReport:
     verdict: Any  # gcs.verdict.Verdict for embedded runs, None otherwise
     summary: dict[str, Any]
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
+    timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
 
 
 def landing_floor_pct(plan: Any) -> float:
@@ -891,6 +892,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     else:
         scenario = load_scenario(scenario_path)
     plan = build_plan(scenario, solver=options.solver, seed=options.seed)
+    t_planned = time.perf_counter()
     check_servable(plan)
     run_dir = RunDir.create(Path(options.runs_dir), scenario.name)
     write_outputs(plan, run_dir.path, figures=False)
@@ -932,7 +934,9 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                 )  # fmt: skip
                 if options.stop_event is not None:
                     _forward_stop(options.stop_event, orch)
+                t_link = time.perf_counter()
                 vehicles = orch.connect()
+                t_connected = time.perf_counter()
                 result = orch.run_connected(vehicles)
         finally:
             events.close()
@@ -953,7 +957,11 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         run_dir.write_json("verdict.json", verdict.as_dict())
     if options.figures:
         _figures(plan, run_dir, result)
-    return RunReport(run_dir, plan, result, verdict, summary, latency)
+    timings = {"plan_s": t_planned - t_read, "start_vehicles_s": t_link - t_planned,
+               "connect_s": t_connected - t_link}  # fmt: skip
+    if result.first_takeoff_wall_s is not None:
+        timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
+    return RunReport(run_dir, plan, result, verdict, summary, latency, timings)
 
 
 def _forward_stop(event: threading.Event, orch: Orchestrator) -> None:
