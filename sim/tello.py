@@ -3,8 +3,9 @@
 Sans-I/O. :class:`SimTello` is fed ``(datagram text, now_s, peer)`` and ticked with ``now_s``;
 each call returns the datagrams to send (:class:`Send`: a reply to a peer, or a state packet to
 the state address). It never reads a clock, sleeps or touches a socket; :mod:`sim.server` does.
-:meth:`SimTello.next_event_s` says when it next needs a tick (a move ending, the next state
-packet, the watchdog), so an I/O loop can sleep exactly that long.
+:meth:`SimTello.next_event_s` says when it next needs a tick (a move ending, the next 10 Hz
+state packet), so an I/O loop can sleep exactly that long; the watchdog, the battery limits and
+a pending reboot fall between ticks and are integrated at their exact instants regardless.
 
 Theory of operation
 -------------------
@@ -55,8 +56,9 @@ use their own speed; ``curve`` is timed by its arc length but flown as a straigh
 rotation at 90 °/s then the settle; ``flip`` 1.5 s in place. Auto-land 15 s after the later of
 the last datagram received and the end of the last motion, only while flying. Every datagram
 counts, reads included (SDK 3.0 exempts only the TT open-source controller's own internal
-``battery?`` polling, which never reaches the Wi-Fi side). The drone lands
-itself when the battery reaches ``critical_pct`` (10 %) and refuses ``takeoff`` below it.
+``battery?`` polling, which never reaches the Wi-Fi side). The drone lands itself when the
+battery reaches ``critical_pct`` (``planner.tello.AUTO_LAND_BATTERY_PCT``, 10 %) and refuses
+``takeoff`` below it.
 
 Energy: :class:`planner.energy.EnergyModel` ``flight_power_w(horizontal speed, climb, lamp)``
 times the drone's ``power_factor``, drawn from ``capacity_j``; on the ground, powered, it draws
@@ -65,7 +67,7 @@ battery differs from the planner's forecast.
 
 State-string conventions (what the transport may rely on)
 ----------------------------------------------------------
-``yaw``: degrees clockwise from north (= the power-on heading), -179..180, rounded.
+``yaw``: degrees clockwise from north (= the power-on heading), -180..180, rounded.
 ``pitch``/``roll``: 0. ``vgx``/``vgy``/``vgz``: velocity in **dm/s** (rounded) in the
 **world frame**: vgx east, vgy north, vgz up (the real drone documents neither unit nor frame).
 ``h``: height above the base in cm. ``tof``: distance to the ground in cm, 10 on the ground
