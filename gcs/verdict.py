@@ -6,8 +6,8 @@ it received and executed. From it, and from the scenario alone (the plan is not 
 
 * **lit**: a user is lit at an instant when some drone is flying with its lamp on (when the
   mission uses the lamp), at a height inside the user's level range, and the user lies inside
-  that drone's lit disc ``r = h·tan α`` (plus a small position tolerance for the SITL's
-  rounding). Each user must be lit for its full ``duration_s`` from the first moment it is lit,
+  that drone's lit disc ``r = h·tan α``, both within 0.1 m (how well a Tello holds a hover,
+  the missions' acceptance radius). Each user must be lit for its full ``duration_s`` from the first moment it is lit,
   with no dark gap longer than ``gap_tolerance_s``.
 * **reserve**: no drone's battery fell below the reserve while it flew.
 * **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
@@ -187,8 +187,8 @@ def lit_intervals(
     tan_alpha: float,
     require_lamp: bool,
     offset_xy_m: tuple[float, float] = (0.0, 0.0),
-    position_tolerance_m: float = 0.05,
-    height_tolerance_m: float = 0.05,
+    position_tolerance_m: float = 0.1,
+    height_tolerance_m: float = 0.1,
     period_s: float = 0.1,
 ) -> list[Interval]:
     """When this drone (trace) lit ``user``: flying, lamp on if required, height in the
