@@ -4,7 +4,7 @@ A suite is a folder of scenario JSON files (DESIGN §4). Each may carry an ``exp
 removed before the scenario is validated, that says how to run it and what must hold::
 
     "expect": {
-      "speed": 40,                 simulated seconds per wall second (default 40)
+      "speed": 25,                 simulated seconds per wall second (default 25)
       "drones": 4,                 SITL drones (default: one per planned sortie)
       "seed": 1,                   SITL seed (per-drone battery/power spread, fault draws)
       "battery_pct": [100, 35],    per-drone starting battery (default: the fleet's)
@@ -70,7 +70,7 @@ class Case:
 
     @property
     def speed(self) -> float:
-        return float(self.expect.get("speed", 40.0))
+        return float(self.expect.get("speed", 25.0))
 
     def faults(self, n: int) -> tuple[FaultPlan | None, ...] | None:
         spec = self.expect.get("faults")

@@ -342,3 +342,42 @@ def test_gcs_link_discovers_uploads_and_commands_over_udp(tmp_path) -> None:
         kinds.add(m.get_type())
     log.close()
     assert {"HEARTBEAT", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK"} <= kinds
+
+
+def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
+    from gcs.mavlink_gcs import wire_position
+    from planner.mission import mission_items
+    from planner.plan import build_plan
+    from planner.scenario import parse_scenario
+
+    scene = {"users": [{"id": "u", "x": 3.0, "y": 4.0, "level": 1, "duration_s": 30}]}
+    plan = build_plan(parse_scenario(scene))
+    items = mission_items(plan, plan.uavs[0], 0)
+    up = MissionUpload(1, items)
+    up.start(0.0)
+    v = _Wire(1)
+    sent = [up.on_message(_req(v, seq), 0.1)[0] for seq in range(len(items))]
+    for item, msg in zip(items, sent, strict=True):
+        assert msg.command == item.command and msg.frame == item.frame
+        if item.frame == 3:  # global relative: degrees × 1e7, as QGC and MAVProxy send them
+            assert msg.x == round(item.x_lat * 1e7) and msg.y == round(item.y_lon * 1e7)
+            assert abs(msg.z - item.z_alt) < 1e-6
+        assert wire_position(item)[1] == msg.x
+    loiter = next(m for m in sent if m.command == mavlink.MAV_CMD_NAV_LOITER_TIME)
+    assert loiter.param1 == 30.0
+
+
+def test_param_set_waits_for_the_echo_and_retries() -> None:
+    from gcs.mavlink_gcs import ParamSetTransaction
+
+    v = _Wire(2)
+    tx = ParamSetTransaction(2, "BAT_RESERVE_PCT", 20, param_type=6, timeout_s=1.0)
+    (msg,) = tx.start(0.0)
+    assert msg.get_type() == "PARAM_SET" and msg.param_id == "BAT_RESERVE_PCT"
+    (again,) = tx.poll(1.0)
+    assert again.get_type() == "PARAM_SET" and tx.attempts == 2
+    other = v(mavlink.MAVLink_param_value_message(b"MIS_TAKEOFF_ALT", 1.2, 9, 12, 1))
+    tx.on_message(other, 1.1)
+    assert not tx.finished
+    tx.on_message(v(mavlink.MAVLink_param_value_message(b"BAT_RESERVE_PCT", 20.0, 6, 12, 4)), 1.2)
+    assert tx.finished and tx.result == 20.0
