@@ -79,6 +79,11 @@ __all__ = [
 ]
 
 
+# The lighting hover's index in a ``planner.mission`` sortie (takeoff, speed, waypoint, lamp
+# on, LOITER_TIME, lamp off, RTL, land).
+LOITER_SEQ = 4
+
+
 class RunError(SkylampError):
     """A run that cannot start (too few vehicles, a link that does not answer, a bad plan)."""
 
@@ -170,6 +175,7 @@ class DispatchConfig:
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
     replan_s: float = 3.0  # a forecast must move the off time by more than this to act
+    home_grace_s: float = 3.0  # a hover ending this soon is not cut short by an RTL
     base_xy_m: tuple[float, float] = (0.0, 0.0)
 
 
@@ -363,8 +369,26 @@ class Dispatcher:
         if now_s >= must_leave and not d.home_ordered:
             d.home_ordered = True
             d.off_at_s = min(d.off_at_s, now_s)
-            out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
+            if self._mission_heading_home(d, v, now_s):
+                # Its own mission is already bringing it home: a second RTL on top of the
+                # mission's return would only make the vehicle re-plan a leg in flight.
+                self._note("home_by_mission", duty=d.id, vehicle=d.vehicle,
+                           battery_pct=v.battery_pct)  # fmt: skip
+            else:
+                out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
         return out
+
+    def _mission_heading_home(self, d: Duty, v: VehicleTelemetry, now_s: float) -> bool:
+        """The vehicle is past its lighting hover, or its hover ends in a moment anyway."""
+        if v.mode in ("rtl", "land"):
+            return True
+        if v.mission_seq is not None and v.mission_seq > LOITER_SEQ:
+            return True
+        st = self.stations[d.station_id]
+        if d.launched_at_s is None:
+            return False
+        loiter_end = d.launched_at_s + st.reach_s + d.light_s
+        return now_s >= loiter_end - self.config.home_grace_s
 
     def _bring_relief(
         self, st: StationGeom, d: Duty, leave_s: float, old_off_s: float, now_s: float
@@ -1141,6 +1165,7 @@ _EVENT_TEXT = {
     "left_early": "{duty}: vehicle {vehicle} left {station} early: replacing it",
     "overrun": "run overran: landing everyone",
     "send_home": "vehicle {vehicle} ordered home: {why}",
+    "home_by_mission": "{duty}: vehicle {vehicle} on its way home by its mission",
     "no_free_vehicle": "{duty}: no free vehicle",
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
 }

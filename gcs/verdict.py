@@ -7,8 +7,8 @@ it received and executed. From it, and from the scenario alone (the plan is not 
 * **lit**: a user is lit at an instant when some drone is flying with its lamp on (when the
   mission uses the lamp), at a height inside the user's level range, and the user lies inside
   that drone's lit disc ``r = h·tan α``, both within 0.1 m (how well a Tello holds a hover,
-  the missions' acceptance radius). Each user must be lit for its full ``duration_s`` from the first moment it is lit,
-  with no dark gap longer than ``gap_tolerance_s``.
+  the missions' acceptance radius). Each user must be lit for its full ``duration_s`` from
+  the first moment it is lit, with no dark gap longer than ``gap_tolerance_s``.
 * **reserve**: no drone's battery fell below the reserve while it flew.
 * **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
   its takeoff point.
