@@ -204,6 +204,10 @@ class Dispatcher:
         self._waiting_noted: set[str] = set()
         self._extra = 0
         self.stopping = False
+        # When each station must stay lit until: the plan's, moved later if its first drone
+        # arrives late (the users' durations count from the moment they are lit).
+        self.window_end = {s.id: s.light_until_s for s in stations}
+        self._lit_once: set[str] = set()
 
     # -- public
 
@@ -279,6 +283,9 @@ class Dispatcher:
         if d.state is DutyState.OUTBOUND and self._on_station(st, v):
             d.state = DutyState.ON_STATION
             d.on_station_at_s = now_s
+            if st.id not in self._lit_once:
+                self._lit_once.add(st.id)
+                self._shift_window(st, now_s - st.light_from_s)
             self._note("on_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
                        battery_pct=v.battery_pct)  # fmt: skip
         if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
@@ -306,6 +313,18 @@ class Dispatcher:
         if d.state in _AIRBORNE_LIGHTING and d.was_airborne:
             return self._forecast(d, st, now_s, v)
         return []
+
+    def _shift_window(self, st: StationGeom, late_s: float) -> None:
+        """The station's first drone arrived ``late_s`` after the plan: light it that much
+        longer, by the last of its duties."""
+        if late_s <= 0.5:
+            return
+        self.window_end[st.id] += late_s
+        mine = [d for d in self.duties if d.station_id == st.id and d.state not in _FINAL]
+        last = max(mine, key=lambda d: d.off_at_s, default=None)
+        if last is not None and (last.state is DutyState.PENDING or len(mine) == 1):
+            last.off_at_s += late_s
+        self._note("window_shift", station=st.id, late_s=round(late_s, 1))
 
     def _on_station(self, st: StationGeom, v: VehicleTelemetry, slack: float = 1.0) -> bool:
         if v.east_m is None or v.north_m is None or v.up_m is None:
@@ -407,8 +426,9 @@ class Dispatcher:
                            launch_s=round(max(want, now_s), 1))  # fmt: skip
                 nxt.launch_at_s = max(want, now_s)
             return
-        if nxt is None and leave_s < st.light_until_s - 1.0:
-            self._add_duty(st, max(want, now_s), max(old_off_s, st.light_until_s),
+        until = self.window_end[st.id]
+        if nxt is None and leave_s < until - 1.0:
+            self._add_duty(st, max(want, now_s), max(old_off_s, until),
                            f"extra relief for {d.id}")  # fmt: skip
 
     def _next_duty(self, d: Duty) -> Duty | None:
@@ -969,6 +989,12 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         if stack is not None:
             verdict = _judge_embedded(plan, stack, result, options)
             sitl = _sitl_stats(stack)
+            # The in-process bridge counts exceptions it survived: a run that went wrong
+            # because of one says so.
+            errors = int(getattr(stack.bridge, "_errors", 0) or 0)
+            if errors:
+                sitl["bridge_errors"] = errors
+                sitl["bridge_last_error"] = str(getattr(stack.bridge, "_last_error", ""))
             _write_sitl_evidence(run_dir.path / "sitl", stack)
     latency = None
     if result.first_takeoff_wall_s is not None:
