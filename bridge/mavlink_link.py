@@ -17,6 +17,7 @@ raise.
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 
 from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
@@ -62,6 +63,14 @@ class Link:
         except (OSError, ValueError) as exc:
             raise LinkError(f"--mavlink {url}: {exc}") from None
         self.conn = conn
+        self.dropped = 0  # frames a full serial port could not take
+        self._serial: int | None = None
+        if not url.startswith(_SOCKET_PREFIXES):
+            # A radio slower than the telemetry must drop frames, not block the one loop that
+            # also sends the heartbeats: non-blocking writes straight to the descriptor
+            # (pyserial's own write_timeout=0 spins forever on EAGAIN).
+            self._serial = conn.port.fileno()
+            os.set_blocking(self._serial, False)
         # Our own MAVLink 2 parser, whatever dialect mavutil was first imported with.
         self.parser = mavlink.MAVLink(conn, srcSystem=sysids[0], srcComponent=1)
         self.parser.robust_parsing = True
@@ -124,6 +133,13 @@ class Link:
         CLIENT_TIMEOUT_S; pymavlink's own loop stops at the first failing peer (a closed port
         on loopback makes the *next* ``sendto`` fail), so each peer gets its own try here."""
         conn = self.conn
+        if self._serial is not None:
+            try:
+                if os.write(self._serial, buf) < len(buf):
+                    self.dropped += 1  # the tail is lost; the receiver resyncs on the next frame
+            except OSError:  # EAGAIN: the port's buffer is full
+                self.dropped += 1
+            return
         if not getattr(conn, "udp_server", False):
             conn.write(buf)
             return

@@ -93,6 +93,24 @@ def test_serial_link_over_a_pty_sees_vehicles_and_takes_a_mission(sitl) -> None:
         os.close(slave)
 
 
+def test_a_full_serial_port_drops_frames_and_never_blocks_the_loop(sitl) -> None:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    try:
+        with Gcs() as gcs, bridge_for(sitl, [f"{os.ttyname(slave)},57600", gcs.url_for_bridge]
+                                      ) as bridge:  # fmt: skip
+            # Nobody reads the pty: its buffer fills within a second or two.
+            assert bridge.wait_for(lambda b: b.links[0].dropped > 0, 20)
+            gcs.drain()
+            for _ in range(3):
+                gcs.wait("HEARTBEAT", sysid=1, timeout_s=5)  # the UDP link is still served
+            ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
+            assert ack.result == m.MAV_RESULT_ACCEPTED
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def test_tcp_link(sitl) -> None:
     with bridge_for(sitl, ["tcpin:127.0.0.1:0"]) as bridge:
         host, port = bridge.links[0].address
