@@ -986,7 +986,9 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             events.close()
         verdict = None
         sitl: dict[str, Any] | None = None
+        sitl_tracks: dict[str, list[Any]] | None = None
         if stack is not None:
+            sitl_tracks = _sitl_tracks(stack, plan.scenario.base, result.t0_s)
             verdict = _judge_embedded(plan, stack, result, options)
             sitl = _sitl_stats(stack)
             # The in-process bridge counts exceptions it survived: a run that went wrong
@@ -1006,7 +1008,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     if verdict is not None:
         run_dir.write_json("verdict.json", verdict.as_dict())
     if options.figures:
-        _figures(plan, run_dir, result)
+        _figures(plan, run_dir, result, sitl_tracks)
     timings = {"plan_s": t_planned - t_read, "start_vehicles_s": t_link - t_planned,
                "connect_s": t_connected - t_link}  # fmt: skip
     if result.first_takeoff_wall_s is not None:
@@ -1138,7 +1140,31 @@ def _summary(plan: Any, result: RunResult, verdict: Any, latency: float | None) 
     return out
 
 
-def _figures(plan: Any, run_dir: Any, result: RunResult) -> None:
+def _sitl_tracks(
+    stack: Any, base: tuple[float, float], t0_s: float, period_s: float = 0.5
+) -> dict[str, list[Any]]:
+    """The SITL's own pose traces (with lamp and flying), in run seconds, thinned."""
+    from gcs.rundir import TrackSample
+
+    out: dict[str, list[Any]] = {}
+    for i, d in enumerate(stack.evidence()):
+        rows: list[Any] = []
+        last = -math.inf
+        for t in d.trace:
+            if t.time_s < t0_s - 1.0 or t.time_s - last < period_s:
+                continue
+            last = t.time_s
+            rows.append(TrackSample(t.time_s - t0_s, t.x_m + base[0], t.y_m + base[1],
+                                    t.height_m, t.battery_pct, t.lamp_on, t.flying))  # fmt: skip
+        out[f"vehicle{i + 1}"] = rows
+    return out
+
+
+def _figures(
+    plan: Any, run_dir: Any, result: RunResult, sitl_tracks: dict[str, list[Any]] | None = None
+) -> None:
+    """The run's figures; from the SITL's own traces when it was a simulated run (lamp and
+    all), else from the MAVLink telemetry the station recorded."""
     from gcs.rundir import StationView, TrackSample, UserView, write_figures
 
     bx, by = plan.scenario.base
@@ -1156,7 +1182,7 @@ def _figures(plan: Any, run_dir: Any, result: RunResult) -> None:
         for st in plan.stations
     ]
     users = [UserView(u.id, u.x_m, u.y_m, u.level) for u in plan.scenario.users]
-    tracks = {
+    tracks = sitl_tracks or {
         f"vehicle{s}": [TrackSample(t, e + bx, n + by, u, b) for t, e, n, u, b in rows]
         for s, rows in result.samples.items()
     }

@@ -204,7 +204,9 @@ def write_figures(
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     names = sorted(tracks)
-    colours = {n: plt.cm.tab10(i % 10) for i, n in enumerate(names)}
+    # tab10 without its red: red means "dark" in the light timeline.
+    palette = [plt.cm.tab10(i) for i in (0, 1, 2, 4, 5, 6, 7, 8, 9)]
+    colours = {n: palette[i % len(palette)] for i, n in enumerate(names)}
 
     if sa_trace:
         fig, ax = plt.subplots(figsize=(6, 4))
