@@ -597,6 +597,9 @@ class VehicleTelemetry:
     reached: list[int] = field(default_factory=list)
     last_text: str | None = None
     texts: list[tuple[float, int, str]] = field(default_factory=list)
+    # The vehicle says its own link to the aircraft is gone (the bridge's "Tello link lost"),
+    # until it says it is back.
+    link_lost: bool = False
 
     def heartbeat_age_s(self, now_s: float) -> float:
         return now_s - self.last_heartbeat_s
@@ -677,6 +680,11 @@ class TelemetryCache:
             text = text.rstrip("\x00")
             v.last_text = text
             v.texts.append((now_s, int(msg.severity), text))
+            low = text.lower()
+            if "link lost" in low:
+                v.link_lost = True
+            elif "link regained" in low or "link back" in low:
+                v.link_lost = False
             del v.texts[: -self._max_texts]
         else:
             return None
@@ -1003,8 +1011,7 @@ class GcsLink:
 
 def vehicle_phase(v: VehicleTelemetry, now_s: float, lost_after_s: float) -> str:
     """The dashboard phase of a vehicle from its telemetry alone (see ``gcs.dashboard``)."""
-    text = (v.last_text or "").lower()
-    if v.heartbeat_age_s(now_s) > lost_after_s or (v.critical and "link lost" in text):
+    if v.heartbeat_age_s(now_s) > lost_after_s or (v.critical and v.link_lost):
         return "lost"
     if v.landed_state == "takeoff":
         return "taking off"

@@ -257,8 +257,7 @@ class Dispatcher:
             return True
         if v.heartbeat_age_s(tel_now_s) > self.config.lost_after_s:
             return True
-        text = (v.last_text or "").lower()
-        return v.critical and "lost" in text and "link" in text
+        return v.critical and v.link_lost
 
     def _follow(
         self, d: Duty, now_s: float, v: VehicleTelemetry | None, tel_now_s: float

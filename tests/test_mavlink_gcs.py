@@ -262,7 +262,7 @@ def test_telemetry_cache_tracks_each_vehicle_from_its_broadcasts() -> None:
     assert v.battery_pct == 73 and v.landed_state == "in_air"
     assert (v.east_m, v.north_m, v.up_m) == (4.0, 3.0, 1.5)
     assert v.mission_seq == 2 and v.mission_total == 5 and v.reached == [1]
-    assert v.last_text == "Tello link lost"
+    assert v.last_text == "Tello link lost" and v.link_lost
     assert cache.vehicles[2].battery_pct is None
 
 
