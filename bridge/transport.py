@@ -192,6 +192,7 @@ class TelloTransport:
         self._drones: dict[Address, TelloDrone] = {}
         self._listeners: list[Callable[[TransportEvent], None]] = []
         self._closed = False
+        self.error: BaseException | None = None  # what stopped the I/O thread, if anything
         self.listener_errors = 0
         self._cmd = _bind(local_ip, command_port, "command")
         try:
@@ -277,8 +278,12 @@ class TelloTransport:
 
     def _run(self, d: TelloDrone, step: Callable[[TelloMatcher, float], list[Output]]) -> None:
         with self._lock:
-            if self._closed:
-                outs = d._matcher.cancel_all(self.clock.now(), "transport closed")
+            if self._closed or self.error is not None:
+                # Queue it so its future exists in the matcher, then complete it CANCELLED.
+                now = self.clock.now()
+                why = "transport closed" if self._closed else f"transport failed: {self.error!r}"
+                outs = [o for o in step(d._matcher, now) if not isinstance(o, Send)]
+                outs += d._matcher.cancel_all(now, why)
             else:
                 outs = step(d._matcher, self.clock.now())
         self._deliver(d, outs)
@@ -292,7 +297,7 @@ class TelloTransport:
         events: list[TransportEvent] = []
         for out in outs:
             if isinstance(out, Send):
-                if not self._closed:
+                if not self._closed and self.error is None:
                     with contextlib.suppress(OSError):
                         self._cmd.sendto(out.text.encode("utf-8"), d.address)
                 events.append(
@@ -340,6 +345,17 @@ class TelloTransport:
         return min(1.0, max(0.0, wait))
 
     def _loop(self) -> None:
+        try:
+            self._serve()
+        except BaseException as exc:  # a dead I/O thread must not leave callers waiting forever
+            self.error = exc
+            now = self.clock.now()
+            for d in self.drones:
+                with self._lock:
+                    outs = d._matcher.cancel_all(now, f"transport failed: {exc!r}")
+                self._deliver(d, outs)
+
+    def _serve(self) -> None:
         while not self._closed:
             for key, _ in self._selector.select(self._next_timeout_wall()):
                 sock = key.fileobj

@@ -182,3 +182,20 @@ def test_late_replies_never_answer_the_next_command() -> None:
         for move in moves:
             assert len(sim.record.motions(move)) == 1, move
         assert d.dropped  # the late copies arrived and were dropped as stale
+
+
+def test_a_failing_io_thread_completes_every_pending_command() -> None:
+    """A bug inside the I/O loop must fail callers, not leave them waiting forever."""
+    with _transport() as tp:
+        d = tp.drone(("127.0.4.98", 9))
+        pending = d.submit("battery?")
+
+        def broken(now_s: float) -> list:
+            raise RuntimeError("matcher bug")
+
+        d._matcher.tick = broken  # type: ignore[method-assign]
+        tp._wake()
+        reply = pending.result(timeout=30)
+        assert reply.kind is ReplyKind.CANCELLED and "matcher bug" in reply.text
+        assert isinstance(tp.error, RuntimeError)
+        assert d.send("battery?").kind is ReplyKind.CANCELLED  # later ones fail at once too
