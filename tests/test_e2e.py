@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -133,6 +134,9 @@ def test_demo_completes_and_writes_the_run_folder(tmp_path: Path) -> None:
     assert stamps[-1] - stamps[0] >= 0.9 * summary["duration_s"]
     lines = (folder / "events.jsonl").read_text().splitlines()
     assert all(json.loads(line)["event"] for line in lines)
+    # The measured battery, not the forecast, moved the reliefs.
+    kinds = {json.loads(line)["event"] for line in lines}
+    assert "early_leave_forecast" in kinds and kinds & {"relief_early", "duty_added"}
 
 
 def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(tmp_path: Path) -> None:
@@ -244,3 +248,38 @@ def test_dash_watches_vehicles_flown_by_another_station(tmp_path: Path) -> None:
     assert any("drone 2" in line for line in lines)
     phases = [line for line in lines if "drone 1" in line]
     assert any("taking off" in p or "en route" in p or "hovering" in p for p in phases), out
+
+
+def test_sigterm_mid_run_lands_everyone_and_exits_130(tmp_path: Path) -> None:
+    scene = dict(SCENE, name="sigterm", users=[dict(u, duration_s=400) for u in SCENE["users"]])
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", "run", str(_write_scene(tmp_path, scene)), "--sim",
+         "3", "--speed", "20", "--no-dash", "-o", str(runs)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        # Wait (bounded) for the event log to say a drone is lighting, then SIGTERM.
+        deadline = time.monotonic() + 120
+        lit = False
+        while not lit and time.monotonic() < deadline and proc.poll() is None:
+            logs = list(runs.glob("*/events.jsonl"))
+            lit = bool(logs) and '"event": "on_station"' in logs[0].read_text()
+            if not lit:
+                threading.Event().wait(0.1)
+        assert lit, "no drone reached its station"
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    folder = _run_folder(out)
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["interrupted"] and all(
+        d["state"] in ("done", "skipped") for d in summary["duties"]
+    ), summary["duties"]
+    verdict = json.loads((folder / "verdict.json").read_text())
+    checks = {c["name"]: c for c in verdict["checks"]}
+    assert checks["landed at base"]["ok"], checks["landed at base"]["detail"]
