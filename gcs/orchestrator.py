@@ -648,6 +648,8 @@ class Orchestrator:
         self._sample_s = sample_s
         self._land_timeout_s = land_timeout_s
         self._overrun_grace_s = 60.0
+        self._stop_at: float | None = None
+        self._launch_failures: dict[str, int] = {}
         self._margin_pct = margin_pct
         self._stop = threading.Event()
         self._on_tick = on_tick
@@ -795,7 +797,8 @@ class Orchestrator:
 
     @property
     def _stop_deadline(self) -> float:
-        if not hasattr(self, "_stop_at"):
+        """Run seconds by which everyone sent home must have landed (set on first use)."""
+        if self._stop_at is None:
             self._stop_at = self.run_s() + self._land_timeout_s
         return self._stop_at
 
@@ -838,9 +841,7 @@ class Orchestrator:
         up = self.link.upload_mission(uav, items).result()
         if not up.ok:
             self.note("upload_failed", duty=d.id, vehicle=uav, reason=up.reason)
-            d.state = DutyState.PENDING
-            d.vehicle = None
-            d.launched_at_s = None
+            self._launch_failed(d)
             return
         arm = self.link.command(uav, arm_command()).result()
         start = self.link.command(uav, mission_start_command()).result()
@@ -851,12 +852,18 @@ class Orchestrator:
         self.note("started", duty=d.id, vehicle=uav, arm=arm.reason, start=start.reason,
                   items=len(items))  # fmt: skip
         if not start.ok:
-            d.state = DutyState.PENDING
-            d.vehicle = None
-            d.launched_at_s = None
+            self._launch_failed(d)
 
-
-_ = mavlink  # re-exported dialect for callers building messages
+    def _launch_failed(self, d: Duty) -> None:
+        """Back to PENDING (the next tick tries again, maybe on another vehicle); after three
+        failures the duty is given up, and the forecast of its station finds the gap."""
+        n = self._launch_failures.get(d.id, 0) + 1
+        self._launch_failures[d.id] = n
+        d.vehicle = None
+        d.launched_at_s = None
+        d.state = DutyState.PENDING if n < 3 else DutyState.SKIPPED
+        if n >= 3:
+            self.note("duty_skipped", duty=d.id, reason="launch failed 3 times")
 
 
 # --- the whole run: plan → connect → fly → judge → report -----------------------------------
