@@ -23,7 +23,7 @@ import math
 import selectors
 import socket
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, MutableSequence
 from dataclasses import dataclass, field
 
 from sim.clock import Clock
@@ -57,7 +57,7 @@ class SimDrone:
         return self.model.record
 
     @property
-    def trace(self) -> list[TraceSample]:
+    def trace(self) -> MutableSequence[TraceSample]:
         return self.model.trace
 
 
@@ -96,6 +96,9 @@ class SimServer:
             sock.close()
             raise
         sock.setblocking(False)
+        # A station that fires a burst (a swarm script's `*>` line, a test) must not lose
+        # datagrams to a small default buffer; losses come from FaultPlan, not the kernel.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         drone = SimDrone(index, serial, sock.getsockname(), model, link, sock)
         self.drones.append(drone)
         return drone
