@@ -77,7 +77,11 @@ class OutDecision:
 
 
 class FaultLink:
-    """The seeded decisions of one drone's plan; no sockets, no clock of its own."""
+    """The seeded decisions of one drone's plan; no sockets, no clock of its own.
+
+    ``plan`` may be replaced while the swarm runs (``d.link.plan = d.link.plan.with_(...)``)
+    to inject a fault at a moment a test chooses; the generators carry on unchanged.
+    """
 
     def __init__(self, plan: FaultPlan | None, drone_index: int) -> None:
         self.plan = plan or FaultPlan()

@@ -480,3 +480,21 @@ def test_stop_leaves_no_thread_or_socket() -> None:
     cfg = SwarmConfig(n=1, first_ip=IP, port=swarm.drones[0].address[1])
     with Swarm.start(cfg) as again:
         assert again.drones[0].address == swarm.drones[0].address
+
+
+def test_record_shows_a_move_run_twice_after_a_lost_reply(swarm_factory, station_factory) -> None:
+    swarm = swarm_factory(n=1, speed=20.0)
+    st = station_factory(swarm)
+    d = swarm.drones[0]
+    st.ask(d.address, "command")
+    st.ask(d.address, "takeoff")
+    # From now on every reply is lost: a naive client re-sends the move it heard nothing about.
+    d.link.plan = d.link.plan.with_(drop_reply=1.0)
+    st.send(d.address, "forward 100")
+    assert st.recv(3.0, slack_s=0.5) is None
+    st.send(d.address, "forward 100")
+    assert swarm.wait_for(lambda: len(d.record.motions("forward 100")) == 2, 10.0)
+    assert swarm.wait_for(lambda: d.model.phase is Phase.HOVERING, 10.0)
+    assert d.model.y_m == pytest.approx(2.0)  # it flew both
+    lost = [r for r in d.record.replies if r.text == "ok" and r.dropped]
+    assert len(lost) == 2
