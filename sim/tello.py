@@ -9,14 +9,15 @@ a pending reboot fall between ticks and are integrated at their exact instants r
 
 Theory of operation
 -------------------
-The model is a sequence of *segments* of constant velocity and constant power: a move (straight
-line at the set speed, then a settle in hover), takeoff, landing, hover, or ``rc`` flight
-(constant body-frame velocity and yaw rate, integrated in closed form). :meth:`_advance` walks
-from the last time it was advanced to ``now_s`` boundary by boundary — the end of a move, the
-15 s watchdog, the instant the battery crosses the critical level, a pending reboot — and
-integrates energy and motor time exactly over each piece. So the final state depends only on
-what was received when, never on how often the model was ticked: a run at ``--speed 20``
-matches one at real time up to the jitter of datagram arrival times.
+The model is a sequence of *segments* of constant speed and power: a move (straight line at
+the set speed, or a ``curve``'s arc, then a settle in hover), takeoff, landing, hover, or
+``rc`` flight (constant body-frame velocity and yaw rate, integrated in closed form).
+:meth:`_advance` walks from the last time it was advanced to ``now_s`` boundary by boundary —
+the end of a move, the 15 s watchdog, the instant the battery crosses the critical level, a
+pending reboot — and integrates energy and motor time exactly over each piece. So the final
+state depends only on what was received when, never on how often the model was ticked: a run
+at ``--speed 20`` matches one at real time up to the jitter of datagram arrival times (a
+``curve``'s power is taken at each piece's start, so it alone is exact only to the tick).
 
 Phases (``model.phase``): ``landed`` → ``taking_off`` → ``hovering`` ⇄ ``moving`` →
 ``landing`` / ``auto_landing`` → ``landed``. What each command does in each phase:
@@ -52,7 +53,7 @@ other set cmds     ``ok`` for a valid argument (``streamon``, ``mon``, ``setfps 
 
 Timing (simulated seconds): takeoff 6 s to 0.8 m; land ``max(4, 2 + h/0.5)`` s; a move
 ``distance/speed`` then a 0.5 s settle (speed = ``speed x``, default 100 cm/s; ``go``/``curve``
-use their own speed; ``curve`` is timed by its arc length but flown as a straight line);
+use their own speed; ``curve`` flies the circle through start, p1 and p2 at its speed);
 rotation at 90 °/s then the settle; ``flip`` 1.5 s in place. Auto-land 15 s after the later of
 the last datagram received and the end of the last motion, only while flying. Every datagram
 counts, reads included (SDK 3.0 exempts only the TT open-source controller's own internal
@@ -171,17 +172,49 @@ class _Segment:
     then: Phase
     replies: list[tuple[int | None, Peer | None, str]]  # (record index, peer, reply) at the end
     record_index: int | None
+    arc: _Arc | None = None  # a `curve` follows this circle instead of the straight line
 
     def pose_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
         f = 1.0 if span <= 0 else min(1.0, max(0.0, (t - self.t0) / span))
+        if self.arc is not None and f < 1.0:
+            x, y, h = self.arc.point(f)
+            return (x, y, max(MIN_HEIGHT_M, h), self.p0[3])
         return tuple(a + (b - a) * f for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
 
     def velocity_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
         if span <= 0 or t >= self.t_arrive - _EPS:
             return (0.0, 0.0, 0.0, 0.0)
+        if self.arc is not None:
+            return (*self.arc.velocity((t - self.t0) / span, span), 0.0)
         return tuple((b - a) / span for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class _Arc:
+    """The circle a ``curve`` flies: through the start, p1 and p2 (world x, y, h metres)."""
+
+    center: tuple[float, float, float]
+    u: tuple[float, float, float]  # unit vector, centre → start
+    v: tuple[float, float, float]  # unit vector in the plane, along the direction of travel
+    radius_m: float
+    angle_rad: float  # start → p2, passing p1
+
+    @property
+    def length_m(self) -> float:
+        return self.radius_m * self.angle_rad
+
+    def point(self, f: float) -> tuple[float, float, float]:
+        phi = f * self.angle_rad
+        c, s = math.cos(phi) * self.radius_m, math.sin(phi) * self.radius_m
+        return tuple(o + c * a + s * b for o, a, b in zip(self.center, self.u, self.v, strict=True))  # type: ignore[return-value]
+
+    def velocity(self, f: float, span_s: float) -> tuple[float, float, float]:
+        phi = f * self.angle_rad
+        k = self.radius_m * self.angle_rad / span_s
+        c, s = math.cos(phi) * k, math.sin(phi) * k
+        return tuple(-s * a + c * b for a, b in zip(self.u, self.v, strict=True))  # type: ignore[return-value]
 
 
 def _wrap_deg(yaw: float) -> float:
@@ -530,20 +563,26 @@ class SimTello:
         if target is None:  # curve radius outside 0.5..10 m
             self._reply(rec, peer, "error", t)
             return
-        p1, travel_s, settle_s = target
+        arc: _Arc | None = None
+        if isinstance(target[1], _Arc):  # a curve: timed by its arc length at its own speed
+            p1, arc, curve_speed = target
+            travel_s, settle_s = arc.length_m / float(curve_speed), MOVE_SETTLE_S
+        else:
+            p1, travel_s, settle_s = target  # type: ignore[misc]
         self._rc = None
         p0 = (self.x_m, self.y_m, self.height_m, self._yaw)
         rec.executed = True
         self._seg = _Segment(
             name=word,
             t0=t,
-            t_arrive=t + travel_s,
-            t_end=t + travel_s + settle_s,
+            t_arrive=t + float(travel_s),
+            t_end=t + float(travel_s) + settle_s,
             p0=p0,
             p1=p1,
             then=Phase.HOVERING,
             replies=[(rec.index, peer, "ok")],
             record_index=rec.index,
+            arc=arc,
         )
         self.phase = Phase.TAKING_OFF if is_takeoff else Phase.MOVING
         if is_takeoff:
@@ -551,8 +590,9 @@ class SimTello:
 
     def _target(
         self, cmd: SdkCommand
-    ) -> tuple[tuple[float, float, float, float], float, float] | None:
-        """Where a motion ends (x, y, h, unwrapped yaw), its travel time and settle time."""
+    ) -> tuple[tuple[float, float, float, float], float | _Arc, float] | None:
+        """Where a motion ends (x, y, h, unwrapped yaw), its travel time and settle time; for a
+        ``curve``, its end, its circle and its speed (None: radius out of range)."""
         x, y, h, yaw = self.x_m, self.y_m, self.height_m, self._yaw
         word = cmd.word
         speed_mps = self.speed_cm_s / 100.0
@@ -582,12 +622,12 @@ class SimTello:
             return (x + de, y + dn, h1, yaw), dist / gs, MOVE_SETTLE_S
         if word == "curve":
             c = [float(v) / 100.0 for v in cmd.args[:7]]  # type: ignore[arg-type]
-            arc = _arc_length_m((c[0], c[1], c[2]), (c[3], c[4], c[5]))
+            e1, n1 = body_to_world_m(c[0], c[1], self.yaw_deg)
+            e2, n2 = body_to_world_m(c[3], c[4], self.yaw_deg)
+            arc = _circle_through((x, y, h), (x + e1, y + n1, h + c[2]), (x + e2, y + n2, h + c[5]))
             if arc is None:
                 return None
-            de, dn = body_to_world_m(c[3], c[4], self.yaw_deg)
-            h1 = max(MIN_HEIGHT_M, h + c[5])
-            return (x + de, y + dn, h1, yaw), arc / c[6], MOVE_SETTLE_S
+            return (x + e2, y + n2, max(MIN_HEIGHT_M, h + c[5]), yaw), arc, c[6]
         raise AssertionError(f"unhandled motion {word!r}")  # parse_command's motions are all above
 
     # ----------------------------------------------------------------- phase changes
@@ -830,27 +870,44 @@ def _led_colour(args: list[str]) -> tuple[int, int, int] | None:
     return (rgb[0], rgb[1], rgb[2])
 
 
-def _arc_length_m(p1: tuple[float, float, float], p2: tuple[float, float, float]) -> float | None:
-    """Length of the circular arc from the origin through p1 to p2; None if the radius is
-    outside the SDK's 0.5..10 m (or the points are collinear)."""
-    a = (0.0, 0.0, 0.0)
-    ab = [p1[i] - a[i] for i in range(3)]
-    ac = [p2[i] - a[i] for i in range(3)]
-    cross = (
-        ab[1] * ac[2] - ab[2] * ac[1],
-        ab[2] * ac[0] - ab[0] * ac[2],
-        ab[0] * ac[1] - ab[1] * ac[0],
-    )
-    cross2 = sum(v * v for v in cross)
-    if cross2 < 1e-12:
+def _circle_through(
+    o: tuple[float, float, float], a: tuple[float, float, float], b: tuple[float, float, float]
+) -> _Arc | None:
+    """The arc from ``o`` through ``a`` to ``b``; None if collinear or the radius is outside
+    the SDK's 0.5..10 m."""
+    pa = [a[i] - o[i] for i in range(3)]
+    pb = [b[i] - o[i] for i in range(3)]
+    n = _cross(pa, pb)
+    n2 = _dot(n, n)
+    if n2 < 1e-12:
         return None
-    la = math.dist(p1, p2)
-    lb = math.dist(a, p2)
-    lc = math.dist(a, p1)
-    radius = la * lb * lc / (2.0 * math.sqrt(cross2))
+    # Circumcentre relative to o: (|a|² (b × n) + |b|² (n × a)) / (2 |n|²), n = a × b.
+    t1 = _cross(pb, n)
+    t2 = _cross(n, pa)
+    la, lb = _dot(pa, pa), _dot(pb, pb)
+    rel = [(la * t1[i] + lb * t2[i]) / (2.0 * n2) for i in range(3)]
+    radius = math.sqrt(_dot(rel, rel))
     if not 0.5 <= radius <= 10.0:
         return None
-    # Central angles of the two chords, summed (the arc passes through p1).
-    ang1 = 2.0 * math.asin(min(1.0, lc / (2.0 * radius)))
-    ang2 = 2.0 * math.asin(min(1.0, la / (2.0 * radius)))
-    return radius * (ang1 + ang2)
+    u = [-r / radius for r in rel]  # centre → o
+    nn = [v / math.sqrt(n2) for v in n]
+    v = _cross(nn, u)  # in the plane, 90° on from u about n (towards a, then b)
+    centre = tuple(o[i] + rel[i] for i in range(3))
+
+    def angle(p: list[float]) -> float:
+        d = [p[i] - rel[i] for i in range(3)]
+        return math.atan2(_dot(d, v), _dot(d, u)) % (2.0 * math.pi)
+
+    ang_a, ang_b = angle(pa), angle(pb)
+    if ang_a > ang_b:  # travel the other way round so that a comes before b
+        v = [-c for c in v]
+        ang_b = 2.0 * math.pi - ang_b
+    return _Arc(centre, tuple(u), tuple(v), radius, ang_b)  # type: ignore[arg-type]
+
+
+def _cross(p: list[float], q: list[float]) -> list[float]:
+    return [p[1] * q[2] - p[2] * q[1], p[2] * q[0] - p[0] * q[2], p[0] * q[1] - p[1] * q[0]]
+
+
+def _dot(p: list[float], q: list[float]) -> float:
+    return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]

@@ -443,3 +443,23 @@ def test_final_state_does_not_depend_on_how_often_it_is_ticked() -> None:
     rng = random.Random(3)
     fine = fly(sorted(rng.uniform(0, end_s) for _ in range(5000)))
     assert coarse == pytest.approx(fine, rel=1e-9, abs=1e-9)
+
+
+def test_curve_flies_the_arc_through_its_middle_point() -> None:
+    from sim.state import parse_state
+
+    p = Pilot()
+    p.airborne()
+    t0 = p.t
+    assert p.send("curve 100 100 0 200 0 0 60") == []  # a half circle of radius 1 m
+    travel_s = math.pi / 0.6
+    p.run_until(t0 + travel_s / 2)
+    # Facing north: (forward 1, left 1) is 1 m north, 1 m west — the top of the half circle.
+    assert (p.drone.x_m, p.drone.y_m) == pytest.approx((-1.0, 1.0), abs=1e-6)
+    s = parse_state(p.drone.state_text())
+    assert (s["vgx"], s["vgy"]) == (0, 6)  # tangent there: due north at 0.6 m/s
+    p.run_until(t0 + travel_s * 0.75)
+    assert math.hypot(p.drone.x_m - 0.0, p.drone.y_m - 1.0) == pytest.approx(1.0, abs=1e-6)
+    reply, _ = p.wait_reply()
+    assert reply == "ok"
+    assert (p.drone.x_m, p.drone.y_m, p.drone.height_m) == pytest.approx((0.0, 2.0, 0.8))
