@@ -428,11 +428,14 @@ def _bind(ip: str, port: int, what: str) -> socket.socket:
 
 
 def _floored(config: MatcherConfig, clock: Clock) -> MatcherConfig:
-    """Under an accelerated clock keep the short timeout ≥ 0.1 s of wall (a loaded CPU).
+    """Under an accelerated clock keep the short timeout ≥ 0.1 s of wall (a loaded CPU), but
+    at most 3 s simulated: a read or ``EXT led`` whose reply is lost is re-sent well inside
+    the 15 s watchdog (which counts from the last datagram the drone *received*), so it takes
+    four lost copies in a row, not two, to let a hovering drone land itself.
 
     A spurious timeout costs little: reads are re-sent, and a motion whose ``ok`` is late goes
     to verification, where the state stream shows it ran."""
-    floor_s = 0.1 * clock.speed
-    if config.short_timeout_s >= floor_s:
+    short_s = max(config.short_timeout_s, min(0.1 * clock.speed, 3.0))
+    if short_s == config.short_timeout_s:
         return config
-    return replace(config, short_timeout_s=floor_s)
+    return replace(config, short_timeout_s=short_s)
