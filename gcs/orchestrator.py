@@ -940,7 +940,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     if isinstance(scenario_path, dict):
         scenario = parse_scenario(scenario_path, source=str(scenario_path.get("name", "scene")))
     else:
-        scenario = load_scenario(scenario_path)
+        scenario = _load_run_scenario(Path(scenario_path), load_scenario, parse_scenario)
     plan = build_plan(scenario, solver=options.solver, seed=options.seed)
     t_planned = time.perf_counter()
     check_servable(plan)
@@ -1020,6 +1020,21 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     if result.first_takeoff_wall_s is not None:
         timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
     return RunReport(run_dir, plan, result, verdict, summary, latency, timings)
+
+
+def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:
+    """A scenario file; a regression-suite file's ``expect`` block (``gcs.regress``) is set
+    aside, so ``skylamp run tests/regress/X.json`` flies that case as planned."""
+    if path.suffix.lower() == ".json" and path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            return load(path)  # the planner words the error
+        if isinstance(data, dict) and "expect" in data:
+            data.pop("expect")
+            data.setdefault("name", path.stem)
+            return parse(data, source=str(path), base_dir=path.parent)
+    return load(path)
 
 
 def _forward_stop(event: threading.Event, orch: Orchestrator) -> None:
