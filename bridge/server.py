@@ -260,7 +260,7 @@ class Bridge:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
-            wait = MAX_WAIT_WALL_S
+            wait = self._wait_wall_s()
             try:
                 events = self._sel.select(wait)
             except (OSError, ValueError):
@@ -281,6 +281,16 @@ class Bridge:
                     self._last_tick = now
                     self._tick()
                     self._housekeeping()
+
+    def _wait_wall_s(self) -> float:
+        """Until the earliest vehicle deadline (a stream, a hover's end), at most
+        MAX_WAIT_WALL_S: under a fast clock a hover then ends on time, not a tick late."""
+        with self.lock:
+            due = [t for v in self.vehicles if (t := v.next_deadline_s()) is not None]
+        if not due:
+            return MAX_WAIT_WALL_S
+        left = (min(due) - self.clock.now()) / self.clock.speed
+        return max(0.0, min(MAX_WAIT_WALL_S, left))
 
     def _read_link(self, index: int) -> None:
         link = self.links[index]

@@ -417,8 +417,11 @@ class Vehicle:
         return self._drain()
 
     def next_deadline_s(self) -> float | None:
-        """The simulated time of the next scheduled stream (for the I/O loop's select)."""
-        return self.streams.next_due_s()
+        """The simulated time of the next thing due: a stream, or the end of a hover."""
+        due = [t for t in (self.streams.next_due_s(),) if t is not None]
+        if self._queue and self._queue[0][0] == "until" and not self.main_busy:
+            due.append(self._queue[0][1])
+        return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
 
