@@ -176,6 +176,7 @@ class DispatchConfig:
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
     replan_s: float = 3.0  # a forecast must move the off time by more than this to act
     home_grace_s: float = 3.0  # a hover ending this soon is not cut short by an RTL
+    abort_after_s: float = 8.0  # out of mission mode this long after launch: sortie aborted
     base_xy_m: tuple[float, float] = (0.0, 0.0)
 
 
@@ -279,6 +280,23 @@ class Dispatcher:
             d.was_airborne = True
         if d.state is DutyState.LAUNCHED and d.was_airborne:
             d.state = DutyState.OUTBOUND
+        if (
+            d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND)
+            and not d.home_ordered
+            and not self.stopping
+            and d.launched_at_s is not None
+            and now_s - d.launched_at_s > self.config.abort_after_s
+            and v.mode != "mission"
+        ):
+            # The vehicle dropped its mission on the way out (a failed takeoff, a failsafe):
+            # this sortie will not light anything, so another one goes now.
+            d.home_ordered = True
+            d.state = DutyState.RETURNING
+            self._note("sortie_aborted", duty=d.id, vehicle=d.vehicle, mode=v.mode,
+                       landed_state=v.landed_state)  # fmt: skip
+            self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
+            d.off_at_s = now_s
+            return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
         if d.state is DutyState.OUTBOUND and self._on_station(st, v):
             d.state = DutyState.ON_STATION
             d.on_station_at_s = now_s
@@ -1236,6 +1254,7 @@ _EVENT_TEXT = {
     "duty_added": "new duty {duty} for {station}: {reason}",
     "vehicle_lost": "vehicle {vehicle} LOST ({duty})",
     "left_early": "{duty}: vehicle {vehicle} left {station} early: replacing it",
+    "sortie_aborted": "{duty}: vehicle {vehicle} dropped its mission ({mode}): replacing it",
     "overrun": "run overran: landing everyone",
     "send_home": "vehicle {vehicle} ordered home: {why}",
     "home_by_mission": "{duty}: vehicle {vehicle} on its way home by its mission",
@@ -1245,6 +1264,7 @@ _EVENT_TEXT = {
 _EVENT_LEVEL = {
     "vehicle_lost": "error",
     "left_early": "error",
+    "sortie_aborted": "error",
     "overrun": "error",
     "upload_failed": "error",
     "early_leave_forecast": "warn",

@@ -61,7 +61,7 @@ def _dispatcher(plan, vehicles=(1, 2, 3), notes=None):  # type: ignore[no-untype
 
 def _fly_to_station(disp, plan, v: VehicleTelemetry, t: float) -> None:  # type: ignore[no-untyped-def]
     st = plan.stations[0]
-    v.landed_state, v.armed = "in_air", True
+    v.landed_state, v.armed, v.mode = "in_air", True, "mission"
     v.east_m, v.north_m, v.up_m = st.center[0], st.center[1], st.altitude_m
     v.last_heartbeat_s = t
 
@@ -107,7 +107,10 @@ def test_faster_drain_than_forecast_brings_the_relief_early_then_sends_home(plan
         for other in (s for s in tel if s != launch.vehicle):
             tel[other].last_heartbeat_s = now
         acts = disp.tick(now, tel, now)
-        if any(isinstance(a, SendHome) for a in acts):
+        for a in acts:
+            if isinstance(a, Launch):  # the vehicle takes the mission, as the bridge does
+                tel[a.vehicle].mode, tel[a.vehicle].armed = "mission", True
+        if any(isinstance(a, SendHome) and a.vehicle == launch.vehicle for a in acts):
             sent_home = now
             break
     assert relief.launch_at_s < planned_relief_launch - 5.0
@@ -197,3 +200,20 @@ def test_a_drone_off_station_long_before_its_time_is_replaced(plan) -> None:  # 
     acts = disp.tick(21.0, tel, 21.0)
     (replacement,) = [a for a in acts if isinstance(a, Launch)]
     assert replacement.vehicle != launch.vehicle and "left early" in replacement.duty.reason
+
+
+def test_a_vehicle_that_drops_its_mission_on_the_way_out_is_replaced(plan) -> None:  # type: ignore[no-untyped-def]
+    # E.g. the bridge saw the takeoff fail and went to Hold on the ground.
+    disp = _dispatcher(plan)
+    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
+    (launch,) = disp.tick(0.0, tel, 0.0)
+    v = tel[launch.vehicle]
+    v.armed, v.mode = True, "mission"
+    disp.tick(1.0, tel, 1.0)
+    v.mode = "hold"
+    for s in tel:
+        tel[s].last_heartbeat_s = 12.0
+    acts = disp.tick(12.0, tel, 12.0)
+    assert any(isinstance(a, SendHome) and a.vehicle == launch.vehicle for a in acts)
+    (replacement,) = [a for a in acts if isinstance(a, Launch)]
+    assert replacement.vehicle != launch.vehicle and "mission dropped" in replacement.duty.reason
