@@ -48,7 +48,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("SYSID_THISMAV", 1, INT32, 1, 254, "this vehicle's system id", read_only=True),
     ParamSpec("MIS_TAKEOFF_ALT", 1.2, REAL32, 0.5, 8.0, "takeoff height [m] when none given"),
     ParamSpec("MPC_XY_CRUISE", 0.5, REAL32, 0.1, 1.0, "cruise speed of mission legs [m/s]"),
-    ParamSpec("RTL_RETURN_ALT", 1.5, REAL32, 0.5, 8.0, "lowest height flown home in RTL [m]"),
+    # 0: fly home at the height the drone is at, as the planner's return leg assumes.
+    ParamSpec("RTL_RETURN_ALT", 0.0, REAL32, 0.0, 8.0, "lowest height flown home in RTL [m]"),
     # A last resort: the planner's relief (plan reserve_pct, 10 by default) returns drones by
     # forecast first; this catches one whose battery runs down faster than forecast.
     ParamSpec("BAT_RESERVE_PCT", 10, INT32, 0, 90, "battery % that triggers RTL then land"),

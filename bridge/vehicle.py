@@ -37,7 +37,7 @@ Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of sil
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
 Mission     the stored mission from its current item (an implicit takeoff if on the ground);
             at its end Hold
-RTL         climb to ``RTL_RETURN_ALT``, fly home, ``land``, disarm
+RTL         climb to ``RTL_RETURN_ALT`` if lower (0: stay level), fly home, ``land``, disarm
 Land        ``land`` here, disarm
 =========== ================================================================================
 
