@@ -63,7 +63,11 @@ class EmbeddedStack:
         clock: Clock | None = None,
         first_ip: str = "127.0.0.11",
         bridge_options: dict[str, Any] | None = None,
+        link: str = "udp",
     ) -> None:
+        if link not in ("udp", "tcp"):
+            raise SkylampError(f"link: {link!r} is not udp or tcp")
+        self._link = link
         if n < 1:
             raise SkylampError(f"--sim: need at least 1 drone, got {n}")
         self.n = n
@@ -113,7 +117,7 @@ class EmbeddedStack:
         )
         config = dataclasses.replace(self._config, state_port=self.transport.state_port)
         self.swarm = self._stack.enter_context(Swarm.start(config, clock=self.clock))
-        self.bridge_url = "udpin:127.0.0.1:0"
+        self.bridge_url = f"{self._link}in:127.0.0.1:0"
         tellos = [d.address for d in self.swarm.drones]
         cfg = BridgeConfig(
             tellos=tellos,
@@ -125,7 +129,7 @@ class EmbeddedStack:
             Bridge(cfg, clock=self.clock, transport=self.transport)
         )
         host, port = self.bridge.links[0].address
-        self.gcs_url = f"udpout:{host}:{port}"
+        self.gcs_url = f"udpout:{host}:{port}" if self._link == "udp" else f"tcp:{host}:{port}"
 
     def evidence(self, scene_offset_m: tuple[float, float] = (0.0, 0.0)) -> list[DroneEvidence]:
         """Each SITL drone's record and trace, named ``drone<sysid>``."""

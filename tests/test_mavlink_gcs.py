@@ -381,3 +381,17 @@ def test_param_set_waits_for_the_echo_and_retries() -> None:
     assert not tx.finished
     tx.on_message(v(mavlink.MAVLink_param_value_message(b"BAT_RESERVE_PCT", 20.0, 6, 12, 4)), 1.2)
     assert tx.finished and tx.result == 20.0
+
+
+def test_gcs_link_over_tcp_to_the_bridge() -> None:
+    from gcs.embedded import EmbeddedStack
+
+    with (
+        EmbeddedStack(1, speed=20.0, first_ip="127.0.6.51", link="tcp") as stack,
+        GcsLink(stack.gcs_url, stack.clock) as link,
+    ):
+        assert stack.gcs_url.startswith("tcp:")
+        assert link.wait_vehicles(1, timeout_s=60) == [1]
+        hover = RawItem(command=mavlink.MAV_CMD_NAV_LOITER_UNLIM, frame=3, z=1.0)
+        assert link.upload_mission(1, [hover]).result(timeout=30).ok
+        assert link.wait_for(lambda: link.telemetry.vehicles[1].battery_pct is not None, 60)
