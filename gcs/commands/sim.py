@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import threading
 
 from planner.errors import SkylampError
 
@@ -100,21 +99,19 @@ def run(args: argparse.Namespace) -> int:
         spread=args.spread,
         trace_limit=6000,  # nobody reads the trace of a CLI swarm: 10 min per drone is plenty
     )
-    stop = threading.Event()
-
-    def _on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    # Wait for SIGINT/SIGTERM with sigtimedwait on blocked signals rather than a Python
+    # handler: a handler that sets an Event can deadlock with Event.wait in the same thread.
+    # The I/O thread inherits the blocked mask, so only this thread ever takes the signal.
+    signals = {signal.SIGINT, signal.SIGTERM}
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
     try:
         with Swarm.start(config) as swarm:
             for d in swarm.drones:
                 print(f"{d.serial} {d.address[0]}:{d.address[1]}", flush=True)
             print("ready", flush=True)
-            while not stop.wait(0.5):
+            while signal.sigtimedwait(signals, 0.5) is None:
                 if swarm.error is not None:
                     raise SkylampError(f"SITL stopped: {swarm.error!r}")
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     return 0
