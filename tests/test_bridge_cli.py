@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import socket
 import subprocess
 import sys
 
@@ -10,18 +11,28 @@ from sim.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
 
-# A loopback block of this module's own, so the fixed Tello ports collide with nobody.
+# A loopback block of this module's own; ports are OS-picked (the state port is chosen before
+# either side starts, because the SITL must know where to stream).
 STATION_IP = "127.0.59.1"
+
+
+def free_udp_port(host: str) -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
 
 
 def test_cli_bridge_serves_vehicles_until_sigint() -> None:
     clock = ScaledClock(5.0)
+    state_port = free_udp_port(STATION_IP)
     with (
-        Swarm.start(SwarmConfig(n=2, first_ip="127.0.59.11", speed=5.0), clock=clock) as swarm,
+        Swarm.start(SwarmConfig(n=2, first_ip="127.0.59.11", port=0, state_port=state_port,
+                                speed=5.0), clock=clock) as swarm,
         Gcs() as gcs,
     ):  # fmt: skip
         args = [sys.executable, "-m", "gcs.cli", "bridge", "--speed", "5",
-                "--local-ip", STATION_IP, "--mavlink", gcs.url_for_bridge,
+                "--local-ip", STATION_IP, "--state-port", str(state_port),
+                "--mavlink", gcs.url_for_bridge,
                 "--param", "MPC_XY_CRUISE=0.7", "--home", "40.0,116.0,50"]  # fmt: skip
         for ip, port in (d.address for d in swarm.drones):
             args += ["--tello", f"{ip}:{port}"]
