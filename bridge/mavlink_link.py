@@ -11,7 +11,8 @@ Each vehicle has its own pymavlink encoder on each link (``srcSystem`` = its sys
 1), so every system has its own packet sequence and, with signing, its own signed stream.
 Incoming bytes go through one parser per link with ``robust_parsing``: random bytes,
 truncated frames and bad CRCs become BAD_DATA (counted in :attr:`Link.bad_frames`) and never
-raise.
+raise. On UDP each datagram is parsed afresh (frames never span datagrams), so a corrupt
+header cannot swallow the good frames that follow it.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class Link:
             raise LinkError(f"--mavlink {url}: {exc}") from None
         self.conn = conn
         self.dropped = 0  # frames a full serial port could not take
+        self._datagrams = url.startswith(("udpout:", "udpin:", "udp:"))
         self._serial: int | None = None
         if not url.startswith(_SOCKET_PREFIXES):
             # A radio slower than the telemetry must drop frames, not block the one loop that
@@ -108,6 +110,8 @@ class Link:
                 break
             if not data:
                 break
+            if self._datagrams:
+                self._restart_parser()
             try:
                 msgs = self.parser.parse_buffer(bytearray(data)) or []
             except Exception:  # noqa: BLE001  (a parser bug must not stop the bridge)
@@ -119,6 +123,16 @@ class Link:
                 else:
                     out.append(msg)
         return out
+
+    def _restart_parser(self) -> None:
+        """UDP carries whole frames per datagram: whatever a bad datagram left half-parsed
+        (a fake header announcing 255 bytes) must not swallow the next, good one."""
+        p = self.parser
+        if p.buf_len() > 0:
+            self.bad_frames += 1
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
 
     def send(self, sysid: int, msg: mavlink.MAVLink_message) -> None:
         enc = self.encoders.get(sysid)

@@ -260,27 +260,32 @@ class Bridge:
 
     def _loop(self) -> None:
         while not self._stop.is_set():
-            wait = self._wait_wall_s()
             try:
-                events = self._sel.select(wait)
-            except (OSError, ValueError):
+                self._pass()
+            except Exception:  # noqa: BLE001  (the heartbeats must outlive any one bug)
                 if self._stop.is_set():
                     break
-                raise
-            with self.lock:
-                for key, _ in events:
-                    index = key.data
-                    if index == -1:
-                        with contextlib.suppress(OSError):
-                            self._wake_r.recv(4096)
-                        continue
-                    self._read_link(index)
-                self._drain_replies()
-                now = time.monotonic()
-                if now - self._last_tick >= TICK_WALL_S or not events:
-                    self._last_tick = now
-                    self._tick()
-                    self._housekeeping()
+                self._errors += 1
+                self._last_error = traceback.format_exc(limit=5)
+                self._stop.wait(MAX_WAIT_WALL_S)  # no hot loop if it keeps failing
+
+    def _pass(self) -> None:
+        """One select, then everything that became due."""
+        events = self._sel.select(self._wait_wall_s())
+        with self.lock:
+            for key, _ in events:
+                index = key.data
+                if index == -1:
+                    with contextlib.suppress(OSError):
+                        self._wake_r.recv(4096)
+                    continue
+                self._read_link(index)
+            self._drain_replies()
+            now = time.monotonic()
+            if now - self._last_tick >= TICK_WALL_S or not events:
+                self._last_tick = now
+                self._tick()
+                self._housekeeping()
 
     def _wait_wall_s(self) -> float:
         """Until the earliest vehicle deadline (a stream, a hover's end), at most

@@ -202,5 +202,9 @@ def test_random_truncated_and_bad_crc_frames_do_not_stop_service(sitl) -> None:
             except AssertionError:
                 continue
         assert pv.param_value == pytest.approx(1.2)
+        # A header announcing 255 bytes, then one good request: answered, not swallowed.
+        gcs.conn.port.sendto(bytes([0xFD, 0xFF, 0, 0, 7, 1, 1, 0, 0, 0]), (host, port))
+        gcs.conn.port.sendto(good, (host, port))
+        gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MIS_TAKEOFF_ALT", 1, 5.0)
         assert bridge.links[0].bad_frames > 100
         assert bridge.errors == 0, bridge.last_error
