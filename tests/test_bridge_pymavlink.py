@@ -310,6 +310,8 @@ def test_every_command_is_acknowledged(rig) -> None:
         ((c.MAV_CMD_NAV_RETURN_TO_LAUNCH,), 0),
         ((c.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, NAN, NAN, NAN), 2),  # on the ground
         ((c.MAV_CMD_DO_SET_RELAY, 3, 1), 2),  # only relay 0
+        ((c.MAV_CMD_ILLUMINATOR_ON_OFF, 1), 5),  # IN_PROGRESS until `EXT led` answers
+        ((c.MAV_CMD_DO_SET_RELAY, 0, 0), 5),
         ((c.MAV_CMD_COMPONENT_ARM_DISARM, 0), 0),  # disarm when disarmed
         ((c.MAV_CMD_DO_SET_MISSION_CURRENT, 0), 0),
         ((c.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1), 3),
