@@ -35,6 +35,7 @@ __all__ = ["LAG_BUCKETS_MS", "SimDrone", "SimServer"]
 
 _LOG = logging.getLogger("skylamp.sim")
 LAG_BUCKETS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, math.inf)
+STATE_BATCH_WALL_S = 0.002
 _MAX_DATAGRAM = 2048
 
 
@@ -50,7 +51,8 @@ class SimDrone:
     sock: socket.socket = field(repr=False)
     state_sent: int = 0
     state_dropped: int = 0
-    _tick_due: float | None = field(default=None, repr=False)
+    _end_due: float | None = field(default=None, repr=False)  # its entry in the timer heap
+    _state_due: float | None = field(default=None, repr=False)  # its entry in the state heap
 
     @property
     def record(self) -> SimRecord:
@@ -69,7 +71,12 @@ class SimServer:
         self.clock = clock
         self.drones: list[SimDrone] = []
         self._sel: selectors.BaseSelector | None = None  # chosen in start()
+        # Motion ends and delayed replies (served when due, never early) ...
         self._heap: list[tuple[float, int, SimDrone, Send | None, bool]] = []
+        # ... and 10 Hz state packets, served in batches: one wake-up sends every packet due
+        # within STATE_BATCH_WALL_S, which halves the wake-ups of a fast-clock swarm.
+        self._states: list[tuple[float, int, SimDrone]] = []
+        self._state_early_s = STATE_BATCH_WALL_S * clock.speed
         self._seq = itertools.count()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -170,8 +177,9 @@ class SimServer:
         try:
             while not self._stopping:
                 self._run_due()
-                if self._heap:
-                    wait = self.clock.wall_timeout(max(0.0, self._heap[0][0] - self.clock.now()))
+                heads = [h[0][0] for h in (self._heap, self._states) if h]
+                if heads:
+                    wait = self.clock.wall_timeout(max(0.0, min(heads) - self.clock.now()))
                 else:
                     wait = None
                 for key, _ in sel.select(wait):
@@ -189,23 +197,33 @@ class SimServer:
                 self._cond.notify_all()
 
     def _run_due(self) -> None:
-        heap = self._heap
-        while heap:
+        heap, states, early = self._heap, self._states, self._state_early_s
+        while True:
             now = self.clock.now()
-            due, _, drone, send, dup = heap[0]
-            if due > now:
-                return
-            heapq.heappop(heap)
-            if send is None:
-                if drone._tick_due != due:
-                    continue  # superseded by a later reschedule
-                lag_ms = (now - due) / self.clock.speed * 1000.0
-                self.lag_counts[bisect.bisect_left(LAG_BUCKETS_MS, lag_ms)] += 1
-                drone._tick_due = None
-                self._emit(drone, drone.model.tick(now), now)
-                self._reschedule(drone)
+            if heap and heap[0][0] <= now:
+                due, _, drone, send, dup = heapq.heappop(heap)
+                if send is not None:
+                    self._put_reply(drone, send, now, dup)
+                elif drone._end_due == due:  # else superseded by a later reschedule
+                    self._count_lag(now, due)
+                    drone._end_due = None
+                    self._tick(drone, now)
+            elif states and states[0][0] <= now + early:
+                due, _, drone = heapq.heappop(states)
+                if drone._state_due == due:
+                    self._count_lag(now, due)
+                    drone._state_due = None
+                    self._tick(drone, now)
             else:
-                self._put_reply(drone, send, now, dup)
+                return
+
+    def _tick(self, drone: SimDrone, now: float) -> None:
+        self._emit(drone, drone.model.tick(now, self._state_early_s), now)
+        self._reschedule(drone)
+
+    def _count_lag(self, now: float, due: float) -> None:
+        lag_ms = (now - due) / self.clock.speed * 1000.0
+        self.lag_counts[bisect.bisect_left(LAG_BUCKETS_MS, lag_ms)] += 1
 
     def _receive(self, drone: SimDrone) -> None:
         while True:
@@ -235,10 +253,15 @@ class SimServer:
             self._reschedule(drone)
 
     def _reschedule(self, drone: SimDrone) -> None:
-        due = drone.model.next_event_s()
-        if drone._tick_due is None or due < drone._tick_due:
-            drone._tick_due = due
-            heapq.heappush(self._heap, (due, next(self._seq), drone, None, False))
+        """Keep one live entry per drone in each heap (older ones are skipped when popped)."""
+        end = drone.model.next_end_s()
+        if end != drone._end_due and end != math.inf:
+            drone._end_due = end
+            heapq.heappush(self._heap, (end, next(self._seq), drone, None, False))
+        state = drone.model.next_state_s
+        if state != drone._state_due:
+            drone._state_due = state
+            heapq.heappush(self._states, (state, next(self._seq), drone))
 
     def _emit(self, drone: SimDrone, sends: list[Send], now: float) -> None:
         for send in sends:

@@ -331,14 +331,29 @@ class SimTello:
             t = min(t, self._seg.t_end)
         return t
 
-    def tick(self, now_s: float) -> list[Send]:
-        """Advance to ``now_s``; return replies now due and, on the 10 Hz grid, a state packet."""
+    @property
+    def next_state_s(self) -> float:
+        """When the next 10 Hz state packet (and trace sample) is due."""
+        return self._next_state_s
+
+    def next_end_s(self) -> float:
+        """When the running motion ends and answers (``inf`` if none runs)."""
+        return self._seg.t_end if self._seg is not None else math.inf
+
+    def tick(self, now_s: float, state_early_s: float = 0.0) -> list[Send]:
+        """Advance to ``now_s``; return replies now due and, on the 10 Hz grid, a state packet.
+
+        ``state_early_s`` lets an I/O loop send a state packet that is due that little later
+        now, with the pose of now, so it can serve several drones in one wake-up; replies are
+        never early.
+        """
         self._advance(now_s)
-        if now_s >= self._next_state_s - _EPS:
+        if now_s >= self._next_state_s - state_early_s - _EPS:
             self._sample(now_s)
             # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
-            # not a burst.
-            self._state_k = math.floor((now_s - self._state_t0) / STATE_PERIOD_S + _EPS) + 1
+            # not a burst; a slot served early counts as served.
+            slot = math.floor((now_s + state_early_s - self._state_t0) / STATE_PERIOD_S + _EPS)
+            self._state_k = max(self._state_k, slot + 1)
             self._next_state_s = self._state_t0 + self._state_k * STATE_PERIOD_S
         out, self._pending = self._pending, []
         return out
