@@ -15,6 +15,21 @@ Python API (stable; used by ``skylamp bridge``, ``skylamp run``/``demo`` and the
         b.vehicle(2).snapshot(...)  # read a vehicle (call under ``with b.lock:``)
         b.wait_for(lambda b: b.vehicle(1).armed, timeout_s=10)
 
+What a caller may read (under ``b.lock``): ``b.vehicles`` / ``b.vehicle(sysid)`` →
+:class:`~bridge.vehicle.Vehicle` with ``armed``, ``mode`` (:class:`~bridge.vehicle.Mode`),
+``phase``, ``position_m`` (east, north, up from home), ``battery_pct``, ``link_ok``,
+``lamp_on``, ``mission`` (items, steps, current_seq), ``table[NAME]`` (parameters),
+``statustexts`` and ``sdk_log`` (recent); ``b.errors``/``b.last_error`` (0/"" in a healthy
+run), ``b.signing_rejects``, ``b.links[i].bad_frames``. Parameters that shape a run:
+``GF_MAX_HOR_DIST`` (30 m) / ``GF_MAX_VER_DIST`` (8 m) refuse missions beyond them,
+``BAT_RESERVE_PCT`` (10) is the battery failsafe, ``COM_DL_LOSS_T`` (10 wall s) the GCS-loss
+one (armed only once a GCS heartbeat was seen).
+
+The MAVLink side of ``bridge/``: :mod:`bridge.mavlink_dialect` (MAVLink 2, ``Out``),
+:mod:`bridge.mavlink_link` (links), :mod:`bridge.signing`, and the sans-I/O cores
+:mod:`bridge.vehicle` (modes, phases, estimate, failsafes), :mod:`bridge.mission`,
+:mod:`bridge.commands`, :mod:`bridge.params`, :mod:`bridge.telemetry`, :mod:`bridge.translate`.
+
 ``transport=None`` makes the bridge open its own :class:`~bridge.transport.TelloTransport`
 on ``local_ip`` (state port ``state_port``, default the Tello's 8890) and close it on exit; a
 given transport is shared and left open. ``clock`` defaults to the wall clock; pass the SITL's
