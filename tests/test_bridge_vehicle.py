@@ -119,3 +119,50 @@ def test_a_tello_that_lands_by_itself_is_shown_landed_and_disarmed() -> None:
         v.tick(t, t)
     assert v.phase is Phase.LANDED and not v.armed
     assert "Tello landed by itself" in v.statustexts
+
+
+def _upload(v: Vehicle, items) -> None:
+    from tests.bridge_helpers import from_gcs
+
+    v.handle(from_gcs(m.MAVLink_mission_count_message(1, 1, len(items), 0)), 0.0, 0.0)
+    for it in items:
+        v.handle(it, 0.0, 0.0)
+    assert len(v.mission.items) == len(items)
+
+
+def test_mission_runs_item_by_item_and_set_current_jumps() -> None:
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                item(1, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=0.8, p1=30.0),
+                item(2, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.3),
+                item(3, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    reached: list[int] = []
+    sent: list[str] = []
+    t = 0.0
+    for _ in range(4):  # 4 simulated seconds: takeoff, the leg, then hovering (30 s)
+        t += 1.0
+        v.on_state(state(t, h_cm=80), t)
+        outs = v.tick(t, t)
+        sent += answer_all(v, t)
+        outs += v.advance(t)
+        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    assert sent == ["takeoff", "go 200 0 0 50"] and reached == [0]
+    # Hovering on item 1 (30 s): jump straight to item 3 (land).
+    assert v.set_mission_current(3) == m.MAV_RESULT_ACCEPTED
+    for _ in range(3):
+        t += 1.0
+        v.on_state(state(t, h_cm=80), t)
+        outs = v.tick(t, t)
+        sent += answer_all(v, t)
+        outs += v.advance(t)
+        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    assert sent[-1] == "land" and reached[-1] == 3 and 2 not in reached
+    assert v.phase is Phase.LANDED and not v.armed and v.mission_complete
+    assert v.mode is Mode.HOLD  # a finished mission does not fly again on the next arm
