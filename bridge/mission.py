@@ -27,7 +27,8 @@ RECEIVING   no item for RETRY_S                          re-request expected (MA
 RECEIVING   retries exhausted                            ACK OPERATION_CANCELLED → IDLE
 RECEIVING   MISSION_COUNT from the same GCS              restart with the new count
 RECEIVING   MISSION_COUNT from another GCS               ACK DENIED to it (busy)
-RECEIVING   MISSION_ACK / CLEAR_ALL from the GCS         abandon → IDLE (old mission kept)
+RECEIVING   MISSION_ACK from the GCS                     abandon → IDLE (old mission kept)
+any         MISSION_CLEAR_ALL (MISSION or ALL)           abandon, clear; ACK ACCEPTED → IDLE
 IDLE        last ITEM again (our ACK was lost)           ACK ACCEPTED again
 =========== ============================================ ======================================
 
