@@ -43,7 +43,10 @@ a real link (``reference/tello-sdk.md`` §5, §8) and each has a rule:
    never moved, with no gap long enough to hide it → it is sent again; a stream too sparse to
    tell (or a ``flip``, which ends where it began) → assumed done, *not* re-sent; no fresh
    state at all → ``TIMEOUT``, not re-sent (a drone that stopped talking is lost, not retried).
-   A reply that finally arrives while verifying is the motion's own and is accepted.
+   A reply that finally arrives while verifying is the motion's own and is accepted. An
+   ``error Not joystick`` to a re-sent copy means the drone is busy with the first copy (the
+   stream was too stale to show it): it is dropped, the first copy's ``ok`` awaited, and
+   nothing is sent again.
 
 ``rc`` and ``emergency`` (and ``reboot``) get no reply on a real drone: they are sent at once,
 ahead of the queue, and complete immediately as ``NO_REPLY``. A drone lands by itself after
@@ -654,6 +657,8 @@ class TelloMatcher:
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and self._too_early(f, now_s):
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
+        if err is ErrorKind.NOT_JOYSTICK and f.attempt > 1 and f.cmd.kind is CommandKind.MOTION:
+            return self._busy_with_first_copy(f, text, now_s)
         reply = self._reply(f, kind, text, now_s, value=value, error=err)
         if kind is ReplyKind.OK and f.cmd.word == "speed":
             self.speed_cm_s = float(f.cmd.args[0])
@@ -778,6 +783,15 @@ class TelloMatcher:
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
         return [Send(p.cmd.text, 1, keepalive)]
+
+    def _busy_with_first_copy(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
+        """``error Not joystick`` to a re-sent motion: the drone refuses the copy because it is
+        still flying the first one (a stream too stale to show it made us re-send). That is
+        proof the motion runs: wait for the first copy's own reply, never send it again."""
+        f.early_s = math.inf
+        f.attempt = self.config.max_motion_attempts  # no further copies, whatever follows
+        f.deadline_s = max(f.deadline_s, f.first_sent_s + self._timeout_s(f.cmd, f.keepalive))
+        return [Dropped(text, f"refused copy of {f.cmd.text!r}: the first is running", now_s)]
 
     def _resend(self, f: _InFlight, now_s: float) -> list[Output]:
         timeout = self._timeout_s(f.cmd, f.keepalive)

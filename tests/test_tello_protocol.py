@@ -208,6 +208,32 @@ def test_motion_resent_early_when_the_stream_shows_it_never_started() -> None:
     assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2 and not c.reply.inferred
 
 
+def test_not_joystick_to_a_resent_motion_means_the_first_copy_is_running() -> None:
+    """A stale stream made the matcher re-send a takeoff the drone was already flying: the
+    drone refuses the copy with `error Not joystick`. That proves the first copy runs, so the
+    refusal is not the takeoff's answer, the first copy's `ok` is, and no third copy goes."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0, h=0, time=0))
+    m.submit("takeoff", 0.0, "t")
+    out = stream(m, 0.1, 1.6, h=0, time=0)  # stale-looking stream: no climb, no motor time
+    (s,) = sends(out)
+    assert (s.text, s.attempt) == ("takeoff", 2)
+    out = m.receive_reply(b"error Not joystick", 1.7)
+    assert not done(out) and dropped(out)
+    out = stream(m, 1.7, 5.9, h=0, time=0)
+    assert not sends(out) and not done(out)
+    (c,) = done(m.receive_reply(b"ok", 6.0))
+    assert c.reply.kind is ReplyKind.OK
+
+
+def test_not_joystick_to_a_first_send_is_the_answer() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f")
+    (c,) = done(m.receive_reply(b"error Not joystick", 0.05))
+    assert c.reply.error is ErrorKind.NOT_JOYSTICK
+
+
 def test_hover_jitter_is_not_taken_for_a_move() -> None:
     """A real hovering Tello flickers by a few cm, a degree, 1 dm/s: still "never started"."""
     m = TelloMatcher()
