@@ -73,11 +73,11 @@ from bridge.mission import MissionLimits, MissionServer, MissionStep
 from bridge.params import ParamTable
 from bridge.state import TelloState
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
-from bridge.tello_protocol import Reply, ReplyKind
+from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from planner.tello import TAKEOFF_HEIGHT_M
+from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
 __all__ = ["Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
@@ -202,6 +202,7 @@ class Vehicle:
         self._gcs_stage_s = 0.0
         self._bat_failsafe = False
         self._ground_since_s: float | None = None
+        self._takeoff_unconfirmed_s: float | None = None
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._sdk("command", "command", main=False)
@@ -330,6 +331,11 @@ class Vehicle:
             if ok:
                 self._set_phase(Phase.AIRBORNE)
                 self._pos[2] = TAKEOFF_HEIGHT_M
+            elif reply.error is ErrorKind.NOT_JOYSTICK:
+                # "Busy with a motion": an earlier copy of this takeoff is climbing. It is not
+                # on the ground; the state stream says when it is up (_check_takeoff).
+                self._tello_error(p.text, reply)
+                self._takeoff_unconfirmed_s = sim_s
             else:
                 self._tello_error(p.text, reply)
                 self._set_phase(Phase.LANDED)
@@ -395,6 +401,7 @@ class Vehicle:
     def tick(self, sim_s: float, link_s: float) -> list[Out]:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._check_link(sim_s)
+        self._check_takeoff(sim_s)
         self._check_landed_alone(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
@@ -733,7 +740,7 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        while not self.main_busy and self._queue:
+        while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
             task = self._queue[0]
             kind = task[0]
             if kind == "hover":
@@ -813,6 +820,25 @@ class Vehicle:
         if not ok and not self._pending and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
             self._sdk("command", "command", main=False)
+
+    def _check_takeoff(self, sim_s: float) -> None:
+        """A takeoff answered "Not joystick": up once the state shows it hovering, down if
+        it never leaves the ground."""
+        since = self._takeoff_unconfirmed_s
+        if since is None or self.phase is not Phase.TAKING_OFF or self.main_busy:
+            return
+        st = self._fresh_state(sim_s)
+        h = None if st is None else st.height_cm
+        vel = None if st is None else st.velocity
+        if h is not None and h >= 50 and vel is not None and vel[2] == 0 and sim_s - since >= 1:
+            self._takeoff_unconfirmed_s = None
+            self._set_phase(Phase.AIRBORNE)
+            self._pos[2] = h / 100
+            self._say(m.MAV_SEVERITY_INFO, "Takeoff confirmed by the state stream")
+        elif sim_s - since > 2 * TAKEOFF_DURATION_S + 5:
+            self._takeoff_unconfirmed_s = None
+            self._set_phase(Phase.LANDED)
+            self._abort()
 
     def _check_landed_alone(self, sim_s: float) -> None:
         """A Tello lands by itself (15 s of silence, a flat battery): the state shows h = 0."""

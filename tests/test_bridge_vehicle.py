@@ -166,3 +166,24 @@ def test_mission_runs_item_by_item_and_set_current_jumps() -> None:
     assert sent[-1] == "land" and reached[-1] == 3 and 2 not in reached
     assert v.phase is Phase.LANDED and not v.armed and v.mission_complete
     assert v.mode is Mode.HOLD  # a finished mission does not fly again on the next arm
+
+
+def test_takeoff_answered_not_joystick_is_confirmed_by_the_state_stream() -> None:
+    from bridge.tello_protocol import ErrorKind
+
+    v = Vehicle(1, HOME)
+    up(v)
+    v.arm()
+    v.takeoff(1.2)
+    v.tick(1.0, 1.0)
+    (req,) = v.take_sdk()
+    busy = Reply(ReplyKind.ERROR, "error Not joystick", error=ErrorKind.NOT_JOYSTICK)
+    v.on_reply(req.token, busy, 3.0)  # an earlier copy is climbing
+    assert v.phase is Phase.TAKING_OFF
+    v.on_state(parse_state("yaw:0;vgx:0;vgy:0;vgz:3;h:40;bat:90;", 4.0), 4.0)
+    v.tick(4.0, 4.0)
+    assert v.phase is Phase.TAKING_OFF and v.take_sdk() == []  # nothing sent meanwhile
+    v.on_state(state(7.0, h_cm=80), 7.0)
+    v.tick(7.0, 7.0)
+    assert v.phase is Phase.AIRBORNE
+    assert answer_all(v, 7.0) == ["up 40"]  # and the plan goes on
