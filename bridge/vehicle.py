@@ -203,6 +203,7 @@ class Vehicle:
         self._bat_failsafe = False
         self._ground_since_s: float | None = None
         self._takeoff_unconfirmed_s: float | None = None
+        self._leg_unconfirmed: tuple[Leg, float] | None = None
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._sdk("command", "command", main=False)
@@ -353,16 +354,14 @@ class Vehicle:
                     self.phase = Phase.AIRBORNE
                 self._abort()
         elif p.kind == "leg" and p.leg is not None:
-            self._progress = None
             if ok:
-                de, dn, du = p.leg.delta_m
-                self._pos[0] += de
-                self._pos[1] += dn
-                self._pos[2] += du
-                if p.leg.yaw_delta_deg:
-                    self._yaw_deg = (self._yaw_deg + p.leg.yaw_delta_deg + 180) % 360 - 180
-                    self._turned_s = sim_s
+                self._leg_done(p.leg, sim_s)
+            elif reply.error is ErrorKind.NOT_JOYSTICK:
+                # An earlier copy of this leg is flying: it ends when the drone is still.
+                self._tello_error(p.text, reply)
+                self._leg_unconfirmed = (p.leg, sim_s)
             else:
+                self._progress = None
                 self._tello_error(p.text, reply)
                 self._abort()
         return self._drain()
@@ -402,6 +401,7 @@ class Vehicle:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._check_link(sim_s)
         self._check_takeoff(sim_s)
+        self._check_leg(sim_s)
         self._check_landed_alone(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
@@ -740,7 +740,12 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
+        while (
+            not self.main_busy
+            and self._queue
+            and self._takeoff_unconfirmed_s is None
+            and self._leg_unconfirmed is None
+        ):
             task = self._queue[0]
             kind = task[0]
             if kind == "hover":
@@ -820,6 +825,32 @@ class Vehicle:
         if not ok and not self._pending and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
             self._sdk("command", "command", main=False)
+
+    def _leg_done(self, leg: Leg, sim_s: float) -> None:
+        self._progress = None
+        de, dn, du = leg.delta_m
+        self._pos[0] += de
+        self._pos[1] += dn
+        self._pos[2] += du
+        if leg.yaw_delta_deg:
+            self._yaw_deg = (self._yaw_deg + leg.yaw_delta_deg + 180) % 360 - 180
+            self._turned_s = sim_s
+
+    def _check_leg(self, sim_s: float) -> None:
+        """A leg answered "Not joystick": done once the state shows the drone still."""
+        if self._leg_unconfirmed is None or self.main_busy:
+            return
+        leg, since = self._leg_unconfirmed
+        st = self._fresh_state(sim_s)
+        vel = None if st is None else st.velocity
+        if vel is not None and not any(vel) and sim_s - since >= 1.0:
+            self._leg_unconfirmed = None
+            self._leg_done(leg, sim_s)
+            self._say(m.MAV_SEVERITY_INFO, f"'{leg.text}' done, by the state stream")
+        elif sim_s - since > 60.0:
+            self._leg_unconfirmed = None
+            self._progress = None
+            self._abort()
 
     def _check_takeoff(self, sim_s: float) -> None:
         """A takeoff answered "Not joystick": up once the state shows it hovering, down if

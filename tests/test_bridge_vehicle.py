@@ -187,3 +187,29 @@ def test_takeoff_answered_not_joystick_is_confirmed_by_the_state_stream() -> Non
     v.tick(7.0, 7.0)
     assert v.phase is Phase.AIRBORNE
     assert answer_all(v, 7.0) == ["up 40"]  # and the plan goes on
+
+
+def test_a_leg_answered_not_joystick_counts_once_the_drone_is_still() -> None:
+    from bridge.tello_protocol import ErrorKind
+
+    v = Vehicle(1, HOME)
+    up(v)
+    v.arm()
+    v.takeoff(0.8)
+    for t in (1.0, 2.0):
+        v.on_state(state(t, h_cm=80), t)
+        v.tick(t, t)
+        answer_all(v, t)
+    assert v.phase is Phase.AIRBORNE
+    assert v.reposition((2.0, 0.0, None)) == m.MAV_RESULT_ACCEPTED
+    v.tick(3.0, 3.0)
+    (req,) = v.take_sdk()
+    busy = Reply(ReplyKind.ERROR, "error Not joystick", error=ErrorKind.NOT_JOYSTICK)
+    v.on_reply(req.token, busy, 3.5)
+    v.on_state(parse_state("yaw:0;vgx:5;vgy:0;vgz:0;h:80;bat:90;", 4.0), 4.0)
+    v.tick(4.0, 4.0)
+    assert not any("done, by the state stream" in t for t in v.statustexts)  # still moving
+    v.on_state(state(6.0, h_cm=80), 6.0)
+    v.tick(6.0, 6.0)
+    assert abs(v.position_m[0] - 2.0) < 0.05 and v.mode is Mode.HOLD
+    assert any("done, by the state stream" in t for t in v.statustexts)
