@@ -20,7 +20,8 @@ phase       event                                 next phase
 =========== ===================================== ===========
 LANDED      ``takeoff`` sent                       TAKING_OFF
 TAKING_OFF  ``ok`` (or inferred done)              AIRBORNE
-TAKING_OFF  error / timeout                        LANDED
+TAKING_OFF  "Not joystick" (copy still climbing)    AIRBORNE once the state shows it up
+TAKING_OFF  other error / timeout                  LANDED
 AIRBORNE    ``land`` sent                          LANDING
 LANDING     ``ok``                                 LANDED (then auto-disarm)
 any         ``emergency`` (forced disarm)          LANDED
@@ -44,7 +45,9 @@ Land        ``land`` here, disarm
 Missions run item by item (:class:`bridge.mission.MissionStep`): legs become SDK strings via
 :mod:`bridge.translate` computed from the estimate *when the leg starts*; a loiter is a hover
 timed on the simulated clock with keep-alives (never 15 s of silence); MISSION_ITEM_REACHED and
-MISSION_CURRENT go out when an item's last reply arrives.
+MISSION_CURRENT go out when an item's last reply arrives. A leg answered "Not joystick" (an
+earlier copy of it is flying) counts as flown once the state shows the drone still; any other
+error reply (or a timeout) is a STATUSTEXT and the mission holds.
 
 Position estimate: horizontal position is the sum of the commanded moves answered ``ok``;
 while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances the
