@@ -20,7 +20,7 @@ phase       event                                 next phase
 =========== ===================================== ===========
 LANDED      ``takeoff`` sent                       TAKING_OFF
 TAKING_OFF  ``ok`` (or inferred done)              AIRBORNE
-TAKING_OFF  "Not joystick" (copy still climbing)    AIRBORNE once the state shows it up
+TAKING_OFF  "Not joystick" (copy still climbing)   AIRBORNE once the state shows it up
 TAKING_OFF  other error / timeout                  LANDED
 AIRBORNE    ``land`` sent                          LANDING
 LANDING     ``ok``                                 LANDED (then auto-disarm)
