@@ -55,14 +55,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.mavlink_gcs import (
-    GcsLink,
-    VehicleTelemetry,
-    arm_command,
-    mavlink,
-    mission_start_command,
-    rtl_command,
-)
+from gcs.command_tx import arm_command, mission_start_command, rtl_command
+from gcs.mavlink_gcs import GcsLink
+from gcs.mavlink_ids import mavlink
+from gcs.telemetry import VehicleTelemetry
 from planner.errors import SkylampError
 from planner.relief import Sortie
 
@@ -1277,7 +1273,7 @@ _EVENT_LEVEL = {
 def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
     """A ``gcs.dashboard.DashboardFrame`` of the run right now."""
     from gcs.dashboard import DashboardFrame, EventLine
-    from gcs.mavlink_gcs import drone_views
+    from gcs.telemetry_view import drone_views
 
     link = orch.link
     now_s = orch.run_s() if orch.dispatcher is not None else 0.0

@@ -226,8 +226,10 @@ def test_refused_mission_stops_the_run_on_the_ground(tmp_path: Path) -> None:
 def test_dash_watches_vehicles_flown_by_another_station(tmp_path: Path) -> None:
     """`skylamp dash` on the bridge's link sees both vehicles and the one another station
     (here: this test's own GcsLink) takes off."""
+    from gcs.command_tx import arm_command, mission_start_command
     from gcs.embedded import EmbeddedStack
-    from gcs.mavlink_gcs import GcsLink, RawItem, arm_command, mission_start_command
+    from gcs.mavlink_gcs import GcsLink
+    from gcs.mission_upload import RawItem
 
     with (
         EmbeddedStack(2, speed=20.0, first_ip="127.0.6.31") as stack,

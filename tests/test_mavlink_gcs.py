@@ -11,20 +11,17 @@ import threading
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.mavlink_gcs import (  # noqa: E402
+from gcs.command_tx import (  # noqa: E402
     CommandSpec,
     CommandTransaction,
-    GcsLink,
-    MissionUpload,
-    RawItem,
-    TelemetryCache,
-    UploadState,
     arm_command,
     land_command,
-    px4_custom_mode,
-    px4_mode_name,
     set_mode_command,
 )
+from gcs.mavlink_gcs import GcsLink  # noqa: E402
+from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
+from gcs.mission_upload import MissionUpload, RawItem, UploadState  # noqa: E402
+from gcs.telemetry import TelemetryCache  # noqa: E402
 from sim.clock import ScaledClock  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -345,7 +342,7 @@ def test_gcs_link_discovers_uploads_and_commands_over_udp(tmp_path) -> None:
 
 
 def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
-    from gcs.mavlink_gcs import wire_position
+    from gcs.mission_upload import wire_position
     from planner.mission import mission_items
     from planner.plan import build_plan
     from planner.scenario import parse_scenario
@@ -368,7 +365,7 @@ def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
 
 
 def test_param_set_waits_for_the_echo_and_retries() -> None:
-    from gcs.mavlink_gcs import ParamSetTransaction
+    from gcs.param_set import ParamSetTransaction
 
     v = _Wire(2)
     tx = ParamSetTransaction(2, "BAT_RESERVE_PCT", 20, param_type=6, timeout_s=1.0)

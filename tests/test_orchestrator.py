@@ -7,7 +7,6 @@ import threading
 
 import pytest
 
-from gcs.mavlink_gcs import VehicleTelemetry
 from gcs.orchestrator import (
     DispatchConfig,
     Dispatcher,
@@ -19,6 +18,7 @@ from gcs.orchestrator import (
     plan_duties,
     station_geoms,
 )
+from gcs.telemetry import VehicleTelemetry
 from planner.plan import build_plan
 from planner.scenario import parse_scenario
 

@@ -27,7 +27,8 @@ def run(args: argparse.Namespace) -> int:
 
     from gcs.commands.run import stop_on_signals
     from gcs.dashboard import Dashboard
-    from gcs.mavlink_gcs import GcsLink, telemetry_events
+    from gcs.mavlink_gcs import GcsLink
+    from gcs.telemetry_view import telemetry_events
     from sim.clock import ScaledClock
 
     clock = ScaledClock(args.speed)

@@ -1,0 +1,56 @@
+"""The station's MAVLink identity and PX4's flight-mode encoding, shared by every core.
+
+Importing this module sets ``MAVLINK20`` before pymavlink is loaded, so every ``gcs`` module
+that takes ``mavlink`` from here speaks MAVLink 2.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+# pymavlink picks its wire protocol when mavutil is imported: MAVLink 2 only if this is set.
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+GCS_SYSID = 255
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGC
+AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
+
+# PX4 custom_mode = main << 16 | sub << 24 (reference §0).
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "manual": (1, 0),
+    "altctl": (2, 0),
+    "posctl": (3, 0),
+    "ready": (4, 1),
+    "takeoff": (4, 2),
+    "hold": (4, 3),
+    "mission": (4, 4),
+    "rtl": (4, 5),
+    "land": (4, 6),
+    "offboard": (6, 0),
+    "stabilized": (7, 0),
+}
+
+
+def px4_custom_mode(main: int, sub: int) -> int:
+    """PX4's ``custom_mode`` word for a (main, sub) mode pair."""
+    return (main << 16) | (sub << 24)
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """The mode name of a PX4 ``custom_mode`` word, or ``unknown(<value>)``."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    for name, (m, s) in PX4_MODES.items():
+        if m == main and (s == sub or (main != 4 and sub == 0)):
+            return name
+    return f"unknown({custom_mode})"
+
+
+def target_is_us(msg: Any, own_sysid: int) -> bool:
+    """Whether ``msg`` is addressed to us: its ``target_system`` is ours or broadcast (0)."""
+    target = getattr(msg, "target_system", 0)
+    return target in (0, own_sysid)

@@ -1,0 +1,258 @@
+"""The GCS half of the MAVLink mission upload handshake (sans-I/O).
+
+Theory of operation
+-------------------
+:class:`MissionUpload` is the GCS half of the MAVLink mission upload handshake
+(``reference/mavlink-vehicle.md`` §3): ``MISSION_COUNT`` → the vehicle asks for each item with
+``MISSION_REQUEST_INT`` (or the deprecated ``MISSION_REQUEST``) → we answer with
+``MISSION_ITEM_INT`` → the vehicle closes with ``MISSION_ACK``. ``mission_type`` is echoed in
+every message and replies of another type are ignored, as QGC and MAVProxy do. The machine
+is a table of (state, event) → handler; an unexpected message is ignored (a stale reply), a
+timeout re-sends what the vehicle last missed, and after ``max_retries`` silent periods the
+upload fails with a reason.
+
+It takes a clock value (seconds) with every call and returns the messages to send; it never
+reads a clock or touches a socket (:class:`gcs.mavlink_gcs.GcsLink` is the edge).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, mavlink, target_is_us
+
+
+class MissionItemFields(Protocol):
+    """What an uploadable item carries: the MISSION_ITEM_INT fields (x/y in degE7 for global
+    frames, metres × 1e4 for local ones, as the wire has them)."""
+
+    command: int
+    frame: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+
+
+@dataclass(frozen=True)
+class RawItem:
+    """A plain item: the fields of :class:`MissionItemFields` and ``autocontinue``."""
+
+    command: int
+    frame: int = mavlink.MAV_FRAME_MISSION
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    autocontinue: int = 1
+
+
+_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
+
+
+def wire_position(item: Any) -> tuple[int, int, int, float]:
+    """(frame, x, y, z) of an item as MISSION_ITEM_INT carries them.
+
+    Takes either wire fields (``x``/``y`` integers) or ``planner.mission.MissionItem``'s
+    ``x_lat``/``y_lon`` in degrees (and ``z_alt``): global frames are scaled to degE7, local
+    frames to metres × 1e4, as the MAVLink spec encodes them.
+    """
+    frame = int(item.frame)
+    if hasattr(item, "x_lat"):
+        scale = 1e7 if frame in _GLOBAL_FRAMES else 1e4
+        return frame, round(item.x_lat * scale), round(item.y_lon * scale), float(item.z_alt)
+    return frame, int(item.x), int(item.y), float(item.z)
+
+
+class UploadState(enum.Enum):
+    IDLE = "idle"
+    AWAIT_REQUEST = "await_request"  # COUNT sent, no request yet
+    SENDING = "sending"  # answering requests, waiting for the next one or the ACK
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class UploadOutcome:
+    """How an upload ended: ``ok`` iff the vehicle answered MAV_MISSION_ACCEPTED."""
+
+    ok: bool
+    result: int | None  # MAV_MISSION_RESULT, None if the vehicle never answered
+    reason: str
+    retries: int
+
+
+class MissionUpload:
+    """The GCS side of one mission upload to one vehicle (sans-I/O).
+
+    ``start(now)`` returns the ``MISSION_COUNT``; feed every received message to
+    ``on_message(msg, now)`` and call ``poll(now)`` regularly; both return the messages to send.
+    ``outcome`` is set once the machine is DONE or FAILED.
+    """
+
+    def __init__(
+        self,
+        target_system: int,
+        items: Sequence[MissionItemFields],
+        *,
+        target_component: int = AUTOPILOT_COMPID,
+        mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
+        own_sysid: int = GCS_SYSID,
+        ack_timeout_s: float = 1.5,
+        item_timeout_s: float = 1.5,
+        max_retries: int = 5,
+    ) -> None:
+        self.target_system = target_system
+        self.target_component = target_component
+        self.mission_type = mission_type
+        self.own_sysid = own_sysid
+        self._items = list(items)
+        self._ack_timeout_s = ack_timeout_s
+        self._item_timeout_s = item_timeout_s
+        self._max_retries = max_retries
+        self.state = UploadState.IDLE
+        self.outcome: UploadOutcome | None = None
+        self.retries = 0
+        self._deadline_s = math.inf
+        self._last_sent: Any = None
+        self._silent_periods = 0
+        self.items_sent = 0
+
+    # -- the table: which message types each state acts on
+    _TABLE: dict[UploadState, dict[str, str]] = {
+        UploadState.IDLE: {},
+        UploadState.AWAIT_REQUEST: {
+            "MISSION_REQUEST_INT": "_on_request",
+            "MISSION_REQUEST": "_on_request",
+            "MISSION_ACK": "_on_ack",
+        },
+        UploadState.SENDING: {
+            "MISSION_REQUEST_INT": "_on_request",
+            "MISSION_REQUEST": "_on_request",
+            "MISSION_ACK": "_on_ack",
+        },
+        UploadState.DONE: {},
+        UploadState.FAILED: {},
+    }
+
+    @property
+    def finished(self) -> bool:
+        return self.state in (UploadState.DONE, UploadState.FAILED)
+
+    def start(self, now_s: float) -> list[Any]:
+        if self.state is not UploadState.IDLE:
+            raise RuntimeError(f"upload already started (state {self.state.value})")
+        count = mavlink.MAVLink_mission_count_message(
+            self.target_system, self.target_component, len(self._items), self.mission_type
+        )
+        self.state = UploadState.AWAIT_REQUEST
+        return self._send(count, now_s, self._ack_timeout_s)
+
+    def on_message(self, msg: Any, now_s: float) -> list[Any]:
+        handler = self._TABLE[self.state].get(msg.get_type())
+        if handler is None:
+            return []
+        if msg.get_srcSystem() != self.target_system or not target_is_us(msg, self.own_sysid):
+            return []
+        if getattr(msg, "mission_type", 0) != self.mission_type:
+            return []
+        return getattr(self, handler)(msg, now_s)
+
+    def poll(self, now_s: float) -> list[Any]:
+        if self.finished or now_s < self._deadline_s:
+            return []
+        self._silent_periods += 1
+        if self._silent_periods > self._max_retries:
+            waiting = (
+                "MISSION_COUNT"
+                if self.state is UploadState.AWAIT_REQUEST
+                else f"item {self.items_sent - 1}"
+            )
+            self._finish(
+                False,
+                None,
+                f"vehicle {self.target_system} did not answer {waiting} "
+                f"after {self._max_retries} retries",
+            )
+            return []
+        self.retries += 1
+        # Re-send what the vehicle last missed: the COUNT, or the item it asked for (if our
+        # item was lost it re-requests; if its request was lost our item prompts it again).
+        timeout = (
+            self._ack_timeout_s if self.state is UploadState.AWAIT_REQUEST else self._item_timeout_s
+        )
+        return self._send(self._last_sent, now_s, timeout)
+
+    # -- handlers
+
+    def _on_request(self, msg: Any, now_s: float) -> list[Any]:
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self._items):
+            # A request beyond the count is the vehicle's error; PX4 would NACK. Stay put: the
+            # vehicle times out or acks with an error.
+            return []
+        self.state = UploadState.SENDING
+        self._silent_periods = 0
+        self.items_sent = max(self.items_sent, seq + 1)
+        return self._send(self._item_msg(seq), now_s, self._item_timeout_s)
+
+    def _on_ack(self, msg: Any, now_s: float) -> list[Any]:
+        result = int(msg.type)
+        if result == mavlink.MAV_MISSION_ACCEPTED:
+            if self.items_sent < len(self._items):
+                self._finish(
+                    False,
+                    result,
+                    f"vehicle {self.target_system} accepted after {self.items_sent} of "
+                    f"{len(self._items)} items",
+                )
+            else:
+                self._finish(True, result, "accepted")
+        else:
+            name = mavlink.enums["MAV_MISSION_RESULT"].get(result)
+            label = name.name if name is not None else str(result)
+            self._finish(False, result, f"vehicle {self.target_system} refused mission: {label}")
+        return []
+
+    # -- helpers
+
+    def _item_msg(self, seq: int) -> Any:
+        item = self._items[seq]
+        frame, x, y, z = wire_position(item)
+        return mavlink.MAVLink_mission_item_int_message(
+            self.target_system,
+            self.target_component,
+            seq,
+            frame,
+            int(item.command),
+            1 if seq == 0 else 0,
+            int(getattr(item, "autocontinue", 1)),
+            float(item.param1),
+            float(item.param2),
+            float(item.param3),
+            float(item.param4),
+            x,
+            y,
+            z,
+            self.mission_type,
+        )
+
+    def _send(self, msg: Any, now_s: float, timeout_s: float) -> list[Any]:
+        self._last_sent = msg
+        self._deadline_s = now_s + timeout_s
+        return [msg]
+
+    def _finish(self, ok: bool, result: int | None, reason: str) -> None:
+        self.state = UploadState.DONE if ok else UploadState.FAILED
+        self.outcome = UploadOutcome(ok, result, reason, self.retries)
+        self._deadline_s = math.inf

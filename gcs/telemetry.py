@@ -1,0 +1,152 @@
+"""The latest known state of every vehicle on the link, from its broadcasts (sans-I/O).
+
+:class:`TelemetryCache` keeps the latest state of each vehicle (sysid) from its broadcasts:
+heartbeat (mode, armed, system status), battery, position, landed state, mission progress.
+It is fed every received message with a clock value; it never reads a clock or a socket.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.mavlink_ids import AUTOPILOT_COMPID, mavlink, px4_mode_name
+
+LANDED_STATES = {
+    mavlink.MAV_LANDED_STATE_UNDEFINED: "undefined",
+    mavlink.MAV_LANDED_STATE_ON_GROUND: "on_ground",
+    mavlink.MAV_LANDED_STATE_IN_AIR: "in_air",
+    mavlink.MAV_LANDED_STATE_TAKEOFF: "takeoff",
+    mavlink.MAV_LANDED_STATE_LANDING: "landing",
+}
+
+
+@dataclass
+class VehicleTelemetry:
+    """The latest known state of one vehicle (one sysid), as its broadcasts told it."""
+
+    sysid: int
+    first_seen_s: float
+    last_heartbeat_s: float = -math.inf
+    custom_mode: int = 0
+    mode: str = "unknown"
+    armed: bool = False
+    system_status: int = mavlink.MAV_STATE_UNINIT
+    autopilot: int = 0
+    battery_pct: float | None = None
+    battery_at_s: float | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    relative_alt_m: float | None = None
+    east_m: float | None = None
+    north_m: float | None = None
+    up_m: float | None = None
+    yaw_deg: float | None = None
+    landed_state: str = "undefined"
+    mission_seq: int | None = None
+    mission_total: int | None = None
+    mission_state: int | None = None
+    reached_seq: int | None = None
+    reached: list[int] = field(default_factory=list)
+    last_text: str | None = None
+    texts: list[tuple[float, int, str]] = field(default_factory=list)
+    # The vehicle says its own link to the aircraft is gone (the bridge's "Tello link lost"),
+    # until it says it is back.
+    link_lost: bool = False
+
+    def heartbeat_age_s(self, now_s: float) -> float:
+        return now_s - self.last_heartbeat_s
+
+    @property
+    def critical(self) -> bool:
+        return self.system_status in (
+            mavlink.MAV_STATE_CRITICAL,
+            mavlink.MAV_STATE_EMERGENCY,
+            mavlink.MAV_STATE_FLIGHT_TERMINATION,
+        )
+
+
+_GCS_TYPES = {
+    mavlink.MAV_TYPE_GCS,
+    mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+    mavlink.MAV_TYPE_GIMBAL,
+    mavlink.MAV_TYPE_ADSB,
+}
+
+
+class TelemetryCache:
+    """Per-sysid vehicle state, fed with every received message (sans-I/O)."""
+
+    def __init__(self, *, max_texts: int = 50) -> None:
+        self.vehicles: dict[int, VehicleTelemetry] = {}
+        self._max_texts = max_texts
+
+    def on_message(self, msg: Any, now_s: float) -> VehicleTelemetry | None:
+        """Update from ``msg``; returns the vehicle it concerned (None if not a vehicle's)."""
+        kind = msg.get_type()
+        sysid = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            # Vehicles are the autopilot component of a non-GCS type (QGC's rule).
+            if msg.get_srcComponent() != AUTOPILOT_COMPID or msg.type in _GCS_TYPES:
+                return None
+            v = self._vehicle(sysid, now_s)
+            v.last_heartbeat_s = now_s
+            v.custom_mode = int(msg.custom_mode)
+            v.autopilot = int(msg.autopilot)
+            v.mode = (
+                px4_mode_name(v.custom_mode)
+                if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                else "unknown"
+            )
+            v.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            v.system_status = int(msg.system_status)
+            return v
+        v = self.vehicles.get(sysid)
+        if v is None or msg.get_srcComponent() != AUTOPILOT_COMPID:
+            return None
+        if kind == "BATTERY_STATUS":
+            if msg.battery_remaining >= 0:
+                v.battery_pct = float(msg.battery_remaining)
+                v.battery_at_s = now_s
+        elif kind == "SYS_STATUS":
+            if msg.battery_remaining >= 0 and v.battery_at_s is None:
+                v.battery_pct = float(msg.battery_remaining)
+        elif kind == "GLOBAL_POSITION_INT":
+            v.lat_deg = msg.lat / 1e7
+            v.lon_deg = msg.lon / 1e7
+            v.relative_alt_m = msg.relative_alt / 1000.0
+            if msg.hdg != 65535:
+                v.yaw_deg = msg.hdg / 100.0
+        elif kind == "LOCAL_POSITION_NED":
+            v.north_m, v.east_m, v.up_m = float(msg.x), float(msg.y), -float(msg.z)
+        elif kind == "EXTENDED_SYS_STATE":
+            v.landed_state = LANDED_STATES.get(msg.landed_state, "undefined")
+        elif kind == "MISSION_CURRENT":
+            v.mission_seq = int(msg.seq)
+            v.mission_total = int(getattr(msg, "total", 0)) or None
+            v.mission_state = int(getattr(msg, "mission_state", 0)) or None
+        elif kind == "MISSION_ITEM_REACHED":
+            v.reached_seq = int(msg.seq)
+            v.reached.append(int(msg.seq))
+        elif kind == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            text = text.rstrip("\x00")
+            v.last_text = text
+            v.texts.append((now_s, int(msg.severity), text))
+            low = text.lower()
+            if "link lost" in low:
+                v.link_lost = True
+            elif "link regained" in low or "link back" in low:
+                v.link_lost = False
+            del v.texts[: -self._max_texts]
+        else:
+            return None
+        return v
+
+    def _vehicle(self, sysid: int, now_s: float) -> VehicleTelemetry:
+        v = self.vehicles.get(sysid)
+        if v is None:
+            v = VehicleTelemetry(sysid=sysid, first_seen_s=now_s)
+            self.vehicles[sysid] = v
+        return v
