@@ -148,7 +148,7 @@ def run_case(
     case: Case, runs_dir: Path, *, on_tick: Callable[[Any], None] | None = None
 ) -> CaseResult:
     """Fly one case on an embedded SITL and judge it."""
-    from gcs.orchestrator import RunOptions, fly_scenario
+    from gcs.pipeline import RunOptions, fly_scenario
 
     exp = case.expect
     t0 = time.perf_counter()

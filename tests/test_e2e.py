@@ -22,7 +22,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.embedded import free_udp_port  # noqa: E402
-from gcs.orchestrator import RunOptions, fly_scenario  # noqa: E402
+from gcs.pipeline import RunOptions, fly_scenario  # noqa: E402
 from planner.errors import SkylampError  # noqa: E402
 
 SCENE = {

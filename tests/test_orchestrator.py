@@ -7,17 +7,16 @@ import threading
 
 import pytest
 
-from gcs.orchestrator import (
+from gcs.dispatch import (
     DispatchConfig,
     Dispatcher,
     DutyState,
     Launch,
-    RunOptions,
     SendHome,
-    fly_scenario,
     plan_duties,
     station_geoms,
 )
+from gcs.pipeline import RunOptions, fly_scenario
 from gcs.telemetry import VehicleTelemetry
 from planner.plan import build_plan
 from planner.scenario import parse_scenario

@@ -68,7 +68,8 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         sim_drones: int | None, speed: float, title: str) -> Any:  # fmt: skip
     """Run ``fly_scenario`` with the live dashboard and signal handling; returns the report."""
     from gcs.dashboard import Dashboard
-    from gcs.orchestrator import RunOptions, fly_scenario, run_frame
+    from gcs.pipeline import RunOptions, fly_scenario
+    from gcs.run_view import run_frame
 
     holder: dict[str, Any] = {}
 

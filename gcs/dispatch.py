@@ -1,0 +1,612 @@
+"""The run's decisions: which vehicle flies which duty, when, and when it comes home (sans-I/O).
+
+Theory of operation
+-------------------
+The plan (``planner.plan``) says which station needs light from when to when and lists the
+sorties (*duties*) that keep it lit, each with a takeoff time. The plan is a forecast; the
+run acts on what the vehicles report. :class:`Dispatcher` is the decision core (sans-I/O): it
+is fed the run time and the telemetry of every vehicle and returns actions; the
+:class:`~gcs.orchestrator.Orchestrator` edge carries them out over a
+:class:`~gcs.mavlink_gcs.GcsLink` (upload the duty's mission — ``planner.mission.mission_items``
+— arm, MISSION_START; RTL) and logs every decision to the event log.
+
+Duty states::
+
+    PENDING ──launch──► LAUNCHED ──airborne──► OUTBOUND ──on station──► ON_STATION
+       │                    │                      │                        │
+       │ (no vehicle: wait) └──────── lost ────────┴────────── lost ────────┴─► LOST
+       └─► SKIPPED (run over)            RETURNING ◄─ home ordered / left ──┘
+                                              └──────── on ground ─────────────► DONE
+
+Rules, applied every tick:
+
+1. **Launch** a PENDING duty at its launch time on a free vehicle (landed, not lost, not on
+   another duty) whose *measured* battery covers the flight out, the lighting until the duty's
+   off time and the flight home plus the reserve; the planned vehicle is preferred. Its
+   mission lights until the duty's absolute off time (so a relief launched early lights
+   longer, not earlier). No vehicle with enough battery: the one with the most, lighting what
+   it can (rule 2 then brings its relief early); none free at all: retry next tick.
+2. **Measured battery forecast.** For an airborne duty, the battery drop so far is compared
+   with the model's forecast for the same phases; the ratio ``k`` (the drone's real
+   consumption and capacity against the model's) scales the rest of the forecast. The time
+   the drone must leave (battery = home leg × k + reserve + margin) is ``must_leave``. If that
+   is before the duty's off time, the duty's off time moves up to it and the station's next
+   duty launches early enough to be on station ``handover_s`` before it; if the station has
+   no next duty, an extra duty is created. At ``must_leave`` the drone is ordered home.
+3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or the vehicle's critical state with a
+   link-lost text): its duty is LOST, the vehicle is never used again, and a replacement duty
+   for the rest of the lost one's service launches now on the free fleet.
+4. **End**: when every duty is DONE/LOST/SKIPPED; or on
+   :meth:`gcs.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
+   ordered home and the run waits for them to land.
+
+Times inside the dispatcher are run seconds (0 = the run's first takeoff slot), the plan's
+time base.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.telemetry import VehicleTelemetry
+from planner.relief import Sortie
+
+__all__ = [
+    "Action",
+    "DispatchConfig",
+    "Dispatcher",
+    "Duty",
+    "DutyState",
+    "Launch",
+    "SendHome",
+    "StationGeom",
+    "duty_mission",
+    "landing_floor_pct",
+    "plan_duties",
+    "station_geoms",
+]
+
+
+# The lighting hover's index in a ``planner.mission`` sortie (takeoff, speed, waypoint, lamp
+# on, LOITER_TIME, lamp off, RTL, land).
+LOITER_SEQ = 4
+
+
+class DutyState(enum.Enum):
+    PENDING = "pending"
+    LAUNCHED = "launched"
+    OUTBOUND = "outbound"
+    ON_STATION = "on_station"
+    RETURNING = "returning"
+    DONE = "done"
+    LOST = "lost"
+    SKIPPED = "skipped"
+
+
+_ACTIVE = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION, DutyState.RETURNING)
+_AIRBORNE_LIGHTING = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION)
+_FINAL = (DutyState.DONE, DutyState.LOST, DutyState.SKIPPED)
+
+
+@dataclass
+class Duty:
+    """One sortie to one station, as the run flies it."""
+
+    id: str
+    station_id: str
+    planned_uav: int | None  # the plan's drone number (None for a duty the run added)
+    launch_at_s: float
+    off_at_s: float  # when the light duty ends (run seconds)
+    reason: str = "plan"
+    state: DutyState = DutyState.PENDING
+    vehicle: int | None = None
+    launched_at_s: float | None = None
+    on_station_at_s: float | None = None
+    left_at_s: float | None = None
+    landed_at_s: float | None = None
+    battery_start_pct: float | None = None
+    battery_end_pct: float | None = None
+    home_ordered: bool = False
+    k: float = 1.0
+    must_leave_s: float | None = None
+    light_s: float = 0.0  # lighting time in the uploaded mission
+    was_airborne: bool = False
+    samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
+
+
+@dataclass(frozen=True)
+class StationGeom:
+    """What the dispatcher needs of a station: where, how high, when, and its flight costs."""
+
+    id: str
+    x_m: float
+    y_m: float
+    altitude_m: float
+    light_from_s: float
+    light_until_s: float
+    reach_s: float  # takeoff → on station
+    home_s: float  # off station → landed
+    outbound_j: float
+    inbound_j: float
+    light_w: float
+    outbound_phases: tuple[tuple[float, float], ...]  # (duration_s, energy_j) per phase
+
+
+@dataclass(frozen=True)
+class Launch:
+    duty: Duty
+    vehicle: int
+    light_s: float
+
+
+@dataclass(frozen=True)
+class SendHome:
+    duty: Duty
+    vehicle: int
+    why: str
+
+
+Action = Launch | SendHome
+
+
+@dataclass(frozen=True)
+class DispatchConfig:
+    battery_j: float
+    reserve_pct: float
+    handover_s: float
+    margin_pct: float = 3.0
+    lost_after_s: float = 5.0
+    on_station_tolerance_m: float = 0.35
+    min_light_s: float = 5.0  # a launch that could light less than this is not worth it
+    replan_s: float = 3.0  # a forecast must move the off time by more than this to act
+    home_grace_s: float = 3.0  # a hover ending this soon is not cut short by an RTL
+    abort_after_s: float = 8.0  # out of mission mode this long after launch: sortie aborted
+    base_xy_m: tuple[float, float] = (0.0, 0.0)
+
+
+Note = Callable[..., None]
+
+
+class Dispatcher:
+    """The run's decisions (sans-I/O): ``tick(now, vehicles)`` → actions to carry out."""
+
+    def __init__(
+        self,
+        stations: Sequence[StationGeom],
+        duties: Sequence[Duty],
+        vehicles: Sequence[int],
+        config: DispatchConfig,
+        *,
+        note: Note | None = None,
+    ) -> None:
+        self.stations = {s.id: s for s in stations}
+        self.duties: list[Duty] = list(duties)
+        self.vehicles = list(vehicles)
+        self.config = config
+        self.lost: set[int] = set()
+        self._note = note or (lambda *a, **k: None)
+        self._pct_per_j = 100.0 / config.battery_j
+        self._waiting_noted: set[str] = set()
+        self._extra = 0
+        self.stopping = False
+        # When each station must stay lit until: the plan's, moved later if its first drone
+        # arrives late (the users' durations count from the moment they are lit).
+        self.window_end = {s.id: s.light_until_s for s in stations}
+        self._lit_once: set[str] = set()
+
+    # -- public
+
+    @property
+    def finished(self) -> bool:
+        return all(d.state in _FINAL for d in self.duties)
+
+    def busy_vehicles(self) -> set[int]:
+        return {d.vehicle for d in self.duties if d.state in _ACTIVE and d.vehicle is not None}
+
+    def airborne_duties(self) -> list[Duty]:
+        return [d for d in self.duties if d.state in _ACTIVE]
+
+    def stop(self, now_s: float) -> list[Action]:
+        """Ctrl-C / end: no more launches; every airborne vehicle is sent home."""
+        self.stopping = True
+        out: list[Action] = []
+        for d in self.duties:
+            if d.state is DutyState.PENDING:
+                d.state = DutyState.SKIPPED
+            elif d.state in _AIRBORNE_LIGHTING and d.vehicle is not None and not d.home_ordered:
+                d.home_ordered = True
+                d.off_at_s = min(d.off_at_s, now_s)
+                out.append(SendHome(d, d.vehicle, "stop"))
+        return out
+
+    def tick(
+        self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> list[Action]:
+        """One decision round. ``tel_now_s`` is the clock value the telemetry is stamped in."""
+        out: list[Action] = []
+        for d in self.duties:
+            if d.state in _ACTIVE and d.vehicle is not None:
+                out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
+        if not self.stopping:
+            for d in sorted(self.duties, key=lambda x: x.launch_at_s):
+                if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
+                    act = self._launch(d, now_s, vehicles, tel_now_s)
+                    if act is not None:
+                        out.append(act)
+        return out
+
+    # -- rule 3 and state tracking
+
+    def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
+        if v is None:
+            return True
+        if v.heartbeat_age_s(tel_now_s) > self.config.lost_after_s:
+            return True
+        return v.critical and v.link_lost
+
+    def _follow(
+        self, d: Duty, now_s: float, v: VehicleTelemetry | None, tel_now_s: float
+    ) -> list[Action]:
+        assert d.vehicle is not None
+        st = self.stations[d.station_id]
+        if self._vehicle_lost(v, tel_now_s):
+            prev = d.state
+            d.state = DutyState.LOST
+            self.lost.add(d.vehicle)
+            self._note("vehicle_lost", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       state=prev.value)  # fmt: skip
+            if prev in _AIRBORNE_LIGHTING and not self.stopping and d.off_at_s > now_s:
+                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (vehicle lost)")
+            return []
+        assert v is not None
+        in_air = v.landed_state in ("in_air", "takeoff", "landing") or v.armed
+        if in_air:
+            d.was_airborne = True
+        if d.state is DutyState.LAUNCHED and d.was_airborne:
+            d.state = DutyState.OUTBOUND
+        if (
+            d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND)
+            and not d.home_ordered
+            and not self.stopping
+            and d.launched_at_s is not None
+            and now_s - d.launched_at_s > self.config.abort_after_s
+            and v.mode != "mission"
+        ):
+            # The vehicle dropped its mission on the way out (a failed takeoff, a failsafe):
+            # this sortie will not light anything, so another one goes now.
+            d.home_ordered = True
+            d.state = DutyState.RETURNING
+            self._note("sortie_aborted", duty=d.id, vehicle=d.vehicle, mode=v.mode,
+                       landed_state=v.landed_state)  # fmt: skip
+            self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
+            d.off_at_s = now_s
+            return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
+        if d.state is DutyState.OUTBOUND and self._on_station(st, v):
+            d.state = DutyState.ON_STATION
+            d.on_station_at_s = now_s
+            if st.id not in self._lit_once:
+                self._lit_once.add(st.id)
+                self._shift_window(st, now_s - st.light_from_s)
+            self._note("on_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       battery_pct=v.battery_pct)  # fmt: skip
+        if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
+            d.state = DutyState.RETURNING
+            d.left_at_s = now_s
+            self._note("left_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                       battery_pct=v.battery_pct)  # fmt: skip
+            if (
+                not d.home_ordered
+                and not self.stopping
+                and now_s < d.off_at_s - self.config.handover_s - 1.0
+            ):
+                # Off station long before its time and not sent home (a Tello that landed
+                # itself, a failsafe): the station is dark, so replace it now.
+                self._note("left_early", duty=d.id, vehicle=d.vehicle, station=d.station_id,
+                           off_s=round(d.off_at_s, 1))  # fmt: skip
+                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
+                d.off_at_s = now_s
+        if d.was_airborne and not in_air and v.landed_state == "on_ground":
+            d.state = DutyState.DONE
+            d.landed_at_s = now_s
+            d.battery_end_pct = v.battery_pct
+            self._note("landed", duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct)
+            return []
+        if d.state in _AIRBORNE_LIGHTING and d.was_airborne:
+            return self._forecast(d, st, now_s, v)
+        return []
+
+    def _shift_window(self, st: StationGeom, late_s: float) -> None:
+        """The station's first drone arrived ``late_s`` after the plan: light it that much
+        longer, by the last of its duties."""
+        if late_s <= 0.5:
+            return
+        self.window_end[st.id] += late_s
+        mine = [d for d in self.duties if d.station_id == st.id and d.state not in _FINAL]
+        last = max(mine, key=lambda d: d.off_at_s, default=None)
+        if last is not None and (last.state is DutyState.PENDING or len(mine) == 1):
+            last.off_at_s += late_s
+        self._note("window_shift", station=st.id, late_s=round(late_s, 1))
+
+    def _on_station(self, st: StationGeom, v: VehicleTelemetry, slack: float = 1.0) -> bool:
+        if v.east_m is None or v.north_m is None or v.up_m is None:
+            return False
+        bx, by = self.config.base_xy_m
+        tol = self.config.on_station_tolerance_m * slack
+        return (
+            math.hypot(v.east_m + bx - st.x_m, v.north_m + by - st.y_m) <= tol
+            and abs(v.up_m - st.altitude_m) <= tol
+        )
+
+    # -- rule 2
+
+    def _expected_drain_pct(self, st: StationGeom, flown_s: float) -> float:
+        """The model's battery drop (%) after ``flown_s`` of this duty's flight profile."""
+        energy = 0.0
+        left = flown_s
+        for dur, e in st.outbound_phases:
+            if left <= 0:
+                break
+            frac = min(1.0, left / dur) if dur > 0 else 1.0
+            energy += e * frac
+            left -= dur
+        if left > 0:
+            energy += st.light_w * left
+        return energy * self._pct_per_j
+
+    def _forecast(
+        self, d: Duty, st: StationGeom, now_s: float, v: VehicleTelemetry
+    ) -> list[Action]:
+        if v.battery_pct is None or d.battery_start_pct is None or d.launched_at_s is None:
+            return []
+        cfg = self.config
+        flown = now_s - d.launched_at_s
+        model_rate = st.light_w * self._pct_per_j  # % per second on station, by the model
+        if d.state is DutyState.ON_STATION:
+            if not d.samples or d.samples[-1][1] != v.battery_pct:
+                d.samples.append((now_s, v.battery_pct))
+            d.k = _drain_ratio(d.samples, model_rate, d.k)
+        k = d.k
+        rate = k * model_rate
+        outbound_left = max(0.0, st.reach_s - flown)
+        out_left_pct = k * (
+            self._expected_drain_pct(st, st.reach_s)
+            - self._expected_drain_pct(st, min(flown, st.reach_s))
+        )
+        # The battery reads whole percent, floored: the charge is half a percent above it on
+        # average.
+        at_station_pct = v.battery_pct + 0.5 - out_left_pct
+        threshold = cfg.reserve_pct + cfg.margin_pct + k * st.inbound_j * self._pct_per_j
+        must_leave = now_s + outbound_left + max(0.0, at_station_pct - threshold) / rate
+        d.must_leave_s = must_leave
+        out: list[Action] = []
+        if must_leave < d.off_at_s - cfg.replan_s:
+            old_off = d.off_at_s
+            d.off_at_s = must_leave
+            self._note("early_leave_forecast", duty=d.id, vehicle=d.vehicle, k=round(k, 3),
+                       battery_pct=v.battery_pct, planned_off_s=round(old_off, 1),
+                       must_leave_s=round(must_leave, 1))  # fmt: skip
+            self._bring_relief(st, d, must_leave, old_off, now_s)
+        if now_s >= must_leave and not d.home_ordered:
+            d.home_ordered = True
+            d.off_at_s = min(d.off_at_s, now_s)
+            if self._mission_heading_home(d, v, now_s):
+                # Its own mission is already bringing it home: a second RTL on top of the
+                # mission's return would only make the vehicle re-plan a leg in flight.
+                self._note("home_by_mission", duty=d.id, vehicle=d.vehicle,
+                           battery_pct=v.battery_pct)  # fmt: skip
+            else:
+                out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
+        return out
+
+    def _mission_heading_home(self, d: Duty, v: VehicleTelemetry, now_s: float) -> bool:
+        """The vehicle is past its lighting hover, or its hover ends in a moment anyway."""
+        if v.mode in ("rtl", "land"):
+            return True
+        if v.mission_seq is not None and v.mission_seq > LOITER_SEQ:
+            return True
+        st = self.stations[d.station_id]
+        if d.launched_at_s is None:
+            return False
+        loiter_end = d.launched_at_s + st.reach_s + d.light_s
+        return now_s >= loiter_end - self.config.home_grace_s
+
+    def _bring_relief(
+        self, st: StationGeom, d: Duty, leave_s: float, old_off_s: float, now_s: float
+    ) -> None:
+        if self.stopping:
+            return
+        # On station handover_s before the incumbent leaves, with a cushion for a forecast
+        # that is still settling (the drain ratio is measured as the drone hovers).
+        cushion = max(5.0, 0.1 * max(0.0, leave_s - now_s))
+        want = leave_s - self.config.handover_s - st.reach_s - cushion
+        nxt = self._next_duty(d)
+        if nxt is not None and nxt.state is DutyState.PENDING:
+            if want < nxt.launch_at_s:
+                self._note("relief_early", duty=nxt.id, station=st.id,
+                           planned_launch_s=round(nxt.launch_at_s, 1),
+                           launch_s=round(max(want, now_s), 1))  # fmt: skip
+                nxt.launch_at_s = max(want, now_s)
+            return
+        until = self.window_end[st.id]
+        if nxt is None and leave_s < until - 1.0:
+            self._add_duty(st, max(want, now_s), max(old_off_s, until),
+                           f"extra relief for {d.id}")  # fmt: skip
+
+    def _next_duty(self, d: Duty) -> Duty | None:
+        later = [
+            x
+            for x in self.duties
+            if x.station_id == d.station_id
+            and x is not d
+            and x.state not in (DutyState.LOST, DutyState.SKIPPED)
+            and x.off_at_s > d.off_at_s
+        ]
+        return min(later, key=lambda x: x.off_at_s) if later else None
+
+    def _add_duty(self, st: StationGeom, launch_s: float, off_s: float, reason: str) -> Duty:
+        self._extra += 1
+        duty = Duty(f"{st.id}+{self._extra}", st.id, None, launch_s, off_s, reason=reason)
+        self.duties.append(duty)
+        self._note("duty_added", duty=duty.id, station=st.id, launch_s=round(launch_s, 1),
+                   off_s=round(off_s, 1), reason=reason)  # fmt: skip
+        return duty
+
+    # -- rule 1
+
+    def sortie_cost_pct(self, st: StationGeom, light_s: float) -> float:
+        return (st.outbound_j + st.light_w * max(0.0, light_s) + st.inbound_j) * self._pct_per_j
+
+    def _launch(
+        self, d: Duty, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> Launch | None:
+        st = self.stations[d.station_id]
+        light = d.off_at_s - (now_s + st.reach_s)
+        if d.off_at_s <= now_s + st.reach_s + self.config.min_light_s:
+            d.state = DutyState.SKIPPED
+            self._note("duty_skipped", duty=d.id, reason="too late to be worth flying")
+            return None
+        busy = self.busy_vehicles()
+        free: list[tuple[int, float]] = []
+        for sysid in self.vehicles:
+            v = vehicles.get(sysid)
+            if sysid in busy or sysid in self.lost or v is None:
+                continue
+            if self._vehicle_lost(v, tel_now_s) or v.battery_pct is None:
+                continue
+            if v.landed_state not in ("on_ground", "undefined") or v.armed:
+                continue
+            free.append((sysid, v.battery_pct))
+        if not free:
+            if d.id not in self._waiting_noted:
+                self._waiting_noted.add(d.id)
+                self._note("no_free_vehicle", duty=d.id, station=st.id)
+            return None
+        need = self.sortie_cost_pct(st, light) + self.config.reserve_pct + self.config.margin_pct
+        enough = [(s, b) for s, b in free if b >= need]
+        if enough:
+            planned = self._planned_vehicle(d)
+            # Keep vehicles the plan reserves for later duties free when another will do.
+            reserved = {
+                self._planned_vehicle(x)
+                for x in self.duties
+                if x.state is DutyState.PENDING and x is not d
+            }
+            sysid = max(enough, key=lambda p: (p[0] == planned, p[0] not in reserved, p[1]))[0]
+        else:
+            sysid, batt = max(free, key=lambda p: p[1])
+            spare = batt - self.config.reserve_pct - self.config.margin_pct
+            light = (spare / self._pct_per_j - st.outbound_j - st.inbound_j) / st.light_w
+            if light < self.config.min_light_s:
+                if d.id not in self._waiting_noted:
+                    self._waiting_noted.add(d.id)
+                    self._note("no_vehicle_with_battery", duty=d.id, station=st.id,
+                               best_battery_pct=batt, needed_pct=round(need, 1))  # fmt: skip
+                return None
+            self._note("short_duty", duty=d.id, vehicle=sysid, battery_pct=batt,
+                       light_s=round(light, 1))  # fmt: skip
+        d.state = DutyState.LAUNCHED
+        d.vehicle = sysid
+        d.launched_at_s = now_s
+        d.battery_start_pct = vehicles[sysid].battery_pct
+        d.light_s = light
+        return Launch(d, sysid, light)
+
+    def _planned_vehicle(self, d: Duty) -> int | None:
+        # Plan drone k flies on vehicle k (sysids 1..N in order) unless the run reassigns.
+        if d.planned_uav is None:
+            return None
+        idx = d.planned_uav - 1
+        return self.vehicles[idx] if 0 <= idx < len(self.vehicles) else None
+
+
+def _drain_ratio(samples: Sequence[tuple[float, float]], model_rate: float, prior: float) -> float:
+    """The measured on-station drain rate over the model's (least-squares slope of the
+    whole-percent readings), once they span enough to beat the 1 % quantisation."""
+    if len(samples) < 3:
+        return prior
+    t0, b0 = samples[0]
+    t1, b1 = samples[-1]
+    if t1 - t0 < 20.0 or b0 - b1 < 3.0:
+        return prior
+    n = len(samples)
+    mt = sum(t for t, _ in samples) / n
+    mb = sum(b for _, b in samples) / n
+    num = sum((t - mt) * (b - mb) for t, b in samples)
+    den = sum((t - mt) ** 2 for t, _ in samples)
+    if den <= 0:
+        return prior
+    slope = -num / den
+    return min(1.6, max(0.7, slope / model_rate))
+
+
+# --- building the dispatcher's inputs from a plan -------------------------------------------
+
+
+def station_geoms(plan: Any) -> list[StationGeom]:
+    out = []
+    energy = plan.scenario.model.energy
+    for st in plan.stations:
+        prof = st.profile
+        phases = tuple(
+            (p.duration_s, energy.energy_j(p.duration_s, p.speed_mps, p.climb_mps, p.lamp_on))
+            for p in prof.outbound
+        )
+        out.append(
+            StationGeom(
+                id=st.id,
+                x_m=st.center[0],
+                y_m=st.center[1],
+                altitude_m=st.altitude_m,
+                light_from_s=st.light_from_s,
+                light_until_s=st.light_until_s,
+                reach_s=prof.reach_s,
+                home_s=prof.home_s,
+                outbound_j=prof.outbound_j,
+                inbound_j=prof.inbound_j,
+                light_w=prof.light_w,
+                outbound_phases=phases,
+            )
+        )
+    return out
+
+
+def plan_duties(plan: Any) -> list[Duty]:
+    duties = []
+    for st in plan.stations:
+        for i, so in enumerate(st.sorties):
+            duties.append(Duty(f"{st.id}#{i + 1}", st.id, so.uav, so.takeoff_s, so.off_station_s))
+    return duties
+
+
+def duty_mission(plan: Any, station_id: str, uav: int, light_s: float) -> list[Any]:
+    """The mission items of one duty: ``planner.mission.mission_items`` on a one-sortie view
+    of the plan in which drone ``uav`` lights ``station_id`` for ``light_s``."""
+    from planner.mission import mission_items
+
+    st = next(s for s in plan.stations if s.id == station_id)
+    reach, home = st.profile.reach_s, st.profile.home_s
+    so = Sortie(
+        uav=uav,
+        takeoff_s=0.0,
+        on_station_s=reach,
+        off_station_s=reach + light_s,
+        land_s=reach + light_s + home,
+        energy_j=st.profile.energy_j(light_s),
+        battery_start_pct=100.0,
+        battery_end_pct=0.0,
+    )
+    view_st = dataclasses.replace(st, sorties=(so,))
+    view = dataclasses.replace(plan, stations=(view_st,))
+    return list(mission_items(view, uav, 0))
+
+
+def landing_floor_pct(plan: Any) -> float:
+    """The battery no drone may go below: the Tello's own auto-land level plus the scenario's
+    reserve (``planner.scenario.Model.min_landing_pct``; the reserve alone if absent)."""
+    model = plan.scenario.model
+    return float(getattr(model, "min_landing_pct", model.reserve_pct))

@@ -1,0 +1,194 @@
+"""The whole run: plan → connect → fly → judge → report (``skylamp run``/``demo``/``regress``).
+
+:func:`fly_scenario` plans a scenario, starts the embedded SITL + bridge (or uses a given
+MAVLink link), flies it with :class:`~gcs.orchestrator.Orchestrator`, and writes the run
+folder: event log, ``.tlog``, ``summary.json``, the SITL's own evidence and verdict
+(``gcs.sitl_evidence``) and the figures (``gcs.run_outputs``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.mavlink_gcs import GcsLink
+from gcs.orchestrator import Orchestrator, RunError, RunResult
+from gcs.run_outputs import run_summary, write_run_figures
+from gcs.sitl_evidence import judge_embedded, sitl_stats, sitl_track_samples, write_sitl_evidence
+
+__all__ = ["RunOptions", "RunReport", "check_servable", "default_sim_drones", "fly_scenario"]
+
+
+@dataclass
+class RunOptions:
+    """Everything ``skylamp run``/``demo``/``regress`` decide about one run."""
+
+    runs_dir: str = "runs"
+    mavlink_url: str | None = None  # None: the embedded SITL + bridge
+    sim_drones: int | None = None  # embedded: drones to start (default: one per sortie)
+    speed: float = 20.0
+    seed: int = 0
+    solver: str = "sa"
+    sim_seed: int = 0
+    battery_pct: tuple[float, ...] | None = None
+    faults: Any = None  # FaultPlan or a tuple of them (embedded only)
+    vehicles_timeout_s: float = 20.0
+    gap_tolerance_s: float = 2.0
+    allow_not_home: tuple[str, ...] = ()
+    figures: bool = True
+    on_tick: Callable[[Orchestrator], None] | None = None
+    on_link: Callable[[GcsLink], None] | None = None
+    stop_event: threading.Event | None = None
+
+
+@dataclass
+class RunReport:
+    run_dir: Any
+    plan: Any
+    result: RunResult
+    verdict: Any  # gcs.verdict.Verdict for embedded runs, None otherwise
+    summary: dict[str, Any]
+    latency_s: float | None  # scenario read → first takeoff command sent (wall)
+    timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
+
+
+def default_sim_drones(plan: Any) -> int:
+    """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
+    spare for an early relief or a lost drone's replacement."""
+    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 1
+
+
+def check_servable(plan: Any) -> None:
+    """Refuse (nothing flown) a plan with dark time: the fleet cannot keep everyone lit."""
+    if not plan.fully_lit:
+        size = plan.scenario.fleet.size
+        raise RunError(
+            f"fleet.size {size}: cannot keep every station lit ({plan.dark_s:.0f} s dark in the "
+            f"plan); add drones or shorten durations"
+        )
+
+
+def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
+    """Plan ``scenario_path``, fly it (embedded or on ``options.mavlink_url``), write the run
+    folder and, for simulated runs, judge it from the SITL's record."""
+    import time
+    from pathlib import Path
+
+    from gcs.rundir import RunDir
+    from planner.plan import build_plan, write_outputs
+    from planner.scenario import load_scenario, parse_scenario
+    from sim.clock import ScaledClock
+
+    t_read = time.perf_counter()
+    if isinstance(scenario_path, dict):
+        scenario = parse_scenario(scenario_path, source=str(scenario_path.get("name", "scene")))
+    else:
+        scenario = _load_run_scenario(Path(scenario_path), load_scenario, parse_scenario)
+    plan = build_plan(scenario, solver=options.solver, seed=options.seed)
+    t_planned = time.perf_counter()
+    check_servable(plan)
+    run_dir = RunDir.create(Path(options.runs_dir), scenario.name)
+    write_outputs(plan, run_dir.path, figures=False)
+
+    stack_cm: Any = contextlib.nullcontext(None)
+    if options.mavlink_url is None:
+        from gcs.embedded import EmbeddedStack
+
+        n = options.sim_drones or default_sim_drones(plan)
+        battery = options.battery_pct
+        if battery is None:
+            battery = (scenario.fleet.battery_pct,) * n  # the charge the plan assumed
+        stack_cm = EmbeddedStack(
+            n,
+            speed=options.speed,
+            seed=options.sim_seed,
+            battery_pct=battery,
+            faults=options.faults,
+            origin=scenario.origin,
+        )
+    with stack_cm as stack:
+        clock = stack.clock if stack is not None else ScaledClock(options.speed)
+        url = stack.gcs_url if stack is not None else options.mavlink_url
+        epoch0 = time.time() - clock.now()
+        from gcs.rundir import EventLog
+
+        t0_holder: list[float] = [clock.now()]
+        events = EventLog(run_dir.events_path, lambda: clock.now() - t0_holder[0])
+        events.emit("plan", scenario=scenario.name, stations=len(plan.stations),
+                    uavs_required=plan.uavs_required, url=url, speed=clock.speed)  # fmt: skip
+        try:
+            with GcsLink(url, clock, tlog_path=run_dir.tlog_path, epoch0_s=epoch0) as link:
+                if options.on_link is not None:
+                    options.on_link(link)
+                orch = Orchestrator(
+                    plan, link, events=events, vehicles_timeout_s=options.vehicles_timeout_s,
+                    on_tick=options.on_tick,
+                    expect_vehicles=stack.n if stack is not None else None,
+                )  # fmt: skip
+                if options.stop_event is not None:
+                    _forward_stop(options.stop_event, orch)
+                t_link = time.perf_counter()
+                vehicles = orch.connect()
+                t_connected = time.perf_counter()
+                result = orch.run_connected(vehicles)
+        finally:
+            events.close()
+        verdict = None
+        sitl: dict[str, Any] | None = None
+        sitl_tracks: dict[str, list[Any]] | None = None
+        if stack is not None:
+            sitl_tracks = sitl_track_samples(stack, plan.scenario.base, result.t0_s)
+            verdict = judge_embedded(plan, stack, result, options)
+            sitl = sitl_stats(stack)
+            # The in-process bridge counts exceptions it survived: a run that went wrong
+            # because of one says so.
+            errors = int(getattr(stack.bridge, "_errors", 0) or 0)
+            if errors:
+                sitl["bridge_errors"] = errors
+                sitl["bridge_last_error"] = str(getattr(stack.bridge, "_last_error", ""))
+            write_sitl_evidence(run_dir.path / "sitl", stack)
+    latency = None
+    if result.first_takeoff_wall_s is not None:
+        latency = result.first_takeoff_wall_s - t_read
+    summary = run_summary(plan, result, verdict, latency)
+    if sitl is not None:
+        summary["sitl"] = sitl
+    run_dir.write_json("summary.json", summary)
+    if verdict is not None:
+        run_dir.write_json("verdict.json", verdict.as_dict())
+    if options.figures:
+        write_run_figures(plan, run_dir, result, sitl_tracks)
+    timings = {"plan_s": t_planned - t_read, "start_vehicles_s": t_link - t_planned,
+               "connect_s": t_connected - t_link}  # fmt: skip
+    if result.first_takeoff_wall_s is not None:
+        timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
+    return RunReport(run_dir, plan, result, verdict, summary, latency, timings)
+
+
+def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:
+    """A scenario file; a regression-suite file's ``expect`` block (``gcs.regress``) is set
+    aside, so ``skylamp run tests/regress/X.json`` flies that case as planned."""
+    if path.suffix.lower() == ".json" and path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError):
+            return load(path)  # the planner words the error
+        if isinstance(data, dict) and "expect" in data:
+            data.pop("expect")
+            data.setdefault("name", path.stem)
+            return parse(data, source=str(path), base_dir=path.parent)
+    return load(path)
+
+
+def _forward_stop(event: threading.Event, orch: Orchestrator) -> None:
+    def watch() -> None:
+        while not orch._stop.is_set():
+            if event.wait(0.1):
+                orch.stop()
+                return
+
+    threading.Thread(target=watch, name="stop-forward", daemon=True).start()

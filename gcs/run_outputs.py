@@ -1,0 +1,97 @@
+"""What a finished run writes beside its event log: ``summary.json``'s content and the
+figures (from the SITL's own traces, or from the station's telemetry)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from gcs.dispatch import landing_floor_pct
+from gcs.orchestrator import RunResult
+
+
+def run_summary(
+    plan: Any, result: RunResult, verdict: Any, latency: float | None
+) -> dict[str, Any]:
+    asked = sum(u.duration_s for u in plan.scenario.users)
+    landing = {
+        f"vehicle{d.vehicle}": d.battery_end_pct
+        for d in result.duties
+        if d.vehicle is not None and d.landed_at_s is not None
+    }
+    out: dict[str, Any] = {
+        "scenario": plan.scenario.name,
+        "stations": len(plan.stations),
+        "users": len(plan.scenario.users),
+        "sorties_planned": sum(len(st.sorties) for st in plan.stations),
+        "sorties_flown": result.sorties_flown,
+        "vehicles": result.vehicles,
+        "lost": result.lost,
+        "interrupted": result.interrupted,
+        "light_asked_min": round(asked / 60.0, 2),
+        "battery_at_landing_pct": landing,
+        "duration_s": round(result.end_s, 1),
+        "first_takeoff_latency_s": None if latency is None else round(latency, 4),
+        "duties": [
+            {
+                "id": d.id,
+                "station": d.station_id,
+                "vehicle": d.vehicle,
+                "state": d.state.value,
+                "reason": d.reason,
+                "launched_s": None if d.launched_at_s is None else round(d.launched_at_s, 1),
+                "on_station_s": None if d.on_station_at_s is None else round(d.on_station_at_s, 1),
+                "landed_s": None if d.landed_at_s is None else round(d.landed_at_s, 1),
+                "battery_start_pct": d.battery_start_pct,
+                "battery_end_pct": d.battery_end_pct,
+                "k": round(d.k, 3),
+            }
+            for d in result.duties
+        ],
+    }
+    if verdict is not None:
+        out["passed"] = verdict.passed
+        out["users_lit"] = verdict.users_lit
+        out["light_delivered_min"] = round(verdict.light_delivered_s / 60.0, 2)
+        out["failures"] = verdict.failures()
+    return out
+
+
+def write_run_figures(
+    plan: Any, run_dir: Any, result: RunResult, sitl_tracks: dict[str, list[Any]] | None = None
+) -> None:
+    """The run's figures; from the SITL's own traces when it was a simulated run (lamp and
+    all), else from the MAVLink telemetry the station recorded."""
+    from gcs.rundir import StationView, TrackSample, UserView, write_figures
+
+    bx, by = plan.scenario.base
+    stations = [
+        StationView(
+            st.id,
+            st.center[0],
+            st.center[1],
+            st.altitude_m,
+            st.radius_m,
+            st.level,
+            st.light_from_s,
+            st.light_until_s,
+        )  # fmt: skip
+        for st in plan.stations
+    ]
+    users = [UserView(u.id, u.x_m, u.y_m, u.level) for u in plan.scenario.users]
+    tracks = sitl_tracks or {
+        f"vehicle{s}": [TrackSample(t, e + bx, n + by, u, b) for t, e, n, u, b in rows]
+        for s, rows in result.samples.items()
+    }
+    sa_trace = None
+    if plan.stations and plan.stations[0].sa.trace:
+        sa_trace = [(row[0], row[2]) for row in plan.stations[0].sa.trace]
+    write_figures(
+        run_dir.figures_dir,
+        stations=stations,
+        users=users,
+        tracks=tracks,
+        base_xy_m=(bx, by),
+        tan_alpha=plan.scenario.model.tan_alpha,
+        sa_trace=sa_trace,
+        reserve_pct=landing_floor_pct(plan),
+    )

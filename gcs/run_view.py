@@ -1,0 +1,86 @@
+"""The live view of a run: a dashboard frame of the orchestrator's vehicles, duties and events."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from gcs.dispatch import DutyState
+
+if TYPE_CHECKING:
+    from gcs.orchestrator import Orchestrator
+
+_EVENT_TEXT = {
+    "launch": "launch {duty} on vehicle {vehicle} → {station} ({light_s:.0f} s light, "
+    "battery {battery_pct}%)",
+    "on_station": "{duty}: vehicle {vehicle} on station {station}",
+    "left_station": "{duty}: vehicle {vehicle} left {station} at {battery_pct}%",
+    "landed": "{duty}: vehicle {vehicle} landed at {battery_pct}%",
+    "early_leave_forecast": "{duty}: vehicle {vehicle} must leave at {must_leave_s} s "
+    "(planned {planned_off_s} s, k={k})",
+    "relief_early": "relief {duty} launches early at {launch_s} s (planned {planned_launch_s} s)",
+    "duty_added": "new duty {duty} for {station}: {reason}",
+    "vehicle_lost": "vehicle {vehicle} LOST ({duty})",
+    "left_early": "{duty}: vehicle {vehicle} left {station} early: replacing it",
+    "sortie_aborted": "{duty}: vehicle {vehicle} dropped its mission ({mode}): replacing it",
+    "overrun": "run overran: landing everyone",
+    "send_home": "vehicle {vehicle} ordered home: {why}",
+    "home_by_mission": "{duty}: vehicle {vehicle} on its way home by its mission",
+    "no_free_vehicle": "{duty}: no free vehicle",
+    "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
+}
+_EVENT_LEVEL = {
+    "vehicle_lost": "error",
+    "left_early": "error",
+    "sortie_aborted": "error",
+    "overrun": "error",
+    "upload_failed": "error",
+    "early_leave_forecast": "warn",
+    "relief_early": "warn",
+    "duty_added": "warn",
+    "no_free_vehicle": "warn",
+}
+
+
+def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
+    """A ``gcs.dashboard.DashboardFrame`` of the run right now."""
+    from gcs.dashboard import DashboardFrame, EventLine
+    from gcs.telemetry_view import drone_views
+
+    link = orch.link
+    now_s = orch.run_s() if orch.dispatcher is not None else 0.0
+    phases: dict[int, str] = {}
+    left: dict[int, float] = {}
+    labels: dict[int, str] = {}
+    disp = orch.dispatcher
+    if disp is not None:
+        for d in disp.duties:
+            if d.vehicle is None:
+                continue
+            labels[d.vehicle] = d.id
+            if d.state is DutyState.ON_STATION:
+                phases[d.vehicle] = "lighting"
+                left[d.vehicle] = max(0.0, d.off_at_s - now_s)
+            elif d.state is DutyState.LOST:
+                phases[d.vehicle] = "lost"
+    views = drone_views(link.vehicles(), link.clock.now(), phases=phases,
+                        lighting_left_s=left, labels=labels)  # fmt: skip
+    lines = []
+    for ev in list(getattr(events, "events", ()))[-40:]:
+        fmt = _EVENT_TEXT.get(ev["event"])
+        if fmt is None:
+            continue
+        try:
+            text = fmt.format(**ev)
+        except (KeyError, ValueError):
+            text = ev["event"]
+        lines.append(EventLine(ev["t_s"], text, _EVENT_LEVEL.get(ev["event"], "info")))
+    totals: dict[str, str] = {}
+    if disp is not None:
+        lit = sum(1 for d in disp.duties if d.state is DutyState.ON_STATION)
+        flown = sum(1 for d in disp.duties if d.launched_at_s is not None)
+        totals = {
+            "stations lit": f"{lit}/{len(disp.stations)}",
+            "sorties": f"{flown}/{len(disp.duties)}",
+            "lost": str(len(disp.lost)),
+        }
+    return DashboardFrame(title, now_s, views, lines, totals)
