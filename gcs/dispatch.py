@@ -51,10 +51,14 @@ import enum
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 from gcs.telemetry import VehicleTelemetry
 from planner.relief import Sortie
+
+if TYPE_CHECKING:
+    from planner.mission import MissionItem
+    from planner.plan import Plan
 
 __all__ = [
     "Action",
@@ -547,7 +551,7 @@ def _drain_ratio(samples: Sequence[tuple[float, float]], model_rate: float, prio
 # --- building the dispatcher's inputs from a plan -------------------------------------------
 
 
-def station_geoms(plan: Any) -> list[StationGeom]:
+def station_geoms(plan: Plan) -> list[StationGeom]:
     out = []
     energy = plan.scenario.model.energy
     for st in plan.stations:
@@ -575,7 +579,7 @@ def station_geoms(plan: Any) -> list[StationGeom]:
     return out
 
 
-def plan_duties(plan: Any) -> list[Duty]:
+def plan_duties(plan: Plan) -> list[Duty]:
     duties = []
     for st in plan.stations:
         for i, so in enumerate(st.sorties):
@@ -583,7 +587,7 @@ def plan_duties(plan: Any) -> list[Duty]:
     return duties
 
 
-def duty_mission(plan: Any, station_id: str, uav: int, light_s: float) -> list[Any]:
+def duty_mission(plan: Plan, station_id: str, uav: int, light_s: float) -> list[MissionItem]:
     """The mission items of one duty: ``planner.mission.mission_items`` on a one-sortie view
     of the plan in which drone ``uav`` lights ``station_id`` for ``light_s``."""
     from planner.mission import mission_items
@@ -605,7 +609,7 @@ def duty_mission(plan: Any, station_id: str, uav: int, light_s: float) -> list[A
     return list(mission_items(view, uav, 0))
 
 
-def landing_floor_pct(plan: Any) -> float:
+def landing_floor_pct(plan: Plan) -> float:
     """The battery no drone may go below: the Tello's own auto-land level plus the scenario's
     reserve (``planner.scenario.Model.min_landing_pct``; the reserve alone if absent)."""
     model = plan.scenario.model

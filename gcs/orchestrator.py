@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.command_tx import arm_command, mission_start_command, rtl_command
 from gcs.dispatch import (
@@ -31,6 +31,9 @@ from gcs.dispatch import (
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import mavlink
 from planner.errors import SkylampError
+
+if TYPE_CHECKING:
+    from planner.plan import Plan
 
 __all__ = ["Orchestrator", "RunError", "RunResult"]
 
@@ -64,7 +67,7 @@ class Orchestrator:
 
     def __init__(
         self,
-        plan: Any,
+        plan: Plan,
         link: GcsLink,
         *,
         events: Any = None,

@@ -13,12 +13,17 @@ import json
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.mavlink_gcs import GcsLink
 from gcs.orchestrator import Orchestrator, RunError, RunResult
 from gcs.run_outputs import run_summary, write_run_figures
 from gcs.sitl_evidence import judge_embedded, sitl_stats, sitl_track_samples, write_sitl_evidence
+
+if TYPE_CHECKING:
+    from gcs.rundir import RunDir
+    from gcs.verdict import Verdict
+    from planner.plan import Plan
 
 __all__ = ["RunOptions", "RunReport", "check_servable", "default_sim_drones", "fly_scenario"]
 
@@ -47,22 +52,22 @@ class RunOptions:
 
 @dataclass
 class RunReport:
-    run_dir: Any
-    plan: Any
+    run_dir: RunDir
+    plan: Plan
     result: RunResult
-    verdict: Any  # gcs.verdict.Verdict for embedded runs, None otherwise
+    verdict: Verdict | None  # for embedded runs, None otherwise
     summary: dict[str, Any]
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
     timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
 
 
-def default_sim_drones(plan: Any) -> int:
+def default_sim_drones(plan: Plan) -> int:
     """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
     spare for an early relief or a lost drone's replacement."""
     return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 1
 
 
-def check_servable(plan: Any) -> None:
+def check_servable(plan: Plan) -> None:
     """Refuse (nothing flown) a plan with dark time: the fleet cannot keep everyone lit."""
     if not plan.fully_lit:
         size = plan.scenario.fleet.size

@@ -3,14 +3,19 @@ figures (from the SITL's own traces, or from the station's telemetry)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.dispatch import landing_floor_pct
 from gcs.orchestrator import RunResult
 
+if TYPE_CHECKING:
+    from gcs.rundir import RunDir
+    from gcs.verdict import Verdict
+    from planner.plan import Plan
+
 
 def run_summary(
-    plan: Any, result: RunResult, verdict: Any, latency: float | None
+    plan: Plan, result: RunResult, verdict: Verdict | None, latency: float | None
 ) -> dict[str, Any]:
     asked = sum(u.duration_s for u in plan.scenario.users)
     landing = {
@@ -57,7 +62,7 @@ def run_summary(
 
 
 def write_run_figures(
-    plan: Any, run_dir: Any, result: RunResult, sitl_tracks: dict[str, list[Any]] | None = None
+    plan: Plan, run_dir: RunDir, result: RunResult, sitl_tracks: dict[str, list[Any]] | None = None
 ) -> None:
     """The run's figures; from the SITL's own traces when it was a simulated run (lamp and
     all), else from the MAVLink telemetry the station recorded."""

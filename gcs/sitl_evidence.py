@@ -12,10 +12,15 @@ from gcs.dispatch import landing_floor_pct
 from gcs.orchestrator import RunResult
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
+    from gcs.embedded import EmbeddedStack
     from gcs.pipeline import RunOptions
+    from gcs.verdict import UserNeed, Verdict
+    from planner.plan import Plan
 
 
-def user_needs(plan: Any) -> list[Any]:
+def user_needs(plan: Plan) -> list[UserNeed]:
     from gcs.verdict import UserNeed
 
     model = plan.scenario.model
@@ -25,7 +30,9 @@ def user_needs(plan: Any) -> list[Any]:
     ]
 
 
-def judge_embedded(plan: Any, stack: Any, result: RunResult, options: RunOptions) -> Any:
+def judge_embedded(
+    plan: Plan, stack: EmbeddedStack, result: RunResult, options: RunOptions
+) -> Verdict:
     from gcs.verdict import judge
 
     model = plan.scenario.model
@@ -53,7 +60,7 @@ def judge_embedded(plan: Any, stack: Any, result: RunResult, options: RunOptions
     return verdict
 
 
-def write_sitl_evidence(folder: Any, stack: Any) -> None:
+def write_sitl_evidence(folder: Path, stack: EmbeddedStack) -> None:
     """The SITL's own record and trace per drone, so a verdict can be re-checked later."""
     folder.mkdir(exist_ok=True)
     for d in stack.evidence():
@@ -71,7 +78,7 @@ def write_sitl_evidence(folder: Any, stack: Any) -> None:
                                     "reply": c.reply}) + "\n")  # fmt: skip
 
 
-def sitl_stats(stack: Any) -> dict[str, Any]:
+def sitl_stats(stack: EmbeddedStack) -> dict[str, Any]:
     """What the SITL saw per drone: datagrams received, lost by faults, motions run."""
     out: dict[str, Any] = {}
     for d in stack.evidence():
@@ -85,7 +92,7 @@ def sitl_stats(stack: Any) -> dict[str, Any]:
 
 
 def sitl_track_samples(
-    stack: Any, base: tuple[float, float], t0_s: float, period_s: float = 0.5
+    stack: EmbeddedStack, base: tuple[float, float], t0_s: float, period_s: float = 0.5
 ) -> dict[str, list[Any]]:
     """The SITL's own pose traces (with lamp and flying), in run seconds, thinned."""
     from gcs.rundir import TrackSample
