@@ -188,6 +188,9 @@ class Vehicle:
         self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
         self.sdk_log: deque[str] = deque(maxlen=2000)  # the latest SDK strings asked for
         self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
+        # When a completed motion last set _pos: a state sample older than that was taken
+        # mid-motion (the reply beats the next 10 Hz sample) and must not override it.
+        self._pos_at_s = -math.inf
         self._yaw_deg = 0.0  # tracked heading: commanded turns, corrected for drift
         self._turned_s = -math.inf
         self._state: TelloState | None = None
@@ -255,7 +258,7 @@ class Vehicle:
         st = self._state
         if self.phase is Phase.LANDED:
             return 0.0
-        if st is not None and st.height_cm is not None:
+        if st is not None and st.height_cm is not None and st.received_at_s >= self._pos_at_s:
             return st.height_cm / 100
         return self._pos[2]
 
@@ -335,6 +338,7 @@ class Vehicle:
             if ok:
                 self._set_phase(Phase.AIRBORNE)
                 self._pos[2] = TAKEOFF_HEIGHT_M
+                self._pos_at_s = sim_s
             elif reply.error is ErrorKind.NOT_JOYSTICK:
                 # "Busy with a motion": an earlier copy of this takeoff is climbing. It is not
                 # on the ground; the state stream says when it is up (_check_takeoff).
@@ -348,6 +352,7 @@ class Vehicle:
             if ok:
                 self._set_phase(Phase.LANDED)
                 self._pos[2] = 0.0
+                self._pos_at_s = sim_s
                 if self.armed:
                     self.armed = False
                     self._heartbeat_now = True
@@ -835,6 +840,7 @@ class Vehicle:
         self._pos[0] += de
         self._pos[1] += dn
         self._pos[2] += du
+        self._pos_at_s = sim_s
         if leg.yaw_delta_deg:
             self._yaw_deg = (self._yaw_deg + leg.yaw_delta_deg + 180) % 360 - 180
             self._turned_s = sim_s

@@ -63,6 +63,23 @@ def test_takeoff_mode_climbs_then_holds_and_keeps_alive() -> None:
     assert answer_all(v, 9.0 + KEEPALIVE_S) == ["battery?"]
 
 
+def test_climb_after_takeoff_ignores_a_state_sample_taken_mid_takeoff() -> None:
+    """The takeoff's ``ok`` can beat the next 10 Hz state packet: the newest sample is then
+    from mid-climb (62 cm). Planning the climb from it would overshoot by 18 cm; the drone
+    is at the takeoff height the ``ok`` confirms."""
+    v = Vehicle(1, HOME)
+    up(v)
+    v.takeoff(1.6)
+    v.arm()
+    v.tick(1.0, 1.0)
+    (req,) = v.take_sdk()
+    assert req.text == "takeoff"
+    v.on_state(state(6.5, h_cm=62), 6.5)
+    v.on_reply(req.token, OK, 7.0)
+    v.tick(7.0, 7.0)
+    assert answer_all(v, 9.0) == ["up 80"]
+
+
 def test_battery_reserve_in_flight_returns_home_and_lands() -> None:
     v = Vehicle(1, HOME)
     up(v)
