@@ -59,6 +59,9 @@ class DashboardFrame:
     drones: Sequence[DroneView]
     events: Sequence[EventLine] = ()
     totals: dict[str, str] = field(default_factory=dict)
+    # What DroneView.serial / .address hold for this source: a Tello's serial and UDP
+    # address over the SDK; over MAVLink, the duty a vehicle flies and its flight mode.
+    id_columns: tuple[str, str] = ("serial", "address")
 
 
 _PHASE_STYLE = {
@@ -98,7 +101,7 @@ def render(frame: DashboardFrame, max_events: int = 8) -> Group:
     """The renderable of one frame (a table of drones, the event pane, totals)."""
     table = Table(title=f"{frame.title}  t={frame.t_s:7.1f} s", expand=True)
     for name, justify, width in (
-        ("#", "right", 2), ("serial", "left", 6), ("address", "left", 6),
+        ("#", "right", 2), (frame.id_columns[0], "left", 6), (frame.id_columns[1], "left", 6),
         ("phase", "left", 10), ("battery", "left", 15), ("h m", "right", 4),
         ("yaw", "right", 4), ("last command", "left", 8), ("reply", "left", 6),
         ("light left", "right", 5),

@@ -83,4 +83,4 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
             "sorties": f"{flown}/{len(disp.duties)}",
             "lost": str(len(disp.lost)),
         }
-    return DashboardFrame(title, now_s, views, lines, totals)
+    return DashboardFrame(title, now_s, views, lines, totals, id_columns=("duty", "mode"))

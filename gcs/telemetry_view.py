@@ -109,7 +109,9 @@ class TelemetryEvents:
                 lines = [EventLine(t, text, level) for t, text, level in self._lines[-40:]]
             flying = sum(1 for d in views if d.phase not in ("idle", "landed", "lost"))
             totals = {"vehicles": str(len(views)), "flying": str(flying)}
-            return DashboardFrame(title, now - self._t0, views, lines, totals)
+            return DashboardFrame(
+                title, now - self._t0, views, lines, totals, id_columns=("vehicle", "mode")
+            )
 
         return source
 

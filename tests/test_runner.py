@@ -346,6 +346,14 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> Non
     console.print(render(lit))
     text = console.export_text()
     assert "lighting" in text and "15%" in text and "42" in text and "drone 1 low" in text
+    assert "serial" in text and "address" in text
+    # Fed from MAVLink, the same columns carry a vehicle's duty and flight mode: say so.
+    mav = DashboardFrame("t", 1.0, [DroneView(1, "S1#1", "mission", "lighting")],
+                         id_columns=("duty", "mode"))  # fmt: skip
+    console = Console(record=True, width=140, file=io.StringIO())
+    console.print(render(mav))
+    header = console.export_text().splitlines()[2]
+    assert "duty" in header and "mode" in header and "serial" not in header
 
 
 def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
