@@ -29,7 +29,7 @@ TEXT = (
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("flight")
-    clock = ScaledClock(40.0)
+    clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=2, first_ip="127.0.7.11", port=0, state_port=tp.state_port,
                           battery_pct=(90.0, 60.0))  # fmt: skip

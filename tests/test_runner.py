@@ -39,7 +39,7 @@ def fly(
     n: int,
     tmp_path: Path,
     *,
-    speed: float = 40.0,
+    speed: float = 20.0,  # higher, a busy CI core delays state by simulated seconds
     faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None,
     battery: tuple[float, ...] | None = None,
     on_lost: str = "continue",
@@ -180,7 +180,7 @@ def test_planned_flight_flies_to_completion(tmp_path: Path, scene: str) -> None:
 def test_planned_relief_flight_hands_over(tmp_path: Path) -> None:
     plan, text = plan_text("relief-demo.json", tmp_path)
     assert any(len(st.sorties) > 1 for st in plan.stations)
-    result, swarm, _ = fly(text, len(plan.uavs), tmp_path, speed=50.0)
+    result, swarm, _ = fly(text, len(plan.uavs), tmp_path, speed=25.0)
     assert result.exit_code == 0, result
     for i, uav in enumerate(plan.uavs):
         assert motions(swarm, i) == planned_motions(text, uav)
@@ -323,7 +323,7 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> Non
     from gcs.dashboard import Dashboard, DashboardFrame, DroneView, EventLine, render
 
     flight = parse_flight_text(DJI_README)
-    clock = ScaledClock(40.0)
+    clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip="127.0.5.251", port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:
@@ -374,7 +374,7 @@ def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
 
 def test_an_unknown_serial_stops_before_takeoff(tmp_path: Path) -> None:
     flight = parse_flight_text("scan 1\n1=SERIAL_UAV1\n1>takeoff\n1>land\n")
-    clock = ScaledClock(40.0)
+    clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip="127.0.5.247", port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:
