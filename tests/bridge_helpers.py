@@ -29,9 +29,8 @@ def item(
     p4: float = float("nan"),
     target: int = 1,
 ) -> mavlink.MAVLink_message:
-    return from_gcs(mavlink.MAVLink_mission_item_int_message(
-        target, 1, seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4,
-        round(lat * 1e7), round(lon * 1e7), alt, 0))  # fmt: skip
+    """A MISSION_ITEM_INT to ``target`` as the vehicle decodes it off the wire."""
+    return from_gcs(raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1))
 
 
 class Gcs:
@@ -178,8 +177,10 @@ def raw_item(
     p1: float = 0.0,
     p2: float = 0.0,
     p4: float = float("nan"),
+    target_system: int = 0,
+    target_component: int = 0,
 ) -> mavlink.MAVLink_message:
     """A MISSION_ITEM_INT to send (not decoded)."""
     return mavlink.MAVLink_mission_item_int_message(
-        0, 0, seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4,
+        target_system, target_component, seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4,
         round(lat * 1e7), round(lon * 1e7), alt, 0)  # fmt: skip
