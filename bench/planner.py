@@ -10,7 +10,8 @@ Every figure comes from this one run on this machine; nothing is copied from els
   column checks that). Above ``BASELINE_FULL_MAX_N`` users the baseline runs only the first
   ``BASELINE_SAMPLE_LEVELS`` levels and its time is scaled to the full schedule (marked "~").
 * Several stations: clustered sparse scenes (groups of people a few metres across, each group
-  at one brightness level, groups tens of metres apart), Tello levels of DESIGN §3, α = 30°.
+  at one brightness level, groups tens of metres apart), Tello levels of ``docs/models.md#levels``,
+  α = 30°.
 """
 
 from __future__ import annotations

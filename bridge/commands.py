@@ -1,7 +1,7 @@
 """COMMAND_LONG / COMMAND_INT for one vehicle: decode, act, acknowledge (sans-I/O).
 
 Every command gets a COMMAND_ACK from component 1 addressed to its sender
-(``reference/mavlink-vehicle.md`` §2.4): ACCEPTED, DENIED (with a STATUSTEXT saying why),
+(``docs/mavlink-vehicle.md#commands``): ACCEPTED, DENIED (with a STATUSTEXT saying why),
 UNSUPPORTED for anything not in :data:`HANDLERS` (e.g. 519 REQUEST_PROTOCOL_VERSION), or
 IN_PROGRESS followed later by the final ACK for the one command that waits on the drone: the
 lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` replies. Takeoff,

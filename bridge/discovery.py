@@ -1,7 +1,7 @@
 """Finding Tellos: ``scan N`` over an explicit list of addresses, identity by ``sn?``.
 
 In station mode a Tello EDU/TT gets its address from the router's DHCP and no SDK command
-reports it (``reference/tello-sdk.md`` §1.2, §4). DJI's swarm script therefore sends
+reports it (``docs/tello-sdk.md#direct-and-station-mode``). DJI's swarm script therefore sends
 ``command`` to every host of the /24 of each interface and takes whoever answers ``ok``; it
 loops forever when fewer than N answer and numbers drones by the order they answered. Here the
 candidate list is explicit (:func:`subnets_24` builds DJI's list from interface addresses as a

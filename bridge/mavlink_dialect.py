@@ -1,7 +1,7 @@
 """The one place the bridge chooses its MAVLink dialect, plus what every MAVLink core returns.
 
 pymavlink picks MAVLink 1 or 2 when ``pymavlink.mavutil`` is first imported, from the
-``MAVLINK20`` environment variable (``reference/mavlink-vehicle.md`` §1). QGroundControl drops
+``MAVLINK20`` environment variable (``docs/mavlink-vehicle.md#link``). QGroundControl drops
 MAVLink 1, so the bridge sets ``MAVLINK20=1`` here, before anything of the bridge imports
 ``mavutil``. The cores and the links use the v2 ``common`` dialect module directly, so even a
 process that imported ``mavutil`` earlier in MAVLink 1 speaks MAVLink 2 through the bridge.

@@ -4,7 +4,7 @@ Theory of operation
 -------------------
 A Tello has no mission memory, so the bridge keeps one mission per vehicle and runs it
 (:mod:`bridge.vehicle`). :class:`MissionServer` speaks the protocol of
-``reference/mavlink-vehicle.md`` §3 with any GCS: it is fed decoded pymavlink messages with a
+``docs/mavlink-vehicle.md#missions`` with any GCS: it is fed decoded pymavlink messages with a
 *link time* (seconds at the peers' pace: the wall clock, not the SITL's accelerated one,
 because GCS timeouts are wall timeouts) and returns :class:`~bridge.mavlink_dialect.Out`
 messages. It never touches a socket or a clock.

@@ -3,7 +3,7 @@
 Theory of operation
 -------------------
 QGroundControl only considers a vehicle ready once at least one parameter arrived from
-component 1 (``reference/mavlink-vehicle.md`` §2.2), and MAVSDK reads ``MIS_TAKEOFF_ALT``
+component 1 (``docs/mavlink-vehicle.md#parameters``), and MAVSDK reads ``MIS_TAKEOFF_ALT``
 before a PX4-style takeoff. So every vehicle exposes the fixed table :data:`PARAMS`, with
 stable indices (the tuple order), a constant count, PX4 names where PX4 has one, and values
 that change what the bridge does (see each spec's ``doc``).

@@ -43,9 +43,9 @@ a GCS HEARTBEAT feeds every vehicle's GCS-loss failsafe), hand replies to their 
 ``tick`` each vehicle (state packet, failsafes, tasks, telemetry) and send what it returns —
 replies only on the link they answer, everything else on every link that carries the
 vehicle — and submit its SDK strings. Nothing else runs in that thread, so a vehicle's
-heartbeat comes from the same loop that does its work (reference §1). Any exception while
-handling one message is counted and the loop goes on. ``close()`` stops the thread, joins
-it, closes the links (and the own transport) and persists the signing timestamp.
+heartbeat comes from the same loop that does its work (``docs/mavlink-vehicle.md#link``). Any
+exception while handling one message is counted and the loop goes on. ``close()`` stops the thread,
+joins it, closes the links (and the own transport) and persists the signing timestamp.
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""MAVLink 2 message signing for the bridge's links (reference §6), via pymavlink.
+"""MAVLink 2 message signing for the bridge's links, via pymavlink.
+
+The rules are in ``docs/mavlink-vehicle.md#signing``.
 
 The key comes from a file: 64 hex characters, or exactly 32 raw bytes, or otherwise a
 passphrase whose SHA-256 is the key (as QGC and MAVProxy derive it, so ``signing key PASS``

@@ -1,6 +1,6 @@
 """The Tello state string (UDP 8890, ~10 Hz) as a typed snapshot.
 
-The drone sends ``key:value;`` pairs (``reference/tello-sdk.md`` §3). The parser is generic:
+The drone sends ``key:value;`` pairs (``docs/tello-sdk.md#state-string``). The parser is generic:
 every pair is kept, integers become ``int``, decimals ``float``, ``mpry`` a 3-tuple, anything
 else stays text, so a firmware that adds a key loses nothing. It tolerates what the SDK PDFs
 and real firmware disagree on: the documented ``vgy%d`` with no colon, spaces inside values

@@ -3,13 +3,13 @@
 Pure builders (:func:`build`) turn a :class:`Snapshot` of one vehicle into pymavlink messages;
 :class:`Streams` decides which are due. Everything is stamped in *simulated* time
 (``time_boot_ms``/``time_usec`` count from the vehicle's boot on the shared clock), so a
-``.tlog`` of a SITL run replays at the drones' pace (DESIGN §6).
+``.tlog`` of a SITL run replays at the drones' pace (``docs/bridge.md#time``).
 
-Rates are per message in simulated Hz (defaults :data:`DEFAULT_RATES_HZ`, reference §8),
-changed by ``SET_MESSAGE_INTERVAL`` (interval µs; −1 stops, 0 restores the default). Under an
-accelerated clock a 10 Hz stream would be 200 Hz of wall traffic at speed 20, so each stream
-is also capped at ``max_wall_hz`` of wall time; the heartbeat keeps its 1 Hz simulated rate
-(so at speed ≥ 1 it always beats the 3 s GCS link timeouts).
+Rates are per message in simulated Hz (defaults :data:`DEFAULT_RATES_HZ`,
+``docs/mavlink-vehicle.md#checklist``), changed by ``SET_MESSAGE_INTERVAL`` (interval µs; −1 stops,
+0 restores the default). Under an accelerated clock a 10 Hz stream would be 200 Hz of wall traffic
+at speed 20, so each stream is also capped at ``max_wall_hz`` of wall time; the heartbeat keeps its
+1 Hz simulated rate (so at speed ≥ 1 it always beats the 3 s GCS link timeouts).
 
 Battery voltage: the Tello reports only ``bat`` in %. The voltage is an estimate for a 1S
 LiHV cell: linear from 3.50 V at 0 % to 4.35 V at 100 % (``voltage_mv``). ``charge_state``

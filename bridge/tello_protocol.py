@@ -14,7 +14,7 @@ Theory of operation
 A Tello runs one command at a time and answers a motion when it *ends* (takeoff ≈ 6 s). Its
 replies carry no tag, so a reply can only be matched by *when* it arrives. The matcher
 therefore keeps exactly one command in flight and queues the rest. Three things go wrong on
-a real link (``reference/tello-sdk.md`` §5, §8) and each has a rule:
+a real link (``docs/tello-sdk.md#client-rules``) and each has a rule:
 
 1. *A late or doubled reply answers the next command* (djitellopy, DJI's swarm script). A
    reply that arrives while nothing is in flight is stale and dropped. A reply whose shape
@@ -124,7 +124,7 @@ class ReplyKind(enum.Enum):
 
 
 class ErrorKind(enum.Enum):
-    """The drone's error replies (``reference/tello-sdk.md`` §2.5)."""
+    """The drone's error replies (``docs/tello-sdk.md#replies``)."""
 
     OUT_OF_RANGE = "out of range"
     NOT_JOYSTICK = "not joystick"

@@ -1,12 +1,12 @@
 """The Tello transport: one command socket, one state socket, one I/O thread for all drones.
 
-What a Tello client must get right at the socket level (``reference/tello-sdk.md`` §1, §5,
-§8): bind the command port locally (DJI: 8889) because the drone answers to the port it was
-sent from; listen for state on 8890; demultiplex replies and state by the sender's address;
+What a Tello client must get right at the socket level (``docs/tello-sdk.md#ports-and-transport``,
+``#client-rules``): bind the command port locally (DJI: 8889) because the drone answers to the port
+it was sent from; listen for state on 8890; demultiplex replies and state by the sender's address;
 never open a second listener. Everything about *matching* replies lives in the sans-I/O
 :class:`~bridge.tello_protocol.TelloMatcher` (one per drone); this module only moves datagrams
-between the sockets and the matchers, feeds them the shared clock's time and turns their
-outputs into sends and resolved futures.
+between the sockets and the matchers, feeds them the shared clock's time and turns their outputs
+into sends and resolved futures.
 
 Threads: callers submit from any thread (the send happens in the caller's thread under the
 transport lock, so a command goes out without waiting for the I/O thread); one I/O thread

@@ -103,7 +103,7 @@ FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed veh
 
 
 def custom_mode(main: int, sub: int = 0) -> int:
-    """PX4's custom_mode encoding (reference §0)."""
+    """PX4's custom_mode encoding (``docs/mavlink-vehicle.md#identity``)."""
     return (main << 16) | (sub << 24)
 
 

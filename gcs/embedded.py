@@ -109,9 +109,9 @@ class EmbeddedStack:
         from bridge.transport import TelloTransport
 
         Bridge, BridgeConfig = _bridge_api()
-        # The station binds 127.0.0.1 (DESIGN §7: a wildcard bind would collide with the
-        # drones' binds) on OS-assigned ports; the SITL streams state to the state port it is
-        # given, so the transport comes first.
+        # The station binds 127.0.0.1 (docs/sitl.md#addresses-and-ports: a wildcard bind would
+        # collide with the drones' binds) on OS-assigned ports; the SITL streams state to the state
+        # port it is given, so the transport comes first.
         self.transport = self._stack.enter_context(
             TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=self.clock)
         )

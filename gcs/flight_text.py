@@ -1,4 +1,4 @@
-"""Parse a flight text (DJI's swarm-script grammar, DESIGN §4, ``tello-sdk.md`` §4) completely,
+"""Parse a flight text (DJI's swarm-script grammar, ``docs/design.md#flight-text``) completely,
 before anything flies.
 
 Grammar, one directive a line::

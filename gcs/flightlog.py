@@ -16,10 +16,10 @@
 Times ``t_s`` are the shared clock's seconds since the run started (simulated under the SITL);
 ``wall`` is Unix time. Each line is flushed as written, so a crash loses nothing already done.
 
-The DJI text log (``tello-sdk.md`` §4: ``------ / Drone: n / id: / command: / response: /
-start time: / end_time: / duration:``) is written on :meth:`FlightLog.close`, named as DJI's
-script names it (``%a-%d-%b-%Y_%H-%M-%S-%Z.txt``, the run's start). Its datetimes are the run's
-start plus clock seconds, so under the SITL durations are the drones' own.
+The DJI text log (``docs/tello-sdk.md#swarm-script``: ``------ / Drone: n / id: / command: /
+response: / start time: / end_time: / duration:``) is written on :meth:`FlightLog.close`, named as
+DJI's script names it (``%a-%d-%b-%Y_%H-%M-%S-%Z.txt``, the run's start). Its datetimes are the
+run's start plus clock seconds, so under the SITL durations are the drones' own.
 """
 
 from __future__ import annotations

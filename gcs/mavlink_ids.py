@@ -19,7 +19,7 @@ GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGC
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 
-# PX4 custom_mode = main << 16 | sub << 24 (reference §0).
+# PX4 custom_mode = main << 16 | sub << 24 (docs/mavlink-vehicle.md#identity).
 PX4_MODES: dict[str, tuple[int, int]] = {
     "manual": (1, 0),
     "altctl": (2, 0),

@@ -3,7 +3,7 @@
 Theory of operation
 -------------------
 :class:`MissionUpload` is the GCS half of the MAVLink mission upload handshake
-(``reference/mavlink-vehicle.md`` §3): ``MISSION_COUNT`` → the vehicle asks for each item with
+(``docs/mavlink-vehicle.md#missions``): ``MISSION_COUNT`` → the vehicle asks for each item with
 ``MISSION_REQUEST_INT`` (or the deprecated ``MISSION_REQUEST``) → we answer with
 ``MISSION_ITEM_INT`` → the vehicle closes with ``MISSION_ACK``. ``mission_type`` is echoed in
 every message and replies of another type are ignored, as QGC and MAVProxy do. The machine

@@ -1,6 +1,7 @@
 """Scripted SITL regression: a folder of scenarios, each flown end to end and judged.
 
-A suite is a folder of scenario JSON files (DESIGN §4). Each may carry an ``expect`` block,
+A suite is a folder of scenario JSON files (``docs/design.md#scenario``). Each may carry an
+``expect`` block,
 removed before the scenario is validated, that says how to run it and what must hold::
 
     "expect": {

@@ -6,12 +6,13 @@ acceptance (a worse point is taken with probability exp(−Δf/T), Δf in metres
 ever visited is kept and returned; the trace records, per level, (T, current f, best f).
 
 Neighbourhood: a fixed Gaussian step, σ = ``STEP_FRACTION`` × the scene's span (largest
-bounding-box side), from the mean of the users. The reference (§3.1) measured this family at a
-0.01–0.1 % gap to the exact optimum, whereas a step shrinking with T (σ ∝ T/T0) stalls at gaps
-of 5–10 % because T is in metres and, on a small scene, collapses long before the walk is
-near the centre. ``STEP_FRACTION`` = 0.01 rather than the reference's 0.1: 91,700 proposals
-are plenty for a small step to cross the scene in the hot phase, and the cold phase then lands
-closer to the optimum. Measured here (8 seeds per cell, uniform users, mean/max gap in %):
+bounding-box side), from the mean of the users. This family was measured
+(``docs/models.md#annealing``) at a 0.01–0.1 % gap to the exact optimum, whereas a step shrinking
+with T (σ ∝ T/T0) stalls at gaps of 5–10 % because T is in metres and, on a small scene, collapses
+long before the walk is near the centre. ``STEP_FRACTION`` = 0.01 rather than the 0.1 measured
+there: 91,700 proposals are plenty for a small step to cross the scene in the hot phase, and the
+cold phase then lands closer to the optimum. Measured here (8 seeds per cell, uniform users,
+mean/max gap in %):
 
     ==========  =================  =================  ===================
     step        2 m scene          20 m scene         2 km scene

@@ -7,7 +7,7 @@ scenes here split into small independent pieces. Theory of operation:
 
 1. **Altitudes.** A group that can share a station at some altitude can share it at the
    lowest ``h_hi`` of its members (the largest disc still inside every range), so only the
-   distinct ``h_hi`` values are candidate altitudes (reference §2.2).
+   distinct ``h_hi`` values are candidate altitudes (``docs/models.md#several-stations``).
 2. **Components.** Users ``i, j`` *could share* a station iff their ranges overlap and they are
    at most ``2·min(h_hi_i, h_hi_j)·tan α`` apart. Every station's group is a clique of this
    graph, so its connected components are solved independently. The graph is found without

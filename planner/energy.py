@@ -1,17 +1,17 @@
 """Battery energy: Zeng's rotary-wing power model calibrated for a Tello, integrated over time.
 
 The paper's eq. (8) is Zeng et al.'s energy *per metre*, which diverges at hover (V → 0).
-skylamp integrates *power over time* instead (DESIGN §3):
+skylamp integrates *power over time* instead (``docs/models.md#energy``):
 ``E = ∫ P(v(t)) dt + P_led · T_light``.
 
-``P(V)`` is Zeng's form with the lumped coefficients of ``reference/planner-models.md`` §1.2
+``P(V)`` is Zeng's form with the lumped coefficients of ``docs/models.md#tello-calibration``
 (RoboMaster TT, 87 g): electrical power = avionics + aerodynamic power / efficiency, fitted so
 hover draws 19.29 W — the 15,048 J battery over the 13-minute hover time. Climb is not in
 Zeng's ``P(V)``; it is added as the rate of potential energy gained, divided by the same
 efficiency (W·v_z/η, weight in newtons: g counted once). Descent is charged at hover power
 (small props recover nothing).
 
-One deliberate departure: the reference's sample table (19.29 W … 15.73 W at 8 m/s) was
+One deliberate departure: the calibration source's sample table (19.29 W … 15.73 W at 8 m/s) was
 computed with the parasite term *not* divided by η (0.00305 instead of the stated
 0.00826 W/(m/s)³). skylamp divides every aerodynamic term by η, as the stated calibration
 says; at the SDK's ≤ 1 m/s the two agree within 0.01 W, so no Tello forecast changes.
@@ -90,4 +90,4 @@ class EnergyModel:
 
 
 TELLO_TT = EnergyModel()
-"""The calibrated RoboMaster TT (87 g) of ``planner-models.md`` §1.2."""
+"""The calibrated RoboMaster TT (87 g) of ``docs/models.md#tello-calibration``."""

@@ -1,4 +1,4 @@
-"""The plan as a flight text in DJI's swarm-script grammar (DESIGN §4, ``tello-sdk.md`` §4).
+"""The plan as a flight text in DJI's swarm-script grammar (``docs/design.md#flight-text``).
 
 Layout of a generated ``flight.txt``::
 

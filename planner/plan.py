@@ -17,8 +17,8 @@
    ``model.min_landing_pct`` = the Tello's auto-land level (10 %) + ``reserve_pct``.
 
 A station's ``level`` is the brightest (lowest) level among its users; its height lies in
-every one of its users' ranges. :meth:`Plan.to_json` gives ``plan.json`` with a stable key
-order (DESIGN §4 plus ``base``, ``origin``, ``users``, ``fleet`` and per-station details).
+every one of its users' ranges. :meth:`Plan.to_json` gives ``plan.json`` with a stable key order
+(``docs/design.md#plan`` plus ``base``, ``origin``, ``users``, ``fleet`` and per-station details).
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """A lighting scenario: where the people are, how bright and how long, and the fleet to do it.
 
-A scenario is a JSON file (DESIGN §4); its users may also come from a CSV file with the header
-``id,x,y,level,duration_s``. Everything is validated here, once, so the rest of the planner
-works on plain frozen dataclasses it can trust. A bad field raises :class:`ScenarioError` with
-one line that names the file, the field and the offending value.
+A scenario is a JSON file (``docs/design.md#scenario``); its users may also come from a CSV file
+with the header ``id,x,y,level,duration_s``. Everything is validated here, once, so the rest of the
+planner works on plain frozen dataclasses it can trust. A bad field raises :class:`ScenarioError`
+with one line that names the file, the field and the offending value.
 
 JSON keys (all but ``users`` optional; any other key is an error)::
 

@@ -1,6 +1,6 @@
 """What a Tello EDU / RoboMaster TT accepts: the SDK 2.0/3.0 command grammar and its limits.
 
-One source of truth for the SDK's ranges (``reference/tello-sdk.md`` §2): the planner splits
+One source of truth for the SDK's ranges (``docs/tello-sdk.md#commands``): the planner splits
 legs to them, the flight-text parser rejects lines outside them before anything flies, the SITL
 answers with the drone's reply strings, and the MAVLink bridge translates missions within them.
 Pure data and pure functions; no I/O.

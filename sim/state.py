@@ -1,4 +1,6 @@
-"""The SDK 2.0 state string a Tello EDU / RoboMaster TT pushes at 10 Hz (``tello-sdk.md`` §3).
+"""The SDK 2.0 state string a Tello EDU / RoboMaster TT pushes at 10 Hz.
+
+The format and its sources: ``docs/tello-sdk.md#state-string``.
 
 Formatted as real EDU firmware sends it with mission pads off: the ``mid:-1;x:0;y:0;z:0;
 mpry:0,0,0;`` prefix, ``vgy:`` *with* its colon (the PDF's ``vgy%d`` is a typo), two-decimal

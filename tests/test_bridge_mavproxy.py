@@ -2,8 +2,9 @@
 
 MAVProxy reads its commands from stdin (interactive mode; ``--non-interactive`` ignores stdin)
 and connects ``udpout`` to the bridge's ``udpin`` link on an OS-assigned port. What works with a
-PX4-identity vehicle is in DESIGN §6: ``wp load``/``wp list``, ``long DO_SET_MODE 1 4 4``
-(Mission), ``arm throttle``, ``takeoff ALT`` and ``long NAV_RETURN_TO_LAUNCH``.
+PX4-identity vehicle is in ``docs/mavlink-vehicle.md#mavproxy``: ``wp load``/``wp list``,
+``long DO_SET_MODE 1 4 4`` (Mission), ``arm throttle``, ``takeoff ALT`` and
+``long NAV_RETURN_TO_LAUNCH``.
 """
 
 from __future__ import annotations

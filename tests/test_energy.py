@@ -1,4 +1,4 @@
-"""The calibrated power model reproduces the reference's table (planner-models.md §1.2)."""
+"""The calibrated power model reproduces its table (docs/models.md#tello-calibration)."""
 
 from __future__ import annotations
 

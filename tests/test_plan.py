@@ -20,7 +20,7 @@ TOL = 1e-6
 
 
 def check_invariants(plan: Plan) -> None:
-    """What must hold for any plan (DESIGN §3, issue #2)."""
+    """What must hold for any plan (docs/models.md, issue #2)."""
     sc = plan.scenario
     m = sc.model
     tan_a = math.tan(math.radians(m.half_angle_deg))

@@ -4,7 +4,7 @@ djitellopy keeps its sockets and threads in module globals and binds the wildcar
 ``Tello.CONTROL_UDP_PORT``/``STATE_UDP_PORT``; so the flight runs in a child process (its
 threads die with it), the class ports are set to free ports before the first instance, the
 SITL drone listens on an OS-assigned command port, and the instance's ``address`` is pointed
-at it (DESIGN §7).
+at it (``docs/sitl.md#addresses-and-ports``).
 """
 
 from __future__ import annotations

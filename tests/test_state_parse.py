@@ -1,4 +1,4 @@
-"""The state string parser against real and documented packets (``tello-sdk.md`` §3)."""
+"""The state string parser against real and documented packets (docs/tello-sdk.md#state-string)."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ HELP = "plan a scene: stations, heights, relief sorties; write plan.json, flight
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario JSON (DESIGN §4) or a CSV of users")
+    parser.add_argument("scenario", help="scenario JSON or CSV of users (docs/design.md#scenario)")
     parser.add_argument(
         "-o", "--out", metavar="DIR", help="output folder (default: out/<scenario name>)"
     )

@@ -13,7 +13,7 @@ HELP = "plan a scene and fly it over MAVLink: upload missions, start, relieve, l
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario JSON (DESIGN §4) or a CSV of users")
+    parser.add_argument("scenario", help="scenario JSON or CSV of users (docs/design.md#scenario)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
         "--sim",
