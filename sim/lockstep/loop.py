@@ -1,0 +1,122 @@
+"""The lockstep scheduler: run every component that is due, then jump the clock to the next
+deadline any of them (or the network) reports. One thread, no sleeping, no wall clock.
+
+A component is anything with ``next_deadline_s() -> float`` (``inf``: nothing scheduled; a
+value at or before now: it has work now, e.g. a datagram waiting in its endpoint) and
+``step(now_s)``. Components run in the order they were added, every round, so a run is a pure
+function of its inputs. A round in which something ran is followed by another at the same
+instant (a reply one component produced is consumed by the next at once, through the
+network's latency); only when nothing is due does time move.
+
+``pace`` (simulated seconds per wall second) makes the loop wait for the wall before each jump
+so a person can watch a dashboard; it changes when things happen on the wall and nothing
+else. A component that reports itself due but does nothing about it would spin for ever at
+one instant: after ``max_spins`` rounds without time moving the loop raises, naming it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+from sim.lockstep.clock import ClockError, VirtualClock
+from sim.lockstep.network import DatagramNetwork
+
+__all__ = ["Component", "Lockstep"]
+
+MAX_SPINS = 10_000
+
+
+class Component(Protocol):
+    def next_deadline_s(self) -> float:
+        """When this component next needs :meth:`step` (``inf``: not until something arrives)."""
+
+    def step(self, now_s: float) -> None:
+        """Do everything due at ``now_s``."""
+
+
+class Lockstep:
+    """Drives components on one :class:`VirtualClock` and one :class:`DatagramNetwork`."""
+
+    def __init__(
+        self,
+        clock: VirtualClock,
+        network: DatagramNetwork | None = None,
+        *,
+        pace: float | None = None,
+        max_spins: int = MAX_SPINS,
+    ) -> None:
+        if pace is not None and not pace > 0:
+            raise ValueError(f"pace must be > 0, got {pace!r}")
+        self.clock = clock
+        self.network = network
+        self.pace = pace
+        self.max_spins = max_spins
+        self._components: list[Component] = []
+        self.rounds = 0  # rounds in which something ran (a cost figure for the bench)
+        self.jumps = 0
+        self._wall0: float | None = None
+        self._sim0 = 0.0
+
+    def add(self, component: Component) -> None:
+        self._components.append(component)
+
+    def remove(self, component: Component) -> None:
+        if component in self._components:
+            self._components.remove(component)
+
+    def next_deadline_s(self) -> float:
+        due = self.network.next_deadline_s() if self.network is not None else math.inf
+        for c in self._components:
+            t = c.next_deadline_s()
+            if t < due:
+                due = t
+        return due
+
+    def run_until(self, predicate: Callable[[], bool] | None, timeout_s: float) -> bool:
+        """Run until ``predicate()`` holds (checked after every round) or ``timeout_s``
+        simulated seconds pass; returns the predicate's last value (False on a timeout with
+        no predicate, True if nothing is left to do and no predicate was given)."""
+        clock, net, comps = self.clock, self.network, self._components
+        end_s = clock.now() + timeout_s
+        spins = 0
+        while True:
+            if predicate is not None and predicate():
+                return True
+            now = clock.now()
+            ran = net is not None and net.deliver_due(now) > 0
+            for c in comps:
+                if c.next_deadline_s() <= now:
+                    c.step(now)
+                    ran = True
+            if ran:
+                self.rounds += 1
+                spins += 1
+                if spins > self.max_spins:
+                    stuck = [type(c).__name__ for c in comps if c.next_deadline_s() <= now]
+                    raise ClockError(f"lockstep: stuck at t={now:.6f}: {', '.join(stuck)} due "
+                                     "but makes no progress")  # fmt: skip
+                continue
+            spins = 0
+            t = self.next_deadline_s()
+            if t <= now:
+                continue  # the network has something due now
+            if t > end_s:
+                if math.isfinite(end_s):
+                    self._wait_wall(end_s)
+                    clock.advance_to(end_s)
+                return predicate() if predicate is not None else not math.isfinite(t)
+            self._wait_wall(t)
+            clock.advance_to(t)
+            self.jumps += 1
+
+    def _wait_wall(self, t_s: float) -> None:
+        if self.pace is None:
+            return
+        if self._wall0 is None:
+            self._wall0, self._sim0 = time.perf_counter(), self.clock.now()
+        ahead = self._wall0 + (t_s - self._sim0) / self.pace - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)

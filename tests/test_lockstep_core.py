@@ -1,0 +1,153 @@
+"""The lockstep core: a virtual clock that jumps to deadlines, a seeded in-memory network."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from planner.errors import SkylampError
+from sim.clock import Clock
+from sim.lockstep.clock import ClockError, VirtualClock
+from sim.lockstep.loop import Lockstep
+from sim.lockstep.network import DatagramNetwork, LinkProfile
+
+
+class Timer:
+    """A component that wants to run every ``period_s`` and records when it ran."""
+
+    def __init__(self, clock: VirtualClock, period_s: float) -> None:
+        self.period_s = period_s
+        self.due_s = clock.now() + period_s
+        self.ran: list[float] = []
+
+    def next_deadline_s(self) -> float:
+        return self.due_s
+
+    def step(self, now_s: float) -> None:
+        self.ran.append(now_s)
+        self.due_s = now_s + self.period_s
+
+
+def test_virtual_clock_moves_only_forward_and_refuses_to_block() -> None:
+    clock = VirtualClock(speed=25.0, start_s=1000.0)
+    assert isinstance(clock, Clock)
+    assert clock.now() == 1000.0 and clock.speed == 25.0
+    clock.advance_to(1002.5)
+    clock.advance_to(1001.0)  # a deadline already past leaves time where it is
+    assert clock.now() == 1002.5
+    with pytest.raises(ClockError, match="sleep"):
+        clock.sleep(1.0)
+    with pytest.raises(ClockError):
+        clock.advance_to(math.inf)
+
+
+def test_loop_jumps_to_the_earliest_deadline_of_any_component() -> None:
+    clock = VirtualClock(start_s=5.0)
+    loop = Lockstep(clock)
+    fast, slow = Timer(clock, 0.3), Timer(clock, 1.0)
+    loop.add(fast)
+    loop.add(slow)
+    assert loop.run_until(None, 2.0) is False  # time ran out, work remains
+    assert clock.now() == 7.0
+    assert slow.ran == pytest.approx([6.0, 7.0])
+    assert fast.ran == pytest.approx([5.3 + 0.3 * k for k in range(6)])
+    # Only deadlines were visited: no polling between them.
+    assert loop.jumps == len(set(fast.ran) | set(slow.ran))
+
+
+def test_loop_stops_when_the_predicate_holds() -> None:
+    clock = VirtualClock()
+    loop = Lockstep(clock)
+    t = Timer(clock, 0.5)
+    loop.add(t)
+    assert loop.run_until(lambda: len(t.ran) == 3, 100.0)
+    assert clock.now() == 1.5
+
+
+def test_a_component_due_for_ever_is_reported_not_spun_on() -> None:
+    class Stuck:
+        def next_deadline_s(self) -> float:
+            return 0.0
+
+        def step(self, now_s: float) -> None:
+            pass
+
+    loop = Lockstep(VirtualClock(), max_spins=50)
+    loop.add(Stuck())
+    with pytest.raises(ClockError, match="Stuck"):
+        loop.run_until(None, 1.0)
+
+
+def _net(seed: int = 0, profile: LinkProfile | None = None) -> tuple[VirtualClock, DatagramNetwork]:
+    clock = VirtualClock()
+    return clock, DatagramNetwork(clock.now, seed=seed, default=profile)
+
+
+def _send_many(profile: LinkProfile, seed: int, n: int = 400) -> list[tuple[float, bytes]]:
+    clock, net = _net(seed, profile)
+    a, b = net.bind(("127.0.0.1", 0)), net.bind(("127.0.0.11", 8889))
+    got: list[tuple[float, bytes]] = []
+    b.on_arrival = lambda: got.append((clock.now(), b.recvfrom()[0]))  # type: ignore[index]
+    for i in range(n + 1000):
+        while net.next_deadline_s() <= i * 0.01:
+            clock.advance_to(net.next_deadline_s())
+            net.deliver_due(clock.now())
+        clock.advance_to(i * 0.01)
+        if i < n:
+            a.sendto(str(i).encode(), b.address)
+    assert not math.isfinite(net.next_deadline_s())
+    return got
+
+
+def test_ideal_link_delivers_everything_in_order_after_the_latency() -> None:
+    got = _send_many(LinkProfile(latency_s=0.002), seed=1, n=50)
+    assert [int(d) for _, d in got] == list(range(50))
+    assert [t for t, _ in got] == pytest.approx([i * 0.01 + 0.002 for i in range(50)])
+
+
+def test_faulty_link_loses_doubles_and_reorders_at_its_rates_reproducibly() -> None:
+    profile = LinkProfile(latency_s=0.001, jitter_s=0.02, loss=0.2, duplicate=0.1, reorder=0.1)
+    got = _send_many(profile, seed=7)
+    order = [int(d) for _, d in got]
+    distinct = set(order)
+    assert 0.7 < len(distinct) / 400 < 0.9  # ~20 % lost
+    assert 0.05 < (len(order) - len(distinct)) / len(distinct) < 0.15  # ~10 % doubled
+    overtaken = sum(1 for i in range(1, len(order)) if order[i] < order[i - 1])
+    assert overtaken > 10
+    # Same seed: the same datagrams lost, doubled and late, at the same instants.
+    assert _send_many(profile, seed=7) == got
+    assert _send_many(profile, seed=8) != got
+
+
+def test_jitter_without_reorder_keeps_a_link_fifo() -> None:
+    got = _send_many(LinkProfile(latency_s=0.0, jitter_s=0.05), seed=3, n=200)
+    assert [int(d) for _, d in got] == list(range(200))
+
+
+def test_links_are_directed_and_independent() -> None:
+    clock, net = _net(seed=2)
+    net.set_link("127.0.0.1", "127.0.0.11", LinkProfile(loss=1.0))
+    station, drone = net.bind(("127.0.0.1", 0)), net.bind(("127.0.0.11", 8889))
+    station.sendto(b"command", drone.address)
+    drone.sendto(b"ok", station.address)
+    clock.advance_to(1.0)
+    net.deliver_due(clock.now())
+    assert drone.recvfrom() is None
+    assert station.recvfrom() == (b"ok", ("127.0.0.11", 8889))
+    assert net.stats.lost == 1
+
+
+def test_bind_and_unreachable_behave_like_udp() -> None:
+    clock, net = _net()
+    a = net.bind(("127.0.0.1", 0))
+    assert a.address == ("127.0.0.1", 40000)
+    assert net.bind(("127.0.0.1", 0)).address == ("127.0.0.1", 40001)
+    with pytest.raises(SkylampError, match="already bound"):
+        net.bind(("127.0.0.1", 40000))
+    a.sendto(b"x", ("127.0.0.99", 1))
+    clock.advance_to(1.0)
+    net.deliver_due(clock.now())
+    assert net.stats.unreachable == 1
+    with pytest.raises(SkylampError, match="loss"):
+        LinkProfile(loss=1.5)
