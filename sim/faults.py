@@ -24,7 +24,14 @@ class FaultPlan:
     """What goes wrong, per drone or for all. Rates are fractions 0..1; times simulated seconds.
 
     ``link_loss_at_s`` is a clock time (``clock.now()``, which a swarm's own clock starts at 0)
-    from which the drone neither hears nor answers anything. ``battery_pct`` starts the drone
+    from which the drone neither hears nor answers anything, until ``link_restore_at_s`` if
+    given (a Wi-Fi link lost and restored; without it the drone is gone for good, and with
+    ``link_loss_at_s`` at or before the start it never answers at all). ``state_gaps`` are
+    ``(start_s, duration_s)`` windows of clock time in which no state packet goes out (the
+    stream stalls while commands and replies still flow). ``reorder_reply`` holds that
+    fraction of replies back by an extra uniform(0, ``reorder_s``) so a later reply overtakes
+    it; it draws from its own generator, so adding it never shifts the other faults' draws.
+    ``battery_pct`` starts the drone
     on a weak battery. ``imu_error_on_motion`` makes the k-th motion command (1-based, counting
     every motion the drone would have run, takeoff included) answer ``error No valid imu``
     without moving.
@@ -38,16 +45,33 @@ class FaultPlan:
     delay_s: float = 0.0
     duplicate_reply: float = 0.0  # fraction of replies sent twice
     link_loss_at_s: float | None = None
+    link_restore_at_s: float | None = None
+    state_gaps: tuple[tuple[float, float], ...] = ()
+    reorder_reply: float = 0.0
+    reorder_s: float = 0.0
     battery_pct: float | None = None
     imu_error_on_motion: int | None = None
 
     def __post_init__(self) -> None:
-        for name in ("drop_command", "drop_reply", "drop_state", "delay_reply", "duplicate_reply"):
+        rates = ("drop_command", "drop_reply", "drop_state", "delay_reply", "duplicate_reply",
+                 "reorder_reply")  # fmt: skip
+        for name in rates:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise SkylampError(f"fault {name} must be a fraction 0..1, got {value!r}")
-        if self.delay_s < 0:
-            raise SkylampError(f"fault delay_s must be >= 0, got {self.delay_s!r}")
+        for name in ("delay_s", "reorder_s"):
+            if not getattr(self, name) >= 0:
+                raise SkylampError(f"fault {name} must be >= 0, got {getattr(self, name)!r}")
+        if self.link_restore_at_s is not None and (
+            self.link_loss_at_s is None or not self.link_restore_at_s > self.link_loss_at_s
+        ):
+            raise SkylampError(
+                f"fault link_restore_at_s {self.link_restore_at_s!r} needs a link_loss_at_s "
+                "before it"
+            )
+        for gap in self.state_gaps:
+            if len(gap) != 2 or not gap[1] >= 0:
+                raise SkylampError(f"fault state_gaps: {gap!r} is not (start_s, duration_s >= 0)")
         if self.battery_pct is not None and not 0.0 <= self.battery_pct <= 100.0:
             raise SkylampError(f"fault battery_pct must be 0..100, got {self.battery_pct!r}")
         if self.imu_error_on_motion is not None and self.imu_error_on_motion < 1:
@@ -89,10 +113,12 @@ class FaultLink:
         self._rng_in = random.Random(f"in:{base}")
         self._rng_reply = random.Random(f"reply:{base}")
         self._rng_state = random.Random(f"state:{base}")
+        self._rng_reorder = random.Random(f"reorder:{base}")
 
     def link_up(self, now_s: float) -> bool:
         at = self.plan.link_loss_at_s
-        return at is None or now_s < at
+        back = self.plan.link_restore_at_s
+        return at is None or now_s < at or (back is not None and now_s >= back)
 
     def deliver_command(self, now_s: float) -> bool:
         """Whether a datagram arriving now reaches the drone."""
@@ -103,6 +129,8 @@ class FaultLink:
 
     def send_state(self, now_s: float) -> bool:
         if not self.link_up(now_s):
+            return False
+        if any(a <= now_s < a + d for a, d in self.plan.state_gaps):
             return False
         p = self.plan.drop_state
         return not (p and self._rng_state.random() < p)
@@ -119,4 +147,6 @@ class FaultLink:
         dup = rng.random() < plan.duplicate_reply
         if drop:
             return OutDecision(())
+        if plan.reorder_reply and self._rng_reorder.random() < plan.reorder_reply:
+            delay += self._rng_reorder.uniform(0.0, plan.reorder_s)
         return OutDecision((delay, delay) if dup else (delay,))
