@@ -22,7 +22,7 @@ import os
 import time
 
 from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
-from bridge.signing import SigningKey
+from bridge.signing import GuardedMAVLink, SigningState
 from planner.errors import SkylampError
 
 __all__ = ["Link", "LinkError"]
@@ -44,8 +44,7 @@ class Link:
         sysids: list[int],
         *,
         link_id: int = 0,
-        signing: SigningKey | None = None,
-        timestamp: int = 0,
+        signing: SigningState | None = None,
     ) -> None:
         self.url = url
         self.sysids = list(sysids)
@@ -74,16 +73,19 @@ class Link:
             self._serial = conn.port.fileno()
             os.set_blocking(self._serial, False)
         # Our own MAVLink 2 parser, whatever dialect mavutil was first imported with.
-        self.parser = mavlink.MAVLink(conn, srcSystem=sysids[0], srcComponent=1)
+        self.parser = GuardedMAVLink(conn, srcSystem=sysids[0], srcComponent=1)
         self.parser.robust_parsing = True
         conn.mav = self.parser
         self.encoders = {
             sysid: mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1) for sysid in sysids
         }
+        self.unsent_unreserved = 0  # frames not signed: the timestamp could not be reserved
         if signing is not None:
-            signing.apply(self.parser, link_id, timestamp, sign=False)
+            # One replay table and clock for every link (see bridge.signing).
+            self.parser.guard = signing
+            signing.key.apply(self.parser, link_id, signing.local, sign=False)
             for enc in self.encoders.values():
-                signing.apply(enc, link_id, timestamp, sign=True)
+                signing.key.apply(enc, link_id, signing.local, sign=True)
 
     @property
     def address(self) -> tuple[str, int] | None:
@@ -138,6 +140,12 @@ class Link:
         enc = self.encoders.get(sysid)
         if enc is None:
             return
+        if self.signing is not None:
+            try:
+                enc.signing.timestamp = self.signing.outgoing(enc.signing.timestamp)
+            except OSError:
+                self.unsent_unreserved += 1  # never sign beyond what is on disk
+                return
         # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway
         with contextlib.suppress(OSError):
             enc.send(msg)
@@ -171,10 +179,6 @@ class Link:
                     break
                 except OSError:
                     continue
-
-    def max_timestamp(self) -> int:
-        stamps = [enc.signing.timestamp for enc in self.encoders.values()]
-        return max([self.parser.signing.timestamp, *stamps])
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

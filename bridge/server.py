@@ -45,7 +45,7 @@ replies only on the link they answer, everything else on every link that carries
 vehicle — and submit its SDK strings. Nothing else runs in that thread, so a vehicle's
 heartbeat comes from the same loop that does its work (``docs/mavlink-vehicle.md#link``). Any
 exception while handling one message is counted and the loop goes on. ``close()`` stops the thread,
-joins it, closes the links (and the own transport) and persists the signing timestamp.
+joins it and closes the links (and the own transport); the signing timestamp is already on disk.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ from typing import Any
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mavlink_link import Link
 from bridge.params import ParamTable
-from bridge.signing import SigningKey, load_key
+from bridge.signing import SigningState, load_key
 from bridge.tello_protocol import Reply
 from bridge.vehicle import Vehicle
 from planner.errors import SkylampError
@@ -78,7 +78,6 @@ __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 DEFAULT_HOME = (39.9929, 116.3964, 45.0)
 MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-alives)
 TICK_WALL_S = 0.005  # vehicles tick at most this often however busy the links are
-SIGNING_PERSIST_S = 30.0  # wall seconds between saves of the signing timestamp
 REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
 
 
@@ -133,8 +132,8 @@ class Bridge:
         self._errors = 0  # exceptions caught while handling one message or reply
         self._last_error = ""
         self.received = 0
-        self._signing: SigningKey | None = None
-        self._persisted_s = self._reported_s = -1e9
+        self._signing: SigningState | None = None
+        self._reported_s = -1e9
         self._reported_rejects = 0
         self._drones: dict[int, Any] = {}
         self._replies: queue.SimpleQueue[tuple[int, int, Future[Reply]]] = queue.SimpleQueue()
@@ -179,15 +178,16 @@ class Bridge:
                 )  # fmt: skip
                 self._drones[sysid] = self.transport.drone(tuple(addr))
             if cfg.signing_key is not None:
-                self._signing = load_key(cfg.signing_key)
-            stamp = self._signing.initial_timestamp() if self._signing else 0
+                try:
+                    self._signing = SigningState(load_key(cfg.signing_key))
+                except OSError as exc:
+                    raise BridgeError(f"--signing-key: timestamp file: {exc.strerror}") from None
             for i, spec in enumerate(cfg.mavlink_urls):
                 spec = spec if isinstance(spec, LinkSpec) else LinkSpec(spec)
                 ids = list(spec.sysids) if spec.sysids is not None else sysids
                 if not set(ids) <= set(sysids) or not ids:
                     raise BridgeError(f"link {spec.url}: system ids {ids} not in {sysids}")
-                self.links.append(Link(spec.url, ids, link_id=i, signing=self._signing,
-                                       timestamp=stamp))  # fmt: skip
+                self.links.append(Link(spec.url, ids, link_id=i, signing=self._signing))
         except BaseException:
             self._close_io()
             raise
@@ -206,9 +206,6 @@ class Bridge:
         self._close_io()
 
     def _close_io(self) -> None:
-        if self._signing is not None and self.links:
-            with contextlib.suppress(OSError):
-                self._signing.save_timestamp(max(link.max_timestamp() for link in self.links))
         for link in self.links:
             link.close()
         if self._own_transport and self.transport is not None:
@@ -395,14 +392,11 @@ class Bridge:
             fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
 
     def _housekeeping(self) -> None:
-        """Signing: persist the timestamp now and then; report refused frames, rate-limited."""
+        """Signing: report refused frames, rate-limited. (The timestamp is persisted ahead
+        of use by :class:`~bridge.signing.SigningState`, not here.)"""
         if self._signing is None:
             return
         link_s = self._link_s()
-        if link_s - self._persisted_s >= SIGNING_PERSIST_S:
-            self._persisted_s = link_s
-            with contextlib.suppress(OSError):
-                self._signing.save_timestamp(max(link.max_timestamp() for link in self.links))
         rejects = self.signing_rejects
         if rejects > self._reported_rejects and link_s - self._reported_s >= REJECT_REPORT_S:
             text = f"Signing: refused {rejects - self._reported_rejects} frames"
