@@ -16,7 +16,11 @@ from dataclasses import dataclass, replace
 
 from planner.errors import SkylampError
 
-__all__ = ["FaultLink", "FaultPlan", "OutDecision"]
+__all__ = ["GARBAGE_REPLY", "TAKEOFF_OK_GAP_S", "FaultLink", "FaultPlan", "OutDecision"]
+
+# What DJITelloPy #181 shows as the first reply of a fresh connection; the real bytes vary.
+GARBAGE_REPLY = bytes([0xCC, 0x18, 0x01, 0xB9, 0x88, 0x56, 0x00, 0xE2, 0x07])
+TAKEOFF_OK_GAP_S = 1.0  # unsourced: how long after the first the second takeoff `ok` comes
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,10 @@ class FaultPlan:
     reorder_s: float = 0.0
     battery_pct: float | None = None
     imu_error_on_motion: int | None = None
+    # Abnormal replies stations meet on hardware (docs/tello-link.md):
+    takeoff_ok_twice: bool = False  # every `takeoff` answered `ok`, and again TAKEOFF_OK_GAP_S on
+    garbage_first_reply: bool = False  # the drone's first reply is bytes 0xcc..., not its text
+    shift_after_loss: bool = False  # from the first lost reply on, each reply is the one before
 
     def __post_init__(self) -> None:
         rates = ("drop_command", "drop_reply", "drop_state", "delay_reply", "duplicate_reply",

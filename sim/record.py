@@ -51,7 +51,8 @@ class CommandRecord:
     True when it started a motion (takeoff, a move, a rotation, ``land``...) — the fact that
     decides whether a move ran twice. ``reply`` is what the drone answered (``None`` for none:
     ``rc``, ``emergency``, anything before ``command``, an interrupted move); whether that reply
-    reached the client is in :attr:`SimRecord.replies`.
+    reached the client is in :attr:`SimRecord.replies`. A framed datagram keeps its header in
+    ``frame``; a further copy of an index already seen has kind ``copy`` and never executes.
     """
 
     index: int
@@ -68,6 +69,9 @@ class CommandRecord:
     pose_after: Pose | None = None  # when the motion ended or was cut short
     battery_after_pct: float | None = None  # battery then (unrounded)
     motor_time_after_s: float | None = None  # motor time then
+    frame: str | None = None  # the "Re" header it came with (``text`` is what followed it)
+    frame_key: tuple[int, int] | None = None  # its index bytes
+    copy_of: int | None = None  # kind "copy": the record index of the first copy of its index
 
 
 @dataclass(frozen=True)

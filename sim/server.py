@@ -26,8 +26,9 @@ import threading
 from collections.abc import Callable, MutableSequence
 from dataclasses import dataclass, field
 
+from planner.tello_frame import HEADER_LEN, unframe
 from sim.clock import Clock
-from sim.faults import FaultLink
+from sim.faults import GARBAGE_REPLY, TAKEOFF_OK_GAP_S, FaultLink, OutDecision
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
 from sim.tello import Send, SendKind, SimTello
 
@@ -53,6 +54,8 @@ class SimDrone:
     state_dropped: int = 0
     _end_due: float | None = field(default=None, repr=False)  # its entry in the timer heap
     _state_due: float | None = field(default=None, repr=False)  # its entry in the state heap
+    _replied: bool = field(default=False, repr=False)  # a reply went out (garbage_first_reply)
+    _held: Send | None = field(default=None, repr=False)  # shift_after_loss: the reply held back
 
     @property
     def record(self) -> SimRecord:
@@ -237,15 +240,19 @@ class SimServer:
             text = data.decode("utf-8", errors="replace")
             if not drone.link.deliver_command(now):
                 record = drone.model.record
+                framed = unframe(text) if drone.model.speaks_re else None
+                body = text if framed is None else framed.payload
                 record.commands.append(
                     CommandRecord(
                         index=len(record.commands),
                         time_s=now,
-                        text=text.strip().strip("\x00").strip(),
+                        text=body.strip().strip("\x00").strip(),
                         peer=addr,
                         kind="dropped",
                         delivered=False,
                         pose_before=drone.model.pose,
+                        frame=None if framed is None else text[:HEADER_LEN],
+                        frame_key=None if framed is None else framed.key,
                     )
                 )
                 continue
@@ -272,18 +279,47 @@ class SimServer:
                 else:
                     drone.state_dropped += 1
                 continue
+            plan = drone.link.plan
+            if plan.garbage_first_reply and not drone._replied:
+                drone._replied = True
+                with contextlib.suppress(OSError):
+                    drone.sock.sendto(GARBAGE_REPLY, send.to)
+                drone.model.record.replies.append(
+                    ReplyRecord(now, GARBAGE_REPLY.hex(), send.to, send.command_index, True)
+                )
+                continue
+            drone._replied = True
             decision = drone.link.reply(now)
+            if plan.shift_after_loss and (decision.dropped or drone._held is not None):
+                # The lost reply is not lost: it waits and goes out in the next one's place.
+                held, drone._held = drone._held, send
+                if held is None:
+                    continue
+                send = held._replace(time_s=now)
+                if decision.dropped:
+                    decision = OutDecision((0.0,))
             if decision.dropped:
                 drone.model.record.replies.append(
                     ReplyRecord(now, send.text, send.to, send.command_index, dropped=True)
                 )
                 continue
+            if plan.takeoff_ok_twice and self._is_takeoff_ok(drone, send):
+                again = decision.delays_s[0] + TAKEOFF_OK_GAP_S
+                decision = OutDecision((*decision.delays_s, again))
             for copy, delay in enumerate(decision.delays_s):
                 if delay <= 0:
                     self._put_reply(drone, send, now, copy > 0)
                 else:
                     item = (now + delay, next(self._seq), drone, send, copy > 0)
                     heapq.heappush(self._heap, item)
+
+    @staticmethod
+    def _is_takeoff_ok(drone: SimDrone, send: Send) -> bool:
+        i = send.command_index
+        if i is None:
+            return False
+        rec = drone.model.record.commands[i]
+        return rec.text.lower() == "takeoff" and rec.kind == "motion" and rec.reply == "ok"
 
     def _put_reply(self, drone: SimDrone, send: Send, now: float, duplicate: bool) -> None:
         up = drone.link.link_up(now)

@@ -57,6 +57,7 @@ class SwarmConfig:
     battery_pct: tuple[float, ...] | None = None
     faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None
     hardware: str = "RMTT"
+    speaks_re: bool | None = None  # the "Re" framing; None: as the hardware does (RMTT yes)
     spread: float = 0.03
     home: tuple[tuple[float, float], ...] | None = None
     energy: EnergyModel = TELLO_TT
@@ -150,6 +151,7 @@ class Swarm:
                     power_factor=power,
                     energy=config.energy,
                     hardware=config.hardware,
+                    speaks_re=config.speaks_re,
                     state_port=config.state_port,
                     x_m=x,
                     y_m=y,

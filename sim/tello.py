@@ -48,7 +48,12 @@ motion             landed → ``error Motor stop`` (``takeoff``: ``error`` below
 `motoron/off`      ``ok`` on the ground, ``error`` in flight (motor time does not run).
 other set cmds     ``ok`` for a valid argument (``streamon``, ``mon``, ``setfps high``, …),
                    ``error`` for an invalid choice; ``port`` moves the state stream.
-`Re…` framing      not emulated (``unknown command: …``), as an unverified firmware feature.
+`Re…` framing      where the firmware speaks it (``speaks_re``; by default an ``RMTT``, not a
+                   plain ``TELLO``): the payload runs once per index however many copies
+                   arrive; a copy of an index still running is absorbed, a copy of an
+                   answered one gets the same answer again; every reply carries the header
+                   of the copy it answers; a new index runs again (``docs/tello-link.md``).
+                   Firmware that does not speak it answers ``unknown command: …``.
 =================  =========================================================================
 
 Timing (simulated seconds): takeoff 6 s to 0.8 m; land ``max(4, 2 + h/0.5)`` s; a move
@@ -112,6 +117,7 @@ from planner.tello import (
     body_to_world_m,
     parse_command,
 )
+from planner.tello_frame import HEADER_LEN, unframe
 from sim.record import CommandRecord, Pose, SimRecord, TraceSample
 from sim.state import StateValues, format_state
 
@@ -131,6 +137,7 @@ RC_FULL_CLIMB_MPS = 1.0
 RC_FULL_YAW_DEG_S = 90.0
 REBOOT_DELAY_S = 3.0
 STATE_PERIOD_S = 1.0 / STATE_RATE_HZ
+FRAME_MEMORY = 64  # framed indices a drone remembers (unsourced: enough for any re-send)
 AP_REPLY = "OK,drone will reboot in 3s"
 _EPS = 1e-9
 
@@ -251,11 +258,17 @@ class SimTello:
         state_phase_s: float = 0.0,
         record: SimRecord | None = None,
         trace: MutableSequence[TraceSample] | None = None,
+        speaks_re: bool | None = None,
     ) -> None:
         if hardware not in ("RMTT", "TELLO"):
             raise ValueError(f"hardware must be 'RMTT' or 'TELLO', got {hardware!r}")
         self.serial = serial
         self.hardware = hardware
+        # DJI documents the framing for the EDU; the TT firmware is its successor. A plain
+        # Tello (this model's TELLO) does not speak it.
+        self.speaks_re = hardware == "RMTT" if speaks_re is None else speaks_re
+        # Framed index key -> the record index that ran it (its reply is on the record).
+        self._frames: dict[tuple[int, int], int] = {}
         self.energy = energy
         self.capacity_j = energy.battery_j if capacity_j is None else capacity_j
         self.power_factor = power_factor
@@ -361,7 +374,9 @@ class SimTello:
     def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
         """One datagram received at ``now_s`` from ``peer``; return what to send right away."""
         self._advance(now_s)
-        raw = text.strip().strip("\x00").strip()
+        framed = unframe(text) if self.speaks_re else None
+        body = framed.payload if framed is not None else text
+        raw = body.strip().strip("\x00").strip()
         rec = CommandRecord(
             index=len(self.record.commands),
             time_s=now_s,
@@ -370,7 +385,14 @@ class SimTello:
             kind="ignored",
             pose_before=self.pose,
         )
+        if framed is not None:
+            rec.frame = text[:HEADER_LEN]
+            rec.frame_key = framed.key
         self.record.commands.append(rec)
+        if framed is not None and self.sdk_mode and framed.key in self._frames:
+            self._repeat(rec, self.record.commands[self._frames[framed.key]], peer, now_s)
+            out, self._pending = self._pending, []
+            return out
         if not self.sdk_mode:
             if raw.lower() == "command":
                 self.sdk_mode = True
@@ -381,6 +403,10 @@ class SimTello:
             out, self._pending = self._pending, []
             return out
         self._last_activity_s = now_s
+        if framed is not None:
+            self._frames[framed.key] = rec.index
+            while len(self._frames) > FRAME_MEMORY:
+                del self._frames[next(iter(self._frames))]
         try:
             cmd = parse_command(raw)
         except SdkSyntaxError as exc:
@@ -393,13 +419,26 @@ class SimTello:
         return out
 
     # ----------------------------------------------------------------- dispatch
+    def _repeat(
+        self, rec: CommandRecord, first: CommandRecord, peer: Peer | None, t: float
+    ) -> None:
+        """Another copy of a framed index already seen: never run again. Answered with the
+        first copy's reply if it has one; absorbed while that command still runs (its reply
+        goes out when it ends)."""
+        self._last_activity_s = t
+        rec.kind = "copy"
+        rec.copy_of = first.index
+        if first.reply is not None:
+            self._reply(rec, peer, first.reply, t)
+
     def _reply(self, rec: CommandRecord | None, peer: Peer | None, text: str, t: float) -> None:
         if rec is not None:
             rec.reply = text
             rec.reply_s = t
         if peer is not None:
             index = rec.index if rec is not None else None
-            self._pending.append(Send(SendKind.REPLY, text, peer, t, index))
+            wire = text if rec is None or rec.frame is None else rec.frame + text
+            self._pending.append(Send(SendKind.REPLY, wire, peer, t, index))
 
     def _enter(self, peer: Peer | None) -> None:
         if peer is not None:
