@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,9 +36,10 @@ from planner.anneal import anneal
 from planner.cover import CoverUser, cover
 from planner.errors import SkylampError
 from planner.geo import enu_to_geo
+from planner.illuminance import Source, illuminance_lx, redundant_stations, uniformity
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
 from planner.relief import Sortie, StationTask, schedule_relief
-from planner.scenario import Scenario, User
+from planner.scenario import LightModel, Scenario, User
 from planner.tello import AUTO_LAND_BATTERY_PCT, TAKEOFF_HEIGHT_M
 from planner.timeline import SortieProfile, sortie_profile
 
@@ -170,6 +171,19 @@ class Plan:
                 return st
         raise KeyError(user_id)
 
+    def sources(self) -> list[Source]:
+        """Every station's lamp as planned: centre and hover height."""
+        return [Source(st.center[0], st.center[1], st.altitude_m) for st in self.stations]
+
+    def illuminance_lx(self, user_id: str) -> float:
+        """The light the plan gives ``user_id`` (lux) with every station lit at once."""
+        u = self.scenario.user(user_id)
+        return illuminance_lx(self.scenario.model.lamp, self.sources(), u.x_m, u.y_m)
+
+    def uniformity(self, station: Station) -> float:
+        """EN 1838's max:min ratio of the planned light over the station's users."""
+        return uniformity([self.illuminance_lx(uid) for uid in station.users])
+
     def to_json(self) -> dict[str, Any]:
         return _plan_json(self)
 
@@ -189,10 +203,13 @@ class _Placed:
     altitude_m: float
     height_range_m: tuple[float, float]
     sa: StationSA
+    # Longest need this station's light serves: its members', and, in the lux model, users
+    # of dropped stations whose light it helps add up (planner.illuminance).
+    serves_s: float = 0.0
 
 
 def _height_range(scenario: Scenario, users: list[User]) -> tuple[float, float]:
-    lows, highs = zip(*(scenario.model.level_range_m(u.level) for u in users), strict=True)
+    lows, highs = zip(*(scenario.model.user_range_m(u) for u in users), strict=True)
     return max(lows), min(highs)
 
 
@@ -201,6 +218,37 @@ def _station_height(d_max_m: float, h_range: tuple[float, float], tan_a: float) 
     if h > h_range[1] + _HEIGHT_TOL_M:
         return None
     return min(h, h_range[1])
+
+
+def _drop_overlapping(placed: list[_Placed], scenario: Scenario) -> list[_Placed]:
+    """Lux model: drop stations whose users the others' summed light already reaches.
+
+    A dropped station's users join the station that gives each of them the most light, and
+    every station that adds to such a user's light stays lit for that user's duration.
+    """
+    model = scenario.model
+    sources = [Source(p.center[0], p.center[1], p.altitude_m) for p in placed]
+    users = [u for p in placed for u in p.members]
+    targets = [model.target_lx(u) for u in users]
+    gone = set(redundant_stations(model.lamp, sources, [(u.x_m, u.y_m) for u in users], targets))
+    if not gone:
+        return placed
+    kept = [k for k in range(len(placed)) if k not in gone]
+    members = {k: list(placed[k].members) for k in kept}
+    serves = {k: placed[k].serves_s for k in kept}
+    for k in sorted(gone):
+        for u in placed[k].members:
+            light = {j: illuminance_lx(model.lamp, (sources[j],), u.x_m, u.y_m) for j in kept}
+            members[max(kept, key=lambda j: (light[j], -j))].append(u)
+            for j in kept:
+                if light[j] > 0.0:
+                    serves[j] = max(serves[j], u.duration_s)
+    out = []
+    for k in kept:
+        p = placed[k]
+        far = max(math.hypot(u.x_m - p.center[0], u.y_m - p.center[1]) for u in members[k])
+        out.append(replace(p, members=members[k], farthest_user_m=far, serves_s=serves[k]))
+    return out
 
 
 def _sa_scored(groups: tuple[tuple[int, ...], ...], solver: str) -> set[int]:
@@ -226,7 +274,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
     users = list(scenario.users)
     t0 = time.perf_counter()
     cov = cover(
-        [CoverUser(u.x_m, u.y_m, *model.level_range_m(u.level)) for u in users],
+        [CoverUser(u.x_m, u.y_m, *model.user_range_m(u)) for u in users],
         tan_a,
     )
 
@@ -260,7 +308,10 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 fallback.append(str(len(placed)))
         if h is None:  # the cover promised a fit; a miss is a bug, not a user error
             raise AssertionError(f"group {group} does not fit {h_range} at r={d_max}")
-        placed.append(_Placed(members, center, d_max, h, h_range, sa))
+        serves = max(u.duration_s for u in members)
+        placed.append(_Placed(members, center, d_max, h, h_range, sa, serves))
+    if model.light is LightModel.LUX and len(placed) > 1:
+        placed = _drop_overlapping(placed, scenario)
     time_ms = (time.perf_counter() - t0) * 1000.0
 
     # Stable station numbering: nearest the base first, then by position.
@@ -281,7 +332,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         profile = sortie_profile(
             scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy
         )
-        tasks.append(StationTask(f"S{k + 1}", profile, max(u.duration_s for u in p.members)))
+        tasks.append(StationTask(f"S{k + 1}", profile, p.serves_s))
     schedules = schedule_relief(
         tasks,
         battery_j=model.energy.battery_j,
@@ -324,7 +375,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         fallback=fallback_ids,
     )
     uavs = {so.uav for st in stations for so in st.sorties}
-    return Plan(
+    plan = Plan(
         scenario=scenario,
         stations=tuple(stations),
         uavs_required=len(uavs),
@@ -332,6 +383,21 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         stations_optimal=bool(cov.optimal),
         solver=report,
     )
+    if model.light is LightModel.LUX:
+        _check_uniformity(plan)
+    return plan
+
+
+def _check_uniformity(plan: Plan) -> None:
+    """EN 1838's max:min limit over each station's users: 10:1 where a user's task is
+    high-risk (level 1), else 40:1 (docs/lighting.md)."""
+    for st in plan.stations:
+        limit = 10.0 if st.level == 1 else 40.0
+        ratio = plan.uniformity(st)
+        if ratio > limit:
+            raise PlanError(
+                f"station {st.id}: light uniformity {ratio:.1f}:1 exceeds EN 1838's {limit:g}:1"
+            )
 
 
 # --- plan.json --------------------------------------------------------------------------------
@@ -340,6 +406,10 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
 def _r(value: float, digits: int = 3) -> float:
     v = round(float(value), digits)
     return 0.0 if v == 0 else v  # no "-0.0" in the file
+
+
+def _finite(value: float, digits: int = 3) -> float | None:
+    return _r(value, digits) if math.isfinite(value) else None  # JSON has no infinity
 
 
 def _sortie_json(so: Sortie) -> dict[str, Any]:
@@ -382,6 +452,7 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
             "t_land_s": _r(cycle.t_land_s, 2),
             "total_s": _r(cycle.total_s, 2),
         },
+        "uniformity": _finite(plan.uniformity(st)),
         "sa": {
             "center": [_r(st.sa.center[0], 4), _r(st.sa.center[1], 4)],
             "radius_m": _r(st.sa.radius_m, 5),
@@ -396,9 +467,11 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
 def _plan_json(plan: Plan) -> dict[str, Any]:
     sc = plan.scenario
     m = sc.model
+    lux = {u.id: plan.illuminance_lx(u.id) for u in sc.users}
     return {
         "scenario": sc.name,
         "model": {
+            "light": m.light.value,
             "half_angle_deg": _r(m.half_angle_deg, 6),
             "levels": {str(k): [_r(lo), _r(hi)] for k, (lo, hi) in sorted(m.levels_m.items())},
             "battery_j": _r(m.energy.battery_j, 1),
@@ -411,6 +484,9 @@ def _plan_json(plan: Plan) -> dict[str, Any]:
             "hover_w": _r(m.energy.hover_w, 3),
             "takeoff_height_m": TAKEOFF_HEIGHT_M,
             "recharge_s": _r(sc.fleet.recharge_s, 3),
+            "lamp_cd": _r(m.lamp.intensity_cd, 3),
+            "lamp_beam_deg": _r(m.lamp.beam_half_angle_deg, 6),
+            "levels_lx": {str(k): _r(v, 4) for k, v in sorted(m.levels_lx.items())},
         },
         "base": [_r(sc.base[0]), _r(sc.base[1])],
         "origin": {"lat": sc.origin.lat_deg, "lon": sc.origin.lon_deg, "alt": sc.origin.alt_m},
@@ -422,6 +498,8 @@ def _plan_json(plan: Plan) -> dict[str, Any]:
                 "level": u.level,
                 "duration_s": _r(u.duration_s, 3),
                 "station": plan.station_of(u.id).id,
+                "target_lx": _r(m.target_lx(u), 4),
+                "illuminance_lx": _r(lux[u.id], 4),
             }
             for u in sc.users
         ],

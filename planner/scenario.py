@@ -18,11 +18,20 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                             default 60 s
                battery_pct  charge of every drone on its first sortie, default 100 (a
                             recharged drone always starts at 100)
-    model      {half_angle_deg, levels, reserve_pct, speed_mps, handover_s, battery_j, lamp_w}
-               half_angle_deg  effective lamp half-angle α, default 30
+    model      {light, half_angle_deg, levels, levels_lx, lamp_cd, lamp_beam_deg, reserve_pct,
+                speed_mps, handover_s, battery_j, lamp_w}
+               light           "paper" (height bands per level) or "lux" (illuminance
+                               targets, docs/lighting.md); default "lux" when the scene gives
+                               levels_lx, lamp_cd, lamp_beam_deg or a user's lux, else "paper"
+               half_angle_deg  effective lamp half-angle α of the paper model, default 30
                levels          {"1": [h_lo, h_hi], ...} height range per brightness level,
                                default 1: [0.8, 1.6], 2: [1.6, 2.8], 3: [2.8, 4.0] m; a partial
                                override keeps the other levels' defaults
+               levels_lx       {"1": lux, ...} target illuminance per level, default
+                               1: 15 (EN 1838 high-risk task), 2: 1 (escape route),
+                               3: 0.5 (open area)
+               lamp_cd         lamp's on-axis intensity, default 1100 cd (Lume Cube class)
+               lamp_beam_deg   lamp's beam half-angle, 0 < β < 89, default 30
                reserve_pct     margin a drone must still hold when it lands, on top of
                                the Tello's own low-battery auto-land at 10 %
                                (planner.tello.AUTO_LAND_BATTERY_PCT): default 10, so a
@@ -33,7 +42,8 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                                station, default 5 s
                battery_j       battery energy, default 15048 J (Tello 1100 mAh × 3.8 V)
                lamp_w          lamp power, default 0.2 W (the paper's μ)
-    users      [{id, x, y, level, duration_s}, ...]   or
+    users      [{id, x, y, level, duration_s[, lux]}, ...]   (lux: the user's own target,
+                        overriding its level's; the lux model only)   or
     users_csv  "path.csv"   relative to the JSON file
 
 ``load_scenario("users.csv")`` reads a bare CSV with every other setting at its default.
@@ -42,21 +52,25 @@ JSON keys (all but ``users`` optional; any other key is an error)::
 from __future__ import annotations
 
 import csv
+import enum
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
+from planner.illuminance import Lamp, max_altitude_m, required_intensity_cd
 from planner.tello import AUTO_LAND_BATTERY_PCT
 
 __all__ = [
     "DEFAULT_LEVELS_M",
     "DEFAULT_ORIGIN",
+    "DEFAULT_LEVELS_LX",
     "Fleet",
+    "LightModel",
     "Model",
     "Origin",
     "Scenario",
@@ -67,10 +81,24 @@ __all__ = [
 ]
 
 DEFAULT_LEVELS_M: dict[int, tuple[float, float]] = {1: (0.8, 1.6), 2: (1.6, 2.8), 3: (2.8, 4.0)}
+# EN 1838: high-risk task area, escape route centre line, open (anti-panic) area.
+DEFAULT_LEVELS_LX: dict[int, float] = {1: 15.0, 2: 1.0, 3: 0.5}
+# The lux model's altitude band: the paper's lowest hover, and the height above which a
+# Tello's vision positioning is no longer reliable (docs/lighting.md, docs/tello-field.md).
+LUX_ALTITUDE_M = (0.8, 6.0)
 LEVELS = (1, 2, 3)
 TELLO_CEILING_M = 10.0  # vision positioning works up to ~10 m; the SDK's default ceiling
 MIN_HEIGHT_M = 0.3  # below this a Tello's downward sensors lose the floor
 CSV_COLUMNS = ("id", "x", "y", "level", "duration_s")
+OPTIONAL_USER_KEYS = ("lux",)
+MAX_LUX = 100_000.0  # full daylight; more is not a lighting need
+
+
+class LightModel(enum.StrEnum):
+    """How a brightness need is stated: the paper's height bands, or illuminance in lux."""
+
+    PAPER = "paper"
+    LUX = "lux"
 
 
 class ScenarioError(SkylampError):
@@ -98,6 +126,7 @@ class User:
     y_m: float
     level: int
     duration_s: float
+    lux: float | None = None
 
 
 @dataclass(frozen=True)
@@ -121,10 +150,31 @@ class Model:
     speed_mps: float = 1.0
     handover_s: float = 5.0
     energy: EnergyModel = TELLO_TT
+    light: LightModel = LightModel.PAPER
+    lamp: Lamp = Lamp()
+    levels_lx: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_LEVELS_LX))
 
     @property
     def tan_alpha(self) -> float:
+        """Tangent of the lit disc's half-angle under the active light model."""
+        if self.light is LightModel.LUX:
+            return self.lamp.cover_tan
         return math.tan(math.radians(self.half_angle_deg))
+
+    def target_lx(self, user: User) -> float:
+        """The illuminance ``user`` asks for: its own, or its level's."""
+        return user.lux if user.lux is not None else self.levels_lx[user.level]
+
+    def user_range_m(self, user: User) -> tuple[float, float]:
+        """The altitudes from which a station may light ``user``.
+
+        The paper: its level's band. Lux: from the lowest hover up to the height where the
+        lamp's disc still gives the user's target at its edge (planner.illuminance).
+        """
+        if self.light is LightModel.PAPER:
+            return self.levels_m[user.level]
+        lo, hi = LUX_ALTITUDE_M
+        return lo, min(hi, max_altitude_m(self.lamp, self.target_lx(user)))
 
     @property
     def min_landing_pct(self) -> float:
@@ -221,7 +271,7 @@ def _level(where: _Where, fld: str, value: Any) -> int:
 
 
 def _user(where: _Where, fld: str, raw: Any) -> User:
-    obj = _object(where, fld, raw, CSV_COLUMNS)
+    obj = _object(where, fld, raw, CSV_COLUMNS + OPTIONAL_USER_KEYS)
     for key in CSV_COLUMNS:
         if key not in obj:
             raise where.fail(f"{fld}.{key}", "missing")
@@ -234,6 +284,11 @@ def _user(where: _Where, fld: str, raw: Any) -> User:
         y_m=_number(where, f"{fld}.y", obj["y"]),
         level=_level(where, f"{fld}.level", obj["level"]),
         duration_s=_ranged(where, f"{fld}.duration_s", obj["duration_s"], 0.0, lo_open=True),
+        lux=(
+            _ranged(where, f"{fld}.lux", obj["lux"], 0.0, MAX_LUX, lo_open=True)
+            if obj.get("lux") is not None
+            else None
+        ),
     )
 
 
@@ -259,21 +314,32 @@ def _users_from_csv(path: Path) -> list[User]:
     if not rows:
         raise where.fail("header", "empty file (expected id,x,y,level,duration_s)")
     header = tuple(c.strip() for c in rows[0])
-    if sorted(header) != sorted(CSV_COLUMNS):
-        raise where.fail("header", f"{','.join(header)!r} is not id,x,y,level,duration_s")
+    extra = set(header) - set(CSV_COLUMNS)
+    if (
+        sorted(set(header) - extra) != sorted(CSV_COLUMNS)
+        or len(set(header)) != len(header)
+        or (extra - set(OPTIONAL_USER_KEYS))
+    ):
+        raise where.fail("header", f"{','.join(header)!r} is not id,x,y,level,duration_s[,lux]")
     users: list[User] = []
     for lineno, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
             raise where.fail(f"line {lineno}", f"{len(row)} columns, expected {len(header)}")
         raw: dict[str, Any] = {k: _parse_csv_value(v) for k, v in zip(header, row, strict=True)}
         raw["id"] = row[header.index("id")].strip()
+        if raw.get("lux") == "":
+            raw["lux"] = None  # an empty lux cell: the level's target
         users.append(_user(where, f"line {lineno}", raw))
     return users
 
 
 def _model(where: _Where, raw: Any) -> Model:
     keys = (
+        "light",
         "half_angle_deg",
+        "levels_lx",
+        "lamp_cd",
+        "lamp_beam_deg",
         "levels",
         "reserve_pct",
         "speed_mps",
@@ -306,7 +372,43 @@ def _model(where: _Where, raw: Any) -> Model:
     )
     lamp = _ranged(where, "model.lamp_w", obj.get("lamp_w", TELLO_TT.lamp_w), 0.0, 50.0)
     energy = EnergyModel(battery_j=battery, lamp_w=lamp)
-    return Model(half, levels, reserve_pct, speed, handover, energy)
+    levels_lx = dict(DEFAULT_LEVELS_LX)
+    if "levels_lx" in obj:
+        lv = _object(where, "model.levels_lx", obj["levels_lx"], tuple(str(v) for v in LEVELS))
+        for key, value in lv.items():
+            levels_lx[int(key)] = _ranged(
+                where, f"model.levels_lx.{key}", value, 0.0, MAX_LUX, lo_open=True
+            )
+    beam = obj.get("lamp_beam_deg", Lamp.beam_half_angle_deg)
+    if not (isinstance(beam, int | float) and not isinstance(beam, bool) and 0.0 < beam < 89.0):
+        raise where.fail("model.lamp_beam_deg", f"{_short(beam)} is not an angle in (0°, 89°)")
+    cd = _ranged(
+        where, "model.lamp_cd", obj.get("lamp_cd", Lamp.intensity_cd), 0.0, 1e7, lo_open=True
+    )
+    light = _light(where, obj)
+    return Model(
+        half,
+        levels,
+        reserve_pct,
+        speed,
+        handover,
+        energy,
+        light=light,
+        lamp=Lamp(cd, float(beam)),
+        levels_lx=levels_lx,
+    )
+
+
+_LUX_KEYS = ("levels_lx", "lamp_cd", "lamp_beam_deg")
+
+
+def _light(where: _Where, obj: Mapping[str, Any]) -> LightModel:
+    if "light" not in obj:
+        return LightModel.LUX if any(k in obj for k in _LUX_KEYS) else LightModel.PAPER
+    try:
+        return LightModel(obj["light"])
+    except ValueError:
+        raise where.fail("model.light", f"{_short(obj['light'])} is not paper or lux") from None
 
 
 def _fleet(where: _Where, raw: Any) -> Fleet:
@@ -352,6 +454,7 @@ def parse_scenario(
         )
     fleet = _fleet(where, obj["fleet"]) if "fleet" in obj else Fleet()
     model = _model(where, obj["model"]) if "model" in obj else Model()
+    explicit_light = isinstance(obj.get("model"), dict) and "light" in obj["model"]
 
     if "users" in obj and "users_csv" in obj:
         raise where.fail("users_csv", "give either users or users_csv, not both")
@@ -367,6 +470,8 @@ def parse_scenario(
         users = [_user(where, f"users[{i}]", u) for i, u in enumerate(raw_users)]
     else:
         raise where.fail("users", "missing (give users or users_csv)")
+    if not explicit_light and any(u.lux is not None for u in users):
+        model = replace(model, light=LightModel.LUX)  # a user's own lux asks for the lux model
     return _finish(where, name.strip(), users, base, origin, fleet, model)
 
 
@@ -386,7 +491,24 @@ def _finish(
         if u.id in seen:
             raise where.fail("users", f"duplicate id {u.id!r}")
         seen.add(u.id)
+    if model.light is LightModel.LUX:
+        _check_reachable(where, users, model)
     return Scenario(name, tuple(users), base, origin, fleet, model)
+
+
+def _check_reachable(where: _Where, users: list[User], model: Model) -> None:
+    """Every lux target must be reachable from the lowest hover, or the scene is refused."""
+    lo = LUX_ALTITUDE_M[0]
+    cos3 = math.cos(math.radians(model.lamp.cover_half_angle_deg)) ** 3
+    for u in users:
+        target = model.target_lx(u)
+        if max_altitude_m(model.lamp, target) < lo:
+            need = required_intensity_cd(target, lo) / cos3
+            raise where.fail(
+                f"user {u.id!r}",
+                f"{target:g} lx is out of reach: the lowest hover ({lo:g} m) needs a lamp of "
+                f"at least {need:,.0f} cd (model.lamp_cd is {model.lamp.intensity_cd:,.0f})",
+            )
 
 
 def load_scenario(path: str | Path) -> Scenario:
