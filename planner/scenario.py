@@ -12,8 +12,12 @@ JSON keys (all but ``users`` optional; any other key is an error)::
     origin     {lat, lon, alt}  geodetic position of the base (degrees, metres AMSL): the
                         MAVLink home; a scene point p is at enu_to_geo(origin, p − base).
                         Default 39.9929, 116.3964, 45.0
-    fleet      {size, recharge_s, battery_pct}
+    fleet      {size, recharge_s, battery_pct, pads}
                size         drones available (int ≥ 1); absent = as many as the plan needs
+               pads         [{x, y}, ...] each drone's launch pad in local metres, drone k on
+                            the k-th; default a grid at the base, PAD_SPACING_M apart
+                            (:func:`pad_grid`); pads closer than MIN_PAD_GAP_M or beyond the
+                            geofence (GEOFENCE_RADIUS_M from the base) are an error
                recharge_s   battery swap/recharge time before a landed drone flies again,
                             default 60 s
                battery_pct  charge of every drone on its first sortie, default 100 (a
@@ -77,6 +81,7 @@ __all__ = [
     "ScenarioError",
     "User",
     "load_scenario",
+    "pad_grid",
     "parse_scenario",
 ]
 
@@ -99,6 +104,25 @@ class LightModel(enum.StrEnum):
 
     PAPER = "paper"
     LUX = "lux"
+
+
+PAD_SPACING_M = 1.0  # default pad grid: inside DJI's 0.75–1.4 m swarm spacing (docs/separation.md)
+PAD_ROW = 5  # pads per row of the default grid; pad k's place never depends on the fleet size
+MIN_PAD_GAP_M = 0.5  # two Tellos (0.1 m frame + props) side by side with room to spare
+GEOFENCE_RADIUS_M = 30.0  # the bridge's default GF_MAX_HOR_DIST from home
+
+
+def pad_grid(
+    base: tuple[float, float], n: int, spacing_m: float = PAD_SPACING_M
+) -> tuple[tuple[float, float], ...]:
+    """The default pads: rows of :data:`PAD_ROW` east of the base, the rows stepping south.
+
+    Pad 1 is the base itself, so a one-drone scene flies exactly as before pads existed.
+    """
+    bx, by = base
+    return tuple(
+        (bx + (k % PAD_ROW) * spacing_m, by - (k // PAD_ROW) * spacing_m) for k in range(n)
+    )
 
 
 class ScenarioError(SkylampError):
@@ -136,6 +160,7 @@ class Fleet:
     size: int | None = None
     recharge_s: float = 60.0
     battery_pct: float = 100.0
+    pads: tuple[tuple[float, float], ...] = ()  # given pads; () = the default grid
 
 
 @dataclass(frozen=True)
@@ -195,6 +220,23 @@ class Scenario:
     origin: Origin = DEFAULT_ORIGIN
     fleet: Fleet = Fleet()
     model: Model = Model()
+
+    def pads_for(self, n: int) -> tuple[tuple[float, float], ...]:
+        """The pads of drones 1..n: the scenario's own, then default grid places that keep
+        :data:`PAD_SPACING_M` from every pad already taken (the SITL may start more drones
+        than the fleet lists, one per sortie)."""
+        pads = list(self.fleet.pads[:n])
+        k = 0
+        while len(pads) < n:
+            cand = pad_grid(self.base, k + 1)[k]
+            k += 1
+            if all(math.dist(cand, p) >= PAD_SPACING_M - 1e-9 for p in pads):
+                pads.append(cand)
+        return tuple(pads)
+
+    def pad(self, uav: int) -> tuple[float, float]:
+        """Drone ``uav``'s (1-based) launch and landing pad."""
+        return self.pads_for(uav)[uav - 1]
 
     def user(self, user_id: str) -> User:
         for u in self.users:
@@ -411,8 +453,36 @@ def _light(where: _Where, obj: Mapping[str, Any]) -> LightModel:
         raise where.fail("model.light", f"{_short(obj['light'])} is not paper or lux") from None
 
 
-def _fleet(where: _Where, raw: Any) -> Fleet:
-    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct"))
+def _pads(where: _Where, raw: Any, base: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+    if not isinstance(raw, list) or not raw:
+        raise where.fail("fleet.pads", f"{_short(raw)} is not a non-empty list of {{x, y}}")
+    pads: list[tuple[float, float]] = []
+    for i, item in enumerate(raw):
+        fld = f"fleet.pads[{i}]"
+        obj = _object(where, fld, item, ("x", "y"))
+        for key in ("x", "y"):
+            if key not in obj:
+                raise where.fail(f"{fld}.{key}", "missing")
+        pad = (_number(where, f"{fld}.x", obj["x"]), _number(where, f"{fld}.y", obj["y"]))
+        off = math.dist(pad, base)
+        if off > GEOFENCE_RADIUS_M:
+            raise where.fail(
+                fld, f"({pad[0]:g}, {pad[1]:g}) is {off:.1f} m from the base, outside the "
+                f"{GEOFENCE_RADIUS_M:g} m geofence"
+            )  # fmt: skip
+        for j, other in enumerate(pads):
+            gap = math.dist(pad, other)
+            if gap < MIN_PAD_GAP_M:
+                raise where.fail(
+                    fld, f"({pad[0]:g}, {pad[1]:g}) is {gap:.2f} m from fleet.pads[{j}]; "
+                    f"pads must be ≥ {MIN_PAD_GAP_M:g} m apart"
+                )  # fmt: skip
+        pads.append(pad)
+    return tuple(pads)
+
+
+def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> Fleet:
+    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads"))
     size: int | None = None
     if "size" in obj and obj["size"] is not None:
         s = obj["size"]
@@ -421,7 +491,10 @@ def _fleet(where: _Where, raw: Any) -> Fleet:
         size = s
     recharge = _ranged(where, "fleet.recharge_s", obj.get("recharge_s", 60.0), 0.0)
     battery = _ranged(where, "fleet.battery_pct", obj.get("battery_pct", 100.0), 1.0, 100.0)
-    return Fleet(size, recharge, battery)
+    pads = _pads(where, obj["pads"], base) if "pads" in obj else ()
+    if pads and size is not None and len(pads) < size:
+        raise where.fail("fleet.pads", f"{len(pads)} pads for fleet.size {size}")
+    return Fleet(size, recharge, battery, pads)
 
 
 def parse_scenario(
@@ -452,7 +525,7 @@ def parse_scenario(
             _ranged(where, "origin.lon", o["lon"], -180.0, 180.0),
             _number(where, "origin.alt", o.get("alt", 0.0)),
         )
-    fleet = _fleet(where, obj["fleet"]) if "fleet" in obj else Fleet()
+    fleet = _fleet(where, obj["fleet"], base) if "fleet" in obj else Fleet()
     model = _model(where, obj["model"]) if "model" in obj else Model()
     explicit_light = isinstance(obj.get("model"), dict) and "light" in obj["model"]
 
