@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from gcs.dispatch import landing_floor_pct
@@ -16,7 +17,8 @@ if TYPE_CHECKING:
 
     from gcs.embedded import EmbeddedStack
     from gcs.pipeline import RunOptions
-    from gcs.verdict import UserNeed, Verdict
+    from gcs.verdict import DroneEvidence, MotionTotals, UserNeed, Verdict
+    from planner.mission import MissionItem
     from planner.plan import Plan
 
 
@@ -28,6 +30,67 @@ def user_needs(plan: Plan) -> list[UserNeed]:
         UserNeed(u.id, u.x_m, u.y_m, *model.level_range_m(u.level), u.duration_s)
         for u in plan.scenario.users
     ]
+
+
+def mission_route(
+    plan: Plan, items: Sequence[MissionItem], pad_xy_m: tuple[float, float]
+) -> list[tuple[float, float, float]]:
+    """The points (scene metres, height above the base) a mission flies through, from a drone
+    on the ground at ``pad_xy_m``: the takeoff's own climb, each positional item, the return
+    to launch at the height it is flown, the landing."""
+    from planner.geo import geo_to_enu
+    from planner.mission import (
+        MAV_CMD_NAV_LAND,
+        MAV_CMD_NAV_LOITER_TIME,
+        MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        MAV_CMD_NAV_TAKEOFF,
+        MAV_CMD_NAV_WAYPOINT,
+    )
+    from planner.tello import TAKEOFF_HEIGHT_M
+
+    bx, by = plan.scenario.base
+    px, py = pad_xy_m
+    points = [(px, py, 0.0)]
+
+    def scene_xy(item: MissionItem) -> tuple[float, float]:
+        e, n, _ = geo_to_enu(plan.scenario.origin, item.x_lat, item.y_lon)
+        return e + bx, n + by
+
+    for item in items:
+        x, y, h = points[-1]
+        if item.command == MAV_CMD_NAV_TAKEOFF:
+            points += [(px, py, TAKEOFF_HEIGHT_M), (px, py, item.z_alt)]
+        elif item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
+            points.append((*scene_xy(item), item.z_alt))
+        elif item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            points.append((px, py, h))
+        elif item.command == MAV_CMD_NAV_LAND:
+            where = scene_xy(item) if item.x_lat or item.y_lon else (x, y)
+            points += [(*where, h), (*where, 0.0)]
+    return points
+
+
+def motion_budgets(
+    plan: Plan, result: RunResult, drones: Sequence[DroneEvidence]
+) -> dict[str, MotionTotals]:
+    """What each drone's launched duties need it to fly (:func:`gcs.verdict.route_motion`),
+    keyed like the evidence (``drone<sysid>``)."""
+    from gcs.dispatch import duty_mission
+    from gcs.verdict import MotionTotals, route_motion
+
+    pads = {}
+    for d in drones:
+        x0, y0 = (d.trace[0].x_m, d.trace[0].y_m) if d.trace else (0.0, 0.0)
+        pads[d.name] = (x0 + d.scene_offset_m[0], y0 + d.scene_offset_m[1])
+    out: dict[str, MotionTotals] = {d.name: MotionTotals() for d in drones}
+    for duty in result.duties:
+        if duty.vehicle is None or duty.launched_at_s is None:
+            continue
+        name = f"drone{duty.vehicle}"
+        items = duty_mission(plan, duty.station_id, duty.vehicle, duty.light_s)
+        route = mission_route(plan, items, pads.get(name, plan.scenario.base))
+        out[name] = out.get(name, MotionTotals()) + route_motion(route)
+    return out
 
 
 def judge_embedded(
@@ -45,6 +108,7 @@ def judge_embedded(
         reserve_pct=landing_floor_pct(plan),
         gap_tolerance_s=options.gap_tolerance_s,
         start_s=result.t0_s - 1.0,
+        motion_budgets=motion_budgets(plan, result, drones),
     )
     if options.allow_not_home:
         # Lost drones land where the link died: judge "landed at base" on the others only.

@@ -18,6 +18,14 @@ it received and executed. From it, and from the scenario alone (the plan is not 
   while the first copy's reply never reached the sender) must not have been executed again.
   Without that knowledge the check looks at the record alone: two identical motions back to
   back where the first one's reply was dropped count as a double execution.
+  **By physics** (when the run says what each drone was asked to fly, ``motion_budgets``): the
+  executed motions' path — horizontal metres, vertical metres and degrees turned, summed over
+  every motion the SITL ran, from its own poses before and after each — must not exceed the
+  path the drone's missions need (:func:`route_motion` of each mission's waypoints) by more
+  than :data:`MOTION_TOLERANCE`. A leg flown twice, whether re-sent with the same text or
+  re-planned from a stale position with a different one, adds its length; a move cut short or
+  a mission aborted only ever flies less. Flying less than needed is not this check's business
+  (the light and landed-at-base checks see what it costs).
 
 Pure functions over plain data: the run hands in the traces and records; tests can build them.
 """
@@ -30,12 +38,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
+    "MOTION_TOLERANCE",
     "Check",
     "DroneEvidence",
+    "MotionTolerance",
+    "MotionTotals",
     "UserNeed",
     "UserResult",
     "Verdict",
+    "executed_motion",
     "judge",
+    "motion_excess",
+    "route_motion",
     "lit_intervals",
     "merge_intervals",
 ]
@@ -257,6 +271,93 @@ def double_moves(drone: DroneEvidence, retransmissions: Sequence[str] | None = N
     return out
 
 
+# --- doubles by physics --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MotionTotals:
+    """A path's size, axis by axis: horizontal metres, vertical metres, degrees turned (all
+    summed as absolute values, so going and coming back both count)."""
+
+    horizontal_m: float = 0.0
+    vertical_m: float = 0.0
+    rotation_deg: float = 0.0
+
+    def __add__(self, other: MotionTotals) -> MotionTotals:
+        return MotionTotals(
+            self.horizontal_m + other.horizontal_m,
+            self.vertical_m + other.vertical_m,
+            self.rotation_deg + other.rotation_deg,
+        )
+
+
+@dataclass(frozen=True)
+class MotionTolerance:
+    """How much more than the plan a drone may fly before it counts as a double: a fixed
+    slack per axis plus a fraction of what the plan needs (SDK centimetre rounding, the
+    20 cm dead band of ``go``, a takeoff's own height)."""
+
+    horizontal_m: float = 0.3
+    vertical_m: float = 0.2
+    rotation_deg: float = 10.0
+    fraction: float = 0.03
+
+
+MOTION_TOLERANCE = MotionTolerance()
+
+
+def _turn_deg(a: float, b: float) -> float:
+    return abs((b - a + 180.0) % 360.0 - 180.0)
+
+
+def executed_motion(drone: DroneEvidence) -> MotionTotals:
+    """What the drone's executed motions really moved it, from the SITL's poses before and
+    after each one (a motion still running at the end counts up to the last trace sample)."""
+    total = MotionTotals()
+    last = drone.trace[-1] if drone.trace else None
+    for c in drone.record:
+        if not getattr(c, "executed", False):
+            continue
+        before = getattr(c, "pose_before", None)
+        after = getattr(c, "pose_after", None)
+        if after is None and last is not None:
+            after = (last.x_m, last.y_m, last.height_m, last.yaw_deg)
+        if before is None or after is None:
+            continue
+        bx, by, bh, byaw = before[:4]
+        ax, ay, ah, ayaw = after[:4]
+        total += MotionTotals(math.hypot(ax - bx, ay - by), abs(ah - bh), _turn_deg(byaw, ayaw))
+    return total
+
+
+def route_motion(
+    points: Sequence[tuple[float, float, float]], headings_deg: Sequence[float] = ()
+) -> MotionTotals:
+    """The path a route of ``(x_m, y_m, height_m)`` points needs, flown leg by leg, plus the
+    turns between successive ``headings_deg``."""
+    total = MotionTotals()
+    for (x0, y0, h0), (x1, y1, h1) in zip(points, points[1:], strict=False):
+        total += MotionTotals(math.hypot(x1 - x0, y1 - y0), abs(h1 - h0))
+    turns = sum(_turn_deg(a, b) for a, b in zip(headings_deg, headings_deg[1:], strict=False))
+    return total + MotionTotals(rotation_deg=turns)
+
+
+def motion_excess(
+    executed: MotionTotals, needed: MotionTotals, tolerance: MotionTolerance = MOTION_TOLERANCE
+) -> list[str]:
+    """Each axis on which ``executed`` exceeds ``needed`` beyond ``tolerance``, worded."""
+    out = []
+    for axis, unit, slack in (
+        ("horizontal_m", "m horizontally", tolerance.horizontal_m),
+        ("vertical_m", "m vertically", tolerance.vertical_m),
+        ("rotation_deg", "° turned", tolerance.rotation_deg),
+    ):
+        did, need = getattr(executed, axis), getattr(needed, axis)
+        if did > need * (1.0 + tolerance.fraction) + slack:
+            out.append(f"{did:.2f} {unit} flown, plan needs {need:.2f}")
+    return out
+
+
 # --- the verdict ----------------------------------------------------------------------------
 
 
@@ -271,6 +372,8 @@ def judge(
     base_tolerance_m: float = 0.5,
     start_s: float = -math.inf,
     retransmissions: Mapping[str, Sequence[str]] | None = None,
+    motion_budgets: Mapping[str, MotionTotals] | None = None,
+    motion_tolerance: MotionTolerance = MOTION_TOLERANCE,
 ) -> Verdict:
     """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``)."""
     checks: list[Check] = []
@@ -343,6 +446,12 @@ def judge(
     for d in drones:
         rt = None if retransmissions is None else retransmissions.get(d.name, ())
         doubles += double_moves(d, rt)
+        if motion_budgets is not None:
+            need = motion_budgets.get(d.name, MotionTotals())
+            doubles += [
+                f"{d.name}: {why}"
+                for why in motion_excess(executed_motion(d), need, motion_tolerance)
+            ]
     checks.append(
         Check(
             "no move twice",

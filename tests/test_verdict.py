@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals
 from sim.record import CommandRecord, ReplyRecord, TraceSample
@@ -89,3 +90,68 @@ def test_a_hole_in_the_trace_between_lit_samples_is_not_darkness() -> None:
     v = judge([_user("u1", 3, 4, 60)], [DroneEvidence("d1", trace)], tan_alpha=TAN,
               reserve_pct=10)  # fmt: skip
     assert v.passed, v.failures()
+
+
+def _motion(i: int, text: str, before: tuple[float, ...], after: tuple[float, ...]) -> Any:
+    from sim.record import Pose
+
+    return CommandRecord(i, float(i), text, None, "motion", executed=True, reply="ok",
+                         pose_before=Pose(*before), pose_after=Pose(*after))  # fmt: skip
+
+
+def _sortie(legs: list[tuple[str, tuple[float, ...]]]) -> list[Any]:
+    """Executed motions from the base on the ground through each leg's end pose."""
+    out, pose = [], (0.0, 0.0, 0.0, 0.0)
+    for i, (text, after) in enumerate(legs):
+        out.append(_motion(i, text, pose, after))
+        pose = after
+    return out
+
+
+def test_physics_catches_a_replanned_copy_of_a_leg_with_a_different_text() -> None:
+    from gcs.verdict import route_motion
+
+    need = route_motion([(0, 0, 0), (0, 0, 0.8), (0, 0, 1.2), (0.6, -2.58, 1.2), (0, 0, 1.2),
+                         (0, 0, 0)])  # fmt: skip
+    once = _sortie([("takeoff", (0, 0, 0.8, 0)), ("up 40", (0, 0, 1.2, 0)),
+                    ("go 60 -258 0 100", (0.6, -2.58, 1.2, 0)),
+                    ("go -60 258 0 100", (0, 0, 1.2, 0)), ("land", (0, 0, 0, 0))])  # fmt: skip
+    v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), once)], tan_alpha=TAN,
+              reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
+    assert v.passed, v.failures()
+    # The reply of the outbound leg came late; a copy was planned from the stale position and
+    # flown too (texts differ by a centimetre, so the record rule cannot see it).
+    twice = once[:3] + _sortie([("go 60 -257 0 100", (1.2, -5.15, 1.2, 0))])[0:1]
+    twice[-1].pose_before = once[2].pose_after
+    twice += [_motion(4, "go -120 515 0 100", (1.2, -5.15, 1.2, 0), (0, 0, 1.2, 0)),
+              _motion(5, "land", (0, 0, 1.2, 0), (0, 0, 0, 0))]  # fmt: skip
+    v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), twice)], tan_alpha=TAN,
+              reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
+    assert [c.name for c in v.checks if not c.ok] == ["no move twice"]
+    assert "m horizontally flown" in v.failures()[0]
+    # A climb run twice is caught on the vertical axis, a turn nobody planned on the third.
+    climb = _sortie([("takeoff", (0, 0, 0.8, 0)), ("up 40", (0, 0, 1.2, 0)),
+                     ("up 40", (0, 0, 1.6, 0)), ("go 60 -258 0 100", (0.6, -2.58, 1.6, 0)),
+                     ("go -60 258 0 100", (0, 0, 1.6, 0)), ("land", (0, 0, 0, 0))])  # fmt: skip
+    turned = once + [_motion(5, "cw 90", (0, 0, 0, 0), (0, 0, 0, 90))]
+    for record, axis in ((climb, "vertically"), (turned, "turned")):
+        v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), record)], tan_alpha=TAN,
+                  reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
+        assert axis in v.failures()[0]
+
+
+def test_mission_route_follows_the_uploaded_items() -> None:
+    from gcs.dispatch import duty_mission
+    from gcs.sitl_evidence import mission_route
+    from gcs.verdict import route_motion
+    from planner.plan import build_plan
+    from planner.scenario import parse_scenario
+
+    scene = {"name": "r", "fleet": {"size": 2},
+             "users": [{"id": "u", "x": 3.0, "y": 4.0, "level": 1, "duration_s": 30}]}  # fmt: skip
+    plan = build_plan(parse_scenario(scene, source="t"), solver="exact")
+    st = plan.stations[0]
+    route = mission_route(plan, duty_mission(plan, st.id, 1, 30.0), plan.scenario.base)
+    need = route_motion(route)
+    assert abs(need.horizontal_m - 2 * math.hypot(*st.center)) < 0.01
+    assert abs(need.vertical_m - 2 * st.altitude_m) < 0.01 and need.rotation_deg == 0
