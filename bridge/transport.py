@@ -53,6 +53,7 @@ __all__ = [
     "Reply",
     "TelloDrone",
     "TelloTransport",
+    "TransportCore",
     "TransportError",
     "TransportEvent",
 ]
@@ -87,7 +88,7 @@ class TransportEvent:
 class TelloDrone:
     """One Tello as seen through the transport. Create with :meth:`TelloTransport.drone`."""
 
-    def __init__(self, transport: TelloTransport, address: Address, config: MatcherConfig):
+    def __init__(self, transport: TransportCore, address: Address, config: MatcherConfig):
         self._tp = transport
         self.address: Address = address
         self._matcher = TelloMatcher(config)
@@ -170,22 +171,14 @@ class TelloDrone:
         return f"TelloDrone({self.address[0]}:{self.address[1]})"
 
 
-class TelloTransport:
-    """Owns the two UDP sockets and the I/O thread; hands out :class:`TelloDrone` handles.
-
-    ``command_port``/``state_port`` 0 let the OS choose (read the bound ports back from the
-    attributes of the same names). With the SITL bind ``127.0.0.1``: a wildcard bind of 8889
-    collides with the SITL drones' own 8889 binds on ``127.0.0.x``.
+class TransportCore:
+    """The transport's per-step logic, shared by the UDP edge (:class:`TelloTransport`) and the
+    lockstep path (:mod:`bridge.lockstep`): the drones and their matchers, what a reply or a
+    state datagram does, which matchers are due, and carrying out their outputs. It sends
+    through :meth:`_send_datagram` and never waits; the edge supplies both and the thread.
     """
 
-    def __init__(
-        self,
-        local_ip: str = "127.0.0.1",
-        command_port: int = COMMAND_PORT,
-        state_port: int = STATE_PORT,
-        clock: Clock | None = None,
-        config: MatcherConfig | None = None,
-    ) -> None:
+    def __init__(self, clock: Clock | None = None, config: MatcherConfig | None = None) -> None:
         self.clock: Clock = clock or WallClock()
         self.config = config or _floored(MatcherConfig(), self.clock)
         self._lock = threading.RLock()
@@ -194,24 +187,6 @@ class TelloTransport:
         self._closed = False
         self.error: BaseException | None = None  # what stopped the I/O thread, if anything
         self.listener_errors = 0
-        self._cmd = _bind(local_ip, command_port, "command")
-        try:
-            self._state = _bind(local_ip, state_port, "state")
-        except BaseException:
-            self._cmd.close()
-            raise
-        self.local_ip = local_ip
-        self.command_port: int = self._cmd.getsockname()[1]
-        self.state_port: int = self._state.getsockname()[1]
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self._selector = selectors.DefaultSelector()
-        for sock in (self._cmd, self._state, self._wake_r):
-            sock.setblocking(False)
-            self._selector.register(sock, selectors.EVENT_READ)
-        self._thread = threading.Thread(target=self._loop, name="tello-transport", daemon=True)
-        self._thread.start()
 
     # -- public ---------------------------------------------------------------------------
 
@@ -248,33 +223,46 @@ class TelloTransport:
         with self._lock, contextlib.suppress(ValueError):
             self._listeners.remove(fn)
 
-    def close(self) -> None:
-        """Stop the I/O thread, cancel pending commands, close the sockets. Idempotent."""
+    def next_deadline_s(self) -> float:
+        """The earliest clock value at which a matcher has something due (``inf``: none)."""
         with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            drones = list(self._drones.values())
-        self._wake()
-        if threading.current_thread() is not self._thread:
-            self._thread.join(timeout=10)
-        now = self.clock.now()
-        for d in drones:
-            with self._lock:
-                outs = d._matcher.cancel_all(now, "transport closed")
-                d._state_changed.notify_all()
+            return min(
+                (
+                    t
+                    for d in self._drones.values()
+                    if (t := d._matcher.next_deadline_s()) is not None
+                ),
+                default=math.inf,
+            )
+
+    def tick_due(self, now: float) -> None:
+        """Tick the matchers that have something due at ``now`` and carry out their outputs."""
+        with self._lock:
+            work = [
+                (d, d._matcher.tick(now))
+                for d in self._drones.values()
+                if (due := d._matcher.next_deadline_s()) is not None and due <= now
+            ]
+        for d, outs in work:
             self._deliver(d, outs)
-        self._selector.close()
-        for sock in (self._cmd, self._state, self._wake_r, self._wake_w):
-            sock.close()
 
-    def __enter__(self) -> TelloTransport:
-        return self
+    # -- what the edge provides -----------------------------------------------------------
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _send_datagram(self, data: bytes, address: Address) -> None:
+        raise NotImplementedError
+
+    def _wake(self) -> None:
+        """Tell the edge's loop that deadlines may have moved (no-op without a thread)."""
 
     # -- plumbing -------------------------------------------------------------------------
+
+    def _cancel_all(self, why: str) -> None:
+        now = self.clock.now()
+        for d in self.drones:
+            with self._lock:
+                outs = d._matcher.cancel_all(now, why)
+                d._state_changed.notify_all()
+            self._deliver(d, outs)
 
     def _run(self, d: TelloDrone, step: Callable[[TelloMatcher, float], list[Output]]) -> None:
         with self._lock:
@@ -282,7 +270,7 @@ class TelloTransport:
                 # Queue it so its future exists in the matcher, then complete it CANCELLED.
                 now = self.clock.now()
                 why = "transport closed" if self._closed else f"transport failed: {self.error!r}"
-                outs = [o for o in step(d._matcher, now) if not isinstance(o, Send)]
+                outs: list[Output] = [o for o in step(d._matcher, now) if not isinstance(o, Send)]
                 outs += d._matcher.cancel_all(now, why)
             else:
                 outs = step(d._matcher, self.clock.now())
@@ -298,8 +286,7 @@ class TelloTransport:
         for out in outs:
             if isinstance(out, Send):
                 if not self._closed and self.error is None:
-                    with contextlib.suppress(OSError):
-                        self._cmd.sendto(out.text.encode("utf-8"), d.address)
+                    self._send_datagram(out.text.encode("utf-8"), d.address)
                 events.append(
                     TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
                                    keepalive=out.keepalive)
@@ -328,67 +315,6 @@ class TelloTransport:
                 except Exception:  # a broken listener must not stop the I/O thread
                     self.listener_errors += 1
 
-    def _wake(self) -> None:
-        with contextlib.suppress(OSError):
-            self._wake_w.send(b"\0")
-
-    def _next_timeout_wall(self) -> float:
-        with self._lock:
-            deadlines = [
-                t
-                for d in self._drones.values()
-                if (t := d._matcher.next_deadline_s()) is not None and math.isfinite(t)
-            ]
-        if not deadlines:
-            return 1.0
-        wait = self.clock.wall_timeout(min(deadlines) - self.clock.now()) or 0.0
-        return min(1.0, max(0.0, wait))
-
-    def _loop(self) -> None:
-        try:
-            self._serve()
-        except BaseException as exc:  # a dead I/O thread must not leave callers waiting forever
-            self.error = exc
-            now = self.clock.now()
-            for d in self.drones:
-                with self._lock:
-                    outs = d._matcher.cancel_all(now, f"transport failed: {exc!r}")
-                self._deliver(d, outs)
-
-    def _serve(self) -> None:
-        while not self._closed:
-            for key, _ in self._selector.select(self._next_timeout_wall()):
-                sock = key.fileobj
-                if sock is self._wake_r:
-                    with contextlib.suppress(OSError):
-                        while self._wake_r.recv(4096):
-                            pass
-                elif sock is self._cmd:
-                    self._drain(self._cmd, self._on_reply)
-                elif sock is self._state:
-                    self._drain(self._state, self._on_state)
-            if self._closed:
-                break
-            now = self.clock.now()
-            with self._lock:  # tick only the matchers that have something due
-                work = [
-                    (d, d._matcher.tick(now))
-                    for d in self._drones.values()
-                    if (due := d._matcher.next_deadline_s()) is not None and due <= now
-                ]
-            for d, outs in work:
-                self._deliver(d, outs)
-
-    def _drain(self, sock: socket.socket, handle: Callable[[bytes, Address], None]) -> None:
-        for _ in range(256):  # bounded so one flood cannot starve deadlines
-            try:
-                data, src = sock.recvfrom(_RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:  # e.g. ICMP port unreachable from a closed peer: ignore, go on
-                continue
-            handle(data, (src[0], int(src[1])))
-
     def _on_reply(self, data: bytes, src: Address) -> None:
         with self._lock:
             d = self._drones.get(src)
@@ -414,6 +340,113 @@ class TelloTransport:
         """State may come from another port than the command port: match by IP if unique."""
         found = [d for a, d in self._drones.items() if a[0] == ip]
         return found[0] if len(found) == 1 else None
+
+
+class TelloTransport(TransportCore):
+    """Owns the two UDP sockets and the I/O thread; hands out :class:`TelloDrone` handles.
+
+    ``command_port``/``state_port`` 0 let the OS choose (read the bound ports back from the
+    attributes of the same names). With the SITL bind ``127.0.0.1``: a wildcard bind of 8889
+    collides with the SITL drones' own 8889 binds on ``127.0.0.x``.
+    """
+
+    def __init__(
+        self,
+        local_ip: str = "127.0.0.1",
+        command_port: int = COMMAND_PORT,
+        state_port: int = STATE_PORT,
+        clock: Clock | None = None,
+        config: MatcherConfig | None = None,
+    ) -> None:
+        super().__init__(clock, config)
+        self._cmd = _bind(local_ip, command_port, "command")
+        try:
+            self._state = _bind(local_ip, state_port, "state")
+        except BaseException:
+            self._cmd.close()
+            raise
+        self.local_ip = local_ip
+        self.command_port: int = self._cmd.getsockname()[1]
+        self.state_port: int = self._state.getsockname()[1]
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._selector = selectors.DefaultSelector()
+        for sock in (self._cmd, self._state, self._wake_r):
+            sock.setblocking(False)
+            self._selector.register(sock, selectors.EVENT_READ)
+        self._thread = threading.Thread(target=self._loop, name="tello-transport", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the I/O thread, cancel pending commands, close the sockets. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._wake()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=10)
+        self._cancel_all("transport closed")
+        self._selector.close()
+        for sock in (self._cmd, self._state, self._wake_r, self._wake_w):
+            sock.close()
+
+    def __enter__(self) -> TelloTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the edge -------------------------------------------------------------------------
+
+    def _send_datagram(self, data: bytes, address: Address) -> None:
+        with contextlib.suppress(OSError):
+            self._cmd.sendto(data, address)
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"\0")
+
+    def _next_timeout_wall(self) -> float:
+        due = self.next_deadline_s()
+        if not math.isfinite(due):
+            return 1.0
+        wait = self.clock.wall_timeout(due - self.clock.now()) or 0.0
+        return min(1.0, max(0.0, wait))
+
+    def _loop(self) -> None:
+        try:
+            self._serve()
+        except BaseException as exc:  # a dead I/O thread must not leave callers waiting forever
+            self.error = exc
+            self._cancel_all(f"transport failed: {exc!r}")
+
+    def _serve(self) -> None:
+        while not self._closed:
+            for key, _ in self._selector.select(self._next_timeout_wall()):
+                sock = key.fileobj
+                if sock is self._wake_r:
+                    with contextlib.suppress(OSError):
+                        while self._wake_r.recv(4096):
+                            pass
+                elif sock is self._cmd:
+                    self._drain(self._cmd, self._on_reply)
+                elif sock is self._state:
+                    self._drain(self._state, self._on_state)
+            if self._closed:
+                break
+            self.tick_due(self.clock.now())
+
+    def _drain(self, sock: socket.socket, handle: Callable[[bytes, Address], None]) -> None:
+        for _ in range(256):  # bounded so one flood cannot starve deadlines
+            try:
+                data, src = sock.recvfrom(_RECV_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable from a closed peer: ignore, go on
+                continue
+            handle(data, (src[0], int(src[1])))
 
 
 def _bind(ip: str, port: int, what: str) -> socket.socket:

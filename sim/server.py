@@ -10,6 +10,10 @@ sans-I/O :class:`~sim.tello.SimTello`; faults are decided by :class:`~sim.faults
 Each drone's socket is bound to its own loopback address and command port and is used both for
 replies and for its state stream, so state arrives from ``(drone ip, command port)`` and a
 station demultiplexes by source address as it would with hardware.
+
+The per-step logic (the heaps, what a datagram does, what a drone sends) is :class:`SimCore`,
+shared with the lockstep path (:mod:`sim.lockstep.sitl`), where the same core runs on a
+virtual clock and an in-memory network; :class:`SimServer` adds only sockets and the thread.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import socket
 import threading
 from collections.abc import Callable, MutableSequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from planner.tello_frame import HEADER_LEN, unframe
 from sim.clock import Clock
@@ -32,12 +37,20 @@ from sim.faults import GARBAGE_REPLY, TAKEOFF_OK_GAP_S, FaultLink, OutDecision
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
 from sim.tello import Send, SendKind, SimTello
 
-__all__ = ["LAG_BUCKETS_MS", "SimDrone", "SimServer"]
+__all__ = ["LAG_BUCKETS_MS", "DatagramPort", "SimCore", "SimDrone", "SimServer"]
 
 _LOG = logging.getLogger("skylamp.sim")
 LAG_BUCKETS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, math.inf)
 STATE_BATCH_WALL_S = 0.002
 _MAX_DATAGRAM = 2048
+
+
+class DatagramPort(Protocol):
+    """What a drone sends through: a UDP socket, or a lockstep network endpoint."""
+
+    def sendto(self, data: bytes, address: tuple[str, int], /) -> object: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -49,7 +62,7 @@ class SimDrone:
     address: tuple[str, int]
     model: SimTello
     link: FaultLink
-    sock: socket.socket = field(repr=False)
+    sock: DatagramPort = field(repr=False)
     state_sent: int = 0
     state_dropped: int = 0
     _end_due: float | None = field(default=None, repr=False)  # its entry in the timer heap
@@ -66,140 +79,44 @@ class SimDrone:
         return self.model.trace
 
 
-class SimServer:
-    """Runs drones added with :meth:`add` on one I/O thread between :meth:`start` and
-    :meth:`stop` (or as a context manager)."""
+class SimCore:
+    """The SITL's per-step logic, shared by the UDP edge (:class:`SimServer`) and the lockstep
+    path (:mod:`sim.lockstep.sitl`): the drones, one heap of motion ends and delayed replies,
+    one of 10 Hz state packets, and what to do with a datagram that arrived. No thread, no
+    wait: the owner calls :meth:`run_due` when :meth:`next_deadline_s` comes and
+    :meth:`feed` for every datagram, and each drone's ``sock`` carries what it sends.
 
-    def __init__(self, clock: Clock) -> None:
+    ``state_early_s`` lets one pass serve every state packet due that little later (the UDP
+    edge batches its wake-ups so); the lockstep path serves each at its own instant (0).
+    """
+
+    def __init__(self, clock: Clock, *, state_early_s: float = 0.0) -> None:
         self.clock = clock
         self.drones: list[SimDrone] = []
-        self._sel: selectors.BaseSelector | None = None  # chosen in start()
         # Motion ends and delayed replies (served when due, never early) ...
         self._heap: list[tuple[float, int, SimDrone, Send | None, bool]] = []
-        # ... and 10 Hz state packets, served in batches: one wake-up sends every packet due
-        # within STATE_BATCH_WALL_S, which halves the wake-ups of a fast-clock swarm.
+        # ... and 10 Hz state packets, served in batches of ``state_early_s``.
         self._states: list[tuple[float, int, SimDrone]] = []
-        self._state_early_s = STATE_BATCH_WALL_S * clock.speed
+        self._state_early_s = state_early_s
         self._seq = itertools.count()
-        self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._stopping = False
-        self._thread: threading.Thread | None = None
-        self._cond = threading.Condition()
-        self._error: BaseException | None = None
-        self._closed = False
         # How late (wall ms) each timer was served: lag_counts[i] counts lags up to
         # LAG_BUCKETS_MS[i]; the bench reads it to tell the loop's own lag from the client's.
         self.lag_counts = [0] * len(LAG_BUCKETS_MS)
 
-    # ------------------------------------------------------------------ lifecycle
-    def add(
-        self, index: int, serial: str, address: tuple[str, int], model: SimTello, link: FaultLink
-    ) -> SimDrone:
-        """Bind a drone's command socket (port 0 = OS-assigned) and register it; before start."""
-        if self._thread is not None:
-            raise RuntimeError("add drones before start()")
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            sock.bind(address)
-        except OSError:
-            sock.close()
-            raise
-        sock.setblocking(False)
-        # A station that fires a burst (a swarm script's `*>` line, a test) must not lose
-        # datagrams to a small default buffer; losses come from FaultPlan, not the kernel.
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        drone = SimDrone(index, serial, sock.getsockname(), model, link, sock)
-        self.drones.append(drone)
-        return drone
-
-    def start(self) -> None:
-        # select() takes its timeout in microseconds, epoll/poll in whole milliseconds: at
-        # --speed 20 a millisecond is 20 simulated ms of reply lateness. select() only
-        # handles descriptors below FD_SETSIZE (1024), so fall back to the default beyond.
-        fds = [self._wake_r.fileno()] + [d.sock.fileno() for d in self.drones]
-        self._sel = selectors.SelectSelector() if max(fds) < 1000 else selectors.DefaultSelector()
-        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
-        for drone in self.drones:
-            self._sel.register(drone.sock, selectors.EVENT_READ, drone)
-        now = self.clock.now()
+    def start_drones(self, now: float) -> None:
+        """Each drone's first tick (its state grid, its first deadlines)."""
         for drone in self.drones:
             self._emit(drone, drone.model.tick(now), now)
             self._reschedule(drone)
-        self._thread = threading.Thread(target=self._run, name="skylamp-sim", daemon=True)
-        self._thread.start()
 
-    def stop(self) -> None:
-        """Stop the loop, join the thread, close every socket. Idempotent."""
-        if self._closed:
-            return
-        self._stopping = True
-        with contextlib.suppress(OSError):
-            self._wake_w.send(b"x")
-        if self._thread is not None:
-            self._thread.join(timeout=10.0)
-        for drone in self.drones:
-            drone.sock.close()
-        if self._sel is not None:
-            self._sel.close()
-        self._wake_r.close()
-        self._wake_w.close()
-        self._closed = True
-        with self._cond:
-            self._cond.notify_all()
+    def next_deadline_s(self) -> float:
+        """The earliest simulated time :meth:`run_due` has something to do (``inf``: none)."""
+        t = self._heap[0][0] if self._heap else math.inf
+        if self._states:
+            t = min(t, self._states[0][0])
+        return t
 
-    def __enter__(self) -> SimServer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    @property
-    def error(self) -> BaseException | None:
-        """An exception that stopped the I/O thread, if any."""
-        return self._error
-
-    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Block until ``predicate()`` holds (re-checked after each loop pass) or ``timeout_s``
-        *simulated* seconds pass; returns the predicate's last value."""
-        deadline = self.clock.now() + timeout_s
-        with self._cond:
-            while True:
-                if predicate():
-                    return True
-                remaining = deadline - self.clock.now()
-                if remaining <= 0 or self._closed or self._error is not None:
-                    return predicate()
-                wall = self.clock.wall_timeout(remaining)
-                self._cond.wait(min(wall if wall is not None else 0.05, 0.05))
-
-    # ------------------------------------------------------------------ the loop
-    def _run(self) -> None:
-        sel = self._sel
-        assert sel is not None
-        try:
-            while not self._stopping:
-                self._run_due()
-                heads = [h[0][0] for h in (self._heap, self._states) if h]
-                if heads:
-                    wait = self.clock.wall_timeout(max(0.0, min(heads) - self.clock.now()))
-                else:
-                    wait = None
-                for key, _ in sel.select(wait):
-                    if key.data is None:
-                        with contextlib.suppress(OSError):
-                            self._wake_r.recv(64)
-                        continue
-                    self._receive(key.data)
-                with self._cond:
-                    self._cond.notify_all()
-        except BaseException as exc:  # surfaced via .error; a dead loop must not pass silently
-            _LOG.exception("SITL I/O loop died")
-            self._error = exc
-            with self._cond:
-                self._cond.notify_all()
-
-    def _run_due(self) -> None:
+    def run_due(self) -> None:
         heap, states, early = self._heap, self._states, self._state_early_s
         while True:
             now = self.clock.now()
@@ -228,36 +145,30 @@ class SimServer:
         lag_ms = (now - due) / self.clock.speed * 1000.0
         self.lag_counts[bisect.bisect_left(LAG_BUCKETS_MS, lag_ms)] += 1
 
-    def _receive(self, drone: SimDrone) -> None:
-        while True:
-            try:
-                data, addr = drone.sock.recvfrom(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:  # ICMP port unreachable from an earlier send, etc.
-                continue
-            now = self.clock.now()
-            text = data.decode("utf-8", errors="replace")
-            if not drone.link.deliver_command(now):
-                record = drone.model.record
-                framed = unframe(text) if drone.model.speaks_re else None
-                body = text if framed is None else framed.payload
-                record.commands.append(
-                    CommandRecord(
-                        index=len(record.commands),
-                        time_s=now,
-                        text=body.strip().strip("\x00").strip(),
-                        peer=addr,
-                        kind="dropped",
-                        delivered=False,
-                        pose_before=drone.model.pose,
-                        frame=None if framed is None else text[:HEADER_LEN],
-                        frame_key=None if framed is None else framed.key,
-                    )
+    def feed(self, drone: SimDrone, data: bytes, addr: tuple[str, int]) -> None:
+        """One datagram that reached ``drone``'s command port from ``addr``, now."""
+        now = self.clock.now()
+        text = data.decode("utf-8", errors="replace")
+        if not drone.link.deliver_command(now):
+            record = drone.model.record
+            framed = unframe(text) if drone.model.speaks_re else None
+            body = text if framed is None else framed.payload
+            record.commands.append(
+                CommandRecord(
+                    index=len(record.commands),
+                    time_s=now,
+                    text=body.strip().strip("\x00").strip(),
+                    peer=addr,
+                    kind="dropped",
+                    delivered=False,
+                    pose_before=drone.model.pose,
+                    frame=None if framed is None else text[:HEADER_LEN],
+                    frame_key=None if framed is None else framed.key,
                 )
-                continue
-            self._emit(drone, drone.model.feed(text, now, addr), now)
-            self._reschedule(drone)
+            )
+            return
+        self._emit(drone, drone.model.feed(text, now, addr), now)
+        self._reschedule(drone)
 
     def _reschedule(self, drone: SimDrone) -> None:
         """Keep one live entry per drone in each heap (older ones are skipped when popped)."""
@@ -334,3 +245,139 @@ class SimServer:
         # Nobody listening, or the buffer is full: the datagram is lost, as over the air.
         with contextlib.suppress(OSError):
             drone.sock.sendto(text.encode(), to)
+
+
+class SimServer(SimCore):
+    """Runs drones added with :meth:`add` on one I/O thread between :meth:`start` and
+    :meth:`stop` (or as a context manager): UDP sockets and a selector around :class:`SimCore`."""
+
+    def __init__(self, clock: Clock) -> None:
+        # State packets are served in batches: one wake-up sends every packet due within
+        # STATE_BATCH_WALL_S, which halves the wake-ups of a fast-clock swarm.
+        super().__init__(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed)
+        self._sel: selectors.BaseSelector | None = None  # chosen in start()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._stopping = False
+        self._thread: threading.Thread | None = None
+        self._cond = threading.Condition()
+        self._error: BaseException | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ lifecycle
+    def add(
+        self, index: int, serial: str, address: tuple[str, int], model: SimTello, link: FaultLink
+    ) -> SimDrone:
+        """Bind a drone's command socket (port 0 = OS-assigned) and register it; before start."""
+        if self._thread is not None:
+            raise RuntimeError("add drones before start()")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind(address)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        # A station that fires a burst (a swarm script's `*>` line, a test) must not lose
+        # datagrams to a small default buffer; losses come from FaultPlan, not the kernel.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        drone = SimDrone(index, serial, sock.getsockname(), model, link, sock)
+        self.drones.append(drone)
+        return drone
+
+    def start(self) -> None:
+        # select() takes its timeout in microseconds, epoll/poll in whole milliseconds: at
+        # --speed 20 a millisecond is 20 simulated ms of reply lateness. select() only
+        # handles descriptors below FD_SETSIZE (1024), so fall back to the default beyond.
+        socks = [d.sock for d in self.drones if isinstance(d.sock, socket.socket)]
+        fds = [self._wake_r.fileno()] + [sock.fileno() for sock in socks]
+        self._sel = selectors.SelectSelector() if max(fds) < 1000 else selectors.DefaultSelector()
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        for drone in self.drones:
+            if isinstance(drone.sock, socket.socket):
+                self._sel.register(drone.sock, selectors.EVENT_READ, drone)
+        self.start_drones(self.clock.now())
+        self._thread = threading.Thread(target=self._run, name="skylamp-sim", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the loop, join the thread, close every socket. Idempotent."""
+        if self._closed:
+            return
+        self._stopping = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        for drone in self.drones:
+            drone.sock.close()
+        if self._sel is not None:
+            self._sel.close()
+        self._wake_r.close()
+        self._wake_w.close()
+        self._closed = True
+        with self._cond:
+            self._cond.notify_all()
+
+    def __enter__(self) -> SimServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def error(self) -> BaseException | None:
+        """An exception that stopped the I/O thread, if any."""
+        return self._error
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Block until ``predicate()`` holds (re-checked after each loop pass) or ``timeout_s``
+        *simulated* seconds pass; returns the predicate's last value."""
+        deadline = self.clock.now() + timeout_s
+        with self._cond:
+            while True:
+                if predicate():
+                    return True
+                remaining = deadline - self.clock.now()
+                if remaining <= 0 or self._closed or self._error is not None:
+                    return predicate()
+                wall = self.clock.wall_timeout(remaining)
+                self._cond.wait(min(wall if wall is not None else 0.05, 0.05))
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self) -> None:
+        sel = self._sel
+        assert sel is not None
+        try:
+            while not self._stopping:
+                self.run_due()
+                due = self.next_deadline_s()
+                if math.isfinite(due):
+                    wait = self.clock.wall_timeout(max(0.0, due - self.clock.now()))
+                else:
+                    wait = None
+                for key, _ in sel.select(wait):
+                    if key.data is None:
+                        with contextlib.suppress(OSError):
+                            self._wake_r.recv(64)
+                        continue
+                    self._receive(key.data)
+                with self._cond:
+                    self._cond.notify_all()
+        except BaseException as exc:  # surfaced via .error; a dead loop must not pass silently
+            _LOG.exception("SITL I/O loop died")
+            self._error = exc
+            with self._cond:
+                self._cond.notify_all()
+
+    def _receive(self, drone: SimDrone) -> None:
+        sock = drone.sock
+        assert isinstance(sock, socket.socket)
+        while True:
+            try:
+                data, addr = sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from an earlier send, etc.
+                continue
+            self.feed(drone, data, addr)

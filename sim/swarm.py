@@ -30,7 +30,7 @@ from sim.faults import FaultLink, FaultPlan
 from sim.server import SimDrone, SimServer
 from sim.tello import SimTello
 
-__all__ = ["SimDrone", "Swarm", "SwarmConfig", "drone_serial"]
+__all__ = ["DroneSpec", "SimDrone", "Swarm", "SwarmConfig", "build_drones", "drone_serial"]
 
 _LOOPBACK = ipaddress.ip_network("127.0.0.0/8")
 _SERIAL_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
@@ -57,11 +57,11 @@ class SwarmConfig:
     battery_pct: tuple[float, ...] | None = None
     faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None
     hardware: str = "RMTT"
-    speaks_re: bool | None = None  # the "Re" framing; None: as the hardware does (RMTT yes)
     spread: float = 0.03
     home: tuple[tuple[float, float], ...] | None = None
     energy: EnergyModel = TELLO_TT
     trace_limit: int | None = None  # keep only the last N samples (long-running `skylamp sim`)
+    speaks_re: bool | None = None  # the "Re" framing; None: as the hardware does (RMTT yes)
 
     def addresses(self) -> list[str]:
         """The drones' IPs, validated to stay inside 127.0.0.0/8."""
@@ -117,54 +117,17 @@ class Swarm:
     @classmethod
     def start(cls, config: SwarmConfig, clock: Clock | None = None) -> Swarm:
         """Bind every drone and start the I/O thread; raises SkylampError on a bad config."""
-        ips = config.addresses()
-        if not 0 <= config.port <= 65535 or not 1 <= config.state_port <= 65535:
-            raise SkylampError(f"port: {config.port}/{config.state_port} is not a UDP port")
-        batteries = _per_drone(config.battery_pct, config.n, "battery")
-        if isinstance(config.faults, tuple):
-            if len(config.faults) != config.n:
-                raise SkylampError(f"faults: {len(config.faults)} plans for {config.n} drones")
-            plans: list[FaultPlan | None] = list(config.faults)
-        else:
-            plans = [config.faults] * config.n
-        if config.home is not None and len(config.home) != config.n:
-            raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
         clock = clock if clock is not None else ScaledClock(config.speed)
+        drones = build_drones(config, clock.now())
         server = SimServer(clock)
-        now = clock.now()
         try:
-            for i, ip in enumerate(ips):
-                plan = plans[i]
-                rng = random.Random(f"drone:{config.seed}:{i}")
-                capacity = config.energy.battery_j * _spread(rng, config.spread)
-                power = _spread(rng, config.spread)
-                battery = batteries[i]
-                if plan is not None and plan.battery_pct is not None:
-                    battery = plan.battery_pct
-                x, y = config.home[i] if config.home is not None else (0.0, 0.0)
-                serial = drone_serial(config.seed, i)
-                model = SimTello(
-                    serial,
-                    now_s=now,
-                    battery_pct=100.0 if battery is None else float(battery),
-                    capacity_j=capacity,
-                    power_factor=power,
-                    energy=config.energy,
-                    hardware=config.hardware,
-                    speaks_re=config.speaks_re,
-                    state_port=config.state_port,
-                    x_m=x,
-                    y_m=y,
-                    imu_error_on_motion=plan.imu_error_on_motion if plan else None,
-                    wifi_snr=rng.randint(80, 95),
-                    baro_base_m=round(rng.uniform(40.0, 60.0), 2),
-                    state_phase_s=rng.uniform(0.0, 0.1),
-                    trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
-                )
+            for d in drones:
                 try:
-                    server.add(i, serial, (ip, config.port), model, FaultLink(plan, i))
+                    server.add(d.index, d.serial, d.address, d.model, d.link)
                 except OSError as exc:
-                    raise SkylampError(f"cannot bind {ip}:{config.port}: {exc.strerror}") from None
+                    raise SkylampError(
+                        f"cannot bind {d.address[0]}:{config.port}: {exc.strerror}"
+                    ) from None
             server.start()
         except BaseException:
             server.stop()
@@ -195,6 +158,65 @@ class Swarm:
         """Wait (simulated ``timeout_s``) until ``predicate()`` is true; re-checked after every
         datagram and timer the swarm handles. Returns the predicate's final value."""
         return self._server.wait_for(predicate, timeout_s)
+
+
+@dataclass(frozen=True)
+class DroneSpec:
+    """One drone of a swarm before it is bound: where it listens, its model and fault link."""
+
+    index: int
+    serial: str
+    address: tuple[str, int]
+    model: SimTello
+    link: FaultLink
+
+
+def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
+    """The seeded models of every drone of ``config`` (validated; SkylampError if bad), for the
+    UDP swarm and the lockstep one alike."""
+    ips = config.addresses()
+    if not 0 <= config.port <= 65535 or not 1 <= config.state_port <= 65535:
+        raise SkylampError(f"port: {config.port}/{config.state_port} is not a UDP port")
+    batteries = _per_drone(config.battery_pct, config.n, "battery")
+    if isinstance(config.faults, tuple):
+        if len(config.faults) != config.n:
+            raise SkylampError(f"faults: {len(config.faults)} plans for {config.n} drones")
+        plans: list[FaultPlan | None] = list(config.faults)
+    else:
+        plans = [config.faults] * config.n
+    if config.home is not None and len(config.home) != config.n:
+        raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
+    out = []
+    for i, ip in enumerate(ips):
+        plan = plans[i]
+        rng = random.Random(f"drone:{config.seed}:{i}")
+        capacity = config.energy.battery_j * _spread(rng, config.spread)
+        power = _spread(rng, config.spread)
+        battery = batteries[i]
+        if plan is not None and plan.battery_pct is not None:
+            battery = plan.battery_pct
+        x, y = config.home[i] if config.home is not None else (0.0, 0.0)
+        serial = drone_serial(config.seed, i)
+        model = SimTello(
+            serial,
+            now_s=now_s,
+            battery_pct=100.0 if battery is None else float(battery),
+            capacity_j=capacity,
+            power_factor=power,
+            energy=config.energy,
+            hardware=config.hardware,
+            state_port=config.state_port,
+            x_m=x,
+            y_m=y,
+            imu_error_on_motion=plan.imu_error_on_motion if plan else None,
+            wifi_snr=rng.randint(80, 95),
+            baro_base_m=round(rng.uniform(40.0, 60.0), 2),
+            state_phase_s=rng.uniform(0.0, 0.1),
+            trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
+            speaks_re=config.speaks_re,
+        )
+        out.append(DroneSpec(i, serial, (ip, config.port), model, FaultLink(plan, i)))
+    return out
 
 
 def _spread(rng: random.Random, sigma: float) -> float:

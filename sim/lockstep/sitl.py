@@ -1,0 +1,70 @@
+"""The SITL drones on the lockstep path: the same :class:`~sim.server.SimCore` (vehicle model,
+heaps, fault links) as the UDP server, with each drone's command port an endpoint of a
+:class:`~sim.lockstep.network.DatagramNetwork` instead of a socket.
+
+It is a lockstep component: :meth:`LockstepSwarm.next_deadline_s` is now when a datagram is
+waiting, else the next motion end, delayed reply or state packet; :meth:`LockstepSwarm.step`
+feeds what arrived and serves what is due. Drones carry the same ``record``/``trace`` as on
+the UDP path, so tests and the verdict judge both alike.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from sim.clock import Clock
+from sim.lockstep.network import DatagramNetwork, Endpoint
+from sim.server import SimCore, SimDrone
+from sim.swarm import SwarmConfig, build_drones
+
+__all__ = ["LockstepSwarm"]
+
+
+class LockstepSwarm:
+    """The drones of ``config`` bound on ``network``; add it to a :class:`~sim.lockstep.loop.
+    Lockstep` loop. ``config.port`` 0 gives each drone the network's next free port."""
+
+    def __init__(self, config: SwarmConfig, clock: Clock, network: DatagramNetwork) -> None:
+        self.config = config
+        self.clock = clock
+        self.core = SimCore(clock)
+        self._dirty = False
+        self._ports: list[tuple[SimDrone, Endpoint]] = []
+        for spec in build_drones(config, clock.now()):
+            ep = network.bind(spec.address)
+            ep.on_arrival = self._mark
+            drone = SimDrone(spec.index, spec.serial, ep.address, spec.model, spec.link, ep)
+            self.core.drones.append(drone)
+            self._ports.append((drone, ep))
+        self.core.start_drones(clock.now())
+
+    @property
+    def drones(self) -> list[SimDrone]:
+        return self.core.drones
+
+    def _mark(self) -> None:
+        self._dirty = True
+
+    def next_deadline_s(self) -> float:
+        return -math.inf if self._dirty else self.core.next_deadline_s()
+
+    def step(self, now_s: float) -> None:
+        if self._dirty:
+            self._dirty = False
+            feed = self.core.feed
+            for drone, ep in self._ports:
+                while (got := ep.recvfrom()) is not None:
+                    feed(drone, got[0], got[1])
+        self.core.run_due()
+
+    def stop(self) -> None:
+        for drone in self.core.drones:
+            drone.sock.close()
+
+    @property
+    def error(self) -> BaseException | None:
+        return None  # an exception on the lockstep path propagates out of the loop instead
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        raise RuntimeError("LockstepSwarm.wait_for: run the Lockstep loop with this predicate")
