@@ -57,11 +57,11 @@ class SwarmConfig:
     battery_pct: tuple[float, ...] | None = None
     faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None
     hardware: str = "RMTT"
+    speaks_re: bool | None = None  # the "Re" framing; None: as the hardware does (RMTT yes)
     spread: float = 0.03
     home: tuple[tuple[float, float], ...] | None = None
     energy: EnergyModel = TELLO_TT
     trace_limit: int | None = None  # keep only the last N samples (long-running `skylamp sim`)
-    speaks_re: bool | None = None  # the "Re" framing; None: as the hardware does (RMTT yes)
 
     def addresses(self) -> list[str]:
         """The drones' IPs, validated to stay inside 127.0.0.0/8."""
