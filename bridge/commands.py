@@ -17,8 +17,13 @@ REQUEST_MESSAGE and SET_MESSAGE_INTERVAL are harmless to repeat and always run.
 
 Decoding rules:
 
-* 400 ARM_DISARM: p1 1/0; p2 = 21196 (common.xml) or 2989 (QGC/MAVProxy) forces; a disarm in
-  flight without it is DENIED, with it the Tello gets ``emergency``.
+* Every parameter is checked before anything acts (:data:`RULES`): an infinite parameter is
+  refused outright, a NaN only where the command defines NaN as "unset", and numbers outside
+  their range; the refusal is a DENIED ACK and a STATUSTEXT naming the parameter.
+* 400 ARM_DISARM: p1 1/0 (finite, rounding to 0 or 1, as PX4 requires). Arming is forced by
+  p2 = 21196 (common.xml) or 2989 (QGC/MAVProxy). A disarm in flight is DENIED unless forced,
+  and forcing it takes p1 exactly 0.0 and p2 exactly 21196 (PX4's only disarm magic): then the
+  Tello gets ``emergency``, as PX4 kills the motors (``docs/security.md#force-disarm``).
 * 22 NAV_TAKEOFF: p7 NaN → ``MIS_TAKEOFF_ALT``. COMMAND_INT frames 0/5 are AMSL, 3/6 relative.
   COMMAND_LONG p7 is read as AMSL (PX4, QGC) when home is higher than the geofence height and
   p7 is within a metre of home or above, else as relative (MAVProxy ``takeoff 3``).
@@ -27,7 +32,8 @@ Decoding rules:
   altitude (AMSL for LONG and frames 0/5, relative for 3/6; NaN = keep).
 * 512 REQUEST_MESSAGE p1 = id (AUTOPILOT_VERSION 148, HOME_POSITION 242, EXTENDED_SYS_STATE
   245 and every streamed message); 520 and 410 send AUTOPILOT_VERSION / HOME_POSITION.
-* 511 SET_MESSAGE_INTERVAL p1 id, p2 µs (−1 stop, 0 default).
+* 511 SET_MESSAGE_INTERVAL p1 id, p2 µs (−1 stop, 0 default; finite only, faster than
+  MIN_INTERVAL_US is clamped to it; the HEARTBEAT cannot be stopped).
 """
 
 from __future__ import annotations
@@ -45,12 +51,48 @@ from planner.geo import geo_to_enu
 if TYPE_CHECKING:
     from bridge.vehicle import Vehicle
 
-__all__ = ["DEDUP_S", "HANDLERS", "handle_command"]
+__all__ = ["DEDUP_S", "HANDLERS", "RULES", "handle_command", "invalid_parameter"]
 
 m = mavlink
 DEDUP_S = 1.5
 INT32_MAX = 2**31 - 1
-FORCE_VALUES = (21196, 2989)
+FORCE_ARM_VALUES = (21196, 2989)
+FORCE_DISARM_VALUE = 21196.0  # PX4 honours only this one for a disarm in flight
+MSG_ID_MAX = 2**24 - 1
+SEQ_MAX = 65535
+
+
+@dataclass(frozen=True)
+class Param:
+    """What one parameter of a command may be (``index`` 0 = param1)."""
+
+    index: int
+    name: str
+    unset_ok: bool = False  # NaN means "use the default / keep the current value"
+    lo: float = -math.inf
+    hi: float = math.inf
+
+
+# The parameters each handled command reads; the others are ignored (but never infinite).
+RULES: dict[int, tuple[Param, ...]] = {
+    m.MAV_CMD_COMPONENT_ARM_DISARM: (Param(0, "arm", lo=-0.5, hi=1.49),
+                                     Param(1, "force", unset_ok=True)),
+    m.MAV_CMD_NAV_TAKEOFF: (Param(6, "altitude", unset_ok=True),),
+    m.MAV_CMD_MISSION_START: (Param(0, "first item", unset_ok=True, lo=0, hi=SEQ_MAX),),
+    m.MAV_CMD_DO_SET_MODE: (Param(0, "base mode", lo=0, hi=255),
+                            Param(1, "main mode", lo=0, hi=255),
+                            Param(2, "sub mode", unset_ok=True, lo=0, hi=255)),
+    m.MAV_CMD_DO_SET_MISSION_CURRENT: (Param(0, "item", lo=-1, hi=SEQ_MAX),),
+    m.MAV_CMD_DO_CHANGE_SPEED: (Param(1, "speed", unset_ok=True, lo=-2, hi=100),),
+    m.MAV_CMD_DO_REPOSITION: (Param(4, "latitude", unset_ok=True),
+                              Param(5, "longitude", unset_ok=True),
+                              Param(6, "altitude", unset_ok=True)),
+    m.MAV_CMD_DO_SET_RELAY: (Param(0, "relay", lo=0, hi=255), Param(1, "setting", lo=0, hi=1)),
+    m.MAV_CMD_ILLUMINATOR_ON_OFF: (Param(0, "on", lo=0, hi=1),),
+    m.MAV_CMD_REQUEST_MESSAGE: (Param(0, "message id", lo=0, hi=MSG_ID_MAX),),
+    m.MAV_CMD_SET_MESSAGE_INTERVAL: (Param(0, "message id", lo=0, hi=MSG_ID_MAX),
+                                     Param(1, "interval", lo=-1, hi=1e10)),
+}  # fmt: skip
 _REPEATABLE = {m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_SET_MESSAGE_INTERVAL}
 
 
@@ -106,9 +148,30 @@ def _int(value: float, default: int = 0) -> int:
     return round(value) if math.isfinite(value) else default
 
 
+def invalid_parameter(c: Cmd) -> str | None:
+    """Why ``c``'s parameters cannot be acted on, or None (see :data:`RULES`)."""
+    for i, value in enumerate(c.p):
+        if math.isinf(value):
+            return f"param{i + 1} is infinite"
+    for rule in RULES.get(c.command, ()):
+        value = c.p[rule.index]
+        label = f"param{rule.index + 1} ({rule.name})"
+        if math.isnan(value):
+            if not rule.unset_ok:
+                return f"{label} is NaN"
+        elif not rule.lo <= value <= rule.hi:
+            return f"{label} {value:g} out of range"
+    latlon = c.latlon if c.command == m.MAV_CMD_DO_REPOSITION else None
+    if latlon is not None and not (-90 <= latlon[0] <= 90 and -180 <= latlon[1] <= 180):
+        return f"position {latlon[0]:g}, {latlon[1]:g} is not on Earth"
+    return None
+
+
 def _arm(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    force = _int(c.p[1]) in FORCE_VALUES
-    return (v.arm(force) if c.p[0] >= 0.5 else v.disarm(force)), []
+    if round(c.p[0]) == 1:
+        return v.arm(_int(c.p[1]) in FORCE_ARM_VALUES), []
+    # Killing the motors in flight takes the exact values, never a rounded or NaN guess.
+    return v.disarm(c.p[0] == 0.0 and c.p[1] == FORCE_DISARM_VALUE), []
 
 
 def _takeoff(v: Vehicle, c: Cmd, sim_s: float) -> Result:
@@ -224,16 +287,26 @@ def handle_command(
     ):
         return [_ack(c, prev[2])]
     handler = HANDLERS.get(c.command)
+    why = invalid_parameter(c) if handler is not None else None
     if handler is None:
         result, extra = m.MAV_RESULT_UNSUPPORTED, []
+    elif why is not None:
+        v.say(m.MAV_SEVERITY_WARNING, f"{_name(c.command)} refused: {why}")
+        result, extra = m.MAV_RESULT_DENIED, []
     else:
         try:
             result, extra = handler(v, c, sim_s)
         except Exception as exc:  # noqa: BLE001  (a bug here must still answer the GCS)
-            v.command_errors.append(f"{c.command}: {exc!r}")
+            v.command_errors.append(f"{_name(c.command)}: {exc!r}")
+            v.say(m.MAV_SEVERITY_ERROR, f"{_name(c.command)} failed: {type(exc).__name__}")
             result, extra = m.MAV_RESULT_FAILED, []
     seen[key] = (params, link_s, result)
     return [_ack(c, result), *extra]
+
+
+def _name(command: int) -> str:
+    entry = m.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry else f"command {command}"
 
 
 def _ack(c: Cmd, result: int) -> Out:

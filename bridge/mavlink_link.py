@@ -49,6 +49,7 @@ class Link:
         self.url = url
         self.sysids = list(sysids)
         self.bad_frames = 0
+        self.faults: list[str] = []  # parser exceptions, for the bridge to report
         self.signing = signing
         from pymavlink import mavutil  # after bridge.mavlink_dialect has set MAVLINK20
 
@@ -116,8 +117,9 @@ class Link:
                 self._restart_parser()
             try:
                 msgs = self.parser.parse_buffer(bytearray(data)) or []
-            except Exception:  # noqa: BLE001  (a parser bug must not stop the bridge)
+            except Exception as exc:  # noqa: BLE001  (a parser bug must not stop the bridge)
                 self.bad_frames += 1
+                self.faults.append(f"link {self.url}: parser {type(exc).__name__}: {exc}")
                 continue
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":

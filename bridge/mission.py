@@ -106,6 +106,15 @@ def command_name(command: int) -> str:
     return entry.name.removeprefix("MAV_CMD_") if entry else f"command {command}"
 
 
+INT32_MAX = 2**31 - 1
+
+
+class ItemError(Exception):
+    def __init__(self, result: int, text: str) -> None:
+        super().__init__(text)
+        self.result = result
+
+
 @dataclass(frozen=True)
 class StoredItem:
     """A mission item exactly as uploaded (``x``/``y`` in degE7 for global frames)."""
@@ -129,6 +138,11 @@ class StoredItem:
         x, y = msg.x, msg.y
         if msg.get_type() == "MISSION_ITEM":  # legacy float item: degrees, not degE7
             scale = 1e7 if msg.frame in AMSL_FRAMES | RELATIVE_FRAMES else 1e4
+            for value, name, result in ((x, "x", C.MAV_MISSION_INVALID_PARAM5_X),
+                                        (y, "y", C.MAV_MISSION_INVALID_PARAM6_Y)):  # fmt: skip
+                # NaN or inf cannot become degE7 (round() raised inside the bridge).
+                if not (math.isfinite(value) and abs(value * scale) <= INT32_MAX):
+                    raise ItemError(result, f"item {msg.seq}: {name} = {value:g}")
             x, y = round(x * scale), round(y * scale)
         return cls(
             msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
@@ -171,12 +185,6 @@ class MissionLimits:
     fence_height_m: float = 8.0
     skip_home_item: bool = True
     refuse_upload: str | None = None  # a reason while a mission flies, else None
-
-
-class ItemError(Exception):
-    def __init__(self, result: int, text: str) -> None:
-        super().__init__(text)
-        self.result = result
 
 
 def _finite(value: float) -> float | None:
@@ -295,7 +303,15 @@ class MissionServer:
         if kind == "MISSION_COUNT":
             return self._on_count(partner, mtype, msg.count, now_s)
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            return self._on_item(partner, StoredItem.from_message(msg), now_s)
+            try:
+                item = StoredItem.from_message(msg)
+            except ItemError as err:
+                up = self._upload
+                if up is not None and up.partner == partner and up.mission_type == mtype:
+                    self._upload = None  # the old mission stays
+                return [self._ack(partner, err.result, mtype),
+                        statustext(C.MAV_SEVERITY_ERROR, f"Mission rejected: {err}")]  # fmt: skip
+            return self._on_item(partner, item, now_s)
         if kind == "MISSION_REQUEST_LIST":
             count = len(self.items) if mtype == MISSION else 0
             return [Out(mavlink.MAVLink_mission_count_message(*partner, count, mtype), True)]

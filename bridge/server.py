@@ -44,17 +44,21 @@ a GCS HEARTBEAT feeds every vehicle's GCS-loss failsafe), hand replies to their 
 replies only on the link they answer, everything else on every link that carries the
 vehicle — and submit its SDK strings. Nothing else runs in that thread, so a vehicle's
 heartbeat comes from the same loop that does its work (``docs/mavlink-vehicle.md#link``). Any
-exception while handling one message is counted and the loop goes on. ``close()`` stops the thread,
-joins it and closes the links (and the own transport); the signing timestamp is already on disk.
+exception while handling one message is kept (``last_error``), queued for the console
+(``take_faults``) and told to the GCSs by STATUSTEXT, and the loop goes on. ``close()`` stops
+the thread, joins it and closes the links (and the own transport); the signing timestamp is
+already on disk.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import hashlib
 import queue
 import selectors
 import socket
+import sys
 import threading
 import time
 import traceback
@@ -79,6 +83,7 @@ DEFAULT_HOME = (39.9929, 116.3964, 45.0)
 MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-alives)
 TICK_WALL_S = 0.005  # vehicles tick at most this often however busy the links are
 REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
+FAULT_REPORT_S = 1.0  # at most one "Bridge fault" STATUSTEXT per this many wall seconds
 
 
 @dataclass(frozen=True)
@@ -131,6 +136,11 @@ class Bridge:
         self.links: list[Link] = []
         self._errors = 0  # exceptions caught while handling one message or reply
         self._last_error = ""
+        self._fault_lines: collections.deque[str] = collections.deque(maxlen=200)
+        self._command_errors_seen: dict[int, int] = {}
+        self._faults_total = 0  # every fault line ever queued
+        self._faults_told = 0
+        self._fault_told_s = -1e9
         self.received = 0
         self._signing: SigningState | None = None
         self._reported_s = -1e9
@@ -277,8 +287,8 @@ class Bridge:
             except Exception:  # noqa: BLE001  (the heartbeats must outlive any one bug)
                 if self._stop.is_set():
                     break
-                self._errors += 1
-                self._last_error = traceback.format_exc(limit=5)
+                with self.lock:
+                    self._fault("loop")
                 self._stop.wait(MAX_WAIT_WALL_S)  # no hot loop if it keeps failing
 
     def _pass(self) -> None:
@@ -318,8 +328,7 @@ class Bridge:
             try:
                 self._dispatch(index, msg)
             except Exception:  # noqa: BLE001
-                self._errors += 1
-                self._last_error = traceback.format_exc(limit=3)
+                self._fault(f"handling {msg.get_type()}")
 
     def _dispatch(self, index: int, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
@@ -367,8 +376,7 @@ class Bridge:
                 self._send(sysid, outs, None)
                 self._submit(v)  # the next leg leaves as soon as this one is answered
             except Exception:  # noqa: BLE001
-                self._errors += 1
-                self._last_error = traceback.format_exc(limit=3)
+                self._fault(f"Tello reply to system {sysid}")
 
     def _tick(self) -> None:
         sim_s, link_s = self.clock.now(), self._link_s()
@@ -382,8 +390,7 @@ class Bridge:
                     fut = drone.submit(req.text)
                     fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
             except Exception:  # noqa: BLE001
-                self._errors += 1
-                self._last_error = traceback.format_exc(limit=3)
+                self._fault(f"tick of system {v.sysid}")
 
     def _submit(self, v: Vehicle) -> None:
         drone = self._drones[v.sysid]
@@ -392,8 +399,9 @@ class Bridge:
             fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
 
     def _housekeeping(self) -> None:
-        """Signing: report refused frames, rate-limited. (The timestamp is persisted ahead
-        of use by :class:`~bridge.signing.SigningState`, not here.)"""
+        """Faults and signing refusals, told rate-limited. (The signing timestamp is persisted
+        ahead of use by :class:`~bridge.signing.SigningState`, not here.)"""
+        self._report_faults()
         if self._signing is None:
             return
         link_s = self._link_s()
@@ -403,6 +411,48 @@ class Bridge:
             self._reported_rejects, self._reported_s = rejects, link_s
             for v in self.vehicles:
                 self._send(v.sysid, [statustext(mavlink.MAV_SEVERITY_WARNING, text)], None)
+
+    def _fault(self, where: str) -> None:
+        """An exception caught in the loop (call from its ``except``, under the lock): kept
+        with its traceback, queued for the console (:meth:`take_faults`) and told to every
+        GCS by STATUSTEXT, at most one per FAULT_REPORT_S wall seconds with a count."""
+        kind, exc, _ = sys.exc_info()
+        self._errors += 1
+        self._last_error = traceback.format_exc(limit=5)
+        self._note_fault(f"{where}: {kind.__name__ if kind else 'error'}: {exc}")
+        self._report_faults()
+
+    def _note_fault(self, line: str) -> None:
+        self._fault_lines.append(line)
+        self._faults_total += 1
+
+    def _report_faults(self) -> None:
+        for v in self.vehicles:  # a command handler's exceptions, answered FAILED
+            seen = self._command_errors_seen.get(v.sysid, 0)
+            for err in v.command_errors[seen:]:
+                self._note_fault(f"system {v.sysid} command {err}")
+            self._command_errors_seen[v.sysid] = len(v.command_errors)
+        for link in self.links:  # a pymavlink parser bug (the frame counts as bad)
+            while link.faults:
+                self._note_fault(link.faults.pop(0))
+        new = self._faults_total - self._faults_told
+        now = time.monotonic()
+        if new <= 0 or now - self._fault_told_s < FAULT_REPORT_S:
+            return
+        self._faults_told, self._fault_told_s = self._faults_total, now
+        last = self._fault_lines[-1] if self._fault_lines else "error"
+        text = f"Bridge fault x{new}: {last}" if new > 1 else f"Bridge fault: {last}"
+        for v in self.vehicles:
+            with contextlib.suppress(Exception):  # reporting must not raise in an except
+                self._send(v.sysid, [statustext(mavlink.MAV_SEVERITY_ERROR, text)], None)
+
+    def take_faults(self) -> list[str]:
+        """The faults caught since the last call, one line each (for the bridge console)."""
+        with self.lock:
+            self._report_faults()
+            lines = list(self._fault_lines)
+            self._fault_lines.clear()
+        return lines
 
     def _on_done(self, sysid: int, token: int, fut: Future[Reply]) -> None:
         self._replies.put((sysid, token, fut))

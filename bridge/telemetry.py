@@ -43,6 +43,7 @@ SENSORS = (
     | m.MAV_SYS_STATUS_GEOFENCE
 )
 
+MIN_INTERVAL_US = 20_000.0  # 50 Hz: the fastest any stream may be asked for (issue 19)
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
@@ -200,14 +201,16 @@ class Streams:
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics; False for a message the vehicle does not stream."""
         name = MESSAGE_IDS.get(msg_id)
-        if name is None or name == "AUTOPILOT_VERSION":
-            return False
+        if name is None or name == "AUTOPILOT_VERSION" or not math.isfinite(interval_us):
+            return False  # a NaN interval once became a NaN period: no heartbeat at all
         if interval_us == 0:
             self.rates_hz[name] = DEFAULT_RATES_HZ[name]
         elif interval_us < 0:
+            if name == "HEARTBEAT":
+                return False  # a GCS that stops the heartbeat loses the vehicle
             self.rates_hz[name] = 0.0
         else:
-            self.rates_hz[name] = 1e6 / interval_us
+            self.rates_hz[name] = 1e6 / max(interval_us, MIN_INTERVAL_US)
         self._next.pop(name, None)
         return True
 

@@ -132,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"link {link.url}{where}")
         print("ready", flush=True)
         while not stop.wait(0.5):
-            pass
+            for line in bridge.take_faults():  # caught in the loop: the operator must see it
+                console.print(f"[red]bridge fault[/red] {line}", markup=True)
     finally:
         bridge.close()
     return 0
