@@ -24,10 +24,19 @@ if TYPE_CHECKING:
 
 def user_needs(plan: Plan) -> list[UserNeed]:
     from gcs.verdict import UserNeed
+    from planner.scenario import LightModel
 
     model = plan.scenario.model
+    lux = model.light is LightModel.LUX
     return [
-        UserNeed(u.id, u.x_m, u.y_m, *model.level_range_m(u.level), u.duration_s)
+        UserNeed(
+            u.id,
+            u.x_m,
+            u.y_m,
+            *model.user_range_m(u),
+            u.duration_s,
+            target_lx=model.target_lx(u) if lux else None,
+        )  # fmt: skip
         for u in plan.scenario.users
     ]
 
@@ -109,6 +118,7 @@ def judge_embedded(
         gap_tolerance_s=options.gap_tolerance_s,
         start_s=result.t0_s - 1.0,
         motion_budgets=motion_budgets(plan, result, drones),
+        lamp=model.lamp,
     )
     if options.allow_not_home:
         # Lost drones land where the link died: judge "landed at base" on the others only.

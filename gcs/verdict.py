@@ -9,6 +9,9 @@ it received and executed. From it, and from the scenario alone (the plan is not 
   that drone's lit disc ``r = h·tan α``, both within 0.1 m (how well a Tello holds a hover,
   the missions' acceptance radius). Each user must be lit for its full ``duration_s`` from
   the first moment it is lit, with no dark gap longer than ``gap_tolerance_s``.
+  Under the lux model (a user with a ``target_lx``), a user is lit when the light of every
+  flying drone with its lamp on, summed at the user (:mod:`planner.illuminance`, each drone
+  taken 0.1 m nearer its nadir), reaches its target.
 * **reserve**: no drone's battery fell below the reserve while it flew.
 * **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
   its takeoff point.
@@ -37,6 +40,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from planner.illuminance import Lamp, Source, illuminance_lx
+
 __all__ = [
     "MOTION_TOLERANCE",
     "Check",
@@ -51,6 +58,7 @@ __all__ = [
     "motion_excess",
     "route_motion",
     "lit_intervals",
+    "lux_intervals",
     "merge_intervals",
 ]
 
@@ -68,6 +76,7 @@ class UserNeed:
     h_lo_m: float
     h_hi_m: float
     duration_s: float
+    target_lx: float | None = None  # the lux model: lit when the summed light reaches it
 
 
 @dataclass(frozen=True)
@@ -99,6 +108,9 @@ class UserResult:
     first_lit_s: float | None
     longest_gap_s: float
     lit: bool = False  # for its full duration within the gap tolerance
+    # Light delivered while lit (lux model): the least and the median, lux.
+    lux_min: float | None = None
+    lux_median: float | None = None
 
 
 @dataclass(frozen=True)
@@ -144,6 +156,8 @@ class Verdict:
                     "delivered_s": round(u.delivered_s, 2),
                     "first_lit_s": None if u.first_lit_s is None else round(u.first_lit_s, 2),
                     "longest_gap_s": round(u.longest_gap_s, 2),
+                    "lux_min": None if u.lux_min is None else round(u.lux_min, 3),
+                    "lux_median": None if u.lux_median is None else round(u.lux_median, 3),
                 }
                 for u in self.users
             ],
@@ -222,6 +236,52 @@ def lit_intervals(
         )
         flags.append(ok)
     return _samples_to_intervals(times, flags, period_s)
+
+
+def lux_intervals(
+    drones: Sequence[DroneEvidence],
+    user: UserNeed,
+    lamp: Lamp,
+    *,
+    require_lamp: bool,
+    start_s: float = -math.inf,
+    position_tolerance_m: float = 0.1,
+    period_s: float = 0.1,
+) -> tuple[list[Interval], list[float]]:
+    """When the drones' summed light at ``user`` reached its target, and the lux it got then.
+
+    Each drone's last sample holds until its next one (at most ``1.5·period_s`` before it
+    counts as dark), so drones sampled at different instants add up on one time line.
+    """
+    assert user.target_lx is not None
+    times = sorted({s.time_s for d in drones for s in d.trace if s.time_s >= start_s})
+    if not times:
+        return [], []
+    grid = np.asarray(times, dtype=np.float64)
+    total = np.zeros_like(grid)
+    for d in drones:
+        samples = [s for s in d.trace if s.time_s >= start_s]
+        if not samples:
+            continue
+        ox, oy = d.scene_offset_m
+        own = np.asarray([s.time_s for s in samples], dtype=np.float64)
+        lux = np.zeros(len(samples), dtype=np.float64)
+        for k, s in enumerate(samples):
+            if not s.flying or (require_lamp and not s.lamp_on):
+                continue
+            dx, dy = user.x_m - (s.x_m + ox), user.y_m - (s.y_m + oy)
+            r = math.hypot(dx, dy)
+            near = max(0.0, r - position_tolerance_m) / r if r > 0 else 0.0
+            lux[k] = illuminance_lx(
+                lamp, (Source(user.x_m - dx * near, user.y_m - dy * near, s.height_m),),
+                user.x_m, user.y_m,
+            )  # fmt: skip
+        idx = np.searchsorted(own, grid, side="right") - 1
+        held = (idx >= 0) & (grid - own[np.clip(idx, 0, None)] <= 1.5 * period_s)
+        total += np.where(held, lux[np.clip(idx, 0, None)], 0.0)
+    flags = [bool(v >= user.target_lx * (1.0 - 1e-9)) for v in total]
+    lit_lux = [float(v) for v, f in zip(total, flags, strict=True) if f]
+    return _samples_to_intervals(times, flags, period_s), lit_lux
 
 
 def _coverage(intervals: list[Interval], start: float, end: float) -> tuple[float, float]:
@@ -374,18 +434,27 @@ def judge(
     retransmissions: Mapping[str, Sequence[str]] | None = None,
     motion_budgets: Mapping[str, MotionTotals] | None = None,
     motion_tolerance: MotionTolerance = MOTION_TOLERANCE,
+    lamp: Lamp | None = None,
 ) -> Verdict:
-    """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``)."""
+    """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``).
+
+    ``lamp`` (the lux model) judges users with a ``target_lx`` by their summed light."""
     checks: list[Check] = []
     results: list[UserResult] = []
     for user in users:
         spans: list[Interval] = []
-        for d in drones:
-            trace = [s for s in d.trace if s.time_s >= start_s]
-            spans += lit_intervals(
-                trace, user, tan_alpha=tan_alpha, require_lamp=require_lamp,
-                offset_xy_m=d.scene_offset_m,
-            )  # fmt: skip
+        lit_lux: list[float] = []
+        if lamp is not None and user.target_lx is not None:
+            spans, lit_lux = lux_intervals(
+                drones, user, lamp, require_lamp=require_lamp, start_s=start_s
+            )
+        else:
+            for d in drones:
+                trace = [s for s in d.trace if s.time_s >= start_s]
+                spans += lit_intervals(
+                    trace, user, tan_alpha=tan_alpha, require_lamp=require_lamp,
+                    offset_xy_m=d.scene_offset_m,
+                )  # fmt: skip
         merged = merge_intervals(spans)
         if not merged:
             results.append(UserResult(user.id, user.duration_s, 0.0, None, user.duration_s))
@@ -393,7 +462,11 @@ def judge(
         first = merged[0][0]
         covered, gap = _coverage(merged, first, first + user.duration_s)
         lit = gap <= gap_tolerance_s and covered >= user.duration_s - gap_tolerance_s
-        results.append(UserResult(user.id, user.duration_s, covered, first, gap, lit))
+        lux_min = min(lit_lux) if lit_lux else None
+        lux_median = float(np.median(lit_lux)) if lit_lux else None
+        results.append(
+            UserResult(user.id, user.duration_s, covered, first, gap, lit, lux_min, lux_median)
+        )
     dark = [r for r in results if r.first_lit_s is None]
     short = [r for r in results if r.first_lit_s is not None and not r.lit]
     if dark or short:

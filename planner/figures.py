@@ -7,6 +7,9 @@
 - ``service_map_3d.png``: Fig. 12–14 (b) — the same in 3D with the hover heights and the
   light cones' footprints.
 - ``battery.png``: forecast battery of every drone over time, with the landing floor.
+- ``illuminance_map.png``: the ground's planned illuminance with every station lit (log
+  colour scale, isolux contours at the EN 1838 targets), users marked by whether their
+  target is met.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects (the Agg canvas), never through
 ``pyplot``, so nothing global is touched and nothing is left open.
@@ -17,10 +20,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 from matplotlib.collections import PatchCollection
+from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle as DiscPatch
 
+from planner.illuminance import illuminance_grid_lx
 from planner.plan import Plan, battery_trace
 from planner.tello import AUTO_LAND_BATTERY_PCT
 
@@ -233,6 +239,56 @@ def _battery(plan: Plan, path: Path) -> Path:
     return path
 
 
+def _illuminance_map(plan: Plan, path: Path) -> Path:
+    sc = plan.scenario
+    lamp = sc.model.lamp
+    xs = [u.x_m for u in sc.users] + [st.center[0] for st in plan.stations]
+    ys = [u.y_m for u in sc.users] + [st.center[1] for st in plan.stations]
+    reach = max((st.altitude_m * math.tan(math.radians(lamp.beam_half_angle_deg)))
+                for st in plan.stations)  # fmt: skip
+    pad = max(1.0, reach * 1.2)
+    gx = np.linspace(min(xs) - pad, max(xs) + pad, 240)
+    gy = np.linspace(min(ys) - pad, max(ys) + pad, 240)
+    lux = illuminance_grid_lx(lamp, plan.sources(), gx, gy)
+    floor = 0.05  # lx: darker than this is drawn as dark
+    fig = Figure(figsize=(7.0, 6.0), dpi=_DPI)
+    ax = fig.add_subplot()
+    vmax = max(float(lux.max()), 1.0)
+    mesh = ax.pcolormesh(gx, gy, np.maximum(lux, floor), shading="auto", cmap="magma",
+                         norm=LogNorm(vmin=floor, vmax=vmax))  # fmt: skip
+    fig.colorbar(mesh, ax=ax, label="illuminance (lx, log scale)")
+    # Isolux lines at the targets the users ask for (EN 1838's 0.5 / 1 / 15 lx by default).
+    levels = sorted(
+        {sc.model.target_lx(u) for u in sc.users if floor < sc.model.target_lx(u) < vmax}
+    )
+    if levels:
+        cs = ax.contour(gx, gy, lux, levels=levels, colors="w", linewidths=0.8)
+        ax.clabel(cs, fmt=lambda v: f"{v:g} lx", fontsize=7)
+    met = [plan.illuminance_lx(u.id) >= sc.model.target_lx(u) * (1 - 1e-9) for u in sc.users]
+    for ok, marker, label in ((True, "o", "target met"), (False, "X", "target NOT met")):
+        pts = [(u.x_m, u.y_m) for u, m in zip(sc.users, met, strict=True) if m is ok]
+        if pts:
+            ax.scatter(*zip(*pts, strict=True), marker=marker, s=28, c="#00d5ff" if ok else "red",
+                       edgecolors="k", linewidths=0.5, label=label, zorder=3)  # fmt: skip
+    for st in plan.stations:
+        ax.plot(*st.center, "+", color="w", ms=9, mew=1.5, zorder=4)
+        if len(plan.stations) <= _MAX_LABELLED:
+            ax.annotate(f"{st.id} {st.altitude_m:.1f} m", st.center, color="w", fontsize=7,
+                        xytext=(4, 4), textcoords="offset points")  # fmt: skip
+    ax.set_aspect("equal")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(
+        f"{sc.name}: planned ground illuminance ({sc.model.light.value} model, "
+        f"{lamp.intensity_cd:g} cd, beam ±{lamp.beam_half_angle_deg:g}°)",
+        fontsize=9,
+    )
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
 def write_figures(plan: Plan, out_dir: str | Path) -> list[Path]:
     """Draw every figure of the plan into ``out_dir``; returns the files written."""
     out = Path(out_dir)
@@ -242,4 +298,5 @@ def write_figures(plan: Plan, out_dir: str | Path) -> list[Path]:
         _service_map(plan, out / "service_map.png"),
         _service_map_3d(plan, out / "service_map_3d.png"),
         _battery(plan, out / "battery.png"),
+        _illuminance_map(plan, out / "illuminance_map.png"),
     ]

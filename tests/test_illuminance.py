@@ -9,6 +9,7 @@ import random
 import numpy as np
 import pytest
 
+from gcs.verdict import DroneEvidence, UserNeed, judge
 from planner.illuminance import (
     PEAK_REACH_ANGLE_DEG,
     Lamp,
@@ -21,6 +22,7 @@ from planner.illuminance import (
 )
 from planner.plan import build_plan
 from planner.scenario import LightModel, ScenarioError, parse_scenario
+from sim.record import TraceSample
 
 pytestmark = pytest.mark.core
 
@@ -144,3 +146,31 @@ def test_bad_lux_input_is_one_line_naming_it(
         parse_scenario(scene)
     text = str(err.value)
     assert "\n" not in text and needle in text
+
+
+def _hover(name: str, x_m: float, lamp_on: bool = True, t_end_s: float = 30.0) -> DroneEvidence:
+    samples = [
+        TraceSample(k / 10.0, x_m, 0.0, 2.0, 0.0, 80.0, True, lamp_on)
+        for k in range(int(t_end_s * 10) + 1)
+    ]
+    return DroneEvidence(name, samples)
+
+
+def test_verdict_sums_light_from_the_sitl_traces() -> None:
+    """Two drones 2 m up at x = ±1 give the midpoint 393.5 lx together, 196.8 lx each: a
+    300 lx need is met only while both lamps are on."""
+    lamp = Lamp(1100.0, 30.0)
+    need = UserNeed("mid", 0.0, 0.0, 0.8, 6.0, 20.0, target_lx=300.0)
+    both = judge(
+        [need], [_hover("a", -1.0), _hover("b", 1.0)], tan_alpha=0.577, reserve_pct=20, lamp=lamp
+    )
+    assert both.users[0].lit
+    assert both.users[0].lux_min is not None and both.users[0].lux_min > 300.0
+    one = judge(
+        [need],
+        [_hover("a", -1.0), _hover("b", 1.0, lamp_on=False)],
+        tan_alpha=0.577,
+        reserve_pct=20,
+        lamp=lamp,
+    )
+    assert not one.users[0].lit and one.users[0].first_lit_s is None
