@@ -83,6 +83,7 @@ __all__ = [
     "load_scenario",
     "pad_grid",
     "parse_scenario",
+    "with_light_model",
 ]
 
 DEFAULT_LEVELS_M: dict[int, tuple[float, float]] = {1: (0.8, 1.6), 2: (1.6, 2.8), 3: (2.8, 4.0)}
@@ -582,6 +583,16 @@ def _check_reachable(where: _Where, users: list[User], model: Model) -> None:
                 f"{target:g} lx is out of reach: the lowest hover ({lo:g} m) needs a lamp of "
                 f"at least {need:,.0f} cd (model.lamp_cd is {model.lamp.intensity_cd:,.0f})",
             )
+
+
+def with_light_model(scenario: Scenario, light: LightModel) -> Scenario:
+    """The scene planned under another light model (``skylamp plan --model``)."""
+    if scenario.model.light is light:
+        return scenario
+    model = replace(scenario.model, light=light)
+    if light is LightModel.LUX:
+        _check_reachable(_Where(scenario.name), list(scenario.users), model)
+    return replace(scenario, model=model)
 
 
 def load_scenario(path: str | Path) -> Scenario:

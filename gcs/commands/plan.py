@@ -21,6 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="exact",
         help="station centres: exact minimum enclosing circle (default) or the paper's SA",
     )
+    parser.add_argument(
+        "--model",
+        choices=("paper", "lux"),
+        help="light model: the paper's height bands or lux targets (docs/lighting.md); "
+        "default: the scenario's model.light",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip DIR/figures/*.png")
     parser.add_argument(
         "--no-lamp", action="store_true", help="flight.txt without `EXT led` (Tello EDU, no TT)"
@@ -31,10 +37,12 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from planner.scenario import load_scenario
+    from planner.scenario import LightModel, load_scenario, with_light_model
 
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario)
+    if args.model:
+        scenario = with_light_model(scenario, LightModel(args.model))
     from planner.plan import build_plan, write_outputs  # numpy/scipy only once input is valid
 
     plan = build_plan(scenario, solver=args.solver, seed=args.seed)
@@ -51,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         "alt m",
         "lit r m",
         "far m",
+        "min lx",
         "base m",
         "sorties",
         "UAVs",
@@ -65,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
             f"{st.altitude_m:.2f}",
             f"{st.radius_m:.2f}",
             f"{st.farthest_user_m:.2f}",
+            f"{min(plan.illuminance_lx(uid) for uid in st.users):.1f}",
             f"{st.profile.distance_m:.1f}",
             str(len(st.sorties)),
             ",".join(str(u) for u in sorted({so.uav for so in st.sorties})),
@@ -85,6 +95,13 @@ def run(args: argparse.Namespace) -> int:
         + ("n/a (single-user stations)" if gap is None else f"{gap:.4f} %")
         + f", placement {plan.solver.time_ms:.1f} ms, total {elapsed_ms:.0f} ms",
     ]
+    model = scenario.model
+    worst = min(scenario.users, key=lambda u: plan.illuminance_lx(u.id) / model.target_lx(u))
+    got, asked = plan.illuminance_lx(worst.id), model.target_lx(worst)
+    lines.append(
+        f"light ({model.light.value} model, {model.lamp.intensity_cd:g} cd lamp): least margin "
+        f"user {worst.id}, {got:.1f} lx planned for {asked:g} lx asked ({got / asked:.1f}×)"
+    )
     if plan.solver.fallback:
         lines.append(f"SA circle too large, exact centre kept: {', '.join(plan.solver.fallback)}")
     for line in lines:
