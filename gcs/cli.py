@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 from planner.errors import SkylampError
 
-COMMANDS = ("demo", "plan", "sim", "fly", "bridge", "run", "dash", "regress", "report")
+COMMANDS = ("demo", "plan", "sim", "fly", "bridge", "run", "dash", "regress", "fuzz", "report")
 
 
 class _Parser(argparse.ArgumentParser):

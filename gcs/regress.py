@@ -17,6 +17,9 @@ removed before the scenario is validated, that says how to run it and what must 
       "max_sorties": 6,            sorties flown, at most
       "max_wall_s": 60,            wall time of the case, at most
       "lost": [2],                 drones expected to be lost (exempt from "landed at base")
+      "spares": 1,                 drones the scene can lose and still light everyone
+                                   (``skylamp fuzz`` judges light only while no more
+                                   than this many are taken away)
       "error": "fleet.size"        the run must refuse with a reason containing this text,
                                    and no drone may leave the ground
     }
@@ -52,6 +55,7 @@ _EXPECT_KEYS = {
     "max_wall_s",
     "lost",
     "error",
+    "spares",
 }
 _FAULT_KEYS = set(FaultPlan.__dataclass_fields__)
 
