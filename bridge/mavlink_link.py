@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from typing import Any
 
 from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
 from bridge.signing import GuardedMAVLink, SigningState
@@ -45,6 +46,7 @@ class Link:
         *,
         link_id: int = 0,
         signing: SigningState | None = None,
+        conn: Any = None,
     ) -> None:
         self.url = url
         self.sysids = list(sysids)
@@ -54,7 +56,9 @@ class Link:
         from pymavlink import mavutil  # after bridge.mavlink_dialect has set MAVLINK20
 
         try:
-            if url.startswith(_SOCKET_PREFIXES):
+            if conn is not None:  # a lockstep network endpoint (bridge.lockstep): datagrams
+                pass
+            elif url.startswith(_SOCKET_PREFIXES):
                 conn = mavutil.mavlink_connection(url, source_system=sysids[0], source_component=1)
             else:
                 device, _, baud = url.partition(",")
@@ -65,9 +69,9 @@ class Link:
             raise LinkError(f"--mavlink {url}: {exc}") from None
         self.conn = conn
         self.dropped = 0  # frames a full serial port could not take
-        self._datagrams = url.startswith(("udpout:", "udpin:", "udp:"))
+        self._datagrams = url.startswith(("udpout:", "udpin:", "udp:", "lockstep:"))
         self._serial: int | None = None
-        if not url.startswith(_SOCKET_PREFIXES):
+        if not url.startswith((*_SOCKET_PREFIXES, "lockstep:")):
             # A radio slower than the telemetry must drop frames, not block the one loop that
             # also sends the heartbeats: non-blocking writes straight to the descriptor
             # (pyserial's own write_timeout=0 spins forever on EAGAIN).

@@ -55,6 +55,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import hashlib
+import math
 import queue
 import selectors
 import socket
@@ -116,8 +117,15 @@ class Bridge:
     """Expose each Tello of ``config.tellos`` as MAVLink system 1..N on every link."""
 
     def __init__(
-        self, config: BridgeConfig, clock: Clock | None = None, transport: Any | None = None
+        self,
+        config: BridgeConfig,
+        clock: Clock | None = None,
+        transport: Any | None = None,
+        *,
+        connect: Callable[[str], Any] | None = None,
     ) -> None:
+        """``connect(url)``, if given, opens each link's connection instead of pymavlink (the
+        lockstep path's network endpoints, :mod:`bridge.lockstep`)."""
         if not config.tellos:
             raise BridgeError("no Tello given (--tello IP)")
         n = len(config.tellos)
@@ -131,6 +139,8 @@ class Bridge:
         self.clock: Clock = clock or WallClock()
         self._own_transport = transport is None
         self.transport = transport
+        self._connect = connect
+        self._threaded = False
         self.lock = threading.RLock()
         self.vehicles: list[Vehicle] = []
         self.links: list[Link] = []
@@ -155,6 +165,7 @@ class Bridge:
         self._sel = selectors.DefaultSelector()
         self._fds: dict[int, int] = {}  # link index -> registered fd
         self._last_tick = 0.0
+        self._last_tick_s = -math.inf  # the lockstep tick throttle, simulated seconds
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -165,7 +176,9 @@ class Bridge:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def start(self) -> None:
+    def start(self, *, thread: bool = True) -> None:
+        """Open the transport and the links; ``thread=False`` (the lockstep path) starts no
+        I/O thread: the owner calls :meth:`step` when :meth:`next_deadline_s` comes."""
         cfg = self.config
         try:
             if self.transport is None:
@@ -197,13 +210,17 @@ class Bridge:
                 ids = list(spec.sysids) if spec.sysids is not None else sysids
                 if not set(ids) <= set(sysids) or not ids:
                     raise BridgeError(f"link {spec.url}: system ids {ids} not in {sysids}")
-                self.links.append(Link(spec.url, ids, link_id=i, signing=self._signing))
+                conn = self._connect(spec.url) if self._connect is not None else None
+                self.links.append(Link(spec.url, ids, link_id=i, signing=self._signing, conn=conn))
         except BaseException:
             self._close_io()
             raise
         self._sel.register(self._wake_r, selectors.EVENT_READ, -1)
         for i, link in enumerate(self.links):
             self._register(i, link)
+        if not thread:
+            return
+        self._threaded = True
         self._thread = threading.Thread(target=self._loop, name="mavlink-bridge", daemon=True)
         self._thread.start()
 
@@ -261,6 +278,8 @@ class Bridge:
     # ------------------------------------------------------------------ loop
 
     def _wake(self) -> None:
+        if not self._threaded:
+            return  # the lockstep owner sees the queued reply in next_deadline_s()
         with contextlib.suppress(OSError):
             self._wake_w.send(b"\0")
 
@@ -306,6 +325,36 @@ class Bridge:
             now = time.monotonic()
             if now - self._last_tick >= TICK_WALL_S or not events:
                 self._last_tick = now
+                self._tick()
+                self._housekeeping()
+
+    # ------------------------------------------------------------------ lockstep (no thread)
+
+    def next_deadline_s(self) -> float:
+        """When :meth:`step` next has work: now if a link has a datagram or a Tello reply is
+        queued, else the earliest vehicle deadline, and at most MAX_WAIT_WALL_S (at the
+        clock's speed) after the last tick, as the threaded loop's select timeout."""
+        if not self._replies.empty() or any(_pending(ln) for ln in self.links):
+            return -math.inf
+        due = self._last_tick_s + MAX_WAIT_WALL_S * self.clock.speed
+        for v in self.vehicles:
+            t = v.next_deadline_s()
+            if t is not None and t < due:
+                due = t
+        return due
+
+    def step(self, now_s: float) -> None:
+        """One pass of the loop at ``now_s`` (``start(thread=False)``): the same work as a
+        threaded pass, with the tick throttle in simulated instead of wall seconds."""
+        with self.lock:
+            events = not self._replies.empty()
+            for index, link in enumerate(self.links):
+                if _pending(link):
+                    events = True
+                    self._read_link(index)
+            self._drain_replies()
+            if not events or now_s - self._last_tick_s >= TICK_WALL_S * self.clock.speed:
+                self._last_tick_s = now_s
                 self._tick()
                 self._housekeeping()
 
@@ -457,3 +506,8 @@ class Bridge:
     def _on_done(self, sysid: int, token: int, fut: Future[Reply]) -> None:
         self._replies.put((sysid, token, fut))
         self._wake()
+
+
+def _pending(link: Link) -> bool:
+    """A lockstep link's endpoint has a datagram waiting (a socket link never says so)."""
+    return bool(getattr(link.conn, "pending", False))

@@ -84,6 +84,11 @@ class CommandTransaction:
     def finished(self) -> bool:
         return self.outcome is not None
 
+    @property
+    def next_deadline_s(self) -> float:
+        """When :meth:`poll` next has something to do (``inf``: waiting on the peer only)."""
+        return self._deadline_s
+
     def start(self, now_s: float) -> list[Any]:
         if self.attempts:
             raise RuntimeError("command already started")

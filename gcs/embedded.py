@@ -32,7 +32,7 @@ from sim.clock import Clock, ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 
-__all__ = ["EmbeddedStack", "free_udp_port"]
+__all__ = ["EmbeddedStack", "free_udp_port", "swarm_evidence"]
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -134,18 +134,25 @@ class EmbeddedStack:
     def evidence(self, scene_offset_m: tuple[float, float] = (0.0, 0.0)) -> list[DroneEvidence]:
         """Each SITL drone's record and trace, named ``drone<sysid>``."""
         assert self.swarm is not None
-        out = []
-        for i, d in enumerate(self.swarm.drones):
-            rec = d.record
-            commands = list(getattr(rec, "commands", rec))
-            replies = list(getattr(rec, "replies", ()))
-            out.append(
-                DroneEvidence(
-                    name=f"drone{i + 1}",
-                    trace=list(d.trace),
-                    record=commands,
-                    replies=replies,
-                    scene_offset_m=scene_offset_m,
-                )
+        return swarm_evidence(self.swarm.drones, scene_offset_m)
+
+
+def swarm_evidence(
+    drones: Sequence[Any], scene_offset_m: tuple[float, float] = (0.0, 0.0)
+) -> list[DroneEvidence]:
+    """The record and trace of each SITL drone (``sim.server.SimDrone``), ``drone<k>``."""
+    out = []
+    for i, d in enumerate(drones):
+        rec = d.record
+        commands = list(getattr(rec, "commands", rec))
+        replies = list(getattr(rec, "replies", ()))
+        out.append(
+            DroneEvidence(
+                name=f"drone{i + 1}",
+                trace=list(d.trace),
+                record=commands,
+                replies=replies,
+                scene_offset_m=scene_offset_m,
             )
-        return out
+        )
+    return out

@@ -84,7 +84,11 @@ class GcsLink:
         heartbeat_period_s: float = 1.0,
         min_wall_timeout_s: float = 0.3,
         poll_wall_s: float = 0.01,
+        conn: Any = None,
     ) -> None:
+        """``conn``, if given, replaces the pymavlink connection ``url`` would open (the
+        lockstep path's network endpoint, :mod:`gcs.lockstep`); then no thread runs and the
+        owner calls :meth:`step` when :meth:`next_deadline_s` comes."""
         self.url = url
         self.clock = clock
         self.own_sysid = own_sysid
@@ -104,11 +108,12 @@ class GcsLink:
         self._changed = threading.Condition(self._lock)
         self._next_heartbeat_s = -math.inf
         try:
-            self._conn = mavutil.mavlink_connection(
+            self._conn = conn or mavutil.mavlink_connection(
                 url, source_system=own_sysid, source_component=GCS_COMPID, autoreconnect=False
             )
         except Exception as exc:  # pymavlink raises bare OSError/ValueError/serial errors
             raise SkylampError(f"--mavlink {url!r}: cannot open link ({exc})") from None
+        self._threaded = conn is None
         self._tlog = _TlogWriter(tlog_path, clock, epoch0_s) if tlog_path else None
         self._thread = threading.Thread(target=self._run, name=f"gcs-link {url}", daemon=True)
         self.messages_received = 0
@@ -123,7 +128,8 @@ class GcsLink:
         self.close()
 
     def start(self) -> None:
-        self._thread.start()
+        if self._threaded:
+            self._thread.start()
 
     def close(self) -> None:
         self._stop.set()
@@ -245,10 +251,15 @@ class GcsLink:
                 self._commands[key] = (tx, fut)
                 out = tx.start(self.clock.now())
         if old_fut is not None:
-            old_fut.result()
-            return self.command(sysid, spec)
+            # Start this one when the earlier one is over, from a callback: neither the
+            # caller nor the lockstep loop may block on it.
+            old_fut.add_done_callback(lambda _f: self._chain(sysid, spec, fut))
+            return fut
         self._send_all(out)
         return fut
+
+    def _chain(self, sysid: int, spec: CommandSpec, fut: Future[CommandOutcome]) -> None:
+        self.command(sysid, spec).add_done_callback(lambda f: fut.set_result(f.result()))
 
     def set_param(
         self, sysid: int, name: str, value: float, *, param_type: int | None = None
@@ -293,46 +304,75 @@ class GcsLink:
                 msg = None
                 if self._stop.is_set():
                     break
-            now = self.clock.now()
-            out: list[Any] = []
-            if msg is not None and msg.get_type() != "BAD_DATA":
-                self.messages_received += 1
-                if self._tlog is not None:
-                    self._tlog.write(bytes(msg.get_msgbuf()))
-                with self._lock:
-                    self.telemetry.on_message(msg, now)
-                    for up, _ in self._uploads.values():
-                        out += up.on_message(msg, now)
-                    for tx, _ in self._commands.values():
-                        out += tx.on_message(msg, now)
-                    for ptx, _ in self._params:
-                        out += ptx.on_message(msg, now)
-                    listeners = list(self._listeners)
-                for listener in listeners:
-                    listener(msg, now)
-            with self._lock:
-                for up, fut in list(self._uploads.values()):
-                    out += up.poll(now)
-                    if up.outcome is not None and not fut.done():
-                        fut.set_result(up.outcome)
-                for tx, cfut in list(self._commands.values()):
-                    out += tx.poll(now)
-                    if tx.outcome is not None and not cfut.done():
-                        cfut.set_result(tx.outcome)
-                for ptx, pfut in self._params:
-                    out += ptx.poll(now)
-                    if ptx.finished and not pfut.done():
-                        pfut.set_result(ptx.result)
-                self._params = [p for p in self._params if not p[1].done()]
-                if msg is not None:
-                    self._changed.notify_all()
-            if now >= self._next_heartbeat_s:
-                self._next_heartbeat_s = now + self._heartbeat_period_s
-                out.append(self._heartbeat())
-            self._send_all(out)
+            self._handle(msg, self.clock.now())
             if msg is None:
                 try:
                     self._conn.select(self._poll_wall_s)
                 except (OSError, ValueError):
                     if self._stop.is_set():
                         break
+
+    # -- the per-step logic, shared by the I/O thread and the lockstep path
+
+    def next_deadline_s(self) -> float:
+        """When :meth:`step` next has work: now if a frame is waiting, else the next GCS
+        heartbeat or transaction timeout."""
+        if getattr(self._conn, "pending", False):
+            return -math.inf
+        with self._lock:
+            due = self._next_heartbeat_s
+            for up, _ in self._uploads.values():
+                due = min(due, up.next_deadline_s)
+            for tx, _ in self._commands.values():
+                due = min(due, tx.next_deadline_s)
+            for ptx, _ in self._params:
+                due = min(due, ptx.next_deadline_s)
+        return due
+
+    def step(self, now_s: float) -> None:
+        """Everything due at ``now_s`` (no thread): every frame that arrived, then timeouts."""
+        while getattr(self._conn, "pending", False):
+            msg = self._conn.recv_msg()
+            if msg is not None:
+                self._handle(msg, now_s)
+        self._handle(None, now_s)
+
+    def _handle(self, msg: Any, now: float) -> None:
+        """Feed one received message (or none) to the cores, poll their timeouts, send what
+        they return and the 1 Hz heartbeat."""
+        out: list[Any] = []
+        if msg is not None and msg.get_type() != "BAD_DATA":
+            self.messages_received += 1
+            if self._tlog is not None:
+                self._tlog.write(bytes(msg.get_msgbuf()))
+            with self._lock:
+                self.telemetry.on_message(msg, now)
+                for up, _ in self._uploads.values():
+                    out += up.on_message(msg, now)
+                for tx, _ in self._commands.values():
+                    out += tx.on_message(msg, now)
+                for ptx, _ in self._params:
+                    out += ptx.on_message(msg, now)
+                listeners = list(self._listeners)
+            for listener in listeners:
+                listener(msg, now)
+        with self._lock:
+            for up, fut in list(self._uploads.values()):
+                out += up.poll(now)
+                if up.outcome is not None and not fut.done():
+                    fut.set_result(up.outcome)
+            for tx, cfut in list(self._commands.values()):
+                out += tx.poll(now)
+                if tx.outcome is not None and not cfut.done():
+                    cfut.set_result(tx.outcome)
+            for ptx, pfut in self._params:
+                out += ptx.poll(now)
+                if ptx.finished and not pfut.done():
+                    pfut.set_result(ptx.result)
+            self._params = [p for p in self._params if not p[1].done()]
+            if msg is not None:
+                self._changed.notify_all()
+        if now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + self._heartbeat_period_s
+            out.append(self._heartbeat())
+        self._send_all(out)

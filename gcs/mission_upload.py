@@ -149,6 +149,11 @@ class MissionUpload:
     def finished(self) -> bool:
         return self.state in (UploadState.DONE, UploadState.FAILED)
 
+    @property
+    def next_deadline_s(self) -> float:
+        """When :meth:`poll` next has something to do (``inf``: waiting on the peer only)."""
+        return self._deadline_s
+
     def start(self, now_s: float) -> list[Any]:
         if self.state is not UploadState.IDLE:
             raise RuntimeError(f"upload already started (state {self.state.value})")

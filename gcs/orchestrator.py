@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from gcs.command_tx import arm_command, mission_start_command, rtl_command
 from gcs.dispatch import (
@@ -23,6 +23,7 @@ from gcs.dispatch import (
     Duty,
     DutyState,
     Launch,
+    SendHome,
     duty_mission,
     landing_floor_pct,
     plan_duties,
@@ -30,12 +31,15 @@ from gcs.dispatch import (
 )
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import mavlink
+from gcs.steps import Await, Pause, Steps, Until, run_blocking
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
     from planner.plan import Plan
 
 __all__ = ["Orchestrator", "RunError", "RunResult"]
+
+T = TypeVar("T")
 
 
 class RunError(SkylampError):
@@ -111,14 +115,23 @@ class Orchestrator:
 
     # -- phases
 
+    def _blocking(self, steps: Steps[T]) -> T:
+        return run_blocking(steps, self.clock, self.link.wait_for, self._stop)
+
     def connect(self) -> list[int]:
         """Wait for the vehicles the plan needs; raise RunError (nothing flown) if too few."""
+        return self._blocking(self.connect_steps())
+
+    def connect_steps(self) -> Steps[list[int]]:
+        """:meth:`connect` as steps (:mod:`gcs.steps`), for either edge."""
         need = self.plan.uavs_required
-        found = self.link.wait_vehicles(need, self._vehicles_timeout_s)
+        tel = self.link.telemetry
+        yield Until(lambda: len(tel.vehicles) >= need, self._vehicles_timeout_s)
+        found = sorted(self.link.vehicles())
         if len(found) >= need:
             # Every vehicle on the link is fleet: hear the rest (heartbeats are 1 Hz).
             want = max(need, self._expect_vehicles or 0)
-            self.link.wait_for(lambda: len(self.link.telemetry.vehicles) >= want, 3.0)
+            yield Until(lambda: len(tel.vehicles) >= want, 3.0)
             found = sorted(self.link.vehicles())
         if not found:
             raise RunError(
@@ -131,10 +144,10 @@ class Orchestrator:
                 f"(sysids {', '.join(map(str, found))})"
             )
         # Telemetry (battery, landed state) must be in before anyone is chosen to fly.
-        ok = self.link.wait_for(
+        ok = yield Until(
             lambda: all(
                 v.battery_pct is not None and v.landed_state != "undefined"
-                for v in self.link.telemetry.vehicles.values()
+                for v in tel.vehicles.values()
             ),
             self._vehicles_timeout_s,
         )
@@ -151,7 +164,8 @@ class Orchestrator:
             for s in found
         }
         for s, fut in futs.items():
-            self.note("param_set", vehicle=s, name="BAT_RESERVE_PCT", value=fut.result())
+            value = yield Await(fut)
+            self.note("param_set", vehicle=s, name="BAT_RESERVE_PCT", value=value)
         return found
 
     def run(self) -> RunResult:
@@ -159,7 +173,11 @@ class Orchestrator:
 
     def run_connected(self, vehicles: list[int]) -> RunResult:
         """Fly the plan on ``vehicles`` (from :meth:`connect`) until every duty is over."""
-        self.preflight(vehicles)
+        return self._blocking(self.run_steps(vehicles))
+
+    def run_steps(self, vehicles: list[int]) -> Steps[RunResult]:
+        """:meth:`run_connected` as steps (:mod:`gcs.steps`), for either edge."""
+        yield from self.preflight_steps(vehicles)
         model = self.plan.scenario.model
         cfg = DispatchConfig(
             battery_j=model.energy.battery_j,
@@ -187,10 +205,10 @@ class Orchestrator:
                 if self._stop.is_set() and not disp.stopping:
                     interrupted = True
                     self.note("stop_requested")
-                    self._carry_out(disp.stop(now))
+                    self._send_home_all(disp.stop(now))
                 snap = self.link.vehicles()
                 actions = disp.tick(now, snap, self.clock.now())
-                self._carry_out(actions)
+                yield from self._carry_out(actions)
                 if now >= next_sample:
                     next_sample = now + self._sample_s
                     for s, v in snap.items():
@@ -205,17 +223,14 @@ class Orchestrator:
                     # Something never came back (a drone the bridge still thinks is flying):
                     # end the run the safe way rather than wait for ever.
                     self.note("overrun", airborne=[d.id for d in disp.airborne_duties()])
-                    self._carry_out(disp.stop(now))
+                    self._send_home_all(disp.stop(now))
                 if disp.stopping and now > self._stop_deadline:
                     self.note("land_timeout", airborne=[d.id for d in disp.airborne_duties()])
                     break
-                if disp.stopping:
-                    self.clock.sleep(self._tick_s)
-                else:
-                    self.clock.wait(self._stop, self._tick_s)
+                yield Pause(self._tick_s, interruptible=not disp.stopping)
         except BaseException:
             # Whatever broke, nothing stays in the air.
-            self._carry_out(disp.stop(self.run_s()))
+            self._send_home_all(disp.stop(self.run_s()))
             raise
         end = self.run_s()
         self.note("run_end", interrupted=interrupted, sorties=sum(
@@ -247,45 +262,57 @@ class Orchestrator:
         """Upload each station's first mission to its planned vehicle before anything flies:
         a mission the vehicles refuse (geofence, unsupported item) stops the run on the
         ground."""
+        self._blocking(self.preflight_steps(vehicles))
+
+    def preflight_steps(self, vehicles: list[int]) -> Steps[None]:
         for st in self.plan.stations:
             if not st.sorties:
                 continue
             so = st.sorties[0]
             sysid = vehicles[(so.uav - 1) % len(vehicles)]
             items = duty_mission(self.plan, st.id, sysid, so.light_s)
-            up = self.link.upload_mission(sysid, items).result()
+            up = yield Await(self.link.upload_mission(sysid, items))
             if not up.ok:
                 raise RunError(f"station {st.id}: mission refused by vehicle {sysid}: {up.reason}")
         self.note("preflight_ok", stations=len(self.plan.stations))
 
-    def _carry_out(self, actions: Sequence[Action]) -> None:
+    def _carry_out(self, actions: Sequence[Action]) -> Steps[None]:
         for act in actions:
             if isinstance(act, Launch):
-                self._launch(act)
+                yield from self._launch(act)
             else:
-                self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
-                fut = self.link.command(act.vehicle, rtl_command())
-                fut.add_done_callback(
-                    lambda f, a=act: self.note(
-                        "ack", duty=a.duty.id, vehicle=a.vehicle, command="RTL",
-                        ok=f.result().ok, reason=f.result().reason,
-                    )
-                )  # fmt: skip
+                self._send_home(act)
 
-    def _launch(self, act: Launch) -> None:
+    def _send_home_all(self, actions: Sequence[Action]) -> None:
+        """Carry out a stop's actions (only ever SendHome: they need no waiting)."""
+        for act in actions:
+            if isinstance(act, SendHome):
+                self._send_home(act)
+
+    def _send_home(self, act: SendHome) -> None:
+        self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
+        fut = self.link.command(act.vehicle, rtl_command())
+        fut.add_done_callback(
+            lambda f, a=act: self.note(
+                "ack", duty=a.duty.id, vehicle=a.vehicle, command="RTL",
+                ok=f.result().ok, reason=f.result().reason,
+            )
+        )  # fmt: skip
+
+    def _launch(self, act: Launch) -> Steps[None]:
         d = act.duty
         uav = act.vehicle
         items = duty_mission(self.plan, d.station_id, uav, act.light_s)
         self.note("launch", duty=d.id, vehicle=uav, station=d.station_id,
                   light_s=round(act.light_s, 1), battery_pct=d.battery_start_pct,
                   planned_uav=d.planned_uav, reason=d.reason)  # fmt: skip
-        up = self.link.upload_mission(uav, items).result()
+        up = yield Await(self.link.upload_mission(uav, items))
         if not up.ok:
             self.note("upload_failed", duty=d.id, vehicle=uav, reason=up.reason)
             self._launch_failed(d)
             return
-        arm = self.link.command(uav, arm_command()).result()
-        start = self.link.command(uav, mission_start_command()).result()
+        arm = yield Await(self.link.command(uav, arm_command()))
+        start = yield Await(self.link.command(uav, mission_start_command()))
         if self.first_takeoff_wall_s is None:
             import time
 

@@ -45,6 +45,11 @@ class ParamSetTransaction:
         self.result: float | None = None  # the value the vehicle reports back
         self.finished = False
 
+    @property
+    def next_deadline_s(self) -> float:
+        """When :meth:`poll` next has something to do (``inf``: waiting on the peer only)."""
+        return self._deadline_s
+
     def start(self, now_s: float) -> list[Any]:
         return self._transmit(now_s)
 

@@ -48,6 +48,12 @@ class RunOptions:
     on_tick: Callable[[Orchestrator], None] | None = None
     on_link: Callable[[GcsLink], None] | None = None
     stop_event: threading.Event | None = None
+    # Embedded runs: lockstep (one thread, virtual clock, byte-identical replays) unless
+    # realtime (today's threads and loopback sockets under a scaled clock).
+    realtime: bool = False
+    clock_start_s: float = 0.0  # lockstep: the virtual clock's start (random offsets, #18)
+    network: Any = None  # lockstep: a sim.lockstep.network.LinkProfile for the Wi-Fi links
+    pace: float | None = None  # lockstep: hold back to this many sim s per wall s (watching)
 
 
 @dataclass
@@ -59,6 +65,7 @@ class RunReport:
     summary: dict[str, Any]
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
     timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
+    evidence: list[Any] = field(default_factory=list)  # SITL runs: gcs.verdict.DroneEvidence
 
 
 def default_sim_drones(plan: Plan) -> int:
@@ -100,33 +107,56 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     write_outputs(plan, run_dir.path, figures=False)
 
     stack_cm: Any = contextlib.nullcontext(None)
+    lockstep = options.mavlink_url is None and not options.realtime
     if options.mavlink_url is None:
         from gcs.embedded import EmbeddedStack
+        from gcs.lockstep import LockstepStack
 
         n = options.sim_drones or default_sim_drones(plan)
         battery = options.battery_pct
         if battery is None:
             battery = (scenario.fleet.battery_pct,) * n  # the charge the plan assumed
-        stack_cm = EmbeddedStack(
-            n,
+        common: dict[str, Any] = dict(
             speed=options.speed,
             seed=options.sim_seed,
             battery_pct=battery,
             faults=options.faults,
             origin=scenario.origin,
         )
+        if lockstep:
+            stack_cm = LockstepStack(
+                n,
+                clock_start_s=options.clock_start_s,
+                network=options.network,
+                pace=options.pace,
+                **common,
+            )
+        else:
+            stack_cm = EmbeddedStack(n, **common)
     with stack_cm as stack:
         clock = stack.clock if stack is not None else ScaledClock(options.speed)
         url = stack.gcs_url if stack is not None else options.mavlink_url
-        epoch0 = time.time() - clock.now()
         from gcs.rundir import EventLog
 
         t0_holder: list[float] = [clock.now()]
-        events = EventLog(run_dir.events_path, lambda: clock.now() - t0_holder[0])
+        wall_s: Any = None
+        if lockstep:
+            from gcs.lockstep import LOCKSTEP_EPOCH_S
+
+            epoch0 = LOCKSTEP_EPOCH_S
+            wall_s = lambda: epoch0 + clock.now()  # noqa: E731
+        else:
+            epoch0 = time.time() - clock.now()
+        events = EventLog(run_dir.events_path, lambda: clock.now() - t0_holder[0], wall_s)
         events.emit("plan", scenario=scenario.name, stations=len(plan.stations),
                     uavs_required=plan.uavs_required, url=url, speed=clock.speed)  # fmt: skip
         try:
-            with GcsLink(url, clock, tlog_path=run_dir.tlog_path, epoch0_s=epoch0) as link:
+            link_cm = (
+                stack.gcs_link(tlog_path=run_dir.tlog_path, epoch0_s=epoch0)
+                if lockstep
+                else GcsLink(url, clock, tlog_path=run_dir.tlog_path, epoch0_s=epoch0)
+            )
+            with link_cm as link:
                 if options.on_link is not None:
                     options.on_link(link)
                 orch = Orchestrator(
@@ -137,9 +167,14 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                 if options.stop_event is not None:
                     _forward_stop(options.stop_event, orch)
                 t_link = time.perf_counter()
-                vehicles = orch.connect()
-                t_connected = time.perf_counter()
-                result = orch.run_connected(vehicles)
+                if lockstep:
+                    vehicles = stack.run(orch.connect_steps(), orch._stop)
+                    t_connected = time.perf_counter()
+                    result = stack.run(orch.run_steps(vehicles), orch._stop)
+                else:
+                    vehicles = orch.connect()
+                    t_connected = time.perf_counter()
+                    result = orch.run_connected(vehicles)
         finally:
             events.close()
         verdict = None
@@ -171,7 +206,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                "connect_s": t_connected - t_link}  # fmt: skip
     if result.first_takeoff_wall_s is not None:
         timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
-    return RunReport(run_dir, plan, result, verdict, summary, latency, timings)
+    evidence = stack.evidence() if stack is not None else []
+    return RunReport(run_dir, plan, result, verdict, summary, latency, timings, evidence)
 
 
 def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:

@@ -34,15 +34,17 @@ __all__ = ["EventLog", "RunDir", "Track", "TrackSample", "write_figures"]
 class EventLog:
     """JSON-lines event log, thread-safe, flushed per line."""
 
-    def __init__(self, path: Path, now_s: Any) -> None:
+    def __init__(self, path: Path, now_s: Any, wall_s: Any = None) -> None:
         self.path = path
         self._now_s = now_s  # callable: simulated seconds since the run started
+        # callable: the "wall" stamp (Unix seconds); the lockstep path gives a virtual one
+        self._wall_s = wall_s or time.time
         self._file: TextIO = open(path, "a", encoding="utf-8")  # noqa: SIM115 - see close()
         self._lock = threading.Lock()
         self.events: list[dict[str, Any]] = []
 
     def emit(self, kind: str, **fields: Any) -> dict[str, Any]:
-        event = {"t_s": round(float(self._now_s()), 3), "wall": round(time.time(), 3)}
+        event = {"t_s": round(float(self._now_s()), 3), "wall": round(self._wall_s(), 3)}
         event["event"] = kind
         event.update(fields)
         line = json.dumps(event, default=_json_default)

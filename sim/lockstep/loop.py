@@ -103,7 +103,7 @@ class Lockstep:
             t = self.next_deadline_s()
             if t <= now:
                 continue  # the network has something due now
-            if t > end_s:
+            if t > end_s or not math.isfinite(t):
                 if math.isfinite(end_s):
                     self._wait_wall(end_s)
                     clock.advance_to(end_s)

@@ -1,0 +1,104 @@
+"""The bridge's edges on the lockstep path: the Tello transport and the MAVLink links over
+endpoints of a :class:`~sim.lockstep.network.DatagramNetwork` instead of UDP sockets.
+
+:class:`LockstepTransport` is the transport's shared per-step core
+(:class:`~bridge.transport.TransportCore`: matchers, replies, state, futures) with two
+endpoints (command and state port) and no thread; it is a lockstep component.
+:class:`EndpointConn` stands where a pymavlink connection stands in a
+:class:`~bridge.mavlink_link.Link` (``recv``/``write``/``fd``/``close``), so MAVLink frames
+are packed and parsed by pymavlink exactly as on a socket link. A ``lockstep:`` link answers
+the peer it last heard from, as a ``udpin:`` one does.
+"""
+
+from __future__ import annotations
+
+import math
+
+from bridge.tello_protocol import MatcherConfig
+from bridge.transport import Address, TransportCore
+from sim.clock import Clock
+from sim.lockstep.network import DatagramNetwork, Endpoint
+
+__all__ = ["EndpointConn", "LockstepTransport"]
+
+
+class LockstepTransport(TransportCore):
+    """The Tello transport bound on ``network`` at ``local_ip`` (command and state ports)."""
+
+    def __init__(
+        self,
+        network: DatagramNetwork,
+        clock: Clock,
+        *,
+        local_ip: str = "127.0.0.1",
+        command_port: int = 0,
+        state_port: int = 0,
+        config: MatcherConfig | None = None,
+    ) -> None:
+        super().__init__(clock, config)
+        self._cmd = network.bind((local_ip, command_port))
+        self._state = network.bind((local_ip, state_port))
+        self.local_ip = local_ip
+        self.command_port = self._cmd.address[1]
+        self.state_port = self._state.address[1]
+
+    def _send_datagram(self, data: bytes, address: Address) -> None:
+        self._cmd.sendto(data, address)
+
+    def next_deadline_s(self) -> float:
+        if self._cmd.pending or self._state.pending:
+            return -math.inf
+        return super().next_deadline_s()
+
+    def step(self, now_s: float) -> None:
+        while (got := self._cmd.recvfrom()) is not None:
+            self._on_reply(got[0], (got[1][0], int(got[1][1])))
+        while (got := self._state.recvfrom()) is not None:
+            self._on_state(got[0], (got[1][0], int(got[1][1])))
+        self.tick_due(now_s)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._cancel_all("transport closed")
+        self._cmd.close()
+        self._state.close()
+
+    def __enter__(self) -> LockstepTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class EndpointConn:
+    """A network endpoint with the surface :class:`~bridge.mavlink_link.Link` and
+    :class:`~gcs.mavlink_gcs.GcsLink` use of a pymavlink connection."""
+
+    def __init__(self, endpoint: Endpoint, peer: Address | None = None) -> None:
+        self.endpoint = endpoint
+        self.peer = peer  # None: answer whoever was heard last (udpin)
+        self.fd: int | None = None
+        self.mav: object = None  # set by the owner (its MAVLink parser/encoder)
+
+    @property
+    def pending(self) -> bool:
+        return self.endpoint.pending
+
+    def recv(self, n: int = 65535) -> bytes:
+        got = self.endpoint.recvfrom()
+        if got is None:
+            return b""
+        data, src = got
+        if self.peer is None:
+            self.peer = src
+        return data[:n]
+
+    def write(self, buf: bytes) -> None:
+        if self.peer is not None:
+            self.endpoint.sendto(bytes(buf), self.peer)
+
+    def close(self) -> None:
+        self.endpoint.close()

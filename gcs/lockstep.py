@@ -1,0 +1,194 @@
+"""The embedded stack on the lockstep path: SITL, transport, bridge and station in one thread
+on one :class:`~sim.lockstep.clock.VirtualClock` and one in-memory network.
+
+:class:`LockstepStack` is :class:`~gcs.embedded.EmbeddedStack`'s twin (same ``swarm``,
+``transport``, ``bridge``, ``clock``, ``gcs_url``, ``evidence()``): the same SITL core, the
+same transport core and matchers, the same bridge and vehicles, the same station
+(:class:`~gcs.mavlink_gcs.GcsLink`, :class:`~gcs.orchestrator.Orchestrator`), each a lockstep
+component instead of a thread. Tello SDK strings cross the network as strings and MAVLink
+frames are packed and parsed by pymavlink on both sides. The orchestrator's procedure runs as
+a :class:`~gcs.steps.StepsTask`. Nothing reads the wall clock or sleeps (``pace`` only holds
+the loop back for a person watching), so a scene, its seeds and its faults decide the run:
+the SITL record, ``events.jsonl`` and the ``.tlog`` come out the same byte for byte.
+
+``clock_start_s`` starts the virtual clock at an offset (issue 18: runs at random clock
+offsets find time arithmetic that only works near 0). ``network`` impairs the Wi-Fi between
+the station and every drone (both directions) on top of the SITL's own fault plans.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+from bridge.lockstep import EndpointConn, LockstepTransport
+from gcs.embedded import swarm_evidence
+from gcs.mavlink_gcs import GcsLink
+from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
+from gcs.steps import Steps, StepsTask
+from gcs.verdict import DroneEvidence
+from planner.errors import SkylampError
+from planner.scenario import DEFAULT_ORIGIN, Origin
+from sim.faults import FaultPlan
+from sim.lockstep.clock import VirtualClock
+from sim.lockstep.loop import Lockstep
+from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
+from sim.lockstep.sitl import LockstepSwarm
+from sim.swarm import SwarmConfig
+
+__all__ = ["LOCKSTEP_EPOCH_S", "LockstepStack"]
+
+T = TypeVar("T")
+
+# Wall stamps on the lockstep path (the .tlog's, events.jsonl's "wall") are this epoch plus
+# simulated time: 2026-01-01T00:00:00Z, fixed so two runs write the same bytes.
+LOCKSTEP_EPOCH_S = 1_767_225_600.0
+STATION_IP = "127.0.0.1"
+
+
+class GcsEndpointConn(EndpointConn):
+    """The station's end: what :class:`GcsLink` uses of a pymavlink connection."""
+
+    def __init__(self, endpoint: Endpoint, peer: tuple[str, int]) -> None:
+        super().__init__(endpoint, peer)
+        self.mav = mavlink.MAVLink(self, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.mav.robust_parsing = True
+        self._parsed: list[Any] = []
+        self.port = None
+
+    @property
+    def pending(self) -> bool:
+        return bool(self._parsed) or self.endpoint.pending
+
+    def recv_msg(self) -> Any:
+        while not self._parsed:
+            data = self.recv()
+            if not data:
+                return None
+            self._parsed = list(self.mav.parse_buffer(bytearray(data)) or [])
+        return self._parsed.pop(0)
+
+    def select(self, timeout_s: float) -> bool:
+        return self.pending
+
+
+class LockstepStack:
+    """N SITL drones + transport + bridge (+ the station's link) on one virtual clock."""
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        speed: float = 20.0,
+        seed: int = 0,
+        battery_pct: Sequence[float] | None = None,
+        faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
+        origin: Origin = DEFAULT_ORIGIN,
+        first_ip: str = "127.0.0.11",
+        bridge_options: dict[str, Any] | None = None,
+        clock_start_s: float = 0.0,
+        network: LinkProfile | None = None,
+        pace: float | None = None,
+    ) -> None:
+        if n < 1:
+            raise SkylampError(f"--sim: need at least 1 drone, got {n}")
+        self.n = n
+        self.clock = VirtualClock(speed, start_s=clock_start_s)
+        self.network = DatagramNetwork(self.clock.now, seed=seed)
+        self.loop = Lockstep(self.clock, self.network, pace=pace)
+        self._config = SwarmConfig(
+            n=n,
+            first_ip=first_ip,
+            port=0,
+            state_port=8890,  # replaced by the transport's port in _start
+            speed=speed,
+            seed=seed,
+            battery_pct=None if battery_pct is None else tuple(battery_pct),
+            faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+        )
+        self._profile = network
+        self.origin = origin
+        self._bridge_options = dict(bridge_options or {})
+        self._stack = contextlib.ExitStack()
+        self.swarm: LockstepSwarm | None = None
+        self.transport: LockstepTransport | None = None
+        self.bridge: Any = None
+        self.gcs_url = ""
+        self._bridge_ep: Endpoint | None = None
+
+    def __enter__(self) -> LockstepStack:
+        try:
+            self._start()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def _start(self) -> None:
+        from bridge.server import Bridge, BridgeConfig
+
+        net, clock = self.network, self.clock
+        self.transport = self._stack.enter_context(LockstepTransport(net, clock))
+        config = dataclasses.replace(self._config, state_port=self.transport.state_port)
+        self.swarm = LockstepSwarm(config, clock, net)
+        self._stack.callback(self.swarm.stop)
+        if self._profile is not None:
+            for ip in config.addresses():
+                net.set_link(STATION_IP, ip, self._profile)
+                net.set_link(ip, STATION_IP, self._profile)
+        self._bridge_ep = net.bind((STATION_IP, 0))
+        host, port = self._bridge_ep.address
+        bridge_ep = self._bridge_ep
+        cfg = BridgeConfig(
+            tellos=[d.address for d in self.swarm.drones],
+            mavlink_urls=[f"lockstep:{host}:{port}"],
+            home=(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m),
+            **self._bridge_options,
+        )
+        self.bridge = Bridge(
+            cfg, clock=clock, transport=self.transport, connect=lambda url: EndpointConn(bridge_ep)
+        )
+        self.bridge.start(thread=False)
+        self._stack.callback(self.bridge.close)
+        self.gcs_url = f"lockstep:{host}:{port}"
+        for component in (self.swarm, self.transport, self.bridge):
+            self.loop.add(component)
+
+    def gcs_link(
+        self, *, tlog_path: Path | None = None, epoch0_s: float = LOCKSTEP_EPOCH_S
+    ) -> GcsLink:
+        """The station's MAVLink link to the bridge, on the network, driven by the loop."""
+        assert self._bridge_ep is not None, "enter the stack first"
+        conn = GcsEndpointConn(self.network.bind((STATION_IP, 0)), self._bridge_ep.address)
+        link = GcsLink(self.gcs_url, self.clock, tlog_path=tlog_path, epoch0_s=epoch0_s, conn=conn)
+        self.loop.add(link)
+        self._stack.callback(link.close)
+        return link
+
+    def run(self, steps: Steps[T], stop: threading.Event | None = None) -> T:
+        """Carry out ``steps`` (:mod:`gcs.steps`) with the whole stack until they return."""
+        task = StepsTask(steps, self.clock, stop or threading.Event())
+        self.loop.add(task)
+        try:
+            self.loop.run_until(lambda: task.done, math.inf)
+        finally:
+            self.loop.remove(task)
+        if not task.done:
+            raise SkylampError("lockstep: the run stopped with nothing left to wait for")
+        return task.result  # type: ignore[return-value]
+
+    def evidence(self, scene_offset_m: tuple[float, float] = (0.0, 0.0)) -> list[DroneEvidence]:
+        """Each SITL drone's record and trace, named ``drone<sysid>``."""
+        assert self.swarm is not None
+        return swarm_evidence(self.swarm.drones, scene_offset_m)
