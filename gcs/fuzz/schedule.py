@@ -257,7 +257,9 @@ def draw_schedule(
 
 
 def _combine(a: float, b: float) -> float:
-    """Two independent losses of the same datagrams."""
+    """Two independent losses of the same datagrams (one alone stays exactly itself)."""
+    if not a or not b:
+        return a or b
     return 1.0 - (1.0 - a) * (1.0 - b)
 
 

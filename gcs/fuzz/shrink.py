@@ -12,21 +12,32 @@ replayable minimal schedule.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Sequence
 
 from gcs.fuzz.engine import FuzzScene, SeedResult, run_seed
+
+Runner = Callable[[FuzzScene, int, str, Sequence[int]], SeedResult]
+
+
+def _run(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> SeedResult:
+    return run_seed(scene, seed, profile, kept=kept)
+
 
 __all__ = ["shrink"]
 
 
-def shrink(scene: FuzzScene, failed: SeedResult, profile: str, *, budget: int = 40) -> SeedResult:
-    """``failed`` with :attr:`SeedResult.shrunk` set to the smallest failing run found."""
+def shrink(
+    scene: FuzzScene, failed: SeedResult, profile: str, *, budget: int = 40, run: Runner = _run
+) -> SeedResult:
+    """``failed`` with :attr:`SeedResult.shrunk` set to the smallest failing run found
+    (``run`` flies one candidate: :func:`gcs.fuzz.engine.run_seed` unless a test says)."""
     first = failed.first
     if first is None:
         return failed
     target = first.invariant
 
     def still_fails(kept: list[int]) -> SeedResult | None:
-        r = run_seed(scene, failed.seed, profile, kept=kept)
+        r = run(scene, failed.seed, profile, kept)
         return r if any(v.invariant == target for v in r.violations) else None
 
     runs = 0
