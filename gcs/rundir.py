@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -73,7 +72,9 @@ def _json_default(obj: Any) -> Any:
 
 
 def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-") or "scene"
+    from planner.scenario import safe_file_name
+
+    return safe_file_name(name)
 
 
 @dataclass

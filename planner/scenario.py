@@ -59,6 +59,7 @@ import csv
 import enum
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -346,6 +347,25 @@ def _parse_csv_value(text: str) -> Any:
     return t
 
 
+def safe_file_name(name: str, default: str = "scene") -> str:
+    """``name`` as one harmless path component: letters, digits, ``.``, ``_`` and ``-`` only,
+    no leading dot (so never ``.`` or ``..``), at most 80 characters. A scenario's name picks
+    its output folder; ``"/some/dir"``, ``"../x"`` and ``"a/b/c"`` must not leave ``out/``."""
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.")[:80].strip("-.")
+    return cleaned or default
+
+
+def _beside(where: _Where, base_dir: Path, name: str) -> Path:
+    """``users_csv`` resolved in the scenario's folder; anything outside it (an absolute
+    path, ``..``, a symbolic link out) refused without reading it, so no error line can
+    show another file's content."""
+    folder = base_dir.resolve()
+    path = (folder / name).resolve()
+    if not path.is_relative_to(folder) or path == folder:
+        raise where.fail("users_csv", f"{name!r} is outside the scenario's folder (refused)")
+    return path
+
+
 def _users_from_csv(path: Path) -> list[User]:
     where = _Where(str(path))
     try:
@@ -536,7 +556,7 @@ def parse_scenario(
         csv_name = obj["users_csv"]
         if not isinstance(csv_name, str):
             raise where.fail("users_csv", f"{_short(csv_name)} is not a file name")
-        users = _users_from_csv((base_dir or Path(".")) / csv_name)
+        users = _users_from_csv(_beside(where, base_dir or Path("."), csv_name))
     elif "users" in obj:
         raw_users = obj["users"]
         if not isinstance(raw_users, list):

@@ -29,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("flight_txt", metavar="FLIGHT_TXT", help="the flight text to run")
     parser.add_argument("--sim", type=int, metavar="N", help="fly N in-process SITL drones")
     parser.add_argument("--log", metavar="DIR", help="run folder for the logs (default runs/fly-…)")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a --log folder that already holds a flight log",
+    )
     parser.add_argument("--speed", type=float, help="SITL clock speed (with --sim; default 10)")
     parser.add_argument("--on-lost", choices=LOST_POLICIES, default="continue",
                         help="a drone stops answering: the others go on, or all land")  # fmt: skip
@@ -82,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
     if args.sim is not None and args.sim < 1:
         raise SkylampError(f"--sim: need at least 1 drone, got {args.sim}")
     run_dir = Path(args.log or f"runs/fly-{time.strftime('%Y%m%d-%H%M%S')}")
+    if (run_dir / "flight.jsonl").exists() and not args.force:
+        raise SkylampError(f"--log {run_dir}: already holds a flight log; --force to add to it")
     with ExitStack() as stack:
         if args.sim:
             from sim.faults import FaultPlan

@@ -6,6 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
+PLAN_FILES = ("plan.json", "flight.txt", "missions", "figures")
 HELP = "plan a scene: stations, heights, relief sorties; write plan.json, flight.txt, missions"
 
 
@@ -29,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-figures", action="store_true", help="skip DIR/figures/*.png")
     parser.add_argument(
+        "--force", action="store_true", help="overwrite a plan already in the output folder"
+    )
+    parser.add_argument(
         "--no-lamp", action="store_true", help="flight.txt without `EXT led` (Tello EDU, no TT)"
     )
 
@@ -37,16 +41,22 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from planner.scenario import LightModel, load_scenario, with_light_model
+    from planner.errors import SkylampError
+    from planner.scenario import LightModel, load_scenario, safe_file_name, with_light_model
 
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario)
     if args.model:
         scenario = with_light_model(scenario, LightModel(args.model))
+    out = Path(args.out) if args.out else Path("out") / safe_file_name(scenario.name)
+    existing = [n for n in PLAN_FILES if out.is_dir() and (out / n).exists()]
+    if existing and not args.force:
+        raise SkylampError(
+            f"{out}: already holds a plan ({', '.join(existing)}); --force to overwrite"
+        )
     from planner.plan import build_plan, write_outputs  # numpy/scipy only once input is valid
 
     plan = build_plan(scenario, solver=args.solver, seed=args.seed)
-    out = Path(args.out) if args.out else Path("out") / scenario.name
     written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)
     elapsed_ms = (time.perf_counter() - t0) * 1000.0
 
