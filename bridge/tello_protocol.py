@@ -66,10 +66,11 @@ import math
 import re
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from bridge.state import TelloState
+from planner import tello_frame
 from planner.tello import (
     AUTO_LAND_SILENCE_S,
     DEFAULT_SPEED_CM_S,
@@ -87,6 +88,7 @@ __all__ = [
     "Completed",
     "Dropped",
     "ErrorKind",
+    "Framing",
     "MatcherConfig",
     "MatcherState",
     "Output",
@@ -97,6 +99,7 @@ __all__ = [
     "TelloMatcher",
     "classify_reply",
     "expected_duration_s",
+    "minimum_duration_s",
     "normalise_reply",
 ]
 
@@ -112,6 +115,15 @@ class MatcherState(enum.Enum):
     IDLE = "idle"  # nothing in flight
     AWAITING = "awaiting"  # one command sent, waiting for its reply or timeout
     VERIFYING = "verifying"  # a motion timed out; reading the state stream to see if it ran
+
+
+class Framing(enum.Enum):
+    """Whether a drone speaks the "Re" sequence framing (``docs/tello-link.md``)."""
+
+    UNKNOWN = "unknown"  # not probed yet (the probe goes out after the first `command` ok)
+    PROBING = "probing"
+    FRAMED = "framed"  # every command goes framed; replies are matched by index
+    PLAIN = "plain"  # plain text; replies matched by time, shape and plausibility
 
 
 class ReplyKind(enum.Enum):
@@ -169,6 +181,8 @@ class Send:
     text: str
     attempt: int
     keepalive: bool = False
+    frame_index: int | None = None  # framed: send ``copies`` copies behind this index's header
+    copies: int = 1
 
 
 @dataclass(frozen=True)
@@ -289,6 +303,38 @@ def expected_duration_s(
     return 0.1
 
 
+TAKEOFF_MIN_S = 3.0  # fastest takeoff -> ok seen on hardware is 3.9 s (docs/tello-link.md)
+LAND_MIN_S = 1.0  # ... and land -> ok 1.7 s
+PHYSICAL_SPEED_SLACK = 0.9  # a drone may beat distance / set speed by this little
+
+
+def minimum_duration_s(
+    cmd: SdkCommand, speed_cm_s: float = DEFAULT_SPEED_CM_S, rotate_deg_s: float = 90.0
+) -> float:
+    """The least time in which the drone can *physically* finish ``cmd``: distance over the
+    SDK speed (the set ``speed``, or the command's own), a few seconds for a takeoff. An
+    ``ok`` sooner than this after the send is not this command's."""
+    word = cmd.word
+    slack = PHYSICAL_SPEED_SLACK
+    if word in ("takeoff", "throwfly"):
+        return TAKEOFF_MIN_S
+    if word == "land":
+        return LAND_MIN_S
+    if word in MOVE_WORDS:
+        return slack * float(cmd.args[0]) / speed_cm_s
+    if word in ROTATE_WORDS:
+        return slack * float(cmd.args[0]) / (2.0 * rotate_deg_s)
+    if word in ("go", "jump"):
+        x, y, z, speed = (float(a) for a in cmd.args[:4])
+        return slack * math.sqrt(x * x + y * y + z * z) / speed
+    if word == "curve":
+        nums = [float(a) for a in cmd.args[:7]]
+        return slack * math.dist((0.0, 0.0, 0.0), nums[3:6]) / nums[6]
+    if word == "flip":
+        return 1.0
+    return 0.0
+
+
 # --- configuration -----------------------------------------------------------------------
 
 
@@ -314,6 +360,18 @@ class MatcherConfig:
     height_noise_cm: float = 8.0  # height changes within this are hover jitter, not a move
     yaw_noise_deg: float = 3.0
     rotate_deg_s: float = 90.0
+    # "Re" framing. The transport turns the probe on; a bare matcher talks plain text.
+    probe_framing: bool = False
+    probe_attempts: int = 3  # framed `sdk?` sends before a silent drone counts as plain
+    framed_resend_s: float = 1.0  # a framed command unanswered this long is sent again
+    framed_give_up_s: float = 30.0  # ... until this long past its modelled duration,
+    framed_silent_s: float = 4.0  # ... or this long past it with no state either: it is lost
+    # Plain firmware: no motion is sent until the state has shown the drone still this long,
+    # and longer than the largest reply delay seen on the link (a late `ok` of the last
+    # motion must arrive while nothing is in flight, where it is dropped).
+    gate_still_s: float = 1.0
+    gate_cap_s: float = 10.0  # ... but never more than this
+    gate_no_state_s: float = 3.0  # no fresh state at all: send after this (plus the need)
 
     def __post_init__(self) -> None:
         if not self.keepalive_interval_s < AUTO_LAND_SILENCE_S:
@@ -524,12 +582,17 @@ class _InFlight:
     evidence: _Evidence
     verify_deadline_s: float = math.inf
     early_s: float = math.inf  # when to look whether a motion (or landing) has started
+    frame_index: int | None = None  # framed: the index every copy of it carries
+    probe: bool = False  # the framing probe: its outcome sets Framing, no caller waits
+    live_copies: int = 1  # copies sent and not refused: one of them may be flying
+    refused_s: float | None = None  # plain: answered "Not joystick"; re-sent once still
 
 
 @dataclass
 class _Pending:
     cmd: SdkCommand
     token: object
+    probe: bool = False
 
 
 # (state, input) -> what may follow. The methods below implement each row; `_check` makes an
@@ -554,7 +617,8 @@ _TRANSITIONS: dict[tuple[MatcherState, str], tuple[MatcherState, ...]] = {
     ),
 }
 for _s in MatcherState:
-    _TRANSITIONS[(_s, "state")] = (_s,)
+    # A state sample may open the stillness gate (IDLE -> AWAITING) or trigger a re-send.
+    _TRANSITIONS[(_s, "state")] = (_s, MatcherState.AWAITING)
     _TRANSITIONS[(_s, "preempt")] = (MatcherState.AWAITING, MatcherState.IDLE)
     _TRANSITIONS[(_s, "cancel_all")] = (MatcherState.IDLE,)
     _TRANSITIONS[(_s, "fire")] = (_s,)  # rc / emergency: sent beside whatever is in flight
@@ -591,8 +655,19 @@ class TelloMatcher:
     battery_pct: float | None = None
     last_state: TelloState | None = None
     last_activity_s: float = -math.inf  # last send or completion (the watchdog's view)
+    framing: Framing = Framing.PLAIN  # UNKNOWN when config.probe_framing (see __post_init__)
+    max_reply_delay_s: float = 0.0  # the latest any reply came after it could have, so far
     _inflight: _InFlight | None = None
     _queue: deque[_Pending] = field(default_factory=deque)
+    _index: int = 0  # the last framed index used
+    _still_since_s: float | None = None  # plain gate: the state has shown the drone still since
+    _still_anchor: tuple[float, float] | None = None
+    _completed_s: float = -math.inf
+    _gate_armed: bool = False  # a motion completed since the last one was sent
+
+    def __post_init__(self) -> None:
+        if self.config.probe_framing and self.framing is Framing.PLAIN:
+            self.framing = Framing.UNKNOWN
 
     # -- inputs ---------------------------------------------------------------------------
 
@@ -648,17 +723,32 @@ class TelloMatcher:
     def receive_reply(self, data: bytes | str, now_s: float) -> list[Output]:
         """A datagram from the drone's command port."""
         self._check("reply")
+        framed = tello_frame.unframe(data)
+        if framed is not None:
+            return self._framed_reply(framed, now_s)
         text = normalise_reply(data)
         kind, err, value = classify_reply(text)
         f = self._inflight
         if f is None:
             return [Dropped(text, "nothing in flight", now_s)]
+        if f.probe:
+            if kind is ReplyKind.ERROR:  # `unknown command: Re…`: plain firmware
+                return self._probed(Framing.PLAIN, now_s)
+            return [Dropped(text, "unframed reply to the framing probe", now_s)]
+        if f.frame_index is not None:
+            return [Dropped(text, f"unframed reply while framed {f.cmd.text!r} waits", now_s)]
+        if text.lower().startswith(("unknown command: re", "unknow command: re")):
+            return [Dropped(text, "plain firmware refusing an earlier framed copy", now_s)]
         if not _fits(f.cmd, kind, value):
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and self._too_early(f, now_s):
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
-        if err is ErrorKind.NOT_JOYSTICK and f.attempt > 1 and f.cmd.kind is CommandKind.MOTION:
-            return self._busy_with_first_copy(f, text, now_s)
+        if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
+            f.live_copies -= 1  # this copy was refused: it will never run
+            if f.live_copies > 0 and f.cmd.kind is CommandKind.MOTION:
+                return self._busy_with_first_copy(f, text, now_s)
+            return self._refused(f, text, now_s)
+        self._learn_delay(f, kind, now_s)
         reply = self._reply(f, kind, text, now_s, value=value, error=err)
         if kind is ReplyKind.OK and f.cmd.word == "speed":
             self.speed_cm_s = float(f.cmd.args[0])
@@ -673,9 +763,14 @@ class TelloMatcher:
         self.last_state = sample
         if sample.battery_pct is not None:
             self.battery_pct = sample.battery_pct
+        self._track_stillness(sample)
         f = self._inflight
         if f is not None and _watched(f.cmd):
             f.evidence.add(sample, self.config)
+        if f is not None and f.refused_s is not None:
+            return self._retry_refused(f, sample.received_at_s)
+        if f is None and self._queue:
+            return self._start_next(sample.received_at_s)
         return []
 
     @_transition("tick")
@@ -684,14 +779,16 @@ class TelloMatcher:
         self._check("tick")
         f = self._inflight
         if f is None:
-            if (
-                self.keepalive
-                and not self._queue
-                and now_s - self.last_activity_s >= self.config.keepalive_interval_s
-            ):
+            if self._queue:
+                return self._start_next(now_s)  # a motion held by the stillness gate
+            if self.keepalive and now_s - self.last_activity_s >= self.config.keepalive_interval_s:
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
             return []
+        if f.refused_s is not None:
+            return self._retry_refused(f, now_s)
+        if f.frame_index is not None or f.probe:
+            return self._framed_tick(f, now_s) if now_s >= f.deadline_s else []
         if self.state is MatcherState.AWAITING and f.early_s <= now_s < f.deadline_s:
             return self._early_check(f, now_s)
         if self.state is MatcherState.AWAITING and now_s >= f.deadline_s:
@@ -710,9 +807,15 @@ class TelloMatcher:
         """The next clock value at which :meth:`tick` has something to do (None: never)."""
         f = self._inflight
         if f is None:
-            if self.keepalive and not self._queue:
+            if self._queue and self._gate_armed:
+                return max(self._gate_open_at(), self.last_activity_s)
+            if self.keepalive:
                 return self.last_activity_s + self.config.keepalive_interval_s
             return None
+        if f.refused_s is not None:
+            return max(self._gate_open_at(f.refused_s), f.refused_s)
+        if f.frame_index is not None or f.probe:
+            return f.deadline_s
         if self.state is MatcherState.VERIFYING:
             # Re-check with each state sample's worth of time; the deadline bounds it.
             return min(f.verify_deadline_s, (f.evidence.last_s or f.deadline_s) + 0.1)
@@ -750,8 +853,10 @@ class TelloMatcher:
     def _too_early(self, f: _InFlight, now_s: float) -> bool:
         """An ``ok`` this soon cannot be the end of the motion (or first landing) in flight."""
         if f.cmd.kind is CommandKind.MOTION or (f.cmd.kind is CommandKind.LAND and f.attempt == 1):
-            duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
-            return now_s - f.sent_s < self.config.early_ok_fraction * duration
+            cfg = self.config
+            duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+            least = minimum_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+            return now_s - f.sent_s < max(cfg.early_ok_fraction * duration, least)
         return False
 
     def _reply(
@@ -776,12 +881,21 @@ class TelloMatcher:
 
     def _send_new(self, p: _Pending, now_s: float, *, keepalive: bool = False) -> list[Output]:
         timeout = self._timeout_s(p.cmd, keepalive)
-        self._inflight = _InFlight(
+        framed = p.probe or (self.framing is Framing.FRAMED and p.cmd.kind is not CommandKind.ENTER)
+        self._inflight = f = _InFlight(
             p.cmd, p.token, keepalive, now_s, now_s, 1, now_s + timeout,
-            self._evidence(p.cmd, now_s), early_s=self._early_at(p.cmd, now_s),
+            self._evidence(p.cmd, now_s), early_s=self._early_at(p.cmd, now_s), probe=p.probe,
         )  # fmt: skip
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
+        if p.cmd.kind is CommandKind.MOTION:
+            self._gate_armed = False
+        if framed:
+            f.early_s = math.inf
+            f.frame_index = self._index = tello_frame.next_index(self._index)
+            f.deadline_s = now_s + self._framed_wait_s(f)
+            copies = 1 if p.probe else tello_frame.COPIES  # a plain drone refuses each copy
+            return [Send(p.cmd.text, 1, keepalive, f.frame_index, copies)]
         return [Send(p.cmd.text, 1, keepalive)]
 
     def _busy_with_first_copy(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
@@ -793,6 +907,164 @@ class TelloMatcher:
         f.deadline_s = max(f.deadline_s, f.first_sent_s + self._timeout_s(f.cmd, f.keepalive))
         return [Dropped(text, f"refused copy of {f.cmd.text!r}: the first is running", now_s)]
 
+    # -- framing --------------------------------------------------------------------------
+
+    def _framed_reply(self, framed: tello_frame.Frame, now_s: float) -> list[Output]:
+        """A reply behind a "Re" header: it answers the command with that index, or nothing."""
+        text = normalise_reply(framed.payload)
+        kind, err, value = classify_reply(text)
+        f = self._inflight
+        if f is None or f.frame_index is None or tello_frame.frame_key(f.frame_index) != framed.key:
+            hi, lo = framed.key
+            return [Dropped(text, f"framed reply {hi}:{lo} answers nothing in flight", now_s)]
+        if f.probe:
+            return self._probed(Framing.FRAMED, now_s)
+        if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
+            return self._refused(f, text, now_s)  # this index never ran: a new one will
+        reply = self._reply(f, kind, text, now_s, value=value, error=err)
+        if kind is ReplyKind.OK and f.cmd.word == "speed":
+            self.speed_cm_s = float(f.cmd.args[0])
+        if f.keepalive and isinstance(value, int | float):
+            self.battery_pct = float(value)
+        return self._finish(reply, now_s)
+
+    def _probed(self, framing: Framing, now_s: float) -> list[Output]:
+        f = self._inflight
+        assert f is not None and f.probe
+        self.framing = framing
+        return self._finish(self._reply(f, ReplyKind.OK, framing.value, now_s), now_s)
+
+    def _framed_wait_s(self, f: _InFlight) -> float:
+        """How long a framed command waits before its copies go out again (same index: the
+        drone runs an index once, so a re-send is always safe)."""
+        cfg = self.config
+        if f.probe or not _watched(f.cmd):
+            return cfg.short_timeout_s if f.attempt == 1 else cfg.framed_resend_s
+        if f.attempt == 1:
+            duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+            return duration + cfg.framed_resend_s
+        return cfg.framed_resend_s
+
+    def _framed_tick(self, f: _InFlight, now_s: float) -> list[Output]:
+        cfg = self.config
+        if f.probe:
+            if f.attempt >= cfg.probe_attempts:
+                return self._probed(Framing.PLAIN, now_s)
+        else:
+            duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+            late_s = now_s - f.first_sent_s - duration
+            st = self.last_state
+            silent = st is None or now_s - st.received_at_s > cfg.framed_silent_s
+            if late_s > cfg.framed_give_up_s or (silent and late_s > cfg.framed_silent_s):
+                note = "no reply to any framed copy" + (" and no state" if silent else "")
+                return self._finish(self._reply(f, ReplyKind.TIMEOUT, note, now_s), now_s)
+        f.attempt += 1
+        f.sent_s = now_s
+        f.deadline_s = now_s + self._framed_wait_s(f)
+        self.last_activity_s = now_s
+        copies = 1 if f.probe else tello_frame.COPIES
+        return [Send(f.cmd.text, f.attempt, f.keepalive, f.frame_index, copies)]
+
+    # -- "Not joystick": something is running ------------------------------------------------
+
+    def _refused(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
+        """The drone refused this command because something else runs (a takeoff still
+        climbing, a motion whose stale ``ok`` completed it here). The refusal proves it never
+        ran: send it again once the state shows the drone still; never assume it done."""
+        if f.attempt >= self.config.max_motion_attempts:
+            err = ErrorKind.NOT_JOYSTICK
+            reply = self._reply(f, ReplyKind.ERROR, text, now_s, error=err)
+            return self._finish(reply, now_s)
+        f.refused_s = now_s
+        f.early_s = math.inf
+        f.deadline_s = math.inf
+        return [Dropped(text, f"{f.cmd.text!r} refused, drone busy: again once it is still", now_s)]
+
+    def _retry_refused(self, f: _InFlight, now_s: float) -> list[Output]:
+        if now_s < self._gate_open_at(f.refused_s) or not self._gate_open(now_s, f.refused_s):
+            return []
+        f.refused_s = None
+        if f.frame_index is None:
+            return self._resend(f, now_s)
+        f.frame_index = self._index = tello_frame.next_index(self._index)
+        f.attempt += 1
+        f.sent_s = now_s
+        f.live_copies = 1
+        f.evidence = self._evidence(f.cmd, now_s)
+        f.deadline_s = now_s + self._framed_wait_s(replace(f, attempt=1))
+        self.state = MatcherState.AWAITING
+        self.last_activity_s = now_s
+        return [Send(f.cmd.text, f.attempt, f.keepalive, f.frame_index, tello_frame.COPIES)]
+
+    # -- the stillness gate (plain firmware) -------------------------------------------------
+
+    def _track_stillness(self, sample: TelloState) -> None:
+        cfg = self.config
+        speed = 0.0
+        v = sample.velocity
+        if v is not None:
+            speed = math.sqrt(sum((c * cfg.velocity_cm_s_per_unit) ** 2 for c in v))
+        h, yaw = sample.height_cm or 0.0, sample.yaw_deg or 0.0
+        a = self._still_anchor
+        drifted = a is not None and (
+            abs(h - a[0]) > 3.0 or abs((yaw - a[1] + 180.0) % 360.0 - 180.0) > 2.0
+        )
+        if speed > cfg.moving_cm_s or drifted:
+            self._still_since_s, self._still_anchor = None, None
+        elif self._still_since_s is None:
+            self._still_since_s, self._still_anchor = sample.received_at_s, (h, yaw)
+
+    def _gate_need_s(self) -> float:
+        cfg = self.config
+        return min(cfg.gate_cap_s, max(cfg.gate_still_s, self.max_reply_delay_s + 0.2))
+
+    def _gate_fallback_s(self, since: float | None) -> float:
+        """With no fresh state at all, when to send anyway (the drone may have no stream)."""
+        st = self.last_state
+        last = max(self._completed_s, -math.inf if st is None else st.received_at_s)
+        if since is not None:
+            last = max(last, since)
+        return last + self._gate_need_s() + self.config.gate_no_state_s
+
+    def _gate_open_at(self, since: float | None = None) -> float:
+        """The earliest time the stillness gate may open (re-checked on every state sample)."""
+        if self.framing is Framing.FRAMED and since is None:
+            return -math.inf
+        fallback = self._gate_fallback_s(since)
+        st = self.last_state
+        if self._still_since_s is None or st is None:
+            return fallback
+        start = self._still_since_s if since is None else max(self._still_since_s, since)
+        at = start + self._gate_need_s()
+        if at > st.received_at_s + self.config.state_fresh_s:
+            return fallback  # by then that sample is stale: the next one re-checks
+        return min(fallback, at)
+
+    def _gate_open(self, now_s: float, since: float | None = None) -> bool:
+        if self.framing is Framing.FRAMED and since is None:
+            return True
+        st = self.last_state
+        fresh = st is not None and now_s - st.received_at_s <= self.config.state_fresh_s
+        if not fresh:
+            return now_s >= self._gate_fallback_s(since)
+        if self._still_since_s is None:
+            return False
+        start = self._still_since_s if since is None else max(self._still_since_s, since)
+        return now_s >= start + self._gate_need_s()
+
+    def _learn_delay(self, f: _InFlight, kind: ReplyKind, now_s: float) -> None:
+        """How late this reply came after it could have (a motion: after the drone stopped)."""
+        if f.attempt != 1 or kind is ReplyKind.ERROR:
+            return
+        if _watched(f.cmd):
+            ev = f.evidence
+            if ev.still_since_s is None or not ev.moved(f.cmd):
+                return
+            delay = now_s - ev.still_since_s
+        else:
+            delay = now_s - f.sent_s
+        self.max_reply_delay_s = max(self.max_reply_delay_s, delay)
+
     def _resend(self, f: _InFlight, now_s: float) -> list[Output]:
         timeout = self._timeout_s(f.cmd, f.keepalive)
         f.attempt += 1
@@ -800,6 +1072,7 @@ class TelloMatcher:
         f.deadline_s = now_s + timeout
         f.evidence = self._evidence(f.cmd, now_s)
         f.early_s = self._early_at(f.cmd, now_s)
+        f.live_copies += 1
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
         return [Send(f.cmd.text, f.attempt, f.keepalive)]
@@ -853,6 +1126,9 @@ class TelloMatcher:
     def _start_next(self, now_s: float) -> list[Output]:
         if self._inflight is not None or not self._queue:
             return []
+        head = self._queue[0].cmd
+        if head.kind is CommandKind.MOTION and self._gate_armed and not self._gate_open(now_s):
+            return []  # plain firmware: not until the drone has been still long enough
         return self._send_new(self._queue.popleft(), now_s)
 
     def _finish(self, reply: Reply, now_s: float) -> list[Output]:
@@ -861,7 +1137,23 @@ class TelloMatcher:
         self._inflight = None
         self.state = MatcherState.IDLE
         self.last_activity_s = now_s
-        return [Completed(f.token, reply), *self._start_next(now_s)]
+        self._completed_s = now_s
+        if f.cmd.kind is CommandKind.MOTION:
+            self._gate_armed = True
+        if reply.inferred and f.evidence.still_since_s is not None:
+            # Its `ok` is at least this late, if it comes at all: wait that long next time.
+            self.max_reply_delay_s = max(self.max_reply_delay_s, now_s - f.evidence.still_since_s)
+        out: list[Output] = []
+        if (
+            f.cmd.kind is CommandKind.ENTER
+            and reply.kind is ReplyKind.OK
+            and self.framing is Framing.UNKNOWN
+        ):
+            self.framing = Framing.PROBING
+            self._queue.appendleft(_Pending(parse_command("sdk?"), None, probe=True))
+        if not f.probe:
+            out.append(Completed(f.token, reply))
+        return out + self._start_next(now_s)
 
     def _verify(self, now_s: float) -> list[Output]:
         f = self._inflight

@@ -44,6 +44,7 @@ from bridge.tello_protocol import (
 )
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
+from planner.tello_frame import frame
 from sim.clock import Clock, WallClock
 
 __all__ = [
@@ -180,7 +181,8 @@ class TransportCore:
 
     def __init__(self, clock: Clock | None = None, config: MatcherConfig | None = None) -> None:
         self.clock: Clock = clock or WallClock()
-        self.config = config or _floored(MatcherConfig(), self.clock)
+        # Every drone is probed once for the "Re" framing unless the caller's config says not.
+        self.config = config or _floored(MatcherConfig(probe_framing=True), self.clock)
         self._lock = threading.RLock()
         self._drones: dict[Address, TelloDrone] = {}
         self._listeners: list[Callable[[TransportEvent], None]] = []
@@ -286,7 +288,8 @@ class TransportCore:
         for out in outs:
             if isinstance(out, Send):
                 if not self._closed and self.error is None:
-                    self._send_datagram(out.text.encode("utf-8"), d.address)
+                    for data in _datagrams(out):
+                        self._send_datagram(data, d.address)
                 events.append(
                     TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
                                    keepalive=out.keepalive)
@@ -330,9 +333,10 @@ class TransportCore:
             d = self._drones.get(src) or self._by_ip(src[0])
             if d is None:
                 return
-            d._matcher.receive_state(sample)
+            outs = d._matcher.receive_state(sample)
             d._state_changed.notify_all()
             listeners = bool(self._listeners)
+        self._deliver(d, outs)
         if listeners:
             self._tell([TransportEvent("state", d.address, now, state=sample)])
 
@@ -449,6 +453,13 @@ class TelloTransport(TransportCore):
             handle(data, (src[0], int(src[1])))
 
 
+def _datagrams(out: Send) -> list[bytes]:
+    """The datagrams of one send: the text, or its framed copies (``docs/tello-link.md``)."""
+    if out.frame_index is None:
+        return [out.text.encode("utf-8")]
+    return [frame(out.frame_index, k, out.text).encode("utf-8") for k in range(out.copies)]
+
+
 def _bind(ip: str, port: int, what: str) -> socket.socket:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -469,6 +480,7 @@ def _floored(config: MatcherConfig, clock: Clock) -> MatcherConfig:
     A spurious timeout costs little: reads are re-sent, and a motion whose ``ok`` is late goes
     to verification, where the state stream shows it ran."""
     short_s = max(config.short_timeout_s, min(0.1 * clock.speed, 3.0))
-    if short_s == config.short_timeout_s:
+    resend_s = max(config.framed_resend_s, min(0.05 * clock.speed, 2.0))
+    if short_s == config.short_timeout_s and resend_s == config.framed_resend_s:
         return config
-    return replace(config, short_timeout_s=short_s)
+    return replace(config, short_timeout_s=short_s, framed_resend_s=resend_s)

@@ -107,8 +107,13 @@ class SimRecord:
         return [c for c in list(self.commands) if c.executed and (text is None or c.text == text)]
 
     def received(self, text: str | None = None) -> list[CommandRecord]:
-        """Commands the drone saw (not dropped), optionally only this exact text."""
-        return [c for c in list(self.commands) if c.delivered and (text is None or c.text == text)]
+        """Commands the drone saw (not dropped), optionally only this exact text; a framed
+        index counts once (its further copies, kind ``copy``, are left out)."""
+        return [
+            c
+            for c in list(self.commands)
+            if c.delivered and c.kind != "copy" and (text is None or c.text == text)
+        ]
 
     def sent_replies(self) -> list[ReplyRecord]:
         """Replies that went onto the wire."""

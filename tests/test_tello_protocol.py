@@ -120,12 +120,34 @@ def test_duplicate_ok_does_not_answer_the_next_motion() -> None:
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f1")
     m.submit("forward 100", 0.0, "f2")
-    out = m.receive_reply(b"ok", 2.0)  # f1 done; f2 sent at 2.0
-    assert [c.token for c in done(out)] == ["f1"] and sends(out)
+    out = m.receive_reply(b"ok", 2.0)  # f1 done; f2 waits for the drone to be still a while
+    assert [c.token for c in done(out)] == ["f1"] and not sends(out)
     out = m.receive_reply(b"ok", 2.001)  # the same reply, doubled on the way back
     assert dropped(out) and not done(out)
-    (c,) = done(m.receive_reply(b"ok", 4.0))
+    out = stream(m, 2.0, 3.5)
+    (sent,) = sends(out)  # still for the gate's 1 s: f2 goes out
+    assert m.in_flight == "forward 100"
+    out = m.receive_reply(b"ok", 5.5)
+    (c,) = done(out)
     assert c.token == "f2" and c.reply.kind is ReplyKind.OK
+
+
+def test_a_motion_waits_until_the_drone_was_still_longer_than_the_largest_reply_delay() -> None:
+    """Plain firmware: a late `ok` of the last motion must arrive while nothing is in flight."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("battery?", 0.0, "b")
+    m.receive_reply(b"87", 2.5)  # a read answered 2.5 s after it was sent
+    assert m.max_reply_delay_s == pytest.approx(2.5)
+    m.submit("up 50", 2.5, "u1")
+    m.submit("up 50", 2.5, "u2")
+    assert m.in_flight == "up 50"  # the first motion is not held: nothing ran before it
+    stream(m, 0.1, 1.0)
+    out = m.receive_reply(b"ok", 3.5)
+    assert [c.token for c in done(out)] == ["u1"] and not sends(out)
+    out = stream(m, 3.5, 6.3, h=130)  # still, but not yet 2.5 + 0.2 s since 3.5
+    assert not sends(out)
+    assert sends(stream(m, 6.3, 6.6, h=130))
 
 
 def test_idempotent_command_is_resent_on_timeout_then_times_out() -> None:
@@ -226,12 +248,23 @@ def test_not_joystick_to_a_resent_motion_means_the_first_copy_is_running() -> No
     assert c.reply.kind is ReplyKind.OK
 
 
-def test_not_joystick_to_a_first_send_is_the_answer() -> None:
+def test_not_joystick_is_sent_again_once_the_drone_is_still_never_assumed_done() -> None:
+    """`error Not joystick` to a first send: something else runs (a takeoff still climbing).
+    The refusal proves this command never ran; it goes out again once the drone is still."""
     m = TelloMatcher()
     m.receive_state(state(0.0))
-    m.submit("forward 100", 0.0, "f")
-    (c,) = done(m.receive_reply(b"error Not joystick", 0.05))
-    assert c.reply.error is ErrorKind.NOT_JOYSTICK
+    m.submit("up 80", 0.0, "u")
+    out = m.receive_reply(b"error Not joystick", 0.05)
+    assert dropped(out) and not done(out)
+    out = stream(m, 0.1, 3.0, h=lambda t: 40 + int(10 * t), vgz=3)  # still climbing: wait
+    assert not sends(out) and not done(out)
+    out = stream(m, 3.0, 3.9, h=80)  # still for less than a second: wait
+    assert not sends(out)
+    out = stream(m, 3.9, 4.5, h=80)
+    (again,) = sends(out)
+    assert again.text == "up 80" and again.attempt == 2
+    (c,) = done(m.receive_reply(b"ok", 6.0))
+    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
 
 
 def test_hover_jitter_is_not_taken_for_a_move() -> None:
@@ -313,8 +346,8 @@ def test_reply_arriving_while_verifying_is_the_motions_own() -> None:
 def test_error_reply_is_typed_and_not_retried() -> None:
     m = TelloMatcher()
     m.submit("forward 100", 0.0, "f")
-    (c,) = done(m.receive_reply(b"error Not joystick", 0.02))
-    assert c.reply.kind is ReplyKind.ERROR and c.reply.error is ErrorKind.NOT_JOYSTICK
+    (c,) = done(m.receive_reply(b"error No valid imu", 0.02))
+    assert c.reply.kind is ReplyKind.ERROR and c.reply.error is ErrorKind.NO_VALID_IMU
     assert m.state is MatcherState.IDLE
 
 

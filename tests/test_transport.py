@@ -115,10 +115,11 @@ def test_stale_duplicate_replies_never_answer_the_next_command() -> None:
 
 
 def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again() -> None:
-    """The link dies during a move: no reply, no state. Timeout, and the move is not repeated."""
+    """The link dies during a move: no reply, no state. Timeout, and the move is not repeated.
+    (Plain firmware; a framed drone is sent the same index again, which is safe.)"""
     with _transport() as tp:
         faults = FaultPlan(seed=1, link_loss_at_s=7.0)  # the clock starts at 0 with tp
-        with _swarm(tp, 1, "127.0.4.61", faults=faults) as swarm:
+        with _swarm(tp, 1, "127.0.4.61", faults=faults, hardware="TELLO") as swarm:
             sim = swarm.drones[0]
             d = tp.drone(sim.address)
             assert d.send("command").ok

@@ -1,0 +1,132 @@
+"""The matcher's "Re" framing, sans-I/O: the probe, framed sends, replies matched by index."""
+
+from __future__ import annotations
+
+from bridge.state import TelloState, parse_state
+from bridge.tello_protocol import (
+    Completed,
+    Dropped,
+    Framing,
+    MatcherConfig,
+    ReplyKind,
+    Send,
+    TelloMatcher,
+    minimum_duration_s,
+)
+from planner.tello import parse_command
+from planner.tello_frame import COPIES, frame
+
+
+def _state(t: float, h: int = 80, vgz: int = 0) -> TelloState:
+    text = (
+        f"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:{vgz};templ:50;temph:52;tof:{h + 10};h:{h};"
+        "bat:90;baro:50.00;time:10;agx:0.00;agy:0.00;agz:-1000.00;"
+    )
+    return parse_state(text, t)
+
+
+def _sends(outs: list) -> list[Send]:
+    return [o for o in outs if isinstance(o, Send)]
+
+
+def _done(outs: list) -> list[Completed]:
+    return [o for o in outs if isinstance(o, Completed)]
+
+
+def _framed_matcher() -> tuple[TelloMatcher, int]:
+    """A matcher that entered SDK mode and probed a drone that speaks the framing."""
+    m = TelloMatcher(MatcherConfig(probe_framing=True))
+    assert m.framing is Framing.UNKNOWN
+    m.submit("command", 0.0, "c")
+    out = m.receive_reply(b"ok", 0.05)
+    assert [c.token for c in _done(out)] == ["c"]
+    (probe,) = _sends(out)
+    assert probe.text == "sdk?" and probe.frame_index is not None and probe.copies == 1
+    assert m.framing is Framing.PROBING
+    out = m.receive_reply(frame(probe.frame_index, 0, "30").encode(), 0.1)
+    assert m.framing is Framing.FRAMED and not _done(out)  # the probe has no caller
+    return m, probe.frame_index
+
+
+def test_probe_finds_a_framed_drone_and_every_command_then_goes_framed() -> None:
+    m, probe_index = _framed_matcher()
+    (s,) = _sends(m.submit("up 50", 1.0, "u"))
+    assert s.frame_index is not None and s.frame_index != probe_index and s.copies == COPIES
+    # The other copies' answers, a late reply to the probe: none answers `up 50`.
+    out = m.receive_reply(frame(probe_index, 2, "30").encode(), 1.1)
+    assert isinstance(out[0], Dropped) and not _done(out)
+    # An unframed `ok` (a stale plain reply) cannot answer a framed command either.
+    assert not _done(m.receive_reply(b"ok", 1.8))
+    (c,) = _done(m.receive_reply(frame(s.frame_index, 0, "ok").encode(), 2.0))
+    assert c.token == "u" and c.reply.kind is ReplyKind.OK  # no plausibility wait needed
+    out = m.receive_reply(frame(s.frame_index, 1, "ok").encode(), 2.01)  # its own copy
+    assert isinstance(out[0], Dropped)
+
+
+def test_a_lost_framed_reply_is_fetched_by_resending_the_same_index() -> None:
+    m, _ = _framed_matcher()
+    (s,) = _sends(m.submit("forward 200", 1.0, "f"))
+    deadline = m.next_deadline_s()
+    assert deadline is not None and deadline > 1.0 + 2.0  # not before it could have flown
+    (again,) = _sends(m.tick(deadline))
+    assert again.frame_index == s.frame_index and again.attempt == 2
+    (c,) = _done(m.receive_reply(frame(s.frame_index, 1, "ok").encode(), deadline + 0.05))
+    assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
+
+
+def test_a_late_framed_reply_never_completes_the_next_command() -> None:
+    m, _ = _framed_matcher()
+    (s1,) = _sends(m.submit("cw 90", 1.0, "a"))
+    (c,) = _done(m.receive_reply(frame(s1.frame_index, 0, "ok").encode(), 2.6))
+    (s2,) = _sends(m.submit("up 20", 2.6, "b"))
+    # A doubled copy of the first `ok` arrives 3 s late, well after `up 20` could have ended.
+    out = m.receive_reply(frame(s1.frame_index, 0, "ok").encode(), 5.6)
+    assert not _done(out) and m.in_flight == "up 20"
+
+
+def test_framed_not_joystick_goes_again_with_a_new_index_once_still() -> None:
+    m, _ = _framed_matcher()
+    (s,) = _sends(m.submit("up 50", 1.0, "u"))
+    out = m.receive_reply(frame(s.frame_index, 0, "error Not joystick").encode(), 1.05)
+    assert not _done(out)
+    out = []
+    for i in range(25):
+        out += m.receive_state(_state(1.1 + i * 0.1))
+        out += m.tick(1.1 + i * 0.1)
+    (again,) = _sends(out)
+    assert again.frame_index is not None and again.frame_index != s.frame_index
+    (c,) = _done(m.receive_reply(frame(again.frame_index, 0, "ok").encode(), 4.0))
+    assert c.reply.ok and c.reply.attempts == 2
+
+
+def test_plain_firmware_is_found_by_its_refusal_or_its_silence() -> None:
+    m = TelloMatcher(MatcherConfig(probe_framing=True))
+    m.submit("command", 0.0, "c")
+    m.receive_reply(b"ok", 0.05)
+    out = m.receive_reply(b"unknown command: Re\x01\x01\x01\x02 sdk?", 0.1)
+    assert m.framing is Framing.PLAIN and not _done(out)
+    (s,) = _sends(m.submit("battery?", 0.2, "b"))
+    assert s.frame_index is None and s.copies == 1
+    silent = TelloMatcher(MatcherConfig(probe_framing=True, short_timeout_s=1.0))
+    silent.submit("command", 0.0, "c")
+    silent.receive_reply(b"ok", 0.05)
+    t = 0.05
+    for _ in range(10):
+        due = silent.next_deadline_s()
+        if due is None:
+            break
+        t = due
+        silent.tick(t)
+    assert silent.framing is Framing.PLAIN and t < 10.0
+
+
+def test_physical_minimum_of_a_reply() -> None:
+    assert minimum_duration_s(parse_command("takeoff")) >= 3.0
+    assert minimum_duration_s(parse_command("forward 100"), 50.0) == 0.9 * 2.0
+    assert minimum_duration_s(parse_command("go 60 -258 0 100")) > 2.3
+    # An `ok` to `forward 300` 2 s after the send (2.7 s is the floor at 100 cm/s) is stale.
+    m = TelloMatcher()
+    m.submit("forward 300", 0.0, "f")
+    assert not _done(m.receive_reply(b"ok", 2.0))
+    (c,) = _done(m.receive_reply(b"ok", 3.5))
+    assert c.token == "f"
