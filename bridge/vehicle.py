@@ -45,9 +45,13 @@ Land        ``land`` here, disarm
 Missions run item by item (:class:`bridge.mission.MissionStep`): legs become SDK strings via
 :mod:`bridge.translate` computed from the estimate *when the leg starts*; a loiter is a hover
 timed on the simulated clock with keep-alives (never 15 s of silence); MISSION_ITEM_REACHED and
-MISSION_CURRENT go out when an item's last reply arrives. A leg answered "Not joystick" (an
-earlier copy of it is flying) counts as flown once the state shows the drone still; any other
-error reply (or a timeout) is a STATUSTEXT and the mission holds.
+MISSION_CURRENT go out when an item's last reply arrives. A leg is flown only when its ``ok``
+(or the transport's state-proven inference) says so: a refusal ("Not joystick" is re-sent by the
+transport once the drone is still, so one that reaches here refused every copy), an error or a
+timeout is a STATUSTEXT and the mission holds, the position estimate keeping how far the state
+stream's ground speed says the drone went. The transport sends no motion before the drone
+has been still longer than the largest reply delay seen (``docs/tello-link.md``), so a leg is
+planned from a position no late reply can still move.
 
 Position estimate: horizontal position is the sum of the commanded moves answered ``ok``;
 while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances the
@@ -209,7 +213,6 @@ class Vehicle:
         self._bat_failsafe = False
         self._ground_since_s: float | None = None
         self._takeoff_unconfirmed_s: float | None = None
-        self._leg_unconfirmed: tuple[Leg, float] | None = None
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._sdk("command", "command", main=False)
@@ -364,12 +367,11 @@ class Vehicle:
         elif p.kind == "leg" and p.leg is not None:
             if ok:
                 self._leg_done(p.leg, sim_s)
-            elif reply.error is ErrorKind.NOT_JOYSTICK:
-                # An earlier copy of this leg is flying: it ends when the drone is still.
-                self._tello_error(p.text, reply)
-                self._leg_unconfirmed = (p.leg, sim_s)
             else:
-                self._progress = None
+                # Refused ("Not joystick" even once the drone was still: the transport re-sends
+                # it then), failed, or no reply and no state to tell: never counted as flown.
+                # Keep what the state stream showed of it, so the next plan starts from there.
+                self._commit_progress()
                 self._tello_error(p.text, reply)
                 self._abort()
         return self._drain()
@@ -409,7 +411,6 @@ class Vehicle:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._check_link(sim_s)
         self._check_takeoff(sim_s)
-        self._check_leg(sim_s)
         self._check_landed_alone(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
@@ -748,12 +749,7 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        while (
-            not self.main_busy
-            and self._queue
-            and self._takeoff_unconfirmed_s is None
-            and self._leg_unconfirmed is None
-        ):
+        while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
             task = self._queue[0]
             kind = task[0]
             if kind == "hover":
@@ -845,21 +841,11 @@ class Vehicle:
             self._yaw_deg = (self._yaw_deg + leg.yaw_delta_deg + 180) % 360 - 180
             self._turned_s = sim_s
 
-    def _check_leg(self, sim_s: float) -> None:
-        """A leg answered "Not joystick": done once the state shows the drone still."""
-        if self._leg_unconfirmed is None or self.main_busy:
-            return
-        leg, since = self._leg_unconfirmed
-        st = self._fresh_state(sim_s)
-        vel = None if st is None else st.velocity
-        if vel is not None and not any(vel) and sim_s - since >= 1.0:
-            self._leg_unconfirmed = None
-            self._leg_done(leg, sim_s)
-            self._say(m.MAV_SEVERITY_INFO, f"'{leg.text}' done, by the state stream")
-        elif sim_s - since > 60.0:
-            self._leg_unconfirmed = None
-            self._progress = None
-            self._abort()
+    def _commit_progress(self) -> None:
+        """A leg ended without an ``ok``: keep the ground speed's account of how far it went."""
+        e, n, _ = self.position_m
+        self._pos[0], self._pos[1] = e, n
+        self._progress = None
 
     def _check_takeoff(self, sim_s: float) -> None:
         """A takeoff answered "Not joystick": up once the state shows it hovering, down if

@@ -206,7 +206,10 @@ def test_takeoff_answered_not_joystick_is_confirmed_by_the_state_stream() -> Non
     assert answer_all(v, 7.0) == ["up 40"]  # and the plan goes on
 
 
-def test_a_leg_answered_not_joystick_counts_once_the_drone_is_still() -> None:
+def test_a_refused_leg_is_never_counted_as_flown() -> None:
+    """`error Not joystick` reaching the vehicle means the transport's re-sends were refused
+    too: the leg did not run. The estimate keeps what the ground speed showed; the mission
+    holds instead of planning the next leg from a position the drone never reached."""
     from bridge.tello_protocol import ErrorKind
 
     v = Vehicle(1, HOME)
@@ -222,11 +225,9 @@ def test_a_leg_answered_not_joystick_counts_once_the_drone_is_still() -> None:
     v.tick(3.0, 3.0)
     (req,) = v.take_sdk()
     busy = Reply(ReplyKind.ERROR, "error Not joystick", error=ErrorKind.NOT_JOYSTICK)
-    v.on_reply(req.token, busy, 3.5)
-    v.on_state(parse_state("yaw:0;vgx:5;vgy:0;vgz:0;h:80;bat:90;", 4.0), 4.0)
-    v.tick(4.0, 4.0)
-    assert not any("done, by the state stream" in t for t in v.statustexts)  # still moving
-    v.on_state(state(6.0, h_cm=80), 6.0)
-    v.tick(6.0, 6.0)
-    assert abs(v.position_m[0] - 2.0) < 0.05 and v.mode is Mode.HOLD
-    assert any("done, by the state stream" in t for t in v.statustexts)
+    v.on_state(state(5.0, h_cm=80), 5.0)
+    v.on_reply(req.token, busy, 5.0)
+    v.on_state(state(7.0, h_cm=80), 7.0)
+    v.tick(7.0, 7.0)
+    assert abs(v.position_m[0]) < 0.05 and v.mode is Mode.HOLD
+    assert v.take_sdk() == [] or all(r.text == "battery?" for r in v.take_sdk())

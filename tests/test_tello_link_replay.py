@@ -1,0 +1,77 @@
+"""The failing sequence of issue 10, replayed against the SITL over real UDP, plain and framed.
+
+From the record of a failing run: a stale ``ok`` completed the takeoff early, ``up 80`` was
+answered ``error Not joystick`` (the takeoff still climbing) and taken as done, so the drone
+stayed at 0.8 m; then ``go 60 -258 0 100`` ran, its reply came 8 s late, and the leg re-planned
+from the stale estimate (``go 60 -257 0 100``) was flown as well. Replayed with the same faults
+on plain firmware (plausibility, the stillness gate) and on framed firmware (the "Re" index),
+each leg must fly exactly once, judged from the SITL's record. Own loopback block: 127.0.71.x.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Future
+
+import pytest
+
+from bridge.tello_protocol import Framing
+from bridge.translate import move_legs
+from bridge.transport import Reply, TelloDrone, TelloTransport
+from sim.clock import ScaledClock
+from sim.faults import FaultPlan
+from sim.swarm import Swarm, SwarmConfig
+
+TARGET = (2.58, 0.60, 1.60)  # where `go 60 -258 0 100` from (0, 0) at heading north ends
+
+
+def _late(swarm: Swarm, d: TelloDrone, text: str, delay_s: float) -> Future[Reply]:
+    """Submit ``text`` with the drone's reply to it held back ``delay_s``; later ones on time."""
+    sim = swarm.drones[0]
+    sim.link.plan = FaultPlan(delay_reply=1.0, delay_s=delay_s)
+    start = len(sim.record.commands)
+    fut = d.submit(text)
+
+    def produced() -> bool:
+        return any(c.text == text and c.reply for c in sim.record.commands[start:])
+
+    assert swarm.wait_for(produced, 60.0)
+    sim.link.plan = FaultPlan()
+    return fut
+
+
+@pytest.mark.parametrize(("hardware", "ip", "framing"),
+                         [("TELLO", "127.0.71.11", Framing.PLAIN),
+                          ("RMTT", "127.0.71.21", Framing.FRAMED)])  # fmt: skip
+def test_the_failing_sequence_flies_each_leg_once(hardware: str, ip: str, framing: Framing) -> None:
+    clock = ScaledClock(20.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip=ip, port=0, state_port=tp.state_port, seed=3,
+                          hardware=hardware, spread=0.0)  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm:
+            sim = swarm.drones[0]
+            d = tp.drone(sim.address)
+            # `command` answered 6 s late: re-sent, and its first `ok` turns up mid-takeoff.
+            first = _late(swarm, d, "command", 6.0)
+            assert first.result(timeout=30).ok
+            assert d.send("speed 100").ok
+            assert tp.drones[0]._matcher.framing is framing
+            assert d.send("takeoff").ok
+            assert d.send("up 80").ok
+            estimate = [0.0, 0.0, 1.6]
+            legs = move_legs(tuple(t - e for t, e in zip(TARGET, estimate, strict=True)), 0.0, 1.0)
+            assert [leg.text for leg in legs] == ["go 60 -258 0 100"]
+            go = _late(swarm, d, legs[0].text, 8.0)
+            reply = go.result(timeout=60)
+            if reply.ok:
+                estimate = [e + de for e, de in zip(estimate, legs[0].delta_m, strict=True)]
+            # What the vehicle does next: plan from its estimate. Nothing is left to fly.
+            again = move_legs(tuple(t - e for t, e in zip(TARGET, estimate, strict=True)), 0.0, 1.0)
+            assert again == [], (reply, again)
+            assert d.send("land").ok
+            flown = [c.text for c in sim.record.motions()]
+            assert flown == ["takeoff", "up 80", "go 60 -258 0 100", "land"], flown
+            ended = sim.record.motions("go 60 -258 0 100")[0].pose_after
+            assert ended is not None
+            assert math.hypot(ended.x_m - TARGET[0], ended.y_m - TARGET[1]) < 0.05
+            assert ended.height_m == pytest.approx(TARGET[2], abs=0.05)
