@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bridge.transport import TelloTransport  # noqa: E402
 from gcs.flight_text import parse_flight_text  # noqa: E402
 from gcs.runner import FlightRunner  # noqa: E402
-from sim.clock import ScaledClock  # noqa: E402
+from planner.clock import ScaledClock  # noqa: E402
 from sim.swarm import Swarm, SwarmConfig  # noqa: E402
 
 MOVES = ("up 20", "down 20")

@@ -40,18 +40,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field
+from typing import Protocol
 
 from bridge.mavlink_dialect import Out, mavlink
 from bridge.mission import AMSL_FRAMES, RELATIVE_FRAMES
-from bridge.telemetry import MESSAGE_IDS
+from bridge.modes import Mode
+from bridge.params import ParamTable
+from bridge.telemetry import MESSAGE_IDS, Streams
 from planner.geo import geo_to_enu
+from planner.scenario import Origin
 
-if TYPE_CHECKING:
-    from bridge.vehicle import Vehicle
-
-__all__ = ["DEDUP_S", "HANDLERS", "RULES", "handle_command", "invalid_parameter"]
+__all__ = ["DEDUP_S", "HANDLERS", "RULES", "CommandDesk", "CommandTarget", "invalid_parameter"]
 
 m = mavlink
 DEDUP_S = 1.5
@@ -94,6 +94,32 @@ RULES: dict[int, tuple[Param, ...]] = {
                                      Param(1, "interval", lo=-1, hi=1e10)),
 }  # fmt: skip
 _REPEATABLE = {m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_SET_MESSAGE_INTERVAL}
+
+
+class CommandTarget(Protocol):
+    """What a command acts on: the vehicle's control surface (:class:`bridge.vehicle.Vehicle`).
+
+    Each action returns a MAV_RESULT; the vehicle says why it refused in its own STATUSTEXT.
+    """
+
+    home: Origin
+    table: ParamTable
+    streams: Streams
+
+    def arm(self, force: bool = False) -> int: ...
+    def disarm(self, force: bool = False) -> int: ...
+    def takeoff(self, alt_m: float | None) -> int: ...
+    def set_mode(self, custom: int) -> int: ...
+    def start_mission(self, first: int | None = None) -> int: ...
+    def set_mission_current(self, seq: int) -> int: ...
+    def change_speed(self, speed_mps: float) -> int: ...
+    def reposition(self, target: tuple[float | None, float | None, float | None]) -> int: ...
+    def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int: ...
+    def message(self, name: str, sim_s: float) -> mavlink.MAVLink_message: ...
+    def say(self, severity: int, text: str) -> None: ...
+
+
+Vehicle = CommandTarget  # the handlers' parameter type, read as "the vehicle"
 
 
 @dataclass(frozen=True)
@@ -179,14 +205,10 @@ def _takeoff(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _land(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    from bridge.vehicle import Mode
-
     return v.set_mode(Mode.LAND), []
 
 
 def _rtl(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    from bridge.vehicle import Mode
-
     return v.set_mode(Mode.RTL), []
 
 
@@ -269,39 +291,48 @@ HANDLERS: dict[int, Callable[[Vehicle, Cmd, float], Result]] = {
 }
 
 
-def handle_command(
-    v: Vehicle, msg: mavlink.MAVLink_message, sim_s: float, link_s: float
-) -> list[Out]:
-    """Act on one COMMAND_LONG/COMMAND_INT for ``v``; the ACK first, then any reply message."""
-    c = _decode(msg)
-    key = (c.src, c.command)
-    params = tuple(x if math.isfinite(x) else None for x in c.p)
-    seen = v.command_memory
-    prev = seen.get(key)
-    if (
-        prev is not None
-        and getattr(msg, "confirmation", 0) > 0
-        and c.command not in _REPEATABLE
-        and prev[0] == params
-        and link_s - prev[1] < DEDUP_S
-    ):
-        return [_ack(c, prev[2])]
-    handler = HANDLERS.get(c.command)
-    why = invalid_parameter(c) if handler is not None else None
-    if handler is None:
-        result, extra = m.MAV_RESULT_UNSUPPORTED, []
-    elif why is not None:
-        v.say(m.MAV_SEVERITY_WARNING, f"{_name(c.command)} refused: {why}")
-        result, extra = m.MAV_RESULT_DENIED, []
-    else:
-        try:
-            result, extra = handler(v, c, sim_s)
-        except Exception as exc:  # noqa: BLE001  (a bug here must still answer the GCS)
-            v.command_errors.append(f"{_name(c.command)}: {exc!r}")
-            v.say(m.MAV_SEVERITY_ERROR, f"{_name(c.command)} failed: {type(exc).__name__}")
-            result, extra = m.MAV_RESULT_FAILED, []
-    seen[key] = (params, link_s, result)
-    return [_ack(c, result), *extra]
+@dataclass
+class CommandDesk:
+    """One vehicle's command handling and its memory: the last of each sender's commands (for
+    the ``confirmation`` retry rule) and the handler exceptions answered FAILED (for logs)."""
+
+    errors: list[str] = field(default_factory=list)
+    _seen: dict[tuple[tuple[int, int], int], tuple[tuple[float | None, ...], float, int]] = field(
+        default_factory=dict
+    )
+
+    def handle(
+        self, v: CommandTarget, msg: mavlink.MAVLink_message, sim_s: float, link_s: float
+    ) -> list[Out]:
+        """Act on one COMMAND_LONG/COMMAND_INT for ``v``; the ACK first, then any reply."""
+        c = _decode(msg)
+        key = (c.src, c.command)
+        params = tuple(x if math.isfinite(x) else None for x in c.p)
+        prev = self._seen.get(key)
+        if (
+            prev is not None
+            and getattr(msg, "confirmation", 0) > 0
+            and c.command not in _REPEATABLE
+            and prev[0] == params
+            and link_s - prev[1] < DEDUP_S
+        ):
+            return [_ack(c, prev[2])]
+        handler = HANDLERS.get(c.command)
+        why = invalid_parameter(c) if handler is not None else None
+        if handler is None:
+            result, extra = m.MAV_RESULT_UNSUPPORTED, []
+        elif why is not None:
+            v.say(m.MAV_SEVERITY_WARNING, f"{_name(c.command)} refused: {why}")
+            result, extra = m.MAV_RESULT_DENIED, []
+        else:
+            try:
+                result, extra = handler(v, c, sim_s)
+            except Exception as exc:  # noqa: BLE001  (a bug here must still answer the GCS)
+                self.errors.append(f"{_name(c.command)}: {exc!r}")
+                v.say(m.MAV_SEVERITY_ERROR, f"{_name(c.command)} failed: {type(exc).__name__}")
+                result, extra = m.MAV_RESULT_FAILED, []
+        self._seen[key] = (params, link_s, result)
+        return [_ack(c, result), *extra]
 
 
 def _name(command: int) -> str:

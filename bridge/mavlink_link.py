@@ -56,7 +56,7 @@ class Link:
         from pymavlink import mavutil  # after bridge.mavlink_dialect has set MAVLINK20
 
         try:
-            if conn is not None:  # a lockstep network endpoint (bridge.lockstep): datagrams
+            if conn is not None:  # a lockstep network endpoint (gcs.lockstep_edges): datagrams
                 pass
             elif url.startswith(_SOCKET_PREFIXES):
                 conn = mavutil.mavlink_connection(url, source_system=sysids[0], source_component=1)

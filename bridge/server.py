@@ -16,7 +16,7 @@ Python API (stable; used by ``skylamp bridge``, ``skylamp run``/``demo`` and the
         b.wait_for(lambda b: b.vehicle(1).armed, timeout_s=10)
 
 What a caller may read (under ``b.lock``): ``b.vehicles`` / ``b.vehicle(sysid)`` →
-:class:`~bridge.vehicle.Vehicle` with ``armed``, ``mode`` (:class:`~bridge.vehicle.Mode`),
+:class:`~bridge.vehicle.Vehicle` with ``armed``, ``mode`` (:class:`~bridge.modes.Mode`),
 ``phase``, ``position_m`` (east, north, up from home), ``battery_pct``, ``link_ok``,
 ``lamp_on``, ``mission`` (items, steps, current_seq), ``table[NAME]`` (parameters),
 ``statustexts`` and ``sdk_log`` (recent); ``b.errors``/``b.last_error`` (0/"" in a healthy
@@ -33,7 +33,7 @@ The MAVLink side of ``bridge/``: :mod:`bridge.mavlink_dialect` (MAVLink 2, ``Out
 ``transport=None`` makes the bridge open its own :class:`~bridge.transport.TelloTransport`
 on ``local_ip`` (state port ``state_port``, default the Tello's 8890) and close it on exit; a
 given transport is shared and left open. ``clock`` defaults to the wall clock; pass the SITL's
-shared :class:`~sim.clock.ScaledClock` so flight times, hovers and telemetry stamps are in the
+shared :class:`~planner.clock.ScaledClock` so flight times, hovers and telemetry stamps are in the
 drones' time.
 
 Theory of operation: one thread waits in ``selectors`` on every link's descriptor and a wake-up
@@ -74,9 +74,9 @@ from bridge.params import ParamTable
 from bridge.signing import SigningState, load_key
 from bridge.tello_protocol import Reply
 from bridge.vehicle import Vehicle
+from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
 from planner.scenario import Origin
-from sim.clock import Clock, WallClock
 
 __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 
@@ -125,7 +125,7 @@ class Bridge:
         connect: Callable[[str], Any] | None = None,
     ) -> None:
         """``connect(url)``, if given, opens each link's connection instead of pymavlink (the
-        lockstep path's network endpoints, :mod:`bridge.lockstep`)."""
+        lockstep path's network endpoints, :mod:`gcs.lockstep_edges`)."""
         if not config.tellos:
             raise BridgeError("no Tello given (--tello IP)")
         n = len(config.tellos)
@@ -263,11 +263,11 @@ class Bridge:
     @property
     def errors(self) -> int:
         """Exceptions caught in the loop or in a command handler (0 in a healthy run)."""
-        return self._errors + sum(len(v.command_errors) for v in self.vehicles)
+        return self._errors + sum(len(v.commands.errors) for v in self.vehicles)
 
     @property
     def last_error(self) -> str:
-        errs = [e for v in self.vehicles for e in v.command_errors]
+        errs = [e for v in self.vehicles for e in v.commands.errors]
         return self._last_error or (errs[-1] if errs else "")
 
     @property
@@ -478,9 +478,9 @@ class Bridge:
     def _report_faults(self) -> None:
         for v in self.vehicles:  # a command handler's exceptions, answered FAILED
             seen = self._command_errors_seen.get(v.sysid, 0)
-            for err in v.command_errors[seen:]:
+            for err in v.commands.errors[seen:]:
                 self._note_fault(f"system {v.sysid} command {err}")
-            self._command_errors_seen[v.sysid] = len(v.command_errors)
+            self._command_errors_seen[v.sysid] = len(v.commands.errors)
         for link in self.links:  # a pymavlink parser bug (the frame counts as bad)
             while link.faults:
                 self._note_fault(link.faults.pop(0))

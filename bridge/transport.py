@@ -14,7 +14,7 @@ waits in ``selectors`` for datagrams or the earliest matcher deadline. ``close()
 the ``with`` block) stops the thread, completes every pending future as ``CANCELLED`` and
 closes both sockets. Nothing is global: two transports on different ports coexist.
 
-Replies are stamped with the clock (simulated seconds under a :class:`~sim.clock.ScaledClock`),
+Replies are stamped with the clock (simulated seconds under a :class:`~planner.clock.ScaledClock`),
 so timeouts are in the drone's time: under speed 20 a 20 s takeoff timeout is 1 s of wall.
 """
 
@@ -42,10 +42,10 @@ from bridge.tello_protocol import (
     Send,
     TelloMatcher,
 )
+from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
 from planner.tello_frame import frame
-from sim.clock import Clock, WallClock
 
 __all__ = [
     "Address",
@@ -174,7 +174,7 @@ class TelloDrone:
 
 class TransportCore:
     """The transport's per-step logic, shared by the UDP edge (:class:`TelloTransport`) and the
-    lockstep path (:mod:`bridge.lockstep`): the drones and their matchers, what a reply or a
+    lockstep path (:mod:`gcs.lockstep_edges`): the drones and their matchers, what a reply or a
     state datagram does, which matchers are due, and carrying out their outputs. It sends
     through :meth:`_send_datagram` and never waits; the edge supplies both and the thread.
     """

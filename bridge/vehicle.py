@@ -75,8 +75,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from bridge.commands import CommandDesk
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer, MissionStep
+from bridge.modes import Mode, custom_mode
 from bridge.params import ParamTable
 from bridge.state import TelloState
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
@@ -104,20 +106,6 @@ FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed veh
     m.MAV_CMD_NAV_LOITER_TIME,
     m.MAV_CMD_NAV_LOITER_UNLIM,
 }
-
-
-def custom_mode(main: int, sub: int = 0) -> int:
-    """PX4's custom_mode encoding (``docs/mavlink-vehicle.md#identity``)."""
-    return (main << 16) | (sub << 24)
-
-
-class Mode(enum.IntEnum):
-    READY = custom_mode(4, 1)
-    TAKEOFF = custom_mode(4, 2)
-    HOLD = custom_mode(4, 3)
-    MISSION = custom_mode(4, 4)
-    RTL = custom_mode(4, 5)
-    LAND = custom_mode(4, 6)
 
 
 class Phase(enum.Enum):
@@ -187,8 +175,7 @@ class Vehicle:
         self.mission_complete = False
         self.speed_override_mps: float | None = None
         self.takeoff_alt_m: float | None = None
-        self.command_errors: list[str] = []  # handler exceptions (answered FAILED)
-        self.command_memory: dict[tuple[Any, ...], tuple[Any, ...]] = {}  # commands.py
+        self.commands = CommandDesk()
         self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
         self.sdk_log: deque[str] = deque(maxlen=2000)  # the latest SDK strings asked for
         self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
@@ -223,6 +210,11 @@ class Vehicle:
     @property
     def main_busy(self) -> bool:
         return any(p.main for p in self._pending.values())
+
+    @property
+    def command_errors(self) -> list[str]:
+        """Command handler exceptions answered FAILED (kept by :class:`CommandDesk`)."""
+        return self.commands.errors
 
     @property
     def link_ok(self) -> bool:
@@ -378,8 +370,6 @@ class Vehicle:
 
     def handle(self, msg: mavlink.MAVLink_message, sim_s: float, link_s: float) -> list[Out]:
         """One message addressed to this vehicle (or broadcast); returns what to send."""
-        from bridge import commands  # the command table lives beside; imports this module
-
         kind = msg.get_type()
         outs: list[Out] = []
         if kind.startswith("PARAM_"):
@@ -396,7 +386,7 @@ class Vehicle:
             if kind == "MISSION_SET_CURRENT" and self.mode is Mode.MISSION:
                 self._restart_mission()
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-            outs = commands.handle_command(self, msg, sim_s, link_s)
+            outs = self.commands.handle(self, msg, sim_s, link_s)
         elif kind == "SET_MODE":
             if msg.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 self.set_mode(msg.custom_mode)

@@ -3,7 +3,7 @@
 ``skylamp run --sim N`` and ``skylamp demo`` fly without hardware: :class:`EmbeddedStack`
 starts N simulated drones (:mod:`sim.swarm`), one :class:`~bridge.transport.TelloTransport`
 for all of them and the MAVLink :class:`Bridge` that makes each a PX4-style vehicle (sysid
-1..N), all on one shared :class:`~sim.clock.ScaledClock`. The station then talks to the bridge
+1..N), all on one shared :class:`~planner.clock.ScaledClock`. The station then talks to the bridge
 over a real UDP MAVLink link on loopback, exactly as it would to a bridge in another process
 or to any MAVLink vehicle: :attr:`EmbeddedStack.gcs_url` is the URL to connect to.
 
@@ -26,9 +26,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from gcs.verdict import DroneEvidence
+from planner.clock import Clock, ScaledClock
 from planner.errors import SkylampError
 from planner.scenario import DEFAULT_ORIGIN, Origin
-from sim.clock import Clock, ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 

@@ -26,8 +26,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from bridge.lockstep import EndpointConn, LockstepTransport
 from gcs.embedded import swarm_evidence
+from gcs.lockstep_edges import EndpointConn, LockstepTransport
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
 from gcs.steps import Steps, StepsTask

@@ -9,7 +9,7 @@ COMMAND_ACK), :class:`~gcs.param_set.ParamSetTransaction` (PARAM_SET → PARAM_V
 with every call and return the messages to send; they never read a clock or touch a socket.
 :class:`GcsLink` is the edge: one pymavlink connection (``udpin:``/``udpout:``/``tcp:``/serial),
 one I/O thread that reads, feeds the cores, polls their timeouts, sends the GCS heartbeat at
-1 Hz and writes the ``.tlog``; all its times come from the shared :class:`~sim.clock.Clock`,
+1 Hz and writes the ``.tlog``; all its times come from the shared :class:`~planner.clock.Clock`,
 so under the SITL's accelerated clock every timeout is in simulated seconds (with a floor in
 wall time so a loaded CPU does not cause spurious retries).
 """
@@ -29,8 +29,8 @@ from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.mission_upload import MissionItemFields, MissionUpload, UploadOutcome
 from gcs.param_set import ParamSetTransaction
 from gcs.telemetry import TelemetryCache, VehicleTelemetry
+from planner.clock import Clock
 from planner.errors import SkylampError
-from sim.clock import Clock
 
 __all__ = ["GcsLink", "MessageListener"]
 

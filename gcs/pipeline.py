@@ -91,9 +91,10 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     from pathlib import Path
 
     from gcs.rundir import RunDir
-    from planner.plan import build_plan, write_outputs
+    from planner.build import build_plan
+    from planner.clock import ScaledClock
+    from planner.outputs import write_outputs
     from planner.scenario import load_scenario, parse_scenario
-    from sim.clock import ScaledClock
 
     t_read = time.perf_counter()
     if isinstance(scenario_path, dict):
@@ -182,7 +183,13 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         sitl_tracks: dict[str, list[Any]] | None = None
         if stack is not None:
             sitl_tracks = sitl_track_samples(stack, plan.scenario.base, result.t0_s)
-            verdict = judge_embedded(plan, stack, result, options)
+            verdict = judge_embedded(
+                plan,
+                stack,
+                result,
+                gap_tolerance_s=options.gap_tolerance_s,
+                allow_not_home=options.allow_not_home,
+            )
             sitl = sitl_stats(stack)
             # The in-process bridge counts exceptions it survived: a run that went wrong
             # because of one says so.

@@ -16,7 +16,6 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from gcs.embedded import EmbeddedStack
-    from gcs.pipeline import RunOptions
     from gcs.verdict import DroneEvidence, MotionTotals, UserNeed, Verdict
     from planner.mission import MissionItem
     from planner.plan import Plan
@@ -103,24 +102,29 @@ def motion_budgets(
 
 
 def judge_embedded(
-    plan: Plan, stack: EmbeddedStack, result: RunResult, options: RunOptions
+    plan: Plan,
+    stack: EmbeddedStack,
+    result: RunResult,
+    *,
+    gap_tolerance_s: float,
+    allow_not_home: tuple[str, ...] = (),
 ) -> Verdict:
     from gcs.verdict import judge
 
     model = plan.scenario.model
     drones = stack.evidence(scene_offset_m=plan.scenario.base)
-    judged = [d for d in drones if d.name not in options.allow_not_home]
+    judged = [d for d in drones if d.name not in allow_not_home]
     verdict = judge(
         user_needs(plan),
         drones,
         tan_alpha=model.tan_alpha,
         reserve_pct=landing_floor_pct(plan),
-        gap_tolerance_s=options.gap_tolerance_s,
+        gap_tolerance_s=gap_tolerance_s,
         start_s=result.t0_s - 1.0,
         motion_budgets=motion_budgets(plan, result, drones),
         lamp=model.lamp,
     )
-    if options.allow_not_home:
+    if allow_not_home:
         # Lost drones land where the link died: judge "landed at base" on the others only.
         home = judge([], judged, tan_alpha=model.tan_alpha, reserve_pct=landing_floor_pct(plan),
                      start_s=result.t0_s - 1.0)  # fmt: skip

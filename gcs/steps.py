@@ -24,7 +24,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-from sim.clock import Clock
+from planner.clock import Clock
 
 __all__ = ["Await", "Pause", "Steps", "StepsTask", "Until", "run_blocking"]
 

@@ -4,7 +4,7 @@ One :mod:`selectors` loop watches all drones' command sockets; one timer heap ho
 drone's next model event (a move ending, the next 10 Hz state packet) and every delayed reply.
 The loop sleeps until the earlier of a datagram and the heap's head, so 50 idle drones cost 500
 wake-ups a second at real time and a reply leaves within the loop's jitter of its modelled
-time. Time is the shared :class:`~sim.clock.Clock` (simulated seconds); the vehicle logic is the
+time. Time is the shared :class:`~planner.clock.Clock` (simulated seconds); the vehicle logic is the
 sans-I/O :class:`~sim.tello.SimTello`; faults are decided by :class:`~sim.faults.FaultLink`.
 
 Each drone's socket is bound to its own loopback address and command port and is used both for
@@ -31,8 +31,8 @@ from collections.abc import Callable, MutableSequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from planner.clock import Clock
 from planner.tello_frame import HEADER_LEN, unframe
-from sim.clock import Clock
 from sim.faults import GARBAGE_REPLY, TAKEOFF_OK_GAP_S, FaultLink, OutDecision
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
 from sim.tello import Send, SendKind, SimTello

@@ -22,10 +22,10 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from planner.clock import Clock, ScaledClock
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, SERIAL_LENGTH, STATE_PORT
-from sim.clock import Clock, ScaledClock
 from sim.faults import FaultLink, FaultPlan
 from sim.server import SimDrone, SimServer
 from sim.tello import SimTello

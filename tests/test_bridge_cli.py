@@ -7,7 +7,7 @@ import socket
 import subprocess
 import sys
 
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
 

@@ -15,7 +15,7 @@ import pytest
 from bridge.mavlink_dialect import mavlink as m
 from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs, raw_item
 

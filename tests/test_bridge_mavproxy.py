@@ -20,9 +20,9 @@ import pytest
 
 from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
+from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 
 HOME = Origin(39.9929, 116.3964, 45.0)

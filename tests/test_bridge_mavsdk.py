@@ -17,9 +17,9 @@ import pytest
 
 from bridge.server import Bridge, BridgeConfig, LinkSpec
 from bridge.transport import TelloTransport
+from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 
 with warnings.catch_warnings():

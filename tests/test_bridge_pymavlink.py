@@ -18,9 +18,9 @@ from bridge.params import PARAMS
 from bridge.server import Bridge, BridgeConfig
 from bridge.telemetry import CAPABILITIES
 from bridge.transport import TelloTransport
+from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs, raw_item
@@ -358,8 +358,8 @@ def test_set_mode_message_set_current_and_ping(rig) -> None:
 
 def test_planner_mission_flies_to_the_end(rig) -> None:
     """The items `skylamp run` uploads (planner.mission) fly as planned on the SITL."""
+    from planner.build import build_plan
     from planner.mission import mission_items
-    from planner.plan import build_plan
     from planner.scenario import load_scenario
 
     gcs, swarm, bridge = rig

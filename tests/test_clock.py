@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from sim.clock import Clock, ScaledClock, WallClock
+from planner.clock import Clock, ScaledClock, WallClock
 
 
 def test_scaled_clock_runs_speed_times_faster() -> None:

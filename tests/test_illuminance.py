@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gcs.verdict import DroneEvidence, UserNeed, judge
+from planner.build import build_plan
 from planner.illuminance import (
     PEAK_REACH_ANGLE_DEG,
     Lamp,
@@ -20,7 +21,7 @@ from planner.illuminance import (
     redundant_stations,
     uniformity,
 )
-from planner.plan import build_plan
+from planner.outputs import plan_json
 from planner.scenario import LightModel, ScenarioError, parse_scenario
 from sim.record import TraceSample
 
@@ -107,7 +108,7 @@ def test_lux_scene_plans_per_user_lux_meeting_every_target() -> None:
     sc = parse_scenario(_scene(levels_lx={"1": 15, "3": 0.5}))
     assert sc.model.light is LightModel.LUX
     plan = build_plan(sc)
-    doc = json.loads(json.dumps(plan.to_json()))
+    doc = json.loads(json.dumps(plan_json(plan)))
     assert doc["model"]["light"] == "lux"
     for u in doc["users"]:
         assert u["illuminance_lx"] >= u["target_lx"]
@@ -120,7 +121,7 @@ def test_lux_scene_plans_per_user_lux_meeting_every_target() -> None:
 def test_paper_scene_keeps_its_bands_and_reports_lux() -> None:
     plan = build_plan(parse_scenario(_scene()))
     assert plan.scenario.model.light is LightModel.PAPER
-    doc = plan.to_json()
+    doc = plan_json(plan)
     assert all(u["illuminance_lx"] > 0 for u in doc["users"])
     assert all(0.8 <= st["altitude_m"] <= 4.0 for st in doc["stations"])
 

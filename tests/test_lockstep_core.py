@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from planner.clock import Clock
 from planner.errors import SkylampError
-from sim.clock import Clock
 from sim.lockstep.clock import ClockError, VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, LinkProfile

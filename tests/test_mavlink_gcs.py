@@ -22,7 +22,7 @@ from gcs.mavlink_gcs import GcsLink  # noqa: E402
 from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
 from gcs.mission_upload import MissionUpload, RawItem, UploadState  # noqa: E402
 from gcs.telemetry import TelemetryCache  # noqa: E402
-from sim.clock import ScaledClock  # noqa: E402
+from planner.clock import ScaledClock  # noqa: E402
 
 mavlink = mavutil.mavlink
 
@@ -343,8 +343,8 @@ def test_gcs_link_discovers_uploads_and_commands_over_udp(tmp_path) -> None:
 
 def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
     from gcs.mission_upload import wire_position
+    from planner.build import build_plan
     from planner.mission import mission_items
-    from planner.plan import build_plan
     from planner.scenario import parse_scenario
 
     scene = {"users": [{"id": "u", "x": 3.0, "y": 4.0, "level": 1, "duration_s": 30}]}

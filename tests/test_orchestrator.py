@@ -18,7 +18,7 @@ from gcs.dispatch import (
 )
 from gcs.pipeline import RunOptions, fly_scenario
 from gcs.telemetry import VehicleTelemetry
-from planner.plan import build_plan
+from planner.build import build_plan
 from planner.scenario import parse_scenario
 
 SCENE = {

@@ -22,10 +22,12 @@ import pytest
 from pymavlink import mavutil, mavwp
 
 from planner import mission as mi
+from planner.build import build_plan
 from planner.flight_text import climb_commands, flight_lines, go_commands
 from planner.geo import enu_to_geo, geo_to_enu
 from planner.mission import mission_items
-from planner.plan import Plan, build_plan, write_outputs
+from planner.outputs import write_outputs
+from planner.plan import Plan
 from planner.qgc import plan_document, waypoints_text
 from planner.scenario import Origin, load_scenario
 from planner.tello import (

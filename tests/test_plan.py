@@ -11,7 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from planner.plan import Plan, PlanError, build_plan
+from planner.build import build_plan
+from planner.outputs import plan_json
+from planner.plan import Plan, PlanError
 from planner.relief import ReliefError
 from planner.scenario import Fleet, Scenario, load_scenario, parse_scenario
 
@@ -122,7 +124,7 @@ def test_sa_solver_flies_the_sa_centre_and_reports_its_gap() -> None:
         assert s.center == s.sa.center
         assert s.farthest_user_m >= e.farthest_user_m - 1e-9  # exact is optimal
     # Same seed, same plan.
-    assert build_plan(sc, solver="sa", seed=3).to_json()["stations"] == sa.to_json()["stations"]
+    assert plan_json(build_plan(sc, solver="sa", seed=3))["stations"] == plan_json(sa)["stations"]
 
 
 def test_unknown_solver_is_a_user_error() -> None:
@@ -141,7 +143,7 @@ def test_fleet_too_small_reports_dark_time_and_drops_no_user() -> None:
     assert plan.uavs_required == 2
     assert not plan.fully_lit and plan.dark_s > 0.0
     check_invariants(plan)
-    data = plan.to_json()
+    data = plan_json(plan)
     assert data["fleet"]["sufficient"] is False
     assert data["fleet"]["dark_s"] == pytest.approx(plan.dark_s, abs=0.01)
     dark = [s for s in data["stations"] if s["dark_s"] > 0]
@@ -196,7 +198,7 @@ def test_cli_unservable_scene_is_one_line_exit_2(tmp_path: Path) -> None:
 
 def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
     plan = build_plan(load_scenario(EXAMPLES / "sparse-two-groups.json"))
-    data = plan.to_json()
+    data = plan_json(plan)
     keys = list(data)
     for k in (
         "scenario",
@@ -238,7 +240,7 @@ def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
     assert set(data["solver"]) >= {"name", "sa_gap_pct", "time_ms"}
     json.dumps(data, allow_nan=False)
     # Deterministic apart from the measured time.
-    again = build_plan(load_scenario(EXAMPLES / "sparse-two-groups.json")).to_json()
+    again = plan_json(build_plan(load_scenario(EXAMPLES / "sparse-two-groups.json")))
     data["solver"].pop("time_ms")
     again["solver"].pop("time_ms")
     assert again == data
@@ -269,7 +271,7 @@ def test_random_scenes_keep_every_invariant() -> None:
 def test_sa_scores_the_largest_stations_with_exact_and_all_with_sa() -> None:
     import random
 
-    from planner.plan import SA_SCORED_STATIONS
+    from planner.build import SA_SCORED_STATIONS
 
     rng = random.Random(3)
     users = [
@@ -289,7 +291,7 @@ def test_sa_scores_the_largest_stations_with_exact_and_all_with_sa() -> None:
     ran = [s for s in exact.stations if s.sa.ran]
     assert len(ran) == SA_SCORED_STATIONS
     assert min(len(s.users) for s in ran) >= max(len(s.users) for s in multi if not s.sa.ran)
-    assert exact.to_json()["solver"]["sa_stations"] == [s.id for s in ran]
+    assert plan_json(exact)["solver"]["sa_stations"] == [s.id for s in ran]
     sa = build_plan(sc, solver="sa")
     assert {s.id for s in sa.stations if s.sa.ran} == {
         s.id for s in sa.stations if len(s.users) >= 2

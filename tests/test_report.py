@@ -16,7 +16,7 @@ from gcs.flight_text import parse_flight_text
 from gcs.flightlog import FlightLog, read_log
 from gcs.report import ReportError, summarise, write_report
 from gcs.runner import FlightRunner
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 
 TEXT = (

@@ -22,11 +22,12 @@ from bridge.transport import TelloTransport
 from gcs.flight_text import parse_flight_text
 from gcs.flightlog import FlightLog, read_log
 from gcs.runner import FlightRunner, RunnerError, RunResult
+from planner.build import build_plan
+from planner.clock import ScaledClock
 from planner.flight_text import flight_lines, write_flight_text
-from planner.plan import Plan, build_plan
+from planner.plan import Plan
 from planner.scenario import load_scenario
 from planner.tello import CommandKind
-from sim.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 

@@ -13,7 +13,7 @@ from bridge.mavlink_dialect import mavlink as m
 from bridge.server import Bridge, BridgeConfig
 from bridge.signing import MINUTE_UNITS, UNITS_PER_S, SigningKey, SigningState, now_units
 from bridge.transport import TelloTransport
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
 

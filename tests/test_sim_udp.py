@@ -14,9 +14,9 @@ from collections.abc import Iterator
 
 import pytest
 
+from planner.clock import ScaledClock
 from planner.energy import TELLO_TT
 from planner.errors import SkylampError
-from sim.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.state import parse_state
 from sim.swarm import Swarm, SwarmConfig, drone_serial

@@ -12,8 +12,8 @@ import pytest
 
 from bridge.discovery import candidate_range, scan, subnets_24
 from bridge.transport import ReplyKind, TelloTransport, TransportError
+from planner.clock import ScaledClock
 from planner.errors import SkylampError
-from sim.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 

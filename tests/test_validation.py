@@ -117,7 +117,7 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(monkeypatch) -> 
     from bridge import vehicle as vehicle_module
     from bridge.server import Bridge, BridgeConfig
     from bridge.transport import TelloTransport
-    from sim.clock import ScaledClock
+    from planner.clock import ScaledClock
     from sim.swarm import Swarm, SwarmConfig
 
     def broken(self, seq):  # noqa: ANN001

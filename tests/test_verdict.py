@@ -144,7 +144,7 @@ def test_mission_route_follows_the_uploaded_items() -> None:
     from gcs.dispatch import duty_mission
     from gcs.sitl_evidence import mission_route
     from gcs.verdict import route_motion
-    from planner.plan import build_plan
+    from planner.build import build_plan
     from planner.scenario import parse_scenario
 
     scene = {"name": "r", "fleet": {"size": 2},

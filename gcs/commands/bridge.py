@@ -98,7 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bridge.server import DEFAULT_HOME, Bridge, BridgeConfig
-    from sim.clock import ScaledClock
+    from planner.clock import ScaledClock
 
     if not args.speed > 0:
         raise SkylampError(f"--speed must be > 0, got {args.speed}")

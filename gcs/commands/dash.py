@@ -29,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs.dashboard import Dashboard
     from gcs.mavlink_gcs import GcsLink
     from gcs.telemetry_view import telemetry_events
-    from sim.clock import ScaledClock
+    from planner.clock import ScaledClock
 
     clock = ScaledClock(args.speed)
     with GcsLink(args.mavlink, clock) as link, stop_on_signals() as stop:

@@ -18,9 +18,9 @@ from gcs.dashboard import Dashboard
 from gcs.flight_text import load_flight_text
 from gcs.flightlog import FlightLog
 from gcs.runner import LOST_POLICIES, FlightRunner
+from planner.clock import ScaledClock, WallClock
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
-from sim.clock import ScaledClock, WallClock
 
 HELP = "fly a flight text (DJI swarm grammar) over the Tello SDK; --sim N flies SITL drones"
 

@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise SkylampError(
             f"{out}: already holds a plan ({', '.join(existing)}); --force to overwrite"
         )
-    from planner.plan import build_plan, write_outputs  # numpy/scipy only once input is valid
+    from planner.build import build_plan  # numpy/scipy only once input is valid
+    from planner.outputs import write_outputs
 
     plan = build_plan(scenario, solver=args.solver, seed=args.seed)
     written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)

@@ -53,6 +53,7 @@ from gcs.fuzz.schedule import (
     profile_named,
     silent_drones,
 )
+from gcs.fuzz.shrink import shrink
 from planner.errors import SkylampError
 from planner.tello import AUTO_LAND_SILENCE_S
 
@@ -105,7 +106,7 @@ def load_scene(path: str | Path) -> FuzzScene:
     """Read a scene (a regression case JSON) and plan it once; SkylampError if it cannot."""
     from gcs.pipeline import check_servable, default_sim_drones
     from gcs.regress import load_case
-    from planner.plan import build_plan
+    from planner.build import build_plan
     from planner.scenario import parse_scenario
 
     p = Path(path)
@@ -364,8 +365,6 @@ def _pool(jobs: int) -> Iterator[Callable[[Iterable[_Job]], Iterator[SeedResult]
 def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedResult]:
     """Every scene under seeds ``seed_start .. seed_start + seeds - 1``; failing seeds are
     then shrunk (:func:`gcs.fuzz.shrink.shrink`), the first ``options.shrink`` of them."""
-    from gcs.fuzz.shrink import shrink
-
     profile_named(options.profile)  # a bad name fails before anything flies
     jobs = [
         _Job(sc, seed, options.profile, options.kept, options.runs_dir, options.keep_runs)
@@ -386,8 +385,14 @@ def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedRe
         if len(r.schedule.faults) <= 1:
             continue
         shrunk += 1
-        results[i] = shrink(by_path[r.scene], r, options.profile, budget=options.shrink_runs)
+        results[i] = shrink(
+            by_path[r.scene], r, options.profile, run=_rerun, budget=options.shrink_runs
+        )
     return results
+
+
+def _rerun(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> SeedResult:
+    return run_seed(scene, seed, profile, kept=kept)
 
 
 def write_results_json(results: Sequence[SeedResult], path: Path, profile: str) -> None:

@@ -13,24 +13,21 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
-from gcs.fuzz.engine import FuzzScene, SeedResult, run_seed
+if TYPE_CHECKING:  # the engine calls this module; at run time it only hands results in
+    from gcs.fuzz.engine import FuzzScene, SeedResult
 
-Runner = Callable[[FuzzScene, int, str, Sequence[int]], SeedResult]
-
-
-def _run(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> SeedResult:
-    return run_seed(scene, seed, profile, kept=kept)
-
+Runner = Callable[["FuzzScene", int, str, Sequence[int]], "SeedResult"]
 
 __all__ = ["shrink"]
 
 
 def shrink(
-    scene: FuzzScene, failed: SeedResult, profile: str, *, budget: int = 40, run: Runner = _run
+    scene: FuzzScene, failed: SeedResult, profile: str, *, run: Runner, budget: int = 40
 ) -> SeedResult:
     """``failed`` with :attr:`SeedResult.shrunk` set to the smallest failing run found
-    (``run`` flies one candidate: :func:`gcs.fuzz.engine.run_seed` unless a test says)."""
+    (``run`` flies one candidate: the engine passes :func:`gcs.fuzz.engine.run_seed`)."""
     first = failed.first
     if first is None:
         return failed

@@ -8,7 +8,7 @@ is, and it runs as fast as the code does.
 
 ``speed`` is the *nominal* speed the stack is configured for: the cores that keep a floor in
 wall seconds under an accelerated clock (telemetry rate caps, reply-timeout floors, the
-bridge's link time ``now / speed``) behave exactly as under a :class:`~sim.clock.ScaledClock`
+bridge's link time ``now / speed``) behave exactly as under a :class:`~planner.clock.ScaledClock`
 of that speed. It changes no wall time; pacing for a person watching is the scheduler's job.
 """
 
@@ -25,7 +25,7 @@ class ClockError(RuntimeError):
 
 
 class VirtualClock:
-    """Simulated time that only :meth:`advance_to` moves; satisfies :class:`~sim.clock.Clock`."""
+    """Simulated time that only :meth:`advance_to` moves (a :class:`~planner.clock.Clock`)."""
 
     def __init__(self, speed: float = 1.0, *, start_s: float = 0.0) -> None:
         if not speed > 0 or not math.isfinite(speed):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from sim.clock import Clock
+from planner.clock import Clock
 from sim.lockstep.network import DatagramNetwork, Endpoint
 from sim.server import SimCore, SimDrone
 from sim.swarm import SwarmConfig, build_drones

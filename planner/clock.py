@@ -13,8 +13,9 @@ instance between the SITL, the runner and the bridge keeps them all on the same 
 a 5-minute lighting mission runs in 15 wall seconds with every timeout, watchdog and battery
 drain scaled alike. ``speed=1`` is the real world.
 
-The clock lives in ``sim/`` because scaling time is what a simulation defines; hardware
-flights simply use :class:`WallClock`. ``bridge`` and ``gcs`` import it from here.
+The clock lives in ``planner/``, the bottom layer that ``sim``, ``bridge`` and ``gcs`` all stand
+on, so the hardware path (``bridge``, the station) never imports the simulator to tell the time;
+hardware flights use :class:`WallClock`, the SITL a :class:`ScaledClock` shared with them.
 """
 
 from __future__ import annotations

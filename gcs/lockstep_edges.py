@@ -8,6 +8,9 @@ endpoints (command and state port) and no thread; it is a lockstep component.
 :class:`~bridge.mavlink_link.Link` (``recv``/``write``/``fd``/``close``), so MAVLink frames
 are packed and parsed by pymavlink exactly as on a socket link. A ``lockstep:`` link answers
 the peer it last heard from, as a ``udpin:`` one does.
+
+It lives in ``gcs/``, not ``bridge/``, because it joins the bridge to the simulator's network
+and the bridge (the hardware path) never imports ``sim``.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import math
 
 from bridge.tello_protocol import MatcherConfig
 from bridge.transport import Address, TransportCore
-from sim.clock import Clock
+from planner.clock import Clock
 from sim.lockstep.network import DatagramNetwork, Endpoint
 
 __all__ = ["EndpointConn", "LockstepTransport"]
