@@ -18,7 +18,7 @@ import pytest
 from bridge.tello_protocol import Framing
 from bridge.translate import move_legs
 from bridge.transport import Reply, TelloDrone, TelloTransport
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 
