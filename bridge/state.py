@@ -13,11 +13,12 @@ Pure functions and a frozen dataclass; the transport stamps ``received_at_s`` fr
 from __future__ import annotations
 
 import re
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-__all__ = ["StateValue", "TelloState", "parse_state"]
+__all__ = ["StateGate", "StateValue", "TelloState", "implausible_jumps", "parse_state"]
 
 StateValue = int | float | str | tuple[int, ...]
 
@@ -136,3 +137,79 @@ def parse_state(data: bytes | str, received_at_s: float = 0.0) -> TelloState:
     text = data.decode("ascii", errors="replace") if isinstance(data, bytes) else data
     text = text.replace("\x00", "").strip()
     return TelloState(MappingProxyType(_fields(text)), received_at_s)
+
+
+# How far a field may move between two packets before the move is not believed: a slack for
+# the firmware's own steps and noise, plus a rate. A Tello drains about 0.1-0.3 %/s in flight
+# (docs/models.md) and climbs or sinks at most about 1 m/s under SDK control; a state packet
+# saying the battery lost 50 % in a second, or gained charge in flight, or the drone moved
+# 5 m vertically in 0.1 s, is a sensor glitch or a forgery, not a reason to land.
+JUMP_LIMITS: Mapping[str, tuple[float, float, float]] = MappingProxyType({
+    # key: (slack, max fall per s, max rise per s)
+    "bat": (5.0, 2.0, 0.0),
+    "h": (50.0, 300.0, 300.0),
+})  # fmt: skip
+WINDOW_S = 2.0  # how far back each packet is compared
+ADOPT_S = 3.0  # a new level that persists this long is believed (a real step), and said
+
+
+def implausible_jumps(prev: TelloState, new: TelloState) -> list[str]:
+    """The fields of ``new`` that moved implausibly far from ``prev``, described."""
+    dt = max(0.0, new.received_at_s - prev.received_at_s)
+    out = []
+    for key, (slack, fall, rise) in JUMP_LIMITS.items():
+        a, b = _num(prev.fields, key), _num(new.fields, key)
+        if a is None or b is None:
+            continue
+        if a - b > slack + fall * dt or b - a > slack + rise * dt:
+            out.append(f"{key} {a:g} -> {b:g} in {dt:.1f} s")
+    return out
+
+
+class StateGate:
+    """Passes state packets on, holding a field that jumps implausibly at its last believed
+    value (and saying so) until the new level has persisted for ADOPT_S.
+
+    Each packet is checked against every believed packet of the last WINDOW_S, not only the
+    previous one, so small steps at 10 Hz cannot add up to a fall no battery makes. Sans-I/O:
+    ``feed`` takes each packet (stamped ``received_at_s``) and returns the packet to act on
+    plus the warnings to show. The packet always passes (its arrival keeps the link alive);
+    only the suspect fields are replaced.
+    """
+
+    def __init__(self) -> None:
+        self._history: deque[TelloState] = deque()
+        self._suspect_since: dict[str, float] = {}
+
+    def feed(self, sample: TelloState) -> tuple[TelloState, list[str]]:
+        now = sample.received_at_s
+        while self._history and now - self._history[0].received_at_s > WINDOW_S:
+            if len(self._history) == 1:
+                break  # keep the last believed packet however old
+            self._history.popleft()
+        jumps: dict[str, str] = {}
+        for before in self._history:
+            for text in implausible_jumps(before, sample):
+                jumps.setdefault(text.split(" ", 1)[0], text)
+        notes: list[str] = []
+        held: dict[str, StateValue] = {}
+        for key, text in jumps.items():
+            since = self._suspect_since.setdefault(key, now)
+            if now - since >= ADOPT_S:
+                notes.append(f"Tello state {key} believed after {ADOPT_S:g} s: {sample.get(key)}")
+                self._history.clear()  # the new level is the reference from now on
+                continue
+            if since == now:
+                notes.append(f"Tello state implausible, ignored: {text}")
+            value = self._history[-1].fields.get(key) if self._history else None
+            if value is not None:
+                held[key] = value
+        for key in list(self._suspect_since):
+            if key not in held:
+                self._suspect_since.pop(key)  # plausible again, or adopted above
+        if held:
+            merged = dict(sample.fields)
+            merged.update(held)
+            sample = TelloState(MappingProxyType(merged), now)
+        self._history.append(sample)
+        return sample, notes

@@ -2,8 +2,10 @@
 
 What a Tello client must get right at the socket level (``docs/tello-sdk.md#ports-and-transport``,
 ``#client-rules``): bind the command port locally (DJI: 8889) because the drone answers to the port
-it was sent from; listen for state on 8890; demultiplex replies and state by the sender's address;
-never open a second listener. Everything about *matching* replies lives in the sans-I/O
+it was sent from; listen for state on 8890; demultiplex replies and state by the sender's address
+(ip *and* port: a Tello sends both from its command socket, so state from any other pair is
+dropped and counted in ``foreign_state``); never open a second listener. Everything about
+*matching* replies lives in the sans-I/O
 :class:`~bridge.tello_protocol.TelloMatcher` (one per drone); this module only moves datagrams
 between the sockets and the matchers, feeds them the shared clock's time and turns their outputs
 into sends and resolved futures.
@@ -189,6 +191,7 @@ class TransportCore:
         self._closed = False
         self.error: BaseException | None = None  # what stopped the I/O thread, if anything
         self.listener_errors = 0
+        self.foreign_state = 0  # state datagrams from no registered (ip, port): dropped
 
     # -- public ---------------------------------------------------------------------------
 
@@ -330,8 +333,11 @@ class TransportCore:
         now = self.clock.now()
         sample = parse_state(data, now)
         with self._lock:
-            d = self._drones.get(src) or self._by_ip(src[0])
+            # Only the drone's own (ip, port), the pair its replies come from: a datagram
+            # from the same ip but another port is not its state (issue 19: a forged bat:5).
+            d = self._drones.get(src)
             if d is None:
+                self.foreign_state += 1
                 return
             outs = d._matcher.receive_state(sample)
             d._state_changed.notify_all()
@@ -339,11 +345,6 @@ class TransportCore:
         self._deliver(d, outs)
         if listeners:
             self._tell([TransportEvent("state", d.address, now, state=sample)])
-
-    def _by_ip(self, ip: str) -> TelloDrone | None:
-        """State may come from another port than the command port: match by IP if unique."""
-        found = [d for a, d in self._drones.items() if a[0] == ip]
-        return found[0] if len(found) == 1 else None
 
 
 class TelloTransport(TransportCore):

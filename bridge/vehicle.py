@@ -80,7 +80,7 @@ from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer, MissionStep
 from bridge.modes import Mode, custom_mode
 from bridge.params import ParamTable
-from bridge.state import TelloState
+from bridge.state import StateGate, TelloState
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
@@ -185,6 +185,8 @@ class Vehicle:
         self._yaw_deg = 0.0  # tracked heading: commanded turns, corrected for drift
         self._turned_s = -math.inf
         self._state: TelloState | None = None
+        self._raw_state: TelloState | None = None  # as the transport gave it
+        self._state_gate = StateGate()
         self._progress: _Progress | None = None
         self._queue: list[tuple[Any, ...]] = []
         self._pending: dict[int, _Pending] = {}
@@ -279,8 +281,12 @@ class Vehicle:
 
     def on_state(self, state: TelloState | None, sim_s: float) -> None:
         """The transport's latest state packet (the same one again is harmless)."""
-        if state is None or state is self._state:
+        if state is None or state is self._raw_state:
             return
+        self._raw_state = state
+        state, notes = self._state_gate.feed(state)  # a glitch or a forgery is not obeyed
+        for note in notes:
+            self._say(m.MAV_SEVERITY_WARNING, note)
         prev = self._state
         self._state = state
         self._sdk_mode = True

@@ -37,7 +37,10 @@ def test_arming_needs_the_tello_link_and_battery_above_reserve() -> None:
     up(v)
     assert v.link_ok and v.arm() == m.MAV_RESULT_ACCEPTED and v.armed
     v.disarm()
+    v = Vehicle(1, HOME)  # a drone whose battery is at 8 % (a fall from 90 % would be held)
     v.on_state(state(0.5, bat=8), 0.5)
+    v.tick(0.5, 0.5)
+    answer_all(v, 0.5)
     assert v.arm() == m.MAV_RESULT_DENIED and "reserve" in v.statustexts[-1]
 
 
@@ -82,13 +85,15 @@ def test_climb_after_takeoff_ignores_a_state_sample_taken_mid_takeoff() -> None:
 
 def test_battery_reserve_in_flight_returns_home_and_lands() -> None:
     v = Vehicle(1, HOME)
-    up(v)
+    v.on_state(state(0.0, bat=13), 0.0)  # near the reserve: the fall to 9 % is plausible
+    v.tick(0.0, 0.0)
+    answer_all(v, 0.0)
     v.arm()
     v.takeoff(None)
     t = 0.0
     for _ in range(4):
         t += 1.0
-        v.on_state(state(t, h_cm=120), t)
+        v.on_state(state(t, h_cm=120, bat=13), t)
         v.tick(t, t)
         answer_all(v, t)
     assert v.phase is Phase.AIRBORNE
