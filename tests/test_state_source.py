@@ -9,7 +9,7 @@ import time
 from bridge.state import ADOPT_S, StateGate, parse_state
 from bridge.transport import TelloTransport
 from bridge.vehicle import Mode, Phase
-from sim.clock import ScaledClock
+from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.test_bridge_vehicle import state
 from tests.test_validation import flying
