@@ -144,15 +144,25 @@ class Orchestrator:
                 f"(sysids {', '.join(map(str, found))})"
             )
         # Telemetry (battery, landed state) must be in before anyone is chosen to fly.
-        ok = yield Until(
-            lambda: all(
-                v.battery_pct is not None and v.landed_state != "undefined"
-                for v in tel.vehicles.values()
-            ),
-            self._vehicles_timeout_s,
+        def ready(v: Any) -> bool:
+            return v.battery_pct is not None and v.landed_state != "undefined"
+
+        yield Until(
+            lambda: all(ready(v) for v in tel.vehicles.values()), self._vehicles_timeout_s
         )
-        if not ok:
-            raise RunError(f"vehicles on {self.link.url} send no battery/landed-state telemetry")
+        # A vehicle whose drone never answers (the bridge heartbeats for it, but has no
+        # battery or landed state to report) is left out, never launched; the run goes on if
+        # the rest are enough.
+        silent = [s for s in found if s not in tel.vehicles or not ready(tel.vehicles[s])]
+        found = [s for s in found if s not in silent]
+        if len(found) < need:
+            raise RunError(
+                f"vehicles on {self.link.url} send no battery/landed-state telemetry "
+                f"(sysids {', '.join(map(str, silent))}); {len(found)} of the {need} the plan "
+                "needs do"
+            )
+        if silent:
+            self.note("vehicles_silent", sysids=silent)
         self.note("vehicles", sysids=found)
         # The vehicle's own battery failsafe must agree with the plan's reserve (PX4-style
         # bridges default to a higher one, which would end a planned sortie early).

@@ -66,6 +66,7 @@ __all__ = [
     "load_scene",
     "replay_command",
     "run_batch",
+    "run_schedule",
     "run_seed",
 ]
 
@@ -254,14 +255,28 @@ def run_seed(
 
     The run folder goes under ``runs_dir`` (a temporary folder by default) and is deleted
     unless the seed failed and ``keep_runs`` is set."""
-    from gcs.pipeline import fly_scenario
-    from gcs.regress import Case
 
     prof = profile_named(profile)
     schedule = draw_schedule(prof, seed, drones=scene.drones, flying=scene.flying,
                              duration_s=scene.duration_s)  # fmt: skip
     if kept is not None:
         schedule = schedule.keep(kept)
+    r = run_schedule(scene, schedule, runs_dir=runs_dir, keep_runs=keep_runs)
+    return dataclasses.replace(r, kept=None if kept is None else tuple(kept))
+
+
+def run_schedule(
+    scene: FuzzScene,
+    schedule: FaultSchedule,
+    *,
+    runs_dir: str | Path | None = None,
+    keep_runs: bool = False,
+) -> SeedResult:
+    """Fly ``scene`` under exactly ``schedule`` and judge it (see :func:`run_seed`)."""
+    from gcs.pipeline import fly_scenario
+    from gcs.regress import Case
+
+    seed = schedule.seed
     exp = expectations(scene, schedule)
     case = Case(scene.name, Path(scene.path), scene.scenario, scene.expect)
     clock0 = schedule.clock_start_s if _has_option("clock_start_s") else 0.0
@@ -311,8 +326,7 @@ def run_seed(
     else:
         shutil.rmtree(seed_dir, ignore_errors=True)
         run_dir = None
-    return SeedResult(scene.path, seed, schedule, None if kept is None else tuple(kept),
-                      tuple(violations), wall, sim_s, run_dir,
+    return SeedResult(scene.path, seed, schedule, None, tuple(violations), wall, sim_s, run_dir,
                       kept_all=len(schedule.faults))  # fmt: skip
 
 

@@ -1,0 +1,80 @@
+"""skylamp fuzz flying the deterministic SITL: a fault the station must survive, a drone that
+never answers, identical replays, and a deliberately broken matcher that fuzz must catch."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import bridge.transport
+from bridge.tello_protocol import MatcherState, Output, TelloMatcher
+from gcs.fuzz.engine import BatchOptions, load_scene, run_batch, run_schedule, run_seed
+from gcs.fuzz.schedule import Fault, FaultKind, FaultSchedule
+from planner.tello import CommandKind
+
+SCENE = Path(__file__).parent / "fuzz" / "one-station.json"
+
+
+@pytest.fixture(scope="module")
+def scene() -> Any:
+    return load_scene(SCENE)
+
+
+def test_a_drone_that_never_answers_is_left_out_and_the_run_goes_on(scene: Any) -> None:
+    # Drone 1 is the plan's first choice; it never answers, so a spare must light the users.
+    schedule = FaultSchedule(3, "t", (Fault(FaultKind.SILENT_DRONE, 1),))
+    r = run_schedule(scene, schedule)
+    assert r.passed, [v.line() for v in r.violations]
+    assert r.sim_s > 40  # the users' 40 s of light were flown (and judged lit) by another drone
+
+
+def test_the_same_seed_replays_the_same_outcome(scene: Any) -> None:
+    a = [run_seed(scene, s, "harsh") for s in (4, 5)]
+    b = [run_seed(scene, s, "harsh") for s in (4, 5)]
+    assert [(r.violations, r.sim_s) for r in a] == [(r.violations, r.sim_s) for r in b]
+
+
+class BlindResendMatcher(TelloMatcher):
+    """The bug fuzz exists to catch (test-only): a motion whose reply does not come is sent
+    again at its timeout, with no look at the state stream, so a move whose ``ok`` was lost
+    flies twice."""
+
+    def tick(self, now_s: float) -> list[Output]:
+        f = self._inflight
+        if (
+            f is not None
+            and self.state is MatcherState.AWAITING
+            and f.cmd.kind is CommandKind.MOTION
+        ):
+            if now_s >= f.deadline_s and f.attempt < self.config.max_attempts:
+                return self._resend(f, now_s)
+            return []  # no early look at the state either
+        return super().tick(now_s)
+
+
+def test_fuzz_catches_a_matcher_that_resends_moves_blindly(
+    scene: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    caught: list[Any] = []
+
+    def stop_at_first(r: Any) -> None:
+        if not r.passed:
+            caught.append(r)
+            raise _Caught
+
+    monkeypatch.setattr(bridge.transport, "TelloMatcher", BlindResendMatcher)
+    with pytest.raises(_Caught):
+        run_batch([scene], BatchOptions(seeds=200, profile="wifi", shrink=0,
+                                        on_result=stop_at_first))  # fmt: skip
+    (r,) = caught
+    assert "no move twice" in {v.invariant for v in r.violations}, r.violations
+    monkeypatch.undo()
+    # The same seed with the real matcher holds: what fuzz caught was the blind re-send.
+    again = run_seed(scene, r.seed, "wifi")
+    assert again.passed, [v.line() for v in again.violations]
+
+
+class _Caught(Exception):
+    pass
