@@ -143,13 +143,12 @@ class Orchestrator:
                 f"the plan needs {need} vehicles, {len(found)} answered on {self.link.url} "
                 f"(sysids {', '.join(map(str, found))})"
             )
+
         # Telemetry (battery, landed state) must be in before anyone is chosen to fly.
         def ready(v: Any) -> bool:
             return v.battery_pct is not None and v.landed_state != "undefined"
 
-        yield Until(
-            lambda: all(ready(v) for v in tel.vehicles.values()), self._vehicles_timeout_s
-        )
+        yield Until(lambda: all(ready(v) for v in tel.vehicles.values()), self._vehicles_timeout_s)
         # A vehicle whose drone never answers (the bridge heartbeats for it, but has no
         # battery or landed state to report) is left out, never launched; the run goes on if
         # the rest are enough.
