@@ -166,6 +166,7 @@ class Bridge:
         self._fds: dict[int, int] = {}  # link index -> registered fd
         self._last_tick = 0.0
         self._last_tick_s = -math.inf  # the lockstep tick throttle, simulated seconds
+        self._due_s: float | None = None  # the lockstep deadline, cached between steps
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -333,19 +334,23 @@ class Bridge:
     def next_deadline_s(self) -> float:
         """When :meth:`step` next has work: now if a link has a datagram or a Tello reply is
         queued, else the earliest vehicle deadline, and at most MAX_WAIT_WALL_S (at the
-        clock's speed) after the last tick, as the threaded loop's select timeout."""
+        clock's speed) after the last tick, as the threaded loop's select timeout. Vehicles
+        change only inside :meth:`step`, so their deadline is computed once per step."""
         if not self._replies.empty() or any(_pending(ln) for ln in self.links):
             return -math.inf
-        due = self._last_tick_s + MAX_WAIT_WALL_S * self.clock.speed
-        for v in self.vehicles:
-            t = v.next_deadline_s()
-            if t is not None and t < due:
-                due = t
-        return due
+        if self._due_s is None:
+            due = self._last_tick_s + MAX_WAIT_WALL_S * self.clock.speed
+            for v in self.vehicles:
+                t = v.next_deadline_s()
+                if t is not None and t < due:
+                    due = t
+            self._due_s = due
+        return self._due_s
 
     def step(self, now_s: float) -> None:
         """One pass of the loop at ``now_s`` (``start(thread=False)``): the same work as a
         threaded pass, with the tick throttle in simulated instead of wall seconds."""
+        self._due_s = None
         with self.lock:
             events = not self._replies.empty()
             for index, link in enumerate(self.links):

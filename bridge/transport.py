@@ -97,6 +97,8 @@ class TelloDrone:
         self._matcher = TelloMatcher(config)
         self._state_changed = threading.Condition(transport._lock)
         self.dropped: list[Dropped] = []
+        self._raw_state = b""  # the last state datagram and its parse (see _on_state)
+        self._last_parsed: TelloState | None = None
 
     # -- commands -------------------------------------------------------------------------
 
@@ -331,7 +333,6 @@ class TransportCore:
 
     def _on_state(self, data: bytes, src: Address) -> None:
         now = self.clock.now()
-        sample = parse_state(data, now)
         with self._lock:
             # Only the drone's own (ip, port), the pair its replies come from: a datagram
             # from the same ip but another port is not its state (issue 19: a forged bat:5).
@@ -339,6 +340,12 @@ class TransportCore:
             if d is None:
                 self.foreign_state += 1
                 return
+            if data == d._raw_state and d._last_parsed is not None:
+                # A drone at rest repeats its state string: reuse the parsed (frozen) fields.
+                sample = TelloState(d._last_parsed.fields, now)
+            else:
+                sample = parse_state(data, now)
+                d._raw_state, d._last_parsed = data, sample
             outs = d._matcher.receive_state(sample)
             d._state_changed.notify_all()
             listeners = bool(self._listeners)

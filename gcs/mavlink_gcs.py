@@ -107,6 +107,7 @@ class GcsLink:
         self._stop = threading.Event()
         self._changed = threading.Condition(self._lock)
         self._next_heartbeat_s = -math.inf
+        self._due_s: float | None = None  # next_deadline_s, cached (lockstep)
         try:
             self._conn = conn or mavutil.mavlink_connection(
                 url, source_system=own_sysid, source_component=GCS_COMPID, autoreconnect=False
@@ -282,6 +283,7 @@ class GcsLink:
     # -- the I/O thread
 
     def _send_all(self, msgs: Iterable[Any]) -> None:
+        self._due_s = None  # every new transaction sends first: its timeout is a deadline
         for msg in msgs:
             with self._send_lock:
                 try:
@@ -316,18 +318,20 @@ class GcsLink:
 
     def next_deadline_s(self) -> float:
         """When :meth:`step` next has work: now if a frame is waiting, else the next GCS
-        heartbeat or transaction timeout."""
+        heartbeat or transaction timeout (cached until a step or a new transaction)."""
         if getattr(self._conn, "pending", False):
             return -math.inf
-        with self._lock:
-            due = self._next_heartbeat_s
-            for up, _ in self._uploads.values():
-                due = min(due, up.next_deadline_s)
-            for tx, _ in self._commands.values():
-                due = min(due, tx.next_deadline_s)
-            for ptx, _ in self._params:
-                due = min(due, ptx.next_deadline_s)
-        return due
+        if self._due_s is None:
+            with self._lock:
+                due = self._next_heartbeat_s
+                for up, _ in self._uploads.values():
+                    due = min(due, up.next_deadline_s)
+                for tx, _ in self._commands.values():
+                    due = min(due, tx.next_deadline_s)
+                for ptx, _ in self._params:
+                    due = min(due, ptx.next_deadline_s)
+            self._due_s = due
+        return self._due_s
 
     def step(self, now_s: float) -> None:
         """Everything due at ``now_s`` (no thread): every frame that arrived, then timeouts."""
@@ -340,6 +344,7 @@ class GcsLink:
     def _handle(self, msg: Any, now: float) -> None:
         """Feed one received message (or none) to the cores, poll their timeouts, send what
         they return and the 1 Hz heartbeat."""
+        self._due_s = None
         out: list[Any] = []
         if msg is not None and msg.get_type() != "BAD_DATA":
             self.messages_received += 1

@@ -95,6 +95,7 @@ class StepsTask(Generic[T]):
         self.result: T | None = None
         self._req: Wait | None = None
         self._until_s = math.inf
+        self._ready = False  # the awaited future is done
         self._resume(None)
 
     def _resume(self, value: Any) -> None:
@@ -104,7 +105,10 @@ class StepsTask(Generic[T]):
             self.done, self.result, self._req = True, done.value, None
             return
         self._req = req
+        self._ready = False
         now = self._clock.now()
+        if isinstance(req, Await):
+            req.future.add_done_callback(self._set_ready)  # runs at once if already done
         if isinstance(req, Until):
             self._until_s = now + req.timeout_s
         elif isinstance(req, Pause):
@@ -112,12 +116,15 @@ class StepsTask(Generic[T]):
         else:
             self._until_s = math.inf
 
+    def _set_ready(self, _future: Future[Any]) -> None:
+        self._ready = True
+
     def next_deadline_s(self) -> float:
         req = self._req
         if req is None:
             return math.inf
         if isinstance(req, Await):
-            return -math.inf if req.future.done() else math.inf
+            return -math.inf if self._ready else math.inf
         if isinstance(req, Until):
             return -math.inf if req.predicate() else self._until_s
         if req.interruptible and self._stop.is_set():

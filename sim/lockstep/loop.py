@@ -87,10 +87,19 @@ class Lockstep:
                 return True
             now = clock.now()
             ran = net is not None and net.deliver_due(now) > 0
+            # One deadline query per component per round: they are the loop's main cost.
+            due = math.inf
             for c in comps:
-                if c.next_deadline_s() <= now:
+                t = c.next_deadline_s()
+                if t <= now:
                     c.step(now)
                     ran = True
+                    if net is not None:
+                        # What it sent with no latency reaches the components after it in
+                        # this same round (the stack is ordered downstream: drones first).
+                        net.deliver_due(now)
+                elif t < due:
+                    due = t
             if ran:
                 self.rounds += 1
                 spins += 1
@@ -100,7 +109,7 @@ class Lockstep:
                                      "but makes no progress")  # fmt: skip
                 continue
             spins = 0
-            t = self.next_deadline_s()
+            t = min(due, net.next_deadline_s()) if net is not None else due
             if t <= now:
                 continue  # the network has something due now
             if t > end_s or not math.isfinite(t):

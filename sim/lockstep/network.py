@@ -43,7 +43,7 @@ class LinkProfile:
     ``reorder`` is held back a further ``reorder_s`` so datagrams sent after it overtake it.
     """
 
-    latency_s: float = 0.0005
+    latency_s: float = 0.0
     jitter_s: float = 0.0
     loss: float = 0.0
     duplicate: float = 0.0
