@@ -37,6 +37,7 @@ from bridge.tello_protocol import (
     Completed,
     Dropped,
     ErrorKind,
+    Framing,
     MatcherConfig,
     Output,
     Reply,
@@ -86,6 +87,7 @@ class TransportEvent:
     reason: str = ""
     state: TelloState | None = None
     keepalive: bool = False
+    frame_index: int | None = None  # "send" of a framed command: its "Re" index
 
 
 class TelloDrone:
@@ -143,6 +145,12 @@ class TelloDrone:
     def busy(self) -> bool:
         with self._tp._lock:
             return self._matcher.busy
+
+    @property
+    def framing(self) -> Framing:
+        """Whether this drone speaks the "Re" framing (UNKNOWN until probed after ``command``)."""
+        with self._tp._lock:
+            return self._matcher.framing
 
     @property
     def keepalive(self) -> bool:
@@ -297,7 +305,7 @@ class TransportCore:
                         self._send_datagram(data, d.address)
                 events.append(
                     TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
-                                   keepalive=out.keepalive)
+                                   keepalive=out.keepalive, frame_index=out.frame_index)
                 )  # fmt: skip
             elif isinstance(out, Completed):
                 if isinstance(out.token, Future) and not out.token.done():

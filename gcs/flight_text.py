@@ -8,6 +8,7 @@ Grammar, one directive a line::
     N=SERIAL            drone number N is the drone with this serial
     battery_check PCT   every drone must have PCT % to go on; stays armed in flight
     N>cmd   *>cmd       an SDK command for drone N / every bound drone
+    N>Re cmd            the same, sent in DJI's duplicate-safe "Re" framing (EDU/TT firmware)
     sync T              wait until every drone has finished its commands, at most T s
     delay T             let T seconds pass (the drones go on with their queues)
     // text             comment (also after a directive: the text before ``//`` is kept)
@@ -88,6 +89,7 @@ class Command:
     line: int
     drone: int
     command: SdkCommand
+    framed: bool = False  # written `N>Re cmd`: the drone must speak the framing
 
     @property
     def text(self) -> str:
@@ -198,11 +200,14 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
                 drone = int(head)
                 if drone not in bindings:
                     raise err(f"drone {drone} has no serial binding ({drone}=SERIAL) before use")
+            framed = cmd_text.startswith("Re ")
+            if framed:
+                cmd_text = cmd_text[3:].strip()
             try:
                 cmd = parse_command(cmd_text)
             except SdkSyntaxError as exc:
                 raise err(f"SDK command {cmd_text!r} refused: {exc.reply}") from None
-            directives.append(Command(number, drone, cmd))
+            directives.append(Command(number, drone, cmd, framed))
             continue
         if "=" in line:
             head, _, serial = line.partition("=")

@@ -100,11 +100,27 @@ class FlightLog:
         with self._lock:
             self._dji.setdefault(drone, []).append((reply.command, answer, sent, done))
 
-    def send(self, now_s: float, *, drone: int, text: str, attempt: int, keepalive: bool) -> None:
-        self.write(
-            {"type": "send", "t_s": self._t(now_s), "drone": drone, "command": text,
-             "attempt": attempt, "keepalive": keepalive}
-        )  # fmt: skip
+    def send(
+        self,
+        now_s: float,
+        *,
+        drone: int,
+        text: str,
+        attempt: int,
+        keepalive: bool,
+        frame_index: int | None = None,
+    ) -> None:
+        row: dict[str, Any] = {
+            "type": "send",
+            "t_s": self._t(now_s),
+            "drone": drone,
+            "command": text,
+            "attempt": attempt,
+            "keepalive": keepalive,
+        }
+        if frame_index is not None:
+            row["frame_index"] = frame_index  # the "Re" index every copy carried
+        self.write(row)
 
     def state(self, now_s: float, *, drone: int, **values: float | None) -> None:
         self.write({"type": "state", "t_s": self._t(now_s), "drone": drone, **values})

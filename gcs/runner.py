@@ -42,7 +42,7 @@ from typing import Any
 
 from bridge.discovery import FoundDrone, scan
 from bridge.phase import Phase, PhaseError, PhaseEvent, PhaseTracker, event_for_command
-from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
+from bridge.tello_protocol import ErrorKind, Framing, Reply, ReplyKind
 from bridge.transport import Address, TelloDrone, TelloTransport, TransportEvent
 from gcs.dashboard import DashboardFrame, DroneView, EventLine
 from gcs.flight_text import (
@@ -93,6 +93,7 @@ class _Lane:
     last_reply: str = ""
     reply_time_s: float | None = None
     last_state_log_s: float = -1e9
+    framed_lines: bool = False  # the text has `N>Re` lines for this drone
 
     @property
     def address(self) -> Address:
@@ -271,6 +272,8 @@ class FlightRunner:
         elif isinstance(d, Command):
             numbers = sorted(self._lanes) if d.drone == ALL_DRONES else [d.drone]
             for n in numbers:
+                if d.framed:
+                    self._lanes[n].framed_lines = True
                 self._enqueue(self._lanes[n], d.line, d.command)
         elif isinstance(d, Sync):
             if not self._wait_lanes(d.timeout_s):
@@ -547,7 +550,12 @@ class FlightRunner:
             return
         if ev.kind == "send" and self.log is not None:
             self.log.send(ev.at_s, drone=lane.number, text=ev.text, attempt=ev.attempt,
-                          keepalive=ev.keepalive)  # fmt: skip
+                          keepalive=ev.keepalive, frame_index=ev.frame_index)  # fmt: skip
+        if ev.kind == "reply" and lane.framed_lines and lane.drone.framing is Framing.PLAIN:
+            lane.framed_lines = False  # said once
+            self._event("warn", f"drone {lane.number} ({lane.serial}) does not speak the Re "
+                        "framing: its `Re` lines fly plain, under the plausibility rules",
+                        kind="framing")  # fmt: skip
         elif ev.kind == "reply" and ev.keepalive and ev.reply is not None:
             self._log_command(lane, None, ev.reply)
         elif ev.kind == "state" and ev.state is not None:

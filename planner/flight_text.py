@@ -49,6 +49,11 @@ state, and certainly counted as input — SDK 3.0 says the watchdog ignores ``ba
 the SDK's ±20 cm dead band is flown as two legs (out past it and back), and a climb under
 20 cm as ``up (d + 20)`` then ``down 20``. Every emitted line is checked with
 :func:`planner.tello.parse_command`.
+
+**Framing.** For a fleet whose firmware speaks DJI's "Re" sequence framing (``fleet.firmware``
+"edu", the default: Tello EDU and RoboMaster TT) every command line but the keep-alive
+``command`` is written ``N>Re cmd``, as DJI's grammar writes it: the drone runs each once
+however many copies reach it (``docs/tello-link.md``). A "plain" fleet gets plain lines.
 """
 
 from __future__ import annotations
@@ -248,9 +253,20 @@ def flight_lines(plan: Plan, *, lamp: bool = True) -> list[str]:
         lines += block.lines
     home = max((st.profile.home_s for st in plan.stations), default=0.0)
     lines.append(f"sync {math.ceil(home + FINAL_SYNC_MARGIN_S)}")
+    if plan.scenario.fleet.firmware.speaks_re:
+        lines = [_framed(line) for line in lines]
     for line in lines:
         _check(line)
     return lines
+
+
+def _framed(line: str) -> str:
+    """``N>cmd`` as ``N>Re cmd`` (the keep-alive ``command`` stays plain: it enters SDK mode,
+    which a drone must be in before it reads a frame)."""
+    head, sep, rest = line.partition(">")
+    if not sep or line.startswith("//") or rest == KEEPALIVE_COMMAND:
+        return line
+    return f"{head}>Re {rest}"
 
 
 _DIRECTIVES = ("scan ", "battery_check ", "sync ", "delay ")
@@ -266,7 +282,7 @@ def _check(line: str) -> None:
     head, sep, rest = line.partition(">")
     if sep:
         int(head)
-        parse_command(rest)
+        parse_command(rest.removeprefix("Re "))
         return
     head, sep, rest = line.partition("=")
     if sep and head.isdigit() and rest:

@@ -127,6 +127,7 @@ def plan_json(plan: Plan) -> dict[str, Any]:
         "fleet": {
             "size": sc.fleet.size,
             "battery_pct": _r(sc.fleet.battery_pct, 3),
+            "firmware": sc.fleet.firmware.value,
             "sufficient": plan.fully_lit,
             "dark_s": _r(plan.dark_s, 2),
         },

@@ -12,7 +12,7 @@ JSON keys (all but ``users`` optional; any other key is an error)::
     origin     {lat, lon, alt}  geodetic position of the base (degrees, metres AMSL): the
                         MAVLink home; a scene point p is at enu_to_geo(origin, p − base).
                         Default 39.9929, 116.3964, 45.0
-    fleet      {size, recharge_s, battery_pct, pads}
+    fleet      {size, recharge_s, battery_pct, pads, firmware}
                size         drones available (int ≥ 1); absent = as many as the plan needs
                pads         [{x, y}, ...] each drone's launch pad in local metres, drone k on
                             the k-th; default a grid at the base, PAD_SPACING_M apart
@@ -22,6 +22,9 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                             default 60 s
                battery_pct  charge of every drone on its first sortie, default 100 (a
                             recharged drone always starts at 100)
+               firmware     "edu" (Tello EDU / RoboMaster TT: speaks the "Re" framing, so
+                            the flight text's lines are `N>Re cmd`; the default) or "plain"
+                            (an original Tello: plain lines), docs/tello-link.md
     model      {light, half_angle_deg, levels, levels_lx, lamp_cd, lamp_beam_deg, reserve_pct,
                 speed_mps, handover_s, battery_j, lamp_w}
                light           "paper" (height bands per level) or "lux" (illuminance
@@ -155,6 +158,17 @@ class User:
     lux: float | None = None
 
 
+class Firmware(enum.Enum):
+    """Which Tello firmware the fleet runs: whether it speaks the "Re" sequence framing."""
+
+    EDU = "edu"  # Tello EDU / RoboMaster TT
+    PLAIN = "plain"  # the original Tello
+
+    @property
+    def speaks_re(self) -> bool:
+        return self is Firmware.EDU
+
+
 @dataclass(frozen=True)
 class Fleet:
     """The drones: how many (``None`` = as many as needed), swap time, first-sortie charge."""
@@ -163,6 +177,7 @@ class Fleet:
     recharge_s: float = 60.0
     battery_pct: float = 100.0
     pads: tuple[tuple[float, float], ...] = ()  # given pads; () = the default grid
+    firmware: Firmware = Firmware.EDU
 
 
 @dataclass(frozen=True)
@@ -503,7 +518,7 @@ def _pads(where: _Where, raw: Any, base: tuple[float, float]) -> tuple[tuple[flo
 
 
 def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> Fleet:
-    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads"))
+    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads", "firmware"))
     size: int | None = None
     if "size" in obj and obj["size"] is not None:
         s = obj["size"]
@@ -515,7 +530,11 @@ def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> F
     pads = _pads(where, obj["pads"], base) if "pads" in obj else ()
     if pads and size is not None and len(pads) < size:
         raise where.fail("fleet.pads", f"{len(pads)} pads for fleet.size {size}")
-    return Fleet(size, recharge, battery, pads)
+    names = [f.value for f in Firmware]
+    firmware = obj.get("firmware", Firmware.EDU.value)
+    if firmware not in names:
+        raise where.fail("fleet.firmware", f"{_short(firmware)} is not one of {', '.join(names)}")
+    return Fleet(size, recharge, battery, pads, Firmware(firmware))
 
 
 def parse_scenario(

@@ -92,7 +92,8 @@ def test_planner_hint_comments_are_read() -> None:
         ("scan 1\n1=AAA\n1>cw 0\n", 3, "out of range"),
         ("scan 1\n1=AAA\n1>go 10 10 10 50\n", 3, "out of range"),
         ("scan 1\n1=AAA\n1>delay 1\n", 3, "unknown command"),
-        ("scan 1\n1=AAA\n1>Re takeoff\n", 3, "unknown command"),
+        ("scan 1\n1=AAA\n1>Rx takeoff\n", 3, "unknown command"),
+        ("scan 1\n1=AAA\n1>Re hover\n", 3, "unknown command"),
         ("scan 1\n2=AAA\n", 2, "outside 1..1"),
         ("scan 2\n1=AAA\n2=AAA\n", 3, "bound to two drones"),
         ("scan 1\n1=AAA\n1=BBB\n", 3, "bound twice"),
@@ -117,3 +118,11 @@ def test_errors_name_the_line(text: str, line: int, needle: str) -> None:
 def test_no_scan_is_an_error() -> None:
     with pytest.raises(FlightTextError, match="no `scan N`"):
         parse_flight_text("// nothing\n")
+
+
+def test_re_lines_are_commands_sent_framed() -> None:
+    text = "scan 1\n1=AAA\n1>Re takeoff\n1>Re go 60 -258 0 100 // DJI's grammar\n1>land\n"
+    cmds = [d for d in parse_flight_text(text).directives if isinstance(d, Command)]
+    assert [(c.text, c.framed) for c in cmds] == [
+        ("takeoff", True), ("go 60 -258 0 100", True), ("land", False),
+    ]  # fmt: skip

@@ -16,11 +16,13 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil, mavwp
 
+from gcs.flight_text import Command, parse_flight_text
 from planner import mission as mi
 from planner.build import build_plan
 from planner.flight_text import climb_commands, flight_lines, go_commands
@@ -29,7 +31,7 @@ from planner.mission import mission_items
 from planner.outputs import write_outputs
 from planner.plan import Plan
 from planner.qgc import plan_document, waypoints_text
-from planner.scenario import Origin, load_scenario
+from planner.scenario import Firmware, Origin, load_scenario
 from planner.tello import (
     AUTO_LAND_SILENCE_S,
     TAKEOFF_HEIGHT_M,
@@ -91,6 +93,7 @@ def _parse_line(line: str) -> tuple[str, str]:
     if ">" in line:
         head, rest = line.split(">", 1)
         assert head.isdigit(), line
+        rest = rest.removeprefix("Re ")  # DJI's duplicate-safe framing (EDU/TT fleets)
         parse_command(rest)  # raises SdkSyntaxError on anything the drone would refuse
         return head, rest
     head, rest = line.split("=", 1)
@@ -118,6 +121,19 @@ def test_every_flight_line_is_sdk_valid_or_a_directive(name: str) -> None:
     assert any("EXT led 255 255 255" in line for line in lines)
 
 
+def test_flight_text_is_framed_for_firmware_that_speaks_re_and_plain_otherwise() -> None:
+    scenario = load_scenario(EXAMPLES / "dense.json")
+    commands = [ln for ln in flight_lines(build_plan(scenario)) if ln[0].isdigit() and ">" in ln]
+    assert all(ln.split(">", 1)[1].startswith("Re ") for ln in commands if "command" not in ln)
+    assert "1>Re takeoff" in commands and "1>Re land" in commands
+    plain = replace(scenario, fleet=replace(scenario.fleet, firmware=Firmware.PLAIN))
+    plain_commands = [ln for ln in flight_lines(build_plan(plain)) if ln[0].isdigit()]
+    assert "1>takeoff" in plain_commands and not any(">Re " in ln for ln in plain_commands)
+    parsed = parse_flight_text("\n".join(flight_lines(build_plan(scenario))))
+    moves = [d for d in parsed.directives if isinstance(d, Command)]
+    assert all(d.framed for d in moves if d.text != "command")
+
+
 def _replay(plan: Plan, lines: list[str]) -> dict[int, list[dict[str, float]]]:
     """Fly the script in the mind: script time per block, each drone's pose per command.
 
@@ -143,6 +159,7 @@ def _replay(plan: Plan, lines: list[str]) -> dict[int, list[dict[str, float]]]:
         if word in DIRECTIVES:
             continue
         head, cmd = line.split(">", 1)
+        cmd = cmd.removeprefix("Re ")
         uav = int(head)
         if uav in airborne:
             assert t - last_cmd[uav] < AUTO_LAND_SILENCE_S - 2.0, (uav, t, line)
@@ -494,8 +511,8 @@ def test_flight_text_with_slow_speed_high_levels_and_offset_base() -> None:
     lines = flight_lines(plan)
     for line in lines:
         _parse_line(line)
-    assert any(line.endswith(" 35") and ">go " in line for line in lines)  # 35 cm/s legs
-    assert any(">up " in line for line in lines)
+    assert any(line.endswith(" 35") and ">Re go " in line for line in lines)  # 35 cm/s legs
+    assert any(">Re up " in line for line in lines)
     events = _replay(plan, lines)
     for uav in plan.uavs:
         for k, (station, _) in enumerate(plan.sorties_of(uav)):

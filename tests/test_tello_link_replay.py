@@ -12,12 +12,16 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import Future
+from pathlib import Path
 
 import pytest
 
 from bridge.tello_protocol import Framing
 from bridge.translate import move_legs
 from bridge.transport import Reply, TelloDrone, TelloTransport
+from gcs.flight_text import parse_flight_text
+from gcs.flightlog import FlightLog, read_log
+from gcs.runner import FlightRunner
 from planner.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
@@ -75,3 +79,40 @@ def test_the_failing_sequence_flies_each_leg_once(hardware: str, ip: str, framin
             assert ended is not None
             assert math.hypot(ended.x_m - TARGET[0], ended.y_m - TARGET[1]) < 0.05
             assert ended.height_m == pytest.approx(TARGET[2], abs=0.05)
+
+
+RE_TEXT = (
+    "scan 1\ncorrect_ip\n1=A\n1>Re speed 100\n1>Re takeoff\n1>Re up 50\n1>Re go 60 -258 0 100\n"
+    "1>Re cw 90\n1>Re land\n"
+)
+
+
+@pytest.mark.parametrize(("hardware", "ip"), [("RMTT", "127.0.71.31"), ("TELLO", "127.0.71.41")])
+def test_re_lines_of_a_flight_text_fly_framed_each_move_once(
+    hardware: str, ip: str, tmp_path: Path
+) -> None:
+    """`N>Re cmd` under lost, doubled and late replies: framed on EDU/TT firmware (every send
+    carries its index in the log), plain with a warning on firmware that does not speak it."""
+    flight = parse_flight_text(RE_TEXT)
+    clock = ScaledClock(20.0)
+    faults = FaultPlan(seed=11, drop_reply=0.2, duplicate_reply=0.3, delay_reply=0.2, delay_s=2.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip=ip, port=0, state_port=tp.state_port, seed=5,
+                          hardware=hardware, faults=faults)  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
+            runner = FlightRunner(flight, tp, [swarm.drones[0].address], log=log, sim_bind=True)
+            result = runner.run()
+            sim = swarm.drones[0]
+    assert result.exit_code == 0, result
+    flown = [c.text for c in sim.record.motions()]
+    assert flown == ["takeoff", "up 50", "go 60 -258 0 100", "cw 90", "land"], flown
+    rows = read_log(tmp_path / "flight.jsonl")
+    sends = [r for r in rows if r["type"] == "send" and r["command"] == "go 60 -258 0 100"]
+    warned = [r for r in rows if r["type"] == "event" and r.get("event") == "framing"]
+    if hardware == "RMTT":
+        assert sends and all(r.get("frame_index") for r in sends)
+        assert len({r["frame_index"] for r in sends}) == 1  # re-sends reuse the index
+        assert not warned
+    else:
+        assert sends and not any("frame_index" in r for r in sends)
+        assert warned
