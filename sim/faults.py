@@ -38,7 +38,8 @@ class FaultPlan:
     ``battery_pct`` starts the drone
     on a weak battery. ``imu_error_on_motion`` makes the k-th motion command (1-based, counting
     every motion the drone would have run, takeoff included) answer ``error No valid imu``
-    without moving.
+    without moving. ``model_crash_at_s`` makes the drone's *model* raise from that clock time
+    on, standing in for a bug in the SITL: the drone faults alone and goes silent.
     """
 
     seed: int = 0
@@ -59,6 +60,7 @@ class FaultPlan:
     takeoff_ok_twice: bool = False  # every `takeoff` answered `ok`, and again TAKEOFF_OK_GAP_S on
     garbage_first_reply: bool = False  # the drone's first reply is bytes 0xcc..., not its text
     shift_after_loss: bool = False  # from the first lost reply on, each reply is the one before
+    model_crash_at_s: float | None = None  # the drone's model raises from then (a SITL bug)
 
     def __post_init__(self) -> None:
         rates = ("drop_command", "drop_reply", "drop_state", "delay_reply", "duplicate_reply",

@@ -92,6 +92,10 @@ class SimRecord:
 
     commands: list[CommandRecord] = field(default_factory=list)
     replies: list[ReplyRecord] = field(default_factory=list)
+    # Set once if the drone's model faulted: why (exception and where) and at what clock time.
+    # From then on it answers and streams nothing, and its trace ends.
+    fault: str | None = None
+    fault_s: float | None = None
 
     def __iter__(self) -> Iterator[CommandRecord]:
         return iter(list(self.commands))

@@ -14,6 +14,10 @@ station demultiplexes by source address as it would with hardware.
 The per-step logic (the heaps, what a datagram does, what a drone sends) is :class:`SimCore`,
 shared with the lockstep path (:mod:`sim.lockstep.sitl`), where the same core runs on a
 virtual clock and an in-memory network; :class:`SimServer` adds only sockets and the thread.
+
+A drone whose model (or its own fault link) raises is faulted alone
+(:meth:`~sim.tello.SimTello.fail`): it goes silent, its record says why, and the core serves
+the others on. Only an error of the loop itself (the selector, the clock) stops the server.
 """
 
 from __future__ import annotations
@@ -123,7 +127,10 @@ class SimCore:
             if heap and heap[0][0] <= now:
                 due, _, drone, send, dup = heapq.heappop(heap)
                 if send is not None:
-                    self._put_reply(drone, send, now, dup)
+                    try:
+                        self._put_reply(drone, send, now, dup)
+                    except Exception as exc:
+                        self._fault(drone, exc, now)
                 elif drone._end_due == due:  # else superseded by a later reschedule
                     self._count_lag(now, due)
                     drone._end_due = None
@@ -138,16 +145,31 @@ class SimCore:
                 return
 
     def _tick(self, drone: SimDrone, now: float) -> None:
-        self._emit(drone, drone.model.tick(now, self._state_early_s), now)
-        self._reschedule(drone)
+        try:
+            self._emit(drone, drone.model.tick(now, self._state_early_s), now)
+            self._reschedule(drone)
+        except Exception as exc:  # this drone's fault (its link, its sends) is its own
+            self._fault(drone, exc, now)
+
+    @staticmethod
+    def _fault(drone: SimDrone, exc: Exception, now: float) -> None:
+        _LOG.error("SITL drone %s faulted: %r", drone.serial, exc)
+        drone.model.fail(exc, now)
 
     def _count_lag(self, now: float, due: float) -> None:
         lag_ms = (now - due) / self.clock.speed * 1000.0
         self.lag_counts[bisect.bisect_left(LAG_BUCKETS_MS, lag_ms)] += 1
 
     def feed(self, drone: SimDrone, data: bytes, addr: tuple[str, int]) -> None:
-        """One datagram that reached ``drone``'s command port from ``addr``, now."""
+        """One datagram that reached ``drone``'s command port from ``addr``, now. Never raises:
+        an error handling it faults that drone alone."""
         now = self.clock.now()
+        try:
+            self._deliver(drone, data, addr, now)
+        except Exception as exc:
+            self._fault(drone, exc, now)
+
+    def _deliver(self, drone: SimDrone, data: bytes, addr: tuple[str, int], now: float) -> None:
         text = data.decode("utf-8", errors="replace")
         if not drone.link.deliver_command(now):
             record = drone.model.record
@@ -177,7 +199,7 @@ class SimCore:
             drone._end_due = end
             heapq.heappush(self._heap, (end, next(self._seq), drone, None, False))
         state = drone.model.next_state_s
-        if state != drone._state_due:
+        if state != drone._state_due and state != math.inf:  # inf: the drone has faulted
             drone._state_due = state
             heapq.heappush(self._states, (state, next(self._seq), drone))
 
@@ -233,7 +255,8 @@ class SimCore:
         return rec.text.lower() == "takeoff" and rec.kind == "motion" and rec.reply == "ok"
 
     def _put_reply(self, drone: SimDrone, send: Send, now: float, duplicate: bool) -> None:
-        up = drone.link.link_up(now)
+        # A reply held back (delay fault) dies with a drone that faulted meanwhile.
+        up = drone.model.fault is None and drone.link.link_up(now)
         if up:
             self._sendto(drone, send.text, send.to)
         drone.model.record.replies.append(

@@ -154,6 +154,10 @@ class Swarm:
         """The exception that killed the I/O thread, if one did."""
         return self._server.error
 
+    def faulted(self) -> list[SimDrone]:
+        """Drones whose model faulted (each went silent alone; ``d.record.fault`` says why)."""
+        return [d for d in self.drones if d.model.fault is not None]
+
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait (simulated ``timeout_s``) until ``predicate()`` is true; re-checked after every
         datagram and timer the swarm handles. Returns the predicate's final value."""
@@ -209,6 +213,7 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
             x_m=x,
             y_m=y,
             imu_error_on_motion=plan.imu_error_on_motion if plan else None,
+            crash_at_s=plan.model_crash_at_s if plan else None,
             wifi_snr=rng.randint(80, 95),
             baro_base_m=round(rng.uniform(40.0, 60.0), 2),
             state_phase_s=rng.uniform(0.0, 0.1),

@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import enum
 import math
+import traceback
 from collections.abc import MutableSequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -139,7 +140,35 @@ REBOOT_DELAY_S = 3.0
 STATE_PERIOD_S = 1.0 / STATE_RATE_HZ
 FRAME_MEMORY = 64  # framed indices a drone remembers (unsourced: enough for any re-send)
 AP_REPLY = "OK,drone will reboot in 3s"
-_EPS = 1e-9
+_EPS = 1e-9  # the smallest tolerance between instants; see _tol
+_MAX_BOUNDARIES_PER_ADVANCE = 1000  # a few per call in practice; a backstop, not a limit
+
+
+def _tol(t: float) -> float:
+    """How close two instants near ``t`` must be to count as one: a few float steps at the
+    clock's magnitude (1.9e-9 s at 1e7 s), never less than a nanosecond. A fixed tolerance
+    would be below one float step on a clock that has run for days."""
+    return max(_EPS, 8.0 * math.ulp(t))
+
+
+def _crossing_s(t0: float, used_j: float, threshold_j: float, power_w: float) -> float:
+    """When the energy used reaches ``threshold_j`` drawing ``power_w`` from ``t0``."""
+    if used_j >= threshold_j:
+        return t0
+    if power_w <= 0.0:
+        return math.inf
+    return t0 + (threshold_j - used_j) / power_w
+
+
+class _Boundary(enum.Enum):
+    """What can happen between two ticks, at an instant the model computes."""
+
+    ARRIVE = "arrive"  # a move reaches its target and settles (velocity changes)
+    SEGMENT_END = "segment_end"  # a move, takeoff or landing ends and answers
+    WATCHDOG = "watchdog"  # 15 s without a datagram while hovering
+    CRITICAL = "critical"  # the battery reaches the auto-land level
+    EMPTY = "empty"  # the battery reaches 0
+    REBOOT = "reboot"  # a pending `ap`/`wifi` reboot
 
 
 class Phase(enum.Enum):
@@ -191,7 +220,7 @@ class _Segment:
 
     def velocity_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
-        if span <= 0 or t >= self.t_arrive - _EPS:
+        if span <= 0 or t >= self.t_arrive - _tol(self.t_arrive):
             return (0.0, 0.0, 0.0, 0.0)
         if self.arc is not None:
             return (*self.arc.velocity((t - self.t0) / span, span), 0.0)
@@ -253,6 +282,7 @@ class SimTello:
         yaw_deg: float = 0.0,
         critical_pct: float = CRITICAL_BATTERY_PCT,
         imu_error_on_motion: int | None = None,
+        crash_at_s: float | None = None,
         wifi_snr: int = 90,
         baro_base_m: float = 50.0,
         state_phase_s: float = 0.0,
@@ -274,6 +304,7 @@ class SimTello:
         self.power_factor = power_factor
         self.critical_pct = critical_pct
         self.imu_error_on_motion = imu_error_on_motion
+        self.crash_at_s = crash_at_s
         self.wifi_snr = wifi_snr
         self.baro_base_m = baro_base_m
         self.record = record if record is not None else SimRecord()
@@ -309,6 +340,8 @@ class SimTello:
         self._state_k = 0
         self._next_state_s = self._state_t0
         self._pending: list[Send] = []
+        self.fault: str | None = None  # why the model stopped (see fail()); None while healthy
+        self.fault_s: float | None = None
 
     # ----------------------------------------------------------------- model views
     @property
@@ -338,7 +371,10 @@ class SimTello:
 
     # ----------------------------------------------------------------- I/O-loop interface
     def next_event_s(self) -> float:
-        """The next simulated time at which :meth:`tick` has something to do."""
+        """The next simulated time at which :meth:`tick` has something to do (``inf`` once
+        the drone has faulted)."""
+        if self.fault is not None:
+            return math.inf
         t = self._next_state_s
         if self._seg is not None:
             t = min(t, self._seg.t_end)
@@ -346,33 +382,95 @@ class SimTello:
 
     @property
     def next_state_s(self) -> float:
-        """When the next 10 Hz state packet (and trace sample) is due."""
-        return self._next_state_s
+        """When the next 10 Hz state packet (and trace sample) is due (``inf``: faulted)."""
+        return math.inf if self.fault is not None else self._next_state_s
 
     def next_end_s(self) -> float:
         """When the running motion ends and answers (``inf`` if none runs)."""
-        return self._seg.t_end if self._seg is not None else math.inf
+        if self.fault is not None or self._seg is None:
+            return math.inf
+        return self._seg.t_end
 
     def tick(self, now_s: float, state_early_s: float = 0.0) -> list[Send]:
         """Advance to ``now_s``; return replies now due and, on the 10 Hz grid, a state packet.
 
         ``state_early_s`` lets an I/O loop send a state packet that is due that little later
         now, with the pose of now, so it can serve several drones in one wake-up; replies are
-        never early.
+        never early. Never raises: an error inside the model faults this drone (:meth:`fail`).
         """
+        if self.fault is not None:
+            return []
+        try:
+            return self._tick(now_s, state_early_s)
+        except Exception as exc:  # one drone's model error must not reach the swarm's loop
+            self.fail(exc, now_s)
+            return []
+
+    def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
+        """One datagram received at ``now_s`` from ``peer``; return what to send right away.
+
+        Never raises (see :meth:`tick`); a faulted drone records the datagram as ``faulted``
+        and answers nothing."""
+        if self.fault is not None:
+            self._record_unheard(text, now_s, peer)
+            return []
+        try:
+            return self._feed(text, now_s, peer)
+        except Exception as exc:
+            self.fail(exc, now_s)
+            return []
+
+    def fail(self, cause: BaseException | str, now_s: float) -> None:
+        """Fault this drone: it goes silent as a crashed Tello does (no reply, no state, no
+        trace) and its record says why and when. Idempotent; the first cause is kept."""
+        if self.fault is not None:
+            return
+        if isinstance(cause, BaseException):
+            where = traceback.extract_tb(cause.__traceback__)[-1:] if cause.__traceback__ else []
+            at = f" at {where[0].filename.rsplit('/', 1)[-1]}:{where[0].lineno}" if where else ""
+            cause = f"{type(cause).__name__}: {cause}{at}"
+        self.fault = cause
+        self.fault_s = now_s
+        self.record.fault = cause
+        self.record.fault_s = now_s
+        self._pending = []
+
+    def _record_unheard(self, text: str, now_s: float, peer: Peer | None) -> None:
+        self.record.commands.append(
+            CommandRecord(
+                index=len(self.record.commands),
+                time_s=now_s,
+                text=text.strip().strip("\x00").strip(),
+                peer=peer,
+                kind="faulted",
+                delivered=False,
+            )
+        )
+
+    def _check_crash(self, now_s: float) -> None:
+        if self.crash_at_s is not None and now_s >= self.crash_at_s:
+            raise RuntimeError(f"injected model fault (crash_at_s={self.crash_at_s:g})")
+
+    def _tick(self, now_s: float, state_early_s: float) -> list[Send]:
+        self._check_crash(now_s)
         self._advance(now_s)
-        if now_s >= self._next_state_s - state_early_s - _EPS:
+        if now_s >= self._next_state_s - state_early_s - _tol(now_s):
             self._sample(now_s)
             # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
-            # not a burst; a slot served early counts as served.
-            slot = math.floor((now_s + state_early_s - self._state_t0) / STATE_PERIOD_S + _EPS)
-            self._state_k = max(self._state_k, slot + 1)
+            # not a burst; a slot served early counts as served. The next slot is always
+            # after now, however the division rounds on a large clock: a next packet due at
+            # the same instant would never be scheduled again and the stream would stop.
+            slot = math.floor((now_s + state_early_s - self._state_t0) / STATE_PERIOD_S + 1e-6)
+            k = max(self._state_k, slot + 1)
+            while self._state_t0 + k * STATE_PERIOD_S <= now_s:
+                k += 1
+            self._state_k = k
             self._next_state_s = self._state_t0 + self._state_k * STATE_PERIOD_S
         out, self._pending = self._pending, []
         return out
 
-    def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
-        """One datagram received at ``now_s`` from ``peer``; return what to send right away."""
+    def _feed(self, text: str, now_s: float, peer: Peer | None) -> list[Send]:
+        self._check_crash(now_s)
         self._advance(now_s)
         framed = unframe(text) if self.speaks_re else None
         body = framed.payload if framed is not None else text
@@ -778,41 +876,99 @@ class SimTello:
         return (0.0, 0.0, 0.0, 0.0)
 
     def _advance(self, now_s: float) -> None:
-        """Integrate from the last advance to ``now_s``, boundary by boundary."""
-        guard = 0
-        while self._t < now_s - _EPS:
-            guard += 1
-            if guard > 10_000:  # a boundary that never moves time on would be a bug
-                raise RuntimeError("SimTello._advance made no progress")
+        """Integrate from the last advance to ``now_s``, boundary by boundary.
+
+        Each pass integrates one piece of constant velocity and power up to the earliest
+        boundary (or ``now_s``) and then *fires* that boundary, which always removes it: a move
+        ends, the drone starts landing, the battery is set to exactly the level crossed, a
+        reboot happens. A boundary closer than a few float steps of the clock (``_tol``) is
+        fired at the current time rather than resolved, so the loop advances at any clock
+        value (a crossing 1e-12 s ahead of t = 1e6 s cannot be represented). It never raises.
+        """
+        for _ in range(_MAX_BOUNDARIES_PER_ADVANCE):
             t0 = self._t
             ve, vn, vu, vyaw = self._velocity(t0)
             power = self._power_w(ve, vn, vu)
-            t1 = now_s
-            seg = self._seg
-            if seg is not None:
-                t1 = min(t1, seg.t_arrive if seg.t_arrive > t0 + _EPS else seg.t_end)
-            if self.phase is Phase.HOVERING:
-                t1 = min(t1, self._last_activity_s + AUTO_LAND_SILENCE_S)
-            if self._reboot_at is not None:
-                t1 = min(t1, self._reboot_at)
-            pct = self.battery_pct
-            pct_per_s = 100.0 * power / self.capacity_j
-            if self.flying and self.phase is not Phase.AUTO_LANDING and pct > self.critical_pct:
-                t1 = min(t1, t0 + (pct - self.critical_pct) / pct_per_s)
-            if pct > 0:
-                t1 = min(t1, t0 + pct / pct_per_s)
-            t1 = max(t1, t0)
-            dt = t1 - t0
-            self.energy_used_j += power * dt
+            kind, t_ev = self._next_boundary(t0, power)
+            t1 = min(now_s, t_ev)
+            if t1 > t0:
+                self._integrate(t0, t1, power, (ve, vn, vu))
+            if kind is None or t_ev > self._t + _tol(self._t):
+                return
+            self._fire(kind, self._t)
+        # Unreachable by construction (every firing removes its boundary); should a model
+        # change break that, integrate the rest in one piece rather than stop the drone.
+        if now_s > self._t:
+            ve, vn, vu, _ = self._velocity(self._t)
+            self._integrate(self._t, now_s, self._power_w(ve, vn, vu), (ve, vn, vu))
+
+    def _next_boundary(self, t0: float, power_w: float) -> tuple[_Boundary | None, float]:
+        """The earliest boundary at or after ``t0`` (a past-due one counts as at ``t0``)."""
+        best: tuple[_Boundary | None, float] = (None, math.inf)
+
+        def consider(kind: _Boundary, t: float) -> None:
+            nonlocal best
+            if t < best[1]:
+                best = (kind, max(t, t0))
+
+        seg = self._seg
+        if seg is not None:
+            if t0 + _tol(t0) < seg.t_arrive < seg.t_end:
+                consider(_Boundary.ARRIVE, seg.t_arrive)
+            consider(_Boundary.SEGMENT_END, seg.t_end)
+        if self.phase is Phase.HOVERING:
+            consider(_Boundary.WATCHDOG, self._last_activity_s + AUTO_LAND_SILENCE_S)
+        if self._reboot_at is not None:
+            consider(_Boundary.REBOOT, self._reboot_at)
+        # Battery levels are crossed in joules (no percentage round trip), and firing one sets
+        # the energy to exactly its threshold, so the same crossing is never found twice.
+        landing = self.phase in (Phase.LANDING, Phase.AUTO_LANDING)
+        if self.flying and not landing:
+            critical_j = self._energy_at_pct(self.critical_pct)
+            consider(_Boundary.CRITICAL, _crossing_s(t0, self.energy_used_j, critical_j, power_w))
+        empty_j = self._energy_at_pct(0.0)
+        if self.energy_used_j < empty_j:
+            consider(_Boundary.EMPTY, _crossing_s(t0, self.energy_used_j, empty_j, power_w))
+        elif self.flying:
+            consider(_Boundary.EMPTY, t0)
+        return best
+
+    def _energy_at_pct(self, pct: float) -> float:
+        """The energy used (J) at which the battery reads ``pct``."""
+        return (self.start_battery_pct - pct) / 100.0 * self.capacity_j
+
+    def _integrate(
+        self, t0: float, t1: float, power_w: float, velocity: tuple[float, float, float]
+    ) -> None:
+        dt = t1 - t0
+        self.energy_used_j += power_w * dt
+        if self.flying:
+            self.motor_time_s += dt
+        seg = self._seg
+        if seg is not None:
+            self.x_m, self.y_m, self.height_m, self._yaw = seg.pose_at(t1)
+        elif self._rc is not None and self.phase is Phase.HOVERING:
+            self._integrate_rc(dt)
+        self.velocity_mps = velocity
+        self._t = t1
+
+    def _fire(self, kind: _Boundary, t: float) -> None:
+        """Act on a boundary reached at ``t``; afterwards it is no longer pending."""
+        if kind is _Boundary.ARRIVE:
+            return  # only the velocity changes; the next piece starts here
+        if kind is _Boundary.SEGMENT_END:
+            self._end_segment(t, completed=True, answer=None)
+        elif kind is _Boundary.WATCHDOG:
+            self._auto_land(t, "watchdog")
+        elif kind is _Boundary.CRITICAL:
+            self.energy_used_j = max(self.energy_used_j, self._energy_at_pct(self.critical_pct))
+            self._auto_land(t, "battery")
+        elif kind is _Boundary.EMPTY:
+            self.energy_used_j = max(self.energy_used_j, self._energy_at_pct(0.0))
             if self.flying:
-                self.motor_time_s += dt
-            if seg is not None:
-                self.x_m, self.y_m, self.height_m, self._yaw = seg.pose_at(t1)
-            elif self._rc is not None and self.phase is Phase.HOVERING:
-                self._integrate_rc(dt)
-            self.velocity_mps = (ve, vn, vu)
-            self._t = t1
-            self._boundaries(t1)
+                self._motors_stop(t)
+        elif kind is _Boundary.REBOOT:
+            self._reboot(t)
 
     def _integrate_rc(self, dt: float) -> None:
         assert self._rc is not None
@@ -833,20 +989,6 @@ class SimTello:
         self.y_m += dn
         self.height_m = max(MIN_HEIGHT_M, self.height_m + up * dt)
         self._yaw += yaw_rate * dt
-
-    def _boundaries(self, t: float) -> None:
-        seg = self._seg
-        if seg is not None and t >= seg.t_end - _EPS:
-            self._end_segment(t, completed=True, answer=None)
-        if self.phase is Phase.HOVERING and t >= self._last_activity_s + AUTO_LAND_SILENCE_S - _EPS:
-            self._auto_land(t, "watchdog")
-        pct = self.battery_pct
-        if self.flying and pct <= self.critical_pct + _EPS:
-            self._auto_land(t, "battery")
-        if pct <= _EPS and self.flying:
-            self._motors_stop(t)
-        if self._reboot_at is not None and t >= self._reboot_at - _EPS:
-            self._reboot(t)
 
     # ----------------------------------------------------------------- state
     def _state_values(self) -> StateValues:

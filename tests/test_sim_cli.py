@@ -70,6 +70,40 @@ def test_sim_serves_until_a_signal(sig: signal.Signals) -> None:
         proc.stderr.close()
 
 
+def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others() -> None:
+    args = ["--drones", "2", "--first-ip", "127.0.3.95", "--port", "0", "--speed", "20",
+            "--crash-at", "1"]  # fmt: skip
+    proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        lines = _read_until_ready(proc)
+        addrs = []
+        for line in lines[:2]:
+            ip, port = line.split()[1].rsplit(":", 1)
+            addrs.append((ip, int(port)))
+        assert proc.stderr is not None
+        err = proc.stderr.readline().decode()  # drone 1's model raises at sim time 1 s
+        assert "drone 1" in err and "faulted" in err and "injected model fault" in err
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(10.0)
+            s.sendto(b"command", addrs[1])
+            assert s.recvfrom(2048) == (b"ok", addrs[1])
+            s.sendto(b"command", addrs[0])
+            s.settimeout(1.0)
+            with pytest.raises(TimeoutError):
+                s.recvfrom(2048)
+        assert proc.poll() is None  # the process goes on
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        assert proc.stdout is not None and proc.stderr is not None
+        proc.stdout.close()
+        proc.stderr.close()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -498,3 +498,30 @@ def test_record_shows_a_move_run_twice_after_a_lost_reply(swarm_factory, station
     assert d.model.y_m == pytest.approx(2.0)  # it flew both
     lost = [r for r in d.record.replies if r.text == "ok" and r.dropped]
     assert len(lost) == 2
+
+
+def test_one_faulted_drone_leaves_the_others_answering(swarm_factory, station_factory) -> None:
+    swarm = swarm_factory(n=3, speed=10.0)
+    st = station_factory(swarm)
+    bad, *good = swarm.drones
+    for d in swarm.drones:
+        assert st.ask(d.address, "command")[0] == "ok"
+        assert st.ask(d.address, "takeoff")[0] == "ok"
+    for d in good:
+        st.send(d.address, "forward 50")  # in flight when the other drone faults
+    bad.model.crash_at_s = swarm.clock.now()  # its model raises at the next thing it does
+    st.send(bad.address, "battery?")
+    assert swarm.wait_for(lambda: bad.record.fault is not None, 10.0)
+    answered = {st.recv(10.0) for _ in good}
+    assert answered == {("ok", d.address) for d in good}
+    for d in good:
+        assert st.ask(d.address, "battery?")[0].isdigit()
+        assert st.ask(d.address, "land")[0] == "ok"
+    st.send(bad.address, "sn?")
+    assert st.recv(1.0, slack_s=0.5) is None  # silent, like a crashed Tello
+    assert "injected model fault" in (bad.record.fault or "")
+    assert bad.record[-1].kind == "faulted"
+    fault_s = bad.record.fault_s
+    assert fault_s is not None and bad.trace[-1].time_s <= fault_s  # its trace ends there
+    assert all(g.trace[-1].time_s > fault_s for g in good)
+    assert swarm.error is None and swarm.faulted() == [bad]

@@ -10,8 +10,13 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
+from typing import TYPE_CHECKING
 
 from planner.errors import SkylampError
+
+if TYPE_CHECKING:
+    from sim.faults import FaultPlan
 
 HELP = "run SITL Tellos on loopback (one process, all drones) until interrupted"
 
@@ -67,6 +72,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     faults.add_argument(
         "--imu-error", type=int, metavar="K", help="k-th motion answers `error No valid imu`"
     )
+    faults.add_argument(
+        "--crash-at",
+        type=float,
+        metavar="S",
+        help="drone 1's model raises at sim time S (tests the per-drone isolation)",
+    )
+
+
+def _per_drone_faults(
+    plan: FaultPlan, args: argparse.Namespace
+) -> FaultPlan | tuple[FaultPlan | None, ...] | None:
+    """The flags' plan for every drone; ``--crash-at`` applies to the first drone only, so the
+    others show that one faulted drone leaves them flying."""
+    from sim.faults import FaultPlan
+
+    common = None if plan == FaultPlan(seed=args.seed) else plan
+    if args.crash_at is None:
+        return common
+    first = (common or FaultPlan(seed=args.seed)).with_(model_crash_at_s=args.crash_at)
+    drones: int = args.drones
+    return (first,) + (common,) * (drones - 1)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         speed=args.speed,
         seed=args.seed,
         battery_pct=args.battery,
-        faults=None if plan == FaultPlan(seed=args.seed) else plan,
+        faults=_per_drone_faults(plan, args),
         hardware=args.hardware,
         spread=args.spread,
         trace_limit=6000,  # nobody reads the trace of a CLI swarm: 10 min per drone is plenty
@@ -109,9 +135,19 @@ def run(args: argparse.Namespace) -> int:
             for d in swarm.drones:
                 print(f"{d.serial} {d.address[0]}:{d.address[1]}", flush=True)
             print("ready", flush=True)
+            reported: set[int] = set()
             while signal.sigtimedwait(signals, 0.5) is None:
                 if swarm.error is not None:
                     raise SkylampError(f"SITL stopped: {swarm.error!r}")
+                for d in swarm.faulted():
+                    if d.index not in reported:
+                        reported.add(d.index)
+                        print(
+                            f"skylamp sim: drone {d.index + 1} {d.serial} {d.address[0]} faulted"
+                            f" at t={d.record.fault_s:.1f} s and went silent: {d.record.fault}",
+                            file=sys.stderr,
+                            flush=True,
+                        )
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     return 0
