@@ -9,6 +9,9 @@ Every figure comes from this one run on this machine; nothing is copied from els
   the same schedule and the same random stream, so it visits the same points (the "same walk"
   column checks that). Above ``BASELINE_FULL_MAX_N`` users the baseline runs only the first
   ``BASELINE_SAMPLE_LEVELS`` levels and its time is scaled to the full schedule (marked "~").
+* Light in lux: the same clustered scenes planned end to end (``planner.plan.build_plan``)
+  under the lux model (EN 1838 targets per level, a 1,100 cd lamp with a 30° beam) and the
+  paper's height bands: time, stations and drones needed by each.
 * Several stations: clustered sparse scenes (groups of people a few metres across, each group
   at one brightness level, groups tens of metres apart), Tello levels of ``docs/models.md#levels``,
   α = 30°.
@@ -23,6 +26,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from rich.console import Console
@@ -33,8 +37,11 @@ from rich.table import Table
 sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from planner.anneal import anneal, step_sigma_m, temperature_levels  # noqa: E402
+from planner.build import build_plan  # noqa: E402
 from planner.cover import CoverUser, cover  # noqa: E402
 from planner.mec import minimum_enclosing_circle  # noqa: E402
+from planner.plan import Plan  # noqa: E402
+from planner.scenario import LightModel, Model, Scenario, User  # noqa: E402
 
 BASELINE_FULL_MAX_N = 10_000
 BASELINE_SAMPLE_LEVELS = 20
@@ -125,11 +132,13 @@ def single_station(sizes: list[int], console: Console) -> None:
     )
 
 
-def clustered_scene(n: int, *, per_group: int, spread_m: float, seed: int = 0) -> list[CoverUser]:
+def clustered_scene(
+    n: int, *, per_group: int, spread_m: float, seed: int = 0, pitch_m: float = 25.0
+) -> list[CoverUser]:
     """``n`` users in groups of ~``per_group`` (Gaussian, σ = ``spread_m``), one level per group."""
     rng = np.random.default_rng(seed)
     k = max(1, n // per_group)
-    side_m = math.sqrt(k) * 25.0
+    side_m = math.sqrt(k) * pitch_m
     centres = rng.uniform(0.0, side_m, size=(k, 2))
     group = rng.integers(0, k, size=n)
     level = rng.integers(1, 4, size=k)[group]
@@ -184,14 +193,56 @@ def several_stations(sizes: list[int], console: Console) -> None:
     )
 
 
+def lux_planning(sizes: list[int], console: Console) -> None:
+    table = Table(title="Light in lux vs the paper's height bands (whole plan, exact solver)")
+    for col in ["users", "model", "stations", "lower bound", "UAVs", "least lux margin", "time"]:
+        table.add_column(col, justify="right")
+    for n in sizes:
+        per, spread = (12, 1.5) if n <= 200 else (40, 2.5)
+        # Groups 10 m apart (not 25), the base in the middle: every station within a
+        # battery's reach of it, so relief and drones can be counted too.
+        cover_users = clustered_scene(n, per_group=per, spread_m=spread, seed=n, pitch_m=10.0)
+        cx = sum(u.x_m for u in cover_users) / n
+        cy = sum(u.y_m for u in cover_users) / n
+        levels = {v: k for k, v in LEVELS_M.items()}
+        users = tuple(
+            User(f"u{i}", u.x_m, u.y_m, levels[(u.h_lo_m, u.h_hi_m)], 120.0)
+            for i, u in enumerate(cover_users)
+        )
+        for light in (LightModel.LUX, LightModel.PAPER):
+            scene = Scenario(f"bench-{n}", users, base=(cx, cy), model=Model(light=light))
+            t, built = _timed(lambda sc=scene: build_plan(sc, solver="exact"))
+            plan = cast(Plan, built)
+            margin = min(plan.illuminance_lx(u.id) / scene.model.target_lx(u) for u in scene.users)
+            table.add_row(
+                f"{n:,}",
+                light.value,
+                str(len(plan.stations)),
+                str(plan.stations_lower_bound),
+                str(plan.uavs_required),
+                f"{margin:.2f}×",
+                f"{t:.2f} s",
+            )
+    console.print(table)
+    console.print(
+        "lux: the level's height band becomes [0.8 m, min(6 m, √(I·cos³α / E))]; a station may"
+        " hover higher (wider disc) wherever its users' lux targets allow (docs/lighting.md)."
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the n = 100,000 row")
+    parser.add_argument("--only", choices=("single", "several", "lux"), help="one section only")
     args = parser.parse_args()
     console = Console(width=120)
     sizes = [100, 1_000, 2_000, 10_000] + ([] if args.quick else [100_000])
-    single_station(sizes, console)
-    several_stations([50, 200, 1_000, 10_000], console)
+    if args.only in (None, "single"):
+        single_station(sizes, console)
+    if args.only in (None, "several"):
+        several_stations([50, 200, 1_000, 10_000], console)
+    if args.only in (None, "lux"):
+        lux_planning([200, 10_000], console)
     return 0
 
 

@@ -64,11 +64,17 @@ def _height_range(scenario: Scenario, users: list[User]) -> tuple[float, float]:
     return max(lows), min(highs)
 
 
-def _station_height(d_max_m: float, h_range: tuple[float, float], tan_a: float) -> float | None:
+def _station_height(
+    d_max_m: float, h_range: tuple[float, float], tan_a: float, *, highest: bool = False
+) -> float | None:
+    """The paper: as low as the farthest user allows (lower is brighter). Lux (``highest``):
+    as high as every user's target allows — the same light target met with the lowest peak
+    and the widest, most even disc (EN 1838's max:min), which "lower is brighter" would spoil
+    with a glare spot under every drone."""
     h = max(h_range[0], d_max_m / tan_a)
     if h > h_range[1] + _HEIGHT_TOL_M:
         return None
-    return min(h, h_range[1])
+    return h_range[1] if highest else min(h, h_range[1])
 
 
 def _drop_overlapping(placed: list[_Placed], scenario: Scenario) -> list[_Placed]:
@@ -150,9 +156,10 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         else:
             sa = StationSA(center, mec.radius_m, mec.radius_m, 0, ())
         d_max = farthest_distance_m(center, pts)
-        h = _station_height(d_max, h_range, tan_a)
+        highest = model.light is LightModel.LUX
+        h = _station_height(d_max, h_range, tan_a, highest=highest)
         if solver == "sa" and sa.ran:
-            h_sa = _station_height(sa.radius_m, h_range, tan_a)
+            h_sa = _station_height(sa.radius_m, h_range, tan_a, highest=highest)
             if h_sa is not None:
                 center, d_max, h = sa.center, sa.radius_m, h_sa
             else:

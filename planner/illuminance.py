@@ -35,12 +35,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 __all__ = [
     "PEAK_REACH_ANGLE_DEG",
     "Lamp",
     "Source",
     "illuminance_lx",
+    "illuminance_at_lx",
     "illuminance_grid_lx",
     "max_altitude_m",
     "redundant_stations",
@@ -111,6 +113,42 @@ def illuminance_grid_lx(
     return total
 
 
+def contributions(
+    lamp: Lamp, sources: Sequence[Source], xy_m: NDArray[np.float64]
+) -> list[tuple[NDArray[np.intp], NDArray[np.float64]]]:
+    """Per source: the indices of the points inside its beam and the lux it gives each.
+
+    Points are found with a k-d tree (a beam reaches ``h·tan β``), so a plan of thousands of
+    stations over tens of thousands of users costs the lit pairs only.
+    """
+    pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
+    if len(pts) == 0:
+        return [(np.zeros(0, dtype=np.intp), np.zeros(0)) for _ in sources]
+    tree = cKDTree(pts)
+    tan_b = math.tan(math.radians(lamp.beam_half_angle_deg))
+    out: list[tuple[NDArray[np.intp], NDArray[np.float64]]] = []
+    for s in sources:
+        h = s.altitude_m
+        if h <= 0.0:
+            out.append((np.zeros(0, dtype=np.intp), np.zeros(0)))
+            continue
+        idx = np.asarray(tree.query_ball_point((s.x_m, s.y_m), h * tan_b * (1 + 1e-9)), np.intp)
+        r2 = (pts[idx, 0] - s.x_m) ** 2 + (pts[idx, 1] - s.y_m) ** 2
+        cos_t = h / np.sqrt(r2 + h * h)
+        out.append((idx, lamp.intensity_cd * cos_t**3 / (h * h)))
+    return out
+
+
+def illuminance_at_lx(
+    lamp: Lamp, sources: Sequence[Source], xy_m: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Illuminance at each of the points ``xy_m`` (shape ``(n, 2)``) from every source."""
+    total = np.zeros(len(np.asarray(xy_m).reshape(-1, 2)), dtype=np.float64)
+    for idx, lux in contributions(lamp, sources, xy_m):
+        np.add.at(total, idx, lux)
+    return total
+
+
 def max_altitude_m(lamp: Lamp, target_lx: float) -> float:
     """The highest a station may hover and still give ``target_lx`` over its whole disc."""
     cos_a = math.cos(math.radians(lamp.cover_half_angle_deg))
@@ -136,22 +174,25 @@ def redundant_stations(
 ) -> list[int]:
     """Stations that can go because the others' summed light already meets every target.
 
-    Greedy, smallest contribution first: a station is dropped when every user still gets at
-    least its target from the stations that remain. Returns the dropped indices, ascending.
+    Greedy, smallest contribution first: a station is dropped when every user it reaches
+    still gets at least its target from the stations that remain. Returns the dropped
+    indices, ascending.
     """
-    n = len(stations)
-    per: list[list[float]] = [
-        [illuminance_lx(lamp, (s,), x, y) for s in stations] for x, y in users_xy
-    ]
-    kept = set(range(n))
-
-    def lit_without(k: int) -> bool:
-        for row, target in zip(per, targets_lx, strict=True):
-            if sum(row[j] for j in kept if j != k) < target * (1.0 - 1e-9):
-                return False
-        return True
-
-    for k in sorted(range(n), key=lambda j: (sum(row[j] for row in per), j)):
-        if len(kept) > 1 and lit_without(k):
-            kept.discard(k)
-    return sorted(set(range(n)) - kept)
+    xy = np.asarray(users_xy, dtype=np.float64).reshape(-1, 2)
+    need = np.asarray(targets_lx, dtype=np.float64) * (1.0 - 1e-9)
+    per = contributions(lamp, stations, xy)
+    total = np.zeros(len(xy), dtype=np.float64)
+    for idx, lux in per:
+        np.add.at(total, idx, lux)
+    gone: list[int] = []
+    order = sorted(range(len(stations)), key=lambda k: (float(per[k][1].sum()), k))
+    for k in order:
+        if len(gone) == len(stations) - 1:
+            break
+        idx, lux = per[k]
+        left = total.copy()
+        np.subtract.at(left, idx, lux)
+        if np.all(left[idx] >= need[idx]):
+            total = left
+            gone.append(k)
+    return sorted(gone)

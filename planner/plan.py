@@ -11,10 +11,13 @@ Tello's auto-land level (10 %) + ``reserve_pct``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
 
 from planner.errors import SkylampError
 from planner.geo import enu_to_geo
-from planner.illuminance import Source, illuminance_lx, uniformity
+from planner.illuminance import Source, illuminance_at_lx, uniformity
 from planner.relief import Sortie
 from planner.scenario import Scenario
 from planner.timeline import SortieProfile, phase_energy_j
@@ -135,20 +138,27 @@ class Plan:
         bx, by = self.scenario.base
         return enu_to_geo(self.scenario.origin, x_m - bx, y_m - by, up_m)
 
+    @cached_property
+    def _station_by_user(self) -> dict[str, Station]:
+        return {uid: st for st in self.stations for uid in st.users}
+
     def station_of(self, user_id: str) -> Station:
-        for st in self.stations:
-            if user_id in st.users:
-                return st
-        raise KeyError(user_id)
+        return self._station_by_user[user_id]
 
     def sources(self) -> list[Source]:
         """Every station's lamp as planned: centre and hover height."""
         return [Source(st.center[0], st.center[1], st.altitude_m) for st in self.stations]
 
+    @cached_property
+    def _users_lx(self) -> dict[str, float]:
+        users = self.scenario.users
+        xy = np.array([(u.x_m, u.y_m) for u in users], dtype=np.float64).reshape(-1, 2)
+        lux = illuminance_at_lx(self.scenario.model.lamp, self.sources(), xy)
+        return {u.id: float(v) for u, v in zip(users, lux, strict=True)}
+
     def illuminance_lx(self, user_id: str) -> float:
         """The light the plan gives ``user_id`` (lux) with every station lit at once."""
-        u = self.scenario.user(user_id)
-        return illuminance_lx(self.scenario.model.lamp, self.sources(), u.x_m, u.y_m)
+        return self._users_lx[user_id]
 
     def uniformity(self, station: Station) -> float:
         """EN 1838's max:min ratio of the planned light over the station's users."""
