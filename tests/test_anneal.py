@@ -10,6 +10,8 @@ import pytest
 from planner.anneal import anneal, step_sigma_m, temperature_levels
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
 
+pytestmark = pytest.mark.core
+
 
 def _straightforward(points: np.ndarray, seed: int, t_end: float) -> tuple[float, list]:
     """The textbook loop: f over all points with numpy each iteration, same random stream."""

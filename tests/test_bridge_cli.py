@@ -7,13 +7,17 @@ import socket
 import subprocess
 import sys
 
+import pytest
+
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
+from tests.loopback import LoopbackBlock
 
-# A loopback block of this module's own; ports are OS-picked (the state port is chosen before
-# either side starts, because the SITL must know where to stream).
-STATION_IP = "127.0.59.1"
+pytestmark = pytest.mark.loopback
+
+# Ports are OS-picked (the state port is chosen before either side starts, because the SITL
+# must know where to stream).
 
 
 def free_udp_port(host: str) -> int:
@@ -22,16 +26,16 @@ def free_udp_port(host: str) -> int:
         return s.getsockname()[1]
 
 
-def test_cli_bridge_serves_vehicles_until_sigint() -> None:
+def test_cli_bridge_serves_vehicles_until_sigint(loopback: LoopbackBlock) -> None:
     clock = ScaledClock(5.0)
-    state_port = free_udp_port(STATION_IP)
+    state_port = free_udp_port(loopback.station)
     with (
-        Swarm.start(SwarmConfig(n=2, first_ip="127.0.59.11", port=0, state_port=state_port,
+        Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=state_port,
                                 speed=5.0), clock=clock) as swarm,
         Gcs() as gcs,
     ):  # fmt: skip
         args = [sys.executable, "-m", "gcs.cli", "bridge", "--speed", "5",
-                "--local-ip", STATION_IP, "--state-port", str(state_port),
+                "--local-ip", loopback.station, "--state-port", str(state_port),
                 "--mavlink", gcs.url_for_bridge,
                 "--param", "MPC_XY_CRUISE=0.7", "--home", "40.0,116.0,50"]  # fmt: skip
         for ip, port in (d.address for d in swarm.drones):
@@ -63,10 +67,11 @@ def test_cli_bridge_serves_vehicles_until_sigint() -> None:
         assert proc.returncode == 0, err
 
 
-def test_cli_bridge_bad_input_is_one_line_exit_2() -> None:
-    for bad in (["--tello", "127.0.59.21", "--home", "1,2"],
-                ["--tello", "127.0.59.21", "--param", "NOPE=1", "--local-ip", STATION_IP],
-                ["--tello", "127.0.59.21:x"]):  # fmt: skip
+def test_cli_bridge_bad_input_is_one_line_exit_2(loopback: LoopbackBlock) -> None:
+    tello = loopback.ip(21)
+    for bad in (["--tello", tello, "--home", "1,2"],
+                ["--tello", tello, "--param", "NOPE=1", "--local-ip", loopback.station],
+                ["--tello", f"{tello}:x"]):  # fmt: skip
         proc = subprocess.run([sys.executable, "-m", "gcs.cli", "bridge", *bad],
                               capture_output=True, text=True, timeout=30)  # fmt: skip
         assert proc.returncode == 2, proc.stderr

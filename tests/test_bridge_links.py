@@ -18,16 +18,19 @@ from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs, raw_item
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 HOME = (39.9929, 116.3964, 45.0)
 
 
 @pytest.fixture
-def sitl():
+def sitl(loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip="127.0.58.11", port=0, state_port=tp.state_port),
+        Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
                     clock=clock) as swarm,
     ):  # fmt: skip
         yield clock, tp, swarm

@@ -24,6 +24,9 @@ from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = [pytest.mark.loopback, pytest.mark.peer]
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 
@@ -106,7 +109,9 @@ def read_wpl(path: Path) -> list[list[float]]:
     return [[float(v) for v in row] for row in rows]
 
 
-def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(tmp_path: Path) -> None:
+def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     clock = ScaledClock(20.0)
     lat, lon, _ = enu_to_geo(HOME, 2.0, 1.0, 0.0)
     mission = tmp_path / "mission.waypoints"
@@ -118,7 +123,7 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(tmp_path: Path
     ])  # fmt: skip
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip="127.0.56.11", port=0, state_port=tp.state_port),
+        Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
                     clock=clock) as swarm,
     ):  # fmt: skip
         cfg = BridgeConfig(

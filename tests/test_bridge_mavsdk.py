@@ -21,6 +21,9 @@ from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = [pytest.mark.loopback, pytest.mark.peer]
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -50,14 +53,15 @@ async def within(aiter, pred, timeout_s: float = 20.0):
 
 
 @pytest.fixture(scope="module")
-def rig():
+def rig(module_loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
     loop = asyncio.new_event_loop()
     systems: list[System] = []
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip="127.0.57.11", port=0, state_port=tp.state_port,
-                                battery_pct=(90.0, 80.0)), clock=clock) as swarm,
+        Swarm.start(SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0,
+                                state_port=tp.state_port, battery_pct=(90.0, 80.0)),
+                    clock=clock) as swarm,
     ):  # fmt: skip
         cfg = BridgeConfig(
             tellos=[d.address for d in swarm.drones],

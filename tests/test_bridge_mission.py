@@ -10,6 +10,8 @@ from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from tests.bridge_helpers import GCS, from_gcs, item
 
+pytestmark = pytest.mark.core
+
 HOME = Origin(39.9929, 116.3964, 45.0)
 
 

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.mavlink_dialect import mavlink as m
 from bridge.params import PARAMS, ParamTable
 from tests.bridge_helpers import from_gcs
+
+pytestmark = pytest.mark.core
 
 
 def name(msg) -> str:

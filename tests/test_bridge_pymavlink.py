@@ -24,6 +24,9 @@ from planner.scenario import Origin
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs, raw_item
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 NAN = float("nan")
@@ -35,13 +38,13 @@ def geo(east: float, north: float) -> tuple[float, float]:
 
 
 @pytest.fixture(scope="module")
-def rig():
+def rig(module_loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
     with (
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=6, first_ip="127.0.55.11", port=0, state_port=tp.state_port,
+            SwarmConfig(n=6, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
                                 FaultPlan(battery_pct=50.0), None,
                                 FaultPlan(imu_error_on_motion=2))),

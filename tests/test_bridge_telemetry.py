@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.mavlink_dialect import mavlink as m
 from bridge.telemetry import DEFAULT_RATES_HZ, Streams, charge_state, voltage_mv
+
+pytestmark = pytest.mark.core
 
 
 def count(streams: Streams, until_s: float, step_s: float = 0.01) -> dict[str, int]:

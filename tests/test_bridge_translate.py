@@ -7,6 +7,8 @@ import pytest
 from bridge.translate import lamp_command, move_legs, speed_cm_s, yaw_legs
 from planner.tello import body_to_world_m, parse_command
 
+pytestmark = pytest.mark.core
+
 
 def total(legs) -> tuple[float, float, float]:
     return tuple(sum(leg.delta_m[i] for leg in legs) for i in range(3))  # type: ignore[return-value]

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.mavlink_dialect import mavlink as m
 from bridge.state import parse_state
 from bridge.tello_protocol import Reply, ReplyKind
 from bridge.vehicle import KEEPALIVE_S, Mode, Phase, Vehicle
 from planner.scenario import Origin
+
+pytestmark = pytest.mark.core
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 OK = Reply(ReplyKind.OK, "ok")

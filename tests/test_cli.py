@@ -9,6 +9,8 @@ import pytest
 
 from gcs.cli import COMMANDS
 
+pytestmark = pytest.mark.core
+
 
 def _skylamp(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

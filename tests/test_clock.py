@@ -9,6 +9,8 @@ import pytest
 
 from planner.clock import Clock, ScaledClock, WallClock
 
+pytestmark = pytest.mark.core
+
 
 def test_scaled_clock_runs_speed_times_faster() -> None:
     clock = ScaledClock(speed=50.0)

@@ -11,6 +11,8 @@ import pytest
 from planner.cover import FEASIBILITY_REL_TOL, Cover, CoverUser, UnservableUserError, cover
 from planner.mec import minimum_enclosing_circle
 
+pytestmark = pytest.mark.core
+
 TAN30 = math.tan(math.radians(30.0))
 LEVELS = {1: (0.8, 1.6), 2: (1.6, 2.8), 3: (2.8, 4.0)}
 

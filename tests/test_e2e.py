@@ -2,7 +2,8 @@
 `skylamp bridge` in their own processes (same outcome as the embedded default), and bad input
 refused with one line and nothing flown.
 
-Loopback block of this module: SITL drones on 127.0.6.x; every port OS-assigned."""
+SITL drones live in the block the ``loopback`` fixture hands each test; every port is OS-assigned.
+"""
 
 from __future__ import annotations
 
@@ -19,11 +20,15 @@ from contextlib import contextmanager
 from pathlib import Path
 
 os.environ["MAVLINK20"] = "1"
+import pytest
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.embedded import free_udp_port  # noqa: E402
 from gcs.pipeline import RunOptions, fly_scenario  # noqa: E402
 from planner.errors import SkylampError  # noqa: E402
+from tests.loopback import LoopbackBlock  # noqa: E402
+
+pytestmark = pytest.mark.loopback
 
 SCENE = {
     "name": "e2e-two-stations",
@@ -139,7 +144,9 @@ def test_demo_completes_and_writes_the_run_folder(tmp_path: Path) -> None:
     assert "early_leave_forecast" in kinds and kinds & {"relief_early", "duty_added"}
 
 
-def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(tmp_path: Path) -> None:
+def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     scene = _write_scene(tmp_path)
     embedded = _skylamp("run", str(scene), "--sim", "3", "--speed", str(SPEED), "--no-dash",
                         "-o", str(tmp_path / "embedded"))  # fmt: skip
@@ -148,11 +155,11 @@ def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(tmp_path: 
 
     state_port = free_udp_port()
     mav_port = free_udp_port()
-    sim_args = ["sim", "--drones", "3", "--first-ip", "127.0.6.11", "--port", "0",
+    sim_args = ["sim", "--drones", "3", "--first-ip", loopback.ip(11), "--port", "0",
                 "--state-port", str(state_port), "--speed", str(SPEED)]  # fmt: skip
     with _process(sim_args, ready="ready") as (_, lines):
         tellos = [line.split()[1] for line in lines[:-1]]
-        assert len(tellos) == 3 and all(t.startswith("127.0.6.") for t in tellos)
+        assert len(tellos) == 3 and all(t.split(":")[0] in loopback for t in tellos)
         bridge_args = ["bridge", *sum((["--tello", t] for t in tellos), []),
                        "--mavlink", f"udpin:127.0.0.1:{mav_port}", "--speed", str(SPEED),
                        "--state-port", str(state_port)]  # fmt: skip
@@ -223,7 +230,9 @@ def test_refused_mission_stops_the_run_on_the_ground(tmp_path: Path) -> None:
     assert '"event": "started"' not in events
 
 
-def test_dash_watches_vehicles_flown_by_another_station(tmp_path: Path) -> None:
+def test_dash_watches_vehicles_flown_by_another_station(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     """`skylamp dash` on the bridge's link sees both vehicles and the one another station
     (here: this test's own GcsLink) takes off."""
     from gcs.command_tx import arm_command, mission_start_command
@@ -232,7 +241,7 @@ def test_dash_watches_vehicles_flown_by_another_station(tmp_path: Path) -> None:
     from gcs.mission_upload import RawItem
 
     with (
-        EmbeddedStack(2, speed=20.0, first_ip="127.0.6.31") as stack,
+        EmbeddedStack(2, speed=20.0, first_ip=loopback.ip(11)) as stack,
         GcsLink(stack.gcs_url, stack.clock) as link,
     ):
         assert link.wait_vehicles(2, 30.0) == [1, 2]

@@ -6,6 +6,8 @@ import pytest
 
 from planner.energy import TELLO_TT, EnergyModel
 
+pytestmark = pytest.mark.core
+
 
 @pytest.mark.parametrize(
     ("speed_mps", "power_w"),

@@ -7,6 +7,8 @@ import pytest
 from planner.errors import SkylampError
 from sim.faults import FaultLink, FaultPlan
 
+pytestmark = pytest.mark.core
+
 
 def test_link_lost_and_restored() -> None:
     link = FaultLink(FaultPlan(link_loss_at_s=10.0, link_restore_at_s=14.0), 0)

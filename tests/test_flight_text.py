@@ -17,6 +17,8 @@ from gcs.flight_text import (
     parse_flight_text,
 )
 
+pytestmark = pytest.mark.core
+
 # Verbatim from Multi-Tello-Formation README.md and example_script/test_for_1.txt
 # (docs/tello-sdk.md#swarm-script).
 DJI_README = """scan 1

@@ -12,6 +12,8 @@ from sim.lockstep.clock import ClockError, VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, LinkProfile
 
+pytestmark = pytest.mark.core
+
 
 class Timer:
     """A component that wants to run every ``period_s`` and records when it ran."""

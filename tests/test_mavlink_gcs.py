@@ -9,6 +9,7 @@ import os
 import threading
 
 os.environ["MAVLINK20"] = "1"
+import pytest
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.command_tx import (  # noqa: E402
@@ -23,6 +24,9 @@ from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
 from gcs.mission_upload import MissionUpload, RawItem, UploadState  # noqa: E402
 from gcs.telemetry import TelemetryCache  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
+from tests.loopback import LoopbackBlock  # noqa: E402
+
+pytestmark = pytest.mark.loopback
 
 mavlink = mavutil.mavlink
 
@@ -380,11 +384,11 @@ def test_param_set_waits_for_the_echo_and_retries() -> None:
     assert tx.finished and tx.result == 20.0
 
 
-def test_gcs_link_over_tcp_to_the_bridge() -> None:
+def test_gcs_link_over_tcp_to_the_bridge(loopback: LoopbackBlock) -> None:
     from gcs.embedded import EmbeddedStack
 
     with (
-        EmbeddedStack(1, speed=20.0, first_ip="127.0.6.51", link="tcp") as stack,
+        EmbeddedStack(1, speed=20.0, first_ip=loopback.ip(11), link="tcp") as stack,
         GcsLink(stack.gcs_url, stack.clock) as link,
     ):
         assert stack.gcs_url.startswith("tcp:")

@@ -11,6 +11,8 @@ import pytest
 from planner.errors import SkylampError
 from planner.mec import Circle, farthest_distance_m, minimum_enclosing_circle
 
+pytestmark = pytest.mark.core
+
 
 def _brute_force_radius(pts: np.ndarray) -> float:
     """Smallest circle through 1, 2 (diameter) or 3 points (circumcircle) enclosing all."""

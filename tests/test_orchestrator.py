@@ -21,6 +21,8 @@ from gcs.telemetry import VehicleTelemetry
 from planner.build import build_plan
 from planner.scenario import parse_scenario
 
+pytestmark = pytest.mark.loopback
+
 SCENE = {
     "name": "two-sorties",
     "fleet": {"battery_pct": 35, "recharge_s": 100000},

@@ -40,6 +40,8 @@ from planner.tello import (
     parse_command,
 )
 
+pytestmark = pytest.mark.core
+
 HERE = Path(__file__).resolve().parent
 GOLDEN_SCENE = HERE / "golden" / "golden-scene.json"
 GOLDEN_DIR = HERE / "golden" / "golden-scene"

@@ -17,6 +17,8 @@ from planner.plan import Plan, PlanError
 from planner.relief import ReliefError
 from planner.scenario import Fleet, Scenario, load_scenario, parse_scenario
 
+pytestmark = pytest.mark.core
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
 TOL = 1e-6
 

@@ -13,6 +13,8 @@ import pytest
 
 from gcs.regress import SuiteError, load_case, load_suite, write_junit
 
+pytestmark = pytest.mark.loopback
+
 SUITE = Path(__file__).parent / "regress"
 
 

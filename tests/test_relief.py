@@ -11,6 +11,8 @@ from planner.relief import ReliefError, StationTask, dark_intervals, schedule_re
 from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 from planner.timeline import sortie_profile
 
+pytestmark = pytest.mark.core
+
 G = 9.81
 
 

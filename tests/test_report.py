@@ -1,6 +1,6 @@
 """`skylamp report` from a real flight log: a short SITL flight, then the figures and summary.
 
-Addresses: this module's SITL drones live in 127.0.7.x.
+Addresses: the module's SITL drones live in the block ``module_loopback`` hands it.
 """
 
 from __future__ import annotations
@@ -18,6 +18,9 @@ from gcs.report import ReportError, summarise, write_report
 from gcs.runner import FlightRunner
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 TEXT = (
     "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n1>up 60\n2>up 100\n"
@@ -27,11 +30,11 @@ TEXT = (
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def run_dir(tmp_path_factory: pytest.TempPathFactory, module_loopback: LoopbackBlock) -> Path:
     out = tmp_path_factory.mktemp("flight")
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=2, first_ip="127.0.7.11", port=0, state_port=tp.state_port,
+        cfg = SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                           battery_pct=(90.0, 60.0))  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm, FlightLog(out, clock.now()) as log:
             result = FlightRunner(

@@ -1,7 +1,7 @@
 """The flight-text runner against the SITL on loopback: the SITL's own record is the judge.
 
-Addresses: this module's SITL drones live in 127.0.5.x (unique to this file); every port is
-OS-assigned.
+Addresses: each test's SITL drones live in the loopback block the ``loopback`` fixture hands it;
+every port is OS-assigned.
 """
 
 from __future__ import annotations
@@ -30,15 +30,18 @@ from planner.scenario import load_scenario
 from planner.tello import CommandKind
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
-_NEXT_IP = iter(range(11, 250, 4))
 
 
 def fly(
     text: str,
     n: int,
     tmp_path: Path,
+    block: LoopbackBlock,
     *,
     speed: float = 20.0,  # higher, a busy CI core delays state by simulated seconds
     faults: FaultPlan | tuple[FaultPlan | None, ...] | None = None,
@@ -47,10 +50,9 @@ def fly(
 ) -> tuple[RunResult, Swarm, list[dict]]:
     flight = parse_flight_text(text)
     clock = ScaledClock(speed)
-    first_ip = f"127.0.5.{next(_NEXT_IP)}"
     threads = set(threading.enumerate())
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=n, first_ip=first_ip, port=0, state_port=tp.state_port, seed=5,
+        cfg = SwarmConfig(n=n, first_ip=block.ip(11), port=0, state_port=tp.state_port, seed=5,
                           battery_pct=battery, faults=faults)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
             runner = FlightRunner(
@@ -132,16 +134,16 @@ DJI_TEST_FOR_1 = (
 )
 
 
-def test_dji_ip_script_runs(tmp_path: Path) -> None:
-    result, swarm, log = fly("scan 1\ncorrect_ip\ndelay 20\n", 1, tmp_path)
+def test_dji_ip_script_runs(tmp_path: Path, loopback: LoopbackBlock) -> None:
+    result, swarm, log = fly("scan 1\ncorrect_ip\ndelay 20\n", 1, tmp_path, loopback)
     assert result.exit_code == 0
     assert "sn?" in [c.text for c in swarm.drones[0].record.received()]
     scans = [r for r in log if r["type"] == "event" and r["event"] == "scan"]
     assert swarm.drones[0].serial in scans[0]["text"]
 
 
-def test_dji_readme_script_runs(tmp_path: Path) -> None:
-    result, swarm, log = fly(DJI_README, 1, tmp_path)
+def test_dji_readme_script_runs(tmp_path: Path, loopback: LoopbackBlock) -> None:
+    result, swarm, log = fly(DJI_README, 1, tmp_path, loopback)
     assert result.exit_code == 0, result
     assert motions(swarm, 0) == ["takeoff", "land"]
     assert_landed_at_base(swarm)
@@ -152,8 +154,10 @@ def test_dji_readme_script_runs(tmp_path: Path) -> None:
     assert "Drone: 1" in dji and "command: takeoff" in dji and "response: ok" in dji
 
 
-def test_dji_mission_pad_script_runs_and_reports_the_missing_pad(tmp_path: Path) -> None:
-    result, swarm, log = fly(DJI_TEST_FOR_1, 1, tmp_path)
+def test_dji_mission_pad_script_runs_and_reports_the_missing_pad(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
+    result, swarm, log = fly(DJI_TEST_FOR_1, 1, tmp_path, loopback)
     rec = swarm.drones[0].record
     assert "mon" in [c.text for c in rec.received()]
     # No pad under a SITL drone: it hovers and says so; the script goes on to flip and land.
@@ -166,9 +170,11 @@ def test_dji_mission_pad_script_runs_and_reports_the_missing_pad(tmp_path: Path)
 
 @pytest.mark.parametrize("scene", ["sparse-two-groups.json", "dense.json",
                                    "sparse-wide-same-level.json"])  # fmt: skip
-def test_planned_flight_flies_to_completion(tmp_path: Path, scene: str) -> None:
+def test_planned_flight_flies_to_completion(
+    tmp_path: Path, scene: str, loopback: LoopbackBlock
+) -> None:
     plan, text = plan_text(scene, tmp_path)
-    result, swarm, log = fly(text, len(plan.uavs), tmp_path)
+    result, swarm, log = fly(text, len(plan.uavs), tmp_path, loopback)
     assert result.exit_code == 0, result
     for i, uav in enumerate(plan.uavs):
         assert motions(swarm, i) == planned_motions(text, uav)
@@ -178,10 +184,10 @@ def test_planned_flight_flies_to_completion(tmp_path: Path, scene: str) -> None:
     assert {r["drone"] for r in states} == set(plan.uavs)
 
 
-def test_planned_relief_flight_hands_over(tmp_path: Path) -> None:
+def test_planned_relief_flight_hands_over(tmp_path: Path, loopback: LoopbackBlock) -> None:
     plan, text = plan_text("relief-demo.json", tmp_path)
     assert any(len(st.sorties) > 1 for st in plan.stations)
-    result, swarm, _ = fly(text, len(plan.uavs), tmp_path, speed=25.0)
+    result, swarm, _ = fly(text, len(plan.uavs), tmp_path, loopback, speed=25.0)
     assert result.exit_code == 0, result
     for i, uav in enumerate(plan.uavs):
         assert motions(swarm, i) == planned_motions(text, uav)
@@ -189,10 +195,12 @@ def test_planned_relief_flight_hands_over(tmp_path: Path) -> None:
     assert_stations_served(plan, swarm)
 
 
-def test_lossy_links_complete_and_no_move_runs_twice(tmp_path: Path) -> None:
+def test_lossy_links_complete_and_no_move_runs_twice(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     plan, text = plan_text("sparse-two-groups.json")
     faults = FaultPlan.lossy(0.10, seed=11)
-    result, swarm, log = fly(text, len(plan.uavs), tmp_path, speed=20.0, faults=faults)
+    result, swarm, log = fly(text, len(plan.uavs), tmp_path, loopback, speed=20.0, faults=faults)
     assert result.exit_code == 0, result
     for i, uav in enumerate(plan.uavs):
         # The SITL's own record: every planned motion ran exactly once, in order.
@@ -213,8 +221,10 @@ HOVER_TEXT = (
 )
 
 
-def test_drone_below_battery_check_in_flight_is_landed(tmp_path: Path) -> None:
-    result, swarm, log = fly(HOVER_TEXT, 2, tmp_path, battery=(100.0, 52.0))
+def test_drone_below_battery_check_in_flight_is_landed(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
+    result, swarm, log = fly(HOVER_TEXT, 2, tmp_path, loopback, battery=(100.0, 52.0))
     assert result.battery_landed == (2,) and result.exit_code == 1
     assert motions(swarm, 0) == ["takeoff", "up 50", "down 50", "land"]
     weak = swarm.drones[1]
@@ -225,17 +235,19 @@ def test_drone_below_battery_check_in_flight_is_landed(tmp_path: Path) -> None:
     assert weak.trace[-1].battery_pct >= 45  # landed on the threshold, not flown flat
 
 
-def test_battery_check_gates_takeoff(tmp_path: Path) -> None:
+def test_battery_check_gates_takeoff(tmp_path: Path, loopback: LoopbackBlock) -> None:
     with pytest.raises(RunnerError, match="battery_check 50"):
-        fly(HOVER_TEXT, 2, tmp_path, battery=(100.0, 30.0))
+        fly(HOVER_TEXT, 2, tmp_path, loopback, battery=(100.0, 30.0))
 
 
 LOST_TEXT = "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n" + "*>up 20\n*>down 20\n" * 12 + "*>land\n"
 
 
-def test_a_silent_drone_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
+def test_a_silent_drone_is_reported_and_the_others_go_on(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, faults=faults)
+    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults)
     assert result.lost == (2,) and result.exit_code == 1
     assert motions(swarm, 0) == planned_motions(LOST_TEXT, 1)  # drone 1 flew everything
     assert not swarm.drones[0].model.flying
@@ -243,9 +255,9 @@ def test_a_silent_drone_is_reported_and_the_others_go_on(tmp_path: Path) -> None
     assert lost and lost[0]["drone"] == 2
 
 
-def test_on_lost_land_all_lands_the_others(tmp_path: Path) -> None:
+def test_on_lost_land_all_lands_the_others(tmp_path: Path, loopback: LoopbackBlock) -> None:
     faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, _ = fly(LOST_TEXT, 2, tmp_path, faults=faults, on_lost="land-all")
+    result, swarm, _ = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults, on_lost="land-all")
     assert result.lost == (2,) and result.exit_code == 1
     flown = motions(swarm, 0)
     assert flown[-1] == "land" and len(flown) < len(planned_motions(LOST_TEXT, 1))
@@ -305,8 +317,8 @@ def test_bad_flight_text_is_one_line_with_its_number_and_nothing_flies(tmp_path:
     assert not run_dir.exists()
 
 
-def test_log_lines_are_json_and_flushed(tmp_path: Path) -> None:
-    result, _, log = fly(DJI_README, 1, tmp_path)
+def test_log_lines_are_json_and_flushed(tmp_path: Path, loopback: LoopbackBlock) -> None:
+    result, _, log = fly(DJI_README, 1, tmp_path, loopback)
     raw = (tmp_path / "flight.jsonl").read_text().splitlines()
     assert all(json.loads(line) for line in raw)
     cmd = next(r for r in log if r["type"] == "command" and r["command"] == "takeoff")
@@ -316,7 +328,9 @@ def test_log_lines_are_json_and_flushed(tmp_path: Path) -> None:
     assert cmd["replied_s"] - cmd["sent_s"] >= 5.0
 
 
-def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> None:
+def test_dashboard_shows_each_drone_and_degrades_to_lines(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     import io
 
     from rich.console import Console
@@ -326,7 +340,7 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> Non
     flight = parse_flight_text(DJI_README)
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=1, first_ip="127.0.5.251", port=0, state_port=tp.state_port)
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:
             runner = FlightRunner(flight, tp, [swarm.drones[0].address], sim_bind=True)
             out = io.StringIO()
@@ -357,9 +371,11 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(tmp_path: Path) -> Non
     assert "duty" in header and "mode" in header and "serial" not in header
 
 
-def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
+def test_sync_waits_at_most_its_timeout_then_goes_on(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     text = "scan 1\n1=A\n1>takeoff\nsync 1\n1>battery?\nsync 30\n1>land\n"
-    result, swarm, log = fly(text, 1, tmp_path)
+    result, swarm, log = fly(text, 1, tmp_path, loopback)
     assert result.exit_code == 0
     timeouts = [r for r in log if r["type"] == "event" and r["event"] == "sync_timeout"]
     assert len(timeouts) == 1 and "line 4" in timeouts[0]["text"]
@@ -373,11 +389,11 @@ def test_sync_waits_at_most_its_timeout_then_goes_on(tmp_path: Path) -> None:
     )
 
 
-def test_an_unknown_serial_stops_before_takeoff(tmp_path: Path) -> None:
+def test_an_unknown_serial_stops_before_takeoff(tmp_path: Path, loopback: LoopbackBlock) -> None:
     flight = parse_flight_text("scan 1\n1=SERIAL_UAV1\n1>takeoff\n1>land\n")
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=1, first_ip="127.0.5.247", port=0, state_port=tp.state_port)
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:
             runner = FlightRunner(flight, tp, [swarm.drones[0].address])  # bind by serial
             with pytest.raises(RunnerError, match=r"line 2: drone 1: serial SERIAL_UAV1 .*--sim"):

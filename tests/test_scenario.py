@@ -13,6 +13,8 @@ import pytest
 
 from planner.scenario import DEFAULT_LEVELS_M, ScenarioError, load_scenario, parse_scenario
 
+pytestmark = pytest.mark.core
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
 
 GOOD: dict[str, Any] = {

@@ -22,6 +22,8 @@ from planner.deconflict import (
 )
 from planner.scenario import ScenarioError, parse_scenario
 
+pytestmark = pytest.mark.core
+
 RULE = SeparationRule()
 USERS = [{"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 60}]
 

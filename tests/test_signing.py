@@ -16,6 +16,9 @@ from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 HOME = (39.9929, 116.3964, 45.0)
 PASS = b"correct horse battery staple"
@@ -24,11 +27,11 @@ LINK_ID = 7  # the station's signing link id, fixed so the forger can name its s
 
 
 @pytest.fixture
-def sitl():
+def sitl(loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip="127.0.59.11", port=0, state_port=tp.state_port),
+        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
                     clock=clock) as swarm,
     ):  # fmt: skip
         yield clock, tp, swarm

@@ -12,6 +12,10 @@ import time
 
 import pytest
 
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
+
 CLI = [sys.executable, "-m", "gcs.cli", "sim"]
 
 
@@ -37,8 +41,8 @@ def _read_until_ready(proc: subprocess.Popen[bytes], timeout_s: float = 20.0) ->
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_sim_serves_until_a_signal(sig: signal.Signals) -> None:
-    args = ["--drones", "3", "--first-ip", "127.0.3.91", "--port", "0", "--speed", "20",
+def test_sim_serves_until_a_signal(sig: signal.Signals, loopback: LoopbackBlock) -> None:
+    args = ["--drones", "3", "--first-ip", loopback.ip(91), "--port", "0", "--speed", "20",
             "--battery", "100,30,55", "--seed", "4"]  # fmt: skip
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
@@ -50,7 +54,7 @@ def test_sim_serves_until_a_signal(sig: signal.Signals) -> None:
             ip, port = addr.rsplit(":", 1)
             assert len(serial) == 14
             drones.append((serial, (ip, int(port))))
-        assert [a[0] for _, a in drones] == ["127.0.3.91", "127.0.3.92", "127.0.3.93"]
+        assert [a[0] for _, a in drones] == [loopback.ip(91), loopback.ip(92), loopback.ip(93)]
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             s.settimeout(10.0)

@@ -14,9 +14,15 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
+from tests.loopback import LoopbackBlock
+
+pytestmark = [pytest.mark.loopback, pytest.mark.peer]
+
 FLIGHT = textwrap.dedent(
     """
-    import json, logging, socket
+    import json, logging, socket, sys
     from djitellopy import Tello
     from sim.swarm import Swarm, SwarmConfig
 
@@ -29,7 +35,7 @@ FLIGHT = textwrap.dedent(
     Tello.CONTROL_UDP_PORT = free_port()
     Tello.STATE_UDP_PORT = free_port()
     # djitellopy's timeouts are wall seconds; a modest speed-up keeps them meaningful.
-    cfg = SwarmConfig(n=1, first_ip="127.0.3.71", port=0, state_port=Tello.STATE_UDP_PORT,
+    cfg = SwarmConfig(n=1, first_ip=sys.argv[1], port=0, state_port=Tello.STATE_UDP_PORT,
                       speed=3.0)
     out = {}
     with Swarm.start(cfg) as swarm:
@@ -60,9 +66,9 @@ FLIGHT = textwrap.dedent(
 )
 
 
-def test_djitellopy_flies_the_sitl() -> None:
+def test_djitellopy_flies_the_sitl(loopback: LoopbackBlock) -> None:
     proc = subprocess.run(
-        [sys.executable, "-c", FLIGHT], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", FLIGHT, loopback.ip(11)], capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     line = next(x for x in proc.stdout.splitlines() if x.startswith("RESULT "))

@@ -1,7 +1,7 @@
 """The SITL's "Re" sequence framing and abnormal-reply faults, over real UDP on loopback.
 
 Judged from the SITL's own record and trace (what the drone did), with raw datagrams from a
-socket standing in for a station. Own loopback block: 127.0.70.x.
+socket standing in for a station. Addresses come from the ``loopback`` fixture.
 """
 
 from __future__ import annotations
@@ -14,6 +14,9 @@ import pytest
 from planner.tello_frame import frame, frame_key, unframe
 from sim.faults import GARBAGE_REPLY, FaultPlan
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 SLACK_S = 5.0
 
@@ -47,8 +50,8 @@ class Raw:
 
 
 @pytest.fixture
-def edu() -> Iterator[tuple[Swarm, Raw]]:
-    with Swarm.start(SwarmConfig(n=1, first_ip="127.0.70.11", port=0, state_port=_state_port(),
+def edu(loopback: LoopbackBlock) -> Iterator[tuple[Swarm, Raw]]:
+    with Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=_state_port(),
                                  speed=20.0)) as swarm:  # fmt: skip
         raw = Raw(swarm)
         try:
@@ -106,9 +109,9 @@ def test_every_reply_carries_its_index(edu) -> None:
     assert (raw.recv() or b"").isdigit()
 
 
-def test_plain_firmware_does_not_speak_it() -> None:
-    config = SwarmConfig(n=1, first_ip="127.0.70.21", port=0, state_port=_state_port(), speed=20.0,
-                         hardware="TELLO")  # fmt: skip
+def test_plain_firmware_does_not_speak_it(loopback: LoopbackBlock) -> None:
+    config = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=_state_port(),
+                         speed=20.0, hardware="TELLO")  # fmt: skip
     with Swarm.start(config) as swarm:
         raw = Raw(swarm)
         try:
@@ -127,8 +130,8 @@ def _faulty(ip: str, plan: FaultPlan) -> Swarm:
                                    faults=plan))  # fmt: skip
 
 
-def test_fault_garbage_first_reply_and_takeoff_ok_twice() -> None:
-    with _faulty("127.0.70.31", FaultPlan(garbage_first_reply=True, takeoff_ok_twice=True)) as sw:
+def test_fault_garbage_first_reply_and_takeoff_ok_twice(loopback: LoopbackBlock) -> None:
+    with _faulty(loopback.ip(11), FaultPlan(garbage_first_reply=True, takeoff_ok_twice=True)) as sw:
         raw = Raw(sw)
         try:
             raw.send("command")
@@ -143,9 +146,9 @@ def test_fault_garbage_first_reply_and_takeoff_ok_twice() -> None:
             raw.sock.close()
 
 
-def test_fault_replies_shift_by_one_after_a_lost_one() -> None:
+def test_fault_replies_shift_by_one_after_a_lost_one(loopback: LoopbackBlock) -> None:
     plan = FaultPlan(seed=3, drop_reply=1.0, shift_after_loss=True)
-    with _faulty("127.0.70.41", plan) as sw:
+    with _faulty(loopback.ip(11), plan) as sw:
         raw = Raw(sw)
         try:
             raw.send("command")  # its `ok` is lost ... and held back

@@ -10,6 +10,8 @@ import pytest
 from planner.energy import TELLO_TT
 from sim.tello import CRITICAL_BATTERY_PCT, Phase, Send, SendKind, SimTello
 
+pytestmark = pytest.mark.core
+
 PEER = ("127.0.0.1", 40000)
 
 

@@ -1,7 +1,7 @@
 """SITL Tellos over real UDP on loopback: raw datagrams, state stream, swarm, faults, clock.
 
-Every drone binds an OS-assigned port (``port=0``) on this module's own loopback block
-(127.0.3.x), so concurrent test runs never collide. Waits are on datagrams or on the swarm's
+Every drone binds an OS-assigned port (``port=0``) in the loopback block the ``loopback``
+fixture hands its test, so tests never share addresses. Waits are on datagrams or on the swarm's
 own condition, with generous timeouts; no sleeps stand in for synchronisation.
 """
 
@@ -21,8 +21,10 @@ from sim.faults import FaultPlan
 from sim.state import parse_state
 from sim.swarm import Swarm, SwarmConfig, drone_serial
 from sim.tello import Phase
+from tests.loopback import LoopbackBlock
 
-IP = "127.0.3.11"
+pytestmark = pytest.mark.loopback
+
 SLACK_S = 5.0  # wall seconds of grace on every wait: the machine may be loaded
 
 
@@ -86,11 +88,11 @@ def free_udp_port() -> int:
 
 
 @pytest.fixture
-def swarm_factory() -> Iterator:
+def swarm_factory(loopback: LoopbackBlock) -> Iterator:
     started: list[Swarm] = []
 
     def make(**kwargs: object) -> Swarm:
-        kwargs.setdefault("first_ip", IP)
+        kwargs.setdefault("first_ip", loopback.ip(11))
         kwargs.setdefault("port", 0)
         kwargs.setdefault("state_port", free_udp_port())
         swarm = Swarm.start(SwarmConfig(**kwargs))  # type: ignore[arg-type]
@@ -213,7 +215,9 @@ def test_state_string_field_by_field(swarm_factory, station_factory) -> None:
     assert s["baro"] == pytest.approx(d.model.baro_base_m + 0.8, abs=0.01)
 
 
-def test_state_goes_at_10_hz_to_whoever_sent_command(swarm_factory, station_factory) -> None:
+def test_state_goes_at_10_hz_to_whoever_sent_command(
+    swarm_factory, station_factory, loopback: LoopbackBlock
+) -> None:
     swarm = swarm_factory(n=1, speed=2.0)
     st = station_factory(swarm)
     d = swarm.drones[0]
@@ -234,8 +238,8 @@ def test_state_goes_at_10_hz_to_whoever_sent_command(swarm_factory, station_fact
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as cmd2,
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as state2,
     ):
-        cmd2.bind(("127.0.3.201", 0))
-        state2.bind(("127.0.3.201", swarm.config.state_port))
+        cmd2.bind((loopback.ip(201), 0))
+        state2.bind((loopback.ip(201), swarm.config.state_port))
         state2.settimeout(SLACK_S)
         cmd2.settimeout(SLACK_S)
         cmd2.sendto(b"command", d.address)
@@ -387,10 +391,12 @@ def test_reply_faults_drop_duplicate_and_delay(swarm_factory, station_factory) -
     assert reply == "ok" and took >= 3.0 - 0.05
 
 
-def test_state_loss_and_link_loss(swarm_factory, station_factory) -> None:
+def test_state_loss_and_link_loss(swarm_factory, station_factory, loopback: LoopbackBlock) -> None:
     clock = ScaledClock(20.0)
     plans = (FaultPlan(seed=1, drop_state=0.5), FaultPlan(link_loss_at_s=clock.now() + 10.0))
-    cfg = SwarmConfig(n=2, first_ip=IP, port=0, state_port=free_udp_port(), faults=plans)
+    cfg = SwarmConfig(
+        n=2, first_ip=loopback.ip(11), port=0, state_port=free_udp_port(), faults=plans
+    )
     with Swarm.start(cfg, clock=clock) as swarm:
         assert swarm.clock is clock
         st = Station(swarm)
@@ -441,18 +447,20 @@ def test_weak_battery_and_imu_faults(swarm_factory, station_factory) -> None:
     assert st.ask(imu.address, "up 50")[0] == "ok"
 
 
-def test_per_drone_spread_makes_measured_differ_from_forecast(swarm_factory) -> None:
+def test_per_drone_spread_makes_measured_differ_from_forecast(
+    swarm_factory, loopback: LoopbackBlock
+) -> None:
     swarm = swarm_factory(n=4, speed=20.0, seed=2)
     caps = {d.model.capacity_j for d in swarm.drones}
     powers = {d.model.power_factor for d in swarm.drones}
     assert len(caps) == 4 and len(powers) == 4
     assert all(0.9 < p < 1.1 for p in powers)
-    again = swarm_factory(n=4, speed=20.0, seed=2, first_ip="127.0.3.31")
+    again = swarm_factory(n=4, speed=20.0, seed=2, first_ip=loopback.ip(31))
     assert [d.model.capacity_j for d in again.drones] == [d.model.capacity_j for d in swarm.drones]
     assert [d.serial for d in again.drones] == [d.serial for d in swarm.drones]
 
 
-def test_serials_addresses_and_config_errors() -> None:
+def test_serials_addresses_and_config_errors(loopback: LoopbackBlock) -> None:
     serials = [drone_serial(0, i) for i in range(50)]
     assert all(len(s) == 14 and s.isalnum() and s.isupper() for s in serials)
     assert len(set(serials)) == 50 and drone_serial(0, 3) == serials[3]
@@ -463,12 +471,12 @@ def test_serials_addresses_and_config_errors() -> None:
         with pytest.raises(SkylampError, match="first_ip"):
             SwarmConfig(first_ip=bad).addresses()
     with pytest.raises(SkylampError, match="battery"):
-        Swarm.start(SwarmConfig(n=3, first_ip=IP, port=0, battery_pct=(1.0, 2.0)))
+        Swarm.start(SwarmConfig(n=3, first_ip=loopback.ip(11), port=0, battery_pct=(1.0, 2.0)))
 
 
-def test_stop_leaves_no_thread_or_socket() -> None:
+def test_stop_leaves_no_thread_or_socket(loopback: LoopbackBlock) -> None:
     before = {t.ident for t in threading.enumerate()}
-    swarm = Swarm.start(SwarmConfig(n=5, first_ip=IP, port=0, speed=20.0))
+    swarm = Swarm.start(SwarmConfig(n=5, first_ip=loopback.ip(11), port=0, speed=20.0))
     socks = [d.sock for d in swarm.drones]
     with swarm:
         assert len({d.address[1] for d in swarm.drones}) >= 1
@@ -477,7 +485,7 @@ def test_stop_leaves_no_thread_or_socket() -> None:
     assert {t.ident for t in threading.enumerate()} <= before
     swarm.stop()  # idempotent
     # The same addresses and ports can be bound again at once.
-    cfg = SwarmConfig(n=1, first_ip=IP, port=swarm.drones[0].address[1])
+    cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=swarm.drones[0].address[1])
     with Swarm.start(cfg) as again:
         assert again.drones[0].address == swarm.drones[0].address
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.state import parse_state
+
+pytestmark = pytest.mark.core
 
 EDU_SDK20 = (
     "mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:3;roll:-1;yaw:0;vgx:0;vgy:0;vgz:0;templ:50;temph:54;"

@@ -6,6 +6,8 @@ import pytest
 
 from planner.tello import CommandKind, SdkSyntaxError, body_to_world_m, parse_command
 
+pytestmark = pytest.mark.core
+
 
 @pytest.mark.parametrize(
     ("text", "reply"),

@@ -18,6 +18,8 @@ from bridge.tello_protocol import (
     normalise_reply,
 )
 
+pytestmark = pytest.mark.core
+
 
 def sends(outs: list) -> list[Send]:
     return [o for o in outs if isinstance(o, Send)]

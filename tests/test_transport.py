@@ -1,6 +1,6 @@
 """The Tello transport against the SITL on loopback: real UDP, OS-assigned ports, fast clock.
 
-Addresses: this module's SITL drones live in 127.0.4.x (unique to this file).
+Addresses: each test's SITL drones live in the block the ``loopback`` fixture hands it.
 """
 
 from __future__ import annotations
@@ -16,6 +16,9 @@ from planner.clock import ScaledClock
 from planner.errors import SkylampError
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 SPEED = 20.0
 
@@ -31,8 +34,8 @@ def _transport() -> TelloTransport:
     return TelloTransport("127.0.0.1", 0, 0, clock=ScaledClock(SPEED))
 
 
-def test_commands_replies_and_state_are_demultiplexed_per_drone() -> None:
-    with _transport() as tp, _swarm(tp, 3, "127.0.4.11", battery_pct=(90, 70, 50)) as swarm:
+def test_commands_replies_and_state_are_demultiplexed_per_drone(loopback: LoopbackBlock) -> None:
+    with _transport() as tp, _swarm(tp, 3, loopback.ip(11), battery_pct=(90, 70, 50)) as swarm:
         drones = [tp.drone(d.address) for d in swarm.drones]
         futures = [d.submit("command") for d in drones]
         assert all(f.result(timeout=10).kind is ReplyKind.OK for f in futures)
@@ -47,8 +50,8 @@ def test_commands_replies_and_state_are_demultiplexed_per_drone() -> None:
         assert r.kind is ReplyKind.ERROR
 
 
-def test_takeoff_move_land_and_the_sitl_ran_each_once() -> None:
-    with _transport() as tp, _swarm(tp, 1, "127.0.4.21") as swarm:
+def test_takeoff_move_land_and_the_sitl_ran_each_once(loopback: LoopbackBlock) -> None:
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(21)) as swarm:
         sim = swarm.drones[0]
         d = tp.drone(sim.address)
         assert d.send("command").ok
@@ -62,9 +65,9 @@ def test_takeoff_move_land_and_the_sitl_ran_each_once() -> None:
         assert len(sim.record.motions("cw 90")) == 1
 
 
-def test_lossy_link_completes_and_no_move_runs_twice() -> None:
+def test_lossy_link_completes_and_no_move_runs_twice(loopback: LoopbackBlock) -> None:
     faults = FaultPlan(seed=7, drop_command=0.2, drop_reply=0.3, drop_state=0.1)
-    with _transport() as tp, _swarm(tp, 1, "127.0.4.31", faults=faults) as swarm:
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(31), faults=faults) as swarm:
         sim = swarm.drones[0]
         d = tp.drone(sim.address)
         d.keepalive = True
@@ -83,8 +86,8 @@ def test_lossy_link_completes_and_no_move_runs_twice() -> None:
         assert any(rep.dropped for rep in sim.record.replies)
 
 
-def test_keepalive_holds_a_hovering_drone_past_the_auto_land() -> None:
-    with _transport() as tp, _swarm(tp, 1, "127.0.4.41") as swarm:
+def test_keepalive_holds_a_hovering_drone_past_the_auto_land(loopback: LoopbackBlock) -> None:
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(41)) as swarm:
         sim = swarm.drones[0]
         d = tp.drone(sim.address)
         d.send("command")
@@ -99,9 +102,9 @@ def test_keepalive_holds_a_hovering_drone_past_the_auto_land() -> None:
         assert swarm.wait_for(lambda: not sim.model.flying, 40.0)  # now it lands itself
 
 
-def test_stale_duplicate_replies_never_answer_the_next_command() -> None:
+def test_stale_duplicate_replies_never_answer_the_next_command(loopback: LoopbackBlock) -> None:
     faults = FaultPlan(seed=3, duplicate_reply=1.0)
-    with _transport() as tp, _swarm(tp, 1, "127.0.4.51", faults=faults) as swarm:
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(51), faults=faults) as swarm:
         d = tp.drone(swarm.drones[0].address)
         assert d.send("command").ok
         assert d.send("takeoff").ok
@@ -114,12 +117,14 @@ def test_stale_duplicate_replies_never_answer_the_next_command() -> None:
         assert len(swarm.drones[0].record.motions("back 50")) == 1
 
 
-def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again() -> None:
+def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again(
+    loopback: LoopbackBlock,
+) -> None:
     """The link dies during a move: no reply, no state. Timeout, and the move is not repeated.
     (Plain firmware; a framed drone is sent the same index again, which is safe.)"""
     with _transport() as tp:
         faults = FaultPlan(seed=1, link_loss_at_s=7.0)  # the clock starts at 0 with tp
-        with _swarm(tp, 1, "127.0.4.61", faults=faults, hardware="TELLO") as swarm:
+        with _swarm(tp, 1, loopback.ip(61), faults=faults, hardware="TELLO") as swarm:
             sim = swarm.drones[0]
             d = tp.drone(sim.address)
             assert d.send("command").ok
@@ -130,11 +135,11 @@ def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again() -> N
             assert len(sim.record.received("forward 200")) <= 1
 
 
-def test_two_transports_coexist_and_close_cleanly() -> None:
+def test_two_transports_coexist_and_close_cleanly(loopback: LoopbackBlock) -> None:
     before = threading.active_count()
     with _transport() as a, _transport() as b:
         assert a.command_port != b.command_port
-        pending = a.drone(("127.0.4.99", 9)).submit("battery?")
+        pending = a.drone((loopback.ip(99), 9)).submit("battery?")
     assert pending.result(timeout=5).kind in (ReplyKind.CANCELLED, ReplyKind.TIMEOUT)
     assert threading.active_count() == before
 
@@ -147,12 +152,12 @@ def test_port_in_use_is_a_clear_error() -> None:
             TelloTransport("127.0.0.1", port, 0)
 
 
-def test_scan_finds_drones_by_serial_and_names_what_it_found() -> None:
-    with _transport() as tp, _swarm(tp, 2, "127.0.4.71") as swarm:
+def test_scan_finds_drones_by_serial_and_names_what_it_found(loopback: LoopbackBlock) -> None:
+    with _transport() as tp, _swarm(tp, 2, loopback.ip(71)) as swarm:
         port = swarm.drones[0].address[1]
         # Each SITL drone has its own OS-assigned port; scan the two exact addresses plus empty
         # loopback neighbours.
-        candidates = [d.address for d in swarm.drones] + candidate_range("127.0.4.73", 3, port)
+        candidates = [d.address for d in swarm.drones] + candidate_range(loopback.ip(73), 3, port)
         found = scan(tp, candidates, 2, timeout_s=10.0)
         assert {f.serial for f in found} == {d.serial for d in swarm.drones}
         with pytest.raises(SkylampError, match=r"found 2 of 3") as info:
@@ -166,10 +171,10 @@ def test_subnet_enumeration_is_pure() -> None:
     assert "192.168.10.0" not in hosts and "192.168.10.255" not in hosts
 
 
-def test_late_replies_never_answer_the_next_command() -> None:
+def test_late_replies_never_answer_the_next_command(loopback: LoopbackBlock) -> None:
     """Half the replies held back 4 s: a late `ok` must not answer the next move or read."""
     faults = FaultPlan(seed=5, delay_reply=0.5, delay_s=4.0)
-    with _transport() as tp, _swarm(tp, 1, "127.0.4.81", faults=faults) as swarm:
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(81), faults=faults) as swarm:
         sim = swarm.drones[0]
         d = tp.drone(sim.address)
         assert d.send("command").ok
@@ -185,10 +190,10 @@ def test_late_replies_never_answer_the_next_command() -> None:
         assert d.dropped  # the late copies arrived and were dropped as stale
 
 
-def test_a_failing_io_thread_completes_every_pending_command() -> None:
+def test_a_failing_io_thread_completes_every_pending_command(loopback: LoopbackBlock) -> None:
     """A bug inside the I/O loop must fail callers, not leave them waiting forever."""
     with _transport() as tp:
-        d = tp.drone(("127.0.4.98", 9))
+        d = tp.drone((loopback.ip(98), 9))
         pending = d.submit("battery?")
 
         def broken(now_s: float) -> list:

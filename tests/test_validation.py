@@ -11,7 +11,10 @@ from bridge.commands import RULES
 from bridge.mavlink_dialect import mavlink as m
 from bridge.vehicle import Phase, Vehicle
 from tests.bridge_helpers import Gcs, from_gcs
+from tests.loopback import LoopbackBlock
 from tests.test_bridge_vehicle import HOME, answer_all, state, up
+
+pytestmark = pytest.mark.loopback
 
 NAN, INF = float("nan"), float("inf")
 
@@ -112,7 +115,9 @@ def test_a_legacy_mission_item_with_nan_position_is_refused_cleanly(xy) -> None:
     assert v.mission.items == () and v.command_errors == []
 
 
-def test_a_handler_exception_is_told_to_the_gcs_and_the_console(monkeypatch) -> None:
+def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
+    monkeypatch, loopback: LoopbackBlock
+) -> None:
     """A bug in a handler: answered FAILED, told by STATUSTEXT, and listed for the console."""
     from bridge import vehicle as vehicle_module
     from bridge.server import Bridge, BridgeConfig
@@ -127,7 +132,7 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(monkeypatch) -> 
     clock = ScaledClock(20.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip="127.0.60.11", port=0, state_port=tp.state_port),
+        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
                     clock=clock) as swarm,
         Gcs() as gcs,
         Bridge(BridgeConfig(tellos=[d.address for d in swarm.drones],

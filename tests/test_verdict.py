@@ -5,8 +5,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import pytest
+
 from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals
 from sim.record import CommandRecord, ReplyRecord, TraceSample
+
+pytestmark = pytest.mark.core
 
 TAN = math.tan(math.radians(30))
 
