@@ -14,6 +14,8 @@ from gcs.fuzz.engine import BatchOptions, load_scene, run_batch, run_schedule, r
 from gcs.fuzz.schedule import Fault, FaultKind, FaultSchedule
 from planner.tello import CommandKind
 
+pytestmark = pytest.mark.core
+
 SCENE = Path(__file__).parent / "fuzz" / "one-station.json"
 
 

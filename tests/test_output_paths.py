@@ -13,6 +13,8 @@ import pytest
 from planner.errors import SkylampError
 from planner.scenario import load_scenario, safe_file_name
 
+pytestmark = pytest.mark.core
+
 ROOT = Path(__file__).resolve().parents[1]
 USERS = [{"id": "u1", "x": 3.0, "y": 4.0, "level": 1, "duration_s": 60}]
 

@@ -6,22 +6,27 @@ from __future__ import annotations
 import socket
 import time
 
+import pytest
+
 from bridge.state import ADOPT_S, StateGate, parse_state
 from bridge.transport import TelloTransport
 from bridge.vehicle import Mode, Phase
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
 from tests.test_bridge_vehicle import state
 from tests.test_validation import flying
+
+pytestmark = pytest.mark.loopback
 
 FORGED = b"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:0;bat:5;"
 
 
-def test_state_from_the_drones_ip_but_another_port_is_dropped() -> None:
+def test_state_from_the_drones_ip_but_another_port_is_dropped(loopback: LoopbackBlock) -> None:
     clock = ScaledClock(10.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip="127.0.61.11", port=0, state_port=tp.state_port,
+        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port,
                                 battery_pct=(80.0,)), clock=clock) as swarm,
         socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as forger,
     ):  # fmt: skip

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.state import TelloState, parse_state
 from bridge.tello_protocol import (
     Completed,
@@ -15,6 +17,8 @@ from bridge.tello_protocol import (
 )
 from planner.tello import parse_command
 from planner.tello_frame import COPIES, frame
+
+pytestmark = pytest.mark.core
 
 
 def _state(t: float, h: int = 80, vgz: int = 0) -> TelloState:

@@ -25,6 +25,9 @@ from gcs.runner import FlightRunner
 from planner.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 TARGET = (2.58, 0.60, 1.60)  # where `go 60 -258 0 100` from (0, 0) at heading north ends
 
@@ -44,13 +47,14 @@ def _late(swarm: Swarm, d: TelloDrone, text: str, delay_s: float) -> Future[Repl
     return fut
 
 
-@pytest.mark.parametrize(("hardware", "ip", "framing"),
-                         [("TELLO", "127.0.71.11", Framing.PLAIN),
-                          ("RMTT", "127.0.71.21", Framing.FRAMED)])  # fmt: skip
-def test_the_failing_sequence_flies_each_leg_once(hardware: str, ip: str, framing: Framing) -> None:
+@pytest.mark.parametrize(("hardware", "framing"),
+                         [("TELLO", Framing.PLAIN), ("RMTT", Framing.FRAMED)])  # fmt: skip
+def test_the_failing_sequence_flies_each_leg_once(
+    hardware: str, framing: Framing, loopback: LoopbackBlock
+) -> None:
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=1, first_ip=ip, port=0, state_port=tp.state_port, seed=3,
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port, seed=3,
                           hardware=hardware, spread=0.0)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm:
             sim = swarm.drones[0]
