@@ -490,7 +490,7 @@ class Bridge:
             while link.faults:
                 self._note_fault(link.faults.pop(0))
         new = self._faults_total - self._faults_told
-        now = time.monotonic()
+        now = self._link_s()  # the GCSs' pace (wall seconds), from the clock: no wall read
         if new <= 0 or now - self._fault_told_s < FAULT_REPORT_S:
             return
         self._faults_told, self._fault_told_s = self._faults_total, now

@@ -1,0 +1,92 @@
+"""The whole stack on the lockstep path: one faulty scene replayed byte for byte, and nothing
+on the path reading the wall clock or sleeping."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.lockstep import LockstepStack
+from gcs.orchestrator import Orchestrator
+from gcs.pipeline import RunOptions, default_sim_drones, fly_scenario
+from planner.build import build_plan
+from planner.scenario import parse_scenario
+from sim.faults import FaultPlan
+from sim.lockstep.network import LinkProfile
+
+SCENE: dict[str, Any] = {
+    "name": "replay",
+    "fleet": {"size": 2},
+    "users": [
+        {"id": "u1", "x": 2.0, "y": 2.5, "level": 1, "duration_s": 20},
+        {"id": "u2", "x": 2.3, "y": 2.8, "level": 1, "duration_s": 20},
+    ],
+}
+# The issue's scene that passed 3 runs of 6 on threads: 30 % of replies 2 s late, 30 % of
+# replies doubled, 30 % of state packets lost; plus a jittery, reordering, lossy Wi-Fi.
+FAULTS = FaultPlan(seed=5, delay_reply=0.3, delay_s=2.0, duplicate_reply=0.3, drop_state=0.3)
+WIFI = LinkProfile(latency_s=0.002, jitter_s=0.01, loss=0.02, duplicate=0.02, reorder=0.05)
+
+
+def _fly(tmp: Path, k: int, seed: int = 5) -> tuple[dict[str, str], Any]:
+    opts = RunOptions(
+        runs_dir=str(tmp / f"run{k}"),
+        sim_drones=3,
+        speed=25.0,
+        sim_seed=seed,
+        faults=FAULTS.with_(seed=seed),
+        figures=False,
+        network=WIFI,
+        clock_start_s=86_400.0 + 0.123,  # a clock far from 0 (issue 18)
+    )
+    report = fly_scenario(dict(SCENE), opts)
+    folder = report.run_dir.path
+    files = [
+        folder / "events.jsonl",
+        folder / "telemetry.tlog",
+        *sorted((folder / "sitl").iterdir()),
+    ]
+    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}, report
+
+
+def test_a_faulty_scene_replays_byte_for_byte_twenty_times(tmp_path: Path) -> None:
+    first, report = _fly(tmp_path, 0)
+    assert report.verdict is not None
+    # The faults really acted on this run (else identical replays would prove nothing).
+    replies = [r for d in report.evidence for r in d.replies]
+    assert any(r.duplicate for r in replies)
+    assert any(r.dropped for r in replies) or any(d.record for d in report.evidence)
+    assert report.result.sorties_flown >= 1
+    assert {"events.jsonl", "telemetry.tlog", "drone1_record.jsonl", "drone1_trace.csv"} <= set(
+        first
+    )
+    for k in range(1, 20):
+        again, _ = _fly(tmp_path, k)
+        assert again == first, f"run {k} differs from run 0"
+    other, _ = _fly(tmp_path, 99, seed=6)
+    assert other["telemetry.tlog"] != first["telemetry.tlog"]  # the seed matters
+
+
+def test_nothing_on_the_lockstep_path_reads_the_wall_clock_or_sleeps(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    plan = build_plan(parse_scenario(dict(SCENE), source="test"), solver="exact")
+    with LockstepStack(default_sim_drones(plan), speed=25.0, faults=FAULTS) as stack:
+        link = stack.gcs_link()
+        orch = Orchestrator(plan, link, expect_vehicles=stack.n)
+
+        def forbidden(*_a: object, **_k: object) -> float:
+            raise AssertionError("the lockstep path read the wall clock or slept")
+
+        for name in ("time", "monotonic", "sleep", "time_ns", "monotonic_ns"):
+            monkeypatch.setattr(time, name, forbidden)
+        vehicles = stack.run(orch.connect_steps())
+        result = stack.run(orch.run_steps(vehicles))
+        monkeypatch.undo()
+    assert result.sorties_flown >= 1 and not result.interrupted
+    lit = [s for d in stack.evidence() for s in d.trace if s.lamp_on]
+    assert lit, "the SITL's own trace shows the lamp lit"
