@@ -31,18 +31,17 @@ from __future__ import annotations
 import itertools
 import os
 import threading
-import time
 from collections.abc import Iterator
 
 import pytest
 
 from tests.loopback import LoopbackBlock
+from tests.threads import leaked_threads
 
 os.environ["MAVLINK20"] = "1"
 
 THREAD_JOIN_BUDGET_S = 5.0  # wall seconds a test's threads get to finish after its teardown
 _FIRST_BLOCK = 64 * 256  # 127.64.0.0/24: far from 127.0.0.x and from any address a test types
-_OWN_PACKAGES = frozenset({"planner", "sim", "bridge", "gcs", "tests", "bench", "conftest"})
 
 
 class _BlockAllocator:
@@ -78,30 +77,11 @@ def module_loopback(_loopback_blocks: _BlockAllocator) -> LoopbackBlock:
     return _loopback_blocks.allocate()
 
 
-def _is_ours(thread: threading.Thread) -> bool:
-    """Whether skylamp's code (product or tests) runs in ``thread``."""
-    target = getattr(thread, "_target", None)  # CPython keeps it until run() returns
-    modules = (getattr(target, "__module__", None), type(thread).__module__)
-    for module in modules:
-        top = (module or "").split(".")[0]
-        if top in _OWN_PACKAGES or top.startswith("test_"):
-            return True
-    return False
-
-
 @pytest.fixture(autouse=True)
 def _no_leaked_threads() -> Iterator[None]:
     before = set(threading.enumerate())
     yield
-    suspects = [
-        t
-        for t in threading.enumerate()
-        if t not in before and t is not threading.current_thread() and (not t.daemon or _is_ours(t))
-    ]
-    deadline = time.monotonic() + THREAD_JOIN_BUDGET_S
-    for t in suspects:
-        t.join(max(0.0, deadline - time.monotonic()))
-    leaked = [t for t in suspects if t.is_alive()]
+    leaked = leaked_threads(before, THREAD_JOIN_BUDGET_S)
     if leaked:
         names = ", ".join(f"{t.name!r} (daemon={t.daemon})" for t in leaked)
         pytest.fail(
