@@ -57,10 +57,12 @@ import math
 from dataclasses import dataclass, field
 
 from bridge.mavlink_dialect import Out, mavlink, statustext
+from bridge.mission_wire import item_from_message, item_int_message
 from planner.geo import geo_to_enu
+from planner.mission import MissionItem, wire_scale
 from planner.scenario import Origin
 
-__all__ = ["MissionLimits", "MissionServer", "MissionStep", "StoredItem", "compile_item"]
+__all__ = ["MissionLimits", "MissionServer", "MissionStep", "compile_item"]
 
 RETRY_S = 0.5  # link seconds between re-requests of a missing item (spec: 250 ms)
 MAX_RETRIES = 5
@@ -115,47 +117,16 @@ class ItemError(Exception):
         self.result = result
 
 
-@dataclass(frozen=True)
-class StoredItem:
-    """A mission item exactly as uploaded (``x``/``y`` in degE7 for global frames)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MISSION
-
-    @classmethod
-    def from_message(cls, msg: mavlink.MAVLink_message) -> StoredItem:
-        x, y = msg.x, msg.y
-        if msg.get_type() == "MISSION_ITEM":  # legacy float item: degrees, not degE7
-            scale = 1e7 if msg.frame in AMSL_FRAMES | RELATIVE_FRAMES else 1e4
-            for value, name, result in ((x, "x", C.MAV_MISSION_INVALID_PARAM5_X),
-                                        (y, "y", C.MAV_MISSION_INVALID_PARAM6_Y)):  # fmt: skip
-                # NaN or inf cannot become degE7 (round() raised inside the bridge).
-                if not (math.isfinite(value) and abs(value * scale) <= INT32_MAX):
-                    raise ItemError(result, f"item {msg.seq}: {name} = {value:g}")
-            x, y = round(x * scale), round(y * scale)
-        return cls(
-            msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
-            msg.param1, msg.param2, msg.param3, msg.param4, int(x), int(y), msg.z,
-            getattr(msg, "mission_type", MISSION),
-        )  # fmt: skip
-
-    def to_message(self, target: tuple[int, int]) -> mavlink.MAVLink_mission_item_int_message:
-        return mavlink.MAVLink_mission_item_int_message(
-            target[0], target[1], self.seq, self.frame, self.command, self.current,
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x, self.y, self.z, self.mission_type,
-        )  # fmt: skip
+def _item_from(msg: mavlink.MAVLink_message) -> MissionItem:
+    """The stored item of an uploaded MISSION_ITEM_INT or legacy MISSION_ITEM."""
+    if msg.get_type() == "MISSION_ITEM":  # legacy float item: degrees, not degE7
+        scale = wire_scale(msg.frame)
+        for value, name, result in ((msg.x, "x", C.MAV_MISSION_INVALID_PARAM5_X),
+                                    (msg.y, "y", C.MAV_MISSION_INVALID_PARAM6_Y)):  # fmt: skip
+            # NaN or inf cannot become degE7 (round() raised inside the bridge).
+            if not (math.isfinite(value) and abs(value * scale) <= INT32_MAX):
+                raise ItemError(result, f"item {msg.seq}: {name} = {value:g}")
+    return item_from_message(msg)
 
 
 @dataclass(frozen=True)
@@ -191,7 +162,7 @@ def _finite(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def compile_item(item: StoredItem, limits: MissionLimits) -> MissionStep:
+def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
     """Check one item and turn it into a :class:`MissionStep`; raise ItemError if refused."""
     seq, cmd = item.seq, item.command
     if cmd not in SUPPORTED:
@@ -217,15 +188,15 @@ def compile_item(item: StoredItem, limits: MissionLimits) -> MissionStep:
     if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return MissionStep(seq, cmd)
     # Positional items.
-    here_ok = cmd in (C.MAV_CMD_NAV_LAND, C.MAV_CMD_NAV_TAKEOFF) and item.x == item.y == 0
+    here_ok = cmd in (C.MAV_CMD_NAV_LAND, C.MAV_CMD_NAV_TAKEOFF) and item.wire_xy == (0, 0)
     if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES and not (
         here_ok and item.frame == C.MAV_FRAME_MISSION  # "land here" / "take off here"
     ):
         raise ItemError(C.MAV_MISSION_UNSUPPORTED_FRAME, f"item {seq}: frame {item.frame}")
     east = north = None
-    if (item.x != 0 or item.y != 0) and cmd != C.MAV_CMD_NAV_TAKEOFF:
-        east, north, _ = geo_to_enu(limits.home, item.x / 1e7, item.y / 1e7, None)
-    up = _finite(item.z)
+    if item.wire_xy != (0, 0) and cmd != C.MAV_CMD_NAV_TAKEOFF:
+        east, north, _ = geo_to_enu(limits.home, item.x_lat, item.y_lon, None)
+    up = _finite(item.z_alt)
     if up is not None and item.frame in AMSL_FRAMES:
         up -= limits.home.alt_m
     if cmd == C.MAV_CMD_NAV_LAND:
@@ -259,7 +230,7 @@ class _Upload:
     partner: tuple[int, int]
     mission_type: int
     count: int
-    items: list[StoredItem] = field(default_factory=list)
+    items: list[MissionItem] = field(default_factory=list)
     steps: list[MissionStep] = field(default_factory=list)
     last_s: float = 0.0
     retries: int = 0
@@ -274,7 +245,7 @@ class MissionServer:
 
     def __init__(self, limits: MissionLimits) -> None:
         self.limits = limits
-        self.items: tuple[StoredItem, ...] = ()
+        self.items: tuple[MissionItem, ...] = ()
         self.steps: tuple[MissionStep, ...] = ()
         self.current_seq = 0
         self.version = 0  # bumped on every accepted change (upload or clear)
@@ -304,7 +275,7 @@ class MissionServer:
             return self._on_count(partner, mtype, msg.count, now_s)
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             try:
-                item = StoredItem.from_message(msg)
+                item = _item_from(msg)
             except ItemError as err:
                 up = self._upload
                 if up is not None and up.partner == partner and up.mission_type == mtype:
@@ -387,7 +358,7 @@ class MissionServer:
         self._upload = _Upload(partner, mtype, count, last_s=now)
         return [self._request(self._upload)]
 
-    def _on_item(self, partner: tuple[int, int], item: StoredItem, now: float) -> list[Out]:
+    def _on_item(self, partner: tuple[int, int], item: MissionItem, now: float) -> list[Out]:
         up = self._upload
         if up is None or up.partner != partner or up.mission_type != item.mission_type:
             done = self._done
@@ -421,7 +392,7 @@ class MissionServer:
             Out(self.current_message()),
         ]
 
-    def _replace(self, items: tuple[StoredItem, ...], steps: tuple[MissionStep, ...]) -> None:
+    def _replace(self, items: tuple[MissionItem, ...], steps: tuple[MissionStep, ...]) -> None:
         self.items, self.steps = items, steps
         self.current_seq = self.first_flown_seq()
         self.version += 1
@@ -430,7 +401,7 @@ class MissionServer:
         items = self.items if mtype == MISSION else ()
         if not 0 <= seq < len(items):
             return [self._ack(partner, C.MAV_MISSION_INVALID_SEQUENCE, mtype)]
-        return [Out(items[seq].to_message(partner), reply=True)]
+        return [Out(item_int_message(items[seq], *partner), reply=True)]
 
     def _on_clear(self, partner: tuple[int, int], mtype: int) -> list[Out]:
         if mtype in (MISSION, ALL):

@@ -46,7 +46,6 @@ time base.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -54,10 +53,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from gcs.telemetry import VehicleTelemetry
-from planner.relief import Sortie
+from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
 
 if TYPE_CHECKING:
-    from planner.mission import MissionItem
     from planner.plan import Plan
 
 __all__ = [
@@ -74,11 +72,6 @@ __all__ = [
     "plan_duties",
     "station_geoms",
 ]
-
-
-# The lighting hover's index in a ``planner.mission`` sortie (takeoff, speed, waypoint, lamp
-# on, LOITER_TIME, lamp off, RTL, land).
-LOITER_SEQ = 4
 
 
 class DutyState(enum.Enum):
@@ -411,7 +404,7 @@ class Dispatcher:
         """The vehicle is past its lighting hover, or its hover ends in a moment anyway."""
         if v.mode in ("rtl", "land"):
             return True
-        if v.mission_seq is not None and v.mission_seq > LOITER_SEQ:
+        if v.mission_seq is not None and v.mission_seq > SortieSeq.LOITER:
             return True
         st = self.stations[d.station_id]
         if d.launched_at_s is None:
@@ -587,26 +580,11 @@ def plan_duties(plan: Plan) -> list[Duty]:
     return duties
 
 
-def duty_mission(plan: Plan, station_id: str, uav: int, light_s: float) -> list[MissionItem]:
-    """The mission items of one duty: ``planner.mission.mission_items`` on a one-sortie view
-    of the plan in which drone ``uav`` lights ``station_id`` for ``light_s``."""
-    from planner.mission import mission_items
-
+def duty_mission(plan: Plan, station_id: str, light_s: float) -> list[MissionItem]:
+    """The mission items of one duty: the sortie that lights ``station_id`` for ``light_s``
+    (:func:`planner.mission.sortie_items`, the builder the planner's files use too)."""
     st = next(s for s in plan.stations if s.id == station_id)
-    reach, home = st.profile.reach_s, st.profile.home_s
-    so = Sortie(
-        uav=uav,
-        takeoff_s=0.0,
-        on_station_s=reach,
-        off_station_s=reach + light_s,
-        land_s=reach + light_s + home,
-        energy_j=st.profile.energy_j(light_s),
-        battery_start_pct=100.0,
-        battery_end_pct=0.0,
-    )
-    view_st = dataclasses.replace(st, sorties=(so,))
-    view = dataclasses.replace(plan, stations=(view_st,))
-    return list(mission_items(view, uav, 0))
+    return sortie_items(sortie_shape(plan, st, light_s))
 
 
 def landing_floor_pct(plan: Plan) -> float:

@@ -26,11 +26,12 @@ from typing import Any, BinaryIO
 
 from gcs.command_tx import CommandOutcome, CommandSpec, CommandTransaction
 from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
-from gcs.mission_upload import MissionItemFields, MissionUpload, UploadOutcome
+from gcs.mission_upload import MissionUpload, UploadOutcome
 from gcs.param_set import ParamSetTransaction
 from gcs.telemetry import TelemetryCache, VehicleTelemetry
 from planner.clock import Clock
 from planner.errors import SkylampError
+from planner.mission import MissionItem
 
 __all__ = ["GcsLink", "MessageListener"]
 
@@ -210,7 +211,7 @@ class GcsLink:
     def upload_mission(
         self,
         sysid: int,
-        items: Sequence[MissionItemFields],
+        items: Sequence[MissionItem],
         *,
         mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
     ) -> Future[UploadOutcome]:

@@ -20,58 +20,12 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
+from dataclasses import dataclass, replace
+from typing import Any
 
+from bridge.mission_wire import item_int_message
 from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, mavlink, target_is_us
-
-
-class MissionItemFields(Protocol):
-    """What an uploadable item carries: the MISSION_ITEM_INT fields (x/y in degE7 for global
-    frames, metres × 1e4 for local ones, as the wire has them)."""
-
-    command: int
-    frame: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-
-
-@dataclass(frozen=True)
-class RawItem:
-    """A plain item: the fields of :class:`MissionItemFields` and ``autocontinue``."""
-
-    command: int
-    frame: int = mavlink.MAV_FRAME_MISSION
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    autocontinue: int = 1
-
-
-_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-
-
-def wire_position(item: Any) -> tuple[int, int, int, float]:
-    """(frame, x, y, z) of an item as MISSION_ITEM_INT carries them.
-
-    Takes either wire fields (``x``/``y`` integers) or ``planner.mission.MissionItem``'s
-    ``x_lat``/``y_lon`` in degrees (and ``z_alt``): global frames are scaled to degE7, local
-    frames to metres × 1e4, as the MAVLink spec encodes them.
-    """
-    frame = int(item.frame)
-    if hasattr(item, "x_lat"):
-        scale = 1e7 if frame in _GLOBAL_FRAMES else 1e4
-        return frame, round(item.x_lat * scale), round(item.y_lon * scale), float(item.z_alt)
-    return frame, int(item.x), int(item.y), float(item.z)
+from planner.mission import MissionItem
 
 
 class UploadState(enum.Enum):
@@ -103,7 +57,7 @@ class MissionUpload:
     def __init__(
         self,
         target_system: int,
-        items: Sequence[MissionItemFields],
+        items: Sequence[MissionItem],
         *,
         target_component: int = AUTOPILOT_COMPID,
         mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
@@ -232,25 +186,11 @@ class MissionUpload:
     # -- helpers
 
     def _item_msg(self, seq: int) -> Any:
-        item = self._items[seq]
-        frame, x, y, z = wire_position(item)
-        return mavlink.MAVLink_mission_item_int_message(
-            self.target_system,
-            self.target_component,
-            seq,
-            frame,
-            int(item.command),
-            1 if seq == 0 else 0,
-            int(getattr(item, "autocontinue", 1)),
-            float(item.param1),
-            float(item.param2),
-            float(item.param3),
-            float(item.param4),
-            x,
-            y,
-            z,
-            self.mission_type,
+        # The vehicle's numbering is the upload's: item k is seq k, the first one current.
+        item = replace(
+            self._items[seq], seq=seq, current=int(seq == 0), mission_type=self.mission_type
         )
+        return item_int_message(item, self.target_system, self.target_component)
 
     def _send(self, msg: Any, now_s: float, timeout_s: float) -> list[Any]:
         self._last_sent = msg

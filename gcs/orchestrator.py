@@ -279,7 +279,7 @@ class Orchestrator:
                 continue
             so = st.sorties[0]
             sysid = vehicles[(so.uav - 1) % len(vehicles)]
-            items = duty_mission(self.plan, st.id, sysid, so.light_s)
+            items = duty_mission(self.plan, st.id, so.light_s)
             up = yield Await(self.link.upload_mission(sysid, items))
             if not up.ok:
                 raise RunError(f"station {st.id}: mission refused by vehicle {sysid}: {up.reason}")
@@ -311,7 +311,7 @@ class Orchestrator:
     def _launch(self, act: Launch) -> Steps[None]:
         d = act.duty
         uav = act.vehicle
-        items = duty_mission(self.plan, d.station_id, uav, act.light_s)
+        items = duty_mission(self.plan, d.station_id, act.light_s)
         self.note("launch", duty=d.id, vehicle=uav, station=d.station_id,
                   light_s=round(act.light_s, 1), battery_pct=d.battery_start_pct,
                   planned_uav=d.planned_uav, reason=d.reason)  # fmt: skip

@@ -95,7 +95,7 @@ def motion_budgets(
         if duty.vehicle is None or duty.launched_at_s is None:
             continue
         name = f"drone{duty.vehicle}"
-        items = duty_mission(plan, duty.station_id, duty.vehicle, duty.light_s)
+        items = duty_mission(plan, duty.station_id, duty.light_s)
         route = mission_route(plan, items, pads.get(name, plan.scenario.base))
         out[name] = out.get(name, MotionTotals()) + route_motion(route)
     return out

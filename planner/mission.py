@@ -1,4 +1,16 @@
-"""One drone's sortie as MAVLink mission items — what QGC files hold and `skylamp run` uploads.
+"""Mission items: the one type every part uses, its wire form, and the sortie they make.
+
+:class:`MissionItem` is what the planner writes to QGC files, what ``skylamp run`` uploads and
+what the bridge stores: the fields of MISSION_ITEM_INT with the position in degrees (global
+frames) or metres (local ones), as MISSION_ITEM and the QGC files carry it. Its wire form is
+:attr:`MissionItem.wire_xy` / :meth:`MissionItem.from_wire`: MISSION_ITEM_INT's integers,
+degrees × 1e7 for global frames and metres × 1e4 for local ones (MAVLink common.xml). The
+conversion is exact both ways for any int32 (a float64 holds x / 1e7 to far better than half a
+unit), so an item stored from the wire is sent back bit for bit.
+
+One drone's sortie as MAVLink mission items is :func:`sortie_items` of a :class:`SortieShape`
+(origin, base, station, altitude, speed, light time); the planner
+(:func:`mission_items`) and the station's dispatcher (``gcs.dispatch.duty_mission``) both call it.
 
 PX4 convention: seq 0 is the first real item, there is no home item (the WPL writer in
 :mod:`planner.qgc` prepends the home line ArduPilot and MAVProxy expect). Positional items use
@@ -7,7 +19,7 @@ PX4 convention: seq 0 is the first real item, there is no home item (the WPL wri
 the base. Items without a position
 (speed, relay, return) use ``MAV_FRAME_MISSION`` (2), as QGC writes them.
 
-A sortie, in order (times and heights from the plan)::
+A sortie, in order (times and heights from the plan; the indices are :class:`SortieSeq`)::
 
     0  NAV_TAKEOFF           climb at the base to the station altitude (current = 1)
     1  DO_CHANGE_SPEED       ground speed = model speed_mps (the SDK's ≤ 1 m/s)
@@ -24,12 +36,16 @@ The mission has no start time: ``skylamp run`` starts each drone's mission at it
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import enum
+from dataclasses import dataclass, replace
 
 from planner.errors import SkylampError
+from planner.geo import enu_to_geo
 from planner.plan import Plan, Sortie, Station
+from planner.scenario import Origin
 
 __all__ = [
+    "GLOBAL_FRAMES",
     "MAV_CMD_DO_CHANGE_SPEED",
     "MAV_CMD_DO_SET_RELAY",
     "MAV_CMD_NAV_LAND",
@@ -42,8 +58,13 @@ __all__ = [
     "MAV_FRAME_MISSION",
     "MissionError",
     "MissionItem",
+    "SortieSeq",
+    "SortieShape",
     "mission_items",
+    "sortie_items",
     "sortie_of",
+    "sortie_shape",
+    "wire_scale",
 ]
 
 # MAVLink common.xml values (checked against pymavlink in the tests).
@@ -57,6 +78,10 @@ MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_DO_SET_RELAY = 181
+MAV_MISSION_TYPE_MISSION = 0
+# GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT(_INT):
+# x/y are latitude/longitude; every other frame has them in metres.
+GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
 
 LAMP_RELAY = 0
 ACCEPT_RADIUS_M = 0.1  # a Tello holds position to about ±0.1 m over a textured floor
@@ -66,22 +91,125 @@ class MissionError(SkylampError):
     """A mission asked for a drone or sortie the plan does not have."""
 
 
+def wire_scale(frame: int) -> float:
+    """MISSION_ITEM_INT's x/y units per degree (global frames) or per metre (local ones)."""
+    return 1e7 if frame in GLOBAL_FRAMES else 1e4
+
+
 @dataclass(frozen=True)
 class MissionItem:
-    """One MAVLink mission item (the fields of MISSION_ITEM_INT, lat/lon in degrees)."""
+    """One MAVLink mission item: MISSION_ITEM_INT's fields, the position in degrees (global
+    frames) or metres (local ones)."""
 
-    seq: int
-    frame: int
     command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x_lat: float
-    y_lon: float
-    z_alt: float
+    frame: int = MAV_FRAME_MISSION
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x_lat: float = 0.0
+    y_lon: float = 0.0
+    z_alt: float = 0.0
+    seq: int = 0
+    current: int = 0
+    autocontinue: int = 1
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @property
+    def wire_xy(self) -> tuple[int, int]:
+        """x and y as MISSION_ITEM_INT carries them (degE7, or metres × 1e4)."""
+        scale = wire_scale(self.frame)
+        return round(self.x_lat * scale), round(self.y_lon * scale)
+
+    @classmethod
+    def from_wire(
+        cls,
+        *,
+        command: int,
+        frame: int,
+        x: int = 0,
+        y: int = 0,
+        z: float = 0.0,
+        param1: float = 0.0,
+        param2: float = 0.0,
+        param3: float = 0.0,
+        param4: float = 0.0,
+        seq: int = 0,
+        current: int = 0,
+        autocontinue: int = 1,
+        mission_type: int = MAV_MISSION_TYPE_MISSION,
+    ) -> MissionItem:
+        """The item MISSION_ITEM_INT's integer ``x``/``y`` describe."""
+        scale = wire_scale(frame)
+        return cls(
+            command, frame, param1, param2, param3, param4, x / scale, y / scale, z,
+            seq, current, autocontinue, mission_type,
+        )  # fmt: skip
+
+
+class SortieSeq(enum.IntEnum):
+    """Where each item of a sortie stands in its mission (:func:`sortie_items`)."""
+
+    TAKEOFF = 0
+    SPEED = 1
+    STATION = 2
+    LAMP_ON = 3
+    LOITER = 4
+    LAMP_OFF = 5
+    RETURN = 6
+    LAND = 7
+
+
+@dataclass(frozen=True)
+class SortieShape:
+    """What one sortie's mission depends on: where the base is on Earth (``origin``) and in
+    the scene (``base_xy_m``), the station's scene point and height, the ground speed and how
+    long it lights."""
+
+    origin: Origin
+    base_xy_m: tuple[float, float]
+    station_xy_m: tuple[float, float]
+    altitude_m: float
+    speed_mps: float
+    light_s: float
+
+
+def sortie_items(shape: SortieShape) -> list[MissionItem]:
+    """The mission items of one sortie, in :class:`SortieSeq` order (PX4: no home item)."""
+    bx, by = shape.base_xy_m
+    h = shape.altitude_m
+    base_lat, base_lon, _ = enu_to_geo(shape.origin, 0.0, 0.0, 0.0)
+    sx, sy = shape.station_xy_m
+    st_lat, st_lon, _ = enu_to_geo(shape.origin, sx - bx, sy - by, 0.0)
+    rel, mis = MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_MISSION
+    relay = float(LAMP_RELAY)
+    rows = {
+        SortieSeq.TAKEOFF: MissionItem(MAV_CMD_NAV_TAKEOFF, rel, x_lat=base_lat, y_lon=base_lon,
+                                       z_alt=h),
+        SortieSeq.SPEED: MissionItem(MAV_CMD_DO_CHANGE_SPEED, mis, 1.0, shape.speed_mps, -1.0),
+        SortieSeq.STATION: MissionItem(MAV_CMD_NAV_WAYPOINT, rel, param2=ACCEPT_RADIUS_M,
+                                       x_lat=st_lat, y_lon=st_lon, z_alt=h),
+        SortieSeq.LAMP_ON: MissionItem(MAV_CMD_DO_SET_RELAY, mis, relay, 1.0),
+        SortieSeq.LOITER: MissionItem(MAV_CMD_NAV_LOITER_TIME, rel, round(shape.light_s, 1),
+                                      x_lat=st_lat, y_lon=st_lon, z_alt=h),
+        SortieSeq.LAMP_OFF: MissionItem(MAV_CMD_DO_SET_RELAY, mis, relay, 0.0),
+        SortieSeq.RETURN: MissionItem(MAV_CMD_NAV_RETURN_TO_LAUNCH, mis),
+        SortieSeq.LAND: MissionItem(MAV_CMD_NAV_LAND, rel, x_lat=base_lat, y_lon=base_lon),
+    }  # fmt: skip
+    return [replace(rows[seq], seq=int(seq), current=int(seq == 0)) for seq in SortieSeq]
+
+
+def sortie_shape(plan: Plan, station: Station, light_s: float) -> SortieShape:
+    """The shape of a sortie that lights ``station`` of ``plan`` for ``light_s`` seconds."""
+    sc = plan.scenario
+    return SortieShape(
+        origin=sc.origin,
+        base_xy_m=sc.base,
+        station_xy_m=station.center,
+        altitude_m=station.altitude_m,
+        speed_mps=sc.model.speed_mps,
+        light_s=light_s,
+    )
 
 
 def sortie_of(plan: Plan, uav: int, sortie: int = 0) -> tuple[Station, Sortie]:
@@ -97,41 +225,4 @@ def sortie_of(plan: Plan, uav: int, sortie: int = 0) -> tuple[Station, Sortie]:
 def mission_items(plan: Plan, uav: int, sortie: int = 0) -> list[MissionItem]:
     """The mission items of drone ``uav``'s ``sortie``-th flight (PX4: no home item)."""
     station, flight = sortie_of(plan, uav, sortie)
-    bx, by = plan.scenario.base
-    h = station.altitude_m
-    base_lat, base_lon, _ = plan.geo(bx, by)
-    st_lat, st_lon, _ = plan.geo(station.center[0], station.center[1])
-    speed = plan.scenario.model.speed_mps
-    rel, mis = MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_MISSION
-    rows: list[tuple[int, int, tuple[float, float, float, float], tuple[float, float, float]]] = [
-        (rel, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0), (base_lat, base_lon, h)),
-        (mis, MAV_CMD_DO_CHANGE_SPEED, (1.0, speed, -1.0, 0.0), (0.0, 0.0, 0.0)),
-        (rel, MAV_CMD_NAV_WAYPOINT, (0.0, ACCEPT_RADIUS_M, 0.0, 0.0), (st_lat, st_lon, h)),
-        (mis, MAV_CMD_DO_SET_RELAY, (float(LAMP_RELAY), 1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-        (
-            rel,
-            MAV_CMD_NAV_LOITER_TIME,
-            (round(flight.light_s, 1), 0.0, 0.0, 0.0),
-            (st_lat, st_lon, h),
-        ),
-        (mis, MAV_CMD_DO_SET_RELAY, (float(LAMP_RELAY), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-        (mis, MAV_CMD_NAV_RETURN_TO_LAUNCH, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
-        (rel, MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, 0.0), (base_lat, base_lon, 0.0)),
-    ]
-    return [
-        MissionItem(
-            seq=i,
-            frame=frame,
-            command=command,
-            current=1 if i == 0 else 0,
-            autocontinue=1,
-            param1=p[0],
-            param2=p[1],
-            param3=p[2],
-            param4=p[3],
-            x_lat=pos[0],
-            y_lon=pos[1],
-            z_alt=pos[2],
-        )
-        for i, (frame, command, p, pos) in enumerate(rows)
-    ]
+    return sortie_items(sortie_shape(plan, station, flight.light_s))

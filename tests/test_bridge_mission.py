@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
@@ -9,6 +11,8 @@ from bridge.mission import MAX_RETRIES, RETRY_S, MissionLimits, MissionServer
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from tests.bridge_helpers import GCS, from_gcs, item
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
 
 pytestmark = pytest.mark.core
 
@@ -182,3 +186,47 @@ def test_upload_refused_while_mission_flies_and_set_current() -> None:
     assert acks(s.handle(count(1), 0.0)) == [m.MAV_MISSION_DENIED]
     clear = from_gcs(m.MAVLink_mission_clear_all_message(1, 1, 0))
     assert acks(s.handle(clear, 0.0)) == [m.MAV_MISSION_DENIED]
+
+
+# --- the one mission item and its wire form -----------------------------------------------
+
+
+def vars_of(msg: m.MAVLink_message) -> dict[str, object]:
+    return {name: getattr(msg, name) for name in msg.get_fieldnames()}
+
+
+def test_a_mission_item_crosses_the_wire_and_back_unchanged() -> None:
+    """The station's upload and the bridge's store share one conversion: every int32 x/y
+    the wire can carry comes back bit for bit, in global (degE7) and local (1e4) frames."""
+    from bridge.mission_wire import item_from_message, item_int_message
+    from planner.mission import MissionItem
+
+    for frame, x, y in [(6, 399929000, 1163964000), (3, -2**31, 2**31 - 1), (0, 1, -1),
+                        (1, 12345, -67890), (2, 0, 0)]:  # fmt: skip
+        msg = item_int_message(
+            MissionItem.from_wire(command=16, frame=frame, x=x, y=y, z=1.5, seq=3), 1, 1
+        )
+        assert (msg.x, msg.y, msg.seq, msg.frame) == (x, y, 3, frame)
+        back = item_from_message(msg)
+        assert back.wire_xy == (x, y) and back.z_alt == 1.5
+        again = item_int_message(back, 1, 1)
+        assert vars_of(again) == vars_of(msg)
+
+
+def test_the_dispatcher_flies_the_planners_sortie() -> None:
+    """``duty_mission`` (a relief or replacement the station decides) is the same builder as
+    the planner's files: a duty with a planned sortie's light time gives its items exactly."""
+    from gcs.dispatch import duty_mission
+    from planner.build import build_plan
+    from planner.mission import SortieSeq, mission_items
+    from planner.scenario import load_scenario
+
+    plan = build_plan(load_scenario(EXAMPLES / "relief-demo.json"))
+    for st in plan.stations:
+        for so in st.sorties:
+            k = [s for _, s in plan.sorties_of(so.uav)].index(so)
+            planned = mission_items(plan, so.uav, k)
+            assert duty_mission(plan, st.id, so.light_s) == planned
+            loiter = planned[SortieSeq.LOITER]
+            assert loiter.command == m.MAV_CMD_NAV_LOITER_TIME
+            assert loiter.param1 == round(so.light_s, 1)

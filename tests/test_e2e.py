@@ -238,7 +238,7 @@ def test_dash_watches_vehicles_flown_by_another_station(
     from gcs.command_tx import arm_command, mission_start_command
     from gcs.embedded import EmbeddedStack
     from gcs.mavlink_gcs import GcsLink
-    from gcs.mission_upload import RawItem
+    from planner.mission import MissionItem
 
     with (
         EmbeddedStack(2, speed=20.0, first_ip=loopback.ip(11)) as stack,
@@ -247,9 +247,9 @@ def test_dash_watches_vehicles_flown_by_another_station(
         assert link.wait_vehicles(2, 30.0) == [1, 2]
         with _process(["dash", "--mavlink", stack.gcs_url, "--speed", "20", "--plain",
                        "--duration", "8"], ready="~drone 2") as (dash, lines):  # fmt: skip
-            takeoff = RawItem(command=22, frame=3, z=1.0)
-            hover = RawItem(command=19, frame=3, param1=40.0, z=1.0)
-            land = RawItem(command=21, frame=3)
+            takeoff = MissionItem(command=22, frame=3, z_alt=1.0)
+            hover = MissionItem(command=19, frame=3, param1=40.0, z_alt=1.0)
+            land = MissionItem(command=21, frame=3)
             assert link.upload_mission(1, [takeoff, hover, land]).result(30).ok
             assert link.command(1, arm_command()).result(30).ok
             assert link.command(1, mission_start_command()).result(30).ok

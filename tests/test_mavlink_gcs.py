@@ -21,9 +21,10 @@ from gcs.command_tx import (  # noqa: E402
 )
 from gcs.mavlink_gcs import GcsLink  # noqa: E402
 from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
-from gcs.mission_upload import MissionUpload, RawItem, UploadState  # noqa: E402
+from gcs.mission_upload import MissionUpload, UploadState  # noqa: E402
 from gcs.telemetry import TelemetryCache  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
+from planner.mission import MissionItem  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
 
 pytestmark = pytest.mark.loopback
@@ -45,9 +46,11 @@ class _Wire:
         return out[0]
 
 
-def _items(n: int) -> list[RawItem]:
+def _items(n: int) -> list[MissionItem]:
     return [
-        RawItem(command=mavlink.MAV_CMD_NAV_WAYPOINT, frame=6, x=399929000 + i, y=1163964000, z=2)
+        MissionItem.from_wire(
+            command=mavlink.MAV_CMD_NAV_WAYPOINT, frame=6, x=399929000 + i, y=1163964000, z=2
+        )
         for i in range(n)
     ]
 
@@ -346,7 +349,6 @@ def test_gcs_link_discovers_uploads_and_commands_over_udp(tmp_path) -> None:
 
 
 def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
-    from gcs.mission_upload import wire_position
     from planner.build import build_plan
     from planner.mission import mission_items
     from planner.scenario import parse_scenario
@@ -363,7 +365,7 @@ def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
         if item.frame == 3:  # global relative: degrees × 1e7, as QGC and MAVProxy send them
             assert msg.x == round(item.x_lat * 1e7) and msg.y == round(item.y_lon * 1e7)
             assert abs(msg.z - item.z_alt) < 1e-6
-        assert wire_position(item)[1] == msg.x
+        assert item.wire_xy == (msg.x, msg.y)
     loiter = next(m for m in sent if m.command == mavlink.MAV_CMD_NAV_LOITER_TIME)
     assert loiter.param1 == 30.0
 
@@ -393,6 +395,6 @@ def test_gcs_link_over_tcp_to_the_bridge(loopback: LoopbackBlock) -> None:
     ):
         assert stack.gcs_url.startswith("tcp:")
         assert link.wait_vehicles(1, timeout_s=60) == [1]
-        hover = RawItem(command=mavlink.MAV_CMD_NAV_LOITER_UNLIM, frame=3, z=1.0)
+        hover = MissionItem(command=mavlink.MAV_CMD_NAV_LOITER_UNLIM, frame=3, z_alt=1.0)
         assert link.upload_mission(1, [hover]).result(timeout=30).ok
         assert link.wait_for(lambda: link.telemetry.vehicles[1].battery_pct is not None, 60)

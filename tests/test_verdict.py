@@ -155,7 +155,7 @@ def test_mission_route_follows_the_uploaded_items() -> None:
              "users": [{"id": "u", "x": 3.0, "y": 4.0, "level": 1, "duration_s": 30}]}  # fmt: skip
     plan = build_plan(parse_scenario(scene, source="t"), solver="exact")
     st = plan.stations[0]
-    route = mission_route(plan, duty_mission(plan, st.id, 1, 30.0), plan.scenario.base)
+    route = mission_route(plan, duty_mission(plan, st.id, 30.0), plan.scenario.base)
     need = route_motion(route)
     assert abs(need.horizontal_m - 2 * math.hypot(*st.center)) < 0.01
     assert abs(need.vertical_m - 2 * st.altitude_m) < 0.01 and need.rotation_deg == 0
