@@ -83,4 +83,34 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
             "sorties": f"{flown}/{len(disp.duties)}",
             "lost": str(len(disp.lost)),
         }
+        light = _light_total(orch, [k for k, ph in phases.items() if ph == "lighting"])
+        if light:
+            totals["light"] = light
     return DashboardFrame(title, now_s, views, lines, totals, id_columns=("duty", "mode"))
+
+
+def _light_total(orch: Orchestrator, lighting: list[int]) -> str:
+    """Users at their lux target right now, from where the station believes each lighting
+    vehicle is (its telemetry), and the least-lit user."""
+    from planner.geo import geo_to_enu
+    from planner.illuminance import Source, illuminance_lx
+
+    sc = orch.plan.scenario
+    vehicles = orch.link.vehicles()
+    bx, by = sc.base
+    sources = []
+    for sysid in lighting:
+        v = vehicles.get(sysid)
+        if v is None or v.lat_deg is None or v.lon_deg is None or v.relative_alt_m is None:
+            continue
+        east, north, _ = geo_to_enu(sc.origin, v.lat_deg, v.lon_deg)
+        sources.append(Source(bx + east, by + north, v.relative_alt_m))
+    if not sources:
+        return ""
+    got = {u.id: illuminance_lx(sc.model.lamp, sources, u.x_m, u.y_m) for u in sc.users}
+    met = sum(1 for u in sc.users if got[u.id] >= sc.model.target_lx(u))
+    worst = min(sc.users, key=lambda u: got[u.id] / sc.model.target_lx(u))
+    return (
+        f"{met}/{len(sc.users)} users at target; least {worst.id} "
+        f"{got[worst.id]:.1f}/{sc.model.target_lx(worst):g} lx"
+    )

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import random
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -175,3 +177,22 @@ def test_verdict_sums_light_from_the_sitl_traces() -> None:
         lamp=lamp,
     )
     assert not one.users[0].lit and one.users[0].first_lit_s is None
+
+
+def test_dashboard_shows_users_at_their_lux_target(tmp_path: Path) -> None:
+    """The live frame of a lux run (lockstep SITL) says how many users are at target."""
+    from gcs.pipeline import RunOptions, fly_scenario
+    from gcs.run_view import run_frame
+
+    scene = json.loads((Path(__file__).parent / "regress" / "lux-escape-route.json").read_text())
+    scene.pop("expect")
+    seen: list[str] = []
+
+    def on_tick(orch: Any) -> None:
+        light = run_frame(orch, "t").totals.get("light")
+        if light:
+            seen.append(light)
+
+    report = fly_scenario(scene, RunOptions(runs_dir=str(tmp_path), figures=False, on_tick=on_tick))
+    assert report.verdict is not None and report.verdict.passed
+    assert any(s.startswith("5/5 users at target") for s in seen), sorted(set(seen))
