@@ -319,6 +319,7 @@ class CommandDesk:
             return [_ack(c, prev[2])]
         handler = HANDLERS.get(c.command)
         why = invalid_parameter(c) if handler is not None else None
+        extra: list[Out]
         if handler is None:
             result, extra = m.MAV_RESULT_UNSUPPORTED, []
         elif why is not None:

@@ -200,7 +200,7 @@ class Bridge:
                     Vehicle(sysid, home, boot_s=now, clock_speed=self.clock.speed,
                             params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz)
                 )  # fmt: skip
-                self._drones[sysid] = self.transport.drone(tuple(addr))
+                self._drones[sysid] = self.transport.drone((addr[0], addr[1]))
             if cfg.signing_key is not None:
                 try:
                     self._signing = SigningState(load_key(cfg.signing_key))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 from bridge.tello_protocol import MatcherConfig, Output, TelloMatcher
 from bridge.transport import Address, TelloDrone, TransportCore
@@ -93,7 +94,7 @@ class EndpointConn:
         self.endpoint = endpoint
         self.peer = peer  # None: answer whoever was heard last (udpin)
         self.fd: int | None = None
-        self.mav: object = None  # set by the owner (its MAVLink parser/encoder)
+        self.mav: Any = None  # set by the owner (its MAVLink parser/encoder; untyped pymavlink)
 
     @property
     def pending(self) -> bool:

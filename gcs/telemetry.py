@@ -86,6 +86,7 @@ class TelemetryCache:
         """Update from ``msg``; returns the vehicle it concerned (None if not a vehicle's)."""
         kind = msg.get_type()
         sysid = msg.get_srcSystem()
+        v: VehicleTelemetry | None
         if kind == "HEARTBEAT":
             # Vehicles are the autopilot component of a non-GCS type (QGC's rule).
             if msg.get_srcComponent() != AUTOPILOT_COMPID or msg.type in _GCS_TYPES:

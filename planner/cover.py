@@ -223,7 +223,7 @@ def _short_edges(
         tri = Delaunay(pts)
     except (QhullError, ValueError):  # collinear or tiny: list the close pairs directly
         pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
-        return idx[pairs]
+        return np.asarray(idx[pairs], dtype=np.intp)
     s = tri.simplices
     e = np.vstack([s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]])
     if len(tri.coplanar):  # (near-)duplicates Qhull left out: tie each to its close points
@@ -232,7 +232,7 @@ def _short_edges(
         if extra:
             e = np.vstack([e, np.asarray(extra, dtype=np.intp)])
     length = np.linalg.norm(pts[e[:, 0]] - pts[e[:, 1]], axis=1)
-    return idx[e[length <= reach]]
+    return np.asarray(idx[e[length <= reach]], dtype=np.intp)
 
 
 # --- 3. candidates -----------------------------------------------------------------------
@@ -274,7 +274,8 @@ def _close_pairs(tree: cKDTree, pts: NDArray[np.float64], reach: float) -> NDArr
     n_pairs = (int(tree.count_neighbors(tree, reach)) - len(pts)) // 2
     if n_pairs > _MAX_CANONICAL_PAIRS:
         return None
-    return tree.query_pairs(reach * (1.0 + FEASIBILITY_REL_TOL), output_type="ndarray")
+    pairs = tree.query_pairs(reach * (1.0 + FEASIBILITY_REL_TOL), output_type="ndarray")
+    return np.asarray(pairs, dtype=np.intp)
 
 
 def _near_pairs(tree: cKDTree, pts: NDArray[np.float64], reach: float) -> NDArray[np.intp]:
@@ -418,7 +419,7 @@ def _packing_bound(
         top = np.minimum(hi[idx[a]], hi[idx[b]])
         gap = np.linalg.norm(pts[a] - pts[b], axis=1)
         near = gap <= 2.0 * top * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
-        return near & (np.maximum(lo[idx[a]], lo[idx[b]]) <= top)
+        return np.asarray(near & (np.maximum(lo[idx[a]], lo[idx[b]]) <= top), dtype=np.bool_)
 
     blocked = np.zeros(n, dtype=bool)
     size = 0

@@ -18,6 +18,7 @@ Figures are drawn on :class:`matplotlib.figure.Figure` objects (the Agg canvas),
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def _sa_convergence(plan: Plan, path: Path) -> Path:
     return path
 
 
-def _polylines(rows: list[list[tuple[float, ...]]]) -> list[list[float]]:
+def _polylines(rows: Sequence[Sequence[tuple[float, ...]]]) -> list[list[float]]:
     """Many polylines as one: coordinate lists joined by NaN breaks (one artist, fast)."""
     dims = len(rows[0][0]) if rows and rows[0] else 2
     out: list[list[float]] = [[] for _ in range(dims)]
@@ -268,7 +269,8 @@ def _illuminance_map(plan: Plan, path: Path) -> Path:
     for ok, marker, label in ((True, "o", "target met"), (False, "X", "target NOT met")):
         pts = [(u.x_m, u.y_m) for u, m in zip(sc.users, met, strict=True) if m is ok]
         if pts:
-            ax.scatter(*zip(*pts, strict=True), marker=marker, s=28, c="#00d5ff" if ok else "red",
+            xs, ys = zip(*pts, strict=True)
+            ax.scatter(xs, ys, marker=marker, s=28, c="#00d5ff" if ok else "red",
                        edgecolors="k", linewidths=0.5, label=label, zorder=3)  # fmt: skip
     for st in plan.stations:
         ax.plot(*st.center, "+", color="w", ms=9, mew=1.5, zorder=4)

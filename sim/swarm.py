@@ -91,15 +91,15 @@ def drone_serial(seed: int, index: int) -> str:
 def _per_drone(values: Sequence[float] | None, n: int, name: str) -> list[float | None]:
     if values is None:
         return [None] * n
-    values = list(values)
-    if len(values) == 1:
-        return values * n
-    if len(values) != n:
-        raise SkylampError(f"{name}: {len(values)} values for {n} drones (give 1 or {n})")
+    given: list[float | None] = list(values)
+    if len(given) == 1:
+        return given * n
+    if len(given) != n:
+        raise SkylampError(f"{name}: {len(given)} values for {n} drones (give 1 or {n})")
     for v in values:
         if not 0.0 <= v <= 100.0:
             raise SkylampError(f"{name}: {v!r} is not a percentage 0..100")
-    return values
+    return given
 
 
 class Swarm:

@@ -618,7 +618,7 @@ class SimTello:
     def _set(self, cmd: SdkCommand, t: float) -> str:
         word = cmd.word
         if word == "speed":
-            self.speed_cm_s = float(cmd.args[0])  # type: ignore[arg-type]
+            self.speed_cm_s = float(cmd.args[0])
             return "ok"
         if word in ("ap", "wifi"):
             if self.flying:
@@ -647,7 +647,7 @@ class SimTello:
     def _no_reply(self, cmd: SdkCommand, t: float) -> None:
         if cmd.word == "rc":
             if self.phase is Phase.HOVERING:
-                a, b, c, d = (float(v) / 100.0 for v in cmd.args)  # type: ignore[arg-type]
+                a, b, c, d = (float(v) / 100.0 for v in cmd.args)
                 rc = (a * RC_FULL_SPEED_MPS, b * RC_FULL_SPEED_MPS, c * RC_FULL_CLIMB_MPS,
                       d * RC_FULL_YAW_DEG_S)  # fmt: skip
                 self._rc = None if not any(rc) else rc
@@ -716,11 +716,12 @@ class SimTello:
             self._reply(rec, peer, "error", t)
             return
         arc: _Arc | None = None
-        if isinstance(target[1], _Arc):  # a curve: timed by its arc length at its own speed
-            p1, arc, curve_speed = target
-            travel_s, settle_s = arc.length_m / float(curve_speed), MOVE_SETTLE_S
+        p1, second, third = target
+        if isinstance(second, _Arc):  # a curve: timed by its arc length at its own speed
+            arc = second
+            travel_s, settle_s = arc.length_m / float(third), MOVE_SETTLE_S
         else:
-            p1, travel_s, settle_s = target  # type: ignore[misc]
+            travel_s, settle_s = second, third
         self._rc = None
         p0 = (self.x_m, self.y_m, self.height_m, self._yaw)
         rec.executed = True
@@ -751,29 +752,29 @@ class SimTello:
         if word in ("takeoff", "throwfly"):
             return (x, y, TAKEOFF_HEIGHT_M, yaw), TAKEOFF_DURATION_S, 0.0
         if word in ("cw", "ccw"):
-            deg = float(cmd.args[0])  # type: ignore[arg-type]
+            deg = float(cmd.args[0])
             yaw1 = yaw + (deg if word == "cw" else -deg)
             return (x, y, h, yaw1), deg / ROTATE_RATE_DEG_S, MOVE_SETTLE_S
         if word == "flip":
             return (x, y, h, yaw), FLIP_DURATION_S, 0.0
         if word in ("up", "down"):
-            d = float(cmd.args[0]) / 100.0  # type: ignore[arg-type]
+            d = float(cmd.args[0]) / 100.0
             h1 = h + d if word == "up" else max(MIN_HEIGHT_M, h - d)
             return (x, y, h1, yaw), abs(h1 - h) / speed_mps, MOVE_SETTLE_S
         if word in ("forward", "back", "left", "right"):
-            d = float(cmd.args[0]) / 100.0  # type: ignore[arg-type]
+            d = float(cmd.args[0]) / 100.0
             fwd = {"forward": d, "back": -d}.get(word, 0.0)
             left = {"left": d, "right": -d}.get(word, 0.0)
             de, dn = body_to_world_m(fwd, left, self.yaw_deg)
             return (x + de, y + dn, h, yaw), d / speed_mps, MOVE_SETTLE_S
         if word == "go":
-            gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])  # type: ignore[arg-type]
+            gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])
             de, dn = body_to_world_m(gx, gy, self.yaw_deg)
             h1 = max(MIN_HEIGHT_M, h + gz)
             dist = math.sqrt(de * de + dn * dn + (h1 - h) ** 2)
             return (x + de, y + dn, h1, yaw), dist / gs, MOVE_SETTLE_S
         if word == "curve":
-            c = [float(v) / 100.0 for v in cmd.args[:7]]  # type: ignore[arg-type]
+            c = [float(v) / 100.0 for v in cmd.args[:7]]
             e1, n1 = body_to_world_m(c[0], c[1], self.yaw_deg)
             e2, n2 = body_to_world_m(c[3], c[4], self.yaw_deg)
             arc = _circle_through((x, y, h), (x + e1, y + n1, h + c[2]), (x + e2, y + n2, h + c[5]))
@@ -820,8 +821,8 @@ class SimTello:
             reply = text if completed else answer
             if reply is None:
                 continue
-            rec = self.record.commands[index] if index is not None else None
-            self._reply(rec, peer, reply, t)
+            answered = self.record.commands[index] if index is not None else None
+            self._reply(answered, peer, reply, t)
         self.velocity_mps = (0.0, 0.0, 0.0)
         if completed:
             self.phase = seg.then
