@@ -35,6 +35,9 @@ from gcs.steps import Await, Pause, Steps, Until, run_blocking
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
+    from concurrent.futures import Future
+
+    from gcs.command_tx import CommandOutcome
     from planner.plan import Plan
 
 __all__ = ["Orchestrator", "RunError", "RunResult"]
@@ -301,12 +304,12 @@ class Orchestrator:
     def _send_home(self, act: SendHome) -> None:
         self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
         fut = self.link.command(act.vehicle, rtl_command())
-        fut.add_done_callback(
-            lambda f, a=act: self.note(
-                "ack", duty=a.duty.id, vehicle=a.vehicle, command="RTL",
-                ok=f.result().ok, reason=f.result().reason,
-            )
-        )  # fmt: skip
+
+        def acked(f: Future[CommandOutcome]) -> None:
+            self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command="RTL",
+                      ok=f.result().ok, reason=f.result().reason)  # fmt: skip
+
+        fut.add_done_callback(acked)
 
     def _launch(self, act: Launch) -> Steps[None]:
         d = act.duty

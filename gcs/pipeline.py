@@ -137,6 +137,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     with stack_cm as stack:
         clock = stack.clock if stack is not None else ScaledClock(options.speed)
         url = stack.gcs_url if stack is not None else options.mavlink_url
+        assert url is not None  # no --mavlink means an embedded stack
         from gcs.rundir import EventLog
 
         t0_holder: list[float] = [clock.now()]

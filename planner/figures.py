@@ -269,8 +269,8 @@ def _illuminance_map(plan: Plan, path: Path) -> Path:
     for ok, marker, label in ((True, "o", "target met"), (False, "X", "target NOT met")):
         pts = [(u.x_m, u.y_m) for u, m in zip(sc.users, met, strict=True) if m is ok]
         if pts:
-            xs, ys = zip(*pts, strict=True)
-            ax.scatter(xs, ys, marker=marker, s=28, c="#00d5ff" if ok else "red",
+            px, py = zip(*pts, strict=True)
+            ax.scatter(px, py, marker=marker, s=28, c="#00d5ff" if ok else "red",
                        edgecolors="k", linewidths=0.5, label=label, zorder=3)  # fmt: skip
     for st in plan.stations:
         ax.plot(*st.center, "+", color="w", ms=9, mew=1.5, zorder=4)
