@@ -17,6 +17,11 @@ Reported from the SITL's own record (its clock is the shared one):
   wall milliseconds by the clock speed). Target < 5 ms.
 * *parallel speed-up*: sequential move phase over parallel move phase; and the parallel move
   phase against the slowest drone's own move phase in the sequential run. Target: within 10 %.
+* *framed vs plain*: the parallel flight again on plain firmware (``TELLO``: no "Re" framing),
+  so the same overhead is measured under the plain-firmware rules (``docs/tello-link.md``):
+  the first flights are framed (``RMTT``: every command in four copies, matched by index);
+  on plain firmware a motion waits until the drone has been still longer than the largest
+  reply delay seen (at least 1 s), which shows as overhead per command.
 """
 
 from __future__ import annotations
@@ -58,10 +63,13 @@ def sequential_text(n: int, m: int) -> str:
     return "\n".join([*lines, "*>land"]) + "\n"
 
 
-def fly(text: str, n: int, speed: float, first_ip: str) -> tuple[list, float]:
+def fly(
+    text: str, n: int, speed: float, first_ip: str, hardware: str = "RMTT"
+) -> tuple[list, float]:
     clock = ScaledClock(speed)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=n, first_ip=first_ip, port=0, state_port=tp.state_port, seed=1)
+        cfg = SwarmConfig(n=n, first_ip=first_ip, port=0, state_port=tp.state_port, seed=1,
+                          hardware=hardware)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm:
             runner = FlightRunner(
                 parse_flight_text(text), tp, [d.address for d in swarm.drones], sim_bind=True
@@ -105,6 +113,8 @@ def main() -> None:
 
     par_records, par_wall = fly(parallel_text(n, m), n, speed, "127.0.9.11")
     seq_records, seq_wall = fly(sequential_text(n, m), n, speed, "127.0.9.111")
+    plain_records, plain_wall = fly(parallel_text(n, m), n, speed, "127.0.9.161", "TELLO")
+    plain_gaps = gaps_s(plain_records)
 
     par_gaps = gaps_s(par_records)
     seq_gaps = gaps_s(seq_records)
@@ -135,6 +145,15 @@ def main() -> None:
     print(f"  parallel vs slowest single   {100.0 * (par_phase / slowest - 1.0):+.1f} % "
           f"(target within +10 %)")  # fmt: skip
     print(f"  whole runs (wall)            parallel {par_wall:.2f} s, sequential {seq_wall:.2f} s")
+    print('  framed (RMTT, "Re" x4) vs plain firmware (TELLO), parallel flight:')
+    runs = (("framed", par_gaps, par_records, par_wall),
+            ("plain ", plain_gaps, plain_records, plain_wall))  # fmt: skip
+    for name, gaps, records, wall in runs:
+        p95 = sorted(gaps)[int(0.95 * len(gaps))]
+        print(f"    {name} overhead/command mean {ms(statistics.mean(gaps)):.2f} ms wall "
+              f"({statistics.mean(gaps):.3f} s sim), median {ms(statistics.median(gaps)):.2f}, "
+              f"p95 {ms(p95):.2f}; move phase {phase_s(records):.2f} s sim, run {wall:.2f} s "
+              "wall")  # fmt: skip
 
 
 if __name__ == "__main__":
