@@ -363,14 +363,20 @@ class GcsLink:
             for listener in listeners:
                 listener(msg, now)
         with self._lock:
-            for up, fut in list(self._uploads.values()):
+            for key, (up, fut) in list(self._uploads.items()):
                 out += up.poll(now)
-                if up.outcome is not None and not fut.done():
-                    fut.set_result(up.outcome)
-            for tx, cfut in list(self._commands.values()):
+                if up.outcome is not None:
+                    # A finished transaction answers nothing more: forget it, so every
+                    # message is not offered to each upload of the run.
+                    del self._uploads[key]
+                    if not fut.done():
+                        fut.set_result(up.outcome)
+            for ckey, (tx, cfut) in list(self._commands.items()):
                 out += tx.poll(now)
-                if tx.outcome is not None and not cfut.done():
-                    cfut.set_result(tx.outcome)
+                if tx.outcome is not None:
+                    del self._commands[ckey]
+                    if not cfut.done():
+                        cfut.set_result(tx.outcome)
             for ptx, pfut in self._params:
                 out += ptx.poll(now)
                 if ptx.finished and not pfut.done():

@@ -5,7 +5,9 @@ A suite is a folder of scenario JSON files (``docs/design.md#scenario``). Each m
 removed before the scenario is validated, that says how to run it and what must hold::
 
     "expect": {
-      "speed": 25,                 simulated seconds per wall second (default 25)
+      "speed": 25,                 the clock speed the stack is tuned for (default 25): wall
+                                   pace with --realtime; on the lockstep path only the
+                                   speed-scaled floors (telemetry caps, timeouts) use it
       "drones": 4,                 SITL drones (default: one per planned sortie)
       "seed": 1,                   SITL seed (per-drone battery/power spread, fault draws)
       "battery_pct": [100, 35],    per-drone starting battery (default: the fleet's)
@@ -150,9 +152,15 @@ def _no_drone_flew(runs_dir: Path) -> bool:
 
 
 def run_case(
-    case: Case, runs_dir: Path, *, on_tick: Callable[[Any], None] | None = None
+    case: Case,
+    runs_dir: Path,
+    *,
+    on_tick: Callable[[Any], None] | None = None,
+    realtime: bool = False,
 ) -> CaseResult:
-    """Fly one case on an embedded SITL and judge it."""
+    """Fly one case on an embedded SITL and judge it: on the lockstep path (one thread, a
+    virtual clock: the same outcome every run, as fast as the code goes) unless ``realtime``
+    (threads and loopback sockets under a clock ``expect.speed`` times the wall's)."""
     from gcs.pipeline import RunOptions, fly_scenario
 
     exp = case.expect
@@ -168,6 +176,7 @@ def run_case(
         allow_not_home=tuple(f"drone{k}" for k in exp.get("lost", ())),
         figures=False,
         on_tick=on_tick,
+        realtime=realtime,
     )
     if "faults" in exp:
         n = exp.get("drones")

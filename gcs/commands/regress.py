@@ -16,6 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="keep the run folders here (default: a temporary folder)")  # fmt: skip
     parser.add_argument("-k", metavar="TEXT", dest="only",
                         help="only scenarios whose name contains TEXT")  # fmt: skip
+    parser.add_argument("--realtime", action="store_true",
+                        help="threads and loopback sockets at each case's speed instead of "
+                        "the lockstep virtual clock (docs/simulation.md)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:
         runs_dir = Path(args.runs_dir) if args.runs_dir else Path(tmp)
         for case in cases:
-            r = run_case(case, runs_dir)
+            r = run_case(case, runs_dir, realtime=args.realtime)
             mark = "[green]PASS[/]" if r.passed else "[red]FAIL[/]"
             console.print(f"{mark} {case.name} ({r.wall_s:.1f} s)")
             results.append(r)

@@ -46,6 +46,9 @@ def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) 
     parser.add_argument("--no-dash", action="store_true", help="plain log lines, no live view")
     parser.add_argument("--timeout", type=float, default=20.0, metavar="S",
                         help="simulated seconds to wait for the vehicles (default 20)")  # fmt: skip
+    parser.add_argument("--realtime", action="store_true",
+                        help="embedded SITL on threads and loopback sockets instead of the "
+                        "lockstep virtual clock paced to --speed (docs/simulation.md)")  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -95,6 +98,10 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
             vehicles_timeout_s=args.timeout,
             on_tick=on_tick,
             stop_event=stop,
+            realtime=args.realtime,
+            # The lockstep run is held to --speed so a person can watch; pacing moves wall
+            # time only, the run is the same as an unpaced one.
+            pace=None if args.realtime or mavlink_url else speed,
         )
         with Dashboard(source, plain=True if args.no_dash else None):
             report = fly_scenario(scenario, opts)
