@@ -190,7 +190,7 @@ class Bridge:
                     command_port=cfg.command_port,
                     state_port=cfg.state_port,
                     clock=self.clock,
-                )
+                ).start()
             sysids = [cfg.first_sysid + i for i in range(len(cfg.tellos))]
             home = Origin(*cfg.home)
             now = self.clock.now()

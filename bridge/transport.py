@@ -396,7 +396,13 @@ class TelloTransport(TransportCore):
             sock.setblocking(False)
             self._selector.register(sock, selectors.EVENT_READ)
         self._thread = threading.Thread(target=self._loop, name="tello-transport", daemon=True)
-        self._thread.start()
+
+    def start(self) -> TelloTransport:
+        """Start the I/O thread (``with`` does it on entry). Idempotent."""
+        with self._lock:
+            if not self._thread.is_alive() and not self._closed and self._thread.ident is None:
+                self._thread.start()
+        return self
 
     def close(self) -> None:
         """Stop the I/O thread, cancel pending commands, close the sockets. Idempotent."""
@@ -405,7 +411,8 @@ class TelloTransport(TransportCore):
                 return
             self._closed = True
         self._wake()
-        if threading.current_thread() is not self._thread:
+        started = self._thread.ident is not None
+        if started and threading.current_thread() is not self._thread:
             self._thread.join(timeout=10)
         self._cancel_all("transport closed")
         self._selector.close()
@@ -413,7 +420,7 @@ class TelloTransport(TransportCore):
             sock.close()
 
     def __enter__(self) -> TelloTransport:
-        return self
+        return self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.close()

@@ -3,6 +3,11 @@
 Each subcommand is a module in :mod:`gcs.commands` with ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``. This file only wires them together and
 turns a :class:`~planner.errors.SkylampError` into one line on stderr and exit code 2.
+
+A command that flies or serves until stopped says ``STOPPABLE = True``: it gets the run's
+:class:`~planner.stopping.StopToken` as ``args.stop``, set by SIGINT/SIGTERM through the one
+signal helper (:func:`gcs.signals.stop_on_signals`), and lands everything itself when it is
+set. The other commands (plan, report) are stopped by Ctrl-C as any program is.
 """
 
 from __future__ import annotations
@@ -39,11 +44,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(f"gcs.commands.{args.command}")
+    if not getattr(module, "STOPPABLE", False):
+        return int(args._run(args) or 0)
+    from gcs.signals import stop_on_signals
+    from planner.stopping import StopToken
+
+    args.stop = StopToken()
+    with stop_on_signals(args.stop, f"skylamp {args.command}"):
+        return int(args._run(args) or 0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        return _run(args)
     except SkylampError as exc:
         print(f"skylamp {args.command}: error: {exc}", file=sys.stderr, flush=True)
         return exc.exit_code

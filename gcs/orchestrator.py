@@ -85,7 +85,10 @@ class Orchestrator:
         margin_pct: float = 3.0,
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
+        stop: threading.Event | None = None,
     ) -> None:
+        """``stop``: the run's stop token (:class:`planner.stopping.StopToken`); once set, no
+        more launches and everyone is sent home."""
         self.plan = plan
         self._expect_vehicles = expect_vehicles
         self.link = link
@@ -99,7 +102,7 @@ class Orchestrator:
         self._stop_at: float | None = None
         self._launch_failures: dict[str, int] = {}
         self._margin_pct = margin_pct
-        self._stop = threading.Event()
+        self._stop = stop if stop is not None else threading.Event()
         self._on_tick = on_tick
         self.dispatcher: Dispatcher | None = None
         self.t0_s = 0.0

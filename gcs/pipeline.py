@@ -47,7 +47,7 @@ class RunOptions:
     figures: bool = True
     on_tick: Callable[[Orchestrator], None] | None = None
     on_link: Callable[[GcsLink], None] | None = None
-    stop_event: threading.Event | None = None
+    stop_event: threading.Event | None = None  # the CLI's StopToken: set, the run lands
     # Embedded runs: lockstep (one thread, virtual clock, byte-identical replays) unless
     # realtime (today's threads and loopback sockets under a scaled clock).
     realtime: bool = False
@@ -165,9 +165,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                     plan, link, events=events, vehicles_timeout_s=options.vehicles_timeout_s,
                     on_tick=options.on_tick,
                     expect_vehicles=stack.n if stack is not None else None,
+                    stop=options.stop_event,
                 )  # fmt: skip
-                if options.stop_event is not None:
-                    _forward_stop(options.stop_event, orch)
                 t_link = time.perf_counter()
                 if lockstep:
                     vehicles = stack.run(orch.connect_steps(), orch._stop)
@@ -231,13 +230,3 @@ def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:
             data.setdefault("name", path.stem)
             return parse(data, source=str(path), base_dir=path.parent)
     return load(path)
-
-
-def _forward_stop(event: threading.Event, orch: Orchestrator) -> None:
-    def watch() -> None:
-        while not orch._stop.is_set():
-            if event.wait(0.1):
-                orch.stop()
-                return
-
-    threading.Thread(target=watch, name="stop-forward", daemon=True).start()

@@ -33,6 +33,7 @@ The verdict of a case comes from :mod:`gcs.verdict` (the SITL's own record), the
 from __future__ import annotations
 
 import json
+import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
@@ -157,10 +158,12 @@ def run_case(
     *,
     on_tick: Callable[[Any], None] | None = None,
     realtime: bool = False,
+    stop: threading.Event | None = None,
 ) -> CaseResult:
     """Fly one case on an embedded SITL and judge it: on the lockstep path (one thread, a
     virtual clock: the same outcome every run, as fast as the code goes) unless ``realtime``
-    (threads and loopback sockets under a clock ``expect.speed`` times the wall's)."""
+    (threads and loopback sockets under a clock ``expect.speed`` times the wall's).
+    ``stop``: the CLI's token; set, the case lands its drones and ends."""
     from gcs.pipeline import RunOptions, fly_scenario
 
     exp = case.expect
@@ -177,6 +180,7 @@ def run_case(
         figures=False,
         on_tick=on_tick,
         realtime=realtime,
+        stop_event=stop,
     )
     if "faults" in exp:
         n = exp.get("drones")

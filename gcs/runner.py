@@ -22,8 +22,10 @@ What may go wrong, and what the runner does:
 * ``battery_check P`` gates takeoff (a drone below P before any takeoff stops the run before
   anything flies) and stays armed: a drone whose state stream shows less than P in flight is
   landed at once (its move is pre-empted) and the event logged;
-* Ctrl-C / SIGTERM (``KeyboardInterrupt`` in the main thread): every lane is emptied and every
-  airborne drone landed before :meth:`FlightRunner.run` returns.
+* Ctrl-C / SIGTERM (the CLI's :class:`~planner.stopping.StopToken`, or :meth:`FlightRunner.stop`
+  from any thread): the walk stops at its next step, every lane is emptied and every airborne
+  drone landed before :meth:`FlightRunner.run` returns. (A ``KeyboardInterrupt`` in the thread
+  calling :meth:`~FlightRunner.run`, for a caller without a token, is handled the same way.)
 
 Landing in a hurry (:meth:`_land_now`) sends ``stop`` (works at any time) then ``land``,
 re-sent while the drone answers ``error Not joystick`` (still taking off); ``error Motor stop``
@@ -59,6 +61,7 @@ from gcs.flight_text import (
 )
 from gcs.flightlog import FlightLog
 from planner.errors import SkylampError
+from planner.stopping import StopToken, ThreadGroup
 from planner.tello import CommandKind, SdkCommand
 
 __all__ = ["FlightRunner", "LOST_POLICIES", "RunResult", "RunnerError"]
@@ -74,6 +77,10 @@ class RunnerError(SkylampError):
 
 class _Halt(Exception):
     """The walk stops because every drone is being landed (``on_lost="land-all"``)."""
+
+
+class _Interrupted(Exception):
+    """The walk stops because a stop was asked for (the token, :meth:`FlightRunner.stop`)."""
 
 
 @dataclass
@@ -146,6 +153,7 @@ class FlightRunner:
         sim_bind: bool = False,
         scan_timeout_s: float = 15.0,
         on_event: Callable[[EventLine], None] | None = None,
+        stop: StopToken | None = None,
     ) -> None:
         if on_lost not in LOST_POLICIES:
             raise RunnerError(f"on_lost: {on_lost!r} is not one of {', '.join(LOST_POLICIES)}")
@@ -164,13 +172,15 @@ class FlightRunner:
         self._found: list[FoundDrone] = []
         self._threshold_pct: float | None = None
         self._events: list[EventLine] = []
-        self._landers: list[threading.Thread] = []
+        self._landers = ThreadGroup("landing")
         self._start_s = self.clock.now()
         self._first_takeoff_s: float | None = None
         self._commands = 0
         self._errors = 0
         self._stopping = False  # stop(): an operator's interrupt from another thread
         self._halted = False  # land-all after a lost drone: the walk ends, not an interrupt
+        if stop is not None:
+            stop.on_stop(self.stop)
 
     # -- public ---------------------------------------------------------------------------
 
@@ -188,7 +198,7 @@ class FlightRunner:
                 self._land_now(lane, "end of flight text")
         except _Halt:
             self._land_all("a drone was lost (on-lost land-all)")
-        except KeyboardInterrupt:
+        except (_Interrupted, KeyboardInterrupt):
             interrupted = True
             self._event("warn", "interrupted: landing every airborne drone", kind="interrupted")
             self._land_all("interrupted")
@@ -254,7 +264,7 @@ class FlightRunner:
 
     def _check_stop(self) -> None:
         if self._stopping:
-            raise KeyboardInterrupt
+            raise _Interrupted
         if self._halted:
             raise _Halt
 
@@ -487,10 +497,7 @@ class FlightRunner:
             lane.landing = True
             lane.active = False
             lane.queue.clear()
-        t = threading.Thread(target=self._land_now, args=(lane, why), daemon=True)
-        with self._cond:
-            self._landers.append(t)
-        t.start()
+        self._landers.spawn(self._land_now, lane, why, name=f"land-{lane.number}")
 
     def _land_all(self, why: str) -> None:
         with self._cond:
@@ -504,13 +511,8 @@ class FlightRunner:
         self._join_landers()
 
     def _join_landers(self) -> None:
-        while True:
-            with self._cond:
-                pending = [t for t in self._landers if t.is_alive()]
-                if not pending:
-                    return
-            for t in pending:
-                t.join(timeout=self.clock.wall_timeout(_LAND_DEADLINE_S + 10.0))
+        """Wait for every landing helper; the first one's error is raised here."""
+        self._landers.join(self.clock.wall_timeout(_LAND_DEADLINE_S + 10.0))
 
     def _land_now(self, lane: _Lane, why: str) -> None:
         """stop, then land until the drone is down (see the module docstring)."""

@@ -1,6 +1,7 @@
 """`skylamp bridge`: expose each Tello as a MAVLink vehicle (system id 1..N in order given).
 
-Thin: parse, build a :class:`bridge.server.BridgeConfig`, run until SIGINT/SIGTERM. Without
+Thin: parse, build a :class:`bridge.server.BridgeConfig`, run until SIGINT/SIGTERM (the CLI's
+stop token). Without
 ``--mavlink`` the vehicles talk to ``udpout:127.0.0.1:14550`` (a QGroundControl on this host);
 every link is loopback unless an address is given explicitly.
 """
@@ -8,14 +9,13 @@ every link is loopback unless an address is given explicitly.
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 
 from rich.console import Console
 
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
 
+STOPPABLE = True
 HELP = "expose each Tello as a MAVLink vehicle for QGroundControl, MAVProxy or MAVSDK"
 
 
@@ -116,9 +116,7 @@ def run(args: argparse.Namespace) -> int:
         state_port=args.state_port,
     )
     bridge = Bridge(cfg, clock=ScaledClock(args.speed))
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = args.stop
     console = Console(highlight=False)
     try:
         bridge.start()

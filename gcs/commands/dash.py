@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+STOPPABLE = True
 HELP = "live dashboard of every MAVLink vehicle on a link (watches a run started elsewhere)"
 
 
@@ -25,20 +26,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import threading
 
-    from gcs.commands.run import stop_on_signals
     from gcs.dashboard import Dashboard
     from gcs.mavlink_gcs import GcsLink
     from gcs.telemetry_view import telemetry_events
     from planner.clock import ScaledClock
 
     clock = ScaledClock(args.speed)
-    with GcsLink(args.mavlink, clock) as link, stop_on_signals() as stop:
+    stop = args.stop
+    with GcsLink(args.mavlink, clock) as link:
         events = telemetry_events(link)
         source = events.frame_source(f"skylamp dash {args.mavlink}")
         with Dashboard(source, plain=True if args.plain else None):
             timer = None
             if args.duration is not None:
-                timer = threading.Timer(args.duration, stop.set)
+                timer = threading.Timer(args.duration, stop.stop, args=("--duration over",))
                 timer.daemon = True
                 timer.start()
             stop.wait()

@@ -7,6 +7,7 @@ from importlib import resources
 
 from gcs.commands.run import add_common, fly, print_summary
 
+STOPPABLE = True
 HELP = "fly a bundled sparse scene (2 stations, a relief) on SITL Tellos through MAVLink"
 DEMO_SCENE = "relief-demo.json"
 

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
-from types import FrameType
 
 from rich.console import Console
 
@@ -22,6 +19,7 @@ from planner.clock import ScaledClock, WallClock
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
 
+STOPPABLE = True
 HELP = "fly a flight text (DJI swarm grammar) over the Tello SDK; --sim N flies SITL drones"
 
 
@@ -62,21 +60,6 @@ def _addresses(values: list[str]) -> list[tuple[str, int]]:
         except ValueError:
             raise SkylampError(f"--drone: {v!r} is not IP[:PORT]") from None
     return out
-
-
-def _interrupt_once() -> object:
-    """SIGTERM behaves like Ctrl-C; a second signal while landing is ignored, not obeyed."""
-    state = {"fired": False}
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        if state["fired"]:
-            print("skylamp fly: landing in progress, please wait", file=sys.stderr, flush=True)
-            return
-        state["fired"] = True
-        raise KeyboardInterrupt
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    return old
 
 
 def run(args: argparse.Namespace) -> int:
@@ -125,16 +108,11 @@ def run(args: argparse.Namespace) -> int:
         log = stack.enter_context(FlightLog(run_dir, tp.clock.now()))
         runner = FlightRunner(
             flight, tp, candidates, log=log, on_lost=args.on_lost, sim_bind=bool(args.sim),
-            scan_timeout_s=args.scan_timeout,
+            scan_timeout_s=args.scan_timeout, stop=args.stop,
         )  # fmt: skip
-        old = _interrupt_once()
-        try:
-            with Dashboard(lambda: runner.frame(f"skylamp fly {flight.source}"),
-                           plain=True if args.plain else None):  # fmt: skip
-                result = runner.run()
-        finally:
-            for sig, handler in old.items():  # type: ignore[attr-defined]
-                signal.signal(sig, handler)
+        with Dashboard(lambda: runner.frame(f"skylamp fly {flight.source}"),
+                       plain=True if args.plain else None):  # fmt: skip
+            result = runner.run()
     console.print(
         f"flight {'interrupted' if result.interrupted else 'done'} in {result.duration_s:.1f} s:"
         f" {result.commands} commands, {result.errors} errors"

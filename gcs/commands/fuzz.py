@@ -12,6 +12,7 @@ from typing import Any
 
 from planner.errors import SkylampError
 
+STOPPABLE = True
 HELP = "fly scenes under seeded random faults, judge every run from the SITL, shrink failures"
 BUNDLED = ("three-stations",)
 
@@ -126,10 +127,12 @@ def run(args: argparse.Namespace) -> int:
         BatchOptions(
             seeds=args.seeds, seed_start=args.seed_start, profile=args.profile, jobs=args.jobs,
             kept=args.faults, runs_dir=args.keep_runs, keep_runs=bool(args.keep_runs),
-            shrink=max(0, args.shrink), on_result=on_result,
+            shrink=max(0, args.shrink), on_result=on_result, stop=args.stop,
         ),
     )  # fmt: skip
     wall = time.perf_counter() - t0
+    if args.stop.is_set():
+        console.print(f"stopped ({args.stop.reason}) after {len(results)} of {total} runs")
     for r in results:
         small = r.shrunk
         if small is None or small.kept is None:
@@ -151,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
 
         write_results_json(results, Path(args.json), args.profile)
         console.print(f"results: {args.json}")
+    if args.stop.is_set():
+        return 130
     return 1 if any(not r.passed for r in results) else 0
 
 

@@ -6,6 +6,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
+STOPPABLE = True
 HELP = "scripted SITL regression: fly each scenario of a folder, judge it, print a table"
 
 
@@ -35,7 +36,11 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:
         runs_dir = Path(args.runs_dir) if args.runs_dir else Path(tmp)
         for case in cases:
-            r = run_case(case, runs_dir, realtime=args.realtime)
+            if args.stop.is_set():
+                console.print(f"stopped ({args.stop.reason}): {len(cases) - len(results)} "
+                              "scenarios not run")  # fmt: skip
+                break
+            r = run_case(case, runs_dir, realtime=args.realtime, stop=args.stop)
             mark = "[green]PASS[/]" if r.passed else "[red]FAIL[/]"
             console.print(f"{mark} {case.name} ({r.wall_s:.1f} s)")
             results.append(r)
@@ -59,4 +64,6 @@ def run(args: argparse.Namespace) -> int:
     if args.junit:
         write_junit(results, Path(args.junit))
         console.print(f"JUnit XML: {args.junit}")
+    if args.stop.is_set():
+        return 130
     return 1 if failed else 0

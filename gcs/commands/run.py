@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
-import threading
-from collections.abc import Iterator
 from typing import Any
 
+STOPPABLE = True
 HELP = "plan a scene and fly it over MAVLink: upload missions, start, relieve, land, report"
 
 
@@ -51,25 +48,10 @@ def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) 
                         "lockstep virtual clock paced to --speed (docs/simulation.md)")  # fmt: skip
 
 
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[threading.Event]:
-    """Ctrl-C and SIGTERM set an event (the run lands everyone) instead of killing us."""
-    stop = threading.Event()
-
-    def handler(signum: int, frame: Any) -> None:
-        stop.set()
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield stop
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
 def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         sim_drones: int | None, speed: float, title: str) -> Any:  # fmt: skip
-    """Run ``fly_scenario`` with the live dashboard and signal handling; returns the report."""
+    """Run ``fly_scenario`` with the live dashboard until done or ``args.stop`` is set (the
+    run then lands everyone); returns the report."""
     from gcs.dashboard import Dashboard
     from gcs.pipeline import RunOptions, fly_scenario
     from gcs.run_view import run_frame
@@ -87,24 +69,23 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
             return DashboardFrame(title, 0.0, [], [], {"status": "connecting"})
         return run_frame(orch, title, orch.events)
 
-    with stop_on_signals() as stop:
-        opts = RunOptions(
-            runs_dir=args.runs_dir,
-            mavlink_url=mavlink_url,
-            sim_drones=sim_drones,
-            speed=speed,
-            seed=args.seed,
-            solver=args.solver,
-            vehicles_timeout_s=args.timeout,
-            on_tick=on_tick,
-            stop_event=stop,
-            realtime=args.realtime,
-            # The lockstep run is held to --speed so a person can watch; pacing moves wall
-            # time only, the run is the same as an unpaced one.
-            pace=None if args.realtime or mavlink_url else speed,
-        )
-        with Dashboard(source, plain=True if args.no_dash else None):
-            report = fly_scenario(scenario, opts)
+    opts = RunOptions(
+        runs_dir=args.runs_dir,
+        mavlink_url=mavlink_url,
+        sim_drones=sim_drones,
+        speed=speed,
+        seed=args.seed,
+        solver=args.solver,
+        vehicles_timeout_s=args.timeout,
+        on_tick=on_tick,
+        stop_event=args.stop,
+        realtime=args.realtime,
+        # The lockstep run is held to --speed so a person can watch; pacing moves wall
+        # time only, the run is the same as an unpaced one.
+        pace=None if args.realtime or mavlink_url else speed,
+    )
+    with Dashboard(source, plain=True if args.no_dash else None):
+        report = fly_scenario(scenario, opts)
     return report
 
 

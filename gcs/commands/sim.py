@@ -9,7 +9,6 @@ The fault flags apply to every drone; per-drone plans are in the Python API
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 from typing import TYPE_CHECKING
 
@@ -18,6 +17,7 @@ from planner.errors import SkylampError
 if TYPE_CHECKING:
     from sim.faults import FaultPlan
 
+STOPPABLE = True
 HELP = "run SITL Tellos on loopback (one process, all drones) until interrupted"
 
 
@@ -125,29 +125,21 @@ def run(args: argparse.Namespace) -> int:
         spread=args.spread,
         trace_limit=6000,  # nobody reads the trace of a CLI swarm: 10 min per drone is plenty
     )
-    # Wait for SIGINT/SIGTERM with sigtimedwait on blocked signals rather than a Python
-    # handler: a handler that sets an Event can deadlock with Event.wait in the same thread.
-    # The I/O thread inherits the blocked mask, so only this thread ever takes the signal.
-    signals = {signal.SIGINT, signal.SIGTERM}
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
-    try:
-        with Swarm.start(config) as swarm:
-            for d in swarm.drones:
-                print(f"{d.serial} {d.address[0]}:{d.address[1]}", flush=True)
-            print("ready", flush=True)
-            reported: set[int] = set()
-            while signal.sigtimedwait(signals, 0.5) is None:
-                if swarm.error is not None:
-                    raise SkylampError(f"SITL stopped: {swarm.error!r}")
-                for d in swarm.faulted():
-                    if d.index not in reported:
-                        reported.add(d.index)
-                        print(
-                            f"skylamp sim: drone {d.index + 1} {d.serial} {d.address[0]} faulted"
-                            f" at t={d.record.fault_s:.1f} s and went silent: {d.record.fault}",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    with Swarm.start(config) as swarm:
+        for d in swarm.drones:
+            print(f"{d.serial} {d.address[0]}:{d.address[1]}", flush=True)
+        print("ready", flush=True)
+        reported: set[int] = set()
+        while not args.stop.wait(0.5):
+            if swarm.error is not None:
+                raise SkylampError(f"SITL stopped: {swarm.error!r}")
+            for d in swarm.faulted():
+                if d.index not in reported:
+                    reported.add(d.index)
+                    print(
+                        f"skylamp sim: drone {d.index + 1} {d.serial} {d.address[0]} faulted"
+                        f" at t={d.record.fault_s:.1f} s and went silent: {d.record.fault}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     return 0

@@ -31,16 +31,16 @@ deterministic path, no sockets or threads, so any number can run side by side.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import shutil
 import tempfile
+import threading
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -250,6 +250,7 @@ def run_seed(
     kept: Sequence[int] | None = None,
     runs_dir: str | Path | None = None,
     keep_runs: bool = False,
+    stop: threading.Event | None = None,
 ) -> SeedResult:
     """Fly ``scene`` under seed ``seed``'s faults (only ``kept`` ones if given) and judge it.
 
@@ -261,7 +262,7 @@ def run_seed(
                              duration_s=scene.duration_s)  # fmt: skip
     if kept is not None:
         schedule = schedule.keep(kept)
-    r = run_schedule(scene, schedule, runs_dir=runs_dir, keep_runs=keep_runs)
+    r = run_schedule(scene, schedule, runs_dir=runs_dir, keep_runs=keep_runs, stop=stop)
     return dataclasses.replace(r, kept=None if kept is None else tuple(kept))
 
 
@@ -271,8 +272,10 @@ def run_schedule(
     *,
     runs_dir: str | Path | None = None,
     keep_runs: bool = False,
+    stop: threading.Event | None = None,
 ) -> SeedResult:
-    """Fly ``scene`` under exactly ``schedule`` and judge it (see :func:`run_seed`)."""
+    """Fly ``scene`` under exactly ``schedule`` and judge it (see :func:`run_seed`); ``stop``
+    set mid-run lands the drones and ends it (the CLI's token)."""
     from gcs.pipeline import fly_scenario
     from gcs.regress import Case
 
@@ -302,6 +305,7 @@ def run_schedule(
         figures=False,
         realtime=False,
         clock_start_s=clock0,
+        stop_event=stop,
     )
     violations: list[Violation]
     sim_s = 0.0
@@ -343,9 +347,9 @@ class _Job:
     keep_runs: bool
 
 
-def _run_job(job: _Job) -> SeedResult:
+def _run_job(job: _Job, stop: threading.Event | None = None) -> SeedResult:
     return run_seed(job.scene, job.seed, job.profile, kept=job.kept, runs_dir=job.runs_dir,
-                    keep_runs=job.keep_runs)  # fmt: skip
+                    keep_runs=job.keep_runs, stop=stop)  # fmt: skip
 
 
 @dataclass
@@ -360,20 +364,41 @@ class BatchOptions:
     shrink: int = 3  # shrink at most this many failing seeds (0: none)
     shrink_runs: int = 40  # runs one shrink may spend
     on_result: Callable[[SeedResult], None] | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    stop: threading.Event | None = None  # the CLI's token: no new seed starts once set
 
 
-@contextlib.contextmanager
-def _pool(jobs: int) -> Iterator[Callable[[Iterable[_Job]], Iterator[SeedResult]]]:
-    if jobs <= 1:
-        yield lambda js: (_run_job(j) for j in js)
+def _results(
+    jobs: Sequence[_Job], workers: int, stop: threading.Event | None
+) -> Iterator[SeedResult]:
+    """Each job's result in order; none starts after ``stop`` is set. In this process for
+    one worker (the token also lands a run in the air), else in forked worker processes
+    (which inherit the parent's imports and, in tests, its patches; the signals stay blocked
+    in them, so a Ctrl-C lets each finish its seed while the rest are cancelled)."""
+    if workers <= 1:
+        for job in jobs:
+            if stop is not None and stop.is_set():
+                return
+            yield _run_job(job, stop)
         return
     import multiprocessing
 
-    # fork: the workers inherit the parent's imports (and, in tests, its patches).
     ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-        yield lambda js: ex.map(_run_job, js, chunksize=1)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futures = [ex.submit(_run_job, j) for j in jobs]
+        try:
+            for fut in futures:
+                while True:
+                    if stop is not None and stop.is_set():
+                        return
+                    try:
+                        result = fut.result(timeout=0.2)
+                    except TimeoutError:
+                        continue
+                    break
+                yield result
+        finally:
+            for fut in futures:
+                fut.cancel()
 
 
 def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedResult]:
@@ -386,14 +411,15 @@ def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedRe
         for seed in range(options.seed_start, options.seed_start + options.seeds)
     ]
     results: list[SeedResult] = []
-    with _pool(options.jobs) as run_all:
-        for r in run_all(jobs):
-            results.append(r)
-            if options.on_result is not None:
-                options.on_result(r)
+    for r in _results(jobs, options.jobs, options.stop):
+        results.append(r)
+        if options.on_result is not None:
+            options.on_result(r)
     by_path = {sc.path: sc for sc in scenes}
     shrunk = 0
     for i, r in enumerate(results):
+        if options.stop is not None and options.stop.is_set():
+            break
         if r.passed or shrunk >= options.shrink or options.kept is not None:
             continue
         if len(r.schedule.faults) <= 1:
