@@ -45,9 +45,10 @@ more than half the reserve, and still lands the drone before the Tello's own aut
 state, and certainly counted as input — SDK 3.0 says the watchdog ignores ``battery?``.
 
 **Legs.** A drone takes off facing north and never turns: ``go x y z speed`` takes x forward
-(= north), y left (= west). Each leg is split to ±500 cm per axis; a horizontal offset within
-the SDK's ±20 cm dead band is flown as two legs (out past it and back), and a climb under
-20 cm as ``up (d + 20)`` then ``down 20``. Every emitted line is checked with
+(= north), y left (= west). It climbs first, then flies level. Both legs go through the one
+translator the bridge uses too (:func:`planner.legs.moves`) with nothing counted as reached:
+split to ±500 cm per axis, and a leg inside the SDK's 20 cm minimum flown out past it and
+back, so every station is reached to the centimetre. Every emitted line is checked with
 :func:`planner.tello.parse_command`.
 
 **Framing.** For a fleet whose firmware speaks DJI's "Re" sequence framing (``fleet.firmware``
@@ -62,15 +63,11 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from planner.legs import lamp_command, moves, speed_cm_s
 from planner.plan import Plan, Sortie, Station
 from planner.tello import (
     AUTO_LAND_BATTERY_PCT,
     AUTO_LAND_SILENCE_S,
-    GO_DEADBAND_CM,
-    GO_MAX_CM,
-    MOVE_MAX_CM,
-    MOVE_MIN_CM,
-    SPEED_MAX_CM_S,
     SPEED_MIN_CM_S,
     TAKEOFF_HEIGHT_M,
     parse_command,
@@ -95,8 +92,8 @@ KEEPALIVE_S = 5.0
 HANDOVER_SYNC_S = 5.0
 FINAL_SYNC_MARGIN_S = 15.0
 KEEPALIVE_COMMAND = "command"
-LAMP_ON = "EXT led 255 255 255"
-LAMP_OFF = "EXT led 0 0 0"
+LAMP_ON = lamp_command(True)
+LAMP_OFF = lamp_command(False)
 _DJI_SYNC_SLEEP_S = 1.0  # DJI's sync sleeps 1 s before it starts waiting
 assert KEEPALIVE_S + _DJI_SYNC_SLEEP_S + HANDOVER_SYNC_S < AUTO_LAND_SILENCE_S
 _EPS_S = 1e-6
@@ -110,44 +107,14 @@ def battery_check_pct(plan: Plan) -> int:
     return max(1, math.floor(AUTO_LAND_BATTERY_PCT + plan.scenario.model.reserve_pct / 2.0))
 
 
-def speed_cm_s(speed_mps: float) -> int:
-    return min(SPEED_MAX_CM_S, max(SPEED_MIN_CM_S, round(speed_mps * 100.0)))
-
-
-def _split(total: int, parts: int) -> list[int]:
-    """``total`` in ``parts`` integers that differ by at most 1 and keep the sign."""
-    sign = -1 if total < 0 else 1
-    q, r = divmod(abs(total), parts)
-    return [sign * (q + (1 if k < r else 0)) for k in range(parts)]
-
-
 def go_commands(forward_cm: int, left_cm: int, speed: int) -> list[str]:
     """Level ``go`` legs for a body-frame offset, each within the SDK's ranges."""
-    if forward_cm == 0 and left_cm == 0:
-        return []
-    if abs(forward_cm) <= GO_DEADBAND_CM and abs(left_cm) <= GO_DEADBAND_CM:
-        # Inside the dead band: overshoot forward (or back) by 30 cm, then come back.
-        s = 30 if forward_cm >= 0 else -30
-        return [f"go {forward_cm + s} {left_cm} 0 {speed}", f"go {-s} 0 0 {speed}"]
-    parts = max(1, math.ceil(max(abs(forward_cm), abs(left_cm)) / GO_MAX_CM))
-    return [
-        f"go {f} {lft} 0 {speed}"
-        for f, lft in zip(_split(forward_cm, parts), _split(left_cm, parts), strict=True)
-    ]
+    return [m.text for m in moves(forward_cm, left_cm, 0, speed)]
 
 
 def climb_commands(dz_cm: int) -> list[str]:
     """``up``/``down`` moves for a height change, each 20–500 cm."""
-    if dz_cm == 0:
-        return []
-    word = "up" if dz_cm > 0 else "down"
-    d = abs(dz_cm)
-    if d < MOVE_MIN_CM:
-        if dz_cm > 0:
-            return [f"up {d + MOVE_MIN_CM}", f"down {MOVE_MIN_CM}"]
-        return [f"up {MOVE_MIN_CM}", f"down {d + MOVE_MIN_CM}"]  # never below the target
-    parts = math.ceil(d / MOVE_MAX_CM)
-    return [f"{word} {v}" for v in _split(d, parts)]
+    return [m.text for m in moves(0, 0, dz_cm, SPEED_MIN_CM_S)]
 
 
 def station_offset_cm(plan: Plan, station: Station) -> tuple[int, int, int]:

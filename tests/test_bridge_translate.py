@@ -33,11 +33,37 @@ def test_long_legs_split_into_equal_valid_pieces_that_add_up() -> None:
         parse_command(leg.text)  # within -500..500, not all inside ±20
 
 
-def test_tiny_legs_are_not_flown_and_vertical_ones_use_up_down() -> None:
-    assert move_legs((0.1, 0.1, 0.05), 0.0, 1.0) == []
+def test_reached_legs_are_not_flown_and_vertical_ones_use_up_down() -> None:
+    assert move_legs((0.1, 0.1, 0.05), 0.0, 1.0) == []  # within the 10 cm acceptance radius
+    assert move_legs((0.0, 0.0, 0.10), 0.0, 1.0) == []
     assert [leg.text for leg in move_legs((0.0, 0.0, 0.5), 10.0, 1.0)] == ["up 50"]
     assert [leg.text for leg in move_legs((0.0, 0.0, -6.0), 0.0, 1.0)] == ["down 300", "down 300"]
-    assert move_legs((0.0, 0.0, 0.15), 0.0, 1.0) == []
+
+
+def test_short_legs_past_the_radius_fly_out_and_back_to_the_target() -> None:
+    """The one dead-band rule (planner.legs): a leg the SDK refuses as too short but beyond
+    the acceptance radius is flown past the 20 cm minimum and back, never dropped."""
+    up = move_legs((0.0, 0.0, 0.15), 0.0, 1.0)
+    assert [leg.text for leg in up] == ["up 35", "down 20"]
+    assert total(up) == pytest.approx((0.0, 0.0, 0.15), abs=1e-9)
+    down = move_legs((0.0, 0.0, -0.15), 0.0, 1.0)
+    assert [leg.text for leg in down] == ["up 20", "down 35"]  # never below the target
+    level = move_legs((0.0, 0.15, 0.0), 0.0, 0.5)
+    assert [leg.text for leg in level] == ["go 45 0 0 50", "go -30 0 0 50"]
+    assert total(level) == pytest.approx((0.0, 0.15, 0.0), abs=1e-9)
+    for leg in [*up, *down, *level]:
+        parse_command(leg.text)
+
+
+def test_flight_text_and_bridge_share_the_translator() -> None:
+    """The same body-frame leg gives the same strings on both paths; only what counts as
+    reached differs (the flight text flies every centimetre of the plan's offsets)."""
+    from planner.flight_text import climb_commands, go_commands
+
+    assert go_commands(150, -120, 50) == [leg.text for leg in move_legs((1.2, 1.5, 0), 0, 0.5)]
+    assert go_commands(-700, 0, 80) == [leg.text for leg in move_legs((0, -7.0, 0), 0, 0.8)]
+    assert climb_commands(15) == [leg.text for leg in move_legs((0, 0, 0.15), 0, 1)]
+    assert climb_commands(5) == ["up 25", "down 20"] and move_legs((0, 0, 0.05), 0, 1) == []
 
 
 def test_turns_go_the_short_way_and_speeds_clamp() -> None:
