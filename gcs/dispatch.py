@@ -16,6 +16,7 @@ Duty states::
        │                    │                      │                        │
        │ (no vehicle: wait) └──────── lost ────────┴────────── lost ────────┴─► LOST
        └─► SKIPPED (run over)            RETURNING ◄─ home ordered / left ──┘
+                                         ▲  (link back, still in the air: from LOST)
                                               └──────── on ground ─────────────► DONE
 
 Rules, applied every tick:
@@ -35,7 +36,9 @@ Rules, applied every tick:
    no next duty, an extra duty is created. At ``must_leave`` the drone is ordered home.
 3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or the vehicle's critical state with a
    link-lost text): its duty is LOST, the vehicle is never used again, and a replacement duty
-   for the rest of the lost one's service launches now on the free fleet.
+   for the rest of the lost one's service launches now on the free fleet. If the lost vehicle
+   is heard from again while still in the air (a link lost and restored), it is sent home
+   (LOST → RETURNING) and the run waits for it to land.
 4. **End**: when every duty is DONE/LOST/SKIPPED; or on
    :meth:`gcs.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
    ordered home and the run waits for them to land.
@@ -229,6 +232,8 @@ class Dispatcher:
         for d in self.duties:
             if d.state in _ACTIVE and d.vehicle is not None:
                 out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
+            elif d.state is DutyState.LOST and d.vehicle is not None and not d.home_ordered:
+                out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
         if not self.stopping:
             for d in sorted(self.duties, key=lambda x: x.launch_at_s):
                 if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
@@ -245,6 +250,21 @@ class Dispatcher:
         if v.heartbeat_age_s(tel_now_s) > self.config.lost_after_s:
             return True
         return v.critical and v.link_lost
+
+    def _recovered(self, d: Duty, v: VehicleTelemetry | None, tel_now_s: float) -> list[Action]:
+        """A lost vehicle heard from again while still in the air (a Wi-Fi link lost and
+        restored): it stays out of the fleet (its replacement is on the way) but is brought
+        home, and the run waits for it to land, instead of leaving it to land by itself
+        wherever it hovers."""
+        if v is None or self._vehicle_lost(v, tel_now_s):
+            return []
+        if not (v.landed_state in ("in_air", "takeoff", "landing") or v.armed):
+            return []
+        assert d.vehicle is not None
+        d.state = DutyState.RETURNING
+        d.home_ordered = True
+        self._note("vehicle_back", duty=d.id, vehicle=d.vehicle, landed_state=v.landed_state)
+        return [SendHome(d, d.vehicle, "link back after loss")]
 
     def _follow(
         self, d: Duty, now_s: float, v: VehicleTelemetry | None, tel_now_s: float

@@ -218,3 +218,30 @@ def test_a_vehicle_that_drops_its_mission_on_the_way_out_is_replaced(plan) -> No
     assert any(isinstance(a, SendHome) and a.vehicle == launch.vehicle for a in acts)
     (replacement,) = [a for a in acts if isinstance(a, Launch)]
     assert replacement.vehicle != launch.vehicle and "mission dropped" in replacement.duty.reason
+
+
+def test_a_lost_vehicle_heard_again_in_the_air_is_brought_home(plan) -> None:  # type: ignore[no-untyped-def]
+    disp = _dispatcher(plan)
+    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
+    (launch,) = disp.tick(0.0, tel, 0.0)
+    v = tel[launch.vehicle]
+    _fly_to_station(disp, plan, v, 20.0)
+    for s in tel:
+        tel[s].last_heartbeat_s = 20.0
+    disp.tick(20.0, tel, 20.0)
+    for s in tel:  # the link to this one drops: no heartbeat for longer than lost_after_s
+        if s != launch.vehicle:
+            tel[s].last_heartbeat_s = 30.0
+    acts = disp.tick(30.0, tel, 30.0)
+    duty = launch.duty
+    assert duty.state is DutyState.LOST and launch.vehicle in disp.lost
+    assert any(isinstance(a, Launch) for a in acts)  # its replacement goes now
+    v.last_heartbeat_s = 31.0  # the link is back, the drone still hovering where it was
+    for s in tel:
+        tel[s].last_heartbeat_s = 31.0
+    acts = disp.tick(31.0, tel, 31.0)
+    home = [a for a in acts if isinstance(a, SendHome)]
+    assert [(a.vehicle, a.duty) for a in home] == [(launch.vehicle, duty)]
+    assert duty.state is DutyState.RETURNING and not disp.finished
+    assert not [a for a in disp.tick(32.0, tel, 32.0) if isinstance(a, SendHome)]  # once
+    assert launch.vehicle in disp.lost  # never flown again
