@@ -58,6 +58,22 @@ def run_summary(
         out["users_lit"] = verdict.users_lit
         out["light_delivered_min"] = round(verdict.light_delivered_s / 60.0, 2)
         out["failures"] = verdict.failures()
+        from planner.scenario import LightModel
+
+        model = plan.scenario.model
+        out["lux"] = (
+            {
+                u.id: {
+                    "target_lx": round(model.target_lx(plan.scenario.user(u.id)), 4),
+                    "min_lx": None if u.lux_min is None else round(u.lux_min, 3),
+                    "median_lx": None if u.lux_median is None else round(u.lux_median, 3),
+                }
+                for u in verdict.users
+                if u.lux_min is not None or u.first_lit_s is None
+            }
+            if model.light is LightModel.LUX
+            else {}
+        )
     return out
 
 

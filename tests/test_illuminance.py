@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import random
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -196,3 +198,21 @@ def test_dashboard_shows_users_at_their_lux_target(tmp_path: Path) -> None:
     report = fly_scenario(scene, RunOptions(runs_dir=str(tmp_path), figures=False, on_tick=on_tick))
     assert report.verdict is not None and report.verdict.passed
     assert any(s.startswith("5/5 users at target") for s in seen), sorted(set(seen))
+
+
+def test_run_summary_reports_delivered_lux_per_user(tmp_path: Path) -> None:
+    scene = json.loads((Path(__file__).parent / "regress" / "lux-escape-route.json").read_text())
+    scene.pop("expect")
+    path = tmp_path / "lux.json"
+    path.write_text(json.dumps(scene))
+    done = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "run", str(path), "--sim", "3", "--no-dash",
+         "-o", str(tmp_path / "runs")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "light in lux: least margin user" in done.stdout
+    summary = json.loads(next((tmp_path / "runs").glob("*/summary.json")).read_text())
+    lux = summary["lux"]
+    assert set(lux) == {u["id"] for u in scene["users"]}
+    assert all(v["min_lx"] >= v["target_lx"] for v in lux.values())

@@ -117,6 +117,16 @@ def print_summary(report: Any) -> None:
         )
     else:
         lines.append(f"light asked {s['light_asked_min']:.1f} user-minutes (not judged: no SITL)")
+    if s.get("lux"):
+
+        def margin(item: tuple[str, dict[str, Any]]) -> float:
+            got = item[1]["min_lx"]
+            return -1.0 if got is None else got / item[1]["target_lx"]
+
+        uid, lx = min(s["lux"].items(), key=margin)
+        got = "never lit" if lx["min_lx"] is None else f"{lx['min_lx']:.1f} lx at least"
+        lines.append(f"light in lux: least margin user {uid}, {got} for {lx['target_lx']:g} lx "
+                     "asked (per user in summary.json)")  # fmt: skip
     lines.append(f"sorties flown {s['sorties_flown']} (planned {s['sorties_planned']}); "
                  f"vehicles lost {len(s['lost'])}")  # fmt: skip
     landing = ", ".join(
