@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 from planner.clock import Clock
 from sim.lockstep.network import DatagramNetwork, Endpoint
-from sim.server import SimCore, SimDrone
+from sim.server import STATE_BATCH_WALL_S, SimCore, SimDrone
 from sim.swarm import SwarmConfig, build_drones
 
 __all__ = ["LockstepSwarm"]
@@ -28,7 +28,9 @@ class LockstepSwarm:
     def __init__(self, config: SwarmConfig, clock: Clock, network: DatagramNetwork) -> None:
         self.config = config
         self.clock = clock
-        self.core = SimCore(clock)
+        # State packets due within the same window as on the UDP path are served together
+        # (the same model behaviour as SimServer at this speed, and far fewer instants).
+        self.core = SimCore(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed)
         self._dirty = False
         self._ports: list[tuple[SimDrone, Endpoint]] = []
         for spec in build_drones(config, clock.now()):

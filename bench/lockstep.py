@@ -1,0 +1,151 @@
+"""Lockstep benchmark: the regression suite's simulated seconds per wall second, deterministic
+(one thread, virtual clock) against realtime (threads, loopback sockets, scaled clock), and
+the fuzz scene's cost per seed.
+
+Run: ``python bench/lockstep.py [--quick] [--no-realtime] [--seeds N]``. Every figure comes
+from this one run on this machine; the baseline is the realtime path measured in the same
+run (issue 9 quotes 25x for it).
+
+1. **Suite** (``tests/regress``): each case flown on the lockstep path, then on the realtime
+   path. Simulated seconds are the run's own clock (the last event's ``t_s``); wall is the
+   whole case (planning, flight, verdict, run folder); CPU is this process's CPU time (the
+   lockstep path is one thread, so CPU seconds are seconds of one core). Target: >= 200x.
+2. **Fuzz scene** (``gcs/fuzz/scenes/three-stations.json``, 5 minutes, three stations,
+   reliefs, 13 drones): N seeds of the ``harsh`` fault profile on the lockstep path, CPU per
+   seed and the projection for 1,000 seeds on 2 cores (target: under 10 minutes).
+``--quick`` runs three suite cases and two seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path[0] = str(Path(__file__).resolve().parents[1])
+
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from gcs.regress import load_suite, run_case  # noqa: E402
+
+SUITE = Path(__file__).resolve().parents[1] / "tests" / "regress"
+QUICK = ("dense-one-station", "loss-10pct", "relief-measured-battery")
+FUZZ_SCENE = Path(__file__).resolve().parents[1] / "gcs" / "fuzz" / "scenes" / "three-stations.json"
+
+
+def _sim_s(run_dir: str | None) -> float:
+    """The run's simulated seconds: the last event's clock stamp."""
+    if run_dir is None:
+        return 0.0
+    lines = (Path(run_dir) / "events.jsonl").read_text(encoding="utf-8").splitlines()
+    return float(json.loads(lines[-1])["t_s"]) if lines else 0.0
+
+
+def suite_rows(names: tuple[str, ...] | None, realtime: bool, tmp: Path) -> list[dict[str, Any]]:
+    rows = []
+    for case in load_suite(SUITE):
+        if names is not None and case.name not in names:
+            continue
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        r = run_case(case, tmp / ("rt" if realtime else "ls"), realtime=realtime)
+        rows.append(
+            {
+                "case": case.name,
+                "passed": r.passed,
+                "sim_s": _sim_s(r.run_dir),
+                "wall_s": time.perf_counter() - wall0,
+                "cpu_s": time.process_time() - cpu0,
+            }
+        )
+    return rows
+
+
+def fuzz_rows(seeds: int) -> list[dict[str, Any]]:
+    from gcs.fuzz.engine import load_scene, run_seed
+
+    scene = load_scene(FUZZ_SCENE)
+    rows = []
+    for seed in range(seeds):
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        r = run_seed(scene, seed, "harsh")
+        rows.append(
+            {
+                "seed": seed,
+                "passed": r.passed,
+                "sim_s": r.sim_s,
+                "wall_s": time.perf_counter() - wall0,
+                "cpu_s": time.process_time() - cpu0,
+            }
+        )
+    return rows
+
+
+def _total(rows: list[dict[str, Any]], key: str) -> float:
+    return sum(float(r[key]) for r in rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="three suite cases, two fuzz seeds")
+    ap.add_argument("--no-realtime", action="store_true", help="skip the realtime baseline")
+    ap.add_argument("--seeds", type=int, default=None, help="fuzz seeds (default 5; quick 2)")
+    args = ap.parse_args()
+    names = QUICK if args.quick else None
+    seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
+    console = Console()
+    with tempfile.TemporaryDirectory(prefix="skylamp-bench-lockstep-") as tmp_name:
+        tmp = Path(tmp_name)
+        lock = suite_rows(names, False, tmp)
+        real = [] if args.no_realtime else suite_rows(names, True, tmp)
+    by_case = {r["case"]: r for r in real}
+    table = Table(title="regression suite: simulated s per wall s", title_justify="left")
+    for col in ("case", "sim s", "lockstep wall s", "cpu s", "x wall", "realtime wall s", "x"):
+        table.add_column(col, justify="left" if col == "case" else "right")
+    for r in lock:
+        rt = by_case.get(r["case"])
+        x = r["sim_s"] / r["wall_s"] if r["wall_s"] else 0.0
+        table.add_row(
+            r["case"] + ("" if r["passed"] else " (FAIL)"),
+            f"{r['sim_s']:.0f}",
+            f"{r['wall_s']:.2f}",
+            f"{r['cpu_s']:.2f}",
+            f"{x:.0f}",
+            "—" if rt is None else f"{rt['wall_s']:.1f}" + ("" if rt["passed"] else " (FAIL)"),
+            "—" if rt is None or not rt["wall_s"] else f"{rt['sim_s'] / rt['wall_s']:.0f}",
+        )
+    console.print(table)
+    sim, wall, cpu = _total(lock, "sim_s"), _total(lock, "wall_s"), _total(lock, "cpu_s")
+    console.print(
+        f"lockstep: {sum(r['passed'] for r in lock)}/{len(lock)} passed, {sim:.0f} simulated s "
+        f"in {wall:.2f} wall s ({sim / wall:.0f}x wall), {cpu:.2f} CPU s of one core "
+        f"({sim / cpu:.0f}x per core); target >= 200x"
+    )
+    if real:
+        rsim, rwall = _total(real, "sim_s"), _total(real, "wall_s")
+        console.print(
+            f"baseline realtime (threads + sockets, same run): {sum(r['passed'] for r in real)}"
+            f"/{len(real)} passed, {rsim:.0f} simulated s in {rwall:.1f} wall s "
+            f"({rsim / rwall:.0f}x); lockstep is {rwall / wall:.1f}x faster in wall time"
+        )
+    if seeds > 0:
+        fz = fuzz_rows(seeds)
+        cpus = [r["cpu_s"] for r in fz]
+        per = statistics.mean(cpus)
+        fsim = statistics.mean(r["sim_s"] for r in fz)
+        console.print(
+            f"fuzz scene three-stations (harsh), {len(fz)} seeds: {fsim:.0f} "
+            f"simulated s each; CPU per seed mean {per:.2f} s (min {min(cpus):.2f}, max "
+            f"{max(cpus):.2f}), wall mean {statistics.mean(r['wall_s'] for r in fz):.2f} s; "
+            f"1,000 seeds on 2 cores ~ {1000 * per / 2 / 60:.1f} min (target < 10 min); "
+            f"{sum(r['passed'] for r in fz)}/{len(fz)} seeds passed"
+        )
+
+
+if __name__ == "__main__":
+    main()
