@@ -51,8 +51,8 @@ class VehicleTelemetry:
     reached: list[int] = field(default_factory=list)
     last_text: str | None = None
     texts: list[tuple[float, int, str]] = field(default_factory=list)
-    # The vehicle says its own link to the aircraft is gone (the bridge's "Tello link lost"),
-    # until it says it is back.
+    # The vehicle's SYS_STATUS says its inertial sensors are present and enabled but not
+    # healthy: it cannot fly on them (the bridge clears them while its Tello is silent).
     link_lost: bool = False
 
     def heartbeat_age_s(self, now_s: float) -> float:
@@ -66,6 +66,11 @@ class VehicleTelemetry:
             mavlink.MAV_STATE_FLIGHT_TERMINATION,
         )
 
+
+# What a vehicle flies on; SYS_STATUS health without them is a vehicle that has lost its
+# aircraft. Read from the health bits, not from text: a STATUSTEXT is for people, and the
+# bridge's "GCS link lost" mentions a lost link too.
+AIRCRAFT_SENSORS = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 
 _GCS_TYPES = {
     mavlink.MAV_TYPE_GCS,
@@ -113,6 +118,12 @@ class TelemetryCache:
         elif kind == "SYS_STATUS":
             if msg.battery_remaining >= 0 and v.battery_at_s is None:
                 v.battery_pct = float(msg.battery_remaining)
+            watched = (
+                AIRCRAFT_SENSORS
+                & msg.onboard_control_sensors_present
+                & msg.onboard_control_sensors_enabled
+            )
+            v.link_lost = bool(watched & ~msg.onboard_control_sensors_health)
         elif kind == "GLOBAL_POSITION_INT":
             v.lat_deg = msg.lat / 1e7
             v.lon_deg = msg.lon / 1e7
@@ -135,11 +146,6 @@ class TelemetryCache:
             text = text.rstrip("\x00")
             v.last_text = text
             v.texts.append((now_s, int(msg.severity), text))
-            low = text.lower()
-            if "link lost" in low:
-                v.link_lost = True
-            elif "link regained" in low or "link back" in low:
-                v.link_lost = False
             del v.texts[: -self._max_texts]
         else:
             return None

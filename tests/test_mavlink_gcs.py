@@ -12,6 +12,7 @@ os.environ["MAVLINK20"] = "1"
 import pytest
 from pymavlink import mavutil  # noqa: E402
 
+from bridge.telemetry import SENSORS  # noqa: E402
 from gcs.command_tx import (  # noqa: E402
     CommandSpec,
     CommandTransaction,
@@ -22,7 +23,7 @@ from gcs.command_tx import (  # noqa: E402
 from gcs.mavlink_gcs import GcsLink  # noqa: E402
 from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
 from gcs.mission_upload import MissionUpload, UploadState  # noqa: E402
-from gcs.telemetry import TelemetryCache  # noqa: E402
+from gcs.telemetry import AIRCRAFT_SENSORS, TelemetryCache  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
 from planner.mission import MissionItem  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
@@ -263,11 +264,35 @@ def test_telemetry_cache_tracks_each_vehicle_from_its_broadcasts() -> None:
     cache.on_message(v1(mavlink.MAVLink_mission_current_message(2, 5)), 2.0)
     cache.on_message(v1(mavlink.MAVLink_mission_item_reached_message(1)), 2.0)
     cache.on_message(v1(mavlink.MAVLink_statustext_message(4, b"Tello link lost")), 2.0)
+    cache.on_message(v1(_sys_status(healthy=SENSORS & ~AIRCRAFT_SENSORS)), 2.0)
     assert v.battery_pct == 73 and v.landed_state == "in_air"
     assert (v.east_m, v.north_m, v.up_m) == (4.0, 3.0, 1.5)
     assert v.mission_seq == 2 and v.mission_total == 5 and v.reached == [1]
     assert v.last_text == "Tello link lost" and v.link_lost
     assert cache.vehicles[2].battery_pct is None
+
+
+def _sys_status(healthy: int, present: int = SENSORS) -> object:
+    return mavlink.MAVLink_sys_status_message(present, present, healthy, 0, 0, -1, 80,
+                                              0, 0, 0, 0, 0, 0)  # fmt: skip
+
+
+def test_link_loss_is_read_from_the_health_bits_not_from_text() -> None:
+    """A vehicle is lost to its aircraft when SYS_STATUS says its IMU is unhealthy; the
+    bridge's "GCS link lost" text (its own failsafe) says nothing about the aircraft."""
+    cache = TelemetryCache()
+    v1 = _Wire(1)
+    cache.on_message(v1(mavlink.MAVLink_heartbeat_message(2, 12, 1, 0, 4, 3)), 1.0)
+    v = cache.vehicles[1]
+    cache.on_message(v1(mavlink.MAVLink_statustext_message(2, b"GCS link lost: holding")), 1.5)
+    assert not v.link_lost
+    cache.on_message(v1(_sys_status(healthy=SENSORS & ~AIRCRAFT_SENSORS)), 2.0)
+    assert v.link_lost
+    cache.on_message(v1(_sys_status(healthy=SENSORS)), 3.0)
+    assert not v.link_lost
+    # Sensors a vehicle does not have (or has switched off) cannot be unhealthy.
+    cache.on_message(v1(_sys_status(healthy=0, present=mavlink.MAV_SYS_STATUS_SENSOR_BATTERY)), 4.0)
+    assert not v.link_lost
 
 
 # ---- the I/O edge against a pymavlink vehicle on loopback
