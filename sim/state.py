@@ -40,12 +40,16 @@ class StateValues(NamedTuple):
     agx: float
     agy: float
     agz: float
+    mid: int = -1  # mission pad seen (SDK sentinels: sim.tello._pad_state)
+    x: int = 0
+    y: int = 0
+    z: int = 0
 
 
 def format_state(v: StateValues) -> str:
     """The state datagram text, exactly as the drone lays it out."""
     return (
-        "mid:-1;x:0;y:0;z:0;mpry:0,0,0;"
+        f"mid:{v.mid};x:{v.x};y:{v.y};z:{v.z};mpry:0,0,0;"
         f"pitch:{v.pitch};roll:{v.roll};yaw:{v.yaw};"
         f"vgx:{v.vgx};vgy:{v.vgy};vgz:{v.vgz};"
         f"templ:{v.templ};temph:{v.temph};tof:{v.tof};h:{v.h};bat:{v.bat};"

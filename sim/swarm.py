@@ -15,6 +15,7 @@ barometer base. The same seed gives the same swarm every run.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import ipaddress
 import random
@@ -27,6 +28,7 @@ from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, SERIAL_LENGTH, STATE_PORT
 from sim.faults import FaultLink, FaultPlan
+from sim.field import FieldConfig, FieldScene
 from sim.server import SimDrone, SimServer
 from sim.tello import SimTello
 
@@ -62,6 +64,10 @@ class SwarmConfig:
     home: tuple[tuple[float, float], ...] | None = None
     energy: EnergyModel = TELLO_TT
     trace_limit: int | None = None  # keep only the last N samples (long-running `skylamp sim`)
+    # Field realism (sim/field.py): move and heading error, drift, VPS, heat, mission pads,
+    # seeded from ``seed`` and shared by the swarm's drones (their lamps light each other's
+    # floor). None: every drone flies exactly (what unit tests need).
+    field: FieldConfig | None = None
 
     def addresses(self) -> list[str]:
         """The drones' IPs, validated to stay inside 127.0.0.0/8."""
@@ -154,6 +160,12 @@ class Swarm:
         """The exception that killed the I/O thread, if one did."""
         return self._server.error
 
+    @property
+    def scene(self) -> FieldScene | None:
+        """The site the drones share when field realism is on (its ``floor_lux_now`` may be
+        changed while the swarm runs: the lights fail)."""
+        return self.drones[0].model.scene if self.drones else None
+
     def faulted(self) -> list[SimDrone]:
         """Drones whose model faulted (each went silent alone; ``d.record.fault`` says why)."""
         return [d for d in self.drones if d.model.fault is not None]
@@ -191,6 +203,9 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
     if config.home is not None and len(config.home) != config.n:
         raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
     out = []
+    scene = None
+    if config.field is not None:
+        scene = FieldScene(dataclasses.replace(config.field, seed=config.seed))
     for i, ip in enumerate(ips):
         plan = plans[i]
         rng = random.Random(f"drone:{config.seed}:{i}")
@@ -219,6 +234,7 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
             state_phase_s=rng.uniform(0.0, 0.1),
             trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
             speaks_re=config.speaks_re,
+            scene=scene,
         )
         out.append(DroneSpec(i, serial, (ip, config.port), model, FaultLink(plan, i)))
     return out

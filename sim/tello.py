@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import enum
 import math
+import random
 import traceback
 from collections.abc import MutableSequence
 from dataclasses import dataclass
@@ -119,6 +120,7 @@ from planner.tello import (
     parse_command,
 )
 from planner.tello_frame import HEADER_LEN, unframe
+from sim.field import FieldConfig, FieldScene, PadFix, pad_fix
 from sim.record import CommandRecord, Pose, SimRecord, TraceSample
 from sim.state import StateValues, format_state
 
@@ -169,6 +171,12 @@ class _Boundary(enum.Enum):
     CRITICAL = "critical"  # the battery reaches the auto-land level
     EMPTY = "empty"  # the battery reaches 0
     REBOOT = "reboot"  # a pending `ap`/`wifi` reboot
+    ATTI_LAND = "atti_land"  # 3 s without VPS above 6 m (field realism)
+    OVERHEAT = "overheat"  # powered on the ground too long without `motoron` (field realism)
+
+
+def landing_now(phase: Phase) -> bool:
+    return phase in (Phase.LANDING, Phase.AUTO_LANDING)
 
 
 class Phase(enum.Enum):
@@ -289,6 +297,8 @@ class SimTello:
         record: SimRecord | None = None,
         trace: MutableSequence[TraceSample] | None = None,
         speaks_re: bool | None = None,
+        field: FieldConfig | None = None,
+        scene: FieldScene | None = None,
     ) -> None:
         if hardware not in ("RMTT", "TELLO"):
             raise ValueError(f"hardware must be 'RMTT' or 'TELLO', got {hardware!r}")
@@ -342,6 +352,21 @@ class SimTello:
         self._pending: list[Send] = []
         self.fault: str | None = None  # why the model stopped (see fail()); None while healthy
         self.fault_s: float | None = None
+        # Field realism (sim/field.py): None flies exactly. Its draws come from the drone's own
+        # generator in command order, so a run is reproduced by its seed and its commands.
+        self.field = field if field is not None else (scene.config if scene else None)
+        self._scene = scene if scene is not None or field is None else FieldScene(field)
+        if self._scene is not None:
+            self._scene.register(self)
+        self._rng = random.Random(f"field:{self.field.seed if self.field else 0}:{serial}")
+        self.powered = True  # False once it shut itself down (overheated)
+        self.temp_c = self.field.ambient_c if self.field else 40.0
+        self.motor_on = False  # `motoron`: props idling on the ground, cooling it
+        self.pads_on = False  # `mon` / `moff`
+        self.pad_direction = 0  # `mdirection`: 0 down, 1 forward, 2 both
+        self.vps_ok = True
+        self._drift: tuple[float, float] = (0.0, 0.0)  # east, north m/s while hovering
+        self._atti_high_since: float | None = None  # ATTI above the auto-land height since
 
     # ----------------------------------------------------------------- model views
     @property
@@ -363,6 +388,11 @@ class SimTello:
     @property
     def pose(self) -> Pose:
         return Pose(self.x_m, self.y_m, self.height_m, self.yaw_deg)
+
+    @property
+    def scene(self) -> FieldScene | None:
+        """The site this drone shares with its swarm (field realism), or None."""
+        return self._scene
 
     @property
     def now_s(self) -> float:
@@ -412,9 +442,13 @@ class SimTello:
         Never raises (see :meth:`tick`); a faulted drone records the datagram as ``faulted``
         and answers nothing."""
         if self.fault is not None:
-            self._record_unheard(text, now_s, peer)
+            self._record_unheard(text, now_s, peer, "faulted")
             return []
         try:
+            if not self.powered:
+                self._advance(now_s)
+                self._record_unheard(text, now_s, peer, "off")
+                return []
             return self._feed(text, now_s, peer)
         except Exception as exc:
             self.fail(exc, now_s)
@@ -435,14 +469,14 @@ class SimTello:
         self.record.fault_s = now_s
         self._pending = []
 
-    def _record_unheard(self, text: str, now_s: float, peer: Peer | None) -> None:
+    def _record_unheard(self, text: str, now_s: float, peer: Peer | None, kind: str) -> None:
         self.record.commands.append(
             CommandRecord(
                 index=len(self.record.commands),
                 time_s=now_s,
                 text=text.strip().strip("\x00").strip(),
                 peer=peer,
-                kind="faulted",
+                kind=kind,
                 delivered=False,
             )
         )
@@ -631,9 +665,20 @@ class SimTello:
                 self.state_to = (self.state_to[0], self.state_port)
             return "ok"
         if word in ("motoron", "motoroff"):
-            return "error" if self.flying else "ok"
+            if self.flying:
+                return "error"
+            if word == "motoron" and self.field and self.temp_c >= self.field.high_temp_c:
+                return "error, high temp"
+            self.motor_on = word == "motoron"
+            return "ok"
+        if word in ("mon", "moff"):
+            self.pads_on = word == "mon"
+            return "ok"
         if word == "mdirection":
-            return _choice(cmd.args[0], ("0", "1", "2"))
+            reply = _choice(cmd.args[0], ("0", "1", "2"))
+            if reply == "ok":
+                self.pad_direction = int(str(cmd.args[0]))
+            return reply
         if word == "setfps":
             return _choice(cmd.args[0], ("high", "middle", "low"))
         if word == "setresolution":
@@ -642,7 +687,7 @@ class SimTello:
             return _choice(cmd.args[0], ("0", "1", "2", "3", "4", "5"))
         if word == "downvision":
             return _choice(cmd.args[0], ("0", "1"))
-        return "ok"  # streamon/off, mon/moff, keepalive, multiwifi, wifisetchannel
+        return "ok"  # streamon/off, keepalive, multiwifi, wifisetchannel
 
     def _no_reply(self, cmd: SdkCommand, t: float) -> None:
         if cmd.word == "rc":
@@ -701,8 +746,18 @@ class SimTello:
         if is_takeoff and self.battery_pct < self.critical_pct:
             self._reply(rec, peer, "error", t)
             return
-        if word == "jump" or (word in ("go", "curve") and isinstance(cmd.args[-1], str)):
+        fld = self.field
+        if is_takeoff and fld is not None and fld.heat and self.temp_c >= fld.high_temp_c:
+            self._reply(rec, peer, "error, high temp", t)
+            return
+        pad_go = word == "go" and isinstance(cmd.args[-1], str)
+        fix = self._pad_seen(str(cmd.args[-1])) if pad_go and fld is not None else None
+        needs_pad = word == "jump" or (word in ("go", "curve") and isinstance(cmd.args[-1], str))
+        if needs_pad and fix is None:  # no pad here (or jump/curve: not modelled over a pad)
             self._reply(rec, peer, "error No valid marker", t)
+            return
+        if fld is not None and not is_takeoff and not self.vps_ok and fix is None:
+            self._reply(rec, peer, "error No valid imu", t)  # attitude mode: no moves
             return
         if word == "flip" and self.battery_pct < FLIP_MIN_BATTERY_PCT:
             self._reply(rec, peer, "error", t)
@@ -711,7 +766,9 @@ class SimTello:
         if self.imu_error_on_motion == self.motions_seen:
             self._reply(rec, peer, "error No valid imu", t)
             return
-        target = self._target(cmd)
+        target = self._pad_target(cmd, fix) if fix is not None else self._target(cmd)
+        if target is not None and fld is not None and fix is None and not is_takeoff:
+            target = self._with_error(target, fld)
         if target is None:  # curve radius outside 0.5..10 m
             self._reply(rec, peer, "error", t)
             return
@@ -740,6 +797,92 @@ class SimTello:
         self.phase = Phase.TAKING_OFF if is_takeoff else Phase.MOVING
         if is_takeoff:
             self.auto_land_reason = None
+            self.motor_on = False
+
+    # ----------------------------------------------------------------- field realism
+    def _pad_seen(self, mid: str) -> PadFix | None:
+        """The pad a ``go … mN`` may use: seen below now, and the one asked for (``m-1`` any,
+        ``m-2`` the nearest; the detection is the nearest either way)."""
+        fld = self.field
+        if fld is None or not self.pads_on or self.pad_direction == 1 or not self.flying:
+            return None
+        fix = pad_fix(fld.pads, self.x_m, self.y_m, self.height_m, self.yaw_deg)
+        if fix is None:
+            return None
+        if mid in ("m-1", "m-2") or mid == f"m{fix.mid}":
+            return fix
+        return None
+
+    def _pad_target(
+        self, cmd: SdkCommand, fix: PadFix
+    ) -> tuple[tuple[float, float, float, float], float, float]:
+        """``go x y z speed mid``: to (x, y, z) cm in the pad's frame, guided by the pad (no
+        dead-reckoning error: the camera sees where it is going)."""
+        pad = next(p for p in (self.field.pads if self.field else ()) if p.mid == fix.mid)
+        gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])  # type: ignore[arg-type]
+        x1, y1, h1 = pad.x_m + gx, pad.y_m + gy, max(MIN_HEIGHT_M, gz)
+        dist = math.sqrt((x1 - self.x_m) ** 2 + (y1 - self.y_m) ** 2 + (h1 - self.height_m) ** 2)
+        return (x1, y1, h1, self._yaw), dist / gs, MOVE_SETTLE_S
+
+    def _with_error(
+        self,
+        target: tuple[tuple[float, float, float, float], float | _Arc, float],
+        fld: FieldConfig,
+    ) -> tuple[tuple[float, float, float, float], float | _Arc, float]:
+        """The motion as a real Tello flies it: the distance off by up to ±move_error_frac and
+        the direction (or a turn's end heading) off by up to ±heading_error_deg. Timing is the
+        commanded one: the drone believes it flew what it was told."""
+        (x1, y1, h1, yaw1), travel, settle = target
+        x0, y0, h0, yaw0 = self.x_m, self.y_m, self.height_m, self._yaw
+        scale = 1.0 + self._rng.uniform(-fld.move_error_frac, fld.move_error_frac)
+        turn = math.radians(self._rng.uniform(-fld.heading_error_deg, fld.heading_error_deg))
+        if isinstance(travel, _Arc):
+            return target  # a curve flies its arc (its end error is not modelled)
+        de, dn = x1 - x0, y1 - y0
+        c, s = math.cos(turn), math.sin(turn)
+        de, dn = (de * c - dn * s) * scale, (de * s + dn * c) * scale
+        h_new = max(MIN_HEIGHT_M, h0 + (h1 - h0) * scale)
+        yaw_new = yaw1 + math.degrees(turn) if yaw1 != yaw0 else yaw1
+        return (x0 + de, y0 + dn, h_new, yaw_new), travel, settle
+
+    def _vps_valid(self) -> bool:
+        fld = self.field
+        if fld is None:
+            return True
+        h = self.height_m
+        if not fld.vps_min_h_m <= h <= fld.vps_max_for(self.hardware):
+            return False
+        scene = self._scene
+        if scene is None or scene.floor_lux_now is None:
+            return True  # the scene does not say: a lit floor
+        return fld.vps_min_lux <= scene.floor_lux(self.x_m, self.y_m) <= fld.vps_max_lux
+
+    def _update_vps(self, t: float) -> None:
+        """Re-judge the VPS at the end of an advance (the light of other drones and the site's
+        changes between ticks, so this is exact to the tick): a change starts a new drift."""
+        fld = self.field
+        if fld is None or not self.flying:
+            self.vps_ok = True
+            self._atti_high_since = None
+            return
+        ok = self._vps_valid() or self.phase is Phase.TAKING_OFF and self.height_m < fld.vps_min_h_m
+        if ok != self.vps_ok:
+            self.vps_ok = ok
+            self._draw_drift()
+        high = not ok and self.height_m > fld.atti_land_above_m
+        if not high:
+            self._atti_high_since = None
+        elif self._atti_high_since is None:
+            self._atti_high_since = t
+
+    def _draw_drift(self) -> None:
+        """A new constant drift for the hover that starts now (direction uniform)."""
+        fld = self.field
+        if fld is None:
+            return
+        speed = fld.hover_drift_cm_min / 6000.0 if self.vps_ok else fld.atti_drift_cm_s / 100.0
+        a = self._rng.uniform(0.0, 2.0 * math.pi)
+        self._drift = (speed * math.sin(a), speed * math.cos(a))
 
     def _target(
         self, cmd: SdkCommand
@@ -830,6 +973,7 @@ class SimTello:
                 self.height_m = 0.0
             else:
                 self._last_activity_s = max(self._last_activity_s, t)
+                self._draw_drift()
 
     def _motors_stop(self, t: float) -> None:
         if self._seg is not None:
@@ -860,9 +1004,12 @@ class SimTello:
 
     # ----------------------------------------------------------------- integration
     def _power_w(self, ve: float, vn: float, vu: float) -> float:
+        if not self.powered:
+            return 0.0
         lamp = self.energy.lamp_w if self.lamp_on else 0.0
         if self.phase is Phase.LANDED:
-            return self.energy.avionics_w * self.power_factor + lamp
+            spin = self.field.motoron_w if self.field is not None and self.motor_on else 0.0
+            return (self.energy.avionics_w + spin) * self.power_factor + lamp
         horizontal = math.hypot(ve, vn)
         return self.energy.flight_power_w(horizontal, vu, False) * self.power_factor + lamp
 
@@ -895,6 +1042,8 @@ class SimTello:
             if t1 > t0:
                 self._integrate(t0, t1, power, (ve, vn, vu))
             if kind is None or t_ev > self._t + _tol(self._t):
+                if self.field is not None:
+                    self._update_vps(self._t)  # what it sees now holds from now on
                 return
             self._fire(kind, self._t)
         # Unreachable by construction (every firing removes its boundary); should a model
@@ -921,10 +1070,15 @@ class SimTello:
             consider(_Boundary.WATCHDOG, self._last_activity_s + AUTO_LAND_SILENCE_S)
         if self._reboot_at is not None:
             consider(_Boundary.REBOOT, self._reboot_at)
+        fld = self.field
+        if fld is not None:
+            if self._atti_high_since is not None and self.flying and not landing_now(self.phase):
+                consider(_Boundary.ATTI_LAND, self._atti_high_since + fld.atti_land_after_s)
+            if fld.heat and self.powered and self.phase is Phase.LANDED and not self.motor_on:
+                consider(_Boundary.OVERHEAT, t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s)
         # Battery levels are crossed in joules (no percentage round trip), and firing one sets
         # the energy to exactly its threshold, so the same crossing is never found twice.
-        landing = self.phase in (Phase.LANDING, Phase.AUTO_LANDING)
-        if self.flying and not landing:
+        if self.flying and not landing_now(self.phase):
             critical_j = self._energy_at_pct(self.critical_pct)
             consider(_Boundary.CRITICAL, _crossing_s(t0, self.energy_used_j, critical_j, power_w))
         empty_j = self._energy_at_pct(0.0)
@@ -950,6 +1104,16 @@ class SimTello:
             self.x_m, self.y_m, self.height_m, self._yaw = seg.pose_at(t1)
         elif self._rc is not None and self.phase is Phase.HOVERING:
             self._integrate_rc(dt)
+        elif self.field is not None and self.phase is Phase.HOVERING:
+            self.x_m += self._drift[0] * dt  # hover drift (VPS) or attitude-mode drift
+            self.y_m += self._drift[1] * dt
+            velocity = (self._drift[0], self._drift[1], 0.0)
+        fld = self.field
+        if fld is not None and fld.heat and self.powered:
+            if self.phase is Phase.LANDED and not self.motor_on:
+                self.temp_c = min(fld.shutdown_c, self.temp_c + fld.heat_c_s * dt)
+            else:
+                self.temp_c = max(fld.ambient_c, self.temp_c - fld.cool_c_s * dt)
         self.velocity_mps = velocity
         self._t = t1
 
@@ -970,6 +1134,20 @@ class SimTello:
                 self._motors_stop(t)
         elif kind is _Boundary.REBOOT:
             self._reboot(t)
+        elif kind is _Boundary.ATTI_LAND:
+            self._atti_high_since = None
+            self._auto_land(t, "vps")
+        elif kind is _Boundary.OVERHEAT:
+            self._shut_down(t)
+
+    def _shut_down(self, t: float) -> None:
+        """Overheated on the ground: it switches itself off (silent until powered again)."""
+        if self.field is not None:
+            self.temp_c = self.field.shutdown_c
+        self._reboot(t)
+        self.powered = False
+        self.auto_land_reason = "overheat"
+        self.auto_land_s = t
 
     def _integrate_rc(self, dt: float) -> None:
         assert self._rc is not None
@@ -996,8 +1174,11 @@ class SimTello:
         ve, vn, vu = self.velocity_mps
         h_cm = round(self.height_m * 100)
         templ = 40 + min(45, int(self.motor_time_s / 20))
+        if self.field is not None and self.field.heat:
+            templ = int(self.temp_c) - 3
         yaw = self.yaw_deg
         battery = self.battery_pct
+        pad = self._pad_state()
         return StateValues(
             pitch=0,
             roll=0,
@@ -1015,7 +1196,28 @@ class SimTello:
             agx=0.0,
             agy=0.0,
             agz=-1000.0,
+            mid=pad[0],
+            x=pad[1],
+            y=pad[2],
+            z=pad[3],
         )
+
+    def _pad_state(self) -> tuple[int, int, int, int]:
+        """``mid``/``x``/``y``/``z`` of the state: a pad's fix, or the SDK's sentinels. Without
+        field realism the legacy EDU string (``-1``, 0, 0, 0); with it SDK 3.0's for a TT
+        (``-2``/``-200`` detection off, ``-1``/``-100`` on and no pad) and SDK 2.0's for a
+        plain Tello (``-1``, 0, 0, 0)."""
+        if self.field is None:
+            return (-1, 0, 0, 0)
+        sdk3 = self.hardware == "RMTT"
+        if not self.pads_on:
+            return (-2, -200, -200, -200) if sdk3 else (-1, 0, 0, 0)
+        fix = None
+        if self.flying and self.pad_direction != 1:
+            fix = pad_fix(self.field.pads, self.x_m, self.y_m, self.height_m, self.yaw_deg)
+        if fix is None:
+            return (-1, -100, -100, -100) if sdk3 else (-1, 0, 0, 0)
+        return (fix.mid, fix.x_cm, fix.y_cm, fix.z_cm)
 
     def state_text(self) -> str:
         """The state packet for the model as it is now."""

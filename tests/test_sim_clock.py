@@ -17,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sim.field import FieldConfig, MissionPad
 from sim.tello import CRITICAL_BATTERY_PCT, Phase, SendKind, SimTello
 
 PEER = ("127.0.0.1", 40000)
@@ -126,7 +127,8 @@ _WORDS = [
     "nonsense",
 ]
 _PHRASES = ["ap skylamp secret12", "flip l", "EXT led 255 255 255", "EXT led 0 0 0",
-            "rc 0 0 0 0", "go 100 0 50 60 m1", "jump 50 0 100 50 0 m1 m2", ""]  # fmt: skip
+            "rc 0 0 0 0", "go 100 0 50 60 m1", "jump 50 0 100 50 0 m1 m2", "",
+            "go 0 0 100 50 m-2", "mdirection 2", "moff", "up 500"]  # fmt: skip
 _COMMANDS = st.one_of(
     st.sampled_from(_WORDS + _PHRASES),
     st.builds(
@@ -180,6 +182,15 @@ _BATTERIES = st.one_of(
     start_s=_STARTS,
     battery=_BATTERIES,
     imu_error=st.one_of(st.none(), st.integers(1, 5)),
+    field=st.one_of(
+        st.none(),
+        st.builds(
+            FieldConfig,
+            seed=st.integers(0, 3),
+            floor_lux=st.one_of(st.none(), st.floats(0.0, 2000.0)),
+            pads=st.just((MissionPad(1, 0.0, 0.0), MissionPad(2, 1.0, 0.0))),
+        ),
+    ),
     power_factor=st.floats(0.5, 2.0),
     steps=_STEPS,
 )
@@ -187,6 +198,7 @@ def test_the_model_always_advances_and_never_faults(
     start_s: float,
     battery: float,
     imu_error: int | None,
+    field: FieldConfig | None,
     power_factor: float,
     steps: list[tuple[float, str | float, str]],
 ) -> None:
@@ -196,6 +208,7 @@ def test_the_model_always_advances_and_never_faults(
         battery_pct=battery,
         power_factor=power_factor,
         imu_error_on_motion=imu_error,
+        field=field,
     )
     t = start_s
     m.feed("command", t, PEER)
@@ -220,7 +233,8 @@ def test_the_model_always_advances_and_never_faults(
         assert 0.0 <= m.battery_pct <= 100.0
         assert m.height_m >= 0.0 and all(map(math.isfinite, m.pose))
     # Whatever happened, an hour later the drone has settled: the battery or the watchdog
-    # has brought it down (ticked once a minute: the model integrates between ticks).
+    # has brought it down, or it overheated on the ground (ticked once a minute: the model
+    # integrates between ticks).
     for _ in range(60):
         t += 60.0
         m.tick(t)

@@ -9,6 +9,7 @@ The fault flags apply to every drone; per-drone plans are in the Python API
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from typing import TYPE_CHECKING
 
@@ -16,6 +17,7 @@ from planner.errors import SkylampError
 
 if TYPE_CHECKING:
     from sim.faults import FaultPlan
+    from sim.field import FieldConfig
 
 STOPPABLE = True
 HELP = "run SITL Tellos on loopback (one process, all drones) until interrupted"
@@ -29,6 +31,17 @@ def _fraction(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"must be a fraction 0..1, got {text}")
     return value
+
+
+def _pad(text: str) -> tuple[int, float, float]:
+    try:
+        mid, x, y = text.split(",")
+        pad = (int(mid.lstrip("m")), float(x), float(y))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not MID,X,Y: {text!r}") from None
+    if not 1 <= pad[0] <= 8:
+        raise argparse.ArgumentTypeError(f"pad id must be 1..8, got {text!r}")
+    return pad
 
 
 def _battery_list(text: str) -> tuple[float, ...]:
@@ -60,6 +73,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--spread", type=float, default=0.03, help="σ of per-drone capacity/power (0.03)"
     )
+    field = parser.add_argument_group(
+        "field realism (on by default, seeded by --seed; docs/sitl.md#field-realism)"
+    )
+    field.add_argument(
+        "--exact", action="store_true", help="no realism: exact moves, no drift, VPS, heat"
+    )
+    field.add_argument(
+        "--floor-lux", type=float, metavar="LUX", help="floor light (default: lit, VPS holds)"
+    )
+    field.add_argument(
+        "--pad", action="append", default=[], metavar="MID,X,Y", type=_pad,
+        help="a mission pad m1..m8 at local x, y metres (repeat)",
+    )  # fmt: skip
+    field.add_argument("--move-error", type=_fraction, metavar="F", help="± per move (0.06)")
+    field.add_argument("--drift", type=float, metavar="CM_MIN", help="hover drift (5 cm/min)")
+    field.add_argument("--no-heat", action="store_true", help="no idle heating on the ground")
     faults = parser.add_argument_group("faults (every drone)")
     faults.add_argument("--loss", type=_fraction, default=0.0, help="drop P in every direction")
     faults.add_argument("--drop-command", type=_fraction, help="drop P of commands in")
@@ -95,6 +124,25 @@ def _per_drone_faults(
     return (first,) + (common,) * (drones - 1)
 
 
+def _field(args: argparse.Namespace) -> FieldConfig | None:
+    """The realism the flags ask for: a stand-alone SITL is there to be flown like hardware,
+    so it is on unless ``--exact``."""
+    from sim.field import FieldConfig, MissionPad
+
+    if args.exact:
+        return None
+    cfg = FieldConfig(
+        floor_lux=args.floor_lux,
+        pads=tuple(MissionPad(m, x, y) for m, x, y in args.pad),
+        heat=not args.no_heat,
+    )
+    if args.move_error is not None:
+        cfg = dataclasses.replace(cfg, move_error_frac=args.move_error)
+    if args.drift is not None:
+        cfg = dataclasses.replace(cfg, hover_drift_cm_min=args.drift)
+    return cfg
+
+
 def run(args: argparse.Namespace) -> int:
     from sim.faults import FaultPlan
     from sim.swarm import Swarm, SwarmConfig
@@ -124,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
         hardware=args.hardware,
         spread=args.spread,
         trace_limit=6000,  # nobody reads the trace of a CLI swarm: 10 min per drone is plenty
+        field=_field(args),
     )
     with Swarm.start(config) as swarm:
         for d in swarm.drones:
