@@ -116,7 +116,9 @@ def test_a_full_serial_port_drops_frames_and_never_blocks_the_loop(sitl) -> None
 
 def test_tcp_link(sitl) -> None:
     with bridge_for(sitl, ["tcpin:127.0.0.1:0"]) as bridge:
-        host, port = bridge.links[0].address
+        address = bridge.links[0].address
+        assert address is not None
+        host, port = address
         with Gcs(f"tcp:{host}:{port}") as gcs:
             gcs.heartbeat()
             gcs.wait("HEARTBEAT", sysid=2)
@@ -171,7 +173,9 @@ def test_signing_accepts_signed_refuses_unsigned_and_replayed(sitl, tmp_path: Pa
 
 def test_random_truncated_and_bad_crc_frames_do_not_stop_service(sitl) -> None:
     with bridge_for(sitl, ["udpin:127.0.0.1:0"]) as bridge, Gcs() as gcs:
-        host, port = bridge.links[0].address
+        address = bridge.links[0].address
+        assert address is not None
+        host, port = address
         enc = m.MAVLink(None, srcSystem=255, srcComponent=190)
         good = m.MAVLink_param_request_read_message(1, 1, b"MIS_TAKEOFF_ALT", -1).pack(enc)
         gcs.conn.port.sendto(good, (host, port))  # the GCS is a peer of the udpin link

@@ -133,7 +133,9 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            host, port = bridge.links[0].address
+            address = bridge.links[0].address
+            assert address is not None
+            host, port = address
             mp = MavProxy(f"udpout:{host}:{port}", tmp_path)
             try:
                 mp.expect("Detected vehicle 1:1")

@@ -72,7 +72,9 @@ def rig(module_loopback: LoopbackBlock):
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             try:
                 for link in bridge.links:
-                    host, port = link.address
+                    address = link.address
+                    assert address is not None
+                    host, port = address
                     system = System(port=free_tcp_port())
                     systems.append(system)
                     loop.run_until_complete(system.connect(f"udpout://{host}:{port}"))

@@ -10,6 +10,7 @@ disjoint vehicles so their order does not matter.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -104,7 +105,7 @@ def test_parameters_list_read_set(rig) -> None:
     gcs, _, bridge = rig
     gcs.drain()
     gcs.mav.param_request_list_send(2, 0)
-    seen = {}
+    seen: dict[int, Any] = {}
     while len(seen) < len(PARAMS):
         pv = gcs.wait("PARAM_VALUE", sysid=2)
         seen[pv.param_index] = pv
@@ -172,7 +173,7 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     assert gcs.command(1, m.MAV_CMD_DO_SET_MODE, 1, 4, 4).result == 0
     gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 4 << 24), 1)
     gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 2, 1, timeout_s=10)
-    reached = []
+    reached: list[int] = []
     while len(reached) < 5:
         reached.append(gcs.wait("MISSION_ITEM_REACHED", sysid=1, timeout_s=20).seq)
     assert reached == [0, 1, 2, 3, 4]

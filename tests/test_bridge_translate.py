@@ -20,7 +20,7 @@ def test_body_frame_from_the_tracked_heading() -> None:
     assert [leg.text for leg in move_legs((1.0, 0.0, 0.3), 90.0, 1.0)] == ["go 100 0 30 100"]
     (leg,) = move_legs((-2.0, 1.5, 0.0), 30.0, 0.5)
     x, y, _, _ = parse_command(leg.text).args
-    east, north = body_to_world_m(x / 100, y / 100, 30.0)
+    east, north = body_to_world_m(float(x) / 100, float(y) / 100, 30.0)
     assert (east, north) == pytest.approx((-2.0, 1.5), abs=0.01)
     assert leg.delta_m[:2] == pytest.approx((-2.0, 1.5), abs=0.01)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
-from bridge.state import parse_state
+from bridge.state import TelloState, parse_state
 from bridge.tello_protocol import Reply, ReplyKind
 from bridge.vehicle import KEEPALIVE_S, Mode, Phase, Vehicle
 from planner.scenario import Origin
@@ -16,7 +16,7 @@ HOME = Origin(39.9929, 116.3964, 45.0)
 OK = Reply(ReplyKind.OK, "ok")
 
 
-def state(t: float, h_cm: int = 0, bat: int = 90) -> object:
+def state(t: float, h_cm: int = 0, bat: int = 90) -> TelloState:
     return parse_state(f"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:{h_cm};bat:{bat};", t)
 
 

@@ -18,6 +18,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pytest
@@ -30,7 +31,7 @@ from tests.loopback import LoopbackBlock  # noqa: E402
 
 pytestmark = pytest.mark.loopback
 
-SCENE = {
+SCENE: dict[str, Any] = {
     "name": "e2e-two-stations",
     "users": [
         {"id": "a1", "x": 2.5, "y": 2.0, "level": 1, "duration_s": 60},

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pytest
@@ -305,7 +306,7 @@ class _TinyVehicle:
         self.conn = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{gcs_port}", source_system=sysid, source_component=1
         )
-        self.items: list[object] = []
+        self.items: list[Any] = []
         self.count = -1
         self.commands: list[tuple[int, int]] = []
         self._stop = threading.Event()

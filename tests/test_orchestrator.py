@@ -177,6 +177,7 @@ def test_ctrl_c_mid_flight_lands_every_drone_at_base(tmp_path) -> None:  # type:
     )  # fmt: skip
     assert report.result.interrupted
     verdict = report.verdict
+    assert verdict is not None
     checks = {c.name: c for c in verdict.checks}
     assert checks["landed at base"].ok, checks["landed at base"].detail
     assert checks["battery reserve"].ok

@@ -51,6 +51,7 @@ def test_summary_has_each_drones_battery_and_height(run_dir: Path) -> None:
     one, two = s.drones[1], s.drones[2]
     assert one.battery_start_pct is not None and 85 <= one.battery_start_pct <= 90
     assert two.battery_start_pct is not None and 55 <= two.battery_start_pct <= 60
+    assert one.battery_end_pct is not None
     assert one.battery_end_pct < one.battery_start_pct  # it drained in flight
     assert one.max_height_cm == pytest.approx(140, abs=3)  # takeoff 80 cm + up 60
     assert two.max_height_cm == pytest.approx(180, abs=3)

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -264,11 +265,11 @@ def test_on_lost_land_all_lands_the_others(tmp_path: Path, loopback: LoopbackBlo
     assert not swarm.drones[0].model.flying
 
 
-def _skylamp(*args: str, **kw: object) -> subprocess.Popen[str]:
+def _skylamp(*args: str, **kw: Any) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(
         [sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, env=env, **kw,  # type: ignore[arg-type]
+        stderr=subprocess.PIPE, text=True, env=env, **kw,
     )  # fmt: skip
 
 

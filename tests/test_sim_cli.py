@@ -58,11 +58,11 @@ def test_sim_serves_until_a_signal(sig: signal.Signals, loopback: LoopbackBlock)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             s.settimeout(10.0)
-            for (serial, addr), battery in zip(drones, ("100", "30", "55"), strict=True):
+            for (serial, drone_addr), battery in zip(drones, ("100", "30", "55"), strict=True):
                 for text, want in (("command", "ok"), ("sn?", serial), ("battery?", battery)):
-                    s.sendto(text.encode(), addr)
+                    s.sendto(text.encode(), drone_addr)
                     data, src = s.recvfrom(2048)
-                    assert (data.decode(), src) == (want, addr)
+                    assert (data.decode(), src) == (want, drone_addr)
         proc.send_signal(sig)
         assert proc.wait(timeout=20) == 0
     finally:

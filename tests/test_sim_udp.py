@@ -210,7 +210,8 @@ def test_state_string_field_by_field(swarm_factory, station_factory) -> None:
     assert (s["vgx"], s["vgy"], s["vgz"]) == (5, 0, 0)  # dm/s, world frame: east
     assert s["h"] == 80 and s["tof"] == 80
     assert s["bat"] == round(d.model.battery_pct)
-    assert 6 <= s["time"] <= int(d.model.motor_time_s) + 1
+    motor_s = s["time"]
+    assert isinstance(motor_s, int) and 6 <= motor_s <= int(d.model.motor_time_s) + 1
     assert s["agz"] == -1000.0
     assert s["baro"] == pytest.approx(d.model.baro_base_m + 0.8, abs=0.01)
 
@@ -477,7 +478,8 @@ def test_serials_addresses_and_config_errors(loopback: LoopbackBlock) -> None:
 def test_stop_leaves_no_thread_or_socket(loopback: LoopbackBlock) -> None:
     before = {t.ident for t in threading.enumerate()}
     swarm = Swarm.start(SwarmConfig(n=5, first_ip=loopback.ip(11), port=0, speed=20.0))
-    socks = [d.sock for d in swarm.drones]
+    socks = [d.sock for d in swarm.drones if isinstance(d.sock, socket.socket)]
+    assert len(socks) == 5
     with swarm:
         assert len({d.address[1] for d in swarm.drones}) >= 1
         assert all(s.fileno() >= 0 for s in socks)

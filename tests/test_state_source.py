@@ -9,7 +9,7 @@ import time
 import pytest
 
 from bridge.state import ADOPT_S, StateGate, parse_state
-from bridge.transport import TelloTransport
+from bridge.transport import TelloTransport, TransportEvent
 from bridge.vehicle import Mode, Phase
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
@@ -34,7 +34,12 @@ def test_state_from_the_drones_ip_but_another_port_is_dropped(loopback: Loopback
         drone = tp.drone(address)
         assert drone.send("command").ok
         seen: list[float] = []
-        tp.add_listener(lambda e: e.kind == "state" and seen.append(e.state.battery_pct))
+
+        def on_event(e: TransportEvent) -> None:
+            if e.kind == "state" and e.state is not None and e.state.battery_pct is not None:
+                seen.append(e.state.battery_pct)
+
+        tp.add_listener(on_event)
         assert drone.wait_state(lambda s: s.battery_pct is not None, timeout_s=20)
         forger.bind((address[0], 0))  # the drone's own ip, another port
         assert forger.getsockname()[1] != address[1]
@@ -68,9 +73,10 @@ def test_a_battery_jump_is_held_and_said_until_it_persists() -> None:
 def test_small_steps_cannot_add_up_to_an_implausible_fall() -> None:
     gate = StateGate()
     gate.feed(parse_state("bat:90;", 0.0))
-    believed = []
+    believed: list[float] = []
     for k in range(1, 15):  # 4 % every 0.1 s: 40 %/s
         out, _ = gate.feed(parse_state(f"bat:{90 - 4 * k};", 0.1 * k))
+        assert out.battery_pct is not None
         believed.append(out.battery_pct)
     assert min(believed) >= 80, believed
 

@@ -33,6 +33,12 @@ def _sends(outs: list) -> list[Send]:
     return [o for o in outs if isinstance(o, Send)]
 
 
+def _index(s: Send) -> int:
+    """The frame index a framed send carries."""
+    assert s.frame_index is not None
+    return s.frame_index
+
+
 def _done(outs: list) -> list[Completed]:
     return [o for o in outs if isinstance(o, Completed)]
 
@@ -47,7 +53,7 @@ def _framed_matcher() -> tuple[TelloMatcher, int]:
     (probe,) = _sends(out)
     assert probe.text == "sdk?" and probe.frame_index is not None and probe.copies == 1
     assert m.framing is Framing.PROBING
-    out = m.receive_reply(frame(probe.frame_index, 0, "30").encode(), 0.1)
+    out = m.receive_reply(frame(_index(probe), 0, "30").encode(), 0.1)
     assert m.framing is Framing.FRAMED and not _done(out)  # the probe has no caller
     return m, probe.frame_index
 
@@ -61,9 +67,9 @@ def test_probe_finds_a_framed_drone_and_every_command_then_goes_framed() -> None
     assert isinstance(out[0], Dropped) and not _done(out)
     # An unframed `ok` (a stale plain reply) cannot answer a framed command either.
     assert not _done(m.receive_reply(b"ok", 1.8))
-    (c,) = _done(m.receive_reply(frame(s.frame_index, 0, "ok").encode(), 2.0))
+    (c,) = _done(m.receive_reply(frame(_index(s), 0, "ok").encode(), 2.0))
     assert c.token == "u" and c.reply.kind is ReplyKind.OK  # no plausibility wait needed
-    out = m.receive_reply(frame(s.frame_index, 1, "ok").encode(), 2.01)  # its own copy
+    out = m.receive_reply(frame(_index(s), 1, "ok").encode(), 2.01)  # its own copy
     assert isinstance(out[0], Dropped)
 
 
@@ -74,24 +80,24 @@ def test_a_lost_framed_reply_is_fetched_by_resending_the_same_index() -> None:
     assert deadline is not None and deadline > 1.0 + 2.0  # not before it could have flown
     (again,) = _sends(m.tick(deadline))
     assert again.frame_index == s.frame_index and again.attempt == 2
-    (c,) = _done(m.receive_reply(frame(s.frame_index, 1, "ok").encode(), deadline + 0.05))
+    (c,) = _done(m.receive_reply(frame(_index(s), 1, "ok").encode(), deadline + 0.05))
     assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
 
 
 def test_a_late_framed_reply_never_completes_the_next_command() -> None:
     m, _ = _framed_matcher()
     (s1,) = _sends(m.submit("cw 90", 1.0, "a"))
-    (c,) = _done(m.receive_reply(frame(s1.frame_index, 0, "ok").encode(), 2.6))
+    (c,) = _done(m.receive_reply(frame(_index(s1), 0, "ok").encode(), 2.6))
     (s2,) = _sends(m.submit("up 20", 2.6, "b"))
     # A doubled copy of the first `ok` arrives 3 s late, well after `up 20` could have ended.
-    out = m.receive_reply(frame(s1.frame_index, 0, "ok").encode(), 5.6)
+    out = m.receive_reply(frame(_index(s1), 0, "ok").encode(), 5.6)
     assert not _done(out) and m.in_flight == "up 20"
 
 
 def test_framed_not_joystick_goes_again_with_a_new_index_once_still() -> None:
     m, _ = _framed_matcher()
     (s,) = _sends(m.submit("up 50", 1.0, "u"))
-    out = m.receive_reply(frame(s.frame_index, 0, "error Not joystick").encode(), 1.05)
+    out = m.receive_reply(frame(_index(s), 0, "error Not joystick").encode(), 1.05)
     assert not _done(out)
     out = []
     for i in range(25):
@@ -99,7 +105,7 @@ def test_framed_not_joystick_goes_again_with_a_new_index_once_still() -> None:
         out += m.tick(1.1 + i * 0.1)
     (again,) = _sends(out)
     assert again.frame_index is not None and again.frame_index != s.frame_index
-    (c,) = _done(m.receive_reply(frame(again.frame_index, 0, "ok").encode(), 4.0))
+    (c,) = _done(m.receive_reply(frame(_index(again), 0, "ok").encode(), 4.0))
     assert c.reply.ok and c.reply.attempts == 2
 
 

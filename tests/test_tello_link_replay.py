@@ -47,6 +47,11 @@ def _late(swarm: Swarm, d: TelloDrone, text: str, delay_s: float) -> Future[Repl
     return fut
 
 
+def _to_target(estimate: list[float]) -> tuple[float, float, float]:
+    east, north, up = (t - e for t, e in zip(TARGET, estimate, strict=True))
+    return east, north, up
+
+
 @pytest.mark.parametrize(("hardware", "framing"),
                          [("TELLO", Framing.PLAIN), ("RMTT", Framing.FRAMED)])  # fmt: skip
 def test_the_failing_sequence_flies_each_leg_once(
@@ -67,14 +72,14 @@ def test_the_failing_sequence_flies_each_leg_once(
             assert d.send("takeoff").ok
             assert d.send("up 80").ok
             estimate = [0.0, 0.0, 1.6]
-            legs = move_legs(tuple(t - e for t, e in zip(TARGET, estimate, strict=True)), 0.0, 1.0)
+            legs = move_legs(_to_target(estimate), 0.0, 1.0)
             assert [leg.text for leg in legs] == ["go 60 -258 0 100"]
             go = _late(swarm, d, legs[0].text, 8.0)
             reply = go.result(timeout=60)
             if reply.ok:
                 estimate = [e + de for e, de in zip(estimate, legs[0].delta_m, strict=True)]
             # What the vehicle does next: plan from its estimate. Nothing is left to fly.
-            again = move_legs(tuple(t - e for t, e in zip(TARGET, estimate, strict=True)), 0.0, 1.0)
+            again = move_legs(_to_target(estimate), 0.0, 1.0)
             assert again == [], (reply, again)
             assert d.send("land").ok
             flown = [c.text for c in sim.record.motions()]
@@ -91,9 +96,9 @@ RE_TEXT = (
 )
 
 
-@pytest.mark.parametrize(("hardware", "ip"), [("RMTT", "127.0.71.31"), ("TELLO", "127.0.71.41")])
+@pytest.mark.parametrize("hardware", ["RMTT", "TELLO"])
 def test_re_lines_of_a_flight_text_fly_framed_each_move_once(
-    hardware: str, ip: str, tmp_path: Path
+    hardware: str, tmp_path: Path, loopback: LoopbackBlock
 ) -> None:
     """`N>Re cmd` under lost, doubled and late replies: framed on EDU/TT firmware (every send
     carries its index in the log), plain with a warning on firmware that does not speak it."""
@@ -101,7 +106,7 @@ def test_re_lines_of_a_flight_text_fly_framed_each_move_once(
     clock = ScaledClock(20.0)
     faults = FaultPlan(seed=11, drop_reply=0.2, duplicate_reply=0.3, delay_reply=0.2, delay_s=2.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=1, first_ip=ip, port=0, state_port=tp.state_port, seed=5,
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port, seed=5,
                           hardware=hardware, faults=faults)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
             runner = FlightRunner(flight, tp, [swarm.drones[0].address], log=log, sim_bind=True)

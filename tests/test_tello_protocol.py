@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from bridge.state import TelloState, parse_state
@@ -43,7 +45,14 @@ def state(t: float, *, h: int = 80, yaw: int = 0, vgx: int = 0, vgy: int = 0, vg
     return parse_state(text, t)
 
 
-def stream(m: TelloMatcher, t0: float, t1: float, **kw: object) -> list:
+def deadline_of(m: TelloMatcher) -> float:
+    """The in-flight command's reply deadline (there is one)."""
+    deadline = m.reply_deadline_s
+    assert deadline is not None
+    return deadline
+
+
+def stream(m: TelloMatcher, t0: float, t1: float, **kw: Any) -> list:
     """Feed 10 Hz state samples over [t0, t1); ``kw`` may hold callables of t."""
     outs: list = []
     n = round((t1 - t0) * 10)
@@ -169,7 +178,7 @@ def test_idempotent_command_is_resent_on_timeout_then_times_out() -> None:
 def test_idempotent_retry_answered_by_the_second_send() -> None:
     m = TelloMatcher(MatcherConfig(short_timeout_s=1.0))
     m.submit("land", 0.0, "l")
-    assert m.reply_deadline_s == pytest.approx(20.0)  # land has its own, longer timeout
+    assert deadline_of(m) == pytest.approx(20.0)  # land has its own, longer timeout
     m.tick(20.0)  # re-sent
     (c,) = done(m.receive_reply(b"ok", 21.0))
     assert c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
@@ -178,7 +187,7 @@ def test_idempotent_retry_answered_by_the_second_send() -> None:
 def test_takeoff_waits_at_least_20_s_and_moves_by_length_over_speed() -> None:
     m = TelloMatcher()
     m.submit("takeoff", 0.0)
-    assert m.reply_deadline_s >= 20.0
+    assert deadline_of(m) >= 20.0
     m2 = TelloMatcher()
     m2.submit("speed 50", 0.0)
     m2.receive_reply(b"ok", 0.01)
@@ -186,10 +195,10 @@ def test_takeoff_waits_at_least_20_s_and_moves_by_length_over_speed() -> None:
     short = TelloMatcher()
     short.submit("forward 500", 1.0)
     # 500 cm at 50 cm/s takes twice as long as at the default 100 cm/s.
-    assert m2.reply_deadline_s - 1.0 > short.reply_deadline_s - 1.0 + 5.0
+    assert deadline_of(m2) - 1.0 > deadline_of(short) - 1.0 + 5.0
     read = TelloMatcher()
     read.submit("battery?", 0.0)
-    assert read.reply_deadline_s < 5.0
+    assert deadline_of(read) < 5.0
 
 
 def test_motion_not_resent_when_the_state_shows_it_ran() -> None:
@@ -197,21 +206,21 @@ def test_motion_not_resent_when_the_state_shows_it_ran() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     out = m.submit("forward 100", 0.0, "f")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     # It flies 1 m north at 1 m/s (10 dm/s) for 1 s, then hovers; the `ok` never arrives.
     out = stream(m, 0.1, deadline + 5.0, vgy=lambda t: 10 if t < 1.1 else 0)
     assert [s.text for s in sends(out)] == []
     (c,) = done(out)
     assert c.reply.kind is ReplyKind.OK and c.reply.inferred and c.reply.attempts == 1
     # Moving, then still for a while: over — it does not wait for the full timeout.
-    assert c.reply.replied_at_s < 1.1 + 3.0 < deadline
+    assert c.reply.replied_at_s is not None and c.reply.replied_at_s < 1.1 + 3.0 < deadline
 
 
 def test_rotation_inferred_from_yaw() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0, yaw=0))
     m.submit("cw 90", 0.0, "r")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     out = stream(m, 0.1, deadline + 5.0, yaw=lambda t: min(90, round(90 * t)))
     (c,) = done(out)
     assert c.reply.inferred and not sends(out)
@@ -298,7 +307,7 @@ def test_motion_resent_at_timeout_when_the_state_shows_it_never_ran() -> None:
     m = TelloMatcher(MatcherConfig(early_check_s=1e9))  # only the timeout's verdict decides
     m.receive_state(state(0.0))
     m.submit("up 50", 0.0, "u")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     out = stream(m, 0.1, deadline + 5.0)
     (s,) = sends(out)
     assert (s.text, s.attempt) == ("up 50", 2)
@@ -310,7 +319,7 @@ def test_motion_not_resent_when_gaps_in_the_stream_could_hide_it() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("right 20", 0.0, "r")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     out: list = []
     t = 0.8
     while t < deadline + 5.0:
@@ -326,7 +335,7 @@ def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     out = m.tick(deadline)
     assert m.state is MatcherState.VERIFYING
     out += m.tick(deadline + 10.0)
@@ -338,7 +347,7 @@ def test_reply_arriving_while_verifying_is_the_motions_own() -> None:
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f")
-    deadline = m.reply_deadline_s
+    deadline = deadline_of(m)
     m.tick(deadline)
     assert m.state is MatcherState.VERIFYING
     (c,) = done(m.receive_reply(b"ok", deadline + 0.1))
@@ -425,7 +434,9 @@ def test_phase_follows_a_lighting_sortie() -> None:
     t = PhaseTracker()
     seen = [t.phase]
     for text in ("takeoff",):
-        t.apply(event_for_command(parse_command(text)), 0.0)
+        event = event_for_command(parse_command(text))
+        assert event is not None
+        t.apply(event, 0.0)
     seen.append(t.phase)
     t.apply(PhaseEvent.AIRBORNE, 6.0)
     for text in ("go 300 100 0 100", "EXT led 255 255 255", "up 20", "EXT led 0 0 0",

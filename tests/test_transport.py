@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import socket
 import threading
+from typing import Any
 
 import pytest
 
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.loopback
 SPEED = 20.0
 
 
-def _swarm(tp: TelloTransport, n: int, first_ip: str, **kw: object) -> Swarm:
+def _swarm(tp: TelloTransport, n: int, first_ip: str, **kw: Any) -> Swarm:
     cfg = SwarmConfig(
         n=n, first_ip=first_ip, port=0, state_port=tp.state_port, speed=SPEED, seed=4, **kw
     )
@@ -43,7 +44,8 @@ def test_commands_replies_and_state_are_demultiplexed_per_drone(loopback: Loopba
         assert serials == [d.serial for d in swarm.drones]
         for d, pct in zip(drones, (90, 70, 50), strict=True):
             s = d.wait_state(lambda s: s.battery_pct is not None, 10.0)
-            assert s is not None and pct - 2 <= s.battery_pct <= pct
+            assert s is not None and s.battery_pct is not None
+            assert pct - 2 <= s.battery_pct <= pct
         r = drones[1].send("forward 1000")
         assert r.kind is ReplyKind.ERROR and r.text == "out of range"
         r = drones[1].send("hover")
@@ -56,7 +58,8 @@ def test_takeoff_move_land_and_the_sitl_ran_each_once(loopback: LoopbackBlock) -
         d = tp.drone(sim.address)
         assert d.send("command").ok
         r = d.send("takeoff")
-        assert r.kind is ReplyKind.OK and r.replied_at_s - r.sent_at_s >= 5.0
+        assert r.kind is ReplyKind.OK and r.replied_at_s is not None and r.sent_at_s is not None
+        assert r.replied_at_s - r.sent_at_s >= 5.0
         assert d.send("up 50").ok
         assert d.send("cw 90").ok
         assert d.send("land").ok

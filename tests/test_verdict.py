@@ -105,7 +105,8 @@ def _motion(i: int, text: str, before: tuple[float, ...], after: tuple[float, ..
 
 def _sortie(legs: list[tuple[str, tuple[float, ...]]]) -> list[Any]:
     """Executed motions from the base on the ground through each leg's end pose."""
-    out, pose = [], (0.0, 0.0, 0.0, 0.0)
+    out: list[Any] = []
+    pose: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     for i, (text, after) in enumerate(legs):
         out.append(_motion(i, text, pose, after))
         pose = after
