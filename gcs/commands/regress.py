@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from gcs.regress import CaseResult
 
 STOPPABLE = True
 HELP = "scripted SITL regression: fly each scenario of a folder, judge it, print a table"
@@ -32,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if args.only:
         cases = [c for c in cases if args.only in c.name]
     console = Console()
-    results = []
+    results: list[CaseResult] = []
     with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:
         runs_dir = Path(args.runs_dir) if args.runs_dir else Path(tmp)
         for case in cases:
