@@ -819,7 +819,7 @@ class SimTello:
         """``go x y z speed mid``: to (x, y, z) cm in the pad's frame, guided by the pad (no
         dead-reckoning error: the camera sees where it is going)."""
         pad = next(p for p in (self.field.pads if self.field else ()) if p.mid == fix.mid)
-        gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])  # type: ignore[arg-type]
+        gx, gy, gz, gs = (float(v) / 100.0 for v in cmd.args[:4])
         x1, y1, h1 = pad.x_m + gx, pad.y_m + gy, max(MIN_HEIGHT_M, gz)
         dist = math.sqrt((x1 - self.x_m) ** 2 + (y1 - self.y_m) ** 2 + (h1 - self.height_m) ** 2)
         return (x1, y1, h1, self._yaw), dist / gs, MOVE_SETTLE_S
