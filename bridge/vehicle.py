@@ -77,10 +77,29 @@ from typing import Any
 
 from bridge.commands import CommandDesk
 from bridge.mavlink_dialect import Out, mavlink, statustext
-from bridge.mission import MissionLimits, MissionServer, MissionStep
+from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import Mode, custom_mode
 from bridge.params import ParamTable
 from bridge.state import StateGate, TelloState
+from bridge.tasks import (
+    EnterMode,
+    Fly,
+    FlyLeg,
+    Hover,
+    HoverUntil,
+    Lamp,
+    Land,
+    NextItem,
+    Reached,
+    SetSpeed,
+    Situation,
+    Stay,
+    TakeOff,
+    Task,
+    Turn,
+    item_tasks,
+    mode_tasks,
+)
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
@@ -98,14 +117,6 @@ COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link 
 STATE_FRESH_S = 1.0
 YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
-
-
-FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed vehicle stops)
-    m.MAV_CMD_NAV_TAKEOFF,
-    m.MAV_CMD_NAV_WAYPOINT,
-    m.MAV_CMD_NAV_LOITER_TIME,
-    m.MAV_CMD_NAV_LOITER_UNLIM,
-}
 
 
 class Phase(enum.Enum):
@@ -188,7 +199,7 @@ class Vehicle:
         self._raw_state: TelloState | None = None  # as the transport gave it
         self._state_gate = StateGate()
         self._progress: _Progress | None = None
-        self._queue: list[tuple[Any, ...]] = []
+        self._queue: list[Task] = []
         self._pending: dict[int, _Pending] = {}
         self._token = 0
         self._last_sdk_s = self.boot_s
@@ -431,8 +442,9 @@ class Vehicle:
     def next_deadline_s(self) -> float | None:
         """The simulated time of the next thing due: a stream, or the end of a hover."""
         due = [t for t in (self.streams.next_due_s(),) if t is not None]
-        if self._queue and self._queue[0][0] == "until" and not self.main_busy:
-            due.append(self._queue[0][1])
+        head = self._queue[0] if self._queue else None
+        if isinstance(head, HoverUntil) and not self.main_busy:
+            due.append(head.until_s)
         return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
@@ -530,7 +542,7 @@ class Vehicle:
         if self.phase is not Phase.AIRBORNE and self.phase is not Phase.TAKING_OFF:
             return m.MAV_RESULT_DENIED
         self._enter(Mode.HOLD)
-        self._queue = [("fly", (e, n, u))]
+        self._queue = [Fly((e, n, u))]
         return m.MAV_RESULT_ACCEPTED
 
     def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int:
@@ -658,44 +670,35 @@ class Vehicle:
         flying_mission = self.mode is Mode.MISSION and self.phase is not Phase.LANDED
         lim.refuse_upload = "Mission upload refused: mission flying" if flying_mission else None
 
+    def _situation(self) -> Situation:
+        return Situation(
+            landed=self.phase is Phase.LANDED,
+            airborne=self.phase is Phase.AIRBORNE,
+            armed=self.armed,
+            up_m=self._up_m(),
+            takeoff_alt_m=self.table["MIS_TAKEOFF_ALT"],
+            return_alt_m=self.table["RTL_RETURN_ALT"],
+            fence_height_m=self.table["GF_MAX_VER_DIST"],
+        )
+
     def _enter(self, mode: Mode) -> None:
         """Switch mode and plan its tasks (the SDK command in flight finishes first)."""
         if mode is not self.mode:
             self._heartbeat_now = True
         self.mode = mode
-        self._queue = []
-        up_target = self.takeoff_alt_m or self.table["MIS_TAKEOFF_ALT"]
-        if mode is Mode.TAKEOFF:
-            if self.phase is Phase.LANDED and self.armed:
-                self._queue = [("takeoff",), ("fly", (None, None, up_target)), ("mode", Mode.HOLD)]
-            elif self.phase is Phase.AIRBORNE:
-                self._queue = [("fly", (None, None, up_target)), ("mode", Mode.HOLD)]
-        elif mode is Mode.MISSION:
-            if self.mission_complete or self.mission.current_seq >= len(self.mission.items):
-                self.mission.current_seq = self.mission.first_flown_seq()
-                self.mission_complete = False
-            if self.armed or self.phase is not Phase.LANDED:
-                self.mission_started = True
-                self._queue = [("item",)]
-        elif mode is Mode.RTL:
-            if self.phase is not Phase.LANDED:
-                self._queue = self._rtl_tasks()
-        elif mode is Mode.LAND and self.phase is not Phase.LANDED:
-            self._queue = [("land",)]
+        if mode is Mode.MISSION and (
+            self.mission_complete or self.mission.current_seq >= len(self.mission.items)
+        ):
+            self.mission.current_seq = self.mission.first_flown_seq()
+            self.mission_complete = False
+        self._queue = mode_tasks(mode, self._situation(), self.takeoff_alt_m)
+        if mode is Mode.MISSION and self._queue:
+            self.mission_started = True
 
     def _restart_mission(self) -> None:
-        self._queue = [("item",)] if (self.armed or self.phase is not Phase.LANDED) else []
+        self._queue = [NextItem()] if (self.armed or self.phase is not Phase.LANDED) else []
 
-    def _rtl_tasks(self) -> list[tuple[Any, ...]]:
-        alt = min(max(self._up_m(), self.table["RTL_RETURN_ALT"]), self.table["GF_MAX_VER_DIST"])
-        return [("fly", (None, None, alt)), ("fly", (0.0, 0.0, alt)), ("land",)]
-
-    def _airborne_tasks(self) -> list[tuple[Any, ...]]:
-        if self.phase is Phase.LANDED:
-            return [("takeoff",), ("fly", (None, None, self.table["MIS_TAKEOFF_ALT"]))]
-        return []
-
-    def _item_tasks(self) -> list[tuple[Any, ...]]:
+    def _item_tasks(self) -> list[Task]:
         """The tasks of the current mission item, or the end of the mission."""
         steps = self.mission.steps
         seq = self.mission.current_seq
@@ -706,88 +709,24 @@ class Vehicle:
             self.mode = Mode.HOLD
             self._heartbeat_now = True
             return []
-        step: MissionStep = steps[seq]
-        done = [("reached", seq), ("item",)]
-        c = m
-        if step.home:
-            return done
-        if not self.armed and self.phase is Phase.LANDED and step.command in FLYING_ITEMS:
-            return []  # landed and disarmed by an earlier item: the mission stops here
-        if step.command == c.MAV_CMD_NAV_TAKEOFF:
-            alt = step.target_m[2] or self.table["MIS_TAKEOFF_ALT"]
-            tasks: list[tuple[Any, ...]] = [("takeoff",)] if self.phase is Phase.LANDED else []
-            tasks.append(("fly", (None, None, alt)))
-            if step.yaw_deg is not None:
-                tasks.append(("yaw", step.yaw_deg))
-            return tasks + done
-        if step.command in (c.MAV_CMD_NAV_WAYPOINT, c.MAV_CMD_NAV_LOITER_TIME):
-            tasks = [*self._airborne_tasks(), ("fly", step.target_m)]
-            if step.yaw_deg is not None:
-                tasks.append(("yaw", step.yaw_deg))
-            if step.hold_s > 0:
-                tasks.append(("hover", step.hold_s))
-            return tasks + done
-        if step.command == c.MAV_CMD_NAV_LOITER_UNLIM:
-            return [*self._airborne_tasks(), ("fly", step.target_m), ("reached", seq), ("stay",)]
-        if step.command == c.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return [*self._rtl_tasks(), *done] if self.phase is not Phase.LANDED else done
-        if step.command == c.MAV_CMD_NAV_LAND:
-            e, n, _ = step.target_m
-            tasks = [] if e is None else [("fly", (e, n, None))]
-            return [*tasks, ("land",), *done] if self.phase is not Phase.LANDED else done
-        if step.command == c.MAV_CMD_DO_CHANGE_SPEED:
-            if step.speed_mps:
-                self.speed_override_mps = min(1.0, max(0.1, step.speed_mps))
-            return done
-        if step.lamp_on is not None:
-            return [("lamp", step.lamp_on), *done]
-        return done
+        return item_tasks(steps[seq], self._situation())
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
         while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
             task = self._queue[0]
-            kind = task[0]
-            if kind == "hover":
-                self._queue[0] = ("until", sim_s + task[1])
+            if isinstance(task, Hover):
+                self._queue[0] = HoverUntil(sim_s + task.duration_s)
                 continue
-            if kind == "until":
-                if sim_s < task[1]:
+            if isinstance(task, HoverUntil):
+                if sim_s < task.until_s:
                     break
                 self._queue.pop(0)
                 continue
-            if kind == "stay":
+            if isinstance(task, Stay):
                 break
             self._queue.pop(0)
-            if kind == "takeoff":
-                if self.phase is Phase.LANDED:
-                    self._set_phase(Phase.TAKING_OFF)
-                    self._sdk("takeoff", "takeoff")
-            elif kind == "land":
-                if self.phase is Phase.AIRBORNE:
-                    self._set_phase(Phase.LANDING)
-                    self._sdk("land", "land")
-            elif kind == "fly":
-                self._queue[0:0] = [("leg", leg) for leg in self._legs_to(task[1])]
-            elif kind == "yaw":
-                self._queue[0:0] = [("leg", leg) for leg in yaw_legs(self._yaw_deg, task[1])]
-            elif kind == "leg":
-                leg: Leg = task[1]
-                if any(leg.delta_m[:2]):
-                    e, n, _ = self.position_m
-                    self._progress = _Progress((e, n), (leg.delta_m[0], leg.delta_m[1]))
-                self._sdk(leg.text, "leg", leg=leg)
-            elif kind == "lamp":
-                self.set_lamp(task[1])
-            elif kind == "reached":
-                self._emit(m.MAVLink_mission_item_reached_message(task[1]))
-                self.mission.current_seq = task[1] + 1
-                self._emit(self.mission.current_message(m.MISSION_STATE_ACTIVE))
-            elif kind == "item":
-                self._queue[0:0] = self._item_tasks()
-            elif kind == "mode" and self.mode is not task[1]:
-                self.mode = task[1]
-                self._heartbeat_now = True
+            self._start(task)
         if (
             not self._pending
             and self.phase is Phase.AIRBORNE
@@ -795,6 +734,38 @@ class Vehicle:
         ):
             self._sdk("battery?", "keepalive")
             self._last_sdk_s = sim_s
+
+    def _start(self, task: Task) -> None:
+        """Do one task that takes no time of its own (or queue what it becomes)."""
+        match task:
+            case TakeOff() if self.phase is Phase.LANDED:
+                self._set_phase(Phase.TAKING_OFF)
+                self._sdk("takeoff", "takeoff")
+            case Land() if self.phase is Phase.AIRBORNE:
+                self._set_phase(Phase.LANDING)
+                self._sdk("land", "land")
+            case Fly(target):
+                self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
+            case Turn(yaw_deg):
+                self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self._yaw_deg, yaw_deg)]
+            case FlyLeg(leg):
+                if any(leg.delta_m[:2]):
+                    e, n, _ = self.position_m
+                    self._progress = _Progress((e, n), (leg.delta_m[0], leg.delta_m[1]))
+                self._sdk(leg.text, "leg", leg=leg)
+            case Lamp(on):
+                self.set_lamp(on)
+            case SetSpeed(speed_mps):
+                self.speed_override_mps = min(1.0, max(0.1, speed_mps))
+            case Reached(seq):
+                self._emit(m.MAVLink_mission_item_reached_message(seq))
+                self.mission.current_seq = seq + 1
+                self._emit(self.mission.current_message(m.MISSION_STATE_ACTIVE))
+            case NextItem():
+                self._queue[0:0] = self._item_tasks()
+            case EnterMode(mode) if self.mode is not mode:
+                self.mode = mode
+                self._heartbeat_now = True
 
     def _legs_to(self, target: tuple[float | None, float | None, float | None]) -> list[Leg]:
         e, n, u = self.position_m

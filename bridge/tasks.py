@@ -1,0 +1,201 @@
+"""What a vehicle will do next, as frozen tasks, and the pure functions that plan them.
+
+:class:`bridge.vehicle.Vehicle` keeps a queue of tasks and runs them one at a time while no SDK
+command occupies the drone. Entering a mode or reaching a mission item replaces or extends the
+queue with what these functions return; they read a :class:`Situation` (the few facts planning
+depends on) and change nothing. Targets are local metres from home (east, north, up), ``None``
+where the current value stays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bridge.mavlink_dialect import mavlink
+from bridge.mission import MissionStep
+from bridge.modes import Mode
+from bridge.translate import Leg
+
+__all__ = [
+    "EnterMode",
+    "Fly",
+    "FlyLeg",
+    "Hover",
+    "HoverUntil",
+    "Land",
+    "Lamp",
+    "NextItem",
+    "Reached",
+    "SetSpeed",
+    "Situation",
+    "Stay",
+    "TakeOff",
+    "Task",
+    "Turn",
+    "item_tasks",
+    "mode_tasks",
+    "rtl_tasks",
+]
+
+Target = tuple[float | None, float | None, float | None]
+
+m = mavlink
+FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed vehicle stops)
+    m.MAV_CMD_NAV_TAKEOFF,
+    m.MAV_CMD_NAV_WAYPOINT,
+    m.MAV_CMD_NAV_LOITER_TIME,
+    m.MAV_CMD_NAV_LOITER_UNLIM,
+}
+
+
+@dataclass(frozen=True)
+class TakeOff:
+    """``takeoff``, if the drone is still on the ground when the task starts."""
+
+
+@dataclass(frozen=True)
+class Land:
+    """``land``, if the drone is in the air when the task starts."""
+
+
+@dataclass(frozen=True)
+class Fly:
+    """Fly to ``target``: becomes :class:`FlyLeg` tasks planned from the estimate then."""
+
+    target: Target
+
+
+@dataclass(frozen=True)
+class Turn:
+    """Turn to ``yaw_deg`` (clockwise from north): becomes :class:`FlyLeg` turns."""
+
+    yaw_deg: float
+
+
+@dataclass(frozen=True)
+class FlyLeg:
+    """One SDK motion command."""
+
+    leg: Leg
+
+
+@dataclass(frozen=True)
+class Hover:
+    """Hover ``duration_s`` simulated seconds: becomes :class:`HoverUntil` when it starts."""
+
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class HoverUntil:
+    until_s: float
+
+
+@dataclass(frozen=True)
+class Stay:
+    """Hover until something else replaces the queue (NAV_LOITER_UNLIM)."""
+
+
+@dataclass(frozen=True)
+class Lamp:
+    on: bool
+
+
+@dataclass(frozen=True)
+class SetSpeed:
+    speed_mps: float
+
+
+@dataclass(frozen=True)
+class Reached:
+    """Mission item ``seq`` is done: MISSION_ITEM_REACHED, then the next is current."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class NextItem:
+    """Plan the current mission item (:func:`item_tasks`)."""
+
+
+@dataclass(frozen=True)
+class EnterMode:
+    mode: Mode
+
+
+Task = (
+    TakeOff | Land | Fly | Turn | FlyLeg | Hover | HoverUntil | Stay | Lamp | SetSpeed
+    | Reached | NextItem | EnterMode
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Situation:
+    """What task planning reads of the vehicle when it plans."""
+
+    landed: bool
+    airborne: bool  # up and done taking off
+    armed: bool
+    up_m: float  # estimated height above home
+    takeoff_alt_m: float  # MIS_TAKEOFF_ALT
+    return_alt_m: float  # RTL_RETURN_ALT
+    fence_height_m: float  # GF_MAX_VER_DIST
+
+
+def rtl_tasks(s: Situation) -> list[Task]:
+    """Climb to the return height if lower (never above the fence), fly home, land."""
+    alt = min(max(s.up_m, s.return_alt_m), s.fence_height_m)
+    return [Fly((None, None, alt)), Fly((0.0, 0.0, alt)), Land()]
+
+
+def _airborne(s: Situation) -> list[Task]:
+    """An implicit takeoff for a flying item planned on the ground."""
+    return [TakeOff(), Fly((None, None, s.takeoff_alt_m))] if s.landed else []
+
+
+def mode_tasks(mode: Mode, s: Situation, takeoff_alt_m: float | None = None) -> list[Task]:
+    """The tasks entering ``mode`` plans (HOLD: none)."""
+    if mode is Mode.TAKEOFF:
+        up = Fly((None, None, takeoff_alt_m or s.takeoff_alt_m))
+        if s.landed and s.armed:
+            return [TakeOff(), up, EnterMode(Mode.HOLD)]
+        return [up, EnterMode(Mode.HOLD)] if s.airborne else []
+    if mode is Mode.MISSION:
+        return [NextItem()] if (s.armed or not s.landed) else []
+    if mode is Mode.RTL:
+        return [] if s.landed else rtl_tasks(s)
+    if mode is Mode.LAND:
+        return [] if s.landed else [Land()]
+    return []
+
+
+def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
+    """The tasks of one mission item, ending with :class:`Reached` and :class:`NextItem`
+    (or ``[]``: a landed, disarmed vehicle does not fly on)."""
+    seq, cmd = step.seq, step.command
+    done: list[Task] = [Reached(seq), NextItem()]
+    if step.home:
+        return done
+    if not s.armed and s.landed and cmd in FLYING_ITEMS:
+        return []  # landed and disarmed by an earlier item: the mission stops here
+    turn: list[Task] = [] if step.yaw_deg is None else [Turn(step.yaw_deg)]
+    if cmd == m.MAV_CMD_NAV_TAKEOFF:
+        alt = step.target_m[2] or s.takeoff_alt_m
+        climb: list[Task] = [TakeOff()] if s.landed else []
+        return [*climb, Fly((None, None, alt)), *turn, *done]
+    if cmd in (m.MAV_CMD_NAV_WAYPOINT, m.MAV_CMD_NAV_LOITER_TIME):
+        hover: list[Task] = [Hover(step.hold_s)] if step.hold_s > 0 else []
+        return [*_airborne(s), Fly(step.target_m), *turn, *hover, *done]
+    if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
+        return [*_airborne(s), Fly(step.target_m), Reached(seq), Stay()]
+    if cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        return done if s.landed else [*rtl_tasks(s), *done]
+    if cmd == m.MAV_CMD_NAV_LAND:
+        e, n, _ = step.target_m
+        there: list[Task] = [] if e is None else [Fly((e, n, None))]
+        return done if s.landed else [*there, Land(), *done]
+    if cmd == m.MAV_CMD_DO_CHANGE_SPEED:
+        return [SetSpeed(step.speed_mps), *done] if step.speed_mps else done
+    if step.lamp_on is not None:
+        return [Lamp(step.lamp_on), *done]
+    return done
