@@ -88,7 +88,7 @@ def _resolve(name: str) -> Any:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from gcs.fuzz.engine import BatchOptions, SeedResult, replay_command, run_batch
+    from gcs.fuzz.engine import BatchOptions, SeedResult, replay_command, result_json, run_batch
     from gcs.fuzz.schedule import draw_schedule, profile_named
 
     names = [_scene_path(s) for s in args.scenes] or [BUNDLED[0]]
@@ -108,8 +108,13 @@ def run(args: argparse.Namespace) -> int:
     done = {"n": 0}
     t0 = time.perf_counter()
 
+    log = open(args.json, "w", encoding="utf-8") if args.json else None  # noqa: SIM115
+
     def on_result(r: SeedResult) -> None:
         done["n"] += 1
+        if log is not None:  # as each seed ends: a long batch stopped half-way keeps its half
+            log.write(result_json(r, args.profile) + "\n")
+            log.flush()
         if r.passed:
             return
         v = r.violations[0]
@@ -122,14 +127,19 @@ def run(args: argparse.Namespace) -> int:
 
     console.print(f"skylamp fuzz: {total} runs ({len(scenes)} scene(s) × {args.seeds} seeds, "
                   f"profile {args.profile}, {args.jobs} job(s))")  # fmt: skip
-    results = run_batch(
-        scenes,
-        BatchOptions(
-            seeds=args.seeds, seed_start=args.seed_start, profile=args.profile, jobs=args.jobs,
-            kept=args.faults, runs_dir=args.keep_runs, keep_runs=bool(args.keep_runs),
-            shrink=max(0, args.shrink), on_result=on_result, stop=args.stop,
-        ),
-    )  # fmt: skip
+    try:
+        results = run_batch(
+            scenes,
+            BatchOptions(
+                seeds=args.seeds, seed_start=args.seed_start, profile=args.profile,
+                jobs=args.jobs, kept=args.faults, runs_dir=args.keep_runs,
+                keep_runs=bool(args.keep_runs), shrink=max(0, args.shrink),
+                on_result=on_result, stop=args.stop,
+            ),
+        )  # fmt: skip
+    finally:
+        if log is not None:
+            log.close()
     wall = time.perf_counter() - t0
     if args.stop.is_set():
         console.print(f"stopped ({args.stop.reason}) after {len(results)} of {total} runs")
@@ -150,9 +160,6 @@ def run(args: argparse.Namespace) -> int:
         write_junit(results, Path(args.junit), args.profile)
         console.print(f"JUnit XML: {args.junit}")
     if args.json:
-        from gcs.fuzz.engine import write_results_json
-
-        write_results_json(results, Path(args.json), args.profile)
         console.print(f"results: {args.json}")
     if args.stop.is_set():
         return 130

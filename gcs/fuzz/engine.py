@@ -435,13 +435,11 @@ def _rerun(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> Se
     return run_seed(scene, seed, profile, kept=kept)
 
 
-def write_results_json(results: Sequence[SeedResult], path: Path, profile: str) -> None:
-    """One line per seed: scene, seed, pass, violations, faults, replay (for scripts)."""
-    with open(path, "w", encoding="utf-8") as f:
-        for r in results:
-            f.write(json.dumps({
-                "scene": r.scene, "seed": r.seed, "passed": r.passed,
-                "violations": [v.line() for v in r.violations],
-                "faults": r.schedule.describe(), "wall_s": round(r.wall_s, 3),
-                "replay": replay_command(r.scene, r.seed, profile, r.kept),
-            }) + "\n")  # fmt: skip
+def result_json(r: SeedResult, profile: str) -> str:
+    """One seed as a JSON line: scene, seed, pass, violations, faults, wall, replay."""
+    return json.dumps({
+        "scene": r.scene, "seed": r.seed, "passed": r.passed,
+        "violations": [v.line() for v in r.violations],
+        "faults": r.schedule.describe(), "wall_s": round(r.wall_s, 3),
+        "sim_s": round(r.sim_s, 1), "replay": replay_command(r.scene, r.seed, profile, r.kept),
+    })  # fmt: skip
