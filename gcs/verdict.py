@@ -364,6 +364,7 @@ class MotionTolerance:
 
 
 MOTION_TOLERANCE = MotionTolerance()
+TOUCHDOWN_M = 0.05  # a landing drone this close to the ground has landed
 
 
 def _turn_deg(a: float, b: float) -> float:
@@ -498,8 +499,11 @@ def judge(
             low.append(f"{d.name} at {min(flying):.0f}%")
         first, last = d.trace[0], trace[-1]
         dist = math.hypot(last.x_m - first.x_m, last.y_m - first.y_m)
-        if last.flying or dist > base_tolerance_m:
-            where = "still flying" if last.flying else f"{dist:.2f} m from base"
+        # The run ends when the station hears the drone is down, which a Tello reports from
+        # its centimetre height: the last sample may catch the final centimetres of a landing.
+        aloft = last.flying and last.height_m > TOUCHDOWN_M
+        if aloft or dist > base_tolerance_m:
+            where = "still flying" if aloft else f"{dist:.2f} m from base"
             not_home.append(f"{d.name} {where}")
     checks.append(
         Check(

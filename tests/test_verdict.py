@@ -160,3 +160,12 @@ def test_mission_route_follows_the_uploaded_items() -> None:
     need = route_motion(route)
     assert abs(need.horizontal_m - 2 * math.hypot(*st.center)) < 0.01
     assert abs(need.vertical_m - 2 * st.altitude_m) < 0.01 and need.rotation_deg == 0
+
+
+def test_a_drone_in_its_last_centimetres_of_landing_has_landed() -> None:
+    base = _trace(1, 70, 3, 4, 1.2)[:-19]
+    touching = [*base, TraceSample(70.0, 0, 0, 0.012, 0, 90, True, False)]
+    aloft = [*base, TraceSample(70.0, 0, 0, 0.3, 0, 90, True, False)]
+    for trace, ok in ((touching, True), (aloft, False)):
+        v = judge([], [DroneEvidence("d1", trace)], tan_alpha=TAN, reserve_pct=10)
+        assert next(c for c in v.checks if c.name == "landed at base").ok is ok
