@@ -14,23 +14,32 @@ What may go wrong, and what the runner does:
 
 * a reply lost, a command lost, a move that ran but whose ``ok`` vanished: the transport's
   matcher (:mod:`bridge.tello_protocol`) — never a blind re-send of a move;
-* a drone that stops answering (a command comes back ``TIMEOUT``): it is marked *lost*, its
-  lane is emptied, an event is logged and shown, the others go on — or, with
-  ``on_lost="land-all"``, every airborne drone is landed; the run exits non-zero;
+* a drone that stops answering (a command comes back ``TIMEOUT`` *and* nothing, not even a
+  state packet, came from it for LOST_SILENCE_S; a lossy link that still carries its 10 Hz
+  state is not a lost drone): it is marked *lost*, its lane is emptied, an event is logged
+  and it stays on the dashboard as a hazard; the others go on — or, with
+  ``on_lost="land-all"``, every airborne drone is landed; the run exits non-zero. A command
+  unanswered while the state stream is fresh is a warning (a move of unknown outcome empties
+  the lane and lands the drone where it is);
 * a move the drone refuses (``error …``): that drone's lane is emptied and it is landed
   (flying the rest of its legs from the wrong place would light the wrong spot);
 * ``battery_check P`` gates takeoff (a drone below P before any takeoff stops the run before
   anything flies) and stays armed: a drone whose state stream shows less than P in flight is
-  landed at once (its move is pre-empted) and the event logged;
+  brought home and landed at once (its move is pre-empted) and the event logged;
 * Ctrl-C / SIGTERM (the CLI's :class:`~planner.stopping.StopToken`, or :meth:`FlightRunner.stop`
   from any thread): the walk stops at its next step, every lane is emptied and every airborne
   drone landed before :meth:`FlightRunner.run` returns. (A ``KeyboardInterrupt`` in the thread
   calling :meth:`~FlightRunner.run`, for a caller without a token, is handled the same way.)
 
-Landing in a hurry (:meth:`_land_now`) sends ``stop`` (works at any time) then ``land``,
+Landing in a hurry (:meth:`_land_now`) sends ``stop`` (works at any time), flies back over the
+takeoff spot when the drone can (:mod:`gcs.homing`: its pose known from its completed moves,
+battery above HOME_MIN_BATTERY_PCT), since its station is above the people it lights, then
+``land``,
 re-sent while the drone answers ``error Not joystick`` (still taking off); ``error Motor stop``
 means it is already down, ``error Auto Land`` that it is landing itself — then the runner waits
-for the state stream to show it on the ground.
+for the state stream to show it on the ground. Before :meth:`FlightRunner.run` returns, every
+drone whose fresh state still shows it in the air is landed again and waited for; one that
+stays up (or went silent in the air) is an error event and a non-zero exit, never a silent exit.
 """
 
 from __future__ import annotations
@@ -60,15 +69,23 @@ from gcs.flight_text import (
     Sync,
 )
 from gcs.flightlog import FlightLog
+from gcs.homing import HOME_MIN_BATTERY_PCT, Pose, after, legs_home
 from planner.errors import SkylampError
 from planner.stopping import StopToken, ThreadGroup
 from planner.tello import CommandKind, SdkCommand
+from planner.tello import parse_command as lane_command
 
 __all__ = ["FlightRunner", "LOST_POLICIES", "RunResult", "RunnerError"]
 
 LOST_POLICIES = ("continue", "land-all")
 _LAND_DEADLINE_S = 60.0  # simulated seconds a hurried landing may take before giving up
 _STATE_LOG_PERIOD_S = 1.0
+# Silence that no loss rate explains: 10 Hz state for 3 s all lost is 0.5**30 ~ 1e-9 at 50 %
+# loss. Never less than 0.5 wall seconds: a loaded CPU under a fast clock delays the state
+# stream (3 simulated s at 20x was seen, 0.15 s of wall), which is not a lost drone.
+LOST_SILENCE_S = 3.0
+LOST_SILENCE_WALL_S = 0.5
+_EXIT_WAIT_S = 30.0  # simulated seconds to see a drone still airborne at the end come down
 
 
 class RunnerError(SkylampError):
@@ -101,6 +118,9 @@ class _Lane:
     reply_time_s: float | None = None
     last_state_log_s: float = -1e9
     framed_lines: bool = False  # the text has `N>Re` lines for this drone
+    pose: Pose | None = None  # from its completed moves (gcs.homing); None: unknown
+    airborne_at_exit: bool = False
+    judging: bool = False  # a command timed out: deciding between lossy and lost
 
     @property
     def address(self) -> Address:
@@ -108,7 +128,7 @@ class _Lane:
 
     @property
     def idle(self) -> bool:
-        return self.current is None and not self.queue and not self.landing
+        return self.current is None and not self.queue and not self.landing and not self.judging
 
     @property
     def airborne(self) -> bool:
@@ -209,6 +229,7 @@ class FlightRunner:
             raise
         finally:
             self._join_landers()
+            self._ensure_down()
             self.tp.remove_listener(self._on_transport)
         return self._result(interrupted)
 
@@ -399,7 +420,8 @@ class FlightRunner:
         if reply.ok:
             self._succeeded(lane, cmd)
         elif reply.kind is ReplyKind.TIMEOUT:
-            self._lost(lane, line, cmd, reply)
+            self._judge_silence(lane, line, cmd, reply)
+            return  # the judge pumps the lane once it has decided
         elif cmd.kind is CommandKind.LAND and reply.error is ErrorKind.MOTOR_STOP:
             self._phase(lane, PhaseEvent.LANDED)  # already on the ground
         elif cmd.kind is CommandKind.LAND and reply.error is ErrorKind.AUTO_LAND:
@@ -412,6 +434,8 @@ class FlightRunner:
         self._pump(lane)
 
     def _succeeded(self, lane: _Lane, cmd: SdkCommand) -> None:
+        with self._cond:
+            lane.pose = None if cmd.kind is CommandKind.LAND else after(lane.pose, cmd)
         if cmd.word in ("takeoff", "throwfly"):
             self._phase(lane, PhaseEvent.AIRBORNE)
             lane.drone.keepalive = True
@@ -436,6 +460,59 @@ class FlightRunner:
             with self._cond:
                 self._halted = True  # the main thread lands everyone (see run())
                 self._cond.notify_all()
+
+    def _silence_limit_s(self) -> float:
+        return max(LOST_SILENCE_S, LOST_SILENCE_WALL_S * self.clock.speed)
+
+    def _alive(self, lane: _Lane) -> bool:
+        """Heard from recently enough that a missing reply is loss, not a lost drone."""
+        s = lane.drone.state
+        return s is not None and self.clock.now() - s.received_at_s <= self._silence_limit_s()
+
+    def _judge_silence(self, lane: _Lane, line: int, cmd: SdkCommand, reply: Reply) -> None:
+        """A command went unanswered: lost only if nothing at all comes from the drone for
+        the silence limit; a fresh state packet in that time makes it a lossy link."""
+        with self._cond:
+            lane.judging = True
+        since = self.clock.now()
+        last = lane.drone.state
+        # Silence counts from the last packet heard, so a link dead for a while is judged
+        # at once and a lossy one as soon as its next state packet arrives.
+        heard_s = last.received_at_s if last is not None else since
+        wait_s = max(0.0, heard_s + self._silence_limit_s() - since)
+
+        def judge() -> None:
+            try:
+                fresh = lane.drone.wait_state(lambda s: s.received_at_s >= since, wait_s)
+                if fresh is not None:
+                    self._unanswered(lane, line, cmd, reply)
+                else:
+                    self._lost(lane, line, cmd, reply)
+            finally:
+                with self._cond:
+                    lane.judging = False
+                    self._cond.notify_all()
+            self._pump(lane)
+
+        self._landers.spawn(judge, name=f"judge-{lane.number}")
+
+    def _unanswered(self, lane: _Lane, line: int, cmd: SdkCommand, reply: Reply) -> None:
+        """No reply, but the drone's state keeps coming: a lossy link, not a lost drone."""
+        with self._cond:
+            self._errors += 1
+        motion = cmd.kind is CommandKind.MOTION
+        self._event("warn", f"drone {lane.number} line {line}: no answer to {cmd.text!r} but its "
+                    "state is fresh: a lossy link, not lost"
+                    + ("; the move's outcome is unknown: landing it" if motion else ""),
+                    kind="unanswered", drone=lane.number)  # fmt: skip
+        if motion:
+            with self._cond:
+                lane.pose = None  # where it is now is not known: no flying home
+                lane.failed = True
+                lane.active = False
+                lane.queue.clear()
+            if lane.airborne:
+                self._start_landing(lane, f"{cmd.text!r} unanswered")
 
     def _refused(self, lane: _Lane, line: int, cmd: SdkCommand, reply: Reply) -> None:
         with self._cond:
@@ -486,7 +563,7 @@ class FlightRunner:
                 return
             lane.battery_landed = True
         self._event("warn", f"drone {lane.number} battery {pct if pct is not None else '?'} % "
-                    f"below battery_check {self._threshold_pct:g}: landing it",
+                    f"below battery_check {self._threshold_pct:g}: bringing it home to land",
                     kind="battery_low", drone=lane.number)  # fmt: skip
         self._start_landing(lane, "battery below battery_check")
 
@@ -521,6 +598,8 @@ class FlightRunner:
             self._phase(lane, PhaseEvent.LAND)
             stop = d.preempt("stop").result()
             self._log_command(lane, None, stop)
+            if stop.ok:
+                self._fly_home(lane, why)
             deadline = self.clock.now() + _LAND_DEADLINE_S
             while self.clock.now() < deadline:
                 reply = d.send("land")
@@ -543,6 +622,65 @@ class FlightRunner:
             with self._cond:
                 lane.landing = False
                 self._cond.notify_all()
+
+    def _fly_home(self, lane: _Lane, why: str) -> None:
+        """Back over the takeoff spot before landing, when the drone can (gcs.homing): its
+        station is above people; its pad is where the plan put it on the ground."""
+        with self._cond:
+            pose = lane.pose
+        pct = lane.drone.battery_pct
+        if pose is None or pct is None or pct < HOME_MIN_BATTERY_PCT:
+            reason = "position unknown" if pose is None else f"battery {pct} %"
+            self._event("warn", f"drone {lane.number}: landing where it is ({reason})",
+                        kind="land_in_place", drone=lane.number)  # fmt: skip
+            return
+        legs = legs_home(pose)
+        if not legs:
+            return
+        self._event("info", f"drone {lane.number}: flying home {pose.from_home_m:.1f} m to land "
+                    f"({why})", kind="going_home", drone=lane.number)  # fmt: skip
+        for text in legs:
+            reply = lane.drone.send(text)
+            self._log_command(lane, None, reply)
+            if not reply.ok:
+                self._event("warn", f"drone {lane.number}: {text!r} -> {reply.text!r} on the way "
+                            "home: landing where it is", kind="land_in_place",
+                            drone=lane.number)  # fmt: skip
+                return
+            with self._cond:
+                lane.pose = after(lane.pose, lane_command(text))
+
+    def _ensure_down(self) -> None:
+        """Nothing returns with a drone in the air: land again what the state shows up, wait
+        for it, and report (as an error) any drone still up or silent in the air."""
+        with self._cond:
+            lanes = list(self._lanes.values())
+
+        def up(lane: _Lane) -> bool:
+            s = lane.drone.state
+            return s is not None and (s.height_cm or 0) > 0
+
+        for lane in lanes:
+            if lane.tracker.phase.airborne and up(lane) and self._alive(lane):
+                self._event("warn", f"drone {lane.number} still airborne at the end: landing it",
+                            kind="airborne_at_end", drone=lane.number)  # fmt: skip
+                with self._cond:
+                    lane.pose = None  # whatever happened, do not wander now: straight down
+                self._land_now(lane, "still airborne at the end")
+        deadline = self.clock.now() + _EXIT_WAIT_S
+        for lane in lanes:
+            while up(lane) and self._alive(lane) and self.clock.now() < deadline:
+                lane.drone.wait_state(lambda s: (s.height_cm or 0) <= 0, 1.0)
+            if up(lane):
+                lane.airborne_at_exit = True
+                with self._cond:
+                    self._errors += 1
+                s = lane.drone.state
+                h = (s.height_cm or 0) / 100 if s else 0.0
+                self._event("error", f"drone {lane.number} ({lane.serial}) is still in the air "
+                            f"({h:.1f} m, {'silent' if not self._alive(lane) else 'answering'}):"
+                            " a hazard where it is", kind="airborne_at_exit",
+                            drone=lane.number)  # fmt: skip
 
     # -- telemetry, log, events -----------------------------------------------------------
 
@@ -621,6 +759,7 @@ class FlightRunner:
         lost = tuple(lane.number for lane in lanes if lane.lost)
         failed = tuple(lane.number for lane in lanes if lane.failed)
         low = tuple(lane.number for lane in lanes if lane.battery_landed)
-        code = 130 if interrupted else (1 if (lost or failed or low or self._errors) else 0)
+        up = any(lane.airborne_at_exit for lane in lanes)
+        code = 130 if interrupted else (1 if (lost or failed or low or up or self._errors) else 0)
         return RunResult(code, lost, failed, low, interrupted, self._commands, self._errors,
                          self.clock.now() - self._start_s)  # fmt: skip

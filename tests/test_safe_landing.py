@@ -1,0 +1,127 @@
+"""Issue #19: landings forced in flight go home first, a lossy link is not a lost drone, and
+`fly` never returns with a drone in the air unreported. The SITL's trace is the judge."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from bridge.tello_protocol import MatcherConfig
+from bridge.transport import TelloTransport, TransportEvent
+from gcs.flight_text import parse_flight_text
+from gcs.flightlog import FlightLog, read_log
+from gcs.homing import Pose, after, legs_home
+from gcs.runner import FlightRunner
+from planner.clock import ScaledClock
+from planner.tello import parse_command
+from sim.faults import FaultPlan
+from sim.swarm import Swarm, SwarmConfig
+from tests.test_runner import LOST_TEXT, fly
+
+_NEXT_IP = iter(range(13, 250, 4))
+
+AWAY_TEXT = (
+    "scan 1\nbattery_check 50\ncorrect_ip\n1=A\n1>takeoff\n1>forward 200\n1>cw 90\n1>forward 100\n"
+    + "delay 5\n1>battery?\n" * 14
+    + "1>back 100\n1>ccw 90\n1>back 200\n1>land\n"
+)
+
+
+def final_offset_m(swarm: Swarm, i: int = 0) -> float:
+    last = swarm.drones[i].trace[-1]
+    return math.hypot(last.x_m, last.y_m)
+
+
+def test_homing_pose_and_legs_are_exact_for_body_moves() -> None:
+    pose: Pose | None = None
+    for text in ("takeoff", "forward 200", "cw 90", "forward 100", "up 50"):
+        pose = after(pose, parse_command(text))
+    assert pose is not None
+    assert (round(pose.east_m, 6), round(pose.north_m, 6), round(pose.up_m, 6)) == (1, 2, 1.3)
+    (leg,) = legs_home(pose)
+    back = after(pose, parse_command(leg))
+    assert back is not None and back.from_home_m < 1e-6
+    assert after(pose, parse_command("go 50 50 0 60 m1")) is None  # a pad frame: unknown
+
+
+def test_a_drone_below_battery_check_far_from_home_flies_home_before_landing(
+    tmp_path: Path,
+) -> None:
+    result, swarm, log = fly(AWAY_TEXT, 1, tmp_path, battery=(52.0,))
+    assert result.battery_landed == (1,)
+    assert not swarm.drones[0].model.flying
+    # It was lighting 2.2 m away (over its users); it landed on its takeoff spot.
+    assert max(math.hypot(s.x_m, s.y_m) for s in swarm.drones[0].trace) > 2.0
+    assert final_offset_m(swarm) < 0.3, swarm.drones[0].trace[-1]
+    assert any(r["type"] == "event" and r["event"] == "going_home" for r in log)
+
+
+def test_ctrl_c_brings_a_drone_home_before_landing(tmp_path: Path) -> None:
+    text = AWAY_TEXT.replace("battery_check 50\n", "")
+    clock = ScaledClock(20.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+                          state_port=tp.state_port, seed=5)  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
+            runner = FlightRunner(parse_flight_text(text), tp, [d.address for d in swarm.drones],
+                                  log=log, sim_bind=True)  # fmt: skip
+
+            def interrupt_when_away(ev: TransportEvent) -> None:
+                ok = ev.kind == "reply" and ev.reply is not None and ev.reply.ok
+                if ok and ev.reply is not None and "forward 100" in ev.reply.command:
+                    runner.stop()
+
+            tp.add_listener(interrupt_when_away)
+            result = runner.run()
+    assert result.interrupted and result.exit_code == 130
+    assert not swarm.drones[0].model.flying
+    assert final_offset_m(swarm) < 0.3, swarm.drones[0].trace[-1]
+
+
+HOVER = "scan 1\ncorrect_ip\n1=A\n1>takeoff\n1>up 50\n" + "delay 2\n1>battery?\n" * 12 + "1>land\n"
+
+
+def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(tmp_path: Path) -> None:
+    # Half the replies lost and each read sent once (no re-sends), the 10 Hz state untouched:
+    # some reads go unanswered (1 - 0.5**12 ~ 99.98 %), yet the drone is plainly alive.
+    clock = ScaledClock(20.0)
+    config = MatcherConfig(probe_framing=False, max_attempts=1)  # plain firmware, no re-sends
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock, config=config) as tp:
+        cfg = SwarmConfig(n=1, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+                          state_port=tp.state_port, seed=5,
+                          faults=FaultPlan(seed=3, drop_reply=0.5))  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
+            runner = FlightRunner(parse_flight_text(HOVER), tp, [d.address for d in swarm.drones],
+                                  log=log, sim_bind=True)  # fmt: skip
+            result = runner.run()
+    records = read_log(tmp_path / "flight.jsonl")
+    unanswered = [r for r in records if r["type"] == "event" and r["event"] == "unanswered"]
+    assert unanswered, "half the replies lost should have left some read unanswered"
+    assert result.lost == ()
+    assert not swarm.drones[0].model.flying
+
+
+def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(tmp_path: Path) -> None:
+    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
+    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, faults=faults)
+    assert result.lost == (2,) and result.exit_code == 1
+    # The station last heard it in the air and cannot know more: said at exit, as an error.
+    hazard = [r for r in log if r["type"] == "event" and r["event"] == "airborne_at_exit"]
+    assert hazard and hazard[0]["drone"] == 2 and hazard[0]["level"] == "error"
+    assert not swarm.drones[0].model.flying
+
+
+def test_lost_drones_stay_on_the_dashboard(tmp_path: Path) -> None:
+    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
+    clock = ScaledClock(20.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=2, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+                          state_port=tp.state_port, seed=5, faults=faults)  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm:
+            runner = FlightRunner(parse_flight_text(LOST_TEXT), tp,
+                                  [d.address for d in swarm.drones], sim_bind=True)  # fmt: skip
+            result = runner.run()
+            frame = runner.frame()
+    assert result.lost == (2,)
+    phases = {v.number: v.phase for v in frame.drones}
+    assert phases.get(2) == "lost" and frame.totals["lost"] == "1"
