@@ -16,9 +16,8 @@ from planner.clock import ScaledClock
 from planner.tello import parse_command
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
 from tests.test_runner import LOST_TEXT, fly
-
-_NEXT_IP = iter(range(13, 250, 4))
 
 AWAY_TEXT = (
     "scan 1\nbattery_check 50\ncorrect_ip\n1=A\n1>takeoff\n1>forward 200\n1>cw 90\n1>forward 100\n"
@@ -45,9 +44,9 @@ def test_homing_pose_and_legs_are_exact_for_body_moves() -> None:
 
 
 def test_a_drone_below_battery_check_far_from_home_flies_home_before_landing(
-    tmp_path: Path,
+    tmp_path: Path, loopback: LoopbackBlock
 ) -> None:
-    result, swarm, log = fly(AWAY_TEXT, 1, tmp_path, battery=(52.0,))
+    result, swarm, log = fly(AWAY_TEXT, 1, tmp_path, loopback, battery=(52.0,))
     assert result.battery_landed == (1,)
     assert not swarm.drones[0].model.flying
     # It was lighting 2.2 m away (over its users); it landed on its takeoff spot.
@@ -56,11 +55,11 @@ def test_a_drone_below_battery_check_far_from_home_flies_home_before_landing(
     assert any(r["type"] == "event" and r["event"] == "going_home" for r in log)
 
 
-def test_ctrl_c_brings_a_drone_home_before_landing(tmp_path: Path) -> None:
+def test_ctrl_c_brings_a_drone_home_before_landing(tmp_path: Path, loopback: LoopbackBlock) -> None:
     text = AWAY_TEXT.replace("battery_check 50\n", "")
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=1, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
             runner = FlightRunner(parse_flight_text(text), tp, [d.address for d in swarm.drones],
@@ -81,13 +80,15 @@ def test_ctrl_c_brings_a_drone_home_before_landing(tmp_path: Path) -> None:
 HOVER = "scan 1\ncorrect_ip\n1=A\n1>takeoff\n1>up 50\n" + "delay 2\n1>battery?\n" * 12 + "1>land\n"
 
 
-def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(tmp_path: Path) -> None:
+def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     # Half the replies lost and each read sent once (no re-sends), the 10 Hz state untouched:
     # some reads go unanswered (1 - 0.5**12 ~ 99.98 %), yet the drone is plainly alive.
     clock = ScaledClock(20.0)
     config = MatcherConfig(probe_framing=False, max_attempts=1)  # plain firmware, no re-sends
     with TelloTransport("127.0.0.1", 0, 0, clock=clock, config=config) as tp:
-        cfg = SwarmConfig(n=1, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5,
                           faults=FaultPlan(seed=3, drop_reply=0.5))  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm, FlightLog(tmp_path, clock.now()) as log:
@@ -101,9 +102,11 @@ def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(tmp_path: Path
     assert not swarm.drones[0].model.flying
 
 
-def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(tmp_path: Path) -> None:
+def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(
+    tmp_path: Path, loopback: LoopbackBlock
+) -> None:
     faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, faults=faults)
+    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults)
     assert result.lost == (2,) and result.exit_code == 1
     # The station last heard it in the air and cannot know more: said at exit, as an error.
     hazard = [r for r in log if r["type"] == "event" and r["event"] == "airborne_at_exit"]
@@ -111,11 +114,11 @@ def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(tmp_path: Path)
     assert not swarm.drones[0].model.flying
 
 
-def test_lost_drones_stay_on_the_dashboard(tmp_path: Path) -> None:
+def test_lost_drones_stay_on_the_dashboard(tmp_path: Path, loopback: LoopbackBlock) -> None:
     faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
     clock = ScaledClock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
-        cfg = SwarmConfig(n=2, first_ip=f"127.0.6.{next(_NEXT_IP)}", port=0,
+        cfg = SwarmConfig(n=2, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5, faults=faults)  # fmt: skip
         with Swarm.start(cfg, clock=clock) as swarm:
             runner = FlightRunner(parse_flight_text(LOST_TEXT), tp,
