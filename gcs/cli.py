@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -44,9 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run(args: argparse.Namespace) -> int:
+def _run(args: argparse.Namespace, unblocked: set[signal.Signals] | None = None) -> int:
     module = importlib.import_module(f"gcs.commands.{args.command}")
     if not getattr(module, "STOPPABLE", False):
+        if unblocked is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, unblocked)  # Ctrl-C as any program
         return int(args._run(args) or 0)
     from gcs.signals import stop_on_signals
     from planner.stopping import StopToken
@@ -57,16 +60,27 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    # Block SIGINT/SIGTERM before the command modules load: a library thread started on
+    # import (numpy's OpenBLAS pool) keeps the mask it was born with, and one with the
+    # signals open takes a SIGTERM itself, which kills the process before `fly` lands its
+    # drones. gcs.signals' watcher takes them for the stoppable commands.
+    original = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
-        return _run(args)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, original)
+        raise
+    try:
+        return _run(args, original)
     except SkylampError as exc:
         print(f"skylamp {args.command}: error: {exc}", file=sys.stderr, flush=True)
         return exc.exit_code
     except KeyboardInterrupt:
         print(f"skylamp {args.command}: interrupted", file=sys.stderr, flush=True)
         return 130
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, original)
 
 
 if __name__ == "__main__":

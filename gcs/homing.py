@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from bridge.translate import move_legs
+from planner.legs import moves, speed_cm_s
 from planner.tello import TAKEOFF_HEIGHT_M, SdkCommand, body_to_world_m
 
 __all__ = ["HOME_MIN_BATTERY_PCT", "Pose", "after", "legs_home"]
@@ -80,5 +80,9 @@ def legs_home(pose: Pose) -> list[str]:
     already within AT_HOME_M)."""
     if pose.from_home_m < AT_HOME_M:
         return []
-    legs = move_legs((-pose.east_m, -pose.north_m, 0.0), pose.yaw_deg, HOME_SPEED_MPS)
-    return [leg.text for leg in legs]
+    psi = math.radians(pose.yaw_deg)
+    east, north = -pose.east_m, -pose.north_m
+    forward = east * math.sin(psi) + north * math.cos(psi)
+    left = -east * math.cos(psi) + north * math.sin(psi)
+    return [mv.text for mv in moves(round(forward * 100), round(left * 100), 0,
+                                    speed_cm_s(HOME_SPEED_MPS))]  # fmt: skip

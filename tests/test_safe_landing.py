@@ -128,3 +128,41 @@ def test_lost_drones_stay_on_the_dashboard(tmp_path: Path, loopback: LoopbackBlo
     assert result.lost == (2,)
     phases = {v.number: v.phase for v in frame.drones}
     assert phases.get(2) == "lost" and frame.totals["lost"] == "1"
+
+
+def test_only_the_signal_watcher_can_take_a_sigterm_during_fly(tmp_path: Path) -> None:
+    """A thread with SIGTERM open (a library's, started at import) would take the signal
+    and the default action kills `fly` before it lands anything."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    text = tmp_path / "hover.txt"
+    text.write_text("scan 1\ncorrect_ip\n1=A\n1>takeoff\n" + "delay 5\n1>battery?\n" * 20)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", "fly", str(text), "--sim", "1", "--speed", "20",
+         "--plain", "--log", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "taking off" in line or "en route" in line:
+                break
+        open_threads = []
+        for tid in os.listdir(f"/proc/{proc.pid}/task"):
+            with open(f"/proc/{proc.pid}/task/{tid}/status") as f:
+                status = f.read()
+            blocked = int(status.split("SigBlk:")[1].split()[0], 16)
+            if not blocked & (1 << (signal.SIGTERM - 1)):
+                open_threads.append(tid)
+        assert len(open_threads) <= 1, open_threads  # the watcher, inside sigtimedwait
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130
