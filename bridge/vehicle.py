@@ -53,12 +53,8 @@ stream's ground speed says the drone went. The transport sends no motion before 
 has been still longer than the largest reply delay seen (``docs/tello-link.md``), so a leg is
 planned from a position no late reply can still move.
 
-Position estimate: horizontal position is the sum of the commanded moves answered ``ok``;
-while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances the
-estimate along the leg; height is the state's ``h`` whenever fresh, else the commanded one;
-heading for legs is the sum of the commanded turns, replaced by the state's ``yaw`` when a
-sample taken after the last turn differs by more than YAW_ADOPT_DEG (drift); telemetry shows
-the state's yaw when fresh.
+Position estimate: :mod:`bridge.estimate` (commanded moves, the state's ground speed while a
+move flies, its height and drift-corrected heading). Tasks: :mod:`bridge.tasks`.
 
 Failsafes: battery at or below ``BAT_RESERVE_PCT`` in flight → RTL (which lands); GCS heartbeat
 silent for ``COM_DL_LOSS_T`` link seconds after one was seen → per ``NAV_DLL_ACT`` (default
@@ -76,6 +72,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bridge.commands import CommandDesk
+from bridge.estimate import Estimate
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import Mode, custom_mode
@@ -115,7 +112,6 @@ LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link count
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
-YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 
 
@@ -153,14 +149,6 @@ class _Pending:
 
 
 @dataclass
-class _Progress:
-    start: tuple[float, float]
-    delta: tuple[float, float]
-    travelled_m: float = 0.0
-    last_s: float | None = None
-
-
-@dataclass
 class Vehicle:
     """One Tello exposed as MAVLink system ``sysid`` (component 1)."""
 
@@ -189,16 +177,10 @@ class Vehicle:
         self.commands = CommandDesk()
         self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
         self.sdk_log: deque[str] = deque(maxlen=2000)  # the latest SDK strings asked for
-        self._pos = [0.0, 0.0, 0.0]  # commanded estimate: east, north, up
-        # When a completed motion last set _pos: a state sample older than that was taken
-        # mid-motion (the reply beats the next 10 Hz sample) and must not override it.
-        self._pos_at_s = -math.inf
-        self._yaw_deg = 0.0  # tracked heading: commanded turns, corrected for drift
-        self._turned_s = -math.inf
+        self.estimate = Estimate()
         self._state: TelloState | None = None
         self._raw_state: TelloState | None = None  # as the transport gave it
         self._state_gate = StateGate()
-        self._progress: _Progress | None = None
         self._queue: list[Task] = []
         self._pending: dict[int, _Pending] = {}
         self._token = 0
@@ -240,17 +222,11 @@ class Vehicle:
     @property
     def position_m(self) -> tuple[float, float, float]:
         """Estimated east, north, up from home (metres)."""
-        e, n = self._pos[0], self._pos[1]
-        prog = self._progress
-        if prog is not None:
-            dist = math.hypot(*prog.delta)
-            f = min(1.0, prog.travelled_m / dist) if dist > 0 else 0.0
-            e, n = prog.start[0] + f * prog.delta[0], prog.start[1] + f * prog.delta[1]
-        return e, n, self._up_m()
+        return self.estimate.position_m(self._state, self.phase is Phase.LANDED)
 
     @property
     def yaw_deg(self) -> float:
-        return self._yaw_deg
+        return self.estimate.yaw_deg
 
     def _fresh_state(self, now_s: float | None = None) -> TelloState | None:
         st = self._state
@@ -263,12 +239,7 @@ class Vehicle:
         return st
 
     def _up_m(self) -> float:
-        st = self._state
-        if self.phase is Phase.LANDED:
-            return 0.0
-        if st is not None and st.height_cm is not None and st.received_at_s >= self._pos_at_s:
-            return st.height_cm / 100
-        return self._pos[2]
+        return self.estimate.up_m(self._state, self.phase is Phase.LANDED)
 
     def armable(self) -> str | None:
         """Why arming is refused now, or None."""
@@ -301,24 +272,8 @@ class Vehicle:
         prev = self._state
         self._state = state
         self._sdk_mode = True
-        yaw = state.yaw_deg
         turning = any(p.leg is not None and p.leg.yaw_delta_deg for p in self._pending.values())
-        # Drift correction only from a sample taken after the last turn had settled: the
-        # tracked heading (what the commanded turns add up to) is what legs are rotated by.
-        settled = not turning and state.received_at_s > self._turned_s + 0.5
-        if (
-            yaw is not None
-            and settled
-            and abs((yaw - self._yaw_deg + 180.0) % 360.0 - 180.0) > YAW_ADOPT_DEG
-        ):
-            self._yaw_deg = yaw
-        prog = self._progress
-        vel = state.velocity
-        if prog is not None and vel is not None:
-            if prog.last_s is not None and prev is not None:
-                dt = max(0.0, state.received_at_s - prog.last_s)
-                prog.travelled_m += math.hypot(vel[0], vel[1]) / 10 * dt
-            prog.last_s = state.received_at_s
+        self.estimate.on_sample(state, prev, turning)
 
     def on_reply(self, token: int, reply: Reply, sim_s: float) -> list[Out]:
         """The transport's answer to :class:`SdkRequest` ``token``."""
@@ -349,8 +304,7 @@ class Vehicle:
         elif p.kind == "takeoff":
             if ok:
                 self._set_phase(Phase.AIRBORNE)
-                self._pos[2] = TAKEOFF_HEIGHT_M
-                self._pos_at_s = sim_s
+                self.estimate.set_height(TAKEOFF_HEIGHT_M, sim_s)
             elif reply.error is ErrorKind.NOT_JOYSTICK:
                 # "Busy with a motion": an earlier copy of this takeoff is climbing. It is not
                 # on the ground; the state stream says when it is up (_check_takeoff).
@@ -363,8 +317,7 @@ class Vehicle:
         elif p.kind == "land":
             if ok:
                 self._set_phase(Phase.LANDED)
-                self._pos[2] = 0.0
-                self._pos_at_s = sim_s
+                self.estimate.set_height(0.0, sim_s)
                 if self.armed:
                     self.armed = False
                     self._heartbeat_now = True
@@ -375,12 +328,12 @@ class Vehicle:
                 self._abort()
         elif p.kind == "leg" and p.leg is not None:
             if ok:
-                self._leg_done(p.leg, sim_s)
+                self.estimate.leg_done(p.leg, sim_s)
             else:
                 # Refused ("Not joystick" even once the drone was still: the transport re-sends
                 # it then), failed, or no reply and no state to tell: never counted as flown.
                 # Keep what the state stream showed of it, so the next plan starts from there.
-                self._commit_progress()
+                self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED)
                 self._tello_error(p.text, reply)
                 self._abort()
         return self._drain()
@@ -571,7 +524,7 @@ class Vehicle:
                 vel = (v[0] / 10, v[1] / 10, v[2] / 10)
             pitch = float(st.get("pitch") or 0)  # type: ignore[arg-type]
             roll = float(st.get("roll") or 0)  # type: ignore[arg-type]
-        yaw = self._yaw_deg
+        yaw = self.estimate.yaw_deg
         if st is not None and st.yaw_deg is not None:
             yaw = st.yaw_deg  # what the drone says it is doing right now
         bat = self.battery_pct
@@ -747,11 +700,9 @@ class Vehicle:
             case Fly(target):
                 self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
             case Turn(yaw_deg):
-                self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self._yaw_deg, yaw_deg)]
+                self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self.estimate.yaw_deg, yaw_deg)]
             case FlyLeg(leg):
-                if any(leg.delta_m[:2]):
-                    e, n, _ = self.position_m
-                    self._progress = _Progress((e, n), (leg.delta_m[0], leg.delta_m[1]))
+                self.estimate.leg_started(leg, self._state, self.phase is Phase.LANDED)
                 self._sdk(leg.text, "leg", leg=leg)
             case Lamp(on):
                 self.set_lamp(on)
@@ -772,7 +723,7 @@ class Vehicle:
         te = e if target[0] is None else target[0]
         tn = n if target[1] is None else target[1]
         tu = u if target[2] is None else target[2]
-        return move_legs((te - e, tn - n, tu - u), self._yaw_deg, self.speed_mps())
+        return move_legs((te - e, tn - n, tu - u), self.estimate.yaw_deg, self.speed_mps())
 
     def _check_link(self, sim_s: float) -> None:
         st = self._state
@@ -797,23 +748,6 @@ class Vehicle:
             self._last_command_s = sim_s
             self._sdk("command", "command", main=False)
 
-    def _leg_done(self, leg: Leg, sim_s: float) -> None:
-        self._progress = None
-        de, dn, du = leg.delta_m
-        self._pos[0] += de
-        self._pos[1] += dn
-        self._pos[2] += du
-        self._pos_at_s = sim_s
-        if leg.yaw_delta_deg:
-            self._yaw_deg = (self._yaw_deg + leg.yaw_delta_deg + 180) % 360 - 180
-            self._turned_s = sim_s
-
-    def _commit_progress(self) -> None:
-        """A leg ended without an ``ok``: keep the ground speed's account of how far it went."""
-        e, n, _ = self.position_m
-        self._pos[0], self._pos[1] = e, n
-        self._progress = None
-
     def _check_takeoff(self, sim_s: float) -> None:
         """A takeoff answered "Not joystick": up once the state shows it hovering, down if
         it never leaves the ground."""
@@ -826,7 +760,7 @@ class Vehicle:
         if h is not None and h >= 50 and vel is not None and vel[2] == 0 and sim_s - since >= 1:
             self._takeoff_unconfirmed_s = None
             self._set_phase(Phase.AIRBORNE)
-            self._pos[2] = h / 100
+            self.estimate.set_height(h / 100)
             self._say(m.MAV_SEVERITY_INFO, "Takeoff confirmed by the state stream")
         elif sim_s - since > 2 * TAKEOFF_DURATION_S + 5:
             self._takeoff_unconfirmed_s = None
@@ -848,7 +782,7 @@ class Vehicle:
             self._ground_since_s = None
             self._queue.clear()
             self._set_phase(Phase.LANDED)
-            self._pos[2] = 0.0
+            self.estimate.set_height(0.0)
             self.armed = False
             self.mode = Mode.HOLD
             self._say(m.MAV_SEVERITY_CRITICAL, "Tello landed by itself")

@@ -1,0 +1,112 @@
+"""Where a Tello is, as far as the bridge can tell: the position and heading estimate.
+
+A Tello reports no position. Horizontal position is the sum of the commanded moves answered
+``ok``; while a move flies, the state stream's ground speed (``vgx``/``vgy``, dm/s) advances
+the estimate along the leg. Height is the state's ``h`` when the sample is newer than the last
+completed motion (a reply beats the next 10 Hz sample, so an older one was taken mid-motion),
+else the commanded one. Heading for legs is the sum of the commanded turns, replaced by the
+state's ``yaw`` when a sample taken after the last turn settled differs by more than
+:data:`YAW_ADOPT_DEG` (drift). Sans-I/O: fed samples and times, it reads no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bridge.state import TelloState
+from bridge.translate import Leg
+
+__all__ = ["YAW_ADOPT_DEG", "Estimate"]
+
+YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
+TURN_SETTLE_S = 0.5  # a yaw sample this soon after a turn may still be turning
+
+
+@dataclass
+class _Progress:
+    """A level leg in flight: where it started, where it goes, how far the stream says."""
+
+    start: tuple[float, float]
+    delta: tuple[float, float]
+    travelled_m: float = 0.0
+    last_s: float | None = None
+
+
+@dataclass
+class Estimate:
+    """East, north, up from home (metres) and heading (degrees clockwise from north)."""
+
+    commanded: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    # When a completed motion last set ``commanded``: older state samples are mid-motion.
+    commanded_at_s: float = -math.inf
+    yaw_deg: float = 0.0
+    turned_s: float = -math.inf
+    _progress: _Progress | None = None
+
+    def up_m(self, state: TelloState | None, landed: bool) -> float:
+        if landed:
+            return 0.0
+        if (
+            state is not None
+            and state.height_cm is not None
+            and state.received_at_s >= self.commanded_at_s
+        ):
+            return state.height_cm / 100
+        return self.commanded[2]
+
+    def position_m(self, state: TelloState | None, landed: bool) -> tuple[float, float, float]:
+        e, n = self.commanded[0], self.commanded[1]
+        prog = self._progress
+        if prog is not None:
+            dist = math.hypot(*prog.delta)
+            f = min(1.0, prog.travelled_m / dist) if dist > 0 else 0.0
+            e, n = prog.start[0] + f * prog.delta[0], prog.start[1] + f * prog.delta[1]
+        return e, n, self.up_m(state, landed)
+
+    def on_sample(self, state: TelloState, prev: TelloState | None, turning: bool) -> None:
+        """A new state sample: drift-correct the heading, advance a level leg in flight."""
+        yaw = state.yaw_deg
+        # Drift correction only from a sample taken after the last turn had settled: the
+        # tracked heading (what the commanded turns add up to) is what legs are rotated by.
+        settled = not turning and state.received_at_s > self.turned_s + TURN_SETTLE_S
+        if (
+            yaw is not None
+            and settled
+            and abs((yaw - self.yaw_deg + 180.0) % 360.0 - 180.0) > YAW_ADOPT_DEG
+        ):
+            self.yaw_deg = yaw
+        prog = self._progress
+        vel = state.velocity
+        if prog is not None and vel is not None:
+            if prog.last_s is not None and prev is not None:
+                dt = max(0.0, state.received_at_s - prog.last_s)
+                prog.travelled_m += math.hypot(vel[0], vel[1]) / 10 * dt
+            prog.last_s = state.received_at_s
+
+    def leg_started(self, leg: Leg, state: TelloState | None, landed: bool) -> None:
+        if any(leg.delta_m[:2]):
+            e, n, _ = self.position_m(state, landed)
+            self._progress = _Progress((e, n), (leg.delta_m[0], leg.delta_m[1]))
+
+    def leg_done(self, leg: Leg, sim_s: float) -> None:
+        """The drone answered ``ok``: the leg was flown in full."""
+        self._progress = None
+        for axis, delta in enumerate(leg.delta_m):
+            self.commanded[axis] += delta
+        self.commanded_at_s = sim_s
+        if leg.yaw_delta_deg:
+            self.yaw_deg = (self.yaw_deg + leg.yaw_delta_deg + 180) % 360 - 180
+            self.turned_s = sim_s
+
+    def leg_ended_unconfirmed(self, state: TelloState | None, landed: bool) -> None:
+        """A leg ended without an ``ok``: keep the ground speed's account of how far it went."""
+        e, n, _ = self.position_m(state, landed)
+        self.commanded[0], self.commanded[1] = e, n
+        self._progress = None
+
+    def set_height(self, up_m: float, at_s: float | None = None) -> None:
+        """A takeoff, landing or confirmed climb put the drone at ``up_m``."""
+        self.commanded[2] = up_m
+        if at_s is not None:
+            self.commanded_at_s = at_s
