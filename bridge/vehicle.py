@@ -113,6 +113,9 @@ LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded 
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
+# temph at which a grounded Tello gets `motoron` (it shuts down near 96 C after ~4 min on the
+# ground, docs/tello-field.md#battery-and-heat; 70 C leaves it well over a minute of margin).
+COOL_AT_C = 70.0
 
 
 class Phase(enum.Enum):
@@ -197,6 +200,7 @@ class Vehicle:
         self._takeoff_unconfirmed_s: float | None = None
         self._outbox: list[Out] = []
         self._heartbeat_now = False
+        self._cooling = False  # `motoron` sent during this stay on the ground
         self._sdk("command", "command", main=False)
         self._sync_limits()
 
@@ -372,6 +376,7 @@ class Vehicle:
         self._check_link(sim_s)
         self._check_takeoff(sim_s)
         self._check_landed_alone(sim_s)
+        self._check_heat(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
         self._sync_limits()
@@ -786,6 +791,22 @@ class Vehicle:
             self.armed = False
             self.mode = Mode.HOLD
             self._say(m.MAV_SEVERITY_CRITICAL, "Tello landed by itself")
+
+    def _check_heat(self, sim_s: float) -> None:
+        """A Tello powered on the ground heats up and switches itself off after about 4 min;
+        ``motoron`` idles its props and cools it (docs/tello-field.md#battery-and-heat). Sent
+        once per stay on the ground, when ``temph`` reaches COOL_AT_C; a takeoff ends it."""
+        if self.phase is not Phase.LANDED:
+            self._cooling = False
+            return
+        st = self._fresh_state(sim_s)
+        if self._cooling or self.main_busy or st is None:
+            return
+        temph = st.get("temph")
+        if isinstance(temph, int | float) and temph >= COOL_AT_C:
+            self._cooling = True
+            self._sdk("motoron", "command", main=False)
+            self._say(m.MAV_SEVERITY_INFO, f"Tello at {temph:.0f} C on the ground: motoron")
 
     def _check_battery(self) -> None:
         bat = self.battery_pct

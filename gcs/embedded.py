@@ -30,6 +30,7 @@ from planner.clock import Clock, ScaledClock
 from planner.errors import SkylampError
 from planner.scenario import DEFAULT_ORIGIN, Origin
 from sim.faults import FaultPlan
+from sim.field import FieldConfig
 from sim.swarm import Swarm, SwarmConfig
 
 __all__ = ["EmbeddedStack", "free_udp_port", "swarm_evidence"]
@@ -59,6 +60,7 @@ class EmbeddedStack:
         seed: int = 0,
         battery_pct: Sequence[float] | None = None,
         faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
+        field: FieldConfig | None = None,
         origin: Origin = DEFAULT_ORIGIN,
         clock: Clock | None = None,
         first_ip: str = "127.0.0.11",
@@ -81,6 +83,7 @@ class EmbeddedStack:
             seed=seed,
             battery_pct=None if battery_pct is None else tuple(battery_pct),
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+            field=field,
         )
         self.origin = origin
         self._bridge_options = dict(bridge_options or {})

@@ -35,6 +35,7 @@ from gcs.verdict import DroneEvidence
 from planner.errors import SkylampError
 from planner.scenario import DEFAULT_ORIGIN, Origin
 from sim.faults import FaultPlan
+from sim.field import FieldConfig
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
@@ -88,6 +89,7 @@ class LockstepStack:
         seed: int = 0,
         battery_pct: Sequence[float] | None = None,
         faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
+        field: FieldConfig | None = None,
         origin: Origin = DEFAULT_ORIGIN,
         first_ip: str = "127.0.0.11",
         bridge_options: dict[str, Any] | None = None,
@@ -110,6 +112,7 @@ class LockstepStack:
             seed=seed,
             battery_pct=None if battery_pct is None else tuple(battery_pct),
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+            field=field,
         )
         self._profile = network
         self.origin = origin

@@ -54,6 +54,8 @@ class RunOptions:
     clock_start_s: float = 0.0  # lockstep: the virtual clock's start (random offsets, #18)
     network: Any = None  # lockstep: a sim.lockstep.network.LinkProfile for the Wi-Fi links
     pace: float | None = None  # lockstep: hold back to this many sim s per wall s (watching)
+    # Embedded: the SITL's field realism (a sim.field.FieldConfig); None flies exactly.
+    field: Any = None
 
 
 @dataclass
@@ -122,6 +124,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             seed=options.sim_seed,
             battery_pct=battery,
             faults=options.faults,
+            field=options.field,
             origin=scenario.origin,
         )
         if lockstep:
