@@ -62,8 +62,11 @@ def _fields(text: str) -> dict[str, StateValue]:
 
 def _num(fields: Mapping[str, StateValue], key: str) -> float | None:
     value = fields.get(key)
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
+    # The parser makes exact ints and floats (never bool): a type test is the cheap one, and
+    # this runs several times per state packet.
+    kind = type(value)
+    if kind is int or kind is float:
+        return float(value)  # type: ignore[arg-type]
     return None
 
 

@@ -71,11 +71,25 @@ class GcsEndpointConn(EndpointConn):
             data = self.recv()
             if not data:
                 return None
+            if _one_v2_frame(data):
+                # The bridge's link writes one frame per datagram: pymavlink decodes it
+                # (CRC, fields) without its byte-by-byte framing search.
+                try:
+                    return self.mav.decode(bytearray(data))
+                except Exception:  # noqa: BLE001  (then let the parser count it as bad)
+                    pass
             self._parsed = list(self.mav.parse_buffer(bytearray(data)) or [])
         return self._parsed.pop(0)
 
     def select(self, timeout_s: float) -> bool:
         return self.pending
+
+
+def _one_v2_frame(data: bytes) -> bool:
+    """``data`` is exactly one MAVLink 2 frame (unsigned or signed), by its header."""
+    if len(data) < 12 or data[0] != 0xFD:
+        return False
+    return len(data) == 12 + data[1] + (13 if data[2] & 0x01 else 0)
 
 
 class LockstepStack:

@@ -56,6 +56,7 @@ class RunOptions:
     pace: float | None = None  # lockstep: hold back to this many sim s per wall s (watching)
     # Embedded: the SITL's field realism (a sim.field.FieldConfig); None flies exactly.
     field: Any = None
+    plan: Any = None  # a planner.model.Plan of this scenario, built once for many runs
 
 
 @dataclass
@@ -99,11 +100,16 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     from planner.scenario import load_scenario, parse_scenario
 
     t_read = time.perf_counter()
-    if isinstance(scenario_path, dict):
-        scenario = parse_scenario(scenario_path, source=str(scenario_path.get("name", "scene")))
+    if options.plan is not None:
+        plan = options.plan  # planned once for many runs of one scene (fuzz seeds)
+        scenario = plan.scenario
     else:
-        scenario = _load_run_scenario(Path(scenario_path), load_scenario, parse_scenario)
-    plan = build_plan(scenario, solver=options.solver, seed=options.seed)
+        if isinstance(scenario_path, dict):
+            source = str(scenario_path.get("name", "scene"))
+            scenario = parse_scenario(scenario_path, source=source)
+        else:
+            scenario = _load_run_scenario(Path(scenario_path), load_scenario, parse_scenario)
+        plan = build_plan(scenario, solver=options.solver, seed=options.seed)
     t_planned = time.perf_counter()
     check_servable(plan)
     run_dir = RunDir.create(Path(options.runs_dir), scenario.name)

@@ -350,6 +350,7 @@ class SimTello:
         self._state_k = 0
         self._next_state_s = self._state_t0
         self._pending: list[Send] = []
+        self._state_memo: tuple[StateValues | None, str] = (None, "")
         self.fault: str | None = None  # why the model stopped (see fail()); None while healthy
         self.fault_s: float | None = None
         # Field realism (sim/field.py): None flies exactly. Its draws come from the drone's own
@@ -1238,7 +1239,10 @@ class SimTello:
             )  # fmt: skip
         )
         if self.sdk_mode and self.state_to is not None:
-            self._pending.append(Send(SendKind.STATE, format_state(v), self.state_to, t))
+            # A drone at rest sends the same string 10 times a second: format it once.
+            if v != self._state_memo[0]:
+                self._state_memo = (v, format_state(v))
+            self._pending.append(Send(SendKind.STATE, self._state_memo[1], self.state_to, t))
 
 
 def _choice(value: object, allowed: tuple[str, ...]) -> str:
