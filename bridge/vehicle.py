@@ -13,7 +13,7 @@ telemetry stamps) and ``link_s`` (the MAVLink peers' wall pace: GCS heartbeat lo
 timeouts), because QGC/MAVSDK/MAVProxy time out in wall seconds.
 
 Flight phase (what the drone physically does) and PX4 mode (what the GCS asked for) are kept
-apart. Phase transitions, driven only by SDK replies:
+apart. Phase transitions, driven only by SDK replies (events of :data:`bridge.modes.PHASE_TABLE`):
 
 =========== ===================================== ===========
 phase       event                                 next phase
@@ -75,7 +75,7 @@ from bridge.commands import CommandDesk
 from bridge.estimate import Estimate
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
-from bridge.modes import Mode, custom_mode
+from bridge.modes import LANDED_STATE, Mode, Phase, PhaseEvent, custom_mode, next_phase
 from bridge.params import ParamTable
 from bridge.state import StateGate, TelloState
 from bridge.tasks import (
@@ -118,19 +118,16 @@ AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it 
 COOL_AT_C = 70.0
 
 
-class Phase(enum.Enum):
-    LANDED = "landed"
-    TAKING_OFF = "taking_off"
-    AIRBORNE = "airborne"
-    LANDING = "landing"
+class SdkKind(enum.Enum):
+    """Why an SDK string was sent: what its reply means to the vehicle."""
 
-
-LANDED_STATE = {
-    Phase.LANDED: m.MAV_LANDED_STATE_ON_GROUND,
-    Phase.TAKING_OFF: m.MAV_LANDED_STATE_TAKEOFF,
-    Phase.AIRBORNE: m.MAV_LANDED_STATE_IN_AIR,
-    Phase.LANDING: m.MAV_LANDED_STATE_LANDING,
-}
+    LEG = "leg"
+    TAKEOFF = "takeoff"
+    LAND = "land"
+    LAMP = "lamp"
+    KEEPALIVE = "keepalive"
+    COMMAND = "command"  # enter SDK mode
+    EMERGENCY = "emergency"
 
 
 @dataclass(frozen=True)
@@ -143,7 +140,7 @@ class SdkRequest:
 
 @dataclass
 class _Pending:
-    kind: str  # "leg", "takeoff", "land", "lamp", "keepalive", "command", "emergency"
+    kind: SdkKind
     text: str
     leg: Leg | None = None
     ack_to: tuple[int, int, int] | None = None  # (sysid, compid, command) for a final ACK
@@ -201,7 +198,7 @@ class Vehicle:
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._cooling = False  # `motoron` sent during this stay on the ground
-        self._sdk("command", "command", main=False)
+        self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
 
     # ------------------------------------------------------------------ queries
@@ -288,14 +285,14 @@ class Vehicle:
         if reply.kind is ReplyKind.CANCELLED:
             return self._drain()
         ok = reply.ok
-        if p.kind in ("command", "keepalive"):
+        if p.kind in (SdkKind.COMMAND, SdkKind.KEEPALIVE):
             if ok:
                 self._sdk_mode = True
             elif reply.kind is ReplyKind.ERROR:
                 self._tello_error(p.text, reply)
-        elif p.kind == "emergency":
-            self._set_phase(Phase.LANDED)
-        elif p.kind == "lamp":
+        elif p.kind is SdkKind.EMERGENCY:
+            self._phase_event(PhaseEvent.DOWN)
+        elif p.kind is SdkKind.LAMP:
             if ok:
                 self.lamp_on = p.lamp_on
                 self.table.set("LAMP_ON", 1.0 if p.lamp_on else 0.0)
@@ -305,9 +302,9 @@ class Vehicle:
                 result = m.MAV_RESULT_ACCEPTED if ok else m.MAV_RESULT_FAILED
                 sysid, compid, cmd = p.ack_to
                 self._emit(m.MAVLink_command_ack_message(cmd, result, 100, 0, sysid, compid))
-        elif p.kind == "takeoff":
+        elif p.kind is SdkKind.TAKEOFF:
             if ok:
-                self._set_phase(Phase.AIRBORNE)
+                self._phase_event(PhaseEvent.TAKEOFF_DONE)
                 self.estimate.set_height(TAKEOFF_HEIGHT_M, sim_s)
             elif reply.error is ErrorKind.NOT_JOYSTICK:
                 # "Busy with a motion": an earlier copy of this takeoff is climbing. It is not
@@ -316,21 +313,20 @@ class Vehicle:
                 self._takeoff_unconfirmed_s = sim_s
             else:
                 self._tello_error(p.text, reply)
-                self._set_phase(Phase.LANDED)
+                self._phase_event(PhaseEvent.TAKEOFF_FAILED)
                 self._abort()
-        elif p.kind == "land":
+        elif p.kind is SdkKind.LAND:
             if ok:
-                self._set_phase(Phase.LANDED)
+                self._phase_event(PhaseEvent.DOWN)
                 self.estimate.set_height(0.0, sim_s)
                 if self.armed:
                     self.armed = False
                     self._heartbeat_now = True
             else:
                 self._tello_error(p.text, reply)
-                if self.phase is Phase.LANDING:
-                    self.phase = Phase.AIRBORNE
+                self._phase_event(PhaseEvent.LAND_FAILED)
                 self._abort()
-        elif p.kind == "leg" and p.leg is not None:
+        elif p.kind is SdkKind.LEG and p.leg is not None:
             if ok:
                 self.estimate.leg_done(p.leg, sim_s)
             else:
@@ -431,7 +427,7 @@ class Vehicle:
                 self._say(m.MAV_SEVERITY_WARNING, "Disarm refused: in flight (force to kill)")
                 return m.MAV_RESULT_DENIED
             self._queue.clear()
-            self._sdk("emergency", "emergency", main=False)
+            self._sdk("emergency", SdkKind.EMERGENCY, main=False)
             self._say(m.MAV_SEVERITY_EMERGENCY, "Forced disarm in flight: motors stopped")
         self.armed = False
         self._heartbeat_now = True
@@ -505,7 +501,7 @@ class Vehicle:
 
     def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int:
         level = int(self.table["LAMP_LEVEL"])
-        self._sdk(lamp_command(on, level), "lamp", main=False, ack_to=ack_to, lamp_on=on)
+        self._sdk(lamp_command(on, level), SdkKind.LAMP, main=False, ack_to=ack_to, lamp_on=on)
         return m.MAV_RESULT_IN_PROGRESS
 
     def message(self, name: str, sim_s: float) -> mavlink.MAVLink_message:
@@ -591,7 +587,7 @@ class Vehicle:
         else:
             self._say(m.MAV_SEVERITY_ERROR, f"Tello: {reply.text} ('{text}')")
 
-    def _sdk(self, text: str, kind: str, *, main: bool = True, **kw: Any) -> None:
+    def _sdk(self, text: str, kind: SdkKind, *, main: bool = True, **kw: Any) -> None:
         self._token += 1
         self._pending[self._token] = _Pending(kind, text, main=main, **kw)
         self.sdk_out.append(SdkRequest(self._token, text))
@@ -601,7 +597,9 @@ class Vehicle:
         out, self.sdk_out = self.sdk_out, []
         return out
 
-    def _set_phase(self, phase: Phase) -> None:
+    def _phase_event(self, event: PhaseEvent) -> None:
+        """Move the flight phase by :data:`bridge.modes.PHASE_TABLE`."""
+        phase = next_phase(self.phase, event)
         if phase is not self.phase:
             self.phase = phase
             self._heartbeat_now = True
@@ -690,25 +688,25 @@ class Vehicle:
             and self.phase is Phase.AIRBORNE
             and sim_s - self._last_sdk_s >= KEEPALIVE_S
         ):
-            self._sdk("battery?", "keepalive")
+            self._sdk("battery?", SdkKind.KEEPALIVE)
             self._last_sdk_s = sim_s
 
     def _start(self, task: Task) -> None:
         """Do one task that takes no time of its own (or queue what it becomes)."""
         match task:
             case TakeOff() if self.phase is Phase.LANDED:
-                self._set_phase(Phase.TAKING_OFF)
-                self._sdk("takeoff", "takeoff")
+                self._phase_event(PhaseEvent.TAKEOFF_SENT)
+                self._sdk("takeoff", SdkKind.TAKEOFF)
             case Land() if self.phase is Phase.AIRBORNE:
-                self._set_phase(Phase.LANDING)
-                self._sdk("land", "land")
+                self._phase_event(PhaseEvent.LAND_SENT)
+                self._sdk("land", SdkKind.LAND)
             case Fly(target):
                 self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
             case Turn(yaw_deg):
                 self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self.estimate.yaw_deg, yaw_deg)]
             case FlyLeg(leg):
                 self.estimate.leg_started(leg, self._state, self.phase is Phase.LANDED)
-                self._sdk(leg.text, "leg", leg=leg)
+                self._sdk(leg.text, SdkKind.LEG, leg=leg)
             case Lamp(on):
                 self.set_lamp(on)
             case SetSpeed(speed_mps):
@@ -751,7 +749,7 @@ class Vehicle:
         retry = max(COMMAND_RETRY_S, self.clock_speed)
         if not ok and not self._pending and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
-            self._sdk("command", "command", main=False)
+            self._sdk("command", SdkKind.COMMAND, main=False)
 
     def _check_takeoff(self, sim_s: float) -> None:
         """A takeoff answered "Not joystick": up once the state shows it hovering, down if
@@ -764,12 +762,12 @@ class Vehicle:
         vel = None if st is None else st.velocity
         if h is not None and h >= 50 and vel is not None and vel[2] == 0 and sim_s - since >= 1:
             self._takeoff_unconfirmed_s = None
-            self._set_phase(Phase.AIRBORNE)
+            self._phase_event(PhaseEvent.TAKEOFF_DONE)
             self.estimate.set_height(h / 100)
             self._say(m.MAV_SEVERITY_INFO, "Takeoff confirmed by the state stream")
         elif sim_s - since > 2 * TAKEOFF_DURATION_S + 5:
             self._takeoff_unconfirmed_s = None
-            self._set_phase(Phase.LANDED)
+            self._phase_event(PhaseEvent.TAKEOFF_FAILED)
             self._abort()
 
     def _check_landed_alone(self, sim_s: float) -> None:
@@ -786,7 +784,7 @@ class Vehicle:
         elif sim_s - self._ground_since_s >= AUTO_LANDED_S:
             self._ground_since_s = None
             self._queue.clear()
-            self._set_phase(Phase.LANDED)
+            self._phase_event(PhaseEvent.DOWN)
             self.estimate.set_height(0.0)
             self.armed = False
             self.mode = Mode.HOLD
@@ -805,7 +803,7 @@ class Vehicle:
         temph = st.get("temph")
         if isinstance(temph, int | float) and temph >= COOL_AT_C:
             self._cooling = True
-            self._sdk("motoron", "command", main=False)
+            self._sdk("motoron", SdkKind.COMMAND, main=False)
             self._say(m.MAV_SEVERITY_INFO, f"Tello at {temph:.0f} C on the ground: motoron")
 
     def _check_battery(self) -> None:

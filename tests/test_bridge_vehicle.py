@@ -240,3 +240,14 @@ def test_a_refused_leg_is_never_counted_as_flown() -> None:
     v.tick(7.0, 7.0)
     assert abs(v.position_m[0]) < 0.05 and v.mode is Mode.HOLD
     assert v.take_sdk() == [] or all(r.text == "battery?" for r in v.take_sdk())
+
+
+def test_the_phase_table_moves_only_where_it_says() -> None:
+    from bridge.modes import PHASE_TABLE, PhaseEvent, next_phase
+
+    assert next_phase(Phase.LANDED, PhaseEvent.TAKEOFF_SENT) is Phase.TAKING_OFF
+    assert next_phase(Phase.AIRBORNE, PhaseEvent.TAKEOFF_SENT) is Phase.AIRBORNE  # no re-takeoff
+    assert next_phase(Phase.LANDING, PhaseEvent.LAND_FAILED) is Phase.AIRBORNE
+    assert next_phase(Phase.AIRBORNE, PhaseEvent.LAND_FAILED) is Phase.AIRBORNE
+    assert all(next_phase(p, PhaseEvent.DOWN) is Phase.LANDED for p in Phase)
+    assert set(PHASE_TABLE.values()) == set(Phase)  # every phase is reachable
