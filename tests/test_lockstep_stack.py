@@ -90,3 +90,24 @@ def test_nothing_on_the_lockstep_path_reads_the_wall_clock_or_sleeps(
     assert result.sorties_flown >= 1 and not result.interrupted
     lit = [s for d in stack.evidence() for s in d.trace if s.lamp_on]
     assert lit, "the SITL's own trace shows the lamp lit"
+
+
+def test_the_realtime_edges_fly_the_scene_as_the_lockstep_path_does(tmp_path: Path) -> None:
+    # --realtime keeps threads, loopback sockets and a scaled clock; the per-step logic is
+    # shared, so a fault-free scene flies the same duties on the same vehicles either way.
+    reports = [
+        fly_scenario(
+            dict(SCENE),
+            RunOptions(
+                runs_dir=str(tmp_path / name),
+                sim_drones=3,
+                speed=25.0,
+                figures=False,
+                realtime=realtime,
+            ),
+        )  # fmt: skip
+        for name, realtime in (("lockstep", False), ("realtime", True))
+    ]
+    duties = [[(d.id, d.vehicle, d.state) for d in r.result.duties] for r in reports]
+    assert duties[0] == duties[1]
+    assert all(r.verdict is not None and r.verdict.passed for r in reports)
