@@ -18,7 +18,13 @@ from typing import TYPE_CHECKING, Any
 from gcs.mavlink_gcs import GcsLink
 from gcs.orchestrator import Orchestrator, RunError, RunResult
 from gcs.run_outputs import run_summary, write_run_figures
-from gcs.sitl_evidence import judge_embedded, sitl_stats, sitl_track_samples, write_sitl_evidence
+from gcs.sitl_evidence import (
+    EvidenceStream,
+    judge_embedded,
+    sitl_stats,
+    sitl_track_samples,
+    write_verdict_inputs,
+)
 
 if TYPE_CHECKING:
     from gcs.rundir import RunDir
@@ -143,7 +149,14 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             )
         else:
             stack_cm = EmbeddedStack(n, **common)
-    with stack_cm as stack:
+    evidence_cm: Any = contextlib.nullcontext(None)
+    with contextlib.ExitStack() as exits:
+        stack = exits.enter_context(stack_cm)
+        if stack is not None:
+            # Evidence kept as the run goes: a kill -9 leaves a folder that can be judged.
+            write_verdict_inputs(run_dir.path, plan, options.gap_tolerance_s)
+            evidence_cm = EvidenceStream(run_dir.path / "sitl", stack.evidence)
+        exits.enter_context(evidence_cm)
         clock = stack.clock if stack is not None else ScaledClock(options.speed)
         url = stack.gcs_url if stack is not None else options.mavlink_url
         assert url is not None  # no --mavlink means an embedded stack
@@ -206,7 +219,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             if errors:
                 sitl["bridge_errors"] = errors
                 sitl["bridge_last_error"] = str(getattr(stack.bridge, "_last_error", ""))
-            write_sitl_evidence(run_dir.path / "sitl", stack)
+            exits.close()  # the evidence stream writes its last lines
     latency = None
     if result.first_takeoff_wall_s is not None:
         latency = result.first_takeoff_wall_s - t_read

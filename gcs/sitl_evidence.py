@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -138,22 +139,181 @@ def judge_embedded(
     return verdict
 
 
-def write_sitl_evidence(folder: Path, stack: EmbeddedStack) -> None:
-    """The SITL's own record and trace per drone, so a verdict can be re-checked later."""
-    folder.mkdir(exist_ok=True)
-    for d in stack.evidence():
-        with open(folder / f"{d.name}_trace.csv", "w", encoding="utf-8") as f:
-            f.write("time_s,x_m,y_m,height_m,yaw_deg,battery_pct,flying,lamp_on\n")
-            for t in d.trace:
-                row = (f"{t.time_s:.2f}", f"{t.x_m:.3f}", f"{t.y_m:.3f}", f"{t.height_m:.3f}",
-                       f"{t.yaw_deg:.1f}", f"{t.battery_pct:.2f}", str(int(t.flying)),
-                       str(int(t.lamp_on)))  # fmt: skip
-                f.write(",".join(row) + "\n")
-        with open(folder / f"{d.name}_record.jsonl", "w", encoding="utf-8") as f:
-            for c in d.record:
-                f.write(json.dumps({"time_s": round(c.time_s, 3), "text": c.text,
-                                    "delivered": c.delivered, "executed": c.executed,
-                                    "reply": c.reply}) + "\n")  # fmt: skip
+TRACE_HEADER = "time_s,x_m,y_m,height_m,yaw_deg,battery_pct,flying,lamp_on\n"
+STREAM_PERIOD_S = 0.5  # wall seconds between appends while flying (what a kill -9 can lose)
+VERDICT_INPUTS = "verdict_inputs.json"
+
+
+def _trace_row(t: Any) -> str:
+    row = (f"{t.time_s:.2f}", f"{t.x_m:.3f}", f"{t.y_m:.3f}", f"{t.height_m:.3f}",
+           f"{t.yaw_deg:.1f}", f"{t.battery_pct:.2f}", str(int(t.flying)),
+           str(int(t.lamp_on)))  # fmt: skip
+    return ",".join(row) + "\n"
+
+
+def _record_line(c: Any) -> str:
+    return json.dumps({"index": c.index, "time_s": round(c.time_s, 3), "text": c.text,
+                       "kind": c.kind, "delivered": c.delivered, "executed": c.executed,
+                       "reply": c.reply}) + "\n"  # fmt: skip
+
+
+def _reply_line(r: Any) -> str:
+    return json.dumps({"time_s": round(r.time_s, 3), "command_index": r.command_index,
+                       "dropped": r.dropped}) + "\n"  # fmt: skip
+
+
+class EvidenceStream:
+    """The SITL's record and trace appended to ``folder`` as the run goes (every
+    STREAM_PERIOD_S of wall time, flushed), so a run killed with -9 keeps its evidence up to
+    the last append: ``<drone>_trace.csv``, ``<drone>_record.jsonl``, ``<drone>_replies.jsonl``.
+
+    A command's line is written once the SITL has taken it in (its ``executed`` and
+    ``delivered`` are known on arrival); its reply may be missing from a killed run's last
+    lines. Use as a context manager around the flight; ``close`` writes the rest.
+    """
+
+    def __init__(self, folder: Path, evidence: Any) -> None:
+        self.folder = folder
+        self._evidence = evidence  # () -> list[DroneEvidence-like] with live lists
+        self._done: dict[str, tuple[int, int, int]] = {}
+        self._files: dict[str, tuple[Any, Any, Any]] = {}
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> EvidenceStream:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.flush()
+        self._thread = threading.Thread(target=self._run, name="evidence", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        while not self._stop.wait(STREAM_PERIOD_S):
+            self.flush()
+
+    def flush(self) -> None:
+        """Append what the SITL recorded since the last call, and flush the files."""
+        with self._lock:
+            for d in self._evidence():
+                files = self._files.get(d.name)
+                if files is None:
+                    trace = open(self.folder / f"{d.name}_trace.csv", "w", encoding="utf-8")  # noqa: SIM115
+                    trace.write(TRACE_HEADER)
+                    record = open(self.folder / f"{d.name}_record.jsonl", "w", encoding="utf-8")  # noqa: SIM115
+                    replies = open(self.folder / f"{d.name}_replies.jsonl", "w", encoding="utf-8")  # noqa: SIM115
+                    files = self._files[d.name] = (trace, record, replies)
+                n_trace, n_record, n_replies = self._done.get(d.name, (0, 0, 0))
+                trace_rows, commands, reply_rows = list(d.trace), list(d.record), list(d.replies)
+                files[0].writelines(_trace_row(t) for t in trace_rows[n_trace:])
+                files[1].writelines(_record_line(c) for c in commands[n_record:])
+                files[2].writelines(_reply_line(r) for r in reply_rows[n_replies:])
+                for f in files:
+                    f.flush()
+                self._done[d.name] = (len(trace_rows), len(commands), len(reply_rows))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+        self.flush()
+        with self._lock:
+            for files in self._files.values():
+                for f in files:
+                    f.close()
+            self._files.clear()
+
+
+def write_verdict_inputs(folder: Path, plan: Plan, gap_tolerance_s: float) -> Path:
+    """What :func:`recompute_verdict` needs besides the SITL evidence, written when the run
+    starts (so a killed run can still be judged from its folder)."""
+    import dataclasses as dc
+
+    from planner.scenario import LightModel
+
+    model = plan.scenario.model
+    data = {
+        "users": [dc.asdict(u) for u in user_needs(plan)],
+        "tan_alpha": model.tan_alpha,
+        "reserve_pct": landing_floor_pct(plan),
+        "gap_tolerance_s": gap_tolerance_s,
+        "scene_offset_m": list(plan.scenario.base),
+        "lamp": dc.asdict(model.lamp) if model.light is LightModel.LUX else None,
+    }
+    path = folder / VERDICT_INPUTS
+    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    return path
+
+
+def read_sitl_evidence(folder: Path, scene_offset_m: tuple[float, float]) -> list[DroneEvidence]:
+    """The evidence :class:`EvidenceStream` left in ``folder`` (whole or cut by a kill)."""
+    from types import SimpleNamespace
+
+    from gcs.verdict import DroneEvidence
+    from sim.record import TraceSample
+
+    out = []
+    for trace_path in sorted(folder.glob("*_trace.csv")):
+        name = trace_path.name.removesuffix("_trace.csv")
+        trace = []
+        for line in trace_path.read_text(encoding="utf-8").splitlines()[1:]:
+            cells = line.split(",")
+            if len(cells) != 8:
+                continue  # a line cut by the kill
+            try:
+                nums = [float(v) for v in cells[:6]]
+                trace.append(TraceSample(*nums, cells[6] == "1", cells[7] == "1"))
+            except ValueError:
+                continue
+
+        def rows(path: Path) -> list[dict[str, Any]]:
+            got = []
+            if path.exists():
+                for line in path.read_text(encoding="utf-8").splitlines():
+                    try:
+                        got.append(json.loads(line))
+                    except json.JSONDecodeError:
+                        continue  # cut by the kill
+            return got
+
+        record = [SimpleNamespace(**r) for r in rows(folder / f"{name}_record.jsonl")]
+        replies = [SimpleNamespace(**r) for r in rows(folder / f"{name}_replies.jsonl")]
+        out.append(DroneEvidence(name, trace, record, replies, scene_offset_m))
+    return out
+
+
+def recompute_verdict(run_dir: Path) -> Verdict:
+    """Judge a run again from its folder alone: ``verdict_inputs.json`` and ``sitl/``. The
+    motion-budget check needs the run's duties and is left out here."""
+    from gcs.verdict import UserNeed, judge
+    from planner.errors import SkylampError
+    from planner.illuminance import Lamp
+
+    path = run_dir / VERDICT_INPUTS
+    if not path.is_file() or not (run_dir / "sitl").is_dir():
+        raise SkylampError(f"{run_dir}: not a simulated run folder ({VERDICT_INPUTS}, sitl/)")
+    data = json.loads(path.read_text(encoding="utf-8"))
+    offset = (float(data["scene_offset_m"][0]), float(data["scene_offset_m"][1]))
+    drones = read_sitl_evidence(run_dir / "sitl", offset)
+    start_s = -math.inf
+    events = run_dir / "events.jsonl"
+    if events.exists():
+        for line in events.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "clock_t0_s" in rec:
+                start_s = float(rec["clock_t0_s"]) - 1.0
+                break
+    lamp = Lamp(**data["lamp"]) if data.get("lamp") else None
+    return judge([UserNeed(**u) for u in data["users"]], drones, tan_alpha=data["tan_alpha"],
+                 reserve_pct=data["reserve_pct"], gap_tolerance_s=data["gap_tolerance_s"],
+                 start_s=start_s, lamp=lamp)  # fmt: skip
 
 
 def sitl_stats(stack: EmbeddedStack) -> dict[str, Any]:

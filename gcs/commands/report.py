@@ -3,24 +3,58 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
 
 from gcs.report import write_report
 
-HELP = "figures (battery per drone, height, command timeline) and a summary from a run's log"
+HELP = (
+    "a run's verdict recomputed from its folder (skylamp run --sim), or figures and a summary "
+    "from a flight log (skylamp fly)"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder with flight.jsonl")
+    parser.add_argument(
+        "run_dir",
+        metavar="RUN_DIR",
+        help="a run folder: verdict_inputs.json and sitl/, or flight.jsonl",
+    )
 
 
 def _pct(value: float | None) -> str:
     return "—" if value is None else f"{value:.0f}"
 
 
+def _verdict(run_dir: Path) -> int:
+    """Judge a simulated run from its folder alone (a killed run too); exit 1 if it fails."""
+    from gcs.sitl_evidence import recompute_verdict
+
+    verdict = recompute_verdict(run_dir)
+    console = Console()
+    table = Table(title=f"{run_dir}: verdict recomputed from the SITL evidence")
+    table.add_column("check")
+    table.add_column("ok")
+    table.add_column("detail")
+    for c in verdict.checks:
+        table.add_row(c.name, "yes" if c.ok else "NO", c.detail)
+    console.print(table)
+    out = run_dir / "verdict_recomputed.json"
+    out.write_text(json.dumps(verdict.as_dict(), indent=2) + "\n", encoding="utf-8")
+    console.print(f"verdict: {'PASS' if verdict.passed else 'FAIL'} "
+                  f"({verdict.users_lit}/{len(verdict.users)} users lit); wrote {out}")  # fmt: skip
+    return 0 if verdict.passed else 1
+
+
 def run(args: argparse.Namespace) -> int:
+    from gcs.sitl_evidence import VERDICT_INPUTS
+
+    run_dir = Path(args.run_dir)
+    if (run_dir / VERDICT_INPUTS).is_file() and not (run_dir / "flight.jsonl").is_file():
+        return _verdict(run_dir)
     summary, written = write_report(args.run_dir)
     console = Console()
     table = Table(title=f"{args.run_dir}: {summary.duration_s:.1f} s")
