@@ -56,10 +56,11 @@ planned from a position no late reply can still move.
 Position estimate: :mod:`bridge.estimate` (commanded moves, the state's ground speed while a
 move flies, its height and drift-corrected heading). Tasks: :mod:`bridge.tasks`.
 
-Failsafes: battery at or below ``BAT_RESERVE_PCT`` in flight → RTL (which lands); GCS heartbeat
-silent for ``COM_DL_LOSS_T`` link seconds after one was seen → per ``NAV_DLL_ACT`` (default
-hold, then RTL after the same time again); no Tello state for LINK_LOSS_S → heartbeat
-``MAV_STATE_CRITICAL``, health bits cleared and a STATUSTEXT (another when it comes back).
+Failsafes (:mod:`bridge.failsafes` decides, the vehicle applies): battery at or below
+``BAT_RESERVE_PCT`` in flight → RTL (which lands); GCS heartbeat silent for ``COM_DL_LOSS_T``
+link seconds after one was seen → per ``NAV_DLL_ACT`` (default hold, then RTL after the same
+time again); no Tello state for LINK_LOSS_S → heartbeat ``MAV_STATE_CRITICAL``, health bits
+cleared and a STATUSTEXT (another when it comes back).
 """
 
 from __future__ import annotations
@@ -73,6 +74,13 @@ from typing import Any
 
 from bridge.commands import CommandDesk
 from bridge.estimate import Estimate
+from bridge.failsafes import (
+    Failsafe,
+    GcsLossWatch,
+    LossAction,
+    TelloLinkWatch,
+    battery_failsafe,
+)
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import LANDED_STATE, Mode, Phase, PhaseEvent, custom_mode, next_phase
@@ -187,12 +195,10 @@ class Vehicle:
         self._last_sdk_s = self.boot_s
         self._sdk_mode = False
         self._link_ok = False
-        self._link_said: bool | None = None
+        self._link_watch = TelloLinkWatch()
         self._last_command_s = -math.inf
-        self._last_gcs_s: float | None = None
-        self._gcs_stage = 0
-        self._gcs_stage_s = 0.0
-        self._bat_failsafe = False
+        self._gcs_watch = GcsLossWatch()
+        self._bat_failsafe = False  # taken this flight
         self._ground_since_s: float | None = None
         self._takeoff_unconfirmed_s: float | None = None
         self._outbox: list[Out] = []
@@ -257,10 +263,7 @@ class Vehicle:
     # ------------------------------------------------------------------ inputs
 
     def on_gcs_heartbeat(self, link_s: float) -> None:
-        self._last_gcs_s = link_s
-        if self._gcs_stage:
-            self._say(m.MAV_SEVERITY_INFO, "GCS link regained")
-        self._gcs_stage = 0
+        self._failsafe(self._gcs_watch.heartbeat(link_s))
 
     def on_state(self, state: TelloState | None, sim_s: float) -> None:
         """The transport's latest state packet (the same one again is harmless)."""
@@ -733,19 +736,11 @@ class Vehicle:
         limit = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
         ok = self._sdk_mode and st is not None and sim_s - st.received_at_s <= limit
         self._link_ok = ok
-        if self._link_said is None:  # first verdict: quiet until it is up or overdue
-            if ok:
-                self._link_said = True
-            elif sim_s - self.boot_s > limit:
-                self._link_said = False
-                self._say(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
-        elif ok != self._link_said:
-            self._link_said = ok
+        first = self._link_watch.said_ok is None
+        said = self._link_watch.update(ok, overdue=sim_s - self.boot_s > limit)
+        if said is not None and not first:
             self._heartbeat_now = True
-            if ok:
-                self._say(m.MAV_SEVERITY_INFO, "Tello link regained")
-            else:
-                self._say(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+        self._failsafe(said)
         retry = max(COMMAND_RETRY_S, self.clock_speed)
         if not ok and not self._pending and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
@@ -807,34 +802,24 @@ class Vehicle:
             self._say(m.MAV_SEVERITY_INFO, f"Tello at {temph:.0f} C on the ground: motoron")
 
     def _check_battery(self) -> None:
-        bat = self.battery_pct
-        if (
-            bat is not None
-            and bat <= self.table["BAT_RESERVE_PCT"]
-            and self.phase is Phase.AIRBORNE
-            and not self._bat_failsafe
-            and self.mode not in (Mode.RTL, Mode.LAND)
-        ):
+        airborne = self.phase is Phase.AIRBORNE
+        reserve = self.table["BAT_RESERVE_PCT"]
+        said = battery_failsafe(self.battery_pct, reserve, airborne, self._bat_failsafe, self.mode)
+        if said is not None:
             self._bat_failsafe = True
-            self._say(m.MAV_SEVERITY_CRITICAL, f"Battery {bat:.0f}% at reserve: returning")
-            self._enter(Mode.RTL)
+        self._failsafe(said)
 
     def _check_gcs(self, link_s: float) -> None:
-        action = int(self.table["NAV_DLL_ACT"])
-        if self._last_gcs_s is None or action == 0 or self.phase is not Phase.AIRBORNE:
-            return
+        value = int(self.table["NAV_DLL_ACT"])
+        # The table keeps it in 0..3; anything else would hold, as PX4's default branch does.
+        action = LossAction(value) if value in {a.value for a in LossAction} else LossAction.HOLD
         timeout = self.table["COM_DL_LOSS_T"]
-        silent = link_s - self._last_gcs_s
-        if self._gcs_stage == 0 and silent >= timeout:
-            self._gcs_stage, self._gcs_stage_s = 1, link_s
-            if action == 3:
-                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link lost: landing")
-                self._enter(Mode.LAND)
-            elif self.mode not in (Mode.RTL, Mode.LAND):
-                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link lost: holding")
-                self._enter(Mode.HOLD)
-        elif self._gcs_stage == 1 and action == 2 and link_s - self._gcs_stage_s >= timeout:
-            self._gcs_stage = 2
-            if self.mode not in (Mode.RTL, Mode.LAND):
-                self._say(m.MAV_SEVERITY_CRITICAL, "GCS link still lost: returning")
-                self._enter(Mode.RTL)
+        airborne = self.phase is Phase.AIRBORNE
+        self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
+
+    def _failsafe(self, said: Failsafe | None) -> None:
+        if said is None:
+            return
+        self._say(said.severity, said.text)
+        if said.mode is not None:
+            self._enter(said.mode)
