@@ -13,7 +13,8 @@ run (issue 9 quotes 25x for it).
 2. **Fuzz scene** (``gcs/fuzz/scenes/three-stations.json``, 5 minutes, three stations,
    reliefs, 13 drones): N seeds of the ``harsh`` fault profile on the lockstep path, CPU per
    seed and the projection for 1,000 seeds on 2 cores (target: under 10 minutes).
-``--quick`` runs three suite cases and two seeds.
+``--quick`` runs three suite cases and two seeds. On a machine shared with other work the
+wall figures move with the load; the CPU figures (one thread: seconds of one core) much less.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def main() -> None:
     console = Console()
     with tempfile.TemporaryDirectory(prefix="skylamp-bench-lockstep-") as tmp_name:
         tmp = Path(tmp_name)
+        suite_rows(("loss-10pct",), False, tmp / "warm-up")  # imports and caches, not timed
         lock = suite_rows(names, False, tmp)
         real = [] if args.no_realtime else suite_rows(names, True, tmp)
     by_case = {r["case"]: r for r in real}
