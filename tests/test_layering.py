@@ -31,6 +31,7 @@ ALLOWED = {
 GCS_SIM_USERS = (
     "gcs.embedded",
     "gcs.regress",
+    "gcs.sitl_evidence",
     "gcs.lockstep",
     "gcs.lockstep_edges",
     "gcs.fuzz",
