@@ -80,3 +80,29 @@ def test_fuzz_catches_a_matcher_that_resends_moves_blindly(
 
 class _Caught(Exception):
     pass
+
+
+# Invariants no seed may break, and the ones today's bridge still breaks on a few seeds (open
+# findings in docs/fuzz.md#findings: the lamp command re-sent late under 30 % command loss
+# shortens the light, seed 160; a mission aborted and landed mid-leg after lost copies of a
+# framed go, seed 171). Tighten the second budget to 0 when they are fixed.
+_NEVER = ("no move twice", "battery reserve", "run completed", "silent drone never launched")
+_OPEN_BUDGET = 4  # of 200 seeds, for "users lit" and "landed at base" together
+
+
+def test_ci_batch_200_seeds_of_a_bad_wifi_link_hold(scene: Any) -> None:
+    """CI's fixed fuzz batch on the deterministic path: 200 seeds of the wifi profile (loss up
+    to 30 % each way, replies up to 3 s late, duplicated and reordered, state gaps up to 5 s).
+    No move flown twice, no drone under its floor, no crash in any seed; users lit and every
+    drone home in all but the open findings' budget."""
+    results = run_batch([scene], BatchOptions(seeds=200, profile="wifi", jobs=2, shrink=0))
+    assert len(results) == 200
+
+    def line(r: Any) -> str:
+        return (f"seed {r.seed}: {r.violations[0].line()} — replay: skylamp fuzz {SCENE} "
+                f"--profile wifi --seed-start {r.seed} --seeds 1")  # fmt: skip
+
+    never = [line(r) for r in results if any(v.invariant in _NEVER for v in r.violations)]
+    assert not never, "\n".join(never)
+    failed = [line(r) for r in results if not r.passed]
+    assert len(failed) <= _OPEN_BUDGET, "\n".join(failed)
