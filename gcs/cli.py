@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _run(args: argparse.Namespace, unblocked: set[signal.Signals] | None = None) -> int:
+def _run(args: argparse.Namespace, unblocked: set[int | signal.Signals] | None = None) -> int:
     module = importlib.import_module(f"gcs.commands.{args.command}")
     if not getattr(module, "STOPPABLE", False):
         if unblocked is not None:

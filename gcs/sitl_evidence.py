@@ -265,8 +265,9 @@ def read_sitl_evidence(folder: Path, scene_offset_m: tuple[float, float]) -> lis
             if len(cells) != 8:
                 continue  # a line cut by the kill
             try:
-                nums = [float(v) for v in cells[:6]]
-                trace.append(TraceSample(*nums, cells[6] == "1", cells[7] == "1"))
+                t_s, x_m, y_m, h_m, yaw_deg, battery_pct = (float(v) for v in cells[:6])
+                trace.append(TraceSample(t_s, x_m, y_m, h_m, yaw_deg, battery_pct,
+                                         cells[6] == "1", cells[7] == "1"))  # fmt: skip
             except ValueError:
                 continue
 
