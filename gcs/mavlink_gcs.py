@@ -16,6 +16,7 @@ wall time so a loaded CPU does not cause spurious retries).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import threading
@@ -32,6 +33,7 @@ from gcs.telemetry import TelemetryCache, VehicleTelemetry
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
+from planner.stopping import ThreadGroup
 
 __all__ = ["GcsLink", "MessageListener"]
 
@@ -117,7 +119,8 @@ class GcsLink:
             raise SkylampError(f"--mavlink {url!r}: cannot open link ({exc})") from None
         self._threaded = conn is None
         self._tlog = _TlogWriter(tlog_path, clock, epoch0_s) if tlog_path else None
-        self._thread = threading.Thread(target=self._run, name=f"gcs-link {url}", daemon=True)
+        self._threads = ThreadGroup(f"gcs-link {url}")
+        self._closed = False
         self.messages_received = 0
 
     # -- lifecycle
@@ -126,20 +129,42 @@ class GcsLink:
         self.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc is None:
+            self.close()
+            return
+        with contextlib.suppress(Exception):  # the body's own error is the one to see
+            self.close()
 
     def start(self) -> None:
-        if self._threaded:
-            self._thread.start()
+        """Start the I/O thread (``with`` does it on entry; the lockstep path has none)."""
+        if self._threaded and not self._threads.alive:
+            self._threads.spawn(self._serve, name=f"gcs-link {self.url}")
 
     def close(self) -> None:
+        """Stop the I/O thread, close the link, settle every pending transaction; an error
+        the I/O thread died of is raised here (after the closing is done). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5)
-        self._conn.close()
-        if self._tlog is not None:
-            self._tlog.close()
+        try:
+            self._threads.join(timeout_s=5)
+        finally:
+            self._conn.close()
+            if self._tlog is not None:
+                self._tlog.close()
+            self._settle_pending()
+
+    def _serve(self) -> None:
+        try:
+            self._run()
+        except BaseException:
+            # A dead I/O thread must not leave the run waiting for replies for ever.
+            self._settle_pending()
+            raise
+
+    def _settle_pending(self) -> None:
         with self._lock:
             for _, fut in self._uploads.values():
                 if not fut.done():

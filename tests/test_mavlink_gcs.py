@@ -424,3 +424,27 @@ def test_gcs_link_over_tcp_to_the_bridge(loopback: LoopbackBlock) -> None:
         hover = MissionItem(command=mavlink.MAV_CMD_NAV_LOITER_UNLIM, frame=3, z_alt=1.0)
         assert link.upload_mission(1, [hover]).result(timeout=30).ok
         assert link.wait_for(lambda: link.telemetry.vehicles[1].battery_pct is not None, 60)
+
+
+def test_an_io_thread_that_dies_settles_waiters_and_its_error_reaches_close(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The link's thread belongs to a ThreadGroup: a failure in it wakes everyone waiting on
+    a transaction (instead of hanging the run) and is raised by close(), not lost."""
+    from gcs.command_tx import rtl_command
+
+    link = GcsLink("udpin:127.0.0.1:0", ScaledClock(20.0))
+    assert not any(t.name.startswith("gcs-link") for t in threading.enumerate())  # not yet
+    fut = link.command(1, rtl_command())  # a vehicle that will never answer
+    boom = RuntimeError("parser exploded")
+
+    def explode(msg: Any, now: float) -> None:
+        raise boom
+
+    monkeypatch.setattr(link, "_handle", explode)
+    link.start()
+    outcome = fut.result(timeout=10)  # settled, not left waiting
+    assert not outcome.ok
+    with pytest.raises(RuntimeError, match="parser exploded"):
+        link.close()
+    link.close()  # idempotent: closed once, raised once
