@@ -7,20 +7,25 @@ Real parts on loopback: a field-realism SITL drone, the Tello transport and the 
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
 from bridge.vehicle import COOL_AT_C
 from planner.clock import ScaledClock
 from sim.field import FieldConfig
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 
-def test_a_grounded_tello_gets_motoron_before_it_overheats() -> None:
+def test_a_grounded_tello_gets_motoron_before_it_overheats(loopback: LoopbackBlock) -> None:
     clock = ScaledClock(50.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=2, first_ip="127.0.57.11", port=0, state_port=tp.state_port,
+            SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port,
                         field=FieldConfig()),
             clock=clock,
         ) as swarm,

@@ -11,7 +11,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from gcs.sitl_evidence import recompute_verdict
+
+pytestmark = pytest.mark.loopback
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = {"name": "kill9", "users": [

@@ -18,6 +18,8 @@ from planner.scenario import parse_scenario
 from sim.faults import FaultPlan
 from sim.lockstep.network import LinkProfile
 
+pytestmark = pytest.mark.core
+
 SCENE: dict[str, Any] = {
     "name": "replay",
     "fleet": {"size": 2},

@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import pytest
+
 from bridge.tello_protocol import MatcherConfig
 from bridge.transport import TelloTransport, TransportEvent
 from gcs.flight_text import parse_flight_text
@@ -18,6 +20,8 @@ from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
 from tests.test_runner import LOST_TEXT, fly
+
+pytestmark = pytest.mark.loopback
 
 AWAY_TEXT = (
     "scan 1\nbattery_check 50\ncorrect_ip\n1=A\n1>takeoff\n1>forward 200\n1>cw 90\n1>forward 100\n"

@@ -74,8 +74,10 @@ def test_sim_serves_until_a_signal(sig: signal.Signals, loopback: LoopbackBlock)
         proc.stderr.close()
 
 
-def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others() -> None:
-    args = ["--drones", "2", "--first-ip", "127.0.3.95", "--port", "0", "--speed", "20",
+def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others(
+    loopback: LoopbackBlock,
+) -> None:
+    args = ["--drones", "2", "--first-ip", loopback.ip(95), "--port", "0", "--speed", "20",
             "--crash-at", "1"]  # fmt: skip
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:

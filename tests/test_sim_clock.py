@@ -20,6 +20,8 @@ from hypothesis import strategies as st
 from sim.field import FieldConfig, MissionPad
 from sim.tello import CRITICAL_BATTERY_PCT, Phase, SendKind, SimTello
 
+pytestmark = pytest.mark.core
+
 PEER = ("127.0.0.1", 40000)
 STARTS_S = (0.0, 1000.0, 1e5, 1e6, 1e7, 1e7 - 0.05)
 EXAMPLES = int(os.environ.get("SKYLAMP_HYPOTHESIS_EXAMPLES", "150"))

@@ -22,7 +22,7 @@ from tests.test_sim_udp import (  # noqa: F401  (the fixtures are used by name)
     swarm_factory,
 )
 
-IP = "127.0.4.11"
+pytestmark = pytest.mark.loopback
 
 
 @pytest.fixture
@@ -32,7 +32,7 @@ def fly(request: pytest.FixtureRequest):
 
     def make(n: int = 1, speed: float = 20.0, **field: object):
         swarm = make_swarm(
-            n=n, first_ip=IP, speed=speed, state_port=free_udp_port(), seed=7,
+            n=n, speed=speed, state_port=free_udp_port(), seed=7,
             field=FieldConfig(**field),  # type: ignore[arg-type]
         )  # fmt: skip
         st: Station = make_station(swarm)

@@ -465,9 +465,8 @@ def test_serials_addresses_and_config_errors(loopback: LoopbackBlock) -> None:
     serials = [drone_serial(0, i) for i in range(50)]
     assert all(len(s) == 14 and s.isalnum() and s.isupper() for s in serials)
     assert len(set(serials)) == 50 and drone_serial(0, 3) == serials[3]
-    assert SwarmConfig(n=3, first_ip="127.0.3.254").addresses() == [
-        "127.0.3.254", "127.0.3.255", "127.0.4.0",
-    ]  # fmt: skip
+    rollover = ["127.0.3.254", "127.0.3.255", "127.0.4.0"]  # arithmetic only: nothing is bound
+    assert SwarmConfig(n=3, first_ip=rollover[0]).addresses() == rollover
     for bad in ("10.0.0.1", "192.168.10.1", "0.0.0.0", "::1", "tello"):
         with pytest.raises(SkylampError, match="first_ip"):
             SwarmConfig(first_ip=bad).addresses()

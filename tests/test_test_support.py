@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import re
 import socket
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -58,3 +60,27 @@ def test_each_test_gets_its_own_block(
         assert s.getsockname()[0] == loopback.ip(11)
     with pytest.raises(ValueError, match="1..254"):
         loopback.ip(255)
+
+
+TESTS = Path(__file__).resolve().parent
+_TYPED_BLOCK = re.compile(r"127\.0\.(?!0\.)\d{1,3}\.\d{1,3}")  # 127.0.0.x are the defaults
+
+
+def test_every_test_module_is_marked_core_or_loopback() -> None:
+    unmarked = [
+        p.name
+        for p in sorted(TESTS.glob("test_*.py"))
+        if not re.search(r"^pytestmark = .*pytest\.mark\.(core|loopback)", p.read_text(), re.M)
+    ]
+    assert not unmarked, f"set pytestmark (core, loopback, peer) in {unmarked}"
+
+
+def test_no_test_module_keeps_a_loopback_block_by_hand() -> None:
+    typed = [
+        f"{p.name}:{n}"
+        for p in sorted(TESTS.glob("*.py"))
+        if p.name != Path(__file__).name
+        for n, line in enumerate(p.read_text().splitlines(), 1)
+        if _TYPED_BLOCK.search(line) and "nothing is bound" not in line
+    ]
+    assert not typed, f"take addresses from the loopback fixture instead: {typed}"
