@@ -22,7 +22,7 @@ import contextlib
 import dataclasses
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -83,6 +83,24 @@ class GcsEndpointConn(EndpointConn):
 
     def select(self, timeout_s: float) -> bool:
         return self.pending
+
+
+class _Periodic:
+    """A lockstep component that calls ``action`` on a fixed simulated period."""
+
+    def __init__(self, first_s: float, period_s: float, action: Callable[[], object]) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period must be > 0 s, got {period_s!r}")
+        self._due_s = first_s
+        self._period_s = period_s
+        self._action = action
+
+    def next_deadline_s(self) -> float:
+        return self._due_s
+
+    def step(self, now_s: float) -> None:
+        self._due_s = now_s + self._period_s
+        self._action()
 
 
 def _one_v2_frame(data: bytes) -> bool:
@@ -192,6 +210,10 @@ class LockstepStack:
         self.loop.add(link)
         self._stack.callback(link.close)
         return link
+
+    def every(self, period_s: float, action: Callable[[], object]) -> None:
+        """Call ``action`` every ``period_s`` simulated seconds while the stack runs."""
+        self.loop.add(_Periodic(self.clock.now() + period_s, period_s, action))
 
     def run(self, steps: Steps[T], stop: threading.Event | None = None) -> T:
         """Carry out ``steps`` (:mod:`gcs.steps`) with the whole stack until they return."""

@@ -19,6 +19,7 @@ from gcs.mavlink_gcs import GcsLink
 from gcs.orchestrator import Orchestrator, RunError, RunResult
 from gcs.run_outputs import run_summary, write_run_figures
 from gcs.sitl_evidence import (
+    STREAM_PERIOD_S,
     EvidenceStream,
     judge_embedded,
     sitl_stats,
@@ -155,7 +156,12 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         if stack is not None:
             # Evidence kept as the run goes: a kill -9 leaves a folder that can be judged.
             write_verdict_inputs(run_dir.path, plan, options.gap_tolerance_s)
-            evidence_cm = EvidenceStream(run_dir.path / "sitl", stack.evidence)
+            evidence_cm = EvidenceStream(run_dir.path / "sitl", stack.evidence, thread=not lockstep)
+            if lockstep:
+                # Appended every STREAM_PERIOD_S of wall at the nominal speed, in simulated
+                # time: a wall-clock thread would cut the record at a different command
+                # each run.
+                stack.every(STREAM_PERIOD_S * stack.clock.speed, evidence_cm.flush)
         exits.enter_context(evidence_cm)
         clock = stack.clock if stack is not None else ScaledClock(options.speed)
         url = stack.gcs_url if stack is not None else options.mavlink_url

@@ -22,8 +22,9 @@ removed before the scenario is validated, that says how to run it and what must 
       "spares": 1,                 drones the scene can lose and still light everyone
                                    (``skylamp fuzz`` judges light only while no more
                                    than this many are taken away)
-      "error": "fleet.size"        the run must refuse with a reason containing this text,
+      "error": "fleet.size",       the run must refuse with a reason containing this text,
                                    and no drone may leave the ground
+      "clock_start_s": 86400.5,    the lockstep clock's start (time arithmetic far from 0)
     }
 
 The verdict of a case comes from :mod:`gcs.verdict` (the SITL's own record), then the
@@ -59,6 +60,7 @@ _EXPECT_KEYS = {
     "lost",
     "error",
     "spares",
+    "clock_start_s",
 }
 _FAULT_KEYS = set(FaultPlan.__dataclass_fields__)
 
@@ -109,6 +111,22 @@ class CaseResult:
     @property
     def light_pct(self) -> float:
         return 100.0 * self.light_delivered_s / self.light_asked_s if self.light_asked_s else 0.0
+
+
+def _shifted(plan: FaultPlan, offset_s: float) -> FaultPlan:
+    """The plan with its clock times (written from the run's start) moved to a clock that
+    starts at ``offset_s``."""
+    if not offset_s:
+        return plan
+    at = plan.link_loss_at_s
+    back = plan.link_restore_at_s
+    crash = plan.model_crash_at_s
+    return plan.with_(
+        link_loss_at_s=None if at is None else at + offset_s,
+        link_restore_at_s=None if back is None else back + offset_s,
+        model_crash_at_s=None if crash is None else crash + offset_s,
+        state_gaps=tuple((start + offset_s, length) for start, length in plan.state_gaps),
+    )
 
 
 def load_case(path: Path) -> Case:
@@ -180,13 +198,17 @@ def run_case(
         figures=False,
         on_tick=on_tick,
         realtime=realtime,
+        clock_start_s=float(exp.get("clock_start_s", 0.0)),
         stop_event=stop,
     )
     if "faults" in exp:
         n = exp.get("drones")
         if n is None:
             raise SuiteError(f"{case.path}: expect.faults needs expect.drones")
-        opts.faults = case.faults(int(n))
+        plans = case.faults(int(n))
+        if plans is not None:
+            offset = opts.clock_start_s
+            opts.faults = tuple(None if p is None else _shifted(p, offset) for p in plans)
     try:
         report = fly_scenario(case.scenario, opts)
     except SkylampError as exc:

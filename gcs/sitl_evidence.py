@@ -172,9 +172,12 @@ class EvidenceStream:
     lines. Use as a context manager around the flight; ``close`` writes the rest.
     """
 
-    def __init__(self, folder: Path, evidence: Any) -> None:
+    def __init__(self, folder: Path, evidence: Any, *, thread: bool = True) -> None:
+        """``thread=False`` (the lockstep path) starts no wall-clock thread: the owner calls
+        :meth:`flush` at simulated instants, so what each append holds is the same every run."""
         self.folder = folder
         self._evidence = evidence  # () -> list[DroneEvidence-like] with live lists
+        self._threaded = thread
         self._done: dict[str, tuple[int, int, int]] = {}
         self._files: dict[str, tuple[Any, Any, Any]] = {}
         self._stop = threading.Event()
@@ -184,8 +187,9 @@ class EvidenceStream:
     def __enter__(self) -> EvidenceStream:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.flush()
-        self._thread = threading.Thread(target=self._run, name="evidence", daemon=True)
-        self._thread.start()
+        if self._threaded:
+            self._thread = threading.Thread(target=self._run, name="evidence", daemon=True)
+            self._thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -113,3 +113,23 @@ def test_the_realtime_edges_fly_the_scene_as_the_lockstep_path_does(tmp_path: Pa
     duties = [[(d.id, d.vehicle, d.state) for d in r.result.duties] for r in reports]
     assert duties[0] == duties[1]
     assert all(r.verdict is not None and r.verdict.passed for r in reports)
+
+
+def test_a_regress_case_far_from_clock_zero_keeps_its_fault_times(tmp_path: Path) -> None:
+    # expect.clock_start_s moves the clock; the case's link-loss time moves with it, so the
+    # drone is still lost mid-service (not before it ever answered) and the case still holds.
+    import json
+
+    from gcs.regress import load_case, run_case
+
+    data = json.loads((Path(__file__).parent / "regress" / "lost-mid-service.json").read_text())
+    data["expect"]["clock_start_s"] = 1_000_000.25
+    path = tmp_path / "lost-mid-service-offset.json"
+    path.write_text(json.dumps(data))
+    result = run_case(load_case(path), tmp_path / "runs")
+    assert result.passed, result.failures
+    lines = (Path(str(result.run_dir)) / "events.jsonl").read_text().splitlines()
+    events = [json.loads(line) for line in lines]
+    assert events[0]["wall"] >= 1_000_000  # the virtual epoch plus the offset clock
+    lost = [e for e in events if e["event"] == "vehicle_lost"]
+    assert [e["state"] for e in lost] == ["on_station"]  # lost mid-service, as at clock 0
