@@ -55,6 +55,25 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from gcs.dispatch_events import (
+    DutyAdded,
+    DutyEvent,
+    DutySkipped,
+    EarlyLeaveForecast,
+    HomeByMission,
+    Landed,
+    LeftEarly,
+    LeftStation,
+    NoFreeVehicle,
+    NoVehicleWithBattery,
+    OnStation,
+    ReliefEarly,
+    ShortDuty,
+    SortieAborted,
+    VehicleBack,
+    VehicleLost,
+    WindowShift,
+)
 from gcs.telemetry import VehicleTelemetry
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
 
@@ -75,6 +94,9 @@ __all__ = [
     "plan_duties",
     "station_geoms",
 ]
+
+
+LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
 
 
 class DutyState(enum.Enum):
@@ -169,9 +191,6 @@ class DispatchConfig:
     base_xy_m: tuple[float, float] = (0.0, 0.0)
 
 
-Note = Callable[..., None]
-
-
 class Dispatcher:
     """The run's decisions (sans-I/O): ``tick(now, vehicles)`` → actions to carry out."""
 
@@ -182,14 +201,14 @@ class Dispatcher:
         vehicles: Sequence[int],
         config: DispatchConfig,
         *,
-        note: Note | None = None,
+        on_event: Callable[[DutyEvent], None] | None = None,
     ) -> None:
         self.stations = {s.id: s for s in stations}
         self.duties: list[Duty] = list(duties)
         self.vehicles = list(vehicles)
         self.config = config
         self.lost: set[int] = set()
-        self._note = note or (lambda *a, **k: None)
+        self._on_event = on_event or (lambda event: None)
         self._pct_per_j = 100.0 / config.battery_j
         self._waiting_noted: set[str] = set()
         self._extra = 0
@@ -198,6 +217,7 @@ class Dispatcher:
         # arrives late (the users' durations count from the moment they are lit).
         self.window_end = {s.id: s.light_until_s for s in stations}
         self._lit_once: set[str] = set()
+        self._launch_failures: dict[str, int] = {}
 
     # -- public
 
@@ -210,6 +230,19 @@ class Dispatcher:
 
     def airborne_duties(self) -> list[Duty]:
         return [d for d in self.duties if d.state in _ACTIVE]
+
+    def launch_failed(self, d: Duty) -> None:
+        """The edge could not start ``d``'s mission (upload refused, MISSION_START failed):
+        back to PENDING (the next tick tries again, maybe on another vehicle); after
+        :data:`LAUNCH_ATTEMPTS` failures the duty is given up, and the forecast of its station
+        finds the gap."""
+        n = self._launch_failures.get(d.id, 0) + 1
+        self._launch_failures[d.id] = n
+        d.vehicle = None
+        d.launched_at_s = None
+        d.state = DutyState.PENDING if n < LAUNCH_ATTEMPTS else DutyState.SKIPPED
+        if n >= LAUNCH_ATTEMPTS:
+            self._emit(DutySkipped(duty=d.id, reason=f"launch failed {n} times"))
 
     def stop(self, now_s: float) -> list[Action]:
         """Ctrl-C / end: no more launches; every airborne vehicle is sent home."""
@@ -242,6 +275,9 @@ class Dispatcher:
                         out.append(act)
         return out
 
+    def _emit(self, event: DutyEvent) -> None:
+        self._on_event(event)
+
     # -- rule 3 and state tracking
 
     def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
@@ -263,7 +299,7 @@ class Dispatcher:
         assert d.vehicle is not None
         d.state = DutyState.RETURNING
         d.home_ordered = True
-        self._note("vehicle_back", duty=d.id, vehicle=d.vehicle, landed_state=v.landed_state)
+        self._emit(VehicleBack(duty=d.id, vehicle=d.vehicle, landed_state=v.landed_state))
         return [SendHome(d, d.vehicle, "link back after loss")]
 
     def _follow(
@@ -275,8 +311,9 @@ class Dispatcher:
             prev = d.state
             d.state = DutyState.LOST
             self.lost.add(d.vehicle)
-            self._note("vehicle_lost", duty=d.id, vehicle=d.vehicle, station=d.station_id,
-                       state=prev.value)  # fmt: skip
+            self._emit(
+                VehicleLost(duty=d.id, vehicle=d.vehicle, station=d.station_id, state=prev.value)
+            )
             if prev in _AIRBORNE_LIGHTING and not self.stopping and d.off_at_s > now_s:
                 self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (vehicle lost)")
             return []
@@ -298,8 +335,11 @@ class Dispatcher:
             # this sortie will not light anything, so another one goes now.
             d.home_ordered = True
             d.state = DutyState.RETURNING
-            self._note("sortie_aborted", duty=d.id, vehicle=d.vehicle, mode=v.mode,
-                       landed_state=v.landed_state)  # fmt: skip
+            self._emit(
+                SortieAborted(
+                    duty=d.id, vehicle=d.vehicle, mode=v.mode, landed_state=v.landed_state
+                )
+            )
             self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
             d.off_at_s = now_s
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
@@ -309,13 +349,19 @@ class Dispatcher:
             if st.id not in self._lit_once:
                 self._lit_once.add(st.id)
                 self._shift_window(st, now_s - st.light_from_s)
-            self._note("on_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
-                       battery_pct=v.battery_pct)  # fmt: skip
+            self._emit(
+                OnStation(
+                    duty=d.id, vehicle=d.vehicle, station=d.station_id, battery_pct=v.battery_pct
+                )
+            )
         if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
             d.state = DutyState.RETURNING
             d.left_at_s = now_s
-            self._note("left_station", duty=d.id, vehicle=d.vehicle, station=d.station_id,
-                       battery_pct=v.battery_pct)  # fmt: skip
+            self._emit(
+                LeftStation(
+                    duty=d.id, vehicle=d.vehicle, station=d.station_id, battery_pct=v.battery_pct
+                )
+            )
             if (
                 not d.home_ordered
                 and not self.stopping
@@ -323,15 +369,21 @@ class Dispatcher:
             ):
                 # Off station long before its time and not sent home (a Tello that landed
                 # itself, a failsafe): the station is dark, so replace it now.
-                self._note("left_early", duty=d.id, vehicle=d.vehicle, station=d.station_id,
-                           off_s=round(d.off_at_s, 1))  # fmt: skip
+                self._emit(
+                    LeftEarly(
+                        duty=d.id,
+                        vehicle=d.vehicle,
+                        station=d.station_id,
+                        off_s=round(d.off_at_s, 1),
+                    )
+                )
                 self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
                 d.off_at_s = now_s
         if d.was_airborne and not in_air and v.landed_state == "on_ground":
             d.state = DutyState.DONE
             d.landed_at_s = now_s
             d.battery_end_pct = v.battery_pct
-            self._note("landed", duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct)
+            self._emit(Landed(duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct))
             return []
         if d.state in _AIRBORNE_LIGHTING and d.was_airborne:
             return self._forecast(d, st, now_s, v)
@@ -347,7 +399,7 @@ class Dispatcher:
         last = max(mine, key=lambda d: d.off_at_s, default=None)
         if last is not None and (last.state is DutyState.PENDING or len(mine) == 1):
             last.off_at_s += late_s
-        self._note("window_shift", station=st.id, late_s=round(late_s, 1))
+        self._emit(WindowShift(station=st.id, late_s=round(late_s, 1)))
 
     def _on_station(self, st: StationGeom, v: VehicleTelemetry, slack: float = 1.0) -> bool:
         if v.east_m is None or v.north_m is None or v.up_m is None:
@@ -404,9 +456,16 @@ class Dispatcher:
         if must_leave < d.off_at_s - cfg.replan_s:
             old_off = d.off_at_s
             d.off_at_s = must_leave
-            self._note("early_leave_forecast", duty=d.id, vehicle=d.vehicle, k=round(k, 3),
-                       battery_pct=v.battery_pct, planned_off_s=round(old_off, 1),
-                       must_leave_s=round(must_leave, 1))  # fmt: skip
+            self._emit(
+                EarlyLeaveForecast(
+                    duty=d.id,
+                    vehicle=d.vehicle,
+                    k=round(k, 3),
+                    battery_pct=v.battery_pct,
+                    planned_off_s=round(old_off, 1),
+                    must_leave_s=round(must_leave, 1),
+                )
+            )
             self._bring_relief(st, d, must_leave, old_off, now_s)
         if now_s >= must_leave and not d.home_ordered:
             d.home_ordered = True
@@ -414,8 +473,7 @@ class Dispatcher:
             if self._mission_heading_home(d, v, now_s):
                 # Its own mission is already bringing it home: a second RTL on top of the
                 # mission's return would only make the vehicle re-plan a leg in flight.
-                self._note("home_by_mission", duty=d.id, vehicle=d.vehicle,
-                           battery_pct=v.battery_pct)  # fmt: skip
+                self._emit(HomeByMission(duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct))
             else:
                 out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
         return out
@@ -444,9 +502,14 @@ class Dispatcher:
         nxt = self._next_duty(d)
         if nxt is not None and nxt.state is DutyState.PENDING:
             if want < nxt.launch_at_s:
-                self._note("relief_early", duty=nxt.id, station=st.id,
-                           planned_launch_s=round(nxt.launch_at_s, 1),
-                           launch_s=round(max(want, now_s), 1))  # fmt: skip
+                self._emit(
+                    ReliefEarly(
+                        duty=nxt.id,
+                        station=st.id,
+                        planned_launch_s=round(nxt.launch_at_s, 1),
+                        launch_s=round(max(want, now_s), 1),
+                    )
+                )
                 nxt.launch_at_s = max(want, now_s)
             return
         until = self.window_end[st.id]
@@ -469,8 +532,15 @@ class Dispatcher:
         self._extra += 1
         duty = Duty(f"{st.id}+{self._extra}", st.id, None, launch_s, off_s, reason=reason)
         self.duties.append(duty)
-        self._note("duty_added", duty=duty.id, station=st.id, launch_s=round(launch_s, 1),
-                   off_s=round(off_s, 1), reason=reason)  # fmt: skip
+        self._emit(
+            DutyAdded(
+                duty=duty.id,
+                station=st.id,
+                launch_s=round(launch_s, 1),
+                off_s=round(off_s, 1),
+                reason=reason,
+            )
+        )
         return duty
 
     # -- rule 1
@@ -485,7 +555,7 @@ class Dispatcher:
         light = d.off_at_s - (now_s + st.reach_s)
         if d.off_at_s <= now_s + st.reach_s + self.config.min_light_s:
             d.state = DutyState.SKIPPED
-            self._note("duty_skipped", duty=d.id, reason="too late to be worth flying")
+            self._emit(DutySkipped(duty=d.id, reason="too late to be worth flying"))
             return None
         busy = self.busy_vehicles()
         free: list[tuple[int, float]] = []
@@ -501,7 +571,7 @@ class Dispatcher:
         if not free:
             if d.id not in self._waiting_noted:
                 self._waiting_noted.add(d.id)
-                self._note("no_free_vehicle", duty=d.id, station=st.id)
+                self._emit(NoFreeVehicle(duty=d.id, station=st.id))
             return None
         need = self.sortie_cost_pct(st, light) + self.config.reserve_pct + self.config.margin_pct
         enough = [(s, b) for s, b in free if b >= need]
@@ -521,11 +591,18 @@ class Dispatcher:
             if light < self.config.min_light_s:
                 if d.id not in self._waiting_noted:
                     self._waiting_noted.add(d.id)
-                    self._note("no_vehicle_with_battery", duty=d.id, station=st.id,
-                               best_battery_pct=batt, needed_pct=round(need, 1))  # fmt: skip
+                    self._emit(
+                        NoVehicleWithBattery(
+                            duty=d.id,
+                            station=st.id,
+                            best_battery_pct=batt,
+                            needed_pct=round(need, 1),
+                        )
+                    )
                 return None
-            self._note("short_duty", duty=d.id, vehicle=sysid, battery_pct=batt,
-                       light_s=round(light, 1))  # fmt: skip
+            self._emit(
+                ShortDuty(duty=d.id, vehicle=sysid, battery_pct=batt, light_s=round(light, 1))
+            )
         d.state = DutyState.LAUNCHED
         d.vehicle = sysid
         d.launched_at_s = now_s

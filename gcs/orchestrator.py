@@ -21,7 +21,6 @@ from gcs.dispatch import (
     DispatchConfig,
     Dispatcher,
     Duty,
-    DutyState,
     Launch,
     SendHome,
     duty_mission,
@@ -29,6 +28,7 @@ from gcs.dispatch import (
     plan_duties,
     station_geoms,
 )
+from gcs.dispatch_events import DutyEvent
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import mavlink
 from gcs.steps import Await, Pause, Steps, Until, run_blocking
@@ -100,7 +100,6 @@ class Orchestrator:
         self._land_timeout_s = land_timeout_s
         self._overrun_grace_s = 60.0
         self._stop_at: float | None = None
-        self._launch_failures: dict[str, int] = {}
         self._margin_pct = margin_pct
         self._stop = stop if stop is not None else threading.Event()
         self._on_tick = on_tick
@@ -111,6 +110,9 @@ class Orchestrator:
     def note(self, kind: str, **fields: Any) -> None:
         if self.events is not None:
             self.events.emit(kind, **fields)
+
+    def _on_event(self, event: DutyEvent) -> None:
+        self.note(event.kind, **event.fields())
 
     def stop(self) -> None:
         """Ask the run to end: no more launches, everyone home. Safe from a signal handler."""
@@ -203,7 +205,11 @@ class Orchestrator:
             base_xy_m=self.plan.scenario.base,
         )
         disp = Dispatcher(
-            station_geoms(self.plan), plan_duties(self.plan), vehicles, cfg, note=self.note
+            station_geoms(self.plan),
+            plan_duties(self.plan),
+            vehicles,
+            cfg,
+            on_event=self._on_event,
         )
         self.dispatcher = disp
         samples: dict[int, list[tuple[float, float, float, float, float | None]]] = {
@@ -338,12 +344,5 @@ class Orchestrator:
             self._launch_failed(d)
 
     def _launch_failed(self, d: Duty) -> None:
-        """Back to PENDING (the next tick tries again, maybe on another vehicle); after three
-        failures the duty is given up, and the forecast of its station finds the gap."""
-        n = self._launch_failures.get(d.id, 0) + 1
-        self._launch_failures[d.id] = n
-        d.vehicle = None
-        d.launched_at_s = None
-        d.state = DutyState.PENDING if n < 3 else DutyState.SKIPPED
-        if n >= 3:
-            self.note("duty_skipped", duty=d.id, reason="launch failed 3 times")
+        assert self.dispatcher is not None
+        self.dispatcher.launch_failed(d)

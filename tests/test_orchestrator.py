@@ -56,8 +56,10 @@ def _dispatcher(plan, vehicles=(1, 2, 3), notes=None):  # type: ignore[no-untype
         handover_s=model.handover_s,
         lost_after_s=5.0,
     )
-    note = (lambda kind, **kw: notes.append((kind, kw))) if notes is not None else None
-    return Dispatcher(station_geoms(plan), plan_duties(plan), list(vehicles), cfg, note=note)
+    on_event = (lambda ev: notes.append((ev.kind, ev.fields()))) if notes is not None else None
+    return Dispatcher(
+        station_geoms(plan), plan_duties(plan), list(vehicles), cfg, on_event=on_event
+    )
 
 
 def _fly_to_station(disp, plan, v: VehicleTelemetry, t: float) -> None:  # type: ignore[no-untyped-def]
@@ -75,6 +77,21 @@ def test_launches_each_duty_at_its_takeoff_time_on_the_planned_vehicle(plan) -> 
     second = disp.duties[1]
     assert second.state is DutyState.PENDING
     assert disp.tick(second.launch_at_s - 1.0, tel, second.launch_at_s - 1.0) == []
+
+
+def test_a_launch_that_fails_is_retried_then_given_up(plan) -> None:  # type: ignore[no-untyped-def]
+    """``launch_failed`` is the dispatcher's input from the edge (an upload the vehicle
+    refused): the duty goes back to PENDING and launches again, until the third failure."""
+    notes: list = []
+    disp = _dispatcher(plan, notes=notes)
+    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
+    for attempt in range(3):
+        (act,) = [a for a in disp.tick(float(attempt), tel, float(attempt)) if a.duty.id == "S1#1"]
+        assert isinstance(act, Launch) and act.duty.state is DutyState.LAUNCHED
+        disp.launch_failed(act.duty)
+    assert act.duty.state is DutyState.SKIPPED and act.duty.vehicle is None
+    assert ("duty_skipped", {"duty": "S1#1", "reason": "launch failed 3 times"}) in notes
+    assert not [a for a in disp.tick(3.0, tel, 3.0) if a.duty.id == "S1#1"]
 
 
 def test_a_vehicle_too_weak_for_the_duty_is_passed_over(plan) -> None:  # type: ignore[no-untyped-def]
