@@ -106,3 +106,34 @@ def test_ci_batch_200_seeds_of_a_bad_wifi_link_hold(scene: Any) -> None:
     assert not never, "\n".join(never)
     failed = [line(r) for r in results if not r.passed]
     assert len(failed) <= _OPEN_BUDGET, "\n".join(failed)
+
+
+def test_ctrl_c_stops_a_batch_keeping_what_ran(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    log = tmp_path / "seeds.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", "fuzz", str(SCENE), "--seeds", "500", "--json",
+         str(log), "--shrink", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and len(log.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.1)  # polling for the log, bounded by the deadline
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert "stopped (SIGINT received)" in out and "Traceback" not in err
+    done = log.read_text().splitlines()
+    assert 2 <= len(done) < 500
