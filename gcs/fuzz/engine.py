@@ -40,7 +40,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +89,7 @@ class FuzzScene:
     duration_s: float  # the plan's last landing
     max_reach_s: float  # the longest takeoff → on-station of any station
     handover_s: float
+    plan: Any = field(default=None, compare=False, repr=False)  # planned once, flown per seed
 
     @property
     def spares(self) -> int:
@@ -121,7 +122,7 @@ def load_scene(path: str | Path) -> FuzzScene:
     flying = max(1, min(drones, sum(len(st.sorties) for st in plan.stations)))
     reach = max((st.profile.reach_s for st in plan.stations), default=0.0)
     return FuzzScene(str(p), case.name, case.scenario, case.expect, drones, flying,
-                     plan.end_s, reach, scenario.model.handover_s)  # fmt: skip
+                     plan.end_s, reach, scenario.model.handover_s, plan)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -306,6 +307,7 @@ def run_schedule(
         realtime=False,
         clock_start_s=clock0,
         stop_event=stop,
+        plan=scene.plan,
     )
     violations: list[Violation]
     sim_s = 0.0
