@@ -10,7 +10,7 @@ is fed the run time and the telemetry of every vehicle and returns actions; the
 :class:`~gcs.mavlink_gcs.GcsLink` (upload the duty's mission — ``planner.mission.mission_items``
 — arm, MISSION_START; RTL) and logs every decision to the event log.
 
-Duty states::
+Duty states (every transition is a row of :data:`DUTY_TABLE`, moved by a :class:`DutyInput`)::
 
     PENDING ──launch──► LAUNCHED ──airborne──► OUTBOUND ──on station──► ON_STATION
        │                    │                      │                        │
@@ -85,12 +85,16 @@ __all__ = [
     "DispatchConfig",
     "Dispatcher",
     "Duty",
+    "DUTY_TABLE",
+    "DutyError",
+    "DutyInput",
     "DutyState",
     "Launch",
     "SendHome",
     "StationGeom",
     "duty_mission",
     "landing_floor_pct",
+    "next_state",
     "plan_duties",
     "station_geoms",
 ]
@@ -108,6 +112,54 @@ class DutyState(enum.Enum):
     DONE = "done"
     LOST = "lost"
     SKIPPED = "skipped"
+
+
+class DutyInput(enum.Enum):
+    """What moves a duty from one state to the next (:data:`DUTY_TABLE`)."""
+
+    LAUNCH = "launch"  # a free vehicle is given the duty
+    LAUNCH_FAILED = "launch failed"  # the edge could not start its mission; try again
+    GIVE_UP = "give up"  # launches failed LAUNCH_ATTEMPTS times
+    SKIP = "skip"  # too late to be worth flying, or the run is stopping
+    AIRBORNE = "airborne"
+    MISSION_DROPPED = "mission dropped"  # out of mission mode on the way out: sent home
+    ON_STATION = "on station"
+    LEFT_STATION = "left station"
+    LOST = "lost"
+    BACK_IN_AIR = "back in air"  # a lost vehicle heard again while flying: sent home
+    LANDED = "landed"
+
+
+_S, _I = DutyState, DutyInput
+_IN_FLIGHT = (_S.LAUNCHED, _S.OUTBOUND, _S.ON_STATION, _S.RETURNING)
+# The edge reports a failed launch when its upload or MISSION_START ends, by which time the
+# ticks in between may have moved the duty on (even to LOST): it restarts from any of them.
+_LAUNCHING = (*_IN_FLIGHT, _S.LOST)
+DUTY_TABLE: dict[tuple[DutyState, DutyInput], DutyState] = {
+    (_S.PENDING, _I.LAUNCH): _S.LAUNCHED,
+    (_S.PENDING, _I.SKIP): _S.SKIPPED,
+    **{(s, _I.LAUNCH_FAILED): _S.PENDING for s in _LAUNCHING},
+    **{(s, _I.GIVE_UP): _S.SKIPPED for s in _LAUNCHING},
+    (_S.LAUNCHED, _I.AIRBORNE): _S.OUTBOUND,
+    (_S.LAUNCHED, _I.MISSION_DROPPED): _S.RETURNING,
+    (_S.OUTBOUND, _I.MISSION_DROPPED): _S.RETURNING,
+    (_S.OUTBOUND, _I.ON_STATION): _S.ON_STATION,
+    (_S.ON_STATION, _I.LEFT_STATION): _S.RETURNING,
+    **{(s, _I.LOST): _S.LOST for s in _IN_FLIGHT},
+    (_S.LOST, _I.BACK_IN_AIR): _S.RETURNING,
+    **{(s, _I.LANDED): _S.DONE for s in _IN_FLIGHT},
+}
+
+
+class DutyError(AssertionError):
+    """An input the duty table has no transition for in that state: a dispatcher bug."""
+
+
+def next_state(state: DutyState, event: DutyInput) -> DutyState:
+    try:
+        return DUTY_TABLE[(state, event)]
+    except KeyError:
+        raise DutyError(f"duty in {state.value!r} cannot take {event.value!r}") from None
 
 
 _ACTIVE = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION, DutyState.RETURNING)
@@ -240,7 +292,7 @@ class Dispatcher:
         self._launch_failures[d.id] = n
         d.vehicle = None
         d.launched_at_s = None
-        d.state = DutyState.PENDING if n < LAUNCH_ATTEMPTS else DutyState.SKIPPED
+        self._move(d, DutyInput.LAUNCH_FAILED if n < LAUNCH_ATTEMPTS else DutyInput.GIVE_UP)
         if n >= LAUNCH_ATTEMPTS:
             self._emit(DutySkipped(duty=d.id, reason=f"launch failed {n} times"))
 
@@ -250,7 +302,7 @@ class Dispatcher:
         out: list[Action] = []
         for d in self.duties:
             if d.state is DutyState.PENDING:
-                d.state = DutyState.SKIPPED
+                self._move(d, DutyInput.SKIP)
             elif d.state in _AIRBORNE_LIGHTING and d.vehicle is not None and not d.home_ordered:
                 d.home_ordered = True
                 d.off_at_s = min(d.off_at_s, now_s)
@@ -278,6 +330,9 @@ class Dispatcher:
     def _emit(self, event: DutyEvent) -> None:
         self._on_event(event)
 
+    def _move(self, d: Duty, event: DutyInput) -> None:
+        d.state = next_state(d.state, event)
+
     # -- rule 3 and state tracking
 
     def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
@@ -297,7 +352,7 @@ class Dispatcher:
         if not (v.landed_state in ("in_air", "takeoff", "landing") or v.armed):
             return []
         assert d.vehicle is not None
-        d.state = DutyState.RETURNING
+        self._move(d, DutyInput.BACK_IN_AIR)
         d.home_ordered = True
         self._emit(VehicleBack(duty=d.id, vehicle=d.vehicle, landed_state=v.landed_state))
         return [SendHome(d, d.vehicle, "link back after loss")]
@@ -309,7 +364,7 @@ class Dispatcher:
         st = self.stations[d.station_id]
         if self._vehicle_lost(v, tel_now_s):
             prev = d.state
-            d.state = DutyState.LOST
+            self._move(d, DutyInput.LOST)
             self.lost.add(d.vehicle)
             self._emit(
                 VehicleLost(duty=d.id, vehicle=d.vehicle, station=d.station_id, state=prev.value)
@@ -322,7 +377,7 @@ class Dispatcher:
         if in_air:
             d.was_airborne = True
         if d.state is DutyState.LAUNCHED and d.was_airborne:
-            d.state = DutyState.OUTBOUND
+            self._move(d, DutyInput.AIRBORNE)
         if (
             d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND)
             and not d.home_ordered
@@ -334,7 +389,7 @@ class Dispatcher:
             # The vehicle dropped its mission on the way out (a failed takeoff, a failsafe):
             # this sortie will not light anything, so another one goes now.
             d.home_ordered = True
-            d.state = DutyState.RETURNING
+            self._move(d, DutyInput.MISSION_DROPPED)
             self._emit(
                 SortieAborted(
                     duty=d.id, vehicle=d.vehicle, mode=v.mode, landed_state=v.landed_state
@@ -344,7 +399,7 @@ class Dispatcher:
             d.off_at_s = now_s
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
         if d.state is DutyState.OUTBOUND and self._on_station(st, v):
-            d.state = DutyState.ON_STATION
+            self._move(d, DutyInput.ON_STATION)
             d.on_station_at_s = now_s
             if st.id not in self._lit_once:
                 self._lit_once.add(st.id)
@@ -355,7 +410,7 @@ class Dispatcher:
                 )
             )
         if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
-            d.state = DutyState.RETURNING
+            self._move(d, DutyInput.LEFT_STATION)
             d.left_at_s = now_s
             self._emit(
                 LeftStation(
@@ -380,7 +435,7 @@ class Dispatcher:
                 self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
                 d.off_at_s = now_s
         if d.was_airborne and not in_air and v.landed_state == "on_ground":
-            d.state = DutyState.DONE
+            self._move(d, DutyInput.LANDED)
             d.landed_at_s = now_s
             d.battery_end_pct = v.battery_pct
             self._emit(Landed(duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct))
@@ -554,7 +609,7 @@ class Dispatcher:
         st = self.stations[d.station_id]
         light = d.off_at_s - (now_s + st.reach_s)
         if d.off_at_s <= now_s + st.reach_s + self.config.min_light_s:
-            d.state = DutyState.SKIPPED
+            self._move(d, DutyInput.SKIP)
             self._emit(DutySkipped(duty=d.id, reason="too late to be worth flying"))
             return None
         busy = self.busy_vehicles()
@@ -603,7 +658,7 @@ class Dispatcher:
             self._emit(
                 ShortDuty(duty=d.id, vehicle=sysid, battery_pct=batt, light_s=round(light, 1))
             )
-        d.state = DutyState.LAUNCHED
+        self._move(d, DutyInput.LAUNCH)
         d.vehicle = sysid
         d.launched_at_s = now_s
         d.battery_start_pct = vehicles[sysid].battery_pct

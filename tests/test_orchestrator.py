@@ -94,6 +94,17 @@ def test_a_launch_that_fails_is_retried_then_given_up(plan) -> None:  # type: ig
     assert not [a for a in disp.tick(3.0, tel, 3.0) if a.duty.id == "S1#1"]
 
 
+def test_duty_states_move_only_by_the_table() -> None:
+    from gcs.dispatch import DUTY_TABLE, DutyError, DutyInput, next_state
+
+    assert next_state(DutyState.PENDING, DutyInput.LAUNCH) is DutyState.LAUNCHED
+    assert next_state(DutyState.LOST, DutyInput.BACK_IN_AIR) is DutyState.RETURNING
+    with pytest.raises(DutyError, match="'done' cannot take 'launch'"):
+        next_state(DutyState.DONE, DutyInput.LAUNCH)
+    finals = {DutyState.DONE, DutyState.SKIPPED}
+    assert not [key for key in DUTY_TABLE if key[0] in finals]  # nothing leaves them
+
+
 def test_a_vehicle_too_weak_for_the_duty_is_passed_over(plan) -> None:  # type: ignore[no-untyped-def]
     disp = _dispatcher(plan)
     tel = {1: _vehicle(1, 0.0, 22.0), 2: _vehicle(2, 0.0, 35.0), 3: _vehicle(3, 0.0, 35.0)}
