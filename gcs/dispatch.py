@@ -487,6 +487,8 @@ class Dispatcher:
     ) -> list[Action]:
         if v.battery_pct is None or d.battery_start_pct is None or d.launched_at_s is None:
             return []
+        if d.vehicle is None:  # set with launched_at_s (never one without the other)
+            return []
         cfg = self.config
         flown = now_s - d.launched_at_s
         model_rate = st.light_w * self._pct_per_j  # % per second on station, by the model
