@@ -8,6 +8,8 @@ import pytest
 
 from planner.stopping import StopToken, ThreadGroup
 
+pytestmark = pytest.mark.core
+
 
 def test_the_first_reason_wins_and_callbacks_run_once() -> None:
     token = StopToken()
