@@ -391,6 +391,22 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
     return total
 
 
+def _leg_motion(horizontal_m: float, up_m: float) -> MotionTotals:
+    """What one leg costs as the SDK flies it (planner.legs): a leg inside the 20 cm dead
+    band is flown out past it and back (a 14 cm climb is ``up 34`` + ``down 20``)."""
+    from planner.legs import moves
+    from planner.tello import SdkSyntaxError
+
+    plain = MotionTotals(horizontal_m, abs(up_m))
+    try:
+        flown = moves(round(horizontal_m * 100), 0, round(up_m * 100), 100)
+    except SdkSyntaxError:  # a leg no SDK command flies: its plain length is the budget
+        return plain
+    h = sum(math.hypot(m.body_cm[0], m.body_cm[1]) for m in flown) / 100
+    v = sum(abs(m.body_cm[2]) for m in flown) / 100
+    return MotionTotals(max(horizontal_m, h), max(abs(up_m), v))
+
+
 def route_motion(
     points: Sequence[tuple[float, float, float]], headings_deg: Sequence[float] = ()
 ) -> MotionTotals:
@@ -398,7 +414,7 @@ def route_motion(
     turns between successive ``headings_deg``."""
     total = MotionTotals()
     for (x0, y0, h0), (x1, y1, h1) in zip(points, points[1:], strict=False):
-        total += MotionTotals(math.hypot(x1 - x0, y1 - y0), abs(h1 - h0))
+        total += _leg_motion(math.hypot(x1 - x0, y1 - y0), h1 - h0)
     turns = sum(_turn_deg(a, b) for a, b in zip(headings_deg, headings_deg[1:], strict=False))
     return total + MotionTotals(rotation_deg=turns)
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planner.anneal import anneal
+from planner.clearance import clear_center
 from planner.cover import CoverUser, cover
 from planner.illuminance import Source, illuminance_lx, redundant_stations
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
@@ -57,6 +58,7 @@ class _Placed:
     # Longest need this station's light serves: its members', and, in the lux model, users
     # of dropped stations whose light it helps add up (planner.illuminance).
     serves_s: float = 0.0
+    clearance_m: float = math.inf  # to the nearest user of the scene (planner.clearance)
 
 
 def _height_range(scenario: Scenario, users: list[User]) -> tuple[float, float]:
@@ -108,6 +110,42 @@ def _drop_overlapping(placed: list[_Placed], scenario: Scenario) -> list[_Placed
     return out
 
 
+def _clear_of_people(
+    scenario: Scenario,
+    members: list[User],
+    everyone: list[tuple[float, float]],
+    center: tuple[float, float],
+    fit: tuple[float, float],
+    h_range: tuple[float, float],
+    *,
+    highest: bool,
+) -> tuple[tuple[float, float], float, float, float]:
+    """Move the hover point at least MIN_CLEARANCE_M from every user where the cover allows
+    (planner.clearance); returns the centre, farthest member, height and clearance."""
+    model = scenario.model
+    tan_a = model.tan_alpha
+    pts = [(u.x_m, u.y_m) for u in members]
+    lit_ok = None
+    if model.light is LightModel.LUX:
+        h_hi = h_range[1]
+
+        def lit_ok(p: tuple[float, float]) -> bool:
+            src = (Source(p[0], p[1], h_hi),)
+            return all(illuminance_lx(model.lamp, src, u.x_m, u.y_m) >= model.target_lx(u)
+                       for u in members)  # fmt: skip
+
+    new, clear_m = clear_center(center, pts, everyone, h_range[1] * tan_a, lit_ok,
+                                toward=scenario.base)  # fmt: skip
+    if new == center:
+        return center, fit[0], fit[1], clear_m
+    d_max = max(math.hypot(x - new[0], y - new[1]) for x, y in pts)
+    h = _station_height(d_max, h_range, tan_a, highest=highest)
+    if h is None:  # cannot happen: the point keeps every member within h_hi·tan α
+        return center, fit[0], fit[1], min(math.hypot(x - center[0], y - center[1])
+                                           for x, y in everyone)  # fmt: skip
+    return new, d_max, h, clear_m
+
+
 def _sa_scored(groups: tuple[tuple[int, ...], ...], solver: str) -> set[int]:
     """Which stations SA runs on: all of them for ``solver="sa"``; else the largest few.
 
@@ -137,6 +175,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
 
     placed: list[_Placed] = []
     fallback: list[str] = []
+    everyone = [(u.x_m, u.y_m) for u in users]
     scored = _sa_scored(cov.groups, solver)
     for g, group in enumerate(cov.groups):
         members = [users[i] for i in sorted(group)]
@@ -166,8 +205,11 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 fallback.append(str(len(placed)))
         if h is None:  # the cover promised a fit; a miss is a bug, not a user error
             raise AssertionError(f"group {group} does not fit {h_range} at r={d_max}")
+        center, d_max, h, clear_m = _clear_of_people(
+            scenario, members, everyone, center, (d_max, h), h_range, highest=highest
+        )
         serves = max(u.duration_s for u in members)
-        placed.append(_Placed(members, center, d_max, h, h_range, sa, serves))
+        placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m))
     if model.light is LightModel.LUX and len(placed) > 1:
         placed = _drop_overlapping(placed, scenario)
     time_ms = (time.perf_counter() - t0) * 1000.0
@@ -220,6 +262,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 dark=sched.dark,
                 profile=task.profile,
                 sa=p.sa,
+                clearance_m=p.clearance_m,
             )
         )
     gaps = [s.sa.gap_pct for s in stations if s.sa.ran and s.sa.gap_pct is not None]

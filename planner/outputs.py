@@ -54,6 +54,7 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
         "level": st.level,
         "users": list(st.users),
         "farthest_user_m": _r(st.farthest_user_m),
+        "clearance_m": _r(st.clearance_m) if math.isfinite(st.clearance_m) else None,
         "height_range_m": [_r(st.height_range_m[0]), _r(st.height_range_m[1])],
         "distance_m": _r(st.profile.distance_m),
         "geo": {"lat": round(lat, 8), "lon": round(lon, 8), "alt": _r(alt)},

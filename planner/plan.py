@@ -10,6 +10,7 @@ Tello's auto-land level (10 %) + ``reserve_pct``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -82,6 +83,10 @@ class Station:
     dark: tuple[tuple[float, float], ...]
     profile: SortieProfile
     sa: StationSA
+    # Horizontal distance from the hover point to the nearest user of the scene: at least
+    # planner.clearance.MIN_CLEARANCE_M where the cover allows (a drone that lands where it
+    # hovers must not land on anyone); less only where no such point lights the station.
+    clearance_m: float = math.inf
 
     @property
     def dark_s(self) -> float:

@@ -187,7 +187,7 @@ def test_a_scenario_no_fleet_can_serve_is_refused_in_one_line(tmp_path: Path) ->
     result = _skylamp("run", str(_write_scene(tmp_path, far)), "-o", str(tmp_path / "runs"))
     assert result.returncode == 2
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
-    assert "900.0 m from base" in result.stderr
+    assert "899.5 m from base" in result.stderr  # 0.5 m off its user (planner.clearance)
     assert not (tmp_path / "runs").exists()  # refused while planning: nothing started
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from planner.build import build_plan
+from planner.clearance import MIN_CLEARANCE_M
 from planner.outputs import plan_json
 from planner.plan import Plan, PlanError
 from planner.relief import ReliefError
@@ -123,7 +124,10 @@ def test_sa_solver_flies_the_sa_centre_and_reports_its_gap() -> None:
     for e, s in zip(exact.stations, sa.stations, strict=True):
         if s.id in sa.solver.fallback:
             continue
-        assert s.center == s.sa.center
+        if s.center != s.sa.center:  # moved off the users (planner.clearance), and only then
+            users = {u.id: (u.x_m, u.y_m) for u in sc.users}
+            near = min(math.dist(s.sa.center, xy) for xy in users.values())
+            assert near < MIN_CLEARANCE_M <= s.clearance_m + 1e-9
         assert s.farthest_user_m >= e.farthest_user_m - 1e-9  # exact is optimal
     # Same seed, same plan.
     assert plan_json(build_plan(sc, solver="sa", seed=3))["stations"] == plan_json(sa)["stations"]
@@ -168,7 +172,7 @@ def test_unlimited_fleet_reuses_recharged_drones() -> None:
 
 def test_scene_no_fleet_can_serve_is_an_error() -> None:
     raw = {"users": [{"id": "far", "x": 400.0, "y": 300.0, "level": 1, "duration_s": 60}]}
-    with pytest.raises(ReliefError, match=r"station S1: 500\.0 m from base"):
+    with pytest.raises(ReliefError, match=r"station S1: 499\.5 m from base"):
         build_plan(parse_scenario(raw, source="far.json"))
 
 
@@ -216,7 +220,7 @@ def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
     assert data["model"]["levels"] == {"1": [0.8, 1.6], "2": [1.6, 2.8], "3": [2.8, 4.0]}
     assert data["model"]["battery_j"] == 15048.0 and data["model"]["reserve_pct"] == 10.0
     st = data["stations"][0]
-    assert list(st)[:11] == [
+    assert list(st)[:12] == [
         "id",
         "center",
         "altitude_m",
@@ -224,6 +228,7 @@ def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
         "level",
         "users",
         "farthest_user_m",
+        "clearance_m",
         "height_range_m",
         "distance_m",
         "geo",

@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 
 from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals
+from planner.tello import TAKEOFF_HEIGHT_M
 from sim.record import CommandRecord, ReplyRecord, TraceSample
 
 pytestmark = pytest.mark.core
@@ -159,7 +160,11 @@ def test_mission_route_follows_the_uploaded_items() -> None:
     route = mission_route(plan, duty_mission(plan, st.id, 30.0), plan.scenario.base)
     need = route_motion(route)
     assert abs(need.horizontal_m - 2 * math.hypot(*st.center)) < 0.01
-    assert abs(need.vertical_m - 2 * st.altitude_m) < 0.01 and need.rotation_deg == 0
+    # Up and down again, plus the dead band's out-and-back when the climb from the takeoff
+    # height is under 20 cm (planner.legs).
+    climb = st.altitude_m - TAKEOFF_HEIGHT_M
+    extra = 0.4 if 0 < round(climb * 100) < 20 else 0.0
+    assert abs(need.vertical_m - 2 * st.altitude_m - extra) < 0.01 and need.rotation_deg == 0
 
 
 def test_a_drone_in_its_last_centimetres_of_landing_has_landed() -> None:

@@ -117,6 +117,15 @@ def run(args: argparse.Namespace) -> int:
         lines.append(f"SA circle too large, exact centre kept: {', '.join(plan.solver.fallback)}")
     for line in lines:
         console.print(line, highlight=False)
+    from planner.clearance import MIN_CLEARANCE_M
+
+    for st in plan.stations:
+        if st.clearance_m < MIN_CLEARANCE_M:  # a landing in place there could hit someone
+            console.print(
+                f"[bold yellow]{st.id} hovers {st.clearance_m:.2f} m from the nearest user[/]: "
+                f"no point {MIN_CLEARANCE_M:g} m clear of everyone lights its users",
+                highlight=False,
+            )
     if not plan.fully_lit:
         dark = ", ".join(f"{s.id} {s.dark_s:.0f} s" for s in plan.stations if s.dark)
         console.print(
