@@ -28,9 +28,9 @@ from typing import Any
 from gcs.verdict import DroneEvidence
 from planner.clock import Clock, ScaledClock
 from planner.errors import SkylampError
-from planner.scenario import DEFAULT_ORIGIN, Origin
+from planner.scenario import DEFAULT_ORIGIN, Origin, Site
 from sim.faults import FaultPlan
-from sim.field import FieldConfig
+from sim.field import FieldConfig, with_site
 from sim.swarm import Swarm, SwarmConfig
 
 __all__ = ["EmbeddedStack", "free_udp_port", "swarm_evidence"]
@@ -61,6 +61,7 @@ class EmbeddedStack:
         battery_pct: Sequence[float] | None = None,
         faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
         field: FieldConfig | None = None,
+        site: Site | None = None,
         origin: Origin = DEFAULT_ORIGIN,
         clock: Clock | None = None,
         first_ip: str = "127.0.0.11",
@@ -83,7 +84,7 @@ class EmbeddedStack:
             seed=seed,
             battery_pct=None if battery_pct is None else tuple(battery_pct),
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
-            field=field,
+            field=with_site(field, site),
         )
         self.origin = origin
         self._bridge_options = dict(bridge_options or {})

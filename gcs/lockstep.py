@@ -33,9 +33,9 @@ from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
 from gcs.steps import Steps, StepsTask
 from gcs.verdict import DroneEvidence
 from planner.errors import SkylampError
-from planner.scenario import DEFAULT_ORIGIN, Origin
+from planner.scenario import DEFAULT_ORIGIN, Origin, Site
 from sim.faults import FaultPlan
-from sim.field import FieldConfig
+from sim.field import FieldConfig, with_site
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
@@ -122,6 +122,7 @@ class LockstepStack:
         battery_pct: Sequence[float] | None = None,
         faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
         field: FieldConfig | None = None,
+        site: Site | None = None,
         origin: Origin = DEFAULT_ORIGIN,
         first_ip: str = "127.0.0.11",
         bridge_options: dict[str, Any] | None = None,
@@ -144,7 +145,7 @@ class LockstepStack:
             seed=seed,
             battery_pct=None if battery_pct is None else tuple(battery_pct),
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
-            field=field,
+            field=with_site(field, site),
         )
         self._profile = network
         self.origin = origin

@@ -61,9 +61,11 @@ class RunOptions:
     clock_start_s: float = 0.0  # lockstep: the virtual clock's start (random offsets, #18)
     network: Any = None  # lockstep: a sim.lockstep.network.LinkProfile for the Wi-Fi links
     pace: float | None = None  # lockstep: hold back to this many sim s per wall s (watching)
-    # Embedded: the SITL's field realism (a sim.field.FieldConfig); None flies exactly.
+    # Embedded: the SITL's field realism (a sim.field.FieldConfig; the scene's site.floor_lux
+    # and site.pads go into it); None flies exactly.
     field: Any = None
     plan: Any = None  # a planner.model.Plan of this scenario, built once for many runs
+    on_warning: Callable[[str], None] | None = None  # each preflight warning, before takeoff
 
 
 @dataclass
@@ -76,6 +78,7 @@ class RunReport:
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
     timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
     evidence: list[Any] = field(default_factory=list)  # SITL runs: gcs.verdict.DroneEvidence
+    warnings: list[str] = field(default_factory=list)  # planner.preflight, before takeoff
 
 
 def default_sim_drones(plan: Plan) -> int:
@@ -119,6 +122,12 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         plan = build_plan(scenario, solver=options.solver, seed=options.seed)
     t_planned = time.perf_counter()
     check_servable(plan)
+    from planner.preflight import field_warnings
+
+    warnings = field_warnings(scenario, plan)
+    for w in warnings:
+        if options.on_warning is not None:
+            options.on_warning(w)
     run_dir = RunDir.create(Path(options.runs_dir), scenario.name)
     write_outputs(plan, run_dir.path, figures=False)
 
@@ -138,6 +147,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             battery_pct=battery,
             faults=options.faults,
             field=options.field,
+            site=scenario.site,
             origin=scenario.origin,
         )
         if lockstep:
@@ -180,6 +190,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         events = EventLog(run_dir.events_path, lambda: clock.now() - t0_holder[0], wall_s)
         events.emit("plan", scenario=scenario.name, stations=len(plan.stations),
                     uavs_required=plan.uavs_required, url=url, speed=clock.speed)  # fmt: skip
+        for w in warnings:
+            events.emit("preflight_warning", text=w)
         try:
             link_cm = (
                 stack.gcs_link(tlog_path=run_dir.tlog_path, epoch0_s=epoch0)
@@ -242,7 +254,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     if result.first_takeoff_wall_s is not None:
         timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
     evidence = stack.evidence() if stack is not None else []
-    return RunReport(run_dir, plan, result, verdict, summary, latency, timings, evidence)
+    return RunReport(run_dir, plan, result, verdict, summary, latency, timings, evidence, warnings)
 
 
 def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:

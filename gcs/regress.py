@@ -19,6 +19,9 @@ removed before the scenario is validated, that says how to run it and what must 
       "max_sorties": 6,            sorties flown, at most
       "max_wall_s": 60,            wall time of the case, at most
       "lost": [2],                 drones expected to be lost (exempt from "landed at base")
+      "field": {...},              fly with the SITL's field realism: sim.field.FieldConfig
+                                   fields ({} = all of it; the scene's site block adds its
+                                   floor light and pads), seeded by "seed"
       "spares": 1,                 drones the scene can lose and still light everyone
                                    (``skylamp fuzz`` judges light only while no more
                                    than this many are taken away)
@@ -44,6 +47,7 @@ from typing import Any
 
 from planner.errors import SkylampError
 from sim.faults import FaultPlan
+from sim.field import FieldConfig
 
 __all__ = ["Case", "CaseResult", "load_case", "load_suite", "run_case", "write_junit"]
 
@@ -61,6 +65,7 @@ _EXPECT_KEYS = {
     "error",
     "spares",
     "clock_start_s",
+    "field",
 }
 _FAULT_KEYS = set(FaultPlan.__dataclass_fields__)
 
@@ -209,6 +214,13 @@ def run_case(
         if plans is not None:
             offset = opts.clock_start_s
             opts.faults = tuple(None if p is None else _shifted(p, offset) for p in plans)
+    if "field" in exp:
+        spec = dict(exp["field"] or {})
+        unknown = set(spec) - set(FieldConfig.__dataclass_fields__) - {"pads", "lamp"}
+        if unknown or "pads" in spec or "lamp" in spec:
+            bad = ", ".join(sorted(unknown | ({"pads", "lamp"} & set(spec))))
+            raise SuiteError(f"{case.path}: expect.field: not a FieldConfig field: {bad}")
+        opts.field = FieldConfig(**spec)
     try:
         report = fly_scenario(case.scenario, opts)
     except SkylampError as exc:

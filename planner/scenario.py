@@ -49,6 +49,10 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                                station, default 5 s
                battery_j       battery energy, default 15048 J (Tello 1100 mAh × 3.8 V)
                lamp_w          lamp power, default 0.2 W (the paper's μ)
+    site       {floor_lux, pads}   what the drones' downward vision (VPS) finds (docs/sitl.md)
+               floor_lux    light on the floor, lux (≥ 0); absent = a lit floor. Under 300 lx
+                            a Tello cannot hold position (planner.preflight warns)
+               pads         [{mid, x, y}, ...] mission pads m1..m8 on the floor, local metres
     users      [{id, x, y, level, duration_s[, lux]}, ...]   (lux: the user's own target,
                         overriding its level's; the lux model only)   or
     users_csv  "path.csv"   relative to the JSON file
@@ -82,6 +86,7 @@ __all__ = [
     "Model",
     "Origin",
     "Scenario",
+    "Site",
     "ScenarioError",
     "User",
     "load_scenario",
@@ -228,6 +233,15 @@ class Model:
 
 
 @dataclass(frozen=True)
+class Site:
+    """What the drones' downward vision meets: floor light (None: a lit floor) and mission
+    pads ``(mid, x_m, y_m)`` on the floor."""
+
+    floor_lux: float | None = None
+    pads: tuple[tuple[int, float, float], ...] = ()
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scene: users, base and geodetic origin, fleet and model."""
 
@@ -237,6 +251,7 @@ class Scenario:
     origin: Origin = DEFAULT_ORIGIN
     fleet: Fleet = Fleet()
     model: Model = Model()
+    site: Site = Site()
 
     def pads_for(self, n: int) -> tuple[tuple[float, float], ...]:
         """The pads of drones 1..n: the scenario's own, then default grid places that keep
@@ -542,7 +557,7 @@ def parse_scenario(
 ) -> Scenario:
     """Validate a decoded scenario (the JSON object) and return it as a :class:`Scenario`."""
     where = _Where(source)
-    keys = ("name", "base", "origin", "fleet", "model", "users", "users_csv")
+    keys = ("name", "base", "origin", "fleet", "model", "site", "users", "users_csv")
     obj = _object(where, "", data, keys)
     name = obj.get("name", Path(source).stem)
     if not isinstance(name, str) or not name.strip():
@@ -585,7 +600,32 @@ def parse_scenario(
         raise where.fail("users", "missing (give users or users_csv)")
     if not explicit_light and any(u.lux is not None for u in users):
         model = replace(model, light=LightModel.LUX)  # a user's own lux asks for the lux model
-    return _finish(where, name.strip(), users, base, origin, fleet, model)
+    scene = _finish(where, name.strip(), users, base, origin, fleet, model)
+    return replace(scene, site=_site(where, obj["site"])) if "site" in obj else scene
+
+
+def _site(where: _Where, raw: Any) -> Site:
+    obj = _object(where, "site", raw, ("floor_lux", "pads"))
+    lux = None
+    if "floor_lux" in obj:
+        lux = _ranged(where, "site.floor_lux", obj["floor_lux"], 0.0, MAX_LUX)
+    pads: list[tuple[int, float, float]] = []
+    raw_pads = obj.get("pads", [])
+    if not isinstance(raw_pads, list):
+        raise where.fail("site.pads", f"{_short(raw_pads)} is not a list of {{mid, x, y}}")
+    for i, p in enumerate(raw_pads):
+        fld = f"site.pads[{i}]"
+        po = _object(where, fld, p, ("mid", "x", "y"))
+        mid = po.get("mid")
+        if isinstance(mid, bool) or not isinstance(mid, int) or not 1 <= mid <= 8:
+            raise where.fail(f"{fld}.mid", f"{_short(mid)} is not a pad number 1..8")
+        if any(q[0] == mid for q in pads):
+            raise where.fail(f"{fld}.mid", f"pad m{mid} given twice")
+        for key in ("x", "y"):
+            if key not in po:
+                raise where.fail(f"{fld}.{key}", "missing")
+        pads.append((mid, _number(where, f"{fld}.x", po["x"]), _number(where, f"{fld}.y", po["y"])))
+    return Site(lux, tuple(pads))
 
 
 def _finish(

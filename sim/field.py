@@ -15,14 +15,24 @@ drone's VPS looks at. Pure functions here; the model calls them with its own sta
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from planner.illuminance import Lamp, Source, illuminance_lx
+from planner.scenario import Site
 
-__all__ = ["FieldConfig", "FieldScene", "LampCarrier", "MissionPad", "PadFix", "pad_fix"]
+__all__ = [
+    "FieldConfig",
+    "FieldScene",
+    "LampCarrier",
+    "MissionPad",
+    "PadFix",
+    "pad_fix",
+    "with_site",
+]
 
 # Mission pad detection window (Mission Pad user guide): 0.3-1.2 m, footprint 0.4 m square at
 # 0.3 m growing linearly to 1.0 m square at 1.2 m.
@@ -147,4 +157,16 @@ def pad_fix(
     pad = best[1]
     return PadFix(
         pad.mid, round((x_m - pad.x_m) * 100), round((y_m - pad.y_m) * 100), round(h_m * 100)
+    )
+
+
+def with_site(config: FieldConfig | None, site: Site | None) -> FieldConfig | None:
+    """``config`` with a scene's floor light and mission pads in it (None stays None: the
+    exact model knows no site)."""
+    if config is None or site is None:
+        return config
+    return dataclasses.replace(
+        config,
+        floor_lux=site.floor_lux if site.floor_lux is not None else config.floor_lux,
+        pads=tuple(MissionPad(m, x, y) for m, x, y in site.pads) or config.pads,
     )

@@ -48,6 +48,13 @@ def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) 
                         "lockstep virtual clock paced to --speed (docs/simulation.md)")  # fmt: skip
 
 
+def _warn(text: str) -> None:
+    """A preflight warning, on stderr before anything flies (the run goes on)."""
+    import sys
+
+    print(f"skylamp: warning: {text}", file=sys.stderr, flush=True)
+
+
 def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         sim_drones: int | None, speed: float, title: str) -> Any:  # fmt: skip
     """Run ``fly_scenario`` with the live dashboard until done or ``args.stop`` is set (the
@@ -83,6 +90,7 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         # The lockstep run is held to --speed so a person can watch; pacing moves wall
         # time only, the run is the same as an unpaced one.
         pace=None if args.realtime or mavlink_url else speed,
+        on_warning=_warn,
     )
     with Dashboard(source, plain=True if args.no_dash else None):
         report = fly_scenario(scenario, opts)
