@@ -20,7 +20,10 @@ from collections.abc import Sequence
 
 from planner.errors import SkylampError
 
-COMMANDS = ("demo", "plan", "sim", "fly", "bridge", "run", "dash", "regress", "fuzz", "report")
+COMMANDS = (
+    "demo", "plan", "sim", "fly", "bridge", "run", "dash", "regress", "fuzz", "report",
+    "setup-ap",
+)  # fmt: skip
 
 
 class _Parser(argparse.ArgumentParser):
@@ -38,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:
-        module = importlib.import_module(f"gcs.commands.{name}")
+        module = importlib.import_module(f"gcs.commands.{name.replace('-', '_')}")
         cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(cmd)
         cmd.set_defaults(_run=module.run)
@@ -46,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace, unblocked: set[int | signal.Signals] | None = None) -> int:
-    module = importlib.import_module(f"gcs.commands.{args.command}")
+    module = importlib.import_module(f"gcs.commands.{args.command.replace('-', '_')}")
     if not getattr(module, "STOPPABLE", False):
         if unblocked is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, unblocked)  # Ctrl-C as any program

@@ -42,7 +42,9 @@ motion             landed → ``error Motor stop`` (``takeoff``: ``error`` below
                    ±1 m/s, ±1 m/s, ±90 °/s). Ignored while a motion runs.
 `emergency`        no reply; motors stop, the drone drops to the ground at once.
 `ap`/`wifi`        ``OK,drone will reboot in 3s`` (landed; ``error`` in flight), then reboots:
-                   SDK mode off, state stream off, motor time 0, lamp off.
+                   SDK mode off, state stream off, motor time 0, lamp off; after
+                   ``ap SSID PASS`` it is a client of SSID (``joined_ssid``, ``ssid?``), after
+                   ``wifi SSID PASS`` its own access point is named SSID.
 `reboot`           no reply, reboots at once (falls if flying).
 `throwfly`         as ``takeoff`` (the SITL's throw always succeeds).
 `motoron/off`      ``ok`` on the ground, ``error`` in flight (motor time does not run).
@@ -351,6 +353,10 @@ class SimTello:
         self._next_state_s = self._state_t0
         self._pending: list[Send] = []
         self._state_memo: tuple[StateValues | None, str] = (None, "")
+        # Wi-Fi: out of the box its own access point; after `ap SSID PASS` a client of SSID.
+        self.own_ssid = f"{hardware}-{serial[-6:]}"
+        self.joined_ssid: str | None = None
+        self._wifi_after_reboot: tuple[str, str] | None = None
         self.fault: str | None = None  # why the model stopped (see fail()); None while healthy
         self.fault_s: float | None = None
         # Field realism (sim/field.py): None flies exactly. Its draws come from the drone's own
@@ -363,6 +369,9 @@ class SimTello:
         self.powered = True  # False once it shut itself down (overheated)
         self.temp_c = self.field.ambient_c if self.field else 40.0
         self.motor_on = False  # `motoron`: props idling on the ground, cooling it
+        # A SITL drone is switched on by its first `command` (a real one heats from power-on;
+        # its user switches it on just before connecting): idle heat counts from then.
+        self.switched_on = False
         self.pads_on = False  # `mon` / `moff`
         self.pad_direction = 0  # `mdirection`: 0 down, 1 forward, 2 both
         self.vps_ok = True
@@ -529,6 +538,7 @@ class SimTello:
         if not self.sdk_mode:
             if raw.lower() == "command":
                 self.sdk_mode = True
+                self.switched_on = True
                 self._next_state_s = min(self._next_state_s, now_s)
                 rec.kind = CommandKind.ENTER.value
                 self._enter(peer)
@@ -626,7 +636,7 @@ class SimTello:
         if word == "tof?":
             return f"{v.tof * 10}mm"
         if word == "ssid?":
-            return f"{self.hardware}-{self.serial[-6:]}"
+            return self.joined_ssid or self.own_ssid
         if word == "wifiversion?":
             return "1.0.0.18"
         return "ok"  # ap?: not in station mode as far as the open-source controller knows
@@ -659,6 +669,9 @@ class SimTello:
             if self.flying:
                 return "error"
             self._reboot_at = t + REBOOT_DELAY_S
+            # `ap SSID PASS`: after the reboot it is a client of SSID (station mode);
+            # `wifi SSID PASS`: its own access point takes that name.
+            self._wifi_after_reboot = (word, str(cmd.args[0]))
             return AP_REPLY
         if word == "port":
             self.state_port = int(cmd.args[0])
@@ -668,8 +681,6 @@ class SimTello:
         if word in ("motoron", "motoroff"):
             if self.flying:
                 return "error"
-            if word == "motoron" and self.field and self.temp_c >= self.field.high_temp_c:
-                return "error, high temp"
             self.motor_on = word == "motoron"
             return "ok"
         if word in ("mon", "moff"):
@@ -985,6 +996,13 @@ class SimTello:
         self.phase = Phase.LANDED
 
     def _reboot(self, t: float) -> None:
+        if self._wifi_after_reboot is not None:
+            word, ssid = self._wifi_after_reboot
+            self._wifi_after_reboot = None
+            if word == "ap":
+                self.joined_ssid = ssid
+            else:
+                self.own_ssid, self.joined_ssid = ssid, None
         self._motors_stop(t)
         self._reboot_at = None
         self.sdk_mode = False
@@ -1075,7 +1093,7 @@ class SimTello:
         if fld is not None:
             if self._atti_high_since is not None and self.flying and not landing_now(self.phase):
                 consider(_Boundary.ATTI_LAND, self._atti_high_since + fld.atti_land_after_s)
-            if fld.heat and self.powered and self.phase is Phase.LANDED and not self.motor_on:
+            if self._heating():
                 consider(_Boundary.OVERHEAT, t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s)
         # Battery levels are crossed in joules (no percentage round trip), and firing one sets
         # the energy to exactly its threshold, so the same crossing is never found twice.
@@ -1111,9 +1129,9 @@ class SimTello:
             velocity = (self._drift[0], self._drift[1], 0.0)
         fld = self.field
         if fld is not None and fld.heat and self.powered:
-            if self.phase is Phase.LANDED and not self.motor_on:
+            if self._heating():
                 self.temp_c = min(fld.shutdown_c, self.temp_c + fld.heat_c_s * dt)
-            else:
+            elif self.flying or self.motor_on:
                 self.temp_c = max(fld.ambient_c, self.temp_c - fld.cool_c_s * dt)
         self.velocity_mps = velocity
         self._t = t1
@@ -1140,6 +1158,14 @@ class SimTello:
             self._auto_land(t, "vps")
         elif kind is _Boundary.OVERHEAT:
             self._shut_down(t)
+
+    def _heating(self) -> bool:
+        """Powered on the ground, props still: it heats towards its shutdown."""
+        fld = self.field
+        return bool(
+            fld is not None and fld.heat and self.powered and self.switched_on
+            and self.phase is Phase.LANDED and not self.motor_on
+        )  # fmt: skip
 
     def _shut_down(self, t: float) -> None:
         """Overheated on the ground: it switches itself off (silent until powered again)."""

@@ -33,13 +33,19 @@ def test_a_grounded_tello_gets_motoron_before_it_overheats(loopback: LoopbackBlo
         kept, left = swarm.drones  # only the first is behind the bridge
         cfg = BridgeConfig(tellos=[kept.address], mavlink_urls=["udpin:127.0.0.1:0"])
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            assert swarm.wait_for(lambda: not left.model.powered, 300.0)  # ~240 s: off
+            # The drone no one talks to is never switched on; a station's `command` starts
+            # its clock: the one behind the bridge would be off 240 s later without motoron.
+            assert swarm.wait_for(lambda: kept.model.motor_on, 300.0)
+            t_on = kept.record.received("command")[0].time_s
+            assert swarm.wait_for(lambda: swarm.clock.now() > t_on + 300.0, 300.0)
+            assert not left.model.switched_on and left.model.powered
             assert kept.model.powered and kept.model.motor_on
             sent = [c for c in kept.record.received("motoron")]
             assert len(sent) == 1 and sent[0].reply == "ok"
             # Sent when temph reached the threshold: (70 - 40) C at 56 C per 240 s, ~129 s in.
             heat_c_s = FieldConfig().heat_c_s
-            due_s = kept.model.start_s + (COOL_AT_C - FieldConfig().ambient_c) / heat_c_s
+            on_s = kept.record.received("command")[0].time_s  # switched on by the bridge
+            due_s = on_s + (COOL_AT_C - FieldConfig().ambient_c) / heat_c_s
             assert due_s - 1.0 <= sent[0].time_s <= due_s + 3.0
             assert kept.model.temp_c < COOL_AT_C
             assert bridge.errors == 0, bridge.last_error

@@ -156,8 +156,10 @@ def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
 
     state_port = free_udp_port()
     mav_port = free_udp_port()
+    # --exact: `skylamp sim` flies with field realism by default, the embedded run does not;
+    # compare like with like (with realism the duties match and batteries differ by ~4 %).
     sim_args = ["sim", "--drones", "3", "--first-ip", loopback.ip(11), "--port", "0",
-                "--state-port", str(state_port), "--speed", str(SPEED)]  # fmt: skip
+                "--state-port", str(state_port), "--speed", str(SPEED), "--exact"]  # fmt: skip
     with _process(sim_args, ready="ready") as (_, lines):
         tellos = [line.split()[1] for line in lines[:-1]]
         assert len(tellos) == 3 and all(t.split(":")[0] in loopback for t in tellos)

@@ -147,7 +147,8 @@ def test_idle_heat_shuts_a_drone_down_unless_motoron(fly) -> None:
     assert st.ask(hot.address, "takeoff")[0] == "error, high temp"
     assert swarm.wait_for(lambda: not hot.model.powered, 120.0)
     off_s = hot.model.auto_land_s
-    assert off_s is not None and 235.0 <= off_s - swarm.drones[0].model.start_s <= 245.0
+    on_s = hot.record.received("command")[0].time_s  # a SITL drone is switched on by it
+    assert off_s is not None and off_s - on_s == pytest.approx(240.0, abs=0.2)
     st.send(hot.address, "battery?")
     assert st.recv(1.0, slack_s=0.5) is None  # switched off: silent
     assert hot.record[-1].kind == "off"
