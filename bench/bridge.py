@@ -46,8 +46,7 @@ from bridge.server import Bridge, BridgeConfig  # noqa: E402
 from bridge.telemetry import DEFAULT_RATES_HZ  # noqa: E402
 from bridge.transport import TelloTransport  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
-from planner.geo import enu_to_geo  # noqa: E402
-from planner.scenario import Origin  # noqa: E402
+from planner.geo import Origin, enu_to_geo  # noqa: E402
 from sim.swarm import Swarm, SwarmConfig  # noqa: E402
 
 HOME = Origin(39.9929, 116.3964, 45.0)

@@ -42,8 +42,7 @@ sys.path[:] = [p for p in sys.path if str(Path(p or ".").resolve()) != _HERE]
 from pymavlink import mavutil  # noqa: E402
 
 from bridge.mavlink_dialect import mavlink as m  # noqa: E402
-from planner.geo import enu_to_geo  # noqa: E402
-from planner.scenario import Origin  # noqa: E402
+from planner.geo import Origin, enu_to_geo  # noqa: E402
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 FIRST_IP = "127.0.230.11"

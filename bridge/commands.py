@@ -48,8 +48,7 @@ from bridge.mission import AMSL_FRAMES, RELATIVE_FRAMES
 from bridge.modes import Mode
 from bridge.params import ParamTable
 from bridge.telemetry import MESSAGE_IDS, Streams
-from planner.geo import geo_to_enu
-from planner.scenario import Origin
+from planner.geo import Origin, geo_to_enu
 
 __all__ = ["DEDUP_S", "HANDLERS", "RULES", "CommandDesk", "CommandTarget", "invalid_parameter"]
 

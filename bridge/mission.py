@@ -58,9 +58,8 @@ from dataclasses import dataclass, field
 
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission_wire import item_from_message, item_int_message
-from planner.geo import geo_to_enu
+from planner.geo import Origin, geo_to_enu
 from planner.mission import MissionItem, wire_scale
-from planner.scenario import Origin
 
 __all__ = ["MissionLimits", "MissionServer", "MissionStep", "compile_item"]
 

@@ -76,7 +76,7 @@ from bridge.tello_protocol import Reply
 from bridge.vehicle import Vehicle
 from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
-from planner.scenario import Origin
+from planner.geo import Origin
 
 __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 

@@ -108,8 +108,7 @@ from bridge.tasks import (
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
-from planner.geo import enu_to_geo
-from planner.scenario import Origin
+from planner.geo import Origin, enu_to_geo
 from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
 __all__ = ["Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]

@@ -28,7 +28,8 @@ from typing import Any
 from gcs.verdict import DroneEvidence
 from planner.clock import Clock, ScaledClock
 from planner.errors import SkylampError
-from planner.scenario import DEFAULT_ORIGIN, Origin, Site
+from planner.geo import Origin
+from planner.scenario import DEFAULT_ORIGIN, Site
 from sim.faults import FaultPlan
 from sim.field import FieldConfig, with_site
 from sim.swarm import Swarm, SwarmConfig

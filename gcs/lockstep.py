@@ -33,7 +33,8 @@ from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
 from gcs.steps import Steps, StepsTask
 from gcs.verdict import DroneEvidence
 from planner.errors import SkylampError
-from planner.scenario import DEFAULT_ORIGIN, Origin, Site
+from planner.geo import Origin
+from planner.scenario import DEFAULT_ORIGIN, Site
 from sim.faults import FaultPlan
 from sim.field import FieldConfig, with_site
 from sim.lockstep.clock import VirtualClock

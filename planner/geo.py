@@ -18,13 +18,21 @@ is exact. The two directions are exact inverses of each other.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-from planner.scenario import Origin
-
-__all__ = ["enu_to_geo", "geo_to_enu", "meters_per_degree"]
+__all__ = ["Origin", "enu_to_geo", "geo_to_enu", "meters_per_degree"]
 
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Geodetic position of the base: latitude/longitude in degrees, altitude in metres AMSL."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
 
 
 def meters_per_degree(lat_deg: float, alt_m: float = 0.0) -> tuple[float, float]:

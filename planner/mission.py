@@ -38,11 +38,13 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 from planner.errors import SkylampError
-from planner.geo import enu_to_geo
-from planner.plan import Plan, Sortie, Station
-from planner.scenario import Origin
+from planner.geo import Origin, enu_to_geo
+
+if TYPE_CHECKING:  # the item and the builder need no plan; only the plan's helpers name it
+    from planner.plan import Plan, Sortie, Station
 
 __all__ = [
     "GLOBAL_FRAMES",

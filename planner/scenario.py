@@ -74,6 +74,7 @@ from typing import Any
 
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
+from planner.geo import Origin
 from planner.illuminance import Lamp, max_altitude_m, required_intensity_cd
 from planner.tello import AUTO_LAND_BATTERY_PCT
 
@@ -137,15 +138,6 @@ def pad_grid(
 
 class ScenarioError(SkylampError):
     """A scenario file or field that cannot be planned, named with its value."""
-
-
-@dataclass(frozen=True)
-class Origin:
-    """Geodetic position of the base: latitude/longitude in degrees, altitude in metres AMSL."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
 
 
 DEFAULT_ORIGIN = Origin(39.9929, 116.3964, 45.0)
