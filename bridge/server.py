@@ -149,6 +149,7 @@ class Bridge:
         self._fault_lines: collections.deque[str] = collections.deque(maxlen=200)
         self._command_errors_seen: dict[int, int] = {}
         self._faults_total = 0  # every fault line ever queued
+        self._transport_error_told = False
         self._faults_told = 0
         self._fault_told_s = -1e9
         self.received = 0
@@ -489,6 +490,13 @@ class Bridge:
         for link in self.links:  # a pymavlink parser bug (the frame counts as bad)
             while link.faults:
                 self._note_fault(link.faults.pop(0))
+        tp_faults = getattr(self.transport, "listener_faults", None)
+        while tp_faults:
+            self._note_fault(tp_faults.pop(0))
+        tp_error = getattr(self.transport, "error", None)
+        if tp_error is not None and not self._transport_error_told:
+            self._transport_error_told = True  # its I/O thread died: every drone is cut off
+            self._note_fault(f"Tello transport stopped: {tp_error!r}")
         new = self._faults_total - self._faults_told
         now = self._link_s()  # the GCSs' pace (wall seconds), from the clock: no wall read
         if new <= 0 or now - self._fault_told_s < FAULT_REPORT_S:

@@ -201,6 +201,7 @@ class TransportCore:
         self._closed = False
         self.error: BaseException | None = None  # what stopped the I/O thread, if anything
         self.listener_errors = 0
+        self.listener_faults: list[str] = []  # what the listeners raised (the bridge tells it)
         self.foreign_state = 0  # state datagrams from no registered (ip, port): dropped
 
     # -- public ---------------------------------------------------------------------------
@@ -328,8 +329,10 @@ class TransportCore:
             for fn in listeners:
                 try:
                     fn(ev)
-                except Exception:  # a broken listener must not stop the I/O thread
+                except Exception as exc:  # a broken listener must not stop the I/O thread
                     self.listener_errors += 1
+                    if len(self.listener_faults) < 100:  # kept for whoever reports them
+                        self.listener_faults.append(f"transport listener: {exc!r}")
 
     def _on_reply(self, data: bytes, src: Address) -> None:
         with self._lock:

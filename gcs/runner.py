@@ -231,6 +231,8 @@ class FlightRunner:
             self._join_landers()
             self._ensure_down()
             self.tp.remove_listener(self._on_transport)
+            for text in getattr(self.tp, "listener_faults", ())[:5]:  # a bug of ours, told
+                self._event("error", f"caught in the runner: {text}", kind="runner_fault")
         return self._result(interrupted)
 
     def stop(self) -> None:

@@ -148,3 +148,29 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
         assert any("boom" in line for line in lines), lines
         assert bridge.errors == 1
     assert math.isfinite(clock.now())
+
+
+def test_a_transport_listener_exception_reaches_the_bridge_console(loopback) -> None:  # noqa: ANN001
+    from bridge.server import Bridge, BridgeConfig
+    from bridge.transport import TelloTransport
+    from planner.clock import ScaledClock
+    from sim.swarm import Swarm, SwarmConfig
+
+    clock = ScaledClock(20.0)
+    with (
+        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
+        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
+                    clock=clock) as swarm,
+        Gcs() as gcs,
+        Bridge(BridgeConfig(tellos=[d.address for d in swarm.drones],
+                            mavlink_urls=[gcs.url_for_bridge], home=(39.9929, 116.3964, 45.0)),
+               clock=clock, transport=tp) as bridge,
+    ):  # fmt: skip
+
+        def broken(ev: object) -> None:
+            raise ValueError("listener bug")
+
+        tp.add_listener(broken)
+        assert gcs.said(1, "Bridge fault")
+        lines = bridge.take_faults()
+        assert any("listener bug" in line for line in lines), lines
