@@ -7,6 +7,11 @@ completed motion (a reply beats the next 10 Hz sample, so an older one was taken
 else the commanded one. Heading for legs is the sum of the commanded turns, replaced by the
 state's ``yaw`` when a sample taken after the last turn settled differs by more than
 :data:`YAW_ADOPT_DEG` (drift). Sans-I/O: fed samples and times, it reads no clock.
+
+Uncertainty (:meth:`Estimate.h_acc_m`, GPS_RAW_INT ``h_acc``/``eph``): nothing re-anchors
+the estimate in flight, so its horizontal error grows with every move (a Tello misses by up
+to about 6 % of the distance, docs/tello-field.md#positioning) and with the hover drift over
+the time in the air; it starts from the placement error of a drone set on its pad by hand.
 """
 
 from __future__ import annotations
@@ -17,9 +22,12 @@ from dataclasses import dataclass, field
 from bridge.state import TelloState
 from bridge.translate import Leg
 
-__all__ = ["YAW_ADOPT_DEG", "Estimate"]
+__all__ = ["YAW_ADOPT_DEG", "Estimate"]  # h_acc_m: the bound GPS_RAW_INT reports
 
 YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
+MOVE_ERROR_FRAC = 0.06  # a move's distance error (djitellopy #200: `forward 90` is 85-95 cm)
+DRIFT_M_S = 0.05 / 60.0  # hover drift with vision positioning, 5 cm/min (unsourced)
+PLACED_M = 0.05  # a drone set on its pad by hand
 TURN_SETTLE_S = 0.5  # a yaw sample this soon after a turn may still be turning
 
 
@@ -42,7 +50,19 @@ class Estimate:
     commanded_at_s: float = -math.inf
     yaw_deg: float = 0.0
     turned_s: float = -math.inf
+    path_m: float = 0.0  # horizontal distance flown since the takeoff
+    flight_from_s: float | None = None  # the takeoff's time (None: not flown yet)
     _progress: _Progress | None = None
+
+    def start_flight(self, at_s: float) -> None:
+        """A takeoff from the pad: the error so far is the placement's."""
+        self.path_m = 0.0
+        self.flight_from_s = at_s
+
+    def h_acc_m(self, now_s: float) -> float:
+        """1-sigma-ish bound of the horizontal error (metres), growing with moves and time."""
+        airborne_s = 0.0 if self.flight_from_s is None else max(0.0, now_s - self.flight_from_s)
+        return PLACED_M + MOVE_ERROR_FRAC * self.path_m + DRIFT_M_S * airborne_s
 
     def up_m(self, state: TelloState | None, landed: bool) -> float:
         if landed:
@@ -92,6 +112,7 @@ class Estimate:
     def leg_done(self, leg: Leg, sim_s: float) -> None:
         """The drone answered ``ok``: the leg was flown in full."""
         self._progress = None
+        self.path_m += math.hypot(leg.delta_m[0], leg.delta_m[1])
         for axis, delta in enumerate(leg.delta_m):
             self.commanded[axis] += delta
         self.commanded_at_s = sim_s

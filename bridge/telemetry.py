@@ -93,6 +93,7 @@ class Snapshot:
     mission_state: int
     uid: int
     extra: dict[str, float] = field(default_factory=dict)
+    h_acc_m: float = 0.0  # the position estimate's horizontal uncertainty (bridge.estimate)
 
 
 def voltage_mv(battery_pct: float | None) -> int:
@@ -149,9 +150,14 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
     if name == "GPS_RAW_INT":
         speed = round(math.hypot(ve, vn) * 100)
         cog = round(math.degrees(math.atan2(ve, vn)) % 360 * 100) if speed else 65535
+        # eph (HDOP x 100) and h_acc (mm) from the dead-reckoning bound, so a GCS shows how
+        # far to trust the position (1 m of uncertainty reads as HDOP 1.0).
+        h_acc_mm = min(2**32 - 1, round(s.h_acc_m * 1000))
+        eph = min(65534, max(1, round(s.h_acc_m * 100)))
         return m.MAVLink_gps_raw_int_message(
-            usec, m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 100, 100, speed, cog, 10
-        )
+            usec, m.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, eph, 100, speed, cog, 10,
+            h_acc=h_acc_mm,
+        )  # fmt: skip
     if name == "ATTITUDE":
         yaw = math.radians((s.yaw_deg + 180.0) % 360.0 - 180.0)
         return m.MAVLink_attitude_message(

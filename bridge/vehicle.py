@@ -567,7 +567,7 @@ class Vehicle:
             healthy=healthy, home_lat_deg=self.home.lat_deg, home_lon_deg=self.home.lon_deg,
             home_alt_m=self.home.alt_m, lat_deg=lat, lon_deg=lon,
             mission_seq=self.mission.current_seq, mission_total=len(self.mission.items),
-            mission_state=mstate, uid=self.uid,
+            mission_state=mstate, uid=self.uid, h_acc_m=self.estimate.h_acc_m(sim_s),
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals
@@ -699,6 +699,7 @@ class Vehicle:
             case TakeOff() if self.phase is Phase.LANDED:
                 self._phase_event(PhaseEvent.TAKEOFF_SENT)
                 self._sdk("takeoff", SdkKind.TAKEOFF)
+                self.estimate.start_flight(self._last_sdk_s)
             case Land() if self.phase is Phase.AIRBORNE:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)
