@@ -155,7 +155,10 @@ class Reply:
 
     ``text`` is the normalised reply (or a note for TIMEOUT/CANCELLED); ``value`` the parsed
     answer to a read (int, float or text); ``attempts`` how many times it was sent;
-    ``inferred`` that no reply came and the state stream showed the motion ran.
+    ``inferred`` that no reply came and the state stream showed the motion ran;
+    ``unconfirmed`` that no reply came and the stream could not tell (plain firmware, a level
+    move hidden in a state gap): taken as done so it is never flown twice, and flagged so the
+    caller can say so (``docs/tello-link.md#plain-firmware-plausibility``).
     """
 
     kind: ReplyKind
@@ -167,6 +170,7 @@ class Reply:
     sent_at_s: float | None = None
     replied_at_s: float | None = None
     inferred: bool = False
+    unconfirmed: bool = False
 
     @property
     def ok(self) -> bool:
@@ -362,7 +366,7 @@ class MatcherConfig:
     rotate_deg_s: float = 90.0
     # "Re" framing. The transport turns the probe on; a bare matcher talks plain text.
     probe_framing: bool = False
-    probe_attempts: int = 3  # framed `sdk?` sends before a silent drone counts as plain
+    probe_attempts: int = 5  # framed `sdk?` sends (4 copies each) before a silent drone is plain
     framed_resend_s: float = 1.0  # a framed command unanswered this long is sent again
     framed_give_up_s: float = 30.0  # ... until this long past its modelled duration,
     framed_silent_s: float = 4.0  # ... or this long past it with no state either: it is lost
@@ -408,6 +412,10 @@ def _retryable(cmd: SdkCommand) -> bool:
 # --- motion evidence ---------------------------------------------------------------------
 
 
+START_WINDOW_S = 0.8  # a motion shows in the stream within this of its send ...
+START_WINDOW_GAP_S = 0.35  # ... when no gap opening before then is longer than this
+
+
 @dataclass
 class _Evidence:
     """What the state stream showed between a command's send and now.
@@ -433,6 +441,8 @@ class _Evidence:
     motor_dt_s: float = 0.0
     pad_moved_cm: float = 0.0
     still_since_s: float | None = None  # no speed, height or heading change since then
+    window_gap_s: float = 0.0  # longest gap that began within START_WINDOW_S of the send
+    window_covered: bool = False  # a sample came after the start window
     _anchor: tuple[float, float] | None = None  # (height, yaw) when the stillness began
     _prev: TelloState | None = None
 
@@ -443,7 +453,11 @@ class _Evidence:
         if self.baseline is None:
             self.baseline = s  # no sample before the send: compare with the first one after
         prev = self._prev or self.baseline
-        self.max_gap_s = max(self.max_gap_s, t - (self.last_s if self.last_s else self.sent_s))
+        before = self.last_s if self.last_s else self.sent_s
+        self.max_gap_s = max(self.max_gap_s, t - before)
+        if before < self.sent_s + START_WINDOW_S:
+            self.window_gap_s = max(self.window_gap_s, t - before)
+        self.window_covered = self.window_covered or t >= self.sent_s + START_WINDOW_S
         self.samples += 1
         self.first_s = t if self.first_s is None else self.first_s
         self.last_s = t
@@ -514,7 +528,10 @@ class _Evidence:
         A climb, a descent, a turn or a takeoff changes the height or heading for good, so the
         newest sample against the one before the send settles it however sparse the stream.
         A level move leaves only velocity samples while it travels: it counts as not run only
-        if no gap in the stream since the send was long enough to hide its whole travel.
+        if no gap in the stream since the send was long enough to hide its whole travel, or if
+        the stream watched the drone closely through the start window and it never moved (a
+        Tello starts a command as it receives it: ``vgx`` moves ≈ 0.3 s after ``forward 100``,
+        ``docs/tello-field.md#positioning``; a start only hides in a gap that opens by then).
         """
         if self.last_s is None or self.moved(cmd):
             return False
@@ -533,6 +550,8 @@ class _Evidence:
             return abs(net[0]) < self.height_noise_cm
         if word in ("flip",):
             return False  # a flip ends where it began; the stream cannot tell
+        if self.window_covered and self.window_gap_s <= min(START_WINDOW_GAP_S, 0.9 * travel_s):
+            return True  # (a gap as long as the travel could hide all of it)
         return self.covered(now_s, max(0.15, 0.9 * travel_s))
 
     def verdict(self, cmd: SdkCommand, now_s: float, travel_s: float, config: MatcherConfig) -> str:
@@ -586,6 +605,7 @@ class _InFlight:
     probe: bool = False  # the framing probe: its outcome sets Framing, no caller waits
     live_copies: int = 1  # copies sent and not refused: one of them may be flying
     refused_s: float | None = None  # plain: answered "Not joystick"; re-sent once still
+    running: bool = False  # a refused copy proved an earlier copy runs, whatever the state says
 
 
 @dataclass
@@ -664,6 +684,7 @@ class TelloMatcher:
     _still_anchor: tuple[float, float] | None = None
     _completed_s: float = -math.inf
     _gate_armed: bool = False  # a motion completed since the last one was sent
+    _seen_s: float = -math.inf  # the latest clock value any input brought
 
     def __post_init__(self) -> None:
         if self.config.probe_framing and self.framing is Framing.PLAIN:
@@ -678,6 +699,7 @@ class TelloMatcher:
         A command the SDK grammar refuses completes at once as the ERROR the drone would
         answer (nothing is sent). ``rc``/``emergency``/``reboot`` go out at once.
         """
+        self._seen_s = max(self._seen_s, now_s)
         try:
             cmd = parse_command(text)
         except SdkSyntaxError as exc:
@@ -723,6 +745,7 @@ class TelloMatcher:
     def receive_reply(self, data: bytes | str, now_s: float) -> list[Output]:
         """A datagram from the drone's command port."""
         self._check("reply")
+        self._seen_s = max(self._seen_s, now_s)
         framed = tello_frame.unframe(data)
         if framed is not None:
             return self._framed_reply(framed, now_s)
@@ -743,6 +766,8 @@ class TelloMatcher:
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and self._too_early(f, now_s):
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
+        if kind is ReplyKind.OK and self._proven_not_run(f, now_s):
+            return [Dropped(text, f"the state shows {f.cmd.text!r} never ran", now_s)]
         if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
             f.live_copies -= 1  # this copy was refused: it will never run
             if f.live_copies > 0 and f.cmd.kind is CommandKind.MOTION:
@@ -760,6 +785,7 @@ class TelloMatcher:
     def receive_state(self, sample: TelloState) -> list[Output]:
         """A parsed state packet (stamped with its arrival time)."""
         self._check("state")
+        self._seen_s = max(self._seen_s, sample.received_at_s)
         self.last_state = sample
         if sample.battery_pct is not None:
             self.battery_pct = sample.battery_pct
@@ -777,6 +803,7 @@ class TelloMatcher:
     def tick(self, now_s: float) -> list[Output]:
         """Act on the clock: timeouts, motion verification, keep-alive."""
         self._check("tick")
+        self._seen_s = max(self._seen_s, now_s)
         f = self._inflight
         if f is None:
             if self._queue:
@@ -859,6 +886,16 @@ class TelloMatcher:
             return now_s - f.sent_s < max(cfg.early_ok_fraction * duration, least)
         return False
 
+    def _proven_not_run(self, f: _InFlight, now_s: float) -> bool:
+        """An ``ok`` for a motion whose effect fresh state contradicts (no climb, no turn, no
+        start) is the late or doubled answer of an earlier command."""
+        if f.cmd.kind is not CommandKind.MOTION or f.running:
+            return False
+        if not f.evidence.fresh(now_s, self.config):
+            return False
+        duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
+        return f.evidence.never_ran(f.cmd, now_s, max(0.1, duration - 1.0))
+
     def _reply(
         self,
         f: _InFlight,
@@ -894,8 +931,7 @@ class TelloMatcher:
             f.early_s = math.inf
             f.frame_index = self._index = tello_frame.next_index(self._index)
             f.deadline_s = now_s + self._framed_wait_s(f)
-            copies = 1 if p.probe else tello_frame.COPIES  # a plain drone refuses each copy
-            return [Send(p.cmd.text, 1, keepalive, f.frame_index, copies)]
+            return [Send(p.cmd.text, 1, keepalive, f.frame_index, tello_frame.COPIES)]
         return [Send(p.cmd.text, 1, keepalive)]
 
     def _busy_with_first_copy(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
@@ -903,6 +939,7 @@ class TelloMatcher:
         still flying the first one (a stream too stale to show it made us re-send). That is
         proof the motion runs: wait for the first copy's own reply, never send it again."""
         f.early_s = math.inf
+        f.running = True
         f.attempt = self.config.max_motion_attempts  # no further copies, whatever follows
         f.deadline_s = max(f.deadline_s, f.first_sent_s + self._timeout_s(f.cmd, f.keepalive))
         return [Dropped(text, f"refused copy of {f.cmd.text!r}: the first is running", now_s)]
@@ -962,8 +999,7 @@ class TelloMatcher:
         f.sent_s = now_s
         f.deadline_s = now_s + self._framed_wait_s(f)
         self.last_activity_s = now_s
-        copies = 1 if f.probe else tello_frame.COPIES
-        return [Send(f.cmd.text, f.attempt, f.keepalive, f.frame_index, copies)]
+        return [Send(f.cmd.text, f.attempt, f.keepalive, f.frame_index, tello_frame.COPIES)]
 
     # -- "Not joystick": something is running ------------------------------------------------
 
@@ -1035,7 +1071,7 @@ class TelloMatcher:
         if self._still_since_s is None or st is None:
             return fallback
         start = self._still_since_s if since is None else max(self._still_since_s, since)
-        at = start + self._gate_need_s()
+        at = max(start + self._gate_need_s(), self._seen_s)  # it cannot open in the past
         if at > st.received_at_s + self.config.state_fresh_s:
             return fallback  # by then that sample is stale: the next one re-checks
         return min(fallback, at)
@@ -1173,6 +1209,8 @@ class TelloMatcher:
                 else "no reply; the state stream cannot tell: assumed done, not re-sent"
             )
             reply = self._reply(f, ReplyKind.OK, note, now_s, inferred=True)
+            if verdict == "unconfirmed":
+                reply = replace(reply, unconfirmed=True)
             return self._finish(reply, now_s)
         if verdict == "not_run" and f.attempt < self.config.max_motion_attempts:
             return self._resend(f, now_s)

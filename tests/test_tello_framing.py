@@ -51,7 +51,7 @@ def _framed_matcher() -> tuple[TelloMatcher, int]:
     out = m.receive_reply(b"ok", 0.05)
     assert [c.token for c in _done(out)] == ["c"]
     (probe,) = _sends(out)
-    assert probe.text == "sdk?" and probe.frame_index is not None and probe.copies == 1
+    assert probe.text == "sdk?" and probe.frame_index is not None and probe.copies == COPIES
     assert m.framing is Framing.PROBING
     out = m.receive_reply(frame(_index(probe), 0, "30").encode(), 0.1)
     assert m.framing is Framing.FRAMED and not _done(out)  # the probe has no caller

@@ -1,0 +1,238 @@
+"""Fuzz the Tello link alone: the matcher against the SITL's vehicle model, one thread, seeded.
+
+    python -m tests.link_fuzz [--seeds 1000] [--firmware framed|plain|both]
+
+One run: a station script (``command``, ``speed``, ``takeoff``, 12 random legs with distinct
+texts, ``land``) through a :class:`~bridge.tello_protocol.TelloMatcher` (probing for the "Re"
+framing, keep-alives on) to a :class:`~sim.tello.SimTello`, over a simulated Wi-Fi with the
+issue's faults drawn from the seed: loss up to 30 % each way, reply delays up to 3 s for up to
+half the replies, up to 30 % duplicated replies, state loss and up to three state gaps of up to
+5 s. Datagrams, faults (:class:`~sim.faults.FaultLink`, the SITL's own) and the clock are
+events in one heap; nothing sleeps, so a run is milliseconds and replays exactly.
+
+The caller is a plain script runner: an ``ok`` moves on; any other outcome of a motion (an
+error, a timeout) is a *detected* skip and the same command is submitted again (at most three
+times). The verdict is the SITL's record: every step's text executed exactly once (no double,
+no skip). A skip the station never noticed (an ``ok`` for a motion that did not run) and a
+double are failures; on plain firmware a detected skip that was flown again is not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import itertools
+import random
+import sys
+from collections import Counter
+from dataclasses import dataclass, field
+
+from bridge.state import parse_state
+from bridge.tello_protocol import Completed, Framing, MatcherConfig, Send, TelloMatcher
+from planner import tello_frame
+from planner.tello import CommandKind, parse_command
+from sim.faults import FaultLink, FaultPlan
+from sim.tello import SendKind, SimTello
+
+LATENCY_S = 0.004
+STATION = ("127.0.0.1", 8889)
+MAX_RETRIES = 3
+
+
+@dataclass
+class LinkRun:
+    seed: int
+    firmware: str
+    plan: FaultPlan
+    executed: Counter[str] = field(default_factory=Counter)
+    steps: list[str] = field(default_factory=list)
+    replies: dict[str, list[str]] = field(default_factory=dict)
+    unconfirmed: set[str] = field(default_factory=set)  # taken as done, flagged: cannot tell
+    resent: set[str] = field(default_factory=set)  # found not run and sent again
+    framing: Framing | None = None
+    end_s: float = 0.0
+
+    @property
+    def doubles(self) -> list[str]:
+        return [s for s in self.steps if self.executed[s] > 1]
+
+    @property
+    def skipped(self) -> list[str]:
+        return [s for s in self.steps if self.executed[s] == 0]
+
+    @property
+    def silent_skips(self) -> list[str]:
+        """Skipped motions the station was sure of: the failures that matter most."""
+        return [s for s in self.skipped if s not in self.unconfirmed]
+
+    def line(self) -> str:
+        return (
+            f"seed {self.seed} {self.firmware}: doubles {self.doubles} skipped {self.skipped} "
+            f"framing {self.framing} plan {self.plan}"
+        )
+
+
+def draw_plan(rng: random.Random, seed: int) -> FaultPlan:
+    gaps = tuple((rng.uniform(5.0, 80.0), rng.uniform(0.5, 5.0)) for _ in range(rng.randint(0, 3)))
+    return FaultPlan(
+        seed=seed,
+        drop_command=rng.uniform(0.0, 0.3),
+        drop_reply=rng.uniform(0.0, 0.3),
+        drop_state=rng.uniform(0.0, 0.3),
+        delay_reply=rng.uniform(0.0, 0.5),
+        delay_s=rng.uniform(0.0, 3.0),
+        duplicate_reply=rng.uniform(0.0, 0.3),
+        state_gaps=gaps,
+    )
+
+
+def draw_script(rng: random.Random) -> list[str]:
+    """Distinct texts, so the record tells each step's executions apart."""
+    legs: list[str] = []
+    seen: set[str] = set()
+    height = 80
+    while len(legs) < 12:
+        kind = rng.choice(("up", "down", "go", "cw", "ccw", "forward", "back", "left", "right"))
+        if kind == "up" and height < 250:
+            d = rng.randint(20, 80)
+            height += d
+            text = f"up {d}"
+        elif kind == "down" and height > 120:
+            d = rng.randint(20, min(80, height - 60))
+            height -= d
+            text = f"down {d}"
+        elif kind == "go":
+            x, y = rng.randint(-150, 150), rng.choice((-1, 1)) * rng.randint(25, 150)
+            text = f"go {x} {y} 0 {rng.randint(40, 100)}"
+        elif kind in ("cw", "ccw"):
+            text = f"{kind} {rng.randint(5, 180)}"
+        elif kind in ("forward", "back", "left", "right"):
+            text = f"{kind} {rng.randint(20, 150)}"
+        else:
+            continue
+        if text not in seen:
+            seen.add(text)
+            legs.append(text)
+    return ["command", f"speed {rng.randint(50, 100)}", "takeoff", *legs, "land"]
+
+
+def run_link(seed: int, firmware: str) -> LinkRun:
+    rng = random.Random(f"link-fuzz:{seed}")
+    plan = draw_plan(rng, seed)
+    script = draw_script(rng)
+    run = LinkRun(seed, firmware, plan)
+    run.steps = [s for s in script if parse_command(s).kind in (CommandKind.MOTION,
+                                                                CommandKind.LAND)]  # fmt: skip
+    drone = SimTello("0TQFUZZ0000001", now_s=0.0, hardware="RMTT" if firmware == "framed"
+                     else "TELLO", state_phase_s=rng.uniform(0.0, 0.1))  # fmt: skip
+    link = FaultLink(plan, 0)
+    matcher = TelloMatcher(MatcherConfig(probe_framing=True))
+    heap: list[tuple[float, int, str, object]] = []
+    seq = itertools.count()
+    now = 0.0
+    tries: Counter[str] = Counter()
+    queue = list(script)
+    waiting: str | None = None
+
+    def push(t: float, kind: str, payload: object) -> None:
+        heapq.heappush(heap, (t, next(seq), kind, payload))
+
+    def station(outs: list) -> None:
+        nonlocal waiting
+        for out in outs:
+            if isinstance(out, Send):
+                if out.frame_index is None:
+                    push(now + LATENCY_S, "to_drone", out.text)
+                else:
+                    for k in range(out.copies):
+                        push(now + LATENCY_S, "to_drone",
+                             tello_frame.frame(out.frame_index, k, out.text))  # fmt: skip
+            elif isinstance(out, Completed) and out.token is not None:
+                text = str(out.token)
+                run.replies.setdefault(text, []).append(out.reply.kind.value)
+                if out.reply.unconfirmed:
+                    run.unconfirmed.add(text)
+                if out.reply.attempts > 1 or not out.reply.ok:
+                    run.resent.add(text)
+                cmd = parse_command(text)
+                if (
+                    not out.reply.ok
+                    and cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
+                    and tries[text] < MAX_RETRIES
+                ):
+                    queue.insert(0, text)  # a detected skip: fly it again
+                waiting = None
+                if text == "takeoff":
+                    matcher.keepalive = True
+
+    def drone_out(sends: list) -> None:
+        for s in sends:
+            if s.kind is SendKind.STATE:
+                if link.send_state(now):
+                    push(now + LATENCY_S, "state", s.text)
+                continue
+            for delay in link.reply(now).delays_s:
+                push(now + delay + LATENCY_S, "to_station", s.text)
+
+    horizon = 400.0
+    while now < horizon:
+        if waiting is None and queue:
+            waiting = queue.pop(0)
+            tries[waiting] += 1
+            station(matcher.submit(waiting, now, waiting))
+            continue
+        if waiting is None and not queue and not drone.flying:
+            break
+        candidates = [drone.next_event_s()]
+        due = matcher.next_deadline_s()
+        if due is not None:
+            candidates.append(max(due, now))
+        if heap:
+            candidates.append(heap[0][0])
+        now = max(now, min(candidates))
+        if heap and heap[0][0] <= now:
+            _, _, kind, payload = heapq.heappop(heap)
+            if kind == "to_drone":
+                if link.deliver_command(now):
+                    drone_out(drone.feed(str(payload), now, STATION))
+            elif kind == "to_station":
+                station(matcher.receive_reply(str(payload).encode(), now))
+            else:
+                station(matcher.receive_state(parse_state(str(payload), now)))
+            continue
+        drone_out(drone.tick(now))
+        station(matcher.tick(now))
+    run.executed = Counter(c.text for c in drone.record.motions())
+    run.framing = matcher.framing
+    run.end_s = now
+    return run
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=1000)
+    ap.add_argument("--seed-start", type=int, default=0)
+    ap.add_argument("--firmware", choices=("framed", "plain", "both"), default="both")
+    args = ap.parse_args(argv)
+    kinds = ("framed", "plain") if args.firmware == "both" else (args.firmware,)
+    bad = 0
+    for firmware in kinds:
+        doubles = skips = silent = detected = flagged = 0
+        for seed in range(args.seed_start, args.seed_start + args.seeds):
+            r = run_link(seed, firmware)
+            doubles += len(r.doubles)
+            skips += len(r.skipped)
+            silent += len(r.silent_skips)
+            flagged += len(r.unconfirmed)
+            detected += sum(1 for s in r.steps if s in r.resent and r.executed[s] == 1)
+            if r.doubles or r.skipped:
+                bad += 1
+                print(r.line())
+        print(f"{firmware}: {args.seeds} seeds, {doubles} doubles, {skips} skipped motions "
+              f"({silent} the station took as proven done), {detected} motions sent again "
+              f"and flown once, {flagged} flagged unconfirmed")  # fmt: skip
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
