@@ -844,8 +844,10 @@ class TelloMatcher:
         if f.frame_index is not None or f.probe:
             return f.deadline_s
         if self.state is MatcherState.VERIFYING:
-            # Re-check with each state sample's worth of time; the deadline bounds it.
-            return min(f.verify_deadline_s, (f.evidence.last_s or f.deadline_s) + 0.1)
+            # Re-check with each state sample's worth of time; the deadline bounds it. Never a
+            # time already past: in a state gap that would spin the I/O loop until a sample.
+            recheck = max((f.evidence.last_s or f.deadline_s), self._seen_s) + 0.1
+            return min(f.verify_deadline_s, recheck)
         return min(f.early_s, f.deadline_s)
 
     @property
@@ -1063,7 +1065,14 @@ class TelloMatcher:
         return last + self._gate_need_s() + self.config.gate_no_state_s
 
     def _gate_open_at(self, since: float | None = None) -> float:
-        """The earliest time the stillness gate may open (re-checked on every state sample)."""
+        """The earliest time the stillness gate may open (re-checked on every state sample);
+        never a past time while it is shut, which would spin the I/O loop."""
+        at = self._gate_estimate(since)
+        if at <= self._seen_s and not self._gate_open(self._seen_s, since):
+            return self._seen_s + 0.1
+        return at
+
+    def _gate_estimate(self, since: float | None) -> float:
         if self.framing is Framing.FRAMED and since is None:
             return -math.inf
         fallback = self._gate_fallback_s(since)

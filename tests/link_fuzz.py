@@ -175,7 +175,12 @@ def run_link(seed: int, firmware: str) -> LinkRun:
                 push(now + delay + LATENCY_S, "to_station", s.text)
 
     horizon = 400.0
+    spins, last_now = 0, -1.0
     while now < horizon:
+        spins = spins + 1 if now == last_now else 0
+        last_now = now
+        if spins > 10_000:  # a deadline that stays in the past would spin an I/O loop
+            raise RuntimeError(f"seed {seed} {firmware}: no progress at {now:.3f} s")
         if waiting is None and queue:
             waiting = queue.pop(0)
             tries[waiting] += 1

@@ -31,6 +31,7 @@ def test_the_fuzz_catches_a_matcher_that_re_sends_a_move_blindly(
 ) -> None:
     def blind(self: tello_protocol.TelloMatcher, f: object, now_s: float) -> list:
         late = now_s - f.sent_s > 3.0  # type: ignore[attr-defined]
+        f.early_s = now_s + 0.25  # type: ignore[attr-defined]
         return self._resend(f, now_s) if late else []  # type: ignore[arg-type]
 
     monkeypatch.setattr(tello_protocol.TelloMatcher, "_early_check", blind)
