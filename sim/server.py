@@ -266,8 +266,11 @@ class SimCore:
     @staticmethod
     def _sendto(drone: SimDrone, text: str, to: tuple[str, int]) -> None:
         # Nobody listening, or the buffer is full: the datagram is lost, as over the air.
-        with contextlib.suppress(OSError):
+        # (try/except, not contextlib.suppress: this runs for every datagram of every drone)
+        try:  # noqa: SIM105
             drone.sock.sendto(text.encode(), to)
+        except OSError:
+            pass
 
 
 class SimServer(SimCore):

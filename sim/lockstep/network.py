@@ -92,7 +92,9 @@ class Endpoint:
 
     def sendto(self, data: bytes, to: Address) -> None:
         if not self.closed:
-            self._net.send(self.address, (to[0], int(to[1])), bytes(data))
+            if type(data) is not bytes:
+                data = bytes(data)  # a bytearray the sender may reuse
+            self._net.send(self.address, to, data)
 
     def recvfrom(self) -> tuple[bytes, Address] | None:
         """The oldest datagram that has arrived and its source, or None."""
