@@ -6,6 +6,8 @@ A plain pymavlink ground station, the bridge and a SITL drone on loopback (speed
 
 from __future__ import annotations
 
+import pytest
+
 from bridge.estimate import MOVE_ERROR_FRAC, PLACED_M
 from bridge.mavlink_dialect import mavlink as m
 from bridge.server import Bridge, BridgeConfig
@@ -15,16 +17,19 @@ from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs, raw_item
+from tests.loopback import LoopbackBlock
+
+pytestmark = pytest.mark.loopback
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 
 
-def test_position_uncertainty_grows_with_the_distance_flown() -> None:
+def test_position_uncertainty_grows_with_the_distance_flown(loopback: LoopbackBlock) -> None:
     clock = ScaledClock(20.0)
     with (
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip="127.0.59.11", port=0, state_port=tp.state_port),
+        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
                     clock=clock) as swarm,
     ):  # fmt: skip
         cfg = BridgeConfig(tellos=[swarm.drones[0].address], mavlink_urls=[gcs.url_for_bridge],

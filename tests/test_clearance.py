@@ -15,6 +15,8 @@ from planner.build import build_plan
 from planner.clearance import MIN_CLEARANCE_M, clear_center
 from planner.scenario import load_scenario, parse_scenario
 
+pytestmark = pytest.mark.core
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "planner" / "examples"
 

@@ -20,6 +20,8 @@ from planner.clearance import MIN_CLEARANCE_M
 from planner.scenario import load_scenario
 from tests.test_clearance import EXAMPLES
 
+pytestmark = pytest.mark.core
+
 SCENE = EXAMPLES / "sparse-wide-same-level.json"
 AFTER_KILL_S = 150.0  # simulated seconds to let every drone come down by itself
 
@@ -51,15 +53,17 @@ def fly_and_kill(seed: int, victim: str) -> tuple[list[tuple[str, float, float, 
         stack.loop.run_until(lambda: task.done or stack.clock.now() >= kill_at, math.inf)
         killed_s = stack.clock.now()
         if victim == "bridge":  # the bridge process, with the Tello transport it owns
+            assert stack.transport is not None
             stack.loop.remove(stack.bridge)
             stack.loop.remove(stack.transport)
         else:  # the station: its MAVLink link and the orchestrator's procedure
             stack.loop.remove(task)
             stack.loop.remove(link)
-        assert stack.swarm is not None
+        swarm = stack.swarm
+        assert swarm is not None
 
         def all_down() -> bool:
-            return all(not d.model.flying for d in stack.swarm.drones)
+            return all(not d.model.flying for d in swarm.drones)
 
         stack.loop.run_until(all_down, AFTER_KILL_S)
         assert all_down(), "a drone was still in the air long after the kill"

@@ -12,6 +12,8 @@ from planner.build import build_plan
 from planner.preflight import field_warnings
 from planner.scenario import ScenarioError, Site, parse_scenario
 
+pytestmark = pytest.mark.core
+
 USERS = [{"id": "u1", "x": 2.0, "y": 2.0, "level": 1, "duration_s": 30}]
 
 

@@ -5,15 +5,20 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
 from tests.test_sim_udp import free_udp_port
+
+pytestmark = pytest.mark.loopback
 
 CLI = [sys.executable, "-m", "gcs.cli", "setup-ap"]
 
 
-def test_setup_ap_joins_the_drone_to_the_network() -> None:
+def test_setup_ap_joins_the_drone_to_the_network(loopback: LoopbackBlock) -> None:
     with Swarm.start(
-        SwarmConfig(n=1, first_ip="127.0.58.11", port=0, state_port=free_udp_port(), speed=5.0)
+        SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=free_udp_port(), speed=5.0)
     ) as swarm:
         d = swarm.drones[0]
         assert d.model.joined_ssid is None and d.model.own_ssid.startswith("RMTT-")
@@ -29,9 +34,11 @@ def test_setup_ap_joins_the_drone_to_the_network() -> None:
         ]
 
 
-def test_setup_ap_refuses_bad_credentials_before_sending_anything() -> None:
+def test_setup_ap_refuses_bad_credentials_before_sending_anything(
+    loopback: LoopbackBlock,
+) -> None:
     for args, word in ((["my net", "secret-pass"], "SSID"), (["net", "short"], "password")):
-        proc = subprocess.run(CLI + args + ["--drone", "127.0.58.99:9"], capture_output=True,
+        proc = subprocess.run(CLI + args + ["--drone", f"{loopback.ip(99)}:9"], capture_output=True,
                               text=True, timeout=60)  # fmt: skip
         assert proc.returncode == 2 and word in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr

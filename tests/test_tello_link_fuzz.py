@@ -9,6 +9,8 @@ import pytest
 from bridge import tello_protocol
 from tests.link_fuzz import run_link
 
+pytestmark = pytest.mark.core
+
 SEEDS = range(40)
 
 
