@@ -74,7 +74,8 @@ from gcs.dispatch_events import (
     VehicleLost,
     WindowShift,
 )
-from gcs.telemetry import VehicleTelemetry
+from gcs.mavlink_ids import Px4Mode
+from gcs.telemetry import LandedState, VehicleTelemetry
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
 
 if TYPE_CHECKING:
@@ -349,7 +350,7 @@ class Dispatcher:
         wherever it hovers."""
         if v is None or self._vehicle_lost(v, tel_now_s):
             return []
-        if not (v.landed_state in ("in_air", "takeoff", "landing") or v.armed):
+        if not v.flying:
             return []
         assert d.vehicle is not None
         self._move(d, DutyInput.BACK_IN_AIR)
@@ -373,7 +374,7 @@ class Dispatcher:
                 self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (vehicle lost)")
             return []
         assert v is not None
-        in_air = v.landed_state in ("in_air", "takeoff", "landing") or v.armed
+        in_air = v.flying
         if in_air:
             d.was_airborne = True
         if d.state is DutyState.LAUNCHED and d.was_airborne:
@@ -384,7 +385,7 @@ class Dispatcher:
             and not self.stopping
             and d.launched_at_s is not None
             and now_s - d.launched_at_s > self.config.abort_after_s
-            and v.mode != "mission"
+            and v.mode != Px4Mode.MISSION
         ):
             # The vehicle dropped its mission on the way out (a failed takeoff, a failsafe):
             # this sortie will not light anything, so another one goes now.
@@ -434,7 +435,7 @@ class Dispatcher:
                 )
                 self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
                 d.off_at_s = now_s
-        if d.was_airborne and not in_air and v.landed_state == "on_ground":
+        if d.was_airborne and not in_air and v.landed_state == LandedState.ON_GROUND:
             self._move(d, DutyInput.LANDED)
             d.landed_at_s = now_s
             d.battery_end_pct = v.battery_pct
@@ -537,7 +538,7 @@ class Dispatcher:
 
     def _mission_heading_home(self, d: Duty, v: VehicleTelemetry, now_s: float) -> bool:
         """The vehicle is past its lighting hover, or its hover ends in a moment anyway."""
-        if v.mode in ("rtl", "land"):
+        if v.mode in (Px4Mode.RTL, Px4Mode.LAND):
             return True
         if v.mission_seq is not None and v.mission_seq > SortieSeq.LOITER:
             return True
@@ -622,7 +623,7 @@ class Dispatcher:
                 continue
             if self._vehicle_lost(v, tel_now_s) or v.battery_pct is None:
                 continue
-            if v.landed_state not in ("on_ground", "undefined") or v.armed:
+            if v.landed_state not in (LandedState.ON_GROUND, LandedState.UNDEFINED) or v.armed:
                 continue
             free.append((sysid, v.battery_pct))
         if not free:

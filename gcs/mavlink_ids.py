@@ -6,6 +6,7 @@ that takes ``mavlink`` from here speaks MAVLink 2.
 
 from __future__ import annotations
 
+import enum
 import os
 from typing import Any
 
@@ -19,19 +20,36 @@ GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGC
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
 
+
+class Px4Mode(enum.StrEnum):
+    """The PX4 flight modes the station names (equal to their lower-case name strings)."""
+
+    MANUAL = "manual"
+    ALTCTL = "altctl"
+    POSCTL = "posctl"
+    READY = "ready"
+    TAKEOFF = "takeoff"
+    HOLD = "hold"
+    MISSION = "mission"
+    RTL = "rtl"
+    LAND = "land"
+    OFFBOARD = "offboard"
+    STABILIZED = "stabilized"
+
+
 # PX4 custom_mode = main << 16 | sub << 24 (docs/mavlink-vehicle.md#identity).
-PX4_MODES: dict[str, tuple[int, int]] = {
-    "manual": (1, 0),
-    "altctl": (2, 0),
-    "posctl": (3, 0),
-    "ready": (4, 1),
-    "takeoff": (4, 2),
-    "hold": (4, 3),
-    "mission": (4, 4),
-    "rtl": (4, 5),
-    "land": (4, 6),
-    "offboard": (6, 0),
-    "stabilized": (7, 0),
+PX4_MODES: dict[Px4Mode, tuple[int, int]] = {
+    Px4Mode.MANUAL: (1, 0),
+    Px4Mode.ALTCTL: (2, 0),
+    Px4Mode.POSCTL: (3, 0),
+    Px4Mode.READY: (4, 1),
+    Px4Mode.TAKEOFF: (4, 2),
+    Px4Mode.HOLD: (4, 3),
+    Px4Mode.MISSION: (4, 4),
+    Px4Mode.RTL: (4, 5),
+    Px4Mode.LAND: (4, 6),
+    Px4Mode.OFFBOARD: (6, 0),
+    Px4Mode.STABILIZED: (7, 0),
 }
 
 
@@ -40,8 +58,8 @@ def px4_custom_mode(main: int, sub: int) -> int:
     return (main << 16) | (sub << 24)
 
 
-def px4_mode_name(custom_mode: int) -> str:
-    """The mode name of a PX4 ``custom_mode`` word, or ``unknown(<value>)``."""
+def px4_mode_name(custom_mode: int) -> Px4Mode | str:
+    """The mode of a PX4 ``custom_mode`` word, or ``unknown(<value>)``."""
     main = (custom_mode >> 16) & 0xFF
     sub = (custom_mode >> 24) & 0xFF
     for name, (m, s) in PX4_MODES.items():

@@ -32,6 +32,7 @@ from gcs.dispatch_events import DutyEvent
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import mavlink
 from gcs.steps import Await, Pause, Steps, Until, run_blocking
+from gcs.telemetry import LandedState
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
@@ -154,7 +155,7 @@ class Orchestrator:
 
         # Telemetry (battery, landed state) must be in before anyone is chosen to fly.
         def ready(v: Any) -> bool:
-            return v.battery_pct is not None and v.landed_state != "undefined"
+            return v.battery_pct is not None and v.landed_state != LandedState.UNDEFINED
 
         yield Until(lambda: all(ready(v) for v in tel.vehicles.values()), self._vehicles_timeout_s)
         # A vehicle whose drone never answers (the bridge heartbeats for it, but has no

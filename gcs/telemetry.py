@@ -7,19 +7,32 @@ It is fed every received message with a clock value; it never reads a clock or a
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.mavlink_ids import AUTOPILOT_COMPID, mavlink, px4_mode_name
+from gcs.mavlink_ids import AUTOPILOT_COMPID, Px4Mode, mavlink, px4_mode_name
+
+
+class LandedState(enum.StrEnum):
+    """EXTENDED_SYS_STATE's landed state (equal to its lower-case name strings)."""
+
+    UNDEFINED = "undefined"
+    ON_GROUND = "on_ground"
+    IN_AIR = "in_air"
+    TAKEOFF = "takeoff"
+    LANDING = "landing"
+
 
 LANDED_STATES = {
-    mavlink.MAV_LANDED_STATE_UNDEFINED: "undefined",
-    mavlink.MAV_LANDED_STATE_ON_GROUND: "on_ground",
-    mavlink.MAV_LANDED_STATE_IN_AIR: "in_air",
-    mavlink.MAV_LANDED_STATE_TAKEOFF: "takeoff",
-    mavlink.MAV_LANDED_STATE_LANDING: "landing",
+    mavlink.MAV_LANDED_STATE_UNDEFINED: LandedState.UNDEFINED,
+    mavlink.MAV_LANDED_STATE_ON_GROUND: LandedState.ON_GROUND,
+    mavlink.MAV_LANDED_STATE_IN_AIR: LandedState.IN_AIR,
+    mavlink.MAV_LANDED_STATE_TAKEOFF: LandedState.TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING: LandedState.LANDING,
 }
+_OFF_THE_GROUND = (LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING)
 
 
 @dataclass
@@ -30,7 +43,7 @@ class VehicleTelemetry:
     first_seen_s: float
     last_heartbeat_s: float = -math.inf
     custom_mode: int = 0
-    mode: str = "unknown"
+    mode: Px4Mode | str = "unknown"
     armed: bool = False
     system_status: int = mavlink.MAV_STATE_UNINIT
     autopilot: int = 0
@@ -43,7 +56,7 @@ class VehicleTelemetry:
     north_m: float | None = None
     up_m: float | None = None
     yaw_deg: float | None = None
-    landed_state: str = "undefined"
+    landed_state: LandedState = LandedState.UNDEFINED
     mission_seq: int | None = None
     mission_total: int | None = None
     mission_state: int | None = None
@@ -54,6 +67,11 @@ class VehicleTelemetry:
     # The vehicle's SYS_STATUS says its inertial sensors are present and enabled but not
     # healthy: it cannot fly on them (the bridge clears them while its Tello is silent).
     link_lost: bool = False
+
+    @property
+    def flying(self) -> bool:
+        """Off the ground by its landed state, or armed (a vehicle arms just before takeoff)."""
+        return self.landed_state in _OFF_THE_GROUND or self.armed
 
     def heartbeat_age_s(self, now_s: float) -> float:
         return now_s - self.last_heartbeat_s
@@ -133,7 +151,7 @@ class TelemetryCache:
         elif kind == "LOCAL_POSITION_NED":
             v.north_m, v.east_m, v.up_m = float(msg.x), float(msg.y), -float(msg.z)
         elif kind == "EXTENDED_SYS_STATE":
-            v.landed_state = LANDED_STATES.get(msg.landed_state, "undefined")
+            v.landed_state = LANDED_STATES.get(msg.landed_state, LandedState.UNDEFINED)
         elif kind == "MISSION_CURRENT":
             v.mission_seq = int(msg.seq)
             v.mission_total = int(getattr(msg, "total", 0)) or None

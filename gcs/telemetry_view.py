@@ -7,7 +7,8 @@ import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from gcs.telemetry import VehicleTelemetry
+from gcs.mavlink_ids import Px4Mode
+from gcs.telemetry import LandedState, VehicleTelemetry
 
 if TYPE_CHECKING:
     from gcs.mavlink_gcs import GcsLink
@@ -17,12 +18,13 @@ def vehicle_phase(v: VehicleTelemetry, now_s: float, lost_after_s: float) -> str
     """The dashboard phase of a vehicle from its telemetry alone (see ``gcs.dashboard``)."""
     if v.heartbeat_age_s(now_s) > lost_after_s or (v.critical and v.link_lost):
         return "lost"
-    if v.landed_state == "takeoff":
+    if v.landed_state == LandedState.TAKEOFF:
         return "taking off"
-    if v.landed_state == "landing" or (v.landed_state == "in_air" and v.mode in ("rtl", "land")):
+    home = v.mode in (Px4Mode.RTL, Px4Mode.LAND)
+    if v.landed_state == LandedState.LANDING or (v.landed_state == LandedState.IN_AIR and home):
         return "returning"
-    if v.landed_state == "in_air":
-        return "en route" if v.mode == "mission" else "hovering"
+    if v.landed_state == LandedState.IN_AIR:
+        return "en route" if v.mode == Px4Mode.MISSION else "hovering"
     return "landed" if v.reached else "idle"
 
 

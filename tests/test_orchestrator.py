@@ -16,8 +16,9 @@ from gcs.dispatch import (
     plan_duties,
     station_geoms,
 )
+from gcs.mavlink_ids import Px4Mode
 from gcs.pipeline import RunOptions, fly_scenario
-from gcs.telemetry import VehicleTelemetry
+from gcs.telemetry import LandedState, VehicleTelemetry
 from planner.build import build_plan
 from planner.scenario import parse_scenario
 
@@ -42,7 +43,7 @@ def plan():  # type: ignore[no-untyped-def]
 
 def _vehicle(sysid: int, t: float, battery: float, *, landed: bool = True) -> VehicleTelemetry:
     v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=t, battery_pct=battery)
-    v.landed_state = "on_ground" if landed else "in_air"
+    v.landed_state = LandedState.ON_GROUND if landed else LandedState.IN_AIR
     v.armed = not landed
     v.east_m = v.north_m = v.up_m = 0.0
     return v
@@ -64,7 +65,7 @@ def _dispatcher(plan, vehicles=(1, 2, 3), notes=None):  # type: ignore[no-untype
 
 def _fly_to_station(disp, plan, v: VehicleTelemetry, t: float) -> None:  # type: ignore[no-untyped-def]
     st = plan.stations[0]
-    v.landed_state, v.armed, v.mode = "in_air", True, "mission"
+    v.landed_state, v.armed, v.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
     v.east_m, v.north_m, v.up_m = st.center[0], st.center[1], st.altitude_m
     v.last_heartbeat_s = t
 
@@ -238,9 +239,9 @@ def test_a_vehicle_that_drops_its_mission_on_the_way_out_is_replaced(plan) -> No
     tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
     (launch,) = disp.tick(0.0, tel, 0.0)
     v = tel[launch.vehicle]
-    v.armed, v.mode = True, "mission"
+    v.armed, v.mode = True, Px4Mode.MISSION
     disp.tick(1.0, tel, 1.0)
-    v.mode = "hold"
+    v.mode = Px4Mode.HOLD
     for s in tel:
         tel[s].last_heartbeat_s = 12.0
     acts = disp.tick(12.0, tel, 12.0)
