@@ -37,7 +37,7 @@ def item_from_message(msg: mavlink.MAVLink_message) -> MissionItem:
         scale = wire_scale(msg.frame)
         x, y = round(x * scale), round(y * scale)
     item = MissionItem.from_wire(
-        command=msg.command, frame=msg.frame, x=int(x), y=int(y), z=msg.z,
+        frame=msg.frame, x=int(x), y=int(y), z_alt=msg.z, command=msg.command,
         param1=msg.param1, param2=msg.param2, param3=msg.param3, param4=msg.param4,
         seq=msg.seq, current=msg.current, autocontinue=msg.autocontinue,
     )  # fmt: skip

@@ -9,6 +9,7 @@ where the current value stays.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from bridge.mavlink_dialect import mavlink
@@ -17,19 +18,16 @@ from bridge.modes import Mode
 from bridge.translate import Leg
 
 __all__ = [
+    "Do",
     "EnterMode",
     "Fly",
     "FlyLeg",
     "Hover",
     "HoverUntil",
-    "Land",
     "Lamp",
-    "NextItem",
     "Reached",
     "SetSpeed",
     "Situation",
-    "Stay",
-    "TakeOff",
     "Task",
     "Turn",
     "item_tasks",
@@ -48,14 +46,13 @@ FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed veh
 }
 
 
-@dataclass(frozen=True)
-class TakeOff:
-    """``takeoff``, if the drone is still on the ground when the task starts."""
+class Do(enum.Enum):
+    """The tasks that carry no data."""
 
-
-@dataclass(frozen=True)
-class Land:
-    """``land``, if the drone is in the air when the task starts."""
+    TAKE_OFF = "take off"  # ``takeoff``, if still on the ground when the task starts
+    LAND = "land"  # ``land``, if in the air when the task starts
+    STAY = "stay"  # hover until something else replaces the queue (NAV_LOITER_UNLIM)
+    NEXT_ITEM = "next item"  # plan the current mission item (:func:`item_tasks`)
 
 
 @dataclass(frozen=True)
@@ -92,11 +89,6 @@ class HoverUntil:
 
 
 @dataclass(frozen=True)
-class Stay:
-    """Hover until something else replaces the queue (NAV_LOITER_UNLIM)."""
-
-
-@dataclass(frozen=True)
 class Lamp:
     on: bool
 
@@ -114,19 +106,11 @@ class Reached:
 
 
 @dataclass(frozen=True)
-class NextItem:
-    """Plan the current mission item (:func:`item_tasks`)."""
-
-
-@dataclass(frozen=True)
 class EnterMode:
     mode: Mode
 
 
-Task = (
-    TakeOff | Land | Fly | Turn | FlyLeg | Hover | HoverUntil | Stay | Lamp | SetSpeed
-    | Reached | NextItem | EnterMode
-)  # fmt: skip
+Task = Do | Fly | Turn | FlyLeg | Hover | HoverUntil | Lamp | SetSpeed | Reached | EnterMode
 
 
 @dataclass(frozen=True)
@@ -145,12 +129,12 @@ class Situation:
 def rtl_tasks(s: Situation) -> list[Task]:
     """Climb to the return height if lower (never above the fence), fly home, land."""
     alt = min(max(s.up_m, s.return_alt_m), s.fence_height_m)
-    return [Fly((None, None, alt)), Fly((0.0, 0.0, alt)), Land()]
+    return [Fly((None, None, alt)), Fly((0.0, 0.0, alt)), Do.LAND]
 
 
 def _airborne(s: Situation) -> list[Task]:
     """An implicit takeoff for a flying item planned on the ground."""
-    return [TakeOff(), Fly((None, None, s.takeoff_alt_m))] if s.landed else []
+    return [Do.TAKE_OFF, Fly((None, None, s.takeoff_alt_m))] if s.landed else []
 
 
 def mode_tasks(mode: Mode, s: Situation, takeoff_alt_m: float | None = None) -> list[Task]:
@@ -158,22 +142,22 @@ def mode_tasks(mode: Mode, s: Situation, takeoff_alt_m: float | None = None) -> 
     if mode is Mode.TAKEOFF:
         up = Fly((None, None, takeoff_alt_m or s.takeoff_alt_m))
         if s.landed and s.armed:
-            return [TakeOff(), up, EnterMode(Mode.HOLD)]
+            return [Do.TAKE_OFF, up, EnterMode(Mode.HOLD)]
         return [up, EnterMode(Mode.HOLD)] if s.airborne else []
     if mode is Mode.MISSION:
-        return [NextItem()] if (s.armed or not s.landed) else []
+        return [Do.NEXT_ITEM] if (s.armed or not s.landed) else []
     if mode is Mode.RTL:
         return [] if s.landed else rtl_tasks(s)
     if mode is Mode.LAND:
-        return [] if s.landed else [Land()]
+        return [] if s.landed else [Do.LAND]
     return []
 
 
 def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
-    """The tasks of one mission item, ending with :class:`Reached` and :class:`NextItem`
+    """The tasks of one mission item, ending with :class:`Reached` and :data:`Do.NEXT_ITEM`
     (or ``[]``: a landed, disarmed vehicle does not fly on)."""
     seq, cmd = step.seq, step.command
-    done: list[Task] = [Reached(seq), NextItem()]
+    done: list[Task] = [Reached(seq), Do.NEXT_ITEM]
     if step.home:
         return done
     if not s.armed and s.landed and cmd in FLYING_ITEMS:
@@ -181,19 +165,19 @@ def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
     turn: list[Task] = [] if step.yaw_deg is None else [Turn(step.yaw_deg)]
     if cmd == m.MAV_CMD_NAV_TAKEOFF:
         alt = step.target_m[2] or s.takeoff_alt_m
-        climb: list[Task] = [TakeOff()] if s.landed else []
+        climb: list[Task] = [Do.TAKE_OFF] if s.landed else []
         return [*climb, Fly((None, None, alt)), *turn, *done]
     if cmd in (m.MAV_CMD_NAV_WAYPOINT, m.MAV_CMD_NAV_LOITER_TIME):
         hover: list[Task] = [Hover(step.hold_s)] if step.hold_s > 0 else []
         return [*_airborne(s), Fly(step.target_m), *turn, *hover, *done]
     if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
-        return [*_airborne(s), Fly(step.target_m), Reached(seq), Stay()]
+        return [*_airborne(s), Fly(step.target_m), Reached(seq), Do.STAY]
     if cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return done if s.landed else [*rtl_tasks(s), *done]
     if cmd == m.MAV_CMD_NAV_LAND:
         e, n, _ = step.target_m
         there: list[Task] = [] if e is None else [Fly((e, n, None))]
-        return done if s.landed else [*there, Land(), *done]
+        return done if s.landed else [*there, Do.LAND, *done]
     if cmd == m.MAV_CMD_DO_CHANGE_SPEED:
         return [SetSpeed(step.speed_mps), *done] if step.speed_mps else done
     if step.lamp_on is not None:

@@ -87,19 +87,16 @@ from bridge.modes import LANDED_STATE, Mode, Phase, PhaseEvent, custom_mode, nex
 from bridge.params import ParamTable
 from bridge.state import StateGate, TelloState
 from bridge.tasks import (
+    Do,
     EnterMode,
     Fly,
     FlyLeg,
     Hover,
     HoverUntil,
     Lamp,
-    Land,
-    NextItem,
     Reached,
     SetSpeed,
     Situation,
-    Stay,
-    TakeOff,
     Task,
     Turn,
     item_tasks,
@@ -654,7 +651,7 @@ class Vehicle:
             self.mission_started = True
 
     def _restart_mission(self) -> None:
-        self._queue = [NextItem()] if (self.armed or self.phase is not Phase.LANDED) else []
+        self._queue = [Do.NEXT_ITEM] if (self.armed or self.phase is not Phase.LANDED) else []
 
     def _item_tasks(self) -> list[Task]:
         """The tasks of the current mission item, or the end of the mission."""
@@ -681,7 +678,7 @@ class Vehicle:
                     break
                 self._queue.pop(0)
                 continue
-            if isinstance(task, Stay):
+            if task is Do.STAY:
                 break
             self._queue.pop(0)
             self._start(task)
@@ -696,11 +693,11 @@ class Vehicle:
     def _start(self, task: Task) -> None:
         """Do one task that takes no time of its own (or queue what it becomes)."""
         match task:
-            case TakeOff() if self.phase is Phase.LANDED:
+            case Do.TAKE_OFF if self.phase is Phase.LANDED:
                 self._phase_event(PhaseEvent.TAKEOFF_SENT)
                 self._sdk("takeoff", SdkKind.TAKEOFF)
                 self.estimate.start_flight(self._last_sdk_s)
-            case Land() if self.phase is Phase.AIRBORNE:
+            case Do.LAND if self.phase is Phase.AIRBORNE:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)
             case Fly(target):
@@ -718,7 +715,7 @@ class Vehicle:
                 self._emit(m.MAVLink_mission_item_reached_message(seq))
                 self.mission.current_seq = seq + 1
                 self._emit(self.mission.current_message(m.MISSION_STATE_ACTIVE))
-            case NextItem():
+            case Do.NEXT_ITEM:
                 self._queue[0:0] = self._item_tasks()
             case EnterMode(mode) if self.mode is not mode:
                 self.mode = mode

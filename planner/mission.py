@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from planner.errors import SkylampError
 from planner.geo import Origin, enu_to_geo
@@ -124,29 +124,11 @@ class MissionItem:
         return round(self.x_lat * scale), round(self.y_lon * scale)
 
     @classmethod
-    def from_wire(
-        cls,
-        *,
-        command: int,
-        frame: int,
-        x: int = 0,
-        y: int = 0,
-        z: float = 0.0,
-        param1: float = 0.0,
-        param2: float = 0.0,
-        param3: float = 0.0,
-        param4: float = 0.0,
-        seq: int = 0,
-        current: int = 0,
-        autocontinue: int = 1,
-        mission_type: int = MAV_MISSION_TYPE_MISSION,
-    ) -> MissionItem:
-        """The item MISSION_ITEM_INT's integer ``x``/``y`` describe."""
+    def from_wire(cls, *, frame: int, x: int, y: int, **fields: Any) -> MissionItem:
+        """The item whose MISSION_ITEM_INT carries integer ``x``/``y``; the other fields by
+        their names here."""
         scale = wire_scale(frame)
-        return cls(
-            command, frame, param1, param2, param3, param4, x / scale, y / scale, z,
-            seq, current, autocontinue, mission_type,
-        )  # fmt: skip
+        return cls(frame=frame, x_lat=x / scale, y_lon=y / scale, **fields)
 
 
 class SortieSeq(enum.IntEnum):

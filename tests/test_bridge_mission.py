@@ -204,7 +204,7 @@ def test_a_mission_item_crosses_the_wire_and_back_unchanged() -> None:
     for frame, x, y in [(6, 399929000, 1163964000), (3, -2**31, 2**31 - 1), (0, 1, -1),
                         (1, 12345, -67890), (2, 0, 0)]:  # fmt: skip
         msg = item_int_message(
-            MissionItem.from_wire(command=16, frame=frame, x=x, y=y, z=1.5, seq=3), 1, 1
+            MissionItem.from_wire(command=16, frame=frame, x=x, y=y, z_alt=1.5, seq=3), 1, 1
         )
         assert (msg.x, msg.y, msg.seq, msg.frame) == (x, y, 3, frame)
         back = item_from_message(msg)

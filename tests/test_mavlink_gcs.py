@@ -51,7 +51,7 @@ class _Wire:
 def _items(n: int) -> list[MissionItem]:
     return [
         MissionItem.from_wire(
-            command=mavlink.MAV_CMD_NAV_WAYPOINT, frame=6, x=399929000 + i, y=1163964000, z=2
+            command=mavlink.MAV_CMD_NAV_WAYPOINT, frame=6, x=399929000 + i, y=1163964000, z_alt=2
         )
         for i in range(n)
     ]
