@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, PX4_MODES, mavlink, target_is_us
+from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, PX4_MODES, Px4Mode, mavlink, target_is_us
 from planner.errors import SkylampError
 
 
@@ -144,8 +144,8 @@ def arm_command(arm: bool = True) -> CommandSpec:
 def set_mode_command(mode: str) -> CommandSpec:
     """DO_SET_MODE with PX4's encoding: p1 custom-mode flag, p2 main mode, p3 sub mode."""
     try:
-        main, sub = PX4_MODES[mode]
-    except KeyError:
+        main, sub = PX4_MODES[Px4Mode(mode)]
+    except ValueError:
         raise SkylampError(f"unknown flight mode {mode!r} (one of {sorted(PX4_MODES)})") from None
     flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     return CommandSpec(mavlink.MAV_CMD_DO_SET_MODE, (float(flags), main, sub, 0, 0, 0, 0))
