@@ -1,12 +1,14 @@
 """How far the station's position estimate is from the truth with the SITL's field realism.
 
-    python bench/field_estimate.py [--exact]
+    python bench/field_estimate.py [--exact] [--scene tests/regress/field-pad-home.json]
 
-Flies ``tests/regress/field-realism.json`` on the lockstep embedded stack (field realism on,
-or ``--exact``) and compares, for every LOCAL_POSITION_NED the bridge sent while its drone
-hovered at least 0.5 m up, the bridge's estimate with the SITL's true pose at that simulated
-instant (its 10 Hz trace). Prints the sample count and the median, p95 and worst horizontal
-error, and the run's verdict (judged from the truth).
+Flies ``tests/regress/field-realism.json`` (or ``--scene``: ``field-pad-home.json`` has a
+mission pad at the base, where the bridge re-centres before landing) on the lockstep
+embedded stack (field realism on, or ``--exact``) and compares, for every
+LOCAL_POSITION_NED the bridge sent while its drone hovered at least 0.5 m up, the bridge's
+estimate with the SITL's true pose at that simulated instant (its 10 Hz trace). Prints the
+sample count, the median, p95 and worst horizontal error, how far from the base the drones
+landed, and the run's verdict (judged from the truth).
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--exact", action="store_true", help="the exact SITL model instead")
     ap.add_argument("-o", default="out/bench-field-estimate", help="runs folder")
+    ap.add_argument("--scene", type=Path, default=SCENE, help="a scene with an expect block")
     args = ap.parse_args()
-    scene = json.loads(SCENE.read_text())
+    scene = json.loads(args.scene.read_text())
     exp = scene.pop("expect")
     field = None if args.exact else FieldConfig()
     opts = RunOptions(runs_dir=args.o, sim_drones=exp["drones"], sim_seed=exp["seed"],
@@ -59,9 +62,12 @@ def main() -> int:
             continue  # hovering only: a moving drone's sample is skewed by the stamp's timing
         errs.append(math.hypot(msg.y - s.x_m, msg.x - s.y_m))  # NED north/east vs x east
     errs.sort()
-    print(f"{'exact' if args.exact else 'field realism'}: {len(errs)} hover samples, "
+    landed = [math.hypot(t[-1].x_m, t[-1].y_m) for t in traces.values() if any(s.flying for s in t)]
+    kind = "exact" if args.exact else "field realism"
+    print(f"{args.scene.name}, {kind}: {len(errs)} hover samples, "
           f"median {statistics.median(errs):.3f} m, p95 {errs[int(0.95 * len(errs))]:.3f} m, "
-          f"worst {errs[-1]:.3f} m; verdict passed: {report.verdict.passed}")  # fmt: skip
+          f"worst {errs[-1]:.3f} m; landed {max(landed):.3f} m from the base at worst; "
+          f"verdict passed: {report.verdict.passed}")  # fmt: skip
     return 0
 
 

@@ -59,6 +59,15 @@ class Estimate:
         self.path_m = 0.0
         self.flight_from_s = at_s
 
+    def reanchor(self, at_m: tuple[float, float], at_s: float) -> None:
+        """A mission pad put the drone exactly at ``at_m``: the error starts again."""
+        self.commanded[0], self.commanded[1] = at_m
+        self.commanded_at_s = at_s
+        self._progress = None
+        self.path_m = 0.0
+        if self.flight_from_s is not None:
+            self.flight_from_s = at_s
+
     def h_acc_m(self, now_s: float) -> float:
         """1-sigma-ish bound of the horizontal error (metres), growing with moves and time."""
         airborne_s = 0.0 if self.flight_from_s is None else max(0.0, now_s - self.flight_from_s)

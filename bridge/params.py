@@ -58,6 +58,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("GF_MAX_HOR_DIST", 30.0, REAL32, 1.0, 500.0, "geofence radius from home [m]"),
     ParamSpec("GF_MAX_VER_DIST", 8.0, REAL32, 0.5, 30.0, "geofence height above home [m]"),
     ParamSpec("MIS_SKIP_HOME", 1, INT32, 0, 1, "1: a home-like item 0 is kept but not flown"),
+    # A mission pad at home: `mon` after SDK mode, and an RTL re-centres over the pad it sees
+    # (`go 0 0 h speed mN`, docs/tello-field.md#mission-pads) before it lands.
+    ParamSpec("PAD_HOME", 0, INT32, 0, 1, "1: a mission pad lies at home; land on it"),
     ParamSpec("LAMP_ON", 0, INT32, 0, 1, "lamp (TT EXT led) on: setting it switches the lamp"),
     ParamSpec("LAMP_LEVEL", 255, INT32, 1, 255, "lamp brightness when on (EXT led r=g=b)"),
 )

@@ -53,6 +53,8 @@ class Do(enum.Enum):
     LAND = "land"  # ``land``, if in the air when the task starts
     STAY = "stay"  # hover until something else replaces the queue (NAV_LOITER_UNLIM)
     NEXT_ITEM = "next item"  # plan the current mission item (:func:`item_tasks`)
+    # Over home with a pad there (PAD_HOME): ``go 0 0 h speed mN`` to the pad seen below.
+    RECENTRE = "recentre"
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,10 @@ class EnterMode:
 Task = Do | Fly | Turn | FlyLeg | Hover | HoverUntil | Lamp | SetSpeed | Reached | EnterMode
 
 
+PAD_SEEK_ALT_M = 1.0  # inside the pad camera's 0.3-1.2 m window, its footprint ~0.9 m wide
+PAD_SEEN_BELOW_M = 1.15  # at or below this the pad camera already sees the pad
+
+
 @dataclass(frozen=True)
 class Situation:
     """What task planning reads of the vehicle when it plans."""
@@ -124,12 +130,20 @@ class Situation:
     takeoff_alt_m: float  # MIS_TAKEOFF_ALT
     return_alt_m: float  # RTL_RETURN_ALT
     fence_height_m: float  # GF_MAX_VER_DIST
+    pad_home: bool = False  # PAD_HOME
 
 
 def rtl_tasks(s: Situation) -> list[Task]:
-    """Climb to the return height if lower (never above the fence), fly home, land."""
+    """Climb to the return height if lower (never above the fence), fly home, land; with a
+    pad at home, first down into the pad camera's window and re-centre over the pad."""
     alt = min(max(s.up_m, s.return_alt_m), s.fence_height_m)
-    return [Fly((None, None, alt)), Fly((0.0, 0.0, alt)), Do.LAND]
+    home: list[Task] = [Fly((None, None, alt)), Fly((0.0, 0.0, alt))]
+    if s.pad_home:
+        # Down into the window only from above it (a smaller step is flown out past the
+        # SDK's 20 cm dead band and back: more motion, not less).
+        seek: list[Task] = [Fly((0.0, 0.0, PAD_SEEK_ALT_M))] if alt > PAD_SEEN_BELOW_M else []
+        return [*home, *seek, Do.RECENTRE, Do.LAND]
+    return [*home, Do.LAND]
 
 
 def _airborne(s: Situation) -> list[Task]:

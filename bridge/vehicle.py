@@ -131,6 +131,7 @@ class SdkKind(enum.Enum):
     LAMP = "lamp"
     KEEPALIVE = "keepalive"
     COMMAND = "command"  # enter SDK mode
+    RECENTRE = "recentre"  # `go 0 0 h speed mN` over the pad at home
     EMERGENCY = "emergency"
 
 
@@ -200,6 +201,7 @@ class Vehicle:
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._cooling = False  # `motoron` sent during this stay on the ground
+        self._pads_on = False  # `mon` sent (PAD_HOME)
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
 
@@ -287,7 +289,15 @@ class Vehicle:
         if p.kind in (SdkKind.COMMAND, SdkKind.KEEPALIVE):
             if ok:
                 self._sdk_mode = True
+                if self.table["PAD_HOME"] and not self._pads_on:
+                    self._pads_on = True  # pad detection on for the re-centring at home
+                    self._sdk("mon", SdkKind.COMMAND, main=False)
             elif reply.kind is ReplyKind.ERROR:
+                self._tello_error(p.text, reply)
+        elif p.kind is SdkKind.RECENTRE:
+            if ok:  # over the pad at home: the estimate is home again
+                self.estimate.reanchor((0.0, 0.0), sim_s)
+            else:  # no pad in view after all: land where it is, as without a pad
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.EMERGENCY:
             self._phase_event(PhaseEvent.DOWN)
@@ -634,6 +644,7 @@ class Vehicle:
             takeoff_alt_m=self.table["MIS_TAKEOFF_ALT"],
             return_alt_m=self.table["RTL_RETURN_ALT"],
             fence_height_m=self.table["GF_MAX_VER_DIST"],
+            pad_home=bool(self.table["PAD_HOME"]),
         )
 
     def _enter(self, mode: Mode) -> None:
@@ -697,6 +708,13 @@ class Vehicle:
                 self._phase_event(PhaseEvent.TAKEOFF_SENT)
                 self._sdk("takeoff", SdkKind.TAKEOFF)
                 self.estimate.start_flight(self._last_sdk_s)
+            case Do.RECENTRE if self.phase is Phase.AIRBORNE:
+                st = self._state
+                mid = None if st is None else st.pad_id
+                if mid is not None and mid > 0:
+                    h_cm = round(self.position_m[2] * 100)
+                    speed = round(self.speed_mps() * 100)
+                    self._sdk(f"go 0 0 {h_cm} {max(10, speed)} m{mid}", SdkKind.RECENTRE)
             case Do.LAND if self.phase is Phase.AIRBORNE:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)

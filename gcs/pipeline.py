@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -81,6 +82,15 @@ class RunReport:
     warnings: list[str] = field(default_factory=list)  # planner.preflight, before takeoff
 
 
+def _site_from_base(scenario: Any) -> Any:
+    """The scene's site with its pads in metres from the base (where the SITL drones start)."""
+    import dataclasses
+
+    bx, by = scenario.base
+    pads = tuple((mid, x - bx, y - by) for mid, x, y in scenario.site.pads)
+    return dataclasses.replace(scenario.site, pads=pads)
+
+
 def default_sim_drones(plan: Plan) -> int:
     """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
     spare for an early relief or a lost drone's replacement."""
@@ -147,9 +157,11 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             battery_pct=battery,
             faults=options.faults,
             field=options.field,
-            site=scenario.site,
+            site=_site_from_base(scenario),
             origin=scenario.origin,
         )
+        if any(math.hypot(x, y) < 0.1 for _, x, y in _site_from_base(scenario).pads):
+            common["bridge_options"] = {"params": {"PAD_HOME": 1}}  # land on the base's pad
         if lockstep:
             stack_cm = LockstepStack(
                 n,
