@@ -23,7 +23,7 @@ import contextlib
 import dataclasses
 import socket
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Self
 
 from gcs.verdict import DroneEvidence
 from planner.clock import Clock, ScaledClock
@@ -34,7 +34,13 @@ from sim.faults import FaultPlan
 from sim.field import FieldConfig, with_site
 from sim.swarm import Swarm, SwarmConfig
 
-__all__ = ["EmbeddedStack", "free_udp_port", "swarm_evidence"]
+__all__ = [
+    "EmbeddedStack",
+    "StackEdges",
+    "free_udp_port",
+    "sitl_swarm_config",
+    "swarm_evidence",
+]
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -44,13 +50,64 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def sitl_swarm_config(
+    n: int,
+    *,
+    speed: float,
+    seed: int,
+    battery_pct: Sequence[float] | None,
+    faults: FaultPlan | Sequence[FaultPlan | None] | None,
+    field: FieldConfig | None,
+    site: Site | None,
+    first_ip: str,
+) -> SwarmConfig:
+    """The SITL drones of an embedded stack, real-time or lockstep; the state port is the
+    transport's, filled in once it is bound."""
+    return SwarmConfig(
+        n=n,
+        first_ip=first_ip,
+        port=0,
+        state_port=8890,  # replaced by the transport's port when the stack starts
+        speed=speed,
+        seed=seed,
+        battery_pct=None if battery_pct is None else tuple(battery_pct),
+        faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+        field=with_site(field, site),
+    )
+
+
+class StackEdges:
+    """What every embedded stack does with the parts it starts: an exit stack that closes
+    them in reverse, on ``close()``, on leaving ``with``, or when starting them fails."""
+
+    def __init__(self) -> None:
+        self._stack = contextlib.ExitStack()
+
+    def _start(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        try:
+            self._start()
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def close(self) -> None:
+        self._stack.close()
+
+
 def _bridge_api() -> tuple[Any, Any]:
     from bridge.server import Bridge, BridgeConfig
 
     return Bridge, BridgeConfig
 
 
-class EmbeddedStack:
+class EmbeddedStack(StackEdges):
     """N SITL drones + transport + bridge on one clock; use as a context manager."""
 
     def __init__(
@@ -76,39 +133,18 @@ class EmbeddedStack:
             raise SkylampError(f"--sim: need at least 1 drone, got {n}")
         self.n = n
         self.clock = clock if clock is not None else ScaledClock(speed)
-        self._config = SwarmConfig(
-            n=n,
-            first_ip=first_ip,
-            port=0,
-            state_port=8890,  # replaced by the transport's port in _start
-            speed=speed,
-            seed=seed,
-            battery_pct=None if battery_pct is None else tuple(battery_pct),
-            faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
-            field=with_site(field, site),
-        )
+        self._config = sitl_swarm_config(
+            n, speed=speed, seed=seed, battery_pct=battery_pct, faults=faults, field=field,
+            site=site, first_ip=first_ip,
+        )  # fmt: skip
         self.origin = origin
         self._bridge_options = dict(bridge_options or {})
-        self._stack = contextlib.ExitStack()
+        super().__init__()
         self.swarm: Swarm | None = None
         self.transport: Any = None
         self.bridge: Any = None
         self.bridge_url = ""
         self.gcs_url = ""
-
-    def __enter__(self) -> EmbeddedStack:
-        try:
-            self._start()
-        except BaseException:
-            self._stack.close()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stack.close()
-
-    def close(self) -> None:
-        self._stack.close()
 
     def _start(self) -> None:
         from bridge.transport import TelloTransport

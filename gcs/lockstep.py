@@ -18,7 +18,6 @@ the station and every drone (both directions) on top of the SITL's own fault pla
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import threading
@@ -26,7 +25,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from gcs.embedded import swarm_evidence
+from gcs.embedded import StackEdges, sitl_swarm_config, swarm_evidence
 from gcs.lockstep_edges import EndpointConn, LockstepTransport
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
@@ -36,12 +35,11 @@ from planner.errors import SkylampError
 from planner.geo import Origin
 from planner.scenario import DEFAULT_ORIGIN, Site
 from sim.faults import FaultPlan
-from sim.field import FieldConfig, with_site
+from sim.field import FieldConfig
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
 from sim.lockstep.sitl import LockstepSwarm
-from sim.swarm import SwarmConfig
 
 __all__ = ["LOCKSTEP_EPOCH_S", "LockstepStack"]
 
@@ -111,7 +109,7 @@ def _one_v2_frame(data: bytes) -> bool:
     return len(data) == 12 + data[1] + (13 if data[2] & 0x01 else 0)
 
 
-class LockstepStack:
+class LockstepStack(StackEdges):
     """N SITL drones + transport + bridge (+ the station's link) on one virtual clock."""
 
     def __init__(
@@ -137,40 +135,19 @@ class LockstepStack:
         self.clock = VirtualClock(speed, start_s=clock_start_s)
         self.network = DatagramNetwork(self.clock.now, seed=seed)
         self.loop = Lockstep(self.clock, self.network, pace=pace)
-        self._config = SwarmConfig(
-            n=n,
-            first_ip=first_ip,
-            port=0,
-            state_port=8890,  # replaced by the transport's port in _start
-            speed=speed,
-            seed=seed,
-            battery_pct=None if battery_pct is None else tuple(battery_pct),
-            faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
-            field=with_site(field, site),
-        )
+        self._config = sitl_swarm_config(
+            n, speed=speed, seed=seed, battery_pct=battery_pct, faults=faults, field=field,
+            site=site, first_ip=first_ip,
+        )  # fmt: skip
         self._profile = network
         self.origin = origin
         self._bridge_options = dict(bridge_options or {})
-        self._stack = contextlib.ExitStack()
+        super().__init__()
         self.swarm: LockstepSwarm | None = None
         self.transport: LockstepTransport | None = None
         self.bridge: Any = None
         self.gcs_url = ""
         self._bridge_ep: Endpoint | None = None
-
-    def __enter__(self) -> LockstepStack:
-        try:
-            self._start()
-        except BaseException:
-            self._stack.close()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stack.close()
-
-    def close(self) -> None:
-        self._stack.close()
 
     def _start(self) -> None:
         from bridge.server import Bridge, BridgeConfig
