@@ -22,6 +22,7 @@ import os
 import time
 from typing import Any
 
+from bridge.link_url import check_link_url, check_port_free
 from bridge.mavlink_dialect import mavlink  # first: sets MAVLINK20 before mavutil loads
 from bridge.signing import GuardedMAVLink, SigningState
 from planner.errors import SkylampError
@@ -55,6 +56,8 @@ class Link:
         self.signing = signing
         from pymavlink import mavutil  # after bridge.mavlink_dialect has set MAVLINK20
 
+        if conn is None:
+            check_port_free(check_link_url(url))  # one line naming a bad URL or a taken port
         try:
             if conn is not None:  # a lockstep network endpoint (gcs.lockstep_edges): datagrams
                 pass

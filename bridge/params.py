@@ -24,6 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from bridge.mavlink_dialect import Out, mavlink
+from planner.errors import SkylampError
 
 __all__ = ["PARAMS", "ParamSpec", "ParamTable"]
 
@@ -73,6 +74,10 @@ def _param_id(raw: str | bytes) -> str:
     return text.split("\x00", 1)[0]
 
 
+class ParamError(SkylampError):
+    """A ``--param NAME=VALUE`` the vehicle does not have, or a value outside its range."""
+
+
 class ParamTable:
     """One vehicle's parameter values; answers PARAM_REQUEST_LIST / _READ and PARAM_SET."""
 
@@ -81,10 +86,11 @@ class ParamTable:
         self._values[_INDEX["SYSID_THISMAV"]] = float(sysid)
         for name, value in (overrides or {}).items():
             if name not in _INDEX:
-                raise KeyError(f"unknown parameter {name!r}")
+                known = ", ".join(spec.name for spec in PARAMS)
+                raise ParamError(f"unknown parameter {name} (known: {known})")
             if not self._set(name, float(value), force=True):
                 spec = PARAMS[_INDEX[name]]
-                raise ValueError(f"parameter {name}={value!r} outside {spec.lo}..{spec.hi}")
+                raise ParamError(f"parameter {name}={value:g} is outside {spec.lo:g}..{spec.hi:g}")
 
     def __getitem__(self, name: str) -> float:
         return self._values[_INDEX[name]]

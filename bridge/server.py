@@ -131,10 +131,7 @@ class Bridge:
         n = len(config.tellos)
         if not 1 <= config.first_sysid <= 255 - n:
             raise BridgeError(f"system ids {config.first_sysid}..{config.first_sysid + n - 1}")
-        try:
-            ParamTable(config.first_sysid, config.params)  # check names and ranges now
-        except (KeyError, ValueError) as exc:
-            raise BridgeError(str(exc).strip("'\"")) from None
+        ParamTable(config.first_sysid, config.params)  # names and ranges: ParamError now
         self.config = config
         self.clock: Clock = clock or WallClock()
         self._own_transport = transport is None

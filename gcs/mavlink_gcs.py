@@ -111,6 +111,10 @@ class GcsLink:
         self._changed = threading.Condition(self._lock)
         self._next_heartbeat_s = -math.inf
         self._due_s: float | None = None  # next_deadline_s, cached (lockstep)
+        if conn is None:
+            from bridge.link_url import check_link_url, check_port_free
+
+            check_port_free(check_link_url(url))
         try:
             self._conn = conn or mavutil.mavlink_connection(
                 url, source_system=own_sysid, source_component=GCS_COMPID, autoreconnect=False

@@ -12,6 +12,7 @@ import argparse
 
 from rich.console import Console
 
+from gcs import argtypes
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
 
@@ -57,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--mavlink",
+        type=argtypes.link_url,
         action="append",
         metavar="URL",
         help="pymavlink URL (repeat): udpout:HOST:PORT (default "
@@ -83,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--speed",
-        type=float,
+        type=argtypes.speed,
         default=1.0,
         help="clock speed, to match a SITL started with the same --speed",
     )
@@ -92,7 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="address for the Tello sockets (default 127.0.0.1 for loopback Tellos, else 0.0.0.0)",
     )
-    parser.add_argument("--state-port", type=int, default=STATE_PORT,
+    parser.add_argument("--state-port", type=argtypes.port, default=STATE_PORT,
                         help=f"Tello state port to listen on (default {STATE_PORT})")  # fmt: skip
 
 

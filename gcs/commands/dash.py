@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from gcs import argtypes
+
 STOPPABLE = True
 HELP = "live dashboard of every MAVLink vehicle on a link (watches a run started elsewhere)"
 
@@ -11,14 +13,15 @@ HELP = "live dashboard of every MAVLink vehicle on a link (watches a run started
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mavlink",
+        type=argtypes.link_url,
         default="udpin:127.0.0.1:14550",
         metavar="URL",
         help="pymavlink URL to listen on or connect to (default udpin:127.0.0.1:14550, where a "
         "bridge sends by default)",
     )
-    parser.add_argument("--speed", type=float, default=1.0, metavar="X",
+    parser.add_argument("--speed", type=argtypes.speed, default=1.0, metavar="X",
                         help="the vehicles' clock speed (a SITL run with --speed X)")  # fmt: skip
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=argtypes.positive_seconds, default=None, metavar="S",
                         help="stop after S wall seconds (default: until Ctrl-C)")  # fmt: skip
     parser.add_argument("--plain", action="store_true", help="plain log lines, no live view")
 

@@ -13,7 +13,11 @@ DEMO_SCENE = "relief-demo.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_common(parser, speed_default=25.0)
+    add_common(
+        parser,
+        speed_default=25.0,
+        speed_help="pace of the embedded SITL: simulated seconds per wall second (default 25)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from rich.console import Console
 
 from bridge.discovery import candidate_range, local_ipv4_interfaces, subnets_24
 from bridge.transport import TelloTransport
+from gcs import argtypes
 from gcs.dashboard import Dashboard
 from gcs.flight_text import load_flight_text
 from gcs.flightlog import FlightLog
@@ -25,30 +26,40 @@ HELP = "fly a flight text (DJI swarm grammar) over the Tello SDK; --sim N flies 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("flight_txt", metavar="FLIGHT_TXT", help="the flight text to run")
-    parser.add_argument("--sim", type=int, metavar="N", help="fly N in-process SITL drones")
+    parser.add_argument(
+        "--sim", type=argtypes.count(1, 100), metavar="N", help="fly N in-process SITL drones"
+    )
     parser.add_argument("--log", metavar="DIR", help="run folder for the logs (default runs/fly-…)")
     parser.add_argument(
         "--force",
         action="store_true",
         help="write into a --log folder that already holds a flight log",
     )
-    parser.add_argument("--speed", type=float, help="SITL clock speed (with --sim; default 10)")
+    parser.add_argument(
+        "--speed", type=argtypes.speed, help="SITL clock speed (with --sim; default 10)"
+    )
     parser.add_argument("--on-lost", choices=LOST_POLICIES, default="continue",
                         help="a drone stops answering: the others go on, or all land")  # fmt: skip
     parser.add_argument("--drone", action="append", default=[], metavar="IP[:PORT]",
                         help="address to scan (repeatable; default: the local /24s)")  # fmt: skip
     parser.add_argument("--local-ip", default=None, help="address to bind (default: all; "
                         "127.0.0.1 with --sim)")  # fmt: skip
-    parser.add_argument("--command-port", type=int, default=None, help="local command port "
+    parser.add_argument("--command-port", type=argtypes.port, default=None,
+                        help="local command port "
                         "(default 8889; OS-assigned with --sim)")  # fmt: skip
-    parser.add_argument("--state-port", type=int, default=None, help="local state port "
+    parser.add_argument("--state-port", type=argtypes.port, default=None,
+                        help="local state port "
                         "(default 8890; OS-assigned with --sim)")  # fmt: skip
-    parser.add_argument("--loss", type=float, default=0.0, help="SITL datagram loss each way")
+    parser.add_argument(
+        "--loss", type=argtypes.fraction, default=0.0, help="SITL datagram loss each way"
+    )
     parser.add_argument("--seed", type=int, default=0, help="SITL seed (serials, faults)")
     parser.add_argument("--battery", default=None, metavar="PCT[,PCT...]",
                         help="SITL starting battery, one for all or one per drone")  # fmt: skip
     parser.add_argument("--plain", action="store_true", help="log lines instead of the live view")
-    parser.add_argument("--scan-timeout", type=float, default=15.0, help="seconds for `scan N`")
+    parser.add_argument(
+        "--scan-timeout", type=argtypes.positive_seconds, default=15.0, help="seconds for `scan N`"
+    )
 
 
 def _addresses(values: list[str]) -> list[tuple[str, int]]:

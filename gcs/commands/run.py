@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from gcs import argtypes
+
 STOPPABLE = True
 HELP = "plan a scene and fly it over MAVLink: upload missions, start, relieve, land, report"
 
@@ -14,26 +16,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
         "--sim",
-        type=int,
+        type=argtypes.count(1, 100),
         metavar="N",
         help="start N SITL Tellos and the bridge in-process (default: one per planned sortie)",
     )
     where.add_argument(
         "--mavlink",
+        type=argtypes.link_url,
         metavar="URL",
         help="fly the vehicles on this link (pymavlink URL, e.g. udpin:127.0.0.1:14550)",
     )
     add_common(parser, speed_default=None)
 
 
-def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) -> None:
+_RUN_SPEED_HELP = (
+    "clock speed: simulated seconds per wall second (embedded SITL default 20, the pace you "
+    "watch it at; with --mavlink it must match the vehicles' clock, default 1)"
+)
+
+
+def add_common(
+    parser: argparse.ArgumentParser, *, speed_default: float | None, speed_help: str = ""
+) -> None:
     parser.add_argument(
         "--speed",
-        type=float,
+        type=argtypes.speed,
         default=speed_default,
         metavar="X",
-        help="clock speed: simulated seconds per wall second (embedded default 20; with "
-        "--mavlink it must match the vehicles' clock, default 1)",
+        help=speed_help or _RUN_SPEED_HELP,
     )
     parser.add_argument("-o", "--runs-dir", default="runs", metavar="DIR",
                         help="where run folders go (default runs/)")  # fmt: skip
@@ -41,7 +51,7 @@ def add_common(parser: argparse.ArgumentParser, *, speed_default: float | None) 
     parser.add_argument("--solver", choices=("sa", "exact"), default="sa",
                         help="station centres: the paper's SA (default) or exact")  # fmt: skip
     parser.add_argument("--no-dash", action="store_true", help="plain log lines, no live view")
-    parser.add_argument("--timeout", type=float, default=20.0, metavar="S",
+    parser.add_argument("--timeout", type=argtypes.positive_seconds, default=20.0, metavar="S",
                         help="simulated seconds to wait for the vehicles (default 20)")  # fmt: skip
     parser.add_argument("--realtime", action="store_true",
                         help="embedded SITL on threads and loopback sockets instead of the "

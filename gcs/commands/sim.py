@@ -13,6 +13,7 @@ import dataclasses
 import sys
 from typing import TYPE_CHECKING
 
+from gcs import argtypes
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
@@ -54,17 +55,27 @@ def _battery_list(text: str) -> tuple[float, ...]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--drones", type=int, default=1, metavar="N", help="how many (default 1)")
+    parser.add_argument(
+        "--drones", type=argtypes.count(1, 200), default=1, metavar="N", help="how many (default 1)"
+    )
     parser.add_argument(
         "--first-ip", default="127.0.0.11", help="first drone's loopback address (default .11)"
     )
     parser.add_argument(
-        "--port", type=int, default=8889, help="command port of every drone (0 = OS-assigned)"
+        "--port",
+        type=argtypes.port,
+        default=8889,
+        help="command port of every drone (0 = OS-assigned)",
     )
     parser.add_argument(
-        "--state-port", type=int, default=8890, help="port the state stream goes to (8890)"
+        "--state-port",
+        type=argtypes.port,
+        default=8890,
+        help="port the state stream goes to (8890)",
     )
-    parser.add_argument("--speed", type=float, default=1.0, help="clock speed-up (default 1)")
+    parser.add_argument(
+        "--speed", type=argtypes.speed, default=1.0, help="clock speed-up (default 1)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed for serials, spread, faults")
     parser.add_argument(
         "--battery", type=_battery_list, metavar="PCT,...", help="start battery, one or per drone"
@@ -95,7 +106,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     faults.add_argument("--drop-reply", type=_fraction, help="drop P of replies")
     faults.add_argument("--drop-state", type=_fraction, help="drop P of state packets")
     faults.add_argument("--delay-reply", type=_fraction, default=0.0, help="delay P of replies")
-    faults.add_argument("--delay", type=float, default=0.0, metavar="S", help="by S sim seconds")
+    faults.add_argument(
+        "--delay", type=argtypes.positive_seconds, default=0.0, metavar="S", help="by S sim seconds"
+    )
     faults.add_argument("--duplicate", type=_fraction, default=0.0, help="send P of replies twice")
     faults.add_argument("--link-loss-at", type=float, metavar="S", help="go silent at sim time S")
     faults.add_argument(
