@@ -337,17 +337,21 @@ def double_moves(drone: DroneEvidence, retransmissions: Sequence[str] | None = N
 @dataclass(frozen=True)
 class MotionTotals:
     """A path's size, axis by axis: horizontal metres, vertical metres, degrees turned (all
-    summed as absolute values, so going and coming back both count)."""
+    summed as absolute values, so going and coming back both count), and its reach: the
+    farthest it gets horizontally from where it starts (an outbound leg flown twice and never
+    flown back has the plan's length but twice its reach)."""
 
     horizontal_m: float = 0.0
     vertical_m: float = 0.0
     rotation_deg: float = 0.0
+    reach_m: float = 0.0
 
     def __add__(self, other: MotionTotals) -> MotionTotals:
         return MotionTotals(
             self.horizontal_m + other.horizontal_m,
             self.vertical_m + other.vertical_m,
             self.rotation_deg + other.rotation_deg,
+            max(self.reach_m, other.reach_m),
         )
 
 
@@ -376,6 +380,7 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
     after each one (a motion still running at the end counts up to the last trace sample)."""
     total = MotionTotals()
     last = drone.trace[-1] if drone.trace else None
+    start: tuple[float, float] | None = None
     for c in drone.record:
         if not getattr(c, "executed", False):
             continue
@@ -387,7 +392,11 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
             continue
         bx, by, bh, byaw = before[:4]
         ax, ay, ah, ayaw = after[:4]
-        total += MotionTotals(math.hypot(ax - bx, ay - by), abs(ah - bh), _turn_deg(byaw, ayaw))
+        if start is None:
+            start = (bx, by)
+        reach = math.hypot(ax - start[0], ay - start[1])
+        total += MotionTotals(math.hypot(ax - bx, ay - by), abs(ah - bh), _turn_deg(byaw, ayaw),
+                              reach)  # fmt: skip
     return total
 
 
@@ -415,6 +424,9 @@ def route_motion(
     total = MotionTotals()
     for (x0, y0, h0), (x1, y1, h1) in zip(points, points[1:], strict=False):
         total += _leg_motion(math.hypot(x1 - x0, y1 - y0), h1 - h0)
+    if points:
+        x0, y0, _ = points[0]
+        total += MotionTotals(reach_m=max(math.hypot(x - x0, y - y0) for x, y, _ in points))
     turns = sum(_turn_deg(a, b) for a, b in zip(headings_deg, headings_deg[1:], strict=False))
     return total + MotionTotals(rotation_deg=turns)
 
@@ -424,14 +436,17 @@ def motion_excess(
 ) -> list[str]:
     """Each axis on which ``executed`` exceeds ``needed`` beyond ``tolerance``, worded."""
     out = []
-    for axis, unit, slack in (
-        ("horizontal_m", "m horizontally", tolerance.horizontal_m),
-        ("vertical_m", "m vertically", tolerance.vertical_m),
-        ("rotation_deg", "° turned", tolerance.rotation_deg),
-    ):
+    for axis, words, slack in (
+        ("horizontal_m", "{did:.2f} m horizontally flown, plan needs {need:.2f}",
+         tolerance.horizontal_m),
+        ("vertical_m", "{did:.2f} m vertically flown, plan needs {need:.2f}", tolerance.vertical_m),
+        ("rotation_deg", "{did:.2f} ° turned, plan needs {need:.2f}", tolerance.rotation_deg),
+        ("reach_m", "{did:.2f} m from its start reached, plan goes {need:.2f}",
+         tolerance.horizontal_m),
+    ):  # fmt: skip
         did, need = getattr(executed, axis), getattr(needed, axis)
         if did > need * (1.0 + tolerance.fraction) + slack:
-            out.append(f"{did:.2f} {unit} flown, plan needs {need:.2f}")
+            out.append(words.format(did=did, need=need))
     return out
 
 

@@ -40,20 +40,26 @@ def test_the_same_seed_replays_the_same_outcome(scene: Any) -> None:
 
 class BlindResendMatcher(TelloMatcher):
     """The bug fuzz exists to catch (test-only): a motion whose reply does not come is sent
-    again at its timeout, with no look at the state stream, so a move whose ``ok`` was lost
-    flies twice."""
+    again at its timeout (plainly, as the matcher's re-send does), with no look at the state
+    stream, so a move whose ``ok`` was lost flies twice."""
+
+    def _blind(self) -> Any:
+        f = self._inflight
+        if f is None or self.state is not MatcherState.AWAITING:
+            return None
+        if f.cmd.kind is not CommandKind.MOTION or getattr(f, "refused_s", None) is not None:
+            return None
+        return f if f.attempt < self.config.max_attempts else None
 
     def tick(self, now_s: float) -> list[Output]:
-        f = self._inflight
-        if (
-            f is not None
-            and self.state is MatcherState.AWAITING
-            and f.cmd.kind is CommandKind.MOTION
-        ):
-            if now_s >= f.deadline_s and f.attempt < self.config.max_attempts:
-                return self._resend(f, now_s)
-            return []  # no early look at the state either
-        return super().tick(now_s)
+        f = self._blind()
+        if f is None:
+            return super().tick(now_s)
+        return self._resend(f, now_s) if now_s >= f.deadline_s else []
+
+    def next_deadline_s(self) -> float | None:
+        f = self._blind()
+        return super().next_deadline_s() if f is None else float(f.deadline_s)
 
 
 def test_fuzz_catches_a_matcher_that_resends_moves_blindly(

@@ -174,3 +174,17 @@ def test_a_drone_in_its_last_centimetres_of_landing_has_landed() -> None:
     for trace, ok in ((touching, True), (aloft, False)):
         v = judge([], [DroneEvidence("d1", trace)], tan_alpha=TAN, reserve_pct=10)
         assert next(c for c in v.checks if c.name == "landed at base").ok is ok
+
+
+def test_physics_catches_an_outbound_leg_flown_twice_and_never_flown_back() -> None:
+    from gcs.verdict import route_motion
+
+    need = route_motion([(0, 0, 0), (0, 0, 0.8), (0, 3.4, 0.8), (0, 0, 0.8), (0, 0, 0)])
+    # The outbound `go` ran twice (its ok was lost and it was re-sent blindly) and the return
+    # was never flown: the same metres as the plan's, but twice as far out.
+    record = _sortie([("takeoff", (0, 0, 0.8, 0)), ("go 0 340 0 100", (0, 3.4, 0.8, 0)),
+                      ("go 0 340 0 100", (0, 6.8, 0.8, 0)), ("land", (0, 6.8, 0, 0))])  # fmt: skip
+    v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), record)], tan_alpha=TAN,
+              reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
+    failed = {c.name: c.detail for c in v.checks if not c.ok}
+    assert "6.80 m from its start reached, plan goes 3.40" in failed["no move twice"]
