@@ -16,6 +16,11 @@ from pymavlink import mavutil  # noqa: E402
 
 mavlink = mavutil.mavlink
 
+from bridge.modes import custom_mode  # noqa: E402
+
+# PX4's custom_mode word for a (main, sub) mode pair: the bridge's own encoding, not a copy.
+px4_custom_mode = custom_mode
+
 GCS_SYSID = 255
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190, as QGC
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -51,11 +56,6 @@ PX4_MODES: dict[Px4Mode, tuple[int, int]] = {
     Px4Mode.OFFBOARD: (6, 0),
     Px4Mode.STABILIZED: (7, 0),
 }
-
-
-def px4_custom_mode(main: int, sub: int) -> int:
-    """PX4's ``custom_mode`` word for a (main, sub) mode pair."""
-    return (main << 16) | (sub << 24)
 
 
 def px4_mode_name(custom_mode: int) -> Px4Mode | str:
