@@ -34,9 +34,10 @@ Rules, applied every tick:
    is before the duty's off time, the duty's off time moves up to it and the station's next
    duty launches early enough to be on station ``handover_s`` before it; if the station has
    no next duty, an extra duty is created. At ``must_leave`` the drone is ordered home.
-3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or the vehicle's critical state with a
-   link-lost text): its duty is LOST, the vehicle is never used again, and a replacement duty
-   for the rest of the lost one's service launches now on the free fleet. If the lost vehicle
+3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or a critical state with its
+   SYS_STATUS saying the IMU is unhealthy, ``VehicleTelemetry.link_lost``): its duty is LOST,
+   the vehicle is never used again, and a replacement duty for the rest of the lost one's
+   service launches now on the free fleet. If the lost vehicle
    is heard from again while still in the air (a link lost and restored), it is sent home
    (LOST → RETURNING) and the run waits for it to land.
 4. **End**: when every duty is DONE/LOST/SKIPPED; or on
