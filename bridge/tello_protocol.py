@@ -369,13 +369,19 @@ class MatcherConfig:
     probe_attempts: int = 5  # framed `sdk?` sends (4 copies each) before a silent drone is plain
     framed_resend_s: float = 1.0  # a framed command unanswered this long is sent again
     framed_give_up_s: float = 30.0  # ... until this long past its modelled duration,
-    framed_silent_s: float = 4.0  # ... or this long past it with no state either: it is lost
+    # ... or this long past it with no state either: it is lost. Long enough to ride out an
+    # outage or a state gap the drone survives (it lands itself after 15 s without a datagram,
+    # and only a copy that gets through resets that): a keep-alive or a lamp command keeps
+    # going out until the link is back.
+    framed_silent_s: float = 12.0
     # Plain firmware: no motion is sent until the state has shown the drone still this long,
     # and longer than the largest reply delay seen on the link (a late `ok` of the last
     # motion must arrive while nothing is in flight, where it is dropped).
     gate_still_s: float = 1.0
     gate_cap_s: float = 10.0  # ... but never more than this
     gate_no_state_s: float = 3.0  # no fresh state at all: send after this (plus the need)
+    owed_wait_s: float = 3.0  # a motion completed by inference still owes its `ok`: wait this
+    # long after the inference too, so the late `ok` arrives while nothing is in flight
 
     def __post_init__(self) -> None:
         if not self.keepalive_interval_s < AUTO_LAND_SILENCE_S:
@@ -685,6 +691,7 @@ class TelloMatcher:
     _completed_s: float = -math.inf
     _gate_armed: bool = False  # a motion completed since the last one was sent
     _seen_s: float = -math.inf  # the latest clock value any input brought
+    _inferred_s: float = -math.inf  # when a motion last completed by inference (its ok owed)
 
     def __post_init__(self) -> None:
         if self.config.probe_framing and self.framing is Framing.PLAIN:
@@ -764,6 +771,9 @@ class TelloMatcher:
             return [Dropped(text, "plain firmware refusing an earlier framed copy", now_s)]
         if not _fits(f.cmd, kind, value):
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
+        if kind is ReplyKind.OK and f.refused_s is not None:
+            # Refused and not yet sent again: nothing of ours runs, the `ok` is another's.
+            return [Dropped(text, f"{f.cmd.text!r} was refused, not yet sent again", now_s)]
         if kind is ReplyKind.OK and self._too_early(f, now_s):
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and self._proven_not_run(f, now_s):
@@ -806,9 +816,12 @@ class TelloMatcher:
         self._seen_s = max(self._seen_s, now_s)
         f = self._inflight
         if f is None:
-            if self._queue:
-                return self._start_next(now_s)  # a motion held by the stillness gate
-            if self.keepalive and now_s - self.last_activity_s >= self.config.keepalive_interval_s:
+            if self._queue and (out := self._start_next(now_s)):
+                return out  # a motion the stillness gate held
+            # Held or idle: the watchdog still counts, so keep-alives go on.
+            # Compared as the deadline was computed (last + interval), not as a difference:
+            # in floating point now - last can fall a hair short and the loop would spin.
+            if self.keepalive and now_s >= self.last_activity_s + self.config.keepalive_interval_s:
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
             return []
@@ -834,11 +847,12 @@ class TelloMatcher:
         """The next clock value at which :meth:`tick` has something to do (None: never)."""
         f = self._inflight
         if f is None:
+            due: list[float] = []
             if self._queue and self._gate_armed:
-                return max(self._gate_open_at(), self.last_activity_s)
+                due.append(max(self._gate_open_at(), self.last_activity_s))
             if self.keepalive:
-                return self.last_activity_s + self.config.keepalive_interval_s
-            return None
+                due.append(self.last_activity_s + self.config.keepalive_interval_s)
+            return min(due) if due else None
         if f.refused_s is not None:
             return max(self._gate_open_at(f.refused_s), f.refused_s)
         if f.frame_index is not None or f.probe:
@@ -891,7 +905,7 @@ class TelloMatcher:
     def _proven_not_run(self, f: _InFlight, now_s: float) -> bool:
         """An ``ok`` for a motion whose effect fresh state contradicts (no climb, no turn, no
         start) is the late or doubled answer of an earlier command."""
-        if f.cmd.kind is not CommandKind.MOTION or f.running:
+        if f.cmd.kind not in (CommandKind.MOTION, CommandKind.LAND) or f.running:
             return False
         if not f.evidence.fresh(now_s, self.config):
             return False
@@ -1056,6 +1070,9 @@ class TelloMatcher:
         cfg = self.config
         return min(cfg.gate_cap_s, max(cfg.gate_still_s, self.max_reply_delay_s + 0.2))
 
+    def _owed_until_s(self) -> float:
+        return self._inferred_s + self.config.owed_wait_s
+
     def _gate_fallback_s(self, since: float | None) -> float:
         """With no fresh state at all, when to send anyway (the drone may have no stream)."""
         st = self.last_state
@@ -1075,6 +1092,9 @@ class TelloMatcher:
     def _gate_estimate(self, since: float | None) -> float:
         if self.framing is Framing.FRAMED and since is None:
             return -math.inf
+        return max(self._owed_until_s(), self._gate_estimate_still(since))
+
+    def _gate_estimate_still(self, since: float | None) -> float:
         fallback = self._gate_fallback_s(since)
         st = self.last_state
         if self._still_since_s is None or st is None:
@@ -1088,6 +1108,8 @@ class TelloMatcher:
     def _gate_open(self, now_s: float, since: float | None = None) -> bool:
         if self.framing is Framing.FRAMED and since is None:
             return True
+        if now_s < self._owed_until_s():
+            return False
         st = self.last_state
         fresh = st is not None and now_s - st.received_at_s <= self.config.state_fresh_s
         if not fresh:
@@ -1185,6 +1207,8 @@ class TelloMatcher:
         self._completed_s = now_s
         if f.cmd.kind is CommandKind.MOTION:
             self._gate_armed = True
+        if reply.inferred and f.cmd.kind is CommandKind.MOTION:
+            self._inferred_s = now_s
         if reply.inferred and f.evidence.still_since_s is not None:
             # Its `ok` is at least this late, if it comes at all: wait that long next time.
             self.max_reply_delay_s = max(self.max_reply_delay_s, now_s - f.evidence.still_since_s)

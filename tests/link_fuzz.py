@@ -10,9 +10,11 @@ half the replies, up to 30 % duplicated replies, state loss and up to three stat
 5 s. Datagrams, faults (:class:`~sim.faults.FaultLink`, the SITL's own) and the clock are
 events in one heap; nothing sleeps, so a run is milliseconds and replays exactly.
 
-The caller is a plain script runner: an ``ok`` moves on; any other outcome of a motion (an
-error, a timeout) is a *detected* skip and the same command is submitted again (at most three
-times). The verdict is the SITL's record: every step's text executed exactly once (no double,
+The caller is a plain script runner: an ``ok`` moves on; an error reply to a motion is a
+*detected* skip and the same command is submitted again (at most three times); a timeout (no
+reply and no way to tell) ends the script, as a lost drone ends a runner's lane: what was not
+flown then is known not flown. The verdict is the SITL's record: every step's text executed
+exactly once (no double,
 no skip). A skip the station never noticed (an ``ok`` for a motion that did not run) and a
 double are failures; on plain firmware a detected skip that was flown again is not.
 """
@@ -28,7 +30,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from bridge.state import parse_state
-from bridge.tello_protocol import Completed, Framing, MatcherConfig, Send, TelloMatcher
+from bridge.tello_protocol import (
+    Completed,
+    Framing,
+    MatcherConfig,
+    ReplyKind,
+    Send,
+    TelloMatcher,
+)
 from planner import tello_frame
 from planner.tello import CommandKind, parse_command
 from sim.faults import FaultLink, FaultPlan
@@ -49,6 +58,8 @@ class LinkRun:
     replies: dict[str, list[str]] = field(default_factory=dict)
     unconfirmed: set[str] = field(default_factory=set)  # taken as done, flagged: cannot tell
     resent: set[str] = field(default_factory=set)  # found not run and sent again
+    lost_at: str | None = None  # the motion that timed out: the script stopped there
+    last_ok: dict[str, bool] = field(default_factory=dict)  # each step's final reply was ok
     framing: Framing | None = None
     end_s: float = 0.0
 
@@ -62,8 +73,14 @@ class LinkRun:
 
     @property
     def silent_skips(self) -> list[str]:
-        """Skipped motions the station was sure of: the failures that matter most."""
-        return [s for s in self.skipped if s not in self.unconfirmed]
+        """Skipped motions the station took as done with proof: the failures that matter most
+        (not those flagged unconfirmed, nor those after the drone was given up as lost)."""
+        after = self.steps[self.steps.index(self.lost_at) :] if self.lost_at else []
+        return [
+            s
+            for s in self.skipped
+            if self.last_ok.get(s) and s not in self.unconfirmed and s not in after
+        ]
 
     def line(self) -> str:
         return (
@@ -150,16 +167,17 @@ def run_link(seed: int, firmware: str) -> LinkRun:
             elif isinstance(out, Completed) and out.token is not None:
                 text = str(out.token)
                 run.replies.setdefault(text, []).append(out.reply.kind.value)
+                run.last_ok[text] = out.reply.ok
                 if out.reply.unconfirmed:
                     run.unconfirmed.add(text)
                 if out.reply.attempts > 1 or not out.reply.ok:
                     run.resent.add(text)
                 cmd = parse_command(text)
-                if (
-                    not out.reply.ok
-                    and cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
-                    and tries[text] < MAX_RETRIES
-                ):
+                motion = cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
+                if motion and out.reply.kind is ReplyKind.TIMEOUT:
+                    run.lost_at = run.lost_at or text
+                    queue.clear()  # lost: what it did is unknown; never fly it again blindly
+                elif motion and not out.reply.ok and tries[text] < MAX_RETRIES:
                     queue.insert(0, text)  # a detected skip: fly it again
                 waiting = None
                 if text == "takeoff":
@@ -186,7 +204,7 @@ def run_link(seed: int, firmware: str) -> LinkRun:
             tries[waiting] += 1
             station(matcher.submit(waiting, now, waiting))
             continue
-        if waiting is None and not queue and not drone.flying:
+        if waiting is None and not queue and (not drone.flying or run.lost_at):
             break
         candidates = [drone.next_event_s()]
         due = matcher.next_deadline_s()

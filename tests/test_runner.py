@@ -241,7 +241,9 @@ def test_battery_check_gates_takeoff(tmp_path: Path, loopback: LoopbackBlock) ->
         fly(HOVER_TEXT, 2, tmp_path, loopback, battery=(100.0, 30.0))
 
 
-LOST_TEXT = "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n" + "*>up 20\n*>down 20\n" * 12 + "*>land\n"
+# Long enough that drone 1 is still flying when drone 2 counts as lost: a framed drone rides
+# out 12 s of silence first (docs/tello-link.md).
+LOST_TEXT = "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n" + "*>up 20\n*>down 20\n" * 24 + "*>land\n"
 
 
 def test_a_silent_drone_is_reported_and_the_others_go_on(
