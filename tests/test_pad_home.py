@@ -8,8 +8,12 @@ import json
 import math
 from pathlib import Path
 
+import pytest
+
 from gcs.pipeline import RunOptions, fly_scenario
 from sim.field import FieldConfig
+
+pytestmark = pytest.mark.core
 
 SCENE = Path(__file__).parent / "regress" / "field-pad-home.json"
 
