@@ -145,9 +145,33 @@ _HINT = re.compile(
     r"UAV\s+(\d+)\s*->\s*(\S+).*on station\s+([\d.]+)-([\d.]+)\s*s\s+at\s+([\d.]+)\s*m"
 )
 _SERIAL = re.compile(r"^[A-Za-z0-9_]+$")
+_MAX_HINT = 300
+# Bounds (docs/design.md#limits): a swarm script is a page, not a data file.
+MAX_FILE_BYTES = 4 * 1024 * 1024
+MAX_LINE = 4096  # characters
+MAX_SCAN = 200  # drones
+MAX_WAIT_S = 3600.0  # one `delay` or `sync`
+
+
+def _station_hint(comment: str) -> StationHint | None:
+    """A ``skylamp plan`` comment read back, or None: a comment is never an error.
+
+    Ours are short; a long comment is not searched (the pattern backtracks on long text)."""
+    if len(comment) > _MAX_HINT:
+        return None
+    hint = _HINT.search(comment)
+    if hint is None:
+        return None
+    try:
+        return StationHint(int(hint.group(1)), hint.group(2), float(hint.group(3)),
+                           float(hint.group(4)), float(hint.group(5)))  # fmt: skip
+    except ValueError:  # "1.2.3" matches [\d.]+ but is no number
+        return None
 
 
 def _number(text: str, what: str, err: _Err, *, integer: bool = False) -> float:
+    if not text.isascii():
+        raise err(f"{what}: {text!r} is not a number")
     try:
         value = int(text) if integer else float(text)
     except ValueError:
@@ -173,14 +197,13 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
     hints: list[StationHint] = []
     scan_n: int | None = None
     for number, raw in enumerate(text.splitlines(), start=1):
+        if len(raw) > MAX_LINE:
+            raise FlightTextError(f"{source}:{number}: line longer than {MAX_LINE} characters")
         body, _, comment = raw.partition("//")
         if comment:
-            hint = _HINT.search(comment)
-            if hint:
-                hints.append(
-                    StationHint(int(hint.group(1)), hint.group(2), float(hint.group(3)),
-                                float(hint.group(4)), float(hint.group(5)))
-                )  # fmt: skip
+            hint = _station_hint(comment)
+            if hint is not None:
+                hints.append(hint)
         line = body.strip()
         if not line:
             continue
@@ -195,7 +218,7 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
                 if not bindings:
                     raise err("`*>` before any drone is bound with N=SERIAL")
             else:
-                if not head.isdigit():
+                if not (head.isascii() and head.isdigit()):
                     raise err(f"drone number {head!r} is not a number or '*'")
                 drone = int(head)
                 if drone not in bindings:
@@ -212,7 +235,7 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
         if "=" in line:
             head, _, serial = line.partition("=")
             head, serial = head.strip(), serial.strip()
-            if not head.isdigit():
+            if not (head.isascii() and head.isdigit()):
                 raise err(f"drone number {head!r} is not a number")
             drone = int(head)
             if scan_n is None:
@@ -238,8 +261,8 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
             if directives:
                 raise err("`scan N` must come first")
             scan_n = int(_number(args[0], "scan", err, integer=True))
-            if scan_n < 1:
-                raise err(f"scan {scan_n}: need at least one drone")
+            if not 1 <= scan_n <= MAX_SCAN:
+                raise err(f"scan {scan_n}: a swarm is 1..{MAX_SCAN} drones")
             directives.append(Scan(number, scan_n))
         elif word == "correct_ip":
             if args:
@@ -260,6 +283,8 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
             if len(args) != 1:
                 raise err(f"`{word}` takes one number of seconds")
             seconds = _number(args[0], word, err)
+            if seconds > MAX_WAIT_S:
+                raise err(f"{word} {args[0]}: at most {MAX_WAIT_S:g} s")
             directives.append(Sync(number, seconds) if word == "sync" else Delay(number, seconds))
         else:
             raise err(f"unknown directive {word!r}")
@@ -271,7 +296,14 @@ def parse_flight_text(text: str, source: str = "flight.txt") -> FlightText:
 def load_flight_text(path: str | Path) -> FlightText:
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(p, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise FlightTextError(f"{p}: cannot read: {exc.strerror}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise FlightTextError(f"{p}: larger than {MAX_FILE_BYTES // (1024 * 1024)} MB")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FlightTextError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     return parse_flight_text(text, str(p))

@@ -108,6 +108,15 @@ MIN_HEIGHT_M = 0.3  # below this a Tello's downward sensors lose the floor
 CSV_COLUMNS = ("id", "x", "y", "level", "duration_s")
 OPTIONAL_USER_KEYS = ("lux",)
 MAX_LUX = 100_000.0  # full daylight; more is not a lighting need
+# Bounds on what one scene may ask (docs/design.md#limits): a planner's memory and time grow
+# with them, and nothing real lies beyond them.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+MAX_USERS = 100_000
+MAX_COORD_M = 100_000.0  # 100 km from the base: far beyond any drone's reach
+MAX_DURATION_S = 86_400.0  # a day of light per user
+MAX_BATTERY_J = 1_000_000.0  # 66 Tello packs
+MAX_FLEET = 10_000
+MAX_TEXT = 200  # characters in a name or an id
 
 
 class LightModel(enum.StrEnum):
@@ -284,11 +293,33 @@ class _Where:
 
 def _number(where: _Where, fld: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise where.fail(fld, f"{value!r} is not a number")
-    v = float(value)
+        raise where.fail(fld, f"{_short(value)} is not a number")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer with hundreds of digits
+        raise where.fail(fld, f"{_short(value)} is too large") from None
     if not math.isfinite(v):
-        raise where.fail(fld, f"{value!r} is not a finite number")
+        raise where.fail(fld, f"{_short(value)} is not a finite number")
     return v
+
+
+def _coord(where: _Where, fld: str, value: Any) -> float:
+    """A position in local metres, within MAX_COORD_M of the base."""
+    v = _number(where, fld, value)
+    if abs(v) > MAX_COORD_M:
+        raise where.fail(fld, f"{_short(value)} m is beyond ±{MAX_COORD_M:,.0f} m")
+    return v
+
+
+def _text(where: _Where, fld: str, value: Any) -> str:
+    """A name or id: a non-empty string of printable characters, at most MAX_TEXT long."""
+    if not isinstance(value, str) or not value.strip():
+        raise where.fail(fld, f"{_short(value)} is not a non-empty string")
+    if len(value) > MAX_TEXT:
+        raise where.fail(fld, f"longer than {MAX_TEXT} characters")
+    if any(not ch.isprintable() for ch in value):
+        raise where.fail(fld, f"{_short(value)} contains a control character")
+    return value.strip()
 
 
 def _ranged(
@@ -303,9 +334,9 @@ def _ranged(
     v = _number(where, fld, value)
     if lo is not None and (v < lo or (lo_open and v <= lo)):
         op = ">" if lo_open else "≥"
-        raise where.fail(fld, f"{value!r} must be {op} {lo:g}")
+        raise where.fail(fld, f"{_short(value)} must be {op} {lo:g}")
     if hi is not None and v > hi:
-        raise where.fail(fld, f"{value!r} must be ≤ {hi:g}")
+        raise where.fail(fld, f"{_short(value)} must be ≤ {hi:g}")
     return v
 
 
@@ -328,11 +359,11 @@ def _short(value: Any) -> str:
 
 def _level(where: _Where, fld: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
+        raise where.fail(fld, f"{_short(value)} is not one of 1, 2, 3")
     if isinstance(value, float) and (not math.isfinite(value) or not value.is_integer()):
-        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
-    if int(value) not in LEVELS:
-        raise where.fail(fld, f"{value!r} is not one of 1, 2, 3")
+        raise where.fail(fld, f"{_short(value)} is not one of 1, 2, 3")
+    if value not in LEVELS:
+        raise where.fail(fld, f"{_short(value)} is not one of 1, 2, 3")
     return int(value)
 
 
@@ -341,15 +372,14 @@ def _user(where: _Where, fld: str, raw: Any) -> User:
     for key in CSV_COLUMNS:
         if key not in obj:
             raise where.fail(f"{fld}.{key}", "missing")
-    uid = obj["id"]
-    if not isinstance(uid, str) or not uid.strip():
-        raise where.fail(f"{fld}.id", f"{uid!r} is not a non-empty string")
     return User(
-        id=uid.strip(),
-        x_m=_number(where, f"{fld}.x", obj["x"]),
-        y_m=_number(where, f"{fld}.y", obj["y"]),
+        id=_text(where, f"{fld}.id", obj["id"]),
+        x_m=_coord(where, f"{fld}.x", obj["x"]),
+        y_m=_coord(where, f"{fld}.y", obj["y"]),
         level=_level(where, f"{fld}.level", obj["level"]),
-        duration_s=_ranged(where, f"{fld}.duration_s", obj["duration_s"], 0.0, lo_open=True),
+        duration_s=_ranged(
+            where, f"{fld}.duration_s", obj["duration_s"], 0.0, MAX_DURATION_S, lo_open=True
+        ),
         lux=(
             _ranged(where, f"{fld}.lux", obj["lux"], 0.0, MAX_LUX, lo_open=True)
             if obj.get("lux") is not None
@@ -388,14 +418,35 @@ def _beside(where: _Where, base_dir: Path, name: str) -> Path:
     return path
 
 
+def _read_text(where: _Where, path: Path, fld: str) -> str:
+    """A bounded read of a text file: UTF-8 (a BOM allowed), or UTF-16 with its BOM."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise where.fail(fld, "not found") from None
+    except OSError as exc:
+        raise where.fail(fld, f"cannot read ({exc.strerror})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise where.fail(fld, f"larger than {MAX_FILE_BYTES // (1024 * 1024)} MB (the limit)")
+    encoding = "utf-16" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8-sig"
+    try:
+        return raw.decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise where.fail(
+            fld, f"not {encoding.removesuffix('-sig').upper()} text (byte {exc.start})"
+        ) from None
+
+
 def _users_from_csv(path: Path) -> list[User]:
     where = _Where(str(path))
+    text = _read_text(where, path, "users_csv")
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise where.fail("users_csv", f"cannot read ({exc.strerror})") from None
-    reader = csv.reader(text.splitlines())
-    rows = [r for r in reader if any(c.strip() for c in r)]
+        rows = [r for r in csv.reader(text.splitlines()) if any(c.strip() for c in r)]
+    except csv.Error as exc:  # a field over the csv module's 128 KB limit, a NUL byte
+        raise where.fail("users_csv", f"not a CSV file ({exc})") from None
+    if len(rows) > MAX_USERS + 1:
+        raise where.fail("users_csv", f"more than {MAX_USERS:,} users (the limit)")
     if not rows:
         raise where.fail("header", "empty file (expected id,x,y,level,duration_s)")
     header = tuple(c.strip() for c in rows[0])
@@ -453,7 +504,12 @@ def _model(where: _Where, raw: Any) -> Model:
     speed = _ranged(where, "model.speed_mps", obj.get("speed_mps", 1.0), 0.1, 1.0)
     handover = _ranged(where, "model.handover_s", obj.get("handover_s", 5.0), 0.0, 120.0)
     battery = _ranged(
-        where, "model.battery_j", obj.get("battery_j", TELLO_TT.battery_j), 0.0, lo_open=True
+        where,
+        "model.battery_j",
+        obj.get("battery_j", TELLO_TT.battery_j),
+        0.0,
+        MAX_BATTERY_J,
+        lo_open=True,
     )
     lamp = _ranged(where, "model.lamp_w", obj.get("lamp_w", TELLO_TT.lamp_w), 0.0, 50.0)
     energy = EnergyModel(battery_j=battery, lamp_w=lamp)
@@ -506,7 +562,7 @@ def _pads(where: _Where, raw: Any, base: tuple[float, float]) -> tuple[tuple[flo
         for key in ("x", "y"):
             if key not in obj:
                 raise where.fail(f"{fld}.{key}", "missing")
-        pad = (_number(where, f"{fld}.x", obj["x"]), _number(where, f"{fld}.y", obj["y"]))
+        pad = (_coord(where, f"{fld}.x", obj["x"]), _coord(where, f"{fld}.y", obj["y"]))
         off = math.dist(pad, base)
         if off > GEOFENCE_RADIUS_M:
             raise where.fail(
@@ -529,10 +585,10 @@ def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> F
     size: int | None = None
     if "size" in obj and obj["size"] is not None:
         s = obj["size"]
-        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
-            raise where.fail("fleet.size", f"{s!r} is not a whole number ≥ 1")
+        if isinstance(s, bool) or not isinstance(s, int) or not 1 <= s <= MAX_FLEET:
+            raise where.fail("fleet.size", f"{_short(s)} is not a whole number 1..{MAX_FLEET:,}")
         size = s
-    recharge = _ranged(where, "fleet.recharge_s", obj.get("recharge_s", 60.0), 0.0)
+    recharge = _ranged(where, "fleet.recharge_s", obj.get("recharge_s", 60.0), 0.0, MAX_DURATION_S)
     battery = _ranged(where, "fleet.battery_pct", obj.get("battery_pct", 100.0), 1.0, 100.0)
     pads = _pads(where, obj["pads"], base) if "pads" in obj else ()
     if pads and size is not None and len(pads) < size:
@@ -551,15 +607,13 @@ def parse_scenario(
     where = _Where(source)
     keys = ("name", "base", "origin", "fleet", "model", "site", "users", "users_csv")
     obj = _object(where, "", data, keys)
-    name = obj.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name.strip():
-        raise where.fail("name", f"{_short(name)} is not a non-empty string")
+    name = _text(where, "name", obj.get("name", Path(source).stem))
     base = (0.0, 0.0)
     if "base" in obj:
         b = _object(where, "base", obj["base"], ("x", "y"))
         base = (
-            _number(where, "base.x", b.get("x", 0.0)),
-            _number(where, "base.y", b.get("y", 0.0)),
+            _coord(where, "base.x", b.get("x", 0.0)),
+            _coord(where, "base.y", b.get("y", 0.0)),
         )
     origin = DEFAULT_ORIGIN
     if "origin" in obj:
@@ -570,7 +624,7 @@ def parse_scenario(
         origin = Origin(
             _ranged(where, "origin.lat", o["lat"], -89.0, 89.0),
             _ranged(where, "origin.lon", o["lon"], -180.0, 180.0),
-            _number(where, "origin.alt", o.get("alt", 0.0)),
+            _ranged(where, "origin.alt", o.get("alt", 0.0), -500.0, 9_000.0),
         )
     fleet = _fleet(where, obj["fleet"], base) if "fleet" in obj else Fleet()
     model = _model(where, obj["model"]) if "model" in obj else Model()
@@ -587,6 +641,8 @@ def parse_scenario(
         raw_users = obj["users"]
         if not isinstance(raw_users, list):
             raise where.fail("users", f"{_short(raw_users)} is not a list")
+        if len(raw_users) > MAX_USERS:
+            raise where.fail("users", f"more than {MAX_USERS:,} users (the limit)")
         users = [_user(where, f"users[{i}]", u) for i, u in enumerate(raw_users)]
     else:
         raise where.fail("users", "missing (give users or users_csv)")
@@ -616,7 +672,7 @@ def _site(where: _Where, raw: Any) -> Site:
         for key in ("x", "y"):
             if key not in po:
                 raise where.fail(f"{fld}.{key}", "missing")
-        pads.append((mid, _number(where, f"{fld}.x", po["x"]), _number(where, f"{fld}.y", po["y"])))
+        pads.append((mid, _coord(where, f"{fld}.x", po["x"]), _coord(where, f"{fld}.y", po["y"])))
     return Site(lux, tuple(pads))
 
 
@@ -676,14 +732,13 @@ def load_scenario(path: str | Path) -> Scenario:
         return _finish(
             where, p.stem, _users_from_csv(p), (0.0, 0.0), DEFAULT_ORIGIN, Fleet(), Model()
         )
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise where.fail("file", "not found") from None
-    except OSError as exc:
-        raise where.fail("file", f"cannot read ({exc.strerror})") from None
+    text = _read_text(where, p, "file")
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise where.fail(f"line {exc.lineno}", f"invalid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise where.fail("file", "JSON nested too deep") from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        raise where.fail("file", f"invalid JSON ({str(exc).split(';')[0]})") from None
     return parse_scenario(data, source=str(p), base_dir=p.parent)
