@@ -67,6 +67,7 @@ class RunOptions:
     field: Any = None
     plan: Any = None  # a planner.model.Plan of this scenario, built once for many runs
     on_warning: Callable[[str], None] | None = None  # each preflight warning, before takeoff
+    confidence: float = 0.95  # the plan's (planner.confidence) and the dispatcher's forecast
 
 
 @dataclass
@@ -97,14 +98,22 @@ def default_sim_drones(plan: Plan) -> int:
     return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 1
 
 
+def refusal_line(plan: Plan) -> str:
+    """The one line that refuses a plan whose margin is negative at its confidence."""
+    size = plan.scenario.fleet.size
+    worst = min(plan.stations, key=lambda s: s.margin_s)
+    return (
+        f"fleet.size {size}: cannot keep every station lit at {plan.drain.confidence:g} "
+        f"confidence (drain ×{plan.drain.factor:.3f}: {plan.dark_s:.0f} s dark, station "
+        f"{worst.id} margin {worst.margin_s:.0f} s); add drones, charge them or shorten durations"
+    )
+
+
 def check_servable(plan: Plan) -> None:
-    """Refuse (nothing flown) a plan with dark time: the fleet cannot keep everyone lit."""
+    """Refuse (nothing flown) a plan with dark time at its confidence: the fleet cannot keep
+    everyone lit."""
     if not plan.fully_lit:
-        size = plan.scenario.fleet.size
-        raise RunError(
-            f"fleet.size {size}: cannot keep every station lit ({plan.dark_s:.0f} s dark in the "
-            f"plan); add drones or shorten durations"
-        )
+        raise RunError(refusal_line(plan))
 
 
 def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
@@ -129,7 +138,9 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             scenario = parse_scenario(scenario_path, source=source)
         else:
             scenario = _load_run_scenario(Path(scenario_path), load_scenario, parse_scenario)
-        plan = build_plan(scenario, solver=options.solver, seed=options.seed)
+        plan = build_plan(
+            scenario, solver=options.solver, seed=options.seed, confidence=options.confidence
+        )
     t_planned = time.perf_counter()
     check_servable(plan)
     from planner.preflight import field_warnings

@@ -30,11 +30,12 @@ import numpy as np
 
 from planner.anneal import anneal
 from planner.clearance import clear_center
+from planner.confidence import DEFAULT_CONFIDENCE, DrainQuantile, drain_quantile
 from planner.cover import CoverUser, cover
 from planner.illuminance import Source, illuminance_lx, redundant_stations
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
 from planner.plan import Plan, PlanError, SolverReport, Station, StationSA
-from planner.relief import StationTask, schedule_relief
+from planner.relief import StationSchedule, StationTask, schedule_relief
 from planner.scenario import LightModel, Scenario, User
 from planner.timeline import sortie_profile
 
@@ -160,8 +161,16 @@ def _sa_scored(groups: tuple[tuple[int, ...], ...], solver: str) -> set[int]:
     return set(multi[:SA_SCORED_STATIONS])
 
 
-def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan:
-    """Plan ``scenario``: fewest stations, exact or SA placement, relief schedule."""
+def build_plan(
+    scenario: Scenario,
+    solver: str = "exact",
+    seed: int = 0,
+    confidence: float = DEFAULT_CONFIDENCE,
+) -> Plan:
+    """Plan ``scenario``: fewest stations, exact or SA placement, relief schedule made at the
+    drain factor its sorties survive with probability ``confidence`` (planner.confidence)."""
+    if not 0.0 < confidence < 1.0:
+        raise PlanError(f"confidence: {confidence!r} is not between 0 and 1 (e.g. 0.95)")
     if solver not in SOLVERS:
         raise PlanError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
     model = scenario.model
@@ -233,16 +242,8 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
             scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy
         )
         tasks.append(StationTask(f"S{k + 1}", profile, p.serves_s))
-    schedules = schedule_relief(
-        tasks,
-        battery_j=model.energy.battery_j,
-        reserve_pct=model.min_landing_pct,
-        handover_s=model.handover_s,
-        recharge_s=scenario.fleet.recharge_s,
-        first_battery_pct=scenario.fleet.battery_pct,
-        fleet_size=scenario.fleet.size,
-        idle_w=model.energy.avionics_w,
-    )
+    drain, schedules = _schedule_at_confidence(scenario, tasks, confidence)
+    battery_j = model.energy.battery_j / drain.factor
 
     stations = []
     for p, task, sched in zip(placed, tasks, schedules, strict=True):
@@ -263,6 +264,7 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
                 profile=task.profile,
                 sa=p.sa,
                 clearance_m=p.clearance_m,
+                margin_s=_margin_s(sched, task, battery_j, model.min_landing_pct),
             )
         )
     gaps = [s.sa.gap_pct for s in stations if s.sa.ran and s.sa.gap_pct is not None]
@@ -283,10 +285,55 @@ def build_plan(scenario: Scenario, solver: str = "exact", seed: int = 0) -> Plan
         stations_lower_bound=int(cov.lower_bound),
         stations_optimal=bool(cov.optimal),
         solver=report,
+        drain=drain,
     )
     if model.light is LightModel.LUX:
         _check_uniformity(plan)
     return plan
+
+
+def _schedule_at_confidence(
+    scenario: Scenario, tasks: list[StationTask], confidence: float
+) -> tuple[DrainQuantile, list[StationSchedule]]:
+    """The relief schedule at the drain factor its own sorties survive with ``confidence``.
+
+    Draining ``k`` times faster in percent is the same as a battery of ``battery_j / k``
+    (the reserve and the idle draw are percentages of it too). The quantile depends on the
+    number of sorties, which depends on the quantile: iterate until the count holds (it only
+    grows, so this ends).
+    """
+    model = scenario.model
+    sorties = len(tasks)
+    for _ in range(20):
+        drain = drain_quantile(confidence, scenario.fleet.spread_sigma, sorties)
+        schedules = schedule_relief(
+            tasks,
+            battery_j=model.energy.battery_j / drain.factor,
+            reserve_pct=model.min_landing_pct,
+            handover_s=model.handover_s,
+            recharge_s=scenario.fleet.recharge_s,
+            first_battery_pct=scenario.fleet.battery_pct,
+            fleet_size=scenario.fleet.size,
+            idle_w=model.energy.avionics_w,
+        )
+        flown = sum(len(s.sorties) for s in schedules)
+        if flown <= sorties:
+            return drain, schedules
+        sorties = flown
+    return drain, schedules
+
+
+def _margin_s(
+    sched: StationSchedule, task: StationTask, battery_j: float, reserve_pct: float
+) -> float:
+    """Seconds of light in hand at the quantile drain: what the last sortie could still light
+    after the station's time is up (``battery_j`` is the drain-scaled battery); a station
+    with dark time has that much less than none."""
+    if sched.dark:
+        return -sched.dark_s
+    last = sched.sorties[-1]
+    available_j = battery_j * (last.battery_start_pct - reserve_pct) / 100.0
+    return max(0.0, task.profile.max_light_s(available_j) - last.light_s)
 
 
 def _check_uniformity(plan: Plan) -> None:

@@ -62,6 +62,7 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
         "light_until_s": _r(st.light_until_s, 2),
         "dark_s": _r(st.dark_s, 2),
         "dark": [[_r(a, 2), _r(b, 2)] for a, b in st.dark],
+        "margin_s": _r(st.margin_s, 2) if math.isfinite(st.margin_s) else None,
         "cycle_s": {
             "t_off_s": _r(cycle.t_off_s, 2),
             "t_deploy_s": _r(cycle.t_deploy_s, 2),
@@ -131,6 +132,14 @@ def plan_json(plan: Plan) -> dict[str, Any]:
             "firmware": sc.fleet.firmware.value,
             "sufficient": plan.fully_lit,
             "dark_s": _r(plan.dark_s, 2),
+            "spread_sigma": _r(sc.fleet.spread_sigma, 4),
+        },
+        "confidence": {
+            "level": plan.drain.confidence,
+            "sorties": plan.drain.sorties,
+            "per_drone_p": _r(plan.drain.per_drone_p, 5),
+            "drain_factor": _r(plan.drain.factor, 4),
+            "margin_s": _r(plan.margin_s, 2) if math.isfinite(plan.margin_s) else None,
         },
         "solver": {
             "name": plan.solver.name,

@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from planner.confidence import DrainQuantile
 from planner.errors import SkylampError
 from planner.geo import enu_to_geo
 from planner.illuminance import Source, illuminance_at_lx, uniformity
@@ -87,6 +88,10 @@ class Station:
     # planner.clearance.MIN_CLEARANCE_M where the cover allows (a drone that lands where it
     # hovers must not land on anyone); less only where no such point lights the station.
     clearance_m: float = math.inf
+    # Seconds of light in hand at the plan's confidence (docs/energy.md): what its last
+    # sortie could still light after its users' time at the quantile drain; negative = that
+    # much dark.
+    margin_s: float = math.inf
 
     @property
     def dark_s(self) -> float:
@@ -116,6 +121,12 @@ class Plan:
     stations_lower_bound: int
     stations_optimal: bool
     solver: SolverReport
+    drain: DrainQuantile = DrainQuantile(0.95, 0.0, 1, 0.95, 0.0, 1.0)
+
+    @property
+    def margin_s(self) -> float:
+        """The least station margin (seconds of light in hand at the plan's confidence)."""
+        return min((s.margin_s for s in self.stations), default=math.inf)
 
     @property
     def dark_s(self) -> float:

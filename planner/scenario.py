@@ -12,7 +12,7 @@ JSON keys (all but ``users`` optional; any other key is an error)::
     origin     {lat, lon, alt}  geodetic position of the base (degrees, metres AMSL): the
                         MAVLink home; a scene point p is at enu_to_geo(origin, p − base).
                         Default 39.9929, 116.3964, 45.0
-    fleet      {size, recharge_s, battery_pct, pads, firmware}
+    fleet      {size, recharge_s, battery_pct, pads, firmware, spread_sigma}
                size         drones available (int ≥ 1); absent = as many as the plan needs
                pads         [{x, y}, ...] each drone's launch pad in local metres, drone k on
                             the k-th; default a grid at the base, PAD_SPACING_M apart
@@ -25,6 +25,9 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                firmware     "edu" (Tello EDU / RoboMaster TT: speaks the "Re" framing, so
                             the flight text's lines are `N>Re cmd`; the default) or "plain"
                             (an original Tello: plain lines), docs/tello-link.md
+               spread_sigma σ of each drone's capacity and power draw about the model
+                            (fraction, 0–0.3), default 0.03 (the SITL's); the plan is made
+                            at a quantile of it, docs/energy.md
     model      {light, half_angle_deg, levels, levels_lx, lamp_cd, lamp_beam_deg, reserve_pct,
                 speed_mps, handover_s, battery_j, lamp_w}
                light           "paper" (height bands per level) or "lux" (illuminance
@@ -72,6 +75,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from planner.confidence import DEFAULT_SPREAD_SIGMA
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
 from planner.geo import Origin
@@ -184,6 +188,9 @@ class Fleet:
     battery_pct: float = 100.0
     pads: tuple[tuple[float, float], ...] = ()  # given pads; () = the default grid
     firmware: Firmware = Firmware.EDU
+    # σ of each drone's battery capacity and power draw about the model, as a fraction (the
+    # SITL's calibration by default): the plan is made at a quantile of it (docs/energy.md).
+    spread_sigma: float = DEFAULT_SPREAD_SIGMA
 
 
 @dataclass(frozen=True)
@@ -581,7 +588,9 @@ def _pads(where: _Where, raw: Any, base: tuple[float, float]) -> tuple[tuple[flo
 
 
 def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> Fleet:
-    obj = _object(where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads", "firmware"))
+    obj = _object(
+        where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads", "firmware", "spread_sigma")
+    )
     size: int | None = None
     if "size" in obj and obj["size"] is not None:
         s = obj["size"]
@@ -597,7 +606,10 @@ def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> F
     firmware = obj.get("firmware", Firmware.EDU.value)
     if firmware not in names:
         raise where.fail("fleet.firmware", f"{_short(firmware)} is not one of {', '.join(names)}")
-    return Fleet(size, recharge, battery, pads, Firmware(firmware))
+    spread = _ranged(
+        where, "fleet.spread_sigma", obj.get("spread_sigma", DEFAULT_SPREAD_SIGMA), 0.0, 0.3
+    )
+    return Fleet(size, recharge, battery, pads, Firmware(firmware), spread)
 
 
 def parse_scenario(

@@ -28,6 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="light model: the paper's height bands or lux targets (docs/lighting.md); "
         "default: the scenario's model.light",
     )
+    parser.add_argument(
+        "--confidence",
+        type=float,
+        default=0.95,
+        help="plan so every sortie holds with this probability over the fleet's battery "
+        "spread (default 0.95; docs/energy.md)",
+    )
     parser.add_argument("--no-figures", action="store_true", help="skip DIR/figures/*.png")
     parser.add_argument(
         "--force", action="store_true", help="overwrite a plan already in the output folder"
@@ -57,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from planner.build import build_plan  # numpy/scipy only once input is valid
     from planner.outputs import write_outputs
 
-    plan = build_plan(scenario, solver=args.solver, seed=args.seed)
+    plan = build_plan(scenario, solver=args.solver, seed=args.seed, confidence=args.confidence)
     written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)
     elapsed_ms = (time.perf_counter() - t0) * 1000.0
 
@@ -75,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         "sorties",
         "UAVs",
         "dark s",
+        "margin s",
     ):
         table.add_column(col, justify="left" if col == "station" else "right")
     for st in plan.stations:
@@ -90,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
             str(len(st.sorties)),
             ",".join(str(u) for u in sorted({so.uav for so in st.sorties})),
             f"{st.dark_s:.0f}" if st.dark else "0",
+            f"{st.margin_s:.0f}",
         )
     console.print(table)
     gap = plan.solver.sa_gap_pct
@@ -105,6 +114,9 @@ def run(args: argparse.Namespace) -> int:
         f"solver {plan.solver.name}: SA gap to exact "
         + ("n/a (single-user stations)" if gap is None else f"{gap:.4f} %")
         + f", placement {plan.solver.time_ms:.1f} ms, total {elapsed_ms:.0f} ms",
+        f"confidence {plan.drain.confidence:g}: drain ×{plan.drain.factor:.3f} "
+        f"(σ {scenario.fleet.spread_sigma:g} per drone, {plan.drain.sorties} sorties), "
+        f"least margin {plan.margin_s:.0f} s",
     ]
     model = scenario.model
     worst = min(scenario.users, key=lambda u: plan.illuminance_lx(u.id) / model.target_lx(u))
@@ -133,6 +145,9 @@ def run(args: argparse.Namespace) -> int:
             f"{plan.dark_s:.0f} s unlit in total",
             highlight=False,
         )
+        from gcs.pipeline import refusal_line
+
+        console.print(f"[bold red]{refusal_line(plan)}[/]", highlight=False)
     console.print(f"wrote {_count(len(written), 'file')} to {out}/", highlight=False)
     return 0
 

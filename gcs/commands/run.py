@@ -50,6 +50,9 @@ def add_common(
     parser.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
     parser.add_argument("--solver", choices=("sa", "exact"), default="sa",
                         help="station centres: the paper's SA (default) or exact")  # fmt: skip
+    parser.add_argument("--confidence", type=float, default=0.95,
+                        help="plan and forecast batteries at this confidence over the "
+                        "fleet's spread (default 0.95; docs/energy.md)")  # fmt: skip
     parser.add_argument("--no-dash", action="store_true", help="plain log lines, no live view")
     parser.add_argument("--timeout", type=argtypes.positive_seconds, default=20.0, metavar="S",
                         help="simulated seconds to wait for the vehicles (default 20)")  # fmt: skip
@@ -101,6 +104,7 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         # time only, the run is the same as an unpaced one.
         pace=None if args.realtime or mavlink_url else speed,
         on_warning=_warn,
+        confidence=getattr(args, "confidence", 0.95),
     )
     with Dashboard(source, plain=True if args.no_dash else None):
         report = fly_scenario(scenario, opts)
