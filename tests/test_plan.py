@@ -55,8 +55,9 @@ def check_invariants(plan: Plan) -> None:
             assert so.takeoff_s <= so.on_station_s <= so.off_station_s <= so.land_s
             assert so.battery_end_pct >= m.min_landing_pct - 1e-9, (st.id, so)
             assert m.min_landing_pct == m.reserve_pct + 10.0
+            # Percent drains at the plan's quantile drain factor (planner.confidence).
             assert so.battery_start_pct - so.battery_end_pct == pytest.approx(
-                100.0 * so.energy_j / m.energy.battery_j
+                100.0 * so.energy_j * plan.drain.factor / m.energy.battery_j
             )
             start = so.on_station_s if prev_off is None else max(so.on_station_s, prev_off)
             lit += so.off_station_s - start
