@@ -589,7 +589,10 @@ def _pads(where: _Where, raw: Any, base: tuple[float, float]) -> tuple[tuple[flo
 
 def _fleet(where: _Where, raw: Any, base: tuple[float, float] = (0.0, 0.0)) -> Fleet:
     obj = _object(
-        where, "fleet", raw, ("size", "recharge_s", "battery_pct", "pads", "firmware", "spread_sigma")
+        where,
+        "fleet",
+        raw,
+        ("size", "recharge_s", "battery_pct", "pads", "firmware", "spread_sigma"),
     )
     size: int | None = None
     if "size" in obj and obj["size"] is not None:
