@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
@@ -80,3 +81,29 @@ def test_second_bridge_on_a_taken_port_is_refused_before_ready(loopback: Loopbac
         url = f"udpin:{loopback.station}:{port}"
         result = _skylamp("bridge", "--tello", loopback.ip(11), "--mavlink", url)
         _refused(result, f"port {port} is already in use")
+
+
+def test_bridge_says_when_its_tello_never_answers(loopback: LoopbackBlock) -> None:
+    """Nothing listens at the Tello's address: the console says so, by name, after ready."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind((loopback.station, 0))
+        url = f"udpout:{loopback.station}:{gcs.getsockname()[1]}"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", "bridge", "--tello", f"{loopback.ip(11)}:8889",
+             "--local-ip", loopback.station, "--state-port", "0", "--mavlink", url],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            assert proc.stdout is not None
+            seen = []
+            for line in proc.stdout:  # the console's own lines, read as they come
+                seen.append(line.strip())
+                if "does not answer" in line:
+                    break
+            assert "ready" in seen
+            assert any(
+                f"system 1: Tello {loopback.ip(11)}:8889 does not answer" in s for s in seen
+            ), seen
+        finally:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=15)

@@ -9,6 +9,8 @@ every link is loopback unless an address is given explicitly.
 from __future__ import annotations
 
 import argparse
+import time
+from typing import Any
 
 from rich.console import Console
 
@@ -131,9 +133,50 @@ def run(args: argparse.Namespace) -> int:
             where = f" (bound {link.address[0]}:{link.address[1]})" if link.address else ""
             console.print(f"link {link.url}{where}")
         print("ready", flush=True)
+        watch = _LinkConsole(bridge, cfg.tellos, console)
         while not stop.wait(0.5):
             for line in bridge.take_faults():  # caught in the loop: the operator must see it
                 console.print(f"[red]bridge fault[/red] {line}", markup=True)
+            watch.poll()
     finally:
         bridge.close()
     return 0
+
+
+class _LinkConsole:
+    """Says on the console when a Tello's link comes or goes, and when one never answered —
+    the first thing an operator must know, before any ground station blames its telemetry."""
+
+    NEVER_ANSWERED_S = 5.0  # wall seconds after ready
+
+    def __init__(self, bridge: Any, tellos: list[tuple[str, int]], console: Console) -> None:
+        self._bridge = bridge
+        self._tellos = tellos
+        self._console = console
+        self._was: dict[int, bool] = {}
+        self._since = time.monotonic()
+        self._told_silent: set[int] = set()
+
+    def poll(self) -> None:
+        with self._bridge.lock:
+            states = [(v.sysid, v.link_ok) for v in self._bridge.vehicles]
+        for (sysid, ok), (ip, port) in zip(states, self._tellos, strict=True):
+            before = self._was.get(sysid)
+            self._was[sysid] = ok
+            if ok and before is not True:
+                if before is not None or sysid in self._told_silent:
+                    self._console.print(f"system {sysid}: Tello {ip}:{port} link regained")
+                continue
+            if not ok and before is True:
+                self._console.print(
+                    f"[red]system {sysid}: Tello {ip}:{port} link lost[/red] (no state stream)",
+                    markup=True,
+                )
+            elif (not ok and before is not True and sysid not in self._told_silent
+                  and time.monotonic() - self._since >= self.NEVER_ANSWERED_S):  # fmt: skip
+                self._told_silent.add(sysid)
+                self._console.print(
+                    f"[red]system {sysid}: Tello {ip}:{port} does not answer[/red] (no state "
+                    "after 5 s: is it powered, in SDK mode, on this network?)",
+                    markup=True,
+                )
