@@ -16,6 +16,7 @@ from bridge.mavlink_dialect import mavlink
 from bridge.mission import MissionStep
 from bridge.modes import Mode
 from bridge.translate import Leg
+from planner.records import Frozen
 
 __all__ = [
     "Do",
@@ -57,58 +58,49 @@ class Do(enum.Enum):
     RECENTRE = "recentre"
 
 
-@dataclass(frozen=True)
-class Fly:
+class Fly(Frozen):
     """Fly to ``target``: becomes :class:`FlyLeg` tasks planned from the estimate then."""
 
     target: Target
 
 
-@dataclass(frozen=True)
-class Turn:
+class Turn(Frozen):
     """Turn to ``yaw_deg`` (clockwise from north): becomes :class:`FlyLeg` turns."""
 
     yaw_deg: float
 
 
-@dataclass(frozen=True)
-class FlyLeg:
+class FlyLeg(Frozen):
     """One SDK motion command."""
 
     leg: Leg
 
 
-@dataclass(frozen=True)
-class Hover:
+class Hover(Frozen):
     """Hover ``duration_s`` simulated seconds: becomes :class:`HoverUntil` when it starts."""
 
     duration_s: float
 
 
-@dataclass(frozen=True)
-class HoverUntil:
+class HoverUntil(Frozen):
     until_s: float
 
 
-@dataclass(frozen=True)
-class Lamp:
+class Lamp(Frozen):
     on: bool
 
 
-@dataclass(frozen=True)
-class SetSpeed:
+class SetSpeed(Frozen):
     speed_mps: float
 
 
-@dataclass(frozen=True)
-class Reached:
+class Reached(Frozen):
     """Mission item ``seq`` is done: MISSION_ITEM_REACHED, then the next is current."""
 
     seq: int
 
 
-@dataclass(frozen=True)
-class EnterMode:
+class EnterMode(Frozen):
     mode: Mode
 
 

@@ -95,6 +95,20 @@ def test_a_launch_that_fails_is_retried_then_given_up(plan) -> None:  # type: ig
     assert not [a for a in disp.tick(3.0, tel, 3.0) if a.duty.id == "S1#1"]
 
 
+def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
+    from gcs import dispatch_events as ev
+
+    kinds = {getattr(ev, name).kind for name in ev.__all__ if name != "DutyEvent"}
+    assert kinds == {
+        "duty_added", "duty_skipped", "early_leave_forecast", "home_by_mission", "landed",
+        "left_early", "left_station", "no_free_vehicle", "no_vehicle_with_battery",
+        "on_station", "relief_early", "short_duty", "sortie_aborted", "vehicle_back",
+        "vehicle_lost", "window_shift",
+    }  # fmt: skip
+    lost = ev.VehicleLost(duty="S1#1", vehicle=2, station="S1", state="on_station")
+    assert lost.fields() == {"duty": "S1#1", "vehicle": 2, "station": "S1", "state": "on_station"}
+
+
 def test_duty_states_move_only_by_the_table() -> None:
     from gcs.dispatch import DUTY_TABLE, DutyError, DutyInput, next_state
 
