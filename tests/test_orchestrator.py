@@ -26,7 +26,7 @@ pytestmark = pytest.mark.loopback
 
 SCENE = {
     "name": "two-sorties",
-    "fleet": {"battery_pct": 35, "recharge_s": 100000},
+    "fleet": {"battery_pct": 35, "recharge_s": 86400},
     "users": [
         {"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 200},
         {"id": "b", "x": 2.3, "y": 3.2, "level": 1, "duration_s": 200},
