@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Sequence
 from typing import Any
 
 from rich.console import Console
@@ -149,7 +150,7 @@ class _LinkConsole:
 
     NEVER_ANSWERED_S = 5.0  # wall seconds after ready
 
-    def __init__(self, bridge: Any, tellos: list[tuple[str, int]], console: Console) -> None:
+    def __init__(self, bridge: Any, tellos: Sequence[tuple[str, int]], console: Console) -> None:
         self._bridge = bridge
         self._tellos = tellos
         self._console = console
