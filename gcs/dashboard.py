@@ -189,22 +189,23 @@ class Dashboard:
             self._emit_plain(self._source())
 
     def _emit_plain(self, frame: DashboardFrame) -> None:
-        out: list[str] = []
+        out: list[tuple[float, str]] = []
         events = list(frame.events)
         if len(events) < self._seen_events:  # the source trimmed its list: start over
             self._seen_events = 0
         for ev in events[self._seen_events :]:
-            out.append(f"[{ev.t_s:8.1f}] {ev.level:5s} {ev.text}")
+            out.append((ev.t_s, f"[{ev.t_s:8.1f}] {ev.level:5s} {ev.text}"))
         self._seen_events = len(events)
         for d in frame.drones:
             if self._phases.get(d.number) != d.phase:
                 self._phases[d.number] = d.phase
                 bat = _num(d.battery_pct, ".0f")
                 h = _num(d.height_m, ".2f")
-                out.append(
-                    f"[{frame.t_s:8.1f}] drone {d.number} {d.serial} {d.address}: {d.phase}"
-                    f" battery {bat}% height {h} m"
-                )
+                out.append((frame.t_s,
+                            f"[{frame.t_s:8.1f}] drone {d.number} {d.serial} {d.address}: "
+                            f"{d.phase} battery {bat}% height {h} m"))  # fmt: skip
         if out:
-            self._stream.write("\n".join(out) + "\n")
+            # Events and phase changes come from different sources: one time line, in order.
+            out.sort(key=lambda item: item[0])
+            self._stream.write("\n".join(text for _, text in out) + "\n")
             self._stream.flush()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 from gcs.dispatch import DutyState
@@ -62,8 +63,11 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
                 left[d.vehicle] = max(0.0, d.off_at_s - now_s)
             elif d.state is DutyState.LOST:
                 phases[d.vehicle] = "lost"
-    views = drone_views(link.vehicles(), link.clock.now(), phases=phases,
-                        lighting_left_s=left, labels=labels)  # fmt: skip
+    # After the run the bridge stops and its heartbeats with it: silence then is not loss (the
+    # run's own losses are in its duties, above).
+    lost_after_s = math.inf if disp is not None and disp.finished else 5.0
+    views = drone_views(link.vehicles(), link.clock.now(), phases=phases, lighting_left_s=left,
+                        labels=labels, lost_after_s=lost_after_s)  # fmt: skip
     lines = []
     for ev in list(getattr(events, "events", ()))[-40:]:
         fmt = _EVENT_TEXT.get(ev["event"])
@@ -76,7 +80,8 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
         lines.append(EventLine(ev["t_s"], text, _EVENT_LEVEL.get(ev["event"], "info")))
     totals: dict[str, str] = {}
     if disp is not None:
-        lit = sum(1 for d in disp.duties if d.state is DutyState.ON_STATION)
+        # A station is lit once however many duties overlap on it (a hand-over has two).
+        lit = len({d.station_id for d in disp.duties if d.state is DutyState.ON_STATION})
         flown = sum(1 for d in disp.duties if d.launched_at_s is not None)
         totals = {
             "stations lit": f"{lit}/{len(disp.stations)}",
