@@ -88,10 +88,9 @@ class _Caught(Exception):
     pass
 
 
-# Invariants no seed may break, and the ones today's bridge still breaks on a few seeds (open
-# findings in docs/fuzz.md#findings: the lamp command re-sent late under 30 % command loss
-# shortens the light, seed 160; a mission aborted and landed mid-leg after lost copies of a
-# framed go, seed 171). Tighten the second budget to 0 when they are fixed.
+# Invariants no seed may break, and light/landing failures today's bridge still has on a few
+# seeds (docs/fuzz.md#findings; at 09:45, seed 174: the lamp on 2.5 s late under 22 % command
+# loss and 2 s reply delays, `--faults 0,2`). Tighten the budget to 0 when they are fixed.
 _NEVER = ("no move twice", "battery reserve", "run completed", "silent drone never launched")
 _OPEN_BUDGET = 4  # of 200 seeds, for "users lit" and "landed at base" together
 
