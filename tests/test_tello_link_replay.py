@@ -22,6 +22,7 @@ from bridge.transport import Reply, TelloDrone, TelloTransport
 from gcs.flight_text import parse_flight_text
 from gcs.flightlog import FlightLog, read_log
 from gcs.runner import FlightRunner
+from gcs.verdict import DroneEvidence, executed_motion, motion_excess, route_motion
 from planner.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
@@ -84,6 +85,11 @@ def test_the_failing_sequence_flies_each_leg_once(
             assert d.send("land").ok
             flown = [c.text for c in sim.record.motions()]
             assert flown == ["takeoff", "up 80", "go 60 -258 0 100", "land"], flown
+            # Judged by physics too (the verdict's and fuzz's one check): what the drone flew
+            # against the route takeoff, climb to 1.6 m, the leg, land.
+            drone = DroneEvidence("drone1", list(sim.trace), list(sim.record))
+            route = [(0.0, 0.0, 0.0), (0.0, 0.0, 1.6), TARGET, (TARGET[0], TARGET[1], 0.0)]
+            assert motion_excess(executed_motion(drone), route_motion(route)) == []
             ended = sim.record.motions("go 60 -258 0 100")[0].pose_after
             assert ended is not None
             assert math.hypot(ended.x_m - TARGET[0], ended.y_m - TARGET[1]) < 0.05
