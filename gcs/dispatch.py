@@ -27,13 +27,19 @@ Rules, applied every tick:
    mission lights until the duty's absolute off time (so a relief launched early lights
    longer, not earlier). No vehicle with enough battery: the one with the most, lighting what
    it can (rule 2 then brings its relief early); none free at all: retry next tick.
-2. **Measured battery forecast.** For an airborne duty, the battery drop so far is compared
-   with the model's forecast for the same phases; the ratio ``k`` (the drone's real
-   consumption and capacity against the model's) scales the rest of the forecast. The time
-   the drone must leave (battery = home leg × k + reserve + margin) is ``must_leave``. If that
-   is before the duty's off time, the duty's off time moves up to it and the station's next
-   duty launches early enough to be on station ``handover_s`` before it; if the station has
-   no next duty, an extra duty is created. At ``must_leave`` the drone is ordered home.
+2. **Measured battery forecast.** For an airborne duty, the whole-percent readings since
+   launch are fitted to the model's forecast drop for the same phases (``gcs.drain``: the
+   times the reading steps down, weighted by how well each step is timed, with the fleet's
+   calibrated spread as the prior), giving the drain factor ``k`` (the drone's consumption
+   and capacity against the model's) and its uncertainty. The time the drone must leave
+   (charge = home leg × k + reserve + one reading step) is ``must_leave``, forecast at the
+   upper ``confidence_z`` bound of ``k``: while the readings are few the bound is the prior's,
+   which the plan (made at a quantile of the same spread) already holds, so nothing moves on
+   noise. If ``must_leave`` is before the duty's off time, the off time moves up to it and
+   the station's next duty launches early enough to be on station ``handover_s`` before it;
+   if the station has no next duty, an extra duty is created. At ``must_leave`` the drone is
+   ordered home. When the pending duties then need more battery than the free fleet holds,
+   a ``fleet_short`` event says so at once.
 3. **Lost vehicle** (no heartbeat for ``lost_after_s``, or a critical state with its
    SYS_STATUS saying the IMU is unhealthy, ``VehicleTelemetry.link_lost``): its duty is LOST,
    the vehicle is never used again, and a replacement duty for the rest of the lost one's
@@ -61,6 +67,7 @@ from gcs.dispatch_events import (
     DutyEvent,
     DutySkipped,
     EarlyLeaveForecast,
+    FleetShort,
     HomeByMission,
     Landed,
     LeftEarly,
@@ -75,6 +82,7 @@ from gcs.dispatch_events import (
     VehicleLost,
     WindowShift,
 )
+from gcs.drain import Reading, estimate_drain
 from gcs.mavlink_ids import Px4Mode
 from gcs.telemetry import LandedState, VehicleTelemetry
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
@@ -193,6 +201,8 @@ class Duty:
     light_s: float = 0.0  # lighting time in the uploaded mission
     was_airborne: bool = False
     samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
+    readings: list[Reading] = field(default_factory=list)  # since launch (gcs.drain)
+    k_sigma: float = 0.0  # the drain estimate's standard deviation
 
 
 @dataclass(frozen=True)
@@ -235,7 +245,10 @@ class DispatchConfig:
     battery_j: float
     reserve_pct: float
     handover_s: float
-    margin_pct: float = 3.0
+    # On top of the reserve, for a launch and for the forecast that sends a drone home: one
+    # reading step, what the whole-percent charge can hide (the drain's spread is in the
+    # plan's quantile and the forecast's bound already).
+    margin_pct: float = 1.0
     lost_after_s: float = 5.0
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
@@ -243,6 +256,14 @@ class DispatchConfig:
     home_grace_s: float = 3.0  # a hover ending this soon is not cut short by an RTL
     abort_after_s: float = 8.0  # out of mission mode this long after launch: sortie aborted
     base_xy_m: tuple[float, float] = (0.0, 0.0)
+    # The drain estimate (gcs.drain): the prior σ of a drone's drain factor (the fleet's
+    # calibrated spread, planner.confidence.drain_sigma) and the one-sided z a leave time is
+    # forecast at (1.645: the drone leaves in time for 95 % of what its readings allow).
+    drain_sigma: float = 0.0424
+    confidence_z: float = 1.645
+    # A landed drone flies again with a full battery this long after landing (the plan's
+    # fleet.recharge_s); None: never (the fleet-short forecast counts only what is left).
+    recharge_s: float | None = None
 
 
 class Dispatcher:
@@ -272,6 +293,7 @@ class Dispatcher:
         self.window_end = {s.id: s.light_until_s for s in stations}
         self._lit_once: set[str] = set()
         self._launch_failures: dict[str, int] = {}
+        self._short_noted: frozenset[str] = frozenset()
 
     # -- public
 
@@ -327,7 +349,63 @@ class Dispatcher:
                     act = self._launch(d, now_s, vehicles, tel_now_s)
                     if act is not None:
                         out.append(act)
+            self._check_fleet(now_s, vehicles, tel_now_s)
         return out
+
+    def _check_fleet(
+        self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> None:
+        """Say at once when the pending duties need more than the free fleet holds: match
+        each (in launch order) to the weakest free vehicle whose battery covers it."""
+        pending = sorted(
+            (d for d in self.duties if d.state is DutyState.PENDING), key=lambda d: d.launch_at_s
+        )
+        if not pending:
+            return
+        busy = self.busy_vehicles()
+        # (ready at, battery %) of every vehicle the pending duties could still have.
+        pool: list[tuple[float, float]] = []
+        recharge = self.config.recharge_s
+        for sysid in self.vehicles:
+            v = vehicles.get(sysid)
+            if sysid in self.lost or v is None or v.battery_pct is None:
+                continue
+            if self._vehicle_lost(v, tel_now_s):
+                continue
+            if sysid in busy:
+                if recharge is not None:
+                    d = next(x for x in self.duties if x.vehicle == sysid and x.state in _ACTIVE)
+                    back = max(now_s, d.off_at_s) + self.stations[d.station_id].home_s
+                    pool.append((back + recharge, 100.0))
+                continue
+            pool.append((now_s, v.battery_pct))
+            landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
+            if recharge is not None and landed:
+                pool.append((max(landed) + recharge, 100.0))
+        free = sum(1 for ready, _ in pool if ready <= now_s)
+        short: list[tuple[Duty, float]] = []
+        floor = self.config.reserve_pct + self.config.margin_pct
+        for d in pending:
+            st = self.stations[d.station_id]
+            launch = max(now_s, d.launch_at_s)
+            light = d.off_at_s - (launch + st.reach_s)
+            need = self.sortie_cost_pct(st, light) + floor
+            fits = [i for i, (ready, b) in enumerate(pool) if ready <= launch and b >= need]
+            if not fits:
+                short.append((d, max(0.0, light)))
+            else:
+                pool.pop(min(fits, key=lambda i: pool[i][1]))
+        ids = frozenset(d.id for d, _ in short)
+        if ids and not ids <= self._short_noted:
+            self._short_noted |= ids
+            self._emit(
+                FleetShort(
+                    duties=",".join(d.id for d, _ in short),
+                    stations=",".join(sorted({d.station_id for d, _ in short})),
+                    short_s=round(sum(s for _, s in short), 1),
+                    free_vehicles=free,
+                )
+            )
 
     def _emit(self, event: DutyEvent) -> None:
         self._on_event(event)
@@ -492,22 +570,32 @@ class Dispatcher:
         if d.vehicle is None:  # set with launched_at_s (never one without the other)
             return []
         cfg = self.config
-        flown = now_s - d.launched_at_s
+        launched = d.launched_at_s
+        flown = now_s - launched
         model_rate = st.light_w * self._pct_per_j  # % per second on station, by the model
-        if d.state is DutyState.ON_STATION:
-            if not d.samples or d.samples[-1][1] != v.battery_pct:
-                d.samples.append((now_s, v.battery_pct))
-            d.k = _drain_ratio(d.samples, model_rate, d.k)
-        k = d.k
+        pct = round(v.battery_pct)
+        last = d.readings[-1] if d.readings else None
+        if last is not None and last.pct == pct:
+            d.readings[-1] = Reading(pct, last.first_s, now_s)
+        elif last is None or pct < last.pct:
+            d.readings.append(Reading(pct, now_s, now_s))
+
+        def model_drop(t_s: float) -> float:
+            return self._expected_drain_pct(st, max(0.0, t_s - launched))
+
+        est = estimate_drain(d.readings, model_drop, cfg.drain_sigma)
+        d.k, d.k_sigma = est.k, est.sigma
+        # Act on the factor the readings allow at the stated confidence, never the bare fit:
+        # a drone whose readings are still few keeps the prior's spread, which the plan
+        # (made at a quantile of the same spread) already holds.
+        k = est.upper(cfg.confidence_z)
         rate = k * model_rate
         outbound_left = max(0.0, st.reach_s - flown)
-        out_left_pct = k * (
-            self._expected_drain_pct(st, st.reach_s)
-            - self._expected_drain_pct(st, min(flown, st.reach_s))
-        )
-        # The battery reads whole percent, floored: the charge is half a percent above it on
-        # average.
-        at_station_pct = v.battery_pct + 0.5 - out_left_pct
+        m_now = model_drop(now_s)
+        out_left_pct = k * max(0.0, self._expected_drain_pct(st, st.reach_s) - m_now)
+        # The charge: the fit's, inside what the whole-percent reading allows (±0.5).
+        charge = min(pct + 0.5, max(pct - 0.5, est.charge_pct(m_now)))
+        at_station_pct = charge - out_left_pct
         threshold = cfg.reserve_pct + cfg.margin_pct + k * st.inbound_j * self._pct_per_j
         must_leave = now_s + outbound_left + max(0.0, at_station_pct - threshold) / rate
         d.must_leave_s = must_leave
@@ -675,26 +763,6 @@ class Dispatcher:
             return None
         idx = d.planned_uav - 1
         return self.vehicles[idx] if 0 <= idx < len(self.vehicles) else None
-
-
-def _drain_ratio(samples: Sequence[tuple[float, float]], model_rate: float, prior: float) -> float:
-    """The measured on-station drain rate over the model's (least-squares slope of the
-    whole-percent readings), once they span enough to beat the 1 % quantisation."""
-    if len(samples) < 3:
-        return prior
-    t0, b0 = samples[0]
-    t1, b1 = samples[-1]
-    if t1 - t0 < 20.0 or b0 - b1 < 3.0:
-        return prior
-    n = len(samples)
-    mt = sum(t for t, _ in samples) / n
-    mb = sum(b for _, b in samples) / n
-    num = sum((t - mt) * (b - mb) for t, b in samples)
-    den = sum((t - mt) ** 2 for t, _ in samples)
-    if den <= 0:
-        return prior
-    slope = -num / den
-    return min(1.6, max(0.7, slope / model_rate))
 
 
 # --- building the dispatcher's inputs from a plan -------------------------------------------

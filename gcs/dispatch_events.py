@@ -19,6 +19,7 @@ __all__ = [
     "DutyEvent",
     "DutySkipped",
     "EarlyLeaveForecast",
+    "FleetShort",
     "HomeByMission",
     "Landed",
     "LeftEarly",
@@ -132,6 +133,16 @@ class NoVehicleWithBattery(_OfDuty):
     station: str
     best_battery_pct: float
     needed_pct: float
+
+
+class FleetShort(DutyEvent):
+    """The forecast says the free fleet cannot fly every pending duty: said at once, with
+    the duties no vehicle's battery covers and the light they would have given."""
+
+    duties: str  # comma-separated duty ids
+    stations: str
+    short_s: float  # lighting those duties were to give, seconds
+    free_vehicles: int
 
 
 class WindowShift(DutyEvent):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from statistics import NormalDist
 from typing import TYPE_CHECKING, Any, TypeVar
 
 from gcs.command_tx import arm_command, mission_start_command, rtl_command
@@ -33,6 +34,7 @@ from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import mavlink
 from gcs.steps import Await, Pause, Steps, Until, run_blocking
 from gcs.telemetry import LandedState
+from planner.confidence import drain_sigma
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
@@ -83,7 +85,7 @@ class Orchestrator:
         tick_s: float = 0.5,
         sample_s: float = 1.0,
         land_timeout_s: float = 120.0,
-        margin_pct: float = 3.0,
+        margin_pct: float = 1.0,
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
         stop: threading.Event | None = None,
@@ -204,6 +206,9 @@ class Orchestrator:
             margin_pct=self._margin_pct,
             lost_after_s=max(5.0, 1.0 * self.clock.speed),
             base_xy_m=self.plan.scenario.base,
+            drain_sigma=drain_sigma(self.plan.scenario.fleet.spread_sigma),
+            confidence_z=NormalDist().inv_cdf(self.plan.drain.confidence),
+            recharge_s=self.plan.scenario.fleet.recharge_s,
         )
         disp = Dispatcher(
             station_geoms(self.plan),

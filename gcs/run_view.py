@@ -27,9 +27,11 @@ _EVENT_TEXT = {
     "send_home": "vehicle {vehicle} ordered home: {why}",
     "home_by_mission": "{duty}: vehicle {vehicle} on its way home by its mission",
     "no_free_vehicle": "{duty}: no free vehicle",
+    "fleet_short": "FLEET SHORT: no battery left for {duties} ({stations}, {short_s} s of light)",
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
 }
 _EVENT_LEVEL = {
+    "fleet_short": "error",
     "vehicle_lost": "error",
     "left_early": "error",
     "sortie_aborted": "error",
