@@ -22,7 +22,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import socket
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, Self
 
 from gcs.verdict import DroneEvidence
@@ -38,7 +39,7 @@ __all__ = [
     "EmbeddedStack",
     "StackEdges",
     "free_udp_port",
-    "sitl_swarm_config",
+    "SitlSetup",
     "swarm_evidence",
 ]
 
@@ -50,37 +51,50 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-def sitl_swarm_config(
-    n: int,
-    *,
-    speed: float,
-    seed: int,
-    battery_pct: Sequence[float] | None,
-    faults: FaultPlan | Sequence[FaultPlan | None] | None,
-    field: FieldConfig | None,
-    site: Site | None,
-    first_ip: str,
-) -> SwarmConfig:
-    """The SITL drones of an embedded stack, real-time or lockstep; the state port is the
-    transport's, filled in once it is bound."""
-    return SwarmConfig(
-        n=n,
-        first_ip=first_ip,
-        port=0,
-        state_port=8890,  # replaced by the transport's port when the stack starts
-        speed=speed,
-        seed=seed,
-        battery_pct=None if battery_pct is None else tuple(battery_pct),
-        faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
-        field=with_site(field, site),
-    )
+@dataclass(frozen=True)
+class SitlSetup:
+    """The SITL side of an embedded stack, real-time or lockstep: the drones, their faults
+    and field, where home is, and the bridge's extra options."""
+
+    speed: float = 20.0
+    seed: int = 0
+    battery_pct: Sequence[float] | None = None
+    faults: FaultPlan | Sequence[FaultPlan | None] | None = None
+    field: FieldConfig | None = None
+    site: Site | None = None
+    origin: Origin = DEFAULT_ORIGIN
+    first_ip: str = "127.0.0.11"
+    bridge_options: Mapping[str, Any] | None = None
+
+    def swarm_config(self, n: int) -> SwarmConfig:
+        """The drones; the state port is the transport's, filled in once it is bound."""
+        faults = self.faults
+        return SwarmConfig(
+            n=n,
+            first_ip=self.first_ip,
+            port=0,
+            state_port=8890,  # replaced by the transport's port when the stack starts
+            speed=self.speed,
+            seed=self.seed,
+            battery_pct=None if self.battery_pct is None else tuple(self.battery_pct),
+            faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
+            field=with_site(self.field, self.site),
+        )
 
 
 class StackEdges:
-    """What every embedded stack does with the parts it starts: an exit stack that closes
-    them in reverse, on ``close()``, on leaving ``with``, or when starting them fails."""
+    """What every embedded stack does with its drones' setup and the parts it starts: an exit
+    stack that closes them in reverse, on ``close()``, on leaving ``with``, or when starting
+    them fails."""
 
-    def __init__(self) -> None:
+    def __init__(self, n: int, setup: SitlSetup) -> None:
+        if n < 1:
+            raise SkylampError(f"--sim: need at least 1 drone, got {n}")
+        self.n = n
+        self.setup = setup
+        self.origin = setup.origin
+        self._config = setup.swarm_config(n)
+        self._bridge_options = dict(setup.bridge_options or {})
         self._stack = contextlib.ExitStack()
 
     def _start(self) -> None:
@@ -111,35 +125,14 @@ class EmbeddedStack(StackEdges):
     """N SITL drones + transport + bridge on one clock; use as a context manager."""
 
     def __init__(
-        self,
-        n: int,
-        *,
-        speed: float = 20.0,
-        seed: int = 0,
-        battery_pct: Sequence[float] | None = None,
-        faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
-        field: FieldConfig | None = None,
-        site: Site | None = None,
-        origin: Origin = DEFAULT_ORIGIN,
-        clock: Clock | None = None,
-        first_ip: str = "127.0.0.11",
-        bridge_options: dict[str, Any] | None = None,
-        link: str = "udp",
+        self, n: int, *, clock: Clock | None = None, link: str = "udp", **sitl: Any
     ) -> None:
+        """``sitl``: the fields of :class:`SitlSetup`."""
         if link not in ("udp", "tcp"):
             raise SkylampError(f"link: {link!r} is not udp or tcp")
         self._link = link
-        if n < 1:
-            raise SkylampError(f"--sim: need at least 1 drone, got {n}")
-        self.n = n
-        self.clock = clock if clock is not None else ScaledClock(speed)
-        self._config = sitl_swarm_config(
-            n, speed=speed, seed=seed, battery_pct=battery_pct, faults=faults, field=field,
-            site=site, first_ip=first_ip,
-        )  # fmt: skip
-        self.origin = origin
-        self._bridge_options = dict(bridge_options or {})
-        super().__init__()
+        super().__init__(n, SitlSetup(**sitl))
+        self.clock = clock if clock is not None else ScaledClock(self.setup.speed)
         self.swarm: Swarm | None = None
         self.transport: Any = None
         self.bridge: Any = None

@@ -21,21 +21,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from gcs.embedded import StackEdges, sitl_swarm_config, swarm_evidence
+from gcs.embedded import SitlSetup, StackEdges, swarm_evidence
 from gcs.lockstep_edges import EndpointConn, LockstepTransport
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
 from gcs.steps import Steps, StepsTask
 from gcs.verdict import DroneEvidence
 from planner.errors import SkylampError
-from planner.geo import Origin
-from planner.scenario import DEFAULT_ORIGIN, Site
-from sim.faults import FaultPlan
-from sim.field import FieldConfig
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
@@ -116,33 +112,17 @@ class LockstepStack(StackEdges):
         self,
         n: int,
         *,
-        speed: float = 20.0,
-        seed: int = 0,
-        battery_pct: Sequence[float] | None = None,
-        faults: FaultPlan | Sequence[FaultPlan | None] | None = None,
-        field: FieldConfig | None = None,
-        site: Site | None = None,
-        origin: Origin = DEFAULT_ORIGIN,
-        first_ip: str = "127.0.0.11",
-        bridge_options: dict[str, Any] | None = None,
         clock_start_s: float = 0.0,
         network: LinkProfile | None = None,
         pace: float | None = None,
+        **sitl: Any,
     ) -> None:
-        if n < 1:
-            raise SkylampError(f"--sim: need at least 1 drone, got {n}")
-        self.n = n
-        self.clock = VirtualClock(speed, start_s=clock_start_s)
-        self.network = DatagramNetwork(self.clock.now, seed=seed)
+        """``sitl``: the fields of :class:`gcs.embedded.SitlSetup`."""
+        super().__init__(n, SitlSetup(**sitl))
+        self.clock = VirtualClock(self.setup.speed, start_s=clock_start_s)
+        self.network = DatagramNetwork(self.clock.now, seed=self.setup.seed)
         self.loop = Lockstep(self.clock, self.network, pace=pace)
-        self._config = sitl_swarm_config(
-            n, speed=speed, seed=seed, battery_pct=battery_pct, faults=faults, field=field,
-            site=site, first_ip=first_ip,
-        )  # fmt: skip
         self._profile = network
-        self.origin = origin
-        self._bridge_options = dict(bridge_options or {})
-        super().__init__()
         self.swarm: LockstepSwarm | None = None
         self.transport: LockstepTransport | None = None
         self.bridge: Any = None
