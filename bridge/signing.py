@@ -183,7 +183,7 @@ class GuardedMAVLink(mavlink.MAVLink):  # type: ignore[misc]
 
 
 def _allow_unsigned(mav: mavlink.MAVLink, msg_id: int) -> bool:
-    return msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+    return bool(msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
 def key_from_bytes(data: bytes) -> bytes:
