@@ -692,6 +692,8 @@ class TelloMatcher:
     _gate_armed: bool = False  # a motion completed since the last one was sent
     _seen_s: float = -math.inf  # the latest clock value any input brought
     _inferred_s: float = -math.inf  # when a motion last completed by inference (its ok owed)
+    _heard_s: float = -math.inf  # when the drone last answered a command (it got that one)
+    _rc_sent_s: float = -math.inf
 
     def __post_init__(self) -> None:
         if self.config.probe_framing and self.framing is Framing.PLAIN:
@@ -784,6 +786,7 @@ class TelloMatcher:
                 return self._busy_with_first_copy(f, text, now_s)
             return self._refused(f, text, now_s)
         self._learn_delay(f, kind, now_s)
+        self._heard_s = max(self._heard_s, now_s)
         reply = self._reply(f, kind, text, now_s, value=value, error=err)
         if kind is ReplyKind.OK and f.cmd.word == "speed":
             self.speed_cm_s = float(f.cmd.args[0])
@@ -821,7 +824,7 @@ class TelloMatcher:
             # Held or idle: the watchdog still counts, so keep-alives go on.
             # Compared as the deadline was computed (last + interval), not as a difference:
             # in floating point now - last can fall a hair short and the loop would spin.
-            if self.keepalive and now_s >= self.last_activity_s + self.config.keepalive_interval_s:
+            if self.keepalive and now_s >= self._keepalive_due_s():
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
             return []
@@ -829,6 +832,8 @@ class TelloMatcher:
             return self._retry_refused(f, now_s)
         if f.frame_index is not None or f.probe:
             return self._framed_tick(f, now_s) if now_s >= f.deadline_s else []
+        if self._rc_due(now_s):
+            return self._rc_keepalive(now_s) + self.tick(now_s)
         if self.state is MatcherState.AWAITING and f.early_s <= now_s < f.deadline_s:
             return self._early_check(f, now_s)
         if self.state is MatcherState.AWAITING and now_s >= f.deadline_s:
@@ -851,18 +856,22 @@ class TelloMatcher:
             if self._queue and self._gate_armed:
                 due.append(max(self._gate_open_at(), self.last_activity_s))
             if self.keepalive:
-                due.append(self.last_activity_s + self.config.keepalive_interval_s)
+                due.append(self._keepalive_due_s())
             return min(due) if due else None
         if f.refused_s is not None:
             return max(self._gate_open_at(f.refused_s), f.refused_s)
         if f.frame_index is not None or f.probe:
             return f.deadline_s
+        rc = self._rc_next_s()
+        if rc is not None and rc <= self._seen_s:
+            rc = self._seen_s + 0.25  # due but the drone is not still: look again soon
+        keep = math.inf if rc is None else rc
         if self.state is MatcherState.VERIFYING:
             # Re-check with each state sample's worth of time; the deadline bounds it. Never a
             # time already past: in a state gap that would spin the I/O loop until a sample.
             recheck = max((f.evidence.last_s or f.deadline_s), self._seen_s) + 0.1
-            return min(f.verify_deadline_s, recheck)
-        return min(f.early_s, f.deadline_s)
+            return min(f.verify_deadline_s, recheck, keep)
+        return min(f.early_s, f.deadline_s, keep)
 
     @property
     def busy(self) -> bool:
@@ -901,6 +910,35 @@ class TelloMatcher:
             least = minimum_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
             return now_s - f.sent_s < max(cfg.early_ok_fraction * duration, least)
         return False
+
+    def _keepalive_due_s(self) -> float:
+        """A keep-alive is due a keep-alive interval after the last datagram the drone surely
+        got (a command it answered), if that is earlier than the last send or completion: a
+        motion whose datagram was lost, then completed by inference, left the drone unheard."""
+        heard = self._heard_s if self._heard_s > -math.inf else self.last_activity_s
+        return min(self.last_activity_s, heard) + self.config.keepalive_interval_s
+
+    def _rc_next_s(self) -> float | None:
+        """Plain firmware, a motion waiting for its reply: when an ``rc 0 0 0 0`` keep-alive is
+        due (None: not needed). The wait can outlast the 15 s watchdog when the motion's
+        datagram was lost; ``rc`` has no reply, so it cannot be mistaken for one."""
+        f = self._inflight
+        if not self.keepalive or f is None or f.frame_index is not None or not _watched(f.cmd):
+            return None
+        heard = self._heard_s if self._heard_s > -math.inf else f.first_sent_s
+        return max(heard + self.config.keepalive_interval_s, self._rc_sent_s + 2.0)
+
+    def _rc_due(self, now_s: float) -> bool:
+        """Only while the fresh state shows the drone still: hovering, ``rc 0 0 0 0`` is a
+        hover; it is never sent over a motion the stream shows running."""
+        at = self._rc_next_s()
+        st = self.last_state
+        fresh = st is not None and now_s - st.received_at_s <= self.config.state_fresh_s
+        return at is not None and now_s >= at and fresh and self._still_since_s is not None
+
+    def _rc_keepalive(self, now_s: float) -> list[Output]:
+        self._rc_sent_s = now_s
+        return [Send("rc 0 0 0 0", 1, True)]
 
     def _proven_not_run(self, f: _InFlight, now_s: float) -> bool:
         """An ``ok`` for a motion whose effect fresh state contradicts (no climb, no turn, no
@@ -970,6 +1008,7 @@ class TelloMatcher:
         if f is None or f.frame_index is None or tello_frame.frame_key(f.frame_index) != framed.key:
             hi, lo = framed.key
             return [Dropped(text, f"framed reply {hi}:{lo} answers nothing in flight", now_s)]
+        self._heard_s = max(self._heard_s, now_s)
         if f.probe:
             return self._probed(Framing.FRAMED, now_s)
         if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
