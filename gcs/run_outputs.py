@@ -3,6 +3,8 @@ figures (from the SITL's own traces, or from the station's telemetry)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from gcs.dispatch import landing_floor_pct
@@ -108,6 +110,7 @@ def write_run_figures(
         sa_trace = [(row[0], row[2]) for row in plan.stations[0].sa.trace]
     write_figures(
         run_dir.figures_dir,
+        battery_tracks=read_sitl_tracks(run_dir.path, (bx, by)),
         stations=stations,
         users=users,
         tracks=tracks,
@@ -116,3 +119,37 @@ def write_run_figures(
         sa_trace=sa_trace,
         reserve_pct=landing_floor_pct(plan),
     )
+
+
+def run_clock_t0_s(run_path: Path) -> float | None:
+    """The shared clock's value when the run started (``events.jsonl``), if logged."""
+    events = run_path / "events.jsonl"
+    if not events.is_file():
+        return None
+    for line in events.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and "clock_t0_s" in rec:
+            return float(rec["clock_t0_s"])
+    return None
+
+
+def read_sitl_tracks(run_path: Path, base: tuple[float, float]) -> dict[str, list[Any]] | None:
+    """Every row of the run folder's ``sitl/drone<N>_trace.csv`` (the SITL's 10 Hz truth) as
+    ``vehicle<N>`` tracks in run seconds; None when the run had no SITL (a real fleet)."""
+    from gcs.rundir import TrackSample
+    from gcs.sitl_evidence import read_sitl_evidence
+
+    folder = run_path / "sitl"
+    if not folder.is_dir():
+        return None
+    t0_s = run_clock_t0_s(run_path) or 0.0
+    out: dict[str, list[Any]] = {}
+    for d in read_sitl_evidence(folder, (0.0, 0.0)):
+        rows = [TrackSample(t.time_s - t0_s, t.x_m + base[0], t.y_m + base[1], t.height_m,
+                            t.battery_pct, t.lamp_on, t.flying)
+                for t in d.trace if t.time_s >= t0_s - 1.0]  # fmt: skip
+        out["vehicle" + d.name.removeprefix("drone")] = rows
+    return out or None

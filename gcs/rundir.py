@@ -187,6 +187,33 @@ def station_occupancy(
     return spans
 
 
+def offset_path(
+    xs: Sequence[float], ys: Sequence[float], offset_m: float
+) -> tuple[list[float], list[float]]:
+    """The polyline shifted sideways by ``offset_m``, so drones that flew the same legs draw
+    side by side instead of one over the other. The normal is turned to point east (north
+    when the leg runs east-west) so a leg flown out and back stays on one side; points where
+    the drone did not move keep the last leg's normal."""
+    out_x: list[float] = []
+    out_y: list[float] = []
+    nx, ny = 0.0, 0.0
+    for i in range(len(xs)):
+        j = min(i + 1, len(xs) - 1)
+        k = max(i - 1, 0)
+        dx, dy = xs[j] - xs[k], ys[j] - ys[k]
+        norm = math.hypot(dx, dy)
+        if norm > 1e-6:
+            nx, ny = -dy / norm, dx / norm
+            if nx < -1e-9 or (abs(nx) <= 1e-9 and ny < 0):
+                nx, ny = -nx, -ny
+        out_x.append(xs[i] + offset_m * nx)
+        out_y.append(ys[i] + offset_m * ny)
+    return out_x, out_y
+
+
+_STYLES = ("-", "--", "-.", ":")
+
+
 def write_figures(
     out_dir: Path,
     *,
@@ -197,19 +224,23 @@ def write_figures(
     tan_alpha: float = math.tan(math.radians(30)),
     sa_trace: Sequence[tuple[float, float]] | None = None,
     reserve_pct: float | None = None,
+    battery_tracks: Mapping[str, Track] | None = None,
 ) -> list[Path]:
-    """Write the run's figures; returns their paths."""
+    """Write the run's figures; returns their paths. ``battery_tracks`` (the SITL's full
+    10 Hz trace) draws the battery figure when given, else ``tracks`` does."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    names = sorted(tracks)
+    names = sorted(tracks, key=_natural)
     # tab10 without its red: red means "dark" in the light timeline.
     palette = [plt.cm.tab10(i) for i in (0, 1, 2, 4, 5, 6, 7, 8, 9)]
     colours = {n: palette[i % len(palette)] for i, n in enumerate(names)}
+    styles = {n: _STYLES[i % len(_STYLES)] for i, n in enumerate(names)}
 
     if sa_trace:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -223,67 +254,98 @@ def write_figures(
         ax.set_title("SA convergence")
         written.append(_save(fig, out_dir / "sa_convergence.png"))
 
-    # 2D service map with flown paths
-    fig, ax = plt.subplots(figsize=(7, 6))
+    # 2D service map with flown paths: each drone its own colour and dash, shifted sideways
+    # by a few percent of the map so shared legs show as parallel lines.
+    xs_all = [u.x_m for u in users] + [st.x_m for st in stations] + [base_xy_m[0]]
+    ys_all = [u.y_m for u in users] + [st.y_m for st in stations] + [base_xy_m[1]]
+    span_m = max(max(xs_all) - min(xs_all), max(ys_all) - min(ys_all), 1.0)
+    step_m = 0.012 * span_m
+    fig, ax = plt.subplots(figsize=(8, 6))
     for st in stations:
         disc = plt.Circle(
             (st.x_m, st.y_m), st.altitude_m * tan_alpha, color=_LEVEL_COLOURS.get(st.level, "k"),
-            alpha=0.15,
+            alpha=0.13,
         )  # fmt: skip
         ax.add_patch(disc)
-        ax.annotate(f"{st.id} {st.altitude_m:.1f} m", (st.x_m, st.y_m), fontsize=8)
+        ax.annotate(f"{st.id}  {st.altitude_m:.1f} m", (st.x_m, st.y_m), fontsize=9,
+                    xytext=(6, -12), textcoords="offset points", weight="bold")  # fmt: skip
     for level in (1, 2, 3):
         pts = [(u.x_m, u.y_m) for u in users if u.level == level]
         if pts:
             xs, ys = zip(*pts, strict=True)
-            ax.scatter(xs, ys, s=12, color=_LEVEL_COLOURS[level], label=f"level {level}")
-    for n in names:
+            ax.scatter(xs, ys, s=22, color=_LEVEL_COLOURS[level], label=f"users, level {level}",
+                       zorder=3, edgecolors="white", linewidths=0.5)  # fmt: skip
+    flown = [n for n in names if tracks[n]]
+    for i, n in enumerate(flown):
         tr = tracks[n]
-        if tr:
-            ax.plot([s.x_m for s in tr], [s.y_m for s in tr], color=colours[n], lw=1, label=n)
-    ax.scatter([base_xy_m[0]], [base_xy_m[1]], marker="s", color="k", label="base")
+        off = (i - (len(flown) - 1) / 2) * step_m
+        px, py = offset_path([s.x_m for s in tr], [s.y_m for s in tr], off)
+        ax.plot(px, py, color=colours[n], ls=styles[n], lw=2.0, label=n, zorder=2)
+    ax.scatter([base_xy_m[0]], [base_xy_m[1]], marker="s", s=50, color="k", label="base",
+               zorder=4)  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.25)
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
-    ax.set_title("Service map and flown paths")
-    ax.legend(fontsize=7, loc="best")
+    ax.set_title("Service map and flown paths (paths shifted apart to show each drone)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     written.append(_save(fig, out_dir / "service_map_2d.png"))
 
     # 3D map
-    fig = plt.figure(figsize=(7, 6))
+    fig = plt.figure(figsize=(8, 6.5))
     ax3 = fig.add_subplot(projection="3d")
-    for u in users:
-        ax3.scatter([u.x_m], [u.y_m], [0], s=8, color=_LEVEL_COLOURS.get(u.level, "k"))
+    for level in (1, 2, 3):
+        pts = [(u.x_m, u.y_m) for u in users if u.level == level]
+        if pts:
+            xs, ys = zip(*pts, strict=True)
+            ax3.scatter(xs, ys, [0.0] * len(xs), s=14, color=_LEVEL_COLOURS[level])
     for st in stations:
         r = st.altitude_m * tan_alpha
         th = [i * 2 * math.pi / 48 for i in range(49)]
         ax3.plot([st.x_m + r * math.cos(a) for a in th], [st.y_m + r * math.sin(a) for a in th],
                  [0] * len(th), color=_LEVEL_COLOURS.get(st.level, "k"), lw=0.8)  # fmt: skip
         ax3.plot([st.x_m, st.x_m], [st.y_m, st.y_m], [0, st.altitude_m], color="grey", lw=0.5)
-    for n in names:
+        ax3.text(st.x_m, st.y_m, st.altitude_m + 0.1, st.id, fontsize=8)
+    for i, n in enumerate(flown):
         tr = tracks[n]
-        if tr:
-            ax3.plot([s.x_m for s in tr], [s.y_m for s in tr], [s.z_m for s in tr],
-                     color=colours[n], lw=1, label=n)  # fmt: skip
-    ax3.set_xlabel("x (m)")
-    ax3.set_ylabel("y (m)")
+        off = (i - (len(flown) - 1) / 2) * step_m
+        px, py = offset_path([s.x_m for s in tr], [s.y_m for s in tr], off)
+        ax3.plot(px, py, [s.z_m for s in tr], color=colours[n], ls=styles[n], lw=1.4)
+    ax3.scatter([base_xy_m[0]], [base_xy_m[1]], [0.0], marker="s", s=40, color="k")
+    handles = [Line2D([], [], ls="", marker="o", color=_LEVEL_COLOURS[lv],
+                      label=f"users, level {lv}")
+               for lv in (1, 2, 3) if any(u.level == lv for u in users)]  # fmt: skip
+    handles += [Line2D([], [], color=colours[n], ls=styles[n], lw=1.6, label=n) for n in flown]
+    handles.append(Line2D([], [], color="grey", lw=0.8, label="lit disc on the ground"))
+    handles.append(Line2D([], [], ls="", marker="s", color="k", label="base"))
+    ax3.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(0.0, 1.0))
+    ax3.set_xlabel("x east (m)")
+    ax3.set_ylabel("y north (m)")
     ax3.set_zlabel("height (m)")
-    ax3.set_title("3D service map")
+    ax3.set_title("3D service map and flown paths")
     written.append(_save(fig, out_dir / "service_map_3d.png"))
 
-    # battery per drone
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for n in names:
-        pts = [(s.t_s, s.battery_pct) for s in tracks[n] if s.battery_pct is not None]
-        if pts:
-            ts, bs = zip(*pts, strict=True)
-            ax.plot(ts, bs, color=colours[n], label=n)
+    # battery per drone: bold while flying, faint on the ground.
+    bat = battery_tracks if battery_tracks else tracks
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    for n in sorted(bat, key=_natural):
+        pts = [s for s in bat[n] if s.battery_pct is not None]
+        if not pts:
+            continue
+        colour = colours.get(n, "k")
+        ts = [s.t_s for s in pts]
+        bs = [s.battery_pct for s in pts]
+        ax.plot(ts, bs, color=colour, lw=0.9, alpha=0.45)
+        air = [b if s.flying is not False else math.nan for s, b in zip(pts, bs, strict=True)]
+        ax.plot(ts, air, color=colour, lw=2.2, label=n)
     if reserve_pct is not None:
-        ax.axhline(reserve_pct, color="red", ls="--", lw=1, label="reserve")
+        ax.axhline(reserve_pct, color="red", ls="--", lw=1, label=f"reserve {reserve_pct:g}%")
+    ax.grid(alpha=0.25)
     ax.set_xlabel("time (s, simulated)")
     ax.set_ylabel("battery (%)")
-    ax.set_title("Battery per drone")
-    ax.legend(fontsize=7)
+    source = "SITL trace, 10 Hz" if battery_tracks else "telemetry"
+    ax.set_title(f"Battery per drone ({source}; bold = flying, faint = on the ground)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     written.append(_save(fig, out_dir / "battery.png"))
 
     # per-station light timeline
@@ -313,6 +375,13 @@ def write_figures(
         ax.legend(handles, names, fontsize=7, loc="upper right")
     written.append(_save(fig, out_dir / "light_timeline.png"))
     return written
+
+
+def _natural(name: str) -> tuple[str, int]:
+    """``vehicle10`` after ``vehicle9``."""
+    head = name.rstrip("0123456789")
+    tail = name[len(head) :]
+    return (head, int(tail) if tail else -1)
 
 
 def _save(fig: Any, path: Path) -> Path:

@@ -2,7 +2,7 @@
 
 - ``sa_convergence.png``: the paper's Fig. 9/10 — SA's objective f (current and best so
   far) against the temperature, per station, with the exact optimum dashed.
-- ``service_map.png``: Fig. 12–14 (a) — users coloured by level, each station's lit disc,
+- ``service_map_2d.png``: Fig. 12–14 (a) — users coloured by level, each station's lit disc,
   the paths from the base.
 - ``service_map_3d.png``: Fig. 12–14 (b) — the same in 3D with the hover heights and the
   light cones' footprints.
@@ -297,7 +297,7 @@ def write_figures(plan: Plan, out_dir: str | Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     return [
         _sa_convergence(plan, out / "sa_convergence.png"),
-        _service_map(plan, out / "service_map.png"),
+        _service_map(plan, out / "service_map_2d.png"),
         _service_map_3d(plan, out / "service_map_3d.png"),
         _battery(plan, out / "battery.png"),
         _illuminance_map(plan, out / "illuminance_map.png"),

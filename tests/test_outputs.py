@@ -415,7 +415,7 @@ def test_cli_writes_every_output(tmp_path: Path) -> None:
     for uav in range(1, data["uavs_required"] + 1):
         assert (out / "missions" / f"uav{uav}.plan").is_file()
         assert (out / "missions" / f"uav{uav}.waypoints").is_file()
-    for fig in ("sa_convergence", "service_map", "service_map_3d", "battery"):
+    for fig in ("sa_convergence", "service_map_2d", "service_map_3d", "battery"):
         png = out / "figures" / f"{fig}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
