@@ -8,10 +8,13 @@ before a PX4-style takeoff. So every vehicle exposes the fixed table :data:`PARA
 stable indices (the tuple order), a constant count, PX4 names where PX4 has one, and values
 that change what the bridge does (see each spec's ``doc``).
 
-Values travel as floats with C-cast semantics (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST``):
-an INT32 parameter 3 is sent as ``3.0``. ``PARAM_SET`` is answered by a ``PARAM_VALUE`` for
-every link with the new value, or with the unchanged value when the request was out of range,
-read-only or not a number. Unknown names get no answer, as the spec says.
+Values travel as PX4 sends them (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``,
+:mod:`bridge.param_codec`): an INT32 parameter's bytes fill the float field unchanged. A
+``PARAM_SET`` is read by the parameter's own type (as PX4 copies the bytes) and applied only
+when the value it carries is exactly representable and in range: nothing is rounded or
+clamped. Every ``PARAM_SET`` of a known name is answered by a ``PARAM_VALUE`` for every link,
+with the new value or, refused, the unchanged one (and a reason for a STATUSTEXT). Unknown
+names get no answer, as the spec says.
 
 The core is sans-I/O: :meth:`ParamTable.handle` takes a decoded pymavlink message and returns
 ``(outs, changed_name_or_None)``; the vehicle acts on a change (e.g. ``LAMP_ON``).
@@ -20,9 +23,11 @@ The core is sans-I/O: :meth:`ParamTable.handle` takes a decoded pymavlink messag
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from bridge import param_codec
 from bridge.mavlink_dialect import Out, mavlink
 from planner.errors import SkylampError
 
@@ -88,9 +93,9 @@ class ParamTable:
             if name not in _INDEX:
                 known = ", ".join(spec.name for spec in PARAMS)
                 raise ParamError(f"unknown parameter {name} (known: {known})")
-            if not self._set(name, float(value), force=True):
-                spec = PARAMS[_INDEX[name]]
-                raise ParamError(f"parameter {name}={value:g} is outside {spec.lo:g}..{spec.hi:g}")
+            why = self.refusal(name, float(value), force=True)
+            if why is not None:
+                raise ParamError(f"parameter {why}")
 
     def __getitem__(self, name: str) -> float:
         return self._values[_INDEX[name]]
@@ -100,41 +105,61 @@ class ParamTable:
         return self._set(name, value, force=False)
 
     def _set(self, name: str, value: float, *, force: bool) -> bool:
+        return self.refusal(name, value, force=force) is None
+
+    def refusal(self, name: str, value: float | None, *, force: bool = False) -> str | None:
+        """Set ``name`` to ``value``, or say why not (nothing is rounded or clamped)."""
         i = _INDEX[name]
         spec = PARAMS[i]
-        if (spec.read_only and not force) or not math.isfinite(value):
-            return False
-        if spec.ptype == INT32:
-            value = float(round(value))
+        if spec.read_only and not force:
+            return f"{name} is read-only"
+        if value is None or not math.isfinite(value):
+            return f"{name}: not a number"
+        if spec.ptype == INT32 and value != int(value):
+            return f"{name} is an integer, {value:g} is not"
+        if spec.ptype == REAL32:
+            # Stored as the float32 the wire carries, so the echo equals what was sent.
+            value = float(struct.unpack("<f", struct.pack("<f", value))[0])
         if not spec.lo <= value <= spec.hi:
-            return False
-        self._values[i] = value
-        return True
+            shown = f"{int(value)}" if spec.ptype == INT32 else f"{value:g}"
+            return f"{name}={shown} is outside {spec.lo:g}..{spec.hi:g}"
+        self._values[i] = float(value)
+        return None
 
     def value_message(self, index: int) -> mavlink.MAVLink_param_value_message:
         spec = PARAMS[index]
+        wire = param_codec.encode(self._values[index], spec.ptype)
         return mavlink.MAVLink_param_value_message(
-            spec.name.encode(), self._values[index], spec.ptype, len(PARAMS), index
+            spec.name.encode(), wire, spec.ptype, len(PARAMS), index
         )
 
     def handle(self, msg: mavlink.MAVLink_message) -> tuple[list[Out], str | None]:
         """Answer one parameter-protocol message; also say which parameter changed, if any."""
+        outs, changed, _ = self.handle_why(msg)
+        return outs, changed
+
+    def handle_why(self, msg: mavlink.MAVLink_message) -> tuple[list[Out], str | None, str | None]:
+        """:meth:`handle`, and the reason a ``PARAM_SET`` was refused (for a STATUSTEXT)."""
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
-            return [Out(self.value_message(i), reply=True) for i in range(len(PARAMS))], None
+            return [Out(self.value_message(i), reply=True) for i in range(len(PARAMS))], None, None
         if kind == "PARAM_REQUEST_READ":
             index = msg.param_index
             if index < 0:
                 index = _INDEX.get(_param_id(msg.param_id), -1)
             if not 0 <= index < len(PARAMS):
-                return [], None  # unknown (incl. PX4's "_HASH_CHECK"): no answer, per spec
-            return [Out(self.value_message(index), reply=True)], None
+                return [], None, None  # unknown (incl. PX4's "_HASH_CHECK"): no answer, per spec
+            return [Out(self.value_message(index), reply=True)], None, None
         if kind == "PARAM_SET":
             name = _param_id(msg.param_id)
             if name not in _INDEX:
-                return [], None
+                return [], None, None
+            spec = PARAMS[_INDEX[name]]
             before = self[name]
-            changed = self.set(name, float(msg.param_value)) and self[name] != before
+            # Read by the parameter's own type, whatever param_type says: a REAL32-encoded 15.0
+            # sent for an INT32 is the integer 1097859072, out of range and refused.
+            why = self.refusal(name, param_codec.decode(float(msg.param_value), spec.ptype))
+            changed = why is None and self[name] != before
             # Broadcast: every GCS keeps its copy of the table in step.
-            return [Out(self.value_message(_INDEX[name]))], name if changed else None
-        return [], None
+            return [Out(self.value_message(_INDEX[name]))], name if changed else None, why
+        return [], None, None

@@ -352,7 +352,9 @@ class Vehicle:
         kind = msg.get_type()
         outs: list[Out] = []
         if kind.startswith("PARAM_"):
-            outs, changed = self.table.handle(msg)
+            outs, changed, refused = self.table.handle_why(msg)
+            if refused:
+                self._say(mavlink.MAV_SEVERITY_WARNING, f"param refused: {refused}")
             if changed:
                 self._on_param(changed)
         elif kind.startswith("MISSION_"):

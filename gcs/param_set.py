@@ -4,7 +4,8 @@ Theory of operation
 -------------------
 :class:`ParamSetTransaction` sends one ``PARAM_SET`` and waits for the ``PARAM_VALUE`` of the
 same name from the same vehicle; a timeout re-sends it, up to ``max_attempts``; ``result`` is
-the value the vehicle reports back (None: it never answered). It takes a clock value with
+the value the vehicle reports back (None: it never answered). Integer types travel bytewise,
+as the PX4-style bridge expects (:mod:`bridge.param_codec`). It takes a clock value with
 every call and returns the messages to send; it never reads a clock or touches a socket.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from bridge import param_codec
 from gcs.mavlink_ids import AUTOPILOT_COMPID, mavlink
 from planner.errors import SkylampError
 
@@ -61,7 +63,7 @@ class ParamSetTransaction:
         pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
         if pid.rstrip("\x00") != self.name:
             return []
-        self.result = float(msg.param_value)
+        self.result = param_codec.decode(float(msg.param_value), int(msg.param_type))
         self.finished = True
         self._deadline_s = math.inf
         return []
@@ -83,7 +85,7 @@ class ParamSetTransaction:
                 self.target_system,
                 self.target_component,
                 self.name.encode(),
-                self.value,
+                param_codec.encode(self.value, self.param_type),
                 self.param_type,
             )
         ]

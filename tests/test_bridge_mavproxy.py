@@ -140,6 +140,12 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
             try:
                 mp.expect("Detected vehicle 1:1")
                 mp.expect("Detected vehicle 2:1")
+                # Integers travel bytewise (PX4): MAVProxy shows 10, and its set of 15 takes.
+                mark = mp.send("param fetch BAT_RESERVE_PCT")
+                shown = mp.expect("BAT_RESERVE_PCT = ", mark)
+                assert shown.split("=")[-1].strip() == "10"  # C-cast showed 1092616192
+                mark = mp.send("param set BAT_RESERVE_PCT 15")
+                assert bridge.wait_for(lambda b: b.vehicle(1).table["BAT_RESERVE_PCT"] == 15, 10)
                 mark = mp.send(f"wp load {mission.name}")
                 mp.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", mark)
                 mark = mp.send("wp list")

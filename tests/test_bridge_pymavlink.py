@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from bridge import param_codec
 from bridge.mavlink_dialect import mavlink as m
 from bridge.params import PARAMS
 from bridge.server import Bridge, BridgeConfig
@@ -110,7 +111,7 @@ def test_parameters_list_read_set(rig) -> None:
         pv = gcs.wait("PARAM_VALUE", sysid=2)
         seen[pv.param_index] = pv
     assert {pv.param_count for pv in seen.values()} == {len(PARAMS)}
-    assert seen[0].param_id == "SYSID_THISMAV" and seen[0].param_value == 2
+    assert seen[0].param_id == "SYSID_THISMAV" and param_codec.decode(seen[0].param_value, 6) == 2
     gcs.mav.param_set_send(2, 1, b"MPC_XY_CRUISE", 0.8, m.MAV_PARAM_TYPE_REAL32)
     pv = gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MPC_XY_CRUISE", 2)
     assert pv.param_value == pytest.approx(0.8)
@@ -119,6 +120,15 @@ def test_parameters_list_read_set(rig) -> None:
     gcs.mav.param_request_read_send(2, 1, b"MIS_TAKEOFF_ALT", -1)
     pv = gcs.wait("PARAM_VALUE", lambda p: p.param_id == "MIS_TAKEOFF_ALT", 2)
     assert pv.param_value == pytest.approx(1.2)
+    # An INT32 set bytewise (as PX4 clients do) takes; a C-cast one is refused with a reason.
+    _set(gcs, 2, "BAT_RESERVE_PCT", 15)
+    with bridge.lock:
+        assert bridge.vehicle(2).table["BAT_RESERVE_PCT"] == 15
+    gcs.mav.param_set_send(2, 1, b"BAT_RESERVE_PCT", 20.0, m.MAV_PARAM_TYPE_INT32)
+    assert gcs.said(2, "param refused: BAT_RESERVE_PCT=1101004800")
+    with bridge.lock:
+        assert bridge.vehicle(2).table["BAT_RESERVE_PCT"] == 15
+    _set(gcs, 2, "BAT_RESERVE_PCT", 10)
 
 
 def test_mission_protocol_edge_cases_over_the_wire(rig) -> None:
@@ -253,8 +263,11 @@ def test_link_loss_shows_critical_and_statustext(rig) -> None:
 
 def _set(gcs: Gcs, sysid: int, name: str, value: float) -> None:
     gcs.drain()
-    gcs.mav.param_set_send(sysid, 1, name.encode(), value, m.MAV_PARAM_TYPE_REAL32)
-    gcs.wait("PARAM_VALUE", lambda p: p.param_id == name and p.param_value == value, sysid)
+    ptype = next(p.ptype for p in PARAMS if p.name == name)
+    gcs.mav.param_set_send(sysid, 1, name.encode(), param_codec.encode(value, ptype), ptype)
+    gcs.wait("PARAM_VALUE",
+             lambda p: p.param_id == name and param_codec.decode(p.param_value, ptype) == value,
+             sysid)  # fmt: skip
 
 
 def _fly_out(gcs: Gcs, sysid: int, east: float, north: float, bridge: Bridge) -> None:

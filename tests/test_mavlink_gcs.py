@@ -397,18 +397,22 @@ def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
 
 
 def test_param_set_waits_for_the_echo_and_retries() -> None:
+    from bridge import param_codec
     from gcs.param_set import ParamSetTransaction
 
     v = _Wire(2)
     tx = ParamSetTransaction(2, "BAT_RESERVE_PCT", 20, param_type=6, timeout_s=1.0)
     (msg,) = tx.start(0.0)
     assert msg.get_type() == "PARAM_SET" and msg.param_id == "BAT_RESERVE_PCT"
+    assert msg.param_value == param_codec.encode(20, 6) != 20.0  # an INT32 travels bytewise
     (again,) = tx.poll(1.0)
     assert again.get_type() == "PARAM_SET" and tx.attempts == 2
     other = v(mavlink.MAVLink_param_value_message(b"MIS_TAKEOFF_ALT", 1.2, 9, 12, 1))
     tx.on_message(other, 1.1)
     assert not tx.finished
-    tx.on_message(v(mavlink.MAVLink_param_value_message(b"BAT_RESERVE_PCT", 20.0, 6, 12, 4)), 1.2)
+    wire = param_codec.encode(20, 6)
+    echo = mavlink.MAVLink_param_value_message(b"BAT_RESERVE_PCT", wire, 6, 12, 4)
+    tx.on_message(v(echo), 1.2)
     assert tx.finished and tx.result == 20.0
 
 
