@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from gcs.html_report import write_html_report
 from gcs.mavlink_gcs import GcsLink
 from gcs.orchestrator import Orchestrator, RunError, RunResult
 from gcs.run_outputs import run_summary, write_run_figures
@@ -272,6 +273,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         run_dir.write_json("verdict.json", verdict.as_dict())
     if options.figures:
         write_run_figures(plan, run_dir, result, sitl_tracks)
+    write_html_report(run_dir.path)  # last: it shows what the folder holds
     timings = {"plan_s": t_planned - t_read, "start_vehicles_s": t_link - t_planned,
                "connect_s": t_connected - t_link}  # fmt: skip
     if result.first_takeoff_wall_s is not None:

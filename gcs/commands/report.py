@@ -1,4 +1,5 @@
-"""`skylamp report RUN_DIR`: battery, height and command-timeline figures from a flight log."""
+"""`skylamp report RUN_DIR`: a run's verdict recomputed from its folder, or battery, height and
+command-timeline figures from a flight log; either way ``report.html`` written again."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from gcs.html_report import write_html_report
 from gcs.report import write_report
 
 HELP = (
@@ -46,6 +48,7 @@ def _verdict(run_dir: Path) -> int:
     out.write_text(json.dumps(verdict.as_dict(), indent=2) + "\n", encoding="utf-8")
     console.print(f"verdict: {'PASS' if verdict.passed else 'FAIL'} "
                   f"({verdict.users_lit}/{len(verdict.users)} users lit); wrote {out}")  # fmt: skip
+    console.print(f"wrote {write_html_report(run_dir)}")
     return 0 if verdict.passed else 1
 
 
@@ -74,4 +77,5 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"[{e.get('t_s', 0):8.1f}] {e.get('level')}: {e.get('text', e.get('event'))}")
     for path in written:
         console.print(f"wrote {path}")
+    console.print(f"wrote {write_html_report(args.run_dir)}")
     return 0

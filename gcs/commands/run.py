@@ -131,7 +131,8 @@ def print_summary(report: Any) -> None:
             "—" if d["landed_s"] is None else f"{d['landed_s']:.0f}", bat,
         )  # fmt: skip
     console.print(table)
-    lines = [f"run folder: {report.run_dir.path}"]
+    lines = [f"run folder: {report.run_dir.path}",
+             f"report (open in a browser): {report.run_dir.path / 'report.html'}"]  # fmt: skip
     if "users_lit" in s:
         lines.append(
             f"users lit {s['users_lit']}/{s['users']}; light delivered "
