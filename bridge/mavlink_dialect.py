@@ -22,7 +22,7 @@ from dataclasses import dataclass  # noqa: E402
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-__all__ = ["Out", "mavlink", "STATUSTEXT_MAX", "statustext"]
+__all__ = ["Out", "mavlink", "STATUSTEXT_MAX", "statustext", "statustext_chunks"]
 
 STATUSTEXT_MAX = 50  # characters in one STATUSTEXT
 
@@ -36,5 +36,27 @@ class Out:
 
 
 def statustext(severity: int, text: str) -> Out:
-    """A STATUSTEXT for every link, cut to the 50 characters the message holds."""
-    return Out(mavlink.MAVLink_statustext_message(severity, text[:STATUSTEXT_MAX].encode()))
+    """A STATUSTEXT for every link; the link edge splits a text over 50 characters into
+    chunks (:func:`statustext_chunks`)."""
+    return Out(mavlink.MAVLink_statustext_message(severity, text.encode()))
+
+
+def statustext_chunks(
+    severity: int, text: str, text_id: int
+) -> list[mavlink.MAVLink_statustext_message]:
+    """``text`` as MAVLink 2 STATUSTEXT chunks: one message when it fits in 50 characters
+    (``id`` 0), else chunks sharing ``text_id`` (1..65535) with ``chunk_seq`` 0, 1, ...
+
+    A receiver knows the text ended from a chunk shorter than 50 characters (its NUL), so a
+    text whose length is a multiple of 50 gets an empty last chunk.
+    """
+    raw = text.encode()
+    if len(raw) <= STATUSTEXT_MAX:
+        return [mavlink.MAVLink_statustext_message(severity, raw)]
+    parts = [raw[i : i + STATUSTEXT_MAX] for i in range(0, len(raw), STATUSTEXT_MAX)]
+    if len(parts[-1]) == STATUSTEXT_MAX:
+        parts.append(b"")
+    return [
+        mavlink.MAVLink_statustext_message(severity, part, text_id, seq)
+        for seq, part in enumerate(parts)
+    ]

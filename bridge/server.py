@@ -68,7 +68,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from bridge.mavlink_dialect import Out, mavlink, statustext
+from bridge.mavlink_dialect import STATUSTEXT_MAX, Out, mavlink, statustext, statustext_chunks
 from bridge.mavlink_link import Link
 from bridge.params import ParamTable
 from bridge.signing import SigningState, load_key
@@ -141,6 +141,7 @@ class Bridge:
         self.lock = threading.RLock()
         self.vehicles: list[Vehicle] = []
         self.links: list[Link] = []
+        self._text_ids: dict[int, int] = {}  # the last STATUSTEXT chunk id per vehicle
         self._errors = 0  # exceptions caught while handling one message or reply
         self._last_error = ""
         self._fault_lines: collections.deque[str] = collections.deque(maxlen=200)
@@ -407,12 +408,22 @@ class Bridge:
 
     def _send(self, sysid: int, outs: list[Out], origin: int | None) -> None:
         for out in outs:
-            if out.reply and origin is not None:
-                self.links[origin].send(sysid, out.msg)
-                continue
-            for link in self.links:
-                if sysid in link.encoders:
-                    link.send(sysid, out.msg)
+            for msg in self._chunked(sysid, out.msg):
+                if out.reply and origin is not None:
+                    self.links[origin].send(sysid, msg)
+                    continue
+                for link in self.links:
+                    if sysid in link.encoders:
+                        link.send(sysid, msg)
+
+    def _chunked(self, sysid: int, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message]:
+        """A long STATUSTEXT as MAVLink 2 chunks, each text of a vehicle with its own id."""
+        if msg.get_type() != "STATUSTEXT" or len(msg.text) <= STATUSTEXT_MAX:
+            return [msg]
+        text_id = self._text_ids.get(sysid, 0) % 65535 + 1
+        self._text_ids[sysid] = text_id
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        return list(statustext_chunks(msg.severity, text, text_id))
 
     def _drain_replies(self) -> None:
         sim_s = self.clock.now()

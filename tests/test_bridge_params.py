@@ -100,3 +100,19 @@ def test_a_set_that_does_not_round_trip_is_refused_not_coerced() -> None:
     # Built-in overrides are checked the same way: 15.5 is no integer.
     with pytest.raises(SkylampError, match="BAT_RESERVE_PCT is an integer"):
         ParamTable(sysid=1, overrides={"BAT_RESERVE_PCT": 15.5})
+
+
+def test_statustext_over_50_characters_is_chunked_with_one_id() -> None:
+    from bridge.mavlink_dialect import statustext_chunks
+
+    def txt(msg) -> str:
+        return msg.text if isinstance(msg.text, str) else msg.text.decode()
+
+    (short,) = statustext_chunks(4, "x" * 50, 9)
+    assert (short.id, short.chunk_seq, txt(short)) == (0, 0, "x" * 50)
+    text = "".join(chr(ord("a") + i % 26) for i in range(120))
+    parts = statustext_chunks(4, text, 9)
+    assert [(p.id, p.chunk_seq) for p in parts] == [(9, 0), (9, 1), (9, 2)]
+    assert "".join(txt(p) for p in parts) == text
+    # A multiple of 50 ends with an empty chunk, the receiver's end marker.
+    assert [len(txt(p)) for p in statustext_chunks(4, "y" * 100, 3)] == [50, 50, 0]

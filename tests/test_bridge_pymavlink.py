@@ -125,7 +125,11 @@ def test_parameters_list_read_set(rig) -> None:
     with bridge.lock:
         assert bridge.vehicle(2).table["BAT_RESERVE_PCT"] == 15
     gcs.mav.param_set_send(2, 1, b"BAT_RESERVE_PCT", 20.0, m.MAV_PARAM_TYPE_INT32)
-    assert gcs.said(2, "param refused: BAT_RESERVE_PCT=1101004800")
+    # The reason is 58 characters: two MAVLink 2 chunks sharing an id.
+    first = gcs.wait("STATUSTEXT", lambda t: t.text.startswith("param refused"), 2)
+    second = gcs.wait("STATUSTEXT", lambda t: t.id == first.id and t.chunk_seq == 1, 2)
+    assert first.id != 0 and first.chunk_seq == 0
+    assert first.text + second.text == "param refused: BAT_RESERVE_PCT=1101004800 is outside 0..90"
     with bridge.lock:
         assert bridge.vehicle(2).table["BAT_RESERVE_PCT"] == 15
     _set(gcs, 2, "BAT_RESERVE_PCT", 10)
