@@ -21,6 +21,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
 __all__ = ["MIN_CLEARANCE_M", "clear_center"]
 
 MIN_CLEARANCE_M = 0.5
@@ -30,14 +33,16 @@ _ANGLES = 72
 Point = tuple[float, float]
 
 
-def _clearance(p: Point, people: Sequence[Point]) -> float:
-    return min((math.hypot(p[0] - x, p[1] - y) for x, y in people), default=math.inf)
+def _clearance(p: Point, people: NDArray[np.float64]) -> float:
+    if len(people) == 0:
+        return math.inf
+    return float(np.min(np.hypot(people[:, 0] - p[0], people[:, 1] - p[1])))
 
 
 def clear_center(
     center: Point,
     members: Sequence[Point],
-    people: Sequence[Point],
+    people: Sequence[Point] | NDArray[np.float64],
     max_radius_m: float,
     lit_ok: Callable[[Point], bool] | None = None,
     min_clearance_m: float = MIN_CLEARANCE_M,
@@ -47,39 +52,51 @@ def clear_center(
 
     ``members`` must stay within ``max_radius_m`` of it; ``lit_ok(point)`` (optional) says
     whether the members are still lit from there (the lux model); among equally good points
-    the one nearest ``toward`` (the base: a shorter sortie) is taken."""
-    here = _clearance(center, people)
+    the one nearest ``toward`` (the base: a shorter sortie) is taken.
+
+    The whole grid is judged at once with numpy (a plan of 20,000 users has ~1,000 stations
+    to clear); the rule is the ring-by-ring one of the module docstring."""
+    crowd = np.asarray(people, dtype=np.float64).reshape(-1, 2)
+    here = _clearance(center, crowd)
     if here >= min_clearance_m:
         return center, here
     reach = max_radius_m + 2 * min_clearance_m + _RING_M  # nobody farther can matter
-    people = [q for q in people if math.hypot(q[0] - center[0], q[1] - center[1]) <= reach]
-
-    def farthest(p: Point) -> float:
-        return max(math.hypot(p[0] - x, p[1] - y) for x, y in members)
-
+    near = crowd[np.hypot(crowd[:, 0] - center[0], crowd[:, 1] - center[1]) <= reach]
+    mem = np.asarray(members, dtype=np.float64).reshape(-1, 2)
     goal = toward if toward is not None else center
-    best: tuple[float, float, float, Point] | None = None  # (radius, move, to goal, point)
-    fallback: tuple[float, Point] = (here, center)
+
     rings = int((max_radius_m + min_clearance_m) / _RING_M) + 1
-    found_at = None
-    for k in range(1, rings + 1):
-        if found_at is not None and k > found_at + 2:
-            break  # the lit radius needed only grows farther out
-        r = k * _RING_M
-        for a in range(_ANGLES):
-            t = 2 * math.pi * a / _ANGLES
-            p = (center[0] + r * math.cos(t), center[1] + r * math.sin(t))
-            need = farthest(p)
-            if need > max_radius_m * (1 - 1e-9) or (lit_ok is not None and not lit_ok(p)):
-                continue
-            clear = _clearance(p, people)
-            if clear >= min_clearance_m:
-                key = (round(need, 9), r, round(math.dist(p, goal), 9), p)
-                if best is None or key[:3] < best[:3]:
-                    best = key
-                found_at = k if found_at is None else found_at
-            elif clear > fallback[0]:
-                fallback = (clear, p)
-    if best is not None:
-        return best[3], _clearance(best[3], people)
+    ring = np.repeat(np.arange(1, rings + 1), _ANGLES)
+    theta = 2 * math.pi * np.tile(np.arange(_ANGLES), rings) / _ANGLES
+    r = ring * _RING_M
+    px = center[0] + r * np.cos(theta)
+    py = center[1] + r * np.sin(theta)
+    need = np.max(np.hypot(px[:, None] - mem[None, :, 0], py[:, None] - mem[None, :, 1]), axis=1)
+    ok = need <= max_radius_m * (1 - 1e-9)
+    if lit_ok is not None:
+        for i in np.flatnonzero(ok):
+            ok[i] = lit_ok((float(px[i]), float(py[i])))
+    if len(near):
+        clear = np.min(
+            np.hypot(px[:, None] - near[None, :, 0], py[:, None] - near[None, :, 1]), axis=1
+        )
+    else:
+        clear = np.full(len(px), math.inf)
+    valid = ok & (clear >= min_clearance_m)
+    if valid.any():
+        found_at = int(ring[np.flatnonzero(valid)[0]])
+        best: tuple[float, float, float, Point] | None = None
+        for i in np.flatnonzero(valid & (ring <= found_at + 2)):
+            p = (float(px[i]), float(py[i]))
+            key = (round(float(need[i]), 9), float(r[i]), round(math.dist(p, goal), 9), p)
+            if best is None or key[:3] < best[:3]:
+                best = key
+        assert best is not None
+        return best[3], _clearance(best[3], near)
+    fallback: tuple[float, Point] = (here, center)
+    candidates = np.flatnonzero(ok)
+    if len(candidates):
+        j = int(candidates[np.argmax(clear[candidates])])
+        if clear[j] > fallback[0]:
+            fallback = (float(clear[j]), (float(px[j]), float(py[j])))
     return fallback[1], fallback[0]
