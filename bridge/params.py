@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from bridge import param_codec
 from bridge.mavlink_dialect import Out, mavlink
 from planner.errors import SkylampError
+from planner.scenario import GEOFENCE_HEIGHT_M, GEOFENCE_RADIUS_M  # the planner checks these too
 
 __all__ = ["PARAMS", "ParamSpec", "ParamTable"]
 
@@ -61,8 +62,12 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("BAT_RESERVE_PCT", 10, INT32, 0, 90, "battery % that triggers RTL then land"),
     ParamSpec("COM_DL_LOSS_T", 10.0, REAL32, 1.0, 300.0, "GCS heartbeat loss timeout [wall s]"),
     ParamSpec("NAV_DLL_ACT", 2, INT32, 0, 3, "GCS loss: 0 none, 1 hold, 2 hold then RTL, 3 land"),
-    ParamSpec("GF_MAX_HOR_DIST", 30.0, REAL32, 1.0, 500.0, "geofence radius from home [m]"),
-    ParamSpec("GF_MAX_VER_DIST", 8.0, REAL32, 0.5, 30.0, "geofence height above home [m]"),
+    ParamSpec(
+        "GF_MAX_HOR_DIST", GEOFENCE_RADIUS_M, REAL32, 1.0, 500.0, "geofence radius from home [m]"
+    ),
+    ParamSpec(
+        "GF_MAX_VER_DIST", GEOFENCE_HEIGHT_M, REAL32, 0.5, 30.0, "geofence height above home [m]"
+    ),
     ParamSpec("MIS_SKIP_HOME", 1, INT32, 0, 1, "1: a home-like item 0 is kept but not flown"),
     # A mission pad at home: `mon` after SDK mode, and an RTL re-centres over the pad it sees
     # (`go 0 0 h speed mN`, docs/tello-field.md#mission-pads) before it lands.

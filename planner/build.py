@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -166,9 +167,14 @@ def build_plan(
     solver: str = "exact",
     seed: int = 0,
     confidence: float = DEFAULT_CONFIDENCE,
+    progress: Callable[[str, float], None] | None = None,
 ) -> Plan:
     """Plan ``scenario``: fewest stations, exact or SA placement, relief schedule made at the
-    drain factor its sorties survive with probability ``confidence`` (planner.confidence)."""
+    drain factor its sorties survive with probability ``confidence`` (planner.confidence).
+
+    ``progress(stage, fraction)`` (optional) hears where a long plan is: "cover", "placing"
+    (fraction of stations placed), "relief"."""
+    tell = progress or _silent
     if not 0.0 < confidence < 1.0:
         raise PlanError(f"confidence: {confidence!r} is not between 0 and 1 (e.g. 0.95)")
     if solver not in SOLVERS:
@@ -177,6 +183,7 @@ def build_plan(
     tan_a = model.tan_alpha
     users = list(scenario.users)
     t0 = time.perf_counter()
+    tell("cover", 0.0)
     cov = cover(
         [CoverUser(u.x_m, u.y_m, *model.user_range_m(u)) for u in users],
         tan_a,
@@ -187,6 +194,8 @@ def build_plan(
     everyone = [(u.x_m, u.y_m) for u in users]
     scored = _sa_scored(cov.groups, solver)
     for g, group in enumerate(cov.groups):
+        if g % 25 == 0:
+            tell("placing", g / len(cov.groups))
         members = [users[i] for i in sorted(group)]
         pts = np.array([(u.x_m, u.y_m) for u in members], dtype=np.float64)
         h_range = _height_range(scenario, members)
@@ -242,6 +251,7 @@ def build_plan(
             scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy
         )
         tasks.append(StationTask(f"S{k + 1}", profile, p.serves_s))
+    tell("relief", 1.0)
     drain, schedules = _schedule_at_confidence(scenario, tasks, confidence)
     battery_j = model.energy.battery_j / drain.factor
 
@@ -275,6 +285,7 @@ def build_plan(
         time_ms=time_ms,
         seed=seed,
         cover_method=cov.method,
+        cover_decided=cov.decided,
         fallback=fallback_ids,
     )
     uavs = {so.uav for st in stations for so in st.sorties}
@@ -290,6 +301,10 @@ def build_plan(
     if model.light is LightModel.LUX:
         _check_uniformity(plan)
     return plan
+
+
+def _silent(stage: str, fraction: float) -> None:
+    """No one is watching."""
 
 
 def _schedule_at_confidence(

@@ -97,6 +97,10 @@ class Cover:
     optimal: bool
     method: str
     time_ms: float
+    # How many independent components each step decided: "one disc" (trivial), "ILP" (proven
+    # optimal), "greedy = bound" / "local search = bound" (met a proven bound), "greedy" and
+    # "greedy + local search" (not proven).
+    decided: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,7 @@ class _Part:
     lower_bound: int
     exact: bool
     candidates: _Candidates | None = None
+    how: str = "greedy"  # which step decided it (see Cover.decided)
 
 
 def cover(
@@ -145,19 +150,26 @@ def cover(
         _spread_bound(batch, bound)
     for p in sorted(open_parts, key=lambda p: p.lower_bound - len(p.groups)):  # widest gap first
         if not p.exact:
+            before = len(p.groups)
             _improve_locally(p, xy, lo, hi, tan_alpha, deadline)
             p.exact = len(p.groups) == p.lower_bound
+            if len(p.groups) < before or p.exact:
+                p.how = "local search = bound" if p.exact else "greedy + local search"
 
     groups = sorted(tuple(sorted(g)) for p in parts for g in p.groups)
     lower_bound = sum(p.lower_bound for p in parts)
     n_exact = sum(p.exact for p in parts)
     method = "exact" if n_exact == len(parts) else "heuristic" if n_exact == 0 else "mixed"
+    decided: dict[str, int] = {}
+    for p in parts:
+        decided[p.how] = decided.get(p.how, 0) + 1
     return Cover(
         groups=tuple(groups),
         lower_bound=lower_bound,
         optimal=lower_bound == len(groups),
         method=method,
         time_ms=(time.perf_counter() - t_start) * 1000.0,
+        decided=tuple(sorted(decided.items())),
     )
 
 
@@ -316,7 +328,8 @@ def _open(
 ) -> _Part:
     """A component: solved if trivial, else with its candidates and no cover yet."""
     if len(idx) == 1 or _one_disc(idx, xy, lo, hi, tan_alpha):
-        return _Part(users=idx, groups=[tuple(int(i) for i in idx)], lower_bound=1, exact=True)
+        return _Part(users=idx, groups=[tuple(int(i) for i in idx)], lower_bound=1, exact=True,
+                     how="one disc")  # fmt: skip
     # Not one disc, so at least two stations.
     return _Part(idx, [], 2, False, _candidates(idx, xy, lo, hi, tan_alpha))
 
@@ -335,6 +348,7 @@ def _settle(
         part.groups = greedy
     part.lower_bound = max(part.lower_bound, _packing_bound(part.users, xy, lo, hi, tan_alpha))
     part.exact = len(part.groups) == part.lower_bound
+    part.how = "greedy = bound" if part.exact else "greedy"
 
 
 def _one_disc(
@@ -579,6 +593,7 @@ def _solve_batch(batch: list[_Part], time_limit_s: float) -> float | None:
         for p in batch:
             p.lower_bound = len(p.groups)
             p.exact = True
+            p.how = "ILP"
         return None
     dual = getattr(res, "mip_dual_bound", None)
     return float(dual) if dual is not None and math.isfinite(dual) else -math.inf

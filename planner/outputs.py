@@ -148,6 +148,7 @@ def plan_json(plan: Plan) -> dict[str, Any]:
             "time_ms": _r(plan.solver.time_ms, 2),
             "seed": plan.solver.seed,
             "cover_method": plan.solver.cover_method,
+            "cover_decided": dict(plan.solver.cover_decided),
             "sa_stations": [s.id for s in plan.stations if s.sa.ran],
             "fallback": list(plan.solver.fallback),
         },

@@ -109,6 +109,7 @@ class SolverReport:
     seed: int
     cover_method: str
     fallback: tuple[str, ...] = ()
+    cover_decided: tuple[tuple[str, int], ...] = ()  # components per deciding step
 
 
 @dataclass(frozen=True)

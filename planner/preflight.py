@@ -9,10 +9,12 @@ automatic landing.
 
 from __future__ import annotations
 
-from planner.plan import Plan
-from planner.scenario import Scenario
+import math
 
-__all__ = ["VPS_MIN_LUX", "VPS_SAFE_HEIGHT_M", "field_warnings"]
+from planner.plan import Plan
+from planner.scenario import GEOFENCE_HEIGHT_M, GEOFENCE_RADIUS_M, Scenario
+
+__all__ = ["VPS_MIN_LUX", "VPS_SAFE_HEIGHT_M", "fence_warnings", "field_warnings"]
 
 VPS_MIN_LUX = 300.0
 VPS_SAFE_HEIGHT_M = 6.0
@@ -33,5 +35,29 @@ def field_warnings(scenario: Scenario, plan: Plan) -> list[str]:
             out.append(
                 f"station {st.id} hovers at {st.altitude_m:.1f} m, above {VPS_SAFE_HEIGHT_M:g} m:"
                 " 3 s without vision positioning there start an automatic landing"
+            )
+    return out
+
+
+def fence_warnings(
+    plan: Plan, max_hor_m: float = GEOFENCE_RADIUS_M, max_ver_m: float = GEOFENCE_HEIGHT_M
+) -> list[str]:
+    """Stations the bridge's geofence (GF_MAX_HOR_DIST, GF_MAX_VER_DIST; its defaults here)
+    will refuse at upload: said when the plan is made, not at takeoff."""
+    bx, by = plan.scenario.base
+    out: list[str] = []
+    for st in plan.stations:
+        off = math.hypot(st.center[0] - bx, st.center[1] - by)
+        if off > max_hor_m:
+            out.append(
+                f"station {st.id} is {off:.1f} m from the base, beyond the bridge's geofence "
+                f"(GF_MAX_HOR_DIST {max_hor_m:g} m): its mission will be refused unless the "
+                f"bridge runs with --param GF_MAX_HOR_DIST={math.ceil(off + 1):d}"
+            )
+        if st.altitude_m > max_ver_m:
+            out.append(
+                f"station {st.id} hovers at {st.altitude_m:.1f} m, above the bridge's geofence "
+                f"(GF_MAX_VER_DIST {max_ver_m:g} m): its mission will be refused unless the "
+                f"bridge runs with --param GF_MAX_VER_DIST={math.ceil(st.altitude_m + 1):d}"
             )
     return out

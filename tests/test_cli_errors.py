@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -107,3 +109,17 @@ def test_bridge_says_when_its_tello_never_answers(loopback: LoopbackBlock) -> No
         finally:
             proc.send_signal(signal.SIGINT)
             proc.communicate(timeout=15)
+
+
+def test_plan_warns_of_the_fence_and_says_who_decided_each_component(tmp_path: Path) -> None:
+    scene = tmp_path / "far.json"
+    scene.write_text(json.dumps({"name": "far", "users": [
+        {"id": "far", "x": 35.0, "y": 5.0, "level": 1, "duration_s": 30},
+        {"id": "near", "x": 3.0, "y": 1.0, "level": 2, "duration_s": 30}]}))  # fmt: skip
+    done = _skylamp("plan", str(scene), "-o", str(tmp_path / "out"), "--no-figures")
+    assert done.returncode == 0, done.stderr
+    out = " ".join(done.stdout.split())  # rich wraps at 80 columns when piped
+    assert "is 34.9 m from the base, beyond the bridge's geofence (GF_MAX_HOR_DIST 30 m)" in out
+    assert "--param GF_MAX_HOR_DIST=36" in out
+    assert "components decided by: one disc 2" in out
+    assert done.stderr == ""  # piped: no progress bar

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 PLAN_FILES = ("plan.json", "flight.txt", "missions", "figures")
@@ -64,8 +66,11 @@ def run(args: argparse.Namespace) -> int:
     from planner.build import build_plan  # numpy/scipy only once input is valid
     from planner.outputs import write_outputs
 
-    plan = build_plan(scenario, solver=args.solver, seed=args.seed, confidence=args.confidence)
-    written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)
+    with _progress(len(scenario.users)) as tell:
+        plan = build_plan(scenario, solver=args.solver, seed=args.seed,
+                          confidence=args.confidence, progress=tell)  # fmt: skip
+        tell("writing", 1.0)
+        written = write_outputs(plan, out, figures=not args.no_figures, lamp=not args.no_lamp)
     elapsed_ms = (time.perf_counter() - t0) * 1000.0
 
     console = Console()
@@ -107,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
     lines = [
         f"stations {len(plan.stations)} (lower bound {plan.stations_lower_bound}, {optimal}, "
         f"{plan.solver.cover_method})",
+        "components decided by: " + ", ".join(f"{how} {n}" for how, n in plan.solver.cover_decided),
         f"UAVs required {plan.uavs_required}"
         + (f" of fleet {fleet}" if fleet is not None else "")
         + f", {_count(sum(len(s.sorties) for s in plan.stations), 'sortie')}, "
@@ -130,14 +136,24 @@ def run(args: argparse.Namespace) -> int:
     for line in lines:
         console.print(line, highlight=False)
     from planner.clearance import MIN_CLEARANCE_M
+    from planner.preflight import fence_warnings, field_warnings
 
-    for st in plan.stations:
-        if st.clearance_m < MIN_CLEARANCE_M:  # a landing in place there could hit someone
-            console.print(
-                f"[bold yellow]{st.id} hovers {st.clearance_m:.2f} m from the nearest user[/]: "
-                f"no point {MIN_CLEARANCE_M:g} m clear of everyone lights its users",
-                highlight=False,
-            )
+    for warning in fence_warnings(plan) + field_warnings(scenario, plan):
+        console.print(f"[bold yellow]warning:[/] {warning}", highlight=False)
+
+    close = [st for st in plan.stations if st.clearance_m < MIN_CLEARANCE_M]
+    for st in close[:_MAX_NAMED]:  # a landing in place there could hit someone
+        console.print(
+            f"[bold yellow]{st.id} hovers {st.clearance_m:.2f} m from the nearest user[/]: "
+            f"no point {MIN_CLEARANCE_M:g} m clear of everyone lights its users",
+            highlight=False,
+        )
+    if len(close) > _MAX_NAMED:
+        console.print(
+            f"[bold yellow]… and {len(close) - _MAX_NAMED} more stations[/] closer than "
+            f"{MIN_CLEARANCE_M:g} m to a user (clearance_m in plan.json)",
+            highlight=False,
+        )
     if not plan.fully_lit:
         dark = ", ".join(f"{s.id} {s.dark_s:.0f} s" for s in plan.stations if s.dark)
         console.print(
@@ -150,6 +166,38 @@ def run(args: argparse.Namespace) -> int:
         console.print(f"[bold red]{refusal_line(plan)}[/]", highlight=False)
     console.print(f"wrote {_count(len(written), 'file')} to {out}/", highlight=False)
     return 0
+
+
+_MAX_NAMED = 10  # stations named one by one in a warning; the rest are counted
+
+_STAGES = {
+    "cover": "covering users with the fewest stations",
+    "placing": "placing stations (centre, height, clearance)",
+    "relief": "scheduling reliefs",
+    "writing": "writing plan, flight text, missions and figures",
+}
+
+
+@contextlib.contextmanager
+def _progress(n_users: int) -> Iterator[Callable[[str, float], None]]:
+    """Where a long plan is, on stderr, while it runs; nothing when stderr is not a terminal
+    (piped, in a script) or the scene is small."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    err = Console(stderr=True)
+    if not err.is_terminal or n_users < 500:
+        yield lambda stage, fraction: None
+        return
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                   console=err, transient=True)  # fmt: skip
+    task = bar.add_task(_STAGES["cover"], total=1.0)
+    with bar:
+
+        def tell(stage: str, fraction: float) -> None:
+            bar.update(task, description=_STAGES.get(stage, stage), completed=fraction)
+
+        yield tell
 
 
 def _count(n: int, noun: str) -> str:
