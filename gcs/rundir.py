@@ -350,7 +350,7 @@ def write_figures(
     written.append(_save(fig, out_dir / "battery.png"))
 
     # per-station light timeline
-    fig, ax = plt.subplots(figsize=(8, 1.0 + 0.6 * max(1, len(stations))))
+    fig, ax = plt.subplots(figsize=(8, 1.4 + 0.6 * max(2, len(stations))))
     for row, st in enumerate(stations):
         lit: list[tuple[float, float]] = []
         for n in names:
@@ -373,7 +373,14 @@ def write_figures(
     ax.set_title("Light per station (colour = drone, red = dark)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=colours[n]) for n in names]
     if handles:
-        ax.legend(handles, names, fontsize=7, loc="upper right")
+        ax.legend(
+            handles,
+            names,
+            fontsize=8,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0,
+        )
     written.append(_save(fig, out_dir / "light_timeline.png"))
     return written
 
