@@ -450,6 +450,13 @@ class Vehicle:
             return m.MAV_RESULT_DENIED
         if self.phase is not Phase.LANDED:
             return m.MAV_RESULT_ACCEPTED  # already up (or going): a retry does nothing twice
+        why = self.armable()
+        if why is not None:  # it could never climb: say so now, not at arming
+            self._say(m.MAV_SEVERITY_CRITICAL, f"Takeoff refused: {why}")
+            return m.MAV_RESULT_DENIED
+        if not self.armed:
+            # QGC sends the takeoff before arming: accepted, the climb waits for the arming.
+            self._say(m.MAV_SEVERITY_INFO, "Takeoff: climbs once armed")
         self.takeoff_alt_m = alt_m
         return self.set_mode(Mode.TAKEOFF)
 

@@ -263,6 +263,8 @@ def test_link_loss_shows_critical_and_statustext(rig) -> None:
     st = gcs.wait("SYS_STATUS", sysid=3)
     assert not st.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK
     assert gcs.command(3, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_DENIED
+    assert gcs.command(3, m.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7).result == m.MAV_RESULT_DENIED
+    assert gcs.said(3, "Takeoff refused: no Tello link")
 
 
 def _set(gcs: Gcs, sysid: int, name: str, value: float) -> None:
