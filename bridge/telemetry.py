@@ -44,6 +44,12 @@ SENSORS = (
 )
 
 MIN_INTERVAL_US = 20_000.0  # 50 Hz: the fastest any stream may be asked for (issue 19)
+# A heartbeat says nothing new faster than this; PX4 sends 1 Hz.
+HEARTBEAT_MAX_HZ = 2.0
+# What all of one vehicle's streams together may be asked for (simulated Hz): the defaults
+# sum to under 30, so a peer can speed streams up, but no peer can make one vehicle send
+# more than this (plus the 0.1 Hz each stream keeps), however many intervals it sets.
+TOTAL_MAX_HZ = 100.0
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
@@ -216,7 +222,12 @@ class Streams:
                 return False  # a GCS that stops the heartbeat loses the vehicle
             self.rates_hz[name] = 0.0
         else:
-            self.rates_hz[name] = 1e6 / max(interval_us, MIN_INTERVAL_US)
+            rate = 1e6 / max(interval_us, MIN_INTERVAL_US)
+            if name == "HEARTBEAT":
+                rate = min(rate, HEARTBEAT_MAX_HZ)
+            others = sum(r for n, r in self.rates_hz.items() if n != name and r > 0)
+            # Clamped, as PX4 clamps to what it can serve; a floor keeps the stream alive.
+            self.rates_hz[name] = max(min(rate, TOTAL_MAX_HZ - others), min(rate, 0.1))
         self._next.pop(name, None)
         return True
 

@@ -34,6 +34,22 @@ def test_default_rates_and_set_interval() -> None:
     assert "HOME_POSITION" in count(s, 10.0)
 
 
+def test_requested_rates_are_clamped_and_bounded_per_vehicle() -> None:
+    from bridge.telemetry import HEARTBEAT_MAX_HZ, TOTAL_MAX_HZ
+
+    s = Streams()
+    assert s.set_interval(m.MAVLINK_MSG_ID_HEARTBEAT, 1)  # 1 µs once meant 11,000 a second
+    assert s.rates_hz["HEARTBEAT"] == HEARTBEAT_MAX_HZ
+    assert s.set_interval(m.MAVLINK_MSG_ID_ATTITUDE, 1)
+    assert s.rates_hz["ATTITUDE"] == 50.0  # the per-stream floor of 20 ms
+    for name in DEFAULT_RATES_HZ:  # one peer asks for everything as fast as possible
+        assert s.set_interval(getattr(m, f"MAVLINK_MSG_ID_{name}"), 1)
+    assert sum(s.rates_hz.values()) <= TOTAL_MAX_HZ + 1e-9
+    got = count(s, 10.0)
+    assert sum(got.values()) <= TOTAL_MAX_HZ * 10 + len(got)
+    assert all(got.get(name, 0) >= 1 for name in DEFAULT_RATES_HZ)  # none starved to silence
+
+
 def test_fast_clock_caps_wall_rate_but_not_the_heartbeat() -> None:
     s = Streams(clock_speed=20.0, max_wall_hz=10.0)  # 10 Hz wall = 0.5 Hz simulated
     got = count(s, 100.0, 0.05)  # 100 simulated seconds = 5 wall seconds
