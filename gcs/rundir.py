@@ -277,11 +277,14 @@ def write_figures(
             ax.scatter(xs, ys, s=22, color=_LEVEL_COLOURS[level], label=f"users, level {level}",
                        zorder=3, edgecolors="white", linewidths=0.5)  # fmt: skip
     flown = [n for n in names if tracks[n]]
+    # A spare that never left the pad is named so in the legends, not drawn as a dot.
+    labels = {n: n if any(_airborne(x) for x in tracks[n]) else f"{n} (did not fly)"
+              for n in flown}  # fmt: skip
     for i, n in enumerate(flown):
         tr = tracks[n]
         off = (i - (len(flown) - 1) / 2) * step_m
         px, py = offset_path([s.x_m for s in tr], [s.y_m for s in tr], off)
-        ax.plot(px, py, color=colours[n], ls=styles[n], lw=2.0, label=n, zorder=2)
+        ax.plot(px, py, color=colours[n], ls=styles[n], lw=2.0, label=labels[n], zorder=2)
     ax.scatter([base_xy_m[0]], [base_xy_m[1]], marker="s", s=50, color="k", label="base",
                zorder=4)  # fmt: skip
     ax.set_aspect("equal", adjustable="datalim")
@@ -316,7 +319,9 @@ def write_figures(
     handles = [Line2D([], [], ls="", marker="o", color=_LEVEL_COLOURS[lv],
                       label=f"users, level {lv}")
                for lv in (1, 2, 3) if any(u.level == lv for u in users)]  # fmt: skip
-    handles += [Line2D([], [], color=colours[n], ls=styles[n], lw=1.6, label=n) for n in flown]
+    handles += [
+        Line2D([], [], color=colours[n], ls=styles[n], lw=1.6, label=labels[n]) for n in flown
+    ]
     handles.append(Line2D([], [], color="grey", lw=0.8, label="lit disc on the ground"))
     handles.append(Line2D([], [], ls="", marker="s", color="k", label="base"))
     ax3.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(0.0, 1.0))
@@ -383,6 +388,10 @@ def write_figures(
         )
     written.append(_save(fig, out_dir / "light_timeline.png"))
     return written
+
+
+def _airborne(s: TrackSample) -> bool:
+    return bool(s.flying) if s.flying is not None else s.z_m > 0.1
 
 
 def _natural(name: str) -> tuple[str, int]:
