@@ -149,7 +149,8 @@ def _users_html(verdict: dict[str, Any] | None, summary: dict[str, Any]) -> str:
     users = verdict.get("users") if isinstance(verdict, dict) else None
     if not users:
         return '<p class="muted">No per-user record.</p>'
-    lux = summary.get("lux") if isinstance(summary.get("lux"), dict) else {}
+    raw_lux = summary.get("lux")
+    lux: dict[str, Any] = raw_lux if isinstance(raw_lux, dict) else {}
     show_lux = bool(lux)
     head = ["user", "asked (s)", "delivered (s)", "delivered", "first lit (s)", "longest gap (s)"]
     if show_lux:

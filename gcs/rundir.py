@@ -335,14 +335,14 @@ def write_figures(
     bat = battery_tracks if battery_tracks else tracks
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for n in sorted(bat, key=_natural):
-        pts = [s for s in bat[n] if s.battery_pct is not None]
-        if not pts:
+        samples = [(s, s.battery_pct) for s in bat[n] if s.battery_pct is not None]
+        if not samples:
             continue
         colour = colours.get(n, "k")
-        ts = [s.t_s for s in pts]
-        bs = [s.battery_pct for s in pts]
+        ts = [s.t_s for s, _ in samples]
+        bs = [b for _, b in samples]
         ax.plot(ts, bs, color=colour, lw=0.9, alpha=0.45)
-        air = [b if s.flying is not False else math.nan for s, b in zip(pts, bs, strict=True)]
+        air = [b if s.flying is not False else math.nan for s, b in samples]
         ax.plot(ts, air, color=colour, lw=2.2, label=n)
     if reserve_pct is not None:
         ax.axhline(reserve_pct, color="red", ls="--", lw=1, label=f"reserve {reserve_pct:g}%")
@@ -376,10 +376,10 @@ def write_figures(
     ax.set_yticks(range(len(stations)), [st.id for st in stations])
     ax.set_xlabel("time (s, simulated)")
     ax.set_title("Light per station (colour = drone, red = dark)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=colours[n]) for n in names]
-    if handles:
+    swatches = [plt.Rectangle((0, 0), 1, 1, color=colours[n]) for n in names]
+    if swatches:
         ax.legend(
-            handles,
+            swatches,
             names,
             fontsize=8,
             loc="upper left",
