@@ -16,6 +16,8 @@ from gcs.pipeline import RunOptions, fly_scenario
 from gcs.run_outputs import read_sitl_tracks, run_clock_t0_s
 from gcs.rundir import offset_path
 
+pytestmark = pytest.mark.core
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
 VOID = {"meta", "img", "br", "hr", "link", "input"}
 
