@@ -352,7 +352,10 @@ def write_figures(
     source = "SITL trace, 10 Hz" if battery_tracks else "telemetry"
     ax.set_title(f"Battery per drone ({source}; bold = flying, faint = on the ground)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    written.append(_save(fig, out_dir / "battery.png"))
+    samples = sum(len(v) for v in bat.values())
+    # Said in the PNG's own text chunk too, so a reader (or a test) can tell which it is.
+    note = f"battery per drone from the {source}, {samples} samples"
+    written.append(_save(fig, out_dir / "battery.png", description=note))
 
     # per-station light timeline
     fig, ax = plt.subplots(figsize=(8, 1.4 + 0.6 * max(2, len(stations))))
@@ -401,9 +404,9 @@ def _natural(name: str) -> tuple[str, int]:
     return (head, int(tail) if tail else -1)
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _save(fig: Any, path: Path, *, description: str | None = None) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, metadata={"Description": description} if description else None)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -104,6 +104,9 @@ def test_the_battery_figure_reads_every_row_of_the_sitl_trace(run_path: Path) ->
         assert len(rows) == sum(1 for x in lines if float(x.split(",")[0]) >= t0 - 1.0)
         steps = [b.t_s - a.t_s for a, b in zip(rows, rows[1:], strict=False)]
         assert max(steps) < 0.2  # 10 Hz, not the thinned pose track
+    total = sum(len(rows) for rows in tracks.values())
+    png = (run_path / "figures" / "battery.png").read_bytes()
+    assert f"from the SITL trace, 10 Hz, {total} samples".encode() in png
 
 
 def test_shared_legs_draw_as_parallel_lines_on_one_side() -> None:
