@@ -1252,11 +1252,9 @@ class TelloMatcher:
             # Its `ok` is at least this late, if it comes at all: wait that long next time.
             self.max_reply_delay_s = max(self.max_reply_delay_s, now_s - f.evidence.still_since_s)
         out: list[Output] = []
-        if (
-            f.cmd.kind is CommandKind.ENTER
-            and reply.kind is ReplyKind.OK
-            and self.framing is Framing.UNKNOWN
-        ):
+        # Probe once SDK mode is known: after `command`'s ok, or after any answer if that ok
+        # was lost (a drone left unprobed would fly the whole mission plain).
+        if reply.ok and reply.kind is not ReplyKind.NO_REPLY and self.framing is Framing.UNKNOWN:
             self.framing = Framing.PROBING
             self._queue.appendleft(_Pending(parse_command("sdk?"), None, probe=True))
         if not f.probe:
