@@ -44,8 +44,11 @@ Items: seq 0 is the first real item (PX4). A leading NAV_WAYPOINT in frame GLOBA
 MAVProxy's ``wp load`` sends the home line of a QGC WPL file, is kept (so it downloads back)
 but marked ``home`` and not flown, when ``MIS_SKIP_HOME`` is 1. Supported: NAV_TAKEOFF,
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_LAND,
-DO_CHANGE_SPEED, DO_SET_RELAY (relay 0 = lamp) and ILLUMINATOR_ON_OFF; anything else is
-refused with MAV_MISSION_UNSUPPORTED and a STATUSTEXT naming it. Global frames 0/5 (AMSL) and
+DO_CHANGE_SPEED, DO_SET_RELAY (relay 0 = lamp), ILLUMINATOR_ON_OFF, NAV_DELAY and
+CONDITION_DELAY (a hover in place), CONDITION_YAW (absolute), DO_CHANGE_ALTITUDE; payload
+items (:data:`SKIPPED`: camera, gimbal, ROI, servo, DO_LAND_START) are kept and skipped with a
+warning STATUSTEXT; anything else is refused with MAV_MISSION_UNSUPPORTED and a STATUSTEXT
+naming it. Global frames 0/5 (AMSL) and
 3/6/10/11 (relative) become local metres (east, north, up) from home via :mod:`planner.geo`;
 x = y = 0 means "here"; a point beyond the geofence (``GF_MAX_HOR_DIST`` from home,
 ``GF_MAX_VER_DIST`` up) is refused with MAV_MISSION_DENIED.
@@ -85,6 +88,35 @@ SUPPORTED = {
     C.MAV_CMD_DO_CHANGE_SPEED,
     C.MAV_CMD_DO_SET_RELAY,
     C.MAV_CMD_ILLUMINATOR_ON_OFF,
+    C.MAV_CMD_NAV_DELAY,
+    C.MAV_CMD_CONDITION_DELAY,
+    C.MAV_CMD_CONDITION_YAW,
+    C.MAV_CMD_DO_CHANGE_ALTITUDE,
+}
+# Payload items a Tello cannot act on (no camera trigger, gimbal, servo outputs) and markers
+# that change nothing here: accepted so a QGC or MAVSDK plan flies, skipped with a warning.
+SKIPPED = {
+    C.MAV_CMD_DO_SET_ROI,
+    C.MAV_CMD_DO_SET_ROI_LOCATION,
+    C.MAV_CMD_DO_SET_ROI_WPNEXT_OFFSET,
+    C.MAV_CMD_DO_SET_ROI_NONE,
+    C.MAV_CMD_DO_DIGICAM_CONTROL,
+    C.MAV_CMD_DO_DIGICAM_CONFIGURE,
+    C.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+    C.MAV_CMD_DO_TRIGGER_CONTROL,
+    C.MAV_CMD_IMAGE_START_CAPTURE,
+    C.MAV_CMD_IMAGE_STOP_CAPTURE,
+    C.MAV_CMD_VIDEO_START_CAPTURE,
+    C.MAV_CMD_VIDEO_STOP_CAPTURE,
+    C.MAV_CMD_SET_CAMERA_MODE,
+    C.MAV_CMD_SET_CAMERA_ZOOM,
+    C.MAV_CMD_SET_CAMERA_FOCUS,
+    C.MAV_CMD_DO_MOUNT_CONTROL,
+    C.MAV_CMD_DO_MOUNT_CONFIGURE,
+    C.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+    C.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
+    C.MAV_CMD_DO_SET_SERVO,
+    C.MAV_CMD_DO_LAND_START,
 }
 POSITIONAL = {
     C.MAV_CMD_NAV_TAKEOFF,
@@ -144,6 +176,7 @@ class MissionStep:
     speed_mps: float | None = None
     lamp_on: bool | None = None
     home: bool = False
+    skipped: bool = False  # accepted but not acted on (a payload item, :data:`SKIPPED`)
 
 
 @dataclass
@@ -164,6 +197,8 @@ def _finite(value: float) -> float | None:
 def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
     """Check one item and turn it into a :class:`MissionStep`; raise ItemError if refused."""
     seq, cmd = item.seq, item.command
+    if cmd in SKIPPED:
+        return MissionStep(seq, cmd, skipped=True)
     if cmd not in SUPPORTED:
         raise ItemError(C.MAV_MISSION_UNSUPPORTED, f"item {seq}: {command_name(cmd)} unsupported")
     if (
@@ -186,6 +221,42 @@ def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
         return MissionStep(seq, cmd, lamp_on=item.param1 >= 0.5)
     if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         return MissionStep(seq, cmd)
+    if cmd in (C.MAV_CMD_NAV_DELAY, C.MAV_CMD_CONDITION_DELAY):
+        # A hover where the drone is, lamp as it was (MAVSDK writes loiter_time_s this way).
+        # NAV_DELAY's -1 means "until a time of day": no clock on board to wait for.
+        delay = _finite(item.param1)
+        if delay is None or delay < 0:
+            raise ItemError(
+                C.MAV_MISSION_INVALID_PARAM1,
+                f"item {seq}: {command_name(cmd)} needs seconds (time of day unsupported)",
+            )
+        return MissionStep(seq, cmd, hold_s=delay)
+    if cmd == C.MAV_CMD_CONDITION_YAW:
+        angle = _finite(item.param1)
+        if angle is None:
+            raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: CONDITION_YAW angle")
+        if _finite(item.param4) not in (None, 0.0):  # relative: heading unknown at upload
+            raise ItemError(
+                C.MAV_MISSION_INVALID_PARAM4, f"item {seq}: CONDITION_YAW relative unsupported"
+            )
+        return MissionStep(seq, cmd, yaw_deg=angle % 360.0)
+    if cmd == C.MAV_CMD_DO_CHANGE_ALTITUDE:
+        alt = _finite(item.param1)
+        if alt is None:
+            raise ItemError(
+                C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: DO_CHANGE_ALTITUDE altitude"
+            )
+        frame = int(item.param2)
+        if frame in AMSL_FRAMES:
+            alt -= limits.home.alt_m
+        elif frame not in RELATIVE_FRAMES:
+            raise ItemError(C.MAV_MISSION_INVALID_PARAM2, f"item {seq}: altitude frame {frame}")
+        if not MIN_ALT_M <= alt <= limits.fence_height_m:
+            raise ItemError(
+                C.MAV_MISSION_DENIED,
+                f"item {seq}: {alt:.1f} m outside {MIN_ALT_M}..{limits.fence_height_m:g} m",
+            )
+        return MissionStep(seq, cmd, (None, None, alt))
     # Positional items.
     here_ok = cmd in (C.MAV_CMD_NAV_LAND, C.MAV_CMD_NAV_TAKEOFF) and item.wire_xy == (0, 0)
     if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES and not (
@@ -377,16 +448,23 @@ class MissionServer:
                 self._ack(partner, err.result, up.mission_type),
                 statustext(C.MAV_SEVERITY_ERROR, f"Mission rejected: {err}"),
             ]
+        skip_note: list[Out] = []
+        if step.skipped:
+            skip_note.append(statustext(
+                C.MAV_SEVERITY_WARNING, f"item {item.seq}: {command_name(item.command)} skipped"
+                " (no camera, gimbal or servo on a Tello)"
+            ))  # fmt: skip
         up.items.append(item)
         up.steps.append(step)
         up.last_s = now
         up.retries = 0
         if up.expected < up.count:
-            return [self._request(up)]
+            return [*skip_note, self._request(up)]
         self._upload = None
         self._replace(tuple(up.items), tuple(up.steps))
         self._done = (partner, item.seq, now)
         return [
+            *skip_note,
             self._ack(partner, C.MAV_MISSION_ACCEPTED, up.mission_type),
             Out(self.current_message()),
         ]

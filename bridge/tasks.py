@@ -164,7 +164,7 @@ def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
     (or ``[]``: a landed, disarmed vehicle does not fly on)."""
     seq, cmd = step.seq, step.command
     done: list[Task] = [Reached(seq), Do.NEXT_ITEM]
-    if step.home:
+    if step.home or step.skipped:
         return done
     if not s.armed and s.landed and cmd in FLYING_ITEMS:
         return []  # landed and disarmed by an earlier item: the mission stops here
@@ -184,6 +184,13 @@ def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
         e, n, _ = step.target_m
         there: list[Task] = [] if e is None else [Fly((e, n, None))]
         return done if s.landed else [*there, Do.LAND, *done]
+    if cmd in (m.MAV_CMD_NAV_DELAY, m.MAV_CMD_CONDITION_DELAY):
+        # Where it is, lamp untouched; the hover's keep-alives feed the 15 s watchdog.
+        return [Hover(step.hold_s), *done] if step.hold_s > 0 else done
+    if cmd == m.MAV_CMD_CONDITION_YAW:
+        return [*turn, *done] if not s.landed else done
+    if cmd == m.MAV_CMD_DO_CHANGE_ALTITUDE:
+        return done if s.landed else [Fly(step.target_m), *done]
     if cmd == m.MAV_CMD_DO_CHANGE_SPEED:
         return [SetSpeed(step.speed_mps), *done] if step.speed_mps else done
     if step.lamp_on is not None:

@@ -142,9 +142,9 @@ def test_mission_protocol_edge_cases_over_the_wire(rig) -> None:
         gcs.mav.mission_request_list_send(3, 1, mtype)
         c = gcs.wait("MISSION_COUNT", lambda c, t=mtype: c.mission_type == t, 3)
         assert c.count == 0
-    bad = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF), raw_item(1, m.MAV_CMD_DO_SET_SERVO, frame=2)]
+    bad = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF), raw_item(1, m.MAV_CMD_NAV_LOITER_TURNS, frame=2)]
     assert gcs.upload(3, bad).type == m.MAV_MISSION_UNSUPPORTED
-    text = gcs.wait("STATUSTEXT", lambda s: "DO_SET_SERVO" in s.text, 3)
+    text = gcs.wait("STATUSTEXT", lambda s: "LOITER_TURNS" in s.text, 3)
     assert "item 1" in text.text
     far = [raw_item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(40.0, 0.0), alt=2.0)]
     assert gcs.upload(3, far).type == m.MAV_MISSION_DENIED

@@ -251,3 +251,67 @@ def test_the_phase_table_moves_only_where_it_says() -> None:
     assert next_phase(Phase.AIRBORNE, PhaseEvent.LAND_FAILED) is Phase.AIRBORNE
     assert all(next_phase(p, PhaseEvent.DOWN) is Phase.LANDED for p in Phase)
     assert set(PHASE_TABLE.values()) == set(Phase)  # every phase is reachable
+
+
+def test_qgc_and_mavsdk_mission_vocabulary_hover_yaw_altitude_and_skipped_payload() -> None:
+    from tests.bridge_helpers import item
+
+    v = Vehicle(1, HOME)
+    up(v)
+    from tests.bridge_helpers import from_gcs
+
+    items = [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+             item(1, m.MAV_CMD_DO_MOUNT_CONTROL, frame=2),  # no gimbal: skipped
+             item(2, m.MAV_CMD_CONDITION_YAW, frame=2, p1=90.0),
+             item(3, m.MAV_CMD_DO_CHANGE_ALTITUDE, frame=2, p1=1.5, p2=3),
+             item(4, m.MAV_CMD_NAV_DELAY, frame=2, p1=6.0),  # MAVSDK's loiter_time_s
+             item(5, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)]  # fmt: skip
+    outs = v.handle(from_gcs(m.MAVLink_mission_count_message(1, 1, len(items), 0)), 0.0, 0.0)
+    for it in items:
+        outs += v.handle(it, 0.0, 0.0)
+    texts = [o.msg.text for o in outs if o.msg.get_type() == "STATUSTEXT"]
+    assert len(v.mission.items) == len(items), texts
+    assert any("item 1: DO_MOUNT_CONTROL skipped" in t for t in texts)
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    reached: list[int] = []
+    sent: list[str] = []
+    land_at = None
+    t = 0.0
+    h_cm = 80
+    for _ in range(14):
+        t += 1.0
+        v.on_state(state(t, h_cm=h_cm), t)
+        outs = v.tick(t, t)
+        got = answer_all(v, t)
+        if any(s.startswith("up ") for s in got):
+            h_cm = 150
+        if "land" in got and land_at is None:
+            land_at = t
+        sent += got
+        outs += v.advance(t)
+        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    moves = [s for s in sent if s.split()[0] in ("takeoff", "cw", "ccw", "up", "down", "land")]
+    assert moves[:3] == ["takeoff", "cw 90", "up 70"] and moves[-1] == "land"
+    assert reached[:5] == [0, 1, 2, 3, 4]
+    # The delay held the drone in place for its 6 s before the landing.
+    up_at = next(i for i, s in enumerate(sent) if s.startswith("up "))
+    assert land_at is not None and land_at >= 6.0 + 3.0
+    assert not any(s.split()[0] in ("go", "forward", "back", "left", "right") for s in sent[up_at:])
+
+
+def test_what_cannot_be_flown_is_refused_item_by_item_with_the_reason() -> None:
+    from bridge.mission import ItemError, MissionLimits, compile_item
+    from bridge.mission_wire import item_from_message
+    from tests.bridge_helpers import item
+
+    limits = MissionLimits(HOME)
+    cases = [
+        (item(2, m.MAV_CMD_NAV_DELAY, frame=2, p1=-1.0), "item 2: NAV_DELAY needs seconds"),
+        (item(3, m.MAV_CMD_CONDITION_YAW, frame=2, p1=30.0, p4=1.0), "relative unsupported"),
+        (item(4, m.MAV_CMD_DO_CHANGE_ALTITUDE, frame=2, p1=20.0, p2=3), "item 4: 20.0 m outside"),
+        (item(5, m.MAV_CMD_DO_JUMP, frame=2, p1=1.0, p2=3.0), "item 5: DO_JUMP unsupported"),
+    ]
+    for msg, why in cases:
+        with pytest.raises(ItemError, match=why):
+            compile_item(item_from_message(msg), limits)
