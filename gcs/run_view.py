@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-from gcs.dispatch import DutyState
+from gcs.dispatch import Duty, DutyState
 
 if TYPE_CHECKING:
     from gcs.orchestrator import Orchestrator
@@ -42,6 +43,12 @@ _EVENT_LEVEL = {
     "duty_added": "warn",
     "no_free_vehicle": "warn",
 }
+
+
+def stations_lit(duties: Iterable[Duty]) -> int:
+    """Stations with a drone on them: once each however many duties overlap there (a
+    hand-over has two)."""
+    return len({d.station_id for d in duties if d.state is DutyState.ON_STATION})
 
 
 def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
@@ -82,8 +89,7 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
         lines.append(EventLine(ev["t_s"], text, _EVENT_LEVEL.get(ev["event"], "info")))
     totals: dict[str, str] = {}
     if disp is not None:
-        # A station is lit once however many duties overlap on it (a hand-over has two).
-        lit = len({d.station_id for d in disp.duties if d.state is DutyState.ON_STATION})
+        lit = stations_lit(disp.duties)
         flown = sum(1 for d in disp.duties if d.launched_at_s is not None)
         totals = {
             "stations lit": f"{lit}/{len(disp.stations)}",

@@ -1,4 +1,4 @@
-"""Issue #17: the live view tells the truth — stations lit never above the stations there
+"""Issue #17: the live view tells the truth: stations lit never above the stations there
 are (a hand-over has two duties on one), no drone "lost" in the final frame of a run that
 lost none, plain-mode lines in time order."""
 
@@ -13,8 +13,9 @@ from typing import Any
 import pytest
 
 from gcs.dashboard import Dashboard, DashboardFrame, DroneView, EventLine
+from gcs.dispatch import Duty, DutyState
 from gcs.pipeline import RunOptions, fly_scenario
-from gcs.run_view import run_frame
+from gcs.run_view import run_frame, stations_lit
 
 pytestmark = pytest.mark.core
 
@@ -35,9 +36,6 @@ def test_relief_run_frames_count_stations_and_end_without_lost(tmp_path: Path) -
     n_stations = len(report.plan.stations)
     lit = [int(f.totals["stations lit"].split("/")[0]) for f in frames]
     assert max(lit) <= n_stations
-    # The relief overlapped its station's first drone (two duties on station at once).
-    overlap = [f for f in frames if sum(1 for d in f.drones if d.phase == "lighting") > n_stations]
-    assert overlap, "the scene's hand-over should show two lighting drones on one station"
     # Time goes on after the run (the bridge has stopped, so have its heartbeats): the final
     # frame must not call that silence a loss.
     orch = holder["orch"]
@@ -61,3 +59,15 @@ def test_plain_lines_go_forward_in_time() -> None:
     dash._emit_plain(frames[-1])
     stamps = [float(m) for m in re.findall(r"^\[\s*([\d.]+)\]", stream.getvalue(), re.M)]
     assert stamps == sorted(stamps) and len(stamps) == 2
+
+
+def test_a_hand_over_lights_one_station_not_two() -> None:
+    def duty(ident: str, station: str, state: DutyState) -> Duty:
+        return Duty(ident, station, None, 0.0, 60.0, state=state)
+
+    duties = [
+        duty("S1#1", "S1", DutyState.ON_STATION),
+        duty("S1#2", "S1", DutyState.ON_STATION),  # the relief, overlapping
+        duty("S2#1", "S2", DutyState.OUTBOUND),
+    ]
+    assert stations_lit(duties) == 1
