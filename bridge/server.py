@@ -392,7 +392,8 @@ class Bridge:
                 for sysid in link.sysids:
                     self.vehicle(sysid).on_gcs_heartbeat(link_s)
             return
-        target = getattr(msg, "target_system", None)
+        # TIMESYNC names no target: every vehicle of the link answers for its own clock.
+        target = 0 if kind == "TIMESYNC" else getattr(msg, "target_system", None)
         if target is None:
             return
         compid = getattr(msg, "target_component", 0)

@@ -81,6 +81,7 @@ from bridge.failsafes import (
     TelloLinkWatch,
     battery_failsafe,
 )
+from bridge.link_services import ftp_nak, timesync_reply
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import LANDED_STATE, Mode, Phase, PhaseEvent, custom_mode, next_phase
@@ -374,6 +375,10 @@ class Vehicle:
         elif kind == "PING" and msg.target_system == 0 and msg.target_component == 0:
             src = (msg.get_srcSystem(), msg.get_srcComponent())
             outs = [Out(m.MAVLink_ping_message(msg.time_usec, msg.seq, *src), reply=True)]
+        elif kind == "TIMESYNC":
+            outs = timesync_reply(msg, sim_s)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            outs = ftp_nak(msg)
         elif kind == "SETUP_SIGNING":
             self._say(m.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: use --signing-key")
         return outs + self._drain()

@@ -255,6 +255,22 @@ def test_commands_takeoff_before_arm_reposition_lamp_land(rig) -> None:
     assert math.hypot(drone.model.pose.x_m + 2.0, drone.model.pose.y_m - 1.5) < 0.3
 
 
+def test_timesync_answered_and_ftp_nakked_at_once(rig) -> None:
+    gcs, _, _ = rig
+    gcs.drain()
+    gcs.mav.timesync_send(0, 123456789)
+    ts = gcs.wait("TIMESYNC", lambda t: t.ts1 == 123456789, 2, timeout_s=5)
+    assert ts.tc1 > 0  # the vehicle's clock in ns
+    # MAVProxy's first FTP request at connect: open @PARAM/param.pck read-only (opcode 4).
+    name = b"@PARAM/param.pck"
+    req = bytes([5, 0, 0, 4, len(name), 0, 0, 0, 0, 0, 0, 0]) + name
+    gcs.mav.file_transfer_protocol_send(0, 2, 1, list(req.ljust(251, b"\x00")))
+    nak = gcs.wait("FILE_TRANSFER_PROTOCOL", sysid=2, timeout_s=5)
+    p = bytes(nak.payload)
+    assert (p[0] | p[1] << 8, p[3], p[4], p[5], p[12]) == (6, 129, 1, 4, 10)  # NAK FileNotFound
+    assert nak.target_system == gcs.mav.srcSystem
+
+
 def test_link_loss_shows_critical_and_statustext(rig) -> None:
     gcs, _, _ = rig
     assert gcs.said(3, "Tello link lost")
