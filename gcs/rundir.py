@@ -352,9 +352,9 @@ def write_figures(
     source = "SITL trace, 10 Hz" if battery_tracks else "telemetry"
     ax.set_title(f"Battery per drone ({source}; bold = flying, faint = on the ground)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    samples = sum(len(v) for v in bat.values())
+    n_samples = sum(len(v) for v in bat.values())
     # Said in the PNG's own text chunk too, so a reader (or a test) can tell which it is.
-    note = f"battery per drone from the {source}, {samples} samples"
+    note = f"battery per drone from the {source}, {n_samples} samples"
     written.append(_save(fig, out_dir / "battery.png", description=note))
 
     # per-station light timeline
