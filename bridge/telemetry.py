@@ -43,6 +43,7 @@ SENSORS = (
     | m.MAV_SYS_STATUS_GEOFENCE
 )
 
+TOF_MIN_CM, TOF_MAX_CM = 10, 800  # the state's ``tof``: 10 on the ground; above ~8 m no echo
 MIN_INTERVAL_US = 20_000.0  # 50 Hz: the fastest any stream may be asked for (issue 19)
 # A heartbeat says nothing new faster than this; PX4 sends 1 Hz.
 HEARTBEAT_MAX_HZ = 2.0
@@ -62,6 +63,8 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "EXTENDED_SYS_STATE": 1.0,
     "MISSION_CURRENT": 1.0,
     "VFR_HUD": 2.0,
+    "ALTITUDE": 2.0,
+    "DISTANCE_SENSOR": 2.0,
 }
 # Messages that REQUEST_MESSAGE / SET_MESSAGE_INTERVAL may name (built on demand too).
 MESSAGE_IDS: dict[int, str] = {
@@ -100,6 +103,7 @@ class Snapshot:
     uid: int
     extra: dict[str, float] = field(default_factory=dict)
     h_acc_m: float = 0.0  # the position estimate's horizontal uncertainty (bridge.estimate)
+    tof_m: float | None = None  # the downward time-of-flight range (state ``tof``), if fresh
 
 
 def voltage_mv(battery_pct: float | None) -> int:
@@ -187,6 +191,19 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
         return m.MAVLink_vfr_hud_message(
             gs, gs, hdg // 100, 50 if s.landed_state == 2 else 0, s.home_alt_m + s.up_m, vu
         )
+    if name == "ALTITUDE":
+        amsl = s.home_alt_m + s.up_m
+        # No terrain model: terrain and clearance only from the downward range, else NaN.
+        clear = s.tof_m if s.tof_m is not None else math.nan
+        terrain = amsl - clear if s.tof_m is not None else math.nan
+        return m.MAVLink_altitude_message(usec, amsl, amsl, s.up_m, s.up_m, terrain, clear)
+    if name == "DISTANCE_SENSOR":
+        # The Tello's downward ToF: the SDK reports 10 cm on the ground and when out of range.
+        cur = TOF_MAX_CM if s.tof_m is None else max(TOF_MIN_CM, round(s.tof_m * 100))
+        return m.MAVLink_distance_sensor_message(
+            boot_ms, TOF_MIN_CM, TOF_MAX_CM, min(cur, TOF_MAX_CM),
+            m.MAV_DISTANCE_SENSOR_LASER, 0, m.MAV_SENSOR_ROTATION_PITCH_270, 255,
+        )  # fmt: skip
     if name == "AUTOPILOT_VERSION":
         return m.MAVLink_autopilot_version_message(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,

@@ -551,6 +551,8 @@ class Vehicle:
         yaw = self.estimate.yaw_deg
         if st is not None and st.yaw_deg is not None:
             yaw = st.yaw_deg  # what the drone says it is doing right now
+        tof_cm = None if st is None else st.tof_cm
+        tof_m = None if tof_cm is None else tof_cm / 100
         bat = self.battery_pct
         reserve = self.table["BAT_RESERVE_PCT"]
         healthy = SENSORS
@@ -589,6 +591,7 @@ class Vehicle:
             home_alt_m=self.home.alt_m, lat_deg=lat, lon_deg=lon,
             mission_seq=self.mission.current_seq, mission_total=len(self.mission.items),
             mission_state=mstate, uid=self.uid, h_acc_m=self.estimate.h_acc_m(sim_s),
+            tof_m=tof_m,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ internals

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
@@ -315,3 +317,24 @@ def test_what_cannot_be_flown_is_refused_item_by_item_with_the_reason() -> None:
     for msg, why in cases:
         with pytest.raises(ItemError, match=why):
             compile_item(item_from_message(msg), limits)
+
+
+def test_distance_sensor_and_altitude_carry_the_tof_range() -> None:
+    from bridge.state import parse_state
+    from bridge.telemetry import TOF_MAX_CM, build
+
+    v = Vehicle(1, HOME)
+    up(v)
+    v.on_state(
+        parse_state("pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;tof:137;h:130;bat:90;", 2.0), 2.0
+    )
+    snap = v.snapshot(2.0)
+    ds = build("DISTANCE_SENSOR", snap, 2.0)
+    assert (ds.current_distance, ds.orientation) == (137, m.MAV_SENSOR_ROTATION_PITCH_270)
+    alt = build("ALTITUDE", snap, 2.0)
+    assert alt.bottom_clearance == pytest.approx(1.37)
+    assert alt.altitude_amsl == pytest.approx(HOME.alt_m + snap.up_m)
+    v.on_state(state(3.0, h_cm=130), 3.0)  # a state without tof: out of range, no clearance
+    snap = v.snapshot(3.0)
+    assert build("DISTANCE_SENSOR", snap, 3.0).current_distance == TOF_MAX_CM
+    assert math.isnan(build("ALTITUDE", snap, 3.0).bottom_clearance)
