@@ -98,7 +98,7 @@ def rig(module_loopback: LoopbackBlock):
 
 
 def test_discovers_each_vehicle_and_telemetry_tracks_the_sitl(rig) -> None:
-    loop, systems, swarm, _ = rig
+    loop, systems, swarm, bridge = rig
 
     async def check() -> None:
         for k, system in enumerate(systems):
@@ -115,6 +115,15 @@ def test_discovers_each_vehicle_and_telemetry_tracks_the_sitl(rig) -> None:
             assert health.is_armable
             info = await system.info.get_identification()
             assert info.hardware_uid  # a uid per Tello
+        # MAVSDK decodes and encodes INT32 parameters bytewise (PX4): 10 reads as 10, and a
+        # set of 15 takes (C-cast once left the bridge holding 0).
+        param = systems[0].param
+        assert await param.get_param_int("BAT_RESERVE_PCT") == 10
+        await param.set_param_int("BAT_RESERVE_PCT", 15)
+        assert await param.get_param_int("BAT_RESERVE_PCT") == 15
+        with bridge.lock:
+            assert bridge.vehicle(1).table["BAT_RESERVE_PCT"] == 15
+        await param.set_param_int("BAT_RESERVE_PCT", 10)
 
     loop.run_until_complete(check())
 
