@@ -100,6 +100,8 @@ class BridgeConfig:
     tellos: Sequence[tuple[str, int]]
     mavlink_urls: Sequence[str | LinkSpec] = ("udpout:127.0.0.1:14550",)
     home: tuple[float, float, float] = DEFAULT_HOME
+    # One home per Tello (where it stands: its launch pad); default every one at ``home``.
+    homes: Sequence[tuple[float, float, float]] | None = None
     signing_key: bytes | str | None = None
     params: Mapping[str, float] = field(default_factory=dict)
     local_ip: str = "127.0.0.1"
@@ -191,9 +193,15 @@ class Bridge:
                     clock=self.clock,
                 ).start()
             sysids = [cfg.first_sysid + i for i in range(len(cfg.tellos))]
-            home = Origin(*cfg.home)
+            if cfg.homes is not None and len(cfg.homes) != len(cfg.tellos):
+                raise BridgeError(f"homes: {len(cfg.homes)} for {len(cfg.tellos)} Tellos")
+            homes = (
+                [Origin(*h) for h in cfg.homes]
+                if cfg.homes
+                else [Origin(*cfg.home)] * len(cfg.tellos)
+            )
             now = self.clock.now()
-            for sysid, addr in zip(sysids, cfg.tellos, strict=True):
+            for sysid, addr, home in zip(sysids, cfg.tellos, homes, strict=True):
                 uid = int.from_bytes(hashlib.sha256(f"{addr[0]}:{addr[1]}".encode()).digest()[:8])
                 self.vehicles.append(
                     Vehicle(sysid, home, boot_s=now, clock_speed=self.clock.speed,

@@ -160,5 +160,11 @@ def land_command() -> CommandSpec:
     return CommandSpec(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, nan, nan, nan, nan))
 
 
+def mission_current_command(seq: int) -> CommandSpec:
+    """DO_SET_MISSION_CURRENT: the mission goes on from item ``seq`` (acked, unlike
+    MISSION_SET_CURRENT)."""
+    return CommandSpec(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0, 0, 0, 0, 0, 0))
+
+
 def rtl_command() -> CommandSpec:
     return CommandSpec(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)

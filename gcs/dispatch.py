@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from gcs.dispatch_events import (
+    Choreography,
     DutyAdded,
     DutyEvent,
     DutySkipped,
@@ -85,7 +86,17 @@ from gcs.dispatch_events import (
 from gcs.drain import Reading, estimate_drain
 from gcs.mavlink_ids import Px4Mode
 from gcs.telemetry import LandedState, VehicleTelemetry
+from planner.deconflict import (
+    NEIGHBOUR_PAD_M,
+    PLAN_RULE,
+    STAGGER_S,
+    SortieGeometry,
+    Track,
+    first_conflict,
+    sortie_track,
+)
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
+from planner.tello import TAKEOFF_DURATION_S
 
 if TYPE_CHECKING:
     from planner.plan import Plan
@@ -100,9 +111,11 @@ __all__ = [
     "DutyInput",
     "DutyState",
     "Launch",
+    "Release",
     "SendHome",
     "StationGeom",
     "duty_mission",
+    "vehicle_pads",
     "landing_floor_pct",
     "next_state",
     "plan_duties",
@@ -117,6 +130,7 @@ class DutyState(enum.Enum):
     PENDING = "pending"
     LAUNCHED = "launched"
     OUTBOUND = "outbound"
+    HOLDING = "holding"  # beside the station at its hold point, lit, waiting for the swap
     ON_STATION = "on_station"
     RETURNING = "returning"
     DONE = "done"
@@ -133,6 +147,7 @@ class DutyInput(enum.Enum):
     SKIP = "skip"  # too late to be worth flying, or the run is stopping
     AIRBORNE = "airborne"
     MISSION_DROPPED = "mission dropped"  # out of mission mode on the way out: sent home
+    AT_HOLD = "at hold"  # reached the station's hold point (planner.paths)
     ON_STATION = "on station"
     LEFT_STATION = "left station"
     LOST = "lost"
@@ -141,7 +156,7 @@ class DutyInput(enum.Enum):
 
 
 _S, _I = DutyState, DutyInput
-_IN_FLIGHT = (_S.LAUNCHED, _S.OUTBOUND, _S.ON_STATION, _S.RETURNING)
+_IN_FLIGHT = (_S.LAUNCHED, _S.OUTBOUND, _S.HOLDING, _S.ON_STATION, _S.RETURNING)
 # The edge reports a failed launch when its upload or MISSION_START ends, by which time the
 # ticks in between may have moved the duty on (even to LOST): it restarts from any of them.
 _LAUNCHING = (*_IN_FLIGHT, _S.LOST)
@@ -154,6 +169,9 @@ DUTY_TABLE: dict[tuple[DutyState, DutyInput], DutyState] = {
     (_S.LAUNCHED, _I.MISSION_DROPPED): _S.RETURNING,
     (_S.OUTBOUND, _I.MISSION_DROPPED): _S.RETURNING,
     (_S.OUTBOUND, _I.ON_STATION): _S.ON_STATION,
+    (_S.OUTBOUND, _I.AT_HOLD): _S.HOLDING,
+    (_S.HOLDING, _I.ON_STATION): _S.ON_STATION,
+    (_S.HOLDING, _I.MISSION_DROPPED): _S.RETURNING,
     (_S.ON_STATION, _I.LEFT_STATION): _S.RETURNING,
     **{(s, _I.LOST): _S.LOST for s in _IN_FLIGHT},
     (_S.LOST, _I.BACK_IN_AIR): _S.RETURNING,
@@ -172,8 +190,20 @@ def next_state(state: DutyState, event: DutyInput) -> DutyState:
         raise DutyError(f"duty in {state.value!r} cannot take {event.value!r}") from None
 
 
-_ACTIVE = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION, DutyState.RETURNING)
-_AIRBORNE_LIGHTING = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.ON_STATION)
+_ACTIVE = (
+    DutyState.LAUNCHED,
+    DutyState.OUTBOUND,
+    DutyState.HOLDING,
+    DutyState.ON_STATION,
+    DutyState.RETURNING,
+)
+_AIRBORNE_LIGHTING = (
+    DutyState.LAUNCHED,
+    DutyState.OUTBOUND,
+    DutyState.HOLDING,
+    DutyState.ON_STATION,
+)
+_COMING = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.HOLDING)
 _FINAL = (DutyState.DONE, DutyState.LOST, DutyState.SKIPPED)
 
 
@@ -203,6 +233,14 @@ class Duty:
     samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
     readings: list[Reading] = field(default_factory=list)  # since launch (gcs.drain)
     k_sigma: float = 0.0  # the drain estimate's standard deviation
+    layer_m: float = 0.0  # its transit layer
+    gated: bool = False  # holds beside the station until released (a hand-over)
+    released: bool = False  # told to move in from its hold point
+    track: Track | None = None  # its path in run time, as the station expects it now
+    geometry: SortieGeometry | None = None  # pad, station, hold, exit, layer
+    exit_sent: bool = False  # told to leave the station by its exit lane
+    track_hold_s: float = 0.0  # the hold its expected path assumes
+    track_light_s: float = 0.0  # ... and the lighting
 
 
 @dataclass(frozen=True)
@@ -221,6 +259,8 @@ class StationGeom:
     inbound_j: float
     light_w: float
     outbound_phases: tuple[tuple[float, float], ...]  # (duration_s, energy_j) per phase
+    hold_xy_m: tuple[float, float] | None = None  # where a relief waits (planner.paths)
+    exit_xy_m: tuple[float, float] | None = None  # where the drone it relieves leaves to
 
 
 @dataclass(frozen=True)
@@ -228,16 +268,31 @@ class Launch:
     duty: Duty
     vehicle: int
     light_s: float
+    layer_m: float | None = None  # its transit layer (None: the plan's)
+    gated: bool = False  # hold beside the station until a Release
 
 
 @dataclass(frozen=True)
 class SendHome:
+    """Bring a vehicle home: by its own mission from item ``seq`` (its exit lane), or by
+    RTL where ``seq`` is None."""
+
+    duty: Duty
+    vehicle: int
+    why: str
+    seq: int | None = None
+
+
+@dataclass(frozen=True)
+class Release:
+    """Move a holding relief in to its station (its mission from SortieSeq.MOVE_IN)."""
+
     duty: Duty
     vehicle: int
     why: str
 
 
-Action = Launch | SendHome
+Action = Launch | SendHome | Release
 
 
 @dataclass(frozen=True)
@@ -264,6 +319,13 @@ class DispatchConfig:
     # A landed drone flies again with a full battery this long after landing (the plan's
     # fleet.recharge_s); None: never (the fleet-short forecast counts only what is left).
     recharge_s: float | None = None
+    # Each vehicle's pad (scene metres): its home, from which it reports its position. A
+    # vehicle without one is taken to be at the base.
+    pads: Mapping[int, tuple[float, float]] = field(default_factory=dict)
+    layers_m: tuple[float, ...] = ()  # transit layers (planner.deconflict.layer_heights)
+    speed_mps: float = 1.0
+    launch_slack_s: float = 3.0  # timing error a new path is checked against others with
+    keep_for_relief_s: float = 30.0  # an incumbent waits this long past its time for a relief
 
 
 class Dispatcher:
@@ -286,6 +348,7 @@ class Dispatcher:
         self._on_event = on_event or (lambda event: None)
         self._pct_per_j = 100.0 / config.battery_j
         self._waiting_noted: set[str] = set()
+        self._held_noted: set[tuple[str, str]] = set()
         self._extra = 0
         self.stopping = False
         # When each station must stay lit until: the plan's, moved later if its first drone
@@ -330,8 +393,23 @@ class Dispatcher:
             elif d.state in _AIRBORNE_LIGHTING and d.vehicle is not None and not d.home_ordered:
                 d.home_ordered = True
                 d.off_at_s = min(d.off_at_s, now_s)
-                out.append(SendHome(d, d.vehicle, "stop"))
+                out.append(self._home(d, "stop", now_s))
         return out
+
+    def _home(self, d: Duty, why: str, now_s: float) -> SendHome:
+        """Home by the duty's own lanes: from the station by its exit lane, from anywhere
+        else (on the way out, or holding beside the station) level at its layer to above its
+        pad; RTL where the vehicle flies no mission of ours."""
+        assert d.vehicle is not None
+        if d.state is DutyState.ON_STATION or (d.state is DutyState.HOLDING and d.released):
+            seq: int | None = SortieSeq.EXIT
+            self._retime(d, now_s, exit=True)
+            d.exit_sent = True
+        elif d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.HOLDING):
+            seq = SortieSeq.TO_PAD
+        else:
+            seq = None
+        return SendHome(d, d.vehicle, why, seq)
 
     def tick(
         self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
@@ -344,6 +422,7 @@ class Dispatcher:
             elif d.state is DutyState.LOST and d.vehicle is not None and not d.home_ordered:
                 out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
         if not self.stopping:
+            out += self._swaps(now_s)
             for d in sorted(self.duties, key=lambda x: x.launch_at_s):
                 if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
                     act = self._launch(d, now_s, vehicles, tel_now_s)
@@ -409,6 +488,18 @@ class Dispatcher:
 
     def _emit(self, event: DutyEvent) -> None:
         self._on_event(event)
+
+    def _say(self, what: str, d: Duty, **detail: object) -> None:
+        """A hand-over or deconfliction step (docs/separation.md), as one event kind."""
+        self._emit(
+            Choreography(
+                duty=d.id,
+                vehicle=d.vehicle or 0,
+                station=d.station_id,
+                what=what,
+                detail=", ".join(f"{k}={v}" for k, v in detail.items()),
+            )
+        )
 
     def _move(self, d: Duty, event: DutyInput) -> None:
         d.state = next_state(d.state, event)
@@ -478,7 +569,10 @@ class Dispatcher:
             self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
             d.off_at_s = now_s
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
-        if d.state is DutyState.OUTBOUND and self._on_station(st, v):
+        if d.state is DutyState.OUTBOUND and self._at(st, st.hold_xy_m, d.vehicle, v):
+            self._move(d, DutyInput.AT_HOLD)
+            self._say("holding", d, gated=d.gated, battery_pct=v.battery_pct)
+        if d.state in (DutyState.OUTBOUND, DutyState.HOLDING) and self._on_station(st, v, d):
             self._move(d, DutyInput.ON_STATION)
             d.on_station_at_s = now_s
             if st.id not in self._lit_once:
@@ -489,7 +583,7 @@ class Dispatcher:
                     duty=d.id, vehicle=d.vehicle, station=d.station_id, battery_pct=v.battery_pct
                 )
             )
-        if d.state is DutyState.ON_STATION and not self._on_station(st, v, slack=2.0):
+        if d.state is DutyState.ON_STATION and not self._on_station(st, v, d, slack=2.0):
             self._move(d, DutyInput.LEFT_STATION)
             d.left_at_s = now_s
             self._emit(
@@ -536,15 +630,80 @@ class Dispatcher:
             last.off_at_s += late_s
         self._emit(WindowShift(station=st.id, late_s=round(late_s, 1)))
 
-    def _on_station(self, st: StationGeom, v: VehicleTelemetry, slack: float = 1.0) -> bool:
-        if v.east_m is None or v.north_m is None or v.up_m is None:
+    def scene_xy(self, sysid: int, v: VehicleTelemetry) -> tuple[float, float] | None:
+        """Where a vehicle is in the scene: its pad plus the offset it reports from home."""
+        if v.east_m is None or v.north_m is None:
+            return None
+        px, py = self.config.pads.get(sysid, self.config.base_xy_m)
+        return px + v.east_m, py + v.north_m
+
+    def _at(
+        self,
+        st: StationGeom,
+        xy: tuple[float, float] | None,
+        sysid: int,
+        v: VehicleTelemetry,
+        slack: float = 1.0,
+    ) -> bool:
+        if xy is None or v.up_m is None:
             return False
-        bx, by = self.config.base_xy_m
+        here = self.scene_xy(sysid, v)
+        if here is None:
+            return False
         tol = self.config.on_station_tolerance_m * slack
-        return (
-            math.hypot(v.east_m + bx - st.x_m, v.north_m + by - st.y_m) <= tol
-            and abs(v.up_m - st.altitude_m) <= tol
-        )
+        return math.dist(here, xy) <= tol and abs(v.up_m - st.altitude_m) <= tol
+
+    def _on_station(
+        self, st: StationGeom, v: VehicleTelemetry, d: Duty, slack: float = 1.0
+    ) -> bool:
+        assert d.vehicle is not None
+        return self._at(st, (st.x_m, st.y_m), d.vehicle, v, slack)
+
+    # -- the hand-over
+
+    def _swaps(self, now_s: float) -> list[Action]:
+        """Per station: an incumbent at its off time leaves by its exit lane (a little later
+        if its relief is still on the way and its battery allows); a relief holding beside
+        the station moves in once the station is free or as its incumbent leaves (the exit
+        is sent first, in the same tick: both then move the same way, 1.5 m apart)."""
+        out: list[Action] = []
+        cfg = self.config
+        for sid in self.stations:
+            mine = [d for d in self.duties if d.station_id == sid and d.state in _ACTIVE]
+            waiting = [d for d in mine if d.state is DutyState.HOLDING and not d.released]
+            coming = [d for d in mine if d.state in _COMING and not d.released]
+            moving_in = [d for d in mine if d.state is DutyState.HOLDING and d.released]
+            lit = [d for d in mine if d.state is DutyState.ON_STATION and not d.home_ordered]
+            leaving: list[Duty] = []
+            for d in lit:
+                if now_s < d.off_at_s:
+                    continue
+                relief_near = any(c is not d for c in coming)
+                may_wait = (
+                    d.must_leave_s is not None
+                    and d.must_leave_s > now_s + cfg.replan_s
+                    and now_s < d.off_at_s + cfg.keep_for_relief_s
+                )
+                if relief_near and not waiting and may_wait:
+                    continue  # keep the light on until the relief holds beside it
+                d.home_ordered = True
+                out.append(self._home(d, "off time", now_s))
+                leaving.append(d)
+                self._say("exit", d, relieved_by=waiting[0].id if waiting else "")
+            if not waiting or moving_in:
+                continue
+            w = min(waiting, key=lambda x: x.launched_at_s or 0.0)
+            # Only a station no drone still holds: each one there is leaving by its exit lane
+            # (told so, this tick or before), never one merely expected to go.
+            there = [d for d in mine if d.state is DutyState.ON_STATION]
+            still = [d for d in there if not d.exit_sent]
+            if not still:
+                w.released = True
+                self._retime(w, now_s, move_in=True)
+                assert w.vehicle is not None
+                out.append(Release(w, w.vehicle, "station free" if not leaving else "swap"))
+                self._say("move_in", w, swap=bool(leaving))
+        return out
 
     # -- rule 2
 
@@ -617,12 +776,12 @@ class Dispatcher:
         if now_s >= must_leave and not d.home_ordered:
             d.home_ordered = True
             d.off_at_s = min(d.off_at_s, now_s)
-            if self._mission_heading_home(d, v, now_s):
+            if d.state is not DutyState.ON_STATION and self._mission_heading_home(d, v, now_s):
                 # Its own mission is already bringing it home: a second RTL on top of the
                 # mission's return would only make the vehicle re-plan a leg in flight.
                 self._emit(HomeByMission(duty=d.id, vehicle=d.vehicle, battery_pct=v.battery_pct))
             else:
-                out.append(SendHome(d, d.vehicle or 0, f"battery {v.battery_pct:.0f}%"))
+                out.append(self._home(d, f"battery {v.battery_pct:.0f}%", now_s))
         return out
 
     def _mission_heading_home(self, d: Duty, v: VehicleTelemetry, now_s: float) -> bool:
@@ -704,6 +863,9 @@ class Dispatcher:
             self._move(d, DutyInput.SKIP)
             self._emit(DutySkipped(duty=d.id, reason="too late to be worth flying"))
             return None
+        others = [x for x in self.duties if x.station_id == d.station_id and x.state in _ACTIVE]
+        if any(x.state in _COMING and not x.released for x in others):
+            return None  # one relief at a time beside a station: its hold point is one place
         busy = self.busy_vehicles()
         free: list[tuple[int, float]] = []
         for sysid in self.vehicles:
@@ -730,7 +892,9 @@ class Dispatcher:
                 for x in self.duties
                 if x.state is DutyState.PENDING and x is not d
             }
-            sysid = max(enough, key=lambda p: (p[0] == planned, p[0] not in reserved, p[1]))[0]
+            ranked = sorted(enough, key=lambda p: (p[0] == planned, p[0] not in reserved, p[1]))
+            choices = [s for s, _ in reversed(ranked)]
+            short: ShortDuty | None = None
         else:
             sysid, batt = max(free, key=lambda p: p[1])
             spare = batt - self.config.reserve_pct - self.config.margin_pct
@@ -747,15 +911,136 @@ class Dispatcher:
                         )
                     )
                 return None
-            self._emit(
-                ShortDuty(duty=d.id, vehicle=sysid, battery_pct=batt, light_s=round(light, 1))
-            )
+            short = ShortDuty(duty=d.id, vehicle=sysid, battery_pct=batt, light_s=round(light, 1))
+            choices = [sysid]
+        gated = any(x.state in _ACTIVE for x in others)
+        hold_s = 0.0
+        if gated:
+            # Expected wait beside the station: until the drones there are due to leave.
+            hold_s = max(0.0, max(x.off_at_s for x in others) - (now_s + st.reach_s))
+        # The preferred vehicle whose pad and path are clear of the drones in the air.
+        why = ""
+        track: Track | None = None
+        layer, geom = 0.0, None
+        for sysid in choices:
+            if self._pad_busy(sysid, vehicles):
+                why = "a drone is low over a neighbouring pad"
+                continue
+            layer, track, geom = self._clear_path(d, sysid, now_s, hold_s, light)
+            if track is not None:
+                break
+            why = "its path is not clear of the drones in the air"
+        if track is None:
+            if (d.id, why) not in self._held_noted:
+                self._held_noted.add((d.id, why))
+                self._say("launch_held", d, vehicle=choices[0], reason=why)
+            return None
+        if short is not None:
+            self._emit(short)
         self._move(d, DutyInput.LAUNCH)
         d.vehicle = sysid
         d.launched_at_s = now_s
         d.battery_start_pct = vehicles[sysid].battery_pct
         d.light_s = light
-        return Launch(d, sysid, light)
+        d.layer_m = layer
+        d.gated = gated
+        d.released = not gated  # a first drone at a station flies straight in
+        d.track = track
+        d.geometry = geom
+        d.track_hold_s = hold_s
+        d.track_light_s = light
+        return Launch(d, sysid, light, layer if self.config.layers_m else None, gated)
+
+    def _pad_busy(self, sysid: int, vehicles: Mapping[int, VehicleTelemetry]) -> bool:
+        """A drone on a pad closer than the planning rule's distance (explicit ``fleet.pads``
+        may be as close as 0.5 m) is low over it, taking off or landing, or on its way down
+        to it: this pad's takeoff would climb beside it, so it waits. Read from telemetry."""
+        cfg = self.config
+        pad = cfg.pads.get(sysid, cfg.base_xy_m)
+        low_m = (min(cfg.layers_m) if cfg.layers_m else 2.0) - 0.5
+        for x in self.duties:
+            if x.state not in _ACTIVE or x.vehicle is None or x.vehicle == sysid:
+                continue
+            xpad = cfg.pads.get(x.vehicle, cfg.base_xy_m)
+            if math.dist(xpad, pad) >= PLAN_RULE.horizontal_m - 1e-9:
+                continue  # far enough for both to be low at once (the default grid is)
+            v = vehicles.get(x.vehicle)
+            here = None if v is None else self.scene_xy(x.vehicle, v)
+            if here is None or v is None or v.landed_state == "on_ground":
+                continue  # standing on its pad: nothing for a neighbour's climb to meet
+            near_pad = math.dist(here, xpad) < PLAN_RULE.horizontal_m
+            low = v.up_m is not None and v.up_m < low_m
+            if near_pad and (low or x.state is DutyState.RETURNING):
+                return True
+        return False
+
+    def _clear_path(
+        self, d: Duty, sysid: int, now_s: float, hold_s: float, light_s: float
+    ) -> tuple[float, Track | None, SortieGeometry | None]:
+        """A transit layer on which ``d`` flown by ``sysid`` from now is clear of every
+        duty in the air (planner.deconflict, with ``launch_slack_s`` of timing error; the
+        same station's drones are choreographed by the hand-over instead) and whose takeoff
+        is STAGGER_S after any takeoff from a neighbouring pad."""
+        cfg = self.config
+        st = self.stations[d.station_id]
+        if not cfg.layers_m or st.hold_xy_m is None or st.exit_xy_m is None:
+            return 0.0, Track(d.id, ()), None  # no paths known (a plan without flights)
+        pad = cfg.pads.get(sysid, cfg.base_xy_m)
+        self._expected_now(now_s)
+        air = [x for x in self.duties if x.state in _ACTIVE and x is not d]
+        for x in air:
+            xpad = cfg.pads.get(x.vehicle or 0, cfg.base_xy_m)
+            recent = x.launched_at_s is not None and now_s - x.launched_at_s < STAGGER_S
+            if recent and math.dist(xpad, pad) < NEIGHBOUR_PAD_M:
+                return 0.0, None, None
+        for layer in sorted(cfg.layers_m):  # the lowest clear one: the least energy
+            geom = SortieGeometry(pad, (st.x_m, st.y_m), st.altitude_m, st.hold_xy_m,
+                                  st.exit_xy_m, layer)  # fmt: skip
+            track = sortie_track(d.id, geom, cfg.speed_mps, now_s, hold_s, light_s)
+            if all(
+                x.track is None
+                or not x.track.points
+                or x.station_id == d.station_id
+                or first_conflict(PLAN_RULE, track, x.track, slack_s=cfg.launch_slack_s) is None
+                for x in air
+            ):
+                return layer, track, geom
+        return 0.0, None, None
+
+    def _retime(self, d: Duty, now_s: float, *, move_in: bool = False, exit: bool = False) -> None:
+        """The station decided when ``d`` moves in or leaves: its expected path follows."""
+        if d.geometry is None or d.launched_at_s is None or d.track is None:
+            return
+        v = self.config.speed_mps
+        legs = d.geometry.leg_lengths_m()
+        to_hold = TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / v
+        arrive = d.launched_at_s + to_hold
+        hold = d.track_hold_s
+        if move_in:
+            hold = max(0.0, now_s - arrive)
+        light = d.track_light_s
+        if exit:
+            light = max(0.0, now_s - (arrive + hold + legs["move_in"] / v))
+        d.track_hold_s = hold
+        d.track_light_s = light
+        d.track = sortie_track(d.id, d.geometry, v, d.launched_at_s, hold, light)
+
+    def _expected_now(self, now_s: float) -> None:
+        """A drone still holding or lighting past the time its expected path has it leave
+        (it waits for the station's word) is expected to go now, not to have gone."""
+        v = self.config.speed_mps
+        for x in self.duties:
+            if x.geometry is None or x.launched_at_s is None or x.track is None:
+                continue
+            legs = x.geometry.leg_lengths_m()
+            to_hold = TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / v
+            move_in = x.launched_at_s + to_hold + x.track_hold_s
+            if x.state is DutyState.HOLDING and not x.released and move_in < now_s:
+                self._retime(x, now_s, move_in=True)
+            elif x.state is DutyState.ON_STATION and not x.home_ordered:
+                exit_s = move_in + legs["move_in"] / v + x.track_light_s
+                if exit_s < now_s:
+                    self._retime(x, now_s, exit=True)
 
     def _planned_vehicle(self, d: Duty) -> int | None:
         # Plan drone k flies on vehicle k (sysids 1..N in order) unless the run reassigns.
@@ -791,9 +1076,29 @@ def station_geoms(plan: Plan) -> list[StationGeom]:
                 inbound_j=prof.inbound_j,
                 light_w=prof.light_w,
                 outbound_phases=phases,
+                hold_xy_m=_hold_of(plan, st.id),
+                exit_xy_m=_exit_of(plan, st.id),
             )
         )
     return out
+
+
+def _hold_of(plan: Plan, station_id: str) -> tuple[float, float] | None:
+    f = next((f for f in plan.flights if f.station_id == station_id), None)
+    return None if f is None else f.geometry.hold
+
+
+def _exit_of(plan: Plan, station_id: str) -> tuple[float, float] | None:
+    f = next((f for f in plan.flights if f.station_id == station_id), None)
+    return None if f is None else f.geometry.exit
+
+
+def vehicle_pads(plan: Plan, vehicles: Sequence[int]) -> dict[int, tuple[float, float]]:
+    """Vehicle (sysid) k stands on the scene's k-th pad (``planner.scenario.pads_for``)."""
+    if not vehicles:
+        return {}
+    pads = plan.scenario.pads_for(max(vehicles))
+    return {v: pads[v - 1] for v in vehicles if v >= 1}
 
 
 def plan_duties(plan: Plan) -> list[Duty]:
@@ -804,11 +1109,22 @@ def plan_duties(plan: Plan) -> list[Duty]:
     return duties
 
 
-def duty_mission(plan: Plan, station_id: str, light_s: float) -> list[MissionItem]:
+def duty_mission(
+    plan: Plan,
+    station_id: str,
+    light_s: float,
+    *,
+    pad_xy_m: tuple[float, float] | None = None,
+    layer_m: float | None = None,
+    gated: bool = False,
+) -> list[MissionItem]:
     """The mission items of one duty: the sortie that lights ``station_id`` for ``light_s``
-    (:func:`planner.mission.sortie_items`, the builder the planner's files use too)."""
+    (:func:`planner.mission.sortie_items`, the builder the planner's files use too), from the
+    vehicle's pad on its layer; ``gated``: it holds beside the station until released."""
     st = next(s for s in plan.stations if s.id == station_id)
-    return sortie_items(sortie_shape(plan, st, light_s))
+    shape = sortie_shape(plan, st, light_s, pad_xy_m=pad_xy_m, layer_m=layer_m,
+                         hold_s=None if gated else 0.0)  # fmt: skip
+    return sortie_items(shape)
 
 
 def landing_floor_pct(plan: Plan) -> float:

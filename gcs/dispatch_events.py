@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 from planner.records import Frozen
 
 __all__ = [
+    "Choreography",
     "DutyAdded",
     "DutyEvent",
     "DutySkipped",
@@ -57,6 +58,15 @@ class _OfDuty(DutyEvent):
 
 class _OfVehicle(_OfDuty):
     vehicle: int
+
+
+class Choreography(_OfVehicle):
+    """A hand-over or deconfliction step (docs/separation.md): ``what`` is holding, exit,
+    move_in or launch_held; ``detail`` its particulars."""
+
+    station: str
+    what: str
+    detail: str
 
 
 class VehicleLost(_OfVehicle):

@@ -65,6 +65,8 @@ class SitlSetup:
     origin: Origin = DEFAULT_ORIGIN
     first_ip: str = "127.0.0.11"
     bridge_options: Mapping[str, Any] | None = None
+    # Each drone's pad (east/north of the base, metres): where it stands and its home.
+    pads_m: tuple[tuple[float, float], ...] | None = None
 
     def swarm_config(self, n: int) -> SwarmConfig:
         """The drones; the state port is the transport's, filled in once it is bound."""
@@ -79,6 +81,7 @@ class SitlSetup:
             battery_pct=None if self.battery_pct is None else tuple(self.battery_pct),
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
             field=with_site(self.field, self.site),
+            home=self.pads_m,
         )
 
 
@@ -157,6 +160,7 @@ class EmbeddedStack(StackEdges):
             tellos=tellos,
             mavlink_urls=[self.bridge_url],
             home=(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m),
+            homes=pad_homes(self.origin, self.setup.pads_m),
             **self._bridge_options,
         )
         self.bridge = self._stack.enter_context(
@@ -190,3 +194,15 @@ def swarm_evidence(
             )
         )
     return out
+
+
+def pad_homes(
+    origin: Origin, pads_m: tuple[tuple[float, float], ...] | None
+) -> tuple[tuple[float, float, float], ...] | None:
+    """Each vehicle's home: the geodetic point of its pad (``pads_m`` east/north of the base,
+    whose point is ``origin``), so its position estimate starts where it stands."""
+    if pads_m is None:
+        return None
+    from planner.geo import enu_to_geo
+
+    return tuple(enu_to_geo(origin, x, y, 0.0) for x, y in pads_m)

@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from gcs.embedded import SitlSetup, StackEdges, swarm_evidence
+from gcs.embedded import SitlSetup, StackEdges, pad_homes, swarm_evidence
 from gcs.lockstep_edges import EndpointConn, LockstepTransport
 from gcs.mavlink_gcs import GcsLink
 from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
@@ -148,6 +148,7 @@ class LockstepStack(StackEdges):
             tellos=[d.address for d in self.swarm.drones],
             mavlink_urls=[f"lockstep:{host}:{port}"],
             home=(self.origin.lat_deg, self.origin.lon_deg, self.origin.alt_m),
+            homes=pad_homes(self.origin, self.setup.pads_m),
             **self._bridge_options,
         )
         self.bridge = Bridge(

@@ -16,18 +16,20 @@ from dataclasses import dataclass, field
 from statistics import NormalDist
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from gcs.command_tx import arm_command, mission_start_command, rtl_command
+from gcs.command_tx import arm_command, mission_current_command, mission_start_command, rtl_command
 from gcs.dispatch import (
     Action,
     DispatchConfig,
     Dispatcher,
     Duty,
     Launch,
+    Release,
     SendHome,
     duty_mission,
     landing_floor_pct,
     plan_duties,
     station_geoms,
+    vehicle_pads,
 )
 from gcs.dispatch_events import DutyEvent
 from gcs.mavlink_gcs import GcsLink
@@ -72,6 +74,9 @@ class RunResult:
         return sum(1 for d in self.duties if d.launched_at_s is not None)
 
 
+LIGHT_MARGIN_S = 15.0
+
+
 class Orchestrator:
     """Carries out a plan on the vehicles of a :class:`GcsLink`; see the module docstring."""
 
@@ -107,6 +112,7 @@ class Orchestrator:
         self._stop = stop if stop is not None else threading.Event()
         self._on_tick = on_tick
         self.dispatcher: Dispatcher | None = None
+        self._pads: dict[int, tuple[float, float]] = {}
         self.t0_s = 0.0
         self.first_takeoff_wall_s: float | None = None
 
@@ -209,7 +215,11 @@ class Orchestrator:
             drain_sigma=drain_sigma(self.plan.scenario.fleet.spread_sigma),
             confidence_z=NormalDist().inv_cdf(self.plan.drain.confidence),
             recharge_s=self.plan.scenario.fleet.recharge_s,
+            pads=vehicle_pads(self.plan, vehicles),
+            layers_m=self.plan.layers_m,
+            speed_mps=model.speed_mps,
         )
+        self._pads = dict(cfg.pads)
         disp = Dispatcher(
             station_geoms(self.plan),
             plan_duties(self.plan),
@@ -297,7 +307,8 @@ class Orchestrator:
                 continue
             so = st.sorties[0]
             sysid = vehicles[(so.uav - 1) % len(vehicles)]
-            items = duty_mission(self.plan, st.id, so.light_s)
+            pad = vehicle_pads(self.plan, vehicles).get(sysid)
+            items = duty_mission(self.plan, st.id, so.light_s, pad_xy_m=pad)
             up = yield Await(self.link.upload_mission(sysid, items))
             if not up.ok:
                 raise RunError(f"station {st.id}: mission refused by vehicle {sysid}: {up.reason}")
@@ -307,6 +318,8 @@ class Orchestrator:
         for act in actions:
             if isinstance(act, Launch):
                 yield from self._launch(act)
+            elif isinstance(act, Release):
+                self._release(act)
             else:
                 self._send_home(act)
 
@@ -317,19 +330,41 @@ class Orchestrator:
                 self._send_home(act)
 
     def _send_home(self, act: SendHome) -> None:
-        self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
-        fut = self.link.command(act.vehicle, rtl_command())
+        self.note("send_home", duty=act.duty.id, vehicle=act.vehicle, why=act.why, seq=act.seq)
+        if act.seq is None:
+            spec, name = rtl_command(), "RTL"
+        else:  # by its own exit lane: the mission from that item on
+            spec, name = mission_current_command(act.seq), f"SET_MISSION_CURRENT {act.seq}"
+        fut = self.link.command(act.vehicle, spec)
 
         def acked(f: Future[CommandOutcome]) -> None:
-            self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command="RTL",
+            self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command=name,
                       ok=f.result().ok, reason=f.result().reason)  # fmt: skip
+
+        fut.add_done_callback(acked)
+
+    def _release(self, act: Release) -> None:
+        """A relief beside its station moves in (its mission from SortieSeq.MOVE_IN)."""
+        from planner.mission import SortieSeq
+
+        self.note("release", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
+        fut = self.link.command(act.vehicle, mission_current_command(SortieSeq.MOVE_IN))
+
+        def acked(f: Future[CommandOutcome]) -> None:
+            self.note("ack", duty=act.duty.id, vehicle=act.vehicle,
+                      command="SET_MISSION_CURRENT move in", ok=f.result().ok,
+                      reason=f.result().reason)  # fmt: skip
 
         fut.add_done_callback(acked)
 
     def _launch(self, act: Launch) -> Steps[None]:
         d = act.duty
         uav = act.vehicle
-        items = duty_mission(self.plan, d.station_id, act.light_s)
+        # The station ends the lighting by the exit lane at the duty's off time; the
+        # mission's own timer runs LIGHT_MARGIN_S longer, a fallback should that be lost.
+        items = duty_mission(self.plan, d.station_id, act.light_s + LIGHT_MARGIN_S,
+                             pad_xy_m=self._pads.get(uav), layer_m=act.layer_m,
+                             gated=act.gated)  # fmt: skip
         self.note("launch", duty=d.id, vehicle=uav, station=d.station_id,
                   light_s=round(act.light_s, 1), battery_pct=d.battery_start_pct,
                   planned_uav=d.planned_uav, reason=d.reason)  # fmt: skip

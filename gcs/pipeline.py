@@ -94,9 +94,11 @@ def _site_from_base(scenario: Any) -> Any:
 
 
 def default_sim_drones(plan: Plan) -> int:
-    """The SITL cannot swap batteries: every planned sortie gets its own drone, plus one
-    spare for an early relief or a lost drone's replacement."""
-    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 1
+    """The SITL cannot swap batteries: every planned sortie gets its own drone, plus two
+    spares for early reliefs (the measured drain runs above the model's, and the separated
+    paths climb to a transit layer: docs/separation.md#energy) or a lost drone's
+    replacement."""
+    return max(plan.uavs_required, sum(len(st.sorties) for st in plan.stations)) + 2
 
 
 def refusal_line(plan: Plan) -> str:
@@ -171,6 +173,10 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             field=options.field,
             site=_site_from_base(scenario),
             origin=scenario.origin,
+            # Each SITL drone stands on its pad (the SITL's frame has the base at 0, 0).
+            pads_m=tuple(
+                (x - scenario.base[0], y - scenario.base[1]) for x, y in scenario.pads_for(n)
+            ),
         )
         if any(math.hypot(x, y) < 0.1 for _, x, y in _site_from_base(scenario).pads):
             common["bridge_options"] = {"params": {"PAD_HOME": 1}}  # land on the base's pad

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from gcs.embedded import EmbeddedStack
-    from gcs.verdict import DroneEvidence, MotionTotals, UserNeed, Verdict
+    from gcs.verdict import DroneEvidence, MotionTotals, Swap, UserNeed, Verdict
     from planner.mission import MissionItem
     from planner.plan import Plan
 
@@ -51,6 +51,7 @@ def mission_route(
     from planner.mission import (
         MAV_CMD_NAV_LAND,
         MAV_CMD_NAV_LOITER_TIME,
+        MAV_CMD_NAV_LOITER_UNLIM,
         MAV_CMD_NAV_RETURN_TO_LAUNCH,
         MAV_CMD_NAV_TAKEOFF,
         MAV_CMD_NAV_WAYPOINT,
@@ -69,7 +70,8 @@ def mission_route(
         x, y, h = points[-1]
         if item.command == MAV_CMD_NAV_TAKEOFF:
             points += [(px, py, TAKEOFF_HEIGHT_M), (px, py, item.z_alt)]
-        elif item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
+        elif item.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME,
+                              MAV_CMD_NAV_LOITER_UNLIM):  # fmt: skip
             points.append((*scene_xy(item), item.z_alt))
         elif item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
             points.append((px, py, h))
@@ -96,9 +98,30 @@ def motion_budgets(
         if duty.vehicle is None or duty.launched_at_s is None:
             continue
         name = f"drone{duty.vehicle}"
-        items = duty_mission(plan, duty.station_id, duty.light_s)
-        route = mission_route(plan, items, pads.get(name, plan.scenario.base))
+        pad = pads.get(name, plan.scenario.base)
+        items = duty_mission(plan, duty.station_id, duty.light_s, pad_xy_m=pad,
+                             layer_m=duty.layer_m or None, gated=duty.gated)  # fmt: skip
+        route = mission_route(plan, items, pad)
         out[name] = out.get(name, MotionTotals()) + route_motion(route)
+    return out
+
+
+def swaps_of(plan: Plan, result: RunResult) -> list[Swap]:
+    """Every hand-over of the run: a duty on station at a station that had one before it,
+    at the moment it got there (SITL time), with the station's users."""
+    from gcs.verdict import Swap
+
+    users = {st.id: st.users for st in plan.stations}
+    out = []
+    first: dict[str, float] = {}
+    for d in sorted(result.duties, key=lambda x: x.on_station_at_s or math.inf):
+        if d.on_station_at_s is None:
+            continue
+        if d.station_id in first:
+            out.append(Swap(d.station_id, d.id, result.t0_s + d.on_station_at_s,
+                            tuple(users.get(d.station_id, ()))))  # fmt: skip
+        else:
+            first[d.station_id] = d.on_station_at_s
     return out
 
 
@@ -123,6 +146,8 @@ def judge_embedded(
         gap_tolerance_s=gap_tolerance_s,
         start_s=result.t0_s - 1.0,
         motion_budgets=motion_budgets(plan, result, drones),
+        contacts=list(getattr(getattr(stack.swarm, "bodies", None), "contacts", ())),
+        swaps=swaps_of(plan, result),
         lamp=model.lamp,
     )
     if allow_not_home:

@@ -15,6 +15,11 @@ it received and executed. From it, and from the scenario alone (the plan is not 
 * **reserve**: no drone's battery fell below the reserve while it flew.
 * **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
   its takeoff point.
+* **separation** (:func:`separation`, docs/separation.md): at no sampled moment are two
+  airborne drones within 1.0 m horizontally unless 1.0 m apart vertically, nor one in the
+  other's downwash column (0.5 m across, 1.5 m deep); **no collision**: the SITL recorded no
+  two drones within 0.3 m (``contacts``, :mod:`sim.bodies`); **swap darkness**: around each
+  hand-over (``swaps``) no user of the station dark longer than ``gap_tolerance_s``.
 * **no move twice**: no motion ran twice because a lost reply was answered by a blind re-send.
   The SITL sees datagrams, not intent, so the sender's retransmissions are what tells a repeat
   from a second identical move: a *retransmitted* motion datagram (the same text arriving again
@@ -42,11 +47,14 @@ from typing import Any
 
 import numpy as np
 
+from planner.deconflict import DEFAULT_RULE, SeparationReport, SeparationRule, separation_report
 from planner.illuminance import Lamp, Source, illuminance_lx
 
 __all__ = [
     "MOTION_TOLERANCE",
     "Check",
+    "Swap",
+    "separation",
     "DroneEvidence",
     "MotionTolerance",
     "MotionTotals",
@@ -122,6 +130,9 @@ class Verdict:
     min_battery_pct: Mapping[str, float]
     end_battery_pct: Mapping[str, float]
     double_moves: tuple[str, ...] = field(default=())
+    # Bodies (docs/separation.md): the separation from the SITL's truth, collisions, swaps.
+    separation: Mapping[str, Any] = field(default_factory=dict)
+    swaps: tuple[Mapping[str, Any], ...] = ()
 
     @property
     def passed(self) -> bool:
@@ -164,7 +175,40 @@ class Verdict:
             "min_battery_pct": dict(self.min_battery_pct),
             "end_battery_pct": dict(self.end_battery_pct),
             "double_moves": list(self.double_moves),
+            "separation": dict(self.separation),
+            "swaps": [dict(s) for s in self.swaps],
         }
+
+
+@dataclass(frozen=True)
+class Swap:
+    """A hand-over to judge: at ``t_s`` (SITL time) a relief moved in to ``station``, whose
+    users are ``users``."""
+
+    station: str
+    duty: str
+    t_s: float
+    users: tuple[str, ...]
+
+
+def separation(
+    drones: Sequence[DroneEvidence],
+    *,
+    start_s: float = -math.inf,
+    rule: SeparationRule = DEFAULT_RULE,
+) -> SeparationReport:
+    """The separation rule judged on the SITL's truth (every drone's trace, in the scene
+    frame): :func:`planner.deconflict.separation_report`. An invariant for any run."""
+    tracks = {
+        d.name: [
+            (s.time_s, s.x_m + d.scene_offset_m[0], s.y_m + d.scene_offset_m[1], s.height_m,
+             bool(s.flying))
+            for s in d.trace
+            if s.time_s >= start_s
+        ]
+        for d in drones
+    }  # fmt: skip
+    return separation_report(rule, {k: v for k, v in tracks.items() if v})
 
 
 # --- intervals ------------------------------------------------------------------------------
@@ -467,12 +511,16 @@ def judge(
     motion_budgets: Mapping[str, MotionTotals] | None = None,
     motion_tolerance: MotionTolerance = MOTION_TOLERANCE,
     lamp: Lamp | None = None,
+    contacts: Sequence[Any] = (),
+    swaps: Sequence[Swap] = (),
+    swap_window_s: tuple[float, float] = (5.0, 10.0),
 ) -> Verdict:
     """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``).
 
     ``lamp`` (the lux model) judges users with a ``target_lx`` by their summed light."""
     checks: list[Check] = []
     results: list[UserResult] = []
+    lit_by_user: dict[str, list[Interval]] = {}
     for user in users:
         spans: list[Interval] = []
         lit_lux: list[float] = []
@@ -488,6 +536,7 @@ def judge(
                     offset_xy_m=d.scene_offset_m,
                 )  # fmt: skip
         merged = merge_intervals(spans)
+        lit_by_user[user.id] = merged
         if not merged:
             results.append(UserResult(user.id, user.duration_s, 0.0, None, user.duration_s))
             continue
@@ -567,4 +616,64 @@ def judge(
             ", ".join(doubles[:3]) if doubles else "every motion ran once",
         )
     )
-    return Verdict(tuple(checks), tuple(results), min_batt, end_batt, tuple(doubles))
+    sep = separation(drones, start_s=start_s)
+    close = sep.min_close_horizontal_m
+    sep_detail = (
+        f"min {close:.2f} m horizontally between airborne drones < 1 m apart vertically"
+        if math.isfinite(close)
+        else "no two airborne drones ever < 1 m apart vertically"
+    )
+    if sep.ok:
+        checks.append(Check("separation", True, sep_detail))
+    else:
+        named = "; ".join(c.describe() for c in sep.violations[:2])
+        checks.append(Check("separation", False, f"{len(sep.violations)} breaches: {named}"))
+    hits = [c for c in contacts if getattr(c, "kind", "") == "collision"]
+    washes = [c for c in contacts if getattr(c, "kind", "") == "downwash"]
+    checks.append(
+        Check(
+            "no collision",
+            not hits,
+            ", ".join(f"{c.a} and {c.b} at {c.t_s:.1f} s" for c in hits[:3]) or "none",
+        )
+    )
+    swap_rows: list[dict[str, Any]] = []
+    for sw in swaps:
+        lo, hi = sw.t_s - swap_window_s[0], sw.t_s + swap_window_s[1]
+        swap_dark = 0.0
+        for uid in sw.users:
+            spans = [
+                (max(a, lo), min(b, hi)) for a, b in lit_by_user.get(uid, []) if b > lo and a < hi
+            ]
+            if spans:
+                _, gap_s = _coverage(spans, spans[0][0], spans[-1][1])
+                swap_dark = max(swap_dark, gap_s)
+        swap_rows.append({"station": sw.station, "duty": sw.duty, "t_s": round(sw.t_s, 2),
+                          "max_user_dark_s": round(swap_dark, 2)})  # fmt: skip
+    bad_swaps = [r for r in swap_rows if r["max_user_dark_s"] > gap_tolerance_s]
+    checks.append(
+        Check(
+            "swap darkness",
+            not bad_swaps,
+            ", ".join(f"{r['duty']} {r['max_user_dark_s']:.1f}s" for r in bad_swaps[:3])
+            or (
+                f"{len(swap_rows)} swaps, worst {max(r['max_user_dark_s'] for r in swap_rows):.2f}s"
+                if swap_rows
+                else "no swaps"
+            ),
+        )
+    )
+    summary = {
+        "min_close_horizontal_m": round(close, 3) if math.isfinite(close) else None,
+        "min_distance_m": round(sep.min_distance_m, 3)
+        if math.isfinite(sep.min_distance_m)
+        else None,
+        "violations": len(sep.violations),
+        "violation_s": round(sep.violation_s, 2),
+        "collisions": len(hits),
+        "downwash_contacts": len(washes),
+    }
+    return Verdict(
+        tuple(checks), tuple(results), min_batt, end_batt, tuple(doubles), summary,
+        tuple(swap_rows),
+    )  # fmt: skip

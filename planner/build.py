@@ -33,10 +33,18 @@ from planner.anneal import anneal
 from planner.clearance import clear_center
 from planner.confidence import DEFAULT_CONFIDENCE, DrainQuantile, drain_quantile
 from planner.cover import CoverUser, cover
+from planner.deconflict import HOLD_OFFSET_M, layer_heights
 from planner.illuminance import Source, illuminance_lx, redundant_stations
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
+from planner.paths import Flight, StationSpot, plan_flights, transit_height_m
 from planner.plan import Plan, PlanError, SolverReport, Station, StationSA
-from planner.relief import StationSchedule, StationTask, schedule_relief
+from planner.relief import (
+    Sortie,
+    StationSchedule,
+    StationTask,
+    dark_intervals,
+    schedule_relief,
+)
 from planner.scenario import LightModel, Scenario, User
 from planner.timeline import sortie_profile
 
@@ -245,18 +253,34 @@ def build_plan(
     placed = [placed[k] for k in order]
     fallback_ids = tuple(f"S{order.index(int(k)) + 1}" for k in fallback)
 
+    layers = layer_heights(p.altitude_m for p in placed)
     tasks = []
     for k, p in enumerate(placed):
         profile = sortie_profile(
-            scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy
-        )
+            scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy,
+            layer_m=transit_height_m(layers), lateral_m=HOLD_OFFSET_M,
+        )  # fmt: skip
         tasks.append(StationTask(f"S{k + 1}", profile, p.serves_s))
     tell("relief", 1.0)
     drain, schedules = _schedule_at_confidence(scenario, tasks, confidence)
     battery_j = model.energy.battery_j / drain.factor
 
+    t_paths = time.perf_counter()
+    flights, moved = _flights(scenario, placed, tasks, schedules, layers)
+    paths_ms = (time.perf_counter() - t_paths) * 1000.0
     stations = []
     for p, task, sched in zip(placed, tasks, schedules, strict=True):
+        new = moved[task.station_id]
+        dt = new[0].on_station_s - sched.sorties[0].on_station_s if new else 0.0
+        end_dt = new[-1].off_station_s - sched.sorties[-1].off_station_s if new else 0.0
+        window = (sched.light_from_s + dt, sched.light_until_s + end_dt)
+        sched = replace(
+            sched,
+            sorties=new,
+            light_from_s=window[0],
+            light_until_s=window[1],
+            dark=dark_intervals(window, [(so.on_station_s, so.off_station_s) for so in new]),
+        )
         stations.append(
             Station(
                 id=task.station_id,
@@ -297,6 +321,9 @@ def build_plan(
         stations_optimal=bool(cov.optimal),
         solver=report,
         drain=drain,
+        flights=flights,
+        layers_m=layers,
+        paths_ms=paths_ms,
     )
     if model.light is LightModel.LUX:
         _check_uniformity(plan)
@@ -349,6 +376,36 @@ def _margin_s(
     last = sched.sorties[-1]
     available_j = battery_j * (last.battery_start_pct - reserve_pct) / 100.0
     return max(0.0, task.profile.max_light_s(available_j) - last.light_s)
+
+
+def _flights(
+    scenario: Scenario,
+    placed: list[_Placed],
+    tasks: list[StationTask],
+    schedules: list[StationSchedule],
+    layers: tuple[float, ...],
+) -> tuple[tuple[Flight, ...], dict[str, tuple[Sortie, ...]]]:
+    """Every sortie's deconflicted path (planner.paths) and the sorties moved to match."""
+    model = scenario.model
+    tan_a = model.tan_alpha
+    spots = [
+        StationSpot(
+            task.station_id,
+            p.center,
+            p.altitude_m,
+            p.altitude_m * tan_a,
+            tuple((u.x_m, u.y_m) for u in p.members),
+        )  # fmt: skip
+        for p, task in zip(placed, tasks, strict=True)
+    ]
+    sorties = {t.station_id: sc.sorties for t, sc in zip(tasks, schedules, strict=True)}
+    uavs = sorted({so.uav for ss in sorties.values() for so in ss})
+    pads = scenario.pads_for(max(uavs, default=1))
+    return plan_flights(
+        spots, sorties, {u: pads[u - 1] for u in uavs}, layers, model.speed_mps,
+        model.min_landing_pct, model.energy.battery_j, tasks[0].profile.light_w if tasks else 1.0,
+        scenario.fleet.recharge_s, model.handover_s, toward=scenario.base,
+    )  # fmt: skip
 
 
 def _check_uniformity(plan: Plan) -> None:

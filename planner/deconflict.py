@@ -39,15 +39,19 @@ from numpy.typing import NDArray
 from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
 __all__ = [
+    "DEFAULT_RULE",
+    "PLAN_RULE",
     "HOLD_OFFSET_M",
     "LAYER_CLEARANCE_M",
     "STAGGER_S",
     "Conflict",
     "ConflictKind",
     "HoldChoice",
+    "Placement",
     "SeparationReport",
     "SeparationRule",
     "SortieGeometry",
+    "SortieRequest",
     "Track",
     "Waypoint",
     "choose_hold",
@@ -55,14 +59,15 @@ __all__ = [
     "deconflict",
     "first_conflict",
     "layer_heights",
+    "place",
     "separation_report",
     "sortie_track",
     "swap_dark_s",
 ]
 
 HOLD_OFFSET_M = 1.5  # hold and exit points beside the station (the issue's ≥ 1.5 m lateral)
-LAYER_CLEARANCE_M = 1.6  # > the 1.5 m downwash depth: layers clear lit drones and each other
-LAYER_CEILING_M = 6.0  # the RMTT's vision positioning is best up to 6 m
+LAYER_CLEARANCE_M = 1.8  # > the planned 1.75 m downwash depth: clear of lit drones, each other
+LAYER_CEILING_M = 7.6  # under the bridge's 8 m GF_MAX_VER_DIST (docs/separation.md)
 STAGGER_S = 3.0  # takeoffs from neighbouring pads this far apart (DJI's swarm examples)
 NEIGHBOUR_PAD_M = 1.5  # pads closer than this are neighbours for the stagger
 SAMPLE_S = 0.2  # track sampling step for the checks
@@ -84,6 +89,15 @@ class SeparationRule:
     downwash_radius_m: float = 0.5
     downwash_depth_m: float = 1.5
     airborne_above_m: float = 0.05  # lower than this a drone stands on the ground
+
+
+DEFAULT_RULE = SeparationRule()
+# What paths are planned with: the rule plus 0.25 m for what a flown path adds (a hover holds
+# to about ±0.1 m, a move errs by about 6 %, the checks sample every 0.2 s). Judged (the
+# verdict, plan.json's own check) with DEFAULT_RULE.
+PLAN_RULE = SeparationRule(
+    horizontal_m=1.25, vertical_m=1.25, downwash_radius_m=0.75, downwash_depth_m=1.75
+)
 
 
 def conflict_kind(
@@ -169,6 +183,24 @@ def _violations(
     return wash, sep, dh, dz
 
 
+def _bbox(t: Track) -> tuple[float, float, float, float, float, float]:
+    xs = [p.x_m for p in t.points]
+    ys = [p.y_m for p in t.points]
+    zs = [p.z_m for p in t.points]
+    return min(xs), max(xs), min(ys), max(ys), min(zs), max(zs)
+
+
+def _apart(rule: SeparationRule, a: Track, b: Track) -> bool:
+    """The two tracks' boxes are farther apart than the rule reaches: no check needed."""
+    ax0, ax1, ay0, ay1, az0, az1 = _bbox(a)
+    bx0, bx1, by0, by1, bz0, bz1 = _bbox(b)
+    reach = max(rule.horizontal_m, rule.downwash_radius_m)
+    gap_x = max(bx0 - ax1, ax0 - bx1, 0.0)
+    gap_y = max(by0 - ay1, ay0 - by1, 0.0)
+    gap_z = max(bz0 - az1, az0 - bz1, 0.0)
+    return math.hypot(gap_x, gap_y) >= reach or gap_z > max(rule.vertical_m, rule.downwash_depth_m)
+
+
 def first_conflict(
     rule: SeparationRule, a: Track, b: Track, *, slack_s: float = 0.0, step_s: float = SAMPLE_S
 ) -> Conflict | None:
@@ -176,11 +208,16 @@ def first_conflict(
     to ``slack_s`` early or late (the flown timing is not the planned one)."""
     lo = max(a.start_s, b.start_s - slack_s)
     hi = min(a.end_s, b.end_s + slack_s)
-    if hi < lo:
+    if hi < lo or _apart(rule, a, b):
         return None
     times = np.arange(lo, hi + step_s, step_s)
     pa = a.sample(times)
-    shifts = np.arange(-slack_s, slack_s + step_s / 2, step_s) if slack_s > 0 else np.zeros(1)
+    # Timing error in half-second steps: between them a drone moves at most 0.5 m at the
+    # SDK's top speed, inside the planning margin's reach for a pass-by.
+    shift_step = max(step_s, 0.5)
+    shifts = (
+        np.arange(-slack_s, slack_s + shift_step / 2, shift_step) if slack_s > 0 else np.zeros(1)
+    )
     best: Conflict | None = None
     for sh in shifts:
         pb = b.sample(times + sh)
@@ -379,79 +416,102 @@ class Placement:
     track: Track
 
 
-def _neighbour_takeoff_clash(
-    req: SortieRequest, takeoff_s: float, placed: Sequence[tuple[SortieRequest, Placement]]
-) -> bool:
-    for other, pl in placed:
-        near = math.dist(other.pad, req.pad) < NEIGHBOUR_PAD_M - 1e-9
-        if near and abs(pl.takeoff_s - takeoff_s) < STAGGER_S - 1e-9:
-            return True
-    return False
+def place(
+    req: SortieRequest,
+    placed: Sequence[Placement],
+    layers_m: Sequence[float],
+    speed_mps: float,
+    rule: SeparationRule = DEFAULT_RULE,
+    *,
+    pads: Mapping[str, tuple[float, float]] | None = None,
+    slack_s: float = 1.0,
+    exact_with: frozenset[str] = frozenset(),
+    max_shift_s: float = 120.0,
+    max_later_s: float | None = None,
+    not_before_s: float = -math.inf,
+) -> Placement | None:
+    """A layer and takeoff time for ``req`` whose track breaks the rule with none of
+    ``placed`` (with ``slack_s`` of timing error either way; the tracks named in
+    ``exact_with``, the drone it relieves, are judged without slack: their swap is
+    choreographed) and that takes off :data:`STAGGER_S` from any takeoff on a neighbouring
+    pad (``pads`` names each placed track's pad). Shifts tried: 0, then earlier (within
+    ``earlier_ok_s``) and later (within ``max_later_s``) in STAGGER_S steps, never before
+    ``not_before_s`` (the drone is not ready: it is still flying or recharging); if that is
+    later than the request, shifts start from it. None if nothing fits within
+    ``max_shift_s``."""
+    base_shift = max(0.0, not_before_s - req.takeoff_s)
+    later_cap = max_shift_s if max_later_s is None else min(max_shift_s, max_later_s)
+    later_cap = max(later_cap, base_shift)
+    shifts = [base_shift] if base_shift > 0 else [0.0]
+    for k in range(1, int(max_shift_s / STAGGER_S) + 1):
+        earlier = base_shift == 0 and k * STAGGER_S <= req.earlier_ok_s + 1e-9
+        if earlier and req.takeoff_s - k * STAGGER_S >= not_before_s - 1e-9:
+            shifts.append(-k * STAGGER_S)
+        if base_shift + k * STAGGER_S <= later_cap + 1e-9:
+            shifts.append(base_shift + k * STAGGER_S)
+    pad_of = pads or {}
+    hot = list(reversed(placed))  # the latest placed first: the likeliest neighbours in time
+    for shift in shifts:
+        t0 = req.takeoff_s + shift
+        if any(
+            math.dist(pad_of[pl.name], req.pad) < NEIGHBOUR_PAD_M - 1e-9
+            and abs(pl.takeoff_s - t0) < STAGGER_S - 1e-9
+            for pl in placed
+            if pl.name in pad_of
+        ):
+            continue
+        hold = max(0.0, req.hold_s - shift)  # earlier = holds longer; later = holds less
+        for layer in _layer_order(layers_m, placed, t0):
+            g = SortieGeometry(
+                req.geometry.pad, req.geometry.station, req.geometry.altitude_m,
+                req.geometry.hold, req.geometry.exit, layer,
+            )  # fmt: skip
+            track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
+            clash = None
+            for k, pl in enumerate(hot):
+                if pl.track.end_s + slack_s < track.start_s:
+                    continue
+                if pl.track.start_s - slack_s > track.end_s:
+                    continue
+                s_k = 0.0 if pl.name in exact_with else slack_s
+                if first_conflict(rule, track, pl.track, slack_s=s_k) is not None:
+                    clash = k
+                    break
+            if clash is None:
+                return Placement(req.name, layer, t0, shift, track)
+            # The track in the way is the likeliest to be in the way of the next try too.
+            hot.insert(0, hot.pop(clash))
+    return None
 
 
 def deconflict(
     requests: Sequence[SortieRequest],
     layers_m: Sequence[float],
     speed_mps: float,
-    rule: SeparationRule = SeparationRule(),
+    rule: SeparationRule = DEFAULT_RULE,
     *,
     slack_s: float = 1.0,
     max_shift_s: float = 120.0,
 ) -> list[Placement]:
-    """Place each request (in the order given: earlier takeoffs first) on a layer and a
-    takeoff time such that its track breaks the rule with no track placed before it (with
-    ``slack_s`` of timing error either way) and takeoffs from neighbouring pads are
-    :data:`STAGGER_S` apart. Shifts tried: 0, then earlier (within ``earlier_ok_s``) and later
-    in STAGGER_S steps; a request nothing fits within ``max_shift_s`` raises ValueError."""
-    placed: list[tuple[SortieRequest, Placement]] = []
-    steps = int(max_shift_s / STAGGER_S)
+    """Place each request in the order given (earlier takeoffs first) with :func:`place`
+    against every one placed before it; a request nothing fits raises ValueError."""
+    placed: list[Placement] = []
+    pads: dict[str, tuple[float, float]] = {}
     for req in requests:
-        shifts = [0.0]
-        for k in range(1, steps + 1):
-            if k * STAGGER_S <= req.earlier_ok_s + 1e-9:
-                shifts.append(-k * STAGGER_S)
-            shifts.append(k * STAGGER_S)
-        chosen: Placement | None = None
-        for shift in shifts:
-            t0 = req.takeoff_s + shift
-            if _neighbour_takeoff_clash(req, t0, placed):
-                continue
-            hold = req.hold_s - min(0.0, shift)  # taking off earlier = holding longer
-            for layer in _layer_order(req, layers_m, placed, t0):
-                g = SortieGeometry(
-                    req.geometry.pad, req.geometry.station, req.geometry.altitude_m,
-                    req.geometry.hold, req.geometry.exit, layer,
-                )  # fmt: skip
-                track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
-                if all(
-                    first_conflict(rule, track, pl.track, slack_s=slack_s) is None
-                    for _, pl in placed
-                    if pl.track.end_s + slack_s >= track.start_s
-                    and pl.track.start_s - slack_s <= track.end_s
-                ):
-                    chosen = Placement(req.name, layer, t0, shift, track)
-                    break
-            if chosen is not None:
-                break
-        if chosen is None:
+        pl = place(req, placed, layers_m, speed_mps, rule, pads=pads, slack_s=slack_s,
+                   max_shift_s=max_shift_s)  # fmt: skip
+        if pl is None:
             raise ValueError(f"{req.name}: no layer and takeoff within {max_shift_s:g} s is clear")
-        placed.append((req, chosen))
-    return [pl for _, pl in placed]
+        placed.append(pl)
+        pads[req.name] = req.pad
+    return placed
 
 
-def _layer_order(
-    req: SortieRequest,
-    layers_m: Sequence[float],
-    placed: Sequence[tuple[SortieRequest, Placement]],
-    t0: float,
-) -> list[float]:
-    """Layers least used by sorties airborne around ``t0`` first, so concurrent transits
-    spread over the layers."""
-    use = {layer: 0 for layer in layers_m}
-    for _, pl in placed:
-        if pl.track.start_s <= t0 + 600.0 and pl.track.end_s >= t0:
-            use[pl.layer_m] = use.get(pl.layer_m, 0) + 1
-    return sorted(layers_m, key=lambda z: (use.get(z, 0), z))
+def _layer_order(layers_m: Sequence[float], placed: Sequence[Placement], t0: float) -> list[float]:
+    """The lowest layer first (the least climbing, the least energy); a higher one only
+    where the lower ones conflict."""
+    del placed, t0
+    return sorted(layers_m)
 
 
 # --- the check on flown (or planned) tracks ------------------------------------------------

@@ -20,7 +20,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+import matplotlib
 import numpy as np
 from matplotlib.collections import PatchCollection
 from matplotlib.colors import LogNorm
@@ -82,6 +84,37 @@ def _polylines(rows: Sequence[Sequence[tuple[float, ...]]]) -> list[list[float]]
     return out
 
 
+_MAX_COLOURED_FLIGHTS = 20
+
+
+def _draw_flights(ax: Any, plan: Plan, three_d: bool) -> None:
+    """Each sortie's deconflicted path (pad → layer → hold → station → exit → pad), one
+    colour per drone; beyond :data:`_MAX_COLOURED_FLIGHTS` one grey artist for all."""
+    rows = [
+        [(w.x_m, w.y_m, w.z_m) if three_d else (w.x_m, w.y_m) for w in f.track.points]
+        for f in plan.flights
+    ]
+    if not rows:
+        return
+    if len(rows) > _MAX_COLOURED_FLIGHTS:
+        ax.plot(*_polylines(rows), color="0.4", lw=0.6, alpha=0.6)
+        return
+    cmap = matplotlib.colormaps["tab10"]
+    seen: set[int] = set()
+    for f, row in zip(plan.flights, rows, strict=True):
+        colour = cmap((f.uav - 1) % 10)
+        label = None if f.uav in seen else f"UAV {f.uav} path"
+        seen.add(f.uav)
+        ax.plot(*_polylines([row]), color=colour, lw=1.0, alpha=0.85, label=label)
+    pads = sorted({f.geometry.pad for f in plan.flights})
+    if three_d:
+        ax.scatter([p[0] for p in pads], [p[1] for p in pads], [0.0] * len(pads), color="0.3",
+                   marker="s", s=12)  # fmt: skip
+    else:
+        ax.plot([p[0] for p in pads], [p[1] for p in pads], ls="none", marker="s", ms=4,
+                color="0.3", label="pads")  # fmt: skip
+
+
 def _service_map(plan: Plan, path: Path) -> Path:
     sc = plan.scenario
     fig = Figure(figsize=(6.4, 6.0), dpi=_DPI)
@@ -98,8 +131,7 @@ def _service_map(plan: Plan, path: Path) -> Path:
             alpha=0.25,
         )
     )
-    paths = _polylines([[(bx, by), st.center] for st in plan.stations])
-    ax.plot(*paths, color="0.4", lw=0.8, ls=":")
+    _draw_flights(ax, plan, three_d=False)
     ax.plot(
         [st.center[0] for st in plan.stations],
         [st.center[1] for st in plan.stations],
@@ -142,13 +174,7 @@ def _service_map_3d(plan: Plan, path: Path) -> Path:
     ax = fig.add_subplot(projection="3d")
     bx, by = sc.base
     ring = [2.0 * math.pi * k / 48 for k in range(49)]
-    paths = _polylines(
-        [
-            [(bx, by, 0.0), (bx, by, st.altitude_m), (*st.center, st.altitude_m)]
-            for st in plan.stations
-        ]
-    )
-    ax.plot(*paths, color="0.4", lw=0.8, ls=":")
+    _draw_flights(ax, plan, three_d=True)
     for level, colour in LEVEL_COLOURS.items():
         mine = [st for st in plan.stations if st.level == level]
         if not mine:
@@ -204,7 +230,8 @@ def _service_map_3d(plan: Plan, path: Path) -> Path:
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.set_zlabel("height (m)")
-    ax.set_zlim(0.0, max((st.altitude_m for st in plan.stations), default=1.0) * 1.15)
+    top = max([*(st.altitude_m for st in plan.stations), *plan.layers_m], default=1.0)
+    ax.set_zlim(0.0, top * 1.15)
     ax.set_title(f"{sc.name}: hover points and lit footprints", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()

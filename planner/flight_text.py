@@ -9,16 +9,20 @@ Layout of a generated ``flight.txt``::
     ...
     // t=0.00 s  UAV 1 -> S1 (sortie 1 of S1)
     1>speed 100
-    1>takeoff
-    1>up 80                climb to the station height, split to 20–500 cm moves
-    1>go 345 -205 0 100    level transit, split to the SDK's go limits
+    1>takeoff              from the drone's own pad
+    1>up 240               climb to its transit layer, split to 20–500 cm moves
+    1>go 229 -301 0 100    level to above the station's hold point, split to the go limits
+    1>down 240             down to the station height beside the station
     1>EXT led 255 255 255  lamp on (omit with lamp=False for a Tello EDU without TT board)
+    1>go 115 -104 0 100    in to the station (a relief: at the swap, in its own block)
     delay 5                time passes in ≤ KEEPALIVE_S chunks ...
     1>command              ... each followed by a keep-alive to every drone in the air
     ...
     sync 5                 before a handover: let the relief's arrival finish
+    1>go 115 -104 0 100    out by the exit lane (the relief moves in at the same time)
     1>EXT led 0 0 0
-    1>go -345 205 0 100    the same legs in reverse
+    1>up 240               up to the layer, level to above the pad, land on it
+    1>go -459 405 0 100
     1>land
 
 **Serial placeholders.** ``N=SERIAL_UAVN`` stands for drone N's 14-character serial. For real
@@ -64,6 +68,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from planner.legs import lamp_command, moves, speed_cm_s
+from planner.paths import Flight
 from planner.plan import Plan, Sortie, Station
 from planner.tello import (
     AUTO_LAND_BATTERY_PCT,
@@ -129,7 +134,7 @@ def station_offset_cm(plan: Plan, station: Station) -> tuple[int, int, int]:
 @dataclass(frozen=True)
 class _Block:
     time_s: float
-    order: int  # at equal times: departures (0) before takeoffs (1)
+    order: int  # at equal times: departures (0), then moves in (1), then takeoffs (2)
     lines: tuple[str, ...]
     sync_first: bool = False
 
@@ -139,44 +144,73 @@ def _fmt_s(value: float) -> str:
     return text or "0"
 
 
-def _outbound(plan: Plan, station: Station, uav: int, lamp: bool) -> list[str]:
-    east, north, up = station_offset_cm(plan, station)
+def _cm(p: tuple[float, float]) -> tuple[int, int]:
+    return round(p[0] * 100.0), round(p[1] * 100.0)
+
+
+def _go(a: tuple[float, float], b: tuple[float, float], speed: int) -> list[str]:
+    """Level legs from scene point ``a`` to ``b`` for a north-facing drone, computed from
+    whole-cm positions so that legs there and back cancel exactly."""
+    (ax, ay), (bx, by) = _cm(a), _cm(b)
+    return go_commands(by - ay, -(bx - ax), speed)
+
+
+def _climb(from_m: float, to_m: float) -> list[str]:
+    return climb_commands(round(to_m * 100.0) - round(from_m * 100.0))
+
+
+def _outbound(plan: Plan, fl: Flight, lamp: bool) -> list[str]:
+    g = fl.geometry
     speed = speed_cm_s(plan.scenario.model.speed_mps)
-    cmds = [f"speed {speed}", "takeoff", *climb_commands(up), *go_commands(north, -east, speed)]
+    cmds = [f"speed {speed}", "takeoff", *_climb(TAKEOFF_HEIGHT_M, g.layer_m)]
+    cmds += [*_go(g.pad, g.hold, speed), *_climb(g.layer_m, g.altitude_m)]
     if lamp:
         cmds.append(LAMP_ON)
-    return [f"{uav}>{c}" for c in cmds]
+    if fl.relieves is None:
+        cmds += _go(g.hold, g.station, speed)
+    return [f"{fl.uav}>{c}" for c in cmds]
 
 
-def _inbound(plan: Plan, station: Station, uav: int, lamp: bool) -> list[str]:
-    east, north, _ = station_offset_cm(plan, station)
+def _move_in(plan: Plan, fl: Flight) -> list[str]:
     speed = speed_cm_s(plan.scenario.model.speed_mps)
-    cmds = [LAMP_OFF] if lamp else []
-    cmds += [*go_commands(-north, east, speed), "land"]
-    return [f"{uav}>{c}" for c in cmds]
+    return [f"{fl.uav}>{c}" for c in _go(fl.geometry.hold, fl.geometry.station, speed)]
+
+
+def _inbound(plan: Plan, fl: Flight, lamp: bool) -> list[str]:
+    g = fl.geometry
+    speed = speed_cm_s(plan.scenario.model.speed_mps)
+    cmds = _go(g.station, g.exit, speed)
+    if lamp:
+        cmds.append(LAMP_OFF)
+    cmds += [*_climb(g.altitude_m, g.layer_m), *_go(g.exit, g.pad, speed), "land"]
+    return [f"{fl.uav}>{c}" for c in cmds]
 
 
 def _blocks(plan: Plan, lamp: bool) -> list[_Block]:
     blocks: list[_Block] = []
     for st in plan.stations:
         for k, so in enumerate(st.sorties):
+            fl = plan.flight(st.id, k)
             head = (
-                f"// t={so.takeoff_s:.2f} s  UAV {so.uav} -> {st.id} (sortie {k + 1} of "
-                f"{len(st.sorties)}), on station {so.on_station_s:.2f}-{so.off_station_s:.2f} s"
-                f" at {st.altitude_m:.2f} m"
+                f"// t={fl.takeoff_s:.2f} s  UAV {so.uav} -> {st.id} (sortie {k + 1} of "
+                f"{len(st.sorties)}) from its pad ({fl.geometry.pad[0]:g}, "
+                f"{fl.geometry.pad[1]:g}) on the {fl.geometry.layer_m:g} m layer, on station "
+                f"{so.on_station_s:.2f}-{fl.off_station_s:.2f} s at {st.altitude_m:.2f} m"
             )
-            blocks.append(_Block(so.takeoff_s, 1, (head, *_outbound(plan, st, so.uav, lamp))))
-            relieved = k + 1 < len(st.sorties) and (
-                st.sorties[k + 1].on_station_s <= so.off_station_s + _EPS_S
-            )
+            blocks.append(_Block(fl.takeoff_s, 2, (head, *_outbound(plan, fl, lamp))))
+            if fl.relieves is not None:
+                head = (
+                    f"// t={fl.move_in_s:.2f} s  UAV {so.uav} moves in to {st.id} from its "
+                    f"hold point as UAV {fl.relieves} leaves"
+                )
+                blocks.append(_Block(fl.move_in_s, 1, (head, *_move_in(plan, fl))))
+            relieved = k + 1 < len(st.sorties)
             head = (
-                f"// t={so.off_station_s:.2f} s  UAV {so.uav} leaves {st.id}"
+                f"// t={fl.off_station_s:.2f} s  UAV {so.uav} leaves {st.id} by its exit lane"
                 + (f", relieved by UAV {st.sorties[k + 1].uav}" if relieved else "")
-                + f"; lands {so.land_s:.2f} s"
+                + f"; lands {fl.land_s:.2f} s"
             )
-            blocks.append(
-                _Block(so.off_station_s, 0, (head, *_inbound(plan, st, so.uav, lamp)), relieved)
-            )
+            blocks.append(_Block(fl.off_station_s, 0, (head, *_inbound(plan, fl, lamp)), relieved))
     return sorted(blocks, key=lambda b: (b.time_s, b.order))
 
 

@@ -42,6 +42,58 @@ def _sortie_json(so: Sortie) -> dict[str, Any]:
     }
 
 
+def _flight_json(plan: Plan, st: Station, k: int) -> dict[str, Any]:
+    try:
+        f = plan.flight(st.id, k)
+    except KeyError:
+        return {}
+    return {
+        "pad": [_r(f.geometry.pad[0]), _r(f.geometry.pad[1])],
+        "layer_m": _r(f.geometry.layer_m),
+        "at_hold_s": _r(f.at_hold_s, 2),
+        "move_in_s": _r(f.move_in_s, 2),
+        "takeoff_shift_s": _r(f.shift_s, 2),
+        "relieves_uav": f.relieves,
+        "swap_dark_s": None if f.swap_dark_s is None else _r(f.swap_dark_s, 2),
+    }
+
+
+def _hold_json(plan: Plan, st: Station) -> dict[str, Any]:
+    f = next((f for f in plan.flights if f.station_id == st.id), None)
+    if f is None:
+        return {}
+    g = f.geometry
+    return {"hold": [_r(g.hold[0]), _r(g.hold[1])], "exit": [_r(g.exit[0]), _r(g.exit[1])]}
+
+
+def _separation_json(plan: Plan) -> dict[str, Any]:
+    """The rule, the layers, any conflict left between the planned tracks (none, by
+    construction: the list is the check) and the worst modelled swap darkness."""
+    from planner.deconflict import DEFAULT_RULE, first_conflict
+
+    rule = DEFAULT_RULE
+    tracks = [f.track for f in plan.flights]
+    conflicts = [
+        c.describe()
+        for i, a in enumerate(tracks)
+        for b in tracks[i + 1 :]
+        if (c := first_conflict(rule, a, b)) is not None
+    ]
+    swaps = [f.swap_dark_s for f in plan.flights if f.swap_dark_s is not None]
+    return {
+        "rule": {
+            "horizontal_m": rule.horizontal_m,
+            "vertical_m": rule.vertical_m,
+            "downwash_radius_m": rule.downwash_radius_m,
+            "downwash_depth_m": rule.downwash_depth_m,
+        },
+        "layers_m": [_r(z) for z in plan.layers_m],
+        "conflicts": conflicts,
+        "max_swap_dark_s": _r(max(swaps), 2) if swaps else None,
+        "time_ms": _r(plan.paths_ms, 2),
+    }
+
+
 def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
     lat, lon, alt = plan.geo(st.center[0], st.center[1], st.altitude_m)
     light = st.sorties[0].light_s if st.sorties else 0.0
@@ -79,7 +131,10 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
             "gap_pct": None if not st.sa.ran or st.sa.gap_pct is None else _r(st.sa.gap_pct, 5),
             "evaluations": st.sa.evaluations,
         },
-        "sorties": [_sortie_json(so) for so in st.sorties],
+        **_hold_json(plan, st),
+        "sorties": [
+            {**_sortie_json(so), **_flight_json(plan, st, k)} for k, so in enumerate(st.sorties)
+        ],
     }
 
 
@@ -141,6 +196,7 @@ def plan_json(plan: Plan) -> dict[str, Any]:
             "drain_factor": _r(plan.drain.factor, 4),
             "margin_s": _r(plan.margin_s, 2) if math.isfinite(plan.margin_s) else None,
         },
+        "separation": _separation_json(plan),
         "solver": {
             "name": plan.solver.name,
             "sa_gap_pct": None if plan.solver.sa_gap_pct is None else _r(plan.solver.sa_gap_pct, 5),

@@ -20,6 +20,7 @@ from planner.confidence import DrainQuantile
 from planner.errors import SkylampError
 from planner.geo import enu_to_geo
 from planner.illuminance import Source, illuminance_at_lx, uniformity
+from planner.paths import Flight
 from planner.relief import Sortie
 from planner.scenario import Scenario
 from planner.timeline import SortieProfile, phase_energy_j
@@ -124,6 +125,10 @@ class Plan:
     solver: SolverReport
     drain: DrainQuantile = DrainQuantile(0.95, 0.0, 1, 0.95, 0.0, 1.0)
 
+    flights: tuple[Flight, ...] = ()  # every sortie's deconflicted path (planner.paths)
+    layers_m: tuple[float, ...] = ()  # the transit layers
+    paths_ms: float = 0.0  # time spent placing paths
+
     @property
     def margin_s(self) -> float:
         """The least station margin (seconds of light in hand at the plan's confidence)."""
@@ -132,6 +137,17 @@ class Plan:
     @property
     def dark_s(self) -> float:
         return sum(s.dark_s for s in self.stations)
+
+    def flight(self, station_id: str, index: int) -> Flight:
+        """The ``index``-th (0-based) sortie of ``station_id`` as flown."""
+        for f in self.flights:
+            if f.station_id == station_id and f.index == index:
+                return f
+        raise KeyError((station_id, index))
+
+    def pad(self, uav: int) -> tuple[float, float]:
+        """Drone ``uav``'s launch and landing pad (``fleet.pads`` or the default grid)."""
+        return self.scenario.pad(uav)
 
     @property
     def fully_lit(self) -> bool:

@@ -5,7 +5,7 @@ or MAVProxy (``wp load``) flies what ``skylamp run`` uploads.
 
 - ``.plan``: QGC's JSON (``fileType`` "Plan", ``version`` 1; mission ``version`` 2,
   ``firmwareType`` 12 = PX4, ``vehicleType`` 2 = quadrotor, ``plannedHomePosition`` = the
-  base [lat, lon, alt AMSL]); each item a ``SimpleItem`` with its 7 params.
+  drone's pad [lat, lon, alt AMSL]); each item a ``SimpleItem`` with its 7 params.
 - ``.waypoints``: tab-separated ``QGC WPL 110``. Line 0 is the home position (frame 0
   GLOBAL, absolute altitude, current = 1), as ArduPilot and MAVProxy expect; the mission
   items follow from seq 1. A PX4-identity vehicle (the bridge) tolerates that home-like item.
@@ -41,9 +41,10 @@ def mission_file_stem(uav: int, sortie: int = 0) -> str:
     return f"uav{uav}" if sortie == 0 else f"uav{uav}-sortie{sortie + 1}"
 
 
-def _home(plan: Plan) -> tuple[float, float, float]:
-    bx, by = plan.scenario.base
-    return plan.geo(bx, by, 0.0)
+def _home(plan: Plan, uav: int) -> tuple[float, float, float]:
+    """The drone's pad: where it takes off and lands (the vehicle's home)."""
+    px, py = plan.pad(uav)
+    return plan.geo(px, py, 0.0)
 
 
 def _qgc_item(item: MissionItem) -> dict[str, Any]:
@@ -92,7 +93,7 @@ def plan_document(plan: Plan, uav: int, sortie: int = 0) -> dict[str, Any]:
             "globalPlanAltitudeMode": ALTITUDE_MODE_RELATIVE,
             "hoverSpeed": speed,
             "items": [_qgc_item(it) for it in items],
-            "plannedHomePosition": list(_home(plan)),
+            "plannedHomePosition": list(_home(plan, uav)),
             "vehicleType": QGC_VEHICLE_QUADROTOR,
             "version": 2,
         },
@@ -122,7 +123,7 @@ def waypoints_text(plan: Plan, uav: int, sortie: int = 0) -> str:
     lines = ["QGC WPL 110"]
     lines.append(
         _wpl_line(
-            0, 1, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), _home(plan), 1
+            0, 1, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), _home(plan, uav), 1
         )
     )
     for it in mission_items(plan, uav, sortie):

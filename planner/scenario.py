@@ -130,7 +130,7 @@ class LightModel(enum.StrEnum):
     LUX = "lux"
 
 
-PAD_SPACING_M = 1.0  # default pad grid: inside DJI's 0.75–1.4 m swarm spacing (docs/separation.md)
+PAD_SPACING_M = 1.25  # the 1.0 m rule plus drift; DJI's swarms: 0.75–1.4 m (docs/separation.md)
 PAD_ROW = 5  # pads per row of the default grid; pad k's place never depends on the fleet size
 MIN_PAD_GAP_M = 0.5  # two Tellos (0.1 m frame + props) side by side with room to spare
 GEOFENCE_RADIUS_M = 30.0  # the bridge's default GF_MAX_HOR_DIST from home

@@ -17,7 +17,13 @@ descend       ``land``: station height → 0.8 m at ``speed_mps``               
 land          the last 0.8 m, :data:`~planner.tello.LAND_DURATION_S`               off
 ============  =================================================================  ===========
 
-``T_deploy`` = climb + transit and ``T_back`` = return; ``T_land`` = descend + land.
+With a transit layer (``layer_m``, ``planner.deconflict``) the drone climbs to the layer at its
+pad instead, flies level at the layer, lowers to the station height beside the station
+(``lower``) and moves in sideways (``move_in``, ``lateral_m``); it leaves sideways
+(``exit``), rises to the layer (``rise``), flies back and ``descend`` s from the layer.
+
+``T_deploy`` = climb + transit (+ lower + move_in) and ``T_back`` = return (+ exit + rise);
+``T_land`` = descend + land.
 Energy is ``Σ P(phase)·duration`` with :class:`planner.energy.EnergyModel` (climb adds the
 potential-energy rate; descent is charged at hover power).
 """
@@ -106,9 +112,9 @@ class SortieProfile:
         by = {p.name: p.duration_s for p in (*self.outbound, *self.inbound)}
         return ServiceCycle(
             t_off_s=by["takeoff"],
-            t_deploy_s=by["climb"] + by["transit"],
+            t_deploy_s=by["climb"] + by["transit"] + by.get("lower", 0.0) + by.get("move_in", 0.0),
             t_light_s=light_s,
-            t_back_s=by["return"],
+            t_back_s=by["return"] + by.get("exit", 0.0) + by.get("rise", 0.0),
             t_land_s=by["descend"] + by["land"],
         )
 
@@ -119,9 +125,15 @@ def sortie_profile(
     altitude_m: float,
     speed_mps: float,
     energy: EnergyModel,
+    *,
+    layer_m: float | None = None,
+    lateral_m: float = 0.0,
 ) -> SortieProfile:
-    """The phases of a sortie from ``base`` to ``station`` (local metres) at ``altitude_m``."""
+    """The phases of a sortie from ``base`` to ``station`` (local metres) at ``altitude_m``;
+    with ``layer_m``, by that transit layer and ``lateral_m`` sideways in and out."""
     distance = math.hypot(station[0] - base[0], station[1] - base[1])
+    if layer_m is not None:
+        return _layered_profile(distance, altitude_m, speed_mps, energy, layer_m, lateral_m)
     dz = altitude_m - TAKEOFF_HEIGHT_M
     climb_s = abs(dz) / speed_mps
     transit_s = distance / speed_mps
@@ -138,6 +150,43 @@ def sortie_profile(
     )
     return SortieProfile(
         distance_m=distance,
+        altitude_m=altitude_m,
+        outbound=outbound,
+        inbound=inbound,
+        light_w=energy.flight_power_w(0.0, 0.0, lamp_on=True),
+        outbound_j=sum(phase_energy_j(p, energy) for p in outbound),
+        inbound_j=sum(phase_energy_j(p, energy) for p in inbound),
+    )
+
+
+def _layered_profile(
+    distance_m: float,
+    altitude_m: float,
+    speed_mps: float,
+    energy: EnergyModel,
+    layer_m: float,
+    lateral_m: float,
+) -> SortieProfile:
+    up_s = (layer_m - TAKEOFF_HEIGHT_M) / speed_mps
+    drop_s = (layer_m - altitude_m) / speed_mps
+    side_s = lateral_m / speed_mps
+    transit_s = distance_m / speed_mps
+    outbound = (
+        Phase("takeoff", TAKEOFF_DURATION_S, 0.0, TAKEOFF_HEIGHT_M / TAKEOFF_DURATION_S),
+        Phase("climb", up_s, 0.0, speed_mps),
+        Phase("transit", transit_s, speed_mps),
+        Phase("lower", drop_s, 0.0, -speed_mps),
+        Phase("move_in", side_s, speed_mps),
+    )
+    inbound = (
+        Phase("exit", side_s, speed_mps),
+        Phase("rise", drop_s, 0.0, speed_mps),
+        Phase("return", transit_s, speed_mps),
+        Phase("descend", up_s, 0.0, -speed_mps),
+        Phase("land", LAND_DURATION_S, 0.0, -TAKEOFF_HEIGHT_M / LAND_DURATION_S),
+    )
+    return SortieProfile(
+        distance_m=distance_m,
         altitude_m=altitude_m,
         outbound=outbound,
         inbound=inbound,

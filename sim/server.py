@@ -37,6 +37,7 @@ from typing import Protocol
 
 from planner.clock import Clock
 from planner.tello_frame import HEADER_LEN, unframe
+from sim.bodies import Bodies
 from sim.faults import GARBAGE_REPLY, TAKEOFF_OK_GAP_S, FaultLink, OutDecision
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
 from sim.tello import Send, SendKind, SimTello
@@ -106,6 +107,8 @@ class SimCore:
         # How late (wall ms) each timer was served: lag_counts[i] counts lags up to
         # LAG_BUCKETS_MS[i]; the bench reads it to tell the loop's own lag from the client's.
         self.lag_counts = [0] * len(LAG_BUCKETS_MS)
+        # Collisions and downwash between the drones (sim.bodies): the one swarm-level hook.
+        self.bodies = Bodies()
 
     def start_drones(self, now: float) -> None:
         """Each drone's first tick (its state grid, its first deadlines)."""
@@ -147,6 +150,10 @@ class SimCore:
     def _tick(self, drone: SimDrone, now: float) -> None:
         try:
             self._emit(drone, drone.model.tick(now, self._state_early_s), now)
+            if len(self.drones) > 1:
+                self.bodies.after_tick(
+                    drone.serial, drone.model, [(d.serial, d.model) for d in self.drones], now
+                )
             self._reschedule(drone)
         except Exception as exc:  # this drone's fault (its link, its sends) is its own
             self._fault(drone, exc, now)

@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from planner.clock import Clock, ScaledClock
 from planner.energy import TELLO_TT, EnergyModel
 from planner.errors import SkylampError
+from planner.scenario import pad_grid
 from planner.tello import COMMAND_PORT, SERIAL_LENGTH, STATE_PORT
+from sim.bodies import Bodies
 from sim.faults import FaultLink, FaultPlan
 from sim.field import FieldConfig, FieldScene
 from sim.server import SimDrone, SimServer
@@ -44,7 +46,9 @@ class SwarmConfig:
 
     ``battery_pct``: one value for all, or one per drone. ``faults``: one plan for all, or a
     sequence with one plan (or None) per drone; a plan's ``battery_pct`` overrides
-    ``battery_pct``. ``home``: per-drone start ``(x_m, y_m)`` (default all at the base).
+    ``battery_pct``. ``home``: per-drone start ``(x_m, y_m)``, each drone's launch pad (default
+    the scenario's default pad grid, 1 m apart from the base at (0, 0): two drones never start
+    in one place, which :mod:`sim.bodies` would count as a collision).
     ``speed`` is used only when :meth:`Swarm.start` creates the clock. ``trace_limit`` bounds
     memory for long runs by keeping each trace in a ring buffer (a ``deque``: copy it with
     ``list()`` before iterating while the swarm runs); by default traces are plain lists.
@@ -151,6 +155,11 @@ class Swarm:
         self.stop()
 
     @property
+    def bodies(self) -> Bodies:
+        """Collisions and downwash between the drones (:mod:`sim.bodies`)."""
+        return self._server.bodies
+
+    @property
     def server(self) -> SimServer:
         """The I/O loop (its ``lag_counts`` say how late timers were served)."""
         return self._server
@@ -202,6 +211,7 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
         plans = [config.faults] * config.n
     if config.home is not None and len(config.home) != config.n:
         raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
+    homes = config.home if config.home is not None else pad_grid((0.0, 0.0), config.n)
     out = []
     scene = None
     if config.field is not None:
@@ -214,7 +224,7 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
         battery = batteries[i]
         if plan is not None and plan.battery_pct is not None:
             battery = plan.battery_pct
-        x, y = config.home[i] if config.home is not None else (0.0, 0.0)
+        x, y = homes[i]
         serial = drone_serial(config.seed, i)
         model = SimTello(
             serial,

@@ -323,6 +323,7 @@ class SimTello:
         self.trace: MutableSequence[TraceSample] = trace if trace is not None else []
         self.default_state_port = state_port
         # Live model.
+        self.crashed: tuple[float, str] | None = None  # when and why it was hit
         self.x_m = x_m
         self.y_m = y_m
         self.height_m = 0.0
@@ -463,6 +464,22 @@ class SimTello:
         except Exception as exc:
             self.fail(exc, now_s)
             return []
+
+    def crash(self, now_s: float, why: str) -> None:
+        """Another drone hit this one (:mod:`sim.bodies`): the motors stop and it falls."""
+        self._advance(now_s)
+        if self.phase is Phase.LANDED:
+            return
+        self.crashed = (now_s, why)
+        self._motors_stop(now_s)
+
+    def sink(self, dz_m: float) -> bool:
+        """Another drone's downwash pushes this hovering one down by ``dz_m`` (a drone on a
+        move follows its move; its height is the move's). True where it sank."""
+        if self.phase is not Phase.HOVERING or self._seg is not None:
+            return False
+        self.height_m = max(MIN_HEIGHT_M, self.height_m - dz_m)
+        return True
 
     def fail(self, cause: BaseException | str, now_s: float) -> None:
         """Fault this drone: it goes silent as a crashed Tello does (no reply, no state, no

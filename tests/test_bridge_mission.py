@@ -226,7 +226,17 @@ def test_the_dispatcher_flies_the_planners_sortie() -> None:
         for so in st.sorties:
             k = [s for _, s in plan.sorties_of(so.uav)].index(so)
             planned = mission_items(plan, so.uav, k)
-            assert duty_mission(plan, st.id, so.light_s) == planned
+            fl = plan.flight(st.id, st.sorties.index(so))
+            ungated = duty_mission(plan, st.id, fl.light_s, pad_xy_m=fl.geometry.pad,
+                                   layer_m=fl.geometry.layer_m)  # fmt: skip
+            # the same path; the planner's files hold beside the station for the planned
+            # time, a live duty (gated) until the station releases it
+            assert [i for i in ungated if i.seq != SortieSeq.HOLD] == [
+                i for i in planned if i.seq != SortieSeq.HOLD
+            ]
+            gated = duty_mission(plan, st.id, fl.light_s, pad_xy_m=fl.geometry.pad,
+                                 layer_m=fl.geometry.layer_m, gated=True)  # fmt: skip
+            assert gated[SortieSeq.HOLD].command == m.MAV_CMD_NAV_LOITER_UNLIM
             loiter = planned[SortieSeq.LOITER]
             assert loiter.command == m.MAV_CMD_NAV_LOITER_TIME
-            assert loiter.param1 == round(so.light_s, 1)
+            assert loiter.param1 == round(fl.light_s, 1)

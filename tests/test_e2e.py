@@ -140,9 +140,13 @@ def test_demo_completes_and_writes_the_run_folder(tmp_path: Path) -> None:
     assert stamps[-1] - stamps[0] >= 0.9 * summary["duration_s"]
     lines = (folder / "events.jsonl").read_text().splitlines()
     assert all(json.loads(line)["event"] for line in lines)
-    # The measured battery, not the forecast, moved the reliefs.
-    kinds = {json.loads(line)["event"] for line in lines}
-    assert "early_leave_forecast" in kinds and kinds & {"relief_early", "duty_added"}
+    # The relief took over by the hand-over choreography (docs/separation.md): it held beside
+    # the station and moved in as the other left by its exit lane. (Relief on the measured
+    # battery is the regression scene relief-measured-battery's; at 54 % the demo's plan
+    # holds, so its forecast need not move anything.)
+    events = [json.loads(line) for line in lines]
+    what = {e.get("what") for e in events if e["event"] == "choreography"}
+    assert {"holding", "exit", "move_in"} <= what
 
 
 def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
@@ -180,7 +184,11 @@ def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
     assert key == [(d["id"], d["station"], d["vehicle"], d["state"]) for d in emb["duties"]]
     assert all(d["state"] == "done" for d in sep["duties"])
     for a, b in zip(sep["duties"], emb["duties"], strict=True):
-        assert abs(a["battery_end_pct"] - b["battery_end_pct"]) <= 3
+        # What the sortie drew (the separate SITL's drones idle powered on for longer before
+        # their first command, so they start a few percent lower).
+        drawn_a = a["battery_start_pct"] - a["battery_end_pct"]
+        drawn_b = b["battery_start_pct"] - b["battery_end_pct"]
+        assert abs(drawn_a - drawn_b) <= 3
     assert emb["passed"]  # and the embedded one is judged passing from the SITL's record
 
 

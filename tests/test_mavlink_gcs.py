@@ -392,8 +392,10 @@ def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
             assert msg.x == round(item.x_lat * 1e7) and msg.y == round(item.y_lon * 1e7)
             assert abs(msg.z - item.z_alt) < 1e-6
         assert item.wire_xy == (msg.x, msg.y)
-    loiter = next(m for m in sent if m.command == mavlink.MAV_CMD_NAV_LOITER_TIME)
-    assert loiter.param1 == 30.0
+    from planner.mission import SortieSeq
+
+    loiter = sent[SortieSeq.LOITER]  # the lighting hover (the one before it is the hold)
+    assert loiter.command == mavlink.MAV_CMD_NAV_LOITER_TIME and loiter.param1 == 30.0
 
 
 def test_param_set_waits_for_the_echo_and_retries() -> None:

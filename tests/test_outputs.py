@@ -168,7 +168,7 @@ def _replay(plan: Plan, lines: list[str]) -> dict[int, list[dict[str, float]]]:
         last_cmd[uav] = t
         parts = cmd.split()
         if parts[0] == "takeoff":
-            pose[uav] = [bx, by, TAKEOFF_HEIGHT_M]
+            pose[uav] = [*plan.pad(uav), TAKEOFF_HEIGHT_M]
             airborne.add(uav)
             events[uav].append({"t": t, "kind": 0.0})
         elif parts[0] in ("up", "down"):
@@ -178,6 +178,8 @@ def _replay(plan: Plan, lines: list[str]) -> dict[int, list[dict[str, float]]]:
             pose[uav][0] += east
             pose[uav][1] += north
             pose[uav][2] += int(parts[3]) / 100.0
+            x, y, z = pose[uav]
+            events[uav].append({"t": t, "kind": 4.0, "x": x, "y": y, "z": z})
         elif cmd.startswith("EXT led"):
             on = parts[2] != "0"
             x, y, z = pose[uav]
@@ -197,21 +199,30 @@ def test_flight_text_flies_the_plan(name: str) -> None:
     events = _replay(plan, flight_lines(plan))
     for uav in plan.uavs:
         flights = plan.sorties_of(uav)
-        ev = events[uav]
+        ev = [e for e in events[uav] if e["kind"] != 4.0]
         assert len(ev) == 4 * len(flights)
         for k, (station, so) in enumerate(flights):
             takeoff, lamp_on, lamp_off, land = ev[4 * k : 4 * k + 4]
+            fl = plan.flight(station.id, station.sorties.index(so))
             # Blocks are queued at the planned times (syncs only ever make a drone later).
-            assert takeoff["t"] == pytest.approx(so.takeoff_s, abs=0.02) or (
-                takeoff["t"] > so.takeoff_s
+            assert takeoff["t"] == pytest.approx(fl.takeoff_s, abs=0.02) or (
+                takeoff["t"] > fl.takeoff_s
             )
-            assert lamp_off["t"] >= so.off_station_s - 0.02
-            # At the lamp, the drone is at the station (to the SDK's 1 cm) and its height.
-            for e in (lamp_on, lamp_off):
-                assert math.hypot(e["x"] - station.center[0], e["y"] - station.center[1]) < 0.01
+            assert lamp_off["t"] >= fl.off_station_s - 0.02
+            # The lamp goes on at the hold point beside the station and off at the exit
+            # point (to the SDK's 1 cm), at the station's height; in between the drone is
+            # at the station itself.
+            for e, where in ((lamp_on, fl.geometry.hold), (lamp_off, fl.geometry.exit)):
+                assert math.hypot(e["x"] - where[0], e["y"] - where[1]) < 0.01
                 assert e["z"] == pytest.approx(station.altitude_m, abs=0.006)
-            base = plan.scenario.base
-            assert math.hypot(land["x"] - base[0], land["y"] - base[1]) < 1e-9
+            moves = [e for e in events[uav] if lamp_on["t"] <= e["t"] <= lamp_off["t"]]
+            assert any(
+                e["kind"] == 4.0
+                and math.hypot(e["x"] - station.center[0], e["y"] - station.center[1]) < 0.01
+                for e in moves
+            )
+            pad = plan.pad(uav)
+            assert math.hypot(land["x"] - pad[0], land["y"] - pad[1]) < 1e-9
 
 
 def test_handover_waits_for_the_relief_with_sync() -> None:
@@ -276,26 +287,34 @@ def test_waypoints_file_is_real_qgc_wpl(golden_plan: Plan, tmp_path: Path) -> No
             assert n == len(items) + 1  # home on line 0
             home = loader.wp(0)
             assert (home.frame, home.command, home.current) == (0, 16, 1)
-            assert home.x == pytest.approx(origin.lat_deg) and home.z == origin.alt_m
+            pad_lat, _, _ = golden_plan.geo(*golden_plan.pad(uav))
+            assert home.x == pytest.approx(pad_lat) and home.z == origin.alt_m
             cmds = [loader.wp(i).command for i in range(1, n)]
             m = mavutil.mavlink
+            wp_, relay = m.MAV_CMD_NAV_WAYPOINT, m.MAV_CMD_DO_SET_RELAY
             assert cmds == [
                 m.MAV_CMD_NAV_TAKEOFF,
                 m.MAV_CMD_DO_CHANGE_SPEED,
-                m.MAV_CMD_NAV_WAYPOINT,
-                m.MAV_CMD_DO_SET_RELAY,
-                m.MAV_CMD_NAV_LOITER_TIME,
-                m.MAV_CMD_DO_SET_RELAY,
-                m.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                wp_,  # above the hold point
+                wp_,  # down beside the station
+                relay,
+                m.MAV_CMD_NAV_LOITER_TIME,  # hold
+                wp_,  # in to the station
+                m.MAV_CMD_NAV_LOITER_TIME,  # light
+                wp_,  # exit lane
+                relay,
+                wp_,  # up to the layer
+                wp_,  # above the pad
                 m.MAV_CMD_NAV_LAND,
             ]
-            wp = loader.wp(3)
+            wp = loader.wp(1 + mi.SortieSeq.MOVE_IN)
             assert wp.frame == m.MAV_FRAME_GLOBAL_RELATIVE_ALT
             # MAVWPLoader stores MISSION_ITEM (float32 lat/lon): compare at its precision.
             e, nn, _ = geo_to_enu(origin, wp.x, wp.y)
             assert math.hypot(e - station.center[0], nn - station.center[1]) < 0.5
             assert wp.z == pytest.approx(station.altitude_m, abs=1e-5)
-            assert loader.wp(5).param1 == pytest.approx(so.light_s, abs=0.05)
+            fl = golden_plan.flight(station.id, station.sorties.index(so))
+            assert loader.wp(1 + mi.SortieSeq.LOITER).param1 == pytest.approx(fl.light_s, abs=0.05)
 
 
 def test_mission_items_positions_and_constants(golden_plan: Plan) -> None:
@@ -311,11 +330,19 @@ def test_mission_items_positions_and_constants(golden_plan: Plan) -> None:
     items = mission_items(golden_plan, 2)
     assert [it.seq for it in items] == list(range(len(items)))
     assert items[0].current == 1 and all(it.current == 0 for it in items[1:])
-    wp = items[2]
+    fl = golden_plan.flight(station.id, station.sorties.index(so))
+    wp = items[mi.SortieSeq.MOVE_IN]
     e, n, _ = geo_to_enu(golden_plan.scenario.origin, wp.x_lat, wp.y_lon)
     assert math.hypot(e - station.center[0], n - station.center[1]) < 1e-6
-    assert items[0].z_alt == pytest.approx(station.altitude_m)
-    assert items[4].param1 == pytest.approx(so.light_s, abs=0.05)
+    assert wp.z_alt == pytest.approx(station.altitude_m)
+    assert items[0].z_alt == pytest.approx(fl.geometry.layer_m)  # takeoff to the layer
+    hold = items[mi.SortieSeq.HOLD]
+    e, n, _ = geo_to_enu(golden_plan.scenario.origin, hold.x_lat, hold.y_lon)
+    assert math.hypot(e - station.center[0], n - station.center[1]) == pytest.approx(1.5)
+    assert items[mi.SortieSeq.LOITER].param1 == pytest.approx(fl.light_s, abs=0.05)
+    land = items[-1]
+    e, n, _ = geo_to_enu(golden_plan.scenario.origin, land.x_lat, land.y_lon)
+    assert math.hypot(e - fl.geometry.pad[0], n - fl.geometry.pad[1]) < 1e-6
     with pytest.raises(mi.MissionError, match="uav: 9"):
         mission_items(golden_plan, 9)
     with pytest.raises(mi.MissionError, match="sortie: 5"):
@@ -328,9 +355,8 @@ def test_qgc_plan_document_matches_the_items(golden_plan: Plan) -> None:
     assert doc["fileType"] == "Plan" and doc["version"] == 1
     mission = doc["mission"]
     assert mission["version"] == 2 and mission["firmwareType"] == 12
-    origin = golden_plan.scenario.origin
     assert mission["plannedHomePosition"] == pytest.approx(
-        [origin.lat_deg, origin.lon_deg, origin.alt_m]
+        list(golden_plan.geo(*golden_plan.pad(twice)))
     )
     items = mission_items(golden_plan, twice, 1)
     assert len(mission["items"]) == len(items)
@@ -448,15 +474,17 @@ def test_origin_is_the_base_when_the_base_is_not_at_zero() -> None:
     doc = plan_document(plan, 1)
     assert doc["mission"]["plannedHomePosition"] == [origin.lat_deg, origin.lon_deg, origin.alt_m]
     station, _ = plan.sorties_of(1)[0]
-    takeoff, _, wp = mission_items(plan, 1)[:3]
-    assert (takeoff.x_lat, takeoff.y_lon) == (origin.lat_deg, origin.lon_deg)
+    items = mission_items(plan, 1)
+    takeoff, wp = items[0], items[mi.SortieSeq.MOVE_IN]
+    assert (takeoff.x_lat, takeoff.y_lon) == (origin.lat_deg, origin.lon_deg)  # pad 1: the base
     e, n, _ = geo_to_enu(origin, wp.x_lat, wp.y_lon)
     assert e == pytest.approx(station.center[0] - 5.0) and n == pytest.approx(
         station.center[1] + 2.0
     )
     events = _replay(plan, flight_lines(plan))
-    lamp_on = events[1][1]
-    assert math.hypot(lamp_on["x"] - station.center[0], lamp_on["y"] - station.center[1]) < 0.01
+    lamp_on = [e for e in events[1] if e["kind"] == 1.0][0]
+    hold = plan.flight(station.id, 0).geometry.hold
+    assert math.hypot(lamp_on["x"] - hold[0], lamp_on["y"] - hold[1]) < 0.01
 
 
 def test_cli_unwritable_output_is_one_line_exit_2(tmp_path: Path) -> None:
@@ -517,10 +545,8 @@ def test_flight_text_with_slow_speed_high_levels_and_offset_base() -> None:
     assert any(">Re up " in line for line in lines)
     events = _replay(plan, lines)
     for uav in plan.uavs:
-        for k, (station, _) in enumerate(plan.sorties_of(uav)):
-            lamp_on = events[uav][4 * k + 1]
-            assert (
-                math.hypot(lamp_on["x"] - station.center[0], lamp_on["y"] - station.center[1])
-                < 0.01
-            )
+        for k, (station, so) in enumerate(plan.sorties_of(uav)):
+            lamp_on = [e for e in events[uav] if e["kind"] == 1.0][k]
+            hold = plan.flight(station.id, station.sorties.index(so)).geometry.hold
+            assert math.hypot(lamp_on["x"] - hold[0], lamp_on["y"] - hold[1]) < 0.01
             assert lamp_on["z"] == pytest.approx(station.altitude_m, abs=0.006)

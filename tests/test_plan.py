@@ -62,8 +62,10 @@ def check_invariants(plan: Plan) -> None:
             start = so.on_station_s if prev_off is None else max(so.on_station_s, prev_off)
             lit += so.off_station_s - start
             if prev_off is not None and not st.dark:
-                # The relief is on station before the drone it relieves leaves.
-                assert so.on_station_s <= prev_off - m.handover_s + TOL
+                # The relief is beside the station (lit, at its hold point) before the drone it
+                # relieves leaves: handover_s before unless deconfliction had to move its
+                # takeoff later (planner.paths); never after.
+                assert so.on_station_s <= prev_off + TOL
             prev_off = so.off_station_s
         assert lit == pytest.approx(duration), "every station lit for its longest user"
         if not st.dark:
@@ -244,6 +246,13 @@ def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
         "energy_j",
         "battery_start_pct",
         "battery_end_pct",
+        "pad",
+        "layer_m",
+        "at_hold_s",
+        "move_in_s",
+        "takeoff_shift_s",
+        "relieves_uav",
+        "swap_dark_s",
     ]
     assert set(data["solver"]) >= {"name", "sa_gap_pct", "time_ms"}
     json.dumps(data, allow_nan=False)
@@ -251,6 +260,8 @@ def test_plan_json_has_the_design_fields_in_a_stable_order() -> None:
     again = plan_json(build_plan(load_scenario(EXAMPLES / "sparse-two-groups.json")))
     data["solver"].pop("time_ms")
     again["solver"].pop("time_ms")
+    data["separation"].pop("time_ms")
+    again["separation"].pop("time_ms")
     assert again == data
 
 

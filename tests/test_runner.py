@@ -79,10 +79,11 @@ def planned_motions(text: str, drone: int) -> list[str]:
 
 
 def assert_landed_at_base(swarm: Swarm) -> None:
+    """Every drone is down on its own pad (where its trace starts: the SITL's pad grid)."""
     for d in swarm.drones:
-        last = d.trace[-1]
+        first, last = d.trace[0], d.trace[-1]
         assert not d.model.flying, d.serial
-        assert math.hypot(last.x_m, last.y_m) < 0.1, (d.serial, last)
+        assert math.hypot(last.x_m - first.x_m, last.y_m - first.y_m) < 0.1, (d.serial, last)
 
 
 def assert_stations_served(

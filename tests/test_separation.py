@@ -28,11 +28,11 @@ RULE = SeparationRule()
 USERS = [{"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 60}]
 
 
-def test_default_pads_are_a_grid_one_metre_apart_starting_at_the_base() -> None:
+def test_default_pads_are_a_grid_1_25_m_apart_starting_at_the_base() -> None:
     sc = parse_scenario({"base": {"x": 1.0, "y": 2.0}, "users": USERS})
     pads = sc.pads_for(7)
     assert pads[0] == (1.0, 2.0)
-    assert all(math.dist(p, q) >= 1.0 - 1e-9 for i, p in enumerate(pads) for q in pads[i + 1 :])
+    assert all(math.dist(p, q) >= 1.25 - 1e-9 for i, p in enumerate(pads) for q in pads[i + 1 :])
     assert sc.pads_for(3) == pads[:3]  # a pad's place never depends on the fleet size
 
 

@@ -30,10 +30,10 @@ def fly(request: pytest.FixtureRequest):
     make_swarm = request.getfixturevalue("swarm_factory")
     make_station = request.getfixturevalue("station_factory")
 
-    def make(n: int = 1, speed: float = 20.0, **field: object):
+    def make(n: int = 1, speed: float = 20.0, home: object = None, **field: object):
         swarm = make_swarm(
             n=n, speed=speed, state_port=free_udp_port(), seed=7,
-            field=FieldConfig(**field),  # type: ignore[arg-type]
+            field=FieldConfig(**field), home=home,  # type: ignore[arg-type]
         )  # fmt: skip
         st: Station = make_station(swarm)
         for d in swarm.drones:
@@ -89,8 +89,8 @@ def test_moves_miss_by_up_to_6_percent_and_hover_drifts(fly) -> None:
 
 
 def test_dark_floor_loses_vps_until_a_lamp_lights_it(fly) -> None:
-    swarm, st = fly(n=2, floor_lux=5.0)
-    a, b = swarm.drones  # both start at the base
+    swarm, st = fly(n=2, floor_lux=5.0, home=((0.0, 0.0), (0.0, 0.0)))
+    a, b = swarm.drones  # both start at the base (one pad: a stacked test, not a flight)
     # b climbs with its lamp on: its own lamp lights its floor (1100 cd at 1.4 m: ~560 lx).
     assert st.ask(b.address, "takeoff")[0] == "ok"
     assert st.ask(b.address, "EXT led 255 255 255")[0] == "led ok"

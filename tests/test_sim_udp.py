@@ -343,7 +343,8 @@ def test_ten_drones_fly_squares_on_one_state_socket(swarm_factory, station_facto
         states = seen[d.address]
         assert max(s["h"] for s in states) == 100 + 10 * i  # demultiplexed: its own climb
         assert {round(s["yaw"]) for s in states} >= {0, 90, 180, -90}
-        assert (d.model.x_m, d.model.y_m) == pytest.approx((0.0, 0.0), abs=1e-9)
+        # back on its own pad (the default 1 m grid: drone i's start)
+        assert (d.model.x_m, d.model.y_m) == pytest.approx(d.model.trace[0][1:3], abs=1e-9)
         assert d.model.yaw_deg == pytest.approx(0.0, abs=1e-9) and not d.model.flying
         assert len(d.record.motions("forward 100")) == 4
 

@@ -7,8 +7,7 @@ from typing import Any
 
 import pytest
 
-from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals
-from planner.tello import TAKEOFF_HEIGHT_M
+from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals, separation
 from sim.record import CommandRecord, ReplyRecord, TraceSample
 
 pytestmark = pytest.mark.core
@@ -35,10 +34,38 @@ def _user(uid: str, x: float, y: float, dur: float) -> UserNeed:
 
 def test_relay_of_two_drones_lights_user_without_gap() -> None:
     a = DroneEvidence("d1", _trace(5, 40, 3, 4, 1.2))
-    b = DroneEvidence("d2", _trace(39, 70, 3, 4, 1.2))
+    b = DroneEvidence("d2", _trace(40.5, 70, 3, 4, 1.2))  # in as the other has left
     v = judge([_user("u1", 3.2, 4.1, 60)], [a, b], tan_alpha=TAN, reserve_pct=10)
     assert v.passed, v.failures()
-    assert abs(v.light_delivered_s - 60) < 0.2 and v.users_lit == 1
+    assert abs(v.light_delivered_s - 59.5) < 0.2 and v.users_lit == 1
+
+
+def test_two_drones_in_one_place_break_the_separation_from_the_truth() -> None:
+    # The old hand-over: the relief flies to the very hover point while the other is there.
+    a = DroneEvidence("d1", _trace(5, 40, 3, 4, 1.2))
+    b = DroneEvidence("d2", _trace(39, 70, 3, 4, 1.2))
+    v = judge([_user("u1", 3.2, 4.1, 60)], [a, b], tan_alpha=TAN, reserve_pct=10)
+    assert [c.name for c in v.checks if not c.ok] == ["separation"]
+    assert v.separation["min_close_horizontal_m"] == 0.0 and v.separation["violations"] == 1
+    # beside it, 1.5 m off, both lit: clear
+    c = DroneEvidence("d2", _trace(39, 70, 4.5, 4, 1.2))
+    assert separation([a, c]).ok
+    assert separation([a, c]).min_close_horizontal_m == pytest.approx(1.5)
+
+
+def test_collisions_and_swaps_are_judged() -> None:
+    from gcs.verdict import Swap
+    from sim.bodies import Contact
+
+    a = DroneEvidence("d1", _trace(5, 40, 3, 4, 1.2))
+    b = DroneEvidence("d2", _trace(43, 70, 3, 4, 1.2))  # 3 s dark at the swap
+    hit = Contact(50.0, "collision", "d1", "d2", 0.1, 0.0)
+    v = judge([_user("u1", 3.2, 4.1, 60)], [a, b], tan_alpha=TAN, reserve_pct=10,
+              contacts=[hit], swaps=[Swap("S1", "S1#2", 43.0, ("u1",))])  # fmt: skip
+    failed = {c.name: c.detail for c in v.checks if not c.ok}
+    assert "d1 and d2 at 50.0 s" in failed["no collision"]
+    assert "S1#2 3.0s" in failed["swap darkness"]
+    assert v.swaps[0]["max_user_dark_s"] == pytest.approx(3.0, abs=0.11)
 
 
 def test_gap_between_relays_fails_and_is_named() -> None:
@@ -159,12 +186,13 @@ def test_mission_route_follows_the_uploaded_items() -> None:
     st = plan.stations[0]
     route = mission_route(plan, duty_mission(plan, st.id, 30.0), plan.scenario.base)
     need = route_motion(route)
-    assert abs(need.horizontal_m - 2 * math.hypot(*st.center)) < 0.01
-    # Up and down again, plus the dead band's out-and-back when the climb from the takeoff
-    # height is under 20 cm (planner.legs).
-    climb = st.altitude_m - TAKEOFF_HEIGHT_M
-    extra = 0.4 if 0 < round(climb * 100) < 20 else 0.0
-    assert abs(need.vertical_m - 2 * st.altitude_m - extra) < 0.01 and need.rotation_deg == 0
+    legs = plan.flight(st.id, 0).geometry.leg_lengths_m()  # pad → layer → hold → S → exit → pad
+    horizontal = legs["transit"] + legs["move_in"] + legs["exit"] + legs["return"]
+    vertical = 2 * plan.flight(st.id, 0).geometry.layer_m + 2 * (
+        plan.flight(st.id, 0).geometry.layer_m - st.altitude_m
+    )
+    assert abs(need.horizontal_m - horizontal) < 0.01
+    assert abs(need.vertical_m - vertical) < 0.01 and need.rotation_deg == 0
 
 
 def test_a_drone_in_its_last_centimetres_of_landing_has_landed() -> None:

@@ -31,6 +31,16 @@ def _tello(text: str) -> tuple[str, int]:
         raise argparse.ArgumentTypeError(f"--tello {text!r}: expected IP[:PORT]") from None
 
 
+def _pad_homes(home: tuple[float, float, float], n: int) -> tuple[tuple[float, float, float], ...]:
+    """Each Tello's home: pad k of the default grid east/south of the base (where
+    ``skylamp sim`` puts its drones and ``skylamp run`` expects vehicle k)."""
+    from planner.geo import enu_to_geo
+    from planner.scenario import Origin, pad_grid
+
+    origin = Origin(*home)
+    return tuple(enu_to_geo(origin, x, y, 0.0) for x, y in pad_grid((0.0, 0.0), n))
+
+
 def _home(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     try:
@@ -71,7 +81,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--home",
         type=_home,
         metavar="LAT,LON,ALT",
-        help="geodetic position of the base (default 39.9929,116.3964,45)",
+        help="geodetic position of the base (default 39.9929,116.3964,45); Tello k stands on "
+        "pad k of the default pad grid from it (docs/separation.md#pads)",
     )
     parser.add_argument(
         "--signing-key",
@@ -115,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
         tellos=args.tello,
         mavlink_urls=args.mavlink or ["udpout:127.0.0.1:14550"],
         home=args.home or DEFAULT_HOME,
+        homes=_pad_homes(args.home or DEFAULT_HOME, len(args.tello)),
         signing_key=args.signing_key,
         params=dict(args.param),
         local_ip=local_ip,

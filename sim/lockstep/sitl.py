@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 
 from planner.clock import Clock
+from sim.bodies import Bodies
 from sim.lockstep.network import DatagramNetwork, Endpoint
 from sim.server import STATE_BATCH_WALL_S, SimCore, SimDrone
 from sim.swarm import SwarmConfig, build_drones
@@ -44,6 +45,11 @@ class LockstepSwarm:
     @property
     def drones(self) -> list[SimDrone]:
         return self.core.drones
+
+    @property
+    def bodies(self) -> Bodies:
+        """Collisions and downwash between the drones (:mod:`sim.bodies`)."""
+        return self.core.bodies
 
     def _mark(self) -> None:
         self._dirty = True
