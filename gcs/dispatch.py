@@ -569,7 +569,10 @@ class Dispatcher:
             self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
             d.off_at_s = now_s
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
-        if d.state is DutyState.OUTBOUND and self._at(st, st.hold_xy_m, d.vehicle, v):
+        at_hold_item = v.mission_seq is not None and v.mission_seq >= SortieSeq.HOLD
+        if d.state is DutyState.OUTBOUND and (
+            self._at(st, st.hold_xy_m, d.vehicle, v, slack=2.0) or at_hold_item
+        ):
             self._move(d, DutyInput.AT_HOLD)
             self._say("holding", d, gated=d.gated, battery_pct=v.battery_pct)
         if d.state in (DutyState.OUTBOUND, DutyState.HOLDING) and self._on_station(st, v, d):

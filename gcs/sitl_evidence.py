@@ -102,7 +102,11 @@ def motion_budgets(
         items = duty_mission(plan, duty.station_id, duty.light_s, pad_xy_m=pad,
                              layer_m=duty.layer_m or None, gated=duty.gated)  # fmt: skip
         route = mission_route(plan, items, pad)
-        out[name] = out.get(name, MotionTotals()) + route_motion(route)
+        # Each leg may end in a climb correction under the SDK's 20 cm (flown as up 20+d,
+        # down 20): a separated path has several vertical legs, each allowed that 0.4 m.
+        legs = sum(1 for a, b in zip(route, route[1:], strict=False) if a[2] != b[2])
+        slack = MotionTotals(0.0, 0.4 * legs, 0.0)
+        out[name] = out.get(name, MotionTotals()) + route_motion(route) + slack
     return out
 
 

@@ -100,7 +100,8 @@ def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
 
     kinds = {getattr(ev, name).kind for name in ev.__all__ if name != "DutyEvent"}
     assert kinds == {
-        "choreography", "duty_added", "duty_skipped", "early_leave_forecast", "fleet_short", "home_by_mission",
+        "choreography", "duty_added", "duty_skipped", "early_leave_forecast", "fleet_short",
+        "home_by_mission",
         "landed",
         "left_early", "left_station", "no_free_vehicle", "no_vehicle_with_battery",
         "on_station", "relief_early", "short_duty", "sortie_aborted", "vehicle_back",
