@@ -230,10 +230,48 @@ def lux_planning(sizes: list[int], console: Console) -> None:
     )
 
 
+def deconfliction(drones: list[int], console: Console) -> None:
+    """Deconfliction time: N drones from the default pad grid to N stations on a 3 m grid,
+    all wanting to take off at once (the worst case: every takeoff is a candidate clash)."""
+    import math
+
+    from planner.deconflict import (
+        PLAN_RULE,
+        SortieGeometry,
+        SortieRequest,
+        choose_hold,
+        deconflict,
+        layer_heights,
+    )
+    from planner.scenario import pad_grid
+
+    table = Table(title="deconfliction (planner.deconflict), one run")
+    for col in ("drones", "time s", "max takeoff shift s", "layers used"):
+        table.add_column(col, justify="right")
+    for n in drones:
+        side = math.ceil(math.sqrt(n))
+        pads = pad_grid((0.0, -2.0), n)
+        reqs = []
+        for k in range(n):
+            st = (3.0 * (k % side) - 1.5 * side, 3.0 + 3.0 * (k // side))
+            h = choose_hold(st, 0.46, [st], 1.0)
+            assert h is not None
+            g = SortieGeometry(pads[k], st, 0.8, h.hold, h.exit, 0.0)
+            reqs.append(SortieRequest(f"d{k}", pads[k], g, 0.0, 0.0, 60.0))
+        t0 = time.perf_counter()
+        placed = deconflict(reqs, layer_heights([0.8]), 1.0, PLAN_RULE, max_shift_s=3600.0)
+        dt = time.perf_counter() - t0
+        table.add_row(str(n), f"{dt:.2f}", f"{max(p.shift_s for p in placed):.0f}",
+                      str(len({p.layer_m for p in placed})))  # fmt: skip
+    console.print(table)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the n = 100,000 row")
-    parser.add_argument("--only", choices=("single", "several", "lux"), help="one section only")
+    parser.add_argument(
+        "--only", choices=("single", "several", "lux", "deconflict"), help="one section only"
+    )
     args = parser.parse_args()
     console = Console(width=120)
     sizes = [100, 1_000, 2_000, 10_000] + ([] if args.quick else [100_000])
@@ -243,6 +281,8 @@ def main() -> int:
         several_stations([50, 200, 1_000, 10_000], console)
     if args.only in (None, "lux"):
         lux_planning([200, 10_000], console)
+    if args.only in (None, "deconflict"):
+        deconfliction([10, 50, 200], console)
     return 0
 
 

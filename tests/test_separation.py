@@ -134,3 +134,61 @@ def test_separation_report_from_traces_counts_a_pass_through() -> None:
     assert rep.violations[0].t_s == pytest.approx(4.1, abs=0.11)
     on_ground = [(t, x, y, 0.0, False) for t, x, y, _, _ in b]
     assert separation_report(RULE, {"d1": a, "d2": on_ground}).ok
+
+
+def test_two_stations_1_2_m_apart_fly_without_conflict() -> None:
+    """Two lit stations 1.2 m apart at one height: clear by the rule, so the plan flies them,
+    with hold and exit points clear of the other station and no conflict between any tracks;
+    0.8 m apart they are refused, with the reason."""
+    from planner.deconflict import DEFAULT_RULE
+    from planner.paths import PathError, StationSpot, plan_flights
+    from planner.relief import Sortie
+
+    a = StationSpot("S1", (0.0, 4.0), 0.8, 0.46, ((0.0, 4.0),))
+    b = StationSpot("S2", (1.2, 4.0), 0.8, 0.46, ((1.2, 4.0),))
+    so = {
+        "S1": (Sortie(1, 0.0, 20.0, 80.0, 100.0, 2000.0, 100.0, 80.0),),
+        "S2": (Sortie(2, 0.0, 20.0, 80.0, 100.0, 2000.0, 100.0, 80.0),),
+    }
+    pads = {1: (0.0, 0.0), 2: (1.25, 0.0)}
+    flights, _ = plan_flights([a, b], so, pads, layer_heights([0.8]), 1.0, 20.0, 15048.0,
+                              19.5, 60.0, 5.0)  # fmt: skip
+    assert len(flights) == 2
+    f1, f2 = flights
+    assert first_conflict(DEFAULT_RULE, f1.track, f2.track) is None
+    for f, other in ((f1, b), (f2, a)):
+        for pt in (f.geometry.hold, f.geometry.exit):
+            assert math.dist(pt, other.center) >= 1.0
+    near = StationSpot("S2", (0.8, 4.0), 0.8, 0.46, ((0.8, 4.0),))
+    with pytest.raises(PathError, match="stations S1 and S2 are 0.80 m apart"):
+        plan_flights([a, near], so, pads, layer_heights([0.8]), 1.0, 20.0, 15048.0, 19.5,
+                     60.0, 5.0)  # fmt: skip
+
+
+def test_sitl_two_drones_closer_than_0_3_m_collide_and_fall() -> None:
+    from sim.bodies import Bodies
+
+    class _M:
+        def __init__(self, x: float, h: float) -> None:
+            self.x_m, self.y_m, self.height_m, self.flying = x, 0.0, h, True
+            self.crashes: list[str] = []
+
+        def crash(self, now: float, why: str) -> None:
+            self.flying = False
+            self.crashes.append(why)
+
+        def sink(self, dz: float) -> bool:
+            self.height_m -= dz
+            return True
+
+    bodies = Bodies()
+    a, b, c = _M(0.0, 1.0), _M(0.2, 1.1), _M(5.0, 1.0)
+    bodies.after_tick("a", a, [("a", a), ("b", b), ("c", c)], 10.0)
+    assert [x.kind for x in bodies.contacts] == ["collision"]
+    assert a.crashes and b.crashes and not c.crashes
+    # downwash: c hovers 1 m under d, 0.2 m aside: it sinks, once recorded
+    d = _M(5.2, 2.0)
+    bodies.after_tick("c", c, [("c", c), ("d", d)], 10.0)
+    bodies.after_tick("c", c, [("c", c), ("d", d)], 11.0)
+    assert c.height_m == pytest.approx(1.0 - 0.3)
+    assert [x.kind for x in bodies.contacts] == ["collision", "downwash"]
