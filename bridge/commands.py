@@ -83,7 +83,10 @@ RULES: dict[int, tuple[Param, ...]] = {
                             Param(2, "sub mode", unset_ok=True, lo=0, hi=255)),
     m.MAV_CMD_DO_SET_MISSION_CURRENT: (Param(0, "item", lo=-1, hi=SEQ_MAX),),
     m.MAV_CMD_DO_CHANGE_SPEED: (Param(1, "speed", unset_ok=True, lo=-2, hi=100),),
-    m.MAV_CMD_DO_REPOSITION: (Param(4, "latitude", unset_ok=True),
+    m.MAV_CMD_CONDITION_YAW: (Param(0, "heading", lo=-360, hi=360),
+                              Param(3, "relative", lo=0, hi=1)),
+    m.MAV_CMD_DO_REPOSITION: (Param(3, "yaw", unset_ok=True, lo=-360, hi=360),
+                              Param(4, "latitude", unset_ok=True),
                               Param(5, "longitude", unset_ok=True),
                               Param(6, "altitude", unset_ok=True)),
     m.MAV_CMD_DO_SET_RELAY: (Param(0, "relay", lo=0, hi=255), Param(1, "setting", lo=0, hi=1)),
@@ -112,7 +115,10 @@ class CommandTarget(Protocol):
     def start_mission(self, first: int | None = None) -> int: ...
     def set_mission_current(self, seq: int) -> int: ...
     def change_speed(self, speed_mps: float) -> int: ...
-    def reposition(self, target: tuple[float | None, float | None, float | None]) -> int: ...
+    def reposition(
+        self, target: tuple[float | None, float | None, float | None], yaw_deg: float | None = None
+    ) -> int: ...
+    def turn_to(self, yaw_deg: float) -> int: ...
     def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int: ...
     def message(self, name: str, sim_s: float) -> mavlink.MAVLink_message: ...
     def say(self, severity: int, text: str) -> None: ...
@@ -237,7 +243,15 @@ def _reposition(v: Vehicle, c: Cmd, sim_s: float) -> Result:
     if latlon is not None:
         e, n, _ = geo_to_enu(v.home, latlon[0], latlon[1], None)
     up = c.altitude_rel(v.home.alt_m, v.table["GF_MAX_VER_DIST"])
-    return v.reposition((e, n, up)), []
+    yaw = c.p[3] if math.isfinite(c.p[3]) else None  # NaN: keep the heading (MAVSDK)
+    return v.reposition((e, n, up), yaw), []
+
+
+def _yaw(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    if c.p[3] != 0:  # relative yaw: param4 1
+        v.say(m.MAV_SEVERITY_WARNING, "CONDITION_YAW: only absolute headings (param4 0)")
+        return m.MAV_RESULT_DENIED, []
+    return v.turn_to(c.p[0]), []
 
 
 def _lamp_relay(v: Vehicle, c: Cmd, sim_s: float) -> Result:
@@ -281,6 +295,7 @@ HANDLERS: dict[int, Callable[[Vehicle, Cmd, float], Result]] = {
     m.MAV_CMD_DO_SET_MISSION_CURRENT: _mission_current,
     m.MAV_CMD_DO_CHANGE_SPEED: _change_speed,
     m.MAV_CMD_DO_REPOSITION: _reposition,
+    m.MAV_CMD_CONDITION_YAW: _yaw,
     m.MAV_CMD_DO_SET_RELAY: _lamp_relay,
     m.MAV_CMD_ILLUMINATOR_ON_OFF: _illuminator,
     m.MAV_CMD_REQUEST_MESSAGE: _request_message,

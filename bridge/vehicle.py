@@ -508,7 +508,9 @@ class Vehicle:
         self.speed_override_mps = min(1.0, max(0.1, speed_mps))
         return m.MAV_RESULT_ACCEPTED
 
-    def reposition(self, target: tuple[float | None, float | None, float | None]) -> int:
+    def reposition(
+        self, target: tuple[float | None, float | None, float | None], yaw_deg: float | None = None
+    ) -> int:
         e, n, u = target
         if e is not None and n is not None and math.hypot(e, n) > self.table["GF_MAX_HOR_DIST"]:
             self._say(m.MAV_SEVERITY_WARNING, "Reposition refused: beyond geofence")
@@ -519,7 +521,17 @@ class Vehicle:
         if self.phase is not Phase.AIRBORNE and self.phase is not Phase.TAKING_OFF:
             return m.MAV_RESULT_DENIED
         self._enter(Mode.HOLD)
-        self._queue = [Fly((e, n, u))]
+        turn: list[Task] = [] if yaw_deg is None else [Turn(yaw_deg % 360.0)]
+        self._queue = [Fly((e, n, u)), *turn]
+        return m.MAV_RESULT_ACCEPTED
+
+    def turn_to(self, yaw_deg: float) -> int:
+        """CONDITION_YAW as a command: turn where it hovers (Hold), as PX4 does in flight."""
+        if self.phase is not Phase.AIRBORNE:
+            self._say(m.MAV_SEVERITY_WARNING, "Yaw refused: not in the air")
+            return m.MAV_RESULT_DENIED
+        self._enter(Mode.HOLD)
+        self._queue = [Turn(yaw_deg % 360.0)]
         return m.MAV_RESULT_ACCEPTED
 
     def set_lamp(self, on: bool, ack_to: tuple[int, int, int] | None = None) -> int:

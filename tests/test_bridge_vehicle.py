@@ -338,3 +338,34 @@ def test_distance_sensor_and_altitude_carry_the_tof_range() -> None:
     snap = v.snapshot(3.0)
     assert build("DISTANCE_SENSOR", snap, 3.0).current_distance == TOF_MAX_CM
     assert math.isnan(build("ALTITUDE", snap, 3.0).bottom_clearance)
+
+
+def test_condition_yaw_command_and_reposition_yaw_turn_the_drone() -> None:
+    from tests.bridge_helpers import from_gcs
+
+    def command(cmd: int, *p: float) -> int:
+        msg = from_gcs(m.MAVLink_command_long_message(1, 1, cmd, 0, *p))
+        (ack,) = [o.msg for o in v.handle(msg, 10.0, 10.0) if o.msg.get_type() == "COMMAND_ACK"]
+        return int(ack.result)
+
+    v = Vehicle(1, HOME)
+    up(v)
+    nan = float("nan")
+    assert command(m.MAV_CMD_CONDITION_YAW, 90, 0, 0, 0, 0, 0, 0) == m.MAV_RESULT_DENIED  # landed
+    v.takeoff(0.8)
+    v.arm()
+    v.tick(1.0, 1.0)
+    answer_all(v, 7.0)
+    v.on_state(state(7.0, h_cm=80), 7.0)
+    v.tick(7.0, 7.0)
+    answer_all(v, 8.0)
+    assert v.phase is Phase.AIRBORNE
+    assert command(m.MAV_CMD_CONDITION_YAW, 90, 0, 0, 1, 0, 0, 0) == m.MAV_RESULT_DENIED  # relative
+    assert command(m.MAV_CMD_CONDITION_YAW, 90, 0, 0, 0, 0, 0, 0) == m.MAV_RESULT_ACCEPTED
+    v.tick(10.0, 10.0)
+    assert answer_all(v, 10.0) == ["cw 90"]
+    v.on_state(parse_state("pitch:0;roll:0;yaw:90;vgx:0;vgy:0;vgz:0;h:80;bat:90;", 11.0), 11.0)
+    # DO_REPOSITION "here" with a heading of 45 (MAVSDK goto_location's yaw): turn back 45.
+    assert command(m.MAV_CMD_DO_REPOSITION, -1, 0, 0, 45, nan, nan, nan) == m.MAV_RESULT_ACCEPTED
+    v.tick(11.0, 11.0)
+    assert answer_all(v, 11.0) == ["ccw 45"]
