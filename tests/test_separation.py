@@ -146,7 +146,7 @@ def test_two_stations_1_2_m_apart_fly_without_conflict() -> None:
 
     a = StationSpot("S1", (0.0, 4.0), 0.8, 0.46, ((0.0, 4.0),))
     b = StationSpot("S2", (1.2, 4.0), 0.8, 0.46, ((1.2, 4.0),))
-    so = {
+    so: dict[str, tuple[Sortie, ...]] = {
         "S1": (Sortie(1, 0.0, 20.0, 80.0, 100.0, 2000.0, 100.0, 80.0),),
         "S2": (Sortie(2, 0.0, 20.0, 80.0, 100.0, 2000.0, 100.0, 80.0),),
     }
