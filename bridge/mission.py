@@ -92,6 +92,7 @@ SUPPORTED = {
     C.MAV_CMD_CONDITION_DELAY,
     C.MAV_CMD_CONDITION_YAW,
     C.MAV_CMD_DO_CHANGE_ALTITUDE,
+    C.MAV_CMD_DO_JUMP,
 }
 # Payload items a Tello cannot act on (no camera trigger, gimbal, servo outputs) and markers
 # that change nothing here: accepted so a QGC or MAVSDK plan flies, skipped with a warning.
@@ -177,6 +178,8 @@ class MissionStep:
     lamp_on: bool | None = None
     home: bool = False
     skipped: bool = False  # accepted but not acted on (a payload item, :data:`SKIPPED`)
+    jump_to: int | None = None  # DO_JUMP: the item to go on from, ``repeat`` times
+    repeat: int = 0
 
 
 @dataclass
@@ -231,6 +234,17 @@ def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
                 f"item {seq}: {command_name(cmd)} needs seconds (time of day unsupported)",
             )
         return MissionStep(seq, cmd, hold_s=delay)
+    if cmd == C.MAV_CMD_DO_JUMP:
+        to, times = _finite(item.param1), _finite(item.param2)
+        if to is None or to < 0 or to != int(to) or to == seq:
+            raise ItemError(
+                C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: DO_JUMP target {item.param1:g}"
+            )
+        if times is None or times < 0 or times != int(times):  # -1 (for ever) too: no end
+            raise ItemError(
+                C.MAV_MISSION_INVALID_PARAM2, f"item {seq}: DO_JUMP repeat {item.param2:g}"
+            )
+        return MissionStep(seq, cmd, jump_to=int(to), repeat=int(times))
     if cmd == C.MAV_CMD_CONDITION_YAW:
         angle = _finite(item.param1)
         if angle is None:

@@ -178,6 +178,7 @@ class Vehicle:
         self.lamp_on = False
         self.mission_started = False
         self.mission_complete = False
+        self._jumps: dict[int, int] = {}  # DO_JUMP seq -> jumps made in this run of the mission
         self.speed_override_mps: float | None = None
         self.takeoff_alt_m: float | None = None
         self.commands = CommandDesk()
@@ -364,6 +365,7 @@ class Vehicle:
             outs = self.mission.handle(msg, link_s)
             if self.mission.version != before:  # a new mission: its own speed, from the start
                 self.mission_started = self.mission_complete = False
+                self._jumps.clear()
                 self.speed_override_mps = None
             if kind == "MISSION_SET_CURRENT" and self.mode is Mode.MISSION:
                 self._restart_mission()
@@ -686,6 +688,7 @@ class Vehicle:
         ):
             self.mission.current_seq = self.mission.first_flown_seq()
             self.mission_complete = False
+            self._jumps.clear()
         self._queue = mode_tasks(mode, self._situation(), self.takeoff_alt_m)
         if mode is Mode.MISSION and self._queue:
             self.mission_started = True
@@ -704,7 +707,17 @@ class Vehicle:
             self.mode = Mode.HOLD
             self._heartbeat_now = True
             return []
-        return item_tasks(steps[seq], self._situation())
+        step = steps[seq]
+        if step.jump_to is not None:
+            made = self._jumps.get(seq, 0)
+            if made < step.repeat and step.jump_to < len(steps):
+                self._jumps[seq] = made + 1
+                self.mission.current_seq = step.jump_to
+            else:
+                self.mission.current_seq = seq + 1
+            self._emit(self.mission.current_message(m.MISSION_STATE_ACTIVE))
+            return [Do.NEXT_ITEM]
+        return item_tasks(step, self._situation())
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""

@@ -312,7 +312,8 @@ def test_what_cannot_be_flown_is_refused_item_by_item_with_the_reason() -> None:
         (item(2, m.MAV_CMD_NAV_DELAY, frame=2, p1=-1.0), "item 2: NAV_DELAY needs seconds"),
         (item(3, m.MAV_CMD_CONDITION_YAW, frame=2, p1=30.0, p4=1.0), "relative unsupported"),
         (item(4, m.MAV_CMD_DO_CHANGE_ALTITUDE, frame=2, p1=20.0, p2=3), "item 4: 20.0 m outside"),
-        (item(5, m.MAV_CMD_DO_JUMP, frame=2, p1=1.0, p2=3.0), "item 5: DO_JUMP unsupported"),
+        (item(5, m.MAV_CMD_DO_JUMP, frame=2, p1=1.0, p2=-1.0), "item 5: DO_JUMP repeat -1"),
+        (item(6, m.MAV_CMD_NAV_LOITER_TURNS, frame=2), "item 6: NAV_LOITER_TURNS unsupported"),
     ]
     for msg, why in cases:
         with pytest.raises(ItemError, match=why):
@@ -369,3 +370,33 @@ def test_condition_yaw_command_and_reposition_yaw_turn_the_drone() -> None:
     assert command(m.MAV_CMD_DO_REPOSITION, -1, 0, 0, 45, nan, nan, nan) == m.MAV_RESULT_ACCEPTED
     v.tick(11.0, 11.0)
     assert answer_all(v, 11.0) == ["ccw 45"]
+
+
+def test_do_jump_repeats_its_legs_the_given_number_of_times() -> None:
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    a = enu_to_geo(HOME, 0.0, 1.0, 0.0)[:2]
+    b = enu_to_geo(HOME, 0.0, 0.0, 0.0)[:2]
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                item(1, m.MAV_CMD_NAV_WAYPOINT, *a, alt=0.8),
+                item(2, m.MAV_CMD_NAV_WAYPOINT, *b, alt=0.8),
+                item(3, m.MAV_CMD_DO_JUMP, frame=2, p1=1.0, p2=2.0),  # back to 1, twice
+                item(4, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    reached: list[int] = []
+    sent: list[str] = []
+    t = 0.0
+    for _ in range(16):
+        t += 1.0
+        v.on_state(state(t, h_cm=80), t)
+        outs = v.tick(t, t)
+        sent += answer_all(v, t)
+        outs += v.advance(t)
+        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    # Legs 1 and 2 flown three times (once, then two jumps back), then the landing.
+    assert reached == [0, 1, 2, 1, 2, 1, 2, 4]
+    assert sent[-1] == "land" and v.mission_complete
