@@ -1,4 +1,4 @@
-"""MAVLink link URLs, checked before anything is opened (docs/bridge.md#links).
+"""MAVLink link URLs, checked before anything is opened (docs/bridge.md#command-line).
 
 pymavlink takes a URL and fails late and obscurely on a bad one (``bogus:thing`` reaches
 ``int()`` and says ``invalid literal for int()``), and it binds listening UDP sockets with

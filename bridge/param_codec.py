@@ -4,7 +4,8 @@ PX4 and its clients (MAVProxy, MAVSDK, QGroundControl's PX4 path) put an integer
 bytes into the 4-byte float field unchanged ("bytewise",
 ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``); ArduPilot converts the number instead
 ("C-cast"). A vehicle that claims PX4 must encode bytewise, or a client reads 10 as
-1092616192 and writes 15 as a denormal float that casts to 0 (docs/bridge.md#parameters).
+1092616192 and writes 15 as a denormal float that casts to 0
+(docs/bridge.md#parameters-as-px4-sends-them).
 """
 
 from __future__ import annotations
