@@ -83,7 +83,7 @@ from gcs.dispatch_events import (
     VehicleLost,
     WindowShift,
 )
-from gcs.drain import Reading, estimate_drain
+from gcs.drain import DrainEstimate, Reading, estimate_drain
 from gcs.mavlink_ids import Px4Mode
 from gcs.telemetry import LandedState, VehicleTelemetry
 from planner.deconflict import (
@@ -241,6 +241,7 @@ class Duty:
     exit_sent: bool = False  # told to leave the station by its exit lane
     track_hold_s: float = 0.0  # the hold its expected path assumes
     track_light_s: float = 0.0  # ... and the lighting
+    drain_fit: tuple[int, DrainEstimate] | None = None  # (readings fitted, the fit)
 
 
 @dataclass(frozen=True)
@@ -745,7 +746,11 @@ class Dispatcher:
         def model_drop(t_s: float) -> float:
             return self._expected_drain_pct(st, max(0.0, t_s - launched))
 
-        est = estimate_drain(d.readings, model_drop, cfg.drain_sigma)
+        # The fit changes only when a new step is heard (a run of equal readings growing
+        # moves no crossing), so it is redone then and not every tick.
+        if d.drain_fit is None or d.drain_fit[0] != len(d.readings):
+            d.drain_fit = (len(d.readings), estimate_drain(d.readings, model_drop, cfg.drain_sigma))
+        est = d.drain_fit[1]
         d.k, d.k_sigma = est.k, est.sigma
         # Act on the factor the readings allow at the stated confidence, never the bare fit:
         # a drone whose readings are still few keeps the prior's spread, which the plan
