@@ -301,10 +301,11 @@ class DispatchConfig:
     battery_j: float
     reserve_pct: float
     handover_s: float
-    # On top of the reserve, for a launch and for the forecast that sends a drone home: one
-    # reading step, what the whole-percent charge can hide (the drain's spread is in the
+    # On top of the reserve, for a launch and for the forecast that sends a drone home: two
+    # reading steps: what the whole-percent charge can hide, and the hand-over legs (hold,
+    # exit lane) the home-leg energy does not price (the drain's spread is in the
     # plan's quantile and the forecast's bound already).
-    margin_pct: float = 1.0
+    margin_pct: float = 2.0
     lost_after_s: float = 5.0
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it

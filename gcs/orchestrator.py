@@ -90,7 +90,7 @@ class Orchestrator:
         tick_s: float = 0.5,
         sample_s: float = 1.0,
         land_timeout_s: float = 120.0,
-        margin_pct: float = 1.0,
+        margin_pct: float = 2.0,
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
         stop: threading.Event | None = None,
