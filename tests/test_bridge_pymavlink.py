@@ -39,6 +39,24 @@ def geo(east: float, north: float) -> tuple[float, float]:
     return lat, lon
 
 
+def _pad(drone: Any) -> tuple[float, float]:
+    """Where the drone stood at the start: the SITL puts each on its own launch pad."""
+    first = drone.trace[0]
+    return first.x_m, first.y_m
+
+
+def _pose(drone: Any) -> Any:
+    """The drone's pose from its own pad (the bridge flies from there as home)."""
+    px, py = _pad(drone)
+    pose = drone.model.pose
+    return pose._replace(x_m=pose.x_m - px, y_m=pose.y_m - py)
+
+
+def _trace(drone: Any) -> list[Any]:
+    px, py = _pad(drone)
+    return [s._replace(x_m=s.x_m - px, y_m=s.y_m - py) for s in drone.trace]
+
+
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
@@ -195,10 +213,10 @@ def test_mission_flies_on_the_sitl_and_lands_at_home(rig) -> None:
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 1)
     gcs.wait("EXTENDED_SYS_STATE", lambda e: e.landed_state == 1, 1)
     # Ground truth from the SITL: on station at 1.5 m for the loiter time, lamp on, home.
-    pose = drone.model.pose
+    pose = _pose(drone)
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
     assert drone.model.lamp_on
-    on_station = [s for s in drone.trace
+    on_station = [s for s in _trace(drone)
                   if s.flying and math.hypot(s.x_m - 2.0, s.y_m - 3.0) < 0.3
                   and abs(s.height_m - 1.5) < 0.2]  # fmt: skip
     assert on_station and on_station[-1].time_s - on_station[0].time_s >= 40.0
@@ -239,7 +257,7 @@ def test_commands_takeoff_before_arm_reposition_lamp_land(rig) -> None:
     # Telemetry tracks the estimate (about 4 cm per 40 degE7 here).
     gcs.wait("GLOBAL_POSITION_INT",
              lambda g: abs(g.lat - lat * 1e7) < 40 and abs(g.lon - lon * 1e7) < 40, 2)  # fmt: skip
-    pose = drone.model.pose
+    pose = _pose(drone)
     assert math.hypot(pose.x_m + 2.0, pose.y_m - 1.5) < 0.3 and abs(pose.height_m - 1.2) < 0.2
     # The lamp: IN_PROGRESS, then ACCEPTED once `EXT led` answers.
     gcs.mav.command_long_send(2, 1, m.MAV_CMD_DO_SET_RELAY, 0, 0, 1, 0, 0, 0, 0, 0)
@@ -252,7 +270,7 @@ def test_commands_takeoff_before_arm_reposition_lamp_land(rig) -> None:
     assert cmd(2, m.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, NAN).result == 0
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 2)
     assert not drone.model.flying
-    assert math.hypot(drone.model.pose.x_m + 2.0, drone.model.pose.y_m - 1.5) < 0.3
+    assert math.hypot(_pose(drone).x_m + 2.0, _pose(drone).y_m - 1.5) < 0.3
 
 
 def test_timesync_answered_and_ftp_nakked_at_once(rig) -> None:
@@ -316,7 +334,7 @@ def test_failsafes_battery_reserve_and_gcs_loss_return_home(rig) -> None:
     gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 5 << 24), 4)
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 4,
              timeout_s=20)  # fmt: skip
-    pose = drone.model.pose
+    pose = _pose(drone)
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
 
     _set(gcs, 4, "BAT_RESERVE_PCT", 20)
@@ -328,7 +346,7 @@ def test_failsafes_battery_reserve_and_gcs_loss_return_home(rig) -> None:
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 4,
              timeout_s=20)  # fmt: skip
     _set(gcs, 4, "COM_DL_LOSS_T", 10.0)
-    pose = drone.model.pose
+    pose = _pose(drone)
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
 
 
@@ -419,11 +437,11 @@ def test_planner_mission_flies_to_the_end(rig) -> None:
     assert gcs.said(5, "Mission complete")
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 5)
     (x, y), h = station.center, station.altitude_m
-    lit = [s for s in drone.trace if s.lamp_on and s.flying
+    lit = [s for s in _trace(drone) if s.lamp_on and s.flying
            and math.hypot(s.x_m - x, s.y_m - y) < 0.3 and abs(s.height_m - h) < 0.2]  # fmt: skip
     light_s = next(so for so in station.sorties if so.uav == 1).light_s
     assert lit and lit[-1].time_s - lit[0].time_s >= light_s - 1.0
-    pose = drone.model.pose
+    pose = _pose(drone)
     assert not drone.model.flying and not drone.model.lamp_on
     assert math.hypot(pose.x_m, pose.y_m) < 0.3
 
