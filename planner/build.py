@@ -234,6 +234,9 @@ def build_plan(
         center, d_max, h, clear_m = _clear_of_people(
             scenario, members, everyone, center, (d_max, h), h_range, highest=highest
         )
+        # Room for the drone's own position error (model.position_margin_m): the farthest
+        # member stays that far inside the lit disc, as high as the band allows.
+        h = min(h_range[1], max(h, (d_max + model.position_margin_m) / tan_a))
         serves = max(u.duration_s for u in members)
         placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m))
     if model.light is LightModel.LUX and len(placed) > 1:

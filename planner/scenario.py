@@ -42,6 +42,9 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                                3: 0.5 (open area)
                lamp_cd         lamp's on-axis intensity, default 1100 cd (Lume Cube class)
                lamp_beam_deg   lamp's beam half-angle, 0 < β < 89, default 30
+               position_margin_m  how far a hovering drone may drift off its point (0..2,
+                               default 0): stations hover higher to keep users that far
+                               inside the lit disc
                reserve_pct     margin a drone must still hold when it lands, on top of
                                the Tello's own low-battery auto-land at 10 %
                                (planner.tello.AUTO_LAND_BATTERY_PCT): default 10, so a
@@ -209,6 +212,9 @@ class Model:
     light: LightModel = LightModel.PAPER
     lamp: Lamp = Lamp()
     levels_lx: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_LEVELS_LX))
+    # How far a hovering drone may be off its point (field conditions: docs/tello-field.md);
+    # each station hovers high enough to keep its farthest user this far inside its disc.
+    position_margin_m: float = 0.0
 
     @property
     def tan_alpha(self) -> float:
@@ -480,6 +486,7 @@ def _users_from_csv(path: Path) -> list[User]:
 def _model(where: _Where, raw: Any) -> Model:
     keys = (
         "light",
+        "position_margin_m",
         "half_angle_deg",
         "levels_lx",
         "lamp_cd",
@@ -545,6 +552,9 @@ def _model(where: _Where, raw: Any) -> Model:
         light=light,
         lamp=Lamp(cd, float(beam)),
         levels_lx=levels_lx,
+        position_margin_m=_ranged(
+            where, "model.position_margin_m", obj.get("position_margin_m", 0.0), 0.0, 2.0
+        ),
     )
 
 
