@@ -12,6 +12,7 @@ import asyncio
 import math
 import socket
 import warnings
+from typing import Any
 
 import pytest
 
@@ -164,7 +165,7 @@ def test_mission_plugin_upload_start_progress_to_the_end_and_land(rig) -> None:
         await within(system.telemetry.armed(), lambda a: not a, 20)
 
     loop.run_until_complete(fly())
-    pose = drone.model.pose
+    pose = _from_pad(drone)
     assert not drone.model.flying and math.hypot(pose.x_m - 2.0, pose.y_m - 2.0) < 0.3
 
 
@@ -200,6 +201,14 @@ def test_action_takeoff_land_and_return_to_launch(rig) -> None:
         await within(system.telemetry.armed(), lambda a: not a, 30)
 
     loop.run_until_complete(fly())
-    pose = drone.model.pose
+    pose = _from_pad(drone)
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
     assert len(drone.record.motions("takeoff")) == 2
+
+
+def _from_pad(drone: Any) -> Any:
+    """The drone's pose from its own launch pad (the SITL starts each on a pad of a grid;
+    the bridge flies from there as home)."""
+    first = drone.trace[0]
+    pose = drone.model.pose
+    return pose._replace(x_m=pose.x_m - first.x_m, y_m=pose.y_m - first.y_m)

@@ -194,7 +194,9 @@ def test_planned_relief_flight_hands_over(tmp_path: Path, loopback: LoopbackBloc
     for i, uav in enumerate(plan.uavs):
         assert motions(swarm, i) == planned_motions(text, uav)
     assert_landed_at_base(swarm)
-    assert_stations_served(plan, swarm)
+    # The relief lights from its hold point beside the station (docs/separation.md) before it
+    # moves in, so its time at the centre itself is short by the move-in (about a second).
+    assert_stations_served(plan, swarm, slack_s=3.0)
 
 
 def test_lossy_links_complete_and_no_move_runs_twice(
