@@ -148,15 +148,7 @@ def sortie_profile(
         Phase("descend", descend_s, 0.0, -speed_mps),
         Phase("land", LAND_DURATION_S, 0.0, -TAKEOFF_HEIGHT_M / LAND_DURATION_S),
     )
-    return SortieProfile(
-        distance_m=distance,
-        altitude_m=altitude_m,
-        outbound=outbound,
-        inbound=inbound,
-        light_w=energy.flight_power_w(0.0, 0.0, lamp_on=True),
-        outbound_j=sum(phase_energy_j(p, energy) for p in outbound),
-        inbound_j=sum(phase_energy_j(p, energy) for p in inbound),
-    )
+    return _profile(distance, altitude_m, outbound, inbound, energy)
 
 
 def _layered_profile(
@@ -185,6 +177,17 @@ def _layered_profile(
         Phase("descend", up_s, 0.0, -speed_mps),
         Phase("land", LAND_DURATION_S, 0.0, -TAKEOFF_HEIGHT_M / LAND_DURATION_S),
     )
+    return _profile(distance_m, altitude_m, outbound, inbound, energy)
+
+
+def _profile(
+    distance_m: float,
+    altitude_m: float,
+    outbound: tuple[Phase, ...],
+    inbound: tuple[Phase, ...],
+    energy: EnergyModel,
+) -> SortieProfile:
+    """A profile from its legs, with their energies priced once."""
     return SortieProfile(
         distance_m=distance_m,
         altitude_m=altitude_m,
