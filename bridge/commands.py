@@ -29,7 +29,9 @@ Decoding rules:
   p7 is within a metre of home or above, else as relative (MAVProxy ``takeoff 3``).
 * 176 DO_SET_MODE: PX4 encoding, p1 must carry CUSTOM_MODE_ENABLED, p2 main, p3 sub mode.
 * 192 DO_REPOSITION: lat/lon (degrees in COMMAND_LONG, degE7 in COMMAND_INT; NaN/0 = here) and
-  altitude (AMSL for LONG and frames 0/5, relative for 3/6; NaN = keep).
+  altitude (AMSL for LONG and frames 0/5, relative for 3/6; NaN = keep); p4 yaw in
+  **radians** (PX4's navigator, MAVSDK's goto_location and QGC's PX4 plugin; the spec said
+  degrees until mavlink/mavlink PR #2271), NaN = keep the heading.
 * 512 REQUEST_MESSAGE p1 = id (AUTOPILOT_VERSION 148, HOME_POSITION 242, EXTENDED_SYS_STATE
   245 and every streamed message); 520 and 410 send AUTOPILOT_VERSION / HOME_POSITION.
 * 511 SET_MESSAGE_INTERVAL p1 id, p2 µs (−1 stop, 0 default; finite only, faster than
@@ -85,7 +87,7 @@ RULES: dict[int, tuple[Param, ...]] = {
     m.MAV_CMD_DO_CHANGE_SPEED: (Param(1, "speed", unset_ok=True, lo=-2, hi=100),),
     m.MAV_CMD_CONDITION_YAW: (Param(0, "heading", lo=-360, hi=360),
                               Param(3, "relative", lo=0, hi=1)),
-    m.MAV_CMD_DO_REPOSITION: (Param(3, "yaw", unset_ok=True, lo=-360, hi=360),
+    m.MAV_CMD_DO_REPOSITION: (Param(3, "yaw", unset_ok=True, lo=-2 * math.pi, hi=2 * math.pi),
                               Param(4, "latitude", unset_ok=True),
                               Param(5, "longitude", unset_ok=True),
                               Param(6, "altitude", unset_ok=True)),
@@ -243,7 +245,8 @@ def _reposition(v: Vehicle, c: Cmd, sim_s: float) -> Result:
     if latlon is not None:
         e, n, _ = geo_to_enu(v.home, latlon[0], latlon[1], None)
     up = c.altitude_rel(v.home.alt_m, v.table["GF_MAX_VER_DIST"])
-    yaw = c.p[3] if math.isfinite(c.p[3]) else None  # NaN: keep the heading (MAVSDK)
+    # Radians, as PX4 reads it (MAVSDK 3.17 and 4.x send goto_location's yaw so); NaN keeps it.
+    yaw = math.degrees(c.p[3]) if math.isfinite(c.p[3]) else None
     return v.reposition((e, n, up), yaw), []
 
 

@@ -182,13 +182,15 @@ def test_action_takeoff_land_and_return_to_launch(rig) -> None:
                      lambda p: abs(p.relative_altitude_m - 1.2) < 0.15, 20)  # fmt: skip
         assert drone.model.flying
         lat, lon, _ = enu_to_geo(HOME, -1.5, 1.0, 0.0)
-        await system.action.goto_location(lat, lon, HOME.alt_m + 1.2, NAN)
+        await system.action.goto_location(lat, lon, HOME.alt_m + 1.2, -90.0)  # face west
         near = 3e-6  # degrees: about 0.3 m
 
         def there(p) -> bool:
             return abs(p.latitude_deg - lat) < near and abs(p.longitude_deg - lon) < near
 
         await within(system.telemetry.position(), there, 20)
+        await within(system.telemetry.heading(), lambda h: abs(h.heading_deg - 270) < 3, 20)
+        assert abs(drone.model.pose.yaw_deg + 90) < 3  # the SITL's truth: it turned west
         await system.action.land()
         await within(system.telemetry.armed(), lambda a: not a, 20)
         assert not drone.model.flying

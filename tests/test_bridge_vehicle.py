@@ -366,8 +366,10 @@ def test_condition_yaw_command_and_reposition_yaw_turn_the_drone() -> None:
     v.tick(10.0, 10.0)
     assert answer_all(v, 10.0) == ["cw 90"]
     v.on_state(parse_state("pitch:0;roll:0;yaw:90;vgx:0;vgy:0;vgz:0;h:80;bat:90;", 11.0), 11.0)
-    # DO_REPOSITION "here" with a heading of 45 (MAVSDK goto_location's yaw): turn back 45.
-    assert command(m.MAV_CMD_DO_REPOSITION, -1, 0, 0, 45, nan, nan, nan) == m.MAV_RESULT_ACCEPTED
+    # DO_REPOSITION "here" with a heading of 45 deg, in radians as PX4 reads it (MAVSDK
+    # goto_location's yaw): turn back 45.
+    yaw = math.radians(45)
+    assert command(m.MAV_CMD_DO_REPOSITION, -1, 0, 0, yaw, nan, nan, nan) == m.MAV_RESULT_ACCEPTED
     v.tick(11.0, 11.0)
     assert answer_all(v, 11.0) == ["ccw 45"]
 

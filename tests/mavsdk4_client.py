@@ -1,0 +1,107 @@
+# mypy: ignore-errors
+"""A MAVSDK-Python 4.x (native binding) client, run as a child by ``tests/mavsdk4.py``.
+
+Usage: ``python tests/mavsdk4_client.py SCENARIO URL JSON_ARGS`` with 4.x first on
+PYTHONPATH. Each scenario flies one vehicle through the bridge, waiting on telemetry (never
+on a timer), and prints what it saw as one JSON line. mypy skips this file: the interpreter
+that type-checks the tests has 3.17's ``mavsdk``, a different API.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+
+import mavsdk
+from mavsdk.asyncio import Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.component_type import ComponentType
+
+
+async def first(stream, pred, timeout_s: float = 30.0):
+    async def scan():
+        async for item in stream:
+            if pred(item):
+                return item
+        raise AssertionError("stream ended")
+
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+async def take_off(action, telemetry) -> None:
+    await first(telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok)
+    await action.arm()
+    await action.takeoff()
+    alt = await action.get_takeoff_altitude()
+    await first(telemetry.subscribe_position(), lambda p: abs(p.relative_altitude_m - alt) < 0.15)
+
+
+async def land(action, telemetry) -> None:
+    await action.land()
+    await first(telemetry.subscribe_armed(), lambda armed: not armed)
+
+
+async def goto_yaw(system, args) -> dict:
+    """Take off, ``goto_location`` with a yaw, land."""
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    await take_off(action, telemetry)
+    lat, lon, alt, yaw = args["lat"], args["lon"], args["alt_amsl"], args["yaw_deg"]
+    await action.goto_location(lat, lon, alt, yaw)
+    near = 3e-6  # degrees: about 0.3 m
+
+    def there(p) -> bool:
+        return abs(p.latitude_deg - lat) < near and abs(p.longitude_deg - lon) < near
+
+    await first(telemetry.subscribe_position(), there)
+    heading = await first(
+        telemetry.subscribe_heading(),
+        lambda h: abs((h.heading_deg - yaw + 180) % 360 - 180) < 3,
+    )
+    await land(action, telemetry)
+    return {"heading_deg": heading.heading_deg}
+
+
+async def offboard_velocity(system, args) -> dict:
+    """Take off, Offboard at a NED velocity until the position shows ``north_m`` flown, zero
+    the velocity, stop Offboard (MAVSDK selects Hold), land."""
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    offboard = OffboardAsync(system)
+    await take_off(action, telemetry)
+    start = await first(telemetry.subscribe_position_velocity_ned(), lambda pv: True)
+    north0 = start.position.north_m
+    # PX4 (and the bridge) enter Offboard only with a setpoint stream already flowing.
+    await offboard.set_velocity_ned(VelocityNedYaw(args["vn_mps"], 0.0, 0.0, args["yaw_deg"]))
+    await offboard.start()
+    modes = [(await first(telemetry.subscribe_flight_mode(), lambda m: True)).name]
+    await first(
+        telemetry.subscribe_position_velocity_ned(),
+        lambda pv: pv.position.north_m - north0 >= args["north_m"],
+    )
+    await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, args["yaw_deg"]))
+    await offboard.stop()
+    hold = await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD")
+    modes.append(hold.name)
+    await land(action, telemetry)
+    return {"modes": modes}
+
+
+SCENARIOS = {"goto_yaw": goto_yaw, "offboard_velocity": offboard_velocity}
+
+
+async def main(scenario: str, url: str, args: dict) -> dict:
+    assert mavsdk.__version__.startswith("4."), mavsdk.__version__
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as sdk:
+        await sdk.add_any_connection(url)
+        system = await sdk.first_autopilot(timeout_s=20.0)
+        assert system is not None, "no autopilot heard"
+        result = await SCENARIOS[scenario](system, args)
+    return {"version": mavsdk.__version__, **result}
+
+
+if __name__ == "__main__":
+    out = asyncio.run(main(sys.argv[1], sys.argv[2], json.loads(sys.argv[3])))
+    print(json.dumps(out, default=str))

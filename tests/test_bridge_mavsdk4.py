@@ -1,0 +1,79 @@
+"""MAVSDK-Python 4.x (the native binding) flies SITL Tellos through the bridge.
+
+4.x and the 3.17 of ``tests/test_bridge_mavsdk.py`` are both the package ``mavsdk``, so each
+4.x client runs in a child process (``tests/mavsdk4.py``). A MAVSDK instance binds to the
+first autopilot it hears: each vehicle has its own ``udpin`` link, and the client connects
+``udpout://`` to it. Verdicts come from the SITL drone's own trace, not from the client.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from bridge.server import Bridge, BridgeConfig, LinkSpec
+from bridge.transport import TelloTransport
+from planner.clock import ScaledClock
+from planner.geo import enu_to_geo
+from planner.scenario import Origin
+from sim.swarm import Swarm, SwarmConfig
+from tests.loopback import LoopbackBlock
+from tests.mavsdk4 import run_client
+
+pytestmark = [pytest.mark.loopback, pytest.mark.peer]
+
+HOME = Origin(39.9929, 116.3964, 45.0)
+Rig = tuple[Swarm, Bridge, list[str]]
+
+
+@pytest.fixture(scope="module")
+def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
+    clock = ScaledClock(10.0)
+    with (
+        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
+        Swarm.start(SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0,
+                                state_port=tp.state_port), clock=clock) as swarm,
+    ):  # fmt: skip
+        cfg = BridgeConfig(
+            tellos=[d.address for d in swarm.drones],
+            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))],
+            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
+        )
+        with Bridge(cfg, clock=clock, transport=tp) as bridge:
+            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+            urls = []
+            for link in bridge.links:
+                assert link.address is not None
+                host, port = link.address
+                urls.append(f"udpout://{host}:{port}")
+            yield swarm, bridge, urls
+            assert bridge.errors == 0, bridge.last_error
+
+
+def _from_pad(drone: Any) -> tuple[float, float]:
+    """The drone's east/north from its own launch pad (the bridge's home)."""
+    first, pose = drone.trace[0], drone.model.pose
+    return pose.x_m - first.x_m, pose.y_m - first.y_m
+
+
+def test_goto_location_with_yaw_flies_there_and_turns(rig: Rig) -> None:
+    swarm, bridge, urls = rig
+    drone = swarm.drones[0]
+    lat, lon, _ = enu_to_geo(HOME, 1.5, -1.0, 0.0)
+    out = run_client("goto_yaw", urls[0], lat=lat, lon=lon, alt_amsl=HOME.alt_m + 1.2,
+                     yaw_deg=90.0)  # fmt: skip
+    assert out["version"].startswith("4.")
+    # The SITL's truth: it flew to the point, faced east there, and landed.
+    pad = drone.trace[0]
+    arrived = [
+        s for s in drone.trace if math.hypot(s.x_m - pad.x_m - 1.5, s.y_m - pad.y_m + 1.0) < 0.3
+    ]
+    assert arrived, "never reached the go-to point"
+    assert any(abs((s.yaw_deg - 90.0 + 180) % 360 - 180) < 3 for s in arrived)
+    east, north = _from_pad(drone)
+    assert not drone.model.flying and math.hypot(east - 1.5, north + 1.0) < 0.3
+    with bridge.lock:
+        assert any(t.startswith("cw 90") for t in bridge.vehicle(1).sdk_log)
