@@ -10,6 +10,9 @@ which mode to enter, if any. :class:`bridge.vehicle.Vehicle` applies them.
   again, 3 land (0: nothing). A heartbeat ends it.
 * :func:`battery_failsafe`: battery at or below ``BAT_RESERVE_PCT`` in flight → RTL (once
   per flight; not while already returning or landing).
+* :class:`FenceWatch`: the estimate outside the geofence in flight → per ``GF_ACTION``
+  (PX4's values): 1 warn, 2 hold, 3 return (0: nothing); once per breach, again after the
+  vehicle was back inside.
 """
 
 from __future__ import annotations
@@ -20,7 +23,15 @@ from dataclasses import dataclass
 from bridge.mavlink_dialect import mavlink
 from bridge.modes import Mode
 
-__all__ = ["Failsafe", "GcsLossWatch", "LossAction", "TelloLinkWatch", "battery_failsafe"]
+__all__ = [
+    "Failsafe",
+    "FenceAction",
+    "FenceWatch",
+    "GcsLossWatch",
+    "LossAction",
+    "TelloLinkWatch",
+    "battery_failsafe",
+]
 
 m = mavlink
 _RETURNING = (Mode.RTL, Mode.LAND)
@@ -112,3 +123,42 @@ def battery_failsafe(
         return None
     return Failsafe(m.MAV_SEVERITY_CRITICAL, f"Battery {battery_pct:.0f}% at reserve: returning",
                     Mode.RTL)  # fmt: skip
+
+
+class FenceAction(enum.IntEnum):
+    """``GF_ACTION``: what a geofence breach makes the vehicle do (PX4's numbering; its 4,
+    flight termination, and 5, land, are not offered)."""
+
+    NONE = 0
+    WARN = 1
+    HOLD = 2
+    RETURN = 3
+
+
+_FENCE_MODE = {
+    FenceAction.HOLD: (Mode.HOLD, "holding"),
+    FenceAction.RETURN: (Mode.RTL, "returning"),
+}
+
+
+@dataclass
+class FenceWatch:
+    """Whether the current breach was already acted on."""
+
+    breached: bool = False
+
+    def update(
+        self, why: str | None, action: FenceAction, airborne: bool, mode: Mode
+    ) -> Failsafe | None:
+        """``why``: how the vehicle is outside the fence now, or None when inside."""
+        if why is None or not airborne:
+            self.breached = False
+            return None
+        if self.breached or action is FenceAction.NONE:
+            return None
+        self.breached = True
+        text = f"Geofence breached: {why}"
+        if action is FenceAction.WARN or mode in _RETURNING:
+            return Failsafe(m.MAV_SEVERITY_CRITICAL, text)
+        target, verb = _FENCE_MODE[action]
+        return Failsafe(m.MAV_SEVERITY_CRITICAL, f"{text}; {verb}", target)

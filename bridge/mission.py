@@ -16,10 +16,13 @@ state       event                                        action → next state
 =========== ============================================ ======================================
 IDLE        MISSION_COUNT(type=MISSION, n>0), allowed    REQUEST_INT(0) → RECEIVING
 IDLE        MISSION_COUNT(n=0)                           clear; ACK ACCEPTED → IDLE
-IDLE        MISSION_COUNT(FENCE/RALLY, n>0)              ACK UNSUPPORTED → IDLE
+IDLE        MISSION_COUNT(FENCE/RALLY, n>0)              REQUEST_INT(0) → RECEIVING (that type)
+IDLE        MISSION_COUNT(ALL, n>0)                      ACK UNSUPPORTED → IDLE
 IDLE        MISSION_COUNT while refused (mission flying) ACK DENIED + STATUSTEXT → IDLE
 RECEIVING   ITEM(seq = expected), valid, not last        store; REQUEST_INT(seq+1)
-RECEIVING   ITEM(seq = expected), valid, last            commit atomically; ACK ACCEPTED → IDLE
+RECEIVING   ITEM(seq = expected), valid, last            whole-set checks (legs in the fence,
+                                                         fence holds home): commit atomically;
+                                                         ACK ACCEPTED → IDLE, else ACK error
 RECEIVING   ITEM(seq = expected), invalid                ACK error + STATUSTEXT; old kept → IDLE
 RECEIVING   ITEM(seq > expected) (out of order)          re-request expected
 RECEIVING   ITEM(seq < expected) (a duplicate)           ignored
@@ -28,12 +31,15 @@ RECEIVING   retries exhausted                            ACK OPERATION_CANCELLED
 RECEIVING   MISSION_COUNT from the same GCS              restart with the new count
 RECEIVING   MISSION_COUNT from another GCS               ACK DENIED to it (busy)
 RECEIVING   MISSION_ACK from the GCS                     abandon → IDLE (old mission kept)
-any         MISSION_CLEAR_ALL (MISSION or ALL)           abandon, clear; ACK ACCEPTED → IDLE
+any         MISSION_CLEAR_ALL (its type, or ALL)         abandon, clear; ACK ACCEPTED → IDLE
 IDLE        last ITEM again (our ACK was lost)           ACK ACCEPTED again
 =========== ============================================ ======================================
 
+Each mission type (MISSION, FENCE, RALLY) has its own store; FENCE and RALLY items are read by
+:mod:`bridge.geofence`, and may be uploaded while a mission flies (PX4 allows it).
+
 Download is stateless on the vehicle side (the GCS drives and retries): MISSION_REQUEST_LIST
-→ MISSION_COUNT (0 for FENCE and RALLY), then any MISSION_REQUEST_INT or legacy
+→ MISSION_COUNT of that type's store, then any MISSION_REQUEST_INT or legacy
 MISSION_REQUEST(seq) in any order → MISSION_ITEM_INT(seq), a seq past the end →
 ACK INVALID_SEQUENCE. Items are returned exactly as uploaded (frame, params, current flag), so
 ``wp list`` reads back what ``wp load`` sent. MISSION_CLEAR_ALL → ACK ACCEPTED (DENIED while the
@@ -51,7 +57,9 @@ warning STATUSTEXT; anything else is refused with MAV_MISSION_UNSUPPORTED and a 
 naming it. Global frames 0/5 (AMSL) and
 3/6/10/11 (relative) become local metres (east, north, up) from home via :mod:`planner.geo`;
 x = y = 0 means "here"; a point beyond the geofence (``GF_MAX_HOR_DIST`` from home,
-``GF_MAX_VER_DIST`` up) is refused with MAV_MISSION_DENIED.
+``GF_MAX_VER_DIST`` up) is refused with MAV_MISSION_DENIED, and so is a mission one of whose
+legs (:func:`mission_legs`, from home, through each DO_JUMP once) leaves the uploaded fence:
+``item N: leg from item M leaves inclusion polygon (items 0..3)``.
 """
 
 from __future__ import annotations
@@ -59,12 +67,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from bridge import geofence
+from bridge.geofence import Fence, FenceError
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission_wire import item_from_message, item_int_message
 from planner.geo import Origin, geo_to_enu
 from planner.mission import MissionItem, wire_scale
 
-__all__ = ["MissionLimits", "MissionServer", "MissionStep", "compile_item"]
+__all__ = ["MissionLimits", "MissionServer", "MissionStep", "compile_item", "mission_legs"]
 
 RETRY_S = 0.5  # link seconds between re-requests of a missing item (spec: 250 ms)
 MAX_RETRIES = 5
@@ -180,6 +190,8 @@ class MissionStep:
     skipped: bool = False  # accepted but not acted on (a payload item, :data:`SKIPPED`)
     jump_to: int | None = None  # DO_JUMP: the item to go on from, ``repeat`` times
     repeat: int = 0
+    # Points (east, north) flown through before ``target_m``: a LOITER_TURNS circle's legs.
+    path_m: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass
@@ -191,6 +203,9 @@ class MissionLimits:
     fence_height_m: float = 8.0
     skip_home_item: bool = True
     refuse_upload: str | None = None  # a reason while a mission flies, else None
+    # Where the vehicle is (metres east, north of home) while it flies, else None: a fence
+    # uploaded in flight must contain it.
+    flying_at_m: tuple[float, float] | None = None
 
 
 def _finite(value: float) -> float | None:
@@ -309,6 +324,59 @@ def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
     return MissionStep(seq, cmd, (east, north, up), hold_s=hold, yaw_deg=yaw)
 
 
+Point = tuple[float, float]
+
+
+def mission_legs(
+    steps: tuple[MissionStep, ...] | list[MissionStep], rally: tuple[Point, ...] = ()
+) -> list[tuple[int, str, Point, Point]]:
+    """The horizontal legs a mission flies, in order, from home: ``(seq of the item flown
+    to, where the leg starts in words, start, end)`` in metres east, north.
+
+    Each DO_JUMP is followed once (a repeat flies the same legs again). A return goes to
+    home or the nearest rally point, whichever is nearer; its own leg is not listed, since a
+    return flies whatever the fence (as PX4's does).
+    """
+    legs: list[tuple[int, str, Point, Point]] = []
+    index = {step.seq: i for i, step in enumerate(steps)}
+    pos, origin = (0.0, 0.0), "home"
+    jumped: set[int] = set()
+    i = 0
+    for _ in range(2 * len(steps) + 2):  # each jump at most once: bounded
+        if i >= len(steps):
+            break
+        step = steps[i]
+        i += 1
+        if step.jump_to is not None:
+            if step.repeat > 0 and step.seq not in jumped and step.jump_to in index:
+                jumped.add(step.seq)
+                i = index[step.jump_to]
+            continue
+        if step.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            pos, origin = geofence.nearest(pos, ((0.0, 0.0), *rally)) or pos, "the return"
+            continue
+        for target in step.path_m:
+            legs.append((step.seq, origin, pos, target))
+            pos = target
+        east, north, _ = step.target_m
+        if step.home or step.skipped or east is None or north is None:
+            continue
+        legs.append((step.seq, origin, pos, (east, north)))
+        pos, origin = (east, north), f"item {step.seq}"
+    return legs
+
+
+def why_mission_leaves(
+    steps: tuple[MissionStep, ...], fence: Fence, rally: tuple[Point, ...]
+) -> str | None:
+    """``item N: leg from ... leaves ...`` for the first leg outside ``fence``, or None."""
+    for seq, origin, a, b in mission_legs(steps, rally):
+        why = fence.why_leg(a, b)
+        if why is not None:
+            return f"item {seq}: leg from {origin} {why}"
+    return None
+
+
 @dataclass
 class _Upload:
     partner: tuple[int, int]
@@ -325,16 +393,22 @@ class _Upload:
 
 
 class MissionServer:
-    """One vehicle's stored mission and the protocol that loads and reads it."""
+    """One vehicle's stored mission, fence and rally points, and the protocol that loads and
+    reads them."""
 
     def __init__(self, limits: MissionLimits) -> None:
         self.limits = limits
         self.items: tuple[MissionItem, ...] = ()
         self.steps: tuple[MissionStep, ...] = ()
+        self.fence_items: tuple[MissionItem, ...] = ()
+        self.rally_items: tuple[MissionItem, ...] = ()
+        self.fence = Fence()
+        self.rally: tuple[Point, ...] = ()  # metres east, north of home
         self.current_seq = 0
-        self.version = 0  # bumped on every accepted change (upload or clear)
+        self.version = 0  # bumped on every accepted change of the mission (upload or clear)
         self._upload: _Upload | None = None
-        self._done: tuple[tuple[int, int], int, float] | None = None  # partner, last seq, time
+        # partner, mission type, last seq, time: a lost final ACK is sent again
+        self._done: tuple[tuple[int, int], int, int, float] | None = None
 
     # -- queries -------------------------------------------------------------------------
 
@@ -347,6 +421,13 @@ class MissionServer:
             if not step.home:
                 return step.seq
         return 0
+
+    def stored(self, mtype: int) -> tuple[MissionItem, ...]:
+        if mtype == FENCE:
+            return self.fence_items
+        if mtype == RALLY:
+            return self.rally_items
+        return self.items if mtype == MISSION else ()
 
     # -- protocol --------------------------------------------------------------------------
 
@@ -368,7 +449,7 @@ class MissionServer:
                         statustext(C.MAV_SEVERITY_ERROR, f"Mission rejected: {err}")]  # fmt: skip
             return self._on_item(partner, item, now_s)
         if kind == "MISSION_REQUEST_LIST":
-            count = len(self.items) if mtype == MISSION else 0
+            count = len(self.stored(mtype))
             return [Out(mavlink.MAVLink_mission_count_message(*partner, count, mtype), True)]
         if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             return self._on_request(partner, mtype, msg.seq)
@@ -424,29 +505,75 @@ class MissionServer:
         if up is not None and up.partner != partner:
             return [self._ack(partner, C.MAV_MISSION_DENIED, mtype)]
         self._upload = None
-        if mtype != MISSION:
-            result = C.MAV_MISSION_ACCEPTED if count == 0 else C.MAV_MISSION_UNSUPPORTED
-            if mtype == ALL:
-                result = C.MAV_MISSION_UNSUPPORTED
-            return [self._ack(partner, result, mtype)]
-        if self.limits.refuse_upload:
+        if mtype not in (MISSION, FENCE, RALLY):  # ALL is for clearing only
+            return [self._ack(partner, C.MAV_MISSION_UNSUPPORTED, mtype)]
+        if mtype == MISSION and self.limits.refuse_upload:
             return [
                 self._ack(partner, C.MAV_MISSION_DENIED, mtype),
                 statustext(C.MAV_SEVERITY_WARNING, self.limits.refuse_upload),
             ]
         if count == 0:
-            self._replace((), ())
+            self._replace(mtype, (), ())
             return [self._ack(partner, C.MAV_MISSION_ACCEPTED, mtype)]
         if count > MAX_ITEMS:
             return [self._ack(partner, C.MAV_MISSION_NO_SPACE, mtype)]
         self._upload = _Upload(partner, mtype, count, last_s=now)
         return [self._request(self._upload)]
 
+    def _compile(self, item: MissionItem) -> MissionStep | None:
+        """Check one item of its type (raises ItemError); a mission item's step."""
+        try:
+            if item.mission_type == FENCE:
+                geofence.check_fence_item(item)
+                return None
+            if item.mission_type == RALLY:
+                geofence.check_rally_item(item)
+                return None
+        except FenceError as err:
+            raise ItemError(err.result, str(err)) from None
+        return compile_item(item, self.limits)
+
+    def _why_not_commit(self, up: _Upload) -> tuple[int, str] | None:
+        """The whole-set checks of a complete upload: (result, reason), or None."""
+        home: Point = (0.0, 0.0)
+        fence, rally = self.fence, self.rally
+        try:
+            if up.mission_type == FENCE:
+                fence = geofence.compile_fence(up.items, self.limits.home)
+            elif up.mission_type == RALLY:
+                rally = geofence.compile_rally(up.items, self.limits.home)
+        except FenceError as err:
+            return err.result, str(err)
+        if up.mission_type == FENCE:
+            why = fence.why_outside(home)
+            if why is not None:
+                return C.MAV_MISSION_DENIED, f"fence does not hold home ({why})"
+            here = self.limits.flying_at_m
+            why = None if here is None else fence.why_outside(here)
+            if why is not None:
+                return C.MAV_MISSION_DENIED, f"fence does not hold the vehicle ({why})"
+        if up.mission_type == RALLY:
+            for item, point in zip(up.items, rally, strict=True):
+                why = fence.why_outside(point)
+                if why is None and math.hypot(*point) > self.limits.fence_radius_m:
+                    why = f"{math.hypot(*point):.0f} m out, fence {self.limits.fence_radius_m:g} m"
+                if why is not None:
+                    return C.MAV_MISSION_DENIED, f"item {item.seq}: rally point {why}"
+        if up.mission_type == MISSION:
+            why = why_mission_leaves(tuple(up.steps), fence, rally)
+            if why is not None:
+                return C.MAV_MISSION_DENIED, why
+        return None
+
     def _on_item(self, partner: tuple[int, int], item: MissionItem, now: float) -> list[Out]:
         up = self._upload
         if up is None or up.partner != partner or up.mission_type != item.mission_type:
             done = self._done
-            if done and done[0] == partner and done[1] == item.seq and now - done[2] < ACK_MEMORY_S:
+            if (
+                done
+                and done[:3] == (partner, item.mission_type, item.seq)
+                and now - done[3] < ACK_MEMORY_S
+            ):
                 return [self._ack(partner, C.MAV_MISSION_ACCEPTED, item.mission_type)]
             return []
         if item.seq < up.expected:
@@ -455,52 +582,83 @@ class MissionServer:
             up.last_s = now
             return [self._request(up)]
         try:
-            step = compile_item(item, self.limits)
+            step = self._compile(item)
         except ItemError as err:
             self._upload = None
             return [
                 self._ack(partner, err.result, up.mission_type),
-                statustext(C.MAV_SEVERITY_ERROR, f"Mission rejected: {err}"),
+                statustext(C.MAV_SEVERITY_ERROR, f"{_KIND[up.mission_type]} rejected: {err}"),
             ]
         skip_note: list[Out] = []
-        if step.skipped:
+        if step is not None and step.skipped:
             skip_note.append(statustext(
                 C.MAV_SEVERITY_WARNING, f"item {item.seq}: {command_name(item.command)} skipped"
                 " (no camera, gimbal or servo on a Tello)"
             ))  # fmt: skip
         up.items.append(item)
-        up.steps.append(step)
+        if step is not None:
+            up.steps.append(step)
         up.last_s = now
         up.retries = 0
         if up.expected < up.count:
             return [*skip_note, self._request(up)]
         self._upload = None
-        self._replace(tuple(up.items), tuple(up.steps))
-        self._done = (partner, item.seq, now)
+        refused = self._why_not_commit(up)
+        if refused is not None:
+            result, why = refused
+            return [
+                *skip_note,
+                self._ack(partner, result, up.mission_type),
+                statustext(C.MAV_SEVERITY_ERROR, f"{_KIND[up.mission_type]} rejected: {why}"),
+            ]
+        notes = self._replace(up.mission_type, tuple(up.items), tuple(up.steps))
+        self._done = (partner, up.mission_type, item.seq, now)
         return [
             *skip_note,
+            *notes,
             self._ack(partner, C.MAV_MISSION_ACCEPTED, up.mission_type),
             Out(self.current_message()),
         ]
 
-    def _replace(self, items: tuple[MissionItem, ...], steps: tuple[MissionStep, ...]) -> None:
-        self.items, self.steps = items, steps
-        self.current_seq = self.first_flown_seq()
-        self.version += 1
+    def _replace(
+        self, mtype: int, items: tuple[MissionItem, ...], steps: tuple[MissionStep, ...]
+    ) -> list[Out]:
+        """Store a type's new items; say if the stored mission no longer fits the fence."""
+        home = self.limits.home
+        if mtype == FENCE:
+            self.fence_items, self.fence = items, geofence.compile_fence(items, home)
+        elif mtype == RALLY:
+            self.rally_items, self.rally = items, geofence.compile_rally(items, home)
+        else:
+            self.items, self.steps = items, steps
+            self.current_seq = self.first_flown_seq()
+            self.version += 1
+            return []
+        why = why_mission_leaves(self.steps, self.fence, self.rally)
+        if why is None:
+            return []
+        text = f"Stored mission now refused by the fence: {why}"
+        return [statustext(C.MAV_SEVERITY_WARNING, text)]
 
     def _on_request(self, partner: tuple[int, int], mtype: int, seq: int) -> list[Out]:
-        items = self.items if mtype == MISSION else ()
+        items = self.stored(mtype)
         if not 0 <= seq < len(items):
             return [self._ack(partner, C.MAV_MISSION_INVALID_SEQUENCE, mtype)]
         return [Out(item_int_message(items[seq], *partner), reply=True)]
 
     def _on_clear(self, partner: tuple[int, int], mtype: int) -> list[Out]:
-        if mtype in (MISSION, ALL):
-            if self.limits.refuse_upload:
-                return [
-                    self._ack(partner, C.MAV_MISSION_DENIED, mtype),
-                    statustext(C.MAV_SEVERITY_WARNING, self.limits.refuse_upload),
-                ]
+        if mtype in (MISSION, ALL) and self.limits.refuse_upload:
+            return [
+                self._ack(partner, C.MAV_MISSION_DENIED, mtype),
+                statustext(C.MAV_SEVERITY_WARNING, self.limits.refuse_upload),
+            ]
+        up = self._upload
+        if up is not None and mtype in (up.mission_type, ALL):
             self._upload = None
-            self._replace((), ())
+        for kind in (MISSION, FENCE, RALLY):
+            if mtype in (kind, ALL):
+                self._replace(kind, (), ())
         return [self._ack(partner, C.MAV_MISSION_ACCEPTED, mtype), Out(self.current_message())]
+
+
+_KIND = {MISSION: "Mission", FENCE: "Fence", RALLY: "Rally"}

@@ -68,6 +68,8 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "GF_MAX_VER_DIST", GEOFENCE_HEIGHT_M, REAL32, 0.5, 30.0, "geofence height above home [m]"
     ),
+    # PX4's numbering: 0 none, 1 warn, 2 hold, 3 return (4 terminate and 5 land not offered).
+    ParamSpec("GF_ACTION", 2, INT32, 0, 3, "geofence breach: 0 none, 1 warn, 2 hold, 3 return"),
     ParamSpec("MIS_SKIP_HOME", 1, INT32, 0, 1, "1: a home-like item 0 is kept but not flown"),
     # A mission pad at home: `mon` after SDK mode, and an RTL re-centres over the pad it sees
     # (`go 0 0 h speed mN`, docs/tello-field.md#mission-pads) before it lands.

@@ -123,14 +123,17 @@ class Situation:
     return_alt_m: float  # RTL_RETURN_ALT
     fence_height_m: float  # GF_MAX_VER_DIST
     pad_home: bool = False  # PAD_HOME
+    # Where a return lands: home, or the rally point nearer (east, north of home).
+    return_m: tuple[float, float] = (0.0, 0.0)
 
 
 def rtl_tasks(s: Situation) -> list[Task]:
-    """Climb to the return height if lower (never above the fence), fly home, land; with a
-    pad at home, first down into the pad camera's window and re-centre over the pad."""
+    """Climb to the return height if lower (never above the fence), fly home (or to the
+    nearer rally point), land; with a pad at home, first down into the pad camera's window
+    and re-centre over the pad."""
     alt = min(max(s.up_m, s.return_alt_m), s.fence_height_m)
-    home: list[Task] = [Fly((None, None, alt)), Fly((0.0, 0.0, alt))]
-    if s.pad_home:
+    home: list[Task] = [Fly((None, None, alt)), Fly((*s.return_m, alt))]
+    if s.pad_home and s.return_m == (0.0, 0.0):
         # Down into the window only from above it (a smaller step is flown out past the
         # SDK's 20 cm dead band and back: more motion, not less).
         seek: list[Task] = [Fly((0.0, 0.0, PAD_SEEK_ALT_M))] if alt > PAD_SEEN_BELOW_M else []

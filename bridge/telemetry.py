@@ -32,6 +32,10 @@ CAPABILITIES = (
     | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | m.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    # Geofence and rally uploads are stored and used (bridge/geofence.py): QGC fetches them
+    # at connect only when these are set.
+    | m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 official-type
 SENSORS = (

@@ -72,10 +72,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from bridge import geofence
 from bridge.commands import CommandDesk
 from bridge.estimate import Estimate
 from bridge.failsafes import (
     Failsafe,
+    FenceAction,
+    FenceWatch,
     GcsLossWatch,
     LossAction,
     TelloLinkWatch,
@@ -121,6 +124,10 @@ AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it 
 # temph at which a grounded Tello gets `motoron` (it shuts down near 96 C after ~4 min on the
 # ground, docs/tello-field.md#battery-and-heat; 70 C leaves it well over a minute of margin).
 COOL_AT_C = 70.0
+# How far past GF_MAX_HOR_DIST / GF_MAX_VER_DIST the estimate may read before it is a breach:
+# legs end exactly on the limits they were allowed, and the height comes from the state's
+# integer centimetres and the horizontal estimate from its ground speed.
+BREACH_MARGIN_M = 0.2
 
 
 class SdkKind(enum.Enum):
@@ -197,6 +204,7 @@ class Vehicle:
         self._link_watch = TelloLinkWatch()
         self._last_command_s = -math.inf
         self._gcs_watch = GcsLossWatch()
+        self._fence_watch = FenceWatch()
         self._bat_failsafe = False  # taken this flight
         self._ground_since_s: float | None = None
         self._takeoff_unconfirmed_s: float | None = None
@@ -393,6 +401,7 @@ class Vehicle:
         self._check_heat(sim_s)
         self._check_battery()
         self._check_gcs(link_s)
+        self._check_fence()
         self._sync_limits()
         outs = self.mission.tick(link_s)
         self._run(sim_s)
@@ -522,6 +531,10 @@ class Vehicle:
             return m.MAV_RESULT_DENIED
         if self.phase is not Phase.AIRBORNE and self.phase is not Phase.TAKING_OFF:
             return m.MAV_RESULT_DENIED
+        why = self.leg_refusal((e, n, u), returning=False)
+        if why is not None:
+            self._say(m.MAV_SEVERITY_WARNING, f"Reposition refused: {why}")
+            return m.MAV_RESULT_DENIED
         self._enter(Mode.HOLD)
         turn: list[Task] = [] if yaw_deg is None else [Turn(yaw_deg % 360.0)]
         self._queue = [Fly((e, n, u)), *turn]
@@ -578,6 +591,8 @@ class Vehicle:
             )
         if self.armable() is not None:
             healthy &= ~m.MAV_SYS_STATUS_PREARM_CHECK
+        if self._fence_watch.breached:  # what MAVProxy prints as "fence breach"
+            healthy &= ~m.MAV_SYS_STATUS_GEOFENCE
         if bat is not None and bat <= reserve:
             healthy &= ~m.MAV_SYS_STATUS_SENSOR_BATTERY
         if not self._link_ok or (bat is not None and bat <= reserve):
@@ -665,6 +680,8 @@ class Vehicle:
         lim.skip_home_item = self.table["MIS_SKIP_HOME"] >= 0.5
         flying_mission = self.mode is Mode.MISSION and self.phase is not Phase.LANDED
         lim.refuse_upload = "Mission upload refused: mission flying" if flying_mission else None
+        e, n, _ = self.position_m
+        lim.flying_at_m = None if self.phase is Phase.LANDED else (e, n)
 
     def _situation(self) -> Situation:
         return Situation(
@@ -676,7 +693,42 @@ class Vehicle:
             return_alt_m=self.table["RTL_RETURN_ALT"],
             fence_height_m=self.table["GF_MAX_VER_DIST"],
             pad_home=bool(self.table["PAD_HOME"]),
+            return_m=self._return_point(),
         )
+
+    def _return_point(self) -> tuple[float, float]:
+        """Where a return lands: home or the nearest rally point, whichever is nearer (as
+        PX4's return to the closest safe point)."""
+        e, n, _ = self.position_m
+        return geofence.nearest((e, n), ((0.0, 0.0), *self.mission.rally)) or (0.0, 0.0)
+
+    def fence_why(self, east_m: float, north_m: float, up_m: float | None = None) -> str | None:
+        """How a point is outside the geofence (distance limits and uploaded zones), or None."""
+        lim = self.mission.limits
+        dist = math.hypot(east_m, north_m)
+        if dist > lim.fence_radius_m + BREACH_MARGIN_M:
+            return f"{dist:.1f} m from home, limit {lim.fence_radius_m:g} m"
+        if up_m is not None and up_m > lim.fence_height_m + BREACH_MARGIN_M:
+            return f"{up_m:.1f} m up, limit {lim.fence_height_m:g} m"
+        return self.mission.fence.why_outside((east_m, north_m))
+
+    def leg_refusal(
+        self, target: tuple[float | None, float | None, float | None], *, returning: bool
+    ) -> str | None:
+        """Why a horizontal leg from here to ``target`` may not be flown, or None. A leg out
+        of a breach is only asked to end inside; a return or a landing (``returning``) flies
+        regardless, as PX4's."""
+        te, tn = target[0], target[1]
+        if te is None or tn is None or returning:
+            return None
+        e, n, _ = self.position_m
+        lim = self.mission.limits
+        if math.hypot(te, tn) > lim.fence_radius_m:
+            return f"{math.hypot(te, tn):.1f} m from home, limit {lim.fence_radius_m:g} m"
+        fence = self.mission.fence
+        if fence.why_outside((e, n)) is not None:
+            return fence.why_outside((te, tn))
+        return fence.why_leg((e, n), (te, tn))
 
     def _enter(self, mode: Mode) -> None:
         """Switch mode and plan its tasks (the SDK command in flight finishes first)."""
@@ -761,6 +813,12 @@ class Vehicle:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)
             case Fly(target):
+                why = self.leg_refusal(target, returning=self.mode in (Mode.RTL, Mode.LAND))
+                if why is not None:  # e.g. a fence uploaded after the mission, or a drift
+                    self._say(m.MAV_SEVERITY_CRITICAL, f"Geofence: leg refused, {why}; holding")
+                    self._abort()
+                    self.mode = Mode.HOLD
+                    return
                 self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
             case Turn(yaw_deg):
                 self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self.estimate.yaw_deg, yaw_deg)]
@@ -873,6 +931,13 @@ class Vehicle:
         timeout = self.table["COM_DL_LOSS_T"]
         airborne = self.phase is Phase.AIRBORNE
         self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
+
+    def _check_fence(self) -> None:
+        value = int(self.table["GF_ACTION"])
+        action = FenceAction(value) if value in {a.value for a in FenceAction} else FenceAction.HOLD
+        airborne = self.phase is Phase.AIRBORNE
+        why = self.fence_why(*self.position_m) if airborne else None
+        self._failsafe(self._fence_watch.update(why, action, airborne, self.mode))
 
     def _failsafe(self, said: Failsafe | None) -> None:
         if said is None:

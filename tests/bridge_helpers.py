@@ -28,9 +28,12 @@ def item(
     p2: float = 0.0,
     p4: float = float("nan"),
     target: int = 1,
+    mission_type: int = 0,
 ) -> mavlink.MAVLink_message:
     """A MISSION_ITEM_INT to ``target`` as the vehicle decodes it off the wire."""
-    return from_gcs(raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1))
+    return from_gcs(
+        raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1, mission_type)
+    )
 
 
 class Gcs:
@@ -41,7 +44,10 @@ class Gcs:
 
         self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
         self.mav = self.conn.mav
-        self.texts: list[tuple[int, str]] = []  # every STATUSTEXT seen: (sysid, text)
+        # Every STATUSTEXT seen: (sysid, text); a chunked text also whole once its last
+        # chunk (shorter than 50 characters) arrived.
+        self.texts: list[tuple[int, str]] = []
+        self._chunks: dict[tuple[int, int], list[str]] = {}
         self.beating = False  # send a GCS heartbeat every second while waiting
         self._last_beat = 0.0
 
@@ -82,7 +88,7 @@ class Gcs:
             if msg is None:
                 continue
             if msg.get_type() == "STATUSTEXT":
-                self.texts.append((msg.get_srcSystem(), msg.text))
+                self._note(msg)
             if msg.get_type() not in kinds:
                 continue
             if sysid is not None and msg.get_srcSystem() != sysid:
@@ -99,7 +105,18 @@ class Gcs:
             if msg is None:
                 return
             if msg.get_type() == "STATUSTEXT":
-                self.texts.append((msg.get_srcSystem(), msg.text))
+                self._note(msg)
+
+    def _note(self, msg) -> None:
+        sysid = msg.get_srcSystem()
+        self.texts.append((sysid, msg.text))
+        if msg.id == 0:
+            return
+        parts = self._chunks.setdefault((sysid, msg.id), [])
+        parts.append(msg.text)
+        if len(msg.text) < 50:  # the last chunk (the NUL the receiver stops at)
+            self.texts.append((sysid, "".join(parts)))
+            del self._chunks[(sysid, msg.id)]
 
     def said(self, sysid: int, text: str, timeout_s: float = 10.0) -> bool:
         """Whether ``sysid`` sent a STATUSTEXT containing ``text`` (waiting if not yet)."""
@@ -110,7 +127,7 @@ class Gcs:
 
         if not seen():
             with contextlib.suppress(AssertionError):
-                self.wait("STATUSTEXT", lambda m: text in m.text, sysid, timeout_s)
+                self.wait("STATUSTEXT", lambda m: seen(), sysid, timeout_s)
         return seen()
 
     def command(
@@ -179,8 +196,9 @@ def raw_item(
     p4: float = float("nan"),
     target_system: int = 0,
     target_component: int = 0,
+    mission_type: int = 0,
 ) -> mavlink.MAVLink_message:
     """A MISSION_ITEM_INT to send (not decoded)."""
     return mavlink.MAVLink_mission_item_int_message(
         target_system, target_component, seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4,
-        round(lat * 1e7), round(lon * 1e7), alt, 0)  # fmt: skip
+        round(lat * 1e7), round(lon * 1e7), alt, mission_type)  # fmt: skip

@@ -84,7 +84,7 @@ def test_upload_then_download_reads_back_identical_items() -> None:
     assert legacy.msg.get_type() == "MISSION_ITEM_INT" and legacy.msg.seq == 1
 
 
-def test_count_zero_clears_and_fence_rally_answer_zero() -> None:
+def test_count_zero_clears_and_fence_rally_start_their_own_uploads() -> None:
     s = server()
     upload(s, three_items())
     assert acks(s.handle(count(0), 0.0)) == [m.MAV_MISSION_ACCEPTED]
@@ -93,7 +93,10 @@ def test_count_zero_clears_and_fence_rally_answer_zero() -> None:
         (c,) = s.handle(from_gcs(m.MAVLink_mission_request_list_message(1, 1, mtype)), 0.0)
         assert c.msg.count == 0 and c.msg.mission_type == mtype
         assert acks(s.handle(count(0, mtype), 0.0)) == [m.MAV_MISSION_ACCEPTED]
-        assert acks(s.handle(count(2, mtype), 0.0)) == [m.MAV_MISSION_UNSUPPORTED]
+        (req,) = s.handle(count(2, mtype), 0.0)  # no longer refused: the first item is asked
+        assert req.msg.get_type() == "MISSION_REQUEST_INT" and req.msg.mission_type == mtype
+        s.handle(from_gcs(m.MAVLink_mission_ack_message(1, 1, 0, mtype)), 0.0)  # give up
+    assert acks(s.handle(count(2, m.MAV_MISSION_TYPE_ALL), 0.0)) == [m.MAV_MISSION_UNSUPPORTED]
 
 
 def test_out_of_order_item_is_dropped_and_expected_one_re_requested() -> None:

@@ -3,7 +3,8 @@
 One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per module. Vehicle 1
 flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
 (simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
-failsafes, vehicle 5 flies a planner-made mission, vehicle 6's second motion fails. Tests use
+failsafes, vehicle 5 flies a planner-made mission, vehicle 6's second motion fails, vehicle 7
+flies inside a geofence and returns to a rally point. Tests use
 disjoint vehicles so their order does not matter.
 """
 
@@ -64,10 +65,10 @@ def rig(module_loopback: LoopbackBlock):
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=6, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
+            SwarmConfig(n=7, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
                                 FaultPlan(battery_pct=50.0), None,
-                                FaultPlan(imu_error_on_motion=2))),
+                                FaultPlan(imu_error_on_motion=2), None)),
             clock=clock,
         ) as swarm,
     ):  # fmt: skip
@@ -77,7 +78,7 @@ def rig(module_loopback: LoopbackBlock):
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in (1, 2, 3, 4, 5, 6):
+            for sysid in (1, 2, 3, 4, 5, 6, 7):
                 gcs.wait("HEARTBEAT", sysid=sysid)
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             yield gcs, swarm, bridge
@@ -461,3 +462,46 @@ def test_a_tello_error_reply_is_a_statustext_and_the_mission_holds(rig) -> None:
     assert gcs.command(6, m.MAV_CMD_NAV_LAND).result == 0
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 6)
     assert not drone.model.flying
+
+
+def test_geofence_and_rally_over_the_wire_a_breach_returns_to_the_rally_point(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[6]
+    fence_type, rally_type = m.MAV_MISSION_TYPE_FENCE, m.MAV_MISSION_TYPE_RALLY
+    square = [(-1.0, -1.0), (4.0, -1.0), (4.0, 3.0), (-1.0, 3.0)]
+    fence = [
+        raw_item(k, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, *geo(*v), alt=0.0,
+                 frame=m.MAV_FRAME_GLOBAL, p1=4, mission_type=fence_type)
+        for k, v in enumerate(square)
+    ]  # fmt: skip
+    assert gcs.upload(7, fence, fence_type).type == m.MAV_MISSION_ACCEPTED
+    rally = [raw_item(0, m.MAV_CMD_NAV_RALLY_POINT, *geo(2.5, 1.5), mission_type=rally_type)]
+    assert gcs.upload(7, rally, rally_type).type == m.MAV_MISSION_ACCEPTED
+    gcs.mav.mission_request_list_send(7, 1, fence_type)
+    assert gcs.wait("MISSION_COUNT", lambda c: c.mission_type == fence_type, 7).count == 4
+    # A mission with a leg out of the fence is refused, naming the item.
+    out = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.5),
+           raw_item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(6.0, 0.0), alt=1.5)]  # fmt: skip
+    assert gcs.upload(7, out).type == m.MAV_MISSION_DENIED
+    assert gcs.said(7, "Mission rejected: item 1: leg from home leaves inclusion polygon")
+    cmd = gcs.command
+    assert cmd(7, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 1.5).result == 0
+    assert cmd(7, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 3 << 24), 7, timeout_s=10)
+    lat, lon = geo(-3.0, 0.0)
+    assert cmd(7, m.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, lat, lon, NAN).result == 2
+    assert gcs.said(7, "Reposition refused: leaves inclusion polygon")
+    lat, lon = geo(3.0, 0.0)
+    assert cmd(7, m.MAV_CMD_DO_REPOSITION, -1, 0, 0, NAN, lat, lon, NAN).result == 0
+    assert bridge.wait_for(lambda b: not b.vehicle(7).main_busy
+                           and abs(b.vehicle(7).position_m[0] - 3.0) < 0.3, 15)  # fmt: skip
+    # Return on a breach, then lower the ceiling under the drone: it breaches the fence.
+    _set(gcs, 7, "GF_ACTION", 3)
+    _set(gcs, 7, "GF_MAX_VER_DIST", 1.0)
+    assert gcs.said(7, "Geofence breached: 1.5 m up, limit 1 m; returning")
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 7, 20)
+    # The SITL's truth: landed at the rally point (1.6 m away; home is 3 m away), and
+    # never outside the fence on the way.
+    pose = _pose(drone)
+    assert not drone.model.flying and math.hypot(pose.x_m - 2.5, pose.y_m - 1.5) < 0.3
+    assert all(-1.0 < s.x_m < 4.0 and -1.0 < s.y_m < 3.0 for s in _trace(drone))
