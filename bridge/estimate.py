@@ -52,7 +52,12 @@ class Estimate:
     turned_s: float = -math.inf
     path_m: float = 0.0  # horizontal distance flown since the takeoff
     flight_from_s: float | None = None  # the takeoff's time (None: not flown yet)
+    # Flying by ``rc`` (sticks, offboard velocity): no leg says where it goes, so the state
+    # stream's ground velocity (vgx east, vgy north, dm/s: the SITL's convention,
+    # docs/sitl.md) is integrated, and its yaw is the heading.
+    free: bool = False
     _progress: _Progress | None = None
+    _free_s: float | None = None
 
     def start_flight(self, at_s: float) -> None:
         """A takeoff from the pad: the error so far is the placement's."""
@@ -107,11 +112,28 @@ class Estimate:
             self.yaw_deg = yaw
         prog = self._progress
         vel = state.velocity
+        if self.free:
+            self._free_sample(state)
+        else:
+            self._free_s = None
         if prog is not None and vel is not None:
             if prog.last_s is not None and prev is not None:
                 dt = max(0.0, state.received_at_s - prog.last_s)
                 prog.travelled_m += math.hypot(vel[0], vel[1]) / 10 * dt
             prog.last_s = state.received_at_s
+
+    def _free_sample(self, state: TelloState) -> None:
+        vel, t = state.velocity, state.received_at_s
+        if state.yaw_deg is not None:
+            self.yaw_deg = state.yaw_deg
+        if vel is not None and self._free_s is not None:
+            dt = max(0.0, t - self._free_s)
+            de, dn = vel[0] / 10 * dt, vel[1] / 10 * dt
+            self.commanded[0] += de
+            self.commanded[1] += dn
+            self.path_m += math.hypot(de, dn)
+            self.commanded_at_s = t
+        self._free_s = t
 
     def leg_started(self, leg: Leg, state: TelloState | None, landed: bool) -> None:
         if any(leg.delta_m[:2]):

@@ -1,7 +1,8 @@
 """A vehicle's two states: the PX4 mode the GCS asked for, and the flight phase the drone is in.
 
-PX4 packs a mode into ``custom_mode`` as ``main << 16 | sub << 24``; every mode a Tello can
-fly is in AUTO (main mode 4). The command table (:mod:`bridge.commands`) and the vehicle
+PX4 packs a mode into ``custom_mode`` as ``main << 16 | sub << 24``: the automatic modes are
+AUTO (main mode 4); Altitude (2), Position (3) and Offboard (6) fly by ``rc``
+(:data:`RC_MODES`, :mod:`bridge.manual`). The command table (:mod:`bridge.commands`) and the vehicle
 (:mod:`bridge.vehicle`) both speak in :class:`Mode`, so it lives below both.
 
 The flight phase is what the drone physically does, driven only by the SDK commands sent and
@@ -30,6 +31,8 @@ from bridge.mavlink_dialect import mavlink
 __all__ = [
     "LANDED_STATE",
     "PHASE_TABLE",
+    "RC_MODES",
+    "STICK_MODES",
     "Mode",
     "Phase",
     "PhaseEvent",
@@ -44,12 +47,19 @@ def custom_mode(main: int, sub: int = 0) -> int:
 
 
 class Mode(enum.IntEnum):
+    ALTCTL = custom_mode(2)  # sticks fly rc; the Tello's vision holds it where centred
+    POSCTL = custom_mode(3)
+    OFFBOARD = custom_mode(6)
     READY = custom_mode(4, 1)
     TAKEOFF = custom_mode(4, 2)
     HOLD = custom_mode(4, 3)
     MISSION = custom_mode(4, 4)
     RTL = custom_mode(4, 5)
     LAND = custom_mode(4, 6)
+
+
+STICK_MODES = frozenset({Mode.ALTCTL, Mode.POSCTL})  # flown by MANUAL_CONTROL
+RC_MODES = STICK_MODES | {Mode.OFFBOARD}  # flown by `rc` (Offboard: its velocity setpoints)
 
 
 class Phase(enum.Enum):

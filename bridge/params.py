@@ -76,6 +76,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("PAD_HOME", 0, INT32, 0, 1, "1: a mission pad lies at home; land on it"),
     ParamSpec("LAMP_ON", 0, INT32, 0, 1, "lamp (TT EXT led) on: setting it switches the lamp"),
     ParamSpec("LAMP_LEVEL", 255, INT32, 1, 255, "lamp brightness when on (EXT led r=g=b)"),
+    # PX4's defaults (0.5 s, 1 s): the last stick or setpoint keeps flying until then.
+    ParamSpec("COM_RC_LOSS_T", 0.5, REAL32, 0.1, 35.0, "joystick loss: Hold after [wall s]"),
+    ParamSpec("COM_OF_LOSS_T", 1.0, REAL32, 0.1, 60.0, "offboard loss: Hold after [wall s]"),
 )
 
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMS)}

@@ -401,7 +401,12 @@ class Bridge:
                     self.vehicle(sysid).on_gcs_heartbeat(link_s)
             return
         # TIMESYNC names no target: every vehicle of the link answers for its own clock.
-        target = 0 if kind == "TIMESYNC" else getattr(msg, "target_system", None)
+        # MANUAL_CONTROL names its system in `target`.
+        target: int | None = getattr(msg, "target_system", None)
+        if kind == "TIMESYNC":
+            target = 0
+        elif kind == "MANUAL_CONTROL":
+            target = msg.target
         if target is None:
             return
         compid = getattr(msg, "target_component", 0)

@@ -85,9 +85,20 @@ from bridge.failsafes import (
     battery_failsafe,
 )
 from bridge.link_services import ftp_nak, timesync_reply
+from bridge.manual import Rc, RcThrottle, StreamWatch, heading_rate_deg_s, sticks_rc, velocity_rc
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
-from bridge.modes import LANDED_STATE, Mode, Phase, PhaseEvent, custom_mode, next_phase
+from bridge.modes import (
+    LANDED_STATE,
+    RC_MODES,
+    STICK_MODES,
+    Mode,
+    Phase,
+    PhaseEvent,
+    custom_mode,
+    next_phase,
+)
+from bridge.offboard import Setpoint, SetpointKind, decode_setpoint, position_enu, velocity_body
 from bridge.params import ParamTable
 from bridge.state import StateGate, TelloState
 from bridge.tasks import (
@@ -141,6 +152,13 @@ class SdkKind(enum.Enum):
     COMMAND = "command"  # enter SDK mode
     RECENTRE = "recentre"  # `go 0 0 h speed mN` over the pad at home
     EMERGENCY = "emergency"
+    RC = "rc"  # sticks or an offboard velocity (no reply)
+    STOP = "stop"  # leaving rc flight: hover here
+
+
+MOVING = (SdkKind.LEG, SdkKind.TAKEOFF, SdkKind.LAND, SdkKind.RECENTRE, SdkKind.STOP,
+          SdkKind.EMERGENCY)  # fmt: skip
+REACHED_M = 0.2  # an offboard position target that moved less than this is not re-planned
 
 
 @dataclass(frozen=True)
@@ -212,6 +230,18 @@ class Vehicle:
         self._heartbeat_now = False
         self._cooling = False  # `motoron` sent during this stay on the ground
         self._pads_on = False  # `mon` sent (PAD_HOME)
+        # Flying by rc (Position/Altitude sticks, Offboard), as told in
+        # docs/mavlink-vehicle.md#manual-and-offboard-flight. The streams are timed in link
+        # (wall) seconds, the pace the GCS sends at.
+        self._link_s = -math.inf  # the latest link time handed in
+        self._sticks = Rc()  # the latest MANUAL_CONTROL as rc
+        self._sticks_watch = StreamWatch()
+        self._setpoint: Setpoint | None = None  # the latest flyable offboard setpoint
+        self._setpoint_watch = StreamWatch()
+        self._rc = RcThrottle()
+        self._rc_live = False  # rc went out: leaving rc flight sends rc 0 0 0 0 and stop
+        self._planned: tuple[Setpoint, tuple[float, float, float]] | None = None
+        self._said_once: set[str] = set()  # offboard refusals said in this Offboard entry
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
 
@@ -220,6 +250,11 @@ class Vehicle:
     @property
     def main_busy(self) -> bool:
         return any(p.main for p in self._pending.values())
+
+    @property
+    def _moving(self) -> bool:
+        """A command that moves the drone (or stops it) waits for its reply."""
+        return any(p.kind in MOVING for p in self._pending.values())
 
     @property
     def command_errors(self) -> list[str]:
@@ -311,6 +346,10 @@ class Vehicle:
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.EMERGENCY:
             self._phase_event(PhaseEvent.DOWN)
+        elif p.kind is SdkKind.STOP:
+            self.estimate.free = False  # hovering: legs move the estimate again
+            if not ok:
+                self._tello_error(p.text, reply)
         elif p.kind is SdkKind.LAMP:
             if ok:
                 self.lamp_on = p.lamp_on
@@ -361,6 +400,7 @@ class Vehicle:
         """One message addressed to this vehicle (or broadcast); returns what to send."""
         kind = msg.get_type()
         outs: list[Out] = []
+        self._link_s = link_s
         if kind.startswith("PARAM_"):
             outs, changed, refused = self.table.handle_why(msg)
             if refused:
@@ -389,6 +429,15 @@ class Vehicle:
             outs = timesync_reply(msg, sim_s)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             outs = ftp_nak(msg)
+        elif kind == "MANUAL_CONTROL":
+            self._sticks = sticks_rc(msg.x, msg.y, msg.z, msg.r)
+            self._sticks_watch.feed(link_s)
+            self._pilot_rc(sim_s)  # out at once: joystick latency is this path's
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_setpoint(msg, link_s)
+            self._pilot_rc(sim_s)
+        elif kind in ("SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET"):
+            self._say_once(f"Offboard: {kind} not flown (use SET_POSITION_TARGET_LOCAL_NED)")
         elif kind == "SETUP_SIGNING":
             self._say(m.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: use --signing-key")
         return outs + self._drain()
@@ -402,6 +451,8 @@ class Vehicle:
         self._check_battery()
         self._check_gcs(link_s)
         self._check_fence()
+        self._link_s = link_s
+        self._check_pilot(link_s)
         self._sync_limits()
         outs = self.mission.tick(link_s)
         self._run(sim_s)
@@ -426,6 +477,9 @@ class Vehicle:
         head = self._queue[0] if self._queue else None
         if isinstance(head, HoverUntil) and not self.main_busy:
             due.append(head.until_s)
+        want = self._rc_wish()
+        if want is not None and self.phase is Phase.AIRBORNE:
+            due.append(self._rc.next_due_s(want))
         return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
@@ -485,6 +539,10 @@ class Vehicle:
             return m.MAV_RESULT_DENIED
         if mode is Mode.READY:
             mode = Mode.HOLD
+        why = self._rc_mode_refusal(mode)
+        if why is not None:
+            self._say(m.MAV_SEVERITY_WARNING, why)
+            return m.MAV_RESULT_DENIED
         if mode is Mode.MISSION and not any(not s.home for s in self.mission.steps):
             self._say(m.MAV_SEVERITY_WARNING, "Mission mode refused: no mission")
             return m.MAV_RESULT_DENIED
@@ -734,6 +792,9 @@ class Vehicle:
         """Switch mode and plan its tasks (the SDK command in flight finishes first)."""
         if mode is not self.mode:
             self._heartbeat_now = True
+            if mode is Mode.OFFBOARD:
+                self._said_once.clear()
+                self._planned = None
         self.mode = mode
         if mode is Mode.MISSION and (
             self.mission_complete or self.mission.current_seq >= len(self.mission.items)
@@ -773,6 +834,7 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
+        self._pilot_rc(sim_s)
         while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
             task = self._queue[0]
             if isinstance(task, Hover):
@@ -938,6 +1000,112 @@ class Vehicle:
         airborne = self.phase is Phase.AIRBORNE
         why = self.fence_why(*self.position_m) if airborne else None
         self._failsafe(self._fence_watch.update(why, action, airborne, self.mode))
+
+    # ------------------------------------------------------------------ rc flight
+
+    def _rc_mode_refusal(self, mode: Mode) -> str | None:
+        """Why Position/Altitude/Offboard cannot be entered now (PX4's entry conditions)."""
+        if mode in STICK_MODES:
+            if not self._sticks_watch.fresh(self._link_s, self.table["COM_RC_LOSS_T"]):
+                name = "Position" if mode is Mode.POSCTL else "Altitude"
+                return f"{name} refused: no manual control (joystick) input"
+        elif mode is Mode.OFFBOARD:
+            if not self.armed:
+                return "Offboard refused: not armed"
+            if not self._setpoint_watch.fresh(self._link_s, self.table["COM_OF_LOSS_T"]):
+                return "Offboard refused: no setpoint stream"
+        return None
+
+    def _say_once(self, text: str) -> None:
+        """A setpoint refusal arrives at 20 Hz: say it once per Offboard entry."""
+        if text not in self._said_once:
+            self._said_once.add(text)
+            self._say(m.MAV_SEVERITY_WARNING, text)
+
+    def _on_setpoint(self, msg: mavlink.MAVLink_message, link_s: float) -> None:
+        sp = decode_setpoint(msg)
+        if isinstance(sp, str):  # not flown, and not a stream that keeps Offboard alive
+            self._say_once(f"Offboard setpoint refused: {sp}")
+            return
+        for why in sp.ignored:
+            self._say_once(f"Offboard: ignored {why}")
+        self._setpoint = sp
+        self._setpoint_watch.feed(link_s)
+
+    def _check_pilot(self, link_s: float) -> None:
+        """Stick or setpoint stream lost → Hold; an offboard position → legs."""
+        if self.mode not in RC_MODES:
+            return
+        if self.mode is Mode.OFFBOARD:
+            fresh = self._setpoint_watch.fresh(link_s, self.table["COM_OF_LOSS_T"])
+            lost = "Offboard setpoints lost: holding"
+        else:
+            fresh = self._sticks_watch.fresh(link_s, self.table["COM_RC_LOSS_T"])
+            lost = "Manual control lost: holding"
+        if not fresh:
+            self._failsafe(Failsafe(m.MAV_SEVERITY_CRITICAL, lost, Mode.HOLD))
+            return
+        sp = self._setpoint
+        if self.mode is Mode.OFFBOARD and sp is not None and sp.kind is SetpointKind.POSITION:
+            self._offboard_position(sp)
+
+    def _offboard_position(self, sp: Setpoint) -> None:
+        """Plan legs to a position setpoint when it names a new place (a stream repeats it)."""
+        if self.phase is not Phase.AIRBORNE:
+            return
+        planned = self._planned
+        if planned is not None and (sp.offset and planned[0] == sp):
+            return  # the same offset again: it was relative to where the drone was then
+        target = position_enu(sp, self.position_m, self.estimate.yaw_deg)
+        if (
+            planned is not None
+            and not sp.offset
+            and math.dist(target, planned[1]) < REACHED_M
+            and planned[0].yaw_deg == sp.yaw_deg
+        ):
+            return
+        why = "at or below the ground" if target[2] <= 0 else None
+        # The geofence as for missions: the point (with its height) and the leg to it.
+        why = why or self.fence_why(*target) or self.leg_refusal(target, returning=False)
+        if why is not None:
+            self._say_once(f"Offboard position refused: {why}")
+            return
+        self._planned = (sp, target)
+        turn: list[Task] = [] if sp.yaw_deg is None else [Turn(sp.yaw_deg % 360.0)]
+        self._queue = [Fly(target), *turn]
+
+    def _rc_wish(self) -> Rc | None:
+        """The rc the mode wants now (None: not flying by rc)."""
+        if self.mode in STICK_MODES:
+            return self._sticks
+        sp = self._setpoint
+        if self.mode is not Mode.OFFBOARD or sp is None or sp.kind is not SetpointKind.VELOCITY:
+            return None
+        heading = self.estimate.yaw_deg
+        forward, right, up = velocity_body(sp, heading)
+        rate = sp.yaw_rate_deg_s or 0.0
+        if sp.yaw_deg is not None:
+            rate = heading_rate_deg_s(heading, sp.yaw_deg)
+        return velocity_rc(forward, right, up, rate)
+
+    def _pilot_rc(self, sim_s: float) -> None:
+        """Send the wished rc when due; leaving rc flight, rc 0 0 0 0 at once and ``stop``
+        (answered and re-sent if lost, it makes sure the drone hovers before anything next)."""
+        want = self._rc_wish()
+        if want is None:
+            if self._rc_live:
+                self._rc_live = False
+                self._rc.reset()
+                self._sdk(Rc().text, SdkKind.RC, main=False)
+                self._sdk("stop", SdkKind.STOP)
+            return
+        if self.phase is not Phase.AIRBORNE or self._moving:
+            return  # on the ground rc does nothing; a move in flight finishes first
+        out = self._rc.due(want, sim_s)
+        if out is not None:
+            self._rc_live = True
+            self.estimate.free = True
+            self._sdk(out.text, SdkKind.RC, main=False)
 
     def _failsafe(self, said: Failsafe | None) -> None:
         if said is None:
