@@ -16,7 +16,7 @@ import sys
 import mavsdk
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.component_type import ComponentType
 
@@ -88,7 +88,36 @@ async def offboard_velocity(system, args) -> dict:
     return {"modes": modes}
 
 
-SCENARIOS = {"goto_yaw": goto_yaw, "offboard_velocity": offboard_velocity}
+async def offboard_position(system, args) -> dict:
+    """Take off, Offboard to a NED position ``north_m`` ahead with a yaw (a stream of the
+    same setpoint, as MAVSDK repeats it at 20 Hz), stop there (Hold), land."""
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    offboard = OffboardAsync(system)
+    await take_off(action, telemetry)
+    start = (await first(telemetry.subscribe_position_velocity_ned(), lambda pv: True)).position
+    north = start.north_m + args["north_m"]
+    target = PositionNedYaw(north, start.east_m, start.down_m, args["yaw_deg"])
+    await offboard.set_position_ned(target)
+    await offboard.start()
+    await first(
+        telemetry.subscribe_position_velocity_ned(),
+        lambda pv: abs(pv.position.north_m - north) < 0.2,
+    )
+    heading = await first(
+        telemetry.subscribe_heading(),
+        lambda h: abs((h.heading_deg - args["yaw_deg"] + 180) % 360 - 180) < 3,
+    )
+    await offboard.stop()
+    await first(telemetry.subscribe_flight_mode(), lambda m: m.name == "HOLD")
+    await land(action, telemetry)
+    return {"heading_deg": heading.heading_deg}
+
+
+SCENARIOS = {
+    "goto_yaw": goto_yaw,
+    "offboard_velocity": offboard_velocity,
+    "offboard_position": offboard_position,
+}
 
 
 async def main(scenario: str, url: str, args: dict) -> dict:

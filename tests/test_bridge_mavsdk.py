@@ -30,6 +30,7 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from mavsdk import System
     from mavsdk.mission import MissionItem, MissionPlan
+    from mavsdk.offboard import VelocityBodyYawspeed
 
 HOME = Origin(39.9929, 116.3964, 45.0)
 NAN = float("nan")
@@ -60,13 +61,13 @@ def rig(module_loopback: LoopbackBlock):
     systems: list[System] = []
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0,
-                                state_port=tp.state_port, battery_pct=(90.0, 80.0)),
+        Swarm.start(SwarmConfig(n=3, first_ip=module_loopback.ip(11), port=0,
+                                state_port=tp.state_port, battery_pct=(90.0, 80.0, 90.0)),
                     clock=clock) as swarm,
     ):  # fmt: skip
         cfg = BridgeConfig(
             tellos=[d.address for d in swarm.drones],
-            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))],
+            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)],
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
@@ -206,6 +207,39 @@ def test_action_takeoff_land_and_return_to_launch(rig) -> None:
     pose = _from_pad(drone)
     assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
     assert len(drone.record.motions("takeoff")) == 2
+
+
+def test_offboard_body_velocity_starts_flies_and_stops_to_hold(rig) -> None:
+    loop, systems, swarm, bridge = rig
+    system, drone = systems[2], swarm.drones[2]
+
+    async def fly() -> None:
+        await system.action.arm()
+        await system.action.takeoff()
+        await within(system.telemetry.position(),
+                     lambda p: abs(p.relative_altitude_m - 1.2) < 0.15, 20)  # fmt: skip
+        north0 = (await within(system.telemetry.position_velocity_ned(), lambda _: True)).position
+        # A setpoint first: PX4 (and the bridge) refuse Offboard without a stream.
+        await system.offboard.set_velocity_body(VelocityBodyYawspeed(0.4, 0.0, 0.0, 0.0))
+        await system.offboard.start()
+        await within(system.telemetry.flight_mode(), lambda m: m.name == "OFFBOARD")
+        await within(system.telemetry.position_velocity_ned(),
+                     lambda pv: pv.position.north_m - north0.north_m >= 1.5, 20)  # fmt: skip
+        await system.offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
+        await system.offboard.stop()
+        await within(system.telemetry.flight_mode(), lambda m: m.name == "HOLD")
+        await system.action.land()
+        await within(system.telemetry.armed(), lambda a: not a, 20)
+
+    loop.run_until_complete(fly())
+    # The SITL's truth: forward (north at takeoff) under rc, not sideways, then down.
+    pad = drone.trace[0]
+    assert max(s.y_m - pad.y_m for s in drone.trace) >= 1.5
+    assert all(abs(s.x_m - pad.x_m) < 0.3 for s in drone.trace)
+    assert not drone.model.flying and drone.model.auto_land_reason is None
+    with bridge.lock:
+        log = list(bridge.vehicle(3).sdk_log)
+    assert "rc 0 40 0 0" in log and log[log.index("stop") - 1] == "rc 0 0 0 0"
 
 
 def _from_pad(drone: Any) -> Any:

@@ -77,3 +77,38 @@ def test_goto_location_with_yaw_flies_there_and_turns(rig: Rig) -> None:
     assert not drone.model.flying and math.hypot(east - 1.5, north + 1.0) < 0.3
     with bridge.lock:
         assert any(t.startswith("cw 90") for t in bridge.vehicle(1).sdk_log)
+
+
+def test_offboard_velocity_starts_flies_and_stops_to_hold(rig: Rig) -> None:
+    swarm, bridge, urls = rig
+    drone = swarm.drones[1]
+    out = run_client("offboard_velocity", urls[1], vn_mps=0.4, north_m=1.5, yaw_deg=0.0)
+    assert out["modes"] == ["OFFBOARD", "HOLD"]
+    # The SITL's truth: it flew north (not sideways) under rc, stopped, and landed.
+    pad = drone.trace[0]
+    top = max(s.y_m - pad.y_m for s in drone.trace)
+    assert top >= 1.5 and all(abs(s.x_m - pad.x_m) < 0.3 for s in drone.trace)
+    assert not drone.model.flying and drone.model.auto_land_reason is None
+    with bridge.lock:
+        log = list(bridge.vehicle(2).sdk_log)
+    assert "rc 0 40 0 0" in log  # 0.4 m/s north, facing north: 40 % forward
+    stop = log.index("stop")
+    assert log[stop - 1] == "rc 0 0 0 0" and log.index("land") > stop
+
+
+def test_offboard_position_flies_legs_to_the_setpoint_and_turns(rig: Rig) -> None:
+    swarm, bridge, urls = rig
+    drone = swarm.drones[0]
+    with bridge.lock:
+        before = len(bridge.vehicle(1).sdk_log)
+    start = drone.model.pose
+    yaw = (start.yaw_deg + 90.0) % 360.0  # a quarter turn from wherever it faces
+    run_client("offboard_position", urls[0], north_m=1.0, yaw_deg=yaw)
+    # The SITL's truth: a metre north of where it took off, turned, then landed.
+    pose = drone.model.pose
+    assert abs(pose.y_m - start.y_m - 1.0) < 0.25 and abs(pose.x_m - start.x_m) < 0.25
+    assert abs((pose.yaw_deg - yaw + 180) % 360 - 180) < 3 and not drone.model.flying
+    with bridge.lock:
+        log = list(bridge.vehicle(1).sdk_log)[before:]
+    moves = [t for t in log if t.split()[0] in ("go", "forward", "back", "left", "right", "cw")]
+    assert len(moves) == 2 and moves[1] == "cw 90", moves  # one leg, one turn: planned once
