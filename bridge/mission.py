@@ -51,7 +51,8 @@ MAVProxy's ``wp load`` sends the home line of a QGC WPL file, is kept (so it dow
 but marked ``home`` and not flown, when ``MIS_SKIP_HOME`` is 1. Supported: NAV_TAKEOFF,
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_LAND,
 DO_CHANGE_SPEED, DO_SET_RELAY (relay 0 = lamp), ILLUMINATOR_ON_OFF, NAV_DELAY and
-CONDITION_DELAY (a hover in place), CONDITION_YAW (absolute), DO_CHANGE_ALTITUDE; payload
+CONDITION_DELAY (a hover in place), CONDITION_YAW (absolute), DO_CHANGE_ALTITUDE,
+NAV_LOITER_TURNS (``curve`` arcs, :class:`Orbit`); payload
 items (:data:`SKIPPED`: camera, gimbal, ROI, servo, DO_LAND_START) are kept and skipped with a
 warning STATUSTEXT; anything else is refused with MAV_MISSION_UNSUPPORTED and a STATUSTEXT
 naming it. Global frames 0/5 (AMSL) and
@@ -71,6 +72,7 @@ from bridge import geofence
 from bridge.geofence import Fence, FenceError
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission_wire import item_from_message, item_int_message
+from bridge.translate import CURVE_MID_MIN_M, CURVE_RADIUS_M, arc_plan
 from planner.geo import Origin, geo_to_enu
 from planner.mission import MissionItem, wire_scale
 
@@ -103,7 +105,10 @@ SUPPORTED = {
     C.MAV_CMD_CONDITION_YAW,
     C.MAV_CMD_DO_CHANGE_ALTITUDE,
     C.MAV_CMD_DO_JUMP,
+    C.MAV_CMD_NAV_LOITER_TURNS,
 }
+MAX_TURNS = 20.0
+RING_SIDES = 24  # the polygon round a LOITER_TURNS circle that the fence checks use
 # Payload items a Tello cannot act on (no camera trigger, gimbal, servo outputs) and markers
 # that change nothing here: accepted so a QGC or MAVSDK plan flies, skipped with a warning.
 SKIPPED = {
@@ -135,6 +140,7 @@ POSITIONAL = {
     C.MAV_CMD_NAV_LOITER_TIME,
     C.MAV_CMD_NAV_LOITER_UNLIM,
     C.MAV_CMD_NAV_LAND,
+    C.MAV_CMD_NAV_LOITER_TURNS,
 }
 AMSL_FRAMES = {C.MAV_FRAME_GLOBAL, C.MAV_FRAME_GLOBAL_INT}
 RELATIVE_FRAMES = {
@@ -171,6 +177,9 @@ def _item_from(msg: mavlink.MAVLink_message) -> MissionItem:
     return item_from_message(msg)
 
 
+Point = tuple[float, float]
+
+
 @dataclass(frozen=True)
 class MissionStep:
     """What one stored item asks the vehicle to do, in local metres from home.
@@ -190,8 +199,35 @@ class MissionStep:
     skipped: bool = False  # accepted but not acted on (a payload item, :data:`SKIPPED`)
     jump_to: int | None = None  # DO_JUMP: the item to go on from, ``repeat`` times
     repeat: int = 0
-    # Points (east, north) flown through before ``target_m``: a LOITER_TURNS circle's legs.
-    path_m: tuple[tuple[float, float], ...] = ()
+    orbit: Orbit | None = None  # LOITER_TURNS: the circle (its centre is ``target_m``)
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """A LOITER_TURNS circle: radius, turns and direction (seen from above)."""
+
+    radius_m: float
+    turns: float
+    clockwise: bool
+
+    def entry(self, centre: Point, start: Point) -> Point:
+        """Where a drone coming from ``start`` joins the circle: its nearest point (north of
+        the centre when it starts there)."""
+        d = math.dist(start, centre)
+        ue, un = ((start[0] - centre[0]) / d, (start[1] - centre[1]) / d) if d > 1e-6 else (0, 1)
+        return centre[0] + self.radius_m * ue, centre[1] + self.radius_m * un
+
+    def ring(self, centre: Point, entry: Point) -> list[Point]:
+        """A polygon round the circle, from ``entry`` back to it: its vertices lie outside
+        the circle (circumscribed), so legs inside a fence keep the whole circle inside."""
+        r = self.radius_m / math.cos(math.pi / RING_SIDES)
+        a0 = math.atan2(entry[1] - centre[1], entry[0] - centre[0])
+        sign = -1.0 if self.clockwise else 1.0
+        return [
+            (centre[0] + r * math.cos(a0 + sign * (k + 0.5) * 2 * math.pi / RING_SIDES),
+             centre[1] + r * math.sin(a0 + sign * (k + 0.5) * 2 * math.pi / RING_SIDES))
+            for k in range(RING_SIDES)
+        ] + [entry]  # fmt: skip
 
 
 @dataclass
@@ -286,6 +322,9 @@ def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
                 f"item {seq}: {alt:.1f} m outside {MIN_ALT_M}..{limits.fence_height_m:g} m",
             )
         return MissionStep(seq, cmd, (None, None, alt))
+    orbit = None
+    if cmd == C.MAV_CMD_NAV_LOITER_TURNS:
+        orbit = _orbit(item, limits)
     # Positional items.
     here_ok = cmd in (C.MAV_CMD_NAV_LAND, C.MAV_CMD_NAV_TAKEOFF) and item.wire_xy == (0, 0)
     if item.frame not in AMSL_FRAMES | RELATIVE_FRAMES and not (
@@ -321,10 +360,33 @@ def compile_item(item: MissionItem, limits: MissionLimits) -> MissionStep:
         if hold < 0:
             raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: hold {hold:g} s")
     yaw = _finite(item.param4) if cmd in (C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_TAKEOFF) else None
-    return MissionStep(seq, cmd, (east, north, up), hold_s=hold, yaw_deg=yaw)
+    if orbit is not None and east is not None and north is not None:
+        reach = math.hypot(east, north) + orbit.radius_m
+        if reach > limits.fence_radius_m:
+            raise ItemError(
+                C.MAV_MISSION_DENIED,
+                f"item {seq}: circle reaches {reach:.0f} m out, fence {limits.fence_radius_m:g} m",
+            )
+    return MissionStep(seq, cmd, (east, north, up), hold_s=hold, yaw_deg=yaw, orbit=orbit)
 
 
-Point = tuple[float, float]
+def _orbit(item: MissionItem, limits: MissionLimits) -> Orbit:
+    """LOITER_TURNS: param1 turns, param3 radius (m; positive clockwise, MAVLink's common
+    set), flown as ``curve`` arcs, so the radius must be one the SDK's ``curve`` accepts."""
+    seq = item.seq
+    turns, radius = _finite(item.param1), _finite(item.param3)
+    if turns is None or not 0 < turns <= MAX_TURNS:
+        raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: {item.param1:g} turns")
+    lo, hi = CURVE_RADIUS_M
+    if radius is None or not lo <= abs(radius) <= hi:
+        raise ItemError(
+            C.MAV_MISSION_INVALID_PARAM3,
+            f"item {seq}: radius {item.param3:g} m, a curve needs {lo:g}..{hi:g} m",
+        )
+    _, step = arc_plan(abs(radius), turns)
+    if 2 * abs(radius) * math.sin(step / 4) < CURVE_MID_MIN_M:
+        raise ItemError(C.MAV_MISSION_INVALID_PARAM1, f"item {seq}: {turns:g} turns too short")
+    return Orbit(abs(radius), turns, radius > 0)
 
 
 def mission_legs(
@@ -355,10 +417,14 @@ def mission_legs(
         if step.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             pos, origin = geofence.nearest(pos, ((0.0, 0.0), *rally)) or pos, "the return"
             continue
-        for target in step.path_m:
-            legs.append((step.seq, origin, pos, target))
-            pos = target
         east, north, _ = step.target_m
+        if step.orbit is not None:  # to the circle, then round it
+            centre = pos if east is None or north is None else (east, north)
+            entry = step.orbit.entry(centre, pos)
+            for target in (entry, *step.orbit.ring(centre, entry)):
+                legs.append((step.seq, origin, pos, target))
+                pos, origin = target, f"item {step.seq}"
+            continue
         if step.home or step.skipped or east is None or north is None:
             continue
         legs.append((step.seq, origin, pos, (east, north)))

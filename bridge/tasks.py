@@ -13,12 +13,14 @@ import enum
 from dataclasses import dataclass
 
 from bridge.mavlink_dialect import mavlink
-from bridge.mission import MissionStep
+from bridge.mission import MissionStep, Orbit
 from bridge.modes import Mode
 from bridge.translate import Leg
 from planner.records import Frozen
 
 __all__ = [
+    "Arcs",
+    "Circle",
     "Do",
     "EnterMode",
     "Fly",
@@ -44,6 +46,7 @@ FLYING_ITEMS = {  # items that need the drone in the air (a landed, disarmed veh
     m.MAV_CMD_NAV_WAYPOINT,
     m.MAV_CMD_NAV_LOITER_TIME,
     m.MAV_CMD_NAV_LOITER_UNLIM,
+    m.MAV_CMD_NAV_LOITER_TURNS,
 }
 
 
@@ -68,6 +71,22 @@ class Turn(Frozen):
     """Turn to ``yaw_deg`` (clockwise from north): becomes :class:`FlyLeg` turns."""
 
     yaw_deg: float
+
+
+class Circle(Frozen):
+    """LOITER_TURNS: fly to the circle round ``centre`` (None: round where the drone is) at
+    ``up_m``, then round it; becomes :class:`Fly` and :class:`Arcs` when it starts."""
+
+    centre: tuple[float, float] | None
+    orbit: Orbit
+    up_m: float | None
+
+
+class Arcs(Frozen):
+    """Round the circle from where the drone is (on it): ``curve`` legs planned then."""
+
+    centre: tuple[float, float]
+    orbit: Orbit
 
 
 class FlyLeg(Frozen):
@@ -104,7 +123,20 @@ class EnterMode(Frozen):
     mode: Mode
 
 
-Task = Do | Fly | Turn | FlyLeg | Hover | HoverUntil | Lamp | SetSpeed | Reached | EnterMode
+Task = (
+    Do
+    | Fly
+    | Turn
+    | Circle
+    | Arcs
+    | FlyLeg
+    | Hover
+    | HoverUntil
+    | Lamp
+    | SetSpeed
+    | Reached
+    | EnterMode
+)
 
 
 PAD_SEEK_ALT_M = 1.0  # inside the pad camera's 0.3-1.2 m window, its footprint ~0.9 m wide
@@ -179,6 +211,10 @@ def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
     if cmd in (m.MAV_CMD_NAV_WAYPOINT, m.MAV_CMD_NAV_LOITER_TIME):
         hover: list[Task] = [Hover(step.hold_s)] if step.hold_s > 0 else []
         return [*_airborne(s), Fly(step.target_m), *turn, *hover, *done]
+    if cmd == m.MAV_CMD_NAV_LOITER_TURNS and step.orbit is not None:
+        e, n, up = step.target_m
+        centre = None if e is None or n is None else (e, n)
+        return [*_airborne(s), Circle(centre, step.orbit, up), *done]
     if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
         return [*_airborne(s), Fly(step.target_m), Reached(seq), Do.STAY]
     if cmd == m.MAV_CMD_NAV_RETURN_TO_LAUNCH:

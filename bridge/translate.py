@@ -23,9 +23,23 @@ from planner.legs import lamp_command, moves, speed_cm_s
 from planner.mission import ACCEPT_RADIUS_M
 from planner.tello import body_to_world_m
 
-__all__ = ["REACHED_CM", "Leg", "lamp_command", "move_legs", "speed_cm_s", "yaw_legs"]
+__all__ = [
+    "CURVE_RADIUS_M",
+    "REACHED_CM",
+    "Leg",
+    "arc_plan",
+    "circle_legs",
+    "lamp_command",
+    "move_legs",
+    "speed_cm_s",
+    "yaw_legs",
+]
 
 REACHED_CM = round(ACCEPT_RADIUS_M * 100)
+CURVE_RADIUS_M = (0.5, 10.0)  # the SDK refuses a `curve` whose arc radius is outside this
+CURVE_CHORD_MAX_M = 5.0  # each `curve` point within ±500 cm: keep every chord under 5 m
+CURVE_SPEED_CM_S = (10, 60)
+CURVE_MID_MIN_M = 0.3  # the mid point clear of the SDK's ±20 cm "too short" box
 
 
 @dataclass(frozen=True)
@@ -62,3 +76,54 @@ def yaw_legs(yaw_deg: float, target_deg: float) -> list[Leg]:
         return []
     word = "cw" if turn > 0 else "ccw"
     return [Leg(f"{word} {degrees}", yaw_delta_deg=degrees if turn > 0 else -degrees)]
+
+
+def arc_plan(radius_m: float, turns: float) -> tuple[int, float]:
+    """How many ``curve`` arcs fly ``turns`` turns of radius ``radius_m``, and each arc's
+    angle (radians): at most a half turn each (three points define the circle), and each
+    chord within the SDK's ±5 m."""
+    total = 2 * math.pi * turns
+    widest = min(math.pi, 2 * math.asin(min(1.0, CURVE_CHORD_MAX_M / (2 * radius_m))))
+    count = max(1, math.ceil(total / widest - 1e-9))
+    return count, total / count
+
+
+def circle_legs(
+    start_m: tuple[float, float],
+    centre_m: tuple[float, float],
+    turns: float,
+    clockwise: bool,
+    yaw_deg: float,
+    speed_mps: float,
+) -> list[Leg]:
+    """``curve`` commands that fly ``turns`` turns round ``centre_m`` from ``start_m`` (on
+    the circle), level, seen from above clockwise or not; world metres east, north.
+
+    Each arc is planned from where the previous one's rounded centimetres end, so the
+    rounding does not add up round the circle.
+    """
+    radius = math.dist(start_m, centre_m)
+    count, step = arc_plan(radius, turns)
+    sign = -1.0 if clockwise else 1.0  # maths angles grow anticlockwise
+    a0 = math.atan2(start_m[1] - centre_m[1], start_m[0] - centre_m[0])
+    psi = math.radians(yaw_deg)
+    speed = round(min(CURVE_SPEED_CM_S[1], max(CURVE_SPEED_CM_S[0], speed_mps * 100)))
+    here = start_m
+    legs = []
+
+    def body_cm(east: float, north: float) -> tuple[int, int]:
+        return (round((east * math.sin(psi) + north * math.cos(psi)) * 100),
+                round((-east * math.cos(psi) + north * math.sin(psi)) * 100))  # fmt: skip
+
+    for k in range(count):
+        points = []
+        for f in (0.5, 1.0):
+            a = a0 + sign * (k + f) * step
+            e = centre_m[0] + radius * math.cos(a) - here[0]
+            n = centre_m[1] + radius * math.sin(a) - here[1]
+            points.append(body_cm(e, n))
+        (x1, y1), (x2, y2) = points
+        de, dn = body_to_world_m(x2 / 100, y2 / 100, yaw_deg)
+        legs.append(Leg(f"curve {x1} {y1} 0 {x2} {y2} 0 {speed}", (de, dn, 0.0)))
+        here = (here[0] + de, here[1] + dn)
+    return legs

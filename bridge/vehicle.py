@@ -102,6 +102,8 @@ from bridge.offboard import Setpoint, SetpointKind, decode_setpoint, position_en
 from bridge.params import ParamTable
 from bridge.state import StateGate, TelloState
 from bridge.tasks import (
+    Arcs,
+    Circle,
     Do,
     EnterMode,
     Fly,
@@ -119,7 +121,7 @@ from bridge.tasks import (
 )
 from bridge.telemetry import SENSORS, Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
-from bridge.translate import Leg, lamp_command, move_legs, yaw_legs
+from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo
 from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
@@ -882,6 +884,27 @@ class Vehicle:
                     self.mode = Mode.HOLD
                     return
                 self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
+            case Circle(centre, orbit, up):
+                e, n, _ = self.position_m
+                at = centre or (e, n)
+                entry = orbit.entry(at, (e, n))
+                ring = [entry, *orbit.ring(at, entry)]
+                fence = self.mission.fence
+                why = next(
+                    (w for a, b in zip(ring, ring[1:], strict=False) if (w := fence.why_leg(a, b))),
+                    None,
+                )
+                if why is not None:
+                    self._say(m.MAV_SEVERITY_CRITICAL, f"Geofence: circle refused, {why}; holding")
+                    self._abort()
+                    self.mode = Mode.HOLD
+                    return
+                self._queue[0:0] = [Fly((*entry, up)), Arcs(at, orbit)]
+            case Arcs(centre, orbit):
+                e, n, _ = self.position_m
+                legs = circle_legs((e, n), centre, orbit.turns, orbit.clockwise,
+                                   self.estimate.yaw_deg, self.speed_mps())  # fmt: skip
+                self._queue[0:0] = [FlyLeg(leg) for leg in legs]
             case Turn(yaw_deg):
                 self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self.estimate.yaw_deg, yaw_deg)]
             case FlyLeg(leg):

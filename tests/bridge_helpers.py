@@ -29,10 +29,11 @@ def item(
     p4: float = float("nan"),
     target: int = 1,
     mission_type: int = 0,
+    p3: float = 0.0,
 ) -> mavlink.MAVLink_message:
     """A MISSION_ITEM_INT to ``target`` as the vehicle decodes it off the wire."""
     return from_gcs(
-        raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1, mission_type)
+        raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1, mission_type, p3)
     )
 
 
@@ -197,8 +198,9 @@ def raw_item(
     target_system: int = 0,
     target_component: int = 0,
     mission_type: int = 0,
+    p3: float = 0.0,
 ) -> mavlink.MAVLink_message:
     """A MISSION_ITEM_INT to send (not decoded)."""
     return mavlink.MAVLink_mission_item_int_message(
-        target_system, target_component, seq, frame, command, int(seq == 0), 1, p1, p2, 0.0, p4,
+        target_system, target_component, seq, frame, command, int(seq == 0), 1, p1, p2, p3, p4,
         round(lat * 1e7), round(lon * 1e7), alt, mission_type)  # fmt: skip

@@ -114,6 +114,14 @@ def test_fence_and_rally_upload_download_and_refusals_name_the_item() -> None:
     outs = upload(handle, [mission[0], item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(5.0, 0.0), alt=1.0)])
     want = "Mission rejected: item 1: leg from home enters exclusion circle (item 6)"
     assert texts(outs) == [want]
+    # A LOITER_TURNS circle must fit: the polygon round it is checked leg by leg.
+    for radius, want in ((1.0, m.MAV_MISSION_ACCEPTED), (2.0, m.MAV_MISSION_DENIED)):
+        circle = item(1, m.MAV_CMD_NAV_LOITER_TURNS, *geo(0.5, 4.0), alt=1.0, p1=1, p3=radius)
+        outs = upload(handle, [mission[0], circle])
+        assert result(outs) == want
+    assert texts(outs) == [
+        "Mission rejected: item 1: leg from item 1 leaves inclusion polygon (items 0..5)"
+    ]
     # Rally points must lie inside the fence.
     outs = upload(handle, [rally_item(0, (1.0, 4.0)), rally_item(1, (4.0, 4.0))], RALLY)
     assert result(outs) == m.MAV_MISSION_DENIED

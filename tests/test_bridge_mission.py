@@ -136,9 +136,9 @@ def test_unsupported_item_is_named_and_old_mission_kept() -> None:
     before = s.items
     s.handle(count(2), 0.0)
     s.handle(item(0, m.MAV_CMD_NAV_TAKEOFF), 0.0)
-    outs = s.handle(item(1, m.MAV_CMD_NAV_LOITER_TURNS, frame=m.MAV_FRAME_MISSION), 0.0)
+    outs = s.handle(item(1, m.MAV_CMD_NAV_VTOL_TAKEOFF, frame=m.MAV_FRAME_MISSION), 0.0)
     assert acks(outs) == [m.MAV_MISSION_UNSUPPORTED]
-    assert any("LOITER_TURNS" in t for t in statustexts(outs))
+    assert any("VTOL_TAKEOFF" in t for t in statustexts(outs))
     assert s.items == before  # atomic: nothing of the failed upload
 
 

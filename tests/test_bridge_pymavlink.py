@@ -4,7 +4,7 @@ One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per modul
 flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
 (simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
 failsafes, vehicle 5 flies a planner-made mission, vehicle 6's second motion fails, vehicle 7
-flies inside a geofence and returns to a rally point. Tests use
+flies inside a geofence and returns to a rally point, vehicle 8 flies LOITER_TURNS. Tests use
 disjoint vehicles so their order does not matter.
 """
 
@@ -65,10 +65,10 @@ def rig(module_loopback: LoopbackBlock):
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=7, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
+            SwarmConfig(n=8, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
                                 FaultPlan(battery_pct=50.0), None,
-                                FaultPlan(imu_error_on_motion=2), None)),
+                                FaultPlan(imu_error_on_motion=2), None, None)),
             clock=clock,
         ) as swarm,
     ):  # fmt: skip
@@ -78,7 +78,7 @@ def rig(module_loopback: LoopbackBlock):
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in (1, 2, 3, 4, 5, 6, 7):
+            for sysid in range(1, 9):
                 gcs.wait("HEARTBEAT", sysid=sysid)
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             yield gcs, swarm, bridge
@@ -161,9 +161,9 @@ def test_mission_protocol_edge_cases_over_the_wire(rig) -> None:
         gcs.mav.mission_request_list_send(3, 1, mtype)
         c = gcs.wait("MISSION_COUNT", lambda c, t=mtype: c.mission_type == t, 3)
         assert c.count == 0
-    bad = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF), raw_item(1, m.MAV_CMD_NAV_LOITER_TURNS, frame=2)]
+    bad = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF), raw_item(1, m.MAV_CMD_NAV_VTOL_TAKEOFF, frame=2)]
     assert gcs.upload(3, bad).type == m.MAV_MISSION_UNSUPPORTED
-    text = gcs.wait("STATUSTEXT", lambda s: "LOITER_TURNS" in s.text, 3)
+    text = gcs.wait("STATUSTEXT", lambda s: "VTOL_TAKEOFF" in s.text, 3)
     assert "item 1" in text.text
     far = [raw_item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(40.0, 0.0), alt=2.0)]
     assert gcs.upload(3, far).type == m.MAV_MISSION_DENIED
@@ -505,3 +505,33 @@ def test_geofence_and_rally_over_the_wire_a_breach_returns_to_the_rally_point(ri
     pose = _pose(drone)
     assert not drone.model.flying and math.hypot(pose.x_m - 2.5, pose.y_m - 1.5) < 0.3
     assert all(-1.0 < s.x_m < 4.0 and -1.0 < s.y_m < 3.0 for s in _trace(drone))
+
+
+def test_loiter_turns_flies_the_circle_with_curves(rig) -> None:
+    gcs, swarm, bridge = rig
+    drone = swarm.drones[7]
+    centre, radius, turns = (2.0, 1.0), 1.0, 2
+    items = [
+        raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.2),
+        # Negative radius: anticlockwise seen from above (MAVLink's LOITER_TURNS param3).
+        raw_item(1, m.MAV_CMD_NAV_LOITER_TURNS, *geo(*centre), alt=1.2, p1=turns, p3=-radius),
+        raw_item(2, m.MAV_CMD_NAV_LAND, frame=2),
+    ]
+    assert gcs.upload(8, items).type == m.MAV_MISSION_ACCEPTED
+    assert gcs.command(8, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert gcs.command(8, m.MAV_CMD_MISSION_START, 0, 0).result == 0
+    gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 8, 60)
+    curves = [c for c in drone.record.motions() if c.text.startswith("curve")]
+    assert len(curves) == 2 * turns and all(c.completed for c in curves)
+    # The SITL's truth: while the curves flew, the drone stayed on the circle, and the angle
+    # it swept round the centre adds up to two turns anticlockwise.
+    start, end = curves[0].time_s, curves[-1].reply_s
+    assert end is not None
+    path = [s for s in _trace(drone) if start <= s.time_s <= end]
+    assert len(path) > 50
+    assert all(abs(math.dist((s.x_m, s.y_m), centre) - radius) < 0.15 for s in path)
+    angles = [math.atan2(s.y_m - centre[1], s.x_m - centre[0]) for s in path]
+    steps = zip(angles, angles[1:], strict=False)
+    swept = sum((b - a + math.pi) % (2 * math.pi) - math.pi for a, b in steps)
+    assert swept == pytest.approx(2 * math.pi * turns, abs=0.3)
+    assert all(abs(s.height_m - 1.2) < 0.15 for s in path)

@@ -313,7 +313,9 @@ def test_what_cannot_be_flown_is_refused_item_by_item_with_the_reason() -> None:
         (item(3, m.MAV_CMD_CONDITION_YAW, frame=2, p1=30.0, p4=1.0), "relative unsupported"),
         (item(4, m.MAV_CMD_DO_CHANGE_ALTITUDE, frame=2, p1=20.0, p2=3), "item 4: 20.0 m outside"),
         (item(5, m.MAV_CMD_DO_JUMP, frame=2, p1=1.0, p2=-1.0), "item 5: DO_JUMP repeat -1"),
-        (item(6, m.MAV_CMD_NAV_LOITER_TURNS, frame=2), "item 6: NAV_LOITER_TURNS unsupported"),
+        (item(6, m.MAV_CMD_NAV_VTOL_TAKEOFF, frame=2), "item 6: NAV_VTOL_TAKEOFF unsupported"),
+        (item(7, m.MAV_CMD_NAV_LOITER_TURNS, p1=2, p3=0.2), "item 7: radius 0.2 m, a curve needs"),
+        (item(8, m.MAV_CMD_NAV_LOITER_TURNS, p1=0, p3=1.0), "item 8: 0 turns"),
     ]
     for msg, why in cases:
         with pytest.raises(ItemError, match=why):
