@@ -134,6 +134,10 @@ LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded 
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
+# A leg is planned from a state sample taken after the last motion ended (its measured height,
+# not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
+# waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
+SETTLE_WAIT_S = 0.35
 # temph at which a grounded Tello gets `motoron` (it shuts down near 96 C after ~4 min on the
 # ground, docs/tello-field.md#battery-and-heat; 70 C leaves it well over a minute of margin).
 COOL_AT_C = 70.0
@@ -482,6 +486,8 @@ class Vehicle:
         want = self._rc_wish()
         if want is not None and self.phase is Phase.AIRBORNE:
             due.append(self._rc.next_due_s(want))
+        if isinstance(head, Fly) and not self.main_busy:
+            due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)
         return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
@@ -849,6 +855,8 @@ class Vehicle:
                 continue
             if task is Do.STAY:
                 break
+            if isinstance(task, Fly) and self._unsettled(sim_s):
+                break  # next_deadline_s wakes the vehicle when the wait is over
             self._queue.pop(0)
             self._start(task)
         if (
@@ -923,6 +931,13 @@ class Vehicle:
             case EnterMode(mode) if self.mode is not mode:
                 self.mode = mode
                 self._heartbeat_now = True
+
+    def _unsettled(self, sim_s: float) -> bool:
+        """No state sample since the last motion ended, and not yet waited SETTLE_WAIT_S."""
+        st, done_s = self._state, self.estimate.commanded_at_s
+        if st is None or st.received_at_s >= done_s or self.phase is not Phase.AIRBORNE:
+            return False
+        return sim_s - done_s < SETTLE_WAIT_S - 1e-9  # the deadline itself is settled
 
     def _legs_to(self, target: tuple[float | None, float | None, float | None]) -> list[Leg]:
         e, n, u = self.position_m

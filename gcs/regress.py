@@ -49,7 +49,15 @@ from planner.errors import SkylampError
 from sim.faults import FaultPlan
 from sim.field import FieldConfig
 
-__all__ = ["Case", "CaseResult", "load_case", "load_suite", "run_case", "write_junit"]
+__all__ = [
+    "Case",
+    "CaseResult",
+    "load_case",
+    "load_suite",
+    "reseeded",
+    "run_case",
+    "write_junit",
+]
 
 _EXPECT_KEYS = {
     "speed",
@@ -163,6 +171,23 @@ def load_suite(folder: Path) -> list[Case]:
     if not files:
         raise SuiteError(f"{folder}: no scenario *.json files")
     return [load_case(p) for p in files]
+
+
+def reseeded(
+    cases: Sequence[Case], seeds: Sequence[int] | None, *, field: bool = False
+) -> list[Case]:
+    """Each case once per seed (named ``case@seed``; None keeps each case's own), with the
+    field realism forced on if ``field`` (a case's own ``expect.field`` is kept)."""
+    out: list[Case] = []
+    for case in cases:
+        exp = dict(case.expect)
+        if field:
+            exp.setdefault("field", {})
+        for seed in seeds or (None,):
+            name = case.name if seed is None else f"{case.name}@{seed}"
+            e = exp if seed is None else {**exp, "seed": seed}
+            out.append(Case(name, case.path, case.scenario, e))
+    return out
 
 
 def _no_drone_flew(runs_dir: Path) -> bool:

@@ -9,7 +9,7 @@ import pytest
 from bridge.mavlink_dialect import mavlink as m
 from bridge.state import TelloState, parse_state
 from bridge.tello_protocol import Reply, ReplyKind
-from bridge.vehicle import KEEPALIVE_S, Mode, Phase, Vehicle
+from bridge.vehicle import KEEPALIVE_S, SETTLE_WAIT_S, Mode, Phase, Vehicle
 from planner.scenario import Origin
 
 pytestmark = pytest.mark.core
@@ -74,8 +74,9 @@ def test_takeoff_mode_climbs_then_holds_and_keeps_alive() -> None:
 
 def test_climb_after_takeoff_ignores_a_state_sample_taken_mid_takeoff() -> None:
     """The takeoff's ``ok`` can beat the next 10 Hz state packet: the newest sample is then
-    from mid-climb (62 cm). Planning the climb from it would overshoot by 18 cm; the drone
-    is at the takeoff height the ``ok`` confirms."""
+    from mid-climb (62 cm). Planning the climb from it would overshoot by 18 cm; the vehicle
+    waits for a sample taken after the ``ok`` and, if none comes within SETTLE_WAIT_S, plans
+    from the takeoff height the ``ok`` confirms."""
     v = Vehicle(1, HOME)
     up(v)
     v.takeoff(1.6)
@@ -86,7 +87,36 @@ def test_climb_after_takeoff_ignores_a_state_sample_taken_mid_takeoff() -> None:
     v.on_state(state(6.5, h_cm=62), 6.5)
     v.on_reply(req.token, OK, 7.0)
     v.tick(7.0, 7.0)
+    assert v.take_sdk() == [] and v.next_deadline_s() <= 7.0 + SETTLE_WAIT_S
+    v.tick(7.0 + SETTLE_WAIT_S, 7.0 + SETTLE_WAIT_S)
     assert answer_all(v, 9.0) == ["up 80"]
+
+
+def test_a_leg_is_planned_from_the_height_measured_after_the_last_motion() -> None:
+    """A real Tello misses a climb by up to 6 %: the next leg starts from the height the
+    first state sample after the ``ok`` measures (here 1.72 m after a climb to 1.60 m), so
+    the station is flown at its height, not 12 cm above it."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 1.0, 0.0)
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.6),
+                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.6)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v.tick(1.0, 1.0)
+    assert answer_all(v, 7.0) == ["takeoff"]
+    v.on_state(state(7.05, h_cm=80), 7.05)
+    v.tick(7.05, 7.05)
+    assert answer_all(v, 9.0) == ["up 80"]
+    v.tick(9.0, 9.0)
+    assert v.take_sdk() == []  # the `ok` beat the next sample: wait for it
+    v.on_state(state(9.1, h_cm=172), 9.1)
+    v.tick(9.1, 9.1)
+    (leg,) = answer_all(v, 12.0)
+    assert leg.startswith("go 100 0 -12 ")  # north 1 m, and down the 12 cm of overshoot
 
 
 def test_battery_reserve_in_flight_returns_home_and_lands() -> None:

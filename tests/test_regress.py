@@ -91,3 +91,24 @@ def test_bad_expect_block_is_a_one_line_error(tmp_path: Path) -> None:
 def test_junit_for_no_results_is_valid(tmp_path: Path) -> None:
     root = ET.parse(write_junit([], tmp_path / "empty.xml")).getroot()
     assert root.tag == "testsuite" and root.get("tests") == "0"
+
+
+def test_seeds_and_field_fly_each_case_per_seed_with_realism_on() -> None:
+    """``regress --seeds A-B --field``: one case per seed, named case@seed, field realism on
+    (a case's own expect.field kept); a bad range is refused by argparse before any flight."""
+    import argparse
+
+    from gcs.commands.regress import seed_range
+    from gcs.regress import reseeded
+
+    cases = [c for c in load_suite(SUITE) if c.name in ("fence-edge", "field-realism")]
+    out = reseeded(cases, seed_range("3-4"), field=True)
+    assert [c.name for c in out] == [
+        "fence-edge@3", "fence-edge@4", "field-realism@3", "field-realism@4"
+    ]  # fmt: skip
+    assert [c.expect["seed"] for c in out] == [3, 4, 3, 4]
+    assert all(c.expect["field"] == {} for c in out) and "field" not in cases[0].expect
+    assert reseeded(cases, None)[0].expect == cases[0].expect
+    for bad in ("4-3", "x", "1-5000"):
+        with pytest.raises(argparse.ArgumentTypeError, match=bad):
+            seed_range(bad)

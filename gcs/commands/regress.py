@@ -24,17 +24,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", action="store_true",
                         help="threads and loopback sockets at each case's speed instead of "
                         "the lockstep virtual clock (docs/simulation.md)")  # fmt: skip
+    parser.add_argument("--seeds", metavar="A-B", type=seed_range,
+                        help="fly every case once per SITL seed A..B (or one seed N) instead "
+                        "of its expect.seed")  # fmt: skip
+    parser.add_argument("--field", action="store_true",
+                        help="fly every case with the SITL's field realism on (a case's own "
+                        "expect.field is kept; docs/sitl.md#field-realism)")  # fmt: skip
+
+
+def seed_range(text: str) -> tuple[int, ...]:
+    """``N`` or ``A-B`` (inclusive) as the seeds to fly."""
+    lo, sep, hi = text.partition("-")
+    try:
+        a, b = int(lo), int(hi) if sep else int(lo)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a seed N or a range A-B") from None
+    if a < 0 or b < a or b - a >= 1000:
+        raise argparse.ArgumentTypeError(f"{text!r}: want 0 <= A <= B, at most 1000 seeds")
+    return tuple(range(a, b + 1))
 
 
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from gcs.regress import load_suite, run_case, write_junit
+    from gcs.regress import load_suite, reseeded, run_case, write_junit
 
     cases = load_suite(Path(args.suite))
     if args.only:
         cases = [c for c in cases if args.only in c.name]
+    if args.seeds or args.field:
+        cases = reseeded(cases, args.seeds, field=args.field)
     console = Console()
     results: list[CaseResult] = []
     with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:
