@@ -36,8 +36,8 @@ sys.path[0] = str(Path(__file__).resolve().parents[1])
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from gcs.pipeline import RunOptions, fly_scenario  # noqa: E402
-from gcs.regress import load_suite, run_case  # noqa: E402
+from gcs.run.pipeline import RunOptions, fly_scenario  # noqa: E402
+from gcs.sitl.regress import load_suite, run_case  # noqa: E402
 
 GROUPS = ((3.0, 3.0, 1), (-4.0, 5.0, 2), (6.0, -3.0, 3))
 

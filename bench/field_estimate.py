@@ -28,8 +28,8 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.lockstep import LOCKSTEP_EPOCH_S  # noqa: E402
-from gcs.pipeline import RunOptions, fly_scenario  # noqa: E402
+from gcs.run.pipeline import RunOptions, fly_scenario  # noqa: E402
+from gcs.sitl.lockstep import LOCKSTEP_EPOCH_S  # noqa: E402
 from sim.field import FieldConfig  # noqa: E402
 
 SCENE = Path(__file__).resolve().parent.parent / "tests" / "regress" / "field-realism.json"

@@ -31,7 +31,7 @@ def _landing_m(run_dir: str | None) -> float | None:
     """The worst distance of a flown drone's last true pose from its first (its pad)."""
     if run_dir is None:
         return None
-    from gcs.sitl_evidence import read_sitl_evidence
+    from gcs.sitl.sitl_evidence import read_sitl_evidence
 
     worst: float | None = None
     for d in read_sitl_evidence(Path(run_dir) / "sitl", (0.0, 0.0)):
@@ -43,7 +43,7 @@ def _landing_m(run_dir: str | None) -> float | None:
 
 
 def _one(job: tuple[Any, str]) -> tuple[str, str, bool, float, float | None, str]:
-    from gcs.regress import run_case
+    from gcs.sitl.regress import run_case
 
     case, runs = job
     r = run_case(case, Path(runs))
@@ -54,7 +54,7 @@ def _one(job: tuple[Any, str]) -> tuple[str, str, bool, float, float | None, str
 
 def main() -> int:
     from gcs.commands.regress import seed_range
-    from gcs.regress import load_suite, reseeded
+    from gcs.sitl.regress import load_suite, reseeded
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=seed_range, default=tuple(range(1, 11)))

@@ -33,7 +33,7 @@ sys.path[0] = str(Path(__file__).resolve().parents[1])
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from gcs.regress import load_suite, run_case  # noqa: E402
+from gcs.sitl.regress import load_suite, run_case  # noqa: E402
 
 SUITE = Path(__file__).resolve().parents[1] / "tests" / "regress"
 QUICK = ("dense-one-station", "loss-10pct", "relief-measured-battery")

@@ -35,8 +35,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bridge.transport import TelloTransport  # noqa: E402
-from gcs.flight_text import parse_flight_text  # noqa: E402
-from gcs.runner import FlightRunner  # noqa: E402
+from gcs.tello.flight_text import parse_flight_text  # noqa: E402
+from gcs.tello.runner import FlightRunner  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
 from sim.swarm import Swarm, SwarmConfig  # noqa: E402
 

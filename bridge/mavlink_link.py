@@ -59,7 +59,7 @@ class Link:
         if conn is None:
             check_port_free(check_link_url(url))  # one line naming a bad URL or a taken port
         try:
-            if conn is not None:  # a lockstep network endpoint (gcs.lockstep_edges): datagrams
+            if conn is not None:  # a lockstep network endpoint (gcs.sitl.lockstep_edges): datagrams
                 pass
             elif url.startswith(_SOCKET_PREFIXES):
                 conn = mavutil.mavlink_connection(url, source_system=sysids[0], source_component=1)

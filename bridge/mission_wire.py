@@ -1,6 +1,6 @@
 """A mission item on the wire: :class:`planner.mission.MissionItem` to and from MISSION_ITEM_INT.
 
-The one conversion both ends use: the station's upload (:mod:`gcs.mission_upload`) sends
+The one conversion both ends use: the station's upload (:mod:`gcs.link.mission_upload`) sends
 planner items with :func:`item_int_message`, and the bridge's mission store
 (:mod:`bridge.mission`) keeps what arrives as :func:`item_from_message` gives it, then sends it
 back on download with :func:`item_int_message` again, unchanged. The deprecated float

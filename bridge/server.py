@@ -127,7 +127,7 @@ class Bridge:
         connect: Callable[[str], Any] | None = None,
     ) -> None:
         """``connect(url)``, if given, opens each link's connection instead of pymavlink (the
-        lockstep path's network endpoints, :mod:`gcs.lockstep_edges`)."""
+        lockstep path's network endpoints, :mod:`gcs.sitl.lockstep_edges`)."""
         if not config.tellos:
             raise BridgeError("no Tello given (--tello IP)")
         n = len(config.tellos)

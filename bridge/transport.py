@@ -186,7 +186,7 @@ class TelloDrone:
 
 class TransportCore:
     """The transport's per-step logic, shared by the UDP edge (:class:`TelloTransport`) and the
-    lockstep path (:mod:`gcs.lockstep_edges`): the drones and their matchers, what a reply or a
+    lockstep path (:mod:`gcs.sitl.lockstep_edges`): the drones and their matchers, what a reply or a
     state datagram does, which matchers are due, and carrying out their outputs. It sends
     through :meth:`_send_datagram` and never waits; the edge supplies both and the thread.
     """

@@ -9,7 +9,7 @@ and standard deviation ``σ·√2`` (two independent factors).
 A plan is made at the drain factor that, with probability ``confidence``, no drone of its
 ``n`` sorties exceeds: the per-drone quantile ``confidence^(1/n)`` of that normal. A drone
 within it needs no help from the dispatcher to keep its station lit; the dispatcher's live
-estimate (``gcs/drain.py``) handles the rest.
+estimate (``gcs/run/drain.py``) handles the rest.
 """
 
 from __future__ import annotations

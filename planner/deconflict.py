@@ -1,8 +1,8 @@
 """Drones have bodies: the separation rule, sortie paths in space and time, and their checks.
 
 Pure functions on frozen dataclasses; plan building (:mod:`planner.plan`), the run's
-dispatcher (:mod:`gcs.dispatch`) and the verdict (:mod:`gcs.verdict`, from the SITL's truth)
-all judge with the same :class:`SeparationRule`. The model and its sources are in
+dispatcher (:mod:`gcs.run.dispatch`) and the verdict (:mod:`gcs.sitl.verdict`, from the SITL's
+truth) all judge with the same :class:`SeparationRule`. The model and its sources are in
 ``docs/separation.md``.
 
 The rule, for two *airborne* drones at a moment: they are never within

@@ -11,7 +11,7 @@ unit), so an item stored from the wire is sent back bit for bit.
 One drone's sortie as MAVLink mission items is :func:`sortie_items` of a :class:`SortieShape`
 (origin, base, the drone's pad, station, hold and exit points, transit layer, altitude, speed,
 hold and light time); the planner (:func:`mission_items`, from the plan's ``Flight``) and the
-station's dispatcher (``gcs.dispatch.duty_mission``) both call it.
+station's dispatcher (``gcs.run.dispatch.duty_mission``) both call it.
 
 PX4 convention: seq 0 is the first real item, there is no home item (the WPL writer in
 :mod:`planner.qgc` prepends the home line ArduPilot and MAVProxy expect). Positional items use

@@ -165,7 +165,7 @@ def judge_scenario(data: bytes, folder: Path) -> str:
 
 
 def judge_flight(data: bytes, folder: Path) -> str:
-    from gcs.flight_text import load_flight_text
+    from gcs.tello.flight_text import load_flight_text
 
     path = folder / "flight.txt"
     path.write_bytes(data)

@@ -219,7 +219,7 @@ def test_a_mission_item_crosses_the_wire_and_back_unchanged() -> None:
 def test_the_dispatcher_flies_the_planners_sortie() -> None:
     """``duty_mission`` (a relief or replacement the station decides) is the same builder as
     the planner's files: a duty with a planned sortie's light time gives its items exactly."""
-    from gcs.dispatch import duty_mission
+    from gcs.run.dispatch import duty_mission
     from planner.build import build_plan
     from planner.mission import SortieSeq, mission_items
     from planner.scenario import load_scenario

@@ -12,10 +12,10 @@ from typing import Any
 
 import pytest
 
-from gcs.dashboard import Dashboard, DashboardFrame, DroneView, EventLine
-from gcs.dispatch import Duty, DutyState
-from gcs.pipeline import RunOptions, fly_scenario
-from gcs.run_view import run_frame, stations_lit
+from gcs.run.dispatch import Duty, DutyState
+from gcs.run.pipeline import RunOptions, fly_scenario
+from gcs.views.dashboard import Dashboard, DashboardFrame, DroneView, EventLine
+from gcs.views.run_view import run_frame, stations_lit
 
 pytestmark = pytest.mark.core
 

@@ -1,4 +1,4 @@
-"""The live drain estimate (gcs/drain.py): calibrated on seeded synthetic readings, steady on
+"""The live drain estimate (gcs/run/drain.py): calibrated on seeded synthetic readings, steady on
 noise, honest about gaps. Pure and fast."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from gcs.drain import Reading, estimate_drain, steps
+from gcs.run.drain import Reading, estimate_drain, steps
 
 pytestmark = pytest.mark.core
 

@@ -24,8 +24,8 @@ os.environ["MAVLINK20"] = "1"
 import pytest
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.embedded import free_udp_port  # noqa: E402
-from gcs.pipeline import RunOptions, fly_scenario  # noqa: E402
+from gcs.run.pipeline import RunOptions, fly_scenario  # noqa: E402
+from gcs.sitl.embedded import free_udp_port  # noqa: E402
 from planner.errors import SkylampError  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
 
@@ -246,9 +246,9 @@ def test_dash_watches_vehicles_flown_by_another_station(
 ) -> None:
     """`skylamp dash` on the bridge's link sees both vehicles and the one another station
     (here: this test's own GcsLink) takes off."""
-    from gcs.command_tx import arm_command, mission_start_command
-    from gcs.embedded import EmbeddedStack
-    from gcs.mavlink_gcs import GcsLink
+    from gcs.link.command_tx import arm_command, mission_start_command
+    from gcs.link.mavlink_gcs import GcsLink
+    from gcs.sitl.embedded import EmbeddedStack
     from planner.mission import MissionItem
 
     with (

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.sitl_evidence import recompute_verdict
+from gcs.sitl.sitl_evidence import recompute_verdict
 
 pytestmark = pytest.mark.loopback
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from gcs.flight_text import (
+from gcs.tello.flight_text import (
     ALL_DRONES,
     BatteryCheck,
     Bind,

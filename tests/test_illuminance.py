@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.verdict import DroneEvidence, UserNeed, judge
+from gcs.sitl.verdict import DroneEvidence, UserNeed, judge
 from planner.build import build_plan
 from planner.illuminance import (
     PEAK_REACH_ANGLE_DEG,
@@ -183,8 +183,8 @@ def test_verdict_sums_light_from_the_sitl_traces() -> None:
 
 def test_dashboard_shows_users_at_their_lux_target(tmp_path: Path) -> None:
     """The live frame of a lux run (lockstep SITL) says how many users are at target."""
-    from gcs.pipeline import RunOptions, fly_scenario
-    from gcs.run_view import run_frame
+    from gcs.run.pipeline import RunOptions, fly_scenario
+    from gcs.views.run_view import run_frame
 
     scene = json.loads((Path(__file__).parent / "regress" / "lux-escape-route.json").read_text())
     scene.pop("expect")

@@ -12,9 +12,9 @@ import threading
 
 import pytest
 
-from gcs.lockstep import LockstepStack
-from gcs.orchestrator import Orchestrator
-from gcs.steps import StepsTask
+from gcs.run.orchestrator import Orchestrator
+from gcs.run.steps import StepsTask
+from gcs.sitl.lockstep import LockstepStack
 from planner.build import build_plan
 from planner.clearance import MIN_CLEARANCE_M
 from planner.scenario import load_scenario

@@ -29,11 +29,11 @@ ALLOWED = {
 # The station's modules (and packages) that start or configure SITL drones; the rest of gcs/
 # flies hardware as well and must not need the simulator.
 GCS_SIM_USERS = (
-    "gcs.embedded",
-    "gcs.regress",
-    "gcs.sitl_evidence",
-    "gcs.lockstep",
-    "gcs.lockstep_edges",
+    "gcs.sitl.embedded",
+    "gcs.sitl.regress",
+    "gcs.sitl.sitl_evidence",
+    "gcs.sitl.lockstep",
+    "gcs.sitl.lockstep_edges",
     "gcs.fuzz",
     "gcs.commands.sim",
     "gcs.commands.fly",
@@ -98,12 +98,12 @@ def test_the_graph_is_read() -> None:
     # A reader that found nothing would pass every rule below.
     assert "planner.clock" in graph["bridge.transport"]
     assert "bridge.vehicle" in graph["bridge.server"]
-    assert any(name.startswith("sim.") for name in graph["gcs.embedded"])
+    assert any(name.startswith("sim.") for name in graph["gcs.sitl.embedded"])
     runtime = _graph(runtime_only=True)
-    assert "gcs.embedded" in graph["gcs.pipeline"]  # a lazy import, inside a function
-    assert "gcs.embedded" in runtime["gcs.pipeline"]
-    assert "planner.plan" in graph["gcs.pipeline"]  # a TYPE_CHECKING one
-    assert "planner.plan" not in runtime["gcs.pipeline"]
+    assert "gcs.sitl.embedded" in graph["gcs.run.pipeline"]  # a lazy import, inside a function
+    assert "gcs.sitl.embedded" in runtime["gcs.run.pipeline"]
+    assert "planner.plan" in graph["gcs.run.pipeline"]  # a TYPE_CHECKING one
+    assert "planner.plan" not in runtime["gcs.run.pipeline"]
 
 
 def test_dependencies_point_one_way() -> None:

@@ -10,9 +10,9 @@ from typing import Any
 
 import pytest
 
-from gcs.lockstep import LockstepStack
-from gcs.orchestrator import Orchestrator
-from gcs.pipeline import RunOptions, default_sim_drones, fly_scenario
+from gcs.run.orchestrator import Orchestrator
+from gcs.run.pipeline import RunOptions, default_sim_drones, fly_scenario
+from gcs.sitl.lockstep import LockstepStack
 from planner.build import build_plan
 from planner.scenario import parse_scenario
 from sim.faults import FaultPlan
@@ -120,7 +120,7 @@ def test_a_regress_case_far_from_clock_zero_keeps_its_fault_times(tmp_path: Path
     # drone is still lost mid-service (not before it ever answered) and the case still holds.
     import json
 
-    from gcs.regress import load_case, run_case
+    from gcs.sitl.regress import load_case, run_case
 
     data = json.loads((Path(__file__).parent / "regress" / "lost-mid-service.json").read_text())
     data["expect"]["clock_start_s"] = 1_000_000.25

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from gcs.flight_text import FlightTextError, load_flight_text
+from gcs.tello.flight_text import FlightTextError, load_flight_text
 from planner.build import build_plan
 from planner.errors import SkylampError
 from planner.scenario import ScenarioError, load_scenario

@@ -14,17 +14,17 @@ import pytest
 from pymavlink import mavutil  # noqa: E402
 
 from bridge.telemetry import SENSORS  # noqa: E402
-from gcs.command_tx import (  # noqa: E402
+from gcs.link.command_tx import (  # noqa: E402
     CommandSpec,
     CommandTransaction,
     arm_command,
     land_command,
     set_mode_command,
 )
-from gcs.mavlink_gcs import GcsLink  # noqa: E402
-from gcs.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
-from gcs.mission_upload import MissionUpload, UploadState  # noqa: E402
-from gcs.telemetry import AIRCRAFT_SENSORS, TelemetryCache  # noqa: E402
+from gcs.link.mavlink_gcs import GcsLink  # noqa: E402
+from gcs.link.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
+from gcs.link.mission_upload import MissionUpload, UploadState  # noqa: E402
+from gcs.link.telemetry import AIRCRAFT_SENSORS, TelemetryCache  # noqa: E402
 from planner.clock import ScaledClock  # noqa: E402
 from planner.mission import MissionItem  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
@@ -400,7 +400,7 @@ def test_planner_mission_items_go_on_the_wire_in_degE7() -> None:
 
 def test_param_set_waits_for_the_echo_and_retries() -> None:
     from bridge import param_codec
-    from gcs.param_set import ParamSetTransaction
+    from gcs.link.param_set import ParamSetTransaction
 
     v = _Wire(2)
     tx = ParamSetTransaction(2, "BAT_RESERVE_PCT", 20, param_type=6, timeout_s=1.0)
@@ -419,7 +419,7 @@ def test_param_set_waits_for_the_echo_and_retries() -> None:
 
 
 def test_gcs_link_over_tcp_to_the_bridge(loopback: LoopbackBlock) -> None:
-    from gcs.embedded import EmbeddedStack
+    from gcs.sitl.embedded import EmbeddedStack
 
     with (
         EmbeddedStack(1, speed=20.0, first_ip=loopback.ip(11), link="tcp") as stack,
@@ -437,7 +437,7 @@ def test_an_io_thread_that_dies_settles_waiters_and_its_error_reaches_close(
 ) -> None:
     """The link's thread belongs to a ThreadGroup: a failure in it wakes everyone waiting on
     a transaction (instead of hanging the run) and is raised by close(), not lost."""
-    from gcs.command_tx import rtl_command
+    from gcs.link.command_tx import rtl_command
 
     link = GcsLink("udpin:127.0.0.1:0", ScaledClock(20.0))
     assert not any(t.name.startswith("gcs-link") for t in threading.enumerate())  # not yet

@@ -7,7 +7,9 @@ import threading
 
 import pytest
 
-from gcs.dispatch import (
+from gcs.link.mavlink_ids import Px4Mode
+from gcs.link.telemetry import LandedState, VehicleTelemetry
+from gcs.run.dispatch import (
     DispatchConfig,
     Dispatcher,
     DutyState,
@@ -16,9 +18,7 @@ from gcs.dispatch import (
     plan_duties,
     station_geoms,
 )
-from gcs.mavlink_ids import Px4Mode
-from gcs.pipeline import RunOptions, fly_scenario
-from gcs.telemetry import LandedState, VehicleTelemetry
+from gcs.run.pipeline import RunOptions, fly_scenario
 from planner.build import build_plan
 from planner.scenario import parse_scenario
 
@@ -96,7 +96,7 @@ def test_a_launch_that_fails_is_retried_then_given_up(plan) -> None:  # type: ig
 
 
 def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
-    from gcs import dispatch_events as ev
+    from gcs.run import dispatch_events as ev
 
     kinds = {getattr(ev, name).kind for name in ev.__all__ if name != "DutyEvent"}
     assert kinds == {
@@ -112,7 +112,7 @@ def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
 
 
 def test_duty_states_move_only_by_the_table() -> None:
-    from gcs.dispatch import DUTY_TABLE, DutyError, DutyInput, next_state
+    from gcs.run.dispatch import DUTY_TABLE, DutyError, DutyInput, next_state
 
     assert next_state(DutyState.PENDING, DutyInput.LAUNCH) is DutyState.LAUNCHED
     assert next_state(DutyState.LOST, DutyInput.BACK_IN_AIR) is DutyState.RETURNING

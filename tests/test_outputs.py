@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil, mavwp
 
-from gcs.flight_text import Command, parse_flight_text
+from gcs.tello.flight_text import Command, parse_flight_text
 from planner import mission as mi
 from planner.build import build_plan
 from planner.flight_text import climb_commands, flight_lines, go_commands
@@ -512,7 +512,7 @@ def test_cli_unwritable_output_is_one_line_exit_2(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.json")), ids=lambda p: p.name)
 def test_skylamp_fly_parses_every_bundled_flight_text(path: Path) -> None:
-    from gcs.flight_text import parse_flight_text
+    from gcs.tello.flight_text import parse_flight_text
 
     plan = build_plan(load_scenario(path))
     text = "\n".join(flight_lines(plan)) + "\n"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.pipeline import RunOptions, fly_scenario
+from gcs.run.pipeline import RunOptions, fly_scenario
 from sim.field import FieldConfig
 
 pytestmark = pytest.mark.core

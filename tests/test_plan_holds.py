@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.holds import hold_report
+from gcs.sitl.holds import hold_report
 
 HOLDS = Path(__file__).parent / "holds"
 CI_SEEDS = range(0, 8)

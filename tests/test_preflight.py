@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.pipeline import RunOptions, fly_scenario
+from gcs.run.pipeline import RunOptions, fly_scenario
 from planner.build import build_plan
 from planner.preflight import field_warnings
 from planner.scenario import ScenarioError, Site, parse_scenario

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.regress import SuiteError, load_case, load_suite, write_junit
+from gcs.sitl.regress import SuiteError, load_case, load_suite, write_junit
 
 pytestmark = pytest.mark.loopback
 
@@ -99,7 +99,7 @@ def test_seeds_and_field_fly_each_case_per_seed_with_realism_on() -> None:
     import argparse
 
     from gcs.commands.regress import seed_range
-    from gcs.regress import reseeded
+    from gcs.sitl.regress import reseeded
 
     cases = [c for c in load_suite(SUITE) if c.name in ("fence-edge", "field-realism")]
     out = reseeded(cases, seed_range("3-4"), field=True)

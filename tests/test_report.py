@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from bridge.transport import TelloTransport
-from gcs.flight_text import parse_flight_text
-from gcs.flightlog import FlightLog, read_log
-from gcs.report import ReportError, summarise, write_report
-from gcs.runner import FlightRunner
+from gcs.tello.flight_text import parse_flight_text
+from gcs.tello.flightlog import FlightLog, read_log
+from gcs.tello.runner import FlightRunner
+from gcs.views.report import ReportError, summarise, write_report
 from planner.clock import ScaledClock
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from gcs.html_report import write_html_report
-from gcs.pipeline import RunOptions, fly_scenario
-from gcs.run_outputs import read_sitl_tracks, run_clock_t0_s
-from gcs.rundir import offset_path
+from gcs.run.pipeline import RunOptions, fly_scenario
+from gcs.run.run_outputs import read_sitl_tracks, run_clock_t0_s
+from gcs.run.rundir import offset_path
+from gcs.views.html_report import write_html_report
 
 pytestmark = pytest.mark.core
 

@@ -20,9 +20,9 @@ from typing import Any
 import pytest
 
 from bridge.transport import TelloTransport
-from gcs.flight_text import parse_flight_text
-from gcs.flightlog import FlightLog, read_log
-from gcs.runner import FlightRunner, RunnerError, RunResult
+from gcs.tello.flight_text import parse_flight_text
+from gcs.tello.flightlog import FlightLog, read_log
+from gcs.tello.runner import FlightRunner, RunnerError, RunResult
 from planner.build import build_plan
 from planner.clock import ScaledClock
 from planner.flight_text import flight_lines, write_flight_text
@@ -341,7 +341,7 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(
 
     from rich.console import Console
 
-    from gcs.dashboard import Dashboard, DashboardFrame, DroneView, EventLine, render
+    from gcs.views.dashboard import Dashboard, DashboardFrame, DroneView, EventLine, render
 
     flight = parse_flight_text(DJI_README)
     clock = ScaledClock(20.0)

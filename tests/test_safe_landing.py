@@ -10,10 +10,10 @@ import pytest
 
 from bridge.tello_protocol import MatcherConfig
 from bridge.transport import TelloTransport, TransportEvent
-from gcs.flight_text import parse_flight_text
-from gcs.flightlog import FlightLog, read_log
-from gcs.homing import Pose, after, legs_home
-from gcs.runner import FlightRunner
+from gcs.tello.flight_text import parse_flight_text
+from gcs.tello.flightlog import FlightLog, read_log
+from gcs.tello.homing import Pose, after, legs_home
+from gcs.tello.runner import FlightRunner
 from planner.clock import ScaledClock
 from planner.tello import parse_command
 from sim.faults import FaultPlan

@@ -19,10 +19,10 @@ import pytest
 from bridge.tello_protocol import Framing
 from bridge.translate import move_legs
 from bridge.transport import Reply, TelloDrone, TelloTransport
-from gcs.flight_text import parse_flight_text
-from gcs.flightlog import FlightLog, read_log
-from gcs.runner import FlightRunner
-from gcs.verdict import DroneEvidence, executed_motion, motion_excess, route_motion
+from gcs.sitl.verdict import DroneEvidence, executed_motion, motion_excess, route_motion
+from gcs.tello.flight_text import parse_flight_text
+from gcs.tello.flightlog import FlightLog, read_log
+from gcs.tello.runner import FlightRunner
 from planner.clock import ScaledClock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig

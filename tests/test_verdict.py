@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from gcs.verdict import DroneEvidence, UserNeed, judge, merge_intervals, separation
+from gcs.sitl.verdict import DroneEvidence, UserNeed, judge, merge_intervals, separation
 from sim.record import CommandRecord, ReplyRecord, TraceSample
 
 pytestmark = pytest.mark.core
@@ -54,7 +54,7 @@ def test_two_drones_in_one_place_break_the_separation_from_the_truth() -> None:
 
 
 def test_collisions_and_swaps_are_judged() -> None:
-    from gcs.verdict import Swap
+    from gcs.sitl.verdict import Swap
     from sim.bodies import Contact
 
     a = DroneEvidence("d1", _trace(5, 40, 3, 4, 1.2))
@@ -142,7 +142,7 @@ def _sortie(legs: list[tuple[str, tuple[float, ...]]]) -> list[Any]:
 
 
 def test_physics_catches_a_replanned_copy_of_a_leg_with_a_different_text() -> None:
-    from gcs.verdict import route_motion
+    from gcs.sitl.verdict import route_motion
 
     need = route_motion([(0, 0, 0), (0, 0, 0.8), (0, 0, 1.2), (0.6, -2.58, 1.2), (0, 0, 1.2),
                          (0, 0, 0)])  # fmt: skip
@@ -174,9 +174,9 @@ def test_physics_catches_a_replanned_copy_of_a_leg_with_a_different_text() -> No
 
 
 def test_mission_route_follows_the_uploaded_items() -> None:
-    from gcs.dispatch import duty_mission
-    from gcs.sitl_evidence import mission_route
-    from gcs.verdict import route_motion
+    from gcs.run.dispatch import duty_mission
+    from gcs.sitl.sitl_evidence import mission_route
+    from gcs.sitl.verdict import route_motion
     from planner.build import build_plan
     from planner.scenario import parse_scenario
 
@@ -205,7 +205,7 @@ def test_a_drone_in_its_last_centimetres_of_landing_has_landed() -> None:
 
 
 def test_physics_catches_an_outbound_leg_flown_twice_and_never_flown_back() -> None:
-    from gcs.verdict import route_motion
+    from gcs.sitl.verdict import route_motion
 
     need = route_motion([(0, 0, 0), (0, 0, 0.8), (0, 3.4, 0.8), (0, 0, 0.8), (0, 0, 0)])
     # The outbound `go` ran twice (its ok was lost and it was re-sent blindly) and the return

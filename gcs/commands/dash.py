@@ -29,9 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import threading
 
-    from gcs.dashboard import Dashboard
-    from gcs.mavlink_gcs import GcsLink
-    from gcs.telemetry_view import telemetry_events
+    from gcs.link.mavlink_gcs import GcsLink
+    from gcs.views.dashboard import Dashboard
+    from gcs.views.telemetry_view import telemetry_events
     from planner.clock import ScaledClock
 
     clock = ScaledClock(args.speed)

@@ -12,10 +12,10 @@ from rich.console import Console
 from bridge.discovery import candidate_range, local_ipv4_interfaces, subnets_24
 from bridge.transport import TelloTransport
 from gcs import argtypes
-from gcs.dashboard import Dashboard
-from gcs.flight_text import load_flight_text
-from gcs.flightlog import FlightLog
-from gcs.runner import LOST_POLICIES, FlightRunner
+from gcs.tello.flight_text import load_flight_text
+from gcs.tello.flightlog import FlightLog
+from gcs.tello.runner import LOST_POLICIES, FlightRunner
+from gcs.views.dashboard import Dashboard
 from planner.clock import ScaledClock, WallClock
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT

@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
             f"{plan.dark_s:.0f} s unlit in total",
             highlight=False,
         )
-        from gcs.pipeline import refusal_line
+        from gcs.run.pipeline import refusal_line
 
         console.print(f"[bold red]{refusal_line(plan)}[/]", highlight=False)
     console.print(f"wrote {_count(len(written), 'file')} to {out}/", highlight=False)

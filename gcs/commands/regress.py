@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from gcs.regress import CaseResult
+    from gcs.sitl.regress import CaseResult
 
 STOPPABLE = True
 HELP = "scripted SITL regression: fly each scenario of a folder, judge it, print a table"
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from gcs.regress import load_suite, reseeded, run_case, write_junit
+    from gcs.sitl.regress import load_suite, reseeded, run_case, write_junit
 
     cases = load_suite(Path(args.suite))
     if args.only:

@@ -10,8 +10,8 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from gcs.html_report import write_html_report
-from gcs.report import write_report
+from gcs.views.html_report import write_html_report
+from gcs.views.report import write_report
 
 HELP = (
     "a run's verdict recomputed from its folder (skylamp run --sim), or figures and a summary "
@@ -33,7 +33,7 @@ def _pct(value: float | None) -> str:
 
 def _verdict(run_dir: Path) -> int:
     """Judge a simulated run from its folder alone (a killed run too); exit 1 if it fails."""
-    from gcs.sitl_evidence import recompute_verdict
+    from gcs.sitl.sitl_evidence import recompute_verdict
 
     verdict = recompute_verdict(run_dir)
     console = Console()
@@ -53,7 +53,7 @@ def _verdict(run_dir: Path) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.sitl_evidence import VERDICT_INPUTS
+    from gcs.sitl.sitl_evidence import VERDICT_INPUTS
 
     run_dir = Path(args.run_dir)
     if (run_dir / VERDICT_INPUTS).is_file() and not (run_dir / "flight.jsonl").is_file():

@@ -72,9 +72,9 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         sim_drones: int | None, speed: float, title: str) -> Any:  # fmt: skip
     """Run ``fly_scenario`` with the live dashboard until done or ``args.stop`` is set (the
     run then lands everyone); returns the report."""
-    from gcs.dashboard import Dashboard
-    from gcs.pipeline import RunOptions, fly_scenario
-    from gcs.run_view import run_frame
+    from gcs.run.pipeline import RunOptions, fly_scenario
+    from gcs.views.dashboard import Dashboard
+    from gcs.views.run_view import run_frame
 
     holder: dict[str, Any] = {}
 
@@ -82,7 +82,7 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         holder["orch"] = orch
 
     def source() -> Any:
-        from gcs.dashboard import DashboardFrame
+        from gcs.views.dashboard import DashboardFrame
 
         orch = holder.get("orch")
         if orch is None:

@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gcs.setup_ap import check_credentials, join_network
+    from gcs.tello.setup_ap import check_credentials, join_network
     from planner.clock import WallClock
 
     check_credentials(args.ssid, args.password)  # before any datagram

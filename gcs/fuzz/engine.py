@@ -2,13 +2,13 @@
 
 Theory of operation
 -------------------
-A :class:`FuzzScene` is a regression case (:mod:`gcs.regress`: a scenario with an ``expect``
+A :class:`FuzzScene` is a regression case (:mod:`gcs.sitl.regress`: a scenario with an ``expect``
 block) plus what fuzzing needs to know of its plan (how many drones fly first sorties, how
 long the scene lasts, how long a relief takes to reach a station), read once. For each seed,
 :func:`run_seed` draws the schedule (:mod:`gcs.fuzz.schedule`), works out what the station can
 be expected to do under it (:func:`expectations`), flies the scene with the faults on the
-SITL (``gcs.pipeline.fly_scenario``: the deterministic harness where it exists) and turns
-every failed check of the SITL-judged verdict (:mod:`gcs.verdict`: users lit, battery
+SITL (``gcs.run.pipeline.fly_scenario``: the deterministic harness where it exists) and turns
+every failed check of the SITL-judged verdict (:mod:`gcs.sitl.verdict`: users lit, battery
 reserve, landed at base, no move twice by record and by physics, and any check added there
 later, such as separation) into a :class:`Violation`, plus the invariants only fuzz knows:
 a drone that never answers is never launched, and a run that crashes or refuses is a failure.
@@ -106,8 +106,8 @@ class FuzzScene:
 
 def load_scene(path: str | Path) -> FuzzScene:
     """Read a scene (a regression case JSON) and plan it once; SkylampError if it cannot."""
-    from gcs.pipeline import check_servable, default_sim_drones
-    from gcs.regress import load_case
+    from gcs.run.pipeline import check_servable, default_sim_drones
+    from gcs.sitl.regress import load_case
     from planner.build import build_plan
     from planner.scenario import parse_scenario
 
@@ -149,7 +149,7 @@ class Expectations:
 
 def lost_after_s(speed: float) -> float:
     """How long the dispatcher waits before it calls a silent vehicle lost (run seconds),
-    as :class:`gcs.orchestrator.Orchestrator` sets it."""
+    as :class:`gcs.run.orchestrator.Orchestrator` sets it."""
     return max(5.0, 1.0 * speed)
 
 
@@ -207,14 +207,14 @@ def replay_command(scene: str, seed: int, profile: str, kept: Sequence[int] | No
 
 def _run_options(**fields: Any) -> Any:
     """RunOptions with the fields this tree has (the deterministic harness adds some)."""
-    from gcs.pipeline import RunOptions
+    from gcs.run.pipeline import RunOptions
 
     known = {f.name for f in dataclasses.fields(RunOptions)}
     return RunOptions(**{k: v for k, v in fields.items() if k in known})
 
 
 def _has_option(name: str) -> bool:
-    from gcs.pipeline import RunOptions
+    from gcs.run.pipeline import RunOptions
 
     return name in {f.name for f in dataclasses.fields(RunOptions)}
 
@@ -277,8 +277,8 @@ def run_schedule(
 ) -> SeedResult:
     """Fly ``scene`` under exactly ``schedule`` and judge it (see :func:`run_seed`); ``stop``
     set mid-run lands the drones and ends it (the CLI's token)."""
-    from gcs.pipeline import fly_scenario
-    from gcs.regress import Case
+    from gcs.run.pipeline import fly_scenario
+    from gcs.sitl.regress import Case
 
     seed = schedule.seed
     exp = expectations(scene, schedule)

@@ -88,7 +88,7 @@ class LockstepTransport(TransportCore):
 
 class EndpointConn:
     """A network endpoint with the surface :class:`~bridge.mavlink_link.Link` and
-    :class:`~gcs.mavlink_gcs.GcsLink` use of a pymavlink connection."""
+    :class:`~gcs.link.mavlink_gcs.GcsLink` use of a pymavlink connection."""
 
     def __init__(self, endpoint: Endpoint, peer: Address | None = None) -> None:
         self.endpoint = endpoint

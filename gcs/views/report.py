@@ -1,4 +1,4 @@
-"""Figures and a summary from a flight log (``flight.jsonl`` written by :mod:`gcs.flightlog`).
+"""Figures and a summary from a flight log (``flight.jsonl`` written by :mod:`gcs.tello.flightlog`).
 
 Three figures, drawn with matplotlib's Agg backend (no display needed):
 
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gcs.flightlog import read_log
+from gcs.tello.flightlog import read_log
 from planner.errors import SkylampError
 
 __all__ = ["DroneSummary", "FlightSummary", "ReportError", "summarise", "write_report"]

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.mavlink_ids import AUTOPILOT_COMPID, Px4Mode, mavlink, px4_mode_name
+from gcs.link.mavlink_ids import AUTOPILOT_COMPID, Px4Mode, mavlink, px4_mode_name
 
 
 class LandedState(enum.StrEnum):

@@ -15,7 +15,7 @@ import math
 from typing import Any
 
 from bridge import param_codec
-from gcs.mavlink_ids import AUTOPILOT_COMPID, mavlink
+from gcs.link.mavlink_ids import AUTOPILOT_COMPID, mavlink
 from planner.errors import SkylampError
 
 

@@ -9,7 +9,7 @@ the final result. The builders below (:func:`arm_command`, :func:`set_mode_comma
 the :class:`CommandSpec` of each command the station uses.
 
 It takes a clock value (seconds) with every call and returns the messages to send; it never
-reads a clock or touches a socket (:class:`gcs.mavlink_gcs.GcsLink` is the edge).
+reads a clock or touches a socket (:class:`gcs.link.mavlink_gcs.GcsLink` is the edge).
 """
 
 from __future__ import annotations
@@ -18,7 +18,14 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, PX4_MODES, Px4Mode, mavlink, target_is_us
+from gcs.link.mavlink_ids import (
+    AUTOPILOT_COMPID,
+    GCS_SYSID,
+    PX4_MODES,
+    Px4Mode,
+    mavlink,
+    target_is_us,
+)
 from planner.errors import SkylampError
 
 

@@ -2,10 +2,10 @@
 
 Theory of operation
 -------------------
-The protocol cores live in their own modules: :class:`~gcs.mission_upload.MissionUpload`
-(mission upload handshake), :class:`~gcs.command_tx.CommandTransaction` (COMMAND_LONG →
-COMMAND_ACK), :class:`~gcs.param_set.ParamSetTransaction` (PARAM_SET → PARAM_VALUE) and
-:class:`~gcs.telemetry.TelemetryCache` (per-vehicle state). They take a clock value (seconds)
+The protocol cores live in their own modules: :class:`~gcs.link.mission_upload.MissionUpload`
+(mission upload handshake), :class:`~gcs.link.command_tx.CommandTransaction` (COMMAND_LONG →
+COMMAND_ACK), :class:`~gcs.link.param_set.ParamSetTransaction` (PARAM_SET → PARAM_VALUE) and
+:class:`~gcs.link.telemetry.TelemetryCache` (per-vehicle state). They take a clock value (seconds)
 with every call and return the messages to send; they never read a clock or touch a socket.
 :class:`GcsLink` is the edge: one pymavlink connection (``udpin:``/``udpout:``/``tcp:``/serial),
 one I/O thread that reads, feeds the cores, polls their timeouts, sends the GCS heartbeat at
@@ -25,11 +25,11 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from gcs.command_tx import CommandOutcome, CommandSpec, CommandTransaction
-from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
-from gcs.mission_upload import MissionUpload, UploadOutcome
-from gcs.param_set import ParamSetTransaction
-from gcs.telemetry import TelemetryCache, VehicleTelemetry
+from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
+from gcs.link.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
+from gcs.link.mission_upload import MissionUpload, UploadOutcome
+from gcs.link.param_set import ParamSetTransaction
+from gcs.link.telemetry import TelemetryCache, VehicleTelemetry
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
@@ -90,7 +90,7 @@ class GcsLink:
         conn: Any = None,
     ) -> None:
         """``conn``, if given, replaces the pymavlink connection ``url`` would open (the
-        lockstep path's network endpoint, :mod:`gcs.lockstep`); then no thread runs and the
+        lockstep path's network endpoint, :mod:`gcs.sitl.lockstep`); then no thread runs and the
         owner calls :meth:`step` when :meth:`next_deadline_s` comes."""
         self.url = url
         self.clock = clock

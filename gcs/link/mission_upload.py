@@ -12,7 +12,7 @@ timeout re-sends what the vehicle last missed, and after ``max_retries`` silent 
 upload fails with a reason.
 
 It takes a clock value (seconds) with every call and returns the messages to send; it never
-reads a clock or touches a socket (:class:`gcs.mavlink_gcs.GcsLink` is the edge).
+reads a clock or touches a socket (:class:`gcs.link.mavlink_gcs.GcsLink` is the edge).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from bridge.mission_wire import item_int_message
-from gcs.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, mavlink, target_is_us
+from gcs.link.mavlink_ids import AUTOPILOT_COMPID, GCS_SYSID, mavlink, target_is_us
 from planner.mission import MissionItem
 
 

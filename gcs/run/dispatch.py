@@ -6,9 +6,10 @@ The plan (``planner.plan``) says which station needs light from when to when and
 sorties (*duties*) that keep it lit, each with a takeoff time. The plan is a forecast; the
 run acts on what the vehicles report. :class:`Dispatcher` is the decision core (sans-I/O): it
 is fed the run time and the telemetry of every vehicle and returns actions; the
-:class:`~gcs.orchestrator.Orchestrator` edge carries them out over a
-:class:`~gcs.mavlink_gcs.GcsLink` (upload the duty's mission — ``planner.mission.mission_items``
-— arm, MISSION_START; RTL) and logs every decision to the event log.
+:class:`~gcs.run.orchestrator.Orchestrator` edge carries them out over a
+:class:`~gcs.link.mavlink_gcs.GcsLink` (upload the duty's mission —
+``planner.mission.mission_items`` — arm, MISSION_START; RTL) and logs every decision to the event
+log.
 
 Duty states (every transition is a row of :data:`DUTY_TABLE`, moved by a :class:`DutyInput`)::
 
@@ -28,7 +29,7 @@ Rules, applied every tick:
    longer, not earlier). No vehicle with enough battery: the one with the most, lighting what
    it can (rule 2 then brings its relief early); none free at all: retry next tick.
 2. **Measured battery forecast.** For an airborne duty, the whole-percent readings since
-   launch are fitted to the model's forecast drop for the same phases (``gcs.drain``: the
+   launch are fitted to the model's forecast drop for the same phases (``gcs.run.drain``: the
    times the reading steps down, weighted by how well each step is timed, with the fleet's
    calibrated spread as the prior), giving the drain factor ``k`` (the drone's consumption
    and capacity against the model's) and its uncertainty. The time the drone must leave
@@ -47,7 +48,7 @@ Rules, applied every tick:
    is heard from again while still in the air (a link lost and restored), it is sent home
    (LOST → RETURNING) and the run waits for it to land.
 4. **End**: when every duty is DONE/LOST/SKIPPED; or on
-   :meth:`gcs.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
+   :meth:`gcs.run.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
    ordered home and the run waits for them to land.
 
 Times inside the dispatcher are run seconds (0 = the run's first takeoff slot), the plan's
@@ -62,7 +63,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from gcs.dispatch_events import (
+from gcs.link.mavlink_ids import Px4Mode
+from gcs.link.telemetry import LandedState, VehicleTelemetry
+from gcs.run.dispatch_events import (
     Choreography,
     DutyAdded,
     DutyEvent,
@@ -83,9 +86,7 @@ from gcs.dispatch_events import (
     VehicleLost,
     WindowShift,
 )
-from gcs.drain import DrainEstimate, Reading, estimate_drain
-from gcs.mavlink_ids import Px4Mode
-from gcs.telemetry import LandedState, VehicleTelemetry
+from gcs.run.drain import DrainEstimate, Reading, estimate_drain
 from planner.deconflict import (
     NEIGHBOUR_PAD_M,
     PLAN_RULE,
@@ -231,7 +232,7 @@ class Duty:
     light_s: float = 0.0  # lighting time in the uploaded mission
     was_airborne: bool = False
     samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
-    readings: list[Reading] = field(default_factory=list)  # since launch (gcs.drain)
+    readings: list[Reading] = field(default_factory=list)  # since launch (gcs.run.drain)
     k_sigma: float = 0.0  # the drain estimate's standard deviation
     layer_m: float = 0.0  # its transit layer
     gated: bool = False  # holds beside the station until released (a hand-over)
@@ -313,7 +314,7 @@ class DispatchConfig:
     home_grace_s: float = 3.0  # a hover ending this soon is not cut short by an RTL
     abort_after_s: float = 8.0  # out of mission mode this long after launch: sortie aborted
     base_xy_m: tuple[float, float] = (0.0, 0.0)
-    # The drain estimate (gcs.drain): the prior σ of a drone's drain factor (the fleet's
+    # The drain estimate (gcs.run.drain): the prior σ of a drone's drain factor (the fleet's
     # calibrated spread, planner.confidence.drain_sigma) and the one-sided z a leave time is
     # forecast at (1.645: the drone leaves in time for 95 % of what its readings allow).
     drain_sigma: float = 0.0424

@@ -14,7 +14,7 @@ Teardown (leaving the ``with`` block) closes the bridge, then the transport, the
 and joins every thread, even when the run failed.
 
 After a run, :meth:`EmbeddedStack.evidence` hands the SITL's own record and trace of every
-drone to :mod:`gcs.verdict`.
+drone to :mod:`gcs.sitl.verdict`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Self
 
-from gcs.verdict import DroneEvidence
+from gcs.sitl.verdict import DroneEvidence
 from planner.clock import Clock, ScaledClock
 from planner.errors import SkylampError
 from planner.geo import Origin

@@ -1,13 +1,13 @@
 """The embedded stack on the lockstep path: SITL, transport, bridge and station in one thread
 on one :class:`~sim.lockstep.clock.VirtualClock` and one in-memory network.
 
-:class:`LockstepStack` is :class:`~gcs.embedded.EmbeddedStack`'s twin (same ``swarm``,
+:class:`LockstepStack` is :class:`~gcs.sitl.embedded.EmbeddedStack`'s twin (same ``swarm``,
 ``transport``, ``bridge``, ``clock``, ``gcs_url``, ``evidence()``): the same SITL core, the
 same transport core and matchers, the same bridge and vehicles, the same station
-(:class:`~gcs.mavlink_gcs.GcsLink`, :class:`~gcs.orchestrator.Orchestrator`), each a lockstep
-component instead of a thread. Tello SDK strings cross the network as strings and MAVLink
+(:class:`~gcs.link.mavlink_gcs.GcsLink`, :class:`~gcs.run.orchestrator.Orchestrator`), each a
+lockstep component instead of a thread. Tello SDK strings cross the network as strings and MAVLink
 frames are packed and parsed by pymavlink on both sides. The orchestrator's procedure runs as
-a :class:`~gcs.steps.StepsTask`. Nothing reads the wall clock or sleeps (``pace`` only holds
+a :class:`~gcs.run.steps.StepsTask`. Nothing reads the wall clock or sleeps (``pace`` only holds
 the loop back for a person watching), so a scene, its seeds and its faults decide the run:
 the SITL record, ``events.jsonl`` and the ``.tlog`` come out the same byte for byte.
 
@@ -25,12 +25,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from gcs.embedded import SitlSetup, StackEdges, pad_homes, swarm_evidence
-from gcs.lockstep_edges import EndpointConn, LockstepTransport
-from gcs.mavlink_gcs import GcsLink
-from gcs.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
-from gcs.steps import Steps, StepsTask
-from gcs.verdict import DroneEvidence
+from gcs.link.mavlink_gcs import GcsLink
+from gcs.link.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink
+from gcs.run.steps import Steps, StepsTask
+from gcs.sitl.embedded import SitlSetup, StackEdges, pad_homes, swarm_evidence
+from gcs.sitl.lockstep_edges import EndpointConn, LockstepTransport
+from gcs.sitl.verdict import DroneEvidence
 from planner.errors import SkylampError
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
@@ -117,7 +117,7 @@ class LockstepStack(StackEdges):
         pace: float | None = None,
         **sitl: Any,
     ) -> None:
-        """``sitl``: the fields of :class:`gcs.embedded.SitlSetup`."""
+        """``sitl``: the fields of :class:`gcs.sitl.embedded.SitlSetup`."""
         super().__init__(n, SitlSetup(**sitl))
         self.clock = VirtualClock(self.setup.speed, start_s=clock_start_s)
         self.network = DatagramNetwork(self.clock.now, seed=self.setup.seed)
@@ -176,7 +176,7 @@ class LockstepStack(StackEdges):
         self.loop.add(_Periodic(self.clock.now() + period_s, period_s, action))
 
     def run(self, steps: Steps[T], stop: threading.Event | None = None) -> T:
-        """Carry out ``steps`` (:mod:`gcs.steps`) with the whole stack until they return."""
+        """Carry out ``steps`` (:mod:`gcs.run.steps`) with the whole stack until they return."""
         task = StepsTask(steps, self.clock, stop or threading.Event())
         self.loop.add(task)
         try:

@@ -30,7 +30,7 @@ removed before the scenario is validated, that says how to run it and what must 
       "clock_start_s": 86400.5,    the lockstep clock's start (time arithmetic far from 0)
     }
 
-The verdict of a case comes from :mod:`gcs.verdict` (the SITL's own record), then the
+The verdict of a case comes from :mod:`gcs.sitl.verdict` (the SITL's own record), then the
 ``expect`` limits. :func:`write_junit` writes one ``<testcase>`` per scenario.
 """
 
@@ -212,7 +212,7 @@ def run_case(
     virtual clock: the same outcome every run, as fast as the code goes) unless ``realtime``
     (threads and loopback sockets under a clock ``expect.speed`` times the wall's).
     ``stop``: the CLI's token; set, the case lands its drones and ends."""
-    from gcs.pipeline import RunOptions, fly_scenario
+    from gcs.run.pipeline import RunOptions, fly_scenario
 
     exp = case.expect
     t0 = time.perf_counter()

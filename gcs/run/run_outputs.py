@@ -7,12 +7,12 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from gcs.dispatch import landing_floor_pct
-from gcs.orchestrator import RunResult
+from gcs.run.dispatch import landing_floor_pct
+from gcs.run.orchestrator import RunResult
 
 if TYPE_CHECKING:
-    from gcs.rundir import RunDir
-    from gcs.verdict import Verdict
+    from gcs.run.rundir import RunDir
+    from gcs.sitl.verdict import Verdict
     from planner.plan import Plan
 
 
@@ -84,7 +84,7 @@ def write_run_figures(
 ) -> None:
     """The run's figures; from the SITL's own traces when it was a simulated run (lamp and
     all), else from the MAVLink telemetry the station recorded."""
-    from gcs.rundir import StationView, TrackSample, UserView, write_figures
+    from gcs.run.rundir import StationView, TrackSample, UserView, write_figures
 
     bx, by = plan.scenario.base
     stations = [
@@ -139,8 +139,8 @@ def run_clock_t0_s(run_path: Path) -> float | None:
 def read_sitl_tracks(run_path: Path, base: tuple[float, float]) -> dict[str, list[Any]] | None:
     """Every row of the run folder's ``sitl/drone<N>_trace.csv`` (the SITL's 10 Hz truth) as
     ``vehicle<N>`` tracks in run seconds; None when the run had no SITL (a real fleet)."""
-    from gcs.rundir import TrackSample
-    from gcs.sitl_evidence import read_sitl_evidence
+    from gcs.run.rundir import TrackSample
+    from gcs.sitl.sitl_evidence import read_sitl_evidence
 
     folder = run_path / "sitl"
     if not folder.is_dir():

@@ -6,10 +6,10 @@ import math
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-from gcs.dispatch import Duty, DutyState
+from gcs.run.dispatch import Duty, DutyState
 
 if TYPE_CHECKING:
-    from gcs.orchestrator import Orchestrator
+    from gcs.run.orchestrator import Orchestrator
 
 _EVENT_TEXT = {
     "launch": "launch {duty} on vehicle {vehicle} → {station} ({light_s:.0f} s light, "
@@ -52,9 +52,9 @@ def stations_lit(duties: Iterable[Duty]) -> int:
 
 
 def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
-    """A ``gcs.dashboard.DashboardFrame`` of the run right now."""
-    from gcs.dashboard import DashboardFrame, EventLine
-    from gcs.telemetry_view import drone_views
+    """A ``gcs.views.dashboard.DashboardFrame`` of the run right now."""
+    from gcs.views.dashboard import DashboardFrame, EventLine
+    from gcs.views.telemetry_view import drone_views
 
     link = orch.link
     now_s = orch.run_s() if orch.dispatcher is not None else 0.0

@@ -1,9 +1,9 @@
 """The whole run: plan → connect → fly → judge → report (``skylamp run``/``demo``/``regress``).
 
 :func:`fly_scenario` plans a scenario, starts the embedded SITL + bridge (or uses a given
-MAVLink link), flies it with :class:`~gcs.orchestrator.Orchestrator`, and writes the run
+MAVLink link), flies it with :class:`~gcs.run.orchestrator.Orchestrator`, and writes the run
 folder: event log, ``.tlog``, ``summary.json``, the SITL's own evidence and verdict
-(``gcs.sitl_evidence``) and the figures (``gcs.run_outputs``).
+(``gcs.sitl.sitl_evidence``) and the figures (``gcs.run.run_outputs``).
 """
 
 from __future__ import annotations
@@ -16,11 +16,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from gcs.html_report import write_html_report
-from gcs.mavlink_gcs import GcsLink
-from gcs.orchestrator import Orchestrator, RunError, RunResult
-from gcs.run_outputs import run_summary, write_run_figures
-from gcs.sitl_evidence import (
+from gcs.link.mavlink_gcs import GcsLink
+from gcs.run.orchestrator import Orchestrator, RunError, RunResult
+from gcs.run.run_outputs import run_summary, write_run_figures
+from gcs.sitl.sitl_evidence import (
     STREAM_PERIOD_S,
     EvidenceStream,
     judge_embedded,
@@ -28,10 +27,11 @@ from gcs.sitl_evidence import (
     sitl_track_samples,
     write_verdict_inputs,
 )
+from gcs.views.html_report import write_html_report
 
 if TYPE_CHECKING:
-    from gcs.rundir import RunDir
-    from gcs.verdict import Verdict
+    from gcs.run.rundir import RunDir
+    from gcs.sitl.verdict import Verdict
     from planner.plan import Plan
 
 __all__ = ["RunOptions", "RunReport", "check_servable", "default_sim_drones", "fly_scenario"]
@@ -80,7 +80,7 @@ class RunReport:
     summary: dict[str, Any]
     latency_s: float | None  # scenario read → first takeoff command sent (wall)
     timings: dict[str, float] = field(default_factory=dict)  # wall seconds per phase
-    evidence: list[Any] = field(default_factory=list)  # SITL runs: gcs.verdict.DroneEvidence
+    evidence: list[Any] = field(default_factory=list)  # SITL runs: gcs.sitl.verdict.DroneEvidence
     warnings: list[str] = field(default_factory=list)  # planner.preflight, before takeoff
 
 
@@ -125,7 +125,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     import time
     from pathlib import Path
 
-    from gcs.rundir import RunDir
+    from gcs.run.rundir import RunDir
     from planner.build import build_plan
     from planner.clock import ScaledClock
     from planner.outputs import write_outputs
@@ -158,8 +158,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
     stack_cm: Any = contextlib.nullcontext(None)
     lockstep = options.mavlink_url is None and not options.realtime
     if options.mavlink_url is None:
-        from gcs.embedded import EmbeddedStack
-        from gcs.lockstep import LockstepStack
+        from gcs.sitl.embedded import EmbeddedStack
+        from gcs.sitl.lockstep import LockstepStack
 
         n = options.sim_drones or default_sim_drones(plan)
         battery = options.battery_pct
@@ -206,12 +206,12 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         clock = stack.clock if stack is not None else ScaledClock(options.speed)
         url = stack.gcs_url if stack is not None else options.mavlink_url
         assert url is not None  # no --mavlink means an embedded stack
-        from gcs.rundir import EventLog
+        from gcs.run.rundir import EventLog
 
         t0_holder: list[float] = [clock.now()]
         wall_s: Any = None
         if lockstep:
-            from gcs.lockstep import LOCKSTEP_EPOCH_S
+            from gcs.sitl.lockstep import LOCKSTEP_EPOCH_S
 
             epoch0 = LOCKSTEP_EPOCH_S
             wall_s = lambda: epoch0 + clock.now()  # noqa: E731
@@ -289,7 +289,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
 
 
 def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:
-    """A scenario file; a regression-suite file's ``expect`` block (``gcs.regress``) is set
+    """A scenario file; a regression-suite file's ``expect`` block (``gcs.sitl.regress``) is set
     aside, so ``skylamp run tests/regress/X.json`` flies that case as planned."""
     if path.suffix.lower() == ".json" and path.is_file():
         try:

@@ -3,7 +3,7 @@ the lockstep harness and judge each from the SITL's truth (docs/energy.md#does-t
 
 A scene the planner refuses at the confidence gives its refusal line and flies nothing. A
 scene it accepts is flown once per seed with exactly ``fleet.size`` SITL drones (no spare the
-fleet does not have), and each seed is judged by :mod:`gcs.verdict` from the SITL's record:
+fleet does not have), and each seed is judged by :mod:`gcs.sitl.verdict` from the SITL's record:
 a user is *dark beyond tolerance* when its longest gap exceeds the tolerance or it got less
 than its time. The claim under test: at most ``1 − confidence`` of the seeds have such a user.
 """
@@ -53,7 +53,7 @@ class HoldReport:
 
 def fly_seed(scene: str, seed: int, confidence: float = 0.95) -> SeedOutcome:
     """One lockstep flight of ``scene`` with SITL seed ``seed``."""
-    from gcs.pipeline import RunOptions, fly_scenario
+    from gcs.run.pipeline import RunOptions, fly_scenario
     from planner.build import build_plan
     from planner.scenario import load_scenario
 
@@ -92,7 +92,7 @@ def hold_report(
     scene: str | Path, seeds: range, confidence: float = 0.95, jobs: int | None = None
 ) -> HoldReport:
     """Plan ``scene`` at ``confidence``; refused, the line; accepted, every seed flown."""
-    from gcs.pipeline import check_servable
+    from gcs.run.pipeline import check_servable
     from planner.build import build_plan
     from planner.errors import SkylampError
     from planner.scenario import load_scenario

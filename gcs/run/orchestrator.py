@@ -2,8 +2,8 @@
 
 :class:`Orchestrator` waits for the vehicles, sets their battery failsafe, uploads each
 station's first mission before anything flies, then ticks the sans-I/O
-:class:`~gcs.dispatch.Dispatcher` (whose module holds the run's theory of operation) with the
-clock and the telemetry of a :class:`~gcs.mavlink_gcs.GcsLink`, and carries out its actions
+:class:`~gcs.run.dispatch.Dispatcher` (whose module holds the run's theory of operation) with the
+clock and the telemetry of a :class:`~gcs.link.mavlink_gcs.GcsLink`, and carries out its actions
 (upload the duty's mission — ``planner.mission.mission_items`` — arm, MISSION_START; RTL),
 logging every decision to the event log.
 """
@@ -16,8 +16,16 @@ from dataclasses import dataclass, field
 from statistics import NormalDist
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from gcs.command_tx import arm_command, mission_current_command, mission_start_command, rtl_command
-from gcs.dispatch import (
+from gcs.link.command_tx import (
+    arm_command,
+    mission_current_command,
+    mission_start_command,
+    rtl_command,
+)
+from gcs.link.mavlink_gcs import GcsLink
+from gcs.link.mavlink_ids import mavlink
+from gcs.link.telemetry import LandedState
+from gcs.run.dispatch import (
     Action,
     DispatchConfig,
     Dispatcher,
@@ -31,18 +39,15 @@ from gcs.dispatch import (
     station_geoms,
     vehicle_pads,
 )
-from gcs.dispatch_events import DutyEvent
-from gcs.mavlink_gcs import GcsLink
-from gcs.mavlink_ids import mavlink
-from gcs.steps import Await, Pause, Steps, Until, run_blocking
-from gcs.telemetry import LandedState
+from gcs.run.dispatch_events import DutyEvent
+from gcs.run.steps import Await, Pause, Steps, Until, run_blocking
 from planner.confidence import drain_sigma
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
     from concurrent.futures import Future
 
-    from gcs.command_tx import CommandOutcome
+    from gcs.link.command_tx import CommandOutcome
     from planner.plan import Plan
 
 __all__ = ["Orchestrator", "RunError", "RunResult"]
@@ -140,7 +145,7 @@ class Orchestrator:
         return self._blocking(self.connect_steps())
 
     def connect_steps(self) -> Steps[list[int]]:
-        """:meth:`connect` as steps (:mod:`gcs.steps`), for either edge."""
+        """:meth:`connect` as steps (:mod:`gcs.run.steps`), for either edge."""
         need = self.plan.uavs_required
         tel = self.link.telemetry
         yield Until(lambda: len(tel.vehicles) >= need, self._vehicles_timeout_s)
@@ -202,7 +207,7 @@ class Orchestrator:
         return self._blocking(self.run_steps(vehicles))
 
     def run_steps(self, vehicles: list[int]) -> Steps[RunResult]:
-        """:meth:`run_connected` as steps (:mod:`gcs.steps`), for either edge."""
+        """:meth:`run_connected` as steps (:mod:`gcs.run.steps`), for either edge."""
         yield from self.preflight_steps(vehicles)
         model = self.plan.scenario.model
         cfg = DispatchConfig(

@@ -10,20 +10,20 @@ import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from gcs.dispatch import landing_floor_pct
-from gcs.orchestrator import RunResult
+from gcs.run.dispatch import landing_floor_pct
+from gcs.run.orchestrator import RunResult
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from gcs.embedded import EmbeddedStack
-    from gcs.verdict import DroneEvidence, MotionTotals, Swap, UserNeed, Verdict
+    from gcs.sitl.embedded import EmbeddedStack
+    from gcs.sitl.verdict import DroneEvidence, MotionTotals, Swap, UserNeed, Verdict
     from planner.mission import MissionItem
     from planner.plan import Plan
 
 
 def user_needs(plan: Plan) -> list[UserNeed]:
-    from gcs.verdict import UserNeed
+    from gcs.sitl.verdict import UserNeed
     from planner.scenario import LightModel
 
     model = plan.scenario.model
@@ -84,10 +84,10 @@ def mission_route(
 def motion_budgets(
     plan: Plan, result: RunResult, drones: Sequence[DroneEvidence]
 ) -> dict[str, MotionTotals]:
-    """What each drone's launched duties need it to fly (:func:`gcs.verdict.route_motion`),
+    """What each drone's launched duties need it to fly (:func:`gcs.sitl.verdict.route_motion`),
     keyed like the evidence (``drone<sysid>``)."""
-    from gcs.dispatch import duty_mission
-    from gcs.verdict import MotionTotals, route_motion
+    from gcs.run.dispatch import duty_mission
+    from gcs.sitl.verdict import MotionTotals, route_motion
 
     pads = {}
     for d in drones:
@@ -113,7 +113,7 @@ def motion_budgets(
 def swaps_of(plan: Plan, result: RunResult) -> list[Swap]:
     """Every hand-over of the run: a duty on station at a station that had one before it,
     at the moment it got there (SITL time), with the station's users."""
-    from gcs.verdict import Swap
+    from gcs.sitl.verdict import Swap
 
     users = {st.id: st.users for st in plan.stations}
     out = []
@@ -137,7 +137,7 @@ def judge_embedded(
     gap_tolerance_s: float,
     allow_not_home: tuple[str, ...] = (),
 ) -> Verdict:
-    from gcs.verdict import judge
+    from gcs.sitl.verdict import judge
 
     model = plan.scenario.model
     drones = stack.evidence(scene_offset_m=plan.scenario.base)
@@ -286,7 +286,7 @@ def read_sitl_evidence(folder: Path, scene_offset_m: tuple[float, float]) -> lis
     """The evidence :class:`EvidenceStream` left in ``folder`` (whole or cut by a kill)."""
     from types import SimpleNamespace
 
-    from gcs.verdict import DroneEvidence
+    from gcs.sitl.verdict import DroneEvidence
     from sim.record import TraceSample
 
     out = []
@@ -323,7 +323,7 @@ def read_sitl_evidence(folder: Path, scene_offset_m: tuple[float, float]) -> lis
 def recompute_verdict(run_dir: Path) -> Verdict:
     """Judge a run again from its folder alone: ``verdict_inputs.json`` and ``sitl/``. The
     motion-budget check needs the run's duties and is left out here."""
-    from gcs.verdict import UserNeed, judge
+    from gcs.sitl.verdict import UserNeed, judge
     from planner.errors import SkylampError
     from planner.illuminance import Lamp
 
@@ -367,7 +367,7 @@ def sitl_track_samples(
     stack: EmbeddedStack, base: tuple[float, float], t0_s: float, period_s: float = 0.5
 ) -> dict[str, list[Any]]:
     """The SITL's own pose traces (with lamp and flying), in run seconds, thinned."""
-    from gcs.rundir import TrackSample
+    from gcs.run.rundir import TrackSample
 
     out: dict[str, list[Any]] = {}
     for i, d in enumerate(stack.evidence()):

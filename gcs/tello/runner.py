@@ -32,7 +32,7 @@ What may go wrong, and what the runner does:
   calling :meth:`~FlightRunner.run`, for a caller without a token, is handled the same way.)
 
 Landing in a hurry (:meth:`_land_now`) sends ``stop`` (works at any time), flies back over the
-takeoff spot when the drone can (:mod:`gcs.homing`: its pose known from its completed moves,
+takeoff spot when the drone can (:mod:`gcs.tello.homing`: its pose known from its completed moves,
 battery above HOME_MIN_BATTERY_PCT), since its station is above the people it lights, then
 ``land``,
 re-sent while the drone answers ``error Not joystick`` (still taking off); ``error Motor stop``
@@ -55,8 +55,7 @@ from bridge.discovery import FoundDrone, scan
 from bridge.phase import Phase, PhaseError, PhaseEvent, PhaseTracker, event_for_command
 from bridge.tello_protocol import ErrorKind, Framing, Reply, ReplyKind
 from bridge.transport import Address, TelloDrone, TelloTransport, TransportEvent
-from gcs.dashboard import DashboardFrame, DroneView, EventLine
-from gcs.flight_text import (
+from gcs.tello.flight_text import (
     ALL_DRONES,
     BatteryCheck,
     Bind,
@@ -68,8 +67,9 @@ from gcs.flight_text import (
     StationHint,
     Sync,
 )
-from gcs.flightlog import FlightLog
-from gcs.homing import HOME_MIN_BATTERY_PCT, Pose, after, legs_home
+from gcs.tello.flightlog import FlightLog
+from gcs.tello.homing import HOME_MIN_BATTERY_PCT, Pose, after, legs_home
+from gcs.views.dashboard import DashboardFrame, DroneView, EventLine
 from planner.errors import SkylampError
 from planner.stopping import StopToken, ThreadGroup
 from planner.tello import CommandKind, SdkCommand
@@ -118,7 +118,7 @@ class _Lane:
     reply_time_s: float | None = None
     last_state_log_s: float = -1e9
     framed_lines: bool = False  # the text has `N>Re` lines for this drone
-    pose: Pose | None = None  # from its completed moves (gcs.homing); None: unknown
+    pose: Pose | None = None  # from its completed moves (gcs.tello.homing); None: unknown
     airborne_at_exit: bool = False
     judging: bool = False  # a command timed out: deciding between lossy and lost
 
@@ -626,7 +626,7 @@ class FlightRunner:
                 self._cond.notify_all()
 
     def _fly_home(self, lane: _Lane, why: str) -> None:
-        """Back over the takeoff spot before landing, when the drone can (gcs.homing): its
+        """Back over the takeoff spot before landing, when the drone can (gcs.tello.homing): its
         station is above people; its pad is where the plan put it on the ground."""
         with self._cond:
             pose = lane.pose

@@ -9,7 +9,7 @@ Layout::
     summary.json                           light delivered vs asked, sorties, battery at landing
     figures/                               SA convergence, 2D/3D service maps with the flown
                                            paths, battery per drone, per-station light timeline
-    report.html                            all of it on one page (gcs/html_report.py)
+    report.html                            all of it on one page (gcs/views/html_report.py)
 
 The event log is flushed line by line so a crash loses nothing already written. Times in it
 are ``t_s``, simulated seconds since the run started (the shared clock), plus ``wall`` (Unix

@@ -1,6 +1,6 @@
 """What the dispatcher decided or saw, as typed events (one frozen dataclass per kind).
 
-The :class:`~gcs.dispatch.Dispatcher` hands each event to its ``on_event`` callback; the
+The :class:`~gcs.run.dispatch.Dispatcher` hands each event to its ``on_event`` callback; the
 orchestrator writes it to ``events.jsonl`` as ``{"kind": event.kind, **event.fields()}``,
 the same line the run log has always had. Times are run seconds, rounded where the log
 shows them rounded; ``battery_pct`` is the vehicle's latest reading.

@@ -1,5 +1,5 @@
 """The dashboard's view of MAVLink vehicles: phases, drone rows and event lines from what
-the vehicles report on a :class:`~gcs.mavlink_gcs.GcsLink`."""
+the vehicles report on a :class:`~gcs.link.mavlink_gcs.GcsLink`."""
 
 from __future__ import annotations
 
@@ -7,15 +7,15 @@ import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from gcs.mavlink_ids import Px4Mode
-from gcs.telemetry import LandedState, VehicleTelemetry
+from gcs.link.mavlink_ids import Px4Mode
+from gcs.link.telemetry import LandedState, VehicleTelemetry
 
 if TYPE_CHECKING:
-    from gcs.mavlink_gcs import GcsLink
+    from gcs.link.mavlink_gcs import GcsLink
 
 
 def vehicle_phase(v: VehicleTelemetry, now_s: float, lost_after_s: float) -> str:
-    """The dashboard phase of a vehicle from its telemetry alone (see ``gcs.dashboard``)."""
+    """The dashboard phase of a vehicle from its telemetry alone (see ``gcs.views.dashboard``)."""
     if v.heartbeat_age_s(now_s) > lost_after_s or (v.critical and v.link_lost):
         return "lost"
     if v.landed_state == LandedState.TAKEOFF:
@@ -37,9 +37,9 @@ def drone_views(
     lighting_left_s: dict[int, float] | None = None,
     labels: dict[int, str] | None = None,
 ) -> list[Any]:
-    """One ``gcs.dashboard.DroneView`` per vehicle; ``phases`` overrides (the run knows
+    """One ``gcs.views.dashboard.DroneView`` per vehicle; ``phases`` overrides (the run knows
     which vehicle is lighting)."""
-    from gcs.dashboard import DroneView
+    from gcs.views.dashboard import DroneView
 
     out = []
     for sysid in sorted(vehicles):
@@ -101,7 +101,7 @@ class TelemetryEvents:
                 del self._lines[: -self._max]
 
     def frame_source(self, title: str) -> Callable[[], Any]:
-        from gcs.dashboard import DashboardFrame, EventLine
+        from gcs.views.dashboard import DashboardFrame, EventLine
 
         def source() -> Any:
             now = self.link.clock.now()
