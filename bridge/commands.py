@@ -2,7 +2,7 @@
 
 Every command gets a COMMAND_ACK from component 1 addressed to its sender
 (``docs/mavlink-vehicle.md#commands``): ACCEPTED, DENIED (with a STATUSTEXT saying why),
-UNSUPPORTED for anything not in :data:`HANDLERS` (e.g. 519 REQUEST_PROTOCOL_VERSION), or
+UNSUPPORTED for anything not in :data:`HANDLERS` (e.g. 31999), or
 IN_PROGRESS followed later by the final ACK for the one command that waits on the drone: the
 lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` replies. Takeoff,
 land, RTL and mission start are mode changes and are ACCEPTED at once, as PX4 does (QGC sends
@@ -33,7 +33,9 @@ Decoding rules:
   **radians** (PX4's navigator, MAVSDK's goto_location and QGC's PX4 plugin; the spec said
   degrees until mavlink/mavlink PR #2271), NaN = keep the heading.
 * 512 REQUEST_MESSAGE p1 = id (AUTOPILOT_VERSION 148, HOME_POSITION 242, EXTENDED_SYS_STATE
-  245 and every streamed message); 520 and 410 send AUTOPILOT_VERSION / HOME_POSITION.
+  245, GPS_GLOBAL_ORIGIN 49, PROTOCOL_VERSION 300 and every streamed message; any other id
+  UNSUPPORTED); 520, 410 and 519 send AUTOPILOT_VERSION / HOME_POSITION / PROTOCOL_VERSION
+  (:mod:`bridge.protocol_version`).
 * 511 SET_MESSAGE_INTERVAL p1 id, p2 µs (−1 stop, 0 default; finite only, faster than
   MIN_INTERVAL_US is clamped to it; the HEARTBEAT cannot be stopped).
 """
@@ -49,6 +51,7 @@ from bridge.mavlink_dialect import Out, mavlink
 from bridge.mission import AMSL_FRAMES, RELATIVE_FRAMES
 from bridge.modes import Mode
 from bridge.params import ParamTable
+from bridge.protocol_version import PROTOCOL_VERSION_ID, protocol_version
 from bridge.telemetry import MESSAGE_IDS, Streams
 from planner.geo import Origin, geo_to_enu
 
@@ -97,7 +100,11 @@ RULES: dict[int, tuple[Param, ...]] = {
     m.MAV_CMD_SET_MESSAGE_INTERVAL: (Param(0, "message id", lo=0, hi=MSG_ID_MAX),
                                      Param(1, "interval", lo=-1, hi=1e10)),
 }  # fmt: skip
-_REPEATABLE = {m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_SET_MESSAGE_INTERVAL}
+_REPEATABLE = {
+    m.MAV_CMD_REQUEST_MESSAGE,
+    m.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+    m.MAV_CMD_SET_MESSAGE_INTERVAL,
+}
 
 
 class CommandTarget(Protocol):
@@ -269,6 +276,8 @@ def _illuminator(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _request_message(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    if _int(c.p[0], -1) == PROTOCOL_VERSION_ID:
+        return _protocol_version(v, c, sim_s)
     name = MESSAGE_IDS.get(_int(c.p[0], -1))
     if name is None:
         return m.MAV_RESULT_UNSUPPORTED, []
@@ -277,6 +286,10 @@ def _request_message(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 def _capabilities(v: Vehicle, c: Cmd, sim_s: float) -> Result:
     return m.MAV_RESULT_ACCEPTED, [Out(v.message("AUTOPILOT_VERSION", sim_s), reply=True)]
+
+
+def _protocol_version(v: Vehicle, c: Cmd, sim_s: float) -> Result:
+    return m.MAV_RESULT_ACCEPTED, [Out(protocol_version(), reply=True)]
 
 
 def _home(v: Vehicle, c: Cmd, sim_s: float) -> Result:
@@ -304,6 +317,7 @@ HANDLERS: dict[int, Callable[[Vehicle, Cmd, float], Result]] = {
     m.MAV_CMD_REQUEST_MESSAGE: _request_message,
     m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _capabilities,
     m.MAV_CMD_GET_HOME_POSITION: _home,
+    m.MAV_CMD_REQUEST_PROTOCOL_VERSION: _protocol_version,
     m.MAV_CMD_SET_MESSAGE_INTERVAL: _interval,
 }
 

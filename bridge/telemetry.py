@@ -70,9 +70,12 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "ALTITUDE": 2.0,
     "DISTANCE_SENSOR": 2.0,
 }
+# Sent only when asked for (REQUEST_MESSAGE): the version, and the local frame's origin
+# (home), which MAVSDK's telemetry.get_gps_global_origin() requests.
+ON_REQUEST = ("AUTOPILOT_VERSION", "GPS_GLOBAL_ORIGIN")
 # Messages that REQUEST_MESSAGE / SET_MESSAGE_INTERVAL may name (built on demand too).
 MESSAGE_IDS: dict[int, str] = {
-    getattr(m, f"MAVLINK_MSG_ID_{name}"): name for name in (*DEFAULT_RATES_HZ, "AUTOPILOT_VERSION")
+    getattr(m, f"MAVLINK_MSG_ID_{name}"): name for name in (*DEFAULT_RATES_HZ, *ON_REQUEST)
 }
 
 
@@ -208,6 +211,11 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
             boot_ms, TOF_MIN_CM, TOF_MAX_CM, min(cur, TOF_MAX_CM),
             m.MAV_DISTANCE_SENSOR_LASER, 0, m.MAV_SENSOR_ROTATION_PITCH_270, 255,
         )  # fmt: skip
+    if name == "GPS_GLOBAL_ORIGIN":
+        return m.MAVLink_gps_global_origin_message(
+            round(s.home_lat_deg * 1e7), round(s.home_lon_deg * 1e7),
+            round(s.home_alt_m * 1000), usec,
+        )  # fmt: skip
     if name == "AUTOPILOT_VERSION":
         return m.MAVLink_autopilot_version_message(
             CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
@@ -234,7 +242,7 @@ class Streams:
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics; False for a message the vehicle does not stream."""
         name = MESSAGE_IDS.get(msg_id)
-        if name is None or name == "AUTOPILOT_VERSION" or not math.isfinite(interval_us):
+        if name is None or name in ON_REQUEST or not math.isfinite(interval_us):
             return False  # a NaN interval once became a NaN period: no heartbeat at all
         if interval_us == 0:
             self.rates_hz[name] = DEFAULT_RATES_HZ[name]

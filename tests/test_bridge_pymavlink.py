@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from bridge import param_codec
+from bridge import param_codec, protocol_version
 from bridge.mavlink_dialect import mavlink as m
 from bridge.params import PARAMS
 from bridge.server import Bridge, BridgeConfig
@@ -95,7 +95,20 @@ def test_px4_quadrotor_identity_and_autopilot_version(rig) -> None:
     av = gcs.wait("AUTOPILOT_VERSION", sysid=1)
     assert av.capabilities == CAPABILITIES and av.uid != 0
     assert gcs.command(1, m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == 0
-    assert gcs.command(1, m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1).result == 3
+    # PROTOCOL_VERSION (300) is in no pymavlink dialect this GCS has: it arrives as
+    # UNKNOWN_300 and is decoded with the bridge's generated one-message dialect.
+    decoder = protocol_version.dialect().MAVLink(None)
+    for request in ((m.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1),
+                    (m.MAV_CMD_REQUEST_MESSAGE, protocol_version.PROTOCOL_VERSION_ID)):  # fmt: skip
+        assert gcs.command(1, *request).result == m.MAV_RESULT_ACCEPTED
+        raw = gcs.wait("UNKNOWN_300")
+        (pv,) = decoder.parse_buffer(bytearray(raw.get_msgbuf()))
+        assert pv.get_srcSystem() == 1 and (pv.version, pv.min_version, pv.max_version) == (
+            200, 200, 200)  # fmt: skip
+    ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    origin = gcs.wait("GPS_GLOBAL_ORIGIN", sysid=1)
+    assert ack.result == 0 and origin.latitude == round(HOME.lat_deg * 1e7)
+    assert gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, 435).result == m.MAV_RESULT_UNSUPPORTED
     assert gcs.command(1, 31999).result == m.MAV_RESULT_UNSUPPORTED
     ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)
     home = gcs.wait("HOME_POSITION", sysid=1)
@@ -372,7 +385,7 @@ def test_every_command_is_acknowledged(rig) -> None:
         ((c.MAV_CMD_DO_SET_RELAY, 0, 0), 5),
         ((c.MAV_CMD_COMPONENT_ARM_DISARM, 0), 0),  # disarm when disarmed
         ((c.MAV_CMD_DO_SET_MISSION_CURRENT, 0), 0),
-        ((c.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1), 3),
+        ((c.MAV_CMD_REQUEST_PROTOCOL_VERSION, 1), 0),
         ((c.MAV_CMD_DO_SET_SERVO, 1, 1500), 3),
         ((c.MAV_CMD_PREFLIGHT_CALIBRATION, 1), 3),
     ]
