@@ -1,6 +1,7 @@
 """Benchmark the MAVLink bridge: 20 vehicles on one UDP link with full telemetry.
 
-    python bench/bridge.py [--vehicles 20] [--seconds 10] [--items 200]
+    python bench/bridge.py [--vehicles 20] [--seconds 10] [--items 200] [--joystick 10]
+    python bench/bridge.py --joystick-only      # only the joystick figure (10 vehicles)
 
 Runs N SITL Tellos (in-process, loopback, OS-assigned ports) behind one bridge whose one link
 is ``udpout`` to a pymavlink listener in this process, on the wall clock (speed 1: telemetry at
@@ -16,9 +17,14 @@ its real rates). Reported, all measured here in this run:
   median / p95 / max over the samples. Target < 10 ms.
 * *mission upload*: MISSION_COUNT → MISSION_ACK for ``--items`` waypoints from a pymavlink
   client answering each MISSION_REQUEST_INT. Target < 1 s.
+* *joystick → rc latency*: ``--joystick`` vehicles (10) take off and enter Position; each
+  gets MANUAL_CONTROL at ``--joystick-hz`` (20, QGC's 10-25 Hz) for ``--joystick-seconds``,
+  the forward stick changing every message (its sign alternating, so the drones stay near
+  their pads); from each MANUAL_CONTROL sent until the transport puts that stick's ``rc``
+  string on the wire (median / p99 / max). Target < 10 ms.
 
-Baseline (this machine, 2 cores shared with other work, one run of the defaults): see the
-README's bridge section.
+Baseline (this machine, 2 cores shared with other work, one run of the defaults): printed
+with each figure (:data:`BASELINE`) and recorded in ``docs/bridge.md#tests-and-benchmark``.
 """
 
 from __future__ import annotations
@@ -41,7 +47,9 @@ sys.path[:] = [p for p in sys.path if str(Path(p or ".").resolve()) != _HERE]
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from bridge.manual import RC_MAX_HZ, sticks_rc  # noqa: E402
 from bridge.mavlink_dialect import mavlink as m  # noqa: E402
+from bridge.modes import Mode, Phase  # noqa: E402
 from bridge.server import Bridge, BridgeConfig  # noqa: E402
 from bridge.telemetry import DEFAULT_RATES_HZ  # noqa: E402
 from bridge.transport import TelloTransport  # noqa: E402
@@ -50,6 +58,11 @@ from planner.geo import Origin, enu_to_geo  # noqa: E402
 from sim.swarm import Swarm, SwarmConfig  # noqa: E402
 
 HOME = Origin(39.9929, 116.3964, 45.0)
+BASELINE = {  # one run of the defaults on the 2-core development machine (docs/bridge.md)
+    # 10 vehicles at 20 Hz, 1000 sticks, on a 2-core machine at load average 7.4 (8 engineers'
+    # work); the same path at load 4.6-6.5 ran median 3.6-4.8 ms, p99 17-32 ms.
+    "joystick": "median 9.71 ms, p99 63.17 ms (load 7.4)",
+}
 
 
 def thread_cpu_s(native_id: int) -> float:
@@ -136,17 +149,87 @@ def upload_items(n: int) -> list[m.MAVLink_mission_item_int_message]:
     return items
 
 
+def stick_x(k: int) -> int:
+    """The k-th forward stick: a new value every message, alternating sign."""
+    return (1 if k % 2 else -1) * (200 + (k * 37) % 700)
+
+
+def joystick_latency(
+    gcs: Listener, bridge: Bridge, sends: dict[tuple[str, str], list[float]],
+    addresses: list[tuple[str, int]], hz: float, seconds: float,
+) -> tuple[list[tuple[float, float]], int] | str:  # fmt: skip
+    """Take the vehicles off, fly them by MANUAL_CONTROL in Position: per stick that went out,
+    its latency and the gap since that vehicle's previous stick (ms); and how many were
+    coalesced (never sent)."""
+    sysids = list(range(1, len(addresses) + 1))
+    for sysid in sysids:
+        gcs.enc.command_long_send(sysid, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        gcs.wait("COMMAND_ACK", sysid)
+        gcs.enc.command_long_send(sysid, 1, m.MAV_CMD_NAV_TAKEOFF, 0, *[math.nan] * 7)
+        gcs.wait("COMMAND_ACK", sysid)
+
+    def up(b: Bridge) -> bool:
+        return all(b.vehicle(s).phase is Phase.AIRBORNE and b.vehicle(s).mode is Mode.HOLD
+                   and not b.vehicle(s).main_busy for s in sysids)  # fmt: skip
+
+    if not bridge.wait_for(up, 40):
+        return "not every joystick vehicle took off"
+    sent: list[tuple[int, str, float]] = []
+    for sysid in sysids:  # a first stick, then Position (refused without one)
+        gcs.enc.manual_control_send(sysid, 0, 0, 500, 0, 0)
+        gcs.enc.set_mode_send(sysid, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(Mode.POSCTL))
+    if not bridge.wait_for(lambda b: all(b.vehicle(s).mode is Mode.POSCTL for s in sysids), 5):
+        return "Position mode not entered"
+    period = 1.0 / hz
+    start = time.perf_counter()
+    k = 0
+    while time.perf_counter() - start < seconds:
+        for sysid in sysids:
+            x = stick_x(k)
+            text = sticks_rc(x, 0, 500, 0).text
+            sent.append((sysid, text, time.perf_counter()))
+            gcs.enc.manual_control_send(sysid, x, 0, 500, 0, 0)
+        k += 1
+        # The stream's own pace (QGC's joystick timer), not a synchronisation.
+        time.sleep(max(0.0, start + k * period - time.perf_counter()))
+    time.sleep(0.2)  # let the last rc strings leave before reading the stamps
+    lat_ms: list[tuple[float, float]] = []
+    previous: dict[int, float] = {}
+    for sysid, text, t in sent:
+        stamps = sends.get((addresses[sysid - 1][0], text), [])
+        after = [s for s in stamps if s >= t]
+        gap_ms = (t - previous.get(sysid, -math.inf)) * 1000
+        previous[sysid] = t
+        if after:
+            lat_ms.append(((after[0] - t) * 1000, gap_ms))
+    for sysid in sysids:
+        gcs.enc.command_long_send(sysid, 1, m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
+    # A stick not sent at all was superseded while the 25 Hz cap held it (the latest wins).
+    return lat_ms, len(sent) - len(lat_ms)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--vehicles", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--items", type=int, default=200)
     ap.add_argument("--samples", type=int, default=100)
+    ap.add_argument("--joystick", type=int, default=10, help="vehicles flown by joystick")
+    ap.add_argument("--joystick-hz", type=float, default=20.0)
+    ap.add_argument("--joystick-seconds", type=float, default=5.0)
+    ap.add_argument("--joystick-only", action="store_true", help="only the joystick figure")
     args = ap.parse_args()
+    if args.joystick_only:
+        args.vehicles = args.joystick
     console = Console(highlight=False)
     clock = ScaledClock(1.0)
     gcs = Listener()
     sends: dict[tuple[str, int], list[float]] = {}
+    rc_sends: dict[tuple[str, str], list[float]] = {}  # (drone IP, rc text) -> send times
+    joy: tuple[list[tuple[float, float]], int] | str = ([], 0)
+    counts: dict[tuple[int, str], int] = {}
+    lat_ms: list[float] = []
+    upload_s, ack, wall, cpu, proc_cpu = 0.0, None, 0.0, 0.0, 0.0
     try:
         with (
             TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
@@ -157,6 +240,9 @@ def main() -> int:
             def on_event(ev) -> None:
                 if ev.kind == "send" and ev.text.startswith("EXT led"):
                     sends.setdefault(tuple(ev.address), []).append(time.perf_counter())
+                elif ev.kind == "send" and ev.text.startswith("rc "):
+                    key = (ev.address[0], ev.text)
+                    rc_sends.setdefault(key, []).append(time.perf_counter())
 
             tp.add_listener(on_event)
             cfg = BridgeConfig(tellos=[d.address for d in swarm.drones],
@@ -166,6 +252,18 @@ def main() -> int:
                 if not bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 20):
                     console.print("[red]not every Tello link came up[/red]")
                     return 1
+                addresses = [tuple(d.address) for d in swarm.drones[: args.joystick]]
+                if args.joystick_only:
+                    joy = joystick_latency(
+                        gcs,
+                        bridge,
+                        rc_sends,
+                        addresses,  # type: ignore[arg-type]
+                        args.joystick_hz,
+                        args.joystick_seconds,
+                    )
+                    errors = bridge.errors
+                    return report_joystick(console, args, joy, errors)
                 tid = bridge._thread.native_id  # type: ignore[union-attr]
                 # 1. Telemetry and CPU over a window.
                 cpu0, t0 = thread_cpu_s(tid), time.perf_counter()
@@ -209,6 +307,16 @@ def main() -> int:
                             continue
                     gcs.enc.send(items[req.seq])
                 upload_s = time.perf_counter() - t
+                # 4. Joystick → rc latency (last: it flies the drones).
+                if args.joystick:
+                    joy = joystick_latency(
+                        gcs,
+                        bridge,
+                        rc_sends,
+                        addresses,  # type: ignore[arg-type]
+                        args.joystick_hz,
+                        args.joystick_seconds,
+                    )
                 errors = bridge.errors
     finally:
         gcs.close()
@@ -236,7 +344,36 @@ def main() -> int:
     result = "ACCEPTED" if ack.type == 0 else f"result {ack.type}"
     console.print(f"mission upload: {args.items} items in {upload_s * 1000:.0f} ms ({result}; "
                   "target < 1 s)")  # fmt: skip
+    if args.joystick:
+        report_joystick(console, args, joy, None)
     console.print(f"bridge errors: {errors}")
+    return 0
+
+
+def _figures(ms: list[float]) -> str:
+    q = statistics.quantiles(ms, n=100) if len(ms) > 1 else ms * 99
+    return f"median {statistics.median(ms):.2f} ms, p99 {q[98]:.2f} ms, max {max(ms):.2f} ms"
+
+
+def report_joystick(console: Console, args: argparse.Namespace,
+                    result: tuple[list[tuple[float, float]], int] | str,
+                    errors: int | None) -> int:  # fmt: skip
+    if isinstance(result, str) or not result[0]:
+        console.print(f"[red]joystick: {result or 'no stick went out'}[/red]")
+        return 1
+    joy, coalesced = result
+    every = [lat for lat, _ in joy]
+    # A stick sooner than the 25 Hz cap allows (bridge.manual.RC_MAX_HZ, a burst of 2) waits
+    # for it by design; how many came that soon after the one before, as sent:
+    soon = sum(gap < 1000 / RC_MAX_HZ for _, gap in joy)
+    console.print(
+        f"joystick MANUAL_CONTROL → rc string ({args.joystick} vehicles at "
+        f"{args.joystick_hz:g} Hz, {args.joystick_seconds:g} s, target < 10 ms): "
+        f"{_figures(every)} over {len(every)} sticks ({soon} sent within 40 ms of the one "
+        f"before, {coalesced} coalesced); baseline {BASELINE['joystick']}"
+    )
+    if errors is not None:
+        console.print(f"bridge errors: {errors}")
     return 0
 
 

@@ -4,8 +4,9 @@ watchers fed times).
 A Tello flies by hand through one SDK command, ``rc a b c d`` (a right, b forward, c up, d yaw
 clockwise, each -100..100, never answered). It holds the last values until the next ``rc``,
 ``stop`` or motion, so a lost ``rc 0 0 0 0`` leaves it flying: :class:`RcThrottle` repeats the
-current command every :data:`RC_REPEAT_S` (which also feeds the 15 s watchdog) and never sends
-faster than :data:`RC_MIN_INTERVAL_S`, keeping only the latest wish.
+current command every :data:`RC_REPEAT_S` (which also feeds the 15 s watchdog) and sends
+changes at most :data:`RC_MAX_HZ` on average (a token bucket of :data:`RC_BURST`, so a
+jittery 20 Hz stream passes at once), keeping only the latest wish when held.
 
 ``MANUAL_CONTROL`` (QGC's joystick and virtual joystick, MAVSDK's manual_control): x forward,
 y right, r yaw clockwise in -1000..1000, z throttle 0..1000 with 500 centred (PX4's reading in
@@ -29,7 +30,8 @@ from planner.tello import RC_MAX
 __all__ = [
     "RC_FULL_MPS",
     "RC_FULL_YAW_DEG_S",
-    "RC_MIN_INTERVAL_S",
+    "RC_BURST",
+    "RC_MAX_HZ",
     "RC_REPEAT_S",
     "STICK_DEADBAND",
     "Rc",
@@ -47,7 +49,8 @@ UNUSED_AXIS = 32767  # INT16_MAX: the axis is not sent (MANUAL_CONTROL)
 STICK_DEADBAND = 0.1  # PX4's MPC_HOLD_DZ default
 RC_FULL_MPS = 1.0  # rc ±100 in m/s (the SITL's scale; the SDK gives none)
 RC_FULL_YAW_DEG_S = 90.0
-RC_MIN_INTERVAL_S = 0.04  # 25 Hz, QGC's highest joystick rate: faster input is coalesced
+RC_MAX_HZ = 25.0  # QGC's highest joystick rate: faster input is coalesced
+RC_BURST = 2.0  # changes that may go back to back (a late stick, then the next on time)
 RC_REPEAT_S = 0.5  # the current rc again: a lost datagram is corrected within this
 YAW_GAIN_PER_S = 1.0  # heading error (deg) -> yaw rate (deg/s) for a yaw-angle setpoint
 YAW_HOLD_DEG = 2.0  # nearer than this to the wanted heading: no yaw rate
@@ -121,22 +124,34 @@ def heading_rate_deg_s(heading_deg: float, wanted_deg: float) -> float:
 
 @dataclass
 class RcThrottle:
-    """When the wished ``rc`` may go out: a change at most every RC_MIN_INTERVAL_S, the same
-    command again every RC_REPEAT_S (``rc`` has no reply; the repeat is its only retry)."""
+    """When the wished ``rc`` may go out: a change while the token bucket (RC_MAX_HZ, at most
+    RC_BURST tokens) holds a token, the same command again every RC_REPEAT_S (``rc`` has no
+    reply; the repeat is its only retry)."""
 
     sent: Rc | None = None
     sent_s: float = -math.inf
+    tokens: float = RC_BURST
+    tokens_s: float = -math.inf  # when ``tokens`` was counted
+
+    def _tokens(self, now_s: float) -> float:
+        if self.tokens_s == -math.inf:
+            return RC_BURST
+        return min(RC_BURST, self.tokens + (now_s - self.tokens_s) * RC_MAX_HZ)
 
     def due(self, want: Rc, now_s: float) -> Rc | None:
         """The command to send now, or None (and remember it as sent)."""
         if now_s < self.next_due_s(want):
             return None
+        self.tokens, self.tokens_s = max(0.0, self._tokens(now_s) - 1.0), now_s
         self.sent, self.sent_s = want, now_s
         return want
 
     def next_due_s(self, want: Rc) -> float:
-        gap = RC_MIN_INTERVAL_S if want != self.sent else RC_REPEAT_S
-        return self.sent_s + gap
+        if want == self.sent:
+            return self.sent_s + RC_REPEAT_S
+        if self.tokens_s == -math.inf or self.tokens >= 1.0:
+            return self.tokens_s
+        return self.tokens_s + (1.0 - self.tokens) / RC_MAX_HZ
 
     def reset(self) -> None:
         self.sent, self.sent_s = None, -math.inf

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from bridge.manual import RC_MIN_INTERVAL_S, RC_REPEAT_S, Rc, RcThrottle, shaped, sticks_rc
+from bridge.manual import RC_MAX_HZ, RC_REPEAT_S, Rc, RcThrottle, shaped, sticks_rc
 from bridge.mavlink_dialect import mavlink as m
 from bridge.offboard import SetpointKind, decode_setpoint, position_enu, velocity_body
 from bridge.state import parse_state
@@ -50,12 +50,19 @@ def test_sticks_map_to_rc_with_a_dead_band_and_throttle_centred() -> None:
 
 def test_rc_throttle_coalesces_changes_and_repeats_the_current_command() -> None:
     t = RcThrottle()
-    a, b = Rc(forward=10), Rc(forward=20)
+    a, b, c = Rc(forward=10), Rc(forward=20), Rc(forward=30)
     assert t.due(a, 0.0) == a
-    assert t.due(b, RC_MIN_INTERVAL_S / 2) is None  # too soon: only the latest wish is kept
-    assert t.due(b, RC_MIN_INTERVAL_S) == b
-    assert t.due(b, RC_MIN_INTERVAL_S + RC_REPEAT_S / 2) is None
-    assert t.due(b, RC_MIN_INTERVAL_S + RC_REPEAT_S) == b  # the repeat: rc has no reply
+    assert t.due(b, 0.001) == b  # a burst of two passes (a late stick, then one on time)
+    assert t.due(c, 0.002) is None  # the bucket is empty: held, the latest wish kept
+    at = t.next_due_s(c)
+    assert 0.035 < at < 0.045 and t.due(c, at) == c
+    assert t.due(c, at + RC_REPEAT_S / 2) is None
+    assert t.due(c, at + RC_REPEAT_S) == c  # the repeat: rc has no reply
+    # A 100 Hz stream of changes for a second goes out at RC_MAX_HZ (plus the burst).
+    t, sent = RcThrottle(), 0
+    for k in range(100):
+        sent += t.due(Rc(forward=k % 50), k / 100) is not None
+    assert sent <= RC_MAX_HZ + 2
 
 
 def test_setpoints_are_decoded_by_type_mask_and_frame() -> None:
@@ -121,10 +128,11 @@ def test_position_mode_flies_the_sticks_and_holds_when_they_stop() -> None:
     assert v.mode is Mode.POSCTL
     v.handle(sticks(x=1000, y=-550), 10.02, 10.02)
     assert answer_all(v, 10.02) == ["rc -50 100 0 0"]
-    v.handle(sticks(x=1000, y=0), 10.03, 10.03)  # 10 ms later: coalesced, not sent yet
-    assert answer_all(v, 10.03) == []
+    v.handle(sticks(x=1000, y=0), 10.021, 10.021)  # a burst of two passes
+    v.handle(sticks(x=1000, y=1000), 10.022, 10.022)  # the third is held (25 Hz)
+    assert answer_all(v, 10.022) == ["rc 0 100 0 0"]
     tick(v, 10.07)
-    assert answer_all(v, 10.07) == ["rc 0 100 0 0"]
+    assert answer_all(v, 10.07) == ["rc 100 100 0 0"]
     # The stream stops: after COM_RC_LOSS_T (0.5 wall s) the vehicle holds and says so.
     tick(v, 10.5)
     assert v.mode is Mode.POSCTL
