@@ -230,9 +230,12 @@ def lux_planning(sizes: list[int], console: Console) -> None:
     )
 
 
-def deconfliction(drones: list[int], console: Console) -> None:
+def deconfliction(drones: list[int], console: Console, *, baseline: bool = False) -> None:
     """Deconfliction time: N drones from the default pad grid to N stations on a 3 m grid,
-    all wanting to take off at once (the worst case: every takeoff is a candidate clash)."""
+    all wanting to take off at once (the worst case: every takeoff is a candidate clash).
+    With ``baseline``, the round-2 code that samples every pair in full
+    (tests/deconflict_reference.py) runs on the same requests, and the placements are
+    compared."""
     import math
 
     from planner.deconflict import (
@@ -246,7 +249,9 @@ def deconfliction(drones: list[int], console: Console) -> None:
     from planner.scenario import pad_grid
 
     table = Table(title="deconfliction (planner.deconflict), one run")
-    for col in ("drones", "time s", "max takeoff shift s", "layers used"):
+    cols = ["drones", "time s", "max takeoff shift s", "layers used"]
+    cols += ["full-sampling time s", "same placements"] if baseline else []
+    for col in cols:
         table.add_column(col, justify="right")
     for n in drones:
         side = math.ceil(math.sqrt(n))
@@ -261,14 +266,28 @@ def deconfliction(drones: list[int], console: Console) -> None:
         t0 = time.perf_counter()
         placed = deconflict(reqs, layer_heights([0.8]), 1.0, PLAN_RULE, max_shift_s=3600.0)
         dt = time.perf_counter() - t0
-        table.add_row(str(n), f"{dt:.2f}", f"{max(p.shift_s for p in placed):.0f}",
-                      str(len({p.layer_m for p in placed})))  # fmt: skip
+        row = [str(n), f"{dt:.2f}", f"{max(p.shift_s for p in placed):.0f}",
+               str(len({p.layer_m for p in placed}))]  # fmt: skip
+        if baseline:
+            from tests import deconflict_reference
+
+            t0 = time.perf_counter()
+            ref = deconflict_reference.deconflict(
+                reqs, layer_heights([0.8]), 1.0, PLAN_RULE, max_shift_s=3600.0
+            )
+            row += [f"{time.perf_counter() - t0:.2f}", "yes" if ref == placed else "NO"]
+        table.add_row(*row)
     console.print(table)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="skip the n = 100,000 row")
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="deconflict: also time the round-2 full sampling and compare placements",
+    )
     parser.add_argument(
         "--only", choices=("single", "several", "lux", "deconflict"), help="one section only"
     )
@@ -282,7 +301,7 @@ def main() -> int:
     if args.only in (None, "lux"):
         lux_planning([200, 10_000], console)
     if args.only in (None, "deconflict"):
-        deconfliction([10, 50, 200], console)
+        deconfliction([10, 50, 200], console, baseline=args.baseline)
     return 0
 
 

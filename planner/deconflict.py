@@ -24,11 +24,16 @@ transit is outside every lit drone's separation and downwash column whatever the
 are :data:`LAYER_CLEARANCE_M` apart from each other. What timing alone decides (two drones
 on one layer, columns at a pad or hold point crossing a layer) is checked on the sampled
 tracks by :func:`first_conflict`, and :func:`deconflict` delays a takeoff until there is none.
+
+The checks sample only where the tracks' straight pieces could meet (:func:`_near_pieces`):
+a sample elsewhere cannot break the rule, so the answer is the one sampling everything gives
+(docs/separation.md#checking-fast-without-changing-the-answer).
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -143,14 +148,43 @@ class Track:
         pts = tuple(Waypoint(p.t_s + dt_s, p.x_m, p.y_m, p.z_m) for p in self.points)
         return Track(self.name, pts)
 
+    # The arrays below are derived from ``points`` once (the checks sample a track thousands
+    # of times while a plan is placed); cached_property writes the instance dict directly,
+    # which a frozen dataclass allows, and they take no part in equality.
+
+    @functools.cached_property
+    def times_s(self) -> NDArray[np.float64]:
+        return np.array([p.t_s for p in self.points], dtype=float)
+
+    @functools.cached_property
+    def coords_m(self) -> NDArray[np.float64]:
+        """(3, N): x, y, z of every waypoint."""
+        return np.array([[p.x_m, p.y_m, p.z_m] for p in self.points], dtype=float).reshape(-1, 3).T
+
+    @functools.cached_property
+    def segments(self) -> NDArray[np.float64]:
+        """(N-1, 14): per straight piece t0, t1, x, y, z at t0, x, y, z at t1, then its box:
+        x lo, x hi, y lo, y hi, z lo, z hi."""
+        t, c = self.times_s, self.coords_m
+        lo = np.minimum(c[:, :-1], c[:, 1:])
+        hi = np.maximum(c[:, :-1], c[:, 1:])
+        box = np.stack((lo, hi), axis=1).reshape(6, -1)  # x lo, x hi, y lo, ...
+        return np.column_stack((t[:-1], t[1:], c[:, :-1].T, c[:, 1:].T, box.T))
+
+    @functools.cached_property
+    def bbox(self) -> tuple[float, float, float, float, float, float]:
+        """x lo, x hi, y lo, y hi, z lo, z hi of the whole track."""
+        c = self.coords_m
+        lo, hi = c.min(axis=1), c.max(axis=1)
+        return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), float(lo[2]),
+                float(hi[2]))  # fmt: skip
+
     def sample(self, times_s: NDArray[np.float64]) -> NDArray[np.float64]:
         """Positions (T, 3) at ``times_s``; NaN where the drone is not in the air."""
-        t = np.array([p.t_s for p in self.points])
-        out = np.full((len(times_s), 3), np.nan)
-        inside = (times_s >= t[0]) & (times_s <= t[-1])
-        for k, coord in enumerate(("x_m", "y_m", "z_m")):
-            vals = np.array([getattr(p, coord) for p in self.points])
-            out[inside, k] = np.interp(times_s[inside], t, vals)
+        t, c = self.times_s, self.coords_m
+        out = np.column_stack((np.interp(times_s, t, c[0]), np.interp(times_s, t, c[1]),
+                               np.interp(times_s, t, c[2])))  # fmt: skip
+        out[(times_s < t[0]) | (times_s > t[-1])] = np.nan
         return out
 
 
@@ -183,22 +217,97 @@ def _violations(
     return wash, sep, dh, dz
 
 
-def _bbox(t: Track) -> tuple[float, float, float, float, float, float]:
-    xs = [p.x_m for p in t.points]
-    ys = [p.y_m for p in t.points]
-    zs = [p.z_m for p in t.points]
-    return min(xs), max(xs), min(ys), max(ys), min(zs), max(zs)
-
-
 def _apart(rule: SeparationRule, a: Track, b: Track) -> bool:
     """The two tracks' boxes are farther apart than the rule reaches: no check needed."""
-    ax0, ax1, ay0, ay1, az0, az1 = _bbox(a)
-    bx0, bx1, by0, by1, bz0, bz1 = _bbox(b)
+    ax0, ax1, ay0, ay1, az0, az1 = a.bbox
+    bx0, bx1, by0, by1, bz0, bz1 = b.bbox
     reach = max(rule.horizontal_m, rule.downwash_radius_m)
     gap_x = max(bx0 - ax1, ax0 - bx1, 0.0)
     gap_y = max(by0 - ay1, ay0 - by1, 0.0)
     gap_z = max(bz0 - az1, az0 - bz1, 0.0)
     return math.hypot(gap_x, gap_y) >= reach or gap_z > max(rule.vertical_m, rule.downwash_depth_m)
+
+
+_EPS = 1e-6  # what float rounding in the sampling could add to a piece's box (m, s)
+
+
+def _along(seg: NDArray[np.float64], t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Positions (..., 3) on straight pieces ``seg`` (..., 8) at times ``t_s`` (...) inside
+    them (clipped to the piece)."""
+    dur = seg[..., 1] - seg[..., 0]
+    frac = np.where(dur > 0, (t_s - seg[..., 0]) / np.where(dur > 0, dur, 1.0), 0.0)
+    frac = np.minimum(np.maximum(frac, 0.0), 1.0)[..., None]
+    return seg[..., 2:5] + frac * (seg[..., 5:8] - seg[..., 2:5])
+
+
+def _near_pieces(
+    rule: SeparationRule,
+    sa: NDArray[np.float64],
+    sb: NDArray[np.float64],
+    slack_s: float | NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """For straight pieces ``sa`` (A, 14) and ``sb`` (B, 14) (:attr:`Track.segments`), ``sb``
+    run up to ``slack_s`` (a number, or one per piece of ``sb``) early or late: the span of
+    ``sa``'s time both may be flown at once (lo, hi: (A, B)) and whether the boxes of what
+    each flies in that span are within the rule's reach (near: (A, B)). Every sample lies
+    on a piece, so no sample outside a near pair's span can break the rule. The whole
+    pieces' boxes are tried first; only pairs they leave are narrowed to the span."""
+    reach = max(rule.horizontal_m, rule.downwash_radius_m) + _EPS
+    depth = max(rule.vertical_m, rule.downwash_depth_m) + _EPS
+    lo = np.maximum(sa[:, None, 0], sb[None, :, 0] - slack_s)
+    hi = np.minimum(sa[:, None, 1], sb[None, :, 1] + slack_s)
+    near = lo <= hi + 2 * _EPS
+    ia, ib = np.nonzero(near)
+    pa, pb = sa[ia], sb[ib]
+    gx = np.maximum(np.maximum(pb[:, 8] - pa[:, 9], pa[:, 8] - pb[:, 9]), 0.0)
+    gy = np.maximum(np.maximum(pb[:, 10] - pa[:, 11], pa[:, 10] - pb[:, 11]), 0.0)
+    gz = np.maximum(np.maximum(pb[:, 12] - pa[:, 13], pa[:, 12] - pb[:, 13]), 0.0)
+    boxed = (gx * gx + gy * gy < reach * reach) & (gz <= depth)
+    near[ia[~boxed], ib[~boxed]] = False
+    ia, ib, pa, pb = ia[boxed], ib[boxed], pa[boxed], pb[boxed]
+    if len(ia):
+        s_b = slack_s[ib] if isinstance(slack_s, np.ndarray) else slack_s
+        t_lo, t_hi = lo[ia, ib], hi[ia, ib]
+        a0, a1 = _along(pa, t_lo), _along(pa, t_hi)
+        b0, b1 = _along(pb, t_lo - s_b), _along(pb, t_hi + s_b)
+        gap = np.maximum(
+            np.maximum(np.minimum(b0, b1) - np.maximum(a0, a1),
+                       np.minimum(a0, a1) - np.maximum(b0, b1)), 0.0
+        )  # fmt: skip
+        fine = (np.hypot(gap[:, 0], gap[:, 1]) < reach) & (gap[:, 2] <= depth)
+        near[ia[~fine], ib[~fine]] = False
+    return lo - _EPS, hi + _EPS, near
+
+
+def _pieces_by_box(
+    rule: SeparationRule, track: Track, pieces: NDArray[np.float64], slack_s: NDArray[np.float64]
+) -> NDArray[np.intp]:
+    """Indices of ``pieces`` (:attr:`Track.segments` rows of other tracks, each run up to
+    its ``slack_s`` early or late) flown while ``track`` is and within the rule's reach of
+    its whole box: the only ones :func:`_near_pieces` could find near it."""
+    if len(pieces) == 0:
+        return np.empty(0, dtype=np.intp)
+    reach = max(rule.horizontal_m, rule.downwash_radius_m) + _EPS
+    depth = max(rule.vertical_m, rule.downwash_depth_m) + _EPS
+    x0, x1, y0, y1, z0, z1 = track.bbox
+    gx = np.maximum(np.maximum(pieces[:, 8] - x1, x0 - pieces[:, 9]), 0.0)
+    gy = np.maximum(np.maximum(pieces[:, 10] - y1, y0 - pieces[:, 11]), 0.0)
+    gz = np.maximum(np.maximum(pieces[:, 12] - z1, z0 - pieces[:, 13]), 0.0)
+    when = (pieces[:, 0] - slack_s <= track.end_s + 2 * _EPS) & (
+        pieces[:, 1] + slack_s >= track.start_s - 2 * _EPS
+    )
+    return np.flatnonzero(when & (gx * gx + gy * gy < reach * reach) & (gz <= depth))
+
+
+def _near_windows(rule: SeparationRule, a: Track, b: Track, slack_s: float) -> NDArray[np.float64]:
+    """(K, 2) spans of ``a``'s time in which a piece of ``a`` and one of ``b`` are near
+    (:func:`_near_pieces`): the check samples only inside them (the same samples, so the
+    same answer, as sampling everywhere). Empty: the tracks cannot conflict."""
+    sa, sb = a.segments, b.segments
+    if len(sa) == 0 or len(sb) == 0:
+        return np.empty((0, 2))
+    lo, hi, near = _near_pieces(rule, sa, sb, slack_s)
+    return np.column_stack((lo[near], hi[near]))
 
 
 def first_conflict(
@@ -210,7 +319,29 @@ def first_conflict(
     hi = min(a.end_s, b.end_s + slack_s)
     if hi < lo or _apart(rule, a, b):
         return None
-    times = np.arange(lo, hi + step_s, step_s)
+    return _first_conflict_within(rule, a, b, slack_s, step_s, _near_windows(rule, a, b, slack_s))
+
+
+def _first_conflict_within(
+    rule: SeparationRule,
+    a: Track,
+    b: Track,
+    slack_s: float,
+    step_s: float,
+    windows: NDArray[np.float64],
+) -> Conflict | None:
+    """:func:`first_conflict`, sampling only inside ``windows`` ((K, 2) spans of ``a``'s
+    time that hold every moment the two may break the rule: :func:`_near_pieces`). The
+    sample times are those of the whole overlap, so the answer is the same."""
+    if len(windows) == 0:
+        return None
+    lo = max(a.start_s, b.start_s - slack_s)
+    hi = min(a.end_s, b.end_s + slack_s)
+    all_times = np.arange(lo, hi + step_s, step_s)
+    keep = ((all_times[:, None] >= windows[:, 0]) & (all_times[:, None] <= windows[:, 1])).any(1)
+    times = all_times[keep]
+    if len(times) == 0:
+        return None
     pa = a.sample(times)
     # Timing error in half-second steps: between them a drone moves at most 0.5 m at the
     # SDK's top speed, inside the planning margin's reach for a pass-by.
@@ -218,18 +349,19 @@ def first_conflict(
     shifts = (
         np.arange(-slack_s, slack_s + shift_step / 2, shift_step) if slack_s > 0 else np.zeros(1)
     )
-    best: Conflict | None = None
-    for sh in shifts:
-        pb = b.sample(times + sh)
-        wash, sep, dh, dz = _violations(rule, pa, pb)
-        bad = wash | sep
-        if bad.any():
-            i = int(np.argmax(bad))
-            kind = ConflictKind.DOWNWASH if wash[i] else ConflictKind.SEPARATION
-            c = Conflict(a.name, b.name, float(times[i]), kind, float(dh[i]), float(dz[i]))
-            if best is None or c.t_s < best.t_s:
-                best = c
-    return best
+    # Every shift at once: row i is b sampled at times + shifts[i].
+    pb = b.sample((times[None, :] + shifts[:, None]).ravel()).reshape(len(shifts), len(times), 3)
+    wash, sep, dh, dz = _violations(rule, pa[None, :, :], pb)
+    bad = wash | sep
+    hit = bad.any(axis=1)
+    if not hit.any():
+        return None
+    first = np.where(hit, np.argmax(bad, axis=1), len(times))
+    # The earliest moment; among shifts that break the rule then, the first in shift order.
+    r = int(np.argmin(first))
+    i = int(first[r])
+    kind = ConflictKind.DOWNWASH if wash[r, i] else ConflictKind.SEPARATION
+    return Conflict(a.name, b.name, float(times[i]), kind, float(dh[r, i]), float(dz[r, i]))
 
 
 # --- sortie geometry ---------------------------------------------------------------------
@@ -450,15 +582,22 @@ def place(
         if base_shift + k * STAGGER_S <= later_cap + 1e-9:
             shifts.append(base_shift + k * STAGGER_S)
     pad_of = pads or {}
-    hot = list(reversed(placed))  # the latest placed first: the likeliest neighbours in time
+    neighbour_takeoffs = [
+        pl.takeoff_s
+        for pl in placed
+        if pl.name in pad_of and math.dist(pad_of[pl.name], req.pad) < NEIGHBOUR_PAD_M - 1e-9
+    ]
+    # Every placed track's pieces in one array: a candidate is screened against all of them
+    # at once, and only the tracks it may meet are sampled (first_conflict).
+    slack_of = [0.0 if pl.name in exact_with else slack_s for pl in placed]
+    per_track = [pl.track.segments for pl in placed]
+    pieces = np.concatenate(per_track) if placed else np.empty((0, 14))
+    owner = np.repeat(np.arange(len(placed)), [len(x) for x in per_track])
+    piece_slack = np.asarray(slack_of, dtype=float)[owner]
+    hot = list(range(len(placed)))[::-1]  # the latest placed first: likeliest in the way
     for shift in shifts:
         t0 = req.takeoff_s + shift
-        if any(
-            math.dist(pad_of[pl.name], req.pad) < NEIGHBOUR_PAD_M - 1e-9
-            and abs(pl.takeoff_s - t0) < STAGGER_S - 1e-9
-            for pl in placed
-            if pl.name in pad_of
-        ):
+        if any(abs(t - t0) < STAGGER_S - 1e-9 for t in neighbour_takeoffs):
             continue
         hold = max(0.0, req.hold_s - shift)  # earlier = holds longer; later = holds less
         for layer in _layer_order(layers_m, placed, t0):
@@ -467,15 +606,21 @@ def place(
                 req.geometry.hold, req.geometry.exit, layer,
             )  # fmt: skip
             track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
+            may_meet = np.zeros(len(placed), dtype=bool)
+            idx = _pieces_by_box(rule, track, pieces, piece_slack)
+            lo, hi, near = _near_pieces(rule, track.segments, pieces[idx], piece_slack[idx])
+            ia, ib = np.nonzero(near)
+            whose = owner[idx[ib]]
+            may_meet[whose] = True
             clash = None
-            for k, pl in enumerate(hot):
-                if pl.track.end_s + slack_s < track.start_s:
+            for pos, k in enumerate(hot):
+                if not may_meet[k]:
                     continue
-                if pl.track.start_s - slack_s > track.end_s:
-                    continue
-                s_k = 0.0 if pl.name in exact_with else slack_s
-                if first_conflict(rule, track, pl.track, slack_s=s_k) is not None:
-                    clash = k
+                mine = whose == k
+                spans = np.column_stack((lo[ia[mine], ib[mine]], hi[ia[mine], ib[mine]]))
+                other = placed[k].track
+                if _first_conflict_within(rule, track, other, slack_of[k], SAMPLE_S, spans):
+                    clash = pos
                     break
             if clash is None:
                 return Placement(req.name, layer, t0, shift, track)
