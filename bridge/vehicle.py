@@ -6,11 +6,11 @@ A Tello has no modes, no arming, no GPS and no mission memory; :class:`Vehicle` 
 four. It is fed decoded MAVLink messages (:meth:`handle`), the latest Tello state packet
 (:meth:`on_state`), the replies to the SDK commands it asked for (:meth:`on_reply`) and the
 passing of time (:meth:`tick`); it returns :class:`~bridge.mavlink_dialect.Out` messages and
-queues :class:`SdkRequest` strings in :attr:`sdk_out` for the I/O edge (:mod:`bridge.server`)
-to submit through the Tello transport. It never reads a clock or touches a socket. Two times
-are passed in: ``sim_s`` (the shared, possibly accelerated clock: flight, hover durations,
-telemetry stamps) and ``link_s`` (the MAVLink peers' wall pace: GCS heartbeat loss, protocol
-timeouts), because QGC/MAVSDK/MAVProxy time out in wall seconds.
+queues :class:`~bridge.sdk_requests.SdkRequest` strings that the I/O edge (:mod:`bridge.server`)
+takes with :meth:`take_sdk` and submits through the Tello transport. It never reads a clock or
+touches a socket. Two times are passed in: ``sim_s`` (the shared, possibly accelerated clock:
+flight, hover durations, telemetry stamps) and ``link_s`` (the MAVLink peers' wall pace: GCS
+heartbeat loss, protocol timeouts), because QGC/MAVSDK/MAVProxy time out in wall seconds.
 
 Flight phase (what the drone physically does) and PX4 mode (what the GCS asked for) are kept
 apart. Phase transitions, driven only by SDK replies (events of :data:`bridge.modes.PHASE_TABLE`):
@@ -65,12 +65,10 @@ cleared and a STATUSTEXT (another when it comes back).
 
 from __future__ import annotations
 
-import enum
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 from bridge import geofence
 from bridge.commands import CommandDesk
@@ -100,7 +98,9 @@ from bridge.modes import (
 )
 from bridge.offboard import Setpoint, SetpointKind, decode_setpoint, position_enu, velocity_body
 from bridge.params import ParamTable
+from bridge.sdk_requests import Pending, SdkBook, SdkKind, SdkRequest
 from bridge.state import StateGate, TelloState
+from bridge.status import health_bits, mission_state, system_status
 from bridge.tasks import (
     Arcs,
     Circle,
@@ -119,7 +119,7 @@ from bridge.tasks import (
     item_tasks,
     mode_tasks,
 )
-from bridge.telemetry import SENSORS, Snapshot, Streams, build
+from bridge.telemetry import Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo
@@ -147,42 +147,7 @@ COOL_AT_C = 70.0
 BREACH_MARGIN_M = 0.2
 
 
-class SdkKind(enum.Enum):
-    """Why an SDK string was sent: what its reply means to the vehicle."""
-
-    LEG = "leg"
-    TAKEOFF = "takeoff"
-    LAND = "land"
-    LAMP = "lamp"
-    KEEPALIVE = "keepalive"
-    COMMAND = "command"  # enter SDK mode
-    RECENTRE = "recentre"  # `go 0 0 h speed mN` over the pad at home
-    EMERGENCY = "emergency"
-    RC = "rc"  # sticks or an offboard velocity (no reply)
-    STOP = "stop"  # leaving rc flight: hover here
-
-
-MOVING = (SdkKind.LEG, SdkKind.TAKEOFF, SdkKind.LAND, SdkKind.RECENTRE, SdkKind.STOP,
-          SdkKind.EMERGENCY)  # fmt: skip
 REACHED_M = 0.2  # an offboard position target that moved less than this is not re-planned
-
-
-@dataclass(frozen=True)
-class SdkRequest:
-    """An SDK string for the transport; its reply comes back to :meth:`Vehicle.on_reply`."""
-
-    token: int
-    text: str
-
-
-@dataclass
-class _Pending:
-    kind: SdkKind
-    text: str
-    leg: Leg | None = None
-    ack_to: tuple[int, int, int] | None = None  # (sysid, compid, command) for a final ACK
-    lamp_on: bool = False
-    main: bool = True  # occupies the one-command-in-flight slot
 
 
 @dataclass
@@ -196,8 +161,6 @@ class Vehicle:
     params: Mapping[str, float] | None = None
     uid: int = 0
     max_wall_hz: float = 20.0
-
-    sdk_out: list[SdkRequest] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
         self.table = ParamTable(self.sysid, self.params)
@@ -214,14 +177,12 @@ class Vehicle:
         self.takeoff_alt_m: float | None = None
         self.commands = CommandDesk()
         self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
-        self.sdk_log: deque[str] = deque(maxlen=2000)  # the latest SDK strings asked for
+        self.sdk = SdkBook()
         self.estimate = Estimate()
         self._state: TelloState | None = None
         self._raw_state: TelloState | None = None  # as the transport gave it
         self._state_gate = StateGate()
         self._queue: list[Task] = []
-        self._pending: dict[int, _Pending] = {}
-        self._token = 0
         self._last_sdk_s = self.boot_s
         self._sdk_mode = False
         self._link_ok = False
@@ -255,12 +216,12 @@ class Vehicle:
 
     @property
     def main_busy(self) -> bool:
-        return any(p.main for p in self._pending.values())
+        return self.sdk.main_busy
 
     @property
-    def _moving(self) -> bool:
-        """A command that moves the drone (or stops it) waits for its reply."""
-        return any(p.kind in MOVING for p in self._pending.values())
+    def sdk_log(self) -> deque[str]:
+        """The latest SDK strings asked for (for logs and tests)."""
+        return self.sdk.log
 
     @property
     def command_errors(self) -> list[str]:
@@ -325,12 +286,11 @@ class Vehicle:
         prev = self._state
         self._state = state
         self._sdk_mode = True
-        turning = any(p.leg is not None and p.leg.yaw_delta_deg for p in self._pending.values())
-        self.estimate.on_sample(state, prev, turning)
+        self.estimate.on_sample(state, prev, self.sdk.turning)
 
     def on_reply(self, token: int, reply: Reply, sim_s: float) -> list[Out]:
         """The transport's answer to :class:`SdkRequest` ``token``."""
-        p = self._pending.pop(token, None)
+        p = self.sdk.answer(token)
         if p is None:
             return []
         self._last_sdk_s = sim_s
@@ -648,35 +608,22 @@ class Vehicle:
         tof_m = None if tof_cm is None else tof_cm / 100
         bat = self.battery_pct
         reserve = self.table["BAT_RESERVE_PCT"]
-        healthy = SENSORS
-        if not self._link_ok:
-            healthy &= ~(
-                m.MAV_SYS_STATUS_SENSOR_3D_GYRO
-                | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                | m.MAV_SYS_STATUS_SENSOR_GPS
-            )
-        if self.armable() is not None:
-            healthy &= ~m.MAV_SYS_STATUS_PREARM_CHECK
-        if self._fence_watch.breached:  # what MAVProxy prints as "fence breach"
-            healthy &= ~m.MAV_SYS_STATUS_GEOFENCE
-        if bat is not None and bat <= reserve:
-            healthy &= ~m.MAV_SYS_STATUS_SENSOR_BATTERY
-        if not self._link_ok or (bat is not None and bat <= reserve):
-            status = m.MAV_STATE_CRITICAL
-        elif self.phase is Phase.LANDED:
-            status = m.MAV_STATE_STANDBY
-        else:
-            status = m.MAV_STATE_ACTIVE
-        if not self.mission.items:
-            mstate = m.MISSION_STATE_NO_MISSION
-        elif self.mission_complete:
-            mstate = m.MISSION_STATE_COMPLETE
-        elif self.mode is Mode.MISSION and self.mission_started:
-            mstate = m.MISSION_STATE_ACTIVE
-        elif self.mission_started:
-            mstate = m.MISSION_STATE_PAUSED
-        else:
-            mstate = m.MISSION_STATE_NOT_STARTED
+        battery_low = bat is not None and bat <= reserve
+        healthy = health_bits(
+            link_ok=self._link_ok,
+            armable=self.armable() is None,
+            fence_breached=self._fence_watch.breached,
+            battery_low=battery_low,
+        )
+        status = system_status(
+            link_ok=self._link_ok, battery_low=battery_low, landed=self.phase is Phase.LANDED
+        )
+        mstate = mission_state(
+            has_items=bool(self.mission.items),
+            complete=self.mission_complete,
+            flying_it=self.mode is Mode.MISSION,
+            started=self.mission_started,
+        )
         return Snapshot(
             sysid=self.sysid, boot_s=self.boot_s, armed=self.armed, custom_mode=int(self.mode),
             system_status=status, landed_state=LANDED_STATE[self.phase],
@@ -708,15 +655,21 @@ class Vehicle:
         else:
             self._say(m.MAV_SEVERITY_ERROR, f"Tello: {reply.text} ('{text}')")
 
-    def _sdk(self, text: str, kind: SdkKind, *, main: bool = True, **kw: Any) -> None:
-        self._token += 1
-        self._pending[self._token] = _Pending(kind, text, main=main, **kw)
-        self.sdk_out.append(SdkRequest(self._token, text))
-        self.sdk_log.append(text)
+    def _sdk(
+        self,
+        text: str,
+        kind: SdkKind,
+        *,
+        main: bool = True,
+        leg: Leg | None = None,
+        ack_to: tuple[int, int, int] | None = None,
+        lamp_on: bool = False,
+    ) -> None:
+        self.sdk.ask(Pending(kind, text, leg=leg, ack_to=ack_to, lamp_on=lamp_on, main=main))
 
     def take_sdk(self) -> list[SdkRequest]:
-        out, self.sdk_out = self.sdk_out, []
-        return out
+        """The SDK strings asked for since the last take, for the transport."""
+        return self.sdk.take()
 
     def _phase_event(self, event: PhaseEvent) -> None:
         """Move the flight phase by :data:`bridge.modes.PHASE_TABLE`."""
@@ -860,7 +813,7 @@ class Vehicle:
             self._queue.pop(0)
             self._start(task)
         if (
-            not self._pending
+            self.sdk.idle
             and self.phase is Phase.AIRBORNE
             and sim_s - self._last_sdk_s >= KEEPALIVE_S
         ):
@@ -957,7 +910,7 @@ class Vehicle:
             self._heartbeat_now = True
         self._failsafe(said)
         retry = max(COMMAND_RETRY_S, self.clock_speed)
-        if not ok and not self._pending and sim_s - self._last_command_s >= retry:
+        if not ok and self.sdk.idle and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
             self._sdk("command", SdkKind.COMMAND, main=False)
 
@@ -1137,7 +1090,7 @@ class Vehicle:
                 self._sdk(Rc().text, SdkKind.RC, main=False)
                 self._sdk("stop", SdkKind.STOP)
             return
-        if self.phase is not Phase.AIRBORNE or self._moving:
+        if self.phase is not Phase.AIRBORNE or self.sdk.moving:
             return  # on the ground rc does nothing; a move in flight finishes first
         out = self._rc.due(want, sim_s)
         if out is not None:

@@ -87,7 +87,8 @@ def test_climb_after_takeoff_ignores_a_state_sample_taken_mid_takeoff() -> None:
     v.on_state(state(6.5, h_cm=62), 6.5)
     v.on_reply(req.token, OK, 7.0)
     v.tick(7.0, 7.0)
-    assert v.take_sdk() == [] and v.next_deadline_s() <= 7.0 + SETTLE_WAIT_S
+    due = v.next_deadline_s()
+    assert v.take_sdk() == [] and due is not None and due <= 7.0 + SETTLE_WAIT_S
     v.tick(7.0 + SETTLE_WAIT_S, 7.0 + SETTLE_WAIT_S)
     assert answer_all(v, 9.0) == ["up 80"]
 
