@@ -11,6 +11,7 @@ from bridge.manual import RC_MAX_HZ, RC_REPEAT_S, Rc, RcThrottle, shaped, sticks
 from bridge.mavlink_dialect import mavlink as m
 from bridge.offboard import SetpointKind, decode_setpoint, position_enu, velocity_body
 from bridge.state import parse_state
+from bridge.tello_protocol import Reply, ReplyKind
 from bridge.vehicle import Mode, Phase, Vehicle
 from tests.bridge_helpers import from_gcs
 from tests.test_bridge_vehicle import HOME, answer_all, state, up
@@ -188,3 +189,45 @@ def test_offboard_needs_arming_and_a_stream_then_flies_velocity_and_position() -
     assert answer_all(v, 11.5) == []
     tick(v, 12.6)  # COM_OF_LOSS_T (1 s) without a setpoint
     assert v.mode is Mode.HOLD and "Offboard setpoints lost: holding" in v.statustexts
+
+
+def test_leaving_rc_flight_stops_the_drone_before_anything_else_moves_it() -> None:
+    v = airborne()
+    v.handle(sticks(), 10.0, 10.0)
+    set_mode(v, Mode.POSCTL, 10.0)
+    v.handle(sticks(x=1000), 10.1, 10.1)
+    assert answer_all(v, 10.1) == ["rc 0 100 0 0"]
+    land = from_gcs(m.MAVLink_command_long_message(1, 1, m.MAV_CMD_NAV_LAND, 0, *[0.0] * 7))
+    v.handle(land, 10.2, 10.2)
+    assert v.mode is Mode.LAND
+    tick(v, 10.2)
+    reqs = v.take_sdk()
+    assert [r.text for r in reqs] == ["rc 0 0 0 0", "stop"]  # land waits for the stop's ok
+    for r in reqs:
+        v.on_reply(r.token, Reply(ReplyKind.OK, "ok"), 10.3)
+    tick(v, 10.3)
+    assert answer_all(v, 10.3) == ["land"]
+
+
+def test_a_move_in_flight_finishes_before_sticks_fly_and_offboard_respects_the_fence() -> None:
+    v = airborne()
+    v.reposition((0.0, 2.0, None))  # a leg in flight when Position is entered
+    tick(v, 9.0)
+    (leg,) = v.take_sdk()
+    v.handle(sticks(x=1000), 9.5, 9.5)
+    set_mode(v, Mode.POSCTL, 9.5)
+    tick(v, 9.6)
+    assert v.mode is Mode.POSCTL and v.take_sdk() == []  # the leg is still flying
+    v.on_reply(leg.token, Reply(ReplyKind.OK, "ok"), 10.0)
+    v.handle(sticks(x=1000), 10.0, 10.0)
+    assert answer_all(v, 10.0) == ["rc 0 100 0 0"]
+    # Offboard: a position beyond GF_MAX_HOR_DIST (30 m) is refused with the reason.
+    v.handle(setpoint(POS_YAW, x=40.0, z=-1.0), 10.1, 10.1)
+    set_mode(v, Mode.OFFBOARD, 10.1)
+    tick(v, 10.1)
+    assert v.mode is Mode.OFFBOARD
+    assert any(t.startswith("Offboard position refused: 40.0 m from home") for t in v.statustexts)
+    assert answer_all(v, 10.1) == ["rc 0 0 0 0", "stop"]  # the sticks' rc ends; no leg
+    v.handle(from_gcs(m.MAVLink_set_attitude_target_message(0, 1, 1, 0, [1, 0, 0, 0],
+                                                            0, 0, 0, 0.5)), 10.2, 10.2)  # fmt: skip
+    assert "SET_ATTITUDE_TARGET not flown" in v.statustexts[-1]
