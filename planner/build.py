@@ -31,7 +31,12 @@ import numpy as np
 
 from planner.anneal import anneal
 from planner.clearance import clear_center
-from planner.confidence import DEFAULT_CONFIDENCE, DrainQuantile, drain_quantile
+from planner.confidence import (
+    DEFAULT_CONFIDENCE,
+    LEAVE_MARGIN_PCT,
+    DrainQuantile,
+    drain_quantile,
+)
 from planner.cover import CoverUser, cover
 from planner.deconflict import HOLD_OFFSET_M, layer_heights
 from planner.illuminance import Source, illuminance_lx, redundant_stations
@@ -301,7 +306,9 @@ def build_plan(
                 profile=task.profile,
                 sa=p.sa,
                 clearance_m=p.clearance_m,
-                margin_s=_margin_s(sched, task, battery_j, model.min_landing_pct),
+                margin_s=_margin_s(
+                    sched, task, battery_j, model.min_landing_pct + LEAVE_MARGIN_PCT
+                ),
             )
         )
     gaps = [s.sa.gap_pct for s in stations if s.sa.ran and s.sa.gap_pct is not None]
@@ -354,7 +361,7 @@ def _schedule_at_confidence(
         schedules = schedule_relief(
             tasks,
             battery_j=model.energy.battery_j / drain.factor,
-            reserve_pct=model.min_landing_pct,
+            reserve_pct=model.min_landing_pct + LEAVE_MARGIN_PCT,
             handover_s=model.handover_s,
             recharge_s=scenario.fleet.recharge_s,
             first_battery_pct=scenario.fleet.battery_pct,

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from statistics import NormalDist
 
 __all__ = [
+    "LEAVE_MARGIN_PCT",
     "DEFAULT_CONFIDENCE",
     "DEFAULT_SPREAD_SIGMA",
     "DrainQuantile",
@@ -28,6 +29,10 @@ __all__ = [
 
 DEFAULT_CONFIDENCE = 0.95
 DEFAULT_SPREAD_SIGMA = 0.03  # the SITL's per-drone σ of capacity and of power (sim/swarm.py)
+# The run's dispatcher sends a drone home this far above its landing floor (the whole-percent
+# reading hides up to one step, docs/energy.md#sortie-legs); the plan lands its sorties there
+# too, so a drone on plan is never sent home early.
+LEAVE_MARGIN_PCT = 1.0
 
 
 def drain_sigma(spread_sigma: float) -> float:

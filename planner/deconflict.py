@@ -41,7 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
+from planner.legs import moves
+from planner.tello import (
+    LAND_DURATION_S,
+    MOVE_SETTLE_S,
+    TAKEOFF_DURATION_S,
+    TAKEOFF_HEIGHT_M,
+    land_duration_s,
+)
 
 __all__ = [
     "DEFAULT_RULE",
@@ -67,6 +74,7 @@ __all__ = [
     "place",
     "separation_report",
     "sortie_track",
+    "time_to_hold_s",
     "swap_dark_s",
 ]
 
@@ -407,6 +415,31 @@ class SortieGeometry:
             prev = pt
         return out
 
+    def leg_durations_s(self, speed_mps: float) -> dict[str, float]:
+        """How long each leg takes as a Tello flies it: its SDK moves (planner.legs, the
+        bridge's and the flight text's translator) at ``speed_mps``, each hovering
+        :data:`~planner.tello.MOVE_SETTLE_S` on its target before it answers; the last
+        (``lower``, to the pad) is ``land`` from the layer, at the rate ``land`` descends.
+        The energy prices these (planner.timeline.flight_profile); the timing checks of
+        :func:`sortie_track` still fly each leg at speed with no settle (docs/separation.md)."""
+        out: dict[str, float] = {}
+        prev = (self.pad[0], self.pad[1], TAKEOFF_HEIGHT_M)
+        for name, pt in self.legs():
+            if name == "lower":
+                out[name] = land_duration_s(self.layer_m)
+                break
+            east, north, up = (round(100.0 * (b - a)) for a, b in zip(prev, pt, strict=True))
+            n = len(moves(north, -east, up, 100))
+            out[name] = math.dist(prev, pt) / speed_mps + n * MOVE_SETTLE_S
+            prev = pt
+        return out
+
+
+def time_to_hold_s(geom: SortieGeometry, speed_mps: float) -> float:
+    """Takeoff → at the hold point, at the station's height (on the drone's layer)."""
+    legs = geom.leg_lengths_m()
+    return TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / speed_mps
+
 
 def sortie_track(
     name: str,
@@ -535,6 +568,9 @@ class SortieRequest:
     hold_s: float
     light_s: float
     earlier_ok_s: float = 0.0  # may take off this much earlier (a relief holds longer)
+    # A relief moves in at this time whatever layer it flies (a higher one reaches the hold
+    # point later and holds less); None: it holds ``hold_s`` less any shift.
+    move_in_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -605,6 +641,8 @@ def place(
                 req.geometry.pad, req.geometry.station, req.geometry.altitude_m,
                 req.geometry.hold, req.geometry.exit, layer,
             )  # fmt: skip
+            if req.move_in_s is not None:
+                hold = max(0.0, req.move_in_s - (t0 + time_to_hold_s(g, speed_mps)))
             track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
             may_meet = np.zeros(len(placed), dtype=bool)
             idx = _pieces_by_box(rule, track, pieces, piece_slack)

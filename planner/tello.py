@@ -29,8 +29,11 @@ __all__ = [
     "CommandKind",
     "SdkCommand",
     "SdkSyntaxError",
+    "LAND_RATE_MPS",
+    "MOVE_SETTLE_S",
     "TAKEOFF_HEIGHT_M",
     "body_to_world_m",
+    "land_duration_s",
     "parse_command",
 ]
 
@@ -47,7 +50,9 @@ RC_MAX = 100
 DEFAULT_SPEED_CM_S = 100  # SDK mode default for `go`/moves until `speed x` is sent
 TAKEOFF_HEIGHT_M = 0.8  # where `takeoff` leaves a Tello hovering
 TAKEOFF_DURATION_S = 6.0  # measured on hardware: takeoff -> ok in 6.3 s
-LAND_DURATION_S = 4.0  # measured: land -> ok in 3.7 s
+LAND_DURATION_S = 4.0  # measured: land -> ok in 3.7 s (from the 0.8 m takeoff height)
+LAND_RATE_MPS = 0.5  # `land` from higher up descends at about this, after ~2 s of settling
+MOVE_SETTLE_S = 0.5  # a move hovers this long on its target before it answers ok
 AUTO_LAND_SILENCE_S = 15.0  # the drone lands itself after 15 s without a command
 AUTO_LAND_BATTERY_PCT = 10.0  # ... and at this battery level (the SITL does the same)
 STATE_RATE_HZ = 10.0
@@ -225,3 +230,8 @@ def body_to_world_m(forward_m: float, left_m: float, yaw_deg: float) -> tuple[fl
     east = forward_m * math.sin(psi) - left_m * math.cos(psi)
     north = forward_m * math.cos(psi) + left_m * math.sin(psi)
     return east, north
+
+
+def land_duration_s(height_m: float) -> float:
+    """How long ``land`` takes from ``height_m`` to the ground (the SITL flies it so)."""
+    return max(LAND_DURATION_S, 2.0 + height_m / LAND_RATE_MPS)

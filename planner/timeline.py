@@ -22,6 +22,15 @@ pad instead, flies level at the layer, lowers to the station height beside the s
 (``lower``) and moves in sideways (``move_in``, ``lateral_m``); it leaves sideways
 (``exit``), rises to the layer (``rise``), flies back and ``descend`` s from the layer.
 
+:func:`flight_profile` is that sortie as one drone flies it (the path of a
+:class:`planner.deconflict.SortieGeometry`): from its own pad to the station's hold point H
+and back from the exit point X, each leg as long as the path's, lamp on from H to X. A relief
+waits at H, lit, for the swap (``hold``, at the lighting power), between ``lower`` and
+``move_in``. Each leg takes what a Tello takes: its SDK moves at speed, each settling on its
+target, and ``land`` from the layer. The run's dispatcher prices every duty with this function;
+the relief schedule still prices a sortie from the base (:func:`sortie_profile`)
+(docs/energy.md#sortie-legs).
+
 ``T_deploy`` = climb + transit (+ lower + move_in) and ``T_back`` = return (+ exit + rise);
 ``T_land`` = descend + land.
 Energy is ``Σ P(phase)·duration`` with :class:`planner.energy.EnergyModel` (climb adds the
@@ -32,11 +41,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from planner.energy import EnergyModel
 from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
-__all__ = ["Phase", "ServiceCycle", "SortieProfile", "phase_energy_j", "sortie_profile"]
+if TYPE_CHECKING:
+    from planner.deconflict import SortieGeometry
+
+__all__ = [
+    "Phase",
+    "ServiceCycle",
+    "SortieProfile",
+    "flight_profile",
+    "phase_energy_j",
+    "sortie_profile",
+]
 
 
 @dataclass(frozen=True)
@@ -85,37 +105,66 @@ class SortieProfile:
     light_w: float
     outbound_j: float
     inbound_j: float
+    # Each outbound phase's energy, and where in ``outbound`` a relief holds (None: nowhere).
+    outbound_phase_j: tuple[float, ...] = ()
+    hold_at: int | None = None
 
     @property
     def reach_s(self) -> float:
-        """Takeoff → on station."""
+        """Takeoff → on station, with no hold."""
         return sum(p.duration_s for p in self.outbound)
+
+    @property
+    def to_hold_s(self) -> float:
+        """Takeoff → at the hold point, lit (on station where there is no hold)."""
+        at = len(self.outbound) if self.hold_at is None else self.hold_at
+        return sum(p.duration_s for p in self.outbound[:at])
+
+    def used_j(self, flown_s: float, hold_s: float = 0.0) -> float:
+        """Energy spent ``flown_s`` after takeoff by a drone that holds ``hold_s`` at the
+        hold point (lit) and then lights on station for as long as it is asked."""
+        at = len(self.outbound) if self.hold_at is None else self.hold_at
+        legs = list(zip((p.duration_s for p in self.outbound), self.outbound_phase_j,
+                        strict=True))  # fmt: skip
+        legs.insert(at, (hold_s, self.light_w * hold_s))
+        used, left = 0.0, flown_s
+        for dur_s, e_j in legs:
+            if left <= 0.0:
+                return used
+            used += e_j * min(1.0, left / dur_s) if dur_s > 0 else e_j
+            left -= dur_s
+        return used + self.light_w * max(0.0, left)
 
     @property
     def home_s(self) -> float:
         """Off station → landed."""
         return sum(p.duration_s for p in self.inbound)
 
-    def energy_j(self, light_s: float) -> float:
-        """Energy of the whole sortie when it lights for ``light_s``."""
-        return self.outbound_j + self.light_w * light_s + self.inbound_j
+    def energy_j(self, light_s: float, hold_s: float = 0.0) -> float:
+        """Energy of the whole sortie when it holds ``hold_s`` beside the station (lit) and
+        lights for ``light_s``."""
+        return self.outbound_j + self.light_w * (hold_s + light_s) + self.inbound_j
 
     def max_light_s(self, available_j: float) -> float:
         """Longest lighting time with ``available_j`` to spend (may be ≤ 0: unservable)."""
         return (available_j - self.outbound_j - self.inbound_j) / self.light_w
 
-    def phases(self, light_s: float) -> tuple[Phase, ...]:
+    def phases(self, light_s: float, hold_s: float = 0.0) -> tuple[Phase, ...]:
         light = Phase("light", light_s, 0.0, 0.0, True)
-        return (*self.outbound, light, *self.inbound)
+        out = list(self.outbound)
+        if hold_s > 0.0 and self.hold_at is not None:
+            out.insert(self.hold_at, Phase("hold", hold_s, 0.0, 0.0, True))
+        return (*out, light, *self.inbound)
 
     def cycle(self, light_s: float) -> ServiceCycle:
         by = {p.name: p.duration_s for p in (*self.outbound, *self.inbound)}
+        t_land = by.get("descend", 0.0) + by["land"]
         return ServiceCycle(
             t_off_s=by["takeoff"],
-            t_deploy_s=by["climb"] + by["transit"] + by.get("lower", 0.0) + by.get("move_in", 0.0),
+            t_deploy_s=self.reach_s - by["takeoff"],
             t_light_s=light_s,
-            t_back_s=by["return"] + by.get("exit", 0.0) + by.get("rise", 0.0),
-            t_land_s=by["descend"] + by["land"],
+            t_back_s=self.home_s - t_land,
+            t_land_s=t_land,
         )
 
 
@@ -151,6 +200,39 @@ def sortie_profile(
     return _profile(distance, altitude_m, outbound, inbound, energy)
 
 
+def flight_profile(geom: SortieGeometry, speed_mps: float, energy: EnergyModel) -> SortieProfile:
+    """The sortie one drone flies along ``geom`` (its pad, the station's hold and exit points,
+    its transit layer) at ``speed_mps``: every leg as long as the path's, the lamp on from the
+    hold point to the exit point (``planner.mission``'s items), a relief's hold between
+    ``lower`` and ``move_in``."""
+    # The path's own leg names (planner.deconflict.SortieGeometry.legs); each leg flies at
+    # speed and then hovers, settling, for what is left of its duration.
+    length, took = geom.leg_lengths_m(), geom.leg_durations_s(speed_mps)
+    v = speed_mps
+
+    def leg(name: str, leg_name: str, climb: float, lamp: bool = False) -> tuple[Phase, ...]:
+        fly_s = length[leg_name] / v
+        moving = Phase(name, fly_s, 0.0 if climb else v, climb, lamp)
+        return moving, Phase(f"{name}_settle", took[leg_name] - fly_s, 0.0, 0.0, lamp)
+
+    land_s = took["lower"]
+    outbound = (
+        Phase("takeoff", TAKEOFF_DURATION_S, 0.0, TAKEOFF_HEIGHT_M / TAKEOFF_DURATION_S),
+        *leg("climb", "climb", v),
+        *leg("transit", "transit", 0.0),
+        *leg("lower", "descend", -v),
+        *leg("move_in", "move_in", 0.0, True),
+    )
+    inbound = (
+        *leg("exit", "exit", 0.0, True),
+        *leg("rise", "rise", v),
+        *leg("return", "return", 0.0),
+        Phase("land", land_s, 0.0, -geom.layer_m / land_s),
+    )
+    distance = math.dist(geom.pad, geom.station)
+    return _profile(distance, geom.altitude_m, outbound, inbound, energy, hold_at=7)
+
+
 def _layered_profile(
     distance_m: float,
     altitude_m: float,
@@ -177,7 +259,7 @@ def _layered_profile(
         Phase("descend", up_s, 0.0, -speed_mps),
         Phase("land", LAND_DURATION_S, 0.0, -TAKEOFF_HEIGHT_M / LAND_DURATION_S),
     )
-    return _profile(distance_m, altitude_m, outbound, inbound, energy)
+    return _profile(distance_m, altitude_m, outbound, inbound, energy, hold_at=4)
 
 
 def _profile(
@@ -186,14 +268,19 @@ def _profile(
     outbound: tuple[Phase, ...],
     inbound: tuple[Phase, ...],
     energy: EnergyModel,
+    *,
+    hold_at: int | None = None,
 ) -> SortieProfile:
     """A profile from its legs, with their energies priced once."""
+    out_j = tuple(phase_energy_j(p, energy) for p in outbound)
     return SortieProfile(
         distance_m=distance_m,
         altitude_m=altitude_m,
         outbound=outbound,
         inbound=inbound,
         light_w=energy.flight_power_w(0.0, 0.0, lamp_on=True),
-        outbound_j=sum(phase_energy_j(p, energy) for p in outbound),
+        outbound_j=sum(out_j),
         inbound_j=sum(phase_energy_j(p, energy) for p in inbound),
+        outbound_phase_j=out_j,
+        hold_at=hold_at,
     )

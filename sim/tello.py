@@ -110,7 +110,7 @@ from planner.tello import (
     AUTO_LAND_BATTERY_PCT,
     AUTO_LAND_SILENCE_S,
     DEFAULT_SPEED_CM_S,
-    LAND_DURATION_S,
+    MOVE_SETTLE_S,
     STATE_PORT,
     STATE_RATE_HZ,
     TAKEOFF_DURATION_S,
@@ -119,6 +119,7 @@ from planner.tello import (
     SdkCommand,
     SdkSyntaxError,
     body_to_world_m,
+    land_duration_s,
     parse_command,
 )
 from planner.tello_frame import HEADER_LEN, unframe
@@ -132,10 +133,8 @@ Peer = tuple[str, int]
 
 CRITICAL_BATTERY_PCT = AUTO_LAND_BATTERY_PCT  # lands itself here, refuses takeoff below
 FLIP_MIN_BATTERY_PCT = 50.0
-MOVE_SETTLE_S = 0.5  # hover after reaching the target before answering
 ROTATE_RATE_DEG_S = 90.0
 FLIP_DURATION_S = 1.5
-LAND_RATE_MPS = 0.5
 MIN_HEIGHT_M = 0.2  # `down` stops here rather than hitting the floor
 RC_FULL_SPEED_MPS = 1.0
 RC_FULL_CLIMB_MPS = 1.0
@@ -960,7 +959,7 @@ class SimTello:
         self, t: float, phase: Phase, rec: CommandRecord | None, peer: Peer | None
     ) -> None:
         h = self.height_m
-        duration = max(LAND_DURATION_S, 2.0 + h / LAND_RATE_MPS)
+        duration = land_duration_s(h)
         replies: list[tuple[int | None, Peer | None, str]] = []
         if rec is not None:
             replies.append((rec.index, peer, "ok"))

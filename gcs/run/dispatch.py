@@ -87,6 +87,7 @@ from gcs.run.dispatch_events import (
     WindowShift,
 )
 from gcs.run.drain import DrainEstimate, Reading, estimate_drain
+from planner.confidence import LEAVE_MARGIN_PCT
 from planner.deconflict import (
     NEIGHBOUR_PAD_M,
     PLAN_RULE,
@@ -96,8 +97,10 @@ from planner.deconflict import (
     first_conflict,
     sortie_track,
 )
+from planner.energy import EnergyModel
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
 from planner.tello import TAKEOFF_DURATION_S
+from planner.timeline import SortieProfile, flight_profile
 
 if TYPE_CHECKING:
     from planner.plan import Plan
@@ -243,6 +246,9 @@ class Duty:
     track_hold_s: float = 0.0  # the hold its expected path assumes
     track_light_s: float = 0.0  # ... and the lighting
     drain_fit: tuple[int, DrainEstimate] | None = None  # (readings fitted, the fit)
+    # Its legs as its vehicle flies them (planner.timeline.flight_profile: pad, layer, hold
+    # and exit points); None where the plan has no paths (the station's profile is used).
+    profile: SortieProfile | None = None
 
 
 @dataclass(frozen=True)
@@ -302,11 +308,11 @@ class DispatchConfig:
     battery_j: float
     reserve_pct: float
     handover_s: float
-    # On top of the reserve, for a launch and for the forecast that sends a drone home: two
-    # reading steps: what the whole-percent charge can hide, and the hand-over legs (hold,
-    # exit lane) the home-leg energy does not price (the drain's spread is in the
-    # plan's quantile and the forecast's bound already).
-    margin_pct: float = 2.0
+    # On top of the reserve, for a launch and for the forecast that sends a drone home: what
+    # the whole-percent charge can hide (the drain's spread is in the plan's quantile and the
+    # forecast's bound already; the legs home are priced as flown). The plan keeps the same
+    # (planner.confidence.LEAVE_MARGIN_PCT), so a drone on plan is not sent home early.
+    margin_pct: float = LEAVE_MARGIN_PCT
     lost_after_s: float = 5.0
     on_station_tolerance_m: float = 0.35
     min_light_s: float = 5.0  # a launch that could light less than this is not worth it
@@ -329,6 +335,9 @@ class DispatchConfig:
     speed_mps: float = 1.0
     launch_slack_s: float = 3.0  # timing error a new path is checked against others with
     keep_for_relief_s: float = 30.0  # an incumbent waits this long past its time for a relief
+    # The energy model a duty's legs are priced with (planner.timeline.flight_profile, as the
+    # plan's); None: the stations' plan profiles only.
+    energy: EnergyModel | None = None
 
 
 class Dispatcher:
@@ -360,6 +369,7 @@ class Dispatcher:
         self._lit_once: set[str] = set()
         self._launch_failures: dict[str, int] = {}
         self._short_noted: frozenset[str] = frozenset()
+        self._profiles: dict[tuple[str, int, float], SortieProfile] = {}
 
     # -- public
 
@@ -713,8 +723,11 @@ class Dispatcher:
 
     # -- rule 2
 
-    def _expected_drain_pct(self, st: StationGeom, flown_s: float) -> float:
-        """The model's battery drop (%) after ``flown_s`` of this duty's flight profile."""
+    def _expected_drain_pct(self, st: StationGeom, flown_s: float, d: Duty | None = None) -> float:
+        """The model's battery drop (%) after ``flown_s`` of duty ``d``'s flight: its own
+        legs and the hold its path expects where known, else the station's plan profile."""
+        if d is not None and d.profile is not None:
+            return d.profile.used_j(flown_s, d.track_hold_s) * self._pct_per_j
         energy = 0.0
         left = flown_s
         for dur, e in st.outbound_phases:
@@ -746,7 +759,7 @@ class Dispatcher:
             d.readings.append(Reading(pct, now_s, now_s))
 
         def model_drop(t_s: float) -> float:
-            return self._expected_drain_pct(st, max(0.0, t_s - launched))
+            return self._expected_drain_pct(st, max(0.0, t_s - launched), d)
 
         # The fit changes only when a new step is heard (a run of equal readings growing
         # moves no crossing), so it is redone then and not every tick.
@@ -759,13 +772,18 @@ class Dispatcher:
         # (made at a quantile of the same spread) already holds.
         k = est.upper(cfg.confidence_z)
         rate = k * model_rate
-        outbound_left = max(0.0, st.reach_s - flown)
+        # On station after the legs out and the hold its path expects; home by its own exit
+        # lane, layer and pad (the same legs the plan priced).
+        reach_s, home_j = st.reach_s, st.inbound_j
+        if d.profile is not None:
+            reach_s, home_j = d.profile.reach_s + d.track_hold_s, d.profile.inbound_j
+        outbound_left = max(0.0, reach_s - flown)
         m_now = model_drop(now_s)
-        out_left_pct = k * max(0.0, self._expected_drain_pct(st, st.reach_s) - m_now)
+        out_left_pct = k * max(0.0, model_drop(launched + reach_s) - m_now)
         # The charge: the fit's, inside what the whole-percent reading allows (±0.5).
         charge = min(pct + 0.5, max(pct - 0.5, est.charge_pct(m_now)))
         at_station_pct = charge - out_left_pct
-        threshold = cfg.reserve_pct + cfg.margin_pct + k * st.inbound_j * self._pct_per_j
+        threshold = cfg.reserve_pct + cfg.margin_pct + k * home_j * self._pct_per_j
         must_leave = now_s + outbound_left + max(0.0, at_station_pct - threshold) / rate
         d.must_leave_s = must_leave
         out: list[Action] = []
@@ -892,8 +910,16 @@ class Dispatcher:
                 self._waiting_noted.add(d.id)
                 self._emit(NoFreeVehicle(duty=d.id, station=st.id))
             return None
-        need = self.sortie_cost_pct(st, light) + self.config.reserve_pct + self.config.margin_pct
-        enough = [(s, b) for s, b in free if b >= need]
+        floor = self.config.reserve_pct + self.config.margin_pct
+
+        def need_pct(sysid: int) -> float:
+            prof = self._profile(st, sysid, min(self.config.layers_m, default=0.0))
+            if prof is None:
+                return self.sortie_cost_pct(st, light) + floor
+            return prof.energy_j(d.off_at_s - (now_s + prof.reach_s)) * self._pct_per_j + floor
+
+        need = need_pct(self._planned_vehicle(d) or free[0][0])
+        enough = [(s, b) for s, b in free if b >= need_pct(s)]
         if enough:
             planned = self._planned_vehicle(d)
             # Keep vehicles the plan reserves for later duties free when another will do.
@@ -908,7 +934,10 @@ class Dispatcher:
         else:
             sysid, batt = max(free, key=lambda p: p[1])
             spare = batt - self.config.reserve_pct - self.config.margin_pct
+            low = self._profile(st, sysid, min(self.config.layers_m, default=0.0))
             light = (spare / self._pct_per_j - st.outbound_j - st.inbound_j) / st.light_w
+            if low is not None:
+                light = low.max_light_s(spare / self._pct_per_j)
             if light < self.config.min_light_s:
                 if d.id not in self._waiting_noted:
                     self._waiting_noted.add(d.id)
@@ -959,7 +988,21 @@ class Dispatcher:
         d.geometry = geom
         d.track_hold_s = hold_s
         d.track_light_s = light
+        d.profile = self._profile(st, sysid, layer) if geom is not None else None
         return Launch(d, sysid, light, layer if self.config.layers_m else None, gated)
+
+    def _profile(self, st: StationGeom, sysid: int, layer_m: float) -> SortieProfile | None:
+        """The sortie ``sysid`` flies to ``st`` on ``layer_m``, priced leg by leg as the
+        planner prices it (planner.timeline.flight_profile); None without paths."""
+        cfg = self.config
+        if cfg.energy is None or st.hold_xy_m is None or st.exit_xy_m is None:
+            return None
+        key = (st.id, sysid, layer_m)
+        if key not in self._profiles:
+            geom = SortieGeometry(cfg.pads.get(sysid, cfg.base_xy_m), (st.x_m, st.y_m),
+                                  st.altitude_m, st.hold_xy_m, st.exit_xy_m, layer_m)  # fmt: skip
+            self._profiles[key] = flight_profile(geom, cfg.speed_mps, cfg.energy)
+        return self._profiles[key]
 
     def _pad_busy(self, sysid: int, vehicles: Mapping[int, VehicleTelemetry]) -> bool:
         """A drone on a pad closer than the planning rule's distance (explicit ``fleet.pads``

@@ -41,7 +41,7 @@ from gcs.run.dispatch import (
 )
 from gcs.run.dispatch_events import DutyEvent
 from gcs.run.steps import Await, Pause, Steps, Until, run_blocking
-from planner.confidence import drain_sigma
+from planner.confidence import LEAVE_MARGIN_PCT, drain_sigma
 from planner.errors import SkylampError
 
 if TYPE_CHECKING:
@@ -95,7 +95,7 @@ class Orchestrator:
         tick_s: float = 0.5,
         sample_s: float = 1.0,
         land_timeout_s: float = 120.0,
-        margin_pct: float = 2.0,
+        margin_pct: float = LEAVE_MARGIN_PCT,
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
         stop: threading.Event | None = None,
@@ -223,6 +223,7 @@ class Orchestrator:
             pads=vehicle_pads(self.plan, vehicles),
             layers_m=self.plan.layers_m,
             speed_mps=model.speed_mps,
+            energy=model.energy,
         )
         self._pads = dict(cfg.pads)
         disp = Dispatcher(
