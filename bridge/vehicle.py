@@ -28,8 +28,9 @@ any         ``emergency`` (forced disarm)          LANDED
 =========== ===================================== ===========
 
 Modes (PX4 custom_mode = main << 16 | sub << 24): Hold (AUTO_LOITER), Mission, RTL, Land,
-Takeoff. Entering a mode replaces the task queue; the SDK command already in flight always
-finishes first (a Tello cannot be interrupted safely, and a move is never re-sent):
+Takeoff, Position, Altitude, Offboard. Entering a mode replaces the task queue; the SDK
+command already in flight always finishes first (a Tello cannot be interrupted safely, and a
+move is never re-sent):
 
 =========== ================================================================================
 mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
@@ -40,6 +41,10 @@ Mission     the stored mission from its current item (an implicit takeoff if on 
             at its end Hold
 RTL         climb to ``RTL_RETURN_ALT`` if lower (0: stay level), fly home, ``land``, disarm
 Land        ``land`` here, disarm
+Position,   the joystick's ``MANUAL_CONTROL`` as ``rc`` (:mod:`bridge.manual`); Hold when the
+Altitude    sticks stop for ``COM_RC_LOSS_T``
+Offboard    velocity setpoints as ``rc``, positions as legs (:mod:`bridge.offboard`); Hold when
+            they stop for ``COM_OF_LOSS_T``. Leaving any rc mode: ``rc 0 0 0 0``, then ``stop``
 =========== ================================================================================
 
 Missions run item by item (:class:`bridge.mission.MissionStep`): legs become SDK strings via
