@@ -2,7 +2,7 @@
 Position mode through the bridge; the stick stream stopping makes it hold.
 
 Verdicts are the SITL's truth: where the drone went and how it turned (``drone.model``), not
-what the bridge believes. The clock runs at 5x so a stick held for a wall second moves the
+what the bridge believes. The clock runs at 10x so a stick held for a wall second moves the
 drone metres, not tens of metres.
 """
 
@@ -67,7 +67,7 @@ def until(pred: Callable[[], bool], timeout_s: float = 15.0) -> None:
 
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
-    clock = ScaledClock(5.0)
+    clock = ScaledClock(10.0)
     with (
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
