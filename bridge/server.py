@@ -19,11 +19,12 @@ What a caller may read (under ``b.lock``): ``b.vehicles`` / ``b.vehicle(sysid)``
 :class:`~bridge.vehicle.Vehicle` with ``armed``, ``mode`` (:class:`~bridge.modes.Mode`),
 ``phase``, ``position_m`` (east, north, up from home), ``battery_pct``, ``link_ok``,
 ``lamp_on``, ``mission`` (items, steps, current_seq), ``table[NAME]`` (parameters),
-``statustexts`` and ``sdk_log`` (recent); ``b.errors``/``b.last_error`` (0/"" in a healthy
-run), ``b.signing_rejects``, ``b.links[i].bad_frames``. Parameters that shape a run:
-``GF_MAX_HOR_DIST`` (30 m) / ``GF_MAX_VER_DIST`` (8 m) refuse missions beyond them,
-``BAT_RESERVE_PCT`` (10) is the battery failsafe, ``COM_DL_LOSS_T`` (10 wall s) the GCS-loss
-one (armed only once a GCS heartbeat was seen).
+``statustexts`` and ``sdk_log`` (recent); ``b.gcs_texts`` (what ground stations said,
+each relayed to the other links: :mod:`bridge.gcs_text`); ``b.errors``/``b.last_error``
+(0/"" in a healthy run), ``b.signing_rejects``, ``b.links[i].bad_frames``. Parameters
+that shape a run: ``GF_MAX_HOR_DIST`` (30 m) / ``GF_MAX_VER_DIST`` (8 m) refuse missions
+beyond them, ``BAT_RESERVE_PCT`` (10) is the battery failsafe, ``COM_DL_LOSS_T`` (10 wall s)
+the GCS-loss one (armed only once a GCS heartbeat was seen).
 
 The MAVLink side of ``bridge/``: :mod:`bridge.mavlink_dialect` (MAVLink 2, ``Out``),
 :mod:`bridge.mavlink_link` (links), :mod:`bridge.signing`, and the sans-I/O cores
@@ -68,6 +69,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
+from bridge.gcs_text import GcsText, TextAssembly
 from bridge.mavlink_dialect import STATUSTEXT_MAX, Out, mavlink, statustext, statustext_chunks
 from bridge.mavlink_link import Link
 from bridge.params import ParamTable
@@ -144,6 +146,9 @@ class Bridge:
         self.vehicles: list[Vehicle] = []
         self.links: list[Link] = []
         self._text_ids: dict[int, int] = {}  # the last STATUSTEXT chunk id per vehicle
+        self._gcs_texts = TextAssembly()
+        # What ground stations said (recent), each told to the other links.
+        self.gcs_texts: collections.deque[GcsText] = collections.deque(maxlen=100)
         self._errors = 0  # exceptions caught while handling one message or reply
         self._last_error = ""
         self._fault_lines: collections.deque[str] = collections.deque(maxlen=200)
@@ -400,6 +405,9 @@ class Bridge:
                 for sysid in link.sysids:
                     self.vehicle(sysid).on_gcs_heartbeat(link_s)
             return
+        if kind == "STATUSTEXT":
+            self._relay_text(index, msg)
+            return
         # TIMESYNC names no target: every vehicle of the link answers for its own clock.
         # MANUAL_CONTROL names its system in `target`.
         target: int | None = getattr(msg, "target_system", None)
@@ -419,6 +427,26 @@ class Bridge:
             outs = v.handle(msg, sim_s, link_s)
             self._send(sysid, outs, index)
             self._submit(v)  # a command's SDK string goes out now, not at the next tick
+
+    def _relay_text(self, index: int, msg: mavlink.MAVLink_message) -> None:
+        """A ground station's STATUSTEXT (none of our vehicles sent it): once whole, said on
+        every other link as the lowest-numbered vehicle that link carries
+        (:mod:`bridge.gcs_text`). A vehicle's own text echoed back is not said again."""
+        src = msg.get_srcSystem()
+        if any(v.sysid == src for v in self.vehicles):
+            return
+        whole = self._gcs_texts.feed(index, src, msg.get_srcComponent(), msg.severity,
+                                     msg.text, getattr(msg, "id", 0),
+                                     getattr(msg, "chunk_seq", 0))  # fmt: skip
+        if whole is None:
+            return
+        self.gcs_texts.append(whole)
+        for k, link in enumerate(self.links):
+            if k == index or not link.encoders:
+                continue
+            sysid = min(link.encoders)
+            for part in self._chunked(sysid, statustext(whole.severity, whole.relayed()).msg):
+                link.send(sysid, part)
 
     def _send(self, sysid: int, outs: list[Out], origin: int | None) -> None:
         for out in outs:

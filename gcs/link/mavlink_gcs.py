@@ -25,6 +25,7 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from bridge.mavlink_dialect import statustext_chunks
 from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
 from gcs.link.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.link.mission_upload import MissionUpload, UploadOutcome
@@ -111,6 +112,7 @@ class GcsLink:
         self._changed = threading.Condition(self._lock)
         self._next_heartbeat_s = -math.inf
         self._due_s: float | None = None  # next_deadline_s, cached (lockstep)
+        self._text_id = 0  # the last STATUSTEXT chunk id said
         if conn is None:
             from bridge.link_url import check_link_url, check_port_free
 
@@ -309,6 +311,15 @@ class GcsLink:
 
     def send(self, msg: Any) -> None:
         self._send_all([msg])
+
+    def say(self, severity: int, text: str) -> None:
+        """A STATUSTEXT from the station (MAVLink 2 chunks beyond 50 characters): a bridge
+        tells it to every other ground station linked to it
+        (docs/mavlink-vehicle.md#ground-station-texts)."""
+        with self._lock:
+            self._text_id = self._text_id % 65535 + 1
+            text_id = self._text_id
+        self._send_all(statustext_chunks(severity, text, text_id))
 
     # -- the I/O thread
 

@@ -154,6 +154,13 @@ class FleetShort(DutyEvent):
     short_s: float  # lighting those duties were to give, seconds
     free_vehicles: int
 
+    def statustext(self) -> str:
+        """The one line every ground station is told (the dashboard's words, shorter)."""
+        return (
+            f"Fleet short: no battery for {self.duties} ({self.stations}, "
+            f"{self.short_s:g} s of light)"
+        )
+
 
 class WindowShift(DutyEvent):
     station: str

@@ -39,7 +39,7 @@ from gcs.run.dispatch import (
     station_geoms,
     vehicle_pads,
 )
-from gcs.run.dispatch_events import DutyEvent
+from gcs.run.dispatch_events import DutyEvent, FleetShort
 from gcs.run.steps import Await, Pause, Steps, Until, run_blocking
 from planner.confidence import LEAVE_MARGIN_PCT, drain_sigma
 from planner.errors import SkylampError
@@ -127,6 +127,11 @@ class Orchestrator:
 
     def _on_event(self, event: DutyEvent) -> None:
         self.note(event.kind, **event.fields())
+        if isinstance(event, FleetShort):
+            # At once on every channel: events.jsonl and the dashboard have the event; every
+            # MAVLink ground station linked to the vehicles' bridge gets this text
+            # (docs/mavlink-vehicle.md#ground-station-texts).
+            self.link.say(mavlink.MAV_SEVERITY_WARNING, event.statustext())
 
     def stop(self) -> None:
         """Ask the run to end: no more launches, everyone home. Safe from a signal handler."""
