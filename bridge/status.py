@@ -1,28 +1,37 @@
 """What a vehicle says of its own health: SYS_STATUS bits, heartbeat state, mission state (pure).
 
 The station reads a lost Tello from these bits (``docs/bridge.md``): while the Tello link is
-down the gyro, accel and GPS are reported present, enabled and unhealthy, and the heartbeat
+down the gyro, accel, barometer, optical flow and GPS are reported present, enabled and
+unhealthy, and the heartbeat
 says ``MAV_STATE_CRITICAL``.
 """
 
 from __future__ import annotations
 
 from bridge.mavlink_dialect import mavlink
-from bridge.telemetry import SENSORS
+from bridge.telemetry import ON_BOARD, SENSORS
 
 __all__ = ["health_bits", "mission_state", "system_status"]
 
 m = mavlink
-LINK_SENSORS = (
-    m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_GPS
-)
+LINK_SENSORS = ON_BOARD  # what is on the drone: nothing of it is heard while the link is down
 
 
-def health_bits(*, link_ok: bool, armable: bool, fence_breached: bool, battery_low: bool) -> int:
-    """SYS_STATUS ``onboard_control_sensors_health``: every sensor, minus what is wrong."""
+def health_bits(
+    *,
+    link_ok: bool,
+    armable: bool,
+    fence_breached: bool,
+    battery_low: bool,
+    baro_reading: bool = True,
+) -> int:
+    """SYS_STATUS ``onboard_control_sensors_health``: every sensor, minus what is wrong
+    (``docs/mavlink-vehicle.md#health``)."""
     healthy = SENSORS
     if not link_ok:
         healthy &= ~LINK_SENSORS
+    if not baro_reading:  # a state without the barometer's reading
+        healthy &= ~m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
     if not armable:
         healthy &= ~m.MAV_SYS_STATUS_PREARM_CHECK
     if fence_breached:  # what MAVProxy prints as "fence breach"

@@ -24,7 +24,16 @@ from dataclasses import dataclass, field
 
 from bridge.mavlink_dialect import mavlink
 
-__all__ = ["CAPABILITIES", "DEFAULT_RATES_HZ", "Snapshot", "Streams", "build", "voltage_mv"]
+__all__ = [
+    "CAPABILITIES",
+    "DEFAULT_RATES_HZ",
+    "ON_BOARD",
+    "SENSORS",
+    "Snapshot",
+    "Streams",
+    "build",
+    "voltage_mv",
+]
 
 m = mavlink
 CAPABILITIES = (
@@ -38,13 +47,29 @@ CAPABILITIES = (
     | m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 official-type
+# What a Tello has, as SYS_STATUS sensor bits (docs/mavlink-vehicle.md#health): its IMU
+# (gyro, accelerometer), barometer (the state's ``baro``) and downward vision positioning
+# (optical flow over the floor, with the ``tof`` range); the GPS bit stands for the bridge's
+# global position (dead reckoning from a surveyed home, its bound in GPS_RAW_INT), without
+# which no client takes the position; the battery; and the bridge's own checks. No
+# magnetometer (the SDK exposes none) and no RC receiver.
 SENSORS = (
     m.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | m.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
     | m.MAV_SYS_STATUS_SENSOR_GPS
     | m.MAV_SYS_STATUS_SENSOR_BATTERY
     | m.MAV_SYS_STATUS_PREARM_CHECK
     | m.MAV_SYS_STATUS_GEOFENCE
+)
+# Sensors on the drone: unhealthy while the Tello link is down (nothing heard from them).
+ON_BOARD = (
+    m.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | m.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW
+    | m.MAV_SYS_STATUS_SENSOR_GPS
 )
 
 TOF_MIN_CM, TOF_MAX_CM = 10, 800  # the state's ``tof``: 10 on the ground; above ~8 m no echo

@@ -619,6 +619,7 @@ class Vehicle:
             armable=self.armable() is None,
             fence_breached=self._fence_watch.breached,
             battery_low=battery_low,
+            baro_reading=st is not None and st.get("baro") is not None,
         )
         status = system_status(
             link_ok=self._link_ok, battery_low=battery_low, landed=self.phase is Phase.LANDED

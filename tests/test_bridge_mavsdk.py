@@ -29,7 +29,8 @@ pytestmark = [pytest.mark.loopback, pytest.mark.peer]
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from mavsdk import System
-    from mavsdk.mission import MissionItem, MissionPlan
+    from mavsdk.geofence import Circle, FenceType, GeofenceData, Point, Polygon
+    from mavsdk.mission import MissionError, MissionItem, MissionPlan
     from mavsdk.offboard import VelocityBodyYawspeed
 
 HOME = Origin(39.9929, 116.3964, 45.0)
@@ -112,9 +113,14 @@ def test_discovers_each_vehicle_and_telemetry_tracks_the_sitl(rig) -> None:
             assert pos.absolute_altitude_m == pytest.approx(HOME.alt_m, abs=0.2)
             mode = await within(system.telemetry.flight_mode(), lambda m: True)
             assert mode.name == "HOLD"
-            health = await within(system.telemetry.health(), lambda h: True)
-            assert health.is_global_position_ok and health.is_home_position_ok
+            health = await within(system.telemetry.health(), lambda h: h.is_home_position_ok)
+            assert health.is_global_position_ok and health.is_local_position_ok
             assert health.is_armable
+            assert health.is_gyrometer_calibration_ok and health.is_accelerometer_calibration_ok
+            # A Tello has no magnetometer and the bridge claims none, so MAVSDK's all-ok,
+            # which wants one, stays false (docs/mavlink-vehicle.md#health).
+            assert not health.is_magnetometer_calibration_ok
+            assert not await within(system.telemetry.health_all_ok(), lambda ok: True)
             info = await system.info.get_identification()
             assert info.hardware_uid  # a uid per Tello
         # MAVSDK decodes and encodes INT32 parameters bytewise (PX4): 10 reads as 10, and a
@@ -240,6 +246,45 @@ def test_offboard_body_velocity_starts_flies_and_stops_to_hold(rig) -> None:
     with bridge.lock:
         log = list(bridge.vehicle(3).sdk_log)
     assert "rc 0 40 0 0" in log and log[log.index("stop") - 1] == "rc 0 0 0 0"
+
+
+def test_geofence_plugin_upload_is_stored_and_refuses_a_mission_leg_out_of_it(rig) -> None:
+    loop, systems, swarm, bridge = rig
+    system = systems[1]
+
+    def point(east: float, north: float) -> Point:
+        lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
+        return Point(lat, lon)
+
+    def item(east: float, north: float) -> MissionItem:
+        lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
+        return MissionItem(
+            lat, lon, 1.2, 0.5, True, NAN, NAN, MissionItem.CameraAction.NONE, NAN, NAN,
+            0.3, NAN, NAN, MissionItem.VehicleAction.NONE,
+        )  # fmt: skip
+
+    square = [point(-3.0, -3.0), point(3.0, -3.0), point(3.0, 3.0), point(-3.0, 3.0)]
+    fence = GeofenceData(
+        [Polygon(square, FenceType.INCLUSION)], [Circle(point(1.5, 0.0), 0.5, FenceType.EXCLUSION)]
+    )
+
+    async def run() -> None:
+        await system.geofence.upload_geofence(fence)
+        with bridge.lock:
+            zones = bridge.vehicle(2).mission.fence.zones
+        assert [(type(z).__name__, z.inclusion) for z in zones] == [
+            ("Polygon", True), ("Circle", False)]  # fmt: skip
+        with bridge.lock:
+            before = bridge.vehicle(2).mission.items
+        # home -> (3, 0) passes through the exclusion circle. (One mission upload only:
+        # MAVSDK 3.17 answers Busy to an upload right behind another, a client race,
+        # MAVSDK-Python #692.)
+        with pytest.raises(MissionError, match="DENIED"):
+            await system.mission.upload_mission(MissionPlan([item(3.0, 0.0)]))
+        with bridge.lock:  # atomic: the mission before it stays
+            assert bridge.vehicle(2).mission.items == before
+
+    loop.run_until_complete(run())
 
 
 def _from_pad(drone: Any) -> Any:

@@ -435,3 +435,29 @@ def test_do_jump_repeats_its_legs_the_given_number_of_times() -> None:
     # Legs 1 and 2 flown three times (once, then two jumps back), then the landing.
     assert reached == [0, 1, 2, 1, 2, 1, 2, 4]
     assert sent[-1] == "land" and v.mission_complete
+
+
+def test_sys_status_bits_are_what_a_tello_has() -> None:
+    from bridge.telemetry import ON_BOARD, SENSORS
+
+    assert not SENSORS & m.MAV_SYS_STATUS_SENSOR_3D_MAG  # the SDK exposes no magnetometer
+    assert not SENSORS & m.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    v = Vehicle(1, HOME)
+    t = 0.5
+    v.on_state(parse_state("pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;tof:10;h:0;bat:90;"
+                           "baro:147.94;", t), t)  # fmt: skip
+    v.tick(t, t)
+    answer_all(v, t)
+    sys_status = v.message("SYS_STATUS", t)
+    assert sys_status.onboard_control_sensors_present == SENSORS
+    assert sys_status.onboard_control_sensors_health == SENSORS
+    # A state without the barometer's reading: the barometer is not healthy.
+    v.on_state(state(1.0), 1.0)
+    v.tick(1.0, 1.0)
+    health = v.message("SYS_STATUS", 1.0).onboard_control_sensors_health
+    assert health == SENSORS & ~m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    # The Tello link lost: nothing on board is heard, and it is not fit to fly.
+    v.tick(10.0, 10.0)
+    health = v.message("SYS_STATUS", 10.0).onboard_control_sensors_health
+    assert not health & (ON_BOARD | m.MAV_SYS_STATUS_PREARM_CHECK)
+    assert health & m.MAV_SYS_STATUS_SENSOR_BATTERY and health & m.MAV_SYS_STATUS_GEOFENCE
