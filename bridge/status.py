@@ -2,8 +2,7 @@
 
 The station reads a lost Tello from these bits (``docs/bridge.md``): while the Tello link is
 down the gyro, accel, barometer, optical flow and GPS are reported present, enabled and
-unhealthy, and the heartbeat
-says ``MAV_STATE_CRITICAL``.
+unhealthy, and the heartbeat says ``MAV_STATE_CRITICAL``.
 """
 
 from __future__ import annotations
