@@ -88,21 +88,19 @@ from bridge.failsafes import (
     battery_failsafe,
 )
 from bridge.link_services import ftp_nak, timesync_reply
-from bridge.manual import Rc, RcThrottle, StreamWatch, heading_rate_deg_s, sticks_rc, velocity_rc
+from bridge.manual import Rc
 from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import (
     LANDED_STATE,
-    RC_MODES,
-    STICK_MODES,
     Mode,
     Phase,
     PhaseEvent,
     custom_mode,
     next_phase,
 )
-from bridge.offboard import Setpoint, SetpointKind, decode_setpoint, position_enu, velocity_body
 from bridge.params import ParamTable
+from bridge.pilot import Pilot
 from bridge.sdk_requests import Pending, SdkBook, SdkKind, SdkRequest
 from bridge.state import StateGate, TelloState
 from bridge.status import health_bits, mission_state, system_status
@@ -152,9 +150,6 @@ COOL_AT_C = 70.0
 BREACH_MARGIN_M = 0.2
 
 
-REACHED_M = 0.2  # an offboard position target that moved less than this is not re-planned
-
-
 @dataclass
 class Vehicle:
     """One Tello exposed as MAVLink system ``sysid`` (component 1)."""
@@ -202,18 +197,8 @@ class Vehicle:
         self._heartbeat_now = False
         self._cooling = False  # `motoron` sent during this stay on the ground
         self._pads_on = False  # `mon` sent (PAD_HOME)
-        # Flying by rc (Position/Altitude sticks, Offboard), as told in
-        # docs/mavlink-vehicle.md#manual-and-offboard-flight. The streams are timed in link
-        # (wall) seconds, the pace the GCS sends at.
+        self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
-        self._sticks = Rc()  # the latest MANUAL_CONTROL as rc
-        self._sticks_watch = StreamWatch()
-        self._setpoint: Setpoint | None = None  # the latest flyable offboard setpoint
-        self._setpoint_watch = StreamWatch()
-        self._rc = RcThrottle()
-        self._rc_live = False  # rc went out: leaving rc flight sends rc 0 0 0 0 and stop
-        self._planned: tuple[Setpoint, tuple[float, float, float]] | None = None
-        self._said_once: set[str] = set()  # offboard refusals said in this Offboard entry
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
 
@@ -401,11 +386,11 @@ class Vehicle:
         elif kind == "FILE_TRANSFER_PROTOCOL":
             outs = ftp_nak(msg)
         elif kind == "MANUAL_CONTROL":
-            self._sticks = sticks_rc(msg.x, msg.y, msg.z, msg.r)
-            self._sticks_watch.feed(link_s)
+            self.pilot.on_sticks(msg, link_s)
             self._pilot_rc(sim_s)  # out at once: joystick latency is this path's
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self._on_setpoint(msg, link_s)
+            for text in self.pilot.on_setpoint(msg, link_s):
+                self._say_once(text)
             self._pilot_rc(sim_s)
         elif kind in ("SET_POSITION_TARGET_GLOBAL_INT", "SET_ATTITUDE_TARGET"):
             self._say_once(f"Offboard: {kind} not flown (use SET_POSITION_TARGET_LOCAL_NED)")
@@ -448,9 +433,9 @@ class Vehicle:
         head = self._queue[0] if self._queue else None
         if isinstance(head, HoverUntil) and not self.main_busy:
             due.append(head.until_s)
-        want = self._rc_wish()
+        want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
         if want is not None and self.phase is Phase.AIRBORNE:
-            due.append(self._rc.next_due_s(want))
+            due.append(self.pilot.throttle.next_due_s(want))
         if isinstance(head, Fly) and not self.main_busy:
             due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)
         return min(due, default=None)
@@ -760,8 +745,7 @@ class Vehicle:
         if mode is not self.mode:
             self._heartbeat_now = True
             if mode is Mode.OFFBOARD:
-                self._said_once.clear()
-                self._planned = None
+                self.pilot.entered_offboard()
         self.mode = mode
         if mode is Mode.MISSION and (
             self.mission_complete or self.mission.current_seq >= len(self.mission.items)
@@ -1002,64 +986,34 @@ class Vehicle:
 
     def _rc_mode_refusal(self, mode: Mode) -> str | None:
         """Why Position/Altitude/Offboard cannot be entered now (PX4's entry conditions)."""
-        if mode in STICK_MODES:
-            if not self._sticks_watch.fresh(self._link_s, self.table["COM_RC_LOSS_T"]):
-                name = "Position" if mode is Mode.POSCTL else "Altitude"
-                return f"{name} refused: no manual control (joystick) input"
-        elif mode is Mode.OFFBOARD:
-            if not self.armed:
-                return "Offboard refused: not armed"
-            if not self._setpoint_watch.fresh(self._link_s, self.table["COM_OF_LOSS_T"]):
-                return "Offboard refused: no setpoint stream"
-        return None
+        return self.pilot.entry_refusal(
+            mode,
+            armed=self.armed,
+            link_s=self._link_s,
+            rc_loss_s=self.table["COM_RC_LOSS_T"],
+            of_loss_s=self.table["COM_OF_LOSS_T"],
+        )
 
     def _say_once(self, text: str) -> None:
-        """A setpoint refusal arrives at 20 Hz: say it once per Offboard entry."""
-        if text not in self._said_once:
-            self._said_once.add(text)
+        if self.pilot.first_time(text):
             self._say(m.MAV_SEVERITY_WARNING, text)
-
-    def _on_setpoint(self, msg: mavlink.MAVLink_message, link_s: float) -> None:
-        sp = decode_setpoint(msg)
-        if isinstance(sp, str):  # not flown, and not a stream that keeps Offboard alive
-            self._say_once(f"Offboard setpoint refused: {sp}")
-            return
-        for why in sp.ignored:
-            self._say_once(f"Offboard: ignored {why}")
-        self._setpoint = sp
-        self._setpoint_watch.feed(link_s)
 
     def _check_pilot(self, link_s: float) -> None:
         """Stick or setpoint stream lost → Hold; an offboard position → legs."""
-        if self.mode not in RC_MODES:
-            return
-        if self.mode is Mode.OFFBOARD:
-            fresh = self._setpoint_watch.fresh(link_s, self.table["COM_OF_LOSS_T"])
-            lost = "Offboard setpoints lost: holding"
-        else:
-            fresh = self._sticks_watch.fresh(link_s, self.table["COM_RC_LOSS_T"])
-            lost = "Manual control lost: holding"
-        if not fresh:
+        rc_loss_s, of_loss_s = self.table["COM_RC_LOSS_T"], self.table["COM_OF_LOSS_T"]
+        lost = self.pilot.lost(self.mode, link_s, rc_loss_s, of_loss_s)
+        if lost is not None:
             self._failsafe(Failsafe(m.MAV_SEVERITY_CRITICAL, lost, Mode.HOLD))
-            return
-        sp = self._setpoint
-        if self.mode is Mode.OFFBOARD and sp is not None and sp.kind is SetpointKind.POSITION:
-            self._offboard_position(sp)
+        elif self.mode is Mode.OFFBOARD:
+            self._offboard_position()
 
-    def _offboard_position(self, sp: Setpoint) -> None:
+    def _offboard_position(self) -> None:
         """Plan legs to a position setpoint when it names a new place (a stream repeats it)."""
         if self.phase is not Phase.AIRBORNE:
             return
-        planned = self._planned
-        if planned is not None and (sp.offset and planned[0] == sp):
-            return  # the same offset again: it was relative to where the drone was then
-        target = position_enu(sp, self.position_m, self.estimate.yaw_deg)
-        if (
-            planned is not None
-            and not sp.offset
-            and math.dist(target, planned[1]) < REACHED_M
-            and planned[0].yaw_deg == sp.yaw_deg
-        ):
+        target = self.pilot.position_target(self.position_m, self.estimate.yaw_deg)
+        sp = self.pilot.setpoint
+        if target is None or sp is None:
             return
         why = "at or below the ground" if target[2] <= 0 else None
         # The geofence as for missions: the point (with its height) and the leg to it.
@@ -1067,40 +1021,27 @@ class Vehicle:
         if why is not None:
             self._say_once(f"Offboard position refused: {why}")
             return
-        self._planned = (sp, target)
+        self.pilot.planned = (sp, target)
         turn: list[Task] = [] if sp.yaw_deg is None else [Turn(sp.yaw_deg % 360.0)]
         self._queue = [Fly(target), *turn]
-
-    def _rc_wish(self) -> Rc | None:
-        """The rc the mode wants now (None: not flying by rc)."""
-        if self.mode in STICK_MODES:
-            return self._sticks
-        sp = self._setpoint
-        if self.mode is not Mode.OFFBOARD or sp is None or sp.kind is not SetpointKind.VELOCITY:
-            return None
-        heading = self.estimate.yaw_deg
-        forward, right, up = velocity_body(sp, heading)
-        rate = sp.yaw_rate_deg_s or 0.0
-        if sp.yaw_deg is not None:
-            rate = heading_rate_deg_s(heading, sp.yaw_deg)
-        return velocity_rc(forward, right, up, rate)
 
     def _pilot_rc(self, sim_s: float) -> None:
         """Send the wished rc when due; leaving rc flight, rc 0 0 0 0 at once and ``stop``
         (answered and re-sent if lost, it makes sure the drone hovers before anything next)."""
-        want = self._rc_wish()
+        pilot = self.pilot
+        want = pilot.wish(self.mode, self.estimate.yaw_deg)
         if want is None:
-            if self._rc_live:
-                self._rc_live = False
-                self._rc.reset()
+            if pilot.live:
+                pilot.live = False
+                pilot.throttle.reset()
                 self._sdk(Rc().text, SdkKind.RC, main=False)
                 self._sdk("stop", SdkKind.STOP)
             return
         if self.phase is not Phase.AIRBORNE or self.sdk.moving:
             return  # on the ground rc does nothing; a move in flight finishes first
-        out = self._rc.due(want, sim_s)
+        out = pilot.throttle.due(want, sim_s)
         if out is not None:
-            self._rc_live = True
+            pilot.live = True
             self.estimate.free = True
             self._sdk(out.text, SdkKind.RC, main=False)
 
