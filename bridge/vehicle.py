@@ -103,6 +103,7 @@ from bridge.params import ParamTable
 from bridge.pilot import Pilot
 from bridge.sdk_requests import Pending, SdkBook, SdkKind, SdkRequest
 from bridge.state import StateGate, TelloState
+from bridge.state_checks import COOL_AT_C, AutoLandWatch, HeatWatch, Takeoff, TakeoffConfirm
 from bridge.status import health_bits, mission_state, system_status
 from bridge.tasks import (
     Arcs,
@@ -126,9 +127,9 @@ from bridge.telemetry import Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo
-from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
+from planner.tello import TAKEOFF_HEIGHT_M
 
-__all__ = ["Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
+__all__ = ["COOL_AT_C", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
 m = mavlink
 KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
@@ -136,14 +137,10 @@ LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link count
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
-AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 # A leg is planned from a state sample taken after the last motion ended (its measured height,
 # not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
 # waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
 SETTLE_WAIT_S = 0.35
-# temph at which a grounded Tello gets `motoron` (it shuts down near 96 C after ~4 min on the
-# ground, docs/tello-field.md#battery-and-heat; 70 C leaves it well over a minute of margin).
-COOL_AT_C = 70.0
 # How far past GF_MAX_HOR_DIST / GF_MAX_VER_DIST the estimate may read before it is a breach:
 # legs end exactly on the limits they were allowed, and the height comes from the state's
 # integer centimetres and the horizontal estimate from its ground speed.
@@ -191,11 +188,11 @@ class Vehicle:
         self._gcs_watch = GcsLossWatch()
         self._fence_watch = FenceWatch()
         self._bat_failsafe = False  # taken this flight
-        self._ground_since_s: float | None = None
-        self._takeoff_unconfirmed_s: float | None = None
+        self._auto_land = AutoLandWatch()
+        self._takeoff = TakeoffConfirm()
         self._outbox: list[Out] = []
         self._heartbeat_now = False
-        self._cooling = False  # `motoron` sent during this stay on the ground
+        self._heat = HeatWatch()
         self._pads_on = False  # `mon` sent (PAD_HOME)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
@@ -324,7 +321,7 @@ class Vehicle:
                 # "Busy with a motion": an earlier copy of this takeoff is climbing. It is not
                 # on the ground; the state stream says when it is up (_check_takeoff).
                 self._tello_error(p.text, reply)
-                self._takeoff_unconfirmed_s = sim_s
+                self._takeoff.start(sim_s)
             else:
                 self._tello_error(p.text, reply)
                 self._phase_event(PhaseEvent.TAKEOFF_FAILED)
@@ -786,7 +783,7 @@ class Vehicle:
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
         self._pilot_rc(sim_s)
-        while not self.main_busy and self._queue and self._takeoff_unconfirmed_s is None:
+        while not self.main_busy and self._queue and not self._takeoff.waiting:
             task = self._queue[0]
             if isinstance(task, Hover):
                 self._queue[0] = HoverUntil(sim_s + task.duration_s)
@@ -906,36 +903,26 @@ class Vehicle:
 
     def _check_takeoff(self, sim_s: float) -> None:
         """A takeoff answered "Not joystick": up once the state shows it hovering, down if
-        it never leaves the ground."""
-        since = self._takeoff_unconfirmed_s
-        if since is None or self.phase is not Phase.TAKING_OFF or self.main_busy:
+        it never leaves the ground (:class:`~bridge.state_checks.TakeoffConfirm`)."""
+        if not self._takeoff.waiting or self.phase is not Phase.TAKING_OFF or self.main_busy:
             return
         st = self._fresh_state(sim_s)
         h = None if st is None else st.height_cm
         vel = None if st is None else st.velocity
-        if h is not None and h >= 50 and vel is not None and vel[2] == 0 and sim_s - since >= 1:
-            self._takeoff_unconfirmed_s = None
+        said = self._takeoff.update(sim_s, h, None if vel is None else vel[2])
+        if said is Takeoff.UP and h is not None:
             self._phase_event(PhaseEvent.TAKEOFF_DONE)
             self.estimate.set_height(h / 100)
             self._say(m.MAV_SEVERITY_INFO, "Takeoff confirmed by the state stream")
-        elif sim_s - since > 2 * TAKEOFF_DURATION_S + 5:
-            self._takeoff_unconfirmed_s = None
+        elif said is Takeoff.FAILED:
             self._phase_event(PhaseEvent.TAKEOFF_FAILED)
             self._abort()
 
     def _check_landed_alone(self, sim_s: float) -> None:
         """A Tello lands by itself (15 s of silence, a flat battery): the state shows h = 0."""
         st = self._fresh_state(sim_s)
-        if self.phase is not Phase.AIRBORNE or self.main_busy or st is None:
-            self._ground_since_s = None
-            return
-        if st.height_cm is None or st.height_cm > 0:
-            self._ground_since_s = None
-            return
-        if self._ground_since_s is None:
-            self._ground_since_s = sim_s
-        elif sim_s - self._ground_since_s >= AUTO_LANDED_S:
-            self._ground_since_s = None
+        watching = self.phase is Phase.AIRBORNE and not self.main_busy and st is not None
+        if self._auto_land.update(sim_s, watching, None if st is None else st.height_cm):
             self._queue.clear()
             self._phase_event(PhaseEvent.DOWN)
             self.estimate.set_height(0.0)
@@ -944,18 +931,13 @@ class Vehicle:
             self._say(m.MAV_SEVERITY_CRITICAL, "Tello landed by itself")
 
     def _check_heat(self, sim_s: float) -> None:
-        """A Tello powered on the ground heats up and switches itself off after about 4 min;
-        ``motoron`` idles its props and cools it (docs/tello-field.md#battery-and-heat). Sent
-        once per stay on the ground, when ``temph`` reaches COOL_AT_C; a takeoff ends it."""
-        if self.phase is not Phase.LANDED:
-            self._cooling = False
-            return
+        """``motoron`` on the ground when the Tello runs hot (:mod:`bridge.state_checks`)."""
         st = self._fresh_state(sim_s)
-        if self._cooling or self.main_busy or st is None:
-            return
-        temph = st.get("temph")
-        if isinstance(temph, int | float) and temph >= COOL_AT_C:
-            self._cooling = True
+        free = not self.main_busy and st is not None
+        temph = self._heat.update(
+            self.phase is Phase.LANDED, free, None if st is None else st.get("temph")
+        )
+        if temph is not None:
             self._sdk("motoron", SdkKind.COMMAND, main=False)
             self._say(m.MAV_SEVERITY_INFO, f"Tello at {temph:.0f} C on the ground: motoron")
 
