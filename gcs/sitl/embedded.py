@@ -67,6 +67,7 @@ class SitlSetup:
     bridge_options: Mapping[str, Any] | None = None
     # Each drone's pad (east/north of the base, metres): where it stands and its home.
     pads_m: tuple[tuple[float, float], ...] | None = None
+    speaks_re: bool | None = None  # DJI's "Re" framing (None: as the hardware, RMTT yes)
 
     def swarm_config(self, n: int) -> SwarmConfig:
         """The drones; the state port is the transport's, filled in once it is bound."""
@@ -82,6 +83,7 @@ class SitlSetup:
             faults=faults if faults is None or isinstance(faults, FaultPlan) else tuple(faults),
             field=with_site(self.field, self.site),
             home=self.pads_m,
+            speaks_re=self.speaks_re,
         )
 
 
