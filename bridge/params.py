@@ -31,6 +31,7 @@ from bridge import param_codec
 from bridge.mavlink_dialect import Out, mavlink
 from planner.errors import SkylampError
 from planner.scenario import GEOFENCE_HEIGHT_M, GEOFENCE_RADIUS_M  # the planner checks these too
+from planner.tello import SPEED_MAX_CM_S as SPEED_MAX
 
 __all__ = ["PARAMS", "ParamSpec", "ParamTable"]
 
@@ -79,6 +80,13 @@ PARAMS: tuple[ParamSpec, ...] = (
     # PX4's defaults (0.5 s, 1 s): the last stick or setpoint keeps flying until then.
     ParamSpec("COM_RC_LOSS_T", 0.5, REAL32, 0.1, 35.0, "joystick loss: Hold after [wall s]"),
     ParamSpec("COM_OF_LOSS_T", 1.0, REAL32, 0.1, 60.0, "offboard loss: Hold after [wall s]"),
+    # What QGC's PX4 support reads, with what a Tello is (docs/mavlink-vehicle.md#parameters).
+    # PX4's own name for the system id (SYSID_THISMAV above is ArduPilot's).
+    ParamSpec("MAV_SYS_ID", 1, INT32, 1, 254, "this vehicle's system id (PX4)", read_only=True),
+    # No RC receiver: the only manual input is MANUAL_CONTROL (QGC's joystick), PX4's 1.
+    ParamSpec("COM_RC_IN_MODE", 1, INT32, 1, 1, "1: joystick only (no RC)", read_only=True),
+    # The SDK's fastest `speed` (100 cm/s): QGC's speed limits for a multirotor.
+    ParamSpec("MPC_XY_VEL_MAX", SPEED_MAX / 100, REAL32, 1, 1, "fastest [m/s]", read_only=True),
 )
 
 _INDEX = {spec.name: i for i, spec in enumerate(PARAMS)}
@@ -99,6 +107,7 @@ class ParamTable:
     def __init__(self, sysid: int, overrides: Mapping[str, float] | None = None) -> None:
         self._values = [float(spec.default) for spec in PARAMS]
         self._values[_INDEX["SYSID_THISMAV"]] = float(sysid)
+        self._values[_INDEX["MAV_SYS_ID"]] = float(sysid)
         for name, value in (overrides or {}).items():
             if name not in _INDEX:
                 known = ", ".join(spec.name for spec in PARAMS)

@@ -4,8 +4,9 @@ One SITL swarm (speed 20), one Tello transport, one bridge and one GCS per modul
 flies missions, vehicle 2 takes commands, vehicle 3's Tello stops answering at t = 30 s
 (simulated) to show the link-loss state, vehicle 4 (on a half-empty battery) shows the
 failsafes, vehicle 5 flies a planner-made mission, vehicle 6's second motion fails, vehicle 7
-flies inside a geofence and returns to a rally point, vehicle 8 flies LOITER_TURNS. Tests use
-disjoint vehicles so their order does not matter.
+flies inside a geofence and returns to a rally point, vehicle 8 flies LOITER_TURNS, vehicle 9
+takes a replay of QGC's connect and plan. Tests use disjoint vehicles so their order does not
+matter.
 """
 
 from __future__ import annotations
@@ -65,10 +66,10 @@ def rig(module_loopback: LoopbackBlock):
         Gcs() as gcs,
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(
-            SwarmConfig(n=8, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
+            SwarmConfig(n=9, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                         faults=(None, None, FaultPlan(link_loss_at_s=30.0),
                                 FaultPlan(battery_pct=50.0), None,
-                                FaultPlan(imu_error_on_motion=2), None, None)),
+                                FaultPlan(imu_error_on_motion=2), None, None, None)),
             clock=clock,
         ) as swarm,
     ):  # fmt: skip
@@ -78,7 +79,7 @@ def rig(module_loopback: LoopbackBlock):
             home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
         )
         with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in range(1, 9):
+            for sysid in range(1, 10):
                 gcs.wait("HEARTBEAT", sysid=sysid)
             assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
             yield gcs, swarm, bridge
@@ -548,3 +549,83 @@ def test_loiter_turns_flies_the_circle_with_curves(rig) -> None:
     swept = sum((b - a + math.pi) % (2 * math.pi) - math.pi for a, b in steps)
     assert swept == pytest.approx(2 * math.pi * turns, abs=0.3)
     assert all(abs(s.height_m - 1.2) < 0.15 for s in path)
+
+
+def test_qgc_replay_connect_then_fly_a_plan_with_fence_rally_jump_and_pause(rig) -> None:
+    """What QGC's PX4 support sends, in its order (docs/mavlink-vehicle.md#connect-sequence),
+    from pymavlink: the connect requests, the parameter load, the three downloads, a plan
+    upload (mission, fence, rally), Mission by SET_MODE then arm, a pause and a resume."""
+    gcs, swarm, bridge = rig
+    drone, v = swarm.drones[8], 9
+    gcs.beating = True  # QGC's own 1 Hz heartbeat (255/190)
+    try:
+        # Connect: AUTOPILOT_VERSION, then what a PX4 has and this vehicle does not.
+        assert gcs.command(v, m.MAV_CMD_REQUEST_MESSAGE, 148).result == m.MAV_RESULT_ACCEPTED
+        caps = gcs.wait("AUTOPILOT_VERSION", sysid=v).capabilities
+        names = ("MISSION_FENCE", "MISSION_RALLY", "MISSION_INT", "MAVLINK2")
+        need = sum(getattr(m, f"MAV_PROTOCOL_CAPABILITY_{name}") for name in names)
+        assert caps & need == need
+        for request in ((435, 0), (397, 0)):  # AVAILABLE_MODES, COMPONENT_METADATA
+            assert gcs.command(v, m.MAV_CMD_REQUEST_MESSAGE, *request).result == 3
+        # Parameters: the hash check goes unanswered, then the whole list from component 1.
+        gcs.drain()
+        gcs.mav.param_request_read_send(v, 1, b"_HASH_CHECK", -1)
+        gcs.mav.param_request_list_send(v, 0)
+        seen: dict[str, float] = {}
+        while len(seen) < len(PARAMS):
+            pv = gcs.wait("PARAM_VALUE", sysid=v)
+            assert pv.get_srcComponent() == 1 and pv.param_id != "_HASH_CHECK"
+            seen[pv.param_id] = param_codec.decode(pv.param_value, pv.param_type)
+        # What QGC's PX4 plugin reads: no RC (joystick only), the speed limit, the circle fence.
+        assert seen["COM_RC_IN_MODE"] == 1 and seen["MPC_XY_VEL_MAX"] == pytest.approx(1.0)
+        assert seen["MAV_SYS_ID"] == v and seen["GF_MAX_HOR_DIST"] > 0
+        # Downloads: mission, then fence and rally (the capability bits say they exist).
+        for mtype in (0, 1, 2):
+            gcs.mav.mission_request_list_send(v, 1, mtype)
+            count = gcs.wait("MISSION_COUNT", lambda c, t=mtype: c.mission_type == t, v)
+            assert count.count == 0
+        # The plan: QGC drops its home item for PX4, puts frame 3 in MISSION_ITEM_INT, and
+        # numbers DO_JUMP's target without the home item.
+        plan = [
+            raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.2, frame=3),
+            raw_item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(1.5, 0.0), alt=1.2, frame=3, p4=NAN),
+            raw_item(2, m.MAV_CMD_NAV_WAYPOINT, *geo(1.5, 1.5), alt=1.2, frame=3, p4=NAN),
+            raw_item(3, m.MAV_CMD_DO_JUMP, frame=2, p1=1, p2=1),
+            raw_item(4, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
+        ]
+        fence_type, rally_type = m.MAV_MISSION_TYPE_FENCE, m.MAV_MISSION_TYPE_RALLY
+        square = [(-1.0, -1.0), (3.0, -1.0), (3.0, 3.0), (-1.0, 3.0)]
+        fence = [raw_item(k, m.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, *geo(*p), alt=0.0,
+                          frame=0, p1=4, mission_type=fence_type)
+                 for k, p in enumerate(square)]  # fmt: skip
+        rally = [raw_item(0, m.MAV_CMD_NAV_RALLY_POINT, *geo(1.0, 1.0), alt=1.2, frame=3,
+                          mission_type=rally_type)]  # fmt: skip
+        assert gcs.upload(v, plan).type == m.MAV_MISSION_ACCEPTED
+        assert gcs.upload(v, fence, fence_type).type == m.MAV_MISSION_ACCEPTED
+        assert gcs.upload(v, rally, rally_type).type == m.MAV_MISSION_ACCEPTED
+        # Start: SET_MODE AUTO_MISSION (no ACK: QGC watches the heartbeat), then arm.
+        mission_mode, hold_mode = 4 << 16 | 4 << 24, 4 << 16 | 3 << 24
+        gcs.mav.set_mode_send(v, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mission_mode)
+        gcs.wait("HEARTBEAT", lambda h: h.custom_mode == mission_mode, v)
+        assert gcs.command(v, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        reached = [gcs.wait("MISSION_ITEM_REACHED", sysid=v, timeout_s=20).seq for _ in range(2)]
+        # Pause as QGC does (DO_REPOSITION "here", change mode): Hold; then resume.
+        pause = (-1, m.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN, NAN, NAN, NAN)
+        assert gcs.command(v, m.MAV_CMD_DO_REPOSITION, *pause).result == 0
+        gcs.wait("HEARTBEAT", lambda h: h.custom_mode == hold_mode, v)
+        gcs.mav.set_mode_send(v, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mission_mode)
+        gcs.wait("HEARTBEAT", lambda h: h.custom_mode == mission_mode, v)
+        while 4 not in reached:
+            reached.append(gcs.wait("MISSION_ITEM_REACHED", sysid=v, timeout_s=20).seq)
+        gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, v, 20)
+    finally:
+        gcs.beating = False
+    assert reached == [0, 1, 2, 1, 2, 4]  # the jump flew items 1 and 2 once more
+    # The SITL's truth: both waypoints reached, never outside the fence, and the return
+    # landed at the rally point (0.7 m from the last waypoint; home is 2.1 m away).
+    path = _trace(drone)
+    for east, north in ((1.5, 0.0), (1.5, 1.5)):
+        assert any(math.hypot(s.x_m - east, s.y_m - north) < 0.3 for s in path if s.flying)
+    assert all(-1.0 < s.x_m < 3.0 and -1.0 < s.y_m < 3.0 for s in path)
+    pose = _pose(drone)
+    assert not drone.model.flying and math.hypot(pose.x_m - 1.0, pose.y_m - 1.0) < 0.3
