@@ -252,19 +252,20 @@ def main() -> int:
                 if not bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 20):
                     console.print("[red]not every Tello link came up[/red]")
                     return 1
-                addresses = [tuple(d.address) for d in swarm.drones[: args.joystick]]
+                addresses = [d.address for d in swarm.drones[: args.joystick]]
                 if args.joystick_only:
                     joy = joystick_latency(
                         gcs,
                         bridge,
                         rc_sends,
-                        addresses,  # type: ignore[arg-type]
+                        addresses,
                         args.joystick_hz,
                         args.joystick_seconds,
                     )
                     errors = bridge.errors
                     return report_joystick(console, args, joy, errors)
                 tid = bridge._thread.native_id  # type: ignore[union-attr]
+                assert tid is not None  # the bridge's I/O thread is running
                 # 1. Telemetry and CPU over a window.
                 cpu0, t0 = thread_cpu_s(tid), time.perf_counter()
                 proc0 = sum(os.times()[:2])
@@ -280,7 +281,7 @@ def main() -> int:
                 rng = random.Random(2)
                 for k in range(args.samples):
                     sysid = rng.randrange(1, args.vehicles + 1)
-                    addr = tuple(swarm.drones[sysid - 1].address)
+                    addr = swarm.drones[sysid - 1].address
                     before = len(sends.get(addr, []))
                     sent = time.perf_counter()
                     gcs.enc.command_long_send(sysid, 1, m.MAV_CMD_DO_SET_RELAY, 0, 0, k % 2,
@@ -313,7 +314,7 @@ def main() -> int:
                         gcs,
                         bridge,
                         rc_sends,
-                        addresses,  # type: ignore[arg-type]
+                        addresses,
                         args.joystick_hz,
                         args.joystick_seconds,
                     )

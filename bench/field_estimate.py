@@ -67,7 +67,7 @@ def main() -> int:
     print(f"{args.scene.name}, {kind}: {len(errs)} hover samples, "
           f"median {statistics.median(errs):.3f} m, p95 {errs[int(0.95 * len(errs))]:.3f} m, "
           f"worst {errs[-1]:.3f} m; landed {max(landed):.3f} m from the base at worst; "
-          f"verdict passed: {report.verdict.passed}")  # fmt: skip
+          f"verdict passed: {report.verdict is not None and report.verdict.passed}")  # fmt: skip
     return 0
 
 

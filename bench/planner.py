@@ -25,8 +25,9 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import cast
+from typing import TypeVar
 
 import numpy as np
 from rich.console import Console
@@ -40,7 +41,6 @@ from planner.anneal import anneal, step_sigma_m, temperature_levels  # noqa: E40
 from planner.build import build_plan  # noqa: E402
 from planner.cover import CoverUser, cover  # noqa: E402
 from planner.mec import minimum_enclosing_circle  # noqa: E402
-from planner.plan import Plan  # noqa: E402
 from planner.scenario import LightModel, Model, Scenario, User  # noqa: E402
 
 BASELINE_FULL_MAX_N = 10_000
@@ -83,9 +83,12 @@ def anneal_baseline(
     return best, len(levels)
 
 
-def _timed(fn: Callable[[], object], repeats: int = 1) -> tuple[float, object]:
+T = TypeVar("T")
+
+
+def _timed(fn: Callable[[], T], repeats: int = 1) -> tuple[float, T]:
     """(median wall time in s, last result)."""
-    times, out = [], None
+    times: list[float] = []
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
@@ -101,14 +104,12 @@ def single_station(sizes: list[int], console: Console) -> None:
     for n in sizes:
         pts = np.random.default_rng(n).uniform(0.0, 50.0, size=(n, 2))
         minimum_enclosing_circle(pts)  # warm caches (imports, Qhull)
-        t_exact, circle = _timed(lambda p=pts: minimum_enclosing_circle(p), repeats=7)
-        t_sa, res = _timed(lambda p=pts: anneal(p, seed=1))
+        t_exact, circle = _timed(partial(minimum_enclosing_circle, pts), repeats=7)
+        t_sa, res = _timed(partial(anneal, pts, seed=1))
         gap = (res.radius_m - circle.radius_m) / circle.radius_m * 100.0
         sampled = n > BASELINE_FULL_MAX_N
         limit = BASELINE_SAMPLE_LEVELS if sampled else None
-        t_base, (base_best, ran) = _timed(
-            lambda p=pts, m=limit: anneal_baseline(p, seed=1, max_levels=m)
-        )
+        t_base, (base_best, ran) = _timed(partial(anneal_baseline, pts, seed=1, max_levels=limit))
         t_base_full = t_base * full_levels / ran
         same = (
             "n/a (sampled)"
@@ -173,7 +174,7 @@ def several_stations(sizes: list[int], console: Console) -> None:
     for n, side in [(1_000, 30.0), (2_000, 45.0)]:
         scenes.append((n, f"uniform crowd, {side:.0f} m square", uniform_crowd(n, side, seed=n)))
     for n, label, users in scenes:
-        t, c = _timed(lambda u=users: cover(u, TAN_ALPHA))
+        t, c = _timed(partial(cover, users, TAN_ALPHA))
         gap = (len(c.groups) - c.lower_bound) / c.lower_bound * 100.0
         table.add_row(
             f"{n:,}",
@@ -211,8 +212,7 @@ def lux_planning(sizes: list[int], console: Console) -> None:
         )
         for light in (LightModel.LUX, LightModel.PAPER):
             scene = Scenario(f"bench-{n}", users, base=(cx, cy), model=Model(light=light))
-            t, built = _timed(lambda sc=scene: build_plan(sc, solver="exact"))
-            plan = cast(Plan, built)
+            t, plan = _timed(partial(build_plan, scene, solver="exact"))
             margin = min(plan.illuminance_lx(u.id) / scene.model.target_lx(u) for u in scene.users)
             table.add_row(
                 f"{n:,}",

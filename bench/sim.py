@@ -41,7 +41,7 @@ from multiprocessing.connection import Connection
 # shadow the `sim` package it measures.
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(__file__)]
 
-from sim.tello import MOVE_SETTLE_S  # noqa: E402
+from planner.tello import MOVE_SETTLE_S  # noqa: E402
 
 TICKS = os.sysconf("SC_CLK_TCK")
 _BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)
@@ -132,6 +132,7 @@ def run_point(n: int, speed: float, window_wall_s: float, first_ip: str) -> Resu
         if os.getpriority(os.PRIO_PROCESS, 0) == _BASE_NICE:
             os.nice(5)
         addrs = [tuple(a) for a in ours.recv()]
+        assert proc.pid is not None  # started above
         return _fly(proc.pid, ours, addrs, speed, window_wall_s, state)
     finally:
         proc.join(timeout=30)
