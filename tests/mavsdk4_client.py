@@ -16,7 +16,9 @@ import sys
 import mavsdk
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.component_type import ComponentType
 
@@ -113,7 +115,32 @@ async def offboard_position(system, args) -> dict:
     return {"heading_deg": heading.heading_deg}
 
 
+async def param_and_loiter_mission(system, args) -> dict:
+    """``get/set_param_int``, then a mission of waypoints (``[lat, lon, hover_s]``) whose
+    hovers are ``loiter_time_s`` (MAVSDK writes them as NAV_DELAY), flown to its end, land."""
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    param, mission = ParamAsync(system), MissionAsync(system)
+    before = await param.get_param_int(args["param"])
+    await param.set_param_int(args["param"], args["value"])
+    after = await param.get_param_int(args["param"])
+    items = [
+        MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=args["alt_m"],
+                    speed_m_s=0.5, is_fly_through=False, loiter_time_s=hover,
+                    acceptance_radius_m=0.3)
+        for lat, lon, hover in args["points"]
+    ]  # fmt: skip
+    await mission.set_return_to_launch_after_mission(False)
+    await mission.upload_mission(MissionPlan(items))
+    await first(telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok)
+    await action.arm()
+    await mission.start_mission()
+    done = await first(mission.subscribe_mission_progress(), lambda p: p.current == p.total, 90)
+    await land(action, telemetry)
+    return {"before": before, "after": after, "total": done.total}
+
+
 SCENARIOS = {
+    "param_and_loiter_mission": param_and_loiter_mission,
     "goto_yaw": goto_yaw,
     "offboard_velocity": offboard_velocity,
     "offboard_position": offboard_position,

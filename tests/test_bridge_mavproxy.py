@@ -93,15 +93,23 @@ class MavProxy:
                 pipe.close()
 
 
-def write_wpl(path: Path, rows: list[tuple[int, int, float, float, float]]) -> None:
+def write_wpl(path: Path, rows: list[tuple[float, ...]]) -> None:
     """A QGC WPL 110 file whose line 0 is home, as ArduPilot-style tools (and the planner)
-    write it: rows of (frame, command, lat, lon, alt)."""
+    write it: rows of (frame, command, lat, lon, alt[, param1, param2])."""
     lines = ["QGC WPL 110"]
-    for seq, (frame, cmd, lat, lon, alt) in enumerate(rows):
+    for seq, (frame, cmd, lat, lon, alt, *p) in enumerate(rows):
+        p1, p2 = (*p, 0, 0)[:2]
         lines.append("\t".join(str(v) for v in (
-            seq, int(seq == 0), frame, cmd, 0, 0, 0, 0, f"{lat:.7f}", f"{lon:.7f}", f"{alt:.6f}", 1
+            seq, int(seq == 0), int(frame), int(cmd), p1, p2, 0, 0, f"{lat:.7f}", f"{lon:.7f}",
+            f"{alt:.6f}", 1,
         )))  # fmt: skip
     path.write_text("\n".join(lines) + "\n")
+
+
+def visits(track: list, east: float, north: float, within_m: float = 0.3) -> int:
+    """How many separate times the SITL track came within ``within_m`` of a point."""
+    near = [math.hypot(s.x_m - east, s.y_m - north) < within_m for s in track]
+    return sum(1 for k, here in enumerate(near) if here and (k == 0 or not near[k - 1]))
 
 
 def read_wpl(path: Path) -> list[list[float]]:
@@ -114,13 +122,25 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
 ) -> None:
     clock = ScaledClock(20.0)
     lat, lon, _ = enu_to_geo(HOME, 2.0, 1.0, 0.0)
+    lat_b, lon_b, _ = enu_to_geo(HOME, 2.0, 0.0, 0.0)
     mission = tmp_path / "mission.waypoints"
     write_wpl(mission, [
         (0, 16, HOME.lat_deg, HOME.lon_deg, HOME.alt_m),  # home line
         (3, 22, 0.0, 0.0, 1.5),
         (3, 16, lat, lon, 1.5),
+        (3, 16, lat_b, lon_b, 1.5),
+        (2, 177, 0.0, 0.0, 0.0, 2, 1),  # DO_JUMP back to seq 2 (the file's numbering), once
         (2, 20, 0.0, 0.0, 0.0),
     ])  # fmt: skip
+    # MAVProxy's own fence and rally files: "lat lon" lines (return point, the vertices,
+    # the closing point) and "RALLY lat lon alt break_alt land_dir flags" lines.
+    corners = [enu_to_geo(HOME, e, n, 0.0)[:2] for e, n in ((-4, -4), (4, -4), (4, 4), (-4, 4))]
+    fence = tmp_path / "fence.txt"
+    points = [(HOME.lat_deg, HOME.lon_deg), *corners, corners[0]]
+    fence.write_text("".join(f"{a:.7f} {b:.7f}\n" for a, b in points))
+    rally_lat, rally_lon, _ = enu_to_geo(HOME, -3.0, -3.0, 0.0)
+    rally = tmp_path / "rally.txt"
+    rally.write_text(f"RALLY {rally_lat:.7f} {rally_lon:.7f} 1.5 0 0 0\n")
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
@@ -146,14 +166,26 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
                 assert shown.split("=")[-1].strip() == "10"  # C-cast showed 1092616192
                 mark = mp.send("param set BAT_RESERVE_PCT 15")
                 assert bridge.wait_for(lambda b: b.vehicle(1).table["BAT_RESERVE_PCT"] == 15, 10)
+                # MAVProxy's fence and rally modules, headless: both stored, and listed back.
+                mark = mp.send(f"fence load {fence.name}")
+                mp.expect("Got MISSION_ACK: TYPE_FENCE: ACCEPTED", mark)
+                mark = mp.send(f"rally load {rally.name}")
+                mp.expect("Got MISSION_ACK: TYPE_RALLY: ACCEPTED", mark)
+                with bridge.lock:
+                    zones = bridge.vehicle(1).mission.fence.zones
+                    rally_points = bridge.vehicle(1).mission.rally
+                assert len(zones) == 1 and zones[0].inclusion and len(zones[0].vertices) == 4
+                assert rally_points[0] == pytest.approx((-3.0, -3.0), abs=0.01)
+                mark = mp.send("fence list")
+                mp.expect("Saved 5 fence items", mark)  # the return point and 4 vertices
                 mark = mp.send(f"wp load {mission.name}")
                 mp.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", mark)
                 mark = mp.send("wp list")
-                mp.expect("Saved 4 waypoints", mark)
+                mp.expect("Saved 6 waypoints", mark)
                 # The console listing (command frame lat lon alt) is the downloaded items at
                 # full precision; way.txt is the same rounded to MAVProxy's 6 decimals.
-                start = mp.lines.index(mp.expect("Requesting 4 waypoints", mark))
-                listed = [line.split()[:5] for line in mp.lines[start + 1 : start + 5]]
+                start = mp.lines.index(mp.expect("Requesting 6 waypoints", mark))
+                listed = [line.split()[:5] for line in mp.lines[start + 1 : start + 7]]
                 sent = read_wpl(mission)
                 assert [[float(v) for v in row] for row in listed] == [
                     [row[3], row[2], row[8], row[9], row[10]] for row in sent
@@ -168,7 +200,10 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
                 drone = swarm.drones[0]
                 assert bridge.wait_for(lambda b: not b.vehicle(1).armed, 20)
                 track = [s for s in drone.trace if s.flying]
-                assert any(math.hypot(s.x_m - 2.0, s.y_m - 1.0) < 0.3 for s in track)
+                # DO_JUMP flew the two waypoints twice; the return went home (2 m), not to
+                # the rally point (5.8 m), the nearer of the two; all inside the fence.
+                assert visits(track, 2.0, 1.0) == 2 and visits(track, 2.0, 0.0) == 2
+                assert all(abs(s.x_m) < 4.0 and abs(s.y_m) < 4.0 for s in drone.trace)
                 pose = drone.model.pose
                 assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
 

@@ -112,3 +112,26 @@ def test_offboard_position_flies_legs_to_the_setpoint_and_turns(rig: Rig) -> Non
         log = list(bridge.vehicle(1).sdk_log)[before:]
     moves = [t for t in log if t.split()[0] in ("go", "forward", "back", "left", "right", "cw")]
     assert len(moves) == 2 and moves[1] == "cw 90", moves  # one leg, one turn: planned once
+
+
+def test_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: Rig) -> None:
+    swarm, bridge, urls = rig
+    drone = swarm.drones[1]
+    a = enu_to_geo(HOME, 1.0, 0.0, 0.0)[:2]
+    b = enu_to_geo(HOME, 1.0, 1.0, 0.0)[:2]
+    out = run_client("param_and_loiter_mission", urls[1], param="BAT_RESERVE_PCT", value=12,
+                     alt_m=1.2, points=[[*a, 0.0], [*b, 8.0]])  # fmt: skip
+    # INT32 parameters bytewise, as PX4: 10 read as 10, 12 set takes.
+    assert (out["before"], out["after"]) == (10, 12)
+    with bridge.lock:
+        v = bridge.vehicle(2)
+        assert v.table["BAT_RESERVE_PCT"] == 12
+        commands = [it.command for it in v.mission.items]
+    # loiter_time_s became NAV_DELAY (93), which the bridge flies as a hover (once refused).
+    assert 93 in commands and out["total"] == 2
+    # The SITL's truth: on the second point at 1.2 m for the 8 s hover, then landed.
+    pad = drone.trace[0]
+    on_b = [s for s in drone.trace if s.flying and abs(s.height_m - 1.2) < 0.15
+            and math.hypot(s.x_m - pad.x_m - 1.0, s.y_m - pad.y_m - 1.0) < 0.3]  # fmt: skip
+    assert on_b and on_b[-1].time_s - on_b[0].time_s >= 8.0
+    assert not drone.model.flying
