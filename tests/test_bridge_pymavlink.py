@@ -571,14 +571,15 @@ def test_qgc_replay_connect_then_fly_a_plan_with_fence_rally_jump_and_pause(rig)
         gcs.drain()
         gcs.mav.param_request_read_send(v, 1, b"_HASH_CHECK", -1)
         gcs.mav.param_request_list_send(v, 0)
-        seen: dict[str, float] = {}
+        seen: dict[str, float | None] = {}
         while len(seen) < len(PARAMS):
             pv = gcs.wait("PARAM_VALUE", sysid=v)
             assert pv.get_srcComponent() == 1 and pv.param_id != "_HASH_CHECK"
             seen[pv.param_id] = param_codec.decode(pv.param_value, pv.param_type)
         # What QGC's PX4 plugin reads: no RC (joystick only), the speed limit, the circle fence.
         assert seen["COM_RC_IN_MODE"] == 1 and seen["MPC_XY_VEL_MAX"] == pytest.approx(1.0)
-        assert seen["MAV_SYS_ID"] == v and seen["GF_MAX_HOR_DIST"] > 0
+        fence_m = seen["GF_MAX_HOR_DIST"]
+        assert seen["MAV_SYS_ID"] == v and fence_m is not None and fence_m > 0
         # Downloads: mission, then fence and rally (the capability bits say they exist).
         for mtype in (0, 1, 2):
             gcs.mav.mission_request_list_send(v, 1, mtype)

@@ -19,6 +19,9 @@ from tests.loopback import LoopbackBlock
 
 W = m.MAV_SEVERITY_WARNING
 
+# The chunk assembly tests are core (marked each); the station-to-station one runs on loopback.
+pytestmark = pytest.mark.loopback
+
 
 def _feed(
     asm: TextAssembly, text: str, text_id: int, order: list[int] | None = None
