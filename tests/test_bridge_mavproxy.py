@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from bridge.geofence import Polygon
 from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
@@ -174,7 +175,8 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
                 with bridge.lock:
                     zones = bridge.vehicle(1).mission.fence.zones
                     rally_points = bridge.vehicle(1).mission.rally
-                assert len(zones) == 1 and zones[0].inclusion and len(zones[0].vertices) == 4
+                (zone,) = zones
+                assert isinstance(zone, Polygon) and zone.inclusion and len(zone.vertices) == 4
                 assert rally_points[0] == pytest.approx((-3.0, -3.0), abs=0.01)
                 mark = mp.send("fence list")
                 mp.expect("Saved 5 fence items", mark)  # the return point and 4 vertices
