@@ -246,3 +246,30 @@ def test_a_breach_in_flight_takes_gf_action_and_a_return_lands_at_the_nearer_ral
     assert said.endswith("returning")
     assert sent == ["go 300 100 0 50", "land"] and v.phase is Phase.LANDED
     assert v.position_m[:2] == pytest.approx((3.0, 3.0), abs=0.02)
+
+
+def test_a_fence_that_would_breach_at_once_is_refused_in_flight_and_warn_only_warns() -> None:
+    v, t = airborne(GF_ACTION=1)
+
+    def handle(msg):
+        return v.handle(msg, t, t)
+
+    mission = [
+        item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(3.0, 0.0), alt=1.0, p1=5.0),  # hover 5 s there
+        item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(1.0, 0.0), alt=1.0),
+    ]
+    assert result(upload(handle, mission)) == m.MAV_MISSION_ACCEPTED
+    v.set_mode(Mode.MISSION)
+    t, sent = fly(v, t, 2)
+    assert sent == ["go 0 -300 0 50"]
+    # A circle round home that leaves the flying drone outside: refused (PX4 drops it).
+    outs = upload(handle, [circle_item(0, (0.0, 0.0), 2.0)], FENCE)
+    assert result(outs) == m.MAV_MISSION_DENIED
+    assert texts(outs) == [
+        "Fence rejected: fence does not hold the vehicle (outside inclusion circle (item 0))"
+    ]
+    # GF_ACTION 1 (warn): the breach is said, and the mission flies on.
+    v.handle(from_gcs(m.MAVLink_param_set_message(1, 1, b"GF_MAX_HOR_DIST", 2.0, 9)), t, t)
+    t, sent = fly(v, t, 8)
+    assert "Geofence breached: 3.0 m from home, limit 2 m" in v.statustexts
+    assert sent == ["go 0 200 0 50"] and v.mission_complete
