@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import sys
 
 import mavsdk
@@ -139,8 +140,33 @@ async def param_and_loiter_mission(system, args) -> dict:
     return {"before": before, "after": after, "total": done.total}
 
 
+async def offboard_abandon(system, args) -> dict:
+    """Take off, Offboard at a NED velocity until it has flown ``north_m``, then the client
+    dies (no stop, no more setpoints): what a crashed companion computer does."""
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    offboard = OffboardAsync(system)
+    await take_off(action, telemetry)
+    north0 = (await first(telemetry.subscribe_position_velocity_ned(), lambda pv: True)).position
+    await offboard.set_velocity_ned(VelocityNedYaw(args["vn_mps"], 0.0, 0.0, 0.0))
+    await offboard.start()
+    await first(
+        telemetry.subscribe_position_velocity_ned(),
+        lambda pv: pv.position.north_m - north0.north_m >= args["north_m"],
+    )
+    print(json.dumps({"version": mavsdk.__version__}), flush=True)
+    os._exit(0)  # the setpoint stream stops mid-flight
+
+
+async def land_now(system, args) -> dict:
+    action, telemetry = ActionAsync(system), TelemetryAsync(system)
+    await land(action, telemetry)
+    return {}
+
+
 SCENARIOS = {
     "param_and_loiter_mission": param_and_loiter_mission,
+    "land": land_now,
+    "offboard_abandon": offboard_abandon,
     "goto_yaw": goto_yaw,
     "offboard_velocity": offboard_velocity,
     "offboard_position": offboard_position,

@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from bridge.modes import Mode, Phase
 from bridge.server import Bridge, BridgeConfig, LinkSpec
 from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
@@ -94,6 +95,25 @@ def test_offboard_velocity_starts_flies_and_stops_to_hold(rig: Rig) -> None:
     assert "rc 0 40 0 0" in log  # 0.4 m/s north, facing north: 40 % forward
     stop = log.index("stop")
     assert log[stop - 1] == "rc 0 0 0 0" and log.index("land") > stop
+
+
+def test_offboard_setpoints_stopping_mid_flight_hold_the_drone(rig: Rig) -> None:
+    swarm, bridge, urls = rig
+    drone = swarm.drones[1]
+    out = run_client("offboard_abandon", urls[1], vn_mps=0.4, north_m=1.0)
+    assert out["version"].startswith("4.")
+    # The client is gone with the drone flying north: after COM_OF_LOSS_T the bridge holds.
+    assert bridge.wait_for(lambda b: b.vehicle(2).mode is Mode.HOLD, 10)
+    assert bridge.wait_for(lambda b: drone.model.velocity_mps == (0.0, 0.0, 0.0), 5)
+    with bridge.lock:
+        v = bridge.vehicle(2)
+        assert "Offboard setpoints lost: holding" in v.statustexts
+        assert v.phase is Phase.AIRBORNE and drone.model.flying
+        log = list(v.sdk_log)
+    stop = len(log) - 1 - log[::-1].index("stop")
+    assert log[stop - 1] == "rc 0 0 0 0" and "rc 0 40 0 0" in log
+    run_client("land", urls[1])  # a new client lands it
+    assert not drone.model.flying and drone.model.auto_land_reason is None
 
 
 def test_offboard_position_flies_legs_to_the_setpoint_and_turns(rig: Rig) -> None:
