@@ -40,9 +40,13 @@ a real link (``docs/tello-sdk.md#client-rules``) and each has a rule:
    and compares what the stream shows since the command was sent (height, yaw, velocity,
    mission-pad position, motor time) with what the motion should have done. Evidence that it
    ran → the command completes as done (``Reply.inferred``); fresh state showing the drone
-   never moved, with no gap long enough to hide it → it is sent again; a stream too sparse to
-   tell (or a ``flip``, which ends where it began) → assumed done, *not* re-sent; no fresh
-   state at all → ``TIMEOUT``, not re-sent (a drone that stopped talking is lost, not retried).
+   never moved, with no gap long enough to hide it → it is sent again (after
+   ``max_motion_attempts`` sends an ERROR with ``Reply.not_run``: safe to fly again); a stream
+   too sparse to tell (or a ``flip``, which ends where it began) → assumed done, *not*
+   re-sent (``Reply.unconfirmed``); no fresh state → it waits for the stream, and only after
+   ``verify_silent_s`` of silence is it a ``TIMEOUT``, not re-sent (a drone that stopped
+   talking is lost, not retried). Evidence is read on the command's own axis (height for a
+   climb, heading for a turn, ground speed for a level move, a descent for a landing).
    A reply that finally arrives while verifying is the motion's own and is accepted. An
    ``error Not joystick`` to a re-sent copy means the drone is busy with the first copy (the
    stream was too stale to show it): it is dropped, the first copy's ``ok`` awaited, and
@@ -158,7 +162,9 @@ class Reply:
     ``inferred`` that no reply came and the state stream showed the motion ran;
     ``unconfirmed`` that no reply came and the stream could not tell (plain firmware, a level
     move hidden in a state gap): taken as done so it is never flown twice, and flagged so the
-    caller can say so (``docs/tello-link.md#plain-firmware-plausibility``).
+    caller can say so (``docs/tello-link.md#plain-firmware-plausibility``); ``not_run`` (an
+    ERROR) that no send got through and the state proves the motion never ran: safe to fly
+    again.
     """
 
     kind: ReplyKind
@@ -171,6 +177,7 @@ class Reply:
     replied_at_s: float | None = None
     inferred: bool = False
     unconfirmed: bool = False
+    not_run: bool = False
 
     @property
     def ok(self) -> bool:
@@ -357,6 +364,9 @@ class MatcherConfig:
     done_still_s: float = 2.0  # a motion seen moving, then still this long, is over
     verify_settle_s: float = 0.6  # stillness that ends VERIFYING early
     verify_timeout_s: float = 4.0
+    # ... but with no fresh state then, keep watching until the stream has been silent this
+    # long: a state gap (the issue's are up to 5 s) is not a lost drone.
+    verify_silent_s: float = 12.0
     state_fresh_s: float = 1.0  # newest sample no older than this to judge a motion by
     early_ok_fraction: float = 0.3  # an `ok` to a motion before this x its duration is stale
     velocity_cm_s_per_unit: float = 10.0  # vgx/vgy/vgz are dm/s on a Tello
@@ -379,7 +389,11 @@ class MatcherConfig:
     # motion must arrive while nothing is in flight, where it is dropped).
     gate_still_s: float = 1.0
     gate_cap_s: float = 10.0  # ... but never more than this
-    gate_no_state_s: float = 3.0  # no fresh state at all: send after this (plus the need)
+    # ... and only while the stream flows (newest sample no older than this), so the
+    # baseline is a still sample and the move's start shows; with no state at all, send
+    # this long after the last sample (plus the need): longer than a 5 s state gap.
+    gate_flowing_s: float = 0.3
+    gate_no_state_s: float = 6.0
     owed_wait_s: float = 3.0  # a motion completed by inference still owes its `ok`: wait this
     # long after the inference too, so the late `ok` arrives while nothing is in flight
 
@@ -418,16 +432,86 @@ def _retryable(cmd: SdkCommand) -> bool:
 # --- motion evidence ---------------------------------------------------------------------
 
 
-START_WINDOW_S = 0.8  # a motion shows in the stream within this of its send ...
-START_WINDOW_GAP_S = 0.35  # ... when no gap opening before then is longer than this
+# A Tello's first non-zero `vgx` comes about 0.3 s after `forward 100` (djitellopy #96,
+# docs/tello-field.md#positioning). From this long after the send until the move's physical
+# minimum duration, a drone that got a level move is surely moving: one still sample in that
+# window proves the move never started.
+MOTION_ONSET_S = 0.35
+LANDED_HEIGHT_CM = 5.0  # a height at or below this after a `land` is sent: it is down
+
+
+@dataclass
+class _Stillness:
+    """When the drone became still, judged from consecutive state samples.
+
+    Still means no speed above ``moving_cm_s`` and no height (3 cm) or heading (2°) change from
+    the first sample of the still stretch. One sample proves nothing (a turn shows no speed;
+    a lone sample taken mid-turn looks still): ``since_s`` is set only once a second sample
+    agrees with the first, and is the second one's time (the later, so the safer).
+    """
+
+    moving_cm_s: float
+    since_s: float | None = None
+    _anchor: tuple[float, float] | None = None  # (height, yaw) at the stretch's start
+
+    def add(self, t: float, speed_cm_s: float, height_cm: float, yaw_deg: float) -> None:
+        a = self._anchor
+        if speed_cm_s > self.moving_cm_s:
+            self.since_s, self._anchor = None, None
+            return
+        drifted = a is not None and (
+            abs(height_cm - a[0]) > 3.0 or abs((yaw_deg - a[1] + 180.0) % 360.0 - 180.0) > 2.0
+        )
+        if a is None or drifted:
+            self.since_s, self._anchor = None, (height_cm, yaw_deg)
+        elif self.since_s is None:
+            self.since_s = t
+
+
+def _speeds_cm_s(s: TelloState, config: MatcherConfig) -> tuple[float, float]:
+    """(horizontal, total) speed of a sample; 0 without velocity fields."""
+    v = s.velocity
+    if v is None:
+        return 0.0, 0.0
+    vx, vy, vz = (c * config.velocity_cm_s_per_unit for c in v)
+    return math.hypot(vx, vy), math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+def _climb_cm(cmd: SdkCommand) -> float:
+    """The height change ``cmd`` asks for (cm, up positive); 0 for a level move."""
+    if cmd.word == "up":
+        return float(cmd.args[0])
+    if cmd.word == "down":
+        return -float(cmd.args[0])
+    if cmd.word in ("go", "jump") and abs(float(cmd.args[2])) > 20:
+        return float(cmd.args[2])
+    if cmd.word == "curve" and abs(float(cmd.args[5])) > 20:
+        return float(cmd.args[5])
+    return 0.0
+
+
+def _level_cm(cmd: SdkCommand) -> float:
+    """The horizontal distance ``cmd`` asks for (cm); 0 for a climb, turn, takeoff or land."""
+    if cmd.word in MOVE_WORDS and cmd.word not in ("up", "down"):
+        return float(cmd.args[0])
+    if cmd.word in ("go", "jump"):
+        return math.hypot(float(cmd.args[0]), float(cmd.args[1]))
+    if cmd.word == "curve":
+        return math.hypot(float(cmd.args[3]), float(cmd.args[4]))
+    return 0.0
 
 
 @dataclass
 class _Evidence:
     """What the state stream showed between a command's send and now.
 
+    Evidence is read per axis: a climb is judged by the height, a turn by the heading, a level
+    move by the ground speed (a plain Tello's state has no position), a landing by a descent.
+    Any other change is not this command's (a previous turn still ending when a lone stale
+    sample was the baseline once made ``up 46`` look flown, link fuzz seed 855).
     ``moving_cm_s`` is the speed above which the drone counts as moving: the lower of the
-    config's threshold and half the commanded speed (a ``go … 10`` crawls at 1 dm/s).
+    config's threshold and half the commanded speed (a ``go … 10`` crawls at 1 dm/s);
+    ``min_travel_s`` the command's physical minimum duration (:func:`minimum_duration_s`).
     """
 
     baseline: TelloState | None
@@ -435,22 +519,36 @@ class _Evidence:
     moving_cm_s: float
     height_noise_cm: float = 8.0
     yaw_noise_deg: float = 3.0
+    min_travel_s: float = 0.0
     samples: int = 0
     first_s: float | None = None
     last_s: float | None = None
     max_gap_s: float = 0.0  # longest stretch without a sample since the send
     max_speed_cm_s: float = 0.0
+    max_ground_cm_s: float = 0.0  # horizontal
     path_cm: float = 0.0  # integrated horizontal speed
     turned_deg: float = 0.0  # summed |Δyaw| (a full turn returns to the same heading)
-    max_dyaw_deg: float = 0.0  # farthest heading from the baseline
+    turn_signed_deg: float = 0.0  # summed signed Δyaw (cw positive)
+    max_cw_deg: float = 0.0  # farthest the heading went clockwise from the baseline ...
+    max_ccw_deg: float = 0.0  # ... and counter-clockwise
     max_dh_cm: float = 0.0
+    max_up_cm: float = 0.0  # highest above the baseline ...
+    max_down_cm: float = 0.0  # ... and lowest below it
     motor_dt_s: float = 0.0
+    min_height_cm: float = math.inf
     pad_moved_cm: float = 0.0
-    still_since_s: float | None = None  # no speed, height or heading change since then
-    window_gap_s: float = 0.0  # longest gap that began within START_WINDOW_S of the send
-    window_covered: bool = False  # a sample came after the start window
-    _anchor: tuple[float, float] | None = None  # (height, yaw) when the stillness began
+    still_in_onset_window: bool = False  # a still sample where a level move must be moving
+    still: _Stillness | None = None
     _prev: TelloState | None = None
+
+    def __post_init__(self) -> None:
+        if self.still is None:
+            self.still = _Stillness(self.moving_cm_s)
+
+    @property
+    def still_since_s(self) -> float | None:
+        """No speed, height or heading change since then (None: not still)."""
+        return self.still.since_s if self.still is not None else None
 
     def add(self, s: TelloState, config: MatcherConfig) -> None:
         t = s.received_at_s
@@ -461,57 +559,65 @@ class _Evidence:
         prev = self._prev or self.baseline
         before = self.last_s if self.last_s else self.sent_s
         self.max_gap_s = max(self.max_gap_s, t - before)
-        if before < self.sent_s + START_WINDOW_S:
-            self.window_gap_s = max(self.window_gap_s, t - before)
-        self.window_covered = self.window_covered or t >= self.sent_s + START_WINDOW_S
         self.samples += 1
         self.first_s = t if self.first_s is None else self.first_s
         self.last_s = t
-        speed = 0.0
-        v = s.velocity
-        if v is not None:
-            vx, vy, vz = (c * config.velocity_cm_s_per_unit for c in v)
-            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-            self.max_speed_cm_s = max(self.max_speed_cm_s, speed)
-            if prev is not None:
-                dt = max(0.0, t - prev.received_at_s)
-                self.path_cm += math.hypot(vx, vy) * min(dt, 0.5)
+        ground, speed = _speeds_cm_s(s, config)
+        self.max_speed_cm_s = max(self.max_speed_cm_s, speed)
+        self.max_ground_cm_s = max(self.max_ground_cm_s, ground)
+        if prev is not None and s.velocity is not None:
+            self.path_cm += ground * min(max(0.0, t - prev.received_at_s), 0.5)
+        if self.sent_s + MOTION_ONSET_S <= t < self.sent_s + self.min_travel_s:
+            self.still_in_onset_window |= ground <= self.moving_cm_s
+        if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
+            d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
+            self.turned_deg += abs(d)
+            self.turn_signed_deg += d
+            self.max_cw_deg = max(self.max_cw_deg, self.turn_signed_deg)
+            self.max_ccw_deg = max(self.max_ccw_deg, -self.turn_signed_deg)
+        if s.height_cm is not None:
+            self.min_height_cm = min(self.min_height_cm, s.height_cm)
         base = self.baseline
         if base is not None:
             if s.height_cm is not None and base.height_cm is not None:
-                self.max_dh_cm = max(self.max_dh_cm, abs(s.height_cm - base.height_cm))
-            if s.yaw_deg is not None and base.yaw_deg is not None:
-                d0 = abs((s.yaw_deg - base.yaw_deg + 180.0) % 360.0 - 180.0)
-                self.max_dyaw_deg = max(self.max_dyaw_deg, d0)
+                dh = s.height_cm - base.height_cm
+                self.max_dh_cm = max(self.max_dh_cm, abs(dh))
+                self.max_up_cm = max(self.max_up_cm, dh)
+                self.max_down_cm = max(self.max_down_cm, -dh)
             if s.motor_time_s is not None and base.motor_time_s is not None:
                 self.motor_dt_s = max(self.motor_dt_s, s.motor_time_s - base.motor_time_s)
             p0, p1 = base.pad_position_cm, s.pad_position_cm
             if p0 is not None and p1 is not None:
                 self.pad_moved_cm = max(self.pad_moved_cm, math.dist(p0, p1))
-        if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
-            d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
-            self.turned_deg += abs(d)
-        h, yaw = s.height_cm or 0.0, s.yaw_deg or 0.0
-        anchor = self._anchor
-        drifted = anchor is not None and (
-            abs(h - anchor[0]) > 3.0 or abs((yaw - anchor[1] + 180.0) % 360.0 - 180.0) > 2.0
-        )
-        if speed > self.moving_cm_s or drifted:
-            self.still_since_s, self._anchor = None, None
-        if self.still_since_s is None and speed <= self.moving_cm_s:
-            self.still_since_s, self._anchor = t, (h, yaw)
+        assert self.still is not None
+        self.still.add(t, speed, s.height_cm or 0.0, s.yaw_deg or 0.0)
         self._prev = s
 
     def fresh(self, now_s: float, config: MatcherConfig) -> bool:
         return self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
 
+    def _turn_progress_deg(self, cmd: SdkCommand) -> float:
+        """How far the heading went the way ``cmd`` turns (a turn's own evidence)."""
+        return self.max_cw_deg if cmd.word == "cw" else self.max_ccw_deg
+
     def moved(self, cmd: SdkCommand) -> bool:
-        """Any sign beyond hover jitter that the drone started this command."""
-        if self.max_speed_cm_s > self.moving_cm_s or self.max_dh_cm > self.height_noise_cm:
+        """A sign beyond hover jitter, on this command's own axis, that it started."""
+        word = cmd.word
+        noise = self.height_noise_cm
+        if word in ("takeoff", "throwfly"):
+            return self.max_up_cm > noise or self.motor_dt_s >= 1.0
+        if cmd.kind is CommandKind.LAND:
+            return self.max_down_cm > noise or self.min_height_cm <= LANDED_HEIGHT_CM
+        if word in ROTATE_WORDS:
+            return self._turn_progress_deg(cmd) > self.yaw_noise_deg
+        if word == "flip":  # ends where it began: only its speed on the way shows
+            return self.max_speed_cm_s > self.moving_cm_s or self.max_dh_cm > noise
+        climb = _climb_cm(cmd)
+        if climb and (self.max_up_cm if climb > 0 else self.max_down_cm) > noise:
             return True
-        if self.max_dyaw_deg > self.yaw_noise_deg or self.pad_moved_cm > self.height_noise_cm:
-            return True
-        return cmd.word in ("takeoff", "throwfly") and self.motor_dt_s >= 1.0
+        if _level_cm(cmd):
+            return self.max_ground_cm_s > self.moving_cm_s or self.pad_moved_cm > noise
+        return False
 
     def covered(self, now_s: float, window_s: float) -> bool:
         """Samples all the way from the send to now, none more than ``window_s`` apart."""
@@ -533,11 +639,11 @@ class _Evidence:
 
         A climb, a descent, a turn or a takeoff changes the height or heading for good, so the
         newest sample against the one before the send settles it however sparse the stream.
-        A level move leaves only velocity samples while it travels: it counts as not run only
-        if no gap in the stream since the send was long enough to hide its whole travel, or if
-        the stream watched the drone closely through the start window and it never moved (a
-        Tello starts a command as it receives it: ``vgx`` moves ≈ 0.3 s after ``forward 100``,
-        ``docs/tello-field.md#positioning``; a start only hides in a gap that opens by then).
+        A level move leaves only velocity samples while it travels: it counts as not run if a
+        still sample came between :data:`MOTION_ONSET_S` after the send and its physical
+        minimum duration (it would surely have been moving then), or if no gap in the stream
+        since the send was long enough to hide its whole travel. A level move shorter than
+        the onset (20–35 cm at 100 cm/s) can never be proven not run this way.
         """
         if self.last_s is None or self.moved(cmd):
             return False
@@ -545,8 +651,7 @@ class _Evidence:
             return False  # no sample yet from when the motion would have been under way
         net = self._net()
         word = cmd.word
-        climb = word in ("up", "down") or (word in ("go", "curve") and abs(float(cmd.args[2])) > 20)
-        if net is not None and climb:
+        if net is not None and _climb_cm(cmd):
             return abs(net[0]) < self.height_noise_cm
         if net is not None and word in ROTATE_WORDS and float(cmd.args[0]) < 300:
             return abs(net[1]) < self.yaw_noise_deg
@@ -554,10 +659,10 @@ class _Evidence:
             return abs(net[0]) < self.height_noise_cm and self.motor_dt_s < 1.0
         if net is not None and cmd.kind is CommandKind.LAND:
             return abs(net[0]) < self.height_noise_cm
-        if word in ("flip",):
+        if not _level_cm(cmd):
             return False  # a flip ends where it began; the stream cannot tell
-        if self.window_covered and self.window_gap_s <= min(START_WINDOW_GAP_S, 0.9 * travel_s):
-            return True  # (a gap as long as the travel could hide all of it)
+        if self.still_in_onset_window:
+            return True
         return self.covered(now_s, max(0.15, 0.9 * travel_s))
 
     def verdict(self, cmd: SdkCommand, now_s: float, travel_s: float, config: MatcherConfig) -> str:
@@ -566,25 +671,18 @@ class _Evidence:
         if not self.fresh(now_s, config):
             return "unknown"
         word = cmd.word
-        net = self._net()
-        if word in ("up", "down"):
-            if max(self.max_dh_cm, abs(net[0]) if net else 0.0) >= 0.5 * float(cmd.args[0]):
-                return "ran"
-        elif word in ROTATE_WORDS:
-            turned = max(self.turned_deg, abs(net[1]) if net else 0.0)
-            if turned >= 0.5 * min(float(cmd.args[0]), 180.0):
+        climb, level = _climb_cm(cmd), _level_cm(cmd)
+        if climb and (self.max_up_cm if climb > 0 else self.max_down_cm) >= 0.5 * abs(climb):
+            return "ran"
+        if word in ROTATE_WORDS:
+            if self._turn_progress_deg(cmd) >= 0.5 * min(float(cmd.args[0]), 180.0):
                 return "ran"
         elif word == "takeoff":
-            if self.max_dh_cm >= 30.0 or self.motor_dt_s >= 1.0:
+            if self.max_up_cm >= 30.0 or self.motor_dt_s >= 1.0:
                 return "ran"
-        elif word in MOVE_WORDS or word in ("go", "curve", "jump"):
-            if word in MOVE_WORDS:
-                expected_cm = float(cmd.args[0])
-            else:
-                expected_cm = math.sqrt(sum(float(a) ** 2 for a in cmd.args[:3]))
-            if self.path_cm >= 0.3 * expected_cm or self.pad_moved_cm >= 0.3 * expected_cm:
-                return "ran"
-        # Any movement at all: it ran (or ran partly); re-sending would repeat it.
+        elif level and (self.path_cm >= 0.3 * level or self.pad_moved_cm >= 0.3 * level):
+            return "ran"
+        # Any movement on its axis at all: it ran (or ran partly); re-sending would repeat it.
         if self.moved(cmd):
             return "ran"
         if self.never_ran(cmd, now_s, travel_s):
@@ -686,9 +784,9 @@ class TelloMatcher:
     _inflight: _InFlight | None = None
     _queue: deque[_Pending] = field(default_factory=deque)
     _index: int = 0  # the last framed index used
-    _still_since_s: float | None = None  # plain gate: the state has shown the drone still since
-    _still_anchor: tuple[float, float] | None = None
+    _still: _Stillness | None = None  # plain gate: since when the state shows the drone still
     _completed_s: float = -math.inf
+    _motion_done_s: float = -math.inf  # when a motion (or landing) last completed
     _gate_armed: bool = False  # a motion completed since the last one was sent
     _seen_s: float = -math.inf  # the latest clock value any input brought
     _inferred_s: float = -math.inf  # when a motion last completed by inference (its ok owed)
@@ -698,6 +796,12 @@ class TelloMatcher:
     def __post_init__(self) -> None:
         if self.config.probe_framing and self.framing is Framing.PLAIN:
             self.framing = Framing.UNKNOWN
+        if self._still is None:
+            self._still = _Stillness(self.config.moving_cm_s)
+
+    @property
+    def _still_since_s(self) -> float | None:
+        return self._still.since_s if self._still is not None else None
 
     # -- inputs ---------------------------------------------------------------------------
 
@@ -780,6 +884,9 @@ class TelloMatcher:
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and self._proven_not_run(f, now_s):
             return [Dropped(text, f"the state shows {f.cmd.text!r} never ran", now_s)]
+        if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd) and f.running:
+            # A copy was refused because an earlier one runs; no copy has gone since.
+            return [Dropped(text, f"doubled refusal while {f.cmd.text!r} runs", now_s)]
         if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
             f.live_copies -= 1  # this copy was refused: it will never run
             if f.live_copies > 0 and f.cmd.kind is CommandKind.MOTION:
@@ -843,6 +950,10 @@ class TelloMatcher:
                 return self._verify(now_s)
             if _retryable(f.cmd) and f.attempt < self.config.max_attempts:
                 return self._resend(f, now_s)
+            if f.cmd.kind is CommandKind.LAND and self._proven_not_run(f, now_s):
+                note = f"no reply; state shows it never landed ({f.attempt} sends)"
+                reply = replace(self._reply(f, ReplyKind.ERROR, note, now_s), not_run=True)
+                return self._finish(reply, now_s)
             return self._finish(self._reply(f, ReplyKind.TIMEOUT, "no reply", now_s), now_s)
         if self.state is MatcherState.VERIFYING:
             return self._verify(now_s)
@@ -1090,20 +1201,9 @@ class TelloMatcher:
     # -- the stillness gate (plain firmware) -------------------------------------------------
 
     def _track_stillness(self, sample: TelloState) -> None:
-        cfg = self.config
-        speed = 0.0
-        v = sample.velocity
-        if v is not None:
-            speed = math.sqrt(sum((c * cfg.velocity_cm_s_per_unit) ** 2 for c in v))
-        h, yaw = sample.height_cm or 0.0, sample.yaw_deg or 0.0
-        a = self._still_anchor
-        drifted = a is not None and (
-            abs(h - a[0]) > 3.0 or abs((yaw - a[1] + 180.0) % 360.0 - 180.0) > 2.0
-        )
-        if speed > cfg.moving_cm_s or drifted:
-            self._still_since_s, self._still_anchor = None, None
-        elif self._still_since_s is None:
-            self._still_since_s, self._still_anchor = sample.received_at_s, (h, yaw)
+        _, speed = _speeds_cm_s(sample, self.config)
+        assert self._still is not None
+        self._still.add(sample.received_at_s, speed, sample.height_cm or 0.0, sample.yaw_deg or 0.0)
 
     def _gate_need_s(self) -> float:
         cfg = self.config
@@ -1140,7 +1240,7 @@ class TelloMatcher:
             return fallback
         start = self._still_since_s if since is None else max(self._still_since_s, since)
         at = max(start + self._gate_need_s(), self._seen_s)  # it cannot open in the past
-        if at > st.received_at_s + self.config.state_fresh_s:
+        if at > st.received_at_s + self.config.gate_flowing_s:
             return fallback  # by then that sample is stale: the next one re-checks
         return min(fallback, at)
 
@@ -1150,8 +1250,8 @@ class TelloMatcher:
         if now_s < self._owed_until_s():
             return False
         st = self.last_state
-        fresh = st is not None and now_s - st.received_at_s <= self.config.state_fresh_s
-        if not fresh:
+        flowing = st is not None and now_s - st.received_at_s <= self.config.gate_flowing_s
+        if not flowing:
             return now_s >= self._gate_fallback_s(since)
         if self._still_since_s is None:
             return False
@@ -1191,7 +1291,13 @@ class TelloMatcher:
             speed = float(cmd.args[6])
         moving = min(self.config.moving_cm_s, 0.5 * speed)
         cfg = self.config
-        return _Evidence(self.last_state, now_s, moving, cfg.height_noise_cm, cfg.yaw_noise_deg)
+        least = minimum_duration_s(cmd, self.speed_cm_s, cfg.rotate_deg_s)
+        base = self.last_state
+        if cmd.kind is CommandKind.LAND and base is not None:
+            # A landing waits for no stillness gate: a sample from before the last motion's
+            # end (a state gap) would make that motion's descent look like this landing's.
+            base = base if base.received_at_s >= self._motion_done_s else None
+        return _Evidence(base, now_s, moving, cfg.height_noise_cm, cfg.yaw_noise_deg, least)
 
     def _early_at(self, cmd: SdkCommand, now_s: float) -> float:
         if not _watched(cmd) or cmd.word in ("flip", "throwfly"):
@@ -1246,6 +1352,8 @@ class TelloMatcher:
         self._completed_s = now_s
         if f.cmd.kind is CommandKind.MOTION:
             self._gate_armed = True
+        if _watched(f.cmd):
+            self._motion_done_s = now_s
         if reply.inferred and f.cmd.kind is CommandKind.MOTION:
             self._inferred_s = now_s
         if reply.inferred and f.evidence.still_since_s is not None:
@@ -1272,6 +1380,11 @@ class TelloMatcher:
             return []
         duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
         verdict = ev.verdict(f.cmd, now_s, max(0.1, duration - 1.0), self.config)
+        st = self.last_state
+        heard_s = max(f.sent_s, -math.inf if st is None else st.received_at_s)
+        if verdict == "unknown" and now_s < heard_s + self.config.verify_silent_s:
+            f.verify_deadline_s = heard_s + self.config.verify_silent_s  # the next sample decides
+            return []
         if verdict in ("ran", "unconfirmed"):
             note = (
                 "no reply; state shows it ran"
@@ -1284,9 +1397,11 @@ class TelloMatcher:
             return self._finish(reply, now_s)
         if verdict == "not_run" and f.attempt < self.config.max_motion_attempts:
             return self._resend(f, now_s)
-        note = (
-            "no reply; state shows it never ran"
-            if verdict == "not_run"
-            else ("no reply and no fresh state to tell whether it ran")
-        )
+        if verdict == "not_run":
+            # Every send lost, and the state proves it: an error (safe to fly again), not a
+            # silent drone.
+            note = f"no reply; state shows it never ran ({f.attempt} sends)"
+            reply = replace(self._reply(f, ReplyKind.ERROR, note, now_s), not_run=True)
+            return self._finish(reply, now_s)
+        note = "no reply and no fresh state to tell whether it ran"
         return self._finish(self._reply(f, ReplyKind.TIMEOUT, note, now_s), now_s)

@@ -27,6 +27,7 @@ import itertools
 import random
 import sys
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from bridge.state import parse_state
@@ -133,7 +134,8 @@ def draw_script(rng: random.Random) -> list[str]:
     return ["command", f"speed {rng.randint(50, 100)}", "takeoff", *legs, "land"]
 
 
-def run_link(seed: int, firmware: str) -> LinkRun:
+def run_link(seed: int, firmware: str, trace: Callable[[str], None] | None = None) -> LinkRun:
+    """One seeded run; ``trace`` (``--trace``) is told every datagram and outcome."""
     rng = random.Random(f"link-fuzz:{seed}")
     plan = draw_plan(rng, seed)
     script = draw_script(rng)
@@ -154,9 +156,14 @@ def run_link(seed: int, firmware: str) -> LinkRun:
     def push(t: float, kind: str, payload: object) -> None:
         heapq.heappush(heap, (t, next(seq), kind, payload))
 
+    def say(what: str) -> None:
+        if trace is not None:
+            trace(f"{now:8.3f} {what}")
+
     def station(outs: list) -> None:
         nonlocal waiting
         for out in outs:
+            say(f"station {out}")
             if isinstance(out, Send):
                 if out.frame_index is None:
                     push(now + LATENCY_S, "to_drone", out.text)
@@ -189,7 +196,9 @@ def run_link(seed: int, firmware: str) -> LinkRun:
                 if link.send_state(now):
                     push(now + LATENCY_S, "state", s.text)
                 continue
-            for delay in link.reply(now).delays_s:
+            delays = link.reply(now).delays_s
+            say(f"drone replies {s.text!r} delays {[round(d, 2) for d in delays]}")
+            for delay in delays:
                 push(now + delay + LATENCY_S, "to_station", s.text)
 
     horizon = 400.0
@@ -217,11 +226,17 @@ def run_link(seed: int, firmware: str) -> LinkRun:
             _, _, kind, payload = heapq.heappop(heap)
             if kind == "to_drone":
                 if link.deliver_command(now):
+                    say(f"drone gets {payload!r}")
                     drone_out(drone.feed(str(payload), now, STATION))
+                else:
+                    say(f"lost to drone {payload!r}")
             elif kind == "to_station":
+                say(f"reply arrives {payload!r}")
                 station(matcher.receive_reply(str(payload).encode(), now))
             else:
-                station(matcher.receive_state(parse_state(str(payload), now)))
+                sample = parse_state(str(payload), now)
+                say(f"state h {sample.height_cm} yaw {sample.yaw_deg} v {sample.velocity}")
+                station(matcher.receive_state(sample))
             continue
         drone_out(drone.tick(now))
         station(matcher.tick(now))
@@ -236,13 +251,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=1000)
     ap.add_argument("--seed-start", type=int, default=0)
     ap.add_argument("--firmware", choices=("framed", "plain", "both"), default="both")
+    ap.add_argument("--trace", action="store_true", help="print every event of each run")
     args = ap.parse_args(argv)
     kinds = ("framed", "plain") if args.firmware == "both" else (args.firmware,)
     bad = 0
     for firmware in kinds:
         doubles = skips = silent = detected = flagged = 0
         for seed in range(args.seed_start, args.seed_start + args.seeds):
-            r = run_link(seed, firmware)
+            r = run_link(seed, firmware, print if args.trace else None)
             doubles += len(r.doubles)
             skips += len(r.skipped)
             silent += len(r.silent_skips)

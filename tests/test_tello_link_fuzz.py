@@ -28,6 +28,19 @@ def test_plain_firmware_never_flies_a_motion_twice_nor_claims_a_skipped_one_prov
     assert any(s in r.resent and r.executed[s] == 1 for r in runs for s in r.steps)
 
 
+# Seeds of the 1,000-seed run where the round-2 matcher skipped a motion it did not flag:
+# 185, 761 (`land` taken as done: a stale mid-turn baseline's heading change counted as the
+# landing), 855 (`up 46` likewise), 502 (`land`: a descent hidden in a state gap); 80, 314
+# (every send lost, the state proving it: given up as a timeout); 350 (verifying in a state
+# gap: given up as a silent drone). Each now flies every motion exactly once.
+REGRESSION_SEEDS = (80, 185, 314, 350, 502, 761, 855)
+
+
+def test_plain_firmware_seeds_that_once_skipped_now_fly_every_motion_once() -> None:
+    runs = [run_link(seed, "plain") for seed in REGRESSION_SEEDS]
+    assert [r.line() for r in runs if r.doubles or r.skipped] == []
+
+
 def test_the_fuzz_catches_a_matcher_that_re_sends_a_move_blindly(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
