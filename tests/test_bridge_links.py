@@ -13,33 +13,25 @@ from pathlib import Path
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
-from bridge.server import Bridge, BridgeConfig
-from bridge.transport import TelloTransport
+from bridge.server import Bridge
 from planner.clock import ScaledClock
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig
 from tests.bridge_helpers import Gcs, raw_item
 from tests.loopback import LoopbackBlock
 
 pytestmark = pytest.mark.loopback
 
-HOME = (39.9929, 116.3964, 45.0)
-
 
 @pytest.fixture
 def sitl(loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
-    with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
-    ):  # fmt: skip
+    with rig.sitl(clock, loopback.ip(11), n=2) as (tp, swarm):
         yield clock, tp, swarm
 
 
 def bridge_for(sitl, urls, **kw) -> Bridge:
     clock, tp, swarm = sitl
-    cfg = BridgeConfig(tellos=[d.address for d in swarm.drones], mavlink_urls=urls, home=HOME, **kw)
-    return Bridge(cfg, clock=clock, transport=tp)
+    return rig.bridge_over(clock, tp, swarm, urls, **kw)
 
 
 class PtyGcs:

@@ -28,6 +28,7 @@ from gcs.run.pipeline import RunOptions, fly_scenario  # noqa: E402
 from gcs.sitl.embedded import free_udp_port  # noqa: E402
 from planner.errors import SkylampError  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
+from tests.procs import reaped, stop
 
 pytestmark = pytest.mark.loopback
 
@@ -280,7 +281,7 @@ def test_sigterm_mid_run_lands_everyone_and_exits_130(tmp_path: Path) -> None:
          "3", "--speed", "20", "--no-dash", "-o", str(runs)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    try:
+    with reaped(proc):
         # Wait (bounded) for the event log to say a drone is lighting, then SIGTERM.
         deadline = time.monotonic() + 120
         lit = False
@@ -290,12 +291,7 @@ def test_sigterm_mid_run_lands_everyone_and_exits_130(tmp_path: Path) -> None:
             if not lit:
                 threading.Event().wait(0.1)
         assert lit, "no drone reached its station"
-        proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        out, err = stop(proc, signal.SIGTERM)
     assert proc.returncode == 130, err
     folder = _run_folder(out)
     summary = json.loads((folder / "summary.json").read_text())

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from gcs.sitl.sitl_evidence import recompute_verdict
+from tests.procs import reaped, stop
 
 pytestmark = pytest.mark.loopback
 
@@ -47,7 +48,7 @@ def test_kill_9_mid_flight_keeps_evidence_and_report_recomputes_the_verdict(
     (tmp_path / "scene.json").write_text(json.dumps(SCENE))
     proc = skylamp("run", "scene.json", "--sim", "2", "--speed", "20", "--no-dash", "-o", "runs",
                    cwd=tmp_path)  # fmt: skip
-    try:
+    with reaped(proc):
         deadline = time.monotonic() + 120
         run_dir = None
         while run_dir is None or flying_rows(run_dir) < 20:
@@ -56,12 +57,7 @@ def test_kill_9_mid_flight_keeps_evidence_and_report_recomputes_the_verdict(
             found = sorted((tmp_path / "runs").glob("*-kill9"))
             run_dir = found[0] if found else None
             time.sleep(0.05)  # polling a file another process writes
-        proc.send_signal(signal.SIGKILL)
-        proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        stop(proc, signal.SIGKILL, 30)
     assert proc.returncode == -signal.SIGKILL
     assert not (run_dir / "verdict.json").exists()  # killed before the end
     assert flying_rows(run_dir) >= 20

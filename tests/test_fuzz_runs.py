@@ -13,6 +13,7 @@ from bridge.tello_protocol import MatcherState, Output, TelloMatcher
 from gcs.fuzz.engine import BatchOptions, load_scene, run_batch, run_schedule, run_seed
 from gcs.fuzz.schedule import Fault, FaultKind, FaultSchedule
 from planner.tello import CommandKind
+from tests.procs import reaped, stop
 
 pytestmark = pytest.mark.core
 
@@ -125,19 +126,14 @@ def test_ctrl_c_stops_a_batch_keeping_what_ran(tmp_path: Path) -> None:
          str(log), "--shrink", "0"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    try:
+    with reaped(proc):
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
             if log.exists() and len(log.read_text().splitlines()) >= 2:
                 break
             time.sleep(0.1)  # polling for the log, bounded by the deadline
         assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        out, err = stop(proc, signal.SIGINT)
     assert proc.returncode == 130, err
     assert "stopped (SIGINT received)" in out and "Traceback" not in err
     done = log.read_text().splitlines()

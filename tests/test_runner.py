@@ -32,6 +32,7 @@ from planner.tello import CommandKind
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
+from tests.procs import reaped, stop
 
 pytestmark = pytest.mark.loopback
 
@@ -287,7 +288,7 @@ def test_ctrl_c_or_sigterm_lands_every_drone(tmp_path: Path, sig: signal.Signals
     run_dir = tmp_path / "run"
     proc = _skylamp("fly", str(text), "--sim", "2", "--speed", "20", "--plain", "--log",
                     str(run_dir))  # fmt: skip
-    try:
+    with reaped(proc):
         assert proc.stdout is not None
         airborne = set()
         for line in proc.stdout:  # the plain dashboard's lines: wait until both are up
@@ -297,12 +298,7 @@ def test_ctrl_c_or_sigterm_lands_every_drone(tmp_path: Path, sig: signal.Signals
             if len(airborne) == 2:
                 break
         assert len(airborne) == 2
-        proc.send_signal(sig)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        out, err = stop(proc, sig, 60)
     assert proc.returncode == 130, err
     records = read_log(run_dir / "flight.jsonl")
     landed = {r["drone"] for r in records if r["type"] == "event" and r["event"] == "landed"}

@@ -19,6 +19,7 @@ from planner.tello import parse_command
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
+from tests.procs import reaped, stop
 from tests.test_runner import LOST_TEXT, fly
 
 pytestmark = pytest.mark.loopback
@@ -150,7 +151,7 @@ def test_only_the_signal_watcher_can_take_a_sigterm_during_fly(tmp_path: Path) -
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )  # fmt: skip
-    try:
+    with reaped(proc):
         assert proc.stdout is not None
         for line in proc.stdout:
             if "taking off" in line or "en route" in line:
@@ -163,10 +164,5 @@ def test_only_the_signal_watcher_can_take_a_sigterm_during_fly(tmp_path: Path) -
             if not blocked & (1 << (signal.SIGTERM - 1)):
                 open_threads.append(tid)
         assert len(open_threads) <= 1, open_threads  # the watcher, inside sigtimedwait
-        proc.send_signal(signal.SIGTERM)
-        proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        stop(proc, signal.SIGTERM, 60)
     assert proc.returncode == 130

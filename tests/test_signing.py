@@ -10,17 +10,15 @@ from pathlib import Path
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
-from bridge.server import Bridge, BridgeConfig
+from bridge.server import Bridge
 from bridge.signing import MINUTE_UNITS, UNITS_PER_S, SigningKey, SigningState, now_units
-from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig
 from tests.bridge_helpers import Gcs
 from tests.loopback import LoopbackBlock
 
 pytestmark = pytest.mark.loopback
 
-HOME = (39.9929, 116.3964, 45.0)
 PASS = b"correct horse battery staple"
 KEY = hashlib.sha256(PASS).digest()
 LINK_ID = 7  # the station's signing link id, fixed so the forger can name its stream
@@ -29,19 +27,13 @@ LINK_ID = 7  # the station's signing link id, fixed so the forger can name its s
 @pytest.fixture
 def sitl(loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
-    with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
-    ):  # fmt: skip
+    with rig.sitl(clock, loopback.ip(11)) as (tp, swarm):
         yield clock, tp, swarm
 
 
 def bridge_for(sitl, urls, key_file: Path) -> Bridge:
     clock, tp, swarm = sitl
-    cfg = BridgeConfig(tellos=[d.address for d in swarm.drones], mavlink_urls=urls, home=HOME,
-                       signing_key=str(key_file))  # fmt: skip
-    return Bridge(cfg, clock=clock, transport=tp)
+    return rig.bridge_over(clock, tp, swarm, urls, signing_key=str(key_file))
 
 
 def key_file_in(folder: Path) -> Path:

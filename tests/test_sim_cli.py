@@ -13,6 +13,7 @@ import time
 import pytest
 
 from tests.loopback import LoopbackBlock
+from tests.procs import reaped
 
 pytestmark = pytest.mark.loopback
 
@@ -45,7 +46,7 @@ def test_sim_serves_until_a_signal(sig: signal.Signals, loopback: LoopbackBlock)
     args = ["--drones", "3", "--first-ip", loopback.ip(91), "--port", "0", "--speed", "20",
             "--battery", "100,30,55", "--seed", "4"]  # fmt: skip
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
+    with reaped(proc):
         lines = _read_until_ready(proc)
         assert lines[-1] == "ready" and len(lines) == 4
         drones = []
@@ -65,13 +66,6 @@ def test_sim_serves_until_a_signal(sig: signal.Signals, loopback: LoopbackBlock)
                     assert (data.decode(), src) == (want, drone_addr)
         proc.send_signal(sig)
         assert proc.wait(timeout=20) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        assert proc.stdout is not None and proc.stderr is not None
-        proc.stdout.close()
-        proc.stderr.close()
 
 
 def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others(
@@ -80,7 +74,7 @@ def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others(
     args = ["--drones", "2", "--first-ip", loopback.ip(95), "--port", "0", "--speed", "20",
             "--crash-at", "1"]  # fmt: skip
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
+    with reaped(proc):
         lines = _read_until_ready(proc)
         addrs = []
         for line in lines[:2]:
@@ -101,13 +95,6 @@ def test_sim_reports_a_faulted_drone_on_stderr_and_serves_the_others(
         assert proc.poll() is None  # the process goes on
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        assert proc.stdout is not None and proc.stderr is not None
-        proc.stdout.close()
-        proc.stderr.close()
 
 
 @pytest.mark.parametrize(

@@ -10,6 +10,7 @@ import pytest
 from bridge.commands import RULES
 from bridge.mavlink_dialect import mavlink as m
 from bridge.vehicle import Phase, Vehicle
+from tests import rig
 from tests.bridge_helpers import Gcs, from_gcs
 from tests.loopback import LoopbackBlock
 from tests.test_bridge_vehicle import HOME, answer_all, state, up
@@ -120,10 +121,7 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
 ) -> None:
     """A bug in a handler: answered FAILED, told by STATUSTEXT, and listed for the console."""
     from bridge import vehicle as vehicle_module
-    from bridge.server import Bridge, BridgeConfig
-    from bridge.transport import TelloTransport
     from planner.clock import ScaledClock
-    from sim.swarm import Swarm, SwarmConfig
 
     def broken(self, seq):  # noqa: ANN001
         raise RuntimeError("boom")
@@ -131,14 +129,10 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
     monkeypatch.setattr(vehicle_module.Vehicle, "set_mission_current", broken)
     clock = ScaledClock(20.0)
     with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
+        rig.sitl(clock, loopback.ip(11)) as (tp, swarm),
         Gcs() as gcs,
-        Bridge(BridgeConfig(tellos=[d.address for d in swarm.drones],
-                            mavlink_urls=[gcs.url_for_bridge], home=(39.9929, 116.3964, 45.0)),
-               clock=clock, transport=tp) as bridge,
-    ):  # fmt: skip
+        rig.bridge_over(clock, tp, swarm, [gcs.url_for_bridge]) as bridge,
+    ):
         gcs.wait("HEARTBEAT", sysid=1)
         ack = gcs.command(1, m.MAV_CMD_DO_SET_MISSION_CURRENT, 0)
         assert ack.result == m.MAV_RESULT_FAILED
@@ -151,21 +145,14 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
 
 
 def test_a_transport_listener_exception_reaches_the_bridge_console(loopback) -> None:  # noqa: ANN001
-    from bridge.server import Bridge, BridgeConfig
-    from bridge.transport import TelloTransport
     from planner.clock import ScaledClock
-    from sim.swarm import Swarm, SwarmConfig
 
     clock = ScaledClock(20.0)
     with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
+        rig.sitl(clock, loopback.ip(11)) as (tp, swarm),
         Gcs() as gcs,
-        Bridge(BridgeConfig(tellos=[d.address for d in swarm.drones],
-                            mavlink_urls=[gcs.url_for_bridge], home=(39.9929, 116.3964, 45.0)),
-               clock=clock, transport=tp) as bridge,
-    ):  # fmt: skip
+        rig.bridge_over(clock, tp, swarm, [gcs.url_for_bridge]) as bridge,
+    ):
 
         def broken(ev: object) -> None:
             raise ValueError("listener bug")
