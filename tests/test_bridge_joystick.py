@@ -17,11 +17,10 @@ import pytest
 
 from bridge.mavlink_dialect import mavlink as m
 from bridge.modes import Mode
-from bridge.server import Bridge, BridgeConfig
-from bridge.transport import TelloTransport
+from bridge.server import Bridge
 from planner.clock import ScaledClock
 from planner.scenario import Origin
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig as sitl_rig
 from tests.bridge_helpers import Gcs
 from tests.loopback import LoopbackBlock
 
@@ -70,20 +69,13 @@ def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
     clock = ScaledClock(10.0)
     with (
         Gcs() as gcs,
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip=module_loopback.ip(11), port=0,
-                                state_port=tp.state_port), clock=clock) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(
-            tellos=[d.address for d in swarm.drones],
-            mavlink_urls=[gcs.url_for_bridge],
-            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
-        )
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            gcs.wait("HEARTBEAT", sysid=1)
-            assert bridge.wait_for(lambda b: b.vehicle(1).link_ok, 10)
-            yield gcs, swarm.drones[0], bridge
-            assert bridge.errors == 0, bridge.last_error
+        sitl_rig.sitl(clock, module_loopback.ip(11)) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, [gcs.url_for_bridge]) as bridge,
+    ):
+        gcs.wait("HEARTBEAT", sysid=1)
+        assert bridge.wait_for(lambda b: b.vehicle(1).link_ok, 10)
+        yield gcs, swarm.drones[0], bridge
+        assert bridge.errors == 0, bridge.last_error
 
 
 def test_sticks_fly_the_drone_in_position_mode_and_their_loss_holds_it(rig: Rig) -> None:

@@ -19,12 +19,10 @@ from pathlib import Path
 import pytest
 
 from bridge.geofence import Polygon
-from bridge.server import Bridge, BridgeConfig
-from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig as sitl_rig
 from tests.loopback import LoopbackBlock
 
 pytestmark = [pytest.mark.loopback, pytest.mark.peer]
@@ -143,85 +141,78 @@ def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
     rally = tmp_path / "rally.txt"
     rally.write_text(f"RALLY {rally_lat:.7f} {rally_lon:.7f} 1.5 0 0 0\n")
     with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(
-            tellos=[d.address for d in swarm.drones],
-            mavlink_urls=["udpin:127.0.0.1:0"],
-            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
-        )
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            address = bridge.links[0].address
-            assert address is not None
-            host, port = address
-            mp = MavProxy(f"udpout:{host}:{port}", tmp_path)
-            try:
-                mp.expect("Detected vehicle 1:1")
-                mp.expect("Detected vehicle 2:1")
-                # Integers travel bytewise (PX4): MAVProxy shows 10, and its set of 15 takes.
-                mark = mp.send("param fetch BAT_RESERVE_PCT")
-                shown = mp.expect("BAT_RESERVE_PCT = ", mark)
-                assert shown.split("=")[-1].strip() == "10"  # C-cast showed 1092616192
-                mark = mp.send("param set BAT_RESERVE_PCT 15")
-                assert bridge.wait_for(lambda b: b.vehicle(1).table["BAT_RESERVE_PCT"] == 15, 10)
-                # MAVProxy's fence and rally modules, headless: both stored, and listed back.
-                mark = mp.send(f"fence load {fence.name}")
-                mp.expect("Got MISSION_ACK: TYPE_FENCE: ACCEPTED", mark)
-                mark = mp.send(f"rally load {rally.name}")
-                mp.expect("Got MISSION_ACK: TYPE_RALLY: ACCEPTED", mark)
-                with bridge.lock:
-                    zones = bridge.vehicle(1).mission.fence.zones
-                    rally_points = bridge.vehicle(1).mission.rally
-                (zone,) = zones
-                assert isinstance(zone, Polygon) and zone.inclusion and len(zone.vertices) == 4
-                assert rally_points[0] == pytest.approx((-3.0, -3.0), abs=0.01)
-                mark = mp.send("fence list")
-                mp.expect("Saved 5 fence items", mark)  # the return point and 4 vertices
-                mark = mp.send(f"wp load {mission.name}")
-                mp.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", mark)
-                mark = mp.send("wp list")
-                mp.expect("Saved 6 waypoints", mark)
-                # The console listing (command frame lat lon alt) is the downloaded items at
-                # full precision; way.txt is the same rounded to MAVProxy's 6 decimals.
-                start = mp.lines.index(mp.expect("Requesting 6 waypoints", mark))
-                listed = [line.split()[:5] for line in mp.lines[start + 1 : start + 7]]
-                sent = read_wpl(mission)
-                assert [[float(v) for v in row] for row in listed] == [
-                    [row[3], row[2], row[8], row[9], row[10]] for row in sent
-                ]
-                for got, want in zip(read_wpl(tmp_path / "way.txt"), sent, strict=True):
-                    assert got == pytest.approx(want, abs=1e-6)
-                mark = mp.send("long DO_SET_MODE 1 4 4")
-                mp.expect("Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", mark)
-                mark = mp.send("arm throttle")
-                mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", mark)
-                mp.expect("Mission complete", mark, timeout_s=40)
-                drone = swarm.drones[0]
-                assert bridge.wait_for(lambda b: not b.vehicle(1).armed, 20)
-                track = [s for s in drone.trace if s.flying]
-                # DO_JUMP flew the two waypoints twice; the return went home (2 m), not to
-                # the rally point (5.8 m), the nearer of the two; all inside the fence.
-                assert visits(track, 2.0, 1.0) == 2 and visits(track, 2.0, 0.0) == 2
-                assert all(abs(s.x_m) < 4.0 and abs(s.y_m) < 4.0 for s in drone.trace)
-                pose = drone.model.pose
-                assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+        sitl_rig.sitl(clock, loopback.ip(11), n=2) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, ["udpin:127.0.0.1:0"]) as bridge,
+    ):
+        assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+        address = bridge.links[0].address
+        assert address is not None
+        host, port = address
+        mp = MavProxy(f"udpout:{host}:{port}", tmp_path)
+        try:
+            mp.expect("Detected vehicle 1:1")
+            mp.expect("Detected vehicle 2:1")
+            # Integers travel bytewise (PX4): MAVProxy shows 10, and its set of 15 takes.
+            mark = mp.send("param fetch BAT_RESERVE_PCT")
+            shown = mp.expect("BAT_RESERVE_PCT = ", mark)
+            assert shown.split("=")[-1].strip() == "10"  # C-cast showed 1092616192
+            mark = mp.send("param set BAT_RESERVE_PCT 15")
+            assert bridge.wait_for(lambda b: b.vehicle(1).table["BAT_RESERVE_PCT"] == 15, 10)
+            # MAVProxy's fence and rally modules, headless: both stored, and listed back.
+            mark = mp.send(f"fence load {fence.name}")
+            mp.expect("Got MISSION_ACK: TYPE_FENCE: ACCEPTED", mark)
+            mark = mp.send(f"rally load {rally.name}")
+            mp.expect("Got MISSION_ACK: TYPE_RALLY: ACCEPTED", mark)
+            with bridge.lock:
+                zones = bridge.vehicle(1).mission.fence.zones
+                rally_points = bridge.vehicle(1).mission.rally
+            (zone,) = zones
+            assert isinstance(zone, Polygon) and zone.inclusion and len(zone.vertices) == 4
+            assert rally_points[0] == pytest.approx((-3.0, -3.0), abs=0.01)
+            mark = mp.send("fence list")
+            mp.expect("Saved 5 fence items", mark)  # the return point and 4 vertices
+            mark = mp.send(f"wp load {mission.name}")
+            mp.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", mark)
+            mark = mp.send("wp list")
+            mp.expect("Saved 6 waypoints", mark)
+            # The console listing (command frame lat lon alt) is the downloaded items at
+            # full precision; way.txt is the same rounded to MAVProxy's 6 decimals.
+            start = mp.lines.index(mp.expect("Requesting 6 waypoints", mark))
+            listed = [line.split()[:5] for line in mp.lines[start + 1 : start + 7]]
+            sent = read_wpl(mission)
+            assert [[float(v) for v in row] for row in listed] == [
+                [row[3], row[2], row[8], row[9], row[10]] for row in sent
+            ]
+            for got, want in zip(read_wpl(tmp_path / "way.txt"), sent, strict=True):
+                assert got == pytest.approx(want, abs=1e-6)
+            mark = mp.send("long DO_SET_MODE 1 4 4")
+            mp.expect("Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", mark)
+            mark = mp.send("arm throttle")
+            mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", mark)
+            mp.expect("Mission complete", mark, timeout_s=40)
+            drone = swarm.drones[0]
+            assert bridge.wait_for(lambda b: not b.vehicle(1).armed, 20)
+            track = [s for s in drone.trace if s.flying]
+            # DO_JUMP flew the two waypoints twice; the return went home (2 m), not to
+            # the rally point (5.8 m), the nearer of the two; all inside the fence.
+            assert visits(track, 2.0, 1.0) == 2 and visits(track, 2.0, 0.0) == 2
+            assert all(abs(s.x_m) < 4.0 and abs(s.y_m) < 4.0 for s in drone.trace)
+            pose = drone.model.pose
+            assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
 
-                mark = mp.send("arm throttle")
-                mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", mark)
-                mark = mp.send("takeoff 2")
-                mp.expect("Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED", mark)
-                assert swarm.wait_for(
-                    lambda: drone.model.flying and abs(drone.model.pose.height_m - 2.0) < 0.2, 20
-                )
-                mark = mp.send("long NAV_RETURN_TO_LAUNCH")
-                mp.expect("Got COMMAND_ACK: NAV_RETURN_TO_LAUNCH: ACCEPTED", mark)
-                assert bridge.wait_for(lambda b: not b.vehicle(1).armed, 30)
-                pose = drone.model.pose
-                assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
-                assert len(drone.record.motions("takeoff")) == 2
-            finally:
-                mp.close()
-            assert bridge.errors == 0, bridge.last_error
+            mark = mp.send("arm throttle")
+            mp.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", mark)
+            mark = mp.send("takeoff 2")
+            mp.expect("Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED", mark)
+            assert swarm.wait_for(
+                lambda: drone.model.flying and abs(drone.model.pose.height_m - 2.0) < 0.2, 20
+            )
+            mark = mp.send("long NAV_RETURN_TO_LAUNCH")
+            mp.expect("Got COMMAND_ACK: NAV_RETURN_TO_LAUNCH: ACCEPTED", mark)
+            assert bridge.wait_for(lambda b: not b.vehicle(1).armed, 30)
+            pose = drone.model.pose
+            assert not drone.model.flying and math.hypot(pose.x_m, pose.y_m) < 0.3
+            assert len(drone.record.motions("takeoff")) == 2
+        finally:
+            mp.close()
+        assert bridge.errors == 0, bridge.last_error

@@ -16,12 +16,11 @@ from typing import Any
 
 import pytest
 
-from bridge.server import Bridge, BridgeConfig, LinkSpec
-from bridge.transport import TelloTransport
+from bridge.server import LinkSpec
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig as sitl_rig
 from tests.loopback import LoopbackBlock
 
 pytestmark = [pytest.mark.loopback, pytest.mark.peer]
@@ -60,44 +59,38 @@ def rig(module_loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
     loop = asyncio.new_event_loop()
     systems: list[System] = []
+    links = [LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)]
+    battery = (90.0, 80.0, 90.0)
     with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=3, first_ip=module_loopback.ip(11), port=0,
-                                state_port=tp.state_port, battery_pct=(90.0, 80.0, 90.0)),
-                    clock=clock) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(
-            tellos=[d.address for d in swarm.drones],
-            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)],
-            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
-        )
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            try:
-                for link in bridge.links:
-                    address = link.address
-                    assert address is not None
-                    host, port = address
-                    system = System(port=free_tcp_port())
-                    systems.append(system)
-                    loop.run_until_complete(system.connect(f"udpout://{host}:{port}"))
+        sitl_rig.sitl(clock, module_loopback.ip(11), n=3, battery_pct=battery) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, links) as bridge,
+    ):
+        assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+        try:
+            for link in bridge.links:
+                address = link.address
+                assert address is not None
+                host, port = address
+                system = System(port=free_tcp_port())
+                systems.append(system)
+                loop.run_until_complete(system.connect(f"udpout://{host}:{port}"))
 
-                async def connected(system: System) -> None:
-                    await within(system.core.connection_state(), lambda s: s.is_connected)
+            async def connected(system: System) -> None:
+                await within(system.core.connection_state(), lambda s: s.is_connected)
 
-                for system in systems:
-                    loop.run_until_complete(connected(system))
-                yield loop, systems, swarm, bridge
-            finally:
-                for system in systems:
-                    proc = system._server_process
-                    if proc is not None:
-                        proc.kill()
-                        proc.wait()
-                        system._server_process = None
-                loop.run_until_complete(asyncio.sleep(0))
-                loop.close()
-            assert bridge.errors == 0, bridge.last_error
+            for system in systems:
+                loop.run_until_complete(connected(system))
+            yield loop, systems, swarm, bridge
+        finally:
+            for system in systems:
+                proc = system._server_process
+                if proc is not None:
+                    proc.kill()
+                    proc.wait()
+                    system._server_process = None
+            loop.run_until_complete(asyncio.sleep(0))
+            loop.close()
+        assert bridge.errors == 0, bridge.last_error
 
 
 def test_discovers_each_vehicle_and_telemetry_tracks_the_sitl(rig) -> None:

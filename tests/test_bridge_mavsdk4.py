@@ -15,12 +15,12 @@ from typing import Any
 import pytest
 
 from bridge.modes import Mode, Phase
-from bridge.server import Bridge, BridgeConfig, LinkSpec
-from bridge.transport import TelloTransport
+from bridge.server import Bridge, LinkSpec
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.swarm import Swarm, SwarmConfig
+from sim.swarm import Swarm
+from tests import rig as sitl_rig
 from tests.loopback import LoopbackBlock
 from tests.mavsdk4 import run_client
 
@@ -33,25 +33,19 @@ Rig = tuple[Swarm, Bridge, list[str]]
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
     clock = ScaledClock(10.0)
+    links = [LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))]
     with (
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0,
-                                state_port=tp.state_port), clock=clock) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(
-            tellos=[d.address for d in swarm.drones],
-            mavlink_urls=[LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))],
-            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
-        )
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            urls = []
-            for link in bridge.links:
-                assert link.address is not None
-                host, port = link.address
-                urls.append(f"udpout://{host}:{port}")
-            yield swarm, bridge, urls
-            assert bridge.errors == 0, bridge.last_error
+        sitl_rig.sitl(clock, module_loopback.ip(11), n=2) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, links) as bridge,
+    ):
+        assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+        urls = []
+        for link in bridge.links:
+            assert link.address is not None
+            host, port = link.address
+            urls.append(f"udpout://{host}:{port}")
+        yield swarm, bridge, urls
+        assert bridge.errors == 0, bridge.last_error
 
 
 def _from_pad(drone: Any) -> tuple[float, float]:

@@ -19,14 +19,13 @@ import pytest
 from bridge import param_codec, protocol_version
 from bridge.mavlink_dialect import mavlink as m
 from bridge.params import PARAMS
-from bridge.server import Bridge, BridgeConfig
+from bridge.server import Bridge
 from bridge.telemetry import CAPABILITIES
-from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.faults import FaultPlan
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig as sitl_rig
 from tests.bridge_helpers import Gcs, raw_item
 from tests.loopback import LoopbackBlock
 
@@ -62,28 +61,18 @@ def _trace(drone: Any) -> list[Any]:
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock):
     clock = ScaledClock(20.0)
+    faults = (None, None, FaultPlan(link_loss_at_s=30.0), FaultPlan(battery_pct=50.0), None,
+              FaultPlan(imu_error_on_motion=2), None, None, None)  # fmt: skip
     with (
         Gcs() as gcs,
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(
-            SwarmConfig(n=9, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
-                        faults=(None, None, FaultPlan(link_loss_at_s=30.0),
-                                FaultPlan(battery_pct=50.0), None,
-                                FaultPlan(imu_error_on_motion=2), None, None, None)),
-            clock=clock,
-        ) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(
-            tellos=[d.address for d in swarm.drones],
-            mavlink_urls=[gcs.url_for_bridge],
-            home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m),
-        )
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            for sysid in range(1, 10):
-                gcs.wait("HEARTBEAT", sysid=sysid)
-            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            yield gcs, swarm, bridge
-            assert bridge.errors == 0, bridge.last_error
+        sitl_rig.sitl(clock, module_loopback.ip(11), n=9, faults=faults) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, [gcs.url_for_bridge]) as bridge,
+    ):
+        for sysid in range(1, 10):
+            gcs.wait("HEARTBEAT", sysid=sysid)
+        assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+        yield gcs, swarm, bridge
+        assert bridge.errors == 0, bridge.last_error
 
 
 def test_px4_quadrotor_identity_and_autopilot_version(rig) -> None:

@@ -10,12 +10,10 @@ import pytest
 
 from bridge.estimate import MOVE_ERROR_FRAC, PLACED_M
 from bridge.mavlink_dialect import mavlink as m
-from bridge.server import Bridge, BridgeConfig
-from bridge.transport import TelloTransport
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
-from sim.swarm import Swarm, SwarmConfig
+from tests import rig as sitl_rig
 from tests.bridge_helpers import Gcs, raw_item
 from tests.loopback import LoopbackBlock
 
@@ -28,31 +26,27 @@ def test_position_uncertainty_grows_with_the_distance_flown(loopback: LoopbackBl
     clock = ScaledClock(20.0)
     with (
         Gcs() as gcs,
-        TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
-        Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port),
-                    clock=clock) as swarm,
-    ):  # fmt: skip
-        cfg = BridgeConfig(tellos=[swarm.drones[0].address], mavlink_urls=[gcs.url_for_bridge],
-                           home=(HOME.lat_deg, HOME.lon_deg, HOME.alt_m))  # fmt: skip
-        with Bridge(cfg, clock=clock, transport=tp) as bridge:
-            assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
-            gcs.beating = True
-            before = gcs.wait("GPS_RAW_INT", sysid=1)
-            assert before.h_acc == round(PLACED_M * 1000) and before.eph == round(PLACED_M * 100)
-            lat, lon, _ = enu_to_geo(HOME, 4.0, 0.0, 0.0)
-            items = [
-                raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.2),
-                raw_item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.2),
-                raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=1.2, p1=2.0),
-                raw_item(3, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
-            ]
-            assert gcs.upload(1, items).type == m.MAV_MISSION_ACCEPTED
-            assert gcs.command(1, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-            assert gcs.command(1, m.MAV_CMD_MISSION_START, 0, 0).result == 0
-            gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 2, 1, timeout_s=30)
-            out = gcs.wait("GPS_RAW_INT", sysid=1)
-            gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 3, 1, timeout_s=30)
-            back = gcs.wait("GPS_RAW_INT", sysid=1)
+        sitl_rig.sitl(clock, loopback.ip(11)) as (tp, swarm),
+        sitl_rig.bridge_over(clock, tp, swarm, [gcs.url_for_bridge]) as bridge,
+    ):
+        assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
+        gcs.beating = True
+        before = gcs.wait("GPS_RAW_INT", sysid=1)
+        assert before.h_acc == round(PLACED_M * 1000) and before.eph == round(PLACED_M * 100)
+        lat, lon, _ = enu_to_geo(HOME, 4.0, 0.0, 0.0)
+        items = [
+            raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.2),
+            raw_item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.2),
+            raw_item(2, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=1.2, p1=2.0),
+            raw_item(3, m.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=2),
+        ]
+        assert gcs.upload(1, items).type == m.MAV_MISSION_ACCEPTED
+        assert gcs.command(1, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        assert gcs.command(1, m.MAV_CMD_MISSION_START, 0, 0).result == 0
+        gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 2, 1, timeout_s=30)
+        out = gcs.wait("GPS_RAW_INT", sysid=1)
+        gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 3, 1, timeout_s=30)
+        back = gcs.wait("GPS_RAW_INT", sysid=1)
     flown_out = 4.0 * MOVE_ERROR_FRAC * 1000
     assert out.h_acc >= before.h_acc + flown_out - 1
     assert back.h_acc >= out.h_acc + flown_out - 1  # the way back adds its own error
