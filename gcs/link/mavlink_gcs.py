@@ -27,10 +27,10 @@ from typing import Any, BinaryIO
 
 from bridge.mavlink_dialect import statustext_chunks
 from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
-from gcs.link.mavlink_ids import GCS_COMPID, GCS_SYSID, mavlink, mavutil
+from gcs.link.mavlink_ids import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.link.mission_upload import MissionUpload, UploadOutcome
 from gcs.link.param_set import ParamSetTransaction
-from gcs.link.telemetry import TelemetryCache, VehicleTelemetry
+from gcs.link.telemetry import UNREAD_STREAMS, TelemetryCache, VehicleTelemetry
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
@@ -69,6 +69,26 @@ class _TlogWriter:
 MessageListener = Callable[[Any, float], None]
 
 
+def _quiet_streams(sysid: int) -> list[Any]:
+    """SET_MESSAGE_INTERVAL −1 (stop) for each stream the station does not read."""
+    return [
+        mavlink.MAVLink_command_long_message(
+            sysid,
+            AUTOPILOT_COMPID,
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            getattr(mavlink, f"MAVLINK_MSG_ID_{name}"),
+            -1,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )  # fmt: skip
+        for name in UNREAD_STREAMS
+    ]
+
+
 class GcsLink:
     """A ground station on one MAVLink link: discovery, missions, commands, telemetry.
 
@@ -89,10 +109,14 @@ class GcsLink:
         min_wall_timeout_s: float = 0.3,
         poll_wall_s: float = 0.01,
         conn: Any = None,
+        quiet_unread: bool = False,
     ) -> None:
         """``conn``, if given, replaces the pymavlink connection ``url`` would open (the
         lockstep path's network endpoint, :mod:`gcs.sitl.lockstep`); then no thread runs and the
-        owner calls :meth:`step` when :meth:`next_deadline_s` comes."""
+        owner calls :meth:`step` when :meth:`next_deadline_s` comes. ``quiet_unread`` asks
+        every vehicle, once when first heard, to stop the streams the station never reads
+        (:data:`gcs.link.telemetry.UNREAD_STREAMS`): their packing and parsing were a third of
+        a lockstep run's MAVLink work, and the ``.tlog`` then lacks them."""
         self.url = url
         self.clock = clock
         self.own_sysid = own_sysid
@@ -128,6 +152,8 @@ class GcsLink:
         self._threads = ThreadGroup(f"gcs-link {url}")
         self._closed = False
         self.messages_received = 0
+        self._quiet_unread = quiet_unread
+        self._quieted: set[int] = set()
 
     # -- lifecycle
 
@@ -392,39 +418,49 @@ class GcsLink:
             if self._tlog is not None:
                 self._tlog.write(bytes(msg.get_msgbuf()))
             with self._lock:
-                self.telemetry.on_message(msg, now)
+                v = self.telemetry.on_message(msg, now)
+                if self._quiet_unread and v is not None and v.sysid not in self._quieted:
+                    self._quieted.add(v.sysid)
+                    out += _quiet_streams(v.sysid)
                 for up, _ in self._uploads.values():
                     out += up.on_message(msg, now)
                 for tx, _ in self._commands.values():
                     out += tx.on_message(msg, now)
                 for ptx, _ in self._params:
                     out += ptx.on_message(msg, now)
-                listeners = list(self._listeners)
+                listeners = list(self._listeners) if self._listeners else ()
             for listener in listeners:
                 listener(msg, now)
         with self._lock:
-            for key, (up, fut) in list(self._uploads.items()):
-                out += up.poll(now)
-                if up.outcome is not None:
-                    # A finished transaction answers nothing more: forget it, so every
-                    # message is not offered to each upload of the run.
-                    del self._uploads[key]
-                    if not fut.done():
-                        fut.set_result(up.outcome)
-            for ckey, (tx, cfut) in list(self._commands.items()):
-                out += tx.poll(now)
-                if tx.outcome is not None:
-                    del self._commands[ckey]
-                    if not cfut.done():
-                        cfut.set_result(tx.outcome)
-            for ptx, pfut in self._params:
-                out += ptx.poll(now)
-                if ptx.finished and not pfut.done():
-                    pfut.set_result(ptx.result)
-            self._params = [p for p in self._params if not p[1].done()]
+            if self._uploads or self._commands or self._params:
+                out += self._poll(now)
             if msg is not None:
                 self._changed.notify_all()
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + self._heartbeat_period_s
             out.append(self._heartbeat())
         self._send_all(out)
+
+    def _poll(self, now: float) -> list[Any]:
+        """Every transaction's timeouts at ``now``; the finished ones settled (under the lock)."""
+        out: list[Any] = []
+        for key, (up, fut) in list(self._uploads.items()):
+            out += up.poll(now)
+            if up.outcome is not None:
+                # A finished transaction answers nothing more: forget it, so every
+                # message is not offered to each upload of the run.
+                del self._uploads[key]
+                if not fut.done():
+                    fut.set_result(up.outcome)
+        for ckey, (tx, cfut) in list(self._commands.items()):
+            out += tx.poll(now)
+            if tx.outcome is not None:
+                del self._commands[ckey]
+                if not cfut.done():
+                    cfut.set_result(tx.outcome)
+        for ptx, pfut in self._params:
+            out += ptx.poll(now)
+            if ptx.finished and not pfut.done():
+                pfut.set_result(ptx.result)
+        self._params = [p for p in self._params if not p[1].done()]
+        return out

@@ -98,6 +98,19 @@ _GCS_TYPES = {
 }
 
 
+# The periodic streams a PX4 vehicle sends by default that the cache never reads: a station
+# that asks for ``quiet_unread`` turns them off (SET_MESSAGE_INTERVAL −1), as QGC and MAVSDK
+# set the rates of what they show (``docs/simulation.md#cost``).
+UNREAD_STREAMS = (
+    "GPS_RAW_INT",
+    "ATTITUDE",
+    "HOME_POSITION",
+    "VFR_HUD",
+    "ALTITUDE",
+    "DISTANCE_SENSOR",
+)
+
+
 class TelemetryCache:
     """Per-sysid vehicle state, fed with every received message (sans-I/O)."""
 

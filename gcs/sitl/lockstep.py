@@ -166,7 +166,8 @@ class LockstepStack(StackEdges):
         """The station's MAVLink link to the bridge, on the network, driven by the loop."""
         assert self._bridge_ep is not None, "enter the stack first"
         conn = GcsEndpointConn(self.network.bind((STATION_IP, 0)), self._bridge_ep.address)
-        link = GcsLink(self.gcs_url, self.clock, tlog_path=tlog_path, epoch0_s=epoch0_s, conn=conn)
+        link = GcsLink(self.gcs_url, self.clock, tlog_path=tlog_path, epoch0_s=epoch0_s,
+                       conn=conn, quiet_unread=True)  # fmt: skip
         self.loop.add(link)
         self._stack.callback(link.close)
         return link
