@@ -722,28 +722,31 @@ class SeparationReport:
 
 def separation_report(
     rule: SeparationRule,
-    tracks: Mapping[str, Sequence[tuple[float, float, float, float, bool]]],
+    tracks: Mapping[str, Sequence[tuple[float, float, float, float, bool]] | NDArray[np.float64]],
     step_s: float = 0.1,
 ) -> SeparationReport:
     """Judge flown tracks: ``tracks[name]`` is a time-ordered list of samples
-    ``(t_s, x_m, y_m, z_m, airborne)`` (the SITL's trace). Samples are put on one time grid
-    by holding each drone's last sample (a 10 Hz trace, a 0.1 s grid)."""
+    ``(t_s, x_m, y_m, z_m, airborne)`` (the SITL's trace), or an (N, 5) array of them.
+    Samples are put on one time grid by holding each drone's last sample (a 10 Hz trace, a
+    0.1 s grid)."""
     names = sorted(tracks)
     series_t: list[float] = []
+    rows = {n: np.asarray(tracks[n], dtype=np.float64).reshape(-1, 5) for n in names}
     if not names:
         return SeparationReport(math.inf, math.inf, (), 0.0, ())
-    t_lo = min(s[0][0] for s in tracks.values() if s)
-    t_hi = max(s[-1][0] for s in tracks.values() if s)
+    t_lo = min(float(r[0, 0]) for r in rows.values() if len(r))
+    t_hi = max(float(r[-1, 0]) for r in rows.values() if len(r))
     grid = np.arange(t_lo, t_hi + step_s / 2, step_s)
     pos = np.full((len(names), len(grid), 3), np.nan)
     for i, n in enumerate(names):
-        s = tracks[n]
-        if not s:
+        r = rows[n]
+        if not len(r):
             continue
-        ts = np.array([r[0] for r in s])
+        ts = r[:, 0]
         idx = np.searchsorted(ts, grid, side="right") - 1
         ok = idx >= 0
-        arr = np.array([(r[1], r[2], r[3] if r[4] else np.nan) for r in s], dtype=float)
+        arr = r[:, 1:4].copy()
+        arr[r[:, 4] == 0, 2] = np.nan  # not airborne
         pos[i, ok] = arr[idx[ok]]
         pos[i, grid > ts[-1] + 1.0] = np.nan  # a trace that ended says nothing more
     pos[..., 2] = np.where(pos[..., 2] > rule.airborne_above_m, pos[..., 2], np.nan)
@@ -751,28 +754,31 @@ def separation_report(
     min_dist = np.full(len(grid), np.inf)
     bad_any = np.zeros(len(grid), dtype=bool)
     violations: list[Conflict] = []
+    airborne = ~np.isnan(pos[..., 2])
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
-            p, q = pos[i], pos[j]
-            both = ~np.isnan(p[:, 2]) & ~np.isnan(q[:, 2])
-            if not both.any():
+            # Only the instants both are airborne (where every position is known) count.
+            at = np.flatnonzero(airborne[i] & airborne[j])
+            if not len(at):
                 continue
-            wash, sep, dh, dz = _violations(rule, np.nan_to_num(p), np.nan_to_num(q))
-            wash &= both
-            sep &= both
-            d3 = np.where(both, np.sqrt(dh**2 + dz**2), np.inf)
-            min_dist = np.minimum(min_dist, d3)
-            close = both & (dz < rule.vertical_m)
+            wash, sep, dh, dz = _violations(rule, pos[i, at], pos[j, at])
+            min_dist[at] = np.minimum(min_dist[at], np.sqrt(dh**2 + dz**2))
+            close = dz < rule.vertical_m
             if close.any():
                 min_close = min(min_close, float(dh[close].min()))
-            bad = wash | sep
+            bad_at = wash | sep
+            if not bad_at.any():
+                continue
+            bad = np.zeros(len(grid), dtype=bool)
+            bad[at] = bad_at
             bad_any |= bad
             starts = np.flatnonzero(bad & ~np.concatenate(([False], bad[:-1])))
-            for k in starts:
+            for k in np.searchsorted(at, starts):
                 kind = ConflictKind.DOWNWASH if wash[k] else ConflictKind.SEPARATION
                 violations.append(
-                    Conflict(names[i], names[j], float(grid[k]), kind, float(dh[k]), float(dz[k]))
-                )
+                    Conflict(names[i], names[j], float(grid[at[k]]), kind, float(dh[k]),
+                             float(dz[k]))
+                )  # fmt: skip
     series_t = list(grid)
     series = tuple(
         (round(float(t), 3), float(d) if math.isfinite(d) else math.nan)

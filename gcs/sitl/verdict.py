@@ -199,16 +199,16 @@ def separation(
 ) -> SeparationReport:
     """The separation rule judged on the SITL's truth (every drone's trace, in the scene
     frame): :func:`planner.deconflict.separation_report`. An invariant for any run."""
-    tracks = {
-        d.name: [
-            (s.time_s, s.x_m + d.scene_offset_m[0], s.y_m + d.scene_offset_m[1], s.height_m,
-             bool(s.flying))
-            for s in d.trace
-            if s.time_s >= start_s
-        ]
-        for d in drones
-    }  # fmt: skip
-    return separation_report(rule, {k: v for k, v in tracks.items() if v})
+    tracks = {}
+    for d in drones:
+        rows = np.array(
+            [(s.time_s, s.x_m, s.y_m, s.height_m, s.flying) for s in d.trace], dtype=np.float64
+        ).reshape(-1, 5)
+        rows = rows[rows[:, 0] >= start_s]
+        rows[:, 1] += d.scene_offset_m[0]
+        rows[:, 2] += d.scene_offset_m[1]
+        tracks[d.name] = rows
+    return separation_report(rule, {k: v for k, v in tracks.items() if len(v)})
 
 
 # --- intervals ------------------------------------------------------------------------------
@@ -237,19 +237,69 @@ def _samples_to_intervals(
     its station and come back unseen). A lit sample followed by an unlit one holds for one
     sample period at most: darkness is what an unlit sample shows.
     """
+    return _lit_to_intervals(times, [i for i, f in enumerate(flags) if f], period_s)
+
+
+def _lit_to_intervals(
+    times: Sequence[float], lit: Sequence[int], period_s: float
+) -> list[Interval]:
+    """:func:`_samples_to_intervals` given the (ascending) indices of the lit samples only."""
     out: list[Interval] = []
     n = len(times)
-    for i in range(n):
-        if not flags[i]:
-            continue
+    lit_set = set(lit)
+    for i in lit:
         t = times[i]
         if i + 1 < n:
             nxt = times[i + 1]
-            end = nxt if flags[i + 1] else min(nxt, t + period_s)
+            end = nxt if i + 1 in lit_set else min(nxt, t + period_s)
         else:
             end = t
         out.append((t, max(end, t)))
     return merge_intervals(out)
+
+
+class _LampSamples:
+    """One trace's samples that could light anyone (flying, lamp on if required), as arrays
+    in the scene frame, so each user is judged with a few array operations."""
+
+    def __init__(
+        self, trace: Sequence[Any], require_lamp: bool, offset_xy_m: tuple[float, float]
+    ) -> None:
+        self.trace = trace
+        self.times = [s.time_s for s in trace]
+        self.index = np.array(
+            [i for i, s in enumerate(trace) if s.flying and (s.lamp_on or not require_lamp)],
+            dtype=np.intp,
+        )
+        rows = np.array(
+            [(trace[i].x_m, trace[i].y_m, trace[i].height_m) for i in self.index], dtype=np.float64
+        ).reshape(-1, 3)
+        self.x_m = rows[:, 0] + offset_xy_m[0]
+        self.y_m = rows[:, 1] + offset_xy_m[1]
+        self.h_m = rows[:, 2]
+        self.offset_xy_m = offset_xy_m
+
+    def lit(
+        self, user: UserNeed, tan_alpha: float, position_m: float, height_m: float
+    ) -> list[int]:
+        """Indices (into the trace) of the samples that light ``user``."""
+        if not len(self.index):
+            return []
+        h = self.h_m
+        reach = h * tan_alpha + position_m
+        dist = np.hypot(self.x_m - user.x_m, self.y_m - user.y_m)
+        ok = (user.h_lo_m - height_m <= h) & (h <= user.h_hi_m + height_m) & (dist <= reach)
+        # numpy's hypot may differ from math.hypot in the last bit: samples that close to
+        # the disc's edge are decided as the per-sample rule decides them.
+        ox, oy = self.offset_xy_m
+        for k in np.flatnonzero(np.abs(dist - reach) <= 1e-9 * np.maximum(1.0, reach)):
+            s = self.trace[int(self.index[k])]
+            ok[k] = bool(
+                user.h_lo_m - height_m <= s.height_m <= user.h_hi_m + height_m
+                and math.hypot(s.x_m + ox - user.x_m, s.y_m + oy - user.y_m)
+                <= s.height_m * tan_alpha + position_m
+            )
+        return [int(i) for i in self.index[ok]]
 
 
 def lit_intervals(
@@ -266,20 +316,20 @@ def lit_intervals(
     """When this drone (trace) lit ``user``: flying, lamp on if required, height in the
     user's range, the user inside the lit disc. ``offset_xy_m`` maps trace coordinates to the
     scene frame (the drone's takeoff point in the scene)."""
-    ox, oy = offset_xy_m
-    times = [s.time_s for s in trace]
-    flags = []
-    for s in trace:
-        h = s.height_m
-        ok = (
-            s.flying
-            and (s.lamp_on or not require_lamp)
-            and user.h_lo_m - height_tolerance_m <= h <= user.h_hi_m + height_tolerance_m
-            and math.hypot(s.x_m + ox - user.x_m, s.y_m + oy - user.y_m)
-            <= h * tan_alpha + position_tolerance_m
-        )
-        flags.append(ok)
-    return _samples_to_intervals(times, flags, period_s)
+    lamp = _LampSamples(trace, require_lamp, offset_xy_m)
+    return _lamp_intervals(lamp, user, tan_alpha, position_tolerance_m, height_tolerance_m,
+                           period_s)  # fmt: skip
+
+
+def _lamp_intervals(
+    lamp: _LampSamples,
+    user: UserNeed,
+    tan_alpha: float,
+    position_m: float = 0.1,
+    height_m: float = 0.1,
+    period_s: float = 0.1,
+) -> list[Interval]:
+    return _lit_to_intervals(lamp.times, lamp.lit(user, tan_alpha, position_m, height_m), period_s)
 
 
 def lux_intervals(
@@ -521,6 +571,9 @@ def judge(
     checks: list[Check] = []
     results: list[UserResult] = []
     lit_by_user: dict[str, list[Interval]] = {}
+    # Each drone's trace from start_s, and the samples that could light anyone, once.
+    traces = [[s for s in d.trace if s.time_s >= start_s] for d in drones]
+    lamps: list[_LampSamples] = []
     for user in users:
         spans: list[Interval] = []
         lit_lux: list[float] = []
@@ -529,12 +582,11 @@ def judge(
                 drones, user, lamp, require_lamp=require_lamp, start_s=start_s
             )
         else:
-            for d in drones:
-                trace = [s for s in d.trace if s.time_s >= start_s]
-                spans += lit_intervals(
-                    trace, user, tan_alpha=tan_alpha, require_lamp=require_lamp,
-                    offset_xy_m=d.scene_offset_m,
-                )  # fmt: skip
+            if not lamps:
+                lamps = [_LampSamples(t, require_lamp, d.scene_offset_m)
+                         for d, t in zip(drones, traces, strict=True)]  # fmt: skip
+            for lamp_samples in lamps:
+                spans += _lamp_intervals(lamp_samples, user, tan_alpha)
         merged = merge_intervals(spans)
         lit_by_user[user.id] = merged
         if not merged:
@@ -568,8 +620,7 @@ def judge(
     end_batt: dict[str, float] = {}
     low: list[str] = []
     not_home: list[str] = []
-    for d in drones:
-        trace = [s for s in d.trace if s.time_s >= start_s]
+    for d, trace in zip(drones, traces, strict=True):
         if not trace:
             continue
         flying = [s.battery_pct for s in trace if s.flying]
