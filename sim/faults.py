@@ -138,11 +138,13 @@ class FaultLink:
         return not (p and self._rng_in.random() < p)
 
     def send_state(self, now_s: float) -> bool:
+        plan = self.plan
         if not self.link_up(now_s):
             return False
-        if any(a <= now_s < a + d for a, d in self.plan.state_gaps):
-            return False
-        p = self.plan.drop_state
+        for a, d in plan.state_gaps:  # a loop, not any(): this runs for every state packet
+            if a <= now_s < a + d:
+                return False
+        p = plan.drop_state
         return not (p and self._rng_state.random() < p)
 
     def reply(self, now_s: float) -> OutDecision:

@@ -109,6 +109,7 @@ class SimCore:
         self.lag_counts = [0] * len(LAG_BUCKETS_MS)
         # Collisions and downwash between the drones (sim.bodies): the one swarm-level hook.
         self.bodies = Bodies()
+        self._bodies_list: list[tuple[str, SimTello]] = []
 
     def start_drones(self, now: float) -> None:
         """Each drone's first tick (its state grid, its first deadlines)."""
@@ -151,12 +152,17 @@ class SimCore:
         try:
             self._emit(drone, drone.model.tick(now, self._state_early_s), now)
             if len(self.drones) > 1:
-                self.bodies.after_tick(
-                    drone.serial, drone.model, [(d.serial, d.model) for d in self.drones], now
-                )
+                self.bodies.after_tick(drone.serial, drone.model, self._bodies_view(), now)
             self._reschedule(drone)
         except Exception as exc:  # this drone's fault (its link, its sends) is its own
             self._fault(drone, exc, now)
+
+    def _bodies_view(self) -> list[tuple[str, SimTello]]:
+        """Every drone as (serial, model) for :mod:`sim.bodies`, rebuilt only when a drone
+        is added (this is asked at every tick of every drone)."""
+        if len(self._bodies_list) != len(self.drones):
+            self._bodies_list = [(d.serial, d.model) for d in self.drones]
+        return self._bodies_list
 
     @staticmethod
     def _fault(drone: SimDrone, exc: Exception, now: float) -> None:

@@ -1089,39 +1089,45 @@ class SimTello:
 
     def _next_boundary(self, t0: float, power_w: float) -> tuple[_Boundary | None, float]:
         """The earliest boundary at or after ``t0`` (a past-due one counts as at ``t0``)."""
-        best: tuple[_Boundary | None, float] = (None, math.inf)
-
-        def consider(kind: _Boundary, t: float) -> None:
-            nonlocal best
-            if t < best[1]:
-                best = (kind, max(t, t0))
-
+        # Candidates in a fixed order; the first earliest wins. Written out rather than with a
+        # helper closure: this runs at every advance of every drone.
+        cands: list[tuple[_Boundary, float]] = []
         seg = self._seg
         if seg is not None:
             if t0 + _tol(t0) < seg.t_arrive < seg.t_end:
-                consider(_Boundary.ARRIVE, seg.t_arrive)
-            consider(_Boundary.SEGMENT_END, seg.t_end)
+                cands.append((_Boundary.ARRIVE, seg.t_arrive))
+            cands.append((_Boundary.SEGMENT_END, seg.t_end))
         if self.phase is Phase.HOVERING:
-            consider(_Boundary.WATCHDOG, self._last_activity_s + AUTO_LAND_SILENCE_S)
+            cands.append((_Boundary.WATCHDOG, self._last_activity_s + AUTO_LAND_SILENCE_S))
         if self._reboot_at is not None:
-            consider(_Boundary.REBOOT, self._reboot_at)
+            cands.append((_Boundary.REBOOT, self._reboot_at))
         fld = self.field
+        flying = self.phase is not Phase.LANDED
         if fld is not None:
-            if self._atti_high_since is not None and self.flying and not landing_now(self.phase):
-                consider(_Boundary.ATTI_LAND, self._atti_high_since + fld.atti_land_after_s)
+            if self._atti_high_since is not None and flying and not landing_now(self.phase):
+                cands.append((_Boundary.ATTI_LAND, self._atti_high_since + fld.atti_land_after_s))
             if self._heating():
-                consider(_Boundary.OVERHEAT, t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s)
+                cands.append(
+                    (_Boundary.OVERHEAT, t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s)
+                )
         # Battery levels are crossed in joules (no percentage round trip), and firing one sets
         # the energy to exactly its threshold, so the same crossing is never found twice.
-        if self.flying and not landing_now(self.phase):
+        if flying and not landing_now(self.phase):
             critical_j = self._energy_at_pct(self.critical_pct)
-            consider(_Boundary.CRITICAL, _crossing_s(t0, self.energy_used_j, critical_j, power_w))
+            cands.append(
+                (_Boundary.CRITICAL, _crossing_s(t0, self.energy_used_j, critical_j, power_w))
+            )
         empty_j = self._energy_at_pct(0.0)
         if self.energy_used_j < empty_j:
-            consider(_Boundary.EMPTY, _crossing_s(t0, self.energy_used_j, empty_j, power_w))
-        elif self.flying:
-            consider(_Boundary.EMPTY, t0)
-        return best
+            cands.append((_Boundary.EMPTY, _crossing_s(t0, self.energy_used_j, empty_j, power_w)))
+        elif flying:
+            cands.append((_Boundary.EMPTY, t0))
+        best_kind: _Boundary | None = None
+        best_t = math.inf
+        for kind, t in cands:
+            if t < best_t:
+                best_kind, best_t = kind, (t if t >= t0 else t0)
+        return best_kind, best_t
 
     def _energy_at_pct(self, pct: float) -> float:
         """The energy used (J) at which the battery reads ``pct``."""
@@ -1219,31 +1225,16 @@ class SimTello:
         templ = 40 + min(45, int(self.motor_time_s / 20))
         if self.field is not None and self.field.heat:
             templ = int(self.temp_c) - 3
-        yaw = self.yaw_deg
-        battery = self.battery_pct
-        pad = self._pad_state()
+        mid, pad_x, pad_y, pad_z = self._pad_state()
+        # Positional, in StateValues' field order (keywords cost a third of this per packet).
         return StateValues(
-            pitch=0,
-            roll=0,
-            yaw=round(yaw),
-            vgx=round(ve * 10),
-            vgy=round(vn * 10),
-            vgz=round(vu * 10),
-            templ=templ,
-            temph=templ + 3,
-            tof=max(10, h_cm),
-            h=h_cm,
-            bat=round(battery),
-            baro=self.baro_base_m + self.height_m,
-            time=int(self.motor_time_s),
-            agx=0.0,
-            agy=0.0,
-            agz=-1000.0,
-            mid=pad[0],
-            x=pad[1],
-            y=pad[2],
-            z=pad[3],
-        )
+            0, 0, round(self.yaw_deg),  # pitch, roll, yaw
+            round(ve * 10), round(vn * 10), round(vu * 10),  # vgx, vgy, vgz
+            templ, templ + 3, max(10, h_cm), h_cm,  # templ, temph, tof, h
+            round(self.battery_pct), self.baro_base_m + self.height_m, int(self.motor_time_s),
+            0.0, 0.0, -1000.0,  # agx, agy, agz
+            mid, pad_x, pad_y, pad_z,
+        )  # fmt: skip
 
     def _pad_state(self) -> tuple[int, int, int, int]:
         """``mid``/``x``/``y``/``z`` of the state: a pad's fix, or the SDK's sentinels. Without
@@ -1267,7 +1258,6 @@ class SimTello:
         return format_state(self._state_values())
 
     def _sample(self, t: float) -> None:
-        v = self._state_values()
         self.trace.append(
             TraceSample(
                 t,
@@ -1281,6 +1271,7 @@ class SimTello:
             )  # fmt: skip
         )
         if self.sdk_mode and self.state_to is not None:
+            v = self._state_values()
             # A drone at rest sends the same string 10 times a second: format it once.
             if v != self._state_memo[0]:
                 self._state_memo = (v, format_state(v))

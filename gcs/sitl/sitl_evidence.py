@@ -174,10 +174,12 @@ VERDICT_INPUTS = "verdict_inputs.json"
 
 
 def _trace_row(t: Any) -> str:
-    row = (f"{t.time_s:.2f}", f"{t.x_m:.3f}", f"{t.y_m:.3f}", f"{t.height_m:.3f}",
-           f"{t.yaw_deg:.1f}", f"{t.battery_pct:.2f}", str(int(t.flying)),
-           str(int(t.lamp_on)))  # fmt: skip
-    return ",".join(row) + "\n"
+    # One %-format for the whole row (the same text as per-field f-strings, at a third of
+    # the cost: this runs for every 10 Hz sample of every drone).
+    return "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n" % (  # noqa: UP031
+        t.time_s, t.x_m, t.y_m, t.height_m, t.yaw_deg, t.battery_pct, int(t.flying),
+        int(t.lamp_on),
+    )  # fmt: skip
 
 
 def _record_line(c: Any) -> str:
@@ -240,13 +242,18 @@ class EvidenceStream:
                     replies = open(self.folder / f"{d.name}_replies.jsonl", "w", encoding="utf-8")  # noqa: SIM115
                     files = self._files[d.name] = (trace, record, replies)
                 n_trace, n_record, n_replies = self._done.get(d.name, (0, 0, 0))
-                trace_rows, commands, reply_rows = list(d.trace), list(d.record), list(d.replies)
-                files[0].writelines(_trace_row(t) for t in trace_rows[n_trace:])
-                files[1].writelines(_record_line(c) for c in commands[n_record:])
-                files[2].writelines(_reply_line(r) for r in reply_rows[n_replies:])
+                # Only what is new (one slice each: the SITL thread may append meanwhile);
+                # copying the whole run's lists every flush grew with the run's square.
+                trace_rows = list(d.trace[n_trace:])
+                commands = list(d.record[n_record:])
+                reply_rows = list(d.replies[n_replies:])
+                files[0].writelines(_trace_row(t) for t in trace_rows)
+                files[1].writelines(_record_line(c) for c in commands)
+                files[2].writelines(_reply_line(r) for r in reply_rows)
                 for f in files:
                     f.flush()
-                self._done[d.name] = (len(trace_rows), len(commands), len(reply_rows))
+                self._done[d.name] = (n_trace + len(trace_rows), n_record + len(commands),
+                                      n_replies + len(reply_rows))  # fmt: skip
 
     def close(self) -> None:
         self._stop.set()
