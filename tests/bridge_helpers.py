@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from bridge.mavlink_dialect import mavlink
 
 GCS = (255, 190)
@@ -18,22 +20,12 @@ def from_gcs(msg: mavlink.MAVLink_message, src: tuple[int, int] = GCS) -> mavlin
 
 
 def item(
-    seq: int,
-    command: int,
-    lat: float = 0.0,
-    lon: float = 0.0,
-    alt: float = 1.0,
-    frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    p1: float = 0.0,
-    p2: float = 0.0,
-    p4: float = float("nan"),
-    target: int = 1,
-    mission_type: int = 0,
-    p3: float = 0.0,
+    seq: int, command: int, *fields: Any, target: int = 1, **named: Any
 ) -> mavlink.MAVLink_message:
-    """A MISSION_ITEM_INT to ``target`` as the vehicle decodes it off the wire."""
+    """A MISSION_ITEM_INT to ``target`` as the vehicle decodes it off the wire (the fields as
+    :func:`raw_item` takes them)."""
     return from_gcs(
-        raw_item(seq, command, lat, lon, alt, frame, p1, p2, p4, target, 1, mission_type, p3)
+        raw_item(seq, command, *fields, target_system=target, target_component=1, **named)
     )
 
 
@@ -195,6 +187,7 @@ def raw_item(
     p1: float = 0.0,
     p2: float = 0.0,
     p4: float = float("nan"),
+    *,
     target_system: int = 0,
     target_component: int = 0,
     mission_type: int = 0,

@@ -36,6 +36,18 @@ def up(v: Vehicle, t: float = 0.0) -> None:
     answer_all(v, t)
 
 
+def take_off(v: Vehicle) -> Vehicle:
+    """Link up, arm and take off, the state showing 1.2 m for 3 s with every reply ``ok``."""
+    up(v)
+    v.arm()
+    v.takeoff(None)
+    for t in (1.0, 2.0, 3.0):
+        v.on_state(state(t, h_cm=120), t)
+        v.tick(t, t)
+        answer_all(v, t)
+    return v
+
+
 def test_arming_needs_the_tello_link_and_battery_above_reserve() -> None:
     v = Vehicle(1, HOME)
     v.tick(0.0, 0.0)
@@ -146,14 +158,7 @@ def test_battery_reserve_in_flight_returns_home_and_lands() -> None:
 
 
 def test_gcs_heartbeat_loss_holds_then_returns() -> None:
-    v = Vehicle(1, HOME, params={"COM_DL_LOSS_T": 2.0})
-    up(v)
-    v.arm()
-    v.takeoff(None)
-    for t in (1.0, 2.0, 3.0):
-        v.on_state(state(t, h_cm=120), t)
-        v.tick(t, t)
-        answer_all(v, t)
+    v = take_off(Vehicle(1, HOME, params={"COM_DL_LOSS_T": 2.0}))
     v.on_gcs_heartbeat(3.0)
     v.on_state(state(5.5, h_cm=120), 5.5)
     v.tick(5.5, 5.5)
@@ -164,14 +169,7 @@ def test_gcs_heartbeat_loss_holds_then_returns() -> None:
 
 
 def test_a_tello_that_lands_by_itself_is_shown_landed_and_disarmed() -> None:
-    v = Vehicle(1, HOME)
-    up(v)
-    v.arm()
-    v.takeoff(None)
-    for t in (1.0, 2.0, 3.0):
-        v.on_state(state(t, h_cm=120), t)
-        v.tick(t, t)
-        answer_all(v, t)
+    v = take_off(Vehicle(1, HOME))
     assert v.phase is Phase.AIRBORNE
     for t in (4.0, 5.5, 7.5):  # the state says h = 0 and nothing is in flight
         v.on_state(state(t, h_cm=0), t)

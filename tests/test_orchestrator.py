@@ -70,6 +70,18 @@ def _fly_to_station(disp, plan, v: VehicleTelemetry, t: float) -> None:  # type:
     v.last_heartbeat_s = t
 
 
+def _first_on_station(disp, plan):  # type: ignore[no-untyped-def]
+    """Three vehicles at 35 %; the first duty launched and on station at 20 s, all heard then."""
+    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
+    (launch,) = disp.tick(0.0, tel, 0.0)
+    v = tel[launch.vehicle]
+    _fly_to_station(disp, plan, v, 20.0)
+    for s in tel:
+        tel[s].last_heartbeat_s = 20.0
+    disp.tick(20.0, tel, 20.0)
+    return tel, launch, v
+
+
 def test_launches_each_duty_at_its_takeoff_time_on_the_planned_vehicle(plan) -> None:  # type: ignore[no-untyped-def]
     disp = _dispatcher(plan)
     tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
@@ -170,13 +182,7 @@ def test_faster_drain_than_forecast_brings_the_relief_early_then_sends_home(plan
 def test_a_lost_vehicle_is_replaced_at_once_on_the_free_fleet(plan) -> None:  # type: ignore[no-untyped-def]
     notes: list = []
     disp = _dispatcher(plan, notes=notes)
-    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
-    (launch,) = disp.tick(0.0, tel, 0.0)
-    v = tel[launch.vehicle]
-    _fly_to_station(disp, plan, v, 20.0)
-    for s in tel:
-        tel[s].last_heartbeat_s = 20.0
-    disp.tick(20.0, tel, 20.0)
+    tel, launch, v = _first_on_station(disp, plan)
     # Heartbeats from the others keep coming; this one stops.
     for s in tel:
         if s != launch.vehicle:
@@ -234,13 +240,7 @@ def test_ctrl_c_mid_flight_lands_every_drone_at_base(tmp_path) -> None:  # type:
 def test_a_drone_off_station_long_before_its_time_is_replaced(plan) -> None:  # type: ignore[no-untyped-def]
     # A Tello that landed itself on station (the bridge still reports it in the air).
     disp = _dispatcher(plan)
-    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
-    (launch,) = disp.tick(0.0, tel, 0.0)
-    v = tel[launch.vehicle]
-    _fly_to_station(disp, plan, v, 20.0)
-    for s in tel:
-        tel[s].last_heartbeat_s = 20.0
-    disp.tick(20.0, tel, 20.0)
+    tel, launch, v = _first_on_station(disp, plan)
     v.up_m = 0.0
     for s in tel:
         tel[s].last_heartbeat_s = 21.0
@@ -268,13 +268,7 @@ def test_a_vehicle_that_drops_its_mission_on_the_way_out_is_replaced(plan) -> No
 
 def test_a_lost_vehicle_heard_again_in_the_air_is_brought_home(plan) -> None:  # type: ignore[no-untyped-def]
     disp = _dispatcher(plan)
-    tel = {s: _vehicle(s, 0.0, 35.0) for s in (1, 2, 3)}
-    (launch,) = disp.tick(0.0, tel, 0.0)
-    v = tel[launch.vehicle]
-    _fly_to_station(disp, plan, v, 20.0)
-    for s in tel:
-        tel[s].last_heartbeat_s = 20.0
-    disp.tick(20.0, tel, 20.0)
+    tel, launch, v = _first_on_station(disp, plan)
     for s in tel:  # the link to this one drops: no heartbeat for longer than lost_after_s
         if s != launch.vehicle:
             tel[s].last_heartbeat_s = 30.0

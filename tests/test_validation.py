@@ -13,7 +13,7 @@ from bridge.vehicle import Phase, Vehicle
 from tests import rig
 from tests.bridge_helpers import Gcs, from_gcs
 from tests.loopback import LoopbackBlock
-from tests.test_bridge_vehicle import HOME, answer_all, state, up
+from tests.test_bridge_vehicle import HOME, state, take_off, up
 
 pytestmark = pytest.mark.loopback
 
@@ -21,14 +21,7 @@ NAN, INF = float("nan"), float("inf")
 
 
 def flying() -> Vehicle:
-    v = Vehicle(1, HOME)
-    up(v)
-    v.arm()
-    v.takeoff(None)
-    for t in (1.0, 2.0, 3.0):
-        v.on_state(state(t, h_cm=120), t)
-        v.tick(t, t)
-        answer_all(v, t)
+    v = take_off(Vehicle(1, HOME))
     assert v.phase is Phase.AIRBORNE and v.armed
     return v
 
