@@ -253,15 +253,13 @@ def main() -> int:
                     console.print("[red]not every Tello link came up[/red]")
                     return 1
                 addresses = [d.address for d in swarm.drones[: args.joystick]]
+
+                def fly_joystick() -> tuple[list[tuple[float, float]], int] | str:
+                    return joystick_latency(gcs, bridge, rc_sends, addresses,
+                                            args.joystick_hz, args.joystick_seconds)  # fmt: skip
+
                 if args.joystick_only:
-                    joy = joystick_latency(
-                        gcs,
-                        bridge,
-                        rc_sends,
-                        addresses,
-                        args.joystick_hz,
-                        args.joystick_seconds,
-                    )
+                    joy = fly_joystick()
                     errors = bridge.errors
                     return report_joystick(console, args, joy, errors)
                 tid = bridge._thread.native_id  # type: ignore[union-attr]
@@ -310,14 +308,7 @@ def main() -> int:
                 upload_s = time.perf_counter() - t
                 # 4. Joystick → rc latency (last: it flies the drones).
                 if args.joystick:
-                    joy = joystick_latency(
-                        gcs,
-                        bridge,
-                        rc_sends,
-                        addresses,
-                        args.joystick_hz,
-                        args.joystick_seconds,
-                    )
+                    joy = fly_joystick()
                 errors = bridge.errors
     finally:
         gcs.close()

@@ -104,6 +104,16 @@ class Cover:
 
 
 @dataclass(frozen=True)
+class _Field:
+    """Every user's position and altitude range, and the lamp's tan α: what each step reads."""
+
+    xy: NDArray[np.float64]
+    lo: NDArray[np.float64]
+    hi: NDArray[np.float64]
+    tan_alpha: float
+
+
+@dataclass(frozen=True)
 class _Candidates:
     members: list[tuple[int, ...]]  # global user indices per candidate, sorted
     canonical: bool  # True: contains an optimal cover, so an ILP over it is exact
@@ -136,8 +146,8 @@ def cover(
     ``UnservableUserError`` naming the first user whose range is empty or values not finite.
     """
     t_start = time.perf_counter()
-    xy, lo, hi = _arrays(users, tan_alpha)
-    parts = [_open(idx, xy, lo, hi, tan_alpha) for idx in _components(xy, lo, hi, tan_alpha)]
+    field = _Field(*_arrays(users, tan_alpha), tan_alpha)
+    parts = [_open(idx, field) for idx in _components(field)]
     deadline = t_start + total_time_limit_s
     open_parts = [p for p in parts if not p.exact]
     dual_bounds = _solve_ilps(
@@ -145,13 +155,13 @@ def cover(
     )
     for p in open_parts:  # not proven by an ILP: greedy cover, packing bound
         if not p.exact:
-            _settle(p, xy, lo, hi, tan_alpha)
+            _settle(p, field)
     for batch, bound in dual_bounds:
         _spread_bound(batch, bound)
     for p in sorted(open_parts, key=lambda p: p.lower_bound - len(p.groups)):  # widest gap first
         if not p.exact:
             before = len(p.groups)
-            _improve_locally(p, xy, lo, hi, tan_alpha, deadline)
+            _improve_locally(p, field, deadline)
             p.exact = len(p.groups) == p.lower_bound
             if len(p.groups) < before or p.exact:
                 p.how = "local search = bound" if p.exact else "greedy + local search"
@@ -195,10 +205,9 @@ def _arrays(
 # --- 2. components -----------------------------------------------------------------------
 
 
-def _components(
-    xy: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], tan_alpha: float
-) -> list[NDArray[np.intp]]:
+def _components(field: _Field) -> list[NDArray[np.intp]]:
     """Connected components of the could-share graph (a coarser partition is also correct)."""
+    xy, lo, hi, tan_alpha = field.xy, field.lo, field.hi, field.tan_alpha
     n = len(xy)
     classes, cls_of = np.unique(np.column_stack([lo, hi]), axis=0, return_inverse=True)
     cls_of = cls_of.ravel()
@@ -252,12 +261,10 @@ def _short_edges(
 
 def _candidates(
     idx: NDArray[np.intp],
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
 ) -> _Candidates:
     """Distinct user sets coverable by one station, over every candidate altitude."""
+    xy, lo, hi, tan_alpha = field.xy, field.lo, field.hi, field.tan_alpha
     seen: set[tuple[int, ...]] = set()
     canonical = True
     origin = xy[idx].mean(axis=0)  # local frame: circle intersections keep their digits
@@ -321,43 +328,35 @@ def _intersections(
 
 def _open(
     idx: NDArray[np.intp],
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
 ) -> _Part:
     """A component: solved if trivial, else with its candidates and no cover yet."""
-    if len(idx) == 1 or _one_disc(idx, xy, lo, hi, tan_alpha):
+    if len(idx) == 1 or _one_disc(idx, field):
         return _Part(users=idx, groups=[tuple(int(i) for i in idx)], lower_bound=1, exact=True,
                      how="one disc")  # fmt: skip
     # Not one disc, so at least two stations.
-    return _Part(idx, [], 2, False, _candidates(idx, xy, lo, hi, tan_alpha))
+    return _Part(idx, [], 2, False, _candidates(idx, field))
 
 
 def _settle(
     part: _Part,
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
 ) -> None:
     """Give ``part`` the better of its cover and the greedy one, and a packing lower bound."""
     assert part.candidates is not None
     greedy = _greedy([int(u) for u in part.users], part.candidates.members)
     if not part.groups or len(greedy) < len(part.groups):
         part.groups = greedy
-    part.lower_bound = max(part.lower_bound, _packing_bound(part.users, xy, lo, hi, tan_alpha))
+    part.lower_bound = max(part.lower_bound, _packing_bound(part.users, field))
     part.exact = len(part.groups) == part.lower_bound
     part.how = "greedy = bound" if part.exact else "greedy"
 
 
 def _one_disc(
     idx: NDArray[np.intp],
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
 ) -> bool:
+    xy, lo, hi, tan_alpha = field.xy, field.lo, field.hi, field.tan_alpha
     h = float(hi[idx].min())
     if float(lo[idx].max()) > h:
         return False
@@ -412,10 +411,7 @@ def _assign(users: list[int], picks: list[tuple[int, ...]]) -> list[tuple[int, .
 
 def _packing_bound(
     idx: NDArray[np.intp],
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
 ) -> int:
     """Size of a greedy set of users pairwise unable to share a station (a lower bound).
 
@@ -423,6 +419,7 @@ def _packing_bound(
     is small enough; for a dense crowd, each picked user's neighbours are looked up instead
     (ordered by the count of users within the largest reach, which needs no list).
     """
+    xy, lo, hi, tan_alpha = field.xy, field.lo, field.hi, field.tan_alpha
     pts = xy[idx]
     tree = cKDTree(pts)
     reach = 2.0 * float(hi[idx].max()) * tan_alpha * (1.0 + FEASIBILITY_REL_TOL)
@@ -507,10 +504,7 @@ def _canonical(p: _Part) -> bool:
 
 def _improve_locally(
     part: _Part,
-    xy: NDArray[np.float64],
-    lo: NDArray[np.float64],
-    hi: NDArray[np.float64],
-    tan_alpha: float,
+    field: _Field,
     deadline: float,
 ) -> None:
     """Large-neighbourhood search: re-solve windows of neighbouring stations exactly.
@@ -520,7 +514,8 @@ def _improve_locally(
     are re-covered by the exact ILP, and the window's stations are replaced if it needs
     fewer. Every replacement keeps the cover valid, so it can stop at any ``deadline``.
     """
-    r_max = float(hi[part.users].max()) * tan_alpha
+    xy = field.xy
+    r_max = float(field.hi[part.users].max()) * field.tan_alpha
     stale = 0  # window layouts tried in a row without a gain
     for attempt in itertools.count():
         if stale >= len(_LNS_WINDOWS) or len(part.groups) <= part.lower_bound:
@@ -539,7 +534,7 @@ def _improve_locally(
             if len(ks) < 2:
                 continue
             idx = np.array(sorted(u for k in ks for u in part.groups[k]), dtype=np.intp)
-            cands = _candidates(idx, xy, lo, hi, tan_alpha)
+            cands = _candidates(idx, field)
             if cands.canonical:
                 groups = [part.groups[k] for k in ks]
                 subs.append((_Part(idx, groups, 0, False, cands), ks))

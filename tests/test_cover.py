@@ -169,7 +169,7 @@ def test_bad_tan_alpha(tan_alpha: float) -> None:
 
 def test_exact_beats_greedy_on_a_uniform_crowd() -> None:
     # A 10 m square of 100 level-1 users: the greedy cover takes 26 stations, the optimum 23.
-    from planner.cover import _candidates, _greedy
+    from planner.cover import _candidates, _Field, _greedy
 
     rng = np.random.default_rng(1)
     xy = rng.uniform(0, 10, size=(100, 2))
@@ -177,22 +177,24 @@ def test_exact_beats_greedy_on_a_uniform_crowd() -> None:
     c = cover(users, TAN30)
     _check_valid(c, users, TAN30)
     lo, hi = np.full(100, 0.8), np.full(100, 1.6)
-    greedy = _greedy(list(range(100)), _candidates(np.arange(100), xy, lo, hi, TAN30).members)
+    greedy = _greedy(
+        list(range(100)), _candidates(np.arange(100), _Field(xy, lo, hi, TAN30)).members
+    )
     assert c.optimal and c.method == "exact"
     assert len(c.groups) < len(greedy)
 
 
 def test_local_search_improves_the_greedy_cover_and_keeps_it_valid() -> None:
-    from planner.cover import _arrays, _improve_locally, _open, _settle
+    from planner.cover import _arrays, _Field, _improve_locally, _open, _settle
 
     rng = np.random.default_rng(22)
     xy = rng.uniform(0, 12, size=(200, 2))
     users = _users(xy, [1] * 200)
-    pts, lo, hi = _arrays(users, TAN30)
-    part = _open(np.arange(200), pts, lo, hi, TAN30)
-    _settle(part, pts, lo, hi, TAN30)  # the greedy cover
+    field = _Field(*_arrays(users, TAN30), TAN30)
+    part = _open(np.arange(200), field)
+    _settle(part, field)  # the greedy cover
     greedy = len(part.groups)
-    _improve_locally(part, pts, lo, hi, TAN30, deadline=math.inf)
+    _improve_locally(part, field, deadline=math.inf)
     assert len(part.groups) < greedy
     assert sorted(i for g in part.groups for i in g) == list(range(200))
     assert all(_feasible(users, g, TAN30) for g in part.groups)
@@ -221,7 +223,7 @@ def test_components_match_all_pairs(seed: int) -> None:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    from planner.cover import _arrays, _components
+    from planner.cover import _arrays, _components, _Field
 
     rng = np.random.default_rng(700 + seed)
     xy = rng.uniform(0, 60, size=(300, 2))
@@ -238,5 +240,5 @@ def test_components_match_all_pairs(seed: int) -> None:
     graph = coo_matrix((np.ones(share.sum()), (i[share], j[share])), shape=(300, 300))
     _, label = connected_components(graph, directed=False)
     expected = sorted(sorted(np.flatnonzero(label == k).tolist()) for k in set(label))
-    got = sorted(sorted(c.tolist()) for c in _components(pts, lo, hi, TAN30))
+    got = sorted(sorted(c.tolist()) for c in _components(_Field(pts, lo, hi, TAN30)))
     assert got == expected
