@@ -60,13 +60,19 @@ def main() -> int:
         s, p = tr[k], tr[k - 1]
         if not s.flying or s.height_m < 0.5 or math.hypot(s.x_m - p.x_m, s.y_m - p.y_m) > 0.02:
             continue  # hovering only: a moving drone's sample is skewed by the stamp's timing
-        errs.append(math.hypot(msg.y - s.x_m, msg.x - s.y_m))  # NED north/east vs x east
+        # NED north/east from the drone's home (its pad, where its trace starts) vs x east.
+        errs.append(math.hypot(msg.y - (s.x_m - tr[0].x_m), msg.x - (s.y_m - tr[0].y_m)))
     errs.sort()
-    landed = [math.hypot(t[-1].x_m, t[-1].y_m) for t in traces.values() if any(s.flying for s in t)]
+    # From its own launch pad (where its trace starts), the base's pad or a grid pad.
+    landed = [
+        math.hypot(t[-1].x_m - t[0].x_m, t[-1].y_m - t[0].y_m)
+        for t in traces.values()
+        if any(s.flying for s in t)
+    ]
     kind = "exact" if args.exact else "field realism"
     print(f"{args.scene.name}, {kind}: {len(errs)} hover samples, "
           f"median {statistics.median(errs):.3f} m, p95 {errs[int(0.95 * len(errs))]:.3f} m, "
-          f"worst {errs[-1]:.3f} m; landed {max(landed):.3f} m from the base at worst; "
+          f"worst {errs[-1]:.3f} m; landed {max(landed):.3f} m from its pad at worst; "
           f"verdict passed: {report.verdict is not None and report.verdict.passed}")  # fmt: skip
     return 0
 

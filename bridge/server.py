@@ -111,6 +111,9 @@ class BridgeConfig:
     state_port: int = 8890
     first_sysid: int = 1
     max_wall_hz: float = 20.0
+    # Mission pads on the floor, (number, lat, lon): each vehicle fixes its estimate over
+    # them and re-centres on one before landing on it (docs/bridge.md#position-in-the-field).
+    pads: Sequence[tuple[int, float, float]] = ()
 
 
 class BridgeError(SkylampError):
@@ -210,7 +213,8 @@ class Bridge:
                 uid = int.from_bytes(hashlib.sha256(f"{addr[0]}:{addr[1]}".encode()).digest()[:8])
                 self.vehicles.append(
                     Vehicle(sysid, home, boot_s=now, clock_speed=self.clock.speed,
-                            params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz)
+                            params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz,
+                            pads=tuple(cfg.pads))
                 )  # fmt: skip
                 self._drones[sysid] = self.transport.drone((addr[0], addr[1]))
             if cfg.signing_key is not None:

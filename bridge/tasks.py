@@ -10,6 +10,7 @@ where the current value stays.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 from bridge.mavlink_dialect import mavlink
@@ -29,6 +30,7 @@ __all__ = [
     "HoverUntil",
     "Lamp",
     "Reached",
+    "Recentre",
     "SetSpeed",
     "Situation",
     "Task",
@@ -57,8 +59,6 @@ class Do(enum.Enum):
     LAND = "land"  # ``land``, if in the air when the task starts
     STAY = "stay"  # hover until something else replaces the queue (NAV_LOITER_UNLIM)
     NEXT_ITEM = "next item"  # plan the current mission item (:func:`item_tasks`)
-    # Over home with a pad there (PAD_HOME): ``go 0 0 h speed mN`` to the pad seen below.
-    RECENTRE = "recentre"
 
 
 class Fly(Frozen):
@@ -123,6 +123,17 @@ class EnterMode(Frozen):
     mode: Mode
 
 
+class Recentre(Frozen):
+    """Over a mission pad (``mid``; None: whichever is seen, PAD_HOME without a pad map):
+    ``go 0 0 h speed mN`` to the pad below, cancelling the drift before a landing. Seeing
+    another known pad instead, the estimate takes its fix and the drone flies over ``mid``
+    and looks again; seeing none, it looks at the next point of :data:`PAD_SEARCH_M` around
+    where the pad should be (``look``: how many it has looked at)."""
+
+    mid: int | None
+    look: int = 0
+
+
 Task = (
     Do
     | Fly
@@ -136,11 +147,17 @@ Task = (
     | SetSpeed
     | Reached
     | EnterMode
+    | Recentre
 )
 
 
 PAD_SEEK_ALT_M = 1.0  # inside the pad camera's 0.3-1.2 m window, its footprint ~0.9 m wide
 PAD_SEEN_BELOW_M = 1.15  # at or below this the pad camera already sees the pad
+PAD_MATCH_M = 0.3  # a landing point this close to a known pad lands on that pad
+# Where to look for a pad not in view (east, north of where it should be): the camera sees
+# about ±0.43 m at PAD_SEEK_ALT_M, so four points 0.45 m out find a pad up to ~0.85 m off
+# along an axis (~0.6 m along a diagonal): beyond the estimate's usual error after a sortie.
+PAD_SEARCH_M = ((0.45, 0.0), (0.0, 0.45), (-0.45, 0.0), (0.0, -0.45))
 
 
 @dataclass(frozen=True)
@@ -157,6 +174,21 @@ class Situation:
     pad_home: bool = False  # PAD_HOME
     # Where a return lands: home, or the rally point nearer (east, north of home).
     return_m: tuple[float, float] = (0.0, 0.0)
+    # Mission pads whose place is known: (number, east, north of home).
+    pads: tuple[tuple[int, float, float], ...] = ()
+
+
+def pad_near(s: Situation, at_m: tuple[float, float]) -> int | None:
+    """The known pad within PAD_MATCH_M of ``at_m`` (the nearest), or None."""
+    best = min(s.pads, key=lambda p: math.dist(p[1:], at_m), default=None)
+    return best[0] if best is not None and math.dist(best[1:], at_m) <= PAD_MATCH_M else None
+
+
+def _onto_pad(s: Situation, at_m: tuple[float, float], up_m: float, mid: int | None) -> list[Task]:
+    """Down into the pad camera's window only from above it (a smaller step is flown out
+    past the SDK's 20 cm dead band and back: more motion, not less), re-centre, land."""
+    seek: list[Task] = [Fly((*at_m, PAD_SEEK_ALT_M))] if up_m > PAD_SEEN_BELOW_M else []
+    return [*seek, Recentre(mid), Do.LAND]
 
 
 def rtl_tasks(s: Situation) -> list[Task]:
@@ -165,11 +197,9 @@ def rtl_tasks(s: Situation) -> list[Task]:
     and re-centre over the pad."""
     alt = min(max(s.up_m, s.return_alt_m), s.fence_height_m)
     home: list[Task] = [Fly((None, None, alt)), Fly((*s.return_m, alt))]
-    if s.pad_home and s.return_m == (0.0, 0.0):
-        # Down into the window only from above it (a smaller step is flown out past the
-        # SDK's 20 cm dead band and back: more motion, not less).
-        seek: list[Task] = [Fly((0.0, 0.0, PAD_SEEK_ALT_M))] if alt > PAD_SEEN_BELOW_M else []
-        return [*home, *seek, Do.RECENTRE, Do.LAND]
+    mid = pad_near(s, s.return_m)
+    if mid is not None or (s.pad_home and s.return_m == (0.0, 0.0)):
+        return [*home, *_onto_pad(s, s.return_m, alt, mid)]
     return [*home, Do.LAND]
 
 
@@ -221,8 +251,14 @@ def item_tasks(step: MissionStep, s: Situation) -> list[Task]:
         return done if s.landed else [*rtl_tasks(s), *done]
     if cmd == m.MAV_CMD_NAV_LAND:
         e, n, _ = step.target_m
-        there: list[Task] = [] if e is None else [Fly((e, n, None))]
-        return done if s.landed else [*there, Do.LAND, *done]
+        if s.landed:
+            return done
+        if e is None or n is None:
+            return [Do.LAND, *done]
+        mid = pad_near(s, (e, n))
+        if mid is not None:  # a landing on a known pad: re-centre over it first
+            return [Fly((e, n, None)), *_onto_pad(s, (e, n), s.up_m, mid), *done]
+        return [Fly((e, n, None)), Do.LAND, *done]
     if cmd in (m.MAV_CMD_NAV_DELAY, m.MAV_CMD_CONDITION_DELAY):
         # Where it is, lamp untouched; the hover's keep-alives feed the 15 s watchdog.
         return [Hover(step.hold_s), *done] if step.hold_s > 0 else done

@@ -77,7 +77,7 @@ from dataclasses import dataclass
 
 from bridge import geofence
 from bridge.commands import CommandDesk
-from bridge.estimate import Estimate
+from bridge.estimate import DRIFT_M_S, Estimate
 from bridge.failsafes import (
     Failsafe,
     FenceAction,
@@ -106,6 +106,7 @@ from bridge.state import StateGate, TelloState
 from bridge.state_checks import COOL_AT_C, AutoLandWatch, HeatWatch, Takeoff, TakeoffConfirm
 from bridge.status import health_bits, mission_state, system_status
 from bridge.tasks import (
+    PAD_SEARCH_M,
     Arcs,
     Circle,
     Do,
@@ -116,6 +117,7 @@ from bridge.tasks import (
     HoverUntil,
     Lamp,
     Reached,
+    Recentre,
     SetSpeed,
     Situation,
     Task,
@@ -126,7 +128,8 @@ from bridge.tasks import (
 from bridge.telemetry import Snapshot, Streams, build
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
-from planner.geo import Origin, enu_to_geo
+from planner.geo import Origin, enu_to_geo, geo_to_enu
+from planner.mission import ACCEPT_RADIUS_M
 from planner.tello import TAKEOFF_HEIGHT_M
 
 __all__ = ["COOL_AT_C", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
@@ -145,6 +148,15 @@ SETTLE_WAIT_S = 0.35
 # legs end exactly on the limits they were allowed, and the height comes from the state's
 # integer centimetres and the horizontal estimate from its ground speed.
 BREACH_MARGIN_M = 0.2
+PAD_SAY_M = 0.1  # a pad fix that moves the estimate this far is told in a STATUSTEXT
+# Holding a point (a hover, or a mission item re-planned at the point just flown to): a known
+# error (the measured height, a pad fix) is corrected only beyond these, since a correction
+# inside the SDK's 20 cm dead band is flown out and back (40-60 cm of motion, 2-3 s, about
+# 10 J). In a hover at most every HOLD_EVERY_S, and only with HOLD_MIN_LEFT_S still to go.
+HOLD_XY_M = 0.2
+HOLD_Z_M = 0.12
+HOLD_EVERY_S = 10.0
+HOLD_MIN_LEFT_S = 5.0
 
 
 @dataclass
@@ -158,6 +170,9 @@ class Vehicle:
     params: Mapping[str, float] | None = None
     uid: int = 0
     max_wall_hz: float = 20.0
+    # Mission pads on the floor whose place is known: (number, lat, lon). A pad seen below
+    # fixes the position estimate; a landing on one re-centres over it first.
+    pads: tuple[tuple[int, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         self.table = ParamTable(self.sysid, self.params)
@@ -175,7 +190,12 @@ class Vehicle:
         self.commands = CommandDesk()
         self.statustexts: deque[str] = deque(maxlen=500)  # the latest said, for logs and tests
         self.sdk = SdkBook()
-        self.estimate = Estimate()
+        self.estimate = Estimate(
+            pads={mid: geo_to_enu(self.home, lat, lon)[:2] for mid, lat, lon in self.pads}
+        )
+        self._hold_target: tuple[float, float, float] | None = None  # where a hover holds
+        self._hold_fixed_s = -math.inf  # the last hold correction
+        self.hold_corrections = 0  # corrective moves flown in hovers (priced: docs/bridge.md)
         self._state: TelloState | None = None
         self._raw_state: TelloState | None = None  # as the transport gave it
         self._state_gate = StateGate()
@@ -193,7 +213,7 @@ class Vehicle:
         self._outbox: list[Out] = []
         self._heartbeat_now = False
         self._heat = HeatWatch()
-        self._pads_on = False  # `mon` sent (PAD_HOME)
+        self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
         self._sdk("command", SdkKind.COMMAND, main=False)
@@ -273,7 +293,11 @@ class Vehicle:
         prev = self._state
         self._state = state
         self._sdk_mode = True
-        self.estimate.on_sample(state, prev, self.sdk.turning)
+        fix = self.estimate.on_sample(state, prev, self.sdk.turning, self.sdk.moving)
+        if fix is not None and fix.moved_m >= PAD_SAY_M:
+            e, n = fix.at_m
+            said = f"Pad m{fix.mid}: position fixed by {fix.moved_m:.2f} m to ({e:.2f}, {n:.2f})"
+            self._say(m.MAV_SEVERITY_INFO, said)
 
     def on_reply(self, token: int, reply: Reply, sim_s: float) -> list[Out]:
         """The transport's answer to :class:`SdkRequest` ``token``."""
@@ -287,14 +311,15 @@ class Vehicle:
         if p.kind in (SdkKind.COMMAND, SdkKind.KEEPALIVE):
             if ok:
                 self._sdk_mode = True
-                if self.table["PAD_HOME"] and not self._pads_on:
-                    self._pads_on = True  # pad detection on for the re-centring at home
+                if (self.table["PAD_HOME"] or self.pads) and not self._pads_on:
+                    self._pads_on = True  # pad detection on: fixes and re-centring
                     self._sdk("mon", SdkKind.COMMAND, main=False)
             elif reply.kind is ReplyKind.ERROR:
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.RECENTRE:
             if ok:  # over the pad at home: the estimate is home again
-                self.estimate.reanchor((0.0, 0.0), sim_s)
+                at = self.estimate.pads.get(p.pad or 0, (0.0, 0.0))  # home without a map
+                self.estimate.reanchor(at, sim_s)
             else:  # no pad in view after all: land where it is, as without a pad
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.EMERGENCY:
@@ -344,7 +369,7 @@ class Vehicle:
                 # Refused ("Not joystick" even once the drone was still: the transport re-sends
                 # it then), failed, or no reply and no state to tell: never counted as flown.
                 # Keep what the state stream showed of it, so the next plan starts from there.
-                self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED)
+                self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED, sim_s)
                 self._tello_error(p.text, reply)
                 self._abort()
         return self._drain()
@@ -433,8 +458,8 @@ class Vehicle:
         want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
         if want is not None and self.phase is Phase.AIRBORNE:
             due.append(self.pilot.throttle.next_due_s(want))
-        if isinstance(head, Fly) and not self.main_busy:
-            due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)
+        if isinstance(head, Fly | Recentre) and not self.main_busy:
+            due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)  # Fly or Recentre
         return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
@@ -652,8 +677,11 @@ class Vehicle:
         leg: Leg | None = None,
         ack_to: tuple[int, int, int] | None = None,
         lamp_on: bool = False,
+        pad: int | None = None,
     ) -> None:
-        self.sdk.ask(Pending(kind, text, leg=leg, ack_to=ack_to, lamp_on=lamp_on, main=main))
+        self.sdk.ask(
+            Pending(kind, text, leg=leg, ack_to=ack_to, lamp_on=lamp_on, main=main, pad=pad)
+        )
 
     def take_sdk(self) -> list[SdkRequest]:
         """The SDK strings asked for since the last take, for the transport."""
@@ -701,6 +729,7 @@ class Vehicle:
             fence_height_m=self.table["GF_MAX_VER_DIST"],
             pad_home=bool(self.table["PAD_HOME"]),
             return_m=self._return_point(),
+            pads=tuple((mid, e, n) for mid, (e, n) in self.estimate.pads.items()),
         )
 
     def _return_point(self) -> tuple[float, float]:
@@ -789,16 +818,22 @@ class Vehicle:
                 self._queue[0] = HoverUntil(sim_s + task.duration_s)
                 continue
             if isinstance(task, HoverUntil):
+                if sim_s < task.until_s and self._hold_off(sim_s, task.until_s):
+                    self._hold_fixed_s = sim_s
+                    self.hold_corrections += 1
+                    assert self._hold_target is not None
+                    self._queue.insert(0, Fly(self._hold_target))
+                    continue
                 if sim_s < task.until_s:
                     break
                 self._queue.pop(0)
                 continue
             if task is Do.STAY:
                 break
-            if isinstance(task, Fly) and self._unsettled(sim_s):
+            if isinstance(task, Fly | Recentre) and self._unsettled(sim_s):
                 break  # next_deadline_s wakes the vehicle when the wait is over
             self._queue.pop(0)
-            self._start(task)
+            self._start(task, sim_s)
         if (
             self.sdk.idle
             and self.phase is Phase.AIRBORNE
@@ -807,20 +842,16 @@ class Vehicle:
             self._sdk("battery?", SdkKind.KEEPALIVE)
             self._last_sdk_s = sim_s
 
-    def _start(self, task: Task) -> None:
+    def _start(self, task: Task, sim_s: float) -> None:
         """Do one task that takes no time of its own (or queue what it becomes)."""
         match task:
             case Do.TAKE_OFF if self.phase is Phase.LANDED:
                 self._phase_event(PhaseEvent.TAKEOFF_SENT)
                 self._sdk("takeoff", SdkKind.TAKEOFF)
                 self.estimate.start_flight(self._last_sdk_s)
-            case Do.RECENTRE if self.phase is Phase.AIRBORNE:
-                st = self._state
-                mid = None if st is None else st.pad_id
-                if mid is not None and mid > 0:
-                    h_cm = round(self.position_m[2] * 100)
-                    speed = round(self.speed_mps() * 100)
-                    self._sdk(f"go 0 0 {h_cm} {max(10, speed)} m{mid}", SdkKind.RECENTRE)
+                self._hold_target = None
+            case Recentre(want, look) if self.phase is Phase.AIRBORNE:
+                self._recentre(want, look)
             case Do.LAND if self.phase is Phase.AIRBORNE:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)
@@ -856,7 +887,7 @@ class Vehicle:
             case Turn(yaw_deg):
                 self._queue[0:0] = [FlyLeg(leg) for leg in yaw_legs(self.estimate.yaw_deg, yaw_deg)]
             case FlyLeg(leg):
-                self.estimate.leg_started(leg, self._state, self.phase is Phase.LANDED)
+                self.estimate.leg_started(leg, self._state, self.phase is Phase.LANDED, sim_s)
                 self._sdk(leg.text, SdkKind.LEG, leg=leg)
             case Lamp(on):
                 self.set_lamp(on)
@@ -872,6 +903,28 @@ class Vehicle:
                 self.mode = mode
                 self._heartbeat_now = True
 
+    def _recentre(self, want: int | None, look: int) -> None:
+        """Over a mission pad: ``go 0 0 h speed mN`` to the one asked for (``want``; None: the
+        one seen) if it is in view; else fly over it (another known pad's fix moved the
+        estimate) or to the next search point around it, and look again; else land here."""
+        st = self._state
+        seen = None if st is None else st.pad_id
+        seen = seen if seen is not None and seen > 0 else None
+        pad = None if want is None else self.estimate.pads.get(want)
+        if seen is not None and want in (None, seen):
+            h_cm = round(self.position_m[2] * 100)
+            speed = max(10, round(self.speed_mps() * 100))
+            self._sdk(f"go 0 0 {h_cm} {speed} m{seen}", SdkKind.RECENTRE, pad=seen)
+        elif pad is not None and look < len(PAD_SEARCH_M):
+            if seen is None and look == 0:
+                self._say(m.MAV_SEVERITY_INFO, f"Pad m{want} not in view: searching")
+            off = (0.0, 0.0) if seen is not None else PAD_SEARCH_M[look]
+            self._queue[0:0] = [Fly((pad[0] + off[0], pad[1] + off[1], None)),
+                                Recentre(want, look + 1)]  # fmt: skip
+        else:
+            which = "a pad" if want is None else f"pad m{want}"
+            self._say(m.MAV_SEVERITY_WARNING, f"No {which} in view: landing here")
+
     def _unsettled(self, sim_s: float) -> bool:
         """No state sample since the last motion ended, and not yet waited SETTLE_WAIT_S."""
         st, done_s = self._state, self.estimate.commanded_at_s
@@ -884,7 +937,36 @@ class Vehicle:
         te = e if target[0] is None else target[0]
         tn = n if target[1] is None else target[1]
         tu = u if target[2] is None else target[2]
-        return move_legs((te - e, tn - n, tu - u), self.estimate.yaw_deg, self.speed_mps())
+        de, dn, du = te - e, tn - n, tu - u
+        held, self._hold_target = self._hold_target, (te, tn, tu)
+        # The point just flown to, planned again: only a known error beyond the hold
+        # thresholds is worth a correction (docs/bridge.md#position-in-the-field).
+        again = held is not None and math.dist(held, (te, tn, tu)) < 0.01
+        if again and math.hypot(de, dn) < HOLD_XY_M and abs(du) < HOLD_Z_M:
+            return []
+        if math.hypot(de, dn) < ACCEPT_RADIUS_M:
+            de = dn = 0.0  # a height correction flies up/down, not a `go` out and back
+        return move_legs((de, dn, du), self.estimate.yaw_deg, self.speed_mps())
+
+    def _hold_off(self, sim_s: float, until_s: float) -> bool:
+        """A hover whose known error (measured height, a pad fix) is beyond the hold
+        thresholds, with time left to correct it; never in attitude mode (moves are refused
+        there, docs/tello-field.md#positioning) nor by rc."""
+        target = self._hold_target
+        if (
+            target is None
+            or self.phase is not Phase.AIRBORNE
+            or self.estimate.free
+            or self.estimate.drift_rate_m_s > DRIFT_M_S
+            or until_s - sim_s < HOLD_MIN_LEFT_S
+            or sim_s - self._hold_fixed_s < HOLD_EVERY_S
+            or self._unsettled(sim_s)
+        ):
+            return False
+        e, n, u = self.position_m
+        return math.hypot(target[0] - e, target[1] - n) >= HOLD_XY_M or abs(target[2] - u) >= (
+            HOLD_Z_M
+        )
 
     def _check_link(self, sim_s: float) -> None:
         st = self._state

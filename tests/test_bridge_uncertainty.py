@@ -1,14 +1,17 @@
-"""GPS_RAW_INT says how far to trust a Tello's dead-reckoned position: h_acc/eph grow with the
-distance flown (±6 % a move) and the time in the air, from the hand placement on the pad.
+"""GPS_RAW_INT says how far to trust a Tello's dead-reckoned position: h_acc/eph (the root of
+the estimate's variance) grow with the distance flown (±6 % along a move, ±2° across it) and
+the time in the air, from the hand placement on the pad.
 
 A plain pymavlink ground station, the bridge and a SITL drone on loopback (speed 20).
 """
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from bridge.estimate import MOVE_ERROR_FRAC, PLACED_M
+from bridge.estimate import HEADING_ERROR_DEG, MOVE_ERROR_FRAC, PLACED_M
 from bridge.mavlink_dialect import mavlink as m
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
@@ -47,7 +50,8 @@ def test_position_uncertainty_grows_with_the_distance_flown(loopback: LoopbackBl
         out = gcs.wait("GPS_RAW_INT", sysid=1)
         gcs.wait("MISSION_ITEM_REACHED", lambda r: r.seq == 3, 1, timeout_s=30)
         back = gcs.wait("GPS_RAW_INT", sysid=1)
-    flown_out = 4.0 * MOVE_ERROR_FRAC * 1000
-    assert out.h_acc >= before.h_acc + flown_out - 1
-    assert back.h_acc >= out.h_acc + flown_out - 1  # the way back adds its own error
+    # Each 4 m leg adds its uniform errors' variance: (6 % · d)²/3 along, (2° · d)²/3 across.
+    leg_var = ((MOVE_ERROR_FRAC * 4.0) ** 2 + (math.radians(HEADING_ERROR_DEG) * 4.0) ** 2) / 3
+    assert out.h_acc >= 1000 * math.sqrt(PLACED_M**2 + leg_var) - 1
+    assert back.h_acc >= 1000 * math.sqrt(PLACED_M**2 + 2 * leg_var) - 1  # and the way back
     assert back.eph == round(back.h_acc / 10)

@@ -216,3 +216,19 @@ def test_physics_catches_an_outbound_leg_flown_twice_and_never_flown_back() -> N
               reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
     failed = {c.name: c.detail for c in v.checks if not c.ok}
     assert "6.80 m from its start reached, plan goes 3.40" in failed["no move twice"]
+
+
+def test_a_pad_guided_recentre_is_not_a_leg_flown_twice() -> None:
+    """``go 0 0 h speed mN`` flies to a point in the pad's frame: sent twice it moves nothing
+    the second time, so the drift it cancels (here 0.6 m, more than the 0.3 m slack) is not
+    counted against the plan; the same correction as a plain relative ``go`` is."""
+    from gcs.sitl.verdict import route_motion
+
+    need = route_motion([(0, 0, 0), (0, 0, 1.0), (0, 3.0, 1.0), (0, 0, 1.0), (0, 0, 0)])
+    flown = [("takeoff", (0, 0, 1.0, 0)), ("go 300 0 0 100", (0, 3.0, 1.0, 0)),
+             ("go -300 0 0 100", (0.6, 0, 1.0, 0))]  # fmt: skip
+    for fix, ok in (("go 0 0 100 100 m1", True), ("go 0 60 0 100", False)):
+        record = _sortie([*flown, (fix, (0, 0, 1.0, 0)), ("land", (0, 0, 0, 0))])
+        v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), record)], tan_alpha=TAN,
+                  reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
+        assert v.passed is ok, (fix, v.failures())

@@ -9,6 +9,7 @@ every link is loopback unless an address is given explicitly.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -58,6 +59,17 @@ def _param(text: str) -> tuple[str, float]:
         return name.strip(), float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--param {text!r}: expected NAME=VALUE") from None
+
+
+def _pad(text: str) -> tuple[int, float, float]:
+    try:
+        mid, x, y = text.split(",")
+        pad = (int(mid.lstrip("m")), float(x), float(y))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not MID,X,Y: {text!r}") from None
+    if not 1 <= pad[0] <= 8 or not all(math.isfinite(v) for v in pad[1:]):
+        raise argparse.ArgumentTypeError(f"pad id 1..8 and finite metres, got {text!r}")
+    return pad
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -110,11 +122,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--state-port", type=argtypes.port, default=STATE_PORT,
                         help=f"Tello state port to listen on (default {STATE_PORT})")  # fmt: skip
+    parser.add_argument("--pad", action="append", default=[], metavar="MID,X,Y", type=_pad,
+                        help="a mission pad on the floor, metres east, north of --home "
+                        "(repeat): the drones fix their position over it and re-centre on it "
+                        "before landing there (docs/bridge.md#position-in-the-field)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
     from bridge.server import DEFAULT_HOME, Bridge, BridgeConfig
     from planner.clock import ScaledClock
+    from planner.geo import Origin, enu_to_geo
 
     if not args.speed > 0:
         raise SkylampError(f"--speed must be > 0, got {args.speed}")
@@ -122,6 +139,11 @@ def run(args: argparse.Namespace) -> int:
     if local_ip is None:
         loopback = all(ip.startswith("127.") for ip, _ in args.tello)
         local_ip = "127.0.0.1" if loopback else "0.0.0.0"
+    home = args.home or DEFAULT_HOME
+    mids = [mid for mid, _, _ in args.pad]
+    if len(set(mids)) != len(mids):
+        raise SkylampError(f"--pad: pad m{max(mids, key=mids.count)} given twice")
+    pads = tuple((mid, *enu_to_geo(Origin(*home), x, y, 0.0)[:2]) for mid, x, y in args.pad)
     cfg = BridgeConfig(
         tellos=args.tello,
         mavlink_urls=args.mavlink or ["udpout:127.0.0.1:14550"],
@@ -131,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
         params=dict(args.param),
         local_ip=local_ip,
         state_port=args.state_port,
+        pads=pads,
     )
     bridge = Bridge(cfg, clock=ScaledClock(args.speed))
     stop = args.stop

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -178,8 +177,16 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                 (x - scenario.base[0], y - scenario.base[1]) for x, y in scenario.pads_for(n)
             ),
         )
-        if any(math.hypot(x, y) < 0.1 for _, x, y in _site_from_base(scenario).pads):
-            common["bridge_options"] = {"params": {"PAD_HOME": 1}}  # land on the base's pad
+        site_pads = _site_from_base(scenario).pads
+        if site_pads:
+            # The bridge knows where the scene's mission pads lie: each drone fixes its
+            # position over one and re-centres on its own before landing on it.
+            from planner.geo import enu_to_geo
+
+            pads = tuple(
+                (mid, *enu_to_geo(scenario.origin, x, y, 0.0)[:2]) for mid, x, y in site_pads
+            )
+            common["bridge_options"] = {"pads": pads}
         if lockstep:
             stack_cm = LockstepStack(
                 n,

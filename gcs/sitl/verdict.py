@@ -33,7 +33,10 @@ it received and executed. From it, and from the scenario alone (the plan is not 
   than :data:`MOTION_TOLERANCE`. A leg flown twice, whether re-sent with the same text or
   re-planned from a stale position with a different one, adds its length; a move cut short or
   a mission aborted only ever flies less. Flying less than needed is not this check's business
-  (the light and landed-at-base checks see what it costs).
+  (the light and landed-at-base checks see what it costs). A mission-pad-guided move
+  (``go x y z speed mN``) is left out of the sum: it flies to a point in the pad's frame, so
+  running it twice moves nothing the second time, and its length is the drift it cancels
+  (bounded by the pad camera's footprint), not a leg of the plan.
 
 Pure functions over plain data: the run hands in the traces and records; tests can build them.
 """
@@ -469,6 +472,12 @@ def _turn_deg(a: float, b: float) -> float:
     return abs((b - a + 180.0) % 360.0 - 180.0)
 
 
+def _pad_guided(text: str) -> bool:
+    """``go x y z speed mN`` (or ``m-1``/``m-2``): a move to a point in a mission pad's frame."""
+    words = text.split()
+    return len(words) == 6 and words[0] == "go" and words[5].startswith("m")
+
+
 def executed_motion(drone: DroneEvidence) -> MotionTotals:
     """What the drone's executed motions really moved it, from the SITL's poses before and
     after each one (a motion still running at the end counts up to the last trace sample)."""
@@ -476,7 +485,7 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
     last = drone.trace[-1] if drone.trace else None
     start: tuple[float, float] | None = None
     for c in drone.record:
-        if not getattr(c, "executed", False):
+        if not getattr(c, "executed", False) or _pad_guided(getattr(c, "text", "")):
             continue
         before = getattr(c, "pose_before", None)
         after = getattr(c, "pose_after", None)
