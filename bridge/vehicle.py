@@ -372,6 +372,12 @@ class Vehicle:
                 self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED, sim_s)
                 self._tello_error(p.text, reply)
                 self._abort()
+                if reply.error is ErrorKind.NO_VALID_IMU and self.phase is Phase.AIRBORNE:
+                    # No vision positioning (a dark or moving floor): it drifts in attitude
+                    # mode and refuses every move, so land now, as PX4 lands on losing its
+                    # position estimate (docs/tello-field.md#positioning).
+                    self._say(m.MAV_SEVERITY_CRITICAL, "No vision positioning: landing here")
+                    self._enter(Mode.LAND)
         return self._drain()
 
     def handle(self, msg: mavlink.MAVLink_message, sim_s: float, link_s: float) -> list[Out]:

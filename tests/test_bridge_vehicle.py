@@ -8,7 +8,7 @@ import pytest
 
 from bridge.mavlink_dialect import mavlink as m
 from bridge.state import TelloState, parse_state
-from bridge.tello_protocol import Reply, ReplyKind
+from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.vehicle import KEEPALIVE_S, SETTLE_WAIT_S, Mode, Phase, Vehicle
 from planner.scenario import Origin
 
@@ -459,3 +459,29 @@ def test_sys_status_bits_are_what_a_tello_has() -> None:
     health = v.message("SYS_STATUS", 10.0).onboard_control_sensors_health
     assert not health & (ON_BOARD | m.MAV_SYS_STATUS_PREARM_CHECK)
     assert health & m.MAV_SYS_STATUS_SENSOR_BATTERY and health & m.MAV_SYS_STATUS_GEOFENCE
+
+
+def test_a_move_refused_for_no_vision_positioning_lands_the_drone() -> None:
+    """``error No valid imu``: the Tello has no vision positioning (a dark floor) and drifts
+    in attitude mode; every move would be refused, so the vehicle lands where it is."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=0.8)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v.tick(1.0, 1.0)
+    assert answer_all(v, 7.0) == ["takeoff"]
+    v.on_state(state(7.1, h_cm=80), 7.1)
+    v.tick(7.1, 7.1)
+    (req,) = v.take_sdk()
+    assert req.text.startswith("go 200 0 0 ")
+    dark = Reply(ReplyKind.ERROR, "error No valid imu", error=ErrorKind.NO_VALID_IMU)
+    v.on_reply(req.token, dark, 7.5)
+    v.tick(7.6, 7.6)
+    assert v.mode is Mode.LAND and "No vision positioning: landing here" in v.statustexts
+    assert answer_all(v, 9.0) == ["land"] and v.phase is Phase.LANDED

@@ -59,6 +59,10 @@ def add_common(
     parser.add_argument("--realtime", action="store_true",
                         help="embedded SITL on threads and loopback sockets instead of the "
                         "lockstep virtual clock paced to --speed (docs/simulation.md)")  # fmt: skip
+    parser.add_argument("--field", action="store_true",
+                        help="with --sim: the SITL's field realism (move error, drift, vision "
+                        "positioning from site.floor_lux, heat, pads; "
+                        "docs/sitl.md#field-realism)")  # fmt: skip
 
 
 def _warn(text: str) -> None:
@@ -106,6 +110,10 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         on_warning=_warn,
         confidence=getattr(args, "confidence", 0.95),
     )
+    if getattr(args, "field", False):
+        from sim.field import FieldConfig
+
+        opts.field = FieldConfig()
     with Dashboard(source, plain=True if args.no_dash else None):
         report = fly_scenario(scenario, opts)
     return report

@@ -108,9 +108,15 @@ def write_run_figures(
     sa_trace = None
     if plan.stations and plan.stations[0].sa.trace:
         sa_trace = [(row[0], row[2]) for row in plan.stations[0].sa.trace]
+    truth = read_sitl_tracks(run_dir.path, (bx, by))
+    if truth is not None:  # a simulated run: how far the station's estimate was from it
+        from gcs.views.estimate_figure import drift_series, write_estimate_figure
+
+        series = drift_series(result.samples, truth)
+        write_estimate_figure(run_dir.figures_dir, series, plan.scenario.site.floor_lux)
     write_figures(
         run_dir.figures_dir,
-        battery_tracks=read_sitl_tracks(run_dir.path, (bx, by)),
+        battery_tracks=truth,
         stations=stations,
         users=users,
         tracks=tracks,
