@@ -111,9 +111,9 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         confidence=getattr(args, "confidence", 0.95),
     )
     if getattr(args, "field", False):
-        from sim.field import FieldConfig
+        from gcs.sitl.embedded import field_realism
 
-        opts.field = FieldConfig()
+        opts.field = field_realism()
     with Dashboard(source, plain=True if args.no_dash else None):
         report = fly_scenario(scenario, opts)
     return report

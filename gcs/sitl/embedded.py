@@ -38,10 +38,17 @@ from sim.swarm import Swarm, SwarmConfig
 __all__ = [
     "EmbeddedStack",
     "StackEdges",
+    "field_realism",
     "free_udp_port",
     "SitlSetup",
     "swarm_evidence",
 ]
+
+
+def field_realism() -> FieldConfig:
+    """Every imperfection of a real Tello the SITL models, at its documented value
+    (docs/sitl.md#field-realism): what ``skylamp run --sim N --field`` flies with."""
+    return FieldConfig()
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
