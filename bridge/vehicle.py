@@ -272,6 +272,11 @@ class Vehicle:
         bat = self.battery_pct
         if bat is not None and bat <= self.table["BAT_RESERVE_PCT"]:
             return f"battery {bat:.0f}% at reserve"
+        if self.table["GF_ACTION"] != FenceAction.NONE:
+            # As PX4's pre-arm check: taking off outside the fence would breach at once.
+            why = self.fence_why(*self.position_m[:2])
+            if why is not None:
+                return f"outside the geofence ({why})"
         return None
 
     def speed_mps(self) -> float:

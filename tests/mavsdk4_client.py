@@ -17,6 +17,7 @@ import sys
 import mavsdk
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync
@@ -117,10 +118,15 @@ async def offboard_position(system, args) -> dict:
 
 
 async def param_and_loiter_mission(system, args) -> dict:
-    """``get/set_param_int``, then a mission of waypoints (``[lat, lon, hover_s]``) whose
-    hovers are ``loiter_time_s`` (MAVSDK writes them as NAV_DELAY), flown to its end, land."""
+    """A geofence upload (``fence``, if given), ``get/set_param_int``, then a mission of
+    waypoints (``[lat, lon, hover_s]``) whose hovers are ``loiter_time_s`` (MAVSDK writes them
+    as NAV_DELAY), flown to its end, land."""
     action, telemetry = ActionAsync(system), TelemetryAsync(system)
     param, mission = ParamAsync(system), MissionAsync(system)
+    if args.get("fence"):  # an inclusion polygon of [lat, lon] corners
+        corners = [Point(lat, lon) for lat, lon in args["fence"]]
+        polygon = Polygon(corners, FenceType.INCLUSION)
+        await GeofenceAsync(system).upload_geofence(GeofenceData([polygon], []))
     before = await param.get_param_int(args["param"])
     await param.set_param_int(args["param"], args["value"])
     after = await param.get_param_int(args["param"])

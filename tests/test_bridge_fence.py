@@ -273,3 +273,25 @@ def test_a_fence_that_would_breach_at_once_is_refused_in_flight_and_warn_only_wa
     t, sent = fly(v, t, 8)
     assert "Geofence breached: 3.0 m from home, limit 2 m" in v.statustexts
     assert sent == ["go 0 200 0 50"] and v.mission_complete
+
+
+def test_arming_outside_the_fence_is_denied_as_px4_does() -> None:
+    v, t = airborne()
+
+    def handle(msg):
+        return v.handle(msg, t, t)
+
+    assert reposition(v, t, 3.0, 0.0) == m.MAV_RESULT_ACCEPTED
+    t, _ = fly(v, t, 3)
+    v.set_mode(Mode.LAND)
+    t, _ = fly(v, t, 3)
+    assert v.phase is Phase.LANDED and not v.armed
+    # Landed 3 m out; a fence of 2 m round home leaves it outside (landed: accepted).
+    assert result(upload(handle, [circle_item(0, (0.0, 0.0), 2.0)], FENCE)) == 0
+    assert v.arm() == m.MAV_RESULT_DENIED
+    assert v.statustexts[-1] == (
+        "Arming denied: outside the geofence (outside inclusion circle (item 0))"
+    )
+    assert not v.snapshot(t).healthy & m.MAV_SYS_STATUS_PREARM_CHECK  # MAVSDK: not armable
+    v.handle(from_gcs(m.MAVLink_param_set_message(1, 1, b"GF_ACTION", 0.0, 6)), t, t)
+    assert v.arm() == m.MAV_RESULT_ACCEPTED  # no fence action: no pre-arm check either

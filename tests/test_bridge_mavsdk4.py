@@ -128,19 +128,23 @@ def test_offboard_position_flies_legs_to_the_setpoint_and_turns(rig: Rig) -> Non
     assert len(moves) == 2 and moves[1] == "cw 90", moves  # one leg, one turn: planned once
 
 
-def test_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: Rig) -> None:
+def test_geofence_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: Rig) -> None:
     swarm, bridge, urls = rig
     drone = swarm.drones[1]
     a = enu_to_geo(HOME, 1.0, 0.0, 0.0)[:2]
     b = enu_to_geo(HOME, 1.0, 1.0, 0.0)[:2]
+    # Round home and where the earlier tests left the drone (about 5 m north).
+    fence = [enu_to_geo(HOME, e, n, 0.0)[:2] for e, n in ((-2, -2), (3, -2), (3, 8), (-2, 8))]
     out = run_client("param_and_loiter_mission", urls[1], param="BAT_RESERVE_PCT", value=12,
-                     alt_m=1.2, points=[[*a, 0.0], [*b, 8.0]])  # fmt: skip
+                     alt_m=1.2, points=[[*a, 0.0], [*b, 8.0]], fence=fence)  # fmt: skip
     # INT32 parameters bytewise, as PX4: 10 read as 10, 12 set takes.
     assert (out["before"], out["after"]) == (10, 12)
     with bridge.lock:
         v = bridge.vehicle(2)
         assert v.table["BAT_RESERVE_PCT"] == 12
         commands = [it.command for it in v.mission.items]
+        zones = v.mission.fence.zones  # MAVSDK's geofence upload, stored
+    assert len(zones) == 1 and zones[0].inclusion and len(zones[0].vertices) == 4
     # loiter_time_s became NAV_DELAY (93), which the bridge flies as a hover (once refused).
     assert 93 in commands and out["total"] == 2
     # The SITL's truth: on the second point at 1.2 m for the 8 s hover, then landed.
