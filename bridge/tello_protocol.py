@@ -358,6 +358,10 @@ class MatcherConfig:
     land_timeout_s: float = 20.0  # the SITL lands at 0.5 m/s after 2 s: 12 s from 5 m
     motion_margin_s: float = 5.0  # added to 1.5 x the modelled duration
     max_attempts: int = 5  # sends of an idempotent command (10 % loss each way: 2e-4 fail)
+    # ... and while fresh state shows the drone alive, up to this many: a plain drone gets one
+    # datagram per send, and five lost in a row (30 % loss: 1 in 400) left it unheard past
+    # the 15 s watchdog (whole-stack fuzz, plain firmware: a lamp command)
+    max_attempts_alive: int = 15
     max_motion_attempts: int = 5  # sends of a motion the state showed never ran
     keepalive_interval_s: float = 7.0  # well under the 15 s auto-land, room for two retries
     early_check_s: float = 1.5  # after this, a motion the stream shows never started is re-sent
@@ -948,7 +952,7 @@ class TelloMatcher:
                 self.state = MatcherState.VERIFYING
                 f.verify_deadline_s = now_s + self.config.verify_timeout_s
                 return self._verify(now_s)
-            if _retryable(f.cmd) and f.attempt < self.config.max_attempts:
+            if _retryable(f.cmd) and f.attempt < self._max_attempts(now_s):
                 return self._resend(f, now_s)
             if f.cmd.kind is CommandKind.LAND and self._proven_not_run(f, now_s):
                 note = f"no reply; state shows it never landed ({f.attempt} sends)"
@@ -1022,6 +1026,13 @@ class TelloMatcher:
             return now_s - f.sent_s < max(cfg.early_ok_fraction * duration, least)
         return False
 
+    def _max_attempts(self, now_s: float) -> int:
+        """Sends of an idempotent command: more while fresh state shows the drone alive."""
+        st = self.last_state
+        if st is not None and now_s - st.received_at_s <= self.config.state_fresh_s:
+            return max(self.config.max_attempts, self.config.max_attempts_alive)
+        return self.config.max_attempts
+
     def _keepalive_due_s(self) -> float:
         """A keep-alive is due a keep-alive interval after the last datagram the drone surely
         got (a command it answered), if that is earlier than the last send or completion: a
@@ -1030,22 +1041,37 @@ class TelloMatcher:
         return min(self.last_activity_s, heard) + self.config.keepalive_interval_s
 
     def _rc_next_s(self) -> float | None:
-        """Plain firmware, a motion waiting for its reply: when an ``rc 0 0 0 0`` keep-alive is
-        due (None: not needed). The wait can outlast the 15 s watchdog when the motion's
-        datagram was lost; ``rc`` has no reply, so it cannot be mistaken for one."""
+        """Plain firmware, a command waiting for its reply: when an ``rc 0 0 0 0`` keep-alive
+        is due (None: not needed). The wait can outlast the 15 s watchdog when the command's
+        datagrams are lost (a motion's one send; a lamp command's five, whole-stack fuzz);
+        ``rc`` has no reply, so it cannot be mistaken for one."""
         f = self._inflight
-        if not self.keepalive or f is None or f.frame_index is not None or not _watched(f.cmd):
+        if f is None or f.frame_index is not None or f.probe:
             return None
+        st = self.last_state
+        if not self.keepalive and (st is None or (st.height_cm or 0.0) <= 0.0):
+            return None  # the caller keeps no watch and the drone is not flying
         heard = self._heard_s if self._heard_s > -math.inf else f.first_sent_s
         return max(heard + self.config.keepalive_interval_s, self._rc_sent_s + 2.0)
 
     def _rc_due(self, now_s: float) -> bool:
-        """Only while the fresh state shows the drone still: hovering, ``rc 0 0 0 0`` is a
-        hover; it is never sent over a motion the stream shows running."""
+        """While the fresh state shows the drone still: hovering, ``rc 0 0 0 0`` is a hover;
+        it is never sent over a motion the stream shows running. In a state gap only as a
+        last resort, 3 s before the watchdog would land a drone that got none of the sends
+        (a drone flying a command it got is not at risk; the SITL ignores ``rc`` then, as we
+        assume a Tello does: unverified on hardware)."""
         at = self._rc_next_s()
+        if at is None or now_s < at:
+            return False
         st = self.last_state
         fresh = st is not None and now_s - st.received_at_s <= self.config.state_fresh_s
-        return at is not None and now_s >= at and fresh and self._still_since_s is not None
+        f = self._inflight
+        assert f is not None
+        if fresh:  # still by the command's own threshold too (a `go … 10` crawls at 1 dm/s)
+            crawling = _watched(f.cmd) and f.evidence.still_since_s is None
+            return self._still_since_s is not None and not crawling
+        heard = self._heard_s if self._heard_s > -math.inf else f.first_sent_s
+        return now_s >= heard + AUTO_LAND_SILENCE_S - 3.0
 
     def _rc_keepalive(self, now_s: float) -> list[Output]:
         self._rc_sent_s = now_s

@@ -138,3 +138,25 @@ def test_ctrl_c_stops_a_batch_keeping_what_ran(tmp_path: Path) -> None:
     assert "stopped (SIGINT received)" in out and "Traceback" not in err
     done = log.read_text().splitlines()
     assert 2 <= len(done) < 500
+
+
+def test_fuzz_flies_plain_firmware_when_asked(scene: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`--firmware plain`: the SITL drones refuse the "Re" framing, so each drone's probe
+    finds it plain and every command flies plain; edu drones are found framed."""
+    from bridge.tello_protocol import Framing
+    from gcs.fuzz.engine import with_firmware
+
+    found: list[Framing] = []
+    probed = TelloMatcher._probed
+
+    def record(self: TelloMatcher, framing: Framing, now_s: float) -> list[Output]:
+        found.append(framing)
+        return probed(self, framing, now_s)
+
+    monkeypatch.setattr(TelloMatcher, "_probed", record)
+    schedule = FaultSchedule(0, "t", ())
+    for firmware, expected in (("plain", Framing.PLAIN), ("edu", Framing.FRAMED)):
+        found.clear()
+        r = run_schedule(with_firmware(scene, firmware), schedule)
+        assert r.passed, [v.line() for v in r.violations]
+        assert found and set(found) == {expected}, (firmware, found)

@@ -27,6 +27,11 @@ def sends(outs: list) -> list[Send]:
     return [o for o in outs if isinstance(o, Send)]
 
 
+def moves(outs: list) -> list[Send]:
+    """Sends other than the ``rc 0 0 0 0`` that feeds the watchdog while a reply is awaited."""
+    return [o for o in sends(outs) if o.text != "rc 0 0 0 0"]
+
+
 def done(outs: list) -> list[Completed]:
     return [o for o in outs if isinstance(o, Completed)]
 
@@ -309,7 +314,7 @@ def test_motion_resent_at_timeout_when_the_state_shows_it_never_ran() -> None:
     m.submit("up 50", 0.0, "u")
     deadline = deadline_of(m)
     out = stream(m, 0.1, deadline + 5.0)
-    (s,) = sends(out)
+    (s,) = moves(out)
     assert (s.text, s.attempt) == ("up 50", 2)
     assert not done(out) and m.state is MatcherState.AWAITING
 
@@ -325,7 +330,7 @@ def test_motion_not_resent_when_gaps_in_the_stream_could_hide_it() -> None:
     while t < deadline + 5.0:
         out += m.receive_state(state(t)) + m.tick(t)
         t += 0.8
-    assert not sends(out)
+    assert not moves(out)
     (c,) = done(out)
     assert c.reply.kind is ReplyKind.OK and c.reply.inferred and "cannot tell" in c.reply.text
 
@@ -340,7 +345,7 @@ def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
     assert m.state is MatcherState.VERIFYING
     out += m.tick(deadline + 10.0)
     (c,) = done(out)
-    assert c.reply.kind is ReplyKind.TIMEOUT and not sends(out)
+    assert c.reply.kind is ReplyKind.TIMEOUT and not moves(out)
 
 
 def test_reply_arriving_while_verifying_is_the_motions_own() -> None:
@@ -463,3 +468,113 @@ def test_phase_table_rejects_what_it_does_not_list() -> None:
     assert next_phase(Phase.LOST, PhaseEvent.LANDED) is Phase.LANDED  # ...but for touch-down
     with pytest.raises(PhaseError, match="'idle' does not expect event 'airborne'"):
         next_phase(Phase.IDLE, PhaseEvent.AIRBORNE)
+
+
+# --- plain firmware: each motion verified on its own axis (link fuzz seeds, issue 10) -------
+
+
+def test_a_heading_change_is_no_evidence_that_a_climb_ran() -> None:
+    """Seed 855: the baseline was a lone sample taken mid-turn; the turn's end (a heading
+    change) once made a lost `up 46` look flown and stopped."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0, yaw=143))
+    m.submit("up 46", 0.0, "u")  # lost: the drone only finishes its turn
+    out = stream(m, 0.5, 3.0, yaw=166)
+    (again,) = moves(out)
+    assert again.text == "up 46" and again.attempt == 2 and not done(out)
+
+
+def test_a_landing_after_a_descent_hidden_in_a_state_gap_is_not_taken_for_that_descent() -> None:
+    """Seed 502: `down 22` ran in a state gap; the lost `land` sent on its `ok` must not take
+    the descent for its own (the baseline is a sample from after the last motion ended)."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0, h=121))
+    m.submit("down 22", 0.0, "d")
+    (c,) = done(m.receive_reply(b"ok", 3.0))
+    assert c.token == "d"
+    m.submit("land", 3.0, "l")  # lost
+    out = stream(m, 3.3, 6.0, h=99)
+    (again,) = moves(out)
+    assert again.text == "land" and again.attempt == 2 and not done(out)
+
+
+def test_a_motion_waits_for_a_flowing_stream_and_two_agreeing_samples() -> None:
+    """One sample proves no stillness (a turn shows no speed), and none is sent into a gap."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("cw 90", 0.0, "c")
+    m.receive_state(state(0.5, yaw=45))
+    (c,) = done(m.receive_reply(b"ok", 1.5))
+    assert c.token == "c"
+    m.submit("up 30", 1.5, "u")
+    assert not moves([*m.tick(2.0), *m.tick(3.0)])  # the stream is silent: held
+    assert not moves(m.receive_state(state(4.0, yaw=90)) + m.tick(4.05))  # one sample
+    out = stream(m, 4.1, 5.5, yaw=90)
+    (sent,) = moves(out)
+    assert sent.text == "up 30"
+
+
+def test_a_level_move_seen_still_after_its_onset_never_ran() -> None:
+    """A still sample between the onset (0.35 s) and the move's physical minimum proves it
+    never started, however long the gaps around it."""
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("speed 100", 0.0, "s")
+    m.receive_reply(b"ok", 0.05)
+    m.submit("forward 100", 0.1, "f")  # 0.9 s at least; lost
+    m.receive_state(state(0.6))
+    out = stream(m, 2.0, 3.0)
+    (again,) = moves(out)
+    assert again.text == "forward 100" and again.attempt == 2 and not done(out)
+
+
+def test_verification_rides_out_a_state_gap_longer_than_its_timeout() -> None:
+    m = TelloMatcher()
+    m.receive_state(state(0.0))
+    m.submit("forward 100", 0.0, "f")  # 10 cm/s: 9 s at least; lost
+    stream(m, 0.1, 1.0)
+    deadline = deadline_of(m)
+    out = [*m.tick(deadline), *m.tick(deadline + 4.5)]  # no state since 0.9 s
+    assert m.state is MatcherState.VERIFYING and not done(out)
+    out = stream(m, deadline + 6.0, deadline + 7.0)
+    (again,) = moves(out)
+    assert again.text == "forward 100" and again.attempt == 2 and not done(out)
+
+
+def test_a_motion_every_send_of_which_was_lost_is_an_error_that_may_fly_again() -> None:
+    m = TelloMatcher(MatcherConfig(max_motion_attempts=2))
+    m.receive_state(state(0.0))
+    m.submit("up 50", 0.0, "u")
+    out = stream(m, 0.1, deadline_of(m) + 1.0)
+    out += stream(m, deadline_of(m), deadline_of(m) + 2.0)
+    (c,) = done(out)
+    assert c.reply.kind is ReplyKind.ERROR and c.reply.not_run and c.reply.attempts == 2
+    assert [s.attempt for s in moves(out)] == [2]
+
+
+def test_an_idempotent_command_goes_on_while_the_state_shows_the_drone_alive() -> None:
+    cfg = MatcherConfig(short_timeout_s=1.0)
+    m = TelloMatcher(cfg)
+    m.submit("EXT led 255 0 0", 0.0, "a")
+    out = [*m.tick(1.0), *m.tick(2.0), *m.tick(3.0), *m.tick(4.0), *m.tick(5.0)]
+    (c,) = done(out)  # no state: five sends, then a timeout
+    assert c.reply.kind is ReplyKind.TIMEOUT and c.reply.attempts == 5
+    m = TelloMatcher(cfg)
+    m.submit("EXT led 255 0 0", 0.0, "b")
+    out = stream(m, 0.0, 14.0)  # hovering, every send lost
+    assert [s.attempt for s in moves(out) if s.text.startswith("EXT")] == list(range(2, 15))
+    assert not done(out)
+
+
+def test_rc_feeds_the_watchdog_of_a_flying_drone_while_a_lamp_command_waits() -> None:
+    """The caller keeps no keep-alive watch; the lamp command's sends are all lost."""
+    m = TelloMatcher(MatcherConfig(short_timeout_s=2.5))
+    m.receive_state(state(0.0))
+    m.submit("battery?", 0.0, "b")
+    m.receive_reply(b"90", 0.05)  # the drone was last heard here
+    m.submit("EXT led 255 0 0", 0.1, "l")
+    early = stream(m, 0.2, 7.0)
+    late = stream(m, 7.1, 10.0)
+    assert not [s for s in sends(early) if s.text == "rc 0 0 0 0"]
+    rc = [s for s in sends(late) if s.text == "rc 0 0 0 0"]
+    assert rc and all(s.keepalive for s in rc)  # due 7 s after the drone was last heard

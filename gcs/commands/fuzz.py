@@ -50,6 +50,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which faults to draw (default: every kind)")  # fmt: skip
     parser.add_argument("-j", "--jobs", type=_count, default=1, metavar="JOBS",
                         help="runs side by side in worker processes (default 1)")  # fmt: skip
+    parser.add_argument("--firmware", choices=("edu", "plain"),
+                        help="fly every scene's fleet on this firmware: edu speaks the "
+                        "\"Re\" framing, plain does not (default: each scene's "
+                        "fleet.firmware)")  # fmt: skip
     parser.add_argument("--junit", metavar="FILE", help="also write JUnit XML here")
     parser.add_argument("--json", metavar="FILE", help="also write one JSON line per seed here")
     parser.add_argument("--faults", type=_faults, metavar="I,J|none",
@@ -88,12 +92,22 @@ def _resolve(name: str) -> Any:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from gcs.fuzz.engine import BatchOptions, SeedResult, replay_command, result_json, run_batch
+    from gcs.fuzz.engine import (
+        BatchOptions,
+        SeedResult,
+        replay_command,
+        result_json,
+        run_batch,
+        with_firmware,
+    )
     from gcs.fuzz.schedule import draw_schedule, profile_named
 
     names = [_scene_path(s) for s in args.scenes] or [BUNDLED[0]]
     profile_named(args.profile)
     scenes = [_resolve(n) for n in names]
+    firmware = args.firmware
+    if firmware is not None:
+        scenes = [with_firmware(sc, firmware) for sc in scenes]
     console = Console(highlight=False)
     if args.list:
         prof = profile_named(args.profile)
@@ -113,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     def on_result(r: SeedResult) -> None:
         done["n"] += 1
         if log is not None:  # as each seed ends: a long batch stopped half-way keeps its half
-            log.write(result_json(r, args.profile) + "\n")
+            log.write(result_json(r, args.profile, firmware) + "\n")
             log.flush()
         if r.passed:
             return
@@ -121,12 +135,13 @@ def run(args: argparse.Namespace) -> int:
         more = f" (+{len(r.violations) - 1} more)" if len(r.violations) > 1 else ""
         console.print(
             f"[red]FAIL[/] {r.scene} seed {r.seed} [bold]{v.invariant}[/]: {v.detail}{more}"
-            f" — replay: {replay_command(r.scene, r.seed, args.profile, r.kept)}",
+            f" — replay: {replay_command(r.scene, r.seed, args.profile, r.kept, firmware)}",
             soft_wrap=True,
         )
 
+    fw = f", firmware {firmware}" if firmware else ""
     console.print(f"skylamp fuzz: {total} runs ({len(scenes)} scene(s) × {args.seeds} seeds, "
-                  f"profile {args.profile}, {args.jobs} job(s))")  # fmt: skip
+                  f"profile {args.profile}{fw}, {args.jobs} job(s))")  # fmt: skip
     try:
         results = run_batch(
             scenes,
@@ -150,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
         console.print(
             f"[yellow]shrunk[/] {r.scene} seed {r.seed}: {len(small.kept)} of {r.kept_all} "
             f"faults still break {r.violations[0].invariant} ({small.schedule.describe()}) — "
-            f"replay: {replay_command(r.scene, r.seed, args.profile, small.kept)}",
+            f"replay: {replay_command(r.scene, r.seed, args.profile, small.kept, firmware)}",
             soft_wrap=True,
         )
     _summary(console, results, args.profile, wall)

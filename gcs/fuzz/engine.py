@@ -68,6 +68,7 @@ __all__ = [
     "run_batch",
     "run_schedule",
     "run_seed",
+    "with_firmware",
 ]
 
 RUN_COMPLETED = "run completed"
@@ -197,9 +198,36 @@ class SeedResult:
         return self.violations[0] if self.violations else None
 
 
-def replay_command(scene: str, seed: int, profile: str, kept: Sequence[int] | None = None) -> str:
+def with_firmware(scene: FuzzScene, firmware: str) -> FuzzScene:
+    """``scene`` with its fleet's firmware set (``"edu"``: the SITL drones speak the "Re"
+    framing; ``"plain"``: they refuse it, and the transport falls back to plausibility)."""
+    from planner.scenario import Firmware
+
+    try:
+        fw = Firmware(firmware)
+    except ValueError:
+        names = ", ".join(f.value for f in Firmware)
+        raise SkylampError(f"--firmware: {firmware!r} is not a firmware ({names})") from None
+    fleet = dict(scene.scenario.get("fleet", {}), firmware=fw.value)
+    plan = scene.plan
+    if plan is not None:
+        sc = plan.scenario
+        sc = dataclasses.replace(sc, fleet=dataclasses.replace(sc.fleet, firmware=fw))
+        plan = dataclasses.replace(plan, scenario=sc)
+    return dataclasses.replace(scene, scenario={**scene.scenario, "fleet": fleet}, plan=plan)
+
+
+def replay_command(
+    scene: str,
+    seed: int,
+    profile: str,
+    kept: Sequence[int] | None = None,
+    firmware: str | None = None,
+) -> str:
     """The exact command that replays one seed (with only the ``kept`` faults)."""
     cmd = f"skylamp fuzz {scene} --profile {profile} --seed-start {seed} --seeds 1"
+    if firmware is not None:
+        cmd += f" --firmware {firmware}"
     if kept is not None:
         cmd += " --faults " + (",".join(map(str, kept)) if kept else "none")
     return cmd
@@ -437,11 +465,12 @@ def _rerun(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> Se
     return run_seed(scene, seed, profile, kept=kept)
 
 
-def result_json(r: SeedResult, profile: str) -> str:
+def result_json(r: SeedResult, profile: str, firmware: str | None = None) -> str:
     """One seed as a JSON line: scene, seed, pass, violations, faults, wall, replay."""
+    replay = replay_command(r.scene, r.seed, profile, r.kept, firmware)
     return json.dumps({
         "scene": r.scene, "seed": r.seed, "passed": r.passed,
         "violations": [v.line() for v in r.violations],
         "faults": r.schedule.describe(), "wall_s": round(r.wall_s, 3),
-        "sim_s": round(r.sim_s, 1), "replay": replay_command(r.scene, r.seed, profile, r.kept),
+        "sim_s": round(r.sim_s, 1), "replay": replay,
     })  # fmt: skip

@@ -176,6 +176,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             pads_m=tuple(
                 (x - scenario.base[0], y - scenario.base[1]) for x, y in scenario.pads_for(n)
             ),
+            # The fleet's firmware: "plain" drones refuse the "Re" framing (docs/tello-link.md).
+            speaks_re=scenario.fleet.firmware.speaks_re,
         )
         site_pads = _site_from_base(scenario).pads
         if site_pads:
