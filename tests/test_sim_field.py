@@ -215,3 +215,60 @@ def test_realism_is_seeded_and_off_without_a_field_config() -> None:
     assert flown(None) == pytest.approx((0.0, 2.0), abs=1e-12)
     assert flown(FieldConfig(seed=3)) == flown(FieldConfig(seed=3))
     assert flown(FieldConfig(seed=3)) != flown(FieldConfig(seed=4))
+
+
+def test_turns_miss_by_up_to_2_degrees(fly) -> None:
+    swarm, st = fly(n=1)
+    d = swarm.drones[0]
+    assert st.ask(d.address, "takeoff")[0] == "ok"
+    ends = []
+    for _ in range(4):
+        before = d.model.yaw_deg
+        assert st.ask(d.address, "cw 90")[0] == "ok"
+        ends.append((d.model.yaw_deg - before) % 360.0)
+    assert all(abs(turned - 90.0) <= 2.0 for turned in ends)
+    assert any(abs(turned - 90.0) > 0.01 for turned in ends)  # not the exact model
+    assert st.ask(d.address, "land")[0] == "ok"
+
+
+def test_vps_needs_a_floor_neither_too_bright_nor_too_near(fly) -> None:
+    """Over 100,000 lx, or under 0.3 m, the vision positioning fails and moves are refused."""
+    swarm, st = fly(n=1, floor_lux=200_000.0)
+    d = swarm.drones[0]
+    assert st.ask(d.address, "takeoff")[0] == "ok"
+    assert st.ask(d.address, "forward 50")[0] == "error No valid imu" and not d.model.vps_ok
+    assert st.ask(d.address, "land")[0] == "ok"
+    assert swarm.scene is not None
+    swarm.scene.floor_lux_now = 500.0  # lit as a room
+    assert st.ask(d.address, "takeoff")[0] == "ok"
+    assert st.ask(d.address, "forward 50")[0] == "ok" and d.model.vps_ok
+    assert st.ask(d.address, "down 60")[0] == "ok"  # 0.2 m: under the VPS's 0.3 m
+    assert d.model.height_m < 0.3
+    assert st.ask(d.address, "forward 50")[0] == "error No valid imu"
+    assert st.ask(d.address, "land")[0] == "ok"
+
+
+def test_a_plain_tello_loses_vps_above_10_m_a_tt_keeps_it(swarm_factory, station_factory) -> None:  # noqa: F811
+    """The VPS works to 30 m on a RoboMaster TT, 10 m on a plain Tello: there, above 6 m, it
+    lands itself 3 s later. A plain Tello reports SDK 2.0's pad sentinels (-1, 0, 0, 0)."""
+    for hardware, keeps in (("RMTT", True), ("TELLO", False)):
+        swarm = swarm_factory(n=1, speed=20.0, seed=7, field=FieldConfig(floor_lux=500.0),
+                              hardware=hardware)  # fmt: skip
+        st = station_factory(swarm)
+        d = swarm.drones[0]
+        assert st.ask(d.address, "command")[0] == "ok"
+        if hardware == "TELLO":
+            assert st.ask(d.address, "mon")[0] == "ok"
+            s = last_state(st, d.address)
+            assert (s["mid"], s["x"], s["y"], s["z"]) == (-1, 0, 0, 0)
+        assert st.ask(d.address, "takeoff")[0] == "ok"
+        for _ in range(2):
+            assert st.ask(d.address, "up 500")[0] == "ok"  # to ~10.8 m
+        assert d.model.height_m > 10.0 and d.model.vps_ok is keeps
+        if keeps:
+            assert st.ask(d.address, "land")[0] == "ok"
+        else:
+            model = d.model
+            assert swarm.wait_for(lambda m=model: m.phase is Phase.AUTO_LANDING, 10.0)
+            assert model.auto_land_reason == "vps"
+            assert swarm.wait_for(lambda m=model: not m.flying, 60.0)
