@@ -249,8 +249,9 @@ def deconfliction(drones: list[int], console: Console, *, baseline: bool = False
     from planner.scenario import pad_grid
 
     table = Table(title="deconfliction (planner.deconflict), one run")
-    cols = ["drones", "time s", "max takeoff shift s", "layers used"]
-    cols += ["full-sampling time s", "same placements"] if baseline else []
+    # CPU seconds beside the wall: on a shared machine the wall time says more of the load.
+    cols = ["drones", "time s", "CPU s", "max takeoff shift s", "layers used"]
+    cols += ["full-sampling time s", "CPU s", "same placements"] if baseline else []
     for col in cols:
         table.add_column(col, justify="right")
     for n in drones:
@@ -263,19 +264,20 @@ def deconfliction(drones: list[int], console: Console, *, baseline: bool = False
             assert h is not None
             g = SortieGeometry(pads[k], st, 0.8, h.hold, h.exit, 0.0)
             reqs.append(SortieRequest(f"d{k}", pads[k], g, 0.0, 0.0, 60.0))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         placed = deconflict(reqs, layer_heights([0.8]), 1.0, PLAN_RULE, max_shift_s=3600.0)
-        dt = time.perf_counter() - t0
-        row = [str(n), f"{dt:.2f}", f"{max(p.shift_s for p in placed):.0f}",
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        row = [str(n), f"{dt:.2f}", f"{dc:.2f}", f"{max(p.shift_s for p in placed):.0f}",
                str(len({p.layer_m for p in placed}))]  # fmt: skip
         if baseline:
             from tests import deconflict_reference
 
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             ref = deconflict_reference.deconflict(
                 reqs, layer_heights([0.8]), 1.0, PLAN_RULE, max_shift_s=3600.0
             )
-            row += [f"{time.perf_counter() - t0:.2f}", "yes" if ref == placed else "NO"]
+            row += [f"{time.perf_counter() - t0:.2f}", f"{time.process_time() - c0:.2f}",
+                    "yes" if ref == placed else "NO"]  # fmt: skip
         table.add_row(*row)
     console.print(table)
 

@@ -116,7 +116,8 @@ def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
         "home_by_mission",
         "landed",
         "left_early", "left_station", "no_free_vehicle", "no_vehicle_with_battery",
-        "on_station", "relief_early", "short_duty", "sortie_aborted", "vehicle_back",
+        "on_station", "reallocated", "relief_early", "short_duty", "sortie_aborted",
+        "vehicle_back",
         "vehicle_lost", "window_shift",
     }  # fmt: skip
     lost = ev.VehicleLost(duty="S1#1", vehicle=2, station="S1", state="on_station")

@@ -79,6 +79,7 @@ from gcs.run.dispatch_events import (
     NoFreeVehicle,
     NoVehicleWithBattery,
     OnStation,
+    Reallocated,
     ReliefEarly,
     ShortDuty,
     SortieAborted,
@@ -87,6 +88,7 @@ from gcs.run.dispatch_events import (
     WindowShift,
 )
 from gcs.run.drain import DrainEstimate, Reading, estimate_drain
+from gcs.run.reallocate import FleetDrone, Option, StationNeed, reallocate, station_by_station
 from planner.confidence import LEAVE_MARGIN_PCT
 from planner.deconflict import (
     NEIGHBOUR_PAD_M,
@@ -249,6 +251,8 @@ class Duty:
     # Its legs as its vehicle flies them (planner.timeline.flight_profile: pad, layer, hold
     # and exit points); None where the plan has no paths (the station's profile is used).
     profile: SortieProfile | None = None
+    assigned: int | None = None  # the vehicle a fleet-short re-allocation gave it
+    held_back: bool = False  # ... or none: it flies only on a vehicle no other duty was given
 
 
 @dataclass(frozen=True)
@@ -269,6 +273,8 @@ class StationGeom:
     outbound_phases: tuple[tuple[float, float], ...]  # (duration_s, energy_j) per phase
     hold_xy_m: tuple[float, float] | None = None  # where a relief waits (planner.paths)
     exit_xy_m: tuple[float, float] | None = None  # where the drone it relieves leaves to
+    # When each of its users stops needing light (run s; the plan's, before a late start).
+    user_ends_s: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -338,6 +344,9 @@ class DispatchConfig:
     # The energy model a duty's legs are priced with (planner.timeline.flight_profile, as the
     # plan's); None: the stations' plan profiles only.
     energy: EnergyModel | None = None
+    # When the fleet runs short, give the drones left to the stations where they keep the
+    # most users lit (gcs.run.reallocate); False: the shortage falls station by station.
+    reallocate: bool = True
 
 
 class Dispatcher:
@@ -498,6 +507,86 @@ class Dispatcher:
                     free_vehicles=free,
                 )
             )
+            if self.config.reallocate:
+                self._reallocate(now_s, vehicles, tel_now_s)
+
+    def _reallocate(
+        self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> None:
+        """The fleet is short: the drones left go where they keep the most users lit, across
+        stations (:func:`gcs.run.reallocate.reallocate`). Each station's pending duties take
+        the drones it was given, in order; the last of them lights to the station's end, the
+        rest are held back (they fly only on a vehicle given to no duty: the choice is a
+        forecast, and a vehicle that reappears, or a later re-allocation, may still serve
+        them); a station given more drones than duties gets new ones."""
+        cfg = self.config
+        pending = [d for d in self.duties if d.state is DutyState.PENDING]
+        sids = sorted({d.station_id for d in pending})
+        busy = self.busy_vehicles()
+        floor = cfg.reserve_pct + cfg.margin_pct
+        drones: list[FleetDrone] = []
+        options: list[Option] = []
+        for sysid in self.vehicles:
+            v = vehicles.get(sysid)
+            if sysid in self.lost or v is None or v.battery_pct is None:
+                continue
+            if self._vehicle_lost(v, tel_now_s):
+                continue
+            ready, batt = now_s, v.battery_pct
+            if sysid in busy:
+                if cfg.recharge_s is None:
+                    continue
+                d = next(x for x in self.duties if x.vehicle == sysid and x.state in _ACTIVE)
+                ready = max(now_s, d.off_at_s) + self.stations[d.station_id].home_s
+                ready, batt = ready + cfg.recharge_s, 100.0
+            drones.append(FleetDrone(sysid, ready))
+            spare_j = max(0.0, batt - floor) / self._pct_per_j
+            for sid in sids:
+                st = self.stations[sid]
+                prof = self._profile(st, sysid, min(cfg.layers_m, default=0.0))
+                if prof is None:
+                    light = (spare_j - st.outbound_j - st.inbound_j) / st.light_w
+                    options.append(Option(sysid, sid, st.reach_s, light))
+                else:
+                    options.append(Option(sysid, sid, prof.reach_s, prof.max_light_s(spare_j)))
+        needs = [self._need(self.stations[sid], now_s) for sid in sids]
+        best = reallocate(needs, drones, options)
+        plain = station_by_station(needs, drones, options)
+        held: list[str] = []
+        for sid in sids:
+            mine = sorted((d for d in pending if d.station_id == sid), key=lambda d: d.launch_at_s)
+            given = best.for_station(sid)
+            for d, a in zip(mine, given, strict=False):
+                d.assigned, d.held_back = a.vehicle, False
+            if given and len(given) < len(mine):
+                last = mine[len(given) - 1]
+                last.off_at_s = max(d.off_at_s for d in mine)
+            for d in mine[len(given) :]:
+                d.assigned, d.held_back = None, True
+                held.append(d.id)
+            for a in given[len(mine) :]:
+                st = self.stations[sid]
+                launch = max(now_s, a.on_s - st.reach_s - cfg.handover_s)
+                extra = self._add_duty(st, launch, self.window_end[sid], "re-allocated")
+                extra.assigned = a.vehicle
+        self._emit(
+            Reallocated(
+                assignments=",".join(f"{a.vehicle}>{a.station}" for a in best.assignments),
+                held_back=",".join(held),
+                dark_user_s=round(best.total_dark_user_s, 1),
+                station_by_station_user_s=round(plain.total_dark_user_s, 1),
+            )
+        )
+
+    def _need(self, st: StationGeom, now_s: float) -> StationNeed:
+        """What ``st`` still needs from now: lit until its drones there leave (now if none),
+        each user until its end (moved as its window was, for a late first drone)."""
+        there = [d.off_at_s for d in self.duties
+                 if d.station_id == st.id and d.state in _AIRBORNE_LIGHTING]  # fmt: skip
+        until = self.window_end[st.id]
+        late = until - st.light_until_s
+        ends = tuple(min(until, e + late) for e in st.user_ends_s) or (until,)
+        return StationNeed(st.id, max([now_s, *there]), until, ends)
 
     def _emit(self, event: DutyEvent) -> None:
         self._on_event(event)
@@ -905,6 +994,9 @@ class Dispatcher:
             if v.landed_state not in (LandedState.ON_GROUND, LandedState.UNDEFINED) or v.armed:
                 continue
             free.append((sysid, v.battery_pct))
+        if d.held_back:  # re-allocated to no vehicle: only one given to no other duty
+            given = {x.assigned for x in self.duties if x.state is DutyState.PENDING}
+            free = [p for p in free if p[0] not in given]
         if not free:
             if d.id not in self._waiting_noted:
                 self._waiting_noted.add(d.id)
@@ -932,7 +1024,8 @@ class Dispatcher:
             choices = [s for s, _ in reversed(ranked)]
             short: ShortDuty | None = None
         else:
-            sysid, batt = max(free, key=lambda p: p[1])
+            pinned = [p for p in free if p[0] == d.assigned]
+            sysid, batt = pinned[0] if pinned else max(free, key=lambda p: p[1])
             spare = batt - self.config.reserve_pct - self.config.margin_pct
             low = self._profile(st, sysid, min(self.config.layers_m, default=0.0))
             light = (spare / self._pct_per_j - st.outbound_j - st.inbound_j) / st.light_w
@@ -1097,6 +1190,8 @@ class Dispatcher:
 
     def _planned_vehicle(self, d: Duty) -> int | None:
         # Plan drone k flies on vehicle k (sysids 1..N in order) unless the run reassigns.
+        if d.assigned is not None:
+            return d.assigned
         if d.planned_uav is None:
             return None
         idx = d.planned_uav - 1
@@ -1109,6 +1204,7 @@ class Dispatcher:
 def station_geoms(plan: Plan) -> list[StationGeom]:
     out = []
     energy = plan.scenario.model.energy
+    duration = {u.id: u.duration_s for u in plan.scenario.users}
     for st in plan.stations:
         prof = st.profile
         phases = tuple(
@@ -1131,6 +1227,7 @@ def station_geoms(plan: Plan) -> list[StationGeom]:
                 outbound_phases=phases,
                 hold_xy_m=_hold_of(plan, st.id),
                 exit_xy_m=_exit_of(plan, st.id),
+                user_ends_s=tuple(st.light_from_s + duration[u] for u in st.users),
             )
         )
     return out

@@ -21,6 +21,7 @@ __all__ = [
     "DutySkipped",
     "EarlyLeaveForecast",
     "FleetShort",
+    "Reallocated",
     "HomeByMission",
     "Landed",
     "LeftEarly",
@@ -160,6 +161,17 @@ class FleetShort(DutyEvent):
             f"Fleet short: no battery for {self.duties} ({self.stations}, "
             f"{self.short_s:g} s of light)"
         )
+
+
+class Reallocated(DutyEvent):
+    """The fleet is short: the drones left were given to the stations where they keep the
+    most users lit (gcs.run.reallocate), with the users' weighted dark time forecast so and
+    station by station."""
+
+    assignments: str  # "vehicle>station", in lighting order
+    held_back: str  # pending duties given no drone (they fly only on one given to no duty)
+    dark_user_s: float
+    station_by_station_user_s: float
 
 
 class WindowShift(DutyEvent):

@@ -99,9 +99,11 @@ class Orchestrator:
         on_tick: Callable[[Orchestrator], None] | None = None,
         expect_vehicles: int | None = None,
         stop: threading.Event | None = None,
+        reallocate: bool = True,
     ) -> None:
         """``stop``: the run's stop token (:class:`planner.stopping.StopToken`); once set, no
-        more launches and everyone is sent home."""
+        more launches and everyone is sent home. ``reallocate``: the dispatcher's
+        (:attr:`gcs.run.dispatch.DispatchConfig.reallocate`)."""
         self.plan = plan
         self._expect_vehicles = expect_vehicles
         self.link = link
@@ -114,6 +116,7 @@ class Orchestrator:
         self._overrun_grace_s = 60.0
         self._stop_at: float | None = None
         self._margin_pct = margin_pct
+        self._reallocate = reallocate
         self._stop = stop if stop is not None else threading.Event()
         self._on_tick = on_tick
         self.dispatcher: Dispatcher | None = None
@@ -229,6 +232,7 @@ class Orchestrator:
             layers_m=self.plan.layers_m,
             speed_mps=model.speed_mps,
             energy=model.energy,
+            reallocate=self._reallocate,
         )
         self._pads = dict(cfg.pads)
         disp = Dispatcher(

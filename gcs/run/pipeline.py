@@ -68,6 +68,7 @@ class RunOptions:
     plan: Any = None  # a planner.model.Plan of this scenario, built once for many runs
     on_warning: Callable[[str], None] | None = None  # each preflight warning, before takeoff
     confidence: float = 0.95  # the plan's (planner.confidence) and the dispatcher's forecast
+    reallocate: bool = True  # fleet short: re-allocate across stations (gcs.run.reallocate)
 
 
 @dataclass
@@ -244,7 +245,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                     plan, link, events=events, vehicles_timeout_s=options.vehicles_timeout_s,
                     on_tick=options.on_tick,
                     expect_vehicles=stack.n if stack is not None else None,
-                    stop=options.stop_event,
+                    stop=options.stop_event, reallocate=options.reallocate,
                 )  # fmt: skip
                 t_link = time.perf_counter()
                 if lockstep:

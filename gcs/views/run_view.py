@@ -30,6 +30,8 @@ _EVENT_TEXT = {
     "no_free_vehicle": "{duty}: no free vehicle",
     "fleet_short": "FLEET SHORT: no battery left for {duties} ({stations}, {short_s} s of light)",
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
+    "reallocated": "fleet re-allocated: {assignments} (dark {dark_user_s} user-s, station by "
+    "station {station_by_station_user_s})",
 }
 _EVENT_LEVEL = {
     "fleet_short": "error",
@@ -42,6 +44,7 @@ _EVENT_LEVEL = {
     "relief_early": "warn",
     "duty_added": "warn",
     "no_free_vehicle": "warn",
+    "reallocated": "warn",
 }
 
 
