@@ -101,6 +101,7 @@ from planner.deconflict import (
 )
 from planner.energy import EnergyModel
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
+from planner.records import Frozen
 from planner.tello import TAKEOFF_DURATION_S
 from planner.timeline import SortieProfile, flight_profile
 
@@ -120,6 +121,7 @@ __all__ = [
     "Release",
     "SendHome",
     "StationGeom",
+    "VehicleAction",
     "duty_mission",
     "vehicle_pads",
     "landing_floor_pct",
@@ -277,32 +279,30 @@ class StationGeom:
     user_ends_s: tuple[float, ...] = ()
 
 
-@dataclass(frozen=True)
-class Launch:
+class VehicleAction(Frozen):
+    """What the orchestrator is to do with ``vehicle`` for ``duty``."""
+
     duty: Duty
     vehicle: int
+
+
+class Launch(VehicleAction):
     light_s: float
     layer_m: float | None = None  # its transit layer (None: the plan's)
     gated: bool = False  # hold beside the station until a Release
 
 
-@dataclass(frozen=True)
-class SendHome:
+class SendHome(VehicleAction):
     """Bring a vehicle home: by its own mission from item ``seq`` (its exit lane), or by
     RTL where ``seq`` is None."""
 
-    duty: Duty
-    vehicle: int
     why: str
     seq: int | None = None
 
 
-@dataclass(frozen=True)
-class Release:
+class Release(VehicleAction):
     """Move a holding relief in to its station (its mission from SortieSeq.MOVE_IN)."""
 
-    duty: Duty
-    vehicle: int
     why: str
 
 

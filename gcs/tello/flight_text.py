@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from planner.errors import SkylampError
+from planner.records import Frozen
 from planner.tello import SdkCommand, SdkSyntaxError, parse_command
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "Directive",
     "FlightText",
     "FlightTextError",
+    "Line",
     "Scan",
     "StationHint",
     "Sync",
@@ -58,35 +60,32 @@ class FlightTextError(SkylampError):
     """A flight-text line that cannot be flown; the message names file, line and value."""
 
 
-@dataclass(frozen=True)
-class Scan:
+class Line(Frozen):
+    """A directive, with the flight-text line it was read from (1-based)."""
+
     line: int
+
+
+class Scan(Line):
     n: int
 
 
-@dataclass(frozen=True)
-class CorrectIp:
-    line: int
+class CorrectIp(Line):
+    pass
 
 
-@dataclass(frozen=True)
-class Bind:
-    line: int
+class Bind(Line):
     drone: int
     serial: str
 
 
-@dataclass(frozen=True)
-class BatteryCheck:
-    line: int
+class BatteryCheck(Line):
     pct: float
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(Line):
     """``drone`` is a drone number, or :data:`ALL_DRONES` for ``*>``."""
 
-    line: int
     drone: int
     command: SdkCommand
     framed: bool = False  # written `N>Re cmd`: the drone must speak the framing
@@ -96,15 +95,11 @@ class Command:
         return self.command.text
 
 
-@dataclass(frozen=True)
-class Sync:
-    line: int
+class Sync(Line):
     timeout_s: float
 
 
-@dataclass(frozen=True)
-class Delay:
-    line: int
+class Delay(Line):
     duration_s: float
 
 
