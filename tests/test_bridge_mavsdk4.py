@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from bridge.geofence import Polygon
 from bridge.modes import Mode, Phase
 from bridge.server import Bridge, LinkSpec
 from planner.clock import ScaledClock
@@ -144,7 +145,8 @@ def test_geofence_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: R
         assert v.table["BAT_RESERVE_PCT"] == 12
         commands = [it.command for it in v.mission.items]
         zones = v.mission.fence.zones  # MAVSDK's geofence upload, stored
-    assert len(zones) == 1 and zones[0].inclusion and len(zones[0].vertices) == 4
+    (zone,) = zones
+    assert isinstance(zone, Polygon) and zone.inclusion and len(zone.vertices) == 4
     # loiter_time_s became NAV_DELAY (93), which the bridge flies as a hover (once refused).
     assert 93 in commands and out["total"] == 2
     # The SITL's truth: on the second point at 1.2 m for the 8 s hover, then landed.
