@@ -91,6 +91,7 @@ class Estimate:
     hover_from_s: float | None = None  # this hover's start (None: on the ground or moving)
     drift_rate_m_s: float = DRIFT_M_S  # how fast this hover's unseen drift can grow
     last_fix: PadFix | None = None
+    fixes: int = 0  # pad fixes taken this flight (none: no pad the map names was ever seen)
     # Flying by ``rc`` (sticks, offboard velocity): no leg says where it goes, so the state
     # stream's ground velocity (vgx east, vgy north, dm/s: the SITL's convention,
     # docs/sitl.md) is integrated, and its yaw is the heading.
@@ -102,6 +103,7 @@ class Estimate:
     def start_flight(self, at_s: float) -> None:
         """A takeoff from the pad: the error so far is the placement's."""
         self.var_m2 = PLACED_M**2 if self.last_fix is None else self.var_m2
+        self.fixes = 0
         self.hover_from_s = at_s
         self.drift_rate_m_s = DRIFT_M_S
         self._hover_last_s = None
@@ -221,6 +223,7 @@ class Estimate:
         self.reanchor(at, t)
         self.drift_rate_m_s = DRIFT_M_S
         self.last_fix = PadFix(mid, at, moved, t)
+        self.fixes += 1
         return self.last_fix
 
     def leg_started(self, leg: Leg, state: TelloState | None, landed: bool, at_s: float) -> None:

@@ -926,7 +926,9 @@ class Vehicle:
             h_cm = round(self.position_m[2] * 100)
             speed = max(10, round(self.speed_mps() * 100))
             self._sdk(f"go 0 0 {h_cm} {speed} m{seen}", SdkKind.RECENTRE, pad=seen)
-        elif pad is not None and look < len(PAD_SEARCH_M):
+        elif pad is not None and look < len(PAD_SEARCH_M) and self.estimate.fixes:
+            # (No fix all flight, not even over its own pad after the takeoff: the pads are
+            # not where the map says, or not seen at all; searching would find nothing.)
             if seen is None and look == 0:
                 self._say(m.MAV_SEVERITY_INFO, f"Pad m{want} not in view: searching")
             off = (0.0, 0.0) if seen is not None else PAD_SEARCH_M[look]
