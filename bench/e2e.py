@@ -13,7 +13,7 @@ Run: ``python bench/e2e.py [--quick]``. Every figure comes from this one run on 
 2. **Throughput** of the regression suite (``tests/regress``): simulated user-minutes of light
    delivered per wall second, the suite's total wall time, and pass count.
 3. **Leave-time forecast** (issue 16, ``--leave-only`` for this part alone): one lockstep
-   flight of ``tests/holds/three-stations-45pct-fleet10.json`` (10 drones at 45 %, reliefs,
+   flight of ``tests/holds/three-stations-45pct-fleet11.json`` (11 drones at 45 %, reliefs,
    the SITL's spread, seed 0). 30, 60 and 120 s after each launch the dispatcher's forecast
    of when the drone must leave (``Duty.must_leave_s``, at the drain estimate's 95 % bound)
    is compared with the truth: the same threshold reached by the SITL's own charge and drain
@@ -86,7 +86,7 @@ def throughput(suite: Path) -> dict:  # type: ignore[type-arg]
 
 
 HOLD_SCENE = (
-    Path(__file__).resolve().parents[1] / "tests" / "holds" / "three-stations-45pct-fleet10.json"
+    Path(__file__).resolve().parents[1] / "tests" / "holds" / "three-stations-45pct-fleet11.json"
 )
 MARKS_S = (30.0, 60.0, 120.0)
 

@@ -22,6 +22,7 @@ every one of its users' ranges.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -38,10 +39,22 @@ from planner.confidence import (
     drain_quantile,
 )
 from planner.cover import CoverUser, cover
-from planner.deconflict import HOLD_OFFSET_M, layer_heights
+from planner.deconflict import (
+    DEFAULT_RULE,
+    HoldChoice,
+    SortieGeometry,
+    layer_heights,
+)
 from planner.illuminance import Source, illuminance_lx, redundant_stations
 from planner.mec import farthest_distance_m, minimum_enclosing_circle
-from planner.paths import Flight, StationSpot, plan_flights, transit_height_m
+from planner.paths import (
+    Flight,
+    StationSpot,
+    check_station_spacing,
+    plan_flights,
+    station_holds,
+    transit_height_m,
+)
 from planner.plan import Plan, PlanError, SolverReport, Station, StationSA
 from planner.relief import (
     Sortie,
@@ -51,7 +64,7 @@ from planner.relief import (
     schedule_relief,
 )
 from planner.scenario import LightModel, Scenario, User
-from planner.timeline import sortie_profile
+from planner.timeline import SortieProfile, flight_profile
 
 __all__ = ["SA_SCORED_STATIONS", "SOLVERS", "build_plan"]
 
@@ -262,19 +275,17 @@ def build_plan(
     fallback_ids = tuple(f"S{order.index(int(k)) + 1}" for k in fallback)
 
     layers = layer_heights(p.altitude_m for p in placed)
-    tasks = []
-    for k, p in enumerate(placed):
-        profile = sortie_profile(
-            scenario.base, p.center, p.altitude_m, model.speed_mps, model.energy,
-            layer_m=transit_height_m(layers), lateral_m=HOLD_OFFSET_M,
-        )  # fmt: skip
-        tasks.append(StationTask(f"S{k + 1}", profile, p.serves_s))
+    spots = _spots(placed, tan_a)
+    check_station_spacing(spots, DEFAULT_RULE)
+    holds = station_holds(spots, model.speed_mps, scenario.base, DEFAULT_RULE)
     tell("relief", 1.0)
+    # Each sortie is priced as its drone flies it (planner.timeline.flight_profile), on the
+    # lowest layer; the paths price it again as placed.
+    tasks = _tasks(scenario, placed, spots, holds, transit_height_m(layers))
     drain, schedules = _schedule_at_confidence(scenario, tasks, confidence)
     battery_j = model.energy.battery_j / drain.factor
-
     t_paths = time.perf_counter()
-    flights, moved = _flights(scenario, placed, tasks, schedules, layers)
+    flights, moved = _flights(scenario, spots, tasks, schedules, layers, holds, battery_j)
     paths_ms = (time.perf_counter() - t_paths) * 1000.0
     stations = []
     for p, task, sched in zip(placed, tasks, schedules, strict=True):
@@ -282,12 +293,13 @@ def build_plan(
         dt = new[0].on_station_s - sched.sorties[0].on_station_s if new else 0.0
         end_dt = new[-1].off_station_s - sched.sorties[-1].off_station_s if new else 0.0
         window = (sched.light_from_s + dt, sched.light_until_s + end_dt)
+        lit = [(so.on_station_s, so.off_station_s) for so in new]
         sched = replace(
             sched,
             sorties=new,
             light_from_s=window[0],
             light_until_s=window[1],
-            dark=dark_intervals(window, [(so.on_station_s, so.off_station_s) for so in new]),
+            dark=dark_intervals(window, lit),
         )
         stations.append(
             Station(
@@ -385,36 +397,78 @@ def _margin_s(
         return -sched.dark_s
     last = sched.sorties[-1]
     available_j = battery_j * (last.battery_start_pct - reserve_pct) / 100.0
-    return max(0.0, task.profile.max_light_s(available_j) - last.light_s)
+    return max(0.0, (available_j - last.energy_j) / task.profile.light_w)
 
 
-def _flights(
-    scenario: Scenario,
-    placed: list[_Placed],
-    tasks: list[StationTask],
-    schedules: list[StationSchedule],
-    layers: tuple[float, ...],
-) -> tuple[tuple[Flight, ...], dict[str, tuple[Sortie, ...]]]:
-    """Every sortie's deconflicted path (planner.paths) and the sorties moved to match."""
-    model = scenario.model
-    tan_a = model.tan_alpha
-    spots = [
+def _spots(placed: list[_Placed], tan_a: float) -> list[StationSpot]:
+    return [
         StationSpot(
-            task.station_id,
+            f"S{k + 1}",
             p.center,
             p.altitude_m,
             p.altitude_m * tan_a,
             tuple((u.x_m, u.y_m) for u in p.members),
         )  # fmt: skip
-        for p, task in zip(placed, tasks, strict=True)
+        for k, p in enumerate(placed)
     ]
+
+
+def _tasks(
+    scenario: Scenario,
+    placed: list[_Placed],
+    spots: list[StationSpot],
+    holds: dict[str, HoldChoice],
+    layer_m: float,
+) -> list[StationTask]:
+    """Each station's relief task, a sortie priced from each drone's own pad to the station's
+    hold point and back from its exit point, on the station's priced layer."""
+    model = scenario.model
+    pads: list[tuple[float, float]] = []
+
+    def pad(uav: int) -> tuple[float, float]:
+        nonlocal pads
+        if uav > len(pads):
+            pads = list(scenario.pads_for(max(uav, 2 * len(pads), 16)))
+        return pads[uav - 1]
+
+    def pricer(sp: StationSpot, hc: HoldChoice, layer: float) -> Callable[[int], SortieProfile]:
+        @functools.cache
+        def by_uav(uav: int) -> SortieProfile:
+            geom = SortieGeometry(pad(uav), sp.center, sp.altitude_m, hc.hold, hc.exit, layer)
+            return flight_profile(geom, model.speed_mps, model.energy)
+
+        return by_uav
+
+    tasks = []
+    for p, sp in zip(placed, spots, strict=True):
+        hc, layer = holds[sp.id], layer_m
+        geom = SortieGeometry(scenario.base, sp.center, sp.altitude_m, hc.hold, hc.exit, layer)
+        base = flight_profile(geom, model.speed_mps, model.energy)
+        tasks.append(StationTask(sp.id, base, p.serves_s, pricer(sp, hc, layer)))
+    return tasks
+
+
+def _flights(
+    scenario: Scenario,
+    spots: list[StationSpot],
+    tasks: list[StationTask],
+    schedules: list[StationSchedule],
+    layers: tuple[float, ...],
+    holds: dict[str, HoldChoice],
+    battery_j: float,
+) -> tuple[tuple[Flight, ...], dict[str, tuple[Sortie, ...]]]:
+    """Every sortie's deconflicted path (planner.paths) and the sorties moved to match, each
+    priced as placed (``battery_j``: the drain-scaled battery the schedule was made with)."""
+    model = scenario.model
     sorties = {t.station_id: sc.sorties for t, sc in zip(tasks, schedules, strict=True)}
     uavs = sorted({so.uav for ss in sorties.values() for so in ss})
     pads = scenario.pads_for(max(uavs, default=1))
     return plan_flights(
         spots, sorties, {u: pads[u - 1] for u in uavs}, layers, model.speed_mps,
-        model.min_landing_pct, model.energy.battery_j, tasks[0].profile.light_w if tasks else 1.0,
-        scenario.fleet.recharge_s, model.handover_s, toward=scenario.base,
+        model.min_landing_pct + LEAVE_MARGIN_PCT, battery_j,
+        tasks[0].profile.light_w if tasks else 1.0,
+        scenario.fleet.recharge_s, model.handover_s, toward=scenario.base, holds=holds,
+        energy=model.energy,
     )  # fmt: skip
 
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +43,6 @@ from numpy.typing import NDArray
 
 from planner.legs import moves
 from planner.tello import (
-    LAND_DURATION_S,
     MOVE_SETTLE_S,
     TAKEOFF_DURATION_S,
     TAKEOFF_HEIGHT_M,
@@ -420,8 +419,8 @@ class SortieGeometry:
         bridge's and the flight text's translator) at ``speed_mps``, each hovering
         :data:`~planner.tello.MOVE_SETTLE_S` on its target before it answers; the last
         (``lower``, to the pad) is ``land`` from the layer, at the rate ``land`` descends.
-        The energy prices these (planner.timeline.flight_profile); the timing checks of
-        :func:`sortie_track` still fly each leg at speed with no settle (docs/separation.md)."""
+        The energy (planner.timeline.flight_profile) and the timing of
+        :func:`sortie_track` are both these (docs/separation.md)."""
         out: dict[str, float] = {}
         prev = (self.pad[0], self.pad[1], TAKEOFF_HEIGHT_M)
         for name, pt in self.legs():
@@ -436,9 +435,10 @@ class SortieGeometry:
 
 
 def time_to_hold_s(geom: SortieGeometry, speed_mps: float) -> float:
-    """Takeoff → at the hold point, at the station's height (on the drone's layer)."""
-    legs = geom.leg_lengths_m()
-    return TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / speed_mps
+    """Takeoff → at the hold point, at the station's height (on the drone's layer), as a
+    Tello flies it (:meth:`SortieGeometry.leg_durations_s`)."""
+    legs = geom.leg_durations_s(speed_mps)
+    return TAKEOFF_DURATION_S + legs["climb"] + legs["transit"] + legs["descend"]
 
 
 def sortie_track(
@@ -450,15 +450,25 @@ def sortie_track(
     light_s: float,
 ) -> Track:
     """The sortie's path in time: takeoff at ``takeoff_s``, ``hold_s`` at the hold point
-    (lighting, waiting for the swap), ``light_s`` on station."""
+    (lighting, waiting for the swap), ``light_s`` on station. Each leg is flown at speed and
+    then settles on its point (:meth:`SortieGeometry.leg_durations_s`), and the drone lands
+    from its layer straight down to the pad, as a Tello flies the mission."""
     px, py = geom.pad
     pts = [Waypoint(takeoff_s, px, py, 0.0)]
     t = takeoff_s + TAKEOFF_DURATION_S
     pts.append(Waypoint(t, px, py, TAKEOFF_HEIGHT_M))
     prev = (px, py, TAKEOFF_HEIGHT_M)
+    took = geom.leg_durations_s(speed_mps)
     for leg, pt in geom.legs():
-        t += math.dist(prev, pt) / speed_mps
-        pts.append(Waypoint(t, *pt))
+        if leg == "lower":
+            t += took[leg]
+            pts.append(Waypoint(t, px, py, 0.0))
+            break
+        fly_s = math.dist(prev, pt) / speed_mps
+        pts.append(Waypoint(t + fly_s, *pt))
+        t += took[leg]
+        if t > pts[-1].t_s + 1e-9:
+            pts.append(Waypoint(t, *pt))
         if leg == "descend" and hold_s > 0:
             t += hold_s
             pts.append(Waypoint(t, *pt))
@@ -466,8 +476,6 @@ def sortie_track(
             t += light_s
             pts.append(Waypoint(t, *pt))
         prev = pt
-    t += LAND_DURATION_S
-    pts.append(Waypoint(t, px, py, 0.0))
     return Track(name, tuple(pts))
 
 
@@ -597,6 +605,7 @@ def place(
     max_shift_s: float = 120.0,
     max_later_s: float | None = None,
     not_before_s: float = -math.inf,
+    fits: Callable[[SortieGeometry, float], bool] | None = None,
 ) -> Placement | None:
     """A layer and takeoff time for ``req`` whose track breaks the rule with none of
     ``placed`` (with ``slack_s`` of timing error either way; the tracks named in
@@ -605,8 +614,9 @@ def place(
     pad (``pads`` names each placed track's pad). Shifts tried: 0, then earlier (within
     ``earlier_ok_s``) and later (within ``max_later_s``) in STAGGER_S steps, never before
     ``not_before_s`` (the drone is not ready: it is still flying or recharging); if that is
-    later than the request, shifts start from it. None if nothing fits within
-    ``max_shift_s``."""
+    later than the request, shifts start from it; with ``fits`` (the drone's battery, given
+    the geometry on a layer and the hold), only candidates it allows. None if nothing fits
+    within ``max_shift_s``."""
     base_shift = max(0.0, not_before_s - req.takeoff_s)
     later_cap = max_shift_s if max_later_s is None else min(max_shift_s, max_later_s)
     later_cap = max(later_cap, base_shift)
@@ -643,6 +653,8 @@ def place(
             )  # fmt: skip
             if req.move_in_s is not None:
                 hold = max(0.0, req.move_in_s - (t0 + time_to_hold_s(g, speed_mps)))
+            if fits is not None and not fits(g, hold):
+                continue
             track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
             may_meet = np.zeros(len(placed), dtype=bool)
             idx = _pieces_by_box(rule, track, pieces, piece_slack)

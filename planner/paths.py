@@ -30,6 +30,7 @@ from planner.deconflict import (
     DEFAULT_RULE,
     HOLD_OFFSET_M,
     PLAN_RULE,
+    STAGGER_S,
     HoldChoice,
     Placement,
     SeparationRule,
@@ -39,10 +40,12 @@ from planner.deconflict import (
     choose_hold,
     conflict_kind,
     place,
+    time_to_hold_s,
 )
+from planner.energy import EnergyModel
 from planner.errors import SkylampError
 from planner.relief import Sortie
-from planner.tello import TAKEOFF_DURATION_S
+from planner.timeline import flight_profile
 
 __all__ = [
     "Flight",
@@ -148,12 +151,6 @@ def station_holds(
     return out
 
 
-def _time_to_hold_s(geom: SortieGeometry, speed_mps: float) -> float:
-    legs = geom.leg_lengths_m()
-    climb = legs["climb"] + legs["transit"] + legs["descend"]
-    return TAKEOFF_DURATION_S + climb / speed_mps
-
-
 def plan_flights(
     spots: Sequence[StationSpot],
     sorties: dict[str, tuple[Sortie, ...]],
@@ -168,11 +165,17 @@ def plan_flights(
     rule: SeparationRule = DEFAULT_RULE,
     *,
     toward: tuple[float, float] = (0.0, 0.0),
+    holds: dict[str, HoldChoice] | None = None,
+    energy: EnergyModel | None = None,
 ) -> tuple[tuple[Flight, ...], dict[str, tuple[Sortie, ...]]]:
     """The flights of every sortie, deconflicted, and the sorties with their times moved
-    to match (takeoff, on/off station, landing)."""
-    check_station_spacing(spots, rule)
-    holds = station_holds(spots, speed_mps, toward, rule)
+    to match (takeoff, on/off station, landing). ``holds``: the stations' hold points, where
+    already chosen. With ``energy``, each sortie's energy and landing battery are those of
+    the flight as placed (``planner.timeline.flight_profile``: its pad, layer, hold and
+    light; ``battery_j`` is then the battery the schedule was made with)."""
+    if holds is None:
+        check_station_spacing(spots, rule)
+        holds = station_holds(spots, speed_mps, toward, rule)
     plan_rule = PLAN_RULE if rule == DEFAULT_RULE else rule
     spot = {s.id: s for s in spots}
     order = sorted(
@@ -191,8 +194,8 @@ def plan_flights(
         sp, hc = spot[sid], holds[sid]
         pad = pads[so.uav]
         geom = SortieGeometry(pad, sp.center, sp.altitude_m, hc.hold, hc.exit, layers_m[0])
-        to_hold = _time_to_hold_s(geom, speed_mps)
-        lateral_s = HOLD_OFFSET_M / speed_mps
+        to_hold = time_to_hold_s(geom, speed_mps)
+        lateral_s = geom.leg_durations_s(speed_mps)["move_in"]  # in, and settled on station
         prev = flights.get((sid, k - 1)) if k > 0 else None
         at_hold = so.takeoff_s + to_hold
         if prev is None:
@@ -209,13 +212,30 @@ def plan_flights(
         spare_j = (so.battery_end_pct - min_landing_pct) / 100.0 * battery_j
         earlier = max(0.0, spare_j / light_w) if prev is not None else 0.0
         name = f"{sid}#{k + 1}"
-        req = SortieRequest(name, pad, geom, so.takeoff_s, hold_s, light_s, earlier)
+        req = SortieRequest(name, pad, geom, so.takeoff_s, hold_s, light_s, earlier,
+                            move_in_s=swap if prev is not None else None)  # fmt: skip
         exact = frozenset({f"{sid}#{k}"}) if prev is not None else frozenset()
         not_before = ready.get(so.uav, -math.inf)
-        pl = place(req, placed, layers_m, speed_mps, plan_rule, pads=pad_of, slack_s=PLAN_SLACK_S,
-                   exact_with=exact,
-                   max_later_s=max(0.0, hold_s - handover_s) if prev is not None else None,
-                   not_before_s=not_before)  # fmt: skip
+        fits = None
+        if energy is not None:
+            # Priced as flown on each candidate layer and hold: first one the battery allows
+            # within a few seconds of the wanted takeoff; else as before (a sortie that then
+            # lands under the floor is forecast live, and sent home in time, by the run).
+            budget_j = battery_j * (so.battery_start_pct - min_landing_pct) / 100.0
+
+            def fits(g: SortieGeometry, hold: float, light: float = light_s,
+                     budget: float = budget_j) -> bool:  # fmt: skip
+                assert energy is not None
+                return flight_profile(g, speed_mps, energy).energy_j(light, hold) <= budget + 1e-6
+
+        pl = None
+        later = max(0.0, hold_s - handover_s) if prev is not None else None
+        tries = ((fits, 2.0 * STAGGER_S), (None, 120.0)) if fits is not None else ((None, 120.0),)
+        for afford, within_s in tries:
+            pl = pl or place(req, placed, layers_m, speed_mps, plan_rule, pads=pad_of,
+                             slack_s=PLAN_SLACK_S, exact_with=exact, max_later_s=later,
+                             not_before_s=not_before, fits=afford,
+                             max_shift_s=within_s)  # fmt: skip
         if pl is None and prev is not None:
             # Nothing clear before the swap: a late relief (the station is dark until it
             # moves in) is better than two drones in one place.
@@ -228,26 +248,32 @@ def plan_flights(
         if pl is None:
             raise PathError(f"sortie {name} (UAV {so.uav}): no transit layer and takeoff time "
                             "within 900 s keeps it clear of the other drones")  # fmt: skip
+        geom = dataclasses.replace(geom, layer_m=pl.layer_m)
+        at_hold = pl.takeoff_s + time_to_hold_s(geom, speed_mps)
+        move_in = max(at_hold, swap)
         placed.append(pl)
         pad_of[name] = pad
         ready[so.uav] = pl.track.end_s + recharge_s
-        geom = dataclasses.replace(geom, layer_m=pl.layer_m)
-        at_hold = pl.takeoff_s + to_hold
-        move_in = max(at_hold, swap)
         on = move_in + lateral_s
         off = on + light_s
         # Everything after this sortie at its station moves with its end.
         station_shift[sid] += off - so.off_station_s
         lit_from = on if prev is None else min(at_hold, off)
-        extra_j = light_w * max(0.0, -pl.shift_s) if prev is not None else 0.0
+        if energy is not None:
+            used_j = flight_profile(geom, speed_mps, energy).energy_j(light_s, move_in - at_hold)
+            end_pct = so.battery_start_pct - 100.0 * used_j / battery_j
+        else:
+            extra_j = light_w * max(0.0, -pl.shift_s) if prev is not None else 0.0
+            used_j = so.energy_j + extra_j
+            end_pct = so.battery_end_pct - 100.0 * extra_j / battery_j
         so = dataclasses.replace(
             so,
             takeoff_s=pl.takeoff_s,
             on_station_s=lit_from,
             off_station_s=off,
             land_s=pl.track.end_s,
-            energy_j=so.energy_j + extra_j,
-            battery_end_pct=so.battery_end_pct - 100.0 * extra_j / battery_j,
+            energy_j=used_j,
+            battery_end_pct=end_pct,
         )
         new_sorties[sid][k] = so
         flights[(sid, k)] = Flight(

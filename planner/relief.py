@@ -29,6 +29,7 @@ Pure functions, no clock: times are seconds from the first takeoff.
 from __future__ import annotations
 
 import heapq
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from planner.errors import SkylampError
@@ -70,11 +71,19 @@ class Sortie:
 
 @dataclass(frozen=True)
 class StationTask:
-    """What relief needs to know about a station: its id, sortie profile and lit window."""
+    """What relief needs to know about a station: its id, sortie profile and lit window.
+
+    ``profile`` is a sortie from the base; ``by_uav``, where given, is the sortie drone k
+    flies (from its own pad, ``planner.timeline.flight_profile``), which the schedule prices
+    each sortie with."""
 
     station_id: str
     profile: SortieProfile
     light_s: float  # the longest user's duration
+    by_uav: Callable[[int], SortieProfile] | None = None
+
+    def profile_for(self, uav: int) -> SortieProfile:
+        return self.profile if self.by_uav is None else self.by_uav(uav)
 
 
 @dataclass(frozen=True)
@@ -149,24 +158,29 @@ def schedule_relief(
         wanted_s, i = heapq.heappop(heap)
         task = tasks[i]
         drone = _pick_drone(drones, wanted_s, fleet_size)
-        takeoff = max(wanted_s, drone.ready_s)
-        on = takeoff + task.profile.reach_s
+        prof = task.profile_for(drone.number)
+        # The wanted time is for the base's profile: this drone's own reach decides its takeoff.
+        takeoff = max(wanted_s + task.profile.reach_s - prof.reach_s, drone.ready_s)
+        if not sorties[i]:
+            takeoff = max(wanted_s, drone.ready_s)
+            starts[i] = prof.reach_s
+        on = takeoff + prof.reach_s
         prev_off = sorties[i][-1].off_station_s if sorties[i] else on
         given_pct, since_s = (100.0, drone.ready_s) if drone.flown else (first_battery_pct, 0.0)
         start_pct = given_pct - 100.0 * idle_w * max(0.0, takeoff - since_s) / battery_j
-        if task.profile.max_light_s(battery_j * start_pct / 100.0 - reserve_j) <= handover_s:
+        if prof.max_light_s(battery_j * start_pct / 100.0 - reserve_j) <= handover_s:
             raise ReliefError(
                 f"station {task.station_id}: UAV {drone.number} would take off at "
                 f"{takeoff:.0f} s with {start_pct:.1f} % after waiting powered on, too little "
                 "to relieve anyone: shorten the scene or lower fleet.recharge_s"
             )
         available_j = battery_j * start_pct / 100.0 - reserve_j
-        max_light = task.profile.max_light_s(available_j)
+        max_light = prof.max_light_s(available_j)
         remaining = task.light_s - lit_s[i]
         off = min(on + max_light, max(on, prev_off) + remaining)
         lit_s[i] += off - max(on, prev_off)
-        land = off + task.profile.home_s
-        energy = task.profile.energy_j(off - on)
+        land = off + prof.home_s
+        energy = prof.energy_j(off - on)
         sorties[i].append(
             Sortie(
                 uav=drone.number,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import subprocess
@@ -17,6 +18,7 @@ from planner.outputs import plan_json
 from planner.plan import Plan, PlanError
 from planner.relief import ReliefError
 from planner.scenario import Fleet, Scenario, load_scenario, parse_scenario
+from planner.timeline import flight_profile
 
 pytestmark = pytest.mark.core
 
@@ -51,9 +53,19 @@ def check_invariants(plan: Plan) -> None:
         duration = max(u.duration_s for u in members)
         lit = 0.0
         prev_off = None
-        for so in st.sorties:
+        for k, so in enumerate(st.sorties):
             assert so.takeoff_s <= so.on_station_s <= so.off_station_s <= so.land_s
-            assert so.battery_end_pct >= m.min_landing_pct - 1e-9, (st.id, so)
+            # Every sortie is scheduled to land at the floor (plus the leave margin), priced
+            # as flown on the lowest layer; as placed it lands under it by no more than the
+            # climb to a higher layer deconfliction put it on (docs/energy.md#sortie-legs).
+            fl = plan.flight(st.id, k)
+            low = dataclasses.replace(fl.geometry, layer_m=plan.layers_m[0])
+            dearer_j = max(0.0, (
+                flight_profile(fl.geometry, m.speed_mps, m.energy).energy_j(fl.light_s, fl.hold_s)
+                - flight_profile(low, m.speed_mps, m.energy).energy_j(fl.light_s, fl.hold_s)
+            ))  # fmt: skip
+            dearer_pct = 100.0 * dearer_j * plan.drain.factor / m.energy.battery_j
+            assert so.battery_end_pct + dearer_pct >= m.min_landing_pct - 1e-6, (st.id, so)
             assert m.min_landing_pct == m.reserve_pct + 10.0
             # Percent drains at the plan's quantile drain factor (planner.confidence).
             assert so.battery_start_pct - so.battery_end_pct == pytest.approx(

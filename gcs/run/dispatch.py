@@ -98,11 +98,11 @@ from planner.deconflict import (
     Track,
     first_conflict,
     sortie_track,
+    time_to_hold_s,
 )
 from planner.energy import EnergyModel
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
 from planner.records import Frozen
-from planner.tello import TAKEOFF_DURATION_S
 from planner.timeline import SortieProfile, flight_profile
 
 if TYPE_CHECKING:
@@ -671,10 +671,15 @@ class Dispatcher:
             self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
             d.off_at_s = now_s
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
-        at_hold_item = v.mission_seq is not None and v.mission_seq >= SortieSeq.HOLD
-        if d.state is DutyState.OUTBOUND and (
-            self._at(st, st.hold_xy_m, d.vehicle, v, slack=2.0) or at_hold_item
-        ):
+        # At its hold point once its mission holds there: by then it has passed LAMP_ON, so
+        # a release (a jump to MOVE_IN) cannot skip the lamp, as one sent while it was still
+        # lowering to the hold point did (seen: a relief lit nothing for 90 s). A vehicle that
+        # reports no mission item is judged by where it is.
+        if v.mission_seq is not None:
+            at_hold = v.mission_seq >= SortieSeq.HOLD
+        else:
+            at_hold = self._at(st, st.hold_xy_m, d.vehicle, v, slack=2.0)
+        if d.state is DutyState.OUTBOUND and at_hold:
             self._move(d, DutyInput.AT_HOLD)
             self._say("holding", d, gated=d.gated, battery_pct=v.battery_pct)
         if d.state in (DutyState.OUTBOUND, DutyState.HOLDING) and self._on_station(st, v, d):
@@ -1158,15 +1163,14 @@ class Dispatcher:
         if d.geometry is None or d.launched_at_s is None or d.track is None:
             return
         v = self.config.speed_mps
-        legs = d.geometry.leg_lengths_m()
-        to_hold = TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / v
-        arrive = d.launched_at_s + to_hold
+        took = d.geometry.leg_durations_s(v)
+        arrive = d.launched_at_s + time_to_hold_s(d.geometry, v)
         hold = d.track_hold_s
         if move_in:
             hold = max(0.0, now_s - arrive)
         light = d.track_light_s
         if exit:
-            light = max(0.0, now_s - (arrive + hold + legs["move_in"] / v))
+            light = max(0.0, now_s - (arrive + hold + took["move_in"]))
         d.track_hold_s = hold
         d.track_light_s = light
         d.track = sortie_track(d.id, d.geometry, v, d.launched_at_s, hold, light)
@@ -1178,13 +1182,11 @@ class Dispatcher:
         for x in self.duties:
             if x.geometry is None or x.launched_at_s is None or x.track is None:
                 continue
-            legs = x.geometry.leg_lengths_m()
-            to_hold = TAKEOFF_DURATION_S + (legs["climb"] + legs["transit"] + legs["descend"]) / v
-            move_in = x.launched_at_s + to_hold + x.track_hold_s
+            move_in = x.launched_at_s + time_to_hold_s(x.geometry, v) + x.track_hold_s
             if x.state is DutyState.HOLDING and not x.released and move_in < now_s:
                 self._retime(x, now_s, move_in=True)
             elif x.state is DutyState.ON_STATION and not x.home_ordered:
-                exit_s = move_in + legs["move_in"] / v + x.track_light_s
+                exit_s = move_in + x.geometry.leg_durations_s(v)["move_in"] + x.track_light_s
                 if exit_s < now_s:
                     self._retime(x, now_s, exit=True)
 
