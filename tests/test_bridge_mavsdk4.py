@@ -34,9 +34,11 @@ Rig = tuple[Swarm, Bridge, list[str]]
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
     clock = ScaledClock(10.0)
-    links = [LinkSpec("udpin:127.0.0.1:0", (1,)), LinkSpec("udpin:127.0.0.1:0", (2,))]
+    # Vehicle 3 flies only the geofence/param/mission test: from its pad, whatever the
+    # Offboard tests on vehicle 2 left (how far a dropped client drifts depends on the load).
+    links = [LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)]
     with (
-        sitl_rig.sitl(clock, module_loopback.ip(11), n=2) as (tp, swarm),
+        sitl_rig.sitl(clock, module_loopback.ip(11), n=3) as (tp, swarm),
         sitl_rig.bridge_over(clock, tp, swarm, links) as bridge,
     ):
         assert bridge.wait_for(lambda b: all(v.link_ok for v in b.vehicles), 10)
@@ -131,17 +133,16 @@ def test_offboard_position_flies_legs_to_the_setpoint_and_turns(rig: Rig) -> Non
 
 def test_geofence_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: Rig) -> None:
     swarm, bridge, urls = rig
-    drone = swarm.drones[1]
+    drone = swarm.drones[2]
     a = enu_to_geo(HOME, 1.0, 0.0, 0.0)[:2]
     b = enu_to_geo(HOME, 1.0, 1.0, 0.0)[:2]
-    # Round home and where the earlier tests left the drone (about 5 m north).
-    fence = [enu_to_geo(HOME, e, n, 0.0)[:2] for e, n in ((-2, -2), (3, -2), (3, 8), (-2, 8))]
-    out = run_client("param_and_loiter_mission", urls[1], param="BAT_RESERVE_PCT", value=12,
+    fence = [enu_to_geo(HOME, e, n, 0.0)[:2] for e, n in ((-2, -2), (3, -2), (3, 4), (-2, 4))]
+    out = run_client("param_and_loiter_mission", urls[2], param="BAT_RESERVE_PCT", value=12,
                      alt_m=1.2, points=[[*a, 0.0], [*b, 8.0]], fence=fence)  # fmt: skip
     # INT32 parameters bytewise, as PX4: 10 read as 10, 12 set takes.
     assert (out["before"], out["after"]) == (10, 12)
     with bridge.lock:
-        v = bridge.vehicle(2)
+        v = bridge.vehicle(3)
         assert v.table["BAT_RESERVE_PCT"] == 12
         commands = [it.command for it in v.mission.items]
         zones = v.mission.fence.zones  # MAVSDK's geofence upload, stored
