@@ -17,6 +17,7 @@ __all__ = [
     "fraction",
     "link_url",
     "non_negative_seconds",
+    "pad",
     "port",
     "positive_seconds",
     "speed",
@@ -97,3 +98,15 @@ def link_url(text: str) -> str:
     except LinkUrlError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def pad(text: str) -> tuple[int, float, float]:
+    """A mission pad ``MID,X,Y``: pad id 1..8 (``m3`` or ``3``) at finite metres x, y."""
+    try:
+        mid, x, y = text.split(",")
+        value = (int(mid.lstrip("m")), float(x), float(y))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not MID,X,Y: {text!r}") from None
+    if not 1 <= value[0] <= 8 or not all(math.isfinite(v) for v in value[1:]):
+        raise argparse.ArgumentTypeError(f"pad id 1..8 and finite metres, got {text!r}")
+    return value

@@ -40,6 +40,13 @@ _DPI = 110
 _MAX_LABELLED = 12  # beyond this many stations/drones, labels would hide the figure
 
 
+def _saved(fig: Figure, path: Path) -> Path:
+    """Lay ``fig`` out and write it to ``path``."""
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
 def _sa_convergence(plan: Plan, path: Path) -> Path:
     fig = Figure(figsize=(7.0, 4.2), dpi=_DPI)
     ax = fig.add_subplot()
@@ -66,9 +73,7 @@ def _sa_convergence(plan: Plan, path: Path) -> Path:
     else:
         ax.text(0.5, 0.5, "no station with two or more users", transform=ax.transAxes, ha="center")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _saved(fig, path)
 
 
 def _polylines(rows: Sequence[Sequence[tuple[float, ...]]]) -> list[list[float]]:
@@ -163,9 +168,7 @@ def _service_map(plan: Plan, path: Path) -> Path:
     ax.set_title(f"{sc.name}: {len(plan.stations)} stations, {plan.uavs_required} UAVs", fontsize=9)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _saved(fig, path)
 
 
 def _service_map_3d(plan: Plan, path: Path) -> Path:
@@ -234,9 +237,7 @@ def _service_map_3d(plan: Plan, path: Path) -> Path:
     ax.set_zlim(0.0, top * 1.15)
     ax.set_title(f"{sc.name}: hover points and lit footprints", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _saved(fig, path)
 
 
 def _battery(plan: Plan, path: Path) -> Path:
@@ -262,9 +263,7 @@ def _battery(plan: Plan, path: Path) -> Path:
     ax.set_title(f"{plan.scenario.name}: forecast battery per drone", fontsize=9)
     ax.legend(fontsize=7, loc="lower left", ncol=2)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _saved(fig, path)
 
 
 def _illuminance_map(plan: Plan, path: Path) -> Path:
@@ -313,9 +312,7 @@ def _illuminance_map(plan: Plan, path: Path) -> Path:
         fontsize=9,
     )
     ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return _saved(fig, path)
 
 
 def write_figures(plan: Plan, out_dir: str | Path) -> list[Path]:

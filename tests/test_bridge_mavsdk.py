@@ -42,6 +42,17 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+def _waypoint(
+    east: float, north: float, alt_m: float, speed_mps: float, *, fly_through: bool
+) -> MissionItem:
+    """A MAVSDK mission item at ``east``, ``north`` of HOME: no camera, no vehicle action."""
+    lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
+    return MissionItem(
+        lat, lon, alt_m, speed_mps, fly_through, NAN, NAN, MissionItem.CameraAction.NONE, NAN,
+        NAN, 0.3, NAN, NAN, MissionItem.VehicleAction.NONE,
+    )  # fmt: skip
+
+
 async def within(aiter, pred, timeout_s: float = 20.0):
     """The first item of an async telemetry stream that satisfies ``pred``."""
 
@@ -135,11 +146,7 @@ def test_mission_plugin_upload_start_progress_to_the_end_and_land(rig) -> None:
     points = [(2.0, 0.0), (2.0, 2.0)]
 
     def item(east: float, north: float) -> MissionItem:
-        lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
-        return MissionItem(
-            lat, lon, 1.5, 0.8, False, NAN, NAN, MissionItem.CameraAction.NONE, NAN, NAN,
-            0.3, NAN, NAN, MissionItem.VehicleAction.NONE,
-        )  # fmt: skip
+        return _waypoint(east, north, 1.5, 0.8, fly_through=False)
 
     async def fly() -> None:
         await system.mission.set_return_to_launch_after_mission(False)
@@ -250,11 +257,7 @@ def test_geofence_plugin_upload_is_stored_and_refuses_a_mission_leg_out_of_it(ri
         return Point(lat, lon)
 
     def item(east: float, north: float) -> MissionItem:
-        lat, lon, _ = enu_to_geo(HOME, east, north, 0.0)
-        return MissionItem(
-            lat, lon, 1.2, 0.5, True, NAN, NAN, MissionItem.CameraAction.NONE, NAN, NAN,
-            0.3, NAN, NAN, MissionItem.VehicleAction.NONE,
-        )  # fmt: skip
+        return _waypoint(east, north, 1.2, 0.5, fly_through=True)
 
     square = [point(-3.0, -3.0), point(3.0, -3.0), point(3.0, 3.0), point(-3.0, 3.0)]
     fence = GeofenceData(

@@ -48,6 +48,21 @@ def take_off(v: Vehicle) -> Vehicle:
     return v
 
 
+def _flying_to(north_m: float, alt_m: float) -> Vehicle:
+    """Armed in Mission mode with a takeoff to ``alt_m`` and one waypoint ``north_m`` north."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, north_m, 0.0)
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=alt_m),
+                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=alt_m)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    return v
+
+
 def test_arming_needs_the_tello_link_and_battery_above_reserve() -> None:
     v = Vehicle(1, HOME)
     v.tick(0.0, 0.0)
@@ -109,16 +124,8 @@ def test_a_leg_is_planned_from_the_height_measured_after_the_last_motion() -> No
     """A real Tello misses a climb by up to 6 %: the next leg starts from the height the
     first state sample after the ``ok`` measures (here 1.72 m after a climb to 1.60 m), so
     the station is flown at its height, not 12 cm above it."""
-    from planner.geo import enu_to_geo
-    from tests.bridge_helpers import item
 
-    lat, lon, _ = enu_to_geo(HOME, 0.0, 1.0, 0.0)
-    v = Vehicle(1, HOME)
-    up(v)
-    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.6),
-                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.6)])  # fmt: skip
-    v.arm()
-    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v = _flying_to(north_m=1.0, alt_m=1.6)
     v.tick(1.0, 1.0)
     assert answer_all(v, 7.0) == ["takeoff"]
     v.on_state(state(7.05, h_cm=80), 7.05)
@@ -464,16 +471,8 @@ def test_sys_status_bits_are_what_a_tello_has() -> None:
 def test_a_move_refused_for_no_vision_positioning_lands_the_drone() -> None:
     """``error No valid imu``: the Tello has no vision positioning (a dark floor) and drifts
     in attitude mode; every move would be refused, so the vehicle lands where it is."""
-    from planner.geo import enu_to_geo
-    from tests.bridge_helpers import item
 
-    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
-    v = Vehicle(1, HOME)
-    up(v)
-    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
-                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=0.8)])  # fmt: skip
-    v.arm()
-    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v = _flying_to(north_m=2.0, alt_m=0.8)
     v.tick(1.0, 1.0)
     assert answer_all(v, 7.0) == ["takeoff"]
     v.on_state(state(7.1, h_cm=80), 7.1)

@@ -9,7 +9,6 @@ every link is loopback unless an address is given explicitly.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -59,17 +58,6 @@ def _param(text: str) -> tuple[str, float]:
         return name.strip(), float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--param {text!r}: expected NAME=VALUE") from None
-
-
-def _pad(text: str) -> tuple[int, float, float]:
-    try:
-        mid, x, y = text.split(",")
-        pad = (int(mid.lstrip("m")), float(x), float(y))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not MID,X,Y: {text!r}") from None
-    if not 1 <= pad[0] <= 8 or not all(math.isfinite(v) for v in pad[1:]):
-        raise argparse.ArgumentTypeError(f"pad id 1..8 and finite metres, got {text!r}")
-    return pad
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -122,7 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--state-port", type=argtypes.port, default=STATE_PORT,
                         help=f"Tello state port to listen on (default {STATE_PORT})")  # fmt: skip
-    parser.add_argument("--pad", action="append", default=[], metavar="MID,X,Y", type=_pad,
+    parser.add_argument("--pad", action="append", default=[], metavar="MID,X,Y", type=argtypes.pad,
                         help="a mission pad on the floor, metres east, north of --home "
                         "(repeat): the drones fix their position over it and re-centre on it "
                         "before landing there (docs/bridge.md#position-in-the-field)")  # fmt: skip

@@ -34,17 +34,6 @@ def _fraction(text: str) -> float:
     return value
 
 
-def _pad(text: str) -> tuple[int, float, float]:
-    try:
-        mid, x, y = text.split(",")
-        pad = (int(mid.lstrip("m")), float(x), float(y))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not MID,X,Y: {text!r}") from None
-    if not 1 <= pad[0] <= 8:
-        raise argparse.ArgumentTypeError(f"pad id must be 1..8, got {text!r}")
-    return pad
-
-
 def _battery_list(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(v) for v in text.split(","))
@@ -94,7 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--floor-lux", type=float, metavar="LUX", help="floor light (default: lit, VPS holds)"
     )
     field.add_argument(
-        "--pad", action="append", default=[], metavar="MID,X,Y", type=_pad,
+        "--pad", action="append", default=[], metavar="MID,X,Y", type=argtypes.pad,
         help="a mission pad m1..m8 at local x, y metres (repeat)",
     )  # fmt: skip
     field.add_argument("--move-error", type=_fraction, metavar="F", help="± per move (0.06)")
