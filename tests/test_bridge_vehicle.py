@@ -484,3 +484,57 @@ def test_a_move_refused_for_no_vision_positioning_lands_the_drone() -> None:
     v.tick(7.6, 7.6)
     assert v.mode is Mode.LAND and "No vision positioning: landing here" in v.statustexts
     assert answer_all(v, 9.0) == ["land"] and v.phase is Phase.LANDED
+
+
+def _pad_state(t: float, h_cm: int, pad: tuple[int, int, int]) -> TelloState:
+    mid, x, y = pad
+    return parse_state(
+        f"mid:{mid};x:{x};y:{y};z:{h_cm};pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:{h_cm};bat:90;",
+        t,
+    )
+
+
+def test_a_hover_over_a_known_pad_corrects_a_drift_the_pad_shows() -> None:
+    """Loitering at 1.0 m over pad m2 (2 m north of home): a sample sees the pad 30 cm east of
+    the drone's centre, so the drone is 30 cm west of its point. Past HOLD_XY_M the vehicle
+    flies back (once: the next correction waits HOLD_EVERY_S); a 10 cm offset is left be."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    v = Vehicle(1, HOME, pads=((2, lat, lon),))
+    up(v)
+    assert "mon" in v.sdk.log  # pad detection on: the vehicle knows a pad
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=1.0),
+                item(1, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=1.0, p1=60.0)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v.tick(1.0, 1.0)
+    assert answer_all(v, 7.0) == ["mon", "takeoff"]
+    v.on_state(state(7.1, h_cm=80), 7.1)
+    v.tick(7.1, 7.1)
+    assert answer_all(v, 9.0) == ["up 20"]
+    v.on_state(state(9.1, h_cm=100), 9.1)
+    v.tick(9.1, 9.1)
+    assert answer_all(v, 12.0)[0].startswith("go 200 0 0 ")
+
+    def hover(t0: float, t1: float, east_cm: int) -> list[str]:
+        """State samples each second with the pad ``east_cm`` east of the drone's centre;
+        the motions asked for meanwhile, each answered (keep-alives aside)."""
+        asked: list[str] = []
+        t = t0
+        while t <= t1:
+            v.on_state(_pad_state(t, 100, (2, -east_cm, 0)), t)
+            v.tick(t, t)
+            asked += [a for a in answer_all(v, t + 0.5) if a != "battery?"]
+            t += 1.0
+        return asked
+
+    assert hover(12.1, 20.1, 10) == [] and v.hold_corrections == 0  # 10 cm: left be
+    assert v.position_m[:2] == pytest.approx((-0.10, 2.0))
+    (fix,) = hover(21.1, 21.1, 30)  # the pad says: 30 cm west of it
+    assert fix.startswith("go 0 -30 0 ") and v.hold_corrections == 1  # body y left: east
+    assert v.position_m[:2] == pytest.approx((0.0, 2.0))
+    assert hover(23.1, 30.1, 25) == []  # drifted again at once: not before HOLD_EVERY_S
+    (fix,) = hover(31.1, 33.1, 25)
+    assert fix.startswith("go 0 -25 0 ") and v.hold_corrections == 2
