@@ -319,6 +319,8 @@ def main() -> int:
     table.add_column("mean Hz / vehicle", justify="right")
     table.add_column("worst vehicle kept", justify="right")
     for name, rate in DEFAULT_RATES_HZ.items():
+        if rate <= 0:
+            continue  # off unless a ground station asks for it
         per = [counts.get((s, name), 0) / wall for s in range(1, args.vehicles + 1)]
         table.add_row(name, f"{rate:g}", f"{statistics.fmean(per):.2f}",
                       f"{min(per) / rate:.0%}")  # fmt: skip

@@ -94,6 +94,9 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "VFR_HUD": 2.0,
     "ALTITUDE": 2.0,
     "DISTANCE_SENSOR": 2.0,
+    # Off until asked for (SET_MESSAGE_INTERVAL; MAVSDK's set_rate_attitude_quaternion): the
+    # same attitude as ATTITUDE, which every client reads already.
+    "ATTITUDE_QUATERNION": 0.0,
 }
 # Sent only when asked for (REQUEST_MESSAGE): the version, and the local frame's origin
 # (home), which MAVSDK's telemetry.get_gps_global_origin() requests.
@@ -136,6 +139,20 @@ class Snapshot:
     extra: dict[str, float] = field(default_factory=dict)
     h_acc_m: float = 0.0  # the position estimate's horizontal uncertainty (bridge.estimate)
     tof_m: float | None = None  # the downward time-of-flight range (state ``tof``), if fresh
+
+
+def quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> tuple[float, ...]:
+    """The attitude as a unit quaternion (w, x, y, z), body to NED, yaw-pitch-roll order."""
+    r, p, y = (math.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr = math.cos(r), math.sin(r)
+    cp, sp = math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
 
 
 def voltage_mv(battery_pct: float | None) -> int:
@@ -205,6 +222,9 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
         return m.MAVLink_attitude_message(
             boot_ms, math.radians(s.roll_deg), math.radians(s.pitch_deg), yaw, 0.0, 0.0, 0.0
         )
+    if name == "ATTITUDE_QUATERNION":
+        q = quaternion(s.roll_deg, s.pitch_deg, s.yaw_deg)
+        return m.MAVLink_attitude_quaternion_message(boot_ms, *q, 0.0, 0.0, 0.0)
     if name == "LOCAL_POSITION_NED":
         return m.MAVLink_local_position_ned_message(
             boot_ms, s.north_m, s.east_m, -s.up_m, vn, ve, -vu

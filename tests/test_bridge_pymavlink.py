@@ -98,6 +98,9 @@ def test_px4_quadrotor_identity_and_autopilot_version(rig) -> None:
     ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
     origin = gcs.wait("GPS_GLOBAL_ORIGIN", sysid=1)
     assert ack.result == 0 and origin.latitude == round(HOME.lat_deg * 1e7)
+    ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+    q = gcs.wait("ATTITUDE_QUATERNION", sysid=1)  # not streamed until asked for
+    assert ack.result == 0 and abs(q.q1**2 + q.q2**2 + q.q3**2 + q.q4**2 - 1) < 1e-6
     assert gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, 435).result == m.MAV_RESULT_UNSUPPORTED
     assert gcs.command(1, 31999).result == m.MAV_RESULT_UNSUPPORTED
     ack = gcs.command(1, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_HOME_POSITION)

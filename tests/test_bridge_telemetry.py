@@ -24,7 +24,7 @@ def test_default_rates_and_set_interval() -> None:
     s = Streams()
     got = count(s, 10.0)
     for name, hz in DEFAULT_RATES_HZ.items():
-        assert abs(got[name] - hz * 10) <= 1, name
+        assert abs(got.get(name, 0) - hz * 10) <= 1, name  # a stream off by default: 0
     assert s.set_interval(m.MAVLINK_MSG_ID_ATTITUDE, 50_000)  # 20 Hz
     assert s.set_interval(m.MAVLINK_MSG_ID_HOME_POSITION, -1)  # off
     assert not s.set_interval(99999, 1e6)
@@ -44,7 +44,8 @@ def test_requested_rates_are_clamped_and_bounded_per_vehicle() -> None:
     assert s.rates_hz["ATTITUDE"] == 50.0  # the per-stream floor of 20 ms
     for name in DEFAULT_RATES_HZ:  # one peer asks for everything as fast as possible
         assert s.set_interval(getattr(m, f"MAVLINK_MSG_ID_{name}"), 1)
-    assert sum(s.rates_hz.values()) <= TOTAL_MAX_HZ + 1e-9
+    # The cap, plus the 0.1 Hz floor a stream asked for after the budget ran out keeps.
+    assert sum(s.rates_hz.values()) <= TOTAL_MAX_HZ + 0.1 * len(s.rates_hz) + 1e-9
     got = count(s, 10.0)
     assert sum(got.values()) <= TOTAL_MAX_HZ * 10 + len(got)
     assert all(got.get(name, 0) >= 1 for name in DEFAULT_RATES_HZ)  # none starved to silence
@@ -65,3 +66,21 @@ def test_battery_voltage_estimate_and_charge_state() -> None:
     assert charge_state(18, 10) == m.MAV_BATTERY_CHARGE_STATE_LOW
     assert charge_state(9, 10) == m.MAV_BATTERY_CHARGE_STATE_CRITICAL
     assert charge_state(4, 10) == m.MAV_BATTERY_CHARGE_STATE_EMERGENCY
+
+
+def test_attitude_quaternion_is_off_until_asked_and_matches_the_attitude() -> None:
+    import math as _math
+
+    from bridge.mavlink_dialect import mavlink as _m
+    from bridge.telemetry import DEFAULT_RATES_HZ, MESSAGE_IDS, Streams, quaternion
+
+    streams = Streams()
+    assert "ATTITUDE_QUATERNION" not in streams.due(0.0)  # not streamed by default
+    assert MESSAGE_IDS[_m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION] == "ATTITUDE_QUATERNION"
+    assert streams.set_interval(_m.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100_000)  # 10 Hz
+    assert "ATTITUDE_QUATERNION" in streams.due(1.0)
+    assert DEFAULT_RATES_HZ["ATTITUDE_QUATERNION"] == 0.0
+    # Facing east (yaw 90): a quarter turn about the down axis.
+    w, x, y, z = quaternion(0.0, 0.0, 90.0)
+    assert (w, x, y, z) == pytest.approx((_math.sqrt(0.5), 0.0, 0.0, _math.sqrt(0.5)))
+    assert sum(c * c for c in quaternion(10.0, -5.0, 200.0)) == pytest.approx(1.0)
