@@ -614,7 +614,9 @@ def place(
     pad (``pads`` names each placed track's pad). Shifts tried: 0, then earlier (within
     ``earlier_ok_s``) and later (within ``max_later_s``) in STAGGER_S steps, never before
     ``not_before_s`` (the drone is not ready: it is still flying or recharging); if that is
-    later than the request, shifts start from it; with ``fits`` (the drone's battery, given
+    later than the request, shifts start from it. A relief (``req.move_in_s``) that would
+    reach its hold point after its swap is taken only where ``max_later_s`` is None (a late
+    relief, the last resort). With ``fits`` (the drone's battery, given
     the geometry on a layer and the hold), only candidates it allows. None if nothing fits
     within ``max_shift_s``."""
     base_shift = max(0.0, not_before_s - req.takeoff_s)
@@ -652,7 +654,10 @@ def place(
                 req.geometry.hold, req.geometry.exit, layer,
             )  # fmt: skip
             if req.move_in_s is not None:
-                hold = max(0.0, req.move_in_s - (t0 + time_to_hold_s(g, speed_mps)))
+                late_s = t0 + time_to_hold_s(g, speed_mps) - req.move_in_s
+                if late_s > 1e-6 and max_later_s is not None:
+                    continue  # at its hold point after the swap: only where nothing else is
+                hold = max(0.0, -late_s)
             if fits is not None and not fits(g, hold):
                 continue
             track = sortie_track(req.name, g, speed_mps, t0, hold, req.light_s)
