@@ -74,3 +74,37 @@ def test_turns_go_the_short_way_and_speeds_clamp() -> None:
     assert (speed_cm_s(0.01), speed_cm_s(0.55), speed_cm_s(3.0)) == (10, 55, 100)
     assert lamp_command(True, 200) == "EXT led 200 200 200"
     assert lamp_command(False) == "EXT led 0 0 0"
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 90.0, 217.0])
+def test_circle_legs_stay_on_the_circle_from_any_heading(yaw_deg: float) -> None:
+    """Each `curve`'s two points, turned from the body frame at ``yaw_deg`` back to the world,
+    lie on the circle, go round the right way, and a whole turn ends where it began."""
+    import math
+
+    from bridge.translate import circle_legs
+    from planner.tello import body_to_world_m
+
+    centre, start = (2.0, 1.0), (2.0, 2.5)  # radius 1.5, starting north of the centre
+    for clockwise, sign in ((True, -1), (False, 1)):
+        legs = circle_legs(start, centre, 2.0, clockwise, yaw_deg, 0.5)
+        here = start
+        swept = 0.0
+
+        def angle(p: tuple[float, float]) -> float:
+            return math.atan2(p[1] - centre[1], p[0] - centre[0])
+
+        for leg in legs:
+            word, *nums = leg.text.split()
+            assert word == "curve" and int(nums[6]) == 50 and nums[2] == nums[5] == "0"
+            points = [here]
+            for x_cm, y_cm in ((nums[0], nums[1]), (nums[3], nums[4])):
+                de, dn = body_to_world_m(int(x_cm) / 100, int(y_cm) / 100, yaw_deg)
+                points.append((here[0] + de, here[1] + dn))
+                assert math.dist(points[-1], centre) == pytest.approx(1.5, abs=0.02)
+            for a, b in zip(points, points[1:], strict=False):  # start -> mid -> end
+                swept += (angle(b) - angle(a) + math.pi) % (2 * math.pi) - math.pi
+            here = (here[0] + leg.delta_m[0], here[1] + leg.delta_m[1])
+            assert math.dist(here, points[-1]) < 1e-9  # the estimate moves to the arc's end
+        assert math.dist(here, start) < 0.02
+        assert len(legs) == 4 and sign * swept == pytest.approx(2 * math.pi * 2, abs=0.05)
