@@ -242,6 +242,7 @@ class MissionLimits:
     # Where the vehicle is (metres east, north of home) while it flies, else None: a fence
     # uploaded in flight must contain it.
     flying_at_m: tuple[float, float] | None = None
+    rally_first: bool = False  # RTL_TYPE 3: a return goes to a rally point when there is one
 
 
 def _finite(value: float) -> float | None:
@@ -390,14 +391,17 @@ def _orbit(item: MissionItem, limits: MissionLimits) -> Orbit:
 
 
 def mission_legs(
-    steps: tuple[MissionStep, ...] | list[MissionStep], rally: tuple[Point, ...] = ()
+    steps: tuple[MissionStep, ...] | list[MissionStep],
+    rally: tuple[Point, ...] = (),
+    rally_first: bool = False,
 ) -> list[tuple[int, str, Point, Point]]:
     """The horizontal legs a mission flies, in order, from home: ``(seq of the item flown
     to, where the leg starts in words, start, end)`` in metres east, north.
 
     Each DO_JUMP is followed once (a repeat flies the same legs again). A return goes to
-    home or the nearest rally point, whichever is nearer; its own leg is not listed, since a
-    return flies whatever the fence (as PX4's does).
+    home or the nearest rally point, whichever is nearer (``rally_first``: the nearest rally
+    point if any, RTL_TYPE 3); its own leg is not listed, since a return flies whatever the
+    fence (as PX4's does).
     """
     legs: list[tuple[int, str, Point, Point]] = []
     index = {step.seq: i for i, step in enumerate(steps)}
@@ -415,7 +419,8 @@ def mission_legs(
                 i = index[step.jump_to]
             continue
         if step.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            pos, origin = geofence.nearest(pos, ((0.0, 0.0), *rally)) or pos, "the return"
+            spots = rally if rally and rally_first else ((0.0, 0.0), *rally)
+            pos, origin = geofence.nearest(pos, spots) or pos, "the return"
             continue
         east, north, _ = step.target_m
         if step.orbit is not None:  # to the circle, then round it
@@ -433,10 +438,10 @@ def mission_legs(
 
 
 def why_mission_leaves(
-    steps: tuple[MissionStep, ...], fence: Fence, rally: tuple[Point, ...]
+    steps: tuple[MissionStep, ...], fence: Fence, rally: tuple[Point, ...], rally_first: bool
 ) -> str | None:
     """``item N: leg from ... leaves ...`` for the first leg outside ``fence``, or None."""
-    for seq, origin, a, b in mission_legs(steps, rally):
+    for seq, origin, a, b in mission_legs(steps, rally, rally_first):
         why = fence.why_leg(a, b)
         if why is not None:
             return f"item {seq}: leg from {origin} {why}"
@@ -626,7 +631,7 @@ class MissionServer:
                 if why is not None:
                     return C.MAV_MISSION_DENIED, f"item {item.seq}: rally point {why}"
         if up.mission_type == MISSION:
-            why = why_mission_leaves(tuple(up.steps), fence, rally)
+            why = why_mission_leaves(tuple(up.steps), fence, rally, self.limits.rally_first)
             if why is not None:
                 return C.MAV_MISSION_DENIED, why
         return None
@@ -700,7 +705,7 @@ class MissionServer:
             self.current_seq = self.first_flown_seq()
             self.version += 1
             return []
-        why = why_mission_leaves(self.steps, self.fence, self.rally)
+        why = why_mission_leaves(self.steps, self.fence, self.rally, self.limits.rally_first)
         if why is None:
             return []
         text = f"Stored mission now refused by the fence: {why}"

@@ -50,6 +50,9 @@ class ParamSpec:
     hi: float
     doc: str
     read_only: bool = False
+    # Where only some values in lo..hi mean something here (PX4 numbers a choice the bridge
+    # does not offer): those values, else () for the whole range.
+    choices: tuple[float, ...] = ()
 
 
 PARAMS: tuple[ParamSpec, ...] = (
@@ -71,6 +74,9 @@ PARAMS: tuple[ParamSpec, ...] = (
     ),
     # PX4's numbering: 0 none, 1 warn, 2 hold, 3 return (4 terminate and 5 land not offered).
     ParamSpec("GF_ACTION", 2, INT32, 0, 3, "geofence breach: 0 none, 1 warn, 2 hold, 3 return"),
+    # PX4's numbering: 0 home or the nearest rally point, whichever is nearer; 3 the nearest
+    # rally point if there is one, else home (1 and 2, a mission's landing, not offered).
+    ParamSpec("RTL_TYPE", 0, INT32, 0, 3, "return: 0 nearest, 3 rally first", choices=(0, 3)),
     ParamSpec("MIS_SKIP_HOME", 1, INT32, 0, 1, "1: a home-like item 0 is kept but not flown"),
     # A mission pad at home: `mon` after SDK mode, and an RTL re-centres over the pad it sees
     # (`go 0 0 h speed mN`, docs/tello-field.md#mission-pads) before it lands.
@@ -142,6 +148,9 @@ class ParamTable:
         if not spec.lo <= value <= spec.hi:
             shown = f"{int(value)}" if spec.ptype == INT32 else f"{value:g}"
             return f"{name}={shown} is outside {spec.lo:g}..{spec.hi:g}"
+        if spec.choices and value not in spec.choices:
+            offered = ", ".join(f"{c:g}" for c in spec.choices)
+            return f"{name}={value:g} is not offered (only {offered})"
         self._values[i] = float(value)
         return None
 

@@ -728,6 +728,7 @@ class Vehicle:
         lim.refuse_upload = "Mission upload refused: mission flying" if flying_mission else None
         e, n, _ = self.position_m
         lim.flying_at_m = None if self.phase is Phase.LANDED else (e, n)
+        lim.rally_first = self.table["RTL_TYPE"] == 3
 
     def _situation(self) -> Situation:
         return Situation(
@@ -744,10 +745,12 @@ class Vehicle:
         )
 
     def _return_point(self) -> tuple[float, float]:
-        """Where a return lands: home or the nearest rally point, whichever is nearer (as
-        PX4's return to the closest safe point)."""
+        """Where a return lands (PX4's ``RTL_TYPE``): 0, home or the nearest rally point,
+        whichever is nearer; 3, the nearest rally point if there is one, else home."""
         e, n, _ = self.position_m
-        return geofence.nearest((e, n), ((0.0, 0.0), *self.mission.rally)) or (0.0, 0.0)
+        rally = self.mission.rally
+        spots = rally if rally and self.table["RTL_TYPE"] == 3 else ((0.0, 0.0), *rally)
+        return geofence.nearest((e, n), spots) or (0.0, 0.0)
 
     def fence_why(self, east_m: float, north_m: float, up_m: float | None = None) -> str | None:
         """How a point is outside the geofence (distance limits and uploaded zones), or None."""

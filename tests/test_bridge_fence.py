@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from bridge import param_codec
 from bridge.geofence import Circle, Fence, Polygon
 from bridge.mavlink_dialect import mavlink as m
 from bridge.mission import MissionLimits, MissionServer
@@ -295,3 +296,30 @@ def test_arming_outside_the_fence_is_denied_as_px4_does() -> None:
     assert not v.snapshot(t).healthy & m.MAV_SYS_STATUS_PREARM_CHECK  # MAVSDK: not armable
     v.handle(from_gcs(m.MAVLink_param_set_message(1, 1, b"GF_ACTION", 0.0, 6)), t, t)
     assert v.arm() == m.MAV_RESULT_ACCEPTED  # no fence action: no pre-arm check either
+
+
+@pytest.mark.parametrize(("rtl_type", "lands_at"), [(0, (0.0, 0.0)), (3, (-1.0, 2.0))])
+def test_rtl_type_picks_home_or_the_rally_point(rtl_type: int, lands_at: tuple) -> None:
+    """RTL_TYPE 0: the nearer of home (1 m) and the rally point (2.2 m); 3: the rally point."""
+    v, t = airborne()
+
+    def handle(msg):
+        return v.handle(msg, t, t)
+
+    assert result(upload(handle, [rally_item(0, (-1.0, 2.0))], RALLY)) == m.MAV_MISSION_ACCEPTED
+    refused = v.table.refusal("RTL_TYPE", 1.0)  # a mission's landing: not offered
+    assert refused == "RTL_TYPE=1 is not offered (only 0, 3)"
+    wire = param_codec.encode(rtl_type, m.MAV_PARAM_TYPE_INT32)
+    v.handle(from_gcs(m.MAVLink_param_set_message(1, 1, b"RTL_TYPE", wire, 6)), t, t)
+    assert v.table["RTL_TYPE"] == rtl_type
+    assert reposition(v, t, 1.0, 0.0) == m.MAV_RESULT_ACCEPTED
+    t, _ = fly(v, t, 3)
+    assert command_ok(v, t, m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    t, _ = fly(v, t, 8)
+    assert v.phase is Phase.LANDED
+    assert v.position_m[:2] == pytest.approx(lands_at, abs=0.02)
+
+
+def command_ok(v: Vehicle, t: float, cmd: int) -> bool:
+    outs = v.handle(from_gcs(m.MAVLink_command_long_message(1, 1, cmd, 0, *[0.0] * 7)), t, t)
+    return any(o.msg.get_type() == "COMMAND_ACK" and o.msg.result == 0 for o in outs)
