@@ -873,8 +873,7 @@ class Vehicle:
                 why = self.leg_refusal(target, returning=self.mode in (Mode.RTL, Mode.LAND))
                 if why is not None:  # e.g. a fence uploaded after the mission, or a drift
                     self._say(m.MAV_SEVERITY_CRITICAL, f"Geofence: leg refused, {why}; holding")
-                    self._abort()
-                    self.mode = Mode.HOLD
+                    self._enter(Mode.HOLD)  # stops what was planned; a heartbeat says so
                     return
                 self._queue[0:0] = [FlyLeg(leg) for leg in self._legs_to(target)]
             case Circle(centre, orbit, up):
@@ -889,8 +888,7 @@ class Vehicle:
                 )
                 if why is not None:
                     self._say(m.MAV_SEVERITY_CRITICAL, f"Geofence: circle refused, {why}; holding")
-                    self._abort()
-                    self.mode = Mode.HOLD
+                    self._enter(Mode.HOLD)  # stops what was planned; a heartbeat says so
                     return
                 self._queue[0:0] = [Fly((*entry, up)), Arcs(at, orbit)]
             case Arcs(centre, orbit):
