@@ -154,10 +154,12 @@ Task = (
 PAD_SEEK_ALT_M = 1.0  # inside the pad camera's 0.3-1.2 m window, its footprint ~0.9 m wide
 PAD_SEEN_BELOW_M = 1.15  # at or below this the pad camera already sees the pad
 PAD_MATCH_M = 0.3  # a landing point this close to a known pad lands on that pad
-# Where to look for a pad not in view (east, north of where it should be): the camera sees
-# about ±0.43 m at PAD_SEEK_ALT_M, so four points 0.45 m out find a pad up to ~0.85 m off
-# along an axis (~0.6 m along a diagonal): beyond the estimate's usual error after a sortie.
-PAD_SEARCH_M = ((0.45, 0.0), (0.0, 0.45), (-0.45, 0.0), (0.0, -0.45))
+# Where to look for a pad not in view (east, north of where it should be), in a ring whose
+# neighbours are ~0.35 m apart: the camera sees about ±0.43 m at PAD_SEEK_ALT_M, so the ring
+# finds a pad up to ~0.85 m off in any direction, beyond the estimate's usual error after a
+# sortie. Not found, the drone lands back where the pad should be (the best guess left).
+PAD_SEARCH_M = ((0.45, 0.0), (0.4, 0.4), (0.0, 0.45), (-0.4, 0.4), (-0.45, 0.0), (-0.4, -0.4),
+                (0.0, -0.45), (0.4, -0.4))  # fmt: skip
 
 
 @dataclass(frozen=True)

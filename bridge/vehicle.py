@@ -937,7 +937,11 @@ class Vehicle:
                                 Recentre(want, look + 1)]  # fmt: skip
         else:
             which = "a pad" if want is None else f"pad m{want}"
-            self._say(m.MAV_SEVERITY_WARNING, f"No {which} in view: landing here")
+            if pad is not None and look:  # searched in vain: back where the pad should be
+                self._queue[0:0] = [Fly((*pad, None))]
+                self._say(m.MAV_SEVERITY_WARNING, f"No {which} found: landing where it should be")
+            else:
+                self._say(m.MAV_SEVERITY_WARNING, f"No {which} in view: landing here")
 
     def _unsettled(self, sim_s: float) -> bool:
         """No state sample since the last motion ended, and not yet waited SETTLE_WAIT_S."""
