@@ -138,12 +138,17 @@ async def param_and_loiter_mission(system, args) -> dict:
     ]  # fmt: skip
     await mission.set_return_to_launch_after_mission(False)
     await mission.upload_mission(MissionPlan(items))
-    await first(telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok)
+    health = await first(
+        telemetry.subscribe_health(), lambda h: h.is_armable and h.is_home_position_ok
+    )
+    all_ok = await telemetry.health_all_ok()
     await action.arm()
     await mission.start_mission()
     done = await first(mission.subscribe_mission_progress(), lambda p: p.current == p.total, 90)
     await land(action, telemetry)
-    return {"before": before, "after": after, "total": done.total}
+    flags = {name: getattr(health, name) for name in dir(health) if name.startswith("is_")}
+    return {"before": before, "after": after, "total": done.total, "health": flags,
+            "health_all_ok": all_ok}  # fmt: skip
 
 
 async def offboard_abandon(system, args) -> dict:

@@ -141,6 +141,10 @@ def test_geofence_param_int_and_a_mission_with_loiter_time_fly_to_the_end(rig: R
                      alt_m=1.2, points=[[*a, 0.0], [*b, 8.0]], fence=fence)  # fmt: skip
     # INT32 parameters bytewise, as PX4: 10 read as 10, 12 set takes.
     assert (out["before"], out["after"]) == (10, 12)
+    # 4.x's health as 3.17's: every flag but the magnetometer (a Tello has none), so
+    # health_all_ok is false (docs/mavlink-vehicle.md#health).
+    assert {k for k, ok in out["health"].items() if not ok} == {"is_magnetometer_calibration_ok"}
+    assert out["health_all_ok"] is False
     with bridge.lock:
         v = bridge.vehicle(3)
         assert v.table["BAT_RESERVE_PCT"] == 12
