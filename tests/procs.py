@@ -1,9 +1,11 @@
-"""Child processes in tests: a stop by signal, and the clean-up every test needs whatever fails."""
+"""Child processes in tests: ``skylamp`` run to its end, a stop by signal, and the clean-up every
+test needs whatever fails."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
@@ -32,3 +34,14 @@ def stop(
     """Send ``sig`` and wait (bounded) for the process to finish: its stdout and stderr."""
     proc.send_signal(sig)
     return proc.communicate(timeout=timeout_s)
+
+
+def skylamp(*args: str, timeout_s: float = 120.0, **kw: Any) -> subprocess.CompletedProcess[str]:
+    """``python -m gcs.cli ARGS`` run to its end (bounded), its output captured as text."""
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        **kw,
+    )

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.loopback import LoopbackBlock
+from tests.procs import skylamp
 
 pytestmark = pytest.mark.loopback
 
@@ -19,9 +20,7 @@ DENSE = "planner/examples/dense.json"
 
 
 def _skylamp(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=timeout
-    )
+    return skylamp(*args, timeout_s=timeout)
 
 
 def _refused(result: subprocess.CompletedProcess[str], needle: str) -> None:

@@ -14,8 +14,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,6 +37,7 @@ from planner.tello import (
     body_to_world_m,
     parse_command,
 )
+from tests.procs import skylamp
 
 pytestmark = pytest.mark.core
 
@@ -419,19 +418,8 @@ def test_geo_is_within_its_documented_accuracy(distance_m: float, bound_m: float
 
 def test_cli_writes_every_output(tmp_path: Path) -> None:
     out = tmp_path / "plan"
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "plan",
-            str(EXAMPLES / "sparse-two-groups.json"),
-            "-o",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=180,
+    result = skylamp(
+        "plan", str(EXAMPLES / "sparse-two-groups.json"), "-o", str(out), timeout_s=180
     )
     assert result.returncode == 0, result.stderr
     assert "stations 2" in result.stdout and "SA gap" in result.stdout
@@ -452,12 +440,7 @@ def test_cli_no_figures_and_fleet_warning(tmp_path: Path) -> None:
     path = tmp_path / "short.json"
     path.write_text(json.dumps(scene))
     out = tmp_path / "o"
-    result = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "plan", str(path), "-o", str(out), "--no-figures"],
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
+    result = skylamp("plan", str(path), "-o", str(out), "--no-figures", timeout_s=180)
     assert result.returncode == 0, result.stderr
     assert "fleet too small" in result.stdout
     assert not (out / "figures").exists()
@@ -490,21 +473,7 @@ def test_origin_is_the_base_when_the_base_is_not_at_zero() -> None:
 def test_cli_unwritable_output_is_one_line_exit_2(tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "plan",
-            str(EXAMPLES / "dense.json"),
-            "-o",
-            str(blocker),
-            "--no-figures",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    result = skylamp("plan", str(EXAMPLES / "dense.json"), "-o", str(blocker), "--no-figures")
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "a-file" in result.stderr

@@ -3,17 +3,29 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
 from planner.energy import TELLO_TT
-from planner.relief import ReliefError, StationTask, dark_intervals, schedule_relief
+from planner.relief import (
+    ReliefError,
+    StationSchedule,
+    StationTask,
+    dark_intervals,
+    schedule_relief,
+)
 from planner.tello import LAND_DURATION_S, TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 from planner.timeline import sortie_profile
 
 pytestmark = pytest.mark.core
 
 G = 9.81
+
+
+def _relief(tasks: list[StationTask], **kw: Any) -> list[StationSchedule]:
+    """schedule_relief with a Tello TT battery (15048 J) and a 5 s hand-over."""
+    return schedule_relief(tasks, battery_j=15048.0, handover_s=5.0, **kw)
 
 
 def test_sortie_profile_phases_and_energy_by_hand() -> None:
@@ -45,9 +57,7 @@ def _task(light_s: float, station: tuple[float, float] = (3.0, 4.0)) -> StationT
 
 
 def test_one_battery_is_one_sortie_ending_above_the_reserve() -> None:
-    [sched] = schedule_relief(
-        [_task(300.0)], battery_j=15048.0, reserve_pct=10.0, handover_s=5.0, recharge_s=60.0
-    )
+    [sched] = _relief([_task(300.0)], reserve_pct=10.0, recharge_s=60.0)
     [so] = sched.sorties
     assert so.uav == 1 and so.takeoff_s == 0.0
     assert so.off_station_s - so.on_station_s == pytest.approx(300.0)
@@ -59,9 +69,7 @@ def test_long_station_is_relieved_with_overlap_and_reserve_exactly_kept() -> Non
     prof = _task(2000.0).profile
     usable = 15048.0 * 0.9
     max_light = prof.max_light_s(usable)
-    [sched] = schedule_relief(
-        [_task(2000.0)], battery_j=15048.0, reserve_pct=10.0, handover_s=5.0, recharge_s=60.0
-    )
+    [sched] = _relief([_task(2000.0)], reserve_pct=10.0, recharge_s=60.0)
     assert len(sched.sorties) == math.ceil((2000.0 - 5.0) / (max_light - 5.0))
     for a, b in zip(sched.sorties, sched.sorties[1:], strict=False):
         assert b.on_station_s == pytest.approx(a.off_station_s - 5.0)  # relief already there
@@ -80,14 +88,7 @@ def test_long_station_is_relieved_with_overlap_and_reserve_exactly_kept() -> Non
 
 def test_fleet_of_one_reports_the_dark_gap_it_cannot_avoid() -> None:
     task = _task(1500.0)
-    [sched] = schedule_relief(
-        [task],
-        battery_j=15048.0,
-        reserve_pct=10.0,
-        handover_s=5.0,
-        recharge_s=60.0,
-        fleet_size=1,
-    )
+    [sched] = _relief([task], reserve_pct=10.0, recharge_s=60.0, fleet_size=1)
     first, second = sched.sorties[0], sched.sorties[1]
     assert first.uav == second.uav == 1
     assert second.takeoff_s == pytest.approx(first.land_s + 60.0)
@@ -99,9 +100,7 @@ def test_fleet_of_one_reports_the_dark_gap_it_cannot_avoid() -> None:
 
 def test_two_stations_one_drone_second_station_is_lit_late_not_dropped() -> None:
     a, b = _task(100.0), StationTask("S2", _task(100.0, (-3.0, 4.0)).profile, 100.0)
-    s1, s2 = schedule_relief(
-        [a, b], battery_j=15048.0, reserve_pct=10.0, handover_s=5.0, recharge_s=30.0, fleet_size=1
-    )
+    s1, s2 = _relief([a, b], reserve_pct=10.0, recharge_s=30.0, fleet_size=1)
     assert not s1.dark
     [late] = s2.sorties
     assert late.uav == 1
@@ -112,14 +111,7 @@ def test_two_stations_one_drone_second_station_is_lit_late_not_dropped() -> None
 
 
 def test_first_sortie_uses_the_fleet_charge_then_full_after_recharge() -> None:
-    [sched] = schedule_relief(
-        [_task(1500.0)],
-        battery_j=15048.0,
-        reserve_pct=10.0,
-        handover_s=5.0,
-        recharge_s=0.0,
-        first_battery_pct=50.0,
-    )
+    [sched] = _relief([_task(1500.0)], reserve_pct=10.0, recharge_s=0.0, first_battery_pct=50.0)
     assert sched.sorties[0].battery_start_pct == 50.0
     assert sched.sorties[0].battery_end_pct == pytest.approx(10.0)
     assert any(s.battery_start_pct == 100.0 for s in sched.sorties[1:])
@@ -128,7 +120,7 @@ def test_first_sortie_uses_the_fleet_charge_then_full_after_recharge() -> None:
 def test_station_out_of_reach_is_a_one_line_error() -> None:
     far = _task(60.0, (300.0, 400.0))  # 500 m at 1 m/s: 1000 s of transit
     with pytest.raises(ReliefError) as info:
-        schedule_relief([far], battery_j=15048.0, reserve_pct=10.0, handover_s=5.0, recharge_s=60.0)
+        _relief([far], reserve_pct=10.0, recharge_s=60.0)
     assert "S1" in str(info.value) and "500.0 m" in str(info.value)
     assert "\n" not in str(info.value)
 
@@ -144,14 +136,7 @@ def test_dark_intervals() -> None:
 
 
 def test_a_relief_waiting_powered_on_takes_off_with_less() -> None:
-    [sched] = schedule_relief(
-        [_task(1500.0)],
-        battery_j=15048.0,
-        reserve_pct=20.0,
-        handover_s=5.0,
-        recharge_s=60.0,
-        idle_w=2.0,
-    )
+    [sched] = _relief([_task(1500.0)], reserve_pct=20.0, recharge_s=60.0, idle_w=2.0)
     first, second = sched.sorties[0], sched.sorties[1]
     assert first.battery_start_pct == 100.0  # took off at 0 s: no wait
     expected = 100.0 - 100.0 * 2.0 * second.takeoff_s / 15048.0
@@ -161,11 +146,9 @@ def test_a_relief_waiting_powered_on_takes_off_with_less() -> None:
 
 def test_a_relief_drained_by_waiting_is_an_error() -> None:
     with pytest.raises(ReliefError, match="after waiting powered on"):
-        schedule_relief(
+        _relief(
             [_task(3000.0)],
-            battery_j=15048.0,
             reserve_pct=20.0,
-            handover_s=5.0,
             recharge_s=0.0,
             first_battery_pct=30.0,
             idle_w=20.0,  # an absurd idle draw: the relief is flat before it is needed

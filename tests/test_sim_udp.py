@@ -119,6 +119,16 @@ def station_factory() -> Iterator:
         st.close()
 
 
+def _one_up(swarm_factory, station_factory, speed: float):
+    """One SITL drone at ``speed``, in SDK mode and taken off by a station."""
+    swarm = swarm_factory(n=1, speed=speed)
+    st = station_factory(swarm)
+    d = swarm.drones[0]
+    st.ask(d.address, "command")
+    st.ask(d.address, "takeoff")
+    return swarm, st, d
+
+
 def test_raw_datagrams_get_the_drones_exact_replies(swarm_factory, station_factory) -> None:
     swarm = swarm_factory(n=1, speed=10.0)
     st = station_factory(swarm)
@@ -171,11 +181,7 @@ def test_raw_datagrams_get_the_drones_exact_replies(swarm_factory, station_facto
 
 
 def test_emergency_is_not_answered_and_drops_the_drone(swarm_factory, station_factory) -> None:
-    swarm = swarm_factory(n=1, speed=20.0)
-    st = station_factory(swarm)
-    d = swarm.drones[0]
-    st.ask(d.address, "command")
-    st.ask(d.address, "takeoff")
+    swarm, st, d = _one_up(swarm_factory, station_factory, speed=20.0)
     st.silent(d.address, "emergency")
     assert not d.model.flying and d.model.height_m == 0.0
 
@@ -188,11 +194,7 @@ _STATE_RE = re.compile(
 
 
 def test_state_string_field_by_field(swarm_factory, station_factory) -> None:
-    swarm = swarm_factory(n=1, speed=10.0)
-    st = station_factory(swarm)
-    d = swarm.drones[0]
-    st.ask(d.address, "command")
-    st.ask(d.address, "takeoff")
+    swarm, st, d = _one_up(swarm_factory, station_factory, speed=10.0)
     st.ask(d.address, "cw 90")
     st.ask(d.address, "speed 50")
     st.send(d.address, "forward 200")  # east at 0.5 m/s for 4 s
@@ -493,11 +495,7 @@ def test_stop_leaves_no_thread_or_socket(loopback: LoopbackBlock) -> None:
 
 
 def test_record_shows_a_move_run_twice_after_a_lost_reply(swarm_factory, station_factory) -> None:
-    swarm = swarm_factory(n=1, speed=20.0)
-    st = station_factory(swarm)
-    d = swarm.drones[0]
-    st.ask(d.address, "command")
-    st.ask(d.address, "takeoff")
+    swarm, st, d = _one_up(swarm_factory, station_factory, speed=20.0)
     # From now on every reply is lost: a naive client re-sends the move it heard nothing about.
     d.link.plan = d.link.plan.with_(drop_reply=1.0)
     st.send(d.address, "forward 100")
