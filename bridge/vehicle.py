@@ -930,9 +930,13 @@ class Vehicle:
         elif pad is not None and look < len(PAD_SEARCH_M) and self.estimate.fixes:
             # (No fix all flight, not even over its own pad after the takeoff: the pads are
             # not where the map says, or not seen at all; searching would find nothing.)
-            if seen is None and look == 0:
+            # The asked pad fixed the estimate since the last motion (seen at the edge of the
+            # camera's footprint, gone in the newest sample): fly over it, do not search on.
+            fix = self.estimate.last_fix
+            fixed = fix is not None and fix.mid == want and fix.at_s >= self.estimate.commanded_at_s
+            if seen is None and not fixed and look == 0:
                 self._say(m.MAV_SEVERITY_INFO, f"Pad m{want} not in view: searching")
-            off = (0.0, 0.0) if seen is not None else PAD_SEARCH_M[look]
+            off = (0.0, 0.0) if seen is not None or fixed else PAD_SEARCH_M[look]
             self._queue[0:0] = [Fly((pad[0] + off[0], pad[1] + off[1], None)),
                                 Recentre(want, look + 1)]  # fmt: skip
         else:
