@@ -157,6 +157,10 @@ HOLD_XY_M = 0.2
 HOLD_Z_M = 0.12
 HOLD_EVERY_S = 10.0
 HOLD_MIN_LEFT_S = 5.0
+# The failsafe parameters' valid values (a parameter outside them holds, as PX4's default
+# branch does); sets built once, not at every tick of every vehicle.
+_LOSS_ACTIONS = frozenset(a.value for a in LossAction)
+_FENCE_ACTIONS = frozenset(a.value for a in FenceAction)
 
 
 @dataclass
@@ -1056,14 +1060,14 @@ class Vehicle:
     def _check_gcs(self, link_s: float) -> None:
         value = int(self.table["NAV_DLL_ACT"])
         # The table keeps it in 0..3; anything else would hold, as PX4's default branch does.
-        action = LossAction(value) if value in {a.value for a in LossAction} else LossAction.HOLD
+        action = LossAction(value) if value in _LOSS_ACTIONS else LossAction.HOLD
         timeout = self.table["COM_DL_LOSS_T"]
         airborne = self.phase is Phase.AIRBORNE
         self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
 
     def _check_fence(self) -> None:
         value = int(self.table["GF_ACTION"])
-        action = FenceAction(value) if value in {a.value for a in FenceAction} else FenceAction.HOLD
+        action = FenceAction(value) if value in _FENCE_ACTIONS else FenceAction.HOLD
         airborne = self.phase is Phase.AIRBORNE
         why = self.fence_why(*self.position_m) if airborne else None
         self._failsafe(self._fence_watch.update(why, action, airborne, self.mode))
