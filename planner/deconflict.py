@@ -747,7 +747,6 @@ def separation_report(
     Samples are put on one time grid by holding each drone's last sample (a 10 Hz trace, a
     0.1 s grid)."""
     names = sorted(tracks)
-    series_t: list[float] = []
     rows = {n: np.asarray(tracks[n], dtype=np.float64).reshape(-1, 5) for n in names}
     if not names:
         return SeparationReport(math.inf, math.inf, (), 0.0, ())
@@ -796,11 +795,9 @@ def separation_report(
                     Conflict(names[i], names[j], float(grid[at[k]]), kind, float(dh[k]),
                              float(dz[k]))
                 )  # fmt: skip
-    series_t = list(grid)
-    series = tuple(
-        (round(float(t), 3), float(d) if math.isfinite(d) else math.nan)
-        for t, d in zip(series_t, min_dist, strict=True)
-    )
+    # Python floats in bulk (tolist), rounded as before: one series point per 0.1 s of run.
+    finite = np.where(np.isfinite(min_dist), min_dist, np.nan).tolist()
+    series = tuple((round(t, 3), d) for t, d in zip(grid.tolist(), finite, strict=True))
     return SeparationReport(
         min_close_horizontal_m=min_close,
         min_distance_m=float(min_dist.min()) if len(min_dist) else math.inf,
