@@ -538,3 +538,47 @@ def test_a_hover_over_a_known_pad_corrects_a_drift_the_pad_shows() -> None:
     assert hover(23.1, 30.1, 25) == []  # drifted again at once: not before HOLD_EVERY_S
     (fix,) = hover(31.1, 33.1, 25)
     assert fix.startswith("go 0 -25 0 ") and v.hold_corrections == 2
+
+
+def test_a_landing_on_a_known_pad_searches_for_it_and_re_centres() -> None:
+    """NAV_LAND on pad m2: down to 1.0 m; the pad not in view, the first search point; seen
+    there, ``go 0 0 100 speed m2`` (flown by the pad) and land. A flight that never saw a pad
+    of its map (not even its own after the takeoff) does not search: it lands where it is."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    pads = ((1, HOME.lat_deg, HOME.lon_deg), (2, lat, lon))
+    for seen_at_takeoff in (True, False):
+        v = Vehicle(1, HOME, pads=pads)
+        up(v)
+        _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                    item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=2.0),
+                    item(2, m.MAV_CMD_NAV_LAND, lat, lon)])  # fmt: skip
+        v.arm()
+        assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+        v.tick(1.0, 1.0)
+        assert answer_all(v, 7.0) == ["mon", "takeoff"]
+        t, flown = 7.1, []
+        below = [(1, 0, 0) if seen_at_takeoff else (-1, -100, -100)]  # what each sample sees
+        while v.phase is not Phase.LANDED and t < 60.0:
+            h_cm = round(v.position_m[2] * 100)
+            v.on_state(_pad_state(t, h_cm, below[-1]), t)
+            v.tick(t, t)
+            asked = [a for a in answer_all(v, t + 0.5) if a != "battery?"]
+            flown += asked
+            if asked and asked[-1].startswith("go 0 -45 0 "):  # at the first search point
+                below.append((2, -40, 0))  # there pad m2 is seen, 40 cm east of the drone
+            elif asked:
+                below.append((-1, -100, -100))
+            t += 1.0
+        assert v.phase is Phase.LANDED and flown[-1] == "land"
+        if seen_at_takeoff:
+            assert flown[-4].startswith("down 100")  # into the pad camera's window
+            assert flown[-3].startswith("go 0 -45 0 ")  # the ring's first point: 0.45 m east
+            assert flown[-2].startswith("go 0 0 100 ") and flown[-2].endswith(" m2")  # by the pad
+            assert "Pad m2 not in view: searching" in v.statustexts
+            assert v.position_m[:2] == pytest.approx((0.0, 2.0))
+        else:
+            assert flown[-2].startswith("down 100")
+            assert "No pad m2 in view: landing here" in v.statustexts
