@@ -611,6 +611,15 @@ def test_qgc_replay_connect_then_fly_a_plan_with_fence_rally_jump_and_pause(rig)
         while 4 not in reached:
             reached.append(gcs.wait("MISSION_ITEM_REACHED", sysid=v, timeout_s=20).seq)
         gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, v, 20)
+        # A QGC connecting now downloads the fence (and rally) it finds: as uploaded.
+        gcs.mav.mission_request_list_send(v, 1, fence_type)
+        assert gcs.wait("MISSION_COUNT", lambda c: c.mission_type == fence_type, v).count == 4
+        for seq, sent in enumerate(fence):
+            gcs.mav.mission_request_int_send(v, 1, seq, fence_type)
+            got = gcs.wait("MISSION_ITEM_INT", lambda i, s=seq: i.seq == s, v)
+            assert (got.command, got.frame, got.x, got.y, got.param1, got.mission_type) == (
+                sent.command, sent.frame, sent.x, sent.y, sent.param1, fence_type)  # fmt: skip
+        gcs.mav.mission_ack_send(v, 1, 0, fence_type)
     finally:
         gcs.beating = False
     assert reached == [0, 1, 2, 1, 2, 4]  # the jump flew items 1 and 2 once more
