@@ -91,7 +91,8 @@ def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(
     # Half the replies lost and each read sent once (no re-sends), the 10 Hz state untouched:
     # some reads go unanswered (1 - 0.5**12 ~ 99.98 %), yet the drone is plainly alive.
     clock = ScaledClock(20.0)
-    config = MatcherConfig(probe_framing=False, max_attempts=1)  # plain firmware, no re-sends
+    # plain firmware, no re-sends (not even the extra ones fresh state allows a live drone)
+    config = MatcherConfig(probe_framing=False, max_attempts=1, max_attempts_alive=1)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock, config=config) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5,
