@@ -151,8 +151,9 @@ BREACH_MARGIN_M = 0.2
 PAD_SAY_M = 0.1  # a pad fix that moves the estimate this far is told in a STATUSTEXT
 # Holding a point (a hover, or a mission item re-planned at the point just flown to): a known
 # error (the measured height, a pad fix) is corrected only beyond these, since a correction
-# inside the SDK's 20 cm dead band is flown out and back (40-60 cm of motion, 2-3 s, about
-# 10 J). In a hover at most every HOLD_EVERY_S, and only with HOLD_MIN_LEFT_S still to go.
+# inside the SDK's 20 cm dead band is flown out and back (40-60 cm of motion, 2-3 s moving
+# rather than holding; under 1 J beyond the hover's power, planner.energy). In a hover at
+# most every HOLD_EVERY_S, and only with HOLD_MIN_LEFT_S still to go.
 HOLD_XY_M = 0.2
 HOLD_Z_M = 0.12
 HOLD_EVERY_S = 10.0
