@@ -453,7 +453,9 @@ def test_planner_mission_flies_to_the_end(rig) -> None:
     assert math.hypot(pose.x_m, pose.y_m) < 0.3
 
 
-def test_a_tello_error_reply_is_a_statustext_and_the_mission_holds(rig) -> None:
+def test_a_tello_error_reply_is_a_statustext_and_no_vision_positioning_lands(rig) -> None:
+    # "No valid imu" is the Tello's answer without vision positioning: it drifts and refuses
+    # every move, so the vehicle says so and lands where it is (docs/tello-field.md#positioning).
     gcs, swarm, bridge = rig
     drone = swarm.drones[5]
     items = [raw_item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
@@ -463,11 +465,10 @@ def test_a_tello_error_reply_is_a_statustext_and_the_mission_holds(rig) -> None:
     assert gcs.command(6, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
     assert gcs.command(6, m.MAV_CMD_DO_SET_MODE, 1, 4, 4).result == 0
     assert gcs.said(6, "Tello: error No valid imu")  # the SITL's reply to the 2nd motion
-    gcs.wait("HEARTBEAT", lambda h: h.custom_mode == (4 << 16 | 3 << 24), 6)  # Hold
-    assert drone.model.flying and len(drone.record.motions()) == 1  # the move never ran
-    assert gcs.command(6, m.MAV_CMD_NAV_LAND).result == 0
+    assert gcs.said(6, "No vision positioning: landing here")
     gcs.wait("HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 6)
     assert not drone.model.flying
+    assert [c.text for c in drone.record.motions()] == ["takeoff", "land"]  # no move ran
 
 
 def test_geofence_and_rally_over_the_wire_a_breach_returns_to_the_rally_point(rig) -> None:
