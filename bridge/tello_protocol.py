@@ -268,10 +268,19 @@ _NUMERIC_READS = frozenset(
 )
 
 
-def _fits(cmd: SdkCommand, kind: ReplyKind, value: object) -> bool:
+# What the TT answers its expansion-board commands (docs/tello-sdk.md#replies): a bare `ok`
+# to `EXT led` is another command's (a motion's owed `ok` once completed a lamp command that
+# never arrived: whole-stack fuzz, plain firmware, the users never lit).
+_EXT_OK = {"led": "led ok", "mled": "matrix ok"}
+
+
+def _fits(cmd: SdkCommand, kind: ReplyKind, value: object, text: str = "") -> bool:
     """Could a reply of this shape be the answer to ``cmd``? (Errors fit anything.)"""
     if kind is ReplyKind.ERROR:
         return True
+    if cmd.kind is CommandKind.EXT and cmd.args and kind is ReplyKind.OK:
+        want = _EXT_OK.get(str(cmd.args[0]).lower())
+        return want is None or text.lower() == want
     if cmd.kind is CommandKind.READ:
         if kind is not ReplyKind.VALUE:
             return False
@@ -378,6 +387,12 @@ class MatcherConfig:
     height_noise_cm: float = 8.0  # height changes within this are hover jitter, not a move
     yaw_noise_deg: float = 3.0
     rotate_deg_s: float = 90.0
+    # Plain firmware, a level move whose start the state does not show (no sample since its
+    # onset this long after it): one more copy, while the first would still fly, at most
+    # this fraction of its physical minimum after the send (_copy_at).
+    travel_copy: bool = True
+    travel_copy_look_s: float = 0.2
+    travel_copy_fraction: float = 0.6
     # "Re" framing. The transport turns the probe on; a bare matcher talks plain text.
     probe_framing: bool = False
     probe_attempts: int = 5  # framed `sdk?` sends (4 copies each) before a silent drone is plain
@@ -442,6 +457,10 @@ def _retryable(cmd: SdkCommand) -> bool:
 # window proves the move never started.
 MOTION_ONSET_S = 0.35
 LANDED_HEIGHT_CM = 5.0  # a height at or below this after a `land` is sent: it is down
+# ... and above this (in a sample at most 0.3 s old) it is not: a `land` is answered on the
+# ground (the SITL answers at touch-down; a 0.3 s old sample of a drone landing at 0.5 m/s
+# is 15 cm off).
+AIRBORNE_HEIGHT_CM = 40.0
 
 
 @dataclass
@@ -542,12 +561,23 @@ class _Evidence:
     min_height_cm: float = math.inf
     pad_moved_cm: float = 0.0
     still_in_onset_window: bool = False  # a still sample where a level move must be moving
+    onset_from_s: float = -math.inf  # the window opens an onset after this (the last copy)
     still: _Stillness | None = None
     _prev: TelloState | None = None
 
     def __post_init__(self) -> None:
         if self.still is None:
             self.still = _Stillness(self.moving_cm_s)
+        self.onset_from_s = max(self.onset_from_s, self.sent_s)
+
+    def copied(self, now_s: float) -> None:
+        """A copy went out at ``now_s``: only from its onset is any copy surely moving."""
+        self.onset_from_s = now_s
+        self.still_in_onset_window = False
+
+    def seen_since_onset(self) -> bool:
+        """A sample came from when the motion, had it started, would show."""
+        return self.last_s is not None and self.last_s >= self.onset_from_s + MOTION_ONSET_S
 
     @property
     def still_since_s(self) -> float | None:
@@ -571,7 +601,7 @@ class _Evidence:
         self.max_ground_cm_s = max(self.max_ground_cm_s, ground)
         if prev is not None and s.velocity is not None:
             self.path_cm += ground * min(max(0.0, t - prev.received_at_s), 0.5)
-        if self.sent_s + MOTION_ONSET_S <= t < self.sent_s + self.min_travel_s:
+        if self.onset_from_s + MOTION_ONSET_S <= t < self.sent_s + self.min_travel_s:
             self.still_in_onset_window |= ground <= self.moving_cm_s
         if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
             d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
@@ -709,6 +739,7 @@ class _InFlight:
     evidence: _Evidence
     verify_deadline_s: float = math.inf
     early_s: float = math.inf  # when to look whether a motion (or landing) has started
+    copy_s: float = math.inf  # plain: when a travel copy goes if the state cannot show a start
     frame_index: int | None = None  # framed: the index every copy of it carries
     probe: bool = False  # the framing probe: its outcome sets Framing, no caller waits
     live_copies: int = 1  # copies sent and not refused: one of them may be flying
@@ -879,13 +910,16 @@ class TelloMatcher:
             return [Dropped(text, f"unframed reply while framed {f.cmd.text!r} waits", now_s)]
         if text.lower().startswith(("unknown command: re", "unknow command: re")):
             return [Dropped(text, "plain firmware refusing an earlier framed copy", now_s)]
-        if not _fits(f.cmd, kind, value):
+        if not _fits(f.cmd, kind, value, text):
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and f.refused_s is not None:
             # Refused and not yet sent again: nothing of ours runs, the `ok` is another's.
             return [Dropped(text, f"{f.cmd.text!r} was refused, not yet sent again", now_s)]
         if kind is ReplyKind.OK and self._too_early(f, now_s):
             return [Dropped(text, f"too early to answer {f.cmd.text!r}", now_s)]
+        if kind is ReplyKind.OK and f.cmd.kind is CommandKind.LAND and self._airborne(now_s):
+            # A Tello answers `land` on the ground: this is a late `ok` of the last motion.
+            return [Dropped(text, "the state shows the drone still in the air", now_s)]
         if kind is ReplyKind.OK and self._proven_not_run(f, now_s):
             return [Dropped(text, f"the state shows {f.cmd.text!r} never ran", now_s)]
         if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd) and f.running:
@@ -945,6 +979,8 @@ class TelloMatcher:
             return self._framed_tick(f, now_s) if now_s >= f.deadline_s else []
         if self._rc_due(now_s):
             return self._rc_keepalive(now_s) + self.tick(now_s)
+        if self.state is MatcherState.AWAITING and f.copy_s <= now_s:
+            return self._travel_copy(f, now_s)
         if self.state is MatcherState.AWAITING and f.early_s <= now_s < f.deadline_s:
             return self._early_check(f, now_s)
         if self.state is MatcherState.AWAITING and now_s >= f.deadline_s:
@@ -986,7 +1022,7 @@ class TelloMatcher:
             # time already past: in a state gap that would spin the I/O loop until a sample.
             recheck = max((f.evidence.last_s or f.deadline_s), self._seen_s) + 0.1
             return min(f.verify_deadline_s, recheck, keep)
-        return min(f.early_s, f.deadline_s, keep)
+        return min(f.early_s, f.copy_s, f.deadline_s, keep)
 
     @property
     def busy(self) -> bool:
@@ -1077,6 +1113,13 @@ class TelloMatcher:
         self._rc_sent_s = now_s
         return [Send("rc 0 0 0 0", 1, True)]
 
+    def _airborne(self, now_s: float) -> bool:
+        """Fresh state (a stream-period or so old) shows the drone well above the ground."""
+        st = self.last_state
+        if st is None or now_s - st.received_at_s > self.config.gate_flowing_s:
+            return False
+        return (st.height_cm or 0.0) > AIRBORNE_HEIGHT_CM
+
     def _proven_not_run(self, f: _InFlight, now_s: float) -> bool:
         """An ``ok`` for a motion whose effect fresh state contradicts (no climb, no turn, no
         start) is the late or doubled answer of an earlier command."""
@@ -1123,7 +1166,37 @@ class TelloMatcher:
             f.frame_index = self._index = tello_frame.next_index(self._index)
             f.deadline_s = now_s + self._framed_wait_s(f)
             return [Send(p.cmd.text, 1, keepalive, f.frame_index, tello_frame.COPIES)]
+        f.copy_s = self._copy_at(p.cmd, now_s)
         return [Send(p.cmd.text, 1, keepalive)]
+
+    def _copy_at(self, cmd: SdkCommand, now_s: float) -> float:
+        """Plain firmware, a level move: when to send one more copy if by then no sample has
+        come from when the move would show (a state gap right after the send).
+
+        The copy goes while the first, had it arrived, would still be flying (at most
+        ``travel_copy_fraction`` of the move's physical minimum after the send): the drone
+        then refuses it ("Not joystick", and the first's own ``ok`` is awaited), or, the
+        first lost, flies it. Either way the move flies once, and a lost command no longer
+        needs the state to show it never started. Shorter moves get no copy.
+        """
+        cfg = self.config
+        if not cfg.travel_copy or not _level_cm(cmd) or _climb_cm(cmd):
+            return math.inf
+        at = now_s + MOTION_ONSET_S + cfg.travel_copy_look_s
+        least = minimum_duration_s(cmd, self.speed_cm_s, cfg.rotate_deg_s)
+        return at if at <= now_s + cfg.travel_copy_fraction * least else math.inf
+
+    def _travel_copy(self, f: _InFlight, now_s: float) -> list[Output]:
+        f.copy_s = math.inf
+        if f.running or f.evidence.moved(f.cmd) or f.evidence.seen_since_onset():
+            return []  # the state shows it (or the early check will prove it did not start)
+        if f.attempt >= self.config.max_motion_attempts:
+            return []
+        f.attempt += 1
+        f.live_copies += 1
+        f.evidence.copied(now_s)
+        self.last_activity_s = now_s
+        return [Send(f.cmd.text, f.attempt, f.keepalive)]
 
     def _busy_with_first_copy(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
         """``error Not joystick`` to a re-sent motion: the drone refuses the copy because it is
@@ -1212,6 +1285,14 @@ class TelloMatcher:
         if now_s < self._gate_open_at(f.refused_s) or not self._gate_open(now_s, f.refused_s):
             return []
         f.refused_s = None
+        if f.frame_index is None and f.evidence.moved(f.cmd):
+            # The state shows it flying after all: the refusal was a stale or doubled one.
+            # Never fly it again; its own `ok` (or the state) completes it.
+            f.running = True
+            f.attempt = self.config.max_motion_attempts
+            f.early_s = self._seen_s
+            f.deadline_s = max(f.first_sent_s + self._timeout_s(f.cmd, f.keepalive), now_s)
+            return []
         if f.frame_index is None:
             return self._resend(f, now_s)
         f.frame_index = self._index = tello_frame.next_index(self._index)
@@ -1304,6 +1385,7 @@ class TelloMatcher:
         f.deadline_s = now_s + timeout
         f.evidence = self._evidence(f.cmd, now_s)
         f.early_s = self._early_at(f.cmd, now_s)
+        f.copy_s = self._copy_at(f.cmd, now_s) if _watched(f.cmd) else math.inf
         f.live_copies += 1
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s

@@ -375,6 +375,9 @@ class Vehicle:
         elif p.kind is SdkKind.LEG and p.leg is not None:
             if ok:
                 self.estimate.leg_done(p.leg, sim_s)
+                if reply.unconfirmed:  # plain firmware: docs/tello-link.md, "cannot tell"
+                    note = f"Tello: cannot tell whether '{p.text}' ran: counted as flown"
+                    self._say(m.MAV_SEVERITY_WARNING, note)
             else:
                 # Refused ("Not joystick" even once the drone was still: the transport re-sends
                 # it then), failed, or no reply and no state to tell: never counted as flown.

@@ -280,6 +280,20 @@ def test_a_refused_leg_is_never_counted_as_flown() -> None:
     assert v.take_sdk() == [] or all(r.text == "battery?" for r in v.take_sdk())
 
 
+def test_a_leg_the_state_could_not_confirm_is_counted_and_said() -> None:
+    """Plain firmware, a level move hidden in a state gap (docs/tello-link.md): flying it
+    again could fly it twice, so it counts as flown, and the GCS is told."""
+    from dataclasses import replace
+
+    v = take_off(Vehicle(1, HOME))
+    assert v.reposition((2.0, 0.0, None)) == m.MAV_RESULT_ACCEPTED
+    v.tick(4.0, 4.0)
+    (req,) = v.take_sdk()
+    v.on_reply(req.token, replace(OK, inferred=True, unconfirmed=True), 9.0)
+    assert abs(v.position_m[0] - 2.0) < 0.05
+    assert any("cannot tell" in t and req.text in t for t in v.statustexts)
+
+
 def test_the_phase_table_moves_only_where_it_says() -> None:
     from bridge.modes import PHASE_TABLE, PhaseEvent, next_phase
 

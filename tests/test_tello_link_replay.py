@@ -131,3 +131,38 @@ def test_re_lines_of_a_flight_text_fly_framed_each_move_once(
     else:
         assert sends and not any("frame_index" in r for r in sends)
         assert warned
+
+
+def test_doubled_and_late_framed_replies_never_complete_the_wrong_command(
+    loopback: LoopbackBlock,
+) -> None:
+    """Every reply doubled, and the drone's replies to a motion held back 3 s past its end:
+    each framed command is completed by its own index's reply only. Judged by the SITL: a
+    read gets the drone's own answer, and a motion completes only once the drone has stopped
+    where it should be."""
+    clock = ScaledClock(20.0)
+    with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
+        cfg = SwarmConfig(n=1, first_ip=loopback.ip(21), port=0, state_port=tp.state_port, seed=5,
+                          hardware="RMTT", spread=0.0)  # fmt: skip
+        with Swarm.start(cfg, clock=clock) as swarm:
+            sim = swarm.drones[0]
+            d = tp.drone(sim.address)
+            assert d.send("command").ok
+            assert d.send("speed 100").ok
+            assert tp.drones[0]._matcher.framing is Framing.FRAMED
+            sim.link.plan = FaultPlan(duplicate_reply=1.0)
+            assert d.send("takeoff").ok
+            for text, height_m, yaw_deg in (("up 30", 1.1, 0.0), ("cw 45", 1.1, 45.0),
+                                            ("down 30", 0.8, 45.0)):  # fmt: skip
+                late = _late(swarm, d, text, 3.0)  # its reply 3 s late, and doubled
+                sim.link.plan = FaultPlan(duplicate_reply=1.0)
+                # The next command goes at once: the late doubles of `text` must not answer it.
+                assert d.send("sn?").value == sim.serial
+                reply = late.result(timeout=30)
+                assert reply.ok and not reply.inferred, reply
+                assert not sim.model._seg  # the drone had stopped when its `ok` completed it
+                assert sim.model.height_m == pytest.approx(height_m, abs=0.02)
+                assert sim.model.yaw_deg == pytest.approx(yaw_deg, abs=0.5)
+            assert d.send("land").ok
+            flown = [c.text for c in sim.record.motions()]
+            assert flown == ["takeoff", "up 30", "cw 45", "down 30", "land"], flown

@@ -578,3 +578,52 @@ def test_rc_feeds_the_watchdog_of_a_flying_drone_while_a_lamp_command_waits() ->
     assert not [s for s in sends(early) if s.text == "rc 0 0 0 0"]
     rc = [s for s in sends(late) if s.text == "rc 0 0 0 0"]
     assert rc and all(s.keepalive for s in rc)  # due 7 s after the drone was last heard
+
+
+def _fast(m: TelloMatcher) -> None:
+    m.receive_state(state(0.0))
+    m.submit("speed 100", 0.0, "s")
+    m.receive_reply(b"ok", 0.05)
+
+
+def test_a_level_move_whose_start_the_state_cannot_show_gets_one_travel_copy() -> None:
+    """State silent after the send: one more copy while the first would still fly. If the
+    first runs the drone refuses the copy, and the first's `ok` completes the move."""
+    m = TelloMatcher()
+    _fast(m)
+    m.submit("forward 150", 0.1, "f")  # 1.35 s at least: a copy at 0.65 s, before 0.81 s
+    assert m.next_deadline_s() == pytest.approx(0.65)
+    (copy,) = moves(m.tick(0.65))
+    assert (copy.text, copy.attempt) == ("forward 150", 2)
+    out = m.receive_reply(b"error Not joystick", 0.7)  # the first runs
+    assert dropped(out) and not done(out)
+    (c,) = done(m.receive_reply(b"ok", 2.1))
+    assert c.token == "f" and c.reply.ok and not c.reply.inferred
+
+
+def test_no_travel_copy_when_the_state_shows_the_start_or_for_a_short_move() -> None:
+    m = TelloMatcher()
+    _fast(m)
+    m.submit("forward 150", 0.1, "f")
+    out = stream(m, 0.2, 1.2, vgx=10)  # it shows moving
+    assert not moves(out)
+    m = TelloMatcher()
+    _fast(m)
+    m.submit("forward 40", 0.1, "g")  # 0.36 s at least: no time for a copy
+    assert not moves([*m.tick(0.65), *m.tick(0.9)])
+
+
+def test_a_bare_ok_answers_no_lamp_command_and_no_landing_in_the_air() -> None:
+    m = TelloMatcher()
+    m.submit("EXT led 255 0 0", 0.0, "l")
+    assert dropped(m.receive_reply(b"ok", 0.5))  # a motion's owed `ok`
+    (c,) = done(m.receive_reply(b"led ok", 0.6))
+    assert c.token == "l"
+    m = TelloMatcher()
+    m.receive_state(state(0.0, h=260))
+    m.submit("land", 0.0, "d")
+    m.receive_state(state(1.3, h=240))
+    assert dropped(m.receive_reply(b"ok", 1.4))  # the drone is 2.4 m up: not this landing's
+    m.receive_state(state(6.0, h=0))
+    (c,) = done(m.receive_reply(b"ok", 6.1))
+    assert c.token == "d" and c.reply.ok

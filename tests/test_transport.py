@@ -134,7 +134,9 @@ def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again(
             assert d.send("takeoff").ok
             r = d.send("forward 200")
             assert r.kind is ReplyKind.TIMEOUT, r
-            assert r.attempts == 1
+            # At most the travel copy (sent while the first would still fly, had it arrived:
+            # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout.
+            assert r.attempts <= 2
             assert len(sim.record.received("forward 200")) <= 1
 
 
