@@ -4,8 +4,8 @@ left are re-allocated across stations (gcs/run/reallocate.py), which leaves the 
 dark than letting the shortage fall station by station.
 
 The scene (tests/fleet_short/two-stations.json): one user at S1, six at S2, 300 s each; the
-plan's 6 drones at 45 % keep both lit with 65 s in hand, but the drones fly at 36 %, so
-about a third of the light cannot be given. Lockstep runs are deterministic: one seed.
+plan's 4 sorties of a 6-drone fleet at 50 % keep both lit with 7 s in hand, but the drones
+fly at 40 %, so not all the light can be given. Lockstep runs are deterministic: one seed.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from planner.scenario import load_scenario
 pytestmark = pytest.mark.core  # the lockstep harness opens no socket
 
 SCENE = Path(__file__).parent / "fleet_short" / "two-stations.json"
-FLOWN_AT_PCT = 36.0
+FLOWN_AT_PCT = 40.0
 
 
 def _fly(tmp: Path, reallocate: bool) -> RunReport:

@@ -515,8 +515,9 @@ class Dispatcher:
     ) -> None:
         """The fleet is short: the drones left go where they keep the most users lit, across
         stations (:func:`gcs.run.reallocate.reallocate`). Each station's pending duties take
-        the drones it was given, in order; the last of them lights to the station's end, the
-        rest are held back (they fly only on a vehicle given to no duty: the choice is a
+        the drones it was given, in order, retimed to the choice (each on as the one before
+        leaves, off when its charge says; the last lights to the station's end); the rest
+        are held back (they fly only on a vehicle given to no duty: the choice is a
         forecast, and a vehicle that reappears, or a later re-allocation, may still serve
         them); a station given more drones than duties gets new ones."""
         cfg = self.config
@@ -552,23 +553,26 @@ class Dispatcher:
         needs = [self._need(self.stations[sid], now_s) for sid in sids]
         best = reallocate(needs, drones, options)
         plain = station_by_station(needs, drones, options)
+        reach = {(o.vehicle, o.station): o.reach_s for o in options}
         held: list[str] = []
         for sid in sids:
+            st = self.stations[sid]
             mine = sorted((d for d in pending if d.station_id == sid), key=lambda d: d.launch_at_s)
             given = best.for_station(sid)
-            for d, a in zip(mine, given, strict=False):
+            for i, a in enumerate(given):
+                # On station as the one before leaves (the hand-over's lead), off when its
+                # charge says; the last lights to the station's end (rule 2 brings it home).
+                launch = max(now_s, a.on_s - reach[(a.vehicle, sid)] - cfg.handover_s)
+                off = a.off_s if i < len(given) - 1 else max(a.off_s, self.window_end[sid])
+                if i < len(mine):
+                    d = mine[i]
+                    d.launch_at_s, d.off_at_s = launch, off
+                else:
+                    d = self._add_duty(st, launch, off, "re-allocated")
                 d.assigned, d.held_back = a.vehicle, False
-            if given and len(given) < len(mine):
-                last = mine[len(given) - 1]
-                last.off_at_s = max(d.off_at_s for d in mine)
             for d in mine[len(given) :]:
                 d.assigned, d.held_back = None, True
                 held.append(d.id)
-            for a in given[len(mine) :]:
-                st = self.stations[sid]
-                launch = max(now_s, a.on_s - st.reach_s - cfg.handover_s)
-                extra = self._add_duty(st, launch, self.window_end[sid], "re-allocated")
-                extra.assigned = a.vehicle
         self._emit(
             Reallocated(
                 assignments=",".join(f"{a.vehicle}>{a.station}" for a in best.assignments),
