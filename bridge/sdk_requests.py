@@ -28,7 +28,7 @@ class SdkKind(enum.Enum):
     LAMP = "lamp"
     KEEPALIVE = "keepalive"
     COMMAND = "command"  # enter SDK mode
-    RECENTRE = "recentre"  # `go 0 0 h speed mN` over a mission pad before landing on it
+    RECENTRE = "recentre"  # `go x y h speed mN`: flown by a mission pad in view
     EMERGENCY = "emergency"
     RC = "rc"  # sticks or an offboard velocity (no reply)
     STOP = "stop"  # leaving rc flight: hover here
@@ -58,7 +58,8 @@ class Pending:
     ack_to: tuple[int, int, int] | None = None  # (sysid, compid, command) for a final ACK
     lamp_on: bool = False
     main: bool = True  # occupies the one-command-in-flight slot
-    pad: int | None = None  # RECENTRE: the mission pad flown to
+    # RECENTRE: where the pad-guided move puts the drone (east, north of home).
+    at_m: tuple[float, float] | None = None
 
 
 @dataclass

@@ -156,6 +156,7 @@ PAD_SAY_M = 0.1  # a pad fix that moves the estimate this far is told in a STATU
 # most every HOLD_EVERY_S, and only with HOLD_MIN_LEFT_S still to go.
 HOLD_XY_M = 0.2
 HOLD_Z_M = 0.12
+HOLD_PAD_M = 0.05  # with a known pad in view the correction is pad-guided: exact, no dead band
 HOLD_EVERY_S = 10.0
 HOLD_MIN_LEFT_S = 5.0
 # The failsafe parameters' valid values (a parameter outside them holds, as PX4's default
@@ -328,8 +329,7 @@ class Vehicle:
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.RECENTRE:
             if ok:  # over the pad at home: the estimate is home again
-                at = self.estimate.pads.get(p.pad or 0, (0.0, 0.0))  # home without a map
-                self.estimate.reanchor(at, sim_s)
+                self.estimate.reanchor(p.at_m or (0.0, 0.0), sim_s)  # home without a map
             else:  # no pad in view after all: land where it is, as without a pad
                 self._tello_error(p.text, reply)
         elif p.kind is SdkKind.EMERGENCY:
@@ -696,10 +696,10 @@ class Vehicle:
         leg: Leg | None = None,
         ack_to: tuple[int, int, int] | None = None,
         lamp_on: bool = False,
-        pad: int | None = None,
+        at_m: tuple[float, float] | None = None,
     ) -> None:
         self.sdk.ask(
-            Pending(kind, text, leg=leg, ack_to=ack_to, lamp_on=lamp_on, main=main, pad=pad)
+            Pending(kind, text, leg=leg, ack_to=ack_to, lamp_on=lamp_on, main=main, at_m=at_m)
         )
 
     def take_sdk(self) -> list[SdkRequest]:
@@ -844,7 +844,8 @@ class Vehicle:
                     self._hold_fixed_s = sim_s
                     self.hold_corrections += 1
                     assert self._hold_target is not None
-                    self._queue.insert(0, Fly(self._hold_target))
+                    if not self._pad_hold(self._hold_target):
+                        self._queue.insert(0, Fly(self._hold_target))
                     continue
                 if sim_s < task.until_s:
                     break
@@ -934,7 +935,8 @@ class Vehicle:
         if seen is not None and want in (None, seen):
             h_cm = round(self.position_m[2] * 100)
             speed = max(10, round(self.speed_mps() * 100))
-            self._sdk(f"go 0 0 {h_cm} {speed} m{seen}", SdkKind.RECENTRE, pad=seen)
+            at = self.estimate.pads.get(seen, (0.0, 0.0))
+            self._sdk(f"go 0 0 {h_cm} {speed} m{seen}", SdkKind.RECENTRE, at_m=at)
         elif pad is not None and look < len(PAD_SEARCH_M) and self.estimate.fixes:
             # (No fix all flight, not even over its own pad after the takeoff: the pads are
             # not where the map says, or not seen at all; searching would find nothing.)
@@ -994,9 +996,32 @@ class Vehicle:
         ):
             return False
         e, n, u = self.position_m
-        return math.hypot(target[0] - e, target[1] - n) >= HOLD_XY_M or abs(target[2] - u) >= (
-            HOLD_Z_M
+        xy_m, z_m = (
+            (HOLD_PAD_M, HOLD_PAD_M) if self._pad_below() is not None else (HOLD_XY_M, HOLD_Z_M)
         )
+        return math.hypot(target[0] - e, target[1] - n) >= xy_m or abs(target[2] - u) >= z_m
+
+    def _pad_below(self) -> int | None:
+        """The known mission pad the newest state sample sees, or None."""
+        st = self._state
+        mid = None if st is None else st.pad_id
+        return mid if mid is not None and mid in self.estimate.pads else None
+
+    def _pad_hold(self, target: tuple[float, float, float]) -> bool:
+        """Back onto ``target`` by the pad in view: ``go x y h speed mN`` in the pad's frame
+        (x east, y north in this SITL), flown by the camera, so the correction itself adds no
+        error and no dead band. False if no known pad is in view."""
+        mid = self._pad_below()
+        if mid is None:
+            return False
+        px, py = self.estimate.pads[mid]
+        gx, gy = round((target[0] - px) * 100), round((target[1] - py) * 100)
+        speed = max(10, round(self.speed_mps() * 100))
+        at = (px + gx / 100, py + gy / 100)
+        self._sdk(
+            f"go {gx} {gy} {round(target[2] * 100)} {speed} m{mid}", SdkKind.RECENTRE, at_m=at
+        )
+        return True
 
     def _check_link(self, sim_s: float) -> None:
         st = self._state

@@ -509,9 +509,10 @@ def _pad_state(t: float, h_cm: int, pad: tuple[int, int, int]) -> TelloState:
 
 
 def test_a_hover_over_a_known_pad_corrects_a_drift_the_pad_shows() -> None:
-    """Loitering at 1.0 m over pad m2 (2 m north of home): a sample sees the pad 30 cm east of
-    the drone's centre, so the drone is 30 cm west of its point. Past HOLD_XY_M the vehicle
-    flies back (once: the next correction waits HOLD_EVERY_S); a 10 cm offset is left be."""
+    """Loitering at 1.0 m over pad m2 (2 m north of home): a sample sees the pad 10 cm east of
+    the drone's centre. Past HOLD_PAD_M the vehicle flies back by the pad (``go 0 0 100 s m2``:
+    exact, no dead band), then not again before HOLD_EVERY_S. With no pad in view a known
+    error (the measured height) is corrected by a plain move only past HOLD_Z_M."""
     from planner.geo import enu_to_geo
     from tests.bridge_helpers import item
 
@@ -532,26 +533,31 @@ def test_a_hover_over_a_known_pad_corrects_a_drift_the_pad_shows() -> None:
     v.tick(9.1, 9.1)
     assert answer_all(v, 12.0)[0].startswith("go 200 0 0 ")
 
-    def hover(t0: float, t1: float, east_cm: int) -> list[str]:
-        """State samples each second with the pad ``east_cm`` east of the drone's centre;
-        the motions asked for meanwhile, each answered (keep-alives aside)."""
+    def hover(t0: float, t1: float, east_cm: int | None, h_cm: int = 100) -> list[str]:
+        """State samples each second (the pad ``east_cm`` east of the drone's centre, None:
+        no pad in view); the motions asked for meanwhile, each answered (keep-alives aside)."""
         asked: list[str] = []
         t = t0
         while t <= t1:
-            v.on_state(_pad_state(t, 100, (2, -east_cm, 0)), t)
+            seen = (-1, -100, -100) if east_cm is None else (2, -east_cm, 0)
+            v.on_state(_pad_state(t, h_cm, seen), t)
             v.tick(t, t)
             asked += [a for a in answer_all(v, t + 0.5) if a != "battery?"]
             t += 1.0
         return asked
 
-    assert hover(12.1, 20.1, 10) == [] and v.hold_corrections == 0  # 10 cm: left be
-    assert v.position_m[:2] == pytest.approx((-0.10, 2.0))
-    (fix,) = hover(21.1, 21.1, 30)  # the pad says: 30 cm west of it
-    assert fix.startswith("go 0 -30 0 ") and v.hold_corrections == 1  # body y left: east
+    assert hover(12.1, 15.1, 3) == [] and v.hold_corrections == 0  # 3 cm: left be
+    (fix,) = hover(16.1, 16.1, 10)  # the pad says: 10 cm west of the point
+    assert fix.startswith("go 0 0 100 ") and fix.endswith(" m2") and v.hold_corrections == 1
     assert v.position_m[:2] == pytest.approx((0.0, 2.0))
-    assert hover(23.1, 30.1, 25) == []  # drifted again at once: not before HOLD_EVERY_S
-    (fix,) = hover(31.1, 33.1, 25)
-    assert fix.startswith("go 0 -25 0 ") and v.hold_corrections == 2
+    assert hover(17.1, 25.1, 25) == []  # drifted again at once: not before HOLD_EVERY_S
+    (fix,) = hover(26.1, 26.1, 25)
+    assert fix.endswith(" m2") and v.hold_corrections == 2
+    # No pad in view now, the height measured 8 cm low: inside HOLD_Z_M, left be; 25 cm high,
+    # past it: a plain `down` (the vertical alone, not a `go` out and back).
+    assert hover(27.1, 37.1, None, h_cm=92) == []
+    (fix,) = hover(38.1, 38.1, None, h_cm=125)
+    assert fix == "down 25" and v.hold_corrections == 3
 
 
 def test_a_landing_on_a_known_pad_searches_for_it_and_re_centres() -> None:
