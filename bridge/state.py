@@ -12,6 +12,7 @@ Pure functions and a frozen dataclass; the transport stamps ``received_at_s`` fr
 
 from __future__ import annotations
 
+import functools
 import re
 from collections import deque
 from collections.abc import Mapping
@@ -104,13 +105,15 @@ class TelloState:
     def motor_time_s(self) -> float | None:
         return _num(self.fields, "time")
 
-    @property
+    @functools.cached_property
     def velocity(self) -> tuple[float, float, float] | None:
-        """``(vgx, vgy, vgz)`` in the drone's units (the SDK does not state them)."""
-        v = [_num(self.fields, k) for k in ("vgx", "vgy", "vgz")]
-        if any(c is None for c in v):
+        """``(vgx, vgy, vgz)`` in the drone's units (the SDK does not state them). Worked out
+        once per packet (the matcher, the estimate and the telemetry each ask for it)."""
+        f = self.fields
+        x, y, z = _num(f, "vgx"), _num(f, "vgy"), _num(f, "vgz")
+        if x is None or y is None or z is None:
             return None
-        return (v[0], v[1], v[2])  # type: ignore[return-value]
+        return (x, y, z)
 
     @property
     def pad_id(self) -> int | None:
