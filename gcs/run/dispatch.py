@@ -499,6 +499,12 @@ class Dispatcher:
         ids = frozenset(d.id for d, _ in short)
         if ids and not ids <= self._short_noted:
             self._short_noted |= ids
+            if self.config.reallocate:
+                dark = self._reallocate(now_s, vehicles, tel_now_s)
+                if dark < 1.0:
+                    # The duties as planned do not fit, but the drones left, re-allocated,
+                    # keep every user lit (spare drones fill in): nothing to alarm anyone.
+                    return
             self._emit(
                 FleetShort(
                     duties=",".join(d.id for d, _ in short),
@@ -507,19 +513,18 @@ class Dispatcher:
                     free_vehicles=free,
                 )
             )
-            if self.config.reallocate:
-                self._reallocate(now_s, vehicles, tel_now_s)
 
     def _reallocate(
         self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
-    ) -> None:
+    ) -> float:
         """The fleet is short: the drones left go where they keep the most users lit, across
         stations (:func:`gcs.run.reallocate.reallocate`). Each station's pending duties take
         the drones it was given, in order, retimed to the choice (each on as the one before
         leaves, off when its charge says; the last lights to the station's end); the rest
         are held back (they fly only on a vehicle given to no duty: the choice is a
         forecast, and a vehicle that reappears, or a later re-allocation, may still serve
-        them); a station given more drones than duties gets new ones."""
+        them); a station given more drones than duties gets new ones. Returns the users'
+        weighted dark time it forecasts."""
         cfg = self.config
         pending = [d for d in self.duties if d.state is DutyState.PENDING]
         sids = sorted({d.station_id for d in pending})
@@ -550,7 +555,10 @@ class Dispatcher:
                     options.append(Option(sysid, sid, st.reach_s, light))
                 else:
                     options.append(Option(sysid, sid, prof.reach_s, prof.max_light_s(spare_j)))
-        needs = [self._need(self.stations[sid], now_s) for sid in sids]
+        reach_of = {(o.vehicle, o.station): o.reach_s for o in options}
+        first = {sid: min((d.ready_s + reach_of[(d.vehicle, sid)] for d in drones), default=now_s)
+                 for sid in sids}  # fmt: skip
+        needs = [self._need(self.stations[sid], now_s, first[sid]) for sid in sids]
         best = reallocate(needs, drones, options)
         plain = station_by_station(needs, drones, options)
         reach = {(o.vehicle, o.station): o.reach_s for o in options}
@@ -581,16 +589,23 @@ class Dispatcher:
                 station_by_station_user_s=round(plain.total_dark_user_s, 1),
             )
         )
+        return best.total_dark_user_s
 
-    def _need(self, st: StationGeom, now_s: float) -> StationNeed:
+    def _need(self, st: StationGeom, now_s: float, first_s: float) -> StationNeed:
         """What ``st`` still needs from now: lit until its drones there leave (now if none),
-        each user until its end (moved as its window was, for a late first drone)."""
+        each user until its end (moved as its window was, for a late first drone). A station
+        never lit yet is taken as lit from ``first_s`` (the soonest a drone can be there):
+        its users' time starts when they are lit, so the wait for it is not dark time."""
         there = [d.off_at_s for d in self.duties
                  if d.station_id == st.id and d.state in _AIRBORNE_LIGHTING]  # fmt: skip
         until = self.window_end[st.id]
         late = until - st.light_until_s
+        lit_until = max([now_s, *there])
+        if st.id not in self._lit_once and not there:
+            wait = max(0.0, first_s - max(now_s, st.light_from_s + late))
+            late, until, lit_until = late + wait, until + wait, max(lit_until, first_s)
         ends = tuple(min(until, e + late) for e in st.user_ends_s) or (until,)
-        return StationNeed(st.id, max([now_s, *there]), until, ends)
+        return StationNeed(st.id, lit_until, until, ends)
 
     def _emit(self, event: DutyEvent) -> None:
         self._on_event(event)
