@@ -15,6 +15,10 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from planner.plan import Plan
 
 __all__ = ["HoldReport", "SeedOutcome", "fly_seed", "hold_report"]
 
@@ -51,13 +55,17 @@ class HoldReport:
         return sum(o.dark_user_s for o in dark) / len(dark) if dark else 0.0
 
 
-def fly_seed(scene: str, seed: int, confidence: float = 0.95) -> SeedOutcome:
-    """One lockstep flight of ``scene`` with SITL seed ``seed``."""
+def fly_seed(
+    scene: str, seed: int, confidence: float = 0.95, plan: Plan | None = None
+) -> SeedOutcome:
+    """One lockstep flight of ``scene`` with SITL seed ``seed``: of ``plan`` when given (the
+    scene planned at ``confidence``), else of the scene planned here."""
     from gcs.run.pipeline import RunOptions, fly_scenario
     from planner.build import build_plan
     from planner.scenario import load_scenario
 
-    plan = build_plan(load_scenario(scene), solver="exact", confidence=confidence)
+    if plan is None:
+        plan = build_plan(load_scenario(scene), solver="exact", confidence=confidence)
     size = plan.scenario.fleet.size
     with tempfile.TemporaryDirectory(prefix="skylamp-holds-") as tmp:
         report = fly_scenario(
@@ -84,7 +92,7 @@ def fly_seed(scene: str, seed: int, confidence: float = 0.95) -> SeedOutcome:
     )
 
 
-def _fly(args: tuple[str, int, float]) -> SeedOutcome:
+def _fly(args: tuple[str, int, float, Plan]) -> SeedOutcome:
     return fly_seed(*args)
 
 
@@ -103,7 +111,8 @@ def hold_report(
         check_servable(plan)
     except SkylampError as exc:
         return HoldReport(path, confidence, str(exc), plan.margin_s)
-    work = [(path, s, confidence) for s in seeds]
+    # Every seed flies the plan made here (planned once, not once per seed in each worker).
+    work = [(path, s, confidence, plan) for s in seeds]
     n = jobs or min(2, os.cpu_count() or 1)
     if n <= 1:
         outcomes = [_fly(w) for w in work]
