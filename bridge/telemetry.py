@@ -20,7 +20,9 @@ below 5 %.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import NamedTuple
 
 from bridge.mavlink_dialect import mavlink
 
@@ -107,9 +109,15 @@ MESSAGE_IDS: dict[int, str] = {
 }
 
 
-@dataclass(frozen=True)
-class Snapshot:
-    """One vehicle as telemetry sees it (local metres ENU from home, degrees, percent)."""
+_NO_EXTRA: Mapping[str, float] = MappingProxyType({})
+
+
+class Snapshot(NamedTuple):
+    """One vehicle as telemetry sees it (local metres ENU from home, degrees, percent).
+
+    A named tuple, not a frozen dataclass: one is built at every telemetry tick of every
+    vehicle, and a frozen dataclass's ``__init__`` (one ``object.__setattr__`` per field) was
+    most of that tick's cost."""
 
     sysid: int
     boot_s: float  # simulated time of the vehicle's boot
@@ -136,7 +144,7 @@ class Snapshot:
     mission_total: int
     mission_state: int
     uid: int
-    extra: dict[str, float] = field(default_factory=dict)
+    extra: Mapping[str, float] = _NO_EXTRA
     h_acc_m: float = 0.0  # the position estimate's horizontal uncertainty (bridge.estimate)
     tof_m: float | None = None  # the downward time-of-flight range (state ``tof``), if fresh
 
