@@ -144,6 +144,9 @@ STATE_FRESH_S = 1.0
 # not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
 # waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
 SETTLE_WAIT_S = 0.35
+# A leg whose every send was lost, the state proving it never ran (Reply.not_run), is flown
+# again this many times before the mission holds (each time the transport sends it up to 5).
+REFLY_LEGS = 3
 # How far past GF_MAX_HOR_DIST / GF_MAX_VER_DIST the estimate may read before it is a breach:
 # legs end exactly on the limits they were allowed, and the height comes from the state's
 # integer centimetres and the horizontal estimate from its ground speed.
@@ -206,6 +209,7 @@ class Vehicle:
         self._raw_state: TelloState | None = None  # as the transport gave it
         self._state_gate = StateGate()
         self._queue: list[Task] = []
+        self._reflown = 0  # times the leg in flight was flown again (proven never run)
         self._last_sdk_s = self.boot_s
         self._sdk_mode = False
         self._link_ok = False
@@ -374,14 +378,23 @@ class Vehicle:
                 self._abort()
         elif p.kind is SdkKind.LEG and p.leg is not None:
             if ok:
+                self._reflown = 0
                 self.estimate.leg_done(p.leg, sim_s)
                 if reply.unconfirmed:  # plain firmware: docs/tello-link.md, "cannot tell"
                     note = f"Tello: cannot tell whether '{p.text}' ran: counted as flown"
                     self._say(m.MAV_SEVERITY_WARNING, note)
+            elif reply.not_run and self._reflown < REFLY_LEGS:
+                # Every send lost, and the state proves the drone never moved: fly the same
+                # leg again (the estimate has not moved either), not the next one.
+                self._reflown += 1
+                self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED, sim_s)
+                self._say(m.MAV_SEVERITY_WARNING, f"Tello: '{p.text}' never ran: flying it again")
+                self._queue.insert(0, FlyLeg(p.leg))
             else:
                 # Refused ("Not joystick" even once the drone was still: the transport re-sends
                 # it then), failed, or no reply and no state to tell: never counted as flown.
                 # Keep what the state stream showed of it, so the next plan starts from there.
+                self._reflown = 0
                 self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED, sim_s)
                 self._tello_error(p.text, reply)
                 self._abort()

@@ -294,6 +294,24 @@ def test_a_leg_the_state_could_not_confirm_is_counted_and_said() -> None:
     assert any("cannot tell" in t and req.text in t for t in v.statustexts)
 
 
+def test_a_leg_the_state_proves_never_ran_is_flown_again_not_skipped() -> None:
+    """Every send of a leg lost, the state proving it (Reply.not_run): the same leg goes
+    again, and only its own `ok` counts it flown."""
+    v = take_off(Vehicle(1, HOME))
+    assert v.reposition((2.0, 0.0, None)) == m.MAV_RESULT_ACCEPTED
+    v.tick(4.0, 4.0)
+    (req,) = v.take_sdk()
+    lost = Reply(ReplyKind.ERROR, "no reply; state shows it never ran (5 sends)", not_run=True)
+    v.on_state(state(9.0, h_cm=120), 9.0)
+    v.on_reply(req.token, lost, 9.0)
+    assert abs(v.position_m[0]) < 0.05
+    v.tick(9.5, 9.5)
+    (again,) = [r for r in v.take_sdk() if r.text != "battery?"]
+    assert again.text == req.text and any("flying it again" in t for t in v.statustexts)
+    v.on_reply(again.token, OK, 14.0)
+    assert abs(v.position_m[0] - 2.0) < 0.05
+
+
 def test_the_phase_table_moves_only_where_it_says() -> None:
     from bridge.modes import PHASE_TABLE, PhaseEvent, next_phase
 
