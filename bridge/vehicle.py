@@ -963,7 +963,7 @@ class Vehicle:
             self._queue[0:0] = [Fly((pad[0] + off[0], pad[1] + off[1], None)),
                                 Recentre(want, look + 1)]  # fmt: skip
         else:
-            which = "a pad" if want is None else f"pad m{want}"
+            which = "pad" if want is None else f"pad m{want}"
             if pad is not None and look:  # searched in vain: back where the pad should be
                 self._queue[0:0] = [Fly((*pad, None))]
                 self._say(m.MAV_SEVERITY_WARNING, f"No {which} found: landing where it should be")

@@ -620,3 +620,32 @@ def test_a_landing_on_a_known_pad_searches_for_it_and_re_centres() -> None:
         else:
             assert flown[-2].startswith("down 100")
             assert "No pad m2 in view: landing here" in v.statustexts
+
+
+def test_pad_home_without_a_pad_map_re_centres_a_return_on_the_pad_seen() -> None:
+    """PAD_HOME=1 and no pad map (a stand-alone bridge told only that a pad lies at home): a
+    return comes down to 1.0 m, flies ``go 0 0 100 speed mN`` by whichever pad it sees, and
+    lands; the estimate is home again. Seeing none, it lands where it is (no search)."""
+    for seen in ((4, 12, -7), (-1, -100, -100)):
+        v = Vehicle(1, HOME, params={"PAD_HOME": 1})
+        up(v)
+        v.arm()
+        v.takeoff(1.5)
+        t, sent, flew = 1.0, [], False
+        while not (flew and v.phase is Phase.LANDED) and t < 40.0:
+            h_cm = round(v.position_m[2] * 100) if flew else 0
+            low = v.mode is Mode.RTL and v.phase is Phase.AIRBORNE and h_cm <= 110
+            v.on_state(_pad_state(t, h_cm, seen if low else (-1, -100, -100)), t)
+            v.tick(t, t)
+            sent += [a for a in answer_all(v, t + 0.5) if a != "battery?"]
+            flew = flew or v.phase is Phase.AIRBORNE
+            if v.mode is Mode.HOLD and flew and h_cm >= 150:
+                v.set_mode(int(Mode.RTL))
+            t += 1.0
+        assert sent[:2] == ["mon", "takeoff"] and sent[-1] == "land" and "down 50" in sent
+        if seen[0] > 0:
+            assert sent[-2].startswith("go 0 0 100 ") and sent[-2].endswith(" m4")
+            assert v.position_m[:2] == (0.0, 0.0)
+        else:
+            assert sent[-2] == "down 50"  # no search: nothing says where a pad should be
+            assert "No pad in view: landing here" in v.statustexts
