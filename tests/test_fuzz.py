@@ -23,11 +23,12 @@ from gcs.fuzz.schedule import (
     fault_plans,
 )
 from gcs.fuzz.shrink import shrink
+from gcs.sitl.regress import Case
 from planner.errors import SkylampError
 
 pytestmark = pytest.mark.core
 
-SCENE = FuzzScene("s.json", "s", {}, {"spares": 1, "gap_tolerance_s": 2, "speed": 25},
+SCENE = FuzzScene(Case("s", Path("s.json"), {}, {"spares": 1, "gap_tolerance_s": 2, "speed": 25}),
                   drones=6, flying=5, duration_s=300.0, max_reach_s=12.0,
                   handover_s=5.0)  # fmt: skip
 

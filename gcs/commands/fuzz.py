@@ -85,7 +85,7 @@ def _resolve(name: str) -> Any:
             scene = load_scene(p)
         from dataclasses import replace
 
-        return replace(scene, path=name)
+        return replace(scene, case=replace(scene.case, path=Path(name)))
     return load_scene(name)
 
 

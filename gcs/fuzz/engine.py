@@ -42,7 +42,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.fuzz.schedule import (
     FaultKind,
@@ -56,6 +56,9 @@ from gcs.fuzz.schedule import (
 from gcs.fuzz.shrink import shrink
 from planner.errors import SkylampError
 from planner.tello import AUTO_LAND_SILENCE_S
+
+if TYPE_CHECKING:
+    from gcs.sitl.regress import Case
 
 __all__ = [
     "Expectations",
@@ -79,18 +82,32 @@ LANDED = "landed at base"
 
 @dataclass(frozen=True)
 class FuzzScene:
-    """A scene to fuzz: its file, its regression case, and the plan facts fuzz needs."""
+    """A scene to fuzz: its regression case (file, name, scenario, expectations) and the plan
+    facts fuzz needs."""
 
-    path: str
-    name: str
-    scenario: dict[str, Any]
-    expect: dict[str, Any]
+    case: Case
     drones: int  # SITL drones the run starts
     flying: int  # drones the plan flies (per-drone faults land on them)
     duration_s: float  # the plan's last landing
     max_reach_s: float  # the longest takeoff → on-station of any station
     handover_s: float
     plan: Any = field(default=None, compare=False, repr=False)  # planned once, flown per seed
+
+    @property
+    def path(self) -> str:
+        return str(self.case.path)
+
+    @property
+    def name(self) -> str:
+        return self.case.name
+
+    @property
+    def scenario(self) -> dict[str, Any]:
+        return self.case.scenario
+
+    @property
+    def expect(self) -> dict[str, Any]:
+        return self.case.expect
 
     @property
     def spares(self) -> int:
@@ -122,8 +139,7 @@ def load_scene(path: str | Path) -> FuzzScene:
     drones = int(case.expect.get("drones") or default_sim_drones(plan))
     flying = max(1, min(drones, sum(len(st.sorties) for st in plan.stations)))
     reach = max((st.profile.reach_s for st in plan.stations), default=0.0)
-    return FuzzScene(str(p), case.name, case.scenario, case.expect, drones, flying,
-                     plan.end_s, reach, scenario.model.handover_s, plan)  # fmt: skip
+    return FuzzScene(case, drones, flying, plan.end_s, reach, scenario.model.handover_s, plan)
 
 
 @dataclass(frozen=True)
@@ -214,7 +230,8 @@ def with_firmware(scene: FuzzScene, firmware: str) -> FuzzScene:
         sc = plan.scenario
         sc = dataclasses.replace(sc, fleet=dataclasses.replace(sc.fleet, firmware=fw))
         plan = dataclasses.replace(plan, scenario=sc)
-    return dataclasses.replace(scene, scenario={**scene.scenario, "fleet": fleet}, plan=plan)
+    case = dataclasses.replace(scene.case, scenario={**scene.scenario, "fleet": fleet})
+    return dataclasses.replace(scene, case=case, plan=plan)
 
 
 def replay_command(
@@ -306,11 +323,10 @@ def run_schedule(
     """Fly ``scene`` under exactly ``schedule`` and judge it (see :func:`run_seed`); ``stop``
     set mid-run lands the drones and ends it (the CLI's token)."""
     from gcs.run.pipeline import fly_scenario
-    from gcs.sitl.regress import Case
 
     seed = schedule.seed
     exp = expectations(scene, schedule)
-    case = Case(scene.name, Path(scene.path), scene.scenario, scene.expect)
+    case = scene.case
     clock0 = schedule.clock_start_s if _has_option("clock_start_s") else 0.0
     plans = fault_plans(schedule, scene.drones, base=case.faults(scene.drones),
                         clock_start_s=clock0)  # fmt: skip

@@ -89,6 +89,20 @@ def _quiet_streams(sysid: int) -> list[Any]:
     ]
 
 
+def _poll_each(table: dict[Any, tuple[Any, Future[Any]]], now: float) -> list[Any]:
+    """Poll every transaction of ``table`` (a mission upload or a command and its future) at
+    ``now``; a finished one is settled and forgotten: it answers nothing more, and every message
+    would otherwise be offered to each transaction of the run."""
+    out: list[Any] = []
+    for key, (tx, fut) in list(table.items()):
+        out += tx.poll(now)
+        if tx.outcome is not None:
+            del table[key]
+            if not fut.done():
+                fut.set_result(tx.outcome)
+    return out
+
+
 class GcsLink:
     """A ground station on one MAVLink link: discovery, missions, commands, telemetry.
 
@@ -443,21 +457,7 @@ class GcsLink:
 
     def _poll(self, now: float) -> list[Any]:
         """Every transaction's timeouts at ``now``; the finished ones settled (under the lock)."""
-        out: list[Any] = []
-        for key, (up, fut) in list(self._uploads.items()):
-            out += up.poll(now)
-            if up.outcome is not None:
-                # A finished transaction answers nothing more: forget it, so every
-                # message is not offered to each upload of the run.
-                del self._uploads[key]
-                if not fut.done():
-                    fut.set_result(up.outcome)
-        for ckey, (tx, cfut) in list(self._commands.items()):
-            out += tx.poll(now)
-            if tx.outcome is not None:
-                del self._commands[ckey]
-                if not cfut.done():
-                    cfut.set_result(tx.outcome)
+        out = _poll_each(self._uploads, now) + _poll_each(self._commands, now)
         for ptx, pfut in self._params:
             out += ptx.poll(now)
             if ptx.finished and not pfut.done():
