@@ -932,12 +932,7 @@ class TelloMatcher:
             return self._refused(f, text, now_s)
         self._learn_delay(f, kind, now_s)
         self._heard_s = max(self._heard_s, now_s)
-        reply = self._reply(f, kind, text, now_s, value=value, error=err)
-        if kind is ReplyKind.OK and f.cmd.word == "speed":
-            self.speed_cm_s = float(f.cmd.args[0])
-        if f.keepalive and isinstance(value, int | float):
-            self.battery_pct = float(value)
-        return self._finish(reply, now_s)
+        return self._answered(f, kind, text, now_s, value, err)
 
     @_transition("state")
     def receive_state(self, sample: TelloState) -> list[Output]:
@@ -1130,6 +1125,24 @@ class TelloMatcher:
         duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
         return f.evidence.never_ran(f.cmd, now_s, max(0.1, duration - 1.0))
 
+    def _answered(
+        self,
+        f: _InFlight,
+        kind: ReplyKind,
+        text: str,
+        now_s: float,
+        value: int | float | str | None,
+        err: ErrorKind | None,
+    ) -> list[Output]:
+        """The command in flight is answered by ``text``: keep what it tells (a speed set, the
+        battery a keep-alive read) and finish it."""
+        reply = self._reply(f, kind, text, now_s, value=value, error=err)
+        if kind is ReplyKind.OK and f.cmd.word == "speed":
+            self.speed_cm_s = float(f.cmd.args[0])
+        if f.keepalive and isinstance(value, int | float):
+            self.battery_pct = float(value)
+        return self._finish(reply, now_s)
+
     def _reply(
         self,
         f: _InFlight,
@@ -1223,12 +1236,7 @@ class TelloMatcher:
             return self._probed(Framing.FRAMED, now_s)
         if err is ErrorKind.NOT_JOYSTICK and _watched(f.cmd):
             return self._refused(f, text, now_s)  # this index never ran: a new one will
-        reply = self._reply(f, kind, text, now_s, value=value, error=err)
-        if kind is ReplyKind.OK and f.cmd.word == "speed":
-            self.speed_cm_s = float(f.cmd.args[0])
-        if f.keepalive and isinstance(value, int | float):
-            self.battery_pct = float(value)
-        return self._finish(reply, now_s)
+        return self._answered(f, kind, text, now_s, value, err)
 
     def _probed(self, framing: Framing, now_s: float) -> list[Output]:
         f = self._inflight
