@@ -60,3 +60,19 @@ def test_hover_drift_grows_the_uncertainty_linearly_and_attitude_drift_moves_the
     e, n, _ = est.position_m(None, False)
     assert (e, n) == pytest.approx((0.5, 0.0))
     assert est.h_acc_m(130.0) > est.h_acc_m(125.0) > math.hypot(PLACED_M, DRIFT_M_S * 125.0)
+
+
+def test_the_drift_figure_pairs_the_estimate_from_the_pad_with_the_truth() -> None:
+    """figures/estimate_vs_truth.png's data: vehicle 2's estimate (from its pad at x 1.25)
+    against its SITL trace (scene frame): no error while they agree, the drift after."""
+    from gcs.run.rundir import TrackSample
+    from gcs.views.estimate_figure import drift_series
+
+    truth = {"vehicle2": [TrackSample(0.0, 1.25, 0.0, 0.0, 90.0, False, False),
+                          TrackSample(1.0, 1.25, 1.0, 1.0, 90.0, True, True),
+                          TrackSample(2.0, 1.35, 1.0, 1.0, 90.0, True, True)]}  # fmt: skip
+    estimates = {2: [(0.0, 0.0, 0.0, 0.0, 90.0), (1.0, 0.0, 1.0, 1.0, 90.0),
+                     (2.0, 0.0, 1.0, 1.0, 90.0)]}  # fmt: skip
+    (s,) = drift_series(estimates, truth)
+    assert s.name == "drone2" and s.times_s == (1.0, 2.0)  # on the ground: not counted
+    assert s.error_m == pytest.approx((0.0, 0.1)) and s.lamp_spans_s == ((1.0, 2.0),)
