@@ -136,34 +136,36 @@ def _chain(
     return dark, out
 
 
-def _picks(
-    need: StationNeed,
-    k: int,
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    choice: Sequence[int],
-) -> list[tuple[FleetDrone, Option]]:
+@dataclass(frozen=True)
+class _Problem:
+    """What every search step reads: the stations' needs, the drones, what each drone can do
+    for each station (by (vehicle, station)), and per drone the station indices it may take
+    (-1: none)."""
+
+    needs: Sequence[StationNeed]
+    drones: Sequence[FleetDrone]
+    options: Mapping[tuple[int, str], Option]
+    allowed: Sequence[Sequence[int]]
+
+
+def _picks(p: _Problem, k: int, choice: Sequence[int]) -> list[tuple[FleetDrone, Option]]:
     """The drones ``choice`` gives station ``k``, with what each can do there."""
-    return [(d, options[(d.vehicle, need.station)])
-            for d, c in zip(drones, choice, strict=True) if c == k]  # fmt: skip
+    need = p.needs[k]
+    return [(d, p.options[(d.vehicle, need.station)])
+            for d, c in zip(p.drones, choice, strict=True) if c == k]  # fmt: skip
 
 
-def _cost(
-    needs: Sequence[StationNeed],
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    choice: Sequence[int],
-) -> float:
+def _cost(p: _Problem, choice: Sequence[int]) -> float:
     """Total dark cost of ``choice`` (per drone: a station index, or -1 for none)."""
     total = 0.0
-    for k, need in enumerate(needs):
-        total += _chain(need, _picks(need, k, drones, options, choice))[0]
+    for k, need in enumerate(p.needs):
+        total += _chain(need, _picks(p, k, choice))[0]
     return total
 
 
 def _usable(
     needs: Sequence[StationNeed], drones: Sequence[FleetDrone], options: Sequence[Option]
-) -> tuple[dict[tuple[int, str], Option], list[list[int]]]:
+) -> _Problem:
     by_key = {(o.vehicle, o.station): o for o in options}
     allowed: list[list[int]] = []
     for d in drones:
@@ -173,18 +175,13 @@ def _usable(
             if o is not None and o.light_s > 0 and d.ready_s + o.reach_s < need.until_s:
                 ok.append(k)
         allowed.append(ok)
-    return by_key, allowed
+    return _Problem(needs, drones, by_key, allowed)
 
 
-def _improve(
-    needs: Sequence[StationNeed],
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    allowed: Sequence[Sequence[int]],
-    choice: list[int],
-) -> tuple[float, list[int]]:
+def _improve(p: _Problem, choice: list[int]) -> tuple[float, list[int]]:
     """Single moves and pairwise swaps while any lowers the cost."""
-    best = _cost(needs, drones, options, choice)
+    drones, allowed = p.drones, p.allowed
+    best = _cost(p, choice)
     for _ in range(_MAX_ROUNDS):
         better = False
         for i in range(len(drones)):
@@ -192,7 +189,7 @@ def _improve(
                 if k == choice[i]:
                     continue
                 trial = [*choice[:i], k, *choice[i + 1 :]]
-                c = _cost(needs, drones, options, trial)
+                c = _cost(p, trial)
                 if c < best - 1e-9:
                     best, choice, better = c, trial, True
         for i, j in itertools.combinations(range(len(drones)), 2):
@@ -200,7 +197,7 @@ def _improve(
                 continue
             trial = list(choice)
             trial[i], trial[j] = choice[j], choice[i]
-            c = _cost(needs, drones, options, trial)
+            c = _cost(p, trial)
             if c < best - 1e-9:
                 best, choice, better = c, trial, True
         if not better:
@@ -208,15 +205,11 @@ def _improve(
     return best, choice
 
 
-def _greedy(
-    needs: Sequence[StationNeed],
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    allowed: Sequence[Sequence[int]],
-) -> list[int]:
+def _greedy(p: _Problem) -> list[int]:
     """Repeatedly the (drone, station) that lowers the total most, until none does."""
+    drones, allowed = p.drones, p.allowed
     choice = [-1] * len(drones)
-    cost = _cost(needs, drones, options, choice)
+    cost = _cost(p, choice)
     while True:
         best: tuple[float, int, int] | None = None
         for i in range(len(drones)):
@@ -226,7 +219,7 @@ def _greedy(
                 if k == -1:
                     continue
                 trial = [*choice[:i], k, *choice[i + 1 :]]
-                c = _cost(needs, drones, options, trial)
+                c = _cost(p, trial)
                 if c < cost - 1e-9 and (best is None or c < best[0]):
                     best = (c, i, k)
         if best is None:
@@ -235,12 +228,8 @@ def _greedy(
         choice[i] = k
 
 
-def _by_station_choice(
-    needs: Sequence[StationNeed],
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    allowed: Sequence[Sequence[int]],
-) -> list[int]:
+def _by_station_choice(p: _Problem) -> list[int]:
+    needs, drones, options, allowed = p.needs, p.drones, p.options, p.allowed
     choice = [-1] * len(drones)
     left = set(range(len(drones)))
     for k in sorted(range(len(needs)), key=lambda k: (needs[k].lit_until_s, needs[k].station)):
@@ -261,16 +250,11 @@ def _by_station_choice(
     return choice
 
 
-def _allocation(
-    needs: Sequence[StationNeed],
-    drones: Sequence[FleetDrone],
-    options: Mapping[tuple[int, str], Option],
-    choice: Sequence[int],
-) -> Allocation:
+def _allocation(p: _Problem, choice: Sequence[int]) -> Allocation:
     assignments: list[Assignment] = []
     dark: dict[str, float] = {}
-    for k, need in enumerate(needs):
-        cost, sorties = _chain(need, _picks(need, k, drones, options, choice))
+    for k, need in enumerate(p.needs):
+        cost, sorties = _chain(need, _picks(p, k, choice))
         dark[need.station] = cost
         assignments += sorties
     return Allocation(tuple(assignments), dark)
@@ -281,8 +265,8 @@ def station_by_station(
 ) -> Allocation:
     """The choice without re-allocation: each station in turn (the earliest to need a drone
     first) takes the drone that lights it longest, until it is covered or none helps."""
-    by_key, allowed = _usable(needs, drones, options)
-    return _allocation(needs, drones, by_key, _by_station_choice(needs, drones, by_key, allowed))
+    problem = _usable(needs, drones, options)
+    return _allocation(problem, _by_station_choice(problem))
 
 
 def reallocate(
@@ -295,15 +279,14 @@ def reallocate(
     """The drones' next sorties that leave the users least weighted time in the dark (see
     the module docstring). ``options`` lists what each drone can do for each station; a
     missing pair means it cannot fly there."""
-    by_key, allowed = _usable(needs, drones, options)
-    if math.prod(len(a) for a in allowed) <= exhaustive_max:
+    problem = _usable(needs, drones, options)
+    if math.prod(len(a) for a in problem.allowed) <= exhaustive_max:
         best_choice = min(
-            (list(c) for c in itertools.product(*allowed)),
-            key=lambda c: (_cost(needs, drones, by_key, c), sum(x != -1 for x in c)),
+            (list(c) for c in itertools.product(*problem.allowed)),
+            key=lambda c: (_cost(problem, c), sum(x != -1 for x in c)),
         )
-        return _allocation(needs, drones, by_key, best_choice)
-    starts = [_greedy(needs, drones, by_key, allowed),
-              _by_station_choice(needs, drones, by_key, allowed)]  # fmt: skip
-    results = [_improve(needs, drones, by_key, allowed, s) for s in starts]
+        return _allocation(problem, best_choice)
+    starts = [_greedy(problem), _by_station_choice(problem)]
+    results = [_improve(problem, s) for s in starts]
     best_choice = min(results, key=lambda r: r[0])[1]
-    return _allocation(needs, drones, by_key, best_choice)
+    return _allocation(problem, best_choice)
