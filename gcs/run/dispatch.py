@@ -807,7 +807,11 @@ class Dispatcher:
             for d in lit:
                 if now_s < d.off_at_s:
                     continue
-                relief_near = any(c is not d for c in coming)
+                # A relief on its way, or due and held at launch (its path not yet clear).
+                relief_near = any(c is not d for c in coming) or any(
+                    x.station_id == sid and x.state is DutyState.PENDING and x.launch_at_s <= now_s
+                    for x in self.duties
+                )
                 may_wait = (
                     d.must_leave_s is not None
                     and d.must_leave_s > now_s + cfg.replan_s
@@ -1044,7 +1048,15 @@ class Dispatcher:
                 for x in self.duties
                 if x.state is DutyState.PENDING and x is not d
             }
-            ranked = sorted(enough, key=lambda p: (p[0] == planned, p[0] not in reserved, p[1]))
+
+            # A spare (no later duty planned for it) by the cheapest sortie first: the pad
+            # nearest the station (one from the far end of the grid lands beside other
+            # stations: seen holding a relief's launch 33 s); then the most battery.
+            def rank(p: tuple[int, float]) -> tuple[bool, bool, float, float]:
+                spare = p[0] not in reserved
+                return (p[0] == planned, spare, -round(need_pct(p[0]), 3) if spare else 0.0, p[1])
+
+            ranked = sorted(enough, key=rank)
             choices = [s for s, _ in reversed(ranked)]
             short: ShortDuty | None = None
         else:
@@ -1167,15 +1179,22 @@ class Dispatcher:
             geom = SortieGeometry(pad, (st.x_m, st.y_m), st.altitude_m, st.hold_xy_m,
                                   st.exit_xy_m, layer)  # fmt: skip
             track = sortie_track(d.id, geom, cfg.speed_mps, now_s, hold_s, light_s)
-            if all(
-                x.track is None
-                or not x.track.points
-                or x.station_id == d.station_id
-                or first_conflict(PLAN_RULE, track, x.track, slack_s=cfg.launch_slack_s) is None
-                for x in air
-            ):
+            at_hold_s = now_s + time_to_hold_s(geom, cfg.speed_mps)
+            if all(self._clear_of(track, d.station_id, x, at_hold_s) for x in air):
                 return layer, track, geom
         return 0.0, None, None
+
+    def _clear_of(self, track: Track, station_id: str, x: Duty, at_hold_s: float) -> bool:
+        """``track`` keeps clear of duty ``x``'s expected path (``launch_slack_s`` of timing
+        error). A drone of the same station is choreographed by the hand-over from the hold
+        point on, so only the way there counts against it: a pad under the station, whose
+        climb meets the lit drone, does (seen: a relief took off beneath it and collided)."""
+        if x.track is None or not x.track.points:
+            return True
+        c = first_conflict(PLAN_RULE, track, x.track, slack_s=self.config.launch_slack_s)
+        if c is None:
+            return True
+        return x.station_id == station_id and c.t_s >= at_hold_s - 1e-6
 
     def _retime(self, d: Duty, now_s: float, *, move_in: bool = False, exit: bool = False) -> None:
         """The station decided when ``d`` moves in or leaves: its expected path follows."""
