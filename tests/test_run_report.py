@@ -69,7 +69,7 @@ def test_the_report_shows_verdict_users_figures_and_timeline(run_path: Path) -> 
     text = " ".join(page.text)
     figures = sorted(p.name for p in (run_path / "figures").glob("*.png"))
     assert {"service_map_2d.png", "service_map_3d.png", "battery.png",
-            "estimate_vs_truth.png"} <= set(figures)  # fmt: skip
+            "estimate_vs_truth.png", "separation.png"} <= set(figures)  # fmt: skip
     assert all(f"figures/{name}" in page.refs for name in figures)
     assert all(not r.startswith(("http:", "https:", "//", "/")) for r in page.refs)
     assert "script" not in page.tags

@@ -114,6 +114,14 @@ def write_run_figures(
 
         series = drift_series(result.samples, truth)
         write_estimate_figure(run_dir.figures_dir, series, plan.scenario.site.floor_lux)
+        # The least distance between airborne drones over time, judged as the verdict does.
+        from gcs.sitl.sitl_evidence import read_sitl_evidence
+        from gcs.sitl.verdict import separation
+        from gcs.views.separation_figure import write_separation_figure
+
+        drones = read_sitl_evidence(run_dir.path / "sitl", (bx, by))
+        t0_s = run_clock_t0_s(run_dir.path) or 0.0
+        write_separation_figure(run_dir.figures_dir, separation(drones), t0_s)
     write_figures(
         run_dir.figures_dir,
         battery_tracks=truth,
