@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -467,19 +467,14 @@ class Dispatcher:
         # (ready at, battery %) of every vehicle the pending duties could still have.
         pool: list[tuple[float, float]] = []
         recharge = self.config.recharge_s
-        for sysid in self.vehicles:
-            v = vehicles.get(sysid)
-            if sysid in self.lost or v is None or v.battery_pct is None:
-                continue
-            if self._vehicle_lost(v, tel_now_s):
-                continue
+        for sysid, battery_pct in self._heard(vehicles, tel_now_s):
             if sysid in busy:
                 if recharge is not None:
                     d = next(x for x in self.duties if x.vehicle == sysid and x.state in _ACTIVE)
                     back = max(now_s, d.off_at_s) + self.stations[d.station_id].home_s
                     pool.append((back + recharge, 100.0))
                 continue
-            pool.append((now_s, v.battery_pct))
+            pool.append((now_s, battery_pct))
             landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
             if recharge is not None and landed:
                 pool.append((max(landed) + recharge, 100.0))
@@ -532,13 +527,8 @@ class Dispatcher:
         floor = cfg.reserve_pct + cfg.margin_pct
         drones: list[FleetDrone] = []
         options: list[Option] = []
-        for sysid in self.vehicles:
-            v = vehicles.get(sysid)
-            if sysid in self.lost or v is None or v.battery_pct is None:
-                continue
-            if self._vehicle_lost(v, tel_now_s):
-                continue
-            ready, batt = now_s, v.battery_pct
+        for sysid, battery_pct in self._heard(vehicles, tel_now_s):
+            ready, batt = now_s, battery_pct
             if sysid in busy:
                 if cfg.recharge_s is None:
                     continue
@@ -626,6 +616,19 @@ class Dispatcher:
         d.state = next_state(d.state, event)
 
     # -- rule 3 and state tracking
+
+    def _heard(
+        self, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
+    ) -> Iterator[tuple[int, float]]:
+        """This run's vehicles, in order, that are not lost and are heard now, with the battery
+        each reports (one that reports none is left out)."""
+        for sysid in self.vehicles:
+            v = vehicles.get(sysid)
+            if sysid in self.lost or v is None or v.battery_pct is None:
+                continue
+            if self._vehicle_lost(v, tel_now_s):
+                continue
+            yield sysid, v.battery_pct
 
     def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
         if v is None:
