@@ -237,6 +237,14 @@ def plan_flights(
                              not_before_s=not_before, fits=afford,
                              max_shift_s=within_s)  # fmt: skip
         if pl is None and prev is not None:
+            # Nothing clear in time within its battery: a takeoff up to 3 s earlier (it holds
+            # longer, landing under the floor by that hold; the run forecasts it live) is
+            # better than a late one.
+            early = dataclasses.replace(req, earlier_ok_s=max(earlier, STAGGER_S))
+            pl = place(early, placed, layers_m, speed_mps, plan_rule, pads=pad_of,
+                       slack_s=PLAN_SLACK_S, exact_with=exact, max_later_s=later,
+                       not_before_s=not_before)  # fmt: skip
+        if pl is None and prev is not None:
             # Nothing clear before the swap: a late relief (the station is dark until it
             # moves in) is better than two drones in one place.
             pl = place(req, placed, layers_m, speed_mps, plan_rule, pads=pad_of,
