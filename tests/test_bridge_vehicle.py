@@ -194,6 +194,21 @@ def _upload(v: Vehicle, items) -> None:
     assert len(v.mission.items) == len(items)
 
 
+def _mission_seconds(v: Vehicle, first_t: float, seconds: int) -> tuple[list[str], list[int]]:
+    """``seconds`` simulated seconds of a mission from ``first_t``, the state showing 0.8 m and
+    every reply ``ok``: the SDK texts sent and the mission items reached, in order."""
+    sent: list[str] = []
+    reached: list[int] = []
+    for k in range(seconds):
+        t = first_t + k
+        v.on_state(state(t, h_cm=80), t)
+        outs = v.tick(t, t)
+        sent += answer_all(v, t)
+        outs += v.advance(t)
+        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    return sent, reached
+
+
 def test_mission_runs_item_by_item_and_set_current_jumps() -> None:
     from planner.geo import enu_to_geo
     from tests.bridge_helpers import item
@@ -207,26 +222,14 @@ def test_mission_runs_item_by_item_and_set_current_jumps() -> None:
                 item(3, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
     v.arm()
     assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
-    reached: list[int] = []
-    sent: list[str] = []
-    t = 0.0
-    for _ in range(4):  # 4 simulated seconds: takeoff, the leg, then hovering (30 s)
-        t += 1.0
-        v.on_state(state(t, h_cm=80), t)
-        outs = v.tick(t, t)
-        sent += answer_all(v, t)
-        outs += v.advance(t)
-        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    # 4 simulated seconds: takeoff, the leg, then hovering (30 s)
+    sent, reached = _mission_seconds(v, 1.0, 4)
     assert sent == ["takeoff", "go 200 0 0 50"] and reached == [0]
     # Hovering on item 1 (30 s): jump straight to item 3 (land).
     assert v.set_mission_current(3) == m.MAV_RESULT_ACCEPTED
-    for _ in range(3):
-        t += 1.0
-        v.on_state(state(t, h_cm=80), t)
-        outs = v.tick(t, t)
-        sent += answer_all(v, t)
-        outs += v.advance(t)
-        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    more_sent, more_reached = _mission_seconds(v, 5.0, 3)
+    sent += more_sent
+    reached += more_reached
     assert sent[-1] == "land" and reached[-1] == 3 and 2 not in reached
     assert v.phase is Phase.LANDED and not v.armed and v.mission_complete
     assert v.mode is Mode.HOLD  # a finished mission does not fly again on the next arm
@@ -459,16 +462,7 @@ def test_do_jump_repeats_its_legs_the_given_number_of_times() -> None:
                 item(4, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
     v.arm()
     assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
-    reached: list[int] = []
-    sent: list[str] = []
-    t = 0.0
-    for _ in range(16):
-        t += 1.0
-        v.on_state(state(t, h_cm=80), t)
-        outs = v.tick(t, t)
-        sent += answer_all(v, t)
-        outs += v.advance(t)
-        reached += [o.msg.seq for o in outs if o.msg.get_type() == "MISSION_ITEM_REACHED"]
+    sent, reached = _mission_seconds(v, 1.0, 16)
     # Legs 1 and 2 flown three times (once, then two jumps back), then the landing.
     assert reached == [0, 1, 2, 1, 2, 1, 2, 4]
     assert sent[-1] == "land" and v.mission_complete

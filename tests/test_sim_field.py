@@ -8,12 +8,13 @@ loopback block 127.0.4.x is this module's own; ports are OS-assigned.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 
 from sim.field import FieldConfig, MissionPad, pad_fix
 from sim.state import parse_state
-from sim.swarm import Swarm
+from sim.swarm import SimDrone, Swarm
 from sim.tello import Phase, SimTello
 from tests.test_sim_udp import (  # noqa: F401  (the fixtures are used by name)
     Station,
@@ -43,6 +44,16 @@ def fly(request: pytest.FixtureRequest):
     return make
 
 
+def one_in_the_air(
+    fly: Callable[..., tuple[Swarm, Station]], **field: object
+) -> tuple[Swarm, Station, SimDrone]:
+    """A one-drone swarm (``field``: its FieldConfig's settings) whose drone has taken off."""
+    swarm, st = fly(n=1, **field)
+    d = swarm.drones[0]
+    assert st.ask(d.address, "takeoff")[0] == "ok"
+    return swarm, st, d
+
+
 def hover(swarm: Swarm, seconds: float) -> None:
     """Until ``seconds`` of simulated time have passed in the drones' own trace."""
     d = swarm.drones[0]
@@ -66,9 +77,7 @@ def last_state(st: Station, addr: tuple[str, int]) -> dict:
 
 
 def test_moves_miss_by_up_to_6_percent_and_hover_drifts(fly) -> None:
-    swarm, st = fly(n=1)
-    d = swarm.drones[0]
-    assert st.ask(d.address, "takeoff")[0] == "ok"
+    swarm, st, d = one_in_the_air(fly)
     flown = []
     for _ in range(4):
         assert st.ask(d.address, "forward 100")[0] == "ok"
@@ -119,9 +128,7 @@ def test_dark_floor_loses_vps_until_a_lamp_lights_it(fly) -> None:
 
 
 def test_above_6_m_three_seconds_without_vps_land_it(fly) -> None:
-    swarm, st = fly(n=1, floor_lux=500.0)
-    d = swarm.drones[0]
-    assert st.ask(d.address, "takeoff")[0] == "ok"
+    swarm, st, d = one_in_the_air(fly, floor_lux=500.0)
     assert st.ask(d.address, "up 500")[0] == "ok"
     assert st.ask(d.address, "up 50")[0] == "ok"  # 6.3 m, VPS holding on a lit floor
     assert swarm.scene is not None
@@ -218,9 +225,7 @@ def test_realism_is_seeded_and_off_without_a_field_config() -> None:
 
 
 def test_turns_miss_by_up_to_2_degrees(fly) -> None:
-    swarm, st = fly(n=1)
-    d = swarm.drones[0]
-    assert st.ask(d.address, "takeoff")[0] == "ok"
+    swarm, st, d = one_in_the_air(fly)
     ends = []
     for _ in range(4):
         before = d.model.yaw_deg
@@ -233,9 +238,7 @@ def test_turns_miss_by_up_to_2_degrees(fly) -> None:
 
 def test_vps_needs_a_floor_neither_too_bright_nor_too_near(fly) -> None:
     """Over 100,000 lx, or under 0.3 m, the vision positioning fails and moves are refused."""
-    swarm, st = fly(n=1, floor_lux=200_000.0)
-    d = swarm.drones[0]
-    assert st.ask(d.address, "takeoff")[0] == "ok"
+    swarm, st, d = one_in_the_air(fly, floor_lux=200_000.0)
     assert st.ask(d.address, "forward 50")[0] == "error No valid imu" and not d.model.vps_ok
     assert st.ask(d.address, "land")[0] == "ok"
     assert swarm.scene is not None

@@ -69,6 +69,15 @@ class Pilot:
         assert self.ask("takeoff")[0] == "ok"
 
 
+def a_second_into(text: str) -> Pilot:
+    """A default Tello in the air, 1 s after it was sent ``text`` (its answer not looked at)."""
+    p = Pilot()
+    p.airborne()
+    p.send(text)
+    p.run_until(p.t + 1.0)
+    return p
+
+
 def test_nothing_is_obeyed_before_command() -> None:
     p = Pilot()
     assert p.send("takeoff") == []
@@ -230,10 +239,7 @@ def test_a_move_during_a_move_is_not_joystick_and_changes_nothing() -> None:
 
 
 def test_stop_hovers_where_it_is_and_the_move_never_answers() -> None:
-    p = Pilot()
-    p.airborne()
-    p.send("forward 400")
-    p.run_until(p.t + 1.0)
+    p = a_second_into("forward 400")
     assert p.send("stop") == ["ok"]
     assert p.drone.y_m == pytest.approx(1.0)
     assert p.drone.phase is Phase.HOVERING
@@ -245,10 +251,7 @@ def test_stop_hovers_where_it_is_and_the_move_never_answers() -> None:
 
 
 def test_land_interrupts_a_move_with_auto_land_then_lands() -> None:
-    p = Pilot()
-    p.airborne()
-    p.send("up 300")
-    p.run_until(p.t + 1.0)
+    p = a_second_into("up 300")
     got = p.send("land")
     assert got == ["error Auto Land"]  # the move's answer
     reply, took = p.wait_reply()
@@ -258,10 +261,7 @@ def test_land_interrupts_a_move_with_auto_land_then_lands() -> None:
 
 
 def test_a_second_land_while_landing_is_answered_at_touchdown() -> None:
-    p = Pilot()
-    p.airborne()
-    p.send("land")
-    p.run_until(p.t + 1.0)
+    p = a_second_into("land")
     assert p.send("land") == []
     assert p.send("forward 50") == ["error Not joystick"]
     out = p.run_until(p.t + 5.0)
@@ -269,10 +269,7 @@ def test_a_second_land_while_landing_is_answered_at_touchdown() -> None:
 
 
 def test_emergency_stops_the_motors_without_a_reply() -> None:
-    p = Pilot()
-    p.airborne()
-    p.send("forward 300")
-    p.run_until(p.t + 1.0)
+    p = a_second_into("forward 300")
     assert p.send("emergency") == []
     assert not p.drone.flying and p.drone.height_m == 0.0
     assert replies(p.run_until(p.t + 5.0)) == []
