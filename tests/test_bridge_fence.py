@@ -3,6 +3,9 @@ and the breach action, fed messages and state packets by hand."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import pytest
 
 from bridge import param_codec
@@ -188,6 +191,24 @@ def reposition(v: Vehicle, t: float, east: float, north: float) -> int:
     return int(ack.result)
 
 
+def hover_then_leg(
+    v: Vehicle,
+    t: float,
+    handle: Callable[[Any], list[Any]],
+    hover_at: tuple[float, float],
+    then: tuple[float, float],
+) -> tuple[float, list[str]]:
+    """Upload (accepted) a mission at 1 m that hovers 5 s at ``hover_at`` (east, north m) and
+    then flies to ``then``; switch to Mission mode and fly its first 2 s."""
+    mission = [
+        item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(*hover_at), alt=1.0, p1=5.0),
+        item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(*then), alt=1.0),
+    ]
+    assert result(upload(handle, mission)) == m.MAV_MISSION_ACCEPTED
+    v.set_mode(Mode.MISSION)
+    return fly(v, t, 2)
+
+
 def test_reposition_and_a_late_fence_leg_are_refused_with_the_reason() -> None:
     v, t = airborne()
 
@@ -222,13 +243,7 @@ def test_a_breach_in_flight_takes_gf_action_and_a_return_lands_at_the_nearer_ral
         return v.handle(msg, t, t)
 
     assert result(upload(handle, [rally_item(0, (3.0, 3.0))], RALLY)) == m.MAV_MISSION_ACCEPTED
-    mission = [
-        item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(4.0, 0.0), alt=1.0, p1=5.0),  # hover 5 s there
-        item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(0.0, 2.0), alt=1.0),
-    ]
-    assert result(upload(handle, mission)) == m.MAV_MISSION_ACCEPTED
-    v.set_mode(Mode.MISSION)
-    t, sent = fly(v, t, 2)
+    t, sent = hover_then_leg(v, t, handle, (4.0, 0.0), (0.0, 2.0))
     assert sent == ["go 0 -400 0 50"] and v.mode is Mode.MISSION
     assert v.snapshot(t).healthy & m.MAV_SYS_STATUS_GEOFENCE
     # The fence shrinks under the hovering drone (GF_MAX_HOR_DIST 4 -> 3): a breach.
@@ -255,13 +270,7 @@ def test_a_fence_that_would_breach_at_once_is_refused_in_flight_and_warn_only_wa
     def handle(msg):
         return v.handle(msg, t, t)
 
-    mission = [
-        item(0, m.MAV_CMD_NAV_WAYPOINT, *geo(3.0, 0.0), alt=1.0, p1=5.0),  # hover 5 s there
-        item(1, m.MAV_CMD_NAV_WAYPOINT, *geo(1.0, 0.0), alt=1.0),
-    ]
-    assert result(upload(handle, mission)) == m.MAV_MISSION_ACCEPTED
-    v.set_mode(Mode.MISSION)
-    t, sent = fly(v, t, 2)
+    t, sent = hover_then_leg(v, t, handle, (3.0, 0.0), (1.0, 0.0))
     assert sent == ["go 0 -300 0 50"]
     # A circle round home that leaves the flying drone outside: refused (PX4 drops it).
     outs = upload(handle, [circle_item(0, (0.0, 0.0), 2.0)], FENCE)
