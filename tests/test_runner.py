@@ -250,11 +250,18 @@ def test_battery_check_gates_takeoff(tmp_path: Path, loopback: LoopbackBlock) ->
 LOST_TEXT = "scan 2\ncorrect_ip\n1=A\n2=B\n*>takeoff\n" + "*>up 20\n*>down 20\n" * 24 + "*>land\n"
 
 
+def fly_losing_drone_2(
+    tmp_path: Path, block: LoopbackBlock, on_lost: str = "continue"
+) -> tuple[RunResult, Swarm, list[dict]]:
+    """LOST_TEXT flown by two drones, drone 2's link lost for good 9 s in (fault seed 2)."""
+    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
+    return fly(LOST_TEXT, 2, tmp_path, block, faults=faults, on_lost=on_lost)
+
+
 def test_a_silent_drone_is_reported_and_the_others_go_on(
     tmp_path: Path, loopback: LoopbackBlock
 ) -> None:
-    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults)
+    result, swarm, log = fly_losing_drone_2(tmp_path, loopback)
     assert result.lost == (2,) and result.exit_code == 1
     assert motions(swarm, 0) == planned_motions(LOST_TEXT, 1)  # drone 1 flew everything
     assert not swarm.drones[0].model.flying
@@ -263,8 +270,7 @@ def test_a_silent_drone_is_reported_and_the_others_go_on(
 
 
 def test_on_lost_land_all_lands_the_others(tmp_path: Path, loopback: LoopbackBlock) -> None:
-    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, _ = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults, on_lost="land-all")
+    result, swarm, _ = fly_losing_drone_2(tmp_path, loopback, on_lost="land-all")
     assert result.lost == (2,) and result.exit_code == 1
     flown = motions(swarm, 0)
     assert flown[-1] == "land" and len(flown) < len(planned_motions(LOST_TEXT, 1))

@@ -20,7 +20,7 @@ from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
 from tests.procs import reaped, stop
-from tests.test_runner import LOST_TEXT, fly
+from tests.test_runner import LOST_TEXT, fly, fly_losing_drone_2
 
 pytestmark = pytest.mark.loopback
 
@@ -111,8 +111,7 @@ def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(
 def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(
     tmp_path: Path, loopback: LoopbackBlock
 ) -> None:
-    faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    result, swarm, log = fly(LOST_TEXT, 2, tmp_path, loopback, faults=faults)
+    result, swarm, log = fly_losing_drone_2(tmp_path, loopback)
     assert result.lost == (2,) and result.exit_code == 1
     # The station last heard it in the air and cannot know more: said at exit, as an error.
     hazard = [r for r in log if r["type"] == "event" and r["event"] == "airborne_at_exit"]
