@@ -50,6 +50,9 @@ Rules, applied every tick:
 4. **End**: when every duty is DONE/LOST/SKIPPED; or on
    :meth:`gcs.run.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
    ordered home and the run waits for them to land.
+5. **Landing sequence** (docs/separation.md#landings): a lit drone due home (its off time,
+   the stop) whose way home would meet a neighbour's landing or takeoff stays lit until it
+   is clear, as its battery allows.
 
 Times inside the dispatcher are run seconds (0 = the run's first takeoff slot), the plan's
 time base.
@@ -341,6 +344,10 @@ class DispatchConfig:
     speed_mps: float = 1.0
     launch_slack_s: float = 3.0  # timing error a new path is checked against others with
     keep_for_relief_s: float = 30.0  # an incumbent waits this long past its time for a relief
+    # A drone due home whose way home is not clear of a neighbour's landing or takeoff stays
+    # lit on station, as its battery allows, at most this long past its time (the landing
+    # sequence, docs/separation.md#landings); then it goes anyway.
+    land_hold_max_s: float = 45.0
     # The energy model a duty's legs are priced with (planner.timeline.flight_profile, as the
     # plan's); None: the stations' plan profiles only.
     energy: EnergyModel | None = None
@@ -379,6 +386,9 @@ class Dispatcher:
         self._launch_failures: dict[str, int] = {}
         self._short_noted: frozenset[str] = frozenset()
         self._profiles: dict[tuple[str, int, float], SortieProfile] = {}
+        # Stopping: the lit drones whose way home waits for a neighbour's (the landing
+        # sequence), by duty id, each with why it is going home.
+        self._homes_held: dict[str, str] = {}
 
     # -- public
 
@@ -405,18 +415,25 @@ class Dispatcher:
         if n >= LAUNCH_ATTEMPTS:
             self._emit(DutySkipped(duty=d.id, reason=f"launch failed {n} times"))
 
-    def stop(self, now_s: float) -> list[Action]:
-        """Ctrl-C / end: no more launches; every airborne vehicle is sent home."""
+    def stop(self, now_s: float, *, at_once: bool = False) -> list[Action]:
+        """Ctrl-C / end: no more launches; every airborne vehicle is sent home. A lit drone
+        whose way home would meet a neighbour's goes when it is clear (the next ticks: the
+        landing sequence), unless ``at_once`` (the run is ending now: nothing waits)."""
         self.stopping = True
         out: list[Action] = []
-        for d in self.duties:
+        for d in sorted(self.duties, key=lambda x: x.must_leave_s or math.inf):
             if d.state is DutyState.PENDING:
                 self._move(d, DutyInput.SKIP)
             elif d.state in _AIRBORNE_LIGHTING and d.vehicle is not None and not d.home_ordered:
-                d.home_ordered = True
                 d.off_at_s = min(d.off_at_s, now_s)
+                if d.state is DutyState.ON_STATION and not at_once:
+                    self._homes_held[d.id] = "stop"
+                    continue
+                d.home_ordered = True
                 out.append(self._home(d, "stop", now_s))
-        return out
+        if at_once:
+            self._homes_held.clear()
+        return out + self._held_homes(now_s)
 
     def _home(self, d: Duty, why: str, now_s: float) -> SendHome:
         """Home by the duty's own lanes: from the station by its exit lane, from anywhere
@@ -443,6 +460,7 @@ class Dispatcher:
                 out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
             elif d.state is DutyState.LOST and d.vehicle is not None and not d.home_ordered:
                 out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
+        out += self._held_homes(now_s)
         if not self.stopping:
             out += self._swaps(now_s)
             for d in sorted(self.duties, key=lambda x: x.launch_at_s):
@@ -822,6 +840,8 @@ class Dispatcher:
                 )
                 if relief_near and not waiting and may_wait:
                     continue  # keep the light on until the relief holds beside it
+                if self._home_waits(d, now_s):
+                    continue  # lit a little longer: a neighbour lands or takes off first
                 d.home_ordered = True
                 out.append(self._home(d, "off time", now_s))
                 leaving.append(d)
@@ -840,6 +860,66 @@ class Dispatcher:
                 out.append(Release(w, w.vehicle, "station free" if not leaving else "swap"))
                 self._say("move_in", w, swap=bool(leaving))
         return out
+
+    # -- the landing sequence
+
+    def _held_homes(self, now_s: float) -> list[Action]:
+        """Send home each drone the stop held (the most urgent first) once its way is clear."""
+        out: list[Action] = []
+        for d in sorted(self.duties, key=lambda x: x.must_leave_s or math.inf):
+            why = self._homes_held.get(d.id)
+            if why is None:
+                continue
+            if d.home_ordered or d.state is not DutyState.ON_STATION or d.vehicle is None:
+                del self._homes_held[d.id]  # gone home already (its battery), or not lit
+                continue
+            if self._home_waits(d, now_s):
+                continue
+            del self._homes_held[d.id]
+            d.home_ordered = True
+            out.append(self._home(d, why, now_s))
+        return out
+
+    def _home_waits(self, d: Duty, now_s: float) -> bool:
+        """``d``, lit on station and due home, waits where it is: its way home from now
+        (exit lane, layer, pad, landing) would meet the expected path of a drone already on
+        its way home or on its way out (a neighbour's landing or takeoff, within
+        ``launch_slack_s`` of timing error), and its battery allows it to stay lit (at most
+        ``land_hold_max_s`` past its time). Lit drones elsewhere do not count: transit layers
+        clear every station's column, and one lit there goes home after ``d`` and checks
+        then; nor does its own station's relief (the hand-over's choreography)."""
+        cfg = self.config
+        if d.must_leave_s is None or d.must_leave_s <= now_s + cfg.replan_s:
+            return False
+        if now_s >= d.off_at_s + cfg.land_hold_max_s:
+            return False
+        mine = self._track_exiting(d, now_s)
+        if mine is None:
+            return False
+        for x in self.duties:
+            if x is d or x.state not in _ACTIVE or x.track is None or not x.track.points:
+                continue
+            if not x.home_ordered and x.state not in (DutyState.LAUNCHED, DutyState.OUTBOUND):
+                continue
+            if x.station_id == d.station_id and not x.home_ordered:
+                continue
+            c = first_conflict(PLAN_RULE, mine, x.track, slack_s=cfg.launch_slack_s)
+            if c is not None:
+                if (d.id, x.id) not in self._held_noted:
+                    self._held_noted.add((d.id, x.id))
+                    self._say("home_held", d, behind=x.id, at_s=round(c.t_s, 1))
+                return True
+        return False
+
+    def _track_exiting(self, d: Duty, exit_s: float) -> Track | None:
+        """``d``'s expected path if it leaves its station by its exit lane at ``exit_s``."""
+        if d.geometry is None or d.launched_at_s is None:
+            return None
+        v = self.config.speed_mps
+        took = d.geometry.leg_durations_s(v)
+        arrive = d.launched_at_s + time_to_hold_s(d.geometry, v)
+        light = max(0.0, exit_s - (arrive + d.track_hold_s + took["move_in"]))
+        return sortie_track(d.id, d.geometry, v, d.launched_at_s, d.track_hold_s, light)
 
     # -- rule 2
 

@@ -282,7 +282,7 @@ class Orchestrator:
                 yield Pause(self._tick_s, interruptible=not disp.stopping)
         except BaseException:
             # Whatever broke, nothing stays in the air.
-            self._send_home_all(disp.stop(self.run_s()))
+            self._send_home_all(disp.stop(self.run_s(), at_once=True))
             raise
         end = self.run_s()
         self.note("run_end", interrupted=interrupted, sorties=sum(
