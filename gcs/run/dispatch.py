@@ -383,6 +383,7 @@ class Dispatcher:
         # arrives late (the users' durations count from the moment they are lit).
         self.window_end = {s.id: s.light_until_s for s in stations}
         self._lit_once: set[str] = set()
+        self._late_s: dict[str, float] = {}  # how far each station's window has moved
         self._launch_failures: dict[str, int] = {}
         self._short_noted: frozenset[str] = frozenset()
         self._profiles: dict[tuple[str, int, float], SortieProfile] = {}
@@ -683,7 +684,7 @@ class Dispatcher:
                 VehicleLost(duty=d.id, vehicle=d.vehicle, station=d.station_id, state=prev.value)
             )
             if prev in _AIRBORNE_LIGHTING and not self.stopping and d.off_at_s > now_s:
-                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (vehicle lost)")
+                self._replace(st, d, now_s, "vehicle lost")
             return []
         assert v is not None
         in_air = v.flying
@@ -692,15 +693,16 @@ class Dispatcher:
         if d.state is DutyState.LAUNCHED and d.was_airborne:
             self._move(d, DutyInput.AIRBORNE)
         if (
-            d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND)
+            d.state in _COMING
             and not d.home_ordered
             and not self.stopping
             and d.launched_at_s is not None
             and now_s - d.launched_at_s > self.config.abort_after_s
             and v.mode != Px4Mode.MISSION
         ):
-            # The vehicle dropped its mission on the way out (a failed takeoff, a failsafe):
-            # this sortie will not light anything, so another one goes now.
+            # The vehicle dropped its mission on the way out or beside the station (a failed
+            # takeoff, a failsafe, a move the link gave up on: it holds where it is): this
+            # sortie will not light anything, so another one goes now.
             d.home_ordered = True
             self._move(d, DutyInput.MISSION_DROPPED)
             self._emit(
@@ -708,8 +710,7 @@ class Dispatcher:
                     duty=d.id, vehicle=d.vehicle, mode=v.mode, landed_state=v.landed_state
                 )
             )
-            self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (mission dropped)")
-            d.off_at_s = now_s
+            self._replace(st, d, now_s, "mission dropped")
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
         # At its hold point once its mission holds there: by then it has passed LAMP_ON, so
         # a release (a jump to MOVE_IN) cannot skip the lamp, as one sent while it was still
@@ -756,9 +757,15 @@ class Dispatcher:
                         off_s=round(d.off_at_s, 1),
                     )
                 )
-                self._add_duty(st, now_s, d.off_at_s, f"replaces {d.id} (left early)")
-                d.off_at_s = now_s
+                self._replace(st, d, now_s, "left early")
         if d.was_airborne and not in_air and v.landed_state == LandedState.ON_GROUND:
+            if d.state in _COMING and not d.home_ordered and not self.stopping:
+                # Down before it lit anything and not sent home (a Tello that landed itself
+                # on the way): its station is still waiting, so a replacement goes now.
+                self._emit(SortieAborted(duty=d.id, vehicle=d.vehicle, mode=v.mode,
+                                         landed_state=v.landed_state))  # fmt: skip
+                if d.off_at_s > now_s:
+                    self._replace(st, d, now_s, "landed on the way")
             self._move(d, DutyInput.LANDED)
             d.landed_at_s = now_s
             d.battery_end_pct = v.battery_pct
@@ -770,15 +777,41 @@ class Dispatcher:
 
     def _shift_window(self, st: StationGeom, late_s: float) -> None:
         """The station's first drone arrived ``late_s`` after the plan: light it that much
-        longer, by the last of its duties."""
-        if late_s <= 0.5:
+        longer (less what a replacement's slide, :meth:`_replace`, already moved), by the
+        last of its duties not going home."""
+        delta = late_s - self._late_s.get(st.id, 0.0)
+        if delta <= 0.5:
             return
-        self.window_end[st.id] += late_s
-        mine = [d for d in self.duties if d.station_id == st.id and d.state not in _FINAL]
+        self._late_s[st.id] = late_s
+        self.window_end[st.id] += delta
+        mine = [d for d in self.duties if d.station_id == st.id
+                and d.state not in _FINAL and not d.home_ordered]  # fmt: skip
         last = max(mine, key=lambda d: d.off_at_s, default=None)
         if last is not None and (last.state is DutyState.PENDING or len(mine) == 1):
-            last.off_at_s += late_s
-        self._emit(WindowShift(station=st.id, late_s=round(late_s, 1)))
+            last.off_at_s += delta
+        self._emit(WindowShift(station=st.id, late_s=round(delta, 1)))
+
+    def _replace(self, st: StationGeom, d: Duty, now_s: float, why: str) -> Duty:
+        """A duty that launches now for the rest of ``d``'s service (its vehicle lost,
+        holding, down or home early). At a station not lit yet its users' time has not
+        started (the verdict counts from their first light): the station's schedule slides
+        to when the replacement can be there, so it lights what ``d`` was to light and the
+        reliefs after it come that much later, instead of the replacement being skipped as
+        too late for the plan's off time (seen: a first drone holding beside the station,
+        its replacement skipped, the users never lit)."""
+        off = d.off_at_s
+        d.off_at_s = min(d.off_at_s, now_s)
+        late = now_s + st.reach_s - st.light_from_s - self._late_s.get(st.id, 0.0)
+        if st.id not in self._lit_once and late > 0.5:
+            self._late_s[st.id] = self._late_s.get(st.id, 0.0) + late
+            self.window_end[st.id] += late
+            for x in self.duties:
+                if x.station_id == st.id and x.state is DutyState.PENDING:
+                    x.launch_at_s += late
+                    x.off_at_s += late
+            off += late
+            self._emit(WindowShift(station=st.id, late_s=round(late, 1)))
+        return self._add_duty(st, now_s, off, f"replaces {d.id} ({why})")
 
     def scene_xy(self, sysid: int, v: VehicleTelemetry) -> tuple[float, float] | None:
         """Where a vehicle is in the scene: its pad plus the offset it reports from home."""

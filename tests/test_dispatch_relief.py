@@ -1,0 +1,147 @@
+"""A duty whose drone will not light its station (lost, holding where the link gave up, down
+on the way) gets its relief now, and before the station was ever lit that relief lights the
+whole duty: the users' time starts at their first light (gcs/sitl/verdict.py), so the
+station's schedule slides instead of the relief being skipped as too late for the plan.
+
+Sans-I/O first (the dispatcher fed telemetry over a real plan), then the whole stack on the
+lockstep path, judged from the SITL's truth: the fuzz seed where this was found."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gcs.fuzz.engine import load_scene, run_seed, with_firmware
+from gcs.link.mavlink_ids import Px4Mode
+from gcs.link.telemetry import LandedState, VehicleTelemetry
+from gcs.run.dispatch import (
+    DispatchConfig,
+    Dispatcher,
+    DutyState,
+    Launch,
+    SendHome,
+    plan_duties,
+    station_geoms,
+)
+from planner.build import build_plan
+from planner.mission import SortieSeq
+from planner.plan import Plan
+from planner.scenario import parse_scenario
+
+pytestmark = pytest.mark.core  # the lockstep harness opens no socket
+
+SCENE = {
+    "name": "two-sorties",
+    "fleet": {"battery_pct": 35, "recharge_s": 86400},
+    "users": [
+        {"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 200},
+        {"id": "b", "x": 2.3, "y": 3.2, "level": 1, "duration_s": 200},
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def plan() -> Plan:
+    p = build_plan(parse_scenario(SCENE), solver="exact")
+    assert len(p.stations) == 1 and len(p.stations[0].sorties) >= 2
+    return p
+
+
+def _dispatcher(plan: Plan, notes: list[tuple[str, dict[str, object]]]) -> Dispatcher:
+    model = plan.scenario.model
+    cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                         handover_s=model.handover_s, lost_after_s=5.0)  # fmt: skip
+    return Dispatcher(station_geoms(plan), plan_duties(plan), [1, 2, 3], cfg,
+                      on_event=lambda ev: notes.append((ev.kind, ev.fields())))  # fmt: skip
+
+
+def _landed(sysid: int) -> VehicleTelemetry:
+    v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=0.0, battery_pct=35.0)
+    v.landed_state, v.armed = LandedState.ON_GROUND, False
+    v.east_m = v.north_m = v.up_m = 0.0
+    return v
+
+
+def _heard(tel: dict[int, VehicleTelemetry], t: float, *, but: int | None = None) -> None:
+    for s, v in tel.items():
+        if s != but:
+            v.last_heartbeat_s = t
+
+
+def _first_drone_out(plan: Plan, disp: Dispatcher) -> tuple[dict[int, VehicleTelemetry], Launch]:
+    """The first duty launched at 0 s; its drone in the air on its mission."""
+    tel = {s: _landed(s) for s in (1, 2, 3)}
+    (launch,) = disp.tick(0.0, tel, 0.0)
+    assert isinstance(launch, Launch)
+    v = tel[launch.vehicle]
+    v.landed_state, v.armed, v.mode, v.mission_seq = LandedState.IN_AIR, True, Px4Mode.MISSION, 1
+    v.up_m = 2.0
+    _heard(tel, 1.0)
+    disp.tick(1.0, tel, 1.0)
+    assert launch.duty.state is DutyState.OUTBOUND
+    return tel, launch
+
+
+def test_a_drone_that_holds_beside_its_station_is_relieved_at_once_for_the_whole_duty(
+    plan: Plan,
+) -> None:
+    # Plain firmware, three state gaps back to back: the link gives the move-in up and the
+    # vehicle holds at the hold point (fuzz one-station harsh plain seeds 128, 262).
+    notes: list[tuple[str, dict[str, object]]] = []
+    disp = _dispatcher(plan, notes)
+    tel, launch = _first_drone_out(plan, disp)
+    duty = launch.duty
+    st = disp.stations[duty.station_id]
+    planned_light = duty.off_at_s - st.light_from_s
+    v = tel[launch.vehicle]
+    assert st.hold_xy_m is not None
+    v.east_m, v.north_m, v.up_m = st.hold_xy_m[0], st.hold_xy_m[1], st.altitude_m
+    v.mission_seq = SortieSeq.HOLD
+    _heard(tel, 12.0)
+    disp.tick(12.0, tel, 12.0)
+    assert duty.state is DutyState.HOLDING
+    t = duty.off_at_s - st.reach_s  # too late for the plan's off time: the plan is moot
+    v.mode = Px4Mode.HOLD
+    _heard(tel, t)
+    acts = disp.tick(t, tel, t)
+    assert [a.vehicle for a in acts if isinstance(a, SendHome)] == [launch.vehicle]
+    (relief,) = [a for a in acts if isinstance(a, Launch)]
+    assert relief.vehicle != launch.vehicle and "mission dropped" in relief.duty.reason
+    assert relief.light_s == pytest.approx(planned_light, abs=0.5)
+    assert ("sortie_aborted", {"duty": duty.id, "vehicle": launch.vehicle, "mode": "hold",
+                               "landed_state": "in_air"}) in notes  # fmt: skip
+
+
+def test_a_first_drone_lost_on_the_way_late_is_replaced_and_the_station_slides(
+    plan: Plan,
+) -> None:
+    notes: list[tuple[str, dict[str, object]]] = []
+    disp = _dispatcher(plan, notes)
+    tel, launch = _first_drone_out(plan, disp)
+    duty, nxt = launch.duty, disp.duties[1]
+    st = disp.stations[duty.station_id]
+    planned_light = duty.off_at_s - st.light_from_s
+    t = duty.off_at_s - st.reach_s
+    slide = t + st.reach_s - st.light_from_s
+    nxt_launch, nxt_off = nxt.launch_at_s, nxt.off_at_s
+    _heard(tel, t, but=launch.vehicle)  # its link went at 1 s
+    acts = disp.tick(t, tel, t)
+    assert duty.state is DutyState.LOST
+    (relief,) = [a for a in acts if isinstance(a, Launch)]
+    assert relief.vehicle != launch.vehicle and "vehicle lost" in relief.duty.reason
+    assert relief.light_s == pytest.approx(planned_light, abs=0.5)
+    assert not [n for n in notes if n[0] == "duty_skipped"]
+    # The relief after it comes as much later as its users' light starts.
+    assert nxt.launch_at_s == pytest.approx(nxt_launch + slide)
+    assert nxt.off_at_s == pytest.approx(nxt_off + slide)
+    assert disp.window_end[st.id] == pytest.approx(st.light_until_s + slide)
+
+
+def test_plain_firmware_state_gaps_holding_the_first_drone_leave_no_user_dark() -> None:
+    # Found by fuzz: the vehicle held beside the station after the link gave its move-in
+    # up; the dispatcher sent it home and skipped its replacement as too late (users never
+    # lit). Judged from the SITL's truth.
+    scene = with_firmware(load_scene(Path(__file__).parent / "fuzz" / "one-station.json"), "plain")
+    r = run_seed(scene, 262, "harsh")
+    assert r.passed, [v.line() for v in r.violations]
