@@ -74,11 +74,12 @@ from bridge.mavlink_dialect import STATUSTEXT_MAX, Out, mavlink, statustext, sta
 from bridge.mavlink_link import Link
 from bridge.params import ParamTable
 from bridge.signing import SigningState, load_key
-from bridge.tello_protocol import Reply
+from bridge.tello_protocol import Framing, Reply
 from bridge.vehicle import Vehicle
 from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
 from planner.geo import Origin
+from planner.legs import WITNESS_CM
 
 __all__ = ["Bridge", "BridgeConfig", "LinkSpec"]
 
@@ -492,6 +493,9 @@ class Bridge:
         for v in self.vehicles:
             drone = self._drones[v.sysid]
             try:
+                # Plain firmware (the probe found no "Re" framing): level legs carry a height
+                # witness (docs/tello-link.md#the-height-witness).
+                v.height_witness_cm = WITNESS_CM if drone.framing is Framing.PLAIN else 0
                 v.on_state(drone.state, sim_s)
                 outs = v.tick(sim_s, link_s)
                 self._send(v.sysid, outs, None)

@@ -461,6 +461,7 @@ LANDED_HEIGHT_CM = 5.0  # a height at or below this after a `land` is sent: it i
 # ground (the SITL answers at touch-down; a 0.3 s old sample of a drone landing at 0.5 m/s
 # is 15 cm off).
 AIRBORNE_HEIGHT_CM = 40.0
+CLIMB_MIN_CM = 20.0  # a `go`/`curve` climbing this much is judged by the height
 
 
 @dataclass
@@ -506,9 +507,11 @@ def _climb_cm(cmd: SdkCommand) -> float:
         return float(cmd.args[0])
     if cmd.word == "down":
         return -float(cmd.args[0])
-    if cmd.word in ("go", "jump") and abs(float(cmd.args[2])) > 20:
+    # From the SDK's smallest climb: a plain-firmware level `go` carries one of exactly
+    # this much as its height witness (planner.legs.WITNESS_CM).
+    if cmd.word in ("go", "jump") and abs(float(cmd.args[2])) >= CLIMB_MIN_CM:
         return float(cmd.args[2])
-    if cmd.word == "curve" and abs(float(cmd.args[5])) > 20:
+    if cmd.word == "curve" and abs(float(cmd.args[5])) >= CLIMB_MIN_CM:
         return float(cmd.args[5])
     return 0.0
 

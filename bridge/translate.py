@@ -52,16 +52,25 @@ class Leg:
 
 
 def move_legs(
-    delta_enu_m: tuple[float, float, float], yaw_deg: float, speed_mps: float
+    delta_enu_m: tuple[float, float, float],
+    yaw_deg: float,
+    speed_mps: float,
+    *,
+    witness_cm: int = 0,
+    restore: bool = False,
 ) -> list[Leg]:
-    """The SDK commands that fly a world displacement from heading ``yaw_deg``."""
+    """The SDK commands that fly a world displacement from heading ``yaw_deg``; on plain
+    firmware ``witness_cm`` gives each level ``go`` a height witness (:func:`planner.legs.moves`,
+    ``docs/tello-link.md#the-height-witness``), ``restore`` ends it at the leg's height."""
     east, north, up = delta_enu_m
     psi = math.radians(yaw_deg)
     forward = east * math.sin(psi) + north * math.cos(psi)
     left = -east * math.cos(psi) + north * math.sin(psi)
     x, y, z = round(forward * 100), round(left * 100), round(up * 100)
     legs = []
-    for mv in moves(x, y, z, speed_cm_s(speed_mps), reached_cm=REACHED_CM):
+    flown = moves(x, y, z, speed_cm_s(speed_mps), reached_cm=REACHED_CM, witness_cm=witness_cm,
+                  restore=restore)  # fmt: skip
+    for mv in flown:
         dx, dy, dz = mv.body_cm
         de, dn = body_to_world_m(dx / 100, dy / 100, yaw_deg) if (dx or dy) else (0.0, 0.0)
         legs.append(Leg(mv.text, (de, dn, dz / 100)))

@@ -210,6 +210,10 @@ class Vehicle:
         self._state_gate = StateGate()
         self._queue: list[Task] = []
         self._reflown = 0  # times the leg in flight was flown again (proven never run)
+        # A plain-firmware Tello (no "Re" framing; the bridge sets it from the transport's
+        # probe): each level leg gets a height witness (docs/tello-link.md#the-height-witness).
+        self.height_witness_cm = 0
+        self._witness_up_m = 0.0  # how far above its leg's height the last witness left it
         self._last_sdk_s = self.boot_s
         self._sdk_mode = False
         self._link_ok = False
@@ -395,6 +399,7 @@ class Vehicle:
                 # it then), failed, or no reply and no state to tell: never counted as flown.
                 # Keep what the state stream showed of it, so the next plan starts from there.
                 self._reflown = 0
+                self._witness_up_m = 0.0  # its witness may not have flown: the measured height
                 self.estimate.leg_ended_unconfirmed(self._state, self.phase is Phase.LANDED, sim_s)
                 self._tello_error(p.text, reply)
                 self._abort()
@@ -885,6 +890,7 @@ class Vehicle:
                 self._phase_event(PhaseEvent.TAKEOFF_SENT)
                 self._sdk("takeoff", SdkKind.TAKEOFF)
                 self.estimate.start_flight(self._last_sdk_s)
+                self._witness_up_m = 0.0
                 self._hold_target = None
             case Recentre(want, look) if self.phase is Phase.AIRBORNE:
                 self._recentre(want, look)
@@ -981,7 +987,8 @@ class Vehicle:
         e, n, u = self.position_m
         te = e if target[0] is None else target[0]
         tn = n if target[1] is None else target[1]
-        tu = u if target[2] is None else target[2]
+        # "At this height": the one flown before the last witness lifted it, or they add up.
+        tu = u - self._witness_up_m if target[2] is None else target[2]
         de, dn, du = te - e, tn - n, tu - u
         held, self._hold_target = self._hold_target, (te, tn, tu)
         # The point just flown to, planned again: only a known error beyond the hold
@@ -991,7 +998,16 @@ class Vehicle:
             return []
         if math.hypot(de, dn) < ACCEPT_RADIUS_M:
             de = dn = 0.0  # a height correction flies up/down, not a `go` out and back
-        return move_legs((de, dn, du), self.estimate.yaw_deg, self.speed_mps())
+        witness = self.height_witness_cm
+        if tu + witness / 100 > self.mission.limits.fence_height_m:
+            witness = -witness  # under the ceiling, not past it
+        # A hold correction ends at the held height (the lamp's); a leg to a new point leaves
+        # the witness's offset for the next leg, planned from the measured height, to take.
+        legs = move_legs((de, dn, du), self.estimate.yaw_deg, self.speed_mps(),
+                         witness_cm=witness, restore=again)  # fmt: skip
+        if legs:
+            self._witness_up_m = sum(leg.delta_m[2] for leg in legs) - round(du * 100) / 100
+        return legs
 
     def _hold_off(self, sim_s: float, until_s: float) -> bool:
         """A hover whose known error (measured height, a pad fix) is beyond the hold

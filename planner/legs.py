@@ -19,6 +19,14 @@ SDK commands the drone accepts, each checked with :func:`planner.tello.parse_com
   the differences of cumulatively rounded points, so they add up to the leg exactly.
 
 A leg with no horizontal part is ``up``/``down``; any other is ``go`` carrying its climb.
+
+* **Height witness** (plain firmware only, ``witness_cm``): a level ``go`` is the one motion
+  whose ``ok`` a plain Tello can lose with nothing in its state to show whether it ran (no
+  x/y; a state gap can hide its whole travel, ``docs/tello-link.md#the-height-witness``).
+  Each such ``go`` is given a climb of at least ``witness_cm`` (up from the leg's height,
+  the next level piece back down to it), so the height after it, however late it is read,
+  says whether it flew. ``restore`` ends the leg at its own height with an ``up``/``down``;
+  otherwise the next leg, planned from the measured height, takes the offset back.
 """
 
 from __future__ import annotations
@@ -36,9 +44,21 @@ from planner.tello import (
     parse_command,
 )
 
-__all__ = ["DEADBAND_OVERSHOOT_CM", "Move", "lamp_command", "moves", "speed_cm_s"]
+__all__ = [
+    "DEADBAND_OVERSHOOT_CM",
+    "WITNESS_CM",
+    "Move",
+    "lamp_command",
+    "moves",
+    "speed_cm_s",
+]
 
 DEADBAND_OVERSHOOT_CM = 30  # beyond the 20 cm minimum, with margin, on the way out and back
+# A plain-firmware level `go` climbs at least this much: the SDK's smallest climb (`up 20`),
+# which the transport already judges by the height (2.5x its 8 cm hover noise). Up, never
+# into the layer below; 0.2 m stays inside the 0.25 m the separation plan keeps for a flown
+# path's error (planner.deconflict.PLAN_RULE).
+WITNESS_CM = 20
 
 
 @dataclass(frozen=True)
@@ -94,14 +114,51 @@ def _level(x: int, y: int, z: int, speed: int) -> list[Move]:
     ]
 
 
+def _is_level_go(m: Move, witness_cm: int) -> bool:
+    return m.text.startswith("go ") and abs(m.body_cm[2]) < witness_cm
+
+
+def _witnessed(out: list[Move], witness_cm: int, speed: int, restore: bool) -> list[Move]:
+    """Each level ``go`` of ``out`` with a height change of at least ``witness_cm`` (negative:
+    down first), alternating away from the leg's heights and back; the sum is unchanged but
+    for the offset the last one leaves (taken back by an ``up``/``down`` with ``restore``)."""
+    level = [m for m in out if _is_level_go(m, abs(witness_cm))]
+    if not witness_cm or not level:
+        return out
+    # |z ± lift| >= |witness| for every level piece: the witness survives the piece's own z.
+    lift = abs(witness_cm) + max(abs(m.body_cm[2]) for m in level)
+    sign = 1 if witness_cm > 0 else -1
+    offset, res = 0, []
+    for m in out:
+        if m not in level:
+            res.append(m)
+            continue
+        step = sign * lift if offset == 0 else -offset
+        x, y, z = m.body_cm
+        offset += step
+        res.append(Move(f"go {x} {y} {z + step} {speed}", (x, y, z + step)))
+    if restore and offset:
+        res += _vertical(-offset)
+    return res
+
+
 def moves(
-    forward_cm: int, left_cm: int, up_cm: int, speed: int, *, reached_cm: int = 0
+    forward_cm: int,
+    left_cm: int,
+    up_cm: int,
+    speed: int,
+    *,
+    reached_cm: int = 0,
+    witness_cm: int = 0,
+    restore: bool = False,
 ) -> list[Move]:
-    """The SDK commands that fly a body-frame leg (``speed`` in cm/s for ``go``)."""
+    """The SDK commands that fly a body-frame leg (``speed`` in cm/s for ``go``);
+    ``witness_cm`` (plain firmware) gives each level ``go`` a height witness."""
     x, y, z = forward_cm, left_cm, up_cm
     if all(abs(v) <= reached_cm for v in (x, y, z)):
         return []
     out = _vertical(z) if x == 0 and y == 0 else _level(x, y, z, speed)
+    out = _witnessed(out, witness_cm, speed, restore)
     for m in out:
         parse_command(m.text)  # never hand the drone a string it would refuse
     return out

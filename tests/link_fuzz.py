@@ -1,6 +1,6 @@
 """Fuzz the Tello link alone: the matcher against the SITL's vehicle model, one thread, seeded.
 
-    python -m tests.link_fuzz [--seeds 1000] [--firmware framed|plain|both]
+    python -m tests.link_fuzz [--seeds 1000] [--firmware framed|plain|both] [--raw]
 
 One run: a station script (``command``, ``speed``, ``takeoff``, 12 random legs with distinct
 texts, ``land``) through a :class:`~bridge.tello_protocol.TelloMatcher` (probing for the "Re"
@@ -9,6 +9,13 @@ issue's faults drawn from the seed: loss up to 30 % each way, reply delays up to
 half the replies, up to 30 % duplicated replies, state loss and up to three state gaps of up to
 5 s. Datagrams, faults (:class:`~sim.faults.FaultLink`, the SITL's own) and the clock are
 events in one heap; nothing sleeps, so a run is milliseconds and replays exactly.
+
+On plain firmware the level legs are flown as the bridge flies them there, each with its
+height witness (:func:`planner.legs.moves` ``witness_cm``; docs/tello-link.md, "the height
+witness"):
+``forward 60`` is ``go 60 0 20 S`` at the set speed, the next level leg takes the 20 cm back.
+``--raw`` flies the script's own texts instead (what a hand-written flight text sends): the
+level moves a state gap hides are then the ones the matcher cannot tell.
 
 The caller is a plain script runner: an ``ok`` moves on; an error reply to a motion is a
 *detected* skip and the same command is submitted again (at most three times); a timeout (no
@@ -40,6 +47,7 @@ from bridge.tello_protocol import (
     TelloMatcher,
 )
 from planner import tello_frame
+from planner.legs import WITNESS_CM, moves
 from planner.tello import CommandKind, parse_command
 from sim.faults import FaultLink, FaultPlan
 from sim.tello import SendKind, SimTello
@@ -134,11 +142,47 @@ def draw_script(rng: random.Random) -> list[str]:
     return ["command", f"speed {rng.randint(50, 100)}", "takeoff", *legs, "land"]
 
 
-def run_link(seed: int, firmware: str, trace: Callable[[str], None] | None = None) -> LinkRun:
-    """One seeded run; ``trace`` (``--trace``) is told every datagram and outcome."""
+_LEVEL = {"forward": (1, 0), "back": (-1, 0), "left": (0, 1), "right": (0, -1)}
+
+
+def witnessed(script: list[str]) -> list[str]:
+    """The script as the bridge flies it on plain firmware: every level leg a ``go`` with a
+    height witness, the next level leg taking its offset back (the bridge plans each leg from
+    the measured height). The texts stay distinct (a clash gets 1 cm/s less speed)."""
+    speed = next(int(t.split()[1]) for t in script if t.startswith("speed "))
+    out: list[str] = []
+    offset = 0
+    for text in script:
+        words = text.split()
+        if words[0] in _LEVEL:
+            fx, fy = _LEVEL[words[0]]
+            x, y, s = fx * int(words[1]), fy * int(words[1]), speed
+        elif words[0] == "go" and words[3] == "0":
+            x, y, s = int(words[1]), int(words[2]), int(words[4])
+        else:
+            out.append(text)
+            continue
+        for mv in moves(x, y, -offset, s, witness_cm=WITNESS_CM):  # two inside the dead band
+            bx, by, bz = mv.body_cm
+            offset += bz
+            text, slower = mv.text, s
+            while text in out:
+                slower -= 1
+                text = f"go {bx} {by} {bz} {slower}"
+            out.append(text)
+    return out
+
+
+def run_link(
+    seed: int, firmware: str, trace: Callable[[str], None] | None = None, *, raw: bool = False
+) -> LinkRun:
+    """One seeded run; ``trace`` (``--trace``) is told every datagram and outcome; ``raw``:
+    plain firmware flies the script's level moves as written, without the height witness."""
     rng = random.Random(f"link-fuzz:{seed}")
     plan = draw_plan(rng, seed)
     script = draw_script(rng)
+    if firmware == "plain" and not raw:
+        script = witnessed(script)
     run = LinkRun(seed, firmware, plan)
     run.steps = [s for s in script if parse_command(s).kind in (CommandKind.MOTION,
                                                                 CommandKind.LAND)]  # fmt: skip
@@ -252,13 +296,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-start", type=int, default=0)
     ap.add_argument("--firmware", choices=("framed", "plain", "both"), default="both")
     ap.add_argument("--trace", action="store_true", help="print every event of each run")
+    ap.add_argument("--raw", action="store_true",
+                    help="plain firmware: level moves as written, no height witness")  # fmt: skip
     args = ap.parse_args(argv)
     kinds = ("framed", "plain") if args.firmware == "both" else (args.firmware,)
     bad = 0
     for firmware in kinds:
         doubles = skips = silent = detected = flagged = 0
         for seed in range(args.seed_start, args.seed_start + args.seeds):
-            r = run_link(seed, firmware, print if args.trace else None)
+            r = run_link(seed, firmware, print if args.trace else None, raw=args.raw)
             doubles += len(r.doubles)
             skips += len(r.skipped)
             silent += len(r.silent_skips)

@@ -88,6 +88,10 @@ def motion_budgets(
     keyed like the evidence (``drone<sysid>``)."""
     from gcs.run.dispatch import duty_mission
     from gcs.sitl.verdict import MotionTotals, route_motion
+    from planner.legs import WITNESS_CM
+
+    # Plain firmware flies each level leg with a height witness (docs/tello-link.md).
+    witness = 0 if plan.scenario.fleet.firmware.speaks_re else WITNESS_CM
 
     pads = {}
     for d in drones:
@@ -106,7 +110,7 @@ def motion_budgets(
         # down 20): a separated path has several vertical legs, each allowed that 0.4 m.
         legs = sum(1 for a, b in zip(route, route[1:], strict=False) if a[2] != b[2])
         slack = MotionTotals(0.0, 0.4 * legs, 0.0)
-        out[name] = out.get(name, MotionTotals()) + route_motion(route) + slack
+        out[name] = out.get(name, MotionTotals()) + route_motion(route, (), witness) + slack
     return out
 
 

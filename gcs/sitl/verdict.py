@@ -503,15 +503,18 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
     return total
 
 
-def _leg_motion(horizontal_m: float, up_m: float) -> MotionTotals:
+def _leg_motion(horizontal_m: float, up_m: float, witness_cm: int = 0) -> MotionTotals:
     """What one leg costs as the SDK flies it (planner.legs): a leg inside the 20 cm dead
-    band is flown out past it and back (a 14 cm climb is ``up 34`` + ``down 20``)."""
+    band is flown out past it and back (a 14 cm climb is ``up 34`` + ``down 20``); on plain
+    firmware (``witness_cm``) each level ``go`` climbs its height witness, and the offset it
+    leaves is flown back by a later leg (docs/tello-link.md#the-height-witness)."""
     from planner.legs import moves
     from planner.tello import SdkSyntaxError
 
     plain = MotionTotals(horizontal_m, abs(up_m))
     try:
-        flown = moves(round(horizontal_m * 100), 0, round(up_m * 100), 100)
+        flown = moves(round(horizontal_m * 100), 0, round(up_m * 100), 100,
+                      witness_cm=witness_cm, restore=bool(witness_cm))  # fmt: skip
     except SdkSyntaxError:  # a leg no SDK command flies: its plain length is the budget
         return plain
     h = sum(math.hypot(m.body_cm[0], m.body_cm[1]) for m in flown) / 100
@@ -520,13 +523,15 @@ def _leg_motion(horizontal_m: float, up_m: float) -> MotionTotals:
 
 
 def route_motion(
-    points: Sequence[tuple[float, float, float]], headings_deg: Sequence[float] = ()
+    points: Sequence[tuple[float, float, float]],
+    headings_deg: Sequence[float] = (),
+    witness_cm: int = 0,
 ) -> MotionTotals:
     """The path a route of ``(x_m, y_m, height_m)`` points needs, flown leg by leg, plus the
-    turns between successive ``headings_deg``."""
+    turns between successive ``headings_deg``; ``witness_cm``: flown by plain firmware."""
     total = MotionTotals()
     for (x0, y0, h0), (x1, y1, h1) in zip(points, points[1:], strict=False):
-        total += _leg_motion(math.hypot(x1 - x0, y1 - y0), h1 - h0)
+        total += _leg_motion(math.hypot(x1 - x0, y1 - y0), h1 - h0, witness_cm)
     if points:
         x0, y0, _ = points[0]
         total += MotionTotals(reach_m=max(math.hypot(x - x0, y - y0) for x, y, _ in points))

@@ -1,0 +1,189 @@
+"""The height witness (plain firmware, docs/tello-link.md#the-height-witness): a level `go`
+given a 20 cm climb, so the height after a state gap tells whether it flew. Leg shaping, the
+vehicle that plans it, the matcher that judges it, and the link and whole-stack fuzz seeds it
+fixes (judged from the SITL's record). Deterministic: clock values, lockstep, no sockets."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from bridge.state import TelloState, parse_state
+from bridge.tello_protocol import Completed, ReplyKind, Send, TelloMatcher
+from bridge.vehicle import Vehicle
+from planner.legs import WITNESS_CM, moves
+from planner.scenario import Origin
+from planner.tello import parse_command
+from tests.link_fuzz import run_link
+
+pytestmark = pytest.mark.core
+
+HOME = Origin(39.9929, 116.3964, 45.0)
+
+
+def _z(text: str) -> int:
+    return int(text.split()[3])
+
+
+# --- leg shaping (planner.legs) ------------------------------------------------------------
+
+
+def test_every_level_go_climbs_its_witness_and_the_leg_still_ends_where_asked() -> None:
+    assert [m.text for m in moves(300, 0, 0, 100)] == ["go 300 0 0 100"]  # framed: unchanged
+    for x, y, z in ((300, 0, 0), (1200, -300, 0), (10, 5, 0), (300, 0, -15), (300, 0, 15)):
+        plain = moves(x, y, z, 100)
+        for up in (WITNESS_CM, -WITNESS_CM):
+            flown = moves(x, y, z, 100, witness_cm=up)
+            gos = [m for m in flown if m.text.startswith("go ")]
+            assert len(gos) == len(plain)  # no extra command
+            assert all(abs(m.body_cm[2]) >= WITNESS_CM for m in gos), flown
+            for m in flown:
+                parse_command(m.text)  # the SDK takes it
+            horizontal = [m.body_cm[:2] for m in gos]
+            assert horizontal == [m.body_cm[:2] for m in plain]
+            offset = sum(m.body_cm[2] for m in flown) - z
+            assert offset == 0 or (offset * up > 0 and abs(offset) >= WITNESS_CM)  # its side
+            restored = moves(x, y, z, 100, witness_cm=up, restore=True)
+            assert sum(m.body_cm[2] for m in restored) == z
+    # A long leg alternates away and back: never more than one witness off its height.
+    assert [_z(m.text) for m in moves(1200, 0, 0, 100, witness_cm=WITNESS_CM)] == [20, -20, 20]
+    # A leg already climbing 20 cm or more is its own witness.
+    assert [m.text for m in moves(300, 0, 30, 100, witness_cm=WITNESS_CM)] == ["go 300 0 30 100"]
+
+
+# --- the vehicle plans it on plain firmware only ------------------------------------------
+
+
+def _state(t: float, h_cm: int) -> TelloState:
+    return parse_state(f"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:{h_cm};bat:90;", t)
+
+
+def _airborne(v: Vehicle, witness_cm: int) -> Vehicle:
+    from tests.test_bridge_vehicle import take_off
+
+    v.height_witness_cm = witness_cm
+    return take_off(v)
+
+
+def _leg_to(v: Vehicle, east_m: float, t: float, h_cm: int) -> str:
+    from bridge.mavlink_dialect import mavlink as m
+
+    assert v.reposition((east_m, 0.0, None)) == m.MAV_RESULT_ACCEPTED
+    v.on_state(_state(t, h_cm), t)
+    v.tick(t, t)
+    (req,) = [r for r in v.take_sdk() if r.text != "battery?"]
+    from tests.test_bridge_vehicle import OK
+
+    v.on_reply(req.token, OK, t + 4.0)
+    return req.text
+
+
+def test_a_plain_firmware_vehicle_gives_each_level_leg_a_height_witness() -> None:
+    framed = _airborne(Vehicle(1, HOME), 0)
+    assert _leg_to(framed, 2.0, 4.0, 120) == "go 0 -200 0 50"
+    plain = _airborne(Vehicle(1, HOME), WITNESS_CM)
+    assert _leg_to(plain, 2.0, 4.0, 120) == "go 0 -200 20 50"
+    # The next leg, planned from the measured height, takes the 20 cm back: its own witness.
+    assert _leg_to(plain, 4.0, 9.0, 140) == "go 0 -200 -20 50"
+
+
+def test_the_witness_goes_down_rather_than_through_the_fence_ceiling() -> None:
+    v = _airborne(Vehicle(1, HOME, params={"GF_MAX_VER_DIST": 1.3}), WITNESS_CM)
+    assert _leg_to(v, 2.0, 4.0, 120) == "go 0 -200 -20 50"
+
+
+# --- the matcher judges it by the height ---------------------------------------------------
+
+
+def _sample(t: float, h: int, vgy: int = 0) -> TelloState:
+    return parse_state(
+        f"pitch:0;roll:0;yaw:0;vgx:0;vgy:{vgy};vgz:0;templ:50;temph:52;tof:{h + 10};h:{h};"
+        "bat:90;baro:50.00;time:10;",
+        t,
+    )
+
+
+def _lost_in_a_gap(text: str, ran: bool) -> list[Any]:
+    """``text`` sent at 0 s, its `ok` (or the command) lost, the state silent 0.05-4.5 s,
+    the drone at 120 cm before; after the gap 10 Hz samples, at 140 cm if it flew; until it
+    completes or is sent again."""
+    m = TelloMatcher()
+    for t in (-0.2, -0.1, 0.0):
+        m.receive_state(_sample(t, 120))
+    out: list[Any] = list(m.submit(text, 0.0, "leg"))
+    t = 0.05
+    while t < 4.5:
+        out += m.tick(t)
+        t += 0.05
+    h = 120 + (_z(text) if ran else 0)
+    t = 4.5
+    in_gap = len(out)
+
+    def settled() -> bool:  # completed, or sent again once the state is back
+        gos = [o for o in out[in_gap:] if isinstance(o, Send) and o.text.startswith("go ")]
+        return bool(gos) or any(isinstance(o, Completed) for o in out)
+
+    while t < 20.0 and not settled():
+        out += m.receive_state(_sample(t, h)) + m.tick(t)
+        t += 0.1
+    return out
+
+
+def test_a_witnessed_level_move_hidden_in_a_state_gap_is_told_by_the_height() -> None:
+    # Without the witness the stream cannot tell: assumed done, flagged, never flown again.
+    raw = _lost_in_a_gap("go 0 -200 0 50", ran=False)
+    (c,) = [o for o in raw if isinstance(o, Completed)]
+    assert c.reply.ok and c.reply.unconfirmed
+    assert [o.attempt for o in raw if isinstance(o, Send) and o.text.startswith("go ")] == [1, 2]
+    # With it, never ran: the height after the gap proves it, and it is sent again.
+    lost = _lost_in_a_gap("go 0 -200 20 50", ran=False)
+    again = [o for o in lost if isinstance(o, Send) and o.text.startswith("go ")]
+    assert [s.attempt for s in again] == [1, 2]  # no travel copy: a climb needs none
+    # ... and ran: done by the height, not a guess.
+    flew = _lost_in_a_gap("go 0 -200 20 50", ran=True)
+    (c,) = [o for o in flew if isinstance(o, Completed)]
+    assert c.reply.kind is ReplyKind.OK and c.reply.inferred and not c.reply.unconfirmed
+    assert len([o for o in flew if isinstance(o, Send) and o.text.startswith("go ")]) == 1
+
+
+# --- link fuzz: the seeds that could not be told -------------------------------------------
+
+# Seeds of the first 100 where a level move a state gap hid was flagged unconfirmed and never
+# flown (the round-3 residual): flown as the bridge flies them, witnessed, each flies once.
+CANNOT_TELL_SEEDS = (2, 22, 27, 44)
+
+
+def test_link_fuzz_seeds_a_state_gap_hid_fly_every_motion_once_with_the_witness() -> None:
+    raw = [run_link(seed, "plain", raw=True) for seed in CANNOT_TELL_SEEDS]
+    assert all(r.skipped and set(r.skipped) <= r.unconfirmed for r in raw)  # the old case
+    runs = [run_link(seed, "plain") for seed in CANNOT_TELL_SEEDS]
+    assert [r.line() for r in runs if r.doubles or r.skipped or r.unconfirmed] == []
+
+
+# --- whole stack -------------------------------------------------------------------------
+
+
+def test_harsh_seed_55_on_plain_firmware_flies_the_hidden_move_and_lights_the_users(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Round 3's seed 55: `go -96 -114 0 100` and its travel copy lost, a state gap over
+    both: counted as flown, the users lit from 1.5 m away. Witnessed, the height after the
+    gap shows it never ran, and it flies (judged by the SITL's truth: the verdict)."""
+    from pathlib import Path
+
+    from gcs.fuzz.engine import load_scene, run_seed, with_firmware
+
+    sent: list[str] = []
+    submit = TelloMatcher.submit
+
+    def record(self: TelloMatcher, text: str, now_s: float, token: object = None) -> list[Any]:
+        sent.append(text)
+        return submit(self, text, now_s, token)
+
+    monkeypatch.setattr(TelloMatcher, "submit", record)
+    scene = with_firmware(load_scene(Path(__file__).parent / "fuzz" / "one-station.json"), "plain")
+    r = run_seed(scene, 55, "harsh")
+    assert r.passed, [v.line() for v in r.violations]
+    gos = [t for t in sent if t.startswith("go ") and len(t.split()) == 5]
+    assert gos and all(abs(_z(t)) >= WITNESS_CM for t in gos), gos
