@@ -8,7 +8,9 @@ variable is set before any test module imports pymavlink, so test order cannot m
 :func:`module_loopback` in a module-scoped fixture) and gets a /24 of 127.0.0.0/8 that no other
 test of this run uses, so no file keeps its own block by hand and no two files can share one.
 Blocks start at ``127.64.0.0/24``; ``127.0.0.x`` (the SITL's and the station's defaults) is
-never handed out.
+never handed out. Under pytest-xdist (the README's test command runs two workers) each worker
+draws from its own range of 32 × 256 blocks (``127.64+32k.0.0`` for worker ``gwk``), so two
+processes never bind the same address either.
 
 **Leaked threads.** Every test is checked after its teardown: a thread it started that is still
 running after a bounded join fails it — if the thread is non-daemon (it would keep the
@@ -42,27 +44,38 @@ os.environ["MAVLINK20"] = "1"
 
 THREAD_JOIN_BUDGET_S = 5.0  # wall seconds a test's threads get to finish after its teardown
 _FIRST_BLOCK = 64 * 256  # 127.64.0.0/24: far from 127.0.0.x and from any address a test types
+_WORKER_BLOCKS = 32 * 256  # blocks per xdist worker: 127.64-95 for gw0, 127.96-127 for gw1, ...
 
 
 class _BlockAllocator:
     """Hands out consecutive /24 blocks, one per request, for the whole test session."""
 
-    def __init__(self) -> None:
-        self._next = itertools.count(_FIRST_BLOCK)
+    def __init__(self, worker: int = 0) -> None:
+        self._first = _FIRST_BLOCK + worker * _WORKER_BLOCKS
+        self._next = itertools.count(self._first)
         self._lock = threading.Lock()
 
     def allocate(self) -> LoopbackBlock:
         with self._lock:
             n = next(self._next)
         a, b = divmod(n, 256)
-        if a > 254:
+        if n >= self._first + _WORKER_BLOCKS or a > 254:
             raise RuntimeError("out of loopback blocks")
         return LoopbackBlock(f"127.{a}.{b}")
 
 
+def _xdist_worker() -> int:
+    """This process's xdist worker number (``gw3`` -> 3); 0 without xdist."""
+    name = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    worker = int(name.removeprefix("gw"))
+    if _FIRST_BLOCK + (worker + 1) * _WORKER_BLOCKS > 255 * 256:
+        raise RuntimeError(f"{worker + 1} xdist workers: more than the loopback ranges hold")
+    return worker
+
+
 @pytest.fixture(scope="session")
 def _loopback_blocks() -> _BlockAllocator:
-    return _BlockAllocator()
+    return _BlockAllocator(_xdist_worker())
 
 
 @pytest.fixture
