@@ -46,9 +46,11 @@ def _verdict(run_dir: Path) -> int:
     console.print(table)
     out = run_dir / "verdict_recomputed.json"
     out.write_text(json.dumps(verdict.as_dict(), indent=2) + "\n", encoding="utf-8")
+    # soft_wrap: a path is printed whole, however narrow the terminal, so it can be copied.
     console.print(f"verdict: {'PASS' if verdict.passed else 'FAIL'} "
-                  f"({verdict.users_lit}/{len(verdict.users)} users lit); wrote {out}")  # fmt: skip
-    console.print(f"wrote {write_html_report(run_dir)}")
+                  f"({verdict.users_lit}/{len(verdict.users)} users lit); wrote {out}",
+                  soft_wrap=True)  # fmt: skip
+    console.print(f"wrote {write_html_report(run_dir)}", soft_wrap=True)
     return 0 if verdict.passed else 1
 
 
@@ -76,6 +78,6 @@ def run(args: argparse.Namespace) -> int:
     for e in summary.warnings:
         console.print(f"[{e.get('t_s', 0):8.1f}] {e.get('level')}: {e.get('text', e.get('event'))}")
     for path in written:
-        console.print(f"wrote {path}")
-    console.print(f"wrote {write_html_report(args.run_dir)}")
+        console.print(f"wrote {path}", soft_wrap=True)
+    console.print(f"wrote {write_html_report(args.run_dir)}", soft_wrap=True)
     return 0
