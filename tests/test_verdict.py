@@ -232,3 +232,65 @@ def test_a_pad_guided_recentre_is_not_a_leg_flown_twice() -> None:
         v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), record)], tan_alpha=TAN,
                   reserve_pct=10, motion_budgets={"d1": need})  # fmt: skip
         assert v.passed is ok, (fix, v.failures())
+
+
+def _landed_at(x: float, flying_s: float = 60.0) -> list[TraceSample]:
+    """On the ground at the base, flying for ``flying_s``, down again ``x`` m east of it."""
+    n = int(flying_s * 10)
+    return [TraceSample(0.0, 0, 0, 0, 0, 90, False, False),
+            *(TraceSample(0.1 + k / 10, x * k / n, 0, 1.0, 0, 90, True, False) for k in range(n)),
+            TraceSample(0.2 + flying_s, x, 0, 0, 0, 80, False, False)]  # fmt: skip
+
+
+def test_under_field_realism_a_landing_may_be_off_by_what_dead_reckoning_errs() -> None:
+    """Without a pad a drone lands where its dead reckoning puts the pad: after two 5 m legs
+    (±6 % along, ±2° across each, docs/sitl.md#field-realism) and a minute in the air, three
+    standard deviations plus the drift allow 0.90 m; over a mission pad 0.3 m."""
+    from gcs.sitl.verdict import LandingModel
+
+    record = _sortie([("takeoff", (0, 0, 1.0, 0)), ("go 0 500 0 100", (0, 5.0, 1.0, 0)),
+                      ("go 0 -500 0 100", (0, 0.0, 1.0, 0))])  # fmt: skip
+    model, padded = LandingModel(), LandingModel(pads_m=((0.0, 0.0),))
+    want = 3 * math.sqrt(50 * (0.06**2 + math.radians(2) ** 2) / 3) + 0.05
+    d = DroneEvidence("d1", _landed_at(0.7), record)
+    assert model.tolerance_m(d, 0.5) == pytest.approx(want, abs=0.01)
+    for x, landing, ok in ((0.7, None, False), (0.7, model, True), (1.0, model, False),
+                           (0.25, padded, True), (0.35, padded, False)):  # fmt: skip
+        v = judge([], [DroneEvidence("d1", _landed_at(x), record)], tan_alpha=TAN,
+                  reserve_pct=10, landing=landing)  # fmt: skip
+        assert next(c for c in v.checks if c.name == "landed at base").ok is ok, (x, landing)
+        assert v.landings["d1"]["off_m"] == pytest.approx(x, abs=1e-3)
+
+
+def test_a_pad_search_is_not_a_leg_flown_twice_but_a_leg_flown_again_at_the_layer_is() -> None:
+    """The landing's search for its pad (bridge.tasks.Recentre: level moves at 1.0 m round
+    where the pad should be) re-anchors on the floor, and is left out of the motion budget
+    when the run knows the pad; the same metres flown at the transit layer are a double."""
+    from gcs.sitl.verdict import LandingModel, route_motion
+
+    need = route_motion([(0, 0, 0), (0, 0, 2.0), (0, 3.0, 2.0), (0, 0, 2.0), (0, 0, 1.0),
+                         (0, 0, 0)])  # fmt: skip
+    out = [
+        ("takeoff", (0, 0, 0.8, 0)),
+        ("up 120", (0, 0, 2.0, 0)),
+        ("go 300 0 0 100", (0, 3.0, 2.0, 0)),
+        ("go -300 0 0 100", (0.5, 0, 2.0, 0)),
+    ]
+    ring = [
+        ("go 0 -45 0 100", (0.95, 0, 1.0, 0)),
+        ("go 40 0 0 100", (0.95, 0.4, 1.0, 0)),
+        ("go 0 45 0 100", (0.5, 0.45, 1.0, 0)),
+        ("go -40 0 0 100", (0.1, 0.4, 1.0, 0)),
+        ("go 0 -45 0 100", (0.05, 0.0, 1.0, 0)),
+        ("go 0 0 100 100 m1", (0, 0, 1.0, 0)),
+    ]
+    searched = _sortie([*out, ("down 100", (0.5, 0, 1.0, 0)), *ring, ("land", (0, 0, 0, 0))])
+    high = [(t, (x, y, 2.0, yaw)) for t, (x, y, _, yaw) in ring]
+    again = _sortie([*out, *high, ("down 100", (0, 0, 1.0, 0)), ("land", (0, 0, 0, 0))])
+    pads = LandingModel(pads_m=((0.0, 0.0),))
+    for record, landing, ok in ((searched, pads, True), (searched, None, False),
+                                (again, pads, False)):  # fmt: skip
+        v = judge([], [DroneEvidence("d1", _trace(0, 1, 0, 0, 0), record)], tan_alpha=TAN,
+                  reserve_pct=10, motion_budgets={"d1": need}, landing=landing)  # fmt: skip
+        twice = next(c for c in v.checks if c.name == "no move twice")
+        assert twice.ok is ok, (landing, twice.detail)

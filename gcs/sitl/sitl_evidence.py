@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from gcs.sitl.embedded import EmbeddedStack
-    from gcs.sitl.verdict import DroneEvidence, MotionTotals, Swap, UserNeed, Verdict
+    from gcs.sitl.verdict import DroneEvidence, LandingModel, MotionTotals, Swap, UserNeed, Verdict
     from planner.mission import MissionItem
     from planner.plan import Plan
 
@@ -133,6 +133,24 @@ def swaps_of(plan: Plan, result: RunResult) -> list[Swap]:
     return out
 
 
+def landing_model(stack: EmbeddedStack) -> LandingModel | None:
+    """The landing tolerance of a field-realism SITL (its error model and mission pads);
+    None for the exact SITL."""
+    from gcs.sitl.verdict import LandingModel
+    from sim.field import with_site
+
+    setup = getattr(stack, "setup", None)
+    field = None if setup is None else with_site(setup.field, setup.site)
+    if field is None:
+        return None
+    return LandingModel(
+        move_error_frac=field.move_error_frac,
+        heading_error_deg=field.heading_error_deg,
+        hover_drift_m_s=field.hover_drift_cm_min / 6000.0,
+        pads_m=tuple((pad.x_m, pad.y_m) for pad in field.pads),
+    )
+
+
 def judge_embedded(
     plan: Plan,
     stack: EmbeddedStack,
@@ -157,6 +175,7 @@ def judge_embedded(
         contacts=list(getattr(getattr(stack.swarm, "bodies", None), "contacts", ())),
         swaps=swaps_of(plan, result),
         lamp=model.lamp,
+        landing=landing_model(stack),
     )
     if allow_not_home:
         # Lost drones land where the link died: judge "landed at base" on the others only.

@@ -14,7 +14,11 @@ it received and executed. From it, and from the scenario alone (the plan is not 
   taken 0.1 m nearer its nadir), reaches its target.
 * **reserve**: no drone's battery fell below the reserve while it flew.
 * **landed at base**: at the end every drone is on the ground within ``base_tolerance_m`` of
-  its takeoff point.
+  its takeoff point; under field realism (``landing``, :class:`LandingModel`) within 0.3 m
+  where a mission pad lies under its takeoff point, and elsewhere within what dead reckoning
+  honestly gets by the SITL's own error model: three standard deviations of the summed
+  per-move errors of the motions it ran plus the hover drift over its time in the air
+  (docs/sitl.md#field-realism), never less than ``base_tolerance_m``.
 * **separation** (:func:`separation`, docs/separation.md): at no sampled moment are two
   airborne drones within 1.0 m horizontally unless 1.0 m apart vertically, nor one in the
   other's downwash column (0.5 m across, 1.5 m deep); **no collision**: the SITL recorded no
@@ -36,7 +40,12 @@ it received and executed. From it, and from the scenario alone (the plan is not 
   (the light and landed-at-base checks see what it costs). A mission-pad-guided move
   (``go x y z speed mN``) is left out of the sum: it flies to a point in the pad's frame, so
   running it twice moves nothing the second time, and its length is the drift it cancels
-  (bounded by the pad camera's footprint), not a leg of the plan.
+  (bounded by the pad camera's footprint), not a leg of the plan. Under field realism the
+  level motion a drone flies low (at most :data:`PAD_SEARCH_TOP_M`) within
+  :data:`PAD_SEARCH_ZONE_M` of a mission pad is left out too: that is the landing's search
+  for its pad and its flight over the pad it found (``bridge.tasks.Recentre``), re-anchoring
+  on the floor's marks, not a leg of the plan; a leg re-flown there still counts by its
+  height, and a re-sent datagram by the record-only rule.
 
 Pure functions over plain data: the run hands in the traces and records; tests can build them.
 """
@@ -59,6 +68,7 @@ __all__ = [
     "Swap",
     "separation",
     "DroneEvidence",
+    "LandingModel",
     "MotionTolerance",
     "MotionTotals",
     "UserNeed",
@@ -136,6 +146,8 @@ class Verdict:
     # Bodies (docs/separation.md): the separation from the SITL's truth, collisions, swaps.
     separation: Mapping[str, Any] = field(default_factory=dict)
     swaps: tuple[Mapping[str, Any], ...] = ()
+    # Each flown drone's landing: metres from its takeoff point (truth) and what it may be.
+    landings: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
@@ -180,6 +192,7 @@ class Verdict:
             "double_moves": list(self.double_moves),
             "separation": dict(self.separation),
             "swaps": [dict(s) for s in self.swaps],
+            "landings": {k: dict(v) for k, v in self.landings.items()},
         }
 
 
@@ -468,6 +481,71 @@ MOTION_TOLERANCE = MotionTolerance()
 TOUCHDOWN_M = 0.05  # a landing drone this close to the ground has landed
 
 
+# The pad search (bridge.tasks.Recentre): flown at PAD_SEEK_ALT_M (1.0 m), the pad camera's
+# window ending at 1.2 m; its ring lies ~0.45 m around where the estimate puts the pad, which
+# dead reckoning puts up to ~0.9 m off: all of it within 1.5 m of the pad.
+PAD_SEARCH_TOP_M = 1.3
+PAD_SEARCH_ZONE_M = 1.5
+
+
+@dataclass(frozen=True)
+class LandingModel:
+    """How far from its takeoff point a drone of the field SITL honestly lands
+    (docs/sitl.md#field-realism). Over a mission pad the landing re-centres on the pad
+    (``go 0 0 h speed mN`` flies without move error), so ``pad_tolerance_m``. Without one
+    the drone lands where its dead reckoning says the pad is: each executed motion errs
+    uniformly by ±``move_error_frac`` along and ±``heading_error_deg`` across (variance
+    d²·(f² + θ²)/3), the errors of successive moves add up independently, and a hover drifts
+    ``hover_drift_m_s`` in one direction (taken as one direction over the whole flight, the
+    worst case: a lit hover is most of it). The bound is ``sigmas`` standard deviations of
+    the moves' sum plus that drift; the sum of a few uniform errors has bounded tails, so
+    three are beyond every draw but the rarest."""
+
+    move_error_frac: float = 0.06
+    heading_error_deg: float = 2.0
+    hover_drift_m_s: float = 0.05 / 60.0
+    sigmas: float = 3.0
+    pad_tolerance_m: float = 0.3
+    # The mission pads on the floor, in the traces' frame (metres from the base).
+    pads_m: tuple[tuple[float, float], ...] = ()
+    pad_match_m: float = 0.3  # a takeoff point this close to a pad stands on it
+
+    def pad_under(self, xy_m: tuple[float, float]) -> bool:
+        return any(math.dist(xy_m, p) <= self.pad_match_m for p in self.pads_m)
+
+    def in_search(self, before: Sequence[float], after: Sequence[float]) -> bool:
+        """A motion flown low near a mission pad, both ends (x, y, height)."""
+        if max(before[2], after[2]) > PAD_SEARCH_TOP_M:
+            return False
+        return any(
+            math.dist(before[:2], p) <= PAD_SEARCH_ZONE_M
+            and math.dist(after[:2], p) <= PAD_SEARCH_ZONE_M
+            for p in self.pads_m
+        )
+
+    def tolerance_m(self, drone: DroneEvidence, floor_m: float) -> float:
+        """How far from its takeoff point ``drone`` may end up."""
+        if not drone.trace:
+            return floor_m
+        first = drone.trace[0]
+        if self.pad_under((first.x_m, first.y_m)):
+            return self.pad_tolerance_m
+        per_m2 = (self.move_error_frac**2 + math.radians(self.heading_error_deg) ** 2) / 3.0
+        var = 0.0
+        for c in drone.record:
+            before, after = getattr(c, "pose_before", None), getattr(c, "pose_after", None)
+            if not getattr(c, "executed", False) or before is None or after is None:
+                continue
+            if _pad_guided(getattr(c, "text", "")):
+                continue
+            var += math.hypot(after[0] - before[0], after[1] - before[1]) ** 2 * per_m2
+        flying_s = sum(
+            b.time_s - a.time_s for a, b in zip(drone.trace, drone.trace[1:], strict=False)
+            if a.flying
+        )  # fmt: skip
+        return max(floor_m, self.sigmas * math.sqrt(var) + self.hover_drift_m_s * flying_s)
+
+
 def _turn_deg(a: float, b: float) -> float:
     return abs((b - a + 180.0) % 360.0 - 180.0)
 
@@ -478,9 +556,10 @@ def _pad_guided(text: str) -> bool:
     return len(words) == 6 and words[0] == "go" and words[5].startswith("m")
 
 
-def executed_motion(drone: DroneEvidence) -> MotionTotals:
+def executed_motion(drone: DroneEvidence, landing: LandingModel | None = None) -> MotionTotals:
     """What the drone's executed motions really moved it, from the SITL's poses before and
-    after each one (a motion still running at the end counts up to the last trace sample)."""
+    after each one (a motion still running at the end counts up to the last trace sample);
+    ``landing``: without the level part of a pad search (:meth:`LandingModel.in_search`)."""
     total = MotionTotals()
     last = drone.trace[-1] if drone.trace else None
     start: tuple[float, float] | None = None
@@ -498,8 +577,10 @@ def executed_motion(drone: DroneEvidence) -> MotionTotals:
         if start is None:
             start = (bx, by)
         reach = math.hypot(ax - start[0], ay - start[1])
-        total += MotionTotals(math.hypot(ax - bx, ay - by), abs(ah - bh), _turn_deg(byaw, ayaw),
-                              reach)  # fmt: skip
+        level = math.hypot(ax - bx, ay - by)
+        if landing is not None and landing.in_search(before, after):
+            level = 0.0
+        total += MotionTotals(level, abs(ah - bh), _turn_deg(byaw, ayaw), reach)
     return total
 
 
@@ -578,10 +659,13 @@ def judge(
     contacts: Sequence[Any] = (),
     swaps: Sequence[Swap] = (),
     swap_window_s: tuple[float, float] = (5.0, 10.0),
+    landing: LandingModel | None = None,
 ) -> Verdict:
     """Every check of the module docstring over the drones' evidence (times ≥ ``start_s``).
 
-    ``lamp`` (the lux model) judges users with a ``target_lx`` by their summed light."""
+    ``lamp`` (the lux model) judges users with a ``target_lx`` by their summed light;
+    ``landing`` (field realism) sets each drone's landing tolerance and knows its pad
+    search."""
     checks: list[Check] = []
     results: list[UserResult] = []
     lit_by_user: dict[str, list[Interval]] = {}
@@ -634,6 +718,7 @@ def judge(
     end_batt: dict[str, float] = {}
     low: list[str] = []
     not_home: list[str] = []
+    landings: dict[str, dict[str, float]] = {}
     for d, trace in zip(drones, traces, strict=True):
         if not trace:
             continue
@@ -647,8 +732,11 @@ def judge(
         # The run ends when the station hears the drone is down, which a Tello reports from
         # its centimetre height: the last sample may catch the final centimetres of a landing.
         aloft = last.flying and last.height_m > TOUCHDOWN_M
-        if aloft or dist > base_tolerance_m:
-            where = "still flying" if aloft else f"{dist:.2f} m from base"
+        tol = base_tolerance_m if landing is None else landing.tolerance_m(d, base_tolerance_m)
+        if any(s.flying for s in trace):
+            landings[d.name] = {"off_m": round(dist, 3), "allowed_m": round(tol, 3)}
+        if aloft or dist > tol:
+            where = "still flying" if aloft else f"{dist:.2f} m from base (allowed {tol:.2f})"
             not_home.append(f"{d.name} {where}")
     checks.append(
         Check(
@@ -661,7 +749,11 @@ def judge(
         Check(
             "landed at base",
             not not_home,
-            ", ".join(not_home) if not_home else f"all within {base_tolerance_m:g} m",
+            ", ".join(not_home)
+            if not_home
+            else f"all within {base_tolerance_m:g} m"
+            if landing is None
+            else "all within their tolerance (field: 0.3 m over a pad, else by the error model)",
         )
     )
     doubles: list[str] = []
@@ -672,7 +764,7 @@ def judge(
             need = motion_budgets.get(d.name, MotionTotals())
             doubles += [
                 f"{d.name}: {why}"
-                for why in motion_excess(executed_motion(d), need, motion_tolerance)
+                for why in motion_excess(executed_motion(d, landing), need, motion_tolerance)
             ]
     checks.append(
         Check(
@@ -740,5 +832,5 @@ def judge(
     }
     return Verdict(
         tuple(checks), tuple(results), min_batt, end_batt, tuple(doubles), summary,
-        tuple(swap_rows),
+        tuple(swap_rows), landings,
     )  # fmt: skip
