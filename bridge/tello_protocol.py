@@ -284,6 +284,8 @@ def _fits(cmd: SdkCommand, kind: ReplyKind, value: object, text: str = "") -> bo
     if cmd.kind is CommandKind.READ:
         if kind is not ReplyKind.VALUE:
             return False
+        if text.lower().endswith("dm") and cmd.word != "height?":
+            return False  # a gap read's late `12dm` answers no `battery?`
         if cmd.word in _NUMERIC_READS and cmd.word != "temp?":
             return isinstance(value, int | float)
         if cmd.word == "sn?":
@@ -380,6 +382,11 @@ class MatcherConfig:
     # ... but with no fresh state then, keep watching until the stream has been silent this
     # long: a state gap (the issue's are up to 5 s) is not a lost drone.
     verify_silent_s: float = 12.0
+    # Plain firmware, verifying with no fresh state: `height?` this often. Its answer is a
+    # datagram the drone got (the 15 s watchdog restarts) and, for a climb or a witnessed
+    # level move, the height the state gap hides (docs/tello-link.md, "reading the height").
+    gap_read_every_s: float = 1.0
+    gap_reads: int = 3  # ... and a silent drone is given up only once this many went unanswered
     state_fresh_s: float = 1.0  # newest sample no older than this to judge a motion by
     early_ok_fraction: float = 0.3  # an `ok` to a motion before this x its duration is stale
     velocity_cm_s_per_unit: float = 10.0  # vgx/vgy/vgz are dm/s on a Tello
@@ -566,6 +573,7 @@ class _Evidence:
     still_in_onset_window: bool = False  # a still sample where a level move must be moving
     onset_from_s: float = -math.inf  # the window opens an onset after this (the last copy)
     still: _Stillness | None = None
+    read: tuple[float, float] | None = None  # (time, height cm) of the newest height read
     _prev: TelloState | None = None
 
     def __post_init__(self) -> None:
@@ -630,8 +638,30 @@ class _Evidence:
         self.still.add(t, speed, s.height_cm or 0.0, s.yaw_deg or 0.0)
         self._prev = s
 
+    def add_height_read(self, t: float, height_cm: float) -> bool:
+        """A ``height?`` answer at ``t`` (a state gap): the height only (whole dm, the same
+        height as the state's ``h``: within 5 cm of it), against the baseline's; False if
+        there is no baseline to compare it with."""
+        base = self.baseline
+        if t < self.sent_s or base is None or base.height_cm is None:
+            return False
+        height = height_cm
+        dh = height - base.height_cm
+        self.max_dh_cm = max(self.max_dh_cm, abs(dh))
+        self.max_up_cm = max(self.max_up_cm, dh)
+        self.max_down_cm = max(self.max_down_cm, -dh)
+        self.read = (t, height)
+        return True
+
+    def _newest_s(self) -> float | None:
+        """The newest sample's or height read's time."""
+        if self.read is None:
+            return self.last_s
+        return self.read[0] if self.last_s is None else max(self.last_s, self.read[0])
+
     def fresh(self, now_s: float, config: MatcherConfig) -> bool:
-        return self.last_s is not None and now_s - self.last_s <= config.state_fresh_s
+        newest = self._newest_s()
+        return newest is not None and now_s - newest <= config.state_fresh_s
 
     def _turn_progress_deg(self, cmd: SdkCommand) -> float:
         """How far the heading went the way ``cmd`` turns (a turn's own evidence)."""
@@ -663,8 +693,13 @@ class _Evidence:
         return max(self.max_gap_s, now_s - self.last_s) <= window_s
 
     def _net(self) -> tuple[float, float] | None:
-        """(height change, heading change) from the baseline to the newest sample."""
+        """(height change, heading change) from the baseline to the newest sample (the
+        height from a newer height read if there is one; the heading then from the sample)."""
         base, last = self.baseline, self._prev
+        read = self.read
+        if read is not None and base is not None and (self.last_s or -math.inf) < read[0]:
+            # A read tells no heading: NaN, so no turn is ever judged by it.
+            return read[1] - (base.height_cm or 0.0), math.nan
         if base is None or last is None or base is last:
             return None
         dh = (last.height_cm or 0.0) - (base.height_cm or 0.0)
@@ -682,9 +717,10 @@ class _Evidence:
         since the send was long enough to hide its whole travel. A level move shorter than
         the onset (20–35 cm at 100 cm/s) can never be proven not run this way.
         """
-        if self.last_s is None or self.moved(cmd):
+        newest = self._newest_s()  # a height read counts for a climb (_net), nothing else
+        if newest is None or self.moved(cmd):
             return False
-        if self.last_s < self.sent_s + min(travel_s, 1.0):
+        if newest < self.sent_s + min(travel_s, 1.0):
             return False  # no sample yet from when the motion would have been under way
         net = self._net()
         word = cmd.word
@@ -748,6 +784,8 @@ class _InFlight:
     live_copies: int = 1  # copies sent and not refused: one of them may be flying
     refused_s: float | None = None  # plain: answered "Not joystick"; re-sent once still
     running: bool = False  # a refused copy proved an earlier copy runs, whatever the state says
+    read_s: float = -math.inf  # plain, verifying in a state gap: the last `height?` sent
+    reads_unheard: int = 0  # ... and how many since the drone last answered
 
 
 @dataclass
@@ -913,6 +951,8 @@ class TelloMatcher:
             return [Dropped(text, f"unframed reply while framed {f.cmd.text!r} waits", now_s)]
         if text.lower().startswith(("unknown command: re", "unknow command: re")):
             return [Dropped(text, "plain firmware refusing an earlier framed copy", now_s)]
+        if kind is ReplyKind.VALUE and text.lower().endswith("dm") and _watched(f.cmd):
+            return self._height_read(f, value, text, now_s)
         if not _fits(f.cmd, kind, value, text):
             return [Dropped(text, f"does not answer {f.cmd.text!r}", now_s)]
         if kind is ReplyKind.OK and f.refused_s is not None:
@@ -1214,6 +1254,41 @@ class TelloMatcher:
         self.last_activity_s = now_s
         return [Send(f.cmd.text, f.attempt, f.keepalive)]
 
+    def _gap_read(self, f: _InFlight, now_s: float) -> list[Output]:
+        """Plain firmware, a motion verified in a state gap: ask for the height (``height?``,
+        SDK 1.3, ``8dm``; not ``tof?``, the distance to whatever is below: a level move ends
+        over another floor). Its answer cannot be taken for the motion's (``ok``): a number in
+        dm answers only ``height?``. Verifying starts past the motion's timeout, so the drone,
+        had it run the motion, is done and idle: the read is an ordinary one."""
+        if now_s < f.read_s + self.config.gap_read_every_s:
+            return []
+        f.read_s = now_s
+        f.reads_unheard += 1
+        self.last_activity_s = now_s
+        return [Send("height?", 1, True)]
+
+    def _height_read(
+        self, f: _InFlight, value: int | float | str | None, text: str, now_s: float
+    ) -> list[Output]:
+        """An answer to a gap read (``height?``) while a motion is verified: the drone heard us
+        (its watchdog restarts), and a climb's (or a witnessed level move's) height shows.
+        Only in the read's own verification, and only past the longest reply delay since the
+        send: a late answer to a read sent before a re-send must not judge the re-sent copy."""
+        late_s = max(self.max_reply_delay_s, 3.0) + 1.0
+        if (
+            self.state is not MatcherState.VERIFYING
+            or f.read_s < f.sent_s
+            or now_s < f.sent_s + late_s
+        ):
+            return [Dropped(text, f"a height read older than {f.cmd.text!r}'s send", now_s)]
+        self._heard_s = max(self._heard_s, now_s)
+        f.reads_unheard = 0
+        if _climb_cm(f.cmd) and isinstance(value, int | float):
+            f.evidence.add_height_read(now_s, float(value) * 10.0)
+        return [
+            Dropped(text, f"height read while {f.cmd.text!r} is verified in a state gap", now_s)
+        ]
+
     def _busy_with_first_copy(self, f: _InFlight, text: str, now_s: float) -> list[Output]:
         """``error Not joystick`` to a re-sent motion: the drone refuses the copy because it is
         still flying the first one (a stream too stale to show it made us re-send). That is
@@ -1397,6 +1472,7 @@ class TelloMatcher:
         f.evidence = self._evidence(f.cmd, now_s)
         f.early_s = self._early_at(f.cmd, now_s)
         f.copy_s = self._copy_at(f.cmd, now_s) if _watched(f.cmd) else math.inf
+        f.reads_unheard = 0
         f.live_copies += 1
         self.state = MatcherState.AWAITING
         self.last_activity_s = now_s
@@ -1500,10 +1576,13 @@ class TelloMatcher:
         duration = expected_duration_s(f.cmd, self.speed_cm_s, self.config.rotate_deg_s)
         verdict = ev.verdict(f.cmd, now_s, max(0.1, duration - 1.0), self.config)
         st = self.last_state
-        heard_s = max(f.sent_s, -math.inf if st is None else st.received_at_s)
-        if verdict == "unknown" and now_s < heard_s + self.config.verify_silent_s:
-            f.verify_deadline_s = heard_s + self.config.verify_silent_s  # the next sample decides
-            return []
+        # Silent: no state sample, and no answer to the gap reads either.
+        heard_s = max(f.sent_s, self._heard_s, -math.inf if st is None else st.received_at_s)
+        silent = now_s >= heard_s + self.config.verify_silent_s
+        if verdict == "unknown" and (not silent or f.reads_unheard < self.config.gap_reads):
+            # The next sample or read answer decides.
+            f.verify_deadline_s = max(heard_s + self.config.verify_silent_s, now_s + 0.1)
+            return self._gap_read(f, now_s)
         if verdict in ("ran", "unconfirmed"):
             note = (
                 "no reply; state shows it ran"

@@ -336,16 +336,21 @@ def test_motion_not_resent_when_gaps_in_the_stream_could_hide_it() -> None:
 
 
 def test_motion_without_fresh_state_is_a_timeout_not_a_resend() -> None:
-    """A drone that stopped talking altogether: nothing to judge by, so never re-sent."""
+    """A drone that stopped talking altogether (no state, no answer to the gap's height
+    reads): nothing to judge by, so never re-sent."""
     m = TelloMatcher()
     m.receive_state(state(0.0))
     m.submit("forward 100", 0.0, "f")
     deadline = deadline_of(m)
     out = m.tick(deadline)
     assert m.state is MatcherState.VERIFYING
-    out += m.tick(deadline + 10.0)
+    t = deadline + 10.0
+    while not done(out) and t < deadline + 20.0:
+        out += m.tick(t)
+        t += 0.5
     (c,) = done(out)
-    assert c.reply.kind is ReplyKind.TIMEOUT and not moves(out)
+    assert c.reply.kind is ReplyKind.TIMEOUT
+    assert [s.text for s in moves(out)] == ["height?"] * 3  # read, unanswered, never re-sent
 
 
 def test_reply_arriving_while_verifying_is_the_motions_own() -> None:

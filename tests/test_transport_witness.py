@@ -1,7 +1,8 @@
 """The height witness (plain firmware, docs/tello-link.md#the-height-witness): a level `go`
-given a 20 cm climb, so the height after a state gap tells whether it flew. Leg shaping, the
-vehicle that plans it, the matcher that judges it, and the link and whole-stack fuzz seeds it
-fixes (judged from the SITL's record). Deterministic: clock values, lockstep, no sockets."""
+given a 20 cm climb, so the height after a state gap tells whether it flew; and the height
+read (`height?`) when the gap outlasts verification. Leg shaping, the vehicle that plans it, the
+matcher that judges it, and the link and whole-stack fuzz seeds it fixes (judged from the
+SITL's record). Deterministic: clock values, lockstep, no sockets."""
 
 from __future__ import annotations
 
@@ -147,6 +148,65 @@ def test_a_witnessed_level_move_hidden_in_a_state_gap_is_told_by_the_height() ->
     assert len([o for o in flew if isinstance(o, Send) and o.text.startswith("go ")]) == 1
 
 
+def _verified_in_a_long_gap(read_reply: str | None) -> tuple[TelloMatcher, list[Any], float]:
+    """``go 0 -200 20 50`` sent at 0 s at 120 cm, its `ok` lost, no state after: ticks until
+    the matcher reads the height (``height?``), answered ``read_reply`` 50 ms later."""
+    m = TelloMatcher()
+    for t in (-0.2, -0.1, 0.0):
+        m.receive_state(_sample(t, 120))
+    out: list[Any] = list(m.submit("go 0 -200 20 50", 0.0, "leg"))
+    t = 0.0
+    while not any(isinstance(o, Send) and o.text == "height?" for o in out):
+        t += 0.1
+        out += m.tick(t)
+        assert t < 30.0
+    if read_reply is not None:
+        out += m.receive_reply(read_reply.encode(), t + 0.05)
+    return m, out, t + 0.05
+
+
+def _ticks(m: TelloMatcher, t0: float, t1: float) -> list[Any]:
+    out: list[Any] = []
+    t = t0
+    while t < t1:
+        out += m.tick(t)
+        t += 0.1
+    return out
+
+
+def test_a_climb_verified_in_a_long_state_gap_is_told_by_reading_the_height() -> None:
+    """No state for longer than verification waits (12 s): the matcher asks `height?`; the
+    answer (the drone heard us) shows the witness never climbed, so it is sent again; a
+    climbed one is done; with no answer at all it is given up, never re-sent."""
+    m, out, t = _verified_in_a_long_gap("12dm")  # as before the send
+    after = _ticks(m, t, t + 1.0)
+    again = [o for o in after if isinstance(o, Send) and o.text.startswith("go ")]
+    assert [s.attempt for s in again] == [2] and not any(isinstance(o, Completed) for o in after)
+    # A late answer to the read sent before the re-send does not judge the re-sent copy.
+    t += 0.6
+    late = m.receive_reply(b"12dm", t) + _ticks(m, t, t + 4.0)
+    assert not [o for o in late if isinstance(o, Send) and o.text.startswith("go ")]
+
+    m, out, t = _verified_in_a_long_gap("14dm")  # 20 cm up: it flew
+    (c,) = [o for o in _ticks(m, t, t + 1.0) if isinstance(o, Completed)]
+    assert c.reply.kind is ReplyKind.OK and c.reply.inferred and not c.reply.unconfirmed
+
+    m, out, t = _verified_in_a_long_gap(None)
+    rest = _ticks(m, t, t + 20.0)
+    (c,) = [o for o in rest if isinstance(o, Completed)]
+    assert c.reply.kind is ReplyKind.TIMEOUT
+    assert not [o for o in rest if isinstance(o, Send) and o.text.startswith("go ")]
+
+
+def test_a_gap_reads_late_answer_answers_no_other_read() -> None:
+    m = TelloMatcher()
+    m.receive_state(_sample(0.0, 120))
+    m.submit("battery?", 0.0, "b")
+    assert not [o for o in m.receive_reply(b"8dm", 0.1) if isinstance(o, Completed)]
+    (c,) = [o for o in m.receive_reply(b"87", 0.2) if isinstance(o, Completed)]
+    assert c.reply.value == 87
+
+
 # --- link fuzz: the seeds that could not be told -------------------------------------------
 
 # Seeds of the first 100 where a level move a state gap hid was flagged unconfirmed and never
@@ -187,3 +247,29 @@ def test_harsh_seed_55_on_plain_firmware_flies_the_hidden_move_and_lights_the_us
     assert r.passed, [v.line() for v in r.violations]
     gos = [t for t in sent if t.startswith("go ") and len(t.split()) == 5]
     assert gos and all(abs(_z(t)) >= WITNESS_CM for t in gos), gos
+
+
+def test_harsh_seed_128_a_witnessed_move_lost_in_merged_state_gaps_is_read_and_flown(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Round 3's seed 128: `go -96 -114 20 100` lost as three 5 s state gaps run together
+    (no state for 14 s). Without the gap reads the matcher gave it up after 12 s of silence
+    (timeout: the vehicle held, the drone landed itself 3.5 m from base); the `height?` answers
+    keep the drone alive and show it never climbed, so it flies, and the drone comes home."""
+    from pathlib import Path
+
+    from gcs.fuzz.engine import load_scene, run_seed, with_firmware
+
+    reads: list[str] = []
+    read = TelloMatcher._gap_read
+
+    def counted(self: TelloMatcher, f: Any, now_s: float) -> list[Any]:
+        out = read(self, f, now_s)
+        reads.extend(f.cmd.text for o in out)
+        return out
+
+    monkeypatch.setattr(TelloMatcher, "_gap_read", counted)
+    scene = with_firmware(load_scene(Path(__file__).parent / "fuzz" / "one-station.json"), "plain")
+    r = run_seed(scene, 128, "harsh")
+    assert r.passed, [v.line() for v in r.violations]
+    assert reads and all(t.startswith("go ") for t in reads), reads
