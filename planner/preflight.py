@@ -4,7 +4,8 @@ Pure: a scenario and its plan in, one line per warning out (``skylamp run`` and 
 plan`` print them; a run logs them as ``preflight_warning`` events). The numbers are the
 RoboMaster TT manual's (docs/tello-field.md#positioning): the downward vision positioning
 (VPS) needs at least 300 lux on the floor, and above 6 m three seconds without it start an
-automatic landing.
+automatic landing. Without a mission pad on its launch pad a drone lands by dead reckoning
+(docs/sitl.md#field-realism): :func:`pad_warnings` says which.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import math
 from planner.plan import Plan
 from planner.scenario import GEOFENCE_HEIGHT_M, GEOFENCE_RADIUS_M, Scenario
 
-__all__ = ["VPS_MIN_LUX", "VPS_SAFE_HEIGHT_M", "fence_warnings", "field_warnings"]
+__all__ = ["VPS_MIN_LUX", "VPS_SAFE_HEIGHT_M", "fence_warnings", "field_warnings", "pad_warnings"]
 
 VPS_MIN_LUX = 300.0
 VPS_SAFE_HEIGHT_M = 6.0
@@ -37,6 +38,29 @@ def field_warnings(scenario: Scenario, plan: Plan) -> list[str]:
                 " 3 s without vision positioning there start an automatic landing"
             )
     return out
+
+
+PAD_MATCH_M = 0.3  # a mission pad this close to a launch pad marks it (bridge.tasks)
+
+
+def pad_warnings(scenario: Scenario, plan: Plan) -> list[str]:
+    """The launch pads of the plan's drones with no mission pad on them (``site.pads``): a
+    drone lands there where its dead reckoning puts its pad, off by what it flew."""
+    pads = scenario.pads_for(len(plan.uavs))
+    bare = [
+        k + 1
+        for k, xy in enumerate(pads)
+        if not any(math.dist(xy, (x, y)) <= PAD_MATCH_M for _, x, y in scenario.site.pads)
+    ]
+    if not bare:
+        return []
+    which = ", ".join(str(k) for k in bare[:8]) + (f" (+{len(bare) - 8})" if len(bare) > 8 else "")
+    return [
+        f"launch pad{'s' if len(bare) > 1 else ''} {which} of {len(pads)} ha"
+        f"{'ve' if len(bare) > 1 else 's'} no mission pad (site.pads): a Tello lands there "
+        "by dead reckoning, off by about 6 % of what it flew (0.3-1 m after a sortie; pads "
+        "are 1.25 m apart); a pad m1-m8 on each lands it within 0.3 m"
+    ]
 
 
 def fence_warnings(

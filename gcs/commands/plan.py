@@ -136,9 +136,10 @@ def run(args: argparse.Namespace) -> int:
     for line in lines:
         console.print(line, highlight=False)
     from planner.clearance import MIN_CLEARANCE_M
-    from planner.preflight import fence_warnings, field_warnings
+    from planner.preflight import fence_warnings, field_warnings, pad_warnings
 
-    for warning in fence_warnings(plan) + field_warnings(scenario, plan):
+    warnings = fence_warnings(plan) + field_warnings(scenario, plan) + pad_warnings(scenario, plan)
+    for warning in warnings:
         console.print(f"[bold yellow]warning:[/] {warning}", highlight=False)
 
     close = [st for st in plan.stations if st.clearance_m < MIN_CLEARANCE_M]

@@ -146,9 +146,9 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         )
     t_planned = time.perf_counter()
     check_servable(plan)
-    from planner.preflight import field_warnings
+    from planner.preflight import field_warnings, pad_warnings
 
-    warnings = field_warnings(scenario, plan)
+    warnings = field_warnings(scenario, plan) + pad_warnings(scenario, plan)
     for w in warnings:
         if options.on_warning is not None:
             options.on_warning(w)
