@@ -8,14 +8,15 @@ lockstep path, judged from the SITL's truth: the fuzz seed where this was found.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
-from gcs.fuzz.engine import load_scene, run_seed, with_firmware
 from gcs.link.mavlink_ids import Px4Mode
 from gcs.link.telemetry import LandedState, VehicleTelemetry
 from gcs.run.dispatch import (
+    UNSERVABLE_AFTER,
     DispatchConfig,
     Dispatcher,
     DutyState,
@@ -138,10 +139,94 @@ def test_a_first_drone_lost_on_the_way_late_is_replaced_and_the_station_slides(
     assert disp.window_end[st.id] == pytest.approx(st.light_until_s + slide)
 
 
-def test_plain_firmware_state_gaps_holding_the_first_drone_leave_no_user_dark() -> None:
-    # Found by fuzz: the vehicle held beside the station after the link gave its move-in
-    # up; the dispatcher sent it home and skipped its replacement as too late (users never
-    # lit). Judged from the SITL's truth.
-    scene = with_firmware(load_scene(Path(__file__).parent / "fuzz" / "one-station.json"), "plain")
-    r = run_seed(scene, 262, "harsh")
-    assert r.passed, [v.line() for v in r.violations]
+def test_a_first_drone_whose_move_in_is_refused_is_relieved_for_the_users_whole_time(
+    tmp_path: Path,
+) -> None:
+    # The whole stack, judged from the SITL's truth. Drone 1's fifth motion (the move-in
+    # from its hold point) answers "error No valid imu": the vehicle drops its mission and
+    # lands beside the station. Before, nothing replaced a drone dropping its mission there
+    # (fuzz one-station harsh plain seeds 128/262 held it the same way, the link giving the
+    # move up): the users were never lit. (A replacement too late for the plan's off time
+    # is the sans-I/O test above.)
+    from gcs.run.pipeline import RunOptions, fly_scenario
+    from sim.faults import FaultPlan
+
+    scene = json.loads((Path(__file__).parent / "fuzz" / "one-station.json").read_text())
+    scene.pop("expect")
+    opts = RunOptions(runs_dir=str(tmp_path), figures=False, sim_drones=3, speed=25,
+                      faults=(FaultPlan(imu_error_on_motion=5), None, None),
+                      allow_not_home=("drone1",))  # fmt: skip
+    report = fly_scenario(scene, opts)
+    events = [json.loads(x) for x in report.run_dir.events_path.read_text().splitlines()]
+    (aborted,) = [e for e in events if e["event"] == "sortie_aborted"]
+    assert aborted["vehicle"] == 1
+    assert report.verdict is not None
+    assert report.verdict.passed, [c for c in report.verdict.checks if not c.ok]
+
+
+def test_three_sorties_dropped_the_same_way_give_the_station_up(plan: Plan) -> None:
+    notes: list[tuple[str, dict[str, object]]] = []
+    disp = _dispatcher(plan, notes)
+    tel = {s: _landed(s) for s in (1, 2, 3)}
+    t, flown = 0.0, []
+    for _ in range(2 * UNSERVABLE_AFTER):  # bounded, whatever the station does
+        _heard(tel, t)
+        launches = [a for a in disp.tick(t, tel, t) if isinstance(a, Launch)]
+        if not launches:
+            break
+        (launch,) = launches
+        flown.append(launch.vehicle)
+        v = tel[launch.vehicle]
+        v.landed_state, v.armed, v.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
+        _heard(tel, t + 1.0)
+        disp.tick(t + 1.0, tel, t + 1.0)
+        # Its first move refused (no vision positioning): the vehicle lands where it is.
+        v.mode, t = Px4Mode.LAND, t + 10.0
+        _heard(tel, t)
+        acts = disp.tick(t, tel, t)
+        assert [a.vehicle for a in acts if isinstance(a, SendHome)] == [launch.vehicle]
+        v.landed_state, v.armed = LandedState.ON_GROUND, False
+        t += 3.0
+    assert len(flown) == UNSERVABLE_AFTER  # and no more
+    (gave_up,) = [f for kind, f in notes if kind == "station_unservable"]
+    assert gave_up["station"] == "S1" and gave_up["mode"] == "land"
+    assert gave_up["sorties"] == UNSERVABLE_AFTER and float(str(gave_up["dark_s"])) > 100
+    assert all(d.state is not DutyState.PENDING for d in disp.duties)
+    _heard(tel, t + 60.0)
+    assert not [a for a in disp.tick(t + 60.0, tel, t + 60.0) if isinstance(a, Launch)]
+
+
+def test_a_floor_too_dark_to_fly_is_said_and_not_flown_again_and_again(tmp_path: Path) -> None:
+    # Field realism over a 50 lx floor: every first move is refused ("No valid imu") and
+    # the drone lands. The station gives it up after UNSERVABLE_AFTER sorties (was: one
+    # relaunch after another until the run ended), says so on MAVLink, and the verdict
+    # (the SITL's truth) reports its users dark.
+    from pymavlink import mavutil
+
+    from gcs.run.pipeline import RunOptions, fly_scenario
+    from gcs.sitl.embedded import field_realism
+
+    scene = json.loads((Path(__file__).parent / "fuzz" / "one-station.json").read_text())
+    scene.pop("expect")
+    scene["site"] = {"floor_lux": 50}
+    opts = RunOptions(runs_dir=str(tmp_path), figures=False, sim_drones=4,
+                      field=field_realism(), speed=25)  # fmt: skip
+    report = fly_scenario(scene, opts)
+    events = [json.loads(x) for x in report.run_dir.events_path.read_text().splitlines()]
+    kinds = [e["event"] for e in events]
+    assert kinds.count("launch") == UNSERVABLE_AFTER
+    assert kinds.count("station_unservable") == 1
+    assert report.verdict is not None and not report.verdict.passed
+    assert all(u.first_lit_s is None for u in report.verdict.users)
+    log = mavutil.mavlink_connection(str(report.run_dir.tlog_path))
+    said = []
+    while (msg := log.recv_match(type="STATUSTEXT")) is not None:
+        if msg.get_srcSystem() == 255:
+            said.append(msg)
+    log.close()
+    # One text (its MAVLink 2 chunks share an id), at CRITICAL.
+    assert {(m.id, m.severity) for m in said} == {
+        (said[0].id, mavutil.mavlink.MAV_SEVERITY_CRITICAL)
+    }
+    text = "".join(m.text for m in sorted(said, key=lambda m: m.chunk_seq))
+    assert text.startswith("S1 unservable: 3 sorties dropped their mission (land)"), text

@@ -117,6 +117,7 @@ def test_event_kinds_are_the_log_names_the_runs_have_always_written() -> None:
         "landed",
         "left_early", "left_station", "no_free_vehicle", "no_vehicle_with_battery",
         "on_station", "reallocated", "relief_early", "short_duty", "sortie_aborted",
+        "station_unservable",
         "vehicle_back",
         "vehicle_lost", "window_shift",
     }  # fmt: skip

@@ -46,7 +46,12 @@ Rules, applied every tick:
    the vehicle is never used again, and a replacement duty for the rest of the lost one's
    service launches now on the free fleet. If the lost vehicle
    is heard from again while still in the air (a link lost and restored), it is sent home
-   (LOST → RETURNING) and the run waits for it to land.
+   (LOST → RETURNING) and the run waits for it to land. A drone that drops its mission
+   before it lit anything (on the way out, holding beside the station) or lands on the way
+   is replaced at once too; after :data:`UNSERVABLE_AFTER` such sorties in a row at one
+   station, each dropped the same way (a dark floor: every first move refused, the drone
+   lands), the station is given up: no more launches there, a ``station_unservable`` event
+   and STATUSTEXT say its users stay dark.
 4. **End**: when every duty is DONE/LOST/SKIPPED; or on
    :meth:`gcs.run.orchestrator.Orchestrator.stop` (Ctrl-C, SIGTERM) every airborne vehicle is
    ordered home and the run waits for them to land.
@@ -86,6 +91,7 @@ from gcs.run.dispatch_events import (
     ReliefEarly,
     ShortDuty,
     SortieAborted,
+    StationUnservable,
     VehicleBack,
     VehicleLost,
     WindowShift,
@@ -135,6 +141,10 @@ __all__ = [
 
 
 LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
+# Sorties in a row at one station that drop their mission the same way before it lit
+# anything, after which the station is given up (seen: a floor too dark for the Tellos'
+# vision positioning, 57 sorties each landing at its first move, nobody ever lit).
+UNSERVABLE_AFTER = 3
 
 
 class DutyState(enum.Enum):
@@ -384,6 +394,10 @@ class Dispatcher:
         self.window_end = {s.id: s.light_until_s for s in stations}
         self._lit_once: set[str] = set()
         self._late_s: dict[str, float] = {}  # how far each station's window has moved
+        # Per station: how each sortie since it was last lit dropped its mission (the mode
+        # it was in), and the stations given up (UNSERVABLE_AFTER the same way in a row).
+        self._aborts: dict[str, list[str]] = {}
+        self.unservable: set[str] = set()
         self._launch_failures: dict[str, int] = {}
         self._short_noted: frozenset[str] = frozenset()
         self._profiles: dict[tuple[str, int, float], SortieProfile] = {}
@@ -710,7 +724,8 @@ class Dispatcher:
                     duty=d.id, vehicle=d.vehicle, mode=v.mode, landed_state=v.landed_state
                 )
             )
-            self._replace(st, d, now_s, "mission dropped")
+            if not self._gives_up(st, v.mode, now_s):
+                self._replace(st, d, now_s, "mission dropped")
             return [SendHome(d, d.vehicle, f"mission dropped ({v.mode})")]
         # At its hold point once its mission holds there: by then it has passed LAMP_ON, so
         # a release (a jump to MOVE_IN) cannot skip the lamp, as one sent while it was still
@@ -726,6 +741,7 @@ class Dispatcher:
         if d.state in (DutyState.OUTBOUND, DutyState.HOLDING) and self._on_station(st, v, d):
             self._move(d, DutyInput.ON_STATION)
             d.on_station_at_s = now_s
+            self._aborts.pop(st.id, None)
             if st.id not in self._lit_once:
                 self._lit_once.add(st.id)
                 self._shift_window(st, now_s - st.light_from_s)
@@ -764,7 +780,7 @@ class Dispatcher:
                 # on the way): its station is still waiting, so a replacement goes now.
                 self._emit(SortieAborted(duty=d.id, vehicle=d.vehicle, mode=v.mode,
                                          landed_state=v.landed_state))  # fmt: skip
-                if d.off_at_s > now_s:
+                if not self._gives_up(st, v.mode, now_s) and d.off_at_s > now_s:
                     self._replace(st, d, now_s, "landed on the way")
             self._move(d, DutyInput.LANDED)
             d.landed_at_s = now_s
@@ -790,6 +806,30 @@ class Dispatcher:
         if last is not None and (last.state is DutyState.PENDING or len(mine) == 1):
             last.off_at_s += delta
         self._emit(WindowShift(station=st.id, late_s=round(delta, 1)))
+
+    def _gives_up(self, st: StationGeom, mode: str, now_s: float) -> bool:
+        """A sortie to ``st`` dropped its mission in ``mode`` before it lit anything. After
+        :data:`UNSERVABLE_AFTER` in a row dropped the same way, another would only burn a
+        battery the same way: the station is given up (its pending duties skipped, nothing
+        launches there again) and said so, with the light its users still needed."""
+        seen = self._aborts.setdefault(st.id, [])
+        seen.append(mode)
+        last = seen[-UNSERVABLE_AFTER:]
+        if st.id in self.unservable:
+            return True
+        if len(last) < UNSERVABLE_AFTER or len(set(last)) != 1:
+            return False
+        self.unservable.add(st.id)
+        skipped = []
+        for x in self.duties:
+            if x.station_id == st.id and x.state is DutyState.PENDING:
+                self._move(x, DutyInput.SKIP)
+                skipped.append(x.id)
+                self._emit(DutySkipped(duty=x.id, reason="station unservable"))
+        dark = max(0.0, self.window_end[st.id] - max(now_s, st.light_from_s))
+        self._emit(StationUnservable(station=st.id, sorties=len(seen), mode=mode,
+                                     dark_s=round(dark, 1), skipped=",".join(skipped)))  # fmt: skip
+        return True
 
     def _replace(self, st: StationGeom, d: Duty, now_s: float, why: str) -> Duty:
         """A duty that launches now for the rest of ``d``'s service (its vehicle lost,
@@ -1120,6 +1160,10 @@ class Dispatcher:
     ) -> Launch | None:
         st = self.stations[d.station_id]
         light = d.off_at_s - (now_s + st.reach_s)
+        if st.id in self.unservable:  # a duty added there since (a re-allocation)
+            self._move(d, DutyInput.SKIP)
+            self._emit(DutySkipped(duty=d.id, reason="station unservable"))
+            return None
         if d.off_at_s <= now_s + st.reach_s + self.config.min_light_s:
             self._move(d, DutyInput.SKIP)
             self._emit(DutySkipped(duty=d.id, reason="too late to be worth flying"))

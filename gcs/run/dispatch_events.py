@@ -32,6 +32,7 @@ __all__ = [
     "ReliefEarly",
     "ShortDuty",
     "SortieAborted",
+    "StationUnservable",
     "VehicleBack",
     "VehicleLost",
     "WindowShift",
@@ -160,6 +161,25 @@ class FleetShort(DutyEvent):
         return (
             f"Fleet short: no battery for {self.duties} ({self.stations}, "
             f"{self.short_s:g} s of light)"
+        )
+
+
+class StationUnservable(DutyEvent):
+    """Sorties in a row to ``station`` dropped their mission the same way (``mode``) before
+    they lit anything: no more are launched there. Said at once, with the light its users
+    still needed (``dark_s``, from now to the station's window end)."""
+
+    station: str
+    sorties: int  # sorties to it that dropped their mission since it was last lit
+    mode: str
+    dark_s: float
+    skipped: str  # its pending duties, now skipped (comma-separated)
+
+    def statustext(self) -> str:
+        """The one line every ground station is told."""
+        return (
+            f"{self.station} unservable: {self.sorties} sorties dropped their mission "
+            f"({self.mode}); its users stay dark {self.dark_s:g} s"
         )
 
 

@@ -39,7 +39,7 @@ from gcs.run.dispatch import (
     station_geoms,
     vehicle_pads,
 )
-from gcs.run.dispatch_events import DutyEvent, FleetShort
+from gcs.run.dispatch_events import DutyEvent, FleetShort, StationUnservable
 from gcs.run.steps import Await, Pause, Steps, Until, run_blocking
 from planner.confidence import LEAVE_MARGIN_PCT, drain_sigma
 from planner.errors import SkylampError
@@ -135,6 +135,8 @@ class Orchestrator:
             # MAVLink ground station linked to the vehicles' bridge gets this text
             # (docs/mavlink-vehicle.md#ground-station-texts).
             self.link.say(mavlink.MAV_SEVERITY_WARNING, event.statustext())
+        elif isinstance(event, StationUnservable):
+            self.link.say(mavlink.MAV_SEVERITY_CRITICAL, event.statustext())
 
     def stop(self) -> None:
         """Ask the run to end: no more launches, everyone home. Safe from a signal handler."""

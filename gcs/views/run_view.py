@@ -29,12 +29,15 @@ _EVENT_TEXT = {
     "home_by_mission": "{duty}: vehicle {vehicle} on its way home by its mission",
     "no_free_vehicle": "{duty}: no free vehicle",
     "fleet_short": "FLEET SHORT: no battery left for {duties} ({stations}, {short_s} s of light)",
+    "station_unservable": "{station} UNSERVABLE: {sorties} sorties dropped their mission "
+    "({mode}); its users stay dark {dark_s} s",
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
     "reallocated": "fleet re-allocated: {assignments} (dark {dark_user_s} user-s, station by "
     "station {station_by_station_user_s})",
 }
 _EVENT_LEVEL = {
     "fleet_short": "error",
+    "station_unservable": "error",
     "vehicle_lost": "error",
     "left_early": "error",
     "sortie_aborted": "error",
