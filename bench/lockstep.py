@@ -2,17 +2,20 @@
 (one thread, virtual clock) against realtime (threads, loopback sockets, scaled clock), and
 the fuzz scene's cost per seed.
 
-Run: ``python bench/lockstep.py [--quick] [--no-realtime] [--seeds N]``. Every figure comes
-from this one run on this machine; the baseline is the realtime path measured in the same
-run (issue 9 quotes 25x for it).
+Run: ``python bench/lockstep.py [--quick] [--no-realtime] [--seeds N] [--profiles a,b]``.
+Every figure comes from this one run on this machine; the baselines are measured in the same
+run (issue 9 quotes 25x for the realtime path).
 
 1. **Suite** (``tests/regress``): each case flown on the lockstep path, then on the realtime
    path. Simulated seconds are the run's own clock (the last event's ``t_s``); wall is the
    whole case (planning, flight, verdict, run folder); CPU is this process's CPU time (the
    lockstep path is one thread, so CPU seconds are seconds of one core). Target: >= 200x.
 2. **Fuzz scene** (``gcs/fuzz/scenes/three-stations.json``, 5 minutes, three stations,
-   reliefs, 13 drones): N seeds of the ``harsh`` fault profile on the lockstep path, CPU per
-   seed and the projection for 1,000 seeds on 2 cores (target: under 10 minutes).
+   reliefs, 13 drones): N seeds of each fault profile (``default`` and ``harsh``) on the
+   lockstep path, CPU per seed and the projection for 1,000 seeds on 2 cores (target: under
+   10 minutes, so at most 1.2 CPU s a seed). Its baseline, from the same run: what one seed
+   puts on the wire (state packets, MAVLink messages, counted in one extra untimed run) and
+   what pymavlink alone costs to pack and parse those messages here (timed on this machine).
 ``--quick`` runs three suite cases and two seeds. On a machine shared with other work the
 wall figures move with the load; the CPU figures (one thread: seconds of one core) much less.
 """
@@ -67,14 +70,14 @@ def suite_rows(names: tuple[str, ...] | None, realtime: bool, tmp: Path) -> list
     return rows
 
 
-def fuzz_rows(seeds: int) -> list[dict[str, Any]]:
+def fuzz_rows(seeds: int, profile: str) -> list[dict[str, Any]]:
     from gcs.fuzz.engine import load_scene, run_seed
 
     scene = load_scene(FUZZ_SCENE)
     rows = []
     for seed in range(seeds):
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        r = run_seed(scene, seed, "harsh")
+        r = run_seed(scene, seed, profile)
         rows.append(
             {
                 "seed": seed,
@@ -87,6 +90,50 @@ def fuzz_rows(seeds: int) -> list[dict[str, Any]]:
     return rows
 
 
+def wire_counts(profile: str) -> dict[str, int]:
+    """State packets the transport took in and MAVLink messages the station parsed in one
+    untimed seed (counted by wrapping the two entry points for this run only)."""
+    from bridge.transport import TransportCore
+    from gcs.fuzz.engine import load_scene, run_seed
+    from gcs.sitl.lockstep import GcsEndpointConn
+
+    counts = {"state": 0, "mavlink": 0}
+    on_state, recv_msg = TransportCore._on_state, GcsEndpointConn.recv_msg
+
+    def counted_state(self: Any, data: bytes, src: Any) -> None:
+        counts["state"] += 1
+        on_state(self, data, src)
+
+    def counted_msg(self: Any) -> Any:
+        msg = recv_msg(self)
+        counts["mavlink"] += msg is not None
+        return msg
+
+    TransportCore._on_state = counted_state  # type: ignore[method-assign]
+    GcsEndpointConn.recv_msg = counted_msg  # type: ignore[method-assign]
+    try:
+        run_seed(load_scene(FUZZ_SCENE), 0, profile)
+    finally:
+        TransportCore._on_state = on_state  # type: ignore[method-assign]
+        GcsEndpointConn.recv_msg = recv_msg  # type: ignore[method-assign]
+    return counts
+
+
+def pymavlink_us() -> float:
+    """CPU µs pymavlink takes here to pack one telemetry message and parse it back."""
+    from bridge.mavlink_dialect import mavlink
+
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    dec = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = mavlink.MAVLink_global_position_int_message(1000, 399929000, 1163964000, 45000,
+                                                      1000, 10, 20, 30, 9000)  # fmt: skip
+    n = 20_000
+    cpu0 = time.process_time()
+    for _ in range(n):
+        dec.decode(bytearray(msg.pack(enc)))
+    return (time.process_time() - cpu0) / n * 1e6
+
+
 def _total(rows: list[dict[str, Any]], key: str) -> float:
     return sum(float(r[key]) for r in rows)
 
@@ -96,6 +143,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="three suite cases, two fuzz seeds")
     ap.add_argument("--no-realtime", action="store_true", help="skip the realtime baseline")
     ap.add_argument("--seeds", type=int, default=None, help="fuzz seeds (default 5; quick 2)")
+    ap.add_argument("--profiles", default="default,harsh", help="fuzz fault profiles")
     args = ap.parse_args()
     names = QUICK if args.quick else None
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
@@ -135,17 +183,26 @@ def main() -> None:
             f"/{len(real)} passed, {rsim:.0f} simulated s in {rwall:.1f} wall s "
             f"({rsim / rwall:.0f}x); lockstep is {rwall / wall:.1f}x faster in wall time"
         )
-    if seeds > 0:
-        fz = fuzz_rows(seeds)
+    if seeds <= 0:
+        return
+    for profile in args.profiles.split(","):
+        fz = fuzz_rows(seeds, profile)
         cpus = [r["cpu_s"] for r in fz]
         per = statistics.mean(cpus)
         fsim = statistics.mean(r["sim_s"] for r in fz)
         console.print(
-            f"fuzz scene three-stations (harsh), {len(fz)} seeds: {fsim:.0f} "
+            f"fuzz scene three-stations ({profile}), {len(fz)} seeds: {fsim:.0f} "
             f"simulated s each; CPU per seed mean {per:.2f} s (min {min(cpus):.2f}, max "
             f"{max(cpus):.2f}), wall mean {statistics.mean(r['wall_s'] for r in fz):.2f} s; "
-            f"1,000 seeds on 2 cores ~ {1000 * per / 2 / 60:.1f} min (target < 10 min); "
-            f"{sum(r['passed'] for r in fz)}/{len(fz)} seeds passed"
+            f"1,000 seeds on 2 cores ~ {1000 * per / 2 / 60:.1f} min (target < 10 min, "
+            f"<= 1.2 CPU s a seed); {sum(r['passed'] for r in fz)}/{len(fz)} seeds passed"
+        )
+        counts, us = wire_counts(profile), pymavlink_us()
+        console.print(
+            f"  baseline (same run): seed 0 puts {counts['state']:,} state packets and "
+            f"{counts['mavlink']:,} MAVLink messages on the wire; pymavlink packs and parses "
+            f"one in {us:.1f} CPU µs here, {counts['mavlink'] * us / 1e6:.2f} CPU s a seed "
+            "for the MAVLink alone"
         )
 
 

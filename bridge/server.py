@@ -353,8 +353,12 @@ class Bridge:
         queued, else the earliest vehicle deadline, and at most MAX_WAIT_WALL_S (at the
         clock's speed) after the last tick, as the threaded loop's select timeout. Vehicles
         change only inside :meth:`step`, so their deadline is computed once per step."""
-        if not self._replies.empty() or any(_pending(ln) for ln in self.links):
+        # Asked every lockstep round: a plain loop, no generator to build.
+        if not self._replies.empty():
             return -math.inf
+        for link in self.links:
+            if getattr(link.conn, "pending", False):
+                return -math.inf
         if self._due_s is None:
             due = self._last_tick_s + MAX_WAIT_WALL_S * self.clock.speed
             for v in self.vehicles:

@@ -12,12 +12,12 @@ Pure functions and a frozen dataclass; the transport stamps ``received_at_s`` fr
 
 from __future__ import annotations
 
-import functools
 import re
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import NamedTuple
 
 __all__ = ["StateGate", "StateValue", "TelloState", "implausible_jumps", "parse_state"]
 
@@ -71,49 +71,76 @@ def _num(fields: Mapping[str, StateValue], key: str) -> float | None:
     return None
 
 
+class _Named(NamedTuple):
+    """The named fields of one state string, read once per distinct string."""
+
+    height_cm: float | None
+    tof_cm: float | None
+    yaw_deg: float | None
+    battery_pct: float | None
+    motor_time_s: float | None
+    velocity: tuple[float, float, float] | None
+
+
+def _named(f: Mapping[str, StateValue]) -> _Named:
+    x, y, z = _num(f, "vgx"), _num(f, "vgy"), _num(f, "vgz")
+    velocity = None if x is None or y is None or z is None else (x, y, z)
+    return _Named(_num(f, "h"), _num(f, "tof"), _num(f, "yaw"), _num(f, "bat"), _num(f, "time"),
+                  velocity)  # fmt: skip
+
+
 @dataclass(frozen=True)
 class TelloState:
     """One state packet: every field as sent, plus the named ones the station reasons on.
 
     Named accessors return ``None`` when the drone did not send the field. Units are the
-    SDK's: centimetres, degrees, percent, seconds of motor time.
+    SDK's: centimetres, degrees, percent, seconds of motor time. They are read from ``fields``
+    once, when the sample is made; a drone at rest repeats its string ten times a second, and
+    :meth:`at` stamps a repeat without reading it again (the matcher, the state gate, the
+    estimate and the telemetry each ask for several of them per packet).
     """
 
     fields: Mapping[str, StateValue] = field(default_factory=dict)
     received_at_s: float = 0.0
+    _named: _Named = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_named", _named(self.fields))
+
+    def at(self, received_at_s: float) -> TelloState:
+        """The same fields received again at ``received_at_s``."""
+        again = object.__new__(TelloState)
+        d = again.__dict__
+        d["fields"], d["received_at_s"], d["_named"] = self.fields, received_at_s, self._named
+        return again
 
     def get(self, key: str) -> StateValue | None:
         return self.fields.get(key)
 
     @property
     def height_cm(self) -> float | None:
-        return _num(self.fields, "h")
+        return self._named.height_cm
 
     @property
     def tof_cm(self) -> float | None:
-        return _num(self.fields, "tof")
+        return self._named.tof_cm
 
     @property
     def yaw_deg(self) -> float | None:
-        return _num(self.fields, "yaw")
+        return self._named.yaw_deg
 
     @property
     def battery_pct(self) -> float | None:
-        return _num(self.fields, "bat")
+        return self._named.battery_pct
 
     @property
     def motor_time_s(self) -> float | None:
-        return _num(self.fields, "time")
+        return self._named.motor_time_s
 
-    @functools.cached_property
+    @property
     def velocity(self) -> tuple[float, float, float] | None:
-        """``(vgx, vgy, vgz)`` in the drone's units (the SDK does not state them). Worked out
-        once per packet (the matcher, the estimate and the telemetry each ask for it)."""
-        f = self.fields
-        x, y, z = _num(f, "vgx"), _num(f, "vgy"), _num(f, "vgz")
-        if x is None or y is None or z is None:
-            return None
-        return (x, y, z)
+        """``(vgx, vgy, vgz)`` in the drone's units (the SDK does not state them)."""
+        return self._named.velocity
 
     @property
     def pad_id(self) -> int | None:
@@ -186,6 +213,7 @@ class StateGate:
     def __init__(self) -> None:
         self._history: deque[TelloState] = deque()
         self._suspect_since: dict[str, float] = {}
+        self._clean = False  # the last packet fed showed no jump at all
 
     def feed(self, sample: TelloState) -> tuple[TelloState, list[str]]:
         now = sample.received_at_s
@@ -193,6 +221,14 @@ class StateGate:
             if len(self._history) == 1:
                 break  # keep the last believed packet however old
             self._history.popleft()
+        if self._clean and self._history:
+            last = self._history[-1]
+            if sample.fields is last.fields and sample.received_at_s >= last.received_at_s:
+                # The same string again (a drone at rest): the last one showed no jump against
+                # any packet before it, and a later time only widens each limit, so this one
+                # shows none either. (The common case: skip the comparisons.)
+                self._history.append(sample)
+                return sample, []
         jumps: dict[str, str] = {}
         for before in self._history:
             for text in implausible_jumps(before, sample):
@@ -218,4 +254,5 @@ class StateGate:
             merged.update(held)
             sample = TelloState(MappingProxyType(merged), now)
         self._history.append(sample)
+        self._clean = not jumps
         return sample, notes

@@ -278,12 +278,18 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
 
 
 class Streams:
-    """When each stream of one vehicle is next due, in simulated seconds."""
+    """When each stream of one vehicle is next due, in simulated seconds.
+
+    :meth:`due` is asked at every tick of every vehicle and usually finds nothing: the
+    periods are worked out once per rate change and the earliest due time is kept, so that
+    answer costs one comparison."""
 
     def __init__(self, clock_speed: float = 1.0, max_wall_hz: float = 20.0) -> None:
         self.rates_hz = dict(DEFAULT_RATES_HZ)
         self._min_period_s = clock_speed / max_wall_hz
         self._next: dict[str, float] = {}
+        self._periods: list[tuple[str, float]] | None = None  # streaming ones, in rates order
+        self._earliest: float | None = None  # min(self._next), once every stream has a time
 
     def period_s(self, name: str) -> float | None:
         rate = self.rates_hz.get(name, 0.0)
@@ -297,6 +303,7 @@ class Streams:
         name = MESSAGE_IDS.get(msg_id)
         if name is None or name in ON_REQUEST or not math.isfinite(interval_us):
             return False  # a NaN interval once became a NaN period: no heartbeat at all
+        before = self.period_s(name)
         if interval_us == 0:
             self.rates_hz[name] = DEFAULT_RATES_HZ[name]
         elif interval_us < 0:
@@ -310,22 +317,39 @@ class Streams:
             others = sum(r for n, r in self.rates_hz.items() if n != name and r > 0)
             # Clamped, as PX4 clamps to what it can serve; a floor keeps the stream alive.
             self.rates_hz[name] = max(min(rate, TOTAL_MAX_HZ - others), min(rate, 0.1))
-        self._next.pop(name, None)
+        at, after = self._next.pop(name, None), self.period_s(name)
+        if at is not None and before is not None and after is not None:
+            # A stream that goes on keeps its phase: the next one goes out a new period after
+            # the last (as PX4's streams do), so a station that asks for the rate already
+            # served changes nothing on the wire. A stopped one starts again at once.
+            self._next[name] = at if after == before else at - before + after
+        self._periods = self._earliest = None
         return True
 
     def due(self, now_s: float) -> list[str]:
+        earliest = self._earliest
+        if earliest is not None and now_s < earliest:
+            return []
+        periods = self._periods
+        if periods is None:
+            periods = self._periods = [
+                (name, period)
+                for name in self.rates_hz
+                if (period := self.period_s(name)) is not None
+            ]
         out = []
-        for name in self.rates_hz:
-            period = self.period_s(name)
-            if period is None:
-                continue
-            at = self._next.get(name)
+        nxt = self._next
+        for name, period in periods:
+            at = nxt.get(name)
             if at is None or now_s >= at:
                 out.append(name)
                 # Keep the phase unless far behind (e.g. after a stall): no bursts.
                 base = at if at is not None and now_s - at < period else now_s
-                self._next[name] = base + period
+                nxt[name] = base + period
+        self._earliest = min(nxt.values(), default=None)
         return out
 
     def next_due_s(self) -> float | None:
-        return min(self._next.values(), default=None)
+        if self._earliest is None:
+            return min(self._next.values(), default=None)
+        return self._earliest

@@ -504,7 +504,8 @@ def _speeds_cm_s(s: TelloState, config: MatcherConfig) -> tuple[float, float]:
     v = s.velocity
     if v is None:
         return 0.0, 0.0
-    vx, vy, vz = (c * config.velocity_cm_s_per_unit for c in v)
+    k = config.velocity_cm_s_per_unit  # (no generator: this runs for every state packet)
+    vx, vy, vz = v[0] * k, v[1] * k, v[2] * k
     return math.hypot(vx, vy), math.sqrt(vx * vx + vy * vy + vz * vz)
 
 

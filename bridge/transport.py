@@ -353,7 +353,7 @@ class TransportCore:
                 return
             if data == d._raw_state and d._last_parsed is not None:
                 # A drone at rest repeats its state string: reuse the parsed (frozen) fields.
-                sample = TelloState(d._last_parsed.fields, now)
+                sample = d._last_parsed.at(now)
             else:
                 sample = parse_state(data, now)
                 d._raw_state, d._last_parsed = data, sample

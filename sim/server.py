@@ -74,6 +74,9 @@ class SimDrone:
     _state_due: float | None = field(default=None, repr=False)  # its entry in the state heap
     _replied: bool = field(default=False, repr=False)  # a reply went out (garbage_first_reply)
     _held: Send | None = field(default=None, repr=False)  # shift_after_loss: the reply held back
+    # The last state string sent and its bytes: a drone at rest repeats it 10 times a second.
+    _state_text: str = field(default="", repr=False)
+    _state_bytes: bytes = field(default=b"", repr=False)
 
     @property
     def record(self) -> SimRecord:
@@ -151,8 +154,9 @@ class SimCore:
     def _tick(self, drone: SimDrone, now: float) -> None:
         try:
             self._emit(drone, drone.model.tick(now, self._state_early_s), now)
-            if len(self.drones) > 1:
-                self.bodies.after_tick(drone.serial, drone.model, self._bodies_view(), now)
+            bodies = self._bodies_view()
+            if len(bodies) > 1:
+                self.bodies.after_tick(drone.serial, drone.model, bodies, now)
             self._reschedule(drone)
         except Exception as exc:  # this drone's fault (its link, its sends) is its own
             self._fault(drone, exc, now)
@@ -220,7 +224,13 @@ class SimCore:
         for send in sends:
             if send.kind is SendKind.STATE:
                 if drone.link.send_state(now):
-                    self._sendto(drone, send.text, send.to)
+                    text = send.text
+                    if text is not drone._state_text:
+                        drone._state_text, drone._state_bytes = text, text.encode()
+                    try:  # noqa: SIM105  (as in _sendto: a full or unheard port loses it)
+                        drone.sock.sendto(drone._state_bytes, send.to)
+                    except OSError:
+                        pass
                     drone.state_sent += 1
                 else:
                     drone.state_dropped += 1

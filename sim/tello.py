@@ -262,6 +262,9 @@ class _Arc:
         return tuple(-s * a + c * b for a, b in zip(self.u, self.v, strict=True))  # type: ignore[return-value]
 
 
+_NO_PAD = (-1, 0, 0, 0)  # the state's mid/x/y/z with no pad in view (legacy EDU)
+
+
 def _wrap_deg(yaw: float) -> float:
     """-180 < yaw <= 180."""
     w = math.fmod(yaw, 360.0)
@@ -512,9 +515,10 @@ class SimTello:
             raise RuntimeError(f"injected model fault (crash_at_s={self.crash_at_s:g})")
 
     def _tick(self, now_s: float, state_early_s: float) -> list[Send]:
-        self._check_crash(now_s)
+        if self.crash_at_s is not None:
+            self._check_crash(now_s)
         self._advance(now_s)
-        if now_s >= self._next_state_s - state_early_s - _tol(now_s):
+        if now_s >= self._next_state_s - state_early_s - max(_EPS, 8.0 * math.ulp(now_s)):
             self._sample(now_s)
             # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
             # not a burst; a slot served early counts as served. The next slot is always
@@ -1041,7 +1045,7 @@ class SimTello:
     def _power_w(self, ve: float, vn: float, vu: float) -> float:
         if not self.powered:
             return 0.0
-        lamp = self.energy.lamp_w if self.lamp_on else 0.0
+        lamp = self.energy.lamp_w if any(self.lamp_rgb) else 0.0
         if self.phase is Phase.LANDED:
             spin = self.field.motoron_w if self.field is not None and self.motor_on else 0.0
             return (self.energy.avionics_w + spin) * self.power_factor + lamp
@@ -1089,44 +1093,50 @@ class SimTello:
 
     def _next_boundary(self, t0: float, power_w: float) -> tuple[_Boundary | None, float]:
         """The earliest boundary at or after ``t0`` (a past-due one counts as at ``t0``)."""
-        # Candidates in a fixed order; the first earliest wins. Written out rather than with a
-        # helper closure: this runs at every advance of every drone.
-        cands: list[tuple[_Boundary, float]] = []
+        # Candidates in a fixed order; the first earliest wins (each compared as found with
+        # the best so far, which is kept clamped to t0). Written out, without a list or a
+        # helper: this runs at every advance of every drone.
+        best_kind: _Boundary | None = None
+        best_t = math.inf
         seg = self._seg
         if seg is not None:
             if t0 + _tol(t0) < seg.t_arrive < seg.t_end:
-                cands.append((_Boundary.ARRIVE, seg.t_arrive))
-            cands.append((_Boundary.SEGMENT_END, seg.t_end))
-        if self.phase is Phase.HOVERING:
-            cands.append((_Boundary.WATCHDOG, self._last_activity_s + AUTO_LAND_SILENCE_S))
-        if self._reboot_at is not None:
-            cands.append((_Boundary.REBOOT, self._reboot_at))
+                best_kind, best_t = _Boundary.ARRIVE, max(seg.t_arrive, t0)
+            if seg.t_end < best_t:
+                best_kind, best_t = _Boundary.SEGMENT_END, max(seg.t_end, t0)
+        phase = self.phase
+        if phase is Phase.HOVERING:
+            t = self._last_activity_s + AUTO_LAND_SILENCE_S
+            if t < best_t:
+                best_kind, best_t = _Boundary.WATCHDOG, max(t, t0)
+        if self._reboot_at is not None and self._reboot_at < best_t:
+            best_kind, best_t = _Boundary.REBOOT, max(self._reboot_at, t0)
         fld = self.field
-        flying = self.phase is not Phase.LANDED
+        flying = phase is not Phase.LANDED
+        landing = phase is Phase.LANDING or phase is Phase.AUTO_LANDING
         if fld is not None:
-            if self._atti_high_since is not None and flying and not landing_now(self.phase):
-                cands.append((_Boundary.ATTI_LAND, self._atti_high_since + fld.atti_land_after_s))
+            if self._atti_high_since is not None and flying and not landing:
+                t = self._atti_high_since + fld.atti_land_after_s
+                if t < best_t:
+                    best_kind, best_t = _Boundary.ATTI_LAND, max(t, t0)
             if self._heating():
-                cands.append(
-                    (_Boundary.OVERHEAT, t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s)
-                )
+                t = t0 + (fld.shutdown_c - self.temp_c) / fld.heat_c_s
+                if t < best_t:
+                    best_kind, best_t = _Boundary.OVERHEAT, max(t, t0)
         # Battery levels are crossed in joules (no percentage round trip), and firing one sets
         # the energy to exactly its threshold, so the same crossing is never found twice.
-        if flying and not landing_now(self.phase):
-            critical_j = self._energy_at_pct(self.critical_pct)
-            cands.append(
-                (_Boundary.CRITICAL, _crossing_s(t0, self.energy_used_j, critical_j, power_w))
-            )
-        empty_j = self._energy_at_pct(0.0)
-        if self.energy_used_j < empty_j:
-            cands.append((_Boundary.EMPTY, _crossing_s(t0, self.energy_used_j, empty_j, power_w)))
-        elif flying:
-            cands.append((_Boundary.EMPTY, t0))
-        best_kind: _Boundary | None = None
-        best_t = math.inf
-        for kind, t in cands:
+        used = self.energy_used_j
+        if flying and not landing:
+            t = _crossing_s(t0, used, self._energy_at_pct(self.critical_pct), power_w)
             if t < best_t:
-                best_kind, best_t = kind, (t if t >= t0 else t0)
+                best_kind, best_t = _Boundary.CRITICAL, max(t, t0)
+        empty_j = self._energy_at_pct(0.0)
+        if used < empty_j:
+            t = _crossing_s(t0, used, empty_j, power_w)
+            if t < best_t:
+                best_kind, best_t = _Boundary.EMPTY, max(t, t0)
+        elif flying and t0 < best_t:
+            best_kind, best_t = _Boundary.EMPTY, t0
         return best_kind, best_t
 
     def _energy_at_pct(self, pct: float) -> float:
@@ -1138,7 +1148,7 @@ class SimTello:
     ) -> None:
         dt = t1 - t0
         self.energy_used_j += power_w * dt
-        if self.flying:
+        if self.phase is not Phase.LANDED:
             self.motor_time_s += dt
         seg = self._seg
         if seg is not None:
@@ -1219,19 +1229,29 @@ class SimTello:
         self._yaw += yaw_rate * dt
 
     # ----------------------------------------------------------------- state
-    def _state_values(self) -> StateValues:
+    def _state_values(
+        self, yaw_deg: float | None = None, battery_pct: float | None = None
+    ) -> StateValues:
+        """The state's numbers now (``yaw_deg``/``battery_pct``: the model's, if the caller
+        has just read them)."""
         ve, vn, vu = self.velocity_mps
         h_cm = round(self.height_m * 100)
-        templ = 40 + min(45, int(self.motor_time_s / 20))
-        if self.field is not None and self.field.heat:
+        fld = self.field
+        if fld is not None and fld.heat:
             templ = int(self.temp_c) - 3
-        mid, pad_x, pad_y, pad_z = self._pad_state()
+        else:
+            templ = 40 + min(45, int(self.motor_time_s / 20))
+        mid, pad_x, pad_y, pad_z = _NO_PAD if fld is None else self._pad_state()
+        if yaw_deg is None:
+            yaw_deg = self.yaw_deg
+        if battery_pct is None:
+            battery_pct = self.battery_pct
         # Positional, in StateValues' field order (keywords cost a third of this per packet).
         return StateValues(
-            0, 0, round(self.yaw_deg),  # pitch, roll, yaw
+            0, 0, round(yaw_deg),  # pitch, roll, yaw
             round(ve * 10), round(vn * 10), round(vu * 10),  # vgx, vgy, vgz
             templ, templ + 3, max(10, h_cm), h_cm,  # templ, temph, tof, h
-            round(self.battery_pct), self.baro_base_m + self.height_m, int(self.motor_time_s),
+            round(battery_pct), self.baro_base_m + self.height_m, int(self.motor_time_s),
             0.0, 0.0, -1000.0,  # agx, agy, agz
             mid, pad_x, pad_y, pad_z,
         )  # fmt: skip
@@ -1242,7 +1262,7 @@ class SimTello:
         (``-2``/``-200`` detection off, ``-1``/``-100`` on and no pad) and SDK 2.0's for a
         plain Tello (``-1``, 0, 0, 0)."""
         if self.field is None:
-            return (-1, 0, 0, 0)
+            return _NO_PAD
         sdk3 = self.hardware == "RMTT"
         if not self.pads_on:
             return (-2, -200, -200, -200) if sdk3 else (-1, 0, 0, 0)
@@ -1258,20 +1278,13 @@ class SimTello:
         return format_state(self._state_values())
 
     def _sample(self, t: float) -> None:
-        self.trace.append(
-            TraceSample(
-                t,
-                self.x_m,
-                self.y_m,
-                self.height_m,
-                self.yaw_deg,
-                self.battery_pct,
-                self.phase is not Phase.LANDED,
-                self.lamp_on,
-            )  # fmt: skip
-        )
+        # The views read once (this runs at 10 Hz for every drone of every run).
+        yaw = _wrap_deg(self._yaw)
+        bat = max(0.0, self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j)
+        flying, lit = self.phase is not Phase.LANDED, any(self.lamp_rgb)
+        self.trace.append(TraceSample(t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
         if self.sdk_mode and self.state_to is not None:
-            v = self._state_values()
+            v = self._state_values(yaw, bat)
             # A drone at rest sends the same string 10 times a second: format it once.
             if v != self._state_memo[0]:
                 self._state_memo = (v, format_state(v))

@@ -10,9 +10,11 @@ from bridge.telemetry import DEFAULT_RATES_HZ, Streams, charge_state, voltage_mv
 pytestmark = pytest.mark.core
 
 
-def count(streams: Streams, until_s: float, step_s: float = 0.01) -> dict[str, int]:
+def count(
+    streams: Streams, until_s: float, step_s: float = 0.01, from_s: float = 0.0
+) -> dict[str, int]:
     out: dict[str, int] = {}
-    t = 0.0
+    t = from_s
     while t < until_s:
         for name in streams.due(t):
             out[name] = out.get(name, 0) + 1
@@ -28,10 +30,10 @@ def test_default_rates_and_set_interval() -> None:
     assert s.set_interval(m.MAVLINK_MSG_ID_ATTITUDE, 50_000)  # 20 Hz
     assert s.set_interval(m.MAVLINK_MSG_ID_HOME_POSITION, -1)  # off
     assert not s.set_interval(99999, 1e6)
-    got = count(s, 10.0)
+    got = count(s, 20.0, from_s=10.0)
     assert abs(got["ATTITUDE"] - 200) <= 2 and "HOME_POSITION" not in got
     assert s.set_interval(m.MAVLINK_MSG_ID_HOME_POSITION, 0)  # back to default
-    assert "HOME_POSITION" in count(s, 10.0)
+    assert "HOME_POSITION" in count(s, 30.0, from_s=20.0)
 
 
 def test_requested_rates_are_clamped_and_bounded_per_vehicle() -> None:
@@ -84,3 +86,27 @@ def test_attitude_quaternion_is_off_until_asked_and_matches_the_attitude() -> No
     w, x, y, z = quaternion(0.0, 0.0, 90.0)
     assert (w, x, y, z) == pytest.approx((_math.sqrt(0.5), 0.0, 0.0, _math.sqrt(0.5)))
     assert sum(c * c for c in quaternion(10.0, -5.0, 200.0)) == pytest.approx(1.0)
+
+
+def _times(streams: Streams, name: str, from_s: float, until_s: float) -> list[float]:
+    out, t = [], from_s
+    while t < until_s:
+        if name in streams.due(t):
+            out.append(round(t, 6))
+        t = round(t + 0.01, 6)
+    return out
+
+
+def test_a_stream_that_goes_on_keeps_its_phase_when_its_rate_is_set() -> None:
+    """As PX4's streams: the next message a new interval after the last one, not at once. A
+    station asking for the rate it already gets moves nothing; a stopped stream restarts at once."""
+    s = Streams()
+    assert _times(s, "SYS_STATUS", 0.0, 2.5) == [0.0, 1.0, 2.0]
+    assert s.set_interval(m.MAVLINK_MSG_ID_SYS_STATUS, 1e6)  # the rate it has: no change
+    assert _times(s, "SYS_STATUS", 2.5, 5.0) == [3.0, 4.0]
+    assert s.set_interval(m.MAVLINK_MSG_ID_SYS_STATUS, 500_000)  # 2 Hz: 0.5 s after the last
+    assert _times(s, "SYS_STATUS", 5.0, 6.2) == [5.0, 5.5, 6.0]
+    assert s.set_interval(m.MAVLINK_MSG_ID_SYS_STATUS, -1)
+    assert _times(s, "SYS_STATUS", 6.2, 7.0) == []
+    assert s.set_interval(m.MAVLINK_MSG_ID_SYS_STATUS, 0)  # default again: at once
+    assert _times(s, "SYS_STATUS", 7.05, 8.1) == [7.05, 8.05]

@@ -99,3 +99,33 @@ def test_a_flying_vehicle_does_not_obey_one_forged_low_battery_packet() -> None:
         v.on_state(state(t, h_cm=120), t)
         v.tick(t, t)
     assert v.phase is Phase.AIRBORNE and v.armed
+
+
+@pytest.mark.parametrize(
+    "texts",
+    [
+        # A forged low battery repeated: held until it persists ADOPT_S, then believed.
+        ["bat:90;h:100;"] * 5 + ["bat:40;h:100;"] * 45 + ["bat:40;h:400;"] * 5,
+        # A packet without the battery between: the jump cannot be held (no believed value
+        # to hold) and each repeat is said again, as each fresh copy is.
+        ["bat:90;h:100;", "h:100;"] + ["bat:40;h:100;"] * 10,
+    ],
+)
+def test_a_repeated_packet_is_judged_as_a_fresh_parse_of_it_would_be(texts: list[str]) -> None:
+    """The transport stamps a repeated state string with ``TelloState.at`` (no second parse)
+    and the gate passes an unchanged repeat without comparing it again when the last packet
+    showed no jump: every answer must be the one a fresh parse of each copy gets."""
+    fresh, again = StateGate(), StateGate()
+    last = parse_state(texts[0], 0.0)
+    said = []
+    for k, text in enumerate(texts):
+        t = 0.1 * k
+        a = parse_state(text, t)
+        if k and text != texts[k - 1]:
+            last = parse_state(text, t)
+        b = last.at(t)
+        assert b == a and b.battery_pct == a.battery_pct and b.height_cm == a.height_cm
+        (out_a, notes_a), (out_b, notes_b) = fresh.feed(a), again.feed(b)
+        assert (out_a.fields, notes_a) == (out_b.fields, notes_b), t
+        said += notes_b
+    assert said  # each case has something to say

@@ -30,7 +30,7 @@ from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
 from gcs.link.mavlink_ids import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.link.mission_upload import MissionUpload, UploadOutcome
 from gcs.link.param_set import ParamSetTransaction
-from gcs.link.telemetry import UNREAD_STREAMS, TelemetryCache, VehicleTelemetry
+from gcs.link.telemetry import TelemetryCache, VehicleTelemetry, stream_requests
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
@@ -69,8 +69,9 @@ class _TlogWriter:
 MessageListener = Callable[[Any, float], None]
 
 
-def _quiet_streams(sysid: int) -> list[Any]:
-    """SET_MESSAGE_INTERVAL −1 (stop) for each stream the station does not read."""
+def _stream_requests(sysid: int) -> list[Any]:
+    """SET_MESSAGE_INTERVAL for each stream the station reads (its rate) and each it does not
+    (off): :func:`gcs.link.telemetry.stream_requests`."""
     return [
         mavlink.MAVLink_command_long_message(
             sysid,
@@ -78,14 +79,14 @@ def _quiet_streams(sysid: int) -> list[Any]:
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
             0,
             getattr(mavlink, f"MAVLINK_MSG_ID_{name}"),
-            -1,
+            interval_us,
             0,
             0,
             0,
             0,
             0,
         )  # fmt: skip
-        for name in UNREAD_STREAMS
+        for name, interval_us in stream_requests()
     ]
 
 
@@ -123,14 +124,16 @@ class GcsLink:
         min_wall_timeout_s: float = 0.3,
         poll_wall_s: float = 0.01,
         conn: Any = None,
-        quiet_unread: bool = False,
+        set_rates: bool = True,
     ) -> None:
         """``conn``, if given, replaces the pymavlink connection ``url`` would open (the
         lockstep path's network endpoint, :mod:`gcs.sitl.lockstep`); then no thread runs and the
-        owner calls :meth:`step` when :meth:`next_deadline_s` comes. ``quiet_unread`` asks
-        every vehicle, once when first heard, to stop the streams the station never reads
-        (:data:`gcs.link.telemetry.UNREAD_STREAMS`): their packing and parsing were a third of
-        a lockstep run's MAVLink work, and the ``.tlog`` then lacks them."""
+        owner calls :meth:`step` when :meth:`next_deadline_s` comes. ``set_rates`` (on every
+        path) asks every vehicle, once when first heard, for the streams the station reads at
+        the rates it needs and for none of the others
+        (:data:`gcs.link.telemetry.STREAM_RATES_HZ`): packing and parsing what nobody reads
+        was a third of a simulated run's MAVLink work. ``False`` keeps the vehicle's own
+        defaults (a test that wants to hear every stream)."""
         self.url = url
         self.clock = clock
         self.own_sysid = own_sysid
@@ -166,8 +169,8 @@ class GcsLink:
         self._threads = ThreadGroup(f"gcs-link {url}")
         self._closed = False
         self.messages_received = 0
-        self._quiet_unread = quiet_unread
-        self._quieted: set[int] = set()
+        self._set_rates = set_rates
+        self._rates_set: set[int] = set()  # vehicles asked for their streams
 
     # -- lifecycle
 
@@ -433,9 +436,9 @@ class GcsLink:
                 self._tlog.write(bytes(msg.get_msgbuf()))
             with self._lock:
                 v = self.telemetry.on_message(msg, now)
-                if self._quiet_unread and v is not None and v.sysid not in self._quieted:
-                    self._quieted.add(v.sysid)
-                    out += _quiet_streams(v.sysid)
+                if self._set_rates and v is not None and v.sysid not in self._rates_set:
+                    self._rates_set.add(v.sysid)
+                    out += _stream_requests(v.sysid)
                 for up, _ in self._uploads.values():
                     out += up.on_message(msg, now)
                 for tx, _ in self._commands.values():

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from gcs.link.mavlink_ids import AUTOPILOT_COMPID, Px4Mode, mavlink, px4_mode_name
@@ -98,10 +100,22 @@ _GCS_TYPES = {
 }
 
 
-# The periodic streams a PX4 vehicle sends by default that the cache never reads: a station
-# that asks for ``quiet_unread`` turns them off (SET_MESSAGE_INTERVAL −1), as QGC and MAVSDK
-# set the rates of what they show (``docs/simulation.md#cost``).
+# What the station asks every vehicle to stream, once when it first hears it, with
+# SET_MESSAGE_INTERVAL (as QGC and MAVSDK set the rates of what they show): each stream the
+# cache reads at the rate the station needs (Hz), every other default stream off. The heartbeat
+# is left at the vehicle's own 1 Hz (it is the link's liveness). SYS_STATUS carries the
+# battery percentage as well as the health the station reads, so BATTERY_STATUS (the same
+# percentage, with cell voltages nobody here reads) is off; GLOBAL_POSITION_INT is for the
+# dashboard's map and heading, LOCAL_POSITION_NED for the dispatcher (docs/simulation.md#cost).
+STREAM_RATES_HZ: Mapping[str, float] = MappingProxyType({
+    "SYS_STATUS": 1.0,
+    "GLOBAL_POSITION_INT": 1.0,
+    "LOCAL_POSITION_NED": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
+    "MISSION_CURRENT": 1.0,
+})  # fmt: skip
 UNREAD_STREAMS = (
+    "BATTERY_STATUS",
     "GPS_RAW_INT",
     "ATTITUDE",
     "HOME_POSITION",
@@ -109,6 +123,14 @@ UNREAD_STREAMS = (
     "ALTITUDE",
     "DISTANCE_SENSOR",
 )
+
+
+def stream_requests() -> list[tuple[str, float]]:
+    """``(message, interval µs)`` for each SET_MESSAGE_INTERVAL the station sends a vehicle
+    (−1: off)."""
+    return [(name, 1e6 / hz) for name, hz in STREAM_RATES_HZ.items()] + [
+        (name, -1.0) for name in UNREAD_STREAMS
+    ]
 
 
 class TelemetryCache:

@@ -165,14 +165,14 @@ class LockstepStack(StackEdges):
         *,
         tlog_path: Path | None = None,
         epoch0_s: float = LOCKSTEP_EPOCH_S,
-        quiet_unread: bool = True,
+        set_rates: bool = True,
     ) -> GcsLink:
         """The station's MAVLink link to the bridge, on the network, driven by the loop;
-        ``quiet_unread``: it stops the streams it never reads (docs/simulation.md#cost)."""
+        ``set_rates``: it asks for the streams it reads only (docs/simulation.md#cost)."""
         assert self._bridge_ep is not None, "enter the stack first"
         conn = GcsEndpointConn(self.network.bind((STATION_IP, 0)), self._bridge_ep.address)
         link = GcsLink(self.gcs_url, self.clock, tlog_path=tlog_path, epoch0_s=epoch0_s,
-                       conn=conn, quiet_unread=quiet_unread)  # fmt: skip
+                       conn=conn, set_rates=set_rates)  # fmt: skip
         self.loop.add(link)
         self._stack.callback(link.close)
         return link
