@@ -53,6 +53,7 @@ __all__ = [
     "DEFAULT_RULE",
     "PLAN_RULE",
     "HOLD_OFFSET_M",
+    "HOLD_OFFSET_MAX_M",
     "LAYER_CLEARANCE_M",
     "STAGGER_S",
     "Conflict",
@@ -78,6 +79,10 @@ __all__ = [
 ]
 
 HOLD_OFFSET_M = 1.5  # hold and exit points beside the station (the issue's ≥ 1.5 m lateral)
+# ... and as far out as this where it costs the station's users no darkness at a swap: room
+# for two drones' drift (field realism: each 0.2-0.3 m off by the swap, docs/separation.md).
+HOLD_OFFSET_MAX_M = 2.0
+HOLD_OFFSET_STEP_M = 0.1
 LAYER_CLEARANCE_M = 1.8  # > the planned 1.75 m downwash depth: clear of lit drones, each other
 LAYER_CEILING_M = 7.6  # under the bridge's 8 m GF_MAX_VER_DIST (docs/separation.md)
 STAGGER_S = 3.0  # takeoffs from neighbouring pads this far apart (DJI's swarm examples)
@@ -538,27 +543,41 @@ def choose_hold(
     clear_m: float = 1.0,
     toward: tuple[float, float] | None = None,
     offset_m: float = HOLD_OFFSET_M,
+    max_offset_m: float | None = None,
     directions: int = 36,
 ) -> HoldChoice | None:
     """The hold/exit pair with the shortest swap darkness whose points both keep ``clear_m``
-    from every point in ``keep_clear`` (other stations, their hold and exit points); ties
-    go to the hold nearer ``toward`` (the pads). None if no direction is clear."""
-    best: tuple[float, float, HoldChoice] | None = None
+    from every point in ``keep_clear`` (other stations, their hold and exit points). In each
+    direction the pair is put as far out as :data:`HOLD_OFFSET_STEP_M` steps allow up to
+    ``max_offset_m`` (default ``offset_m``: that offset only) where that is clear and keeps
+    its users no darker than ``offset_m`` would: the farther out, the more two drones' drift
+    the hold and the exit point leave room for (docs/separation.md#the-hand-over). Ties go
+    to the farther pair, then to the hold nearer ``toward`` (the pads). None if no
+    direction is clear."""
+    top = offset_m if max_offset_m is None else max(offset_m, max_offset_m)
+    steps = int(round((top - offset_m) / HOLD_OFFSET_STEP_M))
+    offsets = [round(offset_m + k * HOLD_OFFSET_STEP_M, 3) for k in range(steps, -1, -1)]
+    best: tuple[float, float, float, HoldChoice] | None = None
     for k in range(directions):
         ang = 2.0 * math.pi * k / directions
         u = (math.cos(ang), math.sin(ang))
-        hold = (station[0] + offset_m * u[0], station[1] + offset_m * u[1])
-        ext = (station[0] - offset_m * u[0], station[1] - offset_m * u[1])
-        if any(math.dist(pt, c) < clear_m for pt in (hold, ext) for c in keep_clear):
+        base_dark = swap_dark_s(station, lit_radius_m, users, u, offset_m, speed_mps)
+        if not math.isfinite(base_dark):
             continue
-        dark = swap_dark_s(station, lit_radius_m, users, u, offset_m, speed_mps)
-        if not math.isfinite(dark):
-            continue
-        near = math.dist(hold, toward) if toward is not None else 0.0
-        key = (round(dark, 2), near)
-        if best is None or key < best[:2]:
-            best = (key[0], key[1], HoldChoice(hold, ext, dark))
-    return None if best is None else best[2]
+        for off in offsets:
+            hold = (station[0] + off * u[0], station[1] + off * u[1])
+            ext = (station[0] - off * u[0], station[1] - off * u[1])
+            if any(math.dist(pt, c) < clear_m for pt in (hold, ext) for c in keep_clear):
+                continue
+            dark = swap_dark_s(station, lit_radius_m, users, u, off, speed_mps)
+            if dark > base_dark + 1e-9:
+                continue  # farther out darkens its users at a swap: not at this price
+            near = math.dist(hold, toward) if toward is not None else 0.0
+            key = (round(dark, 2), -off, near)
+            if best is None or key < best[:3]:
+                best = (key[0], key[1], key[2], HoldChoice(hold, ext, dark))
+            break
+    return None if best is None else best[3]
 
 
 # --- deconfliction of a set of sorties ---------------------------------------------------------

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from planner.deconflict import (
     DEFAULT_RULE,
     HOLD_OFFSET_M,
+    HOLD_OFFSET_MAX_M,
     PLAN_RULE,
     STAGGER_S,
     HoldChoice,
@@ -128,7 +129,22 @@ def station_holds(
     rule: SeparationRule,
 ) -> dict[str, HoldChoice]:
     """Each station's hold/exit pair, clear (``rule.horizontal_m``) of every other station
-    and of the pairs chosen before it (stations in order)."""
+    and of the pairs chosen before it (stations in order): out to :data:`HOLD_OFFSET_MAX_M`
+    where the users' swap darkness allows (room for drift); where that leaves a later
+    station no clear pair, every station at :data:`HOLD_OFFSET_M`, as before."""
+    try:
+        return _station_holds(spots, speed_mps, toward, rule, HOLD_OFFSET_MAX_M)
+    except PathError:
+        return _station_holds(spots, speed_mps, toward, rule, HOLD_OFFSET_M)
+
+
+def _station_holds(
+    spots: Sequence[StationSpot],
+    speed_mps: float,
+    toward: tuple[float, float],
+    rule: SeparationRule,
+    max_offset_m: float,
+) -> dict[str, HoldChoice]:
     out: dict[str, HoldChoice] = {}
     for sp in spots:
         # A hold or exit column runs from the station's height up to the transit layer, so
@@ -140,7 +156,7 @@ def station_holds(
         for clear in (PLAN_RULE.horizontal_m, rule.horizontal_m):
             choice = choice or choose_hold(
                 sp.center, sp.radius_m, sp.users, speed_mps, keep, clear_m=clear,
-                toward=toward,
+                toward=toward, max_offset_m=max_offset_m,
             )  # fmt: skip
         if choice is None:
             raise PathError(

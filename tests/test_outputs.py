@@ -337,7 +337,8 @@ def test_mission_items_positions_and_constants(golden_plan: Plan) -> None:
     assert items[0].z_alt == pytest.approx(fl.geometry.layer_m)  # takeoff to the layer
     hold = items[mi.SortieSeq.HOLD]
     e, n, _ = geo_to_enu(golden_plan.scenario.origin, hold.x_lat, hold.y_lon)
-    assert math.hypot(e - station.center[0], n - station.center[1]) == pytest.approx(1.5)
+    assert math.hypot(e - fl.geometry.hold[0], n - fl.geometry.hold[1]) < 1e-6
+    assert math.dist(fl.geometry.hold, station.center) >= 1.5 - 1e-6  # the issue's ≥ 1.5 m
     assert items[mi.SortieSeq.LOITER].param1 == pytest.approx(fl.light_s, abs=0.05)
     land = items[-1]
     e, n, _ = geo_to_enu(golden_plan.scenario.origin, land.x_lat, land.y_lon)

@@ -268,6 +268,9 @@ class Duty:
     profile: SortieProfile | None = None
     assigned: int | None = None  # the vehicle a fleet-short re-allocation gave it
     held_back: bool = False  # ... or none: it flies only on a vehicle no other duty was given
+    # The layer the plan flies it on (None: no paths): tried first at launch, since the plan
+    # chose it against every other sortie's whole path (a return that crosses another).
+    plan_layer_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -1335,7 +1338,12 @@ class Dispatcher:
             recent = x.launched_at_s is not None and now_s - x.launched_at_s < STAGGER_S
             if recent and math.dist(xpad, pad) < NEIGHBOUR_PAD_M:
                 return 0.0, None, None
-        for layer in sorted(cfg.layers_m):  # the lowest clear one: the least energy
+        # The plan's layer where it is clear, else the lowest clear one (the least energy):
+        # the launch check sees the others' paths as now expected, and their times still
+        # move (a forecast retimes an exit), so a crossing the plan put on two layers stays
+        # on two (seen: two returns met on one layer and collided, relief-measured-battery).
+        layers = sorted(cfg.layers_m, key=lambda z: (z != d.plan_layer_m, z))
+        for layer in layers:
             geom = SortieGeometry(pad, (st.x_m, st.y_m), st.altitude_m, st.hold_xy_m,
                                   st.exit_xy_m, layer)  # fmt: skip
             track = sortie_track(d.id, geom, cfg.speed_mps, now_s, hold_s, light_s)
@@ -1455,7 +1463,10 @@ def plan_duties(plan: Plan) -> list[Duty]:
     duties = []
     for st in plan.stations:
         for i, so in enumerate(st.sorties):
-            duties.append(Duty(f"{st.id}#{i + 1}", st.id, so.uav, so.takeoff_s, so.off_station_s))
+            layer = next((f.geometry.layer_m for f in plan.flights
+                          if f.station_id == st.id and f.index == i), None)  # fmt: skip
+            duties.append(Duty(f"{st.id}#{i + 1}", st.id, so.uav, so.takeoff_s, so.off_station_s,
+                               plan_layer_m=layer))  # fmt: skip
     return duties
 
 
