@@ -262,6 +262,7 @@ class _Arc:
         return tuple(-s * a + c * b for a, b in zip(self.u, self.v, strict=True))  # type: ignore[return-value]
 
 
+_STILL = (0.0, 0.0, 0.0)  # east, north, up m/s of a drone that does not move
 _NO_PAD = (-1, 0, 0, 0)  # the state's mid/x/y/z with no pad in view (legacy EDU)
 
 
@@ -356,6 +357,7 @@ class SimTello:
         self._next_state_s = self._state_t0
         self._pending: list[Send] = []
         self._state_memo: tuple[StateValues | None, str] = (None, "")
+        self._state_key: tuple[object, ...] | None = None  # what _state_memo was built from
         # Wi-Fi: out of the box its own access point; after `ap SSID PASS` a client of SSID.
         self.own_ssid = f"{hardware}-{serial[-6:]}"
         self.joined_ssid: str | None = None
@@ -380,6 +382,9 @@ class SimTello:
         self.vps_ok = True
         self._drift: tuple[float, float] = (0.0, 0.0)  # east, north m/s while hovering
         self._atti_high_since: float | None = None  # ATTI above the auto-land height since
+        # The still power (W) and the drone's state it holds for (_advance_at_rest).
+        self._rest_key: tuple[object, ...] | None = None
+        self._rest_power_w = 0.0
 
     # ----------------------------------------------------------------- model views
     @property
@@ -1072,6 +1077,14 @@ class SimTello:
         fired at the current time rather than resolved, so the loop advances at any clock
         value (a crossing 1e-12 s ahead of t = 1e6 s cannot be represented). It never raises.
         """
+        if (
+            self._seg is None
+            and self.field is None
+            and self._reboot_at is None
+            and (self._rc is None or self.phase is not Phase.HOVERING)
+            and self._advance_at_rest(now_s)
+        ):
+            return
         for _ in range(_MAX_BOUNDARIES_PER_ADVANCE):
             t0 = self._t
             ve, vn, vu, vyaw = self._velocity(t0)
@@ -1090,6 +1103,26 @@ class SimTello:
         if now_s > self._t:
             ve, vn, vu, _ = self._velocity(self._t)
             self._integrate(self._t, now_s, self._power_w(ve, vn, vu), (ve, vn, vu))
+
+    def _advance_at_rest(self, now_s: float) -> bool:
+        """:meth:`_advance` for a drone that does not move (on the ground, or hovering with
+        no move, stick or drift: most ticks of a run), when no boundary falls before ``now_s``:
+        the same arithmetic as one pass of the general loop, with the still power worked out
+        once per state of the drone. False (nothing changed): a boundary is due, so the
+        general loop must run."""
+        t0 = self._t
+        key = (self.phase, any(self.lamp_rgb), self.powered, self.motor_on, self.power_factor)
+        if key != self._rest_key:
+            self._rest_key, self._rest_power_w = key, self._power_w(0.0, 0.0, 0.0)
+        power = self._rest_power_w
+        kind, t_ev = self._next_boundary(t0, power)
+        t1 = now_s if now_s <= t_ev else t_ev
+        end = t1 if t1 > t0 else t0
+        if kind is not None and t_ev <= end + max(_EPS, 8.0 * math.ulp(end)):
+            return False
+        if t1 > t0:
+            self._integrate(t0, t1, power, _STILL)
+        return True
 
     def _next_boundary(self, t0: float, power_w: float) -> tuple[_Boundary | None, float]:
         """The earliest boundary at or after ``t0`` (a past-due one counts as at ``t0``)."""
@@ -1284,10 +1317,18 @@ class SimTello:
         flying, lit = self.phase is not Phase.LANDED, any(self.lamp_rgb)
         self.trace.append(TraceSample(t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
         if self.sdk_mode and self.state_to is not None:
-            v = self._state_values(yaw, bat)
-            # A drone at rest sends the same string 10 times a second: format it once.
-            if v != self._state_memo[0]:
-                self._state_memo = (v, format_state(v))
+            # A drone at rest sends the same string 10 times a second: format it once. Without
+            # field realism the string is a function of these (pads, heat and attitude noise
+            # come only with it), so an equal key is the same string without building it.
+            key = None
+            if self.field is None:
+                key = (yaw, self.velocity_mps, self.height_m, self.baro_base_m, round(bat),
+                       int(self.motor_time_s))  # fmt: skip
+            if key is None or key != self._state_key:
+                v = self._state_values(yaw, bat)
+                if v != self._state_memo[0]:
+                    self._state_memo = (v, format_state(v))
+                self._state_key = key
             self._pending.append(Send(SendKind.STATE, self._state_memo[1], self.state_to, t))
 
 
