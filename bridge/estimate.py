@@ -41,15 +41,14 @@ from dataclasses import dataclass, field
 
 from bridge.state import TelloState
 from bridge.translate import Leg
+from planner.position_error import HEADING_ERROR_DEG, HOVER_DRIFT_M_S, MOVE_ERROR_FRAC, PLACED_M
 
 __all__ = ["YAW_ADOPT_DEG", "Estimate", "PadFix"]
 
 YAW_ADOPT_DEG = 3.0  # the state's yaw replaces the tracked one when they differ by more
-MOVE_ERROR_FRAC = 0.06  # a move's distance error (djitellopy #200: `forward 90` is 85-95 cm)
-HEADING_ERROR_DEG = 2.0  # a move's direction error (unsourced; the SITL's value)
-DRIFT_M_S = 0.05 / 60.0  # hover drift with vision positioning, 5 cm/min (unsourced)
+# The Tello's error model, shared with the planner's position margin (planner.position_error).
+DRIFT_M_S = HOVER_DRIFT_M_S
 VG_STEP_M_S = 0.1  # the state's ground speed is whole dm/s
-PLACED_M = 0.05  # a drone set on its pad by hand
 PAD_FIX_M = 0.02  # a pad fix: whole centimetres and the pad's own placement
 TURN_SETTLE_S = 0.5  # a yaw sample this soon after a turn may still be turning
 _UNIFORM = 1.0 / math.sqrt(3.0)  # sigma of a uniform error on [-1, 1]

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from planner.anneal import anneal
-from planner.clearance import clear_center
+from planner.clearance import MIN_CLEARANCE_M, clear_center
 from planner.confidence import (
     DEFAULT_CONFIDENCE,
     LEAVE_MARGIN_PCT,
@@ -56,6 +56,7 @@ from planner.paths import (
     transit_height_m,
 )
 from planner.plan import Plan, PlanError, SolverReport, Station, StationSA
+from planner.position_error import PositionError
 from planner.relief import (
     Sortie,
     StationSchedule,
@@ -87,6 +88,7 @@ class _Placed:
     # of dropped stations whose light it helps add up (planner.illuminance).
     serves_s: float = 0.0
     clearance_m: float = math.inf  # to the nearest user of the scene (planner.clearance)
+    margin_wanted_m: float = 0.0  # how far inside its disc the position error asks
 
 
 def _height_range(scenario: Scenario, users: list[User]) -> tuple[float, float]:
@@ -105,6 +107,26 @@ def _station_height(
     if h > h_range[1] + _HEIGHT_TOL_M:
         return None
     return h_range[1] if highest else min(h, h_range[1])
+
+
+def _wanted_margin_m(
+    scenario: Scenario,
+    pads: tuple[tuple[float, float], ...],
+    serves_s: float,
+    center: tuple[float, float],
+) -> float:
+    """How far inside its disc a station at ``center`` should keep its farthest user: the
+    scene's ``model.position_margin_m`` if it sets one, else the error model's
+    (planner.position_error) for the route from the farthest pad its fleet launches from
+    (a sized fleet's, else two a station: each and its relief) and a hover as long as its
+    users' longest need or a full battery's, whichever is shorter."""
+    model = scenario.model
+    if model.position_margin_m is not None:
+        return model.position_margin_m
+    route_m = max(math.dist(center, p) for p in pads) if pads else 0.0
+    usable = 1.0 - model.min_landing_pct / 100.0
+    endurance_s = model.energy.battery_j * usable / model.energy.hover_w
+    return PositionError().margin_m(route_m, min(serves_s, endurance_s))
 
 
 def _drop_overlapping(placed: list[_Placed], scenario: Scenario) -> list[_Placed]:
@@ -147,9 +169,12 @@ def _clear_of_people(
     h_range: tuple[float, float],
     *,
     highest: bool,
+    margin_m: float = 0.0,
 ) -> tuple[tuple[float, float], float, float, float]:
     """Move the hover point at least MIN_CLEARANCE_M from every user where the cover allows
-    (planner.clearance); returns the centre, farthest member, height and clearance."""
+    (planner.clearance), keeping the members ``margin_m`` inside the highest disc where a
+    clear point does; returns the centre, farthest member, height and clearance. People
+    first: where only the margin stands in the way, the clear point is taken without it."""
     model = scenario.model
     tan_a = model.tan_alpha
     pts = [(u.x_m, u.y_m) for u in members]
@@ -162,8 +187,15 @@ def _clear_of_people(
             return all(illuminance_lx(model.lamp, src, u.x_m, u.y_m) >= model.target_lx(u)
                        for u in members)  # fmt: skip
 
-    new, clear_m = clear_center(center, pts, everyone, h_range[1] * tan_a, lit_ok,
+    reach = h_range[1] * tan_a
+    inner = max(0.0, reach - margin_m)
+    new, clear_m = clear_center(center, pts, everyone, inner, _with_margin(lit_ok, pts, margin_m),
                                 toward=scenario.base)  # fmt: skip
+    if clear_m < MIN_CLEARANCE_M and margin_m > 0.0:
+        plain, plain_clear = clear_center(center, pts, everyone, reach, lit_ok,
+                                          toward=scenario.base)  # fmt: skip
+        if plain_clear > clear_m:
+            new, clear_m = plain, plain_clear
     if new == center:
         return center, fit[0], fit[1], clear_m
     d_max = max(math.hypot(x - new[0], y - new[1]) for x, y in pts)
@@ -172,6 +204,29 @@ def _clear_of_people(
         return center, fit[0], fit[1], min(math.hypot(x - center[0], y - center[1])
                                            for x, y in everyone)  # fmt: skip
     return new, d_max, h, clear_m
+
+
+def _with_margin(
+    lit_ok: Callable[[tuple[float, float]], bool] | None,
+    members: list[tuple[float, float]],
+    margin_m: float,
+) -> Callable[[tuple[float, float]], bool] | None:
+    """The lux model's check that the members are lit from a point, asked of the point
+    moved ``margin_m`` away from each member (the drone's position error) in turn: the
+    farthest, most dimly lit place the drone may be."""
+    if lit_ok is None or margin_m <= 0.0:
+        return lit_ok
+    check = lit_ok
+
+    def ok(p: tuple[float, float]) -> bool:
+        for x, y in members:
+            d = math.hypot(p[0] - x, p[1] - y)
+            ux, uy = ((p[0] - x) / d, (p[1] - y) / d) if d > 0 else (1.0, 0.0)
+            if not check((p[0] + ux * margin_m, p[1] + uy * margin_m)):
+                return False
+        return True
+
+    return ok
 
 
 def _sa_scored(groups: tuple[tuple[int, ...], ...], solver: str) -> set[int]:
@@ -217,6 +272,7 @@ def build_plan(
 
     placed: list[_Placed] = []
     fallback: list[str] = []
+    pads = scenario.pads_for(scenario.fleet.size or 2 * len(cov.groups))
     everyone = [(u.x_m, u.y_m) for u in users]
     scored = _sa_scored(cov.groups, solver)
     for g, group in enumerate(cov.groups):
@@ -249,14 +305,17 @@ def build_plan(
                 fallback.append(str(len(placed)))
         if h is None:  # the cover promised a fit; a miss is a bug, not a user error
             raise AssertionError(f"group {group} does not fit {h_range} at r={d_max}")
-        center, d_max, h, clear_m = _clear_of_people(
-            scenario, members, everyone, center, (d_max, h), h_range, highest=highest
-        )
-        # Room for the drone's own position error (model.position_margin_m): the farthest
-        # member stays that far inside the lit disc, as high as the band allows.
-        h = min(h_range[1], max(h, (d_max + model.position_margin_m) / tan_a))
         serves = max(u.duration_s for u in members)
-        placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m))
+        margin = functools.partial(_wanted_margin_m, scenario, pads, serves)
+        center, d_max, h, clear_m = _clear_of_people(
+            scenario, members, everyone, center, (d_max, h), h_range, highest=highest,
+            margin_m=margin(center),
+        )  # fmt: skip
+        # Room for the drone's own position error (planner.position_error): the farthest
+        # member stays that far inside the lit disc, as high as the band allows.
+        want = margin(center)
+        h = min(h_range[1], max(h, (d_max + want) / tan_a))
+        placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m, want))
     if model.light is LightModel.LUX and len(placed) > 1:
         placed = _drop_overlapping(placed, scenario)
     time_ms = (time.perf_counter() - t0) * 1000.0
@@ -318,6 +377,7 @@ def build_plan(
                 profile=task.profile,
                 sa=p.sa,
                 clearance_m=p.clearance_m,
+                margin_wanted_m=p.margin_wanted_m,
                 margin_s=_margin_s(
                     sched, task, battery_j, model.min_landing_pct + LEAVE_MARGIN_PCT
                 ),

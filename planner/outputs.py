@@ -115,6 +115,8 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
         "dark_s": _r(st.dark_s, 2),
         "dark": [[_r(a, 2), _r(b, 2)] for a, b in st.dark],
         "margin_s": _r(st.margin_s, 2) if math.isfinite(st.margin_s) else None,
+        "position_margin_m": _r(st.margin_m),
+        "position_margin_wanted_m": _r(st.margin_wanted_m),
         "cycle_s": {
             "t_off_s": _r(cycle.t_off_s, 2),
             "t_deploy_s": _r(cycle.t_deploy_s, 2),

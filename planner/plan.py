@@ -93,6 +93,13 @@ class Station:
     # sortie could still light after its users' time at the quantile drain; negative = that
     # much dark.
     margin_s: float = math.inf
+    # How far inside its lit disc the position error model (planner.position_error) asks the
+    # farthest user to be; ``margin_m`` is how far it is (less where the band tops out).
+    margin_wanted_m: float = 0.0
+
+    @property
+    def margin_m(self) -> float:
+        return max(0.0, self.radius_m - self.farthest_user_m)
 
     @property
     def dark_s(self) -> float:

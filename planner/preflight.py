@@ -5,7 +5,9 @@ plan`` print them; a run logs them as ``preflight_warning`` events). The numbers
 RoboMaster TT manual's (docs/tello-field.md#positioning): the downward vision positioning
 (VPS) needs at least 300 lux on the floor, and above 6 m three seconds without it start an
 automatic landing. Without a mission pad on its launch pad a drone lands by dead reckoning
-(docs/sitl.md#field-realism): :func:`pad_warnings` says which.
+(docs/sitl.md#field-realism): :func:`pad_warnings` says which. A station whose band keeps its
+farthest user less far inside the lit disc than the position error model asks
+(planner.position_error) is named too.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ __all__ = ["VPS_MIN_LUX", "VPS_SAFE_HEIGHT_M", "fence_warnings", "field_warnings
 
 VPS_MIN_LUX = 300.0
 VPS_SAFE_HEIGHT_M = 6.0
+MARGIN_SHORT_M = 0.01  # a position margin this much short of the error model's is said
 
 
 def field_warnings(scenario: Scenario, plan: Plan) -> list[str]:
@@ -32,6 +35,14 @@ def field_warnings(scenario: Scenario, plan: Plan) -> list[str]:
             "answers moves with 'error No valid imu'"
         )
     for st in plan.stations:
+        if st.margin_wanted_m - st.margin_m > MARGIN_SHORT_M:
+            out.append(
+                f"station {st.id} keeps its farthest user {st.margin_m:.2f} m inside its lit "
+                f"disc, short of the {st.margin_wanted_m:.2f} m a Tello's position error asks "
+                f"there (its band tops out at {st.height_range_m[1]:g} m): a drone that far off "
+                "leaves that user dark; a mission pad under a station at most 1.2 m up lets "
+                "the bridge hold it (docs/models.md#position-margin)"
+            )
         if st.altitude_m > VPS_SAFE_HEIGHT_M:
             out.append(
                 f"station {st.id} hovers at {st.altitude_m:.1f} m, above {VPS_SAFE_HEIGHT_M:g} m:"

@@ -42,9 +42,11 @@ JSON keys (all but ``users`` optional; any other key is an error)::
                                3: 0.5 (open area)
                lamp_cd         lamp's on-axis intensity, default 1100 cd (Lume Cube class)
                lamp_beam_deg   lamp's beam half-angle, 0 < β < 89, default 30
-               position_margin_m  how far a hovering drone may drift off its point (0..2,
-                               default 0): stations hover higher to keep users that far
-                               inside the lit disc
+               position_margin_m  how far a hovering drone may be off its point (0..2 m;
+                               0: none): stations hover higher, as their band allows, to
+                               keep users that far inside the lit disc; absent: each
+                               station's own from the Tello's error model, its route and
+                               hover time (planner.position_error, docs/models.md)
                reserve_pct     margin a drone must still hold when it lands, on top of
                                the Tello's own low-battery auto-land at 10 %
                                (planner.tello.AUTO_LAND_BATTERY_PCT): default 10, so a
@@ -213,8 +215,9 @@ class Model:
     lamp: Lamp = Lamp()
     levels_lx: Mapping[int, float] = field(default_factory=lambda: dict(DEFAULT_LEVELS_LX))
     # How far a hovering drone may be off its point (field conditions: docs/tello-field.md);
-    # each station hovers high enough to keep its farthest user this far inside its disc.
-    position_margin_m: float = 0.0
+    # each station hovers high enough, as its band allows, to keep its farthest user this far
+    # inside its disc. None: each station's own, from planner.position_error's error model.
+    position_margin_m: float | None = None
 
     @property
     def tan_alpha(self) -> float:
@@ -552,9 +555,9 @@ def _model(where: _Where, raw: Any) -> Model:
         light=light,
         lamp=Lamp(cd, float(beam)),
         levels_lx=levels_lx,
-        position_margin_m=_ranged(
-            where, "model.position_margin_m", obj.get("position_margin_m", 0.0), 0.0, 2.0
-        ),
+        position_margin_m=None
+        if obj.get("position_margin_m") is None
+        else _ranged(where, "model.position_margin_m", obj["position_margin_m"], 0.0, 2.0),
     )
 
 

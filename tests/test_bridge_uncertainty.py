@@ -11,10 +11,10 @@ import math
 
 import pytest
 
-from bridge.estimate import HEADING_ERROR_DEG, MOVE_ERROR_FRAC, PLACED_M
 from bridge.mavlink_dialect import mavlink as m
 from planner.clock import ScaledClock
 from planner.geo import enu_to_geo
+from planner.position_error import HEADING_ERROR_DEG, MOVE_ERROR_FRAC, PLACED_M
 from planner.scenario import Origin
 from tests import rig as sitl_rig
 from tests.bridge_helpers import Gcs, raw_item

@@ -6,9 +6,10 @@ import math
 
 import pytest
 
-from bridge.estimate import DRIFT_M_S, PAD_FIX_M, PLACED_M, Estimate
+from bridge.estimate import DRIFT_M_S, PAD_FIX_M, Estimate
 from bridge.state import parse_state
 from bridge.translate import Leg
+from planner.position_error import PLACED_M
 
 pytestmark = pytest.mark.core
 

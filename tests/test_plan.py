@@ -47,8 +47,12 @@ def check_invariants(plan: Plan) -> None:
             far = max(far, d)
         assert st.radius_m == pytest.approx(st.altitude_m * tan_a)
         assert st.farthest_user_m == pytest.approx(far, abs=1e-9)
-        # As low (bright) as the farthest user allows.
-        assert st.altitude_m == pytest.approx(max(lo, far / tan_a), abs=1e-6)
+        # As low (bright) as the farthest user allows with the position error's margin
+        # (planner.position_error), as far as the band allows.
+        assert st.altitude_m == pytest.approx(
+            min(hi, max(lo, (far + st.margin_wanted_m) / tan_a)), abs=1e-6
+        )
+        assert st.margin_m == pytest.approx(st.altitude_m * tan_a - far)
         assert st.level == min(u.level for u in members)
         duration = max(u.duration_s for u in members)
         lit = 0.0

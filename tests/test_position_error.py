@@ -1,0 +1,66 @@
+"""The placement's position margin: a station keeps its farthest user inside the lit disc by
+the Tello's expected position error (planner.position_error, docs/models.md#position-margin)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from planner.build import build_plan
+from planner.position_error import PositionError
+from planner.preflight import field_warnings
+from planner.scenario import parse_scenario
+
+pytestmark = pytest.mark.core
+
+TAN30 = math.tan(math.radians(30.0))
+
+
+def test_the_margin_is_two_sigmas_of_the_route_error_plus_the_hover_drift() -> None:
+    err = PositionError()
+    assert err.margin_m(0.0, 0.0) == pytest.approx(2 * 0.05 / math.sqrt(2))
+    # 5 m of legs: the along-track error, ±6 % uniform, is sigma 0.06·5/√3 = 0.173 m.
+    five = 2 * math.sqrt(0.05**2 / 2 + (0.06 * 5 / math.sqrt(3)) ** 2)
+    assert err.margin_m(5.0, 0.0) == pytest.approx(five)
+    # A minute's hover adds the 5 cm/min drift whole (it may point at the user).
+    assert err.margin_m(5.0, 60.0) == pytest.approx(five + 0.05)
+    assert PositionError(z=0.0, hover_drift_m_s=0.0).margin_m(9.0, 600.0) == 0.0
+
+
+def _one_user(x_m: float, **model: float) -> dict[str, object]:
+    return {
+        "users": [{"id": "u", "x": x_m, "y": 0.0, "level": 1, "duration_s": 60}],
+        "model": dict(model),
+    }
+
+
+def test_a_station_hovers_high_enough_to_keep_its_user_inside_by_the_margin() -> None:
+    # One user: the clearance rule puts the hover point 0.5 m from it, so the paper's height
+    # (0.866 m) leaves it exactly on the disc's edge, where any error darkens it.
+    paper = build_plan(parse_scenario(_one_user(3.0, position_margin_m=0.0))).stations[0]
+    assert paper.altitude_m == pytest.approx(0.5 / TAN30) and paper.margin_m == pytest.approx(0)
+    sc = parse_scenario(_one_user(3.0))
+    (st,) = build_plan(sc).stations
+    route = max(math.dist(st.center, p) for p in sc.pads_for(2))
+    want = PositionError().margin_m(route, 60.0)
+    assert st.margin_wanted_m == pytest.approx(want) and 0.2 < want < 0.4
+    assert st.margin_m == pytest.approx(want)
+    assert st.altitude_m == pytest.approx((st.farthest_user_m + want) / TAN30)
+    assert st.clearance_m >= 0.5 - 1e-9  # the people's clearance is not traded for it
+    assert field_warnings(sc, build_plan(sc)) == []
+    # A scene's own margin is kept as given.
+    fixed = build_plan(parse_scenario(_one_user(3.0, position_margin_m=0.2))).stations[0]
+    assert fixed.margin_wanted_m == 0.2 and fixed.margin_m == pytest.approx(0.2)
+
+
+def test_a_band_that_tops_out_keeps_what_it_can_and_the_plan_says_so() -> None:
+    # 9 m out the route's error asks more than the level-1 band (0.8-1.6 m) leaves.
+    sc = parse_scenario(_one_user(9.0))
+    plan = build_plan(sc)
+    (st,) = plan.stations
+    assert st.altitude_m == pytest.approx(1.6)
+    assert st.margin_m == pytest.approx(1.6 * TAN30 - st.farthest_user_m)
+    assert st.margin_wanted_m > st.margin_m + 0.05
+    (w,) = field_warnings(sc, plan)
+    assert f"station {st.id}" in w and f"{st.margin_m:.2f} m" in w and "short of" in w
