@@ -38,7 +38,7 @@ from planner.confidence import (
     DrainQuantile,
     drain_quantile,
 )
-from planner.cover import CoverUser, cover
+from planner.cover import Cover, CoverUser, cover
 from planner.deconflict import (
     DEFAULT_RULE,
     HoldChoice,
@@ -261,15 +261,50 @@ def build_plan(
     if solver not in SOLVERS:
         raise PlanError(f"solver: {solver!r} is not one of {', '.join(SOLVERS)}")
     model = scenario.model
-    tan_a = model.tan_alpha
-    users = list(scenario.users)
     t0 = time.perf_counter()
     tell("cover", 0.0)
     cov = cover(
-        [CoverUser(u.x_m, u.y_m, *model.user_range_m(u)) for u in users],
-        tan_a,
+        [CoverUser(u.x_m, u.y_m, *model.user_range_m(u)) for u in scenario.users],
+        model.tan_alpha,
     )
+    plan = _place_and_schedule(scenario, cov, solver, seed, confidence, tell, t0, margin=True)
+    if plan.fully_lit or model.position_margin_m is not None:
+        return plan
+    # The margin's cost: a higher hover climbs higher and lifts the transit layers over it.
+    # A fleet it leaves short is planned without it, and the plan says what it would cost.
+    bare = _place_and_schedule(scenario, cov, solver, seed, confidence, tell, t0, margin=False)
+    if not bare.fully_lit:
+        return plan
+    worst = min(plan.stations, key=lambda st: st.margin_s)
+    note = (
+        f"planned without the position margin: with it, {_fleet_text(scenario)} would leave "
+        f"{plan.dark_s:.0f} s dark at {confidence:g} confidence (station {worst.id} margin "
+        f"{worst.margin_s:.0f} s)"
+    )
+    return replace(bare, margin_note=note)
 
+
+def _fleet_text(scenario: Scenario) -> str:
+    size = scenario.fleet.size
+    return "the fleet" if size is None else f"fleet.size {size}"
+
+
+def _place_and_schedule(
+    scenario: Scenario,
+    cov: Cover,
+    solver: str,
+    seed: int,
+    confidence: float,
+    tell: Callable[[str, float], None],
+    t0: float,
+    *,
+    margin: bool,
+) -> Plan:
+    """Place the cover's stations (with the position margin or without it: each station
+    still records the margin it would want) and schedule their relief."""
+    model = scenario.model
+    tan_a = model.tan_alpha
+    users = list(scenario.users)
     placed: list[_Placed] = []
     fallback: list[str] = []
     pads = scenario.pads_for(scenario.fleet.size or 2 * len(cov.groups))
@@ -306,15 +341,16 @@ def build_plan(
         if h is None:  # the cover promised a fit; a miss is a bug, not a user error
             raise AssertionError(f"group {group} does not fit {h_range} at r={d_max}")
         serves = max(u.duration_s for u in members)
-        margin = functools.partial(_wanted_margin_m, scenario, pads, serves)
+        wanted = functools.partial(_wanted_margin_m, scenario, pads, serves)
         center, d_max, h, clear_m = _clear_of_people(
             scenario, members, everyone, center, (d_max, h), h_range, highest=highest,
-            margin_m=margin(center),
+            margin_m=wanted(center) if margin else 0.0,
         )  # fmt: skip
         # Room for the drone's own position error (planner.position_error): the farthest
         # member stays that far inside the lit disc, as high as the band allows.
-        want = margin(center)
-        h = min(h_range[1], max(h, (d_max + want) / tan_a))
+        want = wanted(center)
+        if margin:
+            h = min(h_range[1], max(h, (d_max + want) / tan_a))
         placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m, want))
     if model.light is LightModel.LUX and len(placed) > 1:
         placed = _drop_overlapping(placed, scenario)

@@ -135,6 +135,9 @@ class Plan:
     flights: tuple[Flight, ...] = ()  # every sortie's deconflicted path (planner.paths)
     layers_m: tuple[float, ...] = ()  # the transit layers
     paths_ms: float = 0.0  # time spent placing paths
+    # Why the stations do not keep the position margin (planner.position_error), if they
+    # do not: the fleet it would leave short ("" = kept, as far as each band allows).
+    margin_note: str = ""
 
     @property
     def margin_s(self) -> float:

@@ -34,14 +34,18 @@ def field_warnings(scenario: Scenario, plan: Plan) -> list[str]:
             "positioning needs: a drone whose floor no lamp lights drifts (attitude mode) and "
             "answers moves with 'error No valid imu'"
         )
+    if plan.margin_note:
+        out.append(plan.margin_note)
     for st in plan.stations:
         if st.margin_wanted_m - st.margin_m > MARGIN_SHORT_M:
+            top = st.altitude_m >= st.height_range_m[1] - 1e-6
+            why = f" (its band tops out at {st.height_range_m[1]:g} m)" if top else ""
             out.append(
                 f"station {st.id} keeps its farthest user {st.margin_m:.2f} m inside its lit "
                 f"disc, short of the {st.margin_wanted_m:.2f} m a Tello's position error asks "
-                f"there (its band tops out at {st.height_range_m[1]:g} m): a drone that far off "
-                "leaves that user dark; a mission pad under a station at most 1.2 m up lets "
-                "the bridge hold it (docs/models.md#position-margin)"
+                f"there{why}: a drone that far off leaves that user dark; a mission pad under a "
+                "station at most 1.2 m up lets the bridge hold it "
+                "(docs/models.md#position-margin)"
             )
         if st.altitude_m > VPS_SAFE_HEIGHT_M:
             out.append(

@@ -49,9 +49,8 @@ def check_invariants(plan: Plan) -> None:
         assert st.farthest_user_m == pytest.approx(far, abs=1e-9)
         # As low (bright) as the farthest user allows with the position error's margin
         # (planner.position_error), as far as the band allows.
-        assert st.altitude_m == pytest.approx(
-            min(hi, max(lo, (far + st.margin_wanted_m) / tan_a)), abs=1e-6
-        )
+        keep = 0.0 if plan.margin_note else st.margin_wanted_m
+        assert st.altitude_m == pytest.approx(min(hi, max(lo, (far + keep) / tan_a)), abs=1e-6)
         assert st.margin_m == pytest.approx(st.altitude_m * tan_a - far)
         assert st.level == min(u.level for u in members)
         duration = max(u.duration_s for u in members)

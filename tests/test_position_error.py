@@ -3,7 +3,9 @@ the Tello's expected position error (planner.position_error, docs/models.md#posi
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -64,3 +66,27 @@ def test_a_band_that_tops_out_keeps_what_it_can_and_the_plan_says_so() -> None:
     assert st.margin_wanted_m > st.margin_m + 0.05
     (w,) = field_warnings(sc, plan)
     assert f"station {st.id}" in w and f"{st.margin_m:.2f} m" in w and "short of" in w
+
+
+def test_a_fleet_the_margin_would_leave_short_is_planned_without_it_and_says_so() -> None:
+    # Accepted at 95 % with 18 s in hand on main's placement: the margin's higher hovers (and
+    # the transit layers above them) would leave S2 dark, so it is planned as before.
+    path = Path(__file__).parent / "holds" / "three-stations-45pct-fleet11.json"
+    data = json.loads(path.read_text())
+    data.pop("expect", None)
+    plan = build_plan(parse_scenario(data))
+    assert plan.fully_lit and "planned without the position margin" in plan.margin_note
+    assert "fleet.size 11" in plan.margin_note and "dark" in plan.margin_note
+    data["model"] = {**data.get("model", {}), "position_margin_m": 0}
+    bare = build_plan(parse_scenario(data))
+    assert [st.altitude_m for st in plan.stations] == [st.altitude_m for st in bare.stations]
+    assert all(st.margin_wanted_m > st.margin_m for st in plan.stations)
+    warnings = field_warnings(plan.scenario, plan)
+    assert warnings[0] == plan.margin_note and len(warnings) == 1 + len(plan.stations)
+    # On full batteries the same fleet keeps its margin.
+    del data["model"]["position_margin_m"]
+    data["fleet"] = {**data["fleet"], "battery_pct": 100}
+    full = build_plan(parse_scenario(data))
+    assert full.fully_lit and not full.margin_note
+    assert all(st.margin_m >= st.margin_wanted_m - 1e-9 or st.altitude_m == pytest.approx(2.8)
+               for st in full.stations)  # fmt: skip
