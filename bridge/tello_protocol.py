@@ -327,6 +327,9 @@ def expected_duration_s(
 
 TAKEOFF_MIN_S = 3.0  # fastest takeoff -> ok seen on hardware is 3.9 s (docs/tello-link.md)
 LAND_MIN_S = 1.0  # ... and land -> ok 1.7 s
+# ... from 0.8 m (0.5 m/s with the touch-down): a landing descends no faster than this, so from
+# higher up its `ok` takes at least height / this (our bound, twice the measured rate).
+LAND_DESCENT_MAX_M_S = 1.0
 PHYSICAL_SPEED_SLACK = 0.9  # a drone may beat distance / set speed by this little
 
 
@@ -862,7 +865,6 @@ class TelloMatcher:
     _queue: deque[_Pending] = field(default_factory=deque)
     _index: int = 0  # the last framed index used
     _still: _Stillness | None = None  # plain gate: since when the state shows the drone still
-    _completed_s: float = -math.inf
     _motion_done_s: float = -math.inf  # when a motion (or landing) last completed
     _gate_armed: bool = False  # a motion completed since the last one was sent
     _seen_s: float = -math.inf  # the latest clock value any input brought
@@ -1008,7 +1010,7 @@ class TelloMatcher:
             # Held or idle: the watchdog still counts, so keep-alives go on.
             # Compared as the deadline was computed (last + interval), not as a difference:
             # in floating point now - last can fall a hair short and the loop would spin.
-            if self.keepalive and now_s >= self._keepalive_due_s():
+            if self._keeps_alive() and now_s >= self._keepalive_due_s():
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
             return []
@@ -1045,7 +1047,7 @@ class TelloMatcher:
             due: list[float] = []
             if self._queue and self._gate_armed:
                 due.append(max(self._gate_open_at(), self.last_activity_s))
-            if self.keepalive:
+            if self._keeps_alive():
                 due.append(self._keepalive_due_s())
             return min(due) if due else None
         if f.refused_s is not None:
@@ -1098,6 +1100,11 @@ class TelloMatcher:
             cfg = self.config
             duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
             least = minimum_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+            st = self.last_state
+            if f.cmd.kind is CommandKind.LAND and st is not None and st.height_cm is not None:
+                # A landing is not gated: the last motion's late `ok` may come while it runs
+                # (harsh plain fuzz, seed 70: taken for it 2 s into a 2.9 m descent).
+                least = max(least, st.height_cm / 100.0 / LAND_DESCENT_MAX_M_S)
             return now_s - f.sent_s < max(cfg.early_ok_fraction * duration, least)
         return False
 
@@ -1107,6 +1114,17 @@ class TelloMatcher:
         if st is not None and now_s - st.received_at_s <= self.config.state_fresh_s:
             return max(self.config.max_attempts, self.config.max_attempts_alive)
         return self.config.max_attempts
+
+    def _keeps_alive(self) -> bool:
+        """Whether an idle matcher sends keep-alives: when asked to, and (plain firmware)
+        whenever a motion is held by the stillness gate on a flying drone, since the caller's
+        own keep-alives queue behind it (in a state gap the gate can hold it 16 s: harsh
+        plain fuzz seed 137, the drone landed itself on station)."""
+        if self.keepalive:
+            return True
+        st = self.last_state
+        flying = st is not None and (st.height_cm or 0.0) > 0.0
+        return flying and bool(self._queue) and self._queue[0].cmd.kind is CommandKind.MOTION
 
     def _keepalive_due_s(self) -> float:
         """A keep-alive is due a keep-alive interval after the last datagram the drone surely
@@ -1409,7 +1427,9 @@ class TelloMatcher:
     def _gate_fallback_s(self, since: float | None) -> float:
         """With no fresh state at all, when to send anyway (the drone may have no stream)."""
         st = self.last_state
-        last = max(self._completed_s, -math.inf if st is None else st.received_at_s)
+        # From the last motion's end, not any completion: a held motion's own keep-alives
+        # complete too, and would put it off for ever.
+        last = max(self._motion_done_s, -math.inf if st is None else st.received_at_s)
         if since is not None:
             last = max(last, since)
         return last + self._gate_need_s() + self.config.gate_no_state_s
@@ -1545,7 +1565,6 @@ class TelloMatcher:
         self._inflight = None
         self.state = MatcherState.IDLE
         self.last_activity_s = now_s
-        self._completed_s = now_s
         if f.cmd.kind is CommandKind.MOTION:
             self._gate_armed = True
         if _watched(f.cmd):

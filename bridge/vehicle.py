@@ -761,7 +761,7 @@ class Vehicle:
             landed=self.phase is Phase.LANDED,
             airborne=self.phase is Phase.AIRBORNE,
             armed=self.armed,
-            up_m=self._up_m(),
+            up_m=self._up_m() - self._witness_up_m,  # the height flown, not its witness's
             takeoff_alt_m=self.table["MIS_TAKEOFF_ALT"],
             return_alt_m=self.table["RTL_RETURN_ALT"],
             fence_height_m=self.table["GF_MAX_VER_DIST"],
@@ -996,15 +996,20 @@ class Vehicle:
         again = held is not None and math.dist(held, (te, tn, tu)) < 0.01
         if again and math.hypot(de, dn) < HOLD_XY_M and abs(du) < HOLD_Z_M:
             return []
+        # A lit point held again: the lamp's height is what lights the users, so a witness
+        # ends there (restore); anywhere else its offset is left for a later leg to take.
+        lit_hold = again and self.lamp_on
         if math.hypot(de, dn) < ACCEPT_RADIUS_M:
             de = dn = 0.0  # a height correction flies up/down, not a `go` out and back
+            if not lit_hold and self._witness_up_m and abs(du + self._witness_up_m) < 0.01:
+                # Only the witness's way back: the next level leg takes it as its own
+                # witness, a landing or a climb absorbs it.
+                du = 0.0
         witness = self.height_witness_cm
         if tu + witness / 100 > self.mission.limits.fence_height_m:
             witness = -witness  # under the ceiling, not past it
-        # A hold correction ends at the held height (the lamp's); a leg to a new point leaves
-        # the witness's offset for the next leg, planned from the measured height, to take.
         legs = move_legs((de, dn, du), self.estimate.yaw_deg, self.speed_mps(),
-                         witness_cm=witness, restore=again)  # fmt: skip
+                         witness_cm=witness, restore=lit_hold)  # fmt: skip
         if legs:
             self._witness_up_m = sum(leg.delta_m[2] for leg in legs) - round(du * 100) / 100
         return legs

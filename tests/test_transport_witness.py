@@ -89,6 +89,24 @@ def test_a_plain_firmware_vehicle_gives_each_level_leg_a_height_witness() -> Non
     assert _leg_to(plain, 4.0, 9.0, 140) == "go 0 -200 -20 50"
 
 
+def test_a_return_takes_the_witness_back_on_its_way_home_and_lands_without_a_correction() -> None:
+    """RTL at the height flown (RTL_RETURN_ALT 0), not at the witness's 20 cm above it: the
+    leg home is the witness's way back down, and nothing more is flown before the landing."""
+    from bridge.vehicle import Mode
+    from tests.test_bridge_vehicle import answer_all
+
+    v = _airborne(Vehicle(1, HOME, params={"RTL_RETURN_ALT": 0.0}), WITNESS_CM)
+    assert _leg_to(v, 2.0, 4.0, 120) == "go 0 -200 20 50"
+    v.on_state(_state(8.5, 140), 8.5)  # the witness's 20 cm, measured
+    v.set_mode(Mode.RTL)
+    flown: list[str] = []
+    for t in (9.0, 14.0, 19.0):
+        v.on_state(_state(t, 140 if not flown else 120), t)
+        v.tick(t, t)
+        flown += [x for x in answer_all(v, t + 3.0) if x != "battery?"]
+    assert flown == ["go 0 200 -20 50", "land"]
+
+
 def test_the_witness_goes_down_rather_than_through_the_fence_ceiling() -> None:
     v = _airborne(Vehicle(1, HOME, params={"GF_MAX_VER_DIST": 1.3}), WITNESS_CM)
     assert _leg_to(v, 2.0, 4.0, 120) == "go 0 -200 -20 50"
@@ -207,6 +225,47 @@ def test_a_gap_reads_late_answer_answers_no_other_read() -> None:
     assert c.reply.value == 87
 
 
+def test_a_late_ok_in_a_state_gap_does_not_land_a_drone_still_descending() -> None:
+    """Harsh plain seed 70: `land` sent at 2.9 m into a state gap; an `ok` 2 s later (the last
+    motion's, late) was taken for it and the run ended with the drone in the air. A landing
+    from 2.9 m takes at least 2.9 s (1 m/s at most): that `ok` is not its own."""
+    m = TelloMatcher()
+    for t in (-0.2, -0.1, 0.0):
+        m.receive_state(_sample(t, 290))
+    m.submit("land", 0.0, "land")
+    early = m.receive_reply(b"ok", 2.0)
+    assert not [o for o in early if isinstance(o, Completed)]
+    (c,) = [o for o in m.receive_reply(b"ok", 6.5) if isinstance(o, Completed)]
+    assert c.token == "land" and c.reply.ok
+
+
+def test_a_motion_held_by_the_gate_in_a_state_gap_keeps_the_drone_alive() -> None:
+    """Harsh plain seed 137: the witness's `down 20` queued on a station, the stream in a gap,
+    the gate holding it 16 s (the largest reply delay seen near its 10 s cap, plus 6 s with no
+    state); the caller's keep-alives queue behind it, so nothing reached the drone for 15 s
+    and it landed itself. A held motion on a flying drone now sends the keep-alive itself."""
+    m = TelloMatcher()
+    m.receive_state(_sample(-2.1, 120))
+    m.submit("up 30", -2.0, "u")
+    for t in (-0.2, -0.1, 0.0):
+        m.receive_state(_sample(t, 150))
+    (c,) = [o for o in m.receive_reply(b"ok", 0.05) if isinstance(o, Completed)]
+    m.max_reply_delay_s = 9.8  # learned on this link
+    m.submit("down 20", 0.5, "d")  # the state is silent from now on
+    sent: list[tuple[float, str]] = []
+    t = 0.5
+    while t < 20.0 and not any(x == "down 20" for _, x in sent):
+        for o in m.tick(t):
+            if isinstance(o, Send):
+                sent.append((t, o.text))
+                if o.text == "battery?":
+                    m.receive_reply(b"87", t + 0.05)
+        t = max(t + 0.05, min(m.next_deadline_s() or t + 0.05, t + 1.0))
+    alive = [at for at, x in sent if x == "battery?"]
+    assert alive and alive[0] < 15.0, sent  # fed before the watchdog
+    assert sent[-1][1] == "down 20"  # and the held motion still goes
+
+
 # --- link fuzz: the seeds that could not be told -------------------------------------------
 
 # Seeds of the first 100 where a level move a state gap hid was flagged unconfirmed and never
@@ -249,27 +308,14 @@ def test_harsh_seed_55_on_plain_firmware_flies_the_hidden_move_and_lights_the_us
     assert gos and all(abs(_z(t)) >= WITNESS_CM for t in gos), gos
 
 
-def test_harsh_seed_128_a_witnessed_move_lost_in_merged_state_gaps_is_read_and_flown(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    """Round 3's seed 128: `go -96 -114 20 100` lost as three 5 s state gaps run together
-    (no state for 14 s). Without the gap reads the matcher gave it up after 12 s of silence
-    (timeout: the vehicle held, the drone landed itself 3.5 m from base); the `height?` answers
-    keep the drone alive and show it never climbed, so it flies, and the drone comes home."""
+def test_harsh_seed_137_the_witness_restore_held_in_a_state_gap_does_not_land_the_drone() -> None:
+    """The lit hold's `down 20` (the witness back to the lamp's height) queued as the stream
+    went quiet: the gate held it 16 s, the vehicle's keep-alives queued behind it, and the
+    drone landed itself on station (users lit 18 of 40 s). Held motions now keep it alive."""
     from pathlib import Path
 
     from gcs.fuzz.engine import load_scene, run_seed, with_firmware
 
-    reads: list[str] = []
-    read = TelloMatcher._gap_read
-
-    def counted(self: TelloMatcher, f: Any, now_s: float) -> list[Any]:
-        out = read(self, f, now_s)
-        reads.extend(f.cmd.text for o in out)
-        return out
-
-    monkeypatch.setattr(TelloMatcher, "_gap_read", counted)
     scene = with_firmware(load_scene(Path(__file__).parent / "fuzz" / "one-station.json"), "plain")
-    r = run_seed(scene, 128, "harsh")
+    r = run_seed(scene, 137, "harsh")
     assert r.passed, [v.line() for v in r.violations]
-    assert reads and all(t.startswith("go ") for t in reads), reads
