@@ -96,8 +96,8 @@ _NEVER = ("no move twice", "battery reserve", "run completed", "silent drone nev
 _OPEN_BUDGET = 4  # of 200 seeds, for "users lit" and "landed at base" together
 
 
-# The batch is minutes of CPU on two processes; the suite-wide 300 s guard is for a hung socket, and a loaded
-# machine (the other xdist worker, other jobs) stretches this one's wall time past it.
+# The batch is minutes of CPU on two processes; the suite-wide 300 s guard is for a hung
+# socket, and a loaded machine (the other xdist worker, other jobs) stretches it past that.
 @pytest.mark.timeout(900)
 def test_ci_batch_200_seeds_of_a_bad_wifi_link_hold(scene: Any) -> None:
     """CI's fixed fuzz batch on the deterministic path: 200 seeds of the wifi profile (loss up
