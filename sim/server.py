@@ -98,7 +98,7 @@ class SimCore:
     edge batches its wake-ups so); the lockstep path serves each at its own instant (0).
     """
 
-    def __init__(self, clock: Clock, *, state_early_s: float = 0.0) -> None:
+    def __init__(self, clock: Clock, *, state_early_s: float = 0.0, count_lag: bool = True) -> None:
         self.clock = clock
         self.drones: list[SimDrone] = []
         # Motion ends and delayed replies (served when due, never early) ...
@@ -110,6 +110,7 @@ class SimCore:
         # How late (wall ms) each timer was served: lag_counts[i] counts lags up to
         # LAG_BUCKETS_MS[i]; the bench reads it to tell the loop's own lag from the client's.
         self.lag_counts = [0] * len(LAG_BUCKETS_MS)
+        self._count = count_lag  # off on a virtual clock: every timer is served at its instant
         # Collisions and downwash between the drones (sim.bodies): the one swarm-level hook.
         self.bodies = Bodies()
         self._bodies_list: list[tuple[str, SimTello]] = []
@@ -139,13 +140,15 @@ class SimCore:
                     except Exception as exc:
                         self._fault(drone, exc, now)
                 elif drone._end_due == due:  # else superseded by a later reschedule
-                    self._count_lag(now, due)
+                    if self._count:
+                        self._count_lag(now, due)
                     drone._end_due = None
                     self._tick(drone, now)
             elif states and states[0][0] <= now + early:
                 due, _, drone = heapq.heappop(states)
                 if drone._state_due == due:
-                    self._count_lag(now, due)
+                    if self._count:
+                        self._count_lag(now, due)
                     drone._state_due = None
                     self._tick(drone, now)
             else:

@@ -1317,14 +1317,15 @@ class SimTello:
         flying, lit = self.phase is not Phase.LANDED, any(self.lamp_rgb)
         self.trace.append(TraceSample(t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
         if self.sdk_mode and self.state_to is not None:
-            # A drone at rest sends the same string 10 times a second: format it once. Without
-            # field realism the string is a function of these (pads, heat and attitude noise
-            # come only with it), so an equal key is the same string without building it.
-            key = None
-            if self.field is None:
-                key = (yaw, self.velocity_mps, self.height_m, self.baro_base_m, round(bat),
-                       int(self.motor_time_s))  # fmt: skip
-            if key is None or key != self._state_key:
+            # A drone at rest sends the same string 10 times a second: format it once. The
+            # string is a function of this key (with field realism also of the heat and of
+            # what decides a pad fix), so an equal key is the same string without building it.
+            key: tuple[object, ...] = (yaw, self.velocity_mps, self.height_m, self.baro_base_m,
+                                       round(bat), int(self.motor_time_s))  # fmt: skip
+            if self.field is not None:
+                key += (int(self.temp_c), self.x_m, self.y_m, self.pads_on, self.pad_direction,
+                        flying)  # fmt: skip
+            if key != self._state_key:
                 v = self._state_values(yaw, bat)
                 if v != self._state_memo[0]:
                     self._state_memo = (v, format_state(v))

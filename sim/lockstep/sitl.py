@@ -31,7 +31,7 @@ class LockstepSwarm:
         self.clock = clock
         # State packets due within the same window as on the UDP path are served together
         # (the same model behaviour as SimServer at this speed, and far fewer instants).
-        self.core = SimCore(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed)
+        self.core = SimCore(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed, count_lag=False)
         self._dirty = False
         self._ports: list[tuple[SimDrone, Endpoint]] = []
         for spec in build_drones(config, clock.now()):
