@@ -128,10 +128,13 @@ class Recentre(Frozen):
     ``go 0 0 h speed mN`` to the pad below, cancelling the drift before a landing. Seeing
     another known pad instead, the estimate takes its fix and the drone flies over ``mid``
     and looks again; seeing none, it looks at the next point of :data:`PAD_SEARCH_M` around
-    where the pad should be (``look``: how many it has looked at)."""
+    where the pad should be (``look``: how many it has looked at). Above or below the pad
+    camera's window by the descent's own error (``lowered``: already brought back once), it
+    first comes back into it."""
 
     mid: int | None
     look: int = 0
+    lowered: bool = False
 
 
 Task = (
@@ -151,12 +154,17 @@ Task = (
 )
 
 
-PAD_SEEK_ALT_M = 1.0  # inside the pad camera's 0.3-1.2 m window, its footprint ~0.9 m wide
+# Where a landing looks for its pad: inside the pad camera's window (PAD_WINDOW_M) even after
+# the descent's ±6 % from the highest layer (7.6 m: 0.39-1.21 m; from 1.0 m a descent of
+# 4 m or more ended above the window and the pad was never seen: field SITL, seen at seeds of
+# three regression scenes); its footprint there is ~0.73 m wide.
+PAD_SEEK_ALT_M = 0.8
+PAD_WINDOW_M = (0.3, 1.2)  # the pad camera sees a pad from these heights (Mission Pad guide)
 PAD_SEEN_BELOW_M = 1.15  # at or below this the pad camera already sees the pad
 PAD_MATCH_M = 0.3  # a landing point this close to a known pad lands on that pad
 # Where to look for a pad not in view (east, north of where it should be), in a ring whose
-# neighbours are ~0.35 m apart: the camera sees about ±0.43 m at PAD_SEEK_ALT_M, so the ring
-# finds a pad up to ~0.85 m off in any direction, beyond the estimate's usual error after a
+# neighbours are ~0.35 m apart: the camera sees about ±0.37 m at PAD_SEEK_ALT_M, so the ring
+# finds a pad up to ~0.8 m off in any direction, beyond the estimate's usual error after a
 # sortie. Not found, the drone lands back where the pad should be (the best guess left).
 PAD_SEARCH_M = ((0.45, 0.0), (0.4, 0.4), (0.0, 0.45), (-0.4, 0.4), (-0.45, 0.0), (-0.4, -0.4),
                 (0.0, -0.45), (0.4, -0.4))  # fmt: skip

@@ -107,6 +107,8 @@ from bridge.state_checks import COOL_AT_C, AutoLandWatch, HeatWatch, Takeoff, Ta
 from bridge.status import health_bits, mission_state, system_status
 from bridge.tasks import (
     PAD_SEARCH_M,
+    PAD_SEEK_ALT_M,
+    PAD_WINDOW_M,
     Arcs,
     Circle,
     Do,
@@ -166,6 +168,11 @@ HOLD_MIN_LEFT_S = 5.0
 # branch does); sets built once, not at every tick of every vehicle.
 _LOSS_ACTIONS = frozenset(a.value for a in LossAction)
 _FENCE_ACTIONS = frozenset(a.value for a in FenceAction)
+
+
+def _in_window(up_m: float) -> bool:
+    """The pad camera sees a pad from this height (bridge.tasks.PAD_WINDOW_M)."""
+    return PAD_WINDOW_M[0] <= up_m <= PAD_WINDOW_M[1]
 
 
 @dataclass
@@ -892,8 +899,8 @@ class Vehicle:
                 self.estimate.start_flight(self._last_sdk_s)
                 self._witness_up_m = 0.0
                 self._hold_target = None
-            case Recentre(want, look) if self.phase is Phase.AIRBORNE:
-                self._recentre(want, look)
+            case Recentre(want, look, lowered) if self.phase is Phase.AIRBORNE:
+                self._recentre(want, look, lowered)
             case Do.LAND if self.phase is Phase.AIRBORNE:
                 self._phase_event(PhaseEvent.LAND_SENT)
                 self._sdk("land", SdkKind.LAND)
@@ -943,7 +950,7 @@ class Vehicle:
                 self.mode = mode
                 self._heartbeat_now = True
 
-    def _recentre(self, want: int | None, look: int) -> None:
+    def _recentre(self, want: int | None, look: int, lowered: bool) -> None:
         """Over a mission pad: ``go 0 0 h speed mN`` to the one asked for (``want``; None: the
         one seen) if it is in view; else fly over it (another known pad's fix moved the
         estimate) or to the next search point around it, and look again; else land here."""
@@ -956,6 +963,10 @@ class Vehicle:
             speed = max(10, round(self.speed_mps() * 100))
             at = self.estimate.pads.get(seen, (0.0, 0.0))
             self._sdk(f"go 0 0 {h_cm} {speed} m{seen}", SdkKind.RECENTRE, at_m=at)
+        elif pad is not None and not lowered and not _in_window(self.position_m[2]):
+            # The descent's own error left it where the camera sees no pad (1.21 m after a
+            # 4.4 m descent): back into the window, then look again from here.
+            self._queue[0:0] = [Fly((None, None, PAD_SEEK_ALT_M)), Recentre(want, look, True)]
         elif pad is not None and look < len(PAD_SEARCH_M) and self.estimate.fixes:
             # (No fix all flight, not even over its own pad after the takeoff: the pads are
             # not where the map says, or not seen at all; searching would find nothing.)
@@ -967,7 +978,7 @@ class Vehicle:
                 self._say(m.MAV_SEVERITY_INFO, f"Pad m{want} not in view: searching")
             off = (0.0, 0.0) if seen is not None or fixed else PAD_SEARCH_M[look]
             self._queue[0:0] = [Fly((pad[0] + off[0], pad[1] + off[1], None)),
-                                Recentre(want, look + 1)]  # fmt: skip
+                                Recentre(want, look + 1, lowered)]  # fmt: skip
         else:
             which = "pad" if want is None else f"pad m{want}"
             if pad is not None and look:  # searched in vain: back where the pad should be

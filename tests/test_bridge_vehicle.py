@@ -573,8 +573,8 @@ def test_a_hover_over_a_known_pad_corrects_a_drift_the_pad_shows() -> None:
 
 
 def test_a_landing_on_a_known_pad_searches_for_it_and_re_centres() -> None:
-    """NAV_LAND on pad m2: down to 1.0 m; the pad not in view, the first search point; seen
-    there, ``go 0 0 100 speed m2`` (flown by the pad) and land. A flight that never saw a pad
+    """NAV_LAND on pad m2: down to 0.8 m; the pad not in view, the first search point; seen
+    there, ``go 0 0 80 speed m2`` (flown by the pad) and land. A flight that never saw a pad
     of its map (not even its own after the takeoff) does not search: it lands where it is."""
     from planner.geo import enu_to_geo
     from tests.bridge_helpers import item
@@ -606,19 +606,53 @@ def test_a_landing_on_a_known_pad_searches_for_it_and_re_centres() -> None:
             t += 1.0
         assert v.phase is Phase.LANDED and flown[-1] == "land"
         if seen_at_takeoff:
-            assert flown[-4].startswith("down 100")  # into the pad camera's window
+            assert flown[-4].startswith("down 120")  # into the pad camera's window
             assert flown[-3].startswith("go 0 -45 0 ")  # the ring's first point: 0.45 m east
-            assert flown[-2].startswith("go 0 0 100 ") and flown[-2].endswith(" m2")  # by the pad
+            assert flown[-2].startswith("go 0 0 80 ") and flown[-2].endswith(" m2")  # by the pad
             assert "Pad m2 not in view: searching" in v.statustexts
             assert v.position_m[:2] == pytest.approx((0.0, 2.0))
         else:
-            assert flown[-2].startswith("down 100")
+            assert flown[-2].startswith("down 120")
             assert "No pad m2 in view: landing here" in v.statustexts
+
+
+def test_a_descent_that_ends_above_the_pad_cameras_window_comes_back_into_it() -> None:
+    """A Tello's descent errs by up to 6 %: 4.4 m down to 1.0 m ended at 1.21 m in the field
+    SITL, above the pad camera's 0.3-1.2 m window, and the ring search saw nothing and landed
+    0.47 m off its pad. Measured above the window after its descent (here 1.25 m), it first
+    comes down into it from the measured height, then finds the pad there and lands on it."""
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    v = Vehicle(1, HOME, pads=((1, HOME.lat_deg, HOME.lon_deg), (2, lat, lon)))
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                item(1, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=4.0),
+                item(2, m.MAV_CMD_NAV_LAND, lat, lon)])  # fmt: skip
+    v.arm()
+    assert v.set_mode(Mode.MISSION) == m.MAV_RESULT_ACCEPTED
+    v.tick(1.0, 1.0)
+    assert answer_all(v, 7.0) == ["mon", "takeoff"]
+    t, h_cm = 7.1, 80
+    flown: list[str] = []
+    while v.phase is not Phase.LANDED and t < 60.0:
+        last = flown[-1] if flown else "takeoff"
+        # The true height after each motion: the descent to 0.8 m ends short.
+        h_cm = {"go 200 0 320 50": 400, "down 320": 125, "down 45": 80}.get(last, h_cm)
+        below = {"takeoff": (1, 0, 0), "down 45": (2, 0, 0)}.get(last, (-1, -100, -100))
+        v.on_state(_pad_state(t, h_cm, below), t)
+        v.tick(t, t)
+        flown += [a for a in answer_all(v, t + 0.5) if a != "battery?"]
+        t += 1.0
+    assert v.phase is Phase.LANDED
+    assert flown[-4:-2] == ["down 320", "down 45"], flown
+    assert flown[-2].startswith("go 0 0 80 ") and flown[-2].endswith(" m2") and flown[-1] == "land"
 
 
 def test_pad_home_without_a_pad_map_re_centres_a_return_on_the_pad_seen() -> None:
     """PAD_HOME=1 and no pad map (a stand-alone bridge told only that a pad lies at home): a
-    return comes down to 1.0 m, flies ``go 0 0 100 speed mN`` by whichever pad it sees, and
+    return comes down to 0.8 m, flies ``go 0 0 80 speed mN`` by whichever pad it sees, and
     lands; the estimate is home again. Seeing none, it lands where it is (no search)."""
     for seen in ((4, 12, -7), (-1, -100, -100)):
         v = Vehicle(1, HOME, params={"PAD_HOME": 1})
@@ -636,10 +670,10 @@ def test_pad_home_without_a_pad_map_re_centres_a_return_on_the_pad_seen() -> Non
             if v.mode is Mode.HOLD and flew and h_cm >= 150:
                 v.set_mode(int(Mode.RTL))
             t += 1.0
-        assert sent[:2] == ["mon", "takeoff"] and sent[-1] == "land" and "down 50" in sent
+        assert sent[:2] == ["mon", "takeoff"] and sent[-1] == "land" and "down 70" in sent
         if seen[0] > 0:
-            assert sent[-2].startswith("go 0 0 100 ") and sent[-2].endswith(" m4")
+            assert sent[-2].startswith("go 0 0 80 ") and sent[-2].endswith(" m4")
             assert v.position_m[:2] == (0.0, 0.0)
         else:
-            assert sent[-2] == "down 50"  # no search: nothing says where a pad should be
+            assert sent[-2] == "down 70"  # no search: nothing says where a pad should be
             assert "No pad in view: landing here" in v.statustexts

@@ -481,7 +481,7 @@ MOTION_TOLERANCE = MotionTolerance()
 TOUCHDOWN_M = 0.05  # a landing drone this close to the ground has landed
 
 
-# The pad search (bridge.tasks.Recentre): flown at PAD_SEEK_ALT_M (1.0 m), the pad camera's
+# The pad search (bridge.tasks.Recentre): flown at PAD_SEEK_ALT_M (0.8 m), the pad camera's
 # window ending at 1.2 m; its ring lies ~0.45 m around where the estimate puts the pad, which
 # dead reckoning puts up to ~0.9 m off: all of it within 1.5 m of the pad.
 PAD_SEARCH_TOP_M = 1.3
