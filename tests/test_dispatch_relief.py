@@ -230,3 +230,30 @@ def test_a_floor_too_dark_to_fly_is_said_and_not_flown_again_and_again(tmp_path:
     }
     text = "".join(m.text for m in sorted(said, key=lambda m: m.chunk_seq))
     assert text.startswith("S1 unservable: 3 sorties dropped their mission (land)"), text
+
+
+def test_a_spare_on_a_pad_beside_a_station_flies_only_when_no_other_can(plan: Plan) -> None:
+    # Vehicle 3 stands 0.8 m from the station (it would climb, and later land, beside the
+    # lit drone there); vehicle 4, with less battery, stands clear. The lost drone's
+    # replacement takes 4; with 2 and 4 too weak to fly it, 3 is the last resort.
+    st = station_geoms(plan)[0]
+    beside = (st.x_m - 0.8, st.y_m)
+    model = plan.scenario.model
+    pads = {1: (0.0, 0.0), 2: (1.25, 0.0), 3: beside, 4: (2.5, 0.0)}
+    cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                         handover_s=model.handover_s, lost_after_s=5.0, pads=pads)  # fmt: skip
+    for weak, expected in (((), 4), ((2, 4), 3)):
+        disp = Dispatcher(station_geoms(plan), plan_duties(plan), [1, 2, 3, 4], cfg)
+        tel = {s: _landed(s) for s in (1, 2, 3, 4)}
+        tel[3].battery_pct = 40.0
+        for s in weak:
+            tel[s].battery_pct = 10.0
+        (launch,) = disp.tick(0.0, tel, 0.0)
+        assert launch.vehicle == 1
+        v = tel[1]
+        v.landed_state, v.armed, v.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
+        _heard(tel, 1.0)
+        disp.tick(1.0, tel, 1.0)
+        _heard(tel, 8.0, but=1)  # lost on the way out
+        (relief,) = [a for a in disp.tick(8.0, tel, 8.0) if isinstance(a, Launch)]
+        assert relief.vehicle == expected, weak

@@ -1221,6 +1221,12 @@ class Dispatcher:
 
             ranked = sorted(enough, key=rank)
             choices = [s for s, _ in reversed(ranked)]
+            # A pad beside a station still to be lit is the last resort: that drone climbs
+            # and, coming home, lands beside whoever lights the station then (seen: a spare
+            # from a pad 1.2 m from S1 chosen for S2; S1's relief, lit when it would land,
+            # was held 26 s at launch and S1 went dark 20 s).
+            clear = [s for s in choices if not self._pad_by_station(s, now_s)]
+            choices = clear or choices
             short: ShortDuty | None = None
         else:
             pinned = [p for p in free if p[0] == d.assigned]
@@ -1295,6 +1301,19 @@ class Dispatcher:
                                   st.altitude_m, st.hold_xy_m, st.exit_xy_m, layer_m)  # fmt: skip
             self._profiles[key] = flight_profile(geom, cfg.speed_mps, cfg.energy)
         return self._profiles[key]
+
+    def _pad_by_station(self, sysid: int, now_s: float) -> bool:
+        """``sysid``'s pad is closer to a station whose window is still open than the
+        planning rule's distance (the transit layers clear the stations' columns; a takeoff
+        and a landing do not)."""
+        cfg = self.config
+        pad = cfg.pads.get(sysid, cfg.base_xy_m)
+        return any(
+            math.dist(pad, (st.x_m, st.y_m)) < PLAN_RULE.horizontal_m
+            and now_s < self.window_end[st.id]
+            and st.id not in self.unservable
+            for st in self.stations.values()
+        )
 
     def _pad_busy(self, sysid: int, vehicles: Mapping[int, VehicleTelemetry]) -> bool:
         """A drone on a pad closer than the planning rule's distance (explicit ``fleet.pads``
