@@ -2,7 +2,8 @@
 (one thread, virtual clock) against realtime (threads, loopback sockets, scaled clock), and
 the fuzz scene's cost per seed.
 
-Run: ``python bench/lockstep.py [--quick] [--no-realtime] [--seeds N] [--profiles a,b]``.
+Run: ``python bench/lockstep.py [--quick] [--no-realtime] [--seeds N] [--profiles a,b]
+[--state-path]``.
 Every figure comes from this one run on this machine; the baselines are measured in the same
 run (issue 9 quotes 25x for the realtime path).
 
@@ -16,6 +17,8 @@ run (issue 9 quotes 25x for the realtime path).
    10 minutes, so at most 1.2 CPU s a seed). Its baseline, from the same run: what one seed
    puts on the wire (state packets, MAVLink messages, counted in one extra untimed run) and
    what pymavlink alone costs to pack and parse those messages here (timed on this machine).
+3. **State path** (``--state-path``, alone): CPU µs per 10 Hz state packet through the SITL,
+   the network and the transport (13 drones, 7 hovering lit), against the string alone.
 ``--quick`` runs three suite cases and two seeds. On a machine shared with other work the
 wall figures move with the load; the CPU figures (one thread: seconds of one core) much less.
 """
@@ -134,6 +137,51 @@ def pymavlink_us() -> float:
     return (time.process_time() - cpu0) / n * 1e6
 
 
+def state_path_us(duration_s: float = 120.0) -> tuple[float, float, int]:
+    """CPU µs per state packet through the SITL (13 drones in SDK mode, 7 hovering lit, 6 on
+    the ground), the in-memory network and the transport (parse, matcher), and, as its
+    baseline, the string alone (the SITL's format and the transport's parse of one packet)."""
+    from bridge.state import parse_state
+    from gcs.sitl.lockstep_edges import LockstepTransport
+    from sim.lockstep.clock import VirtualClock
+    from sim.lockstep.loop import Lockstep
+    from sim.lockstep.network import DatagramNetwork
+    from sim.lockstep.sitl import LockstepSwarm
+    from sim.state import StateValues, format_state
+    from sim.swarm import SwarmConfig
+
+    clock = VirtualClock(25.0, start_s=1000.0)
+    net = DatagramNetwork(clock.now, seed=1)
+    loop = Lockstep(clock, net)
+    transport = LockstepTransport(net, clock)
+    config = SwarmConfig(n=13, port=0, speed=25.0, seed=1, state_port=transport.state_port)
+    swarm = LockstepSwarm(config, clock, net)
+    loop.add(swarm)
+    loop.add(transport)
+    drones = [transport.drone(d.address) for d in swarm.drones]
+    for d in drones:
+        d.submit("command")
+    loop.run_until(None, 3.0)
+    for d in drones[:7]:
+        d.submit("takeoff")
+    loop.run_until(None, 10.0)
+    for d in drones[:7]:
+        d.submit("EXT led 255 255 255")
+    sent0 = sum(d.state_sent for d in swarm.drones)
+    cpu0 = time.process_time()
+    loop.run_until(None, duration_s)
+    cpu = time.process_time() - cpu0
+    packets = sum(d.state_sent for d in swarm.drones) - sent0
+    values = StateValues(0, 0, 12, 1, -2, 0, 63, 66, 120, 120, 87, 45.2, 41, 0.0, 0.0, -1000.0,
+                         -1, 0, 0, 0)  # fmt: skip
+    n = 20_000
+    cpu1 = time.process_time()
+    for k in range(n):
+        parse_state(format_state(values._replace(bat=k % 100)).encode(), 0.0)
+    alone = (time.process_time() - cpu1) / n * 1e6
+    return cpu / packets * 1e6, alone, packets
+
+
 def _total(rows: list[dict[str, Any]], key: str) -> float:
     return sum(float(r[key]) for r in rows)
 
@@ -144,7 +192,16 @@ def main() -> None:
     ap.add_argument("--no-realtime", action="store_true", help="skip the realtime baseline")
     ap.add_argument("--seeds", type=int, default=None, help="fuzz seeds (default 5; quick 2)")
     ap.add_argument("--profiles", default="default,harsh", help="fuzz fault profiles")
+    ap.add_argument("--state-path", action="store_true", help="only the state packets' path")
     args = ap.parse_args()
+    if args.state_path:
+        us, alone, packets = state_path_us()
+        Console().print(
+            f"state path: {packets:,} packets, {us:.1f} CPU µs each (SITL tick and string, "
+            f"network, transport parse and matcher); baseline (same run): the string alone "
+            f"(format and parse) {alone:.1f} µs"
+        )
+        return
     names = QUICK if args.quick else None
     seeds = args.seeds if args.seeds is not None else (2 if args.quick else 5)
     console = Console()
