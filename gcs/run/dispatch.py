@@ -27,7 +27,9 @@ Rules, applied every tick:
    off time and the flight home plus the reserve; the planned vehicle is preferred. Its
    mission lights until the duty's absolute off time (so a relief launched early lights
    longer, not earlier). No vehicle with enough battery: the one with the most, lighting what
-   it can (rule 2 then brings its relief early); none free at all: retry next tick.
+   it can (rule 2 then brings its relief early); none free at all: retry next tick. A
+   vehicle whose pad is within the planning rule of a station still to be lit (its takeoff
+   and landing pass beside that station's lit drone) is chosen only when no other can fly.
 2. **Measured battery forecast.** For an airborne duty, the whole-percent readings since
    launch are fitted to the model's forecast drop for the same phases (``gcs.run.drain``: the
    times the reading steps down, weighted by how well each step is timed, with the fleet's
