@@ -49,6 +49,12 @@ def _skylamp(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[st
     )
 
 
+def _error_lines(stderr: str) -> list[str]:
+    """stderr without the preflight warnings a run prints before it starts (they are not the
+    error: a refused run still says what it would have warned about)."""
+    return [ln for ln in stderr.strip().splitlines() if not ln.startswith("skylamp: warning:")]
+
+
 def _write_scene(tmp_path: Path, scene: dict = SCENE) -> Path:  # type: ignore[type-arg]
     p = tmp_path / f"{scene['name']}.json"
     p.write_text(json.dumps(scene))
@@ -134,7 +140,7 @@ def test_demo_completes_and_writes_the_run_folder(tmp_path: Path) -> None:
         kinds.add(m.get_type())
         stamps.append(m._timestamp)
     log.close()
-    assert {"HEARTBEAT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK", "BATTERY_STATUS",
+    assert {"HEARTBEAT", "MISSION_ITEM_INT", "MISSION_ACK", "COMMAND_ACK", "SYS_STATUS",
             "GLOBAL_POSITION_INT", "EXTENDED_SYS_STATE"} <= kinds  # fmt: skip
     assert stamps == sorted(stamps)
     # Stamped in simulated time: the log spans the flight's simulated duration, not the wall.
@@ -208,7 +214,7 @@ def test_a_mavlink_url_that_does_not_answer_is_refused_in_one_line(tmp_path: Pat
                       f"udpout:127.0.0.1:{port}", "--timeout", "2", "--no-dash",
                       "-o", str(tmp_path / "runs"))  # fmt: skip
     assert result.returncode == 2, result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    assert len(_error_lines(result.stderr)) == 1 and "Traceback" not in result.stderr
     assert "no MAVLink vehicle answered" in result.stderr
 
 
@@ -216,7 +222,7 @@ def test_fewer_vehicles_than_the_plan_needs_flies_nothing(tmp_path: Path) -> Non
     result = _skylamp("run", str(_write_scene(tmp_path)), "--sim", "1", "--speed", "30",
                       "--no-dash", "-o", str(tmp_path / "runs"))  # fmt: skip
     assert result.returncode == 2, result.stdout + result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    assert len(_error_lines(result.stderr)) == 1 and "Traceback" not in result.stderr
     assert "the plan needs 2 vehicles, 1 answered" in result.stderr
     events = "".join(p.read_text() for p in (tmp_path / "runs").glob("*/events.jsonl"))
     assert '"event": "launch"' not in events and '"event": "started"' not in events
