@@ -21,6 +21,7 @@ from gcs.run.dispatch import (
     Dispatcher,
     DutyState,
     Launch,
+    Release,
     SendHome,
     plan_duties,
     station_geoms,
@@ -257,3 +258,38 @@ def test_a_spare_on_a_pad_beside_a_station_flies_only_when_no_other_can(plan: Pl
         _heard(tel, 8.0, but=1)  # lost on the way out
         (relief,) = [a for a in disp.tick(8.0, tel, 8.0) if isinstance(a, Launch)]
         assert relief.vehicle == expected, weak
+
+
+def test_a_lit_drone_out_of_its_mission_is_brought_home_by_rtl_before_its_relief_moves_in(
+    plan: Plan,
+) -> None:
+    # The link gave up a move but the drone got on station and holds there, lit (Hold mode):
+    # a jump to its exit item would be accepted and fly nothing, and the relief released
+    # on it would move in onto it.
+    disp = _dispatcher(plan, [])
+    tel, launch = _first_drone_out(plan, disp)
+    duty, nxt = launch.duty, disp.duties[1]
+    st = disp.stations[duty.station_id]
+    v = tel[launch.vehicle]
+    v.east_m, v.north_m, v.up_m = st.x_m, st.y_m, st.altitude_m
+    v.mission_seq, v.mode = SortieSeq.LOITER, Px4Mode.HOLD
+    _heard(tel, 20.0)
+    disp.tick(20.0, tel, 20.0)
+    assert duty.state is DutyState.ON_STATION
+    t = nxt.launch_at_s
+    _heard(tel, t)
+    (relief,) = [a for a in disp.tick(t, tel, t) if isinstance(a, Launch)]
+    r = tel[relief.vehicle]
+    r.landed_state, r.armed, r.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
+    assert st.hold_xy_m is not None
+    r.east_m, r.north_m, r.up_m = st.hold_xy_m[0], st.hold_xy_m[1], st.altitude_m
+    r.mission_seq = SortieSeq.HOLD
+    t = max(duty.off_at_s, t + 1.0)
+    _heard(tel, t)
+    acts = disp.tick(t, tel, t)
+    assert [(a.vehicle, a.seq) for a in acts if isinstance(a, SendHome)] == [(launch.vehicle, None)]
+    assert not [a for a in acts if isinstance(a, Release)]  # the station is not free yet
+    v.east_m += 3.0  # it has left
+    _heard(tel, t + 3.0)
+    acts = disp.tick(t + 3.0, tel, t + 3.0)
+    assert [a.vehicle for a in acts if isinstance(a, Release)] == [relief.vehicle]

@@ -270,6 +270,7 @@ class Duty:
     profile: SortieProfile | None = None
     assigned: int | None = None  # the vehicle a fleet-short re-allocation gave it
     held_back: bool = False  # ... or none: it flies only on a vehicle no other duty was given
+    mode: str = ""  # its vehicle's flight mode, as last heard
     # The layer the plan flies it on (None: no paths): tried first at launch, since the plan
     # chose it against every other sortie's whole path (a return that crosses another).
     plan_layer_m: float | None = None
@@ -460,8 +461,14 @@ class Dispatcher:
         else (on the way out, or holding beside the station) level at its layer to above its
         pad; RTL where the vehicle flies no mission of ours."""
         assert d.vehicle is not None
-        if d.state is DutyState.ON_STATION or (d.state is DutyState.HOLDING and d.released):
-            seq: int | None = SortieSeq.EXIT
+        lit = d.state is DutyState.ON_STATION or (d.state is DutyState.HOLDING and d.released)
+        if lit and d.mode not in ("", "unknown", Px4Mode.MISSION):
+            # Out of its mission (a move the link gave up: it holds, lit): a jump to the
+            # exit item would be accepted and fly nothing, and its relief, released on it,
+            # would move in onto it. RTL; the relief moves in once it has left.
+            seq: int | None = None
+        elif lit:
+            seq = SortieSeq.EXIT
             self._retime(d, now_s, exit=True)
             d.exit_sent = True
         elif d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.HOLDING):
@@ -707,6 +714,7 @@ class Dispatcher:
             return []
         assert v is not None
         in_air = v.flying
+        d.mode = v.mode
         if in_air:
             d.was_airborne = True
         if d.state is DutyState.LAUNCHED and d.was_airborne:
@@ -718,6 +726,7 @@ class Dispatcher:
             and d.launched_at_s is not None
             and now_s - d.launched_at_s > self.config.abort_after_s
             and v.mode != Px4Mode.MISSION
+            and not self._on_station(st, v, d)  # holding there, lit: on station (below)
         ):
             # The vehicle dropped its mission on the way out or beside the station (a failed
             # takeoff, a failsafe, a move the link gave up on: it holds where it is): this
