@@ -281,6 +281,10 @@ def _fits(cmd: SdkCommand, kind: ReplyKind, value: object, text: str = "") -> bo
     if cmd.kind is CommandKind.EXT and cmd.args and kind is ReplyKind.OK:
         want = _EXT_OK.get(str(cmd.args[0]).lower())
         return want is None or text.lower() == want
+    if kind is ReplyKind.OK and text.lower() in _OK_FORMS:
+        # `led ok` / `matrix ok` answer the TT's lamp and matrix only: a late or doubled one
+        # once completed a level move that never ran (harsh plain fuzz seed 51).
+        return False
     if cmd.kind is CommandKind.READ:
         if kind is not ReplyKind.VALUE:
             return False
@@ -1124,7 +1128,7 @@ class TelloMatcher:
             return True
         st = self.last_state
         flying = st is not None and (st.height_cm or 0.0) > 0.0
-        return flying and bool(self._queue) and self._queue[0].cmd.kind is CommandKind.MOTION
+        return flying and bool(self._queue) and _watched(self._queue[0].cmd)
 
     def _keepalive_due_s(self) -> float:
         """A keep-alive is due a keep-alive interval after the last datagram the drone surely
@@ -1555,8 +1559,11 @@ class TelloMatcher:
         if self._inflight is not None or not self._queue:
             return []
         head = self._queue[0].cmd
-        if head.kind is CommandKind.MOTION and self._gate_armed and not self._gate_open(now_s):
-            return []  # plain firmware: not until the drone has been still long enough
+        if _watched(head) and self._gate_armed and not self._gate_open(now_s):
+            # Plain firmware: not until the drone has been still long enough. A landing too:
+            # the last motion's late or doubled `ok` must find nothing in flight, not the
+            # landing (harsh plain seed 129: one landed a drone still 2 m up).
+            return []
         return self._send_new(self._queue.popleft(), now_s)
 
     def _finish(self, reply: Reply, now_s: float) -> list[Output]:

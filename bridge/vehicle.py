@@ -149,6 +149,8 @@ SETTLE_WAIT_S = 0.35
 # A leg whose every send was lost, the state proving it never ran (Reply.not_run), is flown
 # again this many times before the mission holds (each time the transport sends it up to 5).
 REFLY_LEGS = 3
+# A lit leg's height witness goes down (docs/tello-link.md#the-height-witness), never below this.
+WITNESS_FLOOR_M = 0.5
 # How far past GF_MAX_HOR_DIST / GF_MAX_VER_DIST the estimate may read before it is a breach:
 # legs end exactly on the limits they were allowed, and the height comes from the state's
 # integer centimetres and the horizontal estimate from its ground speed.
@@ -1017,7 +1019,12 @@ class Vehicle:
                 # witness, a landing or a climb absorbs it.
                 du = 0.0
         witness = self.height_witness_cm
-        if tu + witness / 100 > self.mission.limits.fence_height_m:
+        if self.lamp_on and tu - witness / 100 >= WITNESS_FLOOR_M:
+            # Lit (moving onto a station or off it): 20 cm lower lights the users below it
+            # more, not less, until the restore (20 cm higher dimmed them past a hand-over's
+            # tolerance: three-station plain fuzz, swap darkness 2.1-2.4 s).
+            witness = -witness
+        elif tu + witness / 100 > self.mission.limits.fence_height_m:
             witness = -witness  # under the ceiling, not past it
         legs = move_legs((de, dn, du), self.estimate.yaw_deg, self.speed_mps(),
                          witness_cm=witness, restore=lit_hold)  # fmt: skip

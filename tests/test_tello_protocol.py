@@ -497,10 +497,11 @@ def test_a_landing_after_a_descent_hidden_in_a_state_gap_is_not_taken_for_that_d
     m.submit("down 22", 0.0, "d")
     (c,) = done(m.receive_reply(b"ok", 3.0))
     assert c.token == "d"
-    m.submit("land", 3.0, "l")  # lost
-    out = stream(m, 3.3, 6.0, h=99)
-    (again,) = moves(out)
-    assert again.text == "land" and again.attempt == 2 and not done(out)
+    m.submit("land", 3.0, "l")  # held until the stream shows it still (gated), then lost
+    out = stream(m, 3.3, 9.0, h=99)
+    sent = [(s.text, s.attempt) for s in moves(out)]
+    assert sent[:2] == [("land", 1), ("land", 2)] and {t for t, _ in sent} == {"land"}
+    assert not done(out)  # never taken as landed: the state shows no descent of its own
 
 
 def test_a_motion_waits_for_a_flowing_stream_and_two_agreeing_samples() -> None:

@@ -266,6 +266,40 @@ def test_a_motion_held_by_the_gate_in_a_state_gap_keeps_the_drone_alive() -> Non
     assert sent[-1][1] == "down 20"  # and the held motion still goes
 
 
+def test_a_landing_waits_like_a_motion_so_the_last_motions_late_ok_finds_nothing() -> None:
+    """Harsh plain seed 129: the leg home's `ok`, doubled and late, came while `land` (sent at
+    once, a landing was not gated) was in flight, and landed a drone still 2 m up. Now a
+    landing waits for the stillness gate too: the late `ok` comes with nothing in flight."""
+    m = TelloMatcher()
+    for t in (-0.2, -0.1, 0.0):
+        m.receive_state(_sample(t, 220))
+    m.submit("up 30", 0.0, "u")
+    for t in (1.0, 1.1, 1.2):
+        m.receive_state(_sample(t, 250))
+    m.receive_reply(b"ok", 1.3)
+    out = m.submit("land", 1.3, "land")
+    assert not [o for o in out if isinstance(o, Send)]  # held: the drone just stopped
+    late = m.receive_reply(b"ok", 1.8)  # the up's doubled `ok`
+    assert not [o for o in late if isinstance(o, Completed)]
+    out = []
+    t = 1.3
+    while not [o for o in out if isinstance(o, Send)]:
+        t += 0.1
+        out += m.receive_state(_sample(t, 250)) + m.tick(t)
+    assert [o.text for o in out if isinstance(o, Send)] == ["land"]
+
+
+def test_a_lamps_led_ok_answers_no_motion() -> None:
+    """Harsh plain seed 51: a doubled `led ok` came 1.5 s into `go -74 -130 20 100`, whose
+    datagram was lost in a state gap, and was taken for its `ok`."""
+    m = TelloMatcher()
+    m.receive_state(_sample(0.0, 120))
+    m.submit("go -74 -130 20 100", 0.0, "go")
+    assert not [o for o in m.receive_reply(b"led ok", 1.6) if isinstance(o, Completed)]
+    (c,) = [o for o in m.receive_reply(b"ok", 2.0) if isinstance(o, Completed)]
+    assert c.token == "go"
+
+
 # --- link fuzz: the seeds that could not be told -------------------------------------------
 
 # Seeds of the first 100 where a level move a state gap hid was flagged unconfirmed and never
