@@ -54,5 +54,5 @@ def test_the_station_stops_the_streams_it_never_reads_and_keeps_the_rest() -> No
         assert quiet[name] == loud[name], name
     # The rates asked for are those served at this clock's speed: not one instant moved.
     assert quiet_times == loud_times
-    # SYS_STATUS carries the battery BATTERY_STATUS carried.
+    # The battery the station reads is the same with the other streams stopped.
     assert quiet_battery == loud_battery and all(b is not None for b in quiet_battery)

@@ -103,19 +103,20 @@ _GCS_TYPES = {
 # What the station asks every vehicle to stream, once when it first hears it, with
 # SET_MESSAGE_INTERVAL (as QGC and MAVSDK set the rates of what they show): each stream the
 # cache reads at the rate the station needs (Hz), every other default stream off. The heartbeat
-# is left at the vehicle's own 1 Hz (it is the link's liveness). SYS_STATUS carries the
-# battery percentage as well as the health the station reads, so BATTERY_STATUS (the same
-# percentage, with cell voltages nobody here reads) is off; GLOBAL_POSITION_INT is for the
-# dashboard's map and heading, LOCAL_POSITION_NED for the dispatcher (docs/simulation.md#cost).
+# is left at the vehicle's own 1 Hz (it is the link's liveness). BATTERY_STATUS is the
+# battery the dispatcher's forecast reads (SYS_STATUS's copy only until the first one comes):
+# with it off, the held-plan scene three-stations-45pct-fleet11 went dark at every seed
+# (tests/test_plan_holds.py). GLOBAL_POSITION_INT is for the dashboard's map and heading,
+# LOCAL_POSITION_NED for the dispatcher (docs/simulation.md#cost).
 STREAM_RATES_HZ: Mapping[str, float] = MappingProxyType({
     "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0,
     "GLOBAL_POSITION_INT": 1.0,
     "LOCAL_POSITION_NED": 1.0,
     "EXTENDED_SYS_STATE": 1.0,
     "MISSION_CURRENT": 1.0,
 })  # fmt: skip
 UNREAD_STREAMS = (
-    "BATTERY_STATUS",
     "GPS_RAW_INT",
     "ATTITUDE",
     "HOME_POSITION",
