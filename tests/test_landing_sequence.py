@@ -60,3 +60,40 @@ def test_two_drones_due_home_at_once_to_neighbouring_pads_land_in_turn(
     assert '"what": "home_held"' in events
     landed = [d.landed_at_s for d in report.result.duties]
     assert all(t is not None for t in landed)
+
+
+def test_a_takeoff_waits_while_a_drone_lands_on_the_next_pad_of_the_default_grid() -> None:
+    """Pads 1.25 m apart (the default grid) were far enough by the rule for both drones to be
+    low at once, but a drone landing by dead reckoning is 0.3-0.6 m off its pad
+    (docs/sitl.md#field-realism): measured, a takeoff climbing 0.73-0.97 m from a drone
+    landing beside it. The relief does not take off from the next pad while the drone it
+    relieves is coming down on its own; it takes a pad farther away."""
+    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, Launch, station_geoms
+    from planner.build import build_plan
+    from planner.scenario import parse_scenario
+
+    scene = {"users": [{"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 200}],
+             "fleet": {"battery_pct": 35, "recharge_s": 86400}}  # fmt: skip
+    plan = build_plan(parse_scenario(scene), solver="exact")
+    model = plan.scenario.model
+    pads = {1: (0.0, 0.0), 2: (1.25, 0.0), 3: (2.5, 0.0)}
+    cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                         handover_s=model.handover_s, pads=pads)  # fmt: skip
+    st = plan.stations[0].id
+    home = Duty("S1#1", st, 1, 0.0, 50.0, state=DutyState.RETURNING, vehicle=1,
+                launched_at_s=0.0, was_airborne=True)  # fmt: skip
+    relief = Duty("S1#2", st, 2, 60.0, 200.0)
+    tel = {}
+    for sysid in pads:
+        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=60.0, battery_pct=90.0)
+        v.landed_state, v.armed = LandedState.ON_GROUND, False
+        v.east_m = v.north_m = v.up_m = 0.0
+        tel[sysid] = v
+    down = tel[1]
+    down.landed_state, down.armed, down.up_m = LandedState.IN_AIR, True, 0.9  # over its pad
+    notes: list[str] = []
+    disp = Dispatcher(station_geoms(plan), [home, relief], [1, 2, 3], cfg,
+                      on_event=lambda e: notes.append(str(e)))  # fmt: skip
+    (launch,) = [a for a in disp.tick(60.0, tel, 60.0) if isinstance(a, Launch)]
+    assert launch.duty is relief and launch.vehicle == 3, notes

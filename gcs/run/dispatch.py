@@ -70,7 +70,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from gcs.link.mavlink_ids import Px4Mode
@@ -105,6 +105,7 @@ from planner.deconflict import (
     NEIGHBOUR_PAD_M,
     PLAN_RULE,
     STAGGER_S,
+    SeparationRule,
     SortieGeometry,
     Track,
     first_conflict,
@@ -143,6 +144,15 @@ __all__ = [
 
 
 LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
+# Near its pad a drone is where its dead reckoning put it: 0.3-0.6 m off under the field's
+# errors (docs/sitl.md#field-realism), for which the default grid's 1.25 m leaves nothing
+# (a mission pad re-centres a landing only from 0.8 m). The paths of drones from
+# neighbouring pads are checked against each other with that much more across (the landing
+# sequence, docs/separation.md#landings).
+PAD_DRIFT_M = 0.5
+NEAR_PADS_RULE = replace(PLAN_RULE, horizontal_m=PLAN_RULE.horizontal_m + PAD_DRIFT_M)
+
+
 # Sorties in a row at one station that drop their mission the same way before it lit
 # anything, after which the station is given up (seen: a floor too dark for the Tellos'
 # vision positioning, 57 sorties each landing at its first move, nobody ever lit).
@@ -990,13 +1000,21 @@ class Dispatcher:
                 continue
             if x.station_id == d.station_id and not x.home_ordered:
                 continue
-            c = first_conflict(PLAN_RULE, mine, x.track, slack_s=cfg.launch_slack_s)
+            rule = self._rule_between(d.vehicle, x.vehicle)
+            c = first_conflict(rule, mine, x.track, slack_s=cfg.launch_slack_s)
             if c is not None:
                 if (d.id, x.id) not in self._held_noted:
                     self._held_noted.add((d.id, x.id))
                     self._say("home_held", d, behind=x.id, at_s=round(c.t_s, 1))
                 return True
         return False
+
+    def _rule_between(self, a: int | None, b: int | None) -> SeparationRule:
+        """The rule two drones' paths are checked with: wider across when their pads are
+        neighbours (:data:`NEAR_PADS_RULE`)."""
+        cfg = self.config
+        pa, pb = (cfg.pads.get(v or 0, cfg.base_xy_m) for v in (a, b))
+        return NEAR_PADS_RULE if math.dist(pa, pb) < NEIGHBOUR_PAD_M else PLAN_RULE
 
     def _track_exiting(self, d: Duty, exit_s: float) -> Track | None:
         """``d``'s expected path if it leaves its station by its exit lane at ``exit_s``."""
@@ -1327,9 +1345,11 @@ class Dispatcher:
         )
 
     def _pad_busy(self, sysid: int, vehicles: Mapping[int, VehicleTelemetry]) -> bool:
-        """A drone on a pad closer than the planning rule's distance (explicit ``fleet.pads``
-        may be as close as 0.5 m) is low over it, taking off or landing, or on its way down
-        to it: this pad's takeoff would climb beside it, so it waits. Read from telemetry."""
+        """A drone on a neighbouring pad (closer than NEIGHBOUR_PAD_M: the default grid's
+        1.25 m leaves nothing for a drone landing 0.3-0.6 m off its pad by dead reckoning, and
+        explicit ``fleet.pads`` may be as close as 0.5 m) is low over it, taking off or
+        landing, or on its way down to it: this pad's takeoff would climb beside it, so it
+        waits. Read from telemetry."""
         cfg = self.config
         pad = cfg.pads.get(sysid, cfg.base_xy_m)
         low_m = (min(cfg.layers_m) if cfg.layers_m else 2.0) - 0.5
@@ -1337,8 +1357,8 @@ class Dispatcher:
             if x.state not in _ACTIVE or x.vehicle is None or x.vehicle == sysid:
                 continue
             xpad = cfg.pads.get(x.vehicle, cfg.base_xy_m)
-            if math.dist(xpad, pad) >= PLAN_RULE.horizontal_m - 1e-9:
-                continue  # far enough for both to be low at once (the default grid is)
+            if math.dist(xpad, pad) >= NEIGHBOUR_PAD_M - 1e-9:
+                continue  # far enough for both to be low at once, whatever the drift
             v = vehicles.get(x.vehicle)
             here = None if v is None else self.scene_xy(x.vehicle, v)
             if here is None or v is None or v.landed_state == "on_ground":
@@ -1378,21 +1398,27 @@ class Dispatcher:
                                   st.exit_xy_m, layer)  # fmt: skip
             track = sortie_track(d.id, geom, cfg.speed_mps, now_s, hold_s, light_s)
             at_hold_s = now_s + time_to_hold_s(geom, cfg.speed_mps)
-            if all(self._clear_of(track, d.station_id, x, at_hold_s) for x in air):
+            if all(self._clear_of(track, sysid, d.station_id, x, at_hold_s) for x in air):
                 return layer, track, geom
         return 0.0, None, None
 
-    def _clear_of(self, track: Track, station_id: str, x: Duty, at_hold_s: float) -> bool:
+    def _clear_of(
+        self, track: Track, sysid: int, station_id: str, x: Duty, at_hold_s: float
+    ) -> bool:
         """``track`` keeps clear of duty ``x``'s expected path (``launch_slack_s`` of timing
         error). A drone of the same station is choreographed by the hand-over from the hold
         point on, so only the way there counts against it: a pad under the station, whose
         climb meets the lit drone, does (seen: a relief took off beneath it and collided)."""
         if x.track is None or not x.track.points:
             return True
-        c = first_conflict(PLAN_RULE, track, x.track, slack_s=self.config.launch_slack_s)
+        # A drone of the same station is 1.5 m from its hold point by design: the planning
+        # rule; one from a neighbouring pad elsewhere, the rule widened for the drift there.
+        same = x.station_id == station_id
+        rule = PLAN_RULE if same else self._rule_between(sysid, x.vehicle)
+        c = first_conflict(rule, track, x.track, slack_s=self.config.launch_slack_s)
         if c is None:
             return True
-        return x.station_id == station_id and c.t_s >= at_hold_s - 1e-6
+        return same and c.t_s >= at_hold_s - 1e-6
 
     def _retime(self, d: Duty, now_s: float, *, move_in: bool = False, exit: bool = False) -> None:
         """The station decided when ``d`` moves in or leaves: its expected path follows."""
