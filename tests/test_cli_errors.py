@@ -38,6 +38,8 @@ def _refused(result: subprocess.CompletedProcess[str], needle: str) -> None:
         (("run", DENSE, "--speed", "0"), "argument --speed: must be > 0"),
         (("run", DENSE, "--speed", "-5"), "argument --speed: must be > 0"),
         (("demo", "--speed", "0"), "argument --speed: must be > 0"),
+        (("demo", "--exact", "--field"), "--exact and --field contradict each other"),
+        (("regress", "tests/regress", "--exact", "--field"), "--exact and --field contradict"),
         (("run", DENSE, "--speed", "nan"), "not a finite number"),
         (("run", DENSE, "--sim", "0"), "argument --sim: must be 1..100, got 0"),
         (("run", DENSE, "--mavlink", "bogus:thing"), "'bogus:thing': not a MAVLink URL"),

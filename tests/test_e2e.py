@@ -161,14 +161,15 @@ def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
 ) -> None:
     scene = _write_scene(tmp_path)
     embedded = _skylamp("run", str(scene), "--sim", "3", "--speed", str(SPEED), "--no-dash",
-                        "-o", str(tmp_path / "embedded"))  # fmt: skip
+                        "--exact", "-o", str(tmp_path / "embedded"))  # fmt: skip
     assert embedded.returncode == 0, embedded.stdout[-3000:] + embedded.stderr[-2000:]
     emb = json.loads((_run_folder(embedded.stdout) / "summary.json").read_text())
 
     state_port = free_udp_port()
     mav_port = free_udp_port()
-    # --exact: `skylamp sim` flies with field realism by default, the embedded run does not;
-    # compare like with like (with realism the duties match and batteries differ by ~4 %).
+    # --exact on both: `skylamp sim` and the embedded run fly with field realism by default,
+    # each seeded its own way; compare like with like (with realism the duties match and
+    # batteries differ by ~4 %).
     sim_args = ["sim", "--drones", "3", "--first-ip", loopback.ip(11), "--port", "0",
                 "--state-port", str(state_port), "--speed", str(SPEED), "--exact"]  # fmt: skip
     with _process(sim_args, ready="ready") as (_, lines):

@@ -39,6 +39,11 @@ def test_the_shipped_suite_passes_and_writes_junit(tmp_path: Path) -> None:
     assert sum(d["commands_dropped"] for d in sitl.values()) > 0
     assert sum(d["replies_dropped"] for d in sitl.values()) > 0
     assert "scenarios passed" in result.stdout
+    # ... with the SITL's field realism on, as by default (docs/sitl.md#field-realism): its
+    # moves miss, so its drones land off their pads by dead reckoning, within the verdict's
+    # allowance (an exact SITL lands them 0.000 m off).
+    landings = json.loads(verdicts[0].read_text())["landings"]
+    assert max(x["off_m"] for x in landings.values()) > 0.01
 
 
 def test_suite_covers_the_required_kinds() -> None:
@@ -94,8 +99,9 @@ def test_junit_for_no_results_is_valid(tmp_path: Path) -> None:
 
 
 def test_seeds_and_field_fly_each_case_per_seed_with_realism_on() -> None:
-    """``regress --seeds A-B --field``: one case per seed, named case@seed, field realism on
-    (a case's own expect.field kept); a bad range is refused by argparse before any flight."""
+    """``regress --seeds A-B``: one case per seed, named case@seed, field realism on (the
+    default; a case's own expect.field kept; ``--exact`` leaves it off); a bad range is refused
+    by argparse before any flight."""
     import argparse
 
     from gcs.commands.regress import seed_range
@@ -109,6 +115,7 @@ def test_seeds_and_field_fly_each_case_per_seed_with_realism_on() -> None:
     assert [c.expect["seed"] for c in out] == [3, 4, 3, 4]
     assert all(c.expect["field"] == {} for c in out) and "field" not in cases[0].expect
     assert reseeded(cases, None)[0].expect == cases[0].expect
+    assert all("field" not in c.expect for c in reseeded(cases[:1], None, field=False))
     for bad in ("4-3", "x", "1-5000"):
         with pytest.raises(argparse.ArgumentTypeError, match=bad):
             seed_range(bad)

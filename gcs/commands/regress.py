@@ -1,4 +1,5 @@
-"""`skylamp regress SUITE_DIR [--junit FILE]`: fly every scenario of a suite on the SITL."""
+"""`skylamp regress SUITE_DIR [--junit FILE] [--exact]`: fly every scenario of a suite on the
+SITL, with its field realism on unless ``--exact``."""
 
 from __future__ import annotations
 
@@ -27,9 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", metavar="A-B", type=seed_range,
                         help="fly every case once per SITL seed A..B (or one seed N) instead "
                         "of its expect.seed")  # fmt: skip
+    parser.add_argument("--exact", action="store_true",
+                        help="fly without the SITL's field realism (exact moves, no drift) "
+                        "except where a case's own expect.field asks for it; realism is on by "
+                        "default, seeded by each case's seed (docs/sitl.md)")  # fmt: skip
     parser.add_argument("--field", action="store_true",
-                        help="fly every case with the SITL's field realism on (a case's own "
-                        "expect.field is kept; docs/sitl.md#field-realism)")  # fmt: skip
+                        help="field realism on (the default; for older command lines)")  # fmt: skip
 
 
 def seed_range(text: str) -> tuple[int, ...]:
@@ -49,12 +53,14 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from gcs.sitl.regress import load_suite, reseeded, run_case, write_junit
+    from planner.errors import SkylampError
 
     cases = load_suite(Path(args.suite))
     if args.only:
         cases = [c for c in cases if args.only in c.name]
-    if args.seeds or args.field:
-        cases = reseeded(cases, args.seeds, field=args.field)
+    if args.exact and args.field:
+        raise SkylampError("--exact and --field contradict each other: give one")
+    cases = reseeded(cases, args.seeds, field=not args.exact)
     console = Console()
     results: list[CaseResult] = []
     with tempfile.TemporaryDirectory(prefix="skylamp-regress-") as tmp:

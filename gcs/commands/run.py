@@ -59,10 +59,12 @@ def add_common(
     parser.add_argument("--realtime", action="store_true",
                         help="embedded SITL on threads and loopback sockets instead of the "
                         "lockstep virtual clock paced to --speed (docs/simulation.md)")  # fmt: skip
+    parser.add_argument("--exact", action="store_true",
+                        help="embedded SITL without its field realism (move error, drift, "
+                        "vision positioning from site.floor_lux, heat, pads), which is on by "
+                        "default with the SITL's seed 0 (docs/sitl.md#field-realism)")  # fmt: skip
     parser.add_argument("--field", action="store_true",
-                        help="with --sim: the SITL's field realism (move error, drift, vision "
-                        "positioning from site.floor_lux, heat, pads; "
-                        "docs/sitl.md#field-realism)")  # fmt: skip
+                        help="field realism on (the default; for older command lines)")  # fmt: skip
 
 
 def _warn(text: str) -> None:
@@ -110,7 +112,11 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         on_warning=_warn,
         confidence=getattr(args, "confidence", 0.95),
     )
-    if getattr(args, "field", False):
+    if getattr(args, "exact", False) and getattr(args, "field", False):
+        from planner.errors import SkylampError
+
+        raise SkylampError("--exact and --field contradict each other: give one")
+    if not getattr(args, "exact", False):
         from gcs.sitl.embedded import field_realism
 
         opts.field = field_realism()
