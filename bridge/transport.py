@@ -98,6 +98,7 @@ class TelloDrone:
         self.address: Address = address
         self._matcher = TelloMatcher(config)
         self._state_changed = threading.Condition(transport._lock)
+        self._state_waiters = 0  # threads in wait_state (under the lock): none, no notify
         self.dropped: list[Dropped] = []
         self._raw_state = b""  # the last state datagram and its parse (see _on_state)
         self._last_parsed: TelloState | None = None
@@ -178,7 +179,11 @@ class TelloDrone:
                 left = deadline - clock.now()
                 if left <= 0 or self._tp._closed:
                     return None
-                self._state_changed.wait(clock.wall_timeout(min(left, 1.0)))
+                self._state_waiters += 1
+                try:
+                    self._state_changed.wait(clock.wall_timeout(min(left, 1.0)))
+                finally:
+                    self._state_waiters -= 1
 
     def __repr__(self) -> str:
         return f"TelloDrone({self.address[0]}:{self.address[1]})"
@@ -358,7 +363,8 @@ class TransportCore:
                 sample = parse_state(data, now)
                 d._raw_state, d._last_parsed = data, sample
             outs = d._matcher.receive_state(sample)
-            d._state_changed.notify_all()
+            if d._state_waiters:  # (every packet of every drone: no Condition call for nobody)
+                d._state_changed.notify_all()
             listeners = bool(self._listeners)
         self._deliver(d, outs)
         if listeners:
