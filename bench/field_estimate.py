@@ -39,16 +39,19 @@ Job = tuple[str, bool, dict[str, Any], int, bool, str]
 Row = tuple[str, bool, list[float], list[float], bool]
 
 
-def hover_errors(report: Any) -> tuple[list[float], list[float]]:
-    """The horizontal error of every hover sample of LOCAL_POSITION_NED against the SITL's
-    truth, and each flown drone's landing distance from its pad (both metres)."""
+def hover_errors(run_dir: Path) -> tuple[list[float], list[float]]:
+    """The horizontal error of every hover sample of LOCAL_POSITION_NED in a run folder's
+    telemetry against the SITL's truth (its ``sitl/`` trace), and each flown drone's landing
+    distance from its pad (both metres)."""
     from pymavlink import mavutil
 
     from gcs.sitl.lockstep import LOCKSTEP_EPOCH_S
+    from gcs.sitl.sitl_evidence import read_sitl_evidence
 
-    traces = {i + 1: list(ev.trace) for i, ev in enumerate(report.evidence)}
+    evidence = read_sitl_evidence(run_dir / "sitl", (0.0, 0.0))
+    traces = {int(d.name.removeprefix("drone")): list(d.trace) for d in evidence}
     times = {k: [s.time_s for s in tr] for k, tr in traces.items()}
-    tlog = mavutil.mavlink_connection(str(report.run_dir.tlog_path), dialect="all")
+    tlog = mavutil.mavlink_connection(str(run_dir / "telemetry.tlog"), dialect="all")
     errs: list[float] = []
     while (msg := tlog.recv_match(type="LOCAL_POSITION_NED")) is not None:
         tr = traces.get(msg.get_srcSystem())
@@ -71,18 +74,18 @@ def hover_errors(report: Any) -> tuple[list[float], list[float]]:
 
 
 def _one(job: Job) -> Row:
-    from gcs.run.pipeline import RunOptions, fly_scenario
-    from sim.field import FieldConfig
+    from gcs.sitl.regress import Case, reseeded, run_case
 
     name, pads, scene, seed, exact, runs = job
-    exp = scene["expect"]
+    exp = dict(scene["expect"])
     data = {k: v for k, v in scene.items() if k != "expect"}
-    opts = RunOptions(runs_dir=str(Path(runs) / f"{name}-{pads}-{seed}"),
-                      sim_drones=exp.get("drones"), sim_seed=seed, figures=False,
-                      field=None if exact else FieldConfig())  # fmt: skip
-    report = fly_scenario(data, opts)
-    errs, landed = hover_errors(report)
-    return name, pads, errs, landed, report.verdict is not None and report.verdict.passed
+    (case,) = reseeded([Case(name, SUITE / f"{name}.json", data, exp)], (seed,), field=not exact)
+    # Flown as `skylamp regress` flies it (its expect block: speed, drones, tolerances).
+    result = run_case(case, Path(runs) / ("pads" if pads else "bare"))
+    if result.run_dir is None:
+        return name, pads, [], [], False
+    errs, landed = hover_errors(Path(result.run_dir))
+    return name, pads, errs, landed, result.passed
 
 
 def _jobs(paths: list[Path], seeds: tuple[int, ...], exact: bool, runs: str) -> list[Job]:

@@ -56,7 +56,7 @@ from planner.paths import (
     transit_height_m,
 )
 from planner.plan import Plan, PlanError, SolverReport, Station, StationSA
-from planner.position_error import PositionError
+from planner.position_error import PAD_HELD_M, PAD_SEEN_MAX_H_M, PAD_UNDER_M, PositionError
 from planner.relief import (
     Sortie,
     StationSchedule,
@@ -127,6 +127,11 @@ def _wanted_margin_m(
     usable = 1.0 - model.min_landing_pct / 100.0
     endurance_s = model.energy.battery_j * usable / model.energy.hover_w
     return PositionError().margin_m(route_m, min(serves_s, endurance_s))
+
+
+def _pad_under(scenario: Scenario, center: tuple[float, float]) -> bool:
+    """A mission pad of the scene (``site.pads``) lies under the hover point."""
+    return any(math.dist(center, (x, y)) <= PAD_UNDER_M for _, x, y in scenario.site.pads)
 
 
 def _drop_overlapping(placed: list[_Placed], scenario: Scenario) -> list[_Placed]:
@@ -349,6 +354,11 @@ def _place_and_schedule(
         # Room for the drone's own position error (planner.position_error): the farthest
         # member stays that far inside the lit disc, as high as the band allows.
         want = wanted(center)
+        if model.position_margin_m is None and _pad_under(scenario, center):
+            # Held by the pad if the pad camera sees it from there (planner.position_error).
+            h_pad = max(h_range[0], (d_max + PAD_HELD_M) / tan_a)
+            if h_pad <= min(h_range[1], PAD_SEEN_MAX_H_M) and h_pad >= h - _HEIGHT_TOL_M:
+                want = PAD_HELD_M
         if margin:
             h = min(h_range[1], max(h, (d_max + want) / tan_a))
         placed.append(_Placed(members, center, d_max, h, h_range, sa, serves, clear_m, want))

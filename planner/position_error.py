@@ -18,7 +18,9 @@ the component's standard deviation is bounded by ``sqrt(PLACED²/2 + (0.06·L)²
 drift grows linearly with the hover and is taken whole, as if it pointed at the user. The
 margin is ``z·σ + drift·T`` with ``z`` = :data:`MARGIN_Z` (2: one-sided 97.7 %, the issue's
 "users lit ≥ 97 %" of what is asked). The model's derivation and its figures are in
-docs/models.md#position-margin. Pure functions, no I/O.
+docs/models.md#position-margin. A station over a mission pad the scene declares, low enough
+for the pad camera, is held by the pad instead: its margin is :data:`PAD_HELD_M`. Pure
+functions, no I/O.
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ __all__ = [
     "HOVER_DRIFT_M_S",
     "MARGIN_Z",
     "MOVE_ERROR_FRAC",
+    "PAD_HELD_M",
+    "PAD_SEEN_MAX_H_M",
+    "PAD_UNDER_M",
     "PLACED_M",
     "PositionError",
 ]
@@ -40,6 +45,13 @@ HEADING_ERROR_DEG = 2.0  # a move's direction error (unsourced; the SITL's value
 HOVER_DRIFT_M_S = 0.05 / 60.0  # hover drift with vision positioning, 5 cm/min (unsourced)
 PLACED_M = 0.05  # a drone set on its pad by hand
 MARGIN_Z = 2.0  # one-sided 97.7 %: the issue's "users lit >= 97 % of asked"
+# Over a mission pad the bridge holds the hover by the pad (docs/bridge.md#position-in-the-
+# field): a pad-guided correction from 5 cm off, each fix good to 2 cm. The pad camera sees a
+# pad from 0.3 to 1.2 m up (Mission Pad user guide), 0.2 m off the hover point leaving room
+# for the drift between corrections inside its smallest footprint (0.4 m at 0.3 m).
+PAD_HELD_M = 0.1
+PAD_SEEN_MAX_H_M = 1.2
+PAD_UNDER_M = 0.2
 _UNIFORM_SIGMA = 1.0 / math.sqrt(3.0)  # sigma of a uniform error on [-1, 1]
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from planner.build import build_plan
-from planner.position_error import PositionError
+from planner.position_error import PAD_HELD_M, PAD_SEEN_MAX_H_M, PositionError
 from planner.preflight import field_warnings
 from planner.scenario import parse_scenario
 
@@ -90,3 +90,18 @@ def test_a_fleet_the_margin_would_leave_short_is_planned_without_it_and_says_so(
     assert full.fully_lit and not full.margin_note
     assert all(st.margin_m >= st.margin_wanted_m - 1e-9 or st.altitude_m == pytest.approx(2.8)
                for st in full.stations)  # fmt: skip
+
+
+def test_a_station_over_a_mission_pad_is_held_by_it_and_stays_low_enough_to_see_it() -> None:
+    # field-station-pad: a 0.55 m group whose station has pad m8 under it. The route's margin
+    # would lift it to the band's 1.6 m, above the pad camera's 1.2 m; held by the pad it
+    # keeps PAD_HELD_M and stays where the camera sees the pad.
+    path = Path(__file__).parent / "regress" / "field-station-pad.json"
+    data = json.loads(path.read_text())
+    data.pop("expect", None)
+    (st,) = build_plan(parse_scenario(data)).stations
+    assert st.margin_wanted_m == PAD_HELD_M and st.margin_m == pytest.approx(PAD_HELD_M)
+    assert st.altitude_m <= PAD_SEEN_MAX_H_M
+    data["site"] = {k: v for k, v in data["site"].items() if k != "pads"}
+    (bare,) = build_plan(parse_scenario(data)).stations
+    assert bare.altitude_m > PAD_SEEN_MAX_H_M and bare.margin_wanted_m > 0.3
