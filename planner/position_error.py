@@ -45,10 +45,11 @@ HEADING_ERROR_DEG = 2.0  # a move's direction error (unsourced; the SITL's value
 HOVER_DRIFT_M_S = 0.05 / 60.0  # hover drift with vision positioning, 5 cm/min (unsourced)
 PLACED_M = 0.05  # a drone set on its pad by hand
 MARGIN_Z = 2.0  # one-sided 97.7 %: the "users lit >= 97 % of asked"
-# Over a mission pad the bridge holds the hover by the pad (docs/bridge.md#position-in-the-
-# field): a pad-guided correction from 5 cm off, each fix good to 2 cm. The pad camera sees a
-# pad from 0.3 to 1.2 m up (Mission Pad user guide), 0.2 m off the hover point leaving room
-# for the drift between corrections inside its smallest footprint (0.4 m at 0.3 m).
+# Over a mission pad the bridge holds the hover by the pad
+# (docs/bridge.md#position-in-the-field): a pad-guided correction from 5 cm off, each fix
+# good to 2 cm. The pad camera sees a pad from 0.3 to 1.2 m up (Mission Pad user guide),
+# 0.2 m off the hover point leaving room for the drift between corrections inside its
+# smallest footprint (0.4 m at 0.3 m).
 PAD_HELD_M = 0.1
 PAD_SEEN_MAX_H_M = 1.2
 PAD_UNDER_M = 0.2
