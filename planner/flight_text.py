@@ -64,10 +64,11 @@ however many copies reach it (``docs/tello-link.md``). A "plain" fleet gets plai
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.legs import lamp_command, moves, speed_cm_s
+from planner.legs import WITNESS_CM, lamp_command, moves, speed_cm_s
 from planner.paths import Flight
 from planner.plan import Plan, Sortie, Station
 from planner.tello import (
@@ -84,11 +85,14 @@ __all__ = [
     "KEEPALIVE_S",
     "LAMP_OFF",
     "LAMP_ON",
+    "WITNESS_FLOOR_CM",
+    "Leg",
     "battery_check_pct",
     "climb_commands",
     "flight_lines",
     "go_commands",
     "serial_placeholder",
+    "shaped_commands",
     "station_offset_cm",
     "write_flight_text",
 ]
@@ -102,6 +106,9 @@ LAMP_OFF = lamp_command(False)
 _DJI_SYNC_SLEEP_S = 1.0  # DJI's sync sleeps 1 s before it starts waiting
 assert KEEPALIVE_S + _DJI_SYNC_SLEEP_S + HANDOVER_SYNC_S < AUTO_LAND_SILENCE_S
 _EPS_S = 1e-6
+# A lit leg's height witness goes down while its target stays this high (as the bridge's
+# bridge.vehicle.WITNESS_FLOOR_M): 20 cm lower lights the users under it more, not less.
+WITNESS_FLOOR_CM = 50
 
 
 def serial_placeholder(uav: int) -> str:
@@ -148,42 +155,87 @@ def _cm(p: tuple[float, float]) -> tuple[int, int]:
     return round(p[0] * 100.0), round(p[1] * 100.0)
 
 
-def _go(a: tuple[float, float], b: tuple[float, float], speed: int) -> list[str]:
-    """Level legs from scene point ``a`` to ``b`` for a north-facing drone, computed from
-    whole-cm positions so that legs there and back cancel exactly."""
+@dataclass(frozen=True)
+class Leg:
+    """A body-frame displacement in whole cm for a north-facing drone (forward = north, left =
+    west, up); ``lit``: flown with the lamp on, over the people it lights."""
+
+    forward_cm: int
+    left_cm: int
+    up_cm: int = 0
+    lit: bool = False
+
+
+def shaped_commands(
+    steps: Sequence[Leg | str], speed: int, *, witness_cm: int = 0, height_cm: int = 0
+) -> list[str]:
+    """The SDK commands for ``steps`` (legs, and commands written as they are) from height
+    ``height_cm``. ``witness_cm`` (plain firmware, ``docs/tello-link.md#the-height-witness``):
+    each level ``go`` climbs it (a lit one goes down instead, above :data:`WITNESS_FLOOR_CM`),
+    and the next leg takes the offset back: a vertical leg flies it with its own move, a
+    level one as its own witness, ``land`` lands from it; whatever is left at the end is
+    flown back (``up``/``down``), so the steps end where they were planned to."""
+    out: list[str] = []
+    offset = 0  # cm the drone is above the planned height
+    for step in steps:
+        if isinstance(step, str):
+            out.append(step)
+            offset = 0 if step == "land" else offset
+            continue
+        x, y, z = step.forward_cm, step.left_cm, step.up_cm
+        height_cm += z
+        witness = witness_cm if (x or y) else 0
+        if step.lit and height_cm - witness >= WITNESS_FLOOR_CM:
+            witness = -witness
+        flown = moves(x, y, z - offset, speed, witness_cm=witness)
+        out += [m.text for m in flown]
+        offset += sum(m.body_cm[2] for m in flown) - z
+    out += [m.text for m in moves(0, 0, -offset, SPEED_MIN_CM_S)]
+    return out
+
+
+def _leg(a: tuple[float, float], b: tuple[float, float], *, lit: bool = False) -> Leg:
+    """The level leg from scene point ``a`` to ``b``, computed from whole-cm positions so that
+    legs there and back cancel exactly."""
     (ax, ay), (bx, by) = _cm(a), _cm(b)
-    return go_commands(by - ay, -(bx - ax), speed)
+    return Leg(by - ay, -(bx - ax), 0, lit)
 
 
-def _climb(from_m: float, to_m: float) -> list[str]:
-    return climb_commands(round(to_m * 100.0) - round(from_m * 100.0))
+def _rise(from_m: float, to_m: float) -> Leg:
+    return Leg(0, 0, round(to_m * 100.0) - round(from_m * 100.0))
+
+
+def _shape(plan: Plan, steps: list[Leg | str], height_m: float) -> list[str]:
+    witness = 0 if plan.scenario.fleet.firmware.speaks_re else WITNESS_CM
+    speed = speed_cm_s(plan.scenario.model.speed_mps)
+    return shaped_commands(steps, speed, witness_cm=witness, height_cm=round(height_m * 100.0))
 
 
 def _outbound(plan: Plan, fl: Flight, lamp: bool) -> list[str]:
     g = fl.geometry
     speed = speed_cm_s(plan.scenario.model.speed_mps)
-    cmds = [f"speed {speed}", "takeoff", *_climb(TAKEOFF_HEIGHT_M, g.layer_m)]
-    cmds += [*_go(g.pad, g.hold, speed), *_climb(g.layer_m, g.altitude_m)]
+    steps: list[Leg | str] = [f"speed {speed}", "takeoff", _rise(TAKEOFF_HEIGHT_M, g.layer_m)]
+    steps += [_leg(g.pad, g.hold), _rise(g.layer_m, g.altitude_m)]
     if lamp:
-        cmds.append(LAMP_ON)
+        steps.append(LAMP_ON)
     if fl.relieves is None:
-        cmds += _go(g.hold, g.station, speed)
-    return [f"{fl.uav}>{c}" for c in cmds]
+        steps.append(_leg(g.hold, g.station, lit=True))
+    return [f"{fl.uav}>{c}" for c in _shape(plan, steps, TAKEOFF_HEIGHT_M)]
 
 
 def _move_in(plan: Plan, fl: Flight) -> list[str]:
-    speed = speed_cm_s(plan.scenario.model.speed_mps)
-    return [f"{fl.uav}>{c}" for c in _go(fl.geometry.hold, fl.geometry.station, speed)]
+    g = fl.geometry
+    cmds = _shape(plan, [_leg(g.hold, g.station, lit=True)], g.altitude_m)
+    return [f"{fl.uav}>{c}" for c in cmds]
 
 
 def _inbound(plan: Plan, fl: Flight, lamp: bool) -> list[str]:
     g = fl.geometry
-    speed = speed_cm_s(plan.scenario.model.speed_mps)
-    cmds = _go(g.station, g.exit, speed)
+    steps: list[Leg | str] = [_leg(g.station, g.exit, lit=True)]
     if lamp:
-        cmds.append(LAMP_OFF)
-    cmds += [*_climb(g.altitude_m, g.layer_m), *_go(g.exit, g.pad, speed), "land"]
-    return [f"{fl.uav}>{c}" for c in cmds]
+        steps.append(LAMP_OFF)
+    steps += [_rise(g.altitude_m, g.layer_m), _leg(g.exit, g.pad), "land"]
+    return [f"{fl.uav}>{c}" for c in _shape(plan, steps, g.altitude_m)]
 
 
 def _blocks(plan: Plan, lamp: bool) -> list[_Block]:

@@ -1,6 +1,6 @@
 """Fuzz the Tello link alone: the matcher against the SITL's vehicle model, one thread, seeded.
 
-    python -m tests.link_fuzz [--seeds 1000] [--firmware framed|plain|both] [--raw]
+    python -m tests.link_fuzz [--seeds 1000] [--firmware framed|plain|both] [--raw | --flight-text]
 
 One run: a station script (``command``, ``speed``, ``takeoff``, 12 random legs with distinct
 texts, ``land``) through a :class:`~bridge.tello_protocol.TelloMatcher` (probing for the "Re"
@@ -15,7 +15,11 @@ height witness (:func:`planner.legs.moves` ``witness_cm``; docs/tello-link.md, "
 witness"):
 ``forward 60`` is ``go 60 0 20 S`` at the set speed, the next level leg takes the 20 cm back.
 ``--raw`` flies the script's own texts instead (what a hand-written flight text sends): the
-level moves a state gap hides are then the ones the matcher cannot tell.
+level moves a state gap hides are then the ones the matcher cannot tell. ``--flight-text`` flies
+them as ``skylamp plan`` writes a plain fleet's flight text (:func:`planner.flight_text.
+shaped_commands`): each level leg witnessed, the next leg (a climb or descent too) taking the
+offset back, the rest flown back before ``land``. Texts may then repeat (``down 20``): a
+motion is judged by how many times the record has its text against how many the script has.
 
 The caller is a plain script runner: an ``ok`` moves on; an error reply to a motion is a
 *detected* skip and the same command is submitted again (at most three times); a timeout (no
@@ -47,6 +51,7 @@ from bridge.tello_protocol import (
     TelloMatcher,
 )
 from planner import tello_frame
+from planner.flight_text import Leg, shaped_commands
 from planner.legs import WITNESS_CM, moves
 from planner.tello import CommandKind, parse_command
 from sim.faults import FaultLink, FaultPlan
@@ -67,24 +72,26 @@ class LinkRun:
     replies: dict[str, list[str]] = field(default_factory=dict)
     unconfirmed: set[str] = field(default_factory=set)  # taken as done, flagged: cannot tell
     resent: set[str] = field(default_factory=set)  # found not run and sent again
-    lost_at: str | None = None  # the motion that timed out: the script stopped there
+    lost_at: int | None = None  # the motion (its place in steps) that timed out: stopped there
     last_ok: dict[str, bool] = field(default_factory=dict)  # each step's final reply was ok
     framing: Framing | None = None
     end_s: float = 0.0
 
     @property
     def doubles(self) -> list[str]:
-        return [s for s in self.steps if self.executed[s] > 1]
+        want = Counter(self.steps)
+        return [s for s in want if self.executed[s] > want[s]]
 
     @property
     def skipped(self) -> list[str]:
-        return [s for s in self.steps if self.executed[s] == 0]
+        want = Counter(self.steps)
+        return [s for s in want if self.executed[s] < want[s]]
 
     @property
     def silent_skips(self) -> list[str]:
         """Skipped motions the station took as done with proof: the failures that matter most
         (not those flagged unconfirmed, nor those after the drone was given up as lost)."""
-        after = self.steps[self.steps.index(self.lost_at) :] if self.lost_at else []
+        after = self.steps[self.lost_at :] if self.lost_at is not None else []
         return [
             s
             for s in self.skipped
@@ -173,15 +180,42 @@ def witnessed(script: list[str]) -> list[str]:
     return out
 
 
+def as_planned(script: list[str]) -> list[str]:
+    """The script as ``skylamp plan`` writes a plain fleet's flight text: its legs (level and
+    vertical) through :func:`planner.flight_text.shaped_commands` with the height witness."""
+    speed = next(int(t.split()[1]) for t in script if t.startswith("speed "))
+    steps: list[Leg | str] = []
+    for text in script:
+        words = text.split()
+        if words[0] in _LEVEL:
+            fx, fy = _LEVEL[words[0]]
+            steps.append(Leg(fx * int(words[1]), fy * int(words[1])))
+        elif words[0] == "go" and words[3] == "0":
+            steps.append(Leg(int(words[1]), int(words[2])))
+        elif words[0] in ("up", "down"):
+            steps.append(Leg(0, 0, int(words[1]) * (1 if words[0] == "up" else -1)))
+        else:
+            steps.append(text)
+    return shaped_commands(steps, speed, witness_cm=WITNESS_CM)
+
+
 def run_link(
-    seed: int, firmware: str, trace: Callable[[str], None] | None = None, *, raw: bool = False
+    seed: int,
+    firmware: str,
+    trace: Callable[[str], None] | None = None,
+    *,
+    raw: bool = False,
+    flight_text: bool = False,
 ) -> LinkRun:
     """One seeded run; ``trace`` (``--trace``) is told every datagram and outcome; ``raw``:
-    plain firmware flies the script's level moves as written, without the height witness."""
+    plain firmware flies the script's level moves as written, without the height witness;
+    ``flight_text``: as ``skylamp plan`` writes them (:func:`as_planned`)."""
     rng = random.Random(f"link-fuzz:{seed}")
     plan = draw_plan(rng, seed)
     script = draw_script(rng)
-    if firmware == "plain" and not raw:
+    if firmware == "plain" and flight_text:
+        script = as_planned(script)
+    elif firmware == "plain" and not raw:
         script = witnessed(script)
     run = LinkRun(seed, firmware, plan)
     run.steps = [s for s in script if parse_command(s).kind in (CommandKind.MOTION,
@@ -193,9 +227,13 @@ def run_link(
     heap: list[tuple[float, int, str, object]] = []
     seq = itertools.count()
     now = 0.0
-    tries: Counter[str] = Counter()
-    queue = list(script)
-    waiting: str | None = None
+    tries: Counter[int] = Counter()
+    queue = list(range(len(script)))  # places in the script (texts may repeat)
+    waiting: int | None = None
+    motion_at: dict[int, int] = {}  # a script place -> its place in run.steps
+    for i, text in enumerate(script):
+        if parse_command(text).kind in (CommandKind.MOTION, CommandKind.LAND):
+            motion_at[i] = len(motion_at)
 
     def push(t: float, kind: str, payload: object) -> None:
         heapq.heappush(heap, (t, next(seq), kind, payload))
@@ -215,8 +253,9 @@ def run_link(
                     for k in range(out.copies):
                         push(now + LATENCY_S, "to_drone",
                              tello_frame.frame(out.frame_index, k, out.text))  # fmt: skip
-            elif isinstance(out, Completed) and out.token is not None:
-                text = str(out.token)
+            elif isinstance(out, Completed) and isinstance(out.token, int):
+                place = out.token
+                text = script[place]
                 run.replies.setdefault(text, []).append(out.reply.kind.value)
                 run.last_ok[text] = out.reply.ok
                 if out.reply.unconfirmed:
@@ -226,10 +265,11 @@ def run_link(
                 cmd = parse_command(text)
                 motion = cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
                 if motion and out.reply.kind is ReplyKind.TIMEOUT:
-                    run.lost_at = run.lost_at or text
+                    if run.lost_at is None:
+                        run.lost_at = motion_at[place]
                     queue.clear()  # lost: what it did is unknown; never fly it again blindly
-                elif motion and not out.reply.ok and tries[text] < MAX_RETRIES:
-                    queue.insert(0, text)  # a detected skip: fly it again
+                elif motion and not out.reply.ok and tries[place] < MAX_RETRIES:
+                    queue.insert(0, place)  # a detected skip: fly it again
                 waiting = None
                 if text == "takeoff":
                     matcher.keepalive = True
@@ -255,9 +295,9 @@ def run_link(
         if waiting is None and queue:
             waiting = queue.pop(0)
             tries[waiting] += 1
-            station(matcher.submit(waiting, now, waiting))
+            station(matcher.submit(script[waiting], now, waiting))
             continue
-        if waiting is None and not queue and (not drone.flying or run.lost_at):
+        if waiting is None and not queue and (not drone.flying or run.lost_at is not None):
             break
         candidates = [drone.next_event_s()]
         due = matcher.next_deadline_s()
@@ -296,15 +336,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-start", type=int, default=0)
     ap.add_argument("--firmware", choices=("framed", "plain", "both"), default="both")
     ap.add_argument("--trace", action="store_true", help="print every event of each run")
-    ap.add_argument("--raw", action="store_true",
-                    help="plain firmware: level moves as written, no height witness")  # fmt: skip
+    shape = ap.add_mutually_exclusive_group()
+    raw_help = "plain firmware: level moves as written, no height witness"
+    shape.add_argument("--raw", action="store_true", help=raw_help)
+    text_help = "plain firmware: the legs as `skylamp plan` writes them"
+    shape.add_argument("--flight-text", action="store_true", help=text_help)
     args = ap.parse_args(argv)
     kinds = ("framed", "plain") if args.firmware == "both" else (args.firmware,)
     bad = 0
     for firmware in kinds:
         doubles = skips = silent = detected = flagged = 0
         for seed in range(args.seed_start, args.seed_start + args.seeds):
-            r = run_link(seed, firmware, print if args.trace else None, raw=args.raw)
+            r = run_link(seed, firmware, print if args.trace else None, raw=args.raw,
+                         flight_text=args.flight_text)  # fmt: skip
             doubles += len(r.doubles)
             skips += len(r.skipped)
             silent += len(r.silent_skips)

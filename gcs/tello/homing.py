@@ -75,9 +75,10 @@ def after(pose: Pose | None, cmd: SdkCommand) -> Pose | None:
     return pose  # reads, sets, EXT, stop: no motion
 
 
-def legs_home(pose: Pose) -> list[str]:
+def legs_home(pose: Pose, witness_cm: int = 0) -> list[str]:
     """The SDK commands that fly back over the takeoff spot at the current height (none when
-    already within AT_HOME_M)."""
+    already within AT_HOME_M); ``witness_cm`` (plain firmware) gives each level ``go`` its
+    height witness (``docs/tello-link.md#the-height-witness``): the landing after takes it."""
     if pose.from_home_m < AT_HOME_M:
         return []
     psi = math.radians(pose.yaw_deg)
@@ -85,4 +86,4 @@ def legs_home(pose: Pose) -> list[str]:
     forward = east * math.sin(psi) + north * math.cos(psi)
     left = -east * math.cos(psi) + north * math.sin(psi)
     return [mv.text for mv in moves(round(forward * 100), round(left * 100), 0,
-                                    speed_cm_s(HOME_SPEED_MPS))]  # fmt: skip
+                                    speed_cm_s(HOME_SPEED_MPS), witness_cm=witness_cm)]  # fmt: skip

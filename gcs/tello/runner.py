@@ -71,6 +71,7 @@ from gcs.tello.flightlog import FlightLog
 from gcs.tello.homing import HOME_MIN_BATTERY_PCT, Pose, after, legs_home
 from gcs.views.dashboard import DashboardFrame, DroneView, EventLine
 from planner.errors import SkylampError
+from planner.legs import WITNESS_CM
 from planner.stopping import StopToken, ThreadGroup
 from planner.tello import CommandKind, SdkCommand
 from planner.tello import parse_command as lane_command
@@ -636,7 +637,8 @@ class FlightRunner:
             self._event("warn", f"drone {lane.number}: landing where it is ({reason})",
                         kind="land_in_place", drone=lane.number)  # fmt: skip
             return
-        legs = legs_home(pose)
+        # Plain firmware: the way home is a level move like any other (a witness each).
+        legs = legs_home(pose, WITNESS_CM if lane.drone.framing is Framing.PLAIN else 0)
         if not legs:
             return
         self._event("info", f"drone {lane.number}: flying home {pose.from_home_m:.1f} m to land "
