@@ -58,7 +58,11 @@ back, so every station is reached to the centimetre. Every emitted line is check
 **Framing.** For a fleet whose firmware speaks DJI's "Re" sequence framing (``fleet.firmware``
 "edu", the default: Tello EDU and RoboMaster TT) every command line but the keep-alive
 ``command`` is written ``N>Re cmd``, as DJI's grammar writes it: the drone runs each once
-however many copies reach it (``docs/tello-link.md``). A "plain" fleet gets plain lines.
+however many copies reach it (``docs/tello-link.md``). A "plain" fleet gets plain lines,
+and each level ``go`` carries a 20 cm height witness (:func:`shaped_commands`): up, or down
+on a lit leg, with the next leg taking it back (the descent, the climb, the landing) and an
+``up 20`` after the move onto a station, so the lit hover is at its planned height
+(``docs/tello-link.md#the-height-witness``).
 """
 
 from __future__ import annotations
