@@ -39,11 +39,12 @@ def test_the_shipped_suite_passes_and_writes_junit(tmp_path: Path) -> None:
     assert sum(d["commands_dropped"] for d in sitl.values()) > 0
     assert sum(d["replies_dropped"] for d in sitl.values()) > 0
     assert "scenarios passed" in result.stdout
-    # ... with the SITL's field realism on, as by default (docs/sitl.md#field-realism): its
-    # moves miss, so its drones land off their pads by dead reckoning, within the verdict's
-    # allowance (an exact SITL lands them 0.000 m off).
+    # ... with the SITL's field realism on, as by default (docs/sitl.md#field-realism): the
+    # case lays mission pads on its launch pads, so its drones land by the pad, and the verdict
+    # holds them to the pad's 0.3 m, a rule only the field SITL's landing model has (an exact
+    # SITL's drones are judged against the 0.5 m base tolerance).
     landings = json.loads(verdicts[0].read_text())["landings"]
-    assert max(x["off_m"] for x in landings.values()) > 0.01
+    assert landings and all(x["allowed_m"] == 0.3 >= x["off_m"] for x in landings.values())
 
 
 def test_suite_covers_the_required_kinds() -> None:
