@@ -14,6 +14,7 @@ from typing import Any
 
 from planner.flight_text import write_flight_text
 from planner.plan import Plan, PlanError, Sortie, Station
+from planner.power_on import POWER_ON_LEAD_S, power_on_schedule
 from planner.qgc import write_missions
 from planner.tello import AUTO_LAND_BATTERY_PCT, TAKEOFF_HEIGHT_M
 
@@ -140,6 +141,23 @@ def _station_json(plan: Plan, st: Station) -> dict[str, Any]:
     }
 
 
+def _power_on_json(plan: Plan) -> dict[str, Any]:
+    # Added in round 4; readers of older plans find no key and keep switching all on at 0.
+    return {
+        "lead_s": _r(POWER_ON_LEAD_S, 3),
+        "drones": [
+            {
+                "uav": p.uav,
+                "station": p.station_id,
+                "sortie": p.sortie,
+                "power_on_s": _r(p.power_on_s, 2),
+                "launch_s": _r(p.launch_s, 2),
+            }
+            for p in power_on_schedule(plan)
+        ],
+    }
+
+
 def plan_json(plan: Plan) -> dict[str, Any]:
     sc = plan.scenario
     m = sc.model
@@ -199,6 +217,7 @@ def plan_json(plan: Plan) -> dict[str, Any]:
             "margin_s": _r(plan.margin_s, 2) if math.isfinite(plan.margin_s) else None,
         },
         "separation": _separation_json(plan),
+        "power_on": _power_on_json(plan),
         "solver": {
             "name": plan.solver.name,
             "sa_gap_pct": None if plan.solver.sa_gap_pct is None else _r(plan.solver.sa_gap_pct, 5),

@@ -7,6 +7,12 @@ import contextlib
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from planner.plan import Plan
 
 PLAN_FILES = ("plan.json", "flight.txt", "missions", "figures")
 HELP = "plan a scene: stations, heights, relief sorties; write plan.json, flight.txt, missions"
@@ -106,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
             f"{st.margin_s:.0f}",
         )
     console.print(table)
+    console.print(_power_on_table(plan))
     gap = plan.solver.sa_gap_pct
     optimal = "proven optimal" if plan.stations_optimal else "not proven optimal"
     fleet = scenario.fleet.size
@@ -203,3 +210,26 @@ def _progress(n_users: int) -> Iterator[Callable[[str, float], None]]:
 
 def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+def _power_on_table(plan: Plan) -> Table:
+    """When the operator switches each drone on (planner.power_on): just before its launch."""
+    from rich.table import Table
+
+    from planner.power_on import POWER_ON_LEAD_S, power_on_schedule
+
+    table = Table(
+        title=f"switch on: {POWER_ON_LEAD_S:.0f} s before each drone's first launch "
+        "(advice; docs/tello-field.md#power-on)",
+        title_justify="left",
+    )
+    for col in ("drone", "first sortie", "switch on s", "launch s"):
+        table.add_column(col, justify="right")
+    for p in power_on_schedule(plan):
+        table.add_row(
+            str(p.uav),
+            f"{p.station_id} #{p.sortie + 1}",
+            "0 (start)" if p.first_wave else f"{p.power_on_s:.0f}",
+            f"{p.launch_s:.0f}",
+        )
+    return table
