@@ -97,3 +97,56 @@ def test_a_takeoff_waits_while_a_drone_lands_on_the_next_pad_of_the_default_grid
                       on_event=lambda e: notes.append(str(e)))  # fmt: skip
     (launch,) = [a for a in disp.tick(60.0, tel, 60.0) if isinstance(a, Launch)]
     assert launch.duty is relief and launch.vehicle == 3, notes
+
+
+def test_a_neighbours_takeoff_waits_on_the_takeoff_flown_not_the_mission_start() -> None:
+    """The stagger between neighbouring pads counted from MISSION_START: lost commands held
+    one takeoff back, so its neighbour's launch, 5 s later, climbed with it and one crossed
+    under the other's climb (fuzz three-stations seed 21 at ab6866b: 0.90 m apart, 0.93 m
+    vertically). A launched drone still on its pad by its telemetry holds the next pad's
+    takeoff, and the stagger counts from when its height showed it off the ground."""
+    from gcs.link.mavlink_ids import Px4Mode
+    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, Launch, station_geoms
+    from planner.build import build_plan
+    from planner.scenario import parse_scenario
+
+    users = [{"id": "a", "x": 0.0, "y": 6.0}, {"id": "b", "x": 1.25, "y": -6.0}]
+    scene = {"users": [{**u, "level": 1, "duration_s": 200} for u in users]}
+    plan = build_plan(parse_scenario(scene), solver="exact")
+    model = plan.scenario.model
+    pads = {1: (0.0, 0.0), 2: (1.25, 0.0)}  # the default grid's 1.25 m
+    cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                         handover_s=model.handover_s, pads=pads, layers_m=plan.layers_m,
+                         speed_mps=model.speed_mps, energy=model.energy)  # fmt: skip
+    s1, s2 = (st.id for st in plan.stations)
+    first = Duty(f"{s1}#1", s1, 1, 0.0, 150.0, state=DutyState.LAUNCHED, vehicle=1,
+                 launched_at_s=0.0)  # fmt: skip
+    second = Duty(f"{s2}#1", s2, 2, 0.0, 150.0)
+    tel = {}
+    for sysid in pads:
+        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=0.0, battery_pct=90.0)
+        v.landed_state, v.armed = LandedState.ON_GROUND, False
+        v.east_m = v.north_m = v.up_m = 0.0
+        tel[sysid] = v
+    tel[1].armed, tel[1].mode = True, Px4Mode.MISSION  # started; its takeoff lost so far
+    notes: list[str] = []
+    disp = Dispatcher(station_geoms(plan), [first, second], [1, 2], cfg,
+                      on_event=lambda e: notes.append(str(e)))  # fmt: skip
+
+    def launches(t_s: float, up_m: float, state: LandedState) -> list[Launch]:
+        tel[1].up_m, tel[1].landed_state = up_m, state
+        for v in tel.values():
+            v.last_heartbeat_s = t_s
+        return [a for a in disp.tick(t_s, tel, t_s) if isinstance(a, Launch)]
+
+    assert launches(5.0, 0.0, LandedState.ON_GROUND) == []  # 5 s after its MISSION_START
+    assert launches(6.0, 0.8, LandedState.IN_AIR) == []  # off the ground now: low over it
+    first.state = DutyState.OUTBOUND
+    # Up at its layer, but only 2 s after the takeoff flown (8 s after its mission start).
+    assert launches(8.0, max(plan.layers_m), LandedState.IN_AIR) == []
+    assert first.off_ground_at_s == 6.0
+    later = launches(9.5, max(plan.layers_m), LandedState.IN_AIR)  # STAGGER_S after it
+    assert len(later) == 1, notes
+    (launch,) = later
+    assert launch.duty is second and launch.vehicle == 2

@@ -150,6 +150,8 @@ LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
 # neighbouring pads are checked against each other with that much more across (the landing
 # sequence, docs/separation.md#landings).
 PAD_DRIFT_M = 0.5
+# A height at which a drone has certainly left its pad (the ToF reads ~0.1 m on the ground).
+LEFT_GROUND_M = 0.3
 NEAR_PADS_RULE = replace(PLAN_RULE, horizontal_m=PLAN_RULE.horizontal_m + PAD_DRIFT_M)
 
 
@@ -263,6 +265,10 @@ class Duty:
     must_leave_s: float | None = None
     light_s: float = 0.0  # lighting time in the uploaded mission
     was_airborne: bool = False
+    # Run time its telemetry first showed it off the ground (height >= LEFT_GROUND_M): the
+    # takeoff as flown, which command loss delays past MISSION_START (the stagger counts
+    # from it, docs/separation.md#pads).
+    off_ground_at_s: float | None = None
     samples: list[tuple[float, float]] = field(default_factory=list)  # (run s, battery %)
     readings: list[Reading] = field(default_factory=list)  # since launch (gcs.run.drain)
     k_sigma: float = 0.0  # the drain estimate's standard deviation
@@ -727,6 +733,10 @@ class Dispatcher:
         d.mode = v.mode
         if in_air:
             d.was_airborne = True
+        # No height reported (a link without local positions): its landed state stands in.
+        up = v.up_m >= LEFT_GROUND_M if v.up_m is not None else in_air
+        if d.off_ground_at_s is None and up:
+            d.off_ground_at_s = now_s
         if d.state is DutyState.LAUNCHED and d.was_airborne:
             self._move(d, DutyInput.AIRBORNE)
         if (
@@ -1359,6 +1369,8 @@ class Dispatcher:
             xpad = cfg.pads.get(x.vehicle, cfg.base_xy_m)
             if math.dist(xpad, pad) >= NEIGHBOUR_PAD_M - 1e-9:
                 continue  # far enough for both to be low at once, whatever the drift
+            if self._takeoff_pending(x):
+                return True  # its mission started, its takeoff not yet flown: both would climb
             v = vehicles.get(x.vehicle)
             here = None if v is None else self.scene_xy(x.vehicle, v)
             if here is None or v is None or v.landed_state == "on_ground":
@@ -1368,6 +1380,12 @@ class Dispatcher:
             if near_pad and (low or x.state is DutyState.RETURNING):
                 return True
         return False
+
+    @staticmethod
+    def _takeoff_pending(x: Duty) -> bool:
+        """``x`` was launched (MISSION_START sent) but its telemetry has not yet shown it off
+        the ground: its takeoff is still to come, however long ago the mission started."""
+        return x.state in (DutyState.LAUNCHED, DutyState.OUTBOUND) and x.off_ground_at_s is None
 
     def _clear_path(
         self, d: Duty, sysid: int, now_s: float, hold_s: float, light_s: float
@@ -1385,7 +1403,10 @@ class Dispatcher:
         air = [x for x in self.duties if x.state in _ACTIVE and x is not d]
         for x in air:
             xpad = cfg.pads.get(x.vehicle or 0, cfg.base_xy_m)
-            recent = x.launched_at_s is not None and now_s - x.launched_at_s < STAGGER_S
+            # The stagger counts from the takeoff its telemetry showed, not from the mission
+            # start: lost commands hold a takeoff back (seen: fuzz three-stations seed 21).
+            up_s = x.off_ground_at_s
+            recent = self._takeoff_pending(x) or (up_s is not None and now_s - up_s < STAGGER_S)
             if recent and math.dist(xpad, pad) < NEIGHBOUR_PAD_M:
                 return 0.0, None, None
         # The plan's layer where it is clear, else the lowest clear one (the least energy):
