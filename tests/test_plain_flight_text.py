@@ -18,6 +18,8 @@ from planner.scenario import Firmware, load_scenario
 from planner.tello import CommandKind, parse_command
 from tests.link_fuzz import run_link
 
+pytestmark = pytest.mark.core
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "planner" / "examples"
 
 
