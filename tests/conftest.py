@@ -30,7 +30,6 @@ clients.
 
 from __future__ import annotations
 
-import gc
 import itertools
 import os
 import threading
@@ -89,24 +88,6 @@ def loopback(_loopback_blocks: _BlockAllocator) -> LoopbackBlock:
 def module_loopback(_loopback_blocks: _BlockAllocator) -> LoopbackBlock:
     """A loopback /24 for a module-scoped fixture (shared by that module's tests only)."""
     return _loopback_blocks.allocate()
-
-
-@pytest.fixture(autouse=True)
-def _no_collection_over_other_tests_heap(request: pytest.FixtureRequest) -> Iterator[None]:
-    """A realtime test's objects only, for the collector: the heap the earlier tests of this
-    worker left is frozen while a loopback test runs. A worker once stalled 0.58 s wall in the
-    middle of a flight (no state, no keep-alive: 14 s of its 25x clock, past the SITL Tello's
-    15 s no-command auto-land; test_runner's relief flight, both drones down mid-service); a
-    full collection over that heap is the likely cause, not a proven one. Unfrozen at
-    teardown, so that heap is collected later, between tests."""
-    if request.node.get_closest_marker("loopback") is None:
-        yield
-        return
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 @pytest.fixture(autouse=True)
