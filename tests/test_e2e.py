@@ -185,11 +185,15 @@ def test_run_against_separate_sim_and_bridge_matches_the_embedded_run(
             assert bridge.poll() is None, "the bridge died during the run"
     assert separate.returncode == 0, separate.stdout[-3000:] + separate.stderr[-2000:]
     sep = json.loads((_run_folder(separate.stdout) / "summary.json").read_text())
-    # Same plan, same duties, every one flown to the end and landed, on the same vehicles.
+    # Same plan, same duties, every one flown to the end and landed. Which free vehicle takes a
+    # duty may differ: the launch check asks whether a neighbour is clear of its pad at the
+    # instant of the last telemetry, and wall-clock telemetry lands at other instants than
+    # the lockstep clock's (seen: S2#1 on vehicle 2 in one, 3 in the other).
     assert sep["stations"] == emb["stations"] and sep["sorties_planned"] == emb["sorties_planned"]
     assert sep["sorties_flown"] == emb["sorties_flown"]
-    key = [(d["id"], d["station"], d["vehicle"], d["state"]) for d in sep["duties"]]
-    assert key == [(d["id"], d["station"], d["vehicle"], d["state"]) for d in emb["duties"]]
+    key = [(d["id"], d["station"], d["state"]) for d in sep["duties"]]
+    assert key == [(d["id"], d["station"], d["state"]) for d in emb["duties"]]
+    assert all(d["vehicle"] is not None for d in sep["duties"])
     assert all(d["state"] == "done" for d in sep["duties"])
     for a, b in zip(sep["duties"], emb["duties"], strict=True):
         # What the sortie drew (the separate SITL's drones idle powered on for longer before
