@@ -30,17 +30,12 @@ from planner.build import build_plan
 from planner.mission import SortieSeq
 from planner.plan import Plan
 from planner.scenario import parse_scenario
+from tests.test_orchestrator import SCENE as ORCHESTRATOR_SCENE
 
 pytestmark = pytest.mark.core  # the lockstep harness opens no socket
 
-SCENE = {
-    "name": "two-sorties",
-    "fleet": {"battery_pct": 35, "recharge_s": 86400},
-    "users": [
-        {"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 200},
-        {"id": "b", "x": 2.3, "y": 3.2, "level": 1, "duration_s": 200},
-    ],
-}
+# The orchestrator tests' two-sortie scene: one station, a first sortie and its relief.
+SCENE = ORCHESTRATOR_SCENE
 
 
 @pytest.fixture(scope="module")
