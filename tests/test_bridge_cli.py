@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
 from tests.loopback import LoopbackBlock
@@ -27,7 +27,7 @@ def free_udp_port(host: str) -> int:
 
 
 def test_cli_bridge_serves_vehicles_until_sigint(loopback: LoopbackBlock) -> None:
-    clock = ScaledClock(5.0)
+    clock = sim_clock(5.0)
     state_port = free_udp_port(loopback.station)
     with (
         Swarm.start(SwarmConfig(n=2, first_ip=loopback.ip(11), port=0, state_port=state_port,

@@ -12,7 +12,7 @@ import pytest
 from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
 from bridge.vehicle import COOL_AT_C
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.field import FieldConfig
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.loopback
 
 
 def test_a_grounded_tello_gets_motoron_before_it_overheats(loopback: LoopbackBlock) -> None:
-    clock = ScaledClock(50.0)
+    clock = sim_clock(50.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(

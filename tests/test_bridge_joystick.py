@@ -18,7 +18,7 @@ import pytest
 from bridge.mavlink_dialect import mavlink as m
 from bridge.modes import Mode
 from bridge.server import Bridge
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.scenario import Origin
 from tests import rig as sitl_rig
 from tests.bridge_helpers import Gcs
@@ -66,7 +66,7 @@ def until(pred: Callable[[], bool], timeout_s: float = 15.0) -> None:
 
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
-    clock = ScaledClock(10.0)
+    clock = sim_clock(10.0)
     with (
         Gcs() as gcs,
         sitl_rig.sitl(clock, module_loopback.ip(11)) as (tp, swarm),

@@ -14,7 +14,7 @@ import pytest
 
 from bridge.mavlink_dialect import mavlink as m
 from bridge.server import Bridge
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from tests import rig
 from tests.bridge_helpers import Gcs, raw_item
 from tests.loopback import LoopbackBlock
@@ -24,7 +24,7 @@ pytestmark = pytest.mark.loopback
 
 @pytest.fixture
 def sitl(loopback: LoopbackBlock):
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with rig.sitl(clock, loopback.ip(11), n=2) as (tp, swarm):
         yield clock, tp, swarm
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from bridge.geofence import Polygon
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from tests import rig as sitl_rig
@@ -119,7 +119,7 @@ def read_wpl(path: Path) -> list[list[float]]:
 def test_mavproxy_loads_lists_flies_mission_takes_off_and_returns(
     tmp_path: Path, loopback: LoopbackBlock
 ) -> None:
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     lat, lon, _ = enu_to_geo(HOME, 2.0, 1.0, 0.0)
     lat_b, lon_b, _ = enu_to_geo(HOME, 2.0, 0.0, 0.0)
     mission = tmp_path / "mission.waypoints"

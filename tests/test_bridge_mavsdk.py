@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 from bridge.server import LinkSpec
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from tests import rig as sitl_rig
@@ -67,7 +67,7 @@ async def within(aiter, pred, timeout_s: float = 20.0):
 
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock):
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     loop = asyncio.new_event_loop()
     systems: list[System] = []
     links = [LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)]

@@ -17,7 +17,7 @@ import pytest
 from bridge.geofence import Polygon
 from bridge.modes import Mode, Phase
 from bridge.server import Bridge, LinkSpec
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.swarm import Swarm
@@ -33,7 +33,7 @@ Rig = tuple[Swarm, Bridge, list[str]]
 
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock) -> Iterator[Rig]:
-    clock = ScaledClock(10.0)
+    clock = sim_clock(10.0)
     # Vehicle 3 flies only the geofence/param/mission test: from its pad, whatever the
     # Offboard tests on vehicle 2 left (how far a dropped client drifts depends on the load).
     links = [LinkSpec("udpin:127.0.0.1:0", (k,)) for k in (1, 2, 3)]

@@ -21,7 +21,7 @@ from bridge.mavlink_dialect import mavlink as m
 from bridge.params import PARAMS
 from bridge.server import Bridge
 from bridge.telemetry import CAPABILITIES
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.geo import enu_to_geo
 from planner.scenario import Origin
 from sim.faults import FaultPlan
@@ -60,7 +60,7 @@ def _trace(drone: Any) -> list[Any]:
 
 @pytest.fixture(scope="module")
 def rig(module_loopback: LoopbackBlock):
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     faults = (None, None, FaultPlan(link_loss_at_s=30.0), FaultPlan(battery_pct=50.0), None,
               FaultPlan(imu_error_on_motion=2), None, None, None)  # fmt: skip
     with (

@@ -12,7 +12,7 @@ import math
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.geo import enu_to_geo
 from planner.position_error import HEADING_ERROR_DEG, MOVE_ERROR_FRAC, PLACED_M
 from planner.scenario import Origin
@@ -26,7 +26,7 @@ HOME = Origin(39.9929, 116.3964, 45.0)
 
 
 def test_position_uncertainty_grows_with_the_distance_flown(loopback: LoopbackBlock) -> None:
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with (
         Gcs() as gcs,
         sitl_rig.sitl(clock, loopback.ip(11)) as (tp, swarm),

@@ -12,7 +12,7 @@ from bridge.server import Bridge, BridgeConfig
 from bridge.transport import TelloTransport
 from gcs.link.mavlink_gcs import GcsLink
 from gcs.run.dispatch_events import FleetShort
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.swarm import Swarm, SwarmConfig
 from tests.bridge_helpers import Gcs
 from tests.loopback import LoopbackBlock
@@ -67,7 +67,7 @@ def test_texts_whose_end_is_lost_are_not_kept_for_ever() -> None:
 def test_the_station_fleet_short_text_reaches_a_pymavlink_station_on_another_link(
     loopback: LoopbackBlock,
 ) -> None:
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     event = FleetShort(duties="S1#3,S2#3,S3#2", stations="S1,S2,S3", short_s=412.5,
                        free_vehicles=1)  # fmt: skip
     with (

@@ -25,7 +25,7 @@ from gcs.link.mavlink_gcs import GcsLink  # noqa: E402
 from gcs.link.mavlink_ids import px4_custom_mode, px4_mode_name  # noqa: E402
 from gcs.link.mission_upload import MissionUpload, UploadState  # noqa: E402
 from gcs.link.telemetry import AIRCRAFT_SENSORS, TelemetryCache  # noqa: E402
-from planner.clock import ScaledClock  # noqa: E402
+from planner.clock import sim_clock  # noqa: E402
 from planner.mission import MissionItem  # noqa: E402
 from tests.loopback import LoopbackBlock  # noqa: E402
 
@@ -349,7 +349,7 @@ class _TinyVehicle:
 
 
 def test_gcs_link_discovers_uploads_and_commands_over_udp(tmp_path) -> None:
-    clock = ScaledClock(10.0)
+    clock = sim_clock(10.0)
     tlog = tmp_path / "run.tlog"
     with GcsLink("udpin:127.0.0.1:0", clock, tlog_path=tlog, min_wall_timeout_s=0.2) as link:
         port = link.local_port
@@ -439,7 +439,7 @@ def test_an_io_thread_that_dies_settles_waiters_and_its_error_reaches_close(
     a transaction (instead of hanging the run) and is raised by close(), not lost."""
     from gcs.link.command_tx import rtl_command
 
-    link = GcsLink("udpin:127.0.0.1:0", ScaledClock(20.0))
+    link = GcsLink("udpin:127.0.0.1:0", sim_clock(20.0))
     assert not any(t.name.startswith("gcs-link") for t in threading.enumerate())  # not yet
     fut = link.command(1, rtl_command())  # a vehicle that will never answer
     boom = RuntimeError("parser exploded")

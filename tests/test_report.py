@@ -16,7 +16,7 @@ from gcs.tello.flight_text import parse_flight_text
 from gcs.tello.flightlog import FlightLog, read_log
 from gcs.tello.runner import FlightRunner
 from gcs.views.report import ReportError, summarise, write_report
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
 
@@ -32,7 +32,7 @@ TEXT = (
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory: pytest.TempPathFactory, module_loopback: LoopbackBlock) -> Path:
     out = tmp_path_factory.mktemp("flight")
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=2, first_ip=module_loopback.ip(11), port=0, state_port=tp.state_port,
                           battery_pct=(90.0, 60.0))  # fmt: skip

@@ -24,7 +24,7 @@ from gcs.tello.flight_text import parse_flight_text
 from gcs.tello.flightlog import FlightLog, read_log
 from gcs.tello.runner import FlightRunner, RunnerError, RunResult
 from planner.build import build_plan
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.flight_text import flight_lines, write_flight_text
 from planner.plan import Plan
 from planner.scenario import load_scenario
@@ -51,7 +51,7 @@ def fly(
     on_lost: str = "continue",
 ) -> tuple[RunResult, Swarm, list[dict]]:
     flight = parse_flight_text(text)
-    clock = ScaledClock(speed)
+    clock = sim_clock(speed)
     threads = set(threading.enumerate())
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=n, first_ip=block.ip(11), port=0, state_port=tp.state_port, seed=5,
@@ -346,7 +346,7 @@ def test_dashboard_shows_each_drone_and_degrades_to_lines(
     from gcs.views.dashboard import Dashboard, DashboardFrame, DroneView, EventLine, render
 
     flight = parse_flight_text(DJI_README)
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:
@@ -399,7 +399,7 @@ def test_sync_waits_at_most_its_timeout_then_goes_on(
 
 def test_an_unknown_serial_stops_before_takeoff(tmp_path: Path, loopback: LoopbackBlock) -> None:
     flight = parse_flight_text("scan 1\n1=SERIAL_UAV1\n1>takeoff\n1>land\n")
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port)
         with Swarm.start(cfg, clock=clock) as swarm:

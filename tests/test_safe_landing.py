@@ -14,7 +14,7 @@ from gcs.tello.flight_text import parse_flight_text
 from gcs.tello.flightlog import FlightLog, read_log
 from gcs.tello.homing import Pose, after, legs_home
 from gcs.tello.runner import FlightRunner
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.tello import parse_command
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
@@ -62,7 +62,7 @@ def test_a_drone_below_battery_check_far_from_home_flies_home_before_landing(
 
 def test_ctrl_c_brings_a_drone_home_before_landing(tmp_path: Path, loopback: LoopbackBlock) -> None:
     text = AWAY_TEXT.replace("battery_check 50\n", "")
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5)  # fmt: skip
@@ -90,7 +90,7 @@ def test_a_lossy_link_whose_state_still_comes_is_not_a_lost_drone(
 ) -> None:
     # Half the replies lost and each read sent once (no re-sends), the 10 Hz state untouched:
     # some reads go unanswered (1 - 0.5**12 ~ 99.98 %), yet the drone is plainly alive.
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     # plain firmware, no re-sends (not even the extra ones fresh state allows a live drone)
     config = MatcherConfig(probe_framing=False, max_attempts=1, max_attempts_alive=1)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock, config=config) as tp:
@@ -121,7 +121,7 @@ def test_a_drone_lost_in_the_air_is_reported_at_exit_as_a_hazard(
 
 def test_lost_drones_stay_on_the_dashboard(tmp_path: Path, loopback: LoopbackBlock) -> None:
     faults = (None, FaultPlan(seed=2, link_loss_at_s=9.0))
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=2, first_ip=loopback.ip(11), port=0,
                           state_port=tp.state_port, seed=5, faults=faults)  # fmt: skip

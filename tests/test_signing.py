@@ -12,7 +12,7 @@ import pytest
 from bridge.mavlink_dialect import mavlink as m
 from bridge.server import Bridge
 from bridge.signing import MINUTE_UNITS, UNITS_PER_S, SigningKey, SigningState, now_units
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from tests import rig
 from tests.bridge_helpers import Gcs
 from tests.loopback import LoopbackBlock
@@ -26,7 +26,7 @@ LINK_ID = 7  # the station's signing link id, fixed so the forger can name its s
 
 @pytest.fixture
 def sitl(loopback: LoopbackBlock):
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with rig.sitl(clock, loopback.ip(11)) as (tp, swarm):
         yield clock, tp, swarm
 

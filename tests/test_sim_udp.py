@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import re
 import socket
+import sys
 import threading
+import time
 from collections.abc import Iterator
 
 import pytest
 
-from planner.clock import ScaledClock
+from planner.clock import ScaledClock, sim_clock
 from planner.energy import TELLO_TT
 from planner.errors import SkylampError
 from sim.faults import FaultPlan
@@ -396,7 +398,7 @@ def test_reply_faults_drop_duplicate_and_delay(swarm_factory, station_factory) -
 
 
 def test_state_loss_and_link_loss(swarm_factory, station_factory, loopback: LoopbackBlock) -> None:
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     plans = (FaultPlan(seed=1, drop_state=0.5), FaultPlan(link_loss_at_s=clock.now() + 10.0))
     cfg = SwarmConfig(
         n=2, first_ip=loopback.ip(11), port=0, state_port=free_udp_port(), faults=plans
@@ -425,6 +427,53 @@ def test_state_loss_and_link_loss(swarm_factory, station_factory, loopback: Loop
         finally:
             st.close()
     assert swarm.error is None
+
+
+def _stall_this_process(wall_s: float) -> None:
+    """Hold every thread of this process off for ``wall_s``, as a full garbage collection or a
+    core taken by another process does: a busy loop that keeps the GIL (no thread switch
+    before the interval)."""
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(60.0)
+    try:
+        end = time.perf_counter() + wall_s
+        while time.perf_counter() < end:
+            pass
+    finally:
+        sys.setswitchinterval(interval)
+
+
+@pytest.mark.parametrize("one_process_clock", [True, False], ids=["sim_clock", "plain"])
+def test_a_stalled_process_does_not_land_a_hovering_drone(
+    loopback: LoopbackBlock, one_process_clock: bool
+) -> None:
+    # 0.8 wall s at 25x is 20 simulated s, past the Tello's 15 s watchdog: with the plain
+    # clock the drone lands itself though nothing but the host paused (the flake this clock
+    # fixes, tests/test_runner.py at 25x); with the one-process clock the world paused too.
+    clock = sim_clock(25.0) if one_process_clock else ScaledClock(25.0)
+    cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=free_udp_port())
+    with Swarm.start(cfg, clock=clock) as swarm:
+        st = Station(swarm)
+        try:
+            d = swarm.drones[0]
+            st.ask(d.address, "command")
+            st.ask(d.address, "takeoff")
+            st.ask(d.address, "battery?")  # the watchdog counts from here
+            _stall_this_process(0.8)
+            after = clock.now()
+            # Nothing sent since: let the SITL run 1 simulated s past the stall.
+            swarm.wait_for(lambda: clock.now() > after + 1.0, 10.0)
+            still_flying = d.model.flying
+            if still_flying:
+                st.ask(d.address, "land")
+        finally:
+            st.close()
+    assert swarm.error is None
+    if one_process_clock:
+        assert still_flying and d.model.auto_land_reason is None
+        assert clock.stalled_s > 15.0
+    else:
+        assert not still_flying and d.model.auto_land_reason == "watchdog"
 
 
 def _drain(sock: socket.socket) -> list[tuple[bytes, tuple[str, int]]]:

@@ -11,7 +11,7 @@ import pytest
 from bridge.state import ADOPT_S, StateGate, parse_state
 from bridge.transport import TelloTransport, TransportEvent
 from bridge.vehicle import Mode, Phase
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
 from tests.test_bridge_vehicle import state
@@ -23,7 +23,7 @@ FORGED = b"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:0;h:0;bat:5;"
 
 
 def test_state_from_the_drones_ip_but_another_port_is_dropped(loopback: LoopbackBlock) -> None:
-    clock = ScaledClock(10.0)
+    clock = sim_clock(10.0)
     with (
         TelloTransport(local_ip="127.0.0.1", command_port=0, state_port=0, clock=clock) as tp,
         Swarm.start(SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port,

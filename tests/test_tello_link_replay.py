@@ -23,7 +23,7 @@ from gcs.sitl.verdict import DroneEvidence, executed_motion, motion_excess, rout
 from gcs.tello.flight_text import parse_flight_text
 from gcs.tello.flightlog import FlightLog, read_log
 from gcs.tello.runner import FlightRunner
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
@@ -58,7 +58,7 @@ def _to_target(estimate: list[float]) -> tuple[float, float, float]:
 def test_the_failing_sequence_flies_each_leg_once(
     hardware: str, framing: Framing, loopback: LoopbackBlock
 ) -> None:
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port, seed=3,
                           hardware=hardware, spread=0.0)  # fmt: skip
@@ -109,7 +109,7 @@ def test_re_lines_of_a_flight_text_fly_framed_each_move_once(
     """`N>Re cmd` under lost, doubled and late replies: framed on EDU/TT firmware (every send
     carries its index in the log), plain with a warning on firmware that does not speak it."""
     flight = parse_flight_text(RE_TEXT)
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     faults = FaultPlan(seed=11, drop_reply=0.2, duplicate_reply=0.3, delay_reply=0.2, delay_s=2.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(11), port=0, state_port=tp.state_port, seed=5,
@@ -140,7 +140,7 @@ def test_doubled_and_late_framed_replies_never_complete_the_wrong_command(
     each framed command is completed by its own index's reply only. Judged by the SITL: a
     read gets the drone's own answer, and a motion completes only once the drone has stopped
     where it should be."""
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with TelloTransport("127.0.0.1", 0, 0, clock=clock) as tp:
         cfg = SwarmConfig(n=1, first_ip=loopback.ip(21), port=0, state_port=tp.state_port, seed=5,
                           hardware="RMTT", spread=0.0)  # fmt: skip

@@ -13,7 +13,7 @@ import pytest
 
 from bridge.discovery import candidate_range, scan, subnets_24
 from bridge.transport import ReplyKind, TelloTransport, TransportError
-from planner.clock import ScaledClock
+from planner.clock import sim_clock
 from planner.errors import SkylampError
 from sim.faults import FaultPlan
 from sim.swarm import Swarm, SwarmConfig
@@ -32,7 +32,7 @@ def _swarm(tp: TelloTransport, n: int, first_ip: str, **kw: Any) -> Swarm:
 
 
 def _transport() -> TelloTransport:
-    return TelloTransport("127.0.0.1", 0, 0, clock=ScaledClock(SPEED))
+    return TelloTransport("127.0.0.1", 0, 0, clock=sim_clock(SPEED))
 
 
 def test_commands_replies_and_state_are_demultiplexed_per_drone(loopback: LoopbackBlock) -> None:

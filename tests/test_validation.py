@@ -114,13 +114,13 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
 ) -> None:
     """A bug in a handler: answered FAILED, told by STATUSTEXT, and listed for the console."""
     from bridge import vehicle as vehicle_module
-    from planner.clock import ScaledClock
+    from planner.clock import sim_clock
 
     def broken(self, seq):  # noqa: ANN001
         raise RuntimeError("boom")
 
     monkeypatch.setattr(vehicle_module.Vehicle, "set_mission_current", broken)
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with (
         rig.sitl(clock, loopback.ip(11)) as (tp, swarm),
         Gcs() as gcs,
@@ -138,9 +138,9 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
 
 
 def test_a_transport_listener_exception_reaches_the_bridge_console(loopback) -> None:  # noqa: ANN001
-    from planner.clock import ScaledClock
+    from planner.clock import sim_clock
 
-    clock = ScaledClock(20.0)
+    clock = sim_clock(20.0)
     with (
         rig.sitl(clock, loopback.ip(11)) as (tp, swarm),
         Gcs() as gcs,

@@ -16,7 +16,7 @@ from gcs.tello.flight_text import load_flight_text
 from gcs.tello.flightlog import FlightLog
 from gcs.tello.runner import LOST_POLICIES, FlightRunner
 from gcs.views.dashboard import Dashboard
-from planner.clock import ScaledClock, WallClock
+from planner.clock import WallClock, sim_clock
 from planner.errors import SkylampError
 from planner.tello import COMMAND_PORT, STATE_PORT
 
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
             from sim.faults import FaultPlan
             from sim.swarm import Swarm, SwarmConfig
 
-            clock = ScaledClock(args.speed or 10.0)
+            clock = sim_clock(args.speed or 10.0)
             tp = stack.enter_context(
                 TelloTransport(args.local_ip or "127.0.0.1", args.command_port or 0,
                                args.state_port or 0, clock=clock)

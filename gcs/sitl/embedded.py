@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Self
 
 from gcs.sitl.verdict import DroneEvidence
-from planner.clock import Clock, ScaledClock
+from planner.clock import Clock, sim_clock
 from planner.errors import SkylampError
 from planner.geo import Origin
 from planner.scenario import DEFAULT_ORIGIN, Site
@@ -144,7 +144,7 @@ class EmbeddedStack(StackEdges):
             raise SkylampError(f"link: {link!r} is not udp or tcp")
         self._link = link
         super().__init__(n, SitlSetup(**sitl))
-        self.clock = clock if clock is not None else ScaledClock(self.setup.speed)
+        self.clock = clock if clock is not None else sim_clock(self.setup.speed)
         self.swarm: Swarm | None = None
         self.transport: Any = None
         self.bridge: Any = None
