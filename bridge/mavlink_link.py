@@ -155,9 +155,12 @@ class Link:
             except OSError:
                 self.unsent_unreserved += 1  # never sign beyond what is on disk
                 return
-        # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway
-        with contextlib.suppress(OSError):
+        # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway.
+        # (try, not contextlib.suppress: this runs for every message the bridge sends.)
+        try:  # noqa: SIM105
             enc.send(msg)
+        except OSError:
+            pass
 
     def write(self, buf: bytes) -> None:
         """What the encoders write to. A ``udpin`` link answers every peer heard from within

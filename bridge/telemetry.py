@@ -34,6 +34,7 @@ __all__ = [
     "Snapshot",
     "Streams",
     "build",
+    "heartbeat",
     "voltage_mv",
 ]
 
@@ -183,6 +184,14 @@ def charge_state(battery_pct: float | None, reserve_pct: float) -> int:
     return m.MAV_BATTERY_CHARGE_STATE_OK
 
 
+def heartbeat(armed: bool, custom_mode: int, status: int) -> mavlink.MAVLink_message:
+    """The HEARTBEAT (no snapshot needed: a tick with only the heartbeat due builds none)."""
+    base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m.MAV_MODE_FLAG_SAFETY_ARMED * armed)
+    return m.MAVLink_heartbeat_message(
+        m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base, custom_mode, status, 3
+    )
+
+
 def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
     """The message ``name`` for snapshot ``s`` at simulated time ``now_s``."""
     boot_ms = max(0, int((now_s - s.boot_s) * 1000)) & 0xFFFFFFFF
@@ -192,10 +201,7 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
     ve, vn, vu = s.vel_enu_mps
     hdg = round((s.yaw_deg % 360.0) * 100) % 36000
     if name == "HEARTBEAT":
-        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m.MAV_MODE_FLAG_SAFETY_ARMED * s.armed)
-        return m.MAVLink_heartbeat_message(
-            m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base, s.custom_mode, s.system_status, 3
-        )
+        return heartbeat(s.armed, s.custom_mode, s.system_status)
     if name == "SYS_STATUS":
         pct = -1 if s.battery_pct is None else round(s.battery_pct)
         mv = voltage_mv(s.battery_pct)

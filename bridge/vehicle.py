@@ -93,6 +93,7 @@ from bridge.mavlink_dialect import Out, mavlink, statustext
 from bridge.mission import MissionLimits, MissionServer
 from bridge.modes import (
     LANDED_STATE,
+    RC_MODES,
     Mode,
     Phase,
     PhaseEvent,
@@ -127,7 +128,7 @@ from bridge.tasks import (
     item_tasks,
     mode_tasks,
 )
-from bridge.telemetry import Snapshot, Streams, build
+from bridge.telemetry import Snapshot, Streams, build, heartbeat
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo, geo_to_enu
@@ -470,25 +471,44 @@ class Vehicle:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._check_link(sim_s)
         self._check_takeoff(sim_s)
-        self._check_landed_alone(sim_s)
-        self._check_heat(sim_s)
-        self._check_battery()
-        self._check_gcs(link_s)
-        self._check_fence()
+        # The watchers below act only in flight (or, the heat, only on the ground); elsewhere
+        # all they do is forget, done here without the work (a tick of a vehicle on its pad
+        # is most ticks of a run). The phase is read again before each: a check may land it.
+        if self.phase is Phase.AIRBORNE:
+            self._check_landed_alone(sim_s)
+        else:
+            self._auto_land.since_s = None
+        if self.phase is Phase.LANDED:
+            self._check_heat(sim_s)
+        else:
+            self._heat.cooling = False
+        if self.phase is Phase.AIRBORNE:
+            self._check_battery()
+            self._check_gcs(link_s)
+            self._check_fence()
+        else:
+            self._fence_watch.breached = False
         self._link_s = link_s
-        self._check_pilot(link_s)
+        if self.mode in RC_MODES:
+            self._check_pilot(link_s)
         self._sync_limits()
         outs = self.mission.tick(link_s)
         self._run(sim_s)
-        snap = None
         names = self.streams.due(sim_s)
         if self._heartbeat_now and "HEARTBEAT" not in names:
             names.append("HEARTBEAT")
         self._heartbeat_now = False
-        for name in names:
-            snap = snap or self.snapshot(sim_s)
-            outs.append(Out(build(name, snap, sim_s)))
+        if names:
+            outs.extend(self._telemetry(names, sim_s))
         return outs + self._drain()
+
+    def _telemetry(self, names: list[str], sim_s: float) -> list[Out]:
+        """The streams due now. A heartbeat alone (every other stream tick: 1 Hz against the
+        others' 0.8 Hz) needs three fields, not a snapshot."""
+        if names == ["HEARTBEAT"]:
+            return [Out(heartbeat(self.armed, int(self.mode), self._system_status()))]
+        snap = self.snapshot(sim_s)
+        return [Out(build(name, snap, sim_s)) for name in names]
 
     def advance(self, sim_s: float) -> list[Out]:
         """Start the next queued task now (after a reply), without waiting for a tick."""
@@ -674,9 +694,7 @@ class Vehicle:
             battery_low=battery_low,
             baro_reading=st is not None and st.get("baro") is not None,
         )
-        status = system_status(
-            link_ok=self._link_ok, battery_low=battery_low, landed=self.phase is Phase.LANDED
-        )
+        status = self._system_status(battery_low)
         mstate = mission_state(
             has_items=bool(self.mission.items),
             complete=self.mission_complete,
@@ -694,6 +712,14 @@ class Vehicle:
             mission_state=mstate, uid=self.uid, h_acc_m=self.estimate.h_acc_m(sim_s),
             tof_m=tof_m,
         )  # fmt: skip
+
+    def _system_status(self, battery_low: bool | None = None) -> int:
+        if battery_low is None:
+            bat = self.battery_pct
+            battery_low = bat is not None and bat <= self.table["BAT_RESERVE_PCT"]
+        return system_status(
+            link_ok=self._link_ok, battery_low=battery_low, landed=self.phase is Phase.LANDED
+        )
 
     # ------------------------------------------------------------------ internals
 
