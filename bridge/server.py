@@ -88,7 +88,6 @@ MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-a
 TICK_WALL_S = 0.005  # vehicles tick at most this often however busy the links are
 REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
 FAULT_REPORT_S = 1.0  # at most one "Bridge fault" STATUSTEXT per this many wall seconds
-_STATUSTEXT_ID = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 
 
 @dataclass(frozen=True)
@@ -470,7 +469,12 @@ class Bridge:
 
     def _chunked(self, sysid: int, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message]:
         """A long STATUSTEXT as MAVLink 2 chunks, each text of a vehicle with its own id."""
-        if msg.id != _STATUSTEXT_ID or len(msg.text) <= STATUSTEXT_MAX:
+        # (A type test, not get_type(): this runs for every message; STATUSTEXT's own `id`
+        # field is its chunk id, so `msg.id` cannot tell.)
+        if (
+            not isinstance(msg, mavlink.MAVLink_statustext_message)
+            or len(msg.text) <= STATUSTEXT_MAX
+        ):
             return [msg]
         text_id = self._text_ids.get(sysid, 0) % 65535 + 1
         self._text_ids[sysid] = text_id
