@@ -24,6 +24,8 @@ from typing import Any
 
 __all__ = ["BodyRules", "Bodies", "Contact"]
 
+_CULL_SLACK_M = 1e-6  # far above hypot's rounding, far below any distance that matters
+
 
 @dataclass(frozen=True)
 class BodyRules:
@@ -55,6 +57,10 @@ class Bodies:
     _washed: dict[str, float] = field(default_factory=dict)  # serial -> sink so far (m)
     _last_s: dict[str, float] = field(default_factory=dict)
 
+    def washing(self, serial: str) -> bool:
+        """Whether drone ``serial`` is in a downwash stretch (sinking or held below)."""
+        return serial in self._washed
+
     @property
     def collisions(self) -> list[Contact]:
         return [c for c in self.contacts if c.kind == "collision"]
@@ -70,11 +76,19 @@ class Bodies:
         dt = max(0.0, now - self._last_s.get(serial, now))
         self._last_s[serial] = now
         washed = False
+        x, y, h = model.x_m, model.y_m, model.height_m
+        # A pair further apart than this on one axis can neither touch nor wash (the exact
+        # tests below decide every pair nearer than that, so the answers are the same).
+        reach = max(r.collision_m, r.wash_radius_m) + _CULL_SLACK_M
         for other_serial, other in others:
-            if other_serial == serial or not other.flying:
+            ox = other.x_m
+            if not -reach < x - ox < reach or other_serial == serial or not other.flying:
                 continue
-            dh = math.hypot(model.x_m - other.x_m, model.y_m - other.y_m)
-            dz = other.height_m - model.height_m
+            oy = other.y_m
+            if not -reach < y - oy < reach:
+                continue
+            dh = math.hypot(x - ox, y - oy)
+            dz = other.height_m - h
             if math.hypot(dh, dz) < r.collision_m:
                 self.contacts.append(Contact(now, "collision", serial, other_serial, dh, abs(dz)))
                 model.crash(now, f"collision with {other_serial}")

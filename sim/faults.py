@@ -139,8 +139,11 @@ class FaultLink:
 
     def send_state(self, now_s: float) -> bool:
         plan = self.plan
-        if not self.link_up(now_s):
-            return False
+        at = plan.link_loss_at_s  # not link_up(now_s), written out: this runs per state packet
+        if at is not None and now_s >= at:
+            back = plan.link_restore_at_s
+            if back is None or now_s < back:
+                return False
         for a, d in plan.state_gaps:  # a loop, not any(): this runs for every state packet
             if a <= now_s < a + d:
                 return False

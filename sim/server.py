@@ -40,7 +40,7 @@ from planner.tello_frame import HEADER_LEN, unframe
 from sim.bodies import Bodies
 from sim.faults import GARBAGE_REPLY, TAKEOFF_OK_GAP_S, FaultLink, OutDecision
 from sim.record import CommandRecord, ReplyRecord, SimRecord, TraceSample
-from sim.tello import Send, SendKind, SimTello
+from sim.tello import Phase, Send, SendKind, SimTello
 
 __all__ = ["LAG_BUCKETS_MS", "DatagramPort", "SimCore", "SimDrone", "SimServer"]
 
@@ -48,6 +48,7 @@ _LOG = logging.getLogger("skylamp.sim")
 LAG_BUCKETS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, math.inf)
 STATE_BATCH_WALL_S = 0.002
 _MAX_DATAGRAM = 2048
+_STATE = SendKind.STATE
 
 
 class DatagramPort(Protocol):
@@ -155,12 +156,38 @@ class SimCore:
                 return
 
     def _tick(self, drone: SimDrone, now: float) -> None:
+        model = drone.model
         try:
-            self._emit(drone, drone.model.tick(now, self._state_early_s), now)
-            bodies = self._bodies_view()
-            if len(bodies) > 1:
-                self.bodies.after_tick(drone.serial, drone.model, bodies, now)
-            self._reschedule(drone)
+            sends = model.tick(now, self._state_early_s)
+            if len(sends) == 1 and sends[0].kind is _STATE:  # most ticks: _emit, written out
+                if drone.link.send_state(now):
+                    text = sends[0].text
+                    if text is not drone._state_text:
+                        drone._state_text, drone._state_bytes = text, text.encode()
+                    try:  # noqa: SIM105  (as in _emit)
+                        drone.sock.sendto(drone._state_bytes, sends[0].to)
+                    except OSError:
+                        pass
+                    drone.state_sent += 1
+                else:
+                    drone.state_dropped += 1
+            elif sends:
+                self._emit(drone, sends, now)
+            # A drone on the ground meets nobody (sim.bodies judges only flying drones); its
+            # call would only end a downwash stretch it is no longer in.
+            if model.phase is not Phase.LANDED or self.bodies.washing(drone.serial):
+                bodies = self._bodies_view()
+                if len(bodies) > 1:
+                    self.bodies.after_tick(drone.serial, model, bodies, now)
+            # _reschedule, written out (this runs at every tick of every drone)
+            end = model.next_end_s()
+            if end != drone._end_due and end != math.inf:
+                drone._end_due = end
+                heapq.heappush(self._heap, (end, next(self._seq), drone, None, False))
+            state = model.next_state_s
+            if state != drone._state_due and state != math.inf:
+                drone._state_due = state
+                heapq.heappush(self._states, (state, next(self._seq), drone))
         except Exception as exc:  # this drone's fault (its link, its sends) is its own
             self._fault(drone, exc, now)
 
@@ -214,18 +241,19 @@ class SimCore:
 
     def _reschedule(self, drone: SimDrone) -> None:
         """Keep one live entry per drone in each heap (older ones are skipped when popped)."""
-        end = drone.model.next_end_s()
+        model = drone.model
+        end = model.next_end_s()
         if end != drone._end_due and end != math.inf:
             drone._end_due = end
             heapq.heappush(self._heap, (end, next(self._seq), drone, None, False))
-        state = drone.model.next_state_s
+        state = model.next_state_s
         if state != drone._state_due and state != math.inf:  # inf: the drone has faulted
             drone._state_due = state
             heapq.heappush(self._states, (state, next(self._seq), drone))
 
     def _emit(self, drone: SimDrone, sends: list[Send], now: float) -> None:
         for send in sends:
-            if send.kind is SendKind.STATE:
+            if send.kind is _STATE:
                 if drone.link.send_state(now):
                     text = send.text
                     if text is not drone._state_text:

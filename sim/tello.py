@@ -145,6 +145,8 @@ FRAME_MEMORY = 64  # framed indices a drone remembers (unsourced: enough for any
 AP_REPLY = "OK,drone will reboot in 3s"
 _EPS = 1e-9  # the smallest tolerance between instants; see _tol
 _MAX_BOUNDARIES_PER_ADVANCE = 1000  # a few per call in practice; a backstop, not a limit
+# How far before the last boundary found a still drone searches again (_advance_at_rest).
+_REST_MARGIN_S = 1e-3
 
 
 def _tol(t: float) -> float:
@@ -202,6 +204,10 @@ class Send(NamedTuple):  # a NamedTuple: one is built per state packet, so it mu
     to: Peer
     time_s: float
     command_index: int | None = None
+
+
+_STATE = SendKind.STATE
+_new_tuple = tuple.__new__
 
 
 @dataclass
@@ -382,9 +388,17 @@ class SimTello:
         self.vps_ok = True
         self._drift: tuple[float, float] = (0.0, 0.0)  # east, north m/s while hovering
         self._atti_high_since: float | None = None  # ATTI above the auto-land height since
-        # The still power (W) and the drone's state it holds for (_advance_at_rest).
+        # The still power (W) and the drone's state it holds for (_advance_at_rest), and the
+        # instant before which no boundary can fall while that state, the energy and the time
+        # are the ones the rest path itself left (_rest_used_j, _rest_t).
         self._rest_key: tuple[object, ...] | None = None
         self._rest_power_w = 0.0
+        self._rest_clear_s = -math.inf
+        self._rest_used_j = math.nan
+        self._rest_t = math.nan
+        # The last wrapped yaw and the unwrapped value (the same float object) it is of.
+        self._yaw_in: float | None = None
+        self._yaw_out = 0.0
 
     # ----------------------------------------------------------------- model views
     @property
@@ -523,18 +537,21 @@ class SimTello:
         if self.crash_at_s is not None:
             self._check_crash(now_s)
         self._advance(now_s)
-        if now_s >= self._next_state_s - state_early_s - max(_EPS, 8.0 * math.ulp(now_s)):
+        tol = 8.0 * math.ulp(now_s)
+        if now_s >= self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
             self._sample(now_s)
             # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
             # not a burst; a slot served early counts as served. The next slot is always
             # after now, however the division rounds on a large clock: a next packet due at
             # the same instant would never be scheduled again and the stream would stop.
-            slot = math.floor((now_s + state_early_s - self._state_t0) / STATE_PERIOD_S + 1e-6)
-            k = max(self._state_k, slot + 1)
-            while self._state_t0 + k * STATE_PERIOD_S <= now_s:
+            t0 = self._state_t0
+            k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
+            if k < self._state_k:
+                k = self._state_k
+            while t0 + k * STATE_PERIOD_S <= now_s:
                 k += 1
             self._state_k = k
-            self._next_state_s = self._state_t0 + self._state_k * STATE_PERIOD_S
+            self._next_state_s = t0 + k * STATE_PERIOD_S
         out, self._pending = self._pending, []
         return out
 
@@ -1109,19 +1126,44 @@ class SimTello:
         no move, stick or drift: most ticks of a run), when no boundary falls before ``now_s``:
         the same arithmetic as one pass of the general loop, with the still power worked out
         once per state of the drone. False (nothing changed): a boundary is due, so the
-        general loop must run."""
+        general loop must run.
+
+        While the drone's state (the key), its energy and its time are what this path left
+        them, the next boundary is where it was last found (a still drone's boundaries are a
+        watchdog instant or a battery crossing at constant power), so a tick well before it
+        skips the search; near it (within _REST_MARGIN_S, far above the float error of the
+        energy's running sum) the search runs as before, so every decision is the same.
+        """
         t0 = self._t
-        key = (self.phase, any(self.lamp_rgb), self.powered, self.motor_on, self.power_factor)
+        phase = self.phase
+        key = (phase, self.lamp_rgb, self.powered, self.motor_on, self.power_factor,
+               self._last_activity_s, self.critical_pct, self.start_battery_pct,
+               self.capacity_j)  # fmt: skip
         if key != self._rest_key:
             self._rest_key, self._rest_power_w = key, self._power_w(0.0, 0.0, 0.0)
+            self._rest_clear_s = -math.inf
         power = self._rest_power_w
-        kind, t_ev = self._next_boundary(t0, power)
-        t1 = now_s if now_s <= t_ev else t_ev
-        end = t1 if t1 > t0 else t0
-        if kind is not None and t_ev <= end + max(_EPS, 8.0 * math.ulp(end)):
-            return False
-        if t1 > t0:
-            self._integrate(t0, t1, power, _STILL)
+        if (
+            now_s < self._rest_clear_s
+            and t0 == self._rest_t
+            and (self.energy_used_j == self._rest_used_j)
+        ):
+            t1 = now_s
+        else:
+            kind, t_ev = self._next_boundary(t0, power)
+            t1 = now_s if now_s <= t_ev else t_ev
+            end = t1 if t1 > t0 else t0
+            if kind is not None and t_ev <= end + max(_EPS, 8.0 * math.ulp(end)):
+                return False
+            self._rest_clear_s = t_ev - _REST_MARGIN_S - 1e-9 * abs(t_ev) if kind else math.inf
+        if t1 > t0:  # _integrate(t0, t1, power, _STILL) for a still drone without field realism
+            dt = t1 - t0
+            self.energy_used_j += power * dt
+            if phase is not Phase.LANDED:
+                self.motor_time_s += dt
+            self.velocity_mps = _STILL
+            self._t = t1
+        self._rest_t, self._rest_used_j = self._t, self.energy_used_j
         return True
 
     def _next_boundary(self, t0: float, power_w: float) -> tuple[_Boundary | None, float]:
@@ -1311,11 +1353,22 @@ class SimTello:
         return format_state(self._state_values())
 
     def _sample(self, t: float) -> None:
-        # The views read once (this runs at 10 Hz for every drone of every run).
-        yaw = _wrap_deg(self._yaw)
-        bat = max(0.0, self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j)
+        # The views read once (this runs at 10 Hz for every drone of every run); the yaw is
+        # wrapped again only when the model's yaw is another float than last time.
+        raw_yaw = self._yaw
+        if raw_yaw is self._yaw_in:
+            yaw = self._yaw_out
+        else:
+            yaw = self._yaw_out = _wrap_deg(raw_yaw)
+            self._yaw_in = raw_yaw
+        bat = self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j
+        if not bat > 0.0:  # max(0.0, bat), as battery_pct
+            bat = 0.0
         flying, lit = self.phase is not Phase.LANDED, any(self.lamp_rgb)
-        self.trace.append(TraceSample(t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
+        # tuple.__new__ directly: a NamedTuple's own __new__ is a Python call (twice a tick).
+        self.trace.append(
+            _new_tuple(TraceSample, (t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
+        )
         if self.sdk_mode and self.state_to is not None:
             # A drone at rest sends the same string 10 times a second: format it once. The
             # string is a function of this key (with field realism also of the heat and of
@@ -1330,7 +1383,9 @@ class SimTello:
                 if v != self._state_memo[0]:
                     self._state_memo = (v, format_state(v))
                 self._state_key = key
-            self._pending.append(Send(SendKind.STATE, self._state_memo[1], self.state_to, t))
+            self._pending.append(
+                _new_tuple(Send, (_STATE, self._state_memo[1], self.state_to, t, None))
+            )
 
 
 def _choice(value: object, allowed: tuple[str, ...]) -> str:

@@ -78,6 +78,8 @@ class NetworkStats:
 class Endpoint:
     """A bound address: ``sendto`` onto the network, ``recvfrom`` what has arrived."""
 
+    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links")
+
     def __init__(self, network: DatagramNetwork, address: Address) -> None:
         self._net = network
         self.address: Address = address
@@ -85,16 +87,33 @@ class Endpoint:
         self.closed = False
         # Called when a datagram lands (the owner may note that it has work now).
         self.on_arrival: Callable[[], None] | None = None
+        # This endpoint's links by destination (the network's own, looked up once each).
+        self._links: dict[Address, _LinkState] = {}
 
     @property
     def pending(self) -> bool:
         return bool(self._inbox)
 
     def sendto(self, data: bytes, to: Address) -> None:
-        if not self.closed:
-            if type(data) is not bytes:
-                data = bytes(data)  # a bytearray the sender may reuse
-            self._net.send(self.address, to, data)
+        if self.closed:
+            return
+        if type(data) is not bytes:
+            data = bytes(data)  # a bytearray the sender may reuse
+        link = self._links.get(to)
+        net = self._net
+        if link is None:
+            link = self._links[to] = net._link(self.address, to)
+        if link.rng is None:  # DatagramNetwork.send's fixed-latency path, written out here:
+            # this runs for every datagram of a run (state packets, MAVLink, commands).
+            now = net._now_s()
+            net.stats.sent += 1
+            due = now + link.latency_s
+            if due < link.last_due_s:
+                due = link.last_due_s
+            link.last_due_s = due
+            heapq.heappush(net._heap, (due, next(net._seq), to, data, self.address))
+        else:
+            net._send_on(link, self.address, to, data)
 
     def recvfrom(self) -> tuple[bytes, Address] | None:
         """The oldest datagram that has arrived and its source, or None."""
@@ -116,12 +135,13 @@ class Endpoint:
 
 
 class _LinkState:
-    __slots__ = ("profile", "rng", "last_due_s")
+    __slots__ = ("profile", "rng", "last_due_s", "latency_s")
 
     def __init__(self, profile: LinkProfile, rng: random.Random | None) -> None:
         self.profile = profile
         self.rng = rng
         self.last_due_s = -float("inf")
+        self.latency_s = profile.latency_s
 
 
 class DatagramNetwork:
@@ -162,6 +182,8 @@ class DatagramNetwork:
         self._profiles[(src_ip, dst_ip)] = profile
         for key in [k for k in self._links if (k[0][0], k[1][0]) == (src_ip, dst_ip)]:
             del self._links[key]
+        for ep in self._bound.values():  # their lookups of a link now gone
+            ep._links.clear()
 
     def _unbind(self, ep: Endpoint) -> None:
         if self._bound.get(ep.address) is ep:
@@ -170,19 +192,33 @@ class DatagramNetwork:
     # -- traffic
 
     def send(self, src: Address, dst: Address, data: bytes) -> None:
-        now = self._now_s()
-        self.stats.sent += 1
+        link = self._links.get((src, dst))
+        if link is None:
+            link = self._link(src, dst)
+        if link.rng is None:
+            now = self._now_s()
+            self.stats.sent += 1
+            due = max(now + link.latency_s, link.last_due_s)
+            link.last_due_s = due
+            heapq.heappush(self._heap, (due, next(self._seq), dst, data, src))
+        else:
+            self._send_on(link, src, dst, data)
+
+    def _link(self, src: Address, dst: Address) -> _LinkState:
+        """The directed link ``src`` -> ``dst``, made on its first datagram."""
         link = self._links.get((src, dst))
         if link is None:
             profile = self._profiles.get((src[0], dst[0]), self.default)
             rng = None if profile.ideal else random.Random(f"{self.seed}:{src}->{dst}")
             link = self._links[(src, dst)] = _LinkState(profile, rng)
+        return link
+
+    def _send_on(self, link: _LinkState, src: Address, dst: Address, data: bytes) -> None:
+        """One datagram on an impaired link (one with a generator)."""
+        now = self._now_s()
+        self.stats.sent += 1
         p, rng = link.profile, link.rng
-        if rng is None:
-            due = max(now + p.latency_s, link.last_due_s)
-            link.last_due_s = due
-            heapq.heappush(self._heap, (due, next(self._seq), dst, data, src))
-            return
+        assert rng is not None
         # Draw every number every time so one rate never shifts another's sequence.
         lost = rng.random() < p.loss
         dup = rng.random() < p.duplicate
@@ -208,14 +244,19 @@ class DatagramNetwork:
 
     def deliver_due(self, now_s: float) -> int:
         """Hand every datagram due by ``now_s`` to its endpoint; returns how many arrived."""
-        heap, n = self._heap, 0
+        heap = self._heap
+        if not heap or heap[0][0] > now_s:  # most calls (the loop asks after every step)
+            return 0
+        bound, stats, n = self._bound, self.stats, 0
         while heap and heap[0][0] <= now_s:
             _, _, dst, data, src = heapq.heappop(heap)
-            ep = self._bound.get(dst)
+            ep = bound.get(dst)
             if ep is None:
-                self.stats.unreachable += 1
+                stats.unreachable += 1
                 continue
-            ep._arrive(data, src)
-            self.stats.delivered += 1
+            ep._inbox.append((data, src))  # Endpoint._arrive, written out
+            stats.delivered += 1
             n += 1
+            if ep.on_arrival is not None:
+                ep.on_arrival()
         return n
