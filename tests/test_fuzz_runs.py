@@ -163,3 +163,23 @@ def test_fuzz_flies_plain_firmware_when_asked(scene: Any, monkeypatch: pytest.Mo
         r = run_schedule(with_firmware(scene, firmware), schedule)
         assert r.passed, [v.line() for v in r.violations]
         assert found and set(found) == {expected}, (firmware, found)
+
+
+def test_a_batch_that_owns_the_collector_judges_alike_and_gives_it_back(scene: Any) -> None:
+    """``own_gc`` (the CLI's batch): the shared heap is frozen while the batch runs, each seed's
+    garbage is collected when it ends, and the outcome is what a plain run gives."""
+    import gc
+
+    frozen0, enabled0 = gc.get_freeze_count(), gc.isenabled()
+    seen: list[tuple[int, bool, int]] = []
+
+    def on_result(r: Any) -> None:
+        seen.append((gc.get_freeze_count(), gc.isenabled(), gc.collect()))
+
+    owned = run_batch([scene], BatchOptions(seeds=2, profile="harsh", shrink=0, own_gc=True,
+                                            on_result=on_result))  # fmt: skip
+    assert (gc.get_freeze_count(), gc.isenabled()) == (frozen0, enabled0)
+    # Frozen during the batch; nothing left in cycles once a seed is over.
+    assert all(f > frozen0 and on and left < 100 for f, on, left in seen), seen
+    plain = [run_seed(scene, s, "harsh") for s in (0, 1)]
+    assert [(r.violations, r.sim_s) for r in owned] == [(r.violations, r.sim_s) for r in plain]

@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
                 seeds=args.seeds, seed_start=args.seed_start, profile=args.profile,
                 jobs=args.jobs, kept=args.faults, runs_dir=args.keep_runs,
                 keep_runs=bool(args.keep_runs), shrink=max(0, args.shrink),
-                on_result=on_result, stop=args.stop,
+                on_result=on_result, stop=args.stop, own_gc=True,
             ),
         )  # fmt: skip
     finally:

@@ -31,7 +31,10 @@ deterministic path, no sockets or threads, so any number can run side by side.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import gc
 import json
 import shutil
 import tempfile
@@ -383,6 +386,44 @@ def run_schedule(
 # --- batches --------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _shared_heap(on: bool) -> Iterator[None]:
+    """While a batch runs, what every seed shares (the imports, the scenes and their plans)
+    is moved out of the collector's sight (``gc.freeze``, once: forked workers inherit it),
+    so a collection walks only what the seed made; restored when the batch ends."""
+    if not on:
+        yield
+        return
+    gc.collect()  # nothing already garbage is frozen
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+@contextlib.contextmanager
+def _seed_heap(on: bool) -> Iterator[None]:
+    """One seed with the automatic collector off, then one collection of what it left.
+
+    A seed leaves some 57,000 objects in reference cycles (the stack's components and their
+    callbacks); the collector's own schedule ran about 150 young and one full collection per
+    seed over the whole heap (0.15 to 0.25 CPU s of a three-station seed), where one
+    collection at the seed's end over what the seed made takes 0.03 to 0.05
+    (docs/simulation.md#cost). Nothing a run decides depends on when garbage goes."""
+    if not on:
+        yield
+        return
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.collect()
+        if was:
+            gc.enable()
+
+
 @dataclass(frozen=True)
 class _Job:
     scene: FuzzScene
@@ -391,11 +432,13 @@ class _Job:
     kept: tuple[int, ...] | None
     runs_dir: str | None
     keep_runs: bool
+    own_gc: bool = False
 
 
 def _run_job(job: _Job, stop: threading.Event | None = None) -> SeedResult:
-    return run_seed(job.scene, job.seed, job.profile, kept=job.kept, runs_dir=job.runs_dir,
-                    keep_runs=job.keep_runs, stop=stop)  # fmt: skip
+    with _seed_heap(job.own_gc):
+        return run_seed(job.scene, job.seed, job.profile, kept=job.kept,
+                        runs_dir=job.runs_dir, keep_runs=job.keep_runs, stop=stop)  # fmt: skip
 
 
 @dataclass
@@ -411,6 +454,9 @@ class BatchOptions:
     shrink_runs: int = 40  # runs one shrink may spend
     on_result: Callable[[SeedResult], None] | None = None
     stop: threading.Event | None = None  # the CLI's token: no new seed starts once set
+    # The batch owns the garbage collector (:func:`_seed_heap`): for a process that runs only
+    # the batch (the CLI); a process that goes on after it (a test) keeps its own.
+    own_gc: bool = False
 
 
 def _results(
@@ -451,8 +497,14 @@ def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedRe
     """Every scene under seeds ``seed_start .. seed_start + seeds - 1``; failing seeds are
     then shrunk (:func:`gcs.fuzz.shrink.shrink`), the first ``options.shrink`` of them."""
     profile_named(options.profile)  # a bad name fails before anything flies
+    with _shared_heap(options.own_gc):
+        return _batch(scenes, options)
+
+
+def _batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedResult]:
+    o = options
     jobs = [
-        _Job(sc, seed, options.profile, options.kept, options.runs_dir, options.keep_runs)
+        _Job(sc, seed, o.profile, o.kept, o.runs_dir, o.keep_runs, o.own_gc)
         for sc in scenes
         for seed in range(options.seed_start, options.seed_start + options.seeds)
     ]
@@ -471,14 +523,18 @@ def run_batch(scenes: Sequence[FuzzScene], options: BatchOptions) -> list[SeedRe
         if len(r.schedule.faults) <= 1:
             continue
         shrunk += 1
+        rerun = functools.partial(_rerun, own_gc=options.own_gc)
         results[i] = shrink(
-            by_path[r.scene], r, options.profile, run=_rerun, budget=options.shrink_runs
+            by_path[r.scene], r, options.profile, run=rerun, budget=options.shrink_runs
         )
     return results
 
 
-def _rerun(scene: FuzzScene, seed: int, profile: str, kept: Sequence[int]) -> SeedResult:
-    return run_seed(scene, seed, profile, kept=kept)
+def _rerun(
+    scene: FuzzScene, seed: int, profile: str, kept: Sequence[int], *, own_gc: bool = False
+) -> SeedResult:
+    with _seed_heap(own_gc):
+        return run_seed(scene, seed, profile, kept=kept)
 
 
 def result_json(r: SeedResult, profile: str, firmware: str | None = None) -> str:
