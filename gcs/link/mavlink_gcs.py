@@ -39,6 +39,9 @@ from planner.stopping import ThreadGroup
 __all__ = ["GcsLink", "MessageListener"]
 
 
+_STAMP = struct.Struct(">Q")
+
+
 class _TlogWriter:
     """A ``.tlog`` as MAVProxy writes it: 8-byte big-endian µs timestamp + the raw frame.
 
@@ -53,13 +56,15 @@ class _TlogWriter:
         self._lock = threading.Lock()
         self._last_usec = 0
 
-    def write(self, buf: bytes) -> None:
+    def write(self, buf: bytes | bytearray) -> None:
         with self._lock:
             # Stamped under the lock and never backwards: two threads write (sends, receives).
-            usec = max(self._last_usec, int((self._epoch0_s + self._clock.now()) * 1e6))
+            usec = int((self._epoch0_s + self._clock.now()) * 1e6)
+            if usec < self._last_usec:
+                usec = self._last_usec
             self._last_usec = usec
             if not self._file.closed:
-                self._file.write(struct.pack(">Q", usec) + buf)
+                self._file.write(_STAMP.pack(usec) + buf)
 
     def close(self) -> None:
         with self._lock:
@@ -151,6 +156,7 @@ class GcsLink:
         self._params: list[tuple[ParamSetTransaction, Future[float | None]]] = []
         self._stop = threading.Event()
         self._changed = threading.Condition(self._lock)
+        self._waiters = 0  # threads in wait_for: a message wakes them (none on lockstep)
         self._next_heartbeat_s = -math.inf
         self._due_s: float | None = None  # next_deadline_s, cached (lockstep)
         self._text_id = 0  # the last STATUSTEXT chunk id said
@@ -251,17 +257,13 @@ class GcsLink:
 
     def vehicles(self) -> dict[int, VehicleTelemetry]:
         """A snapshot copy of every vehicle seen so far."""
-        import copy
-
         with self._lock:
-            return {k: copy.copy(v) for k, v in self.telemetry.vehicles.items()}
+            return {k: v.copy() for k, v in self.telemetry.vehicles.items()}
 
     def vehicle(self, sysid: int) -> VehicleTelemetry | None:
-        import copy
-
         with self._lock:
             v = self.telemetry.vehicles.get(sysid)
-            return copy.copy(v) if v is not None else None
+            return v.copy() if v is not None else None
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Wait (simulated seconds) until ``predicate()`` holds; re-checked on every message."""
@@ -271,7 +273,11 @@ class GcsLink:
                 left = deadline - self.clock.now()
                 if left <= 0 or self._stop.is_set():
                     return predicate()
-                self._changed.wait(min(self.clock.wall_timeout(left) or 0.0, 0.2))
+                self._waiters += 1
+                try:
+                    self._changed.wait(min(self.clock.wall_timeout(left) or 0.0, 0.2))
+                finally:
+                    self._waiters -= 1
         return True
 
     def wait_vehicles(self, count: int, timeout_s: float, *, settle_s: float = 0.0) -> list[int]:
@@ -419,8 +425,9 @@ class GcsLink:
 
     def step(self, now_s: float) -> None:
         """Everything due at ``now_s`` (no thread): every frame that arrived, then timeouts."""
-        while getattr(self._conn, "pending", False):
-            msg = self._conn.recv_msg()
+        conn = self._conn
+        while getattr(conn, "pending", False):
+            msg = conn.recv_msg()
             if msg is not None:
                 self._handle(msg, now_s)
         self._handle(None, now_s)
@@ -430,33 +437,39 @@ class GcsLink:
         they return and the 1 Hz heartbeat."""
         self._due_s = None
         out: list[Any] = []
-        if msg is not None and msg.get_type() != "BAD_DATA":
-            self.messages_received += 1
-            if self._tlog is not None:
-                self._tlog.write(bytes(msg.get_msgbuf()))
-            with self._lock:
+        listeners: Sequence[MessageListener] = ()
+        with self._lock:
+            if msg is not None and msg.get_type() != "BAD_DATA":
+                self.messages_received += 1
+                if self._tlog is not None:
+                    self._tlog.write(msg.get_msgbuf())
                 v = self.telemetry.on_message(msg, now)
                 if self._set_rates and v is not None and v.sysid not in self._rates_set:
                     self._rates_set.add(v.sysid)
                     out += _stream_requests(v.sysid)
-                for up, _ in self._uploads.values():
-                    out += up.on_message(msg, now)
-                for tx, _ in self._commands.values():
-                    out += tx.on_message(msg, now)
-                for ptx, _ in self._params:
-                    out += ptx.on_message(msg, now)
-                listeners = list(self._listeners) if self._listeners else ()
-            for listener in listeners:
-                listener(msg, now)
-        with self._lock:
-            if self._uploads or self._commands or self._params:
-                out += self._poll(now)
-            if msg is not None:
-                self._changed.notify_all()
+                # Most messages arrive with no transaction open: only a stream's update.
+                if self._uploads or self._commands or self._params:
+                    for up, _ in self._uploads.values():
+                        out += up.on_message(msg, now)
+                    for tx, _ in self._commands.values():
+                        out += tx.on_message(msg, now)
+                    for ptx, _ in self._params:
+                        out += ptx.on_message(msg, now)
+                if self._listeners:
+                    listeners = list(self._listeners)
+        for listener in listeners:
+            listener(msg, now)
+        if msg is not None or self._uploads or self._commands or self._params:
+            with self._lock:
+                if self._uploads or self._commands or self._params:
+                    out += self._poll(now)
+                if msg is not None and self._waiters:
+                    self._changed.notify_all()
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + self._heartbeat_period_s
             out.append(self._heartbeat())
-        self._send_all(out)
+        if out:
+            self._send_all(out)
 
     def _poll(self, now: float) -> list[Any]:
         """Every transaction's timeouts at ``now``; the finished ones settled (under the lock)."""

@@ -70,6 +70,13 @@ class VehicleTelemetry:
     # healthy: it cannot fly on them (the bridge clears them while its Tello is silent).
     link_lost: bool = False
 
+    def copy(self) -> VehicleTelemetry:
+        """A shallow copy, as ``copy.copy`` makes it (at a fifth of its cost: the dispatcher
+        takes a snapshot of every vehicle at every tick)."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        return new
+
     @property
     def flying(self) -> bool:
         """Off the ground by its landed state, or armed (a vehicle arms just before takeoff)."""
