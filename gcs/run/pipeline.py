@@ -262,7 +262,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         sitl: dict[str, Any] | None = None
         sitl_tracks: dict[str, list[Any]] | None = None
         if stack is not None:
-            sitl_tracks = sitl_track_samples(stack, plan.scenario.base, result.t0_s)
+            if options.figures:  # the tracks are the figures' alone (fuzz draws none)
+                sitl_tracks = sitl_track_samples(stack, plan.scenario.base, result.t0_s)
             verdict = judge_embedded(
                 plan,
                 stack,

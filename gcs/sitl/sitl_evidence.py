@@ -4,8 +4,10 @@ and command records written to the run folder, and its counters."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
+import operator
 import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -196,13 +198,15 @@ STREAM_PERIOD_S = 0.5  # wall seconds between appends while flying (what a kill 
 VERDICT_INPUTS = "verdict_inputs.json"
 
 
-def _trace_row(t: Any) -> str:
-    # One %-format for the whole row (the same text as per-field f-strings, at a third of
-    # the cost: this runs for every 10 Hz sample of every drone).
-    return "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n" % (  # noqa: UP031
-        t.time_s, t.x_m, t.y_m, t.height_m, t.yaw_deg, t.battery_pct, int(t.flying),
-        int(t.lamp_on),
-    )  # fmt: skip
+_TRACE_ROW = "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n"
+_TRACE_FIELDS = operator.attrgetter(*TRACE_HEADER.strip().split(","))
+
+
+def _trace_rows(rows: Sequence[Any]) -> str:
+    """The CSV lines of ``rows``: one %-format of all their fields (this runs for every 10 Hz
+    sample of every drone; a format per row costs a quarter more, per-field f-strings three
+    times as much); %d writes a flag as 1 or 0, as ``int()`` does."""
+    return (_TRACE_ROW * len(rows)) % tuple(itertools.chain.from_iterable(map(_TRACE_FIELDS, rows)))
 
 
 def _record_line(c: Any) -> str:
@@ -270,7 +274,7 @@ class EvidenceStream:
                 trace_rows = list(d.trace[n_trace:])
                 commands = list(d.record[n_record:])
                 reply_rows = list(d.replies[n_replies:])
-                files[0].writelines(_trace_row(t) for t in trace_rows)
+                files[0].write(_trace_rows(trace_rows))
                 files[1].writelines(_record_line(c) for c in commands)
                 files[2].writelines(_reply_line(r) for r in reply_rows)
                 for f in files:

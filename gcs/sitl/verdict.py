@@ -52,7 +52,9 @@ Pure functions over plain data: the run hands in the traces and records; tests c
 
 from __future__ import annotations
 
+import itertools
 import math
+import operator
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -207,6 +209,9 @@ class Swap:
     users: tuple[str, ...]
 
 
+_SEPARATION_FIELDS = operator.attrgetter("time_s", "x_m", "y_m", "height_m", "flying")
+
+
 def separation(
     drones: Sequence[DroneEvidence],
     *,
@@ -217,8 +222,12 @@ def separation(
     frame): :func:`planner.deconflict.separation_report`. An invariant for any run."""
     tracks = {}
     for d in drones:
-        rows = np.array(
-            [(s.time_s, s.x_m, s.y_m, s.height_m, s.flying) for s in d.trace], dtype=np.float64
+        # Straight from the samples' fields into one array (no tuple per sample: a run's
+        # 13 traces hold some 47,000 samples).
+        rows = np.fromiter(
+            itertools.chain.from_iterable(map(_SEPARATION_FIELDS, d.trace)),
+            dtype=np.float64,
+            count=5 * len(d.trace),
         ).reshape(-1, 5)
         rows = rows[rows[:, 0] >= start_s]
         rows[:, 1] += d.scene_offset_m[0]
