@@ -20,7 +20,7 @@ import contextlib
 import math
 import struct
 import threading
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -30,7 +30,7 @@ from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
 from gcs.link.mavlink_ids import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.link.mission_upload import MissionUpload, UploadOutcome
 from gcs.link.param_set import ParamSetTransaction
-from gcs.link.telemetry import TelemetryCache, VehicleTelemetry, stream_requests
+from gcs.link.telemetry import STREAM_RATES_HZ, TelemetryCache, VehicleTelemetry, stream_requests
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
@@ -74,9 +74,9 @@ class _TlogWriter:
 MessageListener = Callable[[Any, float], None]
 
 
-def _stream_requests(sysid: int) -> list[Any]:
-    """SET_MESSAGE_INTERVAL for each stream the station reads (its rate) and each it does not
-    (off): :func:`gcs.link.telemetry.stream_requests`."""
+def _stream_requests(sysid: int, requests: Iterable[tuple[str, float]]) -> list[Any]:
+    """SET_MESSAGE_INTERVAL for each ``(stream, interval µs)`` (−1: off):
+    :func:`gcs.link.telemetry.stream_requests`."""
     return [
         mavlink.MAVLink_command_long_message(
             sysid,
@@ -91,7 +91,7 @@ def _stream_requests(sysid: int) -> list[Any]:
             0,
             0,
         )  # fmt: skip
-        for name, interval_us in stream_requests()
+        for name, interval_us in requests
     ]
 
 
@@ -136,9 +136,10 @@ class GcsLink:
         owner calls :meth:`step` when :meth:`next_deadline_s` comes. ``set_rates`` (on every
         path) asks every vehicle, once when first heard, for the streams the station reads at
         the rates it needs and for none of the others
-        (:data:`gcs.link.telemetry.STREAM_RATES_HZ`): packing and parsing what nobody reads
-        was a third of a simulated run's MAVLink work. ``False`` keeps the vehicle's own
-        defaults (a test that wants to hear every stream)."""
+        (:data:`gcs.link.telemetry.STREAM_RATES_HZ`; a dashboard asks for what it shows
+        besides with :meth:`ask_streams`): packing and parsing what nobody reads was a third
+        of a simulated run's MAVLink work. ``False`` keeps the vehicle's own defaults (a test
+        that wants to hear every stream)."""
         self.url = url
         self.clock = clock
         self.own_sysid = own_sysid
@@ -176,7 +177,8 @@ class GcsLink:
         self._closed = False
         self.messages_received = 0
         self._set_rates = set_rates
-        self._rates_set: set[int] = set()  # vehicles asked for their streams
+        self._rates: dict[str, float] = dict(STREAM_RATES_HZ)  # what every vehicle is asked
+        self._asked: dict[int, set[str]] = {}  # per vehicle heard: the streams asked on
 
     # -- lifecycle
 
@@ -361,6 +363,15 @@ class GcsLink:
     def send(self, msg: Any) -> None:
         self._send_all([msg])
 
+    def ask_streams(self, rates: Mapping[str, float]) -> None:
+        """Ask every vehicle for these streams too (name → Hz), as a view that shows them does
+        (:data:`gcs.link.telemetry.DASHBOARD_STREAMS_HZ`): a vehicle already heard is asked
+        when its next message comes, in the link's own thread or step (so any thread may
+        call this), one heard later when first heard. Idempotent; nothing without
+        ``set_rates``."""
+        with self._lock:
+            self._rates.update(rates)
+
     def say(self, severity: int, text: str) -> None:
         """A STATUSTEXT from the station (MAVLink 2 chunks beyond 50 characters): a bridge
         tells it to every other ground station linked to it
@@ -444,9 +455,15 @@ class GcsLink:
                 if self._tlog is not None:
                     self._tlog.write(msg.get_msgbuf())
                 v = self.telemetry.on_message(msg, now)
-                if self._set_rates and v is not None and v.sysid not in self._rates_set:
-                    self._rates_set.add(v.sysid)
-                    out += _stream_requests(v.sysid)
+                if self._set_rates and v is not None:
+                    asked = self._asked.get(v.sysid)
+                    if asked is None:
+                        self._asked[v.sysid] = set(self._rates)
+                        out += _stream_requests(v.sysid, stream_requests(self._rates))
+                    elif len(asked) != len(self._rates):  # a view asked for more since
+                        more = [(k, 1e6 / hz) for k, hz in self._rates.items() if k not in asked]
+                        asked.update(self._rates)
+                        out += _stream_requests(v.sysid, more)
                 # Most messages arrive with no transaction open: only a stream's update.
                 if self._uploads or self._commands or self._params:
                     for up, _ in self._uploads.values():

@@ -109,20 +109,24 @@ _GCS_TYPES = {
 
 # What the station asks every vehicle to stream, once when it first hears it, with
 # SET_MESSAGE_INTERVAL (as QGC and MAVSDK set the rates of what they show): each stream the
-# cache reads at the rate the station needs (Hz), every other default stream off. The heartbeat
+# station decides on at the rate it needs (Hz), every other default stream off. The heartbeat
 # is left at the vehicle's own 1 Hz (it is the link's liveness). BATTERY_STATUS is the
 # battery the dispatcher's forecast reads (SYS_STATUS's copy only until the first one comes):
 # with it off, the held-plan scene three-stations-45pct-fleet11 went dark at every seed
-# (tests/test_plan_holds.py). GLOBAL_POSITION_INT is for the dashboard's map and heading,
-# LOCAL_POSITION_NED for the dispatcher (docs/simulation.md#cost).
+# (tests/test_plan_holds.py). LOCAL_POSITION_NED is the dispatcher's position
+# (docs/simulation.md#cost).
 STREAM_RATES_HZ: Mapping[str, float] = MappingProxyType({
     "SYS_STATUS": 1.0,
     "BATTERY_STATUS": 1.0,
-    "GLOBAL_POSITION_INT": 1.0,
     "LOCAL_POSITION_NED": 1.0,
     "EXTENDED_SYS_STATE": 1.0,
     "MISSION_CURRENT": 1.0,
 })  # fmt: skip
+# What a dashboard shows besides: the map's latitude, longitude and height and the heading.
+# Asked for by the view that shows them (:meth:`gcs.link.mavlink_gcs.GcsLink.ask_streams`),
+# off otherwise: nothing that decides reads it, and a run nobody watches (fuzz, regress)
+# packed and parsed 3,700 of them a three-station seed (13 % of its MAVLink messages).
+DASHBOARD_STREAMS_HZ: Mapping[str, float] = MappingProxyType({"GLOBAL_POSITION_INT": 1.0})
 UNREAD_STREAMS = (
     "GPS_RAW_INT",
     "ATTITUDE",
@@ -133,12 +137,11 @@ UNREAD_STREAMS = (
 )
 
 
-def stream_requests() -> list[tuple[str, float]]:
+def stream_requests(rates: Mapping[str, float] = STREAM_RATES_HZ) -> list[tuple[str, float]]:
     """``(message, interval µs)`` for each SET_MESSAGE_INTERVAL the station sends a vehicle
-    (−1: off)."""
-    return [(name, 1e6 / hz) for name, hz in STREAM_RATES_HZ.items()] + [
-        (name, -1.0) for name in UNREAD_STREAMS
-    ]
+    when it first hears it: each of ``rates`` on, every other stream off (−1)."""
+    off = [name for name in (*DASHBOARD_STREAMS_HZ, *UNREAD_STREAMS) if name not in rates]
+    return [(name, 1e6 / hz) for name, hz in rates.items()] + [(name, -1.0) for name in off]
 
 
 class TelemetryCache:

@@ -59,10 +59,14 @@ def stations_lit(duties: Iterable[Duty]) -> int:
 
 def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
     """A ``gcs.views.dashboard.DashboardFrame`` of the run right now."""
+    from gcs.link.telemetry import DASHBOARD_STREAMS_HZ
     from gcs.views.dashboard import DashboardFrame, EventLine
     from gcs.views.telemetry_view import drone_views
 
     link = orch.link
+    # The map's position and the heading come from a stream only a view reads: shown, it is
+    # asked for (from the next message of each vehicle on; until then they show blank).
+    link.ask_streams(DASHBOARD_STREAMS_HZ)
     now_s = orch.run_s() if orch.dispatcher is not None else 0.0
     phases: dict[int, str] = {}
     left: dict[int, float] = {}

@@ -119,7 +119,11 @@ class TelemetryEvents:
 
 
 def telemetry_events(link: GcsLink) -> TelemetryEvents:
-    """A :class:`TelemetryEvents` listening on ``link``."""
+    """A :class:`TelemetryEvents` listening on ``link`` (which asks the vehicles for what the
+    dashboard shows besides what the station reads: the heading)."""
+    from gcs.link.telemetry import DASHBOARD_STREAMS_HZ
+
     events = TelemetryEvents(link)
     link.add_listener(events.on_message)
+    link.ask_streams(DASHBOARD_STREAMS_HZ)
     return events
