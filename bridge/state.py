@@ -19,7 +19,14 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import NamedTuple
 
-__all__ = ["StateGate", "StateValue", "TelloState", "implausible_jumps", "parse_state"]
+__all__ = [
+    "PairMemo",
+    "StateGate",
+    "StateValue",
+    "TelloState",
+    "implausible_jumps",
+    "parse_state",
+]
 
 StateValue = int | float | str | tuple[int, ...]
 
@@ -31,7 +38,17 @@ _GLUABLE_KEYS = frozenset({"vgx", "vgy", "vgz", "pitch", "roll", "yaw", "h", "ba
 
 
 def _value(text: str) -> StateValue:
-    text = text.replace(" ", "")
+    if " " in text:
+        text = text.replace(" ", "")
+    # The common shapes first, by str methods (what the regexes below accept, as quickly:
+    # ``isdecimal`` is ``\d``): ``87``, ``-2``, ``45.20``, ``-1000.00``. This runs for every
+    # field of every state string that is not a repeat (about 20 a packet).
+    body = text[1:] if text[:1] in ("-", "+") else text
+    if body.isdecimal():
+        return int(text)
+    head, dot, tail = body.partition(".")
+    if dot and head.isdecimal() and (not tail or tail.isdecimal()):
+        return float(text)
     if _INT.match(text):
         return int(text)
     if _FLOAT.match(text):
@@ -43,9 +60,22 @@ def _value(text: str) -> StateValue:
     return text
 
 
-def _fields(text: str) -> dict[str, StateValue]:
+PairMemo = dict[str, tuple[str, StateValue]]
+MEMO_PAIRS = 4096  # a memo holding more is emptied (bounded memory; hits are what matter)
+
+
+def _fields(text: str, memo: PairMemo | None = None) -> dict[str, StateValue]:
+    """The pairs of ``text``; ``memo`` (the caller's) remembers what each ``key:value`` pair
+    as sent parsed to: a pair is a pure function of its text, and most pairs of a flying
+    drone's new string are the same as in its last one (``mid:-1``, ``bat:87``, ``templ:63``)."""
     out: dict[str, StateValue] = {}
     for pair in text.split(";"):
+        if memo is not None:
+            hit = memo.get(pair)
+            if hit is not None:
+                out[hit[0]] = hit[1]
+                continue
+        sent = pair
         pair = pair.strip()
         if not pair:
             continue
@@ -57,7 +87,9 @@ def _fields(text: str) -> dict[str, StateValue]:
                 out[glued.group(1)] = _value(glued.group(2))
             continue
         if key:
-            out[key] = _value(raw)
+            value = out[key] = _value(raw)
+            if memo is not None:
+                memo[sent] = (key, value)
     return out
 
 
@@ -165,11 +197,18 @@ class TelloState:
         return value if isinstance(value, tuple) else None
 
 
-def parse_state(data: bytes | str, received_at_s: float = 0.0) -> TelloState:
-    """Parse one state datagram; never raises on content (unreadable pairs are skipped)."""
+def parse_state(
+    data: bytes | str, received_at_s: float = 0.0, memo: PairMemo | None = None
+) -> TelloState:
+    """Parse one state datagram; never raises on content (unreadable pairs are skipped).
+
+    ``memo``: a dict the caller keeps from packet to packet (the transport keeps one) to
+    parse each distinct ``key:value`` pair once; the result is the same without it."""
     text = data.decode("ascii", errors="replace") if isinstance(data, bytes) else data
     text = text.replace("\x00", "").strip()
-    return TelloState(MappingProxyType(_fields(text)), received_at_s)
+    if memo is not None and len(memo) > MEMO_PAIRS:
+        memo.clear()
+    return TelloState(MappingProxyType(_fields(text, memo)), received_at_s)
 
 
 # How far a field may move between two packets before the move is not believed: a slack for

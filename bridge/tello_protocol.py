@@ -491,9 +491,13 @@ class _Stillness:
     moving_cm_s: float
     since_s: float | None = None
     _anchor: tuple[float, float] | None = None  # (height, yaw) at the stretch's start
+    # The same sample again (other than its time) would change nothing: every branch but a
+    # new anchor leaves a state that the same speed, height and heading keep as it is.
+    settled: bool = False
 
     def add(self, t: float, speed_cm_s: float, height_cm: float, yaw_deg: float) -> None:
         a = self._anchor
+        self.settled = True
         if speed_cm_s > self.moving_cm_s:
             self.since_s, self._anchor = None, None
             return
@@ -502,6 +506,7 @@ class _Stillness:
         )
         if a is None or drifted:
             self.since_s, self._anchor = None, (height_cm, yaw_deg)
+            self.settled = False  # the next sample, if still, sets since_s
         elif self.since_s is None:
             self.since_s = t
 
@@ -1001,6 +1006,34 @@ class TelloMatcher:
         if f is None and self._queue:
             return self._start_next(sample.received_at_s)
         return []
+
+    def take_repeat(self, sample: TelloState) -> bool:
+        """Take ``sample`` at once if it carries ``last_state``'s very fields (a drone at rest
+        repeating its string) and :meth:`receive_state` would do nothing with it but note
+        its time: nothing in flight or queued and the stillness already settled for these
+        fields. Then :meth:`next_deadline_s` is unchanged too (idle, it reads neither).
+        False: nothing was taken; feed it to :meth:`receive_state`.
+
+        (Most packets of a seed are such repeats; the transition table allows ``state`` in
+        every state and this one changes none.)"""
+        last = self.last_state
+        if (
+            last is None
+            or sample.fields is not last.fields
+            or self._inflight is not None
+            or self._queue
+            or self._still is None
+            or not self._still.settled
+        ):
+            return False
+        t = sample.received_at_s
+        if t > self._seen_s:
+            self._seen_s = t
+        self.last_state = sample
+        battery = sample.battery_pct
+        if battery is not None:
+            self.battery_pct = battery  # (a keep-alive's answer may have set it since)
+        return True
 
     @_transition("tick")
     def tick(self, now_s: float) -> list[Output]:

@@ -32,7 +32,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, replace
 
-from bridge.state import TelloState, parse_state
+from bridge.state import PairMemo, TelloState, parse_state
 from bridge.tello_protocol import (
     Completed,
     Dropped,
@@ -102,6 +102,10 @@ class TelloDrone:
         self.dropped: list[Dropped] = []
         self._raw_state = b""  # the last state datagram and its parse (see _on_state)
         self._last_parsed: TelloState | None = None
+        # The matcher's next_deadline_s, kept until the transport next feeds the matcher
+        # anything (it is a function of the matcher's own state alone).
+        self._due_s = math.inf
+        self._due_known = False
 
     # -- commands -------------------------------------------------------------------------
 
@@ -208,6 +212,10 @@ class TransportCore:
         self.listener_errors = 0
         self.listener_faults: list[str] = []  # what the listeners raised (the bridge tells it)
         self.foreign_state = 0  # state datagrams from no registered (ip, port): dropped
+        # The earliest of the drones' cached deadlines (None: one of them moved): the loop asks
+        # for it every round, and most rounds no matcher was fed anything.
+        self._due_min: float | None = None
+        self._state_memo: PairMemo = {}  # each distinct state pair parsed once (parse_state)
 
     # -- public ---------------------------------------------------------------------------
 
@@ -221,12 +229,14 @@ class TransportCore:
             if d is None:
                 d = TelloDrone(self, address, config or self.config)
                 self._drones[address] = d
+                self._due_min = None
             return d
 
     def forget(self, address: Address) -> None:
         """Drop a handle (its pending commands complete CANCELLED)."""
         with self._lock:
             d = self._drones.pop((address[0], int(address[1])), None)
+            self._due_min = None
         if d is not None:
             self._deliver(d, d._matcher.cancel_all(self.clock.now(), "forgotten"))
 
@@ -246,24 +256,30 @@ class TransportCore:
 
     def next_deadline_s(self) -> float:
         """The earliest clock value at which a matcher has something due (``inf``: none)."""
+        return self._matchers_due_s()
+
+    def _matchers_due_s(self) -> float:
         with self._lock:
-            return min(
-                (
-                    t
-                    for d in self._drones.values()
-                    if (t := d._matcher.next_deadline_s()) is not None
-                ),
-                default=math.inf,
-            )
+            due = self._due_min
+            if due is None:
+                due = math.inf
+                for d in self._drones.values():
+                    t = d._due_s if d._due_known else self._recompute_due(d)
+                    if t < due:
+                        due = t
+                self._due_min = due
+            return due
 
     def tick_due(self, now: float) -> None:
         """Tick the matchers that have something due at ``now`` and carry out their outputs."""
         with self._lock:
-            work = [
-                (d, d._matcher.tick(now))
-                for d in self._drones.values()
-                if (due := d._matcher.next_deadline_s()) is not None and due <= now
-            ]
+            if self._matchers_due_s() > now:
+                return
+            work = []
+            for d in self._drones.values():
+                if (d._due_s if d._due_known else self._recompute_due(d)) <= now:
+                    work.append((d, d._matcher.tick(now)))
+                    self._fed(d)
         for d, outs in work:
             self._deliver(d, outs)
 
@@ -277,11 +293,24 @@ class TransportCore:
 
     # -- plumbing -------------------------------------------------------------------------
 
+    def _fed(self, d: TelloDrone) -> None:
+        """``d``'s matcher took an input (under the lock): its deadline may have moved."""
+        d._due_known = False
+        self._due_min = None
+
+    @staticmethod
+    def _recompute_due(d: TelloDrone) -> float:
+        t = d._matcher.next_deadline_s()
+        d._due_s = math.inf if t is None else t
+        d._due_known = True
+        return d._due_s
+
     def _cancel_all(self, why: str) -> None:
         now = self.clock.now()
         for d in self.drones:
             with self._lock:
                 outs = d._matcher.cancel_all(now, why)
+                self._fed(d)
                 d._state_changed.notify_all()
             self._deliver(d, outs)
 
@@ -295,6 +324,7 @@ class TransportCore:
                 outs += d._matcher.cancel_all(now, why)
             else:
                 outs = step(d._matcher, self.clock.now())
+            self._fed(d)
         self._deliver(d, outs)
         self._wake()
 
@@ -345,6 +375,7 @@ class TransportCore:
             if d is None:
                 return
             outs = d._matcher.receive_reply(data, self.clock.now())
+            self._fed(d)
         self._deliver(d, outs)
 
     def _on_state(self, data: bytes, src: Address) -> None:
@@ -356,17 +387,26 @@ class TransportCore:
             if d is None:
                 self.foreign_state += 1
                 return
+            m = d._matcher
             if data == d._raw_state and d._last_parsed is not None:
-                # A drone at rest repeats its state string: reuse the parsed (frozen) fields.
+                # A drone at rest repeats its state string: reuse the parsed (frozen) fields,
+                # and an idle matcher takes it without moving its deadline.
                 sample = d._last_parsed.at(now)
+                if m.take_repeat(sample):
+                    outs: list[Output] = []
+                else:
+                    outs = m.receive_state(sample)
+                    self._fed(d)
             else:
-                sample = parse_state(data, now)
+                sample = parse_state(data, now, self._state_memo)
                 d._raw_state, d._last_parsed = data, sample
-            outs = d._matcher.receive_state(sample)
+                outs = m.receive_state(sample)
+                self._fed(d)
             if d._state_waiters:  # (every packet of every drone: no Condition call for nobody)
                 d._state_changed.notify_all()
             listeners = bool(self._listeners)
-        self._deliver(d, outs)
+        if outs:
+            self._deliver(d, outs)
         if listeners:
             self._tell([TransportEvent("state", d.address, now, state=sample)])
 

@@ -153,3 +153,52 @@ def test_bind_and_unreachable_behave_like_udp() -> None:
     assert net.stats.unreachable == 1
     with pytest.raises(SkylampError, match="loss"):
         LinkProfile(loss=1.5)
+
+
+class _DeadlineWitness:
+    """A component after the transport that, each round the loop polls it, checks the
+    transport's cached deadline against every matcher's own (it never needs to run)."""
+
+    def __init__(self, transport: object) -> None:
+        self.tp = transport
+        self.checks = 0
+
+    def next_deadline_s(self) -> float:
+        tp = self.tp
+        cached = tp.next_deadline_s()  # type: ignore[attr-defined]
+        if cached != -math.inf:  # (-inf: a datagram waits in its endpoint)
+            fresh = [d._matcher.next_deadline_s() for d in tp.drones]  # type: ignore[attr-defined]
+            assert cached == min((t for t in fresh if t is not None), default=math.inf)
+            self.checks += 1
+        return math.inf
+
+    def step(self, now_s: float) -> None:
+        raise AssertionError("never due")
+
+
+def test_the_transports_cached_deadline_is_every_matchers_own_through_a_lossy_flight() -> None:
+    """The lockstep transport keeps each matcher's deadline until it next feeds that matcher
+    (most packets are repeats an idle matcher takes without moving it): through takeoffs,
+    moves, lost replies and keep-alives it must always be what the matchers say."""
+    from gcs.sitl.lockstep_edges import LockstepTransport
+    from sim.lockstep.sitl import LockstepSwarm
+    from sim.swarm import SwarmConfig
+
+    clock = VirtualClock(25.0, start_s=100.0)
+    net = DatagramNetwork(clock.now, seed=3)
+    loop = Lockstep(clock, net)
+    tp = LockstepTransport(net, clock)
+    swarm = LockstepSwarm(SwarmConfig(n=2, port=0, speed=25.0, seed=3,
+                                      state_port=tp.state_port), clock, net)  # fmt: skip
+    for d in swarm.drones:
+        net.set_link(d.address[0], "127.0.0.1", LinkProfile(loss=0.2, latency_s=0.01))
+    witness = _DeadlineWitness(tp)
+    for c in (swarm, tp, witness):
+        loop.add(c)
+    drones = [tp.drone(d.address) for d in swarm.drones]
+    drones[0].keepalive = True
+    replies = [d.submit(c) for d in drones for c in ("command", "takeoff", "forward 100", "land")]
+    assert loop.run_until(lambda: all(r.done() for r in replies), 200.0)
+    loop.run_until(None, 20.0)  # on the pads: repeats, keep-alives
+    assert witness.checks > 1000
+    assert sum(len(d.record.motions("forward 100")) for d in swarm.drones) <= 2

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from bridge.state import parse_state
+from bridge.state import _FLOAT, _INT, MEMO_PAIRS, PairMemo, _value, parse_state
 
 pytestmark = pytest.mark.core
 
@@ -58,3 +60,39 @@ def test_unknown_keys_are_kept_and_junk_is_skipped() -> None:
 def test_empty_or_ok_packet_gives_no_fields() -> None:
     assert parse_state(b"").battery_pct is None
     assert parse_state(b"ok").fields == {}
+
+
+def _by_regex(text: str) -> object:
+    """The value rules as the regexes state them (the parser's quick str tests must agree)."""
+    text = text.replace(" ", "")
+    if _INT.match(text):
+        return int(text)
+    if _FLOAT.match(text):
+        return float(text)
+    if "," in text and all(_INT.match(p) for p in text.split(",")):
+        return tuple(int(p) for p in text.split(","))
+    return text
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.text(alphabet="0123456789+-.,e \t٣x", max_size=8))
+def test_the_quick_value_shapes_agree_with_the_regexes(text: str) -> None:
+    got, want = _value(text), _by_regex(text)
+    assert (type(got), got) == (type(want), want)
+
+
+def test_a_pair_memo_gives_each_packet_the_fields_a_fresh_parse_gives() -> None:
+    """The transport keeps a memo of what each ``key:value`` pair parsed to; odd spacing,
+    glued keys, junk and a key sent twice must come out as without it."""
+    memo: PairMemo = {}
+    packets = [EDU_SDK20, TELLO_SDK13, EDU_SDK20.replace("bat:51", "bat:50"),
+               "pitch:%d; roll:% d;vgy5; h :7 ;bat:40;bat:41;junk;;mpry:1,-2,3;x:+4;\r\n\x00",
+               "vgy5;h:7\t;baro: 12.5 ;", EDU_SDK20]  # fmt: skip
+    for text in packets:
+        got, fresh = parse_state(text, 1.0, memo), parse_state(text, 1.0)
+        assert list(got.fields.items()) == list(fresh.fields.items())
+        assert [type(v) for v in got.fields.values()] == [type(v) for v in fresh.fields.values()]
+    assert memo["bat:51"] == ("bat", 51)  # the memo was used (and is what a parse gives)
+    for k in range(MEMO_PAIRS + 10):  # a flood of distinct pairs: the memo stays bounded
+        parse_state(f"baro:{k}.5;", 0.0, memo)
+    assert len(memo) <= MEMO_PAIRS + 1

@@ -633,3 +633,53 @@ def test_a_bare_ok_answers_no_lamp_command_and_no_landing_in_the_air() -> None:
     m.receive_state(state(6.0, h=0))
     (c,) = done(m.receive_reply(b"ok", 6.1))
     assert c.token == "d" and c.reply.ok
+
+
+def test_a_repeated_state_taken_at_once_leaves_the_matcher_as_receive_state_would() -> None:
+    """``take_repeat`` (the transport's path for a drone at rest repeating its string) must
+    leave the matcher, its outputs and its deadline exactly as ``receive_state`` leaves a twin;
+    it takes only idle repeats whose stillness is settled (a second still sample sets
+    ``since``: not taken) and nothing while a command is in flight or held by the gate."""
+    cfg = MatcherConfig(keepalive_interval_s=3.0)
+    quick, full = TelloMatcher(cfg, keepalive=True), TelloMatcher(cfg, keepalive=True)
+    taken = refused_idle = 0
+    last_text, last = "", None
+    outs: list = []
+    for i in range(400):
+        t = 0.1 * i
+        h = 0 if t < 8.0 else (80 if t < 20.0 else 0)  # on the pad, hovering, on the pad
+        if 8.0 <= t < 9.0:
+            h = int(10 * (t - 8.0)) * 8  # climbing: a new string each packet
+        yaw = 30 if 25.0 <= t < 25.05 else 0  # one lone odd sample, then the old one again
+        text = (f"mid:-1;x:0;y:0;z:0;mpry:0,0,0;pitch:0;roll:0;yaw:{yaw};vgx:0;vgy:0;vgz:0;"
+                f"templ:50;temph:52;tof:{h + 10};h:{h};bat:{90 - i // 100};baro:50.00;time:10;"
+                "agx:0.00;agy:0.00;agz:-1000.00;")  # fmt: skip
+        if text == last_text and last is not None:
+            sample = last.at(t)  # as the transport stamps a repeat
+        else:
+            sample = last = parse_state(text, t)
+            last_text = text
+        before = quick.last_state
+        idle_repeat = (before is not None and sample.fields is before.fields
+                       and quick._inflight is None and not quick._queue)  # fmt: skip
+        if quick.take_repeat(sample):
+            got: list = []
+            taken += 1
+        else:
+            got = quick.receive_state(sample)
+            refused_idle += idle_repeat
+        assert got == full.receive_state(sample), t
+        answer = b"ok" if i in (53, 170) else b"87" if full.in_flight == "battery?" else None
+        for m in (quick, full):
+            if i in (50, 150):
+                outs.append(m.submit("command" if i == 50 else "cw 90", t, i))
+            if answer is not None:
+                outs.append(m.receive_reply(answer, t + 0.05))
+        due = full.next_deadline_s()
+        assert quick.next_deadline_s() == due, t
+        if due is not None and due <= t + 0.1:
+            outs.append(quick.tick(t + 0.1))
+            assert outs[-1] == full.tick(t + 0.1), t
+        assert vars(quick) == vars(full), t
+    assert taken > 200 and refused_idle >= 2, (taken, refused_idle)  # not the unsettled ones
+    assert sum(s.keepalive for o in outs for s in sends(o)) >= 8  # idle stretches in between

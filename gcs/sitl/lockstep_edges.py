@@ -16,11 +16,10 @@ and the bridge (the hardware path) never imports ``sim``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
-from bridge.tello_protocol import MatcherConfig, Output, TelloMatcher
-from bridge.transport import Address, TelloDrone, TransportCore
+from bridge.tello_protocol import MatcherConfig
+from bridge.transport import Address, TransportCore
 from planner.clock import Clock
 from sim.lockstep.network import DatagramNetwork, Endpoint
 
@@ -46,28 +45,24 @@ class LockstepTransport(TransportCore):
         self.local_ip = local_ip
         self.command_port = self._cmd.address[1]
         self.state_port = self._state.address[1]
-        self._due_s: float | None = None  # matchers change only in step() and _run()
 
     def _send_datagram(self, data: bytes, address: Address) -> None:
         self._cmd.sendto(data, address)
 
-    def _run(self, d: TelloDrone, step: Callable[[TelloMatcher, float], list[Output]]) -> None:
-        self._due_s = None  # a submit, preempt or keep-alive switch moves the deadline
-        super()._run(d, step)
-
     def next_deadline_s(self) -> float:
+        # (The core caches each matcher's deadline until it next feeds that matcher.)
         if self._cmd.pending or self._state.pending:
             return -math.inf
-        if self._due_s is None:
-            self._due_s = super().next_deadline_s()
-        return self._due_s
+        return super().next_deadline_s()
 
     def step(self, now_s: float) -> None:
-        self._due_s = None
-        while (got := self._cmd.recvfrom()) is not None:
-            self._on_reply(got[0], (got[1][0], int(got[1][1])))
-        while (got := self._state.recvfrom()) is not None:
-            self._on_state(got[0], (got[1][0], int(got[1][1])))
+        # A network source is already an (ip, int port) tuple, as the core keys its drones.
+        recv = self._cmd.recvfrom
+        while (got := recv()) is not None:
+            self._on_reply(got[0], got[1])
+        recv = self._state.recvfrom
+        while (got := recv()) is not None:
+            self._on_state(got[0], got[1])
         self.tick_due(now_s)
 
     def close(self) -> None:
