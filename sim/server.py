@@ -78,6 +78,7 @@ class SimDrone:
     # The last state string sent and its bytes: a drone at rest repeats it 10 times a second.
     _state_text: str = field(default="", repr=False)
     _state_bytes: bytes = field(default=b"", repr=False)
+    _airborne: bool = field(default=False, repr=False)  # in SimCore._airborne
 
     @property
     def record(self) -> SimRecord:
@@ -114,7 +115,12 @@ class SimCore:
         self._count = count_lag  # off on a virtual clock: every timer is served at its instant
         # Collisions and downwash between the drones (sim.bodies): the one swarm-level hook.
         self.bodies = Bodies()
-        self._bodies_list: list[tuple[str, SimTello]] = []
+        # The drones off the ground as (serial, model), in the order of ``drones``: what
+        # sim.bodies judges a flying drone against (it skips a drone on the ground, so the
+        # others would change nothing). Updated after every tick and datagram of a drone,
+        # which is where a drone leaves the ground; one that has just landed may linger here
+        # until its own next tick, which changes nothing either.
+        self._airborne: list[tuple[str, SimTello]] = []
 
     def start_drones(self, now: float) -> None:
         """Each drone's first tick (its state grid, its first deadlines)."""
@@ -173,12 +179,13 @@ class SimCore:
                     drone.state_dropped += 1
             elif sends:
                 self._emit(drone, sends, now)
+            flying = model.phase is not Phase.LANDED
+            if flying is not drone._airborne:
+                self._note_flight(drone, flying)
             # A drone on the ground meets nobody (sim.bodies judges only flying drones); its
             # call would only end a downwash stretch it is no longer in.
-            if model.phase is not Phase.LANDED or self.bodies.washing(drone.serial):
-                bodies = self._bodies_view()
-                if len(bodies) > 1:
-                    self.bodies.after_tick(drone.serial, model, bodies, now)
+            if (flying or self.bodies.washing(drone.serial)) and len(self.drones) > 1:
+                self.bodies.after_tick(drone.serial, model, self._airborne, now)
             # _reschedule, written out (this runs at every tick of every drone)
             end = model.next_end_s()
             if end != drone._end_due and end != math.inf:
@@ -191,12 +198,10 @@ class SimCore:
         except Exception as exc:  # this drone's fault (its link, its sends) is its own
             self._fault(drone, exc, now)
 
-    def _bodies_view(self) -> list[tuple[str, SimTello]]:
-        """Every drone as (serial, model) for :mod:`sim.bodies`, rebuilt only when a drone
-        is added (this is asked at every tick of every drone)."""
-        if len(self._bodies_list) != len(self.drones):
-            self._bodies_list = [(d.serial, d.model) for d in self.drones]
-        return self._bodies_list
+    def _note_flight(self, drone: SimDrone, flying: bool) -> None:
+        """``drone`` has left the ground or come back to it: rebuild the airborne list."""
+        drone._airborne = flying
+        self._airborne = [(d.serial, d.model) for d in self.drones if d._airborne]
 
     @staticmethod
     def _fault(drone: SimDrone, exc: Exception, now: float) -> None:
@@ -236,7 +241,11 @@ class SimCore:
                 )
             )
             return
-        self._emit(drone, drone.model.feed(text, now, addr), now)
+        sends = drone.model.feed(text, now, addr)
+        flying = drone.model.phase is not Phase.LANDED
+        if flying is not drone._airborne:
+            self._note_flight(drone, flying)
+        self._emit(drone, sends, now)
         self._reschedule(drone)
 
     def _reschedule(self, drone: SimDrone) -> None:

@@ -225,13 +225,28 @@ class _Segment:
     record_index: int | None
     arc: _Arc | None = None  # a `curve` follows this circle instead of the straight line
 
+    # Both run at every tick of a moving drone: written out per axis (no generator, no
+    # min/max calls), with the same arithmetic in the same order.
     def pose_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
-        f = 1.0 if span <= 0 else min(1.0, max(0.0, (t - self.t0) / span))
+        if span <= 0:
+            f = 1.0
+        else:
+            f = (t - self.t0) / span  # clamped to 0..1 as min(1.0, max(0.0, f)) would
+            if not f > 0.0:
+                f = 0.0
+            elif not f < 1.0:
+                f = 1.0
+        p0, p1 = self.p0, self.p1
         if self.arc is not None and f < 1.0:
             x, y, h = self.arc.point(f)
-            return (x, y, max(MIN_HEIGHT_M, h), self.p0[3])
-        return tuple(a + (b - a) * f for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
+            return (x, y, max(MIN_HEIGHT_M, h), p0[3])
+        return (
+            p0[0] + (p1[0] - p0[0]) * f,
+            p0[1] + (p1[1] - p0[1]) * f,
+            p0[2] + (p1[2] - p0[2]) * f,
+            p0[3] + (p1[3] - p0[3]) * f,
+        )
 
     def velocity_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
@@ -239,7 +254,13 @@ class _Segment:
             return (0.0, 0.0, 0.0, 0.0)
         if self.arc is not None:
             return (*self.arc.velocity((t - self.t0) / span, span), 0.0)
-        return tuple((b - a) / span for a, b in zip(self.p0, self.p1, strict=True))  # type: ignore[return-value]
+        p0, p1 = self.p0, self.p1
+        return (
+            (p1[0] - p0[0]) / span,
+            (p1[1] - p0[1]) / span,
+            (p1[2] - p0[2]) / span,
+            (p1[3] - p0[3]) / span,
+        )
 
 
 @dataclass(frozen=True)
@@ -463,7 +484,36 @@ class SimTello:
         if self.fault is not None:
             return []
         try:
-            return self._tick(now_s, state_early_s)
+            # The body of a tick written out here, with _advance's test for a still drone
+            # (this runs at 10 Hz for every drone of every run).
+            if self.crash_at_s is not None:
+                self._check_crash(now_s)
+            if not (
+                self._seg is None
+                and self.field is None
+                and self._reboot_at is None
+                and (self._rc is None or self.phase is not Phase.HOVERING)
+                and self._advance_at_rest(now_s)
+            ):
+                self._advance_pieces(now_s)
+            tol = 8.0 * math.ulp(now_s)
+            if now_s >= self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
+                self._sample(now_s)
+                # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one
+                # packet, not a burst; a slot served early counts as served. The next slot is
+                # always after now, however the division rounds on a large clock: a next
+                # packet due at the same instant would never be scheduled again and the
+                # stream would stop.
+                t0 = self._state_t0
+                k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
+                if k < self._state_k:
+                    k = self._state_k
+                while t0 + k * STATE_PERIOD_S <= now_s:
+                    k += 1
+                self._state_k = k
+                self._next_state_s = t0 + k * STATE_PERIOD_S
+            out, self._pending = self._pending, []
+            return out
         except Exception as exc:  # one drone's model error must not reach the swarm's loop
             self.fail(exc, now_s)
             return []
@@ -532,28 +582,6 @@ class SimTello:
     def _check_crash(self, now_s: float) -> None:
         if self.crash_at_s is not None and now_s >= self.crash_at_s:
             raise RuntimeError(f"injected model fault (crash_at_s={self.crash_at_s:g})")
-
-    def _tick(self, now_s: float, state_early_s: float) -> list[Send]:
-        if self.crash_at_s is not None:
-            self._check_crash(now_s)
-        self._advance(now_s)
-        tol = 8.0 * math.ulp(now_s)
-        if now_s >= self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
-            self._sample(now_s)
-            # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
-            # not a burst; a slot served early counts as served. The next slot is always
-            # after now, however the division rounds on a large clock: a next packet due at
-            # the same instant would never be scheduled again and the stream would stop.
-            t0 = self._state_t0
-            k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
-            if k < self._state_k:
-                k = self._state_k
-            while t0 + k * STATE_PERIOD_S <= now_s:
-                k += 1
-            self._state_k = k
-            self._next_state_s = t0 + k * STATE_PERIOD_S
-        out, self._pending = self._pending, []
-        return out
 
     def _feed(self, text: str, now_s: float, peer: Peer | None) -> list[Send]:
         self._check_crash(now_s)
@@ -1102,6 +1130,10 @@ class SimTello:
             and self._advance_at_rest(now_s)
         ):
             return
+        self._advance_pieces(now_s)
+
+    def _advance_pieces(self, now_s: float) -> None:
+        """:meth:`_advance`'s general loop: piece by piece, firing each boundary reached."""
         for _ in range(_MAX_BOUNDARIES_PER_ADVANCE):
             t0 = self._t
             ve, vn, vu, vyaw = self._velocity(t0)

@@ -10,6 +10,7 @@ the UDP path, so tests and the verdict judge both alike.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -34,9 +35,12 @@ class LockstepSwarm:
         self.core = SimCore(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed, count_lag=False)
         self._dirty = False
         self._ports: list[tuple[SimDrone, Endpoint]] = []
+        # The ports a datagram reached since the last step, by position in _ports: only
+        # those are read (in _ports order, as reading every port in turn would).
+        self._ready: list[int] = []
         for spec in build_drones(config, clock.now()):
             ep = network.bind(spec.address)
-            ep.on_arrival = self._mark
+            ep.on_arrival = functools.partial(self._mark, len(self._ports))
             drone = SimDrone(spec.index, spec.serial, ep.address, spec.model, spec.link, ep)
             self.core.drones.append(drone)
             self._ports.append((drone, ep))
@@ -51,8 +55,9 @@ class LockstepSwarm:
         """Collisions and downwash between the drones (:mod:`sim.bodies`)."""
         return self.core.bodies
 
-    def _mark(self) -> None:
+    def _mark(self, port: int) -> None:
         self._dirty = True
+        self._ready.append(port)
 
     def next_deadline_s(self) -> float:
         return -math.inf if self._dirty else self.core.next_deadline_s()
@@ -60,8 +65,10 @@ class LockstepSwarm:
     def step(self, now_s: float) -> None:
         if self._dirty:
             self._dirty = False
-            feed = self.core.feed
-            for drone, ep in self._ports:
+            ready, self._ready = self._ready, []
+            feed, ports = self.core.feed, self._ports
+            for i in sorted(set(ready)):
+                drone, ep = ports[i]
                 while (got := ep.recvfrom()) is not None:
                     feed(drone, got[0], got[1])
         self.core.run_due()
