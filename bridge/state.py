@@ -221,6 +221,7 @@ JUMP_LIMITS: Mapping[str, tuple[float, float, float]] = MappingProxyType({
     "bat": (5.0, 2.0, 0.0),
     "h": (50.0, 300.0, 300.0),
 })  # fmt: skip
+_JUMP_KEYS = tuple(JUMP_LIMITS)
 WINDOW_S = 2.0  # how far back each packet is compared
 ADOPT_S = 3.0  # a new level that persists this long is believed (a real step), and said
 
@@ -253,6 +254,7 @@ class StateGate:
         self._history: deque[TelloState] = deque()
         self._suspect_since: dict[str, float] = {}
         self._clean = False  # the last packet fed showed no jump at all
+        self._judged: list[float | None] = []  # its values of the JUMP_LIMITS fields
 
     def feed(self, sample: TelloState) -> tuple[TelloState, list[str]]:
         now = sample.received_at_s
@@ -260,14 +262,18 @@ class StateGate:
             if len(self._history) == 1:
                 break  # keep the last believed packet however old
             self._history.popleft()
+        fields = sample.fields
+        judged = [_num(fields, key) for key in _JUMP_KEYS]
         if self._clean and self._history:
             last = self._history[-1]
-            if sample.fields is last.fields and sample.received_at_s >= last.received_at_s:
-                # The same string again (a drone at rest): the last one showed no jump against
-                # any packet before it, and a later time only widens each limit, so this one
-                # shows none either. (The common case: skip the comparisons.)
+            if judged == self._judged and now >= last.received_at_s:
+                # The judged fields as in the last packet (a drone at rest, or level on a
+                # steady battery): that one showed no jump against any packet before it, a
+                # later time only widens each limit, and against it the change is none, so
+                # this one shows none either. (The common case: skip the comparisons.)
                 self._history.append(sample)
                 return sample, []
+        self._judged = judged
         jumps: dict[str, str] = {}
         for before in self._history:
             for text in implausible_jumps(before, sample):

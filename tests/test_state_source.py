@@ -109,13 +109,20 @@ def test_a_flying_vehicle_does_not_obey_one_forged_low_battery_packet() -> None:
         # A packet without the battery between: the jump cannot be held (no believed value
         # to hold) and each repeat is said again, as each fresh copy is.
         ["bat:90;h:100;", "h:100;"] + ["bat:40;h:100;"] * 10,
+        # New strings whose judged fields (bat, h) do not change, a forged battery among
+        # them, and small height steps that add up to more than the window allows.
+        [f"bat:90;h:100;vgx:{k % 3};" for k in range(8)]
+        + [f"bat:40;h:100;vgx:{k % 3};" for k in range(40)]
+        + [f"bat:40;h:{100 + 9 * k};vgx:1;" for k in range(30)],
     ],
 )
 def test_a_repeated_packet_is_judged_as_a_fresh_parse_of_it_would_be(texts: list[str]) -> None:
     """The transport stamps a repeated state string with ``TelloState.at`` (no second parse)
-    and the gate passes an unchanged repeat without comparing it again when the last packet
-    showed no jump: every answer must be the one a fresh parse of each copy gets."""
+    and the gate passes a packet whose judged fields did not change without comparing it
+    again when the last packet showed no jump: every answer must be the one a fresh parse of
+    each copy gets from a gate that compares every packet."""
     fresh, again = StateGate(), StateGate()
+    quick = 0
     last = parse_state(texts[0], 0.0)
     said = []
     for k, text in enumerate(texts):
@@ -125,7 +132,10 @@ def test_a_repeated_packet_is_judged_as_a_fresh_parse_of_it_would_be(texts: list
             last = parse_state(text, t)
         b = last.at(t)
         assert b == a and b.battery_pct == a.battery_pct and b.height_cm == a.height_cm
+        fresh._clean, fresh._judged = False, []  # the reference compares every packet
+        quick += again._clean
         (out_a, notes_a), (out_b, notes_b) = fresh.feed(a), again.feed(b)
         assert (out_a.fields, notes_a) == (out_b.fields, notes_b), t
         said += notes_b
     assert said  # each case has something to say
+    assert quick  # and some could go the quick way

@@ -45,17 +45,25 @@ class LockstepTransport(TransportCore):
         self.local_ip = local_ip
         self.command_port = self._cmd.address[1]
         self.state_port = self._state.address[1]
+        self._arrived = False  # a datagram waits in an endpoint (set by the network)
+        self._cmd.on_arrival = self._state.on_arrival = self._mark
+
+    def _mark(self) -> None:
+        self._arrived = True
 
     def _send_datagram(self, data: bytes, address: Address) -> None:
         self._cmd.sendto(data, address)
 
     def next_deadline_s(self) -> float:
-        # (The core caches each matcher's deadline until it next feeds that matcher.)
-        if self._cmd.pending or self._state.pending:
+        # Asked every lockstep round. The core caches each matcher's deadline until it next
+        # feeds that matcher, and their earliest; one thread, so no lock to read it.
+        if self._arrived:
             return -math.inf
-        return super().next_deadline_s()
+        due = self._due_min
+        return due if due is not None else self._matchers_due_s()
 
     def step(self, now_s: float) -> None:
+        self._arrived = False  # (drained below; nothing arrives during a step)
         # A network source is already an (ip, int port) tuple, as the core keys its drones.
         recv = self._cmd.recvfrom
         while (got := recv()) is not None:

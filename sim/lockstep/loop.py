@@ -55,6 +55,9 @@ class Lockstep:
         self.pace = pace
         self.max_spins = max_spins
         self._components: list[Component] = []
+        # Each component's two bound methods, in the same order (looked up once, not twice
+        # per component per round); changed in place, as the component list is.
+        self._calls: list[tuple[Callable[[], float], Callable[[float], None]]] = []
         self.rounds = 0  # rounds in which something ran (a cost figure for the bench)
         self.jumps = 0
         self._wall0: float | None = None
@@ -62,9 +65,11 @@ class Lockstep:
 
     def add(self, component: Component) -> None:
         self._components.append(component)
+        self._calls.append((component.next_deadline_s, component.step))
 
     def remove(self, component: Component) -> None:
         if component in self._components:
+            del self._calls[self._components.index(component)]
             self._components.remove(component)
 
     def next_deadline_s(self) -> float:
@@ -79,25 +84,25 @@ class Lockstep:
         """Run until ``predicate()`` holds (checked after every round) or ``timeout_s``
         simulated seconds pass; returns the predicate's last value (False on a timeout with
         no predicate, True if nothing is left to do and no predicate was given)."""
-        clock, net, comps = self.clock, self.network, self._components
+        clock, net, comps, calls = self.clock, self.network, self._components, self._calls
+        deliver = net.deliver_due if net is not None else _nothing_arrives
         end_s = clock.now() + timeout_s
         spins = 0
         while True:
             if predicate is not None and predicate():
                 return True
             now = clock.now()
-            ran = net is not None and net.deliver_due(now) > 0
+            ran = deliver(now) > 0
             # One deadline query per component per round: they are the loop's main cost.
             due = math.inf
-            for c in comps:
-                t = c.next_deadline_s()
+            for next_deadline_s, step in calls:
+                t = next_deadline_s()
                 if t <= now:
-                    c.step(now)
+                    step(now)
                     ran = True
-                    if net is not None:
-                        # What it sent with no latency reaches the components after it in
-                        # this same round (the stack is ordered downstream: drones first).
-                        net.deliver_due(now)
+                    # What it sent with no latency reaches the components after it in this
+                    # same round (the stack is ordered downstream: drones first).
+                    deliver(now)
                 elif t < due:
                     due = t
             if ran:
@@ -117,7 +122,8 @@ class Lockstep:
                     self._wait_wall(end_s)
                     clock.advance_to(end_s)
                 return predicate() if predicate is not None else not math.isfinite(t)
-            self._wait_wall(t)
+            if self.pace is not None:
+                self._wait_wall(t)
             clock.advance_to(t)
             self.jumps += 1
 
@@ -129,3 +135,7 @@ class Lockstep:
         ahead = self._wall0 + (t_s - self._sim0) / self.pace - time.perf_counter()
         if ahead > 0:
             time.sleep(ahead)
+
+
+def _nothing_arrives(now_s: float) -> int:
+    return 0
