@@ -143,6 +143,12 @@ LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link count
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
 STATE_FRESH_S = 1.0
+# A mission jump in the air is refused (TEMPORARILY_REJECTED) when the Tello was last heard
+# (a state packet, an answer) longer ago than this: the jump would fly nothing until the link
+# is back, and a station that trusts it releases the relief onto a drone that never leaves
+# (three-stations seeds 165 and 181: a swap 1.25 and 2.25 s into an outage, then a collision;
+# docs/station.md#a-swap-onto-a-silent-drone). The state stream is 10 Hz: 10 periods.
+JUMP_UNHEARD_S = 1.0
 # A leg is planned from a state sample taken after the last motion ended (its measured height,
 # not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
 # waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
@@ -229,6 +235,7 @@ class Vehicle:
         self._link_ok = False
         self._link_watch = TelloLinkWatch()
         self._last_command_s = -math.inf
+        self._answered_s = -math.inf  # when the Tello last answered a command
         self._gcs_watch = GcsLossWatch()
         self._fence_watch = FenceWatch()
         self._bat_failsafe = False  # taken this flight
@@ -336,6 +343,8 @@ class Vehicle:
         self._last_sdk_s = sim_s
         if reply.kind is ReplyKind.CANCELLED:
             return self._drain()
+        if reply.kind is not ReplyKind.TIMEOUT and reply.kind is not ReplyKind.NO_REPLY:
+            self._answered_s = sim_s  # the drone sent this: the link works
         ok = reply.ok
         if p.kind in (SdkKind.COMMAND, SdkKind.KEEPALIVE):
             if ok:
@@ -603,9 +612,15 @@ class Vehicle:
                 return m.MAV_RESULT_DENIED
         return self.set_mode(Mode.MISSION)
 
-    def set_mission_current(self, seq: int) -> int:
+    def set_mission_current(self, seq: int, sim_s: float | None = None) -> int:
         if seq < 0:
             return m.MAV_RESULT_ACCEPTED
+        if sim_s is not None and self.phase is not Phase.LANDED:
+            st = self._state
+            heard = max(self._answered_s, -math.inf if st is None else st.received_at_s)
+            if sim_s - heard > JUMP_UNHEARD_S:
+                self._say(m.MAV_SEVERITY_WARNING, "Mission jump refused: Tello not heard")
+                return m.MAV_RESULT_TEMPORARILY_REJECTED
         ok, outs = self.mission.set_current(seq)
         self._outbox.extend(outs)
         if not ok:

@@ -336,9 +336,12 @@ class SendHome(VehicleAction):
 
 
 class Release(VehicleAction):
-    """Move a holding relief in to its station (its mission from SortieSeq.MOVE_IN)."""
+    """Move a holding relief in to its station (its mission from SortieSeq.MOVE_IN), once
+    each duty in ``after`` (the station's incumbents, told to leave by their exit lanes) had
+    its exit accepted: a vehicle that refuses the jump (its Tello unheard) is not leaving."""
 
     why: str
+    after: tuple[Duty, ...] = ()
 
 
 Action = Launch | SendHome | Release
@@ -505,7 +508,7 @@ class Dispatcher:
                 out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
         out += self._held_homes(now_s)
         if not self.stopping:
-            out += self._swaps(now_s)
+            out += self._swaps(now_s, vehicles)
             for d in sorted(self.duties, key=lambda x: x.launch_at_s):
                 if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
                     act = self._launch(d, now_s, vehicles, tel_now_s)
@@ -918,7 +921,7 @@ class Dispatcher:
 
     # -- the hand-over
 
-    def _swaps(self, now_s: float) -> list[Action]:
+    def _swaps(self, now_s: float, vehicles: Mapping[int, VehicleTelemetry]) -> list[Action]:
         """Per station: an incumbent at its off time leaves by its exit lane (a little later
         if its relief is still on the way and its battery allows); a relief holding beside
         the station moves in once the station is free or as its incumbent leaves (the exit
@@ -960,13 +963,54 @@ class Dispatcher:
             # (told so, this tick or before), never one merely expected to go.
             there = [d for d in mine if d.state is DutyState.ON_STATION]
             still = [d for d in there if not d.exit_sent]
+            # ... nor one that left it on its own (a Tello landing itself where it hovers, a
+            # failsafe), not by its exit lane, while it is still up in the station's column
+            # (seeds 101 and 264: a relief moved in over a drone landing itself).
+            still += [d for d in mine if self._in_column(self.stations[sid], d, vehicles)]
             if not still:
                 w.released = True
                 self._retime(w, now_s, move_in=True)
                 assert w.vehicle is not None
-                out.append(Release(w, w.vehicle, "station free" if not leaving else "swap"))
+                why = "station free" if not leaving else "swap"
+                out.append(Release(w, w.vehicle, why, after=tuple(there)))
                 self._say("move_in", w, swap=bool(leaving))
         return out
+
+    def _in_column(
+        self, st: StationGeom, d: Duty, vehicles: Mapping[int, VehicleTelemetry]
+    ) -> bool:
+        """``d`` left ``st`` without its exit lane and is still airborne above the station,
+        within the planned horizontal separation of it (unknown counts as there)."""
+        if d.state is not DutyState.RETURNING or d.exit_sent or d.vehicle is None:
+            return False
+        if d.left_at_s is None:
+            return False  # never lit here (a mission dropped on the way out)
+        v = vehicles.get(d.vehicle)
+        if v is None:
+            return True
+        up = v.up_m >= LEFT_GROUND_M if v.up_m is not None else v.flying
+        here = self.scene_xy(d.vehicle, v)
+        if not up:
+            return False
+        return here is None or math.dist(here, (st.x_m, st.y_m)) < PLAN_RULE.horizontal_m
+
+    def exit_refused(self, d: Duty) -> None:
+        """The vehicle refused ``d``'s jump to its exit lane (the bridge has not heard its
+        Tello: docs/station.md#a-swap-onto-a-silent-drone): it is still lit on station, so
+        it is sent again on a later tick, and a relief released onto it holds beside the
+        station until then."""
+        if d.state is not DutyState.ON_STATION or not d.exit_sent:
+            return
+        d.exit_sent = False
+        d.home_ordered = False
+        if self.stopping:  # the landing sequence sends it again (no swaps while stopping)
+            self._homes_held.setdefault(d.id, "stop")
+        for w in self.duties:
+            if w.station_id == d.station_id and w.state is DutyState.HOLDING and w.released:
+                w.released = False
+        if (d.id, "exit") not in self._held_noted:  # once: it is sent again every tick
+            self._held_noted.add((d.id, "exit"))
+            self._say("exit_refused", d)
 
     # -- the landing sequence
 

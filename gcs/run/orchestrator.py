@@ -43,6 +43,7 @@ from gcs.run.dispatch_events import DutyEvent, FleetShort, StationUnservable
 from gcs.run.steps import Await, Pause, Steps, Until, run_blocking
 from planner.confidence import LEAVE_MARGIN_PCT, drain_sigma
 from planner.errors import SkylampError
+from planner.mission import SortieSeq
 
 if TYPE_CHECKING:
     from concurrent.futures import Future
@@ -53,6 +54,14 @@ if TYPE_CHECKING:
 __all__ = ["Orchestrator", "RunError", "RunResult"]
 
 T = TypeVar("T")
+# Answers that say the vehicle will not fly its exit: its Tello unheard (the bridge's
+# TEMPORARILY_REJECTED, docs/station.md#a-swap-onto-a-silent-drone), or refused outright.
+# No answer at all (None) is taken as sent, as before: the jump may well be flying.
+_REFUSED = (
+    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+    mavlink.MAV_RESULT_DENIED,
+    mavlink.MAV_RESULT_FAILED,
+)
 
 
 class RunError(SkylampError):
@@ -123,6 +132,7 @@ class Orchestrator:
         self._pads: dict[int, tuple[float, float]] = {}
         self.t0_s = 0.0
         self.first_takeoff_wall_s: float | None = None
+        self._exits: dict[str, Future[CommandOutcome]] = {}  # exit jumps not yet answered
 
     def note(self, kind: str, **fields: Any) -> None:
         if self.events is not None:
@@ -260,6 +270,7 @@ class Orchestrator:
                     interrupted = True
                     self.note("stop_requested")
                     self._send_home_all(disp.stop(now))
+                self._exits_answered(disp)
                 snap = self.link.vehicles()
                 actions = disp.tick(now, snap, self.clock.now())
                 yield from self._carry_out(actions)
@@ -336,9 +347,37 @@ class Orchestrator:
             if isinstance(act, Launch):
                 yield from self._launch(act)
             elif isinstance(act, Release):
-                self._release(act)
+                refused = False
+                for d in act.after:  # the incumbents' exits are answered first
+                    fut = self._exits.get(d.id)
+                    if fut is None:
+                        continue
+                    if not fut.done():
+                        yield Await(fut)
+                    refused = refused or self._exit_refused(d.id)
+                if not refused:
+                    self._release(act)
             else:
                 self._send_home(act)
+
+    def _exit_refused(self, duty_id: str) -> bool:
+        """Whether the vehicle refused duty ``duty_id``'s jump to its exit lane (answered:
+        the dispatcher is told, and the exit is forgotten)."""
+        fut = self._exits.pop(duty_id)
+        result = fut.result().result
+        if result not in _REFUSED:
+            return False
+        assert self.dispatcher is not None
+        for d in self.dispatcher.duties:
+            if d.id == duty_id:
+                self.dispatcher.exit_refused(d)
+        return True
+
+    def _exits_answered(self, disp: Dispatcher) -> None:
+        """Exits answered since the last tick: a refused one is sent again (the dispatcher
+        is told here, in the run's own thread, not in the link's callback)."""
+        for duty_id in [k for k, f in self._exits.items() if f.done()]:
+            self._exit_refused(duty_id)
 
     def _send_home_all(self, actions: Sequence[Action]) -> None:
         """Carry out a stop's actions (only ever SendHome: they need no waiting)."""
@@ -353,6 +392,8 @@ class Orchestrator:
         else:  # by its own exit lane: the mission from that item on
             spec, name = mission_current_command(act.seq), f"SET_MISSION_CURRENT {act.seq}"
         fut = self.link.command(act.vehicle, spec)
+        if act.seq == SortieSeq.EXIT:
+            self._exits[act.duty.id] = fut
 
         def acked(f: Future[CommandOutcome]) -> None:
             self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command=name,
@@ -362,8 +403,6 @@ class Orchestrator:
 
     def _release(self, act: Release) -> None:
         """A relief beside its station moves in (its mission from SortieSeq.MOVE_IN)."""
-        from planner.mission import SortieSeq
-
         self.note("release", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
         fut = self.link.command(act.vehicle, mission_current_command(SortieSeq.MOVE_IN))
 
