@@ -39,6 +39,7 @@ potential-energy rate; descent is charged at hover power).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -120,13 +121,18 @@ class SortieProfile:
         at = len(self.outbound) if self.hold_at is None else self.hold_at
         return sum(p.duration_s for p in self.outbound[:at])
 
+    @functools.cached_property
+    def _outbound_legs(self) -> tuple[tuple[float, float], ...]:
+        """Each outbound phase's (duration, energy): :meth:`used_j` runs at every forecast."""
+        return tuple(zip((p.duration_s for p in self.outbound), self.outbound_phase_j,
+                         strict=True))  # fmt: skip
+
     def used_j(self, flown_s: float, hold_s: float = 0.0) -> float:
         """Energy spent ``flown_s`` after takeoff by a drone that holds ``hold_s`` at the
         hold point (lit) and then lights on station for as long as it is asked."""
         at = len(self.outbound) if self.hold_at is None else self.hold_at
-        legs = list(zip((p.duration_s for p in self.outbound), self.outbound_phase_j,
-                        strict=True))  # fmt: skip
-        legs.insert(at, (hold_s, self.light_w * hold_s))
+        outbound = self._outbound_legs
+        legs = (*outbound[:at], (hold_s, self.light_w * hold_s), *outbound[at:])
         used, left = 0.0, flown_s
         for dur_s, e_j in legs:
             if left <= 0.0:

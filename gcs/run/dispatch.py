@@ -1117,8 +1117,13 @@ class Dispatcher:
         elif last is None or pct < last.pct:
             d.readings.append(Reading(pct, now_s, now_s))
 
+        memo: dict[float, float] = {}  # the fit asks for each crossing's times three times
+
         def model_drop(t_s: float) -> float:
-            return self._expected_drain_pct(st, max(0.0, t_s - launched), d)
+            got = memo.get(t_s)
+            if got is None:
+                got = memo[t_s] = self._expected_drain_pct(st, max(0.0, t_s - launched), d)
+            return got
 
         # The fit changes only when a new step is heard (a run of equal readings growing
         # moves no crossing), so it is redone then and not every tick.
