@@ -1,0 +1,130 @@
+"""The SITL's per-tick shortcuts give the answers of the long way round, to the bit.
+
+A still drone skips the boundary search while it is well before the last boundary found
+(``sim.tello._REST_MARGIN_S``), and :class:`sim.server.SimCore` judges a flying drone's body
+against the drones off the ground only. Each test flies one script both ways (the shortcut
+turned off by a monkeypatch) and compares the records, traces and contacts exactly; each
+script reaches the decision the shortcut could get wrong (a battery crossing and a watchdog
+while still, a collision and a downwash between drones that took off at different times).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+import sim.tello as tello
+from sim.faults import FaultLink, FaultPlan
+from sim.lockstep.clock import VirtualClock
+from sim.lockstep.network import DatagramNetwork
+from sim.server import SimCore, SimDrone
+
+pytestmark = pytest.mark.core
+
+STATION = ("127.0.0.1", 40000)
+
+
+def _core(homes: list[float]) -> tuple[VirtualClock, DatagramNetwork, SimCore]:
+    clock = VirtualClock(25.0)
+    net = DatagramNetwork(clock.now)
+    net.bind(STATION)
+    net.bind(("127.0.0.1", 8890))  # the state port: packets land and are left there
+    core = SimCore(clock, state_early_s=0.05, count_lag=False)
+    for i, x in enumerate(homes):
+        model = tello.SimTello(f"0TQDGFASTPATH{i}", now_s=0.0, x_m=x, state_phase_s=i * 0.013)
+        ep = net.bind((f"127.0.0.{11 + i}", 8889))
+        link = FaultLink(FaultPlan(seed=4, drop_state=0.1), i)
+        core.drones.append(SimDrone(i, model.serial, ep.address, model, link, ep))
+    core.start_drones(0.0)
+    return clock, net, core
+
+
+def _fly(homes: list[float], script: list[tuple[float, int, str]], until_s: float) -> Any:
+    """Run ``script`` (time, drone, command) on a core; every drone's record, trace, fault
+    link draws and the swarm's contacts."""
+    clock, net, core = _core(homes)
+    todo = sorted(script)
+    while True:
+        t = min(core.next_deadline_s(), net.next_deadline_s(), todo[0][0] if todo else math.inf)
+        if t > until_s:
+            break
+        clock.advance_to(t)
+        while todo and todo[0][0] <= t:
+            _, i, text = todo.pop(0)
+            core.feed(core.drones[i], text.encode(), STATION)
+        core.run_due()
+        net.deliver_due(t)
+    return (
+        [
+            (d.model.record.commands, d.model.record.replies, list(d.model.trace))
+            for d in core.drones
+        ],
+        [
+            (
+                d.state_sent,
+                d.state_dropped,
+                d.model.auto_land_reason,
+                d.model.auto_land_s,
+                d.model.crashed,
+            )
+            for d in core.drones
+        ],  # fmt: skip
+        core.bodies.contacts,
+    )
+
+
+def test_a_still_drone_meets_its_battery_level_and_its_watchdog_as_without_the_shortcut(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    def script(low: float) -> list[tuple[float, int, str]]:
+        return [(0.5, 0, "command"), (0.5, 1, "command"), (1.0, 0, "takeoff"),
+                (1.0, 1, "takeoff"), (low, 1, "battery?")]  # fmt: skip
+
+    def run() -> Any:
+        # Drone 1 hovers until its battery reaches the auto-land level; drone 0 until its
+        # watchdog lands it; both then sit on the ground, powered, draining slowly.
+        orig = tello.SimTello.__init__
+
+        def low_battery(self: tello.SimTello, *a: Any, **k: Any) -> None:
+            orig(self, *a, **k)
+            if self.serial.endswith("1"):
+                self.start_battery_pct = tello.CRITICAL_BATTERY_PCT + 1.2
+
+        with monkeypatch.context() as m:
+            m.setattr(tello.SimTello, "__init__", low_battery)
+            return _fly([0.0, 3.0], script(12.0), 150.0)
+
+    fast = run()
+    with monkeypatch.context() as m:
+        m.setattr(tello, "_REST_MARGIN_S", math.inf)  # never skip the search
+        slow = run()
+    assert [s[2] for s in fast[1]] == ["watchdog", "battery"]
+    assert fast == slow
+
+
+def test_bodies_judge_the_drones_off_the_ground_as_they_would_every_drone(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # 3 takes off under 2 and climbs over it (a downwash each way); 0 flies right into 1
+    # (a collision); 4 stays on its pad.
+    homes = [0.0, 1.0, 3.0, 3.4, 6.0]
+    script = [(0.5, i, "command") for i in range(5)] + [
+        (1.0, 1, "takeoff"), (2.0, 2, "takeoff"), (3.0, 0, "takeoff"), (9.5, 3, "takeoff"),
+        (10.0, 0, "right 100"), (16.0, 3, "up 100"), (20.0, 2, "battery?"),
+    ]  # fmt: skip
+    fast = _fly(homes, script, 40.0)
+
+    def every_drone(self: SimCore, drone: SimDrone, flying: bool) -> None:
+        drone._airborne = flying
+        self._airborne = [(d.serial, d.model) for d in self.drones]
+
+    monkeypatch.setattr(SimCore, "_note_flight", every_drone)
+    slow = _fly(homes, script, 40.0)
+    # (the last: 3 lands itself by its watchdog, down through 2's wash)
+    assert [(c.kind, c.a[-1], c.b[-1]) for c in fast[2]] == [
+        ("downwash", "2", "3"), ("collision", "0", "1"), ("downwash", "3", "2"),
+        ("downwash", "2", "3"),
+    ]  # fmt: skip
+    assert fast == slow
