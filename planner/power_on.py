@@ -22,13 +22,21 @@ drone at the start (docs/tello-field.md#power-on).
 from __future__ import annotations
 
 import contextlib
+import enum
 from dataclasses import dataclass
 
 from planner.plan import Plan
 
-__all__ = ["POWER_ON_LEAD_S", "PowerOn", "power_on_schedule"]
+__all__ = ["POWER_ON_LEAD_S", "PowerOn", "SwitchOn", "power_on_schedule"]
 
 POWER_ON_LEAD_S = 60.0  # chosen margin, see the module docstring
+
+
+class SwitchOn(enum.Enum):
+    """When a run's drones are switched on (a run option, docs/tello-field.md#power-on)."""
+
+    START = "start"  # every drone at the start (the station waits for all)
+    PLAN = "plan"  # first wave and spares at the start, each relief at its power_on_s
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ import math
 import selectors
 import socket
 import threading
-from collections.abc import Callable, MutableSequence
+from collections.abc import Callable, Container, MutableSequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -122,11 +122,22 @@ class SimCore:
         # until its own next tick, which changes nothing either.
         self._airborne: list[tuple[str, SimTello]] = []
 
-    def start_drones(self, now: float) -> None:
-        """Each drone's first tick (its state grid, its first deadlines)."""
+    def start_drones(self, now: float, off: Container[int] = ()) -> None:
+        """Each drone's first tick (its state grid, its first deadlines), but those whose
+        index is in ``off``: switched off, they cost and send nothing until
+        :meth:`switch_on`."""
         for drone in self.drones:
-            self._emit(drone, drone.model.tick(now), now)
-            self._reschedule(drone)
+            if drone.index not in off:
+                self._emit(drone, drone.model.tick(now), now)
+                self._reschedule(drone)
+
+    def switch_on(self, drone: SimDrone, model: SimTello, now: float) -> None:
+        """A drone left off by :meth:`start_drones` comes up at ``now`` as ``model`` (booted:
+        its clock starts now) and is served from here on."""
+        drone.model = model
+        self._bodies_list = []  # the view holds the old model
+        self._emit(drone, model.tick(now), now)
+        self._reschedule(drone)
 
     def next_deadline_s(self) -> float:
         """The earliest simulated time :meth:`run_due` has something to do (``inf``: none)."""

@@ -34,7 +34,15 @@ from sim.field import FieldConfig, FieldScene
 from sim.server import SimDrone, SimServer
 from sim.tello import SimTello
 
-__all__ = ["DroneSpec", "SimDrone", "Swarm", "SwarmConfig", "build_drones", "drone_serial"]
+__all__ = [
+    "DroneSpec",
+    "SimDrone",
+    "Swarm",
+    "SwarmConfig",
+    "booted_model",
+    "build_drones",
+    "drone_serial",
+]
 
 _LOOPBACK = ipaddress.ip_network("127.0.0.0/8")
 _SERIAL_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
@@ -199,6 +207,31 @@ class DroneSpec:
 def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
     """The seeded models of every drone of ``config`` (validated; SkylampError if bad), for the
     UDP swarm and the lockstep one alike."""
+    ips, batteries, plans, homes = _drone_inputs(config)
+    scene = None
+    if config.field is not None:
+        scene = FieldScene(dataclasses.replace(config.field, seed=config.seed))
+    out = []
+    for i, ip in enumerate(ips):
+        model = _model(config, i, batteries[i], plans[i], homes[i], scene, now_s)
+        out.append(DroneSpec(i, model.serial, (ip, config.port), model, FaultLink(plans[i], i)))
+    return out
+
+
+def booted_model(
+    config: SwarmConfig, index: int, now_s: float, scene: FieldScene | None
+) -> SimTello:
+    """Drone ``index`` of ``config`` as it comes up at ``now_s`` after the crew switched it on
+    (docs/tello-field.md#power-on): the same seeded drone :func:`build_drones` makes (serial,
+    capacity, power, pad, battery, fault plan), its clock, state grid and idle drain starting
+    at ``now_s``, sharing the swarm's field ``scene``."""
+    _, batteries, plans, homes = _drone_inputs(config)
+    return _model(config, index, batteries[index], plans[index], homes[index], scene, now_s)
+
+
+def _drone_inputs(
+    config: SwarmConfig,
+) -> tuple[list[str], list[float | None], list[FaultPlan | None], Sequence[tuple[float, float]]]:
     ips = config.addresses()
     if not 0 <= config.port <= 65535 or not 1 <= config.state_port <= 65535:
         raise SkylampError(f"port: {config.port}/{config.state_port} is not a UDP port")
@@ -212,42 +245,44 @@ def build_drones(config: SwarmConfig, now_s: float) -> list[DroneSpec]:
     if config.home is not None and len(config.home) != config.n:
         raise SkylampError(f"home: {len(config.home)} positions for {config.n} drones")
     homes = config.home if config.home is not None else pad_grid((0.0, 0.0), config.n)
-    out = []
-    scene = None
-    if config.field is not None:
-        scene = FieldScene(dataclasses.replace(config.field, seed=config.seed))
-    for i, ip in enumerate(ips):
-        plan = plans[i]
-        rng = random.Random(f"drone:{config.seed}:{i}")
-        capacity = config.energy.battery_j * _spread(rng, config.spread)
-        power = _spread(rng, config.spread)
-        battery = batteries[i]
-        if plan is not None and plan.battery_pct is not None:
-            battery = plan.battery_pct
-        x, y = homes[i]
-        serial = drone_serial(config.seed, i)
-        model = SimTello(
-            serial,
-            now_s=now_s,
-            battery_pct=100.0 if battery is None else float(battery),
-            capacity_j=capacity,
-            power_factor=power,
-            energy=config.energy,
-            hardware=config.hardware,
-            state_port=config.state_port,
-            x_m=x,
-            y_m=y,
-            imu_error_on_motion=plan.imu_error_on_motion if plan else None,
-            crash_at_s=plan.model_crash_at_s if plan else None,
-            wifi_snr=rng.randint(80, 95),
-            baro_base_m=round(rng.uniform(40.0, 60.0), 2),
-            state_phase_s=rng.uniform(0.0, 0.1),
-            trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
-            speaks_re=config.speaks_re,
-            scene=scene,
-        )
-        out.append(DroneSpec(i, serial, (ip, config.port), model, FaultLink(plan, i)))
-    return out
+    return ips, batteries, plans, homes
+
+
+def _model(
+    config: SwarmConfig,
+    i: int,
+    battery: float | None,
+    plan: FaultPlan | None,
+    home: tuple[float, float],
+    scene: FieldScene | None,
+    now_s: float,
+) -> SimTello:
+    rng = random.Random(f"drone:{config.seed}:{i}")
+    capacity = config.energy.battery_j * _spread(rng, config.spread)
+    power = _spread(rng, config.spread)
+    if plan is not None and plan.battery_pct is not None:
+        battery = plan.battery_pct
+    x, y = home
+    return SimTello(
+        drone_serial(config.seed, i),
+        now_s=now_s,
+        battery_pct=100.0 if battery is None else float(battery),
+        capacity_j=capacity,
+        power_factor=power,
+        energy=config.energy,
+        hardware=config.hardware,
+        state_port=config.state_port,
+        x_m=x,
+        y_m=y,
+        imu_error_on_motion=plan.imu_error_on_motion if plan else None,
+        crash_at_s=plan.model_crash_at_s if plan else None,
+        wifi_snr=rng.randint(80, 95),
+        baro_base_m=round(rng.uniform(40.0, 60.0), 2),
+        state_phase_s=rng.uniform(0.0, 0.1),
+        trace=None if config.trace_limit is None else deque(maxlen=config.trace_limit),
+        speaks_re=config.speaks_re,
+        scene=scene,
+    )
 
 
 def _spread(rng: random.Random, sigma: float) -> float:

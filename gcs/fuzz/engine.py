@@ -355,6 +355,7 @@ def run_schedule(
         clock_start_s=clock0,
         stop_event=stop,
         plan=scene.plan,
+        power_on=str(scene.expect.get("power_on", "start")),
     )
     violations: list[Violation]
     sim_s = 0.0

@@ -408,6 +408,10 @@ class Dispatcher:
         self.vehicles = list(vehicles)
         self.config = config
         self.lost: set[int] = set()
+        # Vehicles of this run not on yet (switched on later: docs/tello-field.md#power-on),
+        # each with when it is due ready and the battery it is expected to bring: the fleet
+        # forecast counts them. The edge removes one once it is heard (or missed).
+        self.expected: dict[int, tuple[float, float]] = {}
         self._on_event = on_event or (lambda event: None)
         self._pct_per_j = 100.0 / config.battery_j
         self._waiting_noted: set[str] = set()
@@ -542,6 +546,9 @@ class Dispatcher:
             landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
             if recharge is not None and landed:
                 pool.append((max(landed) + recharge, 100.0))
+        for sysid, (ready_s, battery_pct) in self.expected.items():
+            if sysid not in self.lost:
+                pool.append((max(now_s, ready_s), battery_pct))
         free = sum(1 for ready, _ in pool if ready <= now_s)
         short: list[tuple[Duty, float]] = []
         floor = self.config.reserve_pct + self.config.margin_pct
@@ -591,8 +598,10 @@ class Dispatcher:
         floor = cfg.reserve_pct + cfg.margin_pct
         drones: list[FleetDrone] = []
         options: list[Option] = []
-        for sysid, battery_pct in self._heard(vehicles, tel_now_s):
-            ready, batt = now_s, battery_pct
+        heard = [(s, b, now_s) for s, b in self._heard(vehicles, tel_now_s)]
+        later = [(s, b, max(now_s, r)) for s, (r, b) in self.expected.items() if s not in self.lost]
+        for sysid, battery_pct, ready in heard + later:
+            batt = battery_pct
             if sysid in busy:
                 if cfg.recharge_s is None:
                     continue

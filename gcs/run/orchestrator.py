@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 
     from gcs.link.command_tx import CommandOutcome
     from planner.plan import Plan
+    from planner.power_on import PowerOn
 
 __all__ = ["Orchestrator", "RunError", "RunResult"]
 
@@ -109,10 +110,16 @@ class Orchestrator:
         expect_vehicles: int | None = None,
         stop: threading.Event | None = None,
         reallocate: bool = True,
+        power_on: Sequence[PowerOn] = (),
+        crew: Callable[[int], None] | None = None,
     ) -> None:
         """``stop``: the run's stop token (:class:`planner.stopping.StopToken`); once set, no
         more launches and everyone is sent home. ``reallocate``: the dispatcher's
-        (:attr:`gcs.run.dispatch.DispatchConfig.reallocate`)."""
+        (:attr:`gcs.run.dispatch.DispatchConfig.reallocate`). ``power_on``: the plan's
+        switch-on times (:func:`planner.power_on.power_on_schedule`) when the crew switches
+        reliefs on just in time (docs/tello-field.md#power-on): the run starts without them,
+        cues each at its time ("switch on drone N"; ``crew(sysid)`` is called then: the
+        SITL's crew) and admits it once heard; empty: every vehicle is on at the start."""
         self.plan = plan
         self._expect_vehicles = expect_vehicles
         self.link = link
@@ -133,6 +140,13 @@ class Orchestrator:
         self.t0_s = 0.0
         self.first_takeoff_wall_s: float | None = None
         self._exits: dict[str, Future[CommandOutcome]] = {}  # exit jumps not yet answered
+        # Plan drone k flies on vehicle k: the ones switched on later, by sysid.
+        self._late = {p.uav: p for p in power_on if not p.first_wave}
+        self._crew = crew
+        self._unadmitted: set[int] = set()  # late vehicles not in the fleet yet
+        self._admitting: dict[int, Future[float | None]] = {}  # BAT_RESERVE_PCT on its way
+        self._cued: set[int] = set()
+        self._missed: set[int] = set()
 
     def note(self, kind: str, **fields: Any) -> None:
         if self.events is not None:
@@ -166,7 +180,8 @@ class Orchestrator:
 
     def connect_steps(self) -> Steps[list[int]]:
         """:meth:`connect` as steps (:mod:`gcs.run.steps`), for either edge."""
-        need = self.plan.uavs_required
+        late = set(self._late)
+        need = self.plan.uavs_required - len(late)  # on at the start
         tel = self.link.telemetry
         yield Until(lambda: len(tel.vehicles) >= need, self._vehicles_timeout_s)
         found = sorted(self.link.vehicles())
@@ -190,12 +205,23 @@ class Orchestrator:
         def ready(v: Any) -> bool:
             return v.battery_pct is not None and v.landed_state != LandedState.UNDEFINED
 
-        yield Until(lambda: all(ready(v) for v in tel.vehicles.values()), self._vehicles_timeout_s)
+        def ready_now(s: int) -> bool:
+            return s in tel.vehicles and ready(tel.vehicles[s])
+
+        yield Until(
+            lambda: all(ready(v) for s, v in tel.vehicles.items() if s not in late),
+            self._vehicles_timeout_s,
+        )
         # A vehicle whose drone never answers (the bridge heartbeats for it, but has no
         # battery or landed state to report) is left out, never launched; the run goes on if
-        # the rest are enough.
-        silent = [s for s in found if s not in tel.vehicles or not ready(tel.vehicles[s])]
-        found = [s for s in found if s not in silent]
+        # the rest are enough. One switched on later is admitted when heard (_power_on).
+        silent = [s for s in found if s not in late and not ready_now(s)]
+        fleet = sorted(set(found) | late)
+        found = [s for s in found if s not in silent and (s not in late or ready_now(s))]
+        if late:
+            # Switched on by plan: plan drone k is vehicle k, so each keeps its place in the
+            # fleet; any not heard yet (a silent one too) joins it once heard.
+            self._unadmitted = set(fleet) - set(found)
         if len(found) < need:
             raise RunError(
                 f"vehicles on {self.link.url} send no battery/landed-state telemetry "
@@ -204,7 +230,10 @@ class Orchestrator:
             )
         if silent:
             self.note("vehicles_silent", sysids=silent)
-        self.note("vehicles", sysids=found)
+        if self._unadmitted:
+            self.note("vehicles", sysids=found, later=sorted(self._unadmitted))
+        else:
+            self.note("vehicles", sysids=found)
         # The vehicle's own battery failsafe must agree with the plan's reserve (PX4-style
         # bridges default to a higher one, which would end a planned sortie early).
         reserve = float(int(landing_floor_pct(self.plan)))
@@ -217,7 +246,7 @@ class Orchestrator:
         for s, fut in futs.items():
             value = yield Await(fut)
             self.note("param_set", vehicle=s, name="BAT_RESERVE_PCT", value=value)
-        return found
+        return fleet if late else found
 
     def run(self) -> RunResult:
         return self.run_connected(self.connect())
@@ -254,6 +283,10 @@ class Orchestrator:
             cfg,
             on_event=self._on_event,
         )
+        battery = self.plan.scenario.fleet.battery_pct
+        disp.expected = {
+            s: (self._late[s].launch_s, battery) for s in sorted(self._unadmitted & set(self._late))
+        }
         self.dispatcher = disp
         samples: dict[int, list[tuple[float, float, float, float, float | None]]] = {
             s: [] for s in vehicles
@@ -272,6 +305,10 @@ class Orchestrator:
                     self._send_home_all(disp.stop(now))
                 self._exits_answered(disp)
                 snap = self.link.vehicles()
+                if self._late:
+                    self._power_on(now, snap, disp)
+                    if self._unadmitted:  # not in the fleet until admitted
+                        snap = {s: v for s, v in snap.items() if s not in self._unadmitted}
                 actions = disp.tick(now, snap, self.clock.now())
                 yield from self._carry_out(actions)
                 if now >= next_sample:
@@ -311,6 +348,58 @@ class Orchestrator:
             first_takeoff_wall_s=self.first_takeoff_wall_s,
         )
 
+    def _power_on(self, now_s: float, snap: dict[int, Any], disp: Dispatcher) -> None:
+        """The crew's cues and the late vehicles' admission (docs/tello-field.md#power-on):
+        at its switch-on time "switch on drone N" on every channel; once heard with battery
+        and landed state, its battery failsafe set and then it joins the fleet; not heard by
+        its launch, "drone N missing": the fleet forecast stops counting on it and a spare
+        flies its sortie (it is still admitted if heard later)."""
+        for sysid, p in self._late.items():
+            if sysid in self._cued or now_s < p.power_on_s or disp.stopping:
+                continue
+            self._cued.add(sysid)
+            off = sysid in self._unadmitted  # else the crew switched it on early: a no-op
+            self.note("switch_on", vehicle=sysid, station=p.station_id, sortie=p.sortie + 1,
+                      launch_s=round(p.launch_s, 1), heard=not off)  # fmt: skip
+            self.link.say(
+                mavlink.MAV_SEVERITY_NOTICE,
+                f"switch on drone {p.uav}: it flies {p.station_id} #{p.sortie + 1} "
+                f"at {p.launch_s:.0f} s",
+            )
+            if off and self._crew is not None:
+                self._crew(sysid)
+        for sysid in sorted(self._unadmitted):
+            v = snap.get(sysid)
+            fut = self._admitting.get(sysid)
+            if fut is None:
+                if (
+                    v is not None
+                    and v.battery_pct is not None
+                    and (v.landed_state != LandedState.UNDEFINED)
+                ):
+                    reserve = float(int(landing_floor_pct(self.plan)))
+                    self._admitting[sysid] = self.link.set_param(
+                        sysid, "BAT_RESERVE_PCT", reserve, param_type=mavlink.MAV_PARAM_TYPE_INT32
+                    )
+            elif fut.done():
+                self._unadmitted.discard(sysid)
+                disp.expected.pop(sysid, None)
+                self.note("param_set", vehicle=sysid, name="BAT_RESERVE_PCT", value=fut.result())
+                self.note("vehicle_admitted", vehicle=sysid,
+                          battery_pct=None if v is None else v.battery_pct)  # fmt: skip
+                continue
+            due = self._late.get(sysid)
+            if due is not None and sysid not in self._missed and now_s >= due.launch_s:
+                self._missed.add(sysid)
+                disp.expected.pop(sysid, None)
+                self.note("vehicle_missing", vehicle=sysid, station=due.station_id,
+                          sortie=due.sortie + 1)  # fmt: skip
+                self.link.say(
+                    mavlink.MAV_SEVERITY_WARNING,
+                    f"drone {due.uav} not heard at its launch ({due.station_id} "
+                    f"#{due.sortie + 1}): another drone flies it",
+                )
+
     def _overrun_s(self, disp: Dispatcher) -> float:
         last_off = max((d.off_at_s for d in disp.duties), default=0.0)
         home = max((s.home_s for s in disp.stations.values()), default=0.0)
@@ -335,6 +424,8 @@ class Orchestrator:
                 continue
             so = st.sorties[0]
             sysid = vehicles[(so.uav - 1) % len(vehicles)]
+            if sysid in self._unadmitted:
+                continue  # switched on later: its mission goes up at its launch
             pad = vehicle_pads(self.plan, vehicles).get(sysid)
             items = duty_mission(self.plan, st.id, so.light_s, pad_xy_m=pad)
             up = yield Await(self.link.upload_mission(sysid, items))

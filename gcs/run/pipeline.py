@@ -27,13 +27,22 @@ from gcs.sitl.sitl_evidence import (
     write_verdict_inputs,
 )
 from gcs.views.html_report import write_html_report
+from planner.errors import SkylampError
+from planner.power_on import SwitchOn, power_on_schedule
 
 if TYPE_CHECKING:
     from gcs.run.rundir import RunDir
     from gcs.sitl.verdict import Verdict
     from planner.plan import Plan
 
-__all__ = ["RunOptions", "RunReport", "check_servable", "default_sim_drones", "fly_scenario"]
+__all__ = [
+    "RunOptions",
+    "RunReport",
+    "check_servable",
+    "default_sim_drones",
+    "fly_scenario",
+    "power_on_mode",
+]
 
 
 @dataclass
@@ -69,6 +78,10 @@ class RunOptions:
     on_warning: Callable[[str], None] | None = None  # each preflight warning, before takeoff
     confidence: float = 0.95  # the plan's (planner.confidence) and the dispatcher's forecast
     reallocate: bool = True  # fleet short: re-allocate across stations (gcs.run.reallocate)
+    # When the drones are switched on (planner.power_on.SwitchOn; docs/tello-field.md#power-on):
+    # "start" all at the start; "plan" each relief at its plan power-on time, cued by the
+    # station and, on the lockstep SITL, switched on by its crew.
+    power_on: str = "start"
 
 
 @dataclass
@@ -157,6 +170,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
 
     stack_cm: Any = contextlib.nullcontext(None)
     lockstep = options.mavlink_url is None and not options.realtime
+    switch_on = power_on_mode(options.power_on)
+    schedule = power_on_schedule(plan) if switch_on is SwitchOn.PLAN else ()
     if options.mavlink_url is None:
         from gcs.sitl.embedded import EmbeddedStack
         from gcs.sitl.lockstep import LockstepStack
@@ -191,11 +206,14 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
             )
             common["bridge_options"] = {"pads": pads}
         if lockstep:
+            # The crew leaves each relief off until the station's cue (sysid k is drone k-1);
+            # the realtime SITL has every drone on (its cue is then a no-op).
             stack_cm = LockstepStack(
                 n,
                 clock_start_s=options.clock_start_s,
                 network=options.network,
                 pace=options.pace,
+                off=frozenset(p.uav - 1 for p in schedule if not p.first_wave and p.uav <= n),
                 **common,
             )
         else:
@@ -246,6 +264,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                     on_tick=options.on_tick,
                     expect_vehicles=stack.n if stack is not None else None,
                     stop=options.stop_event, reallocate=options.reallocate,
+                    power_on=schedule,
+                    crew=(lambda sysid: stack.switch_on(sysid - 1)) if lockstep else None,
                 )  # fmt: skip
                 t_link = time.perf_counter()
                 if lockstep:
@@ -297,6 +317,15 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
     evidence = stack.evidence() if stack is not None else []
     return RunReport(run_dir, plan, result, verdict, summary, latency, timings, evidence, warnings)
+
+
+def power_on_mode(text: str) -> SwitchOn:
+    """The run option ``power_on`` ("start" or "plan"); SkylampError naming the choices."""
+    try:
+        return SwitchOn(text)
+    except ValueError:
+        choices = ", ".join(m.value for m in SwitchOn)
+        raise SkylampError(f"power_on: {text!r} is not one of {choices}") from None
 
 
 def _load_run_scenario(path: Any, load: Any, parse: Any) -> Any:

@@ -19,6 +19,7 @@ the station and every drone (both directions) on top of the SITL's own fault pla
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import math
 import threading
 from collections.abc import Callable
@@ -36,6 +37,7 @@ from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, Endpoint, LinkProfile
 from sim.lockstep.sitl import LockstepSwarm
+from sim.tello import REBOOT_DELAY_S
 
 __all__ = ["LOCKSTEP_EPOCH_S", "LockstepStack"]
 
@@ -45,6 +47,9 @@ T = TypeVar("T")
 # simulated time: 2026-01-01T00:00:00Z, fixed so two runs write the same bytes.
 LOCKSTEP_EPOCH_S = 1_767_225_600.0
 STATION_IP = "127.0.0.1"
+# A drone switched on answers this long after (the SITL's reboot time, sim/tello.py; docs/
+# give no cold-boot figure: docs/tello-field.md#power-on).
+BOOT_S = REBOOT_DELAY_S
 
 
 class GcsEndpointConn(EndpointConn):
@@ -98,6 +103,29 @@ class _Periodic:
         self._action()
 
 
+class _Crew:
+    """The people at the pads: each drone switched on comes up when its boot is over."""
+
+    def __init__(self) -> None:
+        self.swarm: LockstepSwarm | None = None
+        self._boots: list[tuple[float, int]] = []  # (up at, drone index), soonest first
+        self._pressed: set[int] = set()
+
+    def press(self, index: int, up_s: float) -> None:
+        if index in self._pressed:
+            return
+        self._pressed.add(index)
+        heapq.heappush(self._boots, (up_s, index))
+
+    def next_deadline_s(self) -> float:
+        return self._boots[0][0] if self._boots else math.inf
+
+    def step(self, now_s: float) -> None:
+        assert self.swarm is not None
+        while self._boots and self._boots[0][0] <= now_s:
+            self.swarm.switch_on(heapq.heappop(self._boots)[1])
+
+
 def _one_v2_frame(data: bytes) -> bool:
     """``data`` is exactly one MAVLink 2 frame (unsigned or signed), by its header."""
     if len(data) < 12 or data[0] != 0xFD:
@@ -115,10 +143,15 @@ class LockstepStack(StackEdges):
         clock_start_s: float = 0.0,
         network: LinkProfile | None = None,
         pace: float | None = None,
+        off: frozenset[int] = frozenset(),
         **sitl: Any,
     ) -> None:
-        """``sitl``: the fields of :class:`gcs.sitl.embedded.SitlSetup`."""
+        """``sitl``: the fields of :class:`gcs.sitl.embedded.SitlSetup`. ``off``: the
+        indices of drones the crew leaves switched off until :meth:`switch_on`
+        (docs/tello-field.md#power-on)."""
         super().__init__(n, SitlSetup(**sitl))
+        self._off = frozenset(off)
+        self._crew = _Crew()
         self.clock = VirtualClock(self.setup.speed, start_s=clock_start_s)
         self.network = DatagramNetwork(self.clock.now, seed=self.setup.seed)
         self.loop = Lockstep(self.clock, self.network, pace=pace)
@@ -135,7 +168,8 @@ class LockstepStack(StackEdges):
         net, clock = self.network, self.clock
         self.transport = self._stack.enter_context(LockstepTransport(net, clock))
         config = dataclasses.replace(self._config, state_port=self.transport.state_port)
-        self.swarm = LockstepSwarm(config, clock, net)
+        self.swarm = LockstepSwarm(config, clock, net, off=self._off)
+        self._crew.swarm = self.swarm
         self._stack.callback(self.swarm.stop)
         if self._profile is not None:
             for ip in config.addresses():
@@ -157,6 +191,8 @@ class LockstepStack(StackEdges):
         self.bridge.start(thread=False)
         self._stack.callback(self.bridge.close)
         self.gcs_url = f"lockstep:{host}:{port}"
+        if self._off:  # the crew has work only if some drone is left off
+            self.loop.add(self._crew)
         for component in (self.swarm, self.transport, self.bridge):
             self.loop.add(component)
 
@@ -176,6 +212,11 @@ class LockstepStack(StackEdges):
         self.loop.add(link)
         self._stack.callback(link.close)
         return link
+
+    def switch_on(self, index: int, boot_s: float = BOOT_S) -> None:
+        """The crew switches drone ``index`` on now; it answers once booted, ``boot_s`` on
+        (a drone already on or already switched on: nothing)."""
+        self._crew.press(index, self.clock.now() + boot_s)
 
     def every(self, period_s: float, action: Callable[[], object]) -> None:
         """Call ``action`` every ``period_s`` simulated seconds while the stack runs."""

@@ -28,6 +28,9 @@ removed before the scenario is validated, that says how to run it and what must 
       "error": "fleet.size",       the run must refuse with a reason containing this text,
                                    and no drone may leave the ground
       "clock_start_s": 86400.5,    the lockstep clock's start (time arithmetic far from 0)
+      "power_on": "plan",          when the drones are switched on: "start" (default, all
+                                   at the start) or "plan" (each relief at its plan
+                                   power-on time, docs/tello-field.md#power-on)
     }
 
 The verdict of a case comes from :mod:`gcs.sitl.verdict` (the SITL's own record), then the
@@ -74,6 +77,7 @@ _EXPECT_KEYS = {
     "spares",
     "clock_start_s",
     "field",
+    "power_on",
 }
 _FAULT_KEYS = set(FaultPlan.__dataclass_fields__)
 
@@ -230,6 +234,7 @@ def run_case(
         realtime=realtime,
         clock_start_s=float(exp.get("clock_start_s", 0.0)),
         stop_event=stop,
+        power_on=str(exp.get("power_on", "start")),
     )
     if "faults" in exp:
         n = exp.get("drones")

@@ -18,7 +18,7 @@ from planner.clock import Clock
 from sim.bodies import Bodies
 from sim.lockstep.network import DatagramNetwork, Endpoint
 from sim.server import STATE_BATCH_WALL_S, SimCore, SimDrone
-from sim.swarm import SwarmConfig, build_drones
+from sim.swarm import SwarmConfig, booted_model, build_drones
 
 __all__ = ["LockstepSwarm"]
 
@@ -27,9 +27,21 @@ class LockstepSwarm:
     """The drones of ``config`` bound on ``network``; add it to a :class:`~sim.lockstep.loop.
     Lockstep` loop. ``config.port`` 0 gives each drone the network's next free port."""
 
-    def __init__(self, config: SwarmConfig, clock: Clock, network: DatagramNetwork) -> None:
+    def __init__(
+        self,
+        config: SwarmConfig,
+        clock: Clock,
+        network: DatagramNetwork,
+        *,
+        off: frozenset[int] = frozenset(),
+    ) -> None:
+        """``off``: the indices of drones left switched off (docs/tello-field.md#power-on):
+        each keeps its address and stands on its pad (a body others can hit) but its port is
+        closed, it is not ticked and sends nothing until :meth:`switch_on`."""
         self.config = config
         self.clock = clock
+        self._network = network
+        self.off = set(off)
         # State packets due within the same window as on the UDP path are served together
         # (the same model behaviour as SimServer at this speed, and far fewer instants).
         self.core = SimCore(clock, state_early_s=STATE_BATCH_WALL_S * clock.speed, count_lag=False)
@@ -44,7 +56,24 @@ class LockstepSwarm:
             drone = SimDrone(spec.index, spec.serial, ep.address, spec.model, spec.link, ep)
             self.core.drones.append(drone)
             self._ports.append((drone, ep))
-        self.core.start_drones(clock.now())
+            if spec.index in self.off:
+                ep.close()  # nobody listens there: what is sent to it is lost
+        self.core.start_drones(clock.now(), self.off)
+        self._scene = self.core.drones[0].model.scene if self.core.drones else None
+
+    def switch_on(self, index: int) -> None:
+        """Drone ``index``, left off, comes up now (booted): it opens its port and is served
+        from here on, its battery, clock and heat starting now. A drone already on: nothing."""
+        if index not in self.off:
+            return
+        self.off.discard(index)
+        now = self.clock.now()
+        drone = self.core.drones[index]
+        ep = self._network.bind(drone.address)
+        ep.on_arrival = self._mark
+        drone.sock = ep
+        self._ports[index] = (drone, ep)
+        self.core.switch_on(drone, booted_model(self.config, index, now, self._scene), now)
 
     @property
     def drones(self) -> list[SimDrone]:

@@ -1,0 +1,120 @@
+"""Drones switched on as the plan says (docs/tello-field.md#power-on): the SITL's off drone
+sends and answers nothing until its crew switches it on, and a run whose reliefs are switched
+on late admits each when heard and flies its sortie on it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs.run.pipeline import RunOptions, fly_scenario, power_on_mode
+from planner.errors import SkylampError
+from planner.power_on import SwitchOn, power_on_schedule
+from sim.lockstep.clock import VirtualClock
+from sim.lockstep.loop import Lockstep
+from sim.lockstep.network import DatagramNetwork
+from sim.lockstep.sitl import LockstepSwarm
+from sim.swarm import SwarmConfig
+
+pytestmark = pytest.mark.core
+
+# The orchestrator tests' relief scene: four sorties at one station, the last two launching
+# at ~113 s and ~161 s, so drones 3 and 4 are switched on at ~53 s and ~101 s.
+SCENE: dict[str, Any] = {
+    "name": "late-reliefs",
+    "fleet": {"battery_pct": 35, "recharge_s": 86400},
+    "users": [
+        {"id": "a", "x": 2.0, "y": 3.0, "level": 1, "duration_s": 200},
+        {"id": "b", "x": 2.3, "y": 3.2, "level": 1, "duration_s": 200},
+    ],
+}
+
+
+class Station:
+    """A lockstep component at the station's address that records what reaches it."""
+
+    def __init__(self, net: DatagramNetwork) -> None:
+        self.ep = net.bind(("127.0.0.1", 0))
+        self.got: list[tuple[bytes, tuple[str, int]]] = []
+
+    def next_deadline_s(self) -> float:
+        return -float("inf") if self.ep.pending else float("inf")
+
+    def step(self, now_s: float) -> None:
+        while (got := self.ep.recvfrom()) is not None:
+            self.got.append(got)
+
+
+def test_an_off_sitl_drone_sends_and_answers_nothing_until_switched_on() -> None:
+    clock = VirtualClock(speed=25.0)
+    net = DatagramNetwork(clock.now)
+    station = Station(net)
+    config = SwarmConfig(n=2, port=0, state_port=station.ep.address[1], speed=25.0)
+    swarm = LockstepSwarm(config, clock, net, off=frozenset({1}))
+    loop = Lockstep(clock, net)
+    loop.add(swarm)
+    loop.add(station)
+    on, off = swarm.drones
+    for d in (on, off):
+        station.ep.sendto(b"command", d.address)
+    loop.run_until(None, 5.0)
+    heard = {src for _, src in station.got}
+    assert on.address in heard and off.address not in heard  # no reply, no state stream
+    assert len(off.record) == 0 and not off.trace and not off.record.replies
+    assert net.stats.unreachable == 1  # the `command` sent to it found nobody
+    assert on.model.battery_pct < 100.0 and off.model.battery_pct == 100.0
+
+    swarm.switch_on(1)
+    t_on = clock.now()
+    station.got.clear()
+    station.ep.sendto(b"command", off.address)
+    loop.run_until(None, 5.0)
+    replies = [data for data, src in station.got if src == off.address and data == b"ok"]
+    assert replies == [b"ok"]
+    assert off.record[0].text == "command" and off.record[0].time_s >= t_on
+    assert off.trace and off.trace[0].time_s >= t_on  # its clock started when it came up
+
+
+def _events(report: Any) -> list[dict[str, Any]]:
+    lines = report.run_dir.events_path.read_text(encoding="utf-8").splitlines()
+    return [json.loads(line) for line in lines]
+
+
+def test_reliefs_switched_on_late_are_admitted_and_fly_their_sorties(tmp_path: Path) -> None:
+    opts = RunOptions(
+        runs_dir=str(tmp_path),
+        sim_drones=4,  # no spare: only the late reliefs can fly the late sorties
+        speed=25.0,
+        figures=False,
+        power_on="plan",
+    )
+    report = fly_scenario(dict(SCENE), opts)
+    late = {p.uav: p.power_on_s for p in power_on_schedule(report.plan) if not p.first_wave}
+    assert sorted(late) == [3, 4]
+    events = _events(report)
+    kinds = [e["event"] for e in events]
+    start = next(e for e in events if e["event"] == "vehicles")
+    assert start["sysids"] == [1, 2] and start["later"] == [3, 4]
+    flown = {d.id: d.vehicle for d in report.result.duties if d.launched_at_s is not None}
+    assert flown == {"S1#1": 1, "S1#2": 2, "S1#3": 3, "S1#4": 4}
+    assert report.verdict is not None and report.verdict.passed, report.verdict.failures()
+    ev = {(e["event"], e.get("vehicle")): e for e in events}
+    for sysid, duty in ((3, "S1#3"), (4, "S1#4")):
+        cue, admitted = ev[("switch_on", sysid)], ev[("vehicle_admitted", sysid)]
+        launch = next(e for e in events if e["event"] == "launch" and e["duty"] == duty)
+        assert cue["t_s"] < admitted["t_s"] < launch["t_s"]
+        # The SITL's truth: the drone was off until its plan time (from the run start,
+        # after the first wave's drones came up), then flew.
+        first, drone = report.evidence[0], report.evidence[sysid - 1]
+        assert drone.trace[0].time_s - first.trace[0].time_s >= late[sysid]
+        assert any(s.flying for s in drone.trace)
+    assert "vehicle_missing" not in kinds
+
+
+def test_the_power_on_option_names_its_choices() -> None:
+    assert power_on_mode("plan") is SwitchOn.PLAN
+    with pytest.raises(SkylampError, match="power_on: 'later' is not one of start, plan"):
+        power_on_mode("later")
