@@ -14,9 +14,10 @@ parts (a 3 s reboot, a 28 ms ``command`` reply, docs/tello-field.md#link) and sh
 at ``COOL_AT_C``, docs/sitl.md idle heat row), so a relief that launches on time never
 needs ``motoron``. Pure: times are seconds from the run start (the first takeoff).
 
-Advice for the operator, not yet followed by the station: ``skylamp run`` waits for every
-vehicle the plan needs before anything flies, and the flight text's ``scan`` finds every
-drone at the start (docs/tello-field.md#power-on).
+``skylamp run`` follows it under :attr:`SwitchOn.PLAN` (gcs/run/orchestrator.py: the station
+cues each relief's switch-on and admits it when heard; the lockstep SITL's crew leaves it off
+until the cue); the flight text's ``scan`` still finds every drone at the start
+(docs/tello-field.md#power-on).
 """
 
 from __future__ import annotations

@@ -65,6 +65,12 @@ def add_common(
                         "default with the SITL's seed 0 (docs/sitl.md#field-realism)")  # fmt: skip
     parser.add_argument("--field", action="store_true",
                         help="field realism on (the default; for older command lines)")  # fmt: skip
+    parser.add_argument("--power-on", choices=("plan", "start"), default="plan",
+                        help="when the drones are switched on: plan (the default: first wave "
+                        "and spares at the start, each relief when the station cues 'switch "
+                        "on drone N', its plan time; the embedded SITL's crew follows the "
+                        "cue) or start (all at the start: the station waits for every one); "
+                        "docs/tello-field.md#power-on")  # fmt: skip
 
 
 def _warn(text: str) -> None:
@@ -111,6 +117,7 @@ def fly(args: argparse.Namespace, scenario: Any, *, mavlink_url: str | None,
         pace=None if args.realtime or mavlink_url else speed,
         on_warning=_warn,
         confidence=getattr(args, "confidence", 0.95),
+        power_on=getattr(args, "power_on", "plan"),
     )
     if getattr(args, "exact", False) and getattr(args, "field", False):
         from planner.errors import SkylampError
