@@ -100,7 +100,8 @@ def test_reliefs_switched_on_late_are_admitted_and_fly_their_sorties(tmp_path: P
     assert start["sysids"] == [1, 2] and start["later"] == [3, 4]
     flown = {d.id: d.vehicle for d in report.result.duties if d.launched_at_s is not None}
     assert flown == {"S1#1": 1, "S1#2": 2, "S1#3": 3, "S1#4": 4}
-    assert report.verdict is not None and report.verdict.passed, report.verdict.failures()
+    assert report.verdict is not None
+    assert report.verdict.passed, report.verdict.failures()
     ev = {(e["event"], e.get("vehicle")): e for e in events}
     for sysid, duty in ((3, "S1#3"), (4, "S1#4")):
         cue, admitted = ev[("switch_on", sysid)], ev[("vehicle_admitted", sysid)]
