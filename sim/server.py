@@ -134,8 +134,7 @@ class SimCore:
     def switch_on(self, drone: SimDrone, model: SimTello, now: float) -> None:
         """A drone left off by :meth:`start_drones` comes up at ``now`` as ``model`` (booted:
         its clock starts now) and is served from here on."""
-        drone.model = model
-        self._bodies_list = []  # the view holds the old model
+        drone.model = model  # on the ground: _airborne takes it up once it flies
         self._emit(drone, model.tick(now), now)
         self._reschedule(drone)
 

@@ -70,7 +70,7 @@ class LockstepSwarm:
         now = self.clock.now()
         drone = self.core.drones[index]
         ep = self._network.bind(drone.address)
-        ep.on_arrival = self._mark
+        ep.on_arrival = functools.partial(self._mark, index)
         drone.sock = ep
         self._ports[index] = (drone, ep)
         self.core.switch_on(drone, booted_model(self.config, index, now, self._scene), now)
