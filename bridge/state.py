@@ -221,7 +221,6 @@ JUMP_LIMITS: Mapping[str, tuple[float, float, float]] = MappingProxyType({
     "bat": (5.0, 2.0, 0.0),
     "h": (50.0, 300.0, 300.0),
 })  # fmt: skip
-_JUMP_KEYS = tuple(JUMP_LIMITS)
 WINDOW_S = 2.0  # how far back each packet is compared
 ADOPT_S = 3.0  # a new level that persists this long is believed (a real step), and said
 
@@ -254,7 +253,7 @@ class StateGate:
         self._history: deque[TelloState] = deque()
         self._suspect_since: dict[str, float] = {}
         self._clean = False  # the last packet fed showed no jump at all
-        self._judged: list[float | None] = []  # its values of the JUMP_LIMITS fields
+        self._judged: tuple[float | None, ...] = ()  # its values of the JUMP_LIMITS fields
 
     def feed(self, sample: TelloState) -> tuple[TelloState, list[str]]:
         now = sample.received_at_s
@@ -262,8 +261,8 @@ class StateGate:
             if len(self._history) == 1:
                 break  # keep the last believed packet however old
             self._history.popleft()
-        fields = sample.fields
-        judged = [_num(fields, key) for key in _JUMP_KEYS]
+        named = sample._named  # (JUMP_LIMITS' "bat" and "h", read once per distinct string)
+        judged = (named.battery_pct, named.height_cm)
         if self._clean and self._history:
             last = self._history[-1]
             if judged == self._judged and now >= last.received_at_s:

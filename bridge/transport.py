@@ -388,11 +388,14 @@ class TransportCore:
                 self.foreign_state += 1
                 return
             m = d._matcher
-            if data == d._raw_state and d._last_parsed is not None:
+            last = d._last_parsed
+            if last is not None and data == d._raw_state:
                 # A drone at rest repeats its state string: reuse the parsed (frozen) fields,
                 # and an idle matcher takes it without moving its deadline.
-                sample = d._last_parsed.at(now)
+                sample = last.at(now)
                 if m.take_repeat(sample):
+                    if not self._listeners and not d._state_waiters:
+                        return  # (most packets of a seed: nothing else to do)
                     outs: list[Output] = []
                 else:
                     outs = m.receive_state(sample)

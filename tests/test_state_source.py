@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from bridge.state import ADOPT_S, StateGate, parse_state
+from bridge.state import ADOPT_S, JUMP_LIMITS, StateGate, parse_state
 from bridge.transport import TelloTransport, TransportEvent
 from bridge.vehicle import Mode, Phase
 from planner.clock import sim_clock
@@ -132,10 +132,11 @@ def test_a_repeated_packet_is_judged_as_a_fresh_parse_of_it_would_be(texts: list
             last = parse_state(text, t)
         b = last.at(t)
         assert b == a and b.battery_pct == a.battery_pct and b.height_cm == a.height_cm
-        fresh._clean, fresh._judged = False, []  # the reference compares every packet
+        fresh._clean, fresh._judged = False, ()  # the reference compares every packet
         quick += again._clean
         (out_a, notes_a), (out_b, notes_b) = fresh.feed(a), again.feed(b)
         assert (out_a.fields, notes_a) == (out_b.fields, notes_b), t
         said += notes_b
     assert said  # each case has something to say
     assert quick  # and some could go the quick way
+    assert tuple(JUMP_LIMITS) == ("bat", "h")  # what the quick way reads by name
