@@ -73,13 +73,16 @@ class Bodies:
             self._washed.pop(serial, None)
             return
         r = self.rules
-        dt = max(0.0, now - self._last_s.get(serial, now))
+        dt = now - self._last_s.get(serial, now)
+        if not dt > 0.0:  # max(0.0, dt) without the call (this runs per flying tick)
+            dt = 0.0
         self._last_s[serial] = now
         washed = False
         x, y, h = model.x_m, model.y_m, model.height_m
         # A pair further apart than this on one axis can neither touch nor wash (the exact
         # tests below decide every pair nearer than that, so the answers are the same).
-        reach = max(r.collision_m, r.wash_radius_m) + _CULL_SLACK_M
+        reach = r.collision_m if r.collision_m > r.wash_radius_m else r.wash_radius_m
+        reach += _CULL_SLACK_M
         for other_serial, other in others:
             ox = other.x_m
             if not -reach < x - ox < reach or other_serial == serial or not other.flying:

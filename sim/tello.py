@@ -250,7 +250,8 @@ class _Segment:
 
     def velocity_at(self, t: float) -> tuple[float, float, float, float]:
         span = self.t_arrive - self.t0
-        if span <= 0 or t >= self.t_arrive - _tol(self.t_arrive):
+        tol = 8.0 * math.ulp(self.t_arrive)  # _tol(self.t_arrive), without the calls
+        if span <= 0 or t >= self.t_arrive - (tol if tol > _EPS else _EPS):
             return (0.0, 0.0, 0.0, 0.0)
         if self.arc is not None:
             return (*self.arc.velocity((t - self.t0) / span, span), 0.0)
