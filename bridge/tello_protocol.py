@@ -417,6 +417,12 @@ class MatcherConfig:
     # and only a copy that gets through resets that): a keep-alive or a lamp command keeps
     # going out until the link is back.
     framed_silent_s: float = 12.0
+    # A state packet after this long without one: the link is back. A framed command whose
+    # last copies went out in the silence goes again at once, not at its next re-send: the
+    # drone's 15 s watchdog may be due before that (three-stations seed 101: a keep-alive
+    # re-sent 15.0 s after the last one the drone got, the link back 0.7 s earlier, landed
+    # it on station).
+    link_back_gap_s: float = 1.0
     # Plain firmware: no motion is sent until the state has shown the drone still this long,
     # and longer than the largest reply delay seen on the link (a late `ok` of the last
     # motion must arrive while nothing is in flight, where it is dropped).
@@ -994,6 +1000,7 @@ class TelloMatcher:
         """A parsed state packet (stamped with its arrival time)."""
         self._check("state")
         self._seen_s = max(self._seen_s, sample.received_at_s)
+        prev = self.last_state
         self.last_state = sample
         if sample.battery_pct is not None:
             self.battery_pct = sample.battery_pct
@@ -1005,6 +1012,17 @@ class TelloMatcher:
             return self._retry_refused(f, sample.received_at_s)
         if f is None and self._queue:
             return self._start_next(sample.received_at_s)
+        if (
+            f is not None
+            and f.frame_index is not None
+            and not f.probe
+            and prev is not None
+            and sample.received_at_s - prev.received_at_s >= self.config.link_back_gap_s
+            and f.sent_s > prev.received_at_s
+            and f.deadline_s > sample.received_at_s
+        ):
+            f.deadline_s = sample.received_at_s  # the link is back: the copies go now
+            return self._framed_tick(f, sample.received_at_s)
         return []
 
     def take_repeat(self, sample: TelloState) -> bool:

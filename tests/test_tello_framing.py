@@ -140,3 +140,26 @@ def test_physical_minimum_of_a_reply() -> None:
     assert not _done(m.receive_reply(b"ok", 2.0))
     (c,) = _done(m.receive_reply(b"ok", 3.5))
     assert c.token == "f"
+
+
+def test_a_framed_command_goes_again_the_moment_the_link_is_back() -> None:
+    # A keep-alive sent just as the link went down; its re-sends fall in the outage. The
+    # first state packet after the silence sends it again at once: the next re-send could
+    # come after the drone's 15 s watchdog (three-stations seed 101: 15.0 s, link back 0.7 s
+    # before).
+    m, _ = _framed_matcher()
+    m.receive_state(_state(1.0))
+    (s,) = _sends(m.submit("battery?", 1.05, "k"))
+    t = 1.05
+    while (due := m.next_deadline_s()) is not None and due < 6.0:  # nothing heard
+        t = due
+        assert _sends(m.tick(t))
+    assert t > 3.0
+    back = t + 0.4  # the link is back before the next re-send is due
+    nxt = m.next_deadline_s()
+    assert nxt is not None and nxt > back
+    (again,) = _sends(m.receive_state(_state(back)))
+    assert again.text == "battery?" and again.frame_index == s.frame_index
+    assert not _sends(m.receive_state(_state(back + 0.1)))  # the stream flows: once
+    (c,) = _done(m.receive_reply(frame(_index(s), 0, "90").encode(), back + 0.15))
+    assert c.token == "k"
