@@ -149,6 +149,9 @@ STATE_FRESH_S = 1.0
 # (three-stations seeds 165 and 181: a swap 1.25 and 2.25 s into an outage, then a collision;
 # docs/station.md#a-swap-onto-a-silent-drone). The state stream is 10 Hz: 10 periods.
 JUMP_UNHEARD_S = 1.0
+# ... and while the state shows it climbing or sinking this fast (vgz, dm/s) with no motion
+# of ours in flight: a hovering Tello holds its height to a few cm/s.
+SELF_CLIMB_DM_S = 2
 # A leg is planned from a state sample taken after the last motion ended (its measured height,
 # not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
 # waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
@@ -620,6 +623,13 @@ class Vehicle:
             heard = max(self._answered_s, -math.inf if st is None else st.received_at_s)
             if sim_s - heard > JUMP_UNHEARD_S:
                 self._say(m.MAV_SEVERITY_WARNING, "Mission jump refused: Tello not heard")
+                return m.MAV_RESULT_TEMPORARILY_REJECTED
+            vel = None if st is None else st.velocity
+            if vel is not None and abs(vel[2]) >= SELF_CLIMB_DM_S and not self.sdk.moving:
+                # Up or down with no motion of ours in flight: the Tello is landing itself
+                # (its watchdog, a flat battery), and would fly nothing (seed 264: the link back
+                # 1 s after the watchdog fired, the jump accepted, the relief released over it).
+                self._say(m.MAV_SEVERITY_WARNING, "Mission jump refused: Tello landing itself")
                 return m.MAV_RESULT_TEMPORARILY_REJECTED
         ok, outs = self.mission.set_current(seq)
         self._outbox.extend(outs)

@@ -121,3 +121,39 @@ def test_a_refused_exit_during_a_stop_is_sent_again_by_the_landing_sequence(plan
     assert [(a.vehicle, a.seq) for a in acts if isinstance(a, SendHome) and a.duty is duty] == [
         (duty.vehicle, SortieSeq.EXIT)
     ]
+
+
+def test_a_mission_jump_is_refused_while_the_tello_lands_itself() -> None:
+    from bridge.state import parse_state
+    from planner.geo import enu_to_geo
+    from tests.bridge_helpers import item
+    from tests.test_bridge_vehicle import HOME, Vehicle, _upload, up
+
+    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
+    v = Vehicle(1, HOME)
+    up(v)
+    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
+                item(1, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=0.8, p1=30.0),
+                item(2, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.3),
+                item(3, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
+    v.arm()
+    v.set_mode(v.mode.MISSION)
+    _mission_seconds(v, 1.0, 4)  # hovering on item 1
+    assert not v.sdk.moving
+    t = 4.2  # the watchdog: coming down at 0.4 m/s with nothing of ours in flight
+    v.on_state(parse_state("pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:-4;h:60;bat:90;", t), t)
+    assert v.set_mission_current(3, t) == m.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "landing itself" in v.statustexts[-1]
+    v.on_state(state(t + 0.1, h_cm=80), t + 0.1)  # holding its height
+    assert v.set_mission_current(3, t + 0.1) == m.MAV_RESULT_ACCEPTED
+
+
+def test_a_refused_move_in_is_released_again(plan: Plan) -> None:
+    disp, tel, duty, relief, t = _swap_due(plan)
+    _heard(tel, t)
+    (rel,) = [a for a in disp.tick(t, tel, t) if isinstance(a, Release)]
+    disp.move_in_refused(relief)  # the relief's bridge: TEMPORARILY_REJECTED
+    assert relief.state is DutyState.HOLDING and not relief.released
+    _heard(tel, t + 0.5)
+    acts = disp.tick(t + 0.5, tel, t + 0.5)
+    assert [a.vehicle for a in acts if isinstance(a, Release)] == [rel.vehicle]

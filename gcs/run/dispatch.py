@@ -1003,6 +1003,13 @@ class Dispatcher:
             return False
         return here is None or math.dist(here, (st.x_m, st.y_m)) < PLAN_RULE.horizontal_m
 
+    def move_in_refused(self, d: Duty) -> None:
+        """The relief ``d`` refused its jump to the move-in (its Tello unheard, or landing
+        itself): it still holds beside the station, so it is released again on a later tick."""
+        if d.state is DutyState.HOLDING and d.released:
+            d.released = False
+            self._say("move_in_refused", d)
+
     def exit_refused(self, d: Duty) -> None:
         """The vehicle refused ``d``'s jump to its exit lane (the bridge has not heard its
         Tello: docs/station.md#a-swap-onto-a-silent-drone): it is still lit on station, so

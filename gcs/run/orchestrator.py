@@ -140,6 +140,7 @@ class Orchestrator:
         self.t0_s = 0.0
         self.first_takeoff_wall_s: float | None = None
         self._exits: dict[str, Future[CommandOutcome]] = {}  # exit jumps not yet answered
+        self._moves_in: dict[str, Future[CommandOutcome]] = {}  # ... and move-in jumps
         # Plan drone k flies on vehicle k: the ones switched on later, by sysid.
         self._late = {p.uav: p for p in power_on if not p.first_wave}
         self._crew = crew
@@ -465,10 +466,15 @@ class Orchestrator:
         return True
 
     def _exits_answered(self, disp: Dispatcher) -> None:
-        """Exits answered since the last tick: a refused one is sent again (the dispatcher
-        is told here, in the run's own thread, not in the link's callback)."""
+        """Exits and move-ins answered since the last tick: a refused one is sent again (the
+        dispatcher is told here, in the run's own thread, not in the link's callback)."""
         for duty_id in [k for k, f in self._exits.items() if f.done()]:
             self._exit_refused(duty_id)
+        for duty_id in [k for k, f in self._moves_in.items() if f.done()]:
+            if self._moves_in.pop(duty_id).result().result in _REFUSED:
+                for d in disp.duties:
+                    if d.id == duty_id:
+                        disp.move_in_refused(d)
 
     def _send_home_all(self, actions: Sequence[Action]) -> None:
         """Carry out a stop's actions (only ever SendHome: they need no waiting)."""
@@ -496,6 +502,7 @@ class Orchestrator:
         """A relief beside its station moves in (its mission from SortieSeq.MOVE_IN)."""
         self.note("release", duty=act.duty.id, vehicle=act.vehicle, why=act.why)
         fut = self.link.command(act.vehicle, mission_current_command(SortieSeq.MOVE_IN))
+        self._moves_in[act.duty.id] = fut
 
         def acked(f: Future[CommandOutcome]) -> None:
             self.note("ack", duty=act.duty.id, vehicle=act.vehicle,
