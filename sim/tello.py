@@ -153,7 +153,8 @@ def _tol(t: float) -> float:
     """How close two instants near ``t`` must be to count as one: a few float steps at the
     clock's magnitude (1.9e-9 s at 1e7 s), never less than a nanosecond. A fixed tolerance
     would be below one float step on a clock that has run for days."""
-    return max(_EPS, 8.0 * math.ulp(t))
+    tol = 8.0 * math.ulp(t)
+    return tol if tol > _EPS else _EPS  # max(_EPS, tol) without the call (per advance)
 
 
 def _crossing_s(t0: float, used_j: float, threshold_j: float, power_w: float) -> float:
