@@ -116,7 +116,7 @@ def test_a_handler_exception_is_told_to_the_gcs_and_the_console(
     from bridge import vehicle as vehicle_module
     from planner.clock import sim_clock
 
-    def broken(self, seq):  # noqa: ANN001
+    def broken(self, *args):  # noqa: ANN001, ANN002
         raise RuntimeError("boom")
 
     monkeypatch.setattr(vehicle_module.Vehicle, "set_mission_current", broken)
