@@ -349,8 +349,14 @@ class Streams:
             at = nxt.get(name)
             if at is None or now_s >= at:
                 out.append(name)
-                # Keep the phase unless far behind (e.g. after a stall): no bursts.
-                base = at if at is not None and now_s - at < period else now_s
+                # Keep the phase, and far behind (a stall, a rate raised: a station waking an
+                # idle vehicle) one message now and the next on the same grid: no bursts.
+                if at is None:
+                    base = now_s
+                elif now_s - at < period:
+                    base = at
+                else:
+                    base = at + (now_s - at) // period * period
                 nxt[name] = base + period
         self._earliest = min(nxt.values(), default=None)
         return out
