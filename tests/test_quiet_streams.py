@@ -32,6 +32,7 @@ def _heard(set_rates: bool, shown_at_s: float | None = None) -> Heard:
     times: list[tuple[float, str, int]] = []
     with LockstepStack(2, speed=25.0, seed=1) as stack:
         link = stack.gcs_link(set_rates=set_rates)
+        link.idle_after_s = None  # these vehicles stand idle: their own rates all along
         t0 = stack.clock.now()
         if shown_at_s is not None:
             stack.every(shown_at_s, lambda: link.ask_streams(DASHBOARD_STREAMS_HZ))
@@ -73,3 +74,38 @@ def test_a_dashboard_gets_what_it_shows_and_moves_nothing_the_station_reads() ->
     for name in SHOWN:
         assert shown[name] >= 20, f"{name}: {shown[name]} in 30 s with a dashboard shown"
     assert shown_times == quiet_times
+
+
+def test_an_idle_vehicle_streams_slowly_until_the_station_needs_it() -> None:
+    """Two vehicles standing disarmed on the ground: after IDLE_AFTER_S each streams what the
+    station reads at IDLE_RATE_HZ; a transaction with one (a parameter, as the run's start
+    sets) brings its streams back at once, and only its own."""
+    from gcs.link.telemetry import IDLE_AFTER_S, IDLE_RATE_HZ
+
+    heard: list[tuple[float, int]] = []
+    with LockstepStack(2, speed=25.0, seed=1) as stack:
+        link = stack.gcs_link()
+        t0 = stack.clock.now()
+
+        def count(msg: Any, now_s: float) -> None:
+            if msg.get_type() in STREAM_RATES_HZ:
+                heard.append((now_s - t0, msg.get_srcSystem()))
+
+        link.add_listener(count)
+        stack.loop.run_until(None, 40.0)
+        asked = link.set_param(1, "BAT_RESERVE_PCT", 20.0)
+        stack.loop.run_until(lambda: asked.done(), 5.0)
+        assert asked.result() is not None  # the vehicle echoed it
+        woke_s = stack.clock.now() - t0
+        stack.loop.run_until(None, 8.0)
+
+    def rate_hz(sysid: int, a_s: float, b_s: float) -> float:
+        n = sum(1 for t, s in heard if s == sysid and a_s <= t < b_s)
+        return n / len(STREAM_RATES_HZ) / (b_s - a_s)
+
+    start = IDLE_AFTER_S + 10.0  # the last full-rate messages are out
+    for sysid in (1, 2):
+        assert rate_hz(sysid, 0.0, IDLE_AFTER_S) >= 0.7, sysid  # first heard: full rates
+        assert rate_hz(sysid, start, 40.0) <= IDLE_RATE_HZ + 0.05, sysid
+    assert rate_hz(1, woke_s + 1.0, woke_s + 8.0) >= 0.7  # its parameter woke it
+    assert rate_hz(2, woke_s + 1.0, woke_s + 8.0) <= IDLE_RATE_HZ + 0.1

@@ -30,7 +30,15 @@ from gcs.link.command_tx import CommandOutcome, CommandSpec, CommandTransaction
 from gcs.link.mavlink_ids import AUTOPILOT_COMPID, GCS_COMPID, GCS_SYSID, mavlink, mavutil
 from gcs.link.mission_upload import MissionUpload, UploadOutcome
 from gcs.link.param_set import ParamSetTransaction
-from gcs.link.telemetry import STREAM_RATES_HZ, TelemetryCache, VehicleTelemetry, stream_requests
+from gcs.link.telemetry import (
+    IDLE_AFTER_S,
+    IDLE_RATE_HZ,
+    STREAM_RATES_HZ,
+    LandedState,
+    TelemetryCache,
+    VehicleTelemetry,
+    stream_requests,
+)
 from planner.clock import Clock
 from planner.errors import SkylampError
 from planner.mission import MissionItem
@@ -179,6 +187,11 @@ class GcsLink:
         self._set_rates = set_rates
         self._rates: dict[str, float] = dict(STREAM_RATES_HZ)  # what every vehicle is asked
         self._asked: dict[int, set[str]] = {}  # per vehicle heard: the streams asked on
+        # On the ground, disarmed and with no transaction this long: the idle rates (None:
+        # never; gcs.link.telemetry.IDLE_RATE_HZ).
+        self.idle_after_s: float | None = IDLE_AFTER_S
+        self._idle: set[int] = set()  # vehicles asked for the idle rates
+        self._active_s: dict[int, float] = {}  # when each was last seen busy
 
     # -- lifecycle
 
@@ -312,7 +325,8 @@ class GcsLink:
             if old is not None and not old[1].done():
                 raise RuntimeError(f"an upload to vehicle {sysid} is already running")
             self._uploads[key] = (up, fut)
-            out = up.start(self.clock.now())
+            now = self.clock.now()
+            out = self._wake(sysid, now) + up.start(now)
         self._send_all(out)
         return fut
 
@@ -333,7 +347,8 @@ class GcsLink:
             old_fut = old[1] if old is not None and not old[1].done() else None
             if old_fut is None:
                 self._commands[key] = (tx, fut)
-                out = tx.start(self.clock.now())
+                now = self.clock.now()
+                out = self._wake(sysid, now) + tx.start(now)
         if old_fut is not None:
             # Start this one when the earlier one is over, from a callback: neither the
             # caller nor the lockstep loop may block on it.
@@ -356,7 +371,8 @@ class GcsLink:
         )
         with self._lock:
             self._params.append((tx, fut))
-            out = tx.start(self.clock.now())
+            now = self.clock.now()
+            out = self._wake(sysid, now) + tx.start(now)
         self._send_all(out)
         return fut
 
@@ -461,9 +477,13 @@ class GcsLink:
                         self._asked[v.sysid] = set(self._rates)
                         out += _stream_requests(v.sysid, stream_requests(self._rates))
                     elif len(asked) != len(self._rates):  # a view asked for more since
-                        more = [(k, 1e6 / hz) for k, hz in self._rates.items() if k not in asked]
+                        idle = v.sysid in self._idle
+                        more = [(k, 1e6 / (IDLE_RATE_HZ if idle else hz))
+                                for k, hz in self._rates.items() if k not in asked]  # fmt: skip
                         asked.update(self._rates)
                         out += _stream_requests(v.sysid, more)
+                    if self.idle_after_s is not None:
+                        out += self._pace(v, now)
                 # Most messages arrive with no transaction open: only a stream's update.
                 if self._uploads or self._commands or self._params:
                     for up, _ in self._uploads.values():
@@ -487,6 +507,35 @@ class GcsLink:
             out.append(self._heartbeat())
         if out:
             self._send_all(out)
+
+    def _wake(self, sysid: int, now: float) -> list[Any]:
+        """``sysid`` is busy now (under the lock): its streams at their own rates again if it
+        was asked for the idle ones."""
+        self._active_s[sysid] = now
+        if sysid not in self._idle:
+            return []
+        self._idle.discard(sysid)
+        return _stream_requests(sysid, [(k, 1e6 / hz) for k, hz in self._rates.items()])
+
+    def _pace(self, v: VehicleTelemetry, now: float) -> list[Any]:
+        """The rates ``v`` streams at, from what its last message says (under the lock): idle
+        once it has stood on the ground, disarmed, with no transaction, for ``idle_after_s``."""
+        sysid = v.sysid
+        if v.armed or v.landed_state != LandedState.ON_GROUND or self._in_transaction(sysid):
+            return self._wake(sysid, now)
+        since = self._active_s.setdefault(sysid, now)
+        assert self.idle_after_s is not None
+        if sysid in self._idle or now - since < self.idle_after_s:
+            return []
+        self._idle.add(sysid)
+        return _stream_requests(sysid, [(k, 1e6 / IDLE_RATE_HZ) for k in self._rates])
+
+    def _in_transaction(self, sysid: int) -> bool:
+        return (
+            any(k[0] == sysid for k in self._uploads)
+            or any(k[0] == sysid for k in self._commands)
+            or any(tx.target_system == sysid for tx, _ in self._params)
+        )
 
     def _poll(self, now: float) -> list[Any]:
         """Every transaction's timeouts at ``now``; the finished ones settled (under the lock)."""

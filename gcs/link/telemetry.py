@@ -127,6 +127,15 @@ STREAM_RATES_HZ: Mapping[str, float] = MappingProxyType({
 # off otherwise: nothing that decides reads it, and a run nobody watches (fuzz, regress)
 # packed and parsed 3,700 of them a three-station seed (13 % of its MAVLink messages).
 DASHBOARD_STREAMS_HZ: Mapping[str, float] = MappingProxyType({"GLOBAL_POSITION_INT": 1.0})
+# A vehicle standing on the ground, disarmed, with no transaction of the station's open for
+# IDLE_AFTER_S, is asked for the streams above at IDLE_RATE_HZ, and at their own rates again
+# the moment the station opens a transaction with it (a mission, a command, a parameter) or
+# it shows itself armed or off the ground: most of a run's drones stand on their pads most of
+# the run (spares, reliefs before their launch, drones back from their sortie), and what the
+# station reads of them (the battery, the landed state, the pad position) moves slowly there.
+# docs/simulation.md#cost has what it saves and what it moves.
+IDLE_RATE_HZ = 0.2
+IDLE_AFTER_S = 10.0
 UNREAD_STREAMS = (
     "GPS_RAW_INT",
     "ATTITUDE",
