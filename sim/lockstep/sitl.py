@@ -36,7 +36,7 @@ class LockstepSwarm:
         off: frozenset[int] = frozenset(),
     ) -> None:
         """``off``: the indices of drones left switched off (docs/tello-field.md#power-on):
-        each keeps its address and stands on its pad (a body others can hit) but its port is
+        each keeps its address and its place on its pad, but its port is
         closed, it is not ticked and sends nothing until :meth:`switch_on`."""
         self.config = config
         self.clock = clock
