@@ -58,6 +58,45 @@ def test_loop_jumps_to_the_earliest_deadline_of_any_component() -> None:
     assert loop.jumps == len(set(fast.ran) | set(slow.ran))
 
 
+class _Asked(Timer):
+    """A Timer that counts the loop's questions and, when it runs, may make another
+    component due at once (a later component waking an earlier one, as the bridge's
+    submit does the transport)."""
+
+    def __init__(self, clock: VirtualClock, period_s: float, wakes: Timer | None = None) -> None:
+        super().__init__(clock, period_s)
+        self.asked = 0
+        self.wakes = wakes
+
+    def next_deadline_s(self) -> float:
+        self.asked += 1
+        return self.due_s
+
+    def step(self, now_s: float) -> None:
+        super().step(now_s)
+        if self.wakes is not None:
+            self.wakes.due_s = now_s  # due now: must run in this instant's next round
+
+
+def test_the_round_after_a_step_asks_only_up_to_the_last_that_ran() -> None:
+    """At one instant, what was asked after the last component that ran has not changed:
+    the next round asks the rest again only if an earlier one runs (and then all of them)."""
+    clock = VirtualClock()
+    loop = Lockstep(clock)
+    first = _Asked(clock, 1.0)
+    waker = _Asked(clock, 2.5, wakes=first)  # wakes `first` (before it) when it runs
+    tail = _Asked(clock, 100.0)
+    for c in (first, waker, tail):
+        loop.add(c)
+    loop.run_until(None, 5.0)
+    assert first.ran == pytest.approx([1.0, 2.0, 2.5, 3.5, 4.5, 5.0])  # woken at 2.5 and 5
+    assert waker.ran == pytest.approx([2.5, 5.0])
+    assert loop.rounds == 8  # 1, 2, 3.5, 4.5: first runs; 2.5, 5: the waker, then first
+    # `first` is asked every round (15: the start's, each instant's rounds and its quiet
+    # one); `tail`, after both, not in a quiet round that follows a step (9, not 15).
+    assert (first.asked, tail.asked) == (15, 9)
+
+
 def test_loop_stops_when_the_predicate_holds() -> None:
     clock = VirtualClock()
     loop = Lockstep(clock)
@@ -200,5 +239,5 @@ def test_the_transports_cached_deadline_is_every_matchers_own_through_a_lossy_fl
     replies = [d.submit(c) for d in drones for c in ("command", "takeoff", "forward 100", "land")]
     assert loop.run_until(lambda: all(r.done() for r in replies), 200.0)
     loop.run_until(None, 20.0)  # on the pads: repeats, keep-alives
-    assert witness.checks > 1000
+    assert witness.checks > 500
     assert sum(len(d.record.motions("forward 100")) for d in swarm.drones) <= 2

@@ -58,6 +58,7 @@ class Lockstep:
         # Each component's two bound methods, in the same order (looked up once, not twice
         # per component per round); changed in place, as the component list is.
         self._calls: list[tuple[Callable[[], float], Callable[[float], None]]] = []
+        self._changes = 0  # adds and removes (a run_until round's positions hold across none)
         self.rounds = 0  # rounds in which something ran (a cost figure for the bench)
         self.jumps = 0
         self._wall0: float | None = None
@@ -66,11 +67,13 @@ class Lockstep:
     def add(self, component: Component) -> None:
         self._components.append(component)
         self._calls.append((component.next_deadline_s, component.step))
+        self._changes += 1
 
     def remove(self, component: Component) -> None:
         if component in self._components:
             del self._calls[self._components.index(component)]
             self._components.remove(component)
+            self._changes += 1
 
     def next_deadline_s(self) -> float:
         due = self.network.next_deadline_s() if self.network is not None else math.inf
@@ -88,24 +91,39 @@ class Lockstep:
         deliver = net.deliver_due if net is not None else _nothing_arrives
         end_s = clock.now() + timeout_s
         spins = 0
+        # The round after one in which something ran is at the same instant. The components
+        # asked after the last one that ran gave answers nothing has changed since (no step
+        # ran; deliveries follow steps), so that round asks only the first `stale` and takes
+        # the rest's earliest (`rest_due`) as it was, unless one of the first runs again:
+        # the same steps in the same order, fewer questions (most rounds follow the SITL and
+        # the transport, the first two). A jump in time or a datagram makes every one stale.
+        stale, rest_due = len(calls), math.inf
         while True:
             if predicate is not None and predicate():
                 return True
             now = clock.now()
+            changes = self._changes
             ran = deliver(now) > 0
-            # One deadline query per component per round: they are the loop's main cost.
-            due = math.inf
-            for next_deadline_s, step in calls:
+            if ran:
+                stale = len(calls)
+            due = math.inf  # the earliest among the components asked after the last step
+            last = -1
+            for i, (next_deadline_s, step) in enumerate(calls):
+                if i >= stale and last < 0:
+                    if rest_due < due:
+                        due = rest_due
+                    break
                 t = next_deadline_s()
                 if t <= now:
                     step(now)
-                    ran = True
+                    ran, last, due = True, i, math.inf
                     # What it sent with no latency reaches the components after it in this
                     # same round (the stack is ordered downstream: drones first).
                     deliver(now)
                 elif t < due:
                     due = t
             if ran:
+                stale, rest_due = (last + 1, due) if changes == self._changes else (len(calls), 0.0)
                 self.rounds += 1
                 spins += 1
                 if spins > self.max_spins:
@@ -114,6 +132,7 @@ class Lockstep:
                                      "but makes no progress")  # fmt: skip
                 continue
             spins = 0
+            stale = len(calls)
             t = min(due, net.next_deadline_s()) if net is not None else due
             if t <= now:
                 continue  # the network has something due now
