@@ -71,6 +71,7 @@ class Link:
         except (OSError, ValueError) as exc:
             raise LinkError(f"--mavlink {url}: {exc}") from None
         self.conn = conn
+        self._udp_server = bool(getattr(conn, "udp_server", False))  # fixed at open
         self.dropped = 0  # frames a full serial port could not take
         self._datagrams = url.startswith(("udpout:", "udpin:", "udp:", "lockstep:"))
         self._serial: int | None = None
@@ -174,7 +175,7 @@ class Link:
             except OSError:  # EAGAIN: the port's buffer is full
                 self.dropped += 1
             return
-        if not getattr(conn, "udp_server", False):
+        if not self._udp_server:
             conn.write(buf)
             return
         now = time.time()  # pymavlink stamps clients_last_alive with time.time()

@@ -194,31 +194,40 @@ def heartbeat(armed: bool, custom_mode: int, status: int) -> mavlink.MAVLink_mes
 
 def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
     """The message ``name`` for snapshot ``s`` at simulated time ``now_s``."""
-    boot_ms = max(0, int((now_s - s.boot_s) * 1000)) & 0xFFFFFFFF
-    usec = max(0, int((now_s - s.boot_s) * 1e6))
-    lat, lon = round(s.lat_deg * 1e7), round(s.lon_deg * 1e7)
-    alt_mm = round((s.home_alt_m + s.up_m) * 1000)
-    ve, vn, vu = s.vel_enu_mps
-    hdg = round((s.yaw_deg % 360.0) * 100) % 36000
+    # The most frequent first, and each works out only the values it carries.
     if name == "HEARTBEAT":
         return heartbeat(s.armed, s.custom_mode, s.system_status)
+    if name == "EXTENDED_SYS_STATE":
+        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+    if name == "MISSION_CURRENT":
+        return m.MAVLink_mission_current_message(s.mission_seq, s.mission_total, s.mission_state)
     if name == "SYS_STATUS":
         pct = -1 if s.battery_pct is None else round(s.battery_pct)
         mv = voltage_mv(s.battery_pct)
         return m.MAVLink_sys_status_message(
             SENSORS, SENSORS, s.healthy, 0, mv, -1, pct, 0, 0, 0, 0, 0, 0
         )
+    boot_ms = max(0, int((now_s - s.boot_s) * 1000)) & 0xFFFFFFFF
+    ve, vn, vu = s.vel_enu_mps
+    if name == "LOCAL_POSITION_NED":
+        return m.MAVLink_local_position_ned_message(
+            boot_ms, s.north_m, s.east_m, -s.up_m, vn, ve, -vu
+        )
+    lat, lon = round(s.lat_deg * 1e7), round(s.lon_deg * 1e7)
+    alt_mm = round((s.home_alt_m + s.up_m) * 1000)
+    hdg = round((s.yaw_deg % 360.0) * 100) % 36000
+    if name == "GLOBAL_POSITION_INT":
+        return m.MAVLink_global_position_int_message(
+            boot_ms, lat, lon, alt_mm, round(s.up_m * 1000),
+            round(vn * 100), round(ve * 100), round(-vu * 100), hdg,
+        )  # fmt: skip
+    usec = max(0, int((now_s - s.boot_s) * 1e6))
     if name == "BATTERY_STATUS":
         pct = -1 if s.battery_pct is None else round(s.battery_pct)
         cells = [voltage_mv(s.battery_pct)] + [65535] * 9
         return m.MAVLink_battery_status_message(
             0, m.MAV_BATTERY_FUNCTION_ALL, m.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1,
             pct, 0, charge_state(s.battery_pct, s.reserve_pct),
-        )  # fmt: skip
-    if name == "GLOBAL_POSITION_INT":
-        return m.MAVLink_global_position_int_message(
-            boot_ms, lat, lon, alt_mm, round(s.up_m * 1000),
-            round(vn * 100), round(ve * 100), round(-vu * 100), hdg,
         )  # fmt: skip
     if name == "GPS_RAW_INT":
         speed = round(math.hypot(ve, vn) * 100)
@@ -239,19 +248,11 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
     if name == "ATTITUDE_QUATERNION":
         q = quaternion(s.roll_deg, s.pitch_deg, s.yaw_deg)
         return m.MAVLink_attitude_quaternion_message(boot_ms, *q, 0.0, 0.0, 0.0)
-    if name == "LOCAL_POSITION_NED":
-        return m.MAVLink_local_position_ned_message(
-            boot_ms, s.north_m, s.east_m, -s.up_m, vn, ve, -vu
-        )
     if name == "HOME_POSITION":
         return m.MAVLink_home_position_message(
             round(s.home_lat_deg * 1e7), round(s.home_lon_deg * 1e7), round(s.home_alt_m * 1000),
             0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, usec,
         )  # fmt: skip
-    if name == "EXTENDED_SYS_STATE":
-        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
-    if name == "MISSION_CURRENT":
-        return m.MAVLink_mission_current_message(s.mission_seq, s.mission_total, s.mission_state)
     if name == "VFR_HUD":
         gs = math.hypot(ve, vn)
         return m.MAVLink_vfr_hud_message(

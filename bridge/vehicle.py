@@ -812,8 +812,11 @@ class Vehicle:
         lim.skip_home_item = self.table["MIS_SKIP_HOME"] >= 0.5
         flying_mission = self.mode is Mode.MISSION and self.phase is not Phase.LANDED
         lim.refuse_upload = "Mission upload refused: mission flying" if flying_mission else None
-        e, n, _ = self.position_m
-        lim.flying_at_m = None if self.phase is Phase.LANDED else (e, n)
+        if self.phase is Phase.LANDED:
+            lim.flying_at_m = None  # (no estimate to work out: most ticks are on the pad)
+        else:
+            e, n, _ = self.position_m
+            lim.flying_at_m = (e, n)
         lim.rally_first = self.table["RTL_TYPE"] == 3
 
     def _situation(self) -> Situation:
