@@ -108,6 +108,7 @@ from planner.deconflict import (
     SeparationRule,
     SortieGeometry,
     Track,
+    Waypoint,
     first_conflict,
     sortie_track,
     time_to_hold_s,
@@ -153,6 +154,14 @@ PAD_DRIFT_M = 0.5
 # A height at which a drone has certainly left its pad (the ToF reads ~0.1 m on the ground).
 LEFT_GROUND_M = 0.3
 NEAR_PADS_RULE = replace(PLAN_RULE, horizontal_m=PLAN_RULE.horizontal_m + PAD_DRIFT_M)
+# The dispatcher's position is the last LOCAL_POSITION_NED, streamed at 1 Hz
+# (gcs.link.telemetry.STREAM_RATES_HZ): up to this old when it is read.
+POSITION_AGE_S = 1.0
+# A drone this far behind its expected path (after POSITION_AGE_S) has its path moved on.
+CATCH_UP_MIN_S = 0.5
+# A position farther than this from every point of a drone's expected way out is not
+# matched to it (it is off its path, not behind it).
+ON_PATH_M = 1.0
 
 
 # Sorties in a row at one station that drop their mission the same way before it lit
@@ -239,6 +248,7 @@ _AIRBORNE_LIGHTING = (
     DutyState.ON_STATION,
 )
 _COMING = (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.HOLDING)
+_OUTBOUND = (DutyState.LAUNCHED, DutyState.OUTBOUND)
 _FINAL = (DutyState.DONE, DutyState.LOST, DutyState.SKIPPED)
 
 
@@ -279,6 +289,10 @@ class Duty:
     geometry: SortieGeometry | None = None  # pad, station, hold, exit, layer
     exit_sent: bool = False  # told to leave the station by its exit lane
     track_hold_s: float = 0.0  # the hold its expected path assumes
+    # How far behind its expected path its telemetry showed it on the way out (lost or late
+    # replies hold each leg back: docs/separation.md#the-hand-over); the path starts this
+    # much after the launch.
+    track_lag_s: float = 0.0
     track_light_s: float = 0.0  # ... and the lighting
     drain_fit: tuple[int, DrainEstimate] | None = None  # (readings fitted, the fit)
     # Its legs as its vehicle flies them (planner.timeline.flight_profile: pad, layer, hold
@@ -752,6 +766,8 @@ class Dispatcher:
             d.off_ground_at_s = now_s
         if d.state is DutyState.LAUNCHED and d.was_airborne:
             self._move(d, DutyInput.AIRBORNE)
+        if d.state in _OUTBOUND:
+            self._catch_up(d, now_s, v)
         if (
             d.state in _COMING
             and not d.home_ordered
@@ -1098,7 +1114,11 @@ class Dispatcher:
             if x.station_id == d.station_id and not x.home_ordered:
                 continue
             rule = self._rule_between(d.vehicle, x.vehicle)
-            c = first_conflict(rule, mine, x.track, slack_s=cfg.launch_slack_s)
+            # A drone on its way out already behind its path is on a link that loses or
+            # delays its replies: the rest of its way out is as uncertain again (seen: 2 s
+            # behind when this check ran, 8 s by its descent at its hold point).
+            slack = cfg.launch_slack_s + (x.track_lag_s if x.state in _OUTBOUND else 0.0)
+            c = first_conflict(rule, mine, x.track, slack_s=slack)
             if c is not None:
                 if (d.id, x.id) not in self._held_noted:
                     self._held_noted.add((d.id, x.id))
@@ -1119,9 +1139,10 @@ class Dispatcher:
             return None
         v = self.config.speed_mps
         took = d.geometry.leg_durations_s(v)
-        arrive = d.launched_at_s + time_to_hold_s(d.geometry, v)
+        start = d.launched_at_s + d.track_lag_s
+        arrive = start + time_to_hold_s(d.geometry, v)
         light = max(0.0, exit_s - (arrive + d.track_hold_s + took["move_in"]))
-        return sortie_track(d.id, d.geometry, v, d.launched_at_s, d.track_hold_s, light)
+        return sortie_track(d.id, d.geometry, v, start, d.track_hold_s, light)
 
     # -- rule 2
 
@@ -1533,13 +1554,45 @@ class Dispatcher:
             return True
         return same and c.t_s >= at_hold_s - 1e-6
 
+    def _catch_up(self, d: Duty, now_s: float, v: VehicleTelemetry) -> None:
+        """On its way out, ``d``'s expected path follows where its telemetry shows it: a
+        drone behind its path (a takeoff or a leg whose reply was lost or late: each costs
+        the link a timeout, 3-8 s a sortie under the fuzz default profile) has the rest of
+        its path moved that much later, so the checks of other drones' launches and ways
+        home against it (``launch_slack_s``) see it where it will be, not where it was
+        expected at launch. Seen: a relief's descent at its hold point 7-8 s behind its
+        path crossed the layer a drone going home flew past the hold point on, 0.96-0.98 m
+        apart (fuzz three-stations seeds 152, 163, 185; the home check had found them 4 s
+        apart). The position is up to a telemetry period old, so the lag counted is that
+        much less (a lower bound). The hold and the light its path expects stay (the
+        battery forecast prices them); the station's release and exit retime them."""
+        if d.track is None or d.geometry is None or d.launched_at_s is None:
+            return
+        assert d.vehicle is not None
+        here = self.scene_xy(d.vehicle, v)
+        if here is None or v.up_m is None:
+            return
+        spd = self.config.speed_mps
+        start = d.launched_at_s + d.track_lag_s
+        arrive = start + time_to_hold_s(d.geometry, spd)
+        t_at = track_time_at(d.track, (here[0], here[1], v.up_m), until_s=arrive)
+        if t_at is None:
+            return
+        lag = now_s - POSITION_AGE_S - t_at
+        if lag < CATCH_UP_MIN_S:
+            return
+        d.track_lag_s += lag
+        d.track = sortie_track(d.id, d.geometry, spd, start + lag, d.track_hold_s,
+                               d.track_light_s)  # fmt: skip
+
     def _retime(self, d: Duty, now_s: float, *, move_in: bool = False, exit: bool = False) -> None:
         """The station decided when ``d`` moves in or leaves: its expected path follows."""
         if d.geometry is None or d.launched_at_s is None or d.track is None:
             return
         v = self.config.speed_mps
         took = d.geometry.leg_durations_s(v)
-        arrive = d.launched_at_s + time_to_hold_s(d.geometry, v)
+        start = d.launched_at_s + d.track_lag_s
+        arrive = start + time_to_hold_s(d.geometry, v)
         hold = d.track_hold_s
         if move_in:
             hold = max(0.0, now_s - arrive)
@@ -1548,7 +1601,7 @@ class Dispatcher:
             light = max(0.0, now_s - (arrive + hold + took["move_in"]))
         d.track_hold_s = hold
         d.track_light_s = light
-        d.track = sortie_track(d.id, d.geometry, v, d.launched_at_s, hold, light)
+        d.track = sortie_track(d.id, d.geometry, v, start, hold, light)
 
     def _expected_now(self, now_s: float) -> None:
         """A drone still holding or lighting past the time its expected path has it leave
@@ -1557,7 +1610,8 @@ class Dispatcher:
         for x in self.duties:
             if x.geometry is None or x.launched_at_s is None or x.track is None:
                 continue
-            move_in = x.launched_at_s + time_to_hold_s(x.geometry, v) + x.track_hold_s
+            start = x.launched_at_s + x.track_lag_s
+            move_in = start + time_to_hold_s(x.geometry, v) + x.track_hold_s
             if x.state is DutyState.HOLDING and not x.released and move_in < now_s:
                 self._retime(x, now_s, move_in=True)
             elif x.state is DutyState.ON_STATION and not x.home_ordered:
@@ -1576,6 +1630,38 @@ class Dispatcher:
 
 
 # --- building the dispatcher's inputs from a plan -------------------------------------------
+
+
+def track_time_at(
+    track: Track, at_m: tuple[float, float, float], *, until_s: float
+) -> float | None:
+    """The last time up to ``until_s`` that ``track`` is at the point nearest ``at_m``
+    (x, y, z metres): where a drone seen at ``at_m`` is along its path (the end of a hover
+    it is in). None if no point of the track up to then is within :data:`ON_PATH_M`."""
+    best: tuple[float, float] | None = None  # (distance, time)
+    pts = track.points
+    for a, b in zip(pts, pts[1:], strict=False):
+        if a.t_s > until_s:
+            break
+        if b.t_s > until_s:  # the piece as far as it is flown by then
+            f = (until_s - a.t_s) / (b.t_s - a.t_s)
+            b = Waypoint(until_s, *(p + f * (q - p) for p, q in
+                                    ((a.x_m, b.x_m), (a.y_m, b.y_m), (a.z_m, b.z_m))))  # fmt: skip
+        d = (b.x_m - a.x_m, b.y_m - a.y_m, b.z_m - a.z_m)
+        rel = (at_m[0] - a.x_m, at_m[1] - a.y_m, at_m[2] - a.z_m)
+        length2 = d[0] ** 2 + d[1] ** 2 + d[2] ** 2
+        u = (
+            1.0
+            if length2 == 0.0
+            else min(1.0, max(0.0, sum(p * q for p, q in zip(rel, d, strict=True)) / length2))
+        )
+        gap = math.dist(at_m, (a.x_m + u * d[0], a.y_m + u * d[1], a.z_m + u * d[2]))
+        t = a.t_s + u * (b.t_s - a.t_s)
+        if best is None or gap < best[0] - 1e-6 or (gap <= best[0] + 1e-6 and t > best[1]):
+            best = (gap, t)
+    if best is None or best[0] > ON_PATH_M:
+        return None
+    return best[1]
 
 
 def station_geoms(plan: Plan) -> list[StationGeom]:
