@@ -73,6 +73,8 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from gcs.link.mavlink_ids import Px4Mode
 from gcs.link.telemetry import LandedState, VehicleTelemetry
 from gcs.run.dispatch_events import (
@@ -1103,9 +1105,11 @@ class Dispatcher:
             return False
         if now_s >= d.off_at_s + cfg.land_hold_max_s:
             return False
-        mine = self._track_exiting(d, now_s)
-        if mine is None:
+        whole = self._track_exiting(d, now_s)
+        if whole is None:
             return False
+        # Its way home from now: what it flew (as its path had it) meets nothing any more.
+        mine = track_from(whole, now_s)
         for x in self.duties:
             if x is d or x.state not in _ACTIVE or x.track is None or not x.track.points:
                 continue
@@ -1630,6 +1634,15 @@ class Dispatcher:
 
 
 # --- building the dispatcher's inputs from a plan -------------------------------------------
+
+
+def track_from(track: Track, t_s: float) -> Track:
+    """``track`` from ``t_s`` on (its position then, then every later point)."""
+    later = tuple(p for p in track.points if p.t_s > t_s)
+    if not later or later[0] is track.points[0]:
+        return track if not later else Track(track.name, later)
+    x, y, z = (float(c) for c in track.sample(np.array([t_s]))[0])
+    return Track(track.name, (Waypoint(t_s, x, y, z), *later))
 
 
 def track_time_at(
