@@ -20,6 +20,7 @@ from gcs.run.dispatch import (
     Launch,
     plan_duties,
     station_geoms,
+    track_from,
     track_time_at,
     vehicle_pads,
 )
@@ -139,3 +140,15 @@ def test_where_a_drone_is_along_its_path() -> None:
     assert track_time_at(track, (1.0, 0.1, 4.8), until_s=13.0) == pytest.approx(13.0)
     assert track_time_at(track, (3.0, 0.1, 4.8), until_s=13.0) is None  # ahead of its path
     assert track_time_at(track, (2.0, 3.0, 4.8), until_s=16.0) is None  # off its path
+
+
+def test_a_way_home_is_checked_from_now() -> None:
+    # A lit drone's way home is its whole path re-timed; its legs already flown (as its path
+    # had them, which the catch-up moves later) meet nothing any more (three-stations-45pct-
+    # fleet11 seed 4: a conflict at 132 s held a drone lit at 261 s for 17 s).
+    track = Track("x", (Waypoint(0.0, 0.0, 0.0, 0.0), Waypoint(10.0, 10.0, 0.0, 0.0),
+                        Waypoint(20.0, 10.0, 10.0, 0.0)))  # fmt: skip
+    tail = track_from(track, 5.0)
+    assert [(p.t_s, p.x_m, p.y_m) for p in tail.points] == [(5.0, 5.0, 0.0), (10.0, 10.0, 0.0),
+                                                            (20.0, 10.0, 10.0)]  # fmt: skip
+    assert track_from(track, -1.0) == track
