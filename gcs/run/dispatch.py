@@ -529,7 +529,6 @@ class Dispatcher:
         out += self._held_homes(now_s)
         if not self.stopping:
             out += self._swaps(now_s, vehicles)
-            self._reliefs_in_time()
             for d in sorted(self.duties, key=lambda x: x.launch_at_s):
                 if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
                     act = self._launch(d, now_s, vehicles, tel_now_s)
@@ -1046,32 +1045,6 @@ class Dispatcher:
         if (d.id, "exit") not in self._held_noted:  # once: it is sent again every tick
             self._held_noted.add((d.id, "exit"))
             self._say("exit_refused", d)
-
-    def _reliefs_in_time(self) -> None:
-        """A relief launches in time to be on station ``handover_s`` before the drone it
-        relieves is due off, as the relief schedule has it (planner.relief), even where the
-        plan's deconfliction took its takeoff later as the last resort: that left it at its
-        hold point 1.2 s before the swap (three-stations' S1#3), and under command loss and
-        late replies a sortie reaches its hold point 3-8 s after its track, so the drone it
-        relieved, due home by its battery, left the station dark 2.3-4.1 s (fuzz
-        three-stations seeds 105, 163, 167). The earlier launch is checked like any other
-        (its path against the drones in the air, its battery for the longer hold)."""
-        cfg = self.config
-        for sid, st in self.stations.items():
-            mine = [d for d in self.duties if d.station_id == sid]
-            lit = [d for d in mine if d.state is DutyState.ON_STATION and not d.home_ordered]
-            if not lit or any(d.state in _COMING for d in mine):
-                continue  # nobody to relieve yet, or its relief is on its way already
-            pending = [d for d in mine if d.state is DutyState.PENDING and not d.held_back]
-            if not pending:
-                continue
-            nxt = min(pending, key=lambda d: d.launch_at_s)
-            want = min(d.off_at_s for d in lit) - st.reach_s - cfg.handover_s
-            if want < nxt.launch_at_s - 0.5:
-                self._emit(ReliefEarly(duty=nxt.id, station=sid,
-                                       planned_launch_s=round(nxt.launch_at_s, 1),
-                                       launch_s=round(want, 1)))  # fmt: skip
-                nxt.launch_at_s = want
 
     # -- the landing sequence
 
