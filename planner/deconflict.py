@@ -484,6 +484,38 @@ def sortie_track(
     return Track(name, tuple(pts))
 
 
+def track_as_seen(
+    track: Track, now_s: float, here: tuple[float, float, float], *, near_m: float = 0.3
+) -> Track:
+    """``track`` re-timed from where its drone is seen at ``now_s``: where the drone lags
+    its expected path (a leg whose commands were lost flies late), the rest of the path is
+    expected from now, late by as much (a drone seen ahead keeps its path: the earlier
+    expectation is the wider one). Where it is is the latest point of the path up to now
+    within ``near_m`` of the nearest one (a path passes above its pad twice); nearest to a
+    point the path reaches later, it is ahead."""
+    t, c = track.times_s, track.coords_m
+    if len(t) < 2 or now_s <= t[0]:
+        return track
+    p = np.asarray(here, dtype=float)
+    a, b = c[:, :-1].T, c[:, 1:].T
+    ab = b - a
+    den = np.einsum("ij,ij->i", ab, ab)
+    f = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.where(den > 0, den, 1.0), 0.0, 1.0)
+    at_s = t[:-1] + f * (t[1:] - t[:-1])
+    dist = np.linalg.norm(a + f[:, None] * ab - p, axis=1)
+    near = dist <= float(dist.min()) + near_m
+    if at_s[int(np.argmin(dist))] > now_s or not (near & (at_s <= now_s)).any():
+        return track  # seen where its path has it later: ahead of it
+    seen_s = float(at_s[near & (at_s <= now_s)].max())
+    lag_s = now_s - seen_s
+    later = tuple(
+        Waypoint(q.t_s + lag_s, q.x_m, q.y_m, q.z_m) for q in track.points if q.t_s > seen_s
+    )
+    if lag_s <= 0.0 or not later:  # on time, ahead, or landed
+        return track
+    return Track(track.name, (Waypoint(now_s, *here), *later))
+
+
 def layer_heights(station_altitudes_m: Iterable[float]) -> tuple[float, ...]:
     """Transit layers: the first :data:`LAYER_CLEARANCE_M` above the highest station (and
     above a drone hovering at takeoff height on a pad), then every LAYER_CLEARANCE_M up to

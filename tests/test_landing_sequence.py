@@ -150,3 +150,64 @@ def test_a_neighbours_takeoff_waits_on_the_takeoff_flown_not_the_mission_start()
     assert len(later) == 1, notes
     (launch,) = later
     assert launch.duty is second and launch.vehicle == 2
+
+
+def test_a_drone_held_behind_a_climb_lost_waits_for_the_climb_flown_not_its_forecast() -> None:
+    """A drone due home was held behind a neighbour's way home and released once that
+    neighbour's *forecast* had it climb clear; its `up` lost 4 copies and climbed 5.7 s late,
+    and the two met on one layer (fuzz three-stations seed 21 with deadline-driven bridge
+    ticks: 0.87 m). The held drone now checks against the neighbour's path re-timed from where
+    its telemetry shows it: while it sits at its exit point un-climbed, the other stays lit
+    (up to the hold's battery bound, ``land_hold_max_s``)."""
+    import dataclasses
+
+    from gcs.link.mavlink_ids import Px4Mode
+    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, SendHome, station_geoms
+    from planner.build import build_plan
+    from planner.scenario import parse_scenario
+
+    plan = build_plan(parse_scenario(_scene(0.8)), solver="exact")
+    model = plan.scenario.model
+    pads = {1: (0.0, 0.0), 2: (0.8, 0.0)}
+    cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                         handover_s=model.handover_s, pads=pads, layers_m=plan.layers_m,
+                         speed_mps=model.speed_mps, energy=model.energy)  # fmt: skip
+    s1, s2 = (st.id for st in plan.stations)
+    a, b = Duty(f"{s1}#1", s1, 1, 0.0, 100.0), Duty(f"{s2}#1", s2, 2, 0.0, 100.0)
+    tel = {}
+    for sysid in pads:
+        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=0.0, battery_pct=90.0)
+        v.landed_state, v.armed = LandedState.ON_GROUND, False
+        v.east_m = v.north_m = v.up_m = 0.0
+        tel[sysid] = v
+    disp = Dispatcher(station_geoms(plan), [a, b], [1, 2], cfg)
+    for t in (0.0, 10.0, 20.0):  # both launched (their paths and geometry set)
+        for v in tel.values():
+            v.last_heartbeat_s = t
+        disp.tick(t, tel, t)
+    assert a.geometry is not None and b.geometry is not None
+    b.geometry = dataclasses.replace(b.geometry, layer_m=a.geometry.layer_m)  # one layer
+
+    def put(sysid: int, xy: tuple[float, float], up_m: float) -> None:
+        v, (px, py) = tel[sysid], pads[sysid]
+        v.east_m, v.north_m, v.up_m = xy[0] - px, xy[1] - py, up_m
+        v.landed_state, v.armed, v.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
+
+    for d in (a, b):  # both lit on station, a due home first
+        d.state, d.was_airborne = DutyState.ON_STATION, True
+        d.home_ordered = d.exit_sent = False
+        d.must_leave_s = 300.0
+        put(d.vehicle or 0, d.geometry.station, d.geometry.altitude_m)  # type: ignore[union-attr]
+    a.off_at_s, b.off_at_s = 100.0, 101.0
+    homes: list[tuple[float, str]] = []
+    for i in range(120):
+        t = 100.0 + 0.5 * i
+        for v in tel.values():
+            v.last_heartbeat_s = t
+        if t == 102.0:  # at its exit point; its climb lost from here on
+            put(1, a.geometry.exit, a.geometry.altitude_m)
+        homes += [(t, x.duty.id) for x in disp.tick(t, tel, t) if isinstance(x, SendHome)]
+    assert homes[0] == (100.5, a.id)
+    # Without the re-timing b went at 109.0, on a's forecast climb, a still at its exit point.
+    assert homes[1] == (b.off_at_s + cfg.land_hold_max_s, b.id), homes

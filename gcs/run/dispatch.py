@@ -114,6 +114,7 @@ from planner.deconflict import (
     first_conflict,
     sortie_track,
     time_to_hold_s,
+    track_as_seen,
 )
 from planner.energy import EnergyModel
 from planner.mission import MissionItem, SortieSeq, sortie_items, sortie_shape
@@ -449,6 +450,9 @@ class Dispatcher:
         # Stopping: the lit drones whose way home waits for a neighbour's (the landing
         # sequence), by duty id, each with why it is going home.
         self._homes_held: dict[str, str] = {}
+        # The telemetry of the last tick: a held drone's way home is checked against where
+        # the others are seen, not only where their forecast puts them (_home_waits).
+        self._seen: Mapping[int, VehicleTelemetry] = {}
 
     # -- public
 
@@ -521,6 +525,7 @@ class Dispatcher:
     ) -> list[Action]:
         """One decision round. ``tel_now_s`` is the clock value the telemetry is stamped in."""
         out: list[Action] = []
+        self._seen = vehicles
         for d in self.duties:
             if d.state in _ACTIVE and d.vehicle is not None:
                 out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
@@ -1095,13 +1100,24 @@ class Dispatcher:
             # delays its replies: the rest of its way out is as uncertain again (seen: 2 s
             # behind when this check ran, 8 s by its descent at its hold point).
             slack = cfg.launch_slack_s + (x.track_lag_s if x.state in _OUTBOUND else 0.0)
-            c = first_conflict(rule, mine, x.track, slack_s=slack)
+            c = first_conflict(rule, mine, self._track_seen(x, now_s), slack_s=slack)
             if c is not None:
                 if (d.id, x.id) not in self._held_noted:
                     self._held_noted.add((d.id, x.id))
                     self._say("home_held", d, behind=x.id, at_s=round(c.t_s, 1))
                 return True
         return False
+
+    def _track_seen(self, x: Duty, now_s: float) -> Track:
+        """``x``'s expected path re-timed from where its telemetry shows it now: a climb
+        whose commands were lost flies late, and a drone held behind it is released on it
+        having climbed, not on its forecast having it climb (docs/separation.md#landings)."""
+        assert x.track is not None
+        v = self._seen.get(x.vehicle) if x.vehicle is not None else None
+        xy = self.scene_xy(x.vehicle, v) if v is not None and x.vehicle is not None else None
+        if v is None or xy is None or v.up_m is None:
+            return x.track
+        return track_as_seen(x.track, now_s, (xy[0], xy[1], v.up_m))
 
     def _rule_between(self, a: int | None, b: int | None) -> SeparationRule:
         """The rule two drones' paths are checked with: wider across when their pads are
