@@ -181,11 +181,9 @@ def test_a_drone_held_behind_a_climb_lost_waits_for_the_climb_flown_not_its_fore
         v.landed_state, v.armed = LandedState.ON_GROUND, False
         v.east_m = v.north_m = v.up_m = 0.0
         tel[sysid] = v
+    for d in (a, b):  # each launched at 0 on its own (its path and geometry set)
+        Dispatcher(station_geoms(plan), [d], [d.planned_uav or 0], cfg).tick(0.0, tel, 0.0)
     disp = Dispatcher(station_geoms(plan), [a, b], [1, 2], cfg)
-    for t in (0.0, 10.0, 20.0):  # both launched (their paths and geometry set)
-        for v in tel.values():
-            v.last_heartbeat_s = t
-        disp.tick(t, tel, t)
     assert a.geometry is not None and b.geometry is not None
     b.geometry = dataclasses.replace(b.geometry, layer_m=a.geometry.layer_m)  # one layer
 
@@ -208,6 +206,6 @@ def test_a_drone_held_behind_a_climb_lost_waits_for_the_climb_flown_not_its_fore
         if t == 102.0:  # at its exit point; its climb lost from here on
             put(1, a.geometry.exit, a.geometry.altitude_m)
         homes += [(t, x.duty.id) for x in disp.tick(t, tel, t) if isinstance(x, SendHome)]
-    assert homes[0] == (100.5, a.id)
-    # Without the re-timing b went at 109.0, on a's forecast climb, a still at its exit point.
+    assert homes[0] == (100.0, a.id)
+    # Without the re-timing b went at 108.5, on a's forecast climb, a still at its exit point.
     assert homes[1] == (b.off_at_s + cfg.land_hold_max_s, b.id), homes
