@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 
 from bridge.mavlink_dialect import mavlink as m
-from bridge.vehicle import JUMP_UNHEARD_S, Phase
+from bridge.vehicle import JUMP_UNHEARD_S, Phase, Vehicle
 from gcs.link.mavlink_ids import Px4Mode
 from gcs.link.telemetry import LandedState, VehicleTelemetry
 from gcs.run.dispatch import Dispatcher, Duty, DutyState, Release, SendHome
@@ -24,10 +24,11 @@ from tests.test_dispatch_relief import plan as plan  # noqa: F401  (the module f
 pytestmark = pytest.mark.core
 
 
-def test_a_mission_jump_is_refused_while_the_tello_is_unheard() -> None:
+def _hovering_vehicle() -> Vehicle:
+    """A bridge vehicle flying a four-item mission, hovering on its loiter (item 1) from 4 s."""
     from planner.geo import enu_to_geo
     from tests.bridge_helpers import item
-    from tests.test_bridge_vehicle import HOME, Vehicle, _upload, up
+    from tests.test_bridge_vehicle import HOME, _upload, up
 
     lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
     v = Vehicle(1, HOME)
@@ -38,7 +39,12 @@ def test_a_mission_jump_is_refused_while_the_tello_is_unheard() -> None:
                 item(3, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
     v.arm()
     v.set_mode(v.mode.MISSION)
-    _mission_seconds(v, 1.0, 4)  # hovering on item 1; the last state at 4.0 s
+    _mission_seconds(v, 1.0, 4)
+    return v
+
+
+def test_a_mission_jump_is_refused_while_the_tello_is_unheard() -> None:
+    v = _hovering_vehicle()  # the last state at 4.0 s
     assert v.phase is not Phase.LANDED
     t = 4.0 + JUMP_UNHEARD_S + 0.5  # nothing from the drone since
     assert v.set_mission_current(3, t) == m.MAV_RESULT_TEMPORARILY_REJECTED
@@ -125,20 +131,8 @@ def test_a_refused_exit_during_a_stop_is_sent_again_by_the_landing_sequence(plan
 
 def test_a_mission_jump_is_refused_while_the_tello_lands_itself() -> None:
     from bridge.state import parse_state
-    from planner.geo import enu_to_geo
-    from tests.bridge_helpers import item
-    from tests.test_bridge_vehicle import HOME, Vehicle, _upload, up
 
-    lat, lon, _ = enu_to_geo(HOME, 0.0, 2.0, 0.0)
-    v = Vehicle(1, HOME)
-    up(v)
-    _upload(v, [item(0, m.MAV_CMD_NAV_TAKEOFF, alt=0.8),
-                item(1, m.MAV_CMD_NAV_LOITER_TIME, lat, lon, alt=0.8, p1=30.0),
-                item(2, m.MAV_CMD_NAV_WAYPOINT, lat, lon, alt=1.3),
-                item(3, m.MAV_CMD_NAV_LAND, frame=m.MAV_FRAME_MISSION)])  # fmt: skip
-    v.arm()
-    v.set_mode(v.mode.MISSION)
-    _mission_seconds(v, 1.0, 4)  # hovering on item 1
+    v = _hovering_vehicle()
     assert not v.sdk.moving
     t = 4.2  # the watchdog: coming down at 0.4 m/s with nothing of ours in flight
     v.on_state(parse_state("pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:-4;h:60;bat:90;", t), t)
