@@ -419,13 +419,28 @@ class SortieGeometry:
             prev = pt
         return out
 
+    @functools.cached_property
+    def _durations_memo(self) -> dict[float, dict[str, float]]:
+        # Per speed: the dispatcher asks for a duty's legs at every tick of its flight (its
+        # catch-up, retimes, hand-over checks), and the answer is a function of the fields.
+        # Not a field: equality, hashing and repr see the fields only.
+        return {}
+
     def leg_durations_s(self, speed_mps: float) -> dict[str, float]:
         """How long each leg takes as a Tello flies it: its SDK moves (planner.legs, the
         bridge's and the flight text's translator) at ``speed_mps``, each hovering
         :data:`~planner.tello.MOVE_SETTLE_S` on its target before it answers; the last
         (``lower``, to the pad) is ``land`` from the layer, at the rate ``land`` descends.
         The energy (planner.timeline.flight_profile) and the timing of
-        :func:`sortie_track` are both these (docs/separation.md)."""
+        :func:`sortie_track` are both these (docs/separation.md). Worked out once per speed
+        (each call gets its own copy)."""
+        memo = self._durations_memo
+        got = memo.get(speed_mps)
+        if got is None:
+            got = memo[speed_mps] = self._leg_durations_s(speed_mps)
+        return dict(got)
+
+    def _leg_durations_s(self, speed_mps: float) -> dict[str, float]:
         out: dict[str, float] = {}
         prev = (self.pad[0], self.pad[1], TAKEOFF_HEIGHT_M)
         for name, pt in self.legs():

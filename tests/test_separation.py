@@ -192,3 +192,13 @@ def test_sitl_two_drones_closer_than_0_3_m_collide_and_fall() -> None:
     bodies.after_tick("c", c, [("c", c), ("d", d)], 11.0)
     assert c.height_m == pytest.approx(1.0 - 0.3)
     assert [x.kind for x in bodies.contacts] == ["collision", "downwash"]
+
+
+def test_leg_durations_are_worked_out_once_per_speed_and_each_caller_gets_its_own() -> None:
+    g = _req("u1", (0.0, 0.0), (3.0, 3.0)).geometry
+    fresh = SortieGeometry(g.pad, g.station, g.altitude_m, g.hold, g.exit, g.layer_m)
+    first = g.leg_durations_s(1.0)
+    first["climb"] = -1.0  # a caller's change stays its own
+    assert g.leg_durations_s(1.0) == fresh.leg_durations_s(1.0)
+    assert g.leg_durations_s(0.5) == fresh.leg_durations_s(0.5) != g.leg_durations_s(1.0)
+    assert g == fresh and hash(g) == hash(fresh) and repr(g) == repr(fresh)
