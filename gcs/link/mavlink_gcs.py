@@ -466,6 +466,8 @@ class GcsLink:
         out: list[Any] = []
         listeners: Sequence[MessageListener] = ()
         with self._lock:
+            # Most messages arrive with no transaction open: only a stream's update.
+            busy = bool(self._uploads or self._commands or self._params)
             if msg is not None and msg.get_type() != "BAD_DATA":
                 self.messages_received += 1
                 if self._tlog is not None:
@@ -483,9 +485,8 @@ class GcsLink:
                         asked.update(self._rates)
                         out += _stream_requests(v.sysid, more)
                     if self.idle_after_s is not None:
-                        out += self._pace(v, now)
-                # Most messages arrive with no transaction open: only a stream's update.
-                if self._uploads or self._commands or self._params:
+                        out += self._pace(v, now, busy)
+                if busy:
                     for up, _ in self._uploads.values():
                         out += up.on_message(msg, now)
                     for tx, _ in self._commands.values():
@@ -494,13 +495,18 @@ class GcsLink:
                         out += ptx.on_message(msg, now)
                 if self._listeners:
                     listeners = list(self._listeners)
-        for listener in listeners:
-            listener(msg, now)
-        if msg is not None or self._uploads or self._commands or self._params:
-            with self._lock:
-                if self._uploads or self._commands or self._params:
+            if not listeners:  # nothing of ours runs before the polling: one lock section
+                if busy:
                     out += self._poll(now)
                 if msg is not None and self._waiters:
+                    self._changed.notify_all()
+        if listeners:
+            for listener in listeners:
+                listener(msg, now)
+            with self._lock:  # a listener may have opened a transaction
+                if self._uploads or self._commands or self._params:
+                    out += self._poll(now)
+                if self._waiters:
                     self._changed.notify_all()
         if now >= self._next_heartbeat_s:
             self._next_heartbeat_s = now + self._heartbeat_period_s
@@ -517,11 +523,16 @@ class GcsLink:
         self._idle.discard(sysid)
         return _stream_requests(sysid, [(k, 1e6 / hz) for k, hz in self._rates.items()])
 
-    def _pace(self, v: VehicleTelemetry, now: float) -> list[Any]:
+    def _pace(self, v: VehicleTelemetry, now: float, busy: bool = True) -> list[Any]:
         """The rates ``v`` streams at, from what its last message says (under the lock): idle
-        once it has stood on the ground, disarmed, with no transaction, for ``idle_after_s``."""
+        once it has stood on the ground, disarmed, with no transaction, for ``idle_after_s``
+        (``busy``: some transaction is open, with any vehicle)."""
         sysid = v.sysid
-        if v.armed or v.landed_state != LandedState.ON_GROUND or self._in_transaction(sysid):
+        if (
+            v.armed
+            or v.landed_state != LandedState.ON_GROUND
+            or (busy and self._in_transaction(sysid))
+        ):
             return self._wake(sysid, now)
         since = self._active_s.setdefault(sysid, now)
         assert self.idle_after_s is not None

@@ -67,8 +67,13 @@ class GcsEndpointConn(EndpointConn):
         return bool(self._parsed) or self.endpoint.pending
 
     def recv_msg(self) -> Any:
-        while not self._parsed:
-            data = self.recv()
+        if self._parsed:
+            return self._parsed.pop(0)
+        recv = self.endpoint.recvfrom  # EndpointConn.recv, written out: once a message
+        while (got := recv()) is not None:
+            data, src = got
+            if self.peer is None:
+                self.peer = src
             if not data:
                 return None
             if _one_v2_frame(data):
@@ -79,7 +84,9 @@ class GcsEndpointConn(EndpointConn):
                 except Exception:  # noqa: BLE001  (then let the parser count it as bad)
                     pass
             self._parsed = list(self.mav.parse_buffer(bytearray(data)) or [])
-        return self._parsed.pop(0)
+            if self._parsed:
+                return self._parsed.pop(0)
+        return None
 
     def select(self, timeout_s: float) -> bool:
         return self.pending
