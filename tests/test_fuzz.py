@@ -157,3 +157,24 @@ def test_cli_lists_schedules_and_refuses_bad_input_in_one_line(tmp_path: Path) -
                        ' "expect": {"error": "x"}}')  # fmt: skip
     r = _cli(str(refused), "--list")
     assert r.returncode == 2 and "cannot be fuzzed" in r.stderr
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_a_scene_renders_its_plan_files_once_and_a_run_writes_them_as_the_planner_does(
+    tmp_path: Path,
+) -> None:
+    from gcs.fuzz.engine import load_scene, with_firmware
+    from gcs.run.pipeline import _write_plan_files
+    from planner.outputs import write_outputs
+
+    scene = load_scene(Path(__file__).parent / "fuzz" / "one-station.json")
+    for fw in ("edu", "plain"):  # the firmware is in plan.json and flight.txt
+        sc = with_firmware(scene, fw)
+        write_outputs(sc.plan, tmp_path / fw / "planner", figures=False)
+        _write_plan_files(tmp_path / fw / "run", sc.plan_files)
+        assert _tree(tmp_path / fw / "run") == _tree(tmp_path / fw / "planner")
+        assert {"plan.json", "flight.txt"} <= set(sc.plan_files)
+    assert _tree(tmp_path / "edu" / "run") != _tree(tmp_path / "plain" / "run")

@@ -95,6 +95,8 @@ class FuzzScene:
     max_reach_s: float  # the longest takeoff → on-station of any station
     handover_s: float
     plan: Any = field(default=None, compare=False, repr=False)  # planned once, flown per seed
+    # The run folder's files of ``plan`` (gcs.run.pipeline.plan_files), rendered once with it.
+    plan_files: Any = field(default=None, compare=False, repr=False)
 
     @property
     def path(self) -> str:
@@ -127,7 +129,7 @@ class FuzzScene:
 
 def load_scene(path: str | Path) -> FuzzScene:
     """Read a scene (a regression case JSON) and plan it once; SkylampError if it cannot."""
-    from gcs.run.pipeline import check_servable, default_sim_drones
+    from gcs.run.pipeline import check_servable, default_sim_drones, plan_files
     from gcs.sitl.regress import load_case
     from planner.build import build_plan
     from planner.scenario import parse_scenario
@@ -142,7 +144,8 @@ def load_scene(path: str | Path) -> FuzzScene:
     drones = int(case.expect.get("drones") or default_sim_drones(plan))
     flying = max(1, min(drones, sum(len(st.sorties) for st in plan.stations)))
     reach = max((st.profile.reach_s for st in plan.stations), default=0.0)
-    return FuzzScene(case, drones, flying, plan.end_s, reach, scenario.model.handover_s, plan)
+    return FuzzScene(case, drones, flying, plan.end_s, reach, scenario.model.handover_s, plan,
+                     plan_files(plan))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -227,14 +230,18 @@ def with_firmware(scene: FuzzScene, firmware: str) -> FuzzScene:
     except ValueError:
         names = ", ".join(f.value for f in Firmware)
         raise SkylampError(f"--firmware: {firmware!r} is not a firmware ({names})") from None
+    from gcs.run.pipeline import plan_files
+
     fleet = dict(scene.scenario.get("fleet", {}), firmware=fw.value)
     plan = scene.plan
+    files = None
     if plan is not None:
         sc = plan.scenario
         sc = dataclasses.replace(sc, fleet=dataclasses.replace(sc.fleet, firmware=fw))
         plan = dataclasses.replace(plan, scenario=sc)
+        files = plan_files(plan)  # plan.json and flight.txt say the firmware
     case = dataclasses.replace(scene.case, scenario={**scene.scenario, "fleet": fleet})
-    return dataclasses.replace(scene, case=case, plan=plan)
+    return dataclasses.replace(scene, case=case, plan=plan, plan_files=files)
 
 
 def replay_command(
@@ -355,6 +362,7 @@ def run_schedule(
         clock_start_s=clock0,
         stop_event=stop,
         plan=scene.plan,
+        plan_files=scene.plan_files,
         power_on=str(scene.expect.get("power_on", "start")),
     )
     violations: list[Violation]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +22,7 @@ from gcs.sitl.sitl_evidence import (
     STREAM_PERIOD_S,
     EvidenceStream,
     judge_embedded,
+    live_evidence,
     sitl_stats,
     sitl_track_samples,
     write_verdict_inputs,
@@ -75,6 +76,9 @@ class RunOptions:
     # and site.pads go into it); None flies exactly.
     field: Any = None
     plan: Any = None  # a planner.model.Plan of this scenario, built once for many runs
+    # The planner's files of ``plan`` (:func:`plan_files`), rendered once for its many runs;
+    # used only with ``plan`` (None: rendered for this run).
+    plan_files: Mapping[str, bytes] | None = None
     on_warning: Callable[[str], None] | None = None  # each preflight warning, before takeoff
     confidence: float = 0.95  # the plan's (planner.confidence) and the dispatcher's forecast
     reallocate: bool = True  # fleet short: re-allocate across stations (gcs.run.reallocate)
@@ -166,7 +170,10 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         if options.on_warning is not None:
             options.on_warning(w)
     run_dir = RunDir.create(Path(options.runs_dir), scenario.name)
-    write_outputs(plan, run_dir.path, figures=False)
+    if options.plan is not None and options.plan_files is not None:
+        _write_plan_files(run_dir.path, options.plan_files)
+    else:
+        write_outputs(plan, run_dir.path, figures=False)
 
     stack_cm: Any = contextlib.nullcontext(None)
     lockstep = options.mavlink_url is None and not options.realtime
@@ -224,7 +231,8 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         if stack is not None:
             # Evidence kept as the run goes: a kill -9 leaves a folder that can be judged.
             write_verdict_inputs(run_dir.path, plan, options.gap_tolerance_s)
-            evidence_cm = EvidenceStream(run_dir.path / "sitl", stack.evidence, thread=not lockstep)
+            evidence_cm = EvidenceStream(run_dir.path / "sitl", live_evidence(stack),
+                                         thread=not lockstep)  # fmt: skip
             if lockstep:
                 # Appended every STREAM_PERIOD_S of wall at the nominal speed, in simulated
                 # time: a wall-clock thread would cut the record at a different command
@@ -317,6 +325,39 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
         timings["connected_to_takeoff_s"] = result.first_takeoff_wall_s - t_connected
     evidence = stack.evidence() if stack is not None else []
     return RunReport(run_dir, plan, result, verdict, summary, latency, timings, evidence, warnings)
+
+
+def plan_files(plan: Plan) -> dict[str, bytes]:
+    """The files a run folder gets of its plan (``planner.outputs.write_outputs`` without
+    figures: plan.json, flight.txt, missions/), by path inside the folder. They depend on
+    the plan alone: a batch of seeds of one plan renders them once (some 11 ms of CPU a
+    three-station run) and each run writes the bytes."""
+    import tempfile
+    from pathlib import Path
+
+    from planner.outputs import write_outputs
+
+    with tempfile.TemporaryDirectory(prefix="skylamp-plan-") as tmp:
+        root = Path(tmp)
+        write_outputs(plan, root, figures=False)
+        return {
+            p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("*"))
+            if p.is_file()
+        }
+
+
+def _write_plan_files(folder: Any, files: Mapping[str, bytes]) -> None:
+    from planner.plan import PlanError
+
+    try:
+        for rel, data in files.items():
+            path = folder / rel
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+    except OSError as exc:  # as write_outputs words it
+        where = exc.filename if exc.filename else str(folder)
+        raise PlanError(f"-o {str(folder)!r}: cannot write {where} ({exc.strerror})") from None
 
 
 def power_on_mode(text: str) -> SwitchOn:

@@ -4,12 +4,10 @@ and command records written to the run folder, and its counters."""
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import math
-import operator
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from gcs.run.dispatch import landing_floor_pct
@@ -198,15 +196,30 @@ STREAM_PERIOD_S = 0.5  # wall seconds between appends while flying (what a kill 
 VERDICT_INPUTS = "verdict_inputs.json"
 
 
-_TRACE_ROW = "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n"
-_TRACE_FIELDS = operator.attrgetter(*TRACE_HEADER.strip().split(","))
+_TRACE_ROW = "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n"  # one sample's line, as TRACE_HEADER
+_TRACE_POSE = "%.3f,%.3f,%.3f,%.1f,"  # x_m, y_m, height_m, yaw_deg
+_TRACE_REST = "%.2f,%s%.2f,%d,%d\n"  # time_s, the pose's cells, battery_pct, flying, lamp_on
 
 
 def _trace_rows(rows: Sequence[Any]) -> str:
-    """The CSV lines of ``rows``: one %-format of all their fields (this runs for every 10 Hz
-    sample of every drone; a format per row costs a quarter more, per-field f-strings three
-    times as much); %d writes a flag as 1 or 0, as ``int()`` does."""
-    return (_TRACE_ROW * len(rows)) % tuple(itertools.chain.from_iterable(map(_TRACE_FIELDS, rows)))
+    """The CSV lines of ``rows`` (each as ``_TRACE_ROW`` formats it; %d writes a flag as 1 or 0,
+    as ``int()`` does).
+
+    This runs for every 10 Hz sample of every drone (some 40,000 a three-station seed), and
+    formatting the floats is its whole cost. A drone on its pad or hovering keeps its pose:
+    the SITL appends the very same float objects sample after sample, so a pose made of the
+    previous sample's objects (``is``, not ``==``: 0.0 and -0.0 are equal and print apart)
+    reuses its cells, and only the time and the battery are formatted."""
+    out: list[str] = []
+    add = out.append
+    x = y = h = yaw = None
+    pose = ""
+    for r in rows:
+        if not (r[1] is x and r[2] is y and r[3] is h and r[4] is yaw):
+            x, y, h, yaw = r[1], r[2], r[3], r[4]
+            pose = _TRACE_POSE % (x, y, h, yaw)
+        add(_TRACE_REST % (r[0], pose, r[5], r[6], r[7]))
+    return "".join(out)
 
 
 def _record_line(c: Any) -> str:
@@ -218,6 +231,26 @@ def _record_line(c: Any) -> str:
 def _reply_line(r: Any) -> str:
     return json.dumps({"time_s": round(r.time_s, 3), "command_index": r.command_index,
                        "dropped": r.dropped}) + "\n"  # fmt: skip
+
+
+def live_evidence(stack: EmbeddedStack) -> Callable[[], list[DroneEvidence]]:
+    """What :class:`EvidenceStream` reads of ``stack`` (entered): each SITL drone's own trace
+    and record lists, which the SITL goes on appending to, named as ``stack.evidence()``
+    names them. The stream takes only what is new from them; ``stack.evidence()`` copies
+    every list whole, which at one append every 12.5 simulated s copied a three-station
+    seed's 40,000 trace samples some 30 times over."""
+    from gcs.sitl.verdict import DroneEvidence
+
+    def read() -> list[DroneEvidence]:
+        assert stack.swarm is not None, "enter the stack first"
+        out = []
+        for i, d in enumerate(stack.swarm.drones):
+            rec: Any = d.record
+            out.append(DroneEvidence(f"drone{i + 1}", d.trace, getattr(rec, "commands", rec),
+                                     getattr(rec, "replies", ())))  # fmt: skip
+        return out
+
+    return read
 
 
 class EvidenceStream:

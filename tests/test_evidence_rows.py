@@ -1,0 +1,40 @@
+"""The evidence stream's trace CSV: its shortcut for a pose that did not change writes what one
+format per sample writes (docs/simulation.md#cost)."""
+
+from __future__ import annotations
+
+import random
+
+from gcs.sitl.sitl_evidence import _TRACE_ROW, _trace_rows
+from sim.record import TraceSample
+
+
+def _long_way(rows: list[TraceSample]) -> str:
+    return "".join(_TRACE_ROW % tuple(r) for r in rows)
+
+
+def test_a_still_pose_and_every_kind_of_change_write_what_one_format_per_row_writes() -> None:
+    rng = random.Random(7)
+    zero, neg_zero, x = 0.0, -0.0, 1.23449999
+    rows: list[TraceSample] = []
+    t = 273001.78
+    for k in range(400):
+        t += 0.1 + rng.random() * 0.02
+        kind = k % 8
+        if kind < 3 and rows:  # on the pad: the very same pose objects, battery draining
+            p = rows[-1]
+            rows.append(p._replace(time_s=t, battery_pct=p.battery_pct - 1e-4))
+        elif kind == 3:  # equal but not the same objects, and 0.0 against -0.0
+            rows.append(TraceSample(t, neg_zero, zero, float("-0"), -0.0, 45.0, False, False))
+            rows.append(TraceSample(t + 0.05, zero, neg_zero, 0.0, 0.0, 45.0, False, False))
+        elif kind == 4:  # flying: a new pose each sample
+            rows.append(TraceSample(t, rng.uniform(-9, 9), rng.uniform(-9, 9),
+                                    rng.uniform(0, 3), rng.uniform(-180, 180),
+                                    rng.uniform(0, 100), True, rng.random() < 0.5))  # fmt: skip
+        else:  # one coordinate moves, the others keep their objects
+            p = rows[-1] if rows else TraceSample(t, x, x, x, x, 50.0, True, True)
+            rows.append(p._replace(time_s=t, height_m=p.height_m + 0.0005))
+    assert _trace_rows(rows) == _long_way(rows)
+    for cut in (0, 1, 57, 200):  # the stream formats what is new at each flush
+        assert _trace_rows(rows[:cut]) + _trace_rows(rows[cut:]) == _long_way(rows)
+    assert "-0.000" in _long_way(rows)  # the signed zero really is in there
