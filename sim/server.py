@@ -174,21 +174,50 @@ class SimCore:
     def _tick(self, drone: SimDrone, now: float) -> None:
         model = drone.model
         try:
-            sends = model.tick(now, self._state_early_s)
-            if len(sends) == 1 and sends[0].kind is _STATE:  # most ticks: _emit, written out
-                if drone.link.send_state(now):
-                    text = sends[0].text
-                    if text is not drone._state_text:
-                        drone._state_text, drone._state_bytes = text, text.encode()
-                    try:  # noqa: SIM105  (as in _emit)
-                        drone.sock.sendto(drone._state_bytes, sends[0].to)
-                    except OSError:
-                        pass
-                    drone.state_sent += 1
-                else:
-                    drone.state_dropped += 1
-            elif sends:
-                self._emit(drone, sends, now)
+            # A drone still at its last tick's rest sends its state without a list of sends
+            # (most ticks of a run: drones on their pads).
+            text = model.rest_tick(now, self._state_early_s) if model._rest_ok else None
+            if text is not None:
+                if text:  # _emit of its one state send, written out
+                    if drone.link.send_state(now):
+                        if text is not drone._state_text:
+                            drone._state_text, drone._state_bytes = text, text.encode()
+                        to: tuple[str, int] = model.state_to  # type: ignore[assignment]
+                        try:  # noqa: SIM105  (as in _emit)
+                            drone.sock.sendto(drone._state_bytes, to)
+                        except OSError:
+                            pass
+                        drone.state_sent += 1
+                    else:
+                        drone.state_dropped += 1
+                # Still at that rest, on the ground or in the air as the last tick noted it
+                # (_airborne is up to date) and with no move to end: unless the bodies below
+                # have a word (they may crash it), only the next state packet to schedule.
+                if not (
+                    (model._rest_flags[0] or drone.serial in self.bodies._washed)
+                    and len(self.drones) > 1
+                ):
+                    state = model._next_state_s
+                    if state != drone._state_due:
+                        drone._state_due = state
+                        heapq.heappush(self._states, (state, next(self._seq), drone))
+                    return
+            else:
+                sends = model.tick(now, self._state_early_s)
+                if len(sends) == 1 and sends[0].kind is _STATE:  # most others: _emit, written out
+                    if drone.link.send_state(now):
+                        text = sends[0].text
+                        if text is not drone._state_text:
+                            drone._state_text, drone._state_bytes = text, text.encode()
+                        try:  # noqa: SIM105  (as in _emit)
+                            drone.sock.sendto(drone._state_bytes, sends[0].to)
+                        except OSError:
+                            pass
+                        drone.state_sent += 1
+                    else:
+                        drone.state_dropped += 1
+                elif sends:
+                    self._emit(drone, sends, now)
             flying = model.phase is not Phase.LANDED
             if flying is not drone._airborne:
                 self._note_flight(drone, flying)

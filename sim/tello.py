@@ -422,6 +422,12 @@ class SimTello:
         # The last wrapped yaw and the unwrapped value (the same float object) it is of.
         self._yaw_in: float | None = None
         self._yaw_out = 0.0
+        # True after a tick that left the drone at rest (the still path, a sample, no move):
+        # the next tick may be :meth:`rest_tick`'s. Whatever moves the drone off that rest
+        # (a datagram, a crash, a downwash, a fault) clears it first; a boundary is found by
+        # the still path's own checks (_rest_clear_s, _rest_t, _rest_used_j).
+        self._rest_ok = False
+        self._rest_flags = (False, False)  # (flying, lit) of that rest, for the trace
 
     # ----------------------------------------------------------------- model views
     @property
@@ -490,17 +496,22 @@ class SimTello:
             # (this runs at 10 Hz for every drone of every run).
             if self.crash_at_s is not None:
                 self._check_crash(now_s)
-            if not (
+            self._rest_ok = False
+            rested = (
                 self._seg is None
                 and self.field is None
                 and self._reboot_at is None
                 and (self._rc is None or self.phase is not Phase.HOVERING)
                 and self._advance_at_rest(now_s)
-            ):
+            )
+            if not rested:
                 self._advance_pieces(now_s)
             tol = 8.0 * math.ulp(now_s)
             if now_s >= self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
                 self._sample(now_s)
+                if rested and self.velocity_mps is _STILL:
+                    self._rest_ok = True
+                    self._rest_flags = (self.phase is not Phase.LANDED, any(self.lamp_rgb))
                 # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one
                 # packet, not a burst; a slot served early counts as served. The next slot is
                 # always after now, however the division rounds on a large clock: a next
@@ -520,11 +531,69 @@ class SimTello:
             self.fail(exc, now_s)
             return []
 
+    def rest_tick(self, now_s: float, state_early_s: float = 0.0) -> str | None:
+        """:meth:`tick` for a drone still at the rest the last tick left it in, with its
+        state packet due: the same arithmetic, trace sample, string and grid step, without
+        the checks whose answers cannot have changed since (no datagram, crash, downwash or
+        fault cleared ``_rest_ok``) and without a list of sends. Returns the state string
+        sent to :attr:`state_to` (``""``: none, not in SDK mode), or None, having changed
+        nothing: take :meth:`tick` (a boundary is near, the packet is not due, ...)."""
+        if not (
+            self._rest_ok
+            and self.fault is None
+            and self.crash_at_s is None
+            and now_s < self._rest_clear_s
+            and self._t == self._rest_t
+            and self.energy_used_j == self._rest_used_j
+            and self._yaw is self._yaw_in
+        ):
+            return None
+        tol = 8.0 * math.ulp(now_s)
+        if now_s < self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
+            return None
+        # _advance_at_rest's path for a tick before the boundary it found
+        t0 = self._t
+        if now_s > t0:
+            dt = now_s - t0
+            self.energy_used_j += self._rest_power_w * dt
+            if self.phase is not Phase.LANDED:
+                self.motor_time_s += dt
+            self._t = now_s  # (velocity_mps is already _STILL)
+        self._rest_t, self._rest_used_j = self._t, self.energy_used_j
+        # _sample's
+        bat = self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j
+        if not bat > 0.0:
+            bat = 0.0
+        flying, lit = self._rest_flags
+        yaw = self._yaw_out
+        self.trace.append(
+            _new_tuple(TraceSample, (now_s, self.x_m, self.y_m, self.height_m, yaw, bat, flying,
+                                     lit))
+        )  # fmt: skip
+        text = ""
+        if self.sdk_mode and self.state_to is not None:
+            key = self._state_key
+            # At rest only the battery and the motor time of the string's key can move.
+            if key is None or round(bat) != key[4] or int(self.motor_time_s) != key[5]:
+                self._state_string(yaw, bat, flying)
+            text = self._state_memo[1]
+        # tick's grid step
+        t0 = self._state_t0
+        k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
+        if k < self._state_k:
+            k = self._state_k
+        while t0 + k * STATE_PERIOD_S <= now_s:
+            k += 1
+        self._state_k = k
+        self._next_state_s = t0 + k * STATE_PERIOD_S
+        return text
+
     def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
         """One datagram received at ``now_s`` from ``peer``; return what to send right away.
 
         Never raises (see :meth:`tick`); a faulted drone records the datagram as ``faulted``
         and answers nothing."""
+        self._rest_ok = False
         if self.fault is not None:
             self._record_unheard(text, now_s, peer, "faulted")
             return []
@@ -540,6 +609,7 @@ class SimTello:
 
     def crash(self, now_s: float, why: str) -> None:
         """Another drone hit this one (:mod:`sim.bodies`): the motors stop and it falls."""
+        self._rest_ok = False
         self._advance(now_s)
         if self.phase is Phase.LANDED:
             return
@@ -551,12 +621,14 @@ class SimTello:
         move follows its move; its height is the move's). True where it sank."""
         if self.phase is not Phase.HOVERING or self._seg is not None:
             return False
+        self._rest_ok = False
         self.height_m = max(MIN_HEIGHT_M, self.height_m - dz_m)
         return True
 
     def fail(self, cause: BaseException | str, now_s: float) -> None:
         """Fault this drone: it goes silent as a crashed Tello does (no reply, no state, no
         trace) and its record says why and when. Idempotent; the first cause is kept."""
+        self._rest_ok = False
         if self.fault is not None:
             return
         if isinstance(cause, BaseException):
@@ -1404,22 +1476,26 @@ class SimTello:
             _new_tuple(TraceSample, (t, self.x_m, self.y_m, self.height_m, yaw, bat, flying, lit))
         )
         if self.sdk_mode and self.state_to is not None:
-            # A drone at rest sends the same string 10 times a second: format it once. The
-            # string is a function of this key (with field realism also of the heat and of
-            # what decides a pad fix), so an equal key is the same string without building it.
-            key: tuple[object, ...] = (yaw, self.velocity_mps, self.height_m, self.baro_base_m,
-                                       round(bat), int(self.motor_time_s))  # fmt: skip
-            if self.field is not None:
-                key += (int(self.temp_c), self.x_m, self.y_m, self.pads_on, self.pad_direction,
-                        flying)  # fmt: skip
-            if key != self._state_key:
-                v = self._state_values(yaw, bat)
-                if v != self._state_memo[0]:
-                    self._state_memo = (v, format_state(v))
-                self._state_key = key
+            self._state_string(yaw, bat, flying)
             self._pending.append(
                 _new_tuple(Send, (_STATE, self._state_memo[1], self.state_to, t, None))
             )
+
+    def _state_string(self, yaw: float, bat: float, flying: bool) -> None:
+        """Bring ``_state_memo`` up to the state as it is now (yaw and battery as sampled)."""
+        # A drone at rest sends the same string 10 times a second: format it once. The
+        # string is a function of this key (with field realism also of the heat and of
+        # what decides a pad fix), so an equal key is the same string without building it.
+        key: tuple[object, ...] = (yaw, self.velocity_mps, self.height_m, self.baro_base_m,
+                                   round(bat), int(self.motor_time_s))  # fmt: skip
+        if self.field is not None:
+            key += (int(self.temp_c), self.x_m, self.y_m, self.pads_on, self.pad_direction,
+                    flying)  # fmt: skip
+        if key != self._state_key:
+            v = self._state_values(yaw, bat)
+            if v != self._state_memo[0]:
+                self._state_memo = (v, format_state(v))
+            self._state_key = key
 
 
 def _choice(value: object, allowed: tuple[str, ...]) -> str:

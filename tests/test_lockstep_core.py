@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -241,3 +242,52 @@ def test_the_transports_cached_deadline_is_every_matchers_own_through_a_lossy_fl
     loop.run_until(None, 20.0)  # on the pads: repeats, keep-alives
     assert witness.checks > 500
     assert sum(len(d.record.motions("forward 100")) for d in swarm.drones) <= 2
+
+
+def _transport_flight(long_way: bool) -> tuple[list[object], list[object]]:
+    """Two drones flown through the lockstep transport (lost state packets, a keep-alive);
+    every matcher's view of its drone after each transport step, and the SITL records."""
+    from gcs.sitl.lockstep_edges import LockstepTransport
+    from sim.lockstep.sitl import LockstepSwarm
+    from sim.swarm import SwarmConfig
+
+    seen: list[object] = []
+
+    class Watched(LockstepTransport):
+        def _on_states(self, inbox: Any) -> None:
+            if not long_way:
+                return super()._on_states(inbox)
+            while inbox:  # the long way: every packet through _on_state
+                self._on_state(*inbox.popleft())
+
+        def step(self, now_s: float) -> None:
+            super().step(now_s)
+            for d in self._drones.values():
+                m = d._matcher
+                seen.append((now_s, m.last_state, m._seen_s, m.battery_pct, m.state,
+                             m.next_deadline_s()))  # fmt: skip
+
+    clock = VirtualClock(25.0, start_s=100.0)
+    net = DatagramNetwork(clock.now, seed=5)
+    loop = Lockstep(clock, net)
+    tp = Watched(net, clock)
+    swarm = LockstepSwarm(SwarmConfig(n=2, port=0, speed=25.0, seed=5,
+                                      state_port=tp.state_port), clock, net)  # fmt: skip
+    net.set_link(swarm.drones[1].address[0], "127.0.0.1", LinkProfile(loss=0.2))
+    for c in (swarm, tp):
+        loop.add(c)
+    drones = [tp.drone(d.address) for d in swarm.drones]
+    drones[0].keepalive = True
+    replies = [d.submit(c) for d in drones for c in ("command", "takeoff", "forward 100", "land")]
+    assert loop.run_until(lambda: all(r.done() for r in replies), 200.0)
+    loop.run_until(None, 30.0)  # on the pads: repeats, keep-alives
+    records = [(d.record.commands, d.record.replies, list(d.trace)) for d in swarm.drones]
+    return seen, records
+
+
+def test_the_transports_quick_repeats_leave_every_matcher_as_the_long_way_would() -> None:
+    # LockstepTransport._on_states takes an idle matcher's repeats itself, without
+    # _on_state's lock and calls: after every step each matcher must be as _on_state leaves it.
+    quick, slow = _transport_flight(False), _transport_flight(True)
+    assert len(quick[0]) > 500
+    assert quick == slow

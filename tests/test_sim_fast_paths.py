@@ -24,13 +24,14 @@ from sim.server import SimCore, SimDrone
 pytestmark = pytest.mark.core
 
 STATION = ("127.0.0.1", 40000)
+STATE_PORT = ("127.0.0.1", 8890)
 
 
 def _core(homes: list[float]) -> tuple[VirtualClock, DatagramNetwork, SimCore]:
     clock = VirtualClock(25.0)
     net = DatagramNetwork(clock.now)
     net.bind(STATION)
-    net.bind(("127.0.0.1", 8890))  # the state port: packets land and are left there
+    net.bind(STATE_PORT)  # packets land and are left there
     core = SimCore(clock, state_early_s=0.05, count_lag=False)
     for i, x in enumerate(homes):
         model = tello.SimTello(f"0TQDGFASTPATH{i}", now_s=0.0, x_m=x, state_phase_s=i * 0.013)
@@ -72,6 +73,7 @@ def _fly(homes: list[float], script: list[tuple[float, int, str]], until_s: floa
             for d in core.drones
         ],  # fmt: skip
         core.bodies.contacts,
+        list(net._bound[STATE_PORT].inbox),  # every state string, in the order it arrived
     )
 
 
@@ -127,4 +129,33 @@ def test_bodies_judge_the_drones_off_the_ground_as_they_would_every_drone(
         ("downwash", "2", "3"), ("collision", "0", "1"), ("downwash", "3", "2"),
         ("downwash", "2", "3"),
     ]  # fmt: skip
+    assert fast == slow
+
+
+def test_a_drone_at_rest_ticks_as_the_long_way_round(monkeypatch: pytest.MonkeyPatch) -> None:
+    # SimTello.rest_tick against tick alone: drones resting on their pads (the battery's
+    # percent stepping down, reads and a lamp while resting, one put in SDK mode late) and
+    # hovering (the motor time stepping the string each second, a downwash sinking one, a
+    # collision, a watchdog landing).
+    homes = [0.0, 1.0, 3.0, 3.4, 6.0]
+    script = [(0.5, i, "command") for i in (0, 1, 2, 3)] + [
+        (1.0, 1, "takeoff"), (2.0, 2, "takeoff"), (3.0, 0, "takeoff"), (9.5, 3, "takeoff"),
+        (10.0, 0, "right 100"), (16.0, 3, "up 100"), (20.0, 2, "battery?"),
+        (25.0, 4, "command"), (30.0, 4, "battery?"), (31.0, 4, "EXT led 255 0 0"),
+        (33.3, 4, "EXT led 0 0 0"), (40.0, 4, "battery?"),
+    ]  # fmt: skip
+    orig = tello.SimTello.rest_tick
+    taken = [0]
+
+    def counted(self: tello.SimTello, now_s: float, state_early_s: float = 0.0) -> str | None:
+        out = orig(self, now_s, state_early_s)
+        taken[0] += out is not None
+        return out
+
+    monkeypatch.setattr(tello.SimTello, "rest_tick", counted)
+    fast = _fly(homes, script, 300.0)
+    assert taken[0] > 10_000  # (most ticks: the shortcut is what is compared)
+    monkeypatch.setattr(tello.SimTello, "rest_tick", lambda *a, **k: None)
+    slow = _fly(homes, script, 300.0)
+    assert len({bytes(d) for d, _ in fast[3]}) > 100  # strings that changed while resting
     assert fast == slow

@@ -16,6 +16,7 @@ and the bridge (the hardware path) never imports ``sim``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 from bridge.tello_protocol import MatcherConfig
@@ -68,10 +69,25 @@ class LockstepTransport(TransportCore):
         recv = self._cmd.recvfrom
         while (got := recv()) is not None:
             self._on_reply(got[0], got[1])
-        recv = self._state.recvfrom
-        while (got := recv()) is not None:
-            self._on_state(got[0], got[1])
+        inbox = self._state.inbox
+        if inbox:
+            self._on_states(inbox)
         self.tick_due(now_s)
+
+    def _on_states(self, inbox: deque[tuple[bytes, Address]]) -> None:
+        """``_on_state`` for every state datagram waiting, oldest first. A repeat an idle
+        matcher takes, with nobody to tell, is taken here as ``_on_state`` would take it,
+        without its lock (one thread) or its calls: most packets of a run."""
+        drones, now = self._drones, self.clock.now()
+        quiet = not self._listeners
+        while inbox:
+            data, src = inbox.popleft()
+            d = drones.get(src)
+            if quiet and d is not None and not d._state_waiters and data == d._raw_state:
+                last = d._last_parsed
+                if last is not None and d._matcher.take_repeat(last.at(now)):
+                    continue
+            self._on_state(data, src)  # (a repeat not taken: take_repeat changed nothing)
 
     def close(self) -> None:
         with self._lock:

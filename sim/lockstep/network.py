@@ -94,6 +94,12 @@ class Endpoint:
     def pending(self) -> bool:
         return bool(self._inbox)
 
+    @property
+    def inbox(self) -> deque[tuple[bytes, Address]]:
+        """What has arrived and its sources, oldest first: a reader that takes many at once
+        may pop them here (as :meth:`recvfrom` would, one by one)."""
+        return self._inbox
+
     def sendto(self, data: bytes, to: Address) -> None:
         if self.closed:
             return
