@@ -1,5 +1,6 @@
-"""The evidence stream's trace CSV: its shortcut for a pose that did not change writes what one
-format per sample writes (docs/simulation.md#cost)."""
+"""Shortcuts of a seed's evidence against the long way round (docs/simulation.md#cost): the
+stream's trace CSV for a pose that did not change writes what one format per sample writes,
+and the verdict's lit intervals a run at a time are the per-sample intervals merged."""
 
 from __future__ import annotations
 
@@ -38,3 +39,21 @@ def test_a_still_pose_and_every_kind_of_change_write_what_one_format_per_row_wri
     for cut in (0, 1, 57, 200):  # the stream formats what is new at each flush
         assert _trace_rows(rows[:cut]) + _trace_rows(rows[cut:]) == _long_way(rows)
     assert "-0.000" in _long_way(rows)  # the signed zero really is in there
+
+
+def test_the_verdicts_lit_runs_are_the_per_sample_intervals_merged() -> None:
+    import numpy as np
+
+    from gcs.sitl.verdict import _lit_runs, _lit_to_intervals
+
+    rng = random.Random(3)
+    for _ in range(300):
+        n = rng.randint(1, 60)
+        times, t = [], rng.uniform(-5.0, 5.0)
+        for _k in range(n):  # 10 Hz with jitter and the odd hole longer than a period
+            t += rng.choice((0.1, 0.1, 0.1 + rng.random() * 0.01, 0.5, 3.0))
+            times.append(t)
+        lit = sorted(rng.sample(range(n), rng.randint(0, n)))
+        period = rng.choice((0.1, 0.15, 1.0))
+        want = _lit_to_intervals(times, lit, period)
+        assert _lit_runs(np.array(times), np.array(lit, dtype=np.intp), period) == want

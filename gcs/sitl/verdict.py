@@ -209,7 +209,24 @@ class Swap:
     users: tuple[str, ...]
 
 
-_SEPARATION_FIELDS = operator.attrgetter("time_s", "x_m", "y_m", "height_m", "flying")
+_SAMPLE_FIELDS = ("time_s", "x_m", "y_m", "height_m", "yaw_deg", "battery_pct", "flying",
+                  "lamp_on")  # fmt: skip
+_T, _X, _Y, _H, _BATTERY, _FLYING, _LAMP = 0, 1, 2, 3, 5, 6, 7
+_SEPARATION_COLUMNS = [_T, _X, _Y, _H, _FLYING]
+_AS_FIELDS = operator.attrgetter(*_SAMPLE_FIELDS)
+
+
+def _samples_array(trace: Sequence[Any]) -> np.ndarray:
+    """A trace as one (N, 8) float array, the samples' fields in ``_SAMPLE_FIELDS`` order
+    (a flag as 1.0 or 0.0). The SITL's samples (``sim.record.TraceSample``) are tuples in
+    that order and go straight in; anything else with those fields goes through them. A
+    run's 13 traces hold some 40,000 samples: every check reads this array, not the
+    samples' attributes."""
+    n = len(trace)
+    fields = getattr(type(trace[0]), "_fields", None) if n else None
+    rows = trace if fields == _SAMPLE_FIELDS else map(_AS_FIELDS, trace)
+    return np.fromiter(itertools.chain.from_iterable(rows), dtype=np.float64,
+                       count=8 * n).reshape(n, 8)  # fmt: skip
 
 
 def separation(
@@ -220,20 +237,39 @@ def separation(
 ) -> SeparationReport:
     """The separation rule judged on the SITL's truth (every drone's trace, in the scene
     frame): :func:`planner.deconflict.separation_report`. An invariant for any run."""
+    return _separation(drones, [_samples_array(d.trace) for d in drones], start_s, rule)
+
+
+def _separation(
+    drones: Sequence[DroneEvidence],
+    arrays: Sequence[np.ndarray],
+    start_s: float,
+    rule: SeparationRule = DEFAULT_RULE,
+) -> SeparationReport:
     tracks = {}
-    for d in drones:
-        # Straight from the samples' fields into one array (no tuple per sample: a run's
-        # 13 traces hold some 47,000 samples).
-        rows = np.fromiter(
-            itertools.chain.from_iterable(map(_SEPARATION_FIELDS, d.trace)),
-            dtype=np.float64,
-            count=5 * len(d.trace),
-        ).reshape(-1, 5)
+    for d, samples in zip(drones, arrays, strict=True):
+        rows = samples[:, _SEPARATION_COLUMNS]
         rows = rows[rows[:, 0] >= start_s]
         rows[:, 1] += d.scene_offset_m[0]
         rows[:, 2] += d.scene_offset_m[1]
         tracks[d.name] = rows
     return separation_report(rule, {k: v for k, v in tracks.items() if len(v)})
+
+
+def _since(
+    trace: Sequence[Any], samples: np.ndarray, start_s: float
+) -> tuple[Sequence[Any], np.ndarray]:
+    """The samples of ``trace`` at or after ``start_s`` (in order), and their rows of its
+    array ``samples``."""
+    keep = np.flatnonzero(samples[:, _T] >= start_s)
+    if len(keep) == len(trace):
+        return trace, samples
+    if not len(keep):
+        return [], samples[:0]
+    lo, hi = int(keep[0]), int(keep[-1]) + 1
+    if hi - lo == len(keep):  # one stretch (the SITL's times only grow)
+        return trace[lo:hi], samples[lo:hi]
+    return [trace[int(i)] for i in keep], samples[keep]
 
 
 # --- intervals ------------------------------------------------------------------------------
@@ -283,33 +319,79 @@ def _lit_to_intervals(
     return merge_intervals(out)
 
 
+def _lit_runs(times: np.ndarray, lit: np.ndarray, period_s: float) -> list[Interval]:
+    """:func:`_lit_to_intervals` of strictly increasing ``times`` with ``lit`` as an array,
+    one interval per run of consecutive lit samples: each run is what merging its samples'
+    intervals gives (each lit sample's reaches the next sample's time, where the next one's
+    starts), and runs never touch (a run's last interval ends by the next sample's time,
+    before the next run's first). The same floats, without a tuple per sample."""
+    if not len(lit):
+        return []
+    cut = np.flatnonzero(np.diff(lit) != 1)
+    first = np.concatenate((lit[:1], lit[cut + 1]))
+    last = np.concatenate((lit[cut], lit[-1:]))
+    t_last = times[last]
+    after = last + 1
+    has_next = after < len(times)
+    nxt = times[np.minimum(after, len(times) - 1)]
+    end = np.where(has_next, np.minimum(nxt, t_last + period_s), t_last)
+    end = np.maximum(end, t_last)
+    return list(zip(times[first].tolist(), end.tolist(), strict=True))
+
+
 class _LampSamples:
     """One trace's samples that could light anyone (flying, lamp on if required), as arrays
-    in the scene frame, so each user is judged with a few array operations."""
+    in the scene frame, so each user is judged with a few array operations. ``samples``:
+    the trace as :func:`_samples_array` has it (built here if not given)."""
 
     def __init__(
-        self, trace: Sequence[Any], require_lamp: bool, offset_xy_m: tuple[float, float]
+        self,
+        trace: Sequence[Any],
+        require_lamp: bool,
+        offset_xy_m: tuple[float, float],
+        samples: np.ndarray | None = None,
     ) -> None:
+        if samples is None:
+            samples = _samples_array(trace)
         self.trace = trace
-        self.times = [s.time_s for s in trace]
-        self.index = np.array(
-            [i for i, s in enumerate(trace) if s.flying and (s.lamp_on or not require_lamp)],
-            dtype=np.intp,
-        )
-        rows = np.array(
-            [(trace[i].x_m, trace[i].y_m, trace[i].height_m) for i in self.index], dtype=np.float64
-        ).reshape(-1, 3)
-        self.x_m = rows[:, 0] + offset_xy_m[0]
-        self.y_m = rows[:, 1] + offset_xy_m[1]
-        self.h_m = rows[:, 2]
+        self.t_s = samples[:, _T]
+        # The run-at-a-time intervals need the sample times in strict order (the SITL's are).
+        self.increasing = bool(np.all(self.t_s[1:] > self.t_s[:-1]))
+        could = samples[:, _FLYING] != 0.0
+        if require_lamp:
+            could &= samples[:, _LAMP] != 0.0
+        self.index = np.flatnonzero(could)
+        self.x_m = samples[self.index, _X] + offset_xy_m[0]
+        self.y_m = samples[self.index, _Y] + offset_xy_m[1]
+        self.h_m = samples[self.index, _H]
         self.offset_xy_m = offset_xy_m
+
+    @property
+    def times(self) -> list[float]:
+        return [s.time_s for s in self.trace]
+
+    def intervals(
+        self, user: UserNeed, tan_alpha: float, position_m: float, height_m: float,
+        period_s: float,
+    ) -> list[Interval]:  # fmt: skip
+        """When this drone lit ``user`` (:func:`_lit_to_intervals` of :meth:`lit`)."""
+        if self.increasing:
+            lit = self._lit(user, tan_alpha, position_m, height_m)
+            return _lit_runs(self.t_s, lit, period_s)
+        return _lit_to_intervals(self.times, self.lit(user, tan_alpha, position_m, height_m),
+                                 period_s)  # fmt: skip
 
     def lit(
         self, user: UserNeed, tan_alpha: float, position_m: float, height_m: float
     ) -> list[int]:
         """Indices (into the trace) of the samples that light ``user``."""
+        return [int(i) for i in self._lit(user, tan_alpha, position_m, height_m)]
+
+    def _lit(
+        self, user: UserNeed, tan_alpha: float, position_m: float, height_m: float
+    ) -> np.ndarray:
         if not len(self.index):
-            return []
+            return self.index
         h = self.h_m
         reach = h * tan_alpha + position_m
         dist = np.hypot(self.x_m - user.x_m, self.y_m - user.y_m)
@@ -324,7 +406,7 @@ class _LampSamples:
                 and math.hypot(s.x_m + ox - user.x_m, s.y_m + oy - user.y_m)
                 <= s.height_m * tan_alpha + position_m
             )
-        return [int(i) for i in self.index[ok]]
+        return self.index[ok]
 
 
 def lit_intervals(
@@ -354,7 +436,7 @@ def _lamp_intervals(
     height_m: float = 0.1,
     period_s: float = 0.1,
 ) -> list[Interval]:
-    return _lit_to_intervals(lamp.times, lamp.lit(user, tan_alpha, position_m, height_m), period_s)
+    return lamp.intervals(user, tan_alpha, position_m, height_m, period_s)
 
 
 def lux_intervals(
@@ -678,8 +760,10 @@ def judge(
     checks: list[Check] = []
     results: list[UserResult] = []
     lit_by_user: dict[str, list[Interval]] = {}
-    # Each drone's trace from start_s, and the samples that could light anyone, once.
-    traces = [[s for s in d.trace if s.time_s >= start_s] for d in drones]
+    # Each drone's trace from start_s (its samples and their array), and the samples that
+    # could light anyone, once.
+    arrays = [_samples_array(d.trace) for d in drones]
+    kept = [_since(d.trace, a, start_s) for d, a in zip(drones, arrays, strict=True)]
     lamps: list[_LampSamples] = []
     for user in users:
         spans: list[Interval] = []
@@ -690,8 +774,8 @@ def judge(
             )
         else:
             if not lamps:
-                lamps = [_LampSamples(t, require_lamp, d.scene_offset_m)
-                         for d, t in zip(drones, traces, strict=True)]  # fmt: skip
+                lamps = [_LampSamples(t, require_lamp, d.scene_offset_m, a)
+                         for d, (t, a) in zip(drones, kept, strict=True)]  # fmt: skip
             for lamp_samples in lamps:
                 spans += _lamp_intervals(lamp_samples, user, tan_alpha)
         merged = merge_intervals(spans)
@@ -728,21 +812,25 @@ def judge(
     low: list[str] = []
     not_home: list[str] = []
     landings: dict[str, dict[str, float]] = {}
-    for d, trace in zip(drones, traces, strict=True):
+    for d, (trace, samples) in zip(drones, kept, strict=True):
         if not trace:
             continue
-        flying = [s.battery_pct for s in trace if s.flying]
-        min_batt[d.name] = min(flying) if flying else trace[-1].battery_pct
+        flying = np.flatnonzero(samples[:, _FLYING] != 0.0)
+        lowest = None
+        if len(flying):
+            # The lowest flying sample's own value (the first of equal ones, as min() has it).
+            lowest = trace[int(flying[np.argmin(samples[flying, _BATTERY])])].battery_pct
+        min_batt[d.name] = lowest if lowest is not None else trace[-1].battery_pct
         end_batt[d.name] = trace[-1].battery_pct
-        if flying and min(flying) < reserve_pct:
-            low.append(f"{d.name} at {min(flying):.0f}%")
+        if lowest is not None and lowest < reserve_pct:
+            low.append(f"{d.name} at {lowest:.0f}%")
         first, last = d.trace[0], trace[-1]
         dist = math.hypot(last.x_m - first.x_m, last.y_m - first.y_m)
         # The run ends when the station hears the drone is down, which a Tello reports from
         # its centimetre height: the last sample may catch the final centimetres of a landing.
         aloft = last.flying and last.height_m > TOUCHDOWN_M
         tol = base_tolerance_m if landing is None else landing.tolerance_m(d, base_tolerance_m)
-        if any(s.flying for s in trace):
+        if len(flying):
             landings[d.name] = {"off_m": round(dist, 3), "allowed_m": round(tol, 3)}
         if aloft or dist > tol:
             where = "still flying" if aloft else f"{dist:.2f} m from base (allowed {tol:.2f})"
@@ -782,7 +870,7 @@ def judge(
             ", ".join(doubles[:3]) if doubles else "every motion ran once",
         )
     )
-    sep = separation(drones, start_s=start_s)
+    sep = _separation(drones, arrays, start_s)
     close = sep.min_close_horizontal_m
     sep_detail = (
         f"min {close:.2f} m horizontally between airborne drones < 1 m apart vertically"
