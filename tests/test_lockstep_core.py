@@ -11,7 +11,7 @@ from planner.clock import Clock
 from planner.errors import SkylampError
 from sim.lockstep.clock import ClockError, VirtualClock
 from sim.lockstep.loop import Lockstep
-from sim.lockstep.network import DatagramNetwork, LinkProfile
+from sim.lockstep.network import DatagramNetwork, LinkProfile, NetworkStats
 
 pytestmark = pytest.mark.core
 
@@ -244,7 +244,7 @@ def test_the_transports_cached_deadline_is_every_matchers_own_through_a_lossy_fl
     assert sum(len(d.record.motions("forward 100")) for d in swarm.drones) <= 2
 
 
-def _transport_flight(long_way: bool) -> tuple[list[object], list[object]]:
+def _transport_flight(long_way: bool) -> tuple[list[object], object]:
     """Two drones flown through the lockstep transport (lost state packets, a keep-alive);
     every matcher's view of its drone after each transport step, and the SITL records."""
     from gcs.sitl.lockstep_edges import LockstepTransport
@@ -291,3 +291,37 @@ def test_the_transports_quick_repeats_leave_every_matcher_as_the_long_way_would(
     quick, slow = _transport_flight(False), _transport_flight(True)
     assert len(quick[0]) > 500
     assert quick == slow
+
+
+def _direct_run(direct: bool) -> tuple[list[tuple[list[object], int]], NetworkStats]:
+    """Three senders to one endpoint at shared instants: a zero-latency ideal link, a lossy
+    one with no delay (its datagrams go through the heap, due at once) and a slow one; what
+    the endpoint holds after each instant's delivery, and the counts."""
+    clock, net = _net(seed=2)
+    dst = net.bind(("127.0.0.1", 9000))
+    dst.direct = direct
+    net.set_link("127.0.0.3", "127.0.0.1", LinkProfile(loss=0.3))
+    net.set_link("127.0.0.4", "127.0.0.1", LinkProfile(latency_s=0.05))
+    senders = [net.bind((f"127.0.0.{i}", 8889)) for i in (2, 3, 4)]
+    arrivals = [0]
+    dst.on_arrival = lambda: arrivals.__setitem__(0, arrivals[0] + 1)
+    seen: list[tuple[list[object], int]] = []
+    for k in range(200):
+        clock.advance_to(k * 0.02)
+        net.deliver_due(clock.now())
+        for j in (k % 3, (k + 1) % 3, k % 2):
+            senders[j].sendto(f"{k}:{j}".encode(), dst.address)
+        net.deliver_due(clock.now())
+        seen.append((list[object](dst.inbox), arrivals[0]))
+        if k % 5 == 0:
+            while dst.recvfrom() is not None:
+                pass
+    return seen, net.stats
+
+
+def test_a_direct_endpoint_holds_what_deliver_due_would_hand_it_in_the_same_order() -> None:
+    # Endpoint.direct: a datagram due the instant it is sent, with nothing due before it,
+    # lands at once instead of through the heap.
+    quick, slow = _direct_run(True), _direct_run(False)
+    assert quick == slow
+    assert slow[1].lost > 0 and len({len(s[0]) for s in slow[0]}) > 3

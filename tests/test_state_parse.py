@@ -87,7 +87,8 @@ def test_a_pair_memo_gives_each_packet_the_fields_a_fresh_parse_gives() -> None:
     memo: PairMemo = {}
     packets = [EDU_SDK20, TELLO_SDK13, EDU_SDK20.replace("bat:51", "bat:50"),
                "pitch:%d; roll:% d;vgy5; h :7 ;bat:40;bat:41;junk;;mpry:1,-2,3;x:+4;\r\n\x00",
-               "vgy5;h:7\t;baro: 12.5 ;", EDU_SDK20]  # fmt: skip
+               "vgy5;h:7\t;baro: 12.5 ;", EDU_SDK20, "bat:40;h:7;bat:41;x:+4;;;",
+               "bat:40;h:7;bat:41;x:+4;;;"]  # fmt: skip
     for text in packets:
         got, fresh = parse_state(text, 1.0, memo), parse_state(text, 1.0)
         assert list(got.fields.items()) == list(fresh.fields.items())

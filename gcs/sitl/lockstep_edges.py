@@ -48,6 +48,9 @@ class LockstepTransport(TransportCore):
         self.state_port = self._state.address[1]
         self._arrived = False  # a datagram waits in an endpoint (set by the network)
         self._cmd.on_arrival = self._state.on_arrival = self._mark
+        # Only the drones send to the state port and only step reads it: what they send at
+        # an instant may land at once (sim.lockstep.network.Endpoint.direct).
+        self._state.direct = True
 
     def _mark(self) -> None:
         self._arrived = True

@@ -78,7 +78,7 @@ class NetworkStats:
 class Endpoint:
     """A bound address: ``sendto`` onto the network, ``recvfrom`` what has arrived."""
 
-    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links")
+    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links", "direct")
 
     def __init__(self, network: DatagramNetwork, address: Address) -> None:
         self._net = network
@@ -89,6 +89,10 @@ class Endpoint:
         self.on_arrival: Callable[[], None] | None = None
         # This endpoint's links by destination (the network's own, looked up once each).
         self._links: dict[Address, _LinkState] = {}
+        # Its owner reads it only in its own step, and no sender reads it: a datagram that
+        # would be delivered at the very instant it is sent may land at once, without the
+        # heap (the inbox, the arrival call and the counts are what deliver_due would make).
+        self.direct = False
 
     @property
     def pending(self) -> bool:
@@ -112,12 +116,24 @@ class Endpoint:
         if link.rng is None:  # DatagramNetwork.send's fixed-latency path, written out here:
             # this runs for every datagram of a run (state packets, MAVLink, commands).
             now = net._now_s()
-            net.stats.sent += 1
+            stats = net.stats
+            stats.sent += 1
             due = now + link.latency_s
             if due < link.last_due_s:
                 due = link.last_due_s
             link.last_due_s = due
-            heapq.heappush(net._heap, (due, next(net._seq), to, data, self.address))
+            heap = net._heap
+            if due == now and (not heap or heap[0][0] > now):
+                # Due now with nothing else due before it: deliver_due would hand it over
+                # next, in this order, so a direct endpoint takes it at once.
+                ep = net._bound.get(to)
+                if ep is not None and ep.direct:
+                    ep._inbox.append((data, self.address))
+                    stats.delivered += 1
+                    if ep.on_arrival is not None:
+                        ep.on_arrival()
+                    return
+            heapq.heappush(heap, (due, next(net._seq), to, data, self.address))
         else:
             net._send_on(link, self.address, to, data)
 
