@@ -57,3 +57,30 @@ def test_the_verdicts_lit_runs_are_the_per_sample_intervals_merged() -> None:
         period = rng.choice((0.1, 0.15, 1.0))
         want = _lit_to_intervals(times, lit, period)
         assert _lit_runs(np.array(times), np.array(lit, dtype=np.intp), period) == want
+
+
+def test_record_and_reply_lines_are_what_json_dumps_writes() -> None:
+    import json
+    from enum import StrEnum
+
+    from gcs.sitl.sitl_evidence import _record_line, _reply_line
+    from sim.record import CommandRecord, ReplyRecord
+
+    class Kind(StrEnum):
+        MOTION = "motion"
+
+    texts = ["command", "Re\x01\x02 go 100 0 0 50", 'say "ok"\\', "héllo ✓", "", "\n\t"]
+    rng = random.Random(11)
+    for k in range(300):
+        t = rng.choice((273001.78123456, 0.0, -0.0, 5, 1e-7, 12.0005, float("nan")))
+        rec = CommandRecord(k, t, rng.choice(texts), None, rng.choice(("motion", Kind.MOTION)),
+                            delivered=rng.random() < 0.8, executed=rng.random() < 0.5,
+                            reply=rng.choice((None, "ok", "error Motor stop")))  # fmt: skip
+        want = json.dumps({"index": rec.index, "time_s": round(rec.time_s, 3), "text": rec.text,
+                           "kind": rec.kind, "delivered": rec.delivered,
+                           "executed": rec.executed, "reply": rec.reply}) + "\n"  # fmt: skip
+        assert _record_line(rec) == want
+        rep = ReplyRecord(t, "ok", ("127.0.0.1", 8889), rng.choice((None, k)), rng.random() < 0.3)
+        want = json.dumps({"time_s": round(rep.time_s, 3), "command_index": rep.command_index,
+                           "dropped": rep.dropped}) + "\n"  # fmt: skip
+        assert _reply_line(rep) == want

@@ -222,15 +222,38 @@ def _trace_rows(rows: Sequence[Any]) -> str:
     return "".join(out)
 
 
+_RECORD_LINE = ('{"index": %s, "time_s": %s, "text": %s, "kind": %s, "delivered": %s, '
+                '"executed": %s, "reply": %s}\n')  # fmt: skip
+_REPLY_LINE = '{"time_s": %s, "command_index": %s, "dropped": %s}\n'
+_JSON_STRING = json.encoder.encode_basestring_ascii  # what json.dumps writes for a str
+_JSON_WORDS = {None: "null", True: "true", False: "false"}
+
+
+def _json(v: Any) -> str:
+    """``json.dumps(v)`` for one field of a record line, without a dict and an encoder per
+    line (some 2,500 lines a three-station seed): a str, an int, a finite float, a flag or
+    None as json writes them; anything else through json.dumps itself."""
+    t = type(v)
+    if t is str:
+        return _JSON_STRING(v)
+    if t is bool or v is None:
+        return _JSON_WORDS[v]
+    if t is int:
+        return int.__repr__(v)
+    if t is float and math.isfinite(v):
+        return float.__repr__(v)
+    return json.dumps(v)
+
+
 def _record_line(c: Any) -> str:
-    return json.dumps({"index": c.index, "time_s": round(c.time_s, 3), "text": c.text,
-                       "kind": c.kind, "delivered": c.delivered, "executed": c.executed,
-                       "reply": c.reply}) + "\n"  # fmt: skip
+    """One command's line, as ``json.dumps`` of its fields' dict writes it."""
+    return _RECORD_LINE % (_json(c.index), _json(round(c.time_s, 3)), _json(c.text),
+                           _json(c.kind), _json(c.delivered), _json(c.executed),
+                           _json(c.reply))  # fmt: skip
 
 
 def _reply_line(r: Any) -> str:
-    return json.dumps({"time_s": round(r.time_s, 3), "command_index": r.command_index,
-                       "dropped": r.dropped}) + "\n"  # fmt: skip
+    return _REPLY_LINE % (_json(round(r.time_s, 3)), _json(r.command_index), _json(r.dropped))
 
 
 def live_evidence(stack: EmbeddedStack) -> Callable[[], list[DroneEvidence]]:
