@@ -68,14 +68,6 @@ def _fields(text: str, memo: PairMemo | None = None) -> dict[str, StateValue]:
     """The pairs of ``text``; ``memo`` (the caller's) remembers what each ``key:value`` pair
     as sent parsed to: a pair is a pure function of its text, and most pairs of a flying
     drone's new string are the same as in its last one (``mid:-1``, ``bat:87``, ``templ:63``)."""
-    if memo is not None:
-        # Every pair seen before (most new strings of a flight: one or two pairs new, and
-        # those are seen again at the next packet): the dict is built in one call, the
-        # pairs in order, a key sent twice keeping its last value, as below.
-        try:
-            return dict(map(memo.__getitem__, text.rstrip(";").split(";")))
-        except KeyError:
-            pass
     out: dict[str, StateValue] = {}
     for pair in text.split(";"):
         if memo is not None:
