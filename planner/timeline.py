@@ -110,12 +110,14 @@ class SortieProfile:
     outbound_phase_j: tuple[float, ...] = ()
     hold_at: int | None = None
 
-    @property
+    # The durations below are read at every forecast of the dispatcher (each tick of each
+    # airborne duty): worked out once (the phases are frozen), with the same sums.
+    @functools.cached_property
     def reach_s(self) -> float:
         """Takeoff → on station, with no hold."""
         return sum(p.duration_s for p in self.outbound)
 
-    @property
+    @functools.cached_property
     def to_hold_s(self) -> float:
         """Takeoff → at the hold point, lit (on station where there is no hold)."""
         at = len(self.outbound) if self.hold_at is None else self.hold_at
@@ -127,21 +129,51 @@ class SortieProfile:
         return tuple(zip((p.duration_s for p in self.outbound), self.outbound_phase_j,
                          strict=True))  # fmt: skip
 
+    @functools.cached_property
+    def _legs_around_hold(
+        self,
+    ) -> tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]:
+        """:attr:`_outbound_legs` before the hold point and from it on."""
+        at = len(self.outbound) if self.hold_at is None else self.hold_at
+        return self._outbound_legs[:at], self._outbound_legs[at:]
+
     def used_j(self, flown_s: float, hold_s: float = 0.0) -> float:
         """Energy spent ``flown_s`` after takeoff by a drone that holds ``hold_s`` at the
         hold point (lit) and then lights on station for as long as it is asked."""
-        at = len(self.outbound) if self.hold_at is None else self.hold_at
-        outbound = self._outbound_legs
-        legs = (*outbound[:at], (hold_s, self.light_w * hold_s), *outbound[at:])
+        # The legs before the hold, the hold, the legs after it, summed in that order (the
+        # same float operations as one loop over them all, without building that tuple).
+        before, after = self._legs_around_hold
         used, left = 0.0, flown_s
-        for dur_s, e_j in legs:
+        for dur_s, e_j in before:
             if left <= 0.0:
                 return used
-            used += e_j * min(1.0, left / dur_s) if dur_s > 0 else e_j
+            if dur_s > 0:
+                f = left / dur_s
+                used += e_j * (f if f < 1.0 else 1.0)
+            else:
+                used += e_j
+            left -= dur_s
+        if left <= 0.0:
+            return used
+        hold_j = self.light_w * hold_s
+        if hold_s > 0:
+            f = left / hold_s
+            used += hold_j * (f if f < 1.0 else 1.0)
+        else:
+            used += hold_j
+        left -= hold_s
+        for dur_s, e_j in after:
+            if left <= 0.0:
+                return used
+            if dur_s > 0:
+                f = left / dur_s
+                used += e_j * (f if f < 1.0 else 1.0)
+            else:
+                used += e_j
             left -= dur_s
         return used + self.light_w * max(0.0, left)
 
-    @property
+    @functools.cached_property
     def home_s(self) -> float:
         """Off station → landed."""
         return sum(p.duration_s for p in self.inbound)

@@ -153,3 +153,37 @@ def test_a_relief_drained_by_waiting_is_an_error() -> None:
             first_battery_pct=30.0,
             idle_w=20.0,  # an absurd idle draw: the relief is flat before it is needed
         )
+
+
+def _used_j_one_loop(prof: Any, flown_s: float, hold_s: float) -> float:
+    """SortieProfile.used_j as first written (one loop over every leg and the hold)."""
+    at = len(prof.outbound) if prof.hold_at is None else prof.hold_at
+    legs = [(p.duration_s, e) for p, e in zip(prof.outbound, prof.outbound_phase_j, strict=True)]
+    legs.insert(at, (hold_s, prof.light_w * hold_s))
+    used, left = 0.0, flown_s
+    for dur_s, e_j in legs:
+        if left <= 0.0:
+            return used
+        used += e_j * min(1.0, left / dur_s) if dur_s > 0 else e_j
+        left -= dur_s
+    return used + prof.light_w * max(0.0, left)
+
+
+def test_used_j_is_the_one_loop_sum_to_the_bit() -> None:
+    import random
+
+    from planner.deconflict import SortieGeometry
+    from planner.timeline import flight_profile
+
+    geom = SortieGeometry((0.0, 0.0), (3.0, 4.0), 1.2, (2.0, 4.5), (4.0, 4.5), 2.5)
+    profiles = [
+        flight_profile(geom, 1.0, TELLO_TT),
+        sortie_profile((0.0, 0.0), (3.0, 4.0), 2.0, 1.0, TELLO_TT),
+        sortie_profile((0.0, 0.0), (3.0, 4.0), 1.2, 0.8, TELLO_TT, layer_m=2.5, lateral_m=1.5),
+    ]
+    rng = random.Random(9)
+    for prof in profiles:
+        edges = [0.0, -1.0, prof.to_hold_s, prof.reach_s, 1e6]
+        for flown in edges + [rng.uniform(0.0, 2.0 * prof.reach_s) for _ in range(2000)]:
+            for hold in (0.0, -2.0, rng.uniform(0.0, 30.0)):
+                assert prof.used_j(flown, hold) == _used_j_one_loop(prof, flown, hold)

@@ -534,7 +534,9 @@ class Dispatcher:
         out += self._held_homes(now_s)
         if not self.stopping:
             out += self._swaps(now_s, vehicles)
-            for d in sorted(self.duties, key=lambda x: x.launch_at_s):
+            # (Sorted only when one is due: nothing changes a duty before one launches.)
+            due = any(d.state is DutyState.PENDING and d.launch_at_s <= now_s for d in self.duties)
+            for d in sorted(self.duties, key=lambda x: x.launch_at_s) if due else ():
                 if d.state is DutyState.PENDING and d.launch_at_s <= now_s:
                     act = self._launch(d, now_s, vehicles, tel_now_s)
                     if act is not None:
@@ -564,8 +566,10 @@ class Dispatcher:
                     pool.append((back + recharge, 100.0))
                 continue
             pool.append((now_s, battery_pct))
+            if recharge is None:
+                continue
             landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
-            if recharge is not None and landed:
+            if landed:
                 pool.append((max(landed) + recharge, 100.0))
         for sysid, (ready_s, battery_pct) in self.expected.items():
             if sysid not in self.lost:
@@ -960,8 +964,15 @@ class Dispatcher:
         is sent first, in the same tick: both then move the same way, 1.5 m apart)."""
         out: list[Action] = []
         cfg = self.config
-        for sid in self.stations:
-            mine = [d for d in self.duties if d.station_id == sid and d.state in _ACTIVE]
+        # Each station's active duties, in duty order (one pass over the duties, not one a
+        # station: this runs every tick).
+        active: dict[str, list[Duty]] = {sid: [] for sid in self.stations}
+        for d in self.duties:
+            if d.state in _ACTIVE and d.station_id in active:
+                active[d.station_id].append(d)
+        for sid, mine in active.items():
+            if not mine:
+                continue  # nothing lit, held or coming: nothing to swap
             waiting = [d for d in mine if d.state is DutyState.HOLDING and not d.released]
             coming = [d for d in mine if d.state in _COMING and not d.released]
             moving_in = [d for d in mine if d.state is DutyState.HOLDING and d.released]
@@ -1056,6 +1067,8 @@ class Dispatcher:
     def _held_homes(self, now_s: float) -> list[Action]:
         """Send home each drone the stop held (the most urgent first) once its way is clear."""
         out: list[Action] = []
+        if not self._homes_held:
+            return out
         for d in sorted(self.duties, key=lambda x: x.must_leave_s or math.inf):
             why = self._homes_held.get(d.id)
             if why is None:
