@@ -198,7 +198,8 @@ VERDICT_INPUTS = "verdict_inputs.json"
 
 _TRACE_ROW = "%.2f,%.3f,%.3f,%.3f,%.1f,%.2f,%d,%d\n"  # one sample's line, as TRACE_HEADER
 _TRACE_POSE = "%.3f,%.3f,%.3f,%.1f,"  # x_m, y_m, height_m, yaw_deg
-_TRACE_REST = "%.2f,%s%.2f,%d,%d\n"  # time_s, the pose's cells, battery_pct, flying, lamp_on
+_TRACE_FLAGS = ",%d,%d\n"  # flying, lamp_on
+_TRACE_REST = "%.2f,%s%.2f%s"  # time_s, the pose's cells, battery_pct, the flags' cells
 
 
 def _trace_rows(rows: Sequence[Any]) -> str:
@@ -207,18 +208,22 @@ def _trace_rows(rows: Sequence[Any]) -> str:
 
     This runs for every 10 Hz sample of every drone (some 40,000 a three-station seed), and
     formatting the floats is its whole cost. A drone on its pad or hovering keeps its pose:
-    the SITL appends the very same float objects sample after sample, so a pose made of the
-    previous sample's objects (``is``, not ``==``: 0.0 and -0.0 are equal and print apart)
-    reuses its cells, and only the time and the battery are formatted."""
+    the SITL appends the very same float objects sample after sample (nine samples in ten of
+    a three-station seed), so a pose made of the previous sample's objects (``is``, not
+    ``==``: 0.0 and -0.0 are equal and print apart) reuses its cells, as do the flags, and
+    only the time and the battery are formatted."""
     out: list[str] = []
     add = out.append
-    x = y = h = yaw = None
-    pose = ""
+    x = y = h = yaw = flying = lamp = None
+    pose = flags = ""
     for r in rows:
         if not (r[1] is x and r[2] is y and r[3] is h and r[4] is yaw):
             x, y, h, yaw = r[1], r[2], r[3], r[4]
             pose = _TRACE_POSE % (x, y, h, yaw)
-        add(_TRACE_REST % (r[0], pose, r[5], r[6], r[7]))
+        if not (r[6] is flying and r[7] is lamp):
+            flying, lamp = r[6], r[7]
+            flags = _TRACE_FLAGS % (flying, lamp)
+        add(_TRACE_REST % (r[0], pose, r[5], flags))
     return "".join(out)
 
 
