@@ -244,53 +244,68 @@ def test_the_transports_cached_deadline_is_every_matchers_own_through_a_lossy_fl
     assert sum(len(d.record.motions("forward 100")) for d in swarm.drones) <= 2
 
 
-def _transport_flight(long_way: bool) -> tuple[list[object], object]:
+def _transport_flight(long_way: bool) -> tuple[list[object], object, int]:
     """Two drones flown through the lockstep transport (lost state packets, a keep-alive);
-    every matcher's view of its drone after each transport step, and the SITL records."""
+    every matcher's view of its drone every 0.05 s, and the SITL records."""
     from gcs.sitl.lockstep_edges import LockstepTransport
+    from sim.faults import FaultPlan
     from sim.lockstep.sitl import LockstepSwarm
     from sim.swarm import SwarmConfig
 
-    seen: list[object] = []
+    class LongWay(LockstepTransport):
+        def __init__(self, *a: Any, **k: Any) -> None:
+            super().__init__(*a, **k)
+            # every state datagram through the heap, the inbox and _on_state
+            self._state.direct, self._state.take = False, None
 
-    class Watched(LockstepTransport):
         def _on_states(self, inbox: Any) -> None:
-            if not long_way:
-                return super()._on_states(inbox)
-            while inbox:  # the long way: every packet through _on_state
+            while inbox:
                 self._on_state(*inbox.popleft())
-
-        def step(self, now_s: float) -> None:
-            super().step(now_s)
-            for d in self._drones.values():
-                m = d._matcher
-                seen.append((now_s, m.last_state, m._seen_s, m.battery_pct, m.state,
-                             m.next_deadline_s()))  # fmt: skip
 
     clock = VirtualClock(25.0, start_s=100.0)
     net = DatagramNetwork(clock.now, seed=5)
     loop = Lockstep(clock, net)
-    tp = Watched(net, clock)
-    swarm = LockstepSwarm(SwarmConfig(n=2, port=0, speed=25.0, seed=5,
+    tp = (LongWay if long_way else LockstepTransport)(net, clock)
+    slow_replies = FaultPlan(seed=5, delay_reply=0.7, delay_s=4.0)  # busy, then late replies
+    swarm = LockstepSwarm(SwarmConfig(n=2, port=0, speed=25.0, seed=5, faults=(slow_replies, None),
                                       state_port=tp.state_port), clock, net)  # fmt: skip
     net.set_link(swarm.drones[1].address[0], "127.0.0.1", LinkProfile(loss=0.2))
     for c in (swarm, tp):
         loop.add(c)
+    taken = [0]
+    if not long_way:
+        take = tp._take_state
+
+        def counted(data: bytes, src: tuple[str, int]) -> bool:
+            ok = take(data, src)
+            taken[0] += ok
+            return ok
+
+        tp._state.take = counted
     drones = [tp.drone(d.address) for d in swarm.drones]
     drones[0].keepalive = True
-    replies = [d.submit(c) for d in drones for c in ("command", "takeoff", "forward 100", "land")]
-    assert loop.run_until(lambda: all(r.done() for r in replies), 200.0)
-    loop.run_until(None, 30.0)  # on the pads: repeats, keep-alives
+    script = ["command", "takeoff", "battery?", "forward 100", "battery?", "land"]
+    for d in drones:
+        for text in script + ["battery?"] * 6:  # late replies to an idle matcher
+            d.submit(text)
+    seen: list[object] = []
+    for _ in range(1600):  # 80 s: the flight, then on the pads (repeats, keep-alives)
+        loop.run_until(None, 0.05)
+        for d in tp.drones:
+            m = d._matcher
+            seen.append((clock.now(), m.last_state, m._seen_s, m.battery_pct, m.state,
+                         m.next_deadline_s()))  # fmt: skip
     records = [(d.record.commands, d.record.replies, list(d.trace)) for d in swarm.drones]
-    return seen, records
+    return seen, records, taken[0]
 
 
 def test_the_transports_quick_repeats_leave_every_matcher_as_the_long_way_would() -> None:
-    # LockstepTransport._on_states takes an idle matcher's repeats itself, without
-    # _on_state's lock and calls: after every step each matcher must be as _on_state leaves it.
+    # LockstepTransport takes an idle matcher's repeats as they land (_take_state) or from
+    # its inbox (_on_states), without _on_state's lock and calls: after every step each
+    # matcher must be as _on_state leaves it, and the SITL must fly the same.
     quick, slow = _transport_flight(False), _transport_flight(True)
-    assert len(quick[0]) > 500
-    assert quick == slow
+    assert quick[2] > 50  # repeats taken as they landed
+    assert quick[:2] == slow[:2]
 
 
 def _direct_run(direct: bool) -> tuple[list[tuple[list[object], int]], NetworkStats]:

@@ -49,8 +49,10 @@ class LockstepTransport(TransportCore):
         self._arrived = False  # a datagram waits in an endpoint (set by the network)
         self._cmd.on_arrival = self._state.on_arrival = self._mark
         # Only the drones send to the state port and only step reads it: what they send at
-        # an instant may land at once (sim.lockstep.network.Endpoint.direct).
+        # an instant may land at once (sim.lockstep.network.Endpoint.direct), and an idle
+        # matcher's repeat be taken as it lands (_take_state).
         self._state.direct = True
+        self._state.take = self._take_state
 
     def _mark(self) -> None:
         self._arrived = True
@@ -76,6 +78,24 @@ class LockstepTransport(TransportCore):
         if inbox:
             self._on_states(inbox)
         self.tick_due(now_s)
+
+    def _take_state(self, data: bytes, src: Address) -> bool:
+        """A state datagram as it lands, in the drones' step: taken now if it is a repeat
+        an idle matcher takes with nobody to tell, as step would take it this round.
+
+        It lands directly only when the network has nothing else due now (Endpoint.direct),
+        so no reply of this drone sent earlier in the step waits to be read before it; a
+        drone sends nothing after its state packet in the same step; the other drones'
+        datagrams touch other matchers; nothing reads this one before step. (Nothing
+        waiting in either port is checked too.) False: queued as any datagram, nothing
+        changed."""
+        if self._cmd._inbox or self._state._inbox or self._listeners:
+            return False
+        d = self._drones.get(src)
+        if d is None or d._state_waiters or data != d._raw_state:
+            return False
+        last = d._last_parsed
+        return last is not None and d._matcher.take_repeat(last.at(self.clock.now()))
 
     def _on_states(self, inbox: deque[tuple[bytes, Address]]) -> None:
         """``_on_state`` for every state datagram waiting, oldest first. A repeat an idle

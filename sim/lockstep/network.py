@@ -78,7 +78,7 @@ class NetworkStats:
 class Endpoint:
     """A bound address: ``sendto`` onto the network, ``recvfrom`` what has arrived."""
 
-    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links", "direct")
+    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links", "direct", "take")
 
     def __init__(self, network: DatagramNetwork, address: Address) -> None:
         self._net = network
@@ -93,6 +93,10 @@ class Endpoint:
         # would be delivered at the very instant it is sent may land at once, without the
         # heap (the inbox, the arrival call and the counts are what deliver_due would make).
         self.direct = False
+        # A direct endpoint's owner may take a datagram as it lands (True: taken, not
+        # queued and no arrival call): only where taking it then is what reading it in
+        # its own step would do.
+        self.take: Callable[[bytes, Address], bool] | None = None
 
     @property
     def pending(self) -> bool:
@@ -128,8 +132,10 @@ class Endpoint:
                 # next, in this order, so a direct endpoint takes it at once.
                 ep = net._bound.get(to)
                 if ep is not None and ep.direct:
-                    ep._inbox.append((data, self.address))
                     stats.delivered += 1
+                    if ep.take is not None and ep.take(data, self.address):
+                        return
+                    ep._inbox.append((data, self.address))
                     if ep.on_arrival is not None:
                         ep.on_arrival()
                     return
