@@ -16,7 +16,8 @@ needs ``motoron``. Pure: times are seconds from the run start (the first takeoff
 
 ``skylamp run`` follows it under :attr:`SwitchOn.PLAN` (gcs/run/orchestrator.py: the station
 cues each relief's switch-on and admits it when heard; the lockstep SITL's crew leaves it off
-until the cue); the flight text's ``scan`` still finds every drone at the start
+until the cue) and has the crew switch off each drone landed for good; the flight text's
+``scan`` still finds every drone at the start
 (docs/tello-field.md#power-on).
 """
 
@@ -37,7 +38,9 @@ class SwitchOn(enum.Enum):
     """When a run's drones are switched on (a run option, docs/tello-field.md#power-on)."""
 
     START = "start"  # every drone at the start (the station waits for all)
-    PLAN = "plan"  # first wave and spares at the start, each relief at its power_on_s
+    # First wave and spares at the start, each relief at its power_on_s; a drone landed for
+    # good (no sortie left it could fly) is switched off (gcs/run/orchestrator.py).
+    PLAN = "plan"
 
 
 @dataclass(frozen=True)

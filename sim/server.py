@@ -138,6 +138,15 @@ class SimCore:
         self._emit(drone, model.tick(now), now)
         self._reschedule(drone)
 
+    def switch_off(self, drone: SimDrone) -> None:
+        """``drone`` is switched off now: nothing it had due (its state, a motion end, a
+        delayed reply) is served any more; its record and trace stay as they were."""
+        drone._end_due = drone._state_due = None  # its heap entries are skipped as stale
+        self._heap = [e for e in self._heap if e[2] is not drone]  # its replies, dropped
+        heapq.heapify(self._heap)
+        if drone._airborne:
+            self._note_flight(drone, False)
+
     def next_deadline_s(self) -> float:
         """The earliest simulated time :meth:`run_due` has something to do (``inf``: none)."""
         t = self._heap[0][0] if self._heap else math.inf

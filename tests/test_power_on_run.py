@@ -1,6 +1,7 @@
 """Drones switched on as the plan says (docs/tello-field.md#power-on): the SITL's off drone
-sends and answers nothing until its crew switches it on, and a run whose reliefs are switched
-on late admits each when heard and flies its sortie on it."""
+sends and answers nothing until its crew switches it on, a run whose reliefs are switched
+on late admits each when heard and flies its sortie on it, and a drone landed for good is
+switched off while one landed with battery to spare stays on."""
 
 from __future__ import annotations
 
@@ -113,6 +114,41 @@ def test_reliefs_switched_on_late_are_admitted_and_fly_their_sorties(tmp_path: P
         assert drone.trace[0].time_s - first.trace[0].time_s >= late[sysid]
         assert any(s.flying for s in drone.trace)
     assert "vehicle_missing" not in kinds
+
+
+def test_drones_landed_for_good_are_switched_off_and_one_with_battery_stays_on(
+    tmp_path: Path,
+) -> None:
+    # Four drones, no spare; drone 2 carries a far bigger pack than the plan counts on, so it
+    # comes home from S1#2 with enough for another sortie: a late spare while S1 is lit.
+    opts = RunOptions(runs_dir=str(tmp_path), sim_drones=4, speed=25.0, figures=False,
+                      power_on="plan", battery_pct=(35.0, 80.0, 35.0, 35.0))  # fmt: skip
+    report = fly_scenario(dict(SCENE), opts)
+    assert report.verdict is not None
+    assert report.verdict.passed, report.verdict.failures()
+    events = _events(report)
+    t0 = next(e["clock_t0_s"] for e in events if e["event"] == "run_start")
+    offs = {e["vehicle"]: e for e in events if e["event"] == "switch_off"}
+    landed = {e["vehicle"]: e for e in events if e["event"] == "landed"}
+    last_launch = max(e["t_s"] for e in events if e["event"] == "launch")
+    # Drones 1 and 3 came home below what any sortie left needs: off soon after landing.
+    for sysid in (1, 3):
+        off = offs[sysid]
+        assert landed[sysid]["t_s"] < off["t_s"] < landed[sysid]["t_s"] + 10.0
+        assert off["battery_pct"] < 30.0 and off["sorties"] == 1
+        # The SITL's truth: it sends no state after the crew switched it off, and what the
+        # bridge still sends it (its `command` retries) finds nobody.
+        drone = report.evidence[sysid - 1]
+        assert drone.trace[-1].time_s <= t0 + off["t_s"] + 0.01
+        assert all(c.time_s <= t0 + off["t_s"] + 0.01 for c in drone.record)
+    # Drone 2 landed with battery to spare: on while a launch could still use it.
+    assert landed[2]["battery_pct"] > 60.0
+    assert 2 not in offs or offs[2]["t_s"] > last_launch
+    # Its Tello falling silent on the ground is no loss and takes no sortie away.
+    assert report.result.lost == []
+    flown = {d.id: d.vehicle for d in report.result.duties if d.launched_at_s is not None}
+    assert flown == {"S1#1": 1, "S1#2": 2, "S1#3": 3, "S1#4": 4}
+    assert not any("lost" in e["event"] or "missing" in e["event"] for e in events)
 
 
 def test_the_power_on_option_names_its_choices() -> None:

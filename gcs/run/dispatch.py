@@ -466,6 +466,47 @@ class Dispatcher:
     def airborne_duties(self) -> list[Duty]:
         return [d for d in self.duties if d.state in _ACTIVE]
 
+    def landed_for_good(
+        self, sysid: int, v: VehicleTelemetry, now_s: float, tel_now_s: float
+    ) -> bool:
+        """``sysid`` (telemetry ``v``) is on its pad, disarmed, heard and free, and could
+        never be given a sortie again: none is planned for it, and as a spare it could not
+        make any launch the rules would make (at least ``min_light_s`` lit at a station still
+        open, the energy priced leg by leg as a launch prices it). A pack on the ground only
+        drains and windows only close, so once true it stays true, unless the forecast's
+        battery swap (``recharge_s``) comes in time (then it is not). The station switches
+        such a drone off (docs/tello-field.md#power-on)."""
+        if sysid in self.lost or sysid in self.busy_vehicles() or v.armed:
+            return False
+        if v.battery_pct is None or v.landed_state != LandedState.ON_GROUND:
+            return False
+        if self._vehicle_lost(v, tel_now_s):
+            return False
+        return not self._could_fly_again(sysid, v.battery_pct, now_s)
+
+    def _could_fly_again(self, sysid: int, battery_pct: float, now_s: float) -> bool:
+        cfg = self.config
+        for x in self.duties:
+            if x.state is DutyState.PENDING and self._planned_vehicle(x) == sysid:
+                return True
+        landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
+        last_end = max(self.window_end.values(), default=now_s)
+        if cfg.recharge_s is not None and max(landed, default=now_s) + cfg.recharge_s < last_end:
+            return True  # the fleet forecast counts its swapped pack (_check_fleet)
+        spare_j = max(0.0, battery_pct - cfg.reserve_pct - cfg.margin_pct) / self._pct_per_j
+        for st in self.stations.values():
+            if st.id in self.unservable:
+                continue
+            prof = self._profile(st, sysid, min(cfg.layers_m, default=0.0))
+            if prof is None:
+                reach = st.reach_s
+                light = (spare_j - st.outbound_j - st.inbound_j) / st.light_w
+            else:
+                reach, light = prof.reach_s, prof.max_light_s(spare_j)
+            if min(light, self.window_end[st.id] - (now_s + reach)) >= cfg.min_light_s:
+                return True
+        return False
+
     def launch_failed(self, d: Duty) -> None:
         """The edge could not start ``d``'s mission (upload refused, MISSION_START failed):
         back to PENDING (the next tick tries again, maybe on another vehicle); after

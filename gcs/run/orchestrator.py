@@ -90,6 +90,9 @@ class RunResult:
 
 
 LIGHT_MARGIN_S = 15.0
+# How often the station looks for drones landed for good: a drone on its pad costs little
+# for a few seconds more, and the check walks every duty (chosen, not a field figure).
+RETIRE_CHECK_S = 5.0
 
 
 class Orchestrator:
@@ -112,6 +115,7 @@ class Orchestrator:
         reallocate: bool = True,
         power_on: Sequence[PowerOn] = (),
         crew: Callable[[int], None] | None = None,
+        crew_off: Callable[[int], None] | None = None,
     ) -> None:
         """``stop``: the run's stop token (:class:`planner.stopping.StopToken`); once set, no
         more launches and everyone is sent home. ``reallocate``: the dispatcher's
@@ -119,7 +123,9 @@ class Orchestrator:
         switch-on times (:func:`planner.power_on.power_on_schedule`) when the crew switches
         reliefs on just in time (docs/tello-field.md#power-on): the run starts without them,
         cues each at its time ("switch on drone N"; ``crew(sysid)`` is called then: the
-        SITL's crew) and admits it once heard; empty: every vehicle is on at the start."""
+        SITL's crew) and admits it once heard, and each drone landed for good is cued off
+        ("switch off drone N"; ``crew_off(sysid)``: the SITL's crew) and counted no more;
+        empty: every vehicle is on for the whole run."""
         self.plan = plan
         self._expect_vehicles = expect_vehicles
         self.link = link
@@ -148,6 +154,12 @@ class Orchestrator:
         self._admitting: dict[int, Future[float | None]] = {}  # BAT_RESERVE_PCT on its way
         self._cued: set[int] = set()
         self._missed: set[int] = set()
+        # Landed for good (_switch_off): off, never counted again. Only where the crew follows
+        # the plan's power-on (with every drone on from the start, none is switched off).
+        self._retire = bool(power_on)
+        self._crew_off = crew_off
+        self._retired: set[int] = set()
+        self._retire_due_s = 0.0
 
     def note(self, kind: str, **fields: Any) -> None:
         if self.events is not None:
@@ -308,8 +320,12 @@ class Orchestrator:
                 snap = self.link.vehicles()
                 if self._late:
                     self._power_on(now, snap, disp)
-                    if self._unadmitted:  # not in the fleet until admitted
-                        snap = {s: v for s, v in snap.items() if s not in self._unadmitted}
+                if self._retire and now >= self._retire_due_s and not disp.stopping:
+                    self._retire_due_s = now + RETIRE_CHECK_S
+                    self._switch_off(now, snap, disp)
+                if self._unadmitted or self._retired:  # not in the fleet (yet, or again)
+                    snap = {s: v for s, v in snap.items()
+                            if s not in self._unadmitted and s not in self._retired}  # fmt: skip
                 actions = disp.tick(now, snap, self.clock.now())
                 yield from self._carry_out(actions)
                 if now >= next_sample:
@@ -400,6 +416,30 @@ class Orchestrator:
                     f"drone {due.uav} not heard at its launch ({due.station_id} "
                     f"#{due.sortie + 1}): another drone flies it",
                 )
+
+    def _switch_off(self, now_s: float, snap: dict[int, Any], disp: Dispatcher) -> None:
+        """A drone landed for good is switched off (docs/tello-field.md#power-on): on its pad,
+        disarmed, heard, with no sortie left it could fly (``Dispatcher.landed_for_good``:
+        none planned, and too little battery to light any open station as a spare). The
+        crew is cued ("switch off drone N" on every channel); from here on the station counts
+        it no more, so its Tello falling silent is no loss. One with enough battery stays
+        on: a late spare."""
+        tel_now = self.clock.now()
+        for sysid in disp.vehicles:
+            v = snap.get(sysid)
+            if sysid in self._retired or sysid in self._unadmitted or v is None:
+                continue
+            if not disp.landed_for_good(sysid, v, now_s, tel_now):
+                continue
+            self._retired.add(sysid)
+            flown = sum(1 for d in disp.duties if d.vehicle == sysid and d.landed_at_s)
+            self.note("switch_off", vehicle=sysid, battery_pct=v.battery_pct, sorties=flown)
+            self.link.say(
+                mavlink.MAV_SEVERITY_NOTICE,
+                f"switch off drone {sysid}: landed for good ({v.battery_pct:.0f} %)",
+            )
+            if self._crew_off is not None:
+                self._crew_off(sysid)
 
     def _overrun_s(self, disp: Dispatcher) -> float:
         last_off = max((d.off_at_s for d in disp.duties), default=0.0)

@@ -274,6 +274,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                     stop=options.stop_event, reallocate=options.reallocate,
                     power_on=schedule,
                     crew=(lambda sysid: stack.switch_on(sysid - 1)) if lockstep else None,
+                    crew_off=(lambda sysid: stack.switch_off(sysid - 1)) if lockstep else None,
                 )  # fmt: skip
                 t_link = time.perf_counter()
                 if lockstep:

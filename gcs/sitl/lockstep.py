@@ -111,7 +111,8 @@ class _Periodic:
 
 
 class _Crew:
-    """The people at the pads: each drone switched on comes up when its boot is over."""
+    """The people at the pads: each drone switched on comes up when its boot is over; one
+    switched off goes dark at once (a press of its button)."""
 
     def __init__(self) -> None:
         self.swarm: LockstepSwarm | None = None
@@ -123,6 +124,11 @@ class _Crew:
             return
         self._pressed.add(index)
         heapq.heappush(self._boots, (up_s, index))
+
+    def release(self, index: int) -> None:
+        """Drone ``index`` is switched off now (landed for good: docs/tello-field.md#power-on)."""
+        assert self.swarm is not None
+        self.swarm.switch_off(index)
 
     def next_deadline_s(self) -> float:
         return self._boots[0][0] if self._boots else math.inf
@@ -155,7 +161,8 @@ class LockstepStack(StackEdges):
     ) -> None:
         """``sitl``: the fields of :class:`gcs.sitl.embedded.SitlSetup`. ``off``: the
         indices of drones the crew leaves switched off until :meth:`switch_on`
-        (docs/tello-field.md#power-on)."""
+        (docs/tello-field.md#power-on); any drone can be switched off with
+        :meth:`switch_off`."""
         super().__init__(n, SitlSetup(**sitl))
         self._off = frozenset(off)
         self._crew = _Crew()
@@ -224,6 +231,11 @@ class LockstepStack(StackEdges):
         """The crew switches drone ``index`` on now; it answers once booted, ``boot_s`` on
         (a drone already on or already switched on: nothing)."""
         self._crew.press(index, self.clock.now() + boot_s)
+
+    def switch_off(self, index: int) -> None:
+        """The crew switches drone ``index`` off now: it answers and sends nothing more, and
+        keeps its record and trace (a drone already off: nothing)."""
+        self._crew.release(index)
 
     def every(self, period_s: float, action: Callable[[], object]) -> None:
         """Call ``action`` every ``period_s`` simulated seconds while the stack runs."""

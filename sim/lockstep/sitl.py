@@ -75,6 +75,17 @@ class LockstepSwarm:
         self._ports[index] = (drone, ep)
         self.core.switch_on(drone, booted_model(self.config, index, now, self._scene), now)
 
+    def switch_off(self, index: int) -> None:
+        """Drone ``index`` is switched off now (landed for good): its port closes, it is not
+        ticked and sends nothing; its record and trace keep what it did. Already off:
+        nothing."""
+        if index in self.off:
+            return
+        self.off.add(index)
+        drone, ep = self._ports[index]
+        ep.close()
+        self.core.switch_off(drone)
+
     @property
     def drones(self) -> list[SimDrone]:
         return self.core.drones
