@@ -142,7 +142,7 @@ class SimCore:
         """``drone`` is switched off now: nothing it had due (its state, a motion end, a
         delayed reply) is served any more; its record and trace stay as they were."""
         drone._end_due = drone._state_due = None  # its heap entries are skipped as stale
-        self._heap = [e for e in self._heap if e[2] is not drone]  # its replies, dropped
+        self._heap[:] = [e for e in self._heap if e[2] is not drone]  # its replies, dropped
         heapq.heapify(self._heap)
         if drone._airborne:
             self._note_flight(drone, False)

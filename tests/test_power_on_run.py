@@ -11,9 +11,13 @@ from typing import Any
 
 import pytest
 
+from gcs.link.telemetry import LandedState, VehicleTelemetry
+from gcs.run.dispatch import DispatchConfig, Dispatcher, plan_duties, station_geoms
 from gcs.run.pipeline import RunOptions, fly_scenario, power_on_mode
+from planner.build import build_plan
 from planner.errors import SkylampError
 from planner.power_on import SwitchOn, power_on_schedule
+from planner.scenario import parse_scenario
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork
@@ -114,6 +118,41 @@ def test_reliefs_switched_on_late_are_admitted_and_fly_their_sorties(tmp_path: P
         assert drone.trace[0].time_s - first.trace[0].time_s >= late[sysid]
         assert any(s.flying for s in drone.trace)
     assert "vehicle_missing" not in kinds
+
+
+def _on_pad(sysid: int, t_s: float, battery_pct: float) -> VehicleTelemetry:
+    v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=t_s)
+    v.battery_pct, v.landed_state, v.armed = battery_pct, LandedState.ON_GROUND, False
+    return v
+
+
+def test_landed_for_good_means_no_sortie_left_it_could_fly() -> None:
+    plan = build_plan(parse_scenario(SCENE))
+    model = plan.scenario.model
+    last = max(so.uav for st in plan.stations for so in st.sorties)
+    spare = last + 1
+
+    def dispatcher(recharge_s: float | None) -> Dispatcher:
+        cfg = DispatchConfig(battery_j=model.energy.battery_j, reserve_pct=model.min_landing_pct,
+                             handover_s=model.handover_s, recharge_s=recharge_s)  # fmt: skip
+        return Dispatcher(station_geoms(plan), plan_duties(plan), range(1, spare + 1), cfg)
+
+    disp = dispatcher(None)
+    flat = model.min_landing_pct + 2.0  # above the floor, far too little to fly out and back
+    assert disp.landed_for_good(spare, _on_pad(spare, 0.0, flat), 0.0, 0.0)
+    # Its planned sortie is still to come: on, whatever its battery says.
+    assert not disp.landed_for_good(last, _on_pad(last, 0.0, flat), 0.0, 0.0)
+    # A full pack is a spare while a station is open, and nothing once every window closed.
+    assert not disp.landed_for_good(spare, _on_pad(spare, 0.0, 35.0), 0.0, 0.0)
+    end = max(disp.window_end.values())
+    assert disp.landed_for_good(spare, _on_pad(spare, end, 35.0), end, end)
+    # Not on its pad and disarmed, or not heard: not for the station to switch off.
+    armed = _on_pad(spare, 0.0, flat)
+    armed.armed = True
+    assert not disp.landed_for_good(spare, armed, 0.0, 0.0)
+    assert not disp.landed_for_good(spare, _on_pad(spare, 0.0, flat), 30.0, 30.0)
+    # A battery swap the forecast counts on before the windows close keeps it on.
+    assert not dispatcher(60.0).landed_for_good(spare, _on_pad(spare, 0.0, flat), 0.0, 0.0)
 
 
 def test_drones_landed_for_good_are_switched_off_and_one_with_battery_stays_on(
