@@ -14,6 +14,7 @@ import pytest
 from gcs.link.telemetry import LandedState, VehicleTelemetry
 from gcs.run.dispatch import DispatchConfig, Dispatcher, plan_duties, station_geoms
 from gcs.run.pipeline import RunOptions, fly_scenario, power_on_mode
+from gcs.views.run_view import run_frame
 from planner.build import build_plan
 from planner.errors import SkylampError
 from planner.power_on import SwitchOn, power_on_schedule
@@ -160,9 +161,19 @@ def test_drones_landed_for_good_are_switched_off_and_one_with_battery_stays_on(
 ) -> None:
     # Four drones, no spare; drone 2 carries a far bigger pack than the plan counts on, so it
     # comes home from S1#2 with enough for another sortie: a late spare while S1 is lit.
+    seen: dict[int, set[str]] = {1: set(), 3: set()}  # the dashboard's phases of 1 and 3
+
+    def on_tick(orch: Any) -> None:
+        if orch.switched_off & {1, 3}:
+            for d in run_frame(orch, "t").drones:
+                if d.number in seen and d.number in orch.switched_off:
+                    seen[d.number].add(d.phase)
+
     opts = RunOptions(runs_dir=str(tmp_path), sim_drones=4, speed=25.0, figures=False,
-                      power_on="plan", battery_pct=(35.0, 80.0, 35.0, 35.0))  # fmt: skip
+                      power_on="plan", battery_pct=(35.0, 80.0, 35.0, 35.0),
+                      on_tick=on_tick)  # fmt: skip
     report = fly_scenario(dict(SCENE), opts)
+    assert seen == {1: {"off"}, 3: {"off"}}  # silent on its pad, never shown "lost"
     assert report.verdict is not None
     assert report.verdict.passed, report.verdict.failures()
     events = _events(report)

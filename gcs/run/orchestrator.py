@@ -161,6 +161,13 @@ class Orchestrator:
         self._retired: set[int] = set()
         self._retire_due_s = 0.0
 
+    @property
+    def switched_off(self) -> frozenset[int]:
+        """The vehicles the crew has off now by the station's word: a relief before its cue,
+        a drone switched off once landed for good (silent on purpose: not lost)."""
+        waiting = {s for s in self._late if s not in self._cued and s in self._unadmitted}
+        return frozenset(waiting | self._retired)
+
     def note(self, kind: str, **fields: Any) -> None:
         if self.events is not None:
             self.events.emit(kind, **fields)

@@ -72,6 +72,7 @@ _PHASE_STYLE = {
     "returning": "magenta",
     "landed": "green",
     "lost": "bold red",
+    "off": "dim",
 }
 
 

@@ -34,6 +34,8 @@ _EVENT_TEXT = {
     "upload_failed": "{duty}: upload to {vehicle} failed: {reason}",
     "reallocated": "fleet re-allocated: {assignments} (dark {dark_user_s} user-s, station by "
     "station {station_by_station_user_s})",
+    "switch_on": "switch on drone {vehicle}: it flies {station} #{sortie} at {launch_s} s",
+    "switch_off": "switch off drone {vehicle}: landed for good ({battery_pct}%)",
 }
 _EVENT_LEVEL = {
     "fleet_short": "error",
@@ -82,6 +84,8 @@ def run_frame(orch: Orchestrator, title: str, events: Any = None) -> Any:
                 left[d.vehicle] = max(0.0, d.off_at_s - now_s)
             elif d.state is DutyState.LOST:
                 phases[d.vehicle] = "lost"
+    for sysid in orch.switched_off:  # silent because the crew has it off: not a loss
+        phases.setdefault(sysid, "off")
     # After the run the bridge stops and its heartbeats with it: silence then is not loss (the
     # run's own losses are in its duties, above).
     lost_after_s = math.inf if disp is not None and disp.finished else 5.0
