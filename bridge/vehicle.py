@@ -526,7 +526,8 @@ class Vehicle:
         """Advance failsafes, the task queue and the telemetry streams."""
         self._ticked_s = sim_s
         self._check_link(sim_s)
-        self._check_takeoff(sim_s)
+        if self.phase is Phase.TAKING_OFF:  # (it acts in no other phase)
+            self._check_takeoff(sim_s)
         # The watchers below act only in flight (or, the heat, only on the ground); elsewhere
         # all they do is forget, done here without the work (a tick of a vehicle on its pad
         # is most ticks of a run). The phase is read again before each: a check may land it.
@@ -1031,7 +1032,8 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        self._pilot_rc(sim_s)
+        if self.pilot.live or self.mode in RC_MODES:  # (else the pilot wishes nothing)
+            self._pilot_rc(sim_s)
         while not self.main_busy and self._queue and not self._takeoff.waiting:
             task = self._queue[0]
             if isinstance(task, Hover):
@@ -1294,6 +1296,8 @@ class Vehicle:
 
     def _check_heat(self, sim_s: float) -> None:
         """``motoron`` on the ground when the Tello runs hot (:mod:`bridge.state_checks`)."""
+        if self._heat.cooling:  # (sent once this stay: the watch waits for a takeoff)
+            return
         st = self._fresh_state(sim_s)
         free = not self.main_busy and st is not None
         temph = self._heat.update(
