@@ -68,7 +68,7 @@ import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from bridge.gcs_text import GcsText, TextAssembly
@@ -77,7 +77,7 @@ from bridge.mavlink_link import Link
 from bridge.params import ParamTable
 from bridge.signing import SigningState, load_key
 from bridge.tello_protocol import Framing, Reply
-from bridge.vehicle import Vehicle
+from bridge.vehicle import HOVER_RC_S, Vehicle
 from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
 from planner.geo import Origin
@@ -224,7 +224,8 @@ class Bridge:
                             params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz,
                             pads=tuple(cfg.pads))
                 )  # fmt: skip
-                self._drones[sysid] = self.transport.drone((addr[0], addr[1]))
+                fed = replace(self.transport.config, hover_rc_s=HOVER_RC_S)  # vehicle.py
+                self._drones[sysid] = self.transport.drone((addr[0], addr[1]), fed)
             if cfg.signing_key is not None:
                 try:
                     self._signing = SigningState(load_key(cfg.signing_key))

@@ -35,7 +35,8 @@ move is never re-sent):
 =========== ================================================================================
 mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
 =========== ================================================================================
-Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence
+Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence (and
+            the transport's ``rc 0 0 0 0`` every HOVER_RC_S between them)
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
 Mission     the stored mission from its current item (an implicit takeoff if on the ground);
             at its end Hold
@@ -143,10 +144,19 @@ from planner.geo import Origin, enu_to_geo, geo_to_enu
 from planner.mission import ACCEPT_RADIUS_M
 from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
-__all__ = ["COOL_AT_C", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
+__all__ = ["COOL_AT_C", "HOVER_RC_S", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
 m = mavlink
 KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
+# ... and between those, the transport feeds a hovering drone with nothing in flight one
+# `rc 0 0 0 0` (a single datagram, no reply) after this long without a send, and at once when
+# its state comes back after a silence (bridge.tello_protocol, MatcherConfig.hover_rc_s; the
+# server asks it to). An outage that begins s seconds after the drone's last datagram is
+# ridden out only when shorter than 15 - s: with the `battery?` alone, 10.5-14 s outages
+# landed hovering drones on station, away from their pads (three-stations seeds 165, 264,
+# 295, 329, 421, 596, 623, 710, 804):
+# docs/tello-link.md#the-watchdog-of-a-hovering-drone.
+HOVER_RC_S = 1.0
 LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link counts as lost
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
