@@ -3,8 +3,10 @@
 Every command gets a COMMAND_ACK from component 1 addressed to its sender
 (``docs/mavlink-vehicle.md#commands``): ACCEPTED, DENIED (with a STATUSTEXT saying why),
 UNSUPPORTED for anything not in :data:`HANDLERS` (e.g. 31999), or
-IN_PROGRESS followed later by the final ACK for the one command that waits on the drone: the
-lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` replies. Takeoff,
+IN_PROGRESS followed later by the final ACK for the commands that wait on the drone: the
+lamp (DO_SET_RELAY relay 0, ILLUMINATOR_ON_OFF), answered when ``EXT led`` replies, and a
+mission jump in the air in Mission mode (DO_SET_MISSION_CURRENT), answered once the state
+shows its first motion under way (docs/station.md#an-exit-answered-once-it-flies). Takeoff,
 land, RTL and mission start are mode changes and are ACCEPTED at once, as PX4 does (QGC sends
 NAV_TAKEOFF *before* arming and arms only after the ACK, so it cannot wait for the climb).
 
@@ -122,7 +124,9 @@ class CommandTarget(Protocol):
     def takeoff(self, alt_m: float | None) -> int: ...
     def set_mode(self, custom: int) -> int: ...
     def start_mission(self, first: int | None = None) -> int: ...
-    def set_mission_current(self, seq: int, sim_s: float | None = None) -> int: ...
+    def set_mission_current(
+        self, seq: int, sim_s: float | None = None, ack_to: tuple[int, int, int] | None = None
+    ) -> int: ...
     def change_speed(self, speed_mps: float) -> int: ...
     def reposition(
         self, target: tuple[float | None, float | None, float | None], yaw_deg: float | None = None
@@ -239,7 +243,7 @@ def _set_mode(v: Vehicle, c: Cmd, sim_s: float) -> Result:
 
 
 def _mission_current(v: Vehicle, c: Cmd, sim_s: float) -> Result:
-    return v.set_mission_current(_int(c.p[0], -1), sim_s), []
+    return v.set_mission_current(_int(c.p[0], -1), sim_s, (*c.src, c.command)), []
 
 
 def _change_speed(v: Vehicle, c: Cmd, sim_s: float) -> Result:

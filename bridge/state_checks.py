@@ -10,6 +10,8 @@ vehicle should conclude; the vehicle applies it (phase, mode, what it says):
 - :class:`HeatWatch`: a Tello powered on the ground heats up and switches itself off after
   about 4 min; ``motoron`` idles its props and cools it (``docs/tello-field.md#battery-and-heat``),
   asked once per stay on the ground when ``temph`` reaches :data:`COOL_AT_C`.
+- :class:`JumpAnswer`: a station's mission jump in the air, answered once the state shows its
+  first motion under way (the vehicle's ``_check_jump``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,15 @@ from dataclasses import dataclass
 
 from planner.tello import TAKEOFF_DURATION_S
 
-__all__ = ["AUTO_LANDED_S", "COOL_AT_C", "AutoLandWatch", "HeatWatch", "TakeoffConfirm", "Takeoff"]
+__all__ = [
+    "AUTO_LANDED_S",
+    "COOL_AT_C",
+    "AutoLandWatch",
+    "HeatWatch",
+    "JumpAnswer",
+    "TakeoffConfirm",
+    "Takeoff",
+]
 
 AUTO_LANDED_S = 3.0  # simulated seconds at h = 0 while "airborne" and idle: it landed itself
 # temph at which a grounded Tello gets `motoron` (it shuts down near 96 C after ~4 min on the
@@ -108,3 +118,16 @@ class HeatWatch:
             self.cooling = True
             return float(temph_c)
         return None
+
+
+@dataclass
+class JumpAnswer:
+    """A mission jump answered IN_PROGRESS whose final ACK goes to ``ack_to`` (sysid, compid,
+    command) once its first motion is seen under way: ``motion_s`` is when that motion (or
+    its re-send) went to the Tello, ``flew`` that it answered ``ok``; ``poll_s`` is when the
+    vehicle looks at the state again."""
+
+    ack_to: tuple[int, int, int]
+    poll_s: float
+    motion_s: float | None = None
+    flew: bool = False

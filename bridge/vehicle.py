@@ -35,8 +35,7 @@ move is never re-sent):
 =========== ================================================================================
 mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
 =========== ================================================================================
-Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence (and
-            the transport's ``rc 0 0 0 0`` every HOVER_RC_S between them)
+Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
 Mission     the stored mission from its current item (an implicit takeoff if on the ground);
             at its end Hold
@@ -103,14 +102,13 @@ from bridge.modes import (
 )
 from bridge.params import ParamTable
 from bridge.pilot import Pilot
-from bridge.sdk_requests import Pending, SdkBook, SdkKind, SdkRequest
+from bridge.sdk_requests import MOVING, Pending, SdkBook, SdkKind, SdkRequest
 from bridge.state import StateGate, TelloState
 from bridge.state_checks import (
-    AUTO_LANDED_S,
-    CONFIRM_AFTER_S,
     COOL_AT_C,
     AutoLandWatch,
     HeatWatch,
+    JumpAnswer,
     Takeoff,
     TakeoffConfirm,
 )
@@ -142,21 +140,12 @@ from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo, geo_to_enu
 from planner.mission import ACCEPT_RADIUS_M
-from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
+from planner.tello import TAKEOFF_HEIGHT_M
 
-__all__ = ["COOL_AT_C", "HOVER_RC_S", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
+__all__ = ["COOL_AT_C", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
 m = mavlink
 KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
-# ... and between those, the transport feeds a hovering drone with nothing in flight one
-# `rc 0 0 0 0` (a single datagram, no reply) after this long without a send, and at once when
-# its state comes back after a silence (bridge.tello_protocol, MatcherConfig.hover_rc_s; the
-# server asks it to). An outage that begins s seconds after the drone's last datagram is
-# ridden out only when shorter than 15 - s: with the `battery?` alone, 10.5-14 s outages
-# landed hovering drones on station, away from their pads (three-stations seeds 165, 264,
-# 295, 329, 421, 596, 623, 710, 804):
-# docs/tello-link.md#the-watchdog-of-a-hovering-drone.
-HOVER_RC_S = 1.0
 LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link counts as lost
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
@@ -170,16 +159,15 @@ JUMP_UNHEARD_S = 1.0
 # ... and while the state shows it climbing or sinking this fast (vgz, dm/s) with no motion
 # of ours in flight: a hovering Tello holds its height to a few cm/s.
 SELF_CLIMB_DM_S = 2
-# How often a vehicle reads its state stream when no deadline of its own comes sooner
-# (next_deadline_s, docs/bridge.md#when-a-vehicle-ticks): in flight as often as the realtime
-# thread's select timeout at the clock's speed (what the lockstep path ticked every vehicle at:
-# 0.5 s at 25x), never faster than the 10 Hz stream; on the ground, where only the heat and a
-# lost link coming back are read from it, once a second.
-SAMPLE_FLIGHT_WALL_S = 0.02
-SAMPLE_FLIGHT_MIN_S = 0.1
-SAMPLE_GROUND_S = 1.0
-AFTER_S = 1e-6  # a deadline lands this far past the boundary its check compares against
-TAKEOFF_GIVE_UP_S = 2 * TAKEOFF_DURATION_S + 5  # when TakeoffConfirm gives a takeoff up
+# A mission jump in the air (a station's exit or move-in) is answered IN_PROGRESS, then
+# ACCEPTED once its first motion is seen under way: a state sample taken after that motion was
+# sent showing the drone moving at least this fast (dm/s, any axis), or the motion's own `ok`.
+# A station that moves a relief in on the incumbent's ACCEPTED then never flies it into a
+# drone whose exit `go` is still queued behind a keep-alive or was lost on the link
+# (three-stations seeds 10, 153, 322, 352, 593, 663, 856, 967: the relief moved first, 0.8-
+# 1.0 m, SITL collisions; docs/station.md#an-exit-answered-once-it-flies).
+JUMP_MOVING_DM_S = 2
+JUMP_POLL_S = 0.1  # while a jump waits, the vehicle looks at the state this often (10 Hz)
 # A leg is planned from a state sample taken after the last motion ended (its measured height,
 # not the commanded one: a Tello misses a climb by up to 6 %, docs/tello-field.md#positioning),
 # waiting at most this long for one (the stream is 10 Hz; a lost sample must not stall it).
@@ -278,10 +266,7 @@ class Vehicle:
         self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
-        self._ticked_s = -math.inf  # the latest tick (next_deadline_s samples from it)
-        self._link_limit_s = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
-        self._command_retry_s = max(COMMAND_RETRY_S, self.clock_speed)
-        self._flight_sample_s = max(SAMPLE_FLIGHT_MIN_S, SAMPLE_FLIGHT_WALL_S * self.clock_speed)
+        self._jump: JumpAnswer | None = None  # a mission jump not yet answered
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
 
@@ -290,27 +275,6 @@ class Vehicle:
     @property
     def main_busy(self) -> bool:
         return self.sdk.main_busy
-
-    @property
-    def has_output(self) -> bool:
-        """Something to send that waits for a tick (a failsafe's text, a heartbeat now)."""
-        return bool(self._outbox) or self._heartbeat_now
-
-    @property
-    def wants_state(self) -> bool:
-        """Waiting for the next state packet, not for a time: a leg to plan from a sample
-        taken after the last motion, or a takeoff the stream is to confirm. The owner ticks
-        the vehicle when one arrives (:meth:`is_new_state`); ``next_deadline_s`` still
-        bounds the wait."""
-        if self._takeoff.since_s is not None:
-            return True
-        if not self._queue or self.main_busy:
-            return False
-        return isinstance(self._queue[0], Fly | Recentre) and self._unsettled(self._ticked_s)
-
-    def is_new_state(self, state: TelloState | None) -> bool:
-        """``state`` (the transport's latest) is not the packet this vehicle last took."""
-        return state is not None and state is not self._raw_state
 
     @property
     def sdk_log(self) -> deque[str]:
@@ -402,6 +366,9 @@ class Vehicle:
         if reply.kind is not ReplyKind.TIMEOUT and reply.kind is not ReplyKind.NO_REPLY:
             self._answered_s = sim_s  # the drone sent this: the link works
         ok = reply.ok
+        jump = self._jump
+        if ok and jump is not None and jump.motion_s is not None and p.kind in MOVING:
+            jump.flew = True  # answered at the next _run (advance follows every reply)
         if p.kind in (SdkKind.COMMAND, SdkKind.KEEPALIVE):
             if ok:
                 self._sdk_mode = True
@@ -534,10 +501,8 @@ class Vehicle:
 
     def tick(self, sim_s: float, link_s: float) -> list[Out]:
         """Advance failsafes, the task queue and the telemetry streams."""
-        self._ticked_s = sim_s
         self._check_link(sim_s)
-        if self.phase is Phase.TAKING_OFF:  # (it acts in no other phase)
-            self._check_takeoff(sim_s)
+        self._check_takeoff(sim_s)
         # The watchers below act only in flight (or, the heat, only on the ground); elsewhere
         # all they do is forget, done here without the work (a tick of a vehicle on its pad
         # is most ticks of a run). The phase is read again before each: a check may land it.
@@ -552,7 +517,7 @@ class Vehicle:
         if self.phase is Phase.AIRBORNE:
             self._check_battery()
             self._check_gcs(link_s)
-            self._check_fence(sim_s)
+            self._check_fence()
         else:
             self._fence_watch.breached = False
         self._link_s = link_s
@@ -583,90 +548,19 @@ class Vehicle:
         return self._drain()
 
     def next_deadline_s(self) -> float | None:
-        """The simulated time by which :meth:`tick` must run again (-inf: now), composed of
-        every check's own next due time (docs/bridge.md#when-a-vehicle-ticks). Before it a tick
-        finds nothing to do; ticking earlier is harmless (the realtime thread does, on its
-        timeout). Inputs (a MAVLink message, an SDK reply) are the owner's to tick on.
-
-        Exact deadlines: the streams; a hover's end; a leg's settling wait; the next ``rc``;
-        the keep-alive; the Tello link's loss (the last state's age), its boot verdict and
-        the ``command`` retry; the GCS-loss and stick/setpoint-loss timers and a mission
-        upload's re-request (link seconds, at the clock's speed); an auto-landing or an
-        unconfirmed takeoff being timed. What only the state stream can show (the battery,
-        the fence, a landing by itself, a takeoff seen hovering, a hover's hold error, the
-        heat on the ground, a lost link coming back) is read at the sampling period: in
-        flight as often as the realtime thread ticks, on the ground once a second."""
-        if self._outbox or self._heartbeat_now:
-            return -math.inf
-        # Asked after every tick of every vehicle: plain comparisons, no min() of lists.
-        ticked = self._ticked_s
-        phase = self.phase
-        airborne = phase is Phase.AIRBORNE
-        sample = SAMPLE_GROUND_S if phase is Phase.LANDED else self._flight_sample_s
-        due = ticked + sample
-        t: float | None = self.streams.next_due_s()
-        if t is not None and t < due:
-            due = t
-        idle = self.sdk.idle
-        if self._queue and (idle or not self.main_busy) and self._takeoff.since_s is None:
-            head = self._queue[0]
-            if isinstance(head, HoverUntil):
-                t = head.until_s
-            elif isinstance(head, Fly | Recentre):
-                t = self.estimate.commanded_at_s + SETTLE_WAIT_S
-            else:
-                t = None
-            if t is not None and t < due:
-                due = t
-        if airborne:
-            if idle and (w := self._last_sdk_s + KEEPALIVE_S + AFTER_S) < due:
-                due = w
-            if self.mode in RC_MODES:
-                want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
-                if want is not None and (w := self.pilot.throttle.next_due_s(want)) < due:
-                    due = w
-            since = self._auto_land.since_s
-            if since is not None and (w := since + AUTO_LANDED_S + AFTER_S) < due:
-                due = w
-        since = self._takeoff.since_s
-        if since is not None:  # (the state is sampled meanwhile: TAKING_OFF is in flight)
-            due = min(due, since + CONFIRM_AFTER_S, since + TAKEOFF_GIVE_UP_S + AFTER_S)
-        st = self._state
-        if self._link_ok and st is not None:
-            if (w := st.received_at_s + self._link_limit_s + AFTER_S) < due:
-                due = w
-        else:
-            if self._link_watch.said_ok is None:
-                due = min(due, self.boot_s + self._link_limit_s + AFTER_S)
-            if idle:
-                due = min(due, self._last_command_s + self._command_retry_s)
-        link = self._link_timers_s(airborne)
-        if link is not None and (w := link * self.clock_speed + AFTER_S) < due:
-            due = w
-        if due <= ticked:
-            # Due at or before the tick just made, so not resolved by a tick at this instant
-            # (an rc token with a move in flight: its reply is an input): sample again.
-            due = ticked + sample
-        return due
-
-    def _link_timers_s(self, airborne: bool) -> float | None:
-        """The earliest link-time timer: a GCS-loss stage, a lost stick or setpoint stream,
-        a mission upload's re-request (None: none running)."""
-        due = self.mission.next_due_s()
-        gcs = self._gcs_watch
-        if airborne and gcs.last_heartbeat_s is not None and gcs.stage < 2:
-            timeout = self.table["COM_DL_LOSS_T"]
-            t = gcs.last_heartbeat_s + timeout if gcs.stage == 0 else gcs.stage_s + timeout
-            due = t if due is None else min(due, t)
-        if self.mode in RC_MODES:
-            pilot = self.pilot
-            if self.mode is Mode.OFFBOARD:
-                last, timeout = pilot.setpoint_watch.last_s, self.table["COM_OF_LOSS_T"]
-            else:
-                last, timeout = pilot.sticks_watch.last_s, self.table["COM_RC_LOSS_T"]
-            if last is not None:
-                due = last + timeout if due is None else min(due, last + timeout)
-        return due
+        """The simulated time of the next thing due: a stream, or the end of a hover."""
+        due = [t for t in (self.streams.next_due_s(),) if t is not None]
+        head = self._queue[0] if self._queue else None
+        if isinstance(head, HoverUntil) and not self.main_busy:
+            due.append(head.until_s)
+        want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
+        if want is not None and self.phase is Phase.AIRBORNE:
+            due.append(self.pilot.throttle.next_due_s(want))
+        if isinstance(head, Fly | Recentre) and not self.main_busy:
+            due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)  # Fly or Recentre
+        if self._jump is not None:
+            due.append(self._jump.poll_s)
+        return min(due, default=None)
 
     # ------------------------------------------------------------------ control surface
 
@@ -743,7 +637,12 @@ class Vehicle:
                 return m.MAV_RESULT_DENIED
         return self.set_mode(Mode.MISSION)
 
-    def set_mission_current(self, seq: int, sim_s: float | None = None) -> int:
+    def set_mission_current(
+        self, seq: int, sim_s: float | None = None, ack_to: tuple[int, int, int] | None = None
+    ) -> int:
+        """Jump the mission to item ``seq``. In the air in Mission mode with ``ack_to`` (a
+        station's command), the answer is IN_PROGRESS and the final ACK follows once the
+        jump's first motion is seen under way (:data:`JUMP_MOVING_DM_S`)."""
         if seq < 0:
             return m.MAV_RESULT_ACCEPTED
         if sim_s is not None and self.phase is not Phase.LANDED:
@@ -764,9 +663,15 @@ class Vehicle:
         if not ok:
             return m.MAV_RESULT_DENIED
         self.mission_complete = False
-        if self.mode is Mode.MISSION:
-            self._restart_mission()
-        return m.MAV_RESULT_ACCEPTED
+        if self.mode is not Mode.MISSION:
+            return m.MAV_RESULT_ACCEPTED
+        self._restart_mission()
+        if ack_to is None or sim_s is None or self.phase is not Phase.AIRBORNE:
+            return m.MAV_RESULT_ACCEPTED
+        if self._jump is not None:  # superseded: that jump will not fly
+            self._answer_jump(m.MAV_RESULT_FAILED)
+        self._jump = JumpAnswer(ack_to, poll_s=sim_s + JUMP_POLL_S)
+        return m.MAV_RESULT_IN_PROGRESS
 
     def change_speed(self, speed_mps: float) -> int:
         if not math.isfinite(speed_mps) or speed_mps == -1:
@@ -1042,8 +947,7 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        if self.pilot.live or self.mode in RC_MODES:  # (else the pilot wishes nothing)
-            self._pilot_rc(sim_s)
+        self._pilot_rc(sim_s)
         while not self.main_busy and self._queue and not self._takeoff.waiting:
             task = self._queue[0]
             if isinstance(task, Hover):
@@ -1067,6 +971,10 @@ class Vehicle:
                 break  # next_deadline_s wakes the vehicle when the wait is over
             self._queue.pop(0)
             self._start(task, sim_s)
+            if self._jump is not None and self.sdk.moving:
+                self._jump.motion_s = sim_s  # the jump's first motion (or its re-send) is off
+        if self._jump is not None:
+            self._check_jump(sim_s)
         if (
             self.sdk.idle
             and self.phase is Phase.AIRBORNE
@@ -1134,6 +1042,41 @@ class Vehicle:
             case EnterMode(mode) if self.mode is not mode:
                 self.mode = mode
                 self._heartbeat_now = True
+
+    def _check_jump(self, sim_s: float) -> None:
+        """Answer the waiting mission jump once its first motion is under way (or it has
+        none to fly), FAILED once the mission is left (a refused leg holds, a failsafe)."""
+        jump = self._jump
+        assert jump is not None
+        st = self._state
+        seen = (
+            jump.motion_s is not None
+            and self.sdk.moving
+            and st is not None
+            and st.received_at_s > jump.motion_s
+            and st.velocity is not None
+            and max(abs(c) for c in st.velocity) >= JUMP_MOVING_DM_S
+        )
+        head = self._queue[0] if self._queue else None
+        if jump.flew or seen:
+            self._answer_jump(m.MAV_RESULT_ACCEPTED)
+        elif self.mode is not Mode.MISSION or self.phase is not Phase.AIRBORNE:
+            self._answer_jump(m.MAV_RESULT_FAILED)
+        elif (
+            jump.motion_s is None
+            and not self.main_busy
+            and (head is None or head is Do.STAY or isinstance(head, HoverUntil))
+        ):
+            self._answer_jump(m.MAV_RESULT_ACCEPTED)  # nothing to fly before it holds
+        else:
+            jump.poll_s = sim_s + JUMP_POLL_S
+
+    def _answer_jump(self, result: int) -> None:
+        jump = self._jump
+        assert jump is not None
+        self._jump = None
+        sysid, compid, cmd = jump.ack_to
+        self._emit(m.MAVLink_command_ack_message(cmd, result, 100, 0, sysid, compid))
 
     def _recentre(self, want: int | None, look: int, lowered: bool) -> None:
         """Over a mission pad: ``go 0 0 h speed mN`` to the one asked for (``want``; None: the
@@ -1260,18 +1203,16 @@ class Vehicle:
 
     def _check_link(self, sim_s: float) -> None:
         st = self._state
-        limit = self._link_limit_s
-        # (Written as the sums next_deadline_s() wakes the vehicle at, so a tick at that
-        # deadline sees the boundary passed.)
-        ok = self._sdk_mode and st is not None and sim_s <= st.received_at_s + limit
+        limit = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
+        ok = self._sdk_mode and st is not None and sim_s - st.received_at_s <= limit
         self._link_ok = ok
         first = self._link_watch.said_ok is None
-        said = self._link_watch.update(ok, overdue=sim_s > self.boot_s + limit)
+        said = self._link_watch.update(ok, overdue=sim_s - self.boot_s > limit)
         if said is not None and not first:
             self._heartbeat_now = True
         self._failsafe(said)
-        retry = self._command_retry_s
-        if not ok and self.sdk.idle and sim_s >= self._last_command_s + retry:
+        retry = max(COMMAND_RETRY_S, self.clock_speed)
+        if not ok and self.sdk.idle and sim_s - self._last_command_s >= retry:
             self._last_command_s = sim_s
             self._sdk("command", SdkKind.COMMAND, main=False)
 
@@ -1306,8 +1247,6 @@ class Vehicle:
 
     def _check_heat(self, sim_s: float) -> None:
         """``motoron`` on the ground when the Tello runs hot (:mod:`bridge.state_checks`)."""
-        if self._heat.cooling:  # (sent once this stay: the watch waits for a takeoff)
-            return
         st = self._fresh_state(sim_s)
         free = not self.main_busy and st is not None
         temph = self._heat.update(
@@ -1333,13 +1272,7 @@ class Vehicle:
         airborne = self.phase is Phase.AIRBORNE
         self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
 
-    def _check_fence(self, sim_s: float) -> None:
-        if self._unsettled(sim_s):
-            # Just after a motion the height is the commanded one until the first sample
-            # taken after it (at most SETTLE_WAIT_S): a breach is judged on the measured
-            # position, not on a climb's dead reckoning (lux-escape-route: an `up` whose
-            # reply was lost counted to 8.2 m with the drone at 7.8 m, under an 8 m fence).
-            return
+    def _check_fence(self) -> None:
         value = int(self.table["GF_ACTION"])
         action = FenceAction(value) if value in _FENCE_ACTIONS else FenceAction.HOLD
         airborne = self.phase is Phase.AIRBORNE

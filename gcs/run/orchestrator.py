@@ -147,6 +147,10 @@ class Orchestrator:
         self.first_takeoff_wall_s: float | None = None
         self._exits: dict[str, Future[CommandOutcome]] = {}  # exit jumps not yet answered
         self._moves_in: dict[str, Future[CommandOutcome]] = {}  # ... and move-in jumps
+        # Reliefs whose incumbents' exits are not yet answered: the bridge answers an exit
+        # once it is seen flying (docs/station.md#an-exit-answered-once-it-flies), which may
+        # take seconds on a lossy link, and the run goes on ticking meanwhile.
+        self._parked: list[Release] = []
         # Plan drone k flies on vehicle k: the ones switched on later, by sysid.
         self._late = {p.uav: p for p in power_on if not p.first_wave}
         self._crew = crew
@@ -316,7 +320,6 @@ class Orchestrator:
                   clock_t0_s=round(self.t0_s, 3))  # fmt: skip
         interrupted = False
         next_sample = 0.0
-        home_s = max((s.home_s for s in disp.stations.values()), default=0.0)  # fixed stations
         try:
             while True:
                 now = self.run_s()
@@ -346,7 +349,7 @@ class Orchestrator:
                     self._on_tick(self)
                 if disp.finished:
                     break
-                if not disp.stopping and now > self._overrun_s(disp, home_s):
+                if not disp.stopping and now > self._overrun_s(disp):
                     # Something never came back (a drone the bridge still thinks is flying):
                     # end the run the safe way rather than wait for ever.
                     self.note("overrun", airborne=[d.id for d in disp.airborne_duties()])
@@ -354,7 +357,7 @@ class Orchestrator:
                 if disp.stopping and now > self._stop_deadline:
                     self.note("land_timeout", airborne=[d.id for d in disp.airborne_duties()])
                     break
-                yield Pause(self._tick_s, interruptible=not disp.stopping)
+                yield from self._until_next_tick(disp)
         except BaseException:
             # Whatever broke, nothing stays in the air.
             self._send_home_all(disp.stop(self.run_s(), at_once=True))
@@ -449,10 +452,10 @@ class Orchestrator:
             if self._crew_off is not None:
                 self._crew_off(sysid)
 
-    def _overrun_s(self, disp: Dispatcher, home_s: float) -> float:
-        """``home_s``: the longest way home of ``disp``'s stations."""
+    def _overrun_s(self, disp: Dispatcher) -> float:
         last_off = max((d.off_at_s for d in disp.duties), default=0.0)
-        return last_off + home_s + self._overrun_grace_s
+        home = max((s.home_s for s in disp.stations.values()), default=0.0)
+        return last_off + home + self._overrun_grace_s
 
     @property
     def _stop_deadline(self) -> float:
@@ -487,18 +490,48 @@ class Orchestrator:
             if isinstance(act, Launch):
                 yield from self._launch(act)
             elif isinstance(act, Release):
-                refused = False
-                for d in act.after:  # the incumbents' exits are answered first
-                    fut = self._exits.get(d.id)
-                    if fut is None:
-                        continue
-                    if not fut.done():
-                        yield Await(fut)
-                    refused = refused or self._exit_refused(d.id)
-                if not refused:
-                    self._release(act)
+                self._parked.append(act)  # released once the incumbents' exits are answered
+                self._release_answered()
             else:
                 self._send_home(act)
+
+    def _until_next_tick(self, disp: Dispatcher) -> Steps[None]:
+        """Wait ``tick_s``; a parked relief whose incumbents' exits are answered meanwhile
+        moves in at once (a refused exit is told to the dispatcher, which sends it again at
+        the next tick, not now: the bridge refuses an unheard Tello's jump in no time)."""
+        end_s = self.clock.now() + self._tick_s
+        while (left := end_s - self.clock.now()) > 0:
+            if self._parked and not self._stop.is_set():
+                yield Until(self._parked_answered, left)
+                self._release_answered()
+            else:
+                yield Pause(left, interruptible=not disp.stopping)
+                return
+
+    def _parked_answered(self) -> bool:
+        """A parked relief's incumbents all answered their exits (or the run is stopping)."""
+        return self._stop.is_set() or any(self._exits_done(act) for act in self._parked)
+
+    def _exits_done(self, act: Release) -> bool:
+        return all(self._exits[d.id].done() for d in act.after if d.id in self._exits)
+
+    def _release_answered(self) -> None:
+        """Move in each parked relief whose incumbents' exits are answered and accepted (one
+        refused: the dispatcher holds the relief and sends the exit again). A relief the
+        dispatcher no longer has released (stopping, replaced) stays where it holds."""
+        parked, self._parked = self._parked, []
+        for act in parked:
+            if not self._exits_done(act):
+                self._parked.append(act)
+                continue
+            refused = False
+            for d in act.after:
+                if d.id in self._exits:
+                    refused = self._exit_refused(d.id) or refused
+            disp = self.dispatcher
+            if refused or (disp is not None and disp.stopping) or not act.duty.released:
+                continue
+            self._release(act)
 
     def _exit_refused(self, duty_id: str) -> bool:
         """Whether the vehicle refused duty ``duty_id``'s jump to its exit lane (answered:
@@ -516,6 +549,7 @@ class Orchestrator:
     def _exits_answered(self, disp: Dispatcher) -> None:
         """Exits and move-ins answered since the last tick: a refused one is sent again (the
         dispatcher is told here, in the run's own thread, not in the link's callback)."""
+        self._release_answered()
         for duty_id in [k for k, f in self._exits.items() if f.done()]:
             self._exit_refused(duty_id)
         for duty_id in [k for k, f in self._moves_in.items() if f.done()]:
