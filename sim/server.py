@@ -202,15 +202,21 @@ class SimCore:
                 # Still at that rest, on the ground or in the air as the last tick noted it
                 # (_airborne is up to date) and with no move to end: unless the bodies below
                 # have a word (they may crash it), only the next state packet to schedule.
-                if not (
-                    (model._rest_flags[0] or drone.serial in self.bodies._washed)
-                    and len(self.drones) > 1
-                ):
-                    state = model._next_state_s
-                    if state != drone._state_due:
-                        drone._state_due = state
-                        heapq.heappush(self._states, (state, next(self._seq), drone))
-                    return
+                if (model._rest_flags[0] or drone.serial in self.bodies._washed) and len(
+                    self.drones
+                ) > 1:
+                    # The long tail's steps for it: its flight is as noted, the bodies judge
+                    # it, then its deadlines. If they left it at that rest (a crash or a
+                    # sink clears _rest_ok) it has no move to end: only its state again.
+                    self.bodies.after_tick(drone.serial, model, self._airborne, now)
+                    if not model._rest_ok:
+                        self._reschedule(drone)
+                        return
+                state = model._next_state_s
+                if state != drone._state_due:
+                    drone._state_due = state
+                    heapq.heappush(self._states, (state, next(self._seq), drone))
+                return
             else:
                 sends = model.tick(now, self._state_early_s)
                 if len(sends) == 1 and sends[0].kind is _STATE:  # most others: _emit, written out

@@ -428,6 +428,9 @@ class SimTello:
         # the still path's own checks (_rest_clear_s, _rest_t, _rest_used_j).
         self._rest_ok = False
         self._rest_flags = (False, False)  # (flying, lit) of that rest, for the trace
+        # The last (east, north, up, energy model) _power_w priced in flight, and its power.
+        self._flight_key: tuple[float, float, float, EnergyModel] | None = None
+        self._flight_w = 0.0
 
     # ----------------------------------------------------------------- model views
     @property
@@ -1173,8 +1176,14 @@ class SimTello:
         if self.phase is Phase.LANDED:
             spin = self.field.motoron_w if self.field is not None and self.motor_on else 0.0
             return (self.energy.avionics_w + spin) * self.power_factor + lamp
-        horizontal = math.hypot(ve, vn)
-        return self.energy.flight_power_w(horizontal, vu, False) * self.power_factor + lamp
+        # A move's piece has one velocity, so a moving drone asks this with the same one at
+        # tick after tick: the model's flight power (a pure function of the velocity and
+        # the model) worked out once per velocity; the factor and the lamp as before.
+        key = (ve, vn, vu, self.energy)
+        if key != self._flight_key:
+            self._flight_key = key
+            self._flight_w = self.energy.flight_power_w(math.hypot(ve, vn), vu, False)
+        return self._flight_w * self.power_factor + lamp
 
     def _velocity(self, t: float) -> tuple[float, float, float, float]:
         """World velocity (east, north, up m/s; yaw °/s) holding on the piece starting at t."""

@@ -159,3 +159,34 @@ def test_a_drone_at_rest_ticks_as_the_long_way_round(monkeypatch: pytest.MonkeyP
     slow = _fly(homes, script, 300.0)
     assert len({bytes(d) for d, _ in fast[3]}) > 100  # strings that changed while resting
     assert fast == slow
+
+
+def test_a_moving_drone_prices_its_flight_power_as_the_long_way_round(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # SimTello._power_w keeps the flight power of the last velocity it priced: against the
+    # formula worked out at every call, on moves up, down, sideways, on a curve and a `go`,
+    # with the lamp switched on and off in flight.
+    homes = [0.0, 4.0]
+    script = [(0.5, i, "command") for i in (0, 1)] + [
+        (1.0, 0, "takeoff"), (1.0, 1, "takeoff"), (8.0, 0, "up 80"), (8.0, 1, "right 200"),
+        (9.0, 1, "EXT led 0 255 0"), (14.0, 0, "go 100 50 -40 60"), (14.0, 1, "down 50"),
+        (20.0, 0, "curve 50 50 0 100 0 0 40"), (20.0, 1, "EXT led 0 0 0"),
+        (27.0, 1, "forward 150"), (34.0, 0, "land"), (34.0, 1, "back 150"),
+    ]  # fmt: skip
+
+    def long_way(self: tello.SimTello, ve: float, vn: float, vu: float) -> float:
+        if not self.powered:
+            return 0.0
+        lamp = self.energy.lamp_w if any(self.lamp_rgb) else 0.0
+        if self.phase is tello.Phase.LANDED:
+            spin = self.field.motoron_w if self.field is not None and self.motor_on else 0.0
+            return (self.energy.avionics_w + spin) * self.power_factor + lamp
+        horizontal = math.hypot(ve, vn)
+        return self.energy.flight_power_w(horizontal, vu, False) * self.power_factor + lamp
+
+    fast = _fly(homes, script, 60.0)
+    monkeypatch.setattr(tello.SimTello, "_power_w", long_way)
+    slow = _fly(homes, script, 60.0)
+    assert [d[2] for d in fast[0]] and fast[0][0][2][-1].flying is False  # it flew and landed
+    assert fast == slow

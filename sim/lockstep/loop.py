@@ -89,6 +89,9 @@ class Lockstep:
         no predicate, True if nothing is left to do and no predicate was given)."""
         clock, net, comps, calls = self.clock, self.network, self._components, self._calls
         deliver = net.deliver_due if net is not None else _nothing_arrives
+        # The network's own heap (changed in place, never replaced): most rounds and steps
+        # have nothing due, and deliver_due would return 0 at once; asked here, no call.
+        heap = net._heap if net is not None else []
         end_s = clock.now() + timeout_s
         spins = 0
         # The round after one in which something ran is at the same instant. The components
@@ -103,7 +106,7 @@ class Lockstep:
                 return True
             now = clock.now()
             changes = self._changes
-            ran = deliver(now) > 0
+            ran = bool(heap) and heap[0][0] <= now and deliver(now) > 0
             if ran:
                 stale = len(calls)
             due = math.inf  # the earliest among the components asked after the last step
@@ -119,7 +122,8 @@ class Lockstep:
                     ran, last, due = True, i, math.inf
                     # What it sent with no latency reaches the components after it in this
                     # same round (the stack is ordered downstream: drones first).
-                    deliver(now)
+                    if heap and heap[0][0] <= now:
+                        deliver(now)
                 elif t < due:
                     due = t
             if ran:
