@@ -534,6 +534,11 @@ class MissionServer:
                 self._upload = None  # the GCS gave up: keep the old mission
         return []
 
+    def next_due_s(self) -> float | None:
+        """When :meth:`tick` next has work (link seconds): an upload's re-request."""
+        up = self._upload
+        return None if up is None else up.last_s + RETRY_S
+
     def tick(self, now_s: float) -> list[Out]:
         """Re-request a missing item, or give up after the retries."""
         up = self._upload

@@ -44,7 +44,9 @@ a GCS HEARTBEAT feeds every vehicle's GCS-loss failsafe), hand replies to their 
 ``tick`` each vehicle (state packet, failsafes, tasks, telemetry) and send what it returns —
 replies only on the link they answer, everything else on every link that carries the
 vehicle — and submit its SDK strings. Nothing else runs in that thread, so a vehicle's
-heartbeat comes from the same loop that does its work (``docs/mavlink-vehicle.md#link``). Any
+heartbeat comes from the same loop that does its work (``docs/mavlink-vehicle.md#link``). On
+the lockstep path (``start(thread=False)``, :meth:`Bridge.step`) a vehicle is ticked only when
+an input reached it or its own deadline came (``docs/bridge.md#when-a-vehicle-ticks``). Any
 exception while handling one message is kept (``last_error``), queued for the console
 (``take_faults``) and told to the GCSs by STATUSTEXT, and the loop goes on. ``close()`` stops
 the thread, joins it and closes the links (and the own transport); the signing timestamp is
@@ -66,7 +68,7 @@ import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from bridge.gcs_text import GcsText, TextAssembly
@@ -75,7 +77,7 @@ from bridge.mavlink_link import Link
 from bridge.params import ParamTable
 from bridge.signing import SigningState, load_key
 from bridge.tello_protocol import Framing, Reply
-from bridge.vehicle import Vehicle
+from bridge.vehicle import HOVER_RC_S, Vehicle
 from planner.clock import Clock, WallClock
 from planner.errors import SkylampError
 from planner.geo import Origin
@@ -175,8 +177,13 @@ class Bridge:
         self._sel = selectors.DefaultSelector()
         self._fds: dict[int, int] = {}  # link index -> registered fd
         self._last_tick = 0.0
-        self._last_tick_s = -math.inf  # the lockstep tick throttle, simulated seconds
         self._due_s: float | None = None  # the lockstep deadline, cached between steps
+        # Lockstep: each vehicle's own deadline (Vehicle.next_deadline_s, kept from its last
+        # tick: a vehicle changes only inside step()) and the vehicles an input reached.
+        self._vehicle_due_s: list[float] = []
+        self._touched: set[int] = set()
+        # Vehicles waiting for their next state packet (Vehicle.wants_state), by index.
+        self._state_waiters: set[int] = set()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -217,7 +224,8 @@ class Bridge:
                             params=cfg.params, uid=uid, max_wall_hz=cfg.max_wall_hz,
                             pads=tuple(cfg.pads))
                 )  # fmt: skip
-                self._drones[sysid] = self.transport.drone((addr[0], addr[1]))
+                fed = replace(self.transport.config, hover_rc_s=HOVER_RC_S)  # vehicle.py
+                self._drones[sysid] = self.transport.drone((addr[0], addr[1]), fed)
             if cfg.signing_key is not None:
                 try:
                     self._signing = SigningState(load_key(cfg.signing_key))
@@ -237,6 +245,7 @@ class Bridge:
         for i, link in enumerate(self.links):
             self._register(i, link)
         if not thread:
+            self._vehicle_due_s = [-math.inf] * len(self.vehicles)  # each ticks at once
             return
         self._threaded = True
         self._thread = threading.Thread(target=self._loop, name="mavlink-bridge", daemon=True)
@@ -350,39 +359,59 @@ class Bridge:
 
     def next_deadline_s(self) -> float:
         """When :meth:`step` next has work: now if a link has a datagram or a Tello reply is
-        queued, else the earliest vehicle deadline, and at most MAX_WAIT_WALL_S (at the
-        clock's speed) after the last tick, as the threaded loop's select timeout. Vehicles
-        change only inside :meth:`step`, so their deadline is computed once per step."""
+        queued, else the earliest vehicle deadline (docs/bridge.md#when-a-vehicle-ticks).
+        Vehicles change only inside :meth:`step`, so their deadlines are kept from there."""
         # Asked every lockstep round: a plain loop, no generator to build.
         if not self._replies.empty():
             return -math.inf
         for link in self.links:
             if getattr(link.conn, "pending", False):
                 return -math.inf
+        for i in self._state_waiters:  # (rarely any: a leg waiting for a settled sample)
+            v = self.vehicles[i]
+            if v.is_new_state(self._drones[v.sysid].state):
+                return -math.inf
         if self._due_s is None:
-            due = self._last_tick_s + MAX_WAIT_WALL_S * self.clock.speed
-            for v in self.vehicles:
-                t = v.next_deadline_s()
-                if t is not None and t < due:
+            due = math.inf
+            for t in self._vehicle_due_s:
+                if t < due:
                     due = t
             self._due_s = due
         return self._due_s
 
     def step(self, now_s: float) -> None:
-        """One pass of the loop at ``now_s`` (``start(thread=False)``): the same work as a
-        threaded pass, with the tick throttle in simulated instead of wall seconds."""
+        """One pass at ``now_s`` (``start(thread=False)``): read the links and the replies as a
+        threaded pass does, then tick each vehicle an input reached (a message, a reply, a
+        state packet it waits for: :attr:`Vehicle.wants_state`) or whose own deadline has come,
+        and only those: a vehicle tells when its checks are next due
+        (:meth:`Vehicle.next_deadline_s`), where the threaded loop ticks every vehicle on its
+        select timeout."""
         self._due_s = None
         with self.lock:
-            events = not self._replies.empty()
             for index, link in enumerate(self.links):
                 if _pending(link):
-                    events = True
                     self._read_link(index)
             self._drain_replies()
-            if not events or now_s - self._last_tick_s >= TICK_WALL_S * self.clock.speed:
-                self._last_tick_s = now_s
-                self._tick()
-                self._housekeeping()
+            sim_s, link_s = self.clock.now(), self._link_s()
+            touched, dues, waiters = self._touched, self._vehicle_due_s, self._state_waiters
+            ticked = False
+            for i, v in enumerate(self.vehicles):
+                if (
+                    dues[i] <= now_s
+                    or v.sysid in touched
+                    or (i in waiters and v.is_new_state(self._drones[v.sysid].state))
+                ):
+                    ticked = True
+                    self._tick_vehicle(v, sim_s, link_s)
+                    t = v.next_deadline_s()
+                    dues[i] = math.inf if t is None else t
+                    if v.wants_state:
+                        waiters.add(i)
+                    else:
+                        waiters.discard(i)
+            if touched or ticked:
+                self._housekeeping()  # (as the threaded pass: after a tick, not every step)
+            touched.clear()
 
     def _wait_wall_s(self) -> float:
         """Until the earliest vehicle deadline (a stream, a hover's end), at most
@@ -412,7 +441,10 @@ class Bridge:
             if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcSystem() >= 200:
                 link_s = self._link_s()
                 for sysid in link.sysids:
-                    self.vehicle(sysid).on_gcs_heartbeat(link_s)
+                    v = self.vehicle(sysid)
+                    v.on_gcs_heartbeat(link_s)
+                    if v.has_output:  # "GCS link regained": said at once
+                        self._touched.add(sysid)
             return
         if kind == "STATUSTEXT":
             self._relay_text(index, msg)
@@ -436,6 +468,7 @@ class Bridge:
             outs = v.handle(msg, sim_s, link_s)
             self._send(sysid, outs, index)
             self._submit(v)  # a command's SDK string goes out now, not at the next tick
+            self._touched.add(sysid)  # an input: its tasks and timers may have moved
 
     def _relay_text(self, index: int, msg: mavlink.MAVLink_message) -> None:
         """A ground station's STATUSTEXT (none of our vehicles sent it): once whole, said on
@@ -494,25 +527,30 @@ class Bridge:
                 outs = v.on_reply(token, reply, sim_s) + v.advance(sim_s)
                 self._send(sysid, outs, None)
                 self._submit(v)  # the next leg leaves as soon as this one is answered
+                self._touched.add(sysid)
             except Exception:  # noqa: BLE001
                 self._fault(f"Tello reply to system {sysid}")
 
     def _tick(self) -> None:
         sim_s, link_s = self.clock.now(), self._link_s()
+        self._touched.clear()
         for v in self.vehicles:
-            drone = self._drones[v.sysid]
-            try:
-                # Plain firmware (the probe found no "Re" framing): level legs carry a height
-                # witness (docs/tello-link.md#the-height-witness).
-                v.height_witness_cm = WITNESS_CM if drone.framing is Framing.PLAIN else 0
-                v.on_state(drone.state, sim_s)
-                outs = v.tick(sim_s, link_s)
-                self._send(v.sysid, outs, None)
-                for req in v.take_sdk():
-                    fut = drone.submit(req.text)
-                    fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
-            except Exception:  # noqa: BLE001
-                self._fault(f"tick of system {v.sysid}")
+            self._tick_vehicle(v, sim_s, link_s)
+
+    def _tick_vehicle(self, v: Vehicle, sim_s: float, link_s: float) -> None:
+        drone = self._drones[v.sysid]
+        try:
+            # Plain firmware (the probe found no "Re" framing): level legs carry a height
+            # witness (docs/tello-link.md#the-height-witness).
+            v.height_witness_cm = WITNESS_CM if drone.framing is Framing.PLAIN else 0
+            v.on_state(drone.state, sim_s)
+            outs = v.tick(sim_s, link_s)
+            self._send(v.sysid, outs, None)
+            for req in v.take_sdk():
+                fut = drone.submit(req.text)
+                fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))
+        except Exception:  # noqa: BLE001
+            self._fault(f"tick of system {v.sysid}")
 
     def _submit(self, v: Vehicle) -> None:
         drone = self._drones[v.sysid]

@@ -56,7 +56,9 @@ a real link (``docs/tello-sdk.md#client-rules``) and each has a rule:
 ahead of the queue, and complete immediately as ``NO_REPLY``. A drone lands by itself after
 15 s without a command; with ``keepalive`` on, an idle matcher sends ``battery?`` after
 ``keepalive_interval_s`` of silence (re-sent on half the short timeout, so two losses in a
-row still beat the watchdog), which also samples the battery.
+row still beat the watchdog), which also samples the battery. With ``hover_rc_s`` set, an idle
+matcher whose fresh state shows the drone up and still sends ``rc 0 0 0 0`` (one datagram, no
+reply) after that long without a send, and at once when the state comes back after a silence.
 
 State machine (``_TRANSITIONS``): states ``IDLE``, ``AWAITING``, ``VERIFYING``; an input the
 table does not list for a state raises :class:`ProtocolError` naming both.
@@ -423,6 +425,15 @@ class MatcherConfig:
     # re-sent 15.0 s after the last one the drone got, the link back 0.7 s earlier, landed
     # it on station).
     link_back_gap_s: float = 1.0
+    # A flying drone with nothing of ours in flight: `rc 0 0 0 0` (one datagram, no reply;
+    # hovering it means "hover") once nothing has been sent for this long, while fresh state
+    # shows it still, and at once with the first sample after a silence. The watchdog lands
+    # a drone 15 s after the last datagram it got, so an outage that begins s seconds after
+    # it is ridden out only when shorter than 15 - s: with the vehicle's `battery?` every 5 s
+    # alone, 10.5-14 s outages landed hovering drones on station (three-stations seeds 165,
+    # 264, 295, 329, 421, 596, 623, 710, 804). None (a bare matcher): off; the transport
+    # turns it on, as it does the probe.
+    hover_rc_s: float | None = None
     # Plain firmware: no motion is sent until the state has shown the drone still this long,
     # and longer than the largest reply delay seen on the link (a late `ok` of the last
     # motion must arrive while nothing is in flight, where it is dropped).
@@ -886,6 +897,7 @@ class TelloMatcher:
     _inferred_s: float = -math.inf  # when a motion last completed by inference (its ok owed)
     _heard_s: float = -math.inf  # when the drone last answered a command (it got that one)
     _rc_sent_s: float = -math.inf
+    _sticks: bool = False  # the last command submitted was an ``rc`` (a pilot's sticks)
 
     def __post_init__(self) -> None:
         if self.config.probe_framing and self.framing is Framing.PLAIN:
@@ -913,6 +925,7 @@ class TelloMatcher:
             kind, err, _ = classify_reply(exc.reply)
             reply = Reply(ReplyKind.ERROR, exc.reply, exc.text, error=err, attempts=0)
             return [Completed(token, reply)]
+        self._sticks = cmd.word == "rc"  # a caller's rc stream keeps the drone fed itself
         if cmd.kind is CommandKind.NO_REPLY:
             self._check("fire")
             self.last_activity_s = now_s
@@ -1013,6 +1026,15 @@ class TelloMatcher:
         if f is None and self._queue:
             return self._start_next(sample.received_at_s)
         if (
+            f is None
+            and prev is not None
+            and self.config.hover_rc_s is not None
+            and sample.received_at_s - prev.received_at_s >= self.config.link_back_gap_s
+            and (sample.height_cm or 0.0) > 0.0
+            and _speeds_cm_s(sample, self.config)[1] < self.config.moving_cm_s
+        ):
+            return self._rc_keepalive(sample.received_at_s)  # the link is back: feed it now
+        if (
             f is not None
             and f.frame_index is not None
             and not f.probe
@@ -1042,6 +1064,7 @@ class TelloMatcher:
             or self._queue
             or self._still is None
             or not self._still.settled
+            or sample.received_at_s - last.received_at_s >= self.config.link_back_gap_s
         ):
             return False
         t = sample.received_at_s
@@ -1068,6 +1091,12 @@ class TelloMatcher:
             if self._keeps_alive() and now_s >= self._keepalive_due_s():
                 cmd = parse_command("battery?")
                 return self._send_new(_Pending(cmd, None), now_s, keepalive=True)
+            at = self._hover_rc_at_s()
+            if at is not None and now_s >= at:
+                st = self.last_state
+                if st is not None and now_s - st.received_at_s <= self.config.state_fresh_s:
+                    return self._rc_keepalive(now_s)
+                self._rc_sent_s = now_s  # no fresh state (a gap, an outage): skip this one
             return []
         if f.refused_s is not None:
             return self._retry_refused(f, now_s)
@@ -1104,6 +1133,8 @@ class TelloMatcher:
                 due.append(max(self._gate_open_at(), self.last_activity_s))
             if self._keeps_alive():
                 due.append(self._keepalive_due_s())
+            if (rc := self._hover_rc_at_s()) is not None:
+                due.append(rc)
             return min(due) if due else None
         if f.refused_s is not None:
             return max(self._gate_open_at(f.refused_s), f.refused_s)
@@ -1220,6 +1251,19 @@ class TelloMatcher:
             return self._still_since_s is not None and not crawling
         heard = self._heard_s if self._heard_s > -math.inf else f.first_sent_s
         return now_s >= heard + AUTO_LAND_SILENCE_S - 3.0
+
+    def _hover_rc_at_s(self) -> float | None:
+        """Nothing in flight or queued: when ``rc 0 0 0 0`` next feeds a flying drone's
+        watchdog (None: not flying, not still, after a pilot's ``rc``, or off). One datagram
+        with no reply, ``hover_rc_s`` after the last thing sent
+        (docs/tello-link.md#the-watchdog-of-a-hovering-drone)."""
+        every = self.config.hover_rc_s
+        st = self.last_state
+        if every is None or st is None or (st.height_cm or 0.0) <= 0.0:
+            return None
+        if self._queue or self._sticks or self._still_since_s is None:
+            return None
+        return max(self.last_activity_s, self._rc_sent_s) + every
 
     def _rc_keepalive(self, now_s: float) -> list[Output]:
         self._rc_sent_s = now_s

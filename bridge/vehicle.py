@@ -35,7 +35,8 @@ move is never re-sent):
 =========== ================================================================================
 mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
 =========== ================================================================================
-Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence
+Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence (and
+            the transport's ``rc 0 0 0 0`` every HOVER_RC_S between them)
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
 Mission     the stored mission from its current item (an implicit takeoff if on the ground);
             at its end Hold
@@ -105,6 +106,8 @@ from bridge.pilot import Pilot
 from bridge.sdk_requests import MOVING, Pending, SdkBook, SdkKind, SdkRequest
 from bridge.state import StateGate, TelloState
 from bridge.state_checks import (
+    AUTO_LANDED_S,
+    CONFIRM_AFTER_S,
     COOL_AT_C,
     AutoLandWatch,
     HeatWatch,
@@ -140,12 +143,21 @@ from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo, geo_to_enu
 from planner.mission import ACCEPT_RADIUS_M
-from planner.tello import TAKEOFF_HEIGHT_M
+from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
-__all__ = ["COOL_AT_C", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
+__all__ = ["COOL_AT_C", "HOVER_RC_S", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
 m = mavlink
 KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
+# ... and between those, the transport feeds a hovering drone with nothing in flight one
+# `rc 0 0 0 0` (a single datagram, no reply) after this long without a send, and at once when
+# its state comes back after a silence (bridge.tello_protocol, MatcherConfig.hover_rc_s; the
+# server asks it to). An outage that begins s seconds after the drone's last datagram is
+# ridden out only when shorter than 15 - s: with the `battery?` alone, 10.5-14 s outages
+# landed hovering drones on station, away from their pads (three-stations seeds 165, 264,
+# 295, 329, 421, 596, 623, 710, 804):
+# docs/tello-link.md#the-watchdog-of-a-hovering-drone.
+HOVER_RC_S = 1.0
 LINK_LOSS_S = 3.0  # simulated seconds without state before the Tello link counts as lost
 LINK_LOSS_WALL_S = 1.5  # ... but never less than this much wall time (a loaded CPU)
 COMMAND_RETRY_S = 2.0  # re-send `command` (SDK mode) this often while the link is down
@@ -159,6 +171,16 @@ JUMP_UNHEARD_S = 1.0
 # ... and while the state shows it climbing or sinking this fast (vgz, dm/s) with no motion
 # of ours in flight: a hovering Tello holds its height to a few cm/s.
 SELF_CLIMB_DM_S = 2
+# How often a vehicle reads its state stream when no deadline of its own comes sooner
+# (next_deadline_s, docs/bridge.md#when-a-vehicle-ticks): in flight as often as the realtime
+# thread's select timeout at the clock's speed (what the lockstep path ticked every vehicle at:
+# 0.5 s at 25x), never faster than the 10 Hz stream; on the ground, where only the heat and a
+# lost link coming back are read from it, once a second.
+SAMPLE_FLIGHT_WALL_S = 0.02
+SAMPLE_FLIGHT_MIN_S = 0.1
+SAMPLE_GROUND_S = 1.0
+AFTER_S = 1e-6  # a deadline lands this far past the boundary its check compares against
+TAKEOFF_GIVE_UP_S = 2 * TAKEOFF_DURATION_S + 5  # when TakeoffConfirm gives a takeoff up
 # A mission jump in the air (a station's exit or move-in) is answered IN_PROGRESS, then
 # ACCEPTED once its first motion is seen under way: a state sample taken after that motion was
 # sent showing the drone moving at least this fast (dm/s, any axis), or the motion's own `ok`.
@@ -266,6 +288,10 @@ class Vehicle:
         self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
+        self._ticked_s = -math.inf  # the latest tick (next_deadline_s samples from it)
+        self._link_limit_s = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
+        self._command_retry_s = max(COMMAND_RETRY_S, self.clock_speed)
+        self._flight_sample_s = max(SAMPLE_FLIGHT_MIN_S, SAMPLE_FLIGHT_WALL_S * self.clock_speed)
         self._jump: JumpAnswer | None = None  # a mission jump not yet answered
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
@@ -275,6 +301,27 @@ class Vehicle:
     @property
     def main_busy(self) -> bool:
         return self.sdk.main_busy
+
+    @property
+    def has_output(self) -> bool:
+        """Something to send that waits for a tick (a failsafe's text, a heartbeat now)."""
+        return bool(self._outbox) or self._heartbeat_now
+
+    @property
+    def wants_state(self) -> bool:
+        """Waiting for the next state packet, not for a time: a leg to plan from a sample
+        taken after the last motion, or a takeoff the stream is to confirm. The owner ticks
+        the vehicle when one arrives (:meth:`is_new_state`); ``next_deadline_s`` still
+        bounds the wait."""
+        if self._takeoff.since_s is not None:
+            return True
+        if not self._queue or self.main_busy:
+            return False
+        return isinstance(self._queue[0], Fly | Recentre) and self._unsettled(self._ticked_s)
+
+    def is_new_state(self, state: TelloState | None) -> bool:
+        """``state`` (the transport's latest) is not the packet this vehicle last took."""
+        return state is not None and state is not self._raw_state
 
     @property
     def sdk_log(self) -> deque[str]:
@@ -501,8 +548,10 @@ class Vehicle:
 
     def tick(self, sim_s: float, link_s: float) -> list[Out]:
         """Advance failsafes, the task queue and the telemetry streams."""
+        self._ticked_s = sim_s
         self._check_link(sim_s)
-        self._check_takeoff(sim_s)
+        if self.phase is Phase.TAKING_OFF:  # (it acts in no other phase)
+            self._check_takeoff(sim_s)
         # The watchers below act only in flight (or, the heat, only on the ground); elsewhere
         # all they do is forget, done here without the work (a tick of a vehicle on its pad
         # is most ticks of a run). The phase is read again before each: a check may land it.
@@ -517,7 +566,7 @@ class Vehicle:
         if self.phase is Phase.AIRBORNE:
             self._check_battery()
             self._check_gcs(link_s)
-            self._check_fence()
+            self._check_fence(sim_s)
         else:
             self._fence_watch.breached = False
         self._link_s = link_s
@@ -548,19 +597,93 @@ class Vehicle:
         return self._drain()
 
     def next_deadline_s(self) -> float | None:
-        """The simulated time of the next thing due: a stream, or the end of a hover."""
-        due = [t for t in (self.streams.next_due_s(),) if t is not None]
-        head = self._queue[0] if self._queue else None
-        if isinstance(head, HoverUntil) and not self.main_busy:
-            due.append(head.until_s)
-        want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
-        if want is not None and self.phase is Phase.AIRBORNE:
-            due.append(self.pilot.throttle.next_due_s(want))
-        if isinstance(head, Fly | Recentre) and not self.main_busy:
-            due.append(self.estimate.commanded_at_s + SETTLE_WAIT_S)  # Fly or Recentre
-        if self._jump is not None:
-            due.append(self._jump.poll_s)
-        return min(due, default=None)
+        """The simulated time by which :meth:`tick` must run again (-inf: now), composed of
+        every check's own next due time (docs/bridge.md#when-a-vehicle-ticks). Before it a tick
+        finds nothing to do; ticking earlier is harmless (the realtime thread does, on its
+        timeout). Inputs (a MAVLink message, an SDK reply) are the owner's to tick on.
+
+        Exact deadlines: the streams; a hover's end; a leg's settling wait; the next ``rc``;
+        the keep-alive; the Tello link's loss (the last state's age), its boot verdict and
+        the ``command`` retry; the GCS-loss and stick/setpoint-loss timers and a mission
+        upload's re-request (link seconds, at the clock's speed); an auto-landing or an
+        unconfirmed takeoff being timed. What only the state stream can show (the battery,
+        the fence, a landing by itself, a takeoff seen hovering, a hover's hold error, the
+        heat on the ground, a lost link coming back) is read at the sampling period: in
+        flight as often as the realtime thread ticks, on the ground once a second."""
+        if self._outbox or self._heartbeat_now:
+            return -math.inf
+        # Asked after every tick of every vehicle: plain comparisons, no min() of lists.
+        ticked = self._ticked_s
+        phase = self.phase
+        airborne = phase is Phase.AIRBORNE
+        sample = SAMPLE_GROUND_S if phase is Phase.LANDED else self._flight_sample_s
+        due = ticked + sample
+        t: float | None = self.streams.next_due_s()
+        if t is not None and t < due:
+            due = t
+        idle = self.sdk.idle
+        if self._queue and (idle or not self.main_busy) and self._takeoff.since_s is None:
+            head = self._queue[0]
+            if isinstance(head, HoverUntil):
+                t = head.until_s
+            elif isinstance(head, Fly | Recentre):
+                t = self.estimate.commanded_at_s + SETTLE_WAIT_S
+            else:
+                t = None
+            if t is not None and t < due:
+                due = t
+        if airborne:
+            if idle and (w := self._last_sdk_s + KEEPALIVE_S + AFTER_S) < due:
+                due = w
+            if self.mode in RC_MODES:
+                want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
+                if want is not None and (w := self.pilot.throttle.next_due_s(want)) < due:
+                    due = w
+            since = self._auto_land.since_s
+            if since is not None and (w := since + AUTO_LANDED_S + AFTER_S) < due:
+                due = w
+        since = self._takeoff.since_s
+        if since is not None:  # (the state is sampled meanwhile: TAKING_OFF is in flight)
+            due = min(due, since + CONFIRM_AFTER_S, since + TAKEOFF_GIVE_UP_S + AFTER_S)
+        st = self._state
+        if self._link_ok and st is not None:
+            if (w := st.received_at_s + self._link_limit_s + AFTER_S) < due:
+                due = w
+        else:
+            if self._link_watch.said_ok is None:
+                due = min(due, self.boot_s + self._link_limit_s + AFTER_S)
+            if idle:
+                due = min(due, self._last_command_s + self._command_retry_s)
+        link = self._link_timers_s(airborne)
+        if link is not None and (w := link * self.clock_speed + AFTER_S) < due:
+            due = w
+        jump = self._jump
+        if jump is not None and jump.poll_s < due:  # a jump answered once it is seen flying
+            due = jump.poll_s
+        if due <= ticked:
+            # Due at or before the tick just made, so not resolved by a tick at this instant
+            # (an rc token with a move in flight: its reply is an input): sample again.
+            due = ticked + sample
+        return due
+
+    def _link_timers_s(self, airborne: bool) -> float | None:
+        """The earliest link-time timer: a GCS-loss stage, a lost stick or setpoint stream,
+        a mission upload's re-request (None: none running)."""
+        due = self.mission.next_due_s()
+        gcs = self._gcs_watch
+        if airborne and gcs.last_heartbeat_s is not None and gcs.stage < 2:
+            timeout = self.table["COM_DL_LOSS_T"]
+            t = gcs.last_heartbeat_s + timeout if gcs.stage == 0 else gcs.stage_s + timeout
+            due = t if due is None else min(due, t)
+        if self.mode in RC_MODES:
+            pilot = self.pilot
+            if self.mode is Mode.OFFBOARD:
+                last, timeout = pilot.setpoint_watch.last_s, self.table["COM_OF_LOSS_T"]
+            else:
+                last, timeout = pilot.sticks_watch.last_s, self.table["COM_RC_LOSS_T"]
+            if last is not None:
+                due = last + timeout if due is None else min(due, last + timeout)
+        return due
 
     # ------------------------------------------------------------------ control surface
 
@@ -947,7 +1070,8 @@ class Vehicle:
 
     def _run(self, sim_s: float) -> None:
         """Start queued tasks while nothing occupies the drone."""
-        self._pilot_rc(sim_s)
+        if self.pilot.live or self.mode in RC_MODES:  # (else the pilot wishes nothing)
+            self._pilot_rc(sim_s)
         while not self.main_busy and self._queue and not self._takeoff.waiting:
             task = self._queue[0]
             if isinstance(task, Hover):
@@ -1203,16 +1327,18 @@ class Vehicle:
 
     def _check_link(self, sim_s: float) -> None:
         st = self._state
-        limit = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
-        ok = self._sdk_mode and st is not None and sim_s - st.received_at_s <= limit
+        limit = self._link_limit_s
+        # (Written as the sums next_deadline_s() wakes the vehicle at, so a tick at that
+        # deadline sees the boundary passed.)
+        ok = self._sdk_mode and st is not None and sim_s <= st.received_at_s + limit
         self._link_ok = ok
         first = self._link_watch.said_ok is None
-        said = self._link_watch.update(ok, overdue=sim_s - self.boot_s > limit)
+        said = self._link_watch.update(ok, overdue=sim_s > self.boot_s + limit)
         if said is not None and not first:
             self._heartbeat_now = True
         self._failsafe(said)
-        retry = max(COMMAND_RETRY_S, self.clock_speed)
-        if not ok and self.sdk.idle and sim_s - self._last_command_s >= retry:
+        retry = self._command_retry_s
+        if not ok and self.sdk.idle and sim_s >= self._last_command_s + retry:
             self._last_command_s = sim_s
             self._sdk("command", SdkKind.COMMAND, main=False)
 
@@ -1247,6 +1373,8 @@ class Vehicle:
 
     def _check_heat(self, sim_s: float) -> None:
         """``motoron`` on the ground when the Tello runs hot (:mod:`bridge.state_checks`)."""
+        if self._heat.cooling:  # (sent once this stay: the watch waits for a takeoff)
+            return
         st = self._fresh_state(sim_s)
         free = not self.main_busy and st is not None
         temph = self._heat.update(
@@ -1272,7 +1400,13 @@ class Vehicle:
         airborne = self.phase is Phase.AIRBORNE
         self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
 
-    def _check_fence(self) -> None:
+    def _check_fence(self, sim_s: float) -> None:
+        if self._unsettled(sim_s):
+            # Just after a motion the height is the commanded one until the first sample
+            # taken after it (at most SETTLE_WAIT_S): a breach is judged on the measured
+            # position, not on a climb's dead reckoning (lux-escape-route: an `up` whose
+            # reply was lost counted to 8.2 m with the drone at 7.8 m, under an 8 m fence).
+            return
         value = int(self.table["GF_ACTION"])
         action = FenceAction(value) if value in _FENCE_ACTIONS else FenceAction.HOLD
         airborne = self.phase is Phase.AIRBORNE

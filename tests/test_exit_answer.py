@@ -106,8 +106,6 @@ def test_an_exit_refused_at_once_is_sent_again_at_the_next_tick_not_the_same_ins
     """Seed 165's 13.6 s outage of drone1 (`--faults 3`): its exit jump is refused in no time
     (Tello unheard) again and again. Woken by that answer, a station that ticked at once sent
     the exit again in the same instant, for ever (the lockstep loop stopped: "Bridge due but
-    makes no progress"). The run now goes on to its end (the drone's watchdog then lands it
-    on station, 3.43 m from its pad: docs/fuzz.md#findings)."""
+    makes no progress"). The run now goes on to its end, and passes."""
     r = run_seed(load_scene(THREE_STATIONS), 165, "default", kept=[3])
-    assert r.sim_s > 300, [v.line() for v in r.violations]
-    assert [v.invariant for v in r.violations] == ["landed at base"]
+    assert r.passed, [v.line() for v in r.violations]

@@ -134,7 +134,7 @@ DASHBOARD_STREAMS_HZ: Mapping[str, float] = MappingProxyType({"GLOBAL_POSITION_I
 # the run (spares, reliefs before their launch, drones back from their sortie), and what the
 # station reads of them (the battery, the landed state, the pad position) moves slowly there.
 # docs/simulation.md#cost has what it saves and what it moves.
-IDLE_RATE_HZ = 0.2
+IDLE_RATE_HZ = 0.1
 IDLE_AFTER_S = 10.0
 UNREAD_STREAMS = (
     "GPS_RAW_INT",

@@ -447,6 +447,9 @@ class Dispatcher:
         self._launch_failures: dict[str, int] = {}
         self._short_noted: frozenset[str] = frozenset()
         self._profiles: dict[tuple[str, int, float], SortieProfile] = {}
+        # Per duty: the model's drop at the end of its way out (_forecast's every tick),
+        # with what it was worked out from (launch, reach, hold, legs): redone if one moves.
+        self._reach_drop: dict[str, tuple[float, float, float, SortieProfile | None, float]] = {}
         # Stopping: the lit drones whose way home waits for a neighbour's (the landing
         # sequence), by duty id, each with why it is going home.
         self._homes_held: dict[str, str] = {}
@@ -476,9 +479,11 @@ class Dispatcher:
         drains and windows only close, so once true it stays true, unless the forecast's
         battery swap (``recharge_s``) comes in time (then it is not). The station switches
         such a drone off (docs/tello-field.md#power-on)."""
-        if sysid in self.lost or sysid in self.busy_vehicles() or v.armed:
+        # The telemetry's own checks first: most vehicles asked are flying (off the ground),
+        # and the busy set is built from every duty.
+        if v.armed or v.battery_pct is None or v.landed_state != LandedState.ON_GROUND:
             return False
-        if v.battery_pct is None or v.landed_state != LandedState.ON_GROUND:
+        if sysid in self.lost or sysid in self.busy_vehicles():
             return False
         if self._vehicle_lost(v, tel_now_s):
             return False
@@ -1255,7 +1260,7 @@ class Dispatcher:
             reach_s, home_j = d.profile.reach_s + d.track_hold_s, d.profile.inbound_j
         outbound_left = max(0.0, reach_s - flown)
         m_now = model_drop(now_s)
-        out_left_pct = k * max(0.0, model_drop(launched + reach_s) - m_now)
+        out_left_pct = k * max(0.0, self._reach_drop_pct(d, st, reach_s) - m_now)
         # The charge: the fit's, inside what the whole-percent reading allows (±0.5).
         charge = min(pct + 0.5, max(pct - 0.5, est.charge_pct(m_now)))
         at_station_pct = charge - out_left_pct
@@ -1287,6 +1292,25 @@ class Dispatcher:
             else:
                 out.append(self._home(d, f"battery {v.battery_pct:.0f}%", now_s))
         return out
+
+    def _reach_drop_pct(self, d: Duty, st: StationGeom, reach_s: float) -> float:
+        """The model's drop (%) at ``reach_s`` after ``d``'s launch, as :meth:`_forecast`'s
+        ``model_drop(launched + reach_s)`` works it out (the same float operations, so the
+        same bits), once per launch, reach, hold and profile: it asked for it every tick."""
+        launched = d.launched_at_s
+        assert launched is not None
+        got = self._reach_drop.get(d.id)
+        if (
+            got is not None
+            and got[0] == launched
+            and got[1] == reach_s
+            and got[2] == d.track_hold_s
+            and got[3] is d.profile
+        ):
+            return got[4]
+        drop = self._expected_drain_pct(st, max(0.0, (launched + reach_s) - launched), d)
+        self._reach_drop[d.id] = (launched, reach_s, d.track_hold_s, d.profile, drop)
+        return drop
 
     def _mission_heading_home(self, d: Duty, v: VehicleTelemetry, now_s: float) -> bool:
         """The vehicle is past its lighting hover, or its hover ends in a moment anyway."""

@@ -320,6 +320,7 @@ class Orchestrator:
                   clock_t0_s=round(self.t0_s, 3))  # fmt: skip
         interrupted = False
         next_sample = 0.0
+        home_s = max((s.home_s for s in disp.stations.values()), default=0.0)  # fixed stations
         try:
             while True:
                 now = self.run_s()
@@ -349,7 +350,7 @@ class Orchestrator:
                     self._on_tick(self)
                 if disp.finished:
                     break
-                if not disp.stopping and now > self._overrun_s(disp):
+                if not disp.stopping and now > self._overrun_s(disp, home_s):
                     # Something never came back (a drone the bridge still thinks is flying):
                     # end the run the safe way rather than wait for ever.
                     self.note("overrun", airborne=[d.id for d in disp.airborne_duties()])
@@ -452,10 +453,10 @@ class Orchestrator:
             if self._crew_off is not None:
                 self._crew_off(sysid)
 
-    def _overrun_s(self, disp: Dispatcher) -> float:
+    def _overrun_s(self, disp: Dispatcher, home_s: float) -> float:
+        """``home_s``: the longest way home of ``disp``'s stations."""
         last_off = max((d.off_at_s for d in disp.duties), default=0.0)
-        home = max((s.home_s for s in disp.stations.values()), default=0.0)
-        return last_off + home + self._overrun_grace_s
+        return last_off + home_s + self._overrun_grace_s
 
     @property
     def _stop_deadline(self) -> float:
