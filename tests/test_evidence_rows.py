@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import random
 
+import pytest
+
 from gcs.sitl.sitl_evidence import _TRACE_ROW, _trace_rows
 from sim.record import TraceSample
+
+pytestmark = pytest.mark.core
 
 
 def _long_way(rows: list[TraceSample]) -> str:

@@ -22,6 +22,8 @@ from gcs.fuzz.engine import load_scene, run_seed
 from tests.test_bridge_vehicle import OK, state
 from tests.test_silent_incumbent import _hovering_vehicle
 
+pytestmark = pytest.mark.core
+
 THREE_STATIONS = Path(__file__).parent.parent / "gcs" / "fuzz" / "scenes" / "three-stations.json"
 ACK_TO = (255, 190, m.MAV_CMD_DO_SET_MISSION_CURRENT)
 

@@ -349,8 +349,6 @@ def plan_files(plan: Plan) -> dict[str, bytes]:
 
 
 def _write_plan_files(folder: Any, files: Mapping[str, bytes]) -> None:
-    from planner.plan import PlanError
-
     try:
         for rel, data in files.items():
             path = folder / rel
@@ -358,7 +356,8 @@ def _write_plan_files(folder: Any, files: Mapping[str, bytes]) -> None:
             path.write_bytes(data)
     except OSError as exc:  # as write_outputs words it
         where = exc.filename if exc.filename else str(folder)
-        raise PlanError(f"-o {str(folder)!r}: cannot write {where} ({exc.strerror})") from None
+        # write_outputs' wording and error kind (planner.plan.PlanError is a SkylampError)
+        raise SkylampError(f"-o {str(folder)!r}: cannot write {where} ({exc.strerror})") from None
 
 
 def power_on_mode(text: str) -> SwitchOn:
