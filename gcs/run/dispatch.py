@@ -600,23 +600,36 @@ class Dispatcher:
         )
         if not pending:
             return
-        busy = self.busy_vehicles()
+        recharge = self.config.recharge_s
+        # One pass over the duties (this runs every tick), not one a vehicle: each vehicle's
+        # first active duty (the busy ones) and, where drones recharge, its last landing.
+        busy: dict[int, Duty] = {}
+        last_landed: dict[int, float] = {}
+        for x in self.duties:
+            sysid = x.vehicle
+            if sysid is None:
+                continue
+            if x.state in _ACTIVE and sysid not in busy:
+                busy[sysid] = x
+            if recharge is not None and x.landed_at_s:
+                was = last_landed.get(sysid)
+                if was is None or x.landed_at_s > was:
+                    last_landed[sysid] = x.landed_at_s
         # (ready at, battery %) of every vehicle the pending duties could still have.
         pool: list[tuple[float, float]] = []
-        recharge = self.config.recharge_s
         for sysid, battery_pct in self._heard(vehicles, tel_now_s):
-            if sysid in busy:
+            own = busy.get(sysid)
+            if own is not None:
                 if recharge is not None:
-                    d = next(x for x in self.duties if x.vehicle == sysid and x.state in _ACTIVE)
-                    back = max(now_s, d.off_at_s) + self.stations[d.station_id].home_s
+                    back = max(now_s, own.off_at_s) + self.stations[own.station_id].home_s
                     pool.append((back + recharge, 100.0))
                 continue
             pool.append((now_s, battery_pct))
             if recharge is None:
                 continue
-            landed = [x.landed_at_s for x in self.duties if x.vehicle == sysid and x.landed_at_s]
-            if landed:
-                pool.append((max(landed) + recharge, 100.0))
+            last = last_landed.get(sysid)
+            if last is not None:
+                pool.append((last + recharge, 100.0))
         for sysid, (ready_s, battery_pct) in self.expected.items():
             if sysid not in self.lost:
                 pool.append((max(now_s, ready_s), battery_pct))
@@ -628,11 +641,15 @@ class Dispatcher:
             launch = max(now_s, d.launch_at_s)
             light = d.off_at_s - (launch + st.reach_s)
             need = self.sortie_cost_pct(st, light) + floor
-            fits = [i for i, (ready, b) in enumerate(pool) if ready <= launch and b >= need]
-            if not fits:
+            # The weakest that fits (the first of equals).
+            best, best_pct = -1, 0.0
+            for i, (ready, b) in enumerate(pool):
+                if ready <= launch and b >= need and (best < 0 or b < best_pct):
+                    best, best_pct = i, b
+            if best < 0:
                 short.append((d, max(0.0, light)))
             else:
-                pool.pop(min(fits, key=lambda i: pool[i][1]))
+                pool.pop(best)
         ids = frozenset(d.id for d, _ in short)
         if ids and not ids <= self._short_noted:
             self._short_noted |= ids

@@ -383,7 +383,8 @@ class Orchestrator:
         and landed state, its battery failsafe set and then it joins the fleet; not heard by
         its launch, "drone N missing": the fleet forecast stops counting on it and a spare
         flies its sortie (it is still admitted if heard later)."""
-        for sysid, p in self._late.items():
+        for sysid, p in self._late.items() if len(self._cued) < len(self._late) else ():
+            # (Only cued ones are in _cued: once every late one is, nothing is left to cue.)
             if sysid in self._cued or now_s < p.power_on_s or disp.stopping:
                 continue
             self._cued.add(sysid)
