@@ -362,7 +362,11 @@ class Streams:
         self._earliest = min(nxt.values(), default=None)
         return out
 
-    def next_due_s(self) -> float | None:
+    def next_due_s(self, name: str | None = None) -> float | None:
+        """When the earliest stream (or stream ``name``) is next due; None: not yet timed
+        (the next :meth:`due` starts it at once)."""
+        if name is not None:
+            return self._next.get(name)
         if self._earliest is None:
             return min(self._next.values(), default=None)
         return self._earliest

@@ -576,6 +576,12 @@ class Vehicle:
         outs = self.mission.tick(link_s)
         self._run(sim_s)
         names = self.streams.due(sim_s)
+        if self._state is None and names:
+            # Its Tello never heard (off, or not found yet): the heartbeat alone. The streams
+            # would carry no reading (no battery, no landed state, no position); they keep
+            # their grid and go out from the first tick after the first state packet
+            # (docs/bridge.md#a-vehicle-whose-tello-is-not-heard).
+            names = ["HEARTBEAT"] if "HEARTBEAT" in names else []
         if self._heartbeat_now and "HEARTBEAT" not in names:
             names.append("HEARTBEAT")
         self._heartbeat_now = False
@@ -618,7 +624,8 @@ class Vehicle:
         airborne = phase is Phase.AIRBORNE
         sample = SAMPLE_GROUND_S if phase is Phase.LANDED else self._flight_sample_s
         due = ticked + sample
-        t: float | None = self.streams.next_due_s()
+        # (Its Tello never heard: only the heartbeat goes out, so only it is a deadline.)
+        t: float | None = self.streams.next_due_s("HEARTBEAT" if self._state is None else None)
         if t is not None and t < due:
             due = t
         idle = self.sdk.idle

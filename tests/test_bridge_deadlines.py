@@ -225,3 +225,21 @@ def test_a_height_breach_is_judged_on_the_sample_after_a_motion_not_on_dead_reck
     assert not any("Geofence" in text for _, text in d.texts)
     d.tick(10.1)  # the packet taken after it: 7.8 m, inside
     assert not any("Geofence" in text for _, text in d.texts) and v.mode is Mode.HOLD
+
+
+def test_a_vehicle_whose_tello_is_not_heard_sends_its_heartbeat_alone_until_it_is() -> None:
+    """A Tello off (a relief before the crew switches it on): the vehicle announces itself by
+    its heartbeat, and is ticked at it and at its `command` retries only; from the first state
+    packet on its streams carry what the Tello reports, with no wait for their next period."""
+    v = Vehicle(1, HOME, clock_speed=25.0)
+    d = Drive(v, lambda t: (0 if t >= 30.0 else -1, 90))
+    d.run_deadlines(29.9, {})
+    assert {kind for _, kind in d.sent} == {"HEARTBEAT"}
+    beats = sum(kind == "HEARTBEAT" for _, kind in d.sent)
+    assert beats == 30 and d.ticks <= beats + 2  # (+ the `command` retries every 25 s)
+    assert [t for t, text in d.sdk if text == "command"] == [0.0, 0.0, 25.0]  # boot, retries
+    d.run_deadlines(31.1, {}, start_s=30.0)
+    first = {kind: t for t, kind in reversed(d.sent)}
+    for name in ("SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE"):
+        assert first[name] == 30.0, name
+    assert v.link_ok and v.battery_pct == 90
