@@ -515,6 +515,8 @@ class Bridge:
         return list(statustext_chunks(msg.severity, text, text_id))
 
     def _drain_replies(self) -> None:
+        if self._replies.empty():  # (most passes: no queue.Empty raised to find that out)
+            return
         sim_s = self.clock.now()
         while True:
             try:
@@ -587,11 +589,14 @@ class Bridge:
         self._faults_total += 1
 
     def _report_faults(self) -> None:
+        seen_of = self._command_errors_seen
         for v in self.vehicles:  # a command handler's exceptions, answered FAILED
-            seen = self._command_errors_seen.get(v.sysid, 0)
-            for err in v.commands.errors[seen:]:
-                self._note_fault(f"system {v.sysid} command {err}")
-            self._command_errors_seen[v.sysid] = len(v.commands.errors)
+            errors = v.commands.errors
+            seen = seen_of.get(v.sysid, 0)
+            if len(errors) != seen:  # (after every tick: no slice while nothing is new)
+                for err in errors[seen:]:
+                    self._note_fault(f"system {v.sysid} command {err}")
+                seen_of[v.sysid] = len(errors)
         for link in self.links:  # a pymavlink parser bug (the frame counts as bad)
             while link.faults:
                 self._note_fault(link.faults.pop(0))
