@@ -120,16 +120,18 @@ class StepsTask(Generic[T]):
         self._ready = True
 
     def next_deadline_s(self) -> float:
+        # The loop asks at every instant; a run waits on its tick's Pause almost all along,
+        # so that is looked at first (the three kinds are distinct classes: same answers).
         req = self._req
+        if isinstance(req, Pause):
+            if req.interruptible and self._stop.is_set():
+                return -math.inf
+            return self._until_s
         if req is None:
             return math.inf
         if isinstance(req, Await):
             return -math.inf if self._ready else math.inf
-        if isinstance(req, Until):
-            return -math.inf if req.predicate() else self._until_s
-        if req.interruptible and self._stop.is_set():
-            return -math.inf
-        return self._until_s
+        return -math.inf if req.predicate() else self._until_s
 
     def step(self, now_s: float) -> None:
         req = self._req
