@@ -1436,15 +1436,16 @@ class SimTello:
             yaw_deg = self.yaw_deg
         if battery_pct is None:
             battery_pct = self.battery_pct
-        # Positional, in StateValues' field order (keywords cost a third of this per packet).
-        return StateValues(
+        # Every field, in StateValues' order, through tuple.__new__ (a NamedTuple's own
+        # __new__ is a Python call, made at every packet of a moving drone).
+        return _new_tuple(StateValues, (
             0, 0, round(yaw_deg),  # pitch, roll, yaw
             round(ve * 10), round(vn * 10), round(vu * 10),  # vgx, vgy, vgz
-            templ, templ + 3, max(10, h_cm), h_cm,  # templ, temph, tof, h
+            templ, templ + 3, h_cm if h_cm > 10 else 10, h_cm,  # templ, temph, tof, h
             round(battery_pct), self.baro_base_m + self.height_m, int(self.motor_time_s),
             0.0, 0.0, -1000.0,  # agx, agy, agz
             mid, pad_x, pad_y, pad_z,
-        )  # fmt: skip
+        ))  # fmt: skip
 
     def _pad_state(self) -> tuple[int, int, int, int]:
         """``mid``/``x``/``y``/``z`` of the state: a pad's fix, or the SDK's sentinels. Without

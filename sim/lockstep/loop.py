@@ -137,7 +137,7 @@ class Lockstep:
                 continue
             spins = 0
             stale = len(calls)
-            t = min(due, net.next_deadline_s()) if net is not None else due
+            t = heap[0][0] if heap and heap[0][0] < due else due  # min(due, the network's)
             if t <= now:
                 continue  # the network has something due now
             if t > end_s or not math.isfinite(t):
