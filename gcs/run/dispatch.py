@@ -794,9 +794,10 @@ class Dispatcher:
     def _vehicle_lost(self, v: VehicleTelemetry | None, tel_now_s: float) -> bool:
         if v is None:
             return True
-        if v.heartbeat_age_s(tel_now_s) > self.config.lost_after_s:
+        # (heartbeat_age_s's own subtraction, inline: asked for every vehicle every tick.)
+        if tel_now_s - v.last_heartbeat_s > self.config.lost_after_s:
             return True
-        return v.critical and v.link_lost
+        return v.link_lost and v.critical  # the flag first: it is rarely set
 
     def _recovered(self, d: Duty, v: VehicleTelemetry | None, tel_now_s: float) -> list[Action]:
         """A lost vehicle heard from again while still in the air (a Wi-Fi link lost and
