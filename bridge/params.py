@@ -112,6 +112,9 @@ class ParamTable:
 
     def __init__(self, sysid: int, overrides: Mapping[str, float] | None = None) -> None:
         self._values = [float(spec.default) for spec in PARAMS]
+        # Counts the values set: a reader that derives from them (the vehicle's mission
+        # limits, at every tick) redoes its work only when this moved.
+        self.version = 0
         self._values[_INDEX["SYSID_THISMAV"]] = float(sysid)
         self._values[_INDEX["MAV_SYS_ID"]] = float(sysid)
         for name, value in (overrides or {}).items():
@@ -152,6 +155,7 @@ class ParamTable:
             offered = ", ".join(f"{c:g}" for c in spec.choices)
             return f"{name}={value:g} is not offered (only {offered})"
         self._values[i] = float(value)
+        self.version += 1
         return None
 
     def value_message(self, index: int) -> mavlink.MAVLink_param_value_message:

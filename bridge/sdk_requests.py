@@ -92,12 +92,18 @@ class SdkBook:
 
     @property
     def main_busy(self) -> bool:
+        if not self._pending:  # (most asks: nothing in flight, no generator to build)
+            return False
         return any(p.main for p in self._pending.values())
 
     @property
     def moving(self) -> bool:
+        if not self._pending:  # (most asks: nothing in flight, no generator to build)
+            return False
         return any(p.kind in MOVING for p in self._pending.values())
 
     @property
     def turning(self) -> bool:
+        if not self._pending:  # (most asks: nothing in flight, no generator to build)
+            return False
         return any(p.leg is not None and p.leg.yaw_delta_deg for p in self._pending.values())

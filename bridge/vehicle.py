@@ -216,8 +216,8 @@ HOLD_EVERY_S = 10.0
 HOLD_MIN_LEFT_S = 5.0
 # The failsafe parameters' valid values (a parameter outside them holds, as PX4's default
 # branch does); sets built once, not at every tick of every vehicle.
-_LOSS_ACTIONS = frozenset(a.value for a in LossAction)
-_FENCE_ACTIONS = frozenset(a.value for a in FenceAction)
+_LOSS_ACTIONS = {a.value: a for a in LossAction}
+_FENCE_ACTIONS = {a.value: a for a in FenceAction}
 
 
 def _in_window(up_m: float) -> bool:
@@ -292,6 +292,8 @@ class Vehicle:
         self._link_limit_s = max(LINK_LOSS_S, LINK_LOSS_WALL_S * self.clock_speed)
         self._command_retry_s = max(COMMAND_RETRY_S, self.clock_speed)
         self._flight_sample_s = max(SAMPLE_FLIGHT_MIN_S, SAMPLE_FLIGHT_WALL_S * self.clock_speed)
+        self._fresh_limit_s = STATE_FRESH_S * max(1.0, self.clock_speed / 10)
+        self._limits_version: int | None = None  # the table's version _sync_limits last saw landed
         self._jump: JumpAnswer | None = None  # a mission jump not yet answered
         self._sdk("command", SdkKind.COMMAND, main=False)
         self._sync_limits()
@@ -354,9 +356,7 @@ class Vehicle:
         st = self._state
         if st is None:
             return None
-        if now_s is not None and now_s - st.received_at_s > STATE_FRESH_S * max(
-            1.0, self.clock_speed / 10
-        ):
+        if now_s is not None and now_s - st.received_at_s > self._fresh_limit_s:
             return None
         return st
 
@@ -969,6 +969,13 @@ class Vehicle:
         self._sync_limits()
 
     def _sync_limits(self) -> None:
+        landed = self.phase is Phase.LANDED
+        version = self.table.version
+        if landed and version == self._limits_version:
+            # On the pad every limit derives from the table alone (no upload refused, no
+            # position): as set at the last landed sync while no value has been set since.
+            return
+        self._limits_version = version if landed else None
         lim = self.mission.limits
         lim.fence_radius_m = self.table["GF_MAX_HOR_DIST"]
         lim.fence_height_m = self.table["GF_MAX_VER_DIST"]
@@ -1402,7 +1409,7 @@ class Vehicle:
     def _check_gcs(self, link_s: float) -> None:
         value = int(self.table["NAV_DLL_ACT"])
         # The table keeps it in 0..3; anything else would hold, as PX4's default branch does.
-        action = LossAction(value) if value in _LOSS_ACTIONS else LossAction.HOLD
+        action = _LOSS_ACTIONS.get(value, LossAction.HOLD)
         timeout = self.table["COM_DL_LOSS_T"]
         airborne = self.phase is Phase.AIRBORNE
         self._failsafe(self._gcs_watch.update(link_s, action, timeout, airborne, self.mode))
@@ -1415,7 +1422,7 @@ class Vehicle:
             # reply was lost counted to 8.2 m with the drone at 7.8 m, under an 8 m fence).
             return
         value = int(self.table["GF_ACTION"])
-        action = FenceAction(value) if value in _FENCE_ACTIONS else FenceAction.HOLD
+        action = _FENCE_ACTIONS.get(value, FenceAction.HOLD)
         airborne = self.phase is Phase.AIRBORNE
         why = self.fence_why(*self.position_m) if airborne else None
         self._failsafe(self._fence_watch.update(why, action, airborne, self.mode))
