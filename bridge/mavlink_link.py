@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 from bridge.link_url import check_link_url, check_port_free
@@ -72,6 +73,7 @@ class Link:
             raise LinkError(f"--mavlink {url}: {exc}") from None
         self.conn = conn
         self._udp_server = bool(getattr(conn, "udp_server", False))  # fixed at open
+        self._write: Callable[[bytes], None] = self.write  # the plain case: conn.write, below
         self.dropped = 0  # frames a full serial port could not take
         self._datagrams = url.startswith(("udpout:", "udpin:", "udp:", "lockstep:"))
         self._serial: int | None = None
@@ -81,6 +83,8 @@ class Link:
             # (pyserial's own write_timeout=0 spins forever on EAGAIN).
             self._serial = conn.port.fileno()
             os.set_blocking(self._serial, False)
+        elif not self._udp_server:
+            self._write = conn.write  # what write() would call: one call less a frame
         # Our own MAVLink 2 parser, whatever dialect mavutil was first imported with.
         self.parser = GuardedMAVLink(conn, srcSystem=sysids[0], srcComponent=1)
         self.parser.robust_parsing = True
@@ -156,12 +160,16 @@ class Link:
             except OSError:
                 self.unsent_unreserved += 1  # never sign beyond what is on disk
                 return
-        # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway.
-        # (try, not contextlib.suppress: this runs for every message the bridge sends.)
-        try:  # noqa: SIM105
-            enc.send(msg)
+        # pymavlink's MAVLink.send written out (this runs for every frame the bridge sends):
+        # its own pack, our writer straight away, and the sequence counted as it counts it
+        # (not on a failed write). No send callback is ever set on these encoders.
+        buf = msg.pack(enc)
+        try:
+            self._write(buf)
         except OSError:
-            pass
+            # e.g. a udpout peer not listening yet (ECONNREFUSED): telemetry is lossy anyway.
+            return
+        enc.seq = (enc.seq + 1) % 256
 
     def write(self, buf: bytes) -> None:
         """What the encoders write to. A ``udpin`` link answers every peer heard from within

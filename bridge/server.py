@@ -90,6 +90,7 @@ MAX_WAIT_WALL_S = 0.02  # the loop wakes at least this often (hover ends, keep-a
 TICK_WALL_S = 0.005  # vehicles tick at most this often however busy the links are
 REJECT_REPORT_S = 10.0  # at most one "refused frames" STATUSTEXT per this many wall seconds
 FAULT_REPORT_S = 1.0  # at most one "Bridge fault" STATUSTEXT per this many wall seconds
+_STATUSTEXT = mavlink.MAVLink_statustext_message  # the one message _send may chunk
 
 
 @dataclass(frozen=True)
@@ -151,6 +152,7 @@ class Bridge:
         self.lock = threading.RLock()
         self.vehicles: list[Vehicle] = []
         self.links: list[Link] = []
+        self._links_of: dict[int, tuple[Link, ...]] = {}  # per system id, in links order
         self._text_ids: dict[int, int] = {}  # the last STATUSTEXT chunk id per vehicle
         self._gcs_texts = TextAssembly()
         # What ground stations said (recent), each told to the other links.
@@ -241,6 +243,9 @@ class Bridge:
         except BaseException:
             self._close_io()
             raise
+        self._links_of = {
+            sysid: tuple(link for link in self.links if sysid in link.encoders) for sysid in sysids
+        }
         self._sel.register(self._wake_r, selectors.EVENT_READ, -1)
         for i, link in enumerate(self.links):
             self._register(i, link)
@@ -491,14 +496,16 @@ class Bridge:
                 link.send(sysid, part)
 
     def _send(self, sysid: int, outs: list[Out], origin: int | None) -> None:
+        # (Runs for every frame the bridge sends: the links of each system are listed once,
+        # at start, and only a STATUSTEXT goes through _chunked.)
+        links = self._links_of.get(sysid, ())
         for out in outs:
-            for msg in self._chunked(sysid, out.msg):
-                if out.reply and origin is not None:
-                    self.links[origin].send(sysid, msg)
-                    continue
-                for link in self.links:
-                    if sysid in link.encoders:
-                        link.send(sysid, msg)
+            msg = out.msg
+            parts = self._chunked(sysid, msg) if isinstance(msg, _STATUSTEXT) else (msg,)
+            to = (self.links[origin],) if out.reply and origin is not None else links
+            for part in parts:
+                for link in to:
+                    link.send(sysid, part)
 
     def _chunked(self, sysid: int, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message]:
         """A long STATUSTEXT as MAVLink 2 chunks, each text of a vehicle with its own id."""
