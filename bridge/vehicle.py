@@ -572,7 +572,8 @@ class Vehicle:
         self._link_s = link_s
         if self.mode in RC_MODES:
             self._check_pilot(link_s)
-        self._sync_limits()
+        if self.phase is not Phase.LANDED or self.table.version != self._limits_version:
+            self._sync_limits()  # (on the pad, only once a parameter was set)
         outs = self.mission.tick(link_s)
         self._run(sim_s)
         names = self.streams.due(sim_s)
@@ -1086,7 +1087,8 @@ class Vehicle:
         """Start queued tasks while nothing occupies the drone."""
         if self.pilot.live or self.mode in RC_MODES:  # (else the pilot wishes nothing)
             self._pilot_rc(sim_s)
-        while not self.main_busy and self._queue and not self._takeoff.waiting:
+        # (The queue first: empty at most ticks, it spares asking the SDK book.)
+        while self._queue and not self.sdk.main_busy and not self._takeoff.waiting:
             task = self._queue[0]
             if isinstance(task, Hover):
                 self._queue[0] = HoverUntil(sim_s + task.duration_s)
@@ -1376,7 +1378,7 @@ class Vehicle:
     def _check_landed_alone(self, sim_s: float) -> None:
         """A Tello lands by itself (15 s of silence, a flat battery): the state shows h = 0."""
         st = self._fresh_state(sim_s)
-        watching = self.phase is Phase.AIRBORNE and not self.main_busy and st is not None
+        watching = st is not None and self.phase is Phase.AIRBORNE and not self.sdk.main_busy
         if self._auto_land.update(sim_s, watching, None if st is None else st.height_cm):
             self._queue.clear()
             self._phase_event(PhaseEvent.DOWN)
@@ -1390,7 +1392,7 @@ class Vehicle:
         if self._heat.cooling:  # (sent once this stay: the watch waits for a takeoff)
             return
         st = self._fresh_state(sim_s)
-        free = not self.main_busy and st is not None
+        free = st is not None and not self.sdk.main_busy
         temph = self._heat.update(
             self.phase is Phase.LANDED, free, None if st is None else st.get("temph")
         )
