@@ -284,6 +284,8 @@ class Vehicle:
         self._takeoff = TakeoffConfirm()
         self._outbox: list[Out] = []
         self._heartbeat_now = False
+        self._heartbeat_key: tuple[bool, int, int] | None = None  # what _heartbeat_msg says
+        self._heartbeat_msg = Out(heartbeat(False, 0, 0))
         self._heat = HeatWatch()
         self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
@@ -594,9 +596,19 @@ class Vehicle:
         """The streams due now. A heartbeat alone (every other stream tick: 1 Hz against the
         others' 0.8 Hz) needs three fields, not a snapshot."""
         if names == ["HEARTBEAT"]:
-            return [Out(heartbeat(self.armed, int(self.mode), self._system_status()))]
+            return [self._heartbeat_out()]
         snap = self.snapshot(sim_s)
         return [Out(build(name, snap, sim_s)) for name in names]
+
+    def _heartbeat_out(self) -> Out:
+        """The heartbeat, its message built again only when what it says changed: a vehicle
+        sends the same one every second for most of a run, and pymavlink packs a message
+        afresh at every send (sequence, ids and CRC), so the bytes are what a new one gives."""
+        key = (self.armed, int(self.mode), self._system_status())
+        if key != self._heartbeat_key:
+            self._heartbeat_key = key
+            self._heartbeat_msg = Out(heartbeat(*key))
+        return self._heartbeat_msg
 
     def advance(self, sim_s: float) -> list[Out]:
         """Start the next queued task now (after a reply), without waiting for a tick."""
