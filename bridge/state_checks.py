@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import TypeGuard
 
 from planner.tello import TAKEOFF_DURATION_S
 
@@ -114,10 +115,15 @@ class HeatWatch:
             return None
         if self.cooling or not free:
             return None
-        if isinstance(temph_c, int | float) and temph_c >= COOL_AT_C:
+        if self.hot(temph_c):
             self.cooling = True
             return float(temph_c)
         return None
+
+    @staticmethod
+    def hot(temph_c: object) -> TypeGuard[int | float]:
+        """A reading at which ``motoron`` is due (on the ground, not yet sent this stay)."""
+        return isinstance(temph_c, int | float) and temph_c >= COOL_AT_C
 
 
 @dataclass

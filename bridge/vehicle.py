@@ -287,6 +287,7 @@ class Vehicle:
         self._heartbeat_key: tuple[bool, int, int] | None = None  # what _heartbeat_msg says
         self._heartbeat_msg = Out(heartbeat(False, 0, 0))
         self._heat = HeatWatch()
+        self._cool_state: TelloState | None = None  # the last packet the heat watch read cool
         self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
         self.pilot = Pilot()  # flying by rc: sticks and offboard setpoints (bridge.pilot)
         self._link_s = -math.inf  # the latest link time handed in
@@ -690,6 +691,8 @@ class Vehicle:
         """The earliest link-time timer: a GCS-loss stage, a lost stick or setpoint stream,
         a mission upload's re-request (None: none running)."""
         due = self.mission.next_due_s()
+        if not airborne and self.mode not in RC_MODES:
+            return due  # (on the pad: neither timer below runs)
         gcs = self._gcs_watch
         if airborne and gcs.last_heartbeat_s is not None and gcs.stage < 2:
             timeout = self.table["COM_DL_LOSS_T"]
@@ -1404,10 +1407,13 @@ class Vehicle:
         if self._heat.cooling:  # (sent once this stay: the watch waits for a takeoff)
             return
         st = self._fresh_state(sim_s)
+        if st is not None and st is self._cool_state:
+            return  # this packet read cool already: on the ground the watch says nothing again
         free = st is not None and not self.sdk.main_busy
-        temph = self._heat.update(
-            self.phase is Phase.LANDED, free, None if st is None else st.get("temph")
-        )
+        reading = None if st is None else st.get("temph")
+        temph = self._heat.update(self.phase is Phase.LANDED, free, reading)
+        if st is not None and not self._heat.hot(reading):
+            self._cool_state = st
         if temph is not None:
             self._sdk("motoron", SdkKind.COMMAND, main=False)
             self._say(m.MAV_SEVERITY_INFO, f"Tello at {temph:.0f} C on the ground: motoron")

@@ -111,3 +111,33 @@ def test_the_sdk_queues_answers_are_the_long_ways_empty_or_not() -> None:
         assert q.answer(req.token) is not None
         assert (q.main_busy, q.moving, q.turning) == _long_ways(q)
     assert (q.main_busy, q.moving, q.turning) == (False, False, False)
+
+
+def _heat_drive(long_way: bool) -> list[tuple[float, str]]:
+    """A landed vehicle on a 10 Hz stream, ticked every 0.25 s, whose Tello warms past the
+    motoron threshold (70 C) at 5 s, each packet repeated for 0.5 s (as a drone at rest sends
+    them); ``long_way`` forgets the packet read cool before every tick."""
+    v = Vehicle(1, HOME, clock_speed=1.0)
+    sent: list[tuple[float, str]] = []
+    packets: dict[int, object] = {}
+    for k in range(60):
+        t = k * 0.25
+        slot = int(t / 0.5)
+        if slot not in packets:
+            temph = 60 + slot if slot < 12 else 75
+            packets[slot] = parse_state(f"pitch:0;roll:0;yaw:0;h:0;bat:90;temph:{temph};", t)
+        v.on_state(packets[slot], t)  # type: ignore[arg-type]
+        if long_way:
+            v._cool_state = None
+        v.tick(t, t)
+        for req in v.take_sdk():
+            sent.append((t, req.text))
+            v.on_reply(req.token, OK, t)
+    return sent
+
+
+def test_the_heat_watch_skips_a_packet_it_read_cool_and_says_what_the_long_way_says() -> None:
+    short, long = _heat_drive(False), _heat_drive(True)
+    assert short == long
+    assert [text for _, text in short].count("motoron") == 1
+    assert next(t for t, text in short if text == "motoron") == 5.0
