@@ -554,7 +554,8 @@ class Bridge:
             v.height_witness_cm = WITNESS_CM if drone.framing is Framing.PLAIN else 0
             v.on_state(drone.state, sim_s)
             outs = v.tick(sim_s, link_s)
-            self._send(v.sysid, outs, None)
+            if outs:  # (most ticks of a landed vehicle send nothing)
+                self._send(v.sysid, outs, None)
             for req in v.take_sdk():
                 fut = drone.submit(req.text)
                 fut.add_done_callback(lambda f, s=v.sysid, t=req.token: self._on_done(s, t, f))

@@ -20,7 +20,8 @@ below 5 %.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from operator import attrgetter
 from types import MappingProxyType
 from typing import NamedTuple
 
@@ -33,6 +34,7 @@ __all__ = [
     "SENSORS",
     "Snapshot",
     "Streams",
+    "Untimed",
     "build",
     "heartbeat",
     "voltage_mv",
@@ -282,6 +284,39 @@ def build(name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
             0x2CA3, 0x7E11, s.uid,
         )  # fmt: skip
     raise KeyError(name)
+
+
+# The streamed messages that carry no time stamp, and the snapshot fields each is built from.
+_UNTIMED: dict[str, Callable[[Snapshot], object]] = {
+    "HEARTBEAT": attrgetter("armed", "custom_mode", "system_status"),
+    "EXTENDED_SYS_STATE": attrgetter("landed_state"),
+    "MISSION_CURRENT": attrgetter("mission_seq", "mission_total", "mission_state"),
+    "SYS_STATUS": attrgetter("healthy", "battery_pct"),
+}
+
+
+class Untimed:
+    """One vehicle's last message of each untimed stream, sent again while the fields it is
+    built from are the same: a landed vehicle says the same ones all run, and pymavlink packs
+    a message afresh at every send (sequence, ids and CRC), so the bytes are a new one's."""
+
+    __slots__ = ("_last",)
+
+    def __init__(self) -> None:
+        self._last: dict[str, tuple[object, mavlink.MAVLink_message]] = {}
+
+    def build(self, name: str, s: Snapshot, now_s: float) -> mavlink.MAVLink_message:
+        """:func:`build`'s message for ``name``, the last one again where nothing changed."""
+        fields = _UNTIMED.get(name)
+        if fields is None:
+            return build(name, s, now_s)
+        key = fields(s)
+        last = self._last.get(name)
+        if last is not None and last[0] == key:
+            return last[1]
+        msg = build(name, s, now_s)
+        self._last[name] = (key, msg)
+        return msg
 
 
 class Streams:

@@ -138,7 +138,7 @@ from bridge.tasks import (
     item_tasks,
     mode_tasks,
 )
-from bridge.telemetry import Snapshot, Streams, build, heartbeat
+from bridge.telemetry import Snapshot, Streams, Untimed, build, heartbeat
 from bridge.tello_protocol import ErrorKind, Reply, ReplyKind
 from bridge.translate import Leg, circle_legs, lamp_command, move_legs, yaw_legs
 from planner.geo import Origin, enu_to_geo, geo_to_enu
@@ -286,6 +286,7 @@ class Vehicle:
         self._heartbeat_now = False
         self._heartbeat_key: tuple[bool, int, int] | None = None  # what _heartbeat_msg says
         self._heartbeat_msg = Out(heartbeat(False, 0, 0))
+        self._untimed = Untimed()  # the streams' messages without a time stamp, reused
         self._heat = HeatWatch()
         self._cool_state: TelloState | None = None  # the last packet the heat watch read cool
         self._pads_on = False  # `mon` sent (PAD_HOME or known pads)
@@ -599,7 +600,8 @@ class Vehicle:
         if names == ["HEARTBEAT"]:
             return [self._heartbeat_out()]
         snap = self.snapshot(sim_s)
-        return [Out(build(name, snap, sim_s)) for name in names]
+        untimed = self._untimed
+        return [Out(untimed.build(name, snap, sim_s)) for name in names]
 
     def _heartbeat_out(self) -> Out:
         """The heartbeat, its message built again only when what it says changed: a vehicle
