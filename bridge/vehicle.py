@@ -1365,6 +1365,8 @@ class Vehicle:
         # deadline sees the boundary passed.)
         ok = self._sdk_mode and st is not None and sim_s <= st.received_at_s + limit
         self._link_ok = ok
+        if ok and self._link_watch.said_ok is True:
+            return  # up and said so (most ticks): the watch says nothing, no retry is due
         first = self._link_watch.said_ok is None
         said = self._link_watch.update(ok, overdue=sim_s > self.boot_s + limit)
         if said is not None and not first:

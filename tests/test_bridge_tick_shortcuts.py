@@ -12,6 +12,7 @@ import dataclasses
 
 import pytest
 
+from bridge.failsafes import TelloLinkWatch
 from bridge.mavlink_dialect import mavlink as m
 from bridge.mission import MissionLimits
 from bridge.sdk_requests import MOVING, Pending, SdkBook, SdkKind
@@ -141,3 +142,26 @@ def test_the_heat_watch_skips_a_packet_it_read_cool_and_says_what_the_long_way_s
     assert short == long
     assert [text for _, text in short].count("motoron") == 1
     assert next(t for t, text in short if text == "motoron") == 5.0
+
+
+def test_a_link_up_and_said_so_is_what_the_watch_says_nothing_about() -> None:
+    """The tick returns from the link check when the link is up and the watch said so: the
+    watch's own answer there is nothing (overdue or not), and a retry needs the link down."""
+    watch = TelloLinkWatch(said_ok=True)
+    for overdue in (False, True):
+        assert watch.update(True, overdue=overdue) is None
+        assert watch.said_ok is True
+    v = Vehicle(1, HOME, clock_speed=1.0)
+    texts: list[str] = []
+    sdk: list[str] = []
+    for k in range(80):  # up, silent 3 s .. 8 s (lost, retried, back), up again
+        t = k * 0.25
+        if not 3.0 <= t < 8.0:
+            v.on_state(parse_state("pitch:0;roll:0;yaw:0;h:0;bat:90;", t), t)
+        v.tick(t, t)
+        for req in v.take_sdk():
+            sdk.append(req.text)
+            v.on_reply(req.token, OK, t)
+        texts = list(v.statustexts)
+    assert texts == ["Tello link lost", "Tello link regained"] and v.link_ok
+    assert sdk == ["command", "command"]  # the boot's and the retry while lost
