@@ -40,6 +40,7 @@ potential-energy rate; descent is charged at hover power).
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -140,29 +141,10 @@ class SortieProfile:
     def used_j(self, flown_s: float, hold_s: float = 0.0) -> float:
         """Energy spent ``flown_s`` after takeoff by a drone that holds ``hold_s`` at the
         hold point (lit) and then lights on station for as long as it is asked."""
-        # The legs before the hold, the hold, the legs after it, summed in that order (the
-        # same float operations as one loop over them all, without building that tuple).
+        # The legs before the hold, the hold (lit), the legs after it, summed in that order.
         before, after = self._legs_around_hold
         used, left = 0.0, flown_s
-        for dur_s, e_j in before:
-            if left <= 0.0:
-                return used
-            if dur_s > 0:
-                f = left / dur_s
-                used += e_j * (f if f < 1.0 else 1.0)
-            else:
-                used += e_j
-            left -= dur_s
-        if left <= 0.0:
-            return used
-        hold_j = self.light_w * hold_s
-        if hold_s > 0:
-            f = left / hold_s
-            used += hold_j * (f if f < 1.0 else 1.0)
-        else:
-            used += hold_j
-        left -= hold_s
-        for dur_s, e_j in after:
+        for dur_s, e_j in itertools.chain(before, ((hold_s, self.light_w * hold_s),), after):
             if left <= 0.0:
                 return used
             if dur_s > 0:

@@ -515,19 +515,7 @@ class SimTello:
                 if rested and self.velocity_mps is _STILL:
                     self._rest_ok = True
                     self._rest_flags = (self.phase is not Phase.LANDED, any(self.lamp_rgb))
-                # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one
-                # packet, not a burst; a slot served early counts as served. The next slot is
-                # always after now, however the division rounds on a large clock: a next
-                # packet due at the same instant would never be scheduled again and the
-                # stream would stop.
-                t0 = self._state_t0
-                k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
-                if k < self._state_k:
-                    k = self._state_k
-                while t0 + k * STATE_PERIOD_S <= now_s:
-                    k += 1
-                self._state_k = k
-                self._next_state_s = t0 + k * STATE_PERIOD_S
+                self._step_state_grid(now_s, state_early_s)
             out, self._pending = self._pending, []
             return out
         except Exception as exc:  # one drone's model error must not reach the swarm's loop
@@ -580,7 +568,15 @@ class SimTello:
             if key is None or round(bat) != key[4] or int(self.motor_time_s) != key[5]:
                 self._state_string(yaw, bat, flying)
             text = self._state_memo[1]
-        # tick's grid step
+        self._step_state_grid(now_s, state_early_s)
+        return text
+
+    def _step_state_grid(self, now_s: float, state_early_s: float) -> None:
+        """The next state packet after the one sent at ``now_s``."""
+        # Stay on the grid t0 + k/10 (integer k: no drift); after a stall send one packet,
+        # not a burst; a slot served early counts as served. The next slot is always after
+        # now, however the division rounds on a large clock: a next packet due at the same
+        # instant would never be scheduled again and the stream would stop.
         t0 = self._state_t0
         k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
         if k < self._state_k:
@@ -589,7 +585,6 @@ class SimTello:
             k += 1
         self._state_k = k
         self._next_state_s = t0 + k * STATE_PERIOD_S
-        return text
 
     def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
         """One datagram received at ``now_s`` from ``peer``; return what to send right away.

@@ -62,13 +62,28 @@ def test_two_drones_due_home_at_once_to_neighbouring_pads_land_in_turn(
     assert all(t is not None for t in landed)
 
 
+def _on_their_pads(pads: dict[int, Any], heard_s: float) -> dict[int, Any]:
+    """Telemetry of a grounded, disarmed fleet at 90 %, each vehicle heard at ``heard_s``."""
+    from gcs.link.telemetry import LandedState, VehicleTelemetry
+
+    tel = {}
+    for sysid in pads:
+        v = VehicleTelemetry(
+            sysid=sysid, first_seen_s=0.0, last_heartbeat_s=heard_s, battery_pct=90.0
+        )
+        v.landed_state, v.armed = LandedState.ON_GROUND, False
+        v.east_m = v.north_m = v.up_m = 0.0
+        tel[sysid] = v
+    return tel
+
+
 def test_a_takeoff_waits_while_a_drone_lands_on_the_next_pad_of_the_default_grid() -> None:
     """Pads 1.25 m apart (the default grid) were far enough by the rule for both drones to be
     low at once, but a drone landing by dead reckoning is 0.3-0.6 m off its pad
     (docs/sitl.md#field-realism): measured, a takeoff climbing 0.73-0.97 m from a drone
     landing beside it. The relief does not take off from the next pad while the drone it
     relieves is coming down on its own; it takes a pad farther away."""
-    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.link.telemetry import LandedState
     from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, Launch, station_geoms
     from planner.build import build_plan
     from planner.scenario import parse_scenario
@@ -84,12 +99,7 @@ def test_a_takeoff_waits_while_a_drone_lands_on_the_next_pad_of_the_default_grid
     home = Duty("S1#1", st, 1, 0.0, 50.0, state=DutyState.RETURNING, vehicle=1,
                 launched_at_s=0.0, was_airborne=True)  # fmt: skip
     relief = Duty("S1#2", st, 2, 60.0, 200.0)
-    tel = {}
-    for sysid in pads:
-        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=60.0, battery_pct=90.0)
-        v.landed_state, v.armed = LandedState.ON_GROUND, False
-        v.east_m = v.north_m = v.up_m = 0.0
-        tel[sysid] = v
+    tel = _on_their_pads(pads, heard_s=60.0)
     down = tel[1]
     down.landed_state, down.armed, down.up_m = LandedState.IN_AIR, True, 0.9  # over its pad
     notes: list[str] = []
@@ -106,7 +116,7 @@ def test_a_neighbours_takeoff_waits_on_the_takeoff_flown_not_the_mission_start()
     vertically). A launched drone still on its pad by its telemetry holds the next pad's
     takeoff, and the stagger counts from when its height showed it off the ground."""
     from gcs.link.mavlink_ids import Px4Mode
-    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.link.telemetry import LandedState
     from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, Launch, station_geoms
     from planner.build import build_plan
     from planner.scenario import parse_scenario
@@ -123,12 +133,7 @@ def test_a_neighbours_takeoff_waits_on_the_takeoff_flown_not_the_mission_start()
     first = Duty(f"{s1}#1", s1, 1, 0.0, 150.0, state=DutyState.LAUNCHED, vehicle=1,
                  launched_at_s=0.0)  # fmt: skip
     second = Duty(f"{s2}#1", s2, 2, 0.0, 150.0)
-    tel = {}
-    for sysid in pads:
-        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=0.0, battery_pct=90.0)
-        v.landed_state, v.armed = LandedState.ON_GROUND, False
-        v.east_m = v.north_m = v.up_m = 0.0
-        tel[sysid] = v
+    tel = _on_their_pads(pads, heard_s=0.0)
     tel[1].armed, tel[1].mode = True, Px4Mode.MISSION  # started; its takeoff lost so far
     notes: list[str] = []
     disp = Dispatcher(station_geoms(plan), [first, second], [1, 2], cfg,
@@ -162,7 +167,7 @@ def test_a_drone_held_behind_a_climb_lost_waits_for_the_climb_flown_not_its_fore
     import dataclasses
 
     from gcs.link.mavlink_ids import Px4Mode
-    from gcs.link.telemetry import LandedState, VehicleTelemetry
+    from gcs.link.telemetry import LandedState
     from gcs.run.dispatch import DispatchConfig, Dispatcher, Duty, SendHome, station_geoms
     from planner.build import build_plan
     from planner.scenario import parse_scenario
@@ -175,12 +180,7 @@ def test_a_drone_held_behind_a_climb_lost_waits_for_the_climb_flown_not_its_fore
                          speed_mps=model.speed_mps, energy=model.energy)  # fmt: skip
     s1, s2 = (st.id for st in plan.stations)
     a, b = Duty(f"{s1}#1", s1, 1, 0.0, 100.0), Duty(f"{s2}#1", s2, 2, 0.0, 100.0)
-    tel = {}
-    for sysid in pads:
-        v = VehicleTelemetry(sysid=sysid, first_seen_s=0.0, last_heartbeat_s=0.0, battery_pct=90.0)
-        v.landed_state, v.armed = LandedState.ON_GROUND, False
-        v.east_m = v.north_m = v.up_m = 0.0
-        tel[sysid] = v
+    tel = _on_their_pads(pads, heard_s=0.0)
     for d in (a, b):  # each launched at 0 on its own (its path and geometry set)
         Dispatcher(station_geoms(plan), [d], [d.planned_uav or 0], cfg).tick(0.0, tel, 0.0)
     disp = Dispatcher(station_geoms(plan), [a, b], [1, 2], cfg)
