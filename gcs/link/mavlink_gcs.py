@@ -74,6 +74,19 @@ class _TlogWriter:
             if not self._file.closed:
                 self._file.write(_STAMP.pack(usec) + buf)
 
+    def write_all(self, bufs: Sequence[bytes | bytearray]) -> None:
+        """:meth:`write` each of ``bufs`` in turn, with one stamp: for frames read at one
+        instant of a clock that stands still meanwhile (a lockstep step), where each
+        :meth:`write` would stamp the same."""
+        with self._lock:
+            usec = int((self._epoch0_s + self._clock.now()) * 1e6)
+            if usec < self._last_usec:
+                usec = self._last_usec
+            self._last_usec = usec
+            if not self._file.closed:
+                stamp = _STAMP.pack(usec)
+                self._file.write(stamp + stamp.join(bufs))
+
     def close(self) -> None:
         with self._lock:
             self._file.close()
@@ -453,11 +466,76 @@ class GcsLink:
     def step(self, now_s: float) -> None:
         """Everything due at ``now_s`` (no thread): every frame that arrived, then timeouts."""
         conn = self._conn
+        recv_all = getattr(conn, "recv_all", None)  # the lockstep endpoint's: all at once
+        if recv_all is not None and conn.pending:
+            self._receive(recv_all(), now_s)
         while getattr(conn, "pending", False):
             msg = conn.recv_msg()
             if msg is not None:
                 self._handle(msg, now_s)
         self._handle(None, now_s)
+
+    def _receive(self, msgs: Sequence[Any], now: float) -> None:
+        """:meth:`_handle` each of ``msgs`` in turn. A vehicle's stream message with nothing
+        else to do (no transaction open, no listener, no thread waiting, the vehicle asked
+        for its streams already: most messages of a run) is taken here, without the calls
+        and lists each ``_handle`` makes; it does what ``_handle`` would, in the same order:
+        the count, the ``.tlog``, the cache, the idle rates, the heartbeat.
+        ``tests/test_mavlink_gcs.py`` replays a run's frames both ways."""
+        self._due_s = None
+        tlog = self._tlog
+        on_message = self.telemetry.on_message
+        asked_of = self._asked
+        rates = self._rates
+        idle = self._idle
+        active_s = self._active_s
+        pace = self.idle_after_s is not None and self._set_rates
+        on_ground = LandedState.ON_GROUND
+        n = len(msgs)
+        i = 0
+        while i < n:
+            out: list[Any] = []
+            frames: list[bytes | bytearray] = []  # for the .tlog, written before anything sent
+            with self._lock:
+                while i < n:
+                    msg = msgs[i]
+                    if (
+                        not pace
+                        or self._uploads
+                        or self._commands
+                        or self._params
+                        or self._listeners
+                        or self._waiters
+                    ):
+                        break
+                    asked = asked_of.get(msg.get_srcSystem())
+                    if asked is None or len(asked) != len(rates) or msg.get_type() == "BAD_DATA":
+                        break  # a vehicle first heard, or asked for more: the long way
+                    i += 1
+                    self.messages_received += 1
+                    frames.append(msg.get_msgbuf())
+                    v = on_message(msg, now)
+                    if v is not None:
+                        sysid = v.sysid
+                        if v.armed or v.landed_state != on_ground:
+                            if sysid in idle:
+                                out += self._wake(sysid, now)
+                            else:
+                                active_s[sysid] = now
+                        elif sysid not in idle:
+                            out += self._pace(v, now, False)
+                    if now >= self._next_heartbeat_s:
+                        self._next_heartbeat_s = now + self._heartbeat_period_s
+                        out.append(self._heartbeat())
+                    if out:
+                        break
+                if frames and tlog is not None:
+                    tlog.write_all(frames)
+            if out:
+                self._send_all(out)
+            elif i < n:  # one the long way
+                self._handle(msg, now)
+                i += 1
 
     def _handle(self, msg: Any, now: float) -> None:
         """Feed one received message (or none) to the cores, poll their timeouts, send what

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import enum
 import os
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 # pymavlink picks its wire protocol when mavutil is imported: MAVLink 2 only if this is set.
@@ -58,14 +60,18 @@ PX4_MODES: dict[Px4Mode, tuple[int, int]] = {
 }
 
 
+# The same table by (main, sub): a main mode other than AUTO (4) has the one sub mode 0, so a
+# word names a mode exactly when its (main, sub) pair is the mode's own. Every heartbeat is
+# read through it (some 4,800 a three-station seed).
+_PX4_MODE_OF: Mapping[tuple[int, int], Px4Mode] = MappingProxyType(
+    {pair: name for name, pair in PX4_MODES.items()}
+)
+
+
 def px4_mode_name(custom_mode: int) -> Px4Mode | str:
     """The mode of a PX4 ``custom_mode`` word, or ``unknown(<value>)``."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    for name, (m, s) in PX4_MODES.items():
-        if m == main and (s == sub or (main != 4 and sub == 0)):
-            return name
-    return f"unknown({custom_mode})"
+    name = _PX4_MODE_OF.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF))
+    return name if name is not None else f"unknown({custom_mode})"
 
 
 def target_is_us(msg: Any, own_sysid: int) -> bool:

@@ -169,7 +169,9 @@ class TelemetryCache:
             # Vehicles are the autopilot component of a non-GCS type (QGC's rule).
             if msg.get_srcComponent() != AUTOPILOT_COMPID or msg.type in _GCS_TYPES:
                 return None
-            v = self._vehicle(sysid, now_s)
+            v = self.vehicles.get(sysid)
+            if v is None:
+                v = self._vehicle(sysid, now_s)
             v.last_heartbeat_s = now_s
             v.custom_mode = int(msg.custom_mode)
             v.autopilot = int(msg.autopilot)

@@ -88,6 +88,31 @@ class GcsEndpointConn(EndpointConn):
                 return self._parsed.pop(0)
         return None
 
+    def recv_all(self) -> list[Any]:
+        """Every message waiting, oldest first: what :meth:`recv_msg` would return call
+        after call until nothing is pending (an empty datagram's None left out), read in
+        one pass over the inbox (:meth:`GcsLink.step`)."""
+        out = self._parsed
+        self._parsed = []
+        inbox = self.endpoint.inbox
+        decode = self.mav.decode
+        while inbox:
+            data, src = inbox.popleft()
+            if self.peer is None:
+                self.peer = src
+            n = len(data)
+            if not n:
+                continue
+            # One MAVLink 2 frame, by its header (_one_v2_frame, written out).
+            if n >= 12 and data[0] == 0xFD and n == 12 + data[1] + (13 if data[2] & 0x01 else 0):
+                try:
+                    out.append(decode(bytearray(data)))
+                    continue
+                except Exception:  # noqa: BLE001  (then let the parser count it as bad)
+                    pass
+            out += self.mav.parse_buffer(bytearray(data)) or []
+        return out
+
     def select(self, timeout_s: float) -> bool:
         return self.pending
 
