@@ -118,27 +118,41 @@ class FaultLink:
     """
 
     def __init__(self, plan: FaultPlan | None, drone_index: int) -> None:
-        self.plan = plan or FaultPlan()
+        self.plan = plan or FaultPlan()  # (the setter below: state_always)
         base = f"{self.plan.seed}:{drone_index}"
         self._rng_in = random.Random(f"in:{base}")
         self._rng_reply = random.Random(f"reply:{base}")
         self._rng_state = random.Random(f"state:{base}")
         self._rng_reorder = random.Random(f"reorder:{base}")
 
+    @property
+    def plan(self) -> FaultPlan:
+        return self._plan
+
+    @plan.setter
+    def plan(self, plan: FaultPlan) -> None:
+        self._plan = plan
+        # No link loss, no state gap, no state loss: every state packet goes out and
+        # send_state draws nothing, so a caller may skip asking (most drones of a run).
+        self.state_always = (
+            plan.link_loss_at_s is None and not plan.state_gaps and not plan.drop_state
+        )
+
     def link_up(self, now_s: float) -> bool:
-        at = self.plan.link_loss_at_s
-        back = self.plan.link_restore_at_s
+        at = self._plan.link_loss_at_s
+        back = self._plan.link_restore_at_s
         return at is None or now_s < at or (back is not None and now_s >= back)
 
     def deliver_command(self, now_s: float) -> bool:
         """Whether a datagram arriving now reaches the drone."""
         if not self.link_up(now_s):
             return False
-        p = self.plan.drop_command
+        p = self._plan.drop_command
         return not (p and self._rng_in.random() < p)
 
     def send_state(self, now_s: float) -> bool:
-        plan = self.plan
+        """Whether a state packet produced now goes out (True whenever ``state_always``)."""
+        plan = self._plan
         at = plan.link_loss_at_s  # not link_up(now_s), written out: this runs per state packet
         if at is not None and now_s >= at:
             back = plan.link_restore_at_s
@@ -152,7 +166,7 @@ class FaultLink:
 
     def reply(self, now_s: float) -> OutDecision:
         """Whether and when a reply produced now goes out (delays relative to now)."""
-        plan = self.plan
+        plan = self._plan
         rng = self._rng_reply
         if not self.link_up(now_s):
             return OutDecision(())

@@ -150,8 +150,9 @@ class SimCore:
     def next_deadline_s(self) -> float:
         """The earliest simulated time :meth:`run_due` has something to do (``inf``: none)."""
         t = self._heap[0][0] if self._heap else math.inf
-        if self._states:
-            t = min(t, self._states[0][0])
+        states = self._states
+        if states and states[0][0] < t:  # min() without the call (asked every round)
+            t = states[0][0]
         return t
 
     def run_due(self) -> None:
@@ -188,7 +189,8 @@ class SimCore:
             text = model.rest_tick(now, self._state_early_s) if model._rest_ok else None
             if text is not None:
                 if text:  # _emit of its one state send, written out
-                    if drone.link.send_state(now):
+                    link = drone.link
+                    if link.state_always or link.send_state(now):
                         if text is not drone._state_text:
                             drone._state_text, drone._state_bytes = text, text.encode()
                         to: tuple[str, int] = model.state_to  # type: ignore[assignment]
@@ -220,7 +222,8 @@ class SimCore:
             else:
                 sends = model.tick(now, self._state_early_s)
                 if len(sends) == 1 and sends[0].kind is _STATE:  # most others: _emit, written out
-                    if drone.link.send_state(now):
+                    link = drone.link
+                    if link.state_always or link.send_state(now):
                         text = sends[0].text
                         if text is not drone._state_text:
                             drone._state_text, drone._state_bytes = text, text.encode()
@@ -317,7 +320,7 @@ class SimCore:
     def _emit(self, drone: SimDrone, sends: list[Send], now: float) -> None:
         for send in sends:
             if send.kind is _STATE:
-                if drone.link.send_state(now):
+                if drone.link.state_always or drone.link.send_state(now):
                     text = send.text
                     if text is not drone._state_text:
                         drone._state_text, drone._state_bytes = text, text.encode()

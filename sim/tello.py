@@ -529,33 +529,36 @@ class SimTello:
         fault cleared ``_rest_ok``) and without a list of sends. Returns the state string
         sent to :attr:`state_to` (``""``: none, not in SDK mode), or None, having changed
         nothing: take :meth:`tick` (a boundary is near, the packet is not due, ...)."""
+        t0, used = self._t, self.energy_used_j
         if not (
             self._rest_ok
+            and now_s < self._rest_clear_s
+            and t0 == self._rest_t
+            and used == self._rest_used_j
+            and self._yaw is self._yaw_in
             and self.fault is None
             and self.crash_at_s is None
-            and now_s < self._rest_clear_s
-            and self._t == self._rest_t
-            and self.energy_used_j == self._rest_used_j
-            and self._yaw is self._yaw_in
         ):
             return None
         tol = 8.0 * math.ulp(now_s)
         if now_s < self._next_state_s - state_early_s - (tol if tol > _EPS else _EPS):
             return None
+        # (flying, lit) as the rest's tick saw them: nothing that moves the phase or the lamp
+        # leaves _rest_ok set.
+        flying, lit = self._rest_flags
         # _advance_at_rest's path for a tick before the boundary it found
-        t0 = self._t
         if now_s > t0:
             dt = now_s - t0
-            self.energy_used_j += self._rest_power_w * dt
-            if self.phase is not Phase.LANDED:
+            used += self._rest_power_w * dt
+            self.energy_used_j = used
+            if flying:
                 self.motor_time_s += dt
-            self._t = now_s  # (velocity_mps is already _STILL)
-        self._rest_t, self._rest_used_j = self._t, self.energy_used_j
+            self._t = t0 = now_s  # (velocity_mps is already _STILL)
+        self._rest_t, self._rest_used_j = t0, used
         # _sample's
-        bat = self.start_battery_pct - 100.0 * self.energy_used_j / self.capacity_j
+        bat = self.start_battery_pct - 100.0 * used / self.capacity_j
         if not bat > 0.0:
             bat = 0.0
-        flying, lit = self._rest_flags
         yaw = self._yaw_out
         self.trace.append(
             _new_tuple(TraceSample, (now_s, self.x_m, self.y_m, self.height_m, yaw, bat, flying,
@@ -581,10 +584,12 @@ class SimTello:
         k = math.floor((now_s + state_early_s - t0) / STATE_PERIOD_S + 1e-6) + 1
         if k < self._state_k:
             k = self._state_k
-        while t0 + k * STATE_PERIOD_S <= now_s:
+        t = t0 + k * STATE_PERIOD_S
+        while t <= now_s:
             k += 1
+            t = t0 + k * STATE_PERIOD_S
         self._state_k = k
-        self._next_state_s = t0 + k * STATE_PERIOD_S
+        self._next_state_s = t
 
     def feed(self, text: str, now_s: float, peer: Peer | None = None) -> list[Send]:
         """One datagram received at ``now_s`` from ``peer``; return what to send right away.

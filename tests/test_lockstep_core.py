@@ -340,3 +340,57 @@ def test_a_direct_endpoint_holds_what_deliver_due_would_hand_it_in_the_same_orde
     quick, slow = _direct_run(True), _direct_run(False)
     assert quick == slow
     assert slow[1].lost > 0 and len({len(s[0]) for s in slow[0]}) > 3
+
+
+def _rebind_run(forget: bool) -> tuple[list[list[list[bytes]]], NetworkStats]:
+    """One sender to one address while what is bound there changes (a direct endpoint,
+    nobody, another direct endpoint, a plain one) and its link is impaired after traffic;
+    what each endpoint holds after each send and after each delivery. ``forget``: the
+    sender's last link and every link's endpoint looked up again at every send (the long
+    way)."""
+    clock, net = _net(seed=5)
+    src = net.bind(("127.0.0.2", 8889))
+    to = ("127.0.0.1", 9000)
+    got: list[list[list[bytes]]] = []
+    holders: list[Any] = []
+
+    def bind(direct: bool) -> None:
+        ep = net.bind(to)
+        ep.direct = direct
+        holders.append(ep)
+
+    for k in range(50):
+        clock.advance_to(k * 0.01)
+        if k == 0:
+            bind(True)
+        elif k == 10:
+            holders[-1].close()
+        elif k == 15:
+            bind(True)
+        elif k == 25:
+            holders[-1].close()
+            bind(False)
+        elif k == 35:
+            net.set_link("127.0.0.2", "127.0.0.1", LinkProfile(loss=0.5))
+        if forget:
+            src._last_to = src._last_link = None
+            for link in net._links.values():
+                link.bound_at = -1
+        src.sendto(f"{k}".encode(), to)
+        got.append([[bytes(d) for d, _ in ep.inbox] for ep in holders])
+        net.deliver_due(clock.now())
+        got.append([[bytes(d) for d, _ in ep.inbox] for ep in holders])
+    return got, net.stats
+
+
+def test_a_senders_kept_link_and_endpoint_follow_binds_closes_and_new_links() -> None:
+    # Endpoint.sendto keeps its last destination's link, and the link the endpoint bound
+    # there as of the network's bind count: against looking both up at every send.
+    quick, slow = _rebind_run(False), _rebind_run(True)
+    assert quick == slow
+    got, stats = quick
+    assert got[2 * 9][0] == [str(k).encode() for k in range(10)]  # direct: before delivery
+    assert got[2 * 24][1] == [str(k).encode() for k in range(15, 25)]
+    assert got[2 * 25][2] == [] and got[2 * 25 + 1][2] == [b"25"]  # plain: on delivery
+    assert got[-1][2][:10] == [str(k).encode() for k in range(25, 35)]
+    assert stats.unreachable == 5 and 0 < stats.lost < 15  # nobody there; then the loss

@@ -27,7 +27,9 @@ STATION = ("127.0.0.1", 40000)
 STATE_PORT = ("127.0.0.1", 8890)
 
 
-def _core(homes: list[float]) -> tuple[VirtualClock, DatagramNetwork, SimCore]:
+def _core(
+    homes: list[float], plans: list[FaultPlan] | None = None
+) -> tuple[VirtualClock, DatagramNetwork, SimCore]:
     clock = VirtualClock(25.0)
     net = DatagramNetwork(clock.now)
     net.bind(STATION)
@@ -36,16 +38,21 @@ def _core(homes: list[float]) -> tuple[VirtualClock, DatagramNetwork, SimCore]:
     for i, x in enumerate(homes):
         model = tello.SimTello(f"0TQDGFASTPATH{i}", now_s=0.0, x_m=x, state_phase_s=i * 0.013)
         ep = net.bind((f"127.0.0.{11 + i}", 8889))
-        link = FaultLink(FaultPlan(seed=4, drop_state=0.1), i)
+        link = FaultLink(FaultPlan(seed=4, drop_state=0.1) if plans is None else plans[i], i)
         core.drones.append(SimDrone(i, model.serial, ep.address, model, link, ep))
     core.start_drones(0.0)
     return clock, net, core
 
 
-def _fly(homes: list[float], script: list[tuple[float, int, str]], until_s: float) -> Any:
+def _fly(
+    homes: list[float],
+    script: list[tuple[float, int, str]],
+    until_s: float,
+    plans: list[FaultPlan] | None = None,
+) -> Any:
     """Run ``script`` (time, drone, command) on a core; every drone's record, trace, fault
-    link draws and the swarm's contacts."""
-    clock, net, core = _core(homes)
+    link draws and the swarm's contacts. A command ``plan N``: drone's plan := ``plans[N]``."""
+    clock, net, core = _core(homes, plans)
     todo = sorted(script)
     while True:
         t = min(core.next_deadline_s(), net.next_deadline_s(), todo[0][0] if todo else math.inf)
@@ -54,7 +61,10 @@ def _fly(homes: list[float], script: list[tuple[float, int, str]], until_s: floa
         clock.advance_to(t)
         while todo and todo[0][0] <= t:
             _, i, text = todo.pop(0)
-            core.feed(core.drones[i], text.encode(), STATION)
+            if text.startswith("plan ") and plans is not None:
+                core.drones[i].link.plan = plans[int(text[5:])]
+            else:
+                core.feed(core.drones[i], text.encode(), STATION)
         core.run_due()
         net.deliver_due(t)
     return (
@@ -189,4 +199,34 @@ def test_a_moving_drone_prices_its_flight_power_as_the_long_way_round(
     monkeypatch.setattr(tello.SimTello, "_power_w", long_way)
     slow = _fly(homes, script, 60.0)
     assert [d[2] for d in fast[0]] and fast[0][0][2][-1].flying is False  # it flew and landed
+    assert fast == slow
+
+
+def test_a_drone_whose_plan_loses_no_state_sends_each_packet_as_the_long_way_round(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # FaultLink.state_always (no link loss, no state gap, no state loss) lets SimCore send
+    # a state packet without asking send_state: against asking at every packet, with plans
+    # that lose state and one replaced in flight both ways (a gap, then no faults).
+    homes = [0.0, 2.0, 4.0, 6.0]
+    plans = [
+        FaultPlan(seed=4),
+        FaultPlan(seed=4, drop_state=0.2),
+        FaultPlan(seed=4, state_gaps=((5.0, 2.0),)),
+        FaultPlan(seed=4, link_loss_at_s=8.0, link_restore_at_s=11.0),
+        FaultPlan(seed=4, drop_state=0.5, state_gaps=((14.0, 1.0),)),
+    ]
+    script = [(0.5, i, "command") for i in range(4)] + [
+        (1.0, 1, "takeoff"), (1.0, 2, "takeoff"), (6.0, 0, "plan 4"), (9.0, 1, "right 100"),
+        (12.0, 3, "plan 0"), (16.0, 0, "plan 0"), (18.0, 2, "land"),
+    ]  # fmt: skip
+    fast = _fly(homes, script, 25.0, plans)
+
+    def always_ask(self: FaultLink, plan: FaultPlan) -> None:
+        self._plan, self.state_always = plan, False
+
+    monkeypatch.setattr(FaultLink, "plan", property(lambda self: self._plan, always_ask))
+    slow = _fly(homes, script, 25.0, plans)
+    sent = [(d[0], d[1]) for d in fast[1]]
+    assert sent[0][1] > 0 and sent[1][1] > 0 and sent[2][1] > 0 and sent[3][1] > 0
     assert fast == slow

@@ -78,7 +78,8 @@ class NetworkStats:
 class Endpoint:
     """A bound address: ``sendto`` onto the network, ``recvfrom`` what has arrived."""
 
-    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links", "direct", "take")
+    __slots__ = ("_net", "address", "_inbox", "closed", "on_arrival", "_links", "direct", "take",
+                 "_last_to", "_last_link")  # fmt: skip
 
     def __init__(self, network: DatagramNetwork, address: Address) -> None:
         self._net = network
@@ -97,6 +98,10 @@ class Endpoint:
         # queued and no arrival call): only where taking it then is what reading it in
         # its own step would do.
         self.take: Callable[[bytes, Address], bool] | None = None
+        # The destination of the last send and its link: most senders send to one address
+        # over and over (a drone's state port), with the same tuple, so no hash of it.
+        self._last_to: Address | None = None
+        self._last_link: _LinkState | None = None
 
     @property
     def pending(self) -> bool:
@@ -113,10 +118,13 @@ class Endpoint:
             return
         if type(data) is not bytes:
             data = bytes(data)  # a bytearray the sender may reuse
-        link = self._links.get(to)
         net = self._net
+        link = self._last_link if to is self._last_to else None
         if link is None:
-            link = self._links[to] = net._link(self.address, to)
+            link = self._links.get(to)
+            if link is None:
+                link = self._links[to] = net._link(self.address, to)
+            self._last_to, self._last_link = to, link
         if link.rng is None:  # DatagramNetwork.send's fixed-latency path, written out here:
             # this runs for every datagram of a run (state packets, MAVLink, commands).
             now = net._now_s()
@@ -129,8 +137,11 @@ class Endpoint:
             heap = net._heap
             if due == now and (not heap or heap[0][0] > now):
                 # Due now with nothing else due before it: deliver_due would hand it over
-                # next, in this order, so a direct endpoint takes it at once.
-                ep = net._bound.get(to)
+                # next, in this order, so a direct endpoint takes it at once. The link keeps
+                # who is bound at its destination while nothing was bound or unbound since.
+                if link.bound_at != net._binds:
+                    link.dst, link.bound_at = net._bound.get(to), net._binds
+                ep = link.dst
                 if ep is not None and ep.direct:
                     stats.delivered += 1
                     if ep.take is not None and ep.take(data, self.address):
@@ -163,13 +174,17 @@ class Endpoint:
 
 
 class _LinkState:
-    __slots__ = ("profile", "rng", "last_due_s", "latency_s")
+    __slots__ = ("profile", "rng", "last_due_s", "latency_s", "dst", "bound_at")
 
     def __init__(self, profile: LinkProfile, rng: random.Random | None) -> None:
         self.profile = profile
         self.rng = rng
         self.last_due_s = -float("inf")
         self.latency_s = profile.latency_s
+        # The endpoint bound at the destination as of the network's bind count bound_at
+        # (-1: not looked up yet).
+        self.dst: Endpoint | None = None
+        self.bound_at = -1
 
 
 class DatagramNetwork:
@@ -188,6 +203,7 @@ class DatagramNetwork:
         self._seq = itertools.count()
         self._next_port = EPHEMERAL_PORT_FIRST
         self.stats = NetworkStats()
+        self._binds = 0  # binds and unbinds so far (what a link's kept endpoint is as of)
 
     # -- topology
 
@@ -203,6 +219,7 @@ class DatagramNetwork:
             raise SkylampError(f"lockstep network: {ip}:{port} is already bound")
         ep = Endpoint(self, (ip, port))
         self._bound[(ip, port)] = ep
+        self._binds += 1
         return ep
 
     def set_link(self, src_ip: str, dst_ip: str, profile: LinkProfile) -> None:
@@ -212,10 +229,12 @@ class DatagramNetwork:
             del self._links[key]
         for ep in self._bound.values():  # their lookups of a link now gone
             ep._links.clear()
+            ep._last_to = ep._last_link = None
 
     def _unbind(self, ep: Endpoint) -> None:
         if self._bound.get(ep.address) is ep:
             del self._bound[ep.address]
+            self._binds += 1
 
     # -- traffic
 
