@@ -92,3 +92,21 @@ def test_a_mode_word_is_named_as_the_mode_table_says() -> None:
     for main, sub in itertools.product(range(256), range(256)):
         word = (sub << 24) | (main << 16) | (main * sub) & 0xFFFF  # the low bits play no part
         assert px4_mode_name(word) == long_way(word), hex(word)
+
+
+def test_a_vehicle_snapshot_is_the_copy_copy_makes_and_its_own() -> None:
+    """``VehicleTelemetry.copy`` (every vehicle at every dispatcher tick) against
+    ``copy.copy``: the same fields, the same objects in them, and setting one leaves the
+    original as it was."""
+    import copy
+
+    from gcs.link.telemetry import LandedState, VehicleTelemetry
+
+    v = VehicleTelemetry(sysid=4, first_seen_s=1.5, battery_pct=-0.0, east_m=2.0,
+                         landed_state=LandedState.IN_AIR, reached=[1, 2])  # fmt: skip
+    snap, long_way = v.copy(), copy.copy(v)
+    assert type(snap) is VehicleTelemetry and snap == long_way == v
+    assert snap.__dict__ == long_way.__dict__ and snap.__dict__ is not v.__dict__
+    assert all(snap.__dict__[k] is v.__dict__[k] for k in v.__dict__)  # shallow, as copy.copy
+    snap.battery_pct = 50.0
+    assert v.battery_pct == 0.0 and str(v.battery_pct) == "-0.0"

@@ -496,20 +496,18 @@ class GcsLink:
         while i < n:
             out: list[Any] = []
             frames: list[bytes | bytearray] = []  # for the .tlog, written before anything sent
+            msg = msgs[i]
             with self._lock:
-                while i < n:
+                # (None of these changes but under the lock, and nothing below opens one.)
+                quick = pace and not (
+                    self._uploads or self._commands or self._params or self._listeners
+                    or self._waiters
+                )  # fmt: skip
+                n_rates = len(rates)
+                while quick and i < n:
                     msg = msgs[i]
-                    if (
-                        not pace
-                        or self._uploads
-                        or self._commands
-                        or self._params
-                        or self._listeners
-                        or self._waiters
-                    ):
-                        break
                     asked = asked_of.get(msg.get_srcSystem())
-                    if asked is None or len(asked) != len(rates) or msg.get_type() == "BAD_DATA":
+                    if asked is None or len(asked) != n_rates or msg.get_type() == "BAD_DATA":
                         break  # a vehicle first heard, or asked for more: the long way
                     i += 1
                     self.messages_received += 1

@@ -60,11 +60,13 @@ class GcsEndpointConn(EndpointConn):
         self.mav = mavlink.MAVLink(self, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.mav.robust_parsing = True
         self._parsed: list[Any] = []
+        self._inbox = endpoint.inbox
         self.port = None
 
     @property
     def pending(self) -> bool:
-        return bool(self._parsed) or self.endpoint.pending
+        # Asked at every round of the loop (GcsLink.next_deadline_s): the inbox read here.
+        return bool(self._parsed or self._inbox)
 
     def recv_msg(self) -> Any:
         if self._parsed:
@@ -94,7 +96,7 @@ class GcsEndpointConn(EndpointConn):
         one pass over the inbox (:meth:`GcsLink.step`)."""
         out = self._parsed
         self._parsed = []
-        inbox = self.endpoint.inbox
+        inbox = self._inbox
         decode = self.mav.decode
         while inbox:
             data, src = inbox.popleft()
