@@ -22,6 +22,11 @@ __all__ = ["MOVING", "Pending", "SdkBook", "SdkKind", "SdkRequest"]
 class SdkKind(enum.Enum):
     """Why an SDK string was sent: what its reply means to the vehicle."""
 
+    # Hashed by identity, in C (members are singletons, equal only to themselves): Enum's own
+    # __hash__ is a Python call, and this one is hashed whenever a vehicle asks whether a
+    # request in flight moves the drone (MOVING).
+    __hash__ = object.__hash__
+
     LEG = "leg"
     TAKEOFF = "takeoff"
     LAND = "land"

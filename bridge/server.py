@@ -66,7 +66,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence, Sized
 from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -186,6 +186,8 @@ class Bridge:
         self._touched: set[int] = set()
         # Vehicles waiting for their next state packet (Vehicle.wants_state), by index.
         self._state_waiters: set[int] = set()
+        self._link_inboxes: tuple[Sized, ...] = ()  # (lockstep: see start)
+        self._polled_links: tuple[Link, ...] = ()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -251,6 +253,14 @@ class Bridge:
             self._register(i, link)
         if not thread:
             self._vehicle_due_s = [-math.inf] * len(self.vehicles)  # each ticks at once
+            # A lockstep endpoint's arrived datagrams (the deque its `pending` tests), read
+            # directly in next_deadline_s, which runs every lockstep round; links without one
+            # are asked `pending`, as before.
+            inboxes = [getattr(link.conn, "inbox", None) for link in self.links]
+            self._link_inboxes = tuple(q for q in inboxes if q is not None)
+            self._polled_links = tuple(
+                link for link, q in zip(self.links, inboxes, strict=True) if q is None
+            )
             return
         self._threaded = True
         self._thread = threading.Thread(target=self._loop, name="mavlink-bridge", daemon=True)
@@ -369,7 +379,10 @@ class Bridge:
         # Asked every lockstep round: a plain loop, no generator to build.
         if not self._replies.empty():
             return -math.inf
-        for link in self.links:
+        for inbox in self._link_inboxes:
+            if inbox:
+                return -math.inf
+        for link in self._polled_links:
             if getattr(link.conn, "pending", False):
                 return -math.inf
         for i in self._state_waiters:  # (rarely any: a leg waiting for a settled sample)
@@ -549,10 +562,11 @@ class Bridge:
     def _tick_vehicle(self, v: Vehicle, sim_s: float, link_s: float) -> None:
         drone = self._drones[v.sysid]
         try:
+            state, framing = drone.heard()
             # Plain firmware (the probe found no "Re" framing): level legs carry a height
             # witness (docs/tello-link.md#the-height-witness).
-            v.height_witness_cm = WITNESS_CM if drone.framing is Framing.PLAIN else 0
-            v.on_state(drone.state, sim_s)
+            v.height_witness_cm = WITNESS_CM if framing is Framing.PLAIN else 0
+            v.on_state(state, sim_s)
             outs = v.tick(sim_s, link_s)
             if outs:  # (most ticks of a landed vehicle send nothing)
                 self._send(v.sysid, outs, None)

@@ -197,6 +197,16 @@ class TelloState:
         return value if isinstance(value, tuple) else None
 
 
+def _state(fields: Mapping[str, StateValue], received_at_s: float) -> TelloState:
+    """``TelloState(fields, received_at_s)``, made as :meth:`TelloState.at` makes a repeat:
+    the same attributes in the same order, without the frozen dataclass's ``__init__`` (one
+    ``object.__setattr__`` per field) for each new string."""
+    made = object.__new__(TelloState)
+    d = made.__dict__
+    d["fields"], d["received_at_s"], d["_named"] = fields, received_at_s, _named(fields)
+    return made
+
+
 def parse_state(
     data: bytes | str, received_at_s: float = 0.0, memo: PairMemo | None = None
 ) -> TelloState:
@@ -208,7 +218,7 @@ def parse_state(
     text = text.replace("\x00", "").strip()
     if memo is not None and len(memo) > MEMO_PAIRS:
         memo.clear()
-    return TelloState(MappingProxyType(_fields(text, memo)), received_at_s)
+    return _state(MappingProxyType(_fields(text, memo)), received_at_s)
 
 
 # How far a field may move between two packets before the move is not believed: a slack for

@@ -381,6 +381,7 @@ class Streams:
             ]
         out = []
         nxt = self._next
+        earliest = math.inf
         for name, period in periods:
             at = nxt.get(name)
             if at is None or now_s >= at:
@@ -393,8 +394,12 @@ class Streams:
                     base = at
                 else:
                     base = at + (now_s - at) // period * period
-                nxt[name] = base + period
-        self._earliest = min(nxt.values(), default=None)
+                at = nxt[name] = base + period
+            if at < earliest:
+                earliest = at
+        # (min(self._next): after this loop it holds a time for every streaming name and for
+        # no other, since set_interval drops a stream it stops.)
+        self._earliest = earliest if periods else None
         return out
 
     def next_due_s(self, name: str | None = None) -> float | None:

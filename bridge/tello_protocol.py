@@ -118,6 +118,11 @@ class ProtocolError(RuntimeError):
 
 
 class MatcherState(enum.Enum):
+    # Hashed by identity, in C (members are singletons, equal only to themselves): Enum's own
+    # __hash__ is a Python call, and this one is hashed at every input the matcher takes
+    # (its transition table is keyed by it).
+    __hash__ = object.__hash__
+
     IDLE = "idle"  # nothing in flight
     AWAITING = "awaiting"  # one command sent, waiting for its reply or timeout
     VERIFYING = "verifying"  # a motion timed out; reading the state stream to see if it ran

@@ -151,6 +151,13 @@ class TelloDrone:
         with self._tp._lock:
             return self._matcher.busy
 
+    def heard(self) -> tuple[TelloState | None, Framing]:
+        """:attr:`state` and :attr:`framing` at once (one lock: the bridge reads both at
+        every tick of its vehicle)."""
+        with self._tp._lock:
+            m = self._matcher
+            return m.last_state, m.framing
+
     @property
     def framing(self) -> Framing:
         """Whether this drone speaks the "Re" framing (UNKNOWN until probed after ``command``)."""

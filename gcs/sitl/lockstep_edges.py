@@ -53,6 +53,7 @@ class LockstepTransport(TransportCore):
         # matcher's repeat be taken as it lands (_take_state).
         self._state.direct = True
         self._state.take = self._take_state
+        self._cmd_inbox, self._state_inbox = self._cmd.inbox, self._state.inbox
 
     def _mark(self) -> None:
         self._arrived = True
@@ -89,7 +90,8 @@ class LockstepTransport(TransportCore):
         datagrams touch other matchers; nothing reads this one before step. (Nothing
         waiting in either port is checked too.) False: queued as any datagram, nothing
         changed."""
-        if self._cmd._inbox or self._state._inbox or self._listeners:
+        # (Most datagrams of a run come here: the ports' deques are held, not looked up.)
+        if self._cmd_inbox or self._state_inbox or self._listeners:
             return False
         d = self._drones.get(src)
         if d is None or d._state_waiters or data != d._raw_state:
@@ -134,6 +136,12 @@ class EndpointConn:
 
     def __init__(self, endpoint: Endpoint, peer: Address | None = None) -> None:
         self.endpoint = endpoint
+        # What has arrived (the endpoint's own deque), where `pending` is just that deque not
+        # being empty: the bridge's lockstep deadline reads it directly, every round. (A
+        # subclass with a `pending` of its own has none.)
+        self.inbox: deque[tuple[bytes, Address]] | None = (
+            endpoint.inbox if type(self).pending is EndpointConn.pending else None
+        )
         self.peer = peer  # None: answer whoever was heard last (udpin)
         self.fd: int | None = None
         self.mav: Any = None  # set by the owner (its MAVLink parser/encoder; untyped pymavlink)
