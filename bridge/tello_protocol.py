@@ -424,6 +424,15 @@ class MatcherConfig:
     # and only a copy that gets through resets that): a keep-alive or a lamp command keeps
     # going out until the link is back.
     framed_silent_s: float = 12.0
+    # A framed motion the fresh state shows still this long after its copies went out (a
+    # Tello starts moving about 0.3 s after the command, docs/tello-field.md#positioning;
+    # the rest is the copy's way out and the sample's way back) never got a copy: its copies
+    # go again at once, same index, instead of a whole duration later; at most
+    # ``framed_start_resends`` times per command (a drone that stays still for a reason the
+    # state cannot show gets the ordinary re-sends). Three-stations seed 877: a relief's
+    # move-in lost all four copies, re-sent 4.3 s later while its incumbent's exit flew.
+    framed_start_s: float = 0.5
+    framed_start_resends: int = 3
     # A state packet after this long without one: the link is back. A framed command whose
     # last copies went out in the silence goes again at once, not at its next re-send: the
     # drone's 15 s watchdog may be due before that (three-stations seed 101: a keep-alive
@@ -478,6 +487,11 @@ _REPEATABLE_SETS = frozenset(
 def _watched(cmd: SdkCommand) -> bool:
     """Commands whose progress the state stream shows (and so is recorded while in flight)."""
     return cmd.kind in (CommandKind.MOTION, CommandKind.LAND)
+
+
+# Motions whose start the state cannot show in time: a takeoff spins its motors up first, a
+# flip ends where it began (and a throw-fly waits to be thrown).
+_NO_START_TRACE = frozenset({"takeoff", "throwfly", "flip"})
 
 
 def _retryable(cmd: SdkCommand) -> bool:
@@ -821,6 +835,7 @@ class _InFlight:
     running: bool = False  # a refused copy proved an earlier copy runs, whatever the state says
     read_s: float = -math.inf  # plain, verifying in a state gap: the last `height?` sent
     reads_unheard: int = 0  # ... and how many since the drone last answered
+    start_resends: int = 0  # framed: copies sent again because the state showed no start
 
 
 @dataclass
@@ -1050,6 +1065,8 @@ class TelloMatcher:
         ):
             f.deadline_s = sample.received_at_s  # the link is back: the copies go now
             return self._framed_tick(f, sample.received_at_s)
+        if f is not None and f.frame_index is not None and self._framed_unstarted(f, sample):
+            return self._framed_start_resend(f, sample.received_at_s)
         return []
 
     def take_repeat(self, sample: TelloState) -> bool:
@@ -1455,6 +1472,36 @@ class TelloMatcher:
             duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
             return duration + cfg.framed_resend_s
         return cfg.framed_resend_s
+
+    def _framed_unstarted(self, f: _InFlight, sample: TelloState) -> bool:
+        """A framed motion that ``sample`` (fresh: it just came) shows not started, well
+        after its last copies went out: still on every axis and nothing on its own."""
+        cfg = self.config
+        ev = f.evidence
+        return (
+            not f.probe
+            and f.cmd.kind is CommandKind.MOTION
+            and f.cmd.word not in _NO_START_TRACE
+            and f.start_resends < cfg.framed_start_resends
+            and sample.received_at_s >= ev.onset_from_s + cfg.framed_start_s
+            and _speeds_cm_s(sample, cfg)[1] <= ev.moving_cm_s
+            and not ev.moved(f.cmd)
+        )
+
+    def _framed_start_resend(self, f: _InFlight, now_s: float) -> list[Output]:
+        """No copy of the framed motion got through (the state shows no start): the copies go
+        again now, same index. Had one arrived after all, the drone absorbs these (it runs
+        an index once); either way the motion flies once, and the ordinary re-send waits the
+        motion's duration from now."""
+        f.start_resends += 1
+        f.attempt += 1
+        f.sent_s = now_s
+        f.evidence.copied(now_s)
+        cfg = self.config
+        duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
+        f.deadline_s = now_s + duration + cfg.framed_resend_s
+        self.last_activity_s = now_s
+        return [Send(f.cmd.text, f.attempt, f.keepalive, f.frame_index, tello_frame.COPIES)]
 
     def _framed_tick(self, f: _InFlight, now_s: float) -> list[Output]:
         cfg = self.config

@@ -21,9 +21,9 @@ from planner.tello_frame import COPIES, frame
 pytestmark = pytest.mark.core
 
 
-def _state(t: float, h: int = 80, vgz: int = 0) -> TelloState:
+def _state(t: float, h: int = 80, vgz: int = 0, vgx: int = 0) -> TelloState:
     text = (
-        f"pitch:0;roll:0;yaw:0;vgx:0;vgy:0;vgz:{vgz};templ:50;temph:52;tof:{h + 10};h:{h};"
+        f"pitch:0;roll:0;yaw:0;vgx:{vgx};vgy:0;vgz:{vgz};templ:50;temph:52;tof:{h + 10};h:{h};"
         "bat:90;baro:50.00;time:10;agx:0.00;agy:0.00;agz:-1000.00;"
     )
     return parse_state(text, t)
@@ -103,10 +103,12 @@ def test_framed_not_joystick_goes_again_with_a_new_index_once_still() -> None:
     for i in range(25):
         out += m.receive_state(_state(1.1 + i * 0.1))
         out += m.tick(1.1 + i * 0.1)
-    (again,) = _sends(out)
+    again, *early = _sends(out)
     assert again.frame_index is not None and again.frame_index != s.frame_index
+    # The test's drone never moves: the new index's copies go again, never a third index.
+    assert all(e.frame_index == again.frame_index for e in early)
     (c,) = _done(m.receive_reply(frame(_index(again), 0, "ok").encode(), 4.0))
-    assert c.reply.ok and c.reply.attempts == 2
+    assert c.reply.ok and c.reply.attempts == 2 + len(early)
 
 
 def test_plain_firmware_is_found_by_its_refusal_or_its_silence() -> None:
@@ -163,3 +165,64 @@ def test_a_framed_command_goes_again_the_moment_the_link_is_back() -> None:
     assert not _sends(m.receive_state(_state(back + 0.1)))  # the stream flows: once
     (c,) = _done(m.receive_reply(frame(_index(s), 0, "90").encode(), back + 0.15))
     assert c.token == "k"
+
+
+def _fed(m: TelloMatcher, t0: float, t1: float, vgx: int = 0) -> list[tuple[float, Send]]:
+    """State samples every 0.1 s from ``t0`` to ``t1`` (the drone still, or flying at
+    ``vgx`` dm/s), the clock ticked with each: what was sent, and when."""
+    sent: list[tuple[float, Send]] = []
+    for i in range(round((t1 - t0) / 0.1) + 1):
+        t = round(t0 + 0.1 * i, 3)
+        sent += [(t, s) for s in _sends(m.receive_state(_state(t, vgx=vgx)) + m.tick(t))]
+    return sent
+
+
+def test_a_framed_motion_the_state_shows_not_started_goes_again_at_once() -> None:
+    # Three-stations seed 877: a relief's move-in `go` lost all four copies; the same index
+    # went again only 4.3 s later (its duration plus `framed_resend_s`) while its incumbent's
+    # exit flew, and the users were dark 3.3 s. A still drone 0.5 s after the send never got
+    # a copy (a Tello starts moving about 0.3 s after a command): the copies go again then.
+    m, _ = _framed_matcher()
+    m.receive_state(_state(1.0))
+    (s,) = _sends(m.submit("go 154 128 0 100", 1.05, "g"))
+    (t, again), *more = _fed(m, 1.1, 1.6)
+    assert 1.55 <= t <= 1.6 and not more
+    assert again.frame_index == s.frame_index and again.attempt == 2  # same index: safe
+    assert again.copies == COPIES
+    # This copy flies: no more re-sends while it does, and its own `ok` completes it.
+    assert not _fed(m, 1.7, 4.5, vgx=10)
+    (c,) = _done(m.receive_reply(frame(_index(s), 1, "ok").encode(), 4.6))
+    assert c.token == "g" and c.reply.kind is ReplyKind.OK and c.reply.attempts == 2
+
+
+def test_a_framed_motion_seen_flying_or_still_for_long_is_not_sent_again_early() -> None:
+    m, _ = _framed_matcher()
+    m.receive_state(_state(1.0))
+    (s,) = _sends(m.submit("forward 200", 1.05, "f"))
+    assert not _fed(m, 1.1, 3.5, vgx=10)  # under way: only its reply is awaited
+    # A drone that stays still gets at most `framed_start_resends` early ones, each an onset
+    # after the one before; then the ordinary re-send, a duration after the last.
+    still = TelloMatcher(MatcherConfig(probe_framing=True))
+    still.framing, still.last_state = Framing.FRAMED, _state(1.0)
+    (s,) = _sends(still.submit("forward 200", 1.05, "f"))
+    sent = _fed(still, 1.1, 4.0)
+    cap = MatcherConfig().framed_start_resends
+    assert len(sent) == cap and all(x.frame_index == s.frame_index for _, x in sent)
+    times = [t for t, _ in sent]
+    assert all(
+        b - a >= MatcherConfig().framed_start_s
+        for a, b in zip([1.05, *times[:-1]], times, strict=True)
+    )
+    assert still.next_deadline_s() == pytest.approx(times[-1] + 3.0 + 1.0)
+
+
+def test_a_plain_drone_still_after_a_move_gets_no_early_copy_from_the_state() -> None:
+    # Never a move twice: without an index only the plain rules (an early check that proves
+    # the move never started, at `early_check_s`) may send a move again.
+    m = TelloMatcher(MatcherConfig(probe_framing=False))
+    m.receive_state(_state(1.0))
+    m.receive_state(_state(1.05))
+    (s,) = _sends(m.submit("up 50", 1.1, "u"))
+    assert s.frame_index is None
+    assert MatcherConfig().early_check_s >= 1.5
+    assert not _fed(m, 1.2, 2.5)  # (at 1.1 + 1.5 s the early check may prove it never ran)
