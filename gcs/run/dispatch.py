@@ -456,6 +456,9 @@ class Dispatcher:
         # The telemetry of the last tick: a held drone's way home is checked against where
         # the others are seen, not only where their forecast puts them (_home_waits).
         self._seen: Mapping[int, VehicleTelemetry] = {}
+        # The duties whose run of equal battery readings the last tick carried to its time
+        # (_forecast): a quiet tick carries them on (quiet_tick).
+        self._read: list[Duty] = []
 
     # -- public
 
@@ -572,6 +575,7 @@ class Dispatcher:
         """One decision round. ``tel_now_s`` is the clock value the telemetry is stamped in."""
         out: list[Action] = []
         self._seen = vehicles
+        self._read = []
         for d in self.duties:
             if d.state in _ACTIVE and d.vehicle is not None:
                 out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
@@ -589,6 +593,74 @@ class Dispatcher:
                         out.append(act)
             self._check_fleet(now_s, vehicles, tel_now_s)
         return out
+
+    def wake_s(self, now_s: float) -> float:
+        """The soonest run time after the tick at ``now_s`` at which a tick could act on the
+        time alone, every vehicle's telemetry staying as it was
+        (docs/station.md#when-the-station-ticks): a pending duty's launch time, a lit drone's
+        off time, a must-leave time, the end of an outbound duty's wait for its mission mode.
+        One already past (a launch held, a lit drone past its time waiting for its relief or
+        its way home, the stop's held homes) keeps every tick; with none, ``math.inf``."""
+        if self._homes_held:
+            return -math.inf
+        abort_s = self.config.abort_after_s
+        soonest = math.inf
+        launches: list[float] = []
+        for d in self.duties:
+            state = d.state
+            if state is DutyState.PENDING:
+                if not self.stopping:
+                    launches.append(d.launch_at_s)
+                    soonest = min(soonest, d.launch_at_s)
+                continue
+            if state not in _AIRBORNE_LIGHTING or d.home_ordered:
+                continue
+            # (Between two readings the forecast's must-leave only moves later: the bound
+            # it is forecast at drains faster than the fit, so waking at the last one is
+            # never late, and an early leave is found only as a reading comes in.)
+            if d.must_leave_s is not None:
+                soonest = min(soonest, d.must_leave_s)
+            if state is DutyState.ON_STATION:
+                if not self.stopping:
+                    soonest = min(soonest, d.off_at_s)
+            elif d.launched_at_s is not None and now_s - d.launched_at_s <= abort_s:
+                # _follow's abort, until it is due (after, only a mode heard decides).
+                soonest = min(soonest, d.launched_at_s + abort_s)
+        recharge = self.config.recharge_s
+        if recharge is not None and launches:
+            # _check_fleet counts a busy drone's swapped pack from when it is back: once its
+            # off time is past, that moves later with the clock, and it stops covering a
+            # pending launch at launch - home - recharge (a little earlier: never late).
+            latest = max(launches)
+            for x in self.duties:
+                if x.state not in _ACTIVE or x.vehicle is None:
+                    continue
+                lead = self.stations[x.station_id].home_s + recharge + 1e-6
+                after = max(now_s, x.off_at_s) - 1e-6
+                if latest - lead < after:
+                    continue  # (the common case: a recharge longer than the run)
+                for launch_s in launches:
+                    if launch_s - lead >= after:
+                        soonest = min(soonest, launch_s - lead)
+        return soonest
+
+    def quiet_tick(self, now_s: float) -> None:
+        """The edge skipped the tick at ``now_s``: nothing the dispatcher reads changed since
+        the last tick and no :meth:`wake_s` was due, so that tick would have decided nothing.
+        What it would still have done, the same way: carry each run of equal battery
+        readings on to ``now_s`` (the drain fit times a step from the last tick that read
+        the level before it, :mod:`gcs.run.drain`), and move the expected path of a drone on
+        its way out on as far as its position, still the last tick's, is now behind it
+        (:meth:`_catch_up`: the position is up to a telemetry period old, so its lag shows
+        only as the ticks go by)."""
+        for d in self._read:
+            last = d.readings[-1]
+            d.readings[-1] = Reading(last.pct, last.first_s, now_s)
+        for d in self.duties:
+            if d.state in _OUTBOUND and d.vehicle is not None:
+                v = self._seen.get(d.vehicle)
+                if v is not None:
+                    self._catch_up(d, now_s, v)
 
     def _check_fleet(
         self, now_s: float, vehicles: Mapping[int, VehicleTelemetry], tel_now_s: float
@@ -1249,8 +1321,10 @@ class Dispatcher:
         last = d.readings[-1] if d.readings else None
         if last is not None and last.pct == pct:
             d.readings[-1] = Reading(pct, last.first_s, now_s)
+            self._read.append(d)
         elif last is None or pct < last.pct:
             d.readings.append(Reading(pct, now_s, now_s))
+            self._read.append(d)
 
         memo: dict[float, float] = {}  # the fit asks for each crossing's times three times
 

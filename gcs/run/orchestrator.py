@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from operator import attrgetter
 from statistics import NormalDist
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -93,6 +94,13 @@ LIGHT_MARGIN_S = 15.0
 # How often the station looks for drones landed for good: a drone on its pad costs little
 # for a few seconds more, and the check walks every duty (chosen, not a field figure).
 RETIRE_CHECK_S = 5.0
+# Every field of a vehicle's telemetry the dispatcher and this edge decide on (a tick with
+# the same values of these, and the same vehicles heard or not, decides nothing new:
+# docs/station.md#when-the-station-ticks).
+_DECIDED_ON = attrgetter(
+    "mode", "armed", "system_status", "battery_pct", "east_m", "north_m", "up_m",
+    "landed_state", "mission_seq", "link_lost",
+)  # fmt: skip
 
 
 class Orchestrator:
@@ -116,6 +124,7 @@ class Orchestrator:
         power_on: Sequence[PowerOn] = (),
         crew: Callable[[int], None] | None = None,
         crew_off: Callable[[int], None] | None = None,
+        tick_on_change: bool = False,
     ) -> None:
         """``stop``: the run's stop token (:class:`planner.stopping.StopToken`); once set, no
         more launches and everyone is sent home. ``reallocate``: the dispatcher's
@@ -125,7 +134,10 @@ class Orchestrator:
         cues each at its time ("switch on drone N"; ``crew(sysid)`` is called then: the
         SITL's crew) and admits it once heard, and each drone landed for good is cued off
         ("switch off drone N"; ``crew_off(sysid)``: the SITL's crew) and counted no more;
-        empty: every vehicle is on for the whole run."""
+        empty: every vehicle is on for the whole run. ``tick_on_change``: a tick whose
+        inputs are the last one's and whose deadlines are not due is skipped
+        (docs/station.md#when-the-station-ticks; the lockstep path); else one every
+        ``tick_s``."""
         self.plan = plan
         self._expect_vehicles = expect_vehicles
         self.link = link
@@ -164,6 +176,7 @@ class Orchestrator:
         self._crew_off = crew_off
         self._retired: set[int] = set()
         self._retire_due_s = 0.0
+        self._tick_on_change = tick_on_change
 
     @property
     def switched_off(self) -> frozenset[int]:
@@ -321,6 +334,7 @@ class Orchestrator:
         interrupted = False
         next_sample = 0.0
         home_s = max((s.home_s for s in disp.stations.values()), default=0.0)  # fixed stations
+        seen: list[tuple[int, tuple[Any, ...], bool]] = []
         try:
             while True:
                 now = self.run_s()
@@ -329,6 +343,8 @@ class Orchestrator:
                     self.note("stop_requested")
                     self._send_home_all(disp.stop(now))
                 self._exits_answered(disp)
+                if self._tick_on_change:
+                    seen = self._inputs(disp)
                 snap = self.link.vehicles()
                 if self._late:
                     self._power_on(now, snap, disp)
@@ -342,10 +358,7 @@ class Orchestrator:
                 yield from self._carry_out(actions)
                 if now >= next_sample:
                     next_sample = now + self._sample_s
-                    for s, v in snap.items():
-                        if s in samples and v.east_m is not None:
-                            samples[s].append((now, v.east_m, v.north_m or 0.0, v.up_m or 0.0,
-                                               v.battery_pct))  # fmt: skip
+                    self._sample(now, snap, samples)
                 if self._on_tick is not None:
                     self._on_tick(self)
                 if disp.finished:
@@ -359,6 +372,19 @@ class Orchestrator:
                     self.note("land_timeout", airborne=[d.id for d in disp.airborne_duties()])
                     break
                 yield from self._until_next_tick(disp)
+                if not self._tick_on_change:
+                    continue
+                wake_s = self._wake_s(disp, now, home_s)
+                while self._quiet(disp, seen, wake_s):
+                    # Nothing to decide at this tick: what it would have recorded still is.
+                    now = self.run_s()
+                    disp.quiet_tick(now)
+                    if now >= next_sample:
+                        next_sample = now + self._sample_s
+                        self._sample(now, snap, samples)
+                    if self._on_tick is not None:
+                        self._on_tick(self)
+                    yield from self._until_next_tick(disp)
         except BaseException:
             # Whatever broke, nothing stays in the air.
             self._send_home_all(disp.stop(self.run_s(), at_once=True))
@@ -376,6 +402,79 @@ class Orchestrator:
             samples=samples,
             first_takeoff_wall_s=self.first_takeoff_wall_s,
         )
+
+    @staticmethod
+    def _sample(
+        now_s: float,
+        snap: dict[int, Any],
+        samples: dict[int, list[tuple[float, float, float, float, float | None]]],
+    ) -> None:
+        for s, v in snap.items():
+            if s in samples and v.east_m is not None:
+                samples[s].append((now_s, v.east_m, v.north_m or 0.0, v.up_m or 0.0,
+                                   v.battery_pct))  # fmt: skip
+
+    def _inputs(self, disp: Dispatcher) -> list[tuple[int, tuple[Any, ...], bool]]:
+        """What a tick decides on of each vehicle heard: its telemetry's fields and whether
+        its heartbeat is older than the dispatcher's loss time (the one input that moves
+        with the clock alone)."""
+        tel_now = self.clock.now()
+        lost_after = disp.config.lost_after_s
+        return [(s, _DECIDED_ON(v), tel_now - v.last_heartbeat_s > lost_after)
+                for s, v in self.link.telemetry.vehicles.items()]  # fmt: skip
+
+    def _wake_s(self, disp: Dispatcher, now_s: float, home_s: float) -> float:
+        """The soonest run time after the tick at ``now_s`` at which a tick acts on the time
+        alone: the dispatcher's (:meth:`Dispatcher.wake_s`) and this edge's own (the crew's
+        cues, a late drone's launch, the switch-off check, the overrun, the landing
+        timeout)."""
+        soonest = disp.wake_s(now_s)
+        if disp.stopping:
+            if self._stop_at is not None:
+                soonest = min(soonest, self._stop_at)
+        else:
+            soonest = min(soonest, self._overrun_s(disp, home_s))
+            if self._retire:
+                soonest = min(soonest, self._retire_due_s)
+            for sysid, p in self._late.items():
+                if sysid not in self._cued:
+                    soonest = min(soonest, p.power_on_s)
+                if sysid in self._unadmitted and sysid not in self._missed:
+                    soonest = min(soonest, p.launch_s)
+        return soonest
+
+    def _quiet(
+        self,
+        disp: Dispatcher,
+        seen: list[tuple[int, tuple[Any, ...], bool]],
+        wake_s: float,
+    ) -> bool:
+        """Whether the tick due now would decide nothing: no stop, no relief parked, no
+        answer from the link since the last tick (an exit, a move-in, a late drone's
+        parameter), none of its deadlines due, and each vehicle's telemetry as it was
+        (``seen``, :meth:`_inputs`)."""
+        if self._stop.is_set() or self._parked or self.run_s() >= wake_s:
+            return False
+        if any(f.done() for f in self._exits.values()):
+            return False
+        if any(f.done() for f in self._moves_in.values()):
+            return False
+        for sysid in self._unadmitted:
+            fut = self._admitting.get(sysid)
+            if fut is not None and fut.done():
+                return False
+        # (_inputs compared as it is built: a change is found at its first vehicle.)
+        heard = self.link.telemetry.vehicles
+        if len(heard) != len(seen):
+            return False
+        tel_now = self.clock.now()
+        lost_after = disp.config.lost_after_s
+        for (sysid, v), (was, fields, lost) in zip(heard.items(), seen, strict=True):
+            if sysid != was or _DECIDED_ON(v) != fields:
+                return False
+            if (tel_now - v.last_heartbeat_s > lost_after) != lost:
+                return False
+        return True
 
     def _power_on(self, now_s: float, snap: dict[int, Any], disp: Dispatcher) -> None:
         """The crew's cues and the late vehicles' admission (docs/tello-field.md#power-on):

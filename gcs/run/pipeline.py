@@ -275,6 +275,7 @@ def fly_scenario(scenario_path: Any, options: RunOptions) -> RunReport:
                     power_on=schedule,
                     crew=(lambda sysid: stack.switch_on(sysid - 1)) if lockstep else None,
                     crew_off=(lambda sysid: stack.switch_off(sysid - 1)) if lockstep else None,
+                    tick_on_change=lockstep,
                 )  # fmt: skip
                 t_link = time.perf_counter()
                 if lockstep:
