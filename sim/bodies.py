@@ -56,6 +56,9 @@ class Bodies:
     contacts: list[Contact] = field(default_factory=list)
     _washed: dict[str, float] = field(default_factory=dict)  # serial -> sink so far (m)
     _last_s: dict[str, float] = field(default_factory=dict)
+    # The cull's reach and the rules it was worked out for (rules may be replaced).
+    _reach_m: float = field(default=0.0, init=False, repr=False, compare=False)
+    _reach_of: BodyRules | None = field(default=None, init=False, repr=False, compare=False)
 
     def washing(self, serial: str) -> bool:
         """Whether drone ``serial`` is in a downwash stretch (sinking or held below)."""
@@ -73,16 +76,22 @@ class Bodies:
             self._washed.pop(serial, None)
             return
         r = self.rules
-        dt = now - self._last_s.get(serial, now)
+        last_s = self._last_s
+        dt = now - last_s.get(serial, now)
         if not dt > 0.0:  # max(0.0, dt) without the call (this runs per flying tick)
             dt = 0.0
-        self._last_s[serial] = now
+        last_s[serial] = now
         washed = False
         x, y, h = model.x_m, model.y_m, model.height_m
         # A pair further apart than this on one axis can neither touch nor wash (the exact
-        # tests below decide every pair nearer than that, so the answers are the same).
-        reach = r.collision_m if r.collision_m > r.wash_radius_m else r.wash_radius_m
-        reach += _CULL_SLACK_M
+        # tests below decide every pair nearer than that, so the answers are the same);
+        # worked out once per rules object.
+        if r is self._reach_of:
+            reach = self._reach_m
+        else:
+            reach = r.collision_m if r.collision_m > r.wash_radius_m else r.wash_radius_m
+            reach += _CULL_SLACK_M
+            self._reach_m, self._reach_of = reach, r
         for other_serial, other in others:
             ox = other.x_m
             if not -reach < x - ox < reach or other_serial == serial or not other.flying:

@@ -385,7 +385,7 @@ class SimTello:
         self._state_k = 0
         self._next_state_s = self._state_t0
         self._pending: list[Send] = []
-        self._state_memo: tuple[StateValues | None, str] = (None, "")
+        self._state_memo = ""  # the last state string
         self._state_key: tuple[object, ...] | None = None  # what _state_memo was built from
         # Wi-Fi: out of the box its own access point; after `ap SSID PASS` a client of SSID.
         self.own_ssid = f"{hardware}-{serial[-6:]}"
@@ -570,7 +570,7 @@ class SimTello:
             # At rest only the battery and the motor time of the string's key can move.
             if key is None or round(bat) != key[4] or int(self.motor_time_s) != key[5]:
                 self._state_string(yaw, bat, flying)
-            text = self._state_memo[1]
+            text = self._state_memo
         self._step_state_grid(now_s, state_early_s)
         return text
 
@@ -1222,10 +1222,12 @@ class SimTello:
             ve, vn, vu, vyaw = self._velocity(t0)
             power = self._power_w(ve, vn, vu)
             kind, t_ev = self._next_boundary(t0, power)
-            t1 = min(now_s, t_ev)
+            t1 = t_ev if t_ev < now_s else now_s  # min(now_s, t_ev) without the call
             if t1 > t0:
                 self._integrate(t0, t1, power, (ve, vn, vu))
-            if kind is None or t_ev > self._t + _tol(self._t):
+            t = self._t
+            tol = 8.0 * math.ulp(t)  # _tol(t), written out
+            if kind is None or t_ev > t + (tol if tol > _EPS else _EPS):
                 if self.field is not None:
                     self._update_vps(self._t)  # what it sees now holds from now on
                 return
@@ -1289,11 +1291,13 @@ class SimTello:
         best_kind: _Boundary | None = None
         best_t = math.inf
         seg = self._seg
-        if seg is not None:
-            if t0 + _tol(t0) < seg.t_arrive < seg.t_end:
-                best_kind, best_t = _Boundary.ARRIVE, max(seg.t_arrive, t0)
-            if seg.t_end < best_t:
-                best_kind, best_t = _Boundary.SEGMENT_END, max(seg.t_end, t0)
+        if seg is not None:  # (_tol and max written out: max(a, b) is b only if b > a)
+            tol = 8.0 * math.ulp(t0)
+            t_arrive, t_end = seg.t_arrive, seg.t_end
+            if t0 + (tol if tol > _EPS else _EPS) < t_arrive < t_end:
+                best_kind, best_t = _Boundary.ARRIVE, t0 if t0 > t_arrive else t_arrive
+            if t_end < best_t:
+                best_kind, best_t = _Boundary.SEGMENT_END, t0 if t0 > t_end else t_end
         phase = self.phase
         if phase is Phase.HOVERING:
             t = self._last_activity_s + AUTO_LAND_SILENCE_S
@@ -1316,11 +1320,13 @@ class SimTello:
         # Battery levels are crossed in joules (no percentage round trip), and firing one sets
         # the energy to exactly its threshold, so the same crossing is never found twice.
         used = self.energy_used_j
+        start, capacity = self.start_battery_pct, self.capacity_j  # (_energy_at_pct's)
         if flying and not landing:
-            t = _crossing_s(t0, used, self._energy_at_pct(self.critical_pct), power_w)
+            critical_j = (start - self.critical_pct) / 100.0 * capacity
+            t = _crossing_s(t0, used, critical_j, power_w)
             if t < best_t:
                 best_kind, best_t = _Boundary.CRITICAL, max(t, t0)
-        empty_j = self._energy_at_pct(0.0)
+        empty_j = (start - 0.0) / 100.0 * capacity
         if used < empty_j:
             t = _crossing_s(t0, used, empty_j, power_w)
             if t < best_t:
@@ -1488,7 +1494,7 @@ class SimTello:
         if self.sdk_mode and self.state_to is not None:
             self._state_string(yaw, bat, flying)
             self._pending.append(
-                _new_tuple(Send, (_STATE, self._state_memo[1], self.state_to, t, None))
+                _new_tuple(Send, (_STATE, self._state_memo, self.state_to, t, None))
             )
 
     def _state_string(self, yaw: float, bat: float, flying: bool) -> None:
@@ -1502,10 +1508,32 @@ class SimTello:
             key += (int(self.temp_c), self.x_m, self.y_m, self.pads_on, self.pad_direction,
                     flying)  # fmt: skip
         if key != self._state_key:
-            v = self._state_values(yaw, bat)
-            if v != self._state_memo[0]:
-                self._state_memo = (v, format_state(v))
+            text = self._format_state(yaw, bat)
+            if text != self._state_memo:  # (an equal string: the same object, as before)
+                self._state_memo = text
             self._state_key = key
+
+    def _format_state(self, yaw: float, bat: float) -> str:
+        """``format_state(self._state_values(yaw, bat))`` in one expression: the same
+        numbers and the same layout, without the tuple between them (made at every packet
+        of a drone climbing or turning)."""
+        ve, vn, vu = self.velocity_mps
+        h = self.height_m
+        h_cm = round(h * 100)
+        fld = self.field
+        if fld is not None and fld.heat:
+            templ = int(self.temp_c) - 3
+        else:
+            templ = 40 + min(45, int(self.motor_time_s / 20))
+        mid, pad_x, pad_y, pad_z = _NO_PAD if fld is None else self._pad_state()
+        return (
+            f"mid:{mid};x:{pad_x};y:{pad_y};z:{pad_z};mpry:0,0,0;"
+            f"pitch:0;roll:0;yaw:{round(yaw)};"
+            f"vgx:{round(ve * 10)};vgy:{round(vn * 10)};vgz:{round(vu * 10)};"
+            f"templ:{templ};temph:{templ + 3};tof:{h_cm if h_cm > 10 else 10};h:{h_cm};"
+            f"bat:{round(bat)};baro:{self.baro_base_m + h:.2f};time:{int(self.motor_time_s)};"
+            "agx:0.00;agy:0.00;agz:-1000.00;\r\n"
+        )
 
 
 def _choice(value: object, allowed: tuple[str, ...]) -> str:

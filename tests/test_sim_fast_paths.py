@@ -230,3 +230,64 @@ def test_a_drone_whose_plan_loses_no_state_sends_each_packet_as_the_long_way_rou
     sent = [(d[0], d[1]) for d in fast[1]]
     assert sent[0][1] > 0 and sent[1][1] > 0 and sent[2][1] > 0 and sent[3][1] > 0
     assert fast == slow
+
+
+def test_the_state_string_is_format_state_of_the_state_values(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # SimTello._format_state lays the numbers out in one expression: against
+    # format_state(_state_values()) on random states (with and without field realism, its
+    # heat and a pad in view), and on a flight whose climbs and turns format at every packet.
+    import random
+
+    from sim.field import FieldConfig, MissionPad
+    from sim.state import format_state
+
+    rng = random.Random(7)
+    pads = (MissionPad(1, 0.0, 0.0),)
+    fields = [None, FieldConfig(heat=False), FieldConfig(pads=pads), FieldConfig(heat=True)]
+    for k in range(1200):
+        m = tello.SimTello("0TQDGFORMAT", now_s=0.0, field=fields[k % 4])
+        m.height_m = rng.choice([0.0, 0.05, 0.1049, 0.11, rng.uniform(0.0, 12.0)])
+        ve, vn, vu = (rng.choice([0.0, -0.0, rng.uniform(-1.5, 1.5)]) for _ in "enu")
+        m.velocity_mps = (ve, vn, vu)
+        m.motor_time_s = rng.uniform(0.0, 2000.0)
+        m.temp_c = rng.uniform(30.0, 99.0)
+        m.baro_base_m = rng.uniform(-20.0, 400.0)
+        m.pads_on, m.pad_direction = rng.random() < 0.5, rng.choice([0, 1, 2])
+        m.phase = rng.choice([tello.Phase.LANDED, tello.Phase.HOVERING])
+        yaw, bat = rng.uniform(-180.0, 180.0), rng.choice([0.0, 49.5, rng.uniform(0, 100)])
+        assert m._format_state(yaw, bat) == format_state(m._state_values(yaw, bat))
+    homes = [0.0, 4.0]
+    script = [(0.5, i, "command") for i in (0, 1)] + [
+        (1.0, 0, "takeoff"), (1.0, 1, "takeoff"), (8.0, 0, "up 80"), (8.0, 1, "cw 270"),
+        (14.0, 0, "go 100 50 -40 60"), (14.0, 1, "down 50"), (20.0, 0, "land"),
+    ]  # fmt: skip
+    fast = _fly(homes, script, 30.0)
+    monkeypatch.setattr(
+        tello.SimTello, "_format_state", lambda m, y, b: format_state(m._state_values(y, b))
+    )
+    slow = _fly(homes, script, 30.0)
+    assert len({bytes(d) for d, _ in fast[3]}) > 150
+    assert fast == slow
+
+
+def test_the_bodies_cull_is_worked_out_again_for_rules_replaced_between_ticks() -> None:
+    # Bodies keeps its cull's reach per rules object: a wider collision rule put in between
+    # two ticks widens the cull at once (0.8 m apart: culled at 0.5 m, a contact at 1 m).
+    from sim.bodies import Bodies, BodyRules
+
+    class _M:
+        def __init__(self, x: float) -> None:
+            self.x_m, self.y_m, self.height_m, self.flying = x, 0.0, 1.0, True
+
+        def crash(self, now: float, why: str) -> None:
+            self.flying = False
+
+    bodies = Bodies()
+    a, b = _M(0.0), _M(0.8)
+    bodies.after_tick("a", a, [("a", a), ("b", b)], 10.0)
+    assert not bodies.contacts
+    bodies.rules = BodyRules(collision_m=1.0)
+    bodies.after_tick("a", a, [("a", a), ("b", b)], 10.1)
+    assert [c.kind for c in bodies.contacts] == ["collision"]
