@@ -26,13 +26,14 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+import gcs.link.mavlink_gcs  # noqa: E402
 import gcs.run.pipeline  # noqa: E402
 import gcs.sitl.sitl_evidence  # noqa: E402
 import sim.lockstep.loop  # noqa: E402
 from gcs.commands.fuzz import _resolve  # noqa: E402
 from gcs.fuzz import engine  # noqa: E402
 
-PARTS = ("lockstep loop", "evidence appends", "verdict")
+PARTS = ("lockstep loop", "station link", "evidence appends", "verdict")
 
 
 def _timed(owner: Any, name: str, into: dict[str, float], label: str) -> None:
@@ -57,8 +58,9 @@ def main() -> None:
     scene = _resolve(args.scene)
     acc: dict[str, float] = collections.defaultdict(float)
     _timed(sim.lockstep.loop.Lockstep, "run_until", acc, PARTS[0])
-    _timed(gcs.sitl.sitl_evidence.EvidenceStream, "flush", acc, PARTS[1])
-    _timed(gcs.run.pipeline, "judge_embedded", acc, PARTS[2])
+    _timed(gcs.link.mavlink_gcs.GcsLink, "step", acc, PARTS[1])
+    _timed(gcs.sitl.sitl_evidence.EvidenceStream, "flush", acc, PARTS[2])
+    _timed(gcs.run.pipeline, "judge_embedded", acc, PARTS[3])
     with tempfile.TemporaryDirectory(prefix="bench-seed-cost-") as tmp:
         engine.run_seed(scene, 0, "default", runs_dir=tmp)  # imports, first-call caches
         acc.clear()
