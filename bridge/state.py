@@ -69,28 +69,40 @@ def _fields(text: str, memo: PairMemo | None = None) -> dict[str, StateValue]:
     as sent parsed to: a pair is a pure function of its text, and most pairs of a flying
     drone's new string are the same as in its last one (``mid:-1``, ``bat:87``, ``templ:63``)."""
     out: dict[str, StateValue] = {}
+    if memo is None:
+        for pair in text.split(";"):
+            _parse_pair(out, pair, None)
+        return out
+    # (About 4k new strings a seed, some 20 pairs each, nearly all of them hits: the memo's
+    # lookup held, and a miss parsed out of line; an empty pair, as after the closing ";",
+    # gives nothing either way.)
+    get = memo.get
     for pair in text.split(";"):
-        if memo is not None:
-            hit = memo.get(pair)
-            if hit is not None:
-                out[hit[0]] = hit[1]
-                continue
-        sent = pair
-        pair = pair.strip()
-        if not pair:
-            continue
-        key, sep, raw = pair.partition(":")
-        key = key.strip()
-        if not sep:
-            glued = _GLUED.match(pair.replace(" ", ""))
-            if glued and glued.group(1) in _GLUABLE_KEYS:
-                out[glued.group(1)] = _value(glued.group(2))
-            continue
-        if key:
-            value = out[key] = _value(raw)
-            if memo is not None:
-                memo[sent] = (key, value)
+        hit = get(pair)
+        if hit is not None:
+            out[hit[0]] = hit[1]
+        elif pair:
+            _parse_pair(out, pair, memo)
     return out
+
+
+def _parse_pair(out: dict[str, StateValue], sent: str, memo: PairMemo | None) -> None:
+    """One pair as sent into ``out`` (nothing if it is blank or unreadable), remembered in
+    ``memo`` if it is ``key:value``."""
+    pair = sent.strip()
+    if not pair:
+        return
+    key, sep, raw = pair.partition(":")
+    key = key.strip()
+    if not sep:
+        glued = _GLUED.match(pair.replace(" ", ""))
+        if glued and glued.group(1) in _GLUABLE_KEYS:
+            out[glued.group(1)] = _value(glued.group(2))
+        return
+    if key:
+        value = out[key] = _value(raw)
+        if memo is not None:
+            memo[sent] = (key, value)
 
 
 def _num(fields: Mapping[str, StateValue], key: str) -> float | None:
@@ -183,13 +195,16 @@ class TelloState:
     @property
     def pad_position_cm(self) -> tuple[float, float, float] | None:
         """``(x, y, z)`` relative to the pad in view, only when a pad is seen."""
-        pad = self.pad_id
-        if pad is None or pad < 0:
+        # (pad_id's test and _num's of x, y, z written out: the matcher's evidence asks this
+        # of every sample while a move is in flight, of the sample and of its baseline.)
+        f = self.fields
+        pad = f.get("mid")
+        if not isinstance(pad, int) or pad < 0:
             return None
-        xyz = [_num(self.fields, k) for k in ("x", "y", "z")]
-        if any(c is None for c in xyz):
+        x, y, z = _num(f, "x"), _num(f, "y"), _num(f, "z")
+        if x is None or y is None or z is None:
             return None
-        return (xyz[0], xyz[1], xyz[2])  # type: ignore[return-value]
+        return (x, y, z)
 
     @property
     def mpry(self) -> tuple[int, ...] | None:

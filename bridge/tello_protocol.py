@@ -880,9 +880,16 @@ def _transition(event: str) -> Callable[[_F], _F]:
     def wrap(fn: _F) -> _F:
         @functools.wraps(fn)
         def inner(self: TelloMatcher, *args: Any, **kwargs: Any) -> list[Output]:
+            # _check and _checked, their tests written out (every input the matcher takes
+            # passes here); each raises as they do.
             before = self.state
-            self._check(event)
-            return self._checked(event, before, fn(self, *args, **kwargs))
+            allowed = _TRANSITIONS.get((before, event))
+            if allowed is None:
+                self._check(event)
+            out = fn(self, *args, **kwargs)
+            if self.state not in allowed:  # type: ignore[operator]
+                self._checked(event, before, out)
+            return out
 
         return inner  # type: ignore[return-value]
 

@@ -11,9 +11,25 @@ from types import MappingProxyType
 import pytest
 
 from bridge.sdk_requests import MOVING, SdkKind
-from bridge.state import TelloState, _fields, parse_state
+from bridge.state import (
+    _GLUABLE_KEYS,
+    _GLUED,
+    StateValue,
+    TelloState,
+    _fields,
+    _num,
+    _value,
+    parse_state,
+)
 from bridge.telemetry import MESSAGE_IDS, Streams
-from bridge.tello_protocol import _TRANSITIONS, MatcherState
+from bridge.tello_protocol import (
+    _TRANSITIONS,
+    MatcherState,
+    Output,
+    ProtocolError,
+    TelloMatcher,
+    _transition,
+)
 from gcs.sitl.lockstep import LockstepStack
 
 pytestmark = pytest.mark.core
@@ -24,13 +40,91 @@ _REST = (
 )
 
 
+_ODD = ["bat:40;newkey:abc;garbage;;h:12;mid:3;x:10;y:-5;z:80;", "vgy0;h:1;;:5; ;bat : 9; time:3",
+        "ok", "", " ; ;", "a:1;a:2;b:3;a:4", "vgx12;vgx:3", "mid:2;x:1;y:2", "mid:0;x:1;y:2;z:-3",
+        "mid:-2;x:1;y:2;z:3", "mid:a;x:1;y:2;z:3", "mid:4;x:1.5;y:b;z:3"]  # fmt: skip
+
+
+def _fields_long_way(text: str, memo: dict[str, tuple[str, StateValue]] | None) -> dict:
+    """bridge.state._fields as it was before round 7: one loop, pair by pair."""
+    out: dict[str, StateValue] = {}
+    for pair in text.split(";"):
+        if memo is not None:
+            hit = memo.get(pair)
+            if hit is not None:
+                out[hit[0]] = hit[1]
+                continue
+        sent = pair
+        pair = pair.strip()
+        if not pair:
+            continue
+        key, sep, raw = pair.partition(":")
+        key = key.strip()
+        if not sep:
+            glued = _GLUED.match(pair.replace(" ", ""))
+            if glued and glued.group(1) in _GLUABLE_KEYS:
+                out[glued.group(1)] = _value(glued.group(2))
+            continue
+        if key:
+            value = out[key] = _value(raw)
+            if memo is not None:
+                memo[sent] = (key, value)
+    return out
+
+
+def test_the_fields_and_the_memo_are_what_the_pair_by_pair_loop_made() -> None:
+    texts = [_REST.strip(), *(_REST.strip().replace("time:0", f"time:{k}") for k in range(5)),
+             *_ODD]  # fmt: skip
+    quick: dict[str, tuple[str, StateValue]] = {}
+    slow: dict[str, tuple[str, StateValue]] = {}
+    for text in texts * 2:
+        got = _fields(text, quick)
+        want = _fields_long_way(text, slow)
+        assert list(got.items()) == list(want.items())
+        assert list(_fields(text).items()) == list(_fields_long_way(text, None).items())
+        assert quick == slow
+
+
+def test_a_pad_position_is_the_one_the_long_way_reads() -> None:
+    for text in [_REST, *_ODD]:
+        s = parse_state(text)
+        pad = s.get("mid")
+        want = None
+        if isinstance(pad, int) and pad >= 0:
+            xyz = [_num(s.fields, k) for k in ("x", "y", "z")]
+            want = None if any(c is None for c in xyz) else tuple(xyz)
+        assert s.pad_position_cm == want
+        assert s.pad_id == (pad if isinstance(pad, int) else None)
+
+
+class _Odd(TelloMatcher):
+    @_transition("nonsense")
+    def odd(self) -> list[Output]:
+        return []
+
+    @_transition("reply")
+    def astray(self) -> list[Output]:
+        self.state = MatcherState.VERIFYING  # IDLE takes a reply only to stay IDLE
+        return []
+
+
+def test_the_transition_checks_raise_as_check_and_checked_do() -> None:
+    m = _Odd()
+    with pytest.raises(ProtocolError, match="matcher in state idle cannot take 'nonsense'"):
+        m.odd()
+    with pytest.raises(ProtocolError, match="went idle -> verifying on 'reply', which"):
+        m.astray()
+    m = _Odd()
+    out = m.receive_reply(b"ok", 1.0)  # a stale reply, allowed: its outputs pass through
+    assert m.state is MatcherState.IDLE and isinstance(out, list)
+
+
 def test_a_parsed_state_is_the_one_the_dataclass_makes() -> None:
     """parse_state builds its TelloState without the frozen dataclass's __init__: the same
     attributes, in the same order, equal, for new strings, repeats and odd ones."""
     memo: dict[str, tuple[str, object]] = {}
     texts = [_REST, _REST.replace("time:0", "time:7"), _REST.replace("bat:87", "bat:86"),
-             "bat:40;newkey:abc;garbage;;h:12;mid:3;x:10;y:-5;z:80;", "vgy0;h:1;;:5; ;",
-             "ok", "", "\x00bat:9;\x00"]  # fmt: skip
+             *_ODD, "\x00bat:9;\x00"]  # fmt: skip
     for t, text in enumerate(texts * 2):
         got = parse_state(text.encode(), float(t), memo)  # type: ignore[arg-type]
         clean = text.replace("\x00", "").strip()

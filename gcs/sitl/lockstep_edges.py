@@ -78,7 +78,11 @@ class LockstepTransport(TransportCore):
         inbox = self._state.inbox
         if inbox:
             self._on_states(inbox)
-        self.tick_due(now_s)
+        # (One thread: the core's cached earliest read as next_deadline_s reads it; tick_due
+        # would find nothing due before it.)
+        due = self._due_min
+        if due is None or due <= now_s:
+            self.tick_due(now_s)
 
     def _take_state(self, data: bytes, src: Address) -> bool:
         """A state datagram as it lands, in the drones' step: taken now if it is a repeat
@@ -161,7 +165,7 @@ class EndpointConn:
 
     def write(self, buf: bytes) -> None:
         if self.peer is not None:
-            self.endpoint.sendto(bytes(buf), self.peer)
+            self.endpoint.sendto(buf, self.peer)  # (sendto copies a bytearray, as bytes() did)
 
     def close(self) -> None:
         self.endpoint.close()
