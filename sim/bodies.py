@@ -92,12 +92,13 @@ class Bodies:
             reach = r.collision_m if r.collision_m > r.wash_radius_m else r.wash_radius_m
             reach += _CULL_SLACK_M
             self._reach_m, self._reach_of = reach, r
+        minus_reach = -reach
         for other_serial, other in others:
             ox = other.x_m
-            if not -reach < x - ox < reach or other_serial == serial or not other.flying:
+            if not minus_reach < x - ox < reach or other_serial == serial or not other.flying:
                 continue
             oy = other.y_m
-            if not -reach < y - oy < reach:
+            if not minus_reach < y - oy < reach:
                 continue
             dh = math.hypot(x - ox, y - oy)
             dz = other.height_m - h
