@@ -263,6 +263,26 @@ def implausible_jumps(prev: TelloState, new: TelloState) -> list[str]:
     return out
 
 
+def _window_jumps(history: deque[TelloState], new: TelloState) -> dict[str, str]:
+    """Each field's first implausible jump of ``new`` against the packets of ``history``,
+    oldest first: what :func:`implausible_jumps` of each in turn gives, keyed by field, with
+    ``new``'s own values read once for the whole window, not once per packet."""
+    now = new.received_at_s
+    limits = [(key, *limit, _num(new.fields, key)) for key, limit in JUMP_LIMITS.items()]
+    jumps: dict[str, str] = {}
+    for before in history:
+        dt = max(0.0, now - before.received_at_s)
+        for key, slack, fall, rise, b in limits:
+            if b is None or key in jumps:
+                continue
+            a = _num(before.fields, key)
+            if a is None:
+                continue
+            if a - b > slack + fall * dt or b - a > slack + rise * dt:
+                jumps[key] = f"{key} {a:g} -> {b:g} in {dt:.1f} s"
+    return jumps
+
+
 class StateGate:
     """Passes state packets on, holding a field that jumps implausibly at its last believed
     value (and saying so) until the new level has persisted for ADOPT_S.
@@ -298,10 +318,7 @@ class StateGate:
                 self._history.append(sample)
                 return sample, []
         self._judged = judged
-        jumps: dict[str, str] = {}
-        for before in self._history:
-            for text in implausible_jumps(before, sample):
-                jumps.setdefault(text.split(" ", 1)[0], text)
+        jumps = _window_jumps(self._history, sample)
         notes: list[str] = []
         held: dict[str, StateValue] = {}
         for key, text in jumps.items():

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import random
+from collections import deque
 from types import MappingProxyType
 
 import pytest
@@ -19,6 +20,8 @@ from bridge.state import (
     _fields,
     _num,
     _value,
+    _window_jumps,
+    implausible_jumps,
     parse_state,
 )
 from bridge.telemetry import MESSAGE_IDS, Streams
@@ -206,3 +209,30 @@ def test_the_bridges_lockstep_deadline_reads_the_links_inbox_as_pending_would() 
         for d in bridge._drones.values():
             assert d.heard() == (d.state, d.framing)
     assert rounds > 200 and waiting > 20, (rounds, waiting)
+
+
+def test_the_gates_window_jumps_are_what_each_packets_comparison_gives() -> None:
+    """StateGate.feed reads the new packet's values once for its whole window: against
+    implausible_jumps of each packet in turn, the first text of each field kept."""
+    rng = random.Random(3)
+    for _ in range(400):
+        history: deque[TelloState] = deque()
+        t = 0.0
+        for _ in range(rng.randrange(0, 8)):
+            t += rng.choice((0.05, 0.1, 0.5, 1.0))
+            history.append(parse_state(_random_judged(rng), t))
+        new = parse_state(_random_judged(rng), t + rng.choice((-1.0, -0.1, 0.0, 0.1, 2.0)))
+        want: dict[str, str] = {}
+        for before in history:
+            for text in implausible_jumps(before, new):
+                want.setdefault(text.split(" ", 1)[0], text)
+        assert list(_window_jumps(history, new).items()) == list(want.items())
+
+
+def _random_judged(rng: random.Random) -> str:
+    pairs = []
+    if rng.random() < 0.9:
+        pairs.append(f"bat:{rng.choice((95, 93, 90, 89, 88, 86, 60, 40, 5))}")
+    if rng.random() < 0.9:
+        pairs.append(f"h:{rng.choice((0, 10, 60, 100, 160, 400, 900))}")
+    return ";".join(pairs) + ";"
