@@ -17,8 +17,8 @@ import pytest
 
 from gcs.link.mavlink_ids import Px4Mode
 from gcs.link.telemetry import LandedState, VehicleTelemetry
-from gcs.run.dispatch import Dispatcher, DutyState, Launch
-from gcs.run.orchestrator import _DECIDED_ON, Orchestrator
+from gcs.run.dispatch import DECIDED_ON, Dispatcher, DutyState, Launch
+from gcs.run.orchestrator import Orchestrator
 from planner.plan import Plan
 from tests.test_dispatch_relief import _heard, _landed
 from tests.test_handover_timing import _paths_dispatcher, plan  # noqa: F401 (fixture)
@@ -28,7 +28,7 @@ pytestmark = pytest.mark.core  # no socket: sans-I/O, then the lockstep path
 
 
 def _inputs(tel: dict[int, VehicleTelemetry], now_s: float, lost_after_s: float) -> list[Any]:
-    return [(s, _DECIDED_ON(v), now_s - v.last_heartbeat_s > lost_after_s) for s, v in tel.items()]
+    return [(s, DECIDED_ON(v), now_s - v.last_heartbeat_s > lost_after_s) for s, v in tel.items()]
 
 
 def _state(disp: Dispatcher) -> list[Any]:
@@ -128,3 +128,58 @@ def test_a_lockstep_run_skips_its_quiet_ticks_and_records_what_ticking_every_per
     assert skipping == every  # events.jsonl, the .tlog, the SITL records: byte for byte
     assert counts == {"tick": ticks + quiets, "quiet": 0}
     assert quiets > ticks / 4
+
+
+class _FullFollows(Dispatcher):
+    """The dispatcher as it was: every lit duty followed in full at every tick."""
+
+    def _lit_inputs(self, *a: Any) -> None:  # type: ignore[override]
+        return None
+
+
+def test_a_lit_drone_whose_telemetry_is_unchanged_is_followed_quietly_to_the_same_decisions(
+    plan: Plan,  # noqa: F811
+) -> None:
+    fleet = (1, 2, 3)
+    base = _paths_dispatcher(plan, fleet)
+    full = _FullFollows(list(base.stations.values()), base.duties, fleet, base.config)
+    quiet = _paths_dispatcher(plan, fleet)
+    events: dict[int, list[Any]] = {id(full): [], id(quiet): []}
+    follows = {id(full): 0, id(quiet): 0}
+    for disp in (full, quiet):
+        disp._on_event = events[id(disp)].append
+        follow = disp._follow
+
+        def counted(*a: Any, _f: Any = follow, _k: int = id(disp)) -> Any:
+            follows[_k] += 1
+            return _f(*a)
+
+        disp._follow = counted  # type: ignore[method-assign,assignment]
+    tel = {s: _landed(s) for s in fleet}
+    for x in tel.values():
+        x.battery_pct = 99.0
+    (launch,) = full.tick(0.0, {s: v.copy() for s, v in tel.items()}, 0.0)
+    assert quiet.tick(0.0, {s: v.copy() for s, v in tel.items()}, 0.0) == [launch]
+    st = quiet.stations[launch.duty.station_id]
+    pad = quiet.config.pads[launch.vehicle]
+    v = tel[launch.vehicle]
+    v.landed_state, v.armed, v.mode = LandedState.IN_AIR, True, Px4Mode.MISSION
+    v.east_m, v.north_m, v.up_m = st.x_m - pad[0], st.y_m - pad[1], st.altitude_m
+    homes = 0
+    for i in range(1, 400):
+        t = 0.5 * i
+        if i % 2 == 0:
+            _heard(tel, t)
+            v.mission_seq = 9
+            # Draining fast: the forecast brings the off time forward, then sends it home.
+            v.battery_pct = 99.0 - math.floor(t / 1.2)
+        acts = [disp.tick(t, {s: x.copy() for s, x in tel.items()}, t) for disp in (full, quiet)]
+        assert acts[0] == acts[1]
+        homes += sum(1 for a in acts[0] if type(a).__name__ == "SendHome")
+        # Everything but the stored must-leave time (the last full follow's in a quiet one).
+        assert [x[:6] + x[7:] for x in _state(full)] == [x[:6] + x[7:] for x in _state(quiet)]
+    assert events[id(full)] == events[id(quiet)]
+    kinds = {e.kind for e in events[id(full)]}
+    assert {"on_station", "early_leave_forecast"} <= kinds and homes >= 1
+    # Its lit ticks between two readings (and the relief's, lit later): followed quietly.
+    assert follows[id(full)] - follows[id(quiet)] > 50

@@ -71,6 +71,7 @@ import enum
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from operator import attrgetter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -125,6 +126,7 @@ if TYPE_CHECKING:
     from planner.plan import Plan
 
 __all__ = [
+    "DECIDED_ON",
     "Action",
     "DispatchConfig",
     "Dispatcher",
@@ -165,6 +167,15 @@ CATCH_UP_MIN_S = 0.5
 # A position farther than this from every point of a drone's expected way out is not
 # matched to it (it is off its path, not behind it).
 ON_PATH_M = 1.0
+
+
+# Every field of a vehicle's telemetry the dispatcher and the orchestrator decide on: the
+# same values of these (and the same answer to "heartbeat older than the loss time") decide
+# nothing new (docs/station.md#when-the-station-ticks).
+DECIDED_ON = attrgetter(
+    "mode", "armed", "system_status", "battery_pct", "east_m", "north_m", "up_m",
+    "landed_state", "mission_seq", "link_lost",
+)  # fmt: skip
 
 
 # Sorties in a row at one station that drop their mission the same way before it lit
@@ -459,6 +470,10 @@ class Dispatcher:
         # The duties whose run of equal battery readings the last tick carried to its time
         # (_forecast): a quiet tick carries them on (quiet_tick).
         self._read: list[Duty] = []
+        # Per lit duty, what its last full _follow read (its vehicle's telemetry and what of
+        # the duty its forecast rests on) and whether it carried its readings on: a tick
+        # that finds the same follows it quietly (_lit_unchanged).
+        self._lit_seen: dict[str, tuple[tuple[object, ...], bool]] = {}
 
     # -- public
 
@@ -578,7 +593,25 @@ class Dispatcher:
         self._read = []
         for d in self.duties:
             if d.state in _ACTIVE and d.vehicle is not None:
-                out += self._follow(d, now_s, vehicles.get(d.vehicle), tel_now_s)
+                v = vehicles.get(d.vehicle)
+                if d.state is not DutyState.ON_STATION:
+                    out += self._follow(d, now_s, v, tel_now_s)
+                    continue
+                seen = self._lit_inputs(d, v, now_s, tel_now_s)
+                was = self._lit_seen.get(d.id)
+                if seen is not None and was is not None and was[0] == seen:
+                    if was[1]:  # what the full one would have done but the forecast's time
+                        last = d.readings[-1]
+                        d.readings[-1] = Reading(last.pct, last.first_s, now_s)
+                        self._read.append(d)
+                    continue
+                n_read = len(self._read)
+                out += self._follow(d, now_s, v, tel_now_s)
+                seen = self._lit_inputs(d, v, now_s, tel_now_s)
+                if seen is None or d.state is not DutyState.ON_STATION:
+                    self._lit_seen.pop(d.id, None)
+                else:
+                    self._lit_seen[d.id] = (seen, len(self._read) > n_read)
             elif d.state is DutyState.LOST and d.vehicle is not None and not d.home_ordered:
                 out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
         out += self._held_homes(now_s)
@@ -593,6 +626,34 @@ class Dispatcher:
                         out.append(act)
             self._check_fleet(now_s, vehicles, tel_now_s)
         return out
+
+    def _lit_inputs(
+        self, d: Duty, v: VehicleTelemetry | None, now_s: float, tel_now_s: float
+    ) -> tuple[object, ...] | None:
+        """What :meth:`_follow` of ``d``, lit on station, decides on, where a follow with the
+        same would decide nothing new; None where it must run in full: its vehicle unheard,
+        the run stopping, ``d`` at or past its off time (the swaps and the landing sequence
+        read its must-leave time this tick) or its must-leave time. With the same telemetry
+        its transitions are the same (none), and its forecast's must-leave only moves later
+        between two readings (the bound drains faster than the fit: ``wake_s``), so neither
+        an early leave nor its home order can come of it; only the stored must-leave time
+        stays the last full follow's."""
+        if v is None or self.stopping or d.must_leave_s is None:
+            return None
+        if now_s >= d.off_at_s or now_s >= d.must_leave_s:
+            return None
+        return (
+            DECIDED_ON(v),
+            tel_now_s - v.last_heartbeat_s > self.config.lost_after_s,
+            d.home_ordered,
+            d.off_at_s,
+            d.launched_at_s,
+            d.battery_start_pct,
+            d.track_hold_s,
+            d.profile,
+            len(d.readings),
+            d.was_airborne,
+        )
 
     def wake_s(self, now_s: float) -> float:
         """The soonest run time after the tick at ``now_s`` at which a tick could act on the

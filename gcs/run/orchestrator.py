@@ -13,7 +13,6 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from operator import attrgetter
 from statistics import NormalDist
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -27,6 +26,7 @@ from gcs.link.mavlink_gcs import GcsLink
 from gcs.link.mavlink_ids import mavlink
 from gcs.link.telemetry import LandedState
 from gcs.run.dispatch import (
+    DECIDED_ON,
     Action,
     DispatchConfig,
     Dispatcher,
@@ -94,13 +94,6 @@ LIGHT_MARGIN_S = 15.0
 # How often the station looks for drones landed for good: a drone on its pad costs little
 # for a few seconds more, and the check walks every duty (chosen, not a field figure).
 RETIRE_CHECK_S = 5.0
-# Every field of a vehicle's telemetry the dispatcher and this edge decide on (a tick with
-# the same values of these, and the same vehicles heard or not, decides nothing new:
-# docs/station.md#when-the-station-ticks).
-_DECIDED_ON = attrgetter(
-    "mode", "armed", "system_status", "battery_pct", "east_m", "north_m", "up_m",
-    "landed_state", "mission_seq", "link_lost",
-)  # fmt: skip
 
 
 class Orchestrator:
@@ -420,7 +413,7 @@ class Orchestrator:
         with the clock alone)."""
         tel_now = self.clock.now()
         lost_after = disp.config.lost_after_s
-        return [(s, _DECIDED_ON(v), tel_now - v.last_heartbeat_s > lost_after)
+        return [(s, DECIDED_ON(v), tel_now - v.last_heartbeat_s > lost_after)
                 for s, v in self.link.telemetry.vehicles.items()]  # fmt: skip
 
     def _wake_s(self, disp: Dispatcher, now_s: float, home_s: float) -> float:
@@ -470,7 +463,7 @@ class Orchestrator:
         tel_now = self.clock.now()
         lost_after = disp.config.lost_after_s
         for (sysid, v), (was, fields, lost) in zip(heard.items(), seen, strict=True):
-            if sysid != was or _DECIDED_ON(v) != fields:
+            if sysid != was or DECIDED_ON(v) != fields:
                 return False
             if (tel_now - v.last_heartbeat_s > lost_after) != lost:
                 return False
