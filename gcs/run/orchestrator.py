@@ -429,11 +429,14 @@ class Orchestrator:
             soonest = min(soonest, self._overrun_s(disp, home_s))
             if self._retire:
                 soonest = min(soonest, self._retire_due_s)
-            for sysid, p in self._late.items():
-                if sysid not in self._cued:
-                    soonest = min(soonest, p.power_on_s)
-                if sysid in self._unadmitted and sysid not in self._missed:
-                    soonest = min(soonest, p.launch_s)
+            if len(self._cued) < len(self._late):  # (only late ones are cued)
+                for sysid, p in self._late.items():
+                    if sysid not in self._cued:
+                        soonest = min(soonest, p.power_on_s)
+            for sysid in self._unadmitted:
+                due = self._late.get(sysid)
+                if due is not None and sysid not in self._missed:
+                    soonest = min(soonest, due.launch_s)
         return soonest
 
     def _quiet(
