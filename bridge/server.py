@@ -251,16 +251,16 @@ class Bridge:
         self._sel.register(self._wake_r, selectors.EVENT_READ, -1)
         for i, link in enumerate(self.links):
             self._register(i, link)
+        # A lockstep endpoint's arrived datagrams (the deque its `pending` tests), read
+        # directly in next_deadline_s, which runs every lockstep round; links without one
+        # are asked `pending`, as before.
+        inboxes = [getattr(link.conn, "inbox", None) for link in self.links]
+        self._link_inboxes = tuple(q for q in inboxes if q is not None)
+        self._polled_links = tuple(
+            link for link, q in zip(self.links, inboxes, strict=True) if q is None
+        )
         if not thread:
             self._vehicle_due_s = [-math.inf] * len(self.vehicles)  # each ticks at once
-            # A lockstep endpoint's arrived datagrams (the deque its `pending` tests), read
-            # directly in next_deadline_s, which runs every lockstep round; links without one
-            # are asked `pending`, as before.
-            inboxes = [getattr(link.conn, "inbox", None) for link in self.links]
-            self._link_inboxes = tuple(q for q in inboxes if q is not None)
-            self._polled_links = tuple(
-                link for link, q in zip(self.links, inboxes, strict=True) if q is None
-            )
             return
         self._threaded = True
         self._thread = threading.Thread(target=self._loop, name="mavlink-bridge", daemon=True)
