@@ -418,6 +418,12 @@ class MatcherConfig:
     probe_framing: bool = False
     probe_attempts: int = 5  # framed `sdk?` sends (4 copies each) before a silent drone is plain
     framed_resend_s: float = 1.0  # a framed command unanswered this long is sent again
+    # ... the first time, a read, a set or a lamp command (answered at once: `command` -> `ok`
+    # in 28-60 ms, docs/tello-sdk.md#timing) after this long: a motion queued behind it (a
+    # relief's move-in behind its keep-alive or its lamp, three-stations seeds 125, 436)
+    # waited the 2 s `short_timeout_s` when all four answers were lost. (The probe keeps
+    # `short_timeout_s`: a plain drone is found by silence.)
+    framed_answer_s: float = 0.5
     framed_give_up_s: float = 30.0  # ... until this long past its modelled duration,
     # ... or this long past it with no state either: it is lost. Long enough to ride out an
     # outage or a state gap the drone survives (it lands itself after 15 s without a datagram,
@@ -1473,8 +1479,10 @@ class TelloMatcher:
         """How long a framed command waits before its copies go out again (same index: the
         drone runs an index once, so a re-send is always safe)."""
         cfg = self.config
-        if f.probe or not _watched(f.cmd):
+        if f.probe:
             return cfg.short_timeout_s if f.attempt == 1 else cfg.framed_resend_s
+        if not _watched(f.cmd):
+            return cfg.framed_answer_s if f.attempt == 1 else cfg.framed_resend_s
         if f.attempt == 1:
             duration = expected_duration_s(f.cmd, self.speed_cm_s, cfg.rotate_deg_s)
             return duration + cfg.framed_resend_s
