@@ -226,3 +226,21 @@ def test_a_plain_drone_still_after_a_move_gets_no_early_copy_from_the_state() ->
     assert s.frame_index is None
     assert MatcherConfig().early_check_s >= 1.5
     assert not _fed(m, 1.2, 2.5)  # (at 1.1 + 1.5 s the early check may prove it never ran)
+
+
+def test_a_framed_read_whose_answers_were_lost_goes_again_soon_for_the_motion_behind_it() -> None:
+    # Three-stations seeds 125 and 436: a relief's move-in queued behind its own keep-alive
+    # (or lamp) whose four answers were all lost waited the 2 s short timeout. A read is
+    # answered at once (28-60 ms on hardware): after framed_answer_s the copies go again.
+    m, _ = _framed_matcher()
+    m.receive_state(_state(1.0))
+    (k,) = _sends(m.submit("battery?", 1.05, "k"))
+    assert not _sends(m.submit("go 154 128 0 100", 1.1, "g"))  # queued behind it
+    due = m.next_deadline_s()
+    assert due == pytest.approx(1.05 + MatcherConfig().framed_answer_s) and due < 1.05 + 1.0
+    (again,) = _sends(m.tick(due))
+    assert again.text == "battery?" and again.frame_index == k.frame_index
+    out = m.receive_reply(frame(_index(k), 0, "90").encode(), due + 0.05)
+    assert [c.token for c in _done(out)] == ["k"]
+    (g,) = _sends(out)  # the move-in goes with the answer
+    assert g.text == "go 154 128 0 100"
