@@ -237,7 +237,8 @@ def test_a_framed_read_whose_answers_were_lost_goes_again_soon_for_the_motion_be
     (k,) = _sends(m.submit("battery?", 1.05, "k"))
     assert not _sends(m.submit("go 154 128 0 100", 1.1, "g"))  # queued behind it
     due = m.next_deadline_s()
-    assert due == pytest.approx(1.05 + MatcherConfig().framed_answer_s) and due < 1.05 + 1.0
+    assert due is not None and due < 1.05 + 1.0
+    assert due == pytest.approx(1.05 + MatcherConfig().framed_answer_s)
     (again,) = _sends(m.tick(due))
     assert again.text == "battery?" and again.frame_index == k.frame_index
     out = m.receive_reply(frame(_index(k), 0, "90").encode(), due + 0.05)
