@@ -567,6 +567,7 @@ class Bridge:
             # witness (docs/tello-link.md#the-height-witness).
             v.height_witness_cm = WITNESS_CM if framing is Framing.PLAIN else 0
             v.on_state(state, sim_s)
+            v.fed_s = drone.sent_s  # the keep-alive counts from the last datagram sent
             outs = v.tick(sim_s, link_s)
             if outs:  # (most ticks of a landed vehicle send nothing)
                 self._send(v.sysid, outs, None)

@@ -106,6 +106,10 @@ class TelloDrone:
         # anything (it is a function of the matcher's own state alone).
         self._due_s = math.inf
         self._due_known = False
+        # When the last datagram went to this drone (clock seconds; a framed command's copies,
+        # an `rc`): what its 15 s watchdog counts from, bar losses. The bridge's vehicle times
+        # its keep-alive from it (bridge/vehicle.py, KEEPALIVE_S).
+        self.sent_s = -math.inf
 
     # -- commands -------------------------------------------------------------------------
 
@@ -346,6 +350,7 @@ class TransportCore:
                 if not self._closed and self.error is None:
                     for data in _datagrams(out):
                         self._send_datagram(data, d.address)
+                    d.sent_s = now
                 events.append(
                     TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
                                    keepalive=out.keepalive, frame_index=out.frame_index)

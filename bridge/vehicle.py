@@ -35,8 +35,8 @@ move is never re-sent):
 =========== ================================================================================
 mode        tasks (airborne; on the ground only Takeoff/Mission act, once armed)
 =========== ================================================================================
-Hold        none: hover, with a keep-alive ``battery?`` every KEEPALIVE_S of silence (and
-            the transport's ``rc 0 0 0 0`` every HOVER_RC_S between them)
+Hold        none: hover, fed by the transport's ``rc 0 0 0 0`` every HOVER_RC_S, with a
+            keep-alive ``battery?`` after KEEPALIVE_S in which nothing was sent (a state gap)
 Takeoff     ``takeoff``, climb to the requested (or ``MIS_TAKEOFF_ALT``) height, then Hold
 Mission     the stored mission from its current item (an implicit takeoff if on the ground);
             at its end Hold
@@ -148,7 +148,15 @@ from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 __all__ = ["COOL_AT_C", "HOVER_RC_S", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
 m = mavlink
-KEEPALIVE_S = 5.0  # simulated seconds of SDK silence before a keep-alive (auto-land at 15 s)
+# A flying Tello lands itself 15 s after the last datagram it received; on the ground it has
+# no watchdog, so nothing is sent there to keep it. In the air the keep-alive (`battery?`,
+# four framed copies and their answers) goes after this many simulated seconds in which the
+# drone was sent nothing and answered nothing: counted from the later of the last answer and
+# the last datagram the transport sent it (`fed_s`, the owner's to set), so while the
+# transport's hover feed below runs, no keep-alive is needed at all; in a state gap (the feed
+# pauses) it still goes 5 s after the feed's last `rc`. Its answer adds nothing the state
+# stream's `bat` does not say 10 times a second (docs/tello-link.md#what-needs-a-datagram).
+KEEPALIVE_S = 5.0
 # ... and between those, the transport feeds a hovering drone with nothing in flight one
 # `rc 0 0 0 0` (a single datagram, no reply) after this long without a send, and at once when
 # its state comes back after a silence (bridge.tello_protocol, MatcherConfig.hover_rc_s; the
@@ -272,6 +280,9 @@ class Vehicle:
         self.height_witness_cm = 0
         self._witness_up_m = 0.0  # how far above its leg's height the last witness left it
         self._last_sdk_s = self.boot_s
+        # When the transport last sent this Tello a datagram (any: a command's copies, the
+        # hover feed's `rc`); the owner sets it before each tick (-inf: not told).
+        self.fed_s = -math.inf
         self._sdk_mode = False
         self._link_ok = False
         self._link_watch = TelloLinkWatch()
@@ -656,7 +667,7 @@ class Vehicle:
             if t is not None and t < due:
                 due = t
         if airborne:
-            if idle and (w := self._last_sdk_s + KEEPALIVE_S + AFTER_S) < due:
+            if idle and (w := max(self._last_sdk_s, self.fed_s) + KEEPALIVE_S + AFTER_S) < due:
                 due = w
             if self.mode in RC_MODES:
                 want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
@@ -1135,7 +1146,7 @@ class Vehicle:
         if (
             self.sdk.idle
             and self.phase is Phase.AIRBORNE
-            and sim_s - self._last_sdk_s >= KEEPALIVE_S
+            and sim_s - max(self._last_sdk_s, self.fed_s) >= KEEPALIVE_S
         ):
             self._sdk("battery?", SdkKind.KEEPALIVE)
             self._last_sdk_s = sim_s
