@@ -4,7 +4,8 @@ Each watcher is fed what it watches and returns a :class:`Failsafe`: what to tel
 which mode to enter, if any. :class:`bridge.vehicle.Vehicle` applies them.
 
 * :class:`TelloLinkWatch`: no Tello state for the link-loss time → "Tello link lost" (once;
-  at boot only once the time is overdue), "Tello link regained" when it is back.
+  at boot only once the time is overdue; CRITICAL, a WARNING on the pad disarmed), "Tello
+  link regained" when it is back.
 * :class:`GcsLossWatch`: GCS heartbeat silent for ``COM_DL_LOSS_T`` link seconds after one
   was seen, in flight → per ``NAV_DLL_ACT``: 1 hold, 2 hold then RTL after the same time
   again, 3 land (0: nothing). A heartbeat ends it.
@@ -61,21 +62,29 @@ class TelloLinkWatch:
 
     said_ok: bool | None = None
 
-    def update(self, ok: bool, overdue: bool) -> Failsafe | None:
-        """``ok``: the link is up now; ``overdue``: boot was longer ago than the loss time."""
+    def update(self, ok: bool, overdue: bool, grounded: bool = False) -> Failsafe | None:
+        """``ok``: the link is up now; ``overdue``: boot was longer ago than the loss time;
+        ``grounded``: on its pad, disarmed, where a silent Tello endangers nothing (the crew
+        switched it off, or it is not on yet; arming is refused): a WARNING, not the
+        CRITICAL of a loss in the air (docs/bridge.md#a-tello-gone-silent-on-its-pad)."""
         if self.said_ok is None:  # first verdict: quiet until it is up or overdue
             if ok:
                 self.said_ok = True
             elif overdue:
                 self.said_ok = False
-                return Failsafe(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+                return _lost(grounded)
             return None
         if ok == self.said_ok:
             return None
         self.said_ok = ok
         if ok:
             return Failsafe(m.MAV_SEVERITY_INFO, "Tello link regained")
-        return Failsafe(m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+        return _lost(grounded)
+
+
+def _lost(grounded: bool) -> Failsafe:
+    severity = m.MAV_SEVERITY_WARNING if grounded else m.MAV_SEVERITY_CRITICAL
+    return Failsafe(severity, "Tello link lost")
 
 
 @dataclass

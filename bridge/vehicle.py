@@ -286,6 +286,10 @@ class Vehicle:
         self._sdk_mode = False
         self._link_ok = False
         self._link_watch = TelloLinkWatch()
+        # Its heartbeat alone (docs/bridge.md#a-vehicle-whose-tello-is-not-heard): its Tello
+        # never heard, or silent on the pad, disarmed, once a SYS_STATUS has told the loss.
+        self._quiet = True
+        self._loss_told = False  # a SYS_STATUS went out since the Tello link was lost
         self._last_command_s = -math.inf
         self._answered_s = -math.inf  # when the Tello last answered a command
         self._gcs_watch = GcsLossWatch()
@@ -592,18 +596,30 @@ class Vehicle:
         outs = self.mission.tick(link_s)
         self._run(sim_s)
         names = self.streams.due(sim_s)
-        if self._state is None and names:
+        self._quiet = quiet = self._state is None or (not self._link_ok and self._off_on_pad())
+        if quiet and names:
             # Its Tello never heard (off, or not found yet): the heartbeat alone. The streams
             # would carry no reading (no battery, no landed state, no position); they keep
-            # their grid and go out from the first tick after the first state packet
-            # (docs/bridge.md#a-vehicle-whose-tello-is-not-heard).
+            # their grid and go out from the first tick after the first state packet. So for
+            # a Tello gone silent on its pad, disarmed (the crew switched it off, or its
+            # Wi-Fi went), once a SYS_STATUS has told the loss: what the streams would say
+            # again is the last reading (docs/bridge.md#a-tello-gone-silent-on-its-pad).
             names = ["HEARTBEAT"] if "HEARTBEAT" in names else []
+        elif names and not self._link_ok and "SYS_STATUS" in names:
+            self._loss_told = True
         if self._heartbeat_now and "HEARTBEAT" not in names:
             names.append("HEARTBEAT")
         self._heartbeat_now = False
         if names:
             outs.extend(self._telemetry(names, sim_s))
         return outs + self._drain()
+
+    def _off_on_pad(self) -> bool:
+        """The Tello link lost with the vehicle on its pad, disarmed, and a SYS_STATUS sent
+        since (or none streamed): its streams may fall silent, as an unheard one's."""
+        if self.phase is not Phase.LANDED or self.armed:
+            return False
+        return self._loss_told or self.streams.period_s("SYS_STATUS") is None
 
     def _telemetry(self, names: list[str], sim_s: float) -> list[Out]:
         """The streams due now. A heartbeat alone (every other stream tick: 1 Hz against the
@@ -652,7 +668,7 @@ class Vehicle:
         sample = SAMPLE_GROUND_S if phase is Phase.LANDED else self._flight_sample_s
         due = ticked + sample
         # (Its Tello never heard: only the heartbeat goes out, so only it is a deadline.)
-        t: float | None = self.streams.next_due_s("HEARTBEAT" if self._state is None else None)
+        t: float | None = self.streams.next_due_s("HEARTBEAT" if self._quiet else None)
         if t is not None and t < due:
             due = t
         idle = self.sdk.idle
@@ -1378,8 +1394,11 @@ class Vehicle:
         self._link_ok = ok
         if ok and self._link_watch.said_ok is True:
             return  # up and said so (most ticks): the watch says nothing, no retry is due
+        if ok:
+            self._loss_told = False
         first = self._link_watch.said_ok is None
-        said = self._link_watch.update(ok, overdue=sim_s > self.boot_s + limit)
+        grounded = self.phase is Phase.LANDED and not self.armed
+        said = self._link_watch.update(ok, overdue=sim_s > self.boot_s + limit, grounded=grounded)
         if said is not None and not first:
             self._heartbeat_now = True
         self._failsafe(said)

@@ -301,6 +301,9 @@ def test_link_loss_shows_critical_and_statustext(rig) -> None:
     assert gcs.said(3, "Tello link lost")
     hb = gcs.wait("HEARTBEAT", sysid=3)
     assert hb.system_status == m.MAV_STATE_CRITICAL
+    # On its pad, disarmed, the vehicle streams its heartbeat alone once a SYS_STATUS told
+    # the loss (docs/bridge.md#a-vehicle-whose-tello-is-not-heard): ask for one.
+    gcs.command(3, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_SYS_STATUS)
     st = gcs.wait("SYS_STATUS", sysid=3)
     assert not st.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK
     assert gcs.command(3, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_DENIED

@@ -1,21 +1,27 @@
-"""The vehicle's keep-alive counts from the last datagram the transport sent its Tello, so a
-hovering drone fed one ``rc 0 0 0 0`` a second by the transport gets no ``battery?`` (four
-framed copies and four answers, with nothing in them the state's ``bat`` does not say), and
-one fed nothing (a state gap pauses the feed) still gets it KEEPALIVE_S after the last send
-(docs/tello-link.md#what-needs-a-datagram)."""
+"""The bridge's Tello traffic the field does not need. The vehicle's keep-alive counts from the
+last datagram the transport sent its Tello, so a hovering drone fed one ``rc 0 0 0 0`` a second
+by the transport gets no ``battery?`` (four framed copies and four answers, with nothing in them
+the state's ``bat`` does not say), and one fed nothing (a state gap pauses the feed) still gets
+it KEEPALIVE_S after the last send (docs/tello-link.md#what-needs-a-datagram). A Tello gone
+silent on its pad, disarmed (switched off by the crew) costs what one never heard costs: the
+heartbeat alone, once the loss is told (docs/bridge.md#a-tello-gone-silent-on-its-pad)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import pytest
 
+from bridge.mavlink_dialect import mavlink as m
 from bridge.vehicle import HOVER_RC_S, KEEPALIVE_S, Vehicle
+from gcs.link.telemetry import AIRCRAFT_SENSORS
 from sim.lockstep.clock import VirtualClock
 from sim.lockstep.loop import Lockstep
 from sim.lockstep.network import DatagramNetwork, LinkProfile
-from tests.test_bridge_vehicle import state
+from tests.test_bridge_deadlines import Drive
+from tests.test_bridge_vehicle import HOME, state
 from tests.test_silent_incumbent import _hovering_vehicle
 
 pytestmark = pytest.mark.core
@@ -80,3 +86,58 @@ def test_the_transport_says_when_it_last_sent_a_drone_a_datagram() -> None:
     loop.run_until(None, 20.0)
     assert clock.now() - d.sent_s <= HOVER_RC_S + 0.2  # fed about once a second
     assert sim.record.received("rc 0 0 0 0")
+
+
+def _recorded(d: Drive) -> list[tuple[float, Any]]:
+    """Every message ``d``'s vehicle sends, with its time."""
+    msgs: list[tuple[float, Any]] = []
+    out = d._out
+
+    def keep(outs: list[Any]) -> None:
+        msgs.extend((d.t, o.msg) for o in outs)
+        out(outs)
+
+    d._out = keep  # type: ignore[method-assign]
+    return msgs
+
+
+def test_a_tello_gone_silent_on_its_pad_gets_the_heartbeat_alone_once_the_loss_is_told() -> None:
+    """Switched off by the crew on its pad (the station's `switch_off` cue): the loss is told
+    (a WARNING, the heartbeat CRITICAL, one SYS_STATUS with the unhealthy bits), then the
+    vehicle sends its heartbeat alone, as one never heard, and keeps asking for `command`;
+    when the Tello is back every stream goes again."""
+    v = Vehicle(1, HOME, clock_speed=25.0)
+    d = Drive(v, lambda t: (0 if t < 40.0 or t >= 200.0 else -1, 90))
+    msgs = _recorded(d)
+    d.run_deadlines(199.9, {})
+    lost_s = next(t for t, msg in msgs if msg.get_type() == "STATUSTEXT")
+    # 1.5 s of wall time at 25x after the last packet (LINK_LOSS_WALL_S), at a ground sample.
+    assert 39.9 + 37.5 <= lost_s <= 39.9 + 37.5 + 1.0
+    (text,) = [msg for _, msg in msgs if msg.get_type() == "STATUSTEXT"]
+    assert (text.severity, text.text) == (m.MAV_SEVERITY_WARNING, "Tello link lost")
+    after = [(t, msg) for t, msg in msgs if t >= lost_s]
+    told = [(t, msg) for t, msg in after if msg.get_type() == "SYS_STATUS"]
+    assert len(told) == 1 and not told[0][1].onboard_control_sensors_health & AIRCRAFT_SENSORS
+    later = {msg.get_type() for t, msg in after if t > told[0][0]}
+    assert later == {"HEARTBEAT"}
+    beats = [msg for t, msg in after if msg.get_type() == "HEARTBEAT"]
+    assert len(beats) >= 120 and {b.system_status for b in beats} == {m.MAV_STATE_CRITICAL}
+    assert [t for t, text in d.sdk if t > lost_s and text == "command"]  # still asked for
+    d.run_deadlines(202.0, {}, start_s=200.0)
+    back = {msg.get_type() for t, msg in msgs if t >= 200.0}
+    assert {"SYS_STATUS", "BATTERY_STATUS", "EXTENDED_SYS_STATE"} <= back
+    assert "Tello link regained" in v.statustexts and v.link_ok
+
+
+def test_a_tello_lost_in_the_air_keeps_every_stream_and_is_critical() -> None:
+    v = _hovering_vehicle()  # flying its mission at speed 1, the last state at 4.0 s
+    msgs: list[tuple[float, Any]] = []
+    t = 4.0
+    while t < 20.0:
+        t = round(t + 0.1, 6)
+        msgs += [(t, o.msg) for o in v.tick(t, t)]
+        v.take_sdk()
+    (text,) = [msg for _, msg in msgs if msg.get_type() == "STATUSTEXT"]
+    assert (text.severity, text.text) == (m.MAV_SEVERITY_CRITICAL, "Tello link lost")
+    late = {msg.get_type() for t, msg in msgs if t > 12.0}
+    assert {"HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "GLOBAL_POSITION_INT"} <= late
