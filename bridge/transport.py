@@ -344,6 +344,9 @@ class TransportCore:
         if not outs:
             return
         now = self.clock.now()
+        # With no listener (a lockstep run's transport), no event is made to tell nobody:
+        # a frozen TransportEvent per output was most of this call.
+        tell = bool(self._listeners)
         events: list[TransportEvent] = []
         for out in outs:
             if isinstance(out, Send):
@@ -351,23 +354,28 @@ class TransportCore:
                     for data in _datagrams(out):
                         self._send_datagram(data, d.address)
                     d.sent_s = now
-                events.append(
-                    TransportEvent("send", d.address, now, text=out.text, attempt=out.attempt,
-                                   keepalive=out.keepalive, frame_index=out.frame_index)
-                )  # fmt: skip
+                if tell:
+                    events.append(
+                        TransportEvent("send", d.address, now, text=out.text,
+                                       attempt=out.attempt, keepalive=out.keepalive,
+                                       frame_index=out.frame_index)
+                    )  # fmt: skip
             elif isinstance(out, Completed):
                 if isinstance(out.token, Future) and not out.token.done():
                     out.token.set_result(out.reply)
-                events.append(
-                    TransportEvent("reply", d.address, now, text=out.reply.command,
-                                   reply=out.reply, keepalive=out.token is None)
-                )  # fmt: skip
+                if tell:
+                    events.append(
+                        TransportEvent("reply", d.address, now, text=out.reply.command,
+                                       reply=out.reply, keepalive=out.token is None)
+                    )  # fmt: skip
             elif isinstance(out, Dropped):
                 d.dropped.append(out)
-                events.append(
-                    TransportEvent("drop", d.address, now, text=out.text, reason=out.reason)
-                )
-        self._tell(events)
+                if tell:
+                    events.append(
+                        TransportEvent("drop", d.address, now, text=out.text, reason=out.reason)
+                    )
+        if events:
+            self._tell(events)
 
     def _tell(self, events: list[TransportEvent]) -> None:
         with self._lock:

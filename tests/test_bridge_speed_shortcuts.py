@@ -236,3 +236,28 @@ def _random_judged(rng: random.Random) -> str:
     if rng.random() < 0.9:
         pairs.append(f"h:{rng.choice((0, 10, 60, 100, 160, 400, 900))}")
     return ";".join(pairs) + ";"
+
+
+def _flown(listen: bool) -> tuple[object, list[str], list[tuple[str, float, int]]]:
+    heard: list[str] = []
+    with LockstepStack(2, speed=25.0, seed=1) as stack:
+        stack.gcs_link()
+        tp = stack.transport
+        assert tp is not None
+        if listen:
+            tp.add_listener(lambda ev: heard.append(f"{ev.kind} {ev.text}"))
+        stack.loop.run_until(None, 20.0)
+        drones = [(d._matcher.state.value, d._matcher.last_activity_s, len(d.dropped))
+                  for d in tp.drones]  # fmt: skip
+        return repr(stack.evidence()), heard, drones
+
+
+def test_with_no_listener_the_transport_makes_no_events_and_changes_nothing_else() -> None:
+    """_deliver makes a TransportEvent only for a listener: flown with one and without one,
+    the SITL's records and traces and each matcher are the same, and the listener heard
+    every send and reply."""
+    quiet, none_heard, quiet_drones = _flown(listen=False)
+    told, heard, told_drones = _flown(listen=True)
+    assert quiet == told and quiet_drones == told_drones and not none_heard
+    assert sum(h.startswith("send ") for h in heard) >= 4
+    assert sum(h.startswith("reply ") for h in heard) >= 2
