@@ -135,8 +135,10 @@ __all__ = [
     "DutyError",
     "DutyInput",
     "DutyState",
+    "HoldDescent",
     "Launch",
     "Release",
+    "Resume",
     "SendHome",
     "StationGeom",
     "VehicleAction",
@@ -158,6 +160,11 @@ LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
 PAD_DRIFT_M = 0.5
 # A height at which a drone has certainly left its pad (the ToF reads ~0.1 m on the ground).
 LEFT_GROUND_M = 0.3
+# A drone held before its descent at its hold point flies on once the column is clear by
+# this much more than the slack it was held with.
+HOLD_OUT_HYSTERESIS_S = 1.0
+# Its mission's items from its climb's end to its level leg's (planner.mission.SortieSeq).
+_TO_HOLD_SEQS = (SortieSeq.SPEED, SortieSeq.TO_HOLD)
 NEAR_PADS_RULE = replace(PLAN_RULE, horizontal_m=PLAN_RULE.horizontal_m + PAD_DRIFT_M)
 # The dispatcher's position is the last LOCAL_POSITION_NED, streamed at 1 Hz
 # (gcs.link.telemetry.STREAM_RATES_HZ): up to this old when it is read.
@@ -318,6 +325,12 @@ class Duty:
     # The layer the plan flies it on (None: no paths): tried first at launch, since the plan
     # chose it against every other sortie's whole path (a return that crosses another).
     plan_layer_m: float | None = None
+    # Told to hold where it is (PX4 Hold) before its descent at its hold point, because a
+    # drone's way home crosses that column as now seen (docs/separation.md#the-hand-over),
+    # since when, and the word to fly on sent but its vehicle not yet seen back in Mission.
+    held_out_s: float | None = None
+    resuming: bool = False
+    held_total_s: float = 0.0  # ... and how long such holds lasted before this one
 
 
 @dataclass(frozen=True)
@@ -372,7 +385,19 @@ class Release(VehicleAction):
     after: tuple[Duty, ...] = ()
 
 
-Action = Launch | SendHome | Release
+class HoldDescent(VehicleAction):
+    """Hold where it is (PX4 Hold: the Tello finishes the move it flies, then hovers on its
+    layer) instead of descending at its hold point: ``behind``'s way home crosses that
+    column."""
+
+    behind: str
+
+
+class Resume(VehicleAction):
+    """Fly on with its mission (Mission mode, from the item it held in)."""
+
+
+Action = Launch | SendHome | Release | HoldDescent | Resume
 
 
 @dataclass(frozen=True)
@@ -411,6 +436,10 @@ class DispatchConfig:
     # lit on station, as its battery allows, at most this long past its time (the landing
     # sequence, docs/separation.md#landings); then it goes anyway.
     land_hold_max_s: float = 45.0
+    # A drone on its way out holds on its layer before descending at its hold point while a
+    # way home crosses that column (the descent check, docs/separation.md#the-hand-over), at
+    # most this long; then it descends anyway (a way home that never comes, a stale path).
+    descent_hold_max_s: float = 15.0
     # The energy model a duty's legs are priced with (planner.timeline.flight_profile, as the
     # plan's); None: the stations' plan profiles only.
     energy: EnergyModel | None = None
@@ -578,6 +607,10 @@ class Dispatcher:
             seq = SortieSeq.EXIT
             self._retime(d, now_s, exit=True)
             d.exit_sent = True
+        elif d.held_out_s is not None:
+            # In Hold (or maybe still): a jump moves its mission's item and flies nothing.
+            seq = None
+            d.held_out_s, d.resuming = None, False
         elif d.state in (DutyState.LAUNCHED, DutyState.OUTBOUND, DutyState.HOLDING):
             seq = SortieSeq.TO_PAD
         else:
@@ -616,6 +649,7 @@ class Dispatcher:
                 out += self._recovered(d, vehicles.get(d.vehicle), tel_now_s)
         out += self._held_homes(now_s)
         if not self.stopping:
+            out += self._descents(now_s)
             out += self._swaps(now_s, vehicles)
             # (Sorted only when one is due: nothing changes a duty before one launches.)
             due = any(d.state is DutyState.PENDING and d.launch_at_s <= now_s for d in self.duties)
@@ -965,6 +999,12 @@ class Dispatcher:
         assert v is not None
         in_air = v.flying
         d.mode = v.mode
+        if (
+            d.held_out_s is not None
+            and v.mode == Px4Mode.MISSION
+            and (d.resuming or (v.mission_seq or 0) > SortieSeq.TO_HOLD)
+        ):
+            self._flies_on(d, now_s)  # in its mission again, or descending: not held
         if in_air:
             d.was_airborne = True
         # No height reported (a link without local positions): its landed state stands in.
@@ -982,6 +1022,7 @@ class Dispatcher:
             and d.launched_at_s is not None
             and now_s - d.launched_at_s > self.config.abort_after_s
             and v.mode != Px4Mode.MISSION
+            and d.held_out_s is None  # held by the station before its descent (Hold)
             and not self._on_station(st, v, d)  # holding there, lit: on station (below)
         ):
             # The vehicle dropped its mission on the way out or beside the station (a failed
@@ -1259,6 +1300,103 @@ class Dispatcher:
         if (d.id, "exit") not in self._held_noted:  # once: it is sent again every tick
             self._held_noted.add((d.id, "exit"))
             self._say("exit_refused", d)
+
+    # -- the descent at the hold point
+
+    def _descents(self, now_s: float) -> list[Action]:
+        """A drone on its way out holds on its layer, before its descent at its hold point,
+        while the way home of a drone already sent home crosses that column (both paths as
+        their telemetry now shows them, ``launch_slack_s`` of timing error); it flies on once
+        the column is clear, or after ``descent_hold_max_s`` in all. The way home was checked
+        against it once, as its exit went (:meth:`_home_waits`), and its own link may lose
+        it seconds after that (seen: fuzz three-stations seed 525, a climb's four copies
+        lost 4.9 s, the descent then through the layer a way home flew past the column on,
+        0.91 m apart). Holding the relief, not the drone going home: that one flies on
+        what its battery has left, the relief on a full one."""
+        out: list[Action] = []
+        homing: list[Duty] | None = None
+        cap_s = self.config.descent_hold_max_s
+        for r in self.duties:
+            if r.state is not DutyState.OUTBOUND or r.vehicle is None or r.home_ordered:
+                continue
+            if r.resuming:
+                continue  # told to fly on; _follow sees it back in Mission
+            held = r.held_out_s is not None
+            if not held:
+                v = self._seen.get(r.vehicle)
+                # Only on its level leg to above its hold point, in its mission: a Hold then
+                # stops it there on its layer, the descent all that is left when it flies
+                # on (held on its climb, the level leg would be added to the wait).
+                if (
+                    r.held_total_s >= cap_s
+                    or v is None
+                    or v.mission_seq not in _TO_HOLD_SEQS
+                    or v.mode != Px4Mode.MISSION
+                ):
+                    continue
+            if homing is None:
+                homing = [
+                    x for x in self.duties
+                    if x.state in _ACTIVE and (x.home_ordered or x.state is DutyState.RETURNING)
+                    and x.vehicle is not None and x.track is not None and x.track.points
+                ]  # fmt: skip
+            # Once held, clear by a little more before it flies on: a forecast at the edge
+            # of the slack would let it go and stop it again tick after tick.
+            slack_s = self.config.launch_slack_s + (HOLD_OUT_HYSTERESIS_S if held else 0.0)
+            x = self._column_crossed(r, now_s, homing, slack_s) if homing else None
+            if not held:
+                if x is not None:
+                    r.held_out_s = now_s
+                    out.append(HoldDescent(r, r.vehicle, x.id))
+                    self._say("hold_descent", r, behind=x.id)
+                continue
+            assert r.held_out_s is not None
+            held_s = now_s - r.held_out_s
+            if x is None or r.held_total_s + held_s >= cap_s:
+                r.resuming = True
+                out.append(Resume(r, r.vehicle))
+                self._say("descend", r, held_s=round(held_s, 1), behind=x.id if x else "")
+        return out
+
+    def _column_crossed(
+        self, r: Duty, now_s: float, homing: Sequence[Duty], slack_s: float
+    ) -> Duty | None:
+        """The first of ``homing`` whose way home, as now seen, meets ``r``'s descent at its
+        hold point as now seen (from where it is, were it to fly on now), by the planning
+        rule: the column is the hold point's, not a pad's, so the pads' drift
+        (:data:`NEAR_PADS_RULE`) is the landing sequence's to keep, not this check's (a
+        neighbour landing on its pad 1.4 m from the column held a relief 15 s, seed 525).
+        One flying the same layer as ``r`` does not count: holding there would be in its
+        way."""
+        g = r.geometry
+        if g is None or r.track is None or not r.track.points:
+            return None
+        column = _descent_of(self._track_seen(r, now_s), g, now_s)
+        if column is None:
+            return None
+        for x in homing:
+            if x is r or abs(x.layer_m - r.layer_m) < 0.5:
+                continue
+            seen = self._track_seen(x, now_s)
+            if first_conflict(PLAN_RULE, column, seen, slack_s=slack_s):
+                return x
+        return None
+
+    def hold_refused(self, d: Duty) -> None:
+        """The vehicle did not take ``d``'s Hold: it flies on with its mission."""
+        if d.held_out_s is not None and not d.resuming:
+            d.held_out_s = None
+
+    def resume_refused(self, d: Duty) -> None:
+        """The vehicle did not take ``d``'s word to fly on: it is still held, and told again
+        at the next tick."""
+        d.resuming = False
+
+    def _flies_on(self, d: Duty, now_s: float) -> None:
+        """``d`` is seen back in its mission after a hold before its descent."""
+        if d.held_out_s is not None:
+            d.held_total_s += now_s - d.held_out_s
+        d.held_out_s, d.resuming = None, False
 
     # -- the landing sequence
 
@@ -1855,6 +1993,22 @@ class Dispatcher:
 
 
 # --- building the dispatcher's inputs from a plan -------------------------------------------
+
+
+def _descent_of(track: Track, geom: SortieGeometry, now_s: float) -> Track | None:
+    """The piece of a drone's way out ``track`` that descends from its layer to the station's
+    height at its hold point (None if that is behind it by ``now_s``)."""
+    hx, hy = geom.hold
+    pts = track.points
+    for i in range(1, len(pts)):
+        b = pts[i]
+        if b.t_s < now_s or abs(b.z_m - geom.altitude_m) > 0.05:
+            continue
+        if math.hypot(b.x_m - hx, b.y_m - hy) > 0.05:
+            continue
+        a = pts[i - 1]
+        return Track(track.name, (a, b)) if a.z_m > b.z_m + 0.05 else None
+    return None
 
 
 def track_from(track: Track, t_s: float) -> Track:

@@ -21,9 +21,10 @@ from gcs.link.command_tx import (
     mission_current_command,
     mission_start_command,
     rtl_command,
+    set_mode_command,
 )
 from gcs.link.mavlink_gcs import GcsLink
-from gcs.link.mavlink_ids import mavlink
+from gcs.link.mavlink_ids import Px4Mode, mavlink
 from gcs.link.telemetry import LandedState
 from gcs.run.dispatch import (
     DECIDED_ON,
@@ -31,8 +32,10 @@ from gcs.run.dispatch import (
     DispatchConfig,
     Dispatcher,
     Duty,
+    HoldDescent,
     Launch,
     Release,
+    Resume,
     SendHome,
     duty_mission,
     landing_floor_pct,
@@ -152,6 +155,9 @@ class Orchestrator:
         self.first_takeoff_wall_s: float | None = None
         self._exits: dict[str, Future[CommandOutcome]] = {}  # exit jumps not yet answered
         self._moves_in: dict[str, Future[CommandOutcome]] = {}  # ... and move-in jumps
+        # Holds before a descent and the words to fly on, not yet answered (by duty id).
+        self._holds: dict[str, tuple[Duty, Future[CommandOutcome]]] = {}
+        self._resumes: dict[str, tuple[Duty, Future[CommandOutcome]]] = {}
         # Reliefs whose incumbents' exits are not yet answered: the bridge answers an exit
         # once it is seen flying (docs/station.md#an-exit-answered-once-it-flies), which may
         # take seconds on a lossy link, and the run goes on ticking meanwhile.
@@ -589,6 +595,8 @@ class Orchestrator:
             elif isinstance(act, Release):
                 self._parked.append(act)  # released once the incumbents' exits are answered
                 self._release_answered()
+            elif isinstance(act, HoldDescent | Resume):
+                self._hold_or_resume(act)
             else:
                 self._send_home(act)
 
@@ -654,6 +662,16 @@ class Orchestrator:
                 for d in disp.duties:
                     if d.id == duty_id:
                         disp.move_in_refused(d)
+        # A Hold refused: the drone flies on. A word to fly on not taken (refused, or no
+        # answer: a drone left in Hold would hover there): it is said again.
+        for duty_id in [k for k, (_, f) in self._holds.items() if f.done()]:
+            d, f = self._holds.pop(duty_id)
+            if f.result().result in _REFUSED:
+                disp.hold_refused(d)
+        for duty_id in [k for k, (_, f) in self._resumes.items() if f.done()]:
+            d, f = self._resumes.pop(duty_id)
+            if not f.result().ok:
+                disp.resume_refused(d)
 
     def _send_home_all(self, actions: Sequence[Action]) -> None:
         """Carry out a stop's actions (only ever SendHome: they need no waiting)."""
@@ -670,6 +688,25 @@ class Orchestrator:
         fut = self.link.command(act.vehicle, spec)
         if act.seq == SortieSeq.EXIT:
             self._exits[act.duty.id] = fut
+
+        def acked(f: Future[CommandOutcome]) -> None:
+            self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command=name,
+                      ok=f.result().ok, reason=f.result().reason)  # fmt: skip
+
+        fut.add_done_callback(acked)
+
+    def _hold_or_resume(self, act: HoldDescent | Resume) -> None:
+        """Hold a drone on its way out before its descent (PX4 Hold), or let it fly on
+        (Mission: the bridge goes on from the item it held in)."""
+        hold = isinstance(act, HoldDescent)
+        if isinstance(act, HoldDescent):
+            self.note("hold_descent", duty=act.duty.id, vehicle=act.vehicle, behind=act.behind)
+        else:
+            self.note("resume", duty=act.duty.id, vehicle=act.vehicle)
+        mode = Px4Mode.HOLD if hold else Px4Mode.MISSION
+        fut = self.link.command(act.vehicle, set_mode_command(mode))
+        (self._holds if hold else self._resumes)[act.duty.id] = (act.duty, fut)
+        name = mode.name
 
         def acked(f: Future[CommandOutcome]) -> None:
             self.note("ack", duty=act.duty.id, vehicle=act.vehicle, command=name,
