@@ -60,6 +60,9 @@ Rules, applied every tick:
 5. **Landing sequence** (docs/separation.md#landings): a lit drone due home (its off time,
    the stop) whose way home would meet a neighbour's landing or takeoff stays lit until it
    is clear, as its battery allows.
+6. **Descent at the hold point**: a drone on its level leg to above its hold point holds
+   there on its layer (Hold) while a way home crosses its column as now seen, and flies on
+   once it is clear (docs/separation.md#the-hand-over).
 
 Times inside the dispatcher are run seconds (0 = the run's first takeoff slot), the plan's
 time base.
