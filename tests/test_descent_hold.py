@@ -121,8 +121,9 @@ def test_a_relief_holds_above_its_hold_point_while_a_way_home_crosses_its_column
     # Held on its level leg, before the descent that would have met x at 14 s on 3.4 m.
     assert holds and 9.0 <= holds[0] < 12.5, acts
     assert len(holds) == 1 and len(resumes) == 1, acts
-    # On once x is past the column by the slack (3 s) and a little more, not before.
-    assert 17.0 <= resumes[0] <= 19.5, acts
+    # On once x is past the column (out of the planning rule's 1.25 m of it from 15.25 s),
+    # judged with 1 s of timing error: the descent starts as it is told.
+    assert 15.25 <= resumes[0] <= 16.5, acts
     # A drone held in Hold by the station is not one that dropped its mission.
     assert r.state is not DutyState.RETURNING
     assert not any(isinstance(a, SendHome) for _, a in acts)

@@ -163,9 +163,11 @@ LAUNCH_ATTEMPTS = 3  # launches of one duty that may fail before it is given up
 PAD_DRIFT_M = 0.5
 # A height at which a drone has certainly left its pad (the ToF reads ~0.1 m on the ground).
 LEFT_GROUND_M = 0.3
-# A drone held before its descent at its hold point flies on once the column is clear by
-# this much more than the slack it was held with.
-HOLD_OUT_HYSTERESIS_S = 1.0
+# A drone held before its descent at its hold point flies on once its descent from now
+# is clear of the way home by this much timing error (it was held with launch_slack_s,
+# its own arrival above the hold point then still ahead): held by the full slack, seed 45's
+# relief waited until the drone it relieved had to go, its users dark 3.4 s.
+FLY_ON_SLACK_S = 1.0
 # Its mission's items from its climb's end to its level leg's (planner.mission.SortieSeq).
 _TO_HOLD_SEQS = (SortieSeq.SPEED, SortieSeq.TO_HOLD)
 NEAR_PADS_RULE = replace(PLAN_RULE, horizontal_m=PLAN_RULE.horizontal_m + PAD_DRIFT_M)
@@ -1331,7 +1333,7 @@ class Dispatcher:
                 # stops it there on its layer, the descent all that is left when it flies
                 # on (held on its climb, the level leg would be added to the wait).
                 if (
-                    r.held_total_s >= cap_s
+                    r.held_total_s > 0.0  # held once on this way out, and flown on
                     or v is None
                     or v.mission_seq not in _TO_HOLD_SEQS
                     or v.mode != Px4Mode.MISSION
@@ -1343,9 +1345,9 @@ class Dispatcher:
                     if x.state in _ACTIVE and (x.home_ordered or x.state is DutyState.RETURNING)
                     and x.vehicle is not None and x.track is not None and x.track.points
                 ]  # fmt: skip
-            # Once held, clear by a little more before it flies on: a forecast at the edge
-            # of the slack would let it go and stop it again tick after tick.
-            slack_s = self.config.launch_slack_s + (HOLD_OUT_HYSTERESIS_S if held else 0.0)
+            # Held above its hold point, its descent starts as it is told to fly on: only
+            # the way home's timing is still uncertain, over the few seconds to come.
+            slack_s = FLY_ON_SLACK_S if held else self.config.launch_slack_s
             x = self._column_crossed(r, now_s, homing, slack_s) if homing else None
             if not held:
                 if x is not None:
@@ -1380,7 +1382,9 @@ class Dispatcher:
         for x in homing:
             if x is r or abs(x.layer_m - r.layer_m) < 0.5:
                 continue
-            seen = self._track_seen(x, now_s)
+            # Its way home from now: what it already flew (its path as seen has it) meets
+            # nothing any more, so a relief flies on as soon as it is past the column.
+            seen = track_from(self._track_seen(x, now_s), now_s)
             if first_conflict(PLAN_RULE, column, seen, slack_s=slack_s):
                 return x
         return None
