@@ -715,6 +715,8 @@ class Dispatcher:
                 continue
             if state not in _AIRBORNE_LIGHTING or d.home_ordered:
                 continue
+            if d.held_out_s is not None:
+                return -math.inf  # held before its descent: flies on as the way home passes
             # (Between two readings the forecast's must-leave only moves later: the bound
             # it is forecast at drains faster than the fit, so waking at the last one is
             # never late, and an early leave is found only as a reading comes in.)
