@@ -5,17 +5,17 @@ exit went; the relief's own link then lost its climb for 4.9 s and it descended 
 layer the way home flew past the column on (fuzz three-stations seed 525: 0.91 m apart,
 0.51 m in height).
 
-Sans-I/O: a dispatcher fed telemetry along two hand-made paths; and the lockstep stack under
-seed 525's command loss alone (`--faults 0`), judged from the SITL's truth."""
+Sans-I/O: a dispatcher fed telemetry along two hand-made paths. Seed 525 itself passes on
+main since a framed motion that never started goes again after 0.5 s (its lost climb no
+longer lags 4.9 s: docs/tello-link.md#a-framed-motion-that-never-started), so its lockstep
+replay no longer fails without the hold; the lag after the exit's check that the hold
+answers can still come of late or lost replies."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gcs.fuzz.engine import load_scene, run_seed
 from gcs.link.mavlink_ids import Px4Mode
 from gcs.link.telemetry import LandedState, VehicleTelemetry
 from gcs.run.dispatch import (
@@ -34,8 +34,6 @@ from planner.deconflict import SortieGeometry, Track, Waypoint, sortie_track
 from planner.mission import SortieSeq
 
 pytestmark = pytest.mark.core
-
-THREE_STATIONS = Path(__file__).parent.parent / "gcs" / "fuzz" / "scenes" / "three-stations.json"
 
 # Station A with its hold point 1.5 m south of it; the relief r flies out from its pad at the
 # origin on the 5.2 m layer. The drone x going home from station B flies the 3.4 m layer
@@ -134,14 +132,3 @@ def test_a_relief_holds_above_its_hold_point_while_a_way_home_crosses_its_column
 def test_a_relief_on_the_layer_the_way_home_flies_does_not_hold_in_its_way() -> None:
     acts, _, _ = _fly(5.2)
     assert not any(isinstance(a, HoldDescent) for _, a in acts), acts
-
-
-@pytest.mark.core
-def test_three_stations_seed_525_command_loss_descends_clear_of_a_way_home() -> None:
-    """The lockstep stack under seed 525's 21 % command loss alone: S3#2's drone4 goes home
-    on the 4.28 m layer past S2's hold column; S2#3's drone5 lost all four copies of its
-    climb's second `up` (re-sent 4.9 s later) and descended at its hold point through that
-    layer as drone4 passed (0.91 m across, 0.51 m in height). Now it holds above its hold
-    point until the way home is past."""
-    r = run_seed(load_scene(THREE_STATIONS), 525, "default", kept=[0])
-    assert r.passed, [v.line() for v in r.violations]
