@@ -5,6 +5,7 @@ Addresses: each test's SITL drones live in the block the ``loopback`` fixture ha
 
 from __future__ import annotations
 
+import math
 import socket
 import threading
 from typing import Any
@@ -16,6 +17,7 @@ from bridge.transport import ReplyKind, TelloTransport, TransportError
 from planner.clock import sim_clock
 from planner.errors import SkylampError
 from sim.faults import FaultPlan
+from sim.server import SimDrone
 from sim.swarm import Swarm, SwarmConfig
 from tests.loopback import LoopbackBlock
 
@@ -125,19 +127,38 @@ def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again(
 ) -> None:
     """The link dies during a move: no reply, no state. Timeout, and the move is not repeated.
     (Plain firmware; a framed drone is sent the same index again, which is safe.)"""
-    with _transport() as tp:
-        faults = FaultPlan(seed=1, link_loss_at_s=7.0)  # the clock starts at 0 with tp
-        with _swarm(tp, 1, loopback.ip(61), faults=faults, hardware="TELLO") as swarm:
-            sim = swarm.drones[0]
-            d = tp.drone(sim.address)
-            assert d.send("command").ok
-            assert d.send("takeoff").ok
-            r = d.send("forward 200")
-            assert r.kind is ReplyKind.TIMEOUT, r
-            # At most the travel copy (sent while the first would still fly, had it arrived:
-            # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout.
-            assert r.attempts <= 2
-            assert len(sim.record.received("forward 200")) <= 1
+    with _transport() as tp, _swarm(tp, 1, loopback.ip(61), hardware="TELLO") as swarm:
+        sim = swarm.drones[0]
+        _lose_the_link_halfway_through(sim, "forward 200")
+        d = tp.drone(sim.address)
+        assert d.send("command").ok
+        assert d.send("takeoff").ok
+        r = d.send("forward 200")
+        assert r.kind is ReplyKind.TIMEOUT, r
+        # The move started and the link died during it (the SITL's truth, not the reply).
+        (move,) = sim.record.motions("forward 200")
+        assert all(rep.dropped for rep in sim.record.replies if rep.command_index == move.index)
+        # At most the travel copy (sent while the first would still fly, had it arrived:
+        # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout.
+        assert r.attempts <= 2
+        assert len(sim.record.received("forward 200")) <= 1
+
+
+def _lose_the_link_halfway_through(sim: SimDrone, move: str) -> None:
+    """Kill ``sim``'s link (nothing heard, nothing answered) halfway through ``move``, timed
+    from the moment the SITL starts it. A fixed clock time raced the drone's progress: on a
+    loaded machine the takeoff had not finished by then. This runs on the SITL's I/O thread,
+    inside the datagram's delivery, so it holds whatever the load."""
+    feed = sim.model.feed
+
+    def feed_then_plan_the_loss(text: str, now_s: float, peer: Any = None) -> Any:
+        sends = feed(text, now_s, peer)
+        end_s = sim.model.next_end_s()
+        if text.strip() == move and sim.link.plan.link_loss_at_s is None and end_s != math.inf:
+            sim.link.plan = sim.link.plan.with_(link_loss_at_s=(now_s + end_s) / 2)
+        return sends
+
+    sim.model.feed = feed_then_plan_the_loss  # type: ignore[method-assign]
 
 
 def test_two_transports_coexist_and_close_cleanly(loopback: LoopbackBlock) -> None:
