@@ -10,6 +10,8 @@ from typing import Any
 
 import pytest
 
+from gcs.link.mavlink_gcs import GcsLink
+from gcs.link.telemetry import LandedState
 from gcs.run.orchestrator import Orchestrator
 from gcs.run.pipeline import RunOptions, default_sim_drones, fly_scenario
 from gcs.sitl.lockstep import LockstepStack
@@ -97,15 +99,35 @@ def test_nothing_on_the_lockstep_path_reads_the_wall_clock_or_sleeps(
 def test_the_realtime_edges_fly_the_scene_as_the_lockstep_path_does(tmp_path: Path) -> None:
     # --realtime keeps threads, loopback sockets and a scaled clock; the per-step logic is
     # shared, so a fault-free scene flies the same duties on the same vehicles either way.
+    # Which vehicles the station admits is the realtime run's one input that depends on the
+    # machine: it admits the first vehicle heard plus those heard within 3 simulated s after
+    # it (0.12 s of wall at 25x), so on a loaded machine drone 1 can miss it and the duty goes
+    # to drone 2. The realtime station starts once the link shows every drone ready (an
+    # observed event, as a crew waits for every drone to be on), so both runs choose from the
+    # same three.
+    n = 3
+
+    def every_drone_ready(link: GcsLink) -> None:
+        def ready() -> bool:
+            vs = dict(link.telemetry.vehicles)
+            return len(vs) == n and all(
+                v.battery_pct is not None and v.landed_state is not LandedState.UNDEFINED
+                for v in vs.values()
+            )
+
+        # The bound only ends a hang (a drone that never answers): simulated s, not a race.
+        assert link.wait_for(ready, 3600.0), f"not every one of {n} drones ready on the link"
+
     reports = [
         fly_scenario(
             dict(SCENE),
             RunOptions(
                 runs_dir=str(tmp_path / name),
-                sim_drones=3,
+                sim_drones=n,
                 speed=25.0,
                 figures=False,
                 realtime=realtime,
+                on_link=every_drone_ready if realtime else None,
             ),
         )  # fmt: skip
         for name, realtime in (("lockstep", False), ("realtime", True))
