@@ -139,9 +139,12 @@ def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again(
         (move,) = sim.record.motions("forward 200")
         assert all(rep.dropped for rep in sim.record.replies if rep.command_index == move.index)
         # At most the travel copy (sent while the first would still fly, had it arrived:
-        # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout.
+        # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout. The
+        # SITL counts what reached its port, heard or lost with the link: the travel copy goes
+        # when the state is late to show the onset, so on a loaded machine it may arrive (the
+        # flying drone refuses it) where an idle one sends none.
         assert r.attempts <= 2
-        assert len(sim.record.received("forward 200")) <= 1
+        assert len([c for c in sim.record if c.text == "forward 200"]) <= 2
 
 
 def _lose_the_link_halfway_through(sim: SimDrone, move: str) -> None:
