@@ -650,7 +650,17 @@ class _Evidence:
         """No speed, height or heading change since then (None: not still)."""
         return self.still.since_s if self.still is not None else None
 
-    def add(self, s: TelloState, config: MatcherConfig) -> None:
+    def add(
+        self,
+        s: TelloState,
+        config: MatcherConfig,
+        speeds: tuple[float, float] | None = None,
+    ) -> None:
+        """Take sample ``s``; ``speeds`` is its ``_speeds_cm_s`` if the caller has it.
+
+        (Every state packet passes here while a command is watched: the running maxima are
+        compares, each keeping the old value on a tie as ``max`` does, and each field is
+        read once.)"""
         t = s.received_at_s
         if t < self.sent_s:
             return
@@ -658,39 +668,60 @@ class _Evidence:
             self.baseline = s  # no sample before the send: compare with the first one after
         prev = self._prev or self.baseline
         before = self.last_s if self.last_s else self.sent_s
-        self.max_gap_s = max(self.max_gap_s, t - before)
+        gap = t - before
+        if gap > self.max_gap_s:
+            self.max_gap_s = gap
         self.samples += 1
-        self.first_s = t if self.first_s is None else self.first_s
+        if self.first_s is None:
+            self.first_s = t
         self.last_s = t
-        ground, speed = _speeds_cm_s(s, config)
-        self.max_speed_cm_s = max(self.max_speed_cm_s, speed)
-        self.max_ground_cm_s = max(self.max_ground_cm_s, ground)
+        ground, speed = _speeds_cm_s(s, config) if speeds is None else speeds
+        if speed > self.max_speed_cm_s:
+            self.max_speed_cm_s = speed
+        if ground > self.max_ground_cm_s:
+            self.max_ground_cm_s = ground
         if prev is not None and s.velocity is not None:
             self.path_cm += ground * min(max(0.0, t - prev.received_at_s), 0.5)
         if self.onset_from_s + MOTION_ONSET_S <= t < self.sent_s + self.min_travel_s:
             self.still_in_onset_window |= ground <= self.moving_cm_s
-        if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
-            d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
-            self.turned_deg += abs(d)
-            self.turn_signed_deg += d
-            self.max_cw_deg = max(self.max_cw_deg, self.turn_signed_deg)
-            self.max_ccw_deg = max(self.max_ccw_deg, -self.turn_signed_deg)
-        if s.height_cm is not None:
-            self.min_height_cm = min(self.min_height_cm, s.height_cm)
+        yaw = s.yaw_deg
+        if prev is not None and yaw is not None:
+            prev_yaw = prev.yaw_deg
+            if prev_yaw is not None:
+                d = (yaw - prev_yaw + 180.0) % 360.0 - 180.0
+                self.turned_deg += abs(d)
+                signed = self.turn_signed_deg + d
+                self.turn_signed_deg = signed
+                if signed > self.max_cw_deg:
+                    self.max_cw_deg = signed
+                if -signed > self.max_ccw_deg:
+                    self.max_ccw_deg = -signed
+        height = s.height_cm
+        if height is not None and height < self.min_height_cm:
+            self.min_height_cm = height
         base = self.baseline
         if base is not None:
-            if s.height_cm is not None and base.height_cm is not None:
-                dh = s.height_cm - base.height_cm
-                self.max_dh_cm = max(self.max_dh_cm, abs(dh))
-                self.max_up_cm = max(self.max_up_cm, dh)
-                self.max_down_cm = max(self.max_down_cm, -dh)
-            if s.motor_time_s is not None and base.motor_time_s is not None:
-                self.motor_dt_s = max(self.motor_dt_s, s.motor_time_s - base.motor_time_s)
+            base_height = base.height_cm
+            if height is not None and base_height is not None:
+                dh = height - base_height
+                if abs(dh) > self.max_dh_cm:
+                    self.max_dh_cm = abs(dh)
+                if dh > self.max_up_cm:
+                    self.max_up_cm = dh
+                if -dh > self.max_down_cm:
+                    self.max_down_cm = -dh
+            motor, base_motor = s.motor_time_s, base.motor_time_s
+            if motor is not None and base_motor is not None:
+                motor_dt = motor - base_motor
+                if motor_dt > self.motor_dt_s:
+                    self.motor_dt_s = motor_dt
             p0, p1 = base.pad_position_cm, s.pad_position_cm
             if p0 is not None and p1 is not None:
-                self.pad_moved_cm = max(self.pad_moved_cm, math.dist(p0, p1))
+                moved = math.dist(p0, p1)
+                if moved > self.pad_moved_cm:
+                    self.pad_moved_cm = moved
         assert self.still is not None
-        self.still.add(t, speed, s.height_cm or 0.0, s.yaw_deg or 0.0)
+        self.still.add(t, speed, height or 0.0, yaw or 0.0)
         self._prev = s
 
     def add_height_read(self, t: float, height_cm: float) -> bool:
@@ -1044,16 +1075,17 @@ class TelloMatcher:
     @_transition("state")
     def receive_state(self, sample: TelloState) -> list[Output]:
         """A parsed state packet (stamped with its arrival time)."""
-        self._check("state")
+        # (The table check is the `_transition` wrapper's.)
         self._seen_s = max(self._seen_s, sample.received_at_s)
         prev = self.last_state
         self.last_state = sample
         if sample.battery_pct is not None:
             self.battery_pct = sample.battery_pct
-        self._track_stillness(sample)
+        speeds = _speeds_cm_s(sample, self.config)  # once: the gate and the evidence take it
+        self._track_stillness(sample, speeds[1])
         f = self._inflight
         if f is not None and _watched(f.cmd):
-            f.evidence.add(sample, self.config)
+            f.evidence.add(sample, self.config, speeds)
         if f is not None and f.refused_s is not None:
             return self._retry_refused(f, sample.received_at_s)
         if f is None and self._queue:
@@ -1064,7 +1096,7 @@ class TelloMatcher:
             and self.config.hover_rc_s is not None
             and sample.received_at_s - prev.received_at_s >= self.config.link_back_gap_s
             and (sample.height_cm or 0.0) > 0.0
-            and _speeds_cm_s(sample, self.config)[1] < self.config.moving_cm_s
+            and speeds[1] < self.config.moving_cm_s
         ):
             return self._rc_keepalive(sample.received_at_s)  # the link is back: feed it now
         if (
@@ -1578,8 +1610,8 @@ class TelloMatcher:
 
     # -- the stillness gate (plain firmware) -------------------------------------------------
 
-    def _track_stillness(self, sample: TelloState) -> None:
-        _, speed = _speeds_cm_s(sample, self.config)
+    def _track_stillness(self, sample: TelloState, speed: float) -> None:
+        """``speed``: the sample's total speed (``_speeds_cm_s``)."""
         assert self._still is not None
         self._still.add(sample.received_at_s, speed, sample.height_cm or 0.0, sample.yaw_deg or 0.0)
 

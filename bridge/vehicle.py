@@ -147,6 +147,10 @@ from planner.tello import TAKEOFF_DURATION_S, TAKEOFF_HEIGHT_M
 
 __all__ = ["COOL_AT_C", "HOVER_RC_S", "Mode", "Phase", "SdkRequest", "Vehicle", "custom_mode"]
 
+# The tasks that wait for the last motion to settle: a tuple, as `Fly | Recentre` would build a
+# union at every isinstance (asked after every tick).
+_SETTLING = (Fly, Recentre)
+
 m = mavlink
 # A flying Tello lands itself 15 s after the last datagram it received; on the ground it has
 # no watchdog, so nothing is sent there to keep it. In the air the keep-alive (`battery?`,
@@ -338,7 +342,7 @@ class Vehicle:
             return True
         if not self._queue or self.main_busy:
             return False
-        return isinstance(self._queue[0], Fly | Recentre) and self._unsettled(self._ticked_s)
+        return isinstance(self._queue[0], _SETTLING) and self._unsettled(self._ticked_s)
 
     def is_new_state(self, state: TelloState | None) -> bool:
         """``state`` (the transport's latest) is not the packet this vehicle last took."""
@@ -676,15 +680,17 @@ class Vehicle:
             head = self._queue[0]
             if isinstance(head, HoverUntil):
                 t = head.until_s
-            elif isinstance(head, Fly | Recentre):
+            elif isinstance(head, _SETTLING):
                 t = self.estimate.commanded_at_s + SETTLE_WAIT_S
             else:
                 t = None
             if t is not None and t < due:
                 due = t
         if airborne:
-            if idle and (w := max(self._last_sdk_s, self.fed_s) + KEEPALIVE_S + AFTER_S) < due:
-                due = w
+            if idle:
+                last, fed = self._last_sdk_s, self.fed_s
+                if (w := (fed if fed > last else last) + KEEPALIVE_S + AFTER_S) < due:
+                    due = w
             if self.mode in RC_MODES:
                 want = self.pilot.wish(self.mode, self.estimate.yaw_deg)
                 if want is not None and (w := self.pilot.throttle.next_due_s(want)) < due:
@@ -1151,7 +1157,7 @@ class Vehicle:
                 continue
             if task is Do.STAY:
                 break
-            if isinstance(task, Fly | Recentre) and self._unsettled(sim_s):
+            if isinstance(task, _SETTLING) and self._unsettled(sim_s):
                 break  # next_deadline_s wakes the vehicle when the wait is over
             self._queue.pop(0)
             self._start(task, sim_s)
