@@ -27,10 +27,14 @@ from bridge.state import (
 from bridge.telemetry import MESSAGE_IDS, Streams
 from bridge.tello_protocol import (
     _TRANSITIONS,
+    MOTION_ONSET_S,
+    MatcherConfig,
     MatcherState,
     Output,
     ProtocolError,
     TelloMatcher,
+    _Evidence,
+    _speeds_cm_s,
     _transition,
 )
 from gcs.sitl.lockstep import LockstepStack
@@ -261,3 +265,84 @@ def test_with_no_listener_the_transport_makes_no_events_and_changes_nothing_else
     assert quiet == told and quiet_drones == told_drones and not none_heard
     assert sum(h.startswith("send ") for h in heard) >= 4
     assert sum(h.startswith("reply ") for h in heard) >= 2
+
+
+def _evidence_add_long_way(ev: _Evidence, s: TelloState, config: MatcherConfig) -> None:
+    """bridge.tello_protocol._Evidence.add as it was before: max()/min() calls, fields read
+    where they are used, the speeds computed here."""
+    t = s.received_at_s
+    if t < ev.sent_s:
+        return
+    if ev.baseline is None:
+        ev.baseline = s
+    prev = ev._prev or ev.baseline
+    before = ev.last_s if ev.last_s else ev.sent_s
+    ev.max_gap_s = max(ev.max_gap_s, t - before)
+    ev.samples += 1
+    ev.first_s = t if ev.first_s is None else ev.first_s
+    ev.last_s = t
+    ground, speed = _speeds_cm_s(s, config)
+    ev.max_speed_cm_s = max(ev.max_speed_cm_s, speed)
+    ev.max_ground_cm_s = max(ev.max_ground_cm_s, ground)
+    if prev is not None and s.velocity is not None:
+        ev.path_cm += ground * min(max(0.0, t - prev.received_at_s), 0.5)
+    if ev.onset_from_s + MOTION_ONSET_S <= t < ev.sent_s + ev.min_travel_s:
+        ev.still_in_onset_window |= ground <= ev.moving_cm_s
+    if prev is not None and s.yaw_deg is not None and prev.yaw_deg is not None:
+        d = (s.yaw_deg - prev.yaw_deg + 180.0) % 360.0 - 180.0
+        ev.turned_deg += abs(d)
+        ev.turn_signed_deg += d
+        ev.max_cw_deg = max(ev.max_cw_deg, ev.turn_signed_deg)
+        ev.max_ccw_deg = max(ev.max_ccw_deg, -ev.turn_signed_deg)
+    if s.height_cm is not None:
+        ev.min_height_cm = min(ev.min_height_cm, s.height_cm)
+    base = ev.baseline
+    if base is not None:
+        if s.height_cm is not None and base.height_cm is not None:
+            dh = s.height_cm - base.height_cm
+            ev.max_dh_cm = max(ev.max_dh_cm, abs(dh))
+            ev.max_up_cm = max(ev.max_up_cm, dh)
+            ev.max_down_cm = max(ev.max_down_cm, -dh)
+        if s.motor_time_s is not None and base.motor_time_s is not None:
+            ev.motor_dt_s = max(ev.motor_dt_s, s.motor_time_s - base.motor_time_s)
+        p0, p1 = base.pad_position_cm, s.pad_position_cm
+        if p0 is not None and p1 is not None:
+            ev.pad_moved_cm = max(ev.pad_moved_cm, math.dist(p0, p1))
+    assert ev.still is not None
+    ev.still.add(t, speed, s.height_cm or 0.0, s.yaw_deg or 0.0)
+    ev._prev = s
+
+
+def _evidence_seen(ev: _Evidence) -> dict:
+    seen = dict(vars(ev))
+    seen["still"] = vars(ev.still)
+    # (Signed zeros tell a tie's winner: max() keeps the first, as the compares must.)
+    return {k: (v, math.copysign(1.0, v)) if isinstance(v, float) else v for k, v in seen.items()}
+
+
+def _random_sample(rng: random.Random, t: float) -> TelloState:
+    pairs = []
+    for key, values in (("vgx", (0, 0, 1, -1, 3)), ("vgy", (0, 2, -2)), ("vgz", (0, 0, 1)),
+                        ("h", (0, 0, 10, 20, 20, 30)), ("yaw", (0, 0, 90, 179, -179, -90)),
+                        ("time", (0, 0, 1, 2)), ("mid", (-1, 1, 1)), ("x", (0, 10)),
+                        ("y", (0, -5)), ("z", (80, 80, 90))):  # fmt: skip
+        if rng.random() < 0.9:  # a missing field now and then
+            pairs.append(f"{key}:{rng.choice(values)}")
+    return parse_state(";".join(pairs) + ";", t)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_evidence_takes_a_sample_as_the_max_calls_did(seed: int) -> None:
+    rng = random.Random(seed)
+    cfg = MatcherConfig()
+    baseline = None if seed % 2 else _random_sample(rng, 0.5)
+    kw = {"sent_s": 1.0, "moving_cm_s": 5.0, "min_travel_s": 2.0, "onset_from_s": 0.8}
+    quick, given, slow = (_Evidence(baseline, **kw) for _ in range(3))  # type: ignore[arg-type]
+    t = 0.9
+    for _ in range(60):  # ties, repeats, out of order, before the send
+        t += rng.choice((0.0, 0.05, 0.1, 0.1, 0.7, -0.2))
+        s = _random_sample(rng, t)
+        quick.add(s, cfg)
+        given.add(s, cfg, _speeds_cm_s(s, cfg))
+        _evidence_add_long_way(slow, s, cfg)
+        assert _evidence_seen(quick) == _evidence_seen(slow) == _evidence_seen(given)
