@@ -142,9 +142,10 @@ def test_a_drone_that_stops_answering_mid_move_is_not_sent_the_move_again(
         # docs/tello-link.md#plain-firmware-plausibility), never one after the timeout. The
         # SITL counts what reached its port, heard or lost with the link: the travel copy goes
         # when the state is late to show the onset, so on a loaded machine it may arrive (the
-        # flying drone refuses it) where an idle one sends none.
-        assert r.attempts <= 2
-        assert len([c for c in sim.record if c.text == "forward 200"]) <= 2
+        # flying drone refuses it) where an idle one sends none. Not ``r.attempts``: a refused
+        # copy sets it to ``max_motion_attempts`` to stop further copies (5, after 2 sends).
+        sent = [c for c in sim.record if c.text == "forward 200"]
+        assert len(sent) <= 2, (r, sent)
 
 
 def _lose_the_link_halfway_through(sim: SimDrone, move: str) -> None:
