@@ -1433,10 +1433,7 @@ class SimTello:
         ve, vn, vu = self.velocity_mps
         h_cm = round(self.height_m * 100)
         fld = self.field
-        if fld is not None and fld.heat:
-            templ = int(self.temp_c) - 3
-        else:
-            templ = 40 + min(45, int(self.motor_time_s / 20))
+        templ = self._templ_c(fld)
         mid, pad_x, pad_y, pad_z = _NO_PAD if fld is None else self._pad_state()
         if yaw_deg is None:
             yaw_deg = self.yaw_deg
@@ -1513,6 +1510,13 @@ class SimTello:
                 self._state_memo = text
             self._state_key = key
 
+    def _templ_c(self, fld: FieldConfig | None) -> int:
+        """The state's ``templ``: the heat model's temperature where the field models heat,
+        else the plain SITL's warm-up with motor time (one rule for both state builders)."""
+        if fld is not None and fld.heat:
+            return int(self.temp_c) - 3
+        return 40 + min(45, int(self.motor_time_s / 20))
+
     def _format_state(self, yaw: float, bat: float) -> str:
         """``format_state(self._state_values(yaw, bat))`` in one expression: the same
         numbers and the same layout, without the tuple between them (made at every packet
@@ -1521,10 +1525,7 @@ class SimTello:
         h = self.height_m
         h_cm = round(h * 100)
         fld = self.field
-        if fld is not None and fld.heat:
-            templ = int(self.temp_c) - 3
-        else:
-            templ = 40 + min(45, int(self.motor_time_s / 20))
+        templ = self._templ_c(fld)
         mid, pad_x, pad_y, pad_z = _NO_PAD if fld is None else self._pad_state()
         return (
             f"mid:{mid};x:{pad_x};y:{pad_y};z:{pad_z};mpry:0,0,0;"

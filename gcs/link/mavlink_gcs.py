@@ -66,26 +66,26 @@ class _TlogWriter:
 
     def write(self, buf: bytes | bytearray) -> None:
         with self._lock:
-            # Stamped under the lock and never backwards: two threads write (sends, receives).
-            usec = int((self._epoch0_s + self._clock.now()) * 1e6)
-            if usec < self._last_usec:
-                usec = self._last_usec
-            self._last_usec = usec
             if not self._file.closed:
-                self._file.write(_STAMP.pack(usec) + buf)
+                self._file.write(self._stamp() + buf)
 
     def write_all(self, bufs: Sequence[bytes | bytearray]) -> None:
         """:meth:`write` each of ``bufs`` in turn, with one stamp: for frames read at one
         instant of a clock that stands still meanwhile (a lockstep step), where each
         :meth:`write` would stamp the same."""
         with self._lock:
-            usec = int((self._epoch0_s + self._clock.now()) * 1e6)
-            if usec < self._last_usec:
-                usec = self._last_usec
-            self._last_usec = usec
             if not self._file.closed:
-                stamp = _STAMP.pack(usec)
+                stamp = self._stamp()
                 self._file.write(stamp + stamp.join(bufs))
+
+    def _stamp(self) -> bytes:
+        """Now's stamp, under the lock and never backwards: two threads write (sends,
+        receives)."""
+        usec = int((self._epoch0_s + self._clock.now()) * 1e6)
+        if usec < self._last_usec:
+            usec = self._last_usec
+        self._last_usec = usec
+        return _STAMP.pack(usec)
 
     def close(self) -> None:
         with self._lock:
