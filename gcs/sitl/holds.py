@@ -10,6 +10,7 @@ than its time. The claim under test: at most ``1 − confidence`` of the seeds h
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -117,6 +118,9 @@ def hold_report(
     if n <= 1:
         outcomes = [_fly(w) for w in work]
     else:
-        with ProcessPoolExecutor(n) as pool:
+        # Spawned, not forked: a caller may have threads (a pytest-xdist worker, a realtime
+        # run's edges), and a child forked from a threaded process can inherit a lock or a
+        # library's state mid-change from a thread that does not exist in it.
+        with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
             outcomes = list(pool.map(_fly, work))
     return HoldReport(path, confidence, None, plan.margin_s, tuple(outcomes))
